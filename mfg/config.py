@@ -1,0 +1,240 @@
+"""Config machinery shared by every command: typed frozen dataclasses whose fields carry their
+own documentation, allowed range and source; loading from TOML; ``key=value`` overrides;
+validation with one-line errors; and writing the resolved config back as TOML.
+
+A config class declares its fields with :func:`setting`. Nested configs (e.g. the channel inside
+the scenario) are fields whose default is another config dataclass; their keys are dotted
+(``channel.threshold_db``) on the command line and TOML tables in files.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any, TypeVar, get_type_hints
+
+T = TypeVar("T")
+
+
+class UserInputError(ValueError):
+    """Bad input from the user (config, option, file). Commands print it on one line, exit 2."""
+
+
+def setting(
+    default: Any,
+    doc: str,
+    *,
+    lo: float | None = None,
+    hi: float | None = None,
+    lo_open: bool = False,
+    choices: Iterable[str] | None = None,
+    source: str = "ours",
+) -> Any:
+    """A config field with its documentation, allowed range or choices, and source."""
+    meta = {
+        "doc": doc,
+        "lo": lo,
+        "hi": hi,
+        "lo_open": lo_open,
+        "choices": tuple(choices) if choices is not None else None,
+        "source": source,
+    }
+    if dataclasses.is_dataclass(default):
+        return dataclasses.field(default_factory=lambda: default, metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def allowed_text(f: dataclasses.Field) -> str:
+    """Human description of the values a field accepts, e.g. ``[0, 1000]`` or ``one of a, b``."""
+    m = f.metadata
+    if m.get("choices"):
+        return "one of " + ", ".join(m["choices"])
+    lo, hi = m.get("lo"), m.get("hi")
+    left = "(" if m.get("lo_open") else "["
+    lo_s = "-inf" if lo is None else f"{lo:g}"
+    hi_s = "inf" if hi is None else f"{hi:g}"
+    return f"{left}{lo_s}, {hi_s}]"
+
+
+def _check_value(name: str, f: dataclasses.Field, value: Any) -> None:
+    m = f.metadata
+    if m.get("choices") is not None and value not in m["choices"]:
+        raise UserInputError(f"{name} = {value!r} is not allowed: expected {allowed_text(f)}")
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        lo, hi = m.get("lo"), m.get("hi")
+        bad = not math.isfinite(value)
+        bad |= lo is not None and (value <= lo if m.get("lo_open") else value < lo)
+        bad |= hi is not None and value > hi
+        if bad:
+            raise UserInputError(f"{name} = {value!r} is out of range: allowed {allowed_text(f)}")
+
+
+def _coerce(name: str, typ: Any, value: Any) -> Any:
+    """Convert a TOML or command-line value to the field's type, or fail with a clear message."""
+    try:
+        if typ is bool:
+            if isinstance(value, bool):
+                return value
+            if isinstance(value, str) and value.lower() in {"true", "1", "yes", "false", "0", "no"}:
+                return value.lower() in {"true", "1", "yes"}
+            raise ValueError
+        if typ is int:
+            if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
+                raise ValueError
+            return int(value) if not isinstance(value, str) else int(value, 10)
+        if typ is float:
+            if isinstance(value, bool):
+                raise ValueError
+            return float(value)
+        if typ is str:
+            if not isinstance(value, str):
+                raise ValueError
+            return value
+    except (TypeError, ValueError):
+        tname = getattr(typ, "__name__", str(typ))
+        raise UserInputError(f"{name} = {value!r} is not a valid {tname}") from None
+    return value
+
+
+def _fields(cls: type) -> dict[str, tuple[dataclasses.Field, Any]]:
+    hints = get_type_hints(cls)
+    return {f.name: (f, hints[f.name]) for f in dataclasses.fields(cls)}
+
+
+def from_mapping(cls: type[T], data: Mapping[str, Any], prefix: str = "") -> T:
+    """Build ``cls`` from a (possibly nested) mapping; unknown keys and bad values are errors."""
+    fields = _fields(cls)
+    kwargs: dict[str, Any] = {}
+    for key, value in data.items():
+        name = prefix + key
+        if key not in fields:
+            known = ", ".join(sorted(fields))
+            raise UserInputError(f"unknown config key {name!r}: known keys are {known}")
+        f, typ = fields[key]
+        if dataclasses.is_dataclass(typ):
+            if not isinstance(value, Mapping):
+                raise UserInputError(f"{name} must be a table of settings, got {value!r}")
+            kwargs[key] = from_mapping(typ, value, prefix=name + ".")
+        else:
+            kwargs[key] = _coerce(name, typ, value)
+    try:
+        return cls(**kwargs)  # validated by the class's __post_init__ (see Validated)
+    except UserInputError as exc:
+        raise UserInputError(prefix + str(exc)) from None
+
+
+def validate(obj: Any, prefix: str = "") -> None:
+    """Check every field against its range; then the class's own cross-field ``check()``."""
+    for name, (f, typ) in _fields(type(obj)).items():
+        value = getattr(obj, name)
+        if dataclasses.is_dataclass(typ):
+            validate(value, prefix + name + ".")
+        else:
+            _check_value(prefix + name, f, value)
+    check = getattr(obj, "check", None)
+    if callable(check):
+        check()
+
+
+class Validated:
+    """Mixin for frozen config dataclasses: every instance is range-checked when it is made,
+    so a bad value fails at construction whether it came from TOML, the command line or code."""
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+
+def to_mapping(obj: Any) -> dict[str, Any]:
+    return dataclasses.asdict(obj)
+
+
+def parse_overrides(pairs: Iterable[str]) -> dict[str, Any]:
+    """Turn ``["a=1", "channel.b=2"]`` into a nested mapping of strings."""
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise UserInputError(f"--set expects key=value, got {pair!r}")
+        node = out
+        *parents, leaf = key.split(".")
+        for p in parents:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise UserInputError(f"--set {key}: {p!r} is a value, not a table")
+        node[leaf] = value.strip()
+    return out
+
+
+def merge(base: Mapping[str, Any], top: Mapping[str, Any]) -> dict[str, Any]:
+    """Deep merge of two nested mappings, ``top`` winning."""
+    out = dict(base)
+    for k, v in top.items():
+        if isinstance(v, Mapping) and isinstance(out.get(k), Mapping):
+            out[k] = merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    p = Path(path)
+    if not p.is_file():
+        raise UserInputError(f"config file {str(p)!r} does not exist")
+    try:
+        return tomllib.loads(p.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise UserInputError(f"config file {str(p)!r} is not valid TOML: {exc}") from None
+
+
+def load(
+    cls: type[T], path: str | Path | None = None, overrides: Iterable[str] = (),
+    section: str | None = None,
+) -> T:
+    """Defaults, then the TOML file (optionally one ``[section]`` of it), then ``key=value``."""
+    data: dict[str, Any] = {}
+    if path is not None:
+        data = read_toml(path)
+        if section is not None:
+            data = data.get(section, {})
+    return from_mapping(cls, merge(data, parse_overrides(overrides)))
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return str(v)
+
+
+def dumps_toml(data: Mapping[str, Any], table: str = "") -> str:
+    """Write a nested mapping of scalars as TOML (tables after the scalars, as TOML requires)."""
+    lines = [f"{k} = {_toml_value(v)}" for k, v in data.items() if not isinstance(v, Mapping)]
+    text = "\n".join(lines) + ("\n" if lines else "")
+    for k, v in data.items():
+        if isinstance(v, Mapping):
+            name = f"{table}.{k}" if table else k
+            text += f"\n[{name}]\n" + dumps_toml(v, name)
+    return text
+
+
+def describe(cls: type, prefix: str = "") -> list[tuple[str, Any, str]]:
+    """(key, default, help) for every field, nested ones dotted: the ``--help`` text."""
+    rows = []
+    inst = cls()
+    for name, (f, typ) in _fields(cls).items():
+        if dataclasses.is_dataclass(typ):
+            rows += describe(typ, prefix + name + ".")
+        else:
+            m = f.metadata
+            text = f"{m['doc']} Allowed: {allowed_text(f)}. Source: {m['source']}."
+            rows.append((prefix + name, getattr(inst, name), text))
+    return rows
