@@ -1,0 +1,48 @@
+"""What every command shares: an argument parser whose errors are one line and exit 2, the
+``--config`` / ``--set`` options, and a main wrapper that turns user errors into exit code 2
+without a traceback and Ctrl-C into exit code 130."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+from typing import NoReturn
+
+from mfg.config import UserInputError, describe
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with a one-line error (no usage dump) and exit code 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def keys_epilog(*classes: tuple[str, type]) -> str:
+    """The ``--help`` list of every config key, its default and its documentation."""
+    lines = []
+    for title, cls in classes:
+        lines.append(f"{title} keys (--set key=value, or in the --config TOML file):")
+        for key, default, text in describe(cls):
+            lines.append(f"  {key} = {default!r}\n      {text}")
+    return "\n".join(lines)
+
+
+def add_config_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", metavar="FILE", help="TOML file of settings")
+    parser.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append",
+                        default=[], help="override one setting (repeatable), e.g. num_uavs=20")
+
+
+def run_command(main: Callable[[Sequence[str] | None], int], prog: str,
+                argv: Sequence[str] | None = None) -> int:
+    """Run ``main``; a UserInputError becomes one line on stderr and exit code 2."""
+    try:
+        return main(argv)
+    except UserInputError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
