@@ -1,0 +1,79 @@
+"""The hybrid action distribution of MF-HPPO: a diagonal multivariate normal over the raw
+continuous action (heading, speed) and a categorical over the J sensors, independent given the
+state, so the hybrid log-probability is the sum of both heads' (paper eq. 36: the product of the
+two probabilities).
+
+The continuous head samples an unbounded raw action u = (u_h, u_s); the environment receives
+heading = pi * u_h (any real angle is valid, so no squashing is needed) and
+speed = v_max * sigmoid(u_s) in [0, v_max]. Log-probabilities and ratios are always those of the
+stored raw u, so the PPO ratio is consistent with what was sampled; the squashing is part of the
+environment, not of the policy (no Jacobian term is needed for that reason).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+
+ENTROPY_MODES = ("sum", "product")
+_LOG_2PI_E = math.log(2.0 * math.pi * math.e)
+
+
+@dataclass
+class HybridDistribution:
+    """Normal(mean, exp(log_std)) over u (..., 2) and Categorical(logits) over sensors (..., J)."""
+
+    mean: torch.Tensor  # (..., 2)
+    log_std: torch.Tensor  # broadcastable to mean
+    logits: torch.Tensor  # (..., J), unnormalised
+
+    def __post_init__(self) -> None:
+        self.log_std = self.log_std.expand_as(self.mean)
+        self.log_probs = torch.log_softmax(self.logits, dim=-1)
+
+    def sample(self, generator: torch.Generator | None = None,
+               ) -> tuple[torch.Tensor, torch.Tensor]:
+        """(u (..., 2), sensor (...,) int64), drawn from ``generator``."""
+        noise = torch.randn(self.mean.shape, generator=generator, dtype=self.mean.dtype)
+        u = self.mean + self.log_std.exp() * noise
+        probs = self.log_probs.exp().reshape(-1, self.logits.shape[-1])
+        sensor = torch.multinomial(probs, 1, generator=generator).view(self.logits.shape[:-1])
+        return u, sensor
+
+    def mode(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The deterministic action: the Normal's mean and the most likely sensor."""
+        return self.mean, self.logits.argmax(dim=-1)
+
+    def log_prob_continuous(self, u: torch.Tensor) -> torch.Tensor:
+        z = (u - self.mean) * torch.exp(-self.log_std)
+        return (-0.5 * z * z - self.log_std - 0.5 * math.log(2.0 * math.pi)).sum(-1)
+
+    def log_prob_discrete(self, sensor: torch.Tensor) -> torch.Tensor:
+        return self.log_probs.gather(-1, sensor.unsqueeze(-1)).squeeze(-1)
+
+    def log_prob(self, u: torch.Tensor, sensor: torch.Tensor) -> torch.Tensor:
+        """Hybrid log-probability: log pi_c(u) + log pi_d(sensor)."""
+        return self.log_prob_continuous(u) + self.log_prob_discrete(sensor)
+
+    def entropy_continuous(self) -> torch.Tensor:
+        return (0.5 * _LOG_2PI_E + self.log_std).sum(-1)
+
+    def entropy_discrete(self) -> torch.Tensor:
+        return -(self.log_probs.exp() * self.log_probs).sum(-1)
+
+    def entropy(self, mode: str = "sum") -> torch.Tensor:
+        """``sum``: H_c + H_d, the entropy of the joint (independent heads). ``product``:
+        H_c * H_d, the paper's regulariser (§V-C); note that a Gaussian's differential entropy
+        can be negative, where the product's gradient pushes the wrong way."""
+        if mode == "sum":
+            return self.entropy_continuous() + self.entropy_discrete()
+        if mode == "product":
+            return self.entropy_continuous() * self.entropy_discrete()
+        raise ValueError(f"entropy mode {mode!r} is unknown: expected one of {ENTROPY_MODES}")
+
+
+def to_env_action(u: torch.Tensor, v_max: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Raw continuous action (..., 2) -> (heading rad, speed m/s in [0, v_max])."""
+    return math.pi * u[..., 0], v_max * torch.sigmoid(u[..., 1])

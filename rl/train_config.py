@@ -1,0 +1,106 @@
+"""Training configs of the learners: one frozen dataclass per algorithm family, every field a
+:func:`mfg.config.setting` (its doc is the ``--help`` text), plus named presets.
+
+Resolution order: defaults -> preset -> the algorithm's fixed switches -> TOML file -> ``--set``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+from mfg.config import UserInputError, Validated, from_mapping, merge, setting
+from rl.distributions import ENTROPY_MODES
+
+
+@dataclass(frozen=True)
+class PPOConfig(Validated):
+    """MF-HPPO and its PPO baselines (paper §V, Table II)."""
+
+    use_lstm: bool = setting(True, "LSTM state layer before the heads (paper §V-D).",
+                             source="paper §V-D")
+    mean_field: bool = setting(True, "Mean field of the other UAVs' last actions in the actors'"
+                               " input and the critic (Yang et al. 2018).", source="paper eq. 35")
+    shared: bool = setting(False, "One network for all UAVs with an agent embedding (parameter"
+                           " sharing) instead of per-agent networks.", source="ours")
+    embedding: int = setting(8, "Agent-embedding size when shared = true.", lo=1, hi=1024,
+                             source="ours")
+    hidden: int = setting(256, "Width of the hidden layers of actors and critic.", lo=1,
+                          hi=65536, source="paper Table II")
+    layers: int = setting(2, "Hidden layers of actors and critic.", lo=1, hi=16,
+                          source="paper Table II")
+    lstm_hidden: int = setting(64, "LSTM state size (the paper does not give it; 64 measured"
+                               " as good as 256 on the CI scenario and 2.4x cheaper, docs/rl.md).",
+                               lo=1, hi=65536, source="ours")
+    init_log_std: float = setting(0.0, "Initial log-std of the continuous head (raw units).",
+                                  lo=-10.0, hi=5.0, source="CleanRL")
+    lr: float = setting(3e-4, "Adam learning rate (actors, critic, LSTM).", lo=0.0, lo_open=True,
+                        hi=1.0, source="paper Table II")
+    adam_eps: float = setting(1e-5, "Adam epsilon.", lo=0.0, lo_open=True, hi=1.0,
+                              source="CleanRL")
+    gamma: float = setting(0.99, "Discount factor.", lo=0.0, hi=1.0, source="paper Table II")
+    gae_lambda: float = setting(0.95, "GAE lambda.", lo=0.0, hi=1.0, source="CleanRL")
+    clip: float = setting(0.2, "PPO clip threshold epsilon.", lo=0.0, lo_open=True, hi=10.0,
+                          source="paper Table II")
+    epochs: int = setting(8, "PPO epochs per rollout.", lo=1, hi=1000, source="paper Table II")
+    num_minibatches: int = setting(4, "Minibatches per epoch (sequences of seq_len slots).",
+                                   lo=1, hi=100000, source="paper Table II (read as 4 minibatches)")
+    seq_len: int = setting(40, "Slots per training sequence; must divide episode_slots. A"
+                           " sequence starts from the LSTM state recorded in the rollout.", lo=1,
+                           hi=100000, source="ours")
+    vf_coef: float = setting(0.5, "K1: weight of the critic loss.", lo=0.0, hi=1000.0,
+                             source="CleanRL (paper: 0.2)")
+    ent_coef: float = setting(0.01, "K2: weight of the entropy bonus.", lo=0.0, hi=1000.0,
+                              source="CleanRL (paper: 3)")
+    entropy_mode: str = setting("sum", "Hybrid entropy: sum H_c + H_d (the joint's entropy) or"
+                                " product H_c * H_d (the paper).", choices=ENTROPY_MODES,
+                                source="ours (paper: product)")
+    max_grad_norm: float = setting(0.5, "Gradient-norm clip, per agent.", lo=0.0, lo_open=True,
+                                   hi=1e6, source="CleanRL")
+    num_envs: int = setting(8, "Episodes simulated in parallel per PPO iteration (a rollout is"
+                            " one 40-slot episode of each).", lo=1, hi=100000, source="ours")
+    deterministic_eval: bool = setting(False, "Evaluate with the mean speed/heading and the most"
+                                       " likely sensor instead of sampling.", source="ours")
+
+    def check_scenario(self, episode_slots: int) -> None:
+        if episode_slots % self.seq_len:
+            raise UserInputError(f"seq_len = {self.seq_len} must divide episode_slots ="
+                                 f" {episode_slots}")
+        seqs = (episode_slots // self.seq_len) * self.num_envs
+        if self.num_minibatches > seqs:
+            raise UserInputError(f"num_minibatches = {self.num_minibatches} exceeds the {seqs}"
+                                 " sequences of a rollout (num_envs * episode_slots / seq_len)")
+
+
+PPO_ALGOS: dict[str, dict[str, Any]] = {
+    "mfhppo": {"use_lstm": True, "mean_field": True},
+    "mfhppo-nolstm": {"use_lstm": False, "mean_field": True},
+    "ppo": {"use_lstm": False, "mean_field": False},
+}
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "default": {},
+    # Table II of the paper; "mini batch size 4" of a 40-slot rollout read as 4 minibatches of
+    # 10-slot sequences (each starting from its recorded LSTM state), one episode per iteration.
+    "paper": {"lr": 3e-4, "hidden": 256, "layers": 2, "lstm_hidden": 256, "clip": 0.2,
+              "gamma": 0.99, "epochs": 8, "num_envs": 1, "num_minibatches": 4, "seq_len": 10,
+              "vf_coef": 0.2, "ent_coef": 3.0, "entropy_mode": "product"},
+}
+PAPER_EPISODES = 3000
+
+
+def resolve(cls: type, preset: str, fixed: dict[str, Any], data: dict[str, Any]) -> Any:
+    """Defaults -> preset -> fixed switches of the algorithm -> file/--set ``data``."""
+    if preset not in PRESETS:
+        raise UserInputError(f"--preset {preset!r} is unknown: expected one of "
+                             + ", ".join(PRESETS))
+    names = {f.name for f in fields(cls)}
+    base = {k: v for k, v in PRESETS[preset].items() if k in names}
+    for key in fixed:
+        if key in data:
+            raise UserInputError(f"{key} is fixed by the algorithm; choose another --algo")
+    return from_mapping(cls, merge(merge(base, fixed), data))
+
+
+def with_overrides(cfg: Any, **kw: Any) -> Any:
+    return replace(cfg, **kw)
