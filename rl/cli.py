@@ -1,0 +1,96 @@
+"""``train-rl``: train a learner, or evaluate a heuristic, and write a results folder.
+
+Heuristics (no learning): ``rstd``, ``namas``, ``greedy``, ``circular``. The folder holds the
+resolved config, the seed, package versions, ``episodes.csv`` (one row per evaluation episode),
+``summary.json`` (mean ± 95% CI of the average and peak AoI) and ``aoi_over_time.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import replace
+from pathlib import Path
+
+from tqdm import tqdm
+
+from mfg.commandline import Parser, add_config_options, keys_epilog, run_command
+from mfg.config import UserInputError, load_with_sections, to_mapping
+from mfg.results import check_out_dir, package_versions, results_dir, write_json
+from mfg.scenario import Scenario
+from rl.evaluate import EvalResult, evaluate
+from rl.heuristics import HEURISTICS, HeuristicConfig, make_heuristic
+from rl.plots import plot_aoi_over_time
+
+SECTIONS = {"heuristics": HeuristicConfig}
+
+
+def build_parser() -> Parser:
+    p = Parser(
+        prog="train-rl",
+        description="Train or evaluate a swarm controller on the UAV-AoI simulator.",
+        epilog=keys_epilog(("Scenario", Scenario), ("Heuristics", HeuristicConfig)),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--algo", required=True, choices=HEURISTICS,
+                   help="controller: " + ", ".join(HEURISTICS))
+    add_config_options(p)
+    p.add_argument("--episodes", type=int, default=100,
+                   help="evaluation episodes (default 100)")
+    p.add_argument("--seed", type=int, help="the run's one seed (overrides the config's seed)")
+    p.add_argument("--out", required=True, metavar="DIR", help="results folder to create")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    return p
+
+
+def write_episodes_csv(path: Path, res: EvalResult) -> None:
+    with path.open("w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(["episode", "avg_aoi", "peak_aoi", "clipped_actions"])
+        for k, (a, p, c) in enumerate(zip(res.avg_aoi, res.peak_aoi, res.clipped, strict=True)):
+            w.writerow([k, f"{a:.6f}", f"{p:.6f}", int(c)])
+
+
+def evaluate_heuristic(args: argparse.Namespace, scenario: Scenario,
+                       sections: dict) -> int:
+    policy = make_heuristic(args.algo, sections["heuristics"])
+    config = {**to_mapping(scenario), **{k: to_mapping(v) for k, v in sections.items()}}
+    start = time.perf_counter()
+    with results_dir(args.out, overwrite=args.overwrite, config=config,
+                     seed=scenario.seed) as stage:
+        with tqdm(total=args.episodes, desc=f"evaluate {args.algo}", unit="ep",
+                  disable=args.no_progress or None) as bar:
+            res = evaluate(policy, scenario, args.episodes, scenario.seed, progress=bar.update)
+            bar.set_postfix(avg_aoi=f"{res.mean:.3f}")
+        write_episodes_csv(stage / "episodes.csv", res)
+        plot_aoi_over_time(stage / "aoi_over_time.png", res.costs, scenario.slot, args.algo)
+        summary = {"algo": args.algo, "seed": scenario.seed, **res.summary(),
+                   "wall_time_s": time.perf_counter() - start, "versions": package_versions()}
+        write_json(stage / "summary.json", summary)
+    m, h = res.mean, res.ci95
+    print(f"{args.algo}: average AoI {m:.3f} ± {h:.3f} s (95% CI, {args.episodes} episodes)"
+          f" -> {args.out}")
+    return 0
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.episodes < 1:
+        raise UserInputError(f"--episodes = {args.episodes} is out of range: allowed [1, inf]")
+    check_out_dir(args.out, args.overwrite)  # fail before any work
+    scenario, sections = load_with_sections(Scenario, SECTIONS, args.config, args.overrides)
+    if args.seed is not None:
+        scenario = replace(scenario, seed=args.seed)
+    return evaluate_heuristic(args, scenario, sections)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_command(_main, "train-rl", argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,141 @@
+"""PettingZoo ``ParallelEnv`` over one episode of the batched core (B = 1).
+
+Per agent: a hybrid action ``{"move": [heading rad, speed m/s], "sensor": j}``, an observation
+(own position, all AoIs, the mean field of the other agents' last actions, t/T), reward −c(t);
+``state()`` is the global state. Speeds outside [0, v_max] are clipped and headings wrapped
+into [−π, π]; both are counted in ``infos[agent]["clipped"]``. Malformed actions raise
+``ValueError`` naming the agent.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from mfg.config import from_mapping, to_mapping
+from mfg.layouts import seed_streams
+from mfg.scenario import Scenario
+from rl.core import SwarmCore
+
+
+class UAVSwarmEnv(ParallelEnv):
+    """I UAVs polling J sensors to keep their Age of Information low (MODEL.md §3)."""
+
+    metadata = {"name": "mfaoi_uav_swarm_v0", "render_modes": [], "is_parallelizable": True}
+
+    def __init__(self, scenario: Scenario | None = None, render_mode: str | None = None) -> None:
+        if render_mode is not None:
+            raise ValueError(f"render_mode = {render_mode!r} is not supported: expected None")
+        self.render_mode = None
+        self.scenario = scenario or Scenario()
+        self.core = SwarmCore(self.scenario, batch_size=1)
+        sc = self.scenario
+        self.possible_agents = [f"uav_{i}" for i in range(sc.num_uavs)]
+        self.agents: list[str] = []
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        obs_space = spaces.Box(-1.0, 1.0, shape=(self.core.obs_dim,), dtype=np.float32)
+        act_space = spaces.Dict({
+            "move": spaces.Box(np.array([-math.pi, 0.0], dtype=np.float32),
+                               np.array([math.pi, sc.v_max], dtype=np.float32), dtype=np.float32),
+            "sensor": spaces.Discrete(sc.num_sensors),
+        })
+        # PettingZoo requires the same space object on every call.
+        self.observation_spaces = {a: obs_space for a in self.possible_agents}
+        self.action_spaces = {a: act_space for a in self.possible_agents}
+        n_state = 2 * sc.num_uavs + sc.num_sensors + 1  # SwarmCore.global_state()
+        self.state_space = spaces.Box(-1.0, 1.0, shape=(n_state,), dtype=np.float32)
+        self._rng = np.random.default_rng(seed_streams(sc.seed)[1])
+        self._clipped = 0
+
+    def observation_space(self, agent: str) -> spaces.Space:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Space:
+        return self.action_spaces[agent]
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        self.core.reset(self._rng)
+        self.agents = list(self.possible_agents)
+        self._clipped = 0
+        obs = self._observations()
+        infos = {a: self._info(a, 0.0, 0) for a in self.agents}
+        return obs, infos
+
+    def _observations(self) -> dict[str, np.ndarray]:
+        o = self.core.observations()[0]
+        return {a: o[i] for a, i in self._index.items()}
+
+    def _info(self, agent: str, cost: float, clipped_now: int) -> dict[str, Any]:
+        return {"aoi": self.core.state.aoi[0].copy(), "cost": cost,
+                "clipped": clipped_now, "clipped_total": self._clipped}
+
+    def _parse(self, actions: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        missing = [a for a in self.agents if a not in actions]
+        unknown = [a for a in actions if a not in self._index]
+        if missing or unknown:
+            raise ValueError(f"actions must have one entry per live agent; missing {missing},"
+                             f" unknown {unknown}")
+        n, j = self.scenario.num_uavs, self.scenario.num_sensors
+        move = np.zeros((n, 2))
+        sensor = np.zeros(n, dtype=np.int64)
+        for agent, act in actions.items():
+            i = self._index[agent]
+            try:
+                mv = np.asarray(act["move"], dtype=float).reshape(-1)
+                k = act["sensor"]
+            except (TypeError, KeyError, IndexError, ValueError):
+                raise ValueError(f"action of {agent} must be {{'move': [heading, speed],"
+                                 f" 'sensor': int}}, got {act!r}") from None
+            if mv.shape != (2,) or not np.all(np.isfinite(mv)):
+                raise ValueError(f"action of {agent}: 'move' must be 2 finite numbers, got {mv}")
+            if isinstance(k, np.ndarray) and k.shape == ():
+                k = k.item()
+            if isinstance(k, bool) or not isinstance(k, (int, np.integer)):
+                raise ValueError(f"action of {agent}: 'sensor' must be an integer, got {k!r}")
+            if not 0 <= int(k) < j:
+                raise ValueError(f"action of {agent}: sensor {int(k)} out of range [0, {j - 1}]")
+            move[i], sensor[i] = mv, int(k)
+        return move[:, 0], move[:, 1], sensor
+
+    def step(self, actions: dict[str, Any]):
+        if not self.agents:
+            raise RuntimeError("the episode is over: call reset()")
+        heading, speed, sensor = self._parse(actions)
+        wrapped = np.abs(heading) > math.pi
+        heading = np.mod(heading + math.pi, 2 * math.pi) - math.pi
+        res = self.core.step(heading[None], speed[None], sensor[None])
+        clipped = res.clipped[0] | wrapped
+        self._clipped += int(clipped.sum())
+        cost = float(res.cost[0])
+        obs = self._observations()
+        rewards = {a: -cost for a in self.agents}
+        terminations = {a: False for a in self.agents}
+        truncations = {a: res.done for a in self.agents}
+        infos = {a: self._info(a, cost, int(clipped[self._index[a]])) for a in self.agents}
+        if res.done:
+            self.agents = []
+        return obs, rewards, terminations, truncations, infos
+
+    def state(self) -> np.ndarray:
+        return self.core.global_state()[0]
+
+    def render(self) -> None:
+        return None
+
+    def close(self) -> None:
+        pass
+
+
+def parallel_env(scenario: Scenario | None = None, render_mode: str | None = None,
+                 **scenario_overrides: Any) -> UAVSwarmEnv:
+    """The environment, e.g. ``parallel_env(num_uavs=5, num_sensors=20, layout="normal")``."""
+    if scenario_overrides:
+        base = {} if scenario is None else to_mapping(scenario)
+        scenario = from_mapping(Scenario, {**base, **scenario_overrides})
+    return UAVSwarmEnv(scenario, render_mode=render_mode)

@@ -1,0 +1,111 @@
+"""Evaluate any policy over K seeded episodes with common random numbers.
+
+The environment's randomness (starts, initial ages, motion noise, poll outcomes) and the
+policy's own randomness come from two separate streams of one seed, and the simulator draws the
+same numbers each slot whatever the actions, so two policies evaluated with the same seed and K
+face exactly the same episodes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats
+
+from mfg.layouts import seed_streams
+from mfg.scenario import Scenario
+from rl.core import SwarmCore
+from rl.policy import Policy
+
+
+def episode_rngs(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
+    """(environment rng, policy rng) for the episodes of a run with this seed."""
+    env_ss, policy_ss = seed_streams(seed)[1].spawn(2)
+    return np.random.default_rng(env_ss), np.random.default_rng(policy_ss)
+
+
+def mean_ci95(x: np.ndarray) -> tuple[float, float]:
+    """Mean and the half-width of its 95% Student-t confidence interval (nan for one sample)."""
+    x = np.asarray(x, dtype=float)
+    if len(x) < 2:
+        return float(x.mean()), math.nan
+    half = stats.t.ppf(0.975, len(x) - 1) * x.std(ddof=1) / math.sqrt(len(x))
+    return float(x.mean()), float(half)
+
+
+@dataclass
+class EvalResult:
+    """Per-episode scores and their summary."""
+
+    policy: str
+    avg_aoi: np.ndarray  # (K,) time-average of the swarm's average AoI, s
+    peak_aoi: np.ndarray  # (K,) largest swarm-average AoI over the episode, s
+    clipped: np.ndarray  # (K,) actions whose speed was clipped
+    costs: np.ndarray  # (T, K) the swarm's average AoI c(t) per slot and episode, s
+
+    @property
+    def cost_curve(self) -> np.ndarray:
+        """(T,) mean over episodes of c(t), s."""
+        return self.costs.mean(axis=1)
+
+    @property
+    def mean(self) -> float:
+        return mean_ci95(self.avg_aoi)[0]
+
+    @property
+    def ci95(self) -> float:
+        return mean_ci95(self.avg_aoi)[1]
+
+    def summary(self) -> dict:
+        m, h = mean_ci95(self.avg_aoi)
+        pm, ph = mean_ci95(self.peak_aoi)
+        return {
+            "policy": self.policy, "episodes": len(self.avg_aoi),
+            "avg_aoi_mean": m, "avg_aoi_ci95": h,
+            "peak_aoi_mean": pm, "peak_aoi_ci95": ph,
+            "clipped_actions": int(self.clipped.sum()),
+        }
+
+
+def run_episodes(policy: Policy, core: SwarmCore, env_rng: np.random.Generator,
+                 policy_rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """One batch of B episodes: returns the cost per slot (T, B) and clipped counts (B,)."""
+    core.reset(env_rng)
+    policy.reset(core, policy_rng)
+    costs, clipped = [], np.zeros(core.batch_size, dtype=np.int64)
+    done = False
+    while not done:
+        res = core.step(*policy.act(core))
+        costs.append(res.cost)
+        clipped += res.clipped.sum(axis=1)
+        done = res.done
+    return np.stack(costs), clipped
+
+
+def evaluate(policy: Policy, scenario: Scenario, episodes: int, seed: int, *,
+             batch_size: int = 64, sensors: np.ndarray | None = None,
+             progress: Callable[[int], None] | None = None) -> EvalResult:
+    """Run ``policy`` for ``episodes`` episodes of ``scenario`` (in batches) from ``seed``."""
+    if episodes < 1:
+        raise ValueError(f"episodes = {episodes} is out of range: allowed [1, inf]")
+    env_rng, policy_rng = episode_rngs(seed)
+    curves, clips = [], []
+    cores: dict[int, SwarmCore] = {}
+    left = episodes
+    while left > 0:
+        b = min(batch_size, left)
+        if b not in cores:
+            cores[b] = SwarmCore(scenario, b, sensors=sensors)
+        cost, clipped = run_episodes(policy, cores[b], env_rng, policy_rng)
+        curves.append(cost)
+        clips.append(clipped)
+        left -= b
+        if progress is not None:
+            progress(b)
+    cost = np.concatenate(curves, axis=1)  # (T, K)
+    return EvalResult(policy=getattr(policy, "name", type(policy).__name__),
+                      avg_aoi=cost.mean(axis=0), peak_aoi=cost.max(axis=0),
+                      clipped=np.concatenate(clips), costs=cost)

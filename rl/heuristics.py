@@ -1,0 +1,183 @@
+"""Non-learning controllers: the paper's baselines (RSTD, NAMAS, the circular motion of MADQN)
+and ours (greedy max-weight). Each acts for every UAV of B batched episodes at once."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from mfg.config import Validated, setting
+from rl.core import SwarmCore
+
+
+@dataclass(frozen=True)
+class HeuristicConfig(Validated):
+    """Parameters of the heuristic controllers (the ``[heuristics]`` table)."""
+
+    namas_radius: float = setting(300.0, "NAMAS neighbourhood radius: a UAV polls the oldest"
+                                  " sensor within it, m.", lo=0.0, lo_open=True, hi=1e7,
+                                  source="ours (paper ref. [9013924] gives no value)")
+    circle_radius_frac: float = setting(0.35, "Circular motion: radius as a fraction of each"
+                                        " UAV's cell width.", lo=0.0, hi=0.5, source="ours")
+    circle_speed_frac: float = setting(0.5, "Circular motion: cruise speed as a fraction of"
+                                       " v_max.", lo=0.0, hi=1.0, source="ours")
+    greedy_speed_levels: int = setting(5, "Greedy: number of candidate speeds in [0, v_max].",
+                                       lo=1, hi=1000, source="ours")
+
+
+def _distances(core: SwarmCore) -> np.ndarray:
+    """(B, I, J) horizontal distances from every UAV to every sensor."""
+    diff = core.state.pos[:, :, None, :] - core.sensors[None, None, :, :]
+    return np.sqrt(np.einsum("bijk,bijk->bij", diff, diff))
+
+
+def _fly_toward(core: SwarmCore, target: np.ndarray, max_speed: float
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Heading to (B, I, 2) targets and a speed that arrives without overshooting."""
+    delta = target - core.state.pos
+    dist = np.linalg.norm(delta, axis=-1)
+    heading = np.arctan2(delta[..., 1], delta[..., 0])
+    speed = np.minimum(max_speed, dist / core.scenario.slot)
+    return heading, speed
+
+
+class RSTD:
+    """Random scheduling and trajectory design: uniform heading, speed and sensor each slot."""
+
+    name = "rstd"
+
+    def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        self.rng = rng
+
+    def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        shape = (core.batch_size, core.num_uavs)
+        heading = self.rng.uniform(-math.pi, math.pi, size=shape)
+        speed = self.rng.uniform(0.0, core.scenario.v_max, size=shape)
+        sensor = self.rng.integers(0, core.num_sensors, size=shape)
+        return heading, speed, sensor
+
+
+class NAMAS:
+    """Each UAV polls the oldest sensor within its neighbourhood radius and flies toward it;
+    with no sensor in range it heads for the oldest sensor overall."""
+
+    name = "namas"
+
+    def __init__(self, radius: float = 300.0) -> None:
+        self.radius = radius
+
+    def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        pass
+
+    def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        near = _distances(core) <= self.radius
+        aoi = np.broadcast_to(core.state.aoi[:, None, :], near.shape)
+        local = np.where(near, aoi, -np.inf)
+        sensor = np.where(near.any(axis=-1), local.argmax(axis=-1), aoi.argmax(axis=-1))
+        heading, speed = _fly_toward(core, core.sensors[sensor], core.scenario.v_max)
+        return heading, speed, sensor
+
+
+def max_weight_schedule(core: SwarmCore, dist: np.ndarray) -> np.ndarray:
+    """(B, I) sensors by sequential max-weight: UAV i picks argmax_j p_link(d_ij) A_j, and a
+    sensor already picked keeps only its expected residual age for the UAVs after it."""
+    weight = core.state.aoi.copy()  # (B, J) expected age still to be removed
+    p = core.p_link(dist)  # (B, I, J)
+    rows = np.arange(core.batch_size)
+    sensor = np.empty((core.batch_size, core.num_uavs), dtype=np.int64)
+    for i in range(core.num_uavs):  # I is small; the loop keeps the schedule conflict-aware
+        j = (p[:, i, :] * weight).argmax(axis=1)
+        sensor[:, i] = j
+        weight[rows, j] *= 1.0 - p[rows, i, j]
+    return sensor
+
+
+class CircularMotion:
+    """The circular trajectories MADQN flies: UAV i circles the centre of its own cell of a
+    square grid over the area at a fixed cruise speed (phase set by where it starts)."""
+
+    def __init__(self, radius_frac: float = 0.35, speed_frac: float = 0.5) -> None:
+        self.radius_frac, self.speed_frac = radius_frac, speed_frac
+
+    def reset(self, core: SwarmCore) -> None:
+        sc, n = core.scenario, core.num_uavs
+        side = math.ceil(math.sqrt(n))
+        cell = sc.area / side
+        idx = np.arange(n)
+        self.centres = np.stack([(idx % side + 0.5) * cell, (idx // side + 0.5) * cell], axis=1)
+        self.radius = max(self.radius_frac * cell, 1e-9)
+        rel = core.state.pos - self.centres[None]
+        self.phase0 = np.arctan2(rel[..., 1], rel[..., 0])  # (B, I)
+        cruise = self.speed_frac * sc.v_max
+        self.omega = cruise / self.radius  # rad/s along the circle
+
+    def velocity(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray]:
+        """Heading and speed toward this slot's point on the circle (catching up if off it)."""
+        t_next = (core.state.t + 1) * core.scenario.slot
+        phase = self.phase0 + self.omega * t_next
+        target = self.centres[None] + self.radius * np.stack([np.cos(phase), np.sin(phase)], -1)
+        return _fly_toward(core, target, core.scenario.v_max)
+
+
+class Circular:
+    """Circular trajectories with max-weight polling: the motion of MADQN without learning."""
+
+    name = "circular"
+
+    def __init__(self, radius_frac: float = 0.35, speed_frac: float = 0.5) -> None:
+        self.motion = CircularMotion(radius_frac, speed_frac)
+
+    def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        self.motion.reset(core)
+
+    def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        heading, speed = self.motion.velocity(core)
+        return heading, speed, max_weight_schedule(core, _distances(core))
+
+
+class Greedy:
+    """Myopic max-weight: poll by sequential max-weight, then fly toward the polled sensor at the
+    candidate speed that maximises this slot's expected gain p_link(d after the move) q(s)."""
+
+    name = "greedy"
+
+    def __init__(self, speed_levels: int = 5) -> None:
+        self.levels = speed_levels
+
+    def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        pass
+
+    def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        sc = core.scenario
+        sensor = max_weight_schedule(core, _distances(core))
+        target = core.sensors[sensor]
+        delta = target - core.state.pos
+        dist = np.linalg.norm(delta, axis=-1)
+        heading = np.arctan2(delta[..., 1], delta[..., 0])
+        speeds = np.linspace(0.0, sc.v_max, self.levels) if self.levels > 1 else np.zeros(1)
+        # Distance after moving at each candidate speed (no overshoot past the sensor).
+        after = np.abs(dist[..., None] - speeds * sc.slot)
+        q = 1.0 - sc.channel.speed_penalty * (speeds / sc.v_max) ** 2
+        gain = core.p_link(after) * q
+        speed = speeds[gain.argmax(axis=-1)]
+        return heading, np.minimum(speed, dist / sc.slot), sensor
+
+
+HEURISTICS = ("rstd", "namas", "greedy", "circular")
+
+
+def make_heuristic(name: str, cfg: HeuristicConfig | None = None):
+    """The heuristic policy of that name with its parameters from ``cfg``."""
+    cfg = cfg or HeuristicConfig()
+    match name:
+        case "rstd":
+            return RSTD()
+        case "namas":
+            return NAMAS(cfg.namas_radius)
+        case "greedy":
+            return Greedy(cfg.greedy_speed_levels)
+        case "circular":
+            return Circular(cfg.circle_radius_frac, cfg.circle_speed_frac)
+    raise ValueError(f"unknown heuristic {name!r}: expected one of {', '.join(HEURISTICS)}")
