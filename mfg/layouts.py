@@ -95,7 +95,7 @@ def uav_start_positions(scenario: Scenario, n: int, rng: np.random.Generator) ->
     L = scenario.area
     if scenario.uav_start == "uniform":
         return rng.uniform(0.0, L, size=(n, 2))
-    centre = np.array([scenario.depot_x, scenario.depot_y])
+    centre = L * np.array([scenario.depot_x, scenario.depot_y])
     return _normal_inside(rng, np.tile(centre, (n, 1)), scenario.depot_std, L)
 
 

@@ -73,10 +73,10 @@ class Scenario(Validated):
                                  lo_open=True, hi=1e6, source="ours")
     uav_start: str = setting("uniform", "UAV start distribution.", choices=UAV_STARTS,
                              source="MODEL.md §1")
-    depot_x: float = setting(500.0, "Depot centre x for uav_start=depot, m.", lo=0.0, hi=1e6,
-                             source="ours")
-    depot_y: float = setting(500.0, "Depot centre y for uav_start=depot, m.", lo=0.0, hi=1e6,
-                             source="ours")
+    depot_x: float = setting(0.5, "Depot centre x for uav_start=depot, as a fraction of L.",
+                             lo=0.0, hi=1.0, source="ours")
+    depot_y: float = setting(0.5, "Depot centre y for uav_start=depot, as a fraction of L.",
+                             lo=0.0, hi=1.0, source="ours")
     depot_std: float = setting(30.0, "Depot spread (std) for uav_start=depot, m.", lo=0.0,
                                lo_open=True, hi=1e6, source="ours")
     seed: int = setting(0, "The one seed of a run (sensor layout and episodes).", lo=0,
@@ -87,12 +87,6 @@ class Scenario(Validated):
         """Cross-field rules that one field's range cannot express."""
         if self.layout == "file" and not self.layout_file:
             raise UserInputError("layout = 'file' needs layout_file = path to a CSV with x,y")
-        for name in ("depot_x", "depot_y"):
-            if getattr(self, name) > self.area:
-                raise UserInputError(
-                    f"{name} = {getattr(self, name)!r} is out of range: allowed [0, {self.area:g}]"
-                    " (the area)"
-                )
 
     @property
     def horizon(self) -> float:
