@@ -71,10 +71,16 @@ class EvalResult:
 
 
 def run_episodes(policy: Policy, core: SwarmCore, env_rng: np.random.Generator,
-                 policy_rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """One batch of B episodes: returns the cost per slot (T, B) and clipped counts (B,)."""
+                 policy_rng: np.random.Generator,
+                 observer: Callable[[SwarmCore], None] | None = None,
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """One batch of B episodes: returns the cost per slot (T, B) and clipped counts (B,).
+
+    ``observer(core)``, if given, sees the state after the reset and after every slot."""
     core.reset(env_rng)
     policy.reset(core, policy_rng)
+    if observer is not None:
+        observer(core)
     costs, clipped = [], np.zeros(core.batch_size, dtype=np.int64)
     done = False
     while not done:
@@ -82,12 +88,15 @@ def run_episodes(policy: Policy, core: SwarmCore, env_rng: np.random.Generator,
         costs.append(res.cost)
         clipped += res.clipped.sum(axis=1)
         done = res.done
+        if observer is not None:
+            observer(core)
     return np.stack(costs), clipped
 
 
 def evaluate(policy: Policy, scenario: Scenario, episodes: int, seed: int, *,
              batch_size: int = 64, sensors: np.ndarray | None = None,
-             progress: Callable[[int], None] | None = None) -> EvalResult:
+             progress: Callable[[int], None] | None = None,
+             observer: Callable[[SwarmCore], None] | None = None) -> EvalResult:
     """Run ``policy`` for ``episodes`` episodes of ``scenario`` (in batches) from ``seed``."""
     if episodes < 1:
         raise ValueError(f"episodes = {episodes} is out of range: allowed [1, inf]")
@@ -99,7 +108,7 @@ def evaluate(policy: Policy, scenario: Scenario, episodes: int, seed: int, *,
         b = min(batch_size, left)
         if b not in cores:
             cores[b] = SwarmCore(scenario, b, sensors=sensors)
-        cost, clipped = run_episodes(policy, cores[b], env_rng, policy_rng)
+        cost, clipped = run_episodes(policy, cores[b], env_rng, policy_rng, observer)
         curves.append(cost)
         clips.append(clipped)
         left -= b

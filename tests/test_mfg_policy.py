@@ -1,0 +1,106 @@
+"""The MFG controller: interpolation, motion, polling rule, and the solution-file checks."""
+
+import numpy as np
+import pytest
+
+from compare.mfg_policy import MFGPolicy, Solution, bilinear, load_solution
+from mfg.config import UserInputError
+from mfg.layouts import scenario_sensors
+from mfg.scenario import Scenario
+from rl.core import SwarmCore
+
+SC = Scenario(num_uavs=5, num_sensors=7, episode_slots=6, sigma=0.0)
+
+
+def synthetic(n=10, vx=3.0, vy=-4.0, sc=SC):
+    h = sc.area / n
+    c = (np.arange(n) + 0.5) * h
+    steps = sc.episode_slots
+    m = np.full((steps + 1, n, n), 1 / sc.area**2)
+    return Solution(x=c, y=c, t=np.arange(steps + 1) * sc.slot, m=m,
+                    vx=np.full((steps, n, n), vx), vy=np.full((steps, n, n), vy),
+                    aoi=np.zeros((steps + 1, sc.num_sensors)), sensors=scenario_sensors(sc))
+
+
+def test_bilinear_is_exact_for_linear_fields_inside_and_flat_beyond():
+    c = (np.arange(8) + 0.5) * 10.0
+    X, Y = np.meshgrid(c, c, indexing="ij")
+    field = 2.0 * X - 3.0 * Y + 1.0
+    pts = np.random.default_rng(0).uniform(5.0, 75.0, size=(50, 2))
+    np.testing.assert_allclose(bilinear(field, c, pts), 2 * pts[:, 0] - 3 * pts[:, 1] + 1)
+    edge = bilinear(field, c, np.array([[0.0, 0.0], [80.0, 80.0]]))
+    np.testing.assert_allclose(edge, [field[0, 0], field[-1, -1]])
+
+
+def test_uavs_fly_the_feedback_field():
+    core = SwarmCore(SC, 3)
+    core.reset(np.random.default_rng(0))
+    core.state.pos[:] = 500.0
+    pol = MFGPolicy(synthetic())
+    pol.reset(core, np.random.default_rng(1))
+    core.step(*pol.act(core))
+    np.testing.assert_allclose(core.state.pos - 500.0, np.broadcast_to([3.0, -4.0], (3, 5, 2)))
+
+
+def test_speed_is_capped_at_v_max():
+    core = SwarmCore(SC, 1)
+    core.reset(np.random.default_rng(0))
+    pol = MFGPolicy(synthetic(vx=100.0, vy=0.0))
+    pol.reset(core, np.random.default_rng(1))
+    _, speed, _ = pol.act(core)
+    np.testing.assert_allclose(speed, SC.v_max)
+
+
+def test_polling_follows_the_continuum_rule():
+    sc = Scenario(num_uavs=1, num_sensors=4, episode_slots=6)
+    core = SwarmCore(sc, 20000)
+    core.reset(np.random.default_rng(0))
+    core.state.pos[:] = 500.0
+    core.state.aoi[:] = [1.0, 2.0, 3.0, 4.0]
+    pol = MFGPolicy(synthetic(sc=sc))
+    pol.reset(core, np.random.default_rng(2))
+    _, _, sensor = pol.act(core)
+    w = core.p_link(np.linalg.norm(500.0 - core.sensors, axis=1)) * [1.0, 2.0, 3.0, 4.0]
+    freq = np.bincount(sensor.ravel(), minlength=4) / sensor.size
+    pi = w / w.sum()
+    assert np.all(np.abs(freq - pi) < 4 * np.sqrt(pi * (1 - pi) / sensor.size))
+    pol_max = MFGPolicy(synthetic(sc=sc), polling="max")
+    pol_max.reset(core, np.random.default_rng(2))
+    assert np.all(pol_max.act(core)[2] == np.argmax(w))
+
+
+def test_mismatched_scenario_is_refused_naming_both_sides():
+    pol = MFGPolicy(synthetic())
+    for other, fragment in [(Scenario(num_uavs=5, num_sensors=8, episode_slots=6), "sensors"),
+                            (Scenario(num_uavs=5, num_sensors=7, episode_slots=6, seed=3),
+                             "sensors"),
+                            (Scenario(num_uavs=5, num_sensors=7, episode_slots=9), "horizon"),
+                            (Scenario(num_uavs=5, num_sensors=7, episode_slots=6, area=900.0),
+                             "area")]:
+        core = SwarmCore(other, 1)
+        core.reset(np.random.default_rng(0))
+        with pytest.raises(UserInputError, match=fragment) as err:
+            pol.reset(core, np.random.default_rng(0))
+        assert "solution" in str(err.value) and "scenario" in str(err.value)
+
+
+def test_solution_file_round_trip_and_errors(tmp_path):
+    sol = synthetic()
+    f = tmp_path / "solution.npz"
+    np.savez(f, u=np.zeros_like(sol.m), **{k: getattr(sol, k) for k in
+                                            ("x", "y", "t", "m", "vx", "vy", "aoi", "sensors")})
+    back = load_solution(tmp_path)
+    np.testing.assert_array_equal(back.vx, sol.vx)
+    assert back.length == pytest.approx(SC.area)
+    with pytest.raises(UserInputError, match="does not exist"):
+        load_solution(tmp_path / "nothing")
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"not a zip file")
+    with pytest.raises(UserInputError, match="cannot be read"):
+        load_solution(bad)
+    partial = tmp_path / "partial.npz"
+    np.savez(partial, x=sol.x)
+    with pytest.raises(UserInputError, match="lacks y, t, m"):
+        load_solution(partial)
+    with pytest.raises(UserInputError, match="polling"):
+        MFGPolicy(sol, polling="psychic")
