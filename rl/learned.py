@@ -32,3 +32,20 @@ class PPOPolicy:
         dist, _, self._state = self.net(observe(core), self._state)
         u, sensor = dist.mode() if self.deterministic else dist.sample(self._gen)
         return env_action(u[0], sensor[0], self.v_max)
+
+
+class DQNPolicy:
+    """MADQN acting greedily: the Q-networks choose sensors, the UAVs fly their circles."""
+
+    def __init__(self, q, motion, name: str = "madqn") -> None:
+        self.q, self.motion, self.name = q, motion, name
+
+    def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        self.motion.reset(core)
+
+    @torch.no_grad()
+    def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        from rl.madqn import local_obs
+        sensor = self.q(local_obs(core)).argmax(-1).T.numpy()
+        heading, speed = self.motion.velocity(core)
+        return heading, speed, sensor

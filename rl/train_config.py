@@ -25,21 +25,22 @@ class PPOConfig(Validated):
                            " sharing) instead of per-agent networks.", source="ours")
     embedding: int = setting(8, "Agent-embedding size when shared = true.", lo=1, hi=1024,
                              source="ours")
-    hidden: int = setting(256, "Width of the hidden layers of actors and critic.", lo=1,
-                          hi=65536, source="paper Table II")
+    hidden: int = setting(64, "Width of the hidden layers of actors and critic.", lo=1,
+                          hi=65536, source="ours, measured (paper: 256), docs/rl.md")
     layers: int = setting(2, "Hidden layers of actors and critic.", lo=1, hi=16,
                           source="paper Table II")
-    lstm_hidden: int = setting(64, "LSTM state size (the paper does not give it; 64 measured"
-                               " as good as 256 on the CI scenario and 2.4x cheaper, docs/rl.md).",
-                               lo=1, hi=65536, source="ours")
+    lstm_hidden: int = setting(32, "LSTM state size (the paper does not give it).", lo=1,
+                               hi=65536, source="ours, measured, docs/rl.md")
     init_log_std: float = setting(0.0, "Initial log-std of the continuous head (raw units).",
                                   lo=-10.0, hi=5.0, source="CleanRL")
-    lr: float = setting(3e-4, "Adam learning rate (actors, critic, LSTM).", lo=0.0, lo_open=True,
-                        hi=1.0, source="paper Table II")
+    lr: float = setting(1e-3, "Adam learning rate (actors, critic, LSTM).", lo=0.0, lo_open=True,
+                        hi=1.0, source="ours, measured (paper: 3e-4), docs/rl.md")
     adam_eps: float = setting(1e-5, "Adam epsilon.", lo=0.0, lo_open=True, hi=1.0,
                               source="CleanRL")
-    gamma: float = setting(0.99, "Discount factor.", lo=0.0, hi=1.0, source="paper Table II")
-    gae_lambda: float = setting(0.95, "GAE lambda.", lo=0.0, hi=1.0, source="CleanRL")
+    gamma: float = setting(0.9, "Discount factor.", lo=0.0, hi=1.0,
+                           source="ours, measured (paper: 0.99), docs/rl.md")
+    gae_lambda: float = setting(0.9, "GAE lambda.", lo=0.0, hi=1.0,
+                                source="ours, measured (CleanRL: 0.95)")
     clip: float = setting(0.2, "PPO clip threshold epsilon.", lo=0.0, lo_open=True, hi=10.0,
                           source="paper Table II")
     epochs: int = setting(8, "PPO epochs per rollout.", lo=1, hi=1000, source="paper Table II")
@@ -57,7 +58,7 @@ class PPOConfig(Validated):
                                 source="ours (paper: product)")
     max_grad_norm: float = setting(0.5, "Gradient-norm clip, per agent.", lo=0.0, lo_open=True,
                                    hi=1e6, source="CleanRL")
-    num_envs: int = setting(8, "Episodes simulated in parallel per PPO iteration (a rollout is"
+    num_envs: int = setting(16, "Episodes simulated in parallel per PPO iteration (a rollout is"
                             " one 40-slot episode of each).", lo=1, hi=100000, source="ours")
     deterministic_eval: bool = setting(False, "Evaluate with the mean speed/heading and the most"
                                        " likely sensor instead of sampling.", source="ours")
@@ -83,7 +84,8 @@ PRESETS: dict[str, dict[str, Any]] = {
     # Table II of the paper; "mini batch size 4" of a 40-slot rollout read as 4 minibatches of
     # 10-slot sequences (each starting from its recorded LSTM state), one episode per iteration.
     "paper": {"lr": 3e-4, "hidden": 256, "layers": 2, "lstm_hidden": 256, "clip": 0.2,
-              "gamma": 0.99, "epochs": 8, "num_envs": 1, "num_minibatches": 4, "seq_len": 10,
+              "gamma": 0.99, "gae_lambda": 0.95, "epochs": 8, "num_envs": 1, "num_minibatches": 4,
+              "seq_len": 10,
               "vf_coef": 0.2, "ent_coef": 3.0, "entropy_mode": "product"},
 }
 PAPER_EPISODES = 3000
@@ -104,3 +106,38 @@ def resolve(cls: type, preset: str, fixed: dict[str, Any], data: dict[str, Any])
 
 def with_overrides(cfg: Any, **kw: Any) -> Any:
     return replace(cfg, **kw)
+
+
+@dataclass(frozen=True)
+class DQNConfig(Validated):
+    """MADQN (paper §VI-B): each UAV a DQN choosing its sensor, flying circular trajectories."""
+
+    hidden: int = setting(256, "Width of the Q-network's hidden layers.", lo=1, hi=65536,
+                          source="paper Table II")
+    layers: int = setting(2, "Hidden layers of the Q-network.", lo=1, hi=16,
+                          source="paper Table II")
+    lr: float = setting(5e-4, "Adam learning rate.", lo=0.0, lo_open=True, hi=1.0,
+                        source="ours")
+    gamma: float = setting(0.9, "Discount factor.", lo=0.0, hi=1.0, source="ours")
+    buffer_size: int = setting(20000, "Replay buffer capacity, slots (each holds all UAVs).",
+                               lo=1, hi=10**8, source="ours")
+    batch_size: int = setting(128, "Replay minibatch, slots.", lo=1, hi=10**6, source="ours")
+    learning_starts: int = setting(1000, "Slots stored before learning begins.", lo=0,
+                                   hi=10**8, source="ours")
+    train_every: int = setting(4, "Slots (of one parallel batch step) between gradient steps.",
+                               lo=1, hi=10**6, source="ours")
+    target_update: int = setting(250, "Gradient steps between target-network copies.", lo=1,
+                                 hi=10**8, source="ours")
+    eps_start: float = setting(1.0, "Initial epsilon of epsilon-greedy.", lo=0.0, hi=1.0,
+                               source="ours")
+    eps_end: float = setting(0.05, "Final epsilon.", lo=0.0, hi=1.0, source="ours")
+    eps_fraction: float = setting(0.5, "Share of the episodes over which epsilon decays.",
+                                  lo=0.0, lo_open=True, hi=1.0, source="ours")
+    max_grad_norm: float = setting(10.0, "Gradient-norm clip, per agent.", lo=0.0,
+                                   lo_open=True, hi=1e6, source="ours")
+    num_envs: int = setting(16, "Episodes simulated in parallel.", lo=1, hi=100000,
+                            source="ours")
+    circle_radius_frac: float = setting(0.35, "Circular motion radius, fraction of a cell.",
+                                        lo=0.0, hi=0.5, source="rl.heuristics")
+    circle_speed_frac: float = setting(0.5, "Circular cruise speed, fraction of v_max.", lo=0.0,
+                                       hi=1.0, source="rl.heuristics")

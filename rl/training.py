@@ -1,0 +1,107 @@
+"""The training driver shared by every learner: iterations until the episode budget, a
+per-iteration metrics CSV, a progress bar with the running average AoI, TensorBoard when it is
+installed, atomic checkpoints every K episodes and on Ctrl-C, and resuming from them.
+
+A learner (``PPOTrainer``, ``DQNTrainer``) provides ``iterate() -> dict`` (one metrics row),
+``episodes_done``, ``episodes_per_iteration``, ``state_dict()`` and ``load_state_dict()``.
+"""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import io
+import math
+import signal
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from mfg.results import write_text
+from rl.checkpoint import load_checkpoint, save_checkpoint
+
+CHECKPOINT = "checkpoint.pt"
+METRICS = "metrics.csv"
+TIMING_COLUMNS = ("agent_steps_per_s", "seconds")  # differ between otherwise identical runs
+
+
+def write_metrics(path: Path, rows: list[dict[str, Any]]) -> None:
+    if not rows:
+        return
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: (f"{v:.9g}" if isinstance(v, float) else v) for k, v in r.items()})
+    write_text(path, buf.getvalue())
+
+
+def _tensorboard(folder: Path):
+    if importlib.util.find_spec("tensorboard") is None:
+        return None
+    from torch.utils.tensorboard import SummaryWriter
+    return SummaryWriter(str(folder / "tensorboard"))
+
+
+class _StopFlag:
+    """SIGINT handler: the first Ctrl-C asks to stop after the current iteration (then a
+    checkpoint is written); a second one interrupts at once."""
+
+    def __init__(self) -> None:
+        self.requested = False
+
+    def __call__(self, signum, frame) -> None:  # noqa: ARG002
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+
+def train(trainer: Any, episodes: int, folder: Path, *, checkpoint_every: int,
+          resume: bool, progress: bool = True,
+          on_row: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
+    """Train until ``episodes`` episodes; returns all metrics rows. Raises KeyboardInterrupt
+    after writing a checkpoint when interrupted."""
+    rows: list[dict[str, Any]] = []
+    ckpt = folder / CHECKPOINT
+    if resume:
+        state = load_checkpoint(ckpt)
+        trainer.load_state_dict(state["trainer"])
+        rows = state["rows"]
+        write_metrics(folder / METRICS, rows)  # drop rows written after the checkpoint
+    tb = _tensorboard(folder)
+    stop = _StopFlag()
+    old = signal.signal(signal.SIGINT, stop)
+    last_ckpt = trainer.episodes_done
+
+    def checkpoint() -> None:
+        save_checkpoint(ckpt, {"trainer": trainer.state_dict(), "rows": rows})
+
+    try:
+        with tqdm(total=episodes, initial=trainer.episodes_done, unit="ep",
+                  disable=not progress or None, desc="train") as bar:
+            while trainer.episodes_done < episodes:
+                row = trainer.iterate()
+                rows.append(row)
+                if on_row is not None:
+                    on_row(row)
+                if tb is not None:
+                    for k, v in row.items():
+                        if isinstance(v, float) and math.isfinite(v):
+                            tb.add_scalar(k, v, row["episode"])
+                recent = rows[-20:]
+                bar.update(trainer.episodes_per_iteration)
+                bar.set_postfix(avg_aoi=f"{sum(r['avg_aoi'] for r in recent) / len(recent):.3f}")
+                write_metrics(folder / METRICS, rows)
+                if (trainer.episodes_done - last_ckpt >= checkpoint_every
+                        or trainer.episodes_done >= episodes or stop.requested):
+                    checkpoint()
+                    last_ckpt = trainer.episodes_done
+                if stop.requested:
+                    raise KeyboardInterrupt
+    finally:
+        signal.signal(signal.SIGINT, old)
+        if tb is not None:
+            tb.close()
+    return rows
