@@ -3,6 +3,10 @@
 Heuristics (no learning): ``rstd``, ``namas``, ``greedy``, ``circular``. The folder holds the
 resolved config, the seed, package versions, ``episodes.csv`` (one row per evaluation episode),
 ``summary.json`` (mean ± 95% CI of the average and peak AoI) and ``aoi_over_time.png``.
+
+Learners: ``mfhppo``, ``mfhppo-nolstm``, ``ppo``, ``madqn`` (see :mod:`rl.train_run`): they
+train for ``--episodes`` episodes, then evaluate as the heuristics do; their folder adds
+``metrics.csv``, ``checkpoint.pt``, ``policy.pt`` and ``learning_curve.png``.
 """
 
 from __future__ import annotations
@@ -24,22 +28,35 @@ from mfg.scenario import Scenario
 from rl.evaluate import EvalResult, evaluate
 from rl.heuristics import HEURISTICS, HeuristicConfig, make_heuristic
 from rl.plots import plot_aoi_over_time
+from rl.train_config import PRESETS, DQNConfig, PPOConfig
+from rl.train_run import LEARNERS, train_learner
 
 SECTIONS = {"heuristics": HeuristicConfig}
+ALGOS = (*HEURISTICS, *LEARNERS)
 
 
 def build_parser() -> Parser:
     p = Parser(
         prog="train-rl",
         description="Train or evaluate a swarm controller on the UAV-AoI simulator.",
-        epilog=keys_epilog(("Scenario", Scenario), ("Heuristics", HeuristicConfig)),
+        epilog=keys_epilog(("Scenario", Scenario), ("Heuristics", HeuristicConfig),
+                           ("PPO learners (ppo.KEY)", PPOConfig), ("MADQN (madqn.KEY)", DQNConfig)),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--algo", required=True, choices=HEURISTICS,
-                   help="controller: " + ", ".join(HEURISTICS))
+    p.add_argument("--algo", required=True, choices=ALGOS,
+                   help="controller: " + ", ".join(ALGOS))
     add_config_options(p)
-    p.add_argument("--episodes", type=int, default=100,
-                   help="evaluation episodes (default 100)")
+    p.add_argument("--episodes", type=int, default=None,
+                   help="heuristics: evaluation episodes (default 100); learners: training"
+                        " episodes (default 3000, the paper's)")
+    p.add_argument("--eval-episodes", type=int, default=100,
+                   help="learners: final evaluation episodes (default 100)")
+    p.add_argument("--preset", default="default", choices=tuple(PRESETS),
+                   help="PPO learners: named hyper-parameter set (paper = Table II)")
+    p.add_argument("--resume", action="store_true",
+                   help="learners: continue the interrupted run of --out from its checkpoint")
+    p.add_argument("--checkpoint-every", type=int, default=100, metavar="K",
+                   help="learners: write a checkpoint every K episodes (default 100)")
     p.add_argument("--seed", type=int, help="the run's one seed (overrides the config's seed)")
     p.add_argument("--out", required=True, metavar="DIR", help="results folder to create")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
@@ -79,6 +96,10 @@ def evaluate_heuristic(args: argparse.Namespace, scenario: Scenario,
 
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
+    if args.algo in LEARNERS:
+        return train_learner(args)
+    if args.episodes is None:
+        args.episodes = 100
     if args.episodes < 1:
         raise UserInputError(f"--episodes = {args.episodes} is out of range: allowed [1, inf]")
     check_out_dir(args.out, args.overwrite)  # fail before any work

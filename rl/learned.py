@@ -3,6 +3,8 @@ folder, so one evaluation function (and ``compare/``) runs them beside the heuri
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import torch
 
@@ -49,3 +51,34 @@ class DQNPolicy:
         sensor = self.q(local_obs(core)).argmax(-1).T.numpy()
         heading, speed = self.motion.velocity(core)
         return heading, speed, sensor
+
+
+def load_policy(folder: str | Path, deterministic: bool | None = None):
+    """(policy, scenario) of a finished ``train-rl`` learner run, from its ``policy.pt``.
+
+    ``deterministic`` overrides the PPO config's ``deterministic_eval`` when given."""
+    from mfg.config import UserInputError, from_mapping
+    from mfg.scenario import Scenario
+    from rl.checkpoint import load_checkpoint
+    from rl.train_config import DQNConfig, PPOConfig
+
+    path = Path(folder) / "policy.pt"
+    if not path.is_file():
+        raise UserInputError(f"{str(folder)!r} holds no trained policy (policy.pt)")
+    saved = load_checkpoint(path)
+    scenario = from_mapping(Scenario, saved["scenario"])
+    algo = saved["algo"]
+    if algo == "madqn":
+        from rl.heuristics import CircularMotion
+        from rl.madqn import build_qnet
+        cfg = from_mapping(DQNConfig, saved["config"])
+        q = build_qnet(scenario, cfg)
+        q.load_state_dict(saved["weights"])
+        motion = CircularMotion(cfg.circle_radius_frac, cfg.circle_speed_frac)
+        return DQNPolicy(q, motion, algo), scenario
+    from rl.mfhppo import build_network
+    cfg = from_mapping(PPOConfig, saved["config"])
+    net = build_network(scenario, cfg)
+    net.load_state_dict(saved["weights"])
+    det = cfg.deterministic_eval if deterministic is None else deterministic
+    return PPOPolicy(net, scenario.v_max, det, algo), scenario

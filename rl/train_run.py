@@ -1,0 +1,164 @@
+"""``train-rl`` for the learners: resolve the config, train with checkpoints (resumable), then
+evaluate the trained policy with common random numbers and write the results folder.
+
+While it trains, the run lives in ``.<out>.training/`` beside ``--out`` (config, seed, versions,
+``run.json``, ``metrics.csv``, ``checkpoint.pt``); ``--resume`` continues it from there; when
+the evaluation is written the folder is renamed to ``--out`` in one step.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from mfg.config import UserInputError, from_mapping, merge, parse_overrides, read_toml, to_mapping
+from mfg.results import check_out_dir, package_versions, write_json, write_text
+from mfg.scenario import Scenario
+from rl.evaluate import evaluate
+from rl.train_config import PAPER_EPISODES, PPO_ALGOS, DQNConfig, PPOConfig, resolve
+from rl.training import CHECKPOINT, plot_learning_curve, train
+
+LEARNERS = (*PPO_ALGOS, "madqn")
+POLICY_FILE = "policy.pt"
+
+
+def work_dir(out: Path) -> Path:
+    return out.parent / f".{out.name}.training"
+
+
+def resolve_configs(algo: str, preset: str, data: dict[str, Any]) -> tuple[Scenario, Any]:
+    """(scenario, learner config) from the merged file + --set mapping."""
+    data = dict(data)
+    section = "madqn" if algo == "madqn" else "ppo"
+    other = "ppo" if section == "madqn" else "madqn"
+    if other in data:
+        raise UserInputError(f"[{other}] settings do not apply to --algo {algo}")
+    data.pop("heuristics", None)
+    table = data.pop(section, {})
+    if not isinstance(table, dict):
+        raise UserInputError(f"{section} must be a table of settings, got {table!r}")
+    scenario = from_mapping(Scenario, data)
+    if section == "madqn":
+        if preset != "default":
+            raise UserInputError(f"--preset {preset} applies to the PPO learners only")
+        cfg = from_mapping(DQNConfig, table, prefix="madqn.")
+    else:
+        fixed = PPO_ALGOS[algo]
+        for key, value in fixed.items():
+            if key in table and str(table[key]).lower() != str(value).lower():
+                raise UserInputError(f"ppo.{key} = {table[key]!r} contradicts --algo {algo}"
+                                     f" (which sets {key} = {str(value).lower()})")
+        table = {k: v for k, v in table.items() if k not in fixed}
+        try:
+            cfg = resolve(PPOConfig, preset, fixed, table)
+        except UserInputError as exc:
+            raise UserInputError(f"ppo.{exc}") from None
+        cfg.check_scenario(scenario.episode_slots)
+    return scenario, cfg
+
+
+def make_trainer(algo: str, scenario: Scenario, cfg: Any, episodes: int) -> Any:
+    if algo == "madqn":
+        from rl.madqn import DQNTrainer
+        return DQNTrainer(scenario, cfg, scenario.seed, episodes)
+    from rl.mfhppo import PPOTrainer
+    return PPOTrainer(scenario, cfg, scenario.seed)
+
+
+def save_policy(path: Path, algo: str, scenario: Scenario, cfg: Any, trainer: Any) -> None:
+    from rl.checkpoint import save_checkpoint
+    net = trainer.q if algo == "madqn" else trainer.net
+    save_checkpoint(path, {"algo": algo, "scenario": to_mapping(scenario),
+                           "config": to_mapping(cfg), "weights": net.state_dict()})
+
+
+def train_learner(args: argparse.Namespace) -> int:
+    torch.set_num_threads(1)  # measured faster for these small networks; and deterministic
+    out = Path(args.out)
+    work = work_dir(out)
+    for name, value, lo in (("--eval-episodes", args.eval_episodes, 2),
+                            ("--checkpoint-every", args.checkpoint_every, 1)):
+        if value < lo:
+            raise UserInputError(f"{name} = {value} is out of range: allowed [{lo}, inf]")
+    if args.episodes is not None and args.episodes < 1:
+        raise UserInputError(f"--episodes = {args.episodes} is out of range: allowed [1, inf]")
+    if args.resume:
+        if out.exists():
+            raise UserInputError(f"--out {str(out)!r} already holds a finished run: nothing to"
+                                 " resume")
+        if not (work / CHECKPOINT).is_file():
+            raise UserInputError(f"no interrupted run to resume at {str(work)!r}")
+        if args.config or args.overrides or args.seed is not None or args.preset != "default":
+            raise UserInputError("--resume continues with the run's own config: drop --config,"
+                                 " --set, --seed and --preset")
+        run = json.loads((work / "run.json").read_text(encoding="utf-8"))
+        if run["algo"] != args.algo:
+            raise UserInputError(f"the run at {str(work)!r} trains {run['algo']}, not"
+                                 f" {args.algo}")
+        data = read_toml(work / "config.toml")
+        scenario, cfg = resolve_configs(args.algo, "default", data)
+        episodes = args.episodes if args.episodes is not None else run["episodes"]
+        eval_episodes = run["eval_episodes"]
+    else:
+        check_out_dir(out, args.overwrite)
+        if work.exists() and not args.overwrite:
+            raise UserInputError(f"an interrupted run of --out {str(out)!r} exists: continue it"
+                                 " with --resume or start again with --overwrite")
+        data = merge(read_toml(args.config) if args.config else {},
+                     parse_overrides(args.overrides))
+        if args.seed is not None:
+            data["seed"] = args.seed
+        scenario, cfg = resolve_configs(args.algo, args.preset, data)
+        episodes = args.episodes if args.episodes is not None else PAPER_EPISODES
+        eval_episodes = args.eval_episodes
+        shutil.rmtree(work, ignore_errors=True)
+        section = "madqn" if args.algo == "madqn" else "ppo"
+        config = {**to_mapping(scenario), section: to_mapping(cfg)}
+        from mfg.config import dumps_toml
+        write_text(work / "config.toml", dumps_toml(config))
+        write_text(work / "seed.txt", f"{scenario.seed}\n")
+        write_json(work / "versions.json", package_versions())
+        write_json(work / "command.json", {"argv": sys.argv})
+        write_json(work / "run.json", {"algo": args.algo, "preset": args.preset,
+                                       "episodes": episodes, "eval_episodes": eval_episodes})
+    start = time.perf_counter()
+    trainer = make_trainer(args.algo, scenario, cfg, episodes)
+    try:
+        rows = train(trainer, episodes, work, checkpoint_every=args.checkpoint_every,
+                     resume=args.resume, progress=not args.no_progress)
+    except KeyboardInterrupt:
+        print(f"train-rl: checkpoint at episode {trainer.episodes_done} in {str(work)!r};"
+              " continue with --resume", file=sys.stderr)
+        raise
+    train_s = time.perf_counter() - start
+    # ---- final seeded evaluation with common random numbers (the heuristics' episodes) ----
+    policy = trainer.policy(args.algo)
+    res = evaluate(policy, scenario, eval_episodes, scenario.seed)
+    from rl.cli import write_episodes_csv
+    from rl.plots import plot_aoi_over_time
+    write_episodes_csv(work / "episodes.csv", res)
+    plot_aoi_over_time(work / "aoi_over_time.png", res.costs, scenario.slot, args.algo)
+    plot_learning_curve(work / "learning_curve.png", rows, args.algo)
+    save_policy(work / POLICY_FILE, args.algo, scenario, cfg, trainer)
+    recent = rows[-max(1, len(rows) // 10):]
+    summary = {"algo": args.algo, "seed": scenario.seed, "preset": args.preset,
+               "training_episodes": trainer.episodes_done, **res.summary(),
+               "train_avg_aoi_last10pct": sum(r["avg_aoi"] for r in recent) / len(recent),
+               "train_seconds_this_session": train_s,
+               "train_seconds_total": sum(r["seconds"] for r in rows),
+               "versions": package_versions()}
+    write_json(work / "summary.json", summary)
+    if out.exists():  # --overwrite of a finished run
+        shutil.rmtree(out)
+    work.rename(out)
+    print(f"{args.algo}: average AoI {res.mean:.3f} ± {res.ci95:.3f} s (95% CI,"
+          f" {eval_episodes} episodes) after {trainer.episodes_done} training episodes"
+          f" -> {out}")
+    return 0
