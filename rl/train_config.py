@@ -91,7 +91,8 @@ PRESETS: dict[str, dict[str, Any]] = {
 PAPER_EPISODES = 3000
 
 
-def resolve(cls: type, preset: str, fixed: dict[str, Any], data: dict[str, Any]) -> Any:
+def resolve(cls: type, preset: str, fixed: dict[str, Any], data: dict[str, Any],
+            prefix: str = "") -> Any:
     """Defaults -> preset -> fixed switches of the algorithm -> file/--set ``data``."""
     if preset not in PRESETS:
         raise UserInputError(f"--preset {preset!r} is unknown: expected one of "
@@ -101,7 +102,7 @@ def resolve(cls: type, preset: str, fixed: dict[str, Any], data: dict[str, Any])
     for key in fixed:
         if key in data:
             raise UserInputError(f"{key} is fixed by the algorithm; choose another --algo")
-    return from_mapping(cls, merge(merge(base, fixed), data))
+    return from_mapping(cls, merge(merge(base, fixed), data), prefix=prefix)
 
 
 def with_overrides(cfg: Any, **kw: Any) -> Any:

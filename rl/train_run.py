@@ -56,10 +56,7 @@ def resolve_configs(algo: str, preset: str, data: dict[str, Any]) -> tuple[Scena
                 raise UserInputError(f"ppo.{key} = {table[key]!r} contradicts --algo {algo}"
                                      f" (which sets {key} = {str(value).lower()})")
         table = {k: v for k, v in table.items() if k not in fixed}
-        try:
-            cfg = resolve(PPOConfig, preset, fixed, table)
-        except UserInputError as exc:
-            raise UserInputError(f"ppo.{exc}") from None
+        cfg = resolve(PPOConfig, preset, fixed, table, prefix="ppo.")
         cfg.check_scenario(scenario.episode_slots)
     return scenario, cfg
 

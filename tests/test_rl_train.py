@@ -1,0 +1,78 @@
+"""Learners end to end: they beat RSTD (with a confidence interval over common-random-number
+episodes), the same seed gives the same run, and a trained policy loads from its folder."""
+
+import io
+
+import pytest
+import torch
+
+from mfg.scenario import Scenario
+from rl.evaluate import evaluate, mean_ci95
+from rl.heuristics import RSTD
+from rl.madqn import DQNTrainer
+from rl.mfhppo import PPOTrainer
+from rl.train_config import DQNConfig, PPOConfig
+
+torch.set_num_threads(1)
+SMALL = Scenario(num_uavs=4, num_sensors=10, area=500.0, seed=3)
+
+
+def _paired_gain(policy, episodes=200):
+    """(mean learner - RSTD AoI difference, its 95% CI half-width, learner mean, RSTD mean)
+    over the same episodes (common random numbers make the difference precise)."""
+    ours = evaluate(policy, SMALL, episodes, seed=11)
+    rstd = evaluate(RSTD(), SMALL, episodes, seed=11)
+    diff, half = mean_ci95(ours.avg_aoi - rstd.avg_aoi)
+    return diff, half, ours.mean, rstd.mean
+
+
+def test_mfhppo_learns_clearly_below_rstd():
+    """The CI learning test: default config, 1280 training episodes (about 40 s here)."""
+    trainer = PPOTrainer(SMALL, PPOConfig(), seed=SMALL.seed)
+    while trainer.episodes_done < 1280:
+        trainer.iterate()
+    diff, half, ours, rstd = _paired_gain(trainer.policy())
+    assert diff + half < 0, (ours, rstd)  # below RSTD with 95% confidence
+    assert ours < 0.85 * rstd, (ours, rstd)  # and by a clear margin, not a hair
+
+
+def test_madqn_learns_below_rstd():
+    trainer = DQNTrainer(SMALL, DQNConfig(hidden=64), seed=SMALL.seed, episodes=480)
+    while trainer.episodes_done < 480:
+        trainer.iterate()
+    diff, half, ours, rstd = _paired_gain(trainer.policy())
+    assert diff + half < 0 and ours < 0.95 * rstd, (ours, rstd)
+
+
+TINY = Scenario(num_uavs=3, num_sensors=5, area=400.0, episode_slots=8, seed=1)
+
+
+@pytest.mark.parametrize("make", [
+    lambda seed: PPOTrainer(TINY, PPOConfig(hidden=16, lstm_hidden=8, num_envs=2, seq_len=4,
+                                            num_minibatches=2, epochs=2), seed),
+    lambda seed: PPOTrainer(TINY, PPOConfig(hidden=16, use_lstm=False, mean_field=False,
+                                            shared=True, num_envs=2, epochs=2, seq_len=8,
+                                            num_minibatches=2),
+                            seed),
+    lambda seed: DQNTrainer(TINY, DQNConfig(hidden=16, num_envs=2, learning_starts=16,
+                                            batch_size=8, train_every=1, target_update=3),
+                            seed, 12),
+], ids=["mfhppo", "ppo-shared", "madqn"])
+def test_same_seed_same_run_and_state_round_trip(make):
+    def rows(tr, n):
+        return [{k: v for k, v in tr.iterate().items() if k not in ("agent_steps_per_s",
+                                                                     "seconds")}
+                for _ in range(n)]
+
+    a, b = make(5), make(5)
+    first = rows(a, 3)
+    assert first == rows(b, 3)
+    assert first != rows(make(6), 3)
+    # Loading a trainer's state into a fresh one continues exactly as the original does.
+    c = make(7)
+    rows(c, 1)
+    buf = io.BytesIO()  # through bytes, as a checkpoint on disk: nothing shared with ``a``
+    torch.save(a.state_dict(), buf)
+    buf.seek(0)
+    c.load_state_dict(torch.load(buf, weights_only=False))
+    assert rows(a, 2) == rows(c, 2)
