@@ -113,21 +113,21 @@ def with_overrides(cfg: Any, **kw: Any) -> Any:
 class DQNConfig(Validated):
     """MADQN (paper §VI-B): each UAV a DQN choosing its sensor, flying circular trajectories."""
 
-    hidden: int = setting(256, "Width of the Q-network's hidden layers.", lo=1, hi=65536,
-                          source="paper Table II")
+    hidden: int = setting(64, "Width of the Q-network's hidden layers.", lo=1, hi=65536,
+                          source="ours (as the PPO default; paper: 256)")
     layers: int = setting(2, "Hidden layers of the Q-network.", lo=1, hi=16,
                           source="paper Table II")
-    lr: float = setting(5e-4, "Adam learning rate.", lo=0.0, lo_open=True, hi=1.0,
-                        source="ours")
+    lr: float = setting(1e-3, "Adam learning rate.", lo=0.0, lo_open=True, hi=1.0,
+                        source="ours, measured")
     gamma: float = setting(0.9, "Discount factor.", lo=0.0, hi=1.0, source="ours")
     buffer_size: int = setting(20000, "Replay buffer capacity, slots (each holds all UAVs).",
                                lo=1, hi=10**8, source="ours")
     batch_size: int = setting(128, "Replay minibatch, slots.", lo=1, hi=10**6, source="ours")
     learning_starts: int = setting(1000, "Slots stored before learning begins.", lo=0,
                                    hi=10**8, source="ours")
-    train_every: int = setting(4, "Slots (of one parallel batch step) between gradient steps.",
+    train_every: int = setting(1, "Slots (of one parallel batch step) between gradient steps.",
                                lo=1, hi=10**6, source="ours")
-    target_update: int = setting(250, "Gradient steps between target-network copies.", lo=1,
+    target_update: int = setting(100, "Gradient steps between target-network copies.", lo=1,
                                  hi=10**8, source="ours")
     eps_start: float = setting(1.0, "Initial epsilon of epsilon-greedy.", lo=0.0, hi=1.0,
                                source="ours")
