@@ -103,10 +103,9 @@ def clip_grad_per_agent(model: ActorCritic, max_norm: float) -> torch.Tensor:
     params = [p for p in model.parameters() if p.grad is not None]
     if model.shared:
         return torch.nn.utils.clip_grad_norm_(params, max_norm).reshape(1)
-    sq = torch.zeros(model.num_agents)
-    for p in params:
-        sq += p.grad.reshape(model.num_agents, -1).pow(2).sum(dim=1)
-    norms = sq.sqrt()
+    norms = torch.linalg.vector_norm(torch.stack(
+        [torch.linalg.vector_norm(p.grad.reshape(model.num_agents, -1), dim=1) for p in params]),
+        dim=0)
     scale = torch.clamp(max_norm / (norms + 1e-6), max=1.0)
     for p in params:
         p.grad.mul_(scale.view(-1, *([1] * (p.grad.dim() - 1))))

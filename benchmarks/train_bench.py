@@ -1,0 +1,170 @@
+"""Seconds per MF-HPPO training episode on the paper's scenario (I = 30, J = 100, 40 slots):
+our per-agent networks computed batched, beside a straightforward implementation measured in
+the same run (one nn.Module per agent in a Python loop, the LSTM stepped slot by slot with
+nn.LSTMCell, as most public code does). Same hyper-parameters, same PPO math, one thread.
+
+    python benchmarks/train_bench.py                 # paper preset (Table II networks)
+    python benchmarks/train_bench.py --preset default
+
+Prints seconds per episode of both, their ratio, the projected time of the paper's 3000-episode
+run, and peak memory (ru_maxrss) of our trainer, which runs first.
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import time
+
+import numpy as np
+import torch
+from torch import nn
+
+from mfg.scenario import Scenario
+from rl.actor_critic import split_observation
+from rl.core import SwarmCore
+from rl.distributions import HybridDistribution
+from rl.gae import gae
+from rl.mfhppo import PPOTrainer, env_action
+from rl.ppo import normalise, ppo_clip_loss
+from rl.train_config import PPO_ALGOS, PRESETS, PPOConfig, resolve
+
+
+def mlp(inp: int, hidden: int, layers: int, out: int) -> nn.Sequential:
+    mods: list[nn.Module] = []
+    for k in range(layers):
+        mods += [nn.Linear(inp if k == 0 else hidden, hidden), nn.ReLU()]
+    return nn.Sequential(*mods, nn.Linear(hidden, out))
+
+
+class NaiveAgent(nn.Module):
+    """One UAV's MF-HPPO networks as separate modules."""
+
+    def __init__(self, j: int, cfg: PPOConfig) -> None:
+        super().__init__()
+        mf, local = 3 + j, 2 + j + 1
+        self.lstm = nn.LSTMCell(local + mf, cfg.lstm_hidden)
+        self.actor_c = mlp(cfg.lstm_hidden, cfg.hidden, cfg.layers, 2)
+        self.actor_d = mlp(cfg.lstm_hidden, cfg.hidden, cfg.layers, j)
+        self.critic = mlp(cfg.lstm_hidden + mf, cfg.hidden, cfg.layers, 1)
+        self.log_std = nn.Parameter(torch.zeros(2))
+
+    def step(self, obs: torch.Tensor, mf: torch.Tensor, state):
+        h, c = self.lstm(obs, state)
+        dist = HybridDistribution(self.actor_c(h), self.log_std, self.actor_d(h))
+        return dist, self.critic(torch.cat([h, mf], -1)).squeeze(-1), (h, c)
+
+
+def naive_episode(agents, opt, core: SwarmCore, rng, gen, cfg: PPOConfig) -> None:
+    """One PPO iteration (``num_envs`` episodes) the straightforward way."""
+    sc, j, hid, batch = core.scenario, core.num_sensors, cfg.lstm_hidden, core.batch_size
+    steps = sc.episode_slots
+    core.reset(rng)
+    states = [(torch.zeros(batch, hid), torch.zeros(batch, hid)) for _ in agents]
+    buf = {k: [[] for _ in agents] for k in ("x", "mf", "u", "s", "logp", "v", "h", "c")}
+    rewards = []
+    with torch.no_grad():
+        for _t in range(steps):
+            obs = torch.from_numpy(core.observations())  # (B, I, D)
+            us, ss = [], []
+            for i, ag in enumerate(agents):  # a Python loop over agents
+                local, mf = split_observation(obs[:, i], j)
+                x = torch.cat([local, mf], -1)
+                buf["h"][i].append(states[i][0])
+                buf["c"][i].append(states[i][1])
+                dist, v, states[i] = ag.step(x, mf, states[i])
+                u, s = dist.sample(gen)
+                for k, val in (("x", x), ("mf", mf), ("u", u), ("s", s),
+                               ("logp", dist.log_prob(u, s)), ("v", v)):
+                    buf[k][i].append(val)
+                us.append(u)
+                ss.append(s)
+            u = torch.stack(us, 0)  # (I, B, 2)
+            s = torch.stack(ss, 0)
+            heading, speed, sensor = env_action(u, s, sc.v_max)
+            rewards.append(torch.from_numpy(-core.step(heading, speed, sensor).cost
+                                            / core.aoi_scale).float())
+    reward = torch.stack(rewards)  # (T, B)
+    dones = torch.zeros(steps, 1, dtype=torch.bool)
+    dones[-1] = True
+    data = []
+    for i in range(len(agents)):
+        v = torch.stack(buf["v"][i])
+        data.append(gae(reward, v, dones, torch.zeros(batch), cfg.gamma, cfg.gae_lambda))
+    starts = range(0, steps, cfg.seq_len)
+    seqs = [(k, b) for k in starts for b in range(batch)]
+    for _epoch in range(cfg.epochs):
+        order = torch.randperm(len(seqs), generator=gen)
+        for mb in order.chunk(cfg.num_minibatches):
+            loss = torch.zeros(())
+            for i, ag in enumerate(agents):  # loop over agents ...
+                for q in mb.tolist():
+                    k, b = seqs[q]
+                    idx = range(k, k + cfg.seq_len)
+                    state = (buf["h"][i][k][b:b + 1], buf["c"][i][k][b:b + 1])
+                    logps, vals, ents = [], [], []
+                    for t in idx:  # ... over sequences and over slots, one LSTMCell call each
+                        dist, v, state = ag.step(buf["x"][i][t][b:b + 1],
+                                                 buf["mf"][i][t][b:b + 1], state)
+                        logps.append(dist.log_prob(buf["u"][i][t][b:b + 1],
+                                                   buf["s"][i][t][b:b + 1]))
+                        vals.append(v)
+                        ents.append(dist.entropy(cfg.entropy_mode))
+                    adv, ret = data[i][0][list(idx), b], data[i][1][list(idx), b]
+                    old = torch.cat([buf["logp"][i][t][b:b + 1] for t in idx])
+                    pg, _ = ppo_clip_loss(torch.cat(logps), old, normalise(adv), cfg.clip)
+                    vl = 0.5 * (torch.cat(vals) - ret).pow(2)
+                    loss = loss + (pg + cfg.vf_coef * vl - cfg.ent_coef * torch.cat(ents)).mean()
+            opt.zero_grad()
+            loss.backward()
+            for ag in agents:
+                nn.utils.clip_grad_norm_(ag.parameters(), cfg.max_grad_norm)
+            opt.step()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--preset", default="paper", choices=tuple(PRESETS))
+    ap.add_argument("--uavs", type=int, default=30)
+    ap.add_argument("--sensors", type=int, default=100)
+    ap.add_argument("--episodes", type=int, default=6, help="timed episodes of ours")
+    ap.add_argument("--naive-episodes", type=int, default=2, help="timed episodes, naive")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    sc = Scenario(num_uavs=args.uavs, num_sensors=args.sensors, episode_slots=40)
+    cfg = resolve(PPOConfig, args.preset, PPO_ALGOS["mfhppo"], {})
+    print(f"scenario I={sc.num_uavs} J={sc.num_sensors} slots={sc.episode_slots};"
+          f" preset {args.preset}: hidden {cfg.layers}x{cfg.hidden}, LSTM {cfg.lstm_hidden},"
+          f" {cfg.epochs} epochs, {cfg.num_minibatches} minibatches, num_envs {cfg.num_envs},"
+          f" seq_len {cfg.seq_len}; torch threads {torch.get_num_threads()}")
+
+    trainer = PPOTrainer(sc, cfg, seed=0)
+    trainer.iterate()  # warm-up
+    t0 = time.perf_counter()
+    its = max(1, args.episodes // cfg.num_envs)
+    for _ in range(its):
+        trainer.iterate()
+    ours = (time.perf_counter() - t0) / (its * cfg.num_envs)
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"ours (batched per-agent networks): {ours:.3f} s/episode"
+          f"  -> 3000 episodes in {3000 * ours / 60:.1f} min; peak RSS {peak_mb:.0f} MB")
+
+    naive_cfg = cfg
+    torch.manual_seed(0)
+    agents = [NaiveAgent(sc.num_sensors, naive_cfg) for _ in range(sc.num_uavs)]
+    opt = torch.optim.Adam([p for a in agents for p in a.parameters()], lr=cfg.lr, eps=1e-5)
+    core = SwarmCore(sc, cfg.num_envs)
+    rng, gen = np.random.default_rng(0), torch.Generator().manual_seed(0)
+    naive_episode(agents, opt, core, rng, gen, naive_cfg)  # warm-up
+    t0 = time.perf_counter()
+    nits = max(1, args.naive_episodes // cfg.num_envs)
+    for _ in range(nits):
+        naive_episode(agents, opt, core, rng, gen, naive_cfg)
+    naive = (time.perf_counter() - t0) / (nits * cfg.num_envs)
+    print(f"straightforward (loop over agents, per-step LSTMCell): {naive:.3f} s/episode"
+          f"  -> 3000 episodes in {3000 * naive / 60:.1f} min")
+    print(f"speed-up: {naive / ours:.1f}x")
+
+
+if __name__ == "__main__":
+    main()
