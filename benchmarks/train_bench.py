@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import resource
 import time
+from dataclasses import replace
 
 import numpy as np
 import torch
@@ -129,10 +130,13 @@ def main() -> None:
     ap.add_argument("--sensors", type=int, default=100)
     ap.add_argument("--episodes", type=int, default=6, help="timed episodes of ours")
     ap.add_argument("--naive-episodes", type=int, default=2, help="timed episodes, naive")
+    ap.add_argument("--num-envs", type=int, default=None,
+                    help="override the preset's episodes per iteration (both implementations)")
     args = ap.parse_args()
     torch.set_num_threads(1)
     sc = Scenario(num_uavs=args.uavs, num_sensors=args.sensors, episode_slots=40)
-    cfg = resolve(PPOConfig, args.preset, PPO_ALGOS["mfhppo"], {})
+    extra = {} if args.num_envs is None else {"num_envs": args.num_envs}
+    cfg = resolve(PPOConfig, args.preset, PPO_ALGOS["mfhppo"], extra)
     print(f"scenario I={sc.num_uavs} J={sc.num_sensors} slots={sc.episode_slots};"
           f" preset {args.preset}: hidden {cfg.layers}x{cfg.hidden}, LSTM {cfg.lstm_hidden},"
           f" {cfg.epochs} epochs, {cfg.num_minibatches} minibatches, num_envs {cfg.num_envs},"
@@ -155,7 +159,7 @@ def main() -> None:
     opt = torch.optim.Adam([p for a in agents for p in a.parameters()], lr=cfg.lr, eps=1e-5)
     core = SwarmCore(sc, cfg.num_envs)
     rng, gen = np.random.default_rng(0), torch.Generator().manual_seed(0)
-    naive_episode(agents, opt, core, rng, gen, naive_cfg)  # warm-up
+    naive_episode(agents, opt, core, rng, gen, replace(naive_cfg, epochs=1))  # warm-up
     t0 = time.perf_counter()
     nits = max(1, args.naive_episodes // cfg.num_envs)
     for _ in range(nits):
