@@ -6,7 +6,7 @@ Resolution order: defaults -> preset -> the algorithm's fixed switches -> TOML f
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, fields
 from typing import Any
 
 from mfg.config import UserInputError, Validated, from_mapping, merge, setting
@@ -103,10 +103,6 @@ def resolve(cls: type, preset: str, fixed: dict[str, Any], data: dict[str, Any],
         if key in data:
             raise UserInputError(f"{key} is fixed by the algorithm; choose another --algo")
     return from_mapping(cls, merge(merge(base, fixed), data), prefix=prefix)
-
-
-def with_overrides(cfg: Any, **kw: Any) -> Any:
-    return replace(cfg, **kw)
 
 
 @dataclass(frozen=True)
