@@ -33,12 +33,13 @@ class ActorCritic(nn.Module):
     def __init__(self, num_agents: int, num_sensors: int, *, hidden: int = 256,
                  layers: int = 2, lstm_hidden: int = 256, use_lstm: bool = True,
                  mean_field: bool = True, shared: bool = False, embedding: int = 8,
-                 init_log_std: float = 0.0) -> None:
+                 init_log_std: float = 0.0, extra_obs: int = 0) -> None:
         super().__init__()
         self.num_agents, self.num_sensors = num_agents, num_sensors
         self.use_lstm, self.mean_field, self.shared = use_lstm, mean_field, shared
+        self.extra_obs = extra_obs  # features appended after the SwarmCore observation
         mf_dim = 3 + num_sensors
-        in_dim = 2 + num_sensors + 1 + (mf_dim if mean_field else 0)
+        in_dim = 2 + num_sensors + 1 + (mf_dim if mean_field else 0) + extra_obs
         if shared:
             self.embedding = nn.Parameter(0.1 * torch.randn(num_agents, embedding))
             in_dim += embedding
@@ -70,7 +71,10 @@ class ActorCritic(nn.Module):
         Returns the hybrid distribution over (T, I, N), the values (T, I, N) and the state after
         the last step.
         """
-        local, mf = split_observation(obs, self.num_sensors)
+        base = obs.shape[-1] - self.extra_obs
+        local, mf = split_observation(obs[..., :base], self.num_sensors)
+        if self.extra_obs:
+            local = torch.cat([local, obs[..., base:]], dim=-1)
         x = torch.cat([local, mf], dim=-1) if self.mean_field else local
         steps, agents, batch, _ = x.shape
         if self.shared:

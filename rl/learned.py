@@ -17,8 +17,9 @@ class PPOPolicy:
     slots and resets it at each episode start."""
 
     def __init__(self, net: ActorCritic, v_max: float, deterministic: bool = True,
-                 name: str = "mfhppo") -> None:
+                 name: str = "mfhppo", link_obs: bool = False) -> None:
         self.net, self.v_max, self.deterministic, self.name = net, v_max, deterministic, name
+        self.link_obs = link_obs
         self._state = None
         self._gen = torch.Generator()
 
@@ -31,7 +32,7 @@ class PPOPolicy:
         from rl.mfhppo import env_action, observe
         if self._state is None or self._state[0].shape[1] != core.batch_size:
             raise RuntimeError("call reset(core, rng) at the start of each episode")
-        dist, _, self._state = self.net(observe(core), self._state)
+        dist, _, self._state = self.net(observe(core, self.link_obs), self._state)
         u, sensor = dist.mode() if self.deterministic else dist.sample(self._gen)
         return env_action(u[0], sensor[0], self.v_max)
 
@@ -81,4 +82,4 @@ def load_policy(folder: str | Path, deterministic: bool | None = None):
     net = build_network(scenario, cfg)
     net.load_state_dict(saved["weights"])
     det = cfg.deterministic_eval if deterministic is None else deterministic
-    return PPOPolicy(net, scenario.v_max, det, algo), scenario
+    return PPOPolicy(net, scenario.v_max, det, algo, link_obs=cfg.link_obs), scenario

@@ -35,12 +35,19 @@ def build_network(scenario: Scenario, cfg: PPOConfig) -> ActorCritic:
     return ActorCritic(scenario.num_uavs, scenario.num_sensors, hidden=cfg.hidden,
                        layers=cfg.layers, lstm_hidden=cfg.lstm_hidden, use_lstm=cfg.use_lstm,
                        mean_field=cfg.mean_field, shared=cfg.shared, embedding=cfg.embedding,
-                       init_log_std=cfg.init_log_std)
+                       init_log_std=cfg.init_log_std,
+                       extra_obs=scenario.num_sensors if cfg.link_obs else 0)
 
 
-def observe(core: SwarmCore) -> torch.Tensor:
-    """(1, I, B, obs_dim): the core's observations as one time step, agent axis second."""
-    return torch.from_numpy(core.observations()).permute(1, 0, 2).unsqueeze(0)
+def observe(core: SwarmCore, link_obs: bool = False) -> torch.Tensor:
+    """(1, I, B, obs_dim): the core's observations as one time step, agent axis second; with
+    ``link_obs`` followed by p_link(d_ij) from each UAV to every sensor (J more features)."""
+    obs = core.observations()
+    if link_obs:
+        diff = core.state.pos[:, :, None, :] - core.sensors[None, None, :, :]
+        link = core.p_link(np.sqrt((diff * diff).sum(-1))).astype(np.float32)
+        obs = np.concatenate([obs, link], axis=-1)
+    return torch.from_numpy(obs).permute(1, 0, 2).unsqueeze(0)
 
 
 def env_action(u: torch.Tensor, sensor: torch.Tensor, v_max: float,
@@ -86,7 +93,7 @@ class PPOTrainer:
                                                ("obs", "u", "sensor", "logp", "value", "h", "c")}
         costs = np.empty((steps, batch))
         for t in range(steps):
-            obs = observe(core)
+            obs = observe(core, self.cfg.link_obs)
             rec["h"].append(state[0])
             rec["c"].append(state[1])
             dist, value, state = net(obs, state)
@@ -181,4 +188,5 @@ class PPOTrainer:
 
     def policy(self, name: str = "mfhppo") -> Any:
         from rl.learned import PPOPolicy
-        return PPOPolicy(self.net, self.scenario.v_max, self.cfg.deterministic_eval, name)
+        return PPOPolicy(self.net, self.scenario.v_max, self.cfg.deterministic_eval, name,
+                         link_obs=self.cfg.link_obs)

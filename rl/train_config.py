@@ -25,6 +25,10 @@ class PPOConfig(Validated):
                            " sharing) instead of per-agent networks.", source="ours")
     embedding: int = setting(8, "Agent-embedding size when shared = true.", lo=1, hi=1024,
                              source="ours")
+    link_obs: bool = setting(False, "Append each UAV's link probability p_link(d_ij) to every"
+                             " sensor to its observation (the UAV knows where the sensors"
+                             " are; SwarmCore's observation has only its own position).",
+                             source="ours")
     hidden: int = setting(64, "Width of the hidden layers of actors and critic.", lo=1,
                           hi=65536, source="ours, measured (paper: 256), docs/rl.md")
     layers: int = setting(2, "Hidden layers of actors and critic.", lo=1, hi=16,

@@ -3,6 +3,7 @@ episodes), the same seed gives the same run, and a trained policy loads from its
 
 import io
 
+import numpy as np
 import pytest
 import torch
 
@@ -80,3 +81,24 @@ def test_same_seed_same_run_and_state_round_trip(make):
     buf.seek(0)
     c.load_state_dict(torch.load(buf, weights_only=False))
     assert rows(a, 2) == rows(c, 2)
+
+
+def test_link_observation_option():
+    """ppo.link_obs appends p_link(distance) from each UAV to every sensor; the policy built
+    from a trainer with it acts on the same extended observation."""
+    from rl.core import SwarmCore
+    from rl.mfhppo import observe
+
+    core = SwarmCore(TINY, 3)
+    core.reset(np.random.default_rng(0))
+    base, ext = observe(core), observe(core, link_obs=True)
+    assert ext.shape[-1] == base.shape[-1] + TINY.num_sensors
+    assert torch.equal(ext[..., :base.shape[-1]], base)
+    d = np.linalg.norm(core.state.pos[1, 2] - core.sensors[3])
+    assert float(ext[0, 2, 1, base.shape[-1] + 3]) == pytest.approx(float(core.p_link(d)),
+                                                                    rel=1e-6)
+    trainer = PPOTrainer(TINY, PPOConfig(hidden=16, lstm_hidden=8, num_envs=2, seq_len=8,
+                                         num_minibatches=1, epochs=1, link_obs=True), 0)
+    trainer.iterate()
+    res = evaluate(trainer.policy(), TINY, 4, seed=0)
+    assert np.isfinite(res.mean)
