@@ -1,0 +1,148 @@
+"""Fokker-Planck-Kolmogorov equation  dm/dt + div(m v) - (sigma^2/2) Lap m = 0, zero wall flux.
+
+One step (MODEL.md §4, "discretisation that is known to work"):
+
+    m^{k+1} = B^{-1} T(v^k) m^k,    B = I - dt nu Lap (implicit diffusion, nu = sigma^2 / 2),
+
+where T(v) = I - dt A(v) is the explicit donor-cell transport: the mass of cell i moves with the
+cell's own velocity, a fraction dt vx^+/h of it through the east face, dt vx^-/h through the
+west face, and likewise in y; a face on the wall carries nothing. Column i of A depends on v_i
+only, which is what makes the HJB of :mod:`mfg.hjb` decouple cell by cell and its linearisation
+equal to T(v)^T B^{-1}, the transpose of this step.
+
+Invariants, for every input that respects the time-step bound
+``dt * max(|vx| + |vy|) <= h`` (checked; refused otherwise): the columns of T and of B sum to one,
+so the mass is conserved to round-off; T >= 0 entrywise and B is an M-matrix factorised without
+pivoting, so m stays >= 0.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from mfg.config import UserInputError
+from mfg.grid import Grid
+
+
+def diffusion_factor(grid: Grid, sigma: float, dt: float) -> Callable[[np.ndarray], np.ndarray]:
+    """Factorise B = I - dt (sigma^2/2) Lap once; return the solve b -> B^{-1} b.
+
+    Symmetric ordering and no pivoting keep the LU factors M-matrices, so a solve of a
+    non-negative right-hand side has no cancellation and stays non-negative."""
+    nu = 0.5 * sigma * sigma
+    B = (sp.identity(grid.size, format="csc") - (dt * nu) * grid.laplacian).tocsc()
+    lu = spla.splu(B, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                   options={"SymmetricMode": True})
+    return lu.solve
+
+
+def courant_number(vx: np.ndarray, vy: np.ndarray, dt: float, h: float) -> float:
+    """dt max(|vx| + |vy|) / h: the share of a cell's mass that leaves in one step (<= 1)."""
+    return float(dt * np.max(np.abs(vx) + np.abs(vy)) / h)
+
+
+def check_time_step(vx: np.ndarray, vy: np.ndarray, dt: float, h: float) -> None:
+    if not (np.all(np.isfinite(vx)) and np.all(np.isfinite(vy))):
+        raise UserInputError("velocity field holds NaN or infinite values")
+    c = courant_number(vx, vy, dt, h)
+    if c > 1.0 + 1e-12:
+        vmax = float(np.max(np.abs(vx) + np.abs(vy)))
+        raise UserInputError(
+            f"time step dt = {dt:g} s is too large for the velocity field: the bound"
+            f" dt * max(|vx| + |vy|) <= h needs dt <= {h / vmax:.4g} s (Courant number {c:.3g})"
+        )
+
+
+def transport(m: np.ndarray, vx: np.ndarray, vy: np.ndarray, r: float) -> np.ndarray:
+    """T(v) m for (n, n) arrays, r = dt / h: donor-cell fluxes, nothing through the walls."""
+    e = np.maximum(vx, 0.0) * m
+    w = np.maximum(-vx, 0.0) * m
+    nn = np.maximum(vy, 0.0) * m
+    s = np.maximum(-vy, 0.0) * m
+    e[-1, :] = 0.0
+    w[0, :] = 0.0
+    nn[:, -1] = 0.0
+    s[:, 0] = 0.0
+    out = m - r * (e + w + nn + s)
+    out[1:, :] += r * e[:-1, :]
+    out[:-1, :] += r * w[1:, :]
+    out[:, 1:] += r * nn[:, :-1]
+    out[:, :-1] += r * s[:, 1:]
+    return out
+
+
+def transport_matrix(grid: Grid, vx: np.ndarray, vy: np.ndarray, dt: float) -> sp.csr_matrix:
+    """T(v) = I - dt A(v) as a sparse matrix (for adjointness checks and the cooperative NLP)."""
+    n, r = grid.n, dt / grid.h
+    idx = np.arange(grid.size).reshape(n, n)
+    e = np.maximum(vx, 0.0).copy()
+    w = np.maximum(-vx, 0.0).copy()
+    nn = np.maximum(vy, 0.0).copy()
+    s = np.maximum(-vy, 0.0).copy()
+    e[-1, :] = 0.0
+    w[0, :] = 0.0
+    nn[:, -1] = 0.0
+    s[:, 0] = 0.0
+    rows = [idx.ravel(), idx[1:, :].ravel(), idx[:-1, :].ravel(), idx[:, 1:].ravel(),
+            idx[:, :-1].ravel()]
+    cols = [idx.ravel(), idx[:-1, :].ravel(), idx[1:, :].ravel(), idx[:, :-1].ravel(),
+            idx[:, 1:].ravel()]
+    vals = [1.0 - r * (e + w + nn + s).ravel(), r * e[:-1, :].ravel(), r * w[1:, :].ravel(),
+            r * nn[:, :-1].ravel(), r * s[:, 1:].ravel()]
+    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                         shape=(grid.size, grid.size))
+
+
+def make_fpk(grid: Grid, sigma: float, dt: float):
+    """Compile the FPK on ``grid`` (factorisation done once); return solve(m0, vx, vy)."""
+    solve_b = diffusion_factor(grid, sigma, dt)
+    n, r = grid.n, dt / grid.h
+
+    def solve(m0: np.ndarray, vx: np.ndarray, vy: np.ndarray, check: bool = True) -> np.ndarray:
+        """m of shape (T+1, n, n) from m0 (n, n) and velocities (T, n, n)."""
+        if check:
+            check_time_step(vx, vy, dt, grid.h)
+        out = np.empty((vx.shape[0] + 1, n, n))
+        out[0] = m0
+        for k in range(vx.shape[0]):
+            out[k + 1] = solve_b(transport(out[k], vx[k], vy[k], r).ravel()).reshape(n, n)
+        return out
+
+    return solve
+
+
+def _check_inputs(m0: np.ndarray, vx: np.ndarray, vy: np.ndarray, length: float, sigma: float,
+                  dt: float) -> Grid:
+    m0, vx, vy = np.asarray(m0), np.asarray(vx), np.asarray(vy)
+    if m0.ndim != 2 or m0.shape[0] != m0.shape[1]:
+        raise UserInputError(f"m0 must have shape (n, n), got {m0.shape}")
+    n = m0.shape[0]
+    if vx.ndim != 3 or vx.shape[1:] != (n, n) or vy.shape != vx.shape:
+        raise UserInputError(f"vx and vy must have shape (T, {n}, {n}), got {vx.shape} and"
+                             f" {vy.shape}")
+    if not (np.isfinite(dt) and dt > 0):
+        raise UserInputError(f"dt = {dt!r} must be a positive number")
+    if not (np.isfinite(sigma) and sigma >= 0):
+        raise UserInputError(f"sigma = {sigma!r} must be >= 0")
+    grid = Grid(n, float(length))
+    if not np.all(np.isfinite(m0)) or np.any(m0 < 0):
+        raise UserInputError("m0 must be finite and non-negative")
+    mass = grid.mass(m0)
+    if abs(mass - 1.0) > 1e-9:
+        raise UserInputError(f"m0 must be a density with m0.sum() * h**2 == 1, got {mass:.12g}")
+    return grid
+
+
+def solve_fpk(m0: np.ndarray, vx: np.ndarray, vy: np.ndarray, *, length: float, sigma: float,
+              dt: float) -> np.ndarray:
+    """Solve the FPK on [0, length]^2 from m0 under the velocity field (vx, vy) (m/s).
+
+    ``m0`` (n, n) with ``m0.sum() * h**2 == 1``; ``vx, vy`` (T, n, n) cell-centred; returns
+    (T+1, n, n). Refuses (UserInputError) a time step above ``h / max(|vx| + |vy|)``."""
+    grid = _check_inputs(m0, vx, vy, length, sigma, dt)
+    return make_fpk(grid, sigma, dt)(np.asarray(m0, dtype=float), np.asarray(vx, dtype=float),
+                                     np.asarray(vy, dtype=float))
