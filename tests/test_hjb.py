@@ -1,0 +1,111 @@
+"""HJB step: CasADi vs numpy, adjointness with the FPK, monotonicity, build count, and the
+first-order convergence against a Hopf-Cole exact solution."""
+
+import numpy as np
+import pytest
+
+from mfg import hjb
+from mfg.config import UserInputError
+from mfg.fpk import diffusion_factor, transport_matrix
+from mfg.grid import Grid
+
+SIGMA, C, ALPHA, T_END, VMAX = 0.3, 1.0, 0.5, 1.0, 0.5
+
+
+def random_step_inputs(n=12, seed=0):
+    rng = np.random.default_rng(seed)
+    g = Grid(n, 100.0)
+    u_next = rng.normal(0.0, 50.0, size=(n, n))
+    c = rng.uniform(0.01, 0.2, size=(n, n))
+    f = rng.normal(size=(n, n))
+    return g, u_next, c, f
+
+
+def test_casadi_hamiltonian_matches_independent_numpy_minimiser():
+    rng = np.random.default_rng(1)
+    N, vmax = 2500, 15.0
+    p = rng.normal(0.0, 1.0, size=(N, 4))
+    p[::7] = 0.0  # flat cells: v = 0
+    c = rng.uniform(0.01, 1.0, size=N)
+    f = rng.normal(size=N)
+    solver = hjb.make_hjb(Grid(50, 50.0 * 2.0 * vmax), sigma=1.0, dt=1.0, v_max=vmax)
+    H, jac = solver.hamiltonian(p, c, f)
+    H_np, vx_np, vy_np = hjb.numpy_hamiltonian(p, c, f, vmax)
+    assert np.max(np.abs(H - H_np)) < 1e-12 * (1 + np.max(np.abs(H_np)))
+    assert np.max(np.abs(jac[:, 0] + jac[:, 1] - vx_np)) < 1e-10
+    assert np.max(np.abs(jac[:, 2] + jac[:, 3] - vy_np)) < 1e-10
+    assert np.max(np.hypot(vx_np, vy_np)) <= vmax * (1 + 1e-12)
+    assert np.max(np.hypot(vx_np, vy_np)) > 0.99 * vmax  # the bound is active somewhere
+
+
+def test_linearisation_is_transpose_of_fpk_step():
+    g, u_next, c, f = random_step_inputs()
+    vmax = 15.0
+    dt = g.h / (np.sqrt(2) * vmax)
+    solver = hjb.make_hjb(g, sigma=2.0, dt=dt, v_max=vmax)
+    r = solver.step(u_next, c, f)
+    L = solver.linearisation(r.jac)
+    T = transport_matrix(g, r.vx, r.vy, dt)
+    assert abs(L - T.T).max() < 1e-14
+    # the step's derivative, by finite differences of the nonlinear step, is L B^{-1}
+    solve_b = diffusion_factor(g, 2.0, dt)
+    e = np.random.default_rng(5).normal(size=g.size)
+    eps = 1e-6
+    fd = (solver.step(u_next + eps * e.reshape(g.n, g.n), c, f).u
+          - solver.step(u_next - eps * e.reshape(g.n, g.n), c, f).u).ravel() / (2 * eps)
+    assert np.max(np.abs(fd - L @ solve_b(e))) < 1e-6 * np.max(np.abs(e))
+    # discrete duality <m^{k+1}, u^{k+1}> = <m^k, (B^{-1} T)^T u^{k+1}> for the FPK step
+    m = np.random.default_rng(6).random(g.size)
+    lhs = solve_b(T @ m) @ u_next.ravel()
+    rhs = m @ (L @ solve_b(u_next.ravel()))
+    assert abs(lhs - rhs) < 1e-12 * abs(lhs)
+
+
+def test_step_is_monotone():
+    g, u_next, c, f = random_step_inputs(seed=2)
+    vmax = 15.0
+    solver = hjb.make_hjb(g, sigma=1.0, dt=g.h / (np.sqrt(2) * vmax), v_max=vmax)
+    bump = np.abs(np.random.default_rng(3).normal(size=u_next.shape))
+    assert np.all(solver.step(u_next + bump, c, f).u >= solver.step(u_next, c, f).u - 1e-9)
+
+
+def test_hamiltonian_built_once_across_grids_and_solves():
+    before = hjb.BUILD_COUNT
+    hjb.hamiltonian_function()
+    first = hjb.BUILD_COUNT
+    for n in (6, 9):
+        s = hjb.make_hjb(Grid(n, 1.0), sigma=0.1, dt=0.01, v_max=1.0)
+        for _ in range(3):
+            s.solve(np.ones((4, n, n)), np.zeros((4, n, n)))
+    assert hjb.BUILD_COUNT == first <= before + 1
+
+
+def test_time_step_above_monotonicity_bound_refused():
+    with pytest.raises(UserInputError, match="dt <= "):
+        hjb.make_hjb(Grid(10, 100.0), sigma=1.0, dt=1.0, v_max=15.0)
+
+
+def hopf_cole(g: Grid, t: float) -> np.ndarray:
+    """u = -2 nu c ln phi, phi = 1 + alpha e^{-nu k^2 (T - t)} cos(pi x) cos(pi y) on [0,1]^2:
+    the backward heat equation for phi (zero normal derivative on the walls) makes u solve
+    -u_t - nu Lap u + |grad u|^2 / (2c) = 0 (our H with f = 0, speed bound inactive)."""
+    nu = 0.5 * SIGMA**2
+    X, Y = g.centres
+    phi = 1 + ALPHA * np.exp(-nu * 2 * np.pi**2 * (T_END - t)) * np.cos(np.pi * X) * np.cos(
+        np.pi * Y)
+    return -2 * nu * C * np.log(phi)
+
+
+def test_hopf_cole_first_order():
+    errs, hs = [], []
+    for n in (16, 32, 64):
+        g = Grid(n, 1.0)
+        K = int(np.ceil(T_END / (0.5 * g.h / (np.sqrt(2) * VMAX))))
+        solver = hjb.make_hjb(g, sigma=SIGMA, dt=T_END / K, v_max=VMAX)
+        u, vx, vy = solver.solve(np.full((K, n, n), C), np.zeros((K, n, n)), hopf_cole(g, T_END))
+        assert np.max(np.hypot(vx, vy)) < 0.9 * VMAX  # the exact solution ignores the bound
+        errs.append(np.max(np.abs(u[0] - hopf_cole(g, 0.0))))
+        hs.append(g.h)
+    order = np.polyfit(np.log(hs), np.log(errs), 1)[0]
+    print("Hopf-Cole errors", errs, "order", order)
+    assert abs(order - 1.0) < 0.2, (errs, order)
