@@ -1,0 +1,111 @@
+"""Age dynamics of the J sensors under a UAV density, with the continuum polling rule
+(MODEL.md §4), and its adjoint (the marginal social cost of polling density).
+
+- polling: a UAV at x polls sensor j with probability pi_j(x) = a_j p_ij / sum_l a_l p_il,
+  p_ij = p_link(|x_i - y_j|);
+- refresh rate: kappa_j = (I/slot) sum_i h^2 rho_i p_ij pi_ij, with the *polling density*
+  rho = m q(|v|) (the speed penalty of MODEL.md §2 folded into the density);
+- ages: da_j/dt = 1 - kappa_j a_j, integrated exactly over a step with kappa frozen:
+  a <- a e^{-kappa dt} + (1 - e^{-kappa dt}) / kappa (positive and stable for any dt);
+- polling gain of a UAV at x_i: g_i = sum_j pi_ij p_ij a_j = sum_j a_j^2 p_ij^2 / sum_l a_l p_il.
+
+Step k uses the ages a^k (which depend on rho^0..rho^{k-1}) and produces a^{k+1}.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mfg.channel import make_link_probability
+from mfg.grid import Grid
+from mfg.scenario import Scenario
+
+
+def _phi(a: np.ndarray, kappa: np.ndarray, dt: float) -> tuple[np.ndarray, ...]:
+    """Exact age step and its partial derivatives (dPhi/da, dPhi/dkappa)."""
+    x = kappa * dt
+    e = np.exp(-x)
+    small = x < 1e-6
+    ks = np.where(small, 1.0, kappa)
+    # (1 - e^{-x}) / kappa, with its series where x is tiny (no 0/0)
+    frac = np.where(small, dt * (1.0 - 0.5 * x), -np.expm1(-x) / ks)
+    dfrac = np.where(small, -0.5 * dt * dt * (1.0 - 2.0 * x / 3.0),
+                     (dt * e * ks - (-np.expm1(-x))) / (ks * ks))
+    return a * e + frac, e, -dt * a * e + dfrac
+
+
+@dataclass(frozen=True)
+class AgeModel:
+    """Sensors, link probabilities on the grid cells, and the constants of the age ODE."""
+
+    grid: Grid
+    sensors: np.ndarray  # (J, 2)
+    P: np.ndarray  # (N, J) p_link from every cell centre to every sensor
+    num_uavs: int
+    slot: float
+
+    @property
+    def num_sensors(self) -> int:
+        return self.sensors.shape[0]
+
+    @property
+    def rate_constant(self) -> float:
+        """I h^2 / slot: a UAV polls once per slot; h^2 turns a density into a mass."""
+        return self.num_uavs * self.grid.h**2 / self.slot
+
+    def polling_gain(self, a: np.ndarray) -> np.ndarray:
+        """g_i for ages a (J,): (N,)."""
+        den = self.P @ a
+        return (self.P**2) @ (a * a) / den
+
+    def refresh_rate(self, rho: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """kappa_j for a polling density rho (N,) and ages a (J,)."""
+        den = self.P @ a
+        return self.rate_constant * a * ((self.P**2).T @ (rho / den))
+
+    def forward(self, rho: np.ndarray, a0: np.ndarray, dt: float) -> np.ndarray:
+        """Ages (K+1, J) under polling densities rho (K, N)."""
+        P2 = self.P**2
+        a = np.empty((rho.shape[0] + 1, a0.shape[0]))
+        a[0] = a0
+        for k in range(rho.shape[0]):
+            den = self.P @ a[k]
+            kappa = self.rate_constant * a[k] * (P2.T @ (rho[k] / den))
+            a[k + 1] = _phi(a[k], kappa, dt)[0]
+        return a
+
+    def gains(self, a: np.ndarray) -> np.ndarray:
+        """Polling gains g^k for k = 0..K-1 from ages (K+1, J): (K, N)."""
+        P2 = self.P**2
+        return ((a[:-1] ** 2) @ P2.T) / (a[:-1] @ self.P.T)
+
+    def adjoint(self, rho: np.ndarray, a: np.ndarray, dt: float) -> np.ndarray:
+        """G^k_i = dS/drho^k_i for S = dt sum_{k=1..K} mean_j a^k_j (the AoI part of the social
+        cost, paper eq. 14), by the discrete adjoint of :meth:`forward`: (K, N), G <= 0."""
+        K, J = rho.shape[0], a.shape[1]
+        P, P2, C = self.P, self.P**2, self.rate_constant
+        G = np.empty_like(rho)
+        lam = np.full(J, dt / J)  # dS/da^K
+        for k in range(K - 1, -1, -1):
+            den = P @ a[k]
+            s = P2.T @ (rho[k] / den)
+            kappa = C * a[k] * s
+            _, dphi_da, dphi_dk = _phi(a[k], kappa, dt)
+            mu = lam * dphi_dk  # dS/dkappa^k
+            t = P2 @ (mu * a[k])  # (N,)
+            G[k] = C * t / den
+            # dS/da^k: direct term, through Phi's a, and through kappa(a) (both its factors)
+            lam = lam * dphi_da + C * mu * s - C * (P.T @ (rho[k] * t / (den * den)))
+            if k >= 1:
+                lam = lam + dt / J
+        return G
+
+
+def make_age_model(scenario: Scenario, grid: Grid, sensors: np.ndarray) -> AgeModel:
+    """Link probabilities from every cell to every sensor, computed once."""
+    p_link = make_link_probability(scenario)
+    d = np.linalg.norm(grid.points[:, None, :] - sensors[None, :, :], axis=2)
+    return AgeModel(grid, np.asarray(sensors, dtype=float), p_link(d), scenario.num_uavs,
+                    scenario.slot)

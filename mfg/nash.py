@@ -1,0 +1,305 @@
+"""Mean-field equilibria by iterating best responses on the discrete system (MODEL.md §4).
+
+The discrete game is exact: a UAV is a Markov chain on the cells with transition matrix
+B^{-1} T(v^k) per step (the FPK step of :mod:`mfg.fpk`), the population acts on it only
+through its flow, and the HJB of :mod:`mfg.hjb` is the exact Bellman equation of one UAV.
+The population state is the flow of (m, rho = m q(|v|), E = m |v|^2) over the steps: every
+cost and every coupling is linear in it, so a mixture of policies is a convex combination of
+flows, which keeps m >= 0 and the mass exactly one.
+
+- Nash: a UAV at x pays (eps/2)|v|^2 - q(|v|) g(x) / (J slot); best response by the HJB.
+- Cooperative (paper eq. 14, in :mod:`mfg.cooperative`): the same machinery with the marginal
+  social cost dS/drho from the adjoint of the age dynamics in place of the individual gain.
+
+Iterations (MFGLib style: ``init_state`` / ``step``): fictitious play (weight 1/(k+1) on the
+new best-response flow) and a damped fixed point (constant weight). Logged every iteration:
+exploitability (Nash: what one UAV gains by deviating, sum m0 (u^pop - u*) h^2 >= 0;
+cooperative: the Frank-Wolfe gap of eq. 14), the FPK residual (L1 distance of the population
+flow from the flow its best response generates), the HJB residual (relative change of u*), the
+mass error and the wall time. Stop when exploitability <= atol + rtol * the first one.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mfg.aging import AgeModel, make_age_model
+from mfg.fpk import make_fpk
+from mfg.grid import Grid
+from mfg.hjb import HJB, make_hjb
+from mfg.layouts import scenario_sensors
+from mfg.scenario import Scenario
+from mfg.solver_config import SolverConfig
+
+
+@dataclass
+class Problem:
+    """Everything compiled once for one scenario and solver config."""
+
+    scenario: Scenario
+    config: SolverConfig
+    grid: Grid
+    dt: float  # PDE time step, slot / substeps
+    substeps: int
+    steps: int  # K = episode_slots * substeps
+    m0: np.ndarray
+    a0: np.ndarray
+    ages: AgeModel
+    hjb: HJB
+    fpk: Callable[..., np.ndarray]
+
+    @property
+    def times(self) -> np.ndarray:
+        return np.arange(self.steps + 1) * self.dt
+
+
+def initial_density(scenario: Scenario, grid: Grid) -> np.ndarray:
+    """m0: uniform over the area, or the depot's Gaussian (cell averages, mass one)."""
+    if scenario.uav_start == "uniform":
+        return np.full((grid.n, grid.n), 1.0 / scenario.area**2)
+    s2 = scenario.depot_std**2
+    m0 = grid.cell_average(lambda x, y: np.exp(
+        -((x - scenario.depot_x) ** 2 + (y - scenario.depot_y) ** 2) / (2 * s2)))
+    return m0 / (m0.sum() * grid.h**2)
+
+
+def time_step(scenario: Scenario, cfg: SolverConfig, h: float) -> tuple[float, int]:
+    """Largest dt = slot / substeps with dt sqrt(2) v_max <= courant * h."""
+    substeps = max(1, math.ceil(scenario.slot * math.sqrt(2) * scenario.v_max
+                                / (cfg.courant * h)))
+    return scenario.slot / substeps, substeps
+
+
+def make_problem(scenario: Scenario, cfg: SolverConfig, sensors: np.ndarray | None = None
+                 ) -> Problem:
+    grid = Grid(cfg.n, scenario.area)
+    dt, substeps = time_step(scenario, cfg, grid.h)
+    sensors = scenario_sensors(scenario) if sensors is None else np.asarray(sensors, float)
+    # expected initial age: the simulator draws A_j(0) ~ U[0, initial_aoi_max] (MODEL.md §3)
+    a0 = np.full(sensors.shape[0], max(0.5 * scenario.initial_aoi_max, 1e-9))
+    return Problem(scenario, cfg, grid, dt, substeps, scenario.episode_slots * substeps,
+                   initial_density(scenario, grid), a0, make_age_model(scenario, grid, sensors),
+                   make_hjb(grid, sigma=scenario.sigma, dt=dt, v_max=scenario.v_max,
+                            jit=cfg.jit),
+                   make_fpk(grid, scenario.sigma, dt))
+
+
+@dataclass
+class Flow:
+    """Population flow: m (K+1, n, n), rho = m q(|v|) and E = m |v|^2 (K, n, n)."""
+
+    m: np.ndarray
+    rho: np.ndarray
+    energy: np.ndarray
+
+    def mix(self, other: Flow, w: float) -> Flow:
+        """(1 - w) self + w other: the flow of a population mixing the two."""
+        return Flow(*(a + w * (b - a) for a, b in ((self.m, other.m), (self.rho, other.rho),
+                                                   (self.energy, other.energy))))
+
+
+def policy_flow(problem: Problem, vx: np.ndarray, vy: np.ndarray) -> Flow:
+    """The flow of a feedback policy: FPK from m0, then the polling and energy densities."""
+    m = problem.fpk(problem.m0, vx, vy)
+    s2 = vx * vx + vy * vy
+    beta = problem.scenario.channel.speed_penalty
+    q = 1.0 - beta * s2 / problem.scenario.v_max**2
+    return Flow(m, m[:-1] * q, m[:-1] * s2)
+
+
+@dataclass
+class Coupling:
+    """What the population does to one UAV's cost: l = (c/2)|v|^2 + f, per step."""
+
+    a: np.ndarray  # ages (K+1, J)
+    c: np.ndarray  # (K, n, n)
+    f: np.ndarray  # (K, n, n)
+
+
+def nash_coupling(problem: Problem, flow: Flow) -> Coupling:
+    """Individual cost of MODEL.md §4: c = eps + 2 beta g/(J slot v_max^2), f = -g/(J slot)."""
+    sc, n = problem.scenario, problem.grid.n
+    K = problem.steps
+    a = problem.ages.forward(flow.rho.reshape(K, -1), problem.a0, problem.dt)
+    g = problem.ages.gains(a).reshape(K, n, n)
+    share = g / (problem.ages.num_sensors * sc.slot)
+    c = problem.config.motion_cost + 2.0 * sc.channel.speed_penalty * share / sc.v_max**2
+    return Coupling(a, c, -share)
+
+
+def flow_cost(problem: Problem, coupling: Coupling, flow: Flow) -> float:
+    """sum_k dt sum_i h^2 [c E/2 + f m]: the cost of one UAV drawn from the flow."""
+    h2 = problem.grid.h**2
+    return float(problem.dt * h2 * np.sum(0.5 * coupling.c * flow.energy
+                                          + coupling.f * flow.m[:-1]))
+
+
+def social_metrics(problem: Problem, flow: Flow, a: np.ndarray | None = None) -> dict:
+    """Time-averaged AoI (the social cost), peak AoI, and the eq. 14 objective per second."""
+    K = problem.steps
+    if a is None:
+        a = problem.ages.forward(flow.rho.reshape(K, -1), problem.a0, problem.dt)
+    T = problem.scenario.horizon
+    motion = (problem.dt * problem.scenario.num_uavs * problem.grid.h**2
+              * 0.5 * problem.config.motion_cost * float(np.sum(flow.energy)))
+    aoi_integral = problem.dt * float(np.sum(a[1:].mean(axis=1)))
+    return {"social_cost": aoi_integral / T, "peak_aoi": float(a.max()),
+            "motion_cost": motion / T, "objective": (aoi_integral + motion) / T}
+
+
+@dataclass
+class Evaluation:
+    coupling: Coupling
+    u: np.ndarray
+    vx: np.ndarray
+    vy: np.ndarray
+    best_response: Flow
+    exploitability: float
+
+
+def evaluate(problem: Problem, flow: Flow, coupling_fn) -> Evaluation:
+    """One outer iteration's work: coupling of the flow, best response (HJB), its flow (FPK)."""
+    coupling = coupling_fn(problem, flow)
+    u, vx, vy = problem.hjb.solve(coupling.c, coupling.f)
+    br = policy_flow(problem, vx, vy)
+    value = float(np.sum(problem.m0 * u[0]) * problem.grid.h**2)
+    return Evaluation(coupling, u, vx, vy, br, flow_cost(problem, coupling, flow) - value)
+
+
+@dataclass
+class IterState:
+    k: int
+    flow: Flow
+    last: Evaluation | None = None
+    first_exploitability: float | None = None
+    history: list[dict] = field(default_factory=list)
+    started: float = field(default_factory=time.perf_counter)
+
+
+class BestResponseIteration:
+    """Base class: ``init_state`` (the hovering population) and ``step`` (one outer
+    iteration: evaluate, log, move the flow towards the best response by ``weight(k)``)."""
+
+    name = "base"
+
+    def __init__(self, problem: Problem, coupling_fn=nash_coupling):
+        self.problem, self.coupling_fn = problem, coupling_fn
+
+    def weight(self, k: int) -> float:
+        raise NotImplementedError
+
+    def init_state(self) -> IterState:
+        n, K = self.problem.grid.n, self.problem.steps
+        zero = np.zeros((K, n, n))
+        return IterState(0, policy_flow(self.problem, zero, zero))
+
+    def step(self, state: IterState) -> IterState:
+        t0 = time.perf_counter()
+        ev = evaluate(self.problem, state.flow, self.coupling_fn)
+        if state.first_exploitability is None:
+            state.first_exploitability = ev.exploitability
+        h2 = self.problem.grid.h**2
+        fpk_res = float(np.max(np.sum(np.abs(ev.best_response.m - state.flow.m), axis=(1, 2))
+                               * h2))
+        hjb_res = (float(np.max(np.abs(ev.u - state.last.u)) / max(np.max(np.abs(ev.u)), 1e-300))
+                   if state.last is not None else float("nan"))
+        masses = state.flow.m.sum(axis=(1, 2)) * h2
+        state.history.append({
+            "iteration": state.k,
+            "exploitability": ev.exploitability,
+            "relative_exploitability": ev.exploitability / max(state.first_exploitability,
+                                                               1e-300),
+            "fpk_residual": fpk_res,
+            "hjb_residual": hjb_res,
+            "mass_error": float(np.max(np.abs(masses - 1.0))),
+            "min_density": float(state.flow.m.min()),
+            "iteration_time_s": time.perf_counter() - t0,
+            "wall_time_s": time.perf_counter() - state.started,
+        })
+        state.flow = state.flow.mix(ev.best_response, self.weight(state.k))
+        state.last = ev
+        state.k += 1
+        return state
+
+
+class FictitiousPlay(BestResponseIteration):
+    name = "fictitious"
+
+    def weight(self, k: int) -> float:
+        return 1.0 / (k + 2)  # the hovering start counts as the first of the averaged flows
+
+
+class DampedFixedPoint(BestResponseIteration):
+    name = "damped"
+
+    def __init__(self, problem: Problem, coupling_fn=nash_coupling, damping: float = 0.5):
+        super().__init__(problem, coupling_fn)
+        self.damping = damping
+
+    def weight(self, k: int) -> float:
+        return self.damping
+
+
+@dataclass
+class Solution:
+    """A solved equilibrium: the best-response feedback policy, its flow, value and ages."""
+
+    mode: str
+    converged: bool
+    iterations: int
+    history: list[dict]
+    vx: np.ndarray
+    vy: np.ndarray
+    u: np.ndarray
+    flow: Flow
+    aoi: np.ndarray
+    exploitability: float  # of the returned pure policy, computed afresh
+    metrics: dict
+    message: str
+
+
+def make_iteration(problem: Problem, coupling_fn=nash_coupling) -> BestResponseIteration:
+    cfg = problem.config
+    if cfg.method == "fictitious":
+        return FictitiousPlay(problem, coupling_fn)
+    return DampedFixedPoint(problem, coupling_fn, cfg.damping)
+
+
+def run_iteration(problem: Problem, mode: str, coupling_fn, on_iteration=None) -> Solution:
+    """Iterate to the tolerance; then evaluate the returned pure policy once more."""
+    cfg = problem.config
+    it = make_iteration(problem, coupling_fn)
+    state = it.init_state()
+    converged = False
+    while state.k < cfg.max_iter:
+        state = it.step(state)
+        rec = state.history[-1]
+        if on_iteration is not None:
+            on_iteration(rec)
+        if rec["exploitability"] <= cfg.atol + cfg.rtol * state.first_exploitability:
+            converged = True
+            break
+    ev = state.last
+    flow = ev.best_response
+    final = evaluate(problem, flow, coupling_fn)
+    a = problem.ages.forward(flow.rho.reshape(problem.steps, -1), problem.a0, problem.dt)
+    last = state.history[-1]
+    if converged:
+        msg = (f"{mode}: converged in {state.k} iterations (exploitability "
+               f"{last['exploitability']:.3g}, {last['relative_exploitability']:.2g} of the first)")
+    else:
+        msg = (f"{mode}: NOT converged after {state.k} iterations: exploitability "
+               f"{last['exploitability']:.3g} is {last['relative_exploitability']:.2g} of the"
+               f" first, above rtol = {cfg.rtol:g}")
+    return Solution(mode, converged, state.k, state.history, ev.vx, ev.vy, ev.u, flow, a,
+                    final.exploitability, social_metrics(problem, flow, a), msg)
+
+
+def solve_nash(problem: Problem, on_iteration=None) -> Solution:
+    """The Nash equilibrium of MODEL.md §4 by the configured iteration."""
+    return run_iteration(problem, "nash", nash_coupling, on_iteration)

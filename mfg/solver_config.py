@@ -1,0 +1,45 @@
+"""Settings of the mean-field solver (the ``[solver]`` table of a config file)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from mfg.config import UserInputError, Validated, setting
+
+METHODS = ("fictitious", "damped")
+COOPERATIVE_METHODS = ("auto", "optimality", "nlp")
+
+
+@dataclass(frozen=True)
+class SolverConfig(Validated):
+    """Grid, time step, iteration and tolerance settings of ``solve-mfg``."""
+
+    n: int = setting(32, "Grid cells per side (n x n finite volumes).", lo=4, hi=512)
+    courant: float = setting(0.9, "Courant number dt*sqrt(2)*v_max/h of the PDE time step (the"
+                             " step is the slot divided into equal substeps meeting it).",
+                             lo=0.0, lo_open=True, hi=1.0)
+    method: str = setting("damped", "Equilibrium iteration: fictitious play (weight 1/(k+1)) or"
+                          " a damped fixed point (constant weight `damping`).", choices=METHODS,
+                          source="MFGLib; MODEL.md §4")
+    damping: float = setting(0.5, "Weight of the new best response in the damped fixed point.",
+                             lo=0.0, lo_open=True, hi=1.0)
+    max_iter: int = setting(300, "Maximum outer iterations.", lo=1, hi=100000)
+    rtol: float = setting(1e-3, "Stop when exploitability <= atol + rtol * the first one.",
+                          lo=0.0, hi=1.0, source="MFGLib")
+    atol: float = setting(0.0, "Absolute exploitability tolerance (cost units: s of AoI).",
+                          lo=0.0, hi=1e6)
+    motion_cost: float = setting(1e-4, "epsilon, the motion cost (eps/2)|v|^2 per UAV.",
+                                 lo=0.0, lo_open=True, hi=1e3, source="MODEL.md §4")
+    cooperative: str = setting("auto", "Cooperative solver: the optimality system (any grid),"
+                               " the full CasADi/IPOPT NLP (coarse grids only), or auto (NLP"
+                               " when n <= nlp_max_n, else the optimality system).",
+                               choices=COOPERATIVE_METHODS, source="MODEL.md §4")
+    nlp_max_n: int = setting(8, "Largest grid the full cooperative NLP accepts.", lo=4, hi=24)
+    nlp_max_slots: int = setting(10, "Most slots the full cooperative NLP accepts.", lo=1,
+                                 hi=100)
+    jit: bool = setting(True, "Compile the CasADi Hamiltonian to C (falls back if no compiler).")
+
+    def check(self) -> None:
+        if self.cooperative == "nlp" and self.n > self.nlp_max_n:
+            raise UserInputError(f"cooperative = 'nlp' needs n <= nlp_max_n = {self.nlp_max_n}"
+                                 f" (got n = {self.n}): use cooperative = 'optimality'")

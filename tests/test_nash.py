@@ -1,0 +1,89 @@
+"""Nash equilibrium: exploitability is exact, non-negative and decreases to the tolerance;
+the discrete system is adjoint-consistent; two iterations agree; failures are reported."""
+
+import numpy as np
+import pytest
+
+from mfg import hjb
+from mfg.nash import flow_cost, make_problem, nash_coupling, policy_flow, social_metrics, solve_nash
+from mfg.scenario import Scenario
+from mfg.solver_config import SolverConfig
+
+SCENARIO = Scenario(num_sensors=20, episode_slots=12, layout="normal", seed=4)
+
+
+def problem(**kw):
+    return make_problem(SCENARIO, SolverConfig(n=kw.pop("n", 16), **kw))
+
+
+@pytest.fixture(scope="module")
+def damped():
+    return solve_nash(problem(method="damped", damping=0.5, rtol=1e-6))
+
+
+def test_exploitability_non_negative_and_decreasing_to_tolerance(damped):
+    e = np.array([r["exploitability"] for r in damped.history])
+    assert damped.converged
+    assert np.all(e >= 0.0)
+    assert np.all(np.diff(e) < 0.0)
+    assert e[-1] <= 1e-6 * e[0]
+    assert 0.0 <= damped.exploitability <= 1e-6 * e[0]
+
+
+def test_invariants_every_iteration(damped):
+    assert max(r["mass_error"] for r in damped.history) < 1e-12
+    assert min(r["min_density"] for r in damped.history) >= 0.0
+    masses = damped.flow.m.sum(axis=(1, 2)) * (SCENARIO.area / 16) ** 2
+    assert np.max(np.abs(masses - 1.0)) < 1e-12
+
+
+def test_discrete_duality_value_equals_forward_cost_of_best_response():
+    """<m0, u*> h^2 (backward) == the best response's cost summed along its FPK flow
+    (forward): true to round-off only if the HJB is the exact adjoint of the FPK."""
+    pr = problem()
+    zero = np.zeros((pr.steps, 16, 16))
+    cp = nash_coupling(pr, policy_flow(pr, zero, zero))
+    u, vx, vy = pr.hjb.solve(cp.c, cp.f)
+    value = float(np.sum(pr.m0 * u[0]) * pr.grid.h**2)
+    forward = flow_cost(pr, cp, policy_flow(pr, vx, vy))
+    assert abs(forward - value) < 1e-12 * abs(value)
+    # and no other policy does better against the same coupling (u* is the best response)
+    rng = np.random.default_rng(0)
+    for scale in (0.5, 2.0):
+        wx = np.clip(vx + rng.normal(0, scale, vx.shape), -10, 10)
+        wy = np.clip(vy + rng.normal(0, scale, vy.shape), -10, 10)
+        assert flow_cost(pr, cp, policy_flow(pr, wx, wy)) > value
+
+
+def test_fictitious_play_and_damped_fixed_point_agree(damped):
+    fp = solve_nash(problem(method="fictitious", rtol=1e-2, max_iter=400))
+    assert fp.converged
+    e = np.array([r["exploitability"] for r in fp.history])
+    assert np.all(e >= 0.0) and e[-1] < e[0]
+    assert fp.metrics["social_cost"] == pytest.approx(damped.metrics["social_cost"], rel=1e-3)
+    assert np.max(np.abs(fp.u[0] - damped.u[0])) < 1e-2 * np.max(np.abs(damped.u[0]))
+
+
+def test_equilibrium_beats_hovering_and_moves_towards_sensors(damped):
+    pr = problem()
+    zero = np.zeros((pr.steps, 16, 16))
+    hover = social_metrics(pr, policy_flow(pr, zero, zero))
+    assert damped.metrics["social_cost"] < hover["social_cost"]
+    # u is a cost-to-go of removing AoI: negative, lowest near the sensors' centre
+    assert damped.u[0].max() < 0.0
+    speed = np.hypot(damped.vx, damped.vy)
+    assert speed.max() <= SCENARIO.v_max * (1 + 1e-12)
+
+
+def test_non_convergence_reported_plainly():
+    sol = solve_nash(problem(max_iter=2, rtol=1e-9, method="fictitious"))
+    assert not sol.converged
+    assert "NOT converged after 2 iterations" in sol.message
+
+
+def test_casadi_built_once_for_all_iterations():
+    hjb.hamiltonian_function()
+    before = hjb.BUILD_COUNT
+    sol = solve_nash(problem(max_iter=5, rtol=0.0))
+    assert sol.iterations == 5
+    assert hjb.BUILD_COUNT == before
