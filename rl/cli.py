@@ -38,8 +38,10 @@ def build_parser() -> Parser:
     p.add_argument("--algo", required=True, choices=HEURISTICS,
                    help="controller: " + ", ".join(HEURISTICS))
     add_config_options(p)
-    p.add_argument("--episodes", type=int, default=100,
-                   help="evaluation episodes (default 100)")
+    p.add_argument("--episodes", type=int,
+                   help="training episodes (learners only: heuristics do not train)")
+    p.add_argument("--eval-episodes", type=int, default=100,
+                   help="seeded evaluation episodes, common random numbers (default 100)")
     p.add_argument("--seed", type=int, help="the run's one seed (overrides the config's seed)")
     p.add_argument("--out", required=True, metavar="DIR", help="results folder to create")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
@@ -62,9 +64,10 @@ def evaluate_heuristic(args: argparse.Namespace, scenario: Scenario,
     start = time.perf_counter()
     with results_dir(args.out, overwrite=args.overwrite, config=config,
                      seed=scenario.seed) as stage:
-        with tqdm(total=args.episodes, desc=f"evaluate {args.algo}", unit="ep",
+        with tqdm(total=args.eval_episodes, desc=f"evaluate {args.algo}", unit="ep",
                   disable=args.no_progress or None) as bar:
-            res = evaluate(policy, scenario, args.episodes, scenario.seed, progress=bar.update)
+            res = evaluate(policy, scenario, args.eval_episodes, scenario.seed,
+                           progress=bar.update)
             bar.set_postfix(avg_aoi=f"{res.mean:.3f}")
         write_episodes_csv(stage / "episodes.csv", res)
         plot_aoi_over_time(stage / "aoi_over_time.png", res.costs, scenario.slot, args.algo)
@@ -72,15 +75,19 @@ def evaluate_heuristic(args: argparse.Namespace, scenario: Scenario,
                    "wall_time_s": time.perf_counter() - start, "versions": package_versions()}
         write_json(stage / "summary.json", summary)
     m, h = res.mean, res.ci95
-    print(f"{args.algo}: average AoI {m:.3f} ± {h:.3f} s (95% CI, {args.episodes} episodes)"
+    print(f"{args.algo}: average AoI {m:.3f} ± {h:.3f} s (95% CI, {args.eval_episodes} episodes)"
           f" -> {args.out}")
     return 0
 
 
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
-    if args.episodes < 1:
-        raise UserInputError(f"--episodes = {args.episodes} is out of range: allowed [1, inf]")
+    if args.eval_episodes < 1:
+        raise UserInputError(
+            f"--eval-episodes = {args.eval_episodes} is out of range: allowed [1, inf]")
+    if args.algo in HEURISTICS and args.episodes is not None:
+        raise UserInputError(f"--episodes: {args.algo} is a heuristic and does not train;"
+                             " use --eval-episodes")
     check_out_dir(args.out, args.overwrite)  # fail before any work
     scenario, sections = load_with_sections(Scenario, SECTIONS, args.config, args.overrides)
     if args.seed is not None:

@@ -11,7 +11,7 @@ import pytest
 from rl.cli import main
 
 FAST = ["--set", "num_uavs=3", "--set", "num_sensors=8", "--set", "episode_slots=10",
-        "--episodes", "6", "--no-progress"]
+        "--eval-episodes", "6", "--no-progress"]
 
 
 def test_heuristic_run_writes_a_complete_results_folder(tmp_path, capsys):
@@ -38,7 +38,7 @@ def test_the_resolved_config_reproduces_the_run(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     assert main(["--algo", "rstd", "--out", str(a), *FAST, "--set", "seed=9"]) == 0
     assert main(["--algo", "rstd", "--out", str(b), "--config", str(a / "config.toml"),
-                 "--episodes", "6", "--no-progress"]) == 0
+                 "--eval-episodes", "6", "--no-progress"]) == 0
     assert (a / "episodes.csv").read_text() == (b / "episodes.csv").read_text()
 
 
@@ -47,7 +47,8 @@ def test_the_resolved_config_reproduces_the_run(tmp_path):
     (["--set", "layout=hex"], "layout = 'hex' is not allowed"),
     (["--set", "heuristics.namas_radius=-1"], "heuristics.namas_radius = -1.0 is out of range"),
     (["--set", "nonsense=3"], "unknown config key 'nonsense'"),
-    (["--episodes", "0"], "--episodes = 0 is out of range"),
+    (["--eval-episodes", "0"], "--eval-episodes = 0 is out of range"),
+    (["--episodes", "10"], "--episodes: greedy is a heuristic and does not train"),
     (["--config", "missing.toml"], "does not exist"),
     (["--set", "layout=file", "--set", "layout_file=nope.csv"], "layout_file 'nope.csv' does"),
 ])
