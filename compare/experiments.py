@@ -1,0 +1,192 @@
+"""Experiments as data: a TOML file under ``experiments/`` names the methods, the settings common
+to all runs, a grid of settings to vary, the seeds and a budget. It expands into *cells* — one
+(method, settings, seed) each — and every cell is a short list of command lines that write its
+results into one folder. The sweep runner (``compare.sweep``) executes cells; the report
+(``compare.report``) reads their folders.
+
+File format::
+
+    title = "Fig. 3a: average AoI against the number of UAVs (J = 100)"
+    figure = "aoi_vs"                 # how the report draws it (see FIGURES)
+    x = "num_uavs"                    # the grid key on the x axis (aoi_vs)
+    methods = ["rstd", "namas", "mfhppo"]
+    seeds = [0, 1, 2]
+    [set]                             # --set key=value for every cell (tables give dotted keys)
+    num_sensors = 100
+    [grid]                            # each key a list; the cells are their product
+    num_uavs = [1, 10, 30]
+    [budget]
+    train_episodes = 3000             # learners only
+    eval_episodes = 100
+
+A cell's folder holds ``run/`` (a ``train-rl``-style results folder with ``summary.json``) and,
+for the ``mfg`` method, ``solution/`` (a ``solve-mfg`` folder).
+"""
+
+from __future__ import annotations
+
+import itertools
+import re
+import sys
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from mfg.config import UserInputError, read_toml
+from rl.heuristics import HEURISTICS
+
+LEARNERS = ("mfhppo", "mfhppo-nolstm", "ppo", "madqn")
+MFG_METHODS = ("mfg",)
+METHODS = HEURISTICS + LEARNERS + MFG_METHODS
+FIGURES = ("aoi_vs", "learning_curves", "trajectories", "density", "price_of_anarchy",
+           "table")
+CELL_PLACEHOLDER = "{cell}"
+
+
+@dataclass(frozen=True)
+class Budget:
+    train_episodes: int = 3000
+    eval_episodes: int = 100
+
+    def scaled(self, train_episodes: int | None = None, eval_episodes: int | None = None,
+               ) -> Budget:
+        return replace(self, **{k: v for k, v in (("train_episodes", train_episodes),
+                                                   ("eval_episodes", eval_episodes))
+                                if v is not None})
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One run: a method, its settings (``key -> value`` for ``--set``) and a seed."""
+
+    experiment: str
+    method: str
+    settings: tuple[tuple[str, Any], ...]
+    seed: int
+
+    @property
+    def key(self) -> str:
+        """A readable, filesystem-safe, unique name for the cell's folder."""
+        parts = [self.method] + [f"{k}={_fmt(v)}" for k, v in self.settings] + [
+            f"seed={self.seed}"]
+        return re.sub(r"[^A-Za-z0-9_.=-]+", "-", "__".join(parts))
+
+    def value(self, key: str, default: Any = None) -> Any:
+        return dict(self.settings).get(key, default)
+
+
+@dataclass(frozen=True)
+class Experiment:
+    name: str
+    title: str
+    figure: str
+    methods: tuple[str, ...]
+    seeds: tuple[int, ...]
+    settings: tuple[tuple[str, Any], ...] = ()
+    grid: tuple[tuple[str, tuple[Any, ...]], ...] = ()
+    x: str | None = None
+    budget: Budget = field(default_factory=Budget)
+
+    def cells(self) -> list[Cell]:
+        """Every (method, grid point, seed); grid values override the common settings."""
+        keys = [k for k, _ in self.grid]
+        out = []
+        for method in self.methods:
+            for point in itertools.product(*(vals for _, vals in self.grid)):
+                merged = dict(self.settings) | dict(zip(keys, point, strict=True))
+                for seed in self.seeds:
+                    out.append(Cell(self.name, method, tuple(sorted(merged.items())), seed))
+        return out
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    return str(v)
+
+
+def _flatten(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in table.items():
+        if isinstance(v, Mapping):
+            out |= _flatten(v, f"{prefix}{k}.")
+        else:
+            out[prefix + k] = v
+    return out
+
+
+def _need(data: Mapping[str, Any], key: str, kind: type, where: str) -> Any:
+    if key not in data:
+        raise UserInputError(f"{where}: missing key {key!r}")
+    if not isinstance(data[key], kind):
+        raise UserInputError(f"{where}: {key} must be a {kind.__name__}, got {data[key]!r}")
+    return data[key]
+
+
+def load_experiment(path: str | Path) -> Experiment:
+    """Read and check one experiment file; errors name the file and the key."""
+    p = Path(path)
+    data = read_toml(p)
+    where = str(p)
+    known = {"title", "figure", "x", "methods", "seeds", "set", "grid", "budget"}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise UserInputError(f"{where}: unknown key {unknown[0]!r}: known keys are"
+                             f" {', '.join(sorted(known))}")
+    figure = _need(data, "figure", str, where)
+    if figure not in FIGURES:
+        raise UserInputError(f"{where}: figure = {figure!r} is not allowed: expected one of"
+                             f" {', '.join(FIGURES)}")
+    methods = tuple(_need(data, "methods", list, where))
+    bad = [m for m in methods if m not in METHODS]
+    if bad or not methods:
+        raise UserInputError(f"{where}: methods {bad or '[]'} not allowed: expected some of"
+                             f" {', '.join(METHODS)}")
+    seeds = tuple(_need(data, "seeds", list, where))
+    if not seeds or not all(isinstance(s, int) and s >= 0 for s in seeds):
+        raise UserInputError(f"{where}: seeds must be a non-empty list of integers >= 0")
+    grid = data.get("grid", {})
+    for k, v in grid.items():
+        if not isinstance(v, list) or not v:
+            raise UserInputError(f"{where}: grid.{k} must be a non-empty list")
+    budget = data.get("budget", {})
+    unknown_b = sorted(set(budget) - {"train_episodes", "eval_episodes"})
+    if unknown_b:
+        raise UserInputError(f"{where}: unknown key budget.{unknown_b[0]}")
+    for k, v in budget.items():
+        if not isinstance(v, int) or v < 1:
+            raise UserInputError(f"{where}: budget.{k} = {v!r} is out of range: allowed"
+                                 " [1, inf]")
+    x = data.get("x")
+    if figure == "aoi_vs" and x not in grid:
+        raise UserInputError(f"{where}: figure aoi_vs needs x = one of the grid keys")
+    return Experiment(
+        name=p.stem, title=_need(data, "title", str, where), figure=figure, methods=methods,
+        seeds=seeds, settings=tuple(sorted(_flatten(data.get("set", {})).items())),
+        grid=tuple((k, tuple(v)) for k, v in grid.items()), x=x, budget=Budget(**budget),
+    )
+
+
+def module_command(module: str) -> list[str]:
+    """Run one of our commands with this interpreter (no reliance on PATH)."""
+    return [sys.executable, "-m", module]
+
+
+def cell_commands(cell: Cell, budget: Budget) -> list[list[str]]:
+    """The command lines that produce a cell's folder (``{cell}`` stands for that folder)."""
+    sets = [a for k, v in cell.settings for a in ("--set", f"{k}={_fmt(v)}")]
+    common = [*sets, "--seed", str(cell.seed), "--no-progress"]
+    evaluate = ["--eval-episodes", str(budget.eval_episodes), "--out", f"{CELL_PLACEHOLDER}/run"]
+    if cell.method in HEURISTICS:
+        return [[*module_command("rl.cli"), "--algo", cell.method, *common, *evaluate]]
+    if cell.method in LEARNERS:
+        return [[*module_command("rl.cli"), "--algo", cell.method, *common,
+                 "--episodes", str(budget.train_episodes), *evaluate]]
+    solution = f"{CELL_PLACEHOLDER}/solution"
+    return [
+        [*module_command("mfg.cli"), *sets, "--set", f"seed={cell.seed}", "--no-progress",
+         "--out", solution],
+        [*module_command("compare.cli"), "evaluate-mfg", "--solution", solution, *common,
+         *evaluate],
+    ]
