@@ -1,0 +1,63 @@
+"""Cooperative optimum: adjoint gradient, optimality system vs full NLP, and coop <= Nash."""
+
+import numpy as np
+import pytest
+
+from mfg import cooperative as coop
+from mfg.config import UserInputError
+from mfg.nash import make_problem, solve_nash
+from mfg.scenario import Scenario
+from mfg.solver_config import SolverConfig
+
+COARSE = Scenario(num_sensors=8, episode_slots=5, layout="normal", seed=1, uav_start="depot")
+
+
+@pytest.fixture(scope="module")
+def coarse():
+    pr = make_problem(COARSE, SolverConfig(n=5, rtol=1e-6, max_iter=500))
+    return pr, solve_nash(pr), coop.solve_cooperative_optimality(pr)
+
+
+def test_age_adjoint_matches_finite_differences():
+    pr = make_problem(Scenario(num_sensors=6, episode_slots=4, seed=2), SolverConfig(n=6))
+    rng = np.random.default_rng(0)
+    K, N = pr.steps, pr.grid.size
+    rho = rng.uniform(0.2, 1.0, size=(K, N)) / pr.scenario.area**2
+    a0 = rng.uniform(1.0, 30.0, size=6)
+
+    def S(r):
+        return pr.dt * pr.ages.forward(r, a0, pr.dt)[1:].mean(axis=1).sum()
+
+    G = pr.ages.adjoint(rho, pr.ages.forward(rho, a0, pr.dt), pr.dt)
+    d = rng.normal(size=(K, N)) * rho
+    eps = 1e-4
+    fd = (S(rho + eps * d) - S(rho - eps * d)) / (2 * eps)
+    assert np.sum(G * d) == pytest.approx(fd, rel=1e-7)
+    assert G.max() <= 0.0  # more polling never makes the AoI worse
+
+
+def test_cooperative_not_worse_than_nash(coarse):
+    _, nash, co = coarse
+    assert nash.converged and co.converged
+    assert co.metrics["objective"] <= nash.metrics["objective"] * (1 + 1e-12)
+    gaps = np.array([r["exploitability"] for r in co.history])
+    assert np.all(gaps >= 0.0)
+
+
+def test_full_nlp_agrees_with_optimality_system(coarse):
+    pr, _, co = coarse
+    metrics, m, a = coop.solve_cooperative_nlp(pr, co)
+    assert metrics["return_status"] == "Solve_Succeeded"
+    # the NLP optimises over a superset of the optimality system's policies
+    assert metrics["objective"] <= co.metrics["objective"] * (1 + 1e-8)
+    assert metrics["objective"] == pytest.approx(co.metrics["objective"], rel=1e-6)
+    assert np.max(np.abs(m.sum(axis=(1, 2)) * pr.grid.h**2 - 1.0)) < 1e-8
+    builds = coop.NLP_BUILDS
+    coop.solve_cooperative_nlp(pr, co)  # same shape: reuses the built solver
+    assert coop.NLP_BUILDS == builds
+
+
+def test_nlp_refuses_fine_grids():
+    pr = make_problem(COARSE, SolverConfig(n=12))
+    with pytest.raises(UserInputError, match="nlp_max_n"):
+        coop.solve_cooperative_nlp(pr, None)
