@@ -1,0 +1,79 @@
+"""solve-mfg end to end: outputs, summary, resolved config round trip, and bad input."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from mfg.cli import load_configs, main
+
+SMALL = ["--set", "solver.n=12", "--set", "episode_slots=8", "--set", "num_sensors=15",
+         "--set", "layout=normal"]
+
+
+@pytest.fixture(scope="module")
+def both_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs") / "both"
+    assert main([*SMALL, "--mode", "both", "--out", str(out)]) == 0
+    return out
+
+
+def test_outputs_and_summary(both_run):
+    sol = np.load(both_run / "solution.npz")
+    assert set(sol.files) == {"x", "y", "t", "m", "vx", "vy", "u", "aoi", "sensors"}
+    K = sol["vx"].shape[0]
+    assert sol["m"].shape == (K + 1, 12, 12) and sol["t"].shape == (K + 1,)
+    assert sol["aoi"].shape == (K + 1, 15) and sol["sensors"].shape == (15, 2)
+    h = sol["x"][1] - sol["x"][0]
+    assert np.allclose(sol["m"].sum(axis=(1, 2)) * h * h, 1.0, atol=1e-12, rtol=0)
+    s = json.loads((both_run / "summary.json").read_text())
+    for mode in ("nash", "cooperative"):
+        r = s["results"][mode]
+        assert r["converged"] and r["final_exploitability"] >= 0
+        assert r["max_mass_error"] < 1e-12 and r["min_density"] >= 0
+        assert len(r["exploitability_history"]) == r["iterations"]
+    assert s["price_of_anarchy"] >= 1.0
+    assert "nlp" not in s["results"]["cooperative"]  # n = 12 > nlp_max_n: optimality system
+    assert s["versions"]["casadi"] and s["wall_time_s"] > 0
+    for fig in ("density_nash.png", "velocity_cooperative.png", "aoi.png", "convergence.png",
+                "config.toml", "seed.txt", "versions.json"):
+        assert (both_run / fig).stat().st_size > 0
+
+
+def test_resolved_config_reloads_to_the_same_settings(both_run):
+    scenario, solver = load_configs(str(both_run / "config.toml"), [])
+    assert solver.n == 12 and scenario.num_sensors == 15 and scenario.layout == "normal"
+
+
+@pytest.mark.parametrize("args, msg", [
+    (["--set", "solver.n=2"], "solver.n = 2 is out of range"),
+    (["--set", "solver.method=newton"], "solver.method = 'newton' is not allowed"),
+    (["--set", "v_max=-1"], "v_max = -1.0 is out of range"),
+    (["--set", "solver.bogus=1"], "unknown config key 'solver.bogus'"),
+    (["--mode", "selfish"], "invalid choice"),
+    (["--set", "solver.cooperative=nlp", "--set", "solver.n=40"], "nlp_max_n"),
+])
+def test_bad_input_exit_2_one_line_no_folder(tmp_path, capsys, args, msg):
+    out = tmp_path / "never"
+    try:
+        rc = main([*args, "--out", str(out)])
+    except SystemExit as exc:  # argparse's own errors (unknown choice) exit from the parser
+        rc = exc.code
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert msg in err and err.count("\n") == 1 and "Traceback" not in err
+    assert not out.exists() and not list(tmp_path.iterdir())
+
+
+def test_console_script_bad_mode_exit_code(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "mfg.cli", "--mode", "x", "--out",
+                        str(tmp_path / "o")], capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1
+
+
+def test_existing_out_folder_refused(tmp_path, capsys):
+    (tmp_path / "o").mkdir()
+    assert main([*SMALL, "--out", str(tmp_path / "o")]) == 2
+    assert "already exists" in capsys.readouterr().err
