@@ -63,8 +63,10 @@ def initial_density(scenario: Scenario, grid: Grid) -> np.ndarray:
     if scenario.uav_start == "uniform":
         return np.full((grid.n, grid.n), 1.0 / scenario.area**2)
     s2 = scenario.depot_std**2
-    m0 = grid.cell_average(lambda x, y: np.exp(
-        -((x - scenario.depot_x) ** 2 + (y - scenario.depot_y) ** 2) / (2 * s2)))
+    cx, cy = scenario.area * scenario.depot_x, scenario.area * scenario.depot_y  # fractions of L
+    with np.errstate(under="ignore"):  # far cells of a tight depot hold exactly zero mass
+        m0 = grid.cell_average(lambda x, y: np.exp(
+            -((x - cx) ** 2 + (y - cy) ** 2) / (2 * s2)))
     return m0 / (m0.sum() * grid.h**2)
 
 
