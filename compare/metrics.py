@@ -62,3 +62,17 @@ def distances_over_time(a: np.ndarray, b: np.ndarray, length: float
     l1 = np.array([l1_distance(x, y, length) for x, y in zip(a, b, strict=True)])
     w = np.array([w1(x, y) for x, y in zip(a, b, strict=True)])
     return l1, w
+
+
+def sampling_floor(pde: np.ndarray, samples: int, length: float,
+                   rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """(L1, W1) per time between the PDE density and a histogram of ``samples`` points drawn
+    from it: the distances a perfect simulator would show with that many UAV positions."""
+    n = pde.shape[-1]
+    h2 = (length / n) ** 2
+    draws = []
+    for m in pde:
+        p = np.clip(m.reshape(-1) * h2, 0.0, None)
+        counts = rng.multinomial(samples, p / p.sum())
+        draws.append(counts.reshape(n, n) / (samples * h2))
+    return distances_over_time(np.stack(draws), pde, length)

@@ -69,9 +69,10 @@ def check_matches(sol: Solution, core: SwarmCore, label: str = "solution") -> No
     if sol.sensors.shape != core.sensors.shape or not np.allclose(sol.sensors, core.sensors):
         raise UserInputError(f"sensors differ: {label} has {len(sol.sensors)} sensors, the"
                              f" scenario {len(core.sensors)} (same layout, seed and count?)")
-    if len(sol.t) - 1 != sc.episode_slots:
-        raise UserInputError(f"horizon differs: {label} has {len(sol.t) - 1} steps, the"
-                             f" scenario episode_slots = {sc.episode_slots}")
+    steps = len(sol.t) - 1
+    if not np.isclose(sol.t[-1], sc.horizon) or steps % sc.episode_slots:
+        raise UserInputError(f"horizon differs: {label} covers {sol.t[-1]:g} s in {steps} steps,"
+                             f" the scenario {sc.episode_slots} slots of {sc.slot:g} s")
 
 
 def bilinear(field: np.ndarray, centres: np.ndarray, pts: np.ndarray) -> np.ndarray:
@@ -102,7 +103,9 @@ class MFGPolicy:
         self.rng = rng
 
     def velocity(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray]:
-        k = min(core.state.t, self.sol.vx.shape[0] - 1)
+        # The PDE may take several steps per slot: use the field at the slot's start.
+        per_slot = self.sol.vx.shape[0] // core.scenario.episode_slots
+        k = min(core.state.t * per_slot, self.sol.vx.shape[0] - 1)
         pos = core.state.pos
         vx = bilinear(self.sol.vx[k], self.sol.x, pos)
         vy = bilinear(self.sol.vy[k], self.sol.x, pos)

@@ -8,22 +8,20 @@ resolved config, the seed, package versions, ``episodes.csv`` (one row per evalu
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 import time
 from collections.abc import Sequence
 from dataclasses import replace
-from pathlib import Path
 
 from tqdm import tqdm
 
 from mfg.commandline import Parser, add_config_options, keys_epilog, run_command
 from mfg.config import UserInputError, load_with_sections, to_mapping
-from mfg.results import check_out_dir, package_versions, results_dir, write_json
+from mfg.results import check_out_dir, results_dir
 from mfg.scenario import Scenario
-from rl.evaluate import EvalResult, evaluate
+from rl.eval_files import print_evaluation, write_evaluation
+from rl.evaluate import evaluate
 from rl.heuristics import HEURISTICS, HeuristicConfig, make_heuristic
-from rl.plots import plot_aoi_over_time
 
 SECTIONS = {"heuristics": HeuristicConfig}
 
@@ -49,14 +47,6 @@ def build_parser() -> Parser:
     return p
 
 
-def write_episodes_csv(path: Path, res: EvalResult) -> None:
-    with path.open("w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh)
-        w.writerow(["episode", "avg_aoi", "peak_aoi", "clipped_actions"])
-        for k, (a, p, c) in enumerate(zip(res.avg_aoi, res.peak_aoi, res.clipped, strict=True)):
-            w.writerow([k, f"{a:.6f}", f"{p:.6f}", int(c)])
-
-
 def evaluate_heuristic(args: argparse.Namespace, scenario: Scenario,
                        sections: dict) -> int:
     policy = make_heuristic(args.algo, sections["heuristics"])
@@ -69,14 +59,9 @@ def evaluate_heuristic(args: argparse.Namespace, scenario: Scenario,
             res = evaluate(policy, scenario, args.eval_episodes, scenario.seed,
                            progress=bar.update)
             bar.set_postfix(avg_aoi=f"{res.mean:.3f}")
-        write_episodes_csv(stage / "episodes.csv", res)
-        plot_aoi_over_time(stage / "aoi_over_time.png", res.costs, scenario.slot, args.algo)
-        summary = {"algo": args.algo, "seed": scenario.seed, **res.summary(),
-                   "wall_time_s": time.perf_counter() - start, "versions": package_versions()}
-        write_json(stage / "summary.json", summary)
-    m, h = res.mean, res.ci95
-    print(f"{args.algo}: average AoI {m:.3f} ± {h:.3f} s (95% CI, {args.eval_episodes} episodes)"
-          f" -> {args.out}")
+        write_evaluation(stage, res, scenario, args.algo,
+                         wall_time_s=time.perf_counter() - start)
+    print_evaluation(args.algo, res, args.out)
     return 0
 
 

@@ -69,6 +69,23 @@ def test_polling_follows_the_continuum_rule():
     assert np.all(pol_max.act(core)[2] == np.argmax(w))
 
 
+def test_substeps_use_the_field_at_each_slot_start():
+    sol = synthetic()
+    fine_vx = np.repeat(sol.vx, 3, axis=0)
+    fine_vx[0::3] *= 2.0  # the slot starts: double speed, to tell them apart
+    fine = Solution(x=sol.x, y=sol.y, t=np.linspace(0.0, SC.horizon, 3 * SC.episode_slots + 1),
+                    m=np.repeat(sol.m, 3, axis=0)[: 3 * SC.episode_slots + 1], vx=fine_vx,
+                    vy=np.repeat(sol.vy, 3, axis=0), aoi=sol.aoi, sensors=sol.sensors)
+    core = SwarmCore(SC, 1)
+    core.reset(np.random.default_rng(0))
+    pol = MFGPolicy(fine)
+    pol.reset(core, np.random.default_rng(0))
+    for _ in range(SC.episode_slots):
+        heading, speed, _ = pol.act(core)
+        np.testing.assert_allclose(speed, np.hypot(6.0, 4.0))
+        core.step(heading, speed, np.zeros((1, SC.num_uavs), dtype=int))
+
+
 def test_mismatched_scenario_is_refused_naming_both_sides():
     pol = MFGPolicy(synthetic())
     for other, fragment in [(Scenario(num_uavs=5, num_sensors=8, episode_slots=6), "sensors"),

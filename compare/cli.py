@@ -1,0 +1,172 @@
+"""``mfaoi-compare``: the MFG equilibrium against the simulator and the learners.
+
+Subcommands:
+
+- ``evaluate-mfg --solution DIR``: run the equilibrium feedback v* with the continuum polling
+  rule as a controller in the simulator, over seeded episodes with common random numbers, and
+  write the same evaluation folder as ``train-rl`` (``episodes.csv``, ``summary.json``, …).
+- ``density --solution DIR --policy NAME``: bin the UAV positions of a policy run in the
+  simulator on the PDE's grid and compare them with m(x, t): L1 and Wasserstein-1 over time,
+  heat maps side by side, a one-line verdict.
+
+The scenario is the one the solution was computed for (its ``config.toml``), with ``--set``
+overrides on top; a solution and a scenario that do not describe the same system (area,
+sensors, horizon, grid) are refused with a message naming both.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from compare.density import empirical_density
+from compare.metrics import distances_over_time, sampling_floor
+from compare.mfg_policy import MFGPolicy, check_matches, load_solution
+from compare.plots import plot_density_distances, plot_heatmaps
+from mfg.commandline import Parser, run_command
+from mfg.config import UserInputError, load_with_sections, to_mapping
+from mfg.results import check_out_dir, results_dir, write_json, write_text
+from mfg.scenario import Scenario
+from mfg.solver_config import SolverConfig
+from rl.core import SwarmCore
+from rl.eval_files import print_evaluation, write_evaluation
+from rl.evaluate import evaluate
+from rl.heuristics import HEURISTICS, HeuristicConfig, make_heuristic
+
+PROG = "mfaoi-compare"
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--solution", required=True, metavar="DIR",
+                   help="a solve-mfg results folder (solution.npz and config.toml)")
+    p.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
+                   help="override a setting of the solution's scenario (repeatable)")
+    p.add_argument("--seed", type=int, help="the run's seed (default: the solution's)")
+    p.add_argument("--out", required=True, metavar="DIR", help="results folder to create")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
+    p.add_argument("--no-progress", action="store_true", help="accepted for symmetry; no bar")
+
+
+def build_parser() -> Parser:
+    p = Parser(prog=PROG, description=__doc__.split("\n\n")[0],
+               formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", required=True, parser_class=Parser)
+    ev = sub.add_parser("evaluate-mfg", help="the MFG policy as a controller in the simulator")
+    _common(ev)
+    ev.add_argument("--eval-episodes", type=int, default=100, help="seeded episodes (100)")
+    ev.add_argument("--polling", choices=("sample", "max"), default="sample",
+                    help="continuum polling rule: sample pi_j, or its max-weight limit")
+    de = sub.add_parser("density", help="a policy's UAV density against the PDE's m(x, t)")
+    _common(de)
+    de.add_argument("--policy", default="mfg", choices=("mfg", *HEURISTICS),
+                    help="controller run in the simulator (default mfg)")
+    de.add_argument("--episodes", type=int, default=200,
+                    help="seeded episodes whose UAVs make the empirical density (200)")
+    return p
+
+
+def _positive(name: str, value: int) -> None:
+    if value < 1:
+        raise UserInputError(f"{name} = {value} is out of range: allowed [1, inf]")
+
+
+def load_solution_scenario(args: argparse.Namespace):
+    """The solution, and its scenario with the command line's overrides and seed."""
+    sol_dir = Path(args.solution)
+    sol = load_solution(sol_dir)
+    cfg = sol_dir / "config.toml"
+    if not cfg.is_file():
+        raise UserInputError(f"solution folder {str(sol_dir)!r} has no config.toml")
+    scenario, parts = load_with_sections(
+        Scenario, {"solver": SolverConfig, "heuristics": HeuristicConfig}, cfg, args.overrides)
+    if args.seed is not None:
+        scenario = dataclasses.replace(scenario, seed=args.seed)
+    return sol, scenario, parts
+
+
+def cmd_evaluate_mfg(args: argparse.Namespace) -> int:
+    _positive("--eval-episodes", args.eval_episodes)
+    check_out_dir(args.out, args.overwrite)
+    sol, scenario, parts = load_solution_scenario(args)
+    policy = MFGPolicy(sol, polling=args.polling)
+    start = time.perf_counter()
+    res = evaluate(policy, scenario, args.eval_episodes, scenario.seed)
+    config = {**to_mapping(scenario), **{k: to_mapping(v) for k, v in parts.items()}}
+    with results_dir(args.out, overwrite=args.overwrite, config=config,
+                     seed=scenario.seed) as stage:
+        write_evaluation(stage, res, scenario, "mfg", polling=args.polling,
+                         solution=str(Path(args.solution).resolve()),
+                         wall_time_s=time.perf_counter() - start)
+    print_evaluation("mfg", res, args.out)
+    return 0
+
+
+def verdict(l1: np.ndarray, w1: np.ndarray, floor_l1: np.ndarray, floor_w1: np.ndarray,
+            length: float, policy: str) -> str:
+    """One line with the numbers: how far the simulated density is from the PDE's, beside the
+    distance that sampling alone would leave with as many UAV positions."""
+    close = ("consistent with the PDE" if w1.mean() <= 1.1 * floor_w1.mean()
+             else "differs from the PDE")
+    return (f"{policy} {close}: W1 mean {w1.mean():.1f} m (max {w1.max():.1f} m) against a"
+            f" sampling floor of {floor_w1.mean():.1f} m; L1 mean {l1.mean():.3f} against"
+            f" {floor_l1.mean():.3f} (L1 is at most 2); consistent means W1 within 10% of the"
+            " floor")
+
+
+def cmd_density(args: argparse.Namespace) -> int:
+    _positive("--episodes", args.episodes)
+    check_out_dir(args.out, args.overwrite)
+    sol, scenario, parts = load_solution_scenario(args)
+    policy = MFGPolicy(sol) if args.policy == "mfg" else make_heuristic(
+        args.policy, parts["heuristics"])
+    check_matches(sol, SwarmCore(scenario, 1))  # for every policy, not only the MFG's
+    n = len(sol.x)
+    per_slot = (len(sol.t) - 1) // scenario.episode_slots
+    sim, res = empirical_density(policy, scenario, n, args.episodes, scenario.seed)
+    pde = sol.m[::per_slot]
+    l1, w1 = distances_over_time(sim, pde, scenario.area)
+    samples = args.episodes * scenario.num_uavs
+    floor_l1, floor_w1 = sampling_floor(pde, samples, scenario.area,
+                                        np.random.default_rng(scenario.seed))
+    line = verdict(l1, w1, floor_l1, floor_w1, scenario.area, args.policy)
+    config = {**to_mapping(scenario), **{k: to_mapping(v) for k, v in parts.items()}}
+    with results_dir(args.out, overwrite=args.overwrite, config=config,
+                     seed=scenario.seed) as stage:
+        t = np.arange(len(l1)) * scenario.slot
+        rows = "\n".join(f"{a:g},{b:.6f},{c:.4f},{d:.6f},{e:.4f}" for a, b, c, d, e in
+                         zip(t, l1, w1, floor_l1, floor_w1, strict=True))
+        write_text(stage / "density_distance.csv",
+                   "t_s,l1,w1_m,l1_sampling_floor,w1_sampling_floor_m\n" + rows + "\n")
+        np.savez_compressed(stage / "density.npz", t=t, sim=sim, pde=pde)
+        plot_density_distances(stage / "density_distance.png", t, l1, w1, args.policy)
+        plot_heatmaps(stage / "density_heatmaps.png", sim, pde, scenario, sol.sensors,
+                      args.policy)
+        write_json(stage / "summary.json", {
+            "policy": args.policy, "episodes": args.episodes, "grid_n": n,
+            "samples_per_slot": samples, "l1": l1, "w1_m": w1, "l1_mean": l1.mean(),
+            "w1_mean_m": w1.mean(), "l1_sampling_floor_mean": floor_l1.mean(),
+            "w1_sampling_floor_mean_m": floor_w1.mean(),
+            "avg_aoi_mean": res.mean, "avg_aoi_ci95": res.ci95, "verdict": line})
+    print(line)
+    return 0
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.command == "evaluate-mfg":
+        return cmd_evaluate_mfg(args)
+    return cmd_density(args)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_command(_main, PROG, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

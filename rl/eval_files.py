@@ -1,0 +1,37 @@
+"""An evaluation on disk: ``episodes.csv``, ``summary.json`` and ``aoi_over_time.png``, the
+same files for every controller (heuristic, learned or MFG), so that reports read them alike."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+from typing import Any
+
+from mfg.results import package_versions, write_json
+from mfg.scenario import Scenario
+from rl.evaluate import EvalResult
+from rl.plots import plot_aoi_over_time
+
+
+def write_episodes_csv(path: Path, res: EvalResult) -> None:
+    with path.open("w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(["episode", "avg_aoi", "peak_aoi", "clipped_actions"])
+        for k, (a, p, c) in enumerate(zip(res.avg_aoi, res.peak_aoi, res.clipped, strict=True)):
+            w.writerow([k, f"{a:.6f}", f"{p:.6f}", int(c)])
+
+
+def write_evaluation(folder: Path, res: EvalResult, scenario: Scenario, algo: str,
+                     **extra: Any) -> dict:
+    """Write the three files of an evaluation into ``folder``; returns the summary."""
+    write_episodes_csv(folder / "episodes.csv", res)
+    plot_aoi_over_time(folder / "aoi_over_time.png", res.costs, scenario.slot, algo)
+    summary = {"algo": algo, "seed": scenario.seed, **res.summary(), **extra,
+               "versions": package_versions()}
+    write_json(folder / "summary.json", summary)
+    return summary
+
+
+def print_evaluation(algo: str, res: EvalResult, out: str | Path) -> None:
+    print(f"{algo}: average AoI {res.mean:.3f} ± {res.ci95:.3f} s (95% CI,"
+          f" {len(res.avg_aoi)} episodes) -> {out}")

@@ -1,0 +1,73 @@
+"""mfaoi-compare end to end on a tiny solved scenario, and its bad-input handling."""
+
+import json
+
+import numpy as np
+import pytest
+
+from compare.cli import main as compare_main
+from mfg.cli import main as solve_main
+
+TINY = ["--set", "num_uavs=4", "--set", "num_sensors=6", "--set", "episode_slots=6",
+        "--set", "solver.n=8"]
+
+
+@pytest.fixture(scope="module")
+def solution(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sol") / "mfg"
+    assert solve_main([*TINY, "--out", str(out), "--no-figures"]) == 0
+    return out
+
+
+def test_evaluate_mfg_writes_an_evaluation_folder(solution, tmp_path):
+    out = tmp_path / "eval"
+    assert compare_main(["evaluate-mfg", "--solution", str(solution), "--eval-episodes", "8",
+                         "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["algo"] == "mfg" and summary["episodes"] == 8
+    assert summary["avg_aoi_mean"] > 0 and (out / "episodes.csv").is_file()
+    again = tmp_path / "again"
+    compare_main(["evaluate-mfg", "--solution", str(solution), "--eval-episodes", "8",
+                  "--out", str(again)])
+    assert (again / "episodes.csv").read_text() == (out / "episodes.csv").read_text()
+
+
+def test_density_comparison_reports_distances_and_a_verdict(solution, tmp_path, capsys):
+    out = tmp_path / "dens"
+    assert compare_main(["density", "--solution", str(solution), "--episodes", "20",
+                         "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert len(summary["w1_m"]) == 7 and summary["w1_mean_m"] >= 0
+    assert summary["verdict"] in capsys.readouterr().out
+    with np.load(out / "density.npz") as d:
+        assert d["sim"].shape == d["pde"].shape == (7, 8, 8)
+        np.testing.assert_allclose(d["sim"].sum(axis=(1, 2)) * (1000 / 8) ** 2, 1.0)
+    for png in ("density_heatmaps.png", "density_distance.png"):
+        assert (out / png).read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["--set", "num_sensors=7"], "sensors differ: solution has 6 sensors, the scenario 7"),
+    (["--seed", "5"], "sensors differ"),
+    (["--set", "episode_slots=9"], "horizon differs: solution covers 6 s"),
+    (["--eval-episodes", "0"], "--eval-episodes = 0 is out of range"),
+])
+def test_mismatches_exit_2_naming_both_sides(solution, tmp_path, capsys, args, fragment):
+    assert compare_main(["evaluate-mfg", "--solution", str(solution), "--out",
+                         str(tmp_path / "x"), *args]) == 2
+    err = capsys.readouterr().err
+    assert fragment in err and err.count("\n") == 1
+    assert not (tmp_path / "x").exists()
+
+
+def test_missing_and_corrupt_solutions(tmp_path, capsys):
+    assert compare_main(["density", "--solution", str(tmp_path / "none"), "--out",
+                         str(tmp_path / "x")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "solution.npz").write_bytes(b"garbage")
+    assert compare_main(["evaluate-mfg", "--solution", str(bad), "--out",
+                         str(tmp_path / "y")]) == 2
+    assert "cannot be read" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad"]
