@@ -40,7 +40,7 @@ LEARNERS = ("mfhppo", "mfhppo-nolstm", "ppo", "madqn")
 MFG_METHODS = ("mfg",)
 METHODS = HEURISTICS + LEARNERS + MFG_METHODS
 FIGURES = ("aoi_vs", "learning_curves", "trajectories", "density", "price_of_anarchy",
-           "table")
+           "consistency")
 CELL_PLACEHOLDER = "{cell}"
 
 
@@ -185,7 +185,8 @@ def cell_commands(cell: Cell, budget: Budget) -> list[list[str]]:
                  "--episodes", str(budget.train_episodes), *evaluate]]
     solution = f"{CELL_PLACEHOLDER}/solution"
     return [
-        [*module_command("mfg.cli"), *sets, "--set", f"seed={cell.seed}", "--no-progress",
+        # --mode both: the cooperative optimum and the price of anarchy come with every solve.
+        [*module_command("mfg.cli"), *sets, "--set", f"seed={cell.seed}", "--mode", "both",
          "--out", solution],
         [*module_command("compare.cli"), "evaluate-mfg", "--solution", solution, *common,
          *evaluate],

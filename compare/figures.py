@@ -1,0 +1,316 @@
+"""The report's figures and tables, one renderer per experiment kind.
+
+A renderer takes the experiment, the rows of its finished cells (:class:`CellResult`) and an
+output folder; it writes PNG and CSV files there and returns Markdown that shows them.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from collections import defaultdict
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from compare.experiments import Experiment  # noqa: E402
+from rl.evaluate import mean_ci95  # noqa: E402
+
+
+@dataclass(frozen=True)
+class CellResult:
+    """A finished cell: what it ran and what its folder holds."""
+
+    method: str
+    settings: dict[str, Any]
+    seed: int
+    folder: Path
+    summary: dict[str, Any]
+
+    @property
+    def run(self) -> Path:
+        return self.folder / "run"
+
+    @property
+    def solution(self) -> Path:
+        return self.folder / "solution"
+
+
+def _csv_text(header: list[str], rows: list[list[Any]]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    w.writerows(rows)
+    return buf.getvalue()
+
+
+def _fmt(m: float, h: float) -> str:
+    return f"{m:.2f}" if not math.isfinite(h) else f"{m:.2f} ± {h:.2f}"
+
+
+def aggregate(rows: list[CellResult], key: Callable[[CellResult], Any]
+              ) -> dict[Any, tuple[float, float, int]]:
+    """Mean ± 95% CI of the evaluated average AoI per group: over seeds when there are several,
+    else the single run's CI over its evaluation episodes."""
+    groups: dict[Any, list[CellResult]] = defaultdict(list)
+    for r in rows:
+        groups[key(r)].append(r)
+    out = {}
+    for k, rs in groups.items():
+        vals = np.array([r.summary["avg_aoi_mean"] for r in rs])
+        m, h = mean_ci95(vals)
+        if len(rs) == 1:
+            h = rs[0].summary.get("avg_aoi_ci95") or math.nan
+        out[k] = (m, h, len(rs))
+    return out
+
+
+def render_aoi_vs(exp: Experiment, rows: list[CellResult], out: Path) -> str:
+    """Average AoI against one grid key, one line per method (paper Figs. 3a and 3b)."""
+    x = exp.x
+    agg = aggregate(rows, lambda r: (r.method, r.settings[x]))
+    methods = [m for m in exp.methods if any(k[0] == m for k in agg)]
+    xs = sorted({k[1] for k in agg})
+    fig, ax = plt.subplots(figsize=(6.4, 4))
+    for m in methods:
+        pts = [(v, *agg[(m, v)][:2]) for v in xs if (m, v) in agg]
+        xv, mv, hv = (np.array(c, dtype=float) for c in zip(*pts, strict=True))
+        ax.errorbar(xv, mv, yerr=np.nan_to_num(hv), marker="o", capsize=3, label=m)
+    ax.set_xlabel(x)
+    ax.set_ylabel("average AoI [s]")
+    ax.set_title(exp.title, fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / f"{exp.name}.png", dpi=120)
+    plt.close(fig)
+    table = [[m, v, *agg[(m, v)]] for m in methods for v in xs if (m, v) in agg]
+    (out / f"{exp.name}.csv").write_text(_csv_text(["method", x, "avg_aoi_mean", "ci95",
+                                                    "seeds"], table))
+    head = f"| {x} | " + " | ".join(methods) + " |\n|" + "---|" * (len(methods) + 1) + "\n"
+    body = "".join(
+        f"| {v} | " + " | ".join(_fmt(*agg[(m, v)][:2]) if (m, v) in agg else "–"
+                                 for m in methods) + " |\n" for v in xs)
+    return f"![{exp.name}]({exp.name}.png)\n\nAverage AoI [s], mean ± 95% CI:\n\n{head}{body}"
+
+
+def _learning_rows(r: CellResult) -> list[dict[str, str]] | None:
+    path = r.run / "metrics.csv"
+    if not path.is_file():
+        return None
+    return list(csv.DictReader(path.read_text().splitlines()))
+
+
+def render_learning_curves(exp: Experiment, rows: list[CellResult], out: Path) -> str:
+    """Training cost per episode, averaged over seeds and smoothed (paper Figs. 4 and 6)."""
+    curves: dict[str, list[np.ndarray]] = defaultdict(list)
+    for r in rows:
+        data = _learning_rows(r)
+        if not data:
+            continue
+        col = "avg_aoi" if "avg_aoi" in data[0] else "cost"
+        label = r.method + "".join(f", {k}={v}" for k, v in sorted(r.settings.items())
+                                   if k in _varied(exp))
+        curves[label].append(np.array([float(d[col]) for d in data]))
+    if not curves:
+        return "No learner cell of this experiment wrote training metrics.\n"
+    fig, ax = plt.subplots(figsize=(6.4, 4))
+    table = []
+    for label, cs in curves.items():
+        n = min(len(c) for c in cs)
+        mean = np.mean([c[:n] for c in cs], axis=0)
+        w = max(1, n // 20)
+        smooth = np.convolve(mean, np.ones(w) / w, mode="valid")
+        ax.plot(np.arange(len(smooth)) + w, smooth, label=f"{label} ({len(cs)} seeds)")
+        tail = mean[-max(1, n // 10):].mean()
+        table.append([label, n, len(cs), f"{mean[:max(1, n // 10)].mean():.3f}", f"{tail:.3f}"])
+    ax.set_xlabel("training episode")
+    ax.set_ylabel("average AoI of the episode [s]")
+    ax.set_title(exp.title, fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / f"{exp.name}.png", dpi=120)
+    plt.close(fig)
+    header = ["run", "episodes", "seeds", "first_10pct_avg_aoi", "last_10pct_avg_aoi"]
+    (out / f"{exp.name}.csv").write_text(_csv_text(header, table))
+    md = "| " + " | ".join(header) + " |\n|" + "---|" * len(header) + "\n"
+    md += "".join("| " + " | ".join(str(c) for c in row) + " |\n" for row in table)
+    return f"![{exp.name}]({exp.name}.png)\n\n{md}"
+
+
+def _varied(exp: Experiment) -> set[str]:
+    return {k for k, _ in exp.grid}
+
+
+def load_controller(r: CellResult):
+    """The policy a cell trained or solved, and the scenario it acts in."""
+    from compare.mfg_policy import MFGPolicy, load_solution
+    from mfg.config import load_with_sections
+    from mfg.scenario import Scenario
+    from mfg.solver_config import SolverConfig
+    from rl.heuristics import HEURISTICS, HeuristicConfig, make_heuristic
+
+    scenario, parts = load_with_sections(
+        Scenario, {"heuristics": HeuristicConfig, "solver": SolverConfig},
+        r.run / "config.toml") if r.method in HEURISTICS + ("mfg",) else (None, None)
+    if r.method in HEURISTICS:
+        return make_heuristic(r.method, parts["heuristics"]), scenario
+    if r.method == "mfg":
+        return MFGPolicy(load_solution(r.solution)), scenario
+    from rl.learned import load_policy
+
+    return load_policy(r.run)
+
+
+def render_trajectories(exp: Experiment, rows: list[CellResult], out: Path) -> str:
+    """One seeded episode per cell (first seed), every UAV's path over the sensors (Fig. 5)."""
+    from mfg.layouts import scenario_sensors
+    from rl.core import SwarmCore
+    from rl.evaluate import episode_rngs, run_episodes
+
+    cells = [r for r in rows if r.seed == min(x.seed for x in rows)]
+    if not cells:
+        return "No finished cell.\n"
+    fig, axes = plt.subplots(1, len(cells), figsize=(3.6 * len(cells), 3.8), squeeze=False)
+    for ax, r in zip(axes[0], cells, strict=True):
+        policy, scenario = load_controller(r)
+        core = SwarmCore(replace(scenario, num_uavs=min(scenario.num_uavs, 20)), 1)
+        track: list[np.ndarray] = []
+        env_rng, pol_rng = episode_rngs(scenario.seed)
+        run_episodes(policy, core, env_rng, pol_rng, lambda c: track.append(c.state.pos[0]))
+        path = np.stack(track)  # (T+1, I, 2)
+        sensors = scenario_sensors(scenario)
+        ax.scatter(sensors[:, 0], sensors[:, 1], s=5, c="k", label="sensors")
+        for i in range(path.shape[1]):
+            ax.plot(path[:, i, 0], path[:, i, 1], lw=0.8)
+            ax.plot(*path[0, i], "o", ms=2, c="grey")
+        ax.set_xlim(0, scenario.area)
+        ax.set_ylim(0, scenario.area)
+        ax.set_aspect("equal")
+        ax.set_title(f"{r.method}, {scenario.layout}", fontsize=9)
+    fig.suptitle(exp.title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(out / f"{exp.name}.png", dpi=110)
+    plt.close(fig)
+    return f"![{exp.name}]({exp.name}.png)\n\nOne seeded episode per panel; dots mark starts.\n"
+
+
+def render_price_of_anarchy(exp: Experiment, rows: list[CellResult], out: Path) -> str:
+    """Nash against cooperative social cost from each mfg cell's solve-mfg --mode both."""
+    import json
+
+    table = []
+    for r in rows:
+        if r.method != "mfg":
+            continue
+        s = json.loads((r.solution / "summary.json").read_text())
+        label = ", ".join(f"{k}={v}" for k, v in sorted(r.settings.items()) if k in _varied(exp))
+        sc = s.get("social_cost", {})
+        table.append([label or "default", r.seed, f"{sc.get('nash', math.nan):.4f}",
+                      f"{sc.get('cooperative', math.nan):.4f}",
+                      f"{s.get('price_of_anarchy', math.nan):.5f}"])
+    header = ["setting", "seed", "nash_social_cost", "cooperative_social_cost",
+              "price_of_anarchy"]
+    (out / f"{exp.name}.csv").write_text(_csv_text(header, table))
+    md = "| " + " | ".join(header) + " |\n|" + "---|" * len(header) + "\n"
+    return md + "".join("| " + " | ".join(str(c) for c in row) + " |\n" for row in table)
+
+
+def render_density(exp: Experiment, rows: list[CellResult], out: Path) -> str:
+    """Each method's simulated density against the PDE of the same scenario and seed."""
+    from compare.density import empirical_density
+    from compare.metrics import distances_over_time, sampling_floor
+
+    sols = {(tuple(sorted(r.settings.items())), r.seed): r for r in rows if r.method == "mfg"}
+    fig, ax = plt.subplots(figsize=(6.4, 4))
+    table = []
+    for r in rows:
+        ref = sols.get((tuple(sorted(r.settings.items())), r.seed))
+        if ref is None:
+            continue
+        from compare.mfg_policy import load_solution
+
+        sol = load_solution(ref.solution)
+        policy, scenario = load_controller(r)
+        per_slot = (len(sol.t) - 1) // scenario.episode_slots
+        pde = sol.m[::per_slot]
+        episodes = 50
+        sim, _ = empirical_density(policy, scenario, len(sol.x), episodes, scenario.seed)
+        _, w1 = distances_over_time(sim, pde, scenario.area)
+        _, floor = sampling_floor(pde, episodes * scenario.num_uavs, scenario.area,
+                                  np.random.default_rng(scenario.seed))
+        t = np.arange(len(w1)) * scenario.slot
+        ax.plot(t, w1, label=f"{r.method} (seed {r.seed})")
+        table.append([r.method, r.seed, f"{w1.mean():.1f}", f"{w1.max():.1f}",
+                      f"{floor.mean():.1f}"])
+    if not table:
+        return "No method has an mfg solution of the same scenario to compare with.\n"
+    ax.plot(t, floor, "k--", label="sampling floor")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("W1 to the PDE density [m]")
+    ax.set_title(exp.title, fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / f"{exp.name}.png", dpi=120)
+    plt.close(fig)
+    header = ["method", "seed", "w1_mean_m", "w1_max_m", "w1_sampling_floor_m"]
+    (out / f"{exp.name}.csv").write_text(_csv_text(header, table))
+    md = "| " + " | ".join(header) + " |\n|" + "---|" * len(header) + "\n"
+    md += "".join("| " + " | ".join(str(c) for c in row) + " |\n" for row in table)
+    return f"![{exp.name}]({exp.name}.png)\n\n{md}"
+
+
+def render_consistency(exp: Experiment, rows: list[CellResult], out: Path) -> str:
+    """Swarms flying the solved v*: final-density error against the PDE per swarm size."""
+    from compare.consistency import density_error_vs_swarm_size, fitted_slope
+    from compare.mfg_policy import load_solution
+
+    sizes = [10, 100, 1000, 10000]
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    table = []
+    for r in rows:
+        if r.method != "mfg":
+            continue
+        _, scenario = load_controller(r)
+        sol = load_solution(r.solution)
+        res = density_error_vs_swarm_size(sol, scenario, sizes, agents_per_size=100_000,
+                                          nbin=4, seed=r.seed)
+        err = [x.rms_error for x in res]
+        slope = fitted_slope(sizes, err)
+        ax.loglog(sizes, err, "o-", label=f"seed {r.seed}: slope {slope:.2f}")
+        table.append([r.seed, *(f"{e:.4f}" for e in err), f"{slope:.3f}"])
+    if not table:
+        return "No mfg cell.\n"
+    ax.loglog(sizes, err[0] * (np.array(sizes) / sizes[0]) ** -0.5, "k--", label="I^(-1/2)")
+    ax.set_xlabel("UAVs I")
+    ax.set_ylabel("RMS error of final 4x4 cell masses")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / f"{exp.name}.png", dpi=120)
+    plt.close(fig)
+    header = ["seed", *(f"I={s}" for s in sizes), "slope"]
+    (out / f"{exp.name}.csv").write_text(_csv_text(header, table))
+    md = "| " + " | ".join(header) + " |\n|" + "---|" * len(header) + "\n"
+    md += "".join("| " + " | ".join(str(c) for c in row) + " |\n" for row in table)
+    return f"![{exp.name}]({exp.name}.png)\n\n{md}"
+
+
+RENDERERS = {
+    "aoi_vs": render_aoi_vs,
+    "learning_curves": render_learning_curves,
+    "trajectories": render_trajectories,
+    "price_of_anarchy": render_price_of_anarchy,
+    "density": render_density,
+    "consistency": render_consistency,
+}
