@@ -11,7 +11,7 @@ import io
 import math
 from collections import defaultdict
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -183,10 +183,12 @@ def render_trajectories(exp: Experiment, rows: list[CellResult], out: Path) -> s
     fig, axes = plt.subplots(1, len(cells), figsize=(3.6 * len(cells), 3.8), squeeze=False)
     for ax, r in zip(axes[0], cells, strict=True):
         policy, scenario = load_controller(r)
-        core = SwarmCore(replace(scenario, num_uavs=min(scenario.num_uavs, 20)), 1)
+        core = SwarmCore(scenario, 1)
         track: list[np.ndarray] = []
         env_rng, pol_rng = episode_rngs(scenario.seed)
-        run_episodes(policy, core, env_rng, pol_rng, lambda c: track.append(c.state.pos[0]))
+        # The core updates positions in place: keep copies.
+        run_episodes(policy, core, env_rng, pol_rng,
+                     lambda c, tr=track: tr.append(c.state.pos[0].copy()))
         path = np.stack(track)  # (T+1, I, 2)
         sensors = scenario_sensors(scenario)
         ax.scatter(sensors[:, 0], sensors[:, 1], s=5, c="k", label="sensors")
