@@ -1,0 +1,253 @@
+"""mfaoi-sweep: the tiny heuristic grid runs locally and on Ray (local mode) to the same merged
+table; finished cells are kept, killed, half-written or corrupt ones are redone and never
+merged; Ctrl-C leaves no staging folder and no process behind; bad input exits 2, one line."""
+
+import csv
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from compare import sweep
+from compare.experiments import cell_commands, load_experiment
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ROOT / "experiments" / "tiny.toml"
+METRIC_COLUMNS = ("experiment", "method", "num_uavs", "seed", "status", *sweep.METRICS)
+
+# The local run happens in a fresh interpreter so that it can report what it imported.
+_REPORT_IMPORTS = ("import json, sys; from compare.sweep import main; rc = main(sys.argv[1:]);"
+                   " print(json.dumps({'rc': rc, 'ray': 'ray' in sys.modules}))")
+
+
+@pytest.fixture(scope="module")
+def local_sweep(tmp_path_factory):
+    out = tmp_path_factory.mktemp("local") / "sweep"
+    proc = subprocess.run([sys.executable, "-c", _REPORT_IMPORTS, str(TINY), "--out", str(out),
+                           "--workers", "2"], capture_output=True, text=True, timeout=180,
+                          cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    return out, json.loads(proc.stdout.splitlines()[-1])
+
+
+def rows(out: Path) -> list[dict]:
+    return json.loads((out / "results.json").read_text())["rows"]
+
+
+def metric_rows(out: Path) -> list[tuple]:
+    return [tuple(r[c] for c in METRIC_COLUMNS) for r in rows(out)]
+
+
+def copy_of(local_sweep, tmp_path: Path) -> Path:
+    dst = tmp_path / "sweep"
+    shutil.copytree(local_sweep[0], dst)
+    return dst
+
+
+def cell_dirs(out: Path) -> dict[str, Path]:
+    return {p.name: p for p in (out / "cells").iterdir() if not p.name.startswith(".")}
+
+
+def markers_mtime(out: Path) -> dict[str, int]:
+    return {k: (p / "cell.json").stat().st_mtime_ns for k, p in cell_dirs(out).items()}
+
+
+def test_local_sweep_merges_every_cell_without_importing_ray(local_sweep):
+    out, report = local_sweep
+    assert report == {"rc": 0, "ray": False}
+    table = rows(out)
+    assert [(r["method"], r["num_uavs"]) for r in table] == [
+        ("rstd", 2), ("rstd", 3), ("greedy", 2), ("greedy", 3)]
+    for r in table:
+        assert r["status"] == "done" and r["error"] == ""
+        assert r["num_sensors"] == 8 and r["episode_slots"] == 10 and r["seed"] == 0
+        summary = json.loads((out / r["folder"] / "run" / "summary.json").read_text())
+        assert {m: r[m] for m in sweep.METRICS} == {m: summary[m] for m in sweep.METRICS}
+        assert r["episodes"] == 6 and r["wall_time_s"] > 0
+        marker = json.loads((out / r["folder"] / "cell.json").read_text())
+        assert marker["returncodes"] == [0] and marker["cell"]["method"] == r["method"]
+        listed = {f["path"]: f for f in marker["files"]}
+        assert {"run/summary.json", "run/config.toml", "logs/0.stderr"} <= set(listed)
+        assert listed["run/summary.json"]["sha256"] == sweep._sha256(
+            out / r["folder"] / "run" / "summary.json")
+    # The CSV carries the same values, floats to the last digit.
+    with open(out / "results.csv", newline="") as fh:
+        csv_rows = list(csv.DictReader(fh))
+    assert [float(c["avg_aoi_mean"]) for c in csv_rows] == [r["avg_aoi_mean"] for r in table]
+    assert [c["status"] for c in csv_rows] == ["done"] * 4
+    assert (out / "experiment.toml").read_text() == TINY.read_text()
+    assert json.loads((out / "sweep.json").read_text())["budget"]["eval_episodes"] == 6
+    assert not list((out / "cells").glob(".*"))
+
+
+def test_a_second_sweep_keeps_finished_cells(local_sweep, tmp_path, capsys):
+    out = copy_of(local_sweep, tmp_path)
+    before = markers_mtime(out)
+    assert sweep.main([str(TINY), "--out", str(out), "--workers", "1"]) == 0
+    assert "4 of 4 cells kept, 0 to run" in capsys.readouterr().err
+    assert markers_mtime(out) == before
+    assert metric_rows(out) == metric_rows(local_sweep[0])
+
+
+def test_budget_and_seed_flags_override_the_file(local_sweep, tmp_path, capsys):
+    out = copy_of(local_sweep, tmp_path)
+    assert sweep.main([str(TINY), "--out", str(out), "--seeds", "0,5", "--dry-run"]) == 0
+    states = [line.split("\t") for line in capsys.readouterr().out.splitlines()]
+    assert len(states) == 8
+    assert sorted(s for _, s in states) == ["done"] * 4 + ["to run"] * 4
+    # A new evaluation budget changes every heuristic command: nothing old counts.
+    assert sweep.main([str(TINY), "--out", str(out), "--eval-episodes", "3", "--dry-run"]) == 0
+    assert [line.split("\t")[1] for line in capsys.readouterr().out.splitlines()] == [
+        "to run"] * 4
+    # The training budget does not touch heuristic commands.
+    assert sweep.main([str(TINY), "--out", str(out), "--train-episodes", "7", "--dry-run"]) == 0
+    assert [line.split("\t")[1] for line in capsys.readouterr().out.splitlines()] == [
+        "done"] * 4
+
+
+@pytest.mark.filterwarnings("ignore::DeprecationWarning:ray")
+def test_ray_local_mode_gives_the_same_table(local_sweep, tmp_path):
+    pytest.importorskip("ray", reason="Ray is not installed (pip install '.[ray]')")
+    out = tmp_path / "ray"
+    assert sweep.main([str(TINY), "--out", str(out), "--backend", "ray", "--workers", "2"]) == 0
+    assert metric_rows(out) == metric_rows(local_sweep[0])
+    assert all(r["status"] == "done" for r in rows(out))
+    assert not list((out / "cells").glob(".*"))
+
+
+_DIE_MIDWAY = ("import os, pathlib, signal, sys; pathlib.Path(sys.argv[1], 'half').write_text('x');"
+               " print('about to die', file=sys.stderr, flush=True);"
+               " os.kill(os.getpid(), signal.SIGKILL)")
+
+
+def test_killed_and_corrupt_cells_are_redone_by_the_next_sweep(local_sweep, tmp_path,
+                                                              monkeypatch, capsys):
+    out = copy_of(local_sweep, tmp_path)
+    victim = next(k for k in cell_dirs(out) if k.startswith("greedy") and "num_uavs=3" in k)
+    shutil.rmtree(out / "cells" / victim)
+    stale = out / "cells" / f".{victim}.partial-deadbeef"  # left by a sweep killed with -9
+    (stale / "run").mkdir(parents=True)
+    kept = markers_mtime(out)
+
+    def dying_commands(cell, budget):
+        commands = cell_commands(cell, budget)
+        if cell.key != victim:
+            return commands
+        return [[sys.executable, "-c", _DIE_MIDWAY, "{cell}"], *commands]
+
+    monkeypatch.setattr(sweep, "cell_commands", dying_commands)
+    assert sweep.main([str(TINY), "--out", str(out), "--workers", "2"]) == 1
+    assert "removed stale staging folder" in capsys.readouterr().err
+    row = next(r for r in rows(out) if r["folder"] is None)
+    assert row["status"] == "failed" and row["avg_aoi_mean"] is None
+    assert row["error"] == "command 1 killed by SIGKILL: about to die"
+    failure = json.loads((out / "failed" / f"{victim}.json").read_text())
+    assert failure["returncodes"] == [-signal.SIGKILL] and "about to die" in failure["stderr_tail"]
+    assert not (out / "cells" / victim).exists() and not list((out / "cells").glob(".*"))
+    assert markers_mtime(out) == kept  # the others were not touched
+
+    # The next sweep redoes the killed cell, and a cell corrupted meanwhile, in one go.
+    monkeypatch.undo()
+    corrupt = next(k for k in kept if k.startswith("rstd"))
+    _corrupt(out / "cells" / corrupt, "summary unparsable, same size")
+    assert sweep.main([str(TINY), "--out", str(out), "--workers", "2"]) == 0
+    err = capsys.readouterr().err
+    assert f"redo {corrupt}: run/summary.json is not valid JSON" in err
+    assert "2 of 4 cells kept, 2 to run" in err
+    assert metric_rows(out) == metric_rows(local_sweep[0])
+    assert not (out / "failed" / f"{victim}.json").exists()
+
+
+def _corrupt(folder: Path, how: str) -> None:
+    summary = folder / "run" / "summary.json"
+    if how == "marker bad JSON":
+        (folder / "cell.json").write_text('{"format": 1, "cell": ')
+    elif how == "marker missing":
+        (folder / "cell.json").unlink()
+    elif how == "summary missing":
+        summary.unlink()
+    elif how == "summary unparsable, same size":  # passes the size check, fails the parse
+        summary.write_bytes(b"x" * summary.stat().st_size)
+    elif how == "summary without the metric":
+        summary.write_text(json.dumps({"avg_aoi_mean": None}))
+
+
+def test_corrupt_cell_folders_are_never_merged(local_sweep, tmp_path):
+    out = copy_of(local_sweep, tmp_path)
+    hows = ["marker bad JSON", "marker missing", "summary missing",
+            "summary unparsable, same size"]
+    for folder, how in zip([p for _, p in sorted(cell_dirs(out).items())], hows, strict=True):
+        _corrupt(folder, how)
+    jobs = sweep.plan(load_experiment(TINY), load_experiment(TINY).budget)
+    assert [r["status"] for r in sweep.table(jobs, sweep.SweepDir(out))] == ["missing"] * 4
+    extra = tmp_path / "extra"
+    shutil.copytree(local_sweep[0] / "cells" / jobs[0].key, extra)
+    _corrupt(extra, "summary without the metric")
+    state = sweep.inspect_cell(extra, jobs[0])
+    assert not state.valid and "run/summary.json" in state.reason
+
+
+def _processes_mentioning(text: str) -> list[str]:
+    found = []
+    for proc in Path("/proc").iterdir():
+        try:
+            cmdline = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except (OSError, UnicodeDecodeError):
+            continue
+        if text in cmdline and proc.name != str(os.getpid()):
+            found.append(cmdline)
+    return found
+
+
+def test_ctrl_c_stops_cleanly(tmp_path):
+    out = tmp_path / "sweep"
+    proc = subprocess.Popen([sys.executable, "-m", "compare.sweep", str(TINY), "--out", str(out),
+                             "--workers", "2"], cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not list(out.glob("cells/.*.partial-*/logs/0.stderr")):
+        assert time.monotonic() < deadline and proc.poll() is None, "no cell started"
+        time.sleep(0.05)
+    time.sleep(0.5)  # the commands are running now
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    assert err.splitlines()[-1] == "mfaoi-sweep: interrupted"
+    assert not list(out.rglob("*partial*"))
+    assert not _processes_mentioning(str(out))
+    table = rows(out)
+    assert {r["status"] for r in table} <= {"done", "missing"} and len(table) == 4
+    assert sum(r["status"] == "done" for r in table) == len(list((out / "cells").iterdir()))
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["/no/such/experiment.toml"], "does not exist"),
+    (["{bad_toml}"], "is not valid TOML"),
+    (["{tiny}", "--backend", "dask"], "invalid choice: 'dask'"),
+    (["{tiny}", "--seeds", "0,x"], "--seeds '0,x': expected integers >= 0"),
+    (["{tiny}", "--seeds", "1,1"], "repeats a seed"),
+    (["{tiny}", "--workers", "0"], "--workers = 0 is out of range"),
+    (["{tiny}", "--ray-address", "auto"], "--ray-address needs --backend ray"),
+])
+def test_bad_input_exits_2_with_one_line(tmp_path, capsys, args, fragment):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("title = \n")
+    out = tmp_path / "out"
+    argv = [a.format(bad_toml=bad, tiny=TINY) for a in args] + ["--out", str(out)]
+    assert exit_code(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("mfaoi-sweep: error:") and err.count("\n") == 1 and fragment in err
+    assert not out.exists()
+
+
+def exit_code(argv: list[str]) -> int:
+    """What the shell would see: argparse errors leave by SystemExit, the rest by return."""
+    try:
+        return sweep.main(argv)
+    except SystemExit as exc:
+        return exc.code
