@@ -5,6 +5,8 @@ Subcommands:
 - ``evaluate-mfg --solution DIR``: run the equilibrium feedback v* with the continuum polling
   rule as a controller in the simulator, over seeded episodes with common random numbers, and
   write the same evaluation folder as ``train-rl`` (``episodes.csv``, ``summary.json``, …).
+- ``report [EXPERIMENT.toml ...] --budget tiny|small|file``: run or resume the experiments and
+  write Markdown reports with figures and tables (see compare.report).
 - ``density --solution DIR --policy NAME``: bin the UAV positions of a policy run in the
   simulator on the PDE's grid and compare them with m(x, t): L1 and Wasserstein-1 over time,
   heat maps side by side, a one-line verdict.
@@ -68,6 +70,9 @@ def build_parser() -> Parser:
                     help="controller run in the simulator (default mfg)")
     de.add_argument("--episodes", type=int, default=200,
                     help="seeded episodes whose UAVs make the empirical density (200)")
+    from compare.report import add_report_parser
+
+    add_report_parser(sub)
     return p
 
 
@@ -161,7 +166,11 @@ def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     if args.command == "evaluate-mfg":
         return cmd_evaluate_mfg(args)
-    return cmd_density(args)
+    if args.command == "density":
+        return cmd_density(args)
+    from compare.report import cmd_report
+
+    return cmd_report(args)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -1,0 +1,151 @@
+"""``mfaoi-compare report``: run (or resume) the experiments with a budget and write Markdown
+reports with PNG figures and CSV tables.
+
+Each experiment runs through the sweep runner (``compare.sweep``) into ``RUNS/NAME/``, so a
+killed report resumes where it stopped and finished cells are never recomputed. Each report
+page says which command and budget made it. The index page puts the paper's headline claims
+beside what we measured, wherever the experiments that measure them are in the run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import platform
+import shlex
+import sys
+from pathlib import Path
+
+from compare import figures
+from compare.experiments import Budget, Experiment, load_experiment
+from compare.figures import CellResult
+from mfg.config import UserInputError
+from mfg.results import package_versions, write_text
+
+PRESETS = {
+    # name: (train episodes, eval episodes, number of seeds); None keeps the file's value
+    "tiny": (3, 4, 1),
+    "small": (300, 50, 2),
+    "file": (None, None, None),
+}
+
+
+def add_report_parser(sub) -> None:
+    p = sub.add_parser("report", help="run the experiments and write Markdown reports")
+    p.add_argument("experiments", nargs="*", metavar="EXPERIMENT.toml",
+                   help="experiment files (default: every experiments/*.toml)")
+    p.add_argument("--budget", choices=tuple(PRESETS), default="small",
+                   help="tiny (CI), small (default), or file (each file's own budget)")
+    p.add_argument("--train-episodes", type=int, help="override the preset")
+    p.add_argument("--eval-episodes", type=int, help="override the preset")
+    p.add_argument("--seeds", type=int, metavar="N", help="use the first N seeds of each file")
+    p.add_argument("--workers", type=int, default=2, help="cells at a time (default 2)")
+    p.add_argument("--runs", default="runs", metavar="DIR",
+                   help="where the cells' results live (resumable; default runs/)")
+    p.add_argument("--out", default="docs/reports", metavar="DIR",
+                   help="where the Markdown, PNG and CSV files go (default docs/reports)")
+
+
+def resolve_budget(args: argparse.Namespace, exp: Experiment) -> tuple[Budget, tuple[int, ...]]:
+    train, evaluate, seeds = PRESETS[args.budget]
+    train = args.train_episodes or train
+    evaluate = args.eval_episodes or evaluate
+    n_seeds = args.seeds or seeds or len(exp.seeds)
+    for name, v in (("--train-episodes", train), ("--eval-episodes", evaluate),
+                    ("--seeds", n_seeds)):
+        if v is not None and v < 1:
+            raise UserInputError(f"{name} = {v} is out of range: allowed [1, inf]")
+    return exp.budget.scaled(train, evaluate), exp.seeds[:n_seeds]
+
+
+def run_cells(exp_path: Path, exp: Experiment, budget: Budget, seeds: tuple[int, ...],
+              runs: Path, workers: int) -> list[CellResult]:
+    """Run the experiment's missing cells through the sweep runner; return the finished ones."""
+    from compare import sweep
+
+    argv = [str(exp_path), "--out", str(runs / exp.name), "--workers", str(workers),
+            "--train-episodes", str(budget.train_episodes),
+            "--eval-episodes", str(budget.eval_episodes),
+            "--seeds", ",".join(str(s) for s in seeds)]
+    code = sweep.main(argv)
+    if code == 2:
+        raise UserInputError(f"the sweep of {exp.name} refused its input (see above)")
+    if code == 130:
+        raise KeyboardInterrupt
+    return collect(dataclasses.replace(exp, seeds=seeds), runs / exp.name)
+
+
+def collect(exp: Experiment, sweep_dir: Path) -> list[CellResult]:
+    """The finished cells of an experiment (a cell without a readable summary is left out)."""
+    out = []
+    for cell in exp.cells():
+        folder = sweep_dir / "cells" / cell.key
+        summary = folder / "run" / "summary.json"
+        if not (folder / "cell.json").is_file() or not summary.is_file():
+            continue
+        out.append(CellResult(method=cell.method, settings=dict(cell.settings), seed=cell.seed,
+                              folder=folder, summary=json.loads(summary.read_text())))
+    return out
+
+
+def report_page(exp: Experiment, rows: list[CellResult], budget: Budget,
+                seeds: tuple[int, ...], command: str, out: Path) -> str:
+    body = figures.RENDERERS[exp.figure](exp, rows, out)
+    expected = len(exp.methods) * len(seeds) * max(1, _grid_size(exp))
+    return (f"# {exp.title}\n\nExperiment `experiments/{exp.name}.toml`, made by\n\n"
+            f"    {command}\n\n"
+            f"Budget: {budget.train_episodes} training episodes per learner,"
+            f" {budget.eval_episodes} seeded evaluation episodes per run, seeds"
+            f" {', '.join(map(str, seeds))}; {len(rows)} of {expected} cells finished.\n\n"
+            f"{body}\n")
+
+
+def _grid_size(exp: Experiment) -> int:
+    size = 1
+    for _, vals in exp.grid:
+        size *= len(vals)
+    return size
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    paths = [Path(p) for p in args.experiments] or sorted(Path("experiments").glob("*.toml"))
+    if not paths:
+        raise UserInputError("no experiment files given and none in experiments/")
+    if args.workers < 1:
+        raise UserInputError(f"--workers = {args.workers} is out of range: allowed [1, inf]")
+    exps = [(p, load_experiment(p)) for p in paths]  # all checked before any run
+    out, runs = Path(args.out), Path(args.runs)
+    out.mkdir(parents=True, exist_ok=True)
+    command = shlex.join(["mfaoi-compare", "report", *map(str, args.experiments),
+                          "--budget", args.budget, *_flags(args)])
+    results: dict[str, tuple[Experiment, list[CellResult]]] = {}
+    for path, exp in exps:
+        budget, seeds = resolve_budget(args, exp)
+        rows = run_cells(path, exp, budget, seeds, runs, args.workers)
+        page = report_page(exp, rows, budget, seeds, command, out)
+        write_text(out / f"{exp.name}.md", page)
+        results[exp.name] = (exp, rows)
+        print(f"mfaoi-compare: wrote {out / (exp.name + '.md')}", file=sys.stderr)
+    write_text(out / "README.md", index_page(results, command))
+    return 0
+
+
+def _flags(args: argparse.Namespace) -> list[str]:
+    flags = []
+    for name in ("train_episodes", "eval_episodes", "seeds", "workers"):
+        v = getattr(args, name)
+        if v is not None:
+            flags += [f"--{name.replace('_', '-')}", str(v)]
+    return flags
+
+
+def index_page(results: dict, command: str) -> str:
+    from compare.claims import claims_table
+
+    lines = [f"- [{exp.title}]({name}.md)" for name, (exp, _) in results.items()]
+    versions = package_versions()
+    return ("# Reports\n\nMade by\n\n    " + command + "\n\non " + platform.machine() + ", "
+            + f"Python {versions['python']}, torch {versions['torch']}, numpy"
+            f" {versions['numpy']}.\n\n" + "\n".join(lines) + "\n\n## The paper's claims\n\n"
+            + claims_table(results) + "\n")

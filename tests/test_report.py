@@ -1,0 +1,55 @@
+"""The report command regenerates a small report end to end (tiny budget) with valid PNGs."""
+
+import matplotlib.image as mpimg
+import pytest
+
+from compare.cli import main
+
+MINI = """
+title = "Mini: AoI against UAVs"
+figure = "aoi_vs"
+x = "num_uavs"
+methods = ["rstd", "greedy", "mfg"]
+seeds = [0, 1]
+[set]
+num_sensors = 8
+episode_slots = 6
+[grid]
+num_uavs = [3]
+"""
+
+
+def test_tiny_report_end_to_end(tmp_path):
+    exp = tmp_path / "mini.toml"
+    exp.write_text(MINI)
+    out, runs = tmp_path / "reports", tmp_path / "runs"
+    args = ["report", str(exp), "--budget", "tiny", "--runs", str(runs), "--out", str(out)]
+    assert main(args) == 0
+    page = (out / "mini.md").read_text()
+    assert "mfaoi-compare report" in page and "--budget tiny" in page
+    assert "3 of 3 cells finished" in page and "| 3 |" in page
+    img = mpimg.imread(out / "mini.png")
+    assert img.ndim == 3 and img.shape[0] > 100
+    csv_rows = (out / "mini.csv").read_text().splitlines()
+    assert csv_rows[0] == "method,num_uavs,avg_aoi_mean,ci95,seeds" and len(csv_rows) == 4
+    index = (out / "README.md").read_text()
+    assert "[Mini: AoI against UAVs](mini.md)" in index and "| 45% |" in index
+    # A second run resumes: every cell is kept, the pages come out the same.
+    before = (out / "mini.csv").read_text()
+    assert main(args) == 0
+    assert (out / "mini.csv").read_text() == before
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["report", "missing.toml"], "does not exist"),
+    (["report", "--workers", "0", "experiments/tiny.toml"], "--workers = 0"),
+])
+def test_report_bad_input(tmp_path, capsys, args, fragment, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    if "experiments/tiny.toml" in args:
+        (tmp_path / "experiments").mkdir()
+        (tmp_path / "experiments" / "tiny.toml").write_text(MINI)
+    assert main(args + ["--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert fragment in err and err.count("\n") == 1
+    assert not (tmp_path / "o").exists()
