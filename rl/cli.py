@@ -3,6 +3,10 @@
 Heuristics (no learning): ``rstd``, ``namas``, ``greedy``, ``circular``. The folder holds the
 resolved config, the seed, package versions, ``episodes.csv`` (one row per evaluation episode),
 ``summary.json`` (mean ± 95% CI of the average and peak AoI) and ``aoi_over_time.png``.
+
+Learners: ``mfhppo``, ``mfhppo-nolstm``, ``ppo``, ``madqn`` (see :mod:`rl.train_run`): they
+train for ``--episodes`` episodes, then evaluate as the heuristics do; their folder adds
+``metrics.csv``, ``checkpoint.pt``, ``policy.pt`` and ``learning_curve.png``.
 """
 
 from __future__ import annotations
@@ -22,24 +26,35 @@ from mfg.scenario import Scenario
 from rl.eval_files import print_evaluation, write_evaluation
 from rl.evaluate import evaluate
 from rl.heuristics import HEURISTICS, HeuristicConfig, make_heuristic
+from rl.train_config import PRESETS, DQNConfig, PPOConfig
+from rl.train_run import LEARNERS, train_learner
 
 SECTIONS = {"heuristics": HeuristicConfig}
+ALGOS = (*HEURISTICS, *LEARNERS)
 
 
 def build_parser() -> Parser:
     p = Parser(
         prog="train-rl",
         description="Train or evaluate a swarm controller on the UAV-AoI simulator.",
-        epilog=keys_epilog(("Scenario", Scenario), ("Heuristics", HeuristicConfig)),
+        epilog=keys_epilog(("Scenario", Scenario), ("Heuristics", HeuristicConfig),
+                           ("PPO learners (ppo.KEY)", PPOConfig), ("MADQN (madqn.KEY)", DQNConfig)),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--algo", required=True, choices=HEURISTICS,
-                   help="controller: " + ", ".join(HEURISTICS))
+    p.add_argument("--algo", required=True, choices=ALGOS,
+                   help="controller: " + ", ".join(ALGOS))
     add_config_options(p)
-    p.add_argument("--episodes", type=int,
-                   help="training episodes (learners only: heuristics do not train)")
+    p.add_argument("--episodes", type=int, default=None,
+                   help="learners: training episodes (default 3000, the paper's); heuristics"
+                        " do not train")
     p.add_argument("--eval-episodes", type=int, default=100,
                    help="seeded evaluation episodes, common random numbers (default 100)")
+    p.add_argument("--preset", default="default", choices=tuple(PRESETS),
+                   help="PPO learners: named hyper-parameter set (paper = Table II)")
+    p.add_argument("--resume", action="store_true",
+                   help="learners: continue the interrupted run of --out from its checkpoint")
+    p.add_argument("--checkpoint-every", type=int, default=100, metavar="K",
+                   help="learners: write a checkpoint every K episodes (default 100)")
     p.add_argument("--seed", type=int, help="the run's one seed (overrides the config's seed)")
     p.add_argument("--out", required=True, metavar="DIR", help="results folder to create")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
@@ -70,7 +85,9 @@ def _main(argv: Sequence[str] | None) -> int:
     if args.eval_episodes < 1:
         raise UserInputError(
             f"--eval-episodes = {args.eval_episodes} is out of range: allowed [1, inf]")
-    if args.algo in HEURISTICS and args.episodes is not None:
+    if args.algo in LEARNERS:
+        return train_learner(args)
+    if args.episodes is not None:
         raise UserInputError(f"--episodes: {args.algo} is a heuristic and does not train;"
                              " use --eval-episodes")
     check_out_dir(args.out, args.overwrite)  # fail before any work
