@@ -7,6 +7,7 @@ results into one folder. The sweep runner (``compare.sweep``) executes cells; th
 File format::
 
     title = "Fig. 3a: average AoI against the number of UAVs (J = 100)"
+    name = "fig3a_uavs"               # optional; the file's stem by default
     figure = "aoi_vs"                 # how the report draws it (see FIGURES)
     x = "num_uavs"                    # the grid key on the x axis (aoi_vs)
     methods = ["rstd", "namas", "mfhppo"]
@@ -129,7 +130,7 @@ def load_experiment(path: str | Path) -> Experiment:
     p = Path(path)
     data = read_toml(p)
     where = str(p)
-    known = {"title", "figure", "x", "methods", "seeds", "set", "grid", "budget"}
+    known = {"name", "title", "figure", "x", "methods", "seeds", "set", "grid", "budget"}
     unknown = sorted(set(data) - known)
     if unknown:
         raise UserInputError(f"{where}: unknown key {unknown[0]!r}: known keys are"
@@ -162,8 +163,8 @@ def load_experiment(path: str | Path) -> Experiment:
     if figure == "aoi_vs" and x not in grid:
         raise UserInputError(f"{where}: figure aoi_vs needs x = one of the grid keys")
     return Experiment(
-        name=p.stem, title=_need(data, "title", str, where), figure=figure, methods=methods,
-        seeds=seeds, settings=tuple(sorted(_flatten(data.get("set", {})).items())),
+        name=data.get("name", p.stem), title=_need(data, "title", str, where), figure=figure,
+        methods=methods, seeds=seeds, settings=tuple(sorted(_flatten(data.get("set", {})).items())),
         grid=tuple((k, tuple(v)) for k, v in grid.items()), x=x, budget=Budget(**budget),
     )
 
@@ -191,3 +192,18 @@ def cell_commands(cell: Cell, budget: Budget) -> list[list[str]]:
         [*module_command("compare.cli"), "evaluate-mfg", "--solution", solution, *common,
          *evaluate],
     ]
+
+
+def dumps_experiment(exp: Experiment) -> str:
+    """The experiment as a TOML file that :func:`load_experiment` reads back to ``exp``."""
+    from mfg.config import dumps_toml
+
+    data: dict[str, Any] = {"name": exp.name, "title": exp.title, "figure": exp.figure,
+                            "methods": list(exp.methods), "seeds": list(exp.seeds)}
+    if exp.x is not None:
+        data["x"] = exp.x
+    data["set"] = {f'"{k}"' if "." in k else k: v for k, v in exp.settings}
+    data["grid"] = {k: list(v) for k, v in exp.grid}
+    data["budget"] = {"train_episodes": exp.budget.train_episodes,
+                      "eval_episodes": exp.budget.eval_episodes}
+    return dumps_toml(data)

@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 
 from compare import figures
-from compare.experiments import Budget, Experiment, load_experiment
+from compare.experiments import METHODS, Budget, Experiment, dumps_experiment, load_experiment
 from compare.figures import CellResult
 from mfg.config import UserInputError
 from mfg.results import package_versions, write_text
@@ -40,11 +40,29 @@ def add_report_parser(sub) -> None:
     p.add_argument("--train-episodes", type=int, help="override the preset")
     p.add_argument("--eval-episodes", type=int, help="override the preset")
     p.add_argument("--seeds", type=int, metavar="N", help="use the first N seeds of each file")
+    p.add_argument("--methods", metavar="M,M,...",
+                   help="run only these of each file's methods (e.g. rstd,mfhppo)")
+    p.add_argument("--no-run", action="store_true",
+                   help="run nothing: write the pages from the cells already finished")
     p.add_argument("--workers", type=int, default=2, help="cells at a time (default 2)")
     p.add_argument("--runs", default="runs", metavar="DIR",
                    help="where the cells' results live (resumable; default runs/)")
     p.add_argument("--out", default="docs/reports", metavar="DIR",
                    help="where the Markdown, PNG and CSV files go (default docs/reports)")
+
+
+def requested(args: argparse.Namespace, exp: Experiment) -> Experiment:
+    """The experiment as this report runs it: budget preset, seeds and method filter applied."""
+    budget, seeds = resolve_budget(args, exp)
+    methods = exp.methods
+    if args.methods:
+        wanted = [m.strip() for m in args.methods.split(",")]
+        unknown = [m for m in wanted if m not in METHODS]
+        if unknown:
+            raise UserInputError(f"--methods: {unknown[0]!r} is not a method: expected some of"
+                                 f" {', '.join(METHODS)}")
+        methods = tuple(m for m in exp.methods if m in wanted)
+    return dataclasses.replace(exp, budget=budget, seeds=seeds, methods=methods)
 
 
 def resolve_budget(args: argparse.Namespace, exp: Experiment) -> tuple[Budget, tuple[int, ...]]:
@@ -59,21 +77,19 @@ def resolve_budget(args: argparse.Namespace, exp: Experiment) -> tuple[Budget, t
     return exp.budget.scaled(train, evaluate), exp.seeds[:n_seeds]
 
 
-def run_cells(exp_path: Path, exp: Experiment, budget: Budget, seeds: tuple[int, ...],
-              runs: Path, workers: int) -> list[CellResult]:
-    """Run the experiment's missing cells through the sweep runner; return the finished ones."""
+def run_cells(exp: Experiment, runs: Path, workers: int) -> None:
+    """Run the experiment's missing cells through the sweep runner (finished ones are kept)."""
     from compare import sweep
 
-    argv = [str(exp_path), "--out", str(runs / exp.name), "--workers", str(workers),
-            "--train-episodes", str(budget.train_episodes),
-            "--eval-episodes", str(budget.eval_episodes),
-            "--seeds", ",".join(str(s) for s in seeds)]
-    code = sweep.main(argv)
+    folder = runs / exp.name
+    folder.mkdir(parents=True, exist_ok=True)
+    spec = folder / "requested.toml"  # the experiment exactly as this report asks for it
+    write_text(spec, dumps_experiment(exp))
+    code = sweep.main([str(spec), "--out", str(folder), "--workers", str(workers)])
     if code == 2:
         raise UserInputError(f"the sweep of {exp.name} refused its input (see above)")
     if code == 130:
         raise KeyboardInterrupt
-    return collect(dataclasses.replace(exp, seeds=seeds), runs / exp.name)
 
 
 def collect(exp: Experiment, sweep_dir: Path) -> list[CellResult]:
@@ -89,9 +105,9 @@ def collect(exp: Experiment, sweep_dir: Path) -> list[CellResult]:
     return out
 
 
-def report_page(exp: Experiment, rows: list[CellResult], budget: Budget,
-                seeds: tuple[int, ...], command: str, out: Path) -> str:
+def report_page(exp: Experiment, rows: list[CellResult], command: str, out: Path) -> str:
     body = figures.RENDERERS[exp.figure](exp, rows, out)
+    budget, seeds = exp.budget, exp.seeds
     expected = len(exp.methods) * len(seeds) * max(1, _grid_size(exp))
     return (f"# {exp.title}\n\nExperiment `experiments/{exp.name}.toml`, made by\n\n"
             f"    {command}\n\n"
@@ -114,16 +130,17 @@ def cmd_report(args: argparse.Namespace) -> int:
         raise UserInputError("no experiment files given and none in experiments/")
     if args.workers < 1:
         raise UserInputError(f"--workers = {args.workers} is out of range: allowed [1, inf]")
-    exps = [(p, load_experiment(p)) for p in paths]  # all checked before any run
+    exps = [requested(args, load_experiment(p)) for p in paths]  # all checked before any run
     out, runs = Path(args.out), Path(args.runs)
     out.mkdir(parents=True, exist_ok=True)
     command = shlex.join(["mfaoi-compare", "report", *map(str, args.experiments),
                           "--budget", args.budget, *_flags(args)])
     results: dict[str, tuple[Experiment, list[CellResult]]] = {}
-    for path, exp in exps:
-        budget, seeds = resolve_budget(args, exp)
-        rows = run_cells(path, exp, budget, seeds, runs, args.workers)
-        page = report_page(exp, rows, budget, seeds, command, out)
+    for exp in exps:
+        if not args.no_run:
+            run_cells(exp, runs, args.workers)
+        rows = collect(exp, runs / exp.name)
+        page = report_page(exp, rows, command, out)
         write_text(out / f"{exp.name}.md", page)
         results[exp.name] = (exp, rows)
         print(f"mfaoi-compare: wrote {out / (exp.name + '.md')}", file=sys.stderr)
@@ -133,7 +150,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def _flags(args: argparse.Namespace) -> list[str]:
     flags = []
-    for name in ("train_episodes", "eval_episodes", "seeds", "workers"):
+    for name in ("train_episodes", "eval_episodes", "seeds", "methods", "workers"):
         v = getattr(args, name)
         if v is not None:
             flags += [f"--{name.replace('_', '-')}", str(v)]
