@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 import math
 from collections import defaultdict
 from collections.abc import Callable
@@ -177,11 +178,19 @@ def render_trajectories(exp: Experiment, rows: list[CellResult], out: Path) -> s
     from rl.core import SwarmCore
     from rl.evaluate import episode_rngs, run_episodes
 
-    cells = [r for r in rows if r.seed == min(x.seed for x in rows)]
-    if not cells:
+    if not rows:
         return "No finished cell.\n"
-    fig, axes = plt.subplots(1, len(cells), figsize=(3.6 * len(cells), 3.8), squeeze=False)
-    for ax, r in zip(axes[0], cells, strict=True):
+    first = min(x.seed for x in rows)
+    cells = {(r.method, tuple(sorted(r.settings.items()))): r for r in rows if r.seed == first}
+    methods = [m for m in exp.methods if any(k[0] == m for k in cells)]
+    points = sorted({k[1] for k in cells})
+    fig, axes = plt.subplots(len(methods), len(points), squeeze=False,
+                             figsize=(3.4 * len(points), 3.5 * len(methods)))
+    for (row, m), (col, pt) in itertools.product(enumerate(methods), enumerate(points)):
+        ax, r = axes[row, col], cells.get((m, pt))
+        if r is None:
+            ax.set_axis_off()
+            continue
         policy, scenario = load_controller(r)
         core = SwarmCore(scenario, 1)
         track: list[np.ndarray] = []
@@ -191,14 +200,15 @@ def render_trajectories(exp: Experiment, rows: list[CellResult], out: Path) -> s
                      lambda c, tr=track: tr.append(c.state.pos[0].copy()))
         path = np.stack(track)  # (T+1, I, 2)
         sensors = scenario_sensors(scenario)
-        ax.scatter(sensors[:, 0], sensors[:, 1], s=5, c="k", label="sensors")
+        ax.scatter(sensors[:, 0], sensors[:, 1], s=5, c="k")
         for i in range(path.shape[1]):
             ax.plot(path[:, i, 0], path[:, i, 1], lw=0.8)
             ax.plot(*path[0, i], "o", ms=2, c="grey")
         ax.set_xlim(0, scenario.area)
         ax.set_ylim(0, scenario.area)
         ax.set_aspect("equal")
-        ax.set_title(f"{r.method}, {scenario.layout}", fontsize=9)
+        label = ", ".join(f"{k}={v}" for k, v in pt if k in _varied(exp))
+        ax.set_title(f"{m}" + (f", {label}" if label else ""), fontsize=9)
     fig.suptitle(exp.title, fontsize=10)
     fig.tight_layout()
     fig.savefig(out / f"{exp.name}.png", dpi=110)
