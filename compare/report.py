@@ -12,8 +12,10 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import platform
 import shlex
+import subprocess
 import sys
 from pathlib import Path
 
@@ -157,12 +159,23 @@ def _flags(args: argparse.Namespace) -> list[str]:
     return flags
 
 
+def source_revision() -> str:
+    """The git commit of the code that made the report, when run from a checkout."""
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                             text=True, timeout=10, cwd=Path(__file__).resolve().parent)
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return out.stdout.strip() if out.returncode == 0 else "unknown"
+
+
 def index_page(results: dict, command: str) -> str:
     from compare.claims import claims_table
 
     lines = [f"- [{exp.title}]({name}.md)" for name, (exp, _) in results.items()]
     versions = package_versions()
-    return ("# Reports\n\nMade by\n\n    " + command + "\n\non " + platform.machine() + ", "
-            + f"Python {versions['python']}, torch {versions['torch']}, numpy"
-            f" {versions['numpy']}.\n\n" + "\n".join(lines) + "\n\n## The paper's claims\n\n"
-            + claims_table(results) + "\n")
+    return ("# Reports\n\nMade by\n\n    " + command + "\n\nfrom commit "
+            + f"{source_revision()} on {platform.machine()} ({os.cpu_count()} CPUs), Python"
+            f" {versions['python']}, torch {versions['torch']}, numpy {versions['numpy']}.\n\n"
+            + "\n".join(lines) + "\n\n## The paper's claims\n\n" + claims_table(results)
+            + "\n")
