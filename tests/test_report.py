@@ -53,3 +53,30 @@ def test_report_bad_input(tmp_path, capsys, args, fragment, monkeypatch):
     err = capsys.readouterr().err
     assert fragment in err and err.count("\n") == 1
     assert not (tmp_path / "o").exists()
+
+
+LEARNED = """
+title = "Mini: learners"
+figure = "{figure}"
+methods = ["mfhppo", "greedy"]
+seeds = [0]
+[set]
+num_sensors = 6
+num_uavs = 2
+"""
+
+
+@pytest.mark.parametrize("figure", ["learning_curves", "trajectories"])
+def test_learner_figures_render(tmp_path, figure):
+    """A learner trained for one PPO iteration: its learning curve and its trajectories."""
+    exp = tmp_path / "learned.toml"
+    exp.write_text(LEARNED.format(figure=figure))
+    out = tmp_path / "reports"
+    assert main(["report", str(exp), "--budget", "tiny", "--runs", str(tmp_path / "runs"),
+                 "--out", str(out)]) == 0
+    page = (out / "learned.md").read_text()
+    assert "2 of 2 cells finished" in page
+    assert mpimg.imread(out / "learned.png").shape[0] > 100
+    if figure == "learning_curves":
+        rows = (out / "learned.csv").read_text().splitlines()
+        assert rows[1].startswith("mfhppo,")  # greedy does not train: no curve
