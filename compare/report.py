@@ -146,8 +146,19 @@ def cmd_report(args: argparse.Namespace) -> int:
         write_text(out / f"{exp.name}.md", page)
         results[exp.name] = (exp, rows)
         print(f"mfaoi-compare: wrote {out / (exp.name + '.md')}", file=sys.stderr)
-    write_text(out / "README.md", index_page(results, command))
+    write_text(out / "README.md", index_page(all_results(runs, results), command))
     return 0
+
+
+def all_results(runs: Path, fresh: dict) -> dict:
+    """This invocation's experiments, then every other one already run into ``runs`` (so the
+    index covers reports made by earlier invocations too)."""
+    out = dict(fresh)
+    for spec in sorted(runs.glob("*/requested.toml")):
+        exp = load_experiment(spec)
+        if exp.name not in out:
+            out[exp.name] = (exp, collect(exp, spec.parent))
+    return out
 
 
 def _flags(args: argparse.Namespace) -> list[str]:
@@ -172,7 +183,7 @@ def source_revision() -> str:
 def index_page(results: dict, command: str) -> str:
     from compare.claims import claims_table
 
-    lines = [f"- [{exp.title}]({name}.md)" for name, (exp, _) in results.items()]
+    lines = [f"- [{exp.title}]({name}.md)" for name, (exp, _) in sorted(results.items())]
     versions = package_versions()
     return ("# Reports\n\nMade by\n\n    " + command + "\n\nfrom commit "
             + f"{source_revision()} on {platform.machine()} ({os.cpu_count()} CPUs), Python"

@@ -26,10 +26,10 @@ from mfg.scenario import Scenario
 from rl.eval_files import print_evaluation, write_evaluation
 from rl.evaluate import evaluate
 from rl.heuristics import HEURISTICS, HeuristicConfig, make_heuristic
-from rl.train_config import PRESETS, DQNConfig, PPOConfig
-from rl.train_run import LEARNERS, train_learner
+from rl.train_config import PPO_ALGOS, PRESETS, DQNConfig, PPOConfig
 
 SECTIONS = {"heuristics": HeuristicConfig}
+LEARNERS = (*PPO_ALGOS, "madqn")
 ALGOS = (*HEURISTICS, *LEARNERS)
 
 
@@ -86,6 +86,9 @@ def _main(argv: Sequence[str] | None) -> int:
         raise UserInputError(
             f"--eval-episodes = {args.eval_episodes} is out of range: allowed [1, inf]")
     if args.algo in LEARNERS:
+        # Imported here: torch takes seconds to load, and heuristics do not need it.
+        from rl.train_run import train_learner
+
         return train_learner(args)
     if args.episodes is not None:
         raise UserInputError(f"--episodes: {args.algo} is a heuristic and does not train;"

@@ -17,7 +17,8 @@ from dataclasses import dataclass
 
 import torch
 
-ENTROPY_MODES = ("sum", "product")
+from rl.train_config import ENTROPY_MODES
+
 _LOG_2PI_E = math.log(2.0 * math.pi * math.e)
 
 

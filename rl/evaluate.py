@@ -13,7 +13,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
 
 from mfg.layouts import seed_streams
 from mfg.scenario import Scenario
@@ -32,6 +31,8 @@ def mean_ci95(x: np.ndarray) -> tuple[float, float]:
     x = np.asarray(x, dtype=float)
     if len(x) < 2:
         return float(x.mean()), math.nan
+    from scipy import stats  # here: scipy.stats takes a second or two to import
+
     half = stats.t.ppf(0.975, len(x) - 1) * x.std(ddof=1) / math.sqrt(len(x))
     return float(x.mean()), float(half)
 

@@ -10,7 +10,9 @@ from dataclasses import dataclass, fields, replace
 from typing import Any
 
 from mfg.config import UserInputError, Validated, from_mapping, merge, setting
-from rl.distributions import ENTROPY_MODES
+
+# The hybrid policy's entropy: the joint's (sum) or the paper's product of the two heads'.
+ENTROPY_MODES = ("sum", "product")
 
 
 @dataclass(frozen=True)
