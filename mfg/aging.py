@@ -45,6 +45,11 @@ class AgeModel:
     P: np.ndarray  # (N, J) p_link from every cell centre to every sensor
     num_uavs: int
     slot: float
+    P2T: np.ndarray = None  # (J, N) contiguous p_link^2, transposed: the hot matrix-vector
+
+    def __post_init__(self) -> None:
+        if self.P2T is None:
+            object.__setattr__(self, "P2T", np.ascontiguousarray((self.P**2).T))
 
     @property
     def num_sensors(self) -> int:
@@ -58,43 +63,41 @@ class AgeModel:
     def polling_gain(self, a: np.ndarray) -> np.ndarray:
         """g_i for ages a (J,): (N,)."""
         den = self.P @ a
-        return (self.P**2) @ (a * a) / den
+        return (a * a) @ self.P2T / den
 
     def refresh_rate(self, rho: np.ndarray, a: np.ndarray) -> np.ndarray:
         """kappa_j for a polling density rho (N,) and ages a (J,)."""
         den = self.P @ a
-        return self.rate_constant * a * ((self.P**2).T @ (rho / den))
+        return self.rate_constant * a * (self.P2T @ (rho / den))
 
     def forward(self, rho: np.ndarray, a0: np.ndarray, dt: float) -> np.ndarray:
         """Ages (K+1, J) under polling densities rho (K, N)."""
-        P2 = self.P**2
         a = np.empty((rho.shape[0] + 1, a0.shape[0]))
         a[0] = a0
         for k in range(rho.shape[0]):
             den = self.P @ a[k]
-            kappa = self.rate_constant * a[k] * (P2.T @ (rho[k] / den))
+            kappa = self.rate_constant * a[k] * (self.P2T @ (rho[k] / den))
             a[k + 1] = _phi(a[k], kappa, dt)[0]
         return a
 
     def gains(self, a: np.ndarray) -> np.ndarray:
         """Polling gains g^k for k = 0..K-1 from ages (K+1, J): (K, N)."""
-        P2 = self.P**2
-        return ((a[:-1] ** 2) @ P2.T) / (a[:-1] @ self.P.T)
+        return ((a[:-1] ** 2) @ self.P2T) / (a[:-1] @ self.P.T)
 
     def adjoint(self, rho: np.ndarray, a: np.ndarray, dt: float) -> np.ndarray:
         """G^k_i = dS/drho^k_i for S = dt sum_{k=1..K} mean_j a^k_j (the AoI part of the social
         cost, paper eq. 14), by the discrete adjoint of :meth:`forward`: (K, N), G <= 0."""
         K, J = rho.shape[0], a.shape[1]
-        P, P2, C = self.P, self.P**2, self.rate_constant
+        P, P2T, C = self.P, self.P2T, self.rate_constant
         G = np.empty_like(rho)
         lam = np.full(J, dt / J)  # dS/da^K
         for k in range(K - 1, -1, -1):
             den = P @ a[k]
-            s = P2.T @ (rho[k] / den)
+            s = P2T @ (rho[k] / den)
             kappa = C * a[k] * s
             _, dphi_da, dphi_dk = _phi(a[k], kappa, dt)
             mu = lam * dphi_dk  # dS/dkappa^k
-            t = P2 @ (mu * a[k])  # (N,)
+            t = (mu * a[k]) @ P2T  # (N,)
             G[k] = C * t / den
             # dS/da^k: direct term, through Phi's a, and through kappa(a) (both its factors)
             lam = lam * dphi_da + C * mu * s - C * (P.T @ (rho[k] * t / (den * den)))

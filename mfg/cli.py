@@ -7,6 +7,13 @@ over time, convergence history). The folder appears only when the run finished.
 
 from __future__ import annotations
 
+import os
+
+# One BLAS thread: the sensor-coupling products are small matrix-vector products, which a
+# multi-threaded OpenBLAS ran 7x slower on a shared 2-core machine. Set before numpy loads;
+# an explicit OPENBLAS_NUM_THREADS in the environment wins.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import argparse
 import sys
 import time

@@ -42,7 +42,10 @@ def diffusion_factor(grid: Grid, sigma: float, dt: float) -> Callable[[np.ndarra
 
 def courant_number(vx: np.ndarray, vy: np.ndarray, dt: float, h: float) -> float:
     """dt max(|vx| + |vy|) / h: the share of a cell's mass that leaves in one step (<= 1)."""
-    return float(dt * np.max(np.abs(vx) + np.abs(vy)) / h)
+    if len(vx) == 0:
+        return 0.0
+    # per step, to keep the temporaries small (these fields are (T, n, n))
+    return float(dt * max(np.max(np.abs(a) + np.abs(b)) for a, b in zip(vx, vy, strict=True)) / h)
 
 
 def check_time_step(vx: np.ndarray, vy: np.ndarray, dt: float, h: float) -> None:
@@ -50,7 +53,7 @@ def check_time_step(vx: np.ndarray, vy: np.ndarray, dt: float, h: float) -> None
         raise UserInputError("velocity field holds NaN or infinite values")
     c = courant_number(vx, vy, dt, h)
     if c > 1.0 + 1e-12:
-        vmax = float(np.max(np.abs(vx) + np.abs(vy)))
+        vmax = c * h / dt
         raise UserInputError(
             f"time step dt = {dt:g} s is too large for the velocity field: the bound"
             f" dt * max(|vx| + |vy|) <= h needs dt <= {h / vmax:.4g} s (Courant number {c:.3g})"

@@ -145,10 +145,14 @@ class HJB:
     def step(self, u_next: np.ndarray, c: np.ndarray, f: np.ndarray) -> StepResult:
         n = self.grid.n
         w = self.solve_b(u_next.ravel()).reshape(n, n)
-        p = one_sided_differences(w, self.grid.h, np.empty((n, n, 4)))
-        H, jac = self.hamiltonian(p, c, f)
-        u = w + self.dt * H.reshape(n, n)
-        jac = jac.reshape(n, n, 4)
+        # differences and couplings go straight into CasADi's argument buffers (no copies)
+        one_sided_differences(w, self.grid.h, self._p.reshape(n, n, 4))
+        self._c[:] = c.reshape(-1)
+        self._f[:] = f.reshape(-1)
+        self._eval()
+        r = self._res.reshape(n, n, 5)
+        u = w + self.dt * r[..., 0]
+        jac = r[..., 1:].copy()
         return StepResult(u, jac[..., 0] + jac[..., 1], jac[..., 2] + jac[..., 3], jac)
 
     def solve(self, c: np.ndarray, f: np.ndarray, u_T: np.ndarray | None = None):

@@ -106,10 +106,13 @@ class Flow:
 def policy_flow(problem: Problem, vx: np.ndarray, vy: np.ndarray) -> Flow:
     """The flow of a feedback policy: FPK from m0, then the polling and energy densities."""
     m = problem.fpk(problem.m0, vx, vy)
-    s2 = vx * vx + vy * vy
-    beta = problem.scenario.channel.speed_penalty
-    q = 1.0 - beta * s2 / problem.scenario.v_max**2
-    return Flow(m, m[:-1] * q, m[:-1] * s2)
+    energy = vx * vx
+    energy += vy * vy
+    rho = energy * (-problem.scenario.channel.speed_penalty / problem.scenario.v_max**2)
+    rho += 1.0
+    rho *= m[:-1]  # m q(|v|)
+    energy *= m[:-1]  # m |v|^2
+    return Flow(m, rho, energy)
 
 
 @dataclass

@@ -1,0 +1,90 @@
+"""Timings of the mean-field solver beside a floor measured in the same run.
+
+For n = 32, 64, 128 with 40 slots and J = 100 sensors (MODEL.md defaults otherwise, `normal`
+layout): the floor (sparse factorisation of the implicit diffusion matrix plus one solve per
+PDE step), one FPK solve, one outer iteration (coupling + HJB + FPK), and the whole Nash solve
+to relative exploitability 1e-3 with its iteration count.
+
+    /work/venv-mfg/bin/python benchmarks/mfg_bench.py [--grids 32 64 128] [--repeat 3]
+"""
+
+from __future__ import annotations
+
+import os
+
+# One BLAS thread: the sensor-coupling products are small matrix-vector products, which a
+# multi-threaded OpenBLAS ran 7x slower on a shared 2-core machine. Set before numpy loads;
+# an explicit OPENBLAS_NUM_THREADS in the environment wins.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse
+import math
+import time
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from mfg.nash import evaluate, make_problem, nash_coupling, policy_flow, solve_nash
+from mfg.scenario import Scenario
+from mfg.solver_config import SolverConfig
+
+
+def best_of(fn, repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def floor_time(problem) -> float:
+    """Factorise B = I - dt nu Lap and do one solve per step: what any implicit FPK pays."""
+    g = problem.grid
+    B = (sp.identity(g.size, format="csc")
+         - problem.dt * 0.5 * problem.scenario.sigma**2 * g.laplacian).tocsc()
+    b = np.full(g.size, 1.0)
+
+    def run():
+        lu = spla.splu(B, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                       options={"SymmetricMode": True})
+        for _ in range(problem.steps):
+            lu.solve(b)
+
+    return run
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--grids", type=int, nargs="+", default=[32, 64, 128])
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    sc = Scenario(num_sensors=100, episode_slots=40, layout="normal")
+    print(f"{'n':>4} {'steps':>5} {'floor s':>8} {'FPK s':>8} {'FPK/floor':>9} "
+          f"{'iter s':>8} {'Nash s':>8} {'iters':>5} {'rel expl':>9} {'iter/(n2 log n)':>15}")
+    base = None
+    for n in args.grids:
+        pr = make_problem(sc, SolverConfig(n=n, rtol=1e-3))
+        zero = np.zeros((pr.steps, n, n))
+        t_floor = best_of(floor_time(pr), args.repeat)
+        # the FPK as the solver calls it, factorisation included (make_fpk compiles it)
+        from mfg.fpk import make_fpk
+        vx = np.full((pr.steps, n, n), 7.0)
+        vy = np.full((pr.steps, n, n), -5.0)
+        t_fpk = best_of(lambda pr=pr, vx=vx, vy=vy: make_fpk(pr.grid, sc.sigma, pr.dt)(
+            pr.m0, vx, vy), args.repeat)
+        flow = policy_flow(pr, zero, zero)
+        t_iter = best_of(lambda pr=pr, flow=flow: evaluate(pr, flow, nash_coupling), args.repeat)
+        t0 = time.perf_counter()
+        sol = solve_nash(pr)
+        t_nash = time.perf_counter() - t0
+        scale = t_iter / (n * n * math.log(n))
+        base = base or scale
+        print(f"{n:>4} {pr.steps:>5} {t_floor:>8.4f} {t_fpk:>8.4f} {t_fpk / t_floor:>9.2f} "
+              f"{t_iter:>8.4f} {t_nash:>8.3f} {sol.iterations:>5} "
+              f"{sol.history[-1]['relative_exploitability']:>9.2e} {scale / base:>15.2f}")
+
+
+if __name__ == "__main__":
+    main()
