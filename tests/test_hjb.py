@@ -109,3 +109,50 @@ def test_hopf_cole_first_order():
     order = np.polyfit(np.log(hs), np.log(errs), 1)[0]
     print("Hopf-Cole errors", errs, "order", order)
     assert abs(order - 1.0) < 0.2, (errs, order)
+
+
+def ergodic_lq_errors(n: int, sigma: float = 0.2828427124746190, q: float = 16.0,
+                      horizon: float = 2.5, v_max: float = 1.5):
+    """HJB -> feedback -> FPK on the ergodic LQ MFG  -nu Lap u + |grad u|^2/2 + lambda =
+    q|x - c|^2/2: u = (sqrt(q)/2)|x - c|^2, lambda = 2 nu sqrt(q), m = N(c, nu/sqrt(q) I).
+    On a long horizon the middle of the finite-horizon solution is the ergodic one (turnpike,
+    here to e^{-10}); the speed bound only acts near the walls, where m is ~ 0.
+    Returns the L1 error of m, the m-weighted error of v and the error of lambda at T/2."""
+    from mfg.fpk import make_fpk
+
+    g = Grid(n, 1.0)
+    K = int(np.ceil(horizon / (0.9 * g.h / (np.sqrt(2) * v_max))))
+    dt, nu, sq, c = horizon / K, 0.5 * sigma**2, np.sqrt(q), 0.5
+    X, Y = g.centres
+    f = 0.5 * q * ((X - c) ** 2 + (Y - c) ** 2)
+    solver = hjb.make_hjb(g, sigma=sigma, dt=dt, v_max=v_max)
+    u, vx, vy = solver.solve(np.ones((K, n, n)), np.broadcast_to(f, (K, n, n)))
+    m0 = g.cell_average(lambda x, y: np.exp(-((x - 0.4) ** 2 + (y - 0.55) ** 2) / 0.02))
+    m = make_fpk(g, sigma, dt)(m0 / (m0.sum() * g.h**2), vx, vy)
+    k, var = K // 2, nu / sq
+    exact = g.cell_average(lambda x, y: np.exp(-((x - c) ** 2 + (y - c) ** 2) / (2 * var))
+                           / (2 * np.pi * var))
+    err_m = np.abs(m[k] - exact).sum() * g.h**2
+    err_v = (np.hypot(vx[k] + sq * (X - c), vy[k] + sq * (Y - c)) * exact).sum() * g.h**2
+    lam = (u[k - 1] - u[k + 1]) / (2 * dt)  # -du/dt -> lambda
+    err_lam = abs(np.sum(lam * exact) * g.h**2 - 2 * nu * sq)
+    return np.array([err_m, err_v, err_lam])
+
+
+def lq_orders(grids):
+    errs = np.array([ergodic_lq_errors(n) for n in grids])
+    return [np.polyfit(np.log(1.0 / np.array(grids)), np.log(errs[:, i]), 1)[0]
+            for i in range(3)]
+
+
+def test_ergodic_lq_mfg_hjb_fpk_chain_first_order():
+    orders = lq_orders((16, 32, 64))
+    print("ergodic LQ orders (m, v, lambda)", orders)
+    assert all(abs(o - 1.0) < 0.2 for o in orders), orders
+
+
+@pytest.mark.slow
+def test_ergodic_lq_mfg_first_order_on_finer_grids():
+    orders = lq_orders((32, 64, 128))
+    print("ergodic LQ orders (m, v, lambda)", orders)
+    assert all(abs(o - 1.0) < 0.15 for o in orders), orders
