@@ -12,7 +12,8 @@ flows, which keeps m >= 0 and the mass exactly one.
   social cost dS/drho from the adjoint of the age dynamics in place of the individual gain.
 
 Iterations (MFGLib style: ``init_state`` / ``step``): fictitious play (weight 1/(k+1) on the
-new best-response flow) and a damped fixed point (constant weight). Logged every iteration:
+new best-response flow), a damped fixed point (constant weight), and an adaptive one (weight
+1, halved whenever the exploitability grows: the fast finish). Logged every iteration:
 exploitability (Nash: what one UAV gains by deviating, sum m0 (u^pop - u*) h^2 >= 0;
 cooperative: the Frank-Wolfe gap of eq. 14), the FPK residual (L1 distance of the population
 flow from the flow its best response generates), the HJB residual (relative change of u*), the
@@ -248,6 +249,29 @@ class DampedFixedPoint(BestResponseIteration):
         return self.damping
 
 
+class AdaptiveBestResponse(BestResponseIteration):
+    """Damped fixed point whose weight starts at 1 (the plain best-response iteration, the
+    fastest when the coupling is weak, as here: the AoI couples the UAVs only through
+    time-integrated ages) and is halved whenever the exploitability grows, which falls back
+    to the damped iteration where full steps would oscillate."""
+
+    name = "adaptive"
+
+    def __init__(self, problem: Problem, coupling_fn=nash_coupling, damping: float = 1.0):
+        super().__init__(problem, coupling_fn)
+        self.theta = damping
+
+    def weight(self, k: int) -> float:
+        return self.theta
+
+    def step(self, state: IterState) -> IterState:
+        state = super().step(state)
+        h = state.history
+        if len(h) >= 2 and h[-1]["exploitability"] > h[-2]["exploitability"]:
+            self.theta = max(0.5 * self.theta, 1.0 / 64.0)
+        return state
+
+
 @dataclass
 class Solution:
     """A solved equilibrium: the best-response feedback policy, its flow, value and ages."""
@@ -270,6 +294,8 @@ def make_iteration(problem: Problem, coupling_fn=nash_coupling) -> BestResponseI
     cfg = problem.config
     if cfg.method == "fictitious":
         return FictitiousPlay(problem, coupling_fn)
+    if cfg.method == "adaptive":
+        return AdaptiveBestResponse(problem, coupling_fn)
     return DampedFixedPoint(problem, coupling_fn, cfg.damping)
 
 

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 from mfg.config import UserInputError, Validated, setting
 
-METHODS = ("fictitious", "damped")
+METHODS = ("fictitious", "damped", "adaptive")
 COOPERATIVE_METHODS = ("auto", "optimality", "nlp")
 
 
@@ -18,8 +18,9 @@ class SolverConfig(Validated):
     courant: float = setting(0.9, "Courant number dt*sqrt(2)*v_max/h of the PDE time step (the"
                              " step is the slot divided into equal substeps meeting it).",
                              lo=0.0, lo_open=True, hi=1.0)
-    method: str = setting("damped", "Equilibrium iteration: fictitious play (weight 1/(k+1)) or"
-                          " a damped fixed point (constant weight `damping`).", choices=METHODS,
+    method: str = setting("adaptive", "Equilibrium iteration: fictitious play (weight 1/(k+1)),"
+                          " a damped fixed point (constant weight `damping`), or adaptive"
+                          " (weight 1, halved when the exploitability grows).", choices=METHODS,
                           source="MFGLib; MODEL.md §4")
     damping: float = setting(0.5, "Weight of the new best response in the damped fixed point.",
                              lo=0.0, lo_open=True, hi=1.0)

@@ -87,3 +87,12 @@ def test_casadi_built_once_for_all_iterations():
     sol = solve_nash(problem(max_iter=5, rtol=0.0))
     assert sol.iterations == 5
     assert hjb.BUILD_COUNT == before
+
+
+def test_adaptive_best_response_is_faster_and_agrees(damped):
+    fast = solve_nash(problem(method="adaptive", rtol=1e-6))
+    assert fast.converged and fast.iterations < damped.iterations
+    e = np.array([r["exploitability"] for r in fast.history])
+    assert np.all(e >= 0.0)
+    assert fast.metrics["social_cost"] == pytest.approx(damped.metrics["social_cost"], rel=1e-6)
+    assert np.max(np.abs(fast.u[0] - damped.u[0])) < 1e-4 * np.max(np.abs(damped.u[0]))
