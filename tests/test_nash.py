@@ -84,7 +84,7 @@ def test_non_convergence_reported_plainly():
 def test_casadi_built_once_for_all_iterations():
     hjb.hamiltonian_function()
     before = hjb.BUILD_COUNT
-    sol = solve_nash(problem(max_iter=5, rtol=0.0))
+    sol = solve_nash(problem(max_iter=5, rtol=0.0, method="damped"))
     assert sol.iterations == 5
     assert hjb.BUILD_COUNT == before
 
