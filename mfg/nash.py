@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mfg.aging import AgeModel, make_age_model
+from mfg.config import UserInputError
 from mfg.fpk import make_fpk
 from mfg.grid import Grid
 from mfg.hjb import HJB, make_hjb
@@ -76,10 +77,25 @@ def time_step(scenario: Scenario, cfg: SolverConfig, h: float) -> tuple[float, i
     return scenario.slot / substeps, substeps
 
 
+MAX_ENTRIES = 30_000_000  # per stored array (240 MB): cells x steps, cells x sensors
+
+
+def check_size(grid: Grid, steps: int, sensors: int) -> None:
+    """Refuse problems whose arrays would not fit in memory, before allocating any."""
+    for what, count, fix in ((f"cells x PDE steps = {grid.size} x {steps}", grid.size * steps,
+                              "reduce solver.n, episode_slots or raise solver.courant"),
+                             (f"cells x sensors = {grid.size} x {sensors}", grid.size * sensors,
+                              "reduce solver.n or num_sensors")):
+        if count > MAX_ENTRIES:
+            raise UserInputError(f"problem too large: {what} = {count:.3g} exceeds"
+                                 f" {MAX_ENTRIES:.0e} entries per array; {fix}")
+
+
 def make_problem(scenario: Scenario, cfg: SolverConfig, sensors: np.ndarray | None = None
                  ) -> Problem:
     grid = Grid(cfg.n, scenario.area)
     dt, substeps = time_step(scenario, cfg, grid.h)
+    check_size(grid, scenario.episode_slots * substeps, scenario.num_sensors)
     sensors = scenario_sensors(scenario) if sensors is None else np.asarray(sensors, float)
     # expected initial age: the simulator draws A_j(0) ~ U[0, initial_aoi_max] (MODEL.md §3)
     a0 = np.full(sensors.shape[0], max(0.5 * scenario.initial_aoi_max, 1e-9))

@@ -54,6 +54,9 @@ def test_resolved_config_reloads_to_the_same_settings(both_run):
     (["--set", "solver.bogus=1"], "unknown config key 'solver.bogus'"),
     (["--mode", "selfish"], "invalid choice"),
     (["--set", "solver.cooperative=nlp", "--set", "solver.n=40"], "nlp_max_n"),
+    (["--set", "solver.n=512", "--set", "episode_slots=400"], "problem too large"),
+    (["--config", "/nonexistent.toml"], "does not exist"),
+    (["--set", "layout=file"], "layout_file"),
 ])
 def test_bad_input_exit_2_one_line_no_folder(tmp_path, capsys, args, msg):
     out = tmp_path / "never"
@@ -77,3 +80,15 @@ def test_existing_out_folder_refused(tmp_path, capsys):
     (tmp_path / "o").mkdir()
     assert main([*SMALL, "--out", str(tmp_path / "o")]) == 2
     assert "already exists" in capsys.readouterr().err
+
+
+def test_cooperative_on_a_coarse_grid_runs_the_full_nlp_too(tmp_path):
+    out = tmp_path / "coop"
+    args = ["--set", "solver.n=5", "--set", "episode_slots=4", "--set", "num_sensors=6",
+            "--mode", "cooperative", "--no-figures", "--out", str(out)]
+    assert main(args) == 0
+    s = json.loads((out / "summary.json").read_text())
+    r = s["results"]["cooperative"]
+    assert r["nlp"]["return_status"] == "Solve_Succeeded"
+    assert r["nlp"]["objective"] == pytest.approx(r["objective"], rel=1e-5)
+    assert r["nlp"]["objective"] <= r["objective"] * (1 + 1e-8)
