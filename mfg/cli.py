@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mfg import hjb
 from mfg.commandline import Parser, add_config_options, keys_epilog, run_command
 from mfg.config import UserInputError, from_mapping, merge, parse_overrides, read_toml, to_mapping
 from mfg.nash import Problem, Solution, make_problem, policy_flow, social_metrics, solve_nash
@@ -111,6 +112,7 @@ def solve_mode(problem: Problem, mode: str) -> tuple[Solution, dict]:
         "max_mass_error": max(r["mass_error"] for r in hist),
         "min_density": min(min(r["min_density"] for r in hist), float(sol.flow.m.min())),
         "solve_time_s": hist[-1]["wall_time_s"],
+        "history": hist,  # every iteration: exploitability, residuals, mass, times
         **sol.metrics,
     }
     cfg = problem.config
@@ -226,6 +228,7 @@ def _run(argv: Sequence[str] | None = None) -> int:
             "mode": args.mode,
             "grid": {"n": solver.n, "h_m": problem.grid.h, "dt_s": problem.dt,
                      "substeps_per_slot": problem.substeps, "steps": problem.steps},
+            "casadi_jit": hjb.JIT_USED,
             **({"iterations": entries[modes[0]]["iterations"]}),
             "results": entries,
             "social_cost": {m: e["social_cost"] for m, e in entries.items()},

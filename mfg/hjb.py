@@ -24,7 +24,6 @@ zero-copy buffer at every step of every outer iteration.
 from __future__ import annotations
 
 import functools
-import warnings
 from dataclasses import dataclass
 
 import casadi as ca
@@ -36,6 +35,7 @@ from mfg.fpk import diffusion_factor
 from mfg.grid import Grid
 
 BUILD_COUNT = 0  # symbolic builds of the Hamiltonian (tests check it stays at one)
+JIT_USED: bool | None = None  # whether the last build was compiled to C (None: not built yet)
 _TINY = 1e-200  # keeps d|b|/db finite at b = 0 (CasADi evaluates both sides of a branch)
 
 
@@ -61,11 +61,16 @@ def hamiltonian_function(jit: bool = True) -> ca.Function:
     H = 0.5 * c * (vx * vx + vy * vy) + f + transport
     out = ca.vertcat(H, ca.jacobian(H, p).T)
     opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"]}} if jit else {}
-    try:
-        return ca.Function("hamiltonian", [p, c, f, vmax], [out], opts)
-    except RuntimeError:  # no C compiler: the CasADi virtual machine computes the same thing
-        warnings.warn("CasADi JIT unavailable; using the (slower) virtual machine", stacklevel=2)
-        return ca.Function("hamiltonian", [p, c, f, vmax], [out])
+    global JIT_USED
+    if jit:
+        try:
+            fn = ca.Function("hamiltonian", [p, c, f, vmax], [out], opts)
+            JIT_USED = True
+            return fn
+        except RuntimeError:  # no C compiler: the CasADi virtual machine computes the same
+            pass
+    JIT_USED = False
+    return ca.Function("hamiltonian", [p, c, f, vmax], [out])
 
 
 def numpy_hamiltonian(p: np.ndarray, c: np.ndarray, f: np.ndarray, vmax: float):

@@ -156,3 +156,12 @@ def test_ergodic_lq_mfg_first_order_on_finer_grids():
     orders = lq_orders((32, 64, 128))
     print("ergodic LQ orders (m, v, lambda)", orders)
     assert all(abs(o - 1.0) < 0.15 for o in orders), orders
+
+
+def test_compiled_and_virtual_machine_hamiltonians_agree():
+    g, u_next, c, f = random_step_inputs(seed=7)
+    dt = g.h / (np.sqrt(2) * 15.0)
+    a = hjb.make_hjb(g, sigma=1.0, dt=dt, v_max=15.0, jit=True).step(u_next, c, f)
+    b = hjb.make_hjb(g, sigma=1.0, dt=dt, v_max=15.0, jit=False).step(u_next, c, f)
+    assert np.max(np.abs(a.u - b.u)) <= 1e-12 * np.max(np.abs(a.u))
+    assert np.array_equal(a.vx, b.vx) or np.max(np.abs(a.vx - b.vx)) < 1e-12
