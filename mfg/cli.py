@@ -88,12 +88,18 @@ class Progress:
         self.bar.close()
 
 
-def solve_mode(problem: Problem, mode: str) -> tuple[Solution, dict]:
-    """One solve with a progress bar; returns the solution and its summary entry."""
+def solve_mode(problem: Problem, mode: str, start: Solution | None = None
+               ) -> tuple[Solution, dict]:
+    """One solve with a progress bar; returns the solution and its summary entry.
+    The cooperative solve starts from ``start``'s flow (the Nash one) when given."""
     from mfg.cooperative import solve_cooperative_nlp, solve_cooperative_optimality
     bar = Progress(mode, problem.config.max_iter)
     try:
-        sol = (solve_nash if mode == "nash" else solve_cooperative_optimality)(problem, bar)
+        if mode == "nash":
+            sol = solve_nash(problem, bar)
+        else:
+            sol = solve_cooperative_optimality(problem, bar,
+                                               start.flow if start is not None else None)
     finally:
         bar.close()
     if not sol.converged:
@@ -218,7 +224,7 @@ def _run(argv: Sequence[str] | None = None) -> int:
         modes = ["nash", "cooperative"] if args.mode == "both" else [args.mode]
         sols, entries = {}, {}
         for mode in modes:
-            sols[mode], entries[mode] = solve_mode(problem, mode)
+            sols[mode], entries[mode] = solve_mode(problem, mode, sols.get("nash"))
         zero = np.zeros((problem.steps, solver.n, solver.n))
         hover = social_metrics(problem, policy_flow(problem, zero, zero))
         save_solution(out / "solution.npz", problem, sols[modes[0]])
@@ -239,6 +245,10 @@ def _run(argv: Sequence[str] | None = None) -> int:
                                            / entries["cooperative"]["objective"])
             summary["price_of_anarchy_aoi"] = (entries["nash"]["social_cost"]
                                                / entries["cooperative"]["social_cost"])
+            if summary["price_of_anarchy"] < 1.0:  # a local optimum worse than Nash: say so
+                print(f"{PROG}: warning: the cooperative solution's objective is above the"
+                      " Nash one (a local optimum); price of anarchy"
+                      f" {summary['price_of_anarchy']:.6g} < 1", file=sys.stderr)
         if not args.no_figures:
             write_figures(out, problem, sols, hover)
         summary["wall_time_s"] = time.perf_counter() - t0

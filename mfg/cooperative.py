@@ -50,9 +50,13 @@ def cooperative_coupling(problem: Problem, flow: Flow) -> Coupling:
     return Coupling(a, c, f)
 
 
-def solve_cooperative_optimality(problem: Problem, on_iteration=None) -> Solution:
-    """The cooperative optimum by its optimality system (scales to the default grid)."""
-    return run_iteration(problem, "cooperative", cooperative_coupling, on_iteration)
+def solve_cooperative_optimality(problem: Problem, on_iteration=None,
+                                 start: Flow | None = None) -> Solution:
+    """The cooperative optimum by its optimality system (scales to the default grid).
+
+    ``start``: the flow to start from (default hovering); starting from the Nash flow makes
+    the optimum found the one reached by improving on the equilibrium."""
+    return run_iteration(problem, "cooperative", cooperative_coupling, on_iteration, start)
 
 
 def _donor_cell(n: int) -> list[tuple[int, int, int]]:

@@ -213,10 +213,14 @@ class BestResponseIteration:
     def weight(self, k: int) -> float:
         raise NotImplementedError
 
-    def init_state(self) -> IterState:
-        n, K = self.problem.grid.n, self.problem.steps
-        zero = np.zeros((K, n, n))
-        return IterState(0, policy_flow(self.problem, zero, zero))
+    def init_state(self, flow: Flow | None = None) -> IterState:
+        """Start from ``flow`` (e.g. the Nash flow, for the cooperative problem) or from the
+        hovering population."""
+        if flow is None:
+            n, K = self.problem.grid.n, self.problem.steps
+            zero = np.zeros((K, n, n))
+            flow = policy_flow(self.problem, zero, zero)
+        return IterState(0, flow)
 
     def step(self, state: IterState) -> IterState:
         t0 = time.perf_counter()
@@ -315,11 +319,12 @@ def make_iteration(problem: Problem, coupling_fn=nash_coupling) -> BestResponseI
     return DampedFixedPoint(problem, coupling_fn, cfg.damping)
 
 
-def run_iteration(problem: Problem, mode: str, coupling_fn, on_iteration=None) -> Solution:
+def run_iteration(problem: Problem, mode: str, coupling_fn, on_iteration=None,
+                  start: Flow | None = None) -> Solution:
     """Iterate to the tolerance; then evaluate the returned pure policy once more."""
     cfg = problem.config
     it = make_iteration(problem, coupling_fn)
-    state = it.init_state()
+    state = it.init_state(start)
     converged = False
     while state.k < cfg.max_iter:
         state = it.step(state)
