@@ -2,7 +2,7 @@
 (MODEL.md §4), and its adjoint (the marginal social cost of polling density).
 
 - polling: a UAV at x polls sensor j with probability pi_j(x) = a_j p_ij / sum_l a_l p_il,
-  p_ij = p_link(|x_i - y_j|);
+  p_ij = p_link(|x_i - y_j|) (or, with temperature tau, the softmax of log(a_j p_ij) / tau);
 - refresh rate: kappa_j = (I/slot) sum_i h^2 rho_i p_ij pi_ij, with the *polling density*
   rho = m q(|v|) (the speed penalty of MODEL.md §2 folded into the density);
 - ages: da_j/dt = 1 - kappa_j a_j, integrated exactly over a step with kappa frozen:
@@ -38,18 +38,26 @@ def _phi(a: np.ndarray, kappa: np.ndarray, dt: float) -> tuple[np.ndarray, ...]:
 
 @dataclass(frozen=True)
 class AgeModel:
-    """Sensors, link probabilities on the grid cells, and the constants of the age ODE."""
+    """Sensors, link probabilities on the grid cells, and the constants of the age ODE.
+
+    Polling weights w_ij = (a_j p_ij)^(1/tau) (tau = 1: MODEL.md's proportional rule; tau -> 0:
+    max-weight), written as Q_ij b_j with Q = p^(1/tau), b = a^(1/tau), so that
+    den_i = (Q b)_i, kappa_j = C b_j (R^T (rho/den))_j and g_i = (R (b a))_i / den_i with
+    R = p Q (= p^2 at tau = 1)."""
 
     grid: Grid
     sensors: np.ndarray  # (J, 2)
     P: np.ndarray  # (N, J) p_link from every cell centre to every sensor
     num_uavs: int
     slot: float
-    P2T: np.ndarray = None  # (J, N) contiguous p_link^2, transposed: the hot matrix-vector
+    tau: float = 1.0
+    Q: np.ndarray = None  # (N, J) p^(1/tau)
+    RT: np.ndarray = None  # (J, N) contiguous (p Q)^T: the hot matrix-vector products
 
     def __post_init__(self) -> None:
-        if self.P2T is None:
-            object.__setattr__(self, "P2T", np.ascontiguousarray((self.P**2).T))
+        Q = self.P if self.tau == 1.0 else self.P ** (1.0 / self.tau)
+        object.__setattr__(self, "Q", Q)
+        object.__setattr__(self, "RT", np.ascontiguousarray((self.P * Q).T))
 
     @property
     def num_sensors(self) -> int:
@@ -60,55 +68,61 @@ class AgeModel:
         """I h^2 / slot: a UAV polls once per slot; h^2 turns a density into a mass."""
         return self.num_uavs * self.grid.h**2 / self.slot
 
+    def _b(self, a: np.ndarray) -> np.ndarray:
+        return a if self.tau == 1.0 else a ** (1.0 / self.tau)
+
     def polling_gain(self, a: np.ndarray) -> np.ndarray:
-        """g_i for ages a (J,): (N,)."""
-        den = self.P @ a
-        return (a * a) @ self.P2T / den
+        """g_i = sum_j pi_ij p_ij a_j for ages a (J,): (N,)."""
+        b = self._b(a)
+        return (b * a) @ self.RT / (self.Q @ b)
 
     def refresh_rate(self, rho: np.ndarray, a: np.ndarray) -> np.ndarray:
         """kappa_j for a polling density rho (N,) and ages a (J,)."""
-        den = self.P @ a
-        return self.rate_constant * a * (self.P2T @ (rho / den))
+        b = self._b(a)
+        return self.rate_constant * b * (self.RT @ (rho / (self.Q @ b)))
 
     def forward(self, rho: np.ndarray, a0: np.ndarray, dt: float) -> np.ndarray:
         """Ages (K+1, J) under polling densities rho (K, N)."""
         a = np.empty((rho.shape[0] + 1, a0.shape[0]))
         a[0] = a0
         for k in range(rho.shape[0]):
-            den = self.P @ a[k]
-            kappa = self.rate_constant * a[k] * (self.P2T @ (rho[k] / den))
-            a[k + 1] = _phi(a[k], kappa, dt)[0]
+            a[k + 1] = _phi(a[k], self.refresh_rate(rho[k], a[k]), dt)[0]
         return a
 
     def gains(self, a: np.ndarray) -> np.ndarray:
         """Polling gains g^k for k = 0..K-1 from ages (K+1, J): (K, N)."""
-        return ((a[:-1] ** 2) @ self.P2T) / (a[:-1] @ self.P.T)
+        b = self._b(a[:-1])
+        return ((b * a[:-1]) @ self.RT) / (b @ self.Q.T)
 
     def adjoint(self, rho: np.ndarray, a: np.ndarray, dt: float) -> np.ndarray:
         """G^k_i = dS/drho^k_i for S = dt sum_{k=1..K} mean_j a^k_j (the AoI part of the social
         cost, paper eq. 14), by the discrete adjoint of :meth:`forward`: (K, N), G <= 0."""
         K, J = rho.shape[0], a.shape[1]
-        P, P2T, C = self.P, self.P2T, self.rate_constant
+        Q, RT, C = self.Q, self.RT, self.rate_constant
         G = np.empty_like(rho)
         lam = np.full(J, dt / J)  # dS/da^K
         for k in range(K - 1, -1, -1):
-            den = P @ a[k]
-            s = P2T @ (rho[k] / den)
-            kappa = C * a[k] * s
+            b = self._b(a[k])
+            den = Q @ b
+            s = RT @ (rho[k] / den)
+            kappa = C * b * s
             _, dphi_da, dphi_dk = _phi(a[k], kappa, dt)
             mu = lam * dphi_dk  # dS/dkappa^k
-            t = (mu * a[k]) @ P2T  # (N,)
+            t = (mu * b) @ RT  # (N,)
             G[k] = C * t / den
-            # dS/da^k: direct term, through Phi's a, and through kappa(a) (both its factors)
-            lam = lam * dphi_da + C * mu * s - C * (P.T @ (rho[k] * t / (den * den)))
+            # dS/db^k through kappa (both factors of kappa_j = C b_j s_j(b)), then db/da
+            dS_db = C * mu * s - C * (Q.T @ (rho[k] * t / (den * den)))
+            db_da = 1.0 if self.tau == 1.0 else b / (self.tau * a[k])
+            lam = lam * dphi_da + dS_db * db_da
             if k >= 1:
                 lam = lam + dt / J
         return G
 
 
-def make_age_model(scenario: Scenario, grid: Grid, sensors: np.ndarray) -> AgeModel:
+def make_age_model(scenario: Scenario, grid: Grid, sensors: np.ndarray,
+                   tau: float = 1.0) -> AgeModel:
     """Link probabilities from every cell to every sensor, computed once."""
     p_link = make_link_probability(scenario)
     d = np.linalg.norm(grid.points[:, None, :] - sensors[None, :, :], axis=2)
     return AgeModel(grid, np.asarray(sensors, dtype=float), p_link(d), scenario.num_uavs,
-                    scenario.slot)
+                    scenario.slot, tau)

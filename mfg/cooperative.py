@@ -15,7 +15,8 @@ Two independent computations:
   point.
 - the **full NLP** in CasADi/IPOPT on coarse grids: states m^k, a^k and split velocities
   vx = vx^+ - vx^- (so the donor-cell fluxes are smooth, bilinear), the FPK and age steps as
-  equality constraints. Built once per problem shape with (m0, a0, p_link) as parameters, warm
+  equality constraints. Built once per problem shape with (m0, a0, the link matrices) as
+  parameters, warm
   started from the optimality system; IPOPT's status is checked on every solve. Its feasible
   set contains every policy of the optimality system, so its optimum is never above it.
 """
@@ -78,13 +79,13 @@ def _donor_cell(n: int) -> list[tuple[int, int, int]]:
 
 @functools.cache
 def _build_nlp(n: int, K: int, J: int, h: float, dt: float, nu: float, v_max: float,
-               beta: float, rate: float, motion: float):
+               beta: float, rate: float, motion: float, tau: float):
     """The eq. 14 NLP for one problem shape; numbers that vary are parameters."""
     global NLP_BUILDS
     NLP_BUILDS += 1
     N = n * n
-    m0, a0, P = ca.SX.sym("m0", N), ca.SX.sym("a0", J), ca.SX.sym("P", N, J)
-    P2 = P * P
+    m0, a0 = ca.SX.sym("m0", N), ca.SX.sym("a0", J)
+    Q, R = ca.SX.sym("Q", N, J), ca.SX.sym("R", N, J)  # p^(1/tau) and p Q (see AgeModel)
     B = sp.identity(N) - dt * nu * Grid(n, n * h).laplacian
     Bm = ca.DM(B.toarray())
     faces = _donor_cell(n)
@@ -104,8 +105,9 @@ def _build_nlp(n: int, K: int, J: int, h: float, dt: float, nu: float, v_max: fl
         m_next = ca.SX.sym("m", N)
         a_next = ca.SX.sym("a", J)
         rho = m * (1 - beta * s2 / v_max**2)
-        den = ca.mtimes(P, a)
-        kappa = rate * a * ca.mtimes(P2.T, rho / den)
+        b = a if tau == 1.0 else a ** (1.0 / tau)
+        den = ca.mtimes(Q, b)
+        kappa = rate * b * ca.mtimes(R.T, rho / den)
         e = ca.exp(-kappa * dt)
         g += [ca.mtimes(Bm, m_next) - tm, a_next - (a * e + (1 - e) / kappa), v_max**2 - s2]
         cost += dt * ca.sum1(a_next) / J + dt * motion * h * h * ca.sum1(m * s2)
@@ -117,7 +119,8 @@ def _build_nlp(n: int, K: int, J: int, h: float, dt: float, nu: float, v_max: fl
         A.append(a_next)
         m, a = m_next, a_next
     x = ca.vertcat(*xs)
-    nlp = {"x": x, "p": ca.vertcat(m0, a0, ca.vec(P)), "f": cost, "g": ca.vertcat(*g)}
+    nlp = {"x": x, "p": ca.vertcat(m0, a0, ca.vec(Q), ca.vec(R)), "f": cost,
+           "g": ca.vertcat(*g)}
     opts = {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "tol": 1e-10,
                                            "warm_start_init_point": "yes",
                                            "warm_start_bound_push": 1e-9,
@@ -167,14 +170,16 @@ def solve_cooperative_nlp(problem: Problem, start: Solution) -> tuple[dict, np.n
     K, N, J = problem.steps, g.size, problem.ages.num_sensors
     solver, lbx, ubx, lbg, ubg, layout = _build_nlp(
         g.n, K, J, g.h, problem.dt, 0.5 * sc.sigma**2, sc.v_max, sc.channel.speed_penalty,
-        problem.ages.rate_constant, 0.5 * sc.num_uavs * cfg.motion_cost)
+        problem.ages.rate_constant, 0.5 * sc.num_uavs * cfg.motion_cost, problem.ages.tau)
     vx, vy = start.vx.reshape(K, N), start.vy.reshape(K, N)
     x0 = []
     for k in range(K):
         v = np.stack([np.maximum(vx[k], 0), np.maximum(-vx[k], 0), np.maximum(vy[k], 0),
                       np.maximum(-vy[k], 0)], axis=1)
         x0 += [v.reshape(-1, order="F"), start.flow.m[k + 1].ravel(), start.aoi[k + 1]]
-    p = np.concatenate([problem.m0.ravel(), problem.a0, problem.ages.P.reshape(-1, order="F")])
+    ages = problem.ages
+    p = np.concatenate([problem.m0.ravel(), problem.a0, ages.Q.reshape(-1, order="F"),
+                        ages.RT.T.reshape(-1, order="F")])
     res = solver(x0=np.concatenate(x0), p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
     stats = solver.stats()
     if not stats["success"]:

@@ -100,7 +100,8 @@ def make_problem(scenario: Scenario, cfg: SolverConfig, sensors: np.ndarray | No
     # expected initial age: the simulator draws A_j(0) ~ U[0, initial_aoi_max] (MODEL.md §3)
     a0 = np.full(sensors.shape[0], max(0.5 * scenario.initial_aoi_max, 1e-9))
     return Problem(scenario, cfg, grid, dt, substeps, scenario.episode_slots * substeps,
-                   initial_density(scenario, grid), a0, make_age_model(scenario, grid, sensors),
+                   initial_density(scenario, grid), a0,
+                   make_age_model(scenario, grid, sensors, cfg.polling_temperature),
                    make_hjb(grid, sigma=scenario.sigma, dt=dt, v_max=scenario.v_max,
                             jit=cfg.jit),
                    make_fpk(grid, scenario.sigma, dt))

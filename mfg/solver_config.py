@@ -31,6 +31,9 @@ class SolverConfig(Validated):
                           lo=0.0, hi=1e6)
     motion_cost: float = setting(1e-4, "epsilon, the motion cost (eps/2)|v|^2 per UAV.",
                                  lo=0.0, lo_open=True, hi=1e3, source="MODEL.md §4")
+    polling_temperature: float = setting(1.0, "tau of the continuum polling rule pi_j ~ (a_j"
+                                         " p_link)^(1/tau): 1 is proportional, -> 0 max-weight.",
+                                         lo=0.05, hi=100.0, source="MODEL.md §4")
     cooperative: str = setting("auto", "Cooperative solver: the optimality system (any grid),"
                                " the full CasADi/IPOPT NLP (coarse grids only), or auto (NLP"
                                " when n <= nlp_max_n, else the optimality system).",

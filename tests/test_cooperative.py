@@ -18,8 +18,10 @@ def coarse():
     return pr, solve_nash(pr), coop.solve_cooperative_optimality(pr)
 
 
-def test_age_adjoint_matches_finite_differences():
-    pr = make_problem(Scenario(num_sensors=6, episode_slots=4, seed=2), SolverConfig(n=6))
+@pytest.mark.parametrize("tau", [1.0, 0.3])
+def test_age_adjoint_matches_finite_differences(tau):
+    pr = make_problem(Scenario(num_sensors=6, episode_slots=4, seed=2),
+                      SolverConfig(n=6, polling_temperature=tau))
     rng = np.random.default_rng(0)
     K, N = pr.steps, pr.grid.size
     rho = rng.uniform(0.2, 1.0, size=(K, N)) / pr.scenario.area**2
@@ -46,6 +48,16 @@ def test_cooperative_not_worse_than_nash(coarse):
 
 def test_full_nlp_agrees_with_optimality_system(coarse):
     pr, _, co = coarse
+    _check_nlp_against(pr, co)
+
+
+def test_full_nlp_agrees_with_optimality_system_with_softmax_polling():
+    pr = make_problem(COARSE, SolverConfig(n=5, rtol=1e-6, max_iter=500, polling_temperature=0.5))
+    _check_nlp_against(pr, coop.solve_cooperative_optimality(pr))
+
+
+def _check_nlp_against(pr, co):
+    assert co.converged
     metrics, m, a = coop.solve_cooperative_nlp(pr, co)
     assert metrics["return_status"] == "Solve_Succeeded"
     # the NLP optimises over a superset of the optimality system's policies

@@ -96,3 +96,22 @@ def test_adaptive_best_response_is_faster_and_agrees(damped):
     assert np.all(e >= 0.0)
     assert fast.metrics["social_cost"] == pytest.approx(damped.metrics["social_cost"], rel=1e-6)
     assert np.max(np.abs(fast.u[0] - damped.u[0])) < 1e-4 * np.max(np.abs(damped.u[0]))
+
+
+@pytest.mark.parametrize("tau", [1.0, 0.25])
+def test_polling_rule_against_an_explicit_softmax(tau):
+    """g and kappa from the factored formulas == the rule written out with pi explicit."""
+    from scipy.special import softmax
+
+    pr = make_problem(SCENARIO, SolverConfig(n=8, polling_temperature=tau))
+    ages = pr.ages
+    rng = np.random.default_rng(1)
+    a = rng.uniform(1.0, 40.0, ages.num_sensors)
+    rho = rng.random(ages.P.shape[0]) / SCENARIO.area**2
+    pi = softmax(np.log(a[None, :] * ages.P) / tau, axis=1)
+    assert np.allclose(pi.sum(axis=1), 1.0)
+    g = np.sum(pi * ages.P * a[None, :], axis=1)
+    kappa = SCENARIO.num_uavs / SCENARIO.slot * np.sum(
+        pr.grid.h**2 * rho[:, None] * ages.P * pi, axis=0)
+    assert np.allclose(ages.polling_gain(a), g, rtol=1e-12, atol=0)
+    assert np.allclose(ages.refresh_rate(rho, a), kappa, rtol=1e-12, atol=0)
