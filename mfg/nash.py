@@ -198,6 +198,7 @@ class IterState:
     flow: Flow
     last: Evaluation | None = None
     first_exploitability: float | None = None
+    theta: float = 1.0  # current weight of the adaptive iteration
     history: list[dict] = field(default_factory=list)
     started: float = field(default_factory=time.perf_counter)
 
@@ -211,7 +212,7 @@ class BestResponseIteration:
     def __init__(self, problem: Problem, coupling_fn=nash_coupling):
         self.problem, self.coupling_fn = problem, coupling_fn
 
-    def weight(self, k: int) -> float:
+    def weight(self, state: IterState) -> float:
         raise NotImplementedError
 
     def init_state(self, flow: Flow | None = None) -> IterState:
@@ -246,7 +247,7 @@ class BestResponseIteration:
             "iteration_time_s": time.perf_counter() - t0,
             "wall_time_s": time.perf_counter() - state.started,
         })
-        state.flow = state.flow.mix(ev.best_response, self.weight(state.k))
+        state.flow = state.flow.mix(ev.best_response, self.weight(state))
         state.last = ev
         state.k += 1
         return state
@@ -255,8 +256,8 @@ class BestResponseIteration:
 class FictitiousPlay(BestResponseIteration):
     name = "fictitious"
 
-    def weight(self, k: int) -> float:
-        return 1.0 / (k + 2)  # the hovering start counts as the first of the averaged flows
+    def weight(self, state: IterState) -> float:
+        return 1.0 / (state.k + 2)  # the hovering start counts as the first of the averaged flows
 
 
 class DampedFixedPoint(BestResponseIteration):
@@ -266,7 +267,7 @@ class DampedFixedPoint(BestResponseIteration):
         super().__init__(problem, coupling_fn)
         self.damping = damping
 
-    def weight(self, k: int) -> float:
+    def weight(self, state: IterState) -> float:
         return self.damping
 
 
@@ -278,19 +279,13 @@ class AdaptiveBestResponse(BestResponseIteration):
 
     name = "adaptive"
 
-    def __init__(self, problem: Problem, coupling_fn=nash_coupling, damping: float = 1.0):
-        super().__init__(problem, coupling_fn)
-        self.theta = damping
+    min_weight = 1.0 / 64.0
 
-    def weight(self, k: int) -> float:
-        return self.theta
-
-    def step(self, state: IterState) -> IterState:
-        state = super().step(state)
-        h = state.history
+    def weight(self, state: IterState) -> float:
+        h = state.history  # the current iteration's record is already logged
         if len(h) >= 2 and h[-1]["exploitability"] > h[-2]["exploitability"]:
-            self.theta = max(0.5 * self.theta, 1.0 / 64.0)
-        return state
+            state.theta = max(0.5 * state.theta, self.min_weight)
+        return state.theta
 
 
 @dataclass

@@ -115,3 +115,17 @@ def test_polling_rule_against_an_explicit_softmax(tau):
         pr.grid.h**2 * rho[:, None] * ages.P * pi, axis=0)
     assert np.allclose(ages.polling_gain(a), g, rtol=1e-12, atol=0)
     assert np.allclose(ages.refresh_rate(rho, a), kappa, rtol=1e-12, atol=0)
+
+
+def test_adaptive_weight_halves_when_exploitability_grows():
+    from mfg.nash import AdaptiveBestResponse, IterState
+
+    it = AdaptiveBestResponse(problem(n=8))
+    state = IterState(0, None)
+    for e, expected in [(1.0, 1.0), (0.5, 1.0), (0.8, 0.5), (0.9, 0.25), (0.1, 0.25)]:
+        state.history.append({"exploitability": e})
+        assert it.weight(state) == expected
+    for _ in range(20):
+        state.history.append({"exploitability": state.history[-1]["exploitability"] * 2})
+        it.weight(state)
+    assert state.theta == it.min_weight
