@@ -129,3 +129,98 @@ def test_adaptive_weight_halves_when_exploitability_grows():
         state.history.append({"exploitability": state.history[-1]["exploitability"] * 2})
         it.weight(state)
     assert state.theta == it.min_weight
+
+
+# ---- a genuinely coupled loop with a (semi-)closed form: LQ MFG coupled through the mean ----
+LQ_Q, LQ_GAMMA, LQ_T, LQ_SIGMA, LQ_MU = 16.0, 10.0, 2.5, 0.2828427124746190, 0.5
+LQ_Y0 = np.array([0.12, -0.08])
+
+
+def lq_reference(t, gamma=LQ_GAMMA):
+    """Cost |v|^2/2 + q|y|^2/2 + gamma y.ybar(t) (y = x - mu, ybar the population mean):
+    u = alpha|y|^2/2 + beta.y + const with alpha = sqrt(q) tanh(sqrt(q)(T - t)),
+    beta' = alpha beta - gamma ybar, beta(T) = 0, and ybar' = -(alpha ybar + beta),
+    ybar(0) = y0: a linear two-point problem, solved by superposition to 1e-12."""
+    sq = np.sqrt(LQ_Q)
+
+    def alpha(s):
+        return sq * np.tanh(sq * (LQ_T - s))
+
+    def rhs(s, z):
+        return [-alpha(s) * z[0] - z[1], alpha(s) * z[1] - gamma * z[0]]
+
+    ybar, beta = [], []
+    with np.errstate(under="ignore"):  # scipy's RK45 takes nextafter(0.0): a denormal
+        for y0 in LQ_Y0:
+            _lq_shoot(rhs, y0, t, ybar, beta)
+    return np.stack(ybar, -1), np.stack(beta, -1), alpha(t)
+
+
+def _lq_shoot(rhs, y0, t, ybar, beta):
+    """One coordinate: beta(T) is affine in beta(0), so two shots give the right beta(0)."""
+    from scipy.integrate import solve_ivp
+
+    ends = [solve_ivp(rhs, (0, LQ_T), [y0, b0], rtol=1e-12, atol=1e-14).y[1, -1]
+            for b0 in (0.0, 1.0)]
+    b0 = -ends[0] / (ends[1] - ends[0])
+    sol = solve_ivp(rhs, (0, LQ_T), [y0, b0], rtol=1e-12, atol=1e-14, dense_output=True)
+    ybar.append(sol.sol(t)[0])
+    beta.append(sol.sol(t)[1])
+
+
+def lq_coupled_errors(n):
+    """Run the Nash machinery (adaptive best responses, HJB, FPK, flows) with the LQ coupling;
+    return the max error of the mean trajectory, the m-weighted velocity error at T/2."""
+    import dataclasses
+
+    from mfg.nash import AdaptiveBestResponse, Coupling
+
+    sc = Scenario(area=1.0, num_sensors=1, v_max=1.5, sigma=LQ_SIGMA, slot=LQ_T / 40,
+                  episode_slots=40, depot_x=0.5, depot_y=0.5)
+    pr = make_problem(sc, SolverConfig(n=n))
+    g = pr.grid
+    X, Y = g.centres
+    m0 = g.cell_average(lambda x, y: np.exp(
+        -((x - LQ_MU - LQ_Y0[0]) ** 2 + (y - LQ_MU - LQ_Y0[1]) ** 2) / 0.02))
+    pr = dataclasses.replace(pr, m0=m0 / (m0.sum() * g.h**2))
+
+    def means(m):
+        h2 = g.h**2
+        return (np.einsum("kij,ij->k", m, X) * h2 - LQ_MU,
+                np.einsum("kij,ij->k", m, Y) * h2 - LQ_MU)
+
+    def coupling(problem, flow):
+        mx, my = means(flow.m[:-1])
+        f = (0.5 * LQ_Q * ((X - LQ_MU) ** 2 + (Y - LQ_MU) ** 2)[None]
+             + LQ_GAMMA * ((X - LQ_MU)[None] * mx[:, None, None]
+                           + (Y - LQ_MU)[None] * my[:, None, None]))
+        return Coupling(None, np.ones_like(f), f)
+
+    it = AdaptiveBestResponse(pr, coupling)
+    state = it.init_state()
+    while state.k < 40 and (not state.history
+                            or state.history[-1]["relative_exploitability"] > 1e-6):
+        state = it.step(state)
+    e = np.array([r["exploitability"] for r in state.history])
+    assert np.all(e >= 0) and e[-1] <= 1e-6 * e[0]  # the coupled loop converged
+    m = state.last.best_response.m
+    ybar, beta, alpha = lq_reference(pr.times)
+    mx, my = means(m)
+    err_mean = np.max(np.hypot(mx - ybar[:, 0], my - ybar[:, 1]))
+    k = pr.steps // 2
+    vx = -(alpha[k] * (X - LQ_MU) + beta[k, 0])
+    vy = -(alpha[k] * (Y - LQ_MU) + beta[k, 1])
+    err_v = np.sum(np.hypot(state.last.vx[k] - vx, state.last.vy[k] - vy) * m[k]) * g.h**2
+    return err_mean, err_v
+
+
+def test_coupled_lq_mfg_first_order():
+    grids = (16, 32, 64)
+    errs = np.array([lq_coupled_errors(n) for n in grids])
+    orders = [np.polyfit(np.log(1.0 / np.array(grids)), np.log(errs[:, i]), 1)[0]
+              for i in range(2)]
+    t = np.linspace(0, LQ_T, 200)
+    effect = np.max(np.abs(lq_reference(t)[0] - lq_reference(t, gamma=0.0)[0]))
+    print("coupled LQ errors", errs.tolist(), "orders", orders, "coupling effect", effect)
+    assert all(abs(o - 1.0) < 0.2 for o in orders), orders
+    assert effect > 5 * errs[-1, 0]  # the coupling moves the mean far more than the error
