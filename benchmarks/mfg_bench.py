@@ -25,6 +25,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from mfg.fpk import make_fpk
 from mfg.nash import evaluate, make_problem, nash_coupling, policy_flow, solve_nash
 from mfg.scenario import Scenario
 from mfg.solver_config import SolverConfig
@@ -62,14 +63,14 @@ def main() -> None:
     args = ap.parse_args()
     sc = Scenario(num_sensors=100, episode_slots=40, layout="normal")
     print(f"{'n':>4} {'steps':>5} {'floor s':>8} {'FPK s':>8} {'FPK/floor':>9} "
-          f"{'iter s':>8} {'Nash s':>8} {'iters':>5} {'rel expl':>9} {'iter/(n2 log n)':>15}")
-    base = None
+          f"{'iter s':>8} {'Nash s':>8} {'iters':>5} {'rel expl':>9} {'iter/(n2 log n)':>15} "
+          f"{'iter/(steps n2 log n)':>21}")
+    base = base_step = None
     for n in args.grids:
         pr = make_problem(sc, SolverConfig(n=n, rtol=1e-3))
         zero = np.zeros((pr.steps, n, n))
         t_floor = best_of(floor_time(pr), args.repeat)
         # the FPK as the solver calls it, factorisation included (make_fpk compiles it)
-        from mfg.fpk import make_fpk
         vx = np.full((pr.steps, n, n), 7.0)
         vy = np.full((pr.steps, n, n), -5.0)
         t_fpk = best_of(lambda pr=pr, vx=vx, vy=vy: make_fpk(pr.grid, sc.sigma, pr.dt)(
@@ -80,10 +81,13 @@ def main() -> None:
         sol = solve_nash(pr)
         t_nash = time.perf_counter() - t0
         scale = t_iter / (n * n * math.log(n))
+        step_scale = scale / pr.steps
         base = base or scale
+        base_step = base_step or step_scale
         print(f"{n:>4} {pr.steps:>5} {t_floor:>8.4f} {t_fpk:>8.4f} {t_fpk / t_floor:>9.2f} "
               f"{t_iter:>8.4f} {t_nash:>8.3f} {sol.iterations:>5} "
-              f"{sol.history[-1]['relative_exploitability']:>9.2e} {scale / base:>15.2f}")
+              f"{sol.history[-1]['relative_exploitability']:>9.2e} {scale / base:>15.2f} "
+              f"{step_scale / base_step:>21.2f}")
 
 
 if __name__ == "__main__":
