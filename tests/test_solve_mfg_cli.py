@@ -92,3 +92,26 @@ def test_cooperative_on_a_coarse_grid_runs_the_full_nlp_too(tmp_path):
     assert r["nlp"]["return_status"] == "Solve_Succeeded"
     assert r["nlp"]["objective"] == pytest.approx(r["objective"], rel=1e-5)
     assert r["nlp"]["objective"] <= r["objective"] * (1 + 1e-8)
+
+
+@pytest.mark.parametrize("text, msg", [
+    ("solver = 3\n", "solver must be a table"),
+    ("num_uavs = 10\n[solver]\nn = 1\n", "solver.n = 1 is out of range"),
+    ("[solver]\ndamping = 0.0\n", "solver.damping = 0.0 is out of range"),
+    ("num_uavs = \n", "not valid TOML"),
+])
+def test_bad_config_file_exit_2_no_folder(tmp_path, capsys, text, msg):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text(text)
+    assert main(["--config", str(cfg), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert msg in err and err.count("\n") == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_config_file_solver_table_and_set_override(tmp_path):
+    cfg = tmp_path / "ok.toml"
+    cfg.write_text("num_sensors = 7\nlayout = 'square'\n[solver]\nn = 10\nrtol = 0.01\n")
+    scenario, solver = load_configs(str(cfg), ["solver.n=14", "num_uavs=5"])
+    assert (scenario.num_sensors, scenario.layout, scenario.num_uavs) == (7, "square", 5)
+    assert (solver.n, solver.rtol) == (14, 0.01)
