@@ -233,7 +233,7 @@ class BestResponseIteration:
         fpk_res = float(np.max(np.sum(np.abs(ev.best_response.m - state.flow.m), axis=(1, 2))
                                * h2))
         hjb_res = (float(np.max(np.abs(ev.u - state.last.u)) / max(np.max(np.abs(ev.u)), 1e-300))
-                   if state.last is not None else float("nan"))
+                   if state.last is not None else None)  # JSON null: no previous u yet
         masses = state.flow.m.sum(axis=(1, 2)) * h2
         state.history.append({
             "iteration": state.k,

@@ -28,7 +28,10 @@ def test_outputs_and_summary(both_run):
     assert sol["aoi"].shape == (K + 1, 15) and sol["sensors"].shape == (15, 2)
     h = sol["x"][1] - sol["x"][0]
     assert np.allclose(sol["m"].sum(axis=(1, 2)) * h * h, 1.0, atol=1e-12, rtol=0)
-    s = json.loads((both_run / "summary.json").read_text())
+    def no_nan(name):
+        raise AssertionError(f"summary.json holds {name}: not strict JSON")
+
+    s = json.loads((both_run / "summary.json").read_text(), parse_constant=no_nan)
     for mode in ("nash", "cooperative"):
         r = s["results"][mode]
         assert r["converged"] and r["final_exploitability"] >= 0
