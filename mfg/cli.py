@@ -7,6 +7,13 @@ over time, convergence history). The folder appears only when the run finished.
 
 from __future__ import annotations
 
+import os
+
+# One BLAS thread: the sensor-coupling products are small matrix-vector products, which a
+# multi-threaded OpenBLAS ran 7x slower on a shared 2-core machine. Set before numpy loads;
+# an explicit OPENBLAS_NUM_THREADS in the environment wins.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import argparse
 import sys
 import time
@@ -15,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mfg import hjb
 from mfg.commandline import Parser, add_config_options, keys_epilog, run_command
 from mfg.config import UserInputError, from_mapping, merge, parse_overrides, read_toml, to_mapping
 from mfg.nash import Problem, Solution, make_problem, policy_flow, social_metrics, solve_nash
@@ -80,12 +88,18 @@ class Progress:
         self.bar.close()
 
 
-def solve_mode(problem: Problem, mode: str) -> tuple[Solution, dict]:
-    """One solve with a progress bar; returns the solution and its summary entry."""
+def solve_mode(problem: Problem, mode: str, start: Solution | None = None
+               ) -> tuple[Solution, dict]:
+    """One solve with a progress bar; returns the solution and its summary entry.
+    The cooperative solve starts from ``start``'s flow (the Nash one) when given."""
     from mfg.cooperative import solve_cooperative_nlp, solve_cooperative_optimality
     bar = Progress(mode, problem.config.max_iter)
     try:
-        sol = (solve_nash if mode == "nash" else solve_cooperative_optimality)(problem, bar)
+        if mode == "nash":
+            sol = solve_nash(problem, bar)
+        else:
+            sol = solve_cooperative_optimality(problem, bar,
+                                               start.flow if start is not None else None)
     finally:
         bar.close()
     if not sol.converged:
@@ -104,6 +118,7 @@ def solve_mode(problem: Problem, mode: str) -> tuple[Solution, dict]:
         "max_mass_error": max(r["mass_error"] for r in hist),
         "min_density": min(min(r["min_density"] for r in hist), float(sol.flow.m.min())),
         "solve_time_s": hist[-1]["wall_time_s"],
+        "history": hist,  # every iteration: exploitability, residuals, mass, times
         **sol.metrics,
     }
     cfg = problem.config
@@ -209,7 +224,7 @@ def _run(argv: Sequence[str] | None = None) -> int:
         modes = ["nash", "cooperative"] if args.mode == "both" else [args.mode]
         sols, entries = {}, {}
         for mode in modes:
-            sols[mode], entries[mode] = solve_mode(problem, mode)
+            sols[mode], entries[mode] = solve_mode(problem, mode, sols.get("nash"))
         zero = np.zeros((problem.steps, solver.n, solver.n))
         hover = social_metrics(problem, policy_flow(problem, zero, zero))
         save_solution(out / "solution.npz", problem, sols[modes[0]])
@@ -219,6 +234,7 @@ def _run(argv: Sequence[str] | None = None) -> int:
             "mode": args.mode,
             "grid": {"n": solver.n, "h_m": problem.grid.h, "dt_s": problem.dt,
                      "substeps_per_slot": problem.substeps, "steps": problem.steps},
+            "casadi_jit": hjb.JIT_USED,
             **({"iterations": entries[modes[0]]["iterations"]}),
             "results": entries,
             "social_cost": {m: e["social_cost"] for m, e in entries.items()},
@@ -229,6 +245,10 @@ def _run(argv: Sequence[str] | None = None) -> int:
                                            / entries["cooperative"]["objective"])
             summary["price_of_anarchy_aoi"] = (entries["nash"]["social_cost"]
                                                / entries["cooperative"]["social_cost"])
+            if summary["price_of_anarchy"] < 1.0:  # a local optimum worse than Nash: say so
+                print(f"{PROG}: warning: the cooperative solution's objective is above the"
+                      " Nash one (a local optimum); price of anarchy"
+                      f" {summary['price_of_anarchy']:.6g} < 1", file=sys.stderr)
         if not args.no_figures:
             write_figures(out, problem, sols, hover)
         summary["wall_time_s"] = time.perf_counter() - t0

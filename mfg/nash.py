@@ -12,7 +12,8 @@ flows, which keeps m >= 0 and the mass exactly one.
   social cost dS/drho from the adjoint of the age dynamics in place of the individual gain.
 
 Iterations (MFGLib style: ``init_state`` / ``step``): fictitious play (weight 1/(k+1) on the
-new best-response flow) and a damped fixed point (constant weight). Logged every iteration:
+new best-response flow), a damped fixed point (constant weight), and an adaptive one (weight
+1, halved whenever the exploitability grows: the fast finish). Logged every iteration:
 exploitability (Nash: what one UAV gains by deviating, sum m0 (u^pop - u*) h^2 >= 0;
 cooperative: the Frank-Wolfe gap of eq. 14), the FPK residual (L1 distance of the population
 flow from the flow its best response generates), the HJB residual (relative change of u*), the
@@ -29,6 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mfg.aging import AgeModel, make_age_model
+from mfg.config import UserInputError
 from mfg.fpk import make_fpk
 from mfg.grid import Grid
 from mfg.hjb import HJB, make_hjb
@@ -77,15 +79,31 @@ def time_step(scenario: Scenario, cfg: SolverConfig, h: float) -> tuple[float, i
     return scenario.slot / substeps, substeps
 
 
+MAX_ENTRIES = 30_000_000  # per stored array (240 MB): cells x steps, cells x sensors
+
+
+def check_size(grid: Grid, steps: int, sensors: int) -> None:
+    """Refuse problems whose arrays would not fit in memory, before allocating any."""
+    for what, count, fix in ((f"cells x PDE steps = {grid.size} x {steps}", grid.size * steps,
+                              "reduce solver.n, episode_slots or raise solver.courant"),
+                             (f"cells x sensors = {grid.size} x {sensors}", grid.size * sensors,
+                              "reduce solver.n or num_sensors")):
+        if count > MAX_ENTRIES:
+            raise UserInputError(f"problem too large: {what} = {count:.3g} exceeds"
+                                 f" {MAX_ENTRIES:.0e} entries per array; {fix}")
+
+
 def make_problem(scenario: Scenario, cfg: SolverConfig, sensors: np.ndarray | None = None
                  ) -> Problem:
     grid = Grid(cfg.n, scenario.area)
     dt, substeps = time_step(scenario, cfg, grid.h)
+    check_size(grid, scenario.episode_slots * substeps, scenario.num_sensors)
     sensors = scenario_sensors(scenario) if sensors is None else np.asarray(sensors, float)
     # expected initial age: the simulator draws A_j(0) ~ U[0, initial_aoi_max] (MODEL.md §3)
     a0 = np.full(sensors.shape[0], max(0.5 * scenario.initial_aoi_max, 1e-9))
     return Problem(scenario, cfg, grid, dt, substeps, scenario.episode_slots * substeps,
-                   initial_density(scenario, grid), a0, make_age_model(scenario, grid, sensors),
+                   initial_density(scenario, grid), a0,
+                   make_age_model(scenario, grid, sensors, cfg.polling_temperature),
                    make_hjb(grid, sigma=scenario.sigma, dt=dt, v_max=scenario.v_max,
                             jit=cfg.jit),
                    make_fpk(grid, scenario.sigma, dt))
@@ -108,10 +126,13 @@ class Flow:
 def policy_flow(problem: Problem, vx: np.ndarray, vy: np.ndarray) -> Flow:
     """The flow of a feedback policy: FPK from m0, then the polling and energy densities."""
     m = problem.fpk(problem.m0, vx, vy)
-    s2 = vx * vx + vy * vy
-    beta = problem.scenario.channel.speed_penalty
-    q = 1.0 - beta * s2 / problem.scenario.v_max**2
-    return Flow(m, m[:-1] * q, m[:-1] * s2)
+    energy = vx * vx
+    energy += vy * vy
+    rho = energy * (-problem.scenario.channel.speed_penalty / problem.scenario.v_max**2)
+    rho += 1.0
+    rho *= m[:-1]  # m q(|v|)
+    energy *= m[:-1]  # m |v|^2
+    return Flow(m, rho, energy)
 
 
 @dataclass
@@ -179,6 +200,7 @@ class IterState:
     flow: Flow
     last: Evaluation | None = None
     first_exploitability: float | None = None
+    theta: float = 1.0  # current weight of the adaptive iteration
     history: list[dict] = field(default_factory=list)
     started: float = field(default_factory=time.perf_counter)
 
@@ -192,13 +214,17 @@ class BestResponseIteration:
     def __init__(self, problem: Problem, coupling_fn=nash_coupling):
         self.problem, self.coupling_fn = problem, coupling_fn
 
-    def weight(self, k: int) -> float:
+    def weight(self, state: IterState) -> float:
         raise NotImplementedError
 
-    def init_state(self) -> IterState:
-        n, K = self.problem.grid.n, self.problem.steps
-        zero = np.zeros((K, n, n))
-        return IterState(0, policy_flow(self.problem, zero, zero))
+    def init_state(self, flow: Flow | None = None) -> IterState:
+        """Start from ``flow`` (e.g. the Nash flow, for the cooperative problem) or from the
+        hovering population."""
+        if flow is None:
+            n, K = self.problem.grid.n, self.problem.steps
+            zero = np.zeros((K, n, n))
+            flow = policy_flow(self.problem, zero, zero)
+        return IterState(0, flow)
 
     def step(self, state: IterState) -> IterState:
         t0 = time.perf_counter()
@@ -209,7 +235,7 @@ class BestResponseIteration:
         fpk_res = float(np.max(np.sum(np.abs(ev.best_response.m - state.flow.m), axis=(1, 2))
                                * h2))
         hjb_res = (float(np.max(np.abs(ev.u - state.last.u)) / max(np.max(np.abs(ev.u)), 1e-300))
-                   if state.last is not None else float("nan"))
+                   if state.last is not None else None)  # JSON null: no previous u yet
         masses = state.flow.m.sum(axis=(1, 2)) * h2
         state.history.append({
             "iteration": state.k,
@@ -223,7 +249,7 @@ class BestResponseIteration:
             "iteration_time_s": time.perf_counter() - t0,
             "wall_time_s": time.perf_counter() - state.started,
         })
-        state.flow = state.flow.mix(ev.best_response, self.weight(state.k))
+        state.flow = state.flow.mix(ev.best_response, self.weight(state))
         state.last = ev
         state.k += 1
         return state
@@ -232,8 +258,8 @@ class BestResponseIteration:
 class FictitiousPlay(BestResponseIteration):
     name = "fictitious"
 
-    def weight(self, k: int) -> float:
-        return 1.0 / (k + 2)  # the hovering start counts as the first of the averaged flows
+    def weight(self, state: IterState) -> float:
+        return 1.0 / (state.k + 2)  # the hovering start counts as the first of the averaged flows
 
 
 class DampedFixedPoint(BestResponseIteration):
@@ -243,8 +269,25 @@ class DampedFixedPoint(BestResponseIteration):
         super().__init__(problem, coupling_fn)
         self.damping = damping
 
-    def weight(self, k: int) -> float:
+    def weight(self, state: IterState) -> float:
         return self.damping
+
+
+class AdaptiveBestResponse(BestResponseIteration):
+    """Damped fixed point whose weight starts at 1 (the plain best-response iteration, the
+    fastest when the coupling is weak, as here: the AoI couples the UAVs only through
+    time-integrated ages) and is halved whenever the exploitability grows, which falls back
+    to the damped iteration where full steps would oscillate."""
+
+    name = "adaptive"
+
+    min_weight = 1.0 / 64.0
+
+    def weight(self, state: IterState) -> float:
+        h = state.history  # the current iteration's record is already logged
+        if len(h) >= 2 and h[-1]["exploitability"] > h[-2]["exploitability"]:
+            state.theta = max(0.5 * state.theta, self.min_weight)
+        return state.theta
 
 
 @dataclass
@@ -269,14 +312,17 @@ def make_iteration(problem: Problem, coupling_fn=nash_coupling) -> BestResponseI
     cfg = problem.config
     if cfg.method == "fictitious":
         return FictitiousPlay(problem, coupling_fn)
+    if cfg.method == "adaptive":
+        return AdaptiveBestResponse(problem, coupling_fn)
     return DampedFixedPoint(problem, coupling_fn, cfg.damping)
 
 
-def run_iteration(problem: Problem, mode: str, coupling_fn, on_iteration=None) -> Solution:
+def run_iteration(problem: Problem, mode: str, coupling_fn, on_iteration=None,
+                  start: Flow | None = None) -> Solution:
     """Iterate to the tolerance; then evaluate the returned pure policy once more."""
     cfg = problem.config
     it = make_iteration(problem, coupling_fn)
-    state = it.init_state()
+    state = it.init_state(start)
     converged = False
     while state.k < cfg.max_iter:
         state = it.step(state)
