@@ -53,6 +53,29 @@ def _csv_text(header: list[str], rows: list[list[Any]]) -> str:
     return buf.getvalue()
 
 
+def _md_table(header: list[str], rows: list[list[Any]]) -> str:
+    md = "| " + " | ".join(header) + " |\n|" + "---|" * len(header) + "\n"
+    return md + "".join("| " + " | ".join(str(c) for c in row) + " |\n" for row in rows)
+
+
+def _write_table(out: Path, exp: Experiment, header: list[str], rows: list[list[Any]]) -> str:
+    """The table as ``NAME.csv`` beside the report, and as Markdown."""
+    (out / f"{exp.name}.csv").write_text(_csv_text(header, rows))
+    return _md_table(header, rows)
+
+
+def _finish(fig, ax, exp: Experiment, out: Path, xlabel: str, ylabel: str) -> None:
+    """Label, title, grid, legend; save as ``NAME.png`` beside the report."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(exp.title, fontsize=10)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / f"{exp.name}.png", dpi=120)
+    plt.close(fig)
+
+
 def _fmt(m: float, h: float) -> str:
     return f"{m:.2f}" if not math.isfinite(h) else f"{m:.2f} ± {h:.2f}"
 
@@ -85,22 +108,14 @@ def render_aoi_vs(exp: Experiment, rows: list[CellResult], out: Path) -> str:
         pts = [(v, *agg[(m, v)][:2]) for v in xs if (m, v) in agg]
         xv, mv, hv = (np.array(c, dtype=float) for c in zip(*pts, strict=True))
         ax.errorbar(xv, mv, yerr=np.nan_to_num(hv), marker="o", capsize=3, label=m)
-    ax.set_xlabel(x)
-    ax.set_ylabel("average AoI [s]")
-    ax.set_title(exp.title, fontsize=10)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / f"{exp.name}.png", dpi=120)
-    plt.close(fig)
+    _finish(fig, ax, exp, out, x, "average AoI [s]")
     table = [[m, v, *agg[(m, v)]] for m in methods for v in xs if (m, v) in agg]
     (out / f"{exp.name}.csv").write_text(_csv_text(["method", x, "avg_aoi_mean", "ci95",
                                                     "seeds"], table))
-    head = f"| {x} | " + " | ".join(methods) + " |\n|" + "---|" * (len(methods) + 1) + "\n"
-    body = "".join(
-        f"| {v} | " + " | ".join(_fmt(*agg[(m, v)][:2]) if (m, v) in agg else "–"
-                                 for m in methods) + " |\n" for v in xs)
-    return f"![{exp.name}]({exp.name}.png)\n\nAverage AoI [s], mean ± 95% CI:\n\n{head}{body}"
+    pivot = [[v, *(_fmt(*agg[(m, v)][:2]) if (m, v) in agg else "–" for m in methods)]
+             for v in xs]
+    md = _md_table([x, *methods], pivot)
+    return f"![{exp.name}]({exp.name}.png)\n\nAverage AoI [s], mean ± 95% CI:\n\n{md}"
 
 
 def _learning_rows(r: CellResult) -> list[dict[str, str]] | None:
@@ -133,19 +148,9 @@ def render_learning_curves(exp: Experiment, rows: list[CellResult], out: Path) -
         ax.plot(np.arange(len(smooth)) + w, smooth, label=f"{label} ({len(cs)} seeds)")
         tail = mean[-max(1, n // 10):].mean()
         table.append([label, n, len(cs), f"{mean[:max(1, n // 10)].mean():.3f}", f"{tail:.3f}"])
-    ax.set_xlabel("training episode")
-    ax.set_ylabel("average AoI of the episode [s]")
-    ax.set_title(exp.title, fontsize=10)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / f"{exp.name}.png", dpi=120)
-    plt.close(fig)
+    _finish(fig, ax, exp, out, "training episode", "average AoI of the episode [s]")
     header = ["run", "episodes", "seeds", "first_10pct_avg_aoi", "last_10pct_avg_aoi"]
-    (out / f"{exp.name}.csv").write_text(_csv_text(header, table))
-    md = "| " + " | ".join(header) + " |\n|" + "---|" * len(header) + "\n"
-    md += "".join("| " + " | ".join(str(c) for c in row) + " |\n" for row in table)
-    return f"![{exp.name}]({exp.name}.png)\n\n{md}"
+    return f"![{exp.name}]({exp.name}.png)\n\n{_write_table(out, exp, header, table)}"
 
 
 def _varied(exp: Experiment) -> set[str]:
@@ -232,9 +237,7 @@ def render_price_of_anarchy(exp: Experiment, rows: list[CellResult], out: Path) 
                       f"{s.get('price_of_anarchy', math.nan):.5f}"])
     header = ["setting", "seed", "nash_social_cost", "cooperative_social_cost",
               "price_of_anarchy"]
-    (out / f"{exp.name}.csv").write_text(_csv_text(header, table))
-    md = "| " + " | ".join(header) + " |\n|" + "---|" * len(header) + "\n"
-    return md + "".join("| " + " | ".join(str(c) for c in row) + " |\n" for row in table)
+    return _write_table(out, exp, header, table)
 
 
 def render_density(exp: Experiment, rows: list[CellResult], out: Path) -> str:
@@ -267,19 +270,9 @@ def render_density(exp: Experiment, rows: list[CellResult], out: Path) -> str:
     if not table:
         return "No method has an mfg solution of the same scenario to compare with.\n"
     ax.plot(t, floor, "k--", label="sampling floor")
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("W1 to the PDE density [m]")
-    ax.set_title(exp.title, fontsize=10)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / f"{exp.name}.png", dpi=120)
-    plt.close(fig)
+    _finish(fig, ax, exp, out, "time [s]", "W1 to the PDE density [m]")
     header = ["method", "seed", "w1_mean_m", "w1_max_m", "w1_sampling_floor_m"]
-    (out / f"{exp.name}.csv").write_text(_csv_text(header, table))
-    md = "| " + " | ".join(header) + " |\n|" + "---|" * len(header) + "\n"
-    md += "".join("| " + " | ".join(str(c) for c in row) + " |\n" for row in table)
-    return f"![{exp.name}]({exp.name}.png)\n\n{md}"
+    return f"![{exp.name}]({exp.name}.png)\n\n{_write_table(out, exp, header, table)}"
 
 
 def render_consistency(exp: Experiment, rows: list[CellResult], out: Path) -> str:
@@ -304,18 +297,9 @@ def render_consistency(exp: Experiment, rows: list[CellResult], out: Path) -> st
     if not table:
         return "No mfg cell.\n"
     ax.loglog(sizes, err[0] * (np.array(sizes) / sizes[0]) ** -0.5, "k--", label="I^(-1/2)")
-    ax.set_xlabel("UAVs I")
-    ax.set_ylabel("RMS error of final 4x4 cell masses")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / f"{exp.name}.png", dpi=120)
-    plt.close(fig)
+    _finish(fig, ax, exp, out, "UAVs I", "RMS error of final 4x4 cell masses")
     header = ["seed", *(f"I={s}" for s in sizes), "slope"]
-    (out / f"{exp.name}.csv").write_text(_csv_text(header, table))
-    md = "| " + " | ".join(header) + " |\n|" + "---|" * len(header) + "\n"
-    md += "".join("| " + " | ".join(str(c) for c in row) + " |\n" for row in table)
-    return f"![{exp.name}]({exp.name}.png)\n\n{md}"
+    return f"![{exp.name}]({exp.name}.png)\n\n{_write_table(out, exp, header, table)}"
 
 
 RENDERERS = {
