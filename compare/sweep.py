@@ -665,18 +665,21 @@ def _prepare(jobs: Sequence[Job], sweep: SweepDir, only_missing: bool) -> list[J
     """Remove stale staging and broken cell folders; return the jobs that still need a run."""
     for stale in sweep.remove_stale_stages():
         _say(f"removed stale staging folder {stale.name}")
-    todo = []
+    todo, finished, skipped = [], 0, 0
     for job in jobs:
         state = inspect_cell(sweep.cell(job.key), job)
         if state.valid:
+            finished += 1
             continue
         if sweep.cell(job.key).exists():
             _say(f"redo {job.key}: {state.reason}")
             shutil.rmtree(sweep.cell(job.key))
         if only_missing and sweep.failure(job.key).exists():
+            skipped += 1
             continue
         todo.append(job)
-    _say(f"{len(jobs) - len(todo)} of {len(jobs)} cells kept, {len(todo)} to run")
+    note = f", {skipped} failed ones not retried (--only-missing)" if skipped else ""
+    _say(f"{finished} of {len(jobs)} cells kept, {len(todo)} to run{note}")
     return todo
 
 

@@ -111,7 +111,6 @@ def test_budget_and_seed_flags_override_the_file(local_sweep, tmp_path, capsys):
         "done"] * 4
 
 
-@pytest.mark.filterwarnings("ignore::DeprecationWarning:ray")
 def test_ray_local_mode_gives_the_same_table(local_sweep, tmp_path):
     pytest.importorskip("ray", reason="Ray is not installed (pip install '.[ray]')")
     out = tmp_path / "ray"
@@ -151,6 +150,12 @@ def test_killed_and_corrupt_cells_are_redone_by_the_next_sweep(local_sweep, tmp_
     assert failure["returncodes"] == [-signal.SIGKILL] and "about to die" in failure["stderr_tail"]
     assert not (out / "cells" / victim).exists() and not list((out / "cells").glob(".*"))
     assert markers_mtime(out) == kept  # the others were not touched
+
+    # --only-missing leaves a recorded failure alone.
+    assert sweep.main([str(TINY), "--out", str(out), "--only-missing"]) == 1
+    assert ("3 of 4 cells kept, 0 to run, 1 failed ones not retried (--only-missing)"
+            in capsys.readouterr().err)
+    assert [r["status"] for r in rows(out)].count("failed") == 1
 
     # The next sweep redoes the killed cell, and a cell corrupted meanwhile, in one go.
     monkeypatch.undo()
