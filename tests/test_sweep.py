@@ -111,18 +111,47 @@ def test_budget_and_seed_flags_override_the_file(local_sweep, tmp_path, capsys):
         "done"] * 4
 
 
-def test_ray_local_mode_gives_the_same_table(local_sweep, tmp_path):
-    pytest.importorskip("ray", reason="Ray is not installed (pip install '.[ray]')")
-    out = tmp_path / "ray"
-    assert sweep.main([str(TINY), "--out", str(out), "--backend", "ray", "--workers", "2"]) == 0
-    assert metric_rows(out) == metric_rows(local_sweep[0])
-    assert all(r["status"] == "done" for r in rows(out))
-    assert not list((out / "cells").glob(".*"))
-
-
+_KILL_THE_WORKER = "import os, signal; os.kill(os.getppid(), signal.SIGKILL)"
 _DIE_MIDWAY = ("import os, pathlib, signal, sys; pathlib.Path(sys.argv[1], 'half').write_text('x');"
                " print('about to die', file=sys.stderr, flush=True);"
                " os.kill(os.getpid(), signal.SIGKILL)")
+
+
+def failing_first(victims: dict[str, str]):
+    """``cell_commands`` with a deadly command first for each victim (key -> Python code)."""
+    def commands(cell, budget):
+        extra = [[sys.executable, "-c", victims[cell.key], "{cell}"]] if cell.key in victims \
+            else []
+        return extra + cell_commands(cell, budget)
+    return commands
+
+
+def test_ray_local_mode_gives_the_same_table(local_sweep, tmp_path, monkeypatch, capsys):
+    """Two cells fail on the first Ray sweep (one kills the Ray worker running it, one dies
+    itself); the second sweep completes them to the local table. Failing two cells at no cost
+    keeps this test at two rounds of real cells on two CPUs."""
+    ray = pytest.importorskip("ray", reason="Ray is not installed (pip install -e '.[ray]')")
+    out = tmp_path / "ray"
+    crash, die = sorted(cell_dirs(local_sweep[0]))[:2]
+    argv = [str(TINY), "--out", str(out), "--backend", "ray"]
+    ray.init(num_cpus=2, include_dashboard=False)  # the sweep uses the running instance
+    try:
+        monkeypatch.setattr(sweep, "cell_commands",
+                            failing_first({crash: _KILL_THE_WORKER, die: _DIE_MIDWAY}))
+        assert sweep.main(argv) == 1
+        assert sorted(r["status"] for r in rows(out)) == ["done", "done", "failed", "failed"]
+        failures = {k: json.loads((out / "failed" / f"{k}.json").read_text())
+                    for k in (crash, die)}
+        assert failures[crash]["error"].startswith("ray: The worker died")
+        assert failures[die]["error"] == "command 1 killed by SIGKILL: about to die"
+        monkeypatch.undo()
+        capsys.readouterr()
+        assert sweep.main(argv) == 0
+        assert "2 of 4 cells kept, 2 to run" in capsys.readouterr().err
+    finally:
+        ray.shutdown()
+    assert metric_rows(out) == metric_rows(local_sweep[0])
+    assert not list((out / "cells").glob(".*")) and not list((out / "failed").iterdir())
 
 
 def test_killed_and_corrupt_cells_are_redone_by_the_next_sweep(local_sweep, tmp_path,
@@ -134,13 +163,7 @@ def test_killed_and_corrupt_cells_are_redone_by_the_next_sweep(local_sweep, tmp_
     (stale / "run").mkdir(parents=True)
     kept = markers_mtime(out)
 
-    def dying_commands(cell, budget):
-        commands = cell_commands(cell, budget)
-        if cell.key != victim:
-            return commands
-        return [[sys.executable, "-c", _DIE_MIDWAY, "{cell}"], *commands]
-
-    monkeypatch.setattr(sweep, "cell_commands", dying_commands)
+    monkeypatch.setattr(sweep, "cell_commands", failing_first({victim: _DIE_MIDWAY}))
     assert sweep.main([str(TINY), "--out", str(out), "--workers", "2"]) == 1
     assert "removed stale staging folder" in capsys.readouterr().err
     row = next(r for r in rows(out) if r["folder"] is None)
