@@ -426,14 +426,18 @@ def run_local(jobs: Sequence[Job], sweep: SweepDir, workers: int, done: Done) ->
 def _local_cell(job: Job, sweep: SweepDir, sup: Supervisor) -> Outcome:
     if sup.stopping:
         return Outcome(job.key, "interrupted")
-    stage = sweep.new_stage(job.key)
+    stage: Path | None = None
     try:
+        stage = sweep.new_stage(job.key)
         outcome = execute(job, stage, sup)
         if outcome.status == "done":
             sweep.install(stage, job.key)
         return outcome
+    except Exception as exc:  # e.g. disk full, a name too long: this cell fails, not the sweep
+        return Outcome(job.key, "failed", error=f"runner: {type(exc).__name__}: {exc}")
     finally:
-        shutil.rmtree(stage, ignore_errors=True)  # nothing left once installed
+        if stage is not None:
+            shutil.rmtree(stage, ignore_errors=True)  # nothing left once installed
 
 
 def ray_cell(job: Job) -> tuple[Outcome, bytes | None]:
@@ -465,6 +469,7 @@ def run_ray(jobs: Sequence[Job], sweep: SweepDir, workers: int, address: str | N
             ray.init(address=address)
         else:
             ray.init(num_cpus=workers, include_dashboard=False)
+    _warn_unmet(ray.cluster_resources(), jobs)
     # No automatic retry: a failing cell is recorded and the next sweep re-runs it.
     task = ray.remote(max_retries=0)(ray_cell)
     refs = {task.options(num_cpus=j.num_cpus, num_gpus=j.num_gpus).remote(j): j for j in jobs}
@@ -478,11 +483,22 @@ def run_ray(jobs: Sequence[Job], sweep: SweepDir, workers: int, address: str | N
         # A cancel raises KeyboardInterrupt inside each running task, which kills its commands.
         for ref in pending:
             ray.cancel(ref)
-        ray.wait(pending, num_returns=len(pending), timeout=2 * KILL_GRACE_S)
+        if pending:
+            ray.wait(pending, num_returns=len(pending), timeout=2 * KILL_GRACE_S)
         raise
     finally:
         if started_here:
             ray.shutdown()
+
+
+def _warn_unmet(resources: dict[str, float], jobs: Sequence[Job]) -> None:
+    """A task asking for more than the cluster has waits (an autoscaler may add nodes): say so
+    instead of hanging silently."""
+    for name, need in (("CPU", max(j.num_cpus for j in jobs)),
+                       ("GPU", max(j.num_gpus for j in jobs))):
+        if need > resources.get(name, 0.0):
+            _say(f"warning: cells ask for {need:g} {name} but the Ray cluster has"
+                 f" {resources.get(name, 0.0):g}: they wait until a node that has them joins")
 
 
 def _collect(ray: Any, ref: Any, job: Job, sweep: SweepDir) -> Outcome:
@@ -506,6 +522,9 @@ def _collect(ray: Any, ref: Any, job: Job, sweep: SweepDir) -> Outcome:
                                        error=f"arrived broken: {state.reason}")
         sweep.install(stage, job.key)
         return outcome
+    except (OSError, tarfile.TarError) as exc:
+        return dataclasses.replace(outcome, status="failed",
+                                   error=f"runner: {type(exc).__name__}: {exc}")
     finally:
         shutil.rmtree(stage, ignore_errors=True)
 

@@ -192,6 +192,21 @@ def test_killed_and_corrupt_cells_are_redone_by_the_next_sweep(local_sweep, tmp_
     assert not (out / "failed" / f"{victim}.json").exists()
 
 
+def test_plan_gives_gpus_to_learners_only_and_portable_commands(tmp_path):
+    exp = tmp_path / "mixed.toml"
+    exp.write_text('title = "t"\nfigure = "table"\nmethods = ["rstd", "mfhppo"]\nseeds = [3]\n'
+                   '[budget]\ntrain_episodes = 11\neval_episodes = 2\n')
+    experiment = load_experiment(exp)
+    heuristic, learner = sweep.plan(experiment, experiment.budget, cpus=2, gpus=0.5)
+    assert (heuristic.num_cpus, heuristic.num_gpus) == (2, 0.0)
+    assert (learner.num_cpus, learner.num_gpus) == (2, 0.5)
+    (argv,) = learner.commands
+    assert argv[0] == "{python}" and argv[-2:] == ("--out", "{cell}/run")
+    assert argv[argv.index("--episodes") + 1] == "11"
+    assert sweep._concrete(argv, tmp_path, "/py")[0] == "/py"
+    assert sweep._concrete(argv, tmp_path, "/py")[-1] == f"{tmp_path}/run"
+
+
 def _corrupt(folder: Path, how: str) -> None:
     summary = folder / "run" / "summary.json"
     if how == "marker bad JSON":
@@ -233,7 +248,8 @@ def _processes_mentioning(text: str) -> list[str]:
     return found
 
 
-def test_ctrl_c_stops_cleanly(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_ctrl_c_or_sigterm_stops_cleanly(tmp_path, sig):
     out = tmp_path / "sweep"
     proc = subprocess.Popen([sys.executable, "-m", "compare.sweep", str(TINY), "--out", str(out),
                              "--workers", "2"], cwd=ROOT, stderr=subprocess.PIPE, text=True)
@@ -242,7 +258,7 @@ def test_ctrl_c_stops_cleanly(tmp_path):
         assert time.monotonic() < deadline and proc.poll() is None, "no cell started"
         time.sleep(0.05)
     time.sleep(0.5)  # the commands are running now
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130
     assert err.splitlines()[-1] == "mfaoi-sweep: interrupted"
