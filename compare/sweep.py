@@ -5,7 +5,7 @@
 
 Layout of ``--out DIR``::
 
-    DIR/experiment.toml       the experiment file as it was read
+    DIR/NAME.toml             the experiment file as it was read
     DIR/sweep.json            how the latest invocation ran (argv, budget, seeds, backend, versions)
     DIR/cells/KEY/            one finished cell: what its commands wrote, logs/, cell.json (last)
     DIR/failed/KEY.json       why a cell's latest attempt failed (return codes, stderr tail)
@@ -281,7 +281,10 @@ def inspect_cell(folder: Path, job: Job) -> CellState:
         return CellState(False, f"{MARKER} is not valid JSON")
     if not isinstance(marker, dict):
         return CellState(False, f"{MARKER} is not a JSON object")
-    if marker.get("cell") != job.spec():
+    # The experiment's name is left out: the same cell from a renamed file is the same cell.
+    cell = marker.get("cell")
+    if not isinstance(cell, dict) or {**cell, "experiment": None} != {**job.spec(),
+                                                                        "experiment": None}:
         return CellState(False, "made for another cell")
     # The commands carry the budget a method uses: a new --eval-episodes redoes every cell, a
     # new --train-episodes only the learners.
@@ -663,12 +666,7 @@ def _main(argv: Sequence[str] | None) -> int:
     with locked(sweep.root):
         sweep.cells.mkdir(exist_ok=True)
         todo = _prepare(jobs, sweep, opts.only_missing)
-        write_text(sweep.root / "experiment.toml", opts.experiment.read_text(encoding="utf-8"))
-        write_json(sweep.root / "sweep.json", meta | {
-            "argv": [PROG, *(sys.argv[1:] if argv is None else argv)],
-            "backend": opts.backend, "workers": opts.workers, "ray_address": opts.ray_address,
-            "cells": len(jobs), "to_run": len(todo), "started": _now(),
-            "versions": package_versions()})
+        _record_invocation(sweep, opts, argv, meta | {"cells": len(jobs), "to_run": len(todo)})
         try:
             _run(todo, sweep, opts)
         finally:  # Ctrl-C included: the table then says which cells are missing
@@ -678,6 +676,18 @@ def _main(argv: Sequence[str] | None) -> int:
     print(f"{PROG}: {n['done']} done, {n['failed']} failed, {n['missing']} missing of"
           f" {len(rows)} cells -> {sweep.root / 'results.csv'}", file=sys.stderr)
     return 0 if n["done"] == len(rows) else 1
+
+
+def _record_invocation(sweep: SweepDir, opts: Options, argv: Sequence[str] | None,
+                       meta: dict[str, Any]) -> None:
+    """The experiment file (under its own name, so that ``mfaoi-sweep DIR/NAME.toml --out DIR``
+    resumes) and how this invocation ran."""
+    text = opts.experiment.read_text(encoding="utf-8")
+    write_text(sweep.root / f"{meta['experiment']}.toml", text)
+    write_json(sweep.root / "sweep.json", meta | {
+        "argv": [PROG, *(sys.argv[1:] if argv is None else argv)], "backend": opts.backend,
+        "workers": opts.workers, "ray_address": opts.ray_address, "started": _now(),
+        "versions": package_versions()})
 
 
 def _prepare(jobs: Sequence[Job], sweep: SweepDir, only_missing: bool) -> list[Job]:

@@ -81,7 +81,7 @@ def test_local_sweep_merges_every_cell_without_importing_ray(local_sweep):
         csv_rows = list(csv.DictReader(fh))
     assert [float(c["avg_aoi_mean"]) for c in csv_rows] == [r["avg_aoi_mean"] for r in table]
     assert [c["status"] for c in csv_rows] == ["done"] * 4
-    assert (out / "experiment.toml").read_text() == TINY.read_text()
+    assert (out / "tiny.toml").read_text() == TINY.read_text()
     assert json.loads((out / "sweep.json").read_text())["budget"]["eval_episodes"] == 6
     assert not list((out / "cells").glob(".*"))
 
@@ -93,6 +93,16 @@ def test_a_second_sweep_keeps_finished_cells(local_sweep, tmp_path, capsys):
     assert "4 of 4 cells kept, 0 to run" in capsys.readouterr().err
     assert markers_mtime(out) == before
     assert metric_rows(out) == metric_rows(local_sweep[0])
+
+
+def test_the_copied_experiment_file_resumes_the_sweep(local_sweep, tmp_path, capsys):
+    out = copy_of(local_sweep, tmp_path)
+    renamed = tmp_path / "renamed.toml"  # another name: the cells are still the same cells
+    shutil.copy(TINY, renamed)
+    for experiment in (out / "tiny.toml", renamed):
+        assert sweep.main([str(experiment), "--out", str(out), "--dry-run"]) == 0
+        assert [line.split("\t")[1] for line in capsys.readouterr().out.splitlines()] == [
+            "done"] * 4
 
 
 def test_budget_and_seed_flags_override_the_file(local_sweep, tmp_path, capsys):
