@@ -48,7 +48,7 @@ from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from compare.experiments import (
     CELL_PLACEHOLDER,
@@ -71,6 +71,7 @@ PYTHON_PLACEHOLDER = "{python}"
 STDERR_TAIL_CHARS = 4000
 METRICS = ("avg_aoi_mean", "avg_aoi_ci95", "peak_aoi_mean", "peak_aoi_ci95", "episodes")
 KILL_GRACE_S = 5.0
+Status = Literal["done", "failed", "interrupted"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -130,7 +131,7 @@ class Outcome:
     """How one attempt at a cell ended: ``done``, ``failed`` or ``interrupted`` (by us)."""
 
     key: str
-    status: str
+    status: Status
     returncodes: tuple[int, ...] = ()
     wall_time_s: float = 0.0
     error: str = ""
