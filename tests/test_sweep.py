@@ -9,6 +9,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -144,7 +145,8 @@ def test_ray_local_mode_gives_the_same_table(local_sweep, tmp_path, monkeypatch,
     out = tmp_path / "ray"
     crash, die = sorted(cell_dirs(local_sweep[0]))[:2]
     argv = [str(TINY), "--out", str(out), "--backend", "ray"]
-    ray.init(num_cpus=2, include_dashboard=False)  # the sweep uses the running instance
+    scratch_before = set(_scratch_folders())
+    ray.init(num_cpus=2, include_dashboard=False)  # the sweep uses this running instance
     try:
         monkeypatch.setattr(sweep, "cell_commands",
                             failing_first({crash: _KILL_THE_WORKER, die: _DIE_MIDWAY}))
@@ -154,7 +156,7 @@ def test_ray_local_mode_gives_the_same_table(local_sweep, tmp_path, monkeypatch,
                     for k in (crash, die)}
         assert failures[crash]["error"].startswith("ray: The worker died")
         assert failures[die]["error"] == "command 1 killed by SIGKILL: about to die"
-        monkeypatch.undo()
+        monkeypatch.setattr(sweep, "cell_commands", cell_commands)
         capsys.readouterr()
         assert sweep.main(argv) == 0
         assert "2 of 4 cells kept, 2 to run" in capsys.readouterr().err
@@ -162,6 +164,16 @@ def test_ray_local_mode_gives_the_same_table(local_sweep, tmp_path, monkeypatch,
         ray.shutdown()
     assert metric_rows(out) == metric_rows(local_sweep[0])
     assert not list((out / "cells").glob(".*")) and not list((out / "failed").iterdir())
+    # Only the task whose worker was killed could not remove its scratch folder.
+    left = set(_scratch_folders()) - scratch_before
+    for p in left:
+        shutil.rmtree(p)
+    assert [p.name.startswith(f"mfaoi-{crash}-") for p in left] == [True]
+
+
+def _scratch_folders() -> list[Path]:
+    """Where Ray tasks on this machine run their cells."""
+    return list(Path(tempfile.gettempdir()).glob("mfaoi-*"))
 
 
 def test_killed_and_corrupt_cells_are_redone_by_the_next_sweep(local_sweep, tmp_path,
