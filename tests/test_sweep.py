@@ -291,6 +291,30 @@ def test_ctrl_c_or_sigterm_stops_cleanly(tmp_path, sig):
     assert sum(r["status"] == "done" for r in table) == len(list((out / "cells").iterdir()))
 
 
+@pytest.mark.slow
+def test_ctrl_c_stops_a_ray_sweep_cleanly(tmp_path):
+    """As above on the Ray backend (its own local instance): the cancel reaches each running
+    task, which kills its commands and removes its scratch folder."""
+    pytest.importorskip("ray", reason="Ray is not installed (pip install -e '.[ray]')")
+    out, before = tmp_path / "sweep", set(_scratch_folders())
+    proc = subprocess.Popen([sys.executable, "-m", "compare.sweep", str(TINY), "--out", str(out),
+                             "--workers", "2", "--backend", "ray"], cwd=ROOT,
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not [p for p in set(_scratch_folders()) - before if (p / "logs" / "0.stderr").exists()]:
+        assert time.monotonic() < deadline and proc.poll() is None, "no cell started"
+        time.sleep(0.05)
+    started = set(_scratch_folders()) - before
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert not [p for p in started if p.exists()]
+    assert not [cmd for p in started for cmd in _processes_mentioning(p.name)]
+    assert not list(out.rglob("*partial*"))
+    assert {r["status"] for r in rows(out)} <= {"done", "missing"}
+
+
 @pytest.mark.parametrize("args, fragment", [
     (["/no/such/experiment.toml"], "does not exist"),
     (["{bad_toml}"], "is not valid TOML"),
