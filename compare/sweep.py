@@ -5,7 +5,7 @@
 
 Layout of ``--out DIR``::
 
-    DIR/experiment.toml       the experiment file as it was read
+    DIR/NAME.toml             the experiment file as it was read
     DIR/sweep.json            how the latest invocation ran (argv, budget, seeds, backend, versions)
     DIR/cells/KEY/            one finished cell: what its commands wrote, logs/, cell.json (last)
     DIR/failed/KEY.json       why a cell's latest attempt failed (return codes, stderr tail)
@@ -48,7 +48,7 @@ from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from compare.experiments import (
     CELL_PLACEHOLDER,
@@ -71,6 +71,7 @@ PYTHON_PLACEHOLDER = "{python}"
 STDERR_TAIL_CHARS = 4000
 METRICS = ("avg_aoi_mean", "avg_aoi_ci95", "peak_aoi_mean", "peak_aoi_ci95", "episodes")
 KILL_GRACE_S = 5.0
+Status = Literal["done", "failed", "interrupted"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -130,7 +131,7 @@ class Outcome:
     """How one attempt at a cell ended: ``done``, ``failed`` or ``interrupted`` (by us)."""
 
     key: str
-    status: str
+    status: Status
     returncodes: tuple[int, ...] = ()
     wall_time_s: float = 0.0
     error: str = ""
@@ -281,7 +282,10 @@ def inspect_cell(folder: Path, job: Job) -> CellState:
         return CellState(False, f"{MARKER} is not valid JSON")
     if not isinstance(marker, dict):
         return CellState(False, f"{MARKER} is not a JSON object")
-    if marker.get("cell") != job.spec():
+    # The experiment's name is left out: the same cell from a renamed file is the same cell.
+    cell = marker.get("cell")
+    if not isinstance(cell, dict) or {**cell, "experiment": None} != {**job.spec(),
+                                                                        "experiment": None}:
         return CellState(False, "made for another cell")
     # The commands carry the budget a method uses: a new --eval-episodes redoes every cell, a
     # new --train-episodes only the learners.
@@ -426,14 +430,18 @@ def run_local(jobs: Sequence[Job], sweep: SweepDir, workers: int, done: Done) ->
 def _local_cell(job: Job, sweep: SweepDir, sup: Supervisor) -> Outcome:
     if sup.stopping:
         return Outcome(job.key, "interrupted")
-    stage = sweep.new_stage(job.key)
+    stage: Path | None = None
     try:
+        stage = sweep.new_stage(job.key)
         outcome = execute(job, stage, sup)
         if outcome.status == "done":
             sweep.install(stage, job.key)
         return outcome
+    except Exception as exc:  # e.g. disk full, a name too long: this cell fails, not the sweep
+        return Outcome(job.key, "failed", error=f"runner: {type(exc).__name__}: {exc}")
     finally:
-        shutil.rmtree(stage, ignore_errors=True)  # nothing left once installed
+        if stage is not None:
+            shutil.rmtree(stage, ignore_errors=True)  # nothing left once installed
 
 
 def ray_cell(job: Job) -> tuple[Outcome, bytes | None]:
@@ -465,6 +473,7 @@ def run_ray(jobs: Sequence[Job], sweep: SweepDir, workers: int, address: str | N
             ray.init(address=address)
         else:
             ray.init(num_cpus=workers, include_dashboard=False)
+    _warn_unmet(ray.cluster_resources(), jobs)
     # No automatic retry: a failing cell is recorded and the next sweep re-runs it.
     task = ray.remote(max_retries=0)(ray_cell)
     refs = {task.options(num_cpus=j.num_cpus, num_gpus=j.num_gpus).remote(j): j for j in jobs}
@@ -478,11 +487,22 @@ def run_ray(jobs: Sequence[Job], sweep: SweepDir, workers: int, address: str | N
         # A cancel raises KeyboardInterrupt inside each running task, which kills its commands.
         for ref in pending:
             ray.cancel(ref)
-        ray.wait(pending, num_returns=len(pending), timeout=2 * KILL_GRACE_S)
+        if pending:
+            ray.wait(pending, num_returns=len(pending), timeout=2 * KILL_GRACE_S)
         raise
     finally:
         if started_here:
             ray.shutdown()
+
+
+def _warn_unmet(resources: dict[str, float], jobs: Sequence[Job]) -> None:
+    """A task asking for more than the cluster has waits (an autoscaler may add nodes): say so
+    instead of hanging silently."""
+    for name, need in (("CPU", max(j.num_cpus for j in jobs)),
+                       ("GPU", max(j.num_gpus for j in jobs))):
+        if need > resources.get(name, 0.0):
+            _say(f"warning: cells ask for {need:g} {name} but the Ray cluster has"
+                 f" {resources.get(name, 0.0):g}: they wait until a node that has them joins")
 
 
 def _collect(ray: Any, ref: Any, job: Job, sweep: SweepDir) -> Outcome:
@@ -506,6 +526,9 @@ def _collect(ray: Any, ref: Any, job: Job, sweep: SweepDir) -> Outcome:
                                        error=f"arrived broken: {state.reason}")
         sweep.install(stage, job.key)
         return outcome
+    except (OSError, tarfile.TarError) as exc:
+        return dataclasses.replace(outcome, status="failed",
+                                   error=f"runner: {type(exc).__name__}: {exc}")
     finally:
         shutil.rmtree(stage, ignore_errors=True)
 
@@ -644,12 +667,7 @@ def _main(argv: Sequence[str] | None) -> int:
     with locked(sweep.root):
         sweep.cells.mkdir(exist_ok=True)
         todo = _prepare(jobs, sweep, opts.only_missing)
-        write_text(sweep.root / "experiment.toml", opts.experiment.read_text(encoding="utf-8"))
-        write_json(sweep.root / "sweep.json", meta | {
-            "argv": [PROG, *(sys.argv[1:] if argv is None else argv)],
-            "backend": opts.backend, "workers": opts.workers, "ray_address": opts.ray_address,
-            "cells": len(jobs), "to_run": len(todo), "started": _now(),
-            "versions": package_versions()})
+        _record_invocation(sweep, opts, argv, meta | {"cells": len(jobs), "to_run": len(todo)})
         try:
             _run(todo, sweep, opts)
         finally:  # Ctrl-C included: the table then says which cells are missing
@@ -661,22 +679,37 @@ def _main(argv: Sequence[str] | None) -> int:
     return 0 if n["done"] == len(rows) else 1
 
 
+def _record_invocation(sweep: SweepDir, opts: Options, argv: Sequence[str] | None,
+                       meta: dict[str, Any]) -> None:
+    """The experiment file (under its own name, so that ``mfaoi-sweep DIR/NAME.toml --out DIR``
+    resumes) and how this invocation ran."""
+    text = opts.experiment.read_text(encoding="utf-8")
+    write_text(sweep.root / f"{meta['experiment']}.toml", text)
+    write_json(sweep.root / "sweep.json", meta | {
+        "argv": [PROG, *(sys.argv[1:] if argv is None else argv)], "backend": opts.backend,
+        "workers": opts.workers, "ray_address": opts.ray_address, "started": _now(),
+        "versions": package_versions()})
+
+
 def _prepare(jobs: Sequence[Job], sweep: SweepDir, only_missing: bool) -> list[Job]:
     """Remove stale staging and broken cell folders; return the jobs that still need a run."""
     for stale in sweep.remove_stale_stages():
         _say(f"removed stale staging folder {stale.name}")
-    todo = []
+    todo, finished, skipped = [], 0, 0
     for job in jobs:
         state = inspect_cell(sweep.cell(job.key), job)
         if state.valid:
+            finished += 1
             continue
         if sweep.cell(job.key).exists():
             _say(f"redo {job.key}: {state.reason}")
             shutil.rmtree(sweep.cell(job.key))
         if only_missing and sweep.failure(job.key).exists():
+            skipped += 1
             continue
         todo.append(job)
-    _say(f"{len(jobs) - len(todo)} of {len(jobs)} cells kept, {len(todo)} to run")
+    note = f", {skipped} failed ones not retried (--only-missing)" if skipped else ""
+    _say(f"{finished} of {len(jobs)} cells kept, {len(todo)} to run{note}")
     return todo
 
 

@@ -9,6 +9,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -81,7 +82,7 @@ def test_local_sweep_merges_every_cell_without_importing_ray(local_sweep):
         csv_rows = list(csv.DictReader(fh))
     assert [float(c["avg_aoi_mean"]) for c in csv_rows] == [r["avg_aoi_mean"] for r in table]
     assert [c["status"] for c in csv_rows] == ["done"] * 4
-    assert (out / "experiment.toml").read_text() == TINY.read_text()
+    assert (out / "tiny.toml").read_text() == TINY.read_text()
     assert json.loads((out / "sweep.json").read_text())["budget"]["eval_episodes"] == 6
     assert not list((out / "cells").glob(".*"))
 
@@ -93,6 +94,16 @@ def test_a_second_sweep_keeps_finished_cells(local_sweep, tmp_path, capsys):
     assert "4 of 4 cells kept, 0 to run" in capsys.readouterr().err
     assert markers_mtime(out) == before
     assert metric_rows(out) == metric_rows(local_sweep[0])
+
+
+def test_the_copied_experiment_file_resumes_the_sweep(local_sweep, tmp_path, capsys):
+    out = copy_of(local_sweep, tmp_path)
+    renamed = tmp_path / "renamed.toml"  # another name: the cells are still the same cells
+    shutil.copy(TINY, renamed)
+    for experiment in (out / "tiny.toml", renamed):
+        assert sweep.main([str(experiment), "--out", str(out), "--dry-run"]) == 0
+        assert [line.split("\t")[1] for line in capsys.readouterr().out.splitlines()] == [
+            "done"] * 4
 
 
 def test_budget_and_seed_flags_override_the_file(local_sweep, tmp_path, capsys):
@@ -111,19 +122,58 @@ def test_budget_and_seed_flags_override_the_file(local_sweep, tmp_path, capsys):
         "done"] * 4
 
 
-@pytest.mark.filterwarnings("ignore::DeprecationWarning:ray")
-def test_ray_local_mode_gives_the_same_table(local_sweep, tmp_path):
-    pytest.importorskip("ray", reason="Ray is not installed (pip install '.[ray]')")
-    out = tmp_path / "ray"
-    assert sweep.main([str(TINY), "--out", str(out), "--backend", "ray", "--workers", "2"]) == 0
-    assert metric_rows(out) == metric_rows(local_sweep[0])
-    assert all(r["status"] == "done" for r in rows(out))
-    assert not list((out / "cells").glob(".*"))
-
-
+_KILL_THE_WORKER = "import os, signal; os.kill(os.getppid(), signal.SIGKILL)"
 _DIE_MIDWAY = ("import os, pathlib, signal, sys; pathlib.Path(sys.argv[1], 'half').write_text('x');"
                " print('about to die', file=sys.stderr, flush=True);"
                " os.kill(os.getpid(), signal.SIGKILL)")
+
+
+def failing_first(victims: dict[str, str]):
+    """``cell_commands`` with a deadly command first for each victim (key -> Python code)."""
+    def commands(cell, budget):
+        extra = [[sys.executable, "-c", victims[cell.key], "{cell}"]] if cell.key in victims \
+            else []
+        return extra + cell_commands(cell, budget)
+    return commands
+
+
+def test_ray_local_mode_gives_the_same_table(local_sweep, tmp_path, monkeypatch, capsys):
+    """Two cells fail on the first Ray sweep (one kills the Ray worker running it, one dies
+    itself); the second sweep completes them to the local table. Failing two cells at no cost
+    keeps this test at two rounds of real cells on two CPUs."""
+    ray = pytest.importorskip("ray", reason="Ray is not installed (pip install -e '.[ray]')")
+    out = tmp_path / "ray"
+    crash, die = sorted(cell_dirs(local_sweep[0]))[:2]
+    argv = [str(TINY), "--out", str(out), "--backend", "ray"]
+    scratch_before = set(_scratch_folders())
+    ray.init(num_cpus=2, include_dashboard=False)  # the sweep uses this running instance
+    try:
+        monkeypatch.setattr(sweep, "cell_commands",
+                            failing_first({crash: _KILL_THE_WORKER, die: _DIE_MIDWAY}))
+        assert sweep.main(argv) == 1
+        assert sorted(r["status"] for r in rows(out)) == ["done", "done", "failed", "failed"]
+        failures = {k: json.loads((out / "failed" / f"{k}.json").read_text())
+                    for k in (crash, die)}
+        assert failures[crash]["error"].startswith("ray: The worker died")
+        assert failures[die]["error"] == "command 1 killed by SIGKILL: about to die"
+        monkeypatch.setattr(sweep, "cell_commands", cell_commands)
+        capsys.readouterr()
+        assert sweep.main(argv) == 0
+        assert "2 of 4 cells kept, 2 to run" in capsys.readouterr().err
+    finally:
+        ray.shutdown()
+    assert metric_rows(out) == metric_rows(local_sweep[0])
+    assert not list((out / "cells").glob(".*")) and not list((out / "failed").iterdir())
+    # Only the task whose worker was killed could not remove its scratch folder.
+    left = set(_scratch_folders()) - scratch_before
+    for p in left:
+        shutil.rmtree(p)
+    assert [p.name.startswith(f"mfaoi-{crash}-") for p in left] == [True]
+
+
+def _scratch_folders() -> list[Path]:
+    """Where Ray tasks on this machine run their cells."""
+    return list(Path(tempfile.gettempdir()).glob("mfaoi-*"))
 
 
 def test_killed_and_corrupt_cells_are_redone_by_the_next_sweep(local_sweep, tmp_path,
@@ -135,13 +185,7 @@ def test_killed_and_corrupt_cells_are_redone_by_the_next_sweep(local_sweep, tmp_
     (stale / "run").mkdir(parents=True)
     kept = markers_mtime(out)
 
-    def dying_commands(cell, budget):
-        commands = cell_commands(cell, budget)
-        if cell.key != victim:
-            return commands
-        return [[sys.executable, "-c", _DIE_MIDWAY, "{cell}"], *commands]
-
-    monkeypatch.setattr(sweep, "cell_commands", dying_commands)
+    monkeypatch.setattr(sweep, "cell_commands", failing_first({victim: _DIE_MIDWAY}))
     assert sweep.main([str(TINY), "--out", str(out), "--workers", "2"]) == 1
     assert "removed stale staging folder" in capsys.readouterr().err
     row = next(r for r in rows(out) if r["folder"] is None)
@@ -151,6 +195,12 @@ def test_killed_and_corrupt_cells_are_redone_by_the_next_sweep(local_sweep, tmp_
     assert failure["returncodes"] == [-signal.SIGKILL] and "about to die" in failure["stderr_tail"]
     assert not (out / "cells" / victim).exists() and not list((out / "cells").glob(".*"))
     assert markers_mtime(out) == kept  # the others were not touched
+
+    # --only-missing leaves a recorded failure alone.
+    assert sweep.main([str(TINY), "--out", str(out), "--only-missing"]) == 1
+    assert ("3 of 4 cells kept, 0 to run, 1 failed ones not retried (--only-missing)"
+            in capsys.readouterr().err)
+    assert [r["status"] for r in rows(out)].count("failed") == 1
 
     # The next sweep redoes the killed cell, and a cell corrupted meanwhile, in one go.
     monkeypatch.undo()
@@ -162,6 +212,21 @@ def test_killed_and_corrupt_cells_are_redone_by_the_next_sweep(local_sweep, tmp_
     assert "2 of 4 cells kept, 2 to run" in err
     assert metric_rows(out) == metric_rows(local_sweep[0])
     assert not (out / "failed" / f"{victim}.json").exists()
+
+
+def test_plan_gives_gpus_to_learners_only_and_portable_commands(tmp_path):
+    exp = tmp_path / "mixed.toml"
+    exp.write_text('title = "t"\nfigure = "table"\nmethods = ["rstd", "mfhppo"]\nseeds = [3]\n'
+                   '[budget]\ntrain_episodes = 11\neval_episodes = 2\n')
+    experiment = load_experiment(exp)
+    heuristic, learner = sweep.plan(experiment, experiment.budget, cpus=2, gpus=0.5)
+    assert (heuristic.num_cpus, heuristic.num_gpus) == (2, 0.0)
+    assert (learner.num_cpus, learner.num_gpus) == (2, 0.5)
+    (argv,) = learner.commands
+    assert argv[0] == "{python}" and argv[-2:] == ("--out", "{cell}/run")
+    assert argv[argv.index("--episodes") + 1] == "11"
+    assert sweep._concrete(argv, tmp_path, "/py")[0] == "/py"
+    assert sweep._concrete(argv, tmp_path, "/py")[-1] == f"{tmp_path}/run"
 
 
 def _corrupt(folder: Path, how: str) -> None:
@@ -205,7 +270,8 @@ def _processes_mentioning(text: str) -> list[str]:
     return found
 
 
-def test_ctrl_c_stops_cleanly(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_ctrl_c_or_sigterm_stops_cleanly(tmp_path, sig):
     out = tmp_path / "sweep"
     proc = subprocess.Popen([sys.executable, "-m", "compare.sweep", str(TINY), "--out", str(out),
                              "--workers", "2"], cwd=ROOT, stderr=subprocess.PIPE, text=True)
@@ -214,7 +280,7 @@ def test_ctrl_c_stops_cleanly(tmp_path):
         assert time.monotonic() < deadline and proc.poll() is None, "no cell started"
         time.sleep(0.05)
     time.sleep(0.5)  # the commands are running now
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130
     assert err.splitlines()[-1] == "mfaoi-sweep: interrupted"
@@ -223,6 +289,30 @@ def test_ctrl_c_stops_cleanly(tmp_path):
     table = rows(out)
     assert {r["status"] for r in table} <= {"done", "missing"} and len(table) == 4
     assert sum(r["status"] == "done" for r in table) == len(list((out / "cells").iterdir()))
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_a_ray_sweep_cleanly(tmp_path):
+    """As above on the Ray backend (its own local instance): the cancel reaches each running
+    task, which kills its commands and removes its scratch folder."""
+    pytest.importorskip("ray", reason="Ray is not installed (pip install -e '.[ray]')")
+    out, before = tmp_path / "sweep", set(_scratch_folders())
+    proc = subprocess.Popen([sys.executable, "-m", "compare.sweep", str(TINY), "--out", str(out),
+                             "--workers", "2", "--backend", "ray"], cwd=ROOT,
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not [p for p in set(_scratch_folders()) - before if (p / "logs" / "0.stderr").exists()]:
+        assert time.monotonic() < deadline and proc.poll() is None, "no cell started"
+        time.sleep(0.05)
+    started = set(_scratch_folders()) - before
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert not [p for p in started if p.exists()]
+    assert not [cmd for p in started for cmd in _processes_mentioning(p.name)]
+    assert not list(out.rglob("*partial*"))
+    assert {r["status"] for r in rows(out)} <= {"done", "missing"}
 
 
 @pytest.mark.parametrize("args, fragment", [
