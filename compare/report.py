@@ -185,7 +185,8 @@ def index_page(results: dict, command: str) -> str:
 
     lines = [f"- [{exp.title}]({name}.md)" for name, (exp, _) in sorted(results.items())]
     versions = package_versions()
-    return ("# Reports\n\nMade by\n\n    " + command + "\n\nfrom commit "
+    return ("# Reports\n\nEach page names the command and budget that made it. This index was"
+            " last written by\n\n    " + command + "\n\nfrom commit "
             + f"{source_revision()} on {platform.machine()} ({os.cpu_count()} CPUs), Python"
             f" {versions['python']}, torch {versions['torch']}, numpy {versions['numpy']}.\n\n"
             + "\n".join(lines) + "\n\n## The paper's claims\n\n" + claims_table(results)
