@@ -16,17 +16,20 @@ Solvers:
     its explicit Euler (default) or fixed-step Runge-Kutta stepper on the numba backend, time
     step a fixed fraction of the explicit stability limit, compared with exact point values.
 
-For each error target, each solver's grid is the smallest n of a geometric ladder whose error is
-<= the target (py-pde's search runs on its numpy backend, which has the same discretisation and
-no compilation; the chosen grid is then checked and timed on numba). Wall times are the median of
-``--repeats`` solves; py-pde's numba compile time (building the stepper and its first step) is
-excluded from its time and printed separately. Prints a table and the ratio ours / py-pde.
+For each error target, each solver's grid is the smallest n of the ladder n = 16 2^(k/8) whose
+error is <= the target: a walk from a guess (fitted to the grids tried so far) that stops when the
+next smaller rung fails. Wall time is the median of ``--repeats`` solves (py-pde's: more, until
+1 s of solves), ours then py-pde back to back. py-pde compiles with numba once per grid (even
+its numpy backend compiles its operators); that compile time (building the stepper and its
+first step) is excluded from its wall time and printed separately. Prints a table, the grids
+tried and the ratio ours / py-pde.
 
     .venv/bin/python benchmarks/fpk_vs_pypde.py [--targets 2e-2 1e-2] [--repeats 3]
 
-Our first-order scheme needs n ~ 5.3 / target cells per side (n = 512 for 1e-2, ~20 s a solve),
-so the default target is looser than 1e-2; pass ``--targets 2e-2 1e-2`` for that level (~4 min,
-most of it py-pde's numba compilation: one per grid tried, 20-60 s each).
+Run time is dominated by py-pde's compiles, 20-90 s each (three grids for the default target:
+~2.5 min on the shared 2-core machine). Our first-order scheme needs n ~ 5.3 / target cells per
+side (n = 558 for 1e-2, 20-60 s a solve), so the default target is looser than 1e-2;
+``--targets 2e-2 1e-2`` took 15 min on the shared machine.
 """
 
 from __future__ import annotations
@@ -46,7 +49,7 @@ SIGMA, THETA, T_END = 0.1, 1.0, 0.5
 X0, S0, MU = np.array([0.3, 0.35]), 0.08, np.array([0.5, 0.5])
 NU = 0.5 * SIGMA**2
 LADDER = [int(round(16 * 2 ** (k / 8))) for k in range(60)]  # 16, 17, 19, 20, 22, ... ~2900
-PILOT = 32  # first grid of each solver
+PILOTS = (32, 64)  # first grids evaluated
 
 
 def gaussian(mean, var):
@@ -98,7 +101,7 @@ def time_ours(n: int, repeats: int) -> dict:
 # ---------------------------------------------------------------- py-pde
 
 
-def pypde_case(n: int, scheme: str, backend: str, dt_fraction: float):
+def pypde_case(n: int, scheme: str, dt_fraction: float):
     import pde
     from pde.solvers import EulerSolver, RungeKuttaSolver
 
@@ -114,14 +117,14 @@ def pypde_case(n: int, scheme: str, backend: str, dt_fraction: float):
     dt_limit = min(h * h / (4 * NU), h / vmax)  # explicit diffusion and advection limits
     steps = int(np.ceil(T_END / (dt_fraction * dt_limit)))
     cls = EulerSolver if scheme == "euler" else RungeKuttaSolver
-    solver = cls(eq, backend=backend)
+    solver = cls(eq, backend="numba")
     ref = exact_final()(X, Y)
     return solver, m0, T_END / steps, steps, (lambda m: float(np.abs(m - ref).sum() * h * h))
 
 
 def pypde_stepper(n: int, scheme: str, dt_fraction: float) -> dict:
     """Build and compile py-pde's stepper on an n x n grid; one solve gives its error."""
-    solver, m0, dt, steps, err = pypde_case(n, scheme, "numba", dt_fraction)
+    solver, m0, dt, steps, err = pypde_case(n, scheme, dt_fraction)
     t = time.perf_counter()
     stepper = solver.make_stepper(m0, dt)
     stepper(m0.copy(), 0.0, dt)  # one step: numba compiles the stepping loop here
@@ -132,9 +135,10 @@ def pypde_stepper(n: int, scheme: str, dt_fraction: float) -> dict:
             "compile": compile_time}
 
 
-def time_pypde(n: int, case: dict, repeats: int) -> dict:
+def time_pypde(n: int, case: dict, repeats: int, min_seconds: float = 1.0) -> dict:
+    """Median of at least ``repeats`` solves, more until ``min_seconds`` (its solves are short)."""
     times, state = [], None
-    for _ in range(repeats):
+    while len(times) < repeats or sum(times) < min_seconds:
         state = case["m0"].copy()
         t = time.perf_counter()
         case["stepper"](state, 0.0, T_END)
@@ -162,9 +166,12 @@ def smallest_grid(error, target: float, guess: float) -> int:
 
 
 def guess(errors: dict, target: float, order: float) -> float:
-    """Grid predicted from the finest grid evaluated so far, for the nominal order."""
-    n = max(errors)
-    return n * (errors[n] / target) ** (1.0 / order)
+    """Grid predicted from the two finest grids evaluated so far (their observed order), or from
+    the finest one and the nominal order."""
+    ns = sorted(errors)
+    if len(ns) >= 2 and errors[ns[-2]] > errors[ns[-1]]:
+        order = np.log(errors[ns[-2]] / errors[ns[-1]]) / np.log(ns[-1] / ns[-2])
+    return ns[-1] * (errors[ns[-1]] / target) ** (1.0 / order)
 
 
 def main() -> None:
@@ -197,13 +204,14 @@ def main() -> None:
             peer_cases[n] = pypde_stepper(n, args.scheme, args.dt_fraction)
         return peer_cases[n]["error"]
 
-    ours_error_cached(PILOT)  # pilots: the first guesses assume orders 1 and 2
-    peer_error(PILOT)
+    for n in PILOTS:  # ours is cheap there: two pilots give its observed order
+        ours_error_cached(n)
+    peer_error(PILOTS[0])  # one compile; first guess: order 1.75, observed here at n = 32-99
     rows = []
     for target in sorted(args.targets, reverse=True):
         n_ours = smallest_grid(ours_error_cached, target, guess(ours_err, target, 1.0))
         n_peer = smallest_grid(peer_error, target,
-                               guess({n: c["error"] for n, c in peer_cases.items()}, target, 2.0))
+                               guess({n: c["error"] for n, c in peer_cases.items()}, target, 1.75))
         # Back to back on the same machine state: ours, then the peer (compiled already).
         ours = time_ours(n_ours, args.repeats)
         peer = time_pypde(n_peer, peer_cases[n_peer], args.repeats)
