@@ -227,7 +227,7 @@ def main() -> None:
     for target, ours, peer in rows:
         with_compile = ours["time"] / (peer["time"] + peer["compile"])
         print(f"L1 <= {target:.0e}: ours / py-pde wall time = {ours['time'] / peer['time']:,.1f}"
-              f" (against py-pde's time with its compile time: {with_compile:.3f})")
+              f" (against py-pde's time with its compile time: {with_compile:.3g})")
 
 
 if __name__ == "__main__":
