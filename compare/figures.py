@@ -127,29 +127,34 @@ def _learning_rows(r: CellResult) -> list[dict[str, str]] | None:
 
 def render_learning_curves(exp: Experiment, rows: list[CellResult], out: Path) -> str:
     """Training cost per episode, averaged over seeds and smoothed (paper Figs. 4 and 6)."""
-    curves: dict[str, list[np.ndarray]] = defaultdict(list)
+    curves: dict[str, list[tuple[np.ndarray, np.ndarray]]] = defaultdict(list)
     for r in rows:
         data = _learning_rows(r)
         if not data:
             continue
         col = "avg_aoi" if "avg_aoi" in data[0] else "cost"
+        # One row per update; its "episode" column counts the training episodes so far.
+        episode = np.array([float(d.get("episode", i + 1)) for i, d in enumerate(data)])
         label = r.method + "".join(f", {k}={v}" for k, v in sorted(r.settings.items())
                                    if k in _varied(exp))
-        curves[label].append(np.array([float(d[col]) for d in data]))
+        curves[label].append((episode, np.array([float(d[col]) for d in data])))
     if not curves:
         return "No learner cell of this experiment wrote training metrics.\n"
     fig, ax = plt.subplots(figsize=(6.4, 4))
     table = []
     for label, cs in curves.items():
-        n = min(len(c) for c in cs)
-        mean = np.mean([c[:n] for c in cs], axis=0)
+        n = min(len(c) for _, c in cs)
+        episode = cs[0][0][:n]
+        mean = np.mean([c[:n] for _, c in cs], axis=0)
         w = max(1, n // 20)
         smooth = np.convolve(mean, np.ones(w) / w, mode="valid")
-        ax.plot(np.arange(len(smooth)) + w, smooth, label=f"{label} ({len(cs)} seeds)")
-        tail = mean[-max(1, n // 10):].mean()
-        table.append([label, n, len(cs), f"{mean[:max(1, n // 10)].mean():.3f}", f"{tail:.3f}"])
+        ax.plot(episode[w - 1:], smooth, label=f"{label} ({len(cs)} seeds)")
+        k = max(1, n // 10)
+        table.append([label, int(episode[-1]), n, len(cs), f"{mean[:k].mean():.3f}",
+                      f"{mean[-k:].mean():.3f}"])
     _finish(fig, ax, exp, out, "training episode", "average AoI of the episode [s]")
-    header = ["run", "episodes", "seeds", "first_10pct_avg_aoi", "last_10pct_avg_aoi"]
+    header = ["run", "episodes", "updates", "seeds", "first_10pct_avg_aoi",
+              "last_10pct_avg_aoi"]
     return f"![{exp.name}]({exp.name}.png)\n\n{_write_table(out, exp, header, table)}"
 
 

@@ -20,7 +20,14 @@ import sys
 from pathlib import Path
 
 from compare import figures
-from compare.experiments import METHODS, Budget, Experiment, dumps_experiment, load_experiment
+from compare.experiments import (
+    LEARNERS,
+    METHODS,
+    Budget,
+    Experiment,
+    dumps_experiment,
+    load_experiment,
+)
 from compare.figures import CellResult
 from mfg.config import UserInputError
 from mfg.results import package_versions, write_text
@@ -146,7 +153,7 @@ def cmd_report(args: argparse.Namespace) -> int:
         write_text(out / f"{exp.name}.md", page)
         results[exp.name] = (exp, rows)
         print(f"mfaoi-compare: wrote {out / (exp.name + '.md')}", file=sys.stderr)
-    write_text(out / "README.md", index_page(all_results(runs, results), command))
+    write_text(out / "README.md", index_page(all_results(runs, results), command, out))
     return 0
 
 
@@ -180,10 +187,19 @@ def source_revision() -> str:
     return out.stdout.strip() if out.returncode == 0 else "unknown"
 
 
-def index_page(results: dict, command: str) -> str:
+def index_page(results: dict, command: str, out: Path | None = None) -> str:
     from compare.claims import claims_table
 
     lines = [f"- [{exp.title}]({name}.md)" for name, (exp, _) in sorted(results.items())]
+    trained = sorted({exp.budget.train_episodes for exp, rows in results.values()
+                      if any(r.method in LEARNERS for r in rows)})
+    if trained:
+        lines.append(f"\nLearners here trained for {', '.join(map(str, trained))} episodes;"
+                     " the paper trains for 3000. Below that budget a learner's numbers say how"
+                     " far it got, not what the method can do.")
+    if out is not None and (out / "discussion.md").is_file():
+        lines.append("\nWhat these numbers mean, and where we disagree with the paper:"
+                     " [discussion](discussion.md).")
     versions = package_versions()
     return ("# Reports\n\nEach page names the command and budget that made it. This index was"
             " last written by\n\n    " + command + "\n\nfrom commit "
