@@ -143,13 +143,22 @@ def cmd_report(args: argparse.Namespace) -> int:
     out, runs = Path(args.out), Path(args.runs)
     out.mkdir(parents=True, exist_ok=True)
     command = shlex.join(["mfaoi-compare", "report", *map(str, args.experiments),
-                          "--budget", args.budget, *_flags(args)])
+                          "--budget", args.budget, *_flags(args),
+                          *(["--no-run"] if args.no_run else [])])
     results: dict[str, tuple[Experiment, list[CellResult]]] = {}
     for exp in exps:
-        if not args.no_run:
-            run_cells(exp, runs, args.workers)
-        rows = collect(exp, runs / exp.name)
-        page = report_page(exp, rows, command, out)
+        folder = runs / exp.name
+        if args.no_run and (folder / "requested.toml").is_file():
+            # Re-render what was run, as it was asked for and by the command that ran it.
+            exp = load_experiment(folder / "requested.toml")
+            made_by = _read_or(folder / "command.txt", command)
+        else:
+            if not args.no_run:
+                run_cells(exp, runs, args.workers)
+                write_text(folder / "command.txt", command + "\n")
+            made_by = command
+        rows = collect(exp, folder)
+        page = report_page(exp, rows, made_by, out)
         write_text(out / f"{exp.name}.md", page)
         results[exp.name] = (exp, rows)
         print(f"mfaoi-compare: wrote {out / (exp.name + '.md')}", file=sys.stderr)
@@ -168,9 +177,14 @@ def all_results(runs: Path, fresh: dict) -> dict:
     return out
 
 
+def _read_or(path: Path, default: str) -> str:
+    return path.read_text().strip() if path.is_file() else default
+
+
 def _flags(args: argparse.Namespace) -> list[str]:
     flags = []
-    for name in ("train_episodes", "eval_episodes", "seeds", "methods", "workers"):
+    for name in ("train_episodes", "eval_episodes", "seeds", "methods", "workers", "runs",
+                 "out"):
         v = getattr(args, name)
         if v is not None:
             flags += [f"--{name.replace('_', '-')}", str(v)]
