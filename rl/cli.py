@@ -12,26 +12,24 @@ train for ``--episodes`` episodes, then evaluate as the heuristics do; their fol
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 import time
 from collections.abc import Sequence
 from dataclasses import replace
-from pathlib import Path
 
 from tqdm import tqdm
 
 from mfg.commandline import Parser, add_config_options, keys_epilog, run_command
 from mfg.config import UserInputError, load_with_sections, to_mapping
-from mfg.results import check_out_dir, package_versions, results_dir, write_json
+from mfg.results import check_out_dir, results_dir
 from mfg.scenario import Scenario
-from rl.evaluate import EvalResult, evaluate
+from rl.eval_files import print_evaluation, write_evaluation
+from rl.evaluate import evaluate
 from rl.heuristics import HEURISTICS, HeuristicConfig, make_heuristic
-from rl.plots import plot_aoi_over_time
-from rl.train_config import PRESETS, DQNConfig, PPOConfig
-from rl.train_run import LEARNERS, train_learner
+from rl.train_config import PPO_ALGOS, PRESETS, DQNConfig, PPOConfig
 
 SECTIONS = {"heuristics": HeuristicConfig}
+LEARNERS = (*PPO_ALGOS, "madqn")
 ALGOS = (*HEURISTICS, *LEARNERS)
 
 
@@ -47,10 +45,10 @@ def build_parser() -> Parser:
                    help="controller: " + ", ".join(ALGOS))
     add_config_options(p)
     p.add_argument("--episodes", type=int, default=None,
-                   help="heuristics: evaluation episodes (default 100); learners: training"
-                        " episodes (default 3000, the paper's)")
+                   help="learners: training episodes (default 3000, the paper's); heuristics"
+                        " do not train")
     p.add_argument("--eval-episodes", type=int, default=100,
-                   help="learners: final evaluation episodes (default 100)")
+                   help="seeded evaluation episodes, common random numbers (default 100)")
     p.add_argument("--preset", default="default", choices=tuple(PRESETS),
                    help="PPO learners: named hyper-parameter set (paper = Table II)")
     p.add_argument("--resume", action="store_true",
@@ -64,14 +62,6 @@ def build_parser() -> Parser:
     return p
 
 
-def write_episodes_csv(path: Path, res: EvalResult) -> None:
-    with path.open("w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh)
-        w.writerow(["episode", "avg_aoi", "peak_aoi", "clipped_actions"])
-        for k, (a, p, c) in enumerate(zip(res.avg_aoi, res.peak_aoi, res.clipped, strict=True)):
-            w.writerow([k, f"{a:.6f}", f"{p:.6f}", int(c)])
-
-
 def evaluate_heuristic(args: argparse.Namespace, scenario: Scenario,
                        sections: dict) -> int:
     policy = make_heuristic(args.algo, sections["heuristics"])
@@ -79,29 +69,30 @@ def evaluate_heuristic(args: argparse.Namespace, scenario: Scenario,
     start = time.perf_counter()
     with results_dir(args.out, overwrite=args.overwrite, config=config,
                      seed=scenario.seed) as stage:
-        with tqdm(total=args.episodes, desc=f"evaluate {args.algo}", unit="ep",
+        with tqdm(total=args.eval_episodes, desc=f"evaluate {args.algo}", unit="ep",
                   disable=args.no_progress or None) as bar:
-            res = evaluate(policy, scenario, args.episodes, scenario.seed, progress=bar.update)
+            res = evaluate(policy, scenario, args.eval_episodes, scenario.seed,
+                           progress=bar.update)
             bar.set_postfix(avg_aoi=f"{res.mean:.3f}")
-        write_episodes_csv(stage / "episodes.csv", res)
-        plot_aoi_over_time(stage / "aoi_over_time.png", res.costs, scenario.slot, args.algo)
-        summary = {"algo": args.algo, "seed": scenario.seed, **res.summary(),
-                   "wall_time_s": time.perf_counter() - start, "versions": package_versions()}
-        write_json(stage / "summary.json", summary)
-    m, h = res.mean, res.ci95
-    print(f"{args.algo}: average AoI {m:.3f} ± {h:.3f} s (95% CI, {args.episodes} episodes)"
-          f" -> {args.out}")
+        write_evaluation(stage, res, scenario, args.algo,
+                         wall_time_s=time.perf_counter() - start)
+    print_evaluation(args.algo, res, args.out)
     return 0
 
 
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
+    if args.eval_episodes < 1:
+        raise UserInputError(
+            f"--eval-episodes = {args.eval_episodes} is out of range: allowed [1, inf]")
     if args.algo in LEARNERS:
+        # Imported here: torch takes seconds to load, and heuristics do not need it.
+        from rl.train_run import train_learner
+
         return train_learner(args)
-    if args.episodes is None:
-        args.episodes = 100
-    if args.episodes < 1:
-        raise UserInputError(f"--episodes = {args.episodes} is out of range: allowed [1, inf]")
+    if args.episodes is not None:
+        raise UserInputError(f"--episodes: {args.algo} is a heuristic and does not train;"
+                             " use --eval-episodes")
     check_out_dir(args.out, args.overwrite)  # fail before any work
     scenario, sections = load_with_sections(Scenario, SECTIONS, args.config, args.overrides)
     if args.seed is not None:

@@ -21,6 +21,7 @@ import torch
 from mfg.config import UserInputError, from_mapping, merge, parse_overrides, read_toml, to_mapping
 from mfg.results import check_out_dir, package_versions, write_json, write_text
 from mfg.scenario import Scenario
+from rl.eval_files import print_evaluation, write_evaluation
 from rl.evaluate import evaluate
 from rl.train_config import PAPER_EPISODES, PPO_ALGOS, DQNConfig, PPOConfig, resolve
 from rl.training import CHECKPOINT, plot_learning_curve, train
@@ -138,24 +139,16 @@ def train_learner(args: argparse.Namespace) -> int:
     # ---- final seeded evaluation with common random numbers (the heuristics' episodes) ----
     policy = trainer.policy(args.algo)
     res = evaluate(policy, scenario, eval_episodes, scenario.seed)
-    from rl.cli import write_episodes_csv
-    from rl.plots import plot_aoi_over_time
-    write_episodes_csv(work / "episodes.csv", res)
-    plot_aoi_over_time(work / "aoi_over_time.png", res.costs, scenario.slot, args.algo)
     plot_learning_curve(work / "learning_curve.png", rows, args.algo)
     save_policy(work / POLICY_FILE, args.algo, scenario, cfg, trainer)
     recent = rows[-max(1, len(rows) // 10):]
-    summary = {"algo": args.algo, "seed": scenario.seed, "preset": args.preset,
-               "training_episodes": trainer.episodes_done, **res.summary(),
-               "train_avg_aoi_last10pct": sum(r["avg_aoi"] for r in recent) / len(recent),
-               "train_seconds_this_session": train_s,
-               "train_seconds_total": sum(r["seconds"] for r in rows),
-               "versions": package_versions()}
-    write_json(work / "summary.json", summary)
+    write_evaluation(work, res, scenario, args.algo, preset=args.preset,
+                     training_episodes=trainer.episodes_done,
+                     train_avg_aoi_last10pct=sum(r["avg_aoi"] for r in recent) / len(recent),
+                     train_seconds_this_session=train_s,
+                     train_seconds_total=sum(r["seconds"] for r in rows))
     if out.exists():  # --overwrite of a finished run
         shutil.rmtree(out)
     work.rename(out)
-    print(f"{args.algo}: average AoI {res.mean:.3f} ± {res.ci95:.3f} s (95% CI,"
-          f" {eval_episodes} episodes) after {trainer.episodes_done} training episodes"
-          f" -> {out}")
+    print_evaluation(f"{args.algo} after {trainer.episodes_done} training episodes", res, out)
     return 0

@@ -1,0 +1,223 @@
+"""``mfaoi-compare report``: run (or resume) the experiments with a budget and write Markdown
+reports with PNG figures and CSV tables.
+
+Each experiment runs through the sweep runner (``compare.sweep``) into ``RUNS/NAME/``, so a
+killed report resumes where it stopped and finished cells are never recomputed. Each report
+page says which command and budget made it. The index page puts the paper's headline claims
+beside what we measured, wherever the experiments that measure them are in the run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import platform
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+from compare import figures
+from compare.experiments import (
+    LEARNERS,
+    METHODS,
+    Budget,
+    Experiment,
+    dumps_experiment,
+    load_experiment,
+)
+from compare.figures import CellResult
+from mfg.config import UserInputError
+from mfg.results import package_versions, write_text
+
+PRESETS = {
+    # name: (train episodes, eval episodes, number of seeds); None keeps the file's value
+    "tiny": (3, 4, 1),
+    "small": (300, 50, 2),
+    "file": (None, None, None),
+}
+
+
+def add_report_parser(sub) -> None:
+    p = sub.add_parser("report", help="run the experiments and write Markdown reports")
+    p.add_argument("experiments", nargs="*", metavar="EXPERIMENT.toml",
+                   help="experiment files (default: every experiments/*.toml)")
+    p.add_argument("--budget", choices=tuple(PRESETS), default="small",
+                   help="tiny (CI), small (default), or file (each file's own budget)")
+    p.add_argument("--train-episodes", type=int, help="override the preset")
+    p.add_argument("--eval-episodes", type=int, help="override the preset")
+    p.add_argument("--seeds", type=int, metavar="N", help="use the first N seeds of each file")
+    p.add_argument("--methods", metavar="M,M,...",
+                   help="run only these of each file's methods (e.g. rstd,mfhppo)")
+    p.add_argument("--no-run", action="store_true",
+                   help="run nothing: write the pages from the cells already finished")
+    p.add_argument("--workers", type=int, default=2, help="cells at a time (default 2)")
+    p.add_argument("--runs", default="runs", metavar="DIR",
+                   help="where the cells' results live (resumable; default runs/)")
+    p.add_argument("--out", default="docs/reports", metavar="DIR",
+                   help="where the Markdown, PNG and CSV files go (default docs/reports)")
+
+
+def requested(args: argparse.Namespace, exp: Experiment) -> Experiment:
+    """The experiment as this report runs it: budget preset, seeds and method filter applied."""
+    budget, seeds = resolve_budget(args, exp)
+    methods = exp.methods
+    if args.methods:
+        wanted = [m.strip() for m in args.methods.split(",")]
+        unknown = [m for m in wanted if m not in METHODS]
+        if unknown:
+            raise UserInputError(f"--methods: {unknown[0]!r} is not a method: expected some of"
+                                 f" {', '.join(METHODS)}")
+        methods = tuple(m for m in exp.methods if m in wanted)
+    return dataclasses.replace(exp, budget=budget, seeds=seeds, methods=methods)
+
+
+def resolve_budget(args: argparse.Namespace, exp: Experiment) -> tuple[Budget, tuple[int, ...]]:
+    train, evaluate, seeds = PRESETS[args.budget]
+    train = args.train_episodes or train
+    evaluate = args.eval_episodes or evaluate
+    n_seeds = args.seeds or seeds or len(exp.seeds)
+    for name, v in (("--train-episodes", train), ("--eval-episodes", evaluate),
+                    ("--seeds", n_seeds)):
+        if v is not None and v < 1:
+            raise UserInputError(f"{name} = {v} is out of range: allowed [1, inf]")
+    return exp.budget.scaled(train, evaluate), exp.seeds[:n_seeds]
+
+
+def run_cells(exp: Experiment, runs: Path, workers: int) -> None:
+    """Run the experiment's missing cells through the sweep runner (finished ones are kept)."""
+    from compare import sweep
+
+    folder = runs / exp.name
+    folder.mkdir(parents=True, exist_ok=True)
+    spec = folder / "requested.toml"  # the experiment exactly as this report asks for it
+    write_text(spec, dumps_experiment(exp))
+    code = sweep.main([str(spec), "--out", str(folder), "--workers", str(workers)])
+    if code == 2:
+        raise UserInputError(f"the sweep of {exp.name} refused its input (see above)")
+    if code == 130:
+        raise KeyboardInterrupt
+
+
+def collect(exp: Experiment, sweep_dir: Path) -> list[CellResult]:
+    """The finished cells of an experiment (a cell without a readable summary is left out)."""
+    out = []
+    for cell in exp.cells():
+        folder = sweep_dir / "cells" / cell.key
+        summary = folder / "run" / "summary.json"
+        if not (folder / "cell.json").is_file() or not summary.is_file():
+            continue
+        out.append(CellResult(method=cell.method, settings=dict(cell.settings), seed=cell.seed,
+                              folder=folder, summary=json.loads(summary.read_text())))
+    return out
+
+
+def report_page(exp: Experiment, rows: list[CellResult], command: str, out: Path) -> str:
+    body = figures.RENDERERS[exp.figure](exp, rows, out)
+    budget, seeds = exp.budget, exp.seeds
+    expected = len(exp.methods) * len(seeds) * max(1, _grid_size(exp))
+    return (f"# {exp.title}\n\nExperiment `experiments/{exp.name}.toml`, made by\n\n"
+            f"    {command}\n\n"
+            f"Budget: {budget.train_episodes} training episodes per learner,"
+            f" {budget.eval_episodes} seeded evaluation episodes per run, seeds"
+            f" {', '.join(map(str, seeds))}; {len(rows)} of {expected} cells finished.\n\n"
+            f"{body}\n")
+
+
+def _grid_size(exp: Experiment) -> int:
+    size = 1
+    for _, vals in exp.grid:
+        size *= len(vals)
+    return size
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    paths = [Path(p) for p in args.experiments] or sorted(Path("experiments").glob("*.toml"))
+    if not paths:
+        raise UserInputError("no experiment files given and none in experiments/")
+    if args.workers < 1:
+        raise UserInputError(f"--workers = {args.workers} is out of range: allowed [1, inf]")
+    exps = [requested(args, load_experiment(p)) for p in paths]  # all checked before any run
+    out, runs = Path(args.out), Path(args.runs)
+    out.mkdir(parents=True, exist_ok=True)
+    command = shlex.join(["mfaoi-compare", "report", *map(str, args.experiments),
+                          "--budget", args.budget, *_flags(args),
+                          *(["--no-run"] if args.no_run else [])])
+    results: dict[str, tuple[Experiment, list[CellResult]]] = {}
+    for exp in exps:
+        folder = runs / exp.name
+        if args.no_run and (folder / "requested.toml").is_file():
+            # Re-render what was run, as it was asked for and by the command that ran it.
+            exp = load_experiment(folder / "requested.toml")
+            made_by = _read_or(folder / "command.txt", command)
+        else:
+            if not args.no_run:
+                run_cells(exp, runs, args.workers)
+                write_text(folder / "command.txt", command + "\n")
+            made_by = command
+        rows = collect(exp, folder)
+        page = report_page(exp, rows, made_by, out)
+        write_text(out / f"{exp.name}.md", page)
+        results[exp.name] = (exp, rows)
+        print(f"mfaoi-compare: wrote {out / (exp.name + '.md')}", file=sys.stderr)
+    write_text(out / "README.md", index_page(all_results(runs, results), command, out))
+    return 0
+
+
+def all_results(runs: Path, fresh: dict) -> dict:
+    """This invocation's experiments, then every other one already run into ``runs`` (so the
+    index covers reports made by earlier invocations too)."""
+    out = dict(fresh)
+    for spec in sorted(runs.glob("*/requested.toml")):
+        exp = load_experiment(spec)
+        if exp.name not in out:
+            out[exp.name] = (exp, collect(exp, spec.parent))
+    return out
+
+
+def _read_or(path: Path, default: str) -> str:
+    return path.read_text().strip() if path.is_file() else default
+
+
+def _flags(args: argparse.Namespace) -> list[str]:
+    flags = []
+    for name in ("train_episodes", "eval_episodes", "seeds", "methods", "workers", "runs",
+                 "out"):
+        v = getattr(args, name)
+        if v is not None:
+            flags += [f"--{name.replace('_', '-')}", str(v)]
+    return flags
+
+
+def source_revision() -> str:
+    """The git commit of the code that made the report, when run from a checkout."""
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                             text=True, timeout=10, cwd=Path(__file__).resolve().parent)
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return out.stdout.strip() if out.returncode == 0 else "unknown"
+
+
+def index_page(results: dict, command: str, out: Path | None = None) -> str:
+    from compare.claims import claims_table
+
+    lines = [f"- [{exp.title}]({name}.md)" for name, (exp, _) in sorted(results.items())]
+    trained = sorted({exp.budget.train_episodes for exp, rows in results.values()
+                      if any(r.method in LEARNERS for r in rows)})
+    if trained:
+        lines.append(f"\nLearners here trained for {', '.join(map(str, trained))} episodes;"
+                     " the paper trains for 3000. Below that budget a learner's numbers say how"
+                     " far it got, not what the method can do.")
+    if out is not None and (out / "discussion.md").is_file():
+        lines.append("\nWhat these numbers mean, and where we disagree with the paper:"
+                     " [discussion](discussion.md).")
+    versions = package_versions()
+    return ("# Reports\n\nEach page names the command and budget that made it. This index was"
+            " last written by\n\n    " + command + "\n\nfrom commit "
+            + f"{source_revision()} on {platform.machine()} ({os.cpu_count()} CPUs), Python"
+            f" {versions['python']}, torch {versions['torch']}, numpy {versions['numpy']}.\n\n"
+            + "\n".join(lines) + "\n\n## The paper's claims\n\n" + claims_table(results)
+            + "\n")
