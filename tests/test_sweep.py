@@ -216,8 +216,8 @@ def test_killed_and_corrupt_cells_are_redone_by_the_next_sweep(local_sweep, tmp_
 
 def test_plan_gives_gpus_to_learners_only_and_portable_commands(tmp_path):
     exp = tmp_path / "mixed.toml"
-    exp.write_text('title = "t"\nfigure = "learning_curves"\nmethods = ["rstd", "mfhppo"]\nseeds = [3]\n'
-                   '[budget]\ntrain_episodes = 11\neval_episodes = 2\n')
+    exp.write_text('title = "t"\nfigure = "learning_curves"\nmethods = ["rstd", "mfhppo"]\n'
+                   'seeds = [3]\n[budget]\ntrain_episodes = 11\neval_episodes = 2\n')
     experiment = load_experiment(exp)
     heuristic, learner = sweep.plan(experiment, experiment.budget, cpus=2, gpus=0.5)
     assert (heuristic.num_cpus, heuristic.num_gpus) == (2, 0.0)
