@@ -92,7 +92,8 @@ def naive_episode(agents, opt, core: SwarmCore, rng, gen, cfg: PPOConfig) -> Non
     for i in range(len(agents)):
         v = torch.stack(buf["v"][i])
         data.append(gae(reward, v, dones, torch.zeros(batch), cfg.gamma, cfg.gae_lambda))
-    starts = range(0, steps, cfg.seq_len)
+    seq = cfg.sequence_length(steps)
+    starts = range(0, steps, seq)
     seqs = [(k, b) for k in starts for b in range(batch)]
     for _epoch in range(cfg.epochs):
         order = torch.randperm(len(seqs), generator=gen)
@@ -101,7 +102,7 @@ def naive_episode(agents, opt, core: SwarmCore, rng, gen, cfg: PPOConfig) -> Non
             for i, ag in enumerate(agents):  # loop over agents ...
                 for q in mb.tolist():
                     k, b = seqs[q]
-                    idx = range(k, k + cfg.seq_len)
+                    idx = range(k, k + seq)
                     state = (buf["h"][i][k][b:b + 1], buf["c"][i][k][b:b + 1])
                     logps, vals, ents = [], [], []
                     for t in idx:  # ... over sequences and over slots, one LSTMCell call each
@@ -140,7 +141,7 @@ def main() -> None:
     print(f"scenario I={sc.num_uavs} J={sc.num_sensors} slots={sc.episode_slots};"
           f" preset {args.preset}: hidden {cfg.layers}x{cfg.hidden}, LSTM {cfg.lstm_hidden},"
           f" {cfg.epochs} epochs, {cfg.num_minibatches} minibatches, num_envs {cfg.num_envs},"
-          f" seq_len {cfg.seq_len}; torch threads {torch.get_num_threads()}")
+          f" seq_len {cfg.seq_len or 'episode'}; torch threads {torch.get_num_threads()}")
 
     trainer = PPOTrainer(sc, cfg, seed=0)
     trainer.iterate()  # warm-up

@@ -123,7 +123,7 @@ class PPOTrainer:
     # ----- 3. update -----------------------------------------------------------------------
     def update(self, roll: Rollout) -> dict[str, float]:
         cfg, net = self.cfg, self.net
-        seqs = to_sequences(roll, cfg.seq_len)
+        seqs = to_sequences(roll, cfg.sequence_length(roll.sensor.shape[0]))
         sums: dict[str, float] = {}
         n = 0
         for _epoch in range(cfg.epochs):

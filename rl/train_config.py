@@ -52,9 +52,9 @@ class PPOConfig(Validated):
     epochs: int = setting(8, "PPO epochs per rollout.", lo=1, hi=1000, source="paper Table II")
     num_minibatches: int = setting(4, "Minibatches per epoch (sequences of seq_len slots).",
                                    lo=1, hi=100000, source="paper Table II (read as 4 minibatches)")
-    seq_len: int = setting(40, "Slots per training sequence; must divide episode_slots. A"
-                           " sequence starts from the LSTM state recorded in the rollout.", lo=1,
-                           hi=100000, source="ours")
+    seq_len: int = setting(0, "Slots per training sequence, 0 for the whole episode; must divide"
+                           " episode_slots. A sequence starts from the LSTM state recorded in the"
+                           " rollout.", lo=0, hi=100000, source="ours")
     vf_coef: float = setting(0.5, "K1: weight of the critic loss.", lo=0.0, hi=1000.0,
                              source="CleanRL (paper: 0.2)")
     ent_coef: float = setting(0.01, "K2: weight of the entropy bonus.", lo=0.0, hi=1000.0,
@@ -69,11 +69,15 @@ class PPOConfig(Validated):
     deterministic_eval: bool = setting(False, "Evaluate with the mean speed/heading and the most"
                                        " likely sensor instead of sampling.", source="ours")
 
+    def sequence_length(self, episode_slots: int) -> int:
+        """Slots per training sequence: ``seq_len``, or the whole episode when it is 0."""
+        return self.seq_len or episode_slots
+
     def check_scenario(self, episode_slots: int) -> None:
-        if episode_slots % self.seq_len:
+        if episode_slots % self.sequence_length(episode_slots):
             raise UserInputError(f"seq_len = {self.seq_len} must divide episode_slots ="
                                  f" {episode_slots}")
-        seqs = (episode_slots // self.seq_len) * self.num_envs
+        seqs = (episode_slots // self.sequence_length(episode_slots)) * self.num_envs
         if self.num_minibatches > seqs:
             raise UserInputError(f"num_minibatches = {self.num_minibatches} exceeds the {seqs}"
                                  " sequences of a rollout (num_envs * episode_slots / seq_len)")
