@@ -17,14 +17,14 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import argparse
 import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from mfg import hjb
 from mfg.commandline import Parser, add_config_options, keys_epilog, run_command
-from mfg.config import UserInputError, from_mapping, merge, parse_overrides, read_toml, to_mapping
+from mfg.config import load_with_sections, to_mapping
 from mfg.nash import Problem, Solution, make_problem, policy_flow, social_metrics, solve_nash
 from mfg.results import package_versions, results_dir, write_json
 from mfg.scenario import Scenario
@@ -59,17 +59,8 @@ def build_parser() -> Parser:
 def load_configs(path: str | None, overrides: Sequence[str]) -> tuple[Scenario, SolverConfig]:
     """Scenario from the TOML top level, SolverConfig from its [solver] table; --set keys
     starting with ``solver.`` go to the solver, the others to the scenario."""
-    data = read_toml(path) if path else {}
-    solver_data = data.pop("solver", {})
-    if not isinstance(solver_data, Mapping):
-        raise UserInputError("solver must be a table of settings ([solver] in the TOML file)")
-    sets = parse_overrides(overrides)
-    solver_sets = sets.pop("solver", {})
-    if not isinstance(solver_sets, Mapping):
-        raise UserInputError("--set solver=... is not allowed: use --set solver.KEY=VALUE")
-    scenario = from_mapping(Scenario, merge(data, sets))
-    solver = from_mapping(SolverConfig, merge(solver_data, solver_sets), prefix="solver.")
-    return scenario, solver
+    scenario, parts = load_with_sections(Scenario, {"solver": SolverConfig}, path, overrides)
+    return scenario, parts["solver"]
 
 
 class Progress:
