@@ -96,7 +96,9 @@ def load_solution_scenario(args: argparse.Namespace):
 
 
 def cmd_evaluate_mfg(args: argparse.Namespace) -> int:
-    _positive("--eval-episodes", args.eval_episodes)
+    if args.eval_episodes < 2:  # a confidence interval needs two episodes
+        raise UserInputError(
+            f"--eval-episodes = {args.eval_episodes} is out of range: allowed [2, inf]")
     check_out_dir(args.out, args.overwrite)
     sol, scenario, parts = load_solution_scenario(args)
     policy = MFGPolicy(sol, polling=args.polling)

@@ -156,17 +156,38 @@ def load_experiment(path: str | Path) -> Experiment:
     if unknown_b:
         raise UserInputError(f"{where}: unknown key budget.{unknown_b[0]}")
     for k, v in budget.items():
-        if not isinstance(v, int) or v < 1:
+        lo = 2 if k == "eval_episodes" else 1  # a confidence interval needs two episodes
+        if not isinstance(v, int) or v < lo:
             raise UserInputError(f"{where}: budget.{k} = {v!r} is out of range: allowed"
-                                 " [1, inf]")
+                                 f" [{lo}, inf]")
     x = data.get("x")
     if figure == "aoi_vs" and x not in grid:
         raise UserInputError(f"{where}: figure aoi_vs needs x = one of the grid keys")
-    return Experiment(
+    exp = Experiment(
         name=data.get("name", p.stem), title=_need(data, "title", str, where), figure=figure,
         methods=methods, seeds=seeds, settings=tuple(sorted(_flatten(data.get("set", {})).items())),
         grid=tuple((k, tuple(v)) for k, v in grid.items()), x=x, budget=Budget(**budget),
     )
+    check_settings(exp, where)
+    return exp
+
+
+def check_settings(exp: Experiment, where: str) -> None:
+    """Every grid point's settings must be valid before any cell runs (one-line error)."""
+    from mfg.config import load_with_sections
+    from mfg.scenario import Scenario
+    from mfg.solver_config import SolverConfig
+    from rl.heuristics import HeuristicConfig
+    from rl.train_config import DQNConfig, PPOConfig
+
+    sections = {"heuristics": HeuristicConfig, "solver": SolverConfig, "ppo": PPOConfig,
+                "madqn": DQNConfig}
+    for point in {c.settings for c in exp.cells()}:
+        try:
+            load_with_sections(Scenario, sections, None,
+                               [f"{k}={_fmt(v)}" for k, v in point])
+        except UserInputError as exc:
+            raise UserInputError(f"{where}: {exc}") from None
 
 
 def module_command(module: str) -> list[str]:

@@ -70,7 +70,8 @@ def _finish(fig, ax, exp: Experiment, out: Path, xlabel: str, ylabel: str) -> No
     ax.set_ylabel(ylabel)
     ax.set_title(exp.title, fontsize=10)
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out / f"{exp.name}.png", dpi=120)
     plt.close(fig)

@@ -74,15 +74,22 @@ def requested(args: argparse.Namespace, exp: Experiment) -> Experiment:
     return dataclasses.replace(exp, budget=budget, seeds=seeds, methods=methods)
 
 
+def check_report_args(args: argparse.Namespace) -> None:
+    for name, v, lo in (("--train-episodes", args.train_episodes, 1),
+                        ("--eval-episodes", args.eval_episodes, 2), ("--seeds", args.seeds, 1),
+                        ("--workers", args.workers, 1)):
+        if v is not None and v < lo:
+            raise UserInputError(f"{name} = {v} is out of range: allowed [{lo}, inf]")
+
+
 def resolve_budget(args: argparse.Namespace, exp: Experiment) -> tuple[Budget, tuple[int, ...]]:
     train, evaluate, seeds = PRESETS[args.budget]
-    train = args.train_episodes or train
-    evaluate = args.eval_episodes or evaluate
-    n_seeds = args.seeds or seeds or len(exp.seeds)
-    for name, v in (("--train-episodes", train), ("--eval-episodes", evaluate),
-                    ("--seeds", n_seeds)):
-        if v is not None and v < 1:
-            raise UserInputError(f"{name} = {v} is out of range: allowed [1, inf]")
+    train = args.train_episodes if args.train_episodes is not None else train
+    evaluate = args.eval_episodes if args.eval_episodes is not None else evaluate
+    n_seeds = args.seeds if args.seeds is not None else seeds or len(exp.seeds)
+    if n_seeds > len(exp.seeds):
+        raise UserInputError(f"--seeds = {n_seeds} is out of range for {exp.name}: its file"
+                             f" lists {len(exp.seeds)} seeds, allowed [1, {len(exp.seeds)}]")
     return exp.budget.scaled(train, evaluate), exp.seeds[:n_seeds]
 
 
@@ -91,10 +98,15 @@ def run_cells(exp: Experiment, runs: Path, workers: int) -> None:
     from compare import sweep
 
     folder = runs / exp.name
-    folder.mkdir(parents=True, exist_ok=True)
-    spec = folder / "requested.toml"  # the experiment exactly as this report asks for it
+    runs.mkdir(parents=True, exist_ok=True)
+    # The experiment exactly as this report asks for it; kept in the sweep folder afterwards.
+    spec = runs / f".{exp.name}.requested.toml"
     write_text(spec, dumps_experiment(exp))
-    code = sweep.main([str(spec), "--out", str(folder), "--workers", str(workers)])
+    try:
+        code = sweep.main([str(spec), "--out", str(folder), "--workers", str(workers)])
+    finally:
+        if folder.is_dir():
+            os.replace(spec, folder / "requested.toml")
     if code == 2:
         raise UserInputError(f"the sweep of {exp.name} refused its input (see above)")
     if code == 130:
@@ -137,8 +149,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     paths = [Path(p) for p in args.experiments] or sorted(Path("experiments").glob("*.toml"))
     if not paths:
         raise UserInputError("no experiment files given and none in experiments/")
-    if args.workers < 1:
-        raise UserInputError(f"--workers = {args.workers} is out of range: allowed [1, inf]")
+    check_report_args(args)
     exps = [requested(args, load_experiment(p)) for p in paths]  # all checked before any run
     out, runs = Path(args.out), Path(args.runs)
     out.mkdir(parents=True, exist_ok=True)

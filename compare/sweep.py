@@ -659,6 +659,7 @@ def _main(argv: Sequence[str] | None) -> int:
     jobs = plan(experiment, budget, opts.cpus_per_cell, opts.gpus_per_cell)
     if opts.out.exists() and not opts.out.is_dir():
         raise UserInputError(f"--out {str(opts.out)!r} exists and is not a folder")
+    check_sweep_folder(opts.out)
     sweep = SweepDir(opts.out)
     if opts.dry_run:
         return _dry_run(jobs, sweep)
@@ -689,6 +690,14 @@ def _record_invocation(sweep: SweepDir, opts: Options, argv: Sequence[str] | Non
         "argv": [PROG, *(sys.argv[1:] if argv is None else argv)], "backend": opts.backend,
         "workers": opts.workers, "ray_address": opts.ray_address, "started": _now(),
         "versions": package_versions()})
+
+
+def check_sweep_folder(out: Path) -> None:
+    """Resume only a sweep folder; never write into another kind of folder. (Another
+    experiment's sweep folder may be shared: cells are keyed by what they run.)"""
+    if out.is_dir() and any(out.iterdir()) and not (out / "sweep.json").is_file():
+        raise UserInputError(f"--out {str(out)!r} exists and is not a sweep folder: choose an"
+                             " empty or new folder")
 
 
 def _prepare(jobs: Sequence[Job], sweep: SweepDir, only_missing: bool) -> list[Job]:

@@ -46,3 +46,9 @@ def run_command(main: Callable[[Sequence[str] | None], int], prog: str,
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:
+        # A folder that cannot be created or a file that cannot be read or written is the
+        # user's input too (e.g. --out under a read-only or missing place).
+        where = f" {exc.filename!r}" if getattr(exc, "filename", None) else ""
+        print(f"{prog}: error: cannot use{where}: {exc.strerror or exc}", file=sys.stderr)
+        return 2

@@ -52,6 +52,10 @@ def allowed_text(f: dataclasses.Field) -> str:
     m = f.metadata
     if m.get("choices"):
         return "one of " + ", ".join(m["choices"])
+    if isinstance(f.default, str):
+        return "any text"
+    if isinstance(f.default, bool):
+        return "true or false"
     lo, hi = m.get("lo"), m.get("hi")
     left = "(" if m.get("lo_open") else "["
     lo_s = "-inf" if lo is None else f"{lo:g}"

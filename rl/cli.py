@@ -45,8 +45,8 @@ def build_parser() -> Parser:
                    help="controller: " + ", ".join(ALGOS))
     add_config_options(p)
     p.add_argument("--episodes", type=int, default=None,
-                   help="learners: training episodes (default 3000, the paper's); heuristics"
-                        " do not train")
+                   help="learners: training episodes (default 3000, the paper's), rounded up"
+                        " to whole updates of ppo.num_envs episodes; heuristics do not train")
     p.add_argument("--eval-episodes", type=int, default=100,
                    help="seeded evaluation episodes, common random numbers (default 100)")
     p.add_argument("--preset", default="default", choices=tuple(PRESETS),
@@ -82,9 +82,9 @@ def evaluate_heuristic(args: argparse.Namespace, scenario: Scenario,
 
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
-    if args.eval_episodes < 1:
+    if args.eval_episodes < 2:  # a confidence interval needs two episodes
         raise UserInputError(
-            f"--eval-episodes = {args.eval_episodes} is out of range: allowed [1, inf]")
+            f"--eval-episodes = {args.eval_episodes} is out of range: allowed [2, inf]")
     if args.algo in LEARNERS:
         # Imported here: torch takes seconds to load, and heuristics do not need it.
         from rl.train_run import train_learner

@@ -50,7 +50,7 @@ def test_density_comparison_reports_distances_and_a_verdict(solution, tmp_path, 
     (["--set", "num_sensors=7"], "sensors differ: solution has 6 sensors, the scenario 7"),
     (["--seed", "5"], "sensors differ"),
     (["--set", "episode_slots=9"], "horizon differs: solution covers 6 s"),
-    (["--eval-episodes", "0"], "--eval-episodes = 0 is out of range"),
+    (["--eval-episodes", "1"], "--eval-episodes = 1 is out of range: allowed [2, inf]"),
 ])
 def test_mismatches_exit_2_naming_both_sides(solution, tmp_path, capsys, args, fragment):
     assert compare_main(["evaluate-mfg", "--solution", str(solution), "--out",

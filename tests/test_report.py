@@ -1,5 +1,7 @@
 """The report command regenerates a small report end to end (tiny budget) with valid PNGs."""
 
+from pathlib import Path
+
 import matplotlib.image as mpimg
 import pytest
 
@@ -80,3 +82,25 @@ def test_learner_figures_render(tmp_path, figure):
     if figure == "learning_curves":
         rows = (out / "learned.csv").read_text().splitlines()
         assert rows[1].startswith("mfhppo,")  # greedy does not train: no curve
+
+
+def test_unusable_places_and_invalid_grids_exit_2_and_write_nothing(tmp_path, capsys):
+    bad_grid = tmp_path / "bad.toml"
+    bad_grid.write_text(MINI.replace("num_uavs = [3]", "num_uavs = [0, 3]"))
+    assert main(["report", str(bad_grid), "--runs", str(tmp_path / "runs"),
+                 "--out", str(tmp_path / "o")]) == 2
+    assert "num_uavs = 0 is out of range: allowed [1, 100000]" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml"]
+    from compare.sweep import main as sweep_main
+    from rl.cli import main as train_main
+
+    other = tmp_path / "not_a_sweep"
+    other.mkdir()
+    (other / "keep.txt").write_text("x")
+    tiny = Path(__file__).resolve().parents[1] / "experiments" / "tiny.toml"
+    assert sweep_main([str(tiny), "--out", str(other)]) == 2
+    assert "is not a sweep folder" in capsys.readouterr().err
+    assert [p.name for p in other.iterdir()] == ["keep.txt"]
+    assert train_main(["--algo", "rstd", "--out", "/proc/nowhere/run"]) == 2
+    err = capsys.readouterr().err
+    assert "cannot use" in err and err.count("\n") == 1

@@ -47,7 +47,7 @@ def test_the_resolved_config_reproduces_the_run(tmp_path):
     (["--set", "layout=hex"], "layout = 'hex' is not allowed"),
     (["--set", "heuristics.namas_radius=-1"], "heuristics.namas_radius = -1.0 is out of range"),
     (["--set", "nonsense=3"], "unknown config key 'nonsense'"),
-    (["--eval-episodes", "0"], "--eval-episodes = 0 is out of range"),
+    (["--eval-episodes", "1"], "--eval-episodes = 1 is out of range: allowed [2, inf]"),
     (["--episodes", "10"], "--episodes: greedy is a heuristic and does not train"),
     (["--config", "missing.toml"], "does not exist"),
     (["--set", "layout=file", "--set", "layout_file=nope.csv"], "layout_file 'nope.csv' does"),
