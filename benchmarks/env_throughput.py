@@ -22,14 +22,15 @@ from rl.env import parallel_env
 SCENARIO = Scenario(num_uavs=30, num_sensors=100)
 
 
-def rate_core(batch: int, seconds: float) -> float:
-    core = SwarmCore(SCENARIO, batch)
+def rate_core(batch: int, seconds: float, scenario: Scenario = SCENARIO) -> float:
+    """Agent-steps/s of the batched core with B = ``batch`` (also used by sim_vs_mpe.py)."""
+    core = SwarmCore(scenario, batch)
     rng = np.random.default_rng(0)
     core.reset(rng)
-    n = SCENARIO.num_uavs
+    n = scenario.num_uavs
     # Pre-drawn actions: measure the simulator, not the action sampling.
-    acts = [(rng.uniform(-math.pi, math.pi, (batch, n)), rng.uniform(0, 15, (batch, n)),
-             rng.integers(0, SCENARIO.num_sensors, (batch, n))) for _ in range(8)]
+    acts = [(rng.uniform(-math.pi, math.pi, (batch, n)), rng.uniform(0, scenario.v_max, (batch, n)),
+             rng.integers(0, scenario.num_sensors, (batch, n))) for _ in range(8)]
     steps, start = 0, time.perf_counter()
     while time.perf_counter() - start < seconds:
         if core.step(*acts[steps % 8]).done:

@@ -25,24 +25,11 @@ from functools import partial
 
 import numpy as np
 
+# The same core measurement as env_throughput.py (this folder is on sys.path when run).
+from env_throughput import rate_core  # noqa: E402
+
 from mfg.scenario import Scenario
-from rl.core import SwarmCore
 from rl.env import parallel_env
-
-
-def rate_core(sc: Scenario, batch: int, seconds: float) -> float:
-    core = SwarmCore(sc, batch)
-    rng = np.random.default_rng(0)
-    core.reset(rng)
-    n = sc.num_uavs
-    acts = [(rng.uniform(-math.pi, math.pi, (batch, n)), rng.uniform(0, sc.v_max, (batch, n)),
-             rng.integers(0, sc.num_sensors, (batch, n))) for _ in range(8)]
-    steps, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
-        if core.step(*acts[steps % 8]).done:
-            core.reset(rng)
-        steps += 1
-    return steps * batch * n / (time.perf_counter() - start)
 
 
 def rate_parallel_env(env, actions: list[dict], seconds: float) -> float:
@@ -94,8 +81,8 @@ def main() -> None:
         contenders = {
             "MPE simple_spread (PettingZoo parallel)": partial(rate_parallel_env, mpe_env,
                                                                mpe_acts, args.seconds),
-            "ours: batched core, B = 1": partial(rate_core, sc, 1, args.seconds),
-            "ours: batched core, B = 256": partial(rate_core, sc, 256, args.seconds),
+            "ours: batched core, B = 1": partial(rate_core, 1, args.seconds, sc),
+            "ours: batched core, B = 256": partial(rate_core, 256, args.seconds, sc),
             "ours: PettingZoo wrapper (B = 1)": partial(rate_parallel_env, ours_env, ours_acts,
                                                         args.seconds),
         }
