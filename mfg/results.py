@@ -86,6 +86,16 @@ def check_out_dir(out: str | Path, overwrite: bool) -> Path:
     return p
 
 
+def write_provenance(folder: Path, config: Mapping[str, Any], seed: int,
+                     command: list[str] | None = None) -> None:
+    """What made a run: ``config.toml`` (resolved), ``seed.txt``, ``versions.json`` and
+    ``command.json``, written into ``folder``."""
+    write_text(folder / "config.toml", dumps_toml(config))
+    write_text(folder / "seed.txt", f"{seed}\n")
+    write_json(folder / "versions.json", package_versions())
+    write_json(folder / "command.json", {"argv": command if command is not None else sys.argv})
+
+
 @contextlib.contextmanager
 def results_dir(out: str | Path, *, overwrite: bool = False, config: Mapping[str, Any],
                 seed: int, command: list[str] | None = None) -> Iterator[Path]:
@@ -98,10 +108,7 @@ def results_dir(out: str | Path, *, overwrite: bool = False, config: Mapping[str
     final.parent.mkdir(parents=True, exist_ok=True)
     stage = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.partial-"))
     try:
-        write_text(stage / "config.toml", dumps_toml(config))
-        write_text(stage / "seed.txt", f"{seed}\n")
-        write_json(stage / "versions.json", package_versions())
-        write_json(stage / "command.json", {"argv": command if command is not None else sys.argv})
+        write_provenance(stage, config, seed, command)
         yield stage
         if final.exists():
             shutil.rmtree(final)

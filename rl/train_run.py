@@ -19,7 +19,7 @@ from typing import Any
 import torch
 
 from mfg.config import UserInputError, from_mapping, merge, parse_overrides, read_toml, to_mapping
-from mfg.results import check_out_dir, package_versions, write_json, write_text
+from mfg.results import check_out_dir, write_json, write_provenance
 from mfg.scenario import Scenario
 from rl.eval_files import print_evaluation, write_evaluation
 from rl.evaluate import evaluate
@@ -119,11 +119,7 @@ def train_learner(args: argparse.Namespace) -> int:
         shutil.rmtree(work, ignore_errors=True)
         section = "madqn" if args.algo == "madqn" else "ppo"
         config = {**to_mapping(scenario), section: to_mapping(cfg)}
-        from mfg.config import dumps_toml
-        write_text(work / "config.toml", dumps_toml(config))
-        write_text(work / "seed.txt", f"{scenario.seed}\n")
-        write_json(work / "versions.json", package_versions())
-        write_json(work / "command.json", {"argv": sys.argv})
+        write_provenance(work, config, scenario.seed)
         write_json(work / "run.json", {"algo": args.algo, "preset": args.preset,
                                        "episodes": episodes, "eval_episodes": eval_episodes})
     start = time.perf_counter()
