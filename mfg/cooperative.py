@@ -14,10 +14,10 @@ Two independent computations:
   iteration; the logged "exploitability" is the Frank-Wolfe gap, >= 0, zero at a stationary
   point.
 - the **full NLP** in CasADi/IPOPT on coarse grids: states m^k, a^k and split velocities
-  vx = vx^+ - vx^- (so the donor-cell fluxes are smooth, bilinear), the FPK and age steps as
-  equality constraints. Built once per problem shape with (m0, a0, the link matrices) as
-  parameters, warm
-  started from the optimality system; IPOPT's status is checked on every solve. Its feasible
+  vx = vx^+ - vx^- (so the donor-cell fluxes are smooth, bilinear), the FPK (explicit or
+  implicit transport, as configured) and age steps as equality constraints. Built once per
+  problem shape with (m0, a0, the link matrices) as parameters, warm started from the
+  optimality system; IPOPT's status is checked on every solve. Its feasible
   set contains every policy of the optimality system, so its optimum is never above it.
 """
 
@@ -79,7 +79,7 @@ def _donor_cell(n: int) -> list[tuple[int, int, int]]:
 
 @functools.cache
 def _build_nlp(n: int, K: int, J: int, h: float, dt: float, nu: float, v_max: float,
-               beta: float, rate: float, motion: float, tau: float):
+               beta: float, rate: float, motion: float, tau: float, implicit: bool):
     """The eq. 14 NLP for one problem shape; numbers that vary are parameters."""
     global NLP_BUILDS
     NLP_BUILDS += 1
@@ -89,28 +89,37 @@ def _build_nlp(n: int, K: int, J: int, h: float, dt: float, nu: float, v_max: fl
     B = sp.identity(N) - dt * nu * Grid(n, n * h).laplacian
     Bm = ca.DM(B.toarray())
     faces = _donor_cell(n)
+
+    def transport(v, y):
+        """T(v) y: what stays in each cell plus what arrives through each interior face (a
+        face on the wall carries nothing: its outflow coefficient is put back)."""
+        gains = [0] * N
+        for i, j, d in faces:
+            gains[j] = gains[j] + (dt / h) * v[i, d] * y[i]
+        return (y - (dt / h) * y * ca.sum2(v) + ca.vertcat(*gains)
+                + (dt / h) * y * _wall_outflow(v, n))
+
     xs, lbx, ubx, g, cost = [], [], [], [], 0
     m, a = m0, a0
     V, M, A = [], [], []
     for _ in range(K):
         v = ca.SX.sym("v", N, 4)  # vx^+, vx^-, vy^+, vy^-
         s2 = ca.sum2(v * v)
-        out = ca.sum2(v)
-        tm = m - (dt / h) * m * out  # T(v) m: what stays ...
-        gains = [0] * N
-        for i, j, d in faces:  # ... plus what arrives through each interior face
-            gains[j] = gains[j] + (dt / h) * v[i, d] * m[i]
-        # a face on the wall carries nothing: its outflow coefficient must vanish
-        tm = tm + ca.vertcat(*gains) + (dt / h) * m * _wall_outflow(v, n)
         m_next = ca.SX.sym("m", N)
         a_next = ca.SX.sym("a", J)
-        rho = m * (1 - beta * s2 / v_max**2)
+        if implicit:  # M(v) m^{k+1} = m^k with M = B + I - T(v); costs on m^{k+1}
+            fpk = ca.mtimes(Bm, m_next) + m_next - transport(v, m_next) - m
+            acting = m_next
+        else:  # B m^{k+1} = T(v) m^k; costs on m^k
+            fpk = ca.mtimes(Bm, m_next) - transport(v, m)
+            acting = m
+        rho = acting * (1 - beta * s2 / v_max**2)
         b = a if tau == 1.0 else a ** (1.0 / tau)
         den = ca.mtimes(Q, b)
         kappa = rate * b * ca.mtimes(R.T, rho / den)
         e = ca.exp(-kappa * dt)
-        g += [ca.mtimes(Bm, m_next) - tm, a_next - (a * e + (1 - e) / kappa), v_max**2 - s2]
-        cost += dt * ca.sum1(a_next) / J + dt * motion * h * h * ca.sum1(m * s2)
+        g += [fpk, a_next - (a * e + (1 - e) / kappa), v_max**2 - s2]
+        cost += dt * ca.sum1(a_next) / J + dt * motion * h * h * ca.sum1(acting * s2)
         xs += [ca.vec(v), m_next, a_next]
         lbx += [np.zeros(4 * N), np.zeros(N), np.full(J, 1e-9)]
         ubx += [np.full(4 * N, v_max), np.full(N, np.inf), np.full(J, np.inf)]
@@ -125,7 +134,7 @@ def _build_nlp(n: int, K: int, J: int, h: float, dt: float, nu: float, v_max: fl
                                            "warm_start_init_point": "yes",
                                            "warm_start_bound_push": 1e-9,
                                            "warm_start_mult_bound_push": 1e-9,
-                                           "mu_init": 1e-6, "max_iter": 500}}
+                                           "mu_init": 1e-3, "max_iter": 500}}
     solver = ca.nlpsol("coop", "ipopt", nlp, opts)
     ng = K * (N + J + N)
     lbg = np.concatenate([np.zeros(N + J), np.zeros(N)] * K)
@@ -170,7 +179,8 @@ def solve_cooperative_nlp(problem: Problem, start: Solution) -> tuple[dict, np.n
     K, N, J = problem.steps, g.size, problem.ages.num_sensors
     solver, lbx, ubx, lbg, ubg, layout = _build_nlp(
         g.n, K, J, g.h, problem.dt, 0.5 * sc.sigma**2, sc.v_max, sc.channel.speed_penalty,
-        problem.ages.rate_constant, 0.5 * sc.num_uavs * cfg.motion_cost, problem.ages.tau)
+        problem.ages.rate_constant, 0.5 * sc.num_uavs * cfg.motion_cost, problem.ages.tau,
+        cfg.transport == "implicit")
     vx, vy = start.vx.reshape(K, N), start.vy.reshape(K, N)
     x0 = []
     for k in range(K):
@@ -191,7 +201,8 @@ def solve_cooperative_nlp(problem: Problem, start: Solution) -> tuple[dict, np.n
     v = v.T.reshape(K, 4, N).transpose(0, 2, 1)  # (K, N, 4) in the order vx+, vx-, vy+, vy-
     s2 = np.sum(v * v, axis=2).reshape(K, g.n, g.n)
     beta = sc.channel.speed_penalty
-    flow = Flow(m, m[:-1] * (1 - beta * s2 / sc.v_max**2), m[:-1] * s2)
+    acting = problem.acting(m)
+    flow = Flow(m, acting * (1 - beta * s2 / sc.v_max**2), acting * s2)
     metrics = social_metrics(problem, flow, a)
     metrics.update(iterations=int(stats["iter_count"]), return_status=stats["return_status"],
                    nlp_objective=float(res["f"]) / sc.horizon)

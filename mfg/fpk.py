@@ -1,6 +1,13 @@
 """Fokker-Planck-Kolmogorov equation  dm/dt + div(m v) - (sigma^2/2) Lap m = 0, zero wall flux.
 
-One step (MODEL.md §4, "discretisation that is known to work"):
+Two donor-cell schemes, both with implicit diffusion (``transport``):
+
+- ``implicit``: m^{k+1} = M(v^k)^{-1} m^k with M = I + dt A(v) - dt nu Lap (backward Euler in
+  transport too, :mod:`mfg.implicit`): no time-step bound, so the steps per slot do not grow
+  with the grid; mass to round-off and m >= 0 for any dt.
+- ``explicit`` (below): explicit transport, implicit diffusion, under a Courant bound.
+
+The explicit step (MODEL.md §4, "discretisation that is known to work"):
 
     m^{k+1} = B^{-1} T(v^k) m^k,    B = I - dt nu Lap (implicit diffusion, nu = sigma^2 / 2),
 
@@ -26,6 +33,8 @@ import scipy.sparse.linalg as spla
 
 from mfg.config import UserInputError
 from mfg.grid import Grid
+from mfg.implicit import StepOperator
+from mfg.solver_config import TRANSPORTS
 
 
 def diffusion_factor(grid: Grid, sigma: float, dt: float) -> Callable[[np.ndarray], np.ndarray]:
@@ -60,7 +69,7 @@ def check_time_step(vx: np.ndarray, vy: np.ndarray, dt: float, h: float) -> None
         )
 
 
-def transport(m: np.ndarray, vx: np.ndarray, vy: np.ndarray, r: float) -> np.ndarray:
+def explicit_transport(m: np.ndarray, vx: np.ndarray, vy: np.ndarray, r: float) -> np.ndarray:
     """T(v) m for (n, n) arrays, r = dt / h: donor-cell fluxes, nothing through the walls."""
     e = np.maximum(vx, 0.0) * m
     w = np.maximum(-vx, 0.0) * m
@@ -100,8 +109,14 @@ def transport_matrix(grid: Grid, vx: np.ndarray, vy: np.ndarray, dt: float) -> s
                          shape=(grid.size, grid.size))
 
 
-def make_fpk(grid: Grid, sigma: float, dt: float):
-    """Compile the FPK on ``grid`` (factorisation done once); return solve(m0, vx, vy)."""
+def make_fpk(grid: Grid, sigma: float, dt: float, transport: str = "explicit"):
+    """Compile the FPK on ``grid`` (factorisation or sweeps set up once); return
+    solve(m0, vx, vy) -> m (T+1, n, n)."""
+    if transport not in TRANSPORTS:
+        raise UserInputError(f"transport = {transport!r} is not allowed: expected one of"
+                             f" {', '.join(TRANSPORTS)}")
+    if transport == "implicit":
+        return _make_implicit_fpk(grid, sigma, dt)
     solve_b = diffusion_factor(grid, sigma, dt)
     n, r = grid.n, dt / grid.h
 
@@ -112,9 +127,27 @@ def make_fpk(grid: Grid, sigma: float, dt: float):
         out = np.empty((vx.shape[0] + 1, n, n))
         out[0] = m0
         for k in range(vx.shape[0]):
-            out[k + 1] = solve_b(transport(out[k], vx[k], vy[k], r).ravel()).reshape(n, n)
+            moved = explicit_transport(out[k], vx[k], vy[k], r)
+            out[k + 1] = solve_b(moved.ravel()).reshape(n, n)
         return out
 
+    return solve
+
+
+def _make_implicit_fpk(grid: Grid, sigma: float, dt: float):
+    op = StepOperator(grid.n, grid.h, dt, 0.5 * sigma * sigma)
+
+    def solve(m0: np.ndarray, vx: np.ndarray, vy: np.ndarray, check: bool = True) -> np.ndarray:
+        """m of shape (T+1, n, n): M(v^k) m^{k+1} = m^k, any dt."""
+        if check and not (np.all(np.isfinite(vx)) and np.all(np.isfinite(vy))):
+            raise UserInputError("velocity field holds NaN or infinite values")
+        out = np.empty((vx.shape[0] + 1, grid.n, grid.n))
+        out[0] = m0
+        for k in range(vx.shape[0]):
+            out[k + 1] = op.solve(op.coefficients(vx[k], vy[k]), out[k])
+        return out
+
+    solve.operator = op  # its solve statistics, for benchmarks and tests
     return solve
 
 
@@ -141,11 +174,13 @@ def _check_inputs(m0: np.ndarray, vx: np.ndarray, vy: np.ndarray, length: float,
 
 
 def solve_fpk(m0: np.ndarray, vx: np.ndarray, vy: np.ndarray, *, length: float, sigma: float,
-              dt: float) -> np.ndarray:
+              dt: float, transport: str = "explicit") -> np.ndarray:
     """Solve the FPK on [0, length]^2 from m0 under the velocity field (vx, vy) (m/s).
 
     ``m0`` (n, n) with ``m0.sum() * h**2 == 1``; ``vx, vy`` (T, n, n) cell-centred; returns
-    (T+1, n, n). Refuses (UserInputError) a time step above ``h / max(|vx| + |vy|)``."""
+    (T+1, n, n). With ``transport="explicit"`` it refuses (UserInputError) a time step above
+    ``h / max(|vx| + |vy|)``; ``"implicit"`` takes any dt."""
     grid = _check_inputs(m0, vx, vy, length, sigma, dt)
-    return make_fpk(grid, sigma, dt)(np.asarray(m0, dtype=float), np.asarray(vx, dtype=float),
-                                     np.asarray(vy, dtype=float))
+    return make_fpk(grid, sigma, dt, transport)(np.asarray(m0, dtype=float),
+                                                np.asarray(vx, dtype=float),
+                                                np.asarray(vy, dtype=float))

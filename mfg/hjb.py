@@ -14,6 +14,17 @@ u^k = dt l(v*) + T(v*)^T B^{-1} u^{k+1}: monotone (T >= 0 under the time-step bo
 dt sqrt(2) v_max <= h, B^{-1} >= 0) and, by the envelope theorem, its linearisation in u^{k+1}
 is (B^{-1} T(v*))^T, the transpose of the FPK step.
 
+With ``transport="implicit"`` the step is the fully implicit one whose adjoint is the implicit
+FPK step M(v^k) m^{k+1} = m^k of :mod:`mfg.implicit`:
+
+    u^k - dt nu Lap u^k - dt H(D u^k) = u^{k+1},
+
+a cell-by-cell concave equation solved by Newton's method, which here is Howard's policy
+iteration: CasADi's dH/dp at the iterate is the policy's transport coefficients, its Newton
+matrix is M(v)^T, and each iterate solves M(v_j)^T u = u^{k+1} + dt l(v_j) exactly, so the
+returned u^k is the exact value of the returned policy and the linearisation is M(v*)^{-T},
+the transpose of the FPK step. No time-step bound.
+
 CasADi is the engine of the step: the per-cell Hamiltonian (the min above, in closed form with
 the speed-bound projection), its minimiser and its Jacobian dH/dp (which is the FPK transport
 coefficients (vx^+, -vx^-, vy^+, -vy^-)) are one symbolic SX function, built once per process
@@ -31,17 +42,24 @@ import numpy as np
 import scipy.sparse as sp
 
 from mfg.config import UserInputError
-from mfg.fpk import diffusion_factor
+from mfg.fpk import TRANSPORTS, diffusion_factor
 from mfg.grid import Grid
+from mfg.implicit import StepOperator
 
 BUILD_COUNT = 0  # symbolic builds of the Hamiltonian (tests check it stays at one)
 JIT_USED: bool | None = None  # whether the last build was compiled to C (None: not built yet)
 _TINY = 1e-200  # keeps d|b|/db finite at b = 0 (CasADi evaluates both sides of a branch)
+NEWTON_TOL = 1e-11  # implicit step: stop when the HJB residual <= this x the value's scale
+MAX_NEWTON = 50
+RESULTS = 7  # per cell: H, dH/dp (4), vx, vy
 
 
 @functools.cache
 def hamiltonian_function(jit: bool = True) -> ca.Function:
-    """Per-cell (p[4], c, f, v_max) -> [H; dH/dp] with p = (Dx^+ w, Dx^- w, Dy^+ w, Dy^- w).
+    """Per-cell (p[4], c, f, v_max) -> [H; dH/dp; vx; vy] with p = (Dx^+ w, Dx^- w, Dy^+ w,
+    Dy^- w) and (vx, vy) the minimiser. (dH/dp equals the minimiser's transport coefficients
+    wherever H is differentiable; at a kink, e.g. a wall face with the speed bound active, the
+    chain rule through the projection differs, so the policy is taken from the minimiser.)
 
     The minimiser decouples by axis: moving east gains a = max(-Dx^+ w, 0), west
     max(Dx^- w, 0); the best quadrant maximises |b|, and in it v = -b/c projected onto the
@@ -59,7 +77,7 @@ def hamiltonian_function(jit: bool = True) -> ca.Function:
     transport = (ca.fmax(vx, 0) * p[0] + ca.fmin(vx, 0) * p[1] + ca.fmax(vy, 0) * p[2]
                  + ca.fmin(vy, 0) * p[3])
     H = 0.5 * c * (vx * vx + vy * vy) + f + transport
-    out = ca.vertcat(H, ca.jacobian(H, p).T)
+    out = ca.vertcat(H, ca.jacobian(H, p).T, vx, vy)
     opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"]}} if jit else {}
     global JIT_USED
     if jit:
@@ -113,18 +131,32 @@ class StepResult:
     vx: np.ndarray  # (n, n) optimal feedback for step k
     vy: np.ndarray
     jac: np.ndarray  # (n, n, 4) dH/dp: the FPK transport coefficients
+    newton_iterations: int = 0  # implicit step: policy solves it took (0: explicit step)
+
+
+class NewtonError(RuntimeError):
+    """The implicit HJB step's Newton iteration did not reach its tolerance."""
 
 
 class HJB:
     """The compiled backward solver on one grid (made by :func:`make_hjb`)."""
 
-    def __init__(self, grid: Grid, sigma: float, dt: float, v_max: float, jit: bool = True):
-        if dt * np.sqrt(2.0) * v_max > grid.h * (1 + 1e-12):
+    def __init__(self, grid: Grid, sigma: float, dt: float, v_max: float, jit: bool = True,
+                 transport: str = "explicit"):
+        if transport not in TRANSPORTS:
+            raise UserInputError(f"transport = {transport!r} is not allowed: expected one of"
+                                 f" {', '.join(TRANSPORTS)}")
+        if transport == "explicit" and dt * np.sqrt(2.0) * v_max > grid.h * (1 + 1e-12):
             raise UserInputError(
                 f"time step dt = {dt:g} s breaks the monotonicity bound dt*sqrt(2)*v_max <= h:"
                 f" allowed dt <= {grid.h / (np.sqrt(2.0) * v_max):.4g} s")
-        self.grid, self.dt, self.v_max = grid, dt, v_max
-        self.solve_b = diffusion_factor(grid, sigma, dt)
+        self.grid, self.dt, self.v_max, self.transport = grid, dt, v_max, transport
+        self.nu = 0.5 * sigma * sigma
+        if transport == "implicit":
+            self.operator = StepOperator(grid.n, grid.h, dt, self.nu)
+            self.newton_iterations = 0  # summed over all implicit steps (for benchmarks)
+        else:
+            self.solve_b = diffusion_factor(grid, sigma, dt)
         N = grid.size
         mapped = hamiltonian_function(jit).map(N)  # once per grid, never inside the loop
         self._buf, self._eval = mapped.buffer()
@@ -133,7 +165,7 @@ class HJB:
         self._c = np.zeros(N)
         self._f = np.zeros(N)
         self._v = np.full(N, float(v_max))
-        self._res = np.zeros(N * 5)
+        self._res = np.zeros(N * RESULTS)
         for i, a in enumerate((self._p, self._c, self._f, self._v)):
             self._buf.set_arg(i, memoryview(a))
         self._buf.set_res(0, memoryview(self._res))
@@ -144,21 +176,53 @@ class HJB:
         self._c[:] = c.reshape(-1)
         self._f[:] = f.reshape(-1)
         self._eval()
-        r = self._res.reshape(-1, 5)
-        return r[:, 0].copy(), r[:, 1:].copy()
+        r = self._res.reshape(-1, RESULTS)
+        return r[:, 0].copy(), r[:, 1:5].copy()
+
+    def _evaluate_at(self, w: np.ndarray) -> np.ndarray:
+        """CasADi's (H, dH/dp, vx, vy) at the one-sided differences of w, (n, n, 7), in its
+        result buffer (overwritten by the next evaluation)."""
+        n = self.grid.n
+        # differences go straight into CasADi's argument buffer (no copies)
+        one_sided_differences(w, self.grid.h, self._p.reshape(n, n, 4))
+        self._eval()
+        return self._res.reshape(n, n, RESULTS)
 
     def step(self, u_next: np.ndarray, c: np.ndarray, f: np.ndarray) -> StepResult:
-        n = self.grid.n
-        w = self.solve_b(u_next.ravel()).reshape(n, n)
-        # differences and couplings go straight into CasADi's argument buffers (no copies)
-        one_sided_differences(w, self.grid.h, self._p.reshape(n, n, 4))
         self._c[:] = c.reshape(-1)
         self._f[:] = f.reshape(-1)
-        self._eval()
-        r = self._res.reshape(n, n, 5)
+        if self.transport == "implicit":
+            return self._implicit_step(u_next)
+        n = self.grid.n
+        w = self.solve_b(u_next.ravel()).reshape(n, n)
+        r = self._evaluate_at(w)
         u = w + self.dt * r[..., 0]
-        jac = r[..., 1:].copy()
-        return StepResult(u, jac[..., 0] + jac[..., 1], jac[..., 2] + jac[..., 3], jac)
+        return StepResult(u, r[..., 5].copy(), r[..., 6].copy(), r[..., 1:5].copy())
+
+    def _implicit_step(self, u_next: np.ndarray) -> StepResult:
+        """Newton (= policy iteration) on B u - dt H(D u) = u^{k+1}, from u = u^{k+1}."""
+        g, dt = self.grid, self.dt
+        scale = max(float(np.max(np.abs(u_next))), dt * float(np.max(np.abs(self._f))), 1e-300)
+        u, policy = np.array(u_next, dtype=float), None
+        for it in range(MAX_NEWTON + 1):
+            r = self._evaluate_at(u)
+            # B u - dt H(D u) - u^{k+1}: the current policy's suboptimality (zero at the root)
+            residual = (u - (dt * self.nu) * (g.laplacian @ u.ravel()).reshape(u.shape)
+                        - dt * r[..., 0] - u_next)
+            if policy is not None and float(np.max(np.abs(residual))) <= NEWTON_TOL * scale:
+                self.newton_iterations += it
+                return StepResult(u, *policy, newton_iterations=it)
+            if it == MAX_NEWTON:
+                break
+            jac, vx, vy = r[..., 1:5].copy(), r[..., 5].copy(), r[..., 6].copy()
+            running = 0.5 * self._c.reshape(vx.shape) * (vx * vx + vy * vy) + self._f.reshape(
+                vx.shape)  # l(v) of the policy
+            coef = self.operator.coefficients(vx, vy)
+            u = self.operator.solve(coef, u_next + dt * running, x0=u, transpose=True)
+            policy = (vx, vy, jac)
+        raise NewtonError(f"the implicit HJB step did not converge in {MAX_NEWTON} Newton"
+                          f" iterations (residual {float(np.max(np.abs(residual))):.3g},"
+                          f" scale {scale:.3g})")
 
     def solve(self, c: np.ndarray, f: np.ndarray, u_T: np.ndarray | None = None):
         """Backward sweep: c, f of shape (K, n, n); returns u (K+1, n, n), vx, vy (K, n, n)."""
@@ -191,6 +255,7 @@ class HJB:
                              shape=(self.grid.size, self.grid.size))
 
 
-def make_hjb(grid: Grid, *, sigma: float, dt: float, v_max: float, jit: bool = True) -> HJB:
-    """Compile the HJB step on ``grid`` (CasADi map + factorisation, once)."""
-    return HJB(grid, sigma, dt, v_max, jit)
+def make_hjb(grid: Grid, *, sigma: float, dt: float, v_max: float, jit: bool = True,
+             transport: str = "explicit") -> HJB:
+    """Compile the HJB step on ``grid`` (CasADi map + factorisation or sweeps, once)."""
+    return HJB(grid, sigma, dt, v_max, jit, transport)

@@ -1,8 +1,11 @@
 """Mean-field equilibria by iterating best responses on the discrete system (MODEL.md §4).
 
 The discrete game is exact: a UAV is a Markov chain on the cells with transition matrix
-B^{-1} T(v^k) per step (the FPK step of :mod:`mfg.fpk`), the population acts on it only
-through its flow, and the HJB of :mod:`mfg.hjb` is the exact Bellman equation of one UAV.
+B^{-1} T(v^k) (explicit transport) or M(v^k)^{-1} (implicit) per step (the FPK step of
+:mod:`mfg.fpk`), the population acts on it only through its flow, and the HJB of
+:mod:`mfg.hjb` is the exact Bellman equation of one UAV. (Implicit: column i of M depends on
+v_i only, so the Bellman maximum of M(v)^T u - dt l(v) is taken cell by cell, and the cost of
+step k is charged on the post-step density, ``Problem.acting``.)
 The population state is the flow of (m, rho = m q(|v|), E = m |v|^2) over the steps: every
 cost and every coupling is linear in it, so a mixture of policies is a convex combination of
 flows, which keeps m >= 0 and the mass exactly one.
@@ -59,6 +62,12 @@ class Problem:
     def times(self) -> np.ndarray:
         return np.arange(self.steps + 1) * self.dt
 
+    def acting(self, m: np.ndarray) -> np.ndarray:
+        """The densities that step k's velocity and costs act on, (K, n, n): the post-step
+        m^{k+1} for implicit transport (as in the simulator: move, then poll), the pre-step
+        m^k for explicit."""
+        return m[1:] if self.config.transport == "implicit" else m[:-1]
+
 
 def initial_density(scenario: Scenario, grid: Grid) -> np.ndarray:
     """m0: uniform over the area, or the depot's Gaussian (cell averages, mass one)."""
@@ -73,9 +82,20 @@ def initial_density(scenario: Scenario, grid: Grid) -> np.ndarray:
 
 
 def time_step(scenario: Scenario, cfg: SolverConfig, h: float) -> tuple[float, int]:
-    """Largest dt = slot / substeps with dt sqrt(2) v_max <= courant * h."""
-    substeps = max(1, math.ceil(scenario.slot * math.sqrt(2) * scenario.v_max
-                                / (cfg.courant * h)))
+    """dt = slot / substeps: the configured substeps, or automatically one per slot
+    (implicit transport) or the fewest with dt sqrt(2) v_max <= courant h (explicit)."""
+    needed = max(1, math.ceil(scenario.slot * math.sqrt(2) * scenario.v_max
+                              / (cfg.courant * h)))
+    if cfg.substeps == 0:
+        substeps = 1 if cfg.transport == "implicit" else needed
+    else:
+        substeps = cfg.substeps
+        bound = math.ceil(scenario.slot * math.sqrt(2) * scenario.v_max / h * (1 - 1e-12))
+        if cfg.transport == "explicit" and substeps < bound:
+            raise UserInputError(
+                f"solver.substeps = {substeps} is too few for explicit transport on this grid:"
+                f" allowed >= {bound} (dt sqrt(2) v_max <= h), or solver.transport ="
+                " 'implicit', or 0 (automatic)")
     return scenario.slot / substeps, substeps
 
 
@@ -105,8 +125,8 @@ def make_problem(scenario: Scenario, cfg: SolverConfig, sensors: np.ndarray | No
                    initial_density(scenario, grid), a0,
                    make_age_model(scenario, grid, sensors, cfg.polling_temperature),
                    make_hjb(grid, sigma=scenario.sigma, dt=dt, v_max=scenario.v_max,
-                            jit=cfg.jit),
-                   make_fpk(grid, scenario.sigma, dt))
+                            jit=cfg.jit, transport=cfg.transport),
+                   make_fpk(grid, scenario.sigma, dt, cfg.transport))
 
 
 @dataclass
@@ -130,8 +150,9 @@ def policy_flow(problem: Problem, vx: np.ndarray, vy: np.ndarray) -> Flow:
     energy += vy * vy
     rho = energy * (-problem.scenario.channel.speed_penalty / problem.scenario.v_max**2)
     rho += 1.0
-    rho *= m[:-1]  # m q(|v|)
-    energy *= m[:-1]  # m |v|^2
+    acting = problem.acting(m)
+    rho *= acting  # m q(|v|)
+    energy *= acting  # m |v|^2
     return Flow(m, rho, energy)
 
 
@@ -159,7 +180,7 @@ def flow_cost(problem: Problem, coupling: Coupling, flow: Flow) -> float:
     """sum_k dt sum_i h^2 [c E/2 + f m]: the cost of one UAV drawn from the flow."""
     h2 = problem.grid.h**2
     return float(problem.dt * h2 * np.sum(0.5 * coupling.c * flow.energy
-                                          + coupling.f * flow.m[:-1]))
+                                          + coupling.f * problem.acting(flow.m)))
 
 
 def social_metrics(problem: Problem, flow: Flow, a: np.ndarray | None = None) -> dict:

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from mfg.config import UserInputError, Validated, setting
 
 METHODS = ("fictitious", "damped", "adaptive")
+TRANSPORTS = ("implicit", "explicit")  # donor-cell transport schemes of mfg.fpk / mfg.hjb
 COOPERATIVE_METHODS = ("auto", "optimality", "nlp")
 
 
@@ -15,8 +16,15 @@ class SolverConfig(Validated):
     """Grid, time step, iteration and tolerance settings of ``solve-mfg``."""
 
     n: int = setting(32, "Grid cells per side (n x n finite volumes).", lo=4, hi=512)
-    courant: float = setting(0.9, "Courant number dt*sqrt(2)*v_max/h of the PDE time step (the"
-                             " step is the slot divided into equal substeps meeting it).",
+    transport: str = setting("implicit", "Donor-cell transport of the FPK/HJB pair: implicit"
+                             " (backward Euler, any time step, steps per slot independent of"
+                             " n) or explicit (under the Courant bound, so the steps grow"
+                             " with n).", choices=TRANSPORTS, source="MODEL.md §4; Achdou &"
+                             " Capuzzo-Dolcetta 2010")
+    substeps: int = setting(0, "PDE steps per slot; 0 = automatic: 1 for implicit transport,"
+                            " the fewest meeting `courant` for explicit.", lo=0, hi=10000)
+    courant: float = setting(0.9, "Explicit transport: the largest Courant number"
+                             " dt*sqrt(2)*v_max/h the automatic substeps may reach.",
                              lo=0.0, lo_open=True, hi=1.0)
     method: str = setting("adaptive", "Equilibrium iteration: fictitious play (weight 1/(k+1)),"
                           " a damped fixed point (constant weight `damping`), or adaptive"

@@ -51,6 +51,11 @@ def test_full_nlp_agrees_with_optimality_system(coarse):
     _check_nlp_against(pr, co)
 
 
+def test_full_nlp_agrees_with_optimality_system_with_explicit_transport():
+    pr = make_problem(COARSE, SolverConfig(n=5, rtol=1e-6, max_iter=500, transport="explicit"))
+    _check_nlp_against(pr, coop.solve_cooperative_optimality(pr))
+
+
 def test_full_nlp_agrees_with_optimality_system_with_softmax_polling():
     pr = make_problem(COARSE, SolverConfig(n=5, rtol=1e-6, max_iter=500, polling_temperature=0.5))
     _check_nlp_against(pr, coop.solve_cooperative_optimality(pr))

@@ -61,6 +61,69 @@ def test_linearisation_is_transpose_of_fpk_step():
     assert abs(lhs - rhs) < 1e-12 * abs(lhs)
 
 
+def implicit_step_case(seed=8):
+    """A step far above the explicit bound (Courant number 6) with the speed bound active."""
+    g, u_next, c, f = random_step_inputs(seed=seed)
+    vmax = 15.0
+    dt = 6 * g.h / (np.sqrt(2) * vmax)
+    return g, u_next, c, f, dt, hjb.make_hjb(g, sigma=2.0, dt=dt, v_max=vmax,
+                                              transport="implicit")
+
+
+def test_implicit_step_solves_the_hjb_and_its_policy_value_exactly():
+    from mfg.implicit import step_matrix
+
+    g, u_next, c, f, dt, solver = implicit_step_case()
+    r = solver.step(u_next, c, f)
+    assert 1 <= r.newton_iterations < 20
+    assert np.max(np.hypot(r.vx, r.vy)) > 0.99 * 15.0  # the speed bound is active somewhere
+    # the returned u is the exact value of the returned policy: M(v)^T u = u^{k+1} + dt l(v)
+    M = step_matrix(solver.operator.coefficients(r.vx, r.vy), solver.operator.d)
+    running = 0.5 * c * (r.vx**2 + r.vy**2) + f
+    assert np.max(np.abs(M.T @ r.u.ravel() - (u_next + dt * running).ravel())) < 1e-10 * 50
+    # and u solves the implicit HJB with the Hamiltonian minimised independently in numpy
+    p = np.zeros((g.n, g.n, 4))
+    hjb.one_sided_differences(r.u, g.h, p)
+    H, _, _ = hjb.numpy_hamiltonian(p.reshape(-1, 4), c.ravel(), f.ravel(), 15.0)
+    lap = (g.laplacian @ r.u.ravel()).reshape(g.n, g.n)
+    residual = r.u - dt * solver.nu * lap - dt * H.reshape(g.n, g.n) - u_next
+    assert np.max(np.abs(residual)) < 1e-9 * np.max(np.abs(u_next))
+
+
+def test_implicit_linearisation_is_transpose_of_the_implicit_fpk_step():
+    """d u^k / d u^{k+1} = M(v*)^{-T} (envelope theorem), M(v*)^{-1} being the FPK step."""
+    import scipy.sparse.linalg as spla
+
+    from mfg.implicit import step_matrix
+
+    g, u_next, c, f, dt, solver = implicit_step_case(seed=9)
+    r = solver.step(u_next, c, f)
+    M = step_matrix(solver.operator.coefficients(r.vx, r.vy), solver.operator.d).tocsc()
+    e = np.random.default_rng(10).normal(size=(g.n, g.n))
+    eps = 1e-6
+    fd = (solver.step(u_next + eps * e, c, f).u - solver.step(u_next - eps * e, c, f).u) / (
+        2 * eps)
+    assert np.max(np.abs(fd.ravel() - spla.spsolve(M.T.tocsc(), e.ravel()))) < 1e-6
+    # duality: <M^{-1} m, u^{k+1} + dt l> = <m, u^k> for the FPK step of the same policy
+    m = np.random.default_rng(11).random(g.size)
+    running = (0.5 * c * (r.vx**2 + r.vy**2) + f).ravel()
+    lhs = spla.spsolve(M, m) @ (u_next.ravel() + dt * running)
+    assert abs(lhs - m @ r.u.ravel()) < 1e-10 * abs(lhs)
+
+
+def test_implicit_and_explicit_steps_converge_to_each_other():
+    """Two schemes, one HJB: on the Hopf-Cole case their difference shrinks like dt."""
+    diffs = []
+    for n in (16, 32):
+        g = Grid(n, 1.0)
+        K = int(np.ceil(T_END / (0.5 * g.h / (np.sqrt(2) * VMAX))))
+        u = [hjb.make_hjb(g, sigma=SIGMA, dt=T_END / K, v_max=VMAX, transport=tr).solve(
+            np.full((K, n, n), C), np.zeros((K, n, n)), hopf_cole(g, T_END))[0][0]
+            for tr in ("explicit", "implicit")]
+        diffs.append(np.max(np.abs(u[0] - u[1])))
+    assert diffs[1] < 0.6 * diffs[0]
+
+
 def test_step_is_monotone():
     g, u_next, c, f = random_step_inputs(seed=2)
     vmax = 15.0
@@ -96,12 +159,15 @@ def hopf_cole(g: Grid, t: float) -> np.ndarray:
     return -2 * nu * C * np.log(phi)
 
 
-def test_hopf_cole_first_order():
+# implicit: from n = 16 the error ratios (2.43, 2.18, 2.14) are still pre-asymptotic
+@pytest.mark.parametrize("transport, grids", [("explicit", (16, 32, 64)),
+                                              ("implicit", (20, 40, 80))])
+def test_hopf_cole_first_order(transport, grids):
     errs, hs = [], []
-    for n in (16, 32, 64):
+    for n in grids:
         g = Grid(n, 1.0)
         K = int(np.ceil(T_END / (0.5 * g.h / (np.sqrt(2) * VMAX))))
-        solver = hjb.make_hjb(g, sigma=SIGMA, dt=T_END / K, v_max=VMAX)
+        solver = hjb.make_hjb(g, sigma=SIGMA, dt=T_END / K, v_max=VMAX, transport=transport)
         u, vx, vy = solver.solve(np.full((K, n, n), C), np.zeros((K, n, n)), hopf_cole(g, T_END))
         assert np.max(np.hypot(vx, vy)) < 0.9 * VMAX  # the exact solution ignores the bound
         errs.append(np.max(np.abs(u[0] - hopf_cole(g, 0.0))))
@@ -112,7 +178,7 @@ def test_hopf_cole_first_order():
 
 
 def ergodic_lq_errors(n: int, sigma: float = 0.2828427124746190, q: float = 16.0,
-                      horizon: float = 2.5, v_max: float = 1.5):
+                      horizon: float = 2.5, v_max: float = 1.5, transport: str = "explicit"):
     """HJB -> feedback -> FPK on the ergodic LQ MFG  -nu Lap u + |grad u|^2/2 + lambda =
     q|x - c|^2/2: u = (sqrt(q)/2)|x - c|^2, lambda = 2 nu sqrt(q), m = N(c, nu/sqrt(q) I).
     On a long horizon the middle of the finite-horizon solution is the ergodic one (turnpike,
@@ -125,10 +191,10 @@ def ergodic_lq_errors(n: int, sigma: float = 0.2828427124746190, q: float = 16.0
     dt, nu, sq, c = horizon / K, 0.5 * sigma**2, np.sqrt(q), 0.5
     X, Y = g.centres
     f = 0.5 * q * ((X - c) ** 2 + (Y - c) ** 2)
-    solver = hjb.make_hjb(g, sigma=sigma, dt=dt, v_max=v_max)
+    solver = hjb.make_hjb(g, sigma=sigma, dt=dt, v_max=v_max, transport=transport)
     u, vx, vy = solver.solve(np.ones((K, n, n)), np.broadcast_to(f, (K, n, n)))
     m0 = g.cell_average(lambda x, y: np.exp(-((x - 0.4) ** 2 + (y - 0.55) ** 2) / 0.02))
-    m = make_fpk(g, sigma, dt)(m0 / (m0.sum() * g.h**2), vx, vy)
+    m = make_fpk(g, sigma, dt, transport)(m0 / (m0.sum() * g.h**2), vx, vy)
     k, var = K // 2, nu / sq
     exact = g.cell_average(lambda x, y: np.exp(-((x - c) ** 2 + (y - c) ** 2) / (2 * var))
                            / (2 * np.pi * var))
@@ -139,14 +205,15 @@ def ergodic_lq_errors(n: int, sigma: float = 0.2828427124746190, q: float = 16.0
     return np.array([err_m, err_v, err_lam])
 
 
-def lq_orders(grids):
-    errs = np.array([ergodic_lq_errors(n) for n in grids])
+def lq_orders(grids, transport="explicit"):
+    errs = np.array([ergodic_lq_errors(n, transport=transport) for n in grids])
     return [np.polyfit(np.log(1.0 / np.array(grids)), np.log(errs[:, i]), 1)[0]
             for i in range(3)]
 
 
-def test_ergodic_lq_mfg_hjb_fpk_chain_first_order():
-    orders = lq_orders((16, 32, 64))
+@pytest.mark.parametrize("transport", ["explicit", "implicit"])
+def test_ergodic_lq_mfg_hjb_fpk_chain_first_order(transport):
+    orders = lq_orders((16, 32, 64), transport)
     print("ergodic LQ orders (m, v, lambda)", orders)
     assert all(abs(o - 1.0) < 0.2 for o in orders), orders
 
