@@ -5,7 +5,11 @@ layout): the floor (sparse factorisation of the implicit diffusion matrix plus o
 PDE step), one FPK solve, one outer iteration (coupling + HJB + FPK), and the whole Nash solve
 to relative exploitability 1e-3 with its iteration count.
 
-    /work/venv-mfg/bin/python benchmarks/mfg_bench.py [--grids 32 64 128] [--repeat 3]
+    .venv/bin/python benchmarks/mfg_bench.py [--grids 32 64 128] [--transports explicit implicit]
+                                             [--repeat 3]
+
+Both donor-cell transports are timed: explicit (its steps grow with n) and implicit (the
+default: 40 steps on every grid).
 """
 
 from __future__ import annotations
@@ -59,35 +63,37 @@ def floor_time(problem) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--grids", type=int, nargs="+", default=[32, 64, 128])
+    ap.add_argument("--transports", nargs="+", default=["explicit", "implicit"],
+                    choices=["explicit", "implicit"])
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
     sc = Scenario(num_sensors=100, episode_slots=40, layout="normal")
-    print(f"{'n':>4} {'steps':>5} {'floor s':>8} {'FPK s':>8} {'FPK/floor':>9} "
-          f"{'iter s':>8} {'Nash s':>8} {'iters':>5} {'rel expl':>9} {'iter/(n2 log n)':>15} "
-          f"{'iter/(steps n2 log n)':>21}")
-    base = base_step = None
-    for n in args.grids:
-        pr = make_problem(sc, SolverConfig(n=n, rtol=1e-3))
-        zero = np.zeros((pr.steps, n, n))
-        t_floor = best_of(floor_time(pr), args.repeat)
-        # the FPK as the solver calls it, factorisation included (make_fpk compiles it)
-        vx = np.full((pr.steps, n, n), 7.0)
-        vy = np.full((pr.steps, n, n), -5.0)
-        t_fpk = best_of(lambda pr=pr, vx=vx, vy=vy: make_fpk(pr.grid, sc.sigma, pr.dt)(
-            pr.m0, vx, vy), args.repeat)
-        flow = policy_flow(pr, zero, zero)
-        t_iter = best_of(lambda pr=pr, flow=flow: evaluate(pr, flow, nash_coupling), args.repeat)
-        t0 = time.perf_counter()
-        sol = solve_nash(pr)
-        t_nash = time.perf_counter() - t0
-        scale = t_iter / (n * n * math.log(n))
-        step_scale = scale / pr.steps
-        base = base or scale
-        base_step = base_step or step_scale
-        print(f"{n:>4} {pr.steps:>5} {t_floor:>8.4f} {t_fpk:>8.4f} {t_fpk / t_floor:>9.2f} "
-              f"{t_iter:>8.4f} {t_nash:>8.3f} {sol.iterations:>5} "
-              f"{sol.history[-1]['relative_exploitability']:>9.2e} {scale / base:>15.2f} "
-              f"{step_scale / base_step:>21.2f}")
+    print(f"{'transport':>9} {'n':>4} {'steps':>5} {'floor s':>8} {'FPK s':>8} {'FPK/floor':>9} "
+          f"{'iter s':>8} {'Nash s':>8} {'iters':>5} {'rel expl':>9} {'social':>7} "
+          f"{'iter/(n2 log n)':>15}")
+    for transport in args.transports:
+        base = None
+        for n in args.grids:
+            pr = make_problem(sc, SolverConfig(n=n, rtol=1e-3, transport=transport))
+            zero = np.zeros((pr.steps, n, n))
+            t_floor = best_of(floor_time(pr), args.repeat)
+            # the FPK as the solver calls it, set-up included (make_fpk compiles it)
+            vx = np.full((pr.steps, n, n), 7.0)
+            vy = np.full((pr.steps, n, n), -5.0)
+            t_fpk = best_of(lambda pr=pr, vx=vx, vy=vy: make_fpk(
+                pr.grid, sc.sigma, pr.dt, transport)(pr.m0, vx, vy), args.repeat)
+            flow = policy_flow(pr, zero, zero)
+            t_iter = best_of(lambda pr=pr, flow=flow: evaluate(pr, flow, nash_coupling),
+                             args.repeat)
+            t0 = time.perf_counter()
+            sol = solve_nash(pr)
+            t_nash = time.perf_counter() - t0
+            scale = t_iter / (n * n * math.log(n))
+            base = base or scale
+            print(f"{transport:>9} {n:>4} {pr.steps:>5} {t_floor:>8.4f} {t_fpk:>8.4f} "
+                  f"{t_fpk / t_floor:>9.2f} {t_iter:>8.4f} {t_nash:>8.3f} {sol.iterations:>5} "
+                  f"{sol.history[-1]['relative_exploitability']:>9.2e} "
+                  f"{sol.metrics['social_cost']:>7.3f} {scale / base:>15.2f}")
 
 
 if __name__ == "__main__":
