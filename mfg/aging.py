@@ -3,11 +3,24 @@
 
 - polling: a UAV at x polls sensor j with probability pi_j(x) = a_j p_ij / sum_l a_l p_il,
   p_ij = p_link(|x_i - y_j|) (or, with temperature tau, the softmax of log(a_j p_ij) / tau);
-- refresh rate: kappa_j = (I/slot) sum_i h^2 rho_i p_ij pi_ij, with the *polling density*
-  rho = m q(|v|) (the speed penalty of MODEL.md §2 folded into the density);
-- ages: da_j/dt = 1 - kappa_j a_j, integrated exactly over a step with kappa frozen:
-  a <- a e^{-kappa dt} + (1 - e^{-kappa dt}) / kappa (positive and stable for any dt);
-- polling gain of a UAV at x_i: g_i = sum_j pi_ij p_ij a_j = sum_j a_j^2 p_ij^2 / sum_l a_l p_il.
+- refresh rate: kappa_j = (c I/slot) sum_i h^2 rho_i p_ij pi_ij, with the *polling density*
+  rho = m q(|v|) (the speed penalty of MODEL.md §2 folded into the density) and the polling
+  capacity c = ``poll_capacity`` (the probability that a UAV's poll in a slot is made at all;
+  1 in the paper);
+- ages: da_j/dt = 1 - kappa_j a_j (MODEL.md §4 gives this ODE, not its discretisation), stepped
+  with kappa frozen over the step as
+
+      a <- e^{-kappa dt} a + dt,
+
+  the *slot-consistent* step: with dt = slot it is exactly the expectation of the simulator's
+  recurrence (MODEL.md §3: A <- dt if refreshed in the slot, w.p. 1 - e^{-kappa dt}, else
+  A + dt). It is first-order consistent with the ODE, positive and stable for any dt. The
+  exact exponential integrator a e^{-kappa dt} + (1 - e^{-kappa dt}) / kappa, used before, is
+  also consistent, but settles ~dt/2 below the slotted simulator's mean age (1/kappa against
+  dt / (1 - e^{-kappa dt}) ~ 1/kappa + dt/2), a gap that does not vanish with the swarm size;
+- polling gain of a UAV at x_i: g_i = c sum_j pi_ij p_ij a_j = c sum_j a_j^2 p_ij^2 / sum_l
+  a_l p_il: its poll is made with probability c, so it removes that much less age (the Nash
+  coupling of :mod:`mfg.nash` takes g from :meth:`AgeModel.gains`, capacity included).
 
 Step k uses the ages a^k (which depend on rho^0..rho^{k-1}) and produces a^{k+1}.
 """
@@ -23,17 +36,17 @@ from mfg.grid import Grid
 from mfg.scenario import Scenario
 
 
+def age_step(a, kappa, dt: float, exp=np.exp):
+    """One age step a <- e^{-kappa dt} a + dt (module docstring). ``exp`` lets a symbolic
+    caller (CasADi's ``ca.exp``) build the same step."""
+    return exp(-kappa * dt) * a + dt
+
+
 def _phi(a: np.ndarray, kappa: np.ndarray, dt: float) -> tuple[np.ndarray, ...]:
-    """Exact age step and its partial derivatives (dPhi/da, dPhi/dkappa)."""
-    x = kappa * dt
-    e = np.exp(-x)
-    small = x < 1e-6
-    ks = np.where(small, 1.0, kappa)
-    # (1 - e^{-x}) / kappa, with its series where x is tiny (no 0/0)
-    frac = np.where(small, dt * (1.0 - 0.5 * x), -np.expm1(-x) / ks)
-    dfrac = np.where(small, -0.5 * dt * dt * (1.0 - 2.0 * x / 3.0),
-                     (dt * e * ks - (-np.expm1(-x))) / (ks * ks))
-    return a * e + frac, e, -dt * a * e + dfrac
+    """:func:`age_step` and its partial derivatives (dPhi/da, dPhi/dkappa), for the adjoint."""
+    with np.errstate(under="ignore"):  # a sensor refreshed at a huge rate: e^{-x} is 0
+        e = np.exp(-kappa * dt)
+        return e * a + dt, e, -dt * a * e
 
 
 @dataclass(frozen=True)
@@ -51,6 +64,7 @@ class AgeModel:
     num_uavs: int
     slot: float
     tau: float = 1.0
+    poll_capacity: float = 1.0  # probability that a UAV's poll in a slot is made at all
     Q: np.ndarray = None  # (N, J) p^(1/tau)
     RT: np.ndarray = None  # (J, N) contiguous (p Q)^T: the hot matrix-vector products
 
@@ -65,16 +79,17 @@ class AgeModel:
 
     @property
     def rate_constant(self) -> float:
-        """I h^2 / slot: a UAV polls once per slot; h^2 turns a density into a mass."""
-        return self.num_uavs * self.grid.h**2 / self.slot
+        """c I h^2 / slot: a UAV polls once per slot, that poll is made with probability c (the
+        polling capacity); h^2 turns a density into a mass."""
+        return self.poll_capacity * self.num_uavs * self.grid.h**2 / self.slot
 
     def _b(self, a: np.ndarray) -> np.ndarray:
         return a if self.tau == 1.0 else a ** (1.0 / self.tau)
 
     def polling_gain(self, a: np.ndarray) -> np.ndarray:
-        """g_i = sum_j pi_ij p_ij a_j for ages a (J,): (N,)."""
+        """g_i = c sum_j pi_ij p_ij a_j for ages a (J,): (N,)."""
         b = self._b(a)
-        return (b * a) @ self.RT / (self.Q @ b)
+        return self.poll_capacity * ((b * a) @ self.RT) / (self.Q @ b)
 
     def refresh_rate(self, rho: np.ndarray, a: np.ndarray) -> np.ndarray:
         """kappa_j for a polling density rho (N,) and ages a (J,)."""
@@ -90,9 +105,10 @@ class AgeModel:
         return a
 
     def gains(self, a: np.ndarray) -> np.ndarray:
-        """Polling gains g^k for k = 0..K-1 from ages (K+1, J): (K, N)."""
+        """Polling gains g^k for k = 0..K-1 from ages (K+1, J): (K, N), the capacity c
+        included (a UAV's poll is made, and removes age, with probability c)."""
         b = self._b(a[:-1])
-        return ((b * a[:-1]) @ self.RT) / (b @ self.Q.T)
+        return self.poll_capacity * ((b * a[:-1]) @ self.RT) / (b @ self.Q.T)
 
     def adjoint(self, rho: np.ndarray, a: np.ndarray, dt: float) -> np.ndarray:
         """G^k_i = dS/drho^k_i for S = dt sum_{k=1..K} mean_j a^k_j (the AoI part of the social
@@ -125,4 +141,4 @@ def make_age_model(scenario: Scenario, grid: Grid, sensors: np.ndarray,
     p_link = make_link_probability(scenario)
     d = np.linalg.norm(grid.points[:, None, :] - sensors[None, :, :], axis=2)
     return AgeModel(grid, np.asarray(sensors, dtype=float), p_link(d), scenario.num_uavs,
-                    scenario.slot, tau)
+                    scenario.slot, tau, scenario.poll_capacity)

@@ -55,6 +55,10 @@ class Scenario(Validated):
                                source="paper Table II")
     v_max: float = setting(15.0, "Maximum UAV speed, m/s.", lo=0.0, hi=1000.0, lo_open=True,
                            source="paper Table II")
+    poll_capacity: float = setting(1.0, "Polling capacity per UAV: the probability that a UAV's"
+                                   " poll in a slot is made at all (1 = the paper; scaled as"
+                                   " 1/I in the consistency checks).", lo=0.0, lo_open=True,
+                                   hi=1.0, source="ours")
     slot: float = setting(1.0, "Slot length Delta t, s.", lo=0.0, hi=3600.0, lo_open=True,
                           source="ours (MODEL.md §1)")
     episode_slots: int = setting(40, "Slots per episode.", lo=1, hi=100000,

@@ -2,10 +2,11 @@
 held in arrays and stepped together.
 
 One slot, in order: move (with Gaussian position noise, reflected at the walls), poll (each UAV
-polls its chosen sensor, success with p(d, s) = p_link(d) q(s)), age update (generate-at-will:
-A_j <- dt on a success, else A_j + dt), cost c = mean_j A_j. All randomness comes from the
-``numpy.random.Generator`` given to :meth:`SwarmCore.reset`; the draws per slot do not depend on
-the actions, so two policies run with the same seed see common random numbers.
+polls its chosen sensor, success with c_poll p_link(d) q(s), c_poll the polling capacity), age
+update (generate-at-will: A_j <- dt on a success, else A_j + dt), cost c = mean_j A_j. All
+randomness comes from the ``numpy.random.Generator`` given to :meth:`SwarmCore.reset`; the draws
+per slot do not depend on the actions, so two policies run with the same seed see common random
+numbers.
 """
 
 from __future__ import annotations
@@ -124,9 +125,10 @@ class SwarmCore:
         st.pos[..., 1] += spd * np.sin(heading) * dt
         st.pos += (sc.sigma * np.sqrt(dt)) * noise
         st.pos[:] = reflect(st.pos, sc.area)
-        # 2. Poll the chosen sensor from the new position.
+        # 2. Poll the chosen sensor from the new position; the poll is made at all with
+        # probability poll_capacity (folded into the same uniform draw: common random numbers).
         d = np.linalg.norm(st.pos - self.sensors[sensor], axis=-1)
-        p = self.p_link(d) * (1.0 - self._beta_over_vmax2 * spd * spd)
+        p = self.p_link(d) * (1.0 - self._beta_over_vmax2 * spd * spd) * sc.poll_capacity
         success = uniform < p
         # 3. Age: reset to dt on any successful poll of a sensor, else grow by dt.
         delivered = np.zeros(st.aoi.shape, dtype=bool)

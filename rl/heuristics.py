@@ -90,7 +90,7 @@ def max_weight_schedule(core: SwarmCore, dist: np.ndarray) -> np.ndarray:
     for i in range(core.num_uavs):  # I is small; the loop keeps the schedule conflict-aware
         j = (p[:, i, :] * weight).argmax(axis=1)
         sensor[:, i] = j
-        weight[rows, j] *= 1.0 - p[rows, i, j]
+        weight[rows, j] *= 1.0 - core.scenario.poll_capacity * p[rows, i, j]
     return sensor
 
 
