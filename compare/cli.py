@@ -29,7 +29,7 @@ import numpy as np
 
 from compare.density import empirical_density
 from compare.metrics import distances_over_time, sampling_floor
-from compare.mfg_policy import MFGPolicy, check_matches, load_solution
+from compare.mfg_policy import POLLING_RULES, MFGPolicy, check_matches, load_solution
 from compare.plots import plot_density_distances, plot_heatmaps
 from mfg.commandline import Parser, run_command
 from mfg.config import UserInputError, load_with_sections, to_mapping
@@ -62,8 +62,10 @@ def build_parser() -> Parser:
     ev = sub.add_parser("evaluate-mfg", help="the MFG policy as a controller in the simulator")
     _common(ev)
     ev.add_argument("--eval-episodes", type=int, default=100, help="seeded episodes (100)")
-    ev.add_argument("--polling", choices=("sample", "max"), default="sample",
-                    help="continuum polling rule: sample pi_j, or its max-weight limit")
+    ev.add_argument("--polling", choices=POLLING_RULES, default="sample",
+                    help="polling rule: sample pi_j from the realised ages, its max-weight"
+                         " limit, or expected (pi_j from the solution's expected ages, the"
+                         " PDE's own rule)")
     de = sub.add_parser("density", help="a policy's UAV density against the PDE's m(x, t)")
     _common(de)
     de.add_argument("--policy", default="mfg", choices=("mfg", *HEURISTICS),

@@ -1,9 +1,21 @@
 """The mean-field equilibrium as a controller in the simulator (MODEL.md §5).
 
 Each UAV flies the equilibrium feedback v*(x, t) of a ``solve-mfg`` solution, interpolated
-bilinearly between cell centres at its own position, and polls by the continuum rule: sensor j
-with probability π_j ∝ A_j p_link(|x − y_j|) (``polling="sample"``) or its τ → 0 limit, the
-max-weight choice (``polling="max"``). It then runs like any other :class:`rl.policy.Policy`.
+bilinearly between cell centres at its own position, and polls by one of three rules:
+
+- ``polling="sample"``: sensor j with probability π_j ∝ A_j p_link(|x − y_j|), A the realised
+  ages the simulator holds, x the UAV's position at the slot's start;
+- ``polling="max"``: the τ → 0 limit, the max-weight choice argmax_j A_j p_link(|x − y_j|);
+- ``polling="expected"``: the PDE's own continuum rule, sensor j with probability
+  π_j ∝ a_j(t_k) p_link(|x̂ − y_j|), where a(t_k) are the *solution's* expected ages at the slot's
+  start and x̂ = reflect(x + v Δt) is the deterministic part of where the UAV polls from (the
+  simulator moves first, then polls). The polls then depend on the ages only through the
+  deterministic a(t), as in the PDE, which is what the AoI consistency check
+  (:func:`compare.consistency.aoi_gap_vs_swarm_size`) needs. The solution file does not record
+  the solver's polling temperature τ: pass ``temperature`` (the weights become
+  (a_j p_link)^(1/τ), MODEL.md §4), 1 by default.
+
+It then runs like any other :class:`rl.policy.Policy`.
 """
 
 from __future__ import annotations
@@ -14,9 +26,10 @@ from pathlib import Path
 import numpy as np
 
 from mfg.config import UserInputError
-from rl.core import SwarmCore
+from rl.core import SwarmCore, reflect
 
 SOLUTION_KEYS = ("x", "y", "t", "m", "vx", "vy", "u", "aoi", "sensors")
+POLLING_RULES = ("sample", "max", "expected")
 
 
 @dataclass(frozen=True)
@@ -89,32 +102,54 @@ def bilinear(field: np.ndarray, centres: np.ndarray, pts: np.ndarray) -> np.ndar
 
 
 class MFGPolicy:
-    """Equilibrium feedback v*(x, t) plus the continuum polling rule."""
+    """Equilibrium feedback v*(x, t) plus a polling rule (module docstring)."""
 
     name = "mfg"
 
-    def __init__(self, solution: Solution, polling: str = "sample") -> None:
-        if polling not in ("sample", "max"):
-            raise UserInputError(f"polling = {polling!r} is not allowed: expected sample, max")
-        self.sol, self.polling = solution, polling
+    def __init__(self, solution: Solution, polling: str = "sample",
+                 temperature: float = 1.0) -> None:
+        if polling not in POLLING_RULES:
+            raise UserInputError(f"polling = {polling!r} is not allowed: expected"
+                                 f" {', '.join(POLLING_RULES)}")
+        if not 0.05 <= temperature <= 100.0:  # SolverConfig.polling_temperature's range
+            raise UserInputError(f"temperature = {temperature!r} is out of range: allowed"
+                                 " [0.05, 100]")
+        self.sol, self.polling, self.temperature = solution, polling, temperature
 
     def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
         check_matches(self.sol, core)
         self.rng = rng
 
-    def velocity(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray]:
-        # The PDE may take several steps per slot: use the field at the slot's start.
+    def _step_index(self, core: SwarmCore) -> int:
+        """The PDE step at the slot's start (the PDE may take several steps per slot)."""
         per_slot = self.sol.vx.shape[0] // core.scenario.episode_slots
-        k = min(core.state.t * per_slot, self.sol.vx.shape[0] - 1)
+        return min(core.state.t * per_slot, self.sol.vx.shape[0] - 1)
+
+    def velocity(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray]:
+        k = self._step_index(core)
         pos = core.state.pos
         vx = bilinear(self.sol.vx[k], self.sol.x, pos)
         vy = bilinear(self.sol.vy[k], self.sol.x, pos)
         return np.arctan2(vy, vx), np.minimum(np.hypot(vx, vy), core.scenario.v_max)
 
+    def _expected_weights(self, core: SwarmCore, heading: np.ndarray, speed: np.ndarray
+                          ) -> np.ndarray:
+        """(B, I, J) weights (a_j(t_k) p_link(|x̂ − y_j|))^(1/τ), x̂ where the UAV will poll from
+        but for the position noise."""
+        step = speed * core.scenario.slot
+        ahead = core.state.pos + np.stack([step * np.cos(heading), step * np.sin(heading)], -1)
+        ahead = reflect(ahead, core.scenario.area)
+        p = core.p_link(np.linalg.norm(ahead[:, :, None, :] - core.sensors[None, None], axis=-1))
+        w = p * self.sol.aoi[self._step_index(core)]
+        return w if self.temperature == 1.0 else w ** (1.0 / self.temperature)
+
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         heading, speed = self.velocity(core)
-        diff = core.state.pos[:, :, None, :] - core.sensors[None, None]
-        w = core.p_link(np.linalg.norm(diff, axis=-1)) * core.state.aoi[:, None, :]
+        if self.polling == "expected":
+            w = self._expected_weights(core, heading, speed)
+        else:
+            diff = core.state.pos[:, :, None, :] - core.sensors[None, None]
+            w = core.p_link(np.linalg.norm(diff, axis=-1)) * core.state.aoi[:, None, :]
         if self.polling == "max":
             return heading, speed, w.argmax(axis=-1)
         cdf = np.cumsum(w, axis=-1)

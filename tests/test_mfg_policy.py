@@ -6,7 +6,7 @@ import pytest
 from compare.mfg_policy import MFGPolicy, Solution, bilinear, load_solution
 from mfg.config import UserInputError
 from mfg.layouts import scenario_sensors
-from mfg.scenario import Scenario
+from mfg.scenario import ChannelConfig, Scenario
 from rl.core import SwarmCore
 
 SC = Scenario(num_uavs=5, num_sensors=7, episode_slots=6, sigma=0.0)
@@ -67,6 +67,39 @@ def test_polling_follows_the_continuum_rule():
     pol_max = MFGPolicy(synthetic(sc=sc), polling="max")
     pol_max.reset(core, np.random.default_rng(2))
     assert np.all(pol_max.act(core)[2] == np.argmax(w))
+
+
+def test_expected_polling_uses_the_solution_ages_from_where_the_uav_will_poll():
+    """polling="expected": pi_j ~ a_j(t_k) p_link(|x + v dt - y_j|), the realised ages
+    ignored; with a temperature the weights are raised to 1/tau."""
+    sc = Scenario(num_uavs=1, num_sensors=4, episode_slots=6, sigma=0.0,
+                  channel=ChannelConfig(threshold_db=25.0))  # p_link falls fast with distance
+    y = np.array([[200.0, 500.0], [800.0, 500.0], [500.0, 900.0], [500.0, 100.0]])
+    start = np.array([500.0, 500.0])  # 300 m from y_0 and y_1, flying at v_max towards y_0
+    v = np.array([-sc.v_max, 0.0])
+    ages = np.arange(1.0, 8.0)[:, None] * np.array([1.0, 3.0, 2.0, 0.5])  # (T+1, J)
+    sol = Solution(**{**synthetic(vx=v[0], vy=v[1], sc=sc).__dict__, "aoi": ages,
+                      "sensors": y})
+    core = SwarmCore(sc, 20000, sensors=y)
+    core.reset(np.random.default_rng(0))
+    core.state.pos[:] = start - v * sc.slot  # one slot before the start point
+    core.state.aoi[:] = [40.0, 1.0, 1.0, 1.0]  # realised ages: must not matter
+    core.step(*MFGPolicy(sol).velocity(core), np.zeros((20000, 1), dtype=int))  # now t = 1
+    at = {where: core.p_link(np.linalg.norm(x - y, axis=1))
+          for where, x in (("here", start), ("ahead", start + v * sc.slot))}
+    for tau in (1.0, 0.5):
+        pol = MFGPolicy(sol, polling="expected", temperature=tau)
+        pol.reset(core, np.random.default_rng(3))
+        _, _, sensor = pol.act(core)
+        w = (ages[1] * at["ahead"]) ** (1 / tau)
+        pi = w / w.sum()
+        freq = np.bincount(sensor.ravel(), minlength=4) / sensor.size
+        sd = np.sqrt(pi * (1 - pi) / sensor.size)
+        assert np.all(np.abs(freq - pi) < 4 * sd), (tau, freq, pi)
+        w_here = (ages[1] * at["here"]) ** (1 / tau)
+        assert np.max(np.abs(w_here / w_here.sum() - pi) / sd) > 20  # x + v dt, not x
+    with pytest.raises(UserInputError, match=r"temperature = 0.01 is out of range"):
+        MFGPolicy(sol, polling="expected", temperature=0.01)
 
 
 def test_substeps_use_the_field_at_each_slot_start():

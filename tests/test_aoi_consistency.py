@@ -1,0 +1,89 @@
+"""The two halves agree on the average AoI: with the polling capacity per UAV scaled as
+I_ref / I, the simulator's average AoI approaches the PDE's as the swarm grows
+(compare.consistency.aoi_gap_vs_swarm_size). Runtimes on the 2-core development machine:
+hovering about 5 s, Nash about 10 s.
+
+Both scenarios use a short-range channel (threshold 25 dB: p_link 0.48 at 300 m, 0.003 at
+500 m), so where the UAVs are matters, and start from A(0) = 0 (initial_aoi_max = 0), so the
+episode-to-episode spread of the initial ages does not hide the gap in the CI."""
+
+import numpy as np
+import pytest
+
+from compare.consistency import aoi_gap_vs_swarm_size
+from compare.mfg_policy import Solution
+from mfg.config import UserInputError
+from mfg.nash import Problem, make_problem, policy_flow, solve_nash
+from mfg.scenario import ChannelConfig, Scenario
+from mfg.solver_config import SolverConfig
+
+SHORT_RANGE = ChannelConfig(threshold_db=25.0)
+SIZES = [10, 40, 160, 640]
+
+
+def as_solution(problem: Problem, m: np.ndarray, vx: np.ndarray, vy: np.ndarray,
+                aoi: np.ndarray) -> Solution:
+    c = problem.grid.centres_1d
+    return Solution(x=c, y=c, t=problem.times, m=m, vx=vx, vy=vy, aoi=aoi,
+                    sensors=problem.ages.sensors)
+
+
+def hovering_solution(scenario: Scenario, n: int) -> tuple[Solution, Problem]:
+    """v = 0 everywhere: the PDE's flow and ages of a hovering swarm from m0."""
+    problem = make_problem(scenario, SolverConfig(n=n, jit=False))
+    zero = np.zeros((problem.steps, n, n))
+    flow = policy_flow(problem, zero, zero)
+    aoi = problem.ages.forward(flow.rho.reshape(problem.steps, -1), problem.a0, problem.dt)
+    return as_solution(problem, flow.m, zero, zero, aoi), problem
+
+
+def test_hovering_swarm_aoi_gap_vanishes_as_the_swarm_grows():
+    """Uniform start, v = 0: the PDE density stays uniform (to round-off), the simulator's
+    positions are i.i.d. uniform, so the only gap is the finite-I one (Poisson limit and the
+    LLN of the positions). Measured (seed 0, 400 episodes): gap 0.32 s (CI 0.09) at I = 10,
+    0.031 (0.022) at 40, 0.007 (0.016) at 160, 0.005 (0.013) at I = 640, on a PDE average of
+    1.52 s."""
+    sc = Scenario(num_uavs=10, num_sensors=5, episode_slots=20, seed=1, initial_aoi_max=0.0,
+                  channel=SHORT_RANGE)
+    sol, problem = hovering_solution(sc, n=16)
+    assert problem.substeps == 1
+    np.testing.assert_allclose(sol.m, 1.0 / sc.area**2, rtol=1e-12)
+    rows = aoi_gap_vs_swarm_size(sol, sc, SIZES, reference_uavs=10, episodes=400, seed=0)
+    assert [r.poll_capacity for r in rows] == [1.0, 0.25, 0.0625, 0.015625]
+    first, last = rows[0], rows[-1]
+    assert first.gap > 2 * first.sim_ci95  # at I = 10, capacity 1, the gap is real ...
+    assert abs(last.gap) < 2 * last.sim_ci95 and abs(last.gap) < 0.01 * last.pde_aoi
+    assert abs(last.gap) < first.gap / 10  # ... and it is gone at I = 640
+
+
+@pytest.fixture(scope="module")
+def nash_rows():
+    sc = Scenario(num_uavs=10, num_sensors=20, episode_slots=20, seed=1, initial_aoi_max=0.0,
+                  channel=SHORT_RANGE)
+    problem = make_problem(sc, SolverConfig(n=32, rtol=1e-4))
+    nash = solve_nash(problem)
+    assert nash.converged and problem.substeps == 1
+    sol = as_solution(problem, nash.flow.m, nash.vx, nash.vy, nash.aoi)
+    speed = np.hypot(nash.vx, nash.vy)
+    assert np.sum(speed * nash.flow.m[:-1]) * problem.grid.h**2 / problem.steps > 1.0  # m/s
+    return aoi_gap_vs_swarm_size(sol, sc, SIZES, reference_uavs=10, episodes=200, seed=0)
+
+
+def test_nash_swarm_aoi_approaches_the_pde_as_the_swarm_grows(nash_rows):
+    """The Nash feedback of a 32 x 32 solve, flown by MFGPolicy(polling="expected").
+    Measured (seed 0, 200 episodes; PDE 2.97 s): gap 0.56 s (CI 0.07) at I = 10, 0.09 (0.05) at
+    40, 0.02 (0.04) at 160, -0.009 (0.04) at 640. With 400 episodes: -0.002 (0.025) at
+    I = 640 and -0.049 (0.024), i.e. -1.7% +- 0.8%, at I = 2560: what the PDE's own
+    discretisation leaves (first-order numerical diffusion; its UAVs poll from the step's
+    start, the simulator's from the slot's end) is about 1-2%, below this test's CI."""
+    first, last = nash_rows[0], nash_rows[-1]
+    assert first.gap > 4 * first.sim_ci95
+    assert abs(last.gap) < 2 * last.sim_ci95 + 0.01 * last.pde_aoi
+    assert abs(last.gap) < first.gap / 10
+
+
+def test_sizes_below_the_reference_are_refused():
+    sc = Scenario(num_uavs=10, num_sensors=3, episode_slots=2)
+    sol, _ = hovering_solution(sc, n=4)
+    with pytest.raises(UserInputError, match=r"I = 5 is out of range: allowed \[reference_uavs"):
+        aoi_gap_vs_swarm_size(sol, sc, [5, 20], reference_uavs=10, episodes=2)
