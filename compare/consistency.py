@@ -107,7 +107,7 @@ def pde_average_aoi(solution: Solution, episode_slots: int) -> float:
 
 def aoi_gap_vs_swarm_size(solution: Solution, scenario: Scenario, sizes: list[int], *,
                           reference_uavs: int, episodes: int = 200,
-                          max_agents_per_batch: int = 200_000, temperature: float = 1.0,
+                          max_agents_per_batch: int = 50_000, temperature: float = 1.0,
                           seed: int = 0) -> list[AoIGapRow]:
     """Simulator against PDE average AoI for each swarm size I, with poll_capacity =
     reference_uavs / I (module docstring). ``solution`` must be solved for ``scenario`` with

@@ -58,14 +58,16 @@ def _md_table(header: list[str], rows: list[list[Any]]) -> str:
     return md + "".join("| " + " | ".join(str(c) for c in row) + " |\n" for row in rows)
 
 
-def _write_table(out: Path, exp: Experiment, header: list[str], rows: list[list[Any]]) -> str:
-    """The table as ``NAME.csv`` beside the report, and as Markdown."""
-    (out / f"{exp.name}.csv").write_text(_csv_text(header, rows))
+def _write_table(out: Path, exp: Experiment, header: list[str], rows: list[list[Any]],
+                 suffix: str = "") -> str:
+    """The table as ``NAME{suffix}.csv`` beside the report, and as Markdown."""
+    (out / f"{exp.name}{suffix}.csv").write_text(_csv_text(header, rows))
     return _md_table(header, rows)
 
 
-def _finish(fig, ax, exp: Experiment, out: Path, xlabel: str, ylabel: str) -> None:
-    """Label, title, grid, legend; save as ``NAME.png`` beside the report."""
+def _finish(fig, ax, exp: Experiment, out: Path, xlabel: str, ylabel: str,
+            suffix: str = "") -> None:
+    """Label, title, grid, legend; save as ``NAME{suffix}.png`` beside the report."""
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(exp.title, fontsize=10)
@@ -73,7 +75,7 @@ def _finish(fig, ax, exp: Experiment, out: Path, xlabel: str, ylabel: str) -> No
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(out / f"{exp.name}.png", dpi=120)
+    fig.savefig(out / f"{exp.name}{suffix}.png", dpi=120)
     plt.close(fig)
 
 
@@ -163,17 +165,24 @@ def _varied(exp: Experiment) -> set[str]:
     return {k for k, _ in exp.grid}
 
 
-def load_controller(r: CellResult):
-    """The policy a cell trained or solved, and the scenario it acts in."""
-    from compare.mfg_policy import MFGPolicy, load_solution
+def cell_configs(r: CellResult):
+    """The scenario of a heuristic or mfg cell's run, and its [heuristics] and [solver]
+    configs."""
     from mfg.config import load_with_sections
     from mfg.scenario import Scenario
     from mfg.solver_config import SolverConfig
-    from rl.heuristics import HEURISTICS, HeuristicConfig, make_heuristic
+    from rl.heuristics import HeuristicConfig
 
-    scenario, parts = load_with_sections(
-        Scenario, {"heuristics": HeuristicConfig, "solver": SolverConfig},
-        r.run / "config.toml") if r.method in HEURISTICS + ("mfg",) else (None, None)
+    return load_with_sections(Scenario, {"heuristics": HeuristicConfig, "solver": SolverConfig},
+                              r.run / "config.toml")
+
+
+def load_controller(r: CellResult):
+    """The policy a cell trained or solved, and the scenario it acts in."""
+    from compare.mfg_policy import MFGPolicy, load_solution
+    from rl.heuristics import HEURISTICS, make_heuristic
+
+    scenario, parts = cell_configs(r) if r.method in HEURISTICS + ("mfg",) else (None, None)
     if r.method in HEURISTICS:
         return make_heuristic(r.method, parts["heuristics"]), scenario
     if r.method == "mfg":
@@ -282,7 +291,8 @@ def render_density(exp: Experiment, rows: list[CellResult], out: Path) -> str:
 
 
 def render_consistency(exp: Experiment, rows: list[CellResult], out: Path) -> str:
-    """Swarms flying the solved v*: final-density error against the PDE per swarm size."""
+    """Swarms flying the solved v*: final-density error against the PDE per swarm size, and
+    the average-AoI gap between simulator and PDE as the swarm grows at constant I x capacity."""
     from compare.consistency import density_error_vs_swarm_size, fitted_slope
     from compare.mfg_policy import load_solution
 
@@ -305,7 +315,51 @@ def render_consistency(exp: Experiment, rows: list[CellResult], out: Path) -> st
     ax.loglog(sizes, err[0] * (np.array(sizes) / sizes[0]) ** -0.5, "k--", label="I^(-1/2)")
     _finish(fig, ax, exp, out, "UAVs I", "RMS error of final 4x4 cell masses")
     header = ["seed", *(f"I={s}" for s in sizes), "slope"]
-    return f"![{exp.name}]({exp.name}.png)\n\n{_write_table(out, exp, header, table)}"
+    density = f"![{exp.name}]({exp.name}.png)\n\n{_write_table(out, exp, header, table)}"
+    return density + "\n" + render_aoi_gap(exp, rows, out)
+
+
+def render_aoi_gap(exp: Experiment, rows: list[CellResult], out: Path) -> str:
+    """Simulator against PDE average AoI for I = I_ref, 10 I_ref, 100 I_ref UAVs with polling
+    capacity I_ref / I (:func:`compare.consistency.aoi_gap_vs_swarm_size`), each size run for
+    the budget's ``eval_episodes`` episodes; written as ``NAME_aoi.png`` and ``NAME_aoi.csv``."""
+    from compare.consistency import aoi_gap_vs_swarm_size
+    from compare.mfg_policy import load_solution
+
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    table, skipped = [], []
+    for r in rows:
+        if r.method != "mfg":
+            continue
+        scenario, parts = cell_configs(r)
+        if scenario.poll_capacity != 1.0:
+            skipped.append(r.seed)  # the check scales the capacity from 1 at I_ref
+            continue
+        ref = scenario.num_uavs
+        sizes = [i for i in (ref, 10 * ref, 100 * ref) if i <= 100_000]
+        res = aoi_gap_vs_swarm_size(load_solution(r.solution), scenario, sizes,
+                                    reference_uavs=ref, episodes=max(2, exp.budget.eval_episodes),
+                                    temperature=parts["solver"].polling_temperature,
+                                    seed=r.seed)
+        xs = np.array([x.num_uavs for x in res], dtype=float)
+        ax.errorbar(xs, [x.sim_aoi for x in res], yerr=np.nan_to_num([x.sim_ci95 for x in res]),
+                    marker="o", capsize=3, label=f"simulator, seed {r.seed}")
+        ax.plot(xs, [x.pde_aoi for x in res], "k--", label=f"PDE, seed {r.seed}")
+        table += [[r.seed, x.num_uavs, f"{x.poll_capacity:.6g}", x.episodes, f"{x.sim_aoi:.4f}",
+                   f"{x.sim_ci95:.4f}", f"{x.pde_aoi:.4f}", f"{x.gap:.4f}"] for x in res]
+    if not table:
+        return "No mfg cell with poll_capacity = 1 for the AoI check.\n"
+    ax.set_xscale("log")
+    _finish(fig, ax, exp, out, "UAVs I (polling capacity I_ref / I)", "average AoI [s]",
+            suffix="_aoi")
+    header = ["seed", "num_uavs", "poll_capacity", "episodes", "sim_avg_aoi", "sim_ci95",
+              "pde_avg_aoi", "gap"]
+    note = (f" (seeds {', '.join(map(str, skipped))} left out: poll_capacity != 1)"
+            if skipped else "")
+    return (f"Average AoI, simulator (mean ± 95% CI over episodes, polling by the PDE's"
+            f" expected-age rule) against the PDE, with I x capacity fixed{note}:\n\n"
+            f"![{exp.name}_aoi]({exp.name}_aoi.png)\n\n"
+            f"{_write_table(out, exp, header, table, suffix='_aoi')}")
 
 
 RENDERERS = {

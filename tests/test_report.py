@@ -104,3 +104,40 @@ def test_unusable_places_and_invalid_grids_exit_2_and_write_nothing(tmp_path, ca
     assert train_main(["--algo", "rstd", "--out", "/proc/nowhere/run"]) == 2
     err = capsys.readouterr().err
     assert "cannot use" in err and err.count("\n") == 1
+
+
+CONSISTENCY = """
+title = "Mini: consistency"
+figure = "consistency"
+methods = ["mfg"]
+seeds = [0]
+[set]
+num_uavs = 3
+num_sensors = 4
+episode_slots = 4
+"solver.n" = 8
+"solver.jit" = false
+"""
+
+
+def test_consistency_report_has_the_density_and_the_aoi_checks(tmp_path):
+    """The consistency page: density error per swarm size, and the AoI of the simulator
+    against the PDE's for I = 3, 30, 300 at capacity 3 / I (figure, table, CSV)."""
+    exp = tmp_path / "mini_consistency.toml"
+    exp.write_text(CONSISTENCY)
+    out = tmp_path / "reports"
+    assert main(["report", str(exp), "--budget", "tiny", "--runs", str(tmp_path / "runs"),
+                 "--out", str(out)]) == 0
+    page = (out / "mini_consistency.md").read_text()
+    assert "![mini_consistency](mini_consistency.png)" in page
+    assert "![mini_consistency_aoi](mini_consistency_aoi.png)" in page
+    assert mpimg.imread(out / "mini_consistency_aoi.png").shape[0] > 100
+    rows = (out / "mini_consistency_aoi.csv").read_text().splitlines()
+    assert rows[0] == ("seed,num_uavs,poll_capacity,episodes,sim_avg_aoi,sim_ci95,pde_avg_aoi,"
+                       "gap")
+    cells = [r.split(",") for r in rows[1:]]
+    assert [c[1] for c in cells] == ["3", "30", "300"] and [c[2] for c in cells] == ["1", "0.1",
+                                                                                      "0.01"]
+    assert all(c[3] == "4" for c in cells)  # the tiny budget's eval_episodes
+    for c in cells:  # gap = simulator - PDE, as written
+        assert abs(float(c[7]) - (float(c[4]) - float(c[6]))) < 2e-4
