@@ -80,7 +80,7 @@ def main() -> None:
             # the FPK as the solver calls it, set-up included (make_fpk compiles it)
             vx = np.full((pr.steps, n, n), 7.0)
             vy = np.full((pr.steps, n, n), -5.0)
-            t_fpk = best_of(lambda pr=pr, vx=vx, vy=vy: make_fpk(
+            t_fpk = best_of(lambda pr=pr, vx=vx, vy=vy, transport=transport: make_fpk(
                 pr.grid, sc.sigma, pr.dt, transport)(pr.m0, vx, vy), args.repeat)
             flow = policy_flow(pr, zero, zero)
             t_iter = best_of(lambda pr=pr, flow=flow: evaluate(pr, flow, nash_coupling),

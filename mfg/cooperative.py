@@ -29,6 +29,7 @@ import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
+from mfg.aging import age_step
 from mfg.config import UserInputError
 from mfg.grid import Grid
 from mfg.nash import Coupling, Flow, Problem, Solution, run_iteration, social_metrics
@@ -99,13 +100,15 @@ def _build_nlp(n: int, K: int, J: int, h: float, dt: float, nu: float, v_max: fl
         return (y - (dt / h) * y * ca.sum2(v) + ca.vertcat(*gains)
                 + (dt / h) * y * _wall_outflow(v, n))
 
+    # The states are cell masses m h^2 (sum one), not densities (~1/L^2): the FPK rows are then
+    # of order one like the others, which IPOPT needs to converge on the implicit scheme.
     xs, lbx, ubx, g, cost = [], [], [], [], 0
-    m, a = m0, a0
+    m, a = m0 * (h * h), a0
     V, M, A = [], [], []
     for _ in range(K):
         v = ca.SX.sym("v", N, 4)  # vx^+, vx^-, vy^+, vy^-
         s2 = ca.sum2(v * v)
-        m_next = ca.SX.sym("m", N)
+        m_next = ca.SX.sym("mass", N)
         a_next = ca.SX.sym("a", J)
         if implicit:  # M(v) m^{k+1} = m^k with M = B + I - T(v); costs on m^{k+1}
             fpk = ca.mtimes(Bm, m_next) + m_next - transport(v, m_next) - m
@@ -113,13 +116,12 @@ def _build_nlp(n: int, K: int, J: int, h: float, dt: float, nu: float, v_max: fl
         else:  # B m^{k+1} = T(v) m^k; costs on m^k
             fpk = ca.mtimes(Bm, m_next) - transport(v, m)
             acting = m
-        rho = acting * (1 - beta * s2 / v_max**2)
+        rho = acting * ((1 - beta * s2 / v_max**2) / (h * h))  # the polling density
         b = a if tau == 1.0 else a ** (1.0 / tau)
         den = ca.mtimes(Q, b)
         kappa = rate * b * ca.mtimes(R.T, rho / den)
-        e = ca.exp(-kappa * dt)
-        g += [fpk, a_next - (a * e + (1 - e) / kappa), v_max**2 - s2]
-        cost += dt * ca.sum1(a_next) / J + dt * motion * h * h * ca.sum1(acting * s2)
+        g += [fpk, a_next - age_step(a, kappa, dt, ca.exp), v_max**2 - s2]
+        cost += dt * ca.sum1(a_next) / J + dt * motion * ca.sum1(acting * s2)
         xs += [ca.vec(v), m_next, a_next]
         lbx += [np.zeros(4 * N), np.zeros(N), np.full(J, 1e-9)]
         ubx += [np.full(4 * N, v_max), np.full(N, np.inf), np.full(J, np.inf)]
@@ -186,7 +188,8 @@ def solve_cooperative_nlp(problem: Problem, start: Solution) -> tuple[dict, np.n
     for k in range(K):
         v = np.stack([np.maximum(vx[k], 0), np.maximum(-vx[k], 0), np.maximum(vy[k], 0),
                       np.maximum(-vy[k], 0)], axis=1)
-        x0 += [v.reshape(-1, order="F"), start.flow.m[k + 1].ravel(), start.aoi[k + 1]]
+        x0 += [v.reshape(-1, order="F"), start.flow.m[k + 1].ravel() * g.h**2,
+               start.aoi[k + 1]]
     ages = problem.ages
     p = np.concatenate([problem.m0.ravel(), problem.a0, ages.Q.reshape(-1, order="F"),
                         ages.RT.T.reshape(-1, order="F")])
@@ -196,7 +199,7 @@ def solve_cooperative_nlp(problem: Problem, start: Solution) -> tuple[dict, np.n
         raise CooperativeSolveError(f"IPOPT failed on the cooperative NLP: "
                                     f"{stats['return_status']}")
     v, M, A = (np.asarray(z) for z in layout(res["x"]))
-    m = np.concatenate([problem.m0.reshape(1, g.n, g.n), M.T.reshape(K, g.n, g.n)])
+    m = np.concatenate([problem.m0.reshape(1, g.n, g.n), M.T.reshape(K, g.n, g.n) / g.h**2])
     a = np.concatenate([problem.a0[None], A.T])
     v = v.T.reshape(K, 4, N).transpose(0, 2, 1)  # (K, N, 4) in the order vx+, vx-, vy+, vy-
     s2 = np.sum(v * v, axis=2).reshape(K, g.n, g.n)

@@ -27,7 +27,9 @@ def test_exploitability_non_negative_and_decreasing_to_tolerance(damped):
     assert np.all(e >= 0.0)
     assert np.all(np.diff(e) < 0.0)
     assert e[-1] <= 1e-6 * e[0]
-    assert 0.0 <= damped.exploitability <= 1e-6 * e[0]
+    # the returned pure policy is its own best response: zero up to the round-off of the
+    # difference of two costs of order one
+    assert -1e-12 <= damped.exploitability <= 1e-6 * e[0]
 
 
 def test_invariants_every_iteration(damped):
