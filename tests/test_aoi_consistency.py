@@ -41,7 +41,7 @@ def test_hovering_swarm_aoi_gap_vanishes_as_the_swarm_grows():
     """Uniform start, v = 0: the PDE density stays uniform (to round-off), the simulator's
     positions are i.i.d. uniform, so the only gap is the finite-I one (Poisson limit and the
     LLN of the positions). Measured (seed 0, 400 episodes): gap 0.32 s (CI 0.09) at I = 10,
-    0.031 (0.022) at 40, 0.007 (0.016) at 160, 0.005 (0.013) at I = 640, on a PDE average of
+    0.031 (0.022) at 40, 0.021 (0.015) at 160, 0.007 (0.013) at I = 640, on a PDE average of
     1.52 s."""
     sc = Scenario(num_uavs=10, num_sensors=5, episode_slots=20, seed=1, initial_aoi_max=0.0,
                   channel=SHORT_RANGE)
@@ -71,11 +71,11 @@ def nash_rows():
 
 def test_nash_swarm_aoi_approaches_the_pde_as_the_swarm_grows(nash_rows):
     """The Nash feedback of a 32 x 32 solve, flown by MFGPolicy(polling="expected").
-    Measured (seed 0, 200 episodes; PDE 2.97 s): gap 0.56 s (CI 0.07) at I = 10, 0.09 (0.05) at
-    40, 0.02 (0.04) at 160, -0.009 (0.04) at 640. With 400 episodes: -0.002 (0.025) at
-    I = 640 and -0.049 (0.024), i.e. -1.7% +- 0.8%, at I = 2560: what the PDE's own
-    discretisation leaves (first-order numerical diffusion; its UAVs poll from the step's
-    start, the simulator's from the slot's end) is about 1-2%, below this test's CI."""
+    Measured (seed 0, 200 episodes; PDE 2.965 s, implicit transport): gap 0.55 s (CI 0.07) at
+    I = 10, 0.095 (0.046) at 40, 0.019 (0.037) at 160, 0.011 (0.036) at 640. With 400
+    episodes: 0.007 (0.026) at I = 640 and -0.000 (0.026) at I = 2560: no bias of the PDE's
+    own discretisation shows at this resolution (the explicit transport, polling from the
+    step's start, left -1.7% +- 0.8% at I = 2560)."""
     first, last = nash_rows[0], nash_rows[-1]
     assert first.gap > 4 * first.sim_ci95
     assert abs(last.gap) < 2 * last.sim_ci95 + 0.01 * last.pde_aoi
