@@ -49,66 +49,83 @@ def face_coefficients(vx: np.ndarray, vy: np.ndarray, r: float) -> np.ndarray:
     return out
 
 
-def stencil(coef: np.ndarray, d: float, transpose: bool) -> tuple[np.ndarray, np.ndarray]:
-    """(diag (n, n), weights (4, n, n)) of M (or M^T): row (i, j) reads
-    diag x_ij - sum_q weights_q x_neighbour(q), neighbours in the order west, east, south,
-    north, with zero weight where the neighbour is a wall."""
+def stencil(coef: np.ndarray, d: float, transpose: bool) -> np.ndarray:
+    """(n, n, 6) per cell: weights of the west, east, south and north neighbours (zero at a
+    wall), 1 / diag and diag, so that row (i, j) of M (or M^T) reads
+    diag x_ij - sum_q weight_q x_neighbour(q). One array, so a sweep reads one cache line."""
     n = coef.shape[1]
-    w = np.zeros((4, n, n))
+    st = np.zeros((n, n, 6))
     if transpose:  # row of M^T: what the cell's own mass sends to each neighbour
-        w[0, 1:, :] = coef[1, 1:, :] + d
-        w[1, :-1, :] = coef[0, :-1, :] + d
-        w[2, :, 1:] = coef[3, :, 1:] + d
-        w[3, :, :-1] = coef[2, :, :-1] + d
+        st[1:, :, 0] = coef[1, 1:, :] + d
+        st[:-1, :, 1] = coef[0, :-1, :] + d
+        st[:, 1:, 2] = coef[3, :, 1:] + d
+        st[:, :-1, 3] = coef[2, :, :-1] + d
     else:  # row of M: what each neighbour sends into the cell
-        w[0, 1:, :] = coef[0, :-1, :] + d
-        w[1, :-1, :] = coef[1, 1:, :] + d
-        w[2, :, 1:] = coef[2, :, :-1] + d
-        w[3, :, :-1] = coef[3, :, 1:] + d
-    deg = np.zeros((n, n))
-    deg[1:, :] += 1
-    deg[:-1, :] += 1
-    deg[:, 1:] += 1
-    deg[:, :-1] += 1
-    return 1.0 + coef.sum(axis=0) + d * deg, w
+        st[1:, :, 0] = coef[0, :-1, :] + d
+        st[:-1, :, 1] = coef[1, 1:, :] + d
+        st[:, 1:, 2] = coef[2, :, :-1] + d
+        st[:, :-1, 3] = coef[3, :, 1:] + d
+    deg = np.full((n, n), 4.0)
+    deg[0, :] -= 1
+    deg[-1, :] -= 1
+    deg[:, 0] -= 1
+    deg[:, -1] -= 1
+    st[..., 5] = 1.0 + coef.sum(axis=0) + d * deg
+    st[..., 4] = 1.0 / st[..., 5]
+    return st
 
 
 @numba.njit(cache=True)
-def _residual(diag, w, b, xp):
+def _residual(st, b, xp):
     """Relative L1 residual of diag x - sum w x_nb = b; xp is x padded with a zero border."""
     n = b.shape[0]
     res = 0.0
     bnorm = 0.0
     for i in range(n):
         for j in range(n):
-            y = (diag[i, j] * xp[i + 1, j + 1] - w[0, i, j] * xp[i, j + 1]
-                 - w[1, i, j] * xp[i + 2, j + 1] - w[2, i, j] * xp[i + 1, j]
-                 - w[3, i, j] * xp[i + 1, j + 2])
+            y = (st[i, j, 5] * xp[i + 1, j + 1] - st[i, j, 0] * xp[i, j + 1]
+                 - st[i, j, 1] * xp[i + 2, j + 1] - st[i, j, 2] * xp[i + 1, j]
+                 - st[i, j, 3] * xp[i + 1, j + 2])
             res += abs(b[i, j] - y)
             bnorm += abs(b[i, j])
     return res / (bnorm if bnorm > 0.0 else 1.0)
 
 
 @numba.njit(cache=True)
-def _sweeps(diag, w, b, xp, tol, max_sweeps, check_every):
+def _sweep(st, b, xp, i0, si, j0, sj):
+    """One Gauss-Seidel sweep, rows from i0 in steps si, columns from j0 in steps sj."""
+    n = b.shape[0]
+    for a in range(n):
+        i = i0 + si * a
+        for c in range(n):
+            j = j0 + sj * c
+            xp[i + 1, j + 1] = (b[i, j] + st[i, j, 0] * xp[i, j + 1]
+                                + st[i, j, 1] * xp[i + 2, j + 1]
+                                + st[i, j, 2] * xp[i + 1, j]
+                                + st[i, j, 3] * xp[i + 1, j + 2]) * st[i, j, 4]
+
+
+@numba.njit(cache=True)
+def _sweeps(st, b, xp, tol, max_sweeps, check_every):
     """Gauss-Seidel sweeps on the padded xp in place, cycling the four orderings; returns
     (sweeps, relative L1 residual) once the residual is below tol or max_sweeps is reached."""
     n = b.shape[0]
     sweeps = 0
     while True:
-        res = _residual(diag, w, b, xp)
+        res = _residual(st, b, xp)
         if res <= tol or sweeps >= max_sweeps:
             return sweeps, res
         for k in range(check_every):
             o = (sweeps + k) % 4
-            for a in range(n):
-                i = a if o % 2 == 0 else n - 1 - a
-                for c in range(n):
-                    j = c if o < 2 else n - 1 - c
-                    xp[i + 1, j + 1] = (b[i, j] + w[0, i, j] * xp[i, j + 1]
-                                        + w[1, i, j] * xp[i + 2, j + 1]
-                                        + w[2, i, j] * xp[i + 1, j]
-                                        + w[3, i, j] * xp[i + 1, j + 2]) / diag[i, j]
+            if o % 2 == 0:
+                i0, si = 0, 1
+            else:
+                i0, si = n - 1, -1
+            if o < 2:
+                j0, sj = 0, 1
+            else:
+                j0, sj = n - 1, -1
+            _sweep(st, b, xp, i0, si, j0, sj)
         sweeps += check_every
 
 
@@ -167,8 +184,8 @@ class StepOperator:
         if not self.direct:
             xp = self._xp
             xp[1:-1, 1:-1] = b if x0 is None else x0
-            diag, w = stencil(coef, self.d, transpose)
-            sweeps, res = _sweeps(diag, w, b, xp, RESIDUAL_TOL, MAX_SWEEPS, CHECK_EVERY)
+            sweeps, res = _sweeps(stencil(coef, self.d, transpose), b, xp, RESIDUAL_TOL,
+                                  MAX_SWEEPS, CHECK_EVERY)
             x = xp[1:-1, 1:-1].copy()
             self.stats.sweeps += sweeps
         if res > RESIDUAL_TOL:
