@@ -53,6 +53,9 @@ def test_resolved_config_reloads_to_the_same_settings(both_run):
 @pytest.mark.parametrize("args, msg", [
     (["--set", "solver.n=2"], "solver.n = 2 is out of range"),
     (["--set", "solver.method=newton"], "solver.method = 'newton' is not allowed"),
+    (["--set", "solver.transport=upwind"], "solver.transport = 'upwind' is not allowed"),
+    (["--set", "solver.transport=explicit", "--set", "solver.substeps=1", "--set",
+      "solver.n=128"], "solver.substeps = 1 is too few for explicit transport"),
     (["--set", "v_max=-1"], "v_max = -1.0 is out of range"),
     (["--set", "solver.bogus=1"], "unknown config key 'solver.bogus'"),
     (["--mode", "selfish"], "invalid choice"),
