@@ -204,6 +204,10 @@ class Evaluation:
     vy: np.ndarray
     best_response: Flow
     exploitability: float
+    value: float  # the best response's cost, sum m0 u*(0) h^2
+
+
+ROUNDOFF = 1e-10  # exploitabilities below this x the cost scale are round-off, not a gap
 
 
 def evaluate(problem: Problem, flow: Flow, coupling_fn) -> Evaluation:
@@ -212,7 +216,7 @@ def evaluate(problem: Problem, flow: Flow, coupling_fn) -> Evaluation:
     u, vx, vy = problem.hjb.solve(coupling.c, coupling.f)
     br = policy_flow(problem, vx, vy)
     value = float(np.sum(problem.m0 * u[0]) * problem.grid.h**2)
-    return Evaluation(coupling, u, vx, vy, br, flow_cost(problem, coupling, flow) - value)
+    return Evaluation(coupling, u, vx, vy, br, flow_cost(problem, coupling, flow) - value, value)
 
 
 @dataclass
@@ -221,6 +225,7 @@ class IterState:
     flow: Flow
     last: Evaluation | None = None
     first_exploitability: float | None = None
+    roundoff: float = 0.0  # exploitability indistinguishable from zero (ROUNDOFF x cost scale)
     theta: float = 1.0  # current weight of the adaptive iteration
     history: list[dict] = field(default_factory=list)
     started: float = field(default_factory=time.perf_counter)
@@ -252,6 +257,8 @@ class BestResponseIteration:
         ev = evaluate(self.problem, state.flow, self.coupling_fn)
         if state.first_exploitability is None:
             state.first_exploitability = ev.exploitability
+            state.roundoff = ROUNDOFF * max(abs(ev.value), abs(ev.value + ev.exploitability),
+                                            1e-300)
         h2 = self.problem.grid.h**2
         fpk_res = float(np.max(np.sum(np.abs(ev.best_response.m - state.flow.m), axis=(1, 2))
                                * h2))
@@ -261,8 +268,9 @@ class BestResponseIteration:
         state.history.append({
             "iteration": state.k,
             "exploitability": ev.exploitability,
+            # relative to the first one; to the round-off level if the first one is below it
             "relative_exploitability": ev.exploitability / max(state.first_exploitability,
-                                                               1e-300),
+                                                               state.roundoff),
             "fpk_residual": fpk_res,
             "hjb_residual": hjb_res,
             "mass_error": float(np.max(np.abs(masses - 1.0))),
@@ -350,7 +358,8 @@ def run_iteration(problem: Problem, mode: str, coupling_fn, on_iteration=None,
         rec = state.history[-1]
         if on_iteration is not None:
             on_iteration(rec)
-        if rec["exploitability"] <= cfg.atol + cfg.rtol * state.first_exploitability:
+        if (rec["exploitability"] <= cfg.atol + cfg.rtol * state.first_exploitability
+                or rec["exploitability"] <= state.roundoff):
             converged = True
             break
     ev = state.last
@@ -358,7 +367,11 @@ def run_iteration(problem: Problem, mode: str, coupling_fn, on_iteration=None,
     final = evaluate(problem, flow, coupling_fn)
     a = problem.ages.forward(flow.rho.reshape(problem.steps, -1), problem.a0, problem.dt)
     last = state.history[-1]
-    if converged:
+    if converged and state.first_exploitability <= state.roundoff:
+        msg = (f"{mode}: converged in {state.k} iterations: the starting population is already"
+               f" an equilibrium to round-off (exploitability {last['exploitability']:.3g},"
+               f" round-off level {state.roundoff:.3g})")
+    elif converged:
         msg = (f"{mode}: converged in {state.k} iterations (exploitability "
                f"{last['exploitability']:.3g}, {last['relative_exploitability']:.2g} of the first)")
     else:

@@ -141,8 +141,10 @@ def train_learner(args: argparse.Namespace) -> int:
     write_evaluation(work, res, scenario, args.algo, preset=args.preset,
                      training_episodes=trainer.episodes_done,
                      train_avg_aoi_last10pct=sum(r["avg_aoi"] for r in recent) / len(recent),
+                     # wall time of this session: set-up, checkpoints and logging included
                      train_seconds_this_session=train_s,
-                     train_seconds_total=sum(r["seconds"] for r in rows))
+                     # rollouts and updates only, summed over every session of the run
+                     iteration_seconds_total=sum(r["seconds"] for r in rows))
     if out.exists():  # --overwrite of a finished run
         shutil.rmtree(out)
     work.rename(out)

@@ -233,3 +233,13 @@ def test_coupled_lq_mfg_first_order(transport):
     print("coupled LQ errors", errs.tolist(), "orders", orders, "coupling effect", effect)
     assert all(abs(o - 1.0) < 0.2 for o in orders), orders
     assert effect > 4 * errs[-1, 0]  # the coupling moves the mean well beyond the error
+
+
+def test_a_start_that_is_already_an_equilibrium_is_reported_as_round_off():
+    """On a 1 m field every UAV reaches every sensor: hovering is optimal, the first
+    exploitability is round-off (even slightly negative), and the relative one stays finite."""
+    sol = solve_nash(make_problem(Scenario(area=1.0, num_sensors=5, episode_slots=5),
+                                  SolverConfig(n=8)))
+    assert sol.converged and sol.iterations == 1
+    assert "already an equilibrium to round-off" in sol.message
+    assert abs(sol.history[0]["relative_exploitability"]) <= 1.0
