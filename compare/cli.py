@@ -103,7 +103,9 @@ def cmd_evaluate_mfg(args: argparse.Namespace) -> int:
             f"--eval-episodes = {args.eval_episodes} is out of range: allowed [2, inf]")
     check_out_dir(args.out, args.overwrite)
     sol, scenario, parts = load_solution_scenario(args)
-    policy = MFGPolicy(sol, polling=args.polling)
+    # the expected-age rule weighs as the solver did: (a_j p_link)^(1/tau)
+    policy = MFGPolicy(sol, polling=args.polling,
+                       temperature=parts["solver"].polling_temperature)
     start = time.perf_counter()
     res = evaluate(policy, scenario, args.eval_episodes, scenario.seed)
     config = {**to_mapping(scenario), **{k: to_mapping(v) for k, v in parts.items()}}

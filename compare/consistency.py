@@ -114,6 +114,11 @@ def aoi_gap_vs_swarm_size(solution: Solution, scenario: Scenario, sizes: list[in
     num_uavs = reference_uavs and poll_capacity = 1 (and polling temperature ``temperature``);
     each size runs ``episodes`` seeded episodes, in batches of at most
     ``max_agents_per_batch`` UAVs, flown by ``MFGPolicy(polling="expected")``."""
+    if scenario.num_uavs != reference_uavs or scenario.poll_capacity != 1.0:
+        raise UserInputError(
+            f"the scenario must be the solution's: num_uavs = {scenario.num_uavs} and"
+            f" poll_capacity = {scenario.poll_capacity:g}, allowed num_uavs = reference_uavs ="
+            f" {reference_uavs} and poll_capacity = 1 (the sizes set both)")
     small = [i for i in sizes if i < reference_uavs]
     if small:
         raise UserInputError(f"sizes: I = {small[0]} is out of range: allowed [reference_uavs"

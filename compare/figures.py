@@ -10,6 +10,7 @@ import csv
 import io
 import itertools
 import math
+import textwrap
 from collections import defaultdict
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -65,12 +66,15 @@ def _write_table(out: Path, exp: Experiment, header: list[str], rows: list[list[
     return _md_table(header, rows)
 
 
+TITLE_WIDTH = 62  # characters of a 10-point title that fit a single-panel figure
+
+
 def _finish(fig, ax, exp: Experiment, out: Path, xlabel: str, ylabel: str,
             suffix: str = "") -> None:
     """Label, title, grid, legend; save as ``NAME{suffix}.png`` beside the report."""
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
-    ax.set_title(exp.title, fontsize=10)
+    ax.set_title(textwrap.fill(exp.title, TITLE_WIDTH), fontsize=10)
     ax.grid(alpha=0.3, which="both")
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=8)
@@ -229,7 +233,7 @@ def render_trajectories(exp: Experiment, rows: list[CellResult], out: Path) -> s
         ax.set_aspect("equal")
         label = ", ".join(f"{k}={v}" for k, v in pt if k in _varied(exp))
         ax.set_title(f"{m}" + (f", {label}" if label else ""), fontsize=9)
-    fig.suptitle(exp.title, fontsize=10)
+    fig.suptitle(textwrap.fill(exp.title, 2 * TITLE_WIDTH), fontsize=10)
     fig.tight_layout()
     fig.savefig(out / f"{exp.name}.png", dpi=110)
     plt.close(fig)

@@ -224,7 +224,8 @@ def _run(argv: Sequence[str] | None = None) -> int:
         summary = {
             "mode": args.mode,
             "grid": {"n": solver.n, "h_m": problem.grid.h, "dt_s": problem.dt,
-                     "substeps_per_slot": problem.substeps, "steps": problem.steps},
+                     "transport": solver.transport, "substeps_per_slot": problem.substeps,
+                     "steps": problem.steps},
             "casadi_jit": hjb.JIT_USED,
             **({"iterations": entries[modes[0]]["iterations"]}),
             "results": entries,

@@ -201,24 +201,30 @@ class HJB:
 
     def _implicit_step(self, u_next: np.ndarray) -> StepResult:
         """Newton (= policy iteration) on B u - dt H(D u) = u^{k+1}, from u = u^{k+1}."""
-        g, dt = self.grid, self.dt
-        scale = max(float(np.max(np.abs(u_next))), dt * float(np.max(np.abs(self._f))), 1e-300)
+        g, dt, op = self.grid, self.dt, self.operator
+        # the residual's round-off grows with the operator's entries: eps (1 + 4 d + 2 r v_max)
+        scale = (max(float(np.max(np.abs(u_next))), dt * float(np.max(np.abs(self._f))), 1e-300)
+                 * (1.0 + 4.0 * op.d + 2.0 * op.r * self.v_max))
         u, policy = np.array(u_next, dtype=float), None
         for it in range(MAX_NEWTON + 1):
             r = self._evaluate_at(u)
             # B u - dt H(D u) - u^{k+1}: the current policy's suboptimality (zero at the root)
             residual = (u - (dt * self.nu) * (g.laplacian @ u.ravel()).reshape(u.shape)
                         - dt * r[..., 0] - u_next)
-            if policy is not None and float(np.max(np.abs(residual))) <= NEWTON_TOL * scale:
+            jac, vx, vy = r[..., 1:5].copy(), r[..., 5].copy(), r[..., 6].copy()
+            # Converged: the residual is round-off, or the policy repeats (then u is exactly
+            # the value of a policy that is its own improvement: Howard's iteration has ended).
+            if policy is not None and (float(np.max(np.abs(residual))) <= NEWTON_TOL * scale
+                                       or (np.array_equal(vx, policy[0])
+                                           and np.array_equal(vy, policy[1]))):
                 self.newton_iterations += it
                 return StepResult(u, *policy, newton_iterations=it)
             if it == MAX_NEWTON:
                 break
-            jac, vx, vy = r[..., 1:5].copy(), r[..., 5].copy(), r[..., 6].copy()
             running = 0.5 * self._c.reshape(vx.shape) * (vx * vx + vy * vy) + self._f.reshape(
                 vx.shape)  # l(v) of the policy
-            coef = self.operator.coefficients(vx, vy)
-            u = self.operator.solve(coef, u_next + dt * running, x0=u, transpose=True)
+            coef = op.coefficients(vx, vy)
+            u = op.solve(coef, u_next + dt * running, x0=u, transpose=True)
             policy = (vx, vy, jac)
         raise NewtonError(f"the implicit HJB step did not converge in {MAX_NEWTON} Newton"
                           f" iterations (residual {float(np.max(np.abs(residual))):.3g},"

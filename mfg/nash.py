@@ -20,7 +20,8 @@ new best-response flow), a damped fixed point (constant weight), and an adaptive
 exploitability (Nash: what one UAV gains by deviating, sum m0 (u^pop - u*) h^2 >= 0;
 cooperative: the Frank-Wolfe gap of eq. 14), the FPK residual (L1 distance of the population
 flow from the flow its best response generates), the HJB residual (relative change of u*), the
-mass error and the wall time. Stop when exploitability <= atol + rtol * the first one.
+mass error and the wall time. Stop when exploitability <= atol + rtol * the first one, or when
+it is round-off (below ``ROUNDOFF`` x the cost scale: the start is already an equilibrium).
 """
 
 from __future__ import annotations
@@ -105,7 +106,8 @@ MAX_ENTRIES = 30_000_000  # per stored array (240 MB): cells x steps, cells x se
 def check_size(grid: Grid, steps: int, sensors: int) -> None:
     """Refuse problems whose arrays would not fit in memory, before allocating any."""
     for what, count, fix in ((f"cells x PDE steps = {grid.size} x {steps}", grid.size * steps,
-                              "reduce solver.n, episode_slots or raise solver.courant"),
+                              "reduce solver.n, episode_slots or solver.substeps (explicit"
+                              " transport: raise solver.courant)"),
                              (f"cells x sensors = {grid.size} x {sensors}", grid.size * sensors,
                               "reduce solver.n or num_sensors")):
         if count > MAX_ENTRIES:

@@ -65,7 +65,8 @@ def nash_rows():
     assert nash.converged and problem.substeps == 1
     sol = as_solution(problem, nash.flow.m, nash.vx, nash.vy, nash.aoi)
     speed = np.hypot(nash.vx, nash.vy)
-    assert np.sum(speed * nash.flow.m[:-1]) * problem.grid.h**2 / problem.steps > 1.0  # m/s
+    mean_speed = np.sum(speed * problem.acting(nash.flow.m)) * problem.grid.h**2 / problem.steps
+    assert mean_speed > 1.0  # m/s: the swarm moves
     return aoi_gap_vs_swarm_size(sol, sc, SIZES, reference_uavs=10, episodes=200, seed=0)
 
 

@@ -232,3 +232,24 @@ def test_compiled_and_virtual_machine_hamiltonians_agree():
     b = hjb.make_hjb(g, sigma=1.0, dt=dt, v_max=15.0, jit=False).step(u_next, c, f)
     assert np.max(np.abs(a.u - b.u)) <= 1e-12 * np.max(np.abs(a.u))
     assert np.array_equal(a.vx, b.vx) or np.max(np.abs(a.vx - b.vx)) < 1e-12
+
+
+def test_implicit_step_when_diffusion_dominates_takes_the_lu_path_and_converges():
+    """dt nu / h^2 ~ 1e4: the sweeps give up, the LU solves, Newton still stops (its tolerance
+    scales with the operator's entries) and u is the exact value of the returned policy."""
+    from mfg.fpk import make_fpk
+    from mfg.implicit import step_matrix
+
+    g, u_next, c, f = random_step_inputs(n=16, seed=12)
+    dt, sigma = 50.0, 200.0
+    solver = hjb.make_hjb(g, sigma=sigma, dt=dt, v_max=15.0, transport="implicit")
+    assert solver.operator.d > 1e3
+    r = solver.step(u_next, c, f)
+    assert solver.operator.direct and solver.operator.stats.lu_fallbacks >= 1
+    M = step_matrix(solver.operator.coefficients(r.vx, r.vy), solver.operator.d)
+    rhs = (u_next + dt * (0.5 * c * (r.vx**2 + r.vy**2) + f)).ravel()
+    assert np.max(np.abs(M.T @ r.u.ravel() - rhs)) < 1e-9 * np.max(np.abs(rhs))
+    m0 = np.random.default_rng(13).random((16, 16))
+    m0 /= m0.sum() * g.h**2
+    m = make_fpk(g, sigma, dt, "implicit")(m0, np.stack([r.vx] * 3), np.stack([r.vy] * 3))
+    assert np.max(np.abs(m.sum(axis=(1, 2)) * g.h**2 - 1.0)) < 1e-12 and m.min() >= 0.0
