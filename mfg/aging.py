@@ -21,6 +21,13 @@
 - polling gain of a UAV at x_i: g_i = c sum_j pi_ij p_ij a_j = c sum_j a_j^2 p_ij^2 / sum_l
   a_l p_il: its poll is made with probability c, so it removes that much less age (the Nash
   coupling of :mod:`mfg.nash` takes g from :meth:`AgeModel.gains`, capacity included).
+- Poisson sampling (MODEL.md §3's option, ``sampling_rate`` lambda > 0): a sensor samples at
+  the events of a Poisson process (a fresh sample at t = 0), and a delivery sets its age to the
+  age, at the poll, of its newest sample plus the slot the transmission takes. The expected
+  age of the newest sample is deterministic, s(t) = (1 - e^{-lambda t}) / lambda (stepped
+  exactly: s <- e^{-lambda dt} s + (1 - e^{-lambda dt}) / lambda), independent of the polls,
+  so the step becomes a <- e^{-kappa dt} (a - s) + s + dt and a poll removes a - s of age,
+  not a: the gains use a - s. lambda = 0 is generate-at-will (s = 0, the step above).
 
 Step k uses the ages a^k (which depend on rho^0..rho^{k-1}) and produces a^{k+1}.
 """
@@ -36,17 +43,30 @@ from mfg.grid import Grid
 from mfg.scenario import Scenario
 
 
-def age_step(a, kappa, dt: float, exp=np.exp):
-    """One age step a <- e^{-kappa dt} a + dt (module docstring). ``exp`` lets a symbolic
-    caller (CasADi's ``ca.exp``) build the same step."""
-    return exp(-kappa * dt) * a + dt
+def age_step(a, kappa, dt: float, exp=np.exp, sample_age=0.0):
+    """One age step a <- e^{-kappa dt} (a - s) + s + dt, s the expected age of the newest
+    sample (0 under generate-at-will; module docstring). ``exp`` lets a symbolic caller
+    (CasADi's ``ca.exp``) build the same step."""
+    return exp(-kappa * dt) * (a - sample_age) + sample_age + dt
 
 
-def _phi(a: np.ndarray, kappa: np.ndarray, dt: float) -> tuple[np.ndarray, ...]:
+def _phi(a: np.ndarray, kappa: np.ndarray, dt: float,
+         sample_age: float = 0.0) -> tuple[np.ndarray, ...]:
     """:func:`age_step` and its partial derivatives (dPhi/da, dPhi/dkappa), for the adjoint."""
     with np.errstate(under="ignore"):  # a sensor refreshed at a huge rate: e^{-x} is 0
         e = np.exp(-kappa * dt)
-        return e * a + dt, e, -dt * a * e
+        return e * (a - sample_age) + sample_age + dt, e, -dt * (a - sample_age) * e
+
+
+def sample_ages(steps: int, dt: float, rate: float) -> np.ndarray:
+    """(steps + 1,) expected age of a sensor's newest sample at t = k dt under Poisson sampling
+    at ``rate`` with a fresh sample at t = 0; zeros when rate = 0 (generate-at-will)."""
+    s = np.zeros(steps + 1)
+    if rate > 0:
+        decay = np.exp(-rate * dt)
+        for k in range(steps):
+            s[k + 1] = decay * s[k] + (1.0 - decay) / rate
+    return s
 
 
 @dataclass(frozen=True)
@@ -65,6 +85,7 @@ class AgeModel:
     slot: float
     tau: float = 1.0
     poll_capacity: float = 1.0  # probability that a UAV's poll in a slot is made at all
+    sampling_rate: float = 0.0  # sensors' Poisson sampling rate, 1/s (0: generate-at-will)
     Q: np.ndarray = None  # (N, J) p^(1/tau)
     RT: np.ndarray = None  # (J, N) contiguous (p Q)^T: the hot matrix-vector products
 
@@ -100,15 +121,18 @@ class AgeModel:
         """Ages (K+1, J) under polling densities rho (K, N)."""
         a = np.empty((rho.shape[0] + 1, a0.shape[0]))
         a[0] = a0
+        s = sample_ages(rho.shape[0], dt, self.sampling_rate)
         for k in range(rho.shape[0]):
-            a[k + 1] = _phi(a[k], self.refresh_rate(rho[k], a[k]), dt)[0]
+            a[k + 1] = _phi(a[k], self.refresh_rate(rho[k], a[k]), dt, s[k])[0]
         return a
 
-    def gains(self, a: np.ndarray) -> np.ndarray:
-        """Polling gains g^k for k = 0..K-1 from ages (K+1, J): (K, N), the capacity c
-        included (a UAV's poll is made, and removes age, with probability c)."""
+    def gains(self, a: np.ndarray, dt: float) -> np.ndarray:
+        """Polling gains g^k for k = 0..K-1 from ages (K+1, J) of steps dt: (K, N), the
+        capacity c included (a UAV's poll is made, and removes age, with probability c) and,
+        under Poisson sampling, the newest sample's age s^k subtracted (a poll removes a - s)."""
         b = self._b(a[:-1])
-        return self.poll_capacity * ((b * a[:-1]) @ self.RT) / (b @ self.Q.T)
+        s = sample_ages(a.shape[0] - 1, dt, self.sampling_rate)[:-1, None]
+        return self.poll_capacity * ((b * (a[:-1] - s)) @ self.RT) / (b @ self.Q.T)
 
     def adjoint(self, rho: np.ndarray, a: np.ndarray, dt: float) -> np.ndarray:
         """G^k_i = dS/drho^k_i for S = dt sum_{k=1..K} mean_j a^k_j (the AoI part of the social
@@ -117,12 +141,13 @@ class AgeModel:
         Q, RT, C = self.Q, self.RT, self.rate_constant
         G = np.empty_like(rho)
         lam = np.full(J, dt / J)  # dS/da^K
+        sample = sample_ages(K, dt, self.sampling_rate)
         for k in range(K - 1, -1, -1):
             b = self._b(a[k])
             den = Q @ b
             s = RT @ (rho[k] / den)
             kappa = C * b * s
-            _, dphi_da, dphi_dk = _phi(a[k], kappa, dt)
+            _, dphi_da, dphi_dk = _phi(a[k], kappa, dt, sample[k])
             mu = lam * dphi_dk  # dS/dkappa^k
             t = (mu * b) @ RT  # (N,)
             G[k] = C * t / den
@@ -141,4 +166,4 @@ def make_age_model(scenario: Scenario, grid: Grid, sensors: np.ndarray,
     p_link = make_link_probability(scenario)
     d = np.linalg.norm(grid.points[:, None, :] - sensors[None, :, :], axis=2)
     return AgeModel(grid, np.asarray(sensors, dtype=float), p_link(d), scenario.num_uavs,
-                    scenario.slot, tau, scenario.poll_capacity)
+                    scenario.slot, tau, scenario.poll_capacity, scenario.sampling_rate)

@@ -172,7 +172,7 @@ def nash_coupling(problem: Problem, flow: Flow) -> Coupling:
     sc, n = problem.scenario, problem.grid.n
     K = problem.steps
     a = problem.ages.forward(flow.rho.reshape(K, -1), problem.a0, problem.dt)
-    g = problem.ages.gains(a).reshape(K, n, n)
+    g = problem.ages.gains(a, problem.dt).reshape(K, n, n)
     share = g / (problem.ages.num_sensors * sc.slot)
     c = problem.config.motion_cost + 2.0 * sc.channel.speed_penalty * share / sc.v_max**2
     return Coupling(a, c, -share)

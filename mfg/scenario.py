@@ -65,6 +65,11 @@ class Scenario(Validated):
                                  source="paper §VI")
     sigma: float = setting(1.0, "Position noise sigma, m/sqrt(s) (eq. 4 Wiener term).", lo=0.0,
                            hi=1000.0, source="ours (MODEL.md §1)")
+    sampling_rate: float = setting(0.0, "Sensors sample as Poisson processes of this rate,"
+                                   " 1/s (a fresh sample at t = 0); a delivery sets the AoI to"
+                                   " the newest sample's age at the poll plus the slot. 0 ="
+                                   " generate-at-will (every poll reads a fresh sample).",
+                                   lo=0.0, hi=1e6, source="MODEL.md §3 (option)")
     initial_aoi_max: float = setting(40.0, "Initial AoI drawn from U[0, this], s.", lo=0.0,
                                      hi=1e6, source="ours (MODEL.md §3)")
     layout: str = setting("uniform", "Sensor layout.", choices=LAYOUTS,

@@ -3,7 +3,9 @@ held in arrays and stepped together.
 
 One slot, in order: move (with Gaussian position noise, reflected at the walls), poll (each UAV
 polls its chosen sensor, success with c_poll p_link(d) q(s), c_poll the polling capacity), age
-update (generate-at-will: A_j <- dt on a success, else A_j + dt), cost c = mean_j A_j. All
+update (generate-at-will: A_j <- dt on a success, else A_j + dt; with Poisson sampling at
+``sampling_rate``: A_j <- S_j + dt, S_j the age of the sensor's newest sample at the poll), cost
+c = mean_j A_j. All
 randomness comes from the ``numpy.random.Generator`` given to :meth:`SwarmCore.reset`; the draws
 per slot do not depend on the actions, so two policies run with the same seed see common random
 numbers.
@@ -30,6 +32,8 @@ class SwarmState:
     heading: np.ndarray  # (B, I) last heading, rad
     speed: np.ndarray  # (B, I) last speed, m/s
     sensor: np.ndarray  # (B, I) last polled sensor index (-1 before the first slot)
+    sample_age: np.ndarray | None = None  # (B, J) age of each sensor's newest sample, s
+    # (Poisson sampling only; None under generate-at-will)
 
 
 @dataclass
@@ -86,6 +90,8 @@ class SwarmCore:
             pos=pos, aoi=aoi, t=0,
             heading=np.zeros((b, n)), speed=np.zeros((b, n)),
             sensor=np.full((b, n), -1, dtype=np.int64),
+            # every sensor takes a fresh sample at t = 0 (so A >= S from the start)
+            sample_age=np.zeros((b, sc.num_sensors)) if sc.sampling_rate > 0 else None,
         )
         return self.state
 
@@ -116,6 +122,11 @@ class SwarmCore:
         # Draw the slot's randomness first, independent of the actions (common random numbers).
         noise = rng.standard_normal(st.pos.shape)
         uniform = rng.random(shape)
+        # Poisson sampling: looking back from the slot's end, the newest event is Exp(rate)
+        # old (memoryless); drawn only when sampling is on, so generate-at-will runs keep
+        # their random numbers.
+        newest = (rng.exponential(1.0 / sc.sampling_rate, size=st.aoi.shape)
+                  if st.sample_age is not None else None)
 
         spd = np.clip(raw_speed, 0.0, sc.v_max)
         clipped = spd != raw_speed
@@ -134,7 +145,13 @@ class SwarmCore:
         delivered = np.zeros(st.aoi.shape, dtype=bool)
         delivered[np.broadcast_to(self._rows, shape)[success], sensor[success]] = True
         st.aoi += dt
-        st.aoi[delivered] = dt
+        if st.sample_age is None:
+            st.aoi[delivered] = dt
+        else:  # the newest sample at the poll, delivered at the slot's end
+            st.aoi[delivered] = st.sample_age[delivered] + dt
+            st.sample_age += dt
+            fresh = newest < dt
+            st.sample_age[fresh] = newest[fresh]
         # 4. Cost: the swarm's average AoI.
         cost = st.aoi.mean(axis=1)
         st.heading[:], st.speed[:], st.sensor[:] = heading, spd, sensor

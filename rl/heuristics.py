@@ -84,6 +84,8 @@ def max_weight_schedule(core: SwarmCore, dist: np.ndarray) -> np.ndarray:
     """(B, I) sensors by sequential max-weight: UAV i picks argmax_j p_link(d_ij) A_j, and a
     sensor already picked keeps only its expected residual age for the UAVs after it."""
     weight = core.state.aoi.copy()  # (B, J) expected age still to be removed
+    if core.state.sample_age is not None:  # Poisson sampling: a delivery leaves S + dt
+        weight -= core.state.sample_age
     p = core.p_link(dist)  # (B, I, J)
     rows = np.arange(core.batch_size)
     sensor = np.empty((core.batch_size, core.num_uavs), dtype=np.int64)

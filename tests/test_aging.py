@@ -117,6 +117,7 @@ def test_age_model_rate_and_gain_scale_with_poll_capacity():
                                 scenario_sensors(Scenario(num_sensors=5))) for c in (1.0, 0.2)}
     np.testing.assert_allclose(models[0.2].refresh_rate(rho, a[0]),
                                0.2 * models[1.0].refresh_rate(rho, a[0]), rtol=1e-14)
-    np.testing.assert_allclose(models[0.2].gains(a), 0.2 * models[1.0].gains(a), rtol=1e-14)
+    np.testing.assert_allclose(models[0.2].gains(a, 1.0), 0.2 * models[1.0].gains(a, 1.0),
+                               rtol=1e-14)
     np.testing.assert_allclose(models[0.2].polling_gain(a[0]),
                                0.2 * models[1.0].polling_gain(a[0]), rtol=1e-14)

@@ -88,3 +88,18 @@ def test_sizes_below_the_reference_are_refused():
     sol, _ = hovering_solution(sc, n=4)
     with pytest.raises(UserInputError, match=r"I = 5 is out of range: allowed \[reference_uavs"):
         aoi_gap_vs_swarm_size(sol, sc, [5, 20], reference_uavs=10, episodes=2)
+
+
+def test_hovering_swarm_aoi_gap_vanishes_with_poisson_sampling_too():
+    """Sensors sampling at lambda = 0.5 /s (MODEL.md §3's option): the PDE's age step
+    e^{-kappa dt}(a - s) + s + dt with s the newest sample's expected age is again the
+    simulator's mean in the limit. Measured (seed 0, 1600 episodes; PDE 3.214 s): gap 0.30 s
+    (CI 0.04) at I = 10, 0.009 (0.018) at 160, 0.004 (0.018) at 640; seed 1 the same."""
+    sc = Scenario(num_uavs=10, num_sensors=5, episode_slots=20, seed=1, initial_aoi_max=0.0,
+                  channel=SHORT_RANGE, sampling_rate=0.5)
+    sol, _ = hovering_solution(sc, n=16)
+    first, last = aoi_gap_vs_swarm_size(sol, sc, [10, 640], reference_uavs=10, episodes=800,
+                                        seed=0)
+    assert first.gap > 2 * first.sim_ci95
+    assert abs(last.gap) < 2 * last.sim_ci95 and abs(last.gap) < 0.01 * last.pde_aoi
+    assert abs(last.gap) < first.gap / 4

@@ -143,3 +143,37 @@ def test_observations_and_mean_field():
     np.testing.assert_allclose(mf[1], [0.0, 0.0, 0.75, 0.5, 0.5, 0.0, 0.0], atol=1e-12)
     assert np.all(np.abs(core.observations()) <= 1.0)
     assert core.global_state().shape == (2, 2 * 3 + 4 + 1)
+
+
+def test_poisson_sampling_newest_sample_age_matches_its_expectation_and_bounds_the_aoi():
+    """sampling_rate lambda: the newest sample's age averages (1 - e^{-lambda t}) / lambda
+    (the PDE's mfg.aging.sample_ages), a delivery sets A = S + dt, and A >= S throughout."""
+    from mfg.aging import sample_ages
+
+    sc = Scenario(num_uavs=10, num_sensors=20, episode_slots=12, sampling_rate=0.4, seed=3)
+    core = SwarmCore(sc, 400)
+    core.reset(np.random.default_rng(0))
+    pol = RSTD()
+    pol.reset(core, np.random.default_rng(1))
+    expected = sample_ages(sc.episode_slots, sc.slot, sc.sampling_rate)
+    for k in range(sc.episode_slots):
+        before = core.state.sample_age.copy()
+        res = core.step(*pol.act(core))
+        s = core.state.sample_age
+        assert np.all(core.state.aoi >= s - 1e-12)
+        # the sample mean over 8000 sensors is within 5 standard errors of its expectation
+        assert abs(s.mean() - expected[k + 1]) < 5 * s.std() / math.sqrt(s.size) + 1e-12
+        delivered = np.zeros(core.state.aoi.shape, dtype=bool)
+        rows = np.broadcast_to(np.arange(400)[:, None], res.success.shape)
+        delivered[rows[res.success], core.state.sensor[res.success]] = True
+        np.testing.assert_allclose(core.state.aoi[delivered], before[delivered] + sc.slot)
+
+
+def test_generate_at_will_draws_no_sampling_numbers():
+    """sampling_rate = 0 keeps the random numbers (and so every result) of runs without it."""
+    a, _ = run_random(Scenario(num_uavs=4, num_sensors=6, episode_slots=5), 3, seed=7)
+    assert a.state.sample_age is None
+    b, _ = run_random(Scenario(num_uavs=4, num_sensors=6, episode_slots=5, sampling_rate=0.0),
+                      3, seed=7)
+    np.testing.assert_array_equal(a.state.aoi, b.state.aoi)
+    np.testing.assert_array_equal(a.rng.random(3), b.rng.random(3))
