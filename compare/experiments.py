@@ -26,6 +26,7 @@ for the ``mfg`` method, ``solution/`` (a ``solve-mfg`` folder).
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import re
 import sys
@@ -57,6 +58,9 @@ class Budget:
                                 if v is not None})
 
 
+KEY_MAX = 200  # characters of a cell's folder name
+
+
 @dataclass(frozen=True)
 class Cell:
     """One run: a method, its settings (``key -> value`` for ``--set``) and a seed."""
@@ -68,10 +72,16 @@ class Cell:
 
     @property
     def key(self) -> str:
-        """A readable, filesystem-safe, unique name for the cell's folder."""
+        """A readable, filesystem-safe, unique name for the cell's folder. Names longer than
+        KEY_MAX characters (big grids) keep their start and end a hash of the whole name, so
+        that they stay unique and within the 255 bytes a file name may have."""
         parts = [self.method] + [f"{k}={_fmt(v)}" for k, v in self.settings] + [
             f"seed={self.seed}"]
-        return re.sub(r"[^A-Za-z0-9_.=-]+", "-", "__".join(parts))
+        name = re.sub(r"[^A-Za-z0-9_.=-]+", "-", "__".join(parts))
+        if len(name) <= KEY_MAX:
+            return name
+        digest = hashlib.sha256(name.encode()).hexdigest()[:16]
+        return f"{name[:KEY_MAX - 18]}__{digest}"
 
     def value(self, key: str, default: Any = None) -> Any:
         return dict(self.settings).get(key, default)

@@ -341,3 +341,17 @@ def exit_code(argv: list[str]) -> int:
         return sweep.main(argv)
     except SystemExit as exc:
         return exc.code
+
+
+def test_long_cell_names_stay_unique_and_fit_a_file_name():
+    """Big grids make long readable names; past KEY_MAX they end in a hash of the whole name."""
+    from compare.experiments import KEY_MAX, Cell
+
+    base = tuple((f"setting_{i}", 1000.0 + i) for i in range(20))
+    short = Cell("e", "rstd", (("num_uavs", 10),), 0)
+    assert short.key == "rstd__num_uavs=10__seed=0"  # short names are unchanged
+    a = Cell("e", "rstd", base + (("last", 1),), 0)
+    b = Cell("e", "rstd", base + (("last", 2),), 0)
+    assert len(a.key) == KEY_MAX and len(b.key) == KEY_MAX and a.key != b.key
+    assert a.key == Cell("e", "rstd", base + (("last", 1),), 0).key  # deterministic
+    assert a.key.startswith("rstd__setting_0=1000")
