@@ -29,7 +29,16 @@
   so the step becomes a <- e^{-kappa dt} (a - s) + s + dt and a poll removes a - s of age,
   not a: the gains use a - s. lambda = 0 is generate-at-will (s = 0, the step above).
 
-Step k uses the ages a^k (which depend on rho^0..rho^{k-1}) and produces a^{k+1}.
+Ages change at slot ends only, as in the simulator. With several PDE steps per slot
+(``steps_per_slot`` S > 1) the ages of a slot's steps are those at its start, the polls of its
+S steps add up to the slot's exposure x = sum_k kappa^k dt, and the slot's step is
+a <- e^{-x} (a - s) + s + slot. So the PDE's ages do not depend on S except through the
+transport (a per-step age step would sit about (slot - dt)/2 below the simulator's). With
+S = 1 this is the step above. The social cost counts the ages at the slot ends, the times the
+simulator scores (:meth:`AgeModel.aoi_integral`).
+
+Step k uses the ages a^k (which depend on rho before step k's slot) and the slot ending at
+step k + 1 produces a^{k+1}.
 """
 
 from __future__ import annotations
@@ -53,9 +62,17 @@ def age_step(a, kappa, dt: float, exp=np.exp, sample_age=0.0):
 def _phi(a: np.ndarray, kappa: np.ndarray, dt: float,
          sample_age: float = 0.0) -> tuple[np.ndarray, ...]:
     """:func:`age_step` and its partial derivatives (dPhi/da, dPhi/dkappa), for the adjoint."""
+    value, d_a, d_x = _slot_step(a, kappa * dt, dt, sample_age)
+    return value, d_a, dt * d_x
+
+
+def _slot_step(a: np.ndarray, exposure: np.ndarray, slot: float,
+               sample_age: float = 0.0) -> tuple[np.ndarray, ...]:
+    """A slot's step a <- e^{-x} (a - s) + s + slot for the exposure x = sum kappa dt, and its
+    partial derivatives (dPhi/da, dPhi/dx)."""
     with np.errstate(under="ignore"):  # a sensor refreshed at a huge rate: e^{-x} is 0
-        e = np.exp(-kappa * dt)
-        return e * (a - sample_age) + sample_age + dt, e, -dt * (a - sample_age) * e
+        e = np.exp(-exposure)
+        return e * (a - sample_age) + sample_age + slot, e, -(a - sample_age) * e
 
 
 def sample_ages(steps: int, dt: float, rate: float) -> np.ndarray:
@@ -86,6 +103,7 @@ class AgeModel:
     tau: float = 1.0
     poll_capacity: float = 1.0  # probability that a UAV's poll in a slot is made at all
     sampling_rate: float = 0.0  # sensors' Poisson sampling rate, 1/s (0: generate-at-will)
+    steps_per_slot: int = 1  # PDE steps per slot (ages change at slot ends only)
     Q: np.ndarray = None  # (N, J) p^(1/tau)
     RT: np.ndarray = None  # (J, N) contiguous (p Q)^T: the hot matrix-vector products
 
@@ -117,53 +135,83 @@ class AgeModel:
         b = self._b(a)
         return self.rate_constant * b * (self.RT @ (rho / (self.Q @ b)))
 
+    def _slots(self, steps: int, dt: float) -> tuple[int, int]:
+        """(slots, S) for ``steps`` PDE steps of length dt."""
+        S = self.steps_per_slot
+        if steps % S or abs(dt * S - self.slot) > 1e-9 * self.slot:
+            raise ValueError(f"{steps} steps of {dt:g} s are not whole slots of {S} steps of"
+                             f" {self.slot:g} s")
+        return steps // S, S
+
+    def _sample_ages_per_step(self, steps: int, dt: float) -> np.ndarray:
+        """(steps + 1,) newest-sample age at the start of each step's slot."""
+        slots, S = self._slots(steps, dt)
+        s = sample_ages(slots, self.slot, self.sampling_rate)
+        return np.append(np.repeat(s[:-1], S), s[-1])
+
     def forward(self, rho: np.ndarray, a0: np.ndarray, dt: float) -> np.ndarray:
-        """Ages (K+1, J) under polling densities rho (K, N)."""
-        a = np.empty((rho.shape[0] + 1, a0.shape[0]))
+        """Ages (K+1, J) under polling densities rho (K, N): constant within a slot, stepped
+        at its end by the slot's exposure (module docstring)."""
+        K = rho.shape[0]
+        slots, S = self._slots(K, dt)
+        a = np.empty((K + 1, a0.shape[0]))
         a[0] = a0
-        s = sample_ages(rho.shape[0], dt, self.sampling_rate)
-        for k in range(rho.shape[0]):
-            a[k + 1] = _phi(a[k], self.refresh_rate(rho[k], a[k]), dt, s[k])[0]
+        s = sample_ages(slots, self.slot, self.sampling_rate)
+        for slot in range(slots):
+            k0 = slot * S
+            exposure = sum(self.refresh_rate(rho[k], a[k0]) for k in range(k0, k0 + S)) * dt
+            a[k0 + 1:k0 + S] = a[k0]
+            a[k0 + S] = _slot_step(a[k0], exposure, self.slot, s[slot])[0]
         return a
+
+    def aoi_integral(self, a: np.ndarray) -> float:
+        """slot x sum over slot ends of the mean age: what the simulator's score sums."""
+        return self.slot * float(np.sum(a[self.steps_per_slot::self.steps_per_slot].mean(axis=1)))
 
     def gains(self, a: np.ndarray, dt: float) -> np.ndarray:
         """Polling gains g^k for k = 0..K-1 from ages (K+1, J) of steps dt: (K, N), the
         capacity c included (a UAV's poll is made, and removes age, with probability c) and,
         under Poisson sampling, the newest sample's age s^k subtracted (a poll removes a - s)."""
         b = self._b(a[:-1])
-        s = sample_ages(a.shape[0] - 1, dt, self.sampling_rate)[:-1, None]
+        s = self._sample_ages_per_step(a.shape[0] - 1, dt)[:-1, None]
         return self.poll_capacity * ((b * (a[:-1] - s)) @ self.RT) / (b @ self.Q.T)
 
     def adjoint(self, rho: np.ndarray, a: np.ndarray, dt: float) -> np.ndarray:
-        """G^k_i = dS/drho^k_i for S = dt sum_{k=1..K} mean_j a^k_j (the AoI part of the social
-        cost, paper eq. 14), by the discrete adjoint of :meth:`forward`: (K, N), G <= 0."""
+        """G^k_i = dS/drho^k_i for S = :meth:`aoi_integral` (the AoI part of the social cost,
+        paper eq. 14), by the discrete adjoint of :meth:`forward`: (K, N), G <= 0."""
         K, J = rho.shape[0], a.shape[1]
+        slots, S = self._slots(K, dt)
         Q, RT, C = self.Q, self.RT, self.rate_constant
         G = np.empty_like(rho)
-        lam = np.full(J, dt / J)  # dS/da^K
-        sample = sample_ages(K, dt, self.sampling_rate)
-        for k in range(K - 1, -1, -1):
-            b = self._b(a[k])
+        sample = sample_ages(slots, self.slot, self.sampling_rate)
+        lam = np.full(J, self.slot / J)  # dS/da at the last slot's end
+        for slot in range(slots - 1, -1, -1):
+            k0 = slot * S
+            base = a[k0]
+            b = self._b(base)
             den = Q @ b
-            s = RT @ (rho[k] / den)
-            kappa = C * b * s
-            _, dphi_da, dphi_dk = _phi(a[k], kappa, dt, sample[k])
-            mu = lam * dphi_dk  # dS/dkappa^k
+            kappas = [(k, RT @ (rho[k] / den)) for k in range(k0, k0 + S)]  # (k, s_k)
+            exposure = sum(C * b * sk for _, sk in kappas) * dt
+            _, dphi_da, dphi_dx = _slot_step(base, exposure, self.slot, sample[slot])
+            mu = lam * dphi_dx * dt  # dS/dkappa^k, the same for every step of the slot
             t = (mu * b) @ RT  # (N,)
-            G[k] = C * t / den
-            # dS/db^k through kappa (both factors of kappa_j = C b_j s_j(b)), then db/da
-            dS_db = C * mu * s - C * (Q.T @ (rho[k] * t / (den * den)))
-            db_da = 1.0 if self.tau == 1.0 else b / (self.tau * a[k])
+            dS_db = np.zeros(J)
+            for k, sk in kappas:
+                G[k] = C * t / den
+                # dS/db through kappa^k (both factors of kappa_j = C b_j s_j(b))
+                dS_db += C * mu * sk - C * (Q.T @ (rho[k] * t / (den * den)))
+            db_da = 1.0 if self.tau == 1.0 else b / (self.tau * base)
             lam = lam * dphi_da + dS_db * db_da
-            if k >= 1:
-                lam = lam + dt / J
+            if slot >= 1:
+                lam = lam + self.slot / J
         return G
 
 
 def make_age_model(scenario: Scenario, grid: Grid, sensors: np.ndarray,
-                   tau: float = 1.0) -> AgeModel:
+                   tau: float = 1.0, steps_per_slot: int = 1) -> AgeModel:
     """Link probabilities from every cell to every sensor, computed once."""
     p_link = make_link_probability(scenario)
     d = np.linalg.norm(grid.points[:, None, :] - sensors[None, :, :], axis=2)
     return AgeModel(grid, np.asarray(sensors, dtype=float), p_link(d), scenario.num_uavs,
-                    scenario.slot, tau, scenario.poll_capacity, scenario.sampling_rate)
+                    scenario.slot, tau, scenario.poll_capacity, scenario.sampling_rate,
+                    steps_per_slot)

@@ -115,7 +115,7 @@ def solve_mode(problem: Problem, mode: str, start: Solution | None = None
     cfg = problem.config
     use_nlp = cfg.cooperative == "nlp" or (
         cfg.cooperative == "auto" and cfg.n <= cfg.nlp_max_n
-        and problem.scenario.episode_slots <= cfg.nlp_max_slots)
+        and problem.scenario.episode_slots <= cfg.nlp_max_slots and problem.substeps == 1)
     if mode == "cooperative" and use_nlp:
         t0 = time.perf_counter()
         metrics, _, _ = solve_cooperative_nlp(problem, sol)

@@ -180,6 +180,11 @@ def solve_cooperative_nlp(problem: Problem, start: Solution) -> tuple[dict, np.n
             f" {cfg.nlp_max_n} and episode_slots <= nlp_max_slots = {cfg.nlp_max_slots}"
             f" (got n = {g.n}, episode_slots = {sc.episode_slots}); use cooperative ="
             " 'optimality'")
+    if problem.substeps > 1:
+        raise UserInputError(
+            f"the full cooperative NLP takes one PDE step per slot: solver.substeps ="
+            f" {problem.substeps} steps per slot is out of range, allowed 0 or 1 (implicit"
+            " transport), or use cooperative = 'optimality'")
     K, N, J = problem.steps, g.size, problem.ages.num_sensors
     solver, lbx, ubx, lbg, ubg, layout = _build_nlp(
         g.n, K, J, g.h, problem.dt, 0.5 * sc.sigma**2, sc.v_max, sc.channel.speed_penalty,

@@ -125,7 +125,7 @@ def make_problem(scenario: Scenario, cfg: SolverConfig, sensors: np.ndarray | No
     a0 = np.full(sensors.shape[0], max(0.5 * scenario.initial_aoi_max, 1e-9))
     return Problem(scenario, cfg, grid, dt, substeps, scenario.episode_slots * substeps,
                    initial_density(scenario, grid), a0,
-                   make_age_model(scenario, grid, sensors, cfg.polling_temperature),
+                   make_age_model(scenario, grid, sensors, cfg.polling_temperature, substeps),
                    make_hjb(grid, sigma=scenario.sigma, dt=dt, v_max=scenario.v_max,
                             jit=cfg.jit, transport=cfg.transport),
                    make_fpk(grid, scenario.sigma, dt, cfg.transport))
@@ -193,7 +193,7 @@ def social_metrics(problem: Problem, flow: Flow, a: np.ndarray | None = None) ->
     T = problem.scenario.horizon
     motion = (problem.dt * problem.scenario.num_uavs * problem.grid.h**2
               * 0.5 * problem.config.motion_cost * float(np.sum(flow.energy)))
-    aoi_integral = problem.dt * float(np.sum(a[1:].mean(axis=1)))
+    aoi_integral = problem.ages.aoi_integral(a)
     return {"social_cost": aoi_integral / T, "peak_aoi": float(a.max()),
             "motion_cost": motion / T, "objective": (aoi_integral + motion) / T}
 

@@ -64,7 +64,7 @@ def test_age_adjoint_matches_finite_differences_with_a_polling_capacity():
     a0 = rng.uniform(1.0, 30.0, size=6)
 
     def social(r):
-        return pr.dt * pr.ages.forward(r, a0, pr.dt)[1:].mean(axis=1).sum()
+        return pr.ages.aoi_integral(pr.ages.forward(r, a0, pr.dt))
 
     G = pr.ages.adjoint(rho, pr.ages.forward(rho, a0, pr.dt), pr.dt)
     d = rng.normal(size=(K, N)) * rho
@@ -121,3 +121,23 @@ def test_age_model_rate_and_gain_scale_with_poll_capacity():
                                rtol=1e-14)
     np.testing.assert_allclose(models[0.2].polling_gain(a[0]),
                                0.2 * models[1.0].polling_gain(a[0]), rtol=1e-14)
+
+
+def test_ages_change_at_slot_ends_only_and_do_not_depend_on_the_substeps():
+    """A hovering swarm polls the same in every PDE step: its ages at the slot ends are the
+    same for 1, 2 and 4 steps per slot (a per-step age step would not be), and constant
+    within a slot, as in the simulator."""
+    from mfg.nash import policy_flow
+
+    ends = []
+    for substeps in (1, 2, 4):
+        pr = make_problem(Scenario(num_sensors=6, episode_slots=5, seed=2),
+                          SolverConfig(n=8, substeps=substeps))
+        zero = np.zeros((pr.steps, 8, 8))
+        flow = policy_flow(pr, zero, zero)
+        a = pr.ages.forward(flow.rho.reshape(pr.steps, -1), pr.a0, pr.dt)
+        for q in range(1, substeps):
+            np.testing.assert_array_equal(a[q::substeps][:5], a[0::substeps][:5])
+        ends.append(a[::substeps])
+    np.testing.assert_allclose(ends[1], ends[0], rtol=1e-12)
+    np.testing.assert_allclose(ends[2], ends[0], rtol=1e-12)

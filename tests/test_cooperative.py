@@ -18,18 +18,19 @@ def coarse():
     return pr, solve_nash(pr), coop.solve_cooperative_optimality(pr)
 
 
-@pytest.mark.parametrize("tau, sampling_rate", [(1.0, 0.0), (0.3, 0.0), (1.0, 0.3)])
-def test_age_adjoint_matches_finite_differences(tau, sampling_rate):
+@pytest.mark.parametrize("tau, sampling_rate, substeps", [(1.0, 0.0, 0), (0.3, 0.0, 0),
+                                                         (1.0, 0.3, 0), (0.3, 0.3, 3)])
+def test_age_adjoint_matches_finite_differences(tau, sampling_rate, substeps):
     pr = make_problem(Scenario(num_sensors=6, episode_slots=4, seed=2,
                                sampling_rate=sampling_rate),
-                      SolverConfig(n=6, polling_temperature=tau))
+                      SolverConfig(n=6, polling_temperature=tau, substeps=substeps))
     rng = np.random.default_rng(0)
     K, N = pr.steps, pr.grid.size
     rho = rng.uniform(0.2, 1.0, size=(K, N)) / pr.scenario.area**2
     a0 = rng.uniform(1.0, 30.0, size=6)
 
     def S(r):
-        return pr.dt * pr.ages.forward(r, a0, pr.dt)[1:].mean(axis=1).sum()
+        return pr.ages.aoi_integral(pr.ages.forward(r, a0, pr.dt))
 
     G = pr.ages.adjoint(rho, pr.ages.forward(rho, a0, pr.dt), pr.dt)
     d = rng.normal(size=(K, N)) * rho
@@ -86,4 +87,10 @@ def _check_nlp_against(pr, co):
 def test_nlp_refuses_fine_grids():
     pr = make_problem(COARSE, SolverConfig(n=12))
     with pytest.raises(UserInputError, match="nlp_max_n"):
+        coop.solve_cooperative_nlp(pr, None)
+
+
+def test_nlp_refuses_several_steps_per_slot():
+    pr = make_problem(COARSE, SolverConfig(n=5, substeps=2))
+    with pytest.raises(UserInputError, match="one PDE step per slot"):
         coop.solve_cooperative_nlp(pr, None)
