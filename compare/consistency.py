@@ -19,15 +19,14 @@ I c = I_ref fixed this tends to exp(−c Σ_i s_ij) (the Poisson limit; the erro
 and c Σ_i s_ij = I_ref · (1/I) Σ_i s_ij → I_ref ∫ m s_j dx = κ_j Δt by the law of large numbers
 (the empirical positions tend to m; fluctuations O(I^(-1/2)), whose effect on the mean age is
 O(1/I) by Jensen). Then E[A_j] follows E[A'] = e^{−κ_j Δt} E[A] + Δt, which is the PDE's age step
-(:mod:`mfg.aging`) when the PDE takes one step per slot. So the PDE solved once, with num_uavs =
-I_ref and poll_capacity = 1, is the mean-field limit of every (I, c = I_ref / I): the gap falls
-like 1/I down to what the PDE's own discretisation leaves (its numerical diffusion, and, with
-``substeps`` PDE steps per slot, the age step's dt/2 offset per step against the slot's Δt/2,
-i.e. the PDE's ages sit about (Δt − dt)/2 below the simulator's).
+(:mod:`mfg.aging`, stepped at slot ends with the slot's summed exposure). So the PDE solved
+once, with num_uavs = I_ref and poll_capacity = 1, is the mean-field limit of every
+(I, c = I_ref / I): the gap falls like 1/I down to what the PDE's own discretisation leaves
+(its numerical diffusion).
 
 Time pairing: the simulator scores the mean over slots k = 1..K of the slot-end mean age; the
 PDE's average is taken at the same times, t = k Δt (``aoi[per_slot::per_slot]``), which is its
-``social_cost`` when the PDE takes one step per slot.
+``social_cost``.
 """
 
 from __future__ import annotations
