@@ -27,7 +27,8 @@
   age of the newest sample is deterministic, s(t) = (1 - e^{-lambda t}) / lambda (stepped
   exactly: s <- e^{-lambda dt} s + (1 - e^{-lambda dt}) / lambda), independent of the polls,
   so the step becomes a <- e^{-kappa dt} (a - s) + s + dt and a poll removes a - s of age,
-  not a: the gains use a - s. lambda = 0 is generate-at-will (s = 0, the step above).
+  not a: the gains use a - s. lambda = 0 is generate-at-will (s = 0, the step above). The
+  rates may differ by sensor (``sampling_rate_spread``; s is then one curve per sensor).
 
 Ages change at slot ends only, as in the simulator. With several PDE steps per slot
 (``steps_per_slot`` S > 1) the ages of a slot's steps are those at its start, the polls of its
@@ -49,6 +50,7 @@ import numpy as np
 
 from mfg.channel import make_link_probability
 from mfg.grid import Grid
+from mfg.layouts import sensor_sampling_rates
 from mfg.scenario import Scenario
 
 
@@ -75,14 +77,18 @@ def _slot_step(a: np.ndarray, exposure: np.ndarray, slot: float,
         return e * (a - sample_age) + sample_age + slot, e, -(a - sample_age) * e
 
 
-def sample_ages(steps: int, dt: float, rate: float) -> np.ndarray:
-    """(steps + 1,) expected age of a sensor's newest sample at t = k dt under Poisson sampling
-    at ``rate`` with a fresh sample at t = 0; zeros when rate = 0 (generate-at-will)."""
-    s = np.zeros(steps + 1)
-    if rate > 0:
-        decay = np.exp(-rate * dt)
+def sample_ages(steps: int, dt: float, rate) -> np.ndarray:
+    """(steps + 1,) + shape(rate): expected age of a sensor's newest sample at t = k dt under
+    Poisson sampling at ``rate`` (a number or one per sensor) with a fresh sample at t = 0;
+    zero where the rate is 0 (generate-at-will)."""
+    rate = np.asarray(rate, dtype=float)
+    s = np.zeros((steps + 1,) + rate.shape)
+    on = rate > 0
+    if np.any(on):
+        r = np.where(on, rate, 1.0)
+        decay = np.exp(-r * dt)
         for k in range(steps):
-            s[k + 1] = decay * s[k] + (1.0 - decay) / rate
+            s[k + 1] = np.where(on, decay * s[k] + (1.0 - decay) / r, 0.0)
     return s
 
 
@@ -102,7 +108,8 @@ class AgeModel:
     slot: float
     tau: float = 1.0
     poll_capacity: float = 1.0  # probability that a UAV's poll in a slot is made at all
-    sampling_rate: float = 0.0  # sensors' Poisson sampling rate, 1/s (0: generate-at-will)
+    sampling_rate: float | np.ndarray = 0.0  # Poisson sampling rate(s), 1/s, scalar or (J,)
+    # (0: generate-at-will)
     steps_per_slot: int = 1  # PDE steps per slot (ages change at slot ends only)
     Q: np.ndarray = None  # (N, J) p^(1/tau)
     RT: np.ndarray = None  # (J, N) contiguous (p Q)^T: the hot matrix-vector products
@@ -147,7 +154,7 @@ class AgeModel:
         """(steps + 1,) newest-sample age at the start of each step's slot."""
         slots, S = self._slots(steps, dt)
         s = sample_ages(slots, self.slot, self.sampling_rate)
-        return np.append(np.repeat(s[:-1], S), s[-1])
+        return np.concatenate([np.repeat(s[:-1], S, axis=0), s[-1:]])
 
     def forward(self, rho: np.ndarray, a0: np.ndarray, dt: float) -> np.ndarray:
         """Ages (K+1, J) under polling densities rho (K, N): constant within a slot, stepped
@@ -173,7 +180,8 @@ class AgeModel:
         capacity c included (a UAV's poll is made, and removes age, with probability c) and,
         under Poisson sampling, the newest sample's age s^k subtracted (a poll removes a - s)."""
         b = self._b(a[:-1])
-        s = self._sample_ages_per_step(a.shape[0] - 1, dt)[:-1, None]
+        s = self._sample_ages_per_step(a.shape[0] - 1, dt)[:-1]
+        s = s if s.ndim == 2 else s[:, None]  # (K, J) or (K, 1)
         return self.poll_capacity * ((b * (a[:-1] - s)) @ self.RT) / (b @ self.Q.T)
 
     def adjoint(self, rho: np.ndarray, a: np.ndarray, dt: float) -> np.ndarray:
@@ -213,5 +221,5 @@ def make_age_model(scenario: Scenario, grid: Grid, sensors: np.ndarray,
     p_link = make_link_probability(scenario)
     d = np.linalg.norm(grid.points[:, None, :] - sensors[None, :, :], axis=2)
     return AgeModel(grid, np.asarray(sensors, dtype=float), p_link(d), scenario.num_uavs,
-                    scenario.slot, tau, scenario.poll_capacity, scenario.sampling_rate,
+                    scenario.slot, tau, scenario.poll_capacity, sensor_sampling_rates(scenario),
                     steps_per_slot)

@@ -81,7 +81,7 @@ def _donor_cell(n: int) -> list[tuple[int, int, int]]:
 @functools.cache
 def _build_nlp(n: int, K: int, J: int, h: float, dt: float, nu: float, v_max: float,
                beta: float, rate: float, motion: float, tau: float, implicit: bool,
-               sampling_rate: float):
+               sampling_rates: tuple[float, ...]):
     """The eq. 14 NLP for one problem shape; numbers that vary are parameters."""
     global NLP_BUILDS
     NLP_BUILDS += 1
@@ -106,7 +106,7 @@ def _build_nlp(n: int, K: int, J: int, h: float, dt: float, nu: float, v_max: fl
     xs, lbx, ubx, g, cost = [], [], [], [], 0
     m, a = m0 * (h * h), a0
     V, M, A = [], [], []
-    sample = sample_ages(K, dt, sampling_rate)  # newest samples' expected ages, per step
+    sample = sample_ages(K, dt, np.array(sampling_rates))  # newest samples' ages, (K+1, J)
     for k in range(K):
         v = ca.SX.sym("v", N, 4)  # vx^+, vx^-, vy^+, vy^-
         s2 = ca.sum2(v * v)
@@ -122,7 +122,7 @@ def _build_nlp(n: int, K: int, J: int, h: float, dt: float, nu: float, v_max: fl
         b = a if tau == 1.0 else a ** (1.0 / tau)
         den = ca.mtimes(Q, b)
         kappa = rate * b * ca.mtimes(R.T, rho / den)
-        g += [fpk, a_next - age_step(a, kappa, dt, ca.exp, float(sample[k])), v_max**2 - s2]
+        g += [fpk, a_next - age_step(a, kappa, dt, ca.exp, ca.DM(sample[k])), v_max**2 - s2]
         cost += dt * ca.sum1(a_next) / J + dt * motion * ca.sum1(acting * s2)
         xs += [ca.vec(v), m_next, a_next]
         lbx += [np.zeros(4 * N), np.zeros(N), np.full(J, 1e-9)]
@@ -189,7 +189,8 @@ def solve_cooperative_nlp(problem: Problem, start: Solution) -> tuple[dict, np.n
     solver, lbx, ubx, lbg, ubg, layout = _build_nlp(
         g.n, K, J, g.h, problem.dt, 0.5 * sc.sigma**2, sc.v_max, sc.channel.speed_penalty,
         problem.ages.rate_constant, 0.5 * sc.num_uavs * cfg.motion_cost, problem.ages.tau,
-        cfg.transport == "implicit", sc.sampling_rate)
+        cfg.transport == "implicit",
+        tuple(float(r) for r in np.broadcast_to(problem.ages.sampling_rate, (J,))))
     vx, vy = start.vx.reshape(K, N), start.vy.reshape(K, N)
     x0 = []
     for k in range(K):

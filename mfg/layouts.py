@@ -105,6 +105,19 @@ def seed_streams(seed: int) -> tuple[np.random.SeedSequence, np.random.SeedSeque
     return layout, episodes
 
 
+def sensor_sampling_rates(scenario: Scenario) -> np.ndarray:
+    """(J,) Poisson sampling rates of the sensors, 1/s: zeros under generate-at-will, else
+    ``sampling_rate`` times log-normal factors of mean one (``sampling_rate_spread``), drawn
+    from a third stream of the seed so that the sensor positions do not change."""
+    J, rate, spread = scenario.num_sensors, scenario.sampling_rate, scenario.sampling_rate_spread
+    if rate == 0:
+        return np.zeros(J)
+    if spread == 0:
+        return np.full(J, rate)
+    rng = np.random.default_rng(np.random.SeedSequence(scenario.seed, spawn_key=(2,)))
+    return rate * np.exp(spread * rng.standard_normal(J) - 0.5 * spread * spread)
+
+
 def scenario_sensors(scenario: Scenario) -> np.ndarray:
     """The scenario's sensors: a pure function of the scenario, seed included."""
     return sensor_positions(scenario, np.random.default_rng(seed_streams(scenario.seed)[0]))

@@ -70,6 +70,10 @@ class Scenario(Validated):
                                    " the newest sample's age at the poll plus the slot. 0 ="
                                    " generate-at-will (every poll reads a fresh sample).",
                                    lo=0.0, hi=1e6, source="MODEL.md §3 (option)")
+    sampling_rate_spread: float = setting(
+        0.0, "Heterogeneous sampling (paper §I): sensor j samples at sampling_rate * exp(s z_j"
+        " - s^2/2), z_j ~ N(0, 1) fixed by the seed (log-normal, mean sampling_rate); s is this"
+        " spread, 0 = one rate for all sensors.", lo=0.0, hi=5.0, source="ours")
     initial_aoi_max: float = setting(40.0, "Initial AoI drawn from U[0, this], s.", lo=0.0,
                                      hi=1e6, source="ours (MODEL.md §3)")
     layout: str = setting("uniform", "Sensor layout.", choices=LAYOUTS,
@@ -96,6 +100,9 @@ class Scenario(Validated):
         """Cross-field rules that one field's range cannot express."""
         if self.layout == "file" and not self.layout_file:
             raise UserInputError("layout = 'file' needs layout_file = path to a CSV with x,y")
+        if self.sampling_rate_spread > 0 and self.sampling_rate == 0:
+            raise UserInputError(f"sampling_rate_spread = {self.sampling_rate_spread:g} needs"
+                                 " Poisson sampling: allowed only with sampling_rate > 0")
 
     @property
     def horizon(self) -> float:

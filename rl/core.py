@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mfg.channel import make_link_probability
-from mfg.layouts import scenario_sensors, uav_start_positions
+from mfg.layouts import scenario_sensors, sensor_sampling_rates, uav_start_positions
 from mfg.scenario import Scenario
 
 
@@ -67,6 +67,7 @@ class SwarmCore:
                 f"sensors has shape {self.sensors.shape}, expected ({scenario.num_sensors}, 2)"
             )
         self.p_link = make_link_probability(scenario)
+        self.sampling_rates = sensor_sampling_rates(scenario)  # (J,), zeros: generate-at-will
         self._beta_over_vmax2 = scenario.channel.speed_penalty / scenario.v_max**2
         self._rows = np.arange(batch_size)[:, None]
         self.state: SwarmState | None = None
@@ -125,7 +126,7 @@ class SwarmCore:
         # Poisson sampling: looking back from the slot's end, the newest event is Exp(rate)
         # old (memoryless); drawn only when sampling is on, so generate-at-will runs keep
         # their random numbers.
-        newest = (rng.exponential(1.0 / sc.sampling_rate, size=st.aoi.shape)
+        newest = (rng.exponential(size=st.aoi.shape) / self.sampling_rates
                   if st.sample_age is not None else None)
 
         spd = np.clip(raw_speed, 0.0, sc.v_max)

@@ -90,13 +90,16 @@ def test_sizes_below_the_reference_are_refused():
         aoi_gap_vs_swarm_size(sol, sc, [5, 20], reference_uavs=10, episodes=2)
 
 
-def test_hovering_swarm_aoi_gap_vanishes_with_poisson_sampling_too():
+@pytest.mark.parametrize("spread", [0.0, 1.0])
+def test_hovering_swarm_aoi_gap_vanishes_with_poisson_sampling_too(spread):
     """Sensors sampling at lambda = 0.5 /s (MODEL.md §3's option): the PDE's age step
     e^{-kappa dt}(a - s) + s + dt with s the newest sample's expected age is again the
     simulator's mean in the limit. Measured (seed 0, 1600 episodes; PDE 3.214 s): gap 0.30 s
-    (CI 0.04) at I = 10, 0.009 (0.018) at 160, 0.004 (0.018) at 640; seed 1 the same."""
+    (CI 0.04) at I = 10, 0.009 (0.018) at 160, 0.004 (0.018) at 640; seed 1 the same. With
+    heterogeneous rates (log-normal spread 1, one rate per sensor in both halves) the same
+    check holds."""
     sc = Scenario(num_uavs=10, num_sensors=5, episode_slots=20, seed=1, initial_aoi_max=0.0,
-                  channel=SHORT_RANGE, sampling_rate=0.5)
+                  channel=SHORT_RANGE, sampling_rate=0.5, sampling_rate_spread=spread)
     sol, _ = hovering_solution(sc, n=16)
     first, last = aoi_gap_vs_swarm_size(sol, sc, [10, 640], reference_uavs=10, episodes=800,
                                         seed=0)

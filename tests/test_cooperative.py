@@ -18,11 +18,11 @@ def coarse():
     return pr, solve_nash(pr), coop.solve_cooperative_optimality(pr)
 
 
-@pytest.mark.parametrize("tau, sampling_rate, substeps", [(1.0, 0.0, 0), (0.3, 0.0, 0),
-                                                         (1.0, 0.3, 0), (0.3, 0.3, 3)])
-def test_age_adjoint_matches_finite_differences(tau, sampling_rate, substeps):
+@pytest.mark.parametrize("tau, sampling_rate, spread, substeps", [
+    (1.0, 0.0, 0.0, 0), (0.3, 0.0, 0.0, 0), (1.0, 0.3, 0.0, 0), (0.3, 0.3, 1.0, 3)])
+def test_age_adjoint_matches_finite_differences(tau, sampling_rate, spread, substeps):
     pr = make_problem(Scenario(num_sensors=6, episode_slots=4, seed=2,
-                               sampling_rate=sampling_rate),
+                               sampling_rate=sampling_rate, sampling_rate_spread=spread),
                       SolverConfig(n=6, polling_temperature=tau, substeps=substeps))
     rng = np.random.default_rng(0)
     K, N = pr.steps, pr.grid.size
@@ -61,7 +61,7 @@ def test_full_nlp_agrees_with_optimality_system_with_explicit_transport():
 def test_full_nlp_agrees_with_optimality_system_with_poisson_sampling():
     import dataclasses
 
-    pr = make_problem(dataclasses.replace(COARSE, sampling_rate=0.5),
+    pr = make_problem(dataclasses.replace(COARSE, sampling_rate=0.5, sampling_rate_spread=1.0),
                       SolverConfig(n=5, rtol=1e-6, max_iter=500))
     _check_nlp_against(pr, coop.solve_cooperative_optimality(pr))
 

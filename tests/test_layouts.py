@@ -86,3 +86,22 @@ def test_missing_and_binary_files(tmp_path):
     f.write_bytes(b"\xff\xfe\x00\x01")
     with pytest.raises(UserInputError, match="cannot be read"):
         read_sensor_file(f, 1000.0)
+
+
+def test_heterogeneous_sampling_rates_are_seeded_log_normal_and_leave_the_layout_alone():
+    from mfg.layouts import sensor_sampling_rates
+
+    base = Scenario(num_sensors=4000, sampling_rate=0.5, seed=4)
+    spread = Scenario(num_sensors=4000, sampling_rate=0.5, sampling_rate_spread=0.8, seed=4)
+    np.testing.assert_array_equal(sensor_sampling_rates(base), np.full(4000, 0.5))
+    rates = sensor_sampling_rates(spread)
+    np.testing.assert_array_equal(rates, sensor_sampling_rates(spread))  # a pure function
+    assert rates.min() > 0 and abs(rates.mean() / 0.5 - 1.0) < 0.05  # mean sampling_rate
+    assert np.std(np.log(rates)) == pytest.approx(0.8, rel=0.05)
+    np.testing.assert_array_equal(scenario_sensors(spread), scenario_sensors(base))
+    assert not np.any(sensor_sampling_rates(Scenario(num_sensors=5)))  # generate-at-will
+
+
+def test_a_rate_spread_without_sampling_is_refused():
+    with pytest.raises(UserInputError, match="sampling_rate_spread = 1 needs Poisson"):
+        Scenario(sampling_rate_spread=1.0)
