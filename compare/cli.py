@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from compare.consistency import pde_average_aoi
 from compare.density import empirical_density
 from compare.metrics import distances_over_time, sampling_floor
 from compare.mfg_policy import POLLING_RULES, MFGPolicy, check_matches, load_solution
@@ -63,9 +64,9 @@ def build_parser() -> Parser:
     _common(ev)
     ev.add_argument("--eval-episodes", type=int, default=100, help="seeded episodes (100)")
     ev.add_argument("--polling", choices=POLLING_RULES, default="sample",
-                    help="polling rule: sample pi_j from the realised ages, its max-weight"
-                         " limit, or expected (pi_j from the solution's expected ages, the"
-                         " PDE's own rule)")
+                    help="polling rule: sample pi_j from the realised ages (default), its"
+                         " max-weight limit, or expected (pi_j from the solution's expected"
+                         " ages, the PDE's own rule)")
     de = sub.add_parser("density", help="a policy's UAV density against the PDE's m(x, t)")
     _common(de)
     de.add_argument("--policy", default="mfg", choices=("mfg", *HEURISTICS),
@@ -103,18 +104,24 @@ def cmd_evaluate_mfg(args: argparse.Namespace) -> int:
             f"--eval-episodes = {args.eval_episodes} is out of range: allowed [2, inf]")
     check_out_dir(args.out, args.overwrite)
     sol, scenario, parts = load_solution_scenario(args)
+    if args.polling == "expected" and args.overrides:
+        print("mfaoi-compare: note: --set changes the scenario the solution was solved for;"
+              " the expected ages that --polling expected weighs are the solution's",
+              file=sys.stderr)
     # the expected-age rule weighs as the solver did: (a_j p_link)^(1/tau)
     policy = MFGPolicy(sol, polling=args.polling,
                        temperature=parts["solver"].polling_temperature)
     start = time.perf_counter()
-    res = evaluate(policy, scenario, args.eval_episodes, scenario.seed)
+    res = evaluate(policy, scenario, args.eval_episodes, scenario.seed)  # checks the match
+    pde = pde_average_aoi(sol, scenario.episode_slots)
     config = {**to_mapping(scenario), **{k: to_mapping(v) for k, v in parts.items()}}
     with results_dir(args.out, overwrite=args.overwrite, config=config,
                      seed=scenario.seed) as stage:
         write_evaluation(stage, res, scenario, "mfg", polling=args.polling,
                          solution=str(Path(args.solution).resolve()),
-                         wall_time_s=time.perf_counter() - start)
+                         pde_average_aoi=pde, wall_time_s=time.perf_counter() - start)
     print_evaluation("mfg", res, args.out)
+    print(f"mfg: the PDE's own prediction (expected-age model) is {pde:.3f} s")
     return 0
 
 

@@ -22,7 +22,9 @@ class SolverConfig(Validated):
                              " with n).", choices=TRANSPORTS, source="MODEL.md §4; Achdou &"
                              " Capuzzo-Dolcetta 2010")
     substeps: int = setting(0, "PDE steps per slot; 0 = automatic: 1 for implicit transport,"
-                            " the fewest meeting `courant` for explicit.", lo=0, hi=10000)
+                            " the fewest meeting `courant` for explicit (which also refuses"
+                            " fewer than its Courant bound needs on the grid).", lo=0,
+                            hi=10000)
     courant: float = setting(0.9, "Explicit transport: the largest Courant number"
                              " dt*sqrt(2)*v_max/h the automatic substeps may reach.",
                              lo=0.0, lo_open=True, hi=1.0)
