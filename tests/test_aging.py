@@ -55,24 +55,6 @@ def test_step_partials_match_finite_differences_and_the_step():
     assert _phi(np.array([5.0]), np.array([1e4]), 1.0)[0] == 1.0  # e^{-10^4} underflows to 0
 
 
-def test_age_adjoint_matches_finite_differences_with_a_polling_capacity():
-    pr = make_problem(Scenario(num_sensors=6, episode_slots=4, seed=2, poll_capacity=0.3),
-                      SolverConfig(n=6))
-    rng = np.random.default_rng(1)
-    K, N = pr.steps, pr.grid.size
-    rho = rng.uniform(0.2, 1.0, size=(K, N)) / pr.scenario.area**2
-    a0 = rng.uniform(1.0, 30.0, size=6)
-
-    def social(r):
-        return pr.ages.aoi_integral(pr.ages.forward(r, a0, pr.dt))
-
-    G = pr.ages.adjoint(rho, pr.ages.forward(rho, a0, pr.dt), pr.dt)
-    d = rng.normal(size=(K, N)) * rho
-    eps = 1e-4
-    fd = (social(rho + eps * d) - social(rho - eps * d)) / (2 * eps)
-    assert np.sum(G * d) == pytest.approx(fd, rel=1e-7)
-
-
 @pytest.mark.parametrize("value", [0.0, -0.1, 1.5])
 def test_poll_capacity_outside_its_range_is_refused_in_one_line(value):
     with pytest.raises(UserInputError) as err:

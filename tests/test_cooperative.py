@@ -18,10 +18,11 @@ def coarse():
     return pr, solve_nash(pr), coop.solve_cooperative_optimality(pr)
 
 
-@pytest.mark.parametrize("tau, sampling_rate, spread, substeps", [
-    (1.0, 0.0, 0.0, 0), (0.3, 0.0, 0.0, 0), (1.0, 0.3, 0.0, 0), (0.3, 0.3, 1.0, 3)])
-def test_age_adjoint_matches_finite_differences(tau, sampling_rate, spread, substeps):
-    pr = make_problem(Scenario(num_sensors=6, episode_slots=4, seed=2,
+@pytest.mark.parametrize("tau, sampling_rate, spread, substeps, capacity", [
+    (1.0, 0.0, 0.0, 0, 1.0), (0.3, 0.0, 0.0, 0, 1.0), (1.0, 0.0, 0.0, 0, 0.3),
+    (1.0, 0.3, 0.0, 0, 1.0), (0.3, 0.3, 1.0, 3, 1.0)])
+def test_age_adjoint_matches_finite_differences(tau, sampling_rate, spread, substeps, capacity):
+    pr = make_problem(Scenario(num_sensors=6, episode_slots=4, seed=2, poll_capacity=capacity,
                                sampling_rate=sampling_rate, sampling_rate_spread=spread),
                       SolverConfig(n=6, polling_temperature=tau, substeps=substeps))
     rng = np.random.default_rng(0)
