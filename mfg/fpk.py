@@ -33,7 +33,7 @@ import scipy.sparse.linalg as spla
 
 from mfg.config import UserInputError
 from mfg.grid import Grid
-from mfg.implicit import StepOperator
+from mfg.implicit import StepOperator, face_coefficients, step_matrix
 from mfg.solver_config import TRANSPORTS
 
 
@@ -58,8 +58,7 @@ def courant_number(vx: np.ndarray, vy: np.ndarray, dt: float, h: float) -> float
 
 
 def check_time_step(vx: np.ndarray, vy: np.ndarray, dt: float, h: float) -> None:
-    if not (np.all(np.isfinite(vx)) and np.all(np.isfinite(vy))):
-        raise UserInputError("velocity field holds NaN or infinite values")
+    check_finite(vx, vy)
     c = courant_number(vx, vy, dt, h)
     if c > 1.0 + 1e-12:
         vmax = c * h / dt
@@ -71,50 +70,37 @@ def check_time_step(vx: np.ndarray, vy: np.ndarray, dt: float, h: float) -> None
 
 def explicit_transport(m: np.ndarray, vx: np.ndarray, vy: np.ndarray, r: float) -> np.ndarray:
     """T(v) m for (n, n) arrays, r = dt / h: donor-cell fluxes, nothing through the walls."""
-    e = np.maximum(vx, 0.0) * m
-    w = np.maximum(-vx, 0.0) * m
-    nn = np.maximum(vy, 0.0) * m
-    s = np.maximum(-vy, 0.0) * m
-    e[-1, :] = 0.0
-    w[0, :] = 0.0
-    nn[:, -1] = 0.0
-    s[:, 0] = 0.0
-    out = m - r * (e + w + nn + s)
-    out[1:, :] += r * e[:-1, :]
-    out[:-1, :] += r * w[1:, :]
-    out[:, 1:] += r * nn[:, :-1]
-    out[:, :-1] += r * s[:, 1:]
+    flux = face_coefficients(vx, vy, r) * m  # (4, n, n) mass leaving through E, W, N, S
+    out = m - flux.sum(axis=0)
+    out[1:, :] += flux[0, :-1, :]
+    out[:-1, :] += flux[1, 1:, :]
+    out[:, 1:] += flux[2, :, :-1]
+    out[:, :-1] += flux[3, :, 1:]
     return out
 
 
 def transport_matrix(grid: Grid, vx: np.ndarray, vy: np.ndarray, dt: float) -> sp.csr_matrix:
-    """T(v) = I - dt A(v) as a sparse matrix (for adjointness checks and the cooperative NLP)."""
-    n, r = grid.n, dt / grid.h
-    idx = np.arange(grid.size).reshape(n, n)
-    e = np.maximum(vx, 0.0).copy()
-    w = np.maximum(-vx, 0.0).copy()
-    nn = np.maximum(vy, 0.0).copy()
-    s = np.maximum(-vy, 0.0).copy()
-    e[-1, :] = 0.0
-    w[0, :] = 0.0
-    nn[:, -1] = 0.0
-    s[:, 0] = 0.0
-    rows = [idx.ravel(), idx[1:, :].ravel(), idx[:-1, :].ravel(), idx[:, 1:].ravel(),
-            idx[:, :-1].ravel()]
-    cols = [idx.ravel(), idx[:-1, :].ravel(), idx[1:, :].ravel(), idx[:, :-1].ravel(),
-            idx[:, 1:].ravel()]
-    vals = [1.0 - r * (e + w + nn + s).ravel(), r * e[:-1, :].ravel(), r * w[1:, :].ravel(),
-            r * nn[:, :-1].ravel(), r * s[:, 1:].ravel()]
-    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                         shape=(grid.size, grid.size))
+    """T(v) = I - dt A(v) as a sparse matrix (for adjointness checks): 2 I - M(v) of
+    :mod:`mfg.implicit` without diffusion, since M = I + dt A - dt nu Lap."""
+    M = step_matrix(face_coefficients(vx, vy, dt / grid.h), 0.0)
+    return (2.0 * sp.identity(grid.size, format="csc") - M).tocsr()
+
+
+def check_transport(transport: str) -> None:
+    if transport not in TRANSPORTS:
+        raise UserInputError(f"transport = {transport!r} is not allowed: expected one of"
+                             f" {', '.join(TRANSPORTS)}")
+
+
+def check_finite(vx: np.ndarray, vy: np.ndarray) -> None:
+    if not (np.all(np.isfinite(vx)) and np.all(np.isfinite(vy))):
+        raise UserInputError("velocity field holds NaN or infinite values")
 
 
 def make_fpk(grid: Grid, sigma: float, dt: float, transport: str = "explicit"):
     """Compile the FPK on ``grid`` (factorisation or sweeps set up once); return
     solve(m0, vx, vy) -> m (T+1, n, n)."""
-    if transport not in TRANSPORTS:
-        raise UserInputError(f"transport = {transport!r} is not allowed: expected one of"
-                             f" {', '.join(TRANSPORTS)}")
+    check_transport(transport)
     if transport == "implicit":
         return _make_implicit_fpk(grid, sigma, dt)
     solve_b = diffusion_factor(grid, sigma, dt)
@@ -139,8 +125,8 @@ def _make_implicit_fpk(grid: Grid, sigma: float, dt: float):
 
     def solve(m0: np.ndarray, vx: np.ndarray, vy: np.ndarray, check: bool = True) -> np.ndarray:
         """m of shape (T+1, n, n): M(v^k) m^{k+1} = m^k, any dt."""
-        if check and not (np.all(np.isfinite(vx)) and np.all(np.isfinite(vy))):
-            raise UserInputError("velocity field holds NaN or infinite values")
+        if check:
+            check_finite(vx, vy)
         out = np.empty((vx.shape[0] + 1, grid.n, grid.n))
         out[0] = m0
         for k in range(vx.shape[0]):

@@ -42,7 +42,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from mfg.config import UserInputError
-from mfg.fpk import TRANSPORTS, diffusion_factor
+from mfg.fpk import check_transport, diffusion_factor
 from mfg.grid import Grid
 from mfg.implicit import StepOperator
 
@@ -143,9 +143,7 @@ class HJB:
 
     def __init__(self, grid: Grid, sigma: float, dt: float, v_max: float, jit: bool = True,
                  transport: str = "explicit"):
-        if transport not in TRANSPORTS:
-            raise UserInputError(f"transport = {transport!r} is not allowed: expected one of"
-                                 f" {', '.join(TRANSPORTS)}")
+        check_transport(transport)
         if transport == "explicit" and dt * np.sqrt(2.0) * v_max > grid.h * (1 + 1e-12):
             raise UserInputError(
                 f"time step dt = {dt:g} s breaks the monotonicity bound dt*sqrt(2)*v_max <= h:"
