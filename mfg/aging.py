@@ -61,13 +61,6 @@ def age_step(a, kappa, dt: float, exp=np.exp, sample_age=0.0):
     return exp(-kappa * dt) * (a - sample_age) + sample_age + dt
 
 
-def _phi(a: np.ndarray, kappa: np.ndarray, dt: float,
-         sample_age: float = 0.0) -> tuple[np.ndarray, ...]:
-    """:func:`age_step` and its partial derivatives (dPhi/da, dPhi/dkappa), for the adjoint."""
-    value, d_a, d_x = _slot_step(a, kappa * dt, dt, sample_age)
-    return value, d_a, dt * d_x
-
-
 def _slot_step(a: np.ndarray, exposure: np.ndarray, slot: float,
                sample_age: float = 0.0) -> tuple[np.ndarray, ...]:
     """A slot's step a <- e^{-x} (a - s) + s + slot for the exposure x = sum kappa dt, and its

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from compare.consistency import fitted_slope
-from mfg.aging import _phi, age_step, make_age_model
+from mfg.aging import _slot_step, age_step, make_age_model
 from mfg.config import UserInputError, describe, load
 from mfg.grid import Grid
 from mfg.layouts import scenario_sensors
@@ -46,13 +46,16 @@ def test_age_step_is_the_mean_of_the_simulators_recurrence():
 def test_step_partials_match_finite_differences_and_the_step():
     rng = np.random.default_rng(0)
     a, kappa, dt, eps = rng.uniform(1, 30, 8), rng.uniform(0, 2, 8), 0.5, 1e-6
-    value, d_a, d_kappa = _phi(a, kappa, dt)
+    def step(a, kappa):  # one PDE step per slot: the exposure is kappa dt
+        return _slot_step(a, kappa * dt, dt)
+
+    value, d_a, d_x = step(a, kappa)
     np.testing.assert_array_equal(value, age_step(a, kappa, dt))
-    fd_a = (_phi(a + eps, kappa, dt)[0] - _phi(a - eps, kappa, dt)[0]) / (2 * eps)
-    fd_k = (_phi(a, kappa + eps, dt)[0] - _phi(a, kappa - eps, dt)[0]) / (2 * eps)
+    fd_a = (step(a + eps, kappa)[0] - step(a - eps, kappa)[0]) / (2 * eps)
+    fd_k = (step(a, kappa + eps)[0] - step(a, kappa - eps)[0]) / (2 * eps)
     np.testing.assert_allclose(d_a, fd_a, rtol=1e-8)
-    np.testing.assert_allclose(d_kappa, fd_k, rtol=1e-7)
-    assert _phi(np.array([5.0]), np.array([1e4]), 1.0)[0] == 1.0  # e^{-10^4} underflows to 0
+    np.testing.assert_allclose(dt * d_x, fd_k, rtol=1e-7)  # dPhi/dkappa = dt dPhi/dx
+    assert _slot_step(np.array([5.0]), np.array([1e4]), 1.0)[0] == 1.0  # e^{-10^4} underflows
 
 
 @pytest.mark.parametrize("value", [0.0, -0.1, 1.5])
