@@ -20,6 +20,7 @@ from rl.actor_critic import split_observation
 from rl.core import SwarmCore
 from rl.heuristics import CircularMotion
 from rl.networks import AgentMLP
+from rl.seeding import trainer_streams
 from rl.train_config import DQNConfig
 
 
@@ -75,11 +76,7 @@ class DQNTrainer:
     def __init__(self, scenario: Scenario, cfg: DQNConfig, seed: int, episodes: int) -> None:
         self.scenario, self.cfg, self.seed, self.total_episodes = scenario, cfg, seed, episodes
         # ---- seeding: one seed, independent streams for episodes, weights and exploration ----
-        env_ss, init_ss, act_ss = np.random.SeedSequence([seed, 5]).spawn(3)
-        self.env_rng = np.random.default_rng(env_ss)
-        torch.manual_seed(int(init_ss.generate_state(1, np.uint64)[0] >> np.uint64(1)))
-        self.gen = torch.Generator().manual_seed(
-            int(act_ss.generate_state(1, np.uint64)[0] >> np.uint64(1)))
+        self.env_rng, self.gen = trainer_streams(seed, algo_tag=5)
         self.core = SwarmCore(scenario, cfg.num_envs)
         self.motion = CircularMotion(cfg.circle_radius_frac, cfg.circle_speed_frac)
         self.q = build_qnet(scenario, cfg)

@@ -28,6 +28,7 @@ from rl.core import SwarmCore
 from rl.distributions import to_env_action
 from rl.gae import gae
 from rl.ppo import normalise, ppo_clip_loss
+from rl.seeding import trainer_streams
 from rl.train_config import PPOConfig
 
 
@@ -64,11 +65,7 @@ class PPOTrainer:
         cfg.check_scenario(scenario.episode_slots)
         self.scenario, self.cfg, self.seed = scenario, cfg, seed
         # ---- seeding: one seed, independent streams for episodes, weights and sampling ----
-        env_ss, init_ss, act_ss = np.random.SeedSequence([seed, 4]).spawn(3)
-        self.env_rng = np.random.default_rng(env_ss)
-        torch.manual_seed(int(init_ss.generate_state(1, np.uint64)[0] >> np.uint64(1)))
-        self.gen = torch.Generator().manual_seed(
-            int(act_ss.generate_state(1, np.uint64)[0] >> np.uint64(1)))
+        self.env_rng, self.gen = trainer_streams(seed, algo_tag=4)
         # ---- simulator, networks, optimiser ----
         self.core = SwarmCore(scenario, cfg.num_envs)
         self.net = build_network(scenario, cfg)
