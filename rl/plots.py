@@ -3,12 +3,25 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
+
+def _finish(fig, ax, path: Path, xlabel: str, ylabel: str, title: str) -> None:
+    """Labels, title, grid and legend; save at 120 dpi and close."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
 
 
 def plot_aoi_over_time(path: Path, costs: np.ndarray, slot: float, label: str) -> None:
@@ -20,11 +33,17 @@ def plot_aoi_over_time(path: Path, costs: np.ndarray, slot: float, label: str) -
     fig, ax = plt.subplots(figsize=(6, 3.5))
     ax.plot(t, mean, label=f"{label} (K = {k})")
     ax.fill_between(t, mean - half, mean + half, alpha=0.3, label="95% CI of the mean")
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("average AoI c(t) [s]")
-    ax.set_title("Swarm-average Age of Information over an episode")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _finish(fig, ax, path, "time [s]", "average AoI c(t) [s]",
+            "Swarm-average Age of Information over an episode")
+
+
+def plot_learning_curve(path: Path, rows: list[dict[str, Any]], label: str) -> None:
+    """Training average AoI per iteration and its moving average, against episodes."""
+    ep = np.array([r["episode"] for r in rows], dtype=float)
+    aoi = np.array([r["avg_aoi"] for r in rows], dtype=float)
+    w = max(1, len(aoi) // 20)
+    smooth = np.convolve(aoi, np.ones(w) / w, mode="valid")
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot(ep, aoi, alpha=0.35, label=f"{label}, per iteration")
+    ax.plot(ep[w - 1:], smooth, label=f"moving average ({w} iterations)")
+    _finish(fig, ax, path, "training episodes", "average AoI [s]", "Learning curve")

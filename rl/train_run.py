@@ -23,8 +23,9 @@ from mfg.results import check_out_dir, write_json, write_provenance
 from mfg.scenario import Scenario
 from rl.eval_files import print_evaluation, write_evaluation
 from rl.evaluate import evaluate
+from rl.plots import plot_learning_curve
 from rl.train_config import PAPER_EPISODES, PPO_ALGOS, DQNConfig, PPOConfig, resolve
-from rl.training import CHECKPOINT, plot_learning_curve, train
+from rl.training import CHECKPOINT, train
 
 LEARNERS = (*PPO_ALGOS, "madqn")
 POLICY_FILE = "policy.pt"

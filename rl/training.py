@@ -105,28 +105,3 @@ def train(trainer: Any, episodes: int, folder: Path, *, checkpoint_every: int,
         if tb is not None:
             tb.close()
     return rows
-
-
-def plot_learning_curve(path: Path, rows: list[dict[str, Any]], label: str) -> None:
-    """Training average AoI per iteration and its moving average, against episodes."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    ep = np.array([r["episode"] for r in rows], dtype=float)
-    aoi = np.array([r["avg_aoi"] for r in rows], dtype=float)
-    w = max(1, len(aoi) // 20)
-    smooth = np.convolve(aoi, np.ones(w) / w, mode="valid")
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    ax.plot(ep, aoi, alpha=0.35, label=f"{label}, per iteration")
-    ax.plot(ep[w - 1:], smooth, label=f"moving average ({w} iterations)")
-    ax.set_xlabel("training episodes")
-    ax.set_ylabel("average AoI [s]")
-    ax.set_title("Learning curve")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
