@@ -130,7 +130,8 @@ def save_solution(path: Path, problem: Problem, sol: Solution) -> None:
                         sensors=problem.ages.sensors)
 
 
-def write_figures(out: Path, problem: Problem, sols: dict[str, Solution], hover: dict) -> None:
+def write_figures(out: Path, problem: Problem, sols: dict[str, Solution], hover: dict,
+                  hover_aoi: np.ndarray) -> None:
     """The figures a person looks at first (matplotlib, Agg backend)."""
     import matplotlib
     matplotlib.use("Agg")
@@ -168,10 +169,7 @@ def write_figures(out: Path, problem: Problem, sols: dict[str, Solution], hover:
         plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
-    zero = np.zeros((problem.steps, g.n, g.n))
-    flow = policy_flow(problem, zero, zero)
-    a_h = problem.ages.forward(flow.rho.reshape(problem.steps, -1), problem.a0, problem.dt)
-    ax.plot(problem.times, a_h.mean(axis=1), "k:",
+    ax.plot(problem.times, hover_aoi.mean(axis=1), "k:",
             label=f"hovering (avg {hover['social_cost']:.3g} s)")
     for mode, sol in sols.items():
         ax.plot(problem.times, sol.aoi.mean(axis=1),
@@ -217,7 +215,10 @@ def _run(argv: Sequence[str] | None = None) -> int:
         for mode in modes:
             sols[mode], entries[mode] = solve_mode(problem, mode, sols.get("nash"))
         zero = np.zeros((problem.steps, solver.n, solver.n))
-        hover = social_metrics(problem, policy_flow(problem, zero, zero))
+        hover_flow = policy_flow(problem, zero, zero)
+        hover_aoi = problem.ages.forward(hover_flow.rho.reshape(problem.steps, -1), problem.a0,
+                                         problem.dt)
+        hover = social_metrics(problem, hover_flow, hover_aoi)
         save_solution(out / "solution.npz", problem, sols[modes[0]])
         if len(modes) == 2:
             save_solution(out / "solution_cooperative.npz", problem, sols["cooperative"])
@@ -242,7 +243,7 @@ def _run(argv: Sequence[str] | None = None) -> int:
                       " Nash one (a local optimum); price of anarchy"
                       f" {summary['price_of_anarchy']:.6g} < 1", file=sys.stderr)
         if not args.no_figures:
-            write_figures(out, problem, sols, hover)
+            write_figures(out, problem, sols, hover, hover_aoi)
         summary["wall_time_s"] = time.perf_counter() - t0
         summary["versions"] = package_versions()
         write_json(out / "summary.json", summary)
