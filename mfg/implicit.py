@@ -49,6 +49,18 @@ def face_coefficients(vx: np.ndarray, vy: np.ndarray, r: float) -> np.ndarray:
     return out
 
 
+def diagonal(coef: np.ndarray, d: float) -> np.ndarray:
+    """(n, n) diagonal of M (and of M^T): 1 + the shares leaving the cell + d x its number of
+    neighbours (the diffusion's)."""
+    n = coef.shape[1]
+    neighbours = np.full((n, n), 4.0)
+    neighbours[0, :] -= 1
+    neighbours[-1, :] -= 1
+    neighbours[:, 0] -= 1
+    neighbours[:, -1] -= 1
+    return 1.0 + coef.sum(axis=0) + d * neighbours
+
+
 def stencil(coef: np.ndarray, d: float, transpose: bool) -> np.ndarray:
     """(n, n, 6) per cell: weights of the west, east, south and north neighbours (zero at a
     wall), 1 / diag and diag, so that row (i, j) of M (or M^T) reads
@@ -65,12 +77,7 @@ def stencil(coef: np.ndarray, d: float, transpose: bool) -> np.ndarray:
         st[:-1, :, 1] = coef[1, 1:, :] + d
         st[:, 1:, 2] = coef[2, :, :-1] + d
         st[:, :-1, 3] = coef[3, :, 1:] + d
-    deg = np.full((n, n), 4.0)
-    deg[0, :] -= 1
-    deg[-1, :] -= 1
-    deg[:, 0] -= 1
-    deg[:, -1] -= 1
-    st[..., 5] = 1.0 + coef.sum(axis=0) + d * deg
+    st[..., 5] = diagonal(coef, d)
     st[..., 4] = 1.0 / st[..., 5]
     return st
 
@@ -143,12 +150,7 @@ def step_matrix(coef: np.ndarray, d: float) -> sp.csc_matrix:
     """M as a sparse matrix (the LU fallback, adjointness checks and the NLP)."""
     n = coef.shape[1]
     idx = np.arange(n * n).reshape(n, n)
-    deg = np.zeros((n, n))
-    deg[1:, :] += 1
-    deg[:-1, :] += 1
-    deg[:, 1:] += 1
-    deg[:, :-1] += 1
-    diag = 1.0 + coef.sum(axis=0) + d * deg
+    diag = diagonal(coef, d)
     rows, cols, vals = [idx.ravel()], [idx.ravel()], [diag.ravel()]
     # (share index, source cells, destination cells): column = source, row = destination
     for q, src, dst in ((0, np.s_[:-1, :], np.s_[1:, :]), (1, np.s_[1:, :], np.s_[:-1, :]),
