@@ -1,5 +1,6 @@
 """Non-learning controllers: the paper's baselines (RSTD, NAMAS, the circular motion of MADQN)
-and ours (greedy max-weight). Each acts for every UAV of B batched episodes at once."""
+and ours (greedy max-weight, announce-and-revise). Each acts for every UAV of B batched episodes
+at once."""
 
 from __future__ import annotations
 
@@ -25,6 +26,12 @@ class HeuristicConfig(Validated):
                                        " v_max.", lo=0.0, hi=1.0, source="ours")
     greedy_speed_levels: int = setting(5, "Greedy: number of candidate speeds in [0, v_max].",
                                        lo=1, hi=1000, source="ours")
+    announce_rounds: int = setting(4, "Announce: revise rounds within a slot after the first"
+                                   " claims (0: every UAV polls its own best sensor).",
+                                   lo=0, hi=64, source="ours (issue 10)")
+    announce_speed_frac: float = setting(0.0, "Announce: speed toward the claimed sensor as a"
+                                         " fraction of v_max (0: hover).", lo=0.0, hi=1.0,
+                                         source="ours (issue 10)")
 
 
 def _distances(core: SwarmCore) -> np.ndarray:
@@ -80,12 +87,19 @@ class NAMAS:
         return heading, speed, sensor
 
 
+def _poll_weight(core: SwarmCore) -> np.ndarray:
+    """(B, J) age a delivery would remove: A_j, less the newest sample's age S_j under Poisson
+    sampling (a delivery leaves S_j + dt). A fresh array."""
+    weight = core.state.aoi.copy()
+    if core.state.sample_age is not None:
+        weight -= core.state.sample_age
+    return weight
+
+
 def max_weight_schedule(core: SwarmCore, dist: np.ndarray) -> np.ndarray:
     """(B, I) sensors by sequential max-weight: UAV i picks argmax_j p_link(d_ij) A_j, and a
     sensor already picked keeps only its expected residual age for the UAVs after it."""
-    weight = core.state.aoi.copy()  # (B, J) expected age still to be removed
-    if core.state.sample_age is not None:  # Poisson sampling: a delivery leaves S + dt
-        weight -= core.state.sample_age
+    weight = _poll_weight(core)  # (B, J) expected age still to be removed
     p = core.p_link(dist)  # (B, I, J)
     rows = np.arange(core.batch_size)
     sensor = np.empty((core.batch_size, core.num_uavs), dtype=np.int64)
@@ -167,7 +181,59 @@ class Greedy:
         return heading, np.minimum(speed, dist / sc.slot), sensor
 
 
-HEURISTICS = ("rstd", "namas", "greedy", "circular")
+def announce_schedule(weight: np.ndarray, p: np.ndarray, rounds: int) -> np.ndarray:
+    """(B, I) sensors by ``rounds`` announce-and-revise rounds on (B, J) weights and (B, I, J)
+    link probabilities (the beacon of the paper's protocol carries each UAV's chosen sensor).
+
+    Round 0: every UAV claims its own argmax_j w_j p_ij. Each revise round: of the UAVs that
+    claim one sensor, the one with the best link p_ij (ties: the lowest index) keeps it; a sole
+    claimer keeps its sensor too. Every other UAV re-picks its best w_j p_ij among the sensors
+    no keeper holds (if none is left it stays where it is); those re-picks may collide again,
+    and the next round resolves them. Keepers never lose their sensor, so with I <= J at most
+    I - 1 rounds leave every sensor claimed at most once.
+    """
+    b, n, j = p.shape
+    score = weight[:, None, :] * p  # (B, I, J)
+    claim = score.argmax(axis=-1)  # (B, I)
+    rows = np.arange(b)[:, None]
+    uavs = np.arange(n)
+    for _ in range(rounds):
+        claimed = claim[..., None] == np.arange(j)  # (B, I, J) one-hot of the claims
+        # per sensor, the claimer with the best link (argmax: the lowest index on ties)
+        winner = np.where(claimed, p, -np.inf).argmax(axis=1)  # (B, J)
+        loser = winner[rows, claim] != uavs  # (B, I)
+        if not loser.any():
+            break
+        kept = claimed.any(axis=1)  # (B, J): every claimed sensor has a keeper
+        free = ~kept
+        repick = np.where(free[:, None, :], score, -np.inf).argmax(axis=-1)
+        claim = np.where(loser & free.any(axis=1)[:, None], repick, claim)
+    return claim
+
+
+class Announce:
+    """Announce-and-revise: every UAV claims its best sensor by w_j p_link(d_ij) and broadcasts
+    the claim; in each of ``rounds`` revise rounds a contested sensor stays with the UAV of the
+    best link and the others re-pick among the sensors nobody holds. The UAVs hover
+    (``speed_frac`` = 0) or fly toward their claimed sensor at ``speed_frac`` v_max."""
+
+    name = "announce"
+
+    def __init__(self, rounds: int = 4, speed_frac: float = 0.0) -> None:
+        self.rounds, self.speed_frac = rounds, speed_frac
+
+    def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        pass
+
+    def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        p = core.p_link(_distances(core))
+        sensor = announce_schedule(_poll_weight(core), p, self.rounds)
+        heading, speed = _fly_toward(core, core.sensors[sensor],
+                                     self.speed_frac * core.scenario.v_max)
+        return heading, speed, sensor
+
+
+HEURISTICS = ("rstd", "namas", "greedy", "circular", "announce")
 
 
 def make_heuristic(name: str, cfg: HeuristicConfig | None = None):
@@ -182,4 +248,6 @@ def make_heuristic(name: str, cfg: HeuristicConfig | None = None):
             return Greedy(cfg.greedy_speed_levels)
         case "circular":
             return Circular(cfg.circle_radius_frac, cfg.circle_speed_frac)
+        case "announce":
+            return Announce(cfg.announce_rounds, cfg.announce_speed_frac)
     raise ValueError(f"unknown heuristic {name!r}: expected one of {', '.join(HEURISTICS)}")

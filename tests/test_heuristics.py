@@ -4,10 +4,20 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from mfg.config import UserInputError
 from mfg.scenario import Scenario
 from rl.core import SwarmCore
 from rl.evaluate import evaluate, mean_ci95
-from rl.heuristics import HEURISTICS, NAMAS, Circular, _distances, make_heuristic
+from rl.heuristics import (
+    HEURISTICS,
+    NAMAS,
+    Announce,
+    Circular,
+    HeuristicConfig,
+    _distances,
+    announce_schedule,
+    make_heuristic,
+)
 
 SC = Scenario(num_uavs=6, num_sensors=25, area=600.0, episode_slots=20)
 
@@ -101,3 +111,119 @@ def test_circular_motion_settles_on_its_circle():
 def test_unknown_heuristic():
     with pytest.raises(ValueError, match="unknown heuristic"):
         make_heuristic("teleport")
+
+
+# ----- announce-and-revise --------------------------------------------------------------------
+def _random_instance(b=40, n=8, j=12, seed=0):
+    """Continuous random weights and links: no ties in p_ij or in w_j p_ij (almost surely)."""
+    rng = np.random.default_rng(seed)
+    return rng.uniform(0.1, 5.0, size=(b, j)), rng.uniform(0.0, 1.0, size=(b, n, j))
+
+
+def _claim_counts(claim, j):
+    return np.stack([np.bincount(c, minlength=j) for c in claim])
+
+
+def test_announce_round_zero_is_every_uavs_own_argmax():
+    w, p = _random_instance()
+    np.testing.assert_array_equal(announce_schedule(w, p, 0), (w[:, None, :] * p).argmax(-1))
+
+
+@pytest.mark.parametrize("n, j", [(8, 12), (8, 8), (3, 40)])
+def test_announce_with_enough_rounds_claims_no_sensor_twice(n, j):
+    w, p = _random_instance(n=n, j=j, seed=n + j)
+    # Peaked weights make most UAVs want the same few sensors: many conflicts in round 0.
+    w[:, :2] *= 50.0
+    assert (_claim_counts(announce_schedule(w, p, 0), j) > 1).any()
+    claim = announce_schedule(w, p, n - 1)  # keepers never lose: I - 1 rounds suffice
+    assert _claim_counts(claim, j).max() == 1
+    np.testing.assert_array_equal(announce_schedule(w, p, 64), claim)  # and nothing moves
+
+
+def test_announce_conflict_goes_to_the_better_link_and_the_loser_repicks_among_free():
+    w = np.array([[10.0, 2.0, 1.0, 3.0]])
+    p = np.array([[[0.6, 0.9, 0.2, 0.1],  # UAV 0: best score at sensor 0 (6.0)
+                   [0.8, 0.1, 0.9, 0.1],  # UAV 1: sensor 0 (8.0), better link there: keeps it
+                   [0.1, 0.2, 0.1, 0.9]]])  # UAV 2: sensor 3 alone (2.7), keeps it
+    np.testing.assert_array_equal(announce_schedule(w, p, 0), [[0, 0, 3]])
+    # UAV 0 loses sensor 0; sensor 3 is held by UAV 2, so it takes sensor 1 (1.8 > 0.2)
+    np.testing.assert_array_equal(announce_schedule(w, p, 1), [[1, 0, 3]])
+    # equal links: the lowest index keeps the sensor
+    p_tie = p.copy()
+    p_tie[0, 1, 0] = 0.6
+    np.testing.assert_array_equal(announce_schedule(w, p_tie, 1)[0, :2], [0, 2])
+
+
+def test_announce_repicks_may_collide_and_the_next_round_resolves_them():
+    w = np.array([[10.0, 5.0, 1.0]])
+    p = np.array([[[0.9, 0.5, 0.4],   # keeps sensor 0 (best link)
+                   [0.8, 0.6, 0.3],   # loses 0, re-picks 1; keeps it in round 2 (0.6 > 0.5)
+                   [0.7, 0.5, 0.9]]])  # loses 0, re-picks 1 (2.5 > 0.9), then loses it: 2
+    np.testing.assert_array_equal(announce_schedule(w, p, 1), [[0, 1, 1]])
+    np.testing.assert_array_equal(announce_schedule(w, p, 2), [[0, 1, 2]])
+
+
+def test_announce_on_the_simulator_hovers_or_flies_without_overshoot():
+    core = SwarmCore(SC, 4)
+    core.reset(np.random.default_rng(3))
+    heading, speed, sensor = Announce(rounds=SC.num_uavs - 1).act(core)
+    np.testing.assert_array_equal(speed, 0.0)
+    assert _claim_counts(sensor, SC.num_sensors).max() == 1
+    dist = _distances(core)
+    w = core.state.aoi
+    np.testing.assert_array_equal(Announce(rounds=0).act(core)[2],
+                                  (w[:, None, :] * core.p_link(dist)).argmax(-1))
+    heading, speed, sensor2 = Announce(rounds=SC.num_uavs - 1, speed_frac=0.3).act(core)
+    np.testing.assert_array_equal(sensor2, sensor)  # motion does not change the claims
+    to_sensor = dist[np.arange(4)[:, None], np.arange(SC.num_uavs), sensor]
+    np.testing.assert_allclose(speed, np.minimum(0.3 * SC.v_max, to_sensor / SC.slot))
+    delta = core.sensors[sensor] - core.state.pos
+    np.testing.assert_allclose(np.cos(heading) * np.linalg.norm(delta, axis=-1), delta[..., 0],
+                               atol=1e-9)
+
+
+def test_announce_weights_subtract_the_sample_age_under_poisson_sampling():
+    sc = Scenario(num_uavs=3, num_sensors=10, area=600.0, sampling_rate=0.2, episode_slots=5)
+    core = SwarmCore(sc, 2)
+    core.reset(np.random.default_rng(0))
+    for _ in range(3):
+        core.step(np.zeros((2, 3)), np.zeros((2, 3)), np.zeros((2, 3), dtype=np.int64))
+    assert core.state.sample_age.max() > 0
+    w = core.state.aoi - core.state.sample_age
+    expected = (w[:, None, :] * core.p_link(_distances(core))).argmax(-1)
+    np.testing.assert_array_equal(Announce(rounds=0).act(core)[2], expected)
+
+
+def test_more_announce_rounds_do_not_raise_the_evaluated_aoi():
+    sc = Scenario(num_uavs=6, num_sensors=25, area=600.0, episode_slots=30)
+    means = [evaluate(Announce(rounds=k), sc, 16, seed=1).mean for k in (0, 1, 2, 4)]
+    assert means[0] > means[1] >= means[2] >= means[3], means
+    assert means[1] < 0.9 * means[0]  # one round already removes most double polls
+
+
+def test_announce_config_keys_and_ranges():
+    pol = make_heuristic("announce", HeuristicConfig(announce_rounds=2, announce_speed_frac=0.3))
+    assert (pol.rounds, pol.speed_frac) == (2, 0.3)
+    assert (make_heuristic("announce").rounds, make_heuristic("announce").speed_frac) == (4, 0.0)
+    for bad in ({"announce_rounds": -1}, {"announce_rounds": 65}, {"announce_speed_frac": 1.5}):
+        with pytest.raises(UserInputError, match="announce_"):
+            HeuristicConfig(**bad)
+
+
+def test_train_rl_runs_announce_with_its_heuristics_keys(tmp_path, capsys):
+    import json
+
+    from rl.cli import main
+
+    out = tmp_path / "announce"
+    assert main(["--algo", "announce", "--out", str(out), "--set", "num_uavs=3",
+                 "--set", "num_sensors=8", "--set", "episode_slots=10",
+                 "--set", "heuristics.announce_rounds=2",
+                 "--set", "heuristics.announce_speed_frac=0.2",
+                 "--eval-episodes", "4", "--no-progress"]) == 0
+    assert "announce_rounds = 2" in (out / "config.toml").read_text()
+    summary = json.loads((out / "summary.json").read_text())
+    sc = Scenario(num_uavs=3, num_sensors=8, episode_slots=10)
+    ref = evaluate(Announce(2, 0.2), sc, 4, seed=sc.seed)
+    assert summary["avg_aoi_mean"] == pytest.approx(ref.mean, rel=1e-12)
+    assert "average AoI" in capsys.readouterr().out
