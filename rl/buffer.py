@@ -20,7 +20,7 @@ class Rollout:
     sensor: torch.Tensor  # (T, I, B) int64
     logp: torch.Tensor  # (T, I, B) hybrid log-probability under the acting policy
     value: torch.Tensor  # (T, I, B)
-    reward: torch.Tensor  # (T, B) shared reward -cost / scale
+    reward: torch.Tensor  # (T, I, B) per-UAV reward (difference or the team's -cost / scale)
     starts: torch.Tensor  # (T, B) bool: an episode begins at this step
     h: torch.Tensor  # (T, I, B, H)
     c: torch.Tensor  # (T, I, B, H)

@@ -8,18 +8,17 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from rl.actor_critic import ActorCritic
 from rl.core import SwarmCore
 
 
 class PPOPolicy:
-    """MF-HPPO / PPO acting for every UAV of a SwarmCore batch; keeps the LSTM state between
-    slots and resets it at each episode start."""
+    """MF-HPPO / PPO acting for every UAV of a SwarmCore batch (:func:`rl.mfhppo.act`, the
+    trainer's own decision step); keeps the LSTM state between slots and resets it at each
+    episode start."""
 
-    def __init__(self, net: ActorCritic, v_max: float, deterministic: bool = True,
-                 name: str = "mfhppo", link_obs: bool = False) -> None:
-        self.net, self.v_max, self.deterministic, self.name = net, v_max, deterministic, name
-        self.link_obs = link_obs
+    def __init__(self, net: torch.nn.Module, cfg, deterministic: bool = True,
+                 name: str = "mfhppo") -> None:
+        self.net, self.cfg, self.deterministic, self.name = net, cfg, deterministic, name
         self._state = None
         self._gen = torch.Generator()
 
@@ -29,12 +28,12 @@ class PPOPolicy:
 
     @torch.no_grad()
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        from rl.mfhppo import env_action, observe
+        from rl.mfhppo import act
         if self._state is None or self._state[0].shape[1] != core.batch_size:
             raise RuntimeError("call reset(core, rng) at the start of each episode")
-        dist, _, self._state = self.net(observe(core, self.link_obs), self._state)
-        u, sensor = dist.mode() if self.deterministic else dist.sample(self._gen)
-        return env_action(u[0], sensor[0], self.v_max)
+        step = act(self.net, core, self.cfg, self._state, self._gen, self.deterministic)
+        self._state = step["state"]
+        return step["action"]
 
 
 class DQNPolicy:
@@ -82,4 +81,4 @@ def load_policy(folder: str | Path, deterministic: bool | None = None):
     net = build_network(scenario, cfg)
     net.load_state_dict(saved["weights"])
     det = cfg.deterministic_eval if deterministic is None else deterministic
-    return PPOPolicy(net, scenario.v_max, det, algo, link_obs=cfg.link_obs), scenario
+    return PPOPolicy(net, cfg, det, algo), scenario

@@ -2,15 +2,19 @@
 
 One iteration, top to bottom (CleanRL ``ppo_continuous_action.py`` style):
 1. rollout: ``num_envs`` episodes of ``episode_slots`` slots stepped together in
-   :class:`~rl.core.SwarmCore`; every UAV samples a hybrid action from its own network;
-   the LSTM state before each step is recorded;
-2. advantages: GAE on the shared reward -cost / aoi_scale, per agent with its own critic; the
+   :class:`~rl.core.SwarmCore`; every UAV observes (:func:`observe`), optionally announces and
+   revises its sensor in ``announce_rounds`` rounds, and samples a hybrid action
+   (:func:`act`); the LSTM state before each step is recorded; the reward is per UAV (the
+   difference reward, :func:`rl.sensor_obs.difference_reward`) or the team's -c(t);
+2. advantages: GAE per agent with the critic's values (de-normalised when ``value_norm``); the
    episode ends at the horizon, so nothing is bootstrapped past it (t/T is in the observation);
-3. update: ``epochs`` passes over the rollout cut into sequences of ``seq_len`` slots, in
-   ``num_minibatches`` minibatches; each sequence runs through the LSTM in one call from its
-   recorded state; PPO-clip on the hybrid log-probability, critic loss, entropy bonus; the
-   sum over agents of each agent's own loss (per-agent networks are separate learners, and
-   Adam is elementwise, so this equals I separate optimisers), per-agent gradient clipping.
+3. update: up to ``epochs`` passes over the rollout cut into sequences of ``seq_len`` slots, in
+   ``num_minibatches`` minibatches, stopped early once the approximate KL passes
+   1.5 ``target_kl``; each sequence runs through the LSTM in one call from its recorded state;
+   PPO-clip on the hybrid log-probability, critic loss on normalised targets, entropy bonus.
+   With per-agent networks (arch = flat, shared = false) the loss is the sum over agents of each
+   agent's own loss (Adam is elementwise, so this equals I separate optimisers) with per-agent
+   gradient clipping.
 """
 
 from __future__ import annotations
@@ -27,35 +31,78 @@ from rl.buffer import Rollout, to_sequences
 from rl.core import SwarmCore
 from rl.distributions import to_env_action
 from rl.gae import gae
-from rl.ppo import normalise, ppo_clip_loss
+from rl.ppo import RunningMeanStd, normalise, ppo_clip_loss
 from rl.seeding import trainer_streams
+from rl.sensor_net import SensorActorCritic
+from rl.sensor_obs import difference_reward, residual_age, sensor_observation
 from rl.train_config import PPOConfig
 
 
-def build_network(scenario: Scenario, cfg: PPOConfig) -> ActorCritic:
-    return ActorCritic(scenario.num_uavs, scenario.num_sensors, hidden=cfg.hidden,
-                       layers=cfg.layers, lstm_hidden=cfg.lstm_hidden, use_lstm=cfg.use_lstm,
-                       mean_field=cfg.mean_field, shared=cfg.shared, embedding=cfg.embedding,
-                       init_log_std=cfg.init_log_std,
-                       extra_obs=scenario.num_sensors if cfg.link_obs else 0)
+def build_network(scenario: Scenario, cfg: PPOConfig) -> ActorCritic | SensorActorCritic:
+    if cfg.arch == "sensor":
+        return SensorActorCritic(scenario.num_uavs, scenario.num_sensors, encoder=cfg.encoder,
+                                 hidden=cfg.hidden, layers=cfg.layers,
+                                 lstm_hidden=cfg.lstm_hidden, use_lstm=cfg.use_lstm,
+                                 mean_field=cfg.mean_field, embedding=cfg.embedding,
+                                 init_log_std=cfg.init_log_std, speed_bias=cfg.speed_bias)
+    net = ActorCritic(scenario.num_uavs, scenario.num_sensors, hidden=cfg.hidden,
+                      layers=cfg.layers, lstm_hidden=cfg.lstm_hidden, use_lstm=cfg.use_lstm,
+                      mean_field=cfg.mean_field, shared=cfg.shared,
+                      embedding=max(cfg.embedding, 1), init_log_std=cfg.init_log_std,
+                      extra_obs=scenario.num_sensors if cfg.link_obs else 0)
+    with torch.no_grad():
+        net.actor_c.out.bias[..., 1] = cfg.speed_bias
+    return net
 
 
-def observe(core: SwarmCore, link_obs: bool = False) -> torch.Tensor:
-    """(1, I, B, obs_dim): the core's observations as one time step, agent axis second; with
+def flat_observation(core: SwarmCore, link_obs: bool = False) -> np.ndarray:
+    """(B, I, obs_dim) the paper's flat observation (:meth:`SwarmCore.observations`); with
     ``link_obs`` followed by p_link(d_ij) from each UAV to every sensor (J more features)."""
     obs = core.observations()
     if link_obs:
         diff = core.state.pos[:, :, None, :] - core.sensors[None, None, :, :]
         link = core.p_link(np.sqrt((diff * diff).sum(-1))).astype(np.float32)
         obs = np.concatenate([obs, link], axis=-1)
+    return obs
+
+
+def observe(core: SwarmCore, cfg: PPOConfig, choice: np.ndarray | None = None) -> torch.Tensor:
+    """(1, I, B, obs_dim): the network input of this slot as one time step, agent axis second.
+    ``choice`` (B, I): the sensors announced in this slot's previous round (arch = sensor)."""
+    obs = (sensor_observation(core, choice) if cfg.arch == "sensor"
+           else flat_observation(core, cfg.link_obs))
     return torch.from_numpy(obs).permute(1, 0, 2).unsqueeze(0)
 
 
-def env_action(u: torch.Tensor, sensor: torch.Tensor, v_max: float,
+def act(net: torch.nn.Module, core: SwarmCore, cfg: PPOConfig, state: Any,
+        gen: torch.Generator | None, deterministic: bool = False) -> dict[str, Any]:
+    """One slot's decision of every UAV: ``announce_rounds`` announce-and-revise rounds (each
+    UAV picks a sensor seeing the others' previous picks; no state is advanced), then the
+    action from the last round's observation. Returns the network input ``obs``, the raw
+    action ``u`` and ``sensor``, ``logp``, ``value`` (all one time step, agent axis second),
+    the next ``state`` and the core's ``action`` (heading, speed, sensor), each (B, I)."""
+    obs = observe(core, cfg)
+    for _ in range(cfg.announce_rounds):
+        dist, _, _ = net(obs, state)
+        claim = dist.logits.argmax(-1) if deterministic else dist.sample_sensor(gen)
+        obs = observe(core, cfg, choice=claim[0].T.numpy())
+    dist, value, state = net(obs, state)
+    u, sensor = dist.mode() if deterministic else dist.sample(gen)
+    return {"obs": obs, "u": u, "sensor": sensor, "logp": dist.log_prob(u, sensor),
+            "value": value, "state": state,
+            "action": env_action(core, u[0], sensor[0], cfg.heading)}
+
+
+def env_action(core: SwarmCore, u: torch.Tensor, sensor: torch.Tensor, heading: str = "absolute",
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One step's (I, B) actions -> the core's (B, I) heading, speed, sensor arrays."""
-    heading, speed = to_env_action(u.double(), v_max)
-    return heading.T.numpy(), speed.T.numpy(), sensor.T.numpy()
+    """One step's (I, B) actions -> the core's (B, I) heading, speed, sensor arrays. A
+    ``relative`` heading is measured from the bearing of the chosen sensor."""
+    angle, speed = to_env_action(u.double(), core.scenario.v_max)
+    angle, sensor_np = angle.T.numpy(), sensor.T.numpy()
+    if heading == "relative":
+        delta = core.sensors[sensor_np] - core.state.pos
+        angle = angle + np.arctan2(delta[..., 1], delta[..., 0])
+    return angle, speed.T.numpy(), sensor_np
 
 
 class PPOTrainer:
@@ -69,6 +116,7 @@ class PPOTrainer:
         # ---- simulator, networks, optimiser ----
         self.core = SwarmCore(scenario, cfg.num_envs)
         self.net = build_network(scenario, cfg)
+        self.value_norm = RunningMeanStd() if cfg.value_norm else None
         # fused: one kernel over all parameters (measured 2-3x faster than the default here)
         self.opt = torch.optim.Adam(self.net.parameters(), lr=cfg.lr, eps=cfg.adam_eps,
                                     fused=True)
@@ -79,32 +127,40 @@ class PPOTrainer:
     def episodes_per_iteration(self) -> int:
         return self.cfg.num_envs
 
+    def _denormalise(self, value: torch.Tensor) -> torch.Tensor:
+        return value if self.value_norm is None else self.value_norm.denormalise(value)
+
     # ----- 1. rollout ----------------------------------------------------------------------
     @torch.no_grad()
     def collect(self) -> tuple[Rollout, np.ndarray]:
-        core, net, sc = self.core, self.net, self.scenario
-        steps, batch = sc.episode_slots, self.cfg.num_envs
+        core, net, sc, cfg = self.core, self.net, self.scenario, self.cfg
+        steps, batch = sc.episode_slots, cfg.num_envs
         core.reset(self.env_rng)
         state = net.initial_state(batch)
         rec: dict[str, list[torch.Tensor]] = {k: [] for k in
                                                ("obs", "u", "sensor", "logp", "value", "h", "c")}
         costs = np.empty((steps, batch))
+        rewards = np.empty((steps, sc.num_uavs, batch), dtype=np.float32)
         for t in range(steps):
-            obs = observe(core, self.cfg.link_obs)
             rec["h"].append(state[0])
             rec["c"].append(state[1])
-            dist, value, state = net(obs, state)
-            u, sensor = dist.sample(self.gen)
-            logp = dist.log_prob(u, sensor)
-            costs[t] = core.step(*env_action(u[0], sensor[0], sc.v_max)).cost
-            for k, v in (("obs", obs), ("u", u), ("sensor", sensor), ("logp", logp),
-                         ("value", value)):
-                rec[k].append(v[0])
+            step = act(net, core, cfg, state, self.gen)
+            state = step["state"]
+            removable = residual_age(core).copy()  # what a delivery removes, before the slot
+            res = core.step(*step["action"])
+            costs[t] = res.cost
+            if cfg.reward == "difference":
+                rewards[t] = difference_reward(removable, step["action"][2], res.success,
+                                               core.aoi_scale).T
+            else:
+                rewards[t] = (-res.cost / core.aoi_scale)[None, :]
+            step["value"] = self._denormalise(step["value"])
+            for k in ("obs", "u", "sensor", "logp", "value"):
+                rec[k].append(step[k][0])
         starts = torch.zeros(steps, batch, dtype=torch.bool)
         starts[0] = True
-        reward = torch.from_numpy(-costs / core.aoi_scale).float()
-        roll = Rollout(**{k: torch.stack(v) for k, v in rec.items()}, reward=reward,
-                       starts=starts)
+        roll = Rollout(**{k: torch.stack(v) for k, v in rec.items()},
+                       reward=torch.from_numpy(rewards), starts=starts)
         return roll, costs
 
     # ----- 2. advantages -------------------------------------------------------------------
@@ -112,17 +168,19 @@ class PPOTrainer:
         steps, agents, batch = roll.sensor.shape
         dones = torch.zeros(steps, 1, batch, dtype=torch.bool)
         dones[-1] = True  # the horizon: nothing to bootstrap
-        rewards = roll.reward[:, None, :].expand(steps, agents, batch)
-        roll.advantages, roll.returns = gae(rewards, roll.value, dones,
+        roll.advantages, roll.returns = gae(roll.reward, roll.value, dones,
                                             torch.zeros(agents, batch), self.cfg.gamma,
                                             self.cfg.gae_lambda)
+        if self.value_norm is not None:
+            self.value_norm.update(roll.returns)
 
     # ----- 3. update -----------------------------------------------------------------------
     def update(self, roll: Rollout) -> dict[str, float]:
         cfg, net = self.cfg, self.net
         seqs = to_sequences(roll, cfg.sequence_length(roll.sensor.shape[0]))
         sums: dict[str, float] = {}
-        n = 0
+        n = epochs_run = 0
+        stop = False
         for _epoch in range(cfg.epochs):
             perm = torch.randperm(seqs.count, generator=self.gen)
             for idx in perm.chunk(cfg.num_minibatches):
@@ -130,13 +188,18 @@ class PPOTrainer:
                 dist, value, _ = net(mb.obs, (mb.h0, mb.c0), mb.starts)
                 logp = dist.log_prob(mb.u, mb.sensor)
                 pg, stats = ppo_clip_loss(logp, mb.logp, normalise(mb.advantages), cfg.clip)
-                v_loss = 0.5 * (value - mb.returns).pow(2)
+                target = (mb.returns if self.value_norm is None
+                          else self.value_norm.normalise(mb.returns))
+                v_loss = 0.5 * (value - target).pow(2)
                 entropy = dist.entropy(cfg.entropy_mode)
                 per_agent = (pg + cfg.vf_coef * v_loss - cfg.ent_coef * entropy).mean(dim=(0, 2))
-                loss = per_agent.mean() if cfg.shared else per_agent.sum()
+                loss = per_agent.mean() if net.shared else per_agent.sum()
                 self.opt.zero_grad(set_to_none=True)
                 loss.backward()
-                clip_grad_per_agent(net, cfg.max_grad_norm)
+                if isinstance(net, ActorCritic):
+                    clip_grad_per_agent(net, cfg.max_grad_norm)
+                else:
+                    torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
                 self.opt.step()
                 with torch.no_grad():
                     for k, v in (("pg_loss", pg.mean()), ("v_loss", v_loss.mean()),
@@ -147,7 +210,14 @@ class PPOTrainer:
                                  ("clip_fraction", stats.clip_fraction)):
                         sums[k] = sums.get(k, 0.0) + float(v)
                 n += 1
+                if cfg.target_kl and stats.approx_kl > 1.5 * cfg.target_kl:
+                    stop = True  # the policy moved far enough from the one that acted
+                    break
+            epochs_run += 1
+            if stop:
+                break
         out = {k: v / n for k, v in sums.items()}
+        out["epochs_run"] = epochs_run
         var = float(roll.returns.var())
         out["explained_var"] = (float("nan") if var == 0 else
                                 1.0 - float((roll.returns - roll.value).var()) / var)
@@ -171,6 +241,7 @@ class PPOTrainer:
     # ----- checkpoints ---------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
         return {"net": self.net.state_dict(), "opt": self.opt.state_dict(),
+                "value_norm": None if self.value_norm is None else self.value_norm.state_dict(),
                 "env_rng": self.env_rng.bit_generator.state, "gen": self.gen.get_state(),
                 "torch_rng": torch.get_rng_state(), "episodes_done": self.episodes_done,
                 "iteration": self.iteration}
@@ -178,6 +249,8 @@ class PPOTrainer:
     def load_state_dict(self, s: dict[str, Any]) -> None:
         self.net.load_state_dict(s["net"])
         self.opt.load_state_dict(s["opt"])
+        if self.value_norm is not None:
+            self.value_norm.load_state_dict(s["value_norm"])
         self.env_rng.bit_generator.state = s["env_rng"]
         self.gen.set_state(s["gen"])
         torch.set_rng_state(s["torch_rng"])
@@ -185,5 +258,4 @@ class PPOTrainer:
 
     def policy(self, name: str = "mfhppo") -> Any:
         from rl.learned import PPOPolicy
-        return PPOPolicy(self.net, self.scenario.v_max, self.cfg.deterministic_eval, name,
-                         link_obs=self.cfg.link_obs)
+        return PPOPolicy(self.net, self.cfg, self.cfg.deterministic_eval, name)

@@ -37,3 +37,37 @@ def normalise(x: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
     if x.numel() < 2:
         return x - x.mean()
     return (x - x.mean()) / (x.std() + eps)
+
+
+class RunningMeanStd:
+    """Running mean and variance of the critic's targets over every update so far (Chan et
+    al.'s parallel update), for MAPPO's value normalisation: the critic predicts
+    (return - mean) / std, and the rollout's values are de-normalised for GAE."""
+
+    def __init__(self, eps: float = 1e-4) -> None:
+        self.mean, self.var, self.count = 0.0, 1.0, eps
+
+    def update(self, x: torch.Tensor) -> None:
+        n = x.numel()
+        mean, var = float(x.mean()), float(x.var(unbiased=False))
+        delta, total = mean - self.mean, self.count + n
+        self.mean += delta * n / total
+        self.var = (self.var * self.count + var * n + delta * delta * self.count * n / total
+                    ) / total
+        self.count = total
+
+    @property
+    def std(self) -> float:
+        return max(self.var, 1e-8) ** 0.5
+
+    def normalise(self, x: torch.Tensor) -> torch.Tensor:
+        return (x - self.mean) / self.std
+
+    def denormalise(self, x: torch.Tensor) -> torch.Tensor:
+        return x * self.std + self.mean
+
+    def state_dict(self) -> dict[str, float]:
+        return {"mean": self.mean, "var": self.var, "count": self.count}
+
+    def load_state_dict(self, s: dict[str, float]) -> None:
+        self.mean, self.var, self.count = s["mean"], s["var"], s["count"]

@@ -13,20 +13,55 @@ from mfg.config import UserInputError, Validated, from_mapping, merge, setting
 
 # The hybrid policy's entropy: the joint's (sum) or the paper's product of the two heads'.
 ENTROPY_MODES = ("sum", "product")
+# Network architectures: the sensor-centric shared network (rl.sensor_net) or the paper's
+# literal flat observation and MLP heads (rl.actor_critic).
+ARCHITECTURES = ("sensor", "flat")
+# Rewards: each UAV's exact one-slot counterfactual of the team cost, or the team's -c(t).
+REWARDS = ("difference", "team")
+# The heading output: relative to the bearing of the chosen sensor, or an absolute angle.
+HEADINGS = ("relative", "absolute")
 
 
 @dataclass(frozen=True)
 class PPOConfig(Validated):
     """MF-HPPO and its PPO baselines (paper §V, Table II)."""
 
+    arch: str = setting("sensor", "Network: 'sensor' = per-sensor features, a shared"
+                        " permutation-equivariant encoder and a sensor-scoring head"
+                        " (rl/sensor_net.py); 'flat' = the paper's literal flat observation"
+                        " with MLP heads over J outputs (rl/actor_critic.py).",
+                        choices=ARCHITECTURES, source="ours (issue 10), docs/rl.md")
+    encoder: int = setting(16, "Width of the per-sensor encoder (arch = sensor).", lo=1,
+                           hi=4096, source="ours, measured")
+    reward: str = setting("difference", "Per-UAV reward: 'difference' = the exact one-slot"
+                          " counterfactual of the team cost (the age UAV i's delivery removed"
+                          " when it alone delivered that sensor), 'team' = -c(t) for every UAV"
+                          " (the paper). The reported metric is the swarm's AoI either way.",
+                          choices=REWARDS, source="ours (issue 10), docs/rl.md")
+    value_norm: bool = setting(True, "Normalise the critic's targets by running mean and std"
+                               " (MAPPO's value normalisation).", source="MAPPO")
+    target_kl: float = setting(0.01, "Stop the epoch loop once a minibatch's approximate KL"
+                               " exceeds 1.5 x this; 0 = never stop early.", lo=0.0, hi=10.0,
+                               source="Stable-Baselines3 / CleanRL")
+    heading: str = setting("relative", "Heading output: 'relative' = angle from the bearing to"
+                           " the chosen sensor (0 flies toward it), 'absolute' = the angle"
+                           " itself.", choices=HEADINGS, source="ours (issue 10)")
+    speed_bias: float = setting(-3.0, "Initial bias of the raw speed output (speed = v_max"
+                                " sigmoid(u)): -3 starts near hovering (0.05 v_max).",
+                                lo=-20.0, hi=20.0, source="ours, measured (issue 10)")
+    announce_rounds: int = setting(0, "Announce-and-revise rounds inside a slot: each UAV"
+                                   " broadcasts its chosen sensor (the paper's beacon) and"
+                                   " chooses again seeing the others' announcements (arch ="
+                                   " sensor).", lo=0, hi=16, source="ours (issue 10)")
     use_lstm: bool = setting(True, "LSTM state layer before the heads (paper §V-D).",
                              source="paper §V-D")
     mean_field: bool = setting(True, "Mean field of the other UAVs' last actions in the actors'"
                                " input and the critic (Yang et al. 2018).", source="paper eq. 35")
-    shared: bool = setting(False, "One network for all UAVs with an agent embedding (parameter"
-                           " sharing) instead of per-agent networks.", source="ours")
-    embedding: int = setting(8, "Agent-embedding size when shared = true.", lo=1, hi=1024,
-                             source="ours")
+    shared: bool = setting(True, "One network for all UAVs (parameter sharing, MAPPO-style)"
+                           " instead of per-agent networks (arch = flat only).",
+                           source="MAPPO; ours, measured")
+    embedding: int = setting(0, "Agent-embedding size of a shared network, 0 = none.", lo=0,
+                             hi=1024, source="ours")
     link_obs: bool = setting(False, "Append each UAV's link probability p_link(d_ij) to every"
                              " sensor to its observation (the UAV knows where the sensors"
                              " are; SwarmCore's observation has only its own position).",
@@ -35,12 +70,12 @@ class PPOConfig(Validated):
                           hi=65536, source="ours, measured (paper: 256), docs/rl.md")
     layers: int = setting(2, "Hidden layers of actors and critic.", lo=1, hi=16,
                           source="paper Table II")
-    lstm_hidden: int = setting(32, "LSTM state size (the paper does not give it).", lo=1,
+    lstm_hidden: int = setting(64, "LSTM state size (the paper does not give it).", lo=1,
                                hi=65536, source="ours, measured, docs/rl.md")
     init_log_std: float = setting(0.0, "Initial log-std of the continuous head (raw units).",
                                   lo=-10.0, hi=5.0, source="CleanRL")
-    lr: float = setting(1e-3, "Adam learning rate (actors, critic, LSTM).", lo=0.0, lo_open=True,
-                        hi=1.0, source="ours, measured (paper: 3e-4), docs/rl.md")
+    lr: float = setting(3e-4, "Adam learning rate (actors, critic, LSTM).", lo=0.0, lo_open=True,
+                        hi=1.0, source="paper Table II")
     adam_eps: float = setting(1e-5, "Adam epsilon.", lo=0.0, lo_open=True, hi=1.0,
                               source="CleanRL")
     gamma: float = setting(0.9, "Discount factor.", lo=0.0, hi=1.0,
@@ -49,7 +84,8 @@ class PPOConfig(Validated):
                                 source="ours, measured (CleanRL: 0.95)")
     clip: float = setting(0.2, "PPO clip threshold epsilon.", lo=0.0, lo_open=True, hi=10.0,
                           source="paper Table II")
-    epochs: int = setting(8, "PPO epochs per rollout.", lo=1, hi=1000, source="paper Table II")
+    epochs: int = setting(4, "PPO epochs per rollout.", lo=1, hi=1000,
+                          source="ours, measured (paper: 8)")
     num_minibatches: int = setting(4, "Minibatches per epoch (sequences of seq_len slots).",
                                    lo=1, hi=100000, source="paper Table II (read as 4 minibatches)")
     seq_len: int = setting(0, "Slots per training sequence, 0 for the whole episode; must divide"
@@ -73,6 +109,17 @@ class PPOConfig(Validated):
         """Slots per training sequence: ``seq_len``, or the whole episode when it is 0."""
         return self.seq_len or episode_slots
 
+    def check(self) -> None:
+        if self.arch == "sensor" and not self.shared:
+            raise UserInputError("shared = false (per-agent networks) needs arch = 'flat': the"
+                                 " sensor-centric network is one network for every UAV")
+        if self.arch == "flat" and self.announce_rounds:
+            raise UserInputError(f"announce_rounds = {self.announce_rounds} needs arch ="
+                                 " 'sensor' (the flat observation has no announcements)")
+        if self.arch == "sensor" and self.link_obs:
+            raise UserInputError("link_obs = true applies to arch = 'flat' (the sensor-centric"
+                                 " observation has the links already)")
+
     def check_scenario(self, episode_slots: int) -> None:
         if episode_slots % self.sequence_length(episode_slots):
             raise UserInputError(f"seq_len = {self.seq_len} must divide episode_slots ="
@@ -89,14 +136,29 @@ PPO_ALGOS: dict[str, dict[str, Any]] = {
     "ppo": {"use_lstm": False, "mean_field": False},
 }
 
+# The paper's literal design (flat observation, per-agent networks, team reward, absolute
+# heading from a standing start): the ablation baseline of docs/rl.md, with the PPO settings
+# this project measured for it before the sensor-centric design.
+LITERAL = {"arch": "flat", "shared": False, "embedding": 8, "reward": "team",
+           "value_norm": False, "target_kl": 0.0, "heading": "absolute", "speed_bias": 0.0,
+           "lstm_hidden": 32, "lr": 1e-3, "epochs": 8}
+
 PRESETS: dict[str, dict[str, Any]] = {
     "default": {},
-    # Table II of the paper; "mini batch size 4" of a 40-slot rollout read as 4 minibatches of
-    # 10-slot sequences (each starting from its recorded LSTM state), one episode per iteration.
+    "literal": LITERAL,
+    # Table II of the paper on the sensor-centric network; "mini batch size 4" of a 40-slot
+    # rollout read as 4 minibatches of 10-slot sequences (each starting from its recorded LSTM
+    # state), one episode per iteration; "2 x 256" are the heads and the LSTM (the per-sensor
+    # encoder keeps its own width).
     "paper": {"lr": 3e-4, "hidden": 256, "layers": 2, "lstm_hidden": 256, "clip": 0.2,
               "gamma": 0.99, "gae_lambda": 0.95, "epochs": 8, "num_envs": 1, "num_minibatches": 4,
               "seq_len": 10,
               "vf_coef": 0.2, "ent_coef": 3.0, "entropy_mode": "product"},
+    # The paper's Table II on its literal design (what this project ran before issue 10).
+    "paper-literal": {**LITERAL, "lr": 3e-4, "hidden": 256, "layers": 2, "lstm_hidden": 256,
+                      "clip": 0.2, "gamma": 0.99, "gae_lambda": 0.95, "epochs": 8,
+                      "num_envs": 1, "num_minibatches": 4, "seq_len": 10, "vf_coef": 0.2,
+                      "ent_coef": 3.0, "entropy_mode": "product"},
 }
 PAPER_EPISODES = 3000
 
@@ -123,7 +185,7 @@ class DQNConfig(Validated):
                           source="ours (as the PPO default; paper: 256)")
     layers: int = setting(2, "Hidden layers of the Q-network.", lo=1, hi=16,
                           source="paper Table II")
-    lr: float = setting(1e-3, "Adam learning rate.", lo=0.0, lo_open=True, hi=1.0,
+    lr: float = setting(3e-4, "Adam learning rate.", lo=0.0, lo_open=True, hi=1.0,
                         source="ours, measured")
     gamma: float = setting(0.9, "Discount factor.", lo=0.0, hi=1.0, source="ours")
     buffer_size: int = setting(20000, "Replay buffer capacity, slots (each holds all UAVs).",

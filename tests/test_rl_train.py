@@ -59,10 +59,14 @@ TINY = Scenario(num_uavs=3, num_sensors=5, area=400.0, episode_slots=8, seed=1)
                                             shared=True, num_envs=2, epochs=2, seq_len=8,
                                             num_minibatches=2),
                             seed),
+    lambda seed: PPOTrainer(TINY, PPOConfig(arch="flat", shared=False, reward="team",
+                                            value_norm=False, hidden=16, lstm_hidden=8,
+                                            num_envs=2, seq_len=4, num_minibatches=2,
+                                            epochs=2), seed),
     lambda seed: DQNTrainer(TINY, DQNConfig(hidden=16, num_envs=2, learning_starts=16,
                                             batch_size=8, train_every=1, target_update=3),
                             seed, 12),
-], ids=["mfhppo", "ppo-shared", "madqn"])
+], ids=["mfhppo", "ppo", "mfhppo-literal", "madqn"])
 def test_same_seed_same_run_and_state_round_trip(make):
     def rows(tr, n):
         return [{k: v for k, v in tr.iterate().items() if k not in ("agent_steps_per_s",
@@ -87,18 +91,20 @@ def test_link_observation_option():
     """ppo.link_obs appends p_link(distance) from each UAV to every sensor; the policy built
     from a trainer with it acts on the same extended observation."""
     from rl.core import SwarmCore
-    from rl.mfhppo import observe
+    from rl.mfhppo import flat_observation
 
     core = SwarmCore(TINY, 3)
     core.reset(np.random.default_rng(0))
-    base, ext = observe(core), observe(core, link_obs=True)
+    base = torch.from_numpy(flat_observation(core)).permute(1, 0, 2)[None]
+    ext = torch.from_numpy(flat_observation(core, link_obs=True)).permute(1, 0, 2)[None]
     assert ext.shape[-1] == base.shape[-1] + TINY.num_sensors
     assert torch.equal(ext[..., :base.shape[-1]], base)
     d = np.linalg.norm(core.state.pos[1, 2] - core.sensors[3])
     assert float(ext[0, 2, 1, base.shape[-1] + 3]) == pytest.approx(float(core.p_link(d)),
                                                                     rel=1e-6)
-    trainer = PPOTrainer(TINY, PPOConfig(hidden=16, lstm_hidden=8, num_envs=2, seq_len=8,
-                                         num_minibatches=1, epochs=1, link_obs=True), 0)
+    trainer = PPOTrainer(TINY, PPOConfig(arch="flat", hidden=16, lstm_hidden=8, num_envs=2,
+                                         seq_len=8, num_minibatches=1, epochs=1,
+                                         link_obs=True), 0)
     trainer.iterate()
     res = evaluate(trainer.policy(), TINY, 4, seed=0)
     assert np.isfinite(res.mean)

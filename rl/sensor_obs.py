@@ -1,0 +1,118 @@
+"""The sensor-centric observation of the learners and their per-UAV reward.
+
+Each UAV i sees, for every sensor j, a row of ``SENSOR_FEATURES`` (what a UAV knows from the
+paper's beacons: the sensors' positions, their ages, the other UAVs' choices), and one row of
+``CONTEXT_FEATURES`` about itself. As one flat float32 vector per UAV (the layout a
+PettingZoo ``Box`` carries, and what the rollout buffers store):
+
+    obs[i] = [x_i1 (F), x_i2 (F), ..., x_iJ (F), context_i (C)]      length J F + C
+
+so ``obs[..., :J*F].reshape(..., J, F)`` recovers the per-sensor rows. Every entry is scaled to
+about [-1, 1]. The features, with ``A_j`` the age, ``S_j`` the newest sample's age (0 under
+generate-at-will), ``p_ij`` the link probability from UAV i's position, ``scale`` the largest
+age an episode can reach:
+
+- ``age`` A_j / scale; ``residual`` (A_j - S_j) / scale, the age a delivery removes;
+- ``link`` p_ij; ``gain`` c_poll p_ij (A_j - S_j) / scale, the expected age removed by polling
+  j from here while hovering (the max-weight score);
+- ``dx``, ``dy``, ``dist``: sensor j relative to UAV i, / L;
+- ``others``: the share of the other UAVs that chose j (their last polls, or this slot's
+  announced claims during announce rounds); ``outbid``: 1 when some other UAV that chose j has
+  a better link to it than UAV i (it would keep j under the announce rule).
+
+Context: own position / L, t / T, the continuous mean field of the others' last actions (mean
+cos and sin of the heading while moving, mean speed / v_max), the mean age / scale, own last
+speed / v_max.
+
+All arrays are built with numpy over the whole batch (B, I, J) at once, no Python loops.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rl.core import SwarmCore
+
+SENSOR_FEATURES = ("age", "residual", "link", "gain", "dx", "dy", "dist", "others", "outbid")
+CONTEXT_FEATURES = ("x", "y", "t", "mf_cos", "mf_sin", "mf_speed", "mean_age", "own_speed")
+# The features that carry the other UAVs' choices (zeroed when the mean field is switched off).
+MEAN_FIELD_SENSOR = ("others", "outbid")
+MEAN_FIELD_CONTEXT = ("mf_cos", "mf_sin", "mf_speed")
+
+
+def obs_size(num_sensors: int) -> int:
+    """Length of one UAV's flat sensor-centric observation."""
+    return num_sensors * len(SENSOR_FEATURES) + len(CONTEXT_FEATURES)
+
+
+def distances(core: SwarmCore) -> np.ndarray:
+    """(B, I, J) horizontal distances from every UAV to every sensor."""
+    diff = core.sensors[None, None, :, :] - core.state.pos[:, :, None, :]
+    return np.sqrt(np.einsum("bijk,bijk->bij", diff, diff))
+
+
+def residual_age(core: SwarmCore) -> np.ndarray:
+    """(B, J) the age a delivery removes: A_j, or A_j - S_j under Poisson sampling."""
+    st = core.state
+    return st.aoi if st.sample_age is None else st.aoi - st.sample_age
+
+
+def choice_features(choice: np.ndarray, link: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(``others``, ``outbid``), each (B, I, J), from every UAV's chosen sensor ``choice``
+    (B, I) (-1: none) and the links ``link`` (B, I, J)."""
+    b, n, j = link.shape
+    chose = np.zeros((b, n, j), dtype=bool)
+    has = choice >= 0
+    bi = np.nonzero(has)
+    chose[bi[0], bi[1], choice[has]] = True
+    count = chose.sum(axis=1, keepdims=True)  # (B, 1, J)
+    others = (count - chose) / max(n - 1, 1)
+    # Best and second-best link among the UAVs that chose j: UAV i is outbid on j when the
+    # best link among the *others* that chose j beats its own.
+    claimed_link = np.where(chose, link, -1.0)
+    order = np.sort(claimed_link, axis=1)
+    best, second = order[:, -1:, :], (order[:, -2:-1, :] if n > 1 else np.full_like(
+        order[:, -1:, :], -1.0))
+    best_other = np.where(chose & (claimed_link >= best), second, best)
+    outbid = best_other > link
+    return others.astype(np.float32), outbid.astype(np.float32)
+
+
+def sensor_observation(core: SwarmCore, choice: np.ndarray | None = None,
+                       dist: np.ndarray | None = None) -> np.ndarray:
+    """(B, I, J F + C) float32 flat observations (layout in the module doc). ``choice``: the
+    other UAVs' announced sensors (B, I), default their last polls."""
+    st, sc = core.state, core.scenario
+    b, n, j = core.batch_size, core.num_uavs, core.num_sensors
+    scale = core.aoi_scale
+    if dist is None:
+        dist = distances(core)
+    link = core.p_link(dist)
+    age = np.broadcast_to((st.aoi / scale)[:, None, :], (b, n, j))
+    resid = np.broadcast_to((residual_age(core) / scale)[:, None, :], (b, n, j))
+    rel = (core.sensors[None, None, :, :] - st.pos[:, :, None, :]) / sc.area
+    others, outbid = choice_features(st.sensor if choice is None else choice, link)
+    rows = np.stack([age, resid, link, sc.poll_capacity * link * resid, rel[..., 0],
+                     rel[..., 1], dist / sc.area, others, outbid], axis=-1).astype(np.float32)
+    mf = core.mean_field()[..., :3]  # (B, I, 3): the continuous part of the mean field
+    ctx = np.concatenate([
+        st.pos / sc.area, np.full((b, n, 1), st.t / sc.episode_slots), mf,
+        np.broadcast_to((st.aoi.mean(axis=1) / scale)[:, None, None], (b, n, 1)),
+        (st.speed / sc.v_max)[..., None]], axis=-1).astype(np.float32)
+    return np.concatenate([rows.reshape(b, n, j * len(SENSOR_FEATURES)), ctx], axis=-1)
+
+
+def difference_reward(residual_before: np.ndarray, sensor: np.ndarray, success: np.ndarray,
+                      scale: float) -> np.ndarray:
+    """(B, I) the exact one-slot counterfactual of the team cost, per UAV: how much lower the
+    sum of the ages is after the slot because UAV i polled (in units of ``scale``).
+
+    UAV i's delivery of sensor j sets A_j to S_j + dt instead of A_j + dt, so it removes
+    ``residual_before`` (A_j - S_j) from the sum, unless another UAV delivered j as well, in
+    which case removing UAV i changes nothing. ``residual_before``: (B, J) before the slot."""
+    b, n = sensor.shape
+    delivered = np.zeros(residual_before.shape, dtype=np.int64)
+    rows = np.broadcast_to(np.arange(b)[:, None], (b, n))
+    np.add.at(delivered, (rows[success], sensor[success]), 1)
+    alone = success & (delivered[rows, sensor] == 1)
+    return np.where(alone, residual_before[rows, sensor], 0.0) / scale

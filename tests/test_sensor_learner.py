@@ -1,0 +1,199 @@
+"""The sensor-centric learner's parts: the observation's layout and values, the difference
+reward against a brute-force counterfactual, the network's permutation equivariance, the
+conditional hybrid log-probability against torch.distributions, the recorded-state sequences,
+value normalisation and the announce rounds."""
+
+import numpy as np
+import pytest
+import torch
+
+from mfg.scenario import Scenario
+from rl.buffer import Rollout, to_sequences
+from rl.core import SwarmCore
+from rl.mfhppo import act, build_network, observe
+from rl.ppo import RunningMeanStd
+from rl.sensor_net import SensorActorCritic
+from rl.sensor_obs import (CONTEXT_FEATURES, SENSOR_FEATURES, difference_reward, obs_size,
+                           residual_age, sensor_observation)
+from rl.train_config import PPOConfig
+
+torch.set_num_threads(1)
+SC = Scenario(num_uavs=4, num_sensors=7, area=500.0, episode_slots=8, seed=2)
+F, C = len(SENSOR_FEATURES), len(CONTEXT_FEATURES)
+
+
+def _core(batch=3, scenario=SC, seed=0, slots=2):
+    core = SwarmCore(scenario, batch)
+    rng = np.random.default_rng(seed)
+    core.reset(rng)
+    for _ in range(slots):  # some history: last polls, speeds and headings
+        shape = (batch, scenario.num_uavs)
+        core.step(rng.uniform(-3, 3, shape), rng.uniform(0, scenario.v_max, shape),
+                  rng.integers(0, scenario.num_sensors, shape))
+    return core
+
+
+def test_observation_layout_and_values():
+    core = _core()
+    obs = sensor_observation(core)
+    b, i, j = 2, 3, 5
+    assert obs.shape == (3, SC.num_uavs, obs_size(SC.num_sensors)) and obs.dtype == np.float32
+    row = dict(zip(SENSOR_FEATURES, obs[b, i, j * F:(j + 1) * F], strict=True))
+    ctx = dict(zip(CONTEXT_FEATURES, obs[b, i, SC.num_sensors * F:], strict=True))
+    st, scale = core.state, core.aoi_scale
+    d = np.linalg.norm(core.sensors[j] - st.pos[b, i])
+    assert row["age"] == pytest.approx(st.aoi[b, j] / scale, rel=1e-6)
+    assert row["link"] == pytest.approx(float(core.p_link(d)), rel=1e-6)
+    assert row["gain"] == pytest.approx(float(core.p_link(d)) * st.aoi[b, j] / scale, rel=1e-5)
+    assert row["dx"] == pytest.approx((core.sensors[j, 0] - st.pos[b, i, 0]) / SC.area,
+                                      rel=1e-5)
+    assert row["dist"] == pytest.approx(d / SC.area, rel=1e-5)
+    others = sum(st.sensor[b, k] == j for k in range(SC.num_uavs) if k != i)
+    assert row["others"] == pytest.approx(others / (SC.num_uavs - 1))
+    assert ctx["x"] == pytest.approx(st.pos[b, i, 0] / SC.area, rel=1e-6)
+    assert ctx["t"] == pytest.approx(st.t / SC.episode_slots)
+    assert ctx["own_speed"] == pytest.approx(st.speed[b, i] / SC.v_max, rel=1e-6)
+
+
+def test_outbid_marks_a_better_link_among_the_others_claims():
+    core = _core(batch=1)
+    link = core.p_link(np.linalg.norm(core.sensors[None, None] - core.state.pos[:, :, None],
+                                      axis=-1))
+    choice = np.zeros((1, SC.num_uavs), dtype=np.int64)  # everyone claims sensor 0
+    obs = sensor_observation(core, choice=choice)
+    outbid = obs[0, :, SENSOR_FEATURES.index("outbid")]  # sensor 0's column
+    best = int(np.argmax(link[0, :, 0]))
+    for i in range(SC.num_uavs):
+        assert outbid[i] == (0.0 if i == best else 1.0)
+    others = obs[0, :, SENSOR_FEATURES.index("others")]
+    np.testing.assert_allclose(others, 1.0)
+
+
+def test_difference_reward_is_the_exact_one_slot_counterfactual():
+    """Against a loop: the sum of ages after the slot without UAV i's delivery, minus with."""
+    sc = Scenario(num_uavs=6, num_sensors=5, area=300.0, seed=4, sampling_rate=0.3)
+    core = _core(batch=5, scenario=sc, seed=1)
+    removable = residual_age(core).copy()
+    aoi0, s0 = core.state.aoi.copy(), core.state.sample_age.copy()
+    rng = np.random.default_rng(3)
+    sensor = rng.integers(0, 5, (5, 6))  # 6 UAVs on 5 sensors: some double deliveries
+    res = core.step(np.zeros((5, 6)), np.zeros((5, 6)), sensor)
+    r = difference_reward(removable, sensor, res.success, core.aoi_scale)
+
+    def ages_after(success):
+        out = aoi0 + sc.slot
+        for b in range(5):
+            for i in range(6):
+                if success[b, i]:
+                    out[b, sensor[b, i]] = s0[b, sensor[b, i]] + sc.slot
+        return out.sum(axis=1)
+
+    with_all = ages_after(res.success)
+    assert res.success.sum() > 0 and (r == 0).any() and (r > 0).any()
+    for i in range(6):
+        without = res.success.copy()
+        without[:, i] = False
+        np.testing.assert_allclose(r[:, i] * core.aoi_scale, ages_after(without) - with_all,
+                                   atol=1e-9)
+
+
+def _net(**kw):
+    torch.manual_seed(0)
+    return SensorActorCritic(SC.num_uavs, SC.num_sensors, encoder=8, hidden=12,
+                             lstm_hidden=10, **kw).double()
+
+
+def test_network_is_permutation_equivariant_over_sensors():
+    net = _net()
+    obs = torch.from_numpy(sensor_observation(_core())).double().permute(1, 0, 2)[None]
+    perm = torch.randperm(SC.num_sensors, generator=torch.Generator().manual_seed(1))
+    rows = obs[..., :SC.num_sensors * F].reshape(*obs.shape[:3], SC.num_sensors, F)
+    permuted = torch.cat([rows[..., perm, :].flatten(-2), obs[..., SC.num_sensors * F:]], -1)
+    state = tuple(s.double() for s in net.initial_state(3))
+    with torch.no_grad():
+        d1, v1, _ = net(obs, state)
+        d2, v2, _ = net(permuted, state)
+    torch.testing.assert_close(d2.logits, d1.logits[..., perm])
+    torch.testing.assert_close(v2, v1)
+    # The continuous head follows its sensor: the same sensor under its new index.
+    sensor = torch.zeros(v1.shape, dtype=torch.long)
+    inverse = torch.argsort(perm)
+    torch.testing.assert_close(d2.mean_given(inverse[sensor]), d1.mean_given(sensor))
+
+
+def test_conditional_log_prob_matches_torch_distributions():
+    net = _net()
+    obs = torch.from_numpy(sensor_observation(_core())).double().permute(1, 0, 2)[None]
+    state = tuple(s.double() for s in net.initial_state(3))
+    with torch.no_grad():
+        dist, _, _ = net(obs, state)
+        u, sensor = dist.sample(torch.Generator().manual_seed(2))
+        mean = dist.mean_given(sensor)
+        ref = (torch.distributions.Categorical(logits=dist.logits).log_prob(sensor)
+               + torch.distributions.Normal(mean, dist.log_std.exp()).log_prob(u).sum(-1))
+        torch.testing.assert_close(dist.log_prob(u, sensor), ref)
+        # A different sensor moves the continuous head's mean (it is conditioned on j).
+        assert not torch.allclose(dist.mean_given((sensor + 1) % SC.num_sensors), mean)
+
+
+def test_sensor_net_sequences_resume_from_the_recorded_state():
+    net = _net()
+    steps, batch = 8, 2
+    core = SwarmCore(SC, batch)
+    core.reset(np.random.default_rng(5))
+    cfg = PPOConfig(encoder=8, hidden=12, lstm_hidden=10)
+    state = tuple(s.double() for s in net.initial_state(batch))
+    rec = {k: [] for k in ("obs", "h", "c", "value", "logp", "u", "sensor")}
+    gen = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        for _ in range(steps):
+            rec["h"].append(state[0])
+            rec["c"].append(state[1])
+            step = act(net, core, cfg, state, gen)
+            state = step["state"]
+            core.step(*step["action"])
+            for k in ("obs", "value", "logp", "u", "sensor"):
+                rec[k].append(step[k][0])
+    rec["obs"] = [o.double() for o in rec["obs"]]
+    starts = torch.zeros(steps, batch, dtype=torch.bool)
+    starts[0] = True
+    zeros = torch.zeros(steps, SC.num_uavs, batch, dtype=torch.float64)
+    roll = Rollout(reward=zeros, starts=starts, advantages=zeros, returns=zeros,
+                   **{k: torch.stack(v) for k, v in rec.items()})
+    seqs = to_sequences(roll, 4)
+    with torch.no_grad():
+        dist, value, _ = net(seqs.obs, (seqs.h0, seqs.c0), seqs.starts)
+        logp = dist.log_prob(seqs.u, seqs.sensor)
+    torch.testing.assert_close(value, seqs.value)
+    torch.testing.assert_close(logp, seqs.logp)
+
+
+def test_running_mean_std_equals_the_pooled_moments():
+    rng = np.random.default_rng(0)
+    parts = [rng.normal(3.0, 2.0, size=n) for n in (50, 7, 300)]
+    rms = RunningMeanStd(eps=0.0 + 1e-12)
+    for p in parts:
+        rms.update(torch.from_numpy(p))
+    allx = np.concatenate(parts)
+    assert rms.mean == pytest.approx(allx.mean(), rel=1e-9)
+    assert rms.var == pytest.approx(allx.var(), rel=1e-6)
+    x = torch.from_numpy(allx)
+    torch.testing.assert_close(rms.denormalise(rms.normalise(x)), x)
+
+
+def test_announce_rounds_see_the_previous_round_and_resolve_conflicts():
+    """With announcements, the last round's observation carries the other UAVs' claims; a
+    deterministic network that always picks the best-gain sensor unless outbid spreads out."""
+    cfg = PPOConfig(encoder=8, hidden=12, lstm_hidden=10, announce_rounds=2)
+    net = build_network(SC, cfg)
+    core = _core(batch=2)
+    state = net.initial_state(2)
+    with torch.no_grad():
+        step = act(net, core, cfg, state, torch.Generator().manual_seed(0))
+        plain = observe(core, cfg)
+    rows = step["obs"][0, ..., :SC.num_sensors * F].reshape(SC.num_uavs, 2, SC.num_sensors, F)
+    base = plain[0, ..., :SC.num_sensors * F].reshape(SC.num_uavs, 2, SC.num_sensors, F)
+    k = SENSOR_FEATURES.index("others")
+    # Everything but the choice features is unchanged; the claims sum to one per other UAV.
+    torch.testing.assert_close(rows[..., :k], base[..., :k])
+    torch.testing.assert_close(rows[..., k].sum(-1), torch.ones(SC.num_uavs, 2))
