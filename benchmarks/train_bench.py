@@ -1,10 +1,15 @@
-"""Seconds per MF-HPPO training episode on the paper's scenario (I = 30, J = 100, 40 slots):
-our per-agent networks computed batched, beside a straightforward implementation measured in
-the same run (one nn.Module per agent in a Python loop, the LSTM stepped slot by slot with
-nn.LSTMCell, as most public code does). Same hyper-parameters, same PPO math, one thread.
+"""Seconds per MF-HPPO training episode of the paper's literal design (flat observation,
+per-agent networks; presets ``literal`` and ``paper-literal``) on the paper's scenario
+(I = 30, J = 100, 40 slots): our per-agent networks computed batched, beside a
+straightforward implementation measured in the same run (one nn.Module per agent in a
+Python loop, the LSTM stepped slot by slot with nn.LSTMCell, as most public code does). Same
+hyper-parameters, same PPO math, one thread.
 
-    python benchmarks/train_bench.py                 # paper preset (Table II networks)
-    python benchmarks/train_bench.py --preset default
+    python benchmarks/train_bench.py                   # paper-literal (Table II networks)
+    python benchmarks/train_bench.py --preset literal
+
+(The default sensor-centric learner is one shared network: its cost is in
+``benchmarks/learner_targets.py``.)
 
 Prints seconds per episode of both, their ratio, the projected time of the paper's 3000-episode
 run, and peak memory (ru_maxrss) of our trainer, which runs first.
@@ -28,7 +33,7 @@ from rl.distributions import HybridDistribution
 from rl.gae import gae
 from rl.mfhppo import PPOTrainer, env_action
 from rl.ppo import normalise, ppo_clip_loss
-from rl.train_config import PPO_ALGOS, PRESETS, PPOConfig, resolve
+from rl.train_config import PPO_ALGOS, PPOConfig, resolve
 
 
 def mlp(inp: int, hidden: int, layers: int, out: int) -> nn.Sequential:
@@ -82,7 +87,7 @@ def naive_episode(agents, opt, core: SwarmCore, rng, gen, cfg: PPOConfig) -> Non
                 ss.append(s)
             u = torch.stack(us, 0)  # (I, B, 2)
             s = torch.stack(ss, 0)
-            heading, speed, sensor = env_action(u, s, sc.v_max)
+            heading, speed, sensor = env_action(core, u, s)
             rewards.append(torch.from_numpy(-core.step(heading, speed, sensor).cost
                                             / core.aoi_scale).float())
     reward = torch.stack(rewards)  # (T, B)
@@ -126,7 +131,7 @@ def naive_episode(agents, opt, core: SwarmCore, rng, gen, cfg: PPOConfig) -> Non
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--preset", default="paper", choices=tuple(PRESETS))
+    ap.add_argument("--preset", default="paper-literal", choices=("literal", "paper-literal"))
     ap.add_argument("--uavs", type=int, default=30)
     ap.add_argument("--sensors", type=int, default=100)
     ap.add_argument("--episodes", type=int, default=6, help="timed episodes of ours")

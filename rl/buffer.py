@@ -26,6 +26,7 @@ class Rollout:
     c: torch.Tensor  # (T, I, B, H)
     advantages: torch.Tensor | None = None  # (T, I, B)
     returns: torch.Tensor | None = None  # (T, I, B)
+    mask: torch.Tensor | None = None  # (T, I, B, J) bool: sensors excluded from the draw
 
 
 @dataclass
@@ -43,6 +44,7 @@ class Sequences:
     starts: torch.Tensor  # (L, S)
     h0: torch.Tensor
     c0: torch.Tensor
+    mask: torch.Tensor | None = None
 
     @property
     def count(self) -> int:
@@ -53,6 +55,9 @@ class Sequences:
         out = {}
         for f in fields(self):
             t = getattr(self, f.name)
+            if t is None:
+                out[f.name] = None
+                continue
             dim = 1 if f.name in ("starts", "h0", "c0") else 2
             out[f.name] = t.index_select(dim, idx)
         return Sequences(**out)
@@ -79,4 +84,5 @@ def to_sequences(r: Rollout, seq_len: int) -> Sequences:
 
     return Sequences(obs=cut(r.obs), u=cut(r.u), sensor=cut(r.sensor), logp=cut(r.logp),
                      value=cut(r.value), advantages=cut(r.advantages), returns=cut(r.returns),
-                     starts=starts, h0=state0(r.h), c0=state0(r.c))
+                     starts=starts, h0=state0(r.h), c0=state0(r.c),
+                     mask=None if r.mask is None else cut(r.mask))

@@ -113,12 +113,22 @@ class ConditionalHybridDistribution(_Entropies):
         probs = self.log_probs.exp().reshape(-1, self.logits.shape[-1])
         return torch.multinomial(probs, 1, generator=generator).view(self.logits.shape[:-1])
 
+    def sample_continuous(self, sensor: torch.Tensor,
+                          generator: torch.Generator | None = None) -> torch.Tensor:
+        mean = self.mean_given(sensor)
+        noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype)
+        return mean + self.log_std.exp() * noise
+
     def sample(self, generator: torch.Generator | None = None,
                ) -> tuple[torch.Tensor, torch.Tensor]:
         sensor = self.sample_sensor(generator)
-        mean = self.mean_given(sensor)
-        noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype)
-        return mean + self.log_std.exp() * noise, sensor
+        return self.sample_continuous(sensor, generator), sensor
+
+    def masked(self, mask: torch.Tensor) -> ConditionalHybridDistribution:
+        """The same policy with the sensors where ``mask`` (..., J) is true excluded (a large
+        negative logit, so their probability is 0 and the entropy stays finite)."""
+        return ConditionalHybridDistribution(self.logits.masked_fill(mask, -1e9),
+                                             self.mean_given, self.log_std)
 
     def mode(self) -> tuple[torch.Tensor, torch.Tensor]:
         sensor = self.logits.argmax(dim=-1)

@@ -1,10 +1,14 @@
 """PettingZoo ``ParallelEnv`` over one episode of the batched core (B = 1).
 
 Per agent: a hybrid action ``{"move": [heading rad, speed m/s], "sensor": j}``, an observation
-(own position, all AoIs, the mean field of the other agents' last actions, t/T), reward −c(t);
-``state()`` is the global state. Speeds outside [0, v_max] are clipped and headings wrapped
-into [−π, π]; both are counted in ``infos[agent]["clipped"]``. Malformed actions raise
-``ValueError`` naming the agent.
+and a reward; ``state()`` is the global state. Observations: ``observation="flat"`` (own
+position, all AoIs, the mean field of the other agents' last actions, t/T) or ``"sensor"``, the
+learners' sensor-centric layout (:mod:`rl.sensor_obs`: J rows of per-sensor features, then the
+context, flattened into one Box; ``obs[:J*F].reshape(J, F)`` recovers the rows). Rewards:
+``reward="team"`` (−c(t) for every agent) or ``"difference"`` (each agent's exact one-slot
+counterfactual, :func:`rl.sensor_obs.difference_reward`). Speeds outside [0, v_max] are
+clipped and headings wrapped into [−π, π]; both are counted in ``infos[agent]["clipped"]``.
+Malformed actions raise ``ValueError`` naming the agent.
 """
 
 from __future__ import annotations
@@ -20,6 +24,10 @@ from mfg.config import from_mapping, to_mapping
 from mfg.layouts import seed_streams
 from mfg.scenario import Scenario
 from rl.core import SwarmCore
+from rl.sensor_obs import difference_reward, obs_size, residual_age, sensor_observation
+
+OBSERVATIONS = ("flat", "sensor")
+REWARDS = ("team", "difference")
 
 
 class UAVSwarmEnv(ParallelEnv):
@@ -27,9 +35,15 @@ class UAVSwarmEnv(ParallelEnv):
 
     metadata = {"name": "mfaoi_uav_swarm_v0", "render_modes": [], "is_parallelizable": True}
 
-    def __init__(self, scenario: Scenario | None = None, render_mode: str | None = None) -> None:
+    def __init__(self, scenario: Scenario | None = None, render_mode: str | None = None,
+                 observation: str = "flat", reward: str = "team") -> None:
         if render_mode is not None:
             raise ValueError(f"render_mode = {render_mode!r} is not supported: expected None")
+        if observation not in OBSERVATIONS:
+            raise ValueError(f"observation = {observation!r}: expected one of {OBSERVATIONS}")
+        if reward not in REWARDS:
+            raise ValueError(f"reward = {reward!r}: expected one of {REWARDS}")
+        self.observation, self.reward = observation, reward
         self.render_mode = None
         self.scenario = scenario or Scenario()
         self.core = SwarmCore(self.scenario, batch_size=1)
@@ -37,7 +51,8 @@ class UAVSwarmEnv(ParallelEnv):
         self.possible_agents = [f"uav_{i}" for i in range(sc.num_uavs)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
-        obs_space = spaces.Box(-1.0, 1.0, shape=(self.core.obs_dim,), dtype=np.float32)
+        dim = obs_size(sc.num_sensors) if observation == "sensor" else self.core.obs_dim
+        obs_space = spaces.Box(-1.0, 1.0, shape=(dim,), dtype=np.float32)
         act_space = spaces.Dict({
             "move": spaces.Box(np.array([-math.pi, 0.0], dtype=np.float32),
                                np.array([math.pi, sc.v_max], dtype=np.float32), dtype=np.float32),
@@ -68,7 +83,8 @@ class UAVSwarmEnv(ParallelEnv):
         return obs, infos
 
     def _observations(self) -> dict[str, np.ndarray]:
-        o = self.core.observations()[0]
+        o = (sensor_observation(self.core) if self.observation == "sensor"
+             else self.core.observations())[0]
         return {a: o[i] for a, i in self._index.items()}
 
     def _info(self, agent: str, cost: float, clipped_now: int) -> dict[str, Any]:
@@ -109,12 +125,18 @@ class UAVSwarmEnv(ParallelEnv):
         heading, speed, sensor = self._parse(actions)
         wrapped = np.abs(heading) > math.pi
         heading = np.mod(heading + math.pi, 2 * math.pi) - math.pi
+        removable = residual_age(self.core).copy()
         res = self.core.step(heading[None], speed[None], sensor[None])
         clipped = res.clipped[0] | wrapped
         self._clipped += int(clipped.sum())
         cost = float(res.cost[0])
         obs = self._observations()
-        rewards = {a: -cost for a in self.agents}
+        if self.reward == "difference":
+            per_uav = difference_reward(removable, sensor[None], res.success,
+                                        self.core.aoi_scale)[0]
+            rewards = {a: float(per_uav[self._index[a]]) for a in self.agents}
+        else:
+            rewards = {a: -cost for a in self.agents}
         terminations = {a: False for a in self.agents}
         truncations = {a: res.done for a in self.agents}
         infos = {a: self._info(a, cost, int(clipped[self._index[a]])) for a in self.agents}
@@ -133,9 +155,12 @@ class UAVSwarmEnv(ParallelEnv):
 
 
 def parallel_env(scenario: Scenario | None = None, render_mode: str | None = None,
+                 observation: str = "flat", reward: str = "team",
                  **scenario_overrides: Any) -> UAVSwarmEnv:
-    """The environment, e.g. ``parallel_env(num_uavs=5, num_sensors=20, layout="normal")``."""
+    """The environment, e.g. ``parallel_env(num_uavs=5, num_sensors=20, layout="normal")``;
+    ``observation="sensor", reward="difference"`` gives what the learners train on."""
     if scenario_overrides:
         base = {} if scenario is None else to_mapping(scenario)
         scenario = from_mapping(Scenario, {**base, **scenario_overrides})
-    return UAVSwarmEnv(scenario, render_mode=render_mode)
+    return UAVSwarmEnv(scenario, render_mode=render_mode, observation=observation,
+                       reward=reward)

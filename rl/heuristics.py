@@ -192,23 +192,27 @@ def announce_schedule(weight: np.ndarray, p: np.ndarray, rounds: int) -> np.ndar
     and the next round resolves them. Keepers never lose their sensor, so with I <= J at most
     I - 1 rounds leave every sensor claimed at most once.
     """
-    b, n, j = p.shape
     score = weight[:, None, :] * p  # (B, I, J)
     claim = score.argmax(axis=-1)  # (B, I)
-    rows = np.arange(b)[:, None]
-    uavs = np.arange(n)
     for _ in range(rounds):
-        claimed = claim[..., None] == np.arange(j)  # (B, I, J) one-hot of the claims
-        # per sensor, the claimer with the best link (argmax: the lowest index on ties)
-        winner = np.where(claimed, p, -np.inf).argmax(axis=1)  # (B, J)
-        loser = winner[rows, claim] != uavs  # (B, I)
+        loser, kept = resolve_claims(claim, p)
         if not loser.any():
             break
-        kept = claimed.any(axis=1)  # (B, J): every claimed sensor has a keeper
         free = ~kept
         repick = np.where(free[:, None, :], score, -np.inf).argmax(axis=-1)
         claim = np.where(loser & free.any(axis=1)[:, None], repick, claim)
     return claim
+
+
+def resolve_claims(claim: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One revise round's verdict on the (B, I) claims with (B, I, J) links: (``loser``
+    (B, I), the UAVs whose sensor goes to a claimer with a better link (ties: the lower
+    index), ``kept`` (B, J), the sensors that have a keeper)."""
+    b, n, j = p.shape
+    claimed = claim[..., None] == np.arange(j)  # (B, I, J) one-hot of the claims
+    winner = np.where(claimed, p, -np.inf).argmax(axis=1)  # (B, J)
+    loser = winner[np.arange(b)[:, None], claim] != np.arange(n)
+    return loser, claimed.any(axis=1)
 
 
 class Announce:

@@ -2,10 +2,11 @@
 
 One iteration, top to bottom (CleanRL ``ppo_continuous_action.py`` style):
 1. rollout: ``num_envs`` episodes of ``episode_slots`` slots stepped together in
-   :class:`~rl.core.SwarmCore`; every UAV observes (:func:`observe`), optionally announces and
-   revises its sensor in ``announce_rounds`` rounds, and samples a hybrid action
-   (:func:`act`); the LSTM state before each step is recorded; the reward is per UAV (the
-   difference reward, :func:`rl.sensor_obs.difference_reward`) or the team's -c(t);
+   :class:`~rl.core.SwarmCore`; every UAV observes (:func:`observe`) and samples a hybrid
+   action (:func:`act`), its sensor optionally announced and revised in ``announce_rounds``
+   rounds (:func:`announce_and_revise`); the LSTM state before each step is recorded; the
+   reward is per UAV (the difference reward, :func:`rl.sensor_obs.difference_reward`) or the
+   team's -c(t);
 2. advantages: GAE per agent with the critic's values (de-normalised when ``value_norm``); the
    episode ends at the horizon, so nothing is bootstrapped past it (t/T is in the observation);
 3. update: up to ``epochs`` passes over the rollout cut into sequences of ``seq_len`` slots, in
@@ -31,10 +32,11 @@ from rl.buffer import Rollout, to_sequences
 from rl.core import SwarmCore
 from rl.distributions import to_env_action
 from rl.gae import gae
+from rl.heuristics import resolve_claims
 from rl.ppo import RunningMeanStd, normalise, ppo_clip_loss
 from rl.seeding import trainer_streams
 from rl.sensor_net import SensorActorCritic
-from rl.sensor_obs import difference_reward, residual_age, sensor_observation
+from rl.sensor_obs import difference_reward, distances, residual_age, sensor_observation
 from rl.train_config import PPOConfig
 
 
@@ -66,31 +68,61 @@ def flat_observation(core: SwarmCore, link_obs: bool = False) -> np.ndarray:
     return obs
 
 
-def observe(core: SwarmCore, cfg: PPOConfig, choice: np.ndarray | None = None) -> torch.Tensor:
-    """(1, I, B, obs_dim): the network input of this slot as one time step, agent axis second.
-    ``choice`` (B, I): the sensors announced in this slot's previous round (arch = sensor)."""
-    obs = (sensor_observation(core, choice) if cfg.arch == "sensor"
+def observe(core: SwarmCore, cfg: PPOConfig) -> torch.Tensor:
+    """(1, I, B, obs_dim): the network input of this slot as one time step, agent axis second."""
+    obs = (sensor_observation(core) if cfg.arch == "sensor"
            else flat_observation(core, cfg.link_obs))
     return torch.from_numpy(obs).permute(1, 0, 2).unsqueeze(0)
 
 
 def act(net: torch.nn.Module, core: SwarmCore, cfg: PPOConfig, state: Any,
         gen: torch.Generator | None, deterministic: bool = False) -> dict[str, Any]:
-    """One slot's decision of every UAV: ``announce_rounds`` announce-and-revise rounds (each
-    UAV picks a sensor seeing the others' previous picks; no state is advanced), then the
-    action from the last round's observation. Returns the network input ``obs``, the raw
-    action ``u`` and ``sensor``, ``logp``, ``value`` (all one time step, agent axis second),
-    the next ``state`` and the core's ``action`` (heading, speed, sensor), each (B, I)."""
+    """One slot's decision of every UAV from this slot's observation; with announce rounds
+    the sensor comes from :func:`announce_and_revise`. Returns the network input ``obs``, the
+    raw action ``u`` and ``sensor``, ``logp``, ``value`` (one time step, agent axis second),
+    the sensors ``mask`` excluded from the final draw (or None), the next ``state`` and the
+    core's ``action`` (heading, speed, sensor), each (B, I)."""
     obs = observe(core, cfg)
-    for _ in range(cfg.announce_rounds):
-        dist, _, _ = net(obs, state)
-        claim = dist.logits.argmax(-1) if deterministic else dist.sample_sensor(gen)
-        obs = observe(core, cfg, choice=claim[0].T.numpy())
     dist, value, state = net(obs, state)
-    u, sensor = dist.mode() if deterministic else dist.sample(gen)
+    mask = None
+    if cfg.announce_rounds:
+        link = core.p_link(distances(core))
+        sensor, mask = announce_and_revise(dist, link, cfg.announce_rounds, gen, deterministic)
+        dist = dist.masked(mask)
+        u = dist.mean_given(sensor) if deterministic else dist.sample_continuous(sensor, gen)
+    else:
+        u, sensor = dist.mode() if deterministic else dist.sample(gen)
     return {"obs": obs, "u": u, "sensor": sensor, "logp": dist.log_prob(u, sensor),
-            "value": value, "state": state,
+            "value": value, "mask": mask, "state": state,
             "action": env_action(core, u[0], sensor[0], cfg.heading)}
+
+
+def announce_and_revise(dist, link: np.ndarray, rounds: int, gen: torch.Generator | None,
+                        deterministic: bool) -> tuple[torch.Tensor, torch.Tensor]:
+    """The paper's beacons as a protocol inside the slot: every UAV draws (or, deterministic,
+    takes the most likely) sensor from its policy and announces it; in each of ``rounds``
+    rounds a contested sensor stays with the claimer of the best link
+    (:func:`rl.heuristics.resolve_claims`) and every other claimer draws again from its policy
+    with the kept sensors excluded. Returns the sensors (1, I, B) and, per UAV, the mask
+    (1, I, B, J) of the sensors excluded from its last draw: the final sensor's log-probability
+    is that of the masked policy (the mask is part of what the UAV observed)."""
+    logits = dist.logits  # (1, I, B, J)
+    mask = torch.zeros(logits.shape, dtype=torch.bool)
+
+    def draw(m: torch.Tensor) -> torch.Tensor:
+        d = dist.masked(m)
+        return d.logits.argmax(-1) if deterministic else d.sample_sensor(gen)
+
+    claim = draw(mask)
+    for _ in range(rounds):
+        loser, kept = resolve_claims(claim[0].T.numpy(), link)  # (B, I), (B, J)
+        loser &= ~kept.all(axis=1)[:, None]  # with nothing left to take, keep the claim
+        if not loser.any():
+            break
+        lose = torch.from_numpy(loser.T)[None]  # (1, I, B)
+        mask = torch.where(lose[..., None], torch.from_numpy(kept)[None, None], mask)
+        claim = torch.where(lose, draw(mask), claim)
+    return claim, mask
 
 
 def env_action(core: SwarmCore, u: torch.Tensor, sensor: torch.Tensor, heading: str = "absolute",
@@ -141,6 +173,7 @@ class PPOTrainer:
                                                ("obs", "u", "sensor", "logp", "value", "h", "c")}
         costs = np.empty((steps, batch))
         rewards = np.empty((steps, sc.num_uavs, batch), dtype=np.float32)
+        masks: list[torch.Tensor] = []
         for t in range(steps):
             rec["h"].append(state[0])
             rec["c"].append(state[1])
@@ -157,10 +190,13 @@ class PPOTrainer:
             step["value"] = self._denormalise(step["value"])
             for k in ("obs", "u", "sensor", "logp", "value"):
                 rec[k].append(step[k][0])
+            if step["mask"] is not None:
+                masks.append(step["mask"][0])
         starts = torch.zeros(steps, batch, dtype=torch.bool)
         starts[0] = True
         roll = Rollout(**{k: torch.stack(v) for k, v in rec.items()},
-                       reward=torch.from_numpy(rewards), starts=starts)
+                       reward=torch.from_numpy(rewards), starts=starts,
+                       mask=torch.stack(masks) if masks else None)
         return roll, costs
 
     # ----- 2. advantages -------------------------------------------------------------------
@@ -186,6 +222,8 @@ class PPOTrainer:
             for idx in perm.chunk(cfg.num_minibatches):
                 mb = seqs.select(idx)
                 dist, value, _ = net(mb.obs, (mb.h0, mb.c0), mb.starts)
+                if mb.mask is not None:  # the sensors excluded from each announced draw
+                    dist = dist.masked(mb.mask)
                 logp = dist.log_prob(mb.u, mb.sensor)
                 pg, stats = ppo_clip_loss(logp, mb.logp, normalise(mb.advantages), cfg.clip)
                 target = (mb.returns if self.value_norm is None

@@ -27,8 +27,7 @@ import torch
 from torch import nn
 
 from rl.distributions import ConditionalHybridDistribution
-from rl.sensor_obs import (CONTEXT_FEATURES, MEAN_FIELD_CONTEXT, MEAN_FIELD_SENSOR,
-                           SENSOR_FEATURES)
+from rl.sensor_obs import CONTEXT_FEATURES, MEAN_FIELD_CONTEXT, MEAN_FIELD_SENSOR, SENSOR_FEATURES
 
 State = tuple[torch.Tensor, torch.Tensor]
 

@@ -16,8 +16,8 @@ age an episode can reach:
 - ``link`` p_ij; ``gain`` c_poll p_ij (A_j - S_j) / scale, the expected age removed by polling
   j from here while hovering (the max-weight score);
 - ``dx``, ``dy``, ``dist``: sensor j relative to UAV i, / L;
-- ``others``: the share of the other UAVs that chose j (their last polls, or this slot's
-  announced claims during announce rounds); ``outbid``: 1 when some other UAV that chose j has
+- ``others``: the share of the other UAVs that chose j (their last polls, or given claims);
+  ``outbid``: 1 when some other UAV that chose j has
   a better link to it than UAV i (it would keep j under the announce rule).
 
 Context: own position / L, t / T, the continuous mean field of the others' last actions (mean

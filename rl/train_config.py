@@ -74,8 +74,8 @@ class PPOConfig(Validated):
                                hi=65536, source="ours, measured, docs/rl.md")
     init_log_std: float = setting(0.0, "Initial log-std of the continuous head (raw units).",
                                   lo=-10.0, hi=5.0, source="CleanRL")
-    lr: float = setting(3e-4, "Adam learning rate (actors, critic, LSTM).", lo=0.0, lo_open=True,
-                        hi=1.0, source="paper Table II")
+    lr: float = setting(1e-3, "Adam learning rate (actors, critic, LSTM).", lo=0.0, lo_open=True,
+                        hi=1.0, source="ours, measured (paper: 3e-4), docs/rl.md")
     adam_eps: float = setting(1e-5, "Adam epsilon.", lo=0.0, lo_open=True, hi=1.0,
                               source="CleanRL")
     gamma: float = setting(0.9, "Discount factor.", lo=0.0, hi=1.0,
@@ -185,7 +185,7 @@ class DQNConfig(Validated):
                           source="ours (as the PPO default; paper: 256)")
     layers: int = setting(2, "Hidden layers of the Q-network.", lo=1, hi=16,
                           source="paper Table II")
-    lr: float = setting(3e-4, "Adam learning rate.", lo=0.0, lo_open=True, hi=1.0,
+    lr: float = setting(1e-3, "Adam learning rate.", lo=0.0, lo_open=True, hi=1.0,
                         source="ours, measured")
     gamma: float = setting(0.9, "Discount factor.", lo=0.0, hi=1.0, source="ours")
     buffer_size: int = setting(20000, "Replay buffer capacity, slots (each holds all UAVs).",

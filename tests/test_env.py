@@ -74,3 +74,23 @@ def test_missing_agent_raises():
     del acts["uav_0"]
     with pytest.raises(ValueError, match="missing"):
         env.step(acts)
+
+
+def test_sensor_observation_and_difference_reward_options():
+    """The learners' observation and reward through PettingZoo: its API test passes, the
+    observation is the batched core's, rewards are per agent and add up to the ages removed."""
+    from rl.sensor_obs import sensor_observation
+
+    kw = dict(observation="sensor", reward="difference", **SMALL)
+    parallel_api_test(parallel_env(**kw), num_cycles=12)
+    env = parallel_env(**kw)
+    obs, _ = env.reset(seed=1)
+    np.testing.assert_array_equal(obs["uav_2"], sensor_observation(env.core)[0, 2])
+    assert env.observation_space("uav_0").shape == obs["uav_0"].shape
+    before = env.core.state.aoi.copy()
+    obs, rewards, *_ = env.step({a: {"move": np.array([0.0, 0.0]), "sensor": k}
+                                 for k, a in enumerate(env.agents)})  # distinct sensors
+    removed = (before[0] + 1.0 - env.core.state.aoi[0]).sum() / env.core.aoi_scale
+    assert sum(rewards.values()) == pytest.approx(removed)
+    with pytest.raises(ValueError, match="observation"):
+        parallel_env(observation="grid")

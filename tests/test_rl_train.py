@@ -1,5 +1,6 @@
-"""Learners end to end: they beat RSTD (with a confidence interval over common-random-number
-episodes), the same seed gives the same run, and a trained policy loads from its folder."""
+"""Learners end to end: they beat the strongest heuristic they should beat (with a paired
+confidence interval over common-random-number episodes), the same seed
+gives the same run, and a trained policy loads from its folder."""
 
 import io
 
@@ -9,7 +10,7 @@ import torch
 
 from mfg.scenario import Scenario
 from rl.evaluate import evaluate, mean_ci95
-from rl.heuristics import RSTD
+from rl.heuristics import make_heuristic
 from rl.madqn import DQNTrainer
 from rl.mfhppo import PPOTrainer
 from rl.train_config import DQNConfig, PPOConfig
@@ -18,23 +19,25 @@ torch.set_num_threads(1)
 SMALL = Scenario(num_uavs=4, num_sensors=10, area=500.0, seed=3)
 
 
-def _paired_gain(policy, episodes=200):
-    """(mean learner - RSTD AoI difference, its 95% CI half-width, learner mean, RSTD mean)
-    over the same episodes (common random numbers make the difference precise)."""
+def _paired_gain(policy, baseline, episodes=200):
+    """(mean learner - baseline AoI difference, its 95% CI half-width, learner mean, baseline
+    mean) over the same episodes (common random numbers make the difference precise)."""
     ours = evaluate(policy, SMALL, episodes, seed=11)
-    rstd = evaluate(RSTD(), SMALL, episodes, seed=11)
-    diff, half = mean_ci95(ours.avg_aoi - rstd.avg_aoi)
-    return diff, half, ours.mean, rstd.mean
+    other = evaluate(baseline, SMALL, episodes, seed=11)
+    diff, half = mean_ci95(ours.avg_aoi - other.avg_aoi)
+    return diff, half, ours.mean, other.mean
 
 
-def test_mfhppo_learns_clearly_below_rstd():
-    """The CI learning test: default config, 1280 training episodes (about 40 s here)."""
+def test_mfhppo_learns_below_the_strongest_uncoordinated_heuristic():
+    """The CI learning test: default config, 480 training episodes (about 15 s here). It must
+    beat circular max-weight (3.32 s; NAMAS 6.05 and RSTD 4.76 are weaker here) with 95%
+    confidence, paired over common-random-number episodes: each UAV decides alone, so the
+    sequential greedy (2.08 s) and announce (2.05 s) schedules are out of its reach."""
     trainer = PPOTrainer(SMALL, PPOConfig(), seed=SMALL.seed)
-    while trainer.episodes_done < 1280:
+    while trainer.episodes_done < 480:
         trainer.iterate()
-    diff, half, ours, rstd = _paired_gain(trainer.policy())
-    assert diff + half < 0, (ours, rstd)  # below RSTD with 95% confidence
-    assert ours < 0.85 * rstd, (ours, rstd)  # and by a clear margin, not a hair
+    diff, half, ours, circular = _paired_gain(trainer.policy(), make_heuristic("circular"))
+    assert diff + half < 0, (ours, circular)
 
 
 def test_madqn_learns():

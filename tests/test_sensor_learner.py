@@ -1,7 +1,7 @@
 """The sensor-centric learner's parts: the observation's layout and values, the difference
 reward against a brute-force counterfactual, the network's permutation equivariance, the
 conditional hybrid log-probability against torch.distributions, the recorded-state sequences,
-value normalisation and the announce rounds."""
+value normalisation and the announce-and-revise rounds."""
 
 import numpy as np
 import pytest
@@ -10,11 +10,19 @@ import torch
 from mfg.scenario import Scenario
 from rl.buffer import Rollout, to_sequences
 from rl.core import SwarmCore
-from rl.mfhppo import act, build_network, observe
+from rl.distributions import ConditionalHybridDistribution
+from rl.heuristics import announce_schedule
+from rl.mfhppo import PPOTrainer, act, announce_and_revise
 from rl.ppo import RunningMeanStd
 from rl.sensor_net import SensorActorCritic
-from rl.sensor_obs import (CONTEXT_FEATURES, SENSOR_FEATURES, difference_reward, obs_size,
-                           residual_age, sensor_observation)
+from rl.sensor_obs import (
+    CONTEXT_FEATURES,
+    SENSOR_FEATURES,
+    difference_reward,
+    obs_size,
+    residual_age,
+    sensor_observation,
+)
 from rl.train_config import PPOConfig
 
 torch.set_num_threads(1)
@@ -181,19 +189,37 @@ def test_running_mean_std_equals_the_pooled_moments():
     torch.testing.assert_close(rms.denormalise(rms.normalise(x)), x)
 
 
-def test_announce_rounds_see_the_previous_round_and_resolve_conflicts():
-    """With announcements, the last round's observation carries the other UAVs' claims; a
-    deterministic network that always picks the best-gain sensor unless outbid spreads out."""
-    cfg = PPOConfig(encoder=8, hidden=12, lstm_hidden=10, announce_rounds=2)
-    net = build_network(SC, cfg)
-    core = _core(batch=2)
-    state = net.initial_state(2)
+def test_deterministic_announce_with_max_weight_scores_is_the_announce_heuristic():
+    """announce_and_revise on logits log(w_j p_ij), deterministic, makes the same polls as the
+    hand-written announce rule (rl.heuristics.announce_schedule) for every round count."""
+    rng = np.random.default_rng(0)
+    b, n, j = 6, 8, 12
+    weight = rng.uniform(1.0, 40.0, (b, j))
+    link = rng.uniform(0.05, 1.0, (b, n, j))
+    logits = torch.from_numpy(np.log(weight[:, None, :] * link)).permute(1, 0, 2)[None]
+    dist = ConditionalHybridDistribution(logits, lambda s: torch.zeros(*s.shape, 2),
+                                         torch.zeros(2, dtype=torch.float64))
+    for rounds in (0, 1, 2, 4, n - 1):
+        sensor, mask = announce_and_revise(dist, link, rounds, None, deterministic=True)
+        np.testing.assert_array_equal(sensor[0].T.numpy(),
+                                      announce_schedule(weight, link, rounds))
+        if rounds == n - 1:  # enough rounds: every sensor polled by one UAV at most
+            for row in sensor[0].T.numpy():
+                assert len(set(row)) == n
+        # The final sensor is never one its mask excluded.
+        assert not mask.gather(-1, sensor[..., None]).any()
+
+
+def test_announce_rounds_in_training_store_the_masks_and_their_log_probs():
+    cfg = PPOConfig(encoder=8, hidden=12, lstm_hidden=10, announce_rounds=3, num_envs=2,
+                    epochs=1, num_minibatches=1)
+    trainer = PPOTrainer(SC, cfg, seed=0)
+    roll, _ = trainer.collect()
+    assert roll.mask is not None and roll.mask.shape == (*roll.sensor.shape, SC.num_sensors)
+    assert roll.mask.any()  # some UAV lost a contested sensor and drew again
     with torch.no_grad():
-        step = act(net, core, cfg, state, torch.Generator().manual_seed(0))
-        plain = observe(core, cfg)
-    rows = step["obs"][0, ..., :SC.num_sensors * F].reshape(SC.num_uavs, 2, SC.num_sensors, F)
-    base = plain[0, ..., :SC.num_sensors * F].reshape(SC.num_uavs, 2, SC.num_sensors, F)
-    k = SENSOR_FEATURES.index("others")
-    # Everything but the choice features is unchanged; the claims sum to one per other UAV.
-    torch.testing.assert_close(rows[..., :k], base[..., :k])
-    torch.testing.assert_close(rows[..., k].sum(-1), torch.ones(SC.num_uavs, 2))
+        dist, _, _ = trainer.net(roll.obs, trainer.net.initial_state(2), roll.starts)
+        logp = dist.masked(roll.mask).log_prob(roll.u, roll.sensor)
+    torch.testing.assert_close(logp, roll.logp)
+    trainer.advantages(roll)
+    assert np.isfinite(trainer.update(roll)["pg_loss"])

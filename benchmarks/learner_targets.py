@@ -1,0 +1,164 @@
+"""The learner's targets (issue 10), one seed per row, on common random numbers: trains a
+learner at the paper's scale (I = 20, J = 100, 1000 m, uniform sensors) or on a scenario where
+motion matters, evaluates it on the 100 evaluation episodes of seed 0 beside the heuristics
+(and, with --mfg, the mean-field equilibrium's controller), and prints each comparison as a
+paired difference with its 95% CI, the training time and the peak memory.
+
+    python benchmarks/learner_targets.py paper                 # default MF-HPPO, 800 episodes
+    python benchmarks/learner_targets.py paper --set announce_rounds=4
+    python benchmarks/learner_targets.py depot --mfg           # uav_start = depot
+    python benchmarks/learner_targets.py field2500 --mfg       # a 2500 m field
+    python benchmarks/learner_targets.py paper --algo madqn
+    python benchmarks/learner_targets.py paper --preset literal  # the paper's literal design
+
+``--set`` takes the learner's own keys (``ppo.`` / ``madqn.`` implied). Timings depend on the
+machine's load: the script prints the load average beside them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from mfg.config import from_mapping, parse_overrides
+from mfg.scenario import Scenario
+from rl.evaluate import EvalResult, evaluate, mean_ci95
+from rl.heuristics import make_heuristic
+from rl.train_run import make_trainer, resolve_configs
+
+SCENARIOS = {
+    "paper": {"num_uavs": 20, "num_sensors": 100},
+    "depot": {"num_uavs": 20, "num_sensors": 100, "uav_start": "depot"},
+    "field2500": {"num_uavs": 20, "num_sensors": 100, "area": 2500.0},
+}
+HEURISTICS = ("rstd", "namas", "circular", "greedy", "announce")
+EVAL_EPISODES, EVAL_SEED = 100, 0
+
+
+class Hovering:
+    """A policy's sensor choices with its motion replaced by hovering (what motion buys)."""
+
+    def __init__(self, policy) -> None:
+        self.policy, self.name = policy, f"{policy.name} hovering"
+
+    def reset(self, core, rng) -> None:
+        self.policy.reset(core, rng)
+
+    def act(self, core):
+        heading, speed, sensor = self.policy.act(core)
+        return heading, np.zeros_like(speed), sensor
+
+
+class SpeedMeter:
+    """Wraps a policy and records the mean commanded speed (after clipping to [0, v_max])."""
+
+    def __init__(self, policy) -> None:
+        self.policy, self.name, self.speeds = policy, policy.name, []
+
+    def reset(self, core, rng) -> None:
+        self.policy.reset(core, rng)
+
+    def act(self, core):
+        heading, speed, sensor = self.policy.act(core)
+        self.speeds.append(float(np.clip(speed, 0.0, core.scenario.v_max).mean()))
+        return heading, speed, sensor
+
+
+def mfg_controller_result(scenario: Scenario) -> EvalResult | None:
+    """Solve the scenario's mean-field equilibrium (``solve-mfg``) and evaluate its controller
+    (``mfaoi-compare evaluate-mfg``) on the same episodes; per-episode AoI from its CSV."""
+    bindir = Path(sys.executable).parent
+    sets = [f"--set={k}={v}" for k, v in scenario_overrides(scenario).items()]
+    with tempfile.TemporaryDirectory() as tmp:
+        sol, ev = Path(tmp, "mfg"), Path(tmp, "eval")
+        for cmd in ([str(bindir / "solve-mfg"), *sets, "--out", str(sol)],
+                    [str(bindir / "mfaoi-compare"), "evaluate-mfg", "--solution", str(sol),
+                     "--eval-episodes", str(EVAL_EPISODES), "--out", str(ev)]):
+            done = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp)
+            if done.returncode:
+                print(f"  (MFG controller skipped: {' '.join(cmd[:2])} failed:"
+                      f" {done.stderr.strip().splitlines()[-1:]})")
+                return None
+        rows = (ev / "episodes.csv").read_text(encoding="utf-8").splitlines()[1:]
+        aoi = np.array([float(r.split(",")[1]) for r in rows])
+    return EvalResult("mfg", aoi, aoi, np.zeros(len(aoi), dtype=int),
+                      np.zeros((scenario.episode_slots, len(aoi))))
+
+
+def scenario_overrides(scenario: Scenario) -> dict:
+    base = Scenario()
+    return {k: getattr(scenario, k) for k in ("num_uavs", "num_sensors", "area", "uav_start",
+                                               "seed")
+            if getattr(scenario, k) != getattr(base, k) or k == "seed"}
+
+
+def paired(a: EvalResult, b: EvalResult) -> str:
+    d, h = mean_ci95(a.avg_aoi - b.avg_aoi)
+    return f"{d:+.3f} ± {h:.3f} s ({100 * d / b.avg_aoi.mean():+.1f}%)"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("scenario", choices=SCENARIOS)
+    ap.add_argument("--algo", default="mfhppo")
+    ap.add_argument("--preset", default="default")
+    ap.add_argument("--episodes", type=int, default=800)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--set", dest="overrides", action="append", default=[])
+    ap.add_argument("--mfg", action="store_true", help="also the MFG controller (solves it)")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    section = "madqn" if args.algo == "madqn" else "ppo"
+    data = {**SCENARIOS[args.scenario], "seed": args.seed,
+            section: parse_overrides(args.overrides)}
+    scenario, cfg = resolve_configs(args.algo, args.preset, data)
+    eval_sc = from_mapping(Scenario, {**SCENARIOS[args.scenario], "seed": EVAL_SEED})
+    print(f"{args.scenario}: {args.algo} --preset {args.preset} {' '.join(args.overrides)},"
+          f" {args.episodes} episodes, seed {args.seed}; load {os.getloadavg()[0]:.2f}")
+    trainer = make_trainer(args.algo, scenario, cfg, args.episodes)
+    t0 = time.perf_counter()
+    while trainer.episodes_done < args.episodes:
+        row = trainer.iterate()
+        if row["iteration"] % 10 == 0:
+            print(f"  episode {row['episode']:5d}  train avg AoI {row['avg_aoi']:.3f}"
+                  f"  {time.perf_counter() - t0:.0f} s", flush=True)
+    train_s = time.perf_counter() - t0
+    peak_gb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+    meter = SpeedMeter(trainer.policy(args.algo))
+    ours = evaluate(meter, eval_sc, EVAL_EPISODES, EVAL_SEED)
+    print(f"training {train_s:.0f} s ({train_s / args.episodes:.2f} s/episode), peak memory"
+          f" {peak_gb:.2f} GB, load {os.getloadavg()[0]:.2f}")
+    print(f"{args.algo}: {ours.mean:.3f} ± {ours.ci95:.3f} s, mean speed"
+          f" {np.mean(meter.speeds):.2f} m/s")
+    others = {name: evaluate(make_heuristic(name), eval_sc, EVAL_EPISODES, EVAL_SEED)
+              for name in HEURISTICS}
+    if args.algo != "madqn":
+        others[f"{args.algo} hovering"] = evaluate(Hovering(trainer.policy(args.algo)),
+                                                   eval_sc, EVAL_EPISODES, EVAL_SEED)
+    if args.mfg:
+        res = mfg_controller_result(eval_sc)
+        if res is not None:
+            others["mfg controller"] = res
+    print("| policy | average AoI, s | ours − policy (paired 95% CI) |")
+    print("|---|---|---|")
+    print(f"| {args.algo} | {ours.mean:.3f} ± {ours.ci95:.3f} | |")
+    for name, res in others.items():
+        print(f"| {name} | {res.mean:.3f} ± {res.ci95:.3f} | {paired(ours, res)} |")
+    print(json.dumps({"scenario": args.scenario, "algo": args.algo, "preset": args.preset,
+                      "overrides": args.overrides, "episodes": args.episodes,
+                      "avg_aoi": ours.mean, "train_s": train_s, "peak_gb": peak_gb,
+                      **{f"{k}_avg_aoi": v.mean for k, v in others.items()}}))
+
+
+if __name__ == "__main__":
+    main()
