@@ -26,7 +26,7 @@ from mfg import hjb
 from mfg.commandline import Parser, add_config_options, keys_epilog, run_command
 from mfg.config import load_with_sections, to_mapping
 from mfg.nash import Problem, Solution, make_problem, policy_flow, social_metrics, solve_nash
-from mfg.results import package_versions, results_dir, write_json
+from mfg.results import check_out_dir, package_versions, results_dir, write_json
 from mfg.scenario import Scenario
 from mfg.solver_config import SolverConfig
 
@@ -204,6 +204,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _run(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    check_out_dir(args.out, args.overwrite)  # before any work (results_dir checks it again)
     scenario, solver = load_configs(args.config, args.overrides)
     t0 = time.perf_counter()
     problem = make_problem(scenario, solver)  # every input check happens before any output

@@ -1,11 +1,15 @@
 """What every command shares: an argument parser whose errors are one line and exit 2, the
 ``--config`` / ``--set`` options, and a main wrapper that turns user errors into exit code 2
-without a traceback and Ctrl-C into exit code 130."""
+without a traceback, Ctrl-C into exit code 130 and SIGTERM (``kill``, ``timeout``) into the same
+clean stop as Ctrl-C with exit code 143."""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
 import sys
+import threading
 from collections.abc import Callable, Sequence
 from typing import NoReturn
 
@@ -35,20 +39,54 @@ def add_config_options(parser: argparse.ArgumentParser) -> None:
                         default=[], help="override one setting (repeatable), e.g. num_uavs=20")
 
 
+class _Terminate:
+    """SIGTERM handler: do what Ctrl-C does now (the SIGINT handler in force: by default a
+    KeyboardInterrupt, so partial output is removed; while training, a checkpoint first)."""
+
+    def __init__(self) -> None:
+        self.received = False
+
+    def __call__(self, signum, frame) -> None:  # noqa: ARG002
+        self.received = True
+        handler = signal.getsignal(signal.SIGINT)
+        if callable(handler):
+            handler(signal.SIGINT, frame)
+        else:
+            raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    term = _Terminate()
+    if threading.current_thread() is not threading.main_thread():
+        yield term  # signals reach the main thread only
+        return
+    old = signal.signal(signal.SIGTERM, term)
+    try:
+        yield term
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
 def run_command(main: Callable[[Sequence[str] | None], int], prog: str,
                 argv: Sequence[str] | None = None) -> int:
-    """Run ``main``; a UserInputError becomes one line on stderr and exit code 2."""
-    try:
-        return main(argv)
-    except UserInputError as exc:
-        print(f"{prog}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"{prog}: interrupted", file=sys.stderr)
-        return 130
-    except OSError as exc:
-        # A folder that cannot be created or a file that cannot be read or written is the
-        # user's input too (e.g. --out under a read-only or missing place).
-        where = f" {exc.filename!r}" if getattr(exc, "filename", None) else ""
-        print(f"{prog}: error: cannot use{where}: {exc.strerror or exc}", file=sys.stderr)
-        return 2
+    """Run ``main``; a UserInputError becomes one line on stderr and exit code 2, Ctrl-C exit
+    code 130 and SIGTERM exit code 143 (both after the same clean-up)."""
+    with _sigterm_as_interrupt() as term:
+        try:
+            return main(argv)
+        except UserInputError as exc:
+            print(f"{prog}: error: {exc}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            if term.received:
+                print(f"{prog}: terminated", file=sys.stderr)
+                return 143
+            print(f"{prog}: interrupted", file=sys.stderr)
+            return 130
+        except OSError as exc:
+            # A folder that cannot be created or a file that cannot be read or written is the
+            # user's input too (e.g. --out under a read-only or missing place).
+            where = f" {exc.filename!r}" if getattr(exc, "filename", None) else ""
+            print(f"{prog}: error: cannot use{where}: {exc.strerror or exc}", file=sys.stderr)
+            return 2

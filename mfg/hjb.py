@@ -34,7 +34,11 @@ zero-copy buffer at every step of every outer iteration.
 
 from __future__ import annotations
 
+import atexit
 import functools
+import os
+import shutil
+import tempfile
 from dataclasses import dataclass
 
 import casadi as ca
@@ -52,6 +56,14 @@ _TINY = 1e-200  # keeps d|b|/db finite at b = 0 (CasADi evaluates both sides of 
 NEWTON_TOL = 1e-11  # implicit step: stop when the HJB residual <= this x the value's scale
 MAX_NEWTON = 50
 RESULTS = 7  # per cell: H, dH/dp (4), vx, vy
+
+
+@functools.cache
+def _jit_dir() -> str:
+    """A private temporary folder for CasADi's JIT files, removed when the process exits."""
+    d = tempfile.mkdtemp(prefix="mfaoi-casadi-jit-")
+    atexit.register(shutil.rmtree, d, ignore_errors=True)
+    return d + os.sep
 
 
 @functools.cache
@@ -78,7 +90,11 @@ def hamiltonian_function(jit: bool = True) -> ca.Function:
                  + ca.fmin(vy, 0) * p[3])
     H = 0.5 * c * (vx * vx + vy * vy) + f + transport
     out = ca.vertcat(H, ca.jacobian(H, p).T, vx, vy)
-    opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"]}} if jit else {}
+    # The compiler's files (jit_tmp*.c, .o, .so) go to a temporary folder, never the cwd.
+    # (cleanup off: the whole folder is removed at exit, after CasADi is done with it.)
+    opts = {"jit": True, "compiler": "shell", "jit_cleanup": False,
+            "jit_options": {"flags": ["-O2"], "directory": _jit_dir(), "cleanup": False},
+            } if jit else {}
     global JIT_USED
     if jit:
         try:

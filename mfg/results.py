@@ -1,10 +1,16 @@
 """Results folders: every run writes its resolved config, seed, package versions and metrics,
 and a folder appears only when the run finished (written beside it, then renamed into place),
-so a failed or interrupted run leaves nothing half-written."""
+so a failed or interrupted run leaves nothing half-written.
+
+Every folder written here carries a marker file (:data:`MARKER`); ``--overwrite`` replaces only
+a folder that carries it, and never the file-system root, the home folder, the working folder
+or one of its parents, or a git checkout. While a run works on ``--out`` it holds an exclusive
+lock (``.NAME.lock`` beside it), so a second run on the same ``--out`` is refused."""
 
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import json
 import math
 import os
@@ -75,25 +81,155 @@ def _json_default(obj: Any) -> Any:
     raise TypeError(f"cannot write {type(obj).__name__} as JSON")
 
 
-def check_out_dir(out: str | Path, overwrite: bool) -> Path:
-    """Refuse to overwrite an existing results folder unless asked to (exit 2, nothing lost)."""
+MARKER = ".mfaoi-results"  # in every folder this tool writes; --overwrite deletes only those
+
+
+def is_ours(folder: Path) -> bool:
+    """Whether ``folder`` is a results folder this tool wrote (it carries :data:`MARKER`)."""
+    return folder.is_dir() and not folder.is_symlink() and (folder / MARKER).is_file()
+
+
+def _protected(p: Path) -> str | None:
+    """Why ``p`` must never be replaced or deleted, or None."""
+    r = p.resolve()
+    if r == Path(r.anchor):
+        return "the file-system root"
+    if r == Path.home().resolve():
+        return "the home folder"
+    cwd = Path.cwd().resolve()
+    if cwd == r:
+        return "the working folder"
+    if cwd.is_relative_to(r):
+        return "a parent of the working folder"
+    if (r / ".git").exists():
+        return "a git checkout"
+    return None
+
+
+def check_out_path(out: str | Path) -> Path:
+    """Refuse an empty ``--out`` and one that must never be replaced (root, home, the working
+    folder or a parent of it, a git checkout), whether or not it exists."""
+    text = str(out)
+    if not text.strip():
+        raise UserInputError("--out is empty: name a new folder for the results")
     p = Path(out)
-    if p.exists() and not overwrite:
-        raise UserInputError(f"--out {str(p)!r} already exists: choose another folder or pass"
-                             " --overwrite")
-    if p.exists() and not p.is_dir():
-        raise UserInputError(f"--out {str(p)!r} exists and is not a folder")
+    why = _protected(p)
+    if why is not None:
+        raise UserInputError(f"--out {text!r} is {why}: name a new folder for the results")
     return p
+
+
+def check_out_dir(out: str | Path, overwrite: bool) -> Path:
+    """Refuse an ``--out`` that exists unless ``overwrite`` is asked for and the folder is one
+    this tool wrote; refuse the root, home, the working folder, its parents and git checkouts
+    always (exit 2, nothing touched)."""
+    p = check_out_path(out)
+    text = str(out)
+    if p.exists() or p.is_symlink():
+        if not overwrite:
+            raise UserInputError(f"--out {text!r} already exists: choose another folder or pass"
+                                 " --overwrite")
+        if p.is_symlink() or not p.is_dir():
+            raise UserInputError(f"--out {text!r} exists and is not a folder")
+        if not is_ours(p):
+            raise UserInputError(f"--out {text!r} was not written by this tool (it has no"
+                                 f" {MARKER}): --overwrite replaces only results folders;"
+                                 " choose another folder")
+    return p
+
+
+def remove_results_folder(folder: Path) -> None:
+    """Delete a folder this tool wrote (moved aside first, then removed); a folder without the
+    marker, or a protected one, is refused and left as it is."""
+    if not (folder.exists() or folder.is_symlink()):
+        return
+    why = _protected(folder)
+    if why is not None or not is_ours(folder):
+        reason = why or f"not written by this tool (no {MARKER})"
+        raise UserInputError(f"refusing to delete {str(folder)!r}: it is {reason}")
+    aside = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}.old-"))
+    os.replace(folder, aside / folder.name)
+    shutil.rmtree(aside, ignore_errors=True)
+
+
+def install_folder(stage: Path, final: Path, overwrite: bool) -> None:
+    """Put the finished ``stage`` folder in place of ``final``. An existing ``final`` is
+    replaced only with ``overwrite`` and only if this tool wrote it; otherwise (another run
+    wrote it meanwhile) this is refused and ``stage`` is kept for the caller to remove."""
+    if final.exists() or final.is_symlink():
+        if not overwrite:
+            raise UserInputError(f"--out {str(final)!r} was written by another run while this"
+                                 " one worked: choose another folder or pass --overwrite")
+        check_out_dir(final, overwrite=True)  # still ours, still not a protected folder
+        aside = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.old-"))
+        os.replace(final, aside / final.name)
+        os.rename(stage, final)
+        shutil.rmtree(aside, ignore_errors=True)
+    else:
+        os.rename(stage, final)
+
+
+@contextlib.contextmanager
+def out_lock(final: Path) -> Iterator[None]:
+    """Hold an exclusive lock on ``final`` (a ``.NAME.lock`` file beside it, released when the
+    process ends however it ends); a second holder is refused with exit 2. Parent folders it
+    had to create are removed again if they are still empty when it ends."""
+    created = [d for d in (final.parent, *final.parent.parents) if not d.exists()]
+    final.parent.mkdir(parents=True, exist_ok=True)
+    lock = final.parent / f".{final.name}.lock"
+    while True:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise UserInputError(f"--out {str(final)!r} is being written by another run now"
+                                 " (it holds the lock): wait for it, or choose another folder"
+                                 ) from None
+        try:
+            same = os.stat(lock).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:  # its last holder removed it after we opened it
+            same = False
+        if same:
+            break
+        os.close(fd)
+    try:
+        yield
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(lock)
+        os.close(fd)
+        for d in created:  # innermost first; stops at the first that is not empty
+            try:
+                d.rmdir()
+            except OSError:
+                break
 
 
 def write_provenance(folder: Path, config: Mapping[str, Any], seed: int,
                      command: list[str] | None = None) -> None:
     """What made a run: ``config.toml`` (resolved), ``seed.txt``, ``versions.json`` and
-    ``command.json``, written into ``folder``."""
+    ``command.json``, written into ``folder``, and the marker that says this tool wrote it."""
+    argv = command if command is not None else sys.argv
+    write_json(folder / MARKER, {"written_by": "mfaoi", "argv": argv})
     write_text(folder / "config.toml", dumps_toml(config))
     write_text(folder / "seed.txt", f"{seed}\n")
     write_json(folder / "versions.json", package_versions())
-    write_json(folder / "command.json", {"argv": command if command is not None else sys.argv})
+    write_json(folder / "command.json", {"argv": argv})
+
+
+def read_json(path: Path, what: str = "file", keys: tuple[str, ...] = ()) -> Any:
+    """Read a JSON file we wrote; a missing, corrupt or incomplete one is one line, exit 2."""
+    if not path.is_file():
+        raise UserInputError(f"{what} {str(path)!r} does not exist")
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise UserInputError(f"{what} {str(path)!r} is not valid JSON: {exc}") from None
+    missing = [k for k in keys if not isinstance(data, dict) or k not in data]
+    if missing:
+        raise UserInputError(f"{what} {str(path)!r} lacks {', '.join(missing)}")
+    return data
 
 
 @contextlib.contextmanager
@@ -101,18 +237,19 @@ def results_dir(out: str | Path, *, overwrite: bool = False, config: Mapping[str
                 seed: int, command: list[str] | None = None) -> Iterator[Path]:
     """Yield a staging folder to fill; on success it replaces ``out`` atomically.
 
-    The staging folder already holds ``config.toml`` (the resolved config), ``seed.txt`` and
-    ``versions.json``. On any exception (Ctrl-C included) it is removed and ``out`` is untouched.
+    The staging folder already holds ``config.toml`` (the resolved config), ``seed.txt``,
+    ``versions.json`` and the marker. On any exception (Ctrl-C and SIGTERM included) it is
+    removed and ``out`` is untouched. A second run on the same ``out`` is refused while this
+    one holds it, and ``out`` appearing meanwhile is never replaced without ``overwrite``.
     """
     final = check_out_dir(out, overwrite)
-    final.parent.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.partial-"))
-    try:
-        write_provenance(stage, config, seed, command)
-        yield stage
-        if final.exists():
-            shutil.rmtree(final)
-        os.replace(stage, final)
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
+    with out_lock(final):
+        check_out_dir(final, overwrite)  # a run that held the lock before us may have written it
+        stage = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.partial-"))
+        try:
+            write_provenance(stage, config, seed, command)
+            yield stage
+            install_folder(stage, final, overwrite)
+        except BaseException:
+            shutil.rmtree(stage, ignore_errors=True)
+            raise

@@ -21,7 +21,7 @@ from tqdm import tqdm
 
 from mfg.commandline import Parser, add_config_options, keys_epilog, run_command
 from mfg.config import UserInputError, load_with_sections, to_mapping
-from mfg.results import check_out_dir, results_dir
+from mfg.results import check_out_dir, check_out_path, out_lock, results_dir
 from mfg.scenario import Scenario
 from rl.eval_files import print_evaluation, write_evaluation
 from rl.evaluate import evaluate
@@ -87,9 +87,12 @@ def _main(argv: Sequence[str] | None) -> int:
             f"--eval-episodes = {args.eval_episodes} is out of range: allowed [2, inf]")
     if args.algo in LEARNERS:
         # Imported here: torch takes seconds to load, and heuristics do not need it.
+
         from rl.train_run import train_learner
 
-        return train_learner(args)
+        out = check_out_path(args.out)  # never the working folder, home, ...
+        with out_lock(out):  # one run at a time on --out (and its .training folder)
+            return train_learner(args)
     if args.episodes is not None:
         raise UserInputError(f"--episodes: {args.algo} is a heuristic and does not train;"
                              " use --eval-episodes")

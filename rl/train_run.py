@@ -9,8 +9,6 @@ the evaluation is written the folder is renamed to ``--out`` in one step.
 from __future__ import annotations
 
 import argparse
-import json
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -19,7 +17,14 @@ from typing import Any
 import torch
 
 from mfg.config import UserInputError, from_mapping, merge, parse_overrides, read_toml, to_mapping
-from mfg.results import check_out_dir, write_json, write_provenance
+from mfg.results import (
+    check_out_dir,
+    install_folder,
+    read_json,
+    remove_results_folder,
+    write_json,
+    write_provenance,
+)
 from mfg.scenario import Scenario
 from rl.eval_files import print_evaluation, write_evaluation
 from rl.evaluate import evaluate
@@ -97,7 +102,7 @@ def train_learner(args: argparse.Namespace) -> int:
         if args.config or args.overrides or args.seed is not None or args.preset != "default":
             raise UserInputError("--resume continues with the run's own config: drop --config,"
                                  " --set, --seed and --preset")
-        run = json.loads((work / "run.json").read_text(encoding="utf-8"))
+        run = read_json(work / "run.json", "run file", ("algo", "episodes", "eval_episodes"))
         if run["algo"] != args.algo:
             raise UserInputError(f"the run at {str(work)!r} trains {run['algo']}, not"
                                  f" {args.algo}")
@@ -117,7 +122,7 @@ def train_learner(args: argparse.Namespace) -> int:
         scenario, cfg = resolve_configs(args.algo, args.preset, data)
         episodes = args.episodes if args.episodes is not None else PAPER_EPISODES
         eval_episodes = args.eval_episodes
-        shutil.rmtree(work, ignore_errors=True)
+        remove_results_folder(work)  # only a folder this tool wrote
         section = "madqn" if args.algo == "madqn" else "ppo"
         config = {**to_mapping(scenario), section: to_mapping(cfg)}
         write_provenance(work, config, scenario.seed)
@@ -146,8 +151,6 @@ def train_learner(args: argparse.Namespace) -> int:
                      train_seconds_this_session=train_s,
                      # rollouts and updates only, summed over every session of the run
                      iteration_seconds_total=sum(r["seconds"] for r in rows))
-    if out.exists():  # --overwrite of a finished run
-        shutil.rmtree(out)
-    work.rename(out)
+    install_folder(work, out, overwrite=args.overwrite)  # replaces only a folder we wrote
     print_evaluation(f"{args.algo} after {trainer.episodes_done} training episodes", res, out)
     return 0

@@ -82,5 +82,12 @@ def test_existing_out_is_not_overwritten(tmp_path, capsys):
     assert main(["--algo", "rstd", "--out", str(out), *FAST]) == 2
     assert "already exists" in capsys.readouterr().err
     assert (out / "keep.txt").read_text() == "precious"
-    assert main(["--algo", "rstd", "--out", str(out), *FAST, "--overwrite"]) == 0
-    assert not (out / "keep.txt").exists() and (out / "summary.json").exists()
+    # --overwrite replaces only a folder this tool wrote (issue 11): this one is the user's.
+    assert main(["--algo", "rstd", "--out", str(out), *FAST, "--overwrite"]) == 2
+    assert "not written by this tool" in capsys.readouterr().err
+    assert (out / "keep.txt").read_text() == "precious"
+    ours = tmp_path / "ours"
+    assert main(["--algo", "rstd", "--out", str(ours), *FAST]) == 0
+    (ours / "stale.txt").write_text("old")
+    assert main(["--algo", "rstd", "--out", str(ours), *FAST, "--overwrite"]) == 0
+    assert not (ours / "stale.txt").exists() and (ours / "summary.json").exists()
