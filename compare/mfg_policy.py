@@ -51,25 +51,41 @@ class Solution:
 
 
 def load_solution(path: str | Path) -> Solution:
-    """Read and check a ``solve-mfg`` ``solution.npz``; a missing or corrupt file is an error."""
+    """Read and check a ``solve-mfg`` ``solution.npz``: a missing, truncated or foreign file,
+    a missing array, NaN or infinite values and inconsistent shapes are one-line errors."""
     p = Path(path)
     if p.is_dir():
         p = p / "solution.npz"
     if not p.is_file():
         raise UserInputError(f"solution file {str(p)!r} does not exist (run solve-mfg first)")
+    where = f"solution file {str(p)!r}"
     try:
-        with np.load(p, allow_pickle=False) as data:
+        with p.open("rb") as fh:  # our handle: np.load leaks its own when the zip is broken
+            if fh.read(4) != b"PK\x03\x04":  # every .npz is a zip archive
+                raise UserInputError(f"{where} is not a solve-mfg .npz archive (wrong file"
+                                     " type)")
+            fh.seek(0)
+            data = np.load(fh, allow_pickle=False)
             missing = [k for k in SOLUTION_KEYS if k not in data.files]
             if missing:
-                raise UserInputError(f"solution file {str(p)!r} lacks {', '.join(missing)}")
+                raise UserInputError(f"{where} lacks {', '.join(missing)}")
             arrays = {k: np.asarray(data[k], dtype=float) for k in SOLUTION_KEYS if k != "u"}
-    except (OSError, ValueError, EOFError) as exc:
-        raise UserInputError(f"solution file {str(p)!r} cannot be read: {exc}") from None
+            data.close()
+    except UserInputError:
+        raise
+    except Exception as exc:  # zipfile.BadZipFile, zlib.error, EOFError, ValueError, ...
+        raise UserInputError(f"{where} cannot be read (truncated or corrupt):"
+                             f" {type(exc).__name__}: {exc}") from None
+    for k, a in arrays.items():
+        if not np.isfinite(a).all():
+            raise UserInputError(f"{where}: array {k} holds NaN or infinite values")
     sol = Solution(**arrays)
     n, steps = len(sol.x), len(sol.t) - 1
-    if sol.m.shape != (steps + 1, n, n) or sol.vx.shape != (steps, n, n) or \
-            sol.vy.shape != sol.vx.shape or sol.sensors.ndim != 2:
-        raise UserInputError(f"solution file {str(p)!r} has inconsistent array shapes")
+    if sol.x.ndim != 1 or n < 2 or sol.t.ndim != 1 or steps < 1 or \
+            sol.m.shape != (steps + 1, n, n) or sol.vx.shape != (steps, n, n) or \
+            sol.vy.shape != sol.vx.shape or sol.sensors.ndim != 2 or \
+            sol.sensors.shape[1] != 2 or sol.aoi.shape != (steps + 1, len(sol.sensors)):
+        raise UserInputError(f"{where} has inconsistent array shapes")
     return sol
 
 

@@ -69,5 +69,5 @@ def test_missing_and_corrupt_solutions(tmp_path, capsys):
     (bad / "solution.npz").write_bytes(b"garbage")
     assert compare_main(["evaluate-mfg", "--solution", str(bad), "--out",
                          str(tmp_path / "y")]) == 2
-    assert "cannot be read" in capsys.readouterr().err
+    assert "not a solve-mfg .npz archive" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad"]

@@ -146,7 +146,7 @@ def test_solution_file_round_trip_and_errors(tmp_path):
         load_solution(tmp_path / "nothing")
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a zip file")
-    with pytest.raises(UserInputError, match="cannot be read"):
+    with pytest.raises(UserInputError, match="not a solve-mfg .npz archive"):
         load_solution(bad)
     partial = tmp_path / "partial.npz"
     np.savez(partial, x=sol.x)
