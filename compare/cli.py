@@ -11,9 +11,12 @@ Subcommands:
   simulator on the PDE's grid and compare them with m(x, t): L1 and Wasserstein-1 over time,
   heat maps side by side, a one-line verdict.
 
-The scenario is the one the solution was computed for (its ``config.toml``), with ``--set``
-overrides on top; a solution and a scenario that do not describe the same system (area,
-sensors, horizon, grid) are refused with a message naming both.
+The scenario is the one the solution was computed for (its ``config.toml``); ``--set`` may
+restate its values but a value that changes the solved model (any scenario or ``solver.*``
+key) is refused, naming the field and both values; ``seed``/``--seed`` is the run's seed and
+``heuristics.*`` applies where a heuristic runs. A solution and a scenario that do not
+describe the same system (area, sensors, horizon, grid) are refused with a message naming
+both.
 """
 
 from __future__ import annotations
@@ -49,7 +52,8 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--solution", required=True, metavar="DIR",
                    help="a solve-mfg results folder (solution.npz and config.toml)")
     p.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
-                   help="override a setting of the solution's scenario (repeatable)")
+                   help="restate a setting of the solution (one that changes the solved model"
+                        " is refused); heuristics.KEY where a heuristic runs (repeatable)")
     p.add_argument("--seed", type=int, help="the run's seed (default: the solution's)")
     p.add_argument("--out", required=True, metavar="DIR", help="results folder to create")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
@@ -84,15 +88,45 @@ def _positive(name: str, value: int) -> None:
         raise UserInputError(f"{name} = {value} is out of range: allowed [1, inf]")
 
 
-def load_solution_scenario(args: argparse.Namespace):
-    """The solution, and its scenario with the command line's overrides and seed."""
+def _flat(data: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in data.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[prefix + k] = v
+    return out
+
+
+def load_solution_scenario(args: argparse.Namespace, uses_heuristics: bool = False):
+    """The solution, and its scenario with the command line's overrides and seed.
+
+    ``--set`` may restate the solution's own settings but not change the model it was solved
+    for: a scenario or ``solver.*`` value that differs from the solution's ``config.toml`` is
+    refused, naming the field and both values (the PDE's prediction would not be this
+    scenario's). ``seed`` is the run's seed (as ``--seed``); ``heuristics.*`` only where a
+    heuristic runs (``density --policy NAME``)."""
     sol_dir = Path(args.solution)
     sol = load_solution(sol_dir)
     cfg = sol_dir / "config.toml"
     if not cfg.is_file():
         raise UserInputError(f"solution folder {str(sol_dir)!r} has no config.toml")
-    scenario, parts = load_with_sections(
-        Scenario, {"solver": SolverConfig, "heuristics": HeuristicConfig}, cfg, args.overrides)
+    sections = {"solver": SolverConfig, "heuristics": HeuristicConfig}
+    base, base_parts = load_with_sections(Scenario, sections, cfg, [])
+    scenario, parts = load_with_sections(Scenario, sections, cfg, args.overrides)
+    solved = _flat({**to_mapping(base), **{k: to_mapping(v) for k, v in base_parts.items()}})
+    asked = _flat({**to_mapping(scenario), **{k: to_mapping(v) for k, v in parts.items()}})
+    for key, value in asked.items():
+        if value == solved[key] or key == "seed":
+            continue
+        if key.startswith("heuristics."):
+            if uses_heuristics:
+                continue
+            raise UserInputError(f"--set {key} = {value!r} is not used: no heuristic runs in"
+                                 f" {args.command} with the MFG policy")
+        raise UserInputError(f"--set {key} = {value!r} changes the model the solution was"
+                             f" solved for ({key} = {solved[key]!r} in {str(cfg)!r}): solve"
+                             f" again with solve-mfg --set {key}=..., then use that solution")
     if args.seed is not None:
         scenario = dataclasses.replace(scenario, seed=args.seed)
     return sol, scenario, parts
@@ -104,10 +138,6 @@ def cmd_evaluate_mfg(args: argparse.Namespace) -> int:
             f"--eval-episodes = {args.eval_episodes} is out of range: allowed [2, inf]")
     check_out_dir(args.out, args.overwrite)
     sol, scenario, parts = load_solution_scenario(args)
-    if args.polling == "expected" and args.overrides:
-        print("mfaoi-compare: note: --set changes the scenario the solution was solved for;"
-              " the expected ages that --polling expected weighs are the solution's",
-              file=sys.stderr)
     # the expected-age rule weighs as the solver did: (a_j p_link)^(1/tau)
     policy = MFGPolicy(sol, polling=args.polling,
                        temperature=parts["solver"].polling_temperature)
@@ -140,7 +170,7 @@ def verdict(l1: np.ndarray, w1: np.ndarray, floor_l1: np.ndarray, floor_w1: np.n
 def cmd_density(args: argparse.Namespace) -> int:
     _positive("--episodes", args.episodes)
     check_out_dir(args.out, args.overwrite)
-    sol, scenario, parts = load_solution_scenario(args)
+    sol, scenario, parts = load_solution_scenario(args, uses_heuristics=args.policy != "mfg")
     policy = MFGPolicy(sol) if args.policy == "mfg" else make_heuristic(
         args.policy, parts["heuristics"])
     check_matches(sol, SwarmCore(scenario, 1))  # for every policy, not only the MFG's

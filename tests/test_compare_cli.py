@@ -47,9 +47,10 @@ def test_density_comparison_reports_distances_and_a_verdict(solution, tmp_path, 
 
 
 @pytest.mark.parametrize("args, fragment", [
-    (["--set", "num_sensors=7"], "sensors differ: solution has 6 sensors, the scenario 7"),
+    (["--set", "num_sensors=7"], "--set num_sensors = 7 changes the model the solution was"
+                                 " solved for (num_sensors = 6 in"),
     (["--seed", "5"], "sensors differ"),
-    (["--set", "episode_slots=9"], "horizon differs: solution covers 6 s"),
+    (["--set", "episode_slots=9"], "--set episode_slots = 9 changes the model"),
     (["--eval-episodes", "1"], "--eval-episodes = 1 is out of range: allowed [2, inf]"),
 ])
 def test_mismatches_exit_2_naming_both_sides(solution, tmp_path, capsys, args, fragment):
