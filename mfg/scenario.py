@@ -100,6 +100,10 @@ class Scenario(Validated):
         """Cross-field rules that one field's range cannot express."""
         if self.layout == "file" and not self.layout_file:
             raise UserInputError("layout = 'file' needs layout_file = path to a CSV with x,y")
+        if self.layout_file and self.layout != "file":
+            raise UserInputError(f"layout_file = {self.layout_file!r} is used only with layout ="
+                                 f" 'file' (got layout = {self.layout!r}): set layout=file or"
+                                 " drop layout_file")
         if self.sampling_rate_spread > 0 and self.sampling_rate == 0:
             raise UserInputError(f"sampling_rate_spread = {self.sampling_rate_spread:g} needs"
                                  " Poisson sampling: allowed only with sampling_rate > 0")
