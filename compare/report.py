@@ -30,7 +30,7 @@ from compare.experiments import (
 )
 from compare.figures import CellResult
 from mfg.config import UserInputError
-from mfg.results import package_versions, write_text
+from mfg.results import check_out_path, package_versions, write_text
 
 PRESETS = {
     # name: (train episodes, eval episodes, number of seeds); None keeps the file's value
@@ -38,6 +38,25 @@ PRESETS = {
     "small": (300, 50, 2),
     "file": (None, None, None),
 }
+
+
+DEFAULT_OUT = "results/reports"  # a results folder: never the committed pages by default
+DOCS_OUT = "docs/reports"  # the committed pages, rewritten only with --docs
+
+
+def report_out(args: argparse.Namespace) -> Path:
+    """Where the pages go: --out (default results/reports), or docs/reports with --docs; an
+    --out into docs/reports without --docs is refused (it would rewrite committed pages)."""
+    docs = Path(DOCS_OUT).resolve()
+    if args.docs:
+        if args.out is not None and Path(args.out).resolve() != docs:
+            raise UserInputError(f"--docs writes into {DOCS_OUT}/: drop --out {args.out!r}")
+        return Path(DOCS_OUT)
+    out = check_out_path(args.out if args.out is not None else DEFAULT_OUT)  # not ., ~, /
+    if out.resolve().is_relative_to(docs):
+        raise UserInputError(f"--out {str(out)!r} is inside the committed {DOCS_OUT}/: pass"
+                             " --docs to regenerate those pages, or choose another folder")
+    return out
 
 
 def add_report_parser(sub) -> None:
@@ -56,8 +75,11 @@ def add_report_parser(sub) -> None:
     p.add_argument("--workers", type=int, default=2, help="cells at a time (default 2)")
     p.add_argument("--runs", default="runs", metavar="DIR",
                    help="where the cells' results live (resumable; default runs/)")
-    p.add_argument("--out", default="docs/reports", metavar="DIR",
-                   help="where the Markdown, PNG and CSV files go (default docs/reports)")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help=f"where the Markdown, PNG and CSV files go (default {DEFAULT_OUT});"
+                        f" the committed pages in {DOCS_OUT}/ only with --docs")
+    p.add_argument("--docs", action="store_true",
+                   help=f"regenerate the committed pages: write into {DOCS_OUT}/")
 
 
 def requested(args: argparse.Namespace, exp: Experiment) -> Experiment:
@@ -150,11 +172,12 @@ def cmd_report(args: argparse.Namespace) -> int:
     if not paths:
         raise UserInputError("no experiment files given and none in experiments/")
     check_report_args(args)
+    out, runs = report_out(args), Path(args.runs)
     exps = [requested(args, load_experiment(p)) for p in paths]  # all checked before any run
-    out, runs = Path(args.out), Path(args.runs)
     out.mkdir(parents=True, exist_ok=True)
     command = shlex.join(["mfaoi-compare", "report", *map(str, args.experiments),
                           "--budget", args.budget, *_flags(args),
+                          *(["--docs"] if args.docs else []),
                           *(["--no-run"] if args.no_run else [])])
     results: dict[str, tuple[Experiment, list[CellResult]]] = {}
     for exp in exps:
