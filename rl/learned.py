@@ -66,7 +66,7 @@ def load_policy(folder: str | Path, deterministic: bool | None = None):
     path = Path(folder) / "policy.pt"
     if not path.is_file():
         raise UserInputError(f"{str(folder)!r} holds no trained policy (policy.pt)")
-    saved = load_checkpoint(path)
+    saved = load_checkpoint(path, ("algo", "scenario", "config", "weights"))
     scenario = from_mapping(Scenario, saved["scenario"])
     algo = saved["algo"]
     if algo == "madqn":
