@@ -44,6 +44,7 @@ from rl.core import SwarmCore
 from rl.eval_files import print_evaluation, write_evaluation
 from rl.evaluate import evaluate
 from rl.heuristics import HEURISTICS, HeuristicConfig, make_heuristic
+from rl.memory import check_evaluation_memory
 
 PROG = "mfaoi-compare"
 
@@ -138,6 +139,7 @@ def cmd_evaluate_mfg(args: argparse.Namespace) -> int:
             f"--eval-episodes = {args.eval_episodes} is out of range: allowed [2, inf]")
     check_out_dir(args.out, args.overwrite)
     sol, scenario, parts = load_solution_scenario(args)
+    check_evaluation_memory(scenario, args.eval_episodes, f"{PROG} evaluate-mfg")
     # the expected-age rule weighs as the solver did: (a_j p_link)^(1/tau)
     policy = MFGPolicy(sol, polling=args.polling,
                        temperature=parts["solver"].polling_temperature)
@@ -171,6 +173,7 @@ def cmd_density(args: argparse.Namespace) -> int:
     _positive("--episodes", args.episodes)
     check_out_dir(args.out, args.overwrite)
     sol, scenario, parts = load_solution_scenario(args, uses_heuristics=args.policy != "mfg")
+    check_evaluation_memory(scenario, args.episodes, f"{PROG} density")
     policy = MFGPolicy(sol) if args.policy == "mfg" else make_heuristic(
         args.policy, parts["heuristics"])
     check_matches(sol, SwarmCore(scenario, 1))  # for every policy, not only the MFG's

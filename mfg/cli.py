@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from mfg import hjb
-from mfg.commandline import Parser, add_config_options, keys_epilog, run_command
+from mfg.commandline import Parser, add_config_options, check_fits, keys_epilog, run_command
 from mfg.config import load_with_sections, to_mapping
 from mfg.nash import Problem, Solution, make_problem, policy_flow, social_metrics, solve_nash
 from mfg.results import check_out_dir, package_versions, results_dir, write_json
@@ -77,6 +77,43 @@ class Progress:
 
     def close(self) -> None:
         self.bar.close()
+
+
+SLOW_ITERATION_S = 10.0  # warn above this estimated time per outer iteration
+# Measured on the 2-core development machine (default scenario, implicit transport): one outer
+# iteration took 0.07 s at n = 32, 0.21 s at 64 and 0.92 s at 128, about (n/32)^2.15.
+_ITERATION_S_AT_32 = 0.07
+
+
+def solve_estimate(scenario: Scenario, solver: SolverConfig) -> tuple[float, float]:
+    """(bytes, seconds per outer iteration) a solve will roughly need: the sensors' link
+    matrices (J x n^2), and the density, value, policy and best-response fields of every PDE
+    step (about 16 arrays of n^2 per step), in float64."""
+    import math
+
+    n2 = solver.n * solver.n
+    per_slot = solver.substeps or 1
+    if solver.transport == "explicit" and not solver.substeps:
+        h = scenario.area / solver.n
+        per_slot = math.ceil(scenario.slot * math.sqrt(2) * scenario.v_max
+                             / (solver.courant * h))
+    steps = scenario.episode_slots * per_slot
+    need = 8 * n2 * (4 * scenario.num_sensors + 16 * (steps + 1))
+    seconds = (_ITERATION_S_AT_32 * (solver.n / 32) ** 2.15 * steps / 40
+               * max(1.0, scenario.num_sensors / 100))
+    return need, seconds
+
+
+def check_solve_size(scenario: Scenario, solver: SolverConfig) -> None:
+    """Refuse a solve that cannot fit in memory (exit 2); warn when it will be slow."""
+    need, seconds = solve_estimate(scenario, solver)
+    check_fits(need, f"solver.n = {solver.n} with {scenario.num_sensors} sensors and"
+               f" {scenario.episode_slots} slots")
+    if seconds > SLOW_ITERATION_S:
+        print(f"{PROG}: warning: solver.n = {solver.n} is slow: about {seconds:.0f} s per"
+              f" outer iteration on a 2-core machine, up to {seconds * solver.max_iter / 3600:.1f}"
+              f" h if it runs to solver.max_iter = {solver.max_iter} (usually a few"
+              " iterations)", file=sys.stderr)
 
 
 def solve_mode(problem: Problem, mode: str, start: Solution | None = None
@@ -206,6 +243,7 @@ def _run(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     check_out_dir(args.out, args.overwrite)  # before any work (results_dir checks it again)
     scenario, solver = load_configs(args.config, args.overrides)
+    check_solve_size(scenario, solver)  # before anything is allocated
     t0 = time.perf_counter()
     problem = make_problem(scenario, solver)  # every input check happens before any output
     config = {**to_mapping(scenario), "solver": to_mapping(solver)}

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import signal
 import sys
 import threading
@@ -37,6 +38,27 @@ def add_config_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", metavar="FILE", help="TOML file of settings")
     parser.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append",
                         default=[], help="override one setting (repeatable), e.g. num_uavs=20")
+
+
+def physical_memory() -> int:
+    """This machine's memory in bytes (0 when it cannot be read: then nothing is refused)."""
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        return 0
+
+
+def gib(n: float) -> str:
+    return f"{n / 2**30:,.1f} GiB"
+
+
+def check_fits(estimate: float, what: str, limit: int | None = None) -> None:
+    """Refuse (exit 2, before anything is allocated or written) when ``estimate`` bytes exceed
+    this machine's memory; the message gives the estimate."""
+    limit = physical_memory() if limit is None else limit
+    if limit and estimate > limit:
+        raise UserInputError(f"{what} needs about {gib(estimate)} of memory, more than this"
+                             f" machine's {gib(limit)}: make it smaller")
 
 
 class _Terminate:

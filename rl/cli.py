@@ -26,6 +26,7 @@ from mfg.scenario import Scenario
 from rl.eval_files import print_evaluation, write_evaluation
 from rl.evaluate import evaluate
 from rl.heuristics import HEURISTICS, HeuristicConfig, make_heuristic
+from rl.memory import check_evaluation_memory
 from rl.train_config import PPO_ALGOS, PRESETS, DQNConfig, PPOConfig
 
 SECTIONS = {"heuristics": HeuristicConfig}
@@ -100,6 +101,7 @@ def _main(argv: Sequence[str] | None) -> int:
     scenario, sections = load_with_sections(Scenario, SECTIONS, args.config, args.overrides)
     if args.seed is not None:
         scenario = replace(scenario, seed=args.seed)
+    check_evaluation_memory(scenario, args.eval_episodes, f"train-rl --algo {args.algo}")
     return evaluate_heuristic(args, scenario, sections)
 
 

@@ -28,6 +28,7 @@ from mfg.results import (
 from mfg.scenario import Scenario
 from rl.eval_files import print_evaluation, write_evaluation
 from rl.evaluate import evaluate
+from rl.memory import check_training_memory
 from rl.plots import plot_learning_curve
 from rl.train_config import PAPER_EPISODES, PPO_ALGOS, DQNConfig, PPOConfig, resolve
 from rl.training import CHECKPOINT, train
@@ -108,6 +109,7 @@ def train_learner(args: argparse.Namespace) -> int:
                                  f" {args.algo}")
         data = read_toml(work / "config.toml")
         scenario, cfg = resolve_configs(args.algo, "default", data)
+        check_training_memory(args.algo, scenario, cfg, run["eval_episodes"])
         episodes = args.episodes if args.episodes is not None else run["episodes"]
         eval_episodes = run["eval_episodes"]
     else:
@@ -120,6 +122,7 @@ def train_learner(args: argparse.Namespace) -> int:
         if args.seed is not None:
             data["seed"] = args.seed
         scenario, cfg = resolve_configs(args.algo, args.preset, data)
+        check_training_memory(args.algo, scenario, cfg, args.eval_episodes)  # before any file
         episodes = args.episodes if args.episodes is not None else PAPER_EPISODES
         eval_episodes = args.eval_episodes
         remove_results_folder(work)  # only a folder this tool wrote

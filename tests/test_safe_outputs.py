@@ -133,8 +133,8 @@ def test_two_solves_on_one_out_and_sigterm_leave_the_working_folder_clean(tmp_pa
     first as Ctrl-C would: exit 143, no partial folder, lock or CasADi JIT file anywhere in
     the working folder."""
     (tmp_path / "sentinel.txt").write_text("keep")
-    long = ["--set", "solver.n=24", "--set", "solver.method=fictitious", "--set", "solver.rtol=0", "--set", "solver.max_iter=100000",
-            "--no-figures"]
+    long = ["--set", "solver.n=24", "--set", "solver.method=fictitious", "--set",
+            "solver.rtol=0", "--set", "solver.max_iter=100000", "--no-figures"]
     proc = _start(["mfg.cli", *long, "--out", "res"], tmp_path)
     try:
         _wait_for(lambda: any(p.name.startswith(".res.partial-") for p in tmp_path.iterdir()),

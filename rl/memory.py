@@ -1,0 +1,89 @@
+"""Memory estimates checked before anything is allocated: a size the config ranges allow but
+this machine cannot hold is refused with exit 2 and the estimate, instead of failing after
+minutes (or swapping) on a huge allocation.
+
+The estimates are deliberately rough upper bounds of the big arrays, not of every byte:
+
+- the simulator: per slot, the (B, I, J) UAV-sensor distances and link probabilities, and
+  the (B, I, J, 2) offsets, in float64 (about 6 such arrays alive at once);
+- a PPO learner: its rollout, T x I x B observations of about ``OBS_PER_PAIR`` floats per
+  UAV-sensor pair (per-sensor features) plus the hidden activations kept for the backward
+  pass, and its parameters (one network per UAV unless shared), each with its gradient and
+  Adam's two moments;
+- MADQN: its replay buffer (observations and next observations of every UAV for
+  ``buffer_size`` slots) and one Q-network (and target) per UAV.
+
+``check_training_memory`` is what ``train-rl`` calls; the functions take the scenario and the
+learner config, so a new learner keeps using them as long as its config has ``hidden``,
+``layers`` and ``num_envs`` (and, for PPO, ``lstm_hidden`` and ``shared``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from mfg.commandline import check_fits
+from mfg.scenario import Scenario
+
+OBS_PER_PAIR = 8  # floats of per-sensor features per UAV-sensor pair
+F32, F64 = 4, 8
+SIM_ARRAYS = 6  # (B, I, J) float64 arrays alive at once in one slot of the simulator
+
+
+def simulator_bytes(scenario: Scenario, batch: int) -> float:
+    """The simulator's per-slot arrays for ``batch`` episodes at once."""
+    pairs = batch * scenario.num_uavs * scenario.num_sensors
+    return SIM_ARRAYS * pairs * F64
+
+
+def _mlp_params(inputs: int, hidden: int, layers: int, outputs: int) -> float:
+    return inputs * hidden + (layers - 1) * hidden * hidden + hidden * outputs
+
+
+def ppo_bytes(scenario: Scenario, cfg: Any) -> float:
+    """Rollout, update activations, parameters (with gradient and Adam moments) of a PPO
+    learner, and the simulator for its ``num_envs`` episodes."""
+    sc = scenario
+    i, j, t, b = sc.num_uavs, sc.num_sensors, sc.episode_slots, cfg.num_envs
+    h, layers = cfg.hidden, cfg.layers
+    lstm = getattr(cfg, "lstm_hidden", 0) if getattr(cfg, "use_lstm", True) else 0
+    obs = OBS_PER_PAIR * j + 16
+    rollout = t * i * b * (obs + 4 * (h * layers + lstm)) * F32  # obs + activations
+    per_net = (_mlp_params(obs, h, layers, j + 4) + _mlp_params(obs + lstm, h, layers, 1)
+               + 4 * (h + lstm + 1) * lstm)
+    nets = 1 if getattr(cfg, "shared", False) else i
+    params = 4 * nets * per_net * F32  # weights, gradients, Adam's two moments
+    return rollout + params + simulator_bytes(sc, b)
+
+
+def dqn_bytes(scenario: Scenario, cfg: Any) -> float:
+    """Replay buffer, Q-networks (and targets, gradients, Adam) and the simulator of MADQN."""
+    sc = scenario
+    i, j = sc.num_uavs, sc.num_sensors
+    obs = 2 + 2 * j + 1
+    replay = cfg.buffer_size * i * (2 * obs + 3) * F32
+    params = 5 * i * _mlp_params(obs, cfg.hidden, cfg.layers, j) * F32
+    return replay + params + simulator_bytes(sc, cfg.num_envs)
+
+
+def training_bytes(algo: str, scenario: Scenario, cfg: Any) -> float:
+    return dqn_bytes(scenario, cfg) if algo == "madqn" else ppo_bytes(scenario, cfg)
+
+
+def check_training_memory(algo: str, scenario: Scenario, cfg: Any, eval_episodes: int = 64,
+                          limit: int | None = None) -> None:
+    """Refuse a learner run (training, then its evaluation of ``eval_episodes`` episodes in
+    batches of 64) whose estimate exceeds this machine's memory (exit 2)."""
+    need = max(training_bytes(algo, scenario, cfg),
+               simulator_bytes(scenario, min(64, eval_episodes)))
+    check_fits(need, f"train-rl --algo {algo} (I = {scenario.num_uavs}, J ="
+               f" {scenario.num_sensors}, num_envs = {cfg.num_envs}, hidden = {cfg.hidden})",
+               limit)
+
+
+def check_evaluation_memory(scenario: Scenario, episodes: int, what: str,
+                            batch: int = 64, limit: int | None = None) -> None:
+    """Refuse an evaluation (episodes in batches of ``batch``) that cannot fit (exit 2)."""
+    check_fits(simulator_bytes(scenario, min(batch, episodes)),
+               f"{what} (I = {scenario.num_uavs}, J = {scenario.num_sensors},"
+               f" {min(batch, episodes)} episodes at once)", limit)

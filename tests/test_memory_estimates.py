@@ -1,0 +1,58 @@
+"""Sizes the ranges allow but memory cannot hold are refused before anything is allocated,
+with the estimate; a slow grid is announced (issue 11, row 5)."""
+
+import pytest
+
+from mfg.cli import main as solve_main
+from mfg.config import UserInputError
+from mfg.scenario import Scenario
+from rl.cli import main as train_main
+from rl.memory import check_evaluation_memory, check_training_memory, training_bytes
+from rl.train_config import PRESETS, DQNConfig, PPOConfig
+
+HUGE = ["--set", "num_uavs=100000", "--set", "num_sensors=100000"]
+
+
+@pytest.mark.parametrize("args", [
+    ["--algo", "mfhppo", "--set", "ppo.hidden=65536"],
+    ["--algo", "madqn", "--set", "madqn.hidden=65536"],
+    ["--algo", "mfhppo", *HUGE],
+    ["--algo", "madqn", *HUGE],
+    ["--algo", "greedy", *HUGE],
+    ["--algo", "rstd", *HUGE],
+])
+def test_train_rl_refuses_what_cannot_fit(tmp_path, capsys, args):
+    assert train_main([*args, "--no-progress", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert "GiB of memory, more than this machine's" in err and err.count("\n") == 1, err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_solve_mfg_refuses_what_cannot_fit_and_warns_when_slow(tmp_path, capsys):
+    assert solve_main(["--set", "solver.n=512", "--set", "num_sensors=100000",
+                       "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert "solver.n = 512" in err and "GiB of memory" in err and err.count("\n") == 1
+    # allowed but slow: a warning before the work (stopped here by a bad key after it)
+    assert solve_main(["--set", "solver.n=512", "--set", "solver.transport=explicit",
+                       "--set", "solver.substeps=1", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert "warning: solver.n = 512 is slow: about" in err and "per outer iteration" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_the_evaluation_estimate_is_refused_with_its_size():
+    big = Scenario(num_uavs=100000, num_sensors=100000)
+    with pytest.raises(UserInputError, match=r"evaluate-mfg \(I = 100000, J = 100000, 64"
+                                             r" episodes at once\) needs about [0-9,.]+ GiB"):
+        check_evaluation_memory(big, 100, "evaluate-mfg")
+    check_evaluation_memory(Scenario(), 100, "evaluate-mfg")  # the default fits
+
+
+def test_the_defaults_and_the_paper_preset_fit_easily():
+    sc = Scenario()
+    for cfg in (PPOConfig(), PPOConfig(**{k: v for k, v in PRESETS["paper"].items()}),
+                DQNConfig()):
+        algo = "madqn" if isinstance(cfg, DQNConfig) else "mfhppo"
+        assert training_bytes(algo, sc, cfg) < 2 * 2**30
+        check_training_memory(algo, sc, cfg)
