@@ -105,10 +105,15 @@ def solve_estimate(scenario: Scenario, solver: SolverConfig) -> tuple[float, flo
 
 
 def check_solve_size(scenario: Scenario, solver: SolverConfig) -> None:
-    """Refuse a solve that cannot fit in memory (exit 2); warn when it will be slow."""
-    need, seconds = solve_estimate(scenario, solver)
+    """Refuse a solve that cannot fit in memory (exit 2; make_problem also caps each array)."""
+    need, _ = solve_estimate(scenario, solver)
     check_fits(need, f"solver.n = {solver.n} with {scenario.num_sensors} sensors and"
                f" {scenario.episode_slots} slots")
+
+
+def warn_if_slow(scenario: Scenario, solver: SolverConfig) -> None:
+    """Say on stderr how long an outer iteration will take when it is long."""
+    _, seconds = solve_estimate(scenario, solver)
     if seconds > SLOW_ITERATION_S:
         print(f"{PROG}: warning: solver.n = {solver.n} is slow: about {seconds:.0f} s per"
               f" outer iteration on a 2-core machine, up to {seconds * solver.max_iter / 3600:.1f}"
@@ -246,6 +251,7 @@ def _run(argv: Sequence[str] | None = None) -> int:
     check_solve_size(scenario, solver)  # before anything is allocated
     t0 = time.perf_counter()
     problem = make_problem(scenario, solver)  # every input check happens before any output
+    warn_if_slow(scenario, solver)
     config = {**to_mapping(scenario), "solver": to_mapping(solver)}
     with results_dir(args.out, overwrite=args.overwrite, config=config, seed=scenario.seed,
                      command=[PROG, *(argv if argv is not None else sys.argv[1:])]) as out:

@@ -1,6 +1,12 @@
 """Sizes the ranges allow but memory cannot hold are refused before anything is allocated,
 with the estimate; a slow grid is announced (issue 11, row 5)."""
 
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
 
 from mfg.cli import main as solve_main
@@ -28,16 +34,30 @@ def test_train_rl_refuses_what_cannot_fit(tmp_path, capsys, args):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_solve_mfg_refuses_what_cannot_fit_and_warns_when_slow(tmp_path, capsys):
+def test_solve_mfg_refuses_what_cannot_fit(tmp_path, capsys):
     assert solve_main(["--set", "solver.n=512", "--set", "num_sensors=100000",
                        "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err
     assert "solver.n = 512" in err and "GiB of memory" in err and err.count("\n") == 1
-    # allowed but slow: a warning before the work (stopped here by a bad key after it)
-    assert solve_main(["--set", "solver.n=512", "--set", "solver.transport=explicit",
-                       "--set", "solver.substeps=1", "--out", str(tmp_path / "x")]) == 2
-    err = capsys.readouterr().err
-    assert "warning: solver.n = 512 is slow: about" in err and "per outer iteration" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_slow_grid_is_announced_before_the_work(tmp_path):
+    """solver.n = 512 is allowed: it starts with a warning of the time per iteration."""
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    proc = subprocess.Popen([sys.executable, "-m", "mfg.cli", "--set", "solver.n=512",
+                             "--out", "x"], cwd=tmp_path, env=env, text=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        line = proc.stderr.readline()
+        proc.send_signal(signal.SIGTERM)
+        proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert "warning: solver.n = 512 is slow: about" in line and "per outer iteration" in line
+    assert proc.returncode == 143
     assert list(tmp_path.iterdir()) == []
 
 
