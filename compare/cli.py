@@ -58,7 +58,7 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, help="the run's seed (default: the solution's)")
     p.add_argument("--out", required=True, metavar="DIR", help="results folder to create")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
-    p.add_argument("--no-progress", action="store_true", help="accepted for symmetry; no bar")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
 def build_parser() -> Parser:
@@ -179,7 +179,12 @@ def cmd_density(args: argparse.Namespace) -> int:
     check_matches(sol, SwarmCore(scenario, 1))  # for every policy, not only the MFG's
     n = len(sol.x)
     per_slot = (len(sol.t) - 1) // scenario.episode_slots
-    sim, res = empirical_density(policy, scenario, n, args.episodes, scenario.seed)
+    from tqdm import tqdm
+
+    with tqdm(total=args.episodes, desc=f"density {args.policy}", unit="ep", file=sys.stderr,
+              disable=args.no_progress or None) as bar:
+        sim, res = empirical_density(policy, scenario, n, args.episodes, scenario.seed,
+                                     progress=bar.update)
     pde = sol.m[::per_slot]
     l1, w1 = distances_over_time(sim, pde, scenario.area)
     samples = args.episodes * scenario.num_uavs
@@ -195,7 +200,8 @@ def cmd_density(args: argparse.Namespace) -> int:
         write_text(stage / "density_distance.csv",
                    "t_s,l1,w1_m,l1_sampling_floor,w1_sampling_floor_m\n" + rows + "\n")
         np.savez_compressed(stage / "density.npz", t=t, sim=sim, pde=pde)
-        plot_density_distances(stage / "density_distance.png", t, l1, w1, args.policy)
+        plot_density_distances(stage / "density_distance.png", t, l1, w1, args.policy,
+                               floor_l1, floor_w1)
         plot_heatmaps(stage / "density_heatmaps.png", sim, pde, scenario, sol.sensors,
                       args.policy)
         write_json(stage / "summary.json", {

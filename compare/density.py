@@ -20,7 +20,8 @@ def bin_positions(pos: np.ndarray, n: int, length: float) -> np.ndarray:
 
 
 def empirical_density(policy: Policy, scenario: Scenario, n: int, episodes: int, seed: int,
-                      sensors: np.ndarray | None = None) -> tuple[np.ndarray, EvalResult]:
+                      sensors: np.ndarray | None = None, progress=None
+                      ) -> tuple[np.ndarray, EvalResult]:
     """(T+1, n, n) density of all UAVs of ``episodes`` seeded episodes, per slot (t = 0 is the
     start), and the evaluation of the same episodes."""
     frames: list[list[np.ndarray]] = []
@@ -31,6 +32,7 @@ def empirical_density(policy: Policy, scenario: Scenario, n: int, episodes: int,
             frames.append([])
         frames[t].append(core.state.pos.copy())
 
-    res = evaluate(policy, scenario, episodes, seed, sensors=sensors, observer=record)
+    res = evaluate(policy, scenario, episodes, seed, sensors=sensors, observer=record,
+                   progress=progress)
     dens = np.stack([bin_positions(np.concatenate(f), n, scenario.area) for f in frames])
     return dens, res

@@ -14,30 +14,38 @@ from mfg.scenario import Scenario  # noqa: E402
 
 
 def plot_density_distances(path: Path, t: np.ndarray, l1: np.ndarray, w1: np.ndarray,
-                           policy: str) -> None:
+                           policy: str, floor_l1: np.ndarray | None = None,
+                           floor_w1: np.ndarray | None = None) -> list[str]:
+    """L1 and W1 over time, each beside its sampling floor (the distance that as many samples
+    of the PDE density itself leave) when given; returns the labels of the lines drawn."""
     fig, ax = plt.subplots(1, 2, figsize=(9, 3.2))
-    ax[0].plot(t, l1)
+    ax[0].plot(t, l1, label=policy)
     ax[0].set_ylabel("L1 = sum |m_sim - m_pde| h^2")
-    ax[1].plot(t, w1)
+    ax[1].plot(t, w1, label=policy)
     ax[1].set_ylabel("W1 [m]")
-    for a in ax:
+    for a, floor in ((ax[0], floor_l1), (ax[1], floor_w1)):
+        if floor is not None:
+            a.plot(t, floor, "k--", label="sampling floor")
         a.set_xlabel("time [s]")
         a.grid(alpha=0.3)
+        a.legend(fontsize=8)
+    labels = [ln.get_label() for a in ax for ln in a.get_lines()]
     fig.suptitle(f"{policy} in the simulator against the PDE density")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+    return labels
 
 
 def plot_heatmaps(path: Path, sim: np.ndarray, pde: np.ndarray, scenario: Scenario,
                   sensors: np.ndarray, policy: str, snapshots: int = 4) -> None:
-    """Simulated (top) and PDE (bottom) densities × L² at evenly spaced times, one colour scale
-    per column."""
+    """Simulated (top) and PDE (bottom) densities × L² at evenly spaced times, on one colour
+    scale for every panel (so times and rows compare by eye)."""
     L = scenario.area
     idx = np.linspace(0, len(sim) - 1, snapshots).round().astype(int)
     fig, axes = plt.subplots(2, snapshots, figsize=(3.2 * snapshots, 6.2), squeeze=False)
+    vmax = max(sim[idx].max(), pde[idx].max()) * L * L
     for col, k in enumerate(idx):
-        vmax = max(sim[k].max(), pde[k].max()) * L * L
         for row, (m, name) in enumerate(((sim[k], f"{policy} (simulator)"), (pde[k], "PDE"))):
             ax = axes[row, col]
             im = ax.imshow(m.T * L * L, origin="lower", extent=(0, L, 0, L), vmin=0, vmax=vmax,

@@ -64,16 +64,21 @@ def load_configs(path: str | None, overrides: Sequence[str]) -> tuple[Scenario, 
 
 
 class Progress:
-    """tqdm bar over outer iterations, showing the relative exploitability."""
+    """tqdm counter of outer iterations, showing the exploitability and its ratio to the
+    first one against the tolerance (not a fraction of max_iter: a solve usually stops at
+    the tolerance after a few iterations)."""
 
-    def __init__(self, label: str, total: int):
+    def __init__(self, label: str, rtol: float, file=None, disable: bool | None = None):
         from tqdm import tqdm
-        self.bar = tqdm(total=total, desc=label, unit="it", file=sys.stderr, leave=True,
-                        disable=None)
+        self.rtol = rtol
+        self.bar = tqdm(total=None, desc=label, unit="it", file=file or sys.stderr,
+                        leave=True, disable=disable)
 
     def __call__(self, rec: dict) -> None:
         self.bar.update(1)
-        self.bar.set_postfix(expl=f"{rec['relative_exploitability']:.2e}")
+        self.bar.set_postfix_str(f"exploitability {rec['exploitability']:.3g},"
+                                 f" {rec['relative_exploitability']:.2e} of the first"
+                                 f" (stops at {self.rtol:g})")
 
     def close(self) -> None:
         self.bar.close()
@@ -126,7 +131,7 @@ def solve_mode(problem: Problem, mode: str, start: Solution | None = None
     """One solve with a progress bar; returns the solution and its summary entry.
     The cooperative solve starts from ``start``'s flow (the Nash one) when given."""
     from mfg.cooperative import solve_cooperative_nlp, solve_cooperative_optimality
-    bar = Progress(mode, problem.config.max_iter)
+    bar = Progress(mode, problem.config.rtol)
     try:
         if mode == "nash":
             sol = solve_nash(problem, bar)
@@ -172,6 +177,17 @@ def save_solution(path: Path, problem: Problem, sol: Solution) -> None:
                         sensors=problem.ages.sensors)
 
 
+def density_scale(m: np.ndarray, ks: np.ndarray) -> float:
+    """One colour-scale top for the density snapshots ``m[ks]`` (their largest value)."""
+    return float(m[ks].max())
+
+
+def speed_scale(vx: np.ndarray, vy: np.ndarray, ks: np.ndarray) -> float:
+    """The colour-scale top of the velocity figure: the fastest speed in the frames shown
+    (a tiny positive floor for a swarm at rest)."""
+    return max(float(np.hypot(vx[ks], vy[ks]).max()), 1e-9)
+
+
 def write_figures(out: Path, problem: Problem, sols: dict[str, Solution], hover: dict,
                   hover_aoi: np.ndarray) -> None:
     """The figures a person looks at first (matplotlib, Agg backend)."""
@@ -184,8 +200,10 @@ def write_figures(out: Path, problem: Problem, sols: dict[str, Solution], hover:
     for mode, sol in sols.items():
         ks = np.linspace(0, problem.steps, 4).round().astype(int)
         fig, axes = plt.subplots(1, 4, figsize=(16, 4.2), constrained_layout=True)
+        dmax = density_scale(sol.flow.m, ks) * L * L  # one scale: the snapshots compare by eye
         for ax, k in zip(axes, ks, strict=True):
-            im = ax.imshow(sol.flow.m[k].T * L * L, origin="lower", extent=ext, cmap="viridis")
+            im = ax.imshow(sol.flow.m[k].T * L * L, origin="lower", extent=ext, cmap="viridis",
+                           vmin=0, vmax=dmax)
             ax.scatter(sensors[:, 0], sensors[:, 1], s=8, c="w", edgecolors="k", lw=0.3)
             ax.set_title(f"{mode}: density x L^2, t = {problem.times[k]:.0f} s")
             fig.colorbar(im, ax=ax, shrink=0.8)
@@ -195,15 +213,16 @@ def write_figures(out: Path, problem: Problem, sols: dict[str, Solution], hover:
         fig, axes = plt.subplots(1, 3, figsize=(15, 4.6), constrained_layout=True)
         X, Y = g.centres
         stride = max(1, g.n // 16)
-        for ax, k in zip(axes, np.linspace(0, problem.steps - 1, 3).round().astype(int),
-                         strict=True):
+        kv = np.linspace(0, problem.steps - 1, 3).round().astype(int)
+        vtop = speed_scale(sol.vx, sol.vy, kv)  # the data's fastest speed, not v_max
+        for ax, k in zip(axes, kv, strict=True):
             speed = np.hypot(sol.vx[k], sol.vy[k])
             im = ax.imshow(speed.T, origin="lower", extent=ext, cmap="magma", vmin=0,
-                           vmax=problem.scenario.v_max)
+                           vmax=vtop)
             sl = np.s_[::stride, ::stride]
-            # an arrow at full speed spans the distance between two arrows
+            # an arrow at the fastest speed shown spans the distance between two arrows
             ax.quiver(X[sl], Y[sl], sol.vx[k][sl], sol.vy[k][sl], color="c", angles="xy",
-                      scale_units="xy", scale=problem.scenario.v_max / (stride * g.h))
+                      scale_units="xy", scale=vtop / (stride * g.h))
             ax.scatter(sensors[:, 0], sensors[:, 1], s=6, c="w", edgecolors="k", lw=0.3)
             ax.set_title(f"{mode}: optimal velocity (m/s), t = {problem.times[k]:.0f} s")
             fig.colorbar(im, ax=ax, shrink=0.8)

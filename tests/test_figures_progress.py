@@ -1,0 +1,63 @@
+"""Figures on scales that show the data, a sampling floor beside the density distances, and
+progress that counts what a solve does (issue 11, "Also")."""
+
+import io
+
+import numpy as np
+import pytest
+
+from compare.density import empirical_density
+from compare.mfg_policy import MFGPolicy, load_solution
+from compare.plots import plot_density_distances
+from mfg.cli import Progress, density_scale, speed_scale
+from mfg.cli import main as solve_main
+from mfg.scenario import Scenario
+
+
+@pytest.fixture(scope="module")
+def solved(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sol") / "mfg"
+    assert solve_main(["--set", "num_uavs=4", "--set", "num_sensors=6", "--set",
+                       "episode_slots=6", "--set", "solver.n=8", "--out", str(out)]) == 0
+    return out
+
+
+def test_the_velocity_scale_is_the_data_and_the_density_scale_is_shared(solved):
+    sol = load_solution(solved)
+    ks = np.array([0, 2, 5])
+    top = speed_scale(sol.vx, sol.vy, ks)
+    assert top == pytest.approx(np.hypot(sol.vx[ks], sol.vy[ks]).max())
+    assert 0 < top < 15.0  # the equilibrium is far slower than v_max: a 0-15 scale hid it
+    km = np.array([0, 2, 4, 6])
+    assert density_scale(sol.m, km) == max(sol.m[k].max() for k in km)
+    for png in ("density_nash.png", "velocity_nash.png"):
+        assert (solved / png).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_the_density_figure_draws_the_sampling_floor(tmp_path):
+    t = np.arange(5.0)
+    labels = plot_density_distances(tmp_path / "d.png", t, t / 10, t, "mfg", t / 20, t / 2)
+    assert labels.count("sampling floor") == 2
+    assert (tmp_path / "d.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_the_solve_progress_counts_iterations_and_shows_the_exploitability():
+    buf = io.StringIO()
+    bar = Progress("nash", 1e-3, file=buf, disable=False)
+    for k, rel in enumerate((1.0, 0.1, 6.4e-4)):
+        bar({"iteration": k, "exploitability": 0.5 * rel, "relative_exploitability": rel})
+    bar.close()
+    last = buf.getvalue().replace("\r", "\n").strip().splitlines()[-1]
+    assert "3it" in last and "exploitability 0.00032, 6.40e-04 of the first" in last
+    assert "/300" not in last and "%" not in last  # no fraction of max_iter
+
+
+def test_density_reports_progress_per_episode(solved):
+    from mfg.config import load_with_sections
+    from mfg.solver_config import SolverConfig
+    scenario, _ = load_with_sections(Scenario, {"solver": SolverConfig},
+                                     solved / "config.toml")
+    done = []
+    empirical_density(MFGPolicy(load_solution(solved)), scenario, 8, 5, 0,
+                      progress=done.append)
+    assert sum(done) == 5
