@@ -1,7 +1,7 @@
 """What every command shares: an argument parser whose errors are one line and exit 2, the
 ``--config`` / ``--set`` options, and a main wrapper that turns user errors into exit code 2
-without a traceback, Ctrl-C into exit code 130 and SIGTERM (``kill``, ``timeout``) into the same
-clean stop as Ctrl-C with exit code 143."""
+without a traceback, and Ctrl-C or SIGTERM (``kill``, ``timeout``, a scheduler) into the same
+clean stop and exit code 130 (as ``mfaoi-sweep`` does)."""
 
 from __future__ import annotations
 
@@ -65,11 +65,7 @@ class _Terminate:
     """SIGTERM handler: do what Ctrl-C does now (the SIGINT handler in force: by default a
     KeyboardInterrupt, so partial output is removed; while training, a checkpoint first)."""
 
-    def __init__(self) -> None:
-        self.received = False
-
     def __call__(self, signum, frame) -> None:  # noqa: ARG002
-        self.received = True
         handler = signal.getsignal(signal.SIGINT)
         if callable(handler):
             handler(signal.SIGINT, frame)
@@ -81,29 +77,26 @@ class _Terminate:
 def _sigterm_as_interrupt():
     term = _Terminate()
     if threading.current_thread() is not threading.main_thread():
-        yield term  # signals reach the main thread only
+        yield  # signals reach the main thread only
         return
     old = signal.signal(signal.SIGTERM, term)
     try:
-        yield term
+        yield
     finally:
         signal.signal(signal.SIGTERM, old)
 
 
 def run_command(main: Callable[[Sequence[str] | None], int], prog: str,
                 argv: Sequence[str] | None = None) -> int:
-    """Run ``main``; a UserInputError becomes one line on stderr and exit code 2, Ctrl-C exit
-    code 130 and SIGTERM exit code 143 (both after the same clean-up)."""
-    with _sigterm_as_interrupt() as term:
+    """Run ``main``; a UserInputError becomes one line on stderr and exit code 2, Ctrl-C and
+    SIGTERM exit code 130 after the same clean-up."""
+    with _sigterm_as_interrupt():
         try:
             return main(argv)
         except UserInputError as exc:
             print(f"{prog}: error: {exc}", file=sys.stderr)
             return 2
         except KeyboardInterrupt:
-            if term.received:
-                print(f"{prog}: terminated", file=sys.stderr)
-                return 143
             print(f"{prog}: interrupted", file=sys.stderr)
             return 130
         except OSError as exc:

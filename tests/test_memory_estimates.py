@@ -57,7 +57,7 @@ def test_a_slow_grid_is_announced_before_the_work(tmp_path):
             proc.kill()
             proc.communicate()
     assert "warning: solver.n = 512 is slow: about" in line and "per outer iteration" in line
-    assert proc.returncode == 143
+    assert proc.returncode == 130
     assert list(tmp_path.iterdir()) == []
 
 

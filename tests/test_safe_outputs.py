@@ -130,7 +130,7 @@ def _start(args, cwd):
 
 def test_two_solves_on_one_out_and_sigterm_leave_the_working_folder_clean(tmp_path):
     """A long solve holds --out: a second solve there exits 2 at once. SIGTERM then stops the
-    first as Ctrl-C would: exit 143, no partial folder, lock or CasADi JIT file anywhere in
+    first as Ctrl-C would: exit 130, no partial folder, lock or CasADi JIT file anywhere in
     the working folder."""
     (tmp_path / "sentinel.txt").write_text("keep")
     long = ["--set", "solver.n=24", "--set", "solver.method=fictitious", "--set",
@@ -151,8 +151,8 @@ def test_two_solves_on_one_out_and_sigterm_leave_the_working_folder_clean(tmp_pa
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-    assert proc.returncode == 143, err
-    assert "terminated" in err and "Traceback" not in err
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["sentinel.txt"]
 
 
@@ -172,7 +172,7 @@ def test_sigterm_on_train_rl_keeps_a_resumable_run(tmp_path):
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-    assert proc.returncode == 143, err
+    assert proc.returncode == 130, err
     assert "continue with --resume" in err and "Traceback" not in err
     assert sorted(p.name for p in tmp_path.iterdir()) == [".run.training"]
     res = subprocess.run([sys.executable, "-m", "rl.cli", "--algo", "ppo", "--resume",
