@@ -23,10 +23,10 @@ from pathlib import Path
 import numpy as np
 
 from mfg import hjb
-from mfg.commandline import Parser, add_config_options, keys_epilog, run_command
+from mfg.commandline import Parser, add_config_options, check_fits, keys_epilog, run_command
 from mfg.config import load_with_sections, to_mapping
 from mfg.nash import Problem, Solution, make_problem, policy_flow, social_metrics, solve_nash
-from mfg.results import package_versions, results_dir, write_json
+from mfg.results import check_out_dir, package_versions, results_dir, write_json
 from mfg.scenario import Scenario
 from mfg.solver_config import SolverConfig
 
@@ -64,19 +64,66 @@ def load_configs(path: str | None, overrides: Sequence[str]) -> tuple[Scenario, 
 
 
 class Progress:
-    """tqdm bar over outer iterations, showing the relative exploitability."""
+    """tqdm counter of outer iterations, showing the exploitability and its ratio to the
+    first one against the tolerance (not a fraction of max_iter: a solve usually stops at
+    the tolerance after a few iterations)."""
 
-    def __init__(self, label: str, total: int):
+    def __init__(self, label: str, rtol: float, file=None, disable: bool | None = None):
         from tqdm import tqdm
-        self.bar = tqdm(total=total, desc=label, unit="it", file=sys.stderr, leave=True,
-                        disable=None)
+        self.rtol = rtol
+        self.bar = tqdm(total=None, desc=label, unit="it", file=file or sys.stderr,
+                        leave=True, disable=disable)
 
     def __call__(self, rec: dict) -> None:
         self.bar.update(1)
-        self.bar.set_postfix(expl=f"{rec['relative_exploitability']:.2e}")
+        self.bar.set_postfix_str(f"exploitability {rec['exploitability']:.3g},"
+                                 f" {rec['relative_exploitability']:.2e} of the first"
+                                 f" (stops at {self.rtol:g})")
 
     def close(self) -> None:
         self.bar.close()
+
+
+SLOW_ITERATION_S = 10.0  # warn above this estimated time per outer iteration
+# Measured on the 2-core development machine (default scenario, implicit transport): one outer
+# iteration took 0.07 s at n = 32, 0.21 s at 64 and 0.92 s at 128, about (n/32)^2.15.
+_ITERATION_S_AT_32 = 0.07
+
+
+def solve_estimate(scenario: Scenario, solver: SolverConfig) -> tuple[float, float]:
+    """(bytes, seconds per outer iteration) a solve will roughly need: the sensors' link
+    matrices (J x n^2), and the density, value, policy and best-response fields of every PDE
+    step (about 16 arrays of n^2 per step), in float64."""
+    import math
+
+    n2 = solver.n * solver.n
+    per_slot = solver.substeps or 1
+    if solver.transport == "explicit" and not solver.substeps:
+        h = scenario.area / solver.n
+        per_slot = math.ceil(scenario.slot * math.sqrt(2) * scenario.v_max
+                             / (solver.courant * h))
+    steps = scenario.episode_slots * per_slot
+    need = 8 * n2 * (4 * scenario.num_sensors + 16 * (steps + 1))
+    seconds = (_ITERATION_S_AT_32 * (solver.n / 32) ** 2.15 * steps / 40
+               * max(1.0, scenario.num_sensors / 100))
+    return need, seconds
+
+
+def check_solve_size(scenario: Scenario, solver: SolverConfig) -> None:
+    """Refuse a solve that cannot fit in memory (exit 2; make_problem also caps each array)."""
+    need, _ = solve_estimate(scenario, solver)
+    check_fits(need, f"solver.n = {solver.n} with {scenario.num_sensors} sensors and"
+               f" {scenario.episode_slots} slots")
+
+
+def warn_if_slow(scenario: Scenario, solver: SolverConfig) -> None:
+    """Say on stderr how long an outer iteration will take when it is long."""
+    _, seconds = solve_estimate(scenario, solver)
+    if seconds > SLOW_ITERATION_S:
+        print(f"{PROG}: warning: solver.n = {solver.n} is slow: about {seconds:.0f} s per"
+              f" outer iteration on a 2-core machine, up to {seconds * solver.max_iter / 3600:.1f}"
+              f" h if it runs to solver.max_iter = {solver.max_iter} (usually a few"
+              " iterations)", file=sys.stderr)
 
 
 def solve_mode(problem: Problem, mode: str, start: Solution | None = None
@@ -84,7 +131,7 @@ def solve_mode(problem: Problem, mode: str, start: Solution | None = None
     """One solve with a progress bar; returns the solution and its summary entry.
     The cooperative solve starts from ``start``'s flow (the Nash one) when given."""
     from mfg.cooperative import solve_cooperative_nlp, solve_cooperative_optimality
-    bar = Progress(mode, problem.config.max_iter)
+    bar = Progress(mode, problem.config.rtol)
     try:
         if mode == "nash":
             sol = solve_nash(problem, bar)
@@ -130,6 +177,17 @@ def save_solution(path: Path, problem: Problem, sol: Solution) -> None:
                         sensors=problem.ages.sensors)
 
 
+def density_scale(m: np.ndarray, ks: np.ndarray) -> float:
+    """One colour-scale top for the density snapshots ``m[ks]`` (their largest value)."""
+    return float(m[ks].max())
+
+
+def speed_scale(vx: np.ndarray, vy: np.ndarray, ks: np.ndarray) -> float:
+    """The colour-scale top of the velocity figure: the fastest speed in the frames shown
+    (a tiny positive floor for a swarm at rest)."""
+    return max(float(np.hypot(vx[ks], vy[ks]).max()), 1e-9)
+
+
 def write_figures(out: Path, problem: Problem, sols: dict[str, Solution], hover: dict,
                   hover_aoi: np.ndarray) -> None:
     """The figures a person looks at first (matplotlib, Agg backend)."""
@@ -142,8 +200,10 @@ def write_figures(out: Path, problem: Problem, sols: dict[str, Solution], hover:
     for mode, sol in sols.items():
         ks = np.linspace(0, problem.steps, 4).round().astype(int)
         fig, axes = plt.subplots(1, 4, figsize=(16, 4.2), constrained_layout=True)
+        dmax = density_scale(sol.flow.m, ks) * L * L  # one scale: the snapshots compare by eye
         for ax, k in zip(axes, ks, strict=True):
-            im = ax.imshow(sol.flow.m[k].T * L * L, origin="lower", extent=ext, cmap="viridis")
+            im = ax.imshow(sol.flow.m[k].T * L * L, origin="lower", extent=ext, cmap="viridis",
+                           vmin=0, vmax=dmax)
             ax.scatter(sensors[:, 0], sensors[:, 1], s=8, c="w", edgecolors="k", lw=0.3)
             ax.set_title(f"{mode}: density x L^2, t = {problem.times[k]:.0f} s")
             fig.colorbar(im, ax=ax, shrink=0.8)
@@ -153,15 +213,16 @@ def write_figures(out: Path, problem: Problem, sols: dict[str, Solution], hover:
         fig, axes = plt.subplots(1, 3, figsize=(15, 4.6), constrained_layout=True)
         X, Y = g.centres
         stride = max(1, g.n // 16)
-        for ax, k in zip(axes, np.linspace(0, problem.steps - 1, 3).round().astype(int),
-                         strict=True):
+        kv = np.linspace(0, problem.steps - 1, 3).round().astype(int)
+        vtop = speed_scale(sol.vx, sol.vy, kv)  # the data's fastest speed, not v_max
+        for ax, k in zip(axes, kv, strict=True):
             speed = np.hypot(sol.vx[k], sol.vy[k])
             im = ax.imshow(speed.T, origin="lower", extent=ext, cmap="magma", vmin=0,
-                           vmax=problem.scenario.v_max)
+                           vmax=vtop)
             sl = np.s_[::stride, ::stride]
-            # an arrow at full speed spans the distance between two arrows
+            # an arrow at the fastest speed shown spans the distance between two arrows
             ax.quiver(X[sl], Y[sl], sol.vx[k][sl], sol.vy[k][sl], color="c", angles="xy",
-                      scale_units="xy", scale=problem.scenario.v_max / (stride * g.h))
+                      scale_units="xy", scale=vtop / (stride * g.h))
             ax.scatter(sensors[:, 0], sensors[:, 1], s=6, c="w", edgecolors="k", lw=0.3)
             ax.set_title(f"{mode}: optimal velocity (m/s), t = {problem.times[k]:.0f} s")
             fig.colorbar(im, ax=ax, shrink=0.8)
@@ -204,9 +265,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _run(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    check_out_dir(args.out, args.overwrite)  # before any work (results_dir checks it again)
     scenario, solver = load_configs(args.config, args.overrides)
+    check_solve_size(scenario, solver)  # before anything is allocated
     t0 = time.perf_counter()
     problem = make_problem(scenario, solver)  # every input check happens before any output
+    warn_if_slow(scenario, solver)
     config = {**to_mapping(scenario), "solver": to_mapping(solver)}
     with results_dir(args.out, overwrite=args.overwrite, config=config, seed=scenario.seed,
                      command=[PROG, *(argv if argv is not None else sys.argv[1:])]) as out:
