@@ -25,7 +25,7 @@ from typing import Any
 from mfg.commandline import check_fits
 from mfg.scenario import Scenario
 
-OBS_PER_PAIR = 8  # floats of per-sensor features per UAV-sensor pair
+OBS_PER_PAIR = 9  # floats of per-sensor features per UAV-sensor pair (rl.sensor_obs)
 F32, F64 = 4, 8
 SIM_ARRAYS = 6  # (B, I, J) float64 arrays alive at once in one slot of the simulator
 
@@ -49,6 +49,11 @@ def ppo_bytes(scenario: Scenario, cfg: Any) -> float:
     lstm = getattr(cfg, "lstm_hidden", 0) if getattr(cfg, "use_lstm", True) else 0
     obs = OBS_PER_PAIR * j + 16
     rollout = t * i * b * (obs + 4 * (h * layers + lstm)) * F32  # obs + activations
+    if getattr(cfg, "arch", "flat") == "sensor":
+        # the per-pair encoder and scoring head of one minibatch, kept for the backward pass
+        # (about six tensors of the encoder's width per pair), twice for their gradients
+        mb = max(1, b // getattr(cfg, "num_minibatches", 1))
+        rollout += 2 * t * i * mb * j * (6 * cfg.encoder + OBS_PER_PAIR) * F32
     per_net = (_mlp_params(obs, h, layers, j + 4) + _mlp_params(obs + lstm, h, layers, 1)
                + 4 * (h + lstm + 1) * lstm)
     nets = 1 if getattr(cfg, "shared", False) else i

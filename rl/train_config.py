@@ -100,8 +100,9 @@ class PPOConfig(Validated):
                                 source="ours (paper: product)")
     max_grad_norm: float = setting(0.5, "Gradient-norm clip, per agent.", lo=0.0, lo_open=True,
                                    hi=1e6, source="CleanRL")
-    num_envs: int = setting(16, "Episodes simulated in parallel per PPO iteration (a rollout is"
-                            " one 40-slot episode of each).", lo=1, hi=100000, source="ours")
+    num_envs: int = setting(8, "Episodes simulated in parallel per PPO iteration (a rollout is"
+                            " one 40-slot episode of each).", lo=1, hi=100000,
+                            source="ours, measured (docs/rl.md)")
     deterministic_eval: bool = setting(False, "Evaluate with the mean speed/heading and the most"
                                        " likely sensor instead of sampling.", source="ours")
 
@@ -141,11 +142,13 @@ PPO_ALGOS: dict[str, dict[str, Any]] = {
 # this project measured for it before the sensor-centric design.
 LITERAL = {"arch": "flat", "shared": False, "embedding": 8, "reward": "team",
            "value_norm": False, "target_kl": 0.0, "heading": "absolute", "speed_bias": 0.0,
-           "lstm_hidden": 32, "lr": 1e-3, "epochs": 8}
+           "lstm_hidden": 32, "lr": 1e-3, "epochs": 8, "num_envs": 16}
 
 PRESETS: dict[str, dict[str, Any]] = {
     "default": {},
     "literal": LITERAL,
+    # In-slot coordination through the beacons: 4 announce-and-revise rounds.
+    "announce": {"announce_rounds": 4},
     # Table II of the paper on the sensor-centric network; "mini batch size 4" of a 40-slot
     # rollout read as 4 minibatches of 10-slot sequences (each starting from its recorded LSTM
     # state), one episode per iteration; "2 x 256" are the heads and the LSTM (the per-sensor
