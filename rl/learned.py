@@ -37,7 +37,8 @@ class PPOPolicy:
 
 
 class DQNPolicy:
-    """MADQN acting greedily: the Q-networks choose sensors, the UAVs fly their circles."""
+    """MADQN acting greedily: the Q-network (sensor-centric shared or per-agent flat, see
+    :mod:`rl.madqn`) chooses each UAV's sensor, the UAVs fly their circles."""
 
     def __init__(self, q, motion, name: str = "madqn") -> None:
         self.q, self.motion, self.name = q, motion, name
@@ -47,8 +48,8 @@ class DQNPolicy:
 
     @torch.no_grad()
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        from rl.madqn import local_obs
-        sensor = self.q(local_obs(core)).argmax(-1).T.numpy()
+        from rl.madqn import observe
+        sensor = self.q(observe(core, self.q)).argmax(-1).T.numpy()
         heading, speed = self.motion.velocity(core)
         return heading, speed, sensor
 
@@ -71,7 +72,10 @@ def load_policy(folder: str | Path, deterministic: bool | None = None):
     if algo == "madqn":
         from rl.heuristics import CircularMotion
         from rl.madqn import build_qnet
-        cfg = from_mapping(DQNConfig, saved["config"])
+        config = dict(saved["config"])
+        if "arch" not in config:  # saved before the sensor-centric MADQN: the paper's design
+            config.update(arch="flat", reward="team", double=False)
+        cfg = from_mapping(DQNConfig, config)
         q = build_qnet(scenario, cfg)
         q.load_state_dict(saved["weights"])
         motion = CircularMotion(cfg.circle_radius_frac, cfg.circle_speed_frac)

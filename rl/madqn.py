@@ -1,12 +1,29 @@
-"""MADQN, the paper's learned baseline (§VI-B): every UAV runs its own DQN (per-agent
-networks, computed batched) that chooses which sensor to poll, while it flies the fixed circular
-trajectories of :class:`rl.heuristics.CircularMotion`. Replay buffer, target network,
-epsilon-greedy exploration decaying linearly over the first ``eps_fraction`` of the episodes,
-Huber loss. The Q-network sees the UAV's own position, all AoIs and t/T (no mean field)."""
+"""MADQN, the paper's learned baseline (§VI-B): every UAV runs a DQN that chooses which sensor
+to poll, while it flies the fixed circular trajectories of :class:`rl.heuristics.CircularMotion`.
+Replay buffer, target network, epsilon-greedy exploration decaying linearly over the first
+``eps_fraction`` of the episodes, Huber loss, optionally double DQN.
+
+Two architectures (``DQNConfig.arch``):
+
+- ``sensor`` (default, issue 10): :class:`SensorQNet`, one network shared by every UAV over the
+  sensor-centric observation of :mod:`rl.sensor_obs`. A shared per-sensor encoder, mean/max
+  pooling joined with the context into a UAV state z_i, and a sensor-scoring head
+  Q_ij = V(z_i) + w · relu(U [e_ij, x_ij] + W z_i + b): one set of weights across sensors and
+  UAVs, so Q is permutation-equivariant over the sensors and J can change without retraining.
+- ``flat`` (the paper-literal ablation): per-agent Q-networks (computed batched) over the UAV's
+  own position, all AoIs and t/T (no mean field), with J unrelated outputs.
+
+Rewards (``DQNConfig.reward``): ``difference`` gives each UAV the exact one-slot counterfactual
+of the team cost (:func:`rl.sensor_obs.difference_reward`), ``team`` gives every UAV -c(t).
+
+The replay buffer stores observations as float16 (the sensor observation at the paper's scale is
+20 UAVs x 908 floats per slot, twice per transition) and per-UAV rewards (N, I).
+"""
 
 from __future__ import annotations
 
 import copy
+import math
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -14,6 +31,7 @@ from typing import Any
 import numpy as np
 import torch
 import torch.nn.functional as F
+from torch import nn
 
 from mfg.scenario import Scenario
 from rl.actor_critic import split_observation
@@ -21,55 +39,122 @@ from rl.core import SwarmCore
 from rl.heuristics import CircularMotion
 from rl.networks import AgentMLP
 from rl.seeding import trainer_streams
+from rl.sensor_obs import (
+    CONTEXT_FEATURES,
+    SENSOR_FEATURES,
+    difference_reward,
+    obs_size,
+    residual_age,
+    sensor_observation,
+)
 from rl.train_config import DQNConfig
 
+STORE_DTYPE = torch.float16  # replay observations (every feature is scaled to about [-1, 1])
 
-def build_qnet(scenario: Scenario, cfg: DQNConfig) -> AgentMLP:
+
+def _linear(n_in: int, n_out: int, gain: float = math.sqrt(2.0), bias: bool = True) -> nn.Linear:
+    layer = nn.Linear(n_in, n_out, bias=bias)
+    nn.init.orthogonal_(layer.weight, gain)
+    if bias:
+        nn.init.zeros_(layer.bias)
+    return layer
+
+
+class SensorQNet(nn.Module):
+    """Q_ij for every UAV i and sensor j from the flat sensor-centric observation (module doc).
+
+    Input (..., J F + C), output (..., J); the leading axes (UAVs, batch) are free: one set of
+    weights for every UAV and sensor."""
+
+    def __init__(self, num_sensors: int, *, encoder: int = 32, hidden: int = 64,
+                 layers: int = 1) -> None:
+        super().__init__()
+        n_feat, n_ctx = len(SENSOR_FEATURES), len(CONTEXT_FEATURES)
+        self.num_sensors = num_sensors
+        self.encode = nn.Sequential(_linear(n_feat, encoder), nn.ReLU(),
+                                    _linear(encoder, encoder), nn.ReLU())
+        trunk: list[nn.Module] = []
+        for k in range(layers):
+            trunk += [_linear(2 * encoder + n_ctx if k == 0 else hidden, hidden), nn.ReLU()]
+        self.trunk = nn.Sequential(*trunk)
+        self.score_sensor = _linear(encoder + n_feat, encoder)
+        self.score_state = _linear(hidden, encoder, bias=False)
+        self.score_out = _linear(encoder, 1, gain=1.0)
+        self.value = _linear(hidden, 1, gain=1.0)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        j, n_feat = self.num_sensors, len(SENSOR_FEATURES)
+        rows = obs[..., : j * n_feat].unflatten(-1, (j, n_feat))
+        ctx = obs[..., j * n_feat:]
+        enc = self.encode(rows)  # (..., J, E)
+        z = self.trunk(torch.cat([enc.mean(dim=-2), enc.amax(dim=-2), ctx], dim=-1))
+        hidden = self.score_sensor(torch.cat([enc, rows], dim=-1)) + \
+            self.score_state(z)[..., None, :]
+        return self.score_out(torch.relu(hidden)).squeeze(-1) + self.value(z)
+
+
+def build_qnet(scenario: Scenario, cfg: DQNConfig) -> nn.Module:
     j = scenario.num_sensors
+    if cfg.arch == "sensor":
+        return SensorQNet(j, encoder=cfg.encoder, hidden=cfg.hidden, layers=cfg.layers)
     return AgentMLP(scenario.num_uavs, 2 + j + 1, (cfg.hidden,) * cfg.layers, j, out_gain=1.0)
 
 
+def obs_dim(scenario: Scenario, cfg: DQNConfig) -> int:
+    j = scenario.num_sensors
+    return obs_size(j) if cfg.arch == "sensor" else 2 + j + 1
+
+
 def local_obs(core: SwarmCore) -> torch.Tensor:
-    """(I, B, 2 + J + 1) Q-network input."""
+    """(I, B, 2 + J + 1) flat Q-network input."""
     obs = torch.from_numpy(core.observations()).permute(1, 0, 2)
     return split_observation(obs, core.num_sensors)[0]
+
+
+def observe(core: SwarmCore, q: nn.Module) -> torch.Tensor:
+    """(I, B, D) input of the Q-network ``q``: sensor-centric for :class:`SensorQNet`."""
+    if isinstance(q, SensorQNet):
+        return torch.from_numpy(sensor_observation(core)).transpose(0, 1)
+    return local_obs(core)
 
 
 @dataclass
 class Replay:
     """Ring buffer of slots; every slot holds the transition of all I UAVs."""
 
-    obs: torch.Tensor  # (N, I, D)
+    obs: torch.Tensor  # (N, I, D) float16
     action: torch.Tensor  # (N, I)
-    reward: torch.Tensor  # (N,)
-    next_obs: torch.Tensor  # (N, I, D)
+    reward: torch.Tensor  # (N, I)
+    next_obs: torch.Tensor  # (N, I, D) float16
     done: torch.Tensor  # (N,)
     size: int = 0
     pos: int = 0
 
     @classmethod
     def empty(cls, capacity: int, agents: int, dim: int) -> Replay:
-        return cls(torch.zeros(capacity, agents, dim), torch.zeros(capacity, agents,
-                                                                    dtype=torch.long),
-                   torch.zeros(capacity), torch.zeros(capacity, agents, dim),
+        return cls(torch.zeros(capacity, agents, dim, dtype=STORE_DTYPE),
+                   torch.zeros(capacity, agents, dtype=torch.long),
+                   torch.zeros(capacity, agents),
+                   torch.zeros(capacity, agents, dim, dtype=STORE_DTYPE),
                    torch.zeros(capacity))
 
     def add(self, obs, action, reward, next_obs, done) -> None:
-        """Add B slots: obs/next_obs (I, B, D), action (I, B), reward (B,), done bool."""
-        n = reward.shape[0]
+        """Add B slots: obs/next_obs (I, B, D), action (I, B), reward (I, B), done bool."""
+        n = reward.shape[1]
         idx = (self.pos + torch.arange(n)) % self.obs.shape[0]
-        self.obs[idx] = obs.transpose(0, 1)
+        self.obs[idx] = obs.transpose(0, 1).to(STORE_DTYPE)
         self.action[idx] = action.T
-        self.reward[idx] = reward
-        self.next_obs[idx] = next_obs.transpose(0, 1)
+        self.reward[idx] = reward.T
+        self.next_obs[idx] = next_obs.transpose(0, 1).to(STORE_DTYPE)
         self.done[idx] = float(done)
         self.pos = int((self.pos + n) % self.obs.shape[0])
         self.size = min(self.size + n, self.obs.shape[0])
 
     def sample(self, n: int, gen: torch.Generator):
+        """(obs (I, n, D) float32, action (I, n), reward (I, n), next_obs, done (n,))."""
         i = torch.randint(0, self.size, (n,), generator=gen)
-        return (self.obs[i].transpose(0, 1), self.action[i].T, self.reward[i],
-                self.next_obs[i].transpose(0, 1), self.done[i])
+        return (self.obs[i].transpose(0, 1).float(), self.action[i].T, self.reward[i].T,
+                self.next_obs[i].transpose(0, 1).float(), self.done[i])
 
 
 class DQNTrainer:
@@ -82,8 +167,7 @@ class DQNTrainer:
         self.q = build_qnet(scenario, cfg)
         self.target = copy.deepcopy(self.q)
         self.opt = torch.optim.Adam(self.q.parameters(), lr=cfg.lr, eps=1e-5)
-        dim = 2 + scenario.num_sensors + 1
-        self.replay = Replay.empty(cfg.buffer_size, scenario.num_uavs, dim)
+        self.replay = Replay.empty(cfg.buffer_size, scenario.num_uavs, obs_dim(scenario, cfg))
         self.episodes_done = self.iteration = self.grad_steps = self.slots = 0
 
     @property
@@ -99,16 +183,24 @@ class DQNTrainer:
         c = self.cfg
         obs, action, reward, next_obs, done = self.replay.sample(c.batch_size, self.gen)
         with torch.no_grad():
-            target = reward + c.gamma * (1.0 - done) * self.target(next_obs).max(-1).values
+            next_q = self.target(next_obs)  # (I, N, J)
+            if c.double:
+                best = self.q(next_obs).argmax(-1, keepdim=True)
+                next_v = next_q.gather(-1, best).squeeze(-1)
+            else:
+                next_v = next_q.max(-1).values
+            target = reward + c.gamma * (1.0 - done) * next_v  # (I, N)
         q = self.q(obs).gather(-1, action.unsqueeze(-1)).squeeze(-1)  # (I, N)
-        loss = F.smooth_l1_loss(q, target.expand_as(q), reduction="none").mean(1).sum()
+        loss = F.smooth_l1_loss(q, target, reduction="none").mean(1).sum()
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
-        # Per-agent gradient clipping: each UAV is its own learner.
-        sq = sum(p.grad.reshape(p.shape[0], -1).pow(2).sum(1) for p in self.q.parameters())
-        scale = torch.clamp(c.max_grad_norm / (sq.sqrt() + 1e-6), max=1.0)
-        for p in self.q.parameters():
-            p.grad.mul_(scale.view(-1, *([1] * (p.dim() - 1))))
+        if isinstance(self.q, SensorQNet):  # one learner shared by every UAV
+            nn.utils.clip_grad_norm_(self.q.parameters(), c.max_grad_norm)
+        else:  # per-agent gradient clipping: each UAV is its own learner
+            sq = sum(p.grad.reshape(p.shape[0], -1).pow(2).sum(1) for p in self.q.parameters())
+            scale = torch.clamp(c.max_grad_norm / (sq.sqrt() + 1e-6), max=1.0)
+            for p in self.q.parameters():
+                p.grad.mul_(scale.view(-1, *([1] * (p.dim() - 1))))
         self.opt.step()
         self.grad_steps += 1
         if self.grad_steps % c.target_update == 0:
@@ -121,7 +213,7 @@ class DQNTrainer:
         eps = self.epsilon()
         core.reset(self.env_rng)
         self.motion.reset(core)
-        obs = local_obs(core)
+        obs = observe(core, self.q)
         costs, losses = [], []
         done = False
         while not done:
@@ -131,11 +223,17 @@ class DQNTrainer:
             rand = torch.randint(0, sc.num_sensors, greedy.shape, generator=self.gen)
             action = torch.where(explore, rand, greedy)
             heading, speed = self.motion.velocity(core)
-            res = core.step(heading, speed, action.T.numpy())
+            removable = residual_age(core).copy()  # what a delivery removes, before the slot
+            sensor = action.T.numpy()
+            res = core.step(heading, speed, sensor)
             done = res.done
-            next_obs = local_obs(core)
-            reward = torch.from_numpy(-res.cost / core.aoi_scale).float()
-            self.replay.add(obs, action, reward, next_obs, done)
+            next_obs = observe(core, self.q)
+            if c.reward == "difference":
+                reward = difference_reward(removable, sensor, res.success, core.aoi_scale).T
+            else:
+                reward = np.broadcast_to(-res.cost / core.aoi_scale, action.shape)
+            self.replay.add(obs, action, torch.from_numpy(np.ascontiguousarray(reward)).float(),
+                            next_obs, done)
             obs = next_obs
             costs.append(res.cost)
             self.slots += 1
@@ -154,13 +252,14 @@ class DQNTrainer:
                 "agent_steps_per_s": cost.size * sc.num_uavs / dt, "seconds": dt}
 
     def state_dict(self) -> dict[str, Any]:
+        """Plain data only (tensors, ints, floats, dicts): loadable with weights_only=True."""
         r = self.replay
         return {"q": self.q.state_dict(), "target": self.target.state_dict(),
                 "opt": self.opt.state_dict(), "env_rng": self.env_rng.bit_generator.state,
                 "gen": self.gen.get_state(), "torch_rng": torch.get_rng_state(),
                 "replay": {k: getattr(r, k) for k in ("obs", "action", "reward", "next_obs",
                                                       "done", "size", "pos")},
-                "counters": (self.episodes_done, self.iteration, self.grad_steps, self.slots)}
+                "counters": [self.episodes_done, self.iteration, self.grad_steps, self.slots]}
 
     def load_state_dict(self, s: dict[str, Any]) -> None:
         self.q.load_state_dict(s["q"])
@@ -170,7 +269,8 @@ class DQNTrainer:
         self.gen.set_state(s["gen"])
         torch.set_rng_state(s["torch_rng"])
         self.replay = Replay(**s["replay"])
-        self.episodes_done, self.iteration, self.grad_steps, self.slots = s["counters"]
+        self.episodes_done, self.iteration, self.grad_steps, self.slots = (
+            int(v) for v in s["counters"])
 
     def policy(self, name: str = "madqn") -> Any:
         from rl.learned import DQNPolicy

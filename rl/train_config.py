@@ -181,7 +181,23 @@ def resolve(cls: type, preset: str, fixed: dict[str, Any], data: dict[str, Any],
 class DQNConfig(Validated):
     """MADQN (paper §VI-B): each UAV a DQN choosing its sensor, flying circular trajectories."""
 
-    hidden: int = setting(64, "Width of the Q-network's hidden layers.", lo=1, hi=65536,
+    arch: str = setting("sensor", "Q-network: 'sensor' = per-sensor features, a shared"
+                        " permutation-equivariant encoder and a sensor-scoring Q head, one"
+                        " network for every UAV (rl/madqn.py SensorQNet); 'flat' = the paper's"
+                        " literal per-agent Q-networks over own position, all ages and t/T"
+                        " with J unrelated outputs.", choices=ARCHITECTURES,
+                        source="ours (issue 10)")
+    reward: str = setting("difference", "Per-UAV reward: 'difference' = the exact one-slot"
+                          " counterfactual of the team cost (the age UAV i's delivery removed"
+                          " when it alone delivered that sensor), 'team' = -c(t) for every UAV"
+                          " (the paper). The reported metric is the swarm's AoI either way.",
+                          choices=REWARDS, source="ours (issue 10)")
+    double: bool = setting(True, "Double DQN: the online network picks the next sensor, the"
+                           " target network values it.", source="van Hasselt et al. 2016")
+    encoder: int = setting(16, "Width of the per-sensor encoder and scoring head (arch ="
+                           " sensor).", lo=1, hi=4096, source="ours (as the PPO default)")
+    hidden: int = setting(64, "Width of the Q-network's hidden layers (arch = sensor: the UAV"
+                          " state after pooling).", lo=1, hi=65536,
                           source="ours (as the PPO default; paper: 256)")
     layers: int = setting(2, "Hidden layers of the Q-network.", lo=1, hi=16,
                           source="paper Table II")
