@@ -64,7 +64,8 @@ class SensorQNet(nn.Module):
     """Q_ij for every UAV i and sensor j from the flat sensor-centric observation (module doc).
 
     Input (..., J F + C), output (..., J); the leading axes (UAVs, batch) are free: one set of
-    weights for every UAV and sensor."""
+    weights for every UAV and sensor, and J is read from the input's width (``num_sensors`` is
+    the training scenario's, kept for reference)."""
 
     def __init__(self, num_sensors: int, *, encoder: int = 32, hidden: int = 64,
                  layers: int = 1) -> None:
@@ -83,7 +84,8 @@ class SensorQNet(nn.Module):
         self.value = _linear(hidden, 1, gain=1.0)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        j, n_feat = self.num_sensors, len(SENSOR_FEATURES)
+        n_feat = len(SENSOR_FEATURES)
+        j = (obs.shape[-1] - len(CONTEXT_FEATURES)) // n_feat  # any J: weights are per sensor
         rows = obs[..., : j * n_feat].unflatten(-1, (j, n_feat))
         ctx = obs[..., j * n_feat:]
         enc = self.encode(rows)  # (..., J, E)

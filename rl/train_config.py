@@ -204,8 +204,10 @@ class DQNConfig(Validated):
     lr: float = setting(3e-4, "Adam learning rate.", lo=0.0, lo_open=True, hi=1.0,
                         source="ours, measured")
     gamma: float = setting(0.9, "Discount factor.", lo=0.0, hi=1.0, source="ours")
-    buffer_size: int = setting(20000, "Replay buffer capacity, slots (each holds all UAVs).",
-                               lo=1, hi=10**8, source="ours")
+    buffer_size: int = setting(5000, "Replay buffer capacity, slots (each holds all UAVs'"
+                               " transitions; observations stored as float16: 363 MB at I = 20,"
+                               " J = 100 with arch = sensor).", lo=1, hi=10**8,
+                               source="ours, measured")
     batch_size: int = setting(128, "Replay minibatch, slots.", lo=1, hi=10**6, source="ours")
     learning_starts: int = setting(1000, "Slots stored before learning begins.", lo=0,
                                    hi=10**8, source="ours")

@@ -9,7 +9,7 @@ import torch
 
 from mfg.scenario import Scenario
 from rl.evaluate import evaluate, mean_ci95
-from rl.heuristics import RSTD
+from rl.heuristics import NAMAS, RSTD
 from rl.madqn import DQNTrainer
 from rl.mfhppo import PPOTrainer
 from rl.train_config import DQNConfig, PPOConfig
@@ -38,8 +38,10 @@ def test_mfhppo_learns_clearly_below_rstd():
 
 
 def test_madqn_learns():
-    """MADQN improves on its untrained network clearly (it stays near RSTD within a CI budget
-    on this scenario: 4.6 s against RSTD's 4.76 s after 960 episodes, docs/rl.md)."""
+    """The repaired MADQN (sensor-scoring Q head, difference reward) learns: clearly below its
+    untrained network, and below NAMAS with 95% confidence on common-random-number episodes
+    (about 4.2 s against NAMAS's 6.1 s after 320 episodes; circular max-weight, which flies the
+    same circles, scores 3.3 s)."""
     trainer = DQNTrainer(SMALL, DQNConfig(), seed=SMALL.seed, episodes=320)
     before = evaluate(trainer.policy(), SMALL, 100, seed=11)
     while trainer.episodes_done < 320:
@@ -47,6 +49,10 @@ def test_madqn_learns():
     after = evaluate(trainer.policy(), SMALL, 100, seed=11)
     diff, half = mean_ci95(after.avg_aoi - before.avg_aoi)
     assert diff + half < 0 and after.mean < 0.75 * before.mean, (after.mean, before.mean)
+    namas = evaluate(NAMAS(), SMALL, 100, seed=11)
+    diff, half = mean_ci95(after.avg_aoi - namas.avg_aoi)
+    assert diff + half < 0, (after.mean, namas.mean)  # below NAMAS with 95% confidence
+    assert after.mean < 0.85 * namas.mean, (after.mean, namas.mean)  # by a clear margin
 
 
 TINY = Scenario(num_uavs=3, num_sensors=5, area=400.0, episode_slots=8, seed=1)
