@@ -201,8 +201,9 @@ class DQNConfig(Validated):
                           source="ours (as the PPO default; paper: 256)")
     layers: int = setting(2, "Hidden layers of the Q-network.", lo=1, hi=16,
                           source="paper Table II")
-    lr: float = setting(3e-4, "Adam learning rate.", lo=0.0, lo_open=True, hi=1.0,
-                        source="ours, measured")
+    lr: float = setting(1e-3, "Adam learning rate.", lo=0.0, lo_open=True, hi=1.0,
+                        source="ours, measured (issue 10: 8.22 s against 3e-4's 8.55 s at"
+                        " I = 20, J = 100, 800 episodes, with target_update 50 against 100)")
     gamma: float = setting(0.9, "Discount factor.", lo=0.0, hi=1.0, source="ours")
     buffer_size: int = setting(5000, "Replay buffer capacity, slots (each holds all UAVs'"
                                " transitions; observations stored as float16: 363 MB at I = 20,"
@@ -213,8 +214,8 @@ class DQNConfig(Validated):
                                    hi=10**8, source="ours")
     train_every: int = setting(1, "Slots (of one parallel batch step) between gradient steps.",
                                lo=1, hi=10**6, source="ours")
-    target_update: int = setting(100, "Gradient steps between target-network copies.", lo=1,
-                                 hi=10**8, source="ours")
+    target_update: int = setting(50, "Gradient steps between target-network copies.", lo=1,
+                                 hi=10**8, source="ours, measured (with lr, above)")
     eps_start: float = setting(1.0, "Initial epsilon of epsilon-greedy.", lo=0.0, hi=1.0,
                                source="ours")
     eps_end: float = setting(0.05, "Final epsilon.", lo=0.0, hi=1.0, source="ours")

@@ -40,7 +40,7 @@ def test_mfhppo_learns_clearly_below_rstd():
 def test_madqn_learns():
     """The repaired MADQN (sensor-scoring Q head, difference reward) learns: clearly below its
     untrained network, and below NAMAS with 95% confidence on common-random-number episodes
-    (about 4.2 s against NAMAS's 6.1 s after 320 episodes; circular max-weight, which flies the
+    (about 4.0 s against NAMAS's 6.1 s after 320 episodes; circular max-weight, which flies the
     same circles, scores 3.3 s)."""
     trainer = DQNTrainer(SMALL, DQNConfig(), seed=SMALL.seed, episodes=320)
     before = evaluate(trainer.policy(), SMALL, 100, seed=11)
