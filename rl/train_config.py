@@ -184,22 +184,41 @@ def resolve(cls: type, preset: str, fixed: dict[str, Any], data: dict[str, Any],
 class DQNConfig(Validated):
     """MADQN (paper §VI-B): each UAV a DQN choosing its sensor, flying circular trajectories."""
 
-    hidden: int = setting(64, "Width of the Q-network's hidden layers.", lo=1, hi=65536,
+    arch: str = setting("sensor", "Q-network: 'sensor' = per-sensor features, a shared"
+                        " permutation-equivariant encoder and a sensor-scoring Q head, one"
+                        " network for every UAV (rl/madqn.py SensorQNet); 'flat' = the paper's"
+                        " literal per-agent Q-networks over own position, all ages and t/T"
+                        " with J unrelated outputs.", choices=ARCHITECTURES,
+                        source="ours (issue 10)")
+    reward: str = setting("difference", "Per-UAV reward: 'difference' = the exact one-slot"
+                          " counterfactual of the team cost (the age UAV i's delivery removed"
+                          " when it alone delivered that sensor), 'team' = -c(t) for every UAV"
+                          " (the paper). The reported metric is the swarm's AoI either way.",
+                          choices=REWARDS, source="ours (issue 10)")
+    double: bool = setting(True, "Double DQN: the online network picks the next sensor, the"
+                           " target network values it.", source="van Hasselt et al. 2016")
+    encoder: int = setting(16, "Width of the per-sensor encoder and scoring head (arch ="
+                           " sensor).", lo=1, hi=4096, source="ours (as the PPO default)")
+    hidden: int = setting(64, "Width of the Q-network's hidden layers (arch = sensor: the UAV"
+                          " state after pooling).", lo=1, hi=65536,
                           source="ours (as the PPO default; paper: 256)")
     layers: int = setting(2, "Hidden layers of the Q-network.", lo=1, hi=16,
                           source="paper Table II")
     lr: float = setting(1e-3, "Adam learning rate.", lo=0.0, lo_open=True, hi=1.0,
-                        source="ours, measured")
+                        source="ours, measured (issue 10: 8.22 s against 3e-4's 8.55 s at"
+                        " I = 20, J = 100, 800 episodes, with target_update 50 against 100)")
     gamma: float = setting(0.9, "Discount factor.", lo=0.0, hi=1.0, source="ours")
-    buffer_size: int = setting(20000, "Replay buffer capacity, slots (each holds all UAVs).",
-                               lo=1, hi=10**8, source="ours")
+    buffer_size: int = setting(5000, "Replay buffer capacity, slots (each holds all UAVs'"
+                               " transitions; observations stored as float16: 363 MB at I = 20,"
+                               " J = 100 with arch = sensor).", lo=1, hi=10**8,
+                               source="ours, measured")
     batch_size: int = setting(128, "Replay minibatch, slots.", lo=1, hi=10**6, source="ours")
     learning_starts: int = setting(1000, "Slots stored before learning begins.", lo=0,
                                    hi=10**8, source="ours")
     train_every: int = setting(1, "Slots (of one parallel batch step) between gradient steps.",
                                lo=1, hi=10**6, source="ours")
-    target_update: int = setting(100, "Gradient steps between target-network copies.", lo=1,
-                                 hi=10**8, source="ours")
+    target_update: int = setting(50, "Gradient steps between target-network copies.", lo=1,
+                                 hi=10**8, source="ours, measured (with lr, above)")
     eps_start: float = setting(1.0, "Initial epsilon of epsilon-greedy.", lo=0.0, hi=1.0,
                                source="ours")
     eps_end: float = setting(0.05, "Final epsilon.", lo=0.0, hi=1.0, source="ours")
