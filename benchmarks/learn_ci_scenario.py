@@ -1,9 +1,10 @@
 """How fast a PPO config learns on the CI scenario (I = 4, J = 10, L = 500 m): prints the
 training average AoI every 20 iterations, beside RSTD and sequential max-weight (greedy) on
-the same evaluation episodes. The defaults table of docs/rl.md came from runs like
+the same evaluation episodes. The learning test's budget (tests/test_rl_train.py) was chosen
+from runs like
 
-    python benchmarks/learn_ci_scenario.py --set hidden=64 --set lstm_hidden=32 \\
-        --set num_envs=16 --set lr=1e-3 --set epochs=8 --set gamma=0.9 --set gae_lambda=0.9
+    python benchmarks/learn_ci_scenario.py --episodes 960
+    python benchmarks/learn_ci_scenario.py --set arch=flat --set shared=false --set reward=team
 """
 
 from __future__ import annotations

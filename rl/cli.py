@@ -51,7 +51,10 @@ def build_parser() -> Parser:
     p.add_argument("--eval-episodes", type=int, default=100,
                    help="seeded evaluation episodes, common random numbers (default 100)")
     p.add_argument("--preset", default="default", choices=tuple(PRESETS),
-                   help="PPO learners: named hyper-parameter set (paper = Table II)")
+                   help="PPO learners: named settings: default (sensor-centric network,"
+                   " difference reward), announce (+ 4 announce-and-revise rounds), literal"
+                   " (the paper's flat per-agent design, team reward), paper / paper-literal"
+                   " (Table II's numbers on either); docs/rl.md")
     p.add_argument("--resume", action="store_true",
                    help="learners: continue the interrupted run of --out from its checkpoint")
     p.add_argument("--checkpoint-every", type=int, default=100, metavar="K",
