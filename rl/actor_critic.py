@@ -1,4 +1,5 @@
-"""The MF-HPPO agent of every UAV (paper Fig. 2), all I agents in one module computed batched:
+"""The paper's literal MF-HPPO agent (paper Fig. 2; ``ppo.arch = "flat"``, ``--preset literal``;
+the default is :mod:`rl.sensor_net`), all I agents in one module computed batched:
 an LSTM state layer over the observation sequence, a continuous actor (mean of the diagonal
 normal over heading and speed; state-independent log-std), a discrete actor (logits over the J
 sensors) and a critic on the LSTM state concatenated with the mean field of the neighbours' last

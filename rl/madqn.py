@@ -23,7 +23,6 @@ The replay buffer stores observations as float16 (the sensor observation at the 
 from __future__ import annotations
 
 import copy
-import math
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -39,6 +38,7 @@ from rl.core import SwarmCore
 from rl.heuristics import CircularMotion
 from rl.networks import AgentMLP
 from rl.seeding import trainer_streams
+from rl.sensor_net import orthogonal_linear
 from rl.sensor_obs import (
     CONTEXT_FEATURES,
     SENSOR_FEATURES,
@@ -50,14 +50,6 @@ from rl.sensor_obs import (
 from rl.train_config import DQNConfig
 
 STORE_DTYPE = torch.float16  # replay observations (every feature is scaled to about [-1, 1])
-
-
-def _linear(n_in: int, n_out: int, gain: float = math.sqrt(2.0), bias: bool = True) -> nn.Linear:
-    layer = nn.Linear(n_in, n_out, bias=bias)
-    nn.init.orthogonal_(layer.weight, gain)
-    if bias:
-        nn.init.zeros_(layer.bias)
-    return layer
 
 
 class SensorQNet(nn.Module):
@@ -72,16 +64,17 @@ class SensorQNet(nn.Module):
         super().__init__()
         n_feat, n_ctx = len(SENSOR_FEATURES), len(CONTEXT_FEATURES)
         self.num_sensors = num_sensors
-        self.encode = nn.Sequential(_linear(n_feat, encoder), nn.ReLU(),
-                                    _linear(encoder, encoder), nn.ReLU())
+        self.encode = nn.Sequential(orthogonal_linear(n_feat, encoder), nn.ReLU(),
+                                    orthogonal_linear(encoder, encoder), nn.ReLU())
         trunk: list[nn.Module] = []
         for k in range(layers):
-            trunk += [_linear(2 * encoder + n_ctx if k == 0 else hidden, hidden), nn.ReLU()]
+            trunk += [orthogonal_linear(2 * encoder + n_ctx if k == 0 else hidden, hidden),
+                      nn.ReLU()]
         self.trunk = nn.Sequential(*trunk)
-        self.score_sensor = _linear(encoder + n_feat, encoder)
-        self.score_state = _linear(hidden, encoder, bias=False)
-        self.score_out = _linear(encoder, 1, gain=1.0)
-        self.value = _linear(hidden, 1, gain=1.0)
+        self.score_sensor = orthogonal_linear(encoder + n_feat, encoder)
+        self.score_state = orthogonal_linear(hidden, encoder, bias=False)
+        self.score_out = orthogonal_linear(encoder, 1, gain=1.0)
+        self.value = orthogonal_linear(hidden, 1, gain=1.0)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         n_feat = len(SENSOR_FEATURES)

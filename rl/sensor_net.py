@@ -32,7 +32,8 @@ from rl.sensor_obs import CONTEXT_FEATURES, MEAN_FIELD_CONTEXT, MEAN_FIELD_SENSO
 State = tuple[torch.Tensor, torch.Tensor]
 
 
-def _linear(n_in: int, n_out: int, gain: float = math.sqrt(2.0), bias: bool = True) -> nn.Linear:
+def orthogonal_linear(n_in: int, n_out: int, gain: float = math.sqrt(2.0),
+                      bias: bool = True) -> nn.Linear:
     """CleanRL's init: orthogonal weights with ``gain``, zero bias."""
     layer = nn.Linear(n_in, n_out, bias=bias)
     nn.init.orthogonal_(layer.weight, gain)
@@ -44,8 +45,8 @@ def _linear(n_in: int, n_out: int, gain: float = math.sqrt(2.0), bias: bool = Tr
 def _mlp(n_in: int, hidden: int, layers: int, n_out: int, out_gain: float) -> nn.Sequential:
     mods: list[nn.Module] = []
     for k in range(layers):
-        mods += [_linear(n_in if k == 0 else hidden, hidden), nn.ReLU()]
-    mods.append(_linear(hidden if layers else n_in, n_out, gain=out_gain))
+        mods += [orthogonal_linear(n_in if k == 0 else hidden, hidden), nn.ReLU()]
+    mods.append(orthogonal_linear(hidden if layers else n_in, n_out, gain=out_gain))
     return nn.Sequential(*mods)
 
 
@@ -69,11 +70,11 @@ class SensorActorCritic(nn.Module):
         self.register_buffer("context_mask", torch.tensor(
             [0.0 if (not mean_field and f in MEAN_FIELD_CONTEXT) else 1.0
              for f in CONTEXT_FEATURES]))
-        self.encode = nn.Sequential(_linear(n_feat, encoder), nn.ReLU(),
-                                    _linear(encoder, encoder), nn.ReLU())
+        self.encode = nn.Sequential(orthogonal_linear(n_feat, encoder), nn.ReLU(),
+                                    orthogonal_linear(encoder, encoder), nn.ReLU())
         self.embedding = (nn.Parameter(0.1 * torch.randn(num_agents, embedding))
                           if embedding else None)
-        self.trunk = _linear(2 * encoder + n_ctx + embedding, lstm_hidden)
+        self.trunk = orthogonal_linear(2 * encoder + n_ctx + embedding, lstm_hidden)
         self.lstm = nn.LSTM(lstm_hidden, lstm_hidden) if use_lstm else None
         if self.lstm is not None:
             for name, p in self.lstm.named_parameters():
@@ -81,9 +82,9 @@ class SensorActorCritic(nn.Module):
         per_sensor = encoder + n_feat
         # The scoring head runs once per (UAV, sensor) pair, like the encoder: it has the
         # encoder's width (the pairs dominate the cost: J times the per-UAV heads').
-        self.score_sensor = _linear(per_sensor, encoder)
-        self.score_state = _linear(lstm_hidden, encoder, bias=False)
-        self.score_out = _linear(encoder, 1, gain=0.01)
+        self.score_sensor = orthogonal_linear(per_sensor, encoder)
+        self.score_state = orthogonal_linear(lstm_hidden, encoder, bias=False)
+        self.score_out = orthogonal_linear(encoder, 1, gain=0.01)
         self.actor_c = _mlp(lstm_hidden + per_sensor, hidden, layers, 2, out_gain=0.01)
         with torch.no_grad():
             self.actor_c[-1].bias[1] = speed_bias  # speed = v_max sigmoid(u_s): near hovering

@@ -18,6 +18,10 @@ ENTROPY_MODES = ("sum", "product")
 ARCHITECTURES = ("sensor", "flat")
 # Rewards: each UAV's exact one-slot counterfactual of the team cost, or the team's -c(t).
 REWARDS = ("difference", "team")
+REWARD_DOC = ("Per-UAV reward: 'difference' = the exact one-slot counterfactual of the team cost"
+              " (the age UAV i's delivery removed when it alone delivered that sensor), 'team'"
+              " = -c(t) for every UAV (the paper). The reported metric is the swarm's AoI"
+              " either way.")
 # The heading output: relative to the bearing of the chosen sensor, or an absolute angle.
 HEADINGS = ("relative", "absolute")
 
@@ -33,10 +37,7 @@ class PPOConfig(Validated):
                         choices=ARCHITECTURES, source="ours (issue 10), docs/rl.md")
     encoder: int = setting(16, "Width of the per-sensor encoder (arch = sensor).", lo=1,
                            hi=4096, source="ours, measured")
-    reward: str = setting("difference", "Per-UAV reward: 'difference' = the exact one-slot"
-                          " counterfactual of the team cost (the age UAV i's delivery removed"
-                          " when it alone delivered that sensor), 'team' = -c(t) for every UAV"
-                          " (the paper). The reported metric is the swarm's AoI either way.",
+    reward: str = setting("difference", REWARD_DOC,
                           choices=REWARDS, source="ours (issue 10), docs/rl.md")
     value_norm: bool = setting(True, "Normalise the critic's targets by running mean and std"
                                " (MAPPO's value normalisation).", source="MAPPO")
@@ -190,10 +191,7 @@ class DQNConfig(Validated):
                         " literal per-agent Q-networks over own position, all ages and t/T"
                         " with J unrelated outputs.", choices=ARCHITECTURES,
                         source="ours (issue 10)")
-    reward: str = setting("difference", "Per-UAV reward: 'difference' = the exact one-slot"
-                          " counterfactual of the team cost (the age UAV i's delivery removed"
-                          " when it alone delivered that sensor), 'team' = -c(t) for every UAV"
-                          " (the paper). The reported metric is the swarm's AoI either way.",
+    reward: str = setting("difference", REWARD_DOC,
                           choices=REWARDS, source="ours (issue 10)")
     double: bool = setting(True, "Double DQN: the online network picks the next sensor, the"
                            " target network values it.", source="van Hasselt et al. 2016")
