@@ -116,6 +116,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--set", dest="overrides", action="append", default=[])
     ap.add_argument("--mfg", action="store_true", help="also the MFG controller (solves it)")
+    ap.add_argument("--save-episodes", metavar="CSV", default=None,
+                    help="write the learner's per-episode average AoI (to pair two runs)")
     args = ap.parse_args()
     torch.set_num_threads(1)
     section = "madqn" if args.algo == "madqn" else "ppo"
@@ -136,6 +138,10 @@ def main() -> None:
     peak_gb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
     meter = SpeedMeter(trainer.policy(args.algo))
     ours = evaluate(meter, eval_sc, EVAL_EPISODES, EVAL_SEED)
+    if args.save_episodes:
+        Path(args.save_episodes).write_text(
+            "episode,avg_aoi\n" + "".join(f"{k},{a:.6f}\n" for k, a in enumerate(ours.avg_aoi)),
+            encoding="utf-8")
     print(f"training {train_s:.0f} s ({train_s / args.episodes:.2f} s/episode), peak memory"
           f" {peak_gb:.2f} GB, load {os.getloadavg()[0]:.2f}")
     print(f"{args.algo}: {ours.mean:.3f} ± {ours.ci95:.3f} s, mean speed"
