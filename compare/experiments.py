@@ -44,6 +44,17 @@ METHODS = HEURISTICS + LEARNERS + MFG_METHODS
 FIGURES = ("aoi_vs", "learning_curves", "trajectories", "density", "price_of_anarchy",
            "consistency")
 CELL_PLACEHOLDER = "{cell}"
+# The ``--set`` sections (``NAME.key``) and the methods whose commands read them: a heuristic
+# reads ``heuristics.*`` (train-rl --algo NAME), a PPO learner ``ppo.*``, MADQN ``madqn.*``, the
+# MFG method ``solver.*`` (solve-mfg, then evaluate-mfg). Any other section in a cell would
+# make its command fail (or, for a learner's ``heuristics.*``, be silently dropped), so
+# :func:`check_settings` refuses it before any cell runs.
+SECTION_METHODS: dict[str, tuple[str, ...]] = {
+    "heuristics": HEURISTICS,
+    "ppo": tuple(m for m in LEARNERS if m != "madqn"),
+    "madqn": ("madqn",),
+    "solver": MFG_METHODS,
+}
 
 
 @dataclass(frozen=True)
@@ -192,12 +203,40 @@ def check_settings(exp: Experiment, where: str) -> None:
 
     sections = {"heuristics": HeuristicConfig, "solver": SolverConfig, "ppo": PPOConfig,
                 "madqn": DQNConfig}
+    assert set(sections) == set(SECTION_METHODS)
+    check_sections(exp, where)
     for point in {c.settings for c in exp.cells()}:
         try:
             load_with_sections(Scenario, sections, None,
                                [f"{k}={_fmt(v)}" for k, v in point])
         except UserInputError as exc:
             raise UserInputError(f"{where}: {exc}") from None
+
+
+def check_sections(exp: Experiment, where: str) -> None:
+    """Refuse a section key (``ppo.*``, ``madqn.*``, ``heuristics.*``, ``solver.*``) in a cell
+    whose method does not read it, and a ``ppo.*`` switch that contradicts the PPO variant
+    (``ppo.use_lstm = true`` for ``mfhppo-nolstm``): one line naming the file and the key,
+    before any cell runs, instead of the cell failing when it runs."""
+    from rl.train_config import PPO_ALGOS
+
+    origin = {k: "set" for k, _ in exp.settings} | {k: "grid" for k, _ in exp.grid}
+    for cell in exp.cells():
+        for key, value in cell.settings:
+            section, dot, name = key.partition(".")
+            if not dot or section not in SECTION_METHODS:
+                continue
+            users = SECTION_METHODS[section]
+            if cell.method not in users:
+                raise UserInputError(
+                    f"{where}: {origin[key]} key {key!r} does not apply to method"
+                    f" {cell.method!r} ({section}.* is read only by {', '.join(users)}):"
+                    " drop the key, or put that method in an experiment file of its own")
+            fixed = PPO_ALGOS.get(cell.method, {}) if section == "ppo" else {}
+            if name in fixed and _fmt(value).lower() != _fmt(fixed[name]).lower():
+                raise UserInputError(
+                    f"{where}: {origin[key]} key {key!r} = {value!r} contradicts method"
+                    f" {cell.method!r} (which sets {name} = {_fmt(fixed[name])})")
 
 
 def module_command(module: str) -> list[str]:

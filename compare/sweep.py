@@ -7,6 +7,7 @@ Layout of ``--out DIR``::
 
     DIR/NAME.toml             the experiment file as it was read
     DIR/sweep.json            how the latest invocation ran (argv, budget, seeds, backend, versions)
+                              and which experiment the folder holds (name, grid_sha256)
     DIR/cells/KEY/            one finished cell: what its commands wrote, logs/, cell.json (last)
     DIR/failed/KEY.json       why a cell's latest attempt failed (return codes, stderr tail)
     DIR/results.csv|.json     the merged table: one row per cell, its status and metrics
@@ -16,7 +17,8 @@ after all its commands succeeded and its completion marker ``cell.json`` (cell s
 return codes, wall time, every file with size and sha256) was written last. So a folder
 ``DIR/cells/KEY`` is either complete or detectably broken, and a re-run of the same command
 skips finished cells, redoes failed, broken or half-written ones and removes stale staging
-folders. Only cells whose folder checks out are merged.
+folders. Only cells whose folder checks out are merged. A folder holds one experiment's sweep:
+another experiment is refused (exit 2, nothing touched; see :func:`check_sweep_folder`).
 
 Backends: ``local`` (default) runs up to ``--workers`` cells at a time, each as its own child
 processes; ``ray`` sends one task per cell to a Ray cluster (or a local Ray instance) with the
@@ -66,6 +68,7 @@ from rl.heuristics import HEURISTICS
 PROG = "mfaoi-sweep"
 BACKENDS = ("local", "ray")
 MARKER = "cell.json"
+LOCK = ".sweep.lock"
 SUMMARY = "run/summary.json"
 PYTHON_PLACEHOLDER = "{python}"
 STDERR_TAIL_CHARS = 4000
@@ -397,7 +400,7 @@ def locked(root: Path) -> Iterator[None]:
     """One sweep per folder: a second one would take the first one's staging folders for
     stale ones and delete them."""
     root.mkdir(parents=True, exist_ok=True)
-    with open(root / ".sweep.lock", "w") as fh:
+    with open(root / LOCK, "w") as fh:
         try:
             fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -659,13 +662,15 @@ def _main(argv: Sequence[str] | None) -> int:
     jobs = plan(experiment, budget, opts.cpus_per_cell, opts.gpus_per_cell)
     if opts.out.exists() and not opts.out.is_dir():
         raise UserInputError(f"--out {str(opts.out)!r} exists and is not a folder")
-    check_sweep_folder(opts.out)
+    check_sweep_folder(opts.out, experiment)
     sweep = SweepDir(opts.out)
     if opts.dry_run:
         return _dry_run(jobs, sweep)
-    meta = {"experiment": experiment.name, "title": experiment.title,
+    meta = {"experiment": experiment.name, "grid_sha256": grid_sha256(experiment),
+            "title": experiment.title,
             "budget": dataclasses.asdict(budget), "seeds": list(experiment.seeds)}
     with locked(sweep.root):
+        check_sweep_folder(sweep.root, experiment)  # a sweep that held the lock may have begun it
         sweep.cells.mkdir(exist_ok=True)
         todo = _prepare(jobs, sweep, opts.only_missing)
         _record_invocation(sweep, opts, argv, meta | {"cells": len(jobs), "to_run": len(todo)})
@@ -692,12 +697,52 @@ def _record_invocation(sweep: SweepDir, opts: Options, argv: Sequence[str] | Non
         "versions": package_versions()})
 
 
-def check_sweep_folder(out: Path) -> None:
-    """Resume only a sweep folder; never write into another kind of folder. (Another
-    experiment's sweep folder may be shared: cells are keyed by what they run.)"""
-    if out.is_dir() and any(out.iterdir()) and not (out / "sweep.json").is_file():
+def grid_sha256(experiment: Experiment) -> str:
+    """A hash of what the experiment's cells are made of: its methods, common settings and grid
+    (keys in any order). Seeds and budget are left out: ``--seeds`` and a new budget resume the
+    same experiment (they add or redo cells); the name, title and figure are left out too."""
+    spec = {"methods": list(experiment.methods),
+            "set": [[k, v] for k, v in experiment.settings],
+            "grid": sorted([k, list(v)] for k, v in experiment.grid)}
+    text = json.dumps(spec, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def check_sweep_folder(out: Path, experiment: Experiment) -> None:
+    """Resume only a sweep folder of the same experiment; never write into another kind of
+    folder, nor into another experiment's sweep (its ``results.csv`` would be replaced).
+
+    *The same experiment* is the one ``sweep.json`` records: the same name (the file's ``name``
+    or stem; the file may have been edited: new grid values and seeds add cells), or the same
+    methods, settings and grid (:func:`grid_sha256`: the same file renamed, e.g. the copy
+    ``DIR/NAME.toml``). A ``sweep.json`` from before the hash was recorded is compared with
+    the experiment file the folder keeps, ``DIR/NAME.toml``."""
+    if not out.is_dir() or all(p.name == LOCK for p in out.iterdir()):
+        return  # new, or empty but for the lock of a sweep that began it
+    record = out / "sweep.json"
+    if not record.is_file():
         raise UserInputError(f"--out {str(out)!r} exists and is not a sweep folder: choose an"
                              " empty or new folder")
+    try:
+        data = json.loads(record.read_text(encoding="utf-8"))
+        name = data["experiment"]
+        if not isinstance(name, str):
+            raise TypeError(name)
+    except (OSError, UnicodeDecodeError, ValueError, TypeError, KeyError):
+        raise UserInputError(f"{str(record)!r} is unreadable or names no experiment: --out"
+                             f" {str(out)!r} cannot be checked; choose another folder"
+                             ) from None
+    if name == experiment.name:
+        return
+    recorded = data.get("grid_sha256")
+    if not isinstance(recorded, str):  # written before the hash was recorded
+        with contextlib.suppress(UserInputError, OSError, ValueError):
+            recorded = grid_sha256(load_experiment(out / f"{name}.toml"))
+    if recorded == grid_sha256(experiment):
+        return
+    raise UserInputError(f"--out {str(out)!r} holds the sweep of experiment {name!r}, not"
+                         f" {experiment.name!r} (other methods, settings or grid): choose"
+                         " another folder; a folder resumes only its own experiment")
 
 
 def _prepare(jobs: Sequence[Job], sweep: SweepDir, only_missing: bool) -> list[Job]:

@@ -355,3 +355,55 @@ def test_long_cell_names_stay_unique_and_fit_a_file_name():
     assert len(a.key) == KEY_MAX and len(b.key) == KEY_MAX and a.key != b.key
     assert a.key == Cell("e", "rstd", base + (("last", 1),), 0).key  # deterministic
     assert a.key.startswith("rstd__setting_0=1000")
+
+
+def tree_bytes(root: Path) -> dict[str, bytes]:
+    """Every file under ``root`` with its bytes (hidden ones, the lock file, included)."""
+    return {p.relative_to(root).as_posix(): p.read_bytes()
+            for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def test_another_experiments_sweep_folder_is_refused_untouched(local_sweep, tmp_path):
+    """issue 11: a sweep into another experiment's folder used to replace its results.csv."""
+    out = copy_of(local_sweep, tmp_path)
+    other = tmp_path / "other.toml"  # another name, and other cells (another grid)
+    other.write_text(TINY.read_text().replace("num_uavs = [2, 3]", "num_uavs = [4]"))
+    before = tree_bytes(out)
+    proc = subprocess.run([sys.executable, "-m", "compare.sweep", str(other), "--out", str(out),
+                           "--workers", "1"], capture_output=True, text=True, timeout=120,
+                          cwd=ROOT)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.count("\n") == 1 and proc.stderr.startswith("mfaoi-sweep: error:")
+    assert "'tiny'" in proc.stderr and "'other'" in proc.stderr
+    assert tree_bytes(out) == before  # results.csv byte for byte, and nothing added
+    assert not (out / "other.toml").exists()
+    # --dry-run is refused the same way (it would list the other experiment's cells as to run).
+    assert exit_code([str(other), "--out", str(out), "--dry-run"]) == 2
+    assert tree_bytes(out) == before
+
+
+def test_the_same_experiment_resumes_its_folder(local_sweep, tmp_path, capsys):
+    """The same name (an edited file: a new grid value adds a cell), or the same methods,
+    settings and grid under another name, resume; so does a folder from before the grid hash
+    was recorded in sweep.json (compared with the DIR/NAME.toml it keeps)."""
+    out = copy_of(local_sweep, tmp_path)
+    edited = tmp_path / "edited" / "tiny.toml"
+    edited.parent.mkdir()
+    edited.write_text(TINY.read_text().replace("num_uavs = [2, 3]", "num_uavs = [2, 3, 4]"))
+    assert sweep.main([str(edited), "--out", str(out), "--dry-run"]) == 0
+    states = [line.split("\t")[1] for line in capsys.readouterr().out.splitlines()]
+    assert sorted(states) == ["done"] * 4 + ["to run"] * 2
+    record = json.loads((out / "sweep.json").read_text())
+    assert record["grid_sha256"] == sweep.grid_sha256(load_experiment(TINY))
+    del record["grid_sha256"]
+    (out / "sweep.json").write_text(json.dumps(record))
+    renamed = tmp_path / "renamed.toml"
+    shutil.copy(TINY, renamed)
+    assert sweep.main([str(renamed), "--out", str(out), "--dry-run"]) == 0
+    assert [line.split("\t")[1] for line in capsys.readouterr().out.splitlines()] == [
+        "done"] * 4
+    # A corrupt record cannot be checked: refused, one line.
+    (out / "sweep.json").write_text("{not json")
+    assert exit_code([str(renamed), "--out", str(out), "--dry-run"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "sweep.json" in err
