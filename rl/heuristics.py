@@ -166,19 +166,27 @@ class Greedy:
         pass
 
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        sc = core.scenario
         sensor = max_weight_schedule(core, _distances(core))
-        target = core.sensors[sensor]
-        delta = target - core.state.pos
-        dist = np.linalg.norm(delta, axis=-1)
-        heading = np.arctan2(delta[..., 1], delta[..., 0])
-        speeds = np.linspace(0.0, sc.v_max, self.levels) if self.levels > 1 else np.zeros(1)
-        # Distance after moving at each candidate speed (no overshoot past the sensor).
-        after = np.abs(dist[..., None] - speeds * sc.slot)
-        q = 1.0 - sc.channel.speed_penalty * (speeds / sc.v_max) ** 2
-        gain = core.p_link(after) * q
-        speed = speeds[gain.argmax(axis=-1)]
-        return heading, np.minimum(speed, dist / sc.slot), sensor
+        heading, speed = myopic_flight(core, sensor, self.levels)
+        return heading, speed, sensor
+
+
+def myopic_flight(core: SwarmCore, sensor: np.ndarray, levels: int = 5
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """(B, I) heading toward each UAV's ``sensor`` and the candidate speed (``levels`` in
+    [0, v_max]) that maximises this slot's expected gain p_link(d after the move) q(s), never
+    overshooting the sensor: greedy's flight rule."""
+    sc = core.scenario
+    delta = core.sensors[sensor] - core.state.pos
+    dist = np.linalg.norm(delta, axis=-1)
+    heading = np.arctan2(delta[..., 1], delta[..., 0])
+    speeds = np.linspace(0.0, sc.v_max, levels) if levels > 1 else np.zeros(1)
+    # Distance after moving at each candidate speed (no overshoot past the sensor).
+    after = np.abs(dist[..., None] - speeds * sc.slot)
+    q = 1.0 - sc.channel.speed_penalty * (speeds / sc.v_max) ** 2
+    gain = core.p_link(after) * q
+    speed = speeds[gain.argmax(axis=-1)]
+    return heading, np.minimum(speed, dist / sc.slot)
 
 
 def announce_schedule(weight: np.ndarray, p: np.ndarray, rounds: int) -> np.ndarray:

@@ -32,7 +32,7 @@ from rl.buffer import Rollout, to_sequences
 from rl.core import SwarmCore
 from rl.distributions import to_env_action
 from rl.gae import gae
-from rl.heuristics import resolve_claims
+from rl.heuristics import myopic_flight, resolve_claims
 from rl.ppo import RunningMeanStd, normalise, ppo_clip_loss
 from rl.seeding import trainer_streams
 from rl.sensor_net import SensorActorCritic
@@ -94,7 +94,7 @@ def act(net: torch.nn.Module, core: SwarmCore, cfg: PPOConfig, state: Any,
         u, sensor = dist.mode() if deterministic else dist.sample(gen)
     return {"obs": obs, "u": u, "sensor": sensor, "logp": dist.log_prob(u, sensor),
             "value": value, "mask": mask, "state": state,
-            "action": env_action(core, u[0], sensor[0], cfg.heading)}
+            "action": env_action(core, u[0], sensor[0], cfg.heading, cfg.speed)}
 
 
 def announce_and_revise(dist, link: np.ndarray, rounds: int, gen: torch.Generator | None,
@@ -126,15 +126,20 @@ def announce_and_revise(dist, link: np.ndarray, rounds: int, gen: torch.Generato
 
 
 def env_action(core: SwarmCore, u: torch.Tensor, sensor: torch.Tensor, heading: str = "absolute",
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+               speed: str = "free") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One step's (I, B) actions -> the core's (B, I) heading, speed, sensor arrays. A
-    ``relative`` heading is measured from the bearing of the chosen sensor."""
-    angle, speed = to_env_action(u.double(), core.scenario.v_max)
+    ``relative`` heading is measured from the bearing of the chosen sensor; a ``myopic``
+    speed is 2 sigmoid(u_s) times greedy's myopic best speed toward it."""
+    angle, free_speed = to_env_action(u.double(), core.scenario.v_max)
     angle, sensor_np = angle.T.numpy(), sensor.T.numpy()
     if heading == "relative":
         delta = core.sensors[sensor_np] - core.state.pos
         angle = angle + np.arctan2(delta[..., 1], delta[..., 0])
-    return angle, speed.T.numpy(), sensor_np
+    if speed == "myopic":
+        best = myopic_flight(core, sensor_np)[1]
+        factor = 2.0 * torch.sigmoid(u[..., 1].double()).T.numpy()
+        return angle, np.minimum(factor * best, core.scenario.v_max), sensor_np
+    return angle, free_speed.T.numpy(), sensor_np
 
 
 class PPOTrainer:

@@ -24,6 +24,9 @@ REWARD_DOC = ("Per-UAV reward: 'difference' = the exact one-slot counterfactual 
               " either way.")
 # The heading output: relative to the bearing of the chosen sensor, or an absolute angle.
 HEADINGS = ("relative", "absolute")
+# The speed output: v_max sigmoid(u), or a learned multiple 2 sigmoid(u) of greedy's myopic
+# best speed toward the chosen sensor (a residual around a hand-written flight rule).
+SPEEDS = ("free", "myopic")
 
 
 @dataclass(frozen=True)
@@ -50,6 +53,11 @@ class PPOConfig(Validated):
     speed_bias: float = setting(-3.0, "Initial bias of the raw speed output (speed = v_max"
                                 " sigmoid(u)): -3 starts near hovering (0.05 v_max).",
                                 lo=-20.0, hi=20.0, source="ours, measured (issue 10)")
+    speed: str = setting("free", "Speed output: 'free' = v_max sigmoid(u_s); 'myopic' = 2"
+                         " sigmoid(u_s) times greedy's myopic best speed toward the chosen"
+                         " sensor (a learned residual around that flight rule; pair it with"
+                         " speed_bias = 0, where the multiple is 1).", choices=SPEEDS,
+                         source="ours (issue 10), docs/rl.md")
     announce_rounds: int = setting(0, "Announce-and-revise rounds inside a slot: each UAV"
                                    " broadcasts its chosen sensor (the paper's beacon) and"
                                    " chooses again seeing the others' announcements (arch ="
@@ -150,6 +158,8 @@ PRESETS: dict[str, dict[str, Any]] = {
     "literal": LITERAL,
     # In-slot coordination through the beacons: 4 announce-and-revise rounds.
     "announce": {"announce_rounds": 4},
+    # + speed as a learned multiple of greedy's myopic flight speed toward the chosen sensor.
+    "announce-myopic": {"announce_rounds": 4, "speed": "myopic", "speed_bias": 0.0},
     # Table II of the paper on the sensor-centric network; "mini batch size 4" of a 40-slot
     # rollout read as 4 minibatches of 10-slot sequences (each starting from its recorded LSTM
     # state), one episode per iteration; "2 x 256" are the heads and the LSTM (the per-sensor

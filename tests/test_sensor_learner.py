@@ -223,3 +223,24 @@ def test_announce_rounds_in_training_store_the_masks_and_their_log_probs():
     torch.testing.assert_close(logp, roll.logp)
     trainer.advantages(roll)
     assert np.isfinite(trainer.update(roll)["pg_loss"])
+
+
+def test_myopic_speed_at_its_centre_is_greedys_flight():
+    """speed = 'myopic' with u = 0: greedy's heading and speed toward the chosen sensor; the
+    raw speed output scales it (2 sigmoid(u_s)), capped at v_max."""
+    from rl.heuristics import myopic_flight
+    from rl.mfhppo import env_action
+
+    sc = Scenario(num_uavs=4, num_sensors=7, area=2500.0, seed=2)
+    core = _core(scenario=sc)
+    sensor = torch.from_numpy(np.random.default_rng(0).integers(0, 7, (4, 3)))  # (I, B)
+    zero = torch.zeros(4, 3, 2, dtype=torch.float64)
+    heading, speed, chosen = env_action(core, zero, sensor, "relative", "myopic")
+    ref_heading, ref_speed = myopic_flight(core, sensor.T.numpy())
+    np.testing.assert_allclose(heading, ref_heading)
+    np.testing.assert_allclose(speed, ref_speed)
+    assert (ref_speed > 0).any()  # far sensors on a 2500 m field: greedy flies
+    fast = zero.clone()
+    fast[..., 1] = 10.0
+    _, capped, _ = env_action(core, fast, sensor, "relative", "myopic")
+    np.testing.assert_allclose(capped, np.minimum(2.0 * ref_speed, sc.v_max), rtol=1e-4)
