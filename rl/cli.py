@@ -52,7 +52,8 @@ def build_parser() -> Parser:
                    help="seeded evaluation episodes, common random numbers (default 100)")
     p.add_argument("--preset", default="default", choices=tuple(PRESETS),
                    help="PPO learners: named settings: default (sensor-centric network,"
-                   " difference reward), announce (+ 4 announce-and-revise rounds), literal"
+                   " difference reward), announce (+ 4 announce-and-revise rounds),"
+                   " announce-myopic (+ speed as a multiple of greedy's flight speed), literal"
                    " (the paper's flat per-agent design, team reward), paper / paper-literal"
                    " (Table II's numbers on either); docs/rl.md")
     p.add_argument("--resume", action="store_true",
