@@ -36,7 +36,13 @@ from rl.heuristics import myopic_flight, resolve_claims
 from rl.ppo import RunningMeanStd, normalise, ppo_clip_loss
 from rl.seeding import trainer_streams
 from rl.sensor_net import SensorActorCritic
-from rl.sensor_obs import difference_reward, distances, residual_age, sensor_observation
+from rl.sensor_obs import (
+    difference_reward,
+    distances,
+    reach_potential,
+    residual_age,
+    sensor_observation,
+)
 from rl.train_config import PPOConfig
 
 
@@ -185,6 +191,7 @@ class PPOTrainer:
             step = act(net, core, cfg, state, self.gen)
             state = step["state"]
             removable = residual_age(core).copy()  # what a delivery removes, before the slot
+            potential = reach_potential(core) if cfg.shaping else None
             res = core.step(*step["action"])
             costs[t] = res.cost
             if cfg.reward == "difference":
@@ -192,6 +199,9 @@ class PPOTrainer:
                                                core.aoi_scale).T
             else:
                 rewards[t] = (-res.cost / core.aoi_scale)[None, :]
+            if potential is not None:  # gamma Phi(s') - Phi(s), Phi = 0 past the horizon
+                after = 0.0 if res.done else cfg.gamma * reach_potential(core)
+                rewards[t] += cfg.shaping * (after - potential).T
             step["value"] = self._denormalise(step["value"])
             for k in ("obs", "u", "sensor", "logp", "value"):
                 rec[k].append(step[k][0])

@@ -116,3 +116,10 @@ def difference_reward(residual_before: np.ndarray, sensor: np.ndarray, success: 
     np.add.at(delivered, (rows[success], sensor[success]), 1)
     alone = success & (delivered[rows, sensor] == 1)
     return np.where(alone, residual_before[rows, sensor], 0.0) / scale
+
+
+def reach_potential(core: SwarmCore) -> np.ndarray:
+    """(B, I) Phi_i = sum_j (A_j - S_j) p_ij / scale: the age within UAV i's reach from where
+    it is, the potential of the optional potential-based shaping (``ppo.shaping``)."""
+    link = core.p_link(distances(core))
+    return np.einsum("bij,bj->bi", link, residual_age(core)) / core.aoi_scale

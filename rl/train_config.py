@@ -58,6 +58,12 @@ class PPOConfig(Validated):
                          " sensor (a learned residual around that flight rule; pair it with"
                          " speed_bias = 0, where the multiple is 1).", choices=SPEEDS,
                          source="ours (issue 10), docs/rl.md")
+    shaping: float = setting(0.0, "Weight k of potential-based reward shaping k (gamma"
+                             " Phi(s') - Phi(s)), Phi_i = the age within UAV i's reach"
+                             " (sum_j (A_j - S_j) p_ij / scale; Phi = 0 after the last slot);"
+                             " rewards moving toward old sensors without changing which"
+                             " policies are optimal (Ng et al. 1999). 0 = off.", lo=0.0,
+                             hi=1000.0, source="ours (issue 10), docs/rl.md")
     announce_rounds: int = setting(0, "Announce-and-revise rounds inside a slot: each UAV"
                                    " broadcasts its chosen sensor (the paper's beacon) and"
                                    " chooses again seeing the others' announcements (arch ="

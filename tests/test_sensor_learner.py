@@ -244,3 +244,25 @@ def test_myopic_speed_at_its_centre_is_greedys_flight():
     fast[..., 1] = 10.0
     _, capped, _ = env_action(core, fast, sensor, "relative", "myopic")
     np.testing.assert_allclose(capped, np.minimum(2.0 * ref_speed, sc.v_max), rtol=1e-4)
+
+
+def test_potential_shaping_telescopes_to_minus_the_start_potential():
+    """Potential-based shaping adds k (gamma Phi(s') - Phi(s)) with Phi = 0 past the horizon:
+    over an episode its discounted sum is -k Phi(s_0) for every UAV, whatever was done, and the
+    same seed acts the same (the shaping changes rewards, not the rollout)."""
+    from rl.sensor_obs import reach_potential
+
+    k, gamma = 0.7, 0.9
+    base = dict(encoder=8, hidden=12, lstm_hidden=10, num_envs=3, num_minibatches=1,
+                gamma=gamma)
+    plain = PPOTrainer(SC, PPOConfig(**base), seed=4)
+    shaped = PPOTrainer(SC, PPOConfig(**base, shaping=k), seed=4)
+    start = PPOTrainer(SC, PPOConfig(**base), seed=4)
+    start.core.reset(start.env_rng)  # the same first state as the two rollouts'
+    phi0 = reach_potential(start.core).T  # (I, B)
+    r0, _ = plain.collect()
+    r1, _ = shaped.collect()
+    torch.testing.assert_close(r1.sensor, r0.sensor)
+    discount = gamma ** torch.arange(SC.episode_slots, dtype=torch.float64)[:, None, None]
+    extra = ((r1.reward - r0.reward).double() * discount).sum(0)
+    torch.testing.assert_close(extra, torch.from_numpy(-k * phi0), rtol=1e-4, atol=1e-5)
