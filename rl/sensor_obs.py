@@ -16,6 +16,8 @@ age an episode can reach:
 - ``link`` p_ij; ``gain`` c_poll p_ij (A_j - S_j) / scale, the expected age removed by polling
   j from here while hovering (the max-weight score);
 - ``dx``, ``dy``, ``dist``: sensor j relative to UAV i, / L;
+- ``closer``: the share of the other UAVs that are closer to sensor j than UAV i (0: UAV i is
+  the nearest, its Voronoi cell holds j), from the positions the beacons carry;
 - ``others``: the share of the other UAVs that chose j (their last polls, or given claims);
   ``outbid``: 1 when some other UAV that chose j has
   a better link to it than UAV i (it would keep j under the announce rule).
@@ -33,10 +35,11 @@ import numpy as np
 
 from rl.core import SwarmCore
 
-SENSOR_FEATURES = ("age", "residual", "link", "gain", "dx", "dy", "dist", "others", "outbid")
+SENSOR_FEATURES = ("age", "residual", "link", "gain", "dx", "dy", "dist", "closer", "others",
+                   "outbid")
 CONTEXT_FEATURES = ("x", "y", "t", "mf_cos", "mf_sin", "mf_speed", "mean_age", "own_speed")
 # The features that carry the other UAVs' choices (zeroed when the mean field is switched off).
-MEAN_FIELD_SENSOR = ("others", "outbid")
+MEAN_FIELD_SENSOR = ("closer", "others", "outbid")
 MEAN_FIELD_CONTEXT = ("mf_cos", "mf_sin", "mf_speed")
 
 
@@ -55,6 +58,18 @@ def residual_age(core: SwarmCore) -> np.ndarray:
     """(B, J) the age a delivery removes: A_j, or A_j - S_j under Poisson sampling."""
     st = core.state
     return st.aoi if st.sample_age is None else st.aoi - st.sample_age
+
+
+def closer_share(dist: np.ndarray) -> np.ndarray:
+    """(B, I, J) the share of the other UAVs closer to each sensor than UAV i: its rank among
+    the UAVs by distance to the sensor (0 = nearest), by one sort along the UAV axis (memory
+    B I J, not B I^2 J; exact ties, which continuous positions make improbable, are ranked in
+    index order)."""
+    n = dist.shape[1]
+    rank = np.empty(dist.shape, dtype=np.int64)
+    np.put_along_axis(rank, np.argsort(dist, axis=1, kind="stable"),
+                      np.arange(n)[None, :, None], axis=1)
+    return rank / max(n - 1, 1)
 
 
 def choice_features(choice: np.ndarray, link: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -93,7 +108,8 @@ def sensor_observation(core: SwarmCore, choice: np.ndarray | None = None,
     rel = (core.sensors[None, None, :, :] - st.pos[:, :, None, :]) / sc.area
     others, outbid = choice_features(st.sensor if choice is None else choice, link)
     rows = np.stack([age, resid, link, sc.poll_capacity * link * resid, rel[..., 0],
-                     rel[..., 1], dist / sc.area, others, outbid], axis=-1).astype(np.float32)
+                     rel[..., 1], dist / sc.area, closer_share(dist), others, outbid],
+                    axis=-1).astype(np.float32)
     mf = core.mean_field()[..., :3]  # (B, I, 3): the continuous part of the mean field
     ctx = np.concatenate([
         st.pos / sc.area, np.full((b, n, 1), st.t / sc.episode_slots), mf,

@@ -56,6 +56,8 @@ def test_observation_layout_and_values():
     assert row["dx"] == pytest.approx((core.sensors[j, 0] - st.pos[b, i, 0]) / SC.area,
                                       rel=1e-5)
     assert row["dist"] == pytest.approx(d / SC.area, rel=1e-5)
+    closer = sum(np.linalg.norm(core.sensors[j] - st.pos[b, k]) < d for k in range(SC.num_uavs))
+    assert row["closer"] == pytest.approx(closer / (SC.num_uavs - 1))
     others = sum(st.sensor[b, k] == j for k in range(SC.num_uavs) if k != i)
     assert row["others"] == pytest.approx(others / (SC.num_uavs - 1))
     assert ctx["x"] == pytest.approx(st.pos[b, i, 0] / SC.area, rel=1e-6)
