@@ -220,10 +220,11 @@ class DQNConfig(Validated):
                           source="paper Table II")
     lr: float = setting(1e-3, "Adam learning rate.", lo=0.0, lo_open=True, hi=1.0,
                         source="ours, measured (issue 10: 8.22 s against 3e-4's 8.55 s at"
-                        " I = 20, J = 100, 800 episodes, with target_update 50 against 100)")
+                        " I = 20, J = 100, 800 episodes, with target_update 50 against 100;"
+                        " 9-feature observation)")
     gamma: float = setting(0.9, "Discount factor.", lo=0.0, hi=1.0, source="ours")
     buffer_size: int = setting(5000, "Replay buffer capacity, slots (each holds all UAVs'"
-                               " transitions; observations stored as float16: 363 MB at I = 20,"
+                               " transitions; observations stored as float16: 403 MB at I = 20,"
                                " J = 100 with arch = sensor).", lo=1, hi=10**8,
                                source="ours, measured")
     batch_size: int = setting(128, "Replay minibatch, slots.", lo=1, hi=10**6, source="ours")
