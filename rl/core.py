@@ -200,6 +200,17 @@ class SwarmCore:
         obs = np.concatenate([st.pos / sc.area, aoi, self.mean_field(), tfrac], axis=-1)
         return obs.astype(np.float32)
 
+    def distances(self) -> np.ndarray:
+        """(B, I, J) horizontal distances from every UAV to every sensor, m."""
+        diff = self.state.pos[:, :, None, :] - self.sensors[None, None, :, :]
+        return np.sqrt(np.einsum("bijk,bijk->bij", diff, diff))
+
+    def residual_age(self) -> np.ndarray:
+        """(B, J) the age a delivery would remove, a fresh array: A_j, less the newest sample's
+        age S_j under Poisson sampling (a delivery leaves S_j + dt)."""
+        st = self.state
+        return st.aoi.copy() if st.sample_age is None else st.aoi - st.sample_age
+
     def global_state(self) -> np.ndarray:
         """(B, 2 I + J + 1): all positions, all AoIs and t/T, scaled like the observations."""
         st, sc = self.state, self.scenario

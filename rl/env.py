@@ -24,7 +24,7 @@ from mfg.config import from_mapping, to_mapping
 from mfg.layouts import seed_streams
 from mfg.scenario import Scenario
 from rl.core import SwarmCore
-from rl.sensor_obs import difference_reward, obs_size, residual_age, sensor_observation
+from rl.sensor_obs import difference_reward, obs_size, sensor_observation
 
 OBSERVATIONS = ("flat", "sensor")
 REWARDS = ("team", "difference")
@@ -125,7 +125,7 @@ class UAVSwarmEnv(ParallelEnv):
         heading, speed, sensor = self._parse(actions)
         wrapped = np.abs(heading) > math.pi
         heading = np.mod(heading + math.pi, 2 * math.pi) - math.pi
-        removable = residual_age(self.core).copy()
+        removable = self.core.residual_age()
         res = self.core.step(heading[None], speed[None], sensor[None])
         clipped = res.clipped[0] | wrapped
         self._clipped += int(clipped.sum())

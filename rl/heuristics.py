@@ -34,12 +34,6 @@ class HeuristicConfig(Validated):
                                          source="ours (issue 10)")
 
 
-def _distances(core: SwarmCore) -> np.ndarray:
-    """(B, I, J) horizontal distances from every UAV to every sensor."""
-    diff = core.state.pos[:, :, None, :] - core.sensors[None, None, :, :]
-    return np.sqrt(np.einsum("bijk,bijk->bij", diff, diff))
-
-
 def _fly_toward(core: SwarmCore, target: np.ndarray, max_speed: float
                 ) -> tuple[np.ndarray, np.ndarray]:
     """Heading to (B, I, 2) targets and a speed that arrives without overshooting."""
@@ -79,7 +73,7 @@ class NAMAS:
         pass
 
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        near = _distances(core) <= self.radius
+        near = core.distances() <= self.radius
         aoi = np.broadcast_to(core.state.aoi[:, None, :], near.shape)
         local = np.where(near, aoi, -np.inf)
         sensor = np.where(near.any(axis=-1), local.argmax(axis=-1), aoi.argmax(axis=-1))
@@ -87,19 +81,10 @@ class NAMAS:
         return heading, speed, sensor
 
 
-def _poll_weight(core: SwarmCore) -> np.ndarray:
-    """(B, J) age a delivery would remove: A_j, less the newest sample's age S_j under Poisson
-    sampling (a delivery leaves S_j + dt). A fresh array."""
-    weight = core.state.aoi.copy()
-    if core.state.sample_age is not None:
-        weight -= core.state.sample_age
-    return weight
-
-
 def max_weight_schedule(core: SwarmCore, dist: np.ndarray) -> np.ndarray:
     """(B, I) sensors by sequential max-weight: UAV i picks argmax_j p_link(d_ij) A_j, and a
     sensor already picked keeps only its expected residual age for the UAVs after it."""
-    weight = _poll_weight(core)  # (B, J) expected age still to be removed
+    weight = core.residual_age()  # (B, J) expected age still to be removed
     p = core.p_link(dist)  # (B, I, J)
     rows = np.arange(core.batch_size)
     sensor = np.empty((core.batch_size, core.num_uavs), dtype=np.int64)
@@ -150,7 +135,7 @@ class Circular:
 
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         heading, speed = self.motion.velocity(core)
-        return heading, speed, max_weight_schedule(core, _distances(core))
+        return heading, speed, max_weight_schedule(core, core.distances())
 
 
 class Greedy:
@@ -166,7 +151,7 @@ class Greedy:
         pass
 
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        sensor = max_weight_schedule(core, _distances(core))
+        sensor = max_weight_schedule(core, core.distances())
         heading, speed = myopic_flight(core, sensor, self.levels)
         return heading, speed, sensor
 
@@ -238,8 +223,8 @@ class Announce:
         pass
 
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        p = core.p_link(_distances(core))
-        sensor = announce_schedule(_poll_weight(core), p, self.rounds)
+        p = core.p_link(core.distances())
+        sensor = announce_schedule(core.residual_age(), p, self.rounds)
         heading, speed = _fly_toward(core, core.sensors[sensor],
                                      self.speed_frac * core.scenario.v_max)
         return heading, speed, sensor

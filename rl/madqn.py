@@ -38,14 +38,14 @@ from rl.core import SwarmCore
 from rl.heuristics import CircularMotion
 from rl.networks import AgentMLP
 from rl.seeding import trainer_streams
-from rl.sensor_net import orthogonal_linear
+from rl.sensor_net import SensorScoringHead, orthogonal_linear
 from rl.sensor_obs import (
     CONTEXT_FEATURES,
     SENSOR_FEATURES,
     difference_reward,
     obs_size,
-    residual_age,
     sensor_observation,
+    split_sensor_observation,
 )
 from rl.train_config import DQNConfig
 
@@ -71,21 +71,14 @@ class SensorQNet(nn.Module):
             trunk += [orthogonal_linear(2 * encoder + n_ctx if k == 0 else hidden, hidden),
                       nn.ReLU()]
         self.trunk = nn.Sequential(*trunk)
-        self.score_sensor = orthogonal_linear(encoder + n_feat, encoder)
-        self.score_state = orthogonal_linear(hidden, encoder, bias=False)
-        self.score_out = orthogonal_linear(encoder, 1, gain=1.0)
+        self.score = SensorScoringHead(encoder + n_feat, hidden, encoder, out_gain=1.0)
         self.value = orthogonal_linear(hidden, 1, gain=1.0)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        n_feat = len(SENSOR_FEATURES)
-        j = (obs.shape[-1] - len(CONTEXT_FEATURES)) // n_feat  # any J: weights are per sensor
-        rows = obs[..., : j * n_feat].unflatten(-1, (j, n_feat))
-        ctx = obs[..., j * n_feat:]
+        rows, ctx = split_sensor_observation(obs)  # any J: the weights are per sensor
         enc = self.encode(rows)  # (..., J, E)
         z = self.trunk(torch.cat([enc.mean(dim=-2), enc.amax(dim=-2), ctx], dim=-1))
-        hidden = self.score_sensor(torch.cat([enc, rows], dim=-1)) + \
-            self.score_state(z)[..., None, :]
-        return self.score_out(torch.relu(hidden)).squeeze(-1) + self.value(z)
+        return self.score(torch.cat([enc, rows], dim=-1), z) + self.value(z)
 
 
 def build_qnet(scenario: Scenario, cfg: DQNConfig) -> nn.Module:
@@ -218,7 +211,7 @@ class DQNTrainer:
             rand = torch.randint(0, sc.num_sensors, greedy.shape, generator=self.gen)
             action = torch.where(explore, rand, greedy)
             heading, speed = self.motion.velocity(core)
-            removable = residual_age(core).copy()  # what a delivery removes, before the slot
+            removable = core.residual_age()  # what a delivery removes, before the slot
             sensor = action.T.numpy()
             res = core.step(heading, speed, sensor)
             done = res.done

@@ -24,8 +24,9 @@ from typing import Any
 
 from mfg.commandline import check_fits
 from mfg.scenario import Scenario
+from rl.sensor_obs import SENSOR_FEATURES
 
-OBS_PER_PAIR = 9  # floats of per-sensor features per UAV-sensor pair (rl.sensor_obs)
+OBS_PER_PAIR = len(SENSOR_FEATURES)  # floats of per-sensor features per UAV-sensor pair
 F32, F64 = 4, 8
 SIM_ARRAYS = 6  # (B, I, J) float64 arrays alive at once in one slot of the simulator
 

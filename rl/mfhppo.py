@@ -36,13 +36,7 @@ from rl.heuristics import myopic_flight, resolve_claims
 from rl.ppo import RunningMeanStd, normalise, ppo_clip_loss
 from rl.seeding import trainer_streams
 from rl.sensor_net import SensorActorCritic
-from rl.sensor_obs import (
-    difference_reward,
-    distances,
-    reach_potential,
-    residual_age,
-    sensor_observation,
-)
+from rl.sensor_obs import difference_reward, reach_potential, sensor_observation
 from rl.train_config import PPOConfig
 
 
@@ -92,7 +86,7 @@ def act(net: torch.nn.Module, core: SwarmCore, cfg: PPOConfig, state: Any,
     dist, value, state = net(obs, state)
     mask = None
     if cfg.announce_rounds:
-        link = core.p_link(distances(core))
+        link = core.p_link(core.distances())
         sensor, mask = announce_and_revise(dist, link, cfg.announce_rounds, gen, deterministic)
         dist = dist.masked(mask)
         u = dist.mean_given(sensor) if deterministic else dist.sample_continuous(sensor, gen)
@@ -190,7 +184,7 @@ class PPOTrainer:
             rec["c"].append(state[1])
             step = act(net, core, cfg, state, self.gen)
             state = step["state"]
-            removable = residual_age(core).copy()  # what a delivery removes, before the slot
+            removable = core.residual_age()  # what a delivery removes, before the slot
             potential = reach_potential(core) if cfg.shaping else None
             res = core.step(*step["action"])
             costs[t] = res.cost

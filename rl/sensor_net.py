@@ -27,7 +27,13 @@ import torch
 from torch import nn
 
 from rl.distributions import ConditionalHybridDistribution
-from rl.sensor_obs import CONTEXT_FEATURES, MEAN_FIELD_CONTEXT, MEAN_FIELD_SENSOR, SENSOR_FEATURES
+from rl.sensor_obs import (
+    CONTEXT_FEATURES,
+    MEAN_FIELD_CONTEXT,
+    MEAN_FIELD_SENSOR,
+    SENSOR_FEATURES,
+    split_sensor_observation,
+)
 
 State = tuple[torch.Tensor, torch.Tensor]
 
@@ -48,6 +54,22 @@ def _mlp(n_in: int, hidden: int, layers: int, n_out: int, out_gain: float) -> nn
         mods += [orthogonal_linear(n_in if k == 0 else hidden, hidden), nn.ReLU()]
     mods.append(orthogonal_linear(hidden if layers else n_in, n_out, gain=out_gain))
     return nn.Sequential(*mods)
+
+
+class SensorScoringHead(nn.Module):
+    """logit_ij = w · relu(U x_ij + V z_i + b), one set of weights across sensors: x_ij the
+    per-sensor input (..., J, D) (encoding and raw features), z_i the UAV's state (..., S).
+    Used by the actor (:class:`SensorActorCritic`) and MADQN's Q head (``rl.madqn``)."""
+
+    def __init__(self, per_sensor: int, state: int, width: int, out_gain: float) -> None:
+        super().__init__()
+        self.sensor = orthogonal_linear(per_sensor, width)
+        self.state = orthogonal_linear(state, width, bias=False)
+        self.out = orthogonal_linear(width, 1, gain=out_gain)
+
+    def forward(self, per_sensor: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        hidden = self.sensor(per_sensor) + self.state(z)[..., None, :]
+        return self.out(torch.relu(hidden)).squeeze(-1)
 
 
 class SensorActorCritic(nn.Module):
@@ -82,9 +104,7 @@ class SensorActorCritic(nn.Module):
         per_sensor = encoder + n_feat
         # The scoring head runs once per (UAV, sensor) pair, like the encoder: it has the
         # encoder's width (the pairs dominate the cost: J times the per-UAV heads').
-        self.score_sensor = orthogonal_linear(per_sensor, encoder)
-        self.score_state = orthogonal_linear(lstm_hidden, encoder, bias=False)
-        self.score_out = orthogonal_linear(encoder, 1, gain=0.01)
+        self.score = SensorScoringHead(per_sensor, lstm_hidden, encoder, out_gain=0.01)
         self.actor_c = _mlp(lstm_hidden + per_sensor, hidden, layers, 2, out_gain=0.01)
         with torch.no_grad():
             self.actor_c[-1].bias[1] = speed_bias  # speed = v_max sigmoid(u_s): near hovering
@@ -126,9 +146,8 @@ class SensorActorCritic(nn.Module):
                 ) -> tuple[ConditionalHybridDistribution, torch.Tensor, State]:
         """obs: (T, I, N, J F + C) -> (distribution over (T, I, N), values (T, I, N), state)."""
         steps, agents, batch, _ = obs.shape
-        j, n_feat = self.num_sensors, len(SENSOR_FEATURES)
-        rows = obs[..., : j * n_feat].reshape(steps, agents, batch, j, n_feat) * self.feature_mask
-        ctx = obs[..., j * n_feat:] * self.context_mask
+        rows, ctx = split_sensor_observation(obs, self.num_sensors)
+        rows, ctx = rows * self.feature_mask, ctx * self.context_mask
         enc = self.encode(rows)  # (T, I, N, J, E)
         pooled = torch.cat([enc.mean(dim=-2), enc.amax(dim=-2)], dim=-1)
         parts = [pooled, ctx]
@@ -138,8 +157,7 @@ class SensorActorCritic(nn.Module):
         if self.lstm is not None:
             z, state = self._recur(z, state, starts)
         per_sensor = torch.cat([enc, rows], dim=-1)  # (T, I, N, J, E + F)
-        hidden = self.score_sensor(per_sensor) + self.score_state(z)[..., None, :]
-        logits = self.score_out(torch.relu(hidden)).squeeze(-1)  # (T, I, N, J)
+        logits = self.score(per_sensor, z)  # (T, I, N, J)
         value = self.critic(torch.cat([z, pooled, ctx], dim=-1)).squeeze(-1)
 
         def mean_given(sensor: torch.Tensor) -> torch.Tensor:

@@ -48,16 +48,14 @@ def obs_size(num_sensors: int) -> int:
     return num_sensors * len(SENSOR_FEATURES) + len(CONTEXT_FEATURES)
 
 
-def distances(core: SwarmCore) -> np.ndarray:
-    """(B, I, J) horizontal distances from every UAV to every sensor."""
-    diff = core.sensors[None, None, :, :] - core.state.pos[:, :, None, :]
-    return np.sqrt(np.einsum("bijk,bijk->bij", diff, diff))
-
-
-def residual_age(core: SwarmCore) -> np.ndarray:
-    """(B, J) the age a delivery removes: A_j, or A_j - S_j under Poisson sampling."""
-    st = core.state
-    return st.aoi if st.sample_age is None else st.aoi - st.sample_age
+def split_sensor_observation(obs, num_sensors: int | None = None):
+    """(rows (..., J, F), context (..., C)) of flat observations (..., J F + C), numpy or
+    torch; J is read from the width when ``num_sensors`` is not given."""
+    n_feat = len(SENSOR_FEATURES)
+    j = ((obs.shape[-1] - len(CONTEXT_FEATURES)) // n_feat if num_sensors is None
+         else num_sensors)
+    rows = obs[..., : j * n_feat].reshape(*obs.shape[:-1], j, n_feat)
+    return rows, obs[..., j * n_feat:]
 
 
 def closer_share(dist: np.ndarray) -> np.ndarray:
@@ -93,18 +91,16 @@ def choice_features(choice: np.ndarray, link: np.ndarray) -> tuple[np.ndarray, n
     return others.astype(np.float32), outbid.astype(np.float32)
 
 
-def sensor_observation(core: SwarmCore, choice: np.ndarray | None = None,
-                       dist: np.ndarray | None = None) -> np.ndarray:
+def sensor_observation(core: SwarmCore, choice: np.ndarray | None = None) -> np.ndarray:
     """(B, I, J F + C) float32 flat observations (layout in the module doc). ``choice``: the
     other UAVs' announced sensors (B, I), default their last polls."""
     st, sc = core.state, core.scenario
     b, n, j = core.batch_size, core.num_uavs, core.num_sensors
     scale = core.aoi_scale
-    if dist is None:
-        dist = distances(core)
+    dist = core.distances()
     link = core.p_link(dist)
     age = np.broadcast_to((st.aoi / scale)[:, None, :], (b, n, j))
-    resid = np.broadcast_to((residual_age(core) / scale)[:, None, :], (b, n, j))
+    resid = np.broadcast_to((core.residual_age() / scale)[:, None, :], (b, n, j))
     rel = (core.sensors[None, None, :, :] - st.pos[:, :, None, :]) / sc.area
     others, outbid = choice_features(st.sensor if choice is None else choice, link)
     rows = np.stack([age, resid, link, sc.poll_capacity * link * resid, rel[..., 0],
@@ -137,5 +133,5 @@ def difference_reward(residual_before: np.ndarray, sensor: np.ndarray, success: 
 def reach_potential(core: SwarmCore) -> np.ndarray:
     """(B, I) Phi_i = sum_j (A_j - S_j) p_ij / scale: the age within UAV i's reach from where
     it is, the potential of the optional potential-based shaping (``ppo.shaping``)."""
-    link = core.p_link(distances(core))
-    return np.einsum("bij,bj->bi", link, residual_age(core)) / core.aoi_scale
+    link = core.p_link(core.distances())
+    return np.einsum("bij,bj->bi", link, core.residual_age()) / core.aoi_scale

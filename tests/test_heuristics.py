@@ -14,7 +14,6 @@ from rl.heuristics import (
     Announce,
     Circular,
     HeuristicConfig,
-    _distances,
     announce_schedule,
     make_heuristic,
 )
@@ -84,7 +83,7 @@ def test_namas_polls_oldest_sensor_in_its_neighbourhood():
     core.reset(np.random.default_rng(0))
     pol = NAMAS(radius=200.0)
     _, _, sensor = pol.act(core)
-    dist = _distances(core)
+    dist = core.distances()
     for b in range(3):
         for i in range(SC.num_uavs):
             near = np.flatnonzero(dist[b, i] <= 200.0)
@@ -169,7 +168,7 @@ def test_announce_on_the_simulator_hovers_or_flies_without_overshoot():
     heading, speed, sensor = Announce(rounds=SC.num_uavs - 1).act(core)
     np.testing.assert_array_equal(speed, 0.0)
     assert _claim_counts(sensor, SC.num_sensors).max() == 1
-    dist = _distances(core)
+    dist = core.distances()
     w = core.state.aoi
     np.testing.assert_array_equal(Announce(rounds=0).act(core)[2],
                                   (w[:, None, :] * core.p_link(dist)).argmax(-1))
@@ -190,7 +189,7 @@ def test_announce_weights_subtract_the_sample_age_under_poisson_sampling():
         core.step(np.zeros((2, 3)), np.zeros((2, 3)), np.zeros((2, 3), dtype=np.int64))
     assert core.state.sample_age.max() > 0
     w = core.state.aoi - core.state.sample_age
-    expected = (w[:, None, :] * core.p_link(_distances(core))).argmax(-1)
+    expected = (w[:, None, :] * core.p_link(core.distances())).argmax(-1)
     np.testing.assert_array_equal(Announce(rounds=0).act(core)[2], expected)
 
 

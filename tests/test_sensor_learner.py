@@ -20,7 +20,6 @@ from rl.sensor_obs import (
     SENSOR_FEATURES,
     difference_reward,
     obs_size,
-    residual_age,
     sensor_observation,
 )
 from rl.train_config import PPOConfig
@@ -83,7 +82,7 @@ def test_difference_reward_is_the_exact_one_slot_counterfactual():
     """Against a loop: the sum of ages after the slot without UAV i's delivery, minus with."""
     sc = Scenario(num_uavs=6, num_sensors=5, area=300.0, seed=4, sampling_rate=0.3)
     core = _core(batch=5, scenario=sc, seed=1)
-    removable = residual_age(core).copy()
+    removable = core.residual_age()
     aoi0, s0 = core.state.aoi.copy(), core.state.sample_age.copy()
     rng = np.random.default_rng(3)
     sensor = rng.integers(0, 5, (5, 6))  # 6 UAVs on 5 sensors: some double deliveries
