@@ -147,9 +147,15 @@ def remove_results_folder(folder: Path) -> None:
     if why is not None or not is_ours(folder):
         reason = why or f"not written by this tool (no {MARKER})"
         raise UserInputError(f"refusing to delete {str(folder)!r}: it is {reason}")
+    shutil.rmtree(_move_aside(folder), ignore_errors=True)
+
+
+def _move_aside(folder: Path) -> Path:
+    """Move ``folder`` into a fresh hidden folder beside it (one rename, so its name is free at
+    once) and return that folder, for the caller to delete."""
     aside = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}.old-"))
     os.replace(folder, aside / folder.name)
-    shutil.rmtree(aside, ignore_errors=True)
+    return aside
 
 
 def install_folder(stage: Path, final: Path, overwrite: bool) -> None:
@@ -161,8 +167,7 @@ def install_folder(stage: Path, final: Path, overwrite: bool) -> None:
             raise UserInputError(f"--out {str(final)!r} was written by another run while this"
                                  " one worked: choose another folder or pass --overwrite")
         check_out_dir(final, overwrite=True)  # still ours, still not a protected folder
-        aside = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.old-"))
-        os.replace(final, aside / final.name)
+        aside = _move_aside(final)
         os.rename(stage, final)
         shutil.rmtree(aside, ignore_errors=True)
     else:
