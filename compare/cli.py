@@ -36,7 +36,7 @@ from compare.metrics import distances_over_time, sampling_floor
 from compare.mfg_policy import POLLING_RULES, MFGPolicy, check_matches, load_solution
 from compare.plots import plot_density_distances, plot_heatmaps
 from mfg.commandline import Parser, run_command
-from mfg.config import UserInputError, load_with_sections, to_mapping
+from mfg.config import UserInputError, flatten, load_with_sections, to_mapping
 from mfg.results import check_out_dir, results_dir, write_json, write_text
 from mfg.scenario import Scenario
 from mfg.solver_config import SolverConfig
@@ -89,16 +89,6 @@ def _positive(name: str, value: int) -> None:
         raise UserInputError(f"{name} = {value} is out of range: allowed [1, inf]")
 
 
-def _flat(data: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in data.items():
-        if isinstance(v, dict):
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[prefix + k] = v
-    return out
-
-
 def load_solution_scenario(args: argparse.Namespace, uses_heuristics: bool = False):
     """The solution, and its scenario with the command line's overrides and seed.
 
@@ -115,8 +105,8 @@ def load_solution_scenario(args: argparse.Namespace, uses_heuristics: bool = Fal
     sections = {"solver": SolverConfig, "heuristics": HeuristicConfig}
     base, base_parts = load_with_sections(Scenario, sections, cfg, [])
     scenario, parts = load_with_sections(Scenario, sections, cfg, args.overrides)
-    solved = _flat({**to_mapping(base), **{k: to_mapping(v) for k, v in base_parts.items()}})
-    asked = _flat({**to_mapping(scenario), **{k: to_mapping(v) for k, v in parts.items()}})
+    solved = flatten({**to_mapping(base), **{k: to_mapping(v) for k, v in base_parts.items()}})
+    asked = flatten({**to_mapping(scenario), **{k: to_mapping(v) for k, v in parts.items()}})
     for key, value in asked.items():
         if value == solved[key] or key == "seed":
             continue

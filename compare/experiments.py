@@ -35,7 +35,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from mfg.config import UserInputError, read_toml
+from mfg.config import UserInputError, flatten, read_toml
 from rl.heuristics import HEURISTICS
 
 LEARNERS = ("mfhppo", "mfhppo-nolstm", "ppo", "madqn")
@@ -128,16 +128,6 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def _flatten(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in table.items():
-        if isinstance(v, Mapping):
-            out |= _flatten(v, f"{prefix}{k}.")
-        else:
-            out[prefix + k] = v
-    return out
-
-
 def _need(data: Mapping[str, Any], key: str, kind: type, where: str) -> Any:
     if key not in data:
         raise UserInputError(f"{where}: missing key {key!r}")
@@ -186,7 +176,7 @@ def load_experiment(path: str | Path) -> Experiment:
         raise UserInputError(f"{where}: figure aoi_vs needs x = one of the grid keys")
     exp = Experiment(
         name=data.get("name", p.stem), title=_need(data, "title", str, where), figure=figure,
-        methods=methods, seeds=seeds, settings=tuple(sorted(_flatten(data.get("set", {})).items())),
+        methods=methods, seeds=seeds, settings=tuple(sorted(flatten(data.get("set", {})).items())),
         grid=tuple((k, tuple(v)) for k, v in grid.items()), x=x, budget=Budget(**budget),
     )
     check_settings(exp, where)
