@@ -179,13 +179,13 @@ class PPOTrainer:
         costs = np.empty((steps, batch))
         rewards = np.empty((steps, sc.num_uavs, batch), dtype=np.float32)
         masks: list[torch.Tensor] = []
+        potential = reach_potential(core) if cfg.shaping else None  # Phi(s_t), shaping only
         for t in range(steps):
             rec["h"].append(state[0])
             rec["c"].append(state[1])
             step = act(net, core, cfg, state, self.gen)
             state = step["state"]
             removable = core.residual_age()  # what a delivery removes, before the slot
-            potential = reach_potential(core) if cfg.shaping else None
             res = core.step(*step["action"])
             costs[t] = res.cost
             if cfg.reward == "difference":
@@ -194,8 +194,10 @@ class PPOTrainer:
             else:
                 rewards[t] = (-res.cost / core.aoi_scale)[None, :]
             if potential is not None:  # gamma Phi(s') - Phi(s), Phi = 0 past the horizon
-                after = 0.0 if res.done else cfg.gamma * reach_potential(core)
+                following = None if res.done else reach_potential(core)
+                after = 0.0 if following is None else cfg.gamma * following
                 rewards[t] += cfg.shaping * (after - potential).T
+                potential = following  # the next slot's Phi(s): computed once
             step["value"] = self._denormalise(step["value"])
             for k in ("obs", "u", "sensor", "logp", "value"):
                 rec[k].append(step[k][0])
