@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from mfg.scenario import Scenario
+from mfg.system.scenario import Scenario
 from rl.evaluate import evaluate, mean_ci95
 from rl.heuristics import Announce, make_heuristic
 

@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from mfg.scenario import Scenario
+from mfg.system.scenario import Scenario
 from rl.core import SwarmCore, reflect
 from rl.env import parallel_env
 

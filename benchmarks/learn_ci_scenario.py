@@ -14,8 +14,8 @@ import time
 
 import torch
 
-from mfg.config import from_mapping, parse_overrides
-from mfg.scenario import Scenario
+from mfg.runs.config import from_mapping, parse_overrides
+from mfg.system.scenario import Scenario
 from rl.evaluate import evaluate
 from rl.heuristics import RSTD, Greedy
 from rl.mfhppo import PPOTrainer

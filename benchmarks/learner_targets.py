@@ -30,8 +30,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mfg.config import from_mapping, parse_overrides
-from mfg.scenario import Scenario
+from mfg.runs.config import from_mapping, parse_overrides
+from mfg.system.scenario import Scenario
 from rl.evaluate import EvalResult, evaluate, mean_ci95
 from rl.heuristics import make_heuristic
 from rl.train_run import make_trainer, resolve_configs

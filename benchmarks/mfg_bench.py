@@ -1,6 +1,6 @@
 """Timings of the mean-field solver beside a floor measured in the same run.
 
-For n = 32, 64, 128 with 40 slots and J = 100 sensors (MODEL.md defaults otherwise, `normal`
+For n = 32, 64, 128 with 40 slots and J = 100 sensors (docs/model.md defaults otherwise, `normal`
 layout): the floor (sparse factorisation of the implicit diffusion matrix plus one solve per
 PDE step), one FPK solve, one outer iteration (coupling + HJB + FPK), and the whole Nash solve
 to relative exploitability 1e-3 with its iteration count.
@@ -31,8 +31,8 @@ import scipy.sparse.linalg as spla
 
 from mfg.fpk import make_fpk
 from mfg.nash import evaluate, make_problem, nash_coupling, policy_flow, solve_nash
-from mfg.scenario import Scenario
 from mfg.solver_config import SolverConfig
+from mfg.system.scenario import Scenario
 
 
 def best_of(fn, repeat: int) -> float:

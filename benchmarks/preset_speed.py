@@ -18,7 +18,7 @@ import time
 
 import torch
 
-from mfg.scenario import Scenario
+from mfg.system.scenario import Scenario
 from rl.mfhppo import PPOTrainer
 from rl.train_config import PPO_ALGOS, PPOConfig, resolve
 

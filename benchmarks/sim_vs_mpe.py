@@ -28,7 +28,7 @@ import numpy as np
 # The same core measurement as env_throughput.py (this folder is on sys.path when run).
 from env_throughput import rate_core  # noqa: E402
 
-from mfg.scenario import Scenario
+from mfg.system.scenario import Scenario
 from rl.env import parallel_env
 
 

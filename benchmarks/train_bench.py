@@ -26,7 +26,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from mfg.scenario import Scenario
+from mfg.system.scenario import Scenario
 from rl.actor_critic import split_observation
 from rl.core import SwarmCore
 from rl.distributions import HybridDistribution

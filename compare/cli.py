@@ -35,11 +35,11 @@ from compare.density import empirical_density
 from compare.metrics import distances_over_time, sampling_floor
 from compare.mfg_policy import POLLING_RULES, MFGPolicy, check_matches, load_solution
 from compare.plots import plot_density_distances, plot_heatmaps
-from mfg.commandline import Parser, run_command
-from mfg.config import UserInputError, flatten, load_with_sections, to_mapping
-from mfg.results import check_out_dir, results_dir, write_json, write_text
-from mfg.scenario import Scenario
+from mfg.runs.commandline import Parser, run_command
+from mfg.runs.config import UserInputError, flatten, load_with_sections, to_mapping
+from mfg.runs.results import check_out_dir, results_dir, write_json, write_text
 from mfg.solver_config import SolverConfig
+from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.eval_files import print_evaluation, write_evaluation
 from rl.evaluate import evaluate

@@ -1,4 +1,4 @@
-"""Consistency of the two halves (MODEL.md §5), as the swarm grows.
+"""Consistency of the two halves (docs/model.md §5), as the swarm grows.
 
 **Density** (:func:`density_error_vs_swarm_size`): with the feedback v* frozen, the simulator's
 density approaches the PDE's like I^(-1/2).
@@ -38,8 +38,8 @@ import numpy as np
 
 from compare.density import bin_positions
 from compare.mfg_policy import MFGPolicy, Solution
-from mfg.config import UserInputError
-from mfg.scenario import Scenario
+from mfg.runs.config import UserInputError
+from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.evaluate import episode_rngs, evaluate, mean_ci95, run_episodes
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mfg.scenario import Scenario
+from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.evaluate import EvalResult, evaluate
 from rl.policy import Policy

@@ -35,7 +35,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from mfg.config import UserInputError, flatten, read_toml
+from mfg.runs.config import UserInputError, flatten, read_toml
 from rl.heuristics import HEURISTICS
 
 LEARNERS = ("mfhppo", "mfhppo-nolstm", "ppo", "madqn")
@@ -185,9 +185,9 @@ def load_experiment(path: str | Path) -> Experiment:
 
 def check_settings(exp: Experiment, where: str) -> None:
     """Every grid point's settings must be valid before any cell runs (one-line error)."""
-    from mfg.config import load_with_sections
-    from mfg.scenario import Scenario
+    from mfg.runs.config import load_with_sections
     from mfg.solver_config import SolverConfig
+    from mfg.system.scenario import Scenario
     from rl.heuristics import HeuristicConfig
     from rl.train_config import DQNConfig, PPOConfig
 
@@ -256,7 +256,7 @@ def cell_commands(cell: Cell, budget: Budget) -> list[list[str]]:
 
 def dumps_experiment(exp: Experiment) -> str:
     """The experiment as a TOML file that :func:`load_experiment` reads back to ``exp``."""
-    from mfg.config import dumps_toml
+    from mfg.runs.config import dumps_toml
 
     data: dict[str, Any] = {"name": exp.name, "title": exp.title, "figure": exp.figure,
                             "methods": list(exp.methods), "seeds": list(exp.seeds)}

@@ -172,9 +172,9 @@ def _varied(exp: Experiment) -> set[str]:
 def cell_configs(r: CellResult):
     """The scenario of a heuristic or mfg cell's run, and its [heuristics] and [solver]
     configs."""
-    from mfg.config import load_with_sections
-    from mfg.scenario import Scenario
+    from mfg.runs.config import load_with_sections
     from mfg.solver_config import SolverConfig
+    from mfg.system.scenario import Scenario
     from rl.heuristics import HeuristicConfig
 
     return load_with_sections(Scenario, {"heuristics": HeuristicConfig, "solver": SolverConfig},
@@ -198,7 +198,7 @@ def load_controller(r: CellResult):
 
 def render_trajectories(exp: Experiment, rows: list[CellResult], out: Path) -> str:
     """One seeded episode per cell (first seed), every UAV's path over the sensors (Fig. 5)."""
-    from mfg.layouts import scenario_sensors
+    from mfg.system.layouts import scenario_sensors
     from rl.core import SwarmCore
     from rl.evaluate import episode_rngs, run_episodes
 

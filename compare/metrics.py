@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import ot
 
-from mfg.config import UserInputError
+from mfg.runs.config import UserInputError
 
 
 def cell_centres(n: int, length: float) -> np.ndarray:

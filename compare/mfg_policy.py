@@ -1,4 +1,4 @@
-"""The mean-field equilibrium as a controller in the simulator (MODEL.md §5).
+"""The mean-field equilibrium as a controller in the simulator (docs/model.md §5).
 
 Each UAV flies the equilibrium feedback v*(x, t) of a ``solve-mfg`` solution, interpolated
 bilinearly between cell centres at its own position, and polls by one of three rules:
@@ -13,7 +13,7 @@ bilinearly between cell centres at its own position, and polls by one of three r
   deterministic a(t), as in the PDE, which is what the AoI consistency check
   (:func:`compare.consistency.aoi_gap_vs_swarm_size`) needs. The solution file does not record
   the solver's polling temperature τ: pass ``temperature`` (the weights become
-  (a_j p_link)^(1/τ), MODEL.md §4), 1 by default.
+  (a_j p_link)^(1/τ), docs/model.md §4), 1 by default.
 
 It then runs like any other :class:`rl.policy.Policy`.
 """
@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mfg.config import UserInputError
+from mfg.runs.config import UserInputError
 from rl.core import SwarmCore, reflect
 
 SOLUTION_KEYS = ("x", "y", "t", "m", "vx", "vy", "u", "aoi", "sensors")

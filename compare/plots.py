@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from mfg.scenario import Scenario  # noqa: E402
+from mfg.system.scenario import Scenario  # noqa: E402
 
 
 def plot_density_distances(path: Path, t: np.ndarray, l1: np.ndarray, w1: np.ndarray,

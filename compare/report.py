@@ -29,8 +29,8 @@ from compare.experiments import (
     load_experiment,
 )
 from compare.figures import CellResult
-from mfg.config import UserInputError
-from mfg.results import check_out_path, package_versions, write_text
+from mfg.runs.config import UserInputError
+from mfg.runs.results import check_out_path, package_versions, write_text
 
 PRESETS = {
     # name: (train episodes, eval episodes, number of seeds); None keeps the file's value

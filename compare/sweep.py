@@ -60,9 +60,9 @@ from compare.experiments import (
     cell_commands,
     load_experiment,
 )
-from mfg.commandline import Parser, run_command
-from mfg.config import UserInputError
-from mfg.results import package_versions, write_json, write_text
+from mfg.runs.commandline import Parser, run_command
+from mfg.runs.config import UserInputError
+from mfg.runs.results import package_versions, write_json, write_text
 from rl.heuristics import HEURISTICS
 
 PROG = "mfaoi-sweep"

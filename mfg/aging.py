@@ -1,19 +1,19 @@
 """Age dynamics of the J sensors under a UAV density, with the continuum polling rule
-(MODEL.md §4), and its adjoint (the marginal social cost of polling density).
+(docs/model.md §4), and its adjoint (the marginal social cost of polling density).
 
 - polling: a UAV at x polls sensor j with probability pi_j(x) = a_j p_ij / sum_l a_l p_il,
   p_ij = p_link(|x_i - y_j|) (or, with temperature tau, the softmax of log(a_j p_ij) / tau);
 - refresh rate: kappa_j = (c I/slot) sum_i h^2 rho_i p_ij pi_ij, with the *polling density*
-  rho = m q(|v|) (the speed penalty of MODEL.md §2 folded into the density) and the polling
+  rho = m q(|v|) (the speed penalty of docs/model.md §2 folded into the density) and the polling
   capacity c = ``poll_capacity`` (the probability that a UAV's poll in a slot is made at all;
   1 in the paper);
-- ages: da_j/dt = 1 - kappa_j a_j (MODEL.md §4 gives this ODE, not its discretisation), stepped
+- ages: da_j/dt = 1 - kappa_j a_j (docs/model.md §4 gives this ODE, not its discretisation), stepped
   with kappa frozen over the step as
 
       a <- e^{-kappa dt} a + dt,
 
   the *slot-consistent* step: with dt = slot it is exactly the expectation of the simulator's
-  recurrence (MODEL.md §3: A <- dt if refreshed in the slot, w.p. 1 - e^{-kappa dt}, else
+  recurrence (docs/model.md §3: A <- dt if refreshed in the slot, w.p. 1 - e^{-kappa dt}, else
   A + dt). It is first-order consistent with the ODE, positive and stable for any dt. The
   exact exponential integrator a e^{-kappa dt} + (1 - e^{-kappa dt}) / kappa, used before, is
   also consistent, but settles ~dt/2 below the slotted simulator's mean age (1/kappa against
@@ -21,7 +21,7 @@
 - polling gain of a UAV at x_i: g_i = c sum_j pi_ij p_ij a_j = c sum_j a_j^2 p_ij^2 / sum_l
   a_l p_il: its poll is made with probability c, so it removes that much less age (the Nash
   coupling of :mod:`mfg.nash` takes g from :meth:`AgeModel.gains`, capacity included).
-- Poisson sampling (MODEL.md §3's option, ``sampling_rate`` lambda > 0): a sensor samples at
+- Poisson sampling (docs/model.md §3's option, ``sampling_rate`` lambda > 0): a sensor samples at
   the events of a Poisson process (a fresh sample at t = 0), and a delivery sets its age to the
   age, at the poll, of its newest sample plus the slot the transmission takes. The expected
   age of the newest sample is deterministic, s(t) = (1 - e^{-lambda t}) / lambda (stepped
@@ -48,10 +48,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mfg.channel import make_link_probability
 from mfg.grid import Grid
-from mfg.layouts import sensor_sampling_rates
-from mfg.scenario import Scenario
+from mfg.system.channel import make_link_probability
+from mfg.system.layouts import sensor_sampling_rates
+from mfg.system.scenario import Scenario
 
 
 def age_step(a, kappa, dt: float, exp=np.exp, sample_age=0.0):
@@ -89,7 +89,7 @@ def sample_ages(steps: int, dt: float, rate) -> np.ndarray:
 class AgeModel:
     """Sensors, link probabilities on the grid cells, and the constants of the age ODE.
 
-    Polling weights w_ij = (a_j p_ij)^(1/tau) (tau = 1: MODEL.md's proportional rule; tau -> 0:
+    Polling weights w_ij = (a_j p_ij)^(1/tau) (tau = 1: docs/model.md's proportional rule; tau -> 0:
     max-weight), written as Q_ij b_j with Q = p^(1/tau), b = a^(1/tau), so that
     den_i = (Q b)_i, kappa_j = C b_j (R^T (rho/den))_j and g_i = (R (b a))_i / den_i with
     R = p Q (= p^2 at tau = 1)."""

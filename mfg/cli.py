@@ -23,18 +23,18 @@ from pathlib import Path
 import numpy as np
 
 from mfg import hjb
-from mfg.commandline import Parser, add_config_options, check_fits, keys_epilog, run_command
-from mfg.config import load_with_sections, to_mapping
 from mfg.nash import Problem, Solution, make_problem, policy_flow, social_metrics, solve_nash
-from mfg.results import check_out_dir, package_versions, results_dir, write_json
-from mfg.scenario import Scenario
+from mfg.runs.commandline import Parser, add_config_options, check_fits, keys_epilog, run_command
+from mfg.runs.config import load_with_sections, to_mapping
+from mfg.runs.results import check_out_dir, package_versions, results_dir, write_json
 from mfg.solver_config import SolverConfig
+from mfg.system.scenario import Scenario
 
 PROG = "solve-mfg"
 MODES = ("nash", "cooperative", "both")
 
 DESCRIPTION = """\
-Solve the mean-field game of MODEL.md §4 (UAV swarm minimising the sensors' Age of
+Solve the mean-field game of docs/model.md §4 (UAV swarm minimising the sensors' Age of
 Information): the Nash equilibrium, the cooperative optimum (paper eq. 14) and the price of
 anarchy. Scenario keys are set at the top level of the TOML file or with --set key=value;
 solver keys in its [solver] table or with --set solver.key=value (e.g. --set solver.n=64).

@@ -30,9 +30,9 @@ import numpy as np
 import scipy.sparse as sp
 
 from mfg.aging import age_step, sample_ages
-from mfg.config import UserInputError
 from mfg.grid import Grid
 from mfg.nash import Coupling, Flow, Problem, Solution, run_iteration, social_metrics
+from mfg.runs.config import UserInputError
 
 NLP_BUILDS = 0  # IPOPT problem builds (reused across solves of the same shape)
 

@@ -7,7 +7,7 @@ Two donor-cell schemes, both with implicit diffusion (``transport``):
   with the grid; mass to round-off and m >= 0 for any dt.
 - ``explicit`` (below): explicit transport, implicit diffusion, under a Courant bound.
 
-The explicit step (MODEL.md §4, "discretisation that is known to work"):
+The explicit step (docs/model.md §4, "discretisation that is known to work"):
 
     m^{k+1} = B^{-1} T(v^k) m^k,    B = I - dt nu Lap (implicit diffusion, nu = sigma^2 / 2),
 
@@ -31,9 +31,9 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from mfg.config import UserInputError
 from mfg.grid import Grid
 from mfg.implicit import StepOperator, face_coefficients, step_matrix
+from mfg.runs.config import UserInputError
 from mfg.solver_config import TRANSPORTS
 
 

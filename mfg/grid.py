@@ -13,7 +13,7 @@ from functools import cached_property
 import numpy as np
 import scipy.sparse as sp
 
-from mfg.config import UserInputError
+from mfg.runs.config import UserInputError
 
 MIN_CELLS = 4  # below this a wall touches every cell and the differences mean nothing
 

@@ -1,5 +1,5 @@
 """HJB  -du/dt - (sigma^2/2) Lap u + H(x, grad u, t) = 0, u(T) = u_T, zero-flux walls, with the
-running cost l(x, v, t) = (c(x,t)/2)|v|^2 + f(x,t) and |v| <= v_max (MODEL.md §4).
+running cost l(x, v, t) = (c(x,t)/2)|v|^2 + f(x,t) and |v| <= v_max (docs/model.md §4).
 
 The backward step is the exact adjoint of the FPK step of :mod:`mfg.fpk`
 (m^{k+1} = B^{-1} T(v^k) m^k):
@@ -45,10 +45,10 @@ import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
-from mfg.config import UserInputError
 from mfg.fpk import check_transport, diffusion_factor
 from mfg.grid import Grid
 from mfg.implicit import StepOperator
+from mfg.runs.config import UserInputError
 
 BUILD_COUNT = 0  # symbolic builds of the Hamiltonian (tests check it stays at one)
 JIT_USED: bool | None = None  # whether the last build was compiled to C (None: not built yet)

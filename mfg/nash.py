@@ -1,4 +1,4 @@
-"""Mean-field equilibria by iterating best responses on the discrete system (MODEL.md §4).
+"""Mean-field equilibria by iterating best responses on the discrete system (docs/model.md §4).
 
 The discrete game is exact: a UAV is a Markov chain on the cells with transition matrix
 B^{-1} T(v^k) (explicit transport) or M(v^k)^{-1} (implicit) per step (the FPK step of
@@ -34,13 +34,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mfg.aging import AgeModel, make_age_model
-from mfg.config import UserInputError
 from mfg.fpk import make_fpk
 from mfg.grid import Grid
 from mfg.hjb import HJB, make_hjb
-from mfg.layouts import scenario_sensors
-from mfg.scenario import Scenario
+from mfg.runs.config import UserInputError
 from mfg.solver_config import SolverConfig
+from mfg.system.layouts import scenario_sensors
+from mfg.system.scenario import Scenario
 
 
 @dataclass
@@ -121,7 +121,7 @@ def make_problem(scenario: Scenario, cfg: SolverConfig, sensors: np.ndarray | No
     dt, substeps = time_step(scenario, cfg, grid.h)
     check_size(grid, scenario.episode_slots * substeps, scenario.num_sensors)
     sensors = scenario_sensors(scenario) if sensors is None else np.asarray(sensors, float)
-    # expected initial age: the simulator draws A_j(0) ~ U[0, initial_aoi_max] (MODEL.md §3)
+    # expected initial age: the simulator draws A_j(0) ~ U[0, initial_aoi_max] (docs/model.md §3)
     a0 = np.full(sensors.shape[0], max(0.5 * scenario.initial_aoi_max, 1e-9))
     return Problem(scenario, cfg, grid, dt, substeps, scenario.episode_slots * substeps,
                    initial_density(scenario, grid), a0,
@@ -168,7 +168,7 @@ class Coupling:
 
 
 def nash_coupling(problem: Problem, flow: Flow) -> Coupling:
-    """Individual cost of MODEL.md §4: c = eps + 2 beta g/(J slot v_max^2), f = -g/(J slot)."""
+    """Individual cost of docs/model.md §4: c = eps + 2 beta g/(J slot v_max^2), f = -g/(J slot)."""
     sc, n = problem.scenario, problem.grid.n
     K = problem.steps
     a = problem.ages.forward(flow.rho.reshape(K, -1), problem.a0, problem.dt)
@@ -385,5 +385,5 @@ def run_iteration(problem: Problem, mode: str, coupling_fn, on_iteration=None,
 
 
 def solve_nash(problem: Problem, on_iteration=None) -> Solution:
-    """The Nash equilibrium of MODEL.md §4 by the configured iteration."""
+    """The Nash equilibrium of docs/model.md §4 by the configured iteration."""
     return run_iteration(problem, "nash", nash_coupling, on_iteration)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from mfg.config import UserInputError, Validated, setting
+from mfg.runs.config import UserInputError, Validated, setting
 
 METHODS = ("fictitious", "damped", "adaptive")
 TRANSPORTS = ("implicit", "explicit")  # donor-cell transport schemes of mfg.fpk / mfg.hjb
@@ -19,7 +19,7 @@ class SolverConfig(Validated):
     transport: str = setting("implicit", "Donor-cell transport of the FPK/HJB pair: implicit"
                              " (backward Euler, any time step, steps per slot independent of"
                              " n) or explicit (under the Courant bound, so the steps grow"
-                             " with n).", choices=TRANSPORTS, source="MODEL.md §4; Achdou &"
+                             " with n).", choices=TRANSPORTS, source="docs/model.md §4; Achdou &"
                              " Capuzzo-Dolcetta 2010")
     substeps: int = setting(0, "PDE steps per slot; 0 = automatic: 1 for implicit transport,"
                             " the fewest meeting `courant` for explicit (which also refuses"
@@ -31,7 +31,7 @@ class SolverConfig(Validated):
     method: str = setting("adaptive", "Equilibrium iteration: fictitious play (weight 1/(k+1)),"
                           " a damped fixed point (constant weight `damping`), or adaptive"
                           " (weight 1, halved when the exploitability grows).", choices=METHODS,
-                          source="MFGLib; MODEL.md §4")
+                          source="MFGLib; docs/model.md §4")
     damping: float = setting(0.5, "Weight of the new best response in the damped fixed point.",
                              lo=0.0, lo_open=True, hi=1.0)
     max_iter: int = setting(300, "Maximum outer iterations.", lo=1, hi=100000)
@@ -40,14 +40,14 @@ class SolverConfig(Validated):
     atol: float = setting(0.0, "Absolute exploitability tolerance (cost units: s of AoI).",
                           lo=0.0, hi=1e6)
     motion_cost: float = setting(1e-4, "epsilon, the motion cost (eps/2)|v|^2 per UAV.",
-                                 lo=0.0, lo_open=True, hi=1e3, source="MODEL.md §4")
+                                 lo=0.0, lo_open=True, hi=1e3, source="docs/model.md §4")
     polling_temperature: float = setting(1.0, "tau of the continuum polling rule pi_j ~ (a_j"
                                          " p_link)^(1/tau): 1 is proportional, -> 0 max-weight.",
-                                         lo=0.05, hi=100.0, source="MODEL.md §4")
+                                         lo=0.05, hi=100.0, source="docs/model.md §4")
     cooperative: str = setting("auto", "Cooperative solver: the optimality system (any grid),"
                                " the full CasADi/IPOPT NLP (coarse grids only), or auto (NLP"
                                " when n <= nlp_max_n, else the optimality system).",
-                               choices=COOPERATIVE_METHODS, source="MODEL.md §4")
+                               choices=COOPERATIVE_METHODS, source="docs/model.md §4")
     nlp_max_n: int = setting(8, "Largest grid the full cooperative NLP accepts.", lo=4, hi=24)
     nlp_max_slots: int = setting(10, "Most slots the full cooperative NLP accepts.", lo=1,
                                  hi=100)

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from mfg.config import UserInputError
+from mfg.runs.config import UserInputError
 
 _ARRAY = "__numpy_ndarray__"  # {_ARRAY: tensor}
 _SCALAR = "__numpy_scalar__"  # {_SCALAR: dtype name, "value": Python number}

@@ -19,10 +19,10 @@ from dataclasses import replace
 
 from tqdm import tqdm
 
-from mfg.commandline import Parser, add_config_options, keys_epilog, run_command
-from mfg.config import UserInputError, load_with_sections, to_mapping
-from mfg.results import check_out_dir, check_out_path, out_lock, results_dir
-from mfg.scenario import Scenario
+from mfg.runs.commandline import Parser, add_config_options, keys_epilog, run_command
+from mfg.runs.config import UserInputError, load_with_sections, to_mapping
+from mfg.runs.results import check_out_dir, check_out_path, out_lock, results_dir
+from mfg.system.scenario import Scenario
 from rl.eval_files import print_evaluation, write_evaluation
 from rl.evaluate import evaluate
 from rl.heuristics import HEURISTICS, HeuristicConfig, make_heuristic

@@ -1,4 +1,4 @@
-"""The batched simulator core (MODEL.md §3): B independent episodes of I UAVs and J sensors,
+"""The batched simulator core (docs/model.md §3): B independent episodes of I UAVs and J sensors,
 held in arrays and stepped together.
 
 One slot, in order: move (with Gaussian position noise, reflected at the walls), poll (each UAV
@@ -17,9 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mfg.channel import make_link_probability
-from mfg.layouts import scenario_sensors, sensor_sampling_rates, uav_start_positions
-from mfg.scenario import Scenario
+from mfg.system.channel import make_link_probability
+from mfg.system.layouts import scenario_sensors, sensor_sampling_rates, uav_start_positions
+from mfg.system.scenario import Scenario
 
 
 @dataclass

@@ -20,9 +20,9 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from mfg.config import from_mapping, to_mapping
-from mfg.layouts import seed_streams
-from mfg.scenario import Scenario
+from mfg.runs.config import from_mapping, to_mapping
+from mfg.system.layouts import seed_streams
+from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.sensor_obs import difference_reward, obs_size, sensor_observation
 
@@ -31,7 +31,7 @@ REWARDS = ("team", "difference")
 
 
 class UAVSwarmEnv(ParallelEnv):
-    """I UAVs polling J sensors to keep their Age of Information low (MODEL.md §3)."""
+    """I UAVs polling J sensors to keep their Age of Information low (docs/model.md §3)."""
 
     metadata = {"name": "mfaoi_uav_swarm_v0", "render_modes": [], "is_parallelizable": True}
 

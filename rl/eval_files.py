@@ -7,8 +7,8 @@ import csv
 from pathlib import Path
 from typing import Any
 
-from mfg.results import package_versions, write_json
-from mfg.scenario import Scenario
+from mfg.runs.results import package_versions, write_json
+from mfg.system.scenario import Scenario
 from rl.evaluate import EvalResult
 from rl.plots import plot_aoi_over_time
 

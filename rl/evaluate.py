@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mfg.layouts import seed_streams
-from mfg.scenario import Scenario
+from mfg.system.layouts import seed_streams
+from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.policy import Policy
 

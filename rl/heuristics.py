@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mfg.config import Validated, setting
+from mfg.runs.config import Validated, setting
 from rl.core import SwarmCore
 
 

@@ -58,8 +58,8 @@ def load_policy(folder: str | Path, deterministic: bool | None = None):
     """(policy, scenario) of a finished ``train-rl`` learner run, from its ``policy.pt``.
 
     ``deterministic`` overrides the PPO config's ``deterministic_eval`` when given."""
-    from mfg.config import UserInputError, from_mapping
-    from mfg.scenario import Scenario
+    from mfg.runs.config import UserInputError, from_mapping
+    from mfg.system.scenario import Scenario
     from rl.checkpoint import load_checkpoint
     from rl.train_config import DQNConfig, PPOConfig
 

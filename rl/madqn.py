@@ -32,7 +32,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from mfg.scenario import Scenario
+from mfg.system.scenario import Scenario
 from rl.actor_critic import split_observation
 from rl.core import SwarmCore
 from rl.heuristics import CircularMotion

@@ -22,8 +22,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from mfg.commandline import check_fits
-from mfg.scenario import Scenario
+from mfg.runs.commandline import check_fits
+from mfg.system.scenario import Scenario
 from rl.sensor_obs import SENSOR_FEATURES
 
 OBS_PER_PAIR = len(SENSOR_FEATURES)  # floats of per-sensor features per UAV-sensor pair

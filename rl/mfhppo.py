@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from mfg.scenario import Scenario
+from mfg.system.scenario import Scenario
 from rl.actor_critic import ActorCritic, clip_grad_per_agent
 from rl.buffer import Rollout, to_sequences
 from rl.core import SwarmCore

@@ -1,5 +1,5 @@
 """Training configs of the learners: one frozen dataclass per algorithm family, every field a
-:func:`mfg.config.setting` (its doc is the ``--help`` text), plus named presets.
+:func:`mfg.runs.config.setting` (its doc is the ``--help`` text), plus named presets.
 
 Resolution order: defaults -> preset -> the algorithm's fixed switches -> TOML file -> ``--set``.
 """
@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from typing import Any
 
-from mfg.config import UserInputError, Validated, from_mapping, merge, setting
+from mfg.runs.config import UserInputError, Validated, from_mapping, merge, setting
 
 # The hybrid policy's entropy: the joint's (sum) or the paper's product of the two heads'.
 ENTROPY_MODES = ("sum", "product")

@@ -16,8 +16,15 @@ from typing import Any
 
 import torch
 
-from mfg.config import UserInputError, from_mapping, merge, parse_overrides, read_toml, to_mapping
-from mfg.results import (
+from mfg.runs.config import (
+    UserInputError,
+    from_mapping,
+    merge,
+    parse_overrides,
+    read_toml,
+    to_mapping,
+)
+from mfg.runs.results import (
     check_out_dir,
     install_folder,
     read_json,
@@ -25,7 +32,7 @@ from mfg.results import (
     write_json,
     write_provenance,
 )
-from mfg.scenario import Scenario
+from mfg.system.scenario import Scenario
 from rl.eval_files import print_evaluation, write_evaluation
 from rl.evaluate import evaluate
 from rl.memory import check_training_memory

@@ -19,7 +19,7 @@ from typing import Any
 
 from tqdm import tqdm
 
-from mfg.results import write_text
+from mfg.runs.results import write_text
 from rl.checkpoint import load_checkpoint, save_checkpoint
 
 CHECKPOINT = "checkpoint.pt"

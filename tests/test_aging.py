@@ -8,12 +8,12 @@ import pytest
 
 from compare.consistency import fitted_slope
 from mfg.aging import _slot_step, age_step, make_age_model
-from mfg.config import UserInputError, describe, load
 from mfg.grid import Grid
-from mfg.layouts import scenario_sensors
 from mfg.nash import make_problem
-from mfg.scenario import Scenario
+from mfg.runs.config import UserInputError, describe, load
 from mfg.solver_config import SolverConfig
+from mfg.system.layouts import scenario_sensors
+from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 
 

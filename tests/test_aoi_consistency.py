@@ -12,10 +12,10 @@ import pytest
 
 from compare.consistency import aoi_gap_vs_swarm_size
 from compare.mfg_policy import Solution
-from mfg.config import UserInputError
 from mfg.nash import Problem, make_problem, policy_flow, solve_nash
-from mfg.scenario import ChannelConfig, Scenario
+from mfg.runs.config import UserInputError
 from mfg.solver_config import SolverConfig
+from mfg.system.scenario import ChannelConfig, Scenario
 
 SHORT_RANGE = ChannelConfig(threshold_db=25.0)
 SIZES = [10, 40, 160, 640]
@@ -92,7 +92,7 @@ def test_sizes_below_the_reference_are_refused():
 
 @pytest.mark.parametrize("spread", [0.0, 1.0])
 def test_hovering_swarm_aoi_gap_vanishes_with_poisson_sampling_too(spread):
-    """Sensors sampling at lambda = 0.5 /s (MODEL.md §3's option): the PDE's age step
+    """Sensors sampling at lambda = 0.5 /s (docs/model.md §3's option): the PDE's age step
     e^{-kappa dt}(a - s) + s + dt with s the newest sample's expected age is again the
     simulator's mean in the limit. Measured (seed 0, 1600 episodes; PDE 3.214 s): gap 0.30 s
     (CI 0.04) at I = 10, 0.009 (0.018) at 160, 0.004 (0.018) at 640; seed 1 the same. With

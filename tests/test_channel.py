@@ -1,16 +1,16 @@
-"""Channel model: the figures MODEL.md §2 quotes, recomputed here independently."""
+"""Channel model: the figures docs/model.md §2 quotes, recomputed here independently."""
 
 import math
 
 import numpy as np
 import pytest
 
-from mfg import channel
-from mfg.scenario import ChannelConfig, Scenario
+from mfg.system import channel
+from mfg.system.scenario import ChannelConfig, Scenario
 
 
 def independent_p_link(d: float, h: float = 120.0, theta_db: float = 15.0) -> float:
-    """Scalar re-derivation in dB, written separately from mfg.channel."""
+    """Scalar re-derivation in dB, written separately from mfg.system.channel."""
     phi = math.degrees(math.atan(h / d)) if d > 0 else 90.0
     p_los = 1 / (1 + 9.61 * math.exp(-0.16 * (phi - 9.61)))
     d3 = math.hypot(d, h)

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from mfg.config import UserInputError, dumps_toml
-from mfg.scenario import Scenario
+from mfg.runs.config import UserInputError, dumps_toml
+from mfg.system.scenario import Scenario
 from rl.checkpoint import load_checkpoint, save_checkpoint
 from rl.cli import main as train_main
 from rl.learned import load_policy

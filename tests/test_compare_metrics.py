@@ -5,7 +5,7 @@ import pytest
 
 from compare.density import bin_positions
 from compare.metrics import distances_over_time, l1_distance, make_w1
-from mfg.config import UserInputError
+from mfg.runs.config import UserInputError
 
 N, L = 16, 160.0  # h = 10 m
 H = L / N

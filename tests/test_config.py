@@ -4,7 +4,7 @@ import dataclasses
 
 import pytest
 
-from mfg.config import (
+from mfg.runs.config import (
     UserInputError,
     describe,
     dumps_toml,
@@ -12,7 +12,7 @@ from mfg.config import (
     load_with_sections,
     parse_overrides,
 )
-from mfg.scenario import ChannelConfig, Scenario
+from mfg.system.scenario import ChannelConfig, Scenario
 from rl.heuristics import HeuristicConfig
 
 

@@ -3,8 +3,8 @@
 import pytest
 
 from mfg.cli import main as solve_main
-from mfg.config import UserInputError
-from mfg.scenario import Scenario
+from mfg.runs.config import UserInputError
+from mfg.system.scenario import Scenario
 from rl.cli import main as train_main
 
 

@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from mfg import cooperative as coop
-from mfg.config import UserInputError
 from mfg.nash import make_problem, solve_nash
-from mfg.scenario import Scenario
+from mfg.runs.config import UserInputError
 from mfg.solver_config import SolverConfig
+from mfg.system.scenario import Scenario
 
 COARSE = Scenario(num_sensors=8, episode_slots=5, layout="normal", seed=1, uav_start="depot")
 

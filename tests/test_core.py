@@ -1,12 +1,12 @@
-"""Physics of the batched simulator (MODEL.md §3)."""
+"""Physics of the batched simulator (docs/model.md §3)."""
 
 import math
 
 import numpy as np
 import pytest
 
-from mfg.channel import success_probability
-from mfg.scenario import Scenario
+from mfg.system.channel import success_probability
+from mfg.system.scenario import Scenario
 from rl.core import SwarmCore, reflect
 from rl.heuristics import RSTD
 

@@ -11,7 +11,7 @@ from compare.mfg_policy import MFGPolicy, load_solution
 from compare.plots import plot_density_distances
 from mfg.cli import Progress, density_scale, speed_scale
 from mfg.cli import main as solve_main
-from mfg.scenario import Scenario
+from mfg.system.scenario import Scenario
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +53,7 @@ def test_the_solve_progress_counts_iterations_and_shows_the_exploitability():
 
 
 def test_density_reports_progress_per_episode(solved):
-    from mfg.config import load_with_sections
+    from mfg.runs.config import load_with_sections
     from mfg.solver_config import SolverConfig
     scenario, _ = load_with_sections(Scenario, {"solver": SolverConfig},
                                      solved / "config.toml")

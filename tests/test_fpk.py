@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from mfg.config import UserInputError
 from mfg.fpk import solve_fpk, transport_matrix
 from mfg.grid import Grid
+from mfg.runs.config import UserInputError
 
 SIGMA, T_END, X0, S0 = 0.1, 0.5, np.array([0.3, 0.35]), 0.08
 

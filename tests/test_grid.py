@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from mfg.config import UserInputError
 from mfg.grid import Grid
+from mfg.runs.config import UserInputError
 
 
 def test_laplacian_columns_sum_to_zero_and_symmetric():

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from mfg.config import UserInputError
-from mfg.scenario import Scenario
+from mfg.runs.config import UserInputError
+from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.evaluate import evaluate, mean_ci95
 from rl.heuristics import (

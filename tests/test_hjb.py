@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from mfg import hjb
-from mfg.config import UserInputError
 from mfg.fpk import diffusion_factor, transport_matrix
 from mfg.grid import Grid
+from mfg.runs.config import UserInputError
 
 SIGMA, C, ALPHA, T_END, VMAX = 0.3, 1.0, 0.5, 1.0, 0.5
 

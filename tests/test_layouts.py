@@ -3,9 +3,14 @@
 import numpy as np
 import pytest
 
-from mfg.config import UserInputError
-from mfg.layouts import read_sensor_file, scenario_sensors, sensor_positions, uav_start_positions
-from mfg.scenario import Scenario
+from mfg.runs.config import UserInputError
+from mfg.system.layouts import (
+    read_sensor_file,
+    scenario_sensors,
+    sensor_positions,
+    uav_start_positions,
+)
+from mfg.system.scenario import Scenario
 
 
 @pytest.mark.parametrize("layout", ["uniform", "normal", "square", "clustered"])
@@ -89,7 +94,7 @@ def test_missing_and_binary_files(tmp_path):
 
 
 def test_heterogeneous_sampling_rates_are_seeded_log_normal_and_leave_the_layout_alone():
-    from mfg.layouts import sensor_sampling_rates
+    from mfg.system.layouts import sensor_sampling_rates
 
     base = Scenario(num_sensors=4000, sampling_rate=0.5, seed=4)
     spread = Scenario(num_sensors=4000, sampling_rate=0.5, sampling_rate_spread=0.8, seed=4)

@@ -8,8 +8,8 @@ import io
 import numpy as np
 import torch
 
-from mfg.config import to_mapping
-from mfg.scenario import Scenario
+from mfg.runs.config import to_mapping
+from mfg.system.scenario import Scenario
 from rl.checkpoint import save_checkpoint
 from rl.core import SwarmCore
 from rl.learned import DQNPolicy, load_policy

@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 
 from mfg.cli import main as solve_main
-from mfg.config import UserInputError
-from mfg.scenario import Scenario
+from mfg.runs.config import UserInputError
+from mfg.system.scenario import Scenario
 from rl.cli import main as train_main
 from rl.memory import check_evaluation_memory, check_training_memory, training_bytes
 from rl.train_config import PRESETS, DQNConfig, PPOConfig

@@ -6,8 +6,8 @@ import pytest
 
 from mfg import hjb
 from mfg.nash import flow_cost, make_problem, nash_coupling, policy_flow, social_metrics, solve_nash
-from mfg.scenario import Scenario
 from mfg.solver_config import SolverConfig
+from mfg.system.scenario import Scenario
 
 SCENARIO = Scenario(num_sensors=20, episode_slots=12, layout="normal", seed=4)
 

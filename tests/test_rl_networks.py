@@ -5,7 +5,7 @@ import pytest
 import torch
 from torch import nn
 
-from mfg.scenario import Scenario
+from mfg.system.scenario import Scenario
 from rl.actor_critic import ActorCritic, clip_grad_per_agent
 from rl.buffer import Rollout, to_sequences
 from rl.networks import AgentLinear, AgentLSTM, AgentMLP

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from mfg.scenario import Scenario
+from mfg.system.scenario import Scenario
 from rl.evaluate import evaluate, mean_ci95
 from rl.heuristics import NAMAS, make_heuristic
 from rl.madqn import DQNTrainer

@@ -14,8 +14,8 @@ import pytest
 
 from compare.cli import main as compare_main
 from mfg.cli import main as solve_main
-from mfg.config import UserInputError
-from mfg.results import MARKER, check_out_dir, out_lock, results_dir
+from mfg.runs.config import UserInputError
+from mfg.runs.results import MARKER, check_out_dir, out_lock, results_dir
 from rl.cli import main as train_main
 
 SMALL_MFG = ["--set", "solver.n=8", "--set", "episode_slots=4", "--set", "num_sensors=5",

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from mfg.scenario import Scenario
+from mfg.system.scenario import Scenario
 from rl.buffer import Rollout, to_sequences
 from rl.core import SwarmCore
 from rl.distributions import ConditionalHybridDistribution

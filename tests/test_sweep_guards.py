@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from compare.experiments import load_experiment
-from mfg.config import UserInputError
+from mfg.runs.config import UserInputError
 
 ROOT = Path(__file__).resolve().parents[1]
 

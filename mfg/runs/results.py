@@ -23,7 +23,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from mfg.config import UserInputError, dumps_toml
+from mfg.runs.config import UserInputError, dumps_toml
 
 _PACKAGES = ("mfaoi", "numpy", "scipy", "casadi", "torch", "matplotlib", "numba", "pettingzoo",
              "gymnasium")

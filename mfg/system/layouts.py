@@ -1,4 +1,4 @@
-"""Sensor layouts and UAV start positions (MODEL.md §1, paper Fig. 5), from an explicit rng.
+"""Sensor layouts and UAV start positions (docs/model.md §1, paper Fig. 5), from an explicit rng.
 
 The sensor layout of a scenario is a pure function of the scenario and its seed
 (:func:`scenario_sensors`), so the PDE solver and the simulator see the very same sensors.
@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mfg.config import UserInputError
-from mfg.scenario import Scenario
+from mfg.runs.config import UserInputError
+from mfg.system.scenario import Scenario
 
 
 def _normal_inside(rng: np.random.Generator, centres: np.ndarray, std: float,

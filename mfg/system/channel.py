@@ -1,4 +1,4 @@
-"""Air-to-ground channel (MODEL.md §2), vectorised over distances.
+"""Air-to-ground channel (docs/model.md §2), vectorised over distances.
 
 All functions take horizontal distances ``d`` in metres (any array shape) and return arrays of
 the same shape. ``make_link_probability`` compiles the scenario's constants into a closure that
@@ -11,7 +11,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from mfg.scenario import ChannelConfig, Scenario
+from mfg.system.scenario import ChannelConfig, Scenario
 
 SPEED_OF_LIGHT = 299_792_458.0  # m/s
 

@@ -14,7 +14,7 @@ import threading
 from collections.abc import Callable, Sequence
 from typing import NoReturn
 
-from mfg.config import UserInputError, describe
+from mfg.runs.config import UserInputError, describe
 
 
 class Parser(argparse.ArgumentParser):
