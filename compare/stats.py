@@ -1,0 +1,114 @@
+"""Statistics over training seeds, as the field now reports them (Agarwal et al., "Deep RL at the
+edge of the statistical precipice", NeurIPS 2021): the interquartile mean (IQM) of the per-run
+scores with a stratified-bootstrap 95% confidence interval, and the probability of improvement
+of one method over another, also with a stratified-bootstrap CI.
+
+Scores here are average AoI in seconds, so *lower is better*: "a improves on b" means a's AoI
+is below b's. A score matrix has one row per run (training seed) and one column per task
+(scenario); the bootstrap resamples runs within each task independently (stratified), which
+``scipy.stats.bootstrap`` does when it is given one sample per task with ``paired=False``.
+
+Why scipy and not rliable: rliable 1.2.0 comes as a source distribution only and needs
+``arch`` (a compiled econometrics package with statsmodels behind it), pandas, seaborn and
+absl-py, for plotting and interval methods we do not use; the two statistics are a few lines
+on top of ``scipy.stats`` (``trim_mean`` and ``bootstrap``, already a dependency). The
+percentile interval is rliable's default and is used here too.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats
+
+CONFIDENCE = 0.95
+BOOTSTRAP_RESAMPLES = 2000
+
+
+@dataclass(frozen=True)
+class Interval:
+    """A point estimate and its confidence interval."""
+
+    value: float
+    low: float
+    high: float
+
+    def text(self, digits: int = 2) -> str:
+        return f"{self.value:.{digits}f} [{self.low:.{digits}f}, {self.high:.{digits}f}]"
+
+
+def _as_matrix(scores: np.ndarray) -> np.ndarray:
+    """(runs, tasks) float matrix; a 1-D array is one task."""
+    m = np.asarray(scores, dtype=float)
+    if m.ndim == 1:
+        m = m[:, None]
+    if m.ndim != 2 or m.shape[0] < 1 or m.shape[1] < 1:
+        raise ValueError(f"scores must be (runs, tasks), got shape {np.shape(scores)}")
+    return m
+
+
+def iqm(scores: np.ndarray) -> float:
+    """Interquartile mean: the mean of the middle 50% of all run × task scores (25% trimmed
+    from each end, as rliable's ``aggregate_iqm``)."""
+    return float(stats.trim_mean(_as_matrix(scores).reshape(-1), 0.25))
+
+
+def _stratified_bootstrap(statistic, samples: list[np.ndarray], seed: int) -> tuple[float, float]:
+    """Percentile CI of ``statistic(*samples)``, each sample resampled on its own (strata)."""
+    if all(len(s) < 2 or np.ptp(s) == 0.0 for s in samples):
+        value = float(statistic(*samples))  # nothing to resample: the interval is a point
+        return value, value
+    res = stats.bootstrap(samples, statistic, n_resamples=BOOTSTRAP_RESAMPLES, paired=False,
+                          vectorized=False, confidence_level=CONFIDENCE, method="percentile",
+                          rng=np.random.default_rng(seed))
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def iqm_interval(scores: np.ndarray, seed: int = 0) -> Interval:
+    """IQM over runs and tasks with its stratified-bootstrap 95% CI (runs resampled within
+    each task)."""
+    m = _as_matrix(scores)
+    columns = [m[:, k] for k in range(m.shape[1])]
+
+    def statistic(*cols: np.ndarray) -> float:
+        return iqm(np.stack(cols, axis=1))
+
+    low, high = _stratified_bootstrap(statistic, columns, seed)
+    return Interval(iqm(m), low, high)
+
+
+def mean_interval(scores: np.ndarray, seed: int = 0) -> Interval:
+    """Mean over runs and tasks with its stratified-bootstrap 95% CI."""
+    m = _as_matrix(scores)
+    columns = [m[:, k] for k in range(m.shape[1])]
+
+    def statistic(*cols: np.ndarray) -> float:
+        return float(np.mean(np.stack(cols, axis=1)))
+
+    low, high = _stratified_bootstrap(statistic, columns, seed)
+    return Interval(float(m.mean()), low, high)
+
+
+def _improvement(a: np.ndarray, b: np.ndarray) -> float:
+    """P(a run of a scores below a run of b) on one task, ties counted half (the Mann–Whitney
+    U statistic over all pairs of runs, divided by the number of pairs)."""
+    below = (a[:, None] < b[None, :]).mean()
+    ties = (a[:, None] == b[None, :]).mean()
+    return float(below + 0.5 * ties)
+
+
+def probability_of_improvement(a: np.ndarray, b: np.ndarray, seed: int = 0) -> Interval:
+    """P(a improves on b) = mean over tasks of P(a's AoI < b's AoI) between independent runs,
+    with a stratified-bootstrap 95% CI (each method's runs resampled within each task)."""
+    ma, mb = _as_matrix(a), _as_matrix(b)
+    if ma.shape[1] != mb.shape[1]:
+        raise ValueError(f"a and b must have the same tasks: {ma.shape[1]} != {mb.shape[1]}")
+    tasks = ma.shape[1]
+    samples = [ma[:, k] for k in range(tasks)] + [mb[:, k] for k in range(tasks)]
+
+    def statistic(*cols: np.ndarray) -> float:
+        return float(np.mean([_improvement(cols[k], cols[tasks + k]) for k in range(tasks)]))
+
+    low, high = _stratified_bootstrap(statistic, samples, seed)
+    return Interval(statistic(*samples), low, high)
