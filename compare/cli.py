@@ -7,6 +7,9 @@ Subcommands:
   write the same evaluation folder as ``train-rl`` (``episodes.csv``, ``summary.json``, …).
 - ``report [EXPERIMENT.toml ...] --budget tiny|small|file``: run or resume the experiments and
   write Markdown reports with figures and tables (see compare.report).
+- ``seeds PLAN.toml --out DIR``: every method of a plan over training seeds, evaluated on the
+  same common-random-number episodes: IQM and bootstrap CIs, probability of improvement, paired
+  CIs, a marl-eval JSON (see compare.seeds).
 - ``density --solution DIR --policy NAME``: bin the UAV positions of a policy run in the
   simulator on the PDE's grid and compare them with m(x, t): L1 and Wasserstein-1 over time,
   heat maps side by side, a one-line verdict.
@@ -79,8 +82,10 @@ def build_parser() -> Parser:
     de.add_argument("--episodes", type=int, default=200,
                     help="seeded episodes whose UAVs make the empirical density (200)")
     from compare.report import add_report_parser
+    from compare.seeds import add_seeds_parser
 
     add_report_parser(sub)
+    add_seeds_parser(sub)
     return p
 
 
@@ -210,6 +215,10 @@ def _main(argv: Sequence[str] | None) -> int:
         return cmd_evaluate_mfg(args)
     if args.command == "density":
         return cmd_density(args)
+    if args.command == "seeds":
+        from compare.seeds import cmd_seeds
+
+        return cmd_seeds(args)
     from compare.report import cmd_report
 
     return cmd_report(args)

@@ -1,0 +1,570 @@
+"""Multi-seed comparisons: every method trained (where it learns) with several seeds, every run
+evaluated on the *same* common-random-number episodes, and the statistics over seeds.
+
+A plan file (``experiments/seeds/*.toml``) names the methods, the training seeds, the scenario
+and the budget::
+
+    title = "Paper scale (I = 20, J = 100), over seeds"
+    methods = ["rstd", "greedy", "mfhppo", "madqn"]
+    seeds = [0, 1, 2, 3, 4]
+    eval_seed = 0                 # the evaluation episodes and the sensor layout they use
+    [set]                         # scenario settings (train-rl --set keys)
+    num_uavs = 20
+    [budget]
+    train_episodes = 3000         # learners, unless [budget.per_method] says otherwise
+    eval_episodes = 100
+    [budget.per_method]
+    madqn = 1000
+
+Run ``k`` of a method trains on the scenario with ``seed = k`` (its training episodes, initial
+weights *and* sensor layout), then is evaluated on the episodes of ``eval_seed`` (environment
+stream of that seed: the same starts, ages, noise and poll outcomes for every method and run)
+with the policy's own randomness from seed ``k``; a controller that does not learn differs
+between runs only by that randomness (none for the deterministic ones). Methods are one
+registry, :data:`METHODS`.
+
+Layout of ``--out DIR``: ``plan.toml`` (as read), ``cells/METHOD__seed=K/`` (one finished run:
+provenance, ``metrics.csv`` and ``checkpoint.pt`` for learners, ``result.json`` last),
+``mfg_solution/`` (the MFG controller's solution), and the aggregate: ``seeds.csv`` (per run),
+``iqm.csv``, ``improvement.csv``, ``paired.csv``, ``marl_eval.json``, ``curves.csv``,
+``training_curves.png`` and ``report.md``. A run trains in ``cells/.METHOD__seed=K.training/``
+(checkpointed every ``checkpoint_every`` episodes and on Ctrl-C) and is renamed into place when
+its evaluation is written, so rerunning the same command resumes: finished runs are kept, an
+interrupted learner continues from its checkpoint.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+import platform
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from compare.marl_eval import write_marl_eval
+from compare.stats import (
+    Interval,
+    iqm,
+    iqm_interval,
+    mean_interval,
+    probability_of_improvement,
+)
+from mfg.runs.config import UserInputError, dumps_toml, from_mapping, read_toml
+from mfg.runs.results import (
+    install_folder,
+    out_lock,
+    read_json,
+    remove_results_folder,
+    write_json,
+    write_provenance,
+    write_text,
+)
+from mfg.system.scenario import Scenario
+from rl.evaluate import episode_rngs, mean_ci95, run_episodes
+
+CELLS = "cells"
+RESULT = "result.json"
+CHECKPOINT_EVERY = 100
+
+
+# --------------------------------------------------------------------------------------------
+# The methods: one registry
+@dataclass(frozen=True)
+class Method:
+    """How a method makes a policy. ``kind``: heuristic (no training), learner (ours, trained
+    with ``train-rl``'s trainer), mfg (the mean-field equilibrium's controller), benchmarl (a
+    BenchMARL algorithm on the discrete variant). ``discrete``: sensor choice only, motion by
+    the hovering rule (rl.discrete_task)."""
+
+    kind: str
+    algo: str
+    preset: str = "default"
+    discrete: bool = False
+    label: str = ""
+
+
+METHODS: dict[str, Method] = {
+    "rstd": Method("heuristic", "rstd", label="RSTD (random)"),
+    "namas": Method("heuristic", "namas", label="NAMAS"),
+    "circular": Method("heuristic", "circular", label="circular max-weight"),
+    "greedy": Method("heuristic", "greedy", label="greedy max-weight"),
+    "mfg": Method("mfg", "mfg", label="MFG controller"),
+    "mfhppo": Method("learner", "mfhppo", label="MF-HPPO (default)"),
+    "mfhppo-announce": Method("learner", "mfhppo", preset="announce",
+                              label="MF-HPPO (announce, 4 rounds)"),
+    "madqn": Method("learner", "madqn", label="MADQN"),
+    # the discrete variant: sensor choice only, every UAV hovers
+    "rstd-hover": Method("heuristic", "rstd", discrete=True, label="random sensor, hovering"),
+    "greedy-hover": Method("heuristic", "greedy", discrete=True, label="greedy, hovering"),
+    "mfhppo-hover": Method("learner", "mfhppo", discrete=True,
+                           label="MF-HPPO on the discrete variant"),
+    "mappo": Method("benchmarl", "mappo", discrete=True, label="BenchMARL MAPPO (defaults)"),
+    "ippo": Method("benchmarl", "ippo", discrete=True, label="BenchMARL IPPO (defaults)"),
+}
+
+
+# --------------------------------------------------------------------------------------------
+# The plan
+@dataclass(frozen=True)
+class Plan:
+    name: str
+    title: str
+    methods: tuple[str, ...]
+    seeds: tuple[int, ...]
+    eval_seed: int = 0
+    settings: tuple[tuple[str, Any], ...] = ()
+    train_episodes: int = 3000
+    eval_episodes: int = 100
+    per_method: tuple[tuple[str, int], ...] = ()
+
+    def episodes_for(self, method: str) -> int:
+        if METHODS[method].kind in ("heuristic", "mfg"):
+            return 0
+        return dict(self.per_method).get(method, self.train_episodes)
+
+    def scenario(self, seed: int) -> Scenario:
+        return from_mapping(Scenario, {**dict(self.settings), "seed": seed})
+
+    @property
+    def task(self) -> str:
+        """The task's name in marl-eval's file: the scenario's settings."""
+        return "uav_aoi" + "".join(f"_{k}={v}" for k, v in self.settings)
+
+    def scaled(self, train_episodes: int | None, eval_episodes: int | None,
+               seeds: int | None, methods: Sequence[str] | None) -> Plan:
+        """The plan with a smaller (or other) budget from the command line."""
+        from dataclasses import replace
+
+        new = replace(self, train_episodes=train_episodes or self.train_episodes,
+                      eval_episodes=eval_episodes or self.eval_episodes,
+                      seeds=self.seeds[:seeds] if seeds else self.seeds,
+                      methods=tuple(methods) if methods else self.methods)
+        if train_episodes:  # one budget for every learner when it is given
+            new = replace(new, per_method=())
+        return new
+
+
+def _fail(where: str, msg: str) -> None:
+    raise UserInputError(f"{where}: {msg}")
+
+
+def _int_at_least(where: str, name: str, value: Any, lo: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+        _fail(where, f"{name} = {value!r} is out of range: allowed integers [{lo}, inf]")
+    return value
+
+
+def load_plan(path: str | Path) -> Plan:
+    """Read and check a plan file; errors are one line naming the file, the key and the range."""
+    p = Path(path)
+    data, where = read_toml(p), str(p)
+    known = {"name", "title", "methods", "seeds", "eval_seed", "set", "budget"}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        _fail(where, f"unknown key {unknown[0]!r}: known keys are {', '.join(sorted(known))}")
+    if not isinstance(data.get("title"), str):
+        _fail(where, "title must be a string")
+    methods = data.get("methods")
+    if not isinstance(methods, list) or not methods or any(m not in METHODS for m in methods):
+        _fail(where, f"methods = {methods!r}: expected a non-empty list of {', '.join(METHODS)}")
+    seeds = data.get("seeds")
+    if not isinstance(seeds, list) or len(seeds) < 2 or len(set(seeds)) != len(seeds):
+        _fail(where, f"seeds = {seeds!r}: expected a list of at least 2 distinct integers >= 0")
+    for s in seeds:
+        _int_at_least(where, "seeds[]", s, 0)
+    budget = data.get("budget", {})
+    unknown_b = sorted(set(budget) - {"train_episodes", "eval_episodes", "per_method"})
+    if unknown_b:
+        _fail(where, f"unknown key budget.{unknown_b[0]}")
+    per_method = budget.get("per_method", {})
+    for m, n in per_method.items():
+        if m not in METHODS:
+            _fail(where, f"budget.per_method.{m}: not a method ({', '.join(METHODS)})")
+        _int_at_least(where, f"budget.per_method.{m}", n, 1)
+    settings = data.get("set", {})
+    if not isinstance(settings, dict):
+        _fail(where, "set must be a table of scenario settings")
+    plan = Plan(
+        name=data.get("name", p.stem), title=data["title"], methods=tuple(methods),
+        seeds=tuple(seeds), eval_seed=_int_at_least(where, "eval_seed", data.get("eval_seed", 0),
+                                                    0),
+        settings=tuple(sorted(settings.items())),
+        train_episodes=_int_at_least(where, "budget.train_episodes",
+                                     budget.get("train_episodes", 3000), 1),
+        eval_episodes=_int_at_least(where, "budget.eval_episodes",
+                                    budget.get("eval_episodes", 100), 2),
+        per_method=tuple(sorted(per_method.items())))
+    try:
+        plan.scenario(plan.eval_seed)
+    except UserInputError as exc:
+        _fail(where, str(exc))
+    return plan
+
+
+def dumps_plan(plan: Plan) -> str:
+    data: dict[str, Any] = {"name": plan.name, "title": plan.title,
+                            "methods": list(plan.methods), "seeds": list(plan.seeds),
+                            "eval_seed": plan.eval_seed, "set": dict(plan.settings),
+                            "budget": {"train_episodes": plan.train_episodes,
+                                       "eval_episodes": plan.eval_episodes,
+                                       "per_method": dict(plan.per_method)}}
+    return dumps_toml(data)
+
+
+# --------------------------------------------------------------------------------------------
+# One run: train (if the method learns), then evaluate on the common episodes
+def evaluate_run(policy, scenario: Scenario, episodes: int, eval_seed: int, run_seed: int,
+                 batch_size: int = 64) -> np.ndarray:
+    """(K,) average AoI per episode: the environment's stream of ``eval_seed`` (the same episodes
+    for every method and run), the policy's own stream of ``run_seed``. With ``run_seed ==
+    eval_seed`` this is exactly :func:`rl.evaluate.evaluate`."""
+    from rl.core import SwarmCore
+
+    env_rng, _ = episode_rngs(eval_seed)
+    _, policy_rng = episode_rngs(run_seed)
+    out, cores, left = [], {}, episodes
+    while left > 0:
+        b = min(batch_size, left)
+        if b not in cores:
+            cores[b] = SwarmCore(scenario, b)
+        cost, _ = run_episodes(policy, cores[b], env_rng, policy_rng)
+        out.append(cost.mean(axis=0))
+        left -= b
+    return np.concatenate(out)
+
+
+def _heuristic_policy(method: Method):
+    from rl.heuristics import make_heuristic
+
+    return make_heuristic(method.algo)
+
+
+def _mfg_policy(plan: Plan, out: Path):
+    """The equilibrium of the evaluation scenario (solved once per plan with ``solve-mfg``)."""
+    from compare.mfg_policy import MFGPolicy, load_solution
+    from mfg.solver_config import SolverConfig
+
+    solution = out / "mfg_solution"
+    if not (solution / "solution.npz").is_file():
+        sets = [f"--set={k}={v}" for k, v in plan.settings]
+        cmd = [sys.executable, "-m", "mfg.cli", *sets, f"--set=seed={plan.eval_seed}",
+               "--out", str(solution), "--overwrite"]
+        done = subprocess.run(cmd, capture_output=True, text=True)
+        if done.returncode:
+            tail = done.stderr.strip().splitlines()[-1:] or ["(no output)"]
+            raise UserInputError(f"solve-mfg for the MFG controller failed: {tail[0]}")
+    return MFGPolicy(load_solution(solution), polling="sample",
+                     temperature=SolverConfig().polling_temperature)
+
+
+def _train_learner(method: Method, plan: Plan, name: str, seed: int, work: Path,
+                   resume: bool) -> tuple[Any, list[dict[str, Any]]]:
+    from rl.discrete_task import discrete_trainer
+    from rl.train_run import make_trainer, resolve_configs
+    from rl.training import train
+
+    section = "madqn" if method.algo == "madqn" else "ppo"
+    scenario, cfg = resolve_configs(method.algo, method.preset,
+                                    {**dict(plan.settings), "seed": seed})
+    episodes = plan.episodes_for(name)
+    build = discrete_trainer if method.discrete else make_trainer
+    trainer = build(method.algo, scenario, cfg, episodes)
+    if not resume:
+        from mfg.runs.config import to_mapping
+        write_json(work / "run.json", {"method": name, "algo": method.algo,
+                                       "preset": method.preset, "episodes": episodes})
+        write_text(work / "learner.toml", dumps_toml({**to_mapping(scenario),
+                                                      section: to_mapping(cfg)}))
+    rows = train(trainer, episodes, work, checkpoint_every=CHECKPOINT_EVERY, resume=resume,
+                 progress=False)
+    return trainer.policy(method.algo), rows
+
+
+def _train_benchmarl(method: Method, plan: Plan, name: str, seed: int, work: Path
+                     ) -> tuple[Any, list[dict[str, Any]]]:
+    try:
+        from rl.benchmarl_task import train_benchmarl
+    except ImportError as exc:
+        raise UserInputError(f"method {name!r} needs the benchmarl extra (pip install -e"
+                             f" '.[benchmarl]'): {exc}") from None
+    return train_benchmarl(method.algo, plan.scenario(seed), plan.episodes_for(name), seed,
+                           work)
+
+
+def run_cell(plan: Plan, name: str, seed: int, out: Path,
+             log: Callable[[str], None] = print) -> dict[str, Any]:
+    """Train and evaluate one (method, seed), or read it back if it is finished."""
+    final = out / CELLS / f"{name}__seed={seed}"
+    if (final / RESULT).is_file():
+        return read_json(final / RESULT, "run result", ("avg_aoi",))
+    method = METHODS[name]
+    work = final.parent / f".{final.name}.training"
+    resume = (work / "checkpoint.pt").is_file()
+    if not resume:
+        remove_results_folder(work)  # a half-made folder of an earlier attempt (ours only)
+        write_provenance(work, {**dict(plan.settings), "seed": seed, "method": name}, seed)
+    start = time.perf_counter()
+    rows: list[dict[str, Any]] = []
+    if method.kind == "heuristic":
+        policy = _heuristic_policy(method)
+    elif method.kind == "mfg":
+        policy = _mfg_policy(plan, out)
+    elif method.kind == "learner":
+        policy, rows = _train_learner(method, plan, name, seed, work, resume)
+    else:
+        policy, rows = _train_benchmarl(method, plan, name, seed, work)
+    train_s = time.perf_counter() - start
+    if method.discrete:
+        from rl.discrete_task import FixedMotion
+        policy = FixedMotion(policy, "hover")
+    aoi = evaluate_run(policy, plan.scenario(plan.eval_seed), plan.eval_episodes,
+                       plan.eval_seed, seed)
+    mean, ci = mean_ci95(aoi)
+    episodes = plan.episodes_for(name)
+    result = {"method": name, "seed": seed, "eval_seed": plan.eval_seed,
+              "train_episodes": episodes,
+              "trained_slots": episodes * plan.scenario(seed).episode_slots,
+              "train_seconds": train_s, "avg_aoi_mean": mean, "avg_aoi_ci95": ci,
+              "curve": [[r["episode"], r["avg_aoi"]] for r in rows],
+              "avg_aoi": aoi.tolist()}
+    write_json(work / RESULT, result)
+    install_folder(work, final, overwrite=False)
+    log(f"{name} seed {seed}: {mean:.3f} ± {ci:.3f} s ({train_s:.0f} s,"
+        f" load {os.getloadavg()[0]:.2f})")
+    return result
+
+
+# --------------------------------------------------------------------------------------------
+# Aggregation
+@dataclass
+class Table:
+    """Every finished run of a plan: ``aoi[method][seed]`` per-episode average AoI."""
+
+    plan: Plan
+    results: dict[str, dict[int, dict[str, Any]]] = field(default_factory=dict)
+
+    def scores(self, method: str) -> np.ndarray:
+        """(runs, 1) per-seed mean AoI (one task)."""
+        return np.array([[r["avg_aoi_mean"]] for _, r in sorted(self.results[method].items())])
+
+    def episodes(self, method: str) -> np.ndarray:
+        """(runs, K) per-episode AoI."""
+        return np.array([r["avg_aoi"] for _, r in sorted(self.results[method].items())])
+
+
+def reduction_interval(a: np.ndarray, b: np.ndarray, seed: int = 0) -> Interval:
+    """1 − IQM(a)/IQM(b) over seeds, stratified bootstrap 95% CI (both resampled)."""
+    from scipy import stats
+
+    value = 1.0 - iqm(a) / iqm(b)
+    if np.ptp(a) == 0.0 and np.ptp(b) == 0.0:
+        return Interval(value, value, value)
+    res = stats.bootstrap((a.ravel(), b.ravel()), lambda x, y: 1.0 - iqm(x) / iqm(y),
+                          n_resamples=2000, paired=False, vectorized=False,
+                          method="percentile", rng=np.random.default_rng(seed))
+    return Interval(value, float(res.confidence_interval.low),
+                    float(res.confidence_interval.high))
+
+
+def convergence_episode(curve: Sequence[Sequence[float]], tolerance: float = 0.05) -> float:
+    """First training episode after which the (10-iteration moving average) training AoI stays
+    within ``tolerance`` of its final level (the mean of the last 10% of iterations)."""
+    if len(curve) < 10:
+        return math.nan
+    ep = np.array([c[0] for c in curve], dtype=float)
+    aoi = np.array([c[1] for c in curve], dtype=float)
+    smooth = np.convolve(aoi, np.ones(10) / 10, mode="valid")
+    ep = ep[9:]
+    final = aoi[-max(1, len(aoi) // 10):].mean()
+    outside = np.nonzero(np.abs(smooth - final) > tolerance * final)[0]
+    return float(ep[0] if len(outside) == 0 else ep[min(outside[-1] + 1, len(ep) - 1)])
+
+
+def _csv(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    for r in rows:
+        w.writerow([f"{v:.6g}" if isinstance(v, float) else v for v in r])
+    return buf.getvalue()
+
+
+def write_aggregate(table: Table, out: Path, reference: Sequence[str] = ("greedy", "madqn",
+                                                                         "rstd")) -> str:
+    """Write the per-run CSV, the IQM table, the probabilities of improvement, the paired
+    episode-level CIs, the marl-eval JSON and the training-curve figure; return report.md."""
+    plan, methods = table.plan, [m for m in table.plan.methods if m in table.results]
+    seeds_rows = [[m, s, r["train_episodes"], r["avg_aoi_mean"], r["avg_aoi_ci95"],
+                   r["train_seconds"]] for m in methods for s, r in
+                  sorted(table.results[m].items())]
+    write_text(out / "seeds.csv", _csv(("method", "seed", "train_episodes", "avg_aoi_mean",
+                                        "avg_aoi_ci95_episodes", "train_seconds"), seeds_rows))
+    iqm_rows = []
+    for m in methods:
+        sc = table.scores(m)
+        q, mu = iqm_interval(sc), mean_interval(sc)
+        iqm_rows.append([m, len(sc), plan.episodes_for(m), q.value, q.low, q.high, mu.value,
+                         mu.low, mu.high, " ".join(f"{v:.3f}" for v in sc[:, 0])])
+    write_text(out / "iqm.csv", _csv(("method", "runs", "train_episodes", "iqm", "iqm_low",
+                                      "iqm_high", "mean", "mean_low", "mean_high",
+                                      "per_seed_means"), iqm_rows))
+    refs = [r for r in reference if r in table.results]
+    poi_rows, paired_rows = [], []
+    for m in methods:
+        for r in refs:
+            if r == m:
+                continue
+            p = probability_of_improvement(table.scores(m), table.scores(r))
+            poi_rows.append([m, r, p.value, p.low, p.high])
+            diff = table.episodes(m).mean(axis=0) - table.episodes(r).mean(axis=0)
+            d, h = mean_ci95(diff)
+            paired_rows.append([m, r, d, h])
+    write_text(out / "improvement.csv", _csv(("method", "over", "p_improvement", "low", "high"),
+                                             poi_rows))
+    write_text(out / "paired.csv", _csv(("method", "minus", "mean_difference_s", "ci95_s"),
+                                        paired_rows))
+    write_marl_eval(out / "marl_eval.json", plan.task, {
+        m: {s: (r["avg_aoi"], r["trained_slots"]) for s, r in table.results[m].items()}
+        for m in methods})
+    curves = [[m, s, int(e), a] for m in methods for s, r in sorted(table.results[m].items())
+              for e, a in r["curve"]]
+    write_text(out / "curves.csv", _csv(("method", "seed", "episode", "train_avg_aoi"), curves))
+    if curves:
+        plot_curves(out / "training_curves.png", table)
+    return report_markdown(table, iqm_rows, poi_rows, paired_rows)
+
+
+def plot_curves(path: Path, table: Table) -> None:
+    """Fig. 4 over seeds: the median training AoI per episode and the band between the lowest
+    and highest seed (and the interquartile band), one colour per learner."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for m in table.plan.methods:
+        runs = [r["curve"] for r in table.results.get(m, {}).values() if r["curve"]]
+        if not runs:
+            continue
+        n = min(len(c) for c in runs)
+        ep = np.array([c[0] for c in runs[0][:n]])
+        y = np.array([[c[1] for c in run[:n]] for run in runs])
+        line, = ax.plot(ep, np.median(y, axis=0), label=f"{METHODS[m].label} ({len(runs)} seeds)")
+        ax.fill_between(ep, y.min(axis=0), y.max(axis=0), color=line.get_color(), alpha=0.12)
+        ax.fill_between(ep, *np.percentile(y, [25, 75], axis=0), color=line.get_color(),
+                        alpha=0.25)
+    ax.set_xlabel("training episode")
+    ax.set_ylabel("training average AoI [s]")
+    ax.set_title("Training curves: median over seeds, IQR and min-max bands")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def report_markdown(table: Table, iqm_rows, poi_rows, paired_rows) -> str:
+    plan = table.plan
+    lines = [f"# {plan.title}", "",
+             f"Scenario: {', '.join(f'{k} = {v}' for k, v in plan.settings) or 'defaults'};"
+             f" training seeds {', '.join(map(str, plan.seeds))}; every run evaluated on the"
+             f" same {plan.eval_episodes} episodes of seed {plan.eval_seed} (common random"
+             " numbers).", "",
+             "## Average AoI over seeds [s] (lower is better)", "",
+             "IQM and mean over the per-seed means with stratified-bootstrap 95% CIs"
+             " (compare/stats.py).", "",
+             "| method | runs | training episodes | IQM [95% CI] | mean [95% CI] |"
+             " per-seed means |",
+             "|---|---|---|---|---|---|"]
+    for m, runs, eps, q, ql, qh, mu, ml, mh, per in iqm_rows:
+        lines.append(f"| {METHODS[m].label} (`{m}`) | {runs} | {eps} | {q:.3f} [{ql:.3f},"
+                     f" {qh:.3f}] | {mu:.3f} [{ml:.3f}, {mh:.3f}] | {per} |")
+    if poi_rows:
+        lines += ["", "## Probability of improvement and paired episode-level differences", "",
+                  "P(a run of the method scores below a run of the reference), stratified-"
+                  "bootstrap 95% CI; and the paired difference of the per-episode AoI (each"
+                  " episode averaged over the method's seeds), mean ± 95% t-CI over the common"
+                  " episodes.", "",
+                  "| method | reference | P(improvement) [95% CI] | paired difference, s |",
+                  "|---|---|---|---|"]
+        paired = {(m, r): (d, h) for m, r, d, h in paired_rows}
+        for m, r, p, lo, hi in poi_rows:
+            d, h = paired[(m, r)]
+            lines.append(f"| `{m}` | `{r}` | {p:.2f} [{lo:.2f}, {hi:.2f}] | {d:+.3f} ± {h:.3f} |")
+    return "\n".join(lines) + "\n"
+
+
+def environment_line() -> str:
+    return (f"{platform.machine()} ({os.cpu_count()} CPUs), Python {platform.python_version()},"
+            f" load {os.getloadavg()[0]:.2f} at the end")
+
+
+def collect(plan: Plan, out: Path, log: Callable[[str], None] = print) -> Table:
+    """Run (or read back) every (method, seed) of the plan, one at a time."""
+    table = Table(plan)
+    for name in plan.methods:
+        for seed in plan.seeds:
+            table.results.setdefault(name, {})[seed] = run_cell(plan, name, seed, out, log)
+    return table
+
+
+def run_plan(plan: Plan, out: Path, log: Callable[[str], None] = print) -> str:
+    """Every run of the plan, then the aggregate files; returns the report's Markdown."""
+    out.mkdir(parents=True, exist_ok=True)
+    write_text(out / "plan.toml", dumps_plan(plan))
+    start = time.perf_counter()
+    table = collect(plan, out, log)
+    text = write_aggregate(table, out)
+    wall = time.perf_counter() - start
+    text += (f"\nWall time of this invocation: {wall:.0f} s on {environment_line()}.\n")
+    write_text(out / "report.md", text)
+    return text
+
+
+# --------------------------------------------------------------------------------------------
+# ``mfaoi-compare seeds``
+def add_seeds_parser(sub) -> None:
+    p = sub.add_parser("seeds", help="every method over training seeds on common episodes:"
+                       " IQM, bootstrap CIs, probability of improvement, marl-eval JSON")
+    p.add_argument("plan", metavar="PLAN.toml", help="a plan file (experiments/seeds/*.toml)")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="results folder; rerunning the same command resumes it")
+    p.add_argument("--train-episodes", type=int, help="every learner's training episodes"
+                   " (default: the plan's)")
+    p.add_argument("--eval-episodes", type=int, help="evaluation episodes (default: the plan's)")
+    p.add_argument("--seeds", type=int, metavar="N", help="only the plan's first N seeds")
+    p.add_argument("--methods", help="comma-separated subset of the plan's methods")
+
+
+def cmd_seeds(args) -> int:
+    plan = load_plan(args.plan)
+    for name, value, lo in (("--train-episodes", args.train_episodes, 1),
+                            ("--eval-episodes", args.eval_episodes, 2),
+                            ("--seeds", args.seeds, 2)):
+        if value is not None and value < lo:
+            raise UserInputError(f"{name} = {value} is out of range: allowed [{lo}, inf]")
+    methods = args.methods.split(",") if args.methods else None
+    if methods and any(m not in plan.methods for m in methods):
+        raise UserInputError(f"--methods {args.methods!r}: expected some of"
+                             f" {', '.join(plan.methods)}")
+    plan = plan.scaled(args.train_episodes, args.eval_episodes, args.seeds, methods)
+    out = Path(args.out)
+    if out.exists() and not (out / "plan.toml").is_file() and any(out.iterdir()):
+        raise UserInputError(f"--out {str(out)!r} is not a seeds folder: choose another")
+    if (out / "plan.toml").is_file():
+        old = read_toml(out / "plan.toml")
+        if old.get("name") != plan.name or dict(old.get("set", {})) != dict(plan.settings):
+            raise UserInputError(f"--out {str(out)!r} holds plan {old.get('name')!r} with other"
+                                 " settings: choose another folder")
+    with out_lock(out):
+        print(run_plan(plan, out))
+    return 0

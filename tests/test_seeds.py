@@ -1,0 +1,155 @@
+"""``mfaoi-compare seeds``: a tiny multi-seed run end to end (two seeds, a few episodes, I and J
+small) writes the IQM table and a marl-eval JSON with the expected structure; it resumes;
+one evaluation function gives every method and run the same episodes; bad input is one line."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from compare.cli import main
+from compare.marl_eval import check_marl_eval
+from compare.seeds import METHODS, convergence_episode, evaluate_run, load_plan
+from mfg.runs.config import UserInputError
+from mfg.system.scenario import Scenario
+from rl.evaluate import evaluate
+from rl.heuristics import make_heuristic
+
+TINY = """
+title = "tiny multi-seed check"
+methods = ["rstd", "greedy", "greedy-hover", "mfhppo"]
+seeds = [0, 1]
+eval_seed = 0
+[set]
+num_uavs = 3
+num_sensors = 6
+episode_slots = 8
+[budget]
+train_episodes = 16
+eval_episodes = 6
+"""
+
+
+def read_csv(path: Path) -> list[dict[str, str]]:
+    return list(csv.DictReader(path.read_text(encoding="utf-8").splitlines()))
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory) -> tuple[Path, Path]:
+    root = tmp_path_factory.mktemp("seeds")
+    plan = root / "tiny.toml"
+    plan.write_text(TINY, encoding="utf-8")
+    out = root / "out"
+    assert main(["seeds", str(plan), "--out", str(out)]) == 0
+    return plan, out
+
+
+def test_tiny_run_writes_the_iqm_table(tiny_run):
+    _, out = tiny_run
+    rows = read_csv(out / "iqm.csv")
+    assert [r["method"] for r in rows] == ["rstd", "greedy", "greedy-hover", "mfhppo"]
+    for r in rows:
+        assert int(r["runs"]) == 2
+        lo, q, hi = float(r["iqm_low"]), float(r["iqm"]), float(r["iqm_high"])
+        assert 0 < lo <= q <= hi
+        per_seed = [float(v) for v in r["per_seed_means"].split()]
+        assert len(per_seed) == 2 and min(per_seed) - 1e-3 <= q <= max(per_seed) + 1e-3
+    by = {r["method"]: r for r in rows}
+    assert int(by["mfhppo"]["train_episodes"]) == 16 and int(by["greedy"]["train_episodes"]) == 0
+    # greedy is deterministic: no spread between runs
+    assert float(by["greedy"]["iqm_low"]) == float(by["greedy"]["iqm_high"])
+    report = (out / "report.md").read_text(encoding="utf-8")
+    assert "| MF-HPPO (default) (`mfhppo`) | 2 | 16 |" in report
+    assert (out / "training_curves.png").stat().st_size > 0
+    curves = read_csv(out / "curves.csv")
+    assert {r["method"] for r in curves} == {"mfhppo"}
+    assert {int(r["episode"]) for r in curves} == {8, 16}  # 8 episodes per iteration
+
+
+def test_tiny_run_writes_marl_eval_json(tiny_run):
+    _, out = tiny_run
+    doc = json.loads((out / "marl_eval.json").read_text(encoding="utf-8"))
+    check_marl_eval(doc)
+    (task, algos), = doc["mfaoi"].items()
+    assert task == "uav_aoi_episode_slots=8_num_sensors=6_num_uavs=3"
+    assert list(algos) == ["rstd", "greedy", "greedy-hover", "mfhppo"]
+    run = algos["mfhppo"]["seed_1"]
+    assert set(run) == {"step_0", "absolute_metrics"}
+    assert run["step_0"]["step_count"] == 16 * 8  # training episodes x slots
+    assert algos["greedy"]["seed_0"]["step_0"]["step_count"] == 0
+    assert len(run["step_0"]["avg_aoi"]) == 6
+    assert run["step_0"]["neg_avg_aoi"] == [-a for a in run["step_0"]["avg_aoi"]]
+    seeds = read_csv(out / "seeds.csv")
+    row = next(r for r in seeds if r["method"] == "mfhppo" and r["seed"] == "1")
+    assert float(row["avg_aoi_mean"]) == pytest.approx(np.mean(run["step_0"]["avg_aoi"]),
+                                                       rel=1e-5)
+    bad = json.loads(json.dumps(doc))
+    del bad["mfaoi"][task]["rstd"]["seed_1"]
+    with pytest.raises(ValueError, match="differ"):
+        check_marl_eval(bad)
+
+
+def test_rerun_resumes_without_retraining(tiny_run, capsys):
+    plan, out = tiny_run
+    result = out / "cells" / "mfhppo__seed=0" / "result.json"
+    before = result.stat().st_mtime_ns
+    assert main(["seeds", str(plan), "--out", str(out)]) == 0
+    assert result.stat().st_mtime_ns == before
+    assert "seed 0:" not in capsys.readouterr().out  # no run was redone
+
+
+def test_every_run_sees_the_same_episodes():
+    sc = Scenario(num_uavs=3, num_sensors=6, episode_slots=8, seed=0)
+    greedy = make_heuristic("greedy")
+    # run seed == eval seed: exactly rl.evaluate.evaluate
+    ours = evaluate_run(greedy, sc, 5, eval_seed=0, run_seed=0, batch_size=2)
+    np.testing.assert_allclose(ours, evaluate(greedy, sc, 5, 0, batch_size=2).avg_aoi,
+                               rtol=1e-12)
+    # a deterministic policy scores the same whatever the run's own seed: same episodes
+    np.testing.assert_array_equal(ours, evaluate_run(greedy, sc, 5, 0, run_seed=7, batch_size=2))
+    # a random one differs only through its own stream
+    rstd = make_heuristic("rstd")
+    assert not np.array_equal(evaluate_run(rstd, sc, 5, 0, 0), evaluate_run(rstd, sc, 5, 0, 1))
+
+
+def test_convergence_episode():
+    curve = [[8 * (k + 1), 10.0 if k < 30 else 5.0] for k in range(60)]
+    # the 10-iteration moving average is within 5% of 5.0 from the 10th iteration after the
+    # drop, whose episode is 8 * (30 + 10)
+    assert convergence_episode(curve) == 8 * 40
+    assert np.isnan(convergence_episode(curve[:5]))
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ('title = "x"\nmethods = ["nope"]\nseeds = [0, 1]\n', "methods"),
+    ('title = "x"\nmethods = ["greedy"]\nseeds = [0]\n', "seeds"),
+    ('title = "x"\nmethods = ["greedy"]\nseeds = [0, 1]\n[budget]\neval_episodes = 1\n',
+     "budget.eval_episodes = 1 is out of range"),
+    ('title = "x"\nmethods = ["greedy"]\nseeds = [0, 1]\n[set]\nnum_uavs = 0\n', "num_uavs"),
+    ('title = "x"\nmethods = ["greedy"]\nseeds = [0, 1]\nwhat = 1\n', "unknown key 'what'"),
+])
+def test_bad_plans_are_one_line(tmp_path, text, message):
+    p = tmp_path / "bad.toml"
+    p.write_text(text, encoding="utf-8")
+    with pytest.raises(UserInputError, match=message):
+        load_plan(p)
+
+
+def test_bad_command_line_exits_2_and_writes_nothing(tmp_path, capsys):
+    plan = tmp_path / "tiny.toml"
+    plan.write_text(TINY, encoding="utf-8")
+    out = tmp_path / "out"
+    assert main(["seeds", str(plan), "--out", str(out), "--eval-episodes", "1"]) == 2
+    assert main(["seeds", str(plan), "--out", str(out), "--methods", "madqn"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and all(e.startswith("mfaoi-compare: error: ") for e in err)
+    assert not out.exists()
+
+
+def test_every_registered_method_has_a_label_and_a_kind():
+    assert {m.kind for m in METHODS.values()} == {"heuristic", "learner", "mfg", "benchmarl"}
+    assert all(m.label for m in METHODS.values())
