@@ -8,7 +8,10 @@ context, flattened into one Box; ``obs[:J*F].reshape(J, F)`` recovers the rows).
 ``reward="team"`` (−c(t) for every agent) or ``"difference"`` (each agent's exact one-slot
 counterfactual, :func:`rl.sensor_obs.difference_reward`). Speeds outside [0, v_max] are
 clipped and headings wrapped into [−π, π]; both are counted in ``infos[agent]["clipped"]``.
-Malformed actions raise ``ValueError`` naming the agent.
+Malformed actions raise ``ValueError`` naming the agent. ``action="sensor"`` is the discrete
+variant of the task (:mod:`rl.discrete_task`): a ``Discrete(J)`` action per agent, the sensor
+to poll, with the motion set by a fixed rule (``motion="hover"``: speed 0) — for trainers
+that take discrete actions only (BenchMARL, :mod:`rl.benchmarl_task`).
 """
 
 from __future__ import annotations
@@ -24,10 +27,12 @@ from mfg.runs.config import from_mapping, to_mapping
 from mfg.system.layouts import seed_streams
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
+from rl.discrete_task import motion_rule
 from rl.sensor_obs import difference_reward, obs_size, sensor_observation
 
 OBSERVATIONS = ("flat", "sensor")
 REWARDS = ("team", "difference")
+ACTIONS = ("hybrid", "sensor")  # hybrid: heading, speed and sensor; sensor: the discrete variant
 
 
 class UAVSwarmEnv(ParallelEnv):
@@ -36,14 +41,18 @@ class UAVSwarmEnv(ParallelEnv):
     metadata = {"name": "mfaoi_uav_swarm_v0", "render_modes": [], "is_parallelizable": True}
 
     def __init__(self, scenario: Scenario | None = None, render_mode: str | None = None,
-                 observation: str = "flat", reward: str = "team") -> None:
+                 observation: str = "flat", reward: str = "team", action: str = "hybrid",
+                 motion: str = "hover") -> None:
         if render_mode is not None:
             raise ValueError(f"render_mode = {render_mode!r} is not supported: expected None")
         if observation not in OBSERVATIONS:
             raise ValueError(f"observation = {observation!r}: expected one of {OBSERVATIONS}")
         if reward not in REWARDS:
             raise ValueError(f"reward = {reward!r}: expected one of {REWARDS}")
-        self.observation, self.reward = observation, reward
+        if action not in ACTIONS:
+            raise ValueError(f"action = {action!r}: expected one of {ACTIONS}")
+        self.observation, self.reward, self.action = observation, reward, action
+        self._motion = motion_rule(motion)
         self.render_mode = None
         self.scenario = scenario or Scenario()
         self.core = SwarmCore(self.scenario, batch_size=1)
@@ -58,6 +67,8 @@ class UAVSwarmEnv(ParallelEnv):
                                np.array([math.pi, sc.v_max], dtype=np.float32), dtype=np.float32),
             "sensor": spaces.Discrete(sc.num_sensors),
         })
+        if action == "sensor":
+            act_space = spaces.Discrete(sc.num_sensors)
         # PettingZoo requires the same space object on every call.
         self.observation_spaces = {a: obs_space for a in self.possible_agents}
         self.action_spaces = {a: act_space for a in self.possible_agents}
@@ -100,6 +111,8 @@ class UAVSwarmEnv(ParallelEnv):
         n, j = self.scenario.num_uavs, self.scenario.num_sensors
         move = np.zeros((n, 2))
         sensor = np.zeros(n, dtype=np.int64)
+        if self.action == "sensor":  # the discrete variant: a sensor each, motion by the rule
+            actions = {a: {"move": (0.0, 0.0), "sensor": k} for a, k in actions.items()}
         for agent, act in actions.items():
             i = self._index[agent]
             try:
@@ -117,6 +130,9 @@ class UAVSwarmEnv(ParallelEnv):
             if not 0 <= int(k) < j:
                 raise ValueError(f"action of {agent}: sensor {int(k)} out of range [0, {j - 1}]")
             move[i], sensor[i] = mv, int(k)
+        if self.action == "sensor":
+            heading, speed = self._motion(self.core, sensor[None])
+            return heading[0], speed[0], sensor
         return move[:, 0], move[:, 1], sensor
 
     def step(self, actions: dict[str, Any]):
@@ -155,12 +171,13 @@ class UAVSwarmEnv(ParallelEnv):
 
 
 def parallel_env(scenario: Scenario | None = None, render_mode: str | None = None,
-                 observation: str = "flat", reward: str = "team",
-                 **scenario_overrides: Any) -> UAVSwarmEnv:
+                 observation: str = "flat", reward: str = "team", action: str = "hybrid",
+                 motion: str = "hover", **scenario_overrides: Any) -> UAVSwarmEnv:
     """The environment, e.g. ``parallel_env(num_uavs=5, num_sensors=20, layout="normal")``;
-    ``observation="sensor", reward="difference"`` gives what the learners train on."""
+    ``observation="sensor", reward="difference"`` gives what the learners train on;
+    ``action="sensor"`` the discrete variant (sensor choice only, motion by ``motion``)."""
     if scenario_overrides:
         base = {} if scenario is None else to_mapping(scenario)
         scenario = from_mapping(Scenario, {**base, **scenario_overrides})
     return UAVSwarmEnv(scenario, render_mode=render_mode, observation=observation,
-                       reward=reward)
+                       reward=reward, action=action, motion=motion)
