@@ -28,7 +28,7 @@ from mfg.system.layouts import seed_streams
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.discrete_task import motion_rule
-from rl.sensor_obs import difference_reward, obs_size, sensor_observation
+from rl.sensor_obs import SENSOR_FEATURES, difference_reward, obs_size, sensor_observation
 
 OBSERVATIONS = ("flat", "sensor")
 REWARDS = ("team", "difference")
@@ -61,7 +61,11 @@ class UAVSwarmEnv(ParallelEnv):
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         dim = obs_size(sc.num_sensors) if observation == "sensor" else self.core.obs_dim
-        obs_space = spaces.Box(-1.0, 1.0, shape=(dim,), dtype=np.float32)
+        high = np.ones(dim, dtype=np.float32)
+        if observation == "sensor":  # dist / L reaches sqrt(2) across the diagonal
+            rows = high[:sc.num_sensors * len(SENSOR_FEATURES)].reshape(sc.num_sensors, -1)
+            rows[:, SENSOR_FEATURES.index("dist")] = math.sqrt(2.0)
+        obs_space = spaces.Box(-np.ones(dim, dtype=np.float32), high, dtype=np.float32)
         act_space = spaces.Dict({
             "move": spaces.Box(np.array([-math.pi, 0.0], dtype=np.float32),
                                np.array([math.pi, sc.v_max], dtype=np.float32), dtype=np.float32),

@@ -25,6 +25,26 @@ def test_discrete_env_passes_the_pettingzoo_api_test():
     parallel_api_test(env, num_cycles=10)
 
 
+@pytest.mark.parametrize("action", ["hybrid", "sensor"])
+def test_sensor_observations_lie_in_the_declared_space(action):
+    """dist / L reaches sqrt(2): the space says so (it said [-1, 1] before, which TorchRL's spec
+    check caught: a UAV 1.09 L from a sensor)."""
+    env = parallel_env(observation="sensor", action=action, num_uavs=3, num_sensors=5,
+                       episode_slots=3, seed=0)
+    space = env.observation_space("uav_0")
+    move = {"move": [0.0, 0.0], "sensor": 0} if action == "hybrid" else 0
+    largest = 0.0
+    for seed in range(20):
+        obs, _ = env.reset(seed=seed)
+        while obs:
+            assert all(space.contains(o) for o in obs.values())
+            largest = max(largest, max(float(o.max()) for o in obs.values()))
+            if not env.agents:
+                break
+            obs, *_ = env.step({a: move for a in env.agents})
+    assert largest > 1.0  # the case that mattered
+
+
 def test_discrete_env_is_the_core_with_the_hovering_rule():
     """Same seed, same sensor choices: the env's costs and rewards are FixedMotionCore's."""
     sc = Scenario(**SMALL, seed=3)
