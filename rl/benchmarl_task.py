@@ -1,0 +1,198 @@
+"""Our task in BenchMARL (TorchRL): the discrete variant (rl/discrete_task.py: each UAV chooses
+its sensor, every UAV hovers) registered as a BenchMARL ``TaskClass``, BenchMARL's algorithms
+trained on it with their default hyperparameters, and the trained policy wrapped as one of our
+``Policy`` objects so that *our* evaluation (rl.evaluate, common random numbers) scores it.
+
+Needs the optional extra: ``pip install -e '.[benchmarl]'``. A BenchMARL user runs our task as
+(docs/rl.md, "Our task in BenchMARL")::
+
+    from benchmarl.algorithms import MappoConfig
+    from benchmarl.experiment import Experiment, ExperimentConfig
+    from benchmarl.models.mlp import MlpConfig
+    from rl.benchmarl_task import uav_aoi_task
+
+    task = uav_aoi_task(num_uavs=20, num_sensors=100)   # any Scenario setting
+    config = ExperimentConfig.get_from_yaml()
+    config.loggers, config.max_n_frames = ["csv"], 3000 * 40   # 3000 episodes of 40 slots
+    Experiment(task=task, algorithm_config=MappoConfig.get_from_yaml(),
+               model_config=MlpConfig.get_from_yaml(), seed=0, config=config).run()
+
+Observation: the learners' sensor-centric vector (10 J + 8 floats per UAV, rl/sensor_obs.py);
+reward: each UAV's difference reward (its exact one-slot counterfactual), as our learner's;
+the global state (UAV positions, ages, t) is the ``state`` entry for centralised critics.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from benchmarl.algorithms import IppoConfig, MappoConfig
+from benchmarl.environments.common import TaskClass
+from benchmarl.experiment import Experiment, ExperimentConfig
+from benchmarl.experiment.callback import Callback
+from benchmarl.models.mlp import MlpConfig
+from tensordict import TensorDict
+from torchrl.data import Composite
+from torchrl.envs import EnvBase
+from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+
+from mfg.runs.config import from_mapping, to_mapping
+from mfg.system.scenario import Scenario
+from rl.core import SwarmCore
+from rl.env import parallel_env
+from rl.sensor_obs import sensor_observation
+
+GROUP = "uav"  # TorchRL groups our agents uav_0 ... uav_{I-1} under this key
+ALGORITHMS = {"mappo": MappoConfig, "ippo": IppoConfig}
+
+
+class UAVAoITask(TaskClass):
+    """The discrete variant of our task as a BenchMARL task; ``config`` holds Scenario settings
+    and ``reward`` ('difference' or 'team')."""
+
+    def _scenario(self) -> Scenario:
+        settings = {k: v for k, v in self.config.items() if k != "reward"}
+        return from_mapping(Scenario, settings)
+
+    def get_env_fun(self, num_envs: int, continuous_actions: bool, seed: int | None,
+                    device) -> Callable[[], EnvBase]:
+        scenario, reward = self._scenario(), self.config.get("reward", "difference")
+
+        def make() -> EnvBase:
+            env = parallel_env(copy.deepcopy(scenario), observation="sensor", reward=reward,
+                               action="sensor")
+            return PettingZooWrapper(env=env, categorical_actions=True, return_state=True,
+                                     use_mask=False, seed=seed, device=device)
+        return make
+
+    def supports_continuous_actions(self) -> bool:
+        return False
+
+    def supports_discrete_actions(self) -> bool:
+        return True
+
+    def has_render(self, env: EnvBase) -> bool:
+        return False
+
+    def max_steps(self, env: EnvBase) -> int:
+        return self._scenario().episode_slots
+
+    def group_map(self, env: EnvBase) -> dict[str, list[str]]:
+        return env.group_map
+
+    def _only(self, env: EnvBase, key: str) -> Composite | None:
+        spec = env.observation_spec.clone()
+        for group in self.group_map(env):
+            for k in list(spec[group].keys()):
+                if k != key:
+                    del spec[group][k]
+        if "state" in spec.keys():
+            del spec["state"]
+        return spec
+
+    def observation_spec(self, env: EnvBase) -> Composite:
+        return self._only(env, "observation")
+
+    def info_spec(self, env: EnvBase) -> Composite | None:
+        return self._only(env, "info")
+
+    def state_spec(self, env: EnvBase) -> Composite | None:
+        return Composite({"state": env.observation_spec["state"].clone()})
+
+    def action_mask_spec(self, env: EnvBase) -> Composite | None:
+        return None
+
+    def action_spec(self, env: EnvBase) -> Composite:
+        return env.full_action_spec
+
+    @staticmethod
+    def env_name() -> str:
+        return "mfaoi"
+
+
+def uav_aoi_task(scenario: Scenario | None = None, reward: str = "difference",
+                 **settings: Any) -> UAVAoITask:
+    """The BenchMARL task for a scenario (``Scenario`` or its settings as keywords)."""
+    base = {} if scenario is None else to_mapping(scenario)
+    full = to_mapping(from_mapping(Scenario, {**base, **settings}))
+    return UAVAoITask(name="UAV_AOI", config={**full, "reward": reward})
+
+
+class _TrainingCurve(Callback):
+    """One row per collected batch: episodes so far and the swarm's average AoI in it."""
+
+    def __init__(self, slots: int) -> None:
+        super().__init__()
+        self.slots, self.rows, self.frames, self.start = slots, [], 0, time.perf_counter()
+
+    def on_batch_collected(self, batch: TensorDict) -> None:
+        cost = batch["next", GROUP, "info", "cost"]  # (…, I): c(t) after each slot
+        self.frames += int(cost.shape[:-1].numel())
+        self.rows.append({"episode": self.frames // self.slots,
+                          "avg_aoi": float(cost.float().mean()),
+                          "seconds": time.perf_counter() - self.start})
+
+
+class BenchMARLPolicy:
+    """A BenchMARL actor as our ``Policy``: each slot it sees what the env would give it (the
+    sensor-centric observation of every UAV) and polls its most likely sensor (BenchMARL
+    evaluates deterministically by default) or, with ``deterministic=False``, samples one from
+    our policy stream. Motion is the variant's rule (wrap it in rl.discrete_task.FixedMotion)."""
+
+    def __init__(self, actor: Any, name: str, deterministic: bool = True) -> None:
+        self.actor, self.name, self.deterministic = actor, name, deterministic
+
+    def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        self.rng = rng
+
+    @torch.no_grad()
+    def logits(self, core: SwarmCore) -> np.ndarray:
+        obs = torch.as_tensor(sensor_observation(core), dtype=torch.float32)  # (B, I, D)
+        td = TensorDict({GROUP: TensorDict({"observation": obs},
+                                           batch_size=obs.shape[:2])}, batch_size=obs.shape[:1])
+        return self.actor(td)[GROUP, "logits"].numpy()
+
+    def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        logits = self.logits(core)
+        if not self.deterministic:  # Gumbel-max: a categorical sample from our own stream
+            logits = logits + self.rng.gumbel(size=logits.shape)
+        sensor = logits.argmax(axis=-1)
+        zeros = np.zeros(sensor.shape)
+        return zeros, zeros.copy(), sensor
+
+
+def experiment_config(episodes: int, slots: int, folder: Path) -> ExperimentConfig:
+    """BenchMARL's default experiment, with only the plumbing changed: our episode budget, CPU,
+    no video or wandb, and no evaluation of its own (ours scores the policy)."""
+    cfg = ExperimentConfig.get_from_yaml()
+    cfg.max_n_frames = episodes * slots
+    cfg.loggers, cfg.render, cfg.evaluation, cfg.create_json = ["csv"], False, False, False
+    cfg.save_folder, cfg.checkpoint_at_end = str(folder), False
+    return cfg
+
+
+def train_benchmarl(algo: str, scenario: Scenario, episodes: int, seed: int, folder: Path
+                    ) -> tuple[BenchMARLPolicy, list[dict[str, Any]]]:
+    """Train BenchMARL's ``algo`` (mappo or ippo, default hyperparameters, default MLP) on the
+    discrete variant of ``scenario`` for about ``episodes`` episodes (whole collected batches);
+    return the trained actor as our Policy and the training curve."""
+    if algo not in ALGORITHMS:
+        raise ValueError(f"algo = {algo!r}: expected one of {tuple(ALGORITHMS)}")
+    torch.manual_seed(seed)
+    curve = _TrainingCurve(scenario.episode_slots)
+    experiment = Experiment(task=uav_aoi_task(scenario),
+                            algorithm_config=ALGORITHMS[algo].get_from_yaml(),
+                            model_config=MlpConfig.get_from_yaml(),
+                            critic_model_config=MlpConfig.get_from_yaml(), seed=seed,
+                            config=experiment_config(episodes, scenario.episode_slots, folder),
+                            callbacks=[curve])
+    experiment.run()
+    actor = experiment.policy
+    torch.save(actor.state_dict(), folder / "benchmarl_policy.pt")
+    return BenchMARLPolicy(actor, algo), curve.rows
