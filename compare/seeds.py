@@ -23,14 +23,15 @@ with the policy's own randomness from seed ``k``; a controller that does not lea
 between runs only by that randomness (none for the deterministic ones). Methods are one
 registry, :data:`METHODS`.
 
-Layout of ``--out DIR``: ``plan.toml`` (as read), ``cells/METHOD__seed=K/`` (one finished run:
-provenance, ``metrics.csv`` and ``checkpoint.pt`` for learners, ``result.json`` last),
-``mfg_solution/`` (the MFG controller's solution), and the aggregate: ``seeds.csv`` (per run),
-``iqm.csv``, ``improvement.csv``, ``paired.csv``, ``marl_eval.json``, ``curves.csv``,
-``training_curves.png`` and ``report.md``. A run trains in ``cells/.METHOD__seed=K.training/``
-(checkpointed every ``checkpoint_every`` episodes and on Ctrl-C) and is renamed into place when
-its evaluation is written, so rerunning the same command resumes: finished runs are kept, an
-interrupted learner continues from its checkpoint.
+Layout of ``--out DIR``: ``plan.toml`` (as read), ``cells/METHOD__episodes=N__seed=K/`` (one
+finished run: provenance, ``metrics.csv`` and ``checkpoint.pt`` for learners, ``result.json``
+last), ``mfg_solution/`` (the MFG controller's solution), and the aggregate: ``seeds.csv`` (per
+run), ``iqm.csv``, ``improvement.csv``, ``paired.csv``, ``marl_eval.json``, ``curves.csv``,
+``training_curves.png`` and ``report.md``. A run trains in
+``cells/.METHOD__episodes=N__seed=K.training/`` (checkpointed every ``checkpoint_every``
+episodes and on Ctrl-C) and is renamed into place when its evaluation is written, so rerunning
+the same command resumes: finished runs are kept, an interrupted learner continues from its
+checkpoint.
 """
 
 from __future__ import annotations
@@ -49,6 +50,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 from compare.marl_eval import write_marl_eval
 from compare.stats import (
@@ -125,6 +127,11 @@ class Plan:
     train_episodes: int = 3000
     eval_episodes: int = 100
     per_method: tuple[tuple[str, int], ...] = ()
+    per_method_seeds: tuple[tuple[str, int], ...] = ()
+
+    def seeds_for(self, method: str) -> tuple[int, ...]:
+        """The first N of the plan's seeds where ``[budget.per_method_seeds]`` says N."""
+        return self.seeds[:dict(self.per_method_seeds).get(method, len(self.seeds))]
 
     def episodes_for(self, method: str) -> int:
         if METHODS[method].kind in ("heuristic", "mfg"):
@@ -150,6 +157,9 @@ class Plan:
                       methods=tuple(methods) if methods else self.methods)
         if train_episodes:  # one budget for every learner when it is given
             new = replace(new, per_method=())
+        if seeds:
+            new = replace(new, per_method_seeds=tuple((m, min(n, seeds))
+                                                      for m, n in new.per_method_seeds))
         return new
 
 
@@ -182,7 +192,8 @@ def load_plan(path: str | Path) -> Plan:
     for s in seeds:
         _int_at_least(where, "seeds[]", s, 0)
     budget = data.get("budget", {})
-    unknown_b = sorted(set(budget) - {"train_episodes", "eval_episodes", "per_method"})
+    unknown_b = sorted(set(budget) - {"train_episodes", "eval_episodes", "per_method",
+                                      "per_method_seeds"})
     if unknown_b:
         _fail(where, f"unknown key budget.{unknown_b[0]}")
     per_method = budget.get("per_method", {})
@@ -190,6 +201,13 @@ def load_plan(path: str | Path) -> Plan:
         if m not in METHODS:
             _fail(where, f"budget.per_method.{m}: not a method ({', '.join(METHODS)})")
         _int_at_least(where, f"budget.per_method.{m}", n, 1)
+    per_method_seeds = budget.get("per_method_seeds", {})
+    for m, n in per_method_seeds.items():
+        if m not in METHODS:
+            _fail(where, f"budget.per_method_seeds.{m}: not a method ({', '.join(METHODS)})")
+        if _int_at_least(where, f"budget.per_method_seeds.{m}", n, 1) > len(seeds):
+            _fail(where, f"budget.per_method_seeds.{m} = {n} is out of range: allowed [1,"
+                         f" {len(seeds)}] (the plan's seeds)")
     settings = data.get("set", {})
     if not isinstance(settings, dict):
         _fail(where, "set must be a table of scenario settings")
@@ -202,7 +220,8 @@ def load_plan(path: str | Path) -> Plan:
                                      budget.get("train_episodes", 3000), 1),
         eval_episodes=_int_at_least(where, "budget.eval_episodes",
                                     budget.get("eval_episodes", 100), 2),
-        per_method=tuple(sorted(per_method.items())))
+        per_method=tuple(sorted(per_method.items())),
+        per_method_seeds=tuple(sorted(per_method_seeds.items())))
     try:
         plan.scenario(plan.eval_seed)
     except UserInputError as exc:
@@ -216,7 +235,8 @@ def dumps_plan(plan: Plan) -> str:
                             "eval_seed": plan.eval_seed, "set": dict(plan.settings),
                             "budget": {"train_episodes": plan.train_episodes,
                                        "eval_episodes": plan.eval_episodes,
-                                       "per_method": dict(plan.per_method)}}
+                                       "per_method": dict(plan.per_method),
+                                       "per_method_seeds": dict(plan.per_method_seeds)}}
     return dumps_toml(data)
 
 
@@ -272,6 +292,7 @@ def _train_learner(method: Method, plan: Plan, name: str, seed: int, work: Path,
     from rl.train_run import make_trainer, resolve_configs
     from rl.training import train
 
+    torch.set_num_threads(1)  # as train-rl: faster for these small networks, and deterministic
     section = "madqn" if method.algo == "madqn" else "ppo"
     scenario, cfg = resolve_configs(method.algo, method.preset,
                                     {**dict(plan.settings), "seed": seed})
@@ -303,7 +324,7 @@ def _train_benchmarl(method: Method, plan: Plan, name: str, seed: int, work: Pat
 def run_cell(plan: Plan, name: str, seed: int, out: Path,
              log: Callable[[str], None] = print) -> dict[str, Any]:
     """Train and evaluate one (method, seed), or read it back if it is finished."""
-    final = out / CELLS / f"{name}__seed={seed}"
+    final = out / CELLS / f"{name}__episodes={plan.episodes_for(name)}__seed={seed}"
     if (final / RESULT).is_file():
         return read_json(final / RESULT, "run result", ("avg_aoi",))
     method = METHODS[name]
@@ -432,15 +453,17 @@ def write_aggregate(table: Table, out: Path, reference: Sequence[str] = ("greedy
                                              poi_rows))
     write_text(out / "paired.csv", _csv(("method", "minus", "mean_difference_s", "ci95_s"),
                                         paired_rows))
+    # marl-eval aggregates only equal numbers of runs: methods with fewer seeds stay out
     write_marl_eval(out / "marl_eval.json", plan.task, {
         m: {s: (r["avg_aoi"], r["trained_slots"]) for s, r in table.results[m].items()}
-        for m in methods})
+        for m in methods if len(table.results[m]) == len(plan.seeds)})
     curves = [[m, s, int(e), a] for m in methods for s, r in sorted(table.results[m].items())
               for e, a in r["curve"]]
     write_text(out / "curves.csv", _csv(("method", "seed", "episode", "train_avg_aoi"), curves))
     if curves:
         plot_curves(out / "training_curves.png", table)
-    return report_markdown(table, iqm_rows, poi_rows, paired_rows)
+    return (report_markdown(table, iqm_rows, poi_rows, paired_rows) + "\n"
+            + claims_markdown(table))
 
 
 def plot_curves(path: Path, table: Table) -> None:
@@ -503,6 +526,85 @@ def report_markdown(table: Table, iqm_rows, poi_rows, paired_rows) -> str:
     return "\n".join(lines) + "\n"
 
 
+@dataclass(frozen=True)
+class Claim:
+    """A paper's claim "method is ``paper`` below baseline" (a relative AoI reduction)."""
+
+    text: str
+    paper: float | None  # None: a row the paper lacks (our addition)
+    method: str
+    baseline: str
+
+
+CLAIMS: tuple[Claim, ...] = (
+    Claim("MF-HPPO below MADQN (abstract)", 0.45, "mfhppo", "madqn"),
+    Claim("MF-HPPO below random, RSTD (abstract)", 0.57, "mfhppo", "rstd"),
+    Claim("MF-HPPO below NAMAS", None, "mfhppo", "namas"),
+    Claim("MF-HPPO below circular max-weight", None, "mfhppo", "circular"),
+    Claim("MF-HPPO below greedy max-weight", None, "mfhppo", "greedy"),
+    Claim("MF-HPPO below the MFG controller", None, "mfhppo", "mfg"),
+    Claim("discrete variant: ours below BenchMARL MAPPO", None, "mfhppo-hover", "mappo"),
+    Claim("discrete variant: ours below BenchMARL IPPO", None, "mfhppo-hover", "ippo"),
+    Claim("discrete variant: ours below greedy (hovering)", None, "mfhppo-hover",
+          "greedy-hover"),
+)
+# What one scenario cannot test: the claims that need another grid (the command is given).
+NOT_TESTABLE = (
+    ("61% AoI drop from I = 1 to I = 30 UAVs, MF-HPPO (Fig. 3a); 37% for MADQN",
+     "needs the I grid: mfaoi-sweep experiments/fig3a_uavs.toml"),
+    ("J = 400, I = 20: MF-HPPO 38% / 33% / 17% below RSTD / NAMAS / MADQN (Fig. 3b)",
+     "needs J = 400: mfaoi-sweep experiments/fig3b_sensors.toml"),
+)
+CONVERGENCE_CLAIM = 200  # "converges within 200 iterations" (read as training episodes)
+
+
+def verdict(ci: Interval, paper: float | None) -> str:
+    """reproduced: the CI holds the paper's value; exceeded: the CI lies above it (the gap is
+    larger than claimed); refuted: below it. Our rows: whether the gap is significant."""
+    if paper is None:
+        if ci.low > 0:
+            return "lower AoI (significant)"
+        return "higher AoI (significant)" if ci.high < 0 else "level (CI holds 0)"
+    if ci.low <= paper <= ci.high:
+        return "reproduced"
+    return "exceeded" if ci.low > paper else "refuted"
+
+
+def claims_markdown(table: Table) -> str:
+    plan = table.plan
+    lines = ["## The paper's claims over seeds", "",
+             "Each claim is a relative reduction 1 − IQM(method) / IQM(baseline) of the"
+             " per-seed mean AoI, with a stratified-bootstrap 95% CI over both methods' seeds."
+             " Verdict: *reproduced* when the CI holds the paper's value, *exceeded* when it"
+             " lies above it (a larger gap than claimed), *refuted* when it lies below;"
+             " for the rows the paper lacks, whether the CI excludes 0.", "",
+             "| claim | paper | ours [95% CI] | seeds | verdict |", "|---|---|---|---|---|"]
+    for c in CLAIMS:
+        if c.method not in table.results or c.baseline not in table.results:
+            continue
+        a, b = table.scores(c.method), table.scores(c.baseline)
+        ci = reduction_interval(a, b)
+        paper = "—" if c.paper is None else f"{100 * c.paper:.0f}%"
+        lines.append(f"| {c.text} (`{c.method}` vs `{c.baseline}`) | {paper} |"
+                     f" {100 * ci.value:.1f}% [{100 * ci.low:.1f}, {100 * ci.high:.1f}] |"
+                     f" {len(a)} / {len(b)} | {verdict(ci, c.paper)} |")
+    curves = [r["curve"] for r in table.results.get("mfhppo", {}).values() if r["curve"]]
+    conv = np.array([convergence_episode(c) for c in curves])
+    if len(conv) and np.isfinite(conv).all():
+        ci = iqm_interval(conv)
+        budget = plan.episodes_for("mfhppo")
+        holds = ("reproduced" if ci.high <= CONVERGENCE_CLAIM else
+                 "refuted" if ci.low > CONVERGENCE_CLAIM else "undecided (CI holds 200)")
+        lines.append(f"| MF-HPPO converges within {CONVERGENCE_CLAIM} iterations (Fig. 4;"
+                     f" read as training episodes; episode after which the training AoI stays"
+                     f" within 5% of its final level, within a {budget}-episode run) | 200 |"
+                     f" IQM {ci.value:.0f} [{ci.low:.0f}, {ci.high:.0f}] episodes | {len(conv)}"
+                     f" | {holds} |")
+    for text, why in NOT_TESTABLE:
+        lines.append(f"| {text} | | not run: {why} | | not testable in this plan |")
+    return "\n".join(lines) + "\n"
+
+
 def environment_line() -> str:
     return (f"{platform.machine()} ({os.cpu_count()} CPUs), Python {platform.python_version()},"
             f" load {os.getloadavg()[0]:.2f} at the end")
@@ -512,7 +614,7 @@ def collect(plan: Plan, out: Path, log: Callable[[str], None] = print) -> Table:
     """Run (or read back) every (method, seed) of the plan, one at a time."""
     table = Table(plan)
     for name in plan.methods:
-        for seed in plan.seeds:
+        for seed in plan.seeds_for(name):
             table.results.setdefault(name, {})[seed] = run_cell(plan, name, seed, out, log)
     return table
 
@@ -562,9 +664,12 @@ def cmd_seeds(args) -> int:
         raise UserInputError(f"--out {str(out)!r} is not a seeds folder: choose another")
     if (out / "plan.toml").is_file():
         old = read_toml(out / "plan.toml")
-        if old.get("name") != plan.name or dict(old.get("set", {})) != dict(plan.settings):
+        same = (old.get("name") == plan.name and dict(old.get("set", {})) == dict(plan.settings)
+                and old.get("eval_seed") == plan.eval_seed
+                and old.get("budget", {}).get("eval_episodes") == plan.eval_episodes)
+        if not same:
             raise UserInputError(f"--out {str(out)!r} holds plan {old.get('name')!r} with other"
-                                 " settings: choose another folder")
+                                 " settings or evaluation episodes: choose another folder")
     with out_lock(out):
         print(run_plan(plan, out))
     return 0
