@@ -59,6 +59,7 @@ from compare.stats import (
     iqm_interval,
     mean_interval,
     probability_of_improvement,
+    stratified_bootstrap,
 )
 from mfg.runs.config import UserInputError, dumps_toml, from_mapping, read_toml
 from mfg.runs.results import (
@@ -384,16 +385,11 @@ class Table:
 
 def reduction_interval(a: np.ndarray, b: np.ndarray, seed: int = 0) -> Interval:
     """1 − IQM(a)/IQM(b) over seeds, stratified bootstrap 95% CI (both resampled)."""
-    from scipy import stats
+    def statistic(x: np.ndarray, y: np.ndarray) -> float:
+        return 1.0 - iqm(x) / iqm(y)
 
-    value = 1.0 - iqm(a) / iqm(b)
-    if np.ptp(a) == 0.0 and np.ptp(b) == 0.0:
-        return Interval(value, value, value)
-    res = stats.bootstrap((a.ravel(), b.ravel()), lambda x, y: 1.0 - iqm(x) / iqm(y),
-                          n_resamples=2000, paired=False, vectorized=False,
-                          method="percentile", rng=np.random.default_rng(seed))
-    return Interval(value, float(res.confidence_interval.low),
-                    float(res.confidence_interval.high))
+    low, high = stratified_bootstrap(statistic, [a.ravel(), b.ravel()], seed)
+    return Interval(statistic(a.ravel(), b.ravel()), low, high)
 
 
 def convergence_episode(curve: Sequence[Sequence[float]], tolerance: float = 0.05) -> float:

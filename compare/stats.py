@@ -54,13 +54,24 @@ def iqm(scores: np.ndarray) -> float:
     return float(stats.trim_mean(_as_matrix(scores).reshape(-1), 0.25))
 
 
-def _stratified_bootstrap(statistic, samples: list[np.ndarray], seed: int) -> tuple[float, float]:
-    """Percentile CI of ``statistic(*samples)``, each sample resampled on its own (strata)."""
-    if all(len(s) < 2 or np.ptp(s) == 0.0 for s in samples):
+
+def stratified_bootstrap(statistic, samples: list[np.ndarray], seed: int) -> tuple[float, float]:
+    """Percentile CI of ``statistic(*samples)``, each sample resampled on its own (strata). A
+    sample of one run (or of equal values) resamples to itself, so it is held fixed."""
+    varies = [k for k, s in enumerate(samples) if len(s) >= 2 and np.ptp(s) > 0.0]
+    if not varies:
         value = float(statistic(*samples))  # nothing to resample: the interval is a point
         return value, value
-    res = stats.bootstrap(samples, statistic, n_resamples=BOOTSTRAP_RESAMPLES, paired=False,
-                          vectorized=False, confidence_level=CONFIDENCE, method="percentile",
+
+    def on_resampled(*resampled: np.ndarray) -> float:
+        full = list(samples)
+        for k, r in zip(varies, resampled, strict=True):
+            full[k] = r
+        return statistic(*full)
+
+    res = stats.bootstrap([samples[k] for k in varies], on_resampled,
+                          n_resamples=BOOTSTRAP_RESAMPLES, paired=False, vectorized=False,
+                          confidence_level=CONFIDENCE, method="percentile",
                           rng=np.random.default_rng(seed))
     return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
@@ -74,7 +85,7 @@ def iqm_interval(scores: np.ndarray, seed: int = 0) -> Interval:
     def statistic(*cols: np.ndarray) -> float:
         return iqm(np.stack(cols, axis=1))
 
-    low, high = _stratified_bootstrap(statistic, columns, seed)
+    low, high = stratified_bootstrap(statistic, columns, seed)
     return Interval(iqm(m), low, high)
 
 
@@ -86,7 +97,7 @@ def mean_interval(scores: np.ndarray, seed: int = 0) -> Interval:
     def statistic(*cols: np.ndarray) -> float:
         return float(np.mean(np.stack(cols, axis=1)))
 
-    low, high = _stratified_bootstrap(statistic, columns, seed)
+    low, high = stratified_bootstrap(statistic, columns, seed)
     return Interval(float(m.mean()), low, high)
 
 
@@ -110,5 +121,5 @@ def probability_of_improvement(a: np.ndarray, b: np.ndarray, seed: int = 0) -> I
     def statistic(*cols: np.ndarray) -> float:
         return float(np.mean([_improvement(cols[k], cols[tasks + k]) for k in range(tasks)]))
 
-    low, high = _stratified_bootstrap(statistic, samples, seed)
+    low, high = stratified_bootstrap(statistic, samples, seed)
     return Interval(statistic(*samples), low, high)

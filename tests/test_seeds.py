@@ -31,6 +31,8 @@ episode_slots = 8
 [budget]
 train_episodes = 16
 eval_episodes = 6
+[budget.per_method_seeds]
+greedy-hover = 1
 """
 
 
@@ -53,17 +55,21 @@ def test_tiny_run_writes_the_iqm_table(tiny_run):
     rows = read_csv(out / "iqm.csv")
     assert [r["method"] for r in rows] == ["rstd", "greedy", "greedy-hover", "mfhppo"]
     for r in rows:
-        assert int(r["runs"]) == 2
+        assert int(r["runs"]) == (1 if r["method"] == "greedy-hover" else 2)
         lo, q, hi = float(r["iqm_low"]), float(r["iqm"]), float(r["iqm_high"])
         assert 0 < lo <= q <= hi
         per_seed = [float(v) for v in r["per_seed_means"].split()]
-        assert len(per_seed) == 2 and min(per_seed) - 1e-3 <= q <= max(per_seed) + 1e-3
+        assert len(per_seed) == int(r["runs"]) and min(per_seed) - 1e-3 <= q <= max(per_seed) + 1e-3
     by = {r["method"]: r for r in rows}
     assert int(by["mfhppo"]["train_episodes"]) == 16 and int(by["greedy"]["train_episodes"]) == 0
     # greedy is deterministic: no spread between runs
     assert float(by["greedy"]["iqm_low"]) == float(by["greedy"]["iqm_high"])
     report = (out / "report.md").read_text(encoding="utf-8")
     assert "| MF-HPPO (default) (`mfhppo`) | 2 | 16 |" in report
+    claim = next(line for line in report.splitlines()
+                 if line.startswith("| MF-HPPO below random, RSTD (abstract)"))
+    assert claim.split("|")[5].strip() in ("reproduced", "exceeded", "refuted")
+    assert "not testable in this plan" in report
     assert (out / "training_curves.png").stat().st_size > 0
     curves = read_csv(out / "curves.csv")
     assert {r["method"] for r in curves} == {"mfhppo"}
@@ -76,7 +82,7 @@ def test_tiny_run_writes_marl_eval_json(tiny_run):
     check_marl_eval(doc)
     (task, algos), = doc["mfaoi"].items()
     assert task == "uav_aoi_episode_slots=8_num_sensors=6_num_uavs=3"
-    assert list(algos) == ["rstd", "greedy", "greedy-hover", "mfhppo"]
+    assert list(algos) == ["rstd", "greedy", "mfhppo"]  # greedy-hover ran one seed only
     run = algos["mfhppo"]["seed_1"]
     assert set(run) == {"step_0", "absolute_metrics"}
     assert run["step_0"]["step_count"] == 16 * 8  # training episodes x slots
@@ -95,7 +101,7 @@ def test_tiny_run_writes_marl_eval_json(tiny_run):
 
 def test_rerun_resumes_without_retraining(tiny_run, capsys):
     plan, out = tiny_run
-    result = out / "cells" / "mfhppo__seed=0" / "result.json"
+    result = out / "cells" / "mfhppo__episodes=16__seed=0" / "result.json"
     before = result.stat().st_mtime_ns
     assert main(["seeds", str(plan), "--out", str(out)]) == 0
     assert result.stat().st_mtime_ns == before

@@ -54,6 +54,15 @@ def test_probability_of_improvement_counts_pairs_and_ties():
         probability_of_improvement(np.ones((3, 2)), np.ones((3, 1)))
 
 
+def test_a_single_run_is_held_fixed():
+    # one run of b (a method run with one seed): only a's runs are resampled
+    a, b = np.array([1.0, 2.0, 3.0, 4.0]), np.array([2.5])
+    p = probability_of_improvement(a, b)
+    assert p.value == pytest.approx(0.5)
+    assert 0.0 <= p.low < 0.5 < p.high <= 1.0
+    assert iqm_interval(b).low == iqm_interval(b).high == 2.5
+
+
 def test_bootstrap_is_reproducible():
     x = np.random.default_rng(3).normal(size=7)
     assert iqm_interval(x, seed=4) == iqm_interval(x, seed=4)
