@@ -615,15 +615,61 @@ def collect(plan: Plan, out: Path, log: Callable[[str], None] = print) -> Table:
     return table
 
 
-def run_plan(plan: Plan, out: Path, log: Callable[[str], None] = print) -> str:
+def budget_markdown(table: Table, command: str, wall: float) -> str:
+    """What made the page: command, budget per method, machine, and the time the runs took."""
+    plan = table.plan
+    train_s = sum(r["train_seconds"] for runs in table.results.values() for r in runs.values())
+    budgets = ", ".join(f"`{m}` {plan.episodes_for(m)} episodes × {len(table.results[m])}"
+                        f" seed{'s' if len(table.results[m]) > 1 else ''}"
+                        for m in plan.methods if m in table.results)
+    return (f"Made by `{command}`.\n\n"
+            f"Budget (training episodes × training seeds): {budgets}. The paper trains for"
+            " 3000 episodes.\n\n"
+            f"Machine: {environment_line()}, torch {torch.__version__}. Training (and the MFG"
+            f" solve) took {train_s / 60:.1f} min of wall time in all, summed over the runs"
+            f" (evaluations not included); this invocation {wall:.0f} s (finished runs are"
+            " read back, not redone).\n\n"
+            "marl-eval's protocol asks for 10× the evaluation episodes in `absolute_metrics`;"
+            " every run here is evaluated once, so they hold the same episodes as `step_0`."
+            " marl-eval aggregates higher-is-better: use `neg_avg_aoi`.\n")
+
+
+PUBLISHED = {"report.md": "{name}.md", "training_curves.png": "{name}_curves.png",
+             "seeds.csv": "{name}.csv", "iqm.csv": "{name}_iqm.csv",
+             "improvement.csv": "{name}_improvement.csv", "paired.csv": "{name}_paired.csv",
+             "curves.csv": "{name}_curves.csv", "marl_eval.json": "{name}_marl_eval.json"}
+
+
+def publish(out: Path, docs: Path, name: str) -> list[Path]:
+    """Copy the aggregate (not the runs) into ``docs`` as ``NAME.md`` and its files."""
+    docs.mkdir(parents=True, exist_ok=True)
+    written = []
+    for src, dst in PUBLISHED.items():
+        if not (out / src).is_file():
+            continue
+        text = (out / src).read_bytes()
+        if src == "report.md":
+            text = text.replace(b"](training_curves.png)",
+                                f"]({name}_curves.png)".encode())
+        target = docs / dst.format(name=name)
+        target.write_bytes(text)
+        written.append(target)
+    return written
+
+
+def run_plan(plan: Plan, out: Path, log: Callable[[str], None] = print,
+             command: str = "") -> str:
     """Every run of the plan, then the aggregate files; returns the report's Markdown."""
     out.mkdir(parents=True, exist_ok=True)
     write_text(out / "plan.toml", dumps_plan(plan))
     start = time.perf_counter()
     table = collect(plan, out, log)
-    text = write_aggregate(table, out)
-    wall = time.perf_counter() - start
-    text += (f"\nWall time of this invocation: {wall:.0f} s on {environment_line()}.\n")
+    body = write_aggregate(table, out)
+    head, _, rest = body.partition("\n\n")
+    figure = "\n![training curves](training_curves.png)\n" if (
+        out / "training_curves.png").is_file() else ""
+    text = (head + "\n\n" + budget_markdown(table, command, time.perf_counter() - start)
+            + "\n" + rest + figure)
     write_text(out / "report.md", text)
     return text
 
@@ -641,6 +687,8 @@ def add_seeds_parser(sub) -> None:
     p.add_argument("--eval-episodes", type=int, help="evaluation episodes (default: the plan's)")
     p.add_argument("--seeds", type=int, metavar="N", help="only the plan's first N seeds")
     p.add_argument("--methods", help="comma-separated subset of the plan's methods")
+    p.add_argument("--docs", metavar="DIR", help="also copy the report and its files (not the"
+                   " runs) into DIR as seeds_NAME.md, seeds_NAME_*.csv|png|json")
 
 
 def cmd_seeds(args) -> int:
@@ -666,6 +714,14 @@ def cmd_seeds(args) -> int:
         if not same:
             raise UserInputError(f"--out {str(out)!r} holds plan {old.get('name')!r} with other"
                                  " settings or evaluation episodes: choose another folder")
+    options = [(f"--{k.replace('_', '-')}", v) for k, v in vars(args).items()
+               if k in ("train_episodes", "eval_episodes", "seeds", "methods", "docs")
+               and v is not None]
+    command = " ".join(["mfaoi-compare seeds", args.plan, "--out", args.out,
+                        *(f"{k} {v}" for k, v in options)])
     with out_lock(out):
-        print(run_plan(plan, out))
+        print(run_plan(plan, out, command=command))
+        if args.docs:
+            for path in publish(out, Path(args.docs), f"seeds_{plan.name}"):
+                print(f"wrote {path}")
     return 0

@@ -99,13 +99,19 @@ def test_tiny_run_writes_marl_eval_json(tiny_run):
         check_marl_eval(bad)
 
 
-def test_rerun_resumes_without_retraining(tiny_run, capsys):
+def test_rerun_resumes_without_retraining_and_publishes(tiny_run, tmp_path, capsys):
     plan, out = tiny_run
     result = out / "cells" / "mfhppo__episodes=16__seed=0" / "result.json"
     before = result.stat().st_mtime_ns
-    assert main(["seeds", str(plan), "--out", str(out)]) == 0
+    docs = tmp_path / "docs"
+    assert main(["seeds", str(plan), "--out", str(out), "--docs", str(docs)]) == 0
     assert result.stat().st_mtime_ns == before
     assert "seed 0:" not in capsys.readouterr().out  # no run was redone
+    page = (docs / "seeds_tiny.md").read_text(encoding="utf-8")
+    assert "](seeds_tiny_curves.png)" in page and (docs / "seeds_tiny_curves.png").is_file()
+    assert "Made by `mfaoi-compare seeds" in page and "Budget (training episodes" in page
+    check_marl_eval(json.loads((docs / "seeds_tiny_marl_eval.json").read_text("utf-8")))
+    assert not (docs / "cells").exists()
 
 
 def test_every_run_sees_the_same_episodes():
