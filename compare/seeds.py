@@ -415,8 +415,11 @@ def _csv(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
     return buf.getvalue()
 
 
-def write_aggregate(table: Table, out: Path, reference: Sequence[str] = ("greedy", "madqn",
-                                                                         "rstd")) -> str:
+# The references each method is compared with: on the full task, and on the discrete variant.
+REFERENCES = {False: ("mfhppo", "madqn", "greedy", "rstd"), True: ("mfhppo-hover", "greedy-hover")}
+
+
+def write_aggregate(table: Table, out: Path) -> str:
     """Write the per-run CSV, the IQM table, the probabilities of improvement, the paired
     episode-level CIs, the marl-eval JSON and the training-curve figure; return report.md."""
     plan, methods = table.plan, [m for m in table.plan.methods if m in table.results]
@@ -434,11 +437,10 @@ def write_aggregate(table: Table, out: Path, reference: Sequence[str] = ("greedy
     write_text(out / "iqm.csv", _csv(("method", "runs", "train_episodes", "iqm", "iqm_low",
                                       "iqm_high", "mean", "mean_low", "mean_high",
                                       "per_seed_means"), iqm_rows))
-    refs = [r for r in reference if r in table.results]
     poi_rows, paired_rows = [], []
     for m in methods:
-        for r in refs:
-            if r == m:
+        for r in REFERENCES[METHODS[m].discrete]:
+            if r == m or r not in table.results:
                 continue
             p = probability_of_improvement(table.scores(m), table.scores(r))
             poi_rows.append([m, r, p.value, p.low, p.high])
