@@ -372,6 +372,7 @@ class Table:
     """Every finished run of a plan: ``aoi[method][seed]`` per-episode average AoI."""
 
     plan: Plan
+    out: Path
     results: dict[str, dict[int, dict[str, Any]]] = field(default_factory=dict)
 
     def scores(self, method: str) -> np.ndarray:
@@ -424,7 +425,7 @@ def write_aggregate(table: Table, out: Path) -> str:
     episode-level CIs, the marl-eval JSON and the training-curve figure; return report.md."""
     plan, methods = table.plan, [m for m in table.plan.methods if m in table.results]
     seeds_rows = [[m, s, r["train_episodes"], r["avg_aoi_mean"], r["avg_aoi_ci95"],
-                   r["train_seconds"]] for m in methods for s, r in
+                   run_seconds(out, m, r)] for m in methods for s, r in
                   sorted(table.results[m].items())]
     write_text(out / "seeds.csv", _csv(("method", "seed", "train_episodes", "avg_aoi_mean",
                                         "avg_aoi_ci95_episodes", "train_seconds"), seeds_rows))
@@ -610,27 +611,40 @@ def environment_line() -> str:
 
 def collect(plan: Plan, out: Path, log: Callable[[str], None] = print) -> Table:
     """Run (or read back) every (method, seed) of the plan, one at a time."""
-    table = Table(plan)
+    table = Table(plan, out)
     for name in plan.methods:
         for seed in plan.seeds_for(name):
             table.results.setdefault(name, {})[seed] = run_cell(plan, name, seed, out, log)
     return table
 
 
+def run_seconds(out: Path, method: str, result: dict[str, Any]) -> float:
+    """A run's training time over all its sessions: a resumed learner's iterations are summed
+    from its metrics.csv (``train_seconds`` is the last session's wall time only)."""
+    metrics = (out / CELLS / f"{method}__episodes={result['train_episodes']}__seed="
+               f"{result['seed']}" / "metrics.csv")
+    if METHODS[method].kind != "learner" or not metrics.is_file():
+        return float(result["train_seconds"])
+    rows = csv.DictReader(metrics.read_text(encoding="utf-8").splitlines())
+    return float(sum(float(r["seconds"]) for r in rows))
+
+
 def budget_markdown(table: Table, command: str, wall: float) -> str:
     """What made the page: command, budget per method, machine, and the time the runs took."""
     plan = table.plan
-    train_s = sum(r["train_seconds"] for runs in table.results.values() for r in runs.values())
+    train_s = sum(run_seconds(table.out, m, r) for m, runs in table.results.items()
+                  for r in runs.values())
     budgets = ", ".join(f"`{m}` {plan.episodes_for(m)} episodes × {len(table.results[m])}"
                         f" seed{'s' if len(table.results[m]) > 1 else ''}"
                         for m in plan.methods if m in table.results)
     return (f"Made by `{command}`.\n\n"
             f"Budget (training episodes × training seeds): {budgets}. The paper trains for"
             " 3000 episodes.\n\n"
-            f"Machine: {environment_line()}, torch {torch.__version__}. Training (and the MFG"
-            f" solve) took {train_s / 60:.1f} min of wall time in all, summed over the runs"
-            f" (evaluations not included); this invocation {wall:.0f} s (finished runs are"
-            " read back, not redone).\n\n"
+            f"Machine: {environment_line()}, torch {torch.__version__}. Training took"
+            f" {train_s / 60:.1f} min of wall time in all, summed over the runs (our learners'"
+            " iterations over every session of a resumed run, BenchMARL's runs and the MFG"
+            " solve; evaluations not included); this invocation"
+            f" {wall:.0f} s (finished runs are read back, not redone).\n\n"
             "marl-eval's protocol asks for 10× the evaluation episodes in `absolute_metrics`;"
             " every run here is evaluated once, so they hold the same episodes as `step_0`."
             " marl-eval aggregates higher-is-better: use `neg_avg_aoi`.\n")
