@@ -16,7 +16,8 @@ import time
 
 from mfg.system.scenario import Scenario
 from rl.evaluate import evaluate, mean_ci95
-from rl.heuristics import Announce, make_heuristic
+from rl.heuristics import Announce
+from rl.methods import make_heuristic
 
 UNIFORM = Scenario(num_uavs=20, num_sensors=100, area=1000.0)
 DEPOT = Scenario(num_uavs=20, num_sensors=100, area=1000.0, uav_start="depot")

@@ -33,7 +33,7 @@ import torch
 from mfg.runs.config import from_mapping, parse_overrides
 from mfg.system.scenario import Scenario
 from rl.evaluate import EvalResult, evaluate, mean_ci95
-from rl.heuristics import make_heuristic
+from rl.methods import make_heuristic
 from rl.train_run import make_trainer, resolve_configs
 
 SCENARIOS = {

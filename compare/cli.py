@@ -43,8 +43,9 @@ from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.eval_files import print_evaluation, write_evaluation
 from rl.evaluate import evaluate
-from rl.heuristics import HEURISTICS, HeuristicConfig, make_heuristic
+from rl.heuristics import HeuristicConfig
 from rl.memory import check_evaluation_memory
+from rl.methods import HEURISTICS, make_heuristic
 
 PROG = "mfaoi-compare"
 

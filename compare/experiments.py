@@ -36,25 +36,17 @@ from pathlib import Path
 from typing import Any
 
 from mfg.runs.config import UserInputError, flatten, read_toml
-from rl.heuristics import HEURISTICS
+from rl.methods import METHODS, SECTION_METHODS, SECTIONS, Kind, Learner
 
-LEARNERS = ("mfhppo", "mfhppo-nolstm", "ppo", "madqn")
-MFG_METHODS = ("mfg",)
-METHODS = HEURISTICS + LEARNERS + MFG_METHODS
 FIGURES = ("aoi_vs", "learning_curves", "trajectories", "density", "price_of_anarchy",
            "consistency")
 CELL_PLACEHOLDER = "{cell}"
-# The ``--set`` sections (``NAME.key``) and the methods whose commands read them: a heuristic
-# reads ``heuristics.*`` (train-rl --algo NAME), a PPO learner ``ppo.*``, MADQN ``madqn.*``, the
-# MFG method ``solver.*`` (solve-mfg, then evaluate-mfg). Any other section in a cell would
-# make its command fail (or, for a learner's ``heuristics.*``, be silently dropped), so
-# :func:`check_settings` refuses it before any cell runs.
-SECTION_METHODS: dict[str, tuple[str, ...]] = {
-    "heuristics": HEURISTICS,
-    "ppo": tuple(m for m in LEARNERS if m != "madqn"),
-    "madqn": ("madqn",),
-    "solver": MFG_METHODS,
-}
+# The ``--set`` sections (``NAME.key``) and the methods whose commands read them come from the
+# registry (rl.methods.SECTION_METHODS): a heuristic reads ``heuristics.*`` (train-rl --algo
+# NAME), a PPO learner ``ppo.*``, MADQN ``madqn.*``, the MFG method ``solver.*`` (solve-mfg,
+# then evaluate-mfg). Any other section in a cell would make its command fail (or, for a
+# learner's ``heuristics.*``, be silently dropped), so :func:`check_settings` refuses it before
+# any cell runs.
 
 
 @dataclass(frozen=True)
@@ -186,18 +178,12 @@ def load_experiment(path: str | Path) -> Experiment:
 def check_settings(exp: Experiment, where: str) -> None:
     """Every grid point's settings must be valid before any cell runs (one-line error)."""
     from mfg.runs.config import load_with_sections
-    from mfg.solver_config import SolverConfig
     from mfg.system.scenario import Scenario
-    from rl.heuristics import HeuristicConfig
-    from rl.train_config import DQNConfig, PPOConfig
 
-    sections = {"heuristics": HeuristicConfig, "solver": SolverConfig, "ppo": PPOConfig,
-                "madqn": DQNConfig}
-    assert set(sections) == set(SECTION_METHODS)
     check_sections(exp, where)
     for point in {c.settings for c in exp.cells()}:
         try:
-            load_with_sections(Scenario, sections, None,
+            load_with_sections(Scenario, SECTIONS, None,
                                [f"{k}={_fmt(v)}" for k, v in point])
         except UserInputError as exc:
             raise UserInputError(f"{where}: {exc}") from None
@@ -208,8 +194,6 @@ def check_sections(exp: Experiment, where: str) -> None:
     whose method does not read it, and a ``ppo.*`` switch that contradicts the PPO variant
     (``ppo.use_lstm = true`` for ``mfhppo-nolstm``): one line naming the file and the key,
     before any cell runs, instead of the cell failing when it runs."""
-    from rl.train_config import PPO_ALGOS
-
     origin = {k: "set" for k, _ in exp.settings} | {k: "grid" for k, _ in exp.grid}
     for cell in exp.cells():
         for key, value in cell.settings:
@@ -222,7 +206,8 @@ def check_sections(exp: Experiment, where: str) -> None:
                     f"{where}: {origin[key]} key {key!r} does not apply to method"
                     f" {cell.method!r} ({section}.* is read only by {', '.join(users)}):"
                     " drop the key, or put that method in an experiment file of its own")
-            fixed = PPO_ALGOS.get(cell.method, {}) if section == "ppo" else {}
+            method = METHODS[cell.method]
+            fixed = method.fixed if isinstance(method, Learner) else {}
             if name in fixed and _fmt(value).lower() != _fmt(fixed[name]).lower():
                 raise UserInputError(
                     f"{where}: {origin[key]} key {key!r} = {value!r} contradicts method"
@@ -239,9 +224,10 @@ def cell_commands(cell: Cell, budget: Budget) -> list[list[str]]:
     sets = [a for k, v in cell.settings for a in ("--set", f"{k}={_fmt(v)}")]
     common = [*sets, "--seed", str(cell.seed), "--no-progress"]
     evaluate = ["--eval-episodes", str(budget.eval_episodes), "--out", f"{CELL_PLACEHOLDER}/run"]
-    if cell.method in HEURISTICS:
+    kind = METHODS[cell.method].kind
+    if kind is Kind.HEURISTIC:
         return [[*module_command("rl.cli"), "--algo", cell.method, *common, *evaluate]]
-    if cell.method in LEARNERS:
+    if kind is Kind.LEARNER:
         return [[*module_command("rl.cli"), "--algo", cell.method, *common,
                  "--episodes", str(budget.train_episodes), *evaluate]]
     solution = f"{CELL_PLACEHOLDER}/solution"

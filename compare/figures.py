@@ -184,16 +184,17 @@ def cell_configs(r: CellResult):
 def load_controller(r: CellResult):
     """The policy a cell trained or solved, and the scenario it acts in."""
     from compare.mfg_policy import MFGPolicy, load_solution
-    from rl.heuristics import HEURISTICS, make_heuristic
+    from rl.methods import METHODS, Kind, make_heuristic
 
-    scenario, parts = cell_configs(r) if r.method in HEURISTICS + ("mfg",) else (None, None)
-    if r.method in HEURISTICS:
+    kind = METHODS[r.method].kind
+    if kind is Kind.LEARNER:
+        from rl.learned import load_policy
+
+        return load_policy(r.run)
+    scenario, parts = cell_configs(r)
+    if kind is Kind.HEURISTIC:
         return make_heuristic(r.method, parts["heuristics"]), scenario
-    if r.method == "mfg":
-        return MFGPolicy(load_solution(r.solution)), scenario
-    from rl.learned import load_policy
-
-    return load_policy(r.run)
+    return MFGPolicy(load_solution(r.solution)), scenario
 
 
 def render_trajectories(exp: Experiment, rows: list[CellResult], out: Path) -> str:

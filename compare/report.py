@@ -21,8 +21,6 @@ from pathlib import Path
 
 from compare import figures
 from compare.experiments import (
-    LEARNERS,
-    METHODS,
     Budget,
     Experiment,
     dumps_experiment,
@@ -31,6 +29,7 @@ from compare.experiments import (
 from compare.figures import CellResult
 from mfg.runs.config import UserInputError
 from mfg.runs.results import check_out_path, package_versions, write_text
+from rl.methods import LEARNERS, METHODS
 
 PRESETS = {
     # name: (train episodes, eval episodes, number of seeds); None keeps the file's value

@@ -63,7 +63,7 @@ from compare.experiments import (
 from mfg.runs.commandline import Parser, run_command
 from mfg.runs.config import UserInputError
 from mfg.runs.results import package_versions, write_json, write_text
-from rl.heuristics import HEURISTICS
+from rl.methods import METHODS, Kind
 
 PROG = "mfaoi-sweep"
 BACKENDS = ("local", "ray")
@@ -111,7 +111,8 @@ def plan(experiment: Experiment, budget: Budget, cpus: float = 1.0, gpus: float 
     jobs = []
     for cell in experiment.cells():
         commands = tuple(tuple(_portable(argv)) for argv in cell_commands(cell, budget))
-        jobs.append(Job(cell, budget, commands, cpus, 0.0 if cell.method in HEURISTICS else gpus))
+        heuristic = METHODS[cell.method].kind is Kind.HEURISTIC  # no network: no GPU
+        jobs.append(Job(cell, budget, commands, cpus, 0.0 if heuristic else gpus))
     return jobs
 
 

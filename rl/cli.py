@@ -25,12 +25,12 @@ from mfg.runs.results import check_out_dir, check_out_path, out_lock, results_di
 from mfg.system.scenario import Scenario
 from rl.eval_files import print_evaluation, write_evaluation
 from rl.evaluate import evaluate
-from rl.heuristics import HEURISTICS, HeuristicConfig, make_heuristic
+from rl.heuristics import HeuristicConfig
 from rl.memory import check_evaluation_memory
-from rl.train_config import PPO_ALGOS, PRESETS, DQNConfig, PPOConfig
+from rl.methods import HEURISTICS, LEARNERS, make_heuristic
+from rl.train_config import PRESETS, DQNConfig, PPOConfig
 
 SECTIONS = {"heuristics": HeuristicConfig}
-LEARNERS = (*PPO_ALGOS, "madqn")
 ALGOS = (*HEURISTICS, *LEARNERS)
 
 

@@ -229,22 +229,3 @@ class Announce:
                                      self.speed_frac * core.scenario.v_max)
         return heading, speed, sensor
 
-
-HEURISTICS = ("rstd", "namas", "greedy", "circular", "announce")
-
-
-def make_heuristic(name: str, cfg: HeuristicConfig | None = None):
-    """The heuristic policy of that name with its parameters from ``cfg``."""
-    cfg = cfg or HeuristicConfig()
-    match name:
-        case "rstd":
-            return RSTD()
-        case "namas":
-            return NAMAS(cfg.namas_radius)
-        case "greedy":
-            return Greedy(cfg.greedy_speed_levels)
-        case "circular":
-            return Circular(cfg.circle_radius_frac, cfg.circle_speed_frac)
-        case "announce":
-            return Announce(cfg.announce_rounds, cfg.announce_speed_frac)
-    raise ValueError(f"unknown heuristic {name!r}: expected one of {', '.join(HEURISTICS)}")

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import copy
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -260,6 +261,42 @@ class DQNTrainer:
         self.episodes_done, self.iteration, self.grad_steps, self.slots = (
             int(v) for v in s["counters"])
 
-    def policy(self, name: str = "madqn") -> Any:
-        from rl.learned import DQNPolicy
+    def weights(self) -> dict[str, Any]:
+        """The online Q-network's weights (what ``policy.pt`` stores)."""
+        return self.q.state_dict()
+
+    def policy(self, name: str = "madqn") -> DQNPolicy:
+        """The greedy policy of the current Q-network."""
         return DQNPolicy(self.q, self.motion, name)
+
+
+class DQNPolicy:
+    """MADQN acting greedily: the Q-network (sensor-centric shared or per-agent flat, see the
+    module doc) chooses each UAV's sensor, the UAVs fly their circles."""
+
+    def __init__(self, q: nn.Module, motion: CircularMotion, name: str = "madqn") -> None:
+        self.q, self.motion, self.name = q, motion, name
+
+    def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        self.motion.reset(core)
+
+    @torch.no_grad()
+    def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        sensor = self.q(observe(core, self.q)).argmax(-1).T.numpy()
+        heading, speed = self.motion.velocity(core)
+        return heading, speed, sensor
+
+
+def restore_policy(name: str, scenario: Scenario, config: Mapping[str, Any],
+                   weights: Mapping[str, Any], deterministic: bool | None = None) -> DQNPolicy:
+    """The greedy policy saved in a ``policy.pt`` (its config mapping and Q weights); a
+    greedy policy has no sampling, so ``deterministic`` does not apply."""
+    from mfg.runs.config import from_mapping
+
+    config = dict(config)
+    if "arch" not in config:  # saved before the sensor-centric MADQN: the paper's design
+        config.update(arch="flat", reward="team", double=False)
+    cfg = from_mapping(DQNConfig, config)
+    q = build_qnet(scenario, cfg)
+    q.load_state_dict(weights)
+    return DQNPolicy(q, CircularMotion(cfg.circle_radius_frac, cfg.circle_speed_frac), name)

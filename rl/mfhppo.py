@@ -21,6 +21,7 @@ One iteration, top to bottom (CleanRL ``ppo_continuous_action.py`` style):
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -305,6 +306,46 @@ class PPOTrainer:
         torch.set_rng_state(s["torch_rng"])
         self.episodes_done, self.iteration = s["episodes_done"], s["iteration"]
 
-    def policy(self, name: str = "mfhppo") -> Any:
-        from rl.learned import PPOPolicy
+    def weights(self) -> dict[str, Any]:
+        """The actor-critic's weights (what ``policy.pt`` stores)."""
+        return self.net.state_dict()
+
+    def policy(self, name: str = "mfhppo") -> PPOPolicy:
+        """The current network as a policy, sampling unless ``deterministic_eval``."""
         return PPOPolicy(self.net, self.cfg, self.cfg.deterministic_eval, name)
+
+
+class PPOPolicy:
+    """MF-HPPO / PPO acting for every UAV of a SwarmCore batch (:func:`act`, the trainer's own
+    decision step); keeps the LSTM state between slots and resets it at each episode start."""
+
+    def __init__(self, net: torch.nn.Module, cfg: PPOConfig, deterministic: bool = True,
+                 name: str = "mfhppo") -> None:
+        self.net, self.cfg, self.deterministic, self.name = net, cfg, deterministic, name
+        self._state = None
+        self._gen = torch.Generator()
+
+    def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        self._state = self.net.initial_state(core.batch_size)
+        self._gen.manual_seed(int(rng.integers(0, 2**62)))
+
+    @torch.no_grad()
+    def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if self._state is None or self._state[0].shape[1] != core.batch_size:
+            raise RuntimeError("call reset(core, rng) at the start of each episode")
+        step = act(self.net, core, self.cfg, self._state, self._gen, self.deterministic)
+        self._state = step["state"]
+        return step["action"]
+
+
+def restore_policy(name: str, scenario: Scenario, config: Mapping[str, Any],
+                   weights: Mapping[str, Any], deterministic: bool | None = None) -> PPOPolicy:
+    """The policy saved in a ``policy.pt`` (its config mapping and network weights);
+    ``deterministic`` overrides the config's ``deterministic_eval`` when given."""
+    from mfg.runs.config import from_mapping
+
+    cfg = from_mapping(PPOConfig, config)
+    net = build_network(scenario, cfg)
+    net.load_state_dict(weights)
+    det = cfg.deterministic_eval if deterministic is None else deterministic
+    return PPOPolicy(net, cfg, det, name)

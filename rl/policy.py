@@ -1,9 +1,12 @@
-"""The policy interface every controller implements (heuristics, MF-HPPO, MADQN, the MFG policy):
-one object acting for all UAVs of B batched episodes at once."""
+"""The two interfaces of the swarm's methods: a :class:`Policy` (every controller: heuristics,
+MF-HPPO, MADQN, the MFG policy) acts for all UAVs of B batched episodes at once; a
+:class:`Trainer` (every learner: :class:`rl.mfhppo.PPOTrainer`, :class:`rl.madqn.DQNTrainer`)
+is what the training driver :func:`rl.training.train` runs and checkpoints. The registry of
+methods is :mod:`rl.methods`."""
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -23,3 +26,26 @@ class Policy(Protocol):
     def reset(self, core: SwarmCore, rng: np.random.Generator) -> None: ...
 
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
+
+
+class Trainer(Protocol):
+    """A learner as the training driver sees it: one ``iterate()`` is a rollout and an
+    update of ``episodes_per_iteration`` episodes and returns that iteration's metrics row;
+    ``state_dict``/``load_state_dict`` hold everything a resumed run needs (plain data and
+    tensors only, so a checkpoint loads with ``weights_only=True``); ``weights`` are the
+    trained network's, what ``policy.pt`` stores; ``policy`` acts with them."""
+
+    episodes_done: int
+
+    @property
+    def episodes_per_iteration(self) -> int: ...
+
+    def iterate(self) -> dict[str, Any]: ...
+
+    def state_dict(self) -> dict[str, Any]: ...
+
+    def load_state_dict(self, state: dict[str, Any]) -> None: ...
+
+    def weights(self) -> dict[str, Any]: ...
+
+    def policy(self, name: str) -> Policy: ...

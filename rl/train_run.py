@@ -33,15 +33,16 @@ from mfg.runs.results import (
     write_provenance,
 )
 from mfg.system.scenario import Scenario
+from rl.checkpoint import save_checkpoint
 from rl.eval_files import print_evaluation, write_evaluation
 from rl.evaluate import evaluate
+from rl.learned import POLICY_FILE
 from rl.memory import check_training_memory
+from rl.methods import LEARNERS, learner
 from rl.plots import plot_learning_curve
-from rl.train_config import PAPER_EPISODES, PPO_ALGOS, DQNConfig, PPOConfig, resolve
+from rl.policy import Trainer
+from rl.train_config import PAPER_EPISODES, resolve
 from rl.training import CHECKPOINT, train
-
-LEARNERS = (*PPO_ALGOS, "madqn")
-POLICY_FILE = "policy.pt"
 
 
 def work_dir(out: Path) -> Path:
@@ -50,45 +51,36 @@ def work_dir(out: Path) -> Path:
 
 def resolve_configs(algo: str, preset: str, data: dict[str, Any]) -> tuple[Scenario, Any]:
     """(scenario, learner config) from the merged file + --set mapping."""
+    method = learner(algo)
     data = dict(data)
-    section = "madqn" if algo == "madqn" else "ppo"
-    other = "ppo" if section == "madqn" else "madqn"
-    if other in data:
-        raise UserInputError(f"[{other}] settings do not apply to --algo {algo}")
+    for other in {m.section for m in map(learner, LEARNERS)} - {method.section}:
+        if other in data:
+            raise UserInputError(f"[{other}] settings do not apply to --algo {algo}")
     data.pop("heuristics", None)
-    table = data.pop(section, {})
+    table = data.pop(method.section, {})
     if not isinstance(table, dict):
-        raise UserInputError(f"{section} must be a table of settings, got {table!r}")
+        raise UserInputError(f"{method.section} must be a table of settings, got {table!r}")
     scenario = from_mapping(Scenario, data)
-    if section == "madqn":
-        if preset != "default":
-            raise UserInputError(f"--preset {preset} applies to the PPO learners only")
-        cfg = from_mapping(DQNConfig, table, prefix="madqn.")
-    else:
-        fixed = PPO_ALGOS[algo]
-        for key, value in fixed.items():
-            if key in table and str(table[key]).lower() != str(value).lower():
-                raise UserInputError(f"ppo.{key} = {table[key]!r} contradicts --algo {algo}"
-                                     f" (which sets {key} = {str(value).lower()})")
-        table = {k: v for k, v in table.items() if k not in fixed}
-        cfg = resolve(PPOConfig, preset, fixed, table, prefix="ppo.")
-        cfg.check_scenario(scenario.episode_slots)
+    if preset != "default" and not method.presets:
+        raise UserInputError(f"--preset {preset} applies to the PPO learners only")
+    for key, value in method.fixed.items():
+        if key in table and str(table[key]).lower() != str(value).lower():
+            raise UserInputError(f"{method.section}.{key} = {table[key]!r} contradicts --algo"
+                                 f" {algo} (which sets {key} = {str(value).lower()})")
+    table = {k: v for k, v in table.items() if k not in method.fixed}
+    cfg = resolve(method.config, preset, method.fixed, table, prefix=f"{method.section}.")
+    if method.check_scenario is not None:
+        method.check_scenario(cfg, scenario)
     return scenario, cfg
 
 
-def make_trainer(algo: str, scenario: Scenario, cfg: Any, episodes: int) -> Any:
-    if algo == "madqn":
-        from rl.madqn import DQNTrainer
-        return DQNTrainer(scenario, cfg, scenario.seed, episodes)
-    from rl.mfhppo import PPOTrainer
-    return PPOTrainer(scenario, cfg, scenario.seed)
+def make_trainer(algo: str, scenario: Scenario, cfg: Any, episodes: int) -> Trainer:
+    return learner(algo).make_trainer(scenario, cfg, episodes)
 
 
-def save_policy(path: Path, algo: str, scenario: Scenario, cfg: Any, trainer: Any) -> None:
-    from rl.checkpoint import save_checkpoint
-    net = trainer.q if algo == "madqn" else trainer.net
+def save_policy(path: Path, algo: str, scenario: Scenario, cfg: Any, trainer: Trainer) -> None:
     save_checkpoint(path, {"algo": algo, "scenario": to_mapping(scenario),
-                           "config": to_mapping(cfg), "weights": net.state_dict()})
+                           "config": to_mapping(cfg), "weights": trainer.weights()})
 
 
 def train_learner(args: argparse.Namespace) -> int:
@@ -133,8 +125,7 @@ def train_learner(args: argparse.Namespace) -> int:
         episodes = args.episodes if args.episodes is not None else PAPER_EPISODES
         eval_episodes = args.eval_episodes
         remove_results_folder(work)  # only a folder this tool wrote
-        section = "madqn" if args.algo == "madqn" else "ppo"
-        config = {**to_mapping(scenario), section: to_mapping(cfg)}
+        config = {**to_mapping(scenario), learner(args.algo).section: to_mapping(cfg)}
         write_provenance(work, config, scenario.seed)
         write_json(work / "run.json", {"algo": args.algo, "preset": args.preset,
                                        "episodes": episodes, "eval_episodes": eval_episodes})

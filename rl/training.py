@@ -2,8 +2,9 @@
 per-iteration metrics CSV, a progress bar with the running average AoI, TensorBoard when it is
 installed, atomic checkpoints every K episodes and on Ctrl-C, and resuming from them.
 
-A learner (``PPOTrainer``, ``DQNTrainer``) provides ``iterate() -> dict`` (one metrics row),
-``episodes_done``, ``episodes_per_iteration``, ``state_dict()`` and ``load_state_dict()``.
+A learner is a :class:`rl.policy.Trainer` (``PPOTrainer``, ``DQNTrainer``): ``iterate() ->
+dict`` (one metrics row), ``episodes_done``, ``episodes_per_iteration``, ``state_dict()`` and
+``load_state_dict()``.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from tqdm import tqdm
 
 from mfg.runs.results import write_text
 from rl.checkpoint import load_checkpoint, save_checkpoint
+from rl.policy import Trainer
 
 CHECKPOINT = "checkpoint.pt"
 METRICS = "metrics.csv"
@@ -58,7 +60,7 @@ class _StopFlag:
         self.requested = True
 
 
-def train(trainer: Any, episodes: int, folder: Path, *, checkpoint_every: int,
+def train(trainer: Trainer, episodes: int, folder: Path, *, checkpoint_every: int,
           resume: bool, progress: bool = True,
           on_row: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
     """Train until ``episodes`` episodes; returns all metrics rows. Raises KeyboardInterrupt

@@ -9,14 +9,13 @@ from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.evaluate import evaluate, mean_ci95
 from rl.heuristics import (
-    HEURISTICS,
     NAMAS,
     Announce,
     Circular,
     HeuristicConfig,
     announce_schedule,
-    make_heuristic,
 )
+from rl.methods import HEURISTICS, make_heuristic
 
 SC = Scenario(num_uavs=6, num_sensors=25, area=600.0, episode_slots=20)
 

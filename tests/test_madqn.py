@@ -12,8 +12,8 @@ from mfg.runs.config import to_mapping
 from mfg.system.scenario import Scenario
 from rl.checkpoint import save_checkpoint
 from rl.core import SwarmCore
-from rl.learned import DQNPolicy, load_policy
-from rl.madqn import DQNTrainer, SensorQNet, build_qnet, observe
+from rl.learned import load_policy
+from rl.madqn import DQNPolicy, DQNTrainer, SensorQNet, build_qnet, observe
 from rl.networks import AgentMLP
 from rl.sensor_obs import CONTEXT_FEATURES, SENSOR_FEATURES, obs_size
 from rl.train_config import DQNConfig

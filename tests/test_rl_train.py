@@ -10,8 +10,9 @@ import torch
 
 from mfg.system.scenario import Scenario
 from rl.evaluate import evaluate, mean_ci95
-from rl.heuristics import NAMAS, make_heuristic
+from rl.heuristics import NAMAS
 from rl.madqn import DQNTrainer
+from rl.methods import make_heuristic
 from rl.mfhppo import PPOTrainer
 from rl.train_config import DQNConfig, PPOConfig
 

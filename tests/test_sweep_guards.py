@@ -58,7 +58,7 @@ def test_section_keys_for_their_own_methods_are_accepted(tmp_path):
                           (["mfg"], '"solver.n" = 64'),
                           (["mfhppo"], '"ppo.use_lstm" = true')):  # restates mfhppo's own
         assert load_experiment(experiment_file(tmp_path, methods, line)).methods == tuple(methods)
-    from compare.experiments import SECTION_METHODS
+    from rl.methods import SECTION_METHODS
 
     assert set(SECTION_METHODS) == {"heuristics", "ppo", "madqn", "solver"}
 
