@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 from compare.experiments import load_experiment
-from compare.sweep import main as sweep_main
+from compare.sweep.cli import main as sweep_main
 
 TINY = Path(__file__).resolve().parents[1] / "experiments" / "tiny.toml"
 CELLS = len(load_experiment(TINY).cells())

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
 import platform
 import shlex
@@ -27,6 +26,9 @@ from compare.experiments import (
     load_experiment,
 )
 from compare.figures import CellResult
+from compare.sweep import inspect_cell, open_sweep, plan, run_sweep
+from compare.sweep.folder import SweepDir
+from compare.sweep.runner import RunOptions, sweep_command
 from mfg.runs.config import UserInputError
 from mfg.runs.results import check_out_path, package_versions, write_text
 from rl.methods import LEARNERS, METHODS
@@ -115,35 +117,32 @@ def resolve_budget(args: argparse.Namespace, exp: Experiment) -> tuple[Budget, t
 
 
 def run_cells(exp: Experiment, runs: Path, workers: int) -> None:
-    """Run the experiment's missing cells through the sweep runner (finished ones are kept)."""
-    from compare import sweep
-
+    """Run the experiment's missing cells through the sweep runner (finished ones are kept);
+    a cell that fails is recorded by the sweep and left out of the page."""
     folder = runs / exp.name
     runs.mkdir(parents=True, exist_ok=True)
     # The experiment exactly as this report asks for it; kept in the sweep folder afterwards.
     spec = runs / f".{exp.name}.requested.toml"
     write_text(spec, dumps_experiment(exp))
+    options = RunOptions(workers=workers)
     try:
-        code = sweep.main([str(spec), "--out", str(folder), "--workers", str(workers)])
+        run_sweep(open_sweep(spec, folder), options, sweep_command(spec, folder, options))
     finally:
         if folder.is_dir():
             os.replace(spec, folder / "requested.toml")
-    if code == 2:
-        raise UserInputError(f"the sweep of {exp.name} refused its input (see above)")
-    if code == 130:
-        raise KeyboardInterrupt
 
 
 def collect(exp: Experiment, sweep_dir: Path) -> list[CellResult]:
-    """The finished cells of an experiment (a cell without a readable summary is left out)."""
+    """The finished cells of an experiment, judged by the sweep's own test
+    (:func:`compare.sweep.inspect_cell`: marker, files, commands of this budget, summary)."""
+    folder = SweepDir(sweep_dir)
     out = []
-    for cell in exp.cells():
-        folder = sweep_dir / "cells" / cell.key
-        summary = folder / "run" / "summary.json"
-        if not (folder / "cell.json").is_file() or not summary.is_file():
-            continue
-        out.append(CellResult(method=cell.method, settings=dict(cell.settings), seed=cell.seed,
-                              folder=folder, summary=json.loads(summary.read_text())))
+    for job in plan(exp, exp.budget):
+        state = inspect_cell(folder.cell(job.key), job)
+        if state.valid:
+            out.append(CellResult(method=job.cell.method, settings=dict(job.cell.settings),
+                                  seed=job.cell.seed, folder=folder.cell(job.key),
+                                  summary=state.summary))
     return out
 
 

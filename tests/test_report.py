@@ -91,7 +91,7 @@ def test_unusable_places_and_invalid_grids_exit_2_and_write_nothing(tmp_path, ca
                  "--out", str(tmp_path / "o")]) == 2
     assert "num_uavs = 0 is out of range: allowed [1, 100000]" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml"]
-    from compare.sweep import main as sweep_main
+    from compare.sweep.cli import main as sweep_main
     from rl.cli import main as train_main
 
     other = tmp_path / "not_a_sweep"

@@ -15,15 +15,21 @@ from pathlib import Path
 
 import pytest
 
-from compare import sweep
 from compare.experiments import cell_commands, load_experiment
+from compare.sweep import planning
+from compare.sweep.cells import inspect_cell
+from compare.sweep.cli import main as sweep_main
+from compare.sweep.folder import SweepDir
+from compare.sweep.hashing import file_sha256, grid_sha256
+from compare.sweep.planning import concrete, plan
+from compare.sweep.table import METRICS, table
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "experiments" / "tiny.toml"
-METRIC_COLUMNS = ("experiment", "method", "num_uavs", "seed", "status", *sweep.METRICS)
+METRIC_COLUMNS = ("experiment", "method", "num_uavs", "seed", "status", *METRICS)
 
 # The local run happens in a fresh interpreter so that it can report what it imported.
-_REPORT_IMPORTS = ("import json, sys; from compare.sweep import main; rc = main(sys.argv[1:]);"
+_REPORT_IMPORTS = ("import json, sys; from compare.sweep.cli import main; rc = main(sys.argv[1:]);"
                    " print(json.dumps({'rc': rc, 'ray': 'ray' in sys.modules}))")
 
 
@@ -69,13 +75,13 @@ def test_local_sweep_merges_every_cell_without_importing_ray(local_sweep):
         assert r["status"] == "done" and r["error"] == ""
         assert r["num_sensors"] == 8 and r["episode_slots"] == 10 and r["seed"] == 0
         summary = json.loads((out / r["folder"] / "run" / "summary.json").read_text())
-        assert {m: r[m] for m in sweep.METRICS} == {m: summary[m] for m in sweep.METRICS}
+        assert {m: r[m] for m in METRICS} == {m: summary[m] for m in METRICS}
         assert r["episodes"] == 6 and r["wall_time_s"] > 0
         marker = json.loads((out / r["folder"] / "cell.json").read_text())
         assert marker["returncodes"] == [0] and marker["cell"]["method"] == r["method"]
         listed = {f["path"]: f for f in marker["files"]}
         assert {"run/summary.json", "run/config.toml", "logs/0.stderr"} <= set(listed)
-        assert listed["run/summary.json"]["sha256"] == sweep._sha256(
+        assert listed["run/summary.json"]["sha256"] == file_sha256(
             out / r["folder"] / "run" / "summary.json")
     # The CSV carries the same values, floats to the last digit.
     with open(out / "results.csv", newline="") as fh:
@@ -90,7 +96,7 @@ def test_local_sweep_merges_every_cell_without_importing_ray(local_sweep):
 def test_a_second_sweep_keeps_finished_cells(local_sweep, tmp_path, capsys):
     out = copy_of(local_sweep, tmp_path)
     before = markers_mtime(out)
-    assert sweep.main([str(TINY), "--out", str(out), "--workers", "1"]) == 0
+    assert sweep_main([str(TINY), "--out", str(out), "--workers", "1"]) == 0
     assert "4 of 4 cells kept, 0 to run" in capsys.readouterr().err
     assert markers_mtime(out) == before
     assert metric_rows(out) == metric_rows(local_sweep[0])
@@ -101,23 +107,23 @@ def test_the_copied_experiment_file_resumes_the_sweep(local_sweep, tmp_path, cap
     renamed = tmp_path / "renamed.toml"  # another name: the cells are still the same cells
     shutil.copy(TINY, renamed)
     for experiment in (out / "tiny.toml", renamed):
-        assert sweep.main([str(experiment), "--out", str(out), "--dry-run"]) == 0
+        assert sweep_main([str(experiment), "--out", str(out), "--dry-run"]) == 0
         assert [line.split("\t")[1] for line in capsys.readouterr().out.splitlines()] == [
             "done"] * 4
 
 
 def test_budget_and_seed_flags_override_the_file(local_sweep, tmp_path, capsys):
     out = copy_of(local_sweep, tmp_path)
-    assert sweep.main([str(TINY), "--out", str(out), "--seeds", "0,5", "--dry-run"]) == 0
+    assert sweep_main([str(TINY), "--out", str(out), "--seeds", "0,5", "--dry-run"]) == 0
     states = [line.split("\t") for line in capsys.readouterr().out.splitlines()]
     assert len(states) == 8
     assert sorted(s for _, s in states) == ["done"] * 4 + ["to run"] * 4
     # A new evaluation budget changes every heuristic command: nothing old counts.
-    assert sweep.main([str(TINY), "--out", str(out), "--eval-episodes", "3", "--dry-run"]) == 0
+    assert sweep_main([str(TINY), "--out", str(out), "--eval-episodes", "3", "--dry-run"]) == 0
     assert [line.split("\t")[1] for line in capsys.readouterr().out.splitlines()] == [
         "to run"] * 4
     # The training budget does not touch heuristic commands.
-    assert sweep.main([str(TINY), "--out", str(out), "--train-episodes", "7", "--dry-run"]) == 0
+    assert sweep_main([str(TINY), "--out", str(out), "--train-episodes", "7", "--dry-run"]) == 0
     assert [line.split("\t")[1] for line in capsys.readouterr().out.splitlines()] == [
         "done"] * 4
 
@@ -148,17 +154,17 @@ def test_ray_local_mode_gives_the_same_table(local_sweep, tmp_path, monkeypatch,
     scratch_before = set(_scratch_folders())
     ray.init(num_cpus=2, include_dashboard=False)  # the sweep uses this running instance
     try:
-        monkeypatch.setattr(sweep, "cell_commands",
+        monkeypatch.setattr(planning, "cell_commands",
                             failing_first({crash: _KILL_THE_WORKER, die: _DIE_MIDWAY}))
-        assert sweep.main(argv) == 1
+        assert sweep_main(argv) == 1
         assert sorted(r["status"] for r in rows(out)) == ["done", "done", "failed", "failed"]
         failures = {k: json.loads((out / "failed" / f"{k}.json").read_text())
                     for k in (crash, die)}
         assert failures[crash]["error"].startswith("ray: The worker died")
         assert failures[die]["error"] == "command 1 killed by SIGKILL: about to die"
-        monkeypatch.setattr(sweep, "cell_commands", cell_commands)
+        monkeypatch.setattr(planning, "cell_commands", cell_commands)
         capsys.readouterr()
-        assert sweep.main(argv) == 0
+        assert sweep_main(argv) == 0
         assert "2 of 4 cells kept, 2 to run" in capsys.readouterr().err
     finally:
         ray.shutdown()
@@ -185,8 +191,8 @@ def test_killed_and_corrupt_cells_are_redone_by_the_next_sweep(local_sweep, tmp_
     (stale / "run").mkdir(parents=True)
     kept = markers_mtime(out)
 
-    monkeypatch.setattr(sweep, "cell_commands", failing_first({victim: _DIE_MIDWAY}))
-    assert sweep.main([str(TINY), "--out", str(out), "--workers", "2"]) == 1
+    monkeypatch.setattr(planning, "cell_commands", failing_first({victim: _DIE_MIDWAY}))
+    assert sweep_main([str(TINY), "--out", str(out), "--workers", "2"]) == 1
     assert "removed stale staging folder" in capsys.readouterr().err
     row = next(r for r in rows(out) if r["folder"] is None)
     assert row["status"] == "failed" and row["avg_aoi_mean"] is None
@@ -197,7 +203,7 @@ def test_killed_and_corrupt_cells_are_redone_by_the_next_sweep(local_sweep, tmp_
     assert markers_mtime(out) == kept  # the others were not touched
 
     # --only-missing leaves a recorded failure alone.
-    assert sweep.main([str(TINY), "--out", str(out), "--only-missing"]) == 1
+    assert sweep_main([str(TINY), "--out", str(out), "--only-missing"]) == 1
     assert ("3 of 4 cells kept, 0 to run, 1 failed ones not retried (--only-missing)"
             in capsys.readouterr().err)
     assert [r["status"] for r in rows(out)].count("failed") == 1
@@ -206,7 +212,7 @@ def test_killed_and_corrupt_cells_are_redone_by_the_next_sweep(local_sweep, tmp_
     monkeypatch.undo()
     corrupt = next(k for k in kept if k.startswith("rstd"))
     _corrupt(out / "cells" / corrupt, "summary unparsable, same size")
-    assert sweep.main([str(TINY), "--out", str(out), "--workers", "2"]) == 0
+    assert sweep_main([str(TINY), "--out", str(out), "--workers", "2"]) == 0
     err = capsys.readouterr().err
     assert f"redo {corrupt}: run/summary.json is not valid JSON" in err
     assert "2 of 4 cells kept, 2 to run" in err
@@ -219,14 +225,14 @@ def test_plan_gives_gpus_to_learners_only_and_portable_commands(tmp_path):
     exp.write_text('title = "t"\nfigure = "learning_curves"\nmethods = ["rstd", "mfhppo"]\n'
                    'seeds = [3]\n[budget]\ntrain_episodes = 11\neval_episodes = 2\n')
     experiment = load_experiment(exp)
-    heuristic, learner = sweep.plan(experiment, experiment.budget, cpus=2, gpus=0.5)
+    heuristic, learner = plan(experiment, experiment.budget, cpus=2, gpus=0.5)
     assert (heuristic.num_cpus, heuristic.num_gpus) == (2, 0.0)
     assert (learner.num_cpus, learner.num_gpus) == (2, 0.5)
     (argv,) = learner.commands
     assert argv[0] == "{python}" and argv[-2:] == ("--out", "{cell}/run")
     assert argv[argv.index("--episodes") + 1] == "11"
-    assert sweep._concrete(argv, tmp_path, "/py")[0] == "/py"
-    assert sweep._concrete(argv, tmp_path, "/py")[-1] == f"{tmp_path}/run"
+    assert concrete(argv, tmp_path, "/py")[0] == "/py"
+    assert concrete(argv, tmp_path, "/py")[-1] == f"{tmp_path}/run"
 
 
 def _corrupt(folder: Path, how: str) -> None:
@@ -249,12 +255,12 @@ def test_corrupt_cell_folders_are_never_merged(local_sweep, tmp_path):
             "summary unparsable, same size"]
     for folder, how in zip([p for _, p in sorted(cell_dirs(out).items())], hows, strict=True):
         _corrupt(folder, how)
-    jobs = sweep.plan(load_experiment(TINY), load_experiment(TINY).budget)
-    assert [r["status"] for r in sweep.table(jobs, sweep.SweepDir(out))] == ["missing"] * 4
+    jobs = plan(load_experiment(TINY), load_experiment(TINY).budget)
+    assert [r["status"] for r in table(jobs, SweepDir(out))] == ["missing"] * 4
     extra = tmp_path / "extra"
     shutil.copytree(local_sweep[0] / "cells" / jobs[0].key, extra)
     _corrupt(extra, "summary without the metric")
-    state = sweep.inspect_cell(extra, jobs[0])
+    state = inspect_cell(extra, jobs[0])
     assert not state.valid and "run/summary.json" in state.reason
 
 
@@ -338,7 +344,7 @@ def test_bad_input_exits_2_with_one_line(tmp_path, capsys, args, fragment):
 def exit_code(argv: list[str]) -> int:
     """What the shell would see: argparse errors leave by SystemExit, the rest by return."""
     try:
-        return sweep.main(argv)
+        return sweep_main(argv)
     except SystemExit as exc:
         return exc.code
 
@@ -390,16 +396,16 @@ def test_the_same_experiment_resumes_its_folder(local_sweep, tmp_path, capsys):
     edited = tmp_path / "edited" / "tiny.toml"
     edited.parent.mkdir()
     edited.write_text(TINY.read_text().replace("num_uavs = [2, 3]", "num_uavs = [2, 3, 4]"))
-    assert sweep.main([str(edited), "--out", str(out), "--dry-run"]) == 0
+    assert sweep_main([str(edited), "--out", str(out), "--dry-run"]) == 0
     states = [line.split("\t")[1] for line in capsys.readouterr().out.splitlines()]
     assert sorted(states) == ["done"] * 4 + ["to run"] * 2
     record = json.loads((out / "sweep.json").read_text())
-    assert record["grid_sha256"] == sweep.grid_sha256(load_experiment(TINY))
+    assert record["grid_sha256"] == grid_sha256(load_experiment(TINY))
     del record["grid_sha256"]
     (out / "sweep.json").write_text(json.dumps(record))
     renamed = tmp_path / "renamed.toml"
     shutil.copy(TINY, renamed)
-    assert sweep.main([str(renamed), "--out", str(out), "--dry-run"]) == 0
+    assert sweep_main([str(renamed), "--out", str(out), "--dry-run"]) == 0
     assert [line.split("\t")[1] for line in capsys.readouterr().out.splitlines()] == [
         "done"] * 4
     # A corrupt record cannot be checked: refused, one line.

@@ -1,0 +1,122 @@
+"""``mfaoi-sweep``: run every cell of an experiment file and merge the results into one table
+(the command line of :mod:`compare.sweep`; the work is :func:`compare.sweep.runner.run_sweep`).
+
+    mfaoi-sweep experiments/tiny.toml --out results/tiny [--workers N]
+    mfaoi-sweep experiments/fig3a.toml --out results/fig3a --backend ray --ray-address auto
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from compare.sweep.backends import BACKENDS
+from compare.sweep.messages import PROG
+from compare.sweep.runner import RunOptions, cell_states, open_sweep, run_sweep
+from compare.sweep.table import counts
+from mfg.runs.commandline import Parser, run_command
+from mfg.runs.config import UserInputError
+
+
+@dataclass(frozen=True)
+class Options:
+    """The parsed command line: which sweep (file, folder, overrides) and how to run it."""
+
+    experiment: Path
+    out: Path
+    backend: str
+    workers: int
+    ray_address: str | None
+    budget_override: tuple[int | None, int | None]
+    seeds: tuple[int, ...] | None
+    only_missing: bool
+    dry_run: bool
+    cpus_per_cell: float
+    gpus_per_cell: float
+
+
+def build_parser() -> Parser:
+    p = Parser(prog=PROG, description="Run every cell of an experiment file (resumable) and"
+               " merge the results into DIR/results.csv and DIR/results.json.")
+    p.add_argument("experiment", metavar="EXPERIMENT.toml")
+    p.add_argument("--out", required=True, metavar="DIR", help="sweep folder (resumed if it"
+                   " exists)")
+    p.add_argument("--backend", choices=BACKENDS, default="local")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, metavar="N",
+                   help="cells at a time (local); CPUs of the local Ray instance (ray without"
+                   " --ray-address). Default: the CPU count")
+    p.add_argument("--ray-address", metavar="ADDR", help="join this Ray cluster (e.g. auto or"
+                   " HOST:6379); without it --backend ray starts a local instance")
+    p.add_argument("--train-episodes", type=int, metavar="N", help="override the budget")
+    p.add_argument("--eval-episodes", type=int, metavar="K", help="override the budget")
+    p.add_argument("--seeds", metavar="S,S,...", help="override the seeds, e.g. 0,1,2")
+    p.add_argument("--only-missing", action="store_true", help="run only cells never tried:"
+                   " keep recorded failures instead of retrying them")
+    p.add_argument("--dry-run", action="store_true", help="print each cell's state and exit")
+    p.add_argument("--cpus-per-cell", type=float, default=1.0, metavar="C",
+                   help="CPUs each Ray task declares (default 1)")
+    p.add_argument("--gpus-per-cell", type=float, default=0.0, metavar="G",
+                   help="GPUs each learner/mfg Ray task declares (default 0; heuristics 0)")
+    return p
+
+
+def parse_options(argv: Sequence[str] | None) -> Options:
+    """The command line, checked: a bad value is a one-line error (exit 2)."""
+    a = build_parser().parse_args(argv)
+    for name in ("workers", "train_episodes", "eval_episodes"):
+        value = getattr(a, name)
+        if value is not None and value < 1:
+            raise UserInputError(f"--{name.replace('_', '-')} = {value} is out of range:"
+                                 " allowed [1, inf]")
+    if a.cpus_per_cell <= 0 or a.gpus_per_cell < 0:
+        raise UserInputError("--cpus-per-cell must be > 0 and --gpus-per-cell >= 0")
+    if a.ray_address and a.backend != "ray":
+        raise UserInputError("--ray-address needs --backend ray")
+    return Options(Path(a.experiment), Path(a.out), a.backend, a.workers, a.ray_address,
+                   (a.train_episodes, a.eval_episodes), parse_seeds(a.seeds), a.only_missing,
+                   a.dry_run, a.cpus_per_cell, a.gpus_per_cell)
+
+
+def parse_seeds(text: str | None) -> tuple[int, ...] | None:
+    """``--seeds 0,1,2`` as a tuple (None when not given); refuses repeats."""
+    if text is None:
+        return None
+    parts = [s.strip() for s in text.split(",")]
+    if not all(p.isdigit() for p in parts):
+        raise UserInputError(f"--seeds {text!r}: expected integers >= 0 separated by commas,"
+                             " e.g. 0,1,2")
+    seeds = tuple(int(p) for p in parts)
+    if len(set(seeds)) != len(seeds):
+        raise UserInputError(f"--seeds {text!r} repeats a seed")
+    return seeds
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    opts = parse_options(argv)
+    sweep = open_sweep(opts.experiment, opts.out, seeds=opts.seeds,
+                       train_episodes=opts.budget_override[0],
+                       eval_episodes=opts.budget_override[1],
+                       cpus_per_cell=opts.cpus_per_cell, gpus_per_cell=opts.gpus_per_cell)
+    if opts.dry_run:
+        for key, what in cell_states(sweep):
+            print(f"{key}\t{what}")
+        return 0
+    options = RunOptions(opts.backend, opts.workers, opts.ray_address, opts.only_missing)
+    rows = run_sweep(sweep, options, [PROG, *(sys.argv[1:] if argv is None else argv)])
+    n = counts(rows)
+    print(f"{PROG}: {n['done']} done, {n['failed']} failed, {n['missing']} missing of"
+          f" {len(rows)} cells -> {sweep.folder.root / 'results.csv'}", file=sys.stderr)
+    return 0 if n["done"] == len(rows) else 1
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Exit 0 when every cell is done, 1 when some failed or are missing, 2 on bad input,
+    130 when interrupted (Ctrl-C or SIGTERM: the running cells' processes are killed)."""
+    return run_command(_main, PROG, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

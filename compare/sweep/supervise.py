@@ -1,0 +1,140 @@
+"""Subprocess supervision: running one cell's commands as child processes, each in its own
+process group, so that a stop kills every one of them (children of children included), and
+writing the cell's completion marker last."""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import datetime
+import os
+import platform
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+from compare.sweep.cells import MARKER, summary_problem
+from compare.sweep.hashing import file_list
+from compare.sweep.planning import Job, concrete
+from mfg.runs.results import write_json
+
+STDERR_TAIL_CHARS = 4000
+KILL_GRACE_S = 5.0
+Status = Literal["done", "failed", "interrupted"]
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """How one attempt at a cell ended: ``done``, ``failed`` or ``interrupted`` (by us)."""
+
+    key: str
+    status: Status
+    returncodes: tuple[int, ...] = ()
+    wall_time_s: float = 0.0
+    error: str = ""
+    stderr_tail: str = ""
+
+
+class Supervisor:
+    """Tracks the child processes of running cells so that a stop kills every one of them.
+
+    Each command gets its own session (process group): a stop kills the whole group, children
+    of children included, and a terminal Ctrl-C reaches only the sweep, which then stops them.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._procs: set[subprocess.Popen] = set()
+        self.stopping = False
+
+    def run(self, argv: list[str], stdout: Path, stderr: Path) -> int:
+        with open(stdout, "wb") as out, open(stderr, "wb") as err:
+            with self._lock:
+                if self.stopping:
+                    return -signal.SIGTERM
+                proc = subprocess.Popen(argv, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
+                                        start_new_session=True)
+                self._procs.add(proc)
+            try:
+                return proc.wait()
+            except BaseException:  # Ctrl-C or a Ray cancel inside this thread
+                _kill_group(proc)
+                raise
+            finally:
+                with self._lock:
+                    self._procs.discard(proc)
+
+    def stop(self) -> None:
+        with self._lock:
+            self.stopping = True
+            procs = list(self._procs)
+        for proc in procs:
+            _kill_group(proc)
+
+
+def _kill_group(proc: subprocess.Popen) -> None:
+    """SIGTERM the command's process group, SIGKILL it if it lingers, and reap the command."""
+    for sig, grace in ((signal.SIGTERM, KILL_GRACE_S), (signal.SIGKILL, None)):
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(proc.pid, sig)
+        try:
+            proc.wait(timeout=grace)
+            # The leader is gone; make sure nothing else of its group survives it.
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(proc.pid, signal.SIGKILL)
+            return
+        except subprocess.TimeoutExpired:
+            continue
+
+
+def execute(job: Job, stage: Path, sup: Supervisor, python: str = sys.executable) -> Outcome:
+    """Run the job's commands into ``stage``; on success write the marker ``cell.json`` last."""
+    logs = stage / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    started, t0 = utc_now(), time.perf_counter()
+    codes: list[int] = []
+    for i, template in enumerate(job.commands):
+        err = logs / f"{i}.stderr"
+        codes.append(sup.run(concrete(template, stage, python), logs / f"{i}.stdout", err))
+        if codes[-1] != 0:
+            wall = time.perf_counter() - t0
+            if sup.stopping:
+                return Outcome(job.key, "interrupted", tuple(codes), wall)
+            tail = _tail(err)
+            return Outcome(job.key, "failed", tuple(codes), wall,
+                           _describe_failure(i, codes[-1], tail), tail)
+    wall = time.perf_counter() - t0
+    problem = summary_problem(stage)
+    if problem:
+        return Outcome(job.key, "failed", tuple(codes), wall, problem)
+    write_json(stage / MARKER, {
+        "format": 1, "cell": job.spec(), "budget": dataclasses.asdict(job.budget),
+        "commands": [list(c) for c in job.commands],
+        "returncodes": codes, "command_python": python, "host": platform.node(),
+        "started": started, "finished": utc_now(), "wall_time_s": wall,
+        "files": file_list(stage, exclude=MARKER),
+    })
+    return Outcome(job.key, "done", tuple(codes), wall)
+
+
+def _describe_failure(index: int, code: int, tail: str) -> str:
+    how = (f"killed by {signal.Signals(-code).name}" if code < 0 and -code in
+           signal.valid_signals() else f"exit code {code}")
+    last = next((line.strip() for line in reversed(tail.splitlines()) if line.strip()), "")
+    return f"command {index + 1} {how}" + (f": {last}" if last else "")
+
+
+def _tail(path: Path) -> str:
+    with open(path, "rb") as fh:
+        fh.seek(0, os.SEEK_END)
+        fh.seek(max(0, fh.tell() - STDERR_TAIL_CHARS))
+        return fh.read().decode("utf-8", errors="replace")
+
+
+def utc_now() -> str:
+    return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
