@@ -30,10 +30,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mfg.runs.config import from_mapping, parse_overrides
+from mfg.runs.config import from_mapping
 from mfg.system.scenario import Scenario
 from rl.evaluate import EvalResult, evaluate, mean_ci95
-from rl.methods import make_heuristic
+from rl.methods import learner, make_heuristic
 from rl.train_run import make_trainer, resolve_configs
 
 SCENARIOS = {
@@ -120,10 +120,10 @@ def main() -> None:
                     help="write the learner's per-episode average AoI (to pair two runs)")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    section = "madqn" if args.algo == "madqn" else "ppo"
-    data = {**SCENARIOS[args.scenario], "seed": args.seed,
-            section: parse_overrides(args.overrides)}
-    scenario, cfg = resolve_configs(args.algo, args.preset, data)
+    section = learner(args.algo).section
+    overrides = [*(f"{k}={v}" for k, v in SCENARIOS[args.scenario].items()),
+                 f"seed={args.seed}", *(f"{section}.{pair}" for pair in args.overrides)]
+    scenario, cfg = resolve_configs(args.algo, args.preset, None, overrides)
     eval_sc = from_mapping(Scenario, {**SCENARIOS[args.scenario], "seed": EVAL_SEED})
     print(f"{args.scenario}: {args.algo} --preset {args.preset} {' '.join(args.overrides)},"
           f" {args.episodes} episodes, seed {args.seed}; load {os.getloadavg()[0]:.2f}")

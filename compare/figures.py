@@ -17,14 +17,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from compare.experiments import Experiment  # noqa: E402
-from rl.evaluate import mean_ci95  # noqa: E402
+from compare.experiments import Experiment
+from mfg.plots import save_figure, subplots
+from rl.evaluate import mean_ci95
 
 
 @dataclass(frozen=True)
@@ -79,8 +76,7 @@ def _finish(fig, ax, exp: Experiment, out: Path, xlabel: str, ylabel: str,
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(out / f"{exp.name}{suffix}.png", dpi=120)
-    plt.close(fig)
+    save_figure(fig, out / f"{exp.name}{suffix}.png")
 
 
 def _fmt(m: float, h: float) -> str:
@@ -110,7 +106,7 @@ def render_aoi_vs(exp: Experiment, rows: list[CellResult], out: Path) -> str:
     agg = aggregate(rows, lambda r: (r.method, r.settings[x]))
     methods = [m for m in exp.methods if any(k[0] == m for k in agg)]
     xs = sorted({k[1] for k in agg})
-    fig, ax = plt.subplots(figsize=(6.4, 4))
+    fig, ax = subplots(figsize=(6.4, 4))
     for m in methods:
         pts = [(v, *agg[(m, v)][:2]) for v in xs if (m, v) in agg]
         xv, mv, hv = (np.array(c, dtype=float) for c in zip(*pts, strict=True))
@@ -147,7 +143,7 @@ def render_learning_curves(exp: Experiment, rows: list[CellResult], out: Path) -
         curves[label].append((episode, np.array([float(d[col]) for d in data])))
     if not curves:
         return "No learner cell of this experiment wrote training metrics.\n"
-    fig, ax = plt.subplots(figsize=(6.4, 4))
+    fig, ax = subplots(figsize=(6.4, 4))
     table = []
     for label, cs in curves.items():
         n = min(len(c) for _, c in cs)
@@ -209,7 +205,7 @@ def render_trajectories(exp: Experiment, rows: list[CellResult], out: Path) -> s
     cells = {(r.method, tuple(sorted(r.settings.items()))): r for r in rows if r.seed == first}
     methods = [m for m in exp.methods if any(k[0] == m for k in cells)]
     points = sorted({k[1] for k in cells})
-    fig, axes = plt.subplots(len(methods), len(points), squeeze=False,
+    fig, axes = subplots(len(methods), len(points), squeeze=False,
                              figsize=(3.4 * len(points), 3.5 * len(methods)))
     for (row, m), (col, pt) in itertools.product(enumerate(methods), enumerate(points)):
         ax, r = axes[row, col], cells.get((m, pt))
@@ -236,8 +232,7 @@ def render_trajectories(exp: Experiment, rows: list[CellResult], out: Path) -> s
         ax.set_title(f"{m}" + (f", {label}" if label else ""), fontsize=9)
     fig.suptitle(textwrap.fill(exp.title, 2 * TITLE_WIDTH), fontsize=10)
     fig.tight_layout()
-    fig.savefig(out / f"{exp.name}.png", dpi=110)
-    plt.close(fig)
+    save_figure(fig, out / f"{exp.name}.png")
     return f"![{exp.name}]({exp.name}.png)\n\nOne seeded episode per panel; dots mark starts.\n"
 
 
@@ -266,7 +261,7 @@ def render_density(exp: Experiment, rows: list[CellResult], out: Path) -> str:
     from compare.metrics import distances_over_time, sampling_floor
 
     sols = {(tuple(sorted(r.settings.items())), r.seed): r for r in rows if r.method == "mfg"}
-    fig, ax = plt.subplots(figsize=(6.4, 4))
+    fig, ax = subplots(figsize=(6.4, 4))
     table = []
     for r in rows:
         ref = sols.get((tuple(sorted(r.settings.items())), r.seed))
@@ -302,7 +297,7 @@ def render_consistency(exp: Experiment, rows: list[CellResult], out: Path) -> st
     from compare.mfg_policy import load_solution
 
     sizes = [10, 100, 1000, 10000]
-    fig, ax = plt.subplots(figsize=(5.5, 4))
+    fig, ax = subplots(figsize=(5.5, 4))
     table = []
     for r in rows:
         if r.method != "mfg":
@@ -331,7 +326,7 @@ def render_aoi_gap(exp: Experiment, rows: list[CellResult], out: Path) -> str:
     from compare.consistency import aoi_gap_vs_swarm_size
     from compare.mfg_policy import load_solution
 
-    fig, ax = plt.subplots(figsize=(5.5, 4))
+    fig, ax = subplots(figsize=(5.5, 4))
     table, skipped = [], []
     for r in rows:
         if r.method != "mfg":

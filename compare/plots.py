@@ -4,13 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from mfg.system.scenario import Scenario  # noqa: E402
+from mfg.plots import save_figure, subplots
+from mfg.system.scenario import Scenario
 
 
 def plot_density_distances(path: Path, t: np.ndarray, l1: np.ndarray, w1: np.ndarray,
@@ -18,7 +15,7 @@ def plot_density_distances(path: Path, t: np.ndarray, l1: np.ndarray, w1: np.nda
                            floor_w1: np.ndarray | None = None) -> list[str]:
     """L1 and W1 over time, each beside its sampling floor (the distance that as many samples
     of the PDE density itself leave) when given; returns the labels of the lines drawn."""
-    fig, ax = plt.subplots(1, 2, figsize=(9, 3.2))
+    fig, ax = subplots(1, 2, figsize=(9, 3.2))
     ax[0].plot(t, l1, label=policy)
     ax[0].set_ylabel("L1 = sum |m_sim - m_pde| h^2")
     ax[1].plot(t, w1, label=policy)
@@ -32,8 +29,7 @@ def plot_density_distances(path: Path, t: np.ndarray, l1: np.ndarray, w1: np.nda
     labels = [ln.get_label() for a in ax for ln in a.get_lines()]
     fig.suptitle(f"{policy} in the simulator against the PDE density")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path)
     return labels
 
 
@@ -43,7 +39,7 @@ def plot_heatmaps(path: Path, sim: np.ndarray, pde: np.ndarray, scenario: Scenar
     scale for every panel (so times and rows compare by eye)."""
     L = scenario.area
     idx = np.linspace(0, len(sim) - 1, snapshots).round().astype(int)
-    fig, axes = plt.subplots(2, snapshots, figsize=(3.2 * snapshots, 6.2), squeeze=False)
+    fig, axes = subplots(2, snapshots, figsize=(3.2 * snapshots, 6.2), squeeze=False)
     vmax = max(sim[idx].max(), pde[idx].max()) * L * L
     for col, k in enumerate(idx):
         for row, (m, name) in enumerate(((sim[k], f"{policy} (simulator)"), (pde[k], "PDE"))):
@@ -56,5 +52,4 @@ def plot_heatmaps(path: Path, sim: np.ndarray, pde: np.ndarray, scenario: Scenar
             fig.colorbar(im, ax=ax, fraction=0.046)
     fig.suptitle("UAV density x L^2: simulator (top) vs PDE (bottom)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)

@@ -23,7 +23,10 @@ from pathlib import Path
 import numpy as np
 
 from mfg import hjb
-from mfg.nash import Problem, Solution, make_problem, policy_flow, social_metrics, solve_nash
+from mfg.modes import MODES as SOLVE_MODES
+from mfg.modes import hovering_baseline, nlp_check, solve, summary_entry, uses_nlp_check
+from mfg.nash import Problem, Solution, make_problem
+from mfg.plots import write_figures
 from mfg.runs.commandline import Parser, add_config_options, check_fits, keys_epilog, run_command
 from mfg.runs.config import load_with_sections, to_mapping
 from mfg.runs.results import check_out_dir, package_versions, results_dir, write_json
@@ -31,7 +34,7 @@ from mfg.solver_config import SolverConfig
 from mfg.system.scenario import Scenario
 
 PROG = "solve-mfg"
-MODES = ("nash", "cooperative", "both")
+MODES = (*SOLVE_MODES, "both")
 
 DESCRIPTION = """\
 Solve the mean-field game of docs/model.md §4 (UAV swarm minimising the sensors' Age of
@@ -128,45 +131,18 @@ def warn_if_slow(scenario: Scenario, solver: SolverConfig) -> None:
 
 def solve_mode(problem: Problem, mode: str, start: Solution | None = None
                ) -> tuple[Solution, dict]:
-    """One solve with a progress bar; returns the solution and its summary entry.
-    The cooperative solve starts from ``start``'s flow (the Nash one) when given."""
-    from mfg.cooperative import solve_cooperative_nlp, solve_cooperative_optimality
+    """One solve with a progress bar; returns the solution and its summary entry (with the
+    NLP check of a cooperative solve where :func:`mfg.modes.uses_nlp_check` says so)."""
     bar = Progress(mode, problem.config.rtol)
     try:
-        if mode == "nash":
-            sol = solve_nash(problem, bar)
-        else:
-            sol = solve_cooperative_optimality(problem, bar,
-                                               start.flow if start is not None else None)
+        sol = solve(problem, mode, bar, start)
     finally:
         bar.close()
     if not sol.converged:
         print(f"{PROG}: warning: {sol.message}", file=sys.stderr)
-    hist = sol.history
-    entry = {
-        "converged": sol.converged,
-        "message": sol.message,
-        "iterations": sol.iterations,
-        "exploitability_history": [r["exploitability"] for r in hist],
-        "final_exploitability": sol.exploitability,
-        "last_iterate_exploitability": hist[-1]["exploitability"],
-        "relative_exploitability": hist[-1]["relative_exploitability"],
-        "fpk_residual_history": [r["fpk_residual"] for r in hist],
-        "hjb_residual_history": [r["hjb_residual"] for r in hist],
-        "max_mass_error": max(r["mass_error"] for r in hist),
-        "min_density": min(min(r["min_density"] for r in hist), float(sol.flow.m.min())),
-        "solve_time_s": hist[-1]["wall_time_s"],
-        "history": hist,  # every iteration: exploitability, residuals, mass, times
-        **sol.metrics,
-    }
-    cfg = problem.config
-    use_nlp = cfg.cooperative == "nlp" or (
-        cfg.cooperative == "auto" and cfg.n <= cfg.nlp_max_n
-        and problem.scenario.episode_slots <= cfg.nlp_max_slots and problem.substeps == 1)
-    if mode == "cooperative" and use_nlp:
-        t0 = time.perf_counter()
-        metrics, _, _ = solve_cooperative_nlp(problem, sol)
-        entry["nlp"] = {**metrics, "time_s": time.perf_counter() - t0}
+    entry = summary_entry(sol)
+    if mode == "cooperative" and uses_nlp_check(problem):
+        entry["nlp"] = nlp_check(problem, sol)
     return sol, entry
 
 
@@ -175,87 +151,6 @@ def save_solution(path: Path, problem: Problem, sol: Solution) -> None:
     np.savez_compressed(path, x=g.centres_1d, y=g.centres_1d, t=problem.times, m=sol.flow.m,
                         vx=sol.vx, vy=sol.vy, u=sol.u, aoi=sol.aoi,
                         sensors=problem.ages.sensors)
-
-
-def density_scale(m: np.ndarray, ks: np.ndarray) -> float:
-    """One colour-scale top for the density snapshots ``m[ks]`` (their largest value)."""
-    return float(m[ks].max())
-
-
-def speed_scale(vx: np.ndarray, vy: np.ndarray, ks: np.ndarray) -> float:
-    """The colour-scale top of the velocity figure: the fastest speed in the frames shown
-    (a tiny positive floor for a swarm at rest)."""
-    return max(float(np.hypot(vx[ks], vy[ks]).max()), 1e-9)
-
-
-def write_figures(out: Path, problem: Problem, sols: dict[str, Solution], hover: dict,
-                  hover_aoi: np.ndarray) -> None:
-    """The figures a person looks at first (matplotlib, Agg backend)."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    g, sensors, L = problem.grid, problem.ages.sensors, problem.scenario.area
-    ext = (0.0, L, 0.0, L)
-    for mode, sol in sols.items():
-        ks = np.linspace(0, problem.steps, 4).round().astype(int)
-        fig, axes = plt.subplots(1, 4, figsize=(16, 4.2), constrained_layout=True)
-        dmax = density_scale(sol.flow.m, ks) * L * L  # one scale: the snapshots compare by eye
-        for ax, k in zip(axes, ks, strict=True):
-            im = ax.imshow(sol.flow.m[k].T * L * L, origin="lower", extent=ext, cmap="viridis",
-                           vmin=0, vmax=dmax)
-            ax.scatter(sensors[:, 0], sensors[:, 1], s=8, c="w", edgecolors="k", lw=0.3)
-            ax.set_title(f"{mode}: density x L^2, t = {problem.times[k]:.0f} s")
-            fig.colorbar(im, ax=ax, shrink=0.8)
-        fig.savefig(out / f"density_{mode}.png", dpi=110)
-        plt.close(fig)
-
-        fig, axes = plt.subplots(1, 3, figsize=(15, 4.6), constrained_layout=True)
-        X, Y = g.centres
-        stride = max(1, g.n // 16)
-        kv = np.linspace(0, problem.steps - 1, 3).round().astype(int)
-        vtop = speed_scale(sol.vx, sol.vy, kv)  # the data's fastest speed, not v_max
-        for ax, k in zip(axes, kv, strict=True):
-            speed = np.hypot(sol.vx[k], sol.vy[k])
-            im = ax.imshow(speed.T, origin="lower", extent=ext, cmap="magma", vmin=0,
-                           vmax=vtop)
-            sl = np.s_[::stride, ::stride]
-            # an arrow at the fastest speed shown spans the distance between two arrows
-            ax.quiver(X[sl], Y[sl], sol.vx[k][sl], sol.vy[k][sl], color="c", angles="xy",
-                      scale_units="xy", scale=vtop / (stride * g.h))
-            ax.scatter(sensors[:, 0], sensors[:, 1], s=6, c="w", edgecolors="k", lw=0.3)
-            ax.set_title(f"{mode}: optimal velocity (m/s), t = {problem.times[k]:.0f} s")
-            fig.colorbar(im, ax=ax, shrink=0.8)
-        fig.savefig(out / f"velocity_{mode}.png", dpi=110)
-        plt.close(fig)
-
-    fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
-    ax.plot(problem.times, hover_aoi.mean(axis=1), "k:",
-            label=f"hovering (avg {hover['social_cost']:.3g} s)")
-    for mode, sol in sols.items():
-        ax.plot(problem.times, sol.aoi.mean(axis=1),
-                label=f"{mode} mean (avg {sol.metrics['social_cost']:.3g} s)")
-        ax.plot(problem.times, sol.aoi.max(axis=1), "--", lw=0.8, label=f"{mode} max")
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("expected AoI (s)")
-    ax.legend()
-    fig.savefig(out / "aoi.png", dpi=110)
-    plt.close(fig)
-
-    fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
-    for mode, sol in sols.items():
-        it = [r["iteration"] for r in sol.history]
-        ax.semilogy(it, [max(r["relative_exploitability"], 1e-300) for r in sol.history],
-                    label=f"{mode}: exploitability / first")
-        ax.semilogy(it, [r["fpk_residual"] for r in sol.history], "--",
-                    label=f"{mode}: FPK residual (L1)")
-        ax.semilogy(it[1:], [r["hjb_residual"] for r in sol.history[1:]], ":",
-                    label=f"{mode}: HJB residual (rel.)")
-    ax.axhline(problem.config.rtol, color="gray", lw=0.8)
-    ax.set_xlabel("outer iteration")
-    ax.legend()
-    fig.savefig(out / "convergence.png", dpi=110)
-    plt.close(fig)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -278,11 +173,7 @@ def _run(argv: Sequence[str] | None = None) -> int:
         sols, entries = {}, {}
         for mode in modes:
             sols[mode], entries[mode] = solve_mode(problem, mode, sols.get("nash"))
-        zero = np.zeros((problem.steps, solver.n, solver.n))
-        hover_flow = policy_flow(problem, zero, zero)
-        hover_aoi = problem.ages.forward(hover_flow.rho.reshape(problem.steps, -1), problem.a0,
-                                         problem.dt)
-        hover = social_metrics(problem, hover_flow, hover_aoi)
+        hover, hover_aoi = hovering_baseline(problem)
         save_solution(out / "solution.npz", problem, sols[modes[0]])
         if len(modes) == 2:
             save_solution(out / "solution_cooperative.npz", problem, sols["cooperative"])

@@ -6,6 +6,7 @@ Resolution order: defaults -> preset -> the algorithm's fixed switches -> TOML f
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -183,18 +184,24 @@ PRESETS: dict[str, dict[str, Any]] = {
 PAPER_EPISODES = 3000
 
 
-def resolve(cls: type, preset: str, fixed: dict[str, Any], data: dict[str, Any],
-            prefix: str = "") -> Any:
-    """Defaults -> preset -> fixed switches of the algorithm -> file/--set ``data``."""
+def preset_settings(cls: type, preset: str, fixed: Mapping[str, Any]) -> dict[str, Any]:
+    """The settings beneath a file's: the preset's (those ``cls`` has), then the algorithm's
+    fixed switches."""
     if preset not in PRESETS:
         raise UserInputError(f"--preset {preset!r} is unknown: expected one of "
                              + ", ".join(PRESETS))
     names = {f.name for f in fields(cls)}
-    base = {k: v for k, v in PRESETS[preset].items() if k in names}
+    return merge({k: v for k, v in PRESETS[preset].items() if k in names}, fixed)
+
+
+def resolve(cls: type, preset: str, fixed: dict[str, Any], data: dict[str, Any],
+            prefix: str = "") -> Any:
+    """Defaults -> preset -> fixed switches of the algorithm -> file/--set ``data``."""
+    base = preset_settings(cls, preset, fixed)
     for key in fixed:
         if key in data:
             raise UserInputError(f"{key} is fixed by the algorithm; choose another --algo")
-    return from_mapping(cls, merge(merge(base, fixed), data), prefix=prefix)
+    return from_mapping(cls, merge(base, data), prefix=prefix)
 
 
 @dataclass(frozen=True)

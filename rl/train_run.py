@@ -11,19 +11,14 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from mfg.runs.config import (
-    UserInputError,
-    from_mapping,
-    merge,
-    parse_overrides,
-    read_toml,
-    to_mapping,
-)
+from mfg.runs.config import UserInputError, load_with_sections, to_mapping
 from mfg.runs.results import (
     check_out_dir,
     install_folder,
@@ -36,122 +31,180 @@ from mfg.system.scenario import Scenario
 from rl.checkpoint import save_checkpoint
 from rl.eval_files import print_evaluation, write_evaluation
 from rl.evaluate import evaluate
+from rl.heuristics import HeuristicConfig
 from rl.learned import POLICY_FILE
 from rl.memory import check_training_memory
 from rl.methods import LEARNERS, learner
 from rl.plots import plot_learning_curve
 from rl.policy import Trainer
-from rl.train_config import PAPER_EPISODES, resolve
+from rl.train_config import PAPER_EPISODES, preset_settings
 from rl.training import CHECKPOINT, train
 
 
 def work_dir(out: Path) -> Path:
+    """Where a learner run of ``out`` trains: ``.NAME.training`` beside it."""
     return out.parent / f".{out.name}.training"
 
 
-def resolve_configs(algo: str, preset: str, data: dict[str, Any]) -> tuple[Scenario, Any]:
-    """(scenario, learner config) from the merged file + --set mapping."""
+def resolve_configs(algo: str, preset: str, path: str | Path | None = None,
+                    overrides: Sequence[str] = ()) -> tuple[Scenario, Any]:
+    """(scenario, learner config) from a TOML file and ``--set`` overrides: defaults ->
+    preset -> the algorithm's fixed switches -> file -> ``--set``
+    (:func:`mfg.runs.config.load_with_sections`). Another learner's table set to anything
+    but its defaults is refused, as is a switch that contradicts ``--algo``."""
     method = learner(algo)
-    data = dict(data)
-    for other in {m.section for m in map(learner, LEARNERS)} - {method.section}:
-        if other in data:
-            raise UserInputError(f"[{other}] settings do not apply to --algo {algo}")
-    data.pop("heuristics", None)
-    table = data.pop(method.section, {})
-    if not isinstance(table, dict):
-        raise UserInputError(f"{method.section} must be a table of settings, got {table!r}")
-    scenario = from_mapping(Scenario, data)
     if preset != "default" and not method.presets:
         raise UserInputError(f"--preset {preset} applies to the PPO learners only")
+    others = {m.section: m.config for m in map(learner, LEARNERS)
+              if m.section != method.section}
+    sections = {"heuristics": HeuristicConfig, method.section: method.config, **others}
+    base = preset_settings(method.config, preset, method.fixed)
+    scenario, parts = load_with_sections(Scenario, sections, path, overrides,
+                                         defaults={method.section: base})
+    for other, config in others.items():
+        if parts[other] != config():
+            raise UserInputError(f"[{other}] settings do not apply to --algo {algo}")
+    cfg = parts[method.section]
     for key, value in method.fixed.items():
-        if key in table and str(table[key]).lower() != str(value).lower():
-            raise UserInputError(f"{method.section}.{key} = {table[key]!r} contradicts --algo"
-                                 f" {algo} (which sets {key} = {str(value).lower()})")
-    table = {k: v for k, v in table.items() if k not in method.fixed}
-    cfg = resolve(method.config, preset, method.fixed, table, prefix=f"{method.section}.")
+        if getattr(cfg, key) != value:
+            raise UserInputError(f"{method.section}.{key} = {getattr(cfg, key)!r} contradicts"
+                                 f" --algo {algo} (which sets {key} = {str(value).lower()})")
     if method.check_scenario is not None:
         method.check_scenario(cfg, scenario)
     return scenario, cfg
 
 
 def make_trainer(algo: str, scenario: Scenario, cfg: Any, episodes: int) -> Trainer:
+    """The registry's trainer of ``algo`` for this scenario, config and episode budget."""
     return learner(algo).make_trainer(scenario, cfg, episodes)
 
 
 def save_policy(path: Path, algo: str, scenario: Scenario, cfg: Any, trainer: Trainer) -> None:
+    """``policy.pt``: the algorithm, scenario, config and trained weights (plain data)."""
     save_checkpoint(path, {"algo": algo, "scenario": to_mapping(scenario),
                            "config": to_mapping(cfg), "weights": trainer.weights()})
 
 
-def train_learner(args: argparse.Namespace) -> int:
-    torch.set_num_threads(1)  # measured faster for these small networks; and deterministic
-    out = Path(args.out)
-    work = work_dir(out)
-    for name, value, lo in (("--eval-episodes", args.eval_episodes, 2),
-                            ("--checkpoint-every", args.checkpoint_every, 1)):
-        if value < lo:
-            raise UserInputError(f"{name} = {value} is out of range: allowed [{lo}, inf]")
+@dataclass(frozen=True)
+class LearnerRun:
+    """A learner run as resolved from the command line (fresh) or from its training folder
+    (``--resume``): what to train, for how long, and where."""
+
+    algo: str
+    preset: str
+    scenario: Scenario
+    cfg: Any
+    episodes: int
+    eval_episodes: int
+    out: Path
+    work: Path
+    resume: bool
+
+
+def check_run_options(args: argparse.Namespace) -> None:
+    """The counts of the command line (the --eval-episodes floor is rl.cli's, checked once)."""
+    if args.checkpoint_every < 1:
+        raise UserInputError(f"--checkpoint-every = {args.checkpoint_every} is out of range:"
+                             " allowed [1, inf]")
     if args.episodes is not None and args.episodes < 1:
         raise UserInputError(f"--episodes = {args.episodes} is out of range: allowed [1, inf]")
-    if args.resume:
-        if out.exists():
-            raise UserInputError(f"--out {str(out)!r} already holds a finished run: nothing to"
-                                 " resume")
-        if not (work / CHECKPOINT).is_file():
-            raise UserInputError(f"no interrupted run to resume at {str(work)!r}")
-        if args.config or args.overrides or args.seed is not None or args.preset != "default":
-            raise UserInputError("--resume continues with the run's own config: drop --config,"
-                                 " --set, --seed and --preset")
-        run = read_json(work / "run.json", "run file", ("algo", "episodes", "eval_episodes"))
-        if run["algo"] != args.algo:
-            raise UserInputError(f"the run at {str(work)!r} trains {run['algo']}, not"
-                                 f" {args.algo}")
-        data = read_toml(work / "config.toml")
-        scenario, cfg = resolve_configs(args.algo, "default", data)
-        check_training_memory(args.algo, scenario, cfg, run["eval_episodes"])
-        episodes = args.episodes if args.episodes is not None else run["episodes"]
-        eval_episodes = run["eval_episodes"]
-    else:
-        check_out_dir(out, args.overwrite)
-        if work.exists() and not args.overwrite:
-            raise UserInputError(f"an interrupted run of --out {str(out)!r} exists: continue it"
-                                 " with --resume or start again with --overwrite")
-        data = merge(read_toml(args.config) if args.config else {},
-                     parse_overrides(args.overrides))
-        if args.seed is not None:
-            data["seed"] = args.seed
-        scenario, cfg = resolve_configs(args.algo, args.preset, data)
-        check_training_memory(args.algo, scenario, cfg, args.eval_episodes)  # before any file
-        episodes = args.episodes if args.episodes is not None else PAPER_EPISODES
-        eval_episodes = args.eval_episodes
-        remove_results_folder(work)  # only a folder this tool wrote
-        config = {**to_mapping(scenario), learner(args.algo).section: to_mapping(cfg)}
-        write_provenance(work, config, scenario.seed)
-        write_json(work / "run.json", {"algo": args.algo, "preset": args.preset,
-                                       "episodes": episodes, "eval_episodes": eval_episodes})
+
+
+def resolve_resumed(args: argparse.Namespace, out: Path, work: Path) -> LearnerRun:
+    """The interrupted run of ``--out``, with its own config (``--episodes`` may extend it)."""
+    if out.exists():
+        raise UserInputError(f"--out {str(out)!r} already holds a finished run: nothing to"
+                             " resume")
+    if not (work / CHECKPOINT).is_file():
+        raise UserInputError(f"no interrupted run to resume at {str(work)!r}")
+    if args.config or args.overrides or args.seed is not None or args.preset != "default":
+        raise UserInputError("--resume continues with the run's own config: drop --config,"
+                             " --set, --seed and --preset")
+    run = read_json(work / "run.json", "run file", ("algo", "episodes", "eval_episodes"))
+    if run["algo"] != args.algo:
+        raise UserInputError(f"the run at {str(work)!r} trains {run['algo']}, not"
+                             f" {args.algo}")
+    scenario, cfg = resolve_configs(args.algo, "default", work / "config.toml")
+    check_training_memory(args.algo, scenario, cfg, run["eval_episodes"])
+    episodes = args.episodes if args.episodes is not None else run["episodes"]
+    return LearnerRun(args.algo, args.preset, scenario, cfg, episodes, run["eval_episodes"],
+                      out, work, resume=True)
+
+
+def resolve_fresh(args: argparse.Namespace, out: Path, work: Path) -> LearnerRun:
+    """A new run from --config, --set, --seed and --preset; checked before any file."""
+    check_out_dir(out, args.overwrite)
+    if work.exists() and not args.overwrite:
+        raise UserInputError(f"an interrupted run of --out {str(out)!r} exists: continue it"
+                             " with --resume or start again with --overwrite")
+    seed = [] if args.seed is None else [f"seed={args.seed}"]  # --seed wins over --set seed
+    scenario, cfg = resolve_configs(args.algo, args.preset, args.config,
+                                    [*args.overrides, *seed])
+    check_training_memory(args.algo, scenario, cfg, args.eval_episodes)  # before any file
+    episodes = args.episodes if args.episodes is not None else PAPER_EPISODES
+    return LearnerRun(args.algo, args.preset, scenario, cfg, episodes, args.eval_episodes,
+                      out, work, resume=False)
+
+
+def start_work_dir(run: LearnerRun) -> None:
+    """A fresh training folder: provenance (resolved config, seed, versions) and run.json."""
+    remove_results_folder(run.work)  # only a folder this tool wrote
+    config = {**to_mapping(run.scenario), learner(run.algo).section: to_mapping(run.cfg)}
+    write_provenance(run.work, config, run.scenario.seed)
+    write_json(run.work / "run.json", {"algo": run.algo, "preset": run.preset,
+                                       "episodes": run.episodes,
+                                       "eval_episodes": run.eval_episodes})
+
+
+def run_training(run: LearnerRun, checkpoint_every: int, progress: bool
+                 ) -> tuple[Trainer, list[dict[str, Any]], float]:
+    """Train (from the checkpoint when resuming); returns the trainer, every metrics row and
+    this session's wall time. Interrupted, it says where the checkpoint is and re-raises."""
     start = time.perf_counter()
-    trainer = make_trainer(args.algo, scenario, cfg, episodes)
+    trainer = make_trainer(run.algo, run.scenario, run.cfg, run.episodes)
     try:
-        rows = train(trainer, episodes, work, checkpoint_every=args.checkpoint_every,
-                     resume=args.resume, progress=not args.no_progress)
+        rows = train(trainer, run.episodes, run.work, checkpoint_every=checkpoint_every,
+                     resume=run.resume, progress=progress)
     except KeyboardInterrupt:
-        print(f"train-rl: checkpoint at episode {trainer.episodes_done} in {str(work)!r};"
+        print(f"train-rl: checkpoint at episode {trainer.episodes_done} in {str(run.work)!r};"
               " continue with --resume", file=sys.stderr)
         raise
-    train_s = time.perf_counter() - start
-    # ---- final seeded evaluation with common random numbers (the heuristics' episodes) ----
-    policy = trainer.policy(args.algo)
-    res = evaluate(policy, scenario, eval_episodes, scenario.seed)
-    plot_learning_curve(work / "learning_curve.png", rows, args.algo)
-    save_policy(work / POLICY_FILE, args.algo, scenario, cfg, trainer)
+    return trainer, rows, time.perf_counter() - start
+
+
+def write_results(run: LearnerRun, trainer: Trainer, rows: list[dict[str, Any]],
+                  train_s: float, overwrite: bool) -> None:
+    """The final seeded evaluation with common random numbers (the heuristics' episodes),
+    the learning curve, ``policy.pt`` and the summary; then the training folder becomes
+    ``--out`` in one rename."""
+    policy = trainer.policy(run.algo)
+    res = evaluate(policy, run.scenario, run.eval_episodes, run.scenario.seed)
+    plot_learning_curve(run.work / "learning_curve.png", rows, run.algo)
+    save_policy(run.work / POLICY_FILE, run.algo, run.scenario, run.cfg, trainer)
     recent = rows[-max(1, len(rows) // 10):]
-    write_evaluation(work, res, scenario, args.algo, preset=args.preset,
+    write_evaluation(run.work, res, run.scenario, run.algo, preset=run.preset,
                      training_episodes=trainer.episodes_done,
                      train_avg_aoi_last10pct=sum(r["avg_aoi"] for r in recent) / len(recent),
                      # wall time of this session: set-up, checkpoints and logging included
                      train_seconds_this_session=train_s,
                      # rollouts and updates only, summed over every session of the run
                      iteration_seconds_total=sum(r["seconds"] for r in rows))
-    install_folder(work, out, overwrite=args.overwrite)  # replaces only a folder we wrote
-    print_evaluation(f"{args.algo} after {trainer.episodes_done} training episodes", res, out)
+    install_folder(run.work, run.out, overwrite=overwrite)  # replaces only a folder we wrote
+    print_evaluation(f"{run.algo} after {trainer.episodes_done} training episodes", res,
+                     run.out)
+
+
+def train_learner(args: argparse.Namespace) -> int:
+    """``train-rl`` for a learner: resolve the run, train it, write its results folder."""
+    torch.set_num_threads(1)  # measured faster for these small networks; and deterministic
+    check_run_options(args)
+    out = Path(args.out)
+    work = work_dir(out)
+    if args.resume:
+        run = resolve_resumed(args, out, work)
+    else:
+        run = resolve_fresh(args, out, work)
+        start_work_dir(run)
+    trainer, rows, train_s = run_training(run, args.checkpoint_every, not args.no_progress)
+    write_results(run, trainer, rows, train_s, args.overwrite)
     return 0

@@ -220,17 +220,19 @@ def load(
 
 def load_with_sections(
     cls: type[T], sections: Mapping[str, type], path: str | Path | None = None,
-    overrides: Iterable[str] = (),
+    overrides: Iterable[str] = (), defaults: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> tuple[T, dict[str, Any]]:
     """Like :func:`load`, for a file whose top level is ``cls`` (e.g. the scenario) and whose
     named tables are other configs (e.g. ``[heuristics]``); ``--set heuristics.x=1`` reaches
-    a table. Returns the top-level config and a dict of the section configs."""
+    a table. ``defaults`` gives, per table, values beneath the file's and ``--set``'s (e.g. a
+    named preset). Returns the top-level config and a dict of the section configs."""
     data = merge(read_toml(path) if path is not None else {}, parse_overrides(overrides))
     parts = {}
     for name, section_cls in sections.items():
         table = data.pop(name, {})
         if not isinstance(table, Mapping):
             raise UserInputError(f"{name} must be a table of settings, got {table!r}")
+        table = merge((defaults or {}).get(name, {}), table)
         parts[name] = from_mapping(section_cls, table, prefix=name + ".")
     return from_mapping(cls, data), parts
 
