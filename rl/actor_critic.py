@@ -55,10 +55,6 @@ class ActorCritic(nn.Module):
         self.log_std = nn.Parameter(torch.full((1 if shared else num_agents, 1, 2),
                                                float(init_log_std)))
 
-    @property
-    def state_size(self) -> int:
-        return self.lstm.hidden_size if self.lstm is not None else 0
-
     def initial_state(self, batch: int) -> State:
         if self.lstm is None:
             z = torch.zeros(self.num_agents, batch, 0, dtype=self.log_std.dtype)
@@ -108,8 +104,15 @@ def clip_grad_per_agent(model: ActorCritic, max_norm: float) -> torch.Tensor:
     params = [p for p in model.parameters() if p.grad is not None]
     if model.shared:
         return torch.nn.utils.clip_grad_norm_(params, max_norm).reshape(1)
+    return clip_grad_norm_per_agent(params, model.num_agents, max_norm)
+
+
+def clip_grad_norm_per_agent(params: list[torch.Tensor], num_agents: int, max_norm: float
+                             ) -> torch.Tensor:
+    """Clip the gradients of per-agent parameters (leading axis = agent) to norm ``max_norm``
+    for each agent separately; returns the (num_agents,) norms before clipping."""
     norms = torch.linalg.vector_norm(torch.stack(
-        [torch.linalg.vector_norm(p.grad.reshape(model.num_agents, -1), dim=1) for p in params]),
+        [torch.linalg.vector_norm(p.grad.reshape(num_agents, -1), dim=1) for p in params]),
         dim=0)
     scale = torch.clamp(max_norm / (norms + 1e-6), max=1.0)
     for p in params:

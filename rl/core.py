@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mfg.system.channel import make_link_probability
+from mfg.system.channel import make_link_probability, speed_factor
 from mfg.system.layouts import scenario_sensors, sensor_sampling_rates, uav_start_positions
 from mfg.system.scenario import Scenario
 
@@ -68,7 +68,6 @@ class SwarmCore:
             )
         self.p_link = make_link_probability(scenario)
         self.sampling_rates = sensor_sampling_rates(scenario)  # (J,), zeros: generate-at-will
-        self._beta_over_vmax2 = scenario.channel.speed_penalty / scenario.v_max**2
         self._rows = np.arange(batch_size)[:, None]
         self.state: SwarmState | None = None
         self.rng: np.random.Generator | None = None
@@ -140,7 +139,7 @@ class SwarmCore:
         # 2. Poll the chosen sensor from the new position; the poll is made at all with
         # probability poll_capacity (folded into the same uniform draw: common random numbers).
         d = np.linalg.norm(st.pos - self.sensors[sensor], axis=-1)
-        p = self.p_link(d) * (1.0 - self._beta_over_vmax2 * spd * spd) * sc.poll_capacity
+        p = self.p_link(d) * speed_factor(spd, sc.v_max, sc.channel) * sc.poll_capacity
         success = uniform < p
         # 3. Age: reset to dt on any successful poll of a sensor, else grow by dt.
         delivered = np.zeros(st.aoi.shape, dtype=bool)

@@ -48,11 +48,6 @@ class EvalResult:
     costs: np.ndarray  # (T, K) the swarm's average AoI c(t) per slot and episode, s
 
     @property
-    def cost_curve(self) -> np.ndarray:
-        """(T,) mean over episodes of c(t), s."""
-        return self.costs.mean(axis=1)
-
-    @property
     def mean(self) -> float:
         return mean_ci95(self.avg_aoi)[0]
 

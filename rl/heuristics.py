@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mfg.runs.config import Validated, setting
+from mfg.system.channel import speed_factor
 from rl.core import SwarmCore
 
 
@@ -168,8 +169,7 @@ def myopic_flight(core: SwarmCore, sensor: np.ndarray, levels: int = 5
     speeds = np.linspace(0.0, sc.v_max, levels) if levels > 1 else np.zeros(1)
     # Distance after moving at each candidate speed (no overshoot past the sensor).
     after = np.abs(dist[..., None] - speeds * sc.slot)
-    q = 1.0 - sc.channel.speed_penalty * (speeds / sc.v_max) ** 2
-    gain = core.p_link(after) * q
+    gain = core.p_link(after) * speed_factor(speeds, sc.v_max, sc.channel)
     speed = speeds[gain.argmax(axis=-1)]
     return heading, np.minimum(speed, dist / sc.slot)
 

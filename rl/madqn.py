@@ -34,7 +34,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from mfg.system.scenario import Scenario
-from rl.actor_critic import split_observation
+from rl.actor_critic import clip_grad_norm_per_agent, split_observation
 from rl.core import SwarmCore
 from rl.heuristics import CircularMotion
 from rl.networks import AgentMLP
@@ -186,10 +186,8 @@ class DQNTrainer:
         if isinstance(self.q, SensorQNet):  # one learner shared by every UAV
             nn.utils.clip_grad_norm_(self.q.parameters(), c.max_grad_norm)
         else:  # per-agent gradient clipping: each UAV is its own learner
-            sq = sum(p.grad.reshape(p.shape[0], -1).pow(2).sum(1) for p in self.q.parameters())
-            scale = torch.clamp(c.max_grad_norm / (sq.sqrt() + 1e-6), max=1.0)
-            for p in self.q.parameters():
-                p.grad.mul_(scale.view(-1, *([1] * (p.dim() - 1))))
+            clip_grad_norm_per_agent(list(self.q.parameters()), self.scenario.num_uavs,
+                                     c.max_grad_norm)
         self.opt.step()
         self.grad_steps += 1
         if self.grad_steps % c.target_update == 0:

@@ -53,9 +53,11 @@ def link_probability(d: np.ndarray, altitude: float, ch: ChannelConfig) -> np.nd
 
 
 def speed_factor(s: np.ndarray, v_max: float, ch: ChannelConfig) -> np.ndarray:
-    """q(s) = 1 - beta (s / v_max)^2: the retransmission penalty of polling while flying fast."""
-    r = np.asarray(s, dtype=float) / v_max
-    return 1.0 - ch.speed_penalty * r * r
+    """q(s) = 1 - beta (s / v_max)^2: the retransmission penalty of polling while flying fast.
+    The one statement of q; the simulator (:meth:`rl.core.SwarmCore.step`) and greedy's flight
+    rule call it (computed as 1 - (beta / v_max^2) s s, the simulator's rounding)."""
+    s = np.asarray(s, dtype=float)
+    return 1.0 - ch.speed_penalty / v_max**2 * s * s
 
 
 def success_probability(d: np.ndarray, s: np.ndarray, scenario: Scenario) -> np.ndarray:
