@@ -71,6 +71,8 @@ def _drop_with_swarm_size(rows: list[CellResult], method: str) -> str:
 
 
 def claims_table(results: dict[str, tuple[object, list[CellResult]]]) -> str:
+    """The index page's Markdown table: each headline claim of the paper beside our reduction
+    (mean ± 95% CI over seeds), or ``not run``."""
     lines = ["| claim | paper | ours (mean ± 95% CI over seeds) |", "|---|---|---|"]
     for text, paper, exp, a, b, where in CLAIMS:
         rows = results.get(exp, (None, []))[1]

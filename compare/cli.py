@@ -63,6 +63,7 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> Parser:
+    """The ``mfaoi-compare`` argument parser and its subcommands."""
     p = Parser(prog=PROG, description=__doc__.split("\n\n")[0],
                formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True, parser_class=Parser)
@@ -125,6 +126,8 @@ def load_solution_scenario(args: argparse.Namespace, uses_heuristics: bool = Fal
 
 
 def cmd_evaluate_mfg(args: argparse.Namespace) -> int:
+    """``evaluate-mfg``: fly the solved equilibrium feedback in the simulator with the chosen
+    polling rule, evaluate it with common random numbers and write the results folder."""
     if args.eval_episodes < 2:  # a confidence interval needs two episodes
         raise UserInputError(
             f"--eval-episodes = {args.eval_episodes} is out of range: allowed [2, inf]")
@@ -161,6 +164,8 @@ def verdict(l1: np.ndarray, w1: np.ndarray, floor_l1: np.ndarray, floor_w1: np.n
 
 
 def cmd_density(args: argparse.Namespace) -> int:
+    """``density``: a policy's empirical UAV density against the PDE's m(x, t) over time (L1 and
+    W1 beside their sampling floors), heat maps and a verdict, into a results folder."""
     _positive("--episodes", args.episodes)
     check_out_dir(args.out, args.overwrite)
     sol, scenario, parts = load_solution_scenario(args, uses_heuristics=args.policy != "mfg")
@@ -217,6 +222,8 @@ def _main(argv: Sequence[str] | None) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """The ``mfaoi-compare`` entry point: exit 0, 2 on bad input (one line, nothing written), 130
+    when interrupted."""
     return run_command(_main, PROG, argv)
 
 

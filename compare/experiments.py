@@ -56,6 +56,7 @@ class Budget:
 
     def scaled(self, train_episodes: int | None = None, eval_episodes: int | None = None,
                ) -> Budget:
+        """This budget with the given counts replaced (None keeps a count)."""
         return replace(self, **{k: v for k, v in (("train_episodes", train_episodes),
                                                    ("eval_episodes", eval_episodes))
                                 if v is not None})
@@ -87,6 +88,7 @@ class Cell:
         return f"{name[:KEY_MAX - 18]}__{digest}"
 
     def value(self, key: str, default: Any = None) -> Any:
+        """The cell's setting ``key`` (``default`` when it does not set it)."""
         return dict(self.settings).get(key, default)
 
 

@@ -36,10 +36,12 @@ class CellResult:
 
     @property
     def run(self) -> Path:
+        """The cell's ``train-rl``-style results folder (``run/``)."""
         return self.folder / "run"
 
     @property
     def solution(self) -> Path:
+        """The cell's ``solve-mfg`` folder (``solution/``, mfg cells only)."""
         return self.folder / "solution"
 
 

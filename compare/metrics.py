@@ -28,6 +28,7 @@ def _masses(m: np.ndarray, length: float) -> np.ndarray:
 
 
 def check_same_grid(a: np.ndarray, b: np.ndarray, names: tuple[str, str] = ("a", "b")) -> None:
+    """Refuse two densities on different grids (one-line error naming both shapes)."""
     if a.shape != b.shape:
         raise UserInputError(f"grids differ: {names[0]} has shape {a.shape}, {names[1]} has"
                              f" shape {b.shape}")

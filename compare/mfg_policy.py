@@ -47,6 +47,7 @@ class Solution:
 
     @property
     def length(self) -> float:
+        """The side L of the square area, from the symmetric cell centres."""
         return float(self.x[0] + self.x[-1])  # cell centres are symmetric in [0, L]
 
 
@@ -133,6 +134,7 @@ class MFGPolicy:
         self.sol, self.polling, self.temperature = solution, polling, temperature
 
     def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        """Check that the solution fits this core's scenario and keep the policy's generator."""
         check_matches(self.sol, core)
         self.rng = rng
 
@@ -142,6 +144,8 @@ class MFGPolicy:
         return min(core.state.t * per_slot, self.sol.vx.shape[0] - 1)
 
     def velocity(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray]:
+        """Heading and speed (capped at v_max) of the equilibrium feedback v*(x, t) at each UAV's
+        position (bilinear in space, this slot's PDE step)."""
         k = self._step_index(core)
         pos = core.state.pos
         vx = bilinear(self.sol.vx[k], self.sol.x, pos)
@@ -160,6 +164,9 @@ class MFGPolicy:
         return w if self.temperature == 1.0 else w ** (1.0 / self.temperature)
 
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Fly v* and poll by the chosen rule: ``max`` the largest weight, otherwise a sensor
+        drawn in proportion to its weight (realised ages, or ``expected``: the PDE's expected
+        ages from where the UAV will poll)."""
         heading, speed = self.velocity(core)
         if self.polling == "expected":
             w = self._expected_weights(core, heading, speed)

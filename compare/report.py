@@ -61,6 +61,7 @@ def report_out(args: argparse.Namespace) -> Path:
 
 
 def add_report_parser(sub) -> None:
+    """The ``report`` subcommand and its options."""
     p = sub.add_parser("report", help="run the experiments and write Markdown reports")
     p.add_argument("experiments", nargs="*", metavar="EXPERIMENT.toml",
                    help="experiment files (default: every experiments/*.toml)")
@@ -98,6 +99,7 @@ def requested(args: argparse.Namespace, exp: Experiment) -> Experiment:
 
 
 def check_report_args(args: argparse.Namespace) -> None:
+    """Refuse counts out of range (one-line error naming the option and the range)."""
     for name, v, lo in (("--train-episodes", args.train_episodes, 1),
                         ("--eval-episodes", args.eval_episodes, 2), ("--seeds", args.seeds, 1),
                         ("--workers", args.workers, 1)):
@@ -106,6 +108,8 @@ def check_report_args(args: argparse.Namespace) -> None:
 
 
 def resolve_budget(args: argparse.Namespace, exp: Experiment) -> tuple[Budget, tuple[int, ...]]:
+    """The budget and seeds this report runs an experiment with: the preset, then the explicit
+    overrides; at most the file's seeds."""
     train, evaluate, seeds = PRESETS[args.budget]
     train = args.train_episodes if args.train_episodes is not None else train
     evaluate = args.eval_episodes if args.eval_episodes is not None else evaluate
@@ -147,6 +151,8 @@ def collect(exp: Experiment, sweep_dir: Path) -> list[CellResult]:
 
 
 def report_page(exp: Experiment, rows: list[CellResult], command: str, out: Path) -> str:
+    """One experiment's Markdown page: what made it (command, budget, cells finished) and its
+    figure and table."""
     body = figures.RENDERERS[exp.figure](exp, rows, out)
     budget, seeds = exp.budget, exp.seeds
     expected = len(exp.methods) * len(seeds) * max(1, _grid_size(exp))
@@ -166,6 +172,8 @@ def _grid_size(exp: Experiment) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
+    """``report``: run (or resume, or with --no-run only re-read) every experiment, write one
+    page each and the index."""
     paths = [Path(p) for p in args.experiments] or sorted(Path("experiments").glob("*.toml"))
     if not paths:
         raise UserInputError("no experiment files given and none in experiments/")
@@ -234,6 +242,8 @@ def source_revision() -> str:
 
 
 def index_page(results: dict, command: str, out: Path | None = None) -> str:
+    """The index: a link per report, the learners' budgets, where the code and machine came from,
+    and the paper's claims beside ours."""
     from compare.claims import claims_table
 
     lines = [f"- [{exp.title}]({name}.md)" for name, (exp, _) in sorted(results.items())]

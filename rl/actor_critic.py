@@ -56,6 +56,7 @@ class ActorCritic(nn.Module):
                                                float(init_log_std)))
 
     def initial_state(self, batch: int) -> State:
+        """Zero LSTM state (h, c), each (I, batch, lstm_hidden); width 0 without the LSTM."""
         if self.lstm is None:
             z = torch.zeros(self.num_agents, batch, 0, dtype=self.log_std.dtype)
             return z, z

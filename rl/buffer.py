@@ -48,6 +48,7 @@ class Sequences:
 
     @property
     def count(self) -> int:
+        """Number of training sequences (the batch axis of the recorded start states)."""
         return self.h0.shape[1]
 
     def select(self, idx: torch.Tensor) -> Sequences:

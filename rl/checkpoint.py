@@ -79,6 +79,8 @@ def decode(obj: Any) -> Any:
 
 
 def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
+    """Write ``state`` (tensors and plain data only) to ``path`` atomically: a temporary file in the
+    same folder, then renamed over the old one."""
     data = encode(state)  # before any file is touched: a bad state is the caller's bug
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")

@@ -35,6 +35,8 @@ ALGOS = (*HEURISTICS, *LEARNERS)
 
 
 def build_parser() -> Parser:
+    """The ``train-rl`` argument parser; its epilog lists every config key with its range and
+    source."""
     p = Parser(
         prog="train-rl",
         description="Train or evaluate a swarm controller on the UAV-AoI simulator.",
@@ -69,6 +71,8 @@ def build_parser() -> Parser:
 
 def evaluate_heuristic(args: argparse.Namespace, scenario: Scenario,
                        sections: dict) -> int:
+    """Evaluate the heuristic ``--algo`` on ``--eval-episodes`` seeded episodes and write its
+    results folder (config, seed, versions, episodes.csv, summary.json, figure)."""
     policy = make_heuristic(args.algo, sections["heuristics"])
     config = {**to_mapping(scenario), **{k: to_mapping(v) for k, v in sections.items()}}
     start = time.perf_counter()
@@ -110,6 +114,8 @@ def _main(argv: Sequence[str] | None) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """The ``train-rl`` entry point: exit 0, 2 on bad input (one line, nothing written), 130 when
+    interrupted."""
     return run_command(_main, "train-rl", argv)
 
 

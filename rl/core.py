@@ -74,10 +74,12 @@ class SwarmCore:
 
     @property
     def num_uavs(self) -> int:
+        """I, the UAVs of every episode."""
         return self.scenario.num_uavs
 
     @property
     def num_sensors(self) -> int:
+        """J, the ground sensors of every episode."""
         return self.scenario.num_sensors
 
     def reset(self, rng: np.random.Generator) -> SwarmState:

@@ -82,9 +82,11 @@ class HybridDistribution(_Entropies):
         return self.mean, self.logits.argmax(dim=-1)
 
     def log_prob_continuous(self, u: torch.Tensor) -> torch.Tensor:
+        """Log-density of the raw continuous action ``u`` (heading, speed) under the normal head."""
         return normal_log_prob(u, self.mean, self.log_std)
 
     def log_prob_discrete(self, sensor: torch.Tensor) -> torch.Tensor:
+        """Log-probability of choosing ``sensor`` under the categorical head."""
         return self.log_probs.gather(-1, sensor.unsqueeze(-1)).squeeze(-1)
 
     def log_prob(self, u: torch.Tensor, sensor: torch.Tensor) -> torch.Tensor:
@@ -110,17 +112,21 @@ class ConditionalHybridDistribution(_Entropies):
         self.log_probs = torch.log_softmax(logits, dim=-1)
 
     def sample_sensor(self, generator: torch.Generator | None = None) -> torch.Tensor:
+        """Draw a sensor for every UAV and episode from the categorical head."""
         probs = self.log_probs.exp().reshape(-1, self.logits.shape[-1])
         return torch.multinomial(probs, 1, generator=generator).view(self.logits.shape[:-1])
 
     def sample_continuous(self, sensor: torch.Tensor,
                           generator: torch.Generator | None = None) -> torch.Tensor:
+        """Draw the continuous action given the chosen ``sensor`` (its conditional mean plus
+        Gaussian noise)."""
         mean = self.mean_given(sensor)
         noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype)
         return mean + self.log_std.exp() * noise
 
     def sample(self, generator: torch.Generator | None = None,
                ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Draw (continuous action, sensor): the sensor first, then the action given it."""
         sensor = self.sample_sensor(generator)
         return self.sample_continuous(sensor, generator), sensor
 
@@ -131,15 +137,20 @@ class ConditionalHybridDistribution(_Entropies):
                                              self.mean_given, self.log_std)
 
     def mode(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The most likely sensor and the mean continuous action given it (deterministic
+        evaluation)."""
         sensor = self.logits.argmax(dim=-1)
         return self.mean_given(sensor), sensor
 
     def log_prob_continuous(self, u: torch.Tensor, sensor: torch.Tensor) -> torch.Tensor:
+        """Log-density of ``u`` under the normal whose mean depends on ``sensor``."""
         return normal_log_prob(u, self.mean_given(sensor), self.log_std)
 
     def log_prob_discrete(self, sensor: torch.Tensor) -> torch.Tensor:
+        """Log-probability of choosing ``sensor``."""
         return self.log_probs.gather(-1, sensor.unsqueeze(-1)).squeeze(-1)
 
     def log_prob(self, u: torch.Tensor, sensor: torch.Tensor) -> torch.Tensor:
+        """Log-probability of the hybrid action: log pi_d(sensor) + log pi_c(u | sensor)."""
         return self.log_prob_continuous(u, sensor) + self.log_prob_discrete(sensor)
 

@@ -67,12 +67,17 @@ class UAVSwarmEnv(ParallelEnv):
         self._clipped = 0
 
     def observation_space(self, agent: str) -> spaces.Space:
+        """The observation space of ``agent`` (PettingZoo API)."""
         return self.observation_spaces[agent]
 
     def action_space(self, agent: str) -> spaces.Space:
+        """The hybrid action space of ``agent``: move (heading, speed) and sensor (PettingZoo
+        API)."""
         return self.action_spaces[agent]
 
     def reset(self, seed: int | None = None, options: dict | None = None):
+        """Start an episode (seeded when ``seed`` is given); returns every agent's observation and
+        info."""
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         self.core.reset(self._rng)
@@ -120,6 +125,8 @@ class UAVSwarmEnv(ParallelEnv):
         return move[:, 0], move[:, 1], sensor
 
     def step(self, actions: dict[str, Any]):
+        """Step every agent's action for one slot; returns observations, rewards, terminations,
+        truncations and infos (PettingZoo API)."""
         if not self.agents:
             raise RuntimeError("the episode is over: call reset()")
         heading, speed, sensor = self._parse(actions)
@@ -145,12 +152,15 @@ class UAVSwarmEnv(ParallelEnv):
         return obs, rewards, terminations, truncations, infos
 
     def state(self) -> np.ndarray:
+        """The global state of the episode (the core's, batch element 0)."""
         return self.core.global_state()[0]
 
     def render(self) -> None:
+        """No rendering: the figures are written by the commands (PettingZoo API)."""
         return None
 
     def close(self) -> None:
+        """Nothing to release (PettingZoo API)."""
         pass
 
 

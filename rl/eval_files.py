@@ -14,6 +14,7 @@ from rl.plots import plot_aoi_over_time
 
 
 def write_episodes_csv(path: Path, res: EvalResult) -> None:
+    """``episodes.csv``: one row per evaluation episode (average and peak AoI, clipped actions)."""
     with path.open("w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
         w.writerow(["episode", "avg_aoi", "peak_aoi", "clipped_actions"])
@@ -33,5 +34,6 @@ def write_evaluation(folder: Path, res: EvalResult, scenario: Scenario, algo: st
 
 
 def print_evaluation(algo: str, res: EvalResult, out: str | Path) -> None:
+    """One line on stdout: the average AoI with its 95% CI, the episode count and the folder."""
     print(f"{algo}: average AoI {res.mean:.3f} ± {res.ci95:.3f} s (95% CI,"
           f" {len(res.avg_aoi)} episodes) -> {out}")

@@ -49,13 +49,17 @@ class EvalResult:
 
     @property
     def mean(self) -> float:
+        """Mean over episodes of the episode-average AoI, s."""
         return mean_ci95(self.avg_aoi)[0]
 
     @property
     def ci95(self) -> float:
+        """Half-width of the 95% confidence interval of :attr:`mean`, s."""
         return mean_ci95(self.avg_aoi)[1]
 
     def summary(self) -> dict:
+        """The ``summary.json`` entries: policy, episodes, mean and 95% CI of the average and peak
+        AoI, clipped actions."""
         m, h = mean_ci95(self.avg_aoi)
         pm, ph = mean_ci95(self.peak_aoi)
         return {

@@ -51,9 +51,11 @@ class RSTD:
     name = "rstd"
 
     def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        """Keep the policy's generator for this episode's random actions."""
         self.rng = rng
 
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Uniform random heading, speed in [0, v_max] and sensor for every UAV."""
         shape = (core.batch_size, core.num_uavs)
         heading = self.rng.uniform(-math.pi, math.pi, size=shape)
         speed = self.rng.uniform(0.0, core.scenario.v_max, size=shape)
@@ -71,9 +73,12 @@ class NAMAS:
         self.radius = radius
 
     def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        """NAMAS keeps no state between slots."""
         pass
 
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Poll the oldest sensor within the radius (else the oldest overall) and fly toward it at
+        up to v_max."""
         near = core.distances() <= self.radius
         aoi = np.broadcast_to(core.state.aoi[:, None, :], near.shape)
         local = np.where(near, aoi, -np.inf)
@@ -104,6 +109,8 @@ class CircularMotion:
         self.radius_frac, self.speed_frac = radius_frac, speed_frac
 
     def reset(self, core: SwarmCore) -> None:
+        """Give each UAV its own cell of a square grid over the field and the circle it flies
+        in it."""
         sc, n = core.scenario, core.num_uavs
         side = math.ceil(math.sqrt(n))
         cell = sc.area / side
@@ -132,9 +139,11 @@ class Circular:
         self.motion = CircularMotion(radius_frac, speed_frac)
 
     def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        """Place the circles for this episode's swarm."""
         self.motion.reset(core)
 
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Fly the circles; poll by the max-weight schedule."""
         heading, speed = self.motion.velocity(core)
         return heading, speed, max_weight_schedule(core, core.distances())
 
@@ -149,9 +158,11 @@ class Greedy:
         self.levels = speed_levels
 
     def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        """Greedy keeps no state between slots."""
         pass
 
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Max-weight schedule, then each UAV's myopic best flight toward its sensor."""
         sensor = max_weight_schedule(core, core.distances())
         heading, speed = myopic_flight(core, sensor, self.levels)
         return heading, speed, sensor
@@ -220,9 +231,11 @@ class Announce:
         self.rounds, self.speed_frac = rounds, speed_frac
 
     def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        """Announce keeps no state between slots."""
         pass
 
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Sensors by announce-and-revise rounds; hover or fly toward the claimed sensor."""
         p = core.p_link(core.distances())
         sensor = announce_schedule(core.residual_age(), p, self.rounds)
         heading, speed = _fly_toward(core, core.sensors[sensor],

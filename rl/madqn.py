@@ -76,6 +76,8 @@ class SensorQNet(nn.Module):
         self.value = orthogonal_linear(hidden, 1, gain=1.0)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """Q values (..., J) of every sensor from the flat sensor-centric observation (..., J F +
+        C)."""
         rows, ctx = split_sensor_observation(obs)  # any J: the weights are per sensor
         enc = self.encode(rows)  # (..., J, E)
         z = self.trunk(torch.cat([enc.mean(dim=-2), enc.amax(dim=-2), ctx], dim=-1))
@@ -83,6 +85,8 @@ class SensorQNet(nn.Module):
 
 
 def build_qnet(scenario: Scenario, cfg: DQNConfig) -> nn.Module:
+    """The Q-network ``cfg.arch`` names: :class:`SensorQNet`, or per-agent MLPs over the flat
+    observation."""
     j = scenario.num_sensors
     if cfg.arch == "sensor":
         return SensorQNet(j, encoder=cfg.encoder, hidden=cfg.hidden, layers=cfg.layers)
@@ -90,6 +94,7 @@ def build_qnet(scenario: Scenario, cfg: DQNConfig) -> nn.Module:
 
 
 def obs_dim(scenario: Scenario, cfg: DQNConfig) -> int:
+    """Width D of one UAV's Q-network input for this scenario and architecture."""
     j = scenario.num_sensors
     return obs_size(j) if cfg.arch == "sensor" else 2 + j + 1
 
@@ -121,6 +126,8 @@ class Replay:
 
     @classmethod
     def empty(cls, capacity: int, agents: int, dim: int) -> Replay:
+        """An empty ring buffer of ``capacity`` slots for ``agents`` UAVs and observations of width
+        ``dim``."""
         return cls(torch.zeros(capacity, agents, dim, dtype=STORE_DTYPE),
                    torch.zeros(capacity, agents, dtype=torch.long),
                    torch.zeros(capacity, agents),
@@ -161,14 +168,20 @@ class DQNTrainer:
 
     @property
     def episodes_per_iteration(self) -> int:
+        """Episodes simulated per :meth:`iterate` (``num_envs``)."""
         return self.cfg.num_envs
 
     def epsilon(self) -> float:
+        """This iteration's exploration rate: linear from eps_start to eps_end over the first
+        eps_fraction of the episodes."""
         c = self.cfg
         frac = min(1.0, self.episodes_done / max(1.0, c.eps_fraction * self.total_episodes))
         return c.eps_start + frac * (c.eps_end - c.eps_start)
 
     def learn(self) -> float:
+        """One gradient step on a replay minibatch (Huber loss, optionally double DQN, gradient
+        clipping); updates the target network every target_update steps; returns the loss per
+        UAV."""
         c = self.cfg
         obs, action, reward, next_obs, done = self.replay.sample(c.batch_size, self.gen)
         with torch.no_grad():
@@ -195,6 +208,8 @@ class DQNTrainer:
         return float(loss.detach()) / self.scenario.num_uavs
 
     def iterate(self) -> dict[str, Any]:
+        """One batch of ``num_envs`` episodes with epsilon-greedy sensors, storing every slot and
+        learning every train_every slots; returns the iteration's metrics row."""
         t0 = time.perf_counter()
         c, core, sc = self.cfg, self.core, self.scenario
         eps = self.epsilon()
@@ -249,6 +264,8 @@ class DQNTrainer:
                 "counters": [self.episodes_done, self.iteration, self.grad_steps, self.slots]}
 
     def load_state_dict(self, s: dict[str, Any]) -> None:
+        """Restore a :meth:`state_dict` (networks, optimiser, generators, replay, counters) to
+        resume a run."""
         self.q.load_state_dict(s["q"])
         self.target.load_state_dict(s["target"])
         self.opt.load_state_dict(s["opt"])
@@ -276,10 +293,12 @@ class DQNPolicy:
         self.q, self.motion, self.name = q, motion, name
 
     def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        """Place the circles for this episode's swarm."""
         self.motion.reset(core)
 
     @torch.no_grad()
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Each UAV's greedy sensor from the Q-network; the motion flies the circles."""
         sensor = self.q(observe(core, self.q)).argmax(-1).T.numpy()
         heading, speed = self.motion.velocity(core)
         return heading, speed, sensor

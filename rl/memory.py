@@ -73,6 +73,8 @@ def dqn_bytes(scenario: Scenario, cfg: Any) -> float:
 
 
 def training_bytes(algo: str, scenario: Scenario, cfg: Any) -> float:
+    """Estimated peak bytes of training ``algo`` on this scenario and config (MADQN's replay, or
+    PPO's rollout and networks)."""
     return dqn_bytes(scenario, cfg) if algo == "madqn" else ppo_bytes(scenario, cfg)
 
 

@@ -42,6 +42,8 @@ from rl.train_config import PPOConfig
 
 
 def build_network(scenario: Scenario, cfg: PPOConfig) -> ActorCritic | SensorActorCritic:
+    """The actor-critic ``cfg.arch`` names: the sensor-centric shared network or the paper's literal
+    flat one (its speed bias set)."""
     if cfg.arch == "sensor":
         return SensorActorCritic(scenario.num_uavs, scenario.num_sensors, encoder=cfg.encoder,
                                  hidden=cfg.hidden, layers=cfg.layers,
@@ -163,6 +165,7 @@ class PPOTrainer:
 
     @property
     def episodes_per_iteration(self) -> int:
+        """Episodes simulated per :meth:`iterate` (``num_envs``)."""
         return self.cfg.num_envs
 
     def _denormalise(self, value: torch.Tensor) -> torch.Tensor:
@@ -171,6 +174,8 @@ class PPOTrainer:
     # ----- 1. rollout ----------------------------------------------------------------------
     @torch.no_grad()
     def collect(self) -> tuple[Rollout, np.ndarray]:
+        """Roll out ``num_envs`` episodes with the current policy; returns the rollout and the per-
+        slot team cost (slots, episodes)."""
         core, net, sc, cfg = self.core, self.net, self.scenario, self.cfg
         steps, batch = sc.episode_slots, cfg.num_envs
         core.reset(self.env_rng)
@@ -213,6 +218,8 @@ class PPOTrainer:
 
     # ----- 2. advantages -------------------------------------------------------------------
     def advantages(self, roll: Rollout) -> None:
+        """GAE advantages and returns of the rollout, per agent (stored on it); updates the value
+        normaliser."""
         steps, agents, batch = roll.sensor.shape
         dones = torch.zeros(steps, 1, batch, dtype=torch.bool)
         dones[-1] = True  # the horizon: nothing to bootstrap
@@ -224,6 +231,8 @@ class PPOTrainer:
 
     # ----- 3. update -----------------------------------------------------------------------
     def update(self, roll: Rollout) -> dict[str, float]:
+        """PPO epochs over the rollout's sequences in minibatches, stopped early past the KL target;
+        returns the mean losses and statistics."""
         cfg, net = self.cfg, self.net
         seqs = to_sequences(roll, cfg.sequence_length(roll.sensor.shape[0]))
         sums: dict[str, float] = {}
@@ -290,6 +299,8 @@ class PPOTrainer:
 
     # ----- checkpoints ---------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
+        """Everything a resumed run needs (network, optimiser, value normaliser, generators,
+        counters), plain data and tensors only."""
         return {"net": self.net.state_dict(), "opt": self.opt.state_dict(),
                 "value_norm": None if self.value_norm is None else self.value_norm.state_dict(),
                 "env_rng": self.env_rng.bit_generator.state, "gen": self.gen.get_state(),
@@ -297,6 +308,7 @@ class PPOTrainer:
                 "iteration": self.iteration}
 
     def load_state_dict(self, s: dict[str, Any]) -> None:
+        """Restore a :meth:`state_dict` to resume a run."""
         self.net.load_state_dict(s["net"])
         self.opt.load_state_dict(s["opt"])
         if self.value_norm is not None:
@@ -326,11 +338,15 @@ class PPOPolicy:
         self._gen = torch.Generator()
 
     def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        """Zero the LSTM state for this batch and seed the policy's sampling generator from
+        ``rng``."""
         self._state = self.net.initial_state(core.batch_size)
         self._gen.manual_seed(int(rng.integers(0, 2**62)))
 
     @torch.no_grad()
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One slot's decision of every UAV (:func:`act`), carrying the LSTM state to the next
+        slot."""
         if self._state is None or self._state[0].shape[1] != core.batch_size:
             raise RuntimeError("call reset(core, rng) at the start of each episode")
         step = act(self.net, core, self.cfg, self._state, self._gen, self.deterministic)

@@ -55,6 +55,7 @@ class AgentMLP(nn.Module):
         self.out = AgentLinear(num_agents, sizes[-1], out_features, shared=shared, gain=out_gain)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Apply each agent's MLP to its own rows of ``x`` (I, ..., in_features)."""
         for layer in self.hidden:
             x = torch.relu(layer(x))
         return self.out(x)
@@ -80,6 +81,7 @@ class AgentLSTM(nn.Module):
         _orthogonal_stack(self.weight_hh, 1.0)
 
     def initial_state(self, batch: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Zero (h, c), each (I, batch, hidden_size)."""
         z = torch.zeros(self.num_agents, batch, self.hidden_size, dtype=self.weight_hh.dtype)
         return z, z.clone()
 

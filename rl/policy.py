@@ -23,9 +23,11 @@ class Policy(Protocol):
 
     name: str
 
-    def reset(self, core: SwarmCore, rng: np.random.Generator) -> None: ...
+    def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        """Start an episode of every batch element; ``rng`` is the policy's own generator."""
 
-    def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
+    def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """This slot's (heading rad, speed m/s, sensor index), each (B, I)."""
 
 
 class Trainer(Protocol):
@@ -38,14 +40,20 @@ class Trainer(Protocol):
     episodes_done: int
 
     @property
-    def episodes_per_iteration(self) -> int: ...
+    def episodes_per_iteration(self) -> int:
+        """Episodes that one :meth:`iterate` simulates."""
 
-    def iterate(self) -> dict[str, Any]: ...
+    def iterate(self) -> dict[str, Any]:
+        """One rollout and update; returns the iteration's metrics row."""
 
-    def state_dict(self) -> dict[str, Any]: ...
+    def state_dict(self) -> dict[str, Any]:
+        """Everything a resumed run needs, plain data and tensors only."""
 
-    def load_state_dict(self, state: dict[str, Any]) -> None: ...
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore a :meth:`state_dict`."""
 
-    def weights(self) -> dict[str, Any]: ...
+    def weights(self) -> dict[str, Any]:
+        """The trained network's weights, what ``policy.pt`` stores."""
 
-    def policy(self, name: str) -> Policy: ...
+    def policy(self, name: str) -> Policy:
+        """The trained policy, acting as ``name``."""

@@ -48,6 +48,7 @@ class RunningMeanStd:
         self.mean, self.var, self.count = 0.0, 1.0, eps
 
     def update(self, x: torch.Tensor) -> None:
+        """Merge the batch ``x`` into the running mean and variance (parallel-variance formula)."""
         n = x.numel()
         mean, var = float(x.mean()), float(x.var(unbiased=False))
         delta, total = mean - self.mean, self.count + n
@@ -58,16 +59,21 @@ class RunningMeanStd:
 
     @property
     def std(self) -> float:
+        """Running standard deviation, floored at 1e-4 (variance 1e-8)."""
         return max(self.var, 1e-8) ** 0.5
 
     def normalise(self, x: torch.Tensor) -> torch.Tensor:
+        """(x - mean) / std."""
         return (x - self.mean) / self.std
 
     def denormalise(self, x: torch.Tensor) -> torch.Tensor:
+        """x std + mean, the inverse of :meth:`normalise`."""
         return x * self.std + self.mean
 
     def state_dict(self) -> dict[str, float]:
+        """Mean, variance and count as plain floats (for checkpoints)."""
         return {"mean": self.mean, "var": self.var, "count": self.count}
 
     def load_state_dict(self, s: dict[str, float]) -> None:
+        """Restore a :meth:`state_dict`."""
         self.mean, self.var, self.count = s["mean"], s["var"], s["count"]

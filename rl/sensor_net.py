@@ -68,6 +68,7 @@ class SensorScoringHead(nn.Module):
         self.out = orthogonal_linear(width, 1, gain=out_gain)
 
     def forward(self, per_sensor: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """One score per sensor: w . relu(U per_sensor + W z + b), (..., J)."""
         hidden = self.sensor(per_sensor) + self.state(z)[..., None, :]
         return self.out(torch.relu(hidden)).squeeze(-1)
 
@@ -113,9 +114,11 @@ class SensorActorCritic(nn.Module):
 
     @property
     def state_size(self) -> int:
+        """Width of the recurrent state (the trunk's output), 0 without the LSTM."""
         return self.trunk.out_features if self.lstm is not None else 0
 
     def initial_state(self, batch: int) -> State:
+        """Zero (h, c), each (I, batch, state_size)."""
         z = torch.zeros(self.num_agents, batch, self.state_size, dtype=self.log_std.dtype)
         return z, z.clone()
 

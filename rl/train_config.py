@@ -127,6 +127,8 @@ class PPOConfig(Validated):
         return self.seq_len or episode_slots
 
     def check(self) -> None:
+        """Refuse combinations that cannot work (per-agent sensor networks, announce rounds or link
+        features on the wrong architecture)."""
         if self.arch == "sensor" and not self.shared:
             raise UserInputError("shared = false (per-agent networks) needs arch = 'flat': the"
                                  " sensor-centric network is one network for every UAV")
@@ -138,6 +140,8 @@ class PPOConfig(Validated):
                                  " observation has the links already)")
 
     def check_scenario(self, episode_slots: int) -> None:
+        """Refuse a seq_len that does not divide the episode, or more minibatches than a rollout has
+        sequences."""
         if episode_slots % self.sequence_length(episode_slots):
             raise UserInputError(f"seq_len = {self.seq_len} must divide episode_slots ="
                                  f" {episode_slots}")

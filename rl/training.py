@@ -30,6 +30,8 @@ TIMING_COLUMNS = ("agent_steps_per_s", "seconds")  # differ between otherwise id
 
 
 def write_metrics(path: Path, rows: list[dict[str, Any]]) -> None:
+    """``metrics.csv``: one row per iteration (floats with 9 significant digits); nothing is written
+    for no rows."""
     if not rows:
         return
     buf = io.StringIO()

@@ -71,6 +71,8 @@ def _files_problem(folder: Path, files: Any) -> str:
 
 
 def summary_problem(folder: Path) -> str:
+    """Why ``run/summary.json`` of a cell folder does not count (missing, unreadable, no finite
+    average AoI), or ``""``."""
     try:
         summary = json.loads((folder / SUMMARY).read_text(encoding="utf-8"))
     except FileNotFoundError:

@@ -39,6 +39,7 @@ class Options:
 
 
 def build_parser() -> Parser:
+    """The ``mfaoi-sweep`` argument parser."""
     p = Parser(prog=PROG, description="Run every cell of an experiment file (resumable) and"
                " merge the results into DIR/results.csv and DIR/results.json.")
     p.add_argument("experiment", metavar="EXPERIMENT.toml")

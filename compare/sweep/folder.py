@@ -26,19 +26,24 @@ class SweepDir:
 
     @property
     def cells(self) -> Path:
+        """``DIR/cells/``: one folder per finished cell."""
         return self.root / "cells"
 
     @property
     def failed(self) -> Path:
+        """``DIR/failed/``: why each failed cell's latest attempt failed."""
         return self.root / "failed"
 
     def cell(self, key: str) -> Path:
+        """The folder of the cell ``key``."""
         return self.cells / key
 
     def failure(self, key: str) -> Path:
+        """The failure record of the cell ``key``."""
         return self.failed / f"{key}.json"
 
     def new_stage(self, key: str) -> Path:
+        """A fresh staging folder for the cell ``key`` (``.KEY.partial-XXXX`` under ``cells/``)."""
         return Path(tempfile.mkdtemp(dir=self.cells, prefix=f".{key}.partial-"))
 
     def remove_stale_stages(self) -> list[Path]:
@@ -73,6 +78,7 @@ class SweepDir:
                 "finished": utc_now()})
 
     def failure_error(self, key: str) -> str | None:
+        """The recorded error of the cell's latest failed attempt, or None when it has none."""
         try:
             data = json.loads(self.failure(key).read_text(encoding="utf-8"))
             return str(data.get("error", "failed"))

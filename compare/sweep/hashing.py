@@ -23,6 +23,7 @@ def file_list(folder: Path, exclude: str) -> list[dict[str, Any]]:
 
 
 def file_sha256(path: Path) -> str:
+    """The sha256 of a file, read in 1 MiB blocks."""
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for block in iter(lambda: fh.read(1 << 20), b""):

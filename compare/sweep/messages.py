@@ -8,4 +8,5 @@ PROG = "mfaoi-sweep"
 
 
 def say(text: str) -> None:
+    """One progress line on stderr, prefixed ``mfaoi-sweep:``."""
     print(f"{PROG}: {text}", file=sys.stderr, flush=True)

@@ -31,9 +31,12 @@ class Job:
 
     @property
     def key(self) -> str:
+        """The cell's folder name."""
         return self.cell.key
 
     def spec(self) -> dict[str, Any]:
+        """The cell as plain data (key, experiment, method, settings, seed), recorded in its
+        marker."""
         c = self.cell
         return {"key": c.key, "experiment": c.experiment, "method": c.method,
                 "settings": dict(c.settings), "seed": c.seed}
@@ -56,5 +59,7 @@ def _portable(argv: list[str]) -> list[str]:
 
 
 def concrete(template: Sequence[str], folder: Path, python: str) -> list[str]:
+    """A command template with ``{python}`` and ``{cell}`` replaced by this machine's interpreter
+    and the cell's folder."""
     return [python if a == PYTHON_PLACEHOLDER else a.replace(CELL_PLACEHOLDER, str(folder))
             for a in template]

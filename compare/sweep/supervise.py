@@ -53,6 +53,8 @@ class Supervisor:
         self.stopping = False
 
     def run(self, argv: list[str], stdout: Path, stderr: Path) -> int:
+        """Run one command in its own process group, its output into ``stdout``/``stderr``;
+        returns its exit code (minus the signal when killed). After :meth:`stop` nothing starts."""
         with open(stdout, "wb") as out, open(stderr, "wb") as err:
             with self._lock:
                 if self.stopping:
@@ -70,6 +72,7 @@ class Supervisor:
                     self._procs.discard(proc)
 
     def stop(self) -> None:
+        """Kill every running command's process group and start no more."""
         with self._lock:
             self.stopping = True
             procs = list(self._procs)
@@ -137,4 +140,5 @@ def _tail(path: Path) -> str:
 
 
 def utc_now() -> str:
+    """The current UTC time, ISO 8601 to the second."""
     return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")

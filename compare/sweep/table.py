@@ -39,6 +39,8 @@ def table(jobs: Sequence[Job], sweep: SweepDir) -> list[dict[str, Any]]:
 
 
 def write_table(rows: list[dict[str, Any]], sweep: SweepDir, meta: dict[str, Any]) -> None:
+    """``results.csv`` (floats with every digit) and ``results.json`` (the rows, counts, columns
+    and ``meta``)."""
     columns = list(dict.fromkeys(k for row in rows for k in row))
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
@@ -53,4 +55,5 @@ def write_table(rows: list[dict[str, Any]], sweep: SweepDir, meta: dict[str, Any
 
 
 def counts(rows: Sequence[dict[str, Any]]) -> dict[str, int]:
+    """How many rows are done, failed and missing."""
     return {s: sum(r["status"] == s for r in rows) for s in ("done", "failed", "missing")}
