@@ -134,7 +134,6 @@ def names(kind: Kind) -> tuple[str, ...]:
 
 HEURISTICS = names(Kind.HEURISTIC)
 LEARNERS = names(Kind.LEARNER)
-MFG_METHODS = names(Kind.MFG)
 # The settings tables (``--set NAME.key``) and the methods that read each one.
 SECTIONS: dict[str, type] = {m.section: m.config for m in METHODS.values()}
 SECTION_METHODS: dict[str, tuple[str, ...]] = {
