@@ -47,6 +47,7 @@ def marl_eval_document(task: str, runs: Mapping[str, Mapping[int, tuple[Sequence
 
 def write_marl_eval(path: Path, task: str,
                     runs: Mapping[str, Mapping[int, tuple[Sequence[float], int]]]) -> None:
+    """Write :func:`marl_eval_document` as strict JSON, atomically."""
     write_json(path, marl_eval_document(task, runs))
 
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
 import platform
 import shlex
@@ -21,16 +20,18 @@ from pathlib import Path
 
 from compare import figures
 from compare.experiments import (
-    LEARNERS,
-    METHODS,
     Budget,
     Experiment,
     dumps_experiment,
     load_experiment,
 )
 from compare.figures import CellResult
+from compare.sweep import inspect_cell, open_sweep, plan, run_sweep
+from compare.sweep.folder import SweepDir
+from compare.sweep.runner import RunOptions, sweep_command
 from mfg.runs.config import UserInputError
 from mfg.runs.results import check_out_path, package_versions, write_text
+from rl.methods import LEARNERS, METHODS
 
 PRESETS = {
     # name: (train episodes, eval episodes, number of seeds); None keeps the file's value
@@ -60,6 +61,7 @@ def report_out(args: argparse.Namespace) -> Path:
 
 
 def add_report_parser(sub) -> None:
+    """The ``report`` subcommand and its options."""
     p = sub.add_parser("report", help="run the experiments and write Markdown reports")
     p.add_argument("experiments", nargs="*", metavar="EXPERIMENT.toml",
                    help="experiment files (default: every experiments/*.toml)")
@@ -97,6 +99,7 @@ def requested(args: argparse.Namespace, exp: Experiment) -> Experiment:
 
 
 def check_report_args(args: argparse.Namespace) -> None:
+    """Refuse counts out of range (one-line error naming the option and the range)."""
     for name, v, lo in (("--train-episodes", args.train_episodes, 1),
                         ("--eval-episodes", args.eval_episodes, 2), ("--seeds", args.seeds, 1),
                         ("--workers", args.workers, 1)):
@@ -105,6 +108,8 @@ def check_report_args(args: argparse.Namespace) -> None:
 
 
 def resolve_budget(args: argparse.Namespace, exp: Experiment) -> tuple[Budget, tuple[int, ...]]:
+    """The budget and seeds this report runs an experiment with: the preset, then the explicit
+    overrides; at most the file's seeds."""
     train, evaluate, seeds = PRESETS[args.budget]
     train = args.train_episodes if args.train_episodes is not None else train
     evaluate = args.eval_episodes if args.eval_episodes is not None else evaluate
@@ -116,39 +121,38 @@ def resolve_budget(args: argparse.Namespace, exp: Experiment) -> tuple[Budget, t
 
 
 def run_cells(exp: Experiment, runs: Path, workers: int) -> None:
-    """Run the experiment's missing cells through the sweep runner (finished ones are kept)."""
-    from compare import sweep
-
+    """Run the experiment's missing cells through the sweep runner (finished ones are kept);
+    a cell that fails is recorded by the sweep and left out of the page."""
     folder = runs / exp.name
     runs.mkdir(parents=True, exist_ok=True)
     # The experiment exactly as this report asks for it; kept in the sweep folder afterwards.
     spec = runs / f".{exp.name}.requested.toml"
     write_text(spec, dumps_experiment(exp))
+    options = RunOptions(workers=workers)
     try:
-        code = sweep.main([str(spec), "--out", str(folder), "--workers", str(workers)])
+        run_sweep(open_sweep(spec, folder), options, sweep_command(spec, folder, options))
     finally:
         if folder.is_dir():
             os.replace(spec, folder / "requested.toml")
-    if code == 2:
-        raise UserInputError(f"the sweep of {exp.name} refused its input (see above)")
-    if code == 130:
-        raise KeyboardInterrupt
 
 
 def collect(exp: Experiment, sweep_dir: Path) -> list[CellResult]:
-    """The finished cells of an experiment (a cell without a readable summary is left out)."""
+    """The finished cells of an experiment, judged by the sweep's own test
+    (:func:`compare.sweep.inspect_cell`: marker, files, commands of this budget, summary)."""
+    folder = SweepDir(sweep_dir)
     out = []
-    for cell in exp.cells():
-        folder = sweep_dir / "cells" / cell.key
-        summary = folder / "run" / "summary.json"
-        if not (folder / "cell.json").is_file() or not summary.is_file():
-            continue
-        out.append(CellResult(method=cell.method, settings=dict(cell.settings), seed=cell.seed,
-                              folder=folder, summary=json.loads(summary.read_text())))
+    for job in plan(exp, exp.budget):
+        state = inspect_cell(folder.cell(job.key), job)
+        if state.valid:
+            out.append(CellResult(method=job.cell.method, settings=dict(job.cell.settings),
+                                  seed=job.cell.seed, folder=folder.cell(job.key),
+                                  summary=state.summary))
     return out
 
 
 def report_page(exp: Experiment, rows: list[CellResult], command: str, out: Path) -> str:
+    """One experiment's Markdown page: what made it (command, budget, cells finished) and its
+    figure and table."""
     body = figures.RENDERERS[exp.figure](exp, rows, out)
     budget, seeds = exp.budget, exp.seeds
     expected = len(exp.methods) * len(seeds) * max(1, _grid_size(exp))
@@ -168,6 +172,8 @@ def _grid_size(exp: Experiment) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
+    """``report``: run (or resume, or with --no-run only re-read) every experiment, write one
+    page each and the index."""
     paths = [Path(p) for p in args.experiments] or sorted(Path("experiments").glob("*.toml"))
     if not paths:
         raise UserInputError("no experiment files given and none in experiments/")
@@ -236,6 +242,8 @@ def source_revision() -> str:
 
 
 def index_page(results: dict, command: str, out: Path | None = None) -> str:
+    """The index: a link per report, the learners' budgets, where the code and machine came from,
+    and the paper's claims beside ours."""
     from compare.claims import claims_table
 
     lines = [f"- [{exp.title}]({name}.md)" for name, (exp, _) in sorted(results.items())]

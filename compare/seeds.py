@@ -135,11 +135,13 @@ class Plan:
         return self.seeds[:dict(self.per_method_seeds).get(method, len(self.seeds))]
 
     def episodes_for(self, method: str) -> int:
+        """A method's training episodes (0 for one that does not learn)."""
         if METHODS[method].kind in ("heuristic", "mfg"):
             return 0
         return dict(self.per_method).get(method, self.train_episodes)
 
     def scenario(self, seed: int) -> Scenario:
+        """The plan's scenario with this seed (layout and episodes)."""
         return from_mapping(Scenario, {**dict(self.settings), "seed": seed})
 
     @property
@@ -231,6 +233,7 @@ def load_plan(path: str | Path) -> Plan:
 
 
 def dumps_plan(plan: Plan) -> str:
+    """The plan as a TOML file that :func:`load_plan` reads back."""
     data: dict[str, Any] = {"name": plan.name, "title": plan.title,
                             "methods": list(plan.methods), "seeds": list(plan.seeds),
                             "eval_seed": plan.eval_seed, "set": dict(plan.settings),
@@ -264,7 +267,7 @@ def evaluate_run(policy, scenario: Scenario, episodes: int, eval_seed: int, run_
 
 
 def _heuristic_policy(method: Method):
-    from rl.heuristics import make_heuristic
+    from rl.methods import make_heuristic
 
     return make_heuristic(method.algo)
 
@@ -295,8 +298,8 @@ def _train_learner(method: Method, plan: Plan, name: str, seed: int, work: Path,
 
     torch.set_num_threads(1)  # as train-rl: faster for these small networks, and deterministic
     section = "madqn" if method.algo == "madqn" else "ppo"
-    scenario, cfg = resolve_configs(method.algo, method.preset,
-                                    {**dict(plan.settings), "seed": seed})
+    overrides = [f"{k}={v}" for k, v in plan.settings] + [f"seed={seed}"]
+    scenario, cfg = resolve_configs(method.algo, method.preset, None, overrides)
     episodes = plan.episodes_for(name)
     build = discrete_trainer if method.discrete else make_trainer
     trainer = build(method.algo, scenario, cfg, episodes)
@@ -495,6 +498,7 @@ def plot_curves(path: Path, table: Table) -> None:
 
 
 def report_markdown(table: Table, iqm_rows, poi_rows, paired_rows) -> str:
+    """The report's tables: IQM and mean over seeds, improvement and paired CIs."""
     plan = table.plan
     lines = [f"# {plan.title}", "",
              f"Scenario: {', '.join(f'{k} = {v}' for k, v in plan.settings) or 'defaults'};"
@@ -570,6 +574,7 @@ def verdict(ci: Interval, paper: float | None) -> str:
 
 
 def claims_markdown(table: Table) -> str:
+    """The paper's claims table, with a verdict and a CI for each testable one."""
     plan = table.plan
     lines = ["## The paper's claims over seeds", "",
              "Each claim is a relative reduction 1 − IQM(method) / IQM(baseline) of the"
@@ -605,6 +610,7 @@ def claims_markdown(table: Table) -> str:
 
 
 def environment_line() -> str:
+    """The machine, Python and the load, for the page."""
     return (f"{platform.machine()} ({os.cpu_count()} CPUs), Python {platform.python_version()},"
             f" load {os.getloadavg()[0]:.2f} at the end")
 
@@ -693,6 +699,7 @@ def run_plan(plan: Plan, out: Path, log: Callable[[str], None] = print,
 # --------------------------------------------------------------------------------------------
 # ``mfaoi-compare seeds``
 def add_seeds_parser(sub) -> None:
+    """Add ``mfaoi-compare seeds`` to the subcommands."""
     p = sub.add_parser("seeds", help="every method over training seeds on common episodes:"
                        " IQM, bootstrap CIs, probability of improvement, marl-eval JSON")
     p.add_argument("plan", metavar="PLAN.toml", help="a plan file (experiments/seeds/*.toml)")
@@ -708,6 +715,7 @@ def add_seeds_parser(sub) -> None:
 
 
 def cmd_seeds(args) -> int:
+    """``mfaoi-compare seeds``: check the input, run the plan, write the report."""
     plan = load_plan(args.plan)
     for name, value, lo in (("--train-episodes", args.train_episodes, 1),
                             ("--eval-episodes", args.eval_episodes, 2),

@@ -35,6 +35,7 @@ class Interval:
     high: float
 
     def text(self, digits: int = 2) -> str:
+        """``value [low, high]`` with ``digits`` decimals."""
         return f"{self.value:.{digits}f} [{self.low:.{digits}f}, {self.high:.{digits}f}]"
 
 

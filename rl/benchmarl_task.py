@@ -62,6 +62,8 @@ class UAVAoITask(TaskClass):
 
     def get_env_fun(self, num_envs: int, continuous_actions: bool, seed: int | None,
                     device) -> Callable[[], EnvBase]:
+        """A constructor of the TorchRL env: one episode per env (BenchMARL batches them
+        itself, so ``num_envs`` is not used) with discrete actions only."""
         scenario, reward = self._scenario(), self.config.get("reward", "difference")
 
         def make() -> EnvBase:
@@ -72,18 +74,23 @@ class UAVAoITask(TaskClass):
         return make
 
     def supports_continuous_actions(self) -> bool:
+        """No: the variant's action is the sensor choice."""
         return False
 
     def supports_discrete_actions(self) -> bool:
+        """Yes: one ``Categorical(J)`` action per UAV."""
         return True
 
     def has_render(self, env: EnvBase) -> bool:
+        """No rendering (the commands write the figures)."""
         return False
 
     def max_steps(self, env: EnvBase) -> int:
+        """An episode's slots: the longest evaluation rollout."""
         return self._scenario().episode_slots
 
     def group_map(self, env: EnvBase) -> dict[str, list[str]]:
+        """TorchRL's grouping of the agents (one group, :data:`GROUP`)."""
         return env.group_map
 
     def _only(self, env: EnvBase, key: str) -> Composite | None:
@@ -97,22 +104,28 @@ class UAVAoITask(TaskClass):
         return spec
 
     def observation_spec(self, env: EnvBase) -> Composite:
+        """Each UAV's sensor-centric observation, nothing else."""
         return self._only(env, "observation")
 
     def info_spec(self, env: EnvBase) -> Composite | None:
+        """Each UAV's info (the ages, the cost c(t), clipped actions)."""
         return self._only(env, "info")
 
     def state_spec(self, env: EnvBase) -> Composite | None:
+        """The global state for centralised critics (positions, ages, t)."""
         return Composite({"state": env.observation_spec["state"].clone()})
 
     def action_mask_spec(self, env: EnvBase) -> Composite | None:
+        """No action masks: every sensor can be polled."""
         return None
 
     def action_spec(self, env: EnvBase) -> Composite:
+        """The env's action spec as it is."""
         return env.full_action_spec
 
     @staticmethod
     def env_name() -> str:
+        """The environment's name in BenchMARL's folders and logs."""
         return "mfaoi"
 
 
@@ -149,16 +162,19 @@ class BenchMARLPolicy:
         self.actor, self.name, self.deterministic = actor, name, deterministic
 
     def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        """Keep the policy stream (used only when sampling)."""
         self.rng = rng
 
     @torch.no_grad()
     def logits(self, core: SwarmCore) -> np.ndarray:
+        """(B, I, J) actor logits on each UAV's sensor-centric observation."""
         obs = torch.as_tensor(sensor_observation(core), dtype=torch.float32)  # (B, I, D)
         td = TensorDict({GROUP: TensorDict({"observation": obs},
                                            batch_size=obs.shape[:2])}, batch_size=obs.shape[:1])
         return self.actor(td)[GROUP, "logits"].numpy()
 
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """This slot's (heading, speed, sensor): zero motion, the actor's sensor."""
         logits = self.logits(core)
         if not self.deterministic:  # Gumbel-max: a categorical sample from our own stream
             logits = logits + self.rng.gumbel(size=logits.shape)

@@ -41,6 +41,7 @@ MOTION_RULES: dict[str, MotionRule] = {"hover": hover}
 
 
 def motion_rule(name: str) -> MotionRule:
+    """The rule of that name (``ValueError`` naming the rules otherwise)."""
     if name not in MOTION_RULES:
         raise ValueError(f"motion = {name!r}: expected one of {tuple(MOTION_RULES)}")
     return MOTION_RULES[name]
@@ -56,6 +57,7 @@ class FixedMotionCore(SwarmCore):
         self.motion_name, self._rule = motion, motion_rule(motion)
 
     def step(self, heading: np.ndarray, speed: np.ndarray, sensor: np.ndarray) -> StepResult:
+        """One slot with the commanded sensors and the rule's motion."""
         rule_heading, rule_speed = self._rule(self, np.asarray(sensor))
         return super().step(rule_heading, rule_speed, sensor)
 
@@ -68,9 +70,11 @@ class FixedMotion:
         self.name = getattr(policy, "name", type(policy).__name__)
 
     def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        """Start an episode of the wrapped policy."""
         self.policy.reset(core, rng)
 
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The wrapped policy's sensors with the rule's heading and speed."""
         _, _, sensor = self.policy.act(core)
         heading, speed = self._rule(core, sensor)
         return heading, speed, sensor

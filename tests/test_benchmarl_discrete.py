@@ -13,7 +13,7 @@ from rl.core import SwarmCore
 from rl.discrete_task import FixedMotion, FixedMotionCore, discrete_trainer
 from rl.env import parallel_env
 from rl.evaluate import episode_rngs, evaluate, run_episodes
-from rl.heuristics import make_heuristic
+from rl.methods import make_heuristic
 from rl.train_run import resolve_configs
 
 SMALL = {"num_uavs": 3, "num_sensors": 5, "episode_slots": 6}
@@ -87,9 +87,9 @@ def test_fixed_motion_policy_equals_running_in_the_fixed_motion_core():
 
 
 def test_our_learner_trains_on_the_discrete_variant():
-    sc, cfg = resolve_configs("mfhppo", "default", {**SMALL, "seed": 0,
-                                                    "ppo": {"num_envs": 2, "seq_len": 6,
-                                                            "num_minibatches": 2}})
+    overrides = [f"{k}={v}" for k, v in SMALL.items()] + [
+        "seed=0", "ppo.num_envs=2", "ppo.seq_len=6", "ppo.num_minibatches=2"]
+    sc, cfg = resolve_configs("mfhppo", "default", None, overrides)
     trainer = discrete_trainer("mfhppo", sc, cfg, 4)
     assert isinstance(trainer.core, FixedMotionCore)
     row = trainer.iterate()

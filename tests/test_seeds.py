@@ -17,7 +17,7 @@ from compare.seeds import METHODS, convergence_episode, evaluate_run, load_plan
 from mfg.runs.config import UserInputError
 from mfg.system.scenario import Scenario
 from rl.evaluate import evaluate
-from rl.heuristics import make_heuristic
+from rl.methods import make_heuristic
 
 TINY = """
 title = "tiny multi-seed check"
