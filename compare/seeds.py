@@ -581,8 +581,10 @@ def claims_markdown(table: Table) -> str:
              " per-seed mean AoI, with a stratified-bootstrap 95% CI over both methods' seeds."
              " Verdict: *reproduced* when the CI holds the paper's value, *exceeded* when it"
              " lies above it (a larger gap than claimed), *refuted* when it lies below;"
-             " for the rows the paper lacks, whether the CI excludes 0.", "",
-             "| claim | paper | ours [95% CI] | seeds | verdict |", "|---|---|---|---|---|"]
+             " for the rows the paper lacks, whether the CI excludes 0. A verdict between"
+             " methods trained for different budgets compares budgets as well as methods.", "",
+             "| claim | paper | ours [95% CI] | seeds | training episodes | verdict |",
+             "|---|---|---|---|---|---|"]
     for c in CLAIMS:
         if c.method not in table.results or c.baseline not in table.results:
             continue
@@ -591,7 +593,8 @@ def claims_markdown(table: Table) -> str:
         paper = "—" if c.paper is None else f"{100 * c.paper:.0f}%"
         lines.append(f"| {c.text} (`{c.method}` vs `{c.baseline}`) | {paper} |"
                      f" {100 * ci.value:.1f}% [{100 * ci.low:.1f}, {100 * ci.high:.1f}] |"
-                     f" {len(a)} / {len(b)} | {verdict(ci, c.paper)} |")
+                     f" {len(a)} / {len(b)} | {plan.episodes_for(c.method)} /"
+                     f" {plan.episodes_for(c.baseline)} | {verdict(ci, c.paper)} |")
     curves = [r["curve"] for r in table.results.get("mfhppo", {}).values() if r["curve"]]
     conv = np.array([convergence_episode(c) for c in curves])
     if len(conv) and np.isfinite(conv).all():
@@ -603,9 +606,9 @@ def claims_markdown(table: Table) -> str:
                      f" read as training episodes; episode after which the training AoI stays"
                      f" within 5% of its final level, within a {budget}-episode run) | 200 |"
                      f" IQM {ci.value:.0f} [{ci.low:.0f}, {ci.high:.0f}] episodes | {len(conv)}"
-                     f" | {holds} |")
+                     f" | {budget} | {holds} |")
     for text, why in NOT_TESTABLE:
-        lines.append(f"| {text} | | not run: {why} | | not testable in this plan |")
+        lines.append(f"| {text} | | not run: {why} | | | not testable in this plan |")
     return "\n".join(lines) + "\n"
 
 

@@ -68,7 +68,7 @@ def test_tiny_run_writes_the_iqm_table(tiny_run):
     assert "| MF-HPPO (default) (`mfhppo`) | 2 | 16 |" in report
     claim = next(line for line in report.splitlines()
                  if line.startswith("| MF-HPPO below random, RSTD (abstract)"))
-    assert claim.split("|")[5].strip() in ("reproduced", "exceeded", "refuted")
+    assert claim.split("|")[6].strip() in ("reproduced", "exceeded", "refuted")
     assert "not testable in this plan" in report
     assert (out / "training_curves.png").stat().st_size > 0
     curves = read_csv(out / "curves.csv")
