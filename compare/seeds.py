@@ -93,6 +93,7 @@ class Method:
     preset: str = "default"
     discrete: bool = False
     label: str = ""
+    sampled: bool = False  # benchmarl: score a sample of the actor, not its mode
 
 
 METHODS: dict[str, Method] = {
@@ -112,6 +113,12 @@ METHODS: dict[str, Method] = {
                            label="MF-HPPO on the discrete variant"),
     "mappo": Method("benchmarl", "mappo", discrete=True, label="BenchMARL MAPPO (defaults)"),
     "ippo": Method("benchmarl", "ippo", discrete=True, label="BenchMARL IPPO (defaults)"),
+    # the same trained actors (read back, not retrained) scored by a sample instead of the
+    # mode that BenchMARL's evaluation uses by default
+    "mappo-sampled": Method("benchmarl", "mappo", discrete=True, sampled=True,
+                            label="BenchMARL MAPPO, sampled"),
+    "ippo-sampled": Method("benchmarl", "ippo", discrete=True, sampled=True,
+                           label="BenchMARL IPPO, sampled"),
 }
 
 
@@ -314,15 +321,27 @@ def _train_learner(method: Method, plan: Plan, name: str, seed: int, work: Path,
     return trainer.policy(method.algo), rows
 
 
-def _train_benchmarl(method: Method, plan: Plan, name: str, seed: int, work: Path
+def _train_benchmarl(method: Method, plan: Plan, name: str, seed: int, work: Path, out: Path
                      ) -> tuple[Any, list[dict[str, Any]]]:
+    """A BenchMARL run; a ``sampled`` method reads back the actor its mode-scored sibling
+    trained (same algorithm, budget and seed) instead of training it again."""
     try:
-        from rl.benchmarl_task import train_benchmarl
+        from rl import benchmarl_task
     except ImportError as exc:
         raise UserInputError(f"method {name!r} needs the benchmarl extra (pip install -e"
                              f" '.[benchmarl]'): {exc}") from None
-    return train_benchmarl(method.algo, plan.scenario(seed), plan.episodes_for(name), seed,
-                           work)
+    episodes, scenario = plan.episodes_for(name), plan.scenario(seed)
+    sibling = out / CELLS / f"{method.algo}__episodes={episodes}__seed={seed}"
+    if method.sampled and (sibling / benchmarl_task.POLICY_FILE).is_file():
+        policy = benchmarl_task.load_benchmarl(method.algo, scenario, seed,
+                                               sibling / benchmarl_task.POLICY_FILE, work)
+        rows = read_json(sibling / RESULT, "run result", ("curve",))["curve"]
+        rows = [{"episode": e, "avg_aoi": a} for e, a in rows]
+    else:
+        policy, rows = benchmarl_task.train_benchmarl(method.algo, scenario, episodes, seed,
+                                                      work)
+    policy.deterministic = not method.sampled
+    return policy, rows
 
 
 def run_cell(plan: Plan, name: str, seed: int, out: Path,
@@ -346,7 +365,7 @@ def run_cell(plan: Plan, name: str, seed: int, out: Path,
     elif method.kind == "learner":
         policy, rows = _train_learner(method, plan, name, seed, work, resume)
     else:
-        policy, rows = _train_benchmarl(method, plan, name, seed, work)
+        policy, rows = _train_benchmarl(method, plan, name, seed, work, out)
     train_s = time.perf_counter() - start
     if method.discrete:
         from rl.discrete_task import FixedMotion
@@ -478,6 +497,8 @@ def plot_curves(path: Path, table: Table) -> None:
 
     fig, ax = plt.subplots(figsize=(7, 4))
     for m in table.plan.methods:
+        if METHODS[m].sampled:  # the same training as its mode-scored sibling
+            continue
         runs = [r["curve"] for r in table.results.get(m, {}).values() if r["curve"]]
         if not runs:
             continue
@@ -548,6 +569,10 @@ CLAIMS: tuple[Claim, ...] = (
     Claim("MF-HPPO below the MFG controller", None, "mfhppo", "mfg"),
     Claim("discrete variant: ours below BenchMARL MAPPO", None, "mfhppo-hover", "mappo"),
     Claim("discrete variant: ours below BenchMARL IPPO", None, "mfhppo-hover", "ippo"),
+    Claim("discrete variant: ours below BenchMARL MAPPO, sampled", None, "mfhppo-hover",
+          "mappo-sampled"),
+    Claim("discrete variant: ours below BenchMARL IPPO, sampled", None, "mfhppo-hover",
+          "ippo-sampled"),
     Claim("discrete variant: ours below greedy (hovering)", None, "mfhppo-hover",
           "greedy-hover"),
 )

@@ -48,6 +48,7 @@ from rl.core import SwarmCore
 from rl.env import parallel_env
 from rl.sensor_obs import sensor_observation
 
+POLICY_FILE = "benchmarl_policy.pt"
 GROUP = "uav"  # TorchRL groups our agents uav_0 ... uav_{I-1} under this key
 ALGORITHMS = {"mappo": MappoConfig, "ippo": IppoConfig}
 
@@ -193,22 +194,38 @@ def experiment_config(episodes: int, slots: int, folder: Path) -> ExperimentConf
     return cfg
 
 
-def train_benchmarl(algo: str, scenario: Scenario, episodes: int, seed: int, folder: Path
-                    ) -> tuple[BenchMARLPolicy, list[dict[str, Any]]]:
-    """Train BenchMARL's ``algo`` (mappo or ippo, default hyperparameters, default MLP) on the
-    discrete variant of ``scenario`` for about ``episodes`` episodes (whole collected batches);
-    return the trained actor as our Policy and the training curve."""
+def build_experiment(algo: str, scenario: Scenario, episodes: int, seed: int, folder: Path,
+                     callbacks: list[Callback] | None = None) -> Experiment:
+    """BenchMARL's ``algo`` (mappo or ippo) with its default algorithm, MLP and experiment
+    settings on the discrete variant of ``scenario`` (budget: ``episodes``)."""
     if algo not in ALGORITHMS:
         raise ValueError(f"algo = {algo!r}: expected one of {tuple(ALGORITHMS)}")
     torch.manual_seed(seed)
+    folder.mkdir(parents=True, exist_ok=True)  # BenchMARL writes its logs there
+    return Experiment(task=uav_aoi_task(scenario),
+                      algorithm_config=ALGORITHMS[algo].get_from_yaml(),
+                      model_config=MlpConfig.get_from_yaml(),
+                      critic_model_config=MlpConfig.get_from_yaml(), seed=seed,
+                      config=experiment_config(episodes, scenario.episode_slots, folder),
+                      callbacks=callbacks or [])
+
+
+def train_benchmarl(algo: str, scenario: Scenario, episodes: int, seed: int, folder: Path
+                    ) -> tuple[BenchMARLPolicy, list[dict[str, Any]]]:
+    """Train BenchMARL's ``algo`` on the discrete variant of ``scenario`` for about
+    ``episodes`` episodes (whole collected batches); save the actor's weights as
+    ``folder/benchmarl_policy.pt`` and return it as our Policy with the training curve."""
     curve = _TrainingCurve(scenario.episode_slots)
-    experiment = Experiment(task=uav_aoi_task(scenario),
-                            algorithm_config=ALGORITHMS[algo].get_from_yaml(),
-                            model_config=MlpConfig.get_from_yaml(),
-                            critic_model_config=MlpConfig.get_from_yaml(), seed=seed,
-                            config=experiment_config(episodes, scenario.episode_slots, folder),
-                            callbacks=[curve])
+    experiment = build_experiment(algo, scenario, episodes, seed, folder, [curve])
     experiment.run()
     actor = experiment.policy
-    torch.save(actor.state_dict(), folder / "benchmarl_policy.pt")
+    torch.save(actor.state_dict(), folder / POLICY_FILE)
     return BenchMARLPolicy(actor, algo), curve.rows
+
+
+def load_benchmarl(algo: str, scenario: Scenario, seed: int, weights: Path, folder: Path
+                   ) -> BenchMARLPolicy:
+    """A trained actor back from the weights :func:`train_benchmarl` saved (tensors only)."""
+    experiment = build_experiment(algo, scenario, 1, seed, folder)
+    experiment.policy.load_state_dict(torch.load(weights, weights_only=True))
+    return BenchMARLPolicy(experiment.policy, algo)

@@ -20,7 +20,9 @@ from mfg.system.scenario import Scenario  # noqa: E402
 from rl.benchmarl_task import (  # noqa: E402
     GROUP,
     BenchMARLPolicy,
+    build_experiment,
     experiment_config,
+    load_benchmarl,
     train_benchmarl,
     uav_aoi_task,
 )
@@ -64,6 +66,19 @@ def test_actor_through_our_adapter_sees_what_the_env_gives(tmp_path, algorithm):
     assert np.all(speed == 0.0)
     res = evaluate(FixedMotion(policy), scenario, 3, 0)
     assert np.all(np.isfinite(res.avg_aoi)) and res.avg_aoi.shape == (3,)
+
+
+def test_saved_actor_loads_back(tmp_path):
+    scenario = Scenario(**SMALL, seed=1)
+    trained = build_experiment("ippo", scenario, 10, 3, tmp_path / "a").policy
+    with torch.no_grad():  # stand-in for training: weights that differ from a fresh build
+        for p in trained.parameters():
+            p.add_(torch.randn_like(p))
+    torch.save(trained.state_dict(), tmp_path / "w.pt")
+    back = load_benchmarl("ippo", scenario, 3, tmp_path / "w.pt", tmp_path / "b")
+    td = uav_aoi_task(scenario).get_env_fun(1, False, 0, "cpu")().reset()
+    np.testing.assert_allclose(back.actor(td.clone())[GROUP, "logits"].detach(),
+                               trained(td.clone())[GROUP, "logits"].detach())
 
 
 @pytest.mark.slow
