@@ -505,7 +505,9 @@ def plot_curves(path: Path, table: Table) -> None:
         n = min(len(c) for c in runs)
         ep = np.array([c[0] for c in runs[0][:n]])
         y = np.array([[c[1] for c in run[:n]] for run in runs])
-        line, = ax.plot(ep, np.median(y, axis=0), label=f"{METHODS[m].label} ({len(runs)} seeds)")
+        seeds = f"{len(runs)} seed{'s' if len(runs) > 1 else ''}"
+        line, = ax.plot(ep, np.median(y, axis=0), marker="o" if n < 3 else None,
+                        label=f"{METHODS[m].label} ({seeds})")
         ax.fill_between(ep, y.min(axis=0), y.max(axis=0), color=line.get_color(), alpha=0.12)
         ax.fill_between(ep, *np.percentile(y, [25, 75], axis=0), color=line.get_color(),
                         alpha=0.25)
