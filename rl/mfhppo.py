@@ -32,6 +32,7 @@ from rl.buffer import Rollout, to_sequences
 from rl.core import SwarmCore
 from rl.distributions import to_env_action
 from rl.gae import gae
+from rl.guide import anneal, guide_parts, load_guide
 from rl.heuristics import myopic_flight, resolve_claims
 from rl.ppo import RunningMeanStd, normalise, ppo_clip_loss
 from rl.seeding import trainer_streams
@@ -159,6 +160,15 @@ class PPOTrainer:
                                     fused=True)
         self.episodes_done = 0
         self.iteration = 0
+        # ---- the solved mean field as a guide (ppo.guide, rl/guide.py) ----
+        self.guide = load_guide(cfg, scenario)
+        parts = guide_parts(cfg.guide)
+        self.guide_stats = (self.guide.behaviour_clone(self.net, cfg, seed)
+                            if "warm" in parts else {})
+        self.guide_kl = "kl" in parts
+        # potential-based shaping terms (weight, Phi(core) -> (B, I)); Phi = 0 past the horizon
+        self.shapers = ([(cfg.shaping, reach_potential)] if cfg.shaping else []) + (
+            [(cfg.guide_value_weight, self.guide.value_potential)] if "value" in parts else [])
 
     @property
     def episodes_per_iteration(self) -> int:
@@ -179,7 +189,7 @@ class PPOTrainer:
         costs = np.empty((steps, batch))
         rewards = np.empty((steps, sc.num_uavs, batch), dtype=np.float32)
         masks: list[torch.Tensor] = []
-        potential = reach_potential(core) if cfg.shaping else None  # Phi(s_t), shaping only
+        potentials = [phi(core) for _, phi in self.shapers]  # Phi(s_t), shaping only
         for t in range(steps):
             rec["h"].append(state[0])
             rec["c"].append(state[1])
@@ -193,11 +203,11 @@ class PPOTrainer:
                                                core.aoi_scale).T
             else:
                 rewards[t] = (-res.cost / core.aoi_scale)[None, :]
-            if potential is not None:  # gamma Phi(s') - Phi(s), Phi = 0 past the horizon
-                following = None if res.done else reach_potential(core)
+            for k, (weight, phi) in enumerate(self.shapers):  # gamma Phi(s') - Phi(s)
+                following = None if res.done else phi(core)  # Phi = 0 past the horizon
                 after = 0.0 if following is None else cfg.gamma * following
-                rewards[t] += cfg.shaping * (after - potential).T
-                potential = following  # the next slot's Phi(s): computed once
+                rewards[t] += weight * (after - potentials[k]).T
+                potentials[k] = following  # the next slot's Phi(s): computed once
             step["value"] = self._denormalise(step["value"])
             for k in ("obs", "u", "sensor", "logp", "value"):
                 rec[k].append(step[k][0])
@@ -228,11 +238,17 @@ class PPOTrainer:
         sums: dict[str, float] = {}
         n = epochs_run = 0
         stop = False
+        beta = anneal(cfg.guide_coef, cfg.guide_anneal, self.episodes_done) if self.guide_kl \
+            else 0.0
         for _epoch in range(cfg.epochs):
             perm = torch.randperm(seqs.count, generator=self.gen)
             for idx in perm.chunk(cfg.num_minibatches):
                 mb = seqs.select(idx)
                 dist, value, _ = net(mb.obs, (mb.h0, mb.c0), mb.starts)
+                guide = 0.0  # toward the MFG policy (ppo.guide = kl), before any announce mask
+                if self.guide_kl:  # logged after the annealing too: the distance to the MFG's
+                    kl, l2 = self.guide.loss(dist, mb.obs, mb.sensor)
+                    guide = beta * (kl + l2)
                 if mb.mask is not None:  # the sensors excluded from each announced draw
                     dist = dist.masked(mb.mask)
                 logp = dist.log_prob(mb.u, mb.sensor)
@@ -241,7 +257,8 @@ class PPOTrainer:
                           else self.value_norm.normalise(mb.returns))
                 v_loss = 0.5 * (value - target).pow(2)
                 entropy = dist.entropy(cfg.entropy_mode)
-                per_agent = (pg + cfg.vf_coef * v_loss - cfg.ent_coef * entropy).mean(dim=(0, 2))
+                per_agent = (pg + cfg.vf_coef * v_loss - cfg.ent_coef * entropy
+                             + guide).mean(dim=(0, 2))
                 loss = per_agent.mean() if net.shared else per_agent.sum()
                 self.opt.zero_grad(set_to_none=True)
                 loss.backward()
@@ -256,7 +273,9 @@ class PPOTrainer:
                                  ("entropy_c", dist.entropy_continuous().mean()),
                                  ("entropy_d", dist.entropy_discrete().mean()),
                                  ("approx_kl", stats.approx_kl),
-                                 ("clip_fraction", stats.clip_fraction)):
+                                 ("clip_fraction", stats.clip_fraction),
+                                 *((("guide_kl", kl.mean()), ("guide_l2", l2.mean()))
+                                   if self.guide_kl else ())):
                         sums[k] = sums.get(k, 0.0) + float(v)
                 n += 1
                 if cfg.target_kl and stats.approx_kl > 1.5 * cfg.target_kl:
@@ -267,6 +286,8 @@ class PPOTrainer:
                 break
         out = {k: v / n for k, v in sums.items()}
         out["epochs_run"] = epochs_run
+        if self.guide_kl:
+            out["guide_beta"] = beta
         var = float(roll.returns.var())
         out["explained_var"] = (float("nan") if var == 0 else
                                 1.0 - float((roll.returns - roll.value).var()) / var)

@@ -120,6 +120,30 @@ class PPOConfig(Validated):
                             source="ours, measured (docs/rl.md)")
     deterministic_eval: bool = setting(False, "Evaluate with the mean speed/heading and the most"
                                        " likely sensor instead of sampling.", source="ours")
+    # ----- guided by the solved mean field (issue 15, rl/guide.py) -----
+    guide: str = setting("none", "Learning guided by a solve-mfg solution: 'none', or a"
+                         " '+'-joined list of 'warm' (behaviour-clone the MFG controller"
+                         " before PPO), 'kl' (KL + L2 toward the MFG policy in the loss,"
+                         " annealed), 'value' (the HJB value u(x, t) as a shaping potential);"
+                         " needs guide_solution.", source="ours (issue 15), docs/rl.md")
+    guide_solution: str = setting("", "The solve-mfg results folder (or its solution.npz) that"
+                                  " guides the learner; it must be solved for this scenario"
+                                  " (all settings but the seed, and the same sensors).",
+                                  source="ours (issue 15)")
+    guide_coef: float = setting(1.0, "Weight of the 'kl' regulariser at the start (KL over the"
+                                " sensors + L2 of the continuous head).", lo=0.0, hi=1000.0,
+                                source="ours (issue 15)")
+    guide_anneal: int = setting(400, "Training episodes over which the 'kl' weight falls"
+                                " linearly to 0; 0 = constant.", lo=0, hi=10**8,
+                                source="ours (issue 15)")
+    guide_value_weight: float = setting(1.0, "Weight k of the 'value' shaping k (gamma Phi(s')"
+                                        " - Phi(s)), Phi_i = -u(x_i, t) J / scale.", lo=0.0,
+                                        lo_open=True, hi=1000.0, source="ours (issue 15)")
+    guide_bc_episodes: int = setting(16, "'warm': episodes of the MFG controller to clone.",
+                                     lo=1, hi=100000, source="ours (issue 15)")
+    guide_bc_steps: int = setting(200, "'warm': gradient steps of behaviour cloning (each on"
+                                  " num_envs of those episodes).", lo=1, hi=10**6,
+                                  source="ours (issue 15)")
 
     def sequence_length(self, episode_slots: int) -> int:
         """Slots per training sequence: ``seq_len``, or the whole episode when it is 0."""
@@ -135,6 +159,23 @@ class PPOConfig(Validated):
         if self.arch == "sensor" and self.link_obs:
             raise UserInputError("link_obs = true applies to arch = 'flat' (the sensor-centric"
                                  " observation has the links already)")
+        self._check_guide()
+
+    def _check_guide(self) -> None:
+        from rl.guide import guide_parts
+
+        if not guide_parts(self.guide):
+            if self.guide_solution:
+                raise UserInputError(f"guide_solution = {self.guide_solution!r} is set but"
+                                     " guide = 'none': choose the guide's parts too")
+            return
+        if not self.guide_solution:
+            raise UserInputError(f"guide = {self.guide!r} needs guide_solution = the folder of"
+                                 " a solve-mfg run for this scenario")
+        if self.arch != "sensor" or self.speed != "free":
+            raise UserInputError(f"guide = {self.guide!r} needs arch = 'sensor' and speed ="
+                                 " 'free' (the MFG targets are read from the sensor-centric"
+                                 " observation)")
 
     def check_scenario(self, episode_slots: int) -> None:
         if episode_slots % self.sequence_length(episode_slots):

@@ -1,0 +1,234 @@
+"""Learning guided by the solved mean field (issue 15; docs/rl.md, "Guided by the equilibrium").
+
+A ``solve-mfg`` solution (``ppo.guide_solution``) can guide MF-HPPO in three ways, chosen by
+``ppo.guide`` as a '+'-joined list of parts (``"warm+kl"``; ``"none"`` = unguided):
+
+- ``warm``: **behaviour cloning** before PPO. The MFG controller
+  (:class:`compare.mfg_policy.MFGPolicy`: the feedback v* and the polling rule π_j ∝ A_j p_ij)
+  flies ``guide_bc_episodes`` episodes; the actor is fitted to it for ``guide_bc_steps``
+  gradient steps on the loss below (the critic is left as it is).
+- ``kl``: a **regulariser** added to the PPO loss, β(e) · [KL(π*_d ‖ π_θ,d) + L2], with β
+  annealed linearly from ``guide_coef`` to 0 over the first ``guide_anneal`` training episodes.
+- ``value``: **potential-based shaping** by the HJB value, Φ_i = −u(x_i, t) J / scale (the
+  value is a UAV's cost-to-go in seconds of AoI summed over sensors, J/scale turns it into the
+  units of the difference reward), added through the trainer's potential hook as
+  ``guide_value_weight`` (γ Φ(s') − Φ(s)), Φ = 0 past the horizon: it cannot change which
+  policies are optimal (Ng et al. 1999), only what the critic has to learn.
+
+The loss toward the MFG policy, per UAV and slot, is computed from the observation alone (it
+holds everything the MFG controller reads: the ages, the links, the UAV's position and t/T), so
+the rollout buffer needs nothing more:
+
+- discrete: KL(π* ‖ π_θ) = Σ_j π*_j (log π*_j − log π_θ(j)), π*_j ∝ age_j · link_j, the MFG's
+  sampling rule (forward KL: the behaviour-cloning cross-entropy up to a constant);
+- continuous: the squared distance of the continuous head's mean given the reference sensor
+  (the one the UAV drew in the rollout, the MFG's draw in behaviour cloning) to the raw action
+  that flies v*: speed logit(|v*| / v_max), heading (angle(v*) − bearing of that sensor) / π
+  (``ppo.heading = relative``; the angle itself for ``absolute``), wrapped to [−1, 1) and
+  weighted by |v*| / v_max, since a heading matters only as far as the UAV moves.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from mfg.runs.config import UserInputError
+from mfg.system.scenario import Scenario
+from rl.core import SwarmCore
+from rl.sensor_obs import CONTEXT_FEATURES, SENSOR_FEATURES, split_sensor_observation
+
+GUIDE_PARTS = ("warm", "kl", "value")
+NO_GUIDE = "none"
+# The speed target's logit is taken of |v*| / v_max clipped into this range (0 would be -inf).
+SPEED_FRACTION_RANGE = (0.01, 0.99)
+_AGE, _LINK, _DX, _DY = (SENSOR_FEATURES.index(f) for f in ("age", "link", "dx", "dy"))
+_X, _Y, _T = (CONTEXT_FEATURES.index(f) for f in ("x", "y", "t"))
+
+
+def guide_parts(spec: str) -> frozenset[str]:
+    """The parts of a ``ppo.guide`` value ("none", or parts of GUIDE_PARTS joined by '+')."""
+    if spec == NO_GUIDE:
+        return frozenset()
+    parts = [p.strip() for p in spec.split("+")]
+    bad = [p for p in parts if p not in GUIDE_PARTS]
+    if bad or not parts:
+        raise UserInputError(f"ppo.guide = {spec!r} is not allowed: expected {NO_GUIDE!r} or"
+                             f" a '+'-joined list of {', '.join(GUIDE_PARTS)}")
+    return frozenset(parts)
+
+
+@dataclass(frozen=True)
+class PolicyTargets:
+    """The MFG controller's action at a batch of observations (...,): its sensor
+    probabilities (..., J), the speed's raw target logit(|v*|/v_max), the heading angle of v*
+    and the weight |v*|/v_max of the heading term."""
+
+    probs: torch.Tensor
+    speed_u: torch.Tensor
+    heading: torch.Tensor
+    heading_weight: torch.Tensor
+
+
+class Guide:
+    """A solved mean field as the learner sees it: targets, the guide loss and the potential."""
+
+    def __init__(self, solution, value: np.ndarray, scenario: Scenario, relative_heading: bool,
+                 solution_dir: Path) -> None:
+        self.sol, self.value, self.scenario = solution, value, scenario
+        self.relative_heading, self.solution_dir = relative_heading, solution_dir
+        self.per_slot = solution.vx.shape[0] // scenario.episode_slots
+
+    # ----- the MFG policy at an observation -------------------------------------------------
+    def velocity(self, pos: np.ndarray, slot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """v* (vx, vy) at positions (..., 2), m, in slots (...,) (the PDE step at each slot's
+        start, as :class:`compare.mfg_policy.MFGPolicy` reads it)."""
+        from compare.mfg_policy import bilinear
+
+        vx, vy = np.zeros(slot.shape), np.zeros(slot.shape)
+        for t in np.unique(slot):
+            at = slot == t
+            k = min(int(t) * self.per_slot, self.sol.vx.shape[0] - 1)
+            vx[at] = bilinear(self.sol.vx[k], self.sol.x, pos[at])
+            vy[at] = bilinear(self.sol.vy[k], self.sol.x, pos[at])
+        return vx, vy
+
+    @torch.no_grad()
+    def targets(self, obs: torch.Tensor) -> PolicyTargets:
+        """The MFG controller's action at flat sensor-centric observations (..., J F + C)."""
+        sc = self.scenario
+        rows, ctx = split_sensor_observation(obs, sc.num_sensors)
+        weight = (rows[..., _AGE] * rows[..., _LINK]).double()
+        total = weight.sum(-1, keepdim=True)
+        uniform = torch.full_like(weight, 1.0 / weight.shape[-1])
+        probs = torch.where(total > 0, weight / total.clamp_min(1e-300), uniform)
+        ctx_np = ctx.double().numpy()
+        pos = ctx_np[..., [_X, _Y]] * sc.area
+        slot = np.rint(ctx_np[..., _T] * sc.episode_slots).astype(np.int64)
+        vx, vy = self.velocity(pos, slot)
+        frac = np.minimum(np.hypot(vx, vy), sc.v_max) / sc.v_max
+        clipped = np.clip(frac, *SPEED_FRACTION_RANGE)
+        return PolicyTargets(probs=probs.float(),
+                             speed_u=torch.from_numpy(np.log(clipped / (1 - clipped))).float(),
+                             heading=torch.from_numpy(np.arctan2(vy, vx)).float(),
+                             heading_weight=torch.from_numpy(frac).float())
+
+    def loss(self, dist, obs: torch.Tensor, sensor: torch.Tensor,
+             targets: PolicyTargets | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """(KL, L2) per sample (...,) of the policy ``dist`` (unmasked) toward the MFG's, the
+        continuous head read at the reference ``sensor`` (...,) (module doc)."""
+        tg = self.targets(obs) if targets is None else targets
+        kl = (torch.xlogy(tg.probs, tg.probs) - tg.probs * dist.log_probs).sum(-1)
+        mean = dist.mean_given(sensor)  # (..., 2) raw (heading, speed)
+        heading = tg.heading
+        if self.relative_heading:
+            rows, _ = split_sensor_observation(obs, self.scenario.num_sensors)
+            idx = sensor[..., None, None].expand(*sensor.shape, 1, rows.shape[-1])
+            chosen = rows.gather(-2, idx).squeeze(-2)
+            heading = heading - torch.atan2(chosen[..., _DY], chosen[..., _DX])
+        dh = torch.remainder(mean[..., 0] - heading / math.pi + 1.0, 2.0) - 1.0
+        ds = mean[..., 1] - tg.speed_u
+        return kl, tg.heading_weight * dh * dh + ds * ds
+
+    # ----- the HJB value as a potential ------------------------------------------------------
+    def value_potential(self, core: SwarmCore) -> np.ndarray:
+        """(B, I) Φ_i = −u(x_i, t) J / scale at the state's slot (module doc)."""
+        from compare.mfg_policy import bilinear
+
+        k = min(core.state.t * self.per_slot, self.value.shape[0] - 1)
+        u = bilinear(self.value[k], self.sol.x, core.state.pos)
+        return -u * core.num_sensors / core.aoi_scale
+
+    # ----- warm start ----------------------------------------------------------------------
+    def behaviour_clone(self, net: torch.nn.Module, cfg: Any, seed: int) -> dict[str, float]:
+        """Fit the actor of ``net`` to the MFG controller on its own episodes (module doc); uses
+        its own random streams, so the PPO episodes that follow are the unguided run's."""
+        from compare.mfg_policy import MFGPolicy
+        from rl.mfhppo import observe
+
+        env_ss, policy_ss, torch_ss = np.random.SeedSequence([seed, 15]).spawn(3)
+        episodes = cfg.guide_bc_episodes
+        core = SwarmCore(self.scenario, episodes)
+        core.reset(np.random.default_rng(env_ss))
+        mfg = MFGPolicy(self.sol, polling="sample")
+        mfg.reset(core, np.random.default_rng(policy_ss))
+        obs, sensors = [], []
+        for _ in range(self.scenario.episode_slots):
+            action = mfg.act(core)
+            obs.append(observe(core, cfg)[0])
+            sensors.append(torch.from_numpy(action[2].T.copy()))
+            core.step(*action)
+        obs_t, sensor_t = torch.stack(obs), torch.stack(sensors)  # (T, I, B, D), (T, I, B)
+        targets = self.targets(obs_t)
+        gen = torch.Generator().manual_seed(int(torch_ss.generate_state(1)[0]))
+        opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, eps=cfg.adam_eps)
+        batch = min(cfg.num_envs, episodes)
+        first = last = float("nan")
+        for step in range(cfg.guide_bc_steps):
+            idx = torch.randperm(episodes, generator=gen)[:batch]
+            dist, _, _ = net(obs_t[:, :, idx], net.initial_state(batch))
+            tg = PolicyTargets(*(getattr(targets, f)[:, :, idx] for f in
+                                 ("probs", "speed_u", "heading", "heading_weight")))
+            kl, l2 = self.loss(dist, obs_t[:, :, idx], sensor_t[:, :, idx], tg)
+            loss = (kl + l2).mean()
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
+            opt.step()
+            last = float(loss.detach())
+            first = last if step == 0 else first
+        return {"bc_loss_first": first, "bc_loss_last": last}
+
+
+def anneal(coef: float, anneal_episodes: int, episodes_done: int) -> float:
+    """β(e) = coef · max(0, 1 − e / anneal_episodes); constant when anneal_episodes = 0."""
+    if anneal_episodes == 0:
+        return coef
+    return coef * max(0.0, 1.0 - episodes_done / anneal_episodes)
+
+
+def check_solution_scenario(solution_dir: Path, scenario: Scenario) -> None:
+    """The solution folder's ``config.toml`` must hold this scenario (all but the seed, whose
+    sensor layout :func:`compare.mfg_policy.check_matches` compares): one line naming the first
+    field that differs."""
+    from mfg.runs.config import flatten, load_with_sections, to_mapping
+    from mfg.solver_config import SolverConfig
+
+    cfg = solution_dir / "config.toml"
+    if not cfg.is_file():
+        raise UserInputError(f"ppo.guide_solution {str(solution_dir)!r} has no config.toml"
+                             " (name a solve-mfg results folder)")
+    solved, _ = load_with_sections(Scenario, {"solver": SolverConfig}, cfg, [])
+    ours, theirs = flatten(to_mapping(scenario)), flatten(to_mapping(solved))
+    for key, value in ours.items():
+        if key != "seed" and theirs.get(key) != value:
+            raise UserInputError(f"ppo.guide_solution {str(solution_dir)!r} was solved for"
+                                 f" {key} = {theirs.get(key)!r}, the scenario has {value!r}:"
+                                 f" solve-mfg --set {key}={value} first")
+
+
+def load_guide(cfg: Any, scenario: Scenario) -> Guide | None:
+    """The guide of a PPO config (None when ``ppo.guide = none``); a missing, corrupt or
+    mismatched solution is a one-line error."""
+    parts = guide_parts(cfg.guide)
+    if not parts:
+        return None
+    from compare.mfg_policy import check_matches, load_solution
+
+    folder = Path(cfg.guide_solution)
+    if folder.name == "solution.npz":
+        folder = folder.parent
+    sol = load_solution(folder)
+    check_matches(sol, SwarmCore(scenario, 1), label=f"ppo.guide_solution {str(folder)!r}")
+    check_solution_scenario(folder, scenario)
+    with np.load(folder / "solution.npz", allow_pickle=False) as data:
+        value = np.asarray(data["u"], dtype=float)
+    if value.shape != sol.m.shape or not np.isfinite(value).all():
+        raise UserInputError(f"ppo.guide_solution {str(folder)!r}: its value u has shape"
+                             f" {value.shape}, expected {sol.m.shape} of finite numbers")
+    return Guide(sol, value, replace(scenario), cfg.heading == "relative", folder)
