@@ -10,6 +10,8 @@ Subcommands:
 - ``density --solution DIR --policy NAME``: bin the UAV positions of a policy run in the
   simulator on the PDE's grid and compare them with m(x, t): L1 and Wasserstein-1 over time,
   heat maps side by side, a one-line verdict.
+- ``certify --solution DIR``: ε-Nash certificates for finite swarms, one UAV deviating from
+  the MFG policy (see compare.certify, compare.certify_run).
 
 The scenario is the one the solution was computed for (its ``config.toml``); ``--set`` may
 restate its values but a value that changes the solved model (any scenario or ``solver.*``
@@ -81,6 +83,9 @@ def build_parser() -> Parser:
     from compare.report import add_report_parser
 
     add_report_parser(sub)
+    from compare.certify_run import add_certify_parser
+
+    add_certify_parser(sub)
     return p
 
 
@@ -210,6 +215,10 @@ def _main(argv: Sequence[str] | None) -> int:
         return cmd_evaluate_mfg(args)
     if args.command == "density":
         return cmd_density(args)
+    if args.command == "certify":
+        from compare.certify_run import cmd_certify
+
+        return cmd_certify(args)
     from compare.report import cmd_report
 
     return cmd_report(args)

@@ -153,7 +153,7 @@ class PPOTrainer:
         self.env_rng, self.gen = trainer_streams(seed, algo_tag=4)
         # ---- simulator, networks, optimiser ----
         self.core = SwarmCore(scenario, cfg.num_envs)
-        self.net = build_network(scenario, cfg)
+        self.net = self.build_network(scenario, cfg)
         self.value_norm = RunningMeanStd() if cfg.value_norm else None
         # fused: one kernel over all parameters (measured 2-3x faster than the default here)
         self.opt = torch.optim.Adam(self.net.parameters(), lr=cfg.lr, eps=cfg.adam_eps,
@@ -173,6 +173,10 @@ class PPOTrainer:
     @property
     def episodes_per_iteration(self) -> int:
         return self.cfg.num_envs
+
+    def build_network(self, scenario: Scenario, cfg: PPOConfig) -> torch.nn.Module:
+        """The trained network: every UAV's (a subclass may train fewer, compare/certify.py)."""
+        return build_network(scenario, cfg)
 
     def _denormalise(self, value: torch.Tensor) -> torch.Tensor:
         return value if self.value_norm is None else self.value_norm.denormalise(value)

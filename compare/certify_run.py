@@ -1,0 +1,319 @@
+"""``mfaoi-compare certify``: the grid of :mod:`compare.certify` as a resumable results folder.
+
+    mfaoi-compare certify --solution results/mfg --out results/certify
+    mfaoi-compare certify --solution results/mfg --out results/certify --resume   # after Ctrl-C
+
+The base scenario is the solution's (its ``config.toml``); every cell changes only the swarm
+size and the sensor layout (``certify.sizes``, ``certify.layouts``) and is solved again with
+the solution's solver settings (the given solution serves its own cell). ``--set`` takes
+``certify.*`` (:class:`compare.certify.CertifyConfig`), ``ppo.*`` (the best-response
+learner's :class:`rl.train_config.PPOConfig`) and ``seed``; a scenario or solver value that
+differs from the solution's is refused, as for ``evaluate-mfg``.
+
+While it runs it works in ``.<out>.certify/`` beside ``--out`` (resolved config, seed,
+versions, ``run.json``, one ``cells/<layout>_I<size>.json`` per finished cell); Ctrl-C keeps
+the finished cells and ``--resume`` continues from them; when every cell is done the page
+(``certify.md``), the figure (``certify.png``), the table (``certify.csv``) and
+``summary.json`` are written and the folder becomes ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import shlex
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from compare.certify import (
+    CertifyConfig,
+    best_deviation,
+    cell_scenario,
+    certify_cell,
+    check_learner,
+    ci_text,
+    slope_text,
+    solve_equilibrium,
+    summarise,
+)
+from mfg.runs.config import UserInputError, from_mapping, parse_overrides, to_mapping
+from mfg.runs.results import (
+    check_out_dir,
+    install_folder,
+    out_lock,
+    read_json,
+    remove_results_folder,
+    write_json,
+    write_provenance,
+    write_text,
+)
+from rl.train_config import PPOConfig
+
+OWN_SECTIONS = ("certify", "ppo")
+
+
+def add_certify_parser(sub) -> None:
+    p = sub.add_parser("certify", help="epsilon-Nash certificates of the MFG policy for"
+                                       " finite swarms (one UAV deviates)")
+    p.add_argument("--solution", required=True, metavar="DIR",
+                   help="a solve-mfg results folder: the base scenario and its solver")
+    p.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
+                   help="certify.KEY, ppo.KEY (the best-response learner) or seed; a value of"
+                        " the solution's model is refused (repeatable)")
+    p.add_argument("--seed", type=int, help="the run's seed (default: the solution's)")
+    p.add_argument("--out", required=True, metavar="DIR", help="results folder to create")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
+    p.add_argument("--resume", action="store_true",
+                   help="continue an interrupted run of --out from its finished cells")
+    p.add_argument("--no-progress", action="store_true", help="print no per-cell progress")
+
+
+def work_dir(out: Path) -> Path:
+    return out.parent / f".{out.name}.certify"
+
+
+def split_overrides(pairs: list[str]) -> tuple[list[str], dict[str, Any]]:
+    """(--set pairs for the solution's scenario, {certify: ..., ppo: ...} tables)."""
+    scenario, own = [], []
+    for pair in pairs:
+        (own if pair.split("=", 1)[0].strip().split(".")[0] in OWN_SECTIONS else
+         scenario).append(pair)
+    tables = parse_overrides(own)
+    return scenario, {name: tables.get(name, {}) for name in OWN_SECTIONS}
+
+
+def resolve(args: argparse.Namespace, pairs: list[str], seed: int | None):
+    """(solution, scenario, solver, certify config, learner config) of a run."""
+    from compare.cli import load_solution_scenario
+
+    scenario_pairs, tables = split_overrides(pairs)
+    view = argparse.Namespace(solution=args.solution, overrides=scenario_pairs, seed=seed,
+                              command="certify")
+    sol, scenario, parts = load_solution_scenario(view)
+    cfg = from_mapping(CertifyConfig, tables["certify"], prefix="certify.")
+    learner = from_mapping(PPOConfig, tables["ppo"], prefix="ppo.")
+    learner.check_scenario(scenario.episode_slots)
+    check_learner(learner)
+    return sol, scenario, parts["solver"], cfg, learner
+
+
+def cmd_certify(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    work = work_dir(out)
+    if args.resume:
+        if out.exists():
+            raise UserInputError(f"--out {str(out)!r} already holds a finished run: nothing to"
+                                 " resume")
+        run = read_json(work / "run.json", "run file", ("solution", "overrides", "seed"))
+        if args.overrides or args.seed is not None:
+            raise UserInputError("--resume continues with the run's own settings: drop --set"
+                                 " and --seed")
+        args.solution = run["solution"]
+        pairs, seed = run["overrides"], run["seed"]
+    else:
+        check_out_dir(out, args.overwrite)
+        if work.exists() and not args.overwrite:
+            raise UserInputError(f"an interrupted certify of --out {str(out)!r} exists: continue"
+                                 " it with --resume or start again with --overwrite")
+        pairs, seed = list(args.overrides), args.seed
+    sol, scenario, solver, cfg, learner = resolve(args, pairs, seed)
+    with out_lock(out):
+        if not args.resume:
+            remove_results_folder(work)  # only a folder this tool wrote
+            config = {**to_mapping(scenario), "solver": to_mapping(solver),
+                      "certify": to_mapping(cfg), "ppo": to_mapping(learner)}
+            write_provenance(work, config, scenario.seed)
+            write_json(work / "run.json", {"solution": str(Path(args.solution).resolve()),
+                                           "overrides": pairs, "seed": scenario.seed,
+                                           "started_unix": time.time(),
+                                           "load_start": os.getloadavg()[0]})
+        try:
+            cells = run_cells(work, sol, scenario, solver, cfg, learner, not args.no_progress)
+        except KeyboardInterrupt:
+            print(f"certify: the finished cells are kept in {str(work)!r}; continue with"
+                  f" mfaoi-compare certify --out {shlex.quote(str(out))} --resume",
+                  file=sys.stderr)
+            raise
+        run = read_json(work / "run.json", "run file")
+        summary = summarise(cells, cfg.layout_list())
+        write_outputs(work, cells, summary, cfg, learner, scenario, run)
+        install_folder(work, out, overwrite=args.overwrite)
+    for layout, s in summary.items():
+        print(f"{layout}: slope of the best deviation's own gain against I"
+              f" {slope_text(s['fits']['best_own'])}")
+    print(f"results in {args.out}")
+    return 0
+
+
+def run_cells(work: Path, sol, scenario, solver, cfg: CertifyConfig, learner: PPOConfig,
+              progress: bool) -> list[dict[str, Any]]:
+    """Every (layout, I) cell, skipping those already in ``work/cells``."""
+    cells = []
+    for layout in cfg.layout_list():
+        for size in cfg.swarm_sizes():
+            path = work / "cells" / f"{layout}_I{size}.json"
+            if path.is_file():
+                cells.append(read_json(path, "cell file"))
+                continue
+            sc = cell_scenario(scenario, size, layout)
+            say = ((lambda msg, tag=f"{layout} I={size}": print(f"certify {tag}: {msg}",
+                                                                 flush=True))
+                   if progress else None)
+            t0 = time.perf_counter()
+            if sc == scenario:
+                cell_sol, solved = sol, {"given": True}
+            else:
+                cell_sol, solved = solve_equilibrium(sc, solver)
+            solved["solve_s"] = time.perf_counter() - t0
+            cell = certify_cell(cell_sol, sc, cfg, learner, solver.motion_cost, say)
+            cell["solution"] = solved
+            write_json(path, cell)
+            cells.append(cell)
+    return cells
+
+
+# ----- outputs ---------------------------------------------------------------------------
+def table_rows(cells: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    rows = []
+    for c in sorted(cells, key=lambda c: (c["layout"], c["num_uavs"])):
+        best_name, _, _ = best_deviation(c)
+        for name, g in [*c["hand"].items(),
+                        *([("learned", c["learned_mean"])] if c["learned_mean"] else [])]:
+            rows.append({"layout": c["layout"], "num_uavs": c["num_uavs"], "deviation": name,
+                         "own_gain": g["own_gain"], "own_gain_ci95": g["own_gain_ci95"],
+                         "swarm_gain": g["swarm_gain"], "swarm_gain_ci95": g["swarm_gain_ci95"],
+                         "best": name == best_name,
+                         "undeviated_swarm_aoi": c["undeviated_swarm_aoi"],
+                         "undeviated_own_cost": c["undeviated_own_cost"]})
+    return rows
+
+
+def write_outputs(folder: Path, cells, summary, cfg: CertifyConfig, learner: PPOConfig,
+                  scenario, run: dict[str, Any]) -> None:
+    rows = table_rows(cells)
+    keys = list(rows[0]) if rows else []
+    write_text(folder / "certify.csv", ",".join(keys) + "\n" + "".join(
+        ",".join(f"{r[k]:.6g}" if isinstance(r[k], float) else str(r[k]) for k in keys) + "\n"
+        for r in rows))
+    wall = time.time() - run.get("started_unix", time.time())
+    write_json(folder / "summary.json", {"layouts": summary, "cells": cells,
+                                         "wall_time_s": wall, "load_start": run.get(
+                                             "load_start"), "load_end": os.getloadavg()[0]})
+    plot_gains(folder / "certify.png", cells, summary)
+    write_text(folder / "certify.md", report_page(cells, summary, cfg, learner, scenario, run,
+                                                  wall))
+
+
+def plot_gains(path: Path, cells, summary) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    markers = dict(zip(summary, "os^vD", strict=False))
+    for layout, s in summary.items():
+        rows = sorted((c for c in cells if c["layout"] == layout), key=lambda c: c["num_uavs"])
+        sizes = np.array(s["sizes"], dtype=float)
+        for ax, key in ((axes[0], "own_gain"), (axes[1], "swarm_gain")):
+            best = [best_deviation(c) for c in rows]
+            vals = [(c["hand"][b[0]] if b[0] != "learned" else c["learned_mean"])
+                    for c, b in zip(rows, best, strict=True)]
+            y = np.array([v[key] for v in vals])
+            err = np.array([v[key + "_ci95"] for v in vals])
+            ax.errorbar(sizes, np.abs(y), yerr=err, marker=markers[layout], ls="none",
+                        capsize=3, label=f"{layout}: best deviation (|gain|)")
+            learned = [c["learned_mean"] for c in rows]
+            has = np.array([m is not None for m in learned])
+            if has.any():
+                ly = np.array([m[key] for m in learned if m is not None])
+                ax.plot(sizes[has] * 1.06, np.abs(ly), marker=markers[layout], ls="none",
+                        mfc="none", label=f"{layout}: learned (|gain|)")
+            fit = s["fits"]["best_own" if key == "own_gain" else "best_swarm"]
+            if fit is not None:
+                xs = np.geomspace(sizes.min(), sizes.max(), 20)
+                ax.plot(xs, np.exp(fit["intercept"]) * xs ** fit["slope"], lw=1,
+                        label=f"{layout} fit: slope {fit['slope']:+.2f} ± {fit['slope_ci95']:.2f}")
+    for ax, title in ((axes[0], "deviator's own cost: gain"), (axes[1], "swarm's AoI: gain")):
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("swarm size I")
+        ax.set_ylabel("gain, s")
+        ax.set_title(title)
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def changed_settings(learner: PPOConfig) -> str:
+    default = to_mapping(PPOConfig())
+    diff = [f"{k} = {v}" for k, v in to_mapping(learner).items() if default[k] != v]
+    return ", ".join(diff) or "none"
+
+
+def report_page(cells, summary, cfg: CertifyConfig, learner: PPOConfig, scenario,
+                run: dict[str, Any], wall: float) -> str:
+    sets = " ".join(f"--set {shlex.quote(p)}" for p in run["overrides"])
+    lines = [
+        "# ε-Nash certificates of the mean-field equilibrium for finite swarms",
+        "",
+        "Written by `mfaoi-compare certify` (compare/certify.py; issue 15). UAVs 1 … I − 1"
+        " fly the MFG controller (v* with the sampling polling rule), UAV 0 deviates; the"
+        " gain is undeviated minus deviated cost (positive: deviating pays), paired over the"
+        " same common-random-number episodes, mean ± 95% CI. *Own cost*: UAV 0's MFG running"
+        " cost realised in the simulator, per slot (ε/2)|v|²Δt − (age its lone deliveries"
+        " removed)/J, averaged over the slots (s); *swarm*: the average AoI (s).",
+        "",
+        f"- command: `mfaoi-compare certify --solution {run['solution']} {sets} --out OUT`",
+        f"- base scenario: J = {scenario.num_sensors}, L = {scenario.area:g} m,"
+        f" {scenario.episode_slots} slots, seed {scenario.seed}; sizes {cfg.sizes}, layouts"
+        f" {cfg.layouts}",
+        f"- budget: {cfg.eval_episodes} evaluation episodes per deviation,"
+        f" {cfg.select_episodes} selection episodes (another seed), learned best response"
+        f" {cfg.train_episodes} training episodes × {cfg.seeds} seed(s) for"
+        f" I ≤ {cfg.learn_max_uavs} (`ppo` settings changed from the defaults:"
+        f" {changed_settings(learner)})",
+        f"- machine: {platform.platform()}, {os.cpu_count()} cores, one torch thread;"
+        f" load {run.get('load_start', float('nan')):.1f} at the start,"
+        f" {os.getloadavg()[0]:.1f} at the end; wall time {wall / 60:.1f} min",
+        "",
+        "## The slope of the gain with I (log-log least squares, 95% CI)",
+        "",
+        "| layout | best deviation, own cost | best deviation, swarm | best motion-only"
+        " deviation, own cost | learned, own cost |",
+        "|---|---|---|---|---|",
+    ]
+    for layout, s in summary.items():
+        f = s["fits"]
+        lines.append(f"| {layout} | {slope_text(f['best_own'])} | {slope_text(f['best_swarm'])}"
+                     f" | {slope_text(f.get('motion_own'))} | {slope_text(f.get('learned_own'))}"
+                     " |")
+    lines += ["", "Theory (ε-Nash with ε = O(1/√I)) says −0.5 or steeper for the deviations the"
+              " mean-field game is a game in: its control is the velocity, the polling rule is"
+              " part of the model (motion-only deviations `hover`, `myopic`). A deviation that"
+              " also changes how UAV 0 polls (`mfg-max`, `mfg-aware`, `greedy`, the learned"
+              " one) measures how exploitable that fixed rule is, which no swarm size removes.",
+              "",
+              "## Every cell", "",
+              "| layout | I | undeviated AoI, s | deviation | own gain, s | swarm gain, s |",
+              "|---|---|---|---|---|---|"]
+    for r in table_rows(cells):
+        name = f"**{r['deviation']}**" if r["best"] else r["deviation"]
+        lines.append(f"| {r['layout']} | {r['num_uavs']} | {r['undeviated_swarm_aoi']:.3f} |"
+                     f" {name} | {ci_text(r['own_gain'], r['own_gain_ci95'])} |"
+                     f" {ci_text(r['swarm_gain'], r['swarm_gain_ci95'])} |")
+    lines += ["", "Bold: the cell's best deviation (the learned one, or the hand-designed one"
+              " chosen on the selection episodes). `hover`: the MFG's polls, speed 0;"
+              " `myopic`: the MFG's polls, flying toward the polled sensor at greedy's myopic"
+              " best speed; `mfg-max`: v* with max-weight polling;"
+              " `mfg-aware`: v* polling argmax A_j p_0j Π_k (1 − c π_kj p_kj), the max-weight"
+              " rule discounted by the others' chance to deliver the sensor first.", "",
+              "![gains](certify.png)", ""]
+    return "\n".join(lines)

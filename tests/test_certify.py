@@ -1,0 +1,194 @@
+"""ε-Nash certificates (compare/certify.py, ``mfaoi-compare certify``): the gains are measured
+on common random numbers (no deviation gains exactly 0, the undeviated swarm is
+``evaluate``'s MFG controller episode for episode), the best response at I = 1 is the
+single-agent learner bit for bit, the best deviation found never loses against the equilibrium
+beyond its CI, the log-log fit recovers known slopes, and the command keeps the usual contract
+(bad input: one line, exit 2, nothing written; Ctrl-C keeps finished cells, --resume ends
+with the same results)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from compare import certify
+from compare.certify import (
+    DEVIATIONS,
+    CertifyConfig,
+    DeviationTrainer,
+    best_deviation,
+    certify_cell,
+    fit_loglog,
+    gain,
+    own_slot_cost,
+    run_deviation,
+    solve_equilibrium,
+)
+from compare.cli import main
+from compare.mfg_policy import MFGPolicy
+from mfg.solver_config import SolverConfig
+from mfg.system.scenario import Scenario
+from rl.core import SwarmCore
+from rl.evaluate import evaluate
+from rl.mfhppo import PPOTrainer
+from rl.train_config import PPOConfig
+
+torch.set_num_threads(1)
+SMALL = Scenario(num_uavs=3, num_sensors=10, area=500.0, seed=3)
+SOLVER = SolverConfig(n=8)
+TINY_NET = dict(encoder=8, hidden=16, lstm_hidden=16)
+
+
+@pytest.fixture(scope="module")
+def small_solution():
+    return solve_equilibrium(SMALL, SOLVER)[0]
+
+
+@pytest.fixture(scope="module")
+def solution_dir(tmp_path_factory):
+    """A solve-mfg folder of SMALL, for the command."""
+    from mfg.cli import main as solve_main
+
+    out = tmp_path_factory.mktemp("sol") / "mfg"
+    sets = [f"--set={k}={getattr(SMALL, k)}" for k in ("num_uavs", "num_sensors", "area",
+                                                        "seed")]
+    assert solve_main([*sets, "--set=solver.n=8", "--no-figures", "--out", str(out)]) == 0
+    return out
+
+
+def test_no_deviation_gains_exactly_zero_and_is_evaluates_mfg_controller(small_solution):
+    """UAV 0 'deviating' to the MFG policy itself changes nothing, episode for episode; the
+    undeviated swarm's AoI is rl.evaluate's for the MFG controller (the same random numbers)."""
+    base = run_deviation(small_solution, None, SMALL, 30, 5, 1e-4)
+    same = run_deviation(small_solution, DEVIATIONS["mfg"](), SMALL, 30, 5, 1e-4)
+    np.testing.assert_array_equal(same.swarm, base.swarm)
+    np.testing.assert_array_equal(same.own, base.own)
+    g = gain(base, same)
+    assert g["own_gain"] == 0.0 and g["swarm_gain"] == 0.0
+    ref = evaluate(MFGPolicy(small_solution), SMALL, 30, 5)
+    np.testing.assert_allclose(base.swarm, ref.avg_aoi, rtol=1e-12)
+
+
+def test_hovering_own_cost_is_minus_the_age_removed_alone_over_j(small_solution):
+    """A hovering UAV pays no motion cost: its own cost is −(age its lone deliveries removed)/J
+    per slot, so it lies in [−max age / J, 0]; flying adds (ε/2)|v|² Δt."""
+    hover = run_deviation(small_solution, DEVIATIONS["hover"](), SMALL, 20, 1, 1e-4)
+    assert (hover.own <= 0).all()
+    assert (hover.own >= -(SMALL.initial_aoi_max + SMALL.horizon) / SMALL.num_sensors).all()
+    core = SwarmCore(SMALL, 4)
+    core.reset(np.random.default_rng(0))
+    removable = core.residual_age()
+    speed = np.full((4, SMALL.num_uavs), 20.0)  # above v_max = 15: the clipped speed pays
+    sensor = np.zeros((4, SMALL.num_uavs), dtype=np.int64)
+    res = core.step(np.zeros_like(speed), speed, sensor)
+    flying = own_slot_cost(core, removable, speed[:, 0], sensor, res.success, 2.0)
+    free = own_slot_cost(core, removable, speed[:, 0], sensor, res.success, 0.0)
+    np.testing.assert_allclose(flying - free, 0.5 * 2.0 * SMALL.v_max ** 2 * SMALL.slot)
+
+
+def test_best_response_of_a_lone_uav_is_the_single_agent_learner():
+    """The known case: at I = 1 there is no field, and with ε = 0 the deviation trainer is
+    MF-HPPO for one UAV, bit for bit (same rows); its evaluated gain over the MFG controller is
+    the difference of their rl.evaluate scores on the same episodes."""
+    lone = dataclasses.replace(SMALL, num_uavs=1)
+    sol = solve_equilibrium(lone, SOLVER)[0]
+    cfg = PPOConfig(**TINY_NET, num_envs=4, num_minibatches=2, deterministic_eval=True)
+    dev = DeviationTrainer(lone, cfg, 7, sol, motion_cost=0.0)
+    ref = PPOTrainer(lone, cfg, 7)
+    for _ in range(3):
+        a, b = dev.iterate(), ref.iterate()
+        for key in ("avg_aoi", "return", "pg_loss", "v_loss", "entropy", "approx_kl"):
+            assert a[key] == b[key], key
+    base = run_deviation(sol, None, lone, 20, 2, 0.0)
+    learned = run_deviation(sol, dev.deviation(), lone, 20, 2, 0.0)
+    np.testing.assert_allclose(learned.swarm, evaluate(ref.policy(), lone, 20, 2).avg_aoi,
+                               rtol=1e-12)
+    mfg = evaluate(MFGPolicy(sol), lone, 20, 2).avg_aoi
+    assert gain(base, learned)["swarm_gain"] == pytest.approx(
+        (mfg - learned.swarm).mean(), rel=1e-12)
+
+
+def test_the_best_deviation_found_gains_at_least_zero_within_its_ci(small_solution):
+    """Against the frozen equilibrium the best deviation found (learned or hand-designed) is
+    no worse than not deviating beyond its CI, in the deviator's own cost."""
+    cfg = CertifyConfig(sizes="3", layouts="uniform", deviations="hover,mfg-aware",
+                        train_episodes=48, eval_episodes=40, select_episodes=20)
+    cell = certify_cell(small_solution, SMALL, cfg, PPOConfig(**TINY_NET), 1e-4)
+    name, own, half = best_deviation(cell)
+    assert own + half >= 0, (name, own, half)
+    assert set(cell["hand"]) == {"hover", "mfg-aware"} and len(cell["learned"]) == 1
+
+
+def test_loglog_fit_recovers_known_slopes():
+    sizes = np.array([5.0, 10, 30, 100, 300])
+    exact = fit_loglog(sizes, 0.2 * sizes ** -0.5)
+    assert exact["slope"] == pytest.approx(-0.5, abs=1e-12) and exact["slope_ci95"] < 1e-9
+    rng = np.random.default_rng(0)
+    noisy = fit_loglog(sizes, 0.2 * sizes ** -1.0 * np.exp(0.1 * rng.standard_normal(5)))
+    assert abs(noisy["slope"] + 1.0) <= noisy["slope_ci95"]
+    assert fit_loglog(sizes, np.array([1.0, -1, -1, -1, 1])) is None  # < 3 positive gains
+
+
+@pytest.mark.parametrize("sets, words", [
+    (["certify.sizes=0,5"], "certify.sizes"),
+    (["certify.layouts=uniform,moon"], "certify.layouts"),
+    (["certify.deviations=hover,teleport"], "certify.deviations"),
+    (["certify.eval_episodes=1"], "certify.eval_episodes"),
+    (["ppo.announce_rounds=2"], "ppo.announce_rounds"),
+    (["num_uavs=7"], "num_uavs"),
+])
+def test_bad_input_is_one_line_exit_2_nothing_written(solution_dir, tmp_path, capsys, sets,
+                                                      words):
+    out = tmp_path / "cert"
+    argv = ["certify", "--solution", str(solution_dir), "--out", str(out)]
+    assert main(argv + [f"--set={s}" for s in sets]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and words in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_interrupted_run_resumes_to_the_same_results(solution_dir, tmp_path, monkeypatch,
+                                                     capsys):
+    """Ctrl-C during the second cell keeps the first; --resume finishes with the cells an
+    uninterrupted run writes, and the folder holds config, seed, versions, page and figure."""
+    sets = ["--set=certify.sizes=2,3", "--set=certify.layouts=uniform",
+            "--set=certify.deviations=hover,mfg-max", "--set=certify.train_episodes=0",
+            "--set=certify.eval_episodes=10", "--set=certify.select_episodes=5"]
+    whole = tmp_path / "whole"
+    assert main(["certify", "--solution", str(solution_dir), *sets, "--out", str(whole),
+                 "--no-progress"]) == 0
+    real = certify.certify_cell
+    calls = []
+
+    def stop_second(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    import compare.certify_run as run_module
+
+    monkeypatch.setattr(run_module, "certify_cell", stop_second)
+    cut = tmp_path / "cut"
+    assert main(["certify", "--solution", str(solution_dir), *sets, "--out", str(cut),
+                 "--no-progress"]) == 130
+    assert not cut.exists()
+    assert [p.name for p in (tmp_path / ".cut.certify" / "cells").iterdir()] == ["uniform_I2.json"]
+    assert main(["certify", "--solution", str(solution_dir), "--out", str(cut)]) == 2  # exists
+    monkeypatch.setattr(run_module, "certify_cell", real)
+    assert main(["certify", "--out", str(cut), "--solution", "ignored", "--resume",
+                 "--no-progress"]) == 0
+    for name in ("config.toml", "seed.txt", "versions.json", "certify.md", "certify.png",
+                 "certify.csv", "summary.json"):
+        assert (cut / name).is_file(), name
+    a = json.loads((whole / "summary.json").read_text())["cells"]
+    b = json.loads((cut / "summary.json").read_text())["cells"]
+    strip = [{k: v for k, v in c.items() if k not in ("wall_s", "solution")} for c in a]
+    assert strip == [{k: v for k, v in c.items() if k not in ("wall_s", "solution")} for c in b]
+    assert "slope" in capsys.readouterr().out
+    assert Path(cut / "config.toml").read_text().count("[certify]") == 1
