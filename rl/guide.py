@@ -6,7 +6,8 @@ A ``solve-mfg`` solution (``ppo.guide_solution``) can guide MF-HPPO in three way
 - ``warm``: **behaviour cloning** before PPO. The MFG controller
   (:class:`compare.mfg_policy.MFGPolicy`: the feedback v* and the polling rule π_j ∝ A_j p_ij)
   flies ``guide_bc_episodes`` episodes; the actor is fitted to it for ``guide_bc_steps``
-  gradient steps on the loss below (the critic is left as it is).
+  gradient steps on the loss below, each on a PPO minibatch's worth of those episodes
+  (num_envs / num_minibatches; the critic is left as it is).
 - ``kl``: a **regulariser** added to the PPO loss, β(e) · [KL(π*_d ‖ π_θ,d) + L2], with β
   annealed linearly from ``guide_coef`` to 0 over the first ``guide_anneal`` training episodes.
 - ``value``: **potential-based shaping** by the HJB value, Φ_i = −u(x_i, t) J / scale (the
@@ -167,7 +168,8 @@ class Guide:
         targets = self.targets(obs_t)
         gen = torch.Generator().manual_seed(int(torch_ss.generate_state(1)[0]))
         opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, eps=cfg.adam_eps)
-        batch = min(cfg.num_envs, episodes)
+        # a PPO minibatch's worth of episodes per step (whole episodes: the LSTM runs through)
+        batch = min(max(1, cfg.num_envs // cfg.num_minibatches), episodes)
         first = last = float("nan")
         for step in range(cfg.guide_bc_steps):
             idx = torch.randperm(episodes, generator=gen)[:batch]

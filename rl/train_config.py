@@ -142,7 +142,8 @@ class PPOConfig(Validated):
     guide_bc_episodes: int = setting(16, "'warm': episodes of the MFG controller to clone.",
                                      lo=1, hi=100000, source="ours (issue 15)")
     guide_bc_steps: int = setting(200, "'warm': gradient steps of behaviour cloning (each on"
-                                  " num_envs of those episodes).", lo=1, hi=10**6,
+                                  " num_envs / num_minibatches of those episodes).", lo=1,
+                                  hi=10**6,
                                   source="ours (issue 15)")
 
     def sequence_length(self, episode_slots: int) -> int:
