@@ -116,6 +116,32 @@ def report(runs: dict[str, dict]) -> None:
         print(f"| {name} | {run['eval_mean']:.3f} ± {run['eval_ci95']:.3f} | {paired} |"
               f" {reach if reach is not None else 'not reached'} |"
               f" {run['train_s']:.0f} ({run['load_start']:.1f}–{run['load_end']:.1f}) |")
+    levels = (6.0, 5.5, 5.0, 4.8)
+    print("\nepisodes until the running mean of the training AoI reaches", levels, "s:")
+    for name, run in runs.items():
+        print(f"  {name}: {[episodes_to_reach(run, lv) for lv in levels]}")
+
+
+def plot_curves(runs: dict[str, dict], path: Path) -> None:
+    """Learning curves: the running mean (SMOOTH iterations) of the training AoI."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.5, 3.8))
+    for name, run in runs.items():
+        ax.plot(run["episodes"], running_mean(np.asarray(run["train_aoi"]), SMOOTH),
+                label=f"{name}: evaluated {run['eval_mean']:.2f} ± {run['eval_ci95']:.2f} s")
+    ax.set_xlabel("training episodes")
+    ax.set_ylabel(f"training average AoI, s (mean of {SMOOTH} iterations)")
+    ax.set_ylim(top=min(8.0, ax.get_ylim()[1]))
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("MF-HPPO guided by the equilibrium, I = 20, J = 100, seed 0")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
 
 
 def main() -> None:
@@ -127,6 +153,7 @@ def main() -> None:
     ap.add_argument("--set", dest="overrides", action="append", default=[],
                     help="a ppo key for every variant, e.g. guide_coef=0.3")
     ap.add_argument("--out", required=True, help="folder for the per-variant JSON files")
+    ap.add_argument("--figure", metavar="PNG", help="also draw the learning curves there")
     args = ap.parse_args()
     torch.set_num_threads(1)
     out = Path(args.out)
@@ -151,6 +178,8 @@ def main() -> None:
             print(f"{name}: {runs[name]['eval_mean']:.3f} ± {runs[name]['eval_ci95']:.3f} s,"
                   f" {runs[name]['train_s']:.0f} s", flush=True)
     report(runs)
+    if args.figure:
+        plot_curves(runs, Path(args.figure))
 
 
 if __name__ == "__main__":

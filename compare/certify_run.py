@@ -62,6 +62,8 @@ def add_certify_parser(sub) -> None:
                                        " finite swarms (one UAV deviates)")
     p.add_argument("--solution", required=True, metavar="DIR",
                    help="a solve-mfg results folder: the base scenario and its solver")
+    p.add_argument("--config", metavar="FILE", help="TOML with [certify] and [ppo] tables (and"
+                                                    " seed); --set wins over it")
     p.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
                    help="certify.KEY, ppo.KEY (the best-response learner) or seed; a value of"
                         " the solution's model is refused (repeatable)")
@@ -75,6 +77,21 @@ def add_certify_parser(sub) -> None:
 
 def work_dir(out: Path) -> Path:
     return out.parent / f".{out.name}.certify"
+
+
+def config_pairs(path: str | None) -> list[str]:
+    """A --config file as --set pairs (its [certify] and [ppo] tables, and seed)."""
+    if path is None:
+        return []
+    from mfg.runs.config import flatten, read_toml
+
+    data = read_toml(path)
+    stray = [k for k in data if k not in (*OWN_SECTIONS, "seed")]
+    if stray:
+        raise UserInputError(f"config file {path!r}: {stray[0]!r} is not a certify setting:"
+                             " expected [certify], [ppo] tables and seed (the scenario is the"
+                             " solution's)")
+    return [f"{k}={v}" for k, v in flatten(data).items()]
 
 
 def split_overrides(pairs: list[str]) -> tuple[list[str], dict[str, Any]]:
@@ -110,9 +127,9 @@ def cmd_certify(args: argparse.Namespace) -> int:
             raise UserInputError(f"--out {str(out)!r} already holds a finished run: nothing to"
                                  " resume")
         run = read_json(work / "run.json", "run file", ("solution", "overrides", "seed"))
-        if args.overrides or args.seed is not None:
-            raise UserInputError("--resume continues with the run's own settings: drop --set"
-                                 " and --seed")
+        if args.overrides or args.seed is not None or args.config:
+            raise UserInputError("--resume continues with the run's own settings: drop"
+                                 " --config, --set and --seed")
         args.solution = run["solution"]
         pairs, seed = run["overrides"], run["seed"]
     else:
@@ -120,7 +137,7 @@ def cmd_certify(args: argparse.Namespace) -> int:
         if work.exists() and not args.overwrite:
             raise UserInputError(f"an interrupted certify of --out {str(out)!r} exists: continue"
                                  " it with --resume or start again with --overwrite")
-        pairs, seed = list(args.overrides), args.seed
+        pairs, seed = config_pairs(args.config) + list(args.overrides), args.seed
     sol, scenario, solver, cfg, learner = resolve(args, pairs, seed)
     with out_lock(out):
         if not args.resume:
@@ -165,7 +182,7 @@ def run_cells(work: Path, sol, scenario, solver, cfg: CertifyConfig, learner: PP
                                                                  flush=True))
                    if progress else None)
             t0 = time.perf_counter()
-            if sc == scenario:
+            if sc == scenario and same_sensors(sol, sc):  # the given solution's own cell
                 cell_sol, solved = sol, {"given": True}
             else:
                 cell_sol, solved = solve_equilibrium(sc, solver)
@@ -175,6 +192,14 @@ def run_cells(work: Path, sol, scenario, solver, cfg: CertifyConfig, learner: PP
             write_json(path, cell)
             cells.append(cell)
     return cells
+
+
+def same_sensors(sol, scenario) -> bool:
+    """Whether the solution was solved on this scenario's sensors (another seed moves them)."""
+    from rl.core import SwarmCore
+
+    sensors = SwarmCore(scenario, 1).sensors
+    return sol.sensors.shape == sensors.shape and bool(np.allclose(sol.sensors, sensors))
 
 
 # ----- outputs ---------------------------------------------------------------------------
