@@ -208,6 +208,10 @@ PRESETS: dict[str, dict[str, Any]] = {
     "announce": {"announce_rounds": 4},
     # + speed as a learned multiple of greedy's myopic flight speed toward the chosen sensor.
     "announce-myopic": {"announce_rounds": 4, "speed": "myopic", "speed_bias": 0.0},
+    # Behaviour-clone the MFG controller before PPO (issue 15): ahead of the unguided learner
+    # at the paper's scale in the one seed measured (docs/rl.md); name the solution with
+    # ppo.guide_solution.
+    "warm": {"guide": "warm"},
     # Table II of the paper on the sensor-centric network; "mini batch size 4" of a 40-slot
     # rollout read as 4 minibatches of 10-slot sequences (each starting from its recorded LSTM
     # state), one episode per iteration; "2 x 256" are the heads and the LSTM (the per-sensor
