@@ -92,14 +92,17 @@ class CertifyConfig(Validated):
                                    source="ours (issue 15)")
 
     def check(self) -> None:
+        """Every list parses and names only what exists (one-line errors)."""
         self.swarm_sizes()
         self.layout_list()
         self.deviation_list()
 
     def swarm_sizes(self) -> tuple[int, ...]:
+        """The swarm sizes I, sorted."""
         return _int_list("sizes", self.sizes, 1, 100000)
 
     def layout_list(self) -> tuple[str, ...]:
+        """The sensor layouts, in the given order."""
         names = tuple(v.strip() for v in self.layouts.split(","))
         allowed = [v for v in LAYOUTS if v != "file"]
         if any(v not in allowed for v in names) or len(set(names)) != len(names):
@@ -108,6 +111,7 @@ class CertifyConfig(Validated):
         return names
 
     def deviation_list(self) -> tuple[str, ...]:
+        """The hand-designed deviations, in the given order."""
         names = tuple(v.strip() for v in self.deviations.split(","))
         if any(v not in DEVIATIONS for v in names) or len(set(names)) != len(names):
             raise UserInputError(f"certify.deviations = {self.deviations!r} is not allowed:"
@@ -138,9 +142,11 @@ class Deviation(Protocol):
 
     name: str
 
-    def reset(self, core: SwarmCore, rng: np.random.Generator) -> None: ...
+    def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        """Start of an episode batch, with UAV 0's own random stream."""
 
-    def act(self, core: SwarmCore, field: Action) -> Action: ...
+    def act(self, core: SwarmCore, field: Action) -> Action:
+        """UAV 0's action for this slot, (B,) each."""
 
 
 class FieldMotion:
@@ -154,9 +160,11 @@ class FieldMotion:
         self.rule, self.name = rule, {"mfg": "mfg", "max": "mfg-max", "aware": "mfg-aware"}[rule]
 
     def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        """Start of an episode batch."""
         pass
 
     def act(self, core: SwarmCore, field: Action) -> Action:
+        """UAV 0's action for this slot, (B,) each."""
         heading, speed, sensor = (a[:, 0] for a in field)
         if self.rule == "mfg":
             return heading, speed, sensor
@@ -181,9 +189,11 @@ class FieldPolling:
         self.motion, self.name = motion, motion
 
     def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        """Start of an episode batch."""
         pass
 
     def act(self, core: SwarmCore, field: Action) -> Action:
+        """UAV 0's action for this slot, (B,) each."""
         heading, speed, sensor = (a[:, 0] for a in field)
         if self.motion == "hover":
             return heading, np.zeros_like(speed), sensor
@@ -199,9 +209,11 @@ class HeuristicDeviation:
         self.name, self.policy = name, make_heuristic(name)
 
     def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        """Start of an episode batch."""
         self.policy.reset(core, rng)
 
     def act(self, core: SwarmCore, field: Action) -> Action:
+        """UAV 0's action for this slot, (B,) each."""
         return tuple(a[:, 0] for a in self.policy.act(core))
 
 
@@ -240,11 +252,13 @@ class LearnedDeviation:
         self._state = None
 
     def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        """Start of an episode batch."""
         self._state = self.net.initial_state(core.batch_size)
         self._gen.manual_seed(int(rng.integers(0, 2**62)))
 
     @torch.no_grad()
     def act(self, core: SwarmCore, field: Action) -> Action:
+        """UAV 0's action for this slot, (B,) each."""
         dist, _, self._state = self.net(observe(core, self.cfg)[:, :1], self._state)
         u, sensor = (dist.mode() if self.cfg.deterministic_eval else dist.sample(self._gen))
         return deviator_action(core, u[0, 0], sensor[0, 0], self.cfg)
@@ -339,10 +353,13 @@ class DeviationTrainer(PPOTrainer):
         self.motion_cost = motion_cost
 
     def build_network(self, scenario: Scenario, cfg: PPOConfig) -> torch.nn.Module:
+        """One UAV's network (the deviator's), not the swarm's."""
         return build_network(replace(scenario, num_uavs=1), cfg)
 
     @torch.no_grad()
     def collect(self):
+        """One rollout of num_envs episodes: UAV 0 samples from the network, the others fly the
+        MFG controller; UAV 0's reward is minus its own cost (class doc)."""
         from rl.buffer import Rollout
 
         core, net, sc, cfg = self.core, self.net, self.scenario, self.cfg
@@ -378,6 +395,7 @@ class DeviationTrainer(PPOTrainer):
         return roll, costs
 
     def deviation(self, name: str = "learned") -> LearnedDeviation:
+        """The trained best response as a :class:`Deviation`."""
         return LearnedDeviation(self.net, self.cfg, name)
 
 
@@ -496,6 +514,7 @@ def fit_loglog(sizes: np.ndarray, gains: np.ndarray) -> dict[str, float] | None:
 
 
 def cell_scenario(base: Scenario, num_uavs: int, layout: str) -> Scenario:
+    """The base scenario with the cell's swarm size and sensor layout."""
     return replace(base, num_uavs=num_uavs, layout=layout)
 
 
@@ -525,6 +544,7 @@ def summarise(cells: list[dict[str, Any]], layouts: tuple[str, ...]) -> dict[str
 
 
 def slope_text(fit: dict[str, float] | None) -> str:
+    """A fit as 'slope ± CI (points, R²)' for the report page."""
     if fit is None:
         return "not fitted (fewer than 3 positive gains)"
     return (f"{fit['slope']:+.2f} ± {fit['slope_ci95']:.2f} ({fit['points']} points,"
@@ -532,5 +552,6 @@ def slope_text(fit: dict[str, float] | None) -> str:
 
 
 def ci_text(value: float, half: float, digits: int = 4) -> str:
+    """Mean ± CI half-width as text (the mean alone when the CI is undefined)."""
     return f"{value:+.{digits}f} ± {half:.{digits}f}" if math.isfinite(half) else \
         f"{value:+.{digits}f}"

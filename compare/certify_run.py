@@ -58,6 +58,7 @@ OWN_SECTIONS = ("certify", "ppo")
 
 
 def add_certify_parser(sub) -> None:
+    """The certify subcommand's options on mfaoi-compare's subparsers."""
     p = sub.add_parser("certify", help="epsilon-Nash certificates of the MFG policy for"
                                        " finite swarms (one UAV deviates)")
     p.add_argument("--solution", required=True, metavar="DIR",
@@ -76,6 +77,7 @@ def add_certify_parser(sub) -> None:
 
 
 def work_dir(out: Path) -> Path:
+    """Where a run of ``out`` works until it is finished: ``.<out>.certify`` beside it."""
     return out.parent / f".{out.name}.certify"
 
 
@@ -120,6 +122,7 @@ def resolve(args: argparse.Namespace, pairs: list[str], seed: int | None):
 
 
 def cmd_certify(args: argparse.Namespace) -> int:
+    """Run (or resume) the certify grid and write its results folder (module doc)."""
     out = Path(args.out)
     work = work_dir(out)
     if args.resume:
@@ -204,6 +207,7 @@ def same_sensors(sol, scenario) -> bool:
 
 # ----- outputs ---------------------------------------------------------------------------
 def table_rows(cells: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per (layout, I, deviation) with its gains, the best one marked."""
     rows = []
     for c in sorted(cells, key=lambda c: (c["layout"], c["num_uavs"])):
         best_name, _, _ = best_deviation(c)
@@ -220,6 +224,7 @@ def table_rows(cells: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 def write_outputs(folder: Path, cells, summary, cfg: CertifyConfig, learner: PPOConfig,
                   scenario, run: dict[str, Any]) -> None:
+    """certify.csv, summary.json, certify.png and certify.md into ``folder``."""
     rows = table_rows(cells)
     keys = list(rows[0]) if rows else []
     write_text(folder / "certify.csv", ",".join(keys) + "\n" + "".join(
@@ -235,6 +240,7 @@ def write_outputs(folder: Path, cells, summary, cfg: CertifyConfig, learner: PPO
 
 
 def plot_gains(path: Path, cells, summary) -> None:
+    """The best deviation's (and the learned one's) gains against I, log-log, with the fits."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -278,6 +284,7 @@ def plot_gains(path: Path, cells, summary) -> None:
 
 
 def changed_settings(learner: PPOConfig) -> str:
+    """The learner's settings that differ from PPOConfig's defaults, as text."""
     default = to_mapping(PPOConfig())
     diff = [f"{k} = {v}" for k, v in to_mapping(learner).items() if default[k] != v]
     return ", ".join(diff) or "none"
@@ -285,6 +292,7 @@ def changed_settings(learner: PPOConfig) -> str:
 
 def report_page(cells, summary, cfg: CertifyConfig, learner: PPOConfig, scenario,
                 run: dict[str, Any], wall: float) -> str:
+    """The Markdown page of a finished grid."""
     sets = " ".join(f"--set {shlex.quote(p)}" for p in run["overrides"])
     lines = [
         "# ε-Nash certificates of the mean-field equilibrium for finite swarms",
