@@ -496,10 +496,13 @@ def best_deviation(cell: dict[str, Any]) -> tuple[str, float, float]:
     return max(options, key=lambda o: o[1])
 
 
-def fit_loglog(sizes: np.ndarray, gains: np.ndarray) -> dict[str, float] | None:
-    """Least-squares slope of log(gain) against log(I) over the positive gains, with its 95%
-    CI (Student t on n − 2 degrees of freedom); None with fewer than 3 positive points."""
-    keep = gains > 0
+def fit_loglog(sizes: np.ndarray, gains: np.ndarray,
+               ci95: np.ndarray | None = None) -> dict[str, float] | None:
+    """Least-squares slope of log(gain) against log(I) with its 95% CI (Student t on n − 2
+    degrees of freedom), over the gains resolved above 0 (gain > its CI half-width, when
+    ``ci95`` is given; else gain > 0): a log of noise around 0 has no slope to fit. None with
+    fewer than 3 such points."""
+    keep = gains > (0.0 if ci95 is None else np.nan_to_num(np.asarray(ci95), nan=np.inf))
     x, y = np.log(sizes[keep]), np.log(gains[keep])
     n = len(x)
     if n < 3:
@@ -526,15 +529,23 @@ def summarise(cells: list[dict[str, Any]], layouts: tuple[str, ...]) -> dict[str
         sizes = np.array([c["num_uavs"] for c in rows], dtype=float)
         best = [best_deviation(c) for c in rows]
         own = np.array([b[1] for b in best])
-        swarm = np.array([(c["hand"][b[0]] if b[0] != "learned" else c["learned_mean"])
-                          ["swarm_gain"] for c, b in zip(rows, best, strict=True)])
-        fits = {"best_own": fit_loglog(sizes, own), "best_swarm": fit_loglog(sizes, swarm)}
+        own_ci = np.array([b[2] for b in best])
+        chosen = [(c["hand"][b[0]] if b[0] != "learned" else c["learned_mean"])
+                  for c, b in zip(rows, best, strict=True)]
+        swarm = np.array([g["swarm_gain"] for g in chosen])
+        swarm_ci = np.array([g["swarm_gain_ci95"] for g in chosen])
+        fits = {"best_own": fit_loglog(sizes, own, own_ci),
+                "best_swarm": fit_loglog(sizes, swarm, swarm_ci)}
         motion = [best_motion_only(c) for c in rows]
         if motion and all(m is not None for m in motion):
-            fits["motion_own"] = fit_loglog(sizes, np.array([m[1] for m in motion]))
+            fits["motion_own"] = fit_loglog(sizes, np.array([m[1] for m in motion]),
+                                            np.array([m[2] for m in motion]))
         learned = [c["learned_mean"] for c in rows]
-        if all(m is not None for m in learned) and learned:
-            fits["learned_own"] = fit_loglog(sizes, np.array([m["own_gain"] for m in learned]))
+        has = np.array([m is not None for m in learned], dtype=bool)
+        if has.any():
+            fits["learned_own"] = fit_loglog(
+                sizes[has], np.array([m["own_gain"] for m in learned if m is not None]),
+                np.array([m["own_gain_ci95"] for m in learned if m is not None]))
         out[layout] = {"sizes": sizes.astype(int).tolist(), "best": [b[0] for b in best],
                        "best_own_gain": own.tolist(),
                        "best_own_gain_ci95": [b[2] for b in best],
@@ -546,7 +557,7 @@ def summarise(cells: list[dict[str, Any]], layouts: tuple[str, ...]) -> dict[str
 def slope_text(fit: dict[str, float] | None) -> str:
     """A fit as 'slope ± CI (points, R²)' for the report page."""
     if fit is None:
-        return "not fitted (fewer than 3 positive gains)"
+        return "not fitted (fewer than 3 gains resolved above 0)"
     return (f"{fit['slope']:+.2f} ± {fit['slope_ci95']:.2f} ({fit['points']} points,"
             f" R² {fit['r2']:.2f})")
 

@@ -328,11 +328,13 @@ def report_page(cells, summary, cfg: CertifyConfig, learner: PPOConfig, scenario
         lines.append(f"| {layout} | {slope_text(f['best_own'])} | {slope_text(f['best_swarm'])}"
                      f" | {slope_text(f.get('motion_own'))} | {slope_text(f.get('learned_own'))}"
                      " |")
-    lines += ["", "Theory (ε-Nash with ε = O(1/√I)) says −0.5 or steeper for the deviations the"
-              " mean-field game is a game in: its control is the velocity, the polling rule is"
-              " part of the model (motion-only deviations `hover`, `myopic`). A deviation that"
-              " also changes how UAV 0 polls (`mfg-max`, `mfg-aware`, `greedy`, the learned"
-              " one) measures how exploitable that fixed rule is, which no swarm size removes.",
+    lines += ["", "A slope is fitted over the sizes whose gain is resolved above 0 (gain"
+              " larger than its CI half-width). Theory (ε-Nash with ε = O(1/√I)) says −0.5 or"
+              " steeper for the deviations the mean-field game is a game in: its control is the"
+              " velocity, the polling rule is part of the model (the motion-only deviations"
+              " `hover`, `myopic`). A deviation that also changes how UAV 0 polls (`mfg-max`,"
+              " `mfg-aware`, `greedy`, the learned one) measures how exploitable that fixed rule"
+              " is, which the MFG's Nash property does not bound.",
               "",
               "## Every cell", "",
               "| layout | I | undeviated AoI, s | deviation | own gain, s | swarm gain, s |",

@@ -132,6 +132,10 @@ def test_loglog_fit_recovers_known_slopes():
     noisy = fit_loglog(sizes, 0.2 * sizes ** -1.0 * np.exp(0.1 * rng.standard_normal(5)))
     assert abs(noisy["slope"] + 1.0) <= noisy["slope_ci95"]
     assert fit_loglog(sizes, np.array([1.0, -1, -1, -1, 1])) is None  # < 3 positive gains
+    gains = 0.2 * sizes ** -0.5
+    unresolved = np.where(sizes > 10, 2 * gains, 0.1 * gains)  # CIs wider than the last three
+    assert fit_loglog(sizes, gains, unresolved) is None
+    assert fit_loglog(sizes, gains, 0.5 * gains)["points"] == 5
 
 
 @pytest.mark.parametrize("sets, words", [
