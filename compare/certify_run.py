@@ -160,6 +160,7 @@ def cmd_certify(args: argparse.Namespace) -> int:
                   file=sys.stderr)
             raise
         run = read_json(work / "run.json", "run file")
+        run.update(wall_time_s=time.time() - run["started_unix"], load_end=os.getloadavg()[0])
         summary = summarise(cells, cfg.layout_list())
         write_outputs(work, cells, summary, cfg, learner, scenario, run)
         install_folder(work, out, overwrite=args.overwrite)
@@ -230,10 +231,10 @@ def write_outputs(folder: Path, cells, summary, cfg: CertifyConfig, learner: PPO
     write_text(folder / "certify.csv", ",".join(keys) + "\n" + "".join(
         ",".join(f"{r[k]:.6g}" if isinstance(r[k], float) else str(r[k]) for k in keys) + "\n"
         for r in rows))
-    wall = time.time() - run.get("started_unix", time.time())
+    wall = run["wall_time_s"]  # since the first start (a resumed run's pauses included)
     write_json(folder / "summary.json", {"layouts": summary, "cells": cells,
-                                         "wall_time_s": wall, "load_start": run.get(
-                                             "load_start"), "load_end": os.getloadavg()[0]})
+                                         "wall_time_s": wall, "load_start": run["load_start"],
+                                         "load_end": run["load_end"]})
     plot_gains(folder / "certify.png", cells, summary)
     write_text(folder / "certify.md", report_page(cells, summary, cfg, learner, scenario, run,
                                                   wall))
@@ -314,8 +315,8 @@ def report_page(cells, summary, cfg: CertifyConfig, learner: PPOConfig, scenario
         f" I ≤ {cfg.learn_max_uavs} (`ppo` settings changed from the defaults:"
         f" {changed_settings(learner)})",
         f"- machine: {platform.platform()}, {os.cpu_count()} cores, one torch thread;"
-        f" load {run.get('load_start', float('nan')):.1f} at the start,"
-        f" {os.getloadavg()[0]:.1f} at the end; wall time {wall / 60:.1f} min",
+        f" load {run['load_start']:.1f} at the start, {run['load_end']:.1f} at the end; wall"
+        f" time {wall / 60:.1f} min (from the first start)",
         "",
         "## The slope of the gain with I (log-log least squares, 95% CI)",
         "",
