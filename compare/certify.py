@@ -42,7 +42,8 @@ from mfg.system.scenario import LAYOUTS, Scenario
 from rl.core import SwarmCore
 from rl.distributions import to_env_action
 from rl.evaluate import episode_rngs, mean_ci95
-from rl.heuristics import make_heuristic, myopic_flight
+from rl.heuristics import myopic_flight
+from rl.methods import make_heuristic
 from rl.mfhppo import PPOTrainer, build_network, observe
 from rl.sensor_obs import difference_reward
 from rl.train_config import PPOConfig

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mfg.runs.config import Validated, setting
+from mfg.system.channel import speed_factor
 from rl.core import SwarmCore
 
 
@@ -50,9 +51,11 @@ class RSTD:
     name = "rstd"
 
     def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        """Keep the policy's generator for this episode's random actions."""
         self.rng = rng
 
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Uniform random heading, speed in [0, v_max] and sensor for every UAV."""
         shape = (core.batch_size, core.num_uavs)
         heading = self.rng.uniform(-math.pi, math.pi, size=shape)
         speed = self.rng.uniform(0.0, core.scenario.v_max, size=shape)
@@ -70,9 +73,12 @@ class NAMAS:
         self.radius = radius
 
     def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        """NAMAS keeps no state between slots."""
         pass
 
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Poll the oldest sensor within the radius (else the oldest overall) and fly toward it at
+        up to v_max."""
         near = core.distances() <= self.radius
         aoi = np.broadcast_to(core.state.aoi[:, None, :], near.shape)
         local = np.where(near, aoi, -np.inf)
@@ -103,6 +109,8 @@ class CircularMotion:
         self.radius_frac, self.speed_frac = radius_frac, speed_frac
 
     def reset(self, core: SwarmCore) -> None:
+        """Give each UAV its own cell of a square grid over the field and the circle it flies
+        in it."""
         sc, n = core.scenario, core.num_uavs
         side = math.ceil(math.sqrt(n))
         cell = sc.area / side
@@ -131,9 +139,11 @@ class Circular:
         self.motion = CircularMotion(radius_frac, speed_frac)
 
     def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        """Place the circles for this episode's swarm."""
         self.motion.reset(core)
 
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Fly the circles; poll by the max-weight schedule."""
         heading, speed = self.motion.velocity(core)
         return heading, speed, max_weight_schedule(core, core.distances())
 
@@ -148,9 +158,11 @@ class Greedy:
         self.levels = speed_levels
 
     def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        """Greedy keeps no state between slots."""
         pass
 
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Max-weight schedule, then each UAV's myopic best flight toward its sensor."""
         sensor = max_weight_schedule(core, core.distances())
         heading, speed = myopic_flight(core, sensor, self.levels)
         return heading, speed, sensor
@@ -168,8 +180,7 @@ def myopic_flight(core: SwarmCore, sensor: np.ndarray, levels: int = 5
     speeds = np.linspace(0.0, sc.v_max, levels) if levels > 1 else np.zeros(1)
     # Distance after moving at each candidate speed (no overshoot past the sensor).
     after = np.abs(dist[..., None] - speeds * sc.slot)
-    q = 1.0 - sc.channel.speed_penalty * (speeds / sc.v_max) ** 2
-    gain = core.p_link(after) * q
+    gain = core.p_link(after) * speed_factor(speeds, sc.v_max, sc.channel)
     speed = speeds[gain.argmax(axis=-1)]
     return heading, np.minimum(speed, dist / sc.slot)
 
@@ -220,31 +231,14 @@ class Announce:
         self.rounds, self.speed_frac = rounds, speed_frac
 
     def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        """Announce keeps no state between slots."""
         pass
 
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Sensors by announce-and-revise rounds; hover or fly toward the claimed sensor."""
         p = core.p_link(core.distances())
         sensor = announce_schedule(core.residual_age(), p, self.rounds)
         heading, speed = _fly_toward(core, core.sensors[sensor],
                                      self.speed_frac * core.scenario.v_max)
         return heading, speed, sensor
 
-
-HEURISTICS = ("rstd", "namas", "greedy", "circular", "announce")
-
-
-def make_heuristic(name: str, cfg: HeuristicConfig | None = None):
-    """The heuristic policy of that name with its parameters from ``cfg``."""
-    cfg = cfg or HeuristicConfig()
-    match name:
-        case "rstd":
-            return RSTD()
-        case "namas":
-            return NAMAS(cfg.namas_radius)
-        case "greedy":
-            return Greedy(cfg.greedy_speed_levels)
-        case "circular":
-            return Circular(cfg.circle_radius_frac, cfg.circle_speed_frac)
-        case "announce":
-            return Announce(cfg.announce_rounds, cfg.announce_speed_frac)
-    raise ValueError(f"unknown heuristic {name!r}: expected one of {', '.join(HEURISTICS)}")

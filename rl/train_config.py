@@ -6,6 +6,7 @@ Resolution order: defaults -> preset -> the algorithm's fixed switches -> TOML f
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -151,6 +152,8 @@ class PPOConfig(Validated):
         return self.seq_len or episode_slots
 
     def check(self) -> None:
+        """Refuse combinations that cannot work (per-agent sensor networks, announce rounds or link
+        features on the wrong architecture)."""
         if self.arch == "sensor" and not self.shared:
             raise UserInputError("shared = false (per-agent networks) needs arch = 'flat': the"
                                  " sensor-centric network is one network for every UAV")
@@ -179,6 +182,8 @@ class PPOConfig(Validated):
                                  " observation)")
 
     def check_scenario(self, episode_slots: int) -> None:
+        """Refuse a seq_len that does not divide the episode, or more minibatches than a rollout has
+        sequences."""
         if episode_slots % self.sequence_length(episode_slots):
             raise UserInputError(f"seq_len = {self.seq_len} must divide episode_slots ="
                                  f" {episode_slots}")
@@ -229,18 +234,24 @@ PRESETS: dict[str, dict[str, Any]] = {
 PAPER_EPISODES = 3000
 
 
-def resolve(cls: type, preset: str, fixed: dict[str, Any], data: dict[str, Any],
-            prefix: str = "") -> Any:
-    """Defaults -> preset -> fixed switches of the algorithm -> file/--set ``data``."""
+def preset_settings(cls: type, preset: str, fixed: Mapping[str, Any]) -> dict[str, Any]:
+    """The settings beneath a file's: the preset's (those ``cls`` has), then the algorithm's
+    fixed switches."""
     if preset not in PRESETS:
         raise UserInputError(f"--preset {preset!r} is unknown: expected one of "
                              + ", ".join(PRESETS))
     names = {f.name for f in fields(cls)}
-    base = {k: v for k, v in PRESETS[preset].items() if k in names}
+    return merge({k: v for k, v in PRESETS[preset].items() if k in names}, fixed)
+
+
+def resolve(cls: type, preset: str, fixed: dict[str, Any], data: dict[str, Any],
+            prefix: str = "") -> Any:
+    """Defaults -> preset -> fixed switches of the algorithm -> file/--set ``data``."""
+    base = preset_settings(cls, preset, fixed)
     for key in fixed:
         if key in data:
             raise UserInputError(f"{key} is fixed by the algorithm; choose another --algo")
-    return from_mapping(cls, merge(merge(base, fixed), data), prefix=prefix)
+    return from_mapping(cls, merge(base, data), prefix=prefix)
 
 
 @dataclass(frozen=True)
