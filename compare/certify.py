@@ -1,7 +1,7 @@
 """ε-Nash certificates of the mean-field equilibrium for finite swarms (issue 15).
 
 The PDE's exploitability is exact for the continuum. For I real UAVs flying the equilibrium
-(the feedback v* with its polling rule, :class:`compare.mfg_policy.MFGPolicy`) in the
+(the feedback v* with its polling rule, :class:`rl.mfg_policy.MFGPolicy`) in the
 simulator, the question is how much one UAV gains by deviating. For each swarm size I and
 sensor layout of the grid this module
 
@@ -35,7 +35,6 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
-from compare.mfg_policy import MFGPolicy, Solution
 from mfg.runs.config import UserInputError, Validated, setting
 from mfg.solver_config import SolverConfig
 from mfg.system.scenario import LAYOUTS, Scenario
@@ -44,6 +43,7 @@ from rl.distributions import to_env_action
 from rl.evaluate import episode_rngs, mean_ci95
 from rl.heuristics import myopic_flight
 from rl.methods import make_heuristic
+from rl.mfg_policy import MFGPolicy, Solution
 from rl.mfhppo import PPOTrainer, build_network, observe
 from rl.sensor_obs import difference_reward
 from rl.train_config import PPOConfig

@@ -35,7 +35,6 @@ import numpy as np
 from compare.consistency import pde_average_aoi
 from compare.density import empirical_density
 from compare.metrics import distances_over_time, sampling_floor
-from compare.mfg_policy import POLLING_RULES, MFGPolicy, check_matches, load_solution
 from compare.plots import plot_density_distances, plot_heatmaps
 from mfg.runs.commandline import Parser, run_command
 from mfg.runs.config import UserInputError, flatten, load_with_sections, to_mapping
@@ -48,6 +47,7 @@ from rl.evaluate import evaluate
 from rl.heuristics import HeuristicConfig
 from rl.memory import check_evaluation_memory
 from rl.methods import HEURISTICS, make_heuristic
+from rl.mfg_policy import POLLING_RULES, MFGPolicy, check_matches, load_solution
 
 PROG = "mfaoi-compare"
 

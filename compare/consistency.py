@@ -37,11 +37,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from compare.density import bin_positions
-from compare.mfg_policy import MFGPolicy, Solution
 from mfg.runs.config import UserInputError
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.evaluate import episode_rngs, evaluate, mean_ci95, run_episodes
+from rl.mfg_policy import MFGPolicy, Solution
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,7 @@ A ``solve-mfg`` solution (``ppo.guide_solution``) can guide MF-HPPO in three way
 ``ppo.guide`` as a '+'-joined list of parts (``"warm+kl"``; ``"none"`` = unguided):
 
 - ``warm``: **behaviour cloning** before PPO. The MFG controller
-  (:class:`compare.mfg_policy.MFGPolicy`: the feedback v* and the polling rule π_j ∝ A_j p_ij)
+  (:class:`rl.mfg_policy.MFGPolicy`: the feedback v* and the polling rule π_j ∝ A_j p_ij)
   flies ``guide_bc_episodes`` episodes; the actor is fitted to it for ``guide_bc_steps``
   gradient steps on the loss below, each on a PPO minibatch's worth of those episodes
   (num_envs / num_minibatches; the critic is left as it is).
@@ -88,8 +88,8 @@ class Guide:
     # ----- the MFG policy at an observation -------------------------------------------------
     def velocity(self, pos: np.ndarray, slot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """v* (vx, vy) at positions (..., 2), m, in slots (...,) (the PDE step at each slot's
-        start, as :class:`compare.mfg_policy.MFGPolicy` reads it)."""
-        from compare.mfg_policy import bilinear
+        start, as :class:`rl.mfg_policy.MFGPolicy` reads it)."""
+        from rl.mfg_policy import bilinear
 
         vx, vy = np.zeros(slot.shape), np.zeros(slot.shape)
         for t in np.unique(slot):
@@ -139,7 +139,7 @@ class Guide:
     # ----- the HJB value as a potential ------------------------------------------------------
     def value_potential(self, core: SwarmCore) -> np.ndarray:
         """(B, I) Φ_i = −u(x_i, t) J / scale at the state's slot (module doc)."""
-        from compare.mfg_policy import bilinear
+        from rl.mfg_policy import bilinear
 
         k = min(core.state.t * self.per_slot, self.value.shape[0] - 1)
         u = bilinear(self.value[k], self.sol.x, core.state.pos)
@@ -149,7 +149,7 @@ class Guide:
     def behaviour_clone(self, net: torch.nn.Module, cfg: Any, seed: int) -> dict[str, float]:
         """Fit the actor of ``net`` to the MFG controller on its own episodes (module doc); uses
         its own random streams, so the PPO episodes that follow are the unguided run's."""
-        from compare.mfg_policy import MFGPolicy
+        from rl.mfg_policy import MFGPolicy
         from rl.mfhppo import observe
 
         env_ss, policy_ss, torch_ss = np.random.SeedSequence([seed, 15]).spawn(3)
@@ -196,7 +196,7 @@ def anneal(coef: float, anneal_episodes: int, episodes_done: int) -> float:
 
 def check_solution_scenario(solution_dir: Path, scenario: Scenario) -> None:
     """The solution folder's ``config.toml`` must hold this scenario (all but the seed, whose
-    sensor layout :func:`compare.mfg_policy.check_matches` compares): one line naming the first
+    sensor layout :func:`rl.mfg_policy.check_matches` compares): one line naming the first
     field that differs."""
     from mfg.runs.config import flatten, load_with_sections, to_mapping
     from mfg.solver_config import SolverConfig
@@ -220,7 +220,7 @@ def load_guide(cfg: Any, scenario: Scenario) -> Guide | None:
     parts = guide_parts(cfg.guide)
     if not parts:
         return None
-    from compare.mfg_policy import check_matches, load_solution
+    from rl.mfg_policy import check_matches, load_solution
 
     folder = Path(cfg.guide_solution)
     if folder.name == "solution.npz":

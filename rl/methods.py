@@ -73,7 +73,7 @@ class Learner:
 @dataclass(frozen=True)
 class MFGController:
     """The mean-field equilibrium's feedback as a controller: ``solve-mfg`` with the
-    ``[solver]`` table, then ``mfaoi-compare evaluate-mfg`` (:mod:`compare.mfg_policy`)."""
+    ``[solver]`` table, then ``mfaoi-compare evaluate-mfg`` (:mod:`rl.mfg_policy`)."""
 
     name: str
     kind: Kind = Kind.MFG
@@ -107,7 +107,11 @@ def _dqn_policy(name: str, scenario: Scenario, config: Mapping[str, Any],
 
 
 def _ppo_check_scenario(cfg: PPOConfig, scenario: Scenario) -> None:
+    """The horizon fits the config, and a guide's solution (``ppo.guide``) loads and was solved
+    for this scenario: checked before train-rl writes any file."""
     cfg.check_scenario(scenario.episode_slots)
+    from rl.guide import load_guide  # reads the solution file only when a guide is set
+    load_guide(cfg, scenario)
 
 
 def _ppo(name: str) -> Learner:

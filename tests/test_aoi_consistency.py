@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from compare.consistency import aoi_gap_vs_swarm_size
-from compare.mfg_policy import Solution
 from mfg.nash import Problem, make_problem, policy_flow, solve_nash
 from mfg.runs.config import UserInputError
 from mfg.solver_config import SolverConfig
 from mfg.system.scenario import ChannelConfig, Scenario
+from rl.mfg_policy import Solution
 
 SHORT_RANGE = ChannelConfig(threshold_db=25.0)
 SIZES = [10, 40, 160, 640]

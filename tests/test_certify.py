@@ -30,11 +30,11 @@ from compare.certify import (
     solve_equilibrium,
 )
 from compare.cli import main
-from compare.mfg_policy import MFGPolicy
 from mfg.solver_config import SolverConfig
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.evaluate import evaluate
+from rl.mfg_policy import MFGPolicy
 from rl.mfhppo import PPOTrainer
 from rl.train_config import PPOConfig
 

@@ -4,10 +4,10 @@ I^(-1/2). Runtime about 15 s on the 2-core development machine."""
 import numpy as np
 
 from compare.consistency import density_error_vs_swarm_size, fitted_slope
-from compare.mfg_policy import Solution
 from mfg.fpk import solve_fpk
 from mfg.system.layouts import scenario_sensors
 from mfg.system.scenario import Scenario
+from rl.mfg_policy import Solution
 
 L, SLOTS, OMEGA = 1000.0, 20, 0.015
 SC = Scenario(num_uavs=10, num_sensors=5, episode_slots=SLOTS, sigma=3.0, uav_start="depot",

@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 
 from compare.density import empirical_density
-from compare.mfg_policy import MFGPolicy, load_solution
 from compare.plots import plot_density_distances
 from mfg.cli import Progress
 from mfg.cli import main as solve_main
 from mfg.plots import density_scale, speed_scale
 from mfg.system.scenario import Scenario
+from rl.mfg_policy import MFGPolicy, load_solution
 
 
 @pytest.fixture(scope="module")

@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 import torch
 
-from compare.mfg_policy import MFGPolicy
 from mfg.runs.config import UserInputError
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.distributions import ConditionalHybridDistribution
 from rl.guide import anneal, guide_parts, load_guide
+from rl.mfg_policy import MFGPolicy
 from rl.mfhppo import PPOTrainer, observe
 from rl.train_config import PPOConfig
 
@@ -192,3 +192,4 @@ def test_train_rl_refuses_a_mismatched_solution_in_one_line(solution, tmp_path, 
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "num_uavs" in err
     assert not (tmp_path / "run").exists()
+    assert list(tmp_path.iterdir()) == []  # not even the hidden training folder

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from compare.mfg_policy import MFGPolicy, Solution, bilinear, load_solution
 from mfg.runs.config import UserInputError
 from mfg.system.layouts import scenario_sensors
 from mfg.system.scenario import ChannelConfig, Scenario
 from rl.core import SwarmCore
+from rl.mfg_policy import MFGPolicy, Solution, bilinear, load_solution
 
 SC = Scenario(num_uavs=5, num_sensors=7, episode_slots=6, sigma=0.0)
 
