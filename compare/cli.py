@@ -13,6 +13,8 @@ Subcommands:
 - ``density --solution DIR --policy NAME``: bin the UAV positions of a policy run in the
   simulator on the PDE's grid and compare them with m(x, t): L1 and Wasserstein-1 over time,
   heat maps side by side, a one-line verdict.
+- ``certify --solution DIR``: ε-Nash certificates for finite swarms, one UAV deviating from
+  the MFG policy (see compare.certify, compare.certify_run).
 
 The scenario is the one the solution was computed for (its ``config.toml``); ``--set`` may
 restate its values but a value that changes the solved model (any scenario or ``solver.*``
@@ -36,7 +38,6 @@ import numpy as np
 from compare.consistency import pde_average_aoi
 from compare.density import empirical_density
 from compare.metrics import distances_over_time, sampling_floor
-from compare.mfg_policy import POLLING_RULES, MFGPolicy, check_matches, load_solution
 from compare.plots import plot_density_distances, plot_heatmaps
 from mfg.runs.commandline import Parser, run_command
 from mfg.runs.config import UserInputError, flatten, load_with_sections, to_mapping
@@ -49,6 +50,7 @@ from rl.evaluate import evaluate
 from rl.heuristics import HeuristicConfig
 from rl.memory import check_evaluation_memory
 from rl.methods import HEURISTICS, make_heuristic
+from rl.mfg_policy import POLLING_RULES, MFGPolicy, check_matches, load_solution
 
 PROG = "mfaoi-compare"
 
@@ -88,6 +90,9 @@ def build_parser() -> Parser:
 
     add_report_parser(sub)
     add_seeds_parser(sub)
+    from compare.certify_run import add_certify_parser
+
+    add_certify_parser(sub)
     return p
 
 
@@ -225,6 +230,10 @@ def _main(argv: Sequence[str] | None) -> int:
         from compare.seeds import cmd_seeds
 
         return cmd_seeds(args)
+    if args.command == "certify":
+        from compare.certify_run import cmd_certify
+
+        return cmd_certify(args)
     from compare.report import cmd_report
 
     return cmd_report(args)

@@ -281,8 +281,8 @@ def _heuristic_policy(method: Method):
 
 def _mfg_policy(plan: Plan, out: Path):
     """The equilibrium of the evaluation scenario (solved once per plan with ``solve-mfg``)."""
-    from compare.mfg_policy import MFGPolicy, load_solution
     from mfg.solver_config import SolverConfig
+    from rl.mfg_policy import MFGPolicy, load_solution
 
     solution = out / "mfg_solution"
     if not (solution / "solution.npz").is_file():
