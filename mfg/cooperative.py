@@ -34,7 +34,6 @@ from mfg.grid import Grid
 from mfg.nash import Coupling, Flow, Problem, Solution, run_iteration, social_metrics
 from mfg.runs.config import UserInputError
 
-NLP_BUILDS = 0  # IPOPT problem builds (reused across solves of the same shape)
 
 
 class CooperativeSolveError(RuntimeError):
@@ -82,9 +81,8 @@ def _donor_cell(n: int) -> list[tuple[int, int, int]]:
 def _build_nlp(n: int, K: int, J: int, h: float, dt: float, nu: float, v_max: float,
                beta: float, rate: float, motion: float, tau: float, implicit: bool,
                sampling_rates: tuple[float, ...]):
-    """The eq. 14 NLP for one problem shape; numbers that vary are parameters."""
-    global NLP_BUILDS
-    NLP_BUILDS += 1
+    """The eq. 14 NLP for one problem shape; numbers that vary are parameters. Built once
+    per shape (``_build_nlp.cache_info()`` counts the builds)."""
     N = n * n
     m0, a0 = ca.SX.sym("m0", N), ca.SX.sym("a0", J)
     Q, R = ca.SX.sym("Q", N, J), ca.SX.sym("R", N, J)  # p^(1/tau) and p Q (see AgeModel)

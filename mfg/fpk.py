@@ -1,7 +1,9 @@
 """Fokker-Planck-Kolmogorov equation  dm/dt + div(m v) - (sigma^2/2) Lap m = 0, zero wall flux.
 
-Two donor-cell schemes, both with implicit diffusion (``transport``):
+Three schemes (``transport``):
 
+- ``muscl``: the second-order scheme of :mod:`mfg.muscl` (limited Lax-Wendroff fluxes with
+  corner transport, explicit under the Courant bound, factors frozen from the population).
 - ``implicit``: m^{k+1} = M(v^k)^{-1} m^k with M = I + dt A(v) - dt nu Lap (backward Euler in
   transport too, :mod:`mfg.implicit`): no time-step bound, so the steps per slot do not grow
   with the grid; mass to round-off and m >= 0 for any dt.
@@ -31,6 +33,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from mfg import muscl
 from mfg.grid import Grid
 from mfg.implicit import StepOperator, face_coefficients, step_matrix
 from mfg.runs.config import UserInputError
@@ -97,12 +100,17 @@ def check_finite(vx: np.ndarray, vy: np.ndarray) -> None:
         raise UserInputError("velocity field holds NaN or infinite values")
 
 
-def make_fpk(grid: Grid, sigma: float, dt: float, transport: str = "explicit"):
+def make_fpk(grid: Grid, sigma: float, dt: float, transport: str = "explicit",
+             v_max: float | None = None):
     """Compile the FPK on ``grid`` (factorisation or sweeps set up once); return
-    solve(m0, vx, vy) -> m (T+1, n, n)."""
+    solve(m0, vx, vy) -> m (T+1, n, n). ``v_max`` (muscl): the speed bound of every admissible
+    control, which fixes the flux factors' bound; without it the bound is taken from the
+    field's own Courant number."""
     check_transport(transport)
     if transport == "implicit":
         return _make_implicit_fpk(grid, sigma, dt)
+    if transport == "muscl":
+        return _make_muscl_fpk(grid, sigma, dt, v_max)
     solve_b = diffusion_factor(grid, sigma, dt)
     n, r = grid.n, dt / grid.h
 
@@ -137,6 +145,49 @@ def _make_implicit_fpk(grid: Grid, sigma: float, dt: float):
     return solve
 
 
+def muscl_factor_bound(grid: Grid, dt: float, v_max: float) -> float:
+    """g_max for controls with |v| <= v_max: then r (|vx| + |vy|) <= dt sqrt(2) v_max / h."""
+    return muscl.factor_bound(dt * np.sqrt(2.0) * v_max / grid.h)
+
+
+def _max_speed(vx: np.ndarray, vy: np.ndarray) -> float:
+    if len(vx) == 0:
+        return 0.0
+    return float(max(np.sqrt(np.max(a * a + b * b)) for a, b in zip(vx, vy, strict=True)))
+
+
+def _make_muscl_fpk(grid: Grid, sigma: float, dt: float, v_max: float | None):
+    n, h, r = grid.n, grid.h, dt / grid.h
+    diffusion = muscl.make_diffusion(n, h, dt, 0.5 * sigma * sigma)
+    bound = None if v_max is None else muscl_factor_bound(grid, dt, v_max)
+
+    def solve(m0: np.ndarray, vx: np.ndarray, vy: np.ndarray, check: bool = True,
+              population: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+              ) -> np.ndarray:
+        """m (T+1, n, n). Without ``population`` the flux factors of step k come from m^k and
+        v^k (the population's own, nonlinear, second-order step); with ``population`` =
+        (m_pop (T, n, n), vx_pop, vy_pop) they come from it, and the step is the linear
+        Markov chain of one UAV deviating from that population."""
+        if check:
+            check_time_step(vx, vy, dt, h)
+        if bound is None:  # no speed bound given: the field's own
+            g_max = muscl.factor_bound(courant_number(vx, vy, dt, h))
+            reg = muscl.regularisation_speed(_max_speed(vx, vy), n)
+        else:
+            g_max, reg = bound, muscl.regularisation_speed(v_max, n)
+        out = np.empty((vx.shape[0] + 1, n, n))
+        out[0] = m0
+        for k in range(vx.shape[0]):
+            src = (out[k], vx[k], vy[k]) if population is None else (
+                population[0][k], population[1][k], population[2][k])
+            g = muscl.flux_factors(*src, dt, h, g_max, reg)
+            moved = muscl.transport(out[k], muscl.transport_coefficients(vx[k], vy[k], r, g))
+            out[k + 1] = diffusion(moved)
+        return out
+
+    return solve
+
+
 def _check_inputs(m0: np.ndarray, vx: np.ndarray, vy: np.ndarray, length: float, sigma: float,
                   dt: float) -> Grid:
     m0, vx, vy = np.asarray(m0), np.asarray(vx), np.asarray(vy)
@@ -164,8 +215,8 @@ def solve_fpk(m0: np.ndarray, vx: np.ndarray, vy: np.ndarray, *, length: float, 
     """Solve the FPK on [0, length]^2 from m0 under the velocity field (vx, vy) (m/s).
 
     ``m0`` (n, n) with ``m0.sum() * h**2 == 1``; ``vx, vy`` (T, n, n) cell-centred; returns
-    (T+1, n, n). With ``transport="explicit"`` it refuses (UserInputError) a time step above
-    ``h / max(|vx| + |vy|)``; ``"implicit"`` takes any dt."""
+    (T+1, n, n). With ``transport="explicit"`` or ``"muscl"`` it refuses (UserInputError) a
+    time step above ``h / max(|vx| + |vy|)``; ``"implicit"`` takes any dt."""
     grid = _check_inputs(m0, vx, vy, length, sigma, dt)
     return make_fpk(grid, sigma, dt, transport)(np.asarray(m0, dtype=float),
                                                 np.asarray(vx, dtype=float),

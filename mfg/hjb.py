@@ -28,30 +28,27 @@ the transpose of the FPK step. No time-step bound.
 CasADi is the engine of the step: the per-cell Hamiltonian (the min above, in closed form with
 the speed-bound projection), its minimiser and its Jacobian dH/dp (which is the FPK transport
 coefficients (vx^+, -vx^-, vy^+, -vy^-)) are one symbolic SX function, built once per process
-(``BUILD_COUNT`` counts the builds), mapped over the cells once per grid and evaluated through a
-zero-copy buffer at every step of every outer iteration.
+(``hamiltonian_function.cache_info()``); CasADi generates its C code, which is compiled once
+per process into a loop over the cells (:mod:`mfg.hamiltonian_kernel`; ``HJB.compiled``), or,
+without a C compiler, mapped over the cells in CasADi's virtual machine.
 """
 
 from __future__ import annotations
 
-import atexit
 import functools
-import os
-import shutil
-import tempfile
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
-from mfg.fpk import check_transport, diffusion_factor
+from mfg import muscl
+from mfg.fpk import check_transport, diffusion_factor, muscl_factor_bound
 from mfg.grid import Grid
+from mfg.hamiltonian_kernel import GridKernel, compile_grid_kernel
 from mfg.implicit import StepOperator
 from mfg.runs.config import UserInputError
 
-BUILD_COUNT = 0  # symbolic builds of the Hamiltonian (tests check it stays at one)
-JIT_USED: bool | None = None  # whether the last build was compiled to C (None: not built yet)
 _TINY = 1e-200  # keeps d|b|/db finite at b = 0 (CasADi evaluates both sides of a branch)
 NEWTON_TOL = 1e-11  # implicit step: stop when the HJB residual <= this x the value's scale
 MAX_NEWTON = 50
@@ -59,25 +56,33 @@ RESULTS = 7  # per cell: H, dH/dp (4), vx, vy
 
 
 @functools.cache
-def _jit_dir() -> str:
-    """A private temporary folder for CasADi's JIT files, removed when the process exits."""
-    d = tempfile.mkdtemp(prefix="mfaoi-casadi-jit-")
-    atexit.register(shutil.rmtree, d, ignore_errors=True)
-    return d + os.sep
-
-
-@functools.cache
-def hamiltonian_function(jit: bool = True) -> ca.Function:
+def hamiltonian_function() -> ca.Function:
     """Per-cell (p[4], c, f, v_max) -> [H; dH/dp; vx; vy] with p = (Dx^+ w, Dx^- w, Dy^+ w,
-    Dy^- w) and (vx, vy) the minimiser. (dH/dp equals the minimiser's transport coefficients
-    wherever H is differentiable; at a kink, e.g. a wall face with the speed bound active, the
-    chain rule through the projection differs, so the policy is taken from the minimiser.)
+    Dy^- w) and (vx, vy) the minimiser.
 
     The minimiser decouples by axis: moving east gains a = max(-Dx^+ w, 0), west
     max(Dx^- w, 0); the best quadrant maximises |b|, and in it v = -b/c projected onto the
-    disc |v| <= v_max (exact for an isotropic quadratic plus a linear term)."""
-    global BUILD_COUNT
-    BUILD_COUNT += 1
+    disc |v| <= v_max (exact for an isotropic quadratic plus a linear term).
+
+    dH/dp is CasADi's derivative of the running cost plus transport, l(v) + v.p, in p at the
+    minimiser held fixed (envelope theorem: H = min_v of it), i.e. the minimiser's transport
+    coefficients (vx^+, -vx^-, vy^+, -vy^-). Wherever H is differentiable this is the full
+    chain rule (:func:`hamiltonian_chain_rule_jacobian`, equal in the tests); at a kink (a wall
+    face with the speed bound active) it is the one-sided derivative of the chosen minimiser,
+    the FPK's coefficient, where the chain rule through the projection would not be. Not
+    differentiating through the projection also makes the generated code about 5x faster.
+
+    Built once per process (``hamiltonian_function.cache_info()`` counts the builds)."""
+    p, c, f, vmax, vx, vy = _minimiser()
+    v = ca.SX.sym("v", 2)  # the minimiser, held fixed for the envelope derivative
+    cost = _running_cost_and_transport(v[0], v[1], p, c, f)
+    jac = ca.substitute(ca.jacobian(cost, p), v, ca.vertcat(vx, vy))
+    H = _running_cost_and_transport(vx, vy, p, c, f)
+    # cse: the minimiser's shares appear in H and in dH/dp; evaluate them once
+    return ca.Function("hamiltonian", [p, c, f, vmax], [ca.cse(ca.vertcat(H, jac.T, vx, vy))])
+
+
+def _minimiser():
     p = ca.SX.sym("p", 4)
     c, f, vmax = ca.SX.sym("c"), ca.SX.sym("f"), ca.SX.sym("vmax")
     east, west = ca.fmax(-p[0], 0), ca.fmax(p[1], 0)
@@ -85,26 +90,27 @@ def hamiltonian_function(jit: bool = True) -> ca.Function:
     bx = ca.if_else(east >= west, -east, west)
     by = ca.if_else(north >= south, -north, south)
     scale = ca.fmin(1, c * vmax / ca.sqrt(bx * bx + by * by + _TINY))
-    vx, vy = -bx / c * scale, -by / c * scale
+    return p, c, f, vmax, -bx / c * scale, -by / c * scale
+
+
+def _running_cost_and_transport(vx, vy, p, c, f):
     transport = (ca.fmax(vx, 0) * p[0] + ca.fmin(vx, 0) * p[1] + ca.fmax(vy, 0) * p[2]
                  + ca.fmin(vy, 0) * p[3])
-    H = 0.5 * c * (vx * vx + vy * vy) + f + transport
-    out = ca.vertcat(H, ca.jacobian(H, p).T, vx, vy)
-    # The compiler's files (jit_tmp*.c, .o, .so) go to a temporary folder, never the cwd.
-    # (cleanup off: the whole folder is removed at exit, after CasADi is done with it.)
-    opts = {"jit": True, "compiler": "shell", "jit_cleanup": False,
-            "jit_options": {"flags": ["-O2"], "directory": _jit_dir(), "cleanup": False},
-            } if jit else {}
-    global JIT_USED
-    if jit:
-        try:
-            fn = ca.Function("hamiltonian", [p, c, f, vmax], [out], opts)
-            JIT_USED = True
-            return fn
-        except RuntimeError:  # no C compiler: the CasADi virtual machine computes the same
-            pass
-    JIT_USED = False
-    return ca.Function("hamiltonian", [p, c, f, vmax], [out])
+    return 0.5 * c * (vx * vx + vy * vy) + f + transport
+
+
+def hamiltonian_chain_rule_jacobian() -> ca.Function:
+    """(p, c, f, v_max) -> dH/dp by CasADi's chain rule through the minimiser (for tests)."""
+    p, c, f, vmax, vx, vy = _minimiser()
+    H = _running_cost_and_transport(vx, vy, p, c, f)
+    return ca.Function("hamiltonian_jacobian", [p, c, f, vmax], [ca.jacobian(H, p).T])
+
+
+@functools.cache
+def grid_kernel() -> GridKernel | None:
+    """CasADi's Hamiltonian generated as C and compiled once per process into a loop over
+    the cells (:mod:`mfg.hamiltonian_kernel`); None without a C compiler."""
+    return compile_grid_kernel(hamiltonian_function())
 
 
 def numpy_hamiltonian(p: np.ndarray, c: np.ndarray, f: np.ndarray, vmax: float):
@@ -160,7 +166,7 @@ class HJB:
     def __init__(self, grid: Grid, sigma: float, dt: float, v_max: float, jit: bool = True,
                  transport: str = "explicit"):
         check_transport(transport)
-        if transport == "explicit" and dt * np.sqrt(2.0) * v_max > grid.h * (1 + 1e-12):
+        if transport != "implicit" and dt * np.sqrt(2.0) * v_max > grid.h * (1 + 1e-12):
             raise UserInputError(
                 f"time step dt = {dt:g} s breaks the monotonicity bound dt*sqrt(2)*v_max <= h:"
                 f" allowed dt <= {grid.h / (np.sqrt(2.0) * v_max):.4g} s")
@@ -169,20 +175,29 @@ class HJB:
         if transport == "implicit":
             self.operator = StepOperator(grid.n, grid.h, dt, self.nu)
             self.newton_iterations = 0  # summed over all implicit steps (for benchmarks)
+        elif transport == "muscl":
+            self.diffusion = muscl.make_diffusion(grid.n, grid.h, dt, self.nu)
+            self.g_max = muscl_factor_bound(grid, dt, v_max)
+            self.reg_speed = muscl.regularisation_speed(v_max, grid.n)
         else:
             self.solve_b = diffusion_factor(grid, sigma, dt)
         N = grid.size
-        mapped = hamiltonian_function(jit).map(N)  # once per grid, never inside the loop
-        self._buf, self._eval = mapped.buffer()
-        # zero-copy argument/result buffers: the numbers change, the function does not
+        # argument/result buffers: the numbers change, the function does not
         self._p = np.zeros(N * 4)
         self._c = np.zeros(N)
         self._f = np.zeros(N)
-        self._v = np.full(N, float(v_max))
         self._res = np.zeros(N * RESULTS)
-        for i, a in enumerate((self._p, self._c, self._f, self._v)):
-            self._buf.set_arg(i, memoryview(a))
-        self._buf.set_res(0, memoryview(self._res))
+        kernel = grid_kernel() if jit else None
+        self.compiled = kernel is not None  # CasADi's C code (else its virtual machine)
+        if kernel is not None:
+            self._eval = functools.partial(kernel, self._p, self._c, self._f, float(v_max),
+                                           self._res)
+        else:  # CasADi's virtual machine, mapped once per grid, zero-copy buffers
+            self._v = np.full(N, float(v_max))
+            self._buf, self._eval = hamiltonian_function().map(N).buffer()
+            for i, a in enumerate((self._p, self._c, self._f, self._v)):
+                self._buf.set_arg(i, memoryview(a))
+            self._buf.set_res(0, memoryview(self._res))
 
     def hamiltonian(self, p: np.ndarray, c: np.ndarray, f: np.ndarray):
         """Evaluate the CasADi Hamiltonian on all cells: (H, jac) with shapes (N,), (N, 4)."""
@@ -202,16 +217,42 @@ class HJB:
         self._eval()
         return self._res.reshape(n, n, RESULTS)
 
-    def step(self, u_next: np.ndarray, c: np.ndarray, f: np.ndarray) -> StepResult:
+    def step(self, u_next: np.ndarray, c: np.ndarray, f: np.ndarray,
+             factors: np.ndarray | None = None) -> StepResult:
+        """One backward step; ``factors`` (muscl): the flux factors G (4, n, n) of the
+        population at this step (:func:`mfg.muscl.flux_factors`)."""
         self._c[:] = c.reshape(-1)
         self._f[:] = f.reshape(-1)
         if self.transport == "implicit":
             return self._implicit_step(u_next)
+        if self.transport == "muscl":
+            return self._muscl_step(u_next, factors)
         n = self.grid.n
         w = self.solve_b(u_next.ravel()).reshape(n, n)
         r = self._evaluate_at(w)
         u = w + self.dt * r[..., 0]
         return StepResult(u, r[..., 5].copy(), r[..., 6].copy(), r[..., 1:5].copy())
+
+    def _muscl_step(self, u_next: np.ndarray, factors: np.ndarray) -> StepResult:
+        """u^k = dt l(v*) + T(v*; G)^T E u^{k+1}: the Hamiltonian at the differences scaled by
+        G (the share of a face's donor-cell flux the population's second-order flux moves)."""
+        n = self.grid.n
+        w = self.diffusion(u_next)
+        p = self._p.reshape(n, n, 4)
+        one_sided_differences(w, self.grid.h, p)
+        scale = np.moveaxis(factors, 0, -1)
+        p *= scale
+        self._eval()
+        r = self._res.reshape(n, n, RESULTS)
+        u = w + self.dt * r[..., 0]
+        # dH/d(differences) = dH/d(scaled differences) x G: the step's transport coefficients / r
+        return StepResult(u, r[..., 5].copy(), r[..., 6].copy(), r[..., 1:5] * scale)
+
+    def population_factors(self, population, k: int) -> np.ndarray:
+        """G^k from the population (m (K, n, n) acting densities, vx, vy (K, n, n))."""
+        m, vx, vy = population
+        return muscl.flux_factors(m[k], vx[k], vy[k], self.dt, self.grid.h, self.g_max,
+                                  self.reg_speed)
 
     def _implicit_step(self, u_next: np.ndarray) -> StepResult:
         """Newton (= policy iteration) on B u - dt H(D u) = u^{k+1}, from u = u^{k+1}."""
@@ -244,15 +285,21 @@ class HJB:
                           f" iterations (residual {float(np.max(np.abs(residual))):.3g},"
                           f" scale {scale:.3g})")
 
-    def solve(self, c: np.ndarray, f: np.ndarray, u_T: np.ndarray | None = None):
-        """Backward sweep: c, f of shape (K, n, n); returns u (K+1, n, n), vx, vy (K, n, n)."""
+    def solve(self, c: np.ndarray, f: np.ndarray, u_T: np.ndarray | None = None,
+              population: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None):
+        """Backward sweep: c, f of shape (K, n, n); returns u (K+1, n, n), vx, vy (K, n, n).
+        ``population`` (muscl, required): (m, vx, vy), each (K, n, n), the densities the
+        population's steps act on and its velocities, from which the flux factors come."""
         K, n = c.shape[0], self.grid.n
+        if self.transport == "muscl" and population is None:
+            raise ValueError("muscl transport: the HJB needs the population (m, vx, vy)")
         u = np.zeros((K + 1, n, n))
         vx, vy = np.zeros((K, n, n)), np.zeros((K, n, n))
         if u_T is not None:
             u[K] = u_T
         for k in range(K - 1, -1, -1):
-            r = self.step(u[k + 1], c[k], f[k])
+            g = self.population_factors(population, k) if self.transport == "muscl" else None
+            r = self.step(u[k + 1], c[k], f[k], g)
             u[k], vx[k], vy[k] = r.u, r.vx, r.vy
         return u, vx, vy
 
@@ -279,3 +326,11 @@ def make_hjb(grid: Grid, *, sigma: float, dt: float, v_max: float, jit: bool = T
              transport: str = "explicit") -> HJB:
     """Compile the HJB step on ``grid`` (CasADi map + factorisation or sweeps, once)."""
     return HJB(grid, sigma, dt, v_max, jit, transport)
+
+
+def __getattr__(name: str):
+    """``JIT_USED`` for readers not yet moved to ``HJB.compiled`` (mfg/cli.py's summary):
+    whether the process's Hamiltonian kernel is compiled C (None: not built yet)."""
+    if name == "JIT_USED":
+        return (grid_kernel() is not None) if grid_kernel.cache_info().currsize else None
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -84,18 +84,19 @@ def initial_density(scenario: Scenario, grid: Grid) -> np.ndarray:
 
 def time_step(scenario: Scenario, cfg: SolverConfig, h: float) -> tuple[float, int]:
     """dt = slot / substeps: the configured substeps, or automatically one per slot
-    (implicit transport) or the fewest with dt sqrt(2) v_max <= courant h (explicit)."""
-    needed = max(1, math.ceil(scenario.slot * math.sqrt(2) * scenario.v_max
-                              / (cfg.courant * h)))
+    (implicit transport) or the fewest with dt sqrt(2) v_max <= courant h (explicit; muscl
+    with ``muscl_courant``)."""
+    courant = cfg.muscl_courant if cfg.transport == "muscl" else cfg.courant
+    needed = max(1, math.ceil(scenario.slot * math.sqrt(2) * scenario.v_max / (courant * h)))
     if cfg.substeps == 0:
         substeps = 1 if cfg.transport == "implicit" else needed
     else:
         substeps = cfg.substeps
         bound = math.ceil(scenario.slot * math.sqrt(2) * scenario.v_max / h * (1 - 1e-12))
-        if cfg.transport == "explicit" and substeps < bound:
+        if cfg.transport != "implicit" and substeps < bound:
             raise UserInputError(
-                f"solver.substeps = {substeps} is too few for explicit transport on this grid:"
-                f" allowed >= {bound} (dt sqrt(2) v_max <= h), or solver.transport ="
+                f"solver.substeps = {substeps} is too few for {cfg.transport} transport on this"
+                f" grid: allowed >= {bound} (dt sqrt(2) v_max <= h), or solver.transport ="
                 " 'implicit', or 0 (automatic)")
     return scenario.slot / substeps, substeps
 
@@ -128,26 +129,42 @@ def make_problem(scenario: Scenario, cfg: SolverConfig, sensors: np.ndarray | No
                    make_age_model(scenario, grid, sensors, cfg.polling_temperature, substeps),
                    make_hjb(grid, sigma=scenario.sigma, dt=dt, v_max=scenario.v_max,
                             jit=cfg.jit, transport=cfg.transport),
-                   make_fpk(grid, scenario.sigma, dt, cfg.transport))
+                   make_fpk(grid, scenario.sigma, dt, cfg.transport, v_max=scenario.v_max))
 
 
 @dataclass
 class Flow:
-    """Population flow: m (K+1, n, n), rho = m q(|v|) and E = m |v|^2 (K, n, n)."""
+    """Population flow: m (K+1, n, n), rho = m q(|v|) and E = m |v|^2 (K, n, n); with muscl
+    transport also the population's velocity (vx, vy) (K, n, n), from which (with m) the
+    flux factors of every UAV's step are frozen."""
 
     m: np.ndarray
     rho: np.ndarray
     energy: np.ndarray
+    vx: np.ndarray | None = None
+    vy: np.ndarray | None = None
 
     def mix(self, other: Flow, w: float) -> Flow:
-        """(1 - w) self + w other: the flow of a population mixing the two."""
+        """(1 - w) self + w other: the flow of a population mixing the two (donor-cell
+        transports, whose steps are linear in the population)."""
         return Flow(*(a + w * (b - a) for a, b in ((self.m, other.m), (self.rho, other.rho),
                                                    (self.energy, other.energy))))
 
+    def population(self, acting: Callable[[np.ndarray], np.ndarray]):
+        """(m, vx, vy) on the acting densities: what the muscl flux factors are frozen from."""
+        return None if self.vx is None else (acting(self.m), self.vx, self.vy)
 
-def policy_flow(problem: Problem, vx: np.ndarray, vy: np.ndarray) -> Flow:
-    """The flow of a feedback policy: FPK from m0, then the polling and energy densities."""
-    m = problem.fpk(problem.m0, vx, vy)
+
+def policy_flow(problem: Problem, vx: np.ndarray, vy: np.ndarray,
+                against: Flow | None = None) -> Flow:
+    """The flow of a feedback policy: FPK from m0, then the polling and energy densities.
+    ``against`` (muscl): the flow of one UAV (or a vanishing group) playing the policy in
+    that population, whose steps use the population's frozen flux factors; without it the
+    whole population plays the policy (its own factors)."""
+    if against is not None and against.vx is not None:
+        m = problem.fpk(problem.m0, vx, vy, population=against.population(problem.acting))
+    else:
+        m = problem.fpk(problem.m0, vx, vy)
     energy = vx * vx
     energy += vy * vy
     rho = energy * (-problem.scenario.channel.speed_penalty / problem.scenario.v_max**2)
@@ -155,7 +172,27 @@ def policy_flow(problem: Problem, vx: np.ndarray, vy: np.ndarray) -> Flow:
     acting = problem.acting(m)
     rho *= acting  # m q(|v|)
     energy *= acting  # m |v|^2
+    if problem.config.transport == "muscl":
+        return Flow(m, rho, energy, vx, vy)
     return Flow(m, rho, energy)
+
+
+def mix_populations(problem: Problem, current: Flow, best: Flow, w: float) -> Flow:
+    """The population after moving a share w towards the best response. Donor-cell
+    transports: the convex combination of the two flows. Muscl: its steps depend on the
+    population (the flux factors), so a mixture of flows is not the flow of any policy; the
+    population plays the mass-weighted mean velocity instead, and its flow is recomputed, so
+    that every iterate is a policy's own flow and its exploitability is exact."""
+    if current.vx is None:
+        return current.mix(best, w)
+    if w == 1.0:
+        return best
+    mass_a, mass_b = problem.acting(current.m), problem.acting(best.m)
+    mass = (1 - w) * mass_a + w * mass_b
+    safe = np.where(mass > 0.0, mass, 1.0)
+    vx = ((1 - w) * mass_a * current.vx + w * mass_b * best.vx) / safe
+    vy = ((1 - w) * mass_a * current.vy + w * mass_b * best.vy) / safe
+    return policy_flow(problem, vx, vy)
 
 
 @dataclass
@@ -215,7 +252,8 @@ ROUNDOFF = 1e-10  # exploitabilities below this x the cost scale are round-off, 
 def evaluate(problem: Problem, flow: Flow, coupling_fn) -> Evaluation:
     """One outer iteration's work: coupling of the flow, best response (HJB), its flow (FPK)."""
     coupling = coupling_fn(problem, flow)
-    u, vx, vy = problem.hjb.solve(coupling.c, coupling.f)
+    u, vx, vy = problem.hjb.solve(coupling.c, coupling.f,
+                                  population=flow.population(problem.acting))
     br = policy_flow(problem, vx, vy)
     value = float(np.sum(problem.m0 * u[0]) * problem.grid.h**2)
     return Evaluation(coupling, u, vx, vy, br, flow_cost(problem, coupling, flow) - value, value)
@@ -280,7 +318,8 @@ class BestResponseIteration:
             "iteration_time_s": time.perf_counter() - t0,
             "wall_time_s": time.perf_counter() - state.started,
         })
-        state.flow = state.flow.mix(ev.best_response, self.weight(state))
+        state.flow = mix_populations(self.problem, state.flow, ev.best_response,
+                                     self.weight(state))
         state.last = ev
         state.k += 1
         return state

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from mfg.runs.config import UserInputError, Validated, setting
 
 METHODS = ("fictitious", "damped", "adaptive")
-TRANSPORTS = ("implicit", "explicit")  # donor-cell transport schemes of mfg.fpk / mfg.hjb
+TRANSPORTS = ("implicit", "explicit", "muscl")  # FPK/HJB transport schemes (mfg.fpk, mfg.hjb)
 COOPERATIVE_METHODS = ("auto", "optimality", "nlp")
 
 
@@ -28,6 +28,10 @@ class SolverConfig(Validated):
     courant: float = setting(0.9, "Explicit transport: the largest Courant number"
                              " dt*sqrt(2)*v_max/h the automatic substeps may reach.",
                              lo=0.0, lo_open=True, hi=1.0)
+    muscl_courant: float = setting(0.5, "Muscl transport: the largest Courant number"
+                                   " dt*sqrt(2)*v_max/h the automatic substeps may reach (at"
+                                   " <= 0.5 the limiter is never cut back for positivity).",
+                                   lo=0.0, lo_open=True, hi=1.0)
     method: str = setting("adaptive", "Equilibrium iteration: fictitious play (weight 1/(k+1)),"
                           " a damped fixed point (constant weight `damping`), or adaptive"
                           " (weight 1, halved when the exploitability grows).", choices=METHODS,

@@ -80,9 +80,9 @@ def _check_nlp_against(pr, co):
     assert metrics["objective"] <= co.metrics["objective"] * (1 + 1e-8)
     assert metrics["objective"] == pytest.approx(co.metrics["objective"], rel=1e-6)
     assert np.max(np.abs(m.sum(axis=(1, 2)) * pr.grid.h**2 - 1.0)) < 1e-8
-    builds = coop.NLP_BUILDS
+    builds = coop._build_nlp.cache_info().misses
     coop.solve_cooperative_nlp(pr, co)  # same shape: reuses the built solver
-    assert coop.NLP_BUILDS == builds
+    assert coop._build_nlp.cache_info().misses == builds
 
 
 def test_nlp_refuses_fine_grids():

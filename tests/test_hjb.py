@@ -133,14 +133,16 @@ def test_step_is_monotone():
 
 
 def test_hamiltonian_built_once_across_grids_and_solves():
-    before = hjb.BUILD_COUNT
+    builds = hjb.hamiltonian_function.cache_info
+    compiles = hjb.grid_kernel.cache_info
     hjb.hamiltonian_function()
-    first = hjb.BUILD_COUNT
+    hjb.grid_kernel()
+    first = builds().misses, compiles().misses
     for n in (6, 9):
         s = hjb.make_hjb(Grid(n, 1.0), sigma=0.1, dt=0.01, v_max=1.0)
         for _ in range(3):
             s.solve(np.ones((4, n, n)), np.zeros((4, n, n)))
-    assert hjb.BUILD_COUNT == first <= before + 1
+    assert (builds().misses, compiles().misses) == first == (1, 1)
 
 
 def test_time_step_above_monotonicity_bound_refused():

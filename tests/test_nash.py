@@ -85,10 +85,12 @@ def test_non_convergence_reported_plainly():
 
 def test_casadi_built_once_for_all_iterations():
     hjb.hamiltonian_function()
-    before = hjb.BUILD_COUNT
+    hjb.grid_kernel()
+    before = hjb.hamiltonian_function.cache_info().misses, hjb.grid_kernel.cache_info().misses
     sol = solve_nash(problem(max_iter=5, rtol=0.0, method="damped"))
     assert sol.iterations == 5
-    assert hjb.BUILD_COUNT == before
+    assert (hjb.hamiltonian_function.cache_info().misses,
+            hjb.grid_kernel.cache_info().misses) == before
 
 
 def test_adaptive_best_response_is_faster_and_agrees(damped):
