@@ -1,35 +1,37 @@
-"""FPK solver against py-pde at equal accuracy, measured in the same run.
+"""FPK transports against py-pde at equal accuracy (time to an L1 error), measured in one run.
 
-The problem (the Ornstein-Uhlenbeck case of tests/test_fpk.py): on [0, 1]^2 with zero-flux walls,
+Three cases on a square with zero-flux walls, dm/dt + div(m v) = nu Lap m, from a Gaussian m0;
+the exact solution stays Gaussian and the error is the L1 distance sum |m - m_exact| h^2 at T:
 
-    dm/dt + div(m v) = nu Lap m,   v = -theta (x - mu),   nu = sigma^2 / 2,
-
-from a Gaussian m0 centred at X0 with standard deviation S0; the exact solution stays Gaussian
-(mean mu + (X0 - mu) e^{-theta t}, variance S0^2 e^{-2 theta t} + sigma^2 (1 - e^{-2 theta t}) /
-(2 theta)), and the error is the L1 distance sum |m - m_exact| h^2 at T_END.
+  * ``ou``: v = -theta (x - mu) on [0, 1]^2 (theta = 1, sigma = 0.1, T = 0.5; tests/test_fpk.py),
+    target L1 2e-2;
+  * ``translating``: v = (4, 3) m/s, nu = 2 m^2/s, s0 = 40 m from (400, 400) m, T = 40 s on a
+    1000 m box (issue 12), target L1 0.05;
+  * ``uav``: v = (6, 4.5) m/s (|v| = 7.5, the UAVs' regime), nu = 0.5 m^2/s (cell Peclet ~ 117
+    at n = 128), otherwise as ``translating``, target L1 0.05.
 
 Solvers:
-  * ours: ``mfg.fpk.solve_fpk`` (donor-cell advection + implicit diffusion, first order), time
-    step at Courant number 1 (its largest allowed step), compared with exact cell averages;
-  * py-pde: ``pde.PDE`` with the same equation written out, nu Lap m + theta (2 m + (x - mu) . grad
-    m), Neumann walls (the Gaussian is negligible there), central differences (second order),
-    its explicit Euler (default) or fixed-step Runge-Kutta stepper on the numba backend, time
-    step a fixed fraction of the explicit stability limit, compared with exact point values.
+  * ``donor`` (ours): ``mfg.fpk.solve_fpk(transport="explicit")``, donor-cell advection +
+    implicit diffusion, first order, at Courant number 1 (its largest step);
+  * ``muscl`` (ours): ``solve_fpk(transport="muscl")``, second order (mfg/muscl.py), at
+    Courant number 0.5 (where its limiter is never cut back for positivity);
+  * py-pde: ``pde.PDE`` with the same equation written out, Neumann walls, central differences
+    (second order), its explicit Euler stepper on the numba backend at 0.9 of its explicit
+    stability limit, compared with exact point values.
 
-For each error target, each solver's grid is the smallest n of the ladder n = 16 2^(k/8) whose
-error is <= the target: a walk from a guess (fitted to the grids tried so far) that stops when the
-next smaller rung fails. Wall time is the median of ``--repeats`` solves (py-pde's: more, until
-1 s of solves), ours then py-pde back to back. py-pde compiles with numba once per grid (even
-its numpy backend compiles its operators); that compile time (building the stepper and its
-first step) is excluded from its wall time and printed separately. Prints a table, the grids
-tried and the ratio ours / py-pde.
+For each solver the grid is the smallest n of the ladder n = 16 2^(k/8) whose error is <= the
+target (a walk from a guess fitted to the grids tried so far); wall time is the median of
+``--repeats`` solves (one solve when it takes over 5 s; py-pde's: more, until 1 s of solves).
+py-pde compiles with numba once per grid (20-140 s each on the shared 2-core machine); that
+compile is excluded from its wall time and printed separately. Each row also gives the
+smallest density value (py-pde's central differences go negative at high Peclet numbers;
+ours cannot). Prints the table and the ratios ours / py-pde.
 
-    .venv/bin/python benchmarks/fpk_vs_pypde.py [--targets 2e-2 1e-2] [--repeats 3]
+    .venv/bin/python benchmarks/fpk_vs_pypde.py [--cases ou translating uav] [--repeats 3]
+                                                [--max-n 512]
 
-Run time is dominated by py-pde's compiles, 20-90 s each (three grids for the default target:
-~2.5 min on the shared 2-core machine). Our first-order scheme needs n ~ 5.3 / target cells per
-side (n = 558 for 1e-2, 20-60 s a solve), so the default target is looser than 1e-2;
-``--targets 2e-2 1e-2`` took 15 min on the shared machine.
+``--max-n`` caps the donor cell's search (it needs n ~ 724 for 0.05 on ``translating``, 90 s
+a solve); a capped row says so and gives its error at the cap.
 """
 
 from __future__ import annotations
@@ -39,129 +41,166 @@ import logging
 import statistics
 import time
 import warnings
+from dataclasses import dataclass
 
 import numpy as np
 
 from mfg.fpk import solve_fpk
 from mfg.grid import Grid
 
-SIGMA, THETA, T_END = 0.1, 1.0, 0.5
-X0, S0, MU = np.array([0.3, 0.35]), 0.08, np.array([0.5, 0.5])
-NU = 0.5 * SIGMA**2
 LADDER = [int(round(16 * 2 ** (k / 8))) for k in range(60)]  # 16, 17, 19, 20, 22, ... ~2900
 PILOTS = (32, 64)  # first grids evaluated
 
 
+@dataclass(frozen=True)
+class Case:
+    """One benchmark problem: drift v(x, y) = a + b (x - mu) (componentwise)."""
+
+    name: str
+    length: float
+    nu: float
+    x0: tuple[float, float]
+    s0: float
+    t_end: float
+    target: float
+    drift: tuple[float, float] = (0.0, 0.0)  # constant part a
+    theta: float = 0.0  # OU rate: b = -theta
+    mu: tuple[float, float] = (0.0, 0.0)
+
+    def velocity(self, X, Y):
+        return (self.drift[0] - self.theta * (X - self.mu[0]),
+                self.drift[1] - self.theta * (Y - self.mu[1]))
+
+    def exact_final(self):
+        x0, mu, v = np.array(self.x0), np.array(self.mu), np.array(self.drift)
+        if self.theta == 0.0:
+            return gaussian(x0 + v * self.t_end, self.s0**2 + 2 * self.nu * self.t_end)
+        e = np.exp(-self.theta * self.t_end)
+        return gaussian(mu + (x0 - mu) * e,
+                        self.s0**2 * e**2 + self.nu * (1 - e**2) / self.theta)
+
+
+CASES = {
+    "ou": Case("ou", 1.0, 0.005, (0.3, 0.35), 0.08, 0.5, 2e-2, theta=1.0, mu=(0.5, 0.5)),
+    "translating": Case("translating", 1000.0, 2.0, (400.0, 400.0), 40.0, 40.0, 0.05,
+                        drift=(4.0, 3.0)),
+    "uav": Case("uav", 1000.0, 0.5, (400.0, 400.0), 40.0, 40.0, 0.05, drift=(6.0, 4.5)),
+}
+COURANT = {"donor": 1.0, "muscl": 0.5}  # the largest step each takes
+TRANSPORT = {"donor": "explicit", "muscl": "muscl"}
+
+
 def gaussian(mean, var):
-    return lambda x, y: np.exp(-((x - mean[0]) ** 2 + (y - mean[1]) ** 2) / (2 * var)) / (
-        2 * np.pi * var)
-
-
-def exact_final():
-    e = np.exp(-THETA * T_END)
-    return gaussian(MU + (X0 - MU) * e, S0**2 * e**2 + SIGMA**2 * (1 - e**2) / (2 * THETA))
+    def density(x, y):
+        with np.errstate(under="ignore"):
+            return np.exp(-((x - mean[0]) ** 2 + (y - mean[1]) ** 2) / (2 * var)) / (
+                2 * np.pi * var)
+    return density
 
 
 # ---------------------------------------------------------------- ours
 
 
-def ours_case(n: int):
+def ours_case(case: Case, scheme: str, n: int):
     """Inputs of one solve on an n x n grid, and the error function of its result."""
-    g = Grid(n, 1.0)
-    X, Y = g.centres
-    vx1, vy1 = -THETA * (X - MU[0]), -THETA * (Y - MU[1])
-    steps = int(np.ceil(T_END * np.max(np.abs(vx1) + np.abs(vy1)) / g.h))  # Courant number 1
-    m0 = g.cell_average(gaussian(X0, S0**2))
+    g = Grid(n, case.length)
+    vx1, vy1 = case.velocity(*g.centres)
+    steps = int(np.ceil(case.t_end * np.max(np.abs(vx1) + np.abs(vy1))
+                        / (COURANT[scheme] * g.h)))
+    with np.errstate(under="ignore"):
+        m0 = g.cell_average(gaussian(case.x0, case.s0**2))
+        ref = g.cell_average(case.exact_final())
     m0 /= m0.sum() * g.h**2
     vx, vy = np.broadcast_to(vx1, (steps, n, n)), np.broadcast_to(vy1, (steps, n, n))
-    ref = g.cell_average(exact_final())
 
     def solve():
-        return solve_fpk(m0, vx, vy, length=1.0, sigma=SIGMA, dt=T_END / steps)[-1]
+        return solve_fpk(m0, vx, vy, length=case.length, sigma=np.sqrt(2 * case.nu),
+                         dt=case.t_end / steps, transport=TRANSPORT[scheme])[-1]
 
     return solve, (lambda m: float(np.abs(m - ref).sum() * g.h**2)), steps
 
 
-def ours_error(n: int) -> float:
-    solve, err, _ = ours_case(n)
-    return err(solve())
-
-
-def time_ours(n: int, repeats: int) -> dict:
-    solve, err, steps = ours_case(n)
+def time_ours(case: Case, scheme: str, n: int, repeats: int) -> dict:
+    solve, err, steps = ours_case(case, scheme, n)
     times, m = [], None
-    for _ in range(repeats):
+    while len(times) < repeats and sum(times) < 5.0:
         t = time.perf_counter()
         m = solve()
         times.append(time.perf_counter() - t)
     return {"n": n, "steps": steps, "error": err(m), "time": statistics.median(times),
-            "compile": None}
+            "compile": None, "min": float(m.min())}
 
 
 # ---------------------------------------------------------------- py-pde
 
 
-def pypde_case(n: int, scheme: str, dt_fraction: float):
+def pypde_case(case: Case, n: int, dt_fraction: float):
     import pde
-    from pde.solvers import EulerSolver, RungeKuttaSolver
+    from pde.solvers import EulerSolver
 
-    grid = pde.CartesianGrid([[0.0, 1.0], [0.0, 1.0]], [n, n])
-    cx, cy = float(MU[0]), float(MU[1])
-    rhs = (f"{NU!r} * laplace(m) + {THETA!r} * (2 * m + (x - {cx!r}) * d_dx(m)"
-           f" + (y - {cy!r}) * d_dy(m))")
+    L = case.length
+    grid = pde.CartesianGrid([[0.0, L], [0.0, L]], [n, n])
+    a, th, mu = case.drift, case.theta, case.mu
+    # div(m v) = v . grad m + m div v, v = a - theta (x - mu): div v = -2 theta
+    rhs = (f"{case.nu!r} * laplace(m) + {2 * th!r} * m"
+           f" - ({a[0]!r} - {th!r} * (x - {mu[0]!r})) * d_dx(m)"
+           f" - ({a[1]!r} - {th!r} * (y - {mu[1]!r})) * d_dy(m)")
     eq = pde.PDE({"m": rhs}, bc={"derivative": 0})
     X, Y = grid.cell_coords[..., 0], grid.cell_coords[..., 1]
-    m0 = pde.ScalarField(grid, gaussian(X0, S0**2)(X, Y))
-    h = 1.0 / n
-    vmax = THETA * float(np.max(np.abs(X - MU[0]) + np.abs(Y - MU[1])))
-    dt_limit = min(h * h / (4 * NU), h / vmax)  # explicit diffusion and advection limits
-    steps = int(np.ceil(T_END / (dt_fraction * dt_limit)))
-    cls = EulerSolver if scheme == "euler" else RungeKuttaSolver
-    solver = cls(eq, backend="numba")
-    ref = exact_final()(X, Y)
-    return solver, m0, T_END / steps, steps, (lambda m: float(np.abs(m - ref).sum() * h * h))
+    m0 = pde.ScalarField(grid, gaussian(case.x0, case.s0**2)(X, Y))
+    h = L / n
+    vx, vy = case.velocity(X, Y)
+    vmax = float(np.max(np.abs(vx) + np.abs(vy)))
+    dt_limit = min(h * h / (4 * case.nu), h / vmax)  # explicit diffusion and advection limits
+    steps = int(np.ceil(case.t_end / (dt_fraction * dt_limit)))
+    solver = EulerSolver(eq, backend="numba")
+    ref = case.exact_final()(X, Y)
+    return solver, m0, case.t_end / steps, steps, (
+        lambda m: float(np.abs(m - ref).sum() * h * h))
 
 
-def pypde_stepper(n: int, scheme: str, dt_fraction: float) -> dict:
+def pypde_stepper(case: Case, n: int, dt_fraction: float) -> dict:
     """Build and compile py-pde's stepper on an n x n grid; one solve gives its error."""
-    solver, m0, dt, steps, err = pypde_case(n, scheme, dt_fraction)
+    solver, m0, dt, steps, err = pypde_case(case, n, dt_fraction)
     t = time.perf_counter()
     stepper = solver.make_stepper(m0, dt)
     stepper(m0.copy(), 0.0, dt)  # one step: numba compiles the stepping loop here
     compile_time = time.perf_counter() - t
     state = m0.copy()
-    stepper(state, 0.0, T_END)
+    stepper(state, 0.0, case.t_end)
     return {"stepper": stepper, "m0": m0, "steps": steps, "error": err(state.data), "err": err,
-            "compile": compile_time}
+            "compile": compile_time, "min": float(state.data.min())}
 
 
-def time_pypde(n: int, case: dict, repeats: int, min_seconds: float = 1.0) -> dict:
+def time_pypde(case: Case, n: int, peer: dict, repeats: int, min_seconds: float = 1.0) -> dict:
     """Median of at least ``repeats`` solves, more until ``min_seconds`` (its solves are short)."""
     times, state = [], None
     while len(times) < repeats or sum(times) < min_seconds:
-        state = case["m0"].copy()
+        state = peer["m0"].copy()
         t = time.perf_counter()
-        case["stepper"](state, 0.0, T_END)
+        peer["stepper"](state, 0.0, case.t_end)
         times.append(time.perf_counter() - t)
-    return {"n": n, "steps": case["steps"], "error": case["err"](state.data),
-            "time": statistics.median(times), "compile": case["compile"]}
+    return {"n": n, "steps": peer["steps"], "error": peer["err"](state.data),
+            "time": statistics.median(times), "compile": peer["compile"],
+            "min": float(state.data.min())}
 
 
 # ---------------------------------------------------------------- search and report
 
 
-def smallest_grid(error, target: float, guess: float) -> int:
-    """Smallest n of LADDER with error(n) <= target, walking from the rung at ``guess``
-    (errors fall with n here, so the walk stops at the first change of sign)."""
-    i = min(int(np.searchsorted(LADDER, guess)), len(LADDER) - 1)
+def smallest_grid(error, target: float, guess: float, max_n: int) -> int | None:
+    """Smallest n of LADDER (<= max_n) with error(n) <= target, walking from the rung at
+    ``guess`` (errors fall with n here); None if even max_n misses the target."""
+    top = int(np.searchsorted(LADDER, max_n, side="right")) - 1
+    i = min(int(np.searchsorted(LADDER, guess)), top)
     if error(LADDER[i]) <= target:
         while i > 0 and error(LADDER[i - 1]) <= target:
             i -= 1
         return LADDER[i]
     while error(LADDER[i]) > target:
         i += 1
-        if i == len(LADDER):
-            raise SystemExit(f"no grid up to n = {LADDER[-1]} reaches L1 error {target:g}")
+        if i > top:
+            return None
     return LADDER[i]
 
 
@@ -174,60 +213,88 @@ def guess(errors: dict, target: float, order: float) -> float:
     return ns[-1] * (errors[ns[-1]] / target) ** (1.0 / order)
 
 
+def run_case(case: Case, args) -> list[tuple[str, dict | None, dict]]:
+    errors = {scheme: {} for scheme in COURANT}
+
+    def ours_error(scheme):
+        def error(n):
+            if n not in errors[scheme]:
+                solve, err, _ = ours_case(case, scheme, n)
+                errors[scheme][n] = err(solve())
+            return errors[scheme][n]
+        return error
+
+    peers: dict[int, dict] = {}
+
+    def peer_error(n: int) -> float:
+        if n not in peers:
+            peers[n] = pypde_stepper(case, n, args.dt_fraction)
+        return peers[n]["error"]
+
+    found = {}
+    for scheme, order, cap in (("muscl", 2.0, LADDER[-1]), ("donor", 1.0, args.max_n)):
+        for n in PILOTS:
+            ours_error(scheme)(n)
+        found[scheme] = smallest_grid(ours_error(scheme), case.target,
+                                      guess(errors[scheme], case.target, order), cap)
+    peer_error(PILOTS[0])  # one compile; first guess: order 1.75
+    n_peer = smallest_grid(peer_error, case.target,
+                           guess({n: c["error"] for n, c in peers.items()}, case.target, 1.75),
+                           LADDER[-1])
+    rows = []
+    # back to back on the same machine state: ours, then the peer (compiled already)
+    for scheme in ("donor", "muscl"):
+        n = found[scheme]
+        rows.append((scheme, None if n is None else time_ours(case, scheme, n, args.repeats),
+                     {"cap": args.max_n, "error_at_cap": errors[scheme].get(
+                         max(k for k in errors[scheme]))}))
+    rows.append(("py-pde", time_pypde(case, n_peer, peers[n_peer], args.repeats), {}))
+    print(f"  grids tried (n: L1): donor {fmt(errors['donor'])}")
+    print(f"                       muscl {fmt(errors['muscl'])}")
+    print(f"                      py-pde {fmt({n: c['error'] for n, c in peers.items()})}")
+    return rows
+
+
+def fmt(errors: dict) -> dict:
+    return {n: f"{e:.2e}" for n, e in sorted(errors.items())}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--targets", type=float, nargs="+", default=[2e-2],
-                    help="L1 error levels to compare at")
+    ap.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
     ap.add_argument("--repeats", type=int, default=3, help="timed solves per case (median)")
-    ap.add_argument("--scheme", choices=["euler", "rk"], default="euler",
-                    help="py-pde's explicit stepper")
     ap.add_argument("--dt-fraction", type=float, default=0.9,
                     help="py-pde time step as a fraction of its explicit stability limit")
+    ap.add_argument("--max-n", type=int, default=512, help="largest grid for the donor cell")
     args = ap.parse_args()
     logging.getLogger("pde").setLevel(logging.ERROR)
     warnings.filterwarnings("ignore", module="pde")
-
-    print(f"OU drift theta = {THETA}, sigma = {SIGMA}, T = {T_END}, L1 error at T vs exact")
-    head = f"{'target':>8s}  {'solver':24s} {'n':>5s} {'steps':>6s} {'L1 error':>9s}"
-    print(head + f" {'wall s':>9s} {'compile s':>9s}")
-    pypde_name = f"py-pde numba {args.scheme}"
-    ours_err: dict[int, float] = {}
-    peer_cases: dict[int, dict] = {}
-
-    def ours_error_cached(n: int) -> float:
-        if n not in ours_err:
-            ours_err[n] = ours_error(n)
-        return ours_err[n]
-
-    def peer_error(n: int) -> float:
-        if n not in peer_cases:
-            peer_cases[n] = pypde_stepper(n, args.scheme, args.dt_fraction)
-        return peer_cases[n]["error"]
-
-    for n in PILOTS:  # ours is cheap there: two pilots give its observed order
-        ours_error_cached(n)
-    peer_error(PILOTS[0])  # one compile; first guess: order 1.75, observed here at n = 32-99
-    rows = []
-    for target in sorted(args.targets, reverse=True):
-        n_ours = smallest_grid(ours_error_cached, target, guess(ours_err, target, 1.0))
-        n_peer = smallest_grid(peer_error, target,
-                               guess({n: c["error"] for n, c in peer_cases.items()}, target, 1.75))
-        # Back to back on the same machine state: ours, then the peer (compiled already).
-        ours = time_ours(n_ours, args.repeats)
-        peer = time_pypde(n_peer, peer_cases[n_peer], args.repeats)
-        for name, r in (("ours (solve_fpk)", ours), (pypde_name, peer)):
+    summary = []
+    for name in args.cases:
+        case = CASES[name]
+        print(f"case {name}: target L1 <= {case.target:g} at T = {case.t_end:g}")
+        print(f"  {'solver':8s} {'n':>5s} {'steps':>6s} {'L1 error':>9s} {'wall s':>9s}"
+              f" {'compile s':>9s} {'min m':>10s}", flush=True)
+        rows = run_case(case, args)
+        for scheme, r, extra in rows:
+            if r is None:
+                print(f"  {scheme:8s} not reached for n <= {extra['cap']} (L1"
+                      f" {extra['error_at_cap']:.3g} at the largest grid tried)")
+                continue
             comp = "" if r["compile"] is None else f"{r['compile']:9.1f}"
-            print(f"{target:8.0e}  {name:24s} {r['n']:5d} {r['steps']:6d} {r['error']:9.2e}"
-                  f" {r['time']:9.4f} {comp}", flush=True)
-        rows.append((target, ours, peer))
-    print("grids tried (n: L1 error): ours", {n: f"{e:.2e}" for n, e in sorted(ours_err.items())})
-    print("                         py-pde",
-          {n: f"{c['error']:.2e}" for n, c in sorted(peer_cases.items())})
+            print(f"  {scheme:8s} {r['n']:5d} {r['steps']:6d} {r['error']:9.2e} {r['time']:9.4f}"
+                  f" {comp:>9s} {r['min']:10.2e}", flush=True)
+        summary.append((name, {s: r for s, r, _ in rows}))
     print()
-    for target, ours, peer in rows:
-        with_compile = ours["time"] / (peer["time"] + peer["compile"])
-        print(f"L1 <= {target:.0e}: ours / py-pde wall time = {ours['time'] / peer['time']:,.1f}"
-              f" (against py-pde's time with its compile time: {with_compile:.3g})")
+    for name, r in summary:
+        peer = r["py-pde"]
+        for scheme in ("donor", "muscl"):
+            if r[scheme] is None:
+                print(f"{name}: {scheme} did not reach the target within --max-n")
+                continue
+            ours = r[scheme]["time"]
+            print(f"{name}: {scheme} / py-pde wall time = {ours / peer['time']:,.2f}"
+                  f" (with py-pde's compile: {ours / (peer['time'] + peer['compile']):.3g})")
 
 
 if __name__ == "__main__":

@@ -35,7 +35,6 @@ from mfg.nash import Coupling, Flow, Problem, Solution, run_iteration, social_me
 from mfg.runs.config import UserInputError
 
 
-
 class CooperativeSolveError(RuntimeError):
     """IPOPT did not solve the cooperative NLP (its return status is in the message)."""
 
@@ -178,6 +177,11 @@ def solve_cooperative_nlp(problem: Problem, start: Solution) -> tuple[dict, np.n
             f" {cfg.nlp_max_n} and episode_slots <= nlp_max_slots = {cfg.nlp_max_slots}"
             f" (got n = {g.n}, episode_slots = {sc.episode_slots}); use cooperative ="
             " 'optimality'")
+    if cfg.transport == "muscl":
+        raise UserInputError(
+            "the full cooperative NLP has the donor-cell transports only: solver.transport ="
+            " 'muscl' is out of range there, allowed 'implicit' or 'explicit', or use"
+            " cooperative = 'optimality'")
     if problem.substeps > 1:
         raise UserInputError(
             f"the full cooperative NLP takes one PDE step per slot: solver.substeps ="

@@ -1,6 +1,7 @@
-"""A hand-written compiled (numba) kernel of the Hamiltonian of :func:`mfg.hjb.hamiltonian_function`:
-the yardstick the CasADi-generated kernel is timed against (``benchmarks/mfg_bench.py``) and
-checked equal to (``tests/test_hjb.py``). Not used by the solver: CasADi stays the source."""
+"""A hand-written compiled (numba) kernel of the Hamiltonian of
+:func:`mfg.hjb.hamiltonian_function`: the yardstick the CasADi-generated kernel is timed
+against (``benchmarks/mfg_bench.py``) and checked equal to (``tests/test_hjb.py``). Not used
+by the solver: CasADi stays the source."""
 
 from __future__ import annotations
 

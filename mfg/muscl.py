@@ -31,6 +31,7 @@ control per cell and step.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 MAX_DIFFUSION_NUMBER = 0.25  # E = I + d Lap_h >= 0 needs 4 d <= 1
@@ -56,61 +57,89 @@ def directional_rates(vx: np.ndarray, vy: np.ndarray) -> np.ndarray:
     return out
 
 
-def mc_slope(q: np.ndarray, axis: int) -> np.ndarray:
-    """Monotonised-central limited slope of q along ``axis`` (per cell width); zero in the
-    first and last cells and at extrema, where the limiter clips to first order."""
-    s = np.zeros_like(q)
-    qa = np.moveaxis(q, axis, 0)
-    sa = np.moveaxis(s, axis, 0)
-    back = qa[1:-1] - qa[:-2]
-    fwd = qa[2:] - qa[1:-1]
-    same = back * fwd > 0.0
-    mag = np.minimum(np.minimum(2.0 * np.abs(back), 2.0 * np.abs(fwd)),
-                     0.5 * np.abs(back + fwd))
-    sa[1:-1] = np.where(same, np.sign(back) * mag, 0.0)
-    return s
-
-
-def donor_divergence(q: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """First-order divergences of the x and y fluxes of the flux densities q (4, n, n):
-    (outflow - inflow) / h per cell, the donor cell's."""
-    dx = q[0] + q[1]
-    dx[1:, :] -= q[0, :-1, :]
-    dx[:-1, :] -= q[1, 1:, :]
-    dy = q[2] + q[3]
-    dy[:, 1:] -= q[2, :, :-1]
-    dy[:, :-1] -= q[3, :, 1:]
-    return dx / h, dy / h
-
-
 def flux_factors(m: np.ndarray, vx: np.ndarray, vy: np.ndarray, dt: float, h: float,
                  g_max: float, reg_speed: float) -> np.ndarray:
     """(4, n, n) factors G with which the population's second-order face fluxes are
     r a_q G_q m: G = (face flux + delta) / (donor-cell flux + delta), clipped to [0, g_max].
 
+    The face flux for q = m a_q (east shown; the others alike): q_i + (1 - c_i) sigma_i / 2
+    (sigma: the monotonised-central slope of q along x, in the flow's direction; c = r a_q)
+    - (dt/2) a_q d_y(m v_y)_i (corner transport; d_y the donor cell's y divergence).
+
     delta = reg_speed m keeps G continuous in the population's velocity: without it G jumps
     where a velocity component changes sign (face flux / donor flux is 0/0 there), a UAV's
     incentives jump with it and the best-response iteration stalls. The flux it changes is
-    at most r delta |1 - G|, O(reg_speed h) on smooth data; reg_speed = v_max h / L keeps the
+    at most r delta |1 - G|, O(reg_speed h) on smooth data; reg_speed = v_max / n keeps the
     scheme second order (:func:`regularisation_speed`)."""
-    a = directional_rates(vx, vy)
-    q = a * m
-    courant = a * (dt / h)
-    div_x, div_y = donor_divergence(q, h)
-    face = np.empty_like(q)
-    face[0] = q[0] + 0.5 * (1.0 - courant[0]) * mc_slope(q[0], 0) - 0.5 * dt * a[0] * div_y
-    face[1] = q[1] - 0.5 * (1.0 - courant[1]) * mc_slope(q[1], 0) - 0.5 * dt * a[1] * div_y
-    face[2] = q[2] + 0.5 * (1.0 - courant[2]) * mc_slope(q[2], 1) - 0.5 * dt * a[2] * div_x
-    face[3] = q[3] - 0.5 * (1.0 - courant[3]) * mc_slope(q[3], 1) - 0.5 * dt * a[3] * div_x
-    delta = reg_speed * m
-    moving = q + delta > 0.0
-    g = np.ones_like(q)
-    np.divide(face + delta, q + delta, out=g, where=moving)
-    return np.clip(g, 0.0, g_max, out=g)
+    n = m.shape[0]
+    q = np.empty((4, n, n))
+    out = np.empty((4, n, n))
+    _flux_factors(np.ascontiguousarray(m, dtype=float), np.ascontiguousarray(vx, dtype=float),
+                  np.ascontiguousarray(vy, dtype=float), dt, h, g_max, reg_speed, q, out)
+    return out
+
+
+@numba.njit(cache=True)
+def _mc(back: float, fwd: float) -> float:
+    """Monotonised-central slope from the backward and forward differences (0 at extrema)."""
+    if back * fwd <= 0.0:
+        return 0.0
+    mag = min(2.0 * abs(back), 2.0 * abs(fwd), 0.5 * abs(back + fwd))
+    return mag if back > 0.0 else -mag
+
+
+@numba.njit(cache=True)
+def _flux_factors(m, vx, vy, dt, h, g_max, reg, q, out):
+    n = m.shape[0]
+    for i in range(n):
+        for j in range(n):
+            q[0, i, j] = max(vx[i, j], 0.0) * m[i, j] if i < n - 1 else 0.0
+            q[1, i, j] = max(-vx[i, j], 0.0) * m[i, j] if i > 0 else 0.0
+            q[2, i, j] = max(vy[i, j], 0.0) * m[i, j] if j < n - 1 else 0.0
+            q[3, i, j] = max(-vy[i, j], 0.0) * m[i, j] if j > 0 else 0.0
+    r = dt / h
+    for i in range(n):
+        for j in range(n):
+            mij = m[i, j]
+            # donor-cell divergences of the x and y fluxes (outflow - inflow) / h
+            div_x = q[0, i, j] + q[1, i, j]
+            if i > 0:
+                div_x -= q[0, i - 1, j]
+            if i < n - 1:
+                div_x -= q[1, i + 1, j]
+            div_y = q[2, i, j] + q[3, i, j]
+            if j > 0:
+                div_y -= q[2, i, j - 1]
+            if j < n - 1:
+                div_y -= q[3, i, j + 1]
+            div_x /= h
+            div_y /= h
+            for d in range(4):
+                qd = q[d, i, j]
+                if d < 2:  # x faces: slope along x; the corner term uses the y divergence
+                    inner = 0 < i < n - 1
+                    back = qd - q[d, i - 1, j] if inner else 0.0
+                    fwd = q[d, i + 1, j] - qd if inner else 0.0
+                    cross = div_y
+                else:
+                    inner = 0 < j < n - 1
+                    back = qd - q[d, i, j - 1] if inner else 0.0
+                    fwd = q[d, i, j + 1] - qd if inner else 0.0
+                    cross = div_x
+                slope = _mc(back, fwd) if inner else 0.0
+                speed = qd / mij if mij > 0.0 else 0.0
+                delta = reg * mij
+                sign = 1.0 if d % 2 == 0 else -1.0  # east/north faces downstream of +slope
+                face = qd + sign * 0.5 * (1.0 - r * speed) * slope - 0.5 * dt * speed * cross
+                den = qd + delta
+                g = (face + delta) / den if den > 0.0 else 1.0
+                out[d, i, j] = min(max(g, 0.0), g_max)
 
 
 def regularisation_speed(speed: float, n: int) -> float:
-    """reg_speed of :func:`flux_factors`: the speed scale (v_max) over the cells per side."""
+    """reg_speed of :func:`flux_factors`: the speed scale (v_max) over the cells per side.
+    (Measured: v_max / sqrt(n) doubles the L1 error at n = 128 and drops the order to 1.5;
+    v_max / n leaves both as without regularisation.)"""
     return speed / n
 
 
@@ -125,13 +154,28 @@ def transport_coefficients(vx: np.ndarray, vy: np.ndarray, r: float, g: np.ndarr
 
 def transport(m: np.ndarray, coef: np.ndarray) -> np.ndarray:
     """T m: each cell keeps 1 - sum_q coef_q of its mass and sends coef_q through face q."""
-    flux = coef * m
-    out = m - flux.sum(axis=0)
-    out[1:, :] += flux[0, :-1, :]
-    out[:-1, :] += flux[1, 1:, :]
-    out[:, 1:] += flux[2, :, :-1]
-    out[:, :-1] += flux[3, :, 1:]
+    out = np.empty(m.shape)
+    _transport(np.ascontiguousarray(m, dtype=float), np.ascontiguousarray(coef), out)
     return out
+
+
+@numba.njit(cache=True)
+def _transport(m, coef, out):
+    n = m.shape[0]
+    for i in range(n):
+        for j in range(n):
+            out[i, j] = m[i, j] * (1.0 - coef[0, i, j] - coef[1, i, j] - coef[2, i, j]
+                                   - coef[3, i, j])
+    for i in range(n):
+        for j in range(n):
+            if i > 0:
+                out[i, j] += coef[0, i - 1, j] * m[i - 1, j]
+            if i < n - 1:
+                out[i, j] += coef[1, i + 1, j] * m[i + 1, j]
+            if j > 0:
+                out[i, j] += coef[2, i, j - 1] * m[i, j - 1]
+            if j < n - 1:
+                out[i, j] += coef[3, i, j + 1] * m[i, j + 1]
 
 
 def transport_adjoint(w: np.ndarray, coef: np.ndarray) -> np.ndarray:
@@ -146,16 +190,26 @@ def transport_adjoint(w: np.ndarray, coef: np.ndarray) -> np.ndarray:
 
 def diffuse(x: np.ndarray, d: float) -> np.ndarray:
     """E x = x + d Lap_h x with zero flux through the walls (symmetric: E^T = E)."""
-    if d == 0.0:
-        return x.copy()
-    out = x.copy()
-    dx = d * (x[1:, :] - x[:-1, :])
-    out[:-1, :] += dx
-    out[1:, :] -= dx
-    dy = d * (x[:, 1:] - x[:, :-1])
-    out[:, :-1] += dy
-    out[:, 1:] -= dy
+    out = np.empty(x.shape)
+    _diffuse(np.ascontiguousarray(x, dtype=float), d, out)
     return out
+
+
+@numba.njit(cache=True)
+def _diffuse(x, d, out):
+    n = x.shape[0]
+    for i in range(n):
+        for j in range(n):
+            acc = 0.0
+            if i > 0:
+                acc += x[i - 1, j] - x[i, j]
+            if i < n - 1:
+                acc += x[i + 1, j] - x[i, j]
+            if j > 0:
+                acc += x[i, j - 1] - x[i, j]
+            if j < n - 1:
+                acc += x[i, j + 1] - x[i, j]
+            out[i, j] = x[i, j] + d * acc
 
 
 def make_diffusion(n: int, h: float, dt: float, nu: float):

@@ -38,6 +38,34 @@ def test_casadi_hamiltonian_matches_independent_numpy_minimiser():
     assert np.max(np.hypot(vx_np, vy_np)) > 0.99 * vmax  # the bound is active somewhere
 
 
+def test_generated_kernel_equals_a_hand_written_kernel_and_the_chain_rule():
+    """CasADi's generated grid kernel (what the HJB step evaluates) == the hand-written numba
+    kernel timed against it in benchmarks/mfg_bench.py; its envelope dH/dp == CasADi's full
+    chain rule wherever H is differentiable (away from quadrant ties and the speed bound)."""
+    from mfg.hamiltonian_reference import reference_grid_hamiltonian
+
+    rng = np.random.default_rng(2)
+    N, vmax = 4000, 15.0
+    p = rng.normal(0.0, 1.0, size=(N, 4))
+    p[::7] = 0.0
+    c = rng.uniform(0.01, 1.0, size=N)
+    f = rng.normal(size=N)
+    solver = hjb.make_hjb(Grid(20, 20.0 * 2.0 * vmax), sigma=1.0, dt=1.0, v_max=vmax)
+    kernel = hjb.grid_kernel()
+    assert kernel is not None and solver.compiled  # a C compiler is on the test machines
+    out = np.zeros(N * 7)
+    kernel(p.ravel(), c, f, vmax, out)
+    ref = np.zeros((N, 7))
+    reference_grid_hamiltonian(p, c, f, vmax, ref)
+    assert np.max(np.abs(out.reshape(N, 7) - ref)) <= 1e-12 * (1 + np.max(np.abs(ref)))
+    chain = np.asarray(hjb.hamiltonian_chain_rule_jacobian().map(N)(p.T, c, f, vmax)).T
+    speed = np.hypot(ref[:, 5], ref[:, 6])
+    smooth = (speed < 0.99 * vmax) & (np.abs(np.abs(p[:, 0]) - np.abs(p[:, 1])) > 1e-3) & (
+        np.abs(np.abs(p[:, 2]) - np.abs(p[:, 3])) > 1e-3)
+    assert smooth.sum() > N / 4
+    assert np.max(np.abs(chain[smooth] - ref[smooth, 1:5])) < 1e-12
+
+
 def test_linearisation_is_transpose_of_fpk_step():
     g, u_next, c, f = random_step_inputs()
     vmax = 15.0
