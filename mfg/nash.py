@@ -1,14 +1,17 @@
 """Mean-field equilibria by iterating best responses on the discrete system (docs/model.md §4).
 
 The discrete game is exact: a UAV is a Markov chain on the cells with transition matrix
-B^{-1} T(v^k) (explicit transport) or M(v^k)^{-1} (implicit) per step (the FPK step of
-:mod:`mfg.fpk`), the population acts on it only through its flow, and the HJB of
-:mod:`mfg.hjb` is the exact Bellman equation of one UAV. (Implicit: column i of M depends on
+B^{-1} T(v^k) (explicit transport), M(v^k)^{-1} (implicit) or E T(v^k; G^k) (muscl, with the
+flux factors G^k frozen from the population's flow) per step (the FPK step of :mod:`mfg.fpk`),
+the population acts on it only through its flow, and the HJB of :mod:`mfg.hjb` is the exact
+Bellman equation of one UAV. (Implicit: column i of M depends on
 v_i only, so the Bellman maximum of M(v)^T u - dt l(v) is taken cell by cell, and the cost of
 step k is charged on the post-step density, ``Problem.acting``.)
 The population state is the flow of (m, rho = m q(|v|), E = m |v|^2) over the steps: every
-cost and every coupling is linear in it, so a mixture of policies is a convex combination of
-flows, which keeps m >= 0 and the mass exactly one.
+cost and every coupling is linear in it, so (donor-cell transports) a mixture of policies is a
+convex combination of flows, which keeps m >= 0 and the mass exactly one. With muscl the step
+depends on the population, so a mixture is played as the mass-weighted mean velocity and its
+flow recomputed (:func:`mix_populations`).
 
 - Nash: a UAV at x pays (eps/2)|v|^2 - q(|v|) g(x) / (J slot); best response by the HJB.
 - Cooperative (paper eq. 14, in :mod:`mfg.cooperative`): the same machinery with the marginal

@@ -16,10 +16,12 @@ class SolverConfig(Validated):
     """Grid, time step, iteration and tolerance settings of ``solve-mfg``."""
 
     n: int = setting(32, "Grid cells per side (n x n finite volumes).", lo=4, hi=512)
-    transport: str = setting("implicit", "Donor-cell transport of the FPK/HJB pair: implicit"
+    transport: str = setting("implicit", "Transport of the FPK/HJB pair: implicit donor cell"
                              " (backward Euler, any time step, steps per slot independent of"
-                             " n) or explicit (under the Courant bound, so the steps grow"
-                             " with n).", choices=TRANSPORTS, source="docs/model.md §4; Achdou &"
+                             " n), explicit donor cell (under the Courant bound, so the steps"
+                             " grow with n) or muscl (second-order fluxes for a given velocity"
+                             " field, explicit, under its Courant bound; see docs/mfg.md).",
+                             choices=TRANSPORTS, source="docs/model.md §4; Achdou &"
                              " Capuzzo-Dolcetta 2010")
     substeps: int = setting(0, "PDE steps per slot; 0 = automatic: 1 for implicit transport,"
                             " the fewest meeting `courant` for explicit (which also refuses"
@@ -58,6 +60,10 @@ class SolverConfig(Validated):
     jit: bool = setting(True, "Compile the CasADi Hamiltonian to C (falls back if no compiler).")
 
     def check(self) -> None:
+        if self.cooperative == "nlp" and self.transport == "muscl":
+            raise UserInputError("cooperative = 'nlp' needs a donor-cell transport (implicit or"
+                                 " explicit), got transport = 'muscl': use cooperative ="
+                                 " 'optimality'")
         if self.cooperative == "nlp" and self.n > self.nlp_max_n:
             raise UserInputError(f"cooperative = 'nlp' needs n <= nlp_max_n = {self.nlp_max_n}"
                                  f" (got n = {self.n}): use cooperative = 'optimality'")

@@ -226,3 +226,25 @@ def test_discrete_duality_value_equals_forward_cost_of_best_response():
         wx = np.clip(vx + rng.normal(0, scale, vx.shape), -10, 10)
         wy = np.clip(vy + rng.normal(0, scale, vy.shape), -10, 10)
         assert flow_cost(pr, cp, policy_flow(pr, wx, wy, against=population)) > value
+
+
+@pytest.mark.parametrize("method", ["adaptive", "damped"])
+def test_muscl_nash_iterates_are_exact_and_converge(method):
+    """Every iterate is a policy's own flow (damped: the mean velocity's), so every logged
+    exploitability is an exact gap >= 0; mass and positivity hold; the returned policy's
+    exploitability is below the tolerance."""
+    from mfg.nash import solve_nash
+
+    sol = solve_nash(make_problem(SCENARIO, SolverConfig(n=16, transport="muscl", method=method,
+                                                         rtol=1e-4, max_iter=60)))
+    e = np.array([r["exploitability"] for r in sol.history])
+    assert sol.converged
+    assert np.all(e >= -1e-12 * abs(sol.history[0]["exploitability"]))
+    assert max(r["mass_error"] for r in sol.history) < 1e-12
+    assert min(r["min_density"] for r in sol.history) >= 0.0
+    assert -1e-12 <= sol.exploitability <= 1e-3 * e[0]
+
+
+def test_muscl_refused_by_the_full_cooperative_nlp():
+    with pytest.raises(UserInputError, match="cooperative = 'nlp' needs a donor-cell transport"):
+        SolverConfig(n=6, transport="muscl", cooperative="nlp")
