@@ -16,8 +16,10 @@ Solvers:
   * ``muscl`` (ours): ``solve_fpk(transport="muscl")``, second order (mfg/muscl.py), at
     Courant number 0.5 (where its limiter is never cut back for positivity);
   * py-pde: ``pde.PDE`` with the same equation written out, Neumann walls, central differences
-    (second order), its explicit Euler stepper on the numba backend at 0.9 of its explicit
-    stability limit, compared with exact point values.
+    (second order), its fixed-step Runge-Kutta stepper on the numba backend (``--scheme
+    euler``: explicit Euler, unstable with central advection above dt = 2 nu / |v|^2) at 0.9 of
+    the explicit limits min(h^2 / (4 nu), h / max(|vx| + |vy|)), compared with exact point
+    values.
 
 For each solver the grid is the smallest n of the ladder n = 16 2^(k/8) whose error is <= the
 target (a walk from a guess fitted to the grids tried so far); wall time is the median of
@@ -49,7 +51,8 @@ from mfg.fpk import solve_fpk
 from mfg.grid import Grid
 
 LADDER = [int(round(16 * 2 ** (k / 8))) for k in range(60)]  # 16, 17, 19, 20, 22, ... ~2900
-PILOTS = (32, 64)  # first grids evaluated
+PILOTS = (32, 64)  # first grids evaluated (ours)
+PEER_PILOT = 64  # py-pde's first grid
 
 
 @dataclass(frozen=True)
@@ -134,9 +137,9 @@ def time_ours(case: Case, scheme: str, n: int, repeats: int) -> dict:
 # ---------------------------------------------------------------- py-pde
 
 
-def pypde_case(case: Case, n: int, dt_fraction: float):
+def pypde_case(case: Case, n: int, dt_fraction: float, scheme: str):
     import pde
-    from pde.solvers import EulerSolver
+    from pde.solvers import EulerSolver, RungeKuttaSolver
 
     L = case.length
     grid = pde.CartesianGrid([[0.0, L], [0.0, L]], [n, n])
@@ -153,15 +156,18 @@ def pypde_case(case: Case, n: int, dt_fraction: float):
     vmax = float(np.max(np.abs(vx) + np.abs(vy)))
     dt_limit = min(h * h / (4 * case.nu), h / vmax)  # explicit diffusion and advection limits
     steps = int(np.ceil(case.t_end / (dt_fraction * dt_limit)))
-    solver = EulerSolver(eq, backend="numba")
+    # explicit Euler with central advection is unstable for dt > 2 nu / |v|^2 (0.16 s on
+    # `translating`, below its advective limit): the fixed-step Runge-Kutta stepper is stable
+    solver = (EulerSolver(eq, backend="numba") if scheme == "euler"
+              else RungeKuttaSolver(eq, backend="numba", adaptive=False))
     ref = case.exact_final()(X, Y)
     return solver, m0, case.t_end / steps, steps, (
         lambda m: float(np.abs(m - ref).sum() * h * h))
 
 
-def pypde_stepper(case: Case, n: int, dt_fraction: float) -> dict:
+def pypde_stepper(case: Case, n: int, dt_fraction: float, scheme: str) -> dict:
     """Build and compile py-pde's stepper on an n x n grid; one solve gives its error."""
-    solver, m0, dt, steps, err = pypde_case(case, n, dt_fraction)
+    solver, m0, dt, steps, err = pypde_case(case, n, dt_fraction, scheme)
     t = time.perf_counter()
     stepper = solver.make_stepper(m0, dt)
     stepper(m0.copy(), 0.0, dt)  # one step: numba compiles the stepping loop here
@@ -228,7 +234,7 @@ def run_case(case: Case, args) -> list[tuple[str, dict | None, dict]]:
 
     def peer_error(n: int) -> float:
         if n not in peers:
-            peers[n] = pypde_stepper(case, n, args.dt_fraction)
+            peers[n] = pypde_stepper(case, n, args.dt_fraction, args.scheme)
         return peers[n]["error"]
 
     found = {}
@@ -237,7 +243,7 @@ def run_case(case: Case, args) -> list[tuple[str, dict | None, dict]]:
             ours_error(scheme)(n)
         found[scheme] = smallest_grid(ours_error(scheme), case.target,
                                       guess(errors[scheme], case.target, order), cap)
-    peer_error(PILOTS[0])  # one compile; first guess: order 1.75
+    peer_error(PEER_PILOT)  # one compile; first guess: order 1.75 (each compile is minutes)
     n_peer = smallest_grid(peer_error, case.target,
                            guess({n: c["error"] for n, c in peers.items()}, case.target, 1.75),
                            LADDER[-1])
@@ -263,6 +269,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
     ap.add_argument("--repeats", type=int, default=3, help="timed solves per case (median)")
+    ap.add_argument("--scheme", choices=["euler", "rk"], default="rk",
+                    help="py-pde's explicit stepper (fixed-step Runge-Kutta by default)")
     ap.add_argument("--dt-fraction", type=float, default=0.9,
                     help="py-pde time step as a fraction of its explicit stability limit")
     ap.add_argument("--max-n", type=int, default=512, help="largest grid for the donor cell")

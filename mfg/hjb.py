@@ -25,6 +25,11 @@ matrix is M(v)^T, and each iterate solves M(v_j)^T u = u^{k+1} + dt l(v_j) exact
 returned u^k is the exact value of the returned policy and the linearisation is M(v*)^{-T},
 the transpose of the FPK step. No time-step bound.
 
+With ``transport="muscl"`` the step is the explicit one with every one-sided difference scaled
+by the population's flux factor G (:mod:`mfg.muscl`) and w = E u^{k+1}:
+u^k = dt l(v*) + T(v*; G)^T E u^{k+1}, the exact Bellman equation of the chain one UAV follows in
+that population (the factors come from ``population`` in :meth:`HJB.solve`).
+
 CasADi is the engine of the step: the per-cell Hamiltonian (the min above, in closed form with
 the speed-bound projection), its minimiser and its Jacobian dH/dp (which is the FPK transport
 coefficients (vx^+, -vx^-, vy^+, -vy^-)) are one symbolic SX function, built once per process
