@@ -10,6 +10,8 @@ Subcommands:
 - ``density --solution DIR --policy NAME``: bin the UAV positions of a policy run in the
   simulator on the PDE's grid and compare them with m(x, t): L1 and Wasserstein-1 over time,
   heat maps side by side, a one-line verdict.
+- ``certify --solution DIR``: ε-Nash certificates for finite swarms, one UAV deviating from
+  the MFG policy (see compare.certify, compare.certify_run).
 
 The scenario is the one the solution was computed for (its ``config.toml``); ``--set`` may
 restate its values but a value that changes the solved model (any scenario or ``solver.*``
@@ -33,7 +35,6 @@ import numpy as np
 from compare.consistency import pde_average_aoi
 from compare.density import empirical_density
 from compare.metrics import distances_over_time, sampling_floor
-from compare.mfg_policy import POLLING_RULES, MFGPolicy, check_matches, load_solution
 from compare.plots import plot_density_distances, plot_heatmaps
 from mfg.runs.commandline import Parser, run_command
 from mfg.runs.config import UserInputError, flatten, load_with_sections, to_mapping
@@ -43,8 +44,10 @@ from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.eval_files import print_evaluation, write_evaluation
 from rl.evaluate import evaluate
-from rl.heuristics import HEURISTICS, HeuristicConfig, make_heuristic
+from rl.heuristics import HeuristicConfig
 from rl.memory import check_evaluation_memory
+from rl.methods import HEURISTICS, make_heuristic
+from rl.mfg_policy import POLLING_RULES, MFGPolicy, check_matches, load_solution
 
 PROG = "mfaoi-compare"
 
@@ -62,6 +65,7 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> Parser:
+    """The ``mfaoi-compare`` argument parser and its subcommands."""
     p = Parser(prog=PROG, description=__doc__.split("\n\n")[0],
                formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True, parser_class=Parser)
@@ -81,6 +85,9 @@ def build_parser() -> Parser:
     from compare.report import add_report_parser
 
     add_report_parser(sub)
+    from compare.certify_run import add_certify_parser
+
+    add_certify_parser(sub)
     return p
 
 
@@ -124,6 +131,8 @@ def load_solution_scenario(args: argparse.Namespace, uses_heuristics: bool = Fal
 
 
 def cmd_evaluate_mfg(args: argparse.Namespace) -> int:
+    """``evaluate-mfg``: fly the solved equilibrium feedback in the simulator with the chosen
+    polling rule, evaluate it with common random numbers and write the results folder."""
     if args.eval_episodes < 2:  # a confidence interval needs two episodes
         raise UserInputError(
             f"--eval-episodes = {args.eval_episodes} is out of range: allowed [2, inf]")
@@ -160,6 +169,8 @@ def verdict(l1: np.ndarray, w1: np.ndarray, floor_l1: np.ndarray, floor_w1: np.n
 
 
 def cmd_density(args: argparse.Namespace) -> int:
+    """``density``: a policy's empirical UAV density against the PDE's m(x, t) over time (L1 and
+    W1 beside their sampling floors), heat maps and a verdict, into a results folder."""
     _positive("--episodes", args.episodes)
     check_out_dir(args.out, args.overwrite)
     sol, scenario, parts = load_solution_scenario(args, uses_heuristics=args.policy != "mfg")
@@ -210,12 +221,18 @@ def _main(argv: Sequence[str] | None) -> int:
         return cmd_evaluate_mfg(args)
     if args.command == "density":
         return cmd_density(args)
+    if args.command == "certify":
+        from compare.certify_run import cmd_certify
+
+        return cmd_certify(args)
     from compare.report import cmd_report
 
     return cmd_report(args)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """The ``mfaoi-compare`` entry point: exit 0, 2 on bad input (one line, nothing written), 130
+    when interrupted."""
     return run_command(_main, PROG, argv)
 
 

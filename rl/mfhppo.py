@@ -21,6 +21,7 @@ One iteration, top to bottom (CleanRL ``ppo_continuous_action.py`` style):
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -32,6 +33,7 @@ from rl.buffer import Rollout, to_sequences
 from rl.core import SwarmCore
 from rl.distributions import to_env_action
 from rl.gae import gae
+from rl.guide import anneal, guide_parts, load_guide
 from rl.heuristics import myopic_flight, resolve_claims
 from rl.ppo import RunningMeanStd, normalise, ppo_clip_loss
 from rl.seeding import trainer_streams
@@ -41,6 +43,8 @@ from rl.train_config import PPOConfig
 
 
 def build_network(scenario: Scenario, cfg: PPOConfig) -> ActorCritic | SensorActorCritic:
+    """The actor-critic ``cfg.arch`` names: the sensor-centric shared network or the paper's literal
+    flat one (its speed bias set)."""
     if cfg.arch == "sensor":
         return SensorActorCritic(scenario.num_uavs, scenario.num_sensors, encoder=cfg.encoder,
                                  hidden=cfg.hidden, layers=cfg.layers,
@@ -152,17 +156,31 @@ class PPOTrainer:
         self.env_rng, self.gen = trainer_streams(seed, algo_tag=4)
         # ---- simulator, networks, optimiser ----
         self.core = SwarmCore(scenario, cfg.num_envs)
-        self.net = build_network(scenario, cfg)
+        self.net = self.build_network(scenario, cfg)
         self.value_norm = RunningMeanStd() if cfg.value_norm else None
         # fused: one kernel over all parameters (measured 2-3x faster than the default here)
         self.opt = torch.optim.Adam(self.net.parameters(), lr=cfg.lr, eps=cfg.adam_eps,
                                     fused=True)
         self.episodes_done = 0
         self.iteration = 0
+        # ---- the solved mean field as a guide (ppo.guide, rl/guide.py) ----
+        self.guide = load_guide(cfg, scenario)
+        parts = guide_parts(cfg.guide)
+        self.guide_stats = (self.guide.behaviour_clone(self.net, cfg, seed)
+                            if "warm" in parts else {})
+        self.guide_kl = "kl" in parts
+        # potential-based shaping terms (weight, Phi(core) -> (B, I)); Phi = 0 past the horizon
+        self.shapers = ([(cfg.shaping, reach_potential)] if cfg.shaping else []) + (
+            [(cfg.guide_value_weight, self.guide.value_potential)] if "value" in parts else [])
 
     @property
     def episodes_per_iteration(self) -> int:
+        """Episodes simulated per :meth:`iterate` (``num_envs``)."""
         return self.cfg.num_envs
+
+    def build_network(self, scenario: Scenario, cfg: PPOConfig) -> torch.nn.Module:
+        """The trained network: every UAV's (a subclass may train fewer, compare/certify.py)."""
+        return build_network(scenario, cfg)
 
     def _denormalise(self, value: torch.Tensor) -> torch.Tensor:
         return value if self.value_norm is None else self.value_norm.denormalise(value)
@@ -170,6 +188,8 @@ class PPOTrainer:
     # ----- 1. rollout ----------------------------------------------------------------------
     @torch.no_grad()
     def collect(self) -> tuple[Rollout, np.ndarray]:
+        """Roll out ``num_envs`` episodes with the current policy; returns the rollout and the per-
+        slot team cost (slots, episodes)."""
         core, net, sc, cfg = self.core, self.net, self.scenario, self.cfg
         steps, batch = sc.episode_slots, cfg.num_envs
         core.reset(self.env_rng)
@@ -179,7 +199,7 @@ class PPOTrainer:
         costs = np.empty((steps, batch))
         rewards = np.empty((steps, sc.num_uavs, batch), dtype=np.float32)
         masks: list[torch.Tensor] = []
-        potential = reach_potential(core) if cfg.shaping else None  # Phi(s_t), shaping only
+        potentials = [phi(core) for _, phi in self.shapers]  # Phi(s_t), shaping only
         for t in range(steps):
             rec["h"].append(state[0])
             rec["c"].append(state[1])
@@ -193,11 +213,11 @@ class PPOTrainer:
                                                core.aoi_scale).T
             else:
                 rewards[t] = (-res.cost / core.aoi_scale)[None, :]
-            if potential is not None:  # gamma Phi(s') - Phi(s), Phi = 0 past the horizon
-                following = None if res.done else reach_potential(core)
+            for k, (weight, phi) in enumerate(self.shapers):  # gamma Phi(s') - Phi(s)
+                following = None if res.done else phi(core)  # Phi = 0 past the horizon
                 after = 0.0 if following is None else cfg.gamma * following
-                rewards[t] += cfg.shaping * (after - potential).T
-                potential = following  # the next slot's Phi(s): computed once
+                rewards[t] += weight * (after - potentials[k]).T
+                potentials[k] = following  # the next slot's Phi(s): computed once
             step["value"] = self._denormalise(step["value"])
             for k in ("obs", "u", "sensor", "logp", "value"):
                 rec[k].append(step[k][0])
@@ -212,6 +232,8 @@ class PPOTrainer:
 
     # ----- 2. advantages -------------------------------------------------------------------
     def advantages(self, roll: Rollout) -> None:
+        """GAE advantages and returns of the rollout, per agent (stored on it); updates the value
+        normaliser."""
         steps, agents, batch = roll.sensor.shape
         dones = torch.zeros(steps, 1, batch, dtype=torch.bool)
         dones[-1] = True  # the horizon: nothing to bootstrap
@@ -223,16 +245,24 @@ class PPOTrainer:
 
     # ----- 3. update -----------------------------------------------------------------------
     def update(self, roll: Rollout) -> dict[str, float]:
+        """PPO epochs over the rollout's sequences in minibatches, stopped early past the KL target;
+        returns the mean losses and statistics."""
         cfg, net = self.cfg, self.net
         seqs = to_sequences(roll, cfg.sequence_length(roll.sensor.shape[0]))
         sums: dict[str, float] = {}
         n = epochs_run = 0
         stop = False
+        beta = anneal(cfg.guide_coef, cfg.guide_anneal, self.episodes_done) if self.guide_kl \
+            else 0.0
         for _epoch in range(cfg.epochs):
             perm = torch.randperm(seqs.count, generator=self.gen)
             for idx in perm.chunk(cfg.num_minibatches):
                 mb = seqs.select(idx)
                 dist, value, _ = net(mb.obs, (mb.h0, mb.c0), mb.starts)
+                guide = 0.0  # toward the MFG policy (ppo.guide = kl), before any announce mask
+                if self.guide_kl:  # logged after the annealing too: the distance to the MFG's
+                    kl, l2 = self.guide.loss(dist, mb.obs, mb.sensor)
+                    guide = beta * (kl + l2)
                 if mb.mask is not None:  # the sensors excluded from each announced draw
                     dist = dist.masked(mb.mask)
                 logp = dist.log_prob(mb.u, mb.sensor)
@@ -241,7 +271,8 @@ class PPOTrainer:
                           else self.value_norm.normalise(mb.returns))
                 v_loss = 0.5 * (value - target).pow(2)
                 entropy = dist.entropy(cfg.entropy_mode)
-                per_agent = (pg + cfg.vf_coef * v_loss - cfg.ent_coef * entropy).mean(dim=(0, 2))
+                per_agent = (pg + cfg.vf_coef * v_loss - cfg.ent_coef * entropy
+                             + guide).mean(dim=(0, 2))
                 loss = per_agent.mean() if net.shared else per_agent.sum()
                 self.opt.zero_grad(set_to_none=True)
                 loss.backward()
@@ -256,7 +287,9 @@ class PPOTrainer:
                                  ("entropy_c", dist.entropy_continuous().mean()),
                                  ("entropy_d", dist.entropy_discrete().mean()),
                                  ("approx_kl", stats.approx_kl),
-                                 ("clip_fraction", stats.clip_fraction)):
+                                 ("clip_fraction", stats.clip_fraction),
+                                 *((("guide_kl", kl.mean()), ("guide_l2", l2.mean()))
+                                   if self.guide_kl else ())):
                         sums[k] = sums.get(k, 0.0) + float(v)
                 n += 1
                 if cfg.target_kl and stats.approx_kl > 1.5 * cfg.target_kl:
@@ -267,6 +300,8 @@ class PPOTrainer:
                 break
         out = {k: v / n for k, v in sums.items()}
         out["epochs_run"] = epochs_run
+        if self.guide_kl:
+            out["guide_beta"] = beta
         var = float(roll.returns.var())
         out["explained_var"] = (float("nan") if var == 0 else
                                 1.0 - float((roll.returns - roll.value).var()) / var)
@@ -289,6 +324,8 @@ class PPOTrainer:
 
     # ----- checkpoints ---------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
+        """Everything a resumed run needs (network, optimiser, value normaliser, generators,
+        counters), plain data and tensors only."""
         return {"net": self.net.state_dict(), "opt": self.opt.state_dict(),
                 "value_norm": None if self.value_norm is None else self.value_norm.state_dict(),
                 "env_rng": self.env_rng.bit_generator.state, "gen": self.gen.get_state(),
@@ -296,6 +333,7 @@ class PPOTrainer:
                 "iteration": self.iteration}
 
     def load_state_dict(self, s: dict[str, Any]) -> None:
+        """Restore a :meth:`state_dict` to resume a run."""
         self.net.load_state_dict(s["net"])
         self.opt.load_state_dict(s["opt"])
         if self.value_norm is not None:
@@ -305,6 +343,50 @@ class PPOTrainer:
         torch.set_rng_state(s["torch_rng"])
         self.episodes_done, self.iteration = s["episodes_done"], s["iteration"]
 
-    def policy(self, name: str = "mfhppo") -> Any:
-        from rl.learned import PPOPolicy
+    def weights(self) -> dict[str, Any]:
+        """The actor-critic's weights (what ``policy.pt`` stores)."""
+        return self.net.state_dict()
+
+    def policy(self, name: str = "mfhppo") -> PPOPolicy:
+        """The current network as a policy, sampling unless ``deterministic_eval``."""
         return PPOPolicy(self.net, self.cfg, self.cfg.deterministic_eval, name)
+
+
+class PPOPolicy:
+    """MF-HPPO / PPO acting for every UAV of a SwarmCore batch (:func:`act`, the trainer's own
+    decision step); keeps the LSTM state between slots and resets it at each episode start."""
+
+    def __init__(self, net: torch.nn.Module, cfg: PPOConfig, deterministic: bool = True,
+                 name: str = "mfhppo") -> None:
+        self.net, self.cfg, self.deterministic, self.name = net, cfg, deterministic, name
+        self._state = None
+        self._gen = torch.Generator()
+
+    def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        """Zero the LSTM state for this batch and seed the policy's sampling generator from
+        ``rng``."""
+        self._state = self.net.initial_state(core.batch_size)
+        self._gen.manual_seed(int(rng.integers(0, 2**62)))
+
+    @torch.no_grad()
+    def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One slot's decision of every UAV (:func:`act`), carrying the LSTM state to the next
+        slot."""
+        if self._state is None or self._state[0].shape[1] != core.batch_size:
+            raise RuntimeError("call reset(core, rng) at the start of each episode")
+        step = act(self.net, core, self.cfg, self._state, self._gen, self.deterministic)
+        self._state = step["state"]
+        return step["action"]
+
+
+def restore_policy(name: str, scenario: Scenario, config: Mapping[str, Any],
+                   weights: Mapping[str, Any], deterministic: bool | None = None) -> PPOPolicy:
+    """The policy saved in a ``policy.pt`` (its config mapping and network weights);
+    ``deterministic`` overrides the config's ``deterministic_eval`` when given."""
+    from mfg.runs.config import from_mapping
+
+    cfg = from_mapping(PPOConfig, config)
+    net = build_network(scenario, cfg)
+    net.load_state_dict(weights)
+    det = cfg.deterministic_eval if deterministic is None else deterministic
+    return PPOPolicy(net, cfg, det, name)
