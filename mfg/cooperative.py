@@ -34,8 +34,6 @@ from mfg.grid import Grid
 from mfg.nash import Coupling, Flow, Problem, Solution, run_iteration, social_metrics
 from mfg.runs.config import UserInputError
 
-NLP_BUILDS = 0  # IPOPT problem builds (reused across solves of the same shape)
-
 
 class CooperativeSolveError(RuntimeError):
     """IPOPT did not solve the cooperative NLP (its return status is in the message)."""
@@ -82,9 +80,8 @@ def _donor_cell(n: int) -> list[tuple[int, int, int]]:
 def _build_nlp(n: int, K: int, J: int, h: float, dt: float, nu: float, v_max: float,
                beta: float, rate: float, motion: float, tau: float, implicit: bool,
                sampling_rates: tuple[float, ...]):
-    """The eq. 14 NLP for one problem shape; numbers that vary are parameters."""
-    global NLP_BUILDS
-    NLP_BUILDS += 1
+    """The eq. 14 NLP for one problem shape; numbers that vary are parameters. Built once
+    per shape (``_build_nlp.cache_info()`` counts the builds)."""
     N = n * n
     m0, a0 = ca.SX.sym("m0", N), ca.SX.sym("a0", J)
     Q, R = ca.SX.sym("Q", N, J), ca.SX.sym("R", N, J)  # p^(1/tau) and p Q (see AgeModel)
@@ -180,6 +177,11 @@ def solve_cooperative_nlp(problem: Problem, start: Solution) -> tuple[dict, np.n
             f" {cfg.nlp_max_n} and episode_slots <= nlp_max_slots = {cfg.nlp_max_slots}"
             f" (got n = {g.n}, episode_slots = {sc.episode_slots}); use cooperative ="
             " 'optimality'")
+    if cfg.transport == "muscl":
+        raise UserInputError(
+            "the full cooperative NLP has the donor-cell transports only: solver.transport ="
+            " 'muscl' is out of range there, allowed 'implicit' or 'explicit', or use"
+            " cooperative = 'optimality'")
     if problem.substeps > 1:
         raise UserInputError(
             f"the full cooperative NLP takes one PDE step per slot: solver.substeps ="
