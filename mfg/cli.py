@@ -22,10 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from mfg import hjb
 from mfg.modes import MODES as SOLVE_MODES
 from mfg.modes import hovering_baseline, nlp_check, solve, summary_entry, uses_nlp_check
-from mfg.nash import Problem, Solution, make_problem
+from mfg.nash import Problem, Solution, make_problem, time_step
 from mfg.plots import write_figures
 from mfg.runs.commandline import Parser, add_config_options, check_fits, keys_epilog, run_command
 from mfg.runs.config import load_with_sections, to_mapping
@@ -97,14 +96,9 @@ def solve_estimate(scenario: Scenario, solver: SolverConfig) -> tuple[float, flo
     """(bytes, seconds per outer iteration) a solve will roughly need: the sensors' link
     matrices (J x n^2), and the density, value, policy and best-response fields of every PDE
     step (about 16 arrays of n^2 per step), in float64."""
-    import math
 
     n2 = solver.n * solver.n
-    per_slot = solver.substeps or 1
-    if solver.transport == "explicit" and not solver.substeps:
-        h = scenario.area / solver.n
-        per_slot = math.ceil(scenario.slot * math.sqrt(2) * scenario.v_max
-                             / (solver.courant * h))
+    _, per_slot = time_step(scenario, solver, scenario.area / solver.n)  # the solve's own rule
     steps = scenario.episode_slots * per_slot
     need = 8 * n2 * (4 * scenario.num_sensors + 16 * (steps + 1))
     seconds = (_ITERATION_S_AT_32 * (solver.n / 32) ** 2.15 * steps / 40
@@ -182,7 +176,7 @@ def _run(argv: Sequence[str] | None = None) -> int:
             "grid": {"n": solver.n, "h_m": problem.grid.h, "dt_s": problem.dt,
                      "transport": solver.transport, "substeps_per_slot": problem.substeps,
                      "steps": problem.steps},
-            "casadi_jit": hjb.JIT_USED,
+            "casadi_jit": problem.hjb.compiled,
             **({"iterations": entries[modes[0]]["iterations"]}),
             "results": entries,
             "social_cost": {m: e["social_cost"] for m, e in entries.items()},

@@ -33,6 +33,7 @@ from mfg.aging import age_step, sample_ages
 from mfg.grid import Grid
 from mfg.nash import Coupling, Flow, Problem, Solution, run_iteration, social_metrics
 from mfg.runs.config import UserInputError
+from mfg.solver_config import NLP_TRANSPORTS
 
 
 class CooperativeSolveError(RuntimeError):
@@ -177,7 +178,7 @@ def solve_cooperative_nlp(problem: Problem, start: Solution) -> tuple[dict, np.n
             f" {cfg.nlp_max_n} and episode_slots <= nlp_max_slots = {cfg.nlp_max_slots}"
             f" (got n = {g.n}, episode_slots = {sc.episode_slots}); use cooperative ="
             " 'optimality'")
-    if cfg.transport == "muscl":
+    if cfg.transport not in NLP_TRANSPORTS:
         raise UserInputError(
             "the full cooperative NLP has the donor-cell transports only: solver.transport ="
             " 'muscl' is out of range there, allowed 'implicit' or 'explicit', or use"

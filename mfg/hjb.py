@@ -331,11 +331,3 @@ def make_hjb(grid: Grid, *, sigma: float, dt: float, v_max: float, jit: bool = T
              transport: str = "explicit") -> HJB:
     """Compile the HJB step on ``grid`` (CasADi map + factorisation or sweeps, once)."""
     return HJB(grid, sigma, dt, v_max, jit, transport)
-
-
-def __getattr__(name: str):
-    """``JIT_USED`` for readers not yet moved to ``HJB.compiled`` (mfg/cli.py's summary):
-    whether the process's Hamiltonian kernel is compiled C (None: not built yet)."""
-    if name == "JIT_USED":
-        return (grid_kernel() is not None) if grid_kernel.cache_info().currsize else None
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -8,6 +8,8 @@ from mfg.runs.config import UserInputError, Validated, setting
 
 METHODS = ("fictitious", "damped", "adaptive")
 TRANSPORTS = ("implicit", "explicit", "muscl")  # FPK/HJB transport schemes (mfg.fpk, mfg.hjb)
+# the transports the full cooperative NLP can differentiate (muscl's flux factors are not smooth)
+NLP_TRANSPORTS = ("implicit", "explicit")
 COOPERATIVE_METHODS = ("auto", "optimality", "nlp")
 
 
@@ -60,7 +62,7 @@ class SolverConfig(Validated):
     jit: bool = setting(True, "Compile the CasADi Hamiltonian to C (falls back if no compiler).")
 
     def check(self) -> None:
-        if self.cooperative == "nlp" and self.transport == "muscl":
+        if self.cooperative == "nlp" and self.transport not in NLP_TRANSPORTS:
             raise UserInputError("cooperative = 'nlp' needs a donor-cell transport (implicit or"
                                  " explicit), got transport = 'muscl': use cooperative ="
                                  " 'optimality'")
