@@ -7,7 +7,9 @@ from dataclasses import dataclass
 from mfg.runs.config import UserInputError, Validated, setting
 
 METHODS = ("fictitious", "damped", "adaptive")
-TRANSPORTS = ("implicit", "explicit")  # donor-cell transport schemes of mfg.fpk / mfg.hjb
+TRANSPORTS = ("implicit", "explicit", "muscl")  # FPK/HJB transport schemes (mfg.fpk, mfg.hjb)
+# the transports the full cooperative NLP can differentiate (muscl's flux factors are not smooth)
+NLP_TRANSPORTS = ("implicit", "explicit")
 COOPERATIVE_METHODS = ("auto", "optimality", "nlp")
 
 
@@ -16,10 +18,12 @@ class SolverConfig(Validated):
     """Grid, time step, iteration and tolerance settings of ``solve-mfg``."""
 
     n: int = setting(32, "Grid cells per side (n x n finite volumes).", lo=4, hi=512)
-    transport: str = setting("implicit", "Donor-cell transport of the FPK/HJB pair: implicit"
+    transport: str = setting("implicit", "Transport of the FPK/HJB pair: implicit donor cell"
                              " (backward Euler, any time step, steps per slot independent of"
-                             " n) or explicit (under the Courant bound, so the steps grow"
-                             " with n).", choices=TRANSPORTS, source="docs/model.md §4; Achdou &"
+                             " n), explicit donor cell (under the Courant bound, so the steps"
+                             " grow with n) or muscl (second-order fluxes for a given velocity"
+                             " field, explicit, under its Courant bound; see docs/mfg.md).",
+                             choices=TRANSPORTS, source="docs/model.md §4; Achdou &"
                              " Capuzzo-Dolcetta 2010")
     substeps: int = setting(0, "PDE steps per slot; 0 = automatic: 1 for implicit transport,"
                             " the fewest meeting `courant` for explicit (which also refuses"
@@ -28,6 +32,10 @@ class SolverConfig(Validated):
     courant: float = setting(0.9, "Explicit transport: the largest Courant number"
                              " dt*sqrt(2)*v_max/h the automatic substeps may reach.",
                              lo=0.0, lo_open=True, hi=1.0)
+    muscl_courant: float = setting(0.5, "Muscl transport: the largest Courant number"
+                                   " dt*sqrt(2)*v_max/h the automatic substeps may reach (at"
+                                   " <= 0.5 the limiter is never cut back for positivity).",
+                                   lo=0.0, lo_open=True, hi=1.0)
     method: str = setting("adaptive", "Equilibrium iteration: fictitious play (weight 1/(k+1)),"
                           " a damped fixed point (constant weight `damping`), or adaptive"
                           " (weight 1, halved when the exploitability grows).", choices=METHODS,
@@ -54,6 +62,10 @@ class SolverConfig(Validated):
     jit: bool = setting(True, "Compile the CasADi Hamiltonian to C (falls back if no compiler).")
 
     def check(self) -> None:
+        if self.cooperative == "nlp" and self.transport not in NLP_TRANSPORTS:
+            raise UserInputError("cooperative = 'nlp' needs a donor-cell transport (implicit or"
+                                 " explicit), got transport = 'muscl': use cooperative ="
+                                 " 'optimality'")
         if self.cooperative == "nlp" and self.n > self.nlp_max_n:
             raise UserInputError(f"cooperative = 'nlp' needs n <= nlp_max_n = {self.nlp_max_n}"
                                  f" (got n = {self.n}): use cooperative = 'optimality'")
