@@ -20,11 +20,14 @@ learner config, so a new learner keeps using them as long as its config has ``hi
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from mfg.runs.commandline import check_fits
 from mfg.system.scenario import Scenario
 from rl.sensor_obs import SENSOR_FEATURES
+
+if TYPE_CHECKING:  # the registry imports this module for its estimates
+    from rl.methods import Learner
 
 OBS_PER_PAIR = len(SENSOR_FEATURES)  # floats of per-sensor features per UAV-sensor pair
 F32, F64 = 4, 8
@@ -72,19 +75,14 @@ def dqn_bytes(scenario: Scenario, cfg: Any) -> float:
     return replay + params + simulator_bytes(sc, cfg.num_envs)
 
 
-def training_bytes(algo: str, scenario: Scenario, cfg: Any) -> float:
-    """Estimated peak bytes of training ``algo`` on this scenario and config (MADQN's replay, or
-    PPO's rollout and networks)."""
-    return dqn_bytes(scenario, cfg) if algo == "madqn" else ppo_bytes(scenario, cfg)
-
-
-def check_training_memory(algo: str, scenario: Scenario, cfg: Any, eval_episodes: int = 64,
-                          limit: int | None = None) -> None:
-    """Refuse a learner run (training, then its evaluation of ``eval_episodes`` episodes in
-    batches of 64) whose estimate exceeds this machine's memory (exit 2)."""
-    need = max(training_bytes(algo, scenario, cfg),
+def check_training_memory(learner: Learner, scenario: Scenario, cfg: Any,
+                          eval_episodes: int = 64, limit: int | None = None) -> None:
+    """Refuse a learner run (training, by the registry's estimate ``learner.memory_bytes``, then
+    its evaluation of ``eval_episodes`` episodes in batches of 64) whose estimate exceeds this
+    machine's memory (exit 2)."""
+    need = max(learner.memory_bytes(scenario, cfg),
                simulator_bytes(scenario, min(64, eval_episodes)))
-    check_fits(need, f"train-rl --algo {algo} (I = {scenario.num_uavs}, J ="
+    check_fits(need, f"train-rl --algo {learner.name} (I = {scenario.num_uavs}, J ="
                f" {scenario.num_sensors}, num_envs = {cfg.num_envs}, hidden = {cfg.hidden})",
                limit)
 

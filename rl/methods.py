@@ -27,6 +27,7 @@ from rl.heuristics import (
     Greedy,
     HeuristicConfig,
 )
+from rl.memory import dqn_bytes, ppo_bytes
 from rl.policy import Policy, Trainer
 from rl.train_config import PPO_ALGOS, DQNConfig, PPOConfig
 
@@ -55,8 +56,9 @@ class Heuristic:
 class Learner:
     """A learner trained by ``train-rl``: its settings table (``section``, a dataclass
     ``config``), the switches of that table it fixes (``fixed``, e.g. ``use_lstm`` for the PPO
-    variants), whether it takes ``--preset``, and how to build its trainer and to restore its
-    policy from ``policy.pt``."""
+    variants), whether it takes ``--preset``, how to build its trainer and to restore its
+    policy from ``policy.pt``, and how much memory its training needs (checked before it
+    starts)."""
 
     name: str
     section: str
@@ -64,6 +66,7 @@ class Learner:
     make_trainer: Callable[[Scenario, Any, int], Trainer]
     restore_policy: Callable[[str, Scenario, Mapping[str, Any], Mapping[str, Any], bool | None],
                              Policy]
+    memory_bytes: Callable[[Scenario, Any], float]  # peak training bytes (rl.memory)
     fixed: Mapping[str, Any] = field(default_factory=dict)
     presets: bool = False
     check_scenario: Callable[[Any, Scenario], None] | None = None
@@ -115,8 +118,8 @@ def _ppo_check_scenario(cfg: PPOConfig, scenario: Scenario) -> None:
 
 
 def _ppo(name: str) -> Learner:
-    return Learner(name, "ppo", PPOConfig, _ppo_trainer, _ppo_policy, fixed=PPO_ALGOS[name],
-                   presets=True, check_scenario=_ppo_check_scenario)
+    return Learner(name, "ppo", PPOConfig, _ppo_trainer, _ppo_policy, ppo_bytes,
+                   fixed=PPO_ALGOS[name], presets=True, check_scenario=_ppo_check_scenario)
 
 
 METHODS: dict[str, Method] = {m.name: m for m in (
@@ -126,7 +129,7 @@ METHODS: dict[str, Method] = {m.name: m for m in (
     Heuristic("circular", lambda cfg: Circular(cfg.circle_radius_frac, cfg.circle_speed_frac)),
     Heuristic("announce", lambda cfg: Announce(cfg.announce_rounds, cfg.announce_speed_frac)),
     *(_ppo(name) for name in PPO_ALGOS),
-    Learner("madqn", "madqn", DQNConfig, _dqn_trainer, _dqn_policy),
+    Learner("madqn", "madqn", DQNConfig, _dqn_trainer, _dqn_policy, dqn_bytes),
     MFGController("mfg"),
 )}
 

@@ -125,7 +125,7 @@ def resolve_resumed(args: argparse.Namespace, out: Path, work: Path) -> LearnerR
         raise UserInputError(f"the run at {str(work)!r} trains {run['algo']}, not"
                              f" {args.algo}")
     scenario, cfg = resolve_configs(args.algo, "default", work / "config.toml")
-    check_training_memory(args.algo, scenario, cfg, run["eval_episodes"])
+    check_training_memory(learner(args.algo), scenario, cfg, run["eval_episodes"])
     episodes = args.episodes if args.episodes is not None else run["episodes"]
     return LearnerRun(args.algo, args.preset, scenario, cfg, episodes, run["eval_episodes"],
                       out, work, resume=True)
@@ -140,7 +140,7 @@ def resolve_fresh(args: argparse.Namespace, out: Path, work: Path) -> LearnerRun
     seed = [] if args.seed is None else [f"seed={args.seed}"]  # --seed wins over --set seed
     scenario, cfg = resolve_configs(args.algo, args.preset, args.config,
                                     [*args.overrides, *seed])
-    check_training_memory(args.algo, scenario, cfg, args.eval_episodes)  # before any file
+    check_training_memory(learner(args.algo), scenario, cfg, args.eval_episodes)  # before any file
     episodes = args.episodes if args.episodes is not None else PAPER_EPISODES
     return LearnerRun(args.algo, args.preset, scenario, cfg, episodes, args.eval_episodes,
                       out, work, resume=False)

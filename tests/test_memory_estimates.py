@@ -13,7 +13,8 @@ from mfg.cli import main as solve_main
 from mfg.runs.config import UserInputError
 from mfg.system.scenario import Scenario
 from rl.cli import main as train_main
-from rl.memory import check_evaluation_memory, check_training_memory, training_bytes
+from rl.memory import check_evaluation_memory, check_training_memory
+from rl.methods import learner
 from rl.train_config import PRESETS, DQNConfig, PPOConfig
 
 HUGE = ["--set", "num_uavs=100000", "--set", "num_sensors=100000"]
@@ -74,5 +75,5 @@ def test_the_defaults_and_the_paper_preset_fit_easily():
     for cfg in (PPOConfig(), PPOConfig(**{k: v for k, v in PRESETS["paper"].items()}),
                 DQNConfig()):
         algo = "madqn" if isinstance(cfg, DQNConfig) else "mfhppo"
-        assert training_bytes(algo, sc, cfg) < 2 * 2**30
-        check_training_memory(algo, sc, cfg)
+        assert learner(algo).memory_bytes(sc, cfg) < 2 * 2**30
+        check_training_memory(learner(algo), sc, cfg)
