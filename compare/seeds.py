@@ -1,0 +1,781 @@
+"""Multi-seed comparisons: every method trained (where it learns) with several seeds, every run
+evaluated on the *same* common-random-number episodes, and the statistics over seeds.
+
+A plan file (``experiments/seeds/*.toml``) names the methods, the training seeds, the scenario
+and the budget::
+
+    title = "Paper scale (I = 20, J = 100), over seeds"
+    methods = ["rstd", "greedy", "mfhppo", "madqn"]
+    seeds = [0, 1, 2, 3, 4]
+    eval_seed = 0                 # the evaluation episodes and the sensor layout they use
+    [set]                         # scenario settings (train-rl --set keys)
+    num_uavs = 20
+    [budget]
+    train_episodes = 3000         # learners, unless [budget.per_method] says otherwise
+    eval_episodes = 100
+    [budget.per_method]
+    madqn = 1000
+
+Run ``k`` of a method trains on the scenario with ``seed = k`` (its training episodes, initial
+weights *and* sensor layout), then is evaluated on the episodes of ``eval_seed`` (environment
+stream of that seed: the same starts, ages, noise and poll outcomes for every method and run)
+with the policy's own randomness from seed ``k``; a controller that does not learn differs
+between runs only by that randomness (none for the deterministic ones). Methods are one
+registry, :data:`METHODS`.
+
+Layout of ``--out DIR``: ``plan.toml`` (as read), ``cells/METHOD__episodes=N__seed=K/`` (one
+finished run: provenance, ``metrics.csv`` and ``checkpoint.pt`` for learners, ``result.json``
+last), ``mfg_solution/`` (the MFG controller's solution), and the aggregate: ``seeds.csv`` (per
+run), ``iqm.csv``, ``improvement.csv``, ``paired.csv``, ``marl_eval.json``, ``curves.csv``,
+``training_curves.png`` and ``report.md``. A run trains in
+``cells/.METHOD__episodes=N__seed=K.training/`` (checkpointed every ``checkpoint_every``
+episodes and on Ctrl-C) and is renamed into place when its evaluation is written, so rerunning
+the same command resumes: finished runs are kept, an interrupted learner continues from its
+checkpoint.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+import platform
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from compare.marl_eval import write_marl_eval
+from compare.stats import (
+    Interval,
+    iqm,
+    iqm_interval,
+    mean_interval,
+    probability_of_improvement,
+    stratified_bootstrap,
+)
+from mfg.runs.config import UserInputError, dumps_toml, from_mapping, read_toml
+from mfg.runs.results import (
+    install_folder,
+    out_lock,
+    read_json,
+    remove_results_folder,
+    write_json,
+    write_provenance,
+    write_text,
+)
+from mfg.system.scenario import Scenario
+from rl.evaluate import episode_rngs, mean_ci95, run_episodes
+
+CELLS = "cells"
+RESULT = "result.json"
+CHECKPOINT_EVERY = 100
+
+
+# --------------------------------------------------------------------------------------------
+# The methods: one registry
+@dataclass(frozen=True)
+class Method:
+    """How a method makes a policy. ``kind``: heuristic (no training), learner (ours, trained
+    with ``train-rl``'s trainer), mfg (the mean-field equilibrium's controller), benchmarl (a
+    BenchMARL algorithm on the discrete variant). ``discrete``: sensor choice only, motion by
+    the hovering rule (rl.discrete_task)."""
+
+    kind: str
+    algo: str
+    preset: str = "default"
+    discrete: bool = False
+    label: str = ""
+    sampled: bool = False  # benchmarl: score a sample of the actor, not its mode
+
+
+METHODS: dict[str, Method] = {
+    "rstd": Method("heuristic", "rstd", label="RSTD (random)"),
+    "namas": Method("heuristic", "namas", label="NAMAS"),
+    "circular": Method("heuristic", "circular", label="circular max-weight"),
+    "greedy": Method("heuristic", "greedy", label="greedy max-weight"),
+    "mfg": Method("mfg", "mfg", label="MFG controller"),
+    "mfhppo": Method("learner", "mfhppo", label="MF-HPPO (default)"),
+    "mfhppo-announce": Method("learner", "mfhppo", preset="announce",
+                              label="MF-HPPO (announce, 4 rounds)"),
+    "madqn": Method("learner", "madqn", label="MADQN"),
+    # the discrete variant: sensor choice only, every UAV hovers
+    "rstd-hover": Method("heuristic", "rstd", discrete=True, label="random sensor, hovering"),
+    "greedy-hover": Method("heuristic", "greedy", discrete=True, label="greedy, hovering"),
+    "mfhppo-hover": Method("learner", "mfhppo", discrete=True,
+                           label="MF-HPPO on the discrete variant"),
+    "mappo": Method("benchmarl", "mappo", discrete=True, label="BenchMARL MAPPO (defaults)"),
+    "ippo": Method("benchmarl", "ippo", discrete=True, label="BenchMARL IPPO (defaults)"),
+    # the same trained actors (read back, not retrained) scored by a sample instead of the
+    # mode that BenchMARL's evaluation uses by default
+    "mappo-sampled": Method("benchmarl", "mappo", discrete=True, sampled=True,
+                            label="BenchMARL MAPPO, sampled"),
+    "ippo-sampled": Method("benchmarl", "ippo", discrete=True, sampled=True,
+                           label="BenchMARL IPPO, sampled"),
+}
+
+
+# --------------------------------------------------------------------------------------------
+# The plan
+@dataclass(frozen=True)
+class Plan:
+    name: str
+    title: str
+    methods: tuple[str, ...]
+    seeds: tuple[int, ...]
+    eval_seed: int = 0
+    settings: tuple[tuple[str, Any], ...] = ()
+    train_episodes: int = 3000
+    eval_episodes: int = 100
+    per_method: tuple[tuple[str, int], ...] = ()
+    per_method_seeds: tuple[tuple[str, int], ...] = ()
+
+    def seeds_for(self, method: str) -> tuple[int, ...]:
+        """The first N of the plan's seeds where ``[budget.per_method_seeds]`` says N."""
+        return self.seeds[:dict(self.per_method_seeds).get(method, len(self.seeds))]
+
+    def episodes_for(self, method: str) -> int:
+        """A method's training episodes (0 for one that does not learn)."""
+        if METHODS[method].kind in ("heuristic", "mfg"):
+            return 0
+        return dict(self.per_method).get(method, self.train_episodes)
+
+    def scenario(self, seed: int) -> Scenario:
+        """The plan's scenario with this seed (layout and episodes)."""
+        return from_mapping(Scenario, {**dict(self.settings), "seed": seed})
+
+    @property
+    def task(self) -> str:
+        """The task's name in marl-eval's file: the scenario's settings."""
+        return "uav_aoi" + "".join(f"_{k}={v}" for k, v in self.settings)
+
+    def scaled(self, train_episodes: int | None, eval_episodes: int | None,
+               seeds: int | None, methods: Sequence[str] | None) -> Plan:
+        """The plan with a smaller (or other) budget from the command line."""
+        from dataclasses import replace
+
+        new = replace(self, train_episodes=train_episodes or self.train_episodes,
+                      eval_episodes=eval_episodes or self.eval_episodes,
+                      seeds=self.seeds[:seeds] if seeds else self.seeds,
+                      methods=tuple(methods) if methods else self.methods)
+        if train_episodes:  # one budget for every learner when it is given
+            new = replace(new, per_method=())
+        if seeds:
+            new = replace(new, per_method_seeds=tuple((m, min(n, seeds))
+                                                      for m, n in new.per_method_seeds))
+        return new
+
+
+def _fail(where: str, msg: str) -> None:
+    raise UserInputError(f"{where}: {msg}")
+
+
+def _int_at_least(where: str, name: str, value: Any, lo: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+        _fail(where, f"{name} = {value!r} is out of range: allowed integers [{lo}, inf]")
+    return value
+
+
+def load_plan(path: str | Path) -> Plan:
+    """Read and check a plan file; errors are one line naming the file, the key and the range."""
+    p = Path(path)
+    data, where = read_toml(p), str(p)
+    known = {"name", "title", "methods", "seeds", "eval_seed", "set", "budget"}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        _fail(where, f"unknown key {unknown[0]!r}: known keys are {', '.join(sorted(known))}")
+    if not isinstance(data.get("title"), str):
+        _fail(where, "title must be a string")
+    methods = data.get("methods")
+    if not isinstance(methods, list) or not methods or any(m not in METHODS for m in methods):
+        _fail(where, f"methods = {methods!r}: expected a non-empty list of {', '.join(METHODS)}")
+    seeds = data.get("seeds")
+    if not isinstance(seeds, list) or len(seeds) < 2 or len(set(seeds)) != len(seeds):
+        _fail(where, f"seeds = {seeds!r}: expected a list of at least 2 distinct integers >= 0")
+    for s in seeds:
+        _int_at_least(where, "seeds[]", s, 0)
+    budget = data.get("budget", {})
+    unknown_b = sorted(set(budget) - {"train_episodes", "eval_episodes", "per_method",
+                                      "per_method_seeds"})
+    if unknown_b:
+        _fail(where, f"unknown key budget.{unknown_b[0]}")
+    per_method = budget.get("per_method", {})
+    for m, n in per_method.items():
+        if m not in METHODS:
+            _fail(where, f"budget.per_method.{m}: not a method ({', '.join(METHODS)})")
+        _int_at_least(where, f"budget.per_method.{m}", n, 1)
+    per_method_seeds = budget.get("per_method_seeds", {})
+    for m, n in per_method_seeds.items():
+        if m not in METHODS:
+            _fail(where, f"budget.per_method_seeds.{m}: not a method ({', '.join(METHODS)})")
+        if _int_at_least(where, f"budget.per_method_seeds.{m}", n, 1) > len(seeds):
+            _fail(where, f"budget.per_method_seeds.{m} = {n} is out of range: allowed [1,"
+                         f" {len(seeds)}] (the plan's seeds)")
+    settings = data.get("set", {})
+    if not isinstance(settings, dict):
+        _fail(where, "set must be a table of scenario settings")
+    plan = Plan(
+        name=data.get("name", p.stem), title=data["title"], methods=tuple(methods),
+        seeds=tuple(seeds), eval_seed=_int_at_least(where, "eval_seed", data.get("eval_seed", 0),
+                                                    0),
+        settings=tuple(sorted(settings.items())),
+        train_episodes=_int_at_least(where, "budget.train_episodes",
+                                     budget.get("train_episodes", 3000), 1),
+        eval_episodes=_int_at_least(where, "budget.eval_episodes",
+                                    budget.get("eval_episodes", 100), 2),
+        per_method=tuple(sorted(per_method.items())),
+        per_method_seeds=tuple(sorted(per_method_seeds.items())))
+    try:
+        plan.scenario(plan.eval_seed)
+    except UserInputError as exc:
+        _fail(where, str(exc))
+    return plan
+
+
+def dumps_plan(plan: Plan) -> str:
+    """The plan as a TOML file that :func:`load_plan` reads back."""
+    data: dict[str, Any] = {"name": plan.name, "title": plan.title,
+                            "methods": list(plan.methods), "seeds": list(plan.seeds),
+                            "eval_seed": plan.eval_seed, "set": dict(plan.settings),
+                            "budget": {"train_episodes": plan.train_episodes,
+                                       "eval_episodes": plan.eval_episodes,
+                                       "per_method": dict(plan.per_method),
+                                       "per_method_seeds": dict(plan.per_method_seeds)}}
+    return dumps_toml(data)
+
+
+# --------------------------------------------------------------------------------------------
+# One run: train (if the method learns), then evaluate on the common episodes
+def evaluate_run(policy, scenario: Scenario, episodes: int, eval_seed: int, run_seed: int,
+                 batch_size: int = 64) -> np.ndarray:
+    """(K,) average AoI per episode: the environment's stream of ``eval_seed`` (the same episodes
+    for every method and run), the policy's own stream of ``run_seed``. With ``run_seed ==
+    eval_seed`` this is exactly :func:`rl.evaluate.evaluate`."""
+    from rl.core import SwarmCore
+
+    env_rng, _ = episode_rngs(eval_seed)
+    _, policy_rng = episode_rngs(run_seed)
+    out, cores, left = [], {}, episodes
+    while left > 0:
+        b = min(batch_size, left)
+        if b not in cores:
+            cores[b] = SwarmCore(scenario, b)
+        cost, _ = run_episodes(policy, cores[b], env_rng, policy_rng)
+        out.append(cost.mean(axis=0))
+        left -= b
+    return np.concatenate(out)
+
+
+def _heuristic_policy(method: Method):
+    from rl.methods import make_heuristic
+
+    return make_heuristic(method.algo)
+
+
+def _mfg_policy(plan: Plan, out: Path):
+    """The equilibrium of the evaluation scenario (solved once per plan with ``solve-mfg``)."""
+    from mfg.solver_config import SolverConfig
+    from rl.mfg_policy import MFGPolicy, load_solution
+
+    solution = out / "mfg_solution"
+    if not (solution / "solution.npz").is_file():
+        sets = [f"--set={k}={v}" for k, v in plan.settings]
+        cmd = [sys.executable, "-m", "mfg.cli", *sets, f"--set=seed={plan.eval_seed}",
+               "--out", str(solution), "--overwrite"]
+        done = subprocess.run(cmd, capture_output=True, text=True)
+        if done.returncode:
+            tail = done.stderr.strip().splitlines()[-1:] or ["(no output)"]
+            raise UserInputError(f"solve-mfg for the MFG controller failed: {tail[0]}")
+    return MFGPolicy(load_solution(solution), polling="sample",
+                     temperature=SolverConfig().polling_temperature)
+
+
+def _train_learner(method: Method, plan: Plan, name: str, seed: int, work: Path,
+                   resume: bool) -> tuple[Any, list[dict[str, Any]]]:
+    from rl.discrete_task import discrete_trainer
+    from rl.train_run import make_trainer, resolve_configs
+    from rl.training import train
+
+    torch.set_num_threads(1)  # as train-rl: faster for these small networks, and deterministic
+    section = "madqn" if method.algo == "madqn" else "ppo"
+    overrides = [f"{k}={v}" for k, v in plan.settings] + [f"seed={seed}"]
+    scenario, cfg = resolve_configs(method.algo, method.preset, None, overrides)
+    episodes = plan.episodes_for(name)
+    build = discrete_trainer if method.discrete else make_trainer
+    trainer = build(method.algo, scenario, cfg, episodes)
+    if not resume:
+        from mfg.runs.config import to_mapping
+        write_json(work / "run.json", {"method": name, "algo": method.algo,
+                                       "preset": method.preset, "episodes": episodes})
+        write_text(work / "learner.toml", dumps_toml({**to_mapping(scenario),
+                                                      section: to_mapping(cfg)}))
+    rows = train(trainer, episodes, work, checkpoint_every=CHECKPOINT_EVERY, resume=resume,
+                 progress=False)
+    return trainer.policy(method.algo), rows
+
+
+def _train_benchmarl(method: Method, plan: Plan, name: str, seed: int, work: Path, out: Path
+                     ) -> tuple[Any, list[dict[str, Any]]]:
+    """A BenchMARL run; a ``sampled`` method reads back the actor its mode-scored sibling
+    trained (same algorithm, budget and seed) instead of training it again."""
+    try:
+        from rl import benchmarl_task
+    except ImportError as exc:
+        raise UserInputError(f"method {name!r} needs the benchmarl extra (pip install -e"
+                             f" '.[benchmarl]'): {exc}") from None
+    episodes, scenario = plan.episodes_for(name), plan.scenario(seed)
+    sibling = out / CELLS / f"{method.algo}__episodes={episodes}__seed={seed}"
+    if method.sampled and (sibling / benchmarl_task.POLICY_FILE).is_file():
+        policy = benchmarl_task.load_benchmarl(method.algo, scenario, seed,
+                                               sibling / benchmarl_task.POLICY_FILE, work)
+        rows = read_json(sibling / RESULT, "run result", ("curve",))["curve"]
+        rows = [{"episode": e, "avg_aoi": a} for e, a in rows]
+    else:
+        policy, rows = benchmarl_task.train_benchmarl(method.algo, scenario, episodes, seed,
+                                                      work)
+    policy.deterministic = not method.sampled
+    return policy, rows
+
+
+def run_cell(plan: Plan, name: str, seed: int, out: Path,
+             log: Callable[[str], None] = print) -> dict[str, Any]:
+    """Train and evaluate one (method, seed), or read it back if it is finished."""
+    final = out / CELLS / f"{name}__episodes={plan.episodes_for(name)}__seed={seed}"
+    if (final / RESULT).is_file():
+        return read_json(final / RESULT, "run result", ("avg_aoi",))
+    method = METHODS[name]
+    work = final.parent / f".{final.name}.training"
+    resume = (work / "checkpoint.pt").is_file()
+    if not resume:
+        remove_results_folder(work)  # a half-made folder of an earlier attempt (ours only)
+        write_provenance(work, {**dict(plan.settings), "seed": seed, "method": name}, seed)
+    start = time.perf_counter()
+    rows: list[dict[str, Any]] = []
+    if method.kind == "heuristic":
+        policy = _heuristic_policy(method)
+    elif method.kind == "mfg":
+        policy = _mfg_policy(plan, out)
+    elif method.kind == "learner":
+        policy, rows = _train_learner(method, plan, name, seed, work, resume)
+    else:
+        policy, rows = _train_benchmarl(method, plan, name, seed, work, out)
+    train_s = time.perf_counter() - start
+    if method.discrete:
+        from rl.discrete_task import FixedMotion
+        policy = FixedMotion(policy, "hover")
+    aoi = evaluate_run(policy, plan.scenario(plan.eval_seed), plan.eval_episodes,
+                       plan.eval_seed, seed)
+    mean, ci = mean_ci95(aoi)
+    episodes = plan.episodes_for(name)
+    result = {"method": name, "seed": seed, "eval_seed": plan.eval_seed,
+              "train_episodes": episodes,
+              "trained_slots": episodes * plan.scenario(seed).episode_slots,
+              "train_seconds": train_s, "avg_aoi_mean": mean, "avg_aoi_ci95": ci,
+              "curve": [[r["episode"], r["avg_aoi"]] for r in rows],
+              "avg_aoi": aoi.tolist()}
+    write_json(work / RESULT, result)
+    install_folder(work, final, overwrite=False)
+    log(f"{name} seed {seed}: {mean:.3f} ± {ci:.3f} s ({train_s:.0f} s,"
+        f" load {os.getloadavg()[0]:.2f})")
+    return result
+
+
+# --------------------------------------------------------------------------------------------
+# Aggregation
+@dataclass
+class Table:
+    """Every finished run of a plan: ``aoi[method][seed]`` per-episode average AoI."""
+
+    plan: Plan
+    out: Path
+    results: dict[str, dict[int, dict[str, Any]]] = field(default_factory=dict)
+
+    def scores(self, method: str) -> np.ndarray:
+        """(runs, 1) per-seed mean AoI (one task)."""
+        return np.array([[r["avg_aoi_mean"]] for _, r in sorted(self.results[method].items())])
+
+    def episodes(self, method: str) -> np.ndarray:
+        """(runs, K) per-episode AoI."""
+        return np.array([r["avg_aoi"] for _, r in sorted(self.results[method].items())])
+
+
+def reduction_interval(a: np.ndarray, b: np.ndarray, seed: int = 0) -> Interval:
+    """1 − IQM(a)/IQM(b) over seeds, stratified bootstrap 95% CI (both resampled)."""
+    def statistic(x: np.ndarray, y: np.ndarray) -> float:
+        return 1.0 - iqm(x) / iqm(y)
+
+    low, high = stratified_bootstrap(statistic, [a.ravel(), b.ravel()], seed)
+    return Interval(statistic(a.ravel(), b.ravel()), low, high)
+
+
+def convergence_episode(curve: Sequence[Sequence[float]], tolerance: float = 0.05) -> float:
+    """First training episode after which the (10-iteration moving average) training AoI stays
+    within ``tolerance`` of its final level (the mean of the last 10% of iterations)."""
+    if len(curve) < 10:
+        return math.nan
+    ep = np.array([c[0] for c in curve], dtype=float)
+    aoi = np.array([c[1] for c in curve], dtype=float)
+    smooth = np.convolve(aoi, np.ones(10) / 10, mode="valid")
+    ep = ep[9:]
+    final = aoi[-max(1, len(aoi) // 10):].mean()
+    outside = np.nonzero(np.abs(smooth - final) > tolerance * final)[0]
+    return float(ep[0] if len(outside) == 0 else ep[min(outside[-1] + 1, len(ep) - 1)])
+
+
+def _csv(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    for r in rows:
+        w.writerow([f"{v:.6g}" if isinstance(v, float) else v for v in r])
+    return buf.getvalue()
+
+
+# The references each method is compared with: on the full task, and on the discrete variant.
+REFERENCES = {False: ("mfhppo", "madqn", "greedy", "rstd"), True: ("mfhppo-hover", "greedy-hover")}
+
+
+def write_aggregate(table: Table, out: Path) -> str:
+    """Write the per-run CSV, the IQM table, the probabilities of improvement, the paired
+    episode-level CIs, the marl-eval JSON and the training-curve figure; return report.md."""
+    plan, methods = table.plan, [m for m in table.plan.methods if m in table.results]
+    seeds_rows = [[m, s, r["train_episodes"], r["avg_aoi_mean"], r["avg_aoi_ci95"],
+                   run_seconds(out, m, r)] for m in methods for s, r in
+                  sorted(table.results[m].items())]
+    write_text(out / "seeds.csv", _csv(("method", "seed", "train_episodes", "avg_aoi_mean",
+                                        "avg_aoi_ci95_episodes", "train_seconds"), seeds_rows))
+    iqm_rows = []
+    for m in methods:
+        sc = table.scores(m)
+        q, mu = iqm_interval(sc), mean_interval(sc)
+        iqm_rows.append([m, len(sc), plan.episodes_for(m), q.value, q.low, q.high, mu.value,
+                         mu.low, mu.high, " ".join(f"{v:.3f}" for v in sc[:, 0])])
+    write_text(out / "iqm.csv", _csv(("method", "runs", "train_episodes", "iqm", "iqm_low",
+                                      "iqm_high", "mean", "mean_low", "mean_high",
+                                      "per_seed_means"), iqm_rows))
+    poi_rows, paired_rows = [], []
+    for m in methods:
+        for r in REFERENCES[METHODS[m].discrete]:
+            if r == m or r not in table.results:
+                continue
+            p = probability_of_improvement(table.scores(m), table.scores(r))
+            poi_rows.append([m, r, p.value, p.low, p.high])
+            diff = table.episodes(m).mean(axis=0) - table.episodes(r).mean(axis=0)
+            d, h = mean_ci95(diff)
+            paired_rows.append([m, r, d, h])
+    write_text(out / "improvement.csv", _csv(("method", "over", "p_improvement", "low", "high"),
+                                             poi_rows))
+    write_text(out / "paired.csv", _csv(("method", "minus", "mean_difference_s", "ci95_s"),
+                                        paired_rows))
+    # marl-eval aggregates only equal numbers of runs: methods with fewer seeds stay out
+    write_marl_eval(out / "marl_eval.json", plan.task, {
+        m: {s: (r["avg_aoi"], r["trained_slots"]) for s, r in table.results[m].items()}
+        for m in methods if len(table.results[m]) == len(plan.seeds)})
+    curves = [[m, s, int(e), a] for m in methods for s, r in sorted(table.results[m].items())
+              for e, a in r["curve"]]
+    write_text(out / "curves.csv", _csv(("method", "seed", "episode", "train_avg_aoi"), curves))
+    if curves:
+        plot_curves(out / "training_curves.png", table)
+    return (report_markdown(table, iqm_rows, poi_rows, paired_rows) + "\n"
+            + claims_markdown(table))
+
+
+def plot_curves(path: Path, table: Table) -> None:
+    """Fig. 4 over seeds: the median training AoI per episode and the band between the lowest
+    and highest seed (and the interquartile band), one colour per learner."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for m in table.plan.methods:
+        if METHODS[m].sampled:  # the same training as its mode-scored sibling
+            continue
+        runs = [r["curve"] for r in table.results.get(m, {}).values() if r["curve"]]
+        if not runs:
+            continue
+        n = min(len(c) for c in runs)
+        ep = np.array([c[0] for c in runs[0][:n]])
+        y = np.array([[c[1] for c in run[:n]] for run in runs])
+        seeds = f"{len(runs)} seed{'s' if len(runs) > 1 else ''}"
+        line, = ax.plot(ep, np.median(y, axis=0), marker="o" if n < 3 else None,
+                        label=f"{METHODS[m].label} ({seeds})")
+        ax.fill_between(ep, y.min(axis=0), y.max(axis=0), color=line.get_color(), alpha=0.12)
+        ax.fill_between(ep, *np.percentile(y, [25, 75], axis=0), color=line.get_color(),
+                        alpha=0.25)
+    ax.set_xlabel("training episode")
+    ax.set_ylabel("training average AoI [s]")
+    ax.set_title("Training curves: median over seeds, IQR and min-max bands")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def report_markdown(table: Table, iqm_rows, poi_rows, paired_rows) -> str:
+    """The report's tables: IQM and mean over seeds, improvement and paired CIs."""
+    plan = table.plan
+    lines = [f"# {plan.title}", "",
+             f"Scenario: {', '.join(f'{k} = {v}' for k, v in plan.settings) or 'defaults'};"
+             f" training seeds {', '.join(map(str, plan.seeds))}; every run evaluated on the"
+             f" same {plan.eval_episodes} episodes of seed {plan.eval_seed} (common random"
+             " numbers).", "",
+             "## Average AoI over seeds [s] (lower is better)", "",
+             "IQM and mean over the per-seed means with stratified-bootstrap 95% CIs"
+             " (compare/stats.py).", "",
+             "| method | runs | training episodes | IQM [95% CI] | mean [95% CI] |"
+             " per-seed means |",
+             "|---|---|---|---|---|---|"]
+    for m, runs, eps, q, ql, qh, mu, ml, mh, per in iqm_rows:
+        lines.append(f"| {METHODS[m].label} (`{m}`) | {runs} | {eps} | {q:.3f} [{ql:.3f},"
+                     f" {qh:.3f}] | {mu:.3f} [{ml:.3f}, {mh:.3f}] | {per} |")
+    if poi_rows:
+        lines += ["", "## Probability of improvement and paired episode-level differences", "",
+                  "P(a run of the method scores below a run of the reference), stratified-"
+                  "bootstrap 95% CI; and the paired difference of the per-episode AoI (each"
+                  " episode averaged over the method's seeds), mean ± 95% t-CI over the common"
+                  " episodes.", "",
+                  "| method | reference | P(improvement) [95% CI] | paired difference, s |",
+                  "|---|---|---|---|"]
+        paired = {(m, r): (d, h) for m, r, d, h in paired_rows}
+        for m, r, p, lo, hi in poi_rows:
+            d, h = paired[(m, r)]
+            lines.append(f"| `{m}` | `{r}` | {p:.2f} [{lo:.2f}, {hi:.2f}] | {d:+.3f} ± {h:.3f} |")
+    return "\n".join(lines) + "\n"
+
+
+@dataclass(frozen=True)
+class Claim:
+    """A paper's claim "method is ``paper`` below baseline" (a relative AoI reduction)."""
+
+    text: str
+    paper: float | None  # None: a row the paper lacks (our addition)
+    method: str
+    baseline: str
+
+
+CLAIMS: tuple[Claim, ...] = (
+    Claim("MF-HPPO below MADQN (abstract)", 0.45, "mfhppo", "madqn"),
+    Claim("MF-HPPO below random, RSTD (abstract)", 0.57, "mfhppo", "rstd"),
+    Claim("MF-HPPO below NAMAS", None, "mfhppo", "namas"),
+    Claim("MF-HPPO below circular max-weight", None, "mfhppo", "circular"),
+    Claim("MF-HPPO below greedy max-weight", None, "mfhppo", "greedy"),
+    Claim("MF-HPPO below the MFG controller", None, "mfhppo", "mfg"),
+    Claim("discrete variant: ours below BenchMARL MAPPO", None, "mfhppo-hover", "mappo"),
+    Claim("discrete variant: ours below BenchMARL IPPO", None, "mfhppo-hover", "ippo"),
+    Claim("discrete variant: ours below BenchMARL MAPPO, sampled", None, "mfhppo-hover",
+          "mappo-sampled"),
+    Claim("discrete variant: ours below BenchMARL IPPO, sampled", None, "mfhppo-hover",
+          "ippo-sampled"),
+    Claim("discrete variant: ours below greedy (hovering)", None, "mfhppo-hover",
+          "greedy-hover"),
+)
+# What one scenario cannot test: the claims that need another grid (the command is given).
+NOT_TESTABLE = (
+    ("61% AoI drop from I = 1 to I = 30 UAVs, MF-HPPO (Fig. 3a); 37% for MADQN",
+     "needs the I grid: mfaoi-sweep experiments/fig3a_uavs.toml"),
+    ("J = 400, I = 20: MF-HPPO 38% / 33% / 17% below RSTD / NAMAS / MADQN (Fig. 3b)",
+     "needs J = 400: mfaoi-sweep experiments/fig3b_sensors.toml"),
+)
+CONVERGENCE_CLAIM = 200  # "converges within 200 iterations" (read as training episodes)
+
+
+def verdict(ci: Interval, paper: float | None) -> str:
+    """reproduced: the CI holds the paper's value; exceeded: the CI lies above it (the gap is
+    larger than claimed); refuted: below it. Our rows: whether the gap is significant."""
+    if paper is None:
+        if ci.low > 0:
+            return "lower AoI (significant)"
+        return "higher AoI (significant)" if ci.high < 0 else "level (CI holds 0)"
+    if ci.low <= paper <= ci.high:
+        return "reproduced"
+    return "exceeded" if ci.low > paper else "refuted"
+
+
+def claims_markdown(table: Table) -> str:
+    """The paper's claims table, with a verdict and a CI for each testable one."""
+    plan = table.plan
+    lines = ["## The paper's claims over seeds", "",
+             "Each claim is a relative reduction 1 − IQM(method) / IQM(baseline) of the"
+             " per-seed mean AoI, with a stratified-bootstrap 95% CI over both methods' seeds."
+             " Verdict: *reproduced* when the CI holds the paper's value, *exceeded* when it"
+             " lies above it (a larger gap than claimed), *refuted* when it lies below;"
+             " for the rows the paper lacks, whether the CI excludes 0. A verdict between"
+             " methods trained for different budgets compares budgets as well as methods.", "",
+             "| claim | paper | ours [95% CI] | seeds | training episodes | verdict |",
+             "|---|---|---|---|---|---|"]
+    for c in CLAIMS:
+        if c.method not in table.results or c.baseline not in table.results:
+            continue
+        a, b = table.scores(c.method), table.scores(c.baseline)
+        ci = reduction_interval(a, b)
+        paper = "—" if c.paper is None else f"{100 * c.paper:.0f}%"
+        lines.append(f"| {c.text} (`{c.method}` vs `{c.baseline}`) | {paper} |"
+                     f" {100 * ci.value:.1f}% [{100 * ci.low:.1f}, {100 * ci.high:.1f}] |"
+                     f" {len(a)} / {len(b)} | {plan.episodes_for(c.method)} /"
+                     f" {plan.episodes_for(c.baseline)} | {verdict(ci, c.paper)} |")
+    curves = [r["curve"] for r in table.results.get("mfhppo", {}).values() if r["curve"]]
+    conv = np.array([convergence_episode(c) for c in curves])
+    if len(conv) and np.isfinite(conv).all():
+        ci = iqm_interval(conv)
+        budget = plan.episodes_for("mfhppo")
+        holds = ("reproduced" if ci.high <= CONVERGENCE_CLAIM else
+                 "refuted" if ci.low > CONVERGENCE_CLAIM else "undecided (CI holds 200)")
+        lines.append(f"| MF-HPPO converges within {CONVERGENCE_CLAIM} iterations (Fig. 4;"
+                     f" read as training episodes; episode after which the training AoI stays"
+                     f" within 5% of its final level, within a {budget}-episode run) | 200 |"
+                     f" IQM {ci.value:.0f} [{ci.low:.0f}, {ci.high:.0f}] episodes | {len(conv)}"
+                     f" | {budget} | {holds} |")
+    for text, why in NOT_TESTABLE:
+        lines.append(f"| {text} | | not run: {why} | | | not testable in this plan |")
+    return "\n".join(lines) + "\n"
+
+
+def environment_line() -> str:
+    """The machine, Python and the load, for the page."""
+    return (f"{platform.machine()} ({os.cpu_count()} CPUs), Python {platform.python_version()},"
+            f" load {os.getloadavg()[0]:.2f} at the end")
+
+
+def collect(plan: Plan, out: Path, log: Callable[[str], None] = print) -> Table:
+    """Run (or read back) every (method, seed) of the plan, one at a time."""
+    table = Table(plan, out)
+    for name in plan.methods:
+        for seed in plan.seeds_for(name):
+            table.results.setdefault(name, {})[seed] = run_cell(plan, name, seed, out, log)
+    return table
+
+
+def run_seconds(out: Path, method: str, result: dict[str, Any]) -> float:
+    """A run's training time over all its sessions: a resumed learner's iterations are summed
+    from its metrics.csv (``train_seconds`` is the last session's wall time only)."""
+    metrics = (out / CELLS / f"{method}__episodes={result['train_episodes']}__seed="
+               f"{result['seed']}" / "metrics.csv")
+    if METHODS[method].kind != "learner" or not metrics.is_file():
+        return float(result["train_seconds"])
+    rows = csv.DictReader(metrics.read_text(encoding="utf-8").splitlines())
+    return float(sum(float(r["seconds"]) for r in rows))
+
+
+def budget_markdown(table: Table, command: str, wall: float) -> str:
+    """What made the page: command, budget per method, machine, and the time the runs took."""
+    plan = table.plan
+    train_s = sum(run_seconds(table.out, m, r) for m, runs in table.results.items()
+                  for r in runs.values())
+    budgets = ", ".join(f"`{m}` {plan.episodes_for(m)} episodes × {len(table.results[m])}"
+                        f" seed{'s' if len(table.results[m]) > 1 else ''}"
+                        for m in plan.methods if m in table.results)
+    return (f"Made by `{command}`.\n\n"
+            f"Budget (training episodes × training seeds): {budgets}. The paper trains for"
+            " 3000 episodes.\n\n"
+            f"Machine: {environment_line()}, torch {torch.__version__}. Training took"
+            f" {train_s / 60:.1f} min of wall time in all, summed over the runs (our learners'"
+            " iterations over every session of a resumed run, BenchMARL's runs and the MFG"
+            " solve; evaluations not included); this invocation"
+            f" {wall:.0f} s (finished runs are read back, not redone).\n\n"
+            "marl-eval's protocol asks for 10× the evaluation episodes in `absolute_metrics`;"
+            " every run here is evaluated once, so they hold the same episodes as `step_0`."
+            " marl-eval aggregates higher-is-better: use `neg_avg_aoi`.\n")
+
+
+PUBLISHED = {"report.md": "{name}.md", "training_curves.png": "{name}_curves.png",
+             "seeds.csv": "{name}.csv", "iqm.csv": "{name}_iqm.csv",
+             "improvement.csv": "{name}_improvement.csv", "paired.csv": "{name}_paired.csv",
+             "curves.csv": "{name}_curves.csv", "marl_eval.json": "{name}_marl_eval.json"}
+
+
+def publish(out: Path, docs: Path, name: str) -> list[Path]:
+    """Copy the aggregate (not the runs) into ``docs`` as ``NAME.md`` and its files."""
+    docs.mkdir(parents=True, exist_ok=True)
+    written = []
+    for src, dst in PUBLISHED.items():
+        if not (out / src).is_file():
+            continue
+        text = (out / src).read_bytes()
+        if src == "report.md":
+            text = text.replace(b"](training_curves.png)",
+                                f"]({name}_curves.png)".encode())
+        target = docs / dst.format(name=name)
+        target.write_bytes(text)
+        written.append(target)
+    return written
+
+
+def run_plan(plan: Plan, out: Path, log: Callable[[str], None] = print,
+             command: str = "") -> str:
+    """Every run of the plan, then the aggregate files; returns the report's Markdown."""
+    out.mkdir(parents=True, exist_ok=True)
+    write_text(out / "plan.toml", dumps_plan(plan))
+    start = time.perf_counter()
+    table = collect(plan, out, log)
+    body = write_aggregate(table, out)
+    head, _, rest = body.partition("\n\n")
+    figure = "\n![training curves](training_curves.png)\n" if (
+        out / "training_curves.png").is_file() else ""
+    text = (head + "\n\n" + budget_markdown(table, command, time.perf_counter() - start)
+            + "\n" + rest + figure)
+    write_text(out / "report.md", text)
+    return text
+
+
+# --------------------------------------------------------------------------------------------
+# ``mfaoi-compare seeds``
+def add_seeds_parser(sub) -> None:
+    """Add ``mfaoi-compare seeds`` to the subcommands."""
+    p = sub.add_parser("seeds", help="every method over training seeds on common episodes:"
+                       " IQM, bootstrap CIs, probability of improvement, marl-eval JSON")
+    p.add_argument("plan", metavar="PLAN.toml", help="a plan file (experiments/seeds/*.toml)")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="results folder; rerunning the same command resumes it")
+    p.add_argument("--train-episodes", type=int, help="every learner's training episodes"
+                   " (default: the plan's)")
+    p.add_argument("--eval-episodes", type=int, help="evaluation episodes (default: the plan's)")
+    p.add_argument("--seeds", type=int, metavar="N", help="only the plan's first N seeds")
+    p.add_argument("--methods", help="comma-separated subset of the plan's methods")
+    p.add_argument("--docs", metavar="DIR", help="also copy the report and its files (not the"
+                   " runs) into DIR as seeds_NAME.md, seeds_NAME_*.csv|png|json")
+
+
+def cmd_seeds(args) -> int:
+    """``mfaoi-compare seeds``: check the input, run the plan, write the report."""
+    plan = load_plan(args.plan)
+    for name, value, lo in (("--train-episodes", args.train_episodes, 1),
+                            ("--eval-episodes", args.eval_episodes, 2),
+                            ("--seeds", args.seeds, 2)):
+        if value is not None and value < lo:
+            raise UserInputError(f"{name} = {value} is out of range: allowed [{lo}, inf]")
+    methods = args.methods.split(",") if args.methods else None
+    if methods and any(m not in plan.methods for m in methods):
+        raise UserInputError(f"--methods {args.methods!r}: expected some of"
+                             f" {', '.join(plan.methods)}")
+    plan = plan.scaled(args.train_episodes, args.eval_episodes, args.seeds, methods)
+    out = Path(args.out)
+    if out.exists() and not (out / "plan.toml").is_file() and any(out.iterdir()):
+        raise UserInputError(f"--out {str(out)!r} is not a seeds folder: choose another")
+    if (out / "plan.toml").is_file():
+        old = read_toml(out / "plan.toml")
+        same = (old.get("name") == plan.name and dict(old.get("set", {})) == dict(plan.settings)
+                and old.get("eval_seed") == plan.eval_seed
+                and old.get("budget", {}).get("eval_episodes") == plan.eval_episodes)
+        if not same:
+            raise UserInputError(f"--out {str(out)!r} holds plan {old.get('name')!r} with other"
+                                 " settings or evaluation episodes: choose another folder")
+    options = [(f"--{k.replace('_', '-')}", v) for k, v in vars(args).items()
+               if k in ("train_episodes", "eval_episodes", "seeds", "methods", "docs")
+               and v is not None]
+    command = " ".join(["mfaoi-compare seeds", args.plan, "--out", args.out,
+                        *(f"{k} {v}" for k, v in options)])
+    with out_lock(out):
+        print(run_plan(plan, out, command=command))
+        if args.docs:
+            for path in publish(out, Path(args.docs), f"seeds_{plan.name}"):
+                print(f"wrote {path}")
+    return 0
