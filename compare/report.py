@@ -241,6 +241,20 @@ def source_revision() -> str:
     return out.stdout.strip() if out.returncode == 0 else "unknown"
 
 
+def other_pages(out: Path, report_pages: set[str]) -> list[tuple[str, str]]:
+    """(name, title) of the pages in ``out`` that the report did not write (other commands'
+    pages, so that regenerating the index keeps their links), by their first heading."""
+    pages = []
+    for path in sorted(out.glob("*.md")):
+        name = path.stem
+        if name in report_pages or name in ("README", "discussion"):
+            continue
+        first = path.read_text(encoding="utf-8").lstrip().splitlines()[:1]
+        title = first[0].lstrip("# ").strip() if first and first[0].startswith("#") else name
+        pages.append((name, title))
+    return pages
+
+
 def index_page(results: dict, command: str, out: Path | None = None) -> str:
     """The index: a link per report, the learners' budgets, where the code and machine came from,
     and the paper's claims beside ours."""
@@ -253,6 +267,11 @@ def index_page(results: dict, command: str, out: Path | None = None) -> str:
         lines.append(f"\nLearners here trained for {', '.join(map(str, trained))} episodes;"
                      " the paper trains for 3000. Below that budget a learner's numbers say how"
                      " far it got, not what the method can do.")
+    others = other_pages(out, set(results)) if out is not None else []
+    if others:
+        lines.append("\nWritten by other commands (`mfaoi-compare seeds`, `certify`, benchmarks;"
+                     " each page names its own command and budget):\n")
+        lines += [f"- [{title}]({name}.md)" for name, title in others]
     if out is not None and (out / "discussion.md").is_file():
         lines.append("\nWhat these numbers mean, and where we disagree with the paper:"
                      " [discussion](discussion.md).")

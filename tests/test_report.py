@@ -36,10 +36,15 @@ def test_tiny_report_end_to_end(tmp_path):
     assert csv_rows[0] == "method,num_uavs,avg_aoi_mean,ci95,seeds" and len(csv_rows) == 4
     index = (out / "README.md").read_text()
     assert "[Mini: AoI against UAVs](mini.md)" in index and "| 45% |" in index
-    # A second run resumes: every cell is kept, the pages come out the same.
+    # A second run resumes: every cell is kept, the pages come out the same; a page another
+    # command wrote into the folder keeps its link in the regenerated index.
     before = (out / "mini.csv").read_text()
+    (out / "certify.md").write_text("# Certificates of another command\n\nbody\n")
     assert main(args) == 0
     assert (out / "mini.csv").read_text() == before
+    index = (out / "README.md").read_text()
+    assert "[Certificates of another command](certify.md)" in index
+    assert "[Mini: AoI against UAVs](mini.md)" in index
 
 
 @pytest.mark.parametrize("args, fragment", [
