@@ -103,6 +103,9 @@ def split_overrides(pairs: list[str]) -> tuple[list[str], dict[str, Any]]:
         (own if pair.split("=", 1)[0].strip().split(".")[0] in OWN_SECTIONS else
          scenario).append(pair)
     tables = parse_overrides(own)
+    for name in OWN_SECTIONS:
+        if not isinstance(tables.get(name, {}), dict):
+            raise UserInputError(f"--set {name} needs a key: --set {name}.KEY=VALUE")
     return scenario, {name: tables.get(name, {}) for name in OWN_SECTIONS}
 
 

@@ -36,19 +36,22 @@ def run_entry(avg_aoi: Sequence[float], trained_slots: int) -> dict[str, Any]:
     return {STEP: {"step_count": int(trained_slots), **metrics}, "absolute_metrics": metrics}
 
 
-def marl_eval_document(task: str, runs: Mapping[str, Mapping[int, tuple[Sequence[float], int]]]
-                       ) -> dict[str, Any]:
-    """``runs[algorithm][seed] = (per-episode avg AoI, trained slots)`` as marl-eval's dict."""
+Runs = Mapping[str, Mapping[int, tuple[Sequence[float], int]]]
+
+
+def marl_eval_document(tasks: Mapping[str, Runs]) -> dict[str, Any]:
+    """``tasks[task][algorithm][seed] = (per-episode avg AoI, trained slots)`` as marl-eval's
+    dict; one task per problem (marl-eval normalises and aggregates within a task, so the full
+    task and its discrete variant must not share one)."""
     return {ENVIRONMENT: {task: {
         algo: {f"seed_{seed}": run_entry(aoi, slots)
                for seed, (aoi, slots) in sorted(seeds.items())}
-        for algo, seeds in runs.items()}}}
+        for algo, seeds in runs.items()} for task, runs in tasks.items() if runs}}
 
 
-def write_marl_eval(path: Path, task: str,
-                    runs: Mapping[str, Mapping[int, tuple[Sequence[float], int]]]) -> None:
+def write_marl_eval(path: Path, tasks: Mapping[str, Runs]) -> None:
     """Write :func:`marl_eval_document` as strict JSON, atomically."""
-    write_json(path, marl_eval_document(task, runs))
+    write_json(path, marl_eval_document(tasks))
 
 
 def check_marl_eval(doc: Mapping[str, Any]) -> None:

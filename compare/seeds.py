@@ -61,7 +61,7 @@ from compare.stats import (
     probability_of_improvement,
     stratified_bootstrap,
 )
-from mfg.runs.config import UserInputError, dumps_toml, from_mapping, read_toml
+from mfg.runs.config import UserInputError, dumps_toml, flatten, from_mapping, read_toml
 from mfg.runs.results import (
     install_folder,
     out_lock,
@@ -194,14 +194,23 @@ def load_plan(path: str | Path) -> Plan:
     if not isinstance(data.get("title"), str):
         _fail(where, "title must be a string")
     methods = data.get("methods")
-    if not isinstance(methods, list) or not methods or any(m not in METHODS for m in methods):
+    if (not isinstance(methods, list) or not methods
+            or any(not isinstance(m, str) or m not in METHODS for m in methods)):
         _fail(where, f"methods = {methods!r}: expected a non-empty list of {', '.join(METHODS)}")
     seeds = data.get("seeds")
-    if not isinstance(seeds, list) or len(seeds) < 2 or len(set(seeds)) != len(seeds):
+    if (not isinstance(seeds, list) or len(seeds) < 2
+            or any(not isinstance(s, int) or isinstance(s, bool) for s in seeds)
+            or len(set(seeds)) != len(seeds)):
         _fail(where, f"seeds = {seeds!r}: expected a list of at least 2 distinct integers >= 0")
     for s in seeds:
         _int_at_least(where, "seeds[]", s, 0)
     budget = data.get("budget", {})
+    if not isinstance(budget, dict):
+        _fail(where, "budget must be a table (train_episodes, eval_episodes, per_method,"
+                     " per_method_seeds)")
+    for table in ("per_method", "per_method_seeds"):
+        if not isinstance(budget.get(table, {}), dict):
+            _fail(where, f"budget.{table} must be a table of method = integer")
     unknown_b = sorted(set(budget) - {"train_episodes", "eval_episodes", "per_method",
                                       "per_method_seeds"})
     if unknown_b:
@@ -286,7 +295,7 @@ def _mfg_policy(plan: Plan, out: Path):
 
     solution = out / "mfg_solution"
     if not (solution / "solution.npz").is_file():
-        sets = [f"--set={k}={v}" for k, v in plan.settings]
+        sets = [f"--set={k}={v}" for k, v in flatten(dict(plan.settings)).items()]
         cmd = [sys.executable, "-m", "mfg.cli", *sets, f"--set=seed={plan.eval_seed}",
                "--out", str(solution), "--overwrite"]
         done = subprocess.run(cmd, capture_output=True, text=True)
@@ -305,7 +314,7 @@ def _train_learner(method: Method, plan: Plan, name: str, seed: int, work: Path,
 
     torch.set_num_threads(1)  # as train-rl: faster for these small networks, and deterministic
     section = "madqn" if method.algo == "madqn" else "ppo"
-    overrides = [f"{k}={v}" for k, v in plan.settings] + [f"seed={seed}"]
+    overrides = [f"{k}={v}" for k, v in flatten(dict(plan.settings)).items()] + [f"seed={seed}"]
     scenario, cfg = resolve_configs(method.algo, method.preset, None, overrides)
     episodes = plan.episodes_for(name)
     build = discrete_trainer if method.discrete else make_trainer
@@ -475,14 +484,21 @@ def write_aggregate(table: Table, out: Path) -> str:
     write_text(out / "paired.csv", _csv(("method", "minus", "mean_difference_s", "ci95_s"),
                                         paired_rows))
     # marl-eval aggregates only equal numbers of runs: methods with fewer seeds stay out
-    write_marl_eval(out / "marl_eval.json", plan.task, {
-        m: {s: (r["avg_aoi"], r["trained_slots"]) for s, r in table.results[m].items()}
-        for m in methods if len(table.results[m]) == len(plan.seeds)})
+    # one marl-eval task per problem: the full task and its discrete (hovering) variant
+    complete = [m for m in methods if len(table.results[m]) == len(plan.seeds)]
+    tasks: dict[str, dict[str, Any]] = {}
+    for m in complete:
+        task = plan.task + ("_discrete_hover" if METHODS[m].discrete else "")
+        tasks.setdefault(task, {})[m] = {s: (r["avg_aoi"], r["trained_slots"])
+                                         for s, r in table.results[m].items()}
+    write_marl_eval(out / "marl_eval.json", tasks)
     curves = [[m, s, int(e), a] for m in methods for s, r in sorted(table.results[m].items())
               for e, a in r["curve"]]
     write_text(out / "curves.csv", _csv(("method", "seed", "episode", "train_avg_aoi"), curves))
     if curves:
         plot_curves(out / "training_curves.png", table)
+    else:  # an earlier run's figure would show methods this report does not hold
+        (out / "training_curves.png").unlink(missing_ok=True)
     return (report_markdown(table, iqm_rows, poi_rows, paired_rows) + "\n"
             + claims_markdown(table))
 

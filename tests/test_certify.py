@@ -145,6 +145,8 @@ def test_loglog_fit_recovers_known_slopes():
     (["certify.eval_episodes=1"], "certify.eval_episodes"),
     (["ppo.announce_rounds=2"], "ppo.announce_rounds"),
     (["num_uavs=7"], "num_uavs"),
+    (["certify=3"], "--set certify needs a key"),
+    (["certify.sizes=abc"], "certify.sizes"),  # named once, not certify.certify.sizes
 ])
 def test_bad_input_is_one_line_exit_2_nothing_written(solution_dir, tmp_path, capsys, sets,
                                                       words):
@@ -153,6 +155,7 @@ def test_bad_input_is_one_line_exit_2_nothing_written(solution_dir, tmp_path, ca
     assert main(argv + [f"--set={s}" for s in sets]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and words in err
+    assert "certify.certify" not in err and "ppo.ppo" not in err  # each key named once
     assert list(tmp_path.iterdir()) == []
 
 

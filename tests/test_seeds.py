@@ -143,6 +143,11 @@ def test_convergence_episode():
      "budget.eval_episodes = 1 is out of range"),
     ('title = "x"\nmethods = ["greedy"]\nseeds = [0, 1]\n[set]\nnum_uavs = 0\n', "num_uavs"),
     ('title = "x"\nmethods = ["greedy"]\nseeds = [0, 1]\nwhat = 1\n', "unknown key 'what'"),
+    ('title = "x"\nmethods = [["greedy"]]\nseeds = [0, 1]\n', "methods"),
+    ('title = "x"\nmethods = ["greedy"]\nseeds = [[0], [1]]\n', "seeds"),
+    ('title = "x"\nmethods = ["greedy"]\nseeds = [0, 1]\nbudget = 5\n', "budget must be a table"),
+    ('title = "x"\nmethods = ["greedy"]\nseeds = [0, 1]\n[budget]\nper_method = 3\n',
+     "budget.per_method must be a table"),
 ])
 def test_bad_plans_are_one_line(tmp_path, text, message):
     p = tmp_path / "bad.toml"

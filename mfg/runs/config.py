@@ -126,8 +126,9 @@ def from_mapping(cls: type[T], data: Mapping[str, Any], prefix: str = "") -> T:
             kwargs[key] = _coerce(name, typ, value)
     try:
         return cls(**kwargs)  # validated by the class's __post_init__ (see Validated)
-    except UserInputError as exc:
-        raise UserInputError(prefix + str(exc)) from None
+    except UserInputError as exc:  # a check() that names its table already keeps its name
+        msg = str(exc)
+        raise UserInputError(msg if msg.startswith(prefix) else prefix + msg) from None
 
 
 def validate(obj: Any, prefix: str = "") -> None:
