@@ -127,7 +127,9 @@ def resolve_resumed(args: argparse.Namespace, out: Path, work: Path) -> LearnerR
     scenario, cfg = resolve_configs(args.algo, "default", work / "config.toml")
     check_training_memory(learner(args.algo), scenario, cfg, run["eval_episodes"])
     episodes = args.episodes if args.episodes is not None else run["episodes"]
-    return LearnerRun(args.algo, args.preset, scenario, cfg, episodes, run["eval_episodes"],
+    # the preset the run started with (--preset is refused on resume): its label in the results
+    preset = run.get("preset", "default")
+    return LearnerRun(args.algo, preset, scenario, cfg, episodes, run["eval_episodes"],
                       out, work, resume=True)
 
 
