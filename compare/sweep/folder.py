@@ -17,7 +17,7 @@ from compare.sweep.lock import LOCK
 from compare.sweep.planning import Job
 from compare.sweep.supervise import Outcome, utc_now
 from mfg.runs.config import UserInputError
-from mfg.runs.results import write_json
+from mfg.runs.results import signals_held, write_json
 
 
 @dataclass(frozen=True)
@@ -57,13 +57,14 @@ class SweepDir:
         """Rename a complete staging folder into place (a broken old folder is moved aside
         first: a folder cannot be renamed onto a non-empty one)."""
         final = self.cell(key)
-        if final.exists():
+        if not final.exists():
+            os.replace(stage, final)
+            return
+        with signals_held():  # an interruption between the two renames would leave no cell
             aside = Path(tempfile.mkdtemp(dir=self.cells, prefix=f".{key}.partial-old-"))
             os.replace(final, aside / "old")
             os.replace(stage, final)
-            shutil.rmtree(aside, ignore_errors=True)
-        else:
-            os.replace(stage, final)
+        shutil.rmtree(aside, ignore_errors=True)
 
     def record(self, job: Job, outcome: Outcome) -> None:
         """Keep why the latest attempt failed; a success clears it."""

@@ -16,8 +16,10 @@ import math
 import os
 import platform
 import shutil
+import signal
 import sys
 import tempfile
+import threading
 from collections.abc import Iterator, Mapping
 from importlib import metadata
 from pathlib import Path
@@ -147,7 +149,9 @@ def remove_results_folder(folder: Path) -> None:
     if why is not None or not is_ours(folder):
         reason = why or f"not written by this tool (no {MARKER})"
         raise UserInputError(f"refusing to delete {str(folder)!r}: it is {reason}")
-    shutil.rmtree(_move_aside(folder), ignore_errors=True)
+    with signals_held():  # no empty aside folder, no half-moved folder
+        aside = _move_aside(folder)
+    shutil.rmtree(aside, ignore_errors=True)
 
 
 def _move_aside(folder: Path) -> Path:
@@ -174,14 +178,43 @@ def install_folder(stage: Path, final: Path, overwrite: bool) -> None:
         os.rename(stage, final)
 
 
+class _SignalsHeld:
+    """SIGINT and SIGTERM held back (blocked, not lost) while a file is created and the code
+    that removes it is armed, or while one folder is swapped for another: a Ctrl-C or ``kill``
+    that lands in between would otherwise leave a lock file or an empty folder behind, or lose
+    a replaced folder. :meth:`release` delivers what arrived meanwhile. Outside the main thread
+    (where Python runs no signal handler) it does nothing."""
+
+    _SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+    def __init__(self) -> None:
+        self._before: set[signal.Signals] | None = None
+        self.hold()
+
+    def hold(self) -> None:
+        if self._before is None and threading.current_thread() is threading.main_thread():
+            self._before = signal.pthread_sigmask(signal.SIG_BLOCK, self._SIGNALS)
+
+    def release(self) -> None:
+        if self._before is not None:
+            before, self._before = self._before, None
+            signal.pthread_sigmask(signal.SIG_SETMASK, before)
+
+
 @contextlib.contextmanager
-def out_lock(final: Path) -> Iterator[None]:
-    """Hold an exclusive lock on ``final`` (a ``.NAME.lock`` file beside it, released when the
-    process ends however it ends); a second holder is refused with exit 2. Parent folders it
-    had to create are removed again if they are still empty when it ends."""
-    created = [d for d in (final.parent, *final.parent.parents) if not d.exists()]
-    final.parent.mkdir(parents=True, exist_ok=True)
-    lock = final.parent / f".{final.name}.lock"
+def signals_held() -> Iterator[None]:
+    """SIGINT and SIGTERM held back for the body (see :class:`_SignalsHeld`): for a swap of
+    folders that must not stop halfway."""
+    held = _SignalsHeld()
+    try:
+        yield
+    finally:
+        held.release()
+
+
+def _take_lock(lock: Path, final: Path) -> int:
+    """Open and lock ``lock`` (``final``'s lock file, created if absent) and return its
+    descriptor; refused with exit 2 while another process holds it."""
     while True:
         fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
         try:
@@ -196,19 +229,47 @@ def out_lock(final: Path) -> Iterator[None]:
         except FileNotFoundError:  # its last holder removed it after we opened it
             same = False
         if same:
-            break
+            return fd
         os.close(fd)
+
+
+@contextlib.contextmanager
+def out_lock(final: Path) -> Iterator[None]:
+    """Hold an exclusive lock on ``final`` (a ``.NAME.lock`` file beside it, released when the
+    process ends however it ends); a second holder is refused with exit 2. Parent folders it
+    had to create are removed again if they are still empty when it ends. Signals are held
+    while the lock file is made and while it is removed, so an interruption at any moment
+    leaves neither the file nor the folders behind."""
+    held = _SignalsHeld()
     try:
-        yield
+        created = [d for d in (final.parent, *final.parent.parents) if not d.exists()]
+        final.parent.mkdir(parents=True, exist_ok=True)
+        lock = final.parent / f".{final.name}.lock"
+        try:
+            fd = _take_lock(lock, final)
+        except BaseException:
+            _remove_empty(created)
+            raise
+        try:
+            held.release()
+            yield
+        finally:
+            held.hold()
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(lock)
+            os.close(fd)
+            _remove_empty(created)
     finally:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(lock)
-        os.close(fd)
-        for d in created:  # innermost first; stops at the first that is not empty
-            try:
-                d.rmdir()
-            except OSError:
-                break
+        held.release()
+
+
+def _remove_empty(created: list[Path]) -> None:
+    """Remove the folders a run created, innermost first, stopping at the first not empty."""
+    for d in created:
+        try:
+            d.rmdir()
+        except OSError:
+            break
 
 
 def write_provenance(folder: Path, config: Mapping[str, Any], seed: int,
@@ -250,11 +311,17 @@ def results_dir(out: str | Path, *, overwrite: bool = False, config: Mapping[str
     final = check_out_dir(out, overwrite)
     with out_lock(final):
         check_out_dir(final, overwrite)  # a run that held the lock before us may have written it
-        stage = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.partial-"))
+        held = _SignalsHeld()  # so no interruption falls between mkdtemp and the try
         try:
-            write_provenance(stage, config, seed, command)
-            yield stage
-            install_folder(stage, final, overwrite)
-        except BaseException:
-            shutil.rmtree(stage, ignore_errors=True)
-            raise
+            stage = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.partial-"))
+            try:
+                held.release()
+                write_provenance(stage, config, seed, command)
+                yield stage
+                with signals_held():  # the swap is not interrupted halfway
+                    install_folder(stage, final, overwrite)
+            except BaseException:
+                shutil.rmtree(stage, ignore_errors=True)
+                raise
+        finally:
+            held.release()
