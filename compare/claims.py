@@ -1,93 +1,370 @@
-"""The paper's headline numbers beside ours, computed from whichever experiments ran.
+"""The paper's claims, one registry, tested wherever the runs that test them exist.
 
-Every claim is a relative reduction of the average AoI, 1 − AoI(a) / AoI(b). Ours is computed
-per seed (both methods evaluated on the same seeded episodes: common random numbers) and
-reported as mean ± 95% CI over seeds (one seed: no CI)."""
+A claim is a relative reduction of the average AoI, 1 − AoI(method) / AoI(baseline), made at
+some scenarios (the abstract's at J = 100, Fig. 3b's at I = 20, J = 400), or a reduction of one
+method's AoI between two swarm sizes (Fig. 3a: I = 1 to I = 30), or the convergence of
+MF-HPPO's training. Ours is computed from :class:`Sample`\\ s (one method at one scenario: its
+per-seed mean AoI, every seed evaluated on the same common-random-number episodes) as
+1 − IQM(method) / IQM(baseline) with a stratified-bootstrap 95% CI over both methods' seeds,
+and each claim gets a verdict (:func:`verdict`).
+
+The samples come from ``mfaoi-compare seeds`` folders (:func:`compare.seeds.samples`, one
+scenario per folder) or from ``mfaoi-compare report`` cells (:func:`samples_from_cells`), and
+``mfaoi-compare claims DIR ...`` tests every claim over several seeds folders at once: the
+Fig. 3a drop needs a folder at I = 1 and one at I = 30.
+"""
 
 from __future__ import annotations
 
+import csv
+import io
 import math
-from collections.abc import Callable
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from compare.figures import CellResult
-from rl.evaluate import mean_ci95
+from compare.stats import Interval, iqm, iqm_interval, stratified_bootstrap
 
-# (claim, paper value, experiment, method a, method b, which cells)
-Claim = tuple[str, float, str, str, str, Callable[[CellResult], bool]]
-
-
-def _at(key: str, value) -> Callable[[CellResult], bool]:
-    return lambda r: r.settings.get(key) == value
+# The scenario settings a claim can be made at (resolved against the Scenario's defaults).
+SCENARIO_KEYS = ("num_uavs", "num_sensors")
+CONVERGENCE_EPISODES = 200  # "converges within 200 iterations" (read as training episodes)
 
 
-def _any(r: CellResult) -> bool:
-    return True
+@dataclass(frozen=True)
+class Sample:
+    """One method at one scenario: per-seed mean AoI (seconds, lower is better)."""
+
+    source: str  # the seeds folder or the report experiment it came from
+    scenario: tuple[tuple[str, Any], ...]  # (key, value) for SCENARIO_KEYS
+    method: str
+    scores: np.ndarray  # (runs,) per-seed mean AoI
+    episodes: int  # training episodes (0: does not learn)
+    curves: tuple[tuple[tuple[float, float], ...], ...] = ()  # per seed: (episode, AoI)
+
+    def at(self, where: Mapping[str, Any]) -> bool:
+        """Whether this sample's scenario has every setting of ``where``."""
+        mine = dict(self.scenario)
+        return all(mine.get(k) == v for k, v in where.items())
+
+    @property
+    def where(self) -> str:
+        """``I = 20, J = 100``."""
+        d = dict(self.scenario)
+        return f"I = {d.get('num_uavs')}, J = {d.get('num_sensors')}"
 
 
-CLAIMS: list[Claim] = [
-    ("MF-HPPO below MADQN, up to (abstract)", 0.45, "fig3a_uavs", "mfhppo", "madqn", _any),
-    ("MF-HPPO below random (RSTD), up to (abstract)", 0.57, "fig3a_uavs", "mfhppo", "rstd",
-     _any),
-    ("J = 400, I = 20: MF-HPPO below RSTD (Fig. 3b)", 0.38, "fig3b_sensors", "mfhppo", "rstd",
-     _at("num_sensors", 400)),
-    ("J = 400, I = 20: MF-HPPO below NAMAS (Fig. 3b)", 0.33, "fig3b_sensors", "mfhppo",
-     "namas", _at("num_sensors", 400)),
-    ("J = 400, I = 20: MF-HPPO below MADQN (Fig. 3b)", 0.17, "fig3b_sensors", "mfhppo",
-     "madqn", _at("num_sensors", 400)),
-]
+@dataclass(frozen=True)
+class Claim:
+    """"``method``'s AoI is ``paper`` below ``baseline``'s" at the scenarios ``at`` selects;
+    ``paper`` None: a row the paper lacks (our addition)."""
+
+    text: str
+    paper: float | None
+    method: str
+    baseline: str
+    at: tuple[tuple[str, Any], ...] = ()
 
 
-def reductions(rows: list[CellResult], a: str, b: str, where: Callable[[CellResult], bool]
-               ) -> dict[tuple, list[float]]:
-    """1 − AoI(a)/AoI(b) per grid point, one value per seed both methods finished."""
-    def key(r: CellResult) -> tuple:
-        return tuple(sorted(r.settings.items()))
+@dataclass(frozen=True)
+class SwarmDrop:
+    """"``method``'s AoI drops by ``paper`` from I = ``start`` to I = ``end``" (Fig. 3a)."""
 
-    base = {(key(r), r.seed): r.summary["avg_aoi_mean"] for r in rows
-            if r.method == b and where(r)}
-    out: dict[tuple, list[float]] = {}
+    text: str
+    paper: float
+    method: str
+    start: int = 1
+    end: int = 30
+    at: tuple[tuple[str, Any], ...] = (("num_sensors", 100),)
+
+
+_J100 = (("num_sensors", 100),)
+_FIG3B = (("num_uavs", 20), ("num_sensors", 400))
+CLAIMS: tuple[Claim, ...] = (
+    Claim("MF-HPPO below MADQN (abstract: up to)", 0.45, "mfhppo", "madqn", _J100),
+    Claim("MF-HPPO below random, RSTD (abstract: up to)", 0.57, "mfhppo", "rstd", _J100),
+    Claim("MF-HPPO below RSTD (Fig. 3b)", 0.38, "mfhppo", "rstd", _FIG3B),
+    Claim("MF-HPPO below NAMAS (Fig. 3b)", 0.33, "mfhppo", "namas", _FIG3B),
+    Claim("MF-HPPO below MADQN (Fig. 3b)", 0.17, "mfhppo", "madqn", _FIG3B),
+    Claim("MF-HPPO below NAMAS", None, "mfhppo", "namas", _J100),
+    Claim("MF-HPPO below circular max-weight", None, "mfhppo", "circular"),
+    Claim("MF-HPPO below greedy max-weight", None, "mfhppo", "greedy"),
+    Claim("MF-HPPO below the MFG controller", None, "mfhppo", "mfg"),
+    Claim("discrete variant: ours below BenchMARL MAPPO", None, "mfhppo-hover", "mappo"),
+    Claim("discrete variant: ours below BenchMARL IPPO", None, "mfhppo-hover", "ippo"),
+    Claim("discrete variant: ours below BenchMARL MAPPO, sampled", None, "mfhppo-hover",
+          "mappo-sampled"),
+    Claim("discrete variant: ours below BenchMARL IPPO, sampled", None, "mfhppo-hover",
+          "ippo-sampled"),
+    Claim("discrete variant: ours below greedy (hovering)", None, "mfhppo-hover",
+          "greedy-hover"),
+)
+DROPS: tuple[SwarmDrop, ...] = (
+    SwarmDrop("AoI drop from I = 1 to I = 30, MF-HPPO (Fig. 3a)", 0.61, "mfhppo"),
+    SwarmDrop("AoI drop from I = 1 to I = 30, MADQN (Fig. 3a)", 0.37, "madqn"),
+)
+
+
+# --------------------------------------------------------------------------------------------
+# Statistics and verdicts
+def reduction_interval(a: np.ndarray, b: np.ndarray, seed: int = 0) -> Interval:
+    """1 − IQM(a)/IQM(b) over seeds, stratified bootstrap 95% CI (both resampled)."""
+    def statistic(x: np.ndarray, y: np.ndarray) -> float:
+        return 1.0 - iqm(x) / iqm(y)
+
+    x, y = np.ravel(a), np.ravel(b)
+    low, high = stratified_bootstrap(statistic, [x, y], seed)
+    return Interval(statistic(x, y), low, high)
+
+
+def verdict(ci: Interval, paper: float | None, runs: int) -> str:
+    """reproduced: the CI holds the paper's value; exceeded: the CI lies above it (the gap is
+    larger than claimed); refuted: below it. Our rows: whether the gap is significant. A
+    learner with one training seed has no CI over seeds, so no verdict."""
+    if runs < 2:
+        return "no CI (one training seed)"
+    if paper is None:
+        if ci.low > 0:
+            return "lower AoI (significant)"
+        return "higher AoI (significant)" if ci.high < 0 else "level (CI holds 0)"
+    if ci.low <= paper <= ci.high:
+        return "reproduced"
+    return "exceeded" if ci.low > paper else "refuted"
+
+
+def convergence_episode(curve: Sequence[Sequence[float]], tolerance: float = 0.05) -> float:
+    """First training episode after which the (10-iteration moving average) training AoI stays
+    within ``tolerance`` of its final level (the mean of the last 10% of iterations)."""
+    if len(curve) < 10:
+        return math.nan
+    ep = np.array([c[0] for c in curve], dtype=float)
+    aoi = np.array([c[1] for c in curve], dtype=float)
+    smooth = np.convolve(aoi, np.ones(10) / 10, mode="valid")
+    ep = ep[9:]
+    final = aoi[-max(1, len(aoi) // 10):].mean()
+    outside = np.nonzero(np.abs(smooth - final) > tolerance * final)[0]
+    return float(ep[0] if len(outside) == 0 else ep[min(outside[-1] + 1, len(ep) - 1)])
+
+
+# --------------------------------------------------------------------------------------------
+# Rows
+@dataclass(frozen=True)
+class Row:
+    """One tested claim."""
+
+    claim: str
+    where: str
+    paper: float | None
+    ours: Interval | None  # None: not testable with these samples
+    runs: str  # "5 / 5"
+    episodes: str  # "400 / 100"
+    verdict: str
+    source: str
+
+    def cells(self) -> list[str]:
+        """The Markdown table's cells."""
+        paper = "—" if self.paper is None else f"{100 * self.paper:.0f}%"
+        if self.ours is None:
+            ours = "not run"
+        elif self.claim.startswith("MF-HPPO converges"):
+            ours = f"IQM {self.ours.value:.0f} [{self.ours.low:.0f}, {self.ours.high:.0f}]"
+        else:
+            o = self.ours
+            ours = f"{100 * o.value:.1f}% [{100 * o.low:.1f}, {100 * o.high:.1f}]"
+        return [self.claim, self.where, paper, ours, self.runs, self.episodes, self.verdict,
+                self.source]
+
+
+def _pairs(samples: Sequence[Sample], method: str, baseline: str, where: Mapping[str, Any]
+           ) -> list[tuple[Sample, Sample]]:
+    """(method, baseline) samples from the same source at a scenario ``where`` selects."""
+    found = []
+    for a in samples:
+        if a.method != method or not a.at(where):
+            continue
+        for b in samples:
+            if b.method == baseline and b.source == a.source and b.scenario == a.scenario:
+                found.append((a, b))
+    return found
+
+
+def claim_rows(samples: Sequence[Sample], untested: bool = True) -> list[Row]:
+    """Every claim the samples can test (one row per scenario and source it is tested at);
+    with ``untested``, a ``not run`` row for each of the paper's claims they cannot test."""
+    rows: list[Row] = []
+    for c in CLAIMS:
+        pairs = _pairs(samples, c.method, c.baseline, dict(c.at))
+        for a, b in pairs:
+            ci = reduction_interval(a.scores, b.scores)
+            rows.append(Row(f"{c.text} (`{c.method}` vs `{c.baseline}`)", a.where, c.paper, ci,
+                            f"{len(a.scores)} / {len(b.scores)}",
+                            f"{a.episodes} / {b.episodes}",
+                            verdict(ci, c.paper, len(a.scores)), a.source))
+        if not pairs and untested and c.paper is not None:
+            rows.append(_untested(c.text, c.at, c.paper))
+    for d in DROPS:
+        rows += _drop_rows(samples, d, untested)
+    rows += _convergence_rows(samples)
+    return rows
+
+
+def _untested(text: str, at: Iterable[tuple[str, Any]], paper: float) -> Row:
+    where = ", ".join(f"{k} = {v}" for k, v in at) or "any"
+    return Row(text, where, paper, None, "", "", "not testable: no runs at this scenario", "")
+
+
+def _drop_rows(samples: Sequence[Sample], d: SwarmDrop, untested: bool) -> list[Row]:
+    """1 − IQM(AoI at I = end) / IQM(AoI at I = start), over the two scenarios' seeds."""
+    at = dict(d.at)
+    starts = [s for s in samples if s.method == d.method and s.at({**at, "num_uavs": d.start})]
+    ends = [s for s in samples if s.method == d.method and s.at({**at, "num_uavs": d.end})]
+    rows = []
+    for a in ends:
+        for b in starts:
+            ci = reduction_interval(a.scores, b.scores)
+            rows.append(Row(f"{d.text} (`{d.method}`)", f"I = {d.start} → {d.end}, J ="
+                            f" {at.get('num_sensors')}", d.paper, ci,
+                            f"{len(a.scores)} / {len(b.scores)}",
+                            f"{a.episodes} / {b.episodes}",
+                            verdict(ci, d.paper, min(len(a.scores), len(b.scores))),
+                            a.source if a.source == b.source else f"{b.source} → {a.source}"))
+    if not rows and untested:
+        rows.append(_untested(d.text, (("num_uavs", f"{d.start} and {d.end}"), *d.at), d.paper))
+    return rows
+
+
+def _convergence_rows(samples: Sequence[Sample]) -> list[Row]:
+    """MF-HPPO's episode of convergence (IQM over seeds) against the paper's 200."""
+    rows = []
+    for s in samples:
+        if s.method != "mfhppo" or not s.curves:
+            continue
+        conv = np.array([convergence_episode(c) for c in s.curves])
+        if not np.isfinite(conv).all():
+            continue
+        ci = iqm_interval(conv)
+        holds = ("reproduced" if ci.high <= CONVERGENCE_EPISODES else
+                 "refuted" if ci.low > CONVERGENCE_EPISODES else "undecided (CI holds 200)")
+        if len(conv) < 2:
+            holds = "no CI (one training seed)"
+        rows.append(Row(f"MF-HPPO converges within {CONVERGENCE_EPISODES} iterations (Fig. 4;"
+                        " read as training episodes: the episode after which the training AoI"
+                        f" stays within 5% of its final level, in a {s.episodes}-episode run)",
+                        s.where, None, ci, str(len(conv)), str(s.episodes), holds, s.source))
+    return rows
+
+
+# --------------------------------------------------------------------------------------------
+# Pages
+HEADER = ("claim", "scenario", "paper", "ours [95% CI]", "seeds", "training episodes",
+          "verdict", "runs")
+EXPLAIN = ("Each claim is a relative reduction 1 − IQM(method) / IQM(baseline) of the"
+           " per-seed mean AoI, with a stratified-bootstrap 95% CI over both methods' seeds"
+           " (seeds and training episodes: method / baseline). Verdict: *reproduced* when the CI"
+           " holds the paper's value, *exceeded* when it lies above it (a larger gap than"
+           " claimed), *refuted* when it lies below; for the rows the paper lacks, whether the"
+           " CI excludes 0. A verdict between methods trained for different budgets compares"
+           " budgets as well as methods, and none is given for a learner with one seed.")
+
+
+def claims_markdown(rows: Sequence[Row], heading: str = "## The paper's claims over seeds",
+                    sources: bool = True) -> str:
+    """The claims table (``sources``: with the column naming the runs each row comes from)."""
+    keep = len(HEADER) if sources else len(HEADER) - 1
+    lines = [heading, "", EXPLAIN, "", "| " + " | ".join(HEADER[:keep]) + " |",
+             "|" + "---|" * keep]
+    lines += ["| " + " | ".join(r.cells()[:keep]) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def claims_csv(rows: Sequence[Row]) -> str:
+    """The rows as CSV (reductions as fractions; empty where not tested)."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(("claim", "scenario", "paper", "ours", "low", "high", "seeds",
+                "training_episodes", "verdict", "runs"))
     for r in rows:
-        if r.method == a and where(r) and (key(r), r.seed) in base:
-            out.setdefault(key(r), []).append(1.0 - r.summary["avg_aoi_mean"] /
-                                              base[(key(r), r.seed)])
+        o = r.ours
+        w.writerow((r.claim, r.where, "" if r.paper is None else r.paper,
+                    *(("", "", "") if o is None else (f"{o.value:.6g}", f"{o.low:.6g}",
+                                                      f"{o.high:.6g}")),
+                    r.runs, r.episodes, r.verdict, r.source))
+    return buf.getvalue()
+
+
+def samples_from_cells(results: Mapping[str, tuple[object, list[Any]]]) -> list[Sample]:
+    """Samples from ``mfaoi-compare report`` cells (:class:`compare.figures.CellResult`), one
+    per experiment, scenario and method (settings the cells do not set take the Scenario's
+    defaults; cells of other settings, e.g. a clip value, are kept apart by the source)."""
+    from mfg.system.scenario import Scenario
+    from rl.methods import LEARNERS
+
+    default = Scenario()
+    groups: dict[tuple, list[Any]] = {}
+    for name, (exp, cells) in results.items():
+        episodes = getattr(getattr(exp, "budget", None), "train_episodes", 0)
+        for r in cells:
+            scen = tuple((k, r.settings.get(k, getattr(default, k))) for k in SCENARIO_KEYS)
+            other = tuple(sorted((k, str(v)) for k, v in r.settings.items()
+                                 if k not in SCENARIO_KEYS))
+            groups.setdefault((name, other, scen, r.method, episodes), []).append(r)
+    out = []
+    for (name, other, scen, method, episodes), cells in groups.items():
+        extra = ", ".join(f"{k}={v}" for k, v in other if k != "layout")
+        out.append(Sample(name + (f" ({extra})" if extra else ""), scen, method,
+                          np.array([c.summary["avg_aoi_mean"] for c in cells], dtype=float),
+                          episodes if method in LEARNERS else 0))
     return out
 
 
-def _pct(values: list[float]) -> str:
-    m, h = mean_ci95(np.array(values))
-    return f"{100 * m:.0f}%" + ("" if not math.isfinite(h) else f" ± {100 * h:.0f}%")
+# --------------------------------------------------------------------------------------------
+# ``mfaoi-compare claims``
+def add_claims_parser(sub) -> None:
+    """Add ``mfaoi-compare claims`` to the subcommands."""
+    p = sub.add_parser("claims", help="every claim of the paper tested over the runs of one or"
+                       " more seeds folders, with a verdict and a CI each")
+    p.add_argument("folders", nargs="+", metavar="DIR",
+                   help="folders written by mfaoi-compare seeds (read only)")
+    p.add_argument("--docs", metavar="DIR", help="also write DIR/claims.md and DIR/claims.csv")
 
 
-def _drop_with_swarm_size(rows: list[CellResult], method: str) -> str:
-    """MF-HPPO's (or MADQN's) AoI reduction from I = 1 to I = 30 (Fig. 3a: 61% and 37%)."""
-    one = {r.seed: r.summary["avg_aoi_mean"] for r in rows
-           if r.method == method and r.settings.get("num_uavs") == 1}
-    many = {r.seed: r.summary["avg_aoi_mean"] for r in rows
-            if r.method == method and r.settings.get("num_uavs") == 30}
-    vals = [1.0 - many[s] / one[s] for s in one if s in many]
-    return _pct(vals) if vals else "not run"
+def _source_line(table) -> str:
+    """``- `DIR`: title (settings); `method` episodes × seeds, ...`` for one seeds folder."""
+    plan = table.plan
+    settings = ", ".join(f"{k} = {v}" for k, v in plan.settings)
+    budgets = ", ".join(f"`{m}` {plan.episodes_for(m)} × {len(table.results[m])}"
+                        for m in plan.methods if m in table.results)
+    return f"- `{table.out}`: {plan.title} ({settings}); {budgets}"
 
 
-def claims_table(results: dict[str, tuple[object, list[CellResult]]]) -> str:
-    """The index page's Markdown table: each headline claim of the paper beside our reduction
-    (mean ± 95% CI over seeds), or ``not run``."""
-    lines = ["| claim | paper | ours (mean ± 95% CI over seeds) |", "|---|---|---|"]
-    for text, paper, exp, a, b, where in CLAIMS:
-        rows = results.get(exp, (None, []))[1]
-        red = reductions(rows, a, b, where)
-        if not red:
-            ours = "not run"
-        else:
-            best = max(red.items(), key=lambda kv: np.mean(kv[1]))
-            where_txt = ", ".join(f"{k}={v}" for k, v in best[0] if k in ("num_uavs",
-                                                                          "num_sensors"))
-            ours = _pct(best[1]) + (f" (at {where_txt})" if where_txt else "")
-        lines.append(f"| {text} | {100 * paper:.0f}% | {ours} |")
-    rows = results.get("fig3a_uavs", (None, []))[1]
-    lines.append("| AoI reduction from I = 1 to I = 30, MF-HPPO (Fig. 3a) | 61% | "
-                 f"{_drop_with_swarm_size(rows, 'mfhppo')} |")
-    lines.append("| AoI reduction from I = 1 to I = 30, MADQN (Fig. 3a) | 37% | "
-                 f"{_drop_with_swarm_size(rows, 'madqn')} |")
-    return "\n".join(lines) + "\n"
+def cmd_claims(args) -> int:
+    """``mfaoi-compare claims``: read the folders, test the claims, print (and write) them."""
+    from compare.seeds import environment_line, read_table, run_seconds, samples
+
+    tables = [read_table(Path(f)) for f in args.folders]  # every folder checked first
+    found = [s for t in tables for s in samples(t)]
+    rows = claim_rows(found)
+    command = " ".join(["mfaoi-compare claims", *args.folders]
+                       + (["--docs", args.docs] if args.docs else []))
+    train_s = sum(run_seconds(t.out, m, r) for t in tables for m, runs in t.results.items()
+                  for r in runs.values())
+    source_lines = [_source_line(t) for t in tables]
+    text = ("# The paper's claims, tested over seeds\n\n"
+            f"Made by `{command}` from the folders of `mfaoi-compare seeds` below (training"
+            " episodes × training seeds per method; each folder's own page names the command"
+            " that ran it). The paper trains for 3000 episodes.\n\n" + "\n".join(source_lines)
+            + f"\n\nMachine: {environment_line()}. Training took {train_s / 60:.1f} min of"
+            " wall time in all, summed over the runs.\n\n"
+            + claims_markdown(rows, heading="## Claims"))
+    print(text)
+    if args.docs:
+        docs = Path(args.docs)
+        docs.mkdir(parents=True, exist_ok=True)
+        from mfg.runs.results import write_text
+        write_text(docs / "claims.md", text)
+        write_text(docs / "claims.csv", claims_csv(rows))
+        print(f"wrote {docs / 'claims.md'}, {docs / 'claims.csv'}")
+    return 0
+

@@ -10,6 +10,8 @@ Subcommands:
 - ``seeds PLAN.toml --out DIR``: every method of a plan over training seeds, evaluated on the
   same common-random-number episodes: IQM and bootstrap CIs, probability of improvement, paired
   CIs, a marl-eval JSON (see compare.seeds).
+- ``claims DIR [DIR ...]``: every claim of the paper tested over the runs of seeds folders,
+  with a verdict and a CI each (see compare.claims).
 - ``density --solution DIR --policy NAME``: bin the UAV positions of a policy run in the
   simulator on the PDE's grid and compare them with m(x, t): L1 and Wasserstein-1 over time,
   heat maps side by side, a one-line verdict.
@@ -90,6 +92,9 @@ def build_parser() -> Parser:
 
     add_report_parser(sub)
     add_seeds_parser(sub)
+    from compare.claims import add_claims_parser
+
+    add_claims_parser(sub)
     from compare.certify_run import add_certify_parser
 
     add_certify_parser(sub)
@@ -230,6 +235,10 @@ def _main(argv: Sequence[str] | None) -> int:
         from compare.seeds import cmd_seeds
 
         return cmd_seeds(args)
+    if args.command == "claims":
+        from compare.claims import cmd_claims
+
+        return cmd_claims(args)
     if args.command == "certify":
         from compare.certify_run import cmd_certify
 

@@ -258,7 +258,7 @@ def other_pages(out: Path, report_pages: set[str]) -> list[tuple[str, str]]:
 def index_page(results: dict, command: str, out: Path | None = None) -> str:
     """The index: a link per report, the learners' budgets, where the code and machine came from,
     and the paper's claims beside ours."""
-    from compare.claims import claims_table
+    from compare.claims import claim_rows, claims_markdown, samples_from_cells
 
     lines = [f"- [{exp.title}]({name}.md)" for name, (exp, _) in sorted(results.items())]
     trained = sorted({exp.budget.train_episodes for exp, rows in results.values()
@@ -280,5 +280,6 @@ def index_page(results: dict, command: str, out: Path | None = None) -> str:
             " last written by\n\n    " + command + "\n\nfrom commit "
             + f"{source_revision()} on {platform.machine()} ({os.cpu_count()} CPUs), Python"
             f" {versions['python']}, torch {versions['torch']}, numpy {versions['numpy']}.\n\n"
-            + "\n".join(lines) + "\n\n## The paper's claims\n\n" + claims_table(results)
-            + "\n")
+            + "\n".join(lines) + "\n\n"
+            + claims_markdown(claim_rows(samples_from_cells(results)),
+                              heading="## The paper's claims in these runs") + "\n")

@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import csv
 import io
-import math
 import os
 import platform
 import subprocess
@@ -52,14 +51,12 @@ from typing import Any
 import numpy as np
 import torch
 
+from compare.claims import Sample, claim_rows, claims_markdown
 from compare.marl_eval import write_marl_eval
 from compare.stats import (
-    Interval,
-    iqm,
     iqm_interval,
     mean_interval,
     probability_of_improvement,
-    stratified_bootstrap,
 )
 from mfg.runs.config import UserInputError, dumps_toml, flatten, from_mapping, read_toml
 from mfg.runs.results import (
@@ -415,29 +412,6 @@ class Table:
         return np.array([r["avg_aoi"] for _, r in sorted(self.results[method].items())])
 
 
-def reduction_interval(a: np.ndarray, b: np.ndarray, seed: int = 0) -> Interval:
-    """1 − IQM(a)/IQM(b) over seeds, stratified bootstrap 95% CI (both resampled)."""
-    def statistic(x: np.ndarray, y: np.ndarray) -> float:
-        return 1.0 - iqm(x) / iqm(y)
-
-    low, high = stratified_bootstrap(statistic, [a.ravel(), b.ravel()], seed)
-    return Interval(statistic(a.ravel(), b.ravel()), low, high)
-
-
-def convergence_episode(curve: Sequence[Sequence[float]], tolerance: float = 0.05) -> float:
-    """First training episode after which the (10-iteration moving average) training AoI stays
-    within ``tolerance`` of its final level (the mean of the last 10% of iterations)."""
-    if len(curve) < 10:
-        return math.nan
-    ep = np.array([c[0] for c in curve], dtype=float)
-    aoi = np.array([c[1] for c in curve], dtype=float)
-    smooth = np.convolve(aoi, np.ones(10) / 10, mode="valid")
-    ep = ep[9:]
-    final = aoi[-max(1, len(aoi) // 10):].mean()
-    outside = np.nonzero(np.abs(smooth - final) > tolerance * final)[0]
-    return float(ep[0] if len(outside) == 0 else ep[min(outside[-1] + 1, len(ep) - 1)])
-
-
 def _csv(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -445,6 +419,35 @@ def _csv(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
     for r in rows:
         w.writerow([f"{v:.6g}" if isinstance(v, float) else v for v in r])
     return buf.getvalue()
+
+
+def samples(table: Table) -> list[Sample]:
+    """The plan's finished methods as claim samples (:mod:`compare.claims`), one scenario."""
+    scenario = table.plan.scenario(table.plan.eval_seed)
+    where = tuple((k, getattr(scenario, k)) for k in ("num_uavs", "num_sensors"))
+    return [Sample(str(table.out), where, m, table.scores(m)[:, 0], table.plan.episodes_for(m),
+                   tuple(tuple((float(e), float(a)) for e, a in r["curve"])
+                         for _, r in sorted(table.results[m].items()) if r["curve"]))
+            for m in table.plan.methods if m in table.results]
+
+
+def read_table(out: Path) -> Table:
+    """The finished runs of a seeds folder, read back (nothing runs); a folder that is not a
+    seeds folder, or holds no finished run, is one line, exit 2."""
+    if not (out / "plan.toml").is_file():
+        raise UserInputError(f"{str(out)!r} is not a folder of mfaoi-compare seeds (no"
+                             " plan.toml)")
+    plan = load_plan(out / "plan.toml")
+    table = Table(plan, out)
+    for name in plan.methods:
+        for seed in plan.seeds_for(name):
+            cell = out / CELLS / f"{name}__episodes={plan.episodes_for(name)}__seed={seed}"
+            if (cell / RESULT).is_file():
+                table.results.setdefault(name, {})[seed] = read_json(
+                    cell / RESULT, "run result", ("avg_aoi", "avg_aoi_mean", "curve"))
+    if not table.results:
+        raise UserInputError(f"{str(out)!r} holds no finished run of its plan")
+    return table
 
 
 # The references each method is compared with: on the full task, and on the discrete variant.
@@ -500,7 +503,7 @@ def write_aggregate(table: Table, out: Path) -> str:
     else:  # an earlier run's figure would show methods this report does not hold
         (out / "training_curves.png").unlink(missing_ok=True)
     return (report_markdown(table, iqm_rows, poi_rows, paired_rows) + "\n"
-            + claims_markdown(table))
+            + claims_markdown(claim_rows(samples(table)), sources=False))
 
 
 def plot_curves(path: Path, table: Table) -> None:
@@ -565,93 +568,6 @@ def report_markdown(table: Table, iqm_rows, poi_rows, paired_rows) -> str:
         for m, r, p, lo, hi in poi_rows:
             d, h = paired[(m, r)]
             lines.append(f"| `{m}` | `{r}` | {p:.2f} [{lo:.2f}, {hi:.2f}] | {d:+.3f} ± {h:.3f} |")
-    return "\n".join(lines) + "\n"
-
-
-@dataclass(frozen=True)
-class Claim:
-    """A paper's claim "method is ``paper`` below baseline" (a relative AoI reduction)."""
-
-    text: str
-    paper: float | None  # None: a row the paper lacks (our addition)
-    method: str
-    baseline: str
-
-
-CLAIMS: tuple[Claim, ...] = (
-    Claim("MF-HPPO below MADQN (abstract)", 0.45, "mfhppo", "madqn"),
-    Claim("MF-HPPO below random, RSTD (abstract)", 0.57, "mfhppo", "rstd"),
-    Claim("MF-HPPO below NAMAS", None, "mfhppo", "namas"),
-    Claim("MF-HPPO below circular max-weight", None, "mfhppo", "circular"),
-    Claim("MF-HPPO below greedy max-weight", None, "mfhppo", "greedy"),
-    Claim("MF-HPPO below the MFG controller", None, "mfhppo", "mfg"),
-    Claim("discrete variant: ours below BenchMARL MAPPO", None, "mfhppo-hover", "mappo"),
-    Claim("discrete variant: ours below BenchMARL IPPO", None, "mfhppo-hover", "ippo"),
-    Claim("discrete variant: ours below BenchMARL MAPPO, sampled", None, "mfhppo-hover",
-          "mappo-sampled"),
-    Claim("discrete variant: ours below BenchMARL IPPO, sampled", None, "mfhppo-hover",
-          "ippo-sampled"),
-    Claim("discrete variant: ours below greedy (hovering)", None, "mfhppo-hover",
-          "greedy-hover"),
-)
-# What one scenario cannot test: the claims that need another grid (the command is given).
-NOT_TESTABLE = (
-    ("61% AoI drop from I = 1 to I = 30 UAVs, MF-HPPO (Fig. 3a); 37% for MADQN",
-     "needs the I grid: mfaoi-sweep experiments/fig3a_uavs.toml"),
-    ("J = 400, I = 20: MF-HPPO 38% / 33% / 17% below RSTD / NAMAS / MADQN (Fig. 3b)",
-     "needs J = 400: mfaoi-sweep experiments/fig3b_sensors.toml"),
-)
-CONVERGENCE_CLAIM = 200  # "converges within 200 iterations" (read as training episodes)
-
-
-def verdict(ci: Interval, paper: float | None) -> str:
-    """reproduced: the CI holds the paper's value; exceeded: the CI lies above it (the gap is
-    larger than claimed); refuted: below it. Our rows: whether the gap is significant."""
-    if paper is None:
-        if ci.low > 0:
-            return "lower AoI (significant)"
-        return "higher AoI (significant)" if ci.high < 0 else "level (CI holds 0)"
-    if ci.low <= paper <= ci.high:
-        return "reproduced"
-    return "exceeded" if ci.low > paper else "refuted"
-
-
-def claims_markdown(table: Table) -> str:
-    """The paper's claims table, with a verdict and a CI for each testable one."""
-    plan = table.plan
-    lines = ["## The paper's claims over seeds", "",
-             "Each claim is a relative reduction 1 − IQM(method) / IQM(baseline) of the"
-             " per-seed mean AoI, with a stratified-bootstrap 95% CI over both methods' seeds."
-             " Verdict: *reproduced* when the CI holds the paper's value, *exceeded* when it"
-             " lies above it (a larger gap than claimed), *refuted* when it lies below;"
-             " for the rows the paper lacks, whether the CI excludes 0. A verdict between"
-             " methods trained for different budgets compares budgets as well as methods.", "",
-             "| claim | paper | ours [95% CI] | seeds | training episodes | verdict |",
-             "|---|---|---|---|---|---|"]
-    for c in CLAIMS:
-        if c.method not in table.results or c.baseline not in table.results:
-            continue
-        a, b = table.scores(c.method), table.scores(c.baseline)
-        ci = reduction_interval(a, b)
-        paper = "—" if c.paper is None else f"{100 * c.paper:.0f}%"
-        lines.append(f"| {c.text} (`{c.method}` vs `{c.baseline}`) | {paper} |"
-                     f" {100 * ci.value:.1f}% [{100 * ci.low:.1f}, {100 * ci.high:.1f}] |"
-                     f" {len(a)} / {len(b)} | {plan.episodes_for(c.method)} /"
-                     f" {plan.episodes_for(c.baseline)} | {verdict(ci, c.paper)} |")
-    curves = [r["curve"] for r in table.results.get("mfhppo", {}).values() if r["curve"]]
-    conv = np.array([convergence_episode(c) for c in curves])
-    if len(conv) and np.isfinite(conv).all():
-        ci = iqm_interval(conv)
-        budget = plan.episodes_for("mfhppo")
-        holds = ("reproduced" if ci.high <= CONVERGENCE_CLAIM else
-                 "refuted" if ci.low > CONVERGENCE_CLAIM else "undecided (CI holds 200)")
-        lines.append(f"| MF-HPPO converges within {CONVERGENCE_CLAIM} iterations (Fig. 4;"
-                     f" read as training episodes; episode after which the training AoI stays"
-                     f" within 5% of its final level, within a {budget}-episode run) | 200 |"
-                     f" IQM {ci.value:.0f} [{ci.low:.0f}, {ci.high:.0f}] episodes | {len(conv)}"
-                     f" | {budget} | {holds} |")
-    for text, why in NOT_TESTABLE:
-        lines.append(f"| {text} | | not run: {why} | | | not testable in this plan |")
     return "\n".join(lines) + "\n"
 
 

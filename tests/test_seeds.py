@@ -11,9 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from compare.claims import convergence_episode
 from compare.cli import main
 from compare.marl_eval import check_marl_eval
-from compare.seeds import METHODS, convergence_episode, evaluate_run, load_plan
+from compare.seeds import METHODS, evaluate_run, load_plan
 from mfg.runs.config import UserInputError
 from mfg.system.scenario import Scenario
 from rl.evaluate import evaluate
@@ -66,10 +67,14 @@ def test_tiny_run_writes_the_iqm_table(tiny_run):
     assert float(by["greedy"]["iqm_low"]) == float(by["greedy"]["iqm_high"])
     report = (out / "report.md").read_text(encoding="utf-8")
     assert "| MF-HPPO (default) (`mfhppo`) | 2 | 16 |" in report
+    # the paper's claims are made at J = 100 or 400: not testable at J = 6; ours hold anywhere
     claim = next(line for line in report.splitlines()
-                 if line.startswith("| MF-HPPO below random, RSTD (abstract)"))
-    assert claim.split("|")[6].strip() in ("reproduced", "exceeded", "refuted")
-    assert "not testable in this plan" in report
+                 if line.startswith("| MF-HPPO below greedy max-weight"))
+    cells = [c.strip() for c in claim.split("|")]
+    assert cells[2] == "I = 3, J = 6" and cells[5] == "2 / 2" and cells[6] == "16 / 0"
+    assert cells[7] in ("lower AoI (significant)", "higher AoI (significant)",
+                        "level (CI holds 0)")
+    assert "| MF-HPPO below MADQN (abstract: up to) | num_sensors = 100 | 45% | not run |" in report
     assert (out / "training_curves.png").stat().st_size > 0
     curves = read_csv(out / "curves.csv")
     assert {r["method"] for r in curves} == {"mfhppo"}
@@ -112,6 +117,26 @@ def test_rerun_resumes_without_retraining_and_publishes(tiny_run, tmp_path, caps
     assert "Made by `mfaoi-compare seeds" in page and "Budget (training episodes" in page
     check_marl_eval(json.loads((docs / "seeds_tiny_marl_eval.json").read_text("utf-8")))
     assert not (docs / "cells").exists()
+
+
+def test_claims_command_reads_seeds_folders(tiny_run, tmp_path, capsys):
+    _, tiny_seeds_folder = tiny_run
+    docs = tmp_path / "docs"
+    assert main(["claims", str(tiny_seeds_folder), "--docs", str(docs)]) == 0
+    page = (docs / "claims.md").read_text(encoding="utf-8")
+    assert "# The paper's claims, tested over seeds" in page
+    assert "| MF-HPPO below greedy max-weight (`mfhppo` vs `greedy`) | I = 3, J = 6 |" in page
+    assert f"`{tiny_seeds_folder}`: tiny multi-seed check" in page
+    table_lines = [line for line in page.splitlines() if line.startswith("| ")]
+    assert len((docs / "claims.csv").read_text(encoding="utf-8").splitlines()) == len(table_lines)
+
+
+def test_claims_command_refuses_a_folder_it_did_not_write(tmp_path, capsys):
+    docs = tmp_path / "docs"
+    assert main(["claims", str(tmp_path), "--docs", str(docs)]) == 2
+    err = capsys.readouterr().err
+    assert "not a folder of mfaoi-compare seeds" in err and err.count("\n") == 1
+    assert not docs.exists()
 
 
 def test_every_run_sees_the_same_episodes():

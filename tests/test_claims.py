@@ -1,0 +1,71 @@
+"""The paper's claims (compare/claims.py): each tested only where its runs exist, the reduction
+and its CI computed over seeds, the verdict read from the CI (``mfaoi-compare claims`` over
+seeds folders is tested in test_seeds.py, on its tiny folder)."""
+
+import numpy as np
+import pytest
+
+from compare.claims import Sample, claim_rows, claims_csv, claims_markdown, verdict
+from compare.stats import Interval, iqm
+
+
+def sample(method, scores, num_uavs=20, num_sensors=100, source="a", episodes=400):
+    return Sample(source, (("num_uavs", num_uavs), ("num_sensors", num_sensors)), method,
+                  np.asarray(scores, dtype=float), episodes if method in ("mfhppo", "madqn")
+                  else 0)
+
+
+def by_claim(rows, start):
+    return [r for r in rows if r.claim.startswith(start)]
+
+
+def test_the_swarm_drop_pairs_two_scenarios_over_their_seeds():
+    one = [10.0, 10.5, 9.5, 10.2, 9.8]
+    thirty = [5.0, 5.2, 4.8, 5.1, 4.9]
+    rows = claim_rows([sample("mfhppo", one, num_uavs=1), sample("mfhppo", thirty, num_uavs=30,
+                                                                 source="b")])
+    (row,) = by_claim(rows, "AoI drop from I = 1 to I = 30, MF-HPPO")
+    assert row.ours.value == pytest.approx(1 - iqm(np.array(thirty)) / iqm(np.array(one)))
+    assert row.ours.low < row.ours.value < row.ours.high  # both sides resampled
+    assert row.paper == 0.61 and row.verdict == "refuted"  # about 50%: the CI lies below 61%
+    assert row.source == "a → b" and row.runs == "5 / 5"
+    # MADQN did not run at either size: its drop is listed as not testable
+    (madqn,) = by_claim(rows, "AoI drop from I = 1 to I = 30, MADQN")
+    assert madqn.ours is None and madqn.verdict.startswith("not testable")
+
+
+def test_a_claim_is_tested_only_at_its_scenario():
+    at400 = [sample("mfhppo", [6.0, 6.1, 5.9], num_sensors=400),
+             sample("rstd", [10.0] * 3, num_sensors=400),
+             sample("madqn", [7.0, 7.4, 7.2], num_sensors=400)]
+    rows = claim_rows(at400)
+    (fig3b,) = by_claim(rows, "MF-HPPO below RSTD (Fig. 3b)")
+    assert fig3b.where == "I = 20, J = 400" and fig3b.ours.value == pytest.approx(0.4)
+    assert fig3b.verdict == "exceeded"  # every resample is above 38%... or holds it
+    (abstract,) = by_claim(rows, "MF-HPPO below MADQN (abstract")
+    assert abstract.ours is None  # the abstract's claim is made at J = 100
+    # runs of another folder are never paired with these
+    rows = claim_rows([sample("mfhppo", [6.0, 6.1], num_sensors=400, source="x"),
+                       sample("rstd", [10.0, 10.0], num_sensors=400, source="y")])
+    assert by_claim(rows, "MF-HPPO below RSTD (Fig. 3b)")[0].ours is None
+
+
+@pytest.mark.parametrize("ci, paper, runs, expected", [
+    (Interval(0.5, 0.44, 0.57), 0.45, 5, "reproduced"),
+    (Interval(0.65, 0.64, 0.66), 0.57, 5, "exceeded"),
+    (Interval(0.2, 0.1, 0.3), 0.45, 5, "refuted"),
+    (Interval(0.2, 0.1, 0.3), None, 5, "lower AoI (significant)"),
+    (Interval(-0.2, -0.3, -0.1), None, 5, "higher AoI (significant)"),
+    (Interval(0.0, -0.1, 0.1), None, 5, "level (CI holds 0)"),
+    (Interval(0.5, 0.5, 0.5), 0.45, 1, "no CI (one training seed)"),
+])
+def test_verdicts(ci, paper, runs, expected):
+    assert verdict(ci, paper, runs) == expected
+
+
+def test_pages_hold_every_row():
+    rows = claim_rows([sample("mfhppo", [5.0, 5.2, 4.9]), sample("madqn", [9.0, 9.5, 10.0])])
+    md = claims_markdown(rows)
+    assert md.count("\n| ") == len(rows) + 1  # the header and one line per row
+    csv = claims_csv(rows).splitlines()
+    assert len(csv) == len(rows) + 1 and csv[0].startswith("claim,scenario,paper,ours")
