@@ -156,7 +156,7 @@ class Row:
 
     claim: str
     where: str
-    paper: float | None
+    paper: float | None  # a fraction; the convergence claim's is a number of episodes
     ours: Interval | None  # None: not testable with these samples
     runs: str  # "5 / 5"
     episodes: str  # "400 / 100"
@@ -165,10 +165,12 @@ class Row:
 
     def cells(self) -> list[str]:
         """The Markdown table's cells."""
-        paper = "—" if self.paper is None else f"{100 * self.paper:.0f}%"
+        episodes = self.claim.startswith("MF-HPPO converges")  # a number of episodes
+        paper = ("—" if self.paper is None else f"{self.paper:.0f} episodes" if episodes
+                 else f"{100 * self.paper:.0f}%")
         if self.ours is None:
             ours = "not run"
-        elif self.claim.startswith("MF-HPPO converges"):
+        elif episodes:
             ours = f"IQM {self.ours.value:.0f} [{self.ours.low:.0f}, {self.ours.high:.0f}]"
         else:
             o = self.ours
@@ -211,7 +213,8 @@ def claim_rows(samples: Sequence[Sample], untested: bool = True) -> list[Row]:
 
 
 def _untested(text: str, at: Iterable[tuple[str, Any]], paper: float) -> Row:
-    where = ", ".join(f"{k} = {v}" for k, v in at) or "any"
+    symbols = {"num_uavs": "I", "num_sensors": "J"}
+    where = ", ".join(f"{symbols.get(k, k)} = {v}" for k, v in at) or "any"
     return Row(text, where, paper, None, "", "", "not testable: no runs at this scenario", "")
 
 
@@ -252,7 +255,8 @@ def _convergence_rows(samples: Sequence[Sample]) -> list[Row]:
         rows.append(Row(f"MF-HPPO converges within {CONVERGENCE_EPISODES} iterations (Fig. 4;"
                         " read as training episodes: the episode after which the training AoI"
                         f" stays within 5% of its final level, in a {s.episodes}-episode run)",
-                        s.where, None, ci, str(len(conv)), str(s.episodes), holds, s.source))
+                        s.where, CONVERGENCE_EPISODES, ci, str(len(conv)), str(s.episodes), holds,
+                        s.source))
     return rows
 
 
