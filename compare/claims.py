@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from compare.stats import Interval, iqm, iqm_interval, stratified_bootstrap
+from mfg.runs.config import UserInputError
 
 # The scenario settings a claim can be made at (resolved against the Scenario's defaults).
 SCENARIO_KEYS = ("num_uavs", "num_sensors")
@@ -43,6 +44,7 @@ class Sample:
     scores: np.ndarray  # (runs,) per-seed mean AoI
     episodes: int  # training episodes (0: does not learn)
     curves: tuple[tuple[tuple[float, float], ...], ...] = ()  # per seed: (episode, AoI)
+    context: tuple[tuple[str, str], ...] = ()  # every other setting (layout, clip, ...)
 
     def at(self, where: Mapping[str, Any]) -> bool:
         """Whether this sample's scenario has every setting of ``where``."""
@@ -105,6 +107,16 @@ DROPS: tuple[SwarmDrop, ...] = (
     SwarmDrop("AoI drop from I = 1 to I = 30, MF-HPPO (Fig. 3a)", 0.61, "mfhppo"),
     SwarmDrop("AoI drop from I = 1 to I = 30, MADQN (Fig. 3a)", 0.37, "madqn"),
 )
+
+
+def context(settings: Mapping[str, Any]) -> tuple[tuple[str, str], ...]:
+    """The settings of a run other than :data:`SCENARIO_KEYS` (with the layout resolved), which
+    two samples must share to be compared."""
+    from mfg.system.scenario import Scenario
+
+    rest = {k: str(v) for k, v in settings.items() if k not in SCENARIO_KEYS}
+    rest.setdefault("layout", str(Scenario().layout))
+    return tuple(sorted(rest.items()))
 
 
 # --------------------------------------------------------------------------------------------
@@ -175,21 +187,31 @@ class Row:
         else:
             o = self.ours
             ours = f"{100 * o.value:.1f}% [{100 * o.low:.1f}, {100 * o.high:.1f}]"
-        return [self.claim, self.where, paper, ours, self.runs, self.episodes, self.verdict,
-                self.source]
+        cells = [self.claim, self.where, paper, ours, self.runs, self.episodes, self.verdict,
+                 self.source]
+        return [c.replace("|", "\\|") for c in cells]  # a "|" would split a Markdown cell
 
 
 def _pairs(samples: Sequence[Sample], method: str, baseline: str, where: Mapping[str, Any]
            ) -> list[tuple[Sample, Sample]]:
-    """(method, baseline) samples from the same source at a scenario ``where`` selects."""
+    """(method, baseline) samples from the same source, scenario and other settings, at a
+    scenario ``where`` selects."""
     found = []
     for a in samples:
         if a.method != method or not a.at(where):
             continue
         for b in samples:
-            if b.method == baseline and b.source == a.source and b.scenario == a.scenario:
+            if (b.method == baseline and b.source == a.source and b.scenario == a.scenario
+                    and b.context == a.context):
                 found.append((a, b))
     return found
+
+
+def _learning_runs(a: Sample, b: Sample) -> int:
+    """The fewest training seeds of the two, counting only a method that learns (a controller
+    that does not learn differs between runs only by its own randomness)."""
+    return min(len(s.scores) for s in (a, b) if s.episodes > 0) if a.episodes or b.episodes \
+        else min(len(a.scores), len(b.scores))
 
 
 def claim_rows(samples: Sequence[Sample], untested: bool = True) -> list[Row]:
@@ -203,7 +225,7 @@ def claim_rows(samples: Sequence[Sample], untested: bool = True) -> list[Row]:
             rows.append(Row(f"{c.text} (`{c.method}` vs `{c.baseline}`)", a.where, c.paper, ci,
                             f"{len(a.scores)} / {len(b.scores)}",
                             f"{a.episodes} / {b.episodes}",
-                            verdict(ci, c.paper, len(a.scores)), a.source))
+                            verdict(ci, c.paper, _learning_runs(a, b)), a.source))
         if not pairs and untested and c.paper is not None:
             rows.append(_untested(c.text, c.at, c.paper))
     for d in DROPS:
@@ -215,7 +237,8 @@ def claim_rows(samples: Sequence[Sample], untested: bool = True) -> list[Row]:
 def _untested(text: str, at: Iterable[tuple[str, Any]], paper: float) -> Row:
     symbols = {"num_uavs": "I", "num_sensors": "J"}
     where = ", ".join(f"{symbols.get(k, k)} = {v}" for k, v in at) or "any"
-    return Row(text, where, paper, None, "", "", "not testable: no runs at this scenario", "")
+    return Row(text, where, paper, None, "", "", "not testable: no runs of both methods at this"
+               " scenario", "")
 
 
 def _drop_rows(samples: Sequence[Sample], d: SwarmDrop, untested: bool) -> list[Row]:
@@ -226,12 +249,14 @@ def _drop_rows(samples: Sequence[Sample], d: SwarmDrop, untested: bool) -> list[
     rows = []
     for a in ends:
         for b in starts:
+            if a.context != b.context:  # another layout or setting: not the same experiment
+                continue
             ci = reduction_interval(a.scores, b.scores)
             rows.append(Row(f"{d.text} (`{d.method}`)", f"I = {d.start} → {d.end}, J ="
                             f" {at.get('num_sensors')}", d.paper, ci,
                             f"{len(a.scores)} / {len(b.scores)}",
                             f"{a.episodes} / {b.episodes}",
-                            verdict(ci, d.paper, min(len(a.scores), len(b.scores))),
+                            verdict(ci, d.paper, _learning_runs(a, b)),
                             a.source if a.source == b.source else f"{b.source} → {a.source}"))
     if not rows and untested:
         rows.append(_untested(d.text, (("num_uavs", f"{d.start} and {d.end}"), *d.at), d.paper))
@@ -284,14 +309,16 @@ def claims_markdown(rows: Sequence[Row], heading: str = "## The paper's claims o
 
 
 def claims_csv(rows: Sequence[Row]) -> str:
-    """The rows as CSV (reductions as fractions; empty where not tested)."""
+    """The rows as CSV (reductions as fractions, convergence in episodes, as ``unit`` says;
+    empty where not tested)."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(("claim", "scenario", "paper", "ours", "low", "high", "seeds",
-                "training_episodes", "verdict", "runs"))
+    w.writerow(("claim", "scenario", "paper", "unit", "ours", "low", "high", "seeds",
+                "training_episodes", "verdict", "source"))
     for r in rows:
         o = r.ours
-        w.writerow((r.claim, r.where, "" if r.paper is None else r.paper,
+        unit = "episodes" if r.claim.startswith("MF-HPPO converges") else "fraction"
+        w.writerow((r.claim, r.where, "" if r.paper is None else r.paper, unit,
                     *(("", "", "") if o is None else (f"{o.value:.6g}", f"{o.low:.6g}",
                                                       f"{o.high:.6g}")),
                     r.runs, r.episodes, r.verdict, r.source))
@@ -311,15 +338,14 @@ def samples_from_cells(results: Mapping[str, tuple[object, list[Any]]]) -> list[
         episodes = getattr(getattr(exp, "budget", None), "train_episodes", 0)
         for r in cells:
             scen = tuple((k, r.settings.get(k, getattr(default, k))) for k in SCENARIO_KEYS)
-            other = tuple(sorted((k, str(v)) for k, v in r.settings.items()
-                                 if k not in SCENARIO_KEYS))
-            groups.setdefault((name, other, scen, r.method, episodes), []).append(r)
+            groups.setdefault((name, context(r.settings), scen, r.method, episodes),
+                              []).append(r)
     out = []
     for (name, other, scen, method, episodes), cells in groups.items():
-        extra = ", ".join(f"{k}={v}" for k, v in other if k != "layout")
-        out.append(Sample(name + (f" ({extra})" if extra else ""), scen, method,
+        extra = ", ".join(f"{k}={v}" for k, v in other)
+        out.append(Sample(f"{name} ({extra})", scen, method,
                           np.array([c.summary["avg_aoi_mean"] for c in cells], dtype=float),
-                          episodes if method in LEARNERS else 0))
+                          episodes if method in LEARNERS else 0, context=other))
     return out
 
 
@@ -347,7 +373,12 @@ def cmd_claims(args) -> int:
     """``mfaoi-compare claims``: read the folders, test the claims, print (and write) them."""
     from compare.seeds import environment_line, read_table, run_seconds, samples
 
-    tables = [read_table(Path(f)) for f in args.folders]  # every folder checked first
+    if args.docs and Path(args.docs).exists() and not Path(args.docs).is_dir():
+        raise UserInputError(f"--docs {args.docs!r} is a file, not a folder")
+    unique: dict[Path, str] = {}  # a folder named twice is read once
+    for f in args.folders:
+        unique.setdefault(Path(f).resolve(), f)
+    tables = [read_table(Path(f)) for f in unique.values()]  # every folder checked first
     found = [s for t in tables for s in samples(t)]
     rows = claim_rows(found)
     command = " ".join(["mfaoi-compare claims", *args.folders]

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 import os
 import platform
 import subprocess
@@ -51,7 +52,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from compare.claims import Sample, claim_rows, claims_markdown
+from compare.claims import SCENARIO_KEYS, Sample, claim_rows, claims_markdown, context
 from compare.marl_eval import write_marl_eval
 from compare.stats import (
     iqm_interval,
@@ -424,11 +425,33 @@ def _csv(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
 def samples(table: Table) -> list[Sample]:
     """The plan's finished methods as claim samples (:mod:`compare.claims`), one scenario."""
     scenario = table.plan.scenario(table.plan.eval_seed)
-    where = tuple((k, getattr(scenario, k)) for k in ("num_uavs", "num_sensors"))
+    where = tuple((k, getattr(scenario, k)) for k in SCENARIO_KEYS)
+    rest = context(dict(table.plan.settings))
     return [Sample(str(table.out), where, m, table.scores(m)[:, 0], table.plan.episodes_for(m),
                    tuple(tuple((float(e), float(a)) for e, a in r["curve"])
-                         for _, r in sorted(table.results[m].items()) if r["curve"]))
+                         for _, r in sorted(table.results[m].items()) if r["curve"]),
+                   context=rest)
             for m in table.plan.methods if m in table.results]
+
+
+def _checked_result(path: Path) -> dict[str, Any]:
+    """A run's result.json with every field the aggregation reads, of the right type."""
+    r = read_json(path, "run result", ("seed", "train_episodes", "train_seconds", "avg_aoi",
+                                       "avg_aoi_mean", "curve"))
+    def number(v: Any) -> bool:
+        return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+    ok = (isinstance(r["seed"], int) and isinstance(r["train_episodes"], int)
+          and number(r["train_seconds"]) and number(r["avg_aoi_mean"])
+          and isinstance(r["avg_aoi"], list) and all(number(v) for v in r["avg_aoi"])
+          and isinstance(r["curve"], list)
+          and all(isinstance(c, list) and len(c) == 2 and all(number(v) for v in c)
+                  for c in r["curve"]))
+    if not ok:
+        raise UserInputError(f"run result {str(path)!r} is malformed: seed and train_episodes"
+                             " must be integers; train_seconds, avg_aoi_mean, avg_aoi[] and"
+                             " curve[][2] finite numbers")
+    return r
 
 
 def read_table(out: Path) -> Table:
@@ -443,8 +466,7 @@ def read_table(out: Path) -> Table:
         for seed in plan.seeds_for(name):
             cell = out / CELLS / f"{name}__episodes={plan.episodes_for(name)}__seed={seed}"
             if (cell / RESULT).is_file():
-                table.results.setdefault(name, {})[seed] = read_json(
-                    cell / RESULT, "run result", ("avg_aoi", "avg_aoi_mean", "curve"))
+                table.results.setdefault(name, {})[seed] = _checked_result(cell / RESULT)
     if not table.results:
         raise UserInputError(f"{str(out)!r} holds no finished run of its plan")
     return table
@@ -593,8 +615,12 @@ def run_seconds(out: Path, method: str, result: dict[str, Any]) -> float:
                f"{result['seed']}" / "metrics.csv")
     if METHODS[method].kind != "learner" or not metrics.is_file():
         return float(result["train_seconds"])
-    rows = csv.DictReader(metrics.read_text(encoding="utf-8").splitlines())
-    return float(sum(float(r["seconds"]) for r in rows))
+    try:
+        rows = csv.DictReader(metrics.read_text(encoding="utf-8").splitlines())
+        return float(sum(float(r["seconds"]) for r in rows))
+    except (KeyError, TypeError, ValueError, UnicodeDecodeError):
+        raise UserInputError(f"{str(metrics)!r} is malformed: expected a CSV with a numeric"
+                             " 'seconds' column") from None
 
 
 def budget_markdown(table: Table, command: str, wall: float) -> str:

@@ -9,10 +9,12 @@ from compare.claims import Sample, claim_rows, claims_csv, claims_markdown, verd
 from compare.stats import Interval, iqm
 
 
-def sample(method, scores, num_uavs=20, num_sensors=100, source="a", episodes=400):
+def sample(method, scores, num_uavs=20, num_sensors=100, source="a", episodes=400,
+           layout="uniform"):
+    learner = method in ("mfhppo", "madqn", "mappo")
     return Sample(source, (("num_uavs", num_uavs), ("num_sensors", num_sensors)), method,
-                  np.asarray(scores, dtype=float), episodes if method in ("mfhppo", "madqn")
-                  else 0)
+                  np.asarray(scores, dtype=float), episodes if learner else 0,
+                  context=(("layout", layout),))
 
 
 def by_claim(rows, start):
@@ -69,3 +71,19 @@ def test_pages_hold_every_row():
     assert md.count("\n| ") == len(rows) + 1  # the header and one line per row
     csv = claims_csv(rows).splitlines()
     assert len(csv) == len(rows) + 1 and csv[0].startswith("claim,scenario,paper,ours")
+
+
+def test_runs_of_other_settings_are_never_compared():
+    """Another layout (or any other setting) is another experiment: no pair, no drop."""
+    rows = claim_rows([sample("mfhppo", [5.0, 5.1], layout="normal"),
+                       sample("greedy", [4.0, 4.0], layout="uniform"),
+                       sample("mfhppo", [30.0, 31.0], num_uavs=1, layout="uniform"),
+                       sample("mfhppo", [3.0, 3.1], num_uavs=30, layout="normal")])
+    assert by_claim(rows, "MF-HPPO below greedy") == []  # our rows are listed only when tested
+    assert by_claim(rows, "AoI drop from I = 1 to I = 30, MF-HPPO")[0].ours is None
+
+
+def test_a_baseline_learner_with_one_seed_gets_no_verdict():
+    rows = claim_rows([sample("mfhppo-hover", [5.0, 5.1, 5.2]), sample("mappo", [30.0])])
+    (row,) = by_claim(rows, "discrete variant: ours below BenchMARL MAPPO (")
+    assert row.runs == "3 / 1" and row.verdict == "no CI (one training seed)"

@@ -35,7 +35,10 @@ def test_tiny_report_end_to_end(tmp_path):
     csv_rows = (out / "mini.csv").read_text().splitlines()
     assert csv_rows[0] == "method,num_uavs,avg_aoi_mean,ci95,seeds" and len(csv_rows) == 4
     index = (out / "README.md").read_text()
-    assert "[Mini: AoI against UAVs](mini.md)" in index and "| 45% |" in index
+    assert "[Mini: AoI against UAVs](mini.md)" in index
+    # no learner ran: the paper's claims are listed, none tested (compare/claims.py's table)
+    assert "## The paper's claims in these runs" in index
+    assert "| 45% | not run |" in index and "(`mfhppo` vs" not in index
     # A second run resumes: every cell is kept, the pages come out the same; a page another
     # command wrote into the folder keeps its link in the regenerated index.
     before = (out / "mini.csv").read_text()

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -74,7 +75,7 @@ def test_tiny_run_writes_the_iqm_table(tiny_run):
     assert cells[2] == "I = 3, J = 6" and cells[5] == "2 / 2" and cells[6] == "16 / 0"
     assert cells[7] in ("lower AoI (significant)", "higher AoI (significant)",
                         "level (CI holds 0)")
-    assert "| MF-HPPO below MADQN (abstract: up to) | num_sensors = 100 | 45% | not run |" in report
+    assert "| MF-HPPO below MADQN (abstract: up to) | J = 100 | 45% | not run |" in report
     assert (out / "training_curves.png").stat().st_size > 0
     curves = read_csv(out / "curves.csv")
     assert {r["method"] for r in curves} == {"mfhppo"}
@@ -136,6 +137,26 @@ def test_claims_command_refuses_a_folder_it_did_not_write(tmp_path, capsys):
     assert main(["claims", str(tmp_path), "--docs", str(docs)]) == 2
     err = capsys.readouterr().err
     assert "not a folder of mfaoi-compare seeds" in err and err.count("\n") == 1
+    assert not docs.exists()
+
+
+@pytest.mark.parametrize("edit", [
+    lambda r: r.pop("train_seconds"),
+    lambda r: r.update(avg_aoi_mean=None),
+    lambda r: r.update(curve=[[8, "x"]]),
+])
+def test_claims_refuses_a_malformed_result(tiny_run, tmp_path, capsys, edit):
+    _, out = tiny_run
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    result = copy / "cells" / "mfhppo__episodes=16__seed=0" / "result.json"
+    data = json.loads(result.read_text(encoding="utf-8"))
+    edit(data)
+    result.write_text(json.dumps(data), encoding="utf-8")
+    docs = tmp_path / "docs"
+    assert main(["claims", str(copy), "--docs", str(docs)]) == 2
+    err = capsys.readouterr().err
+    assert ("is malformed" in err or "lacks train_seconds" in err) and err.count("\n") == 1
     assert not docs.exists()
 
 

@@ -64,7 +64,7 @@ class SweepDir:
             aside = Path(tempfile.mkdtemp(dir=self.cells, prefix=f".{key}.partial-old-"))
             os.replace(final, aside / "old")
             os.replace(stage, final)
-        shutil.rmtree(aside, ignore_errors=True)
+            shutil.rmtree(aside, ignore_errors=True)
 
     def record(self, job: Job, outcome: Outcome) -> None:
         """Keep why the latest attempt failed; a success clears it."""

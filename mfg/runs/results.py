@@ -149,9 +149,8 @@ def remove_results_folder(folder: Path) -> None:
     if why is not None or not is_ours(folder):
         reason = why or f"not written by this tool (no {MARKER})"
         raise UserInputError(f"refusing to delete {str(folder)!r}: it is {reason}")
-    with signals_held():  # no empty aside folder, no half-moved folder
-        aside = _move_aside(folder)
-    shutil.rmtree(aside, ignore_errors=True)
+    with signals_held():  # no empty aside folder, no half-moved or half-deleted folder
+        shutil.rmtree(_move_aside(folder), ignore_errors=True)
 
 
 def _move_aside(folder: Path) -> Path:
@@ -171,41 +170,67 @@ def install_folder(stage: Path, final: Path, overwrite: bool) -> None:
             raise UserInputError(f"--out {str(final)!r} was written by another run while this"
                                  " one worked: choose another folder or pass --overwrite")
         check_out_dir(final, overwrite=True)  # still ours, still not a protected folder
-        aside = _move_aside(final)
-        os.rename(stage, final)
-        shutil.rmtree(aside, ignore_errors=True)
+        with signals_held():  # an interruption between the two renames would lose both
+            aside = _move_aside(final)
+            os.rename(stage, final)
+            shutil.rmtree(aside, ignore_errors=True)  # no half-deleted hidden folder either
     else:
         os.rename(stage, final)
 
 
 class _SignalsHeld:
-    """SIGINT and SIGTERM held back (blocked, not lost) while a file is created and the code
+    """SIGINT and SIGTERM held back (recorded, not lost) while a file is created and the code
     that removes it is armed, or while one folder is swapped for another: a Ctrl-C or ``kill``
     that lands in between would otherwise leave a lock file or an empty folder behind, or lose
-    a replaced folder. :meth:`release` delivers what arrived meanwhile. Outside the main thread
-    (where Python runs no signal handler) it does nothing."""
+    a replaced folder. :meth:`hold` swaps in handlers that only record a signal; :meth:`release`
+    puts the previous handlers back and delivers what arrived meanwhile to them.
 
-    _SIGNALS = {signal.SIGINT, signal.SIGTERM}
+    Handlers, not the thread's signal mask: a process with more than one thread (numpy's
+    OpenBLAS starts one) takes a ``kill`` on any thread that does not block it, and Python runs
+    the handler in the main thread all the same. Outside the main thread (where Python runs no
+    handler and cannot set one) it does nothing."""
+
+    _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
     def __init__(self) -> None:
-        self._before: set[signal.Signals] | None = None
-        self.hold()
+        self._before: dict[int, Any] | None = None
+        self._caught: list[int] = []
+
+    def _record(self, signum: int, frame: Any) -> None:
+        self._caught.append(signum)
 
     def hold(self) -> None:
-        if self._before is None and threading.current_thread() is threading.main_thread():
-            self._before = signal.pthread_sigmask(signal.SIG_BLOCK, self._SIGNALS)
+        """Start recording (a signal pending from before is delivered first, as usual)."""
+        if self._before is not None or threading.current_thread() is not threading.main_thread():
+            return
+        before: dict[int, Any] = {}
+        try:
+            for s in self._SIGNALS:
+                before[s] = signal.signal(s, self._record)
+        except BaseException:  # a pending signal's handler raised: undo what was swapped
+            for s, h in before.items():
+                signal.signal(s, h)
+            raise
+        self._before = before
 
     def release(self) -> None:
-        if self._before is not None:
-            before, self._before = self._before, None
-            signal.pthread_sigmask(signal.SIG_SETMASK, before)
+        """Restore the previous handlers, then deliver each signal recorded meanwhile."""
+        if self._before is None:
+            return
+        before, self._before = self._before, None
+        for s, h in before.items():
+            signal.signal(s, h)
+        caught, self._caught = self._caught, []
+        for s in dict.fromkeys(caught):
+            signal.raise_signal(s)
 
 
 @contextlib.contextmanager
 def signals_held() -> Iterator[None]:
     """SIGINT and SIGTERM held back for the body (see :class:`_SignalsHeld`): for a swap of
-    folders that must not stop halfway."""
+    folders that must not stop halfway. What arrived meanwhile is delivered on leaving."""
     held = _SignalsHeld()
+    held.hold()
     try:
         yield
     finally:
@@ -241,26 +266,28 @@ def out_lock(final: Path) -> Iterator[None]:
     while the lock file is made and while it is removed, so an interruption at any moment
     leaves neither the file nor the folders behind."""
     held = _SignalsHeld()
+    lock = final.parent / f".{final.name}.lock"
+    created: list[Path] = []
+    fd: int | None = None
     try:
+        held.hold()
         created = [d for d in (final.parent, *final.parent.parents) if not d.exists()]
         final.parent.mkdir(parents=True, exist_ok=True)
-        lock = final.parent / f".{final.name}.lock"
-        try:
-            fd = _take_lock(lock, final)
-        except BaseException:
-            _remove_empty(created)
-            raise
-        try:
-            held.release()
-            yield
-        finally:
-            held.hold()
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(lock)
-            os.close(fd)
-            _remove_empty(created)
+        fd = _take_lock(lock, final)
+        held.release()  # a signal that came meanwhile is raised here, inside the try
+        yield
     finally:
-        held.release()
+        try:
+            held.hold()  # may raise for a signal pending from before: clean up all the same
+        finally:
+            try:
+                if fd is not None:
+                    with contextlib.suppress(FileNotFoundError):
+                        os.unlink(lock)
+                    os.close(fd)
+                _remove_empty(created)
+            finally:
+                held.release()
 
 
 def _remove_empty(created: list[Path]) -> None:
@@ -312,16 +339,17 @@ def results_dir(out: str | Path, *, overwrite: bool = False, config: Mapping[str
     with out_lock(final):
         check_out_dir(final, overwrite)  # a run that held the lock before us may have written it
         held = _SignalsHeld()  # so no interruption falls between mkdtemp and the try
+        stage: Path | None = None
         try:
+            held.hold()
             stage = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.partial-"))
-            try:
-                held.release()
-                write_provenance(stage, config, seed, command)
-                yield stage
-                with signals_held():  # the swap is not interrupted halfway
-                    install_folder(stage, final, overwrite)
-            except BaseException:
-                shutil.rmtree(stage, ignore_errors=True)
-                raise
+            held.release()  # a signal that came meanwhile is raised here, inside the try
+            write_provenance(stage, config, seed, command)
+            yield stage
+            install_folder(stage, final, overwrite)  # holds signals for the swap itself
+        except BaseException:
+            if stage is not None:
+                shutil.rmtree(stage, ignore_errors=True)  # nothing left once it is installed
+            raise
         finally:
             held.release()
