@@ -20,7 +20,7 @@ import csv
 import io
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -68,6 +68,7 @@ class Claim:
     method: str
     baseline: str
     at: tuple[tuple[str, Any], ...] = ()
+    up_to: bool = False  # "up to": a maximum over the scenarios; tested where ours is largest
 
 
 @dataclass(frozen=True)
@@ -85,8 +86,8 @@ class SwarmDrop:
 _J100 = (("num_sensors", 100),)
 _FIG3B = (("num_uavs", 20), ("num_sensors", 400))
 CLAIMS: tuple[Claim, ...] = (
-    Claim("MF-HPPO below MADQN (abstract: up to)", 0.45, "mfhppo", "madqn", _J100),
-    Claim("MF-HPPO below random, RSTD (abstract: up to)", 0.57, "mfhppo", "rstd", _J100),
+    Claim("MF-HPPO below MADQN (abstract: up to)", 0.45, "mfhppo", "madqn", _J100, True),
+    Claim("MF-HPPO below random, RSTD (abstract: up to)", 0.57, "mfhppo", "rstd", _J100, True),
     Claim("MF-HPPO below RSTD (Fig. 3b)", 0.38, "mfhppo", "rstd", _FIG3B),
     Claim("MF-HPPO below NAMAS (Fig. 3b)", 0.33, "mfhppo", "namas", _FIG3B),
     Claim("MF-HPPO below MADQN (Fig. 3b)", 0.17, "mfhppo", "madqn", _FIG3B),
@@ -220,12 +221,18 @@ def claim_rows(samples: Sequence[Sample], untested: bool = True) -> list[Row]:
     rows: list[Row] = []
     for c in CLAIMS:
         pairs = _pairs(samples, c.method, c.baseline, dict(c.at))
+        found = []
         for a, b in pairs:
             ci = reduction_interval(a.scores, b.scores)
-            rows.append(Row(f"{c.text} (`{c.method}` vs `{c.baseline}`)", a.where, c.paper, ci,
-                            f"{len(a.scores)} / {len(b.scores)}",
-                            f"{a.episodes} / {b.episodes}",
-                            verdict(ci, c.paper, _learning_runs(a, b)), a.source))
+            found.append(Row(f"{c.text} (`{c.method}` vs `{c.baseline}`)", a.where, c.paper, ci,
+                             f"{len(a.scores)} / {len(b.scores)}",
+                             f"{a.episodes} / {b.episodes}",
+                             verdict(ci, c.paper, _learning_runs(a, b)), a.source))
+        if c.up_to and len(found) > 1:  # the claim is about the largest; the rest are context
+            top = max(found, key=lambda r: r.ours.value)
+            found = [r if r is top else replace(r, verdict="below the largest (the claim is"
+                                                " \"up to\")") for r in found]
+        rows += found
         if not pairs and untested and c.paper is not None:
             rows.append(_untested(c.text, c.at, c.paper))
     for d in DROPS:

@@ -70,7 +70,7 @@ def test_pages_hold_every_row():
     md = claims_markdown(rows)
     assert md.count("\n| ") == len(rows) + 1  # the header and one line per row
     csv = claims_csv(rows).splitlines()
-    assert len(csv) == len(rows) + 1 and csv[0].startswith("claim,scenario,paper,ours")
+    assert len(csv) == len(rows) + 1 and csv[0].startswith("claim,scenario,paper,unit,ours")
 
 
 def test_runs_of_other_settings_are_never_compared():
@@ -87,3 +87,13 @@ def test_a_baseline_learner_with_one_seed_gets_no_verdict():
     rows = claim_rows([sample("mfhppo-hover", [5.0, 5.1, 5.2]), sample("mappo", [30.0])])
     (row,) = by_claim(rows, "discrete variant: ours below BenchMARL MAPPO (")
     assert row.runs == "3 / 1" and row.verdict == "no CI (one training seed)"
+
+
+def test_an_up_to_claim_is_judged_where_ours_is_largest():
+    rows = claim_rows([sample("mfhppo", [33.0, 33.1], num_uavs=1),
+                       sample("rstd", [37.5, 37.5], num_uavs=1),
+                       sample("mfhppo", [3.6, 3.7], num_uavs=30, source="b"),
+                       sample("rstd", [10.4, 10.4], num_uavs=30, source="b")])
+    small, large = by_claim(rows, "MF-HPPO below random, RSTD (abstract")
+    assert large.where == "I = 30, J = 100" and large.verdict == "exceeded"  # ~65% > 57%
+    assert small.verdict.startswith("below the largest")
