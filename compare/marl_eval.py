@@ -16,22 +16,26 @@ every run once, on the common-random-number episodes, so they hold the same epis
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from mfg.runs.results import write_json
+from mfg.runs.results import write_text
 
 ENVIRONMENT = "mfaoi"
 METRICS = ("avg_aoi", "neg_avg_aoi")
 STEP = "step_0"
 
 
+DECIMALS = 6  # microseconds of AoI: far below any episode's spread
+
+
 def run_entry(avg_aoi: Sequence[float], trained_slots: int) -> dict[str, Any]:
     """One run: its per-episode metrics at the single logged step and as absolute metrics."""
-    aoi = [float(a) for a in avg_aoi]
+    aoi = [round(float(a), DECIMALS) for a in avg_aoi]
     metrics = {"avg_aoi": aoi, "neg_avg_aoi": [-a for a in aoi]}
     return {STEP: {"step_count": int(trained_slots), **metrics}, "absolute_metrics": metrics}
 
@@ -50,8 +54,10 @@ def marl_eval_document(tasks: Mapping[str, Runs]) -> dict[str, Any]:
 
 
 def write_marl_eval(path: Path, tasks: Mapping[str, Runs]) -> None:
-    """Write :func:`marl_eval_document` as strict JSON, atomically."""
-    write_json(path, marl_eval_document(tasks))
+    """Write :func:`marl_eval_document` as strict compact JSON, atomically (a data file for
+    tools: compact, it is a third the size of an indented one)."""
+    write_text(path, json.dumps(marl_eval_document(tasks), allow_nan=False,
+                                separators=(",", ":")) + "\n")
 
 
 def check_marl_eval(doc: Mapping[str, Any]) -> None:
