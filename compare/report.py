@@ -30,7 +30,7 @@ from compare.sweep import inspect_cell, open_sweep, plan, run_sweep
 from compare.sweep.folder import SweepDir
 from compare.sweep.runner import RunOptions, sweep_command
 from mfg.runs.config import UserInputError
-from mfg.runs.results import check_out_path, package_versions, write_text
+from mfg.runs.results import check_out_path, package_versions, read_json, write_text
 from rl.methods import LEARNERS, METHODS
 
 PRESETS = {
@@ -150,9 +150,10 @@ def collect(exp: Experiment, sweep_dir: Path) -> list[CellResult]:
     return out
 
 
-def report_page(exp: Experiment, rows: list[CellResult], command: str, out: Path) -> str:
-    """One experiment's Markdown page: what made it (command, budget, cells finished) and its
-    figure and table."""
+def report_page(exp: Experiment, rows: list[CellResult], command: str, out: Path,
+                folder: Path | None = None) -> str:
+    """One experiment's Markdown page: what made it (command, budget, cells finished, and with
+    the sweep ``folder`` the machine and the cells' wall time) and its figure and table."""
     body = figures.RENDERERS[exp.figure](exp, rows, out)
     budget, seeds = exp.budget, exp.seeds
     expected = len(exp.methods) * len(seeds) * max(1, _grid_size(exp))
@@ -161,7 +162,21 @@ def report_page(exp: Experiment, rows: list[CellResult], command: str, out: Path
             f"Budget: {budget.train_episodes} training episodes per learner,"
             f" {budget.eval_episodes} seeded evaluation episodes per run, seeds"
             f" {', '.join(map(str, seeds))}; {len(rows)} of {expected} cells finished.\n\n"
-            f"{body}\n")
+            + (machine_markdown(folder) if folder is not None else "")
+            + f"{body}\n")
+
+
+def machine_markdown(folder: Path) -> str:
+    """The machine this page was written on and the wall time its cells took (their sum, from
+    the sweep's ``results.json``; cells that ran elsewhere count as they ran)."""
+    from compare.seeds import environment_line
+
+    rows = []
+    if (folder / "results.json").is_file():
+        rows = read_json(folder / "results.json", "sweep results").get("rows", [])
+    wall = sum(float(r.get("wall_time_s") or 0.0) for r in rows if r.get("status") == "done")
+    return (f"Machine: {environment_line()}; the cells took {wall / 60:.1f} min of wall time,"
+            " summed.\n\n")
 
 
 def _grid_size(exp: Experiment) -> int:
@@ -198,7 +213,7 @@ def cmd_report(args: argparse.Namespace) -> int:
                 write_text(folder / "command.txt", command + "\n")
             made_by = command
         rows = collect(exp, folder)
-        page = report_page(exp, rows, made_by, out)
+        page = report_page(exp, rows, made_by, out, folder)
         write_text(out / f"{exp.name}.md", page)
         results[exp.name] = (exp, rows)
         print(f"mfaoi-compare: wrote {out / (exp.name + '.md')}", file=sys.stderr)
