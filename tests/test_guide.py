@@ -12,6 +12,7 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
+from shaping_checks import assert_shaping_telescopes
 
 from mfg.runs.config import UserInputError
 from mfg.system.scenario import Scenario
@@ -157,12 +158,7 @@ def test_value_shaping_telescopes_to_minus_the_start_potential(solution):
     first = PPOTrainer(SC, PPOConfig(**NET, gamma=gamma), 4)
     first.core.reset(first.env_rng)
     phi0 = guide.value_potential(first.core).T
-    r0, _ = plain.collect()
-    r1, _ = shaped.collect()
-    torch.testing.assert_close(r1.sensor, r0.sensor)
-    discount = gamma ** torch.arange(SC.episode_slots, dtype=torch.float64)[:, None, None]
-    extra = ((r1.reward - r0.reward).double() * discount).sum(0)
-    torch.testing.assert_close(extra, torch.from_numpy(-k * phi0), rtol=1e-4, atol=1e-5)
+    assert_shaping_telescopes(plain, shaped, phi0, k, gamma, SC.episode_slots)
 
 
 def test_a_solution_of_another_scenario_is_refused(solution, tmp_path):

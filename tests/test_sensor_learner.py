@@ -6,6 +6,7 @@ value normalisation and the announce-and-revise rounds."""
 import numpy as np
 import pytest
 import torch
+from shaping_checks import assert_shaping_telescopes
 
 from mfg.system.scenario import Scenario
 from rl.buffer import Rollout, to_sequences
@@ -261,9 +262,4 @@ def test_potential_shaping_telescopes_to_minus_the_start_potential():
     start = PPOTrainer(SC, PPOConfig(**base), seed=4)
     start.core.reset(start.env_rng)  # the same first state as the two rollouts'
     phi0 = reach_potential(start.core).T  # (I, B)
-    r0, _ = plain.collect()
-    r1, _ = shaped.collect()
-    torch.testing.assert_close(r1.sensor, r0.sensor)
-    discount = gamma ** torch.arange(SC.episode_slots, dtype=torch.float64)[:, None, None]
-    extra = ((r1.reward - r0.reward).double() * discount).sum(0)
-    torch.testing.assert_close(extra, torch.from_numpy(-k * phi0), rtol=1e-4, atol=1e-5)
+    assert_shaping_telescopes(plain, shaped, phi0, k, gamma, SC.episode_slots)
