@@ -28,6 +28,8 @@ import numpy as np
 
 from compare.stats import Interval, iqm, iqm_interval, stratified_bootstrap
 from mfg.runs.config import UserInputError
+from mfg.runs.results import write_text
+from mfg.system.scenario import Scenario
 
 # The scenario settings a claim can be made at (resolved against the Scenario's defaults).
 SCENARIO_KEYS = ("num_uavs", "num_sensors")
@@ -113,8 +115,6 @@ DROPS: tuple[SwarmDrop, ...] = (
 def context(settings: Mapping[str, Any]) -> tuple[tuple[str, str], ...]:
     """The settings of a run other than :data:`SCENARIO_KEYS` (with the layout resolved), which
     two samples must share to be compared."""
-    from mfg.system.scenario import Scenario
-
     rest = {k: str(v) for k, v in settings.items() if k not in SCENARIO_KEYS}
     rest.setdefault("layout", str(Scenario().layout))
     return tuple(sorted(rest.items()))
@@ -169,16 +169,17 @@ class Row:
 
     claim: str
     where: str
-    paper: float | None  # a fraction; the convergence claim's is a number of episodes
+    paper: float | None
     ours: Interval | None  # None: not testable with these samples
     runs: str  # "5 / 5"
     episodes: str  # "400 / 100"
     verdict: str
     source: str
+    unit: str = "fraction"  # of paper and ours: "fraction" (a reduction) or "episodes"
 
     def cells(self) -> list[str]:
         """The Markdown table's cells."""
-        episodes = self.claim.startswith("MF-HPPO converges")  # a number of episodes
+        episodes = self.unit == "episodes"
         paper = ("—" if self.paper is None else f"{self.paper:.0f} episodes" if episodes
                  else f"{100 * self.paper:.0f}%")
         if self.ours is None:
@@ -211,8 +212,8 @@ def _pairs(samples: Sequence[Sample], method: str, baseline: str, where: Mapping
 def _learning_runs(a: Sample, b: Sample) -> int:
     """The fewest training seeds of the two, counting only a method that learns (a controller
     that does not learn differs between runs only by its own randomness)."""
-    return min(len(s.scores) for s in (a, b) if s.episodes > 0) if a.episodes or b.episodes \
-        else min(len(a.scores), len(b.scores))
+    learners = [s for s in (a, b) if s.episodes > 0] or [a, b]
+    return min(len(s.scores) for s in learners)
 
 
 def claim_rows(samples: Sequence[Sample], untested: bool = True) -> list[Row]:
@@ -288,7 +289,7 @@ def _convergence_rows(samples: Sequence[Sample]) -> list[Row]:
                         " read as training episodes: the episode after which the training AoI"
                         f" stays within 5% of its final level, in a {s.episodes}-episode run)",
                         s.where, CONVERGENCE_EPISODES, ci, str(len(conv)), str(s.episodes), holds,
-                        s.source))
+                        s.source, unit="episodes"))
     return rows
 
 
@@ -324,8 +325,7 @@ def claims_csv(rows: Sequence[Row]) -> str:
                 "training_episodes", "verdict", "source"))
     for r in rows:
         o = r.ours
-        unit = "episodes" if r.claim.startswith("MF-HPPO converges") else "fraction"
-        w.writerow((r.claim, r.where, "" if r.paper is None else r.paper, unit,
+        w.writerow((r.claim, r.where, "" if r.paper is None else r.paper, r.unit,
                     *(("", "", "") if o is None else (f"{o.value:.6g}", f"{o.low:.6g}",
                                                       f"{o.high:.6g}")),
                     r.runs, r.episodes, r.verdict, r.source))
@@ -336,7 +336,6 @@ def samples_from_cells(results: Mapping[str, tuple[object, list[Any]]]) -> list[
     """Samples from ``mfaoi-compare report`` cells (:class:`compare.figures.CellResult`), one
     per experiment, scenario and method (settings the cells do not set take the Scenario's
     defaults; cells of other settings, e.g. a clip value, are kept apart by the source)."""
-    from mfg.system.scenario import Scenario
     from rl.methods import LEARNERS
 
     default = Scenario()
@@ -404,7 +403,6 @@ def cmd_claims(args) -> int:
     if args.docs:
         docs = Path(args.docs)
         docs.mkdir(parents=True, exist_ok=True)
-        from mfg.runs.results import write_text
         write_text(docs / "claims.md", text)
         write_text(docs / "claims.csv", claims_csv(rows))
         print(f"wrote {docs / 'claims.md'}, {docs / 'claims.csv'}")

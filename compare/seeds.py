@@ -338,7 +338,7 @@ def _train_benchmarl(method: Method, plan: Plan, name: str, seed: int, work: Pat
         raise UserInputError(f"method {name!r} needs the benchmarl extra (pip install -e"
                              f" '.[benchmarl]'): {exc}") from None
     episodes, scenario = plan.episodes_for(name), plan.scenario(seed)
-    sibling = out / CELLS / f"{method.algo}__episodes={episodes}__seed={seed}"
+    sibling = cell_folder(out, method.algo, episodes, seed)
     if method.sampled and (sibling / benchmarl_task.POLICY_FILE).is_file():
         policy = benchmarl_task.load_benchmarl(method.algo, scenario, seed,
                                                sibling / benchmarl_task.POLICY_FILE, work)
@@ -351,12 +351,17 @@ def _train_benchmarl(method: Method, plan: Plan, name: str, seed: int, work: Pat
     return policy, rows
 
 
+def cell_folder(out: Path, name: str, episodes: int, seed: int) -> Path:
+    """The folder of one finished run: ``cells/METHOD__episodes=N__seed=K``."""
+    return out / CELLS / f"{name}__episodes={episodes}__seed={seed}"
+
+
 def run_cell(plan: Plan, name: str, seed: int, out: Path,
              log: Callable[[str], None] = print) -> dict[str, Any]:
     """Train and evaluate one (method, seed), or read it back if it is finished."""
-    final = out / CELLS / f"{name}__episodes={plan.episodes_for(name)}__seed={seed}"
+    final = cell_folder(out, name, plan.episodes_for(name), seed)
     if (final / RESULT).is_file():
-        return read_json(final / RESULT, "run result", ("avg_aoi",))
+        return _checked_result(final / RESULT)
     method = METHODS[name]
     work = final.parent / f".{final.name}.training"
     resume = (work / "checkpoint.pt").is_file()
@@ -464,7 +469,7 @@ def read_table(out: Path) -> Table:
     table = Table(plan, out)
     for name in plan.methods:
         for seed in plan.seeds_for(name):
-            cell = out / CELLS / f"{name}__episodes={plan.episodes_for(name)}__seed={seed}"
+            cell = cell_folder(out, name, plan.episodes_for(name), seed)
             if (cell / RESULT).is_file():
                 table.results.setdefault(name, {})[seed] = _checked_result(cell / RESULT)
     if not table.results:
@@ -611,8 +616,7 @@ def collect(plan: Plan, out: Path, log: Callable[[str], None] = print) -> Table:
 def run_seconds(out: Path, method: str, result: dict[str, Any]) -> float:
     """A run's training time over all its sessions: a resumed learner's iterations are summed
     from its metrics.csv (``train_seconds`` is the last session's wall time only)."""
-    metrics = (out / CELLS / f"{method}__episodes={result['train_episodes']}__seed="
-               f"{result['seed']}" / "metrics.csv")
+    metrics = cell_folder(out, method, result["train_episodes"], result["seed"]) / "metrics.csv"
     if METHODS[method].kind != "learner" or not metrics.is_file():
         return float(result["train_seconds"])
     try:
