@@ -14,7 +14,11 @@ Solvers:
   * ``donor`` (ours): ``mfg.fpk.solve_fpk(transport="explicit")``, donor-cell advection +
     implicit diffusion, first order, at Courant number 1 (its largest step);
   * ``muscl`` (ours): ``solve_fpk(transport="muscl")``, second order (mfg/muscl.py), at
-    Courant number 0.5 (where its limiter is never cut back for positivity);
+    Courant number 0.8 (``--muscl-courant``): its error at a given grid is flat from 0.4 to 0.8
+    and rises above it, where the positivity bound G <= 1/c clips the corner-transport term
+    (L1 at n = 108, Courant 0.5 / 0.8 / 0.9 / 1: 0.0248 / 0.0255 / 0.0344 / 0.126 on
+    ``translating``, 0.0433 / 0.0443 / 0.057 / 0.222 on ``uav``), so 0.8 takes the fewest steps
+    to an accuracy;
   * py-pde: ``pde.PDE`` with the same equation written out, Neumann walls, central differences
     (second order), its fixed-step Runge-Kutta stepper on the numba backend (``--scheme
     euler``: explicit Euler, unstable with central advection above dt = 2 nu / |v|^2) at 0.9 of
@@ -89,7 +93,7 @@ CASES = {
                         drift=(4.0, 3.0)),
     "uav": Case("uav", 1000.0, 0.5, (400.0, 400.0), 40.0, 40.0, 0.05, drift=(6.0, 4.5)),
 }
-COURANT = {"donor": 1.0, "muscl": 0.5}  # the largest step each takes
+COURANT = {"donor": 1.0, "muscl": 0.8}  # the step each takes (muscl: --muscl-courant)
 TRANSPORT = {"donor": "explicit", "muscl": "muscl"}
 
 
@@ -274,7 +278,12 @@ def main() -> None:
     ap.add_argument("--dt-fraction", type=float, default=0.9,
                     help="py-pde time step as a fraction of its explicit stability limit")
     ap.add_argument("--max-n", type=int, default=512, help="largest grid for the donor cell")
+    ap.add_argument("--muscl-courant", type=float, default=COURANT["muscl"],
+                    help="muscl's Courant number dt max(|vx| + |vy|) / h, in (0, 1]")
     args = ap.parse_args()
+    if not 0.0 < args.muscl_courant <= 1.0:
+        ap.error(f"--muscl-courant = {args.muscl_courant} is out of range: allowed (0, 1]")
+    COURANT["muscl"] = args.muscl_courant
     logging.getLogger("pde").setLevel(logging.ERROR)
     warnings.filterwarnings("ignore", module="pde")
     summary = []

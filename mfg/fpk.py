@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -54,21 +55,47 @@ def diffusion_factor(grid: Grid, sigma: float, dt: float) -> Callable[[np.ndarra
 
 def courant_number(vx: np.ndarray, vy: np.ndarray, dt: float, h: float) -> float:
     """dt max(|vx| + |vy|) / h: the share of a cell's mass that leaves in one step (<= 1)."""
-    if len(vx) == 0:
-        return 0.0
-    # per step, to keep the temporaries small (these fields are (T, n, n))
-    return float(dt * max(np.max(np.abs(a) + np.abs(b)) for a, b in zip(vx, vy, strict=True)) / h)
+    return dt * field_bounds(vx, vy)[0] / h
 
 
-def check_time_step(vx: np.ndarray, vy: np.ndarray, dt: float, h: float) -> None:
-    check_finite(vx, vy)
-    c = courant_number(vx, vy, dt, h)
+def field_bounds(vx: np.ndarray, vy: np.ndarray) -> tuple[float, float]:
+    """(max |vx| + |vy|, max |v|) over a (T, n, n) field, in one compiled pass (no temporaries:
+    these fields are large, and the muscl solve is short enough for numpy's passes to show);
+    UserInputError if the field holds NaN or infinite values."""
+    vx, vy = np.asarray(vx, dtype=float), np.asarray(vy, dtype=float)
+    if vx.size == 0:
+        return 0.0, 0.0
+    abs_sum, speed2 = _field_bounds(vx.reshape((-1,) + vx.shape[-2:]),
+                                    vy.reshape((-1,) + vy.shape[-2:]))
+    if not np.isfinite(abs_sum):
+        raise UserInputError("velocity field holds NaN or infinite values")
+    return float(abs_sum), float(np.sqrt(speed2))
+
+
+@numba.njit(cache=True)
+def _field_bounds(vx, vy):
+    abs_sum, speed2 = 0.0, 0.0
+    for k in range(vx.shape[0]):
+        for i in range(vx.shape[1]):
+            for j in range(vx.shape[2]):
+                a, b = vx[k, i, j], vy[k, i, j]
+                if not (np.isfinite(a) and np.isfinite(b)):
+                    return np.inf, np.inf
+                abs_sum = max(abs_sum, abs(a) + abs(b))
+                speed2 = max(speed2, a * a + b * b)
+    return abs_sum, speed2
+
+
+def check_time_step(vx: np.ndarray, vy: np.ndarray, dt: float, h: float) -> tuple[float, float]:
+    """Refuse a field with NaN/inf or above the Courant bound; return (Courant number, max |v|)."""
+    abs_sum, speed = field_bounds(vx, vy)
+    c = dt * abs_sum / h
     if c > 1.0 + 1e-12:
-        vmax = c * h / dt
         raise UserInputError(
             f"time step dt = {dt:g} s is too large for the velocity field: the bound"
-            f" dt * max(|vx| + |vy|) <= h needs dt <= {h / vmax:.4g} s (Courant number {c:.3g})"
+            f" dt * max(|vx| + |vy|) <= h needs dt <= {h / abs_sum:.4g} s (Courant number {c:.3g})"
         )
+    return c, speed
 
 
 def explicit_transport(m: np.ndarray, vx: np.ndarray, vy: np.ndarray, r: float) -> np.ndarray:
@@ -150,16 +177,15 @@ def muscl_factor_bound(grid: Grid, dt: float, v_max: float) -> float:
     return muscl.factor_bound(dt * np.sqrt(2.0) * v_max / grid.h)
 
 
-def _max_speed(vx: np.ndarray, vy: np.ndarray) -> float:
-    if len(vx) == 0:
-        return 0.0
-    return float(max(np.sqrt(np.max(a * a + b * b)) for a, b in zip(vx, vy, strict=True)))
+def _plain(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=float)
 
 
 def _make_muscl_fpk(grid: Grid, sigma: float, dt: float, v_max: float | None):
-    n, h, r = grid.n, grid.h, dt / grid.h
-    diffusion = muscl.make_diffusion(n, h, dt, 0.5 * sigma * sigma)
+    n, h, nu = grid.n, grid.h, 0.5 * sigma * sigma
     bound = None if v_max is None else muscl_factor_bound(grid, dt, v_max)
+    fixed = None if bound is None else muscl.Stepper(n, h, dt, nu, bound,
+                                                     muscl.regularisation_speed(v_max, n))
 
     def solve(m0: np.ndarray, vx: np.ndarray, vy: np.ndarray, check: bool = True,
               population: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
@@ -169,20 +195,16 @@ def _make_muscl_fpk(grid: Grid, sigma: float, dt: float, v_max: float | None):
         (m_pop (T, n, n), vx_pop, vy_pop) they come from it, and the step is the linear
         Markov chain of one UAV deviating from that population."""
         if check:
-            check_time_step(vx, vy, dt, h)
-        if bound is None:  # no speed bound given: the field's own
-            g_max = muscl.factor_bound(courant_number(vx, vy, dt, h))
-            reg = muscl.regularisation_speed(_max_speed(vx, vy), n)
-        else:
-            g_max, reg = bound, muscl.regularisation_speed(v_max, n)
+            courant, speed = check_time_step(vx, vy, dt, h)
+        elif fixed is None:
+            courant, speed = courant_number(vx, vy, dt, h), field_bounds(vx, vy)[1]
+        step = fixed if fixed is not None else muscl.Stepper(  # no speed bound: the field's
+            n, h, dt, nu, muscl.factor_bound(courant), muscl.regularisation_speed(speed, n))
         out = np.empty((vx.shape[0] + 1, n, n))
         out[0] = m0
         for k in range(vx.shape[0]):
-            src = (out[k], vx[k], vy[k]) if population is None else (
-                population[0][k], population[1][k], population[2][k])
-            g = muscl.flux_factors(*src, dt, h, g_max, reg)
-            moved = muscl.transport(out[k], muscl.transport_coefficients(vx[k], vy[k], r, g))
-            out[k + 1] = diffusion(moved)
+            src = None if population is None else tuple(_plain(a[k]) for a in population)
+            step(out[k], _plain(vx[k]), _plain(vy[k]), out[k + 1], src)
         return out
 
     return solve

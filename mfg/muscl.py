@@ -116,6 +116,11 @@ def _flux_factors(m, vx, vy, dt, h, g_max, reg, q, out):
             div_y /= h
             for d in range(4):
                 qd = q[d, i, j]
+                if qd == 0.0:
+                    # no flow through this face: the slope of q >= 0 at its zero is 0, so the
+                    # face flux is 0 and G = delta / delta = 1 (as the general case gives)
+                    out[d, i, j] = 1.0
+                    continue
                 if d < 2:  # x faces: slope along x; the corner term uses the y divergence
                     inner = 0 < i < n - 1
                     back = qd - q[d, i - 1, j] if inner else 0.0
@@ -127,12 +132,11 @@ def _flux_factors(m, vx, vy, dt, h, g_max, reg, q, out):
                     fwd = q[d, i, j + 1] - qd if inner else 0.0
                     cross = div_x
                 slope = _mc(back, fwd) if inner else 0.0
-                speed = qd / mij if mij > 0.0 else 0.0
+                speed = qd / mij
                 delta = reg * mij
                 sign = 1.0 if d % 2 == 0 else -1.0  # east/north faces downstream of +slope
                 face = qd + sign * 0.5 * (1.0 - r * speed) * slope - 0.5 * dt * speed * cross
-                den = qd + delta
-                g = (face + delta) / den if den > 0.0 else 1.0
+                g = (face + delta) / (qd + delta)
                 out[d, i, j] = min(max(g, 0.0), g_max)
 
 
@@ -176,6 +180,48 @@ def _transport(m, coef, out):
                 out[i, j] += coef[2, i, j - 1] * m[i, j - 1]
             if j < n - 1:
                 out[i, j] += coef[3, i, j + 1] * m[i, j + 1]
+
+
+class Stepper:
+    """m^{k+1} = E T(v; G(population)) m^k without a temporary per step: the flux factors,
+    the transport coefficients, the transport and (explicit) diffusion in one compiled call
+    into buffers allocated once per grid. The same arithmetic, in the same order, as
+    :func:`flux_factors`, :func:`transport_coefficients`, :func:`transport` and
+    :func:`diffuse` (tested equal); a backward Euler diffusion is applied after it."""
+
+    def __init__(self, n: int, h: float, dt: float, nu: float, g_max: float, reg_speed: float):
+        self.h, self.dt, self.g_max, self.reg = h, dt, g_max, reg_speed
+        d = dt * nu / (h * h)
+        self.d = d if d <= MAX_DIFFUSION_NUMBER else -1.0  # < 0: diffusion left to `implicit`
+        self.implicit = None if d <= MAX_DIFFUSION_NUMBER else make_diffusion(n, h, dt, nu)
+        self.q, self.g, self.coef = (np.empty((4, n, n)) for _ in range(3))
+        self.moved = np.empty((n, n))
+
+    def __call__(self, m, vx, vy, out, population=None) -> None:
+        """out[...] = the step of m under (vx, vy), with the factors of ``population`` =
+        (m, vx, vy) (default: m, vx, vy themselves). Arrays C-contiguous float64 (n, n)."""
+        pm, pvx, pvy = (m, vx, vy) if population is None else population
+        _step(pm, pvx, pvy, m, vx, vy, self.dt, self.h, self.g_max, self.reg, self.d, self.q,
+              self.g, self.coef, self.moved, out)
+        if self.implicit is not None:
+            out[...] = self.implicit(self.moved)
+
+
+@numba.njit(cache=True)
+def _step(pm, pvx, pvy, m, vx, vy, dt, h, g_max, reg, d, q, g, coef, moved, out):
+    _flux_factors(pm, pvx, pvy, dt, h, g_max, reg, q, g)
+    n = m.shape[0]
+    r = dt / h
+    for i in range(n):
+        for j in range(n):
+            # (rate * r) * G, the order of transport_coefficients (bit-identical results)
+            coef[0, i, j] = (max(vx[i, j], 0.0) * r) * g[0, i, j] if i < n - 1 else 0.0
+            coef[1, i, j] = (max(-vx[i, j], 0.0) * r) * g[1, i, j] if i > 0 else 0.0
+            coef[2, i, j] = (max(vy[i, j], 0.0) * r) * g[2, i, j] if j < n - 1 else 0.0
+            coef[3, i, j] = (max(-vy[i, j], 0.0) * r) * g[3, i, j] if j > 0 else 0.0
+    _transport(m, coef, moved)
+    if d >= 0.0:
+        _diffuse(moved, d, out)
 
 
 def transport_adjoint(w: np.ndarray, coef: np.ndarray) -> np.ndarray:

@@ -159,6 +159,30 @@ def test_population_step_equals_the_frozen_step_of_its_own_flow():
     assert np.array_equal(own, frozen)
 
 
+@pytest.mark.parametrize("sigma", [1.0, 40.0])  # explicit (d <= 1/4) and backward Euler diffusion
+def test_compiled_step_equals_the_step_composed_of_its_parts(sigma):
+    """muscl.Stepper (one compiled call, buffers reused) gives bit for bit what flux_factors,
+    transport_coefficients, transport and the diffusion give one after the other, for the
+    population's own step and for a deviating agent's step under the population's factors."""
+    g, dt, m, vx, vy = random_population(n=11, seed=3)
+    nu, v_max = 0.5 * sigma * sigma, 15.0
+    g_max = muscl.factor_bound(np.sqrt(2) * v_max * dt / g.h)
+    reg = muscl.regularisation_speed(v_max, g.n)
+    step = muscl.Stepper(g.n, g.h, dt, nu, g_max, reg)
+    assert (step.implicit is None) == (dt * nu / g.h**2 <= muscl.MAX_DIFFUSION_NUMBER)
+    diffusion = muscl.make_diffusion(g.n, g.h, dt, nu)
+    rng = np.random.default_rng(7)
+    ax, ay = rng.uniform(-10, 10, (2, g.n, g.n))
+    agent = rng.random((g.n, g.n))
+    for own, (mk, uk, wk) in ((True, (m, vx, vy)), (False, (agent, ax, ay))):
+        factors = muscl.flux_factors(m, vx, vy, dt, g.h, g_max, reg)
+        coef = muscl.transport_coefficients(uk, wk, dt / g.h, factors)
+        expected = diffusion(muscl.transport(mk, coef))
+        out = np.empty((g.n, g.n))
+        step(mk, uk, wk, out, None if own else (m, vx, vy))
+        assert np.array_equal(out, expected)
+
+
 def muscl_step_case(seed=4):
     g, dt, m, vx, vy = random_population(n=12, seed=seed)
     rng = np.random.default_rng(seed + 1)
