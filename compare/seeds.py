@@ -533,6 +533,23 @@ def write_aggregate(table: Table, out: Path) -> str:
             + claims_markdown(claim_rows(samples(table)), sources=False))
 
 
+def plot_seed_curves(ax, runs: Sequence[Sequence[Sequence[float]]], label: str,
+                     **style: Any) -> Any:
+    """One learner's training curves over seeds on ``ax``: the median training AoI per episode
+    (over the episodes every seed reached), the band between the lowest and highest seed and
+    the interquartile band; ``style`` (colour, dashes) goes to the median's line, returned."""
+    n = min(len(c) for c in runs)
+    ep = np.array([c[0] for c in runs[0][:n]])
+    y = np.array([[c[1] for c in run[:n]] for run in runs])
+    seeds = f"{len(runs)} seed{'s' if len(runs) > 1 else ''}"
+    line, = ax.plot(ep, np.median(y, axis=0), marker="o" if n < 3 else None,
+                    label=f"{label} ({seeds})", **style)
+    ax.fill_between(ep, y.min(axis=0), y.max(axis=0), color=line.get_color(), alpha=0.12)
+    ax.fill_between(ep, *np.percentile(y, [25, 75], axis=0), color=line.get_color(),
+                    alpha=0.25)
+    return line
+
+
 def plot_curves(path: Path, table: Table) -> None:
     """Fig. 4 over seeds: the median training AoI per episode and the band between the lowest
     and highest seed (and the interquartile band), one colour per learner."""
@@ -546,17 +563,8 @@ def plot_curves(path: Path, table: Table) -> None:
         if METHODS[m].sampled:  # the same training as its mode-scored sibling
             continue
         runs = [r["curve"] for r in table.results.get(m, {}).values() if r["curve"]]
-        if not runs:
-            continue
-        n = min(len(c) for c in runs)
-        ep = np.array([c[0] for c in runs[0][:n]])
-        y = np.array([[c[1] for c in run[:n]] for run in runs])
-        seeds = f"{len(runs)} seed{'s' if len(runs) > 1 else ''}"
-        line, = ax.plot(ep, np.median(y, axis=0), marker="o" if n < 3 else None,
-                        label=f"{METHODS[m].label} ({seeds})")
-        ax.fill_between(ep, y.min(axis=0), y.max(axis=0), color=line.get_color(), alpha=0.12)
-        ax.fill_between(ep, *np.percentile(y, [25, 75], axis=0), color=line.get_color(),
-                        alpha=0.25)
+        if runs:
+            plot_seed_curves(ax, runs, METHODS[m].label)
     ax.set_xlabel("training episode")
     ax.set_ylabel("training average AoI [s]")
     ax.set_title("Training curves: median over seeds, IQR and min-max bands")
