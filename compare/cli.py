@@ -12,6 +12,8 @@ Subcommands:
   CIs, a marl-eval JSON (see compare.seeds).
 - ``claims DIR [DIR ...]``: every claim of the paper tested over the runs of seeds folders,
   with a verdict and a CI each (see compare.claims).
+- ``figures DIR [DIR ...]``: the paper's Fig. 3a, 3b and 4 over training seeds from seeds
+  folders at several scenarios (see compare.seed_figures).
 - ``density --solution DIR --policy NAME``: bin the UAV positions of a policy run in the
   simulator on the PDE's grid and compare them with m(x, t): L1 and Wasserstein-1 over time,
   heat maps side by side, a one-line verdict.
@@ -95,6 +97,9 @@ def build_parser() -> Parser:
     from compare.claims import add_claims_parser
 
     add_claims_parser(sub)
+    from compare.seed_figures import add_figures_parser
+
+    add_figures_parser(sub)
     from compare.certify_run import add_certify_parser
 
     add_certify_parser(sub)
@@ -239,6 +244,10 @@ def _main(argv: Sequence[str] | None) -> int:
         from compare.claims import cmd_claims
 
         return cmd_claims(args)
+    if args.command == "figures":
+        from compare.seed_figures import cmd_figures
+
+        return cmd_figures(args)
     if args.command == "certify":
         from compare.certify_run import cmd_certify
 
