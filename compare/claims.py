@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from compare.stats import Interval, iqm, iqm_interval, stratified_bootstrap
+from compare.stats import Interval, iqm_interval, stratified_bootstrap, trimmed_iqm
 from mfg.runs.config import UserInputError
 from mfg.runs.results import write_text
 from mfg.system.scenario import Scenario
@@ -124,12 +124,12 @@ def context(settings: Mapping[str, Any]) -> tuple[tuple[str, str], ...]:
 # Statistics and verdicts
 def reduction_interval(a: np.ndarray, b: np.ndarray, seed: int = 0) -> Interval:
     """1 − IQM(a)/IQM(b) over seeds, stratified bootstrap 95% CI (both resampled)."""
-    def statistic(x: np.ndarray, y: np.ndarray) -> float:
-        return 1.0 - iqm(x) / iqm(y)
+    def statistic(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        return 1.0 - trimmed_iqm(x) / trimmed_iqm(y)
 
     x, y = np.ravel(a), np.ravel(b)
     low, high = stratified_bootstrap(statistic, [x, y], seed)
-    return Interval(statistic(x, y), low, high)
+    return Interval(float(statistic(x, y)), low, high)
 
 
 def verdict(ci: Interval, paper: float | None, runs: int) -> str:

@@ -56,25 +56,41 @@ def iqm(scores: np.ndarray) -> float:
 
 
 
+def trimmed_iqm(x: np.ndarray) -> np.ndarray:
+    """The IQM over the last axis (batched over the leading ones): 25% trimmed each end."""
+    return stats.trim_mean(x, 0.25, axis=-1)
+
+
 def stratified_bootstrap(statistic, samples: list[np.ndarray], seed: int) -> tuple[float, float]:
     """Percentile CI of ``statistic(*samples)``, each sample resampled on its own (strata). A
-    sample of one run (or of equal values) resamples to itself, so it is held fixed."""
+    sample of one run (or of equal values) resamples to itself, so it is held fixed.
+
+    ``statistic`` reads each sample along its last axis and broadcasts over leading axes: it is
+    called on whole batches of resamples at once (scipy's ``vectorized=True``; the same
+    resamples as one call per resample, about 100x faster)."""
     varies = [k for k, s in enumerate(samples) if len(s) >= 2 and np.ptp(s) > 0.0]
     if not varies:
         value = float(statistic(*samples))  # nothing to resample: the interval is a point
         return value, value
 
-    def on_resampled(*resampled: np.ndarray) -> float:
-        full = list(samples)
+    def on_resampled(*resampled: np.ndarray, axis: int = -1) -> np.ndarray:
+        batch = resampled[0].shape[:-1]
+        full = [np.broadcast_to(s, batch + s.shape) for s in samples]
         for k, r in zip(varies, resampled, strict=True):
             full[k] = r
         return statistic(*full)
 
     res = stats.bootstrap([samples[k] for k in varies], on_resampled,
-                          n_resamples=BOOTSTRAP_RESAMPLES, paired=False, vectorized=False,
+                          n_resamples=BOOTSTRAP_RESAMPLES, paired=False, vectorized=True,
                           confidence_level=CONFIDENCE, method="percentile",
                           rng=np.random.default_rng(seed))
     return float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def _runs_by_tasks(cols: tuple[np.ndarray, ...]) -> np.ndarray:
+    """Columns (..., runs) of each task -> (..., runs * tasks), every run x task score."""
+    x = np.stack(cols, axis=-1)
+    return x.reshape(x.shape[:-2] + (-1,))
 
 
 def iqm_interval(scores: np.ndarray, seed: int = 0) -> Interval:
@@ -82,11 +98,7 @@ def iqm_interval(scores: np.ndarray, seed: int = 0) -> Interval:
     each task)."""
     m = _as_matrix(scores)
     columns = [m[:, k] for k in range(m.shape[1])]
-
-    def statistic(*cols: np.ndarray) -> float:
-        return iqm(np.stack(cols, axis=1))
-
-    low, high = stratified_bootstrap(statistic, columns, seed)
+    low, high = stratified_bootstrap(lambda *c: trimmed_iqm(_runs_by_tasks(c)), columns, seed)
     return Interval(iqm(m), low, high)
 
 
@@ -94,20 +106,18 @@ def mean_interval(scores: np.ndarray, seed: int = 0) -> Interval:
     """Mean over runs and tasks with its stratified-bootstrap 95% CI."""
     m = _as_matrix(scores)
     columns = [m[:, k] for k in range(m.shape[1])]
-
-    def statistic(*cols: np.ndarray) -> float:
-        return float(np.mean(np.stack(cols, axis=1)))
-
-    low, high = stratified_bootstrap(statistic, columns, seed)
+    low, high = stratified_bootstrap(lambda *c: np.mean(_runs_by_tasks(c), axis=-1), columns,
+                                     seed)
     return Interval(float(m.mean()), low, high)
 
 
-def _improvement(a: np.ndarray, b: np.ndarray) -> float:
+def _improvement(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """P(a run of a scores below a run of b) on one task, ties counted half (the Mann–Whitney
-    U statistic over all pairs of runs, divided by the number of pairs)."""
-    below = (a[:, None] < b[None, :]).mean()
-    ties = (a[:, None] == b[None, :]).mean()
-    return float(below + 0.5 * ties)
+    U statistic over all pairs of runs, divided by the number of pairs); runs on the last
+    axis, batched over the leading ones."""
+    below = (a[..., :, None] < b[..., None, :]).mean(axis=(-2, -1))
+    ties = (a[..., :, None] == b[..., None, :]).mean(axis=(-2, -1))
+    return below + 0.5 * ties
 
 
 def probability_of_improvement(a: np.ndarray, b: np.ndarray, seed: int = 0) -> Interval:
@@ -119,8 +129,8 @@ def probability_of_improvement(a: np.ndarray, b: np.ndarray, seed: int = 0) -> I
     tasks = ma.shape[1]
     samples = [ma[:, k] for k in range(tasks)] + [mb[:, k] for k in range(tasks)]
 
-    def statistic(*cols: np.ndarray) -> float:
-        return float(np.mean([_improvement(cols[k], cols[tasks + k]) for k in range(tasks)]))
+    def statistic(*cols: np.ndarray) -> np.ndarray:
+        return np.mean([_improvement(cols[k], cols[tasks + k]) for k in range(tasks)], axis=0)
 
     low, high = stratified_bootstrap(statistic, samples, seed)
-    return Interval(statistic(*samples), low, high)
+    return Interval(float(statistic(*samples)), low, high)

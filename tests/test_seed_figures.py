@@ -13,7 +13,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import compare.stats
 from compare.claims import Sample
 from compare.cli import main
 from compare.seed_figures import SWEEPS, families, sweep_page
@@ -34,15 +33,6 @@ train_episodes = 16
 eval_episodes = 2
 """
 METHODS = ("rstd", "greedy", "mfhppo")
-
-
-@pytest.fixture(scope="module", autouse=True)
-def fewer_resamples():
-    """A 2000-resample bootstrap of a Python statistic takes seconds per interval on a loaded
-    machine; these tests check which intervals are drawn, not their precision."""
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(compare.stats, "BOOTSTRAP_RESAMPLES", 100)
-        yield
 
 
 def read_csv(path: Path) -> list[dict[str, str]]:
