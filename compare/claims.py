@@ -366,7 +366,7 @@ def add_claims_parser(sub) -> None:
     p.add_argument("--docs", metavar="DIR", help="also write DIR/claims.md and DIR/claims.csv")
 
 
-def _source_line(table) -> str:
+def source_line(table) -> str:
     """``- `DIR`: title (settings); `method` episodes × seeds, ...`` for one seeds folder."""
     plan = table.plan
     settings = ", ".join(f"{k} = {v}" for k, v in plan.settings)
@@ -375,23 +375,31 @@ def _source_line(table) -> str:
     return f"- `{table.out}`: {plan.title} ({settings}); {budgets}"
 
 
+def read_folders(folders: Sequence[str], docs: str | None) -> list:
+    """Every seeds folder read and checked before anything is written (a folder named twice
+    is read once); refuses a ``--docs`` that is a file."""
+    from compare.seeds import read_table
+
+    if docs and Path(docs).exists() and not Path(docs).is_dir():
+        raise UserInputError(f"--docs {docs!r} is a file, not a folder")
+    unique: dict[Path, str] = {}
+    for f in folders:
+        unique.setdefault(Path(f).resolve(), f)
+    return [read_table(Path(f)) for f in unique.values()]
+
+
 def cmd_claims(args) -> int:
     """``mfaoi-compare claims``: read the folders, test the claims, print (and write) them."""
-    from compare.seeds import environment_line, read_table, run_seconds, samples
+    from compare.seeds import environment_line, run_seconds, samples
 
-    if args.docs and Path(args.docs).exists() and not Path(args.docs).is_dir():
-        raise UserInputError(f"--docs {args.docs!r} is a file, not a folder")
-    unique: dict[Path, str] = {}  # a folder named twice is read once
-    for f in args.folders:
-        unique.setdefault(Path(f).resolve(), f)
-    tables = [read_table(Path(f)) for f in unique.values()]  # every folder checked first
+    tables = read_folders(args.folders, args.docs)
     found = [s for t in tables for s in samples(t)]
     rows = claim_rows(found)
     command = " ".join(["mfaoi-compare claims", *args.folders]
                        + (["--docs", args.docs] if args.docs else []))
     train_s = sum(run_seconds(t.out, m, r) for t in tables for m, runs in t.results.items()
                   for r in runs.values())
-    source_lines = [_source_line(t) for t in tables]
+    source_lines = [source_line(t) for t in tables]
     text = ("# The paper's claims, tested over seeds\n\n"
             f"Made by `{command}` from the folders of `mfaoi-compare seeds` below (training"
             " episodes × training seeds per method; each folder's own page names the command"

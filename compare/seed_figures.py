@@ -24,19 +24,17 @@ from typing import Any
 
 import numpy as np
 
-from compare.claims import Sample, _source_line, convergence_episode
+from compare.claims import Sample, convergence_episode, read_folders, source_line
 from compare.seeds import (
     METHODS,
     Table,
     environment_line,
     plot_seed_curves,
-    read_table,
     run_seconds,
     samples,
 )
 from compare.stats import Interval, iqm_interval
 from mfg.plots import save_figure, subplots
-from mfg.runs.config import UserInputError
 from mfg.runs.results import write_text
 
 SYMBOLS = {"num_uavs": "I", "num_sensors": "J"}
@@ -336,7 +334,7 @@ class Page:
                 f"Made by `{command}` from the folders of `mfaoi-compare seeds` below, one"
                 " scenario each (training episodes × training seeds per method; each folder's"
                 " own page names the command that ran it). The paper trains for 3000"
-                " episodes.\n\n" + "\n".join(_source_line(t) for t in used) + dropped
+                " episodes.\n\n" + "\n".join(source_line(t) for t in used) + dropped
                 + "\n\nSettings the folders share:"
                 f" {_settings(self.fam.fixed + self.fam.context)}.\n\n"
                 f"Machine: {environment_line()}. Training took {train_s / 60:.1f} min of wall"
@@ -387,12 +385,7 @@ def add_figures_parser(sub) -> None:
 def cmd_figures(args) -> int:
     """``mfaoi-compare figures``: read every folder, then print (and write) each figure's page,
     or the line saying why it is not drawn."""
-    if args.docs and Path(args.docs).exists() and not Path(args.docs).is_dir():
-        raise UserInputError(f"--docs {args.docs!r} is a file, not a folder")
-    unique: dict[Path, str] = {}  # a folder named twice is read once
-    for f in args.folders:
-        unique.setdefault(Path(f).resolve(), f)
-    tables = {str(t.out): t for t in (read_table(Path(f)) for f in unique.values())}
+    tables = {str(t.out): t for t in read_folders(args.folders, args.docs)}
     found = [s for t in tables.values() for s in samples(t)]
     command = " ".join(["mfaoi-compare figures", *args.folders]
                        + (["--docs", args.docs] if args.docs else []))
