@@ -104,6 +104,7 @@ METHODS: dict[str, Method] = {
     "mfhppo-announce": Method("learner", "mfhppo", preset="announce",
                               label="MF-HPPO (announce, 4 rounds)"),
     "madqn": Method("learner", "madqn", label="MADQN"),
+    "mfhppo-nolstm": Method("learner", "mfhppo-nolstm", label="MF-HPPO without LSTM"),
     # the discrete variant: sensor choice only, every UAV hovers
     "rstd-hover": Method("heuristic", "rstd", discrete=True, label="random sensor, hovering"),
     "greedy-hover": Method("heuristic", "greedy", discrete=True, label="greedy, hovering"),
@@ -147,7 +148,20 @@ class Plan:
 
     def scenario(self, seed: int) -> Scenario:
         """The plan's scenario with this seed (layout and episodes)."""
-        return from_mapping(Scenario, {**dict(self.settings), "seed": seed})
+        return from_mapping(Scenario, {**self.scenario_settings(), "seed": seed})
+
+    def scenario_settings(self) -> dict[str, Any]:
+        """The settings of the task itself (every key but a learner's ``ppo.*``/``madqn.*``)."""
+        return {k: v for k, v in self.settings if k.split(".")[0] not in LEARNER_SECTIONS}
+
+    def learner_overrides(self, method: Method, seed: int) -> list[str]:
+        """``train-rl`` overrides of one learner's run: the scenario's settings, the plan's keys
+        of this learner's own table (``ppo.clip`` for the PPO learners; another learner's keys
+        are not its), and the seed."""
+        section = learner_section(method)
+        own = {k: v for k, v in self.settings if k.split(".")[0] == section}
+        return ([f"{k}={v}" for k, v in {**self.scenario_settings(), **own}.items()]
+                + [f"seed={seed}"])
 
     @property
     def task(self) -> str:
@@ -169,6 +183,14 @@ class Plan:
             new = replace(new, per_method_seeds=tuple((m, min(n, seeds))
                                                       for m, n in new.per_method_seeds))
         return new
+
+
+LEARNER_SECTIONS = ("ppo", "madqn")  # a plan's learner settings: ``"ppo.clip" = 0.3``
+
+
+def learner_section(method: Method) -> str:
+    """The config table of one of our learners: ``madqn`` or ``ppo``."""
+    return "madqn" if method.algo == "madqn" else "ppo"
 
 
 def _fail(where: str, msg: str) -> None:
@@ -227,7 +249,8 @@ def load_plan(path: str | Path) -> Plan:
                          f" {len(seeds)}] (the plan's seeds)")
     settings = data.get("set", {})
     if not isinstance(settings, dict):
-        _fail(where, "set must be a table of scenario settings")
+        _fail(where, "set must be a table of scenario (and ppo.* / madqn.* learner) settings")
+    settings = flatten(settings)  # "ppo.clip" = 0.3 and [set.ppo] clip = 0.3 are one key
     plan = Plan(
         name=data.get("name", p.stem), title=data["title"], methods=tuple(methods),
         seeds=tuple(seeds), eval_seed=_int_at_least(where, "eval_seed", data.get("eval_seed", 0),
@@ -241,9 +264,22 @@ def load_plan(path: str | Path) -> Plan:
         per_method_seeds=tuple(sorted(per_method_seeds.items())))
     try:
         plan.scenario(plan.eval_seed)
+        _check_learner_settings(plan)
     except UserInputError as exc:
         _fail(where, str(exc))
     return plan
+
+
+def _check_learner_settings(plan: Plan) -> None:
+    """Resolve every learner's config once (cheap: nothing is built), so that a bad ``ppo.*``
+    key or value is refused before any run starts."""
+    from rl.train_run import resolve_configs
+
+    for name in plan.methods:
+        method = METHODS[name]
+        if method.kind == "learner":
+            resolve_configs(method.algo, method.preset, None,
+                            plan.learner_overrides(method, plan.eval_seed))
 
 
 def dumps_plan(plan: Plan) -> str:
@@ -293,7 +329,7 @@ def _mfg_policy(plan: Plan, out: Path):
 
     solution = out / "mfg_solution"
     if not (solution / "solution.npz").is_file():
-        sets = [f"--set={k}={v}" for k, v in flatten(dict(plan.settings)).items()]
+        sets = [f"--set={k}={v}" for k, v in plan.scenario_settings().items()]
         cmd = [sys.executable, "-m", "mfg.cli", *sets, f"--set=seed={plan.eval_seed}",
                "--out", str(solution), "--overwrite"]
         done = subprocess.run(cmd, capture_output=True, text=True)
@@ -311,9 +347,9 @@ def _train_learner(method: Method, plan: Plan, name: str, seed: int, work: Path,
     from rl.training import train
 
     torch.set_num_threads(1)  # as train-rl: faster for these small networks, and deterministic
-    section = "madqn" if method.algo == "madqn" else "ppo"
-    overrides = [f"{k}={v}" for k, v in flatten(dict(plan.settings)).items()] + [f"seed={seed}"]
-    scenario, cfg = resolve_configs(method.algo, method.preset, None, overrides)
+    section = learner_section(method)
+    scenario, cfg = resolve_configs(method.algo, method.preset, None,
+                                    plan.learner_overrides(method, seed))
     episodes = plan.episodes_for(name)
     build = discrete_trainer if method.discrete else make_trainer
     trainer = build(method.algo, scenario, cfg, episodes)
@@ -732,7 +768,7 @@ def cmd_seeds(args) -> int:
         raise UserInputError(f"--out {str(out)!r} is not a seeds folder: choose another")
     if (out / "plan.toml").is_file():
         old = read_toml(out / "plan.toml")
-        same = (old.get("name") == plan.name and dict(old.get("set", {})) == dict(plan.settings)
+        same = (old.get("name") == plan.name and flatten(old.get("set", {})) == dict(plan.settings)
                 and old.get("eval_seed") == plan.eval_seed
                 and old.get("budget", {}).get("eval_episodes") == plan.eval_episodes)
         if not same:

@@ -194,6 +194,8 @@ def test_convergence_episode():
     ('title = "x"\nmethods = ["greedy"]\nseeds = [0, 1]\nbudget = 5\n', "budget must be a table"),
     ('title = "x"\nmethods = ["greedy"]\nseeds = [0, 1]\n[budget]\nper_method = 3\n',
      "budget.per_method must be a table"),
+    ('title = "x"\nmethods = ["mfhppo"]\nseeds = [0, 1]\n[set]\n"ppo.clip" = 0.0\n', "clip"),
+    ('title = "x"\nmethods = ["mfhppo"]\nseeds = [0, 1]\n[set]\n"ppo.nope" = 1\n', "nope"),
 ])
 def test_bad_plans_are_one_line(tmp_path, text, message):
     p = tmp_path / "bad.toml"
@@ -211,6 +213,27 @@ def test_bad_command_line_exits_2_and_writes_nothing(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and all(e.startswith("mfaoi-compare: error: ") for e in err)
     assert not out.exists()
+
+
+def test_learner_settings_reach_their_own_learner_only(tmp_path):
+    """Fig. 6's plan sets ``ppo.clip``: the PPO learners train with it, MADQN and the task do
+    not see it, and the dotted and the table spelling are one setting."""
+    from compare.seeds import Plan, learner_section
+
+    base = 'title = "x"\nmethods = ["mfhppo", "mfhppo-nolstm", "madqn", "greedy"]\nseeds = [0, 1]\n'
+    p = tmp_path / "clip.toml"
+    p.write_text(base + '[set]\nnum_uavs = 3\n"ppo.clip" = 0.3\n', encoding="utf-8")
+    q = tmp_path / "table.toml"
+    q.write_text(base + '[set]\nnum_uavs = 3\n[set.ppo]\nclip = 0.3\n', encoding="utf-8")
+    plan = load_plan(p)
+    assert plan.settings == load_plan(q).settings == (("num_uavs", 3), ("ppo.clip", 0.3))
+    assert plan.scenario_settings() == {"num_uavs": 3}
+    assert plan.scenario(0).num_uavs == 3
+    ppo = plan.learner_overrides(METHODS["mfhppo-nolstm"], 4)
+    assert ppo == ["num_uavs=3", "ppo.clip=0.3", "seed=4"]
+    assert plan.learner_overrides(METHODS["madqn"], 4) == ["num_uavs=3", "seed=4"]
+    assert learner_section(METHODS["madqn"]) == "madqn"
+    assert isinstance(plan, Plan)
 
 
 def test_every_registered_method_has_a_label_and_a_kind():
