@@ -278,13 +278,14 @@ def _convergence_rows(samples: Sequence[Sample]) -> list[Row]:
         if s.method != "mfhppo" or not s.curves:
             continue
         conv = np.array([convergence_episode(c) for c in s.curves])
-        if not np.isfinite(conv).all():
-            continue
-        ci = iqm_interval(conv)
-        holds = ("reproduced" if ci.high <= CONVERGENCE_EPISODES else
-                 "refuted" if ci.low > CONVERGENCE_EPISODES else "undecided (CI holds 200)")
-        if len(conv) < 2:
-            holds = "no CI (one training seed)"
+        if not np.isfinite(conv).all():  # said, not skipped: a short run cannot show it
+            ci, holds = None, "not testable (a seed's curve has under 10 iterations)"
+        else:
+            ci = iqm_interval(conv)
+            holds = ("reproduced" if ci.high <= CONVERGENCE_EPISODES else
+                     "refuted" if ci.low > CONVERGENCE_EPISODES else "undecided (CI holds 200)")
+            if len(conv) < 2:
+                holds = "no CI (one training seed)"
         rows.append(Row(f"MF-HPPO converges within {CONVERGENCE_EPISODES} iterations (Fig. 4;"
                         " read as training episodes: the episode after which the training AoI"
                         f" stays within 5% of its final level, in a {s.episodes}-episode run)",

@@ -97,3 +97,22 @@ def test_an_up_to_claim_is_judged_where_ours_is_largest():
     small, large = by_claim(rows, "MF-HPPO below random, RSTD (abstract")
     assert large.where == "I = 30, J = 100" and large.verdict == "exceeded"  # ~65% > 57%
     assert small.verdict.startswith("below the largest")
+
+
+def test_convergence_of_curves_too_short_to_show_it_is_said_not_skipped():
+    """A run of under 10 training iterations has no convergence episode: its row says so."""
+    from dataclasses import replace
+
+    def run(start):  # training AoI falling to 5 s and staying there
+        return tuple((8.0 * (k + 1), max(5.0, start - k)) for k in range(40))
+
+    long = replace(sample("mfhppo", [5.0, 5.1, 4.9]), curves=(run(12), run(13), run(14)))
+    short = replace(sample("mfhppo", [5.0, 5.1], source="b", num_uavs=30),
+                    curves=(run(12)[:5], run(13)[:5]))
+    rows = by_claim(claim_rows([long, short]), "MF-HPPO converges within 200")
+    (ok,) = [r for r in rows if r.source == "a"]
+    (bad,) = [r for r in rows if r.source == "b"]
+    # the 10-iteration average is within 5% of 5 s from iteration 16, 17, 18 on
+    assert ok.ours is not None and ok.ours.value == pytest.approx(136.0)
+    assert ok.verdict == "reproduced"
+    assert bad.ours is None and bad.verdict.startswith("not testable")
