@@ -116,9 +116,10 @@ def _flux_factors(m, vx, vy, dt, h, g_max, reg, q, out):
             div_y /= h
             for d in range(4):
                 qd = q[d, i, j]
-                if qd == 0.0:
+                if qd == 0.0 or mij <= 0.0:
                     # no flow through this face: the slope of q >= 0 at its zero is 0, so the
-                    # face flux is 0 and G = delta / delta = 1 (as the general case gives)
+                    # face flux is 0 and G = delta / delta = 1 (as the general case gives; an
+                    # empty cell, or a negative input, gets the donor cell's G = 1 too)
                     out[d, i, j] = 1.0
                     continue
                 if d < 2:  # x faces: slope along x; the corner term uses the y divergence
