@@ -197,7 +197,8 @@ def _make_muscl_fpk(grid: Grid, sigma: float, dt: float, v_max: float | None):
         if check:
             courant, speed = check_time_step(vx, vy, dt, h)
         elif fixed is None:
-            courant, speed = courant_number(vx, vy, dt, h), field_bounds(vx, vy)[1]
+            abs_sum, speed = field_bounds(vx, vy)
+            courant = dt * abs_sum / h
         step = fixed if fixed is not None else muscl.Stepper(  # no speed bound: the field's
             n, h, dt, nu, muscl.factor_bound(courant), muscl.regularisation_speed(speed, n))
         out = np.empty((vx.shape[0] + 1, n, n))
