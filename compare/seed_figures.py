@@ -14,8 +14,6 @@ says why; the folders are only read.
 
 from __future__ import annotations
 
-import csv
-import io
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -28,6 +26,7 @@ from compare.claims import Sample, convergence_episode, read_folders, source_lin
 from compare.seeds import (
     METHODS,
     Table,
+    csv_text,
     environment_line,
     plot_seed_curves,
     run_seconds,
@@ -196,18 +195,9 @@ def sweep_markdown(sweep: Sweep, fam: Family, pts: Sequence[Point]) -> str:
 
 def sweep_csv(pts: Sequence[Point]) -> str:
     """One row per (method, value): method, x, runs, episodes, iqm, lo, hi."""
-    return _csv(("method", "x", "runs", "episodes", "iqm", "lo", "hi"),
-                [(p.method, p.x, p.runs, p.episodes, p.iqm.value, p.iqm.low, p.iqm.high)
-                 for p in pts])
-
-
-def _csv(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(header)
-    for r in rows:
-        w.writerow([f"{v:.6g}" if isinstance(v, float) else v for v in r])
-    return buf.getvalue()
+    return csv_text(("method", "x", "runs", "episodes", "iqm", "lo", "hi"),
+                    [(p.method, p.x, p.runs, p.episodes, p.iqm.value, p.iqm.low, p.iqm.high)
+                     for p in pts])
 
 
 # --------------------------------------------------------------------------------------------
@@ -304,8 +294,9 @@ def training_csv(lines: Sequence[CurveLine]) -> str:
         rows.append((c.method, c.num_uavs, len(c.curves), c.episodes, *c.ends(),
                      *((float(np.median(conv)), float(conv.min()), float(conv.max())) if ok
                        else ("", "", ""))))
-    return _csv(("method", "num_uavs", "runs", "episodes", "first10_median", "last10_median",
-                 "convergence_median", "convergence_min", "convergence_max"), rows)
+    return csv_text(("method", "num_uavs", "runs", "episodes", "first10_median",
+                     "last10_median", "convergence_median", "convergence_min",
+                     "convergence_max"), rows)
 
 
 # --------------------------------------------------------------------------------------------

@@ -454,7 +454,8 @@ class Table:
         return np.array([r["avg_aoi"] for _, r in sorted(self.results[method].items())])
 
 
-def _csv(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+def csv_text(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    """A CSV table (floats to 6 significant digits), as every seeds and figures file is."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(header)
@@ -524,17 +525,18 @@ def write_aggregate(table: Table, out: Path) -> str:
     seeds_rows = [[m, s, r["train_episodes"], r["avg_aoi_mean"], r["avg_aoi_ci95"],
                    run_seconds(out, m, r)] for m in methods for s, r in
                   sorted(table.results[m].items())]
-    write_text(out / "seeds.csv", _csv(("method", "seed", "train_episodes", "avg_aoi_mean",
-                                        "avg_aoi_ci95_episodes", "train_seconds"), seeds_rows))
+    write_text(out / "seeds.csv", csv_text(("method", "seed", "train_episodes", "avg_aoi_mean",
+                                            "avg_aoi_ci95_episodes", "train_seconds"),
+                                           seeds_rows))
     iqm_rows = []
     for m in methods:
         sc = table.scores(m)
         q, mu = iqm_interval(sc), mean_interval(sc)
         iqm_rows.append([m, len(sc), plan.episodes_for(m), q.value, q.low, q.high, mu.value,
                          mu.low, mu.high, " ".join(f"{v:.3f}" for v in sc[:, 0])])
-    write_text(out / "iqm.csv", _csv(("method", "runs", "train_episodes", "iqm", "iqm_low",
-                                      "iqm_high", "mean", "mean_low", "mean_high",
-                                      "per_seed_means"), iqm_rows))
+    write_text(out / "iqm.csv", csv_text(("method", "runs", "train_episodes", "iqm", "iqm_low",
+                                          "iqm_high", "mean", "mean_low", "mean_high",
+                                          "per_seed_means"), iqm_rows))
     poi_rows, paired_rows = [], []
     for m in methods:
         for r in REFERENCES[METHODS[m].discrete]:
@@ -545,10 +547,10 @@ def write_aggregate(table: Table, out: Path) -> str:
             diff = table.episodes(m).mean(axis=0) - table.episodes(r).mean(axis=0)
             d, h = mean_ci95(diff)
             paired_rows.append([m, r, d, h])
-    write_text(out / "improvement.csv", _csv(("method", "over", "p_improvement", "low", "high"),
-                                             poi_rows))
-    write_text(out / "paired.csv", _csv(("method", "minus", "mean_difference_s", "ci95_s"),
-                                        paired_rows))
+    write_text(out / "improvement.csv",
+               csv_text(("method", "over", "p_improvement", "low", "high"), poi_rows))
+    write_text(out / "paired.csv",
+               csv_text(("method", "minus", "mean_difference_s", "ci95_s"), paired_rows))
     # marl-eval aggregates only equal numbers of runs: methods with fewer seeds stay out
     # one marl-eval task per problem: the full task and its discrete (hovering) variant
     complete = [m for m in methods if len(table.results[m]) == len(plan.seeds)]
@@ -560,7 +562,8 @@ def write_aggregate(table: Table, out: Path) -> str:
     write_marl_eval(out / "marl_eval.json", tasks)
     curves = [[m, s, int(e), a] for m in methods for s, r in sorted(table.results[m].items())
               for e, a in r["curve"]]
-    write_text(out / "curves.csv", _csv(("method", "seed", "episode", "train_avg_aoi"), curves))
+    write_text(out / "curves.csv",
+               csv_text(("method", "seed", "episode", "train_avg_aoi"), curves))
     if curves:
         plot_curves(out / "training_curves.png", table)
     else:  # an earlier run's figure would show methods this report does not hold
