@@ -71,6 +71,7 @@ from mfg.runs.results import (
 )
 from mfg.system.scenario import Scenario
 from rl.evaluate import episode_rngs, mean_ci95, run_episodes
+from rl.methods import LEARNERS, learner
 
 CELLS = "cells"
 RESULT = "result.json"
@@ -185,12 +186,13 @@ class Plan:
         return new
 
 
-LEARNER_SECTIONS = ("ppo", "madqn")  # a plan's learner settings: ``"ppo.clip" = 0.3``
+# a plan's learner settings (``"ppo.clip" = 0.3``): the learners' tables, from their registry
+LEARNER_SECTIONS = frozenset(learner(a).section for a in LEARNERS)
 
 
 def learner_section(method: Method) -> str:
-    """The config table of one of our learners: ``madqn`` or ``ppo``."""
-    return "madqn" if method.algo == "madqn" else "ppo"
+    """The config table of one of our learners (``ppo``, ``madqn``), as ``train-rl`` reads it."""
+    return learner(method.algo).section
 
 
 def _fail(where: str, msg: str) -> None:
