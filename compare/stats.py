@@ -52,7 +52,7 @@ def _as_matrix(scores: np.ndarray) -> np.ndarray:
 def iqm(scores: np.ndarray) -> float:
     """Interquartile mean: the mean of the middle 50% of all run × task scores (25% trimmed
     from each end, as rliable's ``aggregate_iqm``)."""
-    return float(stats.trim_mean(_as_matrix(scores).reshape(-1), 0.25))
+    return float(trimmed_iqm(_as_matrix(scores).reshape(-1)))
 
 
 
