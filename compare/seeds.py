@@ -74,6 +74,8 @@ from rl.evaluate import episode_rngs, mean_ci95, run_episodes
 from rl.methods import LEARNERS, learner
 
 CELLS = "cells"
+BACKENDS = ("local", "ray")  # compare.seed_pool
+MAX_WORKERS = 1024
 RESULT = "result.json"
 CHECKPOINT_EVERY = 100
 
@@ -653,8 +655,31 @@ def environment_line() -> str:
             f" load {os.getloadavg()[0]:.2f} at the end")
 
 
-def collect(plan: Plan, out: Path, log: Callable[[str], None] = print) -> Table:
-    """Run (or read back) every (method, seed) of the plan, one at a time."""
+@dataclass(frozen=True)
+class Workers:
+    """How the runs are spread: ``count`` at a time on ``backend`` (compare.seed_pool); one on
+    ``local`` runs them one after another in this process."""
+
+    backend: str = "local"
+    count: int = 1
+    ray_address: str | None = None
+
+
+def unfinished(plan: Plan, out: Path) -> list[tuple[str, int]]:
+    """The plan's (method, seed) runs without a result yet."""
+    return [(name, seed) for name in plan.methods for seed in plan.seeds_for(name)
+            if not (cell_folder(out, name, plan.episodes_for(name), seed) / RESULT).is_file()]
+
+
+def collect(plan: Plan, out: Path, log: Callable[[str], None] = print,
+            workers: Workers = Workers()) -> Table:
+    """Run (or read back) every (method, seed) of the plan: one at a time here, or the
+    unfinished ones on ``workers`` first."""
+    if workers.backend == "ray" or workers.count > 1:
+        from compare.seed_pool import run_parallel
+
+        run_parallel(plan, out, unfinished(plan, out), workers.backend, workers.count,
+                     workers.ray_address, log)
     table = Table(plan, out)
     for name in plan.methods:
         for seed in plan.seeds_for(name):
@@ -674,6 +699,34 @@ def run_seconds(out: Path, method: str, result: dict[str, Any]) -> float:
     except (KeyError, TypeError, ValueError, UnicodeDecodeError):
         raise UserInputError(f"{str(metrics)!r} is malformed: expected a CSV with a numeric"
                              " 'seconds' column") from None
+
+
+def full_budget_markdown(table: Table, full_path: Path) -> str:
+    """How to run ``full_path`` (the same plan at the paper's budget) on a Ray cluster, and the
+    CPU time it would take at this page's measured seconds per training episode."""
+    full = load_plan(full_path)
+    hours, unknown = 0.0, []
+    for name in full.methods:
+        if full.episodes_for(name) == 0:
+            continue
+        runs = table.results.get(name, {})
+        per_episode = [run_seconds(table.out, name, r) / r["train_episodes"]
+                       for r in runs.values() if r["train_episodes"]]
+        if not per_episode:
+            unknown.append(f"`{name}`")
+            continue
+        hours += (sum(per_episode) / len(per_episode) * full.episodes_for(name)
+                  * len(full.seeds_for(name)) / 3600)
+    budgets = sorted({full.episodes_for(m) for m in full.methods if full.episodes_for(m)})
+    missing = f" (without {', '.join(unknown)}: not run here)" if unknown else ""
+    cpu_hours = f"{hours:.1f}" if hours < 10 else f"{hours:.0f}"
+    return (f"The paper's budget ({' / '.join(map(str, budgets))} training episodes,"
+            f" {len(full.seeds)} seeds) is `{full_path}`; on a Ray cluster whose nodes have this"
+            " package installed (docs/sweeps.md):\n\n"
+            f"    mfaoi-compare seeds {full_path} --out results/seeds_{full.name}"
+            " --backend ray --ray-address auto\n\n"
+            f"At this page's seconds per training episode that is about {cpu_hours}"
+            f" CPU-hours{missing}, one core per run.\n")
 
 
 def budget_markdown(table: Table, command: str, wall: float) -> str:
@@ -721,18 +774,21 @@ def publish(out: Path, docs: Path, name: str) -> list[Path]:
 
 
 def run_plan(plan: Plan, out: Path, log: Callable[[str], None] = print,
-             command: str = "") -> str:
-    """Every run of the plan, then the aggregate files; returns the report's Markdown."""
+             command: str = "", workers: Workers = Workers(),
+             full_plan: Path | None = None) -> str:
+    """Every run of the plan, then the aggregate files; returns the report's Markdown (with the
+    command and cost of ``full_plan``, the same plan at the paper's budget, when given)."""
     out.mkdir(parents=True, exist_ok=True)
     write_text(out / "plan.toml", dumps_plan(plan))
     start = time.perf_counter()
-    table = collect(plan, out, log)
+    table = collect(plan, out, log, workers)
     body = write_aggregate(table, out)
     head, _, rest = body.partition("\n\n")
     figure = "\n![training curves](training_curves.png)\n" if (
         out / "training_curves.png").is_file() else ""
+    full = "" if full_plan is None else full_budget_markdown(table, full_plan) + "\n"
     text = (head + "\n\n" + budget_markdown(table, command, time.perf_counter() - start)
-            + "\n" + rest + figure)
+            + "\n" + full + rest + figure)
     write_text(out / "report.md", text)
     return text
 
@@ -753,6 +809,29 @@ def add_seeds_parser(sub) -> None:
     p.add_argument("--methods", help="comma-separated subset of the plan's methods")
     p.add_argument("--docs", metavar="DIR", help="also copy the report and its files (not the"
                    " runs) into DIR as seeds_NAME.md, seeds_NAME_*.csv|png|json")
+    p.add_argument("--workers", type=int, default=1, metavar="N",
+                   help="training runs at a time, each a child process (local), or the CPUs of"
+                   " the local Ray instance (ray without --ray-address). Default 1: one run"
+                   " after another in this process")
+    p.add_argument("--backend", choices=BACKENDS, default="local",
+                   help="local (default) or ray: one Ray task per training run (pip install -e"
+                   " '.[ray]')")
+    p.add_argument("--ray-address", metavar="ADDR", help="join this Ray cluster (e.g. auto or"
+                   " HOST:6379); without it --backend ray starts a local instance")
+
+
+def paper_budget_plan(path: Path, plan: Plan) -> Path | None:
+    """The plan of the same name beside ``path`` (``sensors400.toml`` for
+    ``sensors400_here.toml``) when ``path`` is a reduced-budget copy of it, else None."""
+    full = path.with_name(f"{plan.name}.toml")
+    if full.resolve() == path.resolve() or not full.is_file():
+        return None
+    try:
+        other = load_plan(full)
+    except UserInputError:
+        return None
+    same_task = other.settings == plan.settings and other.eval_seed == plan.eval_seed
+    return full if same_task and other.name == plan.name else None
 
 
 def cmd_seeds(args) -> int:
@@ -763,6 +842,11 @@ def cmd_seeds(args) -> int:
                             ("--seeds", args.seeds, 2)):
         if value is not None and value < lo:
             raise UserInputError(f"{name} = {value} is out of range: allowed [{lo}, inf]")
+    if not 1 <= args.workers <= MAX_WORKERS:
+        raise UserInputError(f"--workers = {args.workers} is out of range: allowed [1,"
+                             f" {MAX_WORKERS}]")
+    if args.ray_address and args.backend != "ray":
+        raise UserInputError("--ray-address needs --backend ray")
     methods = args.methods.split(",") if args.methods else None
     if methods and any(m not in plan.methods for m in methods):
         raise UserInputError(f"--methods {args.methods!r}: expected some of"
@@ -780,12 +864,17 @@ def cmd_seeds(args) -> int:
             raise UserInputError(f"--out {str(out)!r} holds plan {old.get('name')!r} with other"
                                  " settings or evaluation episodes: choose another folder")
     options = [(f"--{k.replace('_', '-')}", v) for k, v in vars(args).items()
-               if k in ("train_episodes", "eval_episodes", "seeds", "methods", "docs")
-               and v is not None]
+               if k in ("train_episodes", "eval_episodes", "seeds", "methods", "docs",
+                        "ray_address") and v is not None]
+    options += [(k, v) for k, v, default in (("--workers", args.workers, 1),
+                                             ("--backend", args.backend, "local"))
+                if v != default]
     command = " ".join(["mfaoi-compare seeds", args.plan, "--out", args.out,
                         *(f"{k} {v}" for k, v in options)])
     with out_lock(out):
-        print(run_plan(plan, out, command=command))
+        print(run_plan(plan, out, command=command,
+                       workers=Workers(args.backend, args.workers, args.ray_address),
+                       full_plan=paper_budget_plan(Path(args.plan), plan)))
         if args.docs:
             for path in publish(out, Path(args.docs), f"seeds_{plan.name}"):
                 print(f"wrote {path}")

@@ -47,7 +47,8 @@ class Supervisor:
     of children included, and a terminal Ctrl-C reaches only the sweep, which then stops them.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, grace_s: float = KILL_GRACE_S) -> None:
+        self.grace_s = grace_s  # between SIGTERM and SIGKILL
         self._lock = threading.Lock()
         self._procs: set[subprocess.Popen] = set()
         self.stopping = False
@@ -65,7 +66,7 @@ class Supervisor:
             try:
                 return proc.wait()
             except BaseException:  # Ctrl-C or a Ray cancel inside this thread
-                _kill_group(proc)
+                _kill_groups([proc], self.grace_s)
                 raise
             finally:
                 with self._lock:
@@ -76,23 +77,25 @@ class Supervisor:
         with self._lock:
             self.stopping = True
             procs = list(self._procs)
-        for proc in procs:
-            _kill_group(proc)
+        _kill_groups(procs, self.grace_s)
 
 
-def _kill_group(proc: subprocess.Popen) -> None:
-    """SIGTERM the command's process group, SIGKILL it if it lingers, and reap the command."""
-    for sig, grace in ((signal.SIGTERM, KILL_GRACE_S), (signal.SIGKILL, None)):
+def _kill_groups(procs: list[subprocess.Popen], grace_s: float) -> None:
+    """SIGTERM every command's process group at once, SIGKILL a group whose leader outlives
+    ``grace_s``, and reap the commands; nothing of a group survives its leader."""
+    for proc in procs:
         with contextlib.suppress(ProcessLookupError, PermissionError):
-            os.killpg(proc.pid, sig)
+            os.killpg(proc.pid, signal.SIGTERM)
+    deadline = time.monotonic() + grace_s
+    for proc in procs:
         try:
-            proc.wait(timeout=grace)
-            # The leader is gone; make sure nothing else of its group survives it.
+            proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
             with contextlib.suppress(ProcessLookupError, PermissionError):
                 os.killpg(proc.pid, signal.SIGKILL)
-            return
-        except subprocess.TimeoutExpired:
-            continue
+            proc.wait()
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(proc.pid, signal.SIGKILL)
 
 
 def execute(job: Job, stage: Path, sup: Supervisor, python: str = sys.executable) -> Outcome:

@@ -1,0 +1,304 @@
+"""A seeds plan's runs several at a time: ``local`` (child processes on this machine, up to
+``--workers`` at once) or ``ray`` (one Ray task per run on a cluster or a local Ray instance,
+the run's folder sent back as a tar.gz, so the nodes need no shared filesystem).
+
+A run is the same code as on the one-at-a-time path (:func:`compare.seeds.run_cell`), in a
+child process ``python -m compare.seed_pool OUT METHOD SEED`` that reads ``OUT/plan.toml``. A
+stop (Ctrl-C, SIGTERM) reaches each child as SIGTERM: a learner finishes its iteration, writes
+its checkpoint and exits, and the next invocation resumes it (local backend; a Ray task's
+scratch folder is lost with it, as a cancelled sweep cell is). What trains nothing (heuristics,
+the MFG controller, which share one solve) is evaluated in this process while the children
+train. A sampled BenchMARL run reads the actor of its mode-scored sibling, so it starts when
+that one has finished.
+"""
+
+from __future__ import annotations
+
+import io
+import shutil
+import sys
+import tarfile
+import tempfile
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
+from pathlib import Path
+from typing import Any
+
+from compare.sweep.supervise import Supervisor
+from mfg.runs.config import UserInputError
+from mfg.runs.results import install_folder, remove_results_folder
+
+LOGS = "logs"
+STOP_GRACE_S = 120.0  # a learner stops after its current iteration, then checkpoints
+Run = tuple[str, int]
+Log = Callable[[str], None]
+
+
+def child_argv(out: Path, name: str, seed: int, python: str = sys.executable) -> list[str]:
+    """The command that trains and evaluates one run into ``out`` (its plan is
+    ``out/plan.toml``)."""
+    return [python, "-m", "compare.seed_pool", str(out), name, str(seed)]
+
+
+def prerequisite(plan, name: str, seed: int) -> Run | None:
+    """The run whose output this one reads: a sampled BenchMARL run's mode-scored sibling."""
+    from compare.seeds import METHODS
+
+    method = METHODS[name]
+    if method.sampled and method.algo in plan.methods and seed in plan.seeds_for(method.algo):
+        return method.algo, seed
+    return None
+
+
+def trains(name: str) -> bool:
+    """Whether the run trains something (and so goes to a worker)."""
+    from compare.seeds import METHODS
+
+    return METHODS[name].kind in ("learner", "benchmarl")
+
+
+def run_parallel(plan, out: Path, runs: Sequence[Run], backend: str, workers: int,
+                 ray_address: str | None, log: Log) -> None:
+    """Every unfinished run of ``runs`` into ``out``: the training ones on ``backend`` (up to
+    ``workers`` at a time), the rest here meanwhile. Raises UserInputError naming the failed
+    runs and their logs when any failed (the finished ones are kept: rerun to retry)."""
+    from compare.seeds import run_cell
+
+    remote = [r for r in runs if trains(r[0])]
+    here = [r for r in runs if not trains(r[0])]
+    start, finish, stop, close = (_ray_backend(plan, out, workers, ray_address)
+                                  if backend == "ray" else _local_backend(out, workers))
+    failures: dict[Run, str] = {}
+    try:
+        waiting = {run: prerequisite(plan, *run) for run in remote}
+        running: dict[Future, Run] = {}
+
+        def launch_ready() -> None:
+            for run, pre in list(waiting.items()):
+                if pre in failures:
+                    failures[run] = f"{pre[0]} seed {pre[1]} failed first"
+                elif pre is None or (pre not in waiting and pre not in running.values()):
+                    running[start(run)] = run
+                else:
+                    continue
+                del waiting[run]
+
+        launch_ready()
+        if remote:
+            log(f"{len(remote)} training runs on Ray" if backend == "ray" else
+                f"{len(remote)} training runs, {workers} at a time: logs in {out / LOGS}")
+        for name, seed in here:  # cheap: evaluated while the workers train
+            run_cell(plan, name, seed, out, log)
+        while running:
+            finished, _ = wait(running, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                run = running.pop(fut)
+                error = finish(run, fut)
+                if error:
+                    failures[run] = error
+                    log(f"{run[0]} seed {run[1]}: failed: {error}")
+                else:
+                    log(_done_line(out, plan, run))
+            launch_ready()
+    except BaseException:
+        stop()
+        raise
+    finally:
+        close()
+    if failures:
+        first, why = next(iter(failures.items()))
+        raise UserInputError(f"{len(failures)} of {len(runs)} runs failed (first: {first[0]}"
+                             f" seed {first[1]}: {why}); the finished ones are kept: rerun the"
+                             " same command to retry the others")
+
+
+def _done_line(out: Path, plan, run: Run) -> str:
+    from compare.seeds import RESULT, _checked_result, cell_folder
+
+    name, seed = run
+    r = _checked_result(cell_folder(out, name, plan.episodes_for(name), seed) / RESULT)
+    return (f"{name} seed {seed}: {r['avg_aoi_mean']:.3f} ± {r['avg_aoi_ci95']:.3f} s"
+            f" ({r['train_seconds']:.0f} s)")
+
+
+def _last_line(path: Path) -> str:
+    try:
+        text = path.read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        return ""
+    return next((ln.strip() for ln in reversed(text.splitlines()) if ln.strip()), "")
+
+
+def _result_problem(out: Path, plan, run: Run) -> str:
+    from compare.seeds import RESULT, cell_folder
+
+    name, seed = run
+    if not (cell_folder(out, name, plan.episodes_for(name), seed) / RESULT).is_file():
+        return "it wrote no result"
+    return ""
+
+
+# --------------------------------------------------------------------------------------------
+# local: child processes of this one, each in its own process group
+def _local_backend(out: Path, workers: int):
+    from compare.seeds import load_plan
+
+    sup = Supervisor(grace_s=STOP_GRACE_S)
+    pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="seed-run")
+    logs = out / LOGS
+    logs.mkdir(parents=True, exist_ok=True)
+    plan = load_plan(out / "plan.toml")
+
+    def log_file(run: Run, stream: str) -> Path:
+        return logs / f"{run[0]}__seed={run[1]}.{stream}"
+
+    def start(run: Run) -> Future:
+        return pool.submit(sup.run, child_argv(out, *run), log_file(run, "stdout"),
+                           log_file(run, "stderr"))
+
+    def finish(run: Run, fut: Future) -> str:
+        code = fut.result()
+        if code != 0:
+            err = log_file(run, "stderr")
+            return f"exit code {code}: {_last_line(err)} (log {err})"
+        return _result_problem(out, plan, run)
+
+    def close() -> None:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+    return start, finish, sup.stop, close
+
+
+# --------------------------------------------------------------------------------------------
+# ray: one task per run in a scratch folder on its node; inputs and the folder travel as tar.gz
+def _ray_backend(plan, out: Path, workers: int, address: str | None):
+    try:
+        import ray  # optional extra: only this backend needs it
+    except ImportError:
+        raise UserInputError("--backend ray needs the ray extra (pip install -e '.[ray]')"
+                             ) from None
+    started_here = not ray.is_initialized()
+    if started_here:
+        if address:
+            ray.init(address=address)
+        else:
+            ray.init(num_cpus=workers, include_dashboard=False)
+    task = ray.remote(num_cpus=1, max_retries=0)(ray_run)
+    plan_text = (out / "plan.toml").read_text(encoding="utf-8")
+    refs: dict[Run, Any] = {}
+
+    def start(run: Run) -> Future:
+        ref = task.remote(plan_text, run[0], run[1], _pack(out, _inputs(plan, out, *run)))
+        refs[run] = ref
+        return ref.future()
+
+    def finish(run: Run, fut: Future) -> str:
+        refs.pop(run, None)
+        try:
+            code, tail, blob = fut.result()
+        except ray.exceptions.RayError as exc:  # the worker died, the node was lost, ...
+            text = str(exc).strip()
+            return f"ray: {text.splitlines()[0] if text else type(exc).__name__}"
+        if code != 0 or blob is None:
+            return f"exit code {code}: {tail}"
+        _unpack_into(out, blob)
+        return _result_problem(out, plan, run)
+
+    def stop() -> None:
+        for ref in refs.values():
+            ray.cancel(ref)
+
+    def close() -> None:
+        if started_here:
+            ray.shutdown()
+
+    return start, finish, stop, close
+
+
+def _inputs(plan, out: Path, name: str, seed: int) -> list[str]:
+    """What a run reads from ``out`` besides its plan: its sibling's folder (sampled BenchMARL),
+    and its own unfinished training folder (a checkpoint to resume)."""
+    from compare.seeds import cell_folder
+
+    paths = []
+    pre = prerequisite(plan, name, seed)
+    if pre is not None:
+        paths.append(cell_folder(out, pre[0], plan.episodes_for(pre[0]), pre[1]))
+    final = cell_folder(out, name, plan.episodes_for(name), seed)
+    paths.append(final.parent / f".{final.name}.training")
+    return [str(p.relative_to(out)) for p in paths if p.is_dir()]
+
+
+def _pack(root: Path, names: Sequence[str]) -> bytes:
+    buf = io.BytesIO()
+    with tarfile.open(fileobj=buf, mode="w:gz") as tar:
+        for name in names:
+            tar.add(root / name, arcname=name)
+    return buf.getvalue()
+
+
+def ray_run(plan_text: str, name: str, seed: int, inputs: bytes
+            ) -> tuple[int, str, bytes | None]:
+    """The Ray task: the run in a scratch folder on this node; returns (exit code, the log's last
+    line, the finished run's folder as a tar.gz)."""
+    from compare.seeds import CELLS, RESULT
+
+    scratch = Path(tempfile.mkdtemp(prefix=f"mfaoi-seeds-{name}-{seed}-"))
+    try:
+        (scratch / "plan.toml").write_text(plan_text, encoding="utf-8")
+        with tarfile.open(fileobj=io.BytesIO(inputs), mode="r:gz") as tar:
+            tar.extractall(scratch, filter="data")
+        before = {p.name for p in (scratch / CELLS).iterdir()} if (scratch / CELLS).is_dir() \
+            else set()
+        log = scratch / "run.stderr"
+        code = Supervisor(grace_s=STOP_GRACE_S).run(child_argv(scratch, name, seed),
+                                                     scratch / "run.stdout", log)
+        made = [f"{CELLS}/{p.name}" for p in sorted((scratch / CELLS).iterdir())
+                if p.name not in before and (p / RESULT).is_file()] \
+            if (scratch / CELLS).is_dir() else []
+        if code != 0 or not made:
+            return code, _last_line(log), None
+        return code, "", _pack(scratch, made)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _unpack_into(out: Path, blob: bytes) -> None:
+    """Unpack a finished run's folder next to its place and rename it in (never over a
+    finished one)."""
+    stage = Path(tempfile.mkdtemp(prefix=".ray-", dir=out))
+    try:
+        with tarfile.open(fileobj=io.BytesIO(blob), mode="r:gz") as tar:
+            tar.extractall(stage, filter="data")
+        for folder in sorted((stage / "cells").iterdir()):
+            target = out / "cells" / folder.name
+            target.parent.mkdir(exist_ok=True)
+            if not target.exists():
+                install_folder(folder, target, overwrite=False)
+            training = target.parent / f".{target.name}.training"
+            remove_results_folder(training)  # the resumed checkpoint, now finished remotely
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+
+
+# --------------------------------------------------------------------------------------------
+# the child: ``python -m compare.seed_pool OUT METHOD SEED``
+def main(argv: Sequence[str] | None = None) -> int:
+    """Train and evaluate one run of the plan in ``OUT/plan.toml``."""
+    from compare.seeds import load_plan, run_cell
+
+    args = list(sys.argv[1:] if argv is None else argv)
+    if len(args) != 3 or not args[2].isdigit():
+        raise UserInputError("usage: python -m compare.seed_pool OUT METHOD SEED")
+    out, name, seed = Path(args[0]), args[1], int(args[2])
+    plan = load_plan(out / "plan.toml")
+    if name not in plan.methods or seed not in plan.seeds_for(name):
+        raise UserInputError(f"{name} seed {seed} is not a run of {out / 'plan.toml'}")
+    run_cell(plan, name, seed, out, lambda line: print(line, flush=True))
+    return 0
+
+
+if __name__ == "__main__":
+    from mfg.runs.commandline import run_command
+
+    sys.exit(run_command(main, "mfaoi-compare seeds (one run)"))

@@ -1,0 +1,169 @@
+"""``mfaoi-compare seeds --workers N [--backend ray]``: runs spread over child processes or Ray
+tasks give exactly the runs of the one-at-a-time path; SIGTERM stops the workers after they
+checkpoint, and the same command finishes the plan; a failed run is named, the others kept."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from compare.cli import main
+from compare.seed_pool import prerequisite
+from compare.seeds import load_plan
+
+ROOT = Path(__file__).resolve().parents[1]
+
+TINY = """
+title = "tiny parallel check"
+methods = ["greedy", "mfhppo", "madqn"]
+seeds = [0, 1]
+[set]
+num_uavs = 3
+num_sensors = 6
+episode_slots = 8
+[budget]
+train_episodes = {episodes}
+eval_episodes = 4
+"""
+
+
+def write_plan(folder: Path, episodes: int = 8) -> Path:
+    plan = folder / "tiny.toml"
+    plan.write_text(TINY.format(episodes=episodes), encoding="utf-8")
+    return plan
+
+
+def runs(out: Path) -> dict[str, tuple[list, list]]:
+    """Every finished run's evaluation episodes and training curve."""
+    found = {}
+    for cell in sorted((out / "cells").glob("[!.]*")):
+        r = json.loads((cell / "result.json").read_text(encoding="utf-8"))
+        found[cell.name] = (r["avg_aoi"], r["curve"])
+    return found
+
+
+@pytest.fixture(scope="module")
+def one_at_a_time(tmp_path_factory) -> tuple[Path, Path]:
+    root = tmp_path_factory.mktemp("one")
+    plan = write_plan(root)
+    assert main(["seeds", str(plan), "--out", str(root / "out")]) == 0
+    return plan, root / "out"
+
+
+def test_two_local_workers_give_the_runs_of_one(one_at_a_time, tmp_path):
+    plan, serial = one_at_a_time
+    out = tmp_path / "out"
+    assert main(["seeds", str(plan), "--out", str(out), "--workers", "2"]) == 0
+    assert len(runs(serial)) == 6 and runs(out) == runs(serial)
+    log = (out / "logs" / "mfhppo__seed=1.stdout").read_text(encoding="utf-8")
+    assert log.startswith("mfhppo seed 1: ")
+    assert "--workers 2`" in (out / "report.md").read_text(encoding="utf-8")
+
+
+def test_ray_backend_gives_the_runs_of_one(one_at_a_time, tmp_path):
+    ray = pytest.importorskip("ray", reason="Ray is not installed (pip install -e '.[ray]')")
+    plan, serial = one_at_a_time
+    out = tmp_path / "out"
+    ray.init(num_cpus=2, include_dashboard=False)  # the command joins this running instance
+    try:
+        assert main(["seeds", str(plan), "--out", str(out), "--backend", "ray",
+                     "--methods", "mfhppo"]) == 0
+    finally:
+        ray.shutdown()
+    assert runs(out) == {k: v for k, v in runs(serial).items() if k.startswith("mfhppo")}
+    # the runs came back as archives: no logs or staging folders are left here
+    assert sorted(p.name for p in out.iterdir() if p.name.startswith((".", "logs"))) == []
+
+
+def test_sigterm_stops_the_workers_after_a_checkpoint_and_a_rerun_finishes(tmp_path):
+    plan = write_plan(tmp_path, episodes=160)
+    out = tmp_path / "out"
+    argv = [sys.executable, "-m", "compare.cli", "seeds", str(plan), "--out", str(out),
+            "--methods", "mfhppo", "--workers", "2"]
+    proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    training = [out / "cells" / f".{m}__episodes=160__seed={s}.training"
+                for m, s in (("mfhppo", 0), ("mfhppo", 1))]
+    deadline = time.monotonic() + 120
+    while not all((t / "metrics.csv").is_file() for t in training):
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=180)
+    assert proc.returncode == 130, err
+    for t in training:  # each learner wrote a checkpoint before it exited
+        assert (t / "checkpoint.pt").is_file()
+    left = subprocess.run(["pgrep", "-f", f"compare.seed_pool {out}"], capture_output=True)
+    assert left.stdout == b""  # no worker outlives the command
+    done = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    finished = runs(out)
+    assert len(finished) == 2
+    curve = finished["mfhppo__episodes=160__seed=0"][1]
+    assert curve[-1][0] == 160 and [e for e, _ in curve] == sorted({e for e, _ in curve})
+
+
+def test_a_failed_run_is_named_and_the_others_are_kept(tmp_path, capsys):
+    plan = write_plan(tmp_path)
+    out = tmp_path / "out"
+    assert main(["seeds", str(plan), "--out", str(out), "--methods", "greedy"]) == 0
+    broken = out / "cells" / ".madqn__episodes=8__seed=1.training"
+    broken.mkdir(parents=True)
+    (broken / "checkpoint.pt").write_bytes(os.urandom(256))  # resumed, and refused
+    assert main(["seeds", str(plan), "--out", str(out), "--workers", "2"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "1 of 4 runs failed (first: madqn seed 1: exit code 2:" in err[0]
+    assert len(runs(out)) == 5  # every other run finished and is kept
+    assert (broken / "checkpoint.pt").stat().st_size == 256  # nothing of the user's deleted
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--workers", "0"], "--workers = 0 is out of range: allowed [1, 1024]"),
+    (["--ray-address", "auto"], "--ray-address needs --backend ray"),
+])
+def test_bad_worker_options_are_one_line(tmp_path, capsys, extra, message):
+    plan = write_plan(tmp_path)
+    assert main(["seeds", str(plan), "--out", str(tmp_path / "out"), *extra]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0]
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_sampled_run_waits_for_the_run_that_trains_its_actor(tmp_path):
+    path = tmp_path / "p.toml"
+    path.write_text('title = "t"\nmethods = ["mappo", "mappo-sampled", "ippo-sampled",'
+                    ' "mfhppo"]\nseeds = [0, 1]\n', encoding="utf-8")
+    plan = load_plan(path)
+    assert prerequisite(plan, "mappo-sampled", 1) == ("mappo", 1)
+    assert prerequisite(plan, "ippo-sampled", 1) is None  # no ippo run: it trains its own
+    assert prerequisite(plan, "mfhppo", 0) is None
+
+
+def test_a_reduced_plan_page_gives_the_paper_budget_command_and_its_cost(tmp_path):
+    full = TINY.format(episodes=3000).replace("title", 'name = "tiny"\ntitle', 1)
+    (tmp_path / "tiny.toml").write_text(full, encoding="utf-8")
+    here = tmp_path / "tiny_here.toml"
+    here.write_text(full.replace("train_episodes = 3000", "train_episodes = 8"), encoding="utf-8")
+    out = tmp_path / "out"
+    assert main(["seeds", str(here), "--out", str(out), "--methods", "greedy,mfhppo"]) == 0
+    report = (out / "report.md").read_text(encoding="utf-8")
+    command = (f"mfaoi-compare seeds {tmp_path / 'tiny.toml'} --out results/seeds_tiny"
+               " --backend ray --ray-address auto")
+    assert f"    {command}\n" in report
+    # the cost: this page's seconds per episode × 3000 episodes × 2 seeds of each learner
+    # (MADQN is in the full plan but was not run here)
+    per_episode = []
+    for cell in sorted((out / "cells").glob("mfhppo__*")):
+        rows = csv.DictReader((cell / "metrics.csv").read_text(encoding="utf-8").splitlines())
+        per_episode.append(sum(float(r["seconds"]) for r in rows) / 8)
+    hours = sum(per_episode) / 2 * 3000 * 2 / 3600
+    assert (f"about {hours:.1f} CPU-hours (without `madqn`: not run here), one core per run"
+            in report)
