@@ -14,7 +14,9 @@ that one has finished.
 
 from __future__ import annotations
 
+import contextlib
 import io
+import os
 import shutil
 import sys
 import tarfile
@@ -24,12 +26,11 @@ from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
-from compare.sweep.supervise import Supervisor
+from compare.sweep.supervise import KILL_GRACE_S, Supervisor
 from mfg.runs.config import UserInputError
-from mfg.runs.results import install_folder, remove_results_folder
+from mfg.runs.results import install_folder, is_ours, remove_results_folder
 
 LOGS = "logs"
-STOP_GRACE_S = 120.0  # a learner stops after its current iteration, then checkpoints
 Run = tuple[str, int]
 Log = Callable[[str], None]
 
@@ -41,11 +42,13 @@ def child_argv(out: Path, name: str, seed: int, python: str = sys.executable) ->
 
 
 def prerequisite(plan, name: str, seed: int) -> Run | None:
-    """The run whose output this one reads: a sampled BenchMARL run's mode-scored sibling."""
+    """The run whose output this one reads: a sampled BenchMARL run's mode-scored sibling (the
+    same algorithm, seed and budget; without one it trains its own actor)."""
     from compare.seeds import METHODS
 
     method = METHODS[name]
-    if method.sampled and method.algo in plan.methods and seed in plan.seeds_for(method.algo):
+    if (method.sampled and method.algo in plan.methods and seed in plan.seeds_for(method.algo)
+            and plan.episodes_for(method.algo) == plan.episodes_for(name)):
         return method.algo, seed
     return None
 
@@ -60,8 +63,9 @@ def trains(name: str) -> bool:
 def run_parallel(plan, out: Path, runs: Sequence[Run], backend: str, workers: int,
                  ray_address: str | None, log: Log) -> None:
     """Every unfinished run of ``runs`` into ``out``: the training ones on ``backend`` (up to
-    ``workers`` at a time), the rest here meanwhile. Raises UserInputError naming the failed
-    runs and their logs when any failed (the finished ones are kept: rerun to retry)."""
+    ``workers`` at a time), the rest here meanwhile. A run that fails is recorded and the others
+    go on; then UserInputError names the failed runs and their logs (the finished ones are
+    kept: rerun to retry)."""
     from compare.seeds import run_cell
 
     remote = [r for r in runs if trains(r[0])]
@@ -69,14 +73,29 @@ def run_parallel(plan, out: Path, runs: Sequence[Run], backend: str, workers: in
     start, finish, stop, close = (_ray_backend(plan, out, workers, ray_address)
                                   if backend == "ray" else _local_backend(out, workers))
     failures: dict[Run, str] = {}
+    running: dict[Future, Run] = {}
+
+    def failed(run: Run, why: str) -> None:
+        failures[run] = why
+        log(f"{run[0]} seed {run[1]}: failed: {why}")
+
+    def collect(run: Run, fut: Future) -> None:
+        try:
+            error = finish(run, fut)
+        except Exception as exc:  # a broken archive, a full disk: this run fails, not the rest
+            error = f"{type(exc).__name__}: {exc}"
+        if error:
+            failed(run, error)
+        else:
+            log(_done_line(out, plan, run))
+
     try:
         waiting = {run: prerequisite(plan, *run) for run in remote}
-        running: dict[Future, Run] = {}
 
         def launch_ready() -> None:
             for run, pre in list(waiting.items()):
                 if pre in failures:
-                    failures[run] = f"{pre[0]} seed {pre[1]} failed first"
+                    failed(run, f"{pre[0]} seed {pre[1]}, whose actor it reads, failed")
                 elif pre is None or (pre not in waiting and pre not in running.values()):
                     running[start(run)] = run
                 else:
@@ -88,28 +107,30 @@ def run_parallel(plan, out: Path, runs: Sequence[Run], backend: str, workers: in
             log(f"{len(remote)} training runs on Ray" if backend == "ray" else
                 f"{len(remote)} training runs, {workers} at a time: logs in {out / LOGS}")
         for name, seed in here:  # cheap: evaluated while the workers train
-            run_cell(plan, name, seed, out, log)
+            try:
+                run_cell(plan, name, seed, out, log)
+            except Exception as exc:  # e.g. solve-mfg failed: the training runs go on
+                failed((name, seed), str(exc))
         while running:
             finished, _ = wait(running, return_when=FIRST_COMPLETED)
             for fut in finished:
-                run = running.pop(fut)
-                error = finish(run, fut)
-                if error:
-                    failures[run] = error
-                    log(f"{run[0]} seed {run[1]}: failed: {error}")
-                else:
-                    log(_done_line(out, plan, run))
+                collect(running.pop(fut), fut)
             launch_ready()
     except BaseException:
+        for fut in [f for f in running if f.done()]:  # finished before the stop: keep them
+            collect(running.pop(fut), fut)
+        if running:
+            log(f"stopping: the {len(running)} running runs write their checkpoints first"
+                " (a second Ctrl-C kills them)")
         stop()
         raise
     finally:
         close()
     if failures:
         first, why = next(iter(failures.items()))
-        raise UserInputError(f"{len(failures)} of {len(runs)} runs failed (first: {first[0]}"
-                             f" seed {first[1]}: {why}); the finished ones are kept: rerun the"
-                             " same command to retry the others")
+        raise UserInputError(f"{len(failures)} of the {len(runs)} runs left to do failed"
+                             f" (first: {first[0]} seed {first[1]}: {why}); the finished ones"
+                             " are kept: rerun the same command to retry the others")
 
 
 def _done_line(out: Path, plan, run: Run) -> str:
@@ -143,7 +164,7 @@ def _result_problem(out: Path, plan, run: Run) -> str:
 def _local_backend(out: Path, workers: int):
     from compare.seeds import load_plan
 
-    sup = Supervisor(grace_s=STOP_GRACE_S)
+    sup = Supervisor(grace_s=None)  # a learner ends its iteration, however long, and checkpoints
     pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="seed-run")
     logs = out / LOGS
     logs.mkdir(parents=True, exist_ok=True)
@@ -197,8 +218,8 @@ def _ray_backend(plan, out: Path, workers: int, address: str | None):
         try:
             code, tail, blob = fut.result()
         except ray.exceptions.RayError as exc:  # the worker died, the node was lost, ...
-            text = str(exc).strip()
-            return f"ray: {text.splitlines()[0] if text else type(exc).__name__}"
+            lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+            return f"ray: {lines[-1] if lines else type(exc).__name__}"
         if code != 0 or blob is None:
             return f"exit code {code}: {tail}"
         _unpack_into(out, blob)
@@ -206,7 +227,9 @@ def _ray_backend(plan, out: Path, workers: int, address: str | None):
 
     def stop() -> None:
         for ref in refs.values():
-            ray.cancel(ref)
+            ray.cancel(ref)  # KeyboardInterrupt in the task, which kills its child
+        if refs:
+            ray.wait(list(refs.values()), num_returns=len(refs), timeout=2 * KILL_GRACE_S)
 
     def close() -> None:
         if started_here:
@@ -251,7 +274,8 @@ def ray_run(plan_text: str, name: str, seed: int, inputs: bytes
         before = {p.name for p in (scratch / CELLS).iterdir()} if (scratch / CELLS).is_dir() \
             else set()
         log = scratch / "run.stderr"
-        code = Supervisor(grace_s=STOP_GRACE_S).run(child_argv(scratch, name, seed),
+        # a cancelled task's scratch folder goes with it: no use waiting for a checkpoint
+        code = Supervisor(grace_s=KILL_GRACE_S).run(child_argv(scratch, name, seed),
                                                      scratch / "run.stdout", log)
         made = [f"{CELLS}/{p.name}" for p in sorted((scratch / CELLS).iterdir())
                 if p.name not in before and (p / RESULT).is_file()] \
@@ -276,13 +300,44 @@ def _unpack_into(out: Path, blob: bytes) -> None:
             if not target.exists():
                 install_folder(folder, target, overwrite=False)
             training = target.parent / f".{target.name}.training"
-            remove_results_folder(training)  # the resumed checkpoint, now finished remotely
+            if is_ours(training):  # the checkpoint it resumed, finished remotely
+                remove_results_folder(training)
     finally:
         shutil.rmtree(stage, ignore_errors=True)
 
 
 # --------------------------------------------------------------------------------------------
 # the child: ``python -m compare.seed_pool OUT METHOD SEED``
+def _end_with_parent() -> None:
+    """Stop this run as Ctrl-C would (a learner checkpoints after its iteration) when the
+    process that started it dies (Linux): a parent killed without its clean-up (SIGKILL, a lost
+    terminal) leaves no run training on behind a released lock. The kernel sends the signal
+    each time the child passes from a dying thread of the parent to another, so only the first
+    one counts."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+    import signal
+
+    fired = []
+
+    def parent_died(signum, frame) -> None:  # noqa: ARG001
+        if fired:
+            return
+        fired.append(signum)
+        handler = signal.getsignal(signal.SIGINT)
+        if not callable(handler):
+            raise KeyboardInterrupt
+        handler(signal.SIGINT, frame)
+
+    signal.signal(signal.SIGUSR1, parent_died)
+    pr_set_pdeathsig = 1
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGUSR1)
+    if os.getppid() == 1:  # the parent was already gone
+        parent_died(signal.SIGUSR1, None)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Train and evaluate one run of the plan in ``OUT/plan.toml``."""
     from compare.seeds import load_plan, run_cell
@@ -290,6 +345,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     if len(args) != 3 or not args[2].isdigit():
         raise UserInputError("usage: python -m compare.seed_pool OUT METHOD SEED")
+    _end_with_parent()
     out, name, seed = Path(args[0]), args[1], int(args[2])
     plan = load_plan(out / "plan.toml")
     if name not in plan.methods or seed not in plan.seeds_for(name):

@@ -701,14 +701,14 @@ def run_seconds(out: Path, method: str, result: dict[str, Any]) -> float:
                              " 'seconds' column") from None
 
 
-def full_budget_markdown(table: Table, full_path: Path) -> str:
-    """How to run ``full_path`` (the same plan at the paper's budget) on a Ray cluster, and the
-    CPU time it would take at this page's measured seconds per training episode."""
-    full = load_plan(full_path)
+def full_budget_markdown(table: Table, full_path: Path, full: Plan) -> str:
+    """How to run ``full`` (the plan of ``full_path``: the same task at the paper's budget) on a
+    Ray cluster, and the CPU time it would take at this page's seconds per training episode."""
+    learners = [m for m in full.methods if full.episodes_for(m)]
+    if not learners:
+        return ""
     hours, unknown = 0.0, []
-    for name in full.methods:
-        if full.episodes_for(name) == 0:
-            continue
+    for name in learners:
         runs = table.results.get(name, {})
         per_episode = [run_seconds(table.out, name, r) / r["train_episodes"]
                        for r in runs.values() if r["train_episodes"]]
@@ -717,16 +717,16 @@ def full_budget_markdown(table: Table, full_path: Path) -> str:
             continue
         hours += (sum(per_episode) / len(per_episode) * full.episodes_for(name)
                   * len(full.seeds_for(name)) / 3600)
-    budgets = sorted({full.episodes_for(m) for m in full.methods if full.episodes_for(m)})
+    budgets = ", ".join(f"`{m}` {full.episodes_for(m)} × {len(full.seeds_for(m))}"
+                        for m in learners)
     missing = f" (without {', '.join(unknown)}: not run here)" if unknown else ""
     cpu_hours = f"{hours:.1f}" if hours < 10 else f"{hours:.0f}"
-    return (f"The paper's budget ({' / '.join(map(str, budgets))} training episodes,"
-            f" {len(full.seeds)} seeds) is `{full_path}`; on a Ray cluster whose nodes have this"
-            " package installed (docs/sweeps.md):\n\n"
+    return (f"The paper's budget ({budgets}; training episodes × seeds) is `{full_path}`; on a"
+            " Ray cluster whose nodes have this package installed (docs/sweeps.md):\n\n"
             f"    mfaoi-compare seeds {full_path} --out results/seeds_{full.name}"
             " --backend ray --ray-address auto\n\n"
-            f"At this page's seconds per training episode that is about {cpu_hours}"
-            f" CPU-hours{missing}, one core per run.\n")
+            f"At this page's seconds per training episode (measured at the load above) that is"
+            f" about {cpu_hours} CPU-hours{missing}, one core per run.\n")
 
 
 def budget_markdown(table: Table, command: str, wall: float) -> str:
@@ -775,7 +775,7 @@ def publish(out: Path, docs: Path, name: str) -> list[Path]:
 
 def run_plan(plan: Plan, out: Path, log: Callable[[str], None] = print,
              command: str = "", workers: Workers = Workers(),
-             full_plan: Path | None = None) -> str:
+             full_plan: tuple[Path, Plan] | None = None) -> str:
     """Every run of the plan, then the aggregate files; returns the report's Markdown (with the
     command and cost of ``full_plan``, the same plan at the paper's budget, when given)."""
     out.mkdir(parents=True, exist_ok=True)
@@ -786,7 +786,8 @@ def run_plan(plan: Plan, out: Path, log: Callable[[str], None] = print,
     head, _, rest = body.partition("\n\n")
     figure = "\n![training curves](training_curves.png)\n" if (
         out / "training_curves.png").is_file() else ""
-    full = "" if full_plan is None else full_budget_markdown(table, full_plan) + "\n"
+    full = "" if full_plan is None else full_budget_markdown(table, *full_plan)
+    full += "\n" if full else ""
     text = (head + "\n\n" + budget_markdown(table, command, time.perf_counter() - start)
             + "\n" + full + rest + figure)
     write_text(out / "report.md", text)
@@ -820,9 +821,10 @@ def add_seeds_parser(sub) -> None:
                    " HOST:6379); without it --backend ray starts a local instance")
 
 
-def paper_budget_plan(path: Path, plan: Plan) -> Path | None:
+def paper_budget_plan(path: Path, plan: Plan) -> tuple[Path, Plan] | None:
     """The plan of the same name beside ``path`` (``sensors400.toml`` for
-    ``sensors400_here.toml``) when ``path`` is a reduced-budget copy of it, else None."""
+    ``sensors400_here.toml``) when ``path`` is a reduced-budget copy of it (same task), read
+    now so that an edit during the runs cannot break the page; else None."""
     full = path.with_name(f"{plan.name}.toml")
     if full.resolve() == path.resolve() or not full.is_file():
         return None
@@ -831,7 +833,7 @@ def paper_budget_plan(path: Path, plan: Plan) -> Path | None:
     except UserInputError:
         return None
     same_task = other.settings == plan.settings and other.eval_seed == plan.eval_seed
-    return full if same_task and other.name == plan.name else None
+    return (full, other) if same_task and other.name == plan.name else None
 
 
 def cmd_seeds(args) -> int:

@@ -83,26 +83,31 @@ def test_ray_backend_gives_the_runs_of_one(one_at_a_time, tmp_path):
     assert sorted(p.name for p in out.iterdir() if p.name.startswith((".", "logs"))) == []
 
 
-def test_sigterm_stops_the_workers_after_a_checkpoint_and_a_rerun_finishes(tmp_path):
+@pytest.mark.parametrize("stop", [signal.SIGTERM, signal.SIGKILL])
+def test_a_stop_ends_the_workers_after_a_checkpoint_and_a_rerun_finishes(tmp_path, stop):
+    """SIGTERM: the command stops its workers and exits 130. SIGKILL: the command cannot clean
+    up, and its workers end themselves (PR_SET_PDEATHSIG) the same way."""
     plan = write_plan(tmp_path, episodes=160)
     out = tmp_path / "out"
     argv = [sys.executable, "-m", "compare.cli", "seeds", str(plan), "--out", str(out),
             "--methods", "mfhppo", "--workers", "2"]
     proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
-    training = [out / "cells" / f".{m}__episodes=160__seed={s}.training"
-                for m, s in (("mfhppo", 0), ("mfhppo", 1))]
+    training = [out / "cells" / f".mfhppo__episodes=160__seed={s}.training" for s in (0, 1)]
     deadline = time.monotonic() + 120
     while not all((t / "metrics.csv").is_file() for t in training):
         assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
         time.sleep(0.2)
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(stop)
     _, err = proc.communicate(timeout=180)
-    assert proc.returncode == 130, err
+    assert proc.returncode == (130 if stop == signal.SIGTERM else -signal.SIGKILL), err
+    deadline = time.monotonic() + 120
+    while subprocess.run(["pgrep", "-f", f"compare.seed_pool {out}"],
+                         capture_output=True).stdout:  # no worker outlives the command
+        assert time.monotonic() < deadline
+        time.sleep(0.2)
     for t in training:  # each learner wrote a checkpoint before it exited
         assert (t / "checkpoint.pt").is_file()
-    left = subprocess.run(["pgrep", "-f", f"compare.seed_pool {out}"], capture_output=True)
-    assert left.stdout == b""  # no worker outlives the command
     done = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     finished = runs(out)
@@ -120,7 +125,8 @@ def test_a_failed_run_is_named_and_the_others_are_kept(tmp_path, capsys):
     (broken / "checkpoint.pt").write_bytes(os.urandom(256))  # resumed, and refused
     assert main(["seeds", str(plan), "--out", str(out), "--workers", "2"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "1 of 4 runs failed (first: madqn seed 1: exit code 2:" in err[0]
+    assert len(err) == 1
+    assert "1 of the 4 runs left to do failed (first: madqn seed 1: exit code 2:" in err[0]
     assert len(runs(out)) == 5  # every other run finished and is kept
     assert (broken / "checkpoint.pt").stat().st_size == 256  # nothing of the user's deleted
 

@@ -47,8 +47,8 @@ class Supervisor:
     of children included, and a terminal Ctrl-C reaches only the sweep, which then stops them.
     """
 
-    def __init__(self, grace_s: float = KILL_GRACE_S) -> None:
-        self.grace_s = grace_s  # between SIGTERM and SIGKILL
+    def __init__(self, grace_s: float | None = KILL_GRACE_S) -> None:
+        self.grace_s = grace_s  # between SIGTERM and SIGKILL; None: until they exit
         self._lock = threading.Lock()
         self._procs: set[subprocess.Popen] = set()
         self.stopping = False
@@ -80,22 +80,31 @@ class Supervisor:
         _kill_groups(procs, self.grace_s)
 
 
-def _kill_groups(procs: list[subprocess.Popen], grace_s: float) -> None:
+def _kill_groups(procs: list[subprocess.Popen], grace_s: float | None) -> None:
     """SIGTERM every command's process group at once, SIGKILL a group whose leader outlives
-    ``grace_s``, and reap the commands; nothing of a group survives its leader."""
+    ``grace_s`` (None: wait for it; an interruption of that wait, a second Ctrl-C, kills them
+    all), and reap the commands; nothing of a group survives its leader."""
     for proc in procs:
-        with contextlib.suppress(ProcessLookupError, PermissionError):
-            os.killpg(proc.pid, signal.SIGTERM)
-    deadline = time.monotonic() + grace_s
-    for proc in procs:
-        try:
-            proc.wait(timeout=max(0.0, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            with contextlib.suppress(ProcessLookupError, PermissionError):
-                os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-        with contextlib.suppress(ProcessLookupError, PermissionError):
-            os.killpg(proc.pid, signal.SIGKILL)
+        _signal_group(proc, signal.SIGTERM)
+    deadline = None if grace_s is None else time.monotonic() + grace_s
+    try:
+        for proc in procs:
+            try:
+                proc.wait(timeout=None if deadline is None
+                          else max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                _signal_group(proc, signal.SIGKILL)
+                proc.wait()
+            _signal_group(proc, signal.SIGKILL)
+    except BaseException:
+        for proc in procs:
+            _signal_group(proc, signal.SIGKILL)
+        raise
+
+
+def _signal_group(proc: subprocess.Popen, sig: int) -> None:
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(proc.pid, sig)
 
 
 def execute(job: Job, stage: Path, sup: Supervisor, python: str = sys.executable) -> Outcome:
