@@ -15,18 +15,18 @@ that one has finished.
 from __future__ import annotations
 
 import contextlib
-import io
 import os
 import shutil
 import sys
-import tarfile
 import tempfile
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
-from compare.sweep.supervise import KILL_GRACE_S, Supervisor
+from compare.seeds import CELLS, METHODS, RESULT, _checked_result, cell_folder, load_plan, run_cell
+from compare.sweep.backends import init_ray, pack_tar_gz, unpack_tar_gz
+from compare.sweep.supervise import KILL_GRACE_S, Supervisor, last_line
 from mfg.runs.config import UserInputError
 from mfg.runs.results import install_folder, is_ours, remove_results_folder
 
@@ -44,8 +44,6 @@ def child_argv(out: Path, name: str, seed: int, python: str = sys.executable) ->
 def prerequisite(plan, name: str, seed: int) -> Run | None:
     """The run whose output this one reads: a sampled BenchMARL run's mode-scored sibling (the
     same algorithm, seed and budget; without one it trains its own actor)."""
-    from compare.seeds import METHODS
-
     method = METHODS[name]
     if (method.sampled and method.algo in plan.methods and seed in plan.seeds_for(method.algo)
             and plan.episodes_for(method.algo) == plan.episodes_for(name)):
@@ -55,8 +53,6 @@ def prerequisite(plan, name: str, seed: int) -> Run | None:
 
 def trains(name: str) -> bool:
     """Whether the run trains something (and so goes to a worker)."""
-    from compare.seeds import METHODS
-
     return METHODS[name].kind in ("learner", "benchmarl")
 
 
@@ -66,12 +62,10 @@ def run_parallel(plan, out: Path, runs: Sequence[Run], backend: str, workers: in
     ``workers`` at a time), the rest here meanwhile. A run that fails is recorded and the others
     go on; then UserInputError names the failed runs and their logs (the finished ones are
     kept: rerun to retry)."""
-    from compare.seeds import run_cell
-
     remote = [r for r in runs if trains(r[0])]
     here = [r for r in runs if not trains(r[0])]
     start, finish, stop, close = (_ray_backend(plan, out, workers, ray_address)
-                                  if backend == "ray" else _local_backend(out, workers))
+                                  if backend == "ray" else _local_backend(plan, out, workers))
     failures: dict[Run, str] = {}
     running: dict[Future, Run] = {}
 
@@ -134,8 +128,6 @@ def run_parallel(plan, out: Path, runs: Sequence[Run], backend: str, workers: in
 
 
 def _done_line(out: Path, plan, run: Run) -> str:
-    from compare.seeds import RESULT, _checked_result, cell_folder
-
     name, seed = run
     r = _checked_result(cell_folder(out, name, plan.episodes_for(name), seed) / RESULT)
     return (f"{name} seed {seed}: {r['avg_aoi_mean']:.3f} ± {r['avg_aoi_ci95']:.3f} s"
@@ -144,15 +136,12 @@ def _done_line(out: Path, plan, run: Run) -> str:
 
 def _last_line(path: Path) -> str:
     try:
-        text = path.read_text(encoding="utf-8", errors="replace")
+        return last_line(path.read_text(encoding="utf-8", errors="replace"))
     except OSError:
         return ""
-    return next((ln.strip() for ln in reversed(text.splitlines()) if ln.strip()), "")
 
 
 def _result_problem(out: Path, plan, run: Run) -> str:
-    from compare.seeds import RESULT, cell_folder
-
     name, seed = run
     if not (cell_folder(out, name, plan.episodes_for(name), seed) / RESULT).is_file():
         return "it wrote no result"
@@ -161,14 +150,11 @@ def _result_problem(out: Path, plan, run: Run) -> str:
 
 # --------------------------------------------------------------------------------------------
 # local: child processes of this one, each in its own process group
-def _local_backend(out: Path, workers: int):
-    from compare.seeds import load_plan
-
+def _local_backend(plan, out: Path, workers: int):
     sup = Supervisor(grace_s=None)  # a learner ends its iteration, however long, and checkpoints
     pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="seed-run")
     logs = out / LOGS
     logs.mkdir(parents=True, exist_ok=True)
-    plan = load_plan(out / "plan.toml")
 
     def log_file(run: Run, stream: str) -> Path:
         return logs / f"{run[0]}__seed={run[1]}.{stream}"
@@ -198,18 +184,13 @@ def _ray_backend(plan, out: Path, workers: int, address: str | None):
     except ImportError:
         raise UserInputError("--backend ray needs the ray extra (pip install -e '.[ray]')"
                              ) from None
-    started_here = not ray.is_initialized()
-    if started_here:
-        if address:
-            ray.init(address=address)
-        else:
-            ray.init(num_cpus=workers, include_dashboard=False)
+    started_here = init_ray(workers, address)
     task = ray.remote(num_cpus=1, max_retries=0)(ray_run)
     plan_text = (out / "plan.toml").read_text(encoding="utf-8")
     refs: dict[Run, Any] = {}
 
     def start(run: Run) -> Future:
-        ref = task.remote(plan_text, run[0], run[1], _pack(out, _inputs(plan, out, *run)))
+        ref = task.remote(plan_text, run[0], run[1], pack_tar_gz(out, _inputs(plan, out, *run)))
         refs[run] = ref
         return ref.future()
 
@@ -218,8 +199,7 @@ def _ray_backend(plan, out: Path, workers: int, address: str | None):
         try:
             code, tail, blob = fut.result()
         except ray.exceptions.RayError as exc:  # the worker died, the node was lost, ...
-            lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
-            return f"ray: {lines[-1] if lines else type(exc).__name__}"
+            return f"ray: {last_line(str(exc)) or type(exc).__name__}"
         if code != 0 or blob is None:
             return f"exit code {code}: {tail}"
         _unpack_into(out, blob)
@@ -241,8 +221,6 @@ def _ray_backend(plan, out: Path, workers: int, address: str | None):
 def _inputs(plan, out: Path, name: str, seed: int) -> list[str]:
     """What a run reads from ``out`` besides its plan: its sibling's folder (sampled BenchMARL),
     and its own unfinished training folder (a checkpoint to resume)."""
-    from compare.seeds import cell_folder
-
     paths = []
     pre = prerequisite(plan, name, seed)
     if pre is not None:
@@ -252,25 +230,14 @@ def _inputs(plan, out: Path, name: str, seed: int) -> list[str]:
     return [str(p.relative_to(out)) for p in paths if p.is_dir()]
 
 
-def _pack(root: Path, names: Sequence[str]) -> bytes:
-    buf = io.BytesIO()
-    with tarfile.open(fileobj=buf, mode="w:gz") as tar:
-        for name in names:
-            tar.add(root / name, arcname=name)
-    return buf.getvalue()
-
-
 def ray_run(plan_text: str, name: str, seed: int, inputs: bytes
             ) -> tuple[int, str, bytes | None]:
     """The Ray task: the run in a scratch folder on this node; returns (exit code, the log's last
     line, the finished run's folder as a tar.gz)."""
-    from compare.seeds import CELLS, RESULT
-
     scratch = Path(tempfile.mkdtemp(prefix=f"mfaoi-seeds-{name}-{seed}-"))
     try:
         (scratch / "plan.toml").write_text(plan_text, encoding="utf-8")
-        with tarfile.open(fileobj=io.BytesIO(inputs), mode="r:gz") as tar:
-            tar.extractall(scratch, filter="data")
+        unpack_tar_gz(inputs, scratch)
         before = {p.name for p in (scratch / CELLS).iterdir()} if (scratch / CELLS).is_dir() \
             else set()
         log = scratch / "run.stderr"
@@ -282,7 +249,7 @@ def ray_run(plan_text: str, name: str, seed: int, inputs: bytes
             if (scratch / CELLS).is_dir() else []
         if code != 0 or not made:
             return code, _last_line(log), None
-        return code, "", _pack(scratch, made)
+        return code, "", pack_tar_gz(scratch, made)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
 
@@ -292,8 +259,7 @@ def _unpack_into(out: Path, blob: bytes) -> None:
     finished one)."""
     stage = Path(tempfile.mkdtemp(prefix=".ray-", dir=out))
     try:
-        with tarfile.open(fileobj=io.BytesIO(blob), mode="r:gz") as tar:
-            tar.extractall(stage, filter="data")
+        unpack_tar_gz(blob, stage)
         for folder in sorted((stage / "cells").iterdir()):
             target = out / "cells" / folder.name
             target.parent.mkdir(exist_ok=True)
@@ -340,8 +306,6 @@ def _end_with_parent() -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Train and evaluate one run of the plan in ``OUT/plan.toml``."""
-    from compare.seeds import load_plan, run_cell
-
     args = list(sys.argv[1:] if argv is None else argv)
     if len(args) != 3 or not args[2].isdigit():
         raise UserInputError("usage: python -m compare.seed_pool OUT METHOD SEED")

@@ -59,6 +59,7 @@ from compare.stats import (
     mean_interval,
     probability_of_improvement,
 )
+from compare.sweep.backends import BACKENDS  # the same two as mfaoi-sweep's
 from mfg.runs.config import UserInputError, dumps_toml, flatten, from_mapping, read_toml
 from mfg.runs.results import (
     install_folder,
@@ -74,7 +75,6 @@ from rl.evaluate import episode_rngs, mean_ci95, run_episodes
 from rl.methods import LEARNERS, learner
 
 CELLS = "cells"
-BACKENDS = ("local", "ray")  # compare.seed_pool
 MAX_WORKERS = 1024
 RESULT = "result.json"
 CHECKPOINT_EVERY = 100

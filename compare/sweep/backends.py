@@ -66,13 +66,39 @@ def ray_cell(job: Job) -> tuple[Outcome, bytes | None]:
         outcome = execute(job, stage, Supervisor())
         if outcome.status != "done":
             return outcome, None
-        buf = io.BytesIO()
-        with tarfile.open(fileobj=buf, mode="w:gz") as tar:
-            for p in sorted(stage.iterdir()):
-                tar.add(p, arcname=p.name)
-        return outcome, buf.getvalue()
+        return outcome, pack_tar_gz(stage, sorted(p.name for p in stage.iterdir()))
     finally:
         shutil.rmtree(stage, ignore_errors=True)
+
+
+def pack_tar_gz(root: Path, names: Sequence[str]) -> bytes:
+    """``root``'s entries ``names`` (files or folders, relative) as one tar.gz in memory."""
+    buf = io.BytesIO()
+    with tarfile.open(fileobj=buf, mode="w:gz") as tar:
+        for name in names:
+            tar.add(root / name, arcname=name)
+    return buf.getvalue()
+
+
+def unpack_tar_gz(blob: bytes, into: Path) -> None:
+    """Unpack :func:`pack_tar_gz`'s archive into ``into`` (no path outside it, no links out)."""
+    with tarfile.open(fileobj=io.BytesIO(blob), mode="r:gz") as tar:
+        tar.extractall(into, filter="data")
+
+
+def init_ray(workers: int, address: str | None) -> bool:
+    """Join the cluster at ``address``, or start a local Ray instance with ``workers`` CPUs,
+    unless Ray is running in this process already; returns whether it was started here (and
+    so is the caller's to shut down)."""
+    import ray  # optional extra: only the ray backends need it
+
+    if ray.is_initialized():
+        return False
+    if address:
+        ray.init(address=address)
+    else:
+        ray.init(num_cpus=workers, include_dashboard=False)
+    return True
 
 
 def run_ray(jobs: Sequence[Job], sweep: SweepDir, workers: int, address: str | None,
@@ -81,12 +107,7 @@ def run_ray(jobs: Sequence[Job], sweep: SweepDir, workers: int, address: str | N
     ``workers`` CPUs, shut down at the end; an address joins an existing cluster."""
     import ray  # optional extra: only this backend needs it
 
-    started_here = not ray.is_initialized()
-    if started_here:
-        if address:
-            ray.init(address=address)
-        else:
-            ray.init(num_cpus=workers, include_dashboard=False)
+    started_here = init_ray(workers, address)
     _warn_unmet(ray.cluster_resources(), jobs)
     # No automatic retry: a failing cell is recorded and the next sweep re-runs it.
     task = ray.remote(max_retries=0)(ray_cell)
@@ -132,8 +153,7 @@ def _collect(ray: Any, ref: Any, job: Job, sweep: SweepDir) -> Outcome:
         return outcome
     stage = sweep.new_stage(job.key)
     try:
-        with tarfile.open(fileobj=io.BytesIO(blob), mode="r:gz") as tar:
-            tar.extractall(stage, filter="data")
+        unpack_tar_gz(blob, stage)
         state = inspect_cell(stage, job)
         if not state.valid:
             return dataclasses.replace(outcome, status="failed",

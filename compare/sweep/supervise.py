@@ -140,8 +140,13 @@ def execute(job: Job, stage: Path, sup: Supervisor, python: str = sys.executable
 def _describe_failure(index: int, code: int, tail: str) -> str:
     how = (f"killed by {signal.Signals(-code).name}" if code < 0 and -code in
            signal.valid_signals() else f"exit code {code}")
-    last = next((line.strip() for line in reversed(tail.splitlines()) if line.strip()), "")
+    last = last_line(tail)
     return f"command {index + 1} {how}" + (f": {last}" if last else "")
+
+
+def last_line(text: str) -> str:
+    """The last non-blank line of ``text`` (a log's tail), stripped; ``""`` if none."""
+    return next((line.strip() for line in reversed(text.splitlines()) if line.strip()), "")
 
 
 def _tail(path: Path) -> str:
