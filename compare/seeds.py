@@ -102,6 +102,7 @@ METHODS: dict[str, Method] = {
     "namas": Method("heuristic", "namas", label="NAMAS"),
     "circular": Method("heuristic", "circular", label="circular max-weight"),
     "greedy": Method("heuristic", "greedy", label="greedy max-weight"),
+    "matching": Method("heuristic", "matching", label="max-weight assignment"),
     "mfg": Method("mfg", "mfg", label="MFG controller"),
     "mfhppo": Method("learner", "mfhppo", label="MF-HPPO (default)"),
     "mfhppo-announce": Method("learner", "mfhppo", preset="announce",

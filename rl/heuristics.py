@@ -1,6 +1,6 @@
 """Non-learning controllers: the paper's baselines (RSTD, NAMAS, the circular motion of MADQN)
-and ours (greedy max-weight, announce-and-revise). Each acts for every UAV of B batched episodes
-at once."""
+and ours (greedy max-weight, announce-and-revise, the one-slot max-weight assignment). Each acts
+for every UAV of B batched episodes at once."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 from mfg.runs.config import Validated, setting
 from mfg.system.channel import speed_factor
@@ -33,6 +34,10 @@ class HeuristicConfig(Validated):
     announce_speed_frac: float = setting(0.0, "Announce: speed toward the claimed sensor as a"
                                          " fraction of v_max (0: hover).", lo=0.0, hi=1.0,
                                          source="ours (issue 10)")
+    matching_speed_frac: float = setting(0.0, "Matching: speed toward the assigned sensor as a"
+                                         " fraction of v_max (0: hover).", lo=0.0, hi=1.0,
+                                         source="ours (docs/model.md §4b: 0.3 pays from a"
+                                         " central depot, 0.15 on a 2500 m field)")
 
 
 def _fly_toward(core: SwarmCore, target: np.ndarray, max_speed: float
@@ -242,3 +247,45 @@ class Announce:
                                      self.speed_frac * core.scenario.v_max)
         return heading, speed, sensor
 
+
+
+def matching_schedule(weight: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """(B, I) sensors by the one-slot max-weight assignment on (B, J) weights and (B, I, J)
+    links: each episode's UAVs are matched to distinct sensors so that Σ p_ij w_j is largest
+    (Hungarian algorithm). With I > J a first round matches J UAVs; the others are matched in
+    further rounds on what the earlier polls leave, w_j (1 - p of the UAV already on j), so no
+    UAV wastes its poll where a second one still removes expected age."""
+    if not np.all(np.isfinite(weight)):
+        raise ValueError("matching: the ages must be finite numbers")
+    b, n, j = p.shape
+    sensor = np.empty((b, n), dtype=np.int64)
+    for e in range(b):  # scipy's assignment is one problem per call; I, J are small
+        left, w = np.arange(n), weight[e].copy()
+        while left.size:
+            rows, cols = linear_sum_assignment(p[e, left] * w, maximize=True)
+            sensor[e, left[rows]] = cols
+            w[cols] *= 1.0 - p[e, left[rows], cols]
+            left = np.delete(left, rows)
+    return sensor
+
+
+class Matching:
+    """The one-slot max-weight assignment (docs/model.md §4b): every slot, UAVs go to distinct
+    sensors maximising Σ p_link(d_ij) A_j on the realised ages; hover (``speed_frac`` = 0) or
+    fly toward the assigned sensor at ``speed_frac`` v_max."""
+
+    name = "matching"
+
+    def __init__(self, speed_frac: float = 0.0) -> None:
+        self.speed_frac = speed_frac
+
+    def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        """The assignment keeps no state between slots."""
+        pass
+
+    def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """This slot's assignment; hover or fly toward the assigned sensor."""
+        sensor = matching_schedule(core.residual_age(), core.p_link(core.distances()))
+        heading, speed = _fly_toward(core, core.sensors[sensor],
+                                     self.speed_frac * core.scenario.v_max)
+        return heading, speed, sensor

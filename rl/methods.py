@@ -26,6 +26,7 @@ from rl.heuristics import (
     Circular,
     Greedy,
     HeuristicConfig,
+    Matching,
 )
 from rl.memory import dqn_bytes, ppo_bytes
 from rl.policy import Policy, Trainer
@@ -128,6 +129,7 @@ METHODS: dict[str, Method] = {m.name: m for m in (
     Heuristic("greedy", lambda cfg: Greedy(cfg.greedy_speed_levels)),
     Heuristic("circular", lambda cfg: Circular(cfg.circle_radius_frac, cfg.circle_speed_frac)),
     Heuristic("announce", lambda cfg: Announce(cfg.announce_rounds, cfg.announce_speed_frac)),
+    Heuristic("matching", lambda cfg: Matching(cfg.matching_speed_frac)),
     *(_ppo(name) for name in PPO_ALGOS),
     Learner("madqn", "madqn", DQNConfig, _dqn_trainer, _dqn_policy, dqn_bytes),
     MFGController("mfg"),

@@ -225,3 +225,116 @@ def test_train_rl_runs_announce_with_its_heuristics_keys(tmp_path, capsys):
     ref = evaluate(Announce(2, 0.2), sc, 4, seed=sc.seed)
     assert summary["avg_aoi_mean"] == pytest.approx(ref.mean, rel=1e-12)
     assert "average AoI" in capsys.readouterr().out
+
+
+# ----- the max-weight assignment and the relaxation floor (docs/model.md §4b) -------------
+def _best_assignment_value(w, p):
+    """Brute force: the largest sum_i p_i,s(i) w_s(i) over injective maps of UAVs to sensors."""
+    import itertools
+
+    n, j = p.shape
+    return max(sum(p[i, s[i]] * w[s[i]] for i in range(n))
+               for s in itertools.permutations(range(j), n))
+
+
+def test_matching_schedule_is_the_max_weight_assignment():
+    from rl.heuristics import matching_schedule
+
+    rng = np.random.default_rng(3)
+    w, p = rng.uniform(0, 40, size=(20, 6)), rng.uniform(0, 1, size=(20, 4, 6))
+    sensor = matching_schedule(w, p)
+    for e in range(20):
+        assert len(set(sensor[e])) == 4  # every sensor polled by at most one UAV
+        value = sum(p[e, i, sensor[e, i]] * w[e, sensor[e, i]] for i in range(4))
+        assert value == pytest.approx(_best_assignment_value(w[e], p[e]), rel=1e-12)
+
+
+def test_matching_with_more_uavs_than_sensors_uses_every_uav_on_what_is_left():
+    from rl.heuristics import matching_schedule
+
+    rng = np.random.default_rng(4)
+    w, p = rng.uniform(1, 40, size=(10, 3)), rng.uniform(0.2, 0.9, size=(10, 7, 3))
+    sensor = matching_schedule(w, p)
+    assert sensor.shape == (10, 7) and sensor.min() >= 0 and sensor.max() < 3
+    for e in range(10):
+        assert len(set(sensor[e])) == 3  # the first round covers every sensor
+    with pytest.raises(ValueError, match="finite"):
+        matching_schedule(np.full((1, 3), np.nan), p[:1])
+
+
+def test_matching_beats_greedy_on_common_random_numbers():
+    """The assignment removes more expected age per slot than sequential greedy, and it
+    shows in the score: paired 95% CI of matching - greedy below zero."""
+    sc = Scenario(num_uavs=10, num_sensors=50, episode_slots=30)
+    m = evaluate(make_heuristic("matching"), sc, 40, seed=2)
+    g = evaluate(make_heuristic("greedy"), sc, 40, seed=2)
+    diff, half = mean_ci95(m.avg_aoi - g.avg_aoi)
+    assert diff + half < 0.0, (diff, half)
+
+
+def test_matching_flies_toward_its_assigned_sensor_at_its_speed():
+    sc = Scenario(num_uavs=4, num_sensors=12, area=2000.0, episode_slots=5)
+    core = SwarmCore(sc, 3)
+    core.reset(np.random.default_rng(0))
+    pol = make_heuristic("matching", HeuristicConfig(matching_speed_frac=0.3))
+    heading, speed, sensor = pol.act(core)
+    delta = core.sensors[sensor] - core.state.pos
+    np.testing.assert_allclose(heading, np.arctan2(delta[..., 1], delta[..., 0]))
+    dist = np.linalg.norm(delta, axis=-1)
+    np.testing.assert_allclose(speed, np.minimum(0.3 * sc.v_max, dist / sc.slot))
+    assert np.all(make_heuristic("matching").act(core)[1] == 0.0)  # hovers by default
+
+
+def test_oldest_first_is_optimal_for_the_relaxation():
+    """Brute force over every schedule of 2 refreshes among 4 sensors for 3 slots."""
+    import itertools
+
+    from rl.floor import oldest_first_costs
+
+    aoi0 = np.array([[3.0, 17.0, 8.0, 30.0], [1.0, 2.0, 39.0, 5.0]])
+    floor = oldest_first_costs(aoi0, 2, 3, 1.0).mean(axis=0)
+    pairs = list(itertools.combinations(range(4), 2))
+    for e in range(2):
+        best = np.inf
+        for plan in itertools.product(pairs, repeat=3):
+            a, total = aoi0[e].copy(), 0.0
+            for chosen in plan:
+                a += 1.0
+                a[list(chosen)] = 1.0
+                total += a.mean()
+            best = min(best, total / 3)
+        assert floor[e] == pytest.approx(best, rel=1e-12)
+
+
+def test_floor_lies_below_every_heuristic_on_the_same_episodes():
+    from rl.floor import evaluation_initial_ages, relaxation_floor
+
+    sc = Scenario(num_uavs=5, num_sensors=20, area=600.0, episode_slots=15)
+    floor = relaxation_floor(sc, 9, seed=4, batch_size=4)
+    seen = []
+    evaluate(make_heuristic("rstd"), sc, 9, seed=4, batch_size=4,
+             observer=lambda c: seen.append(c.state.aoi.copy()) if c.state.t == 0 else None)
+    np.testing.assert_array_equal(np.concatenate(seen),
+                                  evaluation_initial_ages(sc, 9, 4, batch_size=4))
+    for name in HEURISTICS:
+        res = evaluate(make_heuristic(name), sc, 9, seed=4, batch_size=4)
+        assert np.all(floor.avg_aoi <= res.avg_aoi + 1e-12), name
+
+
+def test_train_rl_runs_matching_and_reports_the_floor(tmp_path):
+    import json
+
+    from rl.cli import main
+    from rl.floor import relaxation_floor
+
+    out = tmp_path / "matching"
+    assert main(["--algo", "matching", "--out", str(out), "--set", "num_uavs=3",
+                 "--set", "num_sensors=8", "--set", "episode_slots=10",
+                 "--set", "heuristics.matching_speed_frac=0.2",
+                 "--eval-episodes", "4", "--no-progress"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    sc = Scenario(num_uavs=3, num_sensors=8, episode_slots=10)
+    floor = relaxation_floor(sc, 4, seed=sc.seed).mean
+    assert summary["floor_avg_aoi_mean"] == pytest.approx(floor, rel=1e-12)
+    assert summary["ratio_to_floor"] == pytest.approx(summary["avg_aoi_mean"] / floor)
+    assert summary["ratio_to_floor"] >= 1.0
