@@ -164,6 +164,17 @@ class AgeModel:
             a[k0 + S] = _slot_step(a[k0], exposure, self.slot, s[slot])[0]
         return a
 
+    def sensor_ages(self, a: np.ndarray) -> np.ndarray:
+        """(..., J) each sensor's expected age: ``a`` itself (one age per sensor)."""
+        return a
+
+    def ages_and_gains(self, rho: np.ndarray, a0: np.ndarray, dt: float
+                       ) -> tuple[np.ndarray, np.ndarray]:
+        """(ages (K+1, J), gains (K, N)) under polling densities rho (K, N): the Nash
+        coupling's two inputs (:meth:`forward`, then :meth:`gains`)."""
+        a = self.forward(rho, a0, dt)
+        return a, self.gains(a, dt)
+
     def aoi_integral(self, a: np.ndarray) -> float:
         """slot x sum over slot ends of the mean age: what the simulator's score sums."""
         return self.slot * float(np.sum(a[self.steps_per_slot::self.steps_per_slot].mean(axis=1)))

@@ -76,4 +76,4 @@ def hovering_baseline(problem: Problem) -> tuple[dict[str, Any], np.ndarray]:
     zero = np.zeros((problem.steps, problem.config.n, problem.config.n))
     flow = policy_flow(problem, zero, zero)
     aoi = problem.ages.forward(flow.rho.reshape(problem.steps, -1), problem.a0, problem.dt)
-    return social_metrics(problem, flow, aoi), aoi
+    return social_metrics(problem, flow, aoi), problem.ages.sensor_ages(aoi)

@@ -40,6 +40,7 @@ from mfg.aging import AgeModel, make_age_model
 from mfg.fpk import make_fpk
 from mfg.grid import Grid
 from mfg.hjb import HJB, make_hjb
+from mfg.matching import MatchingAgeModel, make_matching_model
 from mfg.runs.config import UserInputError
 from mfg.solver_config import SolverConfig
 from mfg.system.layouts import scenario_sensors
@@ -58,7 +59,7 @@ class Problem:
     steps: int  # K = episode_slots * substeps
     m0: np.ndarray
     a0: np.ndarray
-    ages: AgeModel
+    ages: AgeModel | MatchingAgeModel
     hjb: HJB
     fpk: Callable[..., np.ndarray]
 
@@ -125,14 +126,26 @@ def make_problem(scenario: Scenario, cfg: SolverConfig, sensors: np.ndarray | No
     dt, substeps = time_step(scenario, cfg, grid.h)
     check_size(grid, scenario.episode_slots * substeps, scenario.num_sensors)
     sensors = scenario_sensors(scenario) if sensors is None else np.asarray(sensors, float)
-    # expected initial age: the simulator draws A_j(0) ~ U[0, initial_aoi_max] (docs/model.md §3)
-    a0 = np.full(sensors.shape[0], max(0.5 * scenario.initial_aoi_max, 1e-9))
+    ages, a0 = make_ages(scenario, cfg, grid, sensors, substeps)
     return Problem(scenario, cfg, grid, dt, substeps, scenario.episode_slots * substeps,
-                   initial_density(scenario, grid), a0,
-                   make_age_model(scenario, grid, sensors, cfg.polling_temperature, substeps),
+                   initial_density(scenario, grid), a0, ages,
                    make_hjb(grid, sigma=scenario.sigma, dt=dt, v_max=scenario.v_max,
                             jit=cfg.jit, transport=cfg.transport),
                    make_fpk(grid, scenario.sigma, dt, cfg.transport, v_max=scenario.v_max))
+
+
+def make_ages(scenario: Scenario, cfg: SolverConfig, grid: Grid, sensors: np.ndarray,
+              substeps: int) -> tuple[AgeModel | MatchingAgeModel, np.ndarray]:
+    """The polling model ``cfg.polling`` and its initial ages: the proportional rule with every
+    sensor at its expected initial age (the simulator draws A_j(0) ~ U[0, initial_aoi_max],
+    docs/model.md §3), or the matching program with each sensor's initial ages in classes."""
+    if cfg.polling == "matching":
+        ages = make_matching_model(scenario, grid, sensors, age_classes=cfg.matching_classes,
+                                   temperature=cfg.matching_temperature,
+                                   assignment_n=cfg.assignment_n, steps_per_slot=substeps)
+        return ages, ages.initial_ages(scenario.initial_aoi_max)
+    a0 = np.full(sensors.shape[0], max(0.5 * scenario.initial_aoi_max, 1e-9))
+    return make_age_model(scenario, grid, sensors, cfg.polling_temperature, substeps), a0
 
 
 @dataclass
@@ -208,11 +221,13 @@ class Coupling:
 
 
 def nash_coupling(problem: Problem, flow: Flow) -> Coupling:
-    """Individual cost of docs/model.md §4: c = eps + 2 beta g/(J slot v_max^2), f = -g/(J slot)."""
+    """Individual cost of docs/model.md §4: c = eps + 2 beta g/(J slot v_max^2), f = -g/(J slot),
+    g the gain of a UAV's poll: the proportional rule's, or the matching program's dual
+    potential (§4b)."""
     sc, n = problem.scenario, problem.grid.n
     K = problem.steps
-    a = problem.ages.forward(flow.rho.reshape(K, -1), problem.a0, problem.dt)
-    g = problem.ages.gains(a, problem.dt).reshape(K, n, n)
+    a, g = problem.ages.ages_and_gains(flow.rho.reshape(K, -1), problem.a0, problem.dt)
+    g = g.reshape(K, n, n)
     share = g / (problem.ages.num_sensors * sc.slot)
     c = problem.config.motion_cost + 2.0 * sc.channel.speed_penalty * share / sc.v_max**2
     return Coupling(a, c, -share)
@@ -234,7 +249,8 @@ def social_metrics(problem: Problem, flow: Flow, a: np.ndarray | None = None) ->
     motion = (problem.dt * problem.scenario.num_uavs * problem.grid.h**2
               * 0.5 * problem.config.motion_cost * float(np.sum(flow.energy)))
     aoi_integral = problem.ages.aoi_integral(a)
-    return {"social_cost": aoi_integral / T, "peak_aoi": float(a.max()),
+    return {"social_cost": aoi_integral / T,
+            "peak_aoi": float(problem.ages.sensor_ages(a).max()),
             "motion_cost": motion / T, "objective": (aoi_integral + motion) / T}
 
 
@@ -422,8 +438,9 @@ def run_iteration(problem: Problem, mode: str, coupling_fn, on_iteration=None,
         msg = (f"{mode}: NOT converged after {state.k} iterations: exploitability "
                f"{last['exploitability']:.3g} is {last['relative_exploitability']:.2g} of the"
                f" first, above rtol = {cfg.rtol:g}")
-    return Solution(mode, converged, state.k, state.history, ev.vx, ev.vy, ev.u, flow, a,
-                    final.exploitability, social_metrics(problem, flow, a), msg)
+    return Solution(mode, converged, state.k, state.history, ev.vx, ev.vy, ev.u, flow,
+                    problem.ages.sensor_ages(a), final.exploitability,
+                    social_metrics(problem, flow, a), msg)
 
 
 def solve_nash(problem: Problem, on_iteration=None) -> Solution:

@@ -11,6 +11,7 @@ TRANSPORTS = ("implicit", "explicit", "muscl")  # FPK/HJB transport schemes (mfg
 # the transports the full cooperative NLP can differentiate (muscl's flux factors are not smooth)
 NLP_TRANSPORTS = ("implicit", "explicit")
 COOPERATIVE_METHODS = ("auto", "optimality", "nlp")
+POLLINGS = ("proportional", "matching")  # the continuum polling models (docs/model.md §4, §4b)
 
 
 @dataclass(frozen=True)
@@ -49,6 +50,23 @@ class SolverConfig(Validated):
                           lo=0.0, hi=1e6)
     motion_cost: float = setting(1e-4, "epsilon, the motion cost (eps/2)|v|^2 per UAV.",
                                  lo=0.0, lo_open=True, hi=1e3, source="docs/model.md §4")
+    polling: str = setting("proportional", "Polling model: proportional (a UAV at x polls sensor"
+                           " j with probability ~ (a_j p_link)^(1/polling_temperature), the"
+                           " paper's continuum rule) or matching (each slot the transport"
+                           " program that assigns the UAV mass to the sensors, one poll per"
+                           " sensor; a UAV's gain is its dual potential; mfg/matching.py).",
+                           choices=POLLINGS, source="docs/model.md §4 and §4b")
+    matching_classes: int = setting(4, "Matching: age classes per sensor (the initial ages"
+                                    " U[0, A0_max] in this many quantile bins; 1 puts every"
+                                    " sensor at its mean age).", lo=1, hi=64,
+                                    source="docs/model.md §4b")
+    matching_temperature: float = setting(0.0, "Matching: entropic smoothing tau of the"
+                                          " assignment program, s of age (0: the exact program"
+                                          " by the network simplex).", lo=0.0, hi=100.0,
+                                          source="docs/model.md §4b")
+    assignment_n: int = setting(8, "Matching: cells per side of the grid the assignment"
+                                " program runs on (blocks of the PDE's cells; at most n).",
+                                lo=2, hi=128, source="ours (mfg/matching.py)")
     polling_temperature: float = setting(1.0, "tau of the continuum polling rule pi_j ~ (a_j"
                                          " p_link)^(1/tau): 1 is proportional, -> 0 max-weight.",
                                          lo=0.05, hi=100.0, source="docs/model.md §4")

@@ -1,0 +1,287 @@
+"""Polling as a mean-field assignment (docs/model.md §4b): each slot, the UAV mass is matched to
+the sensors by a transport linear program, and a UAV's gain is the program's dual potential.
+
+The slot's program. Supply: the polling mass s_x = c I h^2 mean_k rho^k_x of the slot's PDE
+steps (rho = m q(|v|), c the polling capacity), a UAV polls once per slot. Demand: every sensor
+j is split into R *age classes* r (``age_classes``), class (j, r) holding the share 1/R of the
+episodes in which j started with age in the r-th quantile of U[0, A0_max]; a class takes at
+most its share of polls, cap = 1/R per slot (one poll per sensor and slot). Weights: a poll of
+class (j, r) from x removes w = p_link(|x - y_j|) (a_jr - s_j) of age (s_j the newest sample's
+expected age, 0 under generate-at-will). The program
+
+    max sum_{x, jr} pi_{x, jr} w_{x, jr}  s.t.  sum_jr pi_{x, jr} <= s_x, sum_x pi_{x, jr} <= 1/R,
+
+is a transportation problem; its dual has a price psi_jr >= 0 per class and the potential
+phi(x) = max(0, max_jr (w_{x, jr} - psi_jr)), the value of one more unit of polling mass at x
+(the envelope theorem: dV/ds_x = phi_x). That is the gain of a UAV at x in the game: the
+controller re-solves the assignment with every UAV in it, so one UAV adds its marginal value
+to the assignment, the mean-field limit of the learners' difference reward.
+
+Why classes: a sensor refreshed with probability r is afterwards a mixture of fresh and old,
+and one expected age per sensor cannot hold a mixture; the assignment refreshes the oldest
+first, so a model with every sensor at its mean initial age (R = 1) over-predicts the swarm's
+AoI by ~15% (docs/model.md §4b). With classes the program refreshes whole classes.
+
+Ages step per slot as the expectation of the simulator's recurrence, a <- (1 - r)(a + slot) +
+r (s + slot), with the refreshed share r_jr = R sum_x pi_{x, jr} p_link <= 1.
+
+Two solvers of the program, ``temperature`` tau:
+- tau = 0 (default): the exact program by the network simplex (POT's ``ot.emd``) on the
+  classes that can matter (columns added until no excluded class has a positive reduced
+  weight: column generation, exact);
+- tau > 0: its entropic smoothing (relative entropy to s_x per cell) by log-domain Sinkhorn
+  (dual block-coordinate ascent), which tends to the exact program as tau -> 0 (tested).
+
+The program runs on an assignment grid of at most ``assignment_n`` cells per side (blocks of
+the PDE's cells; the weights of a block are its cells' supply-weighted link probabilities, so
+a block's polls split over its cells in proportion to their supply), and phi is evaluated on
+the PDE's cells from the prices (the c-transform above).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import logsumexp
+
+from mfg.aging import sample_ages
+from mfg.grid import Grid
+from mfg.system.channel import make_link_probability
+from mfg.system.layouts import sensor_sampling_rates
+from mfg.system.scenario import Scenario
+
+EMD_MAX_ITER = 10**8
+REDUCED_WEIGHT_TOL = 1e-9  # s of age: a class whose reduced weight exceeds it enters the program
+
+
+def transport_duals(w: np.ndarray, supply: np.ndarray, cap: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """(pi (N, M), psi (M,)) of max sum pi w s.t. row sums <= supply, column sums <= cap,
+    pi >= 0, exactly (network simplex; a dummy row and column take the unused capacity and the
+    idle supply at zero weight). psi >= 0 are the column prices."""
+    n_rows, n_cols = w.shape
+    total_supply, total_cap = float(supply.sum()), float(cap.sum())
+    a = np.append(supply, total_cap)
+    b = np.append(cap, total_supply)
+    cost = np.zeros((n_rows + 1, n_cols + 1))
+    cost[:n_rows, :n_cols] = -w
+    import ot  # POT: imported here, it takes a second to load
+
+    plan, log = ot.emd(a, b, cost, log=True, numItermax=EMD_MAX_ITER)
+    if log.get("warning"):
+        raise RuntimeError(f"assignment program not solved: {log['warning']}")
+    v = log["v"]
+    # reduced costs c - u - v >= 0; the dummy column (idle supply) prices at zero weight
+    psi = np.maximum(v[-1] - v[:-1], 0.0)
+    return plan[:n_rows, :n_cols], psi
+
+
+def exact_assignment(w: np.ndarray, supply: np.ndarray, cap: np.ndarray,
+                     start: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(pi, psi) of the exact program by column generation: solve on the candidate classes
+    (``start``, else those with the largest weights, enough to hold the supply twice), add
+    every excluded class whose reduced weight max_x (w - phi) is positive, repeat."""
+    n_cols = w.shape[1]
+    if start is None:
+        need = min(n_cols, int(math.ceil(1.5 * supply.sum() / max(cap.max(), 1e-300))) + 8)
+        start = np.argsort(-w.max(axis=0), kind="stable")[:need]
+    cand = np.unique(start)
+    while True:
+        pi_c, psi_c = transport_duals(w[:, cand], supply, cap[cand])
+        phi = np.maximum((w[:, cand] - psi_c).max(axis=1), 0.0)
+        out = np.setdiff1d(np.arange(n_cols), cand)
+        if out.size == 0:
+            break
+        enter = out[(w[:, out] - phi[:, None]).max(axis=0) > REDUCED_WEIGHT_TOL]
+        if enter.size == 0:
+            break
+        cand = np.concatenate([cand, enter])
+    pi = np.zeros(w.shape)
+    psi = np.zeros(n_cols)
+    pi[:, cand], psi[cand] = pi_c, psi_c
+    # an excluded class is unsaturated: its price is zero, and no cell gains from it (checked)
+    return pi, psi
+
+
+def entropic_assignment(w: np.ndarray, supply: np.ndarray, cap: np.ndarray, tau: float,
+                        psi0: np.ndarray | None = None, tol: float = 1e-9,
+                        max_iter: int = 100_000) -> tuple[np.ndarray, np.ndarray]:
+    """(pi, psi) of the entropic program max sum pi w - tau sum pi (log(pi / s_x) - 1), same
+    constraints (every unit of supply polls, an idle column takes what the capacity cannot),
+    by dual block-coordinate ascent (log-domain Sinkhorn with the capacity as an inequality)."""
+    n_rows, n_cols = w.shape
+    excess = max(float(supply.sum()) - float(cap.sum()), 0.0)
+    idle = excess > 0.0  # an idle column only where the supply exceeds the capacity
+    wi = np.hstack([w, np.zeros((n_rows, 1))]) if idle else w
+    capi = np.append(cap, excess) if idle else cap
+    psi = np.zeros(wi.shape[1]) if psi0 is None else np.append(psi0, 0.0)[:wi.shape[1]]
+    log_supply = np.log(np.maximum(supply, 1e-300))[:, None]
+    log_cap = np.log(np.maximum(capi, 1e-300))
+    with np.errstate(under="ignore"):  # far classes weigh exp(-large): zero is right
+        return _sinkhorn(wi, psi, log_supply, log_cap, tau, tol, max_iter, n_cols)
+
+
+def _sinkhorn(wi, psi, log_supply, log_cap, tau, tol, max_iter, n_cols):
+    """The iteration of :func:`entropic_assignment` (idle column, if any, last)."""
+    for _ in range(max_iter):
+        phi = tau * logsumexp((wi - psi) / tau, axis=1)
+        col = logsumexp((wi - phi[:, None]) / tau + log_supply, axis=0)
+        new = np.maximum(tau * (col - log_cap), 0.0)
+        done = np.max(np.abs(new - psi)) <= tol
+        psi = new
+        if done:
+            break
+    else:
+        raise RuntimeError(f"entropic assignment did not converge in {max_iter} iterations"
+                           f" (temperature {tau:g})")
+    phi = tau * logsumexp((wi - psi) / tau, axis=1)
+    pi = np.exp((wi - phi[:, None] - psi) / tau + log_supply)
+    return pi[:, :n_cols], psi[:n_cols]
+
+
+def block_matrix(n: int, blocks: int) -> np.ndarray:
+    """(n*n,) the assignment block of every PDE cell: ``blocks`` x ``blocks`` blocks of
+    (nearly) equal size."""
+    edges = (np.arange(n) * blocks) // n
+    return (edges[:, None] * blocks + edges[None, :]).ravel()
+
+
+@dataclass(frozen=True)
+class MatchingAgeModel:
+    """Sensors as age classes, the per-slot assignment program and its prices (module
+    docstring). The same interface as :class:`mfg.aging.AgeModel` where the solver needs one
+    (``forward``, ``aoi_integral``, ``num_sensors``, ``sensors``), plus ``slot_prices``."""
+
+    grid: Grid
+    sensors: np.ndarray  # (J, 2)
+    P: np.ndarray  # (N, J) p_link from every PDE cell centre to every sensor
+    num_uavs: int
+    slot: float
+    age_classes: int = 4
+    temperature: float = 0.0
+    assignment_n: int = 8
+    poll_capacity: float = 1.0
+    sampling_rate: float | np.ndarray = 0.0
+    steps_per_slot: int = 1
+
+    @property
+    def num_sensors(self) -> int:
+        return self.sensors.shape[0]
+
+    @property
+    def num_classes(self) -> int:
+        return self.num_sensors * self.age_classes
+
+    @property
+    def blocks(self) -> int:
+        return min(self.grid.n, self.assignment_n)
+
+    def initial_ages(self, initial_aoi_max: float) -> np.ndarray:
+        """(J R,) class ages at t = 0: the midpoints of R equal quantile bins of U[0, A0_max],
+        sensor-major (class j R + r)."""
+        mids = (np.arange(self.age_classes) + 0.5) / self.age_classes * initial_aoi_max
+        return np.tile(np.maximum(mids, 1e-9), self.num_sensors)
+
+    def sensor_ages(self, a: np.ndarray) -> np.ndarray:
+        """(..., J) each sensor's expected age, the mean over its classes."""
+        return a.reshape(a.shape[:-1] + (self.num_sensors, self.age_classes)).mean(axis=-1)
+
+    def aoi_integral(self, a: np.ndarray) -> float:
+        """slot x sum over slot ends of the mean age: what the simulator's score sums."""
+        return self.slot * float(np.sum(a[self.steps_per_slot::self.steps_per_slot].mean(axis=1)))
+
+    def _slots(self, steps: int, dt: float) -> int:
+        S = self.steps_per_slot
+        if steps % S or abs(dt * S - self.slot) > 1e-9 * self.slot:
+            raise ValueError(f"{steps} steps of {dt:g} s are not whole slots of {S} steps of"
+                             f" {self.slot:g} s")
+        return steps // S
+
+    def _solve(self, w: np.ndarray, supply: np.ndarray, warm: np.ndarray | None):
+        cap = np.full(w.shape[1], 1.0 / self.age_classes)
+        if self.temperature > 0.0:
+            return entropic_assignment(w, supply, cap, self.temperature, warm)
+        start = None if warm is None else np.flatnonzero(warm > 0.0)
+        if start is not None and start.size == 0:
+            start = None
+        return exact_assignment(w, supply, cap, start)
+
+    def run(self, rho: np.ndarray, a0: np.ndarray, dt: float
+            ) -> tuple[np.ndarray, np.ndarray]:
+        """(ages (K+1, J R), prices (slots, J R)) under polling densities rho (K, N): each
+        slot's program on the slot's mean supply and its start ages, then the age step."""
+        K = rho.shape[0]
+        slots, S = self._slots(K, dt), self.steps_per_slot
+        n, nb = self.grid.n, self.blocks
+        block = block_matrix(n, nb)
+        R = self.age_classes
+        sample = sample_ages(slots, self.slot, self.sampling_rate)  # (slots + 1,) or (.., J)
+        scale = self.poll_capacity * self.num_uavs * self.grid.h**2
+        a = np.empty((K + 1, a0.shape[0]))
+        a[0] = a0
+        prices = np.empty((slots, a0.shape[0]))
+        warm = None
+        for slot in range(slots):
+            k0 = slot * S
+            cell_supply = scale * rho[k0:k0 + S].mean(axis=0)  # (N,)
+            supply = np.bincount(block, cell_supply, minlength=nb * nb)
+            # a block's link: its cells' supply-weighted mean (plain mean where it is empty)
+            weights = np.where(supply[block] > 0, cell_supply, 1.0)[:, None]
+            num = np.zeros((nb * nb, self.num_sensors))
+            np.add.at(num, block, weights * self.P)
+            den = np.bincount(block, weights[:, 0], minlength=nb * nb)[:, None]
+            p_block = np.repeat(num / den, R, axis=1)  # (blocks, J R)
+            s = np.repeat(np.broadcast_to(sample[slot], (self.num_sensors,)), R)
+            removable = np.maximum(a[k0] - s, 0.0)
+            busy = supply > 0
+            pi_b, psi = self._solve(p_block[busy] * removable, supply[busy], warm)
+            warm = psi
+            refreshed = np.minimum(R * (pi_b * p_block[busy]).sum(axis=0), 1.0)
+            prices[slot] = psi
+            a[k0 + 1:k0 + S] = a[k0]
+            a[k0 + S] = (1.0 - refreshed) * (a[k0] + self.slot) + refreshed * (s + self.slot)
+        return a, prices
+
+    def forward(self, rho: np.ndarray, a0: np.ndarray, dt: float) -> np.ndarray:
+        """Ages (K+1, J R) under polling densities rho (K, N)."""
+        return self.run(rho, a0, dt)[0]
+
+    def gains(self, a: np.ndarray, prices: np.ndarray, dt: float) -> np.ndarray:
+        """(K, N) the gain c phi(x) of a UAV at every PDE cell during each step: the dual
+        potential of its slot's program (the capacity c included: a poll is made with
+        probability c), the same for every step of a slot."""
+        K = a.shape[0] - 1
+        slots, S = self._slots(K, dt), self.steps_per_slot
+        R = self.age_classes
+        sample = sample_ages(slots, self.slot, self.sampling_rate)
+        g = np.empty((K, self.grid.size))
+        for slot in range(slots):
+            k0 = slot * S
+            s = np.repeat(np.broadcast_to(sample[slot], (self.num_sensors,)), R)
+            removable = np.maximum(a[k0] - s, 0.0).reshape(self.num_sensors, R)
+            psi = prices[slot].reshape(self.num_sensors, R)
+            best = np.full(self.grid.size, 0.0)
+            for r in range(R):  # (N, J) at a time: the memory of one class column
+                np.maximum(best, (self.P * removable[:, r] - psi[:, r]).max(axis=1), out=best)
+            g[k0:k0 + S] = self.poll_capacity * best
+        return g
+
+    def ages_and_gains(self, rho: np.ndarray, a0: np.ndarray, dt: float
+                       ) -> tuple[np.ndarray, np.ndarray]:
+        """(ages (K+1, J R), gains (K, N)): the coupling of the Nash game in one pass."""
+        a, prices = self.run(rho, a0, dt)
+        return a, self.gains(a, prices, dt)
+
+
+def make_matching_model(scenario: Scenario, grid: Grid, sensors: np.ndarray, *,
+                        age_classes: int, temperature: float, assignment_n: int,
+                        steps_per_slot: int = 1) -> MatchingAgeModel:
+    """Link probabilities from every cell to every sensor, computed once."""
+    p_link = make_link_probability(scenario)
+    d = np.linalg.norm(grid.points[:, None, :] - sensors[None, :, :], axis=2)
+    return MatchingAgeModel(grid, np.asarray(sensors, dtype=float), p_link(d),
+                            scenario.num_uavs, scenario.slot, age_classes, temperature,
+                            assignment_n, scenario.poll_capacity,
+                            sensor_sampling_rates(scenario), steps_per_slot)

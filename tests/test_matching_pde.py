@@ -1,0 +1,130 @@
+"""Polling as a mean-field assignment (mfg/matching.py, docs/model.md §4b): the transport
+program against an independent LP solver, its dual potential as the marginal value of a UAV
+(the gain of the game), the entropic smoothing's limit, the age step, and the Nash equilibrium
+built on it (exploitability exact: the HJB's value is the forward cost of its own policy)."""
+
+import numpy as np
+import pytest
+from scipy import sparse
+from scipy.optimize import linprog
+
+from mfg.matching import entropic_assignment, exact_assignment, transport_duals
+from mfg.nash import flow_cost, make_problem, nash_coupling, policy_flow, solve_nash
+from mfg.solver_config import SolverConfig
+from mfg.system.scenario import Scenario
+
+
+def highs_value(w, supply, cap):
+    """The program's optimal value by HiGHS (an independent solver)."""
+    n, m = w.shape
+    rows = sparse.kron(sparse.eye(n), np.ones((1, m)))
+    cols = sparse.kron(np.ones((1, n)), sparse.eye(m))
+    res = linprog(-w.ravel(), A_ub=sparse.vstack([rows, cols]).tocsr(),
+                  b_ub=np.concatenate([supply, cap]), bounds=(0, None), method="highs")
+    assert res.status == 0
+    return -res.fun
+
+
+def instance(seed, n=12, m=9, supply_total=2.0, cap_each=0.25):
+    rng = np.random.default_rng(seed)
+    w = rng.uniform(0.0, 30.0, (n, m))
+    supply = rng.dirichlet(np.ones(n)) * supply_total
+    return w, supply, np.full(m, cap_each)
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("supply_total", [0.7, 2.0, 5.0])  # below, near and above capacity
+def test_exact_program_is_optimal_against_highs_with_optimal_duals(seed, supply_total):
+    w, supply, cap = instance(seed, supply_total=supply_total)
+    pi, psi = exact_assignment(w, supply, cap)
+    assert np.all(pi >= -1e-12)
+    assert np.all(pi.sum(axis=1) <= supply + 1e-9) and np.all(pi.sum(axis=0) <= cap + 1e-9)
+    value = float((pi * w).sum())
+    assert value == pytest.approx(highs_value(w, supply, cap), rel=1e-9)
+    phi = np.maximum((w - psi).max(axis=1), 0.0)
+    assert np.all(psi >= 0.0) and np.all(phi[:, None] + psi >= w - 1e-9)  # dual feasible
+    assert phi @ supply + psi @ cap == pytest.approx(value, rel=1e-9)  # no duality gap
+
+
+def test_column_generation_equals_the_full_program():
+    w, supply, cap = instance(7, n=20, m=40, supply_total=3.0)
+    full, _ = transport_duals(w, supply, cap)
+    pi, _ = exact_assignment(w, supply, cap, start=np.array([0, 1]))  # a poor start
+    assert (pi * w).sum() == pytest.approx((full * w).sum(), rel=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_dual_potential_is_the_marginal_value_of_a_uav(seed):
+    """phi(x) = dV/ds_x (the envelope theorem), by finite differences of HiGHS's optimum:
+    the gain the game gives a UAV is what one more UAV at x adds to the assignment."""
+    w, supply, cap = instance(seed, supply_total=1.5)
+    _, psi = exact_assignment(w, supply, cap)
+    phi = np.maximum((w - psi).max(axis=1), 0.0)
+    base, delta = highs_value(w, supply, cap), 1e-6
+    for x in range(0, 12, 3):
+        bumped = supply.copy()
+        bumped[x] += delta
+        assert (highs_value(w, bumped, cap) - base) / delta == pytest.approx(phi[x], abs=1e-4)
+
+
+def test_entropic_program_tends_to_the_exact_one():
+    w, supply, cap = instance(1, supply_total=1.5)
+    exact = float((exact_assignment(w, supply, cap)[0] * w).sum())
+    gaps = []
+    for tau in (1.0, 0.3, 0.1, 0.03):
+        pi, psi = entropic_assignment(w, supply, cap, tau)
+        pi = np.where(pi < 1e-200, 0.0, pi)  # (no underflow in the products below)
+        assert np.allclose(pi.sum(axis=1), supply, rtol=1e-9)  # every unit of supply polls
+        assert np.all(pi.sum(axis=0) <= cap * (1 + 1e-6))
+        gaps.append(exact - float((pi * w).sum()))
+    assert all(g >= -1e-9 for g in gaps)  # the exact program is the best
+    assert gaps[-1] < 0.05 * gaps[0] and np.all(np.diff(gaps) < 0)
+
+
+SCENARIO = Scenario(num_uavs=6, num_sensors=15, episode_slots=10, area=800.0, seed=3)
+
+
+def matching_problem(**kw):
+    return make_problem(SCENARIO, SolverConfig(n=kw.pop("n", 12), polling="matching", **kw))
+
+
+def test_ages_step_as_the_expected_recurrence_with_refresh_at_most_one():
+    pr = matching_problem()
+    zero = np.zeros((pr.steps, 12, 12))
+    flow = policy_flow(pr, zero, zero)
+    a, prices = pr.ages.run(flow.rho.reshape(pr.steps, -1), pr.a0, pr.dt)
+    grow = a[:-1] + SCENARIO.slot
+    refreshed = (grow - a[1:]) / (grow - SCENARIO.slot)  # a' = (1 - r)(a + dt) + r dt
+    assert np.all(refreshed >= -1e-12) and np.all(refreshed <= 1 + 1e-12)
+    # a slot refreshes as many sensors as the swarm can poll, at most
+    per_slot = refreshed.sum(axis=1) / pr.ages.age_classes
+    assert np.all(per_slot <= SCENARIO.num_uavs + 1e-9)
+    assert np.all(prices >= 0.0)
+    # classes are quantile bins of U[0, A0_max]: their mean is the expected initial age
+    assert pr.ages.sensor_ages(pr.a0) == pytest.approx(np.full(15, 20.0))
+
+
+def test_nash_with_matching_converges_and_its_exploitability_is_exact():
+    pr = matching_problem()
+    sol = solve_nash(pr)
+    e = np.array([r["exploitability"] for r in sol.history])
+    assert sol.converged and np.all(e >= -1e-12)
+    assert sol.aoi.shape == (pr.steps + 1, 15)
+    # the HJB's value (backward) is the cost of its own policy along its FPK flow (forward),
+    # against the population's assignment: exact discrete duality, so the exploitability is
+    cp = nash_coupling(pr, sol.flow)
+    u, vx, vy = pr.hjb.solve(cp.c, cp.f)
+    value = float(np.sum(pr.m0 * u[0]) * pr.grid.h**2)
+    assert flow_cost(pr, cp, policy_flow(pr, vx, vy)) == pytest.approx(value, rel=1e-10)
+    # and the matching model predicts less AoI than the proportional rule's duplicated polls
+    prop = solve_nash(make_problem(SCENARIO, SolverConfig(n=12)))
+    assert sol.metrics["social_cost"] < prop.metrics["social_cost"]
+
+
+def test_polling_settings_are_checked():
+    from mfg.runs.config import UserInputError
+
+    for bad in ({"polling": "random"}, {"matching_classes": 0}, {"matching_temperature": -1.0},
+                {"matching_temperature": float("nan")}, {"assignment_n": 1}):
+        with pytest.raises(UserInputError):
+            SolverConfig(**bad)
