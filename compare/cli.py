@@ -54,7 +54,7 @@ from rl.evaluate import evaluate
 from rl.heuristics import HeuristicConfig
 from rl.memory import check_evaluation_memory
 from rl.methods import HEURISTICS, make_heuristic
-from rl.mfg_policy import POLLING_RULES, MFGPolicy, check_matches, load_solution
+from rl.mfg_policy import POLLING_RULES, MFGPolicy, check_matches, load_solution, polling_rule
 
 PROG = "mfaoi-compare"
 
@@ -79,10 +79,13 @@ def build_parser() -> Parser:
     ev = sub.add_parser("evaluate-mfg", help="the MFG policy as a controller in the simulator")
     _common(ev)
     ev.add_argument("--eval-episodes", type=int, default=100, help="seeded episodes (100)")
-    ev.add_argument("--polling", choices=POLLING_RULES, default="sample",
-                    help="polling rule: sample pi_j from the realised ages (default), its"
-                         " max-weight limit, or expected (pi_j from the solution's expected"
-                         " ages, the PDE's own rule)")
+    ev.add_argument("--polling", choices=POLLING_RULES, default=None,
+                    help="polling rule. For a solution of the proportional model: sample pi_j"
+                         " from the realised ages (its default), its max-weight limit, or"
+                         " expected (pi_j from the solution's expected ages, the PDE's own"
+                         " rule); for one of the matching model (solver.polling = matching):"
+                         " matching, the finite swarm's max-weight assignment on the realised"
+                         " ages (its default)")
     de = sub.add_parser("density", help="a policy's UAV density against the PDE's m(x, t)")
     _common(de)
     de.add_argument("--policy", default="mfg", choices=("mfg", *HEURISTICS),
@@ -155,6 +158,7 @@ def cmd_evaluate_mfg(args: argparse.Namespace) -> int:
     sol, scenario, parts = load_solution_scenario(args)
     check_evaluation_memory(scenario, args.eval_episodes, f"{PROG} evaluate-mfg")
     # the expected-age rule weighs as the solver did: (a_j p_link)^(1/tau)
+    args.polling = polling_rule(parts["solver"].polling, args.polling)
     policy = MFGPolicy(sol, polling=args.polling,
                        temperature=parts["solver"].polling_temperature)
     start = time.perf_counter()

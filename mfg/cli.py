@@ -27,7 +27,7 @@ from mfg.modes import hovering_baseline, nlp_check, solve, summary_entry, uses_n
 from mfg.nash import Problem, Solution, make_problem, time_step
 from mfg.plots import write_figures
 from mfg.runs.commandline import Parser, add_config_options, check_fits, keys_epilog, run_command
-from mfg.runs.config import load_with_sections, to_mapping
+from mfg.runs.config import UserInputError, load_with_sections, to_mapping
 from mfg.runs.results import check_out_dir, package_versions, results_dir, write_json
 from mfg.solver_config import SolverConfig
 from mfg.system.scenario import Scenario
@@ -157,6 +157,14 @@ def _run(argv: Sequence[str] | None = None) -> int:
     check_out_dir(args.out, args.overwrite)  # before any work (results_dir checks it again)
     scenario, solver = load_configs(args.config, args.overrides)
     check_solve_size(scenario, solver)  # before anything is allocated
+    if args.mode != "nash" and solver.polling == "matching":
+        # the cooperative solvers differentiate the age dynamics (mfg.aging.AgeModel.adjoint);
+        # the matching program's solution is piecewise linear in the density, with no
+        # derivative where the assignment changes
+        raise UserInputError(f"--mode {args.mode} needs solver.polling = 'proportional': the"
+                             " cooperative optimum differentiates the age dynamics, which"
+                             " the matching program does not allow (docs/mfg.md); use"
+                             " --mode nash")
     t0 = time.perf_counter()
     problem = make_problem(scenario, solver)  # every input check happens before any output
     warn_if_slow(scenario, solver)

@@ -6,6 +6,9 @@ bilinearly between cell centres at its own position, and polls by one of three r
 - ``polling="sample"``: sensor j with probability π_j ∝ A_j p_link(|x − y_j|), A the realised
   ages the simulator holds, x the UAV's position at the slot's start;
 - ``polling="max"``: the τ → 0 limit, the max-weight choice argmax_j A_j p_link(|x − y_j|);
+- ``polling="matching"``: the finite swarm's max-weight assignment on the realised ages
+  (:func:`rl.heuristics.matching_schedule`), the controller of a solution solved with
+  ``solver.polling = "matching"`` (docs/model.md §4b), whose gains are that assignment's;
 - ``polling="expected"``: the PDE's own continuum rule, sensor j with probability
   π_j ∝ a_j(t_k) p_link(|x̂ − y_j|), where a(t_k) are the *solution's* expected ages at the slot's
   start and x̂ = reflect(x + v Δt) is the deterministic part of where the UAV polls from (the
@@ -27,9 +30,28 @@ import numpy as np
 
 from mfg.runs.config import UserInputError
 from rl.core import SwarmCore, reflect
+from rl.heuristics import matching_schedule
 
 SOLUTION_KEYS = ("x", "y", "t", "m", "vx", "vy", "u", "aoi", "sensors")
-POLLING_RULES = ("sample", "max", "expected")
+# the simulator's polling rules that fly each of the solver's polling models (solver.polling)
+RULES_OF_MODEL = {"proportional": ("sample", "max", "expected"), "matching": ("matching",)}
+POLLING_RULES = tuple(rule for rules in RULES_OF_MODEL.values() for rule in rules)
+
+
+def polling_rule(model: str, rule: str | None) -> str:
+    """The simulator's polling rule for a solution solved with polling model ``model``: the
+    model's first rule when ``rule`` is None; a rule of the other model is refused, naming
+    both (the PDE's gains and prediction are those of its own model)."""
+    rules = RULES_OF_MODEL[model]
+    if rule is None:
+        return rules[0]
+    if rule not in rules:
+        other = next(m for m, r in RULES_OF_MODEL.items() if rule in r)
+        raise UserInputError(f"--polling {rule} flies the {other} polling model, but the"
+                             f" solution was solved with solver.polling = {model!r}: use"
+                             f" --polling {' or '.join(rules)}, or solve again with"
+                             f" --set solver.polling={other}")
+    return rule
 
 
 @dataclass(frozen=True)
@@ -168,6 +190,9 @@ class MFGPolicy:
         drawn in proportion to its weight (realised ages, or ``expected``: the PDE's expected
         ages from where the UAV will poll)."""
         heading, speed = self.velocity(core)
+        if self.polling == "matching":
+            p = core.p_link(core.distances())
+            return heading, speed, matching_schedule(core.residual_age(), p)
         if self.polling == "expected":
             w = self._expected_weights(core, heading, speed)
         else:

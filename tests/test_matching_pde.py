@@ -128,3 +128,53 @@ def test_polling_settings_are_checked():
                 {"matching_temperature": float("nan")}, {"assignment_n": 1}):
         with pytest.raises(UserInputError):
             SolverConfig(**bad)
+
+
+TINY = ["--set", "num_uavs=4", "--set", "num_sensors=6", "--set", "episode_slots=6",
+        "--set", "solver.n=8"]
+
+
+def test_solve_mfg_and_evaluate_mfg_with_the_matching_model(tmp_path, capsys):
+    """solve-mfg --set solver.polling=matching, then evaluate-mfg flies v* and polls by the
+    finite swarm's assignment (its default for this model); a rule of the other model is
+    refused naming both, and a proportional solution refuses --polling matching."""
+    import json
+
+    from compare.cli import main as compare_main
+    from mfg.cli import main as solve_main
+    from rl.evaluate import evaluate
+    from rl.mfg_policy import MFGPolicy, load_solution
+
+    sol = tmp_path / "mfg"
+    assert solve_main([*TINY, "--set", "solver.polling=matching", "--out", str(sol),
+                       "--no-figures"]) == 0
+    out = tmp_path / "eval"
+    assert compare_main(["evaluate-mfg", "--solution", str(sol), "--eval-episodes", "6",
+                         "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["polling"] == "matching"
+    sc = Scenario(num_uavs=4, num_sensors=6, episode_slots=6)
+    ref = evaluate(MFGPolicy(load_solution(sol), polling="matching"), sc, 6, seed=sc.seed)
+    assert summary["avg_aoi_mean"] == pytest.approx(ref.mean, rel=1e-12)
+    capsys.readouterr()
+    assert compare_main(["evaluate-mfg", "--solution", str(sol), "--eval-episodes", "6",
+                         "--polling", "sample", "--out", str(tmp_path / "no")]) == 2
+    err = capsys.readouterr().err
+    assert "proportional" in err and "'matching'" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "no").exists()
+    prop = tmp_path / "prop"
+    assert solve_main([*TINY, "--out", str(prop), "--no-figures"]) == 0
+    assert compare_main(["evaluate-mfg", "--solution", str(prop), "--eval-episodes", "6",
+                         "--polling", "matching", "--out", str(tmp_path / "no2")]) == 2
+    assert "solver.polling = 'proportional'" in capsys.readouterr().err
+
+
+def test_cooperative_mode_with_the_matching_model_is_refused_before_any_output(tmp_path,
+                                                                                capsys):
+    from mfg.cli import main as solve_main
+
+    out = tmp_path / "coop"
+    assert solve_main([*TINY, "--set", "solver.polling=matching", "--mode", "both",
+                       "--out", str(out)]) == 2
+    assert "--mode both needs solver.polling = 'proportional'" in capsys.readouterr().err
+    assert not out.exists()
