@@ -19,7 +19,7 @@ def plot_density_distances(path: Path, t: np.ndarray, l1: np.ndarray, w1: np.nda
     ax[0].plot(t, l1, label=policy)
     ax[0].set_ylabel("L1 = sum |m_sim - m_pde| h^2")
     ax[1].plot(t, w1, label=policy)
-    ax[1].set_ylabel("W1 [m]")
+    ax[1].set_ylabel("W1 to the PDE density [m]")
     for a, floor in ((ax[0], floor_l1), (ax[1], floor_w1)):
         if floor is not None:
             a.plot(t, floor, "k--", label="sampling floor")

@@ -41,7 +41,7 @@ the PDE's cells from the prices (the c-transform above).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.special import logsumexp
@@ -81,7 +81,7 @@ def transport_duals(w: np.ndarray, supply: np.ndarray, cap: np.ndarray
 def exact_assignment(w: np.ndarray, supply: np.ndarray, cap: np.ndarray,
                      start: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(pi, psi) of the exact program by column generation: solve on the candidate classes
-    (``start``, else those with the largest weights, enough to hold the supply twice), add
+    (``start``, else those with the largest weights, enough to hold 1.5 x the supply), add
     every excluded class whose reduced weight max_x (w - phi) is positive, repeat."""
     n_cols = w.shape[1]
     if start is None:
@@ -165,6 +165,10 @@ class MatchingAgeModel:
     poll_capacity: float = 1.0
     sampling_rate: float | np.ndarray = 0.0
     steps_per_slot: int = 1
+    # per slot, the classes the last solve used: the next solve's first candidates (the
+    # equilibrium iteration re-solves each slot on a nearby density). A cache, not state:
+    # the program's solution does not depend on it (column generation is exact)
+    _warm: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def num_sensors(self) -> int:
@@ -199,14 +203,18 @@ class MatchingAgeModel:
                              f" {self.slot:g} s")
         return steps // S
 
-    def _solve(self, w: np.ndarray, supply: np.ndarray, warm: np.ndarray | None):
+    def _solve(self, slot: int, w: np.ndarray, supply: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
         cap = np.full(w.shape[1], 1.0 / self.age_classes)
         if self.temperature > 0.0:
-            return entropic_assignment(w, supply, cap, self.temperature, warm)
-        start = None if warm is None else np.flatnonzero(warm > 0.0)
-        if start is not None and start.size == 0:
-            start = None
-        return exact_assignment(w, supply, cap, start)
+            pi, psi = entropic_assignment(w, supply, cap, self.temperature,
+                                          self._warm.get(slot))
+            self._warm[slot] = psi
+            return pi, psi
+        pi, psi = exact_assignment(w, supply, cap, self._warm.get(slot))
+        used = np.flatnonzero((psi > 0.0) | (pi.sum(axis=0) > 0.0))
+        self._warm[slot] = used if used.size else None
+        return pi, psi
 
     def run(self, rho: np.ndarray, a0: np.ndarray, dt: float
             ) -> tuple[np.ndarray, np.ndarray]:
@@ -222,7 +230,6 @@ class MatchingAgeModel:
         a = np.empty((K + 1, a0.shape[0]))
         a[0] = a0
         prices = np.empty((slots, a0.shape[0]))
-        warm = None
         for slot in range(slots):
             k0 = slot * S
             cell_supply = scale * rho[k0:k0 + S].mean(axis=0)  # (N,)
@@ -236,8 +243,7 @@ class MatchingAgeModel:
             s = np.repeat(np.broadcast_to(sample[slot], (self.num_sensors,)), R)
             removable = np.maximum(a[k0] - s, 0.0)
             busy = supply > 0
-            pi_b, psi = self._solve(p_block[busy] * removable, supply[busy], warm)
-            warm = psi
+            pi_b, psi = self._solve(slot, p_block[busy] * removable, supply[busy])
             refreshed = np.minimum(R * (pi_b * p_block[busy]).sum(axis=0), 1.0)
             prices[slot] = psi
             a[k0 + 1:k0 + S] = a[k0]

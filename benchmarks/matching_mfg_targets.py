@@ -1,0 +1,129 @@
+"""Issue 21's mean-field targets for the matching model (``solver.polling = "matching"``,
+docs/model.md §4b), on common random numbers:
+
+- the PDE's predicted average AoI against the ``matching`` heuristic's simulated score
+  (hovering) at I = 20 and I = 30 (J = 100): target within 10%;
+- the controller (v* + the finite swarm's assignment, ``evaluate-mfg --polling matching``)
+  against the matching heuristic hovering (target <= 1.01x at the paper's scale) and against
+  the best fixed-fraction matching flight (target below it at the central depot and on the
+  2500 m field);
+- with ``--timing``: Nash to 1e-3 relative exploitability at n = 64 and 128 (paper scale),
+  against the proportional model's time in the same run.
+
+    python benchmarks/matching_mfg_targets.py                    # every scenario, n = 32
+    python benchmarks/matching_mfg_targets.py paper depot --n 32
+    python benchmarks/matching_mfg_targets.py --timing --only-timing
+
+Prints the machine's load average beside every verdict.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from pathlib import Path
+
+from mfg.cli import main as solve_main
+from mfg.nash import make_problem, solve_nash
+from mfg.runs.config import from_mapping
+from mfg.solver_config import SolverConfig
+from mfg.system.scenario import Scenario
+from rl.evaluate import evaluate, mean_ci95
+from rl.heuristics import HeuristicConfig
+from rl.methods import make_heuristic
+from rl.mfg_policy import MFGPolicy, load_solution
+
+SCENARIOS = {  # name: (settings, fixed flight fractions to search, the controller's target)
+    "paper": ({"num_uavs": 20}, (0.0,), "hover"),
+    "uavs30": ({"num_uavs": 30}, (0.0,), "hover"),
+    "depot": ({"num_uavs": 20, "uav_start": "depot"}, (0.0, 0.1, 0.2, 0.3, 0.4), "flight"),
+    "field2500": ({"num_uavs": 20, "area": 2500.0}, (0.0, 0.1, 0.15, 0.2, 0.3), "flight"),
+}
+EPISODES, SEED = 100, 0
+
+
+def load() -> str:
+    return f"load {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs"
+
+
+def solve(settings: dict, n: int, folder: Path) -> dict:
+    """solve-mfg with the matching model into ``folder``; its summary."""
+    import json
+
+    args = [f"--set={k}={v}" for k, v in settings.items()]
+    t0 = time.perf_counter()
+    assert solve_main([*args, "--set", "solver.polling=matching", "--set", f"solver.n={n}",
+                       "--out", str(folder), "--no-figures"]) == 0
+    summary = json.loads((folder / "summary.json").read_text())
+    summary["wall_s"] = time.perf_counter() - t0
+    return summary
+
+
+def run(name: str, n: int) -> None:
+    settings, fracs, target = SCENARIOS[name]
+    sc = from_mapping(Scenario, settings)
+    with tempfile.TemporaryDirectory() as tmp:
+        summary = solve(settings, n, Path(tmp) / "mfg")
+        nash = summary["results"]["nash"]
+        policy = MFGPolicy(load_solution(Path(tmp) / "mfg"), polling="matching")
+        ctrl = evaluate(policy, sc, EPISODES, SEED)
+    pred = nash["social_cost"]
+    print(f"\n{name} {settings}, n = {n}: Nash {nash['message']} in {summary['wall_s']:.1f} s")
+    flights = {}
+    for frac in fracs:
+        pol = make_heuristic("matching", HeuristicConfig(matching_speed_frac=frac))
+        flights[frac] = evaluate(pol, sc, EPISODES, SEED)
+        print(f"  matching at {frac:4.2f} v_max: {flights[frac].mean:.3f} ±"
+              f" {flights[frac].ci95:.3f} s")
+    hover = flights[0.0]
+    best = min(flights, key=lambda f: flights[f].mean)
+    print(f"  PDE prediction {pred:.3f} s = {pred / hover.mean:.3f}x the matching heuristic"
+          f" hovering ({hover.mean:.3f} s): within 10%"
+          f" {'met' if abs(pred / hover.mean - 1) <= 0.10 else 'MISSED'} ({load()})")
+    ref = hover if target == "hover" else flights[best]
+    diff, half = mean_ci95(ctrl.avg_aoi - ref.avg_aoi)
+    label = "hovering" if target == "hover" else f"best fixed flight ({best} v_max)"
+    ratio = ctrl.mean / ref.mean
+    ok = ratio <= 1.01 if target == "hover" else diff + half < 0
+    print(f"  controller {ctrl.mean:.3f} ± {ctrl.ci95:.3f} s = {ratio:.3f}x matching {label};"
+          f" paired {diff:+.3f} ± {half:.3f} s: {'met' if ok else 'MISSED'} ({load()})")
+
+
+def timing(n: int) -> None:
+    """Nash to 1e-3 relative exploitability at the paper's scale, both polling models."""
+    sc = from_mapping(Scenario, {"num_uavs": 20})
+    for polling in ("proportional", "matching"):
+        cfg = from_mapping(SolverConfig, {"n": n, "polling": polling, "rtol": 1e-3})
+        t0 = time.perf_counter()
+        sol = solve_nash(make_problem(sc, cfg))
+        secs = time.perf_counter() - t0
+        limit = {64: 10.0, 128: 60.0}.get(n)
+        verdict = "" if limit is None or polling != "matching" else (
+            f": target < {limit:g} s {'met' if sol.converged and secs < limit else 'MISSED'}")
+        print(f"  n = {n} {polling}: {sol.message}; {secs:.1f} s{verdict} ({load()})")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("scenarios", nargs="*", metavar="SCENARIO",
+                    help=f"any of {', '.join(SCENARIOS)} (default: all)")
+    ap.add_argument("--n", type=int, default=32, help="grid cells per side (32)")
+    ap.add_argument("--timing", action="store_true", help="also time Nash at n = 64, 128")
+    ap.add_argument("--only-timing", action="store_true", help="only the timing")
+    args = ap.parse_args()
+    unknown = sorted(set(args.scenarios) - set(SCENARIOS))
+    if unknown:
+        ap.error(f"unknown scenario {', '.join(unknown)}: expected any of {', '.join(SCENARIOS)}")
+    print(f"{EPISODES} evaluation episodes of seed {SEED}; {load()}")
+    if not args.only_timing:
+        for name in args.scenarios or list(SCENARIOS):
+            run(name, args.n)
+    if args.timing or args.only_timing:
+        for n in (64, 128):
+            timing(n)
+
+
+if __name__ == "__main__":
+    main()
