@@ -43,6 +43,7 @@ from compare.certify import (
 )
 from mfg.runs.config import UserInputError, from_mapping, parse_overrides, to_mapping
 from mfg.runs.results import (
+    check_not_input,
     check_out_dir,
     install_folder,
     out_lock,
@@ -138,8 +139,9 @@ def cmd_certify(args: argparse.Namespace) -> int:
                                  " --config, --set and --seed")
         args.solution = run["solution"]
         pairs, seed = run["overrides"], run["seed"]
+        check_not_input(out, {"--solution": args.solution})
     else:
-        check_out_dir(out, args.overwrite)
+        check_out_dir(out, args.overwrite, {"--solution": args.solution})
         if work.exists() and not args.overwrite:
             raise UserInputError(f"an interrupted certify of --out {str(out)!r} exists: continue"
                                  " it with --resume or start again with --overwrite")

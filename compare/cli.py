@@ -45,7 +45,7 @@ from compare.metrics import distances_over_time, sampling_floor
 from compare.plots import plot_density_distances, plot_heatmaps
 from mfg.runs.commandline import Parser, run_command
 from mfg.runs.config import UserInputError, flatten, load_with_sections, to_mapping
-from mfg.runs.results import check_out_dir, results_dir, write_json, write_text
+from mfg.runs.results import check_out_dir, results_dir, set_command, write_json, write_text
 from mfg.solver_config import SolverConfig
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
@@ -151,7 +151,7 @@ def cmd_evaluate_mfg(args: argparse.Namespace) -> int:
     if args.eval_episodes < 2:  # a confidence interval needs two episodes
         raise UserInputError(
             f"--eval-episodes = {args.eval_episodes} is out of range: allowed [2, inf]")
-    check_out_dir(args.out, args.overwrite)
+    check_out_dir(args.out, args.overwrite, {"--solution": args.solution})
     sol, scenario, parts = load_solution_scenario(args)
     check_evaluation_memory(scenario, args.eval_episodes, f"{PROG} evaluate-mfg")
     # the expected-age rule weighs as the solver did: (a_j p_link)^(1/tau)
@@ -161,8 +161,8 @@ def cmd_evaluate_mfg(args: argparse.Namespace) -> int:
     res = evaluate(policy, scenario, args.eval_episodes, scenario.seed)  # checks the match
     pde = pde_average_aoi(sol, scenario.episode_slots)
     config = {**to_mapping(scenario), **{k: to_mapping(v) for k, v in parts.items()}}
-    with results_dir(args.out, overwrite=args.overwrite, config=config,
-                     seed=scenario.seed) as stage:
+    with results_dir(args.out, overwrite=args.overwrite, config=config, seed=scenario.seed,
+                     inputs={"--solution": args.solution}) as stage:
         write_evaluation(stage, res, scenario, "mfg", polling=args.polling,
                          solution=str(Path(args.solution).resolve()),
                          pde_average_aoi=pde, wall_time_s=time.perf_counter() - start)
@@ -187,7 +187,7 @@ def cmd_density(args: argparse.Namespace) -> int:
     """``density``: a policy's empirical UAV density against the PDE's m(x, t) over time (L1 and
     W1 beside their sampling floors), heat maps and a verdict, into a results folder."""
     _positive("--episodes", args.episodes)
-    check_out_dir(args.out, args.overwrite)
+    check_out_dir(args.out, args.overwrite, {"--solution": args.solution})
     sol, scenario, parts = load_solution_scenario(args, uses_heuristics=args.policy != "mfg")
     check_evaluation_memory(scenario, args.episodes, f"{PROG} density")
     policy = MFGPolicy(sol) if args.policy == "mfg" else make_heuristic(
@@ -208,8 +208,8 @@ def cmd_density(args: argparse.Namespace) -> int:
                                         np.random.default_rng(scenario.seed))
     line = verdict(l1, w1, floor_l1, floor_w1, scenario.area, args.policy)
     config = {**to_mapping(scenario), **{k: to_mapping(v) for k, v in parts.items()}}
-    with results_dir(args.out, overwrite=args.overwrite, config=config,
-                     seed=scenario.seed) as stage:
+    with results_dir(args.out, overwrite=args.overwrite, config=config, seed=scenario.seed,
+                     inputs={"--solution": args.solution}) as stage:
         t = np.arange(len(l1)) * scenario.slot
         rows = "\n".join(f"{a:g},{b:.6f},{c:.4f},{d:.6f},{e:.4f}" for a, b, c, d, e in
                          zip(t, l1, w1, floor_l1, floor_w1, strict=True))
@@ -232,6 +232,7 @@ def cmd_density(args: argparse.Namespace) -> int:
 
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
+    set_command(f"{PROG} {args.command}")  # each subcommand's folders are its own
     if args.command == "evaluate-mfg":
         return cmd_evaluate_mfg(args)
     if args.command == "density":

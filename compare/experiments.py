@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from mfg.runs.config import UserInputError, flatten, read_toml
+from mfg.runs.results import check_name
 from rl.methods import METHODS, SECTION_METHODS, SECTIONS, Kind, Learner
 
 FIGURES = ("aoi_vs", "learning_curves", "trajectories", "density", "price_of_anarchy",
@@ -169,7 +170,8 @@ def load_experiment(path: str | Path) -> Experiment:
     if figure == "aoi_vs" and x not in grid:
         raise UserInputError(f"{where}: figure aoi_vs needs x = one of the grid keys")
     exp = Experiment(
-        name=data.get("name", p.stem), title=_need(data, "title", str, where), figure=figure,
+        name=check_name(data.get("name", p.stem), where), title=_need(data, "title", str, where),
+        figure=figure,
         methods=methods, seeds=seeds, settings=tuple(sorted(flatten(data.get("set", {})).items())),
         grid=tuple((k, tuple(v)) for k, v in grid.items()), x=x, budget=Budget(**budget),
     )

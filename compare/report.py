@@ -130,10 +130,17 @@ def run_cells(exp: Experiment, runs: Path, workers: int) -> None:
     write_text(spec, dumps_experiment(exp))
     options = RunOptions(workers=workers)
     try:
-        run_sweep(open_sweep(spec, folder), options, sweep_command(spec, folder, options))
+        sweep = open_sweep(spec, folder)  # refuses a folder that is not this experiment's sweep
+    except BaseException:
+        spec.unlink(missing_ok=True)  # and then nothing of ours is left, in it or beside it
+        raise
+    try:
+        run_sweep(sweep, options, sweep_command(spec, folder, options))
     finally:
-        if folder.is_dir():
+        if folder.is_dir():  # the sweep's own folder now: keep how it was asked for
             os.replace(spec, folder / "requested.toml")
+        else:
+            spec.unlink(missing_ok=True)
 
 
 def collect(exp: Experiment, sweep_dir: Path) -> list[CellResult]:

@@ -14,8 +14,6 @@ that one has finished.
 
 from __future__ import annotations
 
-import contextlib
-import os
 import shutil
 import sys
 import tempfile
@@ -28,7 +26,7 @@ from compare.seeds import CELLS, METHODS, RESULT, _checked_result, cell_folder, 
 from compare.sweep.backends import init_ray, pack_tar_gz, unpack_tar_gz
 from compare.sweep.supervise import KILL_GRACE_S, Supervisor, last_line
 from mfg.runs.config import UserInputError
-from mfg.runs.results import install_folder, is_ours, remove_results_folder
+from mfg.runs.results import install_folder, is_ours, remove_results_folder, set_command
 
 LOGS = "logs"
 Run = tuple[str, int]
@@ -274,42 +272,13 @@ def _unpack_into(out: Path, blob: bytes) -> None:
 
 # --------------------------------------------------------------------------------------------
 # the child: ``python -m compare.seed_pool OUT METHOD SEED``
-def _end_with_parent() -> None:
-    """Stop this run as Ctrl-C would (a learner checkpoints after its iteration) when the
-    process that started it dies (Linux): a parent killed without its clean-up (SIGKILL, a lost
-    terminal) leaves no run training on behind a released lock. The kernel sends the signal
-    each time the child passes from a dying thread of the parent to another, so only the first
-    one counts."""
-    if not sys.platform.startswith("linux"):
-        return
-    import ctypes
-    import signal
-
-    fired = []
-
-    def parent_died(signum, frame) -> None:  # noqa: ARG001
-        if fired:
-            return
-        fired.append(signum)
-        handler = signal.getsignal(signal.SIGINT)
-        if not callable(handler):
-            raise KeyboardInterrupt
-        handler(signal.SIGINT, frame)
-
-    signal.signal(signal.SIGUSR1, parent_died)
-    pr_set_pdeathsig = 1
-    with contextlib.suppress(OSError, AttributeError):
-        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGUSR1)
-    if os.getppid() == 1:  # the parent was already gone
-        parent_died(signal.SIGUSR1, None)
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Train and evaluate one run of the plan in ``OUT/plan.toml``."""
     args = list(sys.argv[1:] if argv is None else argv)
     if len(args) != 3 or not args[2].isdigit():
         raise UserInputError("usage: python -m compare.seed_pool OUT METHOD SEED")
-    _end_with_parent()
+    # its folders are the seeds command's; it ends with its supervisor (run_command's rule)
+    set_command("mfaoi-compare seeds")
     out, name, seed = Path(args[0]), args[1], int(args[2])
     plan = load_plan(out / "plan.toml")
     if name not in plan.methods or seed not in plan.seeds_for(name):

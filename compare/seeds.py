@@ -61,7 +61,9 @@ from compare.stats import (
 )
 from compare.sweep.backends import BACKENDS  # the same two as mfaoi-sweep's
 from mfg.runs.config import UserInputError, dumps_toml, flatten, from_mapping, read_toml
+from mfg.runs.parent import child_env
 from mfg.runs.results import (
+    check_name,
     install_folder,
     out_lock,
     read_json,
@@ -256,7 +258,8 @@ def load_plan(path: str | Path) -> Plan:
         _fail(where, "set must be a table of scenario (and ppo.* / madqn.* learner) settings")
     settings = flatten(settings)  # "ppo.clip" = 0.3 and [set.ppo] clip = 0.3 are one key
     plan = Plan(
-        name=data.get("name", p.stem), title=data["title"], methods=tuple(methods),
+        name=check_name(data.get("name", p.stem), where), title=data["title"],
+        methods=tuple(methods),
         seeds=tuple(seeds), eval_seed=_int_at_least(where, "eval_seed", data.get("eval_seed", 0),
                                                     0),
         settings=tuple(sorted(settings.items())),
@@ -336,7 +339,7 @@ def _mfg_policy(plan: Plan, out: Path):
         sets = [f"--set={k}={v}" for k, v in plan.scenario_settings().items()]
         cmd = [sys.executable, "-m", "mfg.cli", *sets, f"--set=seed={plan.eval_seed}",
                "--out", str(solution), "--overwrite"]
-        done = subprocess.run(cmd, capture_output=True, text=True)
+        done = subprocess.run(cmd, capture_output=True, text=True, env=child_env())  # ends with us
         if done.returncode:
             tail = done.stderr.strip().splitlines()[-1:] or ["(no output)"]
             raise UserInputError(f"solve-mfg for the MFG controller failed: {tail[0]}")

@@ -21,6 +21,7 @@ from typing import Literal
 from compare.sweep.cells import MARKER, summary_problem
 from compare.sweep.hashing import file_list
 from compare.sweep.planning import Job, concrete
+from mfg.runs.parent import child_env
 from mfg.runs.results import write_json
 
 STDERR_TAIL_CHARS = 4000
@@ -45,6 +46,8 @@ class Supervisor:
 
     Each command gets its own session (process group): a stop kills the whole group, children
     of children included, and a terminal Ctrl-C reaches only the sweep, which then stops them.
+    A supervisor killed without its clean-up (SIGKILL) leaves no child running either: each
+    child learns its parent's death from the kernel (:mod:`mfg.runs.parent`).
     """
 
     def __init__(self, grace_s: float | None = KILL_GRACE_S) -> None:
@@ -60,8 +63,9 @@ class Supervisor:
             with self._lock:
                 if self.stopping:
                     return -signal.SIGTERM
+                # child_env: the child stops when this process dies (mfg.runs.parent)
                 proc = subprocess.Popen(argv, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
-                                        start_new_session=True)
+                                        start_new_session=True, env=child_env())
                 self._procs.add(proc)
             try:
                 return proc.wait()

@@ -15,6 +15,8 @@ from collections.abc import Callable, Sequence
 from typing import NoReturn
 
 from mfg.runs.config import UserInputError, describe
+from mfg.runs.parent import end_with_parent
+from mfg.runs.results import set_command
 
 
 class Parser(argparse.ArgumentParser):
@@ -92,6 +94,9 @@ def run_command(main: Callable[[Sequence[str] | None], int], prog: str,
     SIGTERM exit code 130 after the same clean-up."""
     with _sigterm_as_interrupt():
         try:
+            set_command(prog)  # recorded in the folders it writes (--overwrite's rule)
+            if threading.current_thread() is threading.main_thread():
+                end_with_parent()  # a supervised child stops when its supervisor dies
             return main(argv)
         except UserInputError as exc:
             print(f"{prog}: error: {exc}", file=sys.stderr)
@@ -105,3 +110,5 @@ def run_command(main: Callable[[Sequence[str] | None], int], prog: str,
             where = f" {exc.filename!r}" if getattr(exc, "filename", None) else ""
             print(f"{prog}: error: cannot use{where}: {exc.strerror or exc}", file=sys.stderr)
             return 2
+        finally:
+            set_command(None)

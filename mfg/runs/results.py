@@ -2,10 +2,11 @@
 and a folder appears only when the run finished (written beside it, then renamed into place),
 so a failed or interrupted run leaves nothing half-written.
 
-Every folder written here carries a marker file (:data:`MARKER`); ``--overwrite`` replaces only
-a folder that carries it, and never the file-system root, the home folder, the working folder
-or one of its parents, or a git checkout. While a run works on ``--out`` it holds an exclusive
-lock (``.NAME.lock`` beside it), so a second run on the same ``--out`` is refused."""
+Every folder written here carries a marker file (:data:`MARKER`) naming the command that wrote
+it; ``--overwrite`` replaces only a folder that carries it and that the same command wrote, and
+never the file-system root, the home folder or a parent of it, the working folder or one of its
+parents, a git checkout, or the run's own input. While a run works on ``--out`` it holds an
+exclusive lock (``.NAME.lock`` beside it), so a second run on the same ``--out`` is refused."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ import json
 import math
 import os
 import platform
+import re
 import shutil
 import signal
 import sys
@@ -85,6 +87,47 @@ def _json_default(obj: Any) -> Any:
 
 MARKER = ".mfaoi-results"  # in every folder this tool writes; --overwrite deletes only those
 
+NAME_MAX = 100  # characters of a name a file supplies: it becomes part of file and folder names
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.=+-]*")
+
+
+def check_name(name: object, where: str) -> str:
+    """The one check for every name that a file's content supplies and that becomes a file or
+    folder name (an experiment's or a plan's ``name``): one path component of safe characters,
+    so that no ``/``, ``..``, absolute path or hidden name can place a file outside ``--out``."""
+    if not isinstance(name, str) or len(name) > NAME_MAX or not _NAME.fullmatch(name):
+        raise UserInputError(
+            f"{where}: name = {name!r} is not allowed: it names files and folders, so it must"
+            f" be 1 to {NAME_MAX} letters, digits, '_', '-', '.', '=' or '+', starting with a"
+            " letter or digit (no '/', no '..')")
+    return name
+
+
+_COMMAND: list[str] = []  # the command this process runs, e.g. "solve-mfg" (set_command)
+
+
+def set_command(name: str | None) -> None:
+    """Say which command this process runs (``run_command`` does, and ``mfaoi-compare`` names
+    its subcommand): it is recorded in the marker of every folder written, and ``--overwrite``
+    replaces only a folder the same command wrote. None: no command (library use)."""
+    _COMMAND[:] = [] if name is None else [name]
+
+
+def current_command() -> str | None:
+    """The command set by :func:`set_command`, or None."""
+    return _COMMAND[0] if _COMMAND else None
+
+
+def writer_of(folder: Path) -> str | None:
+    """The command recorded in ``folder``'s marker, or None (written before commands were
+    recorded, or by a library call): such a folder any of our commands may replace."""
+    try:
+        data = json.loads((folder / MARKER).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        return None
+    command = data.get("command") if isinstance(data, dict) else None
+    return command if isinstance(command, str) else None
+
 
 def is_ours(folder: Path) -> bool:
     """Whether ``folder`` is a results folder this tool wrote (it carries :data:`MARKER`)."""
@@ -98,6 +141,8 @@ def _protected(p: Path) -> str | None:
         return "the file-system root"
     if r == Path.home().resolve():
         return "the home folder"
+    if Path.home().resolve().is_relative_to(r):  # deleting it deletes the home folder too
+        return "a parent of the home folder"
     cwd = Path.cwd().resolve()
     if cwd == r:
         return "the working folder"
@@ -121,11 +166,25 @@ def check_out_path(out: str | Path) -> Path:
     return p
 
 
-def check_out_dir(out: str | Path, overwrite: bool) -> Path:
+def check_not_input(out: Path, inputs: Mapping[str, str | Path]) -> None:
+    """Refuse an ``--out`` that is an input of the run (``{"--solution": path}``), holds one or
+    lies inside one: replacing it would delete what the run reads, writing into it would
+    change that input (exit 2, nothing touched)."""
+    r = out.resolve()
+    for option, path in inputs.items():
+        i = Path(path).resolve()
+        if r == i or i.is_relative_to(r) or r.is_relative_to(i):
+            raise UserInputError(f"--out {str(out)!r} is or holds or lies inside {option}"
+                                 f" {str(path)!r}, which this run reads: choose another folder")
+
+
+def check_out_dir(out: str | Path, overwrite: bool,
+                  inputs: Mapping[str, str | Path] | None = None) -> Path:
     """Refuse an ``--out`` that exists unless ``overwrite`` is asked for and the folder is one
-    this tool wrote; refuse the root, home, the working folder, its parents and git checkouts
-    always (exit 2, nothing touched)."""
+    this command wrote; refuse the root, home, its parents, the working folder, its parents,
+    git checkouts and the run's ``inputs`` always (exit 2, nothing touched)."""
     p = check_out_path(out)
+    check_not_input(p, inputs or {})
     text = str(out)
     if p.exists() or p.is_symlink():
         if not overwrite:
@@ -137,6 +196,11 @@ def check_out_dir(out: str | Path, overwrite: bool) -> Path:
             raise UserInputError(f"--out {text!r} was not written by this tool (it has no"
                                  f" {MARKER}): --overwrite replaces only results folders;"
                                  " choose another folder")
+        writer = writer_of(p)
+        if writer is not None and writer != current_command():
+            raise UserInputError(f"--out {text!r} was written by {writer}, not by"
+                                 f" {current_command() or 'this call'}: --overwrite replaces"
+                                 " only a folder of the same command; choose another folder")
     return p
 
 
@@ -304,7 +368,10 @@ def write_provenance(folder: Path, config: Mapping[str, Any], seed: int,
     """What made a run: ``config.toml`` (resolved), ``seed.txt``, ``versions.json`` and
     ``command.json``, written into ``folder``, and the marker that says this tool wrote it."""
     argv = command if command is not None else sys.argv
-    write_json(folder / MARKER, {"written_by": "mfaoi", "argv": argv})
+    marker = {"written_by": "mfaoi", "argv": argv}
+    if current_command() is not None:  # who may replace it with --overwrite
+        marker["command"] = current_command()
+    write_json(folder / MARKER, marker)
     write_text(folder / "config.toml", dumps_toml(config))
     write_text(folder / "seed.txt", f"{seed}\n")
     write_json(folder / "versions.json", package_versions())
@@ -327,7 +394,8 @@ def read_json(path: Path, what: str = "file", keys: tuple[str, ...] = ()) -> Any
 
 @contextlib.contextmanager
 def results_dir(out: str | Path, *, overwrite: bool = False, config: Mapping[str, Any],
-                seed: int, command: list[str] | None = None) -> Iterator[Path]:
+                seed: int, command: list[str] | None = None,
+                inputs: Mapping[str, str | Path] | None = None) -> Iterator[Path]:
     """Yield a staging folder to fill; on success it replaces ``out`` atomically.
 
     The staging folder already holds ``config.toml`` (the resolved config), ``seed.txt``,
@@ -335,9 +403,9 @@ def results_dir(out: str | Path, *, overwrite: bool = False, config: Mapping[str
     removed and ``out`` is untouched. A second run on the same ``out`` is refused while this
     one holds it, and ``out`` appearing meanwhile is never replaced without ``overwrite``.
     """
-    final = check_out_dir(out, overwrite)
+    final = check_out_dir(out, overwrite, inputs)
     with out_lock(final):
-        check_out_dir(final, overwrite)  # a run that held the lock before us may have written it
+        check_out_dir(final, overwrite, inputs)  # a run holding the lock before may have written it
         held = _SignalsHeld()  # so no interruption falls between mkdtemp and the try
         stage: Path | None = None
         try:
