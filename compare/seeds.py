@@ -350,7 +350,8 @@ def _mfg_policy(plan: Plan, out: Path):
 def _train_learner(method: Method, plan: Plan, name: str, seed: int, work: Path,
                    resume: bool) -> tuple[Any, list[dict[str, Any]]]:
     from rl.discrete_task import discrete_trainer
-    from rl.train_run import make_trainer, resolve_configs
+    from rl.resume import run_record
+    from rl.train_run import make_trainer, resolve_configs, run_config
     from rl.training import train
 
     torch.set_num_threads(1)  # as train-rl: faster for these small networks, and deterministic
@@ -367,7 +368,8 @@ def _train_learner(method: Method, plan: Plan, name: str, seed: int, work: Path,
         write_text(work / "learner.toml", dumps_toml({**to_mapping(scenario),
                                                       section: to_mapping(cfg)}))
     rows = train(trainer, episodes, work, checkpoint_every=CHECKPOINT_EVERY, resume=resume,
-                 progress=False)
+                 progress=False, record=run_record(name, run_config(method.algo, scenario,
+                                                                    cfg)))
     return trainer.policy(method.algo), rows
 
 

@@ -112,7 +112,11 @@ def load_checkpoint(path: Path, keys: tuple[str, ...] = ()) -> dict[str, Any]:
     except Exception as exc:  # a truncated or foreign file
         msg = " ".join(str(exc).split())
         raise UserInputError(f"checkpoint {str(path)!r} cannot be read: {msg}") from None
-    data = decode(data)
+    try:
+        data = decode(data)
+    except (TypeError, ValueError) as exc:  # e.g. a numpy tag naming no dtype
+        msg = " ".join(str(exc).split())[:200]
+        raise UserInputError(f"checkpoint {str(path)!r} cannot be read: {msg}") from None
     missing = [k for k in keys if not isinstance(data, dict) or k not in data]
     if not isinstance(data, dict) or missing:
         raise UserInputError(f"checkpoint {str(path)!r} is not one of ours: it lacks"

@@ -37,6 +37,7 @@ from rl.memory import check_training_memory
 from rl.methods import LEARNERS, learner
 from rl.plots import plot_learning_curve
 from rl.policy import Trainer
+from rl.resume import run_record
 from rl.train_config import PAPER_EPISODES, preset_settings
 from rl.training import CHECKPOINT, train
 
@@ -148,11 +149,16 @@ def resolve_fresh(args: argparse.Namespace, out: Path, work: Path) -> LearnerRun
                       out, work, resume=False)
 
 
+def run_config(algo: str, scenario: Scenario, cfg: Any) -> dict[str, Any]:
+    """A learner run's resolved settings: its ``config.toml``, and what its checkpoints record
+    (a resumed checkpoint must record the same, :mod:`rl.resume`)."""
+    return {**to_mapping(scenario), learner(algo).section: to_mapping(cfg)}
+
+
 def start_work_dir(run: LearnerRun) -> None:
     """A fresh training folder: provenance (resolved config, seed, versions) and run.json."""
     remove_results_folder(run.work)  # only a folder this tool wrote
-    config = {**to_mapping(run.scenario), learner(run.algo).section: to_mapping(run.cfg)}
-    write_provenance(run.work, config, run.scenario.seed)
+    write_provenance(run.work, run_config(run.algo, run.scenario, run.cfg), run.scenario.seed)
     write_json(run.work / "run.json", {"algo": run.algo, "preset": run.preset,
                                        "episodes": run.episodes,
                                        "eval_episodes": run.eval_episodes})
@@ -166,7 +172,8 @@ def run_training(run: LearnerRun, checkpoint_every: int, progress: bool
     trainer = make_trainer(run.algo, run.scenario, run.cfg, run.episodes)
     try:
         rows = train(trainer, run.episodes, run.work, checkpoint_every=checkpoint_every,
-                     resume=run.resume, progress=progress)
+                     resume=run.resume, progress=progress, record=run_record(
+                         run.algo, run_config(run.algo, run.scenario, run.cfg)))
     except KeyboardInterrupt:
         print(f"train-rl: checkpoint at episode {trainer.episodes_done} in {str(run.work)!r};"
               " continue with --resume", file=sys.stderr)

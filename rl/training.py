@@ -14,15 +14,16 @@ import importlib.util
 import io
 import math
 import signal
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm
 
 from mfg.runs.results import write_text
-from rl.checkpoint import load_checkpoint, save_checkpoint
+from rl.checkpoint import save_checkpoint
 from rl.policy import Trainer
+from rl.resume import RUN_KEY, load_resume_state
 
 CHECKPOINT = "checkpoint.pt"
 METRICS = "metrics.csv"
@@ -64,14 +65,18 @@ class _StopFlag:
 
 def train(trainer: Trainer, episodes: int, folder: Path, *, checkpoint_every: int,
           resume: bool, progress: bool = True,
-          on_row: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
+          on_row: Callable[[dict[str, Any]], None] | None = None,
+          record: Mapping[str, Any] | None = None) -> list[dict[str, Any]]:
     """Train until ``episodes`` episodes; returns all metrics rows. Raises KeyboardInterrupt
-    after writing a checkpoint when interrupted."""
+    after writing a checkpoint when interrupted. ``record`` (:func:`rl.resume.run_record`:
+    the algorithm and resolved settings) goes into every checkpoint, and a resumed checkpoint
+    must carry the same one (:func:`rl.resume.load_resume_state`)."""
     rows: list[dict[str, Any]] = []
     ckpt = folder / CHECKPOINT
     if resume:
-        state = load_checkpoint(ckpt)
-        trainer.load_state_dict(state["trainer"])
+        if record is None:
+            raise ValueError("resuming needs the run's record to check the checkpoint against")
+        state = load_resume_state(ckpt, trainer, record)
         rows = state["rows"]
         write_metrics(folder / METRICS, rows)  # drop rows written after the checkpoint
     tb = _tensorboard(folder)
@@ -80,7 +85,10 @@ def train(trainer: Trainer, episodes: int, folder: Path, *, checkpoint_every: in
     last_ckpt = trainer.episodes_done
 
     def checkpoint() -> None:
-        save_checkpoint(ckpt, {"trainer": trainer.state_dict(), "rows": rows})
+        state = {"trainer": trainer.state_dict(), "rows": rows}
+        if record is not None:  # which run it belongs to: checked when it is resumed
+            state[RUN_KEY] = dict(record)
+        save_checkpoint(ckpt, state)
 
     try:
         with tqdm(total=episodes, initial=trainer.episodes_done, unit="ep",
