@@ -127,7 +127,8 @@ def run_parallel(plan, out: Path, runs: Sequence[Run], backend: str, workers: in
 
 def _done_line(out: Path, plan, run: Run) -> str:
     name, seed = run
-    r = _checked_result(cell_folder(out, name, plan.episodes_for(name), seed) / RESULT)
+    r = _checked_result(cell_folder(out, name, plan.episodes_for(name), seed) / RESULT, plan,
+                        name, seed)
     return (f"{name} seed {seed}: {r['avg_aoi_mean']:.3f} ± {r['avg_aoi_ci95']:.3f} s"
             f" ({r['train_seconds']:.0f} s)")
 
@@ -261,6 +262,8 @@ def _unpack_into(out: Path, blob: bytes) -> None:
         for folder in sorted((stage / "cells").iterdir()):
             target = out / "cells" / folder.name
             target.parent.mkdir(exist_ok=True)
+            if target.exists() and not (target / RESULT).is_file():
+                remove_results_folder(target)  # its result.json was deleted: computed again
             if not target.exists():
                 install_folder(folder, target, overwrite=False)
             training = target.parent / f".{target.name}.training"

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import math
 import os
 import platform
@@ -387,7 +388,7 @@ def _train_benchmarl(method: Method, plan: Plan, name: str, seed: int, work: Pat
     if method.sampled and (sibling / benchmarl_task.POLICY_FILE).is_file():
         policy = benchmarl_task.load_benchmarl(method.algo, scenario, seed,
                                                sibling / benchmarl_task.POLICY_FILE, work)
-        rows = read_json(sibling / RESULT, "run result", ("curve",))["curve"]
+        rows = _checked_result(sibling / RESULT, plan, method.algo, seed)["curve"]
         rows = [{"episode": e, "avg_aoi": a} for e, a in rows]
     else:
         policy, rows = benchmarl_task.train_benchmarl(method.algo, scenario, episodes, seed,
@@ -406,7 +407,11 @@ def run_cell(plan: Plan, name: str, seed: int, out: Path,
     """Train and evaluate one (method, seed), or read it back if it is finished."""
     final = cell_folder(out, name, plan.episodes_for(name), seed)
     if (final / RESULT).is_file():
-        return _checked_result(final / RESULT)
+        return _checked_result(final / RESULT, plan, name, seed)
+    if final.exists() or final.is_symlink():
+        # a finished run's folder whose result.json was deleted: not finished, so computed
+        # again (a folder this tool did not write is refused, one line, and left alone)
+        remove_results_folder(final)
     method = METHODS[name]
     work = final.parent / f".{final.name}.training"
     resume = (work / "checkpoint.pt").is_file()
@@ -431,8 +436,7 @@ def run_cell(plan: Plan, name: str, seed: int, out: Path,
                        plan.eval_seed, seed)
     mean, ci = mean_ci95(aoi)
     episodes = plan.episodes_for(name)
-    result = {"method": name, "seed": seed, "eval_seed": plan.eval_seed,
-              "train_episodes": episodes,
+    result = {**provenance(plan, name, seed),
               "trained_slots": episodes * plan.scenario(seed).episode_slots,
               "train_seconds": train_s, "avg_aoi_mean": mean, "avg_aoi_ci95": ci,
               "curve": [[r["episode"], r["avg_aoi"]] for r in rows],
@@ -485,10 +489,41 @@ def samples(table: Table) -> list[Sample]:
             for m in table.plan.methods if m in table.results]
 
 
-def _checked_result(path: Path) -> dict[str, Any]:
-    """A run's result.json with every field the aggregation reads, of the right type."""
+def provenance(plan: Plan, name: str, seed: int) -> dict[str, Any]:
+    """What a run's result.json records of the run that made it, and what every read checks
+    against the plan (:func:`_checked_result`): a record copied into another cell, or from a
+    plan with other episodes or another scenario, is refused instead of trusted."""
+    return {"method": name, "seed": seed, "eval_seed": plan.eval_seed,
+            "train_episodes": plan.episodes_for(name), "eval_episodes": plan.eval_episodes,
+            "scenario": _plain(plan.scenario_settings())}
+
+
+def _plain(data: dict[str, Any]) -> dict[str, Any]:
+    """Settings as JSON gives them back (so a record compares equal to the plan's)."""
+    return json.loads(json.dumps(data, default=str))
+
+
+def _check_provenance(path: Path, r: dict[str, Any], want: dict[str, Any]) -> None:
+    for key, value in want.items():
+        if key not in r:
+            raise UserInputError(f"run result {str(path)!r} lacks {key} (written before"
+                                 " records carried their run): delete its folder to recompute"
+                                 " it")
+        if r[key] != value:
+            shown = "" if key == "scenario" else f" = {r[key]!r}"
+            raise UserInputError(f"run result {str(path)!r} is not this cell's: its {key}"
+                                 f"{shown} differs from the plan's ({value!r}); it was copied"
+                                 " or made by another plan: delete its folder to recompute it")
+
+
+def _checked_result(path: Path, plan: Plan, name: str, seed: int) -> dict[str, Any]:
+    """A run's result.json with every field the aggregation reads, of the right type, made by
+    this (method, seed) of this plan (checked on every read: seeds, claims, figures)."""
     r = read_json(path, "run result", ("seed", "train_episodes", "train_seconds", "avg_aoi",
                                        "avg_aoi_mean", "curve"))
+    if not isinstance(r, dict):
+        raise UserInputError(f"run result {str(path)!r} is not a JSON object")
+    _check_provenance(path, r, provenance(plan, name, seed))
     def number(v: Any) -> bool:
         return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
@@ -502,6 +537,9 @@ def _checked_result(path: Path) -> dict[str, Any]:
         raise UserInputError(f"run result {str(path)!r} is malformed: seed and train_episodes"
                              " must be integers; train_seconds, avg_aoi_mean, avg_aoi[] and"
                              " curve[][2] finite numbers")
+    if len(r["avg_aoi"]) != plan.eval_episodes:
+        raise UserInputError(f"run result {str(path)!r} holds {len(r['avg_aoi'])} evaluation"
+                             f" episodes, not the plan's {plan.eval_episodes}")
     return r
 
 
@@ -517,7 +555,8 @@ def read_table(out: Path) -> Table:
         for seed in plan.seeds_for(name):
             cell = cell_folder(out, name, plan.episodes_for(name), seed)
             if (cell / RESULT).is_file():
-                table.results.setdefault(name, {})[seed] = _checked_result(cell / RESULT)
+                table.results.setdefault(name, {})[seed] = _checked_result(cell / RESULT, plan,
+                                                                           name, seed)
     if not table.results:
         raise UserInputError(f"{str(out)!r} holds no finished run of its plan")
     return table
