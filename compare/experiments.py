@@ -150,6 +150,9 @@ def load_experiment(path: str | Path) -> Experiment:
     if bad or not methods:
         raise UserInputError(f"{where}: methods {bad or '[]'} not allowed: expected some of"
                              f" {', '.join(METHODS)}")
+    if len(set(methods)) != len(methods):  # its cells would be planned twice
+        twice = next(m for m in methods if methods.count(m) > 1)
+        raise UserInputError(f"{where}: methods lists {twice!r} twice: name each method once")
     seeds = tuple(_need(data, "seeds", list, where))
     if not seeds or not all(isinstance(s, int) and s >= 0 for s in seeds):
         raise UserInputError(f"{where}: seeds must be a non-empty list of integers >= 0")

@@ -75,6 +75,7 @@ from mfg.runs.results import (
 )
 from mfg.system.scenario import Scenario
 from rl.evaluate import episode_rngs, mean_ci95, run_episodes
+from rl.memory import check_evaluation_memory
 from rl.methods import LEARNERS, learner
 
 CELLS = "cells"
@@ -224,6 +225,9 @@ def load_plan(path: str | Path) -> Plan:
     if (not isinstance(methods, list) or not methods
             or any(not isinstance(m, str) or m not in METHODS for m in methods)):
         _fail(where, f"methods = {methods!r}: expected a non-empty list of {', '.join(METHODS)}")
+    if len(set(methods)) != len(methods):  # each would be run and reported twice
+        twice = next(m for m in methods if methods.count(m) > 1)
+        _fail(where, f"methods lists {twice!r} twice: name each method once")
     seeds = data.get("seeds")
     if (not isinstance(seeds, list) or len(seeds) < 2
             or any(not isinstance(s, int) or isinstance(s, bool) for s in seeds)
@@ -283,6 +287,12 @@ def _check_learner_settings(plan: Plan) -> None:
     key or value is refused before any run starts."""
     from rl.train_run import resolve_configs
 
+    used = {learner_section(METHODS[m]) for m in plan.methods if METHODS[m].kind == "learner"}
+    for key, _ in plan.settings:
+        section = key.split(".")[0]
+        if section in LEARNER_SECTIONS and section not in used:  # never checked otherwise
+            raise UserInputError(f"set key {key!r} applies to no method of the plan ({section}.*"
+                                 " is read by its learners only): drop it")
     for name in plan.methods:
         method = METHODS[name]
         if method.kind == "learner":
@@ -894,10 +904,13 @@ def cmd_seeds(args) -> int:
     if args.ray_address and args.backend != "ray":
         raise UserInputError("--ray-address needs --backend ray")
     methods = args.methods.split(",") if args.methods else None
-    if methods and any(m not in plan.methods for m in methods):
+    if methods and (any(m not in plan.methods for m in methods)
+                    or len(set(methods)) != len(methods)):
         raise UserInputError(f"--methods {args.methods!r}: expected some of"
-                             f" {', '.join(plan.methods)}")
+                             f" {', '.join(plan.methods)}, each once")
     plan = plan.scaled(args.train_episodes, args.eval_episodes, args.seeds, methods)
+    check_evaluation_memory(plan.scenario(plan.eval_seed), plan.eval_episodes,
+                            "mfaoi-compare seeds")  # before any run trains
     out = Path(args.out)
     if out.exists() and not (out / "plan.toml").is_file() and any(out.iterdir()):
         raise UserInputError(f"--out {str(out)!r} is not a seeds folder: choose another")

@@ -220,7 +220,7 @@ def load_guide(cfg: Any, scenario: Scenario) -> Guide | None:
     parts = guide_parts(cfg.guide)
     if not parts:
         return None
-    from rl.mfg_policy import check_matches, load_solution
+    from rl.mfg_policy import check_matches, load_solution, real_array
 
     folder = Path(cfg.guide_solution)
     if folder.name == "solution.npz":
@@ -228,8 +228,14 @@ def load_guide(cfg: Any, scenario: Scenario) -> Guide | None:
     sol = load_solution(folder)
     check_matches(sol, SwarmCore(scenario, 1), label=f"ppo.guide_solution {str(folder)!r}")
     check_solution_scenario(folder, scenario)
-    with np.load(folder / "solution.npz", allow_pickle=False) as data:
-        value = np.asarray(data["u"], dtype=float)
+    where = f"ppo.guide_solution {str(folder)!r}"
+    try:
+        with np.load(folder / "solution.npz", allow_pickle=False) as data:
+            value = real_array(data["u"], "u", where)
+    except ValueError as exc:  # an object array (pickle refused); UserInputError passes on
+        if isinstance(exc, UserInputError):
+            raise
+        raise UserInputError(f"{where}: its value u cannot be read: {exc}") from None
     if value.shape != sol.m.shape or not np.isfinite(value).all():
         raise UserInputError(f"ppo.guide_solution {str(folder)!r}: its value u has shape"
                              f" {value.shape}, expected {sol.m.shape} of finite numbers")

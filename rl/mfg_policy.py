@@ -51,6 +51,14 @@ class Solution:
         return float(self.x[0] + self.x[-1])  # cell centres are symmetric in [0, L]
 
 
+def real_array(a: np.ndarray, key: str, where: str) -> np.ndarray:
+    """``a`` as floats, refusing what a float cannot hold without loss (a complex array
+    would lose its imaginary part, an object or text array is not numbers)."""
+    if a.dtype.kind not in "biuf":
+        raise UserInputError(f"{where}: array {key} has dtype {a.dtype}: expected real numbers")
+    return np.asarray(a, dtype=float)
+
+
 def load_solution(path: str | Path) -> Solution:
     """Read and check a ``solve-mfg`` ``solution.npz``: a missing, truncated or foreign file,
     a missing array, NaN or infinite values and inconsistent shapes are one-line errors."""
@@ -70,7 +78,7 @@ def load_solution(path: str | Path) -> Solution:
             missing = [k for k in SOLUTION_KEYS if k not in data.files]
             if missing:
                 raise UserInputError(f"{where} lacks {', '.join(missing)}")
-            arrays = {k: np.asarray(data[k], dtype=float) for k in SOLUTION_KEYS if k != "u"}
+            arrays = {k: real_array(data[k], k, where) for k in SOLUTION_KEYS if k != "u"}
             data.close()
     except UserInputError:
         raise

@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 from collections.abc import Sequence
@@ -72,8 +73,13 @@ def parse_options(argv: Sequence[str] | None) -> Options:
         if value is not None and value < 1:
             raise UserInputError(f"--{name.replace('_', '-')} = {value} is out of range:"
                                  " allowed [1, inf]")
-    if a.cpus_per_cell <= 0 or a.gpus_per_cell < 0:
-        raise UserInputError("--cpus-per-cell must be > 0 and --gpus-per-cell >= 0")
+    # written as `not (...)`: a NaN fails every comparison, so `nan <= 0` would pass it
+    if not (math.isfinite(a.cpus_per_cell) and a.cpus_per_cell > 0):
+        raise UserInputError(f"--cpus-per-cell = {a.cpus_per_cell} is out of range: allowed"
+                             " (0, inf), a finite number")
+    if not (math.isfinite(a.gpus_per_cell) and a.gpus_per_cell >= 0):
+        raise UserInputError(f"--gpus-per-cell = {a.gpus_per_cell} is out of range: allowed"
+                             " [0, inf), a finite number")
     if a.ray_address and a.backend != "ray":
         raise UserInputError("--ray-address needs --backend ray")
     return Options(Path(a.experiment), Path(a.out), a.backend, a.workers, a.ray_address,

@@ -92,7 +92,9 @@ def _coerce(name: str, typ: Any, value: Any) -> Any:
         if typ is float:
             if isinstance(value, bool):
                 raise ValueError
-            return float(value)
+            # + 0.0 makes a negative zero zero: -0.0 passes a range [0, ...] check and then
+            # fails where its sign matters (numpy's uniform(0, -0.0) refuses high < low)
+            return float(value) + 0.0
         if typ is str:
             if not isinstance(value, str):
                 raise ValueError

@@ -1,0 +1,117 @@
+"""issue 23, rows 8, 11, 12 and 13: input that would give silent wrong results, fail after
+long work, or end in a traceback is refused up front, one line naming the field or path and
+what is allowed, exit 2, nothing written."""
+
+from __future__ import annotations
+
+import io
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from compare.experiments import load_experiment
+from compare.seeds import load_plan
+from mfg.cli import main as solve_main
+from mfg.runs.config import UserInputError
+from mfg.system.scenario import Scenario
+from rl.guide import load_guide
+from rl.mfg_policy import load_solution
+from rl.train_config import PPOConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ["--set", "num_uavs=3", "--set", "num_sensors=5", "--set", "episode_slots=4",
+        "--set", "solver.n=8", "--no-figures"]
+
+
+def _files(root: Path) -> set[Path]:
+    return set(root.rglob("*"))
+
+
+@pytest.fixture(scope="module")
+def solution(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("sol") / "mfg"
+    assert solve_main([*TINY, "--out", str(out)]) == 0
+    return out
+
+
+def _with(solution: Path, tmp_path: Path, **arrays) -> Path:
+    """A copy of the solution folder with some arrays of solution.npz replaced."""
+    import shutil
+
+    copy = tmp_path / "copy"
+    shutil.copytree(solution, copy)
+    with np.load(solution / "solution.npz") as d:
+        data = {k: d[k] for k in d.files}
+    buf = io.BytesIO()
+    np.savez(buf, **{**data, **arrays})
+    (copy / "solution.npz").write_bytes(buf.getvalue())
+    return copy
+
+
+# row 8 ---------------------------------------------------------------------------------------
+def test_a_method_listed_twice_is_refused(tmp_path):
+    plan = tmp_path / "plan.toml"
+    plan.write_text('title = "x"\nmethods = ["greedy", "rstd", "greedy"]\nseeds = [0, 1]\n')
+    with pytest.raises(UserInputError, match="'greedy' twice"):
+        load_plan(plan)
+    exp = tmp_path / "exp.toml"
+    exp.write_text('title = "t"\nfigure = "aoi_vs"\nx = "num_uavs"\nmethods = ["greedy",'
+                   ' "greedy"]\nseeds = [0]\n[grid]\nnum_uavs = [2]\n')
+    with pytest.raises(UserInputError, match="'greedy' twice"):
+        load_experiment(exp)
+
+
+def test_a_learner_key_no_method_of_the_plan_reads_is_refused(tmp_path):
+    plan = tmp_path / "plan.toml"
+    plan.write_text('title = "x"\nmethods = ["greedy", "mfhppo"]\nseeds = [0, 1]\n'
+                    '[set]\n"madqn.lr" = "abc"\n')
+    with pytest.raises(UserInputError) as err:
+        load_plan(plan)
+    assert "'madqn.lr'" in str(err.value) and str(plan) in str(err.value)
+
+
+def test_a_complex_density_is_refused(solution, tmp_path):
+    with np.load(solution / "solution.npz") as d:
+        m = d["m"] + 1e-3j
+    with pytest.raises(UserInputError, match="array m has dtype complex"):
+        load_solution(_with(solution, tmp_path, m=m))
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "-1", "0"])
+def test_cpus_per_cell_must_be_a_positive_number(tmp_path, value):
+    exp = tmp_path / "exp.toml"
+    exp.write_text('title = "t"\nfigure = "aoi_vs"\nx = "num_uavs"\nmethods = ["greedy"]\n'
+                   'seeds = [0]\n[grid]\nnum_uavs = [2]\n')
+    proc = subprocess.run([sys.executable, "-m", "compare.sweep", str(exp), "--out",
+                           str(tmp_path / "out"), "--cpus-per-cell", value],
+                          capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert proc.returncode == 2 and "--cpus-per-cell" in proc.stderr, proc.stderr
+    assert not (tmp_path / "out").exists()
+
+
+# row 12 --------------------------------------------------------------------------------------
+@pytest.mark.parametrize("u", ["text", "object"])
+def test_a_guide_value_that_is_not_numbers_is_one_line(solution, tmp_path, u):
+    with np.load(solution / "solution.npz") as d:
+        shape = d["u"].shape
+    bad = np.full(shape, "x") if u == "text" else np.array([{"a": 1}], dtype=object)
+    copy = _with(solution, tmp_path, u=bad)
+    scenario = Scenario(num_uavs=3, num_sensors=5, episode_slots=4)
+    with pytest.raises(UserInputError, match="u"):
+        load_guide(PPOConfig(guide="kl", guide_solution=str(copy)), scenario)
+
+
+def test_a_negative_zero_is_zero(tmp_path, capsys):
+    """``--set initial_aoi_max=-0.0`` passed the range check and then failed in numpy."""
+    from rl.cli import main as train_main
+
+    out = tmp_path / "o"
+    code = train_main(["--algo", "greedy", "--set", "num_uavs=2", "--set", "num_sensors=4",
+                       "--set", "episode_slots=4", "--set", "initial_aoi_max=-0.0",
+                       "--eval-episodes", "2", "--no-progress", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 0 and "Traceback" not in err, err
+    assert "initial_aoi_max = 0.0" in (out / "config.toml").read_text()
