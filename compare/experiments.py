@@ -255,7 +255,7 @@ def dumps_experiment(exp: Experiment) -> str:
                             "methods": list(exp.methods), "seeds": list(exp.seeds)}
     if exp.x is not None:
         data["x"] = exp.x
-    data["set"] = {f'"{k}"' if "." in k else k: v for k, v in exp.settings}
+    data["set"] = dict(exp.settings)  # a dotted key is written quoted: one key, as flattened
     data["grid"] = {k: list(v) for k, v in exp.grid}
     data["budget"] = {"train_episodes": exp.budget.train_episodes,
                       "eval_episodes": exp.budget.eval_episodes}

@@ -16,6 +16,8 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any, TypeVar, get_type_hints
 
+import tomli_w
+
 T = TypeVar("T")
 
 
@@ -240,27 +242,20 @@ def load_with_sections(
     return from_mapping(cls, data), parts
 
 
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, float):
-        return repr(v)
+def dumps_toml(data: Mapping[str, Any]) -> str:
+    """Write a nested mapping of scalars as TOML with a real TOML writer (``tomli-w``): every
+    string escaped (newlines and other control characters included) and every key quoted as
+    needed, so that what is written reads back, by :func:`read_toml`, as it was."""
+    return tomli_w.dumps(_tomlable(data))
+
+
+def _tomlable(v: Any) -> Any:
+    """Tuples as lists and mappings as dicts (what ``tomli-w`` takes)."""
+    if isinstance(v, Mapping):
+        return {str(k): _tomlable(x) for k, x in v.items()}
     if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    return str(v)
-
-
-def dumps_toml(data: Mapping[str, Any], table: str = "") -> str:
-    """Write a nested mapping of scalars as TOML (tables after the scalars, as TOML requires)."""
-    lines = [f"{k} = {_toml_value(v)}" for k, v in data.items() if not isinstance(v, Mapping)]
-    text = "\n".join(lines) + ("\n" if lines else "")
-    for k, v in data.items():
-        if isinstance(v, Mapping):
-            name = f"{table}.{k}" if table else k
-            text += f"\n[{name}]\n" + dumps_toml(v, name)
-    return text
+        return [_tomlable(x) for x in v]
+    return v
 
 
 def describe(cls: type, prefix: str = "") -> list[tuple[str, Any, str]]:
