@@ -182,11 +182,25 @@ def load_experiment(path: str | Path) -> Experiment:
     return exp
 
 
+def check_seeds(exp: Experiment, where: str) -> None:
+    """Every seed must be one a scenario takes (its range), before any cell runs."""
+    from mfg.runs.config import from_mapping
+    from mfg.system.scenario import Scenario
+
+    for seed in exp.seeds:
+        try:
+            from_mapping(Scenario, {"seed": seed})
+        except UserInputError as exc:
+            raise UserInputError(f"{where}: {exc}") from None
+
+
 def check_settings(exp: Experiment, where: str) -> None:
-    """Every grid point's settings must be valid before any cell runs (one-line error)."""
+    """Every grid point's settings and every seed must be valid before any cell runs
+    (one-line error)."""
     from mfg.runs.config import load_with_sections
     from mfg.system.scenario import Scenario
 
+    check_seeds(exp, where)
     check_sections(exp, where)
     for point in {c.settings for c in exp.cells()}:
         try:

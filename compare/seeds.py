@@ -275,7 +275,8 @@ def load_plan(path: str | Path) -> Plan:
         per_method=tuple(sorted(per_method.items())),
         per_method_seeds=tuple(sorted(per_method_seeds.items())))
     try:
-        plan.scenario(plan.eval_seed)
+        for seed in (plan.eval_seed, *plan.seeds):  # in range: refused before any run starts
+            plan.scenario(seed)
         _check_learner_settings(plan)
     except UserInputError as exc:
         _fail(where, str(exc))

@@ -75,13 +75,20 @@ def dqn_bytes(scenario: Scenario, cfg: Any) -> float:
     return replay + params + simulator_bytes(sc, cfg.num_envs)
 
 
+def evaluation_bytes(scenario: Scenario, episodes: int, batch: int = 64) -> float:
+    """An evaluation of ``episodes`` episodes in batches of ``batch``: the simulator of one
+    batch, and what is kept of every episode (its cost per slot and clip count, float64 and
+    int64, and the copy that joins the batches), which grows with ``episodes``."""
+    kept = 2 * episodes * (scenario.episode_slots + 2) * 8
+    return simulator_bytes(scenario, min(batch, episodes)) + kept
+
+
 def check_training_memory(learner: Learner, scenario: Scenario, cfg: Any,
                           eval_episodes: int = 64, limit: int | None = None) -> None:
     """Refuse a learner run (training, by the registry's estimate ``learner.memory_bytes``, then
     its evaluation of ``eval_episodes`` episodes in batches of 64) whose estimate exceeds this
     machine's memory (exit 2)."""
-    need = max(learner.memory_bytes(scenario, cfg),
-               simulator_bytes(scenario, min(64, eval_episodes)))
+    need = max(learner.memory_bytes(scenario, cfg), evaluation_bytes(scenario, eval_episodes))
     check_fits(need, f"train-rl --algo {learner.name} (I = {scenario.num_uavs}, J ="
                f" {scenario.num_sensors}, num_envs = {cfg.num_envs}, hidden = {cfg.hidden})",
                limit)
@@ -90,6 +97,6 @@ def check_training_memory(learner: Learner, scenario: Scenario, cfg: Any,
 def check_evaluation_memory(scenario: Scenario, episodes: int, what: str,
                             batch: int = 64, limit: int | None = None) -> None:
     """Refuse an evaluation (episodes in batches of ``batch``) that cannot fit (exit 2)."""
-    check_fits(simulator_bytes(scenario, min(batch, episodes)),
-               f"{what} (I = {scenario.num_uavs}, J = {scenario.num_sensors},"
-               f" {min(batch, episodes)} episodes at once)", limit)
+    check_fits(evaluation_bytes(scenario, episodes, batch),
+               f"{what} (I = {scenario.num_uavs}, J = {scenario.num_sensors}, {episodes:,}"
+               f" episodes, {min(batch, episodes)} at once)", limit)

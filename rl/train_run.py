@@ -21,6 +21,7 @@ import torch
 from mfg.runs.config import UserInputError, load_with_sections, to_mapping
 from mfg.runs.results import (
     check_out_dir,
+    check_out_path,
     install_folder,
     read_json,
     remove_results_folder,
@@ -116,6 +117,7 @@ def resolve_resumed(args: argparse.Namespace, out: Path, work: Path) -> LearnerR
     if out.exists():
         raise UserInputError(f"--out {str(out)!r} already holds a finished run: nothing to"
                              " resume")
+    check_out_path(out)  # a name it could not install at the end is refused now, not then
     if not (work / CHECKPOINT).is_file():
         raise UserInputError(f"no interrupted run to resume at {str(work)!r}")
     if args.config or args.overrides or args.seed is not None or args.preset != "default":

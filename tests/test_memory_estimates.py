@@ -64,8 +64,9 @@ def test_a_slow_grid_is_announced_before_the_work(tmp_path):
 
 def test_the_evaluation_estimate_is_refused_with_its_size():
     big = Scenario(num_uavs=100000, num_sensors=100000)
-    with pytest.raises(UserInputError, match=r"evaluate-mfg \(I = 100000, J = 100000, 64"
-                                             r" episodes at once\) needs about [0-9,.]+ GiB"):
+    with pytest.raises(UserInputError, match=r"evaluate-mfg \(I = 100000, J = 100000, 100"
+                                             r" episodes, 64 at once\) needs about [0-9,.]+"
+                                             r" GiB"):
         check_evaluation_memory(big, 100, "evaluate-mfg")
     check_evaluation_memory(Scenario(), 100, "evaluate-mfg")  # the default fits
 

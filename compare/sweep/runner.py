@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from compare.experiments import Budget, Experiment, load_experiment
+from compare.experiments import Budget, Experiment, check_seeds, load_experiment
 from compare.sweep.backends import BACKENDS, run_local, run_ray
 from compare.sweep.cells import inspect_cell
 from compare.sweep.folder import SweepDir, check_sweep_folder
@@ -71,6 +71,7 @@ def open_sweep(source: str | Path, out: str | Path, *, seeds: tuple[int, ...] | 
     experiment = load_experiment(source)
     if seeds is not None:
         experiment = dataclasses.replace(experiment, seeds=seeds)
+        check_seeds(experiment, "--seeds")
     budget = experiment.budget.scaled(train_episodes, eval_episodes)
     jobs = tuple(plan(experiment, budget, cpus_per_cell, gpus_per_cell))
     if out.exists() and not out.is_dir():

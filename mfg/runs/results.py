@@ -163,7 +163,47 @@ def check_out_path(out: str | Path) -> Path:
     why = _protected(p)
     if why is not None:
         raise UserInputError(f"--out {text!r} is {why}: name a new folder for the results")
+    _check_out_route(p, text)
+    _check_out_length(p, text)
     return p
+
+
+# The longest name made beside --out: ".NAME.training.old-XXXXXXXX" with its leading dot, when
+# --overwrite moves a learner's training folder aside (".NAME.partial-XXXXXXXX" is 18).
+DERIVED_NAME_CHARS = 24
+
+
+def _check_out_route(p: Path, text: str) -> None:
+    """Refuse, before anything is made, an ``--out`` whose parents cannot hold it: one that
+    lies under a file, or goes through ``..`` after a folder that does not exist (``newdir/..
+    /newdir``: making the parents would make ``newdir``, and then refuse it as existing)."""
+    for i, part in enumerate(p.parts):
+        if part == ".." and i > 0 and not Path(*p.parts[:i]).is_dir():
+            raise UserInputError(f"--out {text!r} goes through {str(Path(*p.parts[:i]))!r},"
+                                 " which does not exist, and then '..': name the folder"
+                                 " without '..'")
+    for parent in p.parents:
+        if parent.is_dir():
+            return
+        if parent.exists() or parent.is_symlink():
+            raise UserInputError(f"--out {text!r} lies under {str(parent)!r}, which is a file,"
+                                 " not a folder: choose another place")
+
+
+def _check_out_length(p: Path, text: str) -> None:
+    """Refuse a final name that the run could not make at its end (the names beside it are
+    longer than --out's own): ENAMETOOLONG after the training, with nothing to resume."""
+    existing = next((a for a in p.parents if a.is_dir()), Path("."))
+    try:
+        limit = os.pathconf(existing, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        limit = 255
+    size = len(os.fsencode(p.name))
+    if size + DERIVED_NAME_CHARS > limit:
+        raise UserInputError(f"--out {text!r}: its last name is {size} bytes long, too long:"
+                             f" at most {limit - DERIVED_NAME_CHARS} (the file system's"
+                             f" {limit} less the {DERIVED_NAME_CHARS} of the names made"
+                             " beside it)")
 
 
 def check_not_input(out: Path, inputs: Mapping[str, str | Path]) -> None:
