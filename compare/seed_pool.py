@@ -112,8 +112,7 @@ def run_parallel(plan, out: Path, runs: Sequence[Run], backend: str, workers: in
         for fut in [f for f in running if f.done()]:  # finished before the stop: keep them
             collect(running.pop(fut), fut)
         if running:
-            log(f"stopping: the {len(running)} running runs write their checkpoints first"
-                " (a second Ctrl-C kills them)")
+            log(stopping_line(len(running), workers))
         stop()
         raise
     finally:
@@ -123,6 +122,15 @@ def run_parallel(plan, out: Path, runs: Sequence[Run], backend: str, workers: in
         raise UserInputError(f"{len(failures)} of the {len(runs)} runs left to do failed"
                              f" (first: {first[0]} seed {first[1]}: {why}); the finished ones"
                              " are kept: rerun the same command to retry the others")
+
+
+def stopping_line(running: int, workers: int) -> str:
+    """What a stop says: the runs that run now (the pool runs ``workers`` of the ``running``
+    ones it was given; the rest wait and never start)."""
+    n = min(running, workers)
+    return (f"stopping: the {n} running run{'s' if n != 1 else ''} write"
+            f"{'' if n != 1 else 's'} {'their' if n != 1 else 'its'} checkpoint"
+            f"{'s' if n != 1 else ''} first (a second Ctrl-C kills them)")
 
 
 def _done_line(out: Path, plan, run: Run) -> str:

@@ -135,6 +135,9 @@ def _prepare(jobs: Sequence[Job], sweep: SweepDir, only_missing: bool) -> list[J
         if state.valid:
             finished += 1
             continue
+        if sweep.cell(job.key).is_symlink():  # not ours: never followed nor deleted
+            raise UserInputError(f"cell {str(sweep.cell(job.key))!r} is a symbolic link, not"
+                                 " a cell folder of this sweep: remove it, then rerun")
         if sweep.cell(job.key).exists():
             say(f"redo {job.key}: {state.reason}")
             shutil.rmtree(sweep.cell(job.key))

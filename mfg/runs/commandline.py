@@ -26,12 +26,13 @@ class Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def keys_epilog(*classes: tuple[str, type]) -> str:
-    """The ``--help`` list of every config key, its default and its documentation."""
+def keys_epilog(*classes: tuple[str, type] | tuple[str, type, str]) -> str:
+    """The ``--help`` list of every config key, its default and its documentation; a class
+    given with a prefix (``"heuristics."``) lists its keys as ``--set`` takes them."""
     lines = []
-    for title, cls in classes:
+    for title, cls, *prefix in classes:
         lines.append(f"{title} keys (--set key=value, or in the --config TOML file):")
-        for key, default, text in describe(cls):
+        for key, default, text in describe(cls, *prefix):
             lines.append(f"  {key} = {default!r}\n      {text}")
     return "\n".join(lines)
 

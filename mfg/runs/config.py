@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import stat
 import tomllib
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -60,9 +61,14 @@ def allowed_text(f: dataclasses.Field) -> str:
         return "true or false"
     lo, hi = m.get("lo"), m.get("hi")
     left = "(" if m.get("lo_open") else "["
-    lo_s = "-inf" if lo is None else f"{lo:g}"
-    hi_s = "inf" if hi is None else f"{hi:g}"
+    lo_s = "-inf" if lo is None else _number(lo)
+    hi_s = "inf" if hi is None else _number(hi)
     return f"{left}{lo_s}, {hi_s}]"
+
+
+def _number(v: float) -> str:
+    """A bound as the user types it: an integer in full (2**63 - 1, not 9.22337e+18)."""
+    return str(v) if isinstance(v, int) else f"{v:g}"
 
 
 def _check_value(name: str, f: dataclasses.Field, value: Any) -> None:
@@ -200,12 +206,29 @@ def flatten(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def read_toml(path: str | Path) -> dict[str, Any]:
+def check_regular_file(path: str | Path, what: str) -> Path:
+    """``path`` as a regular file to read, or one line saying what it is instead: missing, a
+    folder, or a FIFO, device or socket (which would block or never end)."""
     p = Path(path)
-    if not p.is_file():
-        raise UserInputError(f"config file {str(p)!r} does not exist")
     try:
-        return tomllib.loads(p.read_text(encoding="utf-8"))
+        mode = p.stat().st_mode
+    except FileNotFoundError:
+        raise UserInputError(f"{what} {str(p)!r} does not exist") from None
+    except OSError as exc:
+        raise UserInputError(f"{what} {str(p)!r} cannot be read: {exc.strerror}") from None
+    if stat.S_ISDIR(mode):
+        raise UserInputError(f"{what} {str(p)!r} is a folder, not a file")
+    if not stat.S_ISREG(mode):
+        raise UserInputError(f"{what} {str(p)!r} is not a regular file (a FIFO, device or"
+                             " socket): give a file")
+    return p
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    p = check_regular_file(path, "config file")
+    try:
+        # utf-8-sig: a byte-order mark (Windows editors write one) is not TOML's first line
+        return tomllib.loads(p.read_text(encoding="utf-8-sig"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise UserInputError(f"config file {str(p)!r} is not valid TOML: {exc}") from None
 

@@ -27,7 +27,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from mfg.runs.config import UserInputError, dumps_toml
+from mfg.runs.config import UserInputError, check_regular_file, dumps_toml
 
 _PACKAGES = ("mfaoi", "numpy", "scipy", "casadi", "torch", "matplotlib", "numba", "pettingzoo",
              "gymnasium")
@@ -64,13 +64,20 @@ def _finite(obj: Any) -> Any:
 
 
 def write_text(path: Path, text: str) -> None:
-    """Write a text file atomically: a reader sees the old file or the new one, never half."""
+    """Write a text file atomically: a reader sees the old file or the new one, never half.
+    A failed write names the file (``EFBIG``, ``ENOSPC`` come without a name)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
         os.replace(tmp, path)
+    except OSError as exc:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        if exc.filename is None:
+            raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from None
+        raise
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
@@ -230,8 +237,12 @@ def check_out_dir(out: str | Path, overwrite: bool,
         if not overwrite:
             raise UserInputError(f"--out {text!r} already exists: choose another folder or pass"
                                  " --overwrite")
-        if p.is_symlink() or not p.is_dir():
-            raise UserInputError(f"--out {text!r} exists and is not a folder")
+        if p.is_symlink():
+            raise UserInputError(f"--out {text!r} is a symbolic link (to"
+                                 f" {os.readlink(p)!r}): --overwrite never follows or replaces"
+                                 " a link; choose the folder itself or another one")
+        if not p.is_dir():
+            raise UserInputError(f"--out {text!r} exists and is a file, not a folder")
         if not is_ours(p):
             raise UserInputError(f"--out {text!r} was not written by this tool (it has no"
                                  f" {MARKER}): --overwrite replaces only results folders;"
@@ -420,8 +431,7 @@ def write_provenance(folder: Path, config: Mapping[str, Any], seed: int,
 
 def read_json(path: Path, what: str = "file", keys: tuple[str, ...] = ()) -> Any:
     """Read a JSON file we wrote; a missing, corrupt or incomplete one is one line, exit 2."""
-    if not path.is_file():
-        raise UserInputError(f"{what} {str(path)!r} does not exist")
+    check_regular_file(path, what)
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (UnicodeDecodeError, ValueError) as exc:

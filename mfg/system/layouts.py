@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mfg.runs.config import UserInputError
+from mfg.runs.config import UserInputError, check_regular_file
 from mfg.system.scenario import Scenario
 
 
@@ -29,9 +29,7 @@ def _normal_inside(rng: np.random.Generator, centres: np.ndarray, std: float,
 
 def read_sensor_file(path: str | Path, area: float) -> np.ndarray:
     """Sensor coordinates from a CSV with header ``x,y`` (metres); every point inside the area."""
-    p = Path(path)
-    if not p.is_file():
-        raise UserInputError(f"layout_file {str(p)!r} does not exist")
+    p = check_regular_file(path, "layout_file")
     try:
         with p.open(newline="", encoding="utf-8") as fh:
             rows = list(csv.reader(fh))

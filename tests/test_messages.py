@@ -1,0 +1,115 @@
+"""issue 23, row 13: messages a user can act on: they name the path and say what it is (a
+symbolic link, a file, a FIFO or device), a TOML file with a byte-order mark is read, a stop
+counts the runs that run, ranges print as typed, ``--help`` lists keys as ``--set`` takes
+them."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from mfg.runs.config import read_toml
+from rl.cli import main as train_main
+
+ROOT = Path(__file__).resolve().parents[1]
+SMALL = ["--set", "num_uavs=2", "--set", "num_sensors=4", "--set", "episode_slots=4"]
+
+
+def _greedy(out: Path, *extra: str) -> int:
+    return train_main(["--algo", "greedy", *SMALL, "--eval-episodes", "2", "--no-progress",
+                       "--out", str(out), *extra])
+
+
+def _one_line(capsys, *words: str) -> str:
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    for w in words:
+        assert w in err, err
+    return err
+
+
+# row 13 --------------------------------------------------------------------------------------
+def test_a_symlinked_out_is_called_a_link(tmp_path, capsys):
+    assert _greedy(tmp_path / "real") == 0
+    (tmp_path / "link").symlink_to(tmp_path / "real")
+    capsys.readouterr()
+    assert _greedy(tmp_path / "link", "--overwrite") == 2
+    _one_line(capsys, "symbolic link")
+
+
+def test_an_out_under_a_file_names_the_file(tmp_path, capsys):
+    (tmp_path / "afile").write_text("x")
+    assert _greedy(tmp_path / "afile" / "sub") == 2
+    _one_line(capsys, "afile", "is a file")
+
+
+@pytest.mark.parametrize("kind", ["fifo", "device"])
+def test_a_layout_file_that_is_no_regular_file_is_named_so(tmp_path, capsys, kind):
+    path = Path("/dev/zero")
+    if kind == "fifo":
+        path = tmp_path / "pipe"
+        os.mkfifo(path)
+    assert _greedy(tmp_path / "o", "--set", "layout=file", "--set",
+                   f"layout_file={path}") == 2
+    _one_line(capsys, str(path), "not a regular file")
+
+
+def test_a_toml_file_with_a_byte_order_mark_is_read(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_bytes("\ufeffnum_uavs = 3\n".encode())
+    assert read_toml(path) == {"num_uavs": 3}
+
+
+def test_the_seed_range_prints_as_an_integer(tmp_path, capsys):
+    assert _greedy(tmp_path / "o", "--set", "seed=-1") == 2
+    _one_line(capsys, "9223372036854775807")
+
+
+def test_train_rl_help_lists_keys_as_set_takes_them():
+    proc = subprocess.run([sys.executable, "-m", "rl.cli", "--help"], capture_output=True,
+                          text=True, timeout=120, cwd=ROOT)
+    assert "heuristics.namas_radius =" in proc.stdout and "  namas_radius =" not in proc.stdout
+
+
+def test_a_write_that_fails_names_the_file(tmp_path):
+    """A file-size limit (EFBIG, "File too large") while writing the results."""
+    code = ("import resource, sys\n"
+            "resource.setrlimit(resource.RLIMIT_FSIZE, (200, 200))\n"
+            "from rl.cli import main\n"
+            f"sys.exit(main(['--algo', 'greedy', *{SMALL!r}, '--eval-episodes', '2',"
+            f" '--no-progress', '--out', {str(tmp_path / 'o')!r}]))\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120, cwd=ROOT)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert str(tmp_path) in proc.stderr and "too large" in proc.stderr.lower()
+
+
+def test_the_stop_line_counts_the_runs_that_run():
+    from compare.seed_pool import stopping_line
+
+    assert "the 2 running runs" in stopping_line(running=4, workers=2)
+    assert "the 1 running run " in stopping_line(running=1, workers=2)
+
+
+def test_a_symlinked_sweep_cell_is_named_and_left_alone(tmp_path):
+    exp = tmp_path / "exp.toml"
+    exp.write_text('title = "t"\nfigure = "aoi_vs"\nx = "num_uavs"\nmethods = ["greedy"]\n'
+                   'seeds = [0]\n[set]\nnum_sensors = 4\nepisode_slots = 4\n[grid]\n'
+                   'num_uavs = [2]\n[budget]\neval_episodes = 2\n')
+    out = tmp_path / "out"
+    argv = [sys.executable, "-m", "compare.sweep", str(exp), "--out", str(out), "--workers", "1"]
+    assert subprocess.run(argv, capture_output=True, timeout=300, cwd=ROOT).returncode == 0
+    cell = next(p for p in (out / "cells").iterdir() if not p.name.startswith("."))
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (elsewhere / "keep.txt").write_text("x")
+    os.rename(cell, tmp_path / "moved")
+    cell.symlink_to(elsewhere)
+    proc = subprocess.run(argv, capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert str(cell) in proc.stderr and "symbolic link" in proc.stderr
+    assert (elsewhere / "keep.txt").is_file()
