@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from mfg.runs.config import UserInputError
+from mfg.runs.results import file_mode
 
 _ARRAY = "__numpy_ndarray__"  # {_ARRAY: tensor}
 _SCALAR = "__numpy_scalar__"  # {_SCALAR: dtype name, "value": Python number}
@@ -85,6 +86,7 @@ def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, file_mode())  # the umask's mode, not mkstemp's 0600
         with os.fdopen(fd, "wb") as fh:
             torch.save(data, fh)
             fh.flush()

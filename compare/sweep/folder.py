@@ -17,7 +17,7 @@ from compare.sweep.lock import LOCK
 from compare.sweep.planning import Job
 from compare.sweep.supervise import Outcome, utc_now
 from mfg.runs.config import UserInputError
-from mfg.runs.results import signals_held, write_json
+from mfg.runs.results import make_temp_dir, signals_held, write_json
 
 
 @dataclass(frozen=True)
@@ -44,7 +44,7 @@ class SweepDir:
 
     def new_stage(self, key: str) -> Path:
         """A fresh staging folder for the cell ``key`` (``.KEY.partial-XXXX`` under ``cells/``)."""
-        return Path(tempfile.mkdtemp(dir=self.cells, prefix=f".{key}.partial-"))
+        return make_temp_dir(self.cells, f".{key}.partial-")  # the umask's mode, as the cell
 
     def remove_stale_stages(self) -> list[Path]:
         """Staging folders left by a sweep that was killed (we hold the lock: none is live)."""

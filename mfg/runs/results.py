@@ -63,12 +63,38 @@ def _finite(obj: Any) -> Any:
     return obj
 
 
+def umask() -> int:
+    """This process's umask (read without changing it where Linux shows it)."""
+    with contextlib.suppress(OSError, ValueError):
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    mask = os.umask(0o022)  # elsewhere: set and put back at once
+    os.umask(mask)
+    return mask
+
+
+def file_mode() -> int:
+    """The mode a new results file gets: 0666 less the umask, as ``open`` would give it
+    (``mkstemp`` alone makes every file 0600, so a colleague in the group could not read it)."""
+    return 0o666 & ~umask()
+
+
+def make_temp_dir(parent: Path, prefix: str) -> Path:
+    """A fresh hidden folder in ``parent`` with the umask's mode (``mkdtemp`` makes it 0700,
+    and a staging folder becomes the results folder as it is)."""
+    folder = Path(tempfile.mkdtemp(dir=parent, prefix=prefix))
+    os.chmod(folder, 0o777 & ~umask())
+    return folder
+
+
 def write_text(path: Path, text: str) -> None:
     """Write a text file atomically: a reader sees the old file or the new one, never half.
     A failed write names the file (``EFBIG``, ``ENOSPC`` come without a name)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, file_mode())
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
         os.replace(tmp, path)
@@ -271,7 +297,7 @@ def remove_results_folder(folder: Path) -> None:
 def _move_aside(folder: Path) -> Path:
     """Move ``folder`` into a fresh hidden folder beside it (one rename, so its name is free at
     once) and return that folder, for the caller to delete."""
-    aside = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}.old-"))
+    aside = make_temp_dir(folder.parent, f".{folder.name}.old-")
     os.replace(folder, aside / folder.name)
     return aside
 
@@ -460,7 +486,7 @@ def results_dir(out: str | Path, *, overwrite: bool = False, config: Mapping[str
         stage: Path | None = None
         try:
             held.hold()
-            stage = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.partial-"))
+            stage = make_temp_dir(final.parent, f".{final.name}.partial-")
             held.release()  # a signal that came meanwhile is raised here, inside the try
             write_provenance(stage, config, seed, command)
             yield stage
