@@ -206,3 +206,15 @@ def test_a_folder_whose_marker_names_no_command_stays_replaceable(tmp_path):
         assert check_out_dir(old, overwrite=True) == old
     finally:
         set_command(None)
+
+
+def test_the_rule_is_only_for_the_supervisors_own_child(tmp_path):
+    """A variable inherited through a program that is not ours names a live process that is
+    not the parent: the child runs on normally instead of stopping at once."""
+    code = ("import os, sys\n"
+            "from mfg.runs.commandline import run_command\n"
+            "sys.exit(run_command(lambda argv: 0, 'child'))\n")
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "MFAOI_SUPERVISOR_PID": "1"}
+    proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                          text=True, timeout=60, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr

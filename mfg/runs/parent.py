@@ -30,9 +30,13 @@ def end_with_parent() -> None:
     The variable is removed at once, so that a child's own children are not taken for
     supervised ones of this process. The kernel sends the signal each time the child passes
     from a dying thread of the parent to another, so only the first one counts. A parent
-    already gone (the pid no longer our parent) stops us at once."""
+    already gone (the pid no longer our parent, and no longer alive) stops us at once; a pid
+    that is alive but not our parent means the variable came down from further up (through a
+    program that is not ours), and the rule is not for us."""
     parent = os.environ.pop(ENV, None)
-    if parent is None or not sys.platform.startswith("linux"):
+    if parent is None or not parent.isdigit() or not sys.platform.startswith("linux"):
+        return
+    if os.getppid() != int(parent) and _alive(int(parent)):
         return
     import ctypes
 
@@ -51,5 +55,16 @@ def end_with_parent() -> None:
     pr_set_pdeathsig = 1
     with contextlib.suppress(OSError, AttributeError):
         ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, _SIGNAL)
-    if str(os.getppid()) != parent:  # it died before the request was made
+    if os.getppid() != int(parent):  # it died before the request was made
         parent_died(_SIGNAL, None)
+
+
+def _alive(pid: int) -> bool:
+    """Whether a process ``pid`` exists (signal 0 checks without sending anything)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # exists, another user's
+        return True
+    return True
