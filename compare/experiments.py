@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from mfg.runs.config import UserInputError, flatten, read_toml
+from mfg.runs.results import check_name
 from rl.methods import METHODS, SECTION_METHODS, SECTIONS, Kind, Learner
 
 FIGURES = ("aoi_vs", "learning_curves", "trajectories", "density", "price_of_anarchy",
@@ -149,6 +150,9 @@ def load_experiment(path: str | Path) -> Experiment:
     if bad or not methods:
         raise UserInputError(f"{where}: methods {bad or '[]'} not allowed: expected some of"
                              f" {', '.join(METHODS)}")
+    if len(set(methods)) != len(methods):  # its cells would be planned twice
+        twice = next(m for m in methods if methods.count(m) > 1)
+        raise UserInputError(f"{where}: methods lists {twice!r} twice: name each method once")
     seeds = tuple(_need(data, "seeds", list, where))
     if not seeds or not all(isinstance(s, int) and s >= 0 for s in seeds):
         raise UserInputError(f"{where}: seeds must be a non-empty list of integers >= 0")
@@ -169,7 +173,8 @@ def load_experiment(path: str | Path) -> Experiment:
     if figure == "aoi_vs" and x not in grid:
         raise UserInputError(f"{where}: figure aoi_vs needs x = one of the grid keys")
     exp = Experiment(
-        name=data.get("name", p.stem), title=_need(data, "title", str, where), figure=figure,
+        name=check_name(data.get("name", p.stem), where), title=_need(data, "title", str, where),
+        figure=figure,
         methods=methods, seeds=seeds, settings=tuple(sorted(flatten(data.get("set", {})).items())),
         grid=tuple((k, tuple(v)) for k, v in grid.items()), x=x, budget=Budget(**budget),
     )
@@ -177,11 +182,25 @@ def load_experiment(path: str | Path) -> Experiment:
     return exp
 
 
+def check_seeds(exp: Experiment, where: str) -> None:
+    """Every seed must be one a scenario takes (its range), before any cell runs."""
+    from mfg.runs.config import from_mapping
+    from mfg.system.scenario import Scenario
+
+    for seed in exp.seeds:
+        try:
+            from_mapping(Scenario, {"seed": seed})
+        except UserInputError as exc:
+            raise UserInputError(f"{where}: {exc}") from None
+
+
 def check_settings(exp: Experiment, where: str) -> None:
-    """Every grid point's settings must be valid before any cell runs (one-line error)."""
+    """Every grid point's settings and every seed must be valid before any cell runs
+    (one-line error)."""
     from mfg.runs.config import load_with_sections
     from mfg.system.scenario import Scenario
 
+    check_seeds(exp, where)
     check_sections(exp, where)
     for point in {c.settings for c in exp.cells()}:
         try:
@@ -250,7 +269,7 @@ def dumps_experiment(exp: Experiment) -> str:
                             "methods": list(exp.methods), "seeds": list(exp.seeds)}
     if exp.x is not None:
         data["x"] = exp.x
-    data["set"] = {f'"{k}"' if "." in k else k: v for k, v in exp.settings}
+    data["set"] = dict(exp.settings)  # a dotted key is written quoted: one key, as flattened
     data["grid"] = {k: list(v) for k, v in exp.grid}
     data["budget"] = {"train_episodes": exp.budget.train_episodes,
                       "eval_episodes": exp.budget.eval_episodes}

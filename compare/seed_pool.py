@@ -14,8 +14,6 @@ that one has finished.
 
 from __future__ import annotations
 
-import contextlib
-import os
 import shutil
 import sys
 import tempfile
@@ -28,7 +26,7 @@ from compare.seeds import CELLS, METHODS, RESULT, _checked_result, cell_folder, 
 from compare.sweep.backends import init_ray, pack_tar_gz, unpack_tar_gz
 from compare.sweep.supervise import KILL_GRACE_S, Supervisor, last_line
 from mfg.runs.config import UserInputError
-from mfg.runs.results import install_folder, is_ours, remove_results_folder
+from mfg.runs.results import install_folder, is_ours, remove_results_folder, set_command
 
 LOGS = "logs"
 Run = tuple[str, int]
@@ -114,8 +112,7 @@ def run_parallel(plan, out: Path, runs: Sequence[Run], backend: str, workers: in
         for fut in [f for f in running if f.done()]:  # finished before the stop: keep them
             collect(running.pop(fut), fut)
         if running:
-            log(f"stopping: the {len(running)} running runs write their checkpoints first"
-                " (a second Ctrl-C kills them)")
+            log(stopping_line(len(running), workers))
         stop()
         raise
     finally:
@@ -127,9 +124,19 @@ def run_parallel(plan, out: Path, runs: Sequence[Run], backend: str, workers: in
                              " are kept: rerun the same command to retry the others")
 
 
+def stopping_line(running: int, workers: int) -> str:
+    """What a stop says: the runs that run now (the pool runs ``workers`` of the ``running``
+    ones it was given; the rest wait and never start)."""
+    n = min(running, workers)
+    return (f"stopping: the {n} running run{'s' if n != 1 else ''} write"
+            f"{'' if n != 1 else 's'} {'their' if n != 1 else 'its'} checkpoint"
+            f"{'s' if n != 1 else ''} first (a second Ctrl-C kills them)")
+
+
 def _done_line(out: Path, plan, run: Run) -> str:
     name, seed = run
-    r = _checked_result(cell_folder(out, name, plan.episodes_for(name), seed) / RESULT)
+    r = _checked_result(cell_folder(out, name, plan.episodes_for(name), seed) / RESULT, plan,
+                        name, seed)
     return (f"{name} seed {seed}: {r['avg_aoi_mean']:.3f} ± {r['avg_aoi_ci95']:.3f} s"
             f" ({r['train_seconds']:.0f} s)")
 
@@ -263,6 +270,8 @@ def _unpack_into(out: Path, blob: bytes) -> None:
         for folder in sorted((stage / "cells").iterdir()):
             target = out / "cells" / folder.name
             target.parent.mkdir(exist_ok=True)
+            if target.exists() and not (target / RESULT).is_file():
+                remove_results_folder(target)  # its result.json was deleted: computed again
             if not target.exists():
                 install_folder(folder, target, overwrite=False)
             training = target.parent / f".{target.name}.training"
@@ -274,42 +283,13 @@ def _unpack_into(out: Path, blob: bytes) -> None:
 
 # --------------------------------------------------------------------------------------------
 # the child: ``python -m compare.seed_pool OUT METHOD SEED``
-def _end_with_parent() -> None:
-    """Stop this run as Ctrl-C would (a learner checkpoints after its iteration) when the
-    process that started it dies (Linux): a parent killed without its clean-up (SIGKILL, a lost
-    terminal) leaves no run training on behind a released lock. The kernel sends the signal
-    each time the child passes from a dying thread of the parent to another, so only the first
-    one counts."""
-    if not sys.platform.startswith("linux"):
-        return
-    import ctypes
-    import signal
-
-    fired = []
-
-    def parent_died(signum, frame) -> None:  # noqa: ARG001
-        if fired:
-            return
-        fired.append(signum)
-        handler = signal.getsignal(signal.SIGINT)
-        if not callable(handler):
-            raise KeyboardInterrupt
-        handler(signal.SIGINT, frame)
-
-    signal.signal(signal.SIGUSR1, parent_died)
-    pr_set_pdeathsig = 1
-    with contextlib.suppress(OSError, AttributeError):
-        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGUSR1)
-    if os.getppid() == 1:  # the parent was already gone
-        parent_died(signal.SIGUSR1, None)
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Train and evaluate one run of the plan in ``OUT/plan.toml``."""
     args = list(sys.argv[1:] if argv is None else argv)
     if len(args) != 3 or not args[2].isdigit():
         raise UserInputError("usage: python -m compare.seed_pool OUT METHOD SEED")
-    _end_with_parent()
+    # its folders are the seeds command's; it ends with its supervisor (run_command's rule)
+    set_command("mfaoi-compare seeds")
     out, name, seed = Path(args[0]), args[1], int(args[2])
     plan = load_plan(out / "plan.toml")
     if name not in plan.methods or seed not in plan.seeds_for(name):

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import math
 import os
 import platform
@@ -61,7 +62,9 @@ from compare.stats import (
 )
 from compare.sweep.backends import BACKENDS  # the same two as mfaoi-sweep's
 from mfg.runs.config import UserInputError, dumps_toml, flatten, from_mapping, read_toml
+from mfg.runs.parent import child_env
 from mfg.runs.results import (
+    check_name,
     install_folder,
     out_lock,
     read_json,
@@ -72,6 +75,7 @@ from mfg.runs.results import (
 )
 from mfg.system.scenario import Scenario
 from rl.evaluate import episode_rngs, mean_ci95, run_episodes
+from rl.memory import check_evaluation_memory
 from rl.methods import LEARNERS, learner
 
 CELLS = "cells"
@@ -222,6 +226,9 @@ def load_plan(path: str | Path) -> Plan:
     if (not isinstance(methods, list) or not methods
             or any(not isinstance(m, str) or m not in METHODS for m in methods)):
         _fail(where, f"methods = {methods!r}: expected a non-empty list of {', '.join(METHODS)}")
+    if len(set(methods)) != len(methods):  # each would be run and reported twice
+        twice = next(m for m in methods if methods.count(m) > 1)
+        _fail(where, f"methods lists {twice!r} twice: name each method once")
     seeds = data.get("seeds")
     if (not isinstance(seeds, list) or len(seeds) < 2
             or any(not isinstance(s, int) or isinstance(s, bool) for s in seeds)
@@ -257,7 +264,8 @@ def load_plan(path: str | Path) -> Plan:
         _fail(where, "set must be a table of scenario (and ppo.* / madqn.* learner) settings")
     settings = flatten(settings)  # "ppo.clip" = 0.3 and [set.ppo] clip = 0.3 are one key
     plan = Plan(
-        name=data.get("name", p.stem), title=data["title"], methods=tuple(methods),
+        name=check_name(data.get("name", p.stem), where), title=data["title"],
+        methods=tuple(methods),
         seeds=tuple(seeds), eval_seed=_int_at_least(where, "eval_seed", data.get("eval_seed", 0),
                                                     0),
         settings=tuple(sorted(settings.items())),
@@ -268,7 +276,8 @@ def load_plan(path: str | Path) -> Plan:
         per_method=tuple(sorted(per_method.items())),
         per_method_seeds=tuple(sorted(per_method_seeds.items())))
     try:
-        plan.scenario(plan.eval_seed)
+        for seed in (plan.eval_seed, *plan.seeds):  # in range: refused before any run starts
+            plan.scenario(seed)
         _check_learner_settings(plan)
     except UserInputError as exc:
         _fail(where, str(exc))
@@ -280,6 +289,12 @@ def _check_learner_settings(plan: Plan) -> None:
     key or value is refused before any run starts."""
     from rl.train_run import resolve_configs
 
+    used = {learner_section(METHODS[m]) for m in plan.methods if METHODS[m].kind == "learner"}
+    for key, _ in plan.settings:
+        section = key.split(".")[0]
+        if section in LEARNER_SECTIONS and section not in used:  # never checked otherwise
+            raise UserInputError(f"set key {key!r} applies to no method of the plan ({section}.*"
+                                 " is read by its learners only): drop it")
     for name in plan.methods:
         method = METHODS[name]
         if method.kind == "learner":
@@ -337,7 +352,7 @@ def _mfg_policy(plan: Plan, out: Path):
         sets = [f"--set={k}={v}" for k, v in plan.scenario_settings().items()]
         cmd = [sys.executable, "-m", "mfg.cli", *sets, f"--set=seed={plan.eval_seed}",
                "--out", str(solution), "--overwrite"]
-        done = subprocess.run(cmd, capture_output=True, text=True)
+        done = subprocess.run(cmd, capture_output=True, text=True, env=child_env())  # ends with us
         if done.returncode:
             tail = done.stderr.strip().splitlines()[-1:] or ["(no output)"]
             raise UserInputError(f"solve-mfg for the MFG controller failed: {tail[0]}")
@@ -348,7 +363,8 @@ def _mfg_policy(plan: Plan, out: Path):
 def _train_learner(method: Method, plan: Plan, name: str, seed: int, work: Path,
                    resume: bool) -> tuple[Any, list[dict[str, Any]]]:
     from rl.discrete_task import discrete_trainer
-    from rl.train_run import make_trainer, resolve_configs
+    from rl.resume import run_record
+    from rl.train_run import make_trainer, resolve_configs, run_config
     from rl.training import train
 
     torch.set_num_threads(1)  # as train-rl: faster for these small networks, and deterministic
@@ -365,7 +381,8 @@ def _train_learner(method: Method, plan: Plan, name: str, seed: int, work: Path,
         write_text(work / "learner.toml", dumps_toml({**to_mapping(scenario),
                                                       section: to_mapping(cfg)}))
     rows = train(trainer, episodes, work, checkpoint_every=CHECKPOINT_EVERY, resume=resume,
-                 progress=False)
+                 progress=False, record=run_record(name, run_config(method.algo, scenario,
+                                                                    cfg)))
     return trainer.policy(method.algo), rows
 
 
@@ -383,7 +400,7 @@ def _train_benchmarl(method: Method, plan: Plan, name: str, seed: int, work: Pat
     if method.sampled and (sibling / benchmarl_task.POLICY_FILE).is_file():
         policy = benchmarl_task.load_benchmarl(method.algo, scenario, seed,
                                                sibling / benchmarl_task.POLICY_FILE, work)
-        rows = read_json(sibling / RESULT, "run result", ("curve",))["curve"]
+        rows = _checked_result(sibling / RESULT, plan, method.algo, seed)["curve"]
         rows = [{"episode": e, "avg_aoi": a} for e, a in rows]
     else:
         policy, rows = benchmarl_task.train_benchmarl(method.algo, scenario, episodes, seed,
@@ -402,7 +419,11 @@ def run_cell(plan: Plan, name: str, seed: int, out: Path,
     """Train and evaluate one (method, seed), or read it back if it is finished."""
     final = cell_folder(out, name, plan.episodes_for(name), seed)
     if (final / RESULT).is_file():
-        return _checked_result(final / RESULT)
+        return _checked_result(final / RESULT, plan, name, seed)
+    if final.exists() or final.is_symlink():
+        # a finished run's folder whose result.json was deleted: not finished, so computed
+        # again (a folder this tool did not write is refused, one line, and left alone)
+        remove_results_folder(final)
     method = METHODS[name]
     work = final.parent / f".{final.name}.training"
     resume = (work / "checkpoint.pt").is_file()
@@ -427,8 +448,7 @@ def run_cell(plan: Plan, name: str, seed: int, out: Path,
                        plan.eval_seed, seed)
     mean, ci = mean_ci95(aoi)
     episodes = plan.episodes_for(name)
-    result = {"method": name, "seed": seed, "eval_seed": plan.eval_seed,
-              "train_episodes": episodes,
+    result = {**provenance(plan, name, seed),
               "trained_slots": episodes * plan.scenario(seed).episode_slots,
               "train_seconds": train_s, "avg_aoi_mean": mean, "avg_aoi_ci95": ci,
               "curve": [[r["episode"], r["avg_aoi"]] for r in rows],
@@ -481,10 +501,41 @@ def samples(table: Table) -> list[Sample]:
             for m in table.plan.methods if m in table.results]
 
 
-def _checked_result(path: Path) -> dict[str, Any]:
-    """A run's result.json with every field the aggregation reads, of the right type."""
+def provenance(plan: Plan, name: str, seed: int) -> dict[str, Any]:
+    """What a run's result.json records of the run that made it, and what every read checks
+    against the plan (:func:`_checked_result`): a record copied into another cell, or from a
+    plan with other episodes or another scenario, is refused instead of trusted."""
+    return {"method": name, "seed": seed, "eval_seed": plan.eval_seed,
+            "train_episodes": plan.episodes_for(name), "eval_episodes": plan.eval_episodes,
+            "scenario": _plain(plan.scenario_settings())}
+
+
+def _plain(data: dict[str, Any]) -> dict[str, Any]:
+    """Settings as JSON gives them back (so a record compares equal to the plan's)."""
+    return json.loads(json.dumps(data, default=str))
+
+
+def _check_provenance(path: Path, r: dict[str, Any], want: dict[str, Any]) -> None:
+    for key, value in want.items():
+        if key not in r:
+            raise UserInputError(f"run result {str(path)!r} lacks {key} (written before"
+                                 " records carried their run): delete its folder to recompute"
+                                 " it")
+        if r[key] != value:
+            shown = "" if key == "scenario" else f" = {r[key]!r}"
+            raise UserInputError(f"run result {str(path)!r} is not this cell's: its {key}"
+                                 f"{shown} differs from the plan's ({value!r}); it was copied"
+                                 " or made by another plan: delete its folder to recompute it")
+
+
+def _checked_result(path: Path, plan: Plan, name: str, seed: int) -> dict[str, Any]:
+    """A run's result.json with every field the aggregation reads, of the right type, made by
+    this (method, seed) of this plan (checked on every read: seeds, claims, figures)."""
     r = read_json(path, "run result", ("seed", "train_episodes", "train_seconds", "avg_aoi",
                                        "avg_aoi_mean", "curve"))
+    if not isinstance(r, dict):
+        raise UserInputError(f"run result {str(path)!r} is not a JSON object")
+    _check_provenance(path, r, provenance(plan, name, seed))
     def number(v: Any) -> bool:
         return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
@@ -498,6 +549,9 @@ def _checked_result(path: Path) -> dict[str, Any]:
         raise UserInputError(f"run result {str(path)!r} is malformed: seed and train_episodes"
                              " must be integers; train_seconds, avg_aoi_mean, avg_aoi[] and"
                              " curve[][2] finite numbers")
+    if len(r["avg_aoi"]) != plan.eval_episodes:
+        raise UserInputError(f"run result {str(path)!r} holds {len(r['avg_aoi'])} evaluation"
+                             f" episodes, not the plan's {plan.eval_episodes}")
     return r
 
 
@@ -513,7 +567,8 @@ def read_table(out: Path) -> Table:
         for seed in plan.seeds_for(name):
             cell = cell_folder(out, name, plan.episodes_for(name), seed)
             if (cell / RESULT).is_file():
-                table.results.setdefault(name, {})[seed] = _checked_result(cell / RESULT)
+                table.results.setdefault(name, {})[seed] = _checked_result(cell / RESULT, plan,
+                                                                           name, seed)
     if not table.results:
         raise UserInputError(f"{str(out)!r} holds no finished run of its plan")
     return table
@@ -851,10 +906,13 @@ def cmd_seeds(args) -> int:
     if args.ray_address and args.backend != "ray":
         raise UserInputError("--ray-address needs --backend ray")
     methods = args.methods.split(",") if args.methods else None
-    if methods and any(m not in plan.methods for m in methods):
+    if methods and (any(m not in plan.methods for m in methods)
+                    or len(set(methods)) != len(methods)):
         raise UserInputError(f"--methods {args.methods!r}: expected some of"
-                             f" {', '.join(plan.methods)}")
+                             f" {', '.join(plan.methods)}, each once")
     plan = plan.scaled(args.train_episodes, args.eval_episodes, args.seeds, methods)
+    check_evaluation_memory(plan.scenario(plan.eval_seed), plan.eval_episodes,
+                            "mfaoi-compare seeds")  # before any run trains
     out = Path(args.out)
     if out.exists() and not (out / "plan.toml").is_file() and any(out.iterdir()):
         raise UserInputError(f"--out {str(out)!r} is not a seeds folder: choose another")

@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from mfg.runs.config import UserInputError
+from mfg.runs.results import file_mode
 
 _ARRAY = "__numpy_ndarray__"  # {_ARRAY: tensor}
 _SCALAR = "__numpy_scalar__"  # {_SCALAR: dtype name, "value": Python number}
@@ -85,6 +86,7 @@ def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, file_mode())  # the umask's mode, not mkstemp's 0600
         with os.fdopen(fd, "wb") as fh:
             torch.save(data, fh)
             fh.flush()
@@ -112,7 +114,11 @@ def load_checkpoint(path: Path, keys: tuple[str, ...] = ()) -> dict[str, Any]:
     except Exception as exc:  # a truncated or foreign file
         msg = " ".join(str(exc).split())
         raise UserInputError(f"checkpoint {str(path)!r} cannot be read: {msg}") from None
-    data = decode(data)
+    try:
+        data = decode(data)
+    except (TypeError, ValueError) as exc:  # e.g. a numpy tag naming no dtype
+        msg = " ".join(str(exc).split())[:200]
+        raise UserInputError(f"checkpoint {str(path)!r} cannot be read: {msg}") from None
     missing = [k for k in keys if not isinstance(data, dict) or k not in data]
     if not isinstance(data, dict) or missing:
         raise UserInputError(f"checkpoint {str(path)!r} is not one of ours: it lacks"

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from compare.experiments import Budget, Experiment, load_experiment
+from compare.experiments import Budget, Experiment, check_seeds, load_experiment
 from compare.sweep.backends import BACKENDS, run_local, run_ray
 from compare.sweep.cells import inspect_cell
 from compare.sweep.folder import SweepDir, check_sweep_folder
@@ -71,6 +71,7 @@ def open_sweep(source: str | Path, out: str | Path, *, seeds: tuple[int, ...] | 
     experiment = load_experiment(source)
     if seeds is not None:
         experiment = dataclasses.replace(experiment, seeds=seeds)
+        check_seeds(experiment, "--seeds")
     budget = experiment.budget.scaled(train_episodes, eval_episodes)
     jobs = tuple(plan(experiment, budget, cpus_per_cell, gpus_per_cell))
     if out.exists() and not out.is_dir():
@@ -134,6 +135,9 @@ def _prepare(jobs: Sequence[Job], sweep: SweepDir, only_missing: bool) -> list[J
         if state.valid:
             finished += 1
             continue
+        if sweep.cell(job.key).is_symlink():  # not ours: never followed nor deleted
+            raise UserInputError(f"cell {str(sweep.cell(job.key))!r} is a symbolic link, not"
+                                 " a cell folder of this sweep: remove it, then rerun")
         if sweep.cell(job.key).exists():
             say(f"redo {job.key}: {state.reason}")
             shutil.rmtree(sweep.cell(job.key))

@@ -11,10 +11,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import stat
 import tomllib
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any, TypeVar, get_type_hints
+
+import tomli_w
 
 T = TypeVar("T")
 
@@ -58,9 +61,14 @@ def allowed_text(f: dataclasses.Field) -> str:
         return "true or false"
     lo, hi = m.get("lo"), m.get("hi")
     left = "(" if m.get("lo_open") else "["
-    lo_s = "-inf" if lo is None else f"{lo:g}"
-    hi_s = "inf" if hi is None else f"{hi:g}"
+    lo_s = "-inf" if lo is None else _number(lo)
+    hi_s = "inf" if hi is None else _number(hi)
     return f"{left}{lo_s}, {hi_s}]"
+
+
+def _number(v: float) -> str:
+    """A bound as the user types it: an integer in full (2**63 - 1, not 9.22337e+18)."""
+    return str(v) if isinstance(v, int) else f"{v:g}"
 
 
 def _check_value(name: str, f: dataclasses.Field, value: Any) -> None:
@@ -92,7 +100,9 @@ def _coerce(name: str, typ: Any, value: Any) -> Any:
         if typ is float:
             if isinstance(value, bool):
                 raise ValueError
-            return float(value)
+            # + 0.0 makes a negative zero zero: -0.0 passes a range [0, ...] check and then
+            # fails where its sign matters (numpy's uniform(0, -0.0) refuses high < low)
+            return float(value) + 0.0
         if typ is str:
             if not isinstance(value, str):
                 raise ValueError
@@ -196,12 +206,29 @@ def flatten(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def read_toml(path: str | Path) -> dict[str, Any]:
+def check_regular_file(path: str | Path, what: str) -> Path:
+    """``path`` as a regular file to read, or one line saying what it is instead: missing, a
+    folder, or a FIFO, device or socket (which would block or never end)."""
     p = Path(path)
-    if not p.is_file():
-        raise UserInputError(f"config file {str(p)!r} does not exist")
     try:
-        return tomllib.loads(p.read_text(encoding="utf-8"))
+        mode = p.stat().st_mode
+    except FileNotFoundError:
+        raise UserInputError(f"{what} {str(p)!r} does not exist") from None
+    except OSError as exc:
+        raise UserInputError(f"{what} {str(p)!r} cannot be read: {exc.strerror}") from None
+    if stat.S_ISDIR(mode):
+        raise UserInputError(f"{what} {str(p)!r} is a folder, not a file")
+    if not stat.S_ISREG(mode):
+        raise UserInputError(f"{what} {str(p)!r} is not a regular file (a FIFO, device or"
+                             " socket): give a file")
+    return p
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    p = check_regular_file(path, "config file")
+    try:
+        # utf-8-sig: a byte-order mark (Windows editors write one) is not TOML's first line
+        return tomllib.loads(p.read_text(encoding="utf-8-sig"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise UserInputError(f"config file {str(p)!r} is not valid TOML: {exc}") from None
 
@@ -238,27 +265,20 @@ def load_with_sections(
     return from_mapping(cls, data), parts
 
 
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, float):
-        return repr(v)
+def dumps_toml(data: Mapping[str, Any]) -> str:
+    """Write a nested mapping of scalars as TOML with a real TOML writer (``tomli-w``): every
+    string escaped (newlines and other control characters included) and every key quoted as
+    needed, so that what is written reads back, by :func:`read_toml`, as it was."""
+    return tomli_w.dumps(_tomlable(data))
+
+
+def _tomlable(v: Any) -> Any:
+    """Tuples as lists and mappings as dicts (what ``tomli-w`` takes)."""
+    if isinstance(v, Mapping):
+        return {str(k): _tomlable(x) for k, x in v.items()}
     if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    return str(v)
-
-
-def dumps_toml(data: Mapping[str, Any], table: str = "") -> str:
-    """Write a nested mapping of scalars as TOML (tables after the scalars, as TOML requires)."""
-    lines = [f"{k} = {_toml_value(v)}" for k, v in data.items() if not isinstance(v, Mapping)]
-    text = "\n".join(lines) + ("\n" if lines else "")
-    for k, v in data.items():
-        if isinstance(v, Mapping):
-            name = f"{table}.{k}" if table else k
-            text += f"\n[{name}]\n" + dumps_toml(v, name)
-    return text
+        return [_tomlable(x) for x in v]
+    return v
 
 
 def describe(cls: type, prefix: str = "") -> list[tuple[str, Any, str]]:
