@@ -62,7 +62,8 @@ def report_out(args: argparse.Namespace) -> Path:
 
 def add_report_parser(sub) -> None:
     """The ``report`` subcommand and its options."""
-    p = sub.add_parser("report", help="run the experiments and write Markdown reports")
+    p = sub.add_parser("report", help="run the experiments and write Markdown reports",
+                       description=__doc__.split("\n\n")[0].replace("\n", " "))
     p.add_argument("experiments", nargs="*", metavar="EXPERIMENT.toml",
                    help="experiment files (default: every experiments/*.toml)")
     p.add_argument("--budget", choices=tuple(PRESETS), default="small",
@@ -109,11 +110,17 @@ def check_report_args(args: argparse.Namespace) -> None:
 
 def resolve_budget(args: argparse.Namespace, exp: Experiment) -> tuple[Budget, tuple[int, ...]]:
     """The budget and seeds this report runs an experiment with: the preset, then the explicit
-    overrides; at most the file's seeds."""
+    overrides; the preset's seeds at most the file's, an explicit ``--seeds N`` beyond the
+    file's refused."""
     train, evaluate, seeds = PRESETS[args.budget]
     train = args.train_episodes if args.train_episodes is not None else train
     evaluate = args.eval_episodes if args.eval_episodes is not None else evaluate
-    n_seeds = args.seeds if args.seeds is not None else seeds or len(exp.seeds)
+    if args.seeds is None:
+        # The preset's seed count is a ceiling, not a demand: a file that lists fewer seeds
+        # (experiments/consistency.toml lists one) runs all of its own.
+        n_seeds = min(seeds or len(exp.seeds), len(exp.seeds))
+    else:
+        n_seeds = args.seeds
     if n_seeds > len(exp.seeds):
         raise UserInputError(f"--seeds = {n_seeds} is out of range for {exp.name}: its file"
                              f" lists {len(exp.seeds)} seeds, allowed [1, {len(exp.seeds)}]")

@@ -57,3 +57,16 @@ def test_docs_only_with_the_flag(checkout, capsys, args, fragment):
     assert fragment in err and err.count("\n") == 1, err
     assert sorted(str(p) for p in checkout.rglob("*")) == before
     assert (checkout / "docs" / "reports" / "README.md").read_text() == "committed index\n"
+
+
+def test_default_budget_runs_a_one_seed_file(checkout, capsys):
+    """The default budget (small: two seeds) on a file that lists one seed runs that seed
+    instead of refusing an option the user never gave (issue 24, item 1)."""
+    assert main(["report", "--runs", "runs", "--no-run", "--out", "pages"]) == 0
+    assert "0 of 1 cells finished" in (checkout / "pages" / "mini.md").read_text()
+    assert main(["report", "--runs", "runs", "--out", "pages"]) == 0
+    page = (checkout / "pages" / "mini.md").read_text()
+    assert "seeds 0;" in page and "1 of 1 cells finished" in page
+    # an explicit --seeds beyond the file's is still refused, naming the range
+    assert main(["report", "--runs", "runs", "--out", "pages", "--seeds", "2"]) == 2
+    assert "allowed [1, 1]" in capsys.readouterr().err
