@@ -66,31 +66,34 @@ def _int_list(name: str, text: str, lo: int, hi: int) -> tuple[int, ...]:
     return tuple(sorted(values))
 
 
+# Where a user reads what these settings do and what they gave (the committed page).
+CERTIFY_SOURCE = "ours (docs/reports/certify.md)"
+
 @dataclass(frozen=True)
 class CertifyConfig(Validated):
     """The ``[certify]`` table of ``mfaoi-compare certify``."""
 
     sizes: str = setting("5,10,30,100,300", "Swarm sizes I, comma-separated, each in [1,"
-                         " 100000].", source="issue 15")
+                         " 100000].", source=CERTIFY_SOURCE)
     layouts: str = setting("uniform,normal", "Sensor layouts, comma-separated (of the"
-                           " scenario's layouts; 'file' is not allowed).", source="issue 15")
+                           " scenario's layouts; 'file' is not allowed).", source=CERTIFY_SOURCE)
     deviations: str = setting("hover,myopic,mfg-max,mfg-aware,greedy", "Hand-designed"
                               " deviations of UAV 0, comma-separated (compare/certify.py"
-                              " DEVIATIONS).", source="ours (issue 15)")
+                              " DEVIATIONS).", source=CERTIFY_SOURCE)
     train_episodes: int = setting(400, "Training episodes of the learned best response per"
                                   " seed and cell; 0 = the hand-designed deviations only.",
-                                  lo=0, hi=10**7, source="ours (issue 15)")
+                                  lo=0, hi=10**7, source=CERTIFY_SOURCE)
     learn_max_uavs: int = setting(100000, "Train the learned best response only for swarm sizes"
                                   " up to this (above it, the hand-designed deviations only:"
                                   " training cost grows with I).", lo=0, hi=100000,
-                                  source="ours (issue 15)")
+                                  source=CERTIFY_SOURCE)
     seeds: int = setting(1, "Training seeds of the learned best response per cell (seed, seed"
-                         " + 1, ...).", lo=1, hi=100, source="ours (issue 15)")
+                         " + 1, ...).", lo=1, hi=100, source=CERTIFY_SOURCE)
     eval_episodes: int = setting(100, "Common-random-number evaluation episodes per"
-                                 " deviation.", lo=2, hi=10**6, source="ours (issue 15)")
+                                 " deviation.", lo=2, hi=10**6, source=CERTIFY_SOURCE)
     select_episodes: int = setting(50, "Episodes (of another seed) on which the best"
                                    " hand-designed deviation is chosen.", lo=2, hi=10**6,
-                                   source="ours (issue 15)")
+                                   source=CERTIFY_SOURCE)
 
     def check(self) -> None:
         """Every list parses and names only what exists (one-line errors)."""

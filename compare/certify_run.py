@@ -41,6 +41,7 @@ from compare.certify import (
     solve_equilibrium,
     summarise,
 )
+from mfg.runs.commandline import keys_epilog
 from mfg.runs.config import UserInputError, from_mapping, parse_overrides, to_mapping
 from mfg.runs.results import (
     check_out_dir,
@@ -59,8 +60,16 @@ OWN_SECTIONS = ("certify", "ppo")
 
 def add_certify_parser(sub) -> None:
     """The certify subcommand's options on mfaoi-compare's subparsers."""
-    p = sub.add_parser("certify", help="epsilon-Nash certificates of the MFG policy for"
-                                       " finite swarms (one UAV deviates)")
+    p = sub.add_parser(
+        "certify", help="epsilon-Nash certificates of the MFG policy for finite swarms (one UAV"
+        " deviates)",
+        description="For each swarm size I and layout, I - 1 UAVs fly the MFG policy of the"
+        " solution and one deviates (hand-designed deviations and a learned best response):"
+        " its gain in average AoI with a 95% CI, and the slope of the gain against I"
+        " (certify.md|csv|png, certify_summary.json). Resumable: finished cells are kept.",
+        epilog=keys_epilog(("Certify", CertifyConfig, "certify"))
+        + "\n\nThe best-response learner takes the ppo.KEY settings train-rl --help lists.",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--solution", required=True, metavar="DIR",
                    help="a solve-mfg results folder: the base scenario and its solver")
     p.add_argument("--config", metavar="FILE", help="TOML with [certify] and [ppo] tables (and"

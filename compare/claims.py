@@ -361,7 +361,10 @@ def samples_from_cells(results: Mapping[str, tuple[object, list[Any]]]) -> list[
 def add_claims_parser(sub) -> None:
     """Add ``mfaoi-compare claims`` to the subcommands."""
     p = sub.add_parser("claims", help="every claim of the paper tested over the runs of one or"
-                       " more seeds folders, with a verdict and a CI each")
+                       " more seeds folders, with a verdict and a CI each",
+                       description="Test every claim of the paper over the runs of one or more"
+                       " mfaoi-compare seeds folders, each at the scenario the paper makes it:"
+                       " the reduction with a stratified-bootstrap CI and a verdict.")
     p.add_argument("folders", nargs="+", metavar="DIR",
                    help="folders written by mfaoi-compare seeds (read only)")
     p.add_argument("--docs", metavar="DIR", help="also write DIR/claims.md and DIR/claims.csv")

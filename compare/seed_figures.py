@@ -366,7 +366,11 @@ def training_page(found: Sequence[Sample]) -> Page | str:
 def add_figures_parser(sub) -> None:
     """Add ``mfaoi-compare figures`` to the subcommands."""
     p = sub.add_parser("figures", help="the paper's Fig. 3a, 3b and 4 over training seeds from"
-                       " seeds folders at several scenarios (IQM and bootstrap CIs)")
+                       " seeds folders at several scenarios (IQM and bootstrap CIs)",
+                       description="Draw the paper's Fig. 3a (AoI against I), 3b (against J)"
+                       " and 4 (training curves) over training seeds from mfaoi-compare seeds"
+                       " folders that differ only in the swept setting: the IQM per method with"
+                       " its stratified-bootstrap 95% CI and median/IQR/min-max bands.")
     p.add_argument("folders", nargs="+", metavar="DIR",
                    help="folders written by mfaoi-compare seeds, one scenario each (read only)")
     p.add_argument("--docs", metavar="DIR", help="also write DIR/seeds_fig3a_uavs.md|png|csv,"

@@ -799,7 +799,13 @@ def run_plan(plan: Plan, out: Path, log: Callable[[str], None] = print,
 def add_seeds_parser(sub) -> None:
     """Add ``mfaoi-compare seeds`` to the subcommands."""
     p = sub.add_parser("seeds", help="every method over training seeds on common episodes:"
-                       " IQM, bootstrap CIs, probability of improvement, marl-eval JSON")
+                       " IQM, bootstrap CIs, probability of improvement, marl-eval JSON",
+                       description="Train every method of a plan over its training seeds, each"
+                       " run evaluated on the same common-random-number episodes, and write a"
+                       " report into --out: per-seed means, interquartile means with"
+                       " stratified-bootstrap 95% CIs, probability of improvement, paired CIs,"
+                       " the paper's claims with verdicts, training curves with bands, and the"
+                       " raw results as marl-eval JSON. Rerunning the same command resumes.")
     p.add_argument("plan", metavar="PLAN.toml", help="a plan file (experiments/seeds/*.toml)")
     p.add_argument("--out", required=True, metavar="DIR",
                    help="results folder; rerunning the same command resumes it")

@@ -46,8 +46,7 @@ tolerance still writes its results, says so on stderr and records converged = fa
 
 def build_parser() -> Parser:
     p = Parser(prog=PROG, description=DESCRIPTION,
-               epilog=keys_epilog(("Scenario", Scenario), ("Solver (prefix solver.)",
-                                                            SolverConfig)),
+               epilog=keys_epilog(("Scenario", Scenario), ("Solver", SolverConfig, "solver")),
                formatter_class=argparse.RawDescriptionHelpFormatter)
     add_config_options(p)
     p.add_argument("--mode", choices=MODES, default="nash",

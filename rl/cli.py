@@ -40,8 +40,8 @@ def build_parser() -> Parser:
     p = Parser(
         prog="train-rl",
         description="Train or evaluate a swarm controller on the UAV-AoI simulator.",
-        epilog=keys_epilog(("Scenario", Scenario), ("Heuristics", HeuristicConfig),
-                           ("PPO learners (ppo.KEY)", PPOConfig), ("MADQN (madqn.KEY)", DQNConfig)),
+        epilog=keys_epilog(("Scenario", Scenario), ("Heuristics", HeuristicConfig, "heuristics"),
+                           ("PPO learners", PPOConfig, "ppo"), ("MADQN", DQNConfig, "madqn")),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--algo", required=True, choices=ALGOS,

@@ -29,10 +29,10 @@ class HeuristicConfig(Validated):
                                        lo=1, hi=1000, source="ours")
     announce_rounds: int = setting(4, "Announce: revise rounds within a slot after the first"
                                    " claims (0: every UAV polls its own best sensor).",
-                                   lo=0, hi=64, source="ours (issue 10)")
+                                   lo=0, hi=64, source="ours (docs/rl.md)")
     announce_speed_frac: float = setting(0.0, "Announce: speed toward the claimed sensor as a"
                                          " fraction of v_max (0: hover).", lo=0.0, hi=1.0,
-                                         source="ours (issue 10)")
+                                         source="ours (docs/rl.md)")
 
 
 def _fly_toward(core: SwarmCore, target: np.ndarray, max_speed: float

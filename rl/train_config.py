@@ -30,6 +30,9 @@ HEADINGS = ("relative", "absolute")
 SPEEDS = ("free", "myopic")
 
 
+# Where a user reads about the guide settings (they came with issue 15).
+GUIDE_SOURCE = 'ours (docs/rl.md, "Guided by the equilibrium")'
+
 @dataclass(frozen=True)
 class PPOConfig(Validated):
     """MF-HPPO and its PPO baselines (paper §V, Table II)."""
@@ -38,11 +41,11 @@ class PPOConfig(Validated):
                         " permutation-equivariant encoder and a sensor-scoring head"
                         " (rl/sensor_net.py); 'flat' = the paper's literal flat observation"
                         " with MLP heads over J outputs (rl/actor_critic.py).",
-                        choices=ARCHITECTURES, source="ours (issue 10), docs/rl.md")
+                        choices=ARCHITECTURES, source="ours (docs/rl.md)")
     encoder: int = setting(16, "Width of the per-sensor encoder (arch = sensor).", lo=1,
                            hi=4096, source="ours, measured")
     reward: str = setting("difference", REWARD_DOC,
-                          choices=REWARDS, source="ours (issue 10), docs/rl.md")
+                          choices=REWARDS, source="ours (docs/rl.md)")
     value_norm: bool = setting(True, "Normalise the critic's targets by running mean and std"
                                " (MAPPO's value normalisation).", source="MAPPO")
     target_kl: float = setting(0.01, "Stop the epoch loop once a minibatch's approximate KL"
@@ -50,25 +53,25 @@ class PPOConfig(Validated):
                                source="Stable-Baselines3 / CleanRL")
     heading: str = setting("relative", "Heading output: 'relative' = angle from the bearing to"
                            " the chosen sensor (0 flies toward it), 'absolute' = the angle"
-                           " itself.", choices=HEADINGS, source="ours (issue 10)")
+                           " itself.", choices=HEADINGS, source="ours (docs/rl.md)")
     speed_bias: float = setting(-3.0, "Initial bias of the raw speed output (speed = v_max"
                                 " sigmoid(u)): -3 starts near hovering (0.05 v_max).",
-                                lo=-20.0, hi=20.0, source="ours, measured (issue 10)")
+                                lo=-20.0, hi=20.0, source="ours, measured (docs/rl.md)")
     speed: str = setting("free", "Speed output: 'free' = v_max sigmoid(u_s); 'myopic' = 2"
                          " sigmoid(u_s) times greedy's myopic best speed toward the chosen"
                          " sensor (a learned residual around that flight rule; pair it with"
                          " speed_bias = 0, where the multiple is 1).", choices=SPEEDS,
-                         source="ours (issue 10), docs/rl.md")
+                         source="ours (docs/rl.md)")
     shaping: float = setting(0.0, "Weight k of potential-based reward shaping k (gamma"
                              " Phi(s') - Phi(s)), Phi_i = the age within UAV i's reach"
                              " (sum_j (A_j - S_j) p_ij / scale; Phi = 0 after the last slot);"
                              " rewards moving toward old sensors without changing which"
                              " policies are optimal (Ng et al. 1999). 0 = off.", lo=0.0,
-                             hi=1000.0, source="ours (issue 10), docs/rl.md")
+                             hi=1000.0, source="ours (docs/rl.md)")
     announce_rounds: int = setting(0, "Announce-and-revise rounds inside a slot: each UAV"
                                    " broadcasts its chosen sensor (the paper's beacon) and"
                                    " chooses again seeing the others' announcements (arch ="
-                                   " sensor).", lo=0, hi=16, source="ours (issue 10)")
+                                   " sensor).", lo=0, hi=16, source="ours (docs/rl.md)")
     use_lstm: bool = setting(True, "LSTM state layer before the heads (paper §V-D).",
                              source="paper §V-D")
     mean_field: bool = setting(True, "Mean field of the other UAVs' last actions in the actors'"
@@ -126,26 +129,26 @@ class PPOConfig(Validated):
                          " '+'-joined list of 'warm' (behaviour-clone the MFG controller"
                          " before PPO), 'kl' (KL + L2 toward the MFG policy in the loss,"
                          " annealed), 'value' (the HJB value u(x, t) as a shaping potential);"
-                         " needs guide_solution.", source="ours (issue 15), docs/rl.md")
+                         " needs guide_solution.", source=GUIDE_SOURCE)
     guide_solution: str = setting("", "The solve-mfg results folder (or its solution.npz) that"
                                   " guides the learner; it must be solved for this scenario"
                                   " (all settings but the seed, and the same sensors).",
-                                  source="ours (issue 15)")
+                                  source=GUIDE_SOURCE)
     guide_coef: float = setting(1.0, "Weight of the 'kl' regulariser at the start (KL over the"
                                 " sensors + L2 of the continuous head).", lo=0.0, hi=1000.0,
-                                source="ours (issue 15)")
+                                source=GUIDE_SOURCE)
     guide_anneal: int = setting(400, "Training episodes over which the 'kl' weight falls"
                                 " linearly to 0; 0 = constant.", lo=0, hi=10**8,
-                                source="ours (issue 15)")
+                                source=GUIDE_SOURCE)
     guide_value_weight: float = setting(1.0, "Weight k of the 'value' shaping k (gamma Phi(s')"
                                         " - Phi(s)), Phi_i = -u(x_i, t) J / scale.", lo=0.0,
-                                        lo_open=True, hi=1000.0, source="ours (issue 15)")
+                                        lo_open=True, hi=1000.0, source=GUIDE_SOURCE)
     guide_bc_episodes: int = setting(16, "'warm': episodes of the MFG controller to clone.",
-                                     lo=1, hi=100000, source="ours (issue 15)")
+                                     lo=1, hi=100000, source=GUIDE_SOURCE)
     guide_bc_steps: int = setting(200, "'warm': gradient steps of behaviour cloning (each on"
                                   " num_envs / num_minibatches of those episodes).", lo=1,
                                   hi=10**6,
-                                  source="ours (issue 15)")
+                                  source=GUIDE_SOURCE)
 
     def sequence_length(self, episode_slots: int) -> int:
         """Slots per training sequence: ``seq_len``, or the whole episode when it is 0."""
@@ -263,9 +266,9 @@ class DQNConfig(Validated):
                         " network for every UAV (rl/madqn.py SensorQNet); 'flat' = the paper's"
                         " literal per-agent Q-networks over own position, all ages and t/T"
                         " with J unrelated outputs.", choices=ARCHITECTURES,
-                        source="ours (issue 10)")
+                        source="ours (docs/rl.md)")
     reward: str = setting("difference", REWARD_DOC,
-                          choices=REWARDS, source="ours (issue 10)")
+                          choices=REWARDS, source="ours (docs/rl.md)")
     double: bool = setting(True, "Double DQN: the online network picks the next sensor, the"
                            " target network values it.", source="van Hasselt et al. 2016")
     encoder: int = setting(16, "Width of the per-sensor encoder and scoring head (arch ="
@@ -276,7 +279,7 @@ class DQNConfig(Validated):
     layers: int = setting(2, "Hidden layers of the Q-network.", lo=1, hi=16,
                           source="paper Table II")
     lr: float = setting(1e-3, "Adam learning rate.", lo=0.0, lo_open=True, hi=1.0,
-                        source="ours, measured (issue 10: 8.22 s against 3e-4's 8.55 s at"
+                        source="ours, measured (docs/rl.md: 8.22 s against 3e-4's 8.55 s at"
                         " I = 20, J = 100, 800 episodes, with target_update 50 against 100;"
                         " 9-feature observation)")
     gamma: float = setting(0.9, "Discount factor.", lo=0.0, hi=1.0, source="ours")

@@ -20,16 +20,62 @@ from mfg.runs.config import UserInputError, describe
 class Parser(argparse.ArgumentParser):
     """argparse with a one-line error (no usage dump) and exit code 2."""
 
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        add_version(self)  # every command and subcommand says which release it is
+
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def keys_epilog(*classes: tuple[str, type]) -> str:
-    """The ``--help`` list of every config key, its default and its documentation."""
+class _Deprecated(argparse.Action):
+    """An old option name kept for one release: it sets the new option's value and says, once,
+    on stderr, which name replaces it."""
+
+    def __init__(self, option_strings, dest, new: str = "", **kwargs) -> None:
+        self.new = new
+        super().__init__(option_strings, dest, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        print(f"{parser.prog}: warning: {option_string} is deprecated and goes in the next"
+              f" release: use {self.new}", file=sys.stderr)
+        setattr(namespace, self.dest, values)
+
+
+def add_renamed_option(parser: argparse.ArgumentParser, new: str, old: str,
+                       **kwargs) -> None:
+    """``new`` with ``kwargs`` (as ``add_argument``), and ``old`` as its deprecated alias:
+    the old name still works for one release, with a warning naming the new one."""
+    action = parser.add_argument(new, **kwargs)
+    parser.add_argument(old, dest=action.dest, action=_Deprecated, new=new,
+                        type=kwargs.get("type"), metavar=kwargs.get("metavar"),
+                        default=argparse.SUPPRESS, help=f"deprecated name of {new}")
+
+
+def add_version(parser: argparse.ArgumentParser) -> None:
+    """``--version``: the package's version (and the command's name)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        v = version("mfaoi")
+    except PackageNotFoundError:  # run from a checkout that was never installed
+        v = "unknown (not installed)"
+    parser.add_argument("--version", action="version", version=f"%(prog)s (mfaoi {v})")
+
+
+def keys_epilog(*classes: tuple[str, type] | tuple[str, type, str]) -> str:
+    """The ``--help`` list of every config key, its default and its documentation; a class
+    given with a table name (``("Heuristics", HeuristicConfig, "heuristics")``) lists its
+    keys as ``--set`` takes them, ``heuristics.KEY``."""
     lines = []
-    for title, cls in classes:
-        lines.append(f"{title} keys (--set key=value, or in the --config TOML file):")
-        for key, default, text in describe(cls):
+    for title, cls, *table in classes:
+        if table:
+            lines.append(f"{title} keys (--set {table[0]}.KEY=VALUE, or in the [{table[0]}]"
+                         " table of the --config TOML file):")
+        else:
+            lines.append(f"{title} keys (--set KEY=VALUE, or at the top level of the --config"
+                         " TOML file):")
+        for key, default, text in describe(cls, f"{table[0]}." if table else ""):
             lines.append(f"  {key} = {default!r}\n      {text}")
     return "\n".join(lines)
 

@@ -235,7 +235,25 @@ def load_with_sections(
             raise UserInputError(f"{name} must be a table of settings, got {table!r}")
         table = merge((defaults or {}).get(name, {}), table)
         parts[name] = from_mapping(section_cls, table, prefix=name + ".")
+    check_top_level_keys(cls, sections, data)
     return from_mapping(cls, data), parts
+
+
+def check_top_level_keys(cls: type, sections: Mapping[str, type], data: Mapping[str, Any]
+                         ) -> None:
+    """An unknown top-level key: the message lists the top-level keys, the tables (whose keys
+    need their prefix, ``heuristics.KEY``), and the prefixed key where a table has it."""
+    fields = _fields(cls)
+    unknown = sorted(k for k in data if k not in fields)
+    if not unknown or not sections:
+        return
+    key = unknown[0]
+    owners = [name for name, section_cls in sections.items() if key in _fields(section_cls)]
+    hint = (f" (did you mean {' or '.join(f'{o}.{key}' for o in owners)}?)" if owners else "")
+    tables = ", ".join(f"{name}.KEY" for name in sections)
+    raise UserInputError(f"unknown config key {key!r}{hint}: known keys are"
+                         f" {', '.join(sorted(fields))}; a table's keys take its prefix:"
+                         f" {tables}")
 
 
 def _toml_value(v: Any) -> str:
