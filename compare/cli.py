@@ -43,7 +43,7 @@ from compare.consistency import pde_average_aoi
 from compare.density import empirical_density
 from compare.metrics import distances_over_time, sampling_floor
 from compare.plots import plot_density_distances, plot_heatmaps
-from mfg.runs.commandline import Parser, run_command
+from mfg.runs.commandline import Parser, add_renamed_option, run_command
 from mfg.runs.config import UserInputError, flatten, load_with_sections, to_mapping
 from mfg.runs.results import check_out_dir, results_dir, write_json, write_text
 from mfg.solver_config import SolverConfig
@@ -76,19 +76,34 @@ def build_parser() -> Parser:
     p = Parser(prog=PROG, description=__doc__.split("\n\n")[0],
                formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True, parser_class=Parser)
-    ev = sub.add_parser("evaluate-mfg", help="the MFG policy as a controller in the simulator")
+    ev = sub.add_parser(
+        "evaluate-mfg", help="the MFG policy as a controller in the simulator",
+        description="Fly the solved equilibrium feedback v* of a solve-mfg folder in the"
+        " simulator, each UAV polling by the chosen rule, over seeded episodes with common"
+        " random numbers (the heuristics' and learners' episodes), and write the same"
+        " evaluation folder as train-rl: episodes.csv, summary.json (mean ± 95% CI, and the"
+        " PDE's own prediction beside it), aoi_over_time.png.")
     _common(ev)
     ev.add_argument("--eval-episodes", type=int, default=100, help="seeded episodes (100)")
     ev.add_argument("--polling", choices=POLLING_RULES, default="sample",
                     help="polling rule: sample pi_j from the realised ages (default), its"
                          " max-weight limit, or expected (pi_j from the solution's expected"
                          " ages, the PDE's own rule)")
-    de = sub.add_parser("density", help="a policy's UAV density against the PDE's m(x, t)")
+    de = sub.add_parser(
+        "density", help="a policy's UAV density against the PDE's m(x, t)",
+        description="Run a policy (mfg, a heuristic, or a train-rl folder's trained learner)"
+        " in the solution's scenario, bin its UAV positions on the PDE's grid slot by slot and"
+        " compare them with the solved density m(x, t): L1 and Wasserstein-1 over time beside"
+        " the distance that sampling alone leaves, heat maps side by side, and a one-line"
+        " verdict (density_distance.csv|png, density_heatmaps.png, density.npz,"
+        " summary.json).")
     _common(de)
-    de.add_argument("--policy", default="mfg", choices=("mfg", *HEURISTICS),
-                    help="controller run in the simulator (default mfg)")
-    de.add_argument("--episodes", type=int, default=200,
-                    help="seeded episodes whose UAVs make the empirical density (200)")
+    de.add_argument("--policy", default="mfg", metavar="NAME|RUN_DIR",
+                    help="controller run in the simulator: mfg (default), a heuristic ("
+                         + ", ".join(HEURISTICS) + "), or a train-rl results folder of a"
+                         " trained learner (its policy.pt)")
+    add_renamed_option(de, "--eval-episodes", "--episodes", type=int, default=200,
+                       help="seeded episodes whose UAVs make the empirical density (200)")
     from compare.report import add_report_parser
     from compare.seeds import add_seeds_parser
 
@@ -183,30 +198,56 @@ def verdict(l1: np.ndarray, w1: np.ndarray, floor_l1: np.ndarray, floor_w1: np.n
             " floor")
 
 
+def density_policy(args: argparse.Namespace, sol, scenario: Scenario, parts: dict):
+    """The controller ``--policy`` names: the MFG feedback, a heuristic, or the learner
+    trained in a ``train-rl`` folder. A learner trained on another scenario is refused,
+    naming the first setting that differs: its density would not be the one the PDE
+    predicts for this solution's scenario."""
+    if args.policy == "mfg":
+        return MFGPolicy(sol)
+    if args.policy in HEURISTICS:
+        return make_heuristic(args.policy, parts["heuristics"])
+    folder = Path(args.policy)
+    if not folder.is_dir():
+        raise UserInputError(f"--policy {args.policy!r} is neither mfg, a heuristic ("
+                             f"{', '.join(HEURISTICS)}) nor a train-rl results folder")
+    from rl.learned import load_policy
+
+    policy, trained = load_policy(folder)
+    ours, theirs = flatten(to_mapping(scenario)), flatten(to_mapping(trained))
+    for key, value in ours.items():
+        if key != "seed" and theirs.get(key) != value:
+            raise UserInputError(f"--policy {args.policy!r} was trained with {key} ="
+                                 f" {theirs.get(key)!r}, the solution's scenario has {key} ="
+                                 f" {value!r}: train on the solution's scenario")
+    return policy
+
+
 def cmd_density(args: argparse.Namespace) -> int:
     """``density``: a policy's empirical UAV density against the PDE's m(x, t) over time (L1 and
     W1 beside their sampling floors), heat maps and a verdict, into a results folder."""
-    _positive("--episodes", args.episodes)
+    _positive("--eval-episodes", args.eval_episodes)
     check_out_dir(args.out, args.overwrite)
-    sol, scenario, parts = load_solution_scenario(args, uses_heuristics=args.policy != "mfg")
-    check_evaluation_memory(scenario, args.episodes, f"{PROG} density")
-    policy = MFGPolicy(sol) if args.policy == "mfg" else make_heuristic(
-        args.policy, parts["heuristics"])
+    sol, scenario, parts = load_solution_scenario(args,
+                                                  uses_heuristics=args.policy in HEURISTICS)
+    check_evaluation_memory(scenario, args.eval_episodes, f"{PROG} density")
+    policy = density_policy(args, sol, scenario, parts)
+    label = policy.name if args.policy not in ("mfg", *HEURISTICS) else args.policy
     check_matches(sol, SwarmCore(scenario, 1))  # for every policy, not only the MFG's
     n = len(sol.x)
     per_slot = (len(sol.t) - 1) // scenario.episode_slots
     from tqdm import tqdm
 
-    with tqdm(total=args.episodes, desc=f"density {args.policy}", unit="ep", file=sys.stderr,
+    with tqdm(total=args.eval_episodes, desc=f"density {label}", unit="ep", file=sys.stderr,
               disable=args.no_progress or None) as bar:
-        sim, res = empirical_density(policy, scenario, n, args.episodes, scenario.seed,
+        sim, res = empirical_density(policy, scenario, n, args.eval_episodes, scenario.seed,
                                      progress=bar.update)
     pde = sol.m[::per_slot]
     l1, w1 = distances_over_time(sim, pde, scenario.area)
-    samples = args.episodes * scenario.num_uavs
+    samples = args.eval_episodes * scenario.num_uavs
     floor_l1, floor_w1 = sampling_floor(pde, samples, scenario.area,
                                         np.random.default_rng(scenario.seed))
-    line = verdict(l1, w1, floor_l1, floor_w1, scenario.area, args.policy)
+    line = verdict(l1, w1, floor_l1, floor_w1, scenario.area, label)
     config = {**to_mapping(scenario), **{k: to_mapping(v) for k, v in parts.items()}}
     with results_dir(args.out, overwrite=args.overwrite, config=config,
                      seed=scenario.seed) as stage:
@@ -216,12 +257,13 @@ def cmd_density(args: argparse.Namespace) -> int:
         write_text(stage / "density_distance.csv",
                    "t_s,l1,w1_m,l1_sampling_floor,w1_sampling_floor_m\n" + rows + "\n")
         np.savez_compressed(stage / "density.npz", t=t, sim=sim, pde=pde)
-        plot_density_distances(stage / "density_distance.png", t, l1, w1, args.policy,
+        plot_density_distances(stage / "density_distance.png", t, l1, w1, label,
                                floor_l1, floor_w1)
         plot_heatmaps(stage / "density_heatmaps.png", sim, pde, scenario, sol.sensors,
-                      args.policy)
+                      label)
         write_json(stage / "summary.json", {
-            "policy": args.policy, "episodes": args.episodes, "grid_n": n,
+            "policy": label, "policy_arg": args.policy, "episodes": args.eval_episodes,
+            "grid_n": n,
             "samples_per_slot": samples, "l1": l1, "w1_m": w1, "l1_mean": l1.mean(),
             "w1_mean_m": w1.mean(), "l1_sampling_floor_mean": floor_l1.mean(),
             "w1_sampling_floor_mean_m": floor_w1.mean(),

@@ -34,7 +34,7 @@ def test_evaluate_mfg_writes_an_evaluation_folder(solution, tmp_path):
 
 def test_density_comparison_reports_distances_and_a_verdict(solution, tmp_path, capsys):
     out = tmp_path / "dens"
-    assert compare_main(["density", "--solution", str(solution), "--episodes", "20",
+    assert compare_main(["density", "--solution", str(solution), "--eval-episodes", "20",
                          "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert len(summary["w1_m"]) == 7 and summary["w1_mean_m"] >= 0
@@ -44,6 +44,41 @@ def test_density_comparison_reports_distances_and_a_verdict(solution, tmp_path, 
         np.testing.assert_allclose(d["sim"].sum(axis=(1, 2)) * (1000 / 8) ** 2, 1.0)
     for png in ("density_heatmaps.png", "density_distance.png"):
         assert (out / png).read_bytes()[:4] == b"\x89PNG"
+
+
+TINY_LEARNER = ["--set", "ppo.hidden=16", "--set", "ppo.lstm_hidden=8", "--set", "ppo.num_envs=2",
+                "--set", "ppo.seq_len=3", "--set", "ppo.num_minibatches=2", "--set", "ppo.epochs=1",
+                "--episodes", "4", "--eval-episodes", "2", "--no-progress"]
+
+
+def test_density_of_a_trained_learner_folder(solution, tmp_path, capsys):
+    """--policy RUN_DIR: the learner a train-rl folder holds, against the PDE (issue 24)."""
+    from rl.cli import main as train_main
+
+    run = tmp_path / "learner"
+    assert train_main(["--algo", "mfhppo", *TINY[:6], *TINY_LEARNER, "--out", str(run)]) == 0
+    out = tmp_path / "dens"
+    assert compare_main(["density", "--solution", str(solution), "--policy", str(run),
+                         "--eval-episodes", "6", "--out", str(out), "--no-progress"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["policy"] == "mfhppo" and summary["policy_arg"] == str(run)
+    assert summary["verdict"].startswith("mfhppo ")
+    assert summary["verdict"] in capsys.readouterr().out
+    with np.load(out / "density.npz") as d:
+        np.testing.assert_allclose(d["sim"].sum(axis=(1, 2)) * (1000 / 8) ** 2, 1.0)
+    # a learner trained on another scenario is refused, naming the setting; nothing written
+    other = tmp_path / "other"
+    assert train_main(["--algo", "mfhppo", "--set", "num_uavs=3", *TINY[2:6], *TINY_LEARNER,
+                       "--out", str(other)]) == 0
+    capsys.readouterr()
+    assert compare_main(["density", "--solution", str(solution), "--policy", str(other),
+                         "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert "trained with num_uavs = 3" in err and "num_uavs = 4" in err and err.count("\n") == 1
+    assert compare_main(["density", "--solution", str(solution), "--policy", "nonsense",
+                         "--out", str(tmp_path / "x")]) == 2
+    assert "neither mfg, a heuristic" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
 
 
 @pytest.mark.parametrize("args, fragment", [
