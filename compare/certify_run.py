@@ -252,48 +252,93 @@ def write_outputs(folder: Path, cells, summary, cfg: CertifyConfig, learner: PPO
                                                   wall))
 
 
+def _best_gains(rows, key: str) -> tuple[np.ndarray, np.ndarray]:
+    """The best deviation's signed gains ``key`` and their CI half-widths, one per cell."""
+    vals = [(c["hand"][b[0]] if b[0] != "learned" else c["learned_mean"])
+            for c, b in zip(rows, (best_deviation(c) for c in rows), strict=True)]
+    return (np.array([v[key] for v in vals], dtype=float),
+            np.array([v[key + "_ci95"] for v in vals], dtype=float))
+
+
+def _symlog_ticks(ax, linthresh: float) -> None:
+    """0 and the decades beyond the linear band, on both sides as far as the data go (the
+    default locator also ticks decades inside the band, where their labels overlap)."""
+    from matplotlib.ticker import FixedLocator, LogFormatterSciNotation, NullLocator
+
+    lo, hi = ax.get_ylim()
+    first = int(np.ceil(np.log10(linthresh)))
+    ticks = [0.0]
+    for sign, end in ((1.0, hi), (-1.0, -lo)):
+        k = first
+        while end > 0 and 10.0 ** k <= end * 1.0001:
+            ticks.append(sign * 10.0 ** k)
+            k += 1
+    ax.yaxis.set_major_locator(FixedLocator(sorted(ticks)))
+    ax.yaxis.set_major_formatter(LogFormatterSciNotation(linthresh=linthresh))
+    ax.yaxis.set_minor_locator(NullLocator())
+
+
 def plot_gains(path: Path, cells, summary) -> None:
-    """The best deviation's (and the learned one's) gains against I, log-log, with the fits."""
-    import matplotlib
+    """``certify.png``: :func:`gains_figure`."""
+    from mfg.plots import save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    save_figure(gains_figure(cells, summary), path)
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+
+def gains_figure(cells, summary):
+    """The best deviation's (and the learned one's) signed gains against I with their 95%
+    CIs, and the log-log fits. The y axis is symmetric-log: logarithmic beyond the smallest
+    CI half-width, linear within it, so a deviation that loses sits below 0 and a CI through
+    0 crosses the zero line instead of running off a log axis."""
+    from mfg.plots import plain_log_ticks, subplots
+
+    fig, axes = subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
     markers = dict(zip(summary, "os^vD", strict=False))
-    for layout, s in summary.items():
-        rows = sorted((c for c in cells if c["layout"] == layout), key=lambda c: c["num_uavs"])
-        sizes = np.array(s["sizes"], dtype=float)
-        for ax, key in ((axes[0], "own_gain"), (axes[1], "swarm_gain")):
-            best = [best_deviation(c) for c in rows]
-            vals = [(c["hand"][b[0]] if b[0] != "learned" else c["learned_mean"])
-                    for c, b in zip(rows, best, strict=True)]
-            y = np.array([v[key] for v in vals])
-            err = np.array([v[key + "_ci95"] for v in vals])
-            ax.errorbar(sizes, np.abs(y), yerr=err, marker=markers[layout], ls="none",
-                        capsize=3, label=f"{layout}: best deviation (|gain|)")
+    colours = dict(zip(summary, ("C0", "C3", "C2", "C4", "C1"), strict=False))
+    sizes_all: set[int] = set()
+    for ax, key in ((axes[0], "own_gain"), (axes[1], "swarm_gain")):
+        noise = []
+        for layout, s in summary.items():
+            rows = sorted((c for c in cells if c["layout"] == layout),
+                          key=lambda c: c["num_uavs"])
+            sizes = np.array(s["sizes"], dtype=float)
+            sizes_all.update(s["sizes"])
+            y, err = _best_gains(rows, key)
+            noise.append(err)
+            style = dict(marker=markers[layout], color=colours[layout], capsize=3, ls="none")
+            ax.errorbar(sizes, y, yerr=err, label=f"{layout}: best deviation", **style)
             learned = [c["learned_mean"] for c in rows]
-            has = np.array([m is not None for m in learned])
+            has = np.array([m is not None for m in learned], dtype=bool)
             if has.any():
                 ly = np.array([m[key] for m in learned if m is not None])
-                ax.plot(sizes[has] * 1.06, np.abs(ly), marker=markers[layout], ls="none",
-                        mfc="none", label=f"{layout}: learned (|gain|)")
+                le = np.array([m[key + "_ci95"] for m in learned if m is not None])
+                noise.append(le)
+                # beside the best deviation's point (x 1.12), not under it
+                ax.errorbar(sizes[has] * 1.12, ly, yerr=le, mfc="white", alpha=0.8,
+                            label=f"{layout}: learned best response", **style)
             fit = s["fits"]["best_own" if key == "own_gain" else "best_swarm"]
             if fit is not None:
                 xs = np.geomspace(sizes.min(), sizes.max(), 20)
                 ax.plot(xs, np.exp(fit["intercept"]) * xs ** fit["slope"], lw=1,
-                        label=f"{layout} fit: slope {fit['slope']:+.2f} ± {fit['slope_ci95']:.2f}")
-    for ax, title in ((axes[0], "deviator's own cost: gain"), (axes[1], "swarm's AoI: gain")):
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_xlabel("swarm size I")
-        ax.set_ylabel("gain, s")
+                        color=colours[layout], label=f"{layout} fit: slope"
+                        f" {fit['slope']:+.2f} ± {fit['slope_ci95']:.2f}")
+        finite = np.concatenate(noise) if noise else np.array([])
+        finite = finite[np.isfinite(finite) & (finite > 0)]
+        linthresh = float(finite.min()) if finite.size else 1e-3
+        ax.set_yscale("symlog", linthresh=linthresh, linscale=0.7)
+        _symlog_ticks(ax, linthresh)
+        ax.axhline(0.0, color="k", lw=0.8, ls="--", label="no gain (0)")
+        ax.axhspan(-linthresh, linthresh, color="0.9", zorder=0,
+                   label=f"linear within ±{linthresh:.2g} s")
+    for ax, title in ((axes[0], "gain of the deviator's own cost"),
+                      (axes[1], "gain of the swarm's average AoI")):
+        plain_log_ticks(ax, sorted(sizes_all))
+        ax.set_xlabel("swarm size I (UAVs)")
+        ax.set_ylabel("gain [s] (> 0: the deviation pays; 95% CI)")
         ax.set_title(title)
-        ax.grid(alpha=0.3, which="both")
+        ax.grid(alpha=0.3, which="major")
         ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    return fig
 
 
 def changed_settings(learner: PPOConfig) -> str:
@@ -363,5 +408,8 @@ def report_page(cells, summary, cfg: CertifyConfig, learner: PPOConfig, scenario
               " best speed; `mfg-max`: v* with max-weight polling;"
               " `mfg-aware`: v* polling argmax A_j p_0j Π_k (1 − c π_kj p_kj), the max-weight"
               " rule discounted by the others' chance to deliver the sensor first.", "",
-              "![gains](certify.png)", ""]
+              "![gains](certify.png)", "",
+              "Signed gains with their 95% CIs (below 0: the deviation loses); the y axis is"
+              " logarithmic beyond the smallest CI half-width and linear within it (the grey"
+              " band), so a CI through 0 crosses the dashed zero line.", ""]
     return "\n".join(lines)

@@ -34,6 +34,61 @@ def save_figure(fig: Figure, path: str | Path) -> None:
     fig.savefig(path, dpi=DPI)
 
 
+def plain_log_ticks(ax: Any, values: Any, axis: str = "x") -> None:
+    """A log axis ticked at ``values`` themselves, written as plain numbers (5, 10, 30, not
+    5x10^0, 10^1, 3x10^1), without minor tick labels."""
+    from matplotlib.ticker import FixedLocator, NullFormatter, NullLocator, ScalarFormatter
+
+    target = ax.xaxis if axis == "x" else ax.yaxis
+    (ax.set_xscale if axis == "x" else ax.set_yscale)("log")
+    target.set_major_locator(FixedLocator(sorted({float(v) for v in values})))
+    target.set_major_formatter(ScalarFormatter())
+    target.set_minor_locator(NullLocator())
+    target.set_minor_formatter(NullFormatter())
+
+
+def integer_ticks(ax: Any, axis: str = "x") -> None:
+    """Ticks at whole numbers only (iterations, counts: no 1.5th iteration)."""
+    from matplotlib.ticker import MaxNLocator
+
+    (ax.xaxis if axis == "x" else ax.yaxis).set_major_locator(MaxNLocator(integer=True))
+
+
+def label_colorbar(fig: Figure, image: Any, ax: Any, label: str) -> None:
+    """A colour bar beside ``ax`` that says what its colours measure, with units."""
+    fig.colorbar(image, ax=ax, shrink=0.8).set_label(label)
+
+
+def label_map_axes(ax: Any) -> None:
+    """The axes of a map of the area: positions in metres."""
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+
+
+def coinciding(curves: dict[str, Any], rtol: float = 1e-9) -> list[tuple[str, str]]:
+    """The pairs of ``curves`` (label -> values) whose values are the same: drawn one over
+    the other, only the last would show, so the figure must say so."""
+    names = list(curves)
+    pairs = []
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            x, y = np.asarray(curves[a], dtype=float), np.asarray(curves[b], dtype=float)
+            if x.shape == y.shape and np.allclose(x, y, rtol=rtol, atol=0.0, equal_nan=True):
+                pairs.append((a, b))
+    return pairs
+
+
+def note_coinciding(ax: Any, curves: dict[str, Any]) -> list[tuple[str, str]]:
+    """Write on the axes which curves coincide (identical values, one hides the other);
+    returns the pairs."""
+    pairs = coinciding(curves)
+    if pairs:
+        text = "; ".join(f"{a} and {b} coincide (identical values)" for a, b in pairs)
+        ax.text(0.01, 0.01, text, transform=ax.transAxes, fontsize=7, va="bottom",
+                ha="left", bbox={"facecolor": "white", "alpha": 0.8, "lw": 0})
+    return pairs
+
+
 def density_scale(m: np.ndarray, ks: np.ndarray) -> float:
     """One colour-scale top for the density snapshots ``m[ks]`` (their largest value)."""
     return float(m[ks].max())

@@ -199,3 +199,25 @@ def test_interrupted_run_resumes_to_the_same_results(solution_dir, tmp_path, mon
     assert strip == [{k: v for k, v in c.items() if k not in ("wall_s", "solution")} for c in b]
     assert "slope" in capsys.readouterr().out
     assert Path(cut / "config.toml").read_text().count("[certify]") == 1
+
+
+def _gain(own: float, ci: float) -> dict[str, float]:
+    return {"own_gain": own, "own_gain_ci95": ci, "swarm_gain": own, "swarm_gain_ci95": ci,
+            "selection_own_gain": own}
+
+
+def test_certify_figure_keeps_the_sign_of_a_gain():
+    """A deviation that loses sits below 0 with its CI (issue 24: |gain| on log axes put a
+    loss of 1.25 s where a gain of that size would be); I is ticked at the sizes."""
+    from compare.certify_run import gains_figure
+
+    sizes, gains = [5, 10, 30], [0.5, -1.25, 0.001]
+    cells = [{"layout": "uniform", "num_uavs": i, "best_hand": "hover", "learned_mean": None,
+              "hand": {"hover": _gain(g, 0.01)}} for i, g in zip(sizes, gains, strict=True)]
+    summary = {"uniform": {"sizes": sizes, "fits": {"best_own": None, "best_swarm": None}}}
+    fig = gains_figure(cells, summary)
+    for ax in fig.axes[:2]:
+        assert ax.get_yscale() == "symlog" and ax.get_ylim()[0] < -1.25
+        (points, *_), = [c.lines for c in ax.containers]
+        assert list(points.get_ydata()) == gains  # signed, not |gain|
+        assert [t.get_text() for t in ax.get_xticklabels()] == ["5", "10", "30"]
