@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from compare.stats import Interval, iqm_interval, stratified_bootstrap, trimmed_iqm
+from mfg.runs.commandline import DOCS_DIR
 from mfg.runs.config import UserInputError
 from mfg.runs.results import write_text
 from mfg.system.scenario import Scenario
@@ -367,7 +368,8 @@ def add_claims_parser(sub) -> None:
                        " the reduction with a stratified-bootstrap CI and a verdict.")
     p.add_argument("folders", nargs="+", metavar="DIR",
                    help="folders written by mfaoi-compare seeds (read only)")
-    p.add_argument("--docs", metavar="DIR", help="also write DIR/claims.md and DIR/claims.csv")
+    p.add_argument("--docs", nargs="?", const=DOCS_DIR, metavar="DIR",
+                   help=f"also write DIR/claims.md and DIR/claims.csv (default DIR: {DOCS_DIR})")
 
 
 def source_line(table) -> str:

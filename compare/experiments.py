@@ -231,7 +231,7 @@ def cell_commands(cell: Cell, budget: Budget) -> list[list[str]]:
         return [[*module_command("rl.cli"), "--algo", cell.method, *common, *evaluate]]
     if kind is Kind.LEARNER:
         return [[*module_command("rl.cli"), "--algo", cell.method, *common,
-                 "--episodes", str(budget.train_episodes), *evaluate]]
+                 "--train-episodes", str(budget.train_episodes), *evaluate]]
     solution = f"{CELL_PLACEHOLDER}/solution"
     return [
         # --mode both: the cooperative optimum and the price of anarchy come with every solve.

@@ -29,6 +29,7 @@ from compare.figures import CellResult
 from compare.sweep import inspect_cell, open_sweep, plan, run_sweep
 from compare.sweep.folder import SweepDir
 from compare.sweep.runner import RunOptions, sweep_command
+from mfg.runs.commandline import DOCS_DIR, WORKERS, add_renamed_option
 from mfg.runs.config import UserInputError
 from mfg.runs.results import check_out_path, package_versions, read_json, write_text
 from rl.methods import LEARNERS, METHODS
@@ -42,7 +43,7 @@ PRESETS = {
 
 
 DEFAULT_OUT = "results/reports"  # a results folder: never the committed pages by default
-DOCS_OUT = "docs/reports"  # the committed pages, rewritten only with --docs
+DOCS_OUT = DOCS_DIR  # the committed pages, rewritten only with --docs
 
 
 def report_out(args: argparse.Namespace) -> Path:
@@ -50,9 +51,12 @@ def report_out(args: argparse.Namespace) -> Path:
     --out into docs/reports without --docs is refused (it would rewrite committed pages)."""
     docs = Path(DOCS_OUT).resolve()
     if args.docs:
-        if args.out is not None and Path(args.out).resolve() != docs:
-            raise UserInputError(f"--docs writes into {DOCS_OUT}/: drop --out {args.out!r}")
-        return Path(DOCS_OUT)
+        if args.docs.endswith(".toml"):  # --docs takes an optional folder: not a file
+            raise UserInputError(f"--docs {args.docs!r} takes a folder: put the experiment"
+                                 " files before --docs")
+        if args.out is not None and Path(args.out).resolve() != Path(args.docs).resolve():
+            raise UserInputError(f"--docs writes into {args.docs}/: drop --out {args.out!r}")
+        return Path(args.docs)
     out = check_out_path(args.out if args.out is not None else DEFAULT_OUT)  # not ., ~, /
     if out.resolve().is_relative_to(docs):
         raise UserInputError(f"--out {str(out)!r} is inside the committed {DOCS_OUT}/: pass"
@@ -70,19 +74,23 @@ def add_report_parser(sub) -> None:
                    help="tiny (CI), small (default), or file (each file's own budget)")
     p.add_argument("--train-episodes", type=int, help="override the preset")
     p.add_argument("--eval-episodes", type=int, help="override the preset")
-    p.add_argument("--seeds", type=int, metavar="N", help="use the first N seeds of each file")
+    add_renamed_option(p, "--num-seeds", "--seeds", type=int, metavar="N",
+                       help="use the first N seeds of each file (default: the budget's, at"
+                            " most the file's)")
     p.add_argument("--methods", metavar="M,M,...",
                    help="run only these of each file's methods (e.g. rstd,mfhppo)")
     p.add_argument("--no-run", action="store_true",
                    help="run nothing: write the pages from the cells already finished")
-    p.add_argument("--workers", type=int, default=2, help="cells at a time (default 2)")
+    p.add_argument("--workers", type=int, default=WORKERS, metavar="N",
+                   help=f"cells at a time, each a child process (default {WORKERS})")
     p.add_argument("--runs", default="runs", metavar="DIR",
                    help="where the cells' results live (resumable; default runs/)")
     p.add_argument("--out", default=None, metavar="DIR",
                    help=f"where the Markdown, PNG and CSV files go (default {DEFAULT_OUT});"
                         f" the committed pages in {DOCS_OUT}/ only with --docs")
-    p.add_argument("--docs", action="store_true",
-                   help=f"regenerate the committed pages: write into {DOCS_OUT}/")
+    p.add_argument("--docs", nargs="?", const=DOCS_OUT, default=None, metavar="DIR",
+                   help=f"regenerate the committed pages: write into DIR (default {DOCS_OUT}/)"
+                        " instead of --out")
 
 
 def requested(args: argparse.Namespace, exp: Experiment) -> Experiment:
@@ -102,7 +110,8 @@ def requested(args: argparse.Namespace, exp: Experiment) -> Experiment:
 def check_report_args(args: argparse.Namespace) -> None:
     """Refuse counts out of range (one-line error naming the option and the range)."""
     for name, v, lo in (("--train-episodes", args.train_episodes, 1),
-                        ("--eval-episodes", args.eval_episodes, 2), ("--seeds", args.seeds, 1),
+                        ("--eval-episodes", args.eval_episodes, 2),
+                        ("--num-seeds", args.num_seeds, 1),
                         ("--workers", args.workers, 1)):
         if v is not None and v < lo:
             raise UserInputError(f"{name} = {v} is out of range: allowed [{lo}, inf]")
@@ -115,14 +124,14 @@ def resolve_budget(args: argparse.Namespace, exp: Experiment) -> tuple[Budget, t
     train, evaluate, seeds = PRESETS[args.budget]
     train = args.train_episodes if args.train_episodes is not None else train
     evaluate = args.eval_episodes if args.eval_episodes is not None else evaluate
-    if args.seeds is None:
+    if args.num_seeds is None:
         # The preset's seed count is a ceiling, not a demand: a file that lists fewer seeds
         # (experiments/consistency.toml lists one) runs all of its own.
         n_seeds = min(seeds or len(exp.seeds), len(exp.seeds))
     else:
-        n_seeds = args.seeds
+        n_seeds = args.num_seeds
     if n_seeds > len(exp.seeds):
-        raise UserInputError(f"--seeds = {n_seeds} is out of range for {exp.name}: its file"
+        raise UserInputError(f"--num-seeds = {n_seeds} is out of range for {exp.name}: its file"
                              f" lists {len(exp.seeds)} seeds, allowed [1, {len(exp.seeds)}]")
     return exp.budget.scaled(train, evaluate), exp.seeds[:n_seeds]
 
@@ -205,7 +214,8 @@ def cmd_report(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     command = shlex.join(["mfaoi-compare", "report", *map(str, args.experiments),
                           "--budget", args.budget, *_flags(args),
-                          *(["--docs"] if args.docs else []),
+                          *(["--docs"] if args.docs == DOCS_OUT else
+                            ["--docs", args.docs] if args.docs else []),
                           *(["--no-run"] if args.no_run else [])])
     results: dict[str, tuple[Experiment, list[CellResult]]] = {}
     for exp in exps:
@@ -245,7 +255,7 @@ def _read_or(path: Path, default: str) -> str:
 
 def _flags(args: argparse.Namespace) -> list[str]:
     flags = []
-    for name in ("train_episodes", "eval_episodes", "seeds", "methods", "workers", "runs",
+    for name in ("train_episodes", "eval_episodes", "num_seeds", "methods", "workers", "runs",
                  "out"):
         v = getattr(args, name)
         if v is not None:

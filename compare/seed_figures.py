@@ -14,6 +14,7 @@ says why; the folders are only read.
 
 from __future__ import annotations
 
+import sys
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -34,6 +35,8 @@ from compare.seeds import (
 )
 from compare.stats import Interval, iqm_interval
 from mfg.plots import save_figure, subplots
+from mfg.runs.commandline import DOCS_DIR
+from mfg.runs.config import UserInputError
 from mfg.runs.results import write_text
 
 SYMBOLS = {"num_uavs": "I", "num_sensors": "J"}
@@ -373,24 +376,30 @@ def add_figures_parser(sub) -> None:
                        " its stratified-bootstrap 95% CI and median/IQR/min-max bands.")
     p.add_argument("folders", nargs="+", metavar="DIR",
                    help="folders written by mfaoi-compare seeds, one scenario each (read only)")
-    p.add_argument("--docs", metavar="DIR", help="also write DIR/seeds_fig3a_uavs.md|png|csv,"
+    p.add_argument("--out", metavar="DIR", help="write DIR/seeds_fig3a_uavs.md|png|csv,"
                    " DIR/seeds_fig3b_sensors.* and DIR/seeds_fig4_training.* (those drawn)")
+    p.add_argument("--docs", nargs="?", const=DOCS_DIR, metavar="DIR",
+                   help=f"the same files into DIR (default {DOCS_DIR}): the committed pages")
 
 
 def cmd_figures(args) -> int:
     """``mfaoi-compare figures``: read every folder, then print (and write) each figure's page,
     or the line saying why it is not drawn."""
-    tables = {str(t.out): t for t in read_folders(args.folders, args.docs)}
+    if args.out and args.docs:
+        raise UserInputError(f"--out {args.out!r} and --docs {args.docs!r}: give one of them")
+    tables = {str(t.out): t for t in read_folders(args.folders, args.docs or args.out)}
     found = [s for t in tables.values() for s in samples(t)]
     command = " ".join(["mfaoi-compare figures", *args.folders]
-                       + (["--docs", args.docs] if args.docs else []))
+                       + (["--docs", args.docs] if args.docs else [])
+                       + (["--out", args.out] if args.out and not args.docs else []))
     pages = []
     for page in [*(sweep_page(s, found) for s in SWEEPS), training_page(found)]:
         if isinstance(page, str):
             print(page)
         else:
             pages.append(page)
-    docs = Path(args.docs) if args.docs else None
+    target = args.docs or args.out
+    docs = Path(target) if target else None
     for page in pages:
         text = page.text(command, tables, figure=docs is not None)
         print("\n" + text)
@@ -400,4 +409,8 @@ def cmd_figures(args) -> int:
             write_text(docs / f"{page.name}.md", text)
             write_text(docs / f"{page.name}.csv", page.table)
             print(f"wrote {docs / page.name}.md, .png, .csv")
+    if docs is None and pages:
+        print("mfaoi-compare figures: printed the pages only, no PNG written: pass --out DIR"
+              f" to write each figure's .md, .png and .csv (--docs: into {DOCS_DIR})",
+              file=sys.stderr)
     return 0

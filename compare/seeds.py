@@ -60,6 +60,7 @@ from compare.stats import (
     probability_of_improvement,
 )
 from compare.sweep.backends import BACKENDS  # the same two as mfaoi-sweep's
+from mfg.runs.commandline import DOCS_DIR, WORKERS, add_renamed_option
 from mfg.runs.config import UserInputError, dumps_toml, flatten, from_mapping, read_toml
 from mfg.runs.results import (
     install_folder,
@@ -812,14 +813,16 @@ def add_seeds_parser(sub) -> None:
     p.add_argument("--train-episodes", type=int, help="every learner's training episodes"
                    " (default: the plan's)")
     p.add_argument("--eval-episodes", type=int, help="evaluation episodes (default: the plan's)")
-    p.add_argument("--seeds", type=int, metavar="N", help="only the plan's first N seeds")
+    add_renamed_option(p, "--num-seeds", "--seeds", type=int, metavar="N",
+                       help="only the plan's first N seeds")
     p.add_argument("--methods", help="comma-separated subset of the plan's methods")
-    p.add_argument("--docs", metavar="DIR", help="also copy the report and its files (not the"
-                   " runs) into DIR as seeds_NAME.md, seeds_NAME_*.csv|png|json")
-    p.add_argument("--workers", type=int, default=1, metavar="N",
+    p.add_argument("--docs", nargs="?", const=DOCS_DIR, metavar="DIR",
+                   help="also copy the report and its files (not the runs) into DIR (default"
+                   f" {DOCS_DIR}) as seeds_NAME.md, seeds_NAME_*.csv|png|json")
+    p.add_argument("--workers", type=int, default=WORKERS, metavar="N",
                    help="training runs at a time, each a child process (local), or the CPUs of"
-                   " the local Ray instance (ray without --ray-address). Default 1: one run"
-                   " after another in this process")
+                   f" the local Ray instance (ray without --ray-address). Default {WORKERS}:"
+                   " one run after another in this process")
     p.add_argument("--backend", choices=BACKENDS, default="local",
                    help="local (default) or ray: one Ray task per training run (pip install -e"
                    " '.[ray]')")
@@ -842,12 +845,33 @@ def paper_budget_plan(path: Path, plan: Plan) -> tuple[Path, Plan] | None:
     return (full, other) if same_task and other.name == plan.name else None
 
 
+def short_summary(report: str, page: Path) -> str:
+    """What ``seeds`` prints: the page's title, each method's IQM with its CI (the first table
+    of the page), and where the whole report is; not the page's 60 table lines."""
+    lines = report.splitlines()
+    title = next((line.lstrip("# ") for line in lines if line.startswith("# ")), "seeds")
+    start = next((i for i, line in enumerate(lines) if line.startswith("## Average AoI")),
+                 None)
+    rows = []
+    if start is not None:
+        for line in lines[start + 1:]:
+            if line.startswith("## "):
+                break
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            if line.startswith("|") and len(cells) >= 4 and not set(cells[0]) <= {"-"} \
+                    and cells[0] != "method":
+                rows.append(f"  {cells[0]}: IQM {cells[3]} s ({cells[1]} runs, {cells[2]}"
+                            " training episodes)")
+    return "\n".join([title, "Average AoI over seeds, IQM [95% CI] (lower is better):", *rows,
+                      f"The whole report (paired differences, claims, curves): {page}"])
+
+
 def cmd_seeds(args) -> int:
     """``mfaoi-compare seeds``: check the input, run the plan, write the report."""
     plan = load_plan(args.plan)
     for name, value, lo in (("--train-episodes", args.train_episodes, 1),
                             ("--eval-episodes", args.eval_episodes, 2),
-                            ("--seeds", args.seeds, 2)):
+                            ("--num-seeds", args.num_seeds, 2)):
         if value is not None and value < lo:
             raise UserInputError(f"{name} = {value} is out of range: allowed [{lo}, inf]")
     if not 1 <= args.workers <= MAX_WORKERS:
@@ -859,7 +883,7 @@ def cmd_seeds(args) -> int:
     if methods and any(m not in plan.methods for m in methods):
         raise UserInputError(f"--methods {args.methods!r}: expected some of"
                              f" {', '.join(plan.methods)}")
-    plan = plan.scaled(args.train_episodes, args.eval_episodes, args.seeds, methods)
+    plan = plan.scaled(args.train_episodes, args.eval_episodes, args.num_seeds, methods)
     out = Path(args.out)
     if out.exists() and not (out / "plan.toml").is_file() and any(out.iterdir()):
         raise UserInputError(f"--out {str(out)!r} is not a seeds folder: choose another")
@@ -872,17 +896,18 @@ def cmd_seeds(args) -> int:
             raise UserInputError(f"--out {str(out)!r} holds plan {old.get('name')!r} with other"
                                  " settings or evaluation episodes: choose another folder")
     options = [(f"--{k.replace('_', '-')}", v) for k, v in vars(args).items()
-               if k in ("train_episodes", "eval_episodes", "seeds", "methods", "docs",
+               if k in ("train_episodes", "eval_episodes", "num_seeds", "methods", "docs",
                         "ray_address") and v is not None]
-    options += [(k, v) for k, v, default in (("--workers", args.workers, 1),
+    options += [(k, v) for k, v, default in (("--workers", args.workers, WORKERS),
                                              ("--backend", args.backend, "local"))
                 if v != default]
     command = " ".join(["mfaoi-compare seeds", args.plan, "--out", args.out,
                         *(f"{k} {v}" for k, v in options)])
     with out_lock(out):
-        print(run_plan(plan, out, command=command,
-                       workers=Workers(args.backend, args.workers, args.ray_address),
-                       full_plan=paper_budget_plan(Path(args.plan), plan)))
+        text = run_plan(plan, out, command=command,
+                        workers=Workers(args.backend, args.workers, args.ray_address),
+                        full_plan=paper_budget_plan(Path(args.plan), plan))
+        print(short_summary(text, out / "report.md"))
         if args.docs:
             for path in publish(out, Path(args.docs), f"seeds_{plan.name}"):
                 print(f"wrote {path}")

@@ -5,7 +5,7 @@ resolved config, the seed, package versions, ``episodes.csv`` (one row per evalu
 ``summary.json`` (mean ± 95% CI of the average and peak AoI) and ``aoi_over_time.png``.
 
 Learners: ``mfhppo``, ``mfhppo-nolstm``, ``ppo``, ``madqn`` (see :mod:`rl.train_run`): they
-train for ``--episodes`` episodes, then evaluate as the heuristics do; their folder adds
+train for ``--train-episodes`` episodes, then evaluate as the heuristics do; their folder adds
 ``metrics.csv``, ``checkpoint.pt``, ``policy.pt`` and ``learning_curve.png``.
 """
 
@@ -19,7 +19,13 @@ from dataclasses import replace
 
 from tqdm import tqdm
 
-from mfg.runs.commandline import Parser, add_config_options, keys_epilog, run_command
+from mfg.runs.commandline import (
+    Parser,
+    add_config_options,
+    add_renamed_option,
+    keys_epilog,
+    run_command,
+)
 from mfg.runs.config import UserInputError, load_with_sections, to_mapping
 from mfg.runs.results import check_out_dir, check_out_path, out_lock, results_dir
 from mfg.system.scenario import Scenario
@@ -32,6 +38,7 @@ from rl.train_config import PRESETS, DQNConfig, PPOConfig
 
 SECTIONS = {"heuristics": HeuristicConfig}
 ALGOS = (*HEURISTICS, *LEARNERS)
+CHECKPOINT_EVERY = 100  # episodes between a learner's periodic checkpoints (--checkpoint-every)
 
 
 def build_parser() -> Parser:
@@ -47,12 +54,14 @@ def build_parser() -> Parser:
     p.add_argument("--algo", required=True, choices=ALGOS,
                    help="controller: " + ", ".join(ALGOS))
     add_config_options(p)
-    p.add_argument("--episodes", type=int, default=None,
-                   help="learners: training episodes (default 3000, the paper's), rounded up"
-                        " to whole updates of ppo.num_envs episodes; heuristics do not train")
+    add_renamed_option(p, "--train-episodes", "--episodes", type=int, default=None,
+                       metavar="N",
+                       help="learners: training episodes (default 3000, the paper's), rounded"
+                            " up to whole updates of ppo.num_envs episodes; heuristics do not"
+                            " train")
     p.add_argument("--eval-episodes", type=int, default=100,
                    help="seeded evaluation episodes, common random numbers (default 100)")
-    p.add_argument("--preset", default="default", choices=tuple(PRESETS),
+    p.add_argument("--preset", default=None, choices=tuple(PRESETS),
                    help="PPO learners: named settings: default (sensor-centric network,"
                    " difference reward), announce (+ 4 announce-and-revise rounds),"
                    " announce-myopic (+ speed as a multiple of greedy's flight speed), literal"
@@ -60,8 +69,9 @@ def build_parser() -> Parser:
                    " (Table II's numbers on either); docs/rl.md")
     p.add_argument("--resume", action="store_true",
                    help="learners: continue the interrupted run of --out from its checkpoint")
-    p.add_argument("--checkpoint-every", type=int, default=100, metavar="K",
-                   help="learners: write a checkpoint every K episodes (default 100)")
+    p.add_argument("--checkpoint-every", type=int, default=None, metavar="K",
+                   help=f"learners: write a checkpoint every K episodes (default"
+                        f" {CHECKPOINT_EVERY})")
     p.add_argument("--seed", type=int, help="the run's one seed (overrides the config's seed)")
     p.add_argument("--out", required=True, metavar="DIR", help="results folder to create")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
@@ -89,12 +99,29 @@ def evaluate_heuristic(args: argparse.Namespace, scenario: Scenario,
     return 0
 
 
+def refuse_learner_options(args: argparse.Namespace) -> None:
+    """A heuristic does not train: the options that only shape training are refused instead
+    of ignored (one line naming the option, exit 2)."""
+    given = [name for name, on in (("--train-episodes", args.train_episodes is not None),
+                                   ("--preset", args.preset is not None),
+                                   ("--resume", args.resume),
+                                   ("--checkpoint-every", args.checkpoint_every is not None))
+             if on]
+    if given:
+        raise UserInputError(f"{given[0]}: {args.algo} is a heuristic and does not train;"
+                             f" {given[0]} applies to the learners ({', '.join(LEARNERS)}),"
+                             " a heuristic takes --eval-episodes")
+
+
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     if args.eval_episodes < 2:  # a confidence interval needs two episodes
         raise UserInputError(
             f"--eval-episodes = {args.eval_episodes} is out of range: allowed [2, inf]")
     if args.algo in LEARNERS:
+        args.preset = args.preset or "default"
+        args.checkpoint_every = (CHECKPOINT_EVERY if args.checkpoint_every is None
+                                 else args.checkpoint_every)
         # Imported here: torch takes seconds to load, and heuristics do not need it.
 
         from rl.train_run import train_learner
@@ -102,9 +129,7 @@ def _main(argv: Sequence[str] | None) -> int:
         out = check_out_path(args.out)  # never the working folder, home, ...
         with out_lock(out):  # one run at a time on --out (and its .training folder)
             return train_learner(args)
-    if args.episodes is not None:
-        raise UserInputError(f"--episodes: {args.algo} is a heuristic and does not train;"
-                             " use --eval-episodes")
+    refuse_learner_options(args)
     check_out_dir(args.out, args.overwrite)  # fail before any work
     scenario, sections = load_with_sections(Scenario, SECTIONS, args.config, args.overrides)
     if args.seed is not None:

@@ -106,12 +106,14 @@ def check_run_options(args: argparse.Namespace) -> None:
     if args.checkpoint_every < 1:
         raise UserInputError(f"--checkpoint-every = {args.checkpoint_every} is out of range:"
                              " allowed [1, inf]")
-    if args.episodes is not None and args.episodes < 1:
-        raise UserInputError(f"--episodes = {args.episodes} is out of range: allowed [1, inf]")
+    if args.train_episodes is not None and args.train_episodes < 1:
+        raise UserInputError(f"--train-episodes = {args.train_episodes} is out of range:"
+                             " allowed [1, inf]")
 
 
 def resolve_resumed(args: argparse.Namespace, out: Path, work: Path) -> LearnerRun:
-    """The interrupted run of ``--out``, with its own config (``--episodes`` may extend it)."""
+    """The interrupted run of ``--out``, with its own config (``--train-episodes`` may extend
+    it)."""
     if out.exists():
         raise UserInputError(f"--out {str(out)!r} already holds a finished run: nothing to"
                              " resume")
@@ -126,7 +128,7 @@ def resolve_resumed(args: argparse.Namespace, out: Path, work: Path) -> LearnerR
                              f" {args.algo}")
     scenario, cfg = resolve_configs(args.algo, "default", work / "config.toml")
     check_training_memory(learner(args.algo), scenario, cfg, run["eval_episodes"])
-    episodes = args.episodes if args.episodes is not None else run["episodes"]
+    episodes = args.train_episodes if args.train_episodes is not None else run["episodes"]
     # the preset the run started with (--preset is refused on resume): its label in the results
     preset = run.get("preset", "default")
     return LearnerRun(args.algo, preset, scenario, cfg, episodes, run["eval_episodes"],
@@ -143,7 +145,7 @@ def resolve_fresh(args: argparse.Namespace, out: Path, work: Path) -> LearnerRun
     scenario, cfg = resolve_configs(args.algo, args.preset, args.config,
                                     [*args.overrides, *seed])
     check_training_memory(learner(args.algo), scenario, cfg, args.eval_episodes)  # before any file
-    episodes = args.episodes if args.episodes is not None else PAPER_EPISODES
+    episodes = args.train_episodes if args.train_episodes is not None else PAPER_EPISODES
     return LearnerRun(args.algo, args.preset, scenario, cfg, episodes, args.eval_episodes,
                       out, work, resume=False)
 

@@ -48,7 +48,7 @@ def test_density_comparison_reports_distances_and_a_verdict(solution, tmp_path, 
 
 TINY_LEARNER = ["--set", "ppo.hidden=16", "--set", "ppo.lstm_hidden=8", "--set", "ppo.num_envs=2",
                 "--set", "ppo.seq_len=3", "--set", "ppo.num_minibatches=2", "--set", "ppo.epochs=1",
-                "--episodes", "4", "--eval-episodes", "2", "--no-progress"]
+                "--train-episodes", "4", "--eval-episodes", "2", "--no-progress"]
 
 
 def test_density_of_a_trained_learner_folder(solution, tmp_path, capsys):

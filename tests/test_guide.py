@@ -181,7 +181,7 @@ def test_a_solution_of_another_scenario_is_refused(solution, tmp_path):
 def test_train_rl_refuses_a_mismatched_solution_in_one_line(solution, tmp_path, capsys):
     from rl.cli import main
 
-    argv = ["--algo", "mfhppo", "--episodes", "4", "--out", str(tmp_path / "run"),
+    argv = ["--algo", "mfhppo", "--train-episodes", "4", "--out", str(tmp_path / "run"),
             "--set", "num_uavs=4", "--set", "num_sensors=8", "--set", "area=500",
             "--set", "seed=2", "--set", "ppo.guide=kl", "--set", f"ppo.guide_solution={solution}"]
     assert main(argv) == 2

@@ -35,7 +35,7 @@ def _metrics(folder):
 ])
 def test_learner_run_writes_a_complete_folder_and_loads_back(tmp_path, capsys, algo, extra):
     out = tmp_path / "run"
-    assert main(["--algo", algo, "--out", str(out), "--episodes", "8", "--seed", "2",
+    assert main(["--algo", algo, "--out", str(out), "--train-episodes", "8", "--seed", "2",
                  *extra]) == 0
     names = {p.name for p in out.iterdir()}
     assert {"config.toml", "seed.txt", "versions.json", "run.json", "metrics.csv",
@@ -59,12 +59,12 @@ def test_learner_run_writes_a_complete_folder_and_loads_back(tmp_path, capsys, a
     # The resolved config reproduces the run.
     again = tmp_path / "again"
     assert main(["--algo", algo, "--out", str(again), "--config", str(out / "config.toml"),
-                 "--episodes", "8", "--eval-episodes", "6", "--no-progress"]) == 0
+                 "--train-episodes", "8", "--eval-episodes", "6", "--no-progress"]) == 0
     assert _metrics(again) == rows
     assert "average AoI" in capsys.readouterr().out
 
 
-RESUMABLE = ["--algo", "mfhppo", "--episodes", "120", "--checkpoint-every", "20", *TINY_PPO]
+RESUMABLE = ["--algo", "mfhppo", "--train-episodes", "120", "--checkpoint-every", "20", *TINY_PPO]
 
 
 @pytest.fixture(scope="module")
@@ -134,7 +134,7 @@ def test_ctrl_c_checkpoints_and_resumes_to_the_uninterrupted_metrics(tmp_path, f
     (["--algo", "mfhppo", "--set", "madqn.lr=0.1"], "[madqn] settings do not apply"),
     (["--algo", "madqn", "--set", "madqn.lr=0"], "madqn.lr = 0.0 is out of range"),
     (["--algo", "madqn", "--preset", "paper"], "applies to the PPO learners only"),
-    (["--algo", "mfhppo", "--episodes", "0"], "--episodes = 0 is out of range"),
+    (["--algo", "mfhppo", "--train-episodes", "0"], "--train-episodes = 0 is out of range"),
     (["--algo", "mfhppo", "--eval-episodes", "1"], "--eval-episodes = 1 is out of range"),
     (["--algo", "mfhppo", "--resume"], "no interrupted run to resume"),
     (["--algo", "mfhppo", "--config", "nope.toml"], "does not exist"),
@@ -151,7 +151,7 @@ def test_existing_runs_are_not_overwritten(tmp_path, capsys):
     out = tmp_path / "run"
     out.mkdir()
     (out / "keep.txt").write_text("precious")
-    assert main(["--algo", "mfhppo", "--out", str(out), "--episodes", "2", *TINY_PPO]) == 2
+    assert main(["--algo", "mfhppo", "--out", str(out), "--train-episodes", "2", *TINY_PPO]) == 2
     assert "already exists" in capsys.readouterr().err
     assert main(["--algo", "mfhppo", "--out", str(out), "--resume", "--no-progress"]) == 2
     assert "finished run" in capsys.readouterr().err
@@ -160,6 +160,6 @@ def test_existing_runs_are_not_overwritten(tmp_path, capsys):
     other = tmp_path / "other"
     work_dir(other).mkdir()
     (work_dir(other) / "checkpoint.pt").write_bytes(b"partial")
-    assert main(["--algo", "mfhppo", "--out", str(other), "--episodes", "2", *TINY_PPO]) == 2
+    assert main(["--algo", "mfhppo", "--out", str(other), "--train-episodes", "2", *TINY_PPO]) == 2
     assert "--resume" in capsys.readouterr().err
     assert (work_dir(other) / "checkpoint.pt").read_bytes() == b"partial"

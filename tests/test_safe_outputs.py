@@ -51,7 +51,7 @@ def places(tmp_path, monkeypatch):
 COMMANDS = {
     "solve-mfg": lambda out: solve_main([*SMALL_MFG, "--overwrite", "--out", out]),
     "train-rl heuristic": lambda out: train_main([*HEUR, "--overwrite", "--out", out]),
-    "train-rl learner": lambda out: train_main(["--algo", "ppo", "--episodes", "1",
+    "train-rl learner": lambda out: train_main(["--algo", "ppo", "--train-episodes", "1",
                                                 "--no-progress", "--overwrite", "--out", out]),
     "evaluate-mfg": lambda out: compare_main(["evaluate-mfg", "--solution", "nowhere",
                                               "--overwrite", "--out", out]),
@@ -161,7 +161,7 @@ def test_sigterm_on_train_rl_keeps_a_resumable_run(tmp_path):
             "--set", "episode_slots=4", "--set", "ppo.hidden=8", "--set", "ppo.num_envs=2",
             "--set", "ppo.num_minibatches=1", "--set", "ppo.epochs=1", "--eval-episodes", "2",
             "--no-progress"]
-    proc = _start(["rl.cli", *tiny, "--episodes", "1000000", "--checkpoint-every", "2",
+    proc = _start(["rl.cli", *tiny, "--train-episodes", "1000000", "--checkpoint-every", "2",
                    "--out", "run"], tmp_path)
     work = tmp_path / ".run.training"
     try:
@@ -176,7 +176,7 @@ def test_sigterm_on_train_rl_keeps_a_resumable_run(tmp_path):
     assert "continue with --resume" in err and "Traceback" not in err
     assert sorted(p.name for p in tmp_path.iterdir()) == [".run.training"]
     res = subprocess.run([sys.executable, "-m", "rl.cli", "--algo", "ppo", "--resume",
-                          "--episodes", "2", "--no-progress", "--out", "run"], cwd=tmp_path,
+                          "--train-episodes", "2", "--no-progress", "--out", "run"], cwd=tmp_path,
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]

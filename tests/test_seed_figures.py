@@ -99,10 +99,16 @@ def test_without_docs_the_pages_are_printed_only(folders, tmp_path, capsys, monk
     monkeypatch.chdir(tmp_path)
     capsys.readouterr()
     assert main(["figures", str(folders[2]), str(folders[3])]) == 0
-    printed = capsys.readouterr().out
+    captured = capsys.readouterr()
+    printed = captured.out
     assert "# Fig. 3a over training seeds" in printed and "# Fig. 4 over" in printed
     assert "wrote " not in printed and ".png)" not in printed
     assert not list(tmp_path.iterdir())
+    # ... and it says so, and where --out would write (issue 24)
+    assert "no PNG written: pass --out DIR" in captured.err
+    assert main(["figures", str(folders[2]), str(folders[3]), "--out", "figs"]) == 0
+    assert (tmp_path / "figs" / "seeds_fig4_training.png").read_bytes()[:4] == b"\x89PNG"
+    assert "no PNG written" not in capsys.readouterr().err
 
 
 def _sample(source: str, uavs: int, sensors: int, method: str, context=()) -> Sample:

@@ -112,7 +112,11 @@ def test_rerun_resumes_without_retraining_and_publishes(tiny_run, tmp_path, caps
     docs = tmp_path / "docs"
     assert main(["seeds", str(plan), "--out", str(out), "--docs", str(docs)]) == 0
     assert result.stat().st_mtime_ns == before
-    assert "seed 0:" not in capsys.readouterr().out  # no run was redone
+    printed = capsys.readouterr().out
+    assert "seed 0:" not in printed  # no run was redone
+    # a short summary and where the page is, not the page's tables (issue 24)
+    assert "(`greedy`): IQM " in printed and "|" not in printed
+    assert f"The whole report (paired differences, claims, curves): {out / 'report.md'}" in printed
     page = (docs / "seeds_tiny.md").read_text(encoding="utf-8")
     assert "](seeds_tiny_curves.png)" in page and (docs / "seeds_tiny_curves.png").is_file()
     assert "Made by `mfaoi-compare seeds" in page and "Budget (training episodes" in page

@@ -230,7 +230,7 @@ def test_plan_gives_gpus_to_learners_only_and_portable_commands(tmp_path):
     assert (learner.num_cpus, learner.num_gpus) == (2, 0.5)
     (argv,) = learner.commands
     assert argv[0] == "{python}" and argv[-2:] == ("--out", "{cell}/run")
-    assert argv[argv.index("--episodes") + 1] == "11"
+    assert argv[argv.index("--train-episodes") + 1] == "11"
     assert concrete(argv, tmp_path, "/py")[0] == "/py"
     assert concrete(argv, tmp_path, "/py")[-1] == f"{tmp_path}/run"
 

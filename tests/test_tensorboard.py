@@ -20,7 +20,7 @@ def test_train_rl_writes_readable_tensorboard_scalars(tmp_path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     out = tmp_path / "run"
-    assert main(["--algo", "mfhppo", "--out", str(out), "--episodes", "12", "--seed", "1",
+    assert main(["--algo", "mfhppo", "--out", str(out), "--train-episodes", "12", "--seed", "1",
                  "--eval-episodes", "2", "--no-progress", *SMALL]) == 0
     events = list((out / "tensorboard").glob("events.out.tfevents.*"))
     assert len(events) == 1

@@ -48,7 +48,10 @@ def test_the_resolved_config_reproduces_the_run(tmp_path):
     (["--set", "heuristics.namas_radius=-1"], "heuristics.namas_radius = -1.0 is out of range"),
     (["--set", "nonsense=3"], "unknown config key 'nonsense'"),
     (["--eval-episodes", "1"], "--eval-episodes = 1 is out of range: allowed [2, inf]"),
-    (["--episodes", "10"], "--episodes: greedy is a heuristic and does not train"),
+    (["--train-episodes", "10"], "--train-episodes: greedy is a heuristic and does not train"),
+    (["--preset", "announce"], "--preset: greedy is a heuristic and does not train"),
+    (["--resume"], "--resume: greedy is a heuristic"),
+    (["--checkpoint-every", "5"], "--checkpoint-every: greedy is a heuristic"),
     (["--config", "missing.toml"], "does not exist"),
     (["--set", "layout=file", "--set", "layout_file=nope.csv"], "layout_file 'nope.csv' does"),
 ])
@@ -113,6 +116,6 @@ def test_a_resumed_run_keeps_its_preset_label(tmp_path):
                                    "eval_episodes": 4})
     (work / CHECKPOINT).write_bytes(b"")  # only its presence is checked when resolving
     args = argparse.Namespace(algo="mfhppo", config=None, overrides=[], seed=None,
-                              preset="default", episodes=None)
+                              preset="default", train_episodes=None)
     run = resolve_resumed(args, out, work)
     assert run.preset == "announce" and run.resume and run.cfg == cfg

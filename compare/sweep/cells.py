@@ -46,13 +46,21 @@ def inspect_cell(folder: Path, job: Job) -> CellState:
         return CellState(False, "made for another cell")
     # The commands carry the budget a method uses: a new --eval-episodes redoes every cell, a
     # new --train-episodes only the learners.
-    if marker.get("commands") != [list(c) for c in job.commands]:
+    if not same_commands(marker.get("commands"), job.commands):
         return CellState(False, "made by other commands (another budget?)")
     problem = _files_problem(folder, marker.get("files")) or summary_problem(folder)
     if problem:
         return CellState(False, problem)
     summary = json.loads((folder / SUMMARY).read_text(encoding="utf-8"))
     return CellState(True, summary=summary, marker=marker)
+
+
+def same_commands(marked: Any, commands) -> bool:
+    """Whether a marker's commands are these. A cell finished before train-rl's --episodes
+    became --train-episodes ran the same command under the old name: it is kept, not redone."""
+    new = [list(c) for c in commands]
+    old = [["--episodes" if a == "--train-episodes" else a for a in c] for c in new]
+    return marked in (new, old)
 
 
 def _files_problem(folder: Path, files: Any) -> str:

@@ -7,7 +7,6 @@
 
 from __future__ import annotations
 
-import os
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -17,7 +16,7 @@ from compare.sweep.backends import BACKENDS
 from compare.sweep.messages import PROG
 from compare.sweep.runner import RunOptions, cell_states, open_sweep, run_sweep
 from compare.sweep.table import counts
-from mfg.runs.commandline import Parser, run_command
+from mfg.runs.commandline import WORKERS, Parser, run_command
 from mfg.runs.config import UserInputError
 
 
@@ -46,9 +45,9 @@ def build_parser() -> Parser:
     p.add_argument("--out", required=True, metavar="DIR", help="sweep folder (resumed if it"
                    " exists)")
     p.add_argument("--backend", choices=BACKENDS, default="local")
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, metavar="N",
+    p.add_argument("--workers", type=int, default=WORKERS, metavar="N",
                    help="cells at a time (local); CPUs of the local Ray instance (ray without"
-                   " --ray-address). Default: the CPU count")
+                   f" --ray-address). Default {WORKERS}, as every command's")
     p.add_argument("--ray-address", metavar="ADDR", help="join this Ray cluster (e.g. auto or"
                    " HOST:6379); without it --backend ray starts a local instance")
     p.add_argument("--train-episodes", type=int, metavar="N", help="override the budget")

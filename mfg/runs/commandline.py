@@ -16,6 +16,11 @@ from typing import NoReturn
 
 from mfg.runs.config import UserInputError, describe
 
+# One vocabulary across the commands: where --docs writes when it names no folder, and what
+# --workers is when not given (one at a time: the results are the same with N).
+DOCS_DIR = "docs/reports"
+WORKERS = 1
+
 
 class Parser(argparse.ArgumentParser):
     """argparse with a one-line error (no usage dump) and exit code 2."""

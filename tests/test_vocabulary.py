@@ -1,0 +1,45 @@
+"""One vocabulary across the commands (issue 24, item 6): the renamed options, the old names
+still working for one release with a warning, and heuristic runs refusing learner options."""
+
+import pytest
+
+from compare.cli import build_parser as compare_parser
+from compare.sweep.cells import same_commands
+from rl.cli import build_parser as train_parser
+
+
+@pytest.mark.parametrize("parser, argv, dest, new", [
+    (train_parser, ["--algo", "mfhppo", "--out", "x", "--episodes", "7"], "train_episodes",
+     "--train-episodes"),
+    (compare_parser, ["density", "--solution", "s", "--out", "x", "--episodes", "7"],
+     "eval_episodes", "--eval-episodes"),
+    (compare_parser, ["report", "--seeds", "7"], "num_seeds", "--num-seeds"),
+    (compare_parser, ["seeds", "plan.toml", "--out", "x", "--seeds", "7"], "num_seeds",
+     "--num-seeds"),
+])
+def test_old_names_still_work_with_a_deprecation_warning(capsys, parser, argv, dest, new):
+    args = parser().parse_args(argv)
+    assert getattr(args, dest) == 7
+    err = capsys.readouterr().err
+    old = argv[-2]
+    assert f"warning: {old} is deprecated" in err and f"use {new}" in err
+    assert err.count("\n") == 1
+    renamed = [new if a == old else a for a in argv]
+    assert getattr(parser().parse_args(renamed), dest) == 7
+    assert capsys.readouterr().err == ""
+
+
+def test_a_cell_finished_under_the_old_name_is_kept():
+    new = [("py", "-m", "rl.cli", "--algo", "mfhppo", "--train-episodes", "3")]
+    old = [["py", "-m", "rl.cli", "--algo", "mfhppo", "--episodes", "3"]]
+    assert same_commands(old, new) and same_commands([list(new[0])], new)
+    assert not same_commands([["py", "-m", "rl.cli", "--algo", "mfhppo", "--episodes", "4"]],
+                             new)
+
+
+def test_workers_default_to_one_everywhere():
+    from compare.sweep.cli import build_parser as sweep_parser
+
+    assert compare_parser().parse_args(["report"]).workers == 1
+    assert compare_parser().parse_args(["seeds", "p.toml", "--out", "x"]).workers == 1
+    assert sweep_parser().parse_args(["e.toml", "--out", "x"]).workers == 1
