@@ -45,6 +45,7 @@ from compare.metrics import distances_over_time, sampling_floor
 from compare.plots import plot_density_distances, plot_heatmaps
 from mfg.runs.commandline import Parser, add_renamed_option, run_command
 from mfg.runs.config import UserInputError, flatten, load_with_sections, to_mapping
+from mfg.runs.progress import progress, say
 from mfg.runs.results import check_out_dir, results_dir, write_json, write_text
 from mfg.solver_config import SolverConfig
 from mfg.system.scenario import Scenario
@@ -236,17 +237,20 @@ def cmd_density(args: argparse.Namespace) -> int:
     check_matches(sol, SwarmCore(scenario, 1))  # for every policy, not only the MFG's
     n = len(sol.x)
     per_slot = (len(sol.t) - 1) // scenario.episode_slots
-    from tqdm import tqdm
-
-    with tqdm(total=args.eval_episodes, desc=f"density {label}", unit="ep", file=sys.stderr,
-              disable=args.no_progress or None) as bar:
+    show = not args.no_progress
+    with progress(args.eval_episodes, f"density {label}", enabled=show, prog=PROG) as bar:
         sim, res = empirical_density(policy, scenario, n, args.eval_episodes, scenario.seed,
                                      progress=bar.update)
     pde = sol.m[::per_slot]
-    l1, w1 = distances_over_time(sim, pde, scenario.area)
     samples = args.eval_episodes * scenario.num_uavs
-    floor_l1, floor_w1 = sampling_floor(pde, samples, scenario.area,
-                                        np.random.default_rng(scenario.seed))
+    # Exact W1 per slot, of the swarm and of the sampling floor: the ~20 s after the episodes.
+    with progress(2 * len(pde), "density: W1 to the PDE, swarm and sampling floor",
+                  unit="slots", enabled=show, prog=PROG) as bar:
+        l1, w1 = distances_over_time(sim, pde, scenario.area, bar.update)
+        floor_l1, floor_w1 = sampling_floor(pde, samples, scenario.area,
+                                            np.random.default_rng(scenario.seed), bar.update)
+    if show:
+        say(PROG, f"density: writing the figures and tables into {args.out}")
     line = verdict(l1, w1, floor_l1, floor_w1, scenario.area, label)
     config = {**to_mapping(scenario), **{k: to_mapping(v) for k, v in parts.items()}}
     with results_dir(args.out, overwrite=args.overwrite, config=config,

@@ -55,18 +55,23 @@ def make_w1(n: int, length: float):
     return w1
 
 
-def distances_over_time(a: np.ndarray, b: np.ndarray, length: float
+def distances_over_time(a: np.ndarray, b: np.ndarray, length: float, progress=None
                         ) -> tuple[np.ndarray, np.ndarray]:
-    """(L1, W1) per time step for (T+1, n, n) density histories."""
+    """(L1, W1) per time step for (T+1, n, n) density histories; ``progress(1)`` after each
+    step's exact W1 (the slow part: one transport problem per step)."""
     check_same_grid(a, b)
     w1 = make_w1(a.shape[-1], length)
     l1 = np.array([l1_distance(x, y, length) for x, y in zip(a, b, strict=True)])
-    w = np.array([w1(x, y) for x, y in zip(a, b, strict=True)])
-    return l1, w
+    w = []
+    for x, y in zip(a, b, strict=True):
+        w.append(w1(x, y))
+        if progress is not None:
+            progress(1)
+    return l1, np.array(w)
 
 
 def sampling_floor(pde: np.ndarray, samples: int, length: float,
-                   rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+                   rng: np.random.Generator, progress=None) -> tuple[np.ndarray, np.ndarray]:
     """(L1, W1) per time between the PDE density and a histogram of ``samples`` points drawn
     from it: the distances a perfect simulator would show with that many UAV positions."""
     n = pde.shape[-1]
@@ -76,4 +81,4 @@ def sampling_floor(pde: np.ndarray, samples: int, length: float,
         p = np.clip(m.reshape(-1) * h2, 0.0, None)
         counts = rng.multinomial(samples, p / p.sum())
         draws.append(counts.reshape(n, n) / (samples * h2))
-    return distances_over_time(np.stack(draws), pde, length)
+    return distances_over_time(np.stack(draws), pde, length, progress)

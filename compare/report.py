@@ -15,7 +15,6 @@ import os
 import platform
 import shlex
 import subprocess
-import sys
 from pathlib import Path
 
 from compare import figures
@@ -31,6 +30,7 @@ from compare.sweep.folder import SweepDir
 from compare.sweep.runner import RunOptions, sweep_command
 from mfg.runs.commandline import DOCS_DIR, WORKERS, add_renamed_option
 from mfg.runs.config import UserInputError
+from mfg.runs.progress import say
 from mfg.runs.results import check_out_path, package_versions, read_json, write_text
 from rl.methods import LEARNERS, METHODS
 
@@ -42,6 +42,7 @@ PRESETS = {
 }
 
 
+PROG = "mfaoi-compare report"
 DEFAULT_OUT = "results/reports"  # a results folder: never the committed pages by default
 DOCS_OUT = DOCS_DIR  # the committed pages, rewritten only with --docs
 
@@ -230,11 +231,15 @@ def cmd_report(args: argparse.Namespace) -> int:
                 write_text(folder / "command.txt", command + "\n")
             made_by = command
         rows = collect(exp, folder)
+        # drawing a page can take a while (the density page simulates every policy again)
+        say(PROG, f"drawing {exp.name} from {len(rows)} finished cells")
         page = report_page(exp, rows, made_by, out, folder)
         write_text(out / f"{exp.name}.md", page)
         results[exp.name] = (exp, rows)
-        print(f"mfaoi-compare: wrote {out / (exp.name + '.md')}", file=sys.stderr)
+        say(PROG, f"wrote {out / (exp.name + '.md')}")
+    say(PROG, "writing the index: the paper's claims over every experiment run so far")
     write_text(out / "README.md", index_page(all_results(runs, results), command, out))
+    say(PROG, f"wrote {out / 'README.md'}")
     return 0
 
 

@@ -69,11 +69,12 @@ class Progress:
     first one against the tolerance (not a fraction of max_iter: a solve usually stops at
     the tolerance after a few iterations)."""
 
-    def __init__(self, label: str, rtol: float, file=None, disable: bool | None = None):
-        from tqdm import tqdm
+    def __init__(self, label: str, rtol: float, file=None, enabled: bool = True):
+        from mfg.runs.progress import progress
+
         self.rtol = rtol
-        self.bar = tqdm(total=None, desc=label, unit="it", file=file or sys.stderr,
-                        leave=True, disable=disable)
+        # a bar on a terminal, plain lines at intervals in a log
+        self.bar = progress(None, label, unit="it", enabled=enabled, prog=PROG, file=file)
 
     def __call__(self, rec: dict) -> None:
         self.bar.update(1)

@@ -17,8 +17,6 @@ import time
 from collections.abc import Sequence
 from dataclasses import replace
 
-from tqdm import tqdm
-
 from mfg.runs.commandline import (
     Parser,
     add_config_options,
@@ -27,6 +25,7 @@ from mfg.runs.commandline import (
     run_command,
 )
 from mfg.runs.config import UserInputError, load_with_sections, to_mapping
+from mfg.runs.progress import progress
 from mfg.runs.results import check_out_dir, check_out_path, out_lock, results_dir
 from mfg.system.scenario import Scenario
 from rl.eval_files import print_evaluation, write_evaluation
@@ -88,8 +87,8 @@ def evaluate_heuristic(args: argparse.Namespace, scenario: Scenario,
     start = time.perf_counter()
     with results_dir(args.out, overwrite=args.overwrite, config=config,
                      seed=scenario.seed) as stage:
-        with tqdm(total=args.eval_episodes, desc=f"evaluate {args.algo}", unit="ep",
-                  disable=args.no_progress or None) as bar:
+        with progress(args.eval_episodes, f"evaluate {args.algo}",
+                      enabled=not args.no_progress, prog="train-rl") as bar:
             res = evaluate(policy, scenario, args.eval_episodes, scenario.seed,
                            progress=bar.update)
             bar.set_postfix(avg_aoi=f"{res.mean:.3f}")

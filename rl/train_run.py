@@ -19,6 +19,7 @@ from typing import Any
 import torch
 
 from mfg.runs.config import UserInputError, load_with_sections, to_mapping
+from mfg.runs.progress import progress as progress_bar
 from mfg.runs.results import (
     check_out_dir,
     install_folder,
@@ -177,12 +178,15 @@ def run_training(run: LearnerRun, checkpoint_every: int, progress: bool
 
 
 def write_results(run: LearnerRun, trainer: Trainer, rows: list[dict[str, Any]],
-                  train_s: float, overwrite: bool) -> None:
+                  train_s: float, overwrite: bool, show_progress: bool = True) -> None:
     """The final seeded evaluation with common random numbers (the heuristics' episodes),
     the learning curve, ``policy.pt`` and the summary; then the training folder becomes
     ``--out`` in one rename."""
     policy = trainer.policy(run.algo)
-    res = evaluate(policy, run.scenario, run.eval_episodes, run.scenario.seed)
+    with progress_bar(run.eval_episodes, f"evaluate {run.algo}", enabled=show_progress,
+                      prog="train-rl") as bar:
+        res = evaluate(policy, run.scenario, run.eval_episodes, run.scenario.seed,
+                       progress=bar.update)
     plot_learning_curve(run.work / "learning_curve.png", rows, run.algo)
     save_policy(run.work / POLICY_FILE, run.algo, run.scenario, run.cfg, trainer)
     recent = rows[-max(1, len(rows) // 10):]
@@ -210,5 +214,5 @@ def train_learner(args: argparse.Namespace) -> int:
         run = resolve_fresh(args, out, work)
         start_work_dir(run)
     trainer, rows, train_s = run_training(run, args.checkpoint_every, not args.no_progress)
-    write_results(run, trainer, rows, train_s, args.overwrite)
+    write_results(run, trainer, rows, train_s, args.overwrite, not args.no_progress)
     return 0

@@ -18,8 +18,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from tqdm import tqdm
-
+from mfg.runs.progress import progress as progress_bar
 from mfg.runs.results import write_text
 from rl.checkpoint import load_checkpoint, save_checkpoint
 from rl.policy import Trainer
@@ -83,8 +82,9 @@ def train(trainer: Trainer, episodes: int, folder: Path, *, checkpoint_every: in
         save_checkpoint(ckpt, {"trainer": trainer.state_dict(), "rows": rows})
 
     try:
-        with tqdm(total=episodes, initial=trainer.episodes_done, unit="ep",
-                  disable=not progress or None, desc="train") as bar:
+        # a bar on a terminal, plain lines in a log (nohup, batch jobs): never silent
+        with progress_bar(episodes, "train", initial=trainer.episodes_done,
+                          enabled=progress, prog="train-rl") as bar:
             while trainer.episodes_done < episodes:
                 row = trainer.iterate()
                 rows.append(row)

@@ -42,14 +42,18 @@ def test_the_density_figure_draws_the_sampling_floor(tmp_path):
     assert (tmp_path / "d.png").read_bytes()[:4] == b"\x89PNG"
 
 
-def test_the_solve_progress_counts_iterations_and_shows_the_exploitability():
+def test_the_solve_progress_counts_iterations_and_shows_the_exploitability(monkeypatch):
+    from mfg.runs.progress import INTERVAL_ENV
+
+    monkeypatch.setenv(INTERVAL_ENV, "0")  # a line per iteration
     buf = io.StringIO()
-    bar = Progress("nash", 1e-3, file=buf, disable=False)
+    bar = Progress("nash", 1e-3, file=buf)  # not a terminal: plain lines
     for k, rel in enumerate((1.0, 0.1, 6.4e-4)):
         bar({"iteration": k, "exploitability": 0.5 * rel, "relative_exploitability": rel})
     bar.close()
-    last = buf.getvalue().replace("\r", "\n").strip().splitlines()[-1]
-    assert "3it" in last and "exploitability 0.00032, 6.40e-04 of the first" in last
+    last = buf.getvalue().strip().splitlines()[-1]
+    assert last.startswith("solve-mfg: nash 3 it, ")
+    assert "exploitability 0.00032, 6.40e-04 of the first" in last
     assert "/300" not in last and "%" not in last  # no fraction of max_iter
 
 

@@ -20,11 +20,14 @@ from typing import Literal
 
 from compare.sweep.cells import MARKER, summary_problem
 from compare.sweep.hashing import file_list
+from compare.sweep.messages import say
 from compare.sweep.planning import Job, concrete
+from mfg.runs.progress import duration, plain_interval
 from mfg.runs.results import write_json
 
 STDERR_TAIL_CHARS = 4000
 KILL_GRACE_S = 5.0
+HEARTBEAT_S = 30.0  # between "still running" lines of a cell (MFAOI_PROGRESS_INTERVAL_S wins)
 Status = Literal["done", "failed", "interrupted"]
 
 
@@ -53,9 +56,11 @@ class Supervisor:
         self._procs: set[subprocess.Popen] = set()
         self.stopping = False
 
-    def run(self, argv: list[str], stdout: Path, stderr: Path) -> int:
+    def run(self, argv: list[str], stdout: Path, stderr: Path, label: str = "") -> int:
         """Run one command in its own process group, its output into ``stdout``/``stderr``;
-        returns its exit code (minus the signal when killed). After :meth:`stop` nothing starts."""
+        returns its exit code (minus the signal when killed). After :meth:`stop` nothing starts.
+        While it runs, a line every :data:`HEARTBEAT_S` says so (``label``: which cell), with
+        its log's last line: a learner cell runs for minutes without a word of its own."""
         with open(stdout, "wb") as out, open(stderr, "wb") as err:
             with self._lock:
                 if self.stopping:
@@ -64,7 +69,7 @@ class Supervisor:
                                         start_new_session=True)
                 self._procs.add(proc)
             try:
-                return proc.wait()
+                return _wait_saying(proc, label, stderr)
             except BaseException:  # Ctrl-C or a Ray cancel inside this thread
                 _kill_groups([proc], self.grace_s)
                 raise
@@ -78,6 +83,19 @@ class Supervisor:
             self.stopping = True
             procs = list(self._procs)
         _kill_groups(procs, self.grace_s)
+
+
+def _wait_saying(proc: subprocess.Popen, label: str, stderr: Path) -> int:
+    """``proc.wait()``, with a progress line at intervals while it runs."""
+    start = time.monotonic()
+    interval = plain_interval(HEARTBEAT_S)
+    while True:
+        try:
+            return proc.wait(timeout=interval if label and interval > 0 else None)
+        except subprocess.TimeoutExpired:
+            tail = last_line(_tail(stderr)) if stderr.is_file() else ""
+            say(f"{label}: still running, {duration(time.monotonic() - start)}"
+                + (f" ({tail})" if tail else ""))
 
 
 def _kill_groups(procs: list[subprocess.Popen], grace_s: float | None) -> None:
@@ -115,7 +133,8 @@ def execute(job: Job, stage: Path, sup: Supervisor, python: str = sys.executable
     codes: list[int] = []
     for i, template in enumerate(job.commands):
         err = logs / f"{i}.stderr"
-        codes.append(sup.run(concrete(template, stage, python), logs / f"{i}.stdout", err))
+        codes.append(sup.run(concrete(template, stage, python), logs / f"{i}.stdout", err,
+                             label=job.key))
         if codes[-1] != 0:
             wall = time.perf_counter() - t0
             if sup.stopping:
