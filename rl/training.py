@@ -14,6 +14,7 @@ import importlib.util
 import io
 import math
 import signal
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -41,8 +42,17 @@ def write_metrics(path: Path, rows: list[dict[str, Any]]) -> None:
     write_text(path, buf.getvalue())
 
 
-def _tensorboard(folder: Path):
+TENSORBOARD_MISSING = ("train-rl: TensorBoard is not installed, so no tensorboard/ event files"
+                       " are written (metrics.csv has every value): pip install tensorboard,"
+                       " or install with -e '.[dev]'")
+
+
+def _tensorboard(folder: Path, announce: bool = True):
+    """A TensorBoard writer into ``folder/tensorboard``, or None when the package is missing
+    (then one line says so, where the run shows progress: not a silent skip)."""
     if importlib.util.find_spec("tensorboard") is None:
+        if announce:
+            print(TENSORBOARD_MISSING, file=sys.stderr, flush=True)
         return None
     from torch.utils.tensorboard import SummaryWriter
     return SummaryWriter(str(folder / "tensorboard"))
@@ -73,7 +83,7 @@ def train(trainer: Trainer, episodes: int, folder: Path, *, checkpoint_every: in
         trainer.load_state_dict(state["trainer"])
         rows = state["rows"]
         write_metrics(folder / METRICS, rows)  # drop rows written after the checkpoint
-    tb = _tensorboard(folder)
+    tb = _tensorboard(folder, announce=progress)
     stop = _StopFlag()
     old = signal.signal(signal.SIGINT, stop)
     last_ckpt = trainer.episodes_done

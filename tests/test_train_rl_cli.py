@@ -119,3 +119,19 @@ def test_a_resumed_run_keeps_its_preset_label(tmp_path):
                               preset="default", train_episodes=None)
     run = resolve_resumed(args, out, work)
     assert run.preset == "announce" and run.resume and run.cfg == cfg
+
+
+def test_a_run_without_tensorboard_says_so_in_one_line(tmp_path, monkeypatch, capsys):
+    """The quick start's install has no TensorBoard: the skip is said, not silent."""
+    import importlib.util
+
+    from rl import training
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "tensorboard" else real(name, *a))
+    assert training._tensorboard(tmp_path) is None
+    assert capsys.readouterr().err == training.TENSORBOARD_MISSING + "\n"
+    assert training._tensorboard(tmp_path, announce=False) is None  # --no-progress: quiet
+    assert capsys.readouterr().err == ""
+    assert not (tmp_path / "tensorboard").exists()
