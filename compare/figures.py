@@ -20,8 +20,16 @@ from typing import Any
 import numpy as np
 
 from compare.experiments import Experiment
-from mfg.plots import save_figure, subplots
+from mfg.plots import (
+    MARKERS,
+    dodge,
+    label_map_axes,
+    note_coinciding,
+    save_figure,
+    subplots,
+)
 from rl.evaluate import mean_ci95
+from rl.plots import centred_moving_average
 
 
 @dataclass(frozen=True)
@@ -65,6 +73,7 @@ def _write_table(out: Path, exp: Experiment, header: list[str], rows: list[list[
     return _md_table(header, rows)
 
 
+AXIS_NAMES = {"num_uavs": "number of UAVs I", "num_sensors": "number of sensors J"}
 TITLE_WIDTH = 62  # characters of a 10-point title that fit a single-panel figure
 
 
@@ -109,11 +118,18 @@ def render_aoi_vs(exp: Experiment, rows: list[CellResult], out: Path) -> str:
     methods = [m for m in exp.methods if any(k[0] == m for k in agg)]
     xs = sorted({k[1] for k in agg})
     fig, ax = subplots(figsize=(6.4, 4))
-    for m in methods:
+    means = {}
+    for k, m in enumerate(methods):
         pts = [(v, *agg[(m, v)][:2]) for v in xs if (m, v) in agg]
         xv, mv, hv = (np.array(c, dtype=float) for c in zip(*pts, strict=True))
-        ax.errorbar(xv, mv, yerr=np.nan_to_num(hv), marker="o", capsize=3, label=m)
-    _finish(fig, ax, exp, out, x, "average AoI [s]")
+        means[m] = mv
+        # side by side at each x, each its own marker: no point hides under another's
+        ax.errorbar(dodge(xv, k, len(methods)), mv, yerr=np.nan_to_num(hv),
+                    marker=MARKERS[k % len(MARKERS)], capsize=3, label=m)
+    if len({len(v) for v in means.values()}) == 1:
+        note_coinciding(ax, means, "s")
+    ax.set_xticks(xs, [str(v) for v in xs])  # the grid's values, not 2.5 UAVs
+    _finish(fig, ax, exp, out, AXIS_NAMES.get(x, x), "average AoI [s] (mean ± 95% CI)")
     table = [[m, v, *agg[(m, v)]] for m in methods for v in xs if (m, v) in agg]
     (out / f"{exp.name}.csv").write_text(_csv_text(["method", x, "avg_aoi_mean", "ci95",
                                                     "seeds"], table))
@@ -151,9 +167,11 @@ def render_learning_curves(exp: Experiment, rows: list[CellResult], out: Path) -
         n = min(len(c) for _, c in cs)
         episode = cs[0][0][:n]
         mean = np.mean([c[:n] for _, c in cs], axis=0)
-        w = max(1, n // 20)
-        smooth = np.convolve(mean, np.ones(w) / w, mode="valid")
-        ax.plot(episode[w - 1:], smooth, label=f"{label} ({len(cs)} seeds)")
+        smooth, w = centred_moving_average(mean)  # centred: no lag behind the curve
+        h = w // 2
+        ax.plot(episode[h:n - h], smooth, marker="o" if n < 30 else None, ms=3,
+                label=f"{label} ({len(cs)} seeds" + (f", centred mean of {w} updates)"
+                                                     if w > 1 else ")"))
         k = max(1, n // 10)
         table.append([label, int(episode[-1]), n, len(cs), f"{mean[:k].mean():.3f}",
                       f"{mean[-k:].mean():.3f}"])
@@ -223,19 +241,31 @@ def render_trajectories(exp: Experiment, rows: list[CellResult], out: Path) -> s
                      lambda c, tr=track: tr.append(c.state.pos[0].copy()))
         path = np.stack(track)  # (T+1, I, 2)
         sensors = scenario_sensors(scenario)
-        ax.scatter(sensors[:, 0], sensors[:, 1], s=5, c="k")
+        ax.scatter(sensors[:, 0], sensors[:, 1], s=6, c="k", marker="s", label="sensors")
         for i in range(path.shape[1]):
-            ax.plot(path[:, i, 0], path[:, i, 1], lw=0.8)
-            ax.plot(*path[0, i], "o", ms=2, c="grey")
+            ax.plot(path[:, i, 0], path[:, i, 1], lw=0.8,
+                    label="UAV paths (one colour each)" if i == 0 else None)
+        ax.scatter(path[0, :, 0], path[0, :, 1], s=14, facecolors="none", edgecolors="grey",
+                   label="UAV starts", zorder=3)
+        ax.scatter(path[-1, :, 0], path[-1, :, 1], s=14, c="grey", marker="x",
+                   label="UAV ends", zorder=3)
         ax.set_xlim(0, scenario.area)
         ax.set_ylim(0, scenario.area)
         ax.set_aspect("equal")
+        label_map_axes(ax)
         label = ", ".join(f"{k}={v}" for k, v in pt if k in _varied(exp))
         ax.set_title(f"{m}" + (f", {label}" if label else ""), fontsize=9)
-    fig.suptitle(textwrap.fill(exp.title, 2 * TITLE_WIDTH), fontsize=10)
-    fig.tight_layout()
+    handles, labels = next((a.get_legend_handles_labels() for a in axes.ravel()
+                            if a.get_legend_handles_labels()[0]), ([], []))
+    # legend below the panels and the title wrapped to the figure's width (one column is
+    # narrow): nothing cropped
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 2 * len(points)),
+               fontsize=8)
+    fig.suptitle(textwrap.fill(exp.title, int(11 * 3.4 * len(points))), fontsize=10)
+    fig.tight_layout(rect=(0, 0.07 if len(points) == 1 else 0.04, 1, 1))
     save_figure(fig, out / f"{exp.name}.png")
-    return f"![{exp.name}]({exp.name}.png)\n\nOne seeded episode per panel; dots mark starts.\n"
+    return (f"![{exp.name}]({exp.name}.png)\n\nOne seeded episode per panel: squares are"
+            " sensors, circles the UAVs' starts, crosses their ends.\n")
 
 
 def render_price_of_anarchy(exp: Experiment, rows: list[CellResult], out: Path) -> str:
@@ -265,6 +295,7 @@ def render_density(exp: Experiment, rows: list[CellResult], out: Path) -> str:
     sols = {(tuple(sorted(r.settings.items())), r.seed): r for r in rows if r.method == "mfg"}
     fig, ax = subplots(figsize=(6.4, 4))
     table = []
+    curves: dict[str, np.ndarray] = {}
     for r in rows:
         ref = sols.get((tuple(sorted(r.settings.items())), r.seed))
         if ref is None:
@@ -281,12 +312,17 @@ def render_density(exp: Experiment, rows: list[CellResult], out: Path) -> str:
         _, floor = sampling_floor(pde, episodes * scenario.num_uavs, scenario.area,
                                   np.random.default_rng(scenario.seed))
         t = np.arange(len(w1)) * scenario.slot
-        ax.plot(t, w1, label=f"{r.method} (seed {r.seed})")
+        label = f"{r.method} (seed {r.seed})"
+        curves[label] = w1
+        k = len(curves) - 1
+        ax.plot(t, w1, marker=MARKERS[k % len(MARKERS)], markevery=(k, max(1, len(t) // 8)),
+                ms=4, ls=("-", "--", "-.", ":")[k % 4], label=label)
         table.append([r.method, r.seed, f"{w1.mean():.1f}", f"{w1.max():.1f}",
                       f"{floor.mean():.1f}"])
     if not table:
         return "No method has an mfg solution of the same scenario to compare with.\n"
     ax.plot(t, floor, "k--", label="sampling floor")
+    note_coinciding(ax, curves, "m")  # e.g. two policies that both hover: one line hides
     _finish(fig, ax, exp, out, "time [s]", "W1 to the PDE density [m]")
     header = ["method", "seed", "w1_mean_m", "w1_max_m", "w1_sampling_floor_m"]
     return f"![{exp.name}]({exp.name}.png)\n\n{_write_table(out, exp, header, table)}"

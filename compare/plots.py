@@ -6,7 +6,14 @@ from pathlib import Path
 
 import numpy as np
 
-from mfg.plots import save_figure, subplots
+from mfg.plots import (
+    DENSITY_LABEL,
+    label_colorbar,
+    label_map_axes,
+    note_coinciding,
+    save_figure,
+    subplots,
+)
 from mfg.system.scenario import Scenario
 
 
@@ -26,6 +33,8 @@ def plot_density_distances(path: Path, t: np.ndarray, l1: np.ndarray, w1: np.nda
         a.set_xlabel("time [s]")
         a.grid(alpha=0.3)
         a.legend(fontsize=8)
+    if floor_w1 is not None:  # a policy at its sampling floor is as close as sampling allows
+        note_coinciding(ax[1], {policy: w1, "sampling floor": floor_w1}, "m")
     labels = [ln.get_label() for a in ax for ln in a.get_lines()]
     fig.suptitle(f"{policy} in the simulator against the PDE density")
     fig.tight_layout()
@@ -39,7 +48,8 @@ def plot_heatmaps(path: Path, sim: np.ndarray, pde: np.ndarray, scenario: Scenar
     scale for every panel (so times and rows compare by eye)."""
     L = scenario.area
     idx = np.linspace(0, len(sim) - 1, snapshots).round().astype(int)
-    fig, axes = subplots(2, snapshots, figsize=(3.2 * snapshots, 6.2), squeeze=False)
+    fig, axes = subplots(2, snapshots, figsize=(3.3 * snapshots, 6.8), squeeze=False,
+                         constrained_layout=True)
     vmax = max(sim[idx].max(), pde[idx].max()) * L * L
     for col, k in enumerate(idx):
         for row, (m, name) in enumerate(((sim[k], f"{policy} (simulator)"), (pde[k], "PDE"))):
@@ -47,9 +57,11 @@ def plot_heatmaps(path: Path, sim: np.ndarray, pde: np.ndarray, scenario: Scenar
             im = ax.imshow(m.T * L * L, origin="lower", extent=(0, L, 0, L), vmin=0, vmax=vmax,
                            cmap="viridis")
             ax.scatter(sensors[:, 0], sensors[:, 1], s=6, c="white", edgecolors="k",
-                       linewidths=0.3)
+                       linewidths=0.3, label="sensors")
             ax.set_title(f"{name}, t = {k * scenario.slot:g} s", fontsize=9)
-            fig.colorbar(im, ax=ax, fraction=0.046)
-    fig.suptitle("UAV density x L^2: simulator (top) vs PDE (bottom)")
-    fig.tight_layout()
+            label_map_axes(ax)
+    axes[0, 0].legend(loc="upper right", fontsize=7)
+    # one scale for every panel, so that times and rows compare by eye
+    label_colorbar(fig, im, list(axes.ravel()), DENSITY_LABEL)
+    fig.suptitle("UAV density: simulator (top) against the PDE (bottom)")
     save_figure(fig, path)

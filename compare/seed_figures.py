@@ -15,6 +15,7 @@ says why; the folders are only read.
 from __future__ import annotations
 
 import sys
+import textwrap
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -34,7 +35,7 @@ from compare.seeds import (
     samples,
 )
 from compare.stats import Interval, iqm_interval
-from mfg.plots import save_figure, subplots
+from mfg.plots import MARKERS, dodge, note_coinciding, save_figure, subplots
 from mfg.runs.commandline import DOCS_DIR
 from mfg.runs.config import UserInputError
 from mfg.runs.results import write_text
@@ -157,13 +158,19 @@ def _methods(items: Sequence[Any]) -> list[str]:
 
 def plot_sweep(path: Path, sweep: Sweep, fam: Family, pts: Sequence[Point]) -> None:
     """The IQM per method against the setting, with its 95% CI as error bars."""
-    fig, ax = subplots(figsize=(7.5, 4.5))
-    for m in _methods(pts):
+    fig, ax = subplots(figsize=(7.5, 4.8), constrained_layout=True)
+    methods = _methods(pts)
+    iqms = {}
+    for k, m in enumerate(methods):
         mine = [p for p in pts if p.method == m]
         x = np.array([p.x for p in mine], dtype=float)
         y = np.array([p.iqm.value for p in mine])
+        iqms[METHODS[m].label] = y
         err = [y - [p.iqm.low for p in mine], [p.iqm.high for p in mine] - y]
-        ax.errorbar(x, y, yerr=err, marker="o", markersize=4, capsize=3, label=METHODS[m].label)
+        # side by side at each x, each its own marker: no point hides under another's
+        ax.errorbar(dodge(x, k, len(methods), sweep.log_x), y, yerr=err,
+                    marker=MARKERS[k % len(MARKERS)], markersize=5, capsize=3,
+                    label=METHODS[m].label)
     if sweep.log_x:
         ax.set_xscale("log")
         ax.minorticks_off()
@@ -175,7 +182,8 @@ def plot_sweep(path: Path, sweep: Sweep, fam: Family, pts: Sequence[Point]) -> N
                  fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
+    if len({len(v) for v in iqms.values()}) == 1:
+        note_coinciding(ax, iqms, "s")
     save_figure(fig, path)
 
 
@@ -245,8 +253,9 @@ def plot_training(path: Path, fam: Family, lines: Sequence[CurveLine]) -> None:
     """One panel per swarm size (their AoI levels differ several-fold, so one axis would flatten
     the large swarms), one colour per method in every panel, bands as seeds.plot_curves."""
     sizes = sorted({c.num_uavs for c in lines})
-    fig, axes = subplots(1, len(sizes), squeeze=False,
-                         figsize=(4.2 * len(sizes) + 1, 4.5))
+    width = 4.6 * len(sizes) + 1
+    fig, axes = subplots(1, len(sizes), squeeze=False, figsize=(width, 5.0),
+                         constrained_layout=True)  # keeps the suptitle and legends inside
     colours = {m: f"C{k}" for k, m in enumerate(_methods(lines))}
     for ax, n in zip(axes[0], sizes, strict=True):
         for c in lines:
@@ -255,11 +264,10 @@ def plot_training(path: Path, fam: Family, lines: Sequence[CurveLine]) -> None:
         ax.set_title(f"I = {n}", fontsize=10)
         ax.set_xlabel("training episode")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=9)
     axes[0][0].set_ylabel("training average AoI [s]")
-    fig.suptitle(f"Fig. 4 over seeds ({fam.where}): median over seeds, IQR and min-max bands",
-                 fontsize=11)
-    fig.tight_layout()
+    title = f"Fig. 4 over seeds ({fam.where}): median over seeds, IQR and min-max bands"
+    fig.suptitle(textwrap.fill(title, int(11 * width)), fontsize=11)  # wrapped to the width
     save_figure(fig, path)
 
 

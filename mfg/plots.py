@@ -55,7 +55,8 @@ def integer_ticks(ax: Any, axis: str = "x") -> None:
 
 
 def label_colorbar(fig: Figure, image: Any, ax: Any, label: str) -> None:
-    """A colour bar beside ``ax`` that says what its colours measure, with units."""
+    """A colour bar beside ``ax`` (an axes or a list sharing one scale) that says what its
+    colours measure, with units."""
     fig.colorbar(image, ax=ax, shrink=0.8).set_label(label)
 
 
@@ -65,28 +66,53 @@ def label_map_axes(ax: Any) -> None:
     ax.set_ylabel("y [m]")
 
 
-def coinciding(curves: dict[str, Any], rtol: float = 1e-9) -> list[tuple[str, str]]:
-    """The pairs of ``curves`` (label -> values) whose values are the same: drawn one over
-    the other, only the last would show, so the figure must say so."""
+def coinciding(curves: dict[str, Any], tol: float = 0.0) -> list[tuple[str, str, float]]:
+    """The pairs of ``curves`` (label -> values) that differ nowhere by more than ``tol``,
+    with their largest difference: drawn one over the other, only the last would show."""
     names = list(curves)
     pairs = []
     for i, a in enumerate(names):
         for b in names[i + 1:]:
             x, y = np.asarray(curves[a], dtype=float), np.asarray(curves[b], dtype=float)
-            if x.shape == y.shape and np.allclose(x, y, rtol=rtol, atol=0.0, equal_nan=True):
-                pairs.append((a, b))
+            if x.shape == y.shape and x.size:
+                gap = float(np.nanmax(np.abs(x - y))) if np.isfinite(x - y).any() else 0.0
+                if gap <= tol:
+                    pairs.append((a, b, gap))
     return pairs
 
 
-def note_coinciding(ax: Any, curves: dict[str, Any]) -> list[tuple[str, str]]:
-    """Write on the axes which curves coincide (identical values, one hides the other);
-    returns the pairs."""
-    pairs = coinciding(curves)
+def note_coinciding(ax: Any, curves: dict[str, Any], unit: str = "",
+                    fraction: float = 0.01) -> list[tuple[str, str, float]]:
+    """Say on the axes which curves coincide: identical, or closer everywhere than
+    ``fraction`` of the axis height (about a line's width: one hides the other). Call it
+    after everything is drawn (the height is the axis's limits then). Returns the pairs
+    (label, label, largest difference)."""
+    low, high = ax.get_ylim()
+    span = abs(high - low) if ax.get_yscale() == "linear" else 0.0  # log: identical only
+    pairs = coinciding(curves, fraction * span)
     if pairs:
-        text = "; ".join(f"{a} and {b} coincide (identical values)" for a, b in pairs)
+        text = "\n".join(f"{a} and {b} coincide ("
+                         + ("identical values" if gap == 0 else f"differ by at most {gap:.2g}"
+                            f"{' ' + unit if unit else ''}") + ")" for a, b, gap in pairs)
         ax.text(0.01, 0.01, text, transform=ax.transAxes, fontsize=7, va="bottom",
-                ha="left", bbox={"facecolor": "white", "alpha": 0.8, "lw": 0})
+                ha="left", bbox={"facecolor": "white", "alpha": 0.85, "lw": 0})
     return pairs
+
+
+MARKERS = "osD^v<>ph*"  # one per line of a figure, so that lines drawn over each other still show
+
+
+def dodge(x: Any, index: int, count: int, log: bool = False, share: float = 0.1) -> Any:
+    """``x`` shifted for the ``index``-th of ``count`` series, centred on the true x, by
+    ``share`` of the smallest gap between the x values per series (in decades on a log
+    axis): points at the same x side by side instead of one hiding another, still nearer
+    their own x than any other."""
+    x = np.asarray(x, dtype=float)
+    where = np.log10(x) if log else x
+    gaps = np.diff(np.unique(where))
+    gap = float(gaps.min()) if gaps.size else (0.3 if log else max(abs(float(x.max())), 1.0))
+    shift = (index - (count - 1) / 2) * share * gap
+    return 10.0 ** (where + shift) if log else x + shift
 
 
 def density_scale(m: np.ndarray, ks: np.ndarray) -> float:
@@ -100,64 +126,115 @@ def speed_scale(vx: np.ndarray, vy: np.ndarray, ks: np.ndarray) -> float:
     return max(float(np.hypot(vx[ks], vy[ks]).max()), 1e-9)
 
 
+DENSITY_LABEL = "UAV density m·L² (1 = uniform)"
+SPEED_LABEL = "speed |v*| [m/s]"
+STILL = 0.1  # a velocity panel whose fastest speed is below this share of the scale looks black
+
+
 def write_figures(out: Path, problem: Problem, sols: dict[str, Solution], hover: dict,
                   hover_aoi: np.ndarray) -> None:
     """The figures a person looks at first: density snapshots with the sensors and the
     velocity field of each mode, AoI over time beside hovering UAVs, the convergence history."""
-    g, sensors, L = problem.grid, problem.ages.sensors, problem.scenario.area
-    ext = (0.0, L, 0.0, L)
     for mode, sol in sols.items():
-        ks = np.linspace(0, problem.steps, 4).round().astype(int)
-        fig, axes = subplots(1, 4, figsize=(16, 4.2), constrained_layout=True)
-        dmax = density_scale(sol.flow.m, ks) * L * L  # one scale: the snapshots compare by eye
-        for ax, k in zip(axes, ks, strict=True):
-            im = ax.imshow(sol.flow.m[k].T * L * L, origin="lower", extent=ext, cmap="viridis",
-                           vmin=0, vmax=dmax)
-            ax.scatter(sensors[:, 0], sensors[:, 1], s=8, c="w", edgecolors="k", lw=0.3)
-            ax.set_title(f"{mode}: density x L^2, t = {problem.times[k]:.0f} s")
-            fig.colorbar(im, ax=ax, shrink=0.8)
-        save_figure(fig, out / f"density_{mode}.png")
+        _density_figure(out / f"density_{mode}.png", problem, mode, sol)
+        _velocity_figure(out / f"velocity_{mode}.png", problem, mode, sol)
+    _aoi_figure(out / "aoi.png", problem, sols, hover, hover_aoi)
+    _convergence_figure(out / "convergence.png", problem, sols)
 
-        fig, axes = subplots(1, 3, figsize=(15, 4.6), constrained_layout=True)
-        X, Y = g.centres
-        stride = max(1, g.n // 16)
-        kv = np.linspace(0, problem.steps - 1, 3).round().astype(int)
-        vtop = speed_scale(sol.vx, sol.vy, kv)  # the data's fastest speed, not v_max
-        for ax, k in zip(axes, kv, strict=True):
-            speed = np.hypot(sol.vx[k], sol.vy[k])
-            im = ax.imshow(speed.T, origin="lower", extent=ext, cmap="magma", vmin=0,
-                           vmax=vtop)
-            sl = np.s_[::stride, ::stride]
-            # an arrow at the fastest speed shown spans the distance between two arrows
-            ax.quiver(X[sl], Y[sl], sol.vx[k][sl], sol.vy[k][sl], color="c", angles="xy",
-                      scale_units="xy", scale=vtop / (stride * g.h))
-            ax.scatter(sensors[:, 0], sensors[:, 1], s=6, c="w", edgecolors="k", lw=0.3)
-            ax.set_title(f"{mode}: optimal velocity (m/s), t = {problem.times[k]:.0f} s")
-            fig.colorbar(im, ax=ax, shrink=0.8)
-        save_figure(fig, out / f"velocity_{mode}.png")
 
-    fig, ax = subplots(figsize=(7, 4.5), constrained_layout=True)
-    ax.plot(problem.times, hover_aoi.mean(axis=1), "k:",
-            label=f"hovering (avg {hover['social_cost']:.3g} s)")
-    for mode, sol in sols.items():
-        ax.plot(problem.times, sol.aoi.mean(axis=1),
-                label=f"{mode} mean (avg {sol.metrics['social_cost']:.3g} s)")
-        ax.plot(problem.times, sol.aoi.max(axis=1), "--", lw=0.8, label=f"{mode} max")
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("expected AoI (s)")
-    ax.legend()
-    save_figure(fig, out / "aoi.png")
+def _sensors(ax: Any, sensors: np.ndarray, size: float = 8) -> None:
+    ax.scatter(sensors[:, 0], sensors[:, 1], s=size, c="w", edgecolors="k", lw=0.3,
+               label="sensors")
 
-    fig, ax = subplots(figsize=(7, 4.5), constrained_layout=True)
+
+def _density_figure(path: Path, problem: Problem, mode: str, sol: Solution) -> None:
+    L, sensors = problem.scenario.area, problem.ages.sensors
+    ks = np.linspace(0, problem.steps, 4).round().astype(int)
+    fig, axes = subplots(1, 4, figsize=(16, 4.4), constrained_layout=True)
+    dmax = density_scale(sol.flow.m, ks) * L * L  # one scale: the snapshots compare by eye
+    for ax, k in zip(axes, ks, strict=True):
+        im = ax.imshow(sol.flow.m[k].T * L * L, origin="lower", extent=(0.0, L, 0.0, L),
+                       cmap="viridis", vmin=0, vmax=dmax)
+        _sensors(ax, sensors)
+        ax.set_title(f"{mode}: UAV density, t = {problem.times[k]:.0f} s")
+        label_map_axes(ax)
+    label_colorbar(fig, im, list(axes), DENSITY_LABEL)  # one scale for every snapshot
+    axes[0].legend(loc="upper right", fontsize=7)
+    save_figure(fig, path)
+
+
+def _velocity_figure(path: Path, problem: Problem, mode: str, sol: Solution) -> None:
+    """Speed (colour) and direction (arrows) of v* at three times. A panel where v* is ~0
+    (near the horizon nothing is gained by moving) says so instead of showing a black square
+    without a word."""
+    g, L, sensors = problem.grid, problem.scenario.area, problem.ages.sensors
+    fig, axes = subplots(1, 3, figsize=(15, 4.8), constrained_layout=True)
+    X, Y = g.centres
+    stride = max(1, g.n // 16)
+    kv = np.linspace(0, problem.steps - 1, 3).round().astype(int)
+    vtop = speed_scale(sol.vx, sol.vy, kv)  # the data's fastest speed, not v_max
+    for ax, k in zip(axes, kv, strict=True):
+        speed = np.hypot(sol.vx[k], sol.vy[k])
+        im = ax.imshow(speed.T, origin="lower", extent=(0.0, L, 0.0, L), cmap="magma", vmin=0,
+                       vmax=vtop)
+        sl = np.s_[::stride, ::stride]
+        # an arrow at the fastest speed shown spans the distance between two arrows
+        ax.quiver(X[sl], Y[sl], sol.vx[k][sl], sol.vy[k][sl], color="c", angles="xy",
+                  scale_units="xy", scale=vtop / (stride * g.h))
+        _sensors(ax, sensors, 6)
+        ax.set_title(f"{mode}: optimal velocity v*, t = {problem.times[k]:.0f} s")
+        if speed.max() < STILL * vtop:
+            ax.text(0.5, 0.5, f"v* fades to 0 at the horizon T = {problem.times[-1]:.0f} s:"
+                    f"\nhere at most {speed.max():.2g} m/s ({speed.max() / vtop:.0%} of the"
+                    " scale);\nas the episode ends, moving no longer pays",
+                    transform=ax.transAxes, ha="center", va="center", fontsize=9, color="w")
+        label_map_axes(ax)
+    label_colorbar(fig, im, list(axes), SPEED_LABEL)  # one scale for every time
+    save_figure(fig, path)
+
+
+def _aoi_figure(path: Path, problem: Problem, sols: dict[str, Solution], hover: dict,
+                hover_aoi: np.ndarray) -> None:
+    """Expected AoI over time: each mode's mean and max beside hovering UAVs. Lines differ in
+    style and markers, and the figure says which of them coincide."""
+    fig, ax = subplots(figsize=(7.5, 4.8), constrained_layout=True)
+    means = {"hovering": hover_aoi.mean(axis=1)}  # every curve drawn, by its short name
+    ax.plot(problem.times, means["hovering"], "k:", lw=2.5,
+            label=f"hovering, mean (avg {hover['social_cost']:.3g} s)")
+    styles = ("o-", "s--", "^-.")
+    for (mode, sol), style in zip(sols.items(), styles, strict=False):
+        means[f"{mode} mean"] = sol.aoi.mean(axis=1)
+        line, = ax.plot(problem.times, means[f"{mode} mean"], style, ms=3, lw=1.2,
+                        label=f"{mode}, mean (avg {sol.metrics['social_cost']:.3g} s)")
+        means[f"{mode} max"] = sol.aoi.max(axis=1)
+        ax.plot(problem.times, means[f"{mode} max"], style[1:] or "-", lw=0.8,
+                color=line.get_color(), alpha=0.6, label=f"{mode}, max over sensors")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("expected AoI [s]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    note_coinciding(ax, means, "s")
+    save_figure(fig, path)
+
+
+def _convergence_figure(path: Path, problem: Problem, sols: dict[str, Solution]) -> None:
+    """Each mode's exploitability (relative to the first) and residuals per outer iteration,
+    with markers (a residual of one iteration is one point) and the tolerance in the legend."""
+    fig, ax = subplots(figsize=(7.5, 4.8), constrained_layout=True)
     for mode, sol in sols.items():
         it = [r["iteration"] for r in sol.history]
-        ax.semilogy(it, [max(r["relative_exploitability"], 1e-300) for r in sol.history],
-                    label=f"{mode}: exploitability / first")
-        ax.semilogy(it, [r["fpk_residual"] for r in sol.history], "--",
-                    label=f"{mode}: FPK residual (L1)")
-        ax.semilogy(it[1:], [r["hjb_residual"] for r in sol.history[1:]], ":",
-                    label=f"{mode}: HJB residual (rel.)")
-    ax.axhline(problem.config.rtol, color="gray", lw=0.8)
+        line, = ax.semilogy(it, [max(r["relative_exploitability"], 1e-300)
+                                 for r in sol.history], "o-",
+                            label=f"{mode}: exploitability / first")
+        ax.semilogy(it, [r["fpk_residual"] for r in sol.history], "s--", ms=4,
+                    color=line.get_color(), alpha=0.7, label=f"{mode}: FPK residual (L1)")
+        ax.semilogy(it[1:], [r["hjb_residual"] for r in sol.history[1:]], "^:", ms=5,
+                    color=line.get_color(), alpha=0.7, label=f"{mode}: HJB residual (rel.)")
+    ax.axhline(problem.config.rtol, color="gray", lw=1, ls="--",
+               label=f"tolerance (solver.rtol = {problem.config.rtol:g})")
+    integer_ticks(ax)
     ax.set_xlabel("outer iteration")
-    ax.legend()
-    save_figure(fig, out / "convergence.png")
+    ax.set_ylabel("relative exploitability, residual (log)")
+    ax.grid(alpha=0.3, which="major")
+    ax.legend(fontsize=8)
+    save_figure(fig, path)

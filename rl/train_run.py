@@ -187,7 +187,9 @@ def write_results(run: LearnerRun, trainer: Trainer, rows: list[dict[str, Any]],
                       prog="train-rl") as bar:
         res = evaluate(policy, run.scenario, run.eval_episodes, run.scenario.seed,
                        progress=bar.update)
-    plot_learning_curve(run.work / "learning_curve.png", rows, run.algo)
+    plot_learning_curve(run.work / "learning_curve.png", rows, run.algo,
+                        (f"trained policy, evaluated: {res.mean:.3f} ± {res.ci95:.3f} s"
+                         f" ({run.eval_episodes} episodes)", res.mean))
     save_policy(run.work / POLICY_FILE, run.algo, run.scenario, run.cfg, trainer)
     recent = rows[-max(1, len(rows) // 10):]
     write_evaluation(run.work, res, run.scenario, run.algo, preset=run.preset,

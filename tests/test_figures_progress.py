@@ -66,3 +66,37 @@ def test_density_reports_progress_per_episode(solved):
     empirical_density(MFGPolicy(load_solution(solved)), scenario, 8, 5, 0,
                       progress=done.append)
     assert sum(done) == 5
+
+
+def test_coinciding_curves_are_said_on_the_figure():
+    """Two lines with the same values would show as one (issue 24: MF-HPPO under greedy)."""
+    from mfg.plots import coinciding, note_coinciding, subplots
+
+    y = np.linspace(10.0, 20.0, 5)
+    fig, ax = subplots()
+    for v in (y, y.copy(), y + 5):
+        ax.plot(v)
+    pairs = note_coinciding(ax, {"mfhppo": y, "greedy": y.copy(), "rstd": y + 5}, "m")
+    assert [(a, b) for a, b, _ in pairs] == [("mfhppo", "greedy")]
+    assert "mfhppo and greedy coincide (identical values)" in ax.texts[0].get_text()
+    assert coinciding({"a": y, "b": y + 1e-3}, tol=1e-2)[0][2] == pytest.approx(1e-3)
+
+
+def test_learning_curves_are_smoothed_without_lag_and_not_below_five_points():
+    from rl.plots import centred_moving_average
+
+    ramp = np.arange(40.0)
+    smooth, w = centred_moving_average(ramp)
+    assert w % 2 == 1 and w >= 3
+    np.testing.assert_allclose(smooth, ramp[w // 2: len(ramp) - w // 2])  # centred: no lag
+    assert centred_moving_average(np.arange(4.0))[1] == 1  # too short: drawn as it is
+
+
+def test_dodged_points_stay_centred_and_nearer_their_own_x():
+    from mfg.plots import dodge
+
+    x = np.array([1.0, 10.0, 30.0])
+    shifted = [dodge(x, k, 3, log=True) for k in range(3)]
+    np.testing.assert_allclose(shifted[1], x)
+    assert np.all(shifted[0] < x) and np.all(shifted[2] > x)
+    assert np.all(shifted[2][:-1] < x[1:] / 1.5)  # never near the next x
