@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import time
 
+from mfg.runs.machine import with_load
 from mfg.system.scenario import Scenario
 from rl.evaluate import evaluate, mean_ci95
 from rl.heuristics import Announce
@@ -51,7 +52,8 @@ def main() -> None:
         wall = time.perf_counter() - start
         m, h = mean_ci95(res.avg_aoi)
         dm, dh = mean_ci95(res.avg_aoi - greedy[key].avg_aoi)
-        print(f"{key:8s} {label:22s} {m:9.3f} ± {h:5.3f} {dm:+11.3f} ± {dh:5.3f} {wall:8.1f}")
+        print(with_load(f"{key:8s} {label:22s} {m:9.3f} ± {h:5.3f} {dm:+11.3f} ± {dh:5.3f}"
+                        f" {wall:8.1f}"))
 
 
 if __name__ == "__main__":

@@ -15,6 +15,7 @@ import time
 
 import torch
 
+from mfg.runs.machine import with_load
 from rl.benchmarl_task import uav_aoi_task
 from rl.env import parallel_env
 
@@ -42,8 +43,8 @@ def main() -> None:
     own_ms = (time.perf_counter() - start) / args.steps * 1e3
     print(f"I = {args.uavs}, J = {args.sensors}, {args.steps} steps, one thread,"
           f" load {os.getloadavg()[0]:.2f}")
-    print(f"TorchRL PettingZooWrapper: {torchrl_ms:.1f} ms/step; our PettingZoo env:"
-          f" {own_ms:.2f} ms/step; wrapper / env: {torchrl_ms / own_ms:.1f}x")
+    print(with_load(f"TorchRL PettingZooWrapper: {torchrl_ms:.1f} ms/step; our PettingZoo env:"
+                    f" {own_ms:.2f} ms/step; wrapper / env: {torchrl_ms / own_ms:.1f}x"))
 
 
 if __name__ == "__main__":

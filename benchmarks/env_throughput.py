@@ -15,6 +15,7 @@ import time
 
 import numpy as np
 
+from mfg.runs.machine import with_load
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore, reflect
 from rl.env import parallel_env
@@ -94,9 +95,10 @@ def main() -> None:
     for name, rate, target in rows:
         goal = "" if target is None else (
             f"  target >= {target:,}: {'met' if rate >= target else 'MISSED'}")
-        print(f"{name:38s} {rate:14,.0f}   x{rate / base:8.1f} vs baseline{goal}")
+        print(with_load(f"{name:38s} {rate:14,.0f}   x{rate / base:8.1f} vs baseline{goal}"))
     core1 = rows[1][1]
-    print(f"wrapper overhead: the core at B = 1 is {core1 / rows[3][1]:.1f}x the wrapper's rate")
+    print(with_load(f"wrapper overhead: the core at B = 1 is {core1 / rows[3][1]:.1f}x the"
+                    " wrapper's rate"))
 
 
 if __name__ == "__main__":

@@ -53,6 +53,7 @@ import numpy as np
 
 from mfg.fpk import solve_fpk
 from mfg.grid import Grid
+from mfg.runs.machine import with_load
 
 LADDER = [int(round(16 * 2 ** (k / 8))) for k in range(60)]  # 16, 17, 19, 20, 22, ... ~2900
 PILOTS = (32, 64)  # first grids evaluated (ours)
@@ -295,8 +296,8 @@ def main() -> None:
         rows = run_case(case, args)
         for scheme, r, extra in rows:
             if r is None:
-                print(f"  {scheme:8s} not reached for n <= {extra['cap']} (L1"
-                      f" {extra['error_at_cap']:.3g} at the largest grid tried)")
+                print(with_load(f"  {scheme:8s} not reached for n <= {extra['cap']} (L1"
+                                f" {extra['error_at_cap']:.3g} at the largest grid tried)"))
                 continue
             comp = "" if r["compile"] is None else f"{r['compile']:9.1f}"
             print(f"  {scheme:8s} {r['n']:5d} {r['steps']:6d} {r['error']:9.2e} {r['time']:9.4f}"
@@ -307,11 +308,12 @@ def main() -> None:
         peer = r["py-pde"]
         for scheme in ("donor", "muscl"):
             if r[scheme] is None:
-                print(f"{name}: {scheme} did not reach the target within --max-n")
+                print(with_load(f"{name}: {scheme} did not reach the target within --max-n"))
                 continue
             ours = r[scheme]["time"]
-            print(f"{name}: {scheme} / py-pde wall time = {ours / peer['time']:,.2f}"
-                  f" (with py-pde's compile: {ours / (peer['time'] + peer['compile']):.3g})")
+            print(with_load(f"{name}: {scheme} / py-pde wall time = {ours / peer['time']:,.2f}"
+                            f" (with py-pde's compile:"
+                            f" {ours / (peer['time'] + peer['compile']):.3g})"))
 
 
 if __name__ == "__main__":

@@ -32,6 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from learner_targets import EVAL_EPISODES, EVAL_SEED, SCENARIOS  # noqa: E402
 
 from mfg.runs.config import from_mapping, parse_overrides  # noqa: E402
+from mfg.runs.machine import with_load  # noqa: E402
 from mfg.system.scenario import Scenario  # noqa: E402
 from rl.evaluate import evaluate, mean_ci95  # noqa: E402
 from rl.mfhppo import PPOTrainer  # noqa: E402
@@ -162,8 +163,8 @@ def main() -> None:
     unknown = [n for n in names if n not in VARIANTS]
     if unknown:
         sys.exit(f"unknown variants {unknown}: expected {', '.join(VARIANTS)}")
-    print(f"paper scale, preset {args.preset}, {args.episodes} episodes, seed {args.seed};"
-          f" load {os.getloadavg()[0]:.2f}", flush=True)
+    print(with_load(f"paper scale, preset {args.preset}, {args.episodes} episodes, seed"
+                    f" {args.seed}"), flush=True)
     runs = {}
     with tempfile.TemporaryDirectory() as tmp:
         solution = Path(tmp, "mfg")

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import resource
 import subprocess
 import sys
@@ -31,6 +30,7 @@ import numpy as np
 import torch
 
 from mfg.runs.config import from_mapping
+from mfg.runs.machine import with_load
 from mfg.system.scenario import Scenario
 from rl.evaluate import EvalResult, evaluate, mean_ci95
 from rl.methods import learner, make_heuristic
@@ -125,8 +125,8 @@ def main() -> None:
                  f"seed={args.seed}", *(f"{section}.{pair}" for pair in args.overrides)]
     scenario, cfg = resolve_configs(args.algo, args.preset, None, overrides)
     eval_sc = from_mapping(Scenario, {**SCENARIOS[args.scenario], "seed": EVAL_SEED})
-    print(f"{args.scenario}: {args.algo} --preset {args.preset} {' '.join(args.overrides)},"
-          f" {args.episodes} episodes, seed {args.seed}; load {os.getloadavg()[0]:.2f}")
+    print(with_load(f"{args.scenario}: {args.algo} --preset {args.preset}"
+                    f" {' '.join(args.overrides)}, {args.episodes} episodes, seed {args.seed}"))
     trainer = make_trainer(args.algo, scenario, cfg, args.episodes)
     t0 = time.perf_counter()
     while trainer.episodes_done < args.episodes:
@@ -142,8 +142,8 @@ def main() -> None:
         Path(args.save_episodes).write_text(
             "episode,avg_aoi\n" + "".join(f"{k},{a:.6f}\n" for k, a in enumerate(ours.avg_aoi)),
             encoding="utf-8")
-    print(f"training {train_s:.0f} s ({train_s / args.episodes:.2f} s/episode), peak memory"
-          f" {peak_gb:.2f} GB, load {os.getloadavg()[0]:.2f}")
+    print(with_load(f"training {train_s:.0f} s ({train_s / args.episodes:.2f} s/episode),"
+                    f" peak memory {peak_gb:.2f} GB"))
     print(f"{args.algo}: {ours.mean:.3f} ± {ours.ci95:.3f} s, mean speed"
           f" {np.mean(meter.speeds):.2f} m/s")
     others = {name: evaluate(make_heuristic(name), eval_sc, EVAL_EPISODES, EVAL_SEED)

@@ -37,6 +37,7 @@ from mfg import hjb
 from mfg.fpk import make_fpk
 from mfg.hamiltonian_reference import reference_grid_hamiltonian
 from mfg.nash import evaluate, make_problem, nash_coupling, policy_flow, solve_nash
+from mfg.runs.machine import with_load
 from mfg.solver_config import TRANSPORTS, SolverConfig
 from mfg.system.scenario import Scenario
 
@@ -143,7 +144,7 @@ def hamiltonian_kernel_table(sc: Scenario, n: int = 128, runs: int = 20) -> None
             t_hand.append(best_of(hand_run, 1))
         diff = float(np.max(np.abs(out.reshape(-1, 7) - ref)))
         a, b = min(t_casadi) / (n * n) * 1e9, min(t_hand) / (n * n) * 1e9
-        print(f"{name:>14} {a:>14.1f} {b:>12.1f} {a / b:>6.2f} {diff:>10.1e}")
+        print(with_load(f"{name:>14} {a:>14.1f} {b:>12.1f} {a / b:>6.2f} {diff:>10.1e}"))
 
 
 if __name__ == "__main__":

@@ -26,6 +26,7 @@ import time
 import numpy as np
 
 from mfg.nash import make_problem, solve_nash
+from mfg.runs.machine import with_load
 from mfg.solver_config import TRANSPORTS, SolverConfig
 from mfg.system.scenario import Scenario
 
@@ -70,8 +71,9 @@ def main() -> None:
                 order_m = math.log2(rows[-1][2] / d_m)
             dens[prev_n] = None  # free the coarse grid's densities
         rows.append((n, d_aoi, d_m))
-        print(f"{n:>4} {pr.steps:>5} {sol.iterations:>5} {elapsed:>7.2f} {aoi[n]:>9.5f}"
-              f" {d_aoi:>9.2e} {order_aoi:>5.2f} {d_m:>9.2e} {order_m:>5.2f}", flush=True)
+        print(with_load(f"{n:>4} {pr.steps:>5} {sol.iterations:>5} {elapsed:>7.2f}"
+                        f" {aoi[n]:>9.5f} {d_aoi:>9.2e} {order_aoi:>5.2f} {d_m:>9.2e}"
+                        f" {order_m:>5.2f}"), flush=True)
         prev_n = n
     ns = sorted(aoi)
     if len(ns) >= 3:

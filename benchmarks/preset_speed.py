@@ -18,6 +18,7 @@ import time
 
 import torch
 
+from mfg.runs.machine import with_load
 from mfg.system.scenario import Scenario
 from rl.mfhppo import PPOTrainer
 from rl.train_config import PPO_ALGOS, PPOConfig, resolve
@@ -48,7 +49,7 @@ def main() -> None:
     print(f"I = {sc.num_uavs}, J = {sc.num_sensors}; load {os.getloadavg()[0]:.2f}")
     print(f"{args.presets[0]}: {ours:.3f} s/episode")
     print(f"{args.presets[1]} (baseline): {base:.3f} s/episode")
-    print(f"speed-up: {base / ours:.1f}x")
+    print(with_load(f"speed-up: {base / ours:.1f}x"))
 
 
 if __name__ == "__main__":

@@ -28,6 +28,7 @@ import numpy as np
 # The same core measurement as env_throughput.py (this folder is on sys.path when run).
 from env_throughput import rate_core  # noqa: E402
 
+from mfg.runs.machine import with_load
 from mfg.system.scenario import Scenario
 from rl.env import parallel_env
 
@@ -96,7 +97,7 @@ def main() -> None:
               f" agent-steps per second, median of {args.rounds} rounds")
         for name, rate in med.items():
             spread = f"[{min(rates[name]):,.0f} .. {max(rates[name]):,.0f}]"
-            print(f"  {name:40s} {rate:14,.0f}  x{rate / base:9.1f} vs MPE   {spread}")
+            print(with_load(f"  {name:40s} {rate:14,.0f}  x{rate / base:9.1f} vs MPE   {spread}"))
         print(flush=True)
 
 

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from compare.experiments import load_experiment
 from compare.sweep.cli import main as sweep_main
+from mfg.runs.machine import with_load
 
 TINY = Path(__file__).resolve().parents[1] / "experiments" / "tiny.toml"
 CELLS = len(load_experiment(TINY).cells())
@@ -46,8 +47,8 @@ def main() -> None:
     base = rates[counts[0]]
     for w, r in rates.items():
         speedup = r / base
-        print(f"{w} worker(s): {r:.3f} cells/s  speed-up {speedup:.2f}x"
-              f"  efficiency {speedup / (w / counts[0]):.2f}")
+        print(with_load(f"{w} worker(s): {r:.3f} cells/s  speed-up {speedup:.2f}x"
+                        f"  efficiency {speedup / (w / counts[0]):.2f}"))
 
 
 if __name__ == "__main__":

@@ -26,6 +26,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from mfg.runs.machine import with_load
 from mfg.system.scenario import Scenario
 from rl.actor_critic import split_observation
 from rl.core import SwarmCore
@@ -156,8 +157,9 @@ def main() -> None:
         trainer.iterate()
     ours = (time.perf_counter() - t0) / (its * cfg.num_envs)
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(f"ours (batched per-agent networks): {ours:.3f} s/episode"
-          f"  -> 3000 episodes in {3000 * ours / 60:.1f} min; peak RSS {peak_mb:.0f} MB")
+    print(with_load(f"ours (batched per-agent networks): {ours:.3f} s/episode"
+                    f"  -> 3000 episodes in {3000 * ours / 60:.1f} min; peak RSS"
+                    f" {peak_mb:.0f} MB"))
 
     naive_cfg = cfg
     torch.manual_seed(0)
@@ -171,9 +173,9 @@ def main() -> None:
     for _ in range(nits):
         naive_episode(agents, opt, core, rng, gen, naive_cfg)
     naive = (time.perf_counter() - t0) / (nits * cfg.num_envs)
-    print(f"straightforward (loop over agents, per-step LSTMCell): {naive:.3f} s/episode"
-          f"  -> 3000 episodes in {3000 * naive / 60:.1f} min")
-    print(f"speed-up: {naive / ours:.1f}x")
+    print(with_load(f"straightforward (loop over agents, per-step LSTMCell): {naive:.3f}"
+                    f" s/episode  -> 3000 episodes in {3000 * naive / 60:.1f} min"))
+    print(with_load(f"speed-up: {naive / ours:.1f}x"))
 
 
 if __name__ == "__main__":
