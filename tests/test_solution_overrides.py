@@ -42,5 +42,5 @@ def test_restating_the_solution_and_a_heuristic_setting_are_accepted(solution, t
                          "--set", "solver.n=8", "--set", "channel.threshold_db=15",
                          "--eval-episodes", "2", "--out", str(tmp_path / "a")]) == 0
     assert compare_main(["density", "--solution", str(solution), "--policy", "namas",
-                         "--set", "heuristics.namas_radius=100", "--train-episodes", "2",
+                         "--set", "heuristics.namas_radius=100", "--eval-episodes", "2",
                          "--out", str(tmp_path / "b")]) == 0
