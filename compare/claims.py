@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from compare.stats import Interval, iqm_interval, stratified_bootstrap, trimmed_iqm
+from mfg.runs.commandline import DOCS_DIR
 from mfg.runs.config import UserInputError
 from mfg.runs.results import write_text
 from mfg.system.scenario import Scenario
@@ -361,10 +362,14 @@ def samples_from_cells(results: Mapping[str, tuple[object, list[Any]]]) -> list[
 def add_claims_parser(sub) -> None:
     """Add ``mfaoi-compare claims`` to the subcommands."""
     p = sub.add_parser("claims", help="every claim of the paper tested over the runs of one or"
-                       " more seeds folders, with a verdict and a CI each")
+                       " more seeds folders, with a verdict and a CI each",
+                       description="Test every claim of the paper over the runs of one or more"
+                       " mfaoi-compare seeds folders, each at the scenario the paper makes it:"
+                       " the reduction with a stratified-bootstrap CI and a verdict.")
     p.add_argument("folders", nargs="+", metavar="DIR",
                    help="folders written by mfaoi-compare seeds (read only)")
-    p.add_argument("--docs", metavar="DIR", help="also write DIR/claims.md and DIR/claims.csv")
+    p.add_argument("--docs", nargs="?", const=DOCS_DIR, metavar="DIR",
+                   help=f"also write DIR/claims.md and DIR/claims.csv (default DIR: {DOCS_DIR})")
 
 
 def source_line(table) -> str:

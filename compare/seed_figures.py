@@ -14,6 +14,8 @@ says why; the folders are only read.
 
 from __future__ import annotations
 
+import sys
+import textwrap
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -33,7 +35,9 @@ from compare.seeds import (
     samples,
 )
 from compare.stats import Interval, iqm_interval
-from mfg.plots import save_figure, subplots
+from mfg.plots import MARKERS, dodge, note_coinciding, save_figure, subplots
+from mfg.runs.commandline import DOCS_DIR
+from mfg.runs.config import UserInputError
 from mfg.runs.results import write_text
 
 SYMBOLS = {"num_uavs": "I", "num_sensors": "J"}
@@ -154,13 +158,19 @@ def _methods(items: Sequence[Any]) -> list[str]:
 
 def plot_sweep(path: Path, sweep: Sweep, fam: Family, pts: Sequence[Point]) -> None:
     """The IQM per method against the setting, with its 95% CI as error bars."""
-    fig, ax = subplots(figsize=(7.5, 4.5))
-    for m in _methods(pts):
+    fig, ax = subplots(figsize=(7.5, 4.8), constrained_layout=True)
+    methods = _methods(pts)
+    iqms = {}
+    for k, m in enumerate(methods):
         mine = [p for p in pts if p.method == m]
         x = np.array([p.x for p in mine], dtype=float)
         y = np.array([p.iqm.value for p in mine])
+        iqms[METHODS[m].label] = y
         err = [y - [p.iqm.low for p in mine], [p.iqm.high for p in mine] - y]
-        ax.errorbar(x, y, yerr=err, marker="o", markersize=4, capsize=3, label=METHODS[m].label)
+        # side by side at each x, each its own marker: no point hides under another's
+        ax.errorbar(dodge(x, k, len(methods), sweep.log_x), y, yerr=err,
+                    marker=MARKERS[k % len(MARKERS)], markersize=5, capsize=3,
+                    label=METHODS[m].label)
     if sweep.log_x:
         ax.set_xscale("log")
         ax.minorticks_off()
@@ -172,7 +182,8 @@ def plot_sweep(path: Path, sweep: Sweep, fam: Family, pts: Sequence[Point]) -> N
                  fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
+    if len({len(v) for v in iqms.values()}) == 1:
+        note_coinciding(ax, iqms, "s")
     save_figure(fig, path)
 
 
@@ -242,8 +253,9 @@ def plot_training(path: Path, fam: Family, lines: Sequence[CurveLine]) -> None:
     """One panel per swarm size (their AoI levels differ several-fold, so one axis would flatten
     the large swarms), one colour per method in every panel, bands as seeds.plot_curves."""
     sizes = sorted({c.num_uavs for c in lines})
-    fig, axes = subplots(1, len(sizes), squeeze=False,
-                         figsize=(4.2 * len(sizes) + 1, 4.5))
+    width = 4.6 * len(sizes) + 1
+    fig, axes = subplots(1, len(sizes), squeeze=False, figsize=(width, 5.0),
+                         constrained_layout=True)  # keeps the suptitle and legends inside
     colours = {m: f"C{k}" for k, m in enumerate(_methods(lines))}
     for ax, n in zip(axes[0], sizes, strict=True):
         for c in lines:
@@ -252,11 +264,10 @@ def plot_training(path: Path, fam: Family, lines: Sequence[CurveLine]) -> None:
         ax.set_title(f"I = {n}", fontsize=10)
         ax.set_xlabel("training episode")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=9)
     axes[0][0].set_ylabel("training average AoI [s]")
-    fig.suptitle(f"Fig. 4 over seeds ({fam.where}): median over seeds, IQR and min-max bands",
-                 fontsize=11)
-    fig.tight_layout()
+    title = f"Fig. 4 over seeds ({fam.where}): median over seeds, IQR and min-max bands"
+    fig.suptitle(textwrap.fill(title, int(11 * width)), fontsize=11)  # wrapped to the width
     save_figure(fig, path)
 
 
@@ -366,27 +377,37 @@ def training_page(found: Sequence[Sample]) -> Page | str:
 def add_figures_parser(sub) -> None:
     """Add ``mfaoi-compare figures`` to the subcommands."""
     p = sub.add_parser("figures", help="the paper's Fig. 3a, 3b and 4 over training seeds from"
-                       " seeds folders at several scenarios (IQM and bootstrap CIs)")
+                       " seeds folders at several scenarios (IQM and bootstrap CIs)",
+                       description="Draw the paper's Fig. 3a (AoI against I), 3b (against J)"
+                       " and 4 (training curves) over training seeds from mfaoi-compare seeds"
+                       " folders that differ only in the swept setting: the IQM per method with"
+                       " its stratified-bootstrap 95% CI and median/IQR/min-max bands.")
     p.add_argument("folders", nargs="+", metavar="DIR",
                    help="folders written by mfaoi-compare seeds, one scenario each (read only)")
-    p.add_argument("--docs", metavar="DIR", help="also write DIR/seeds_fig3a_uavs.md|png|csv,"
+    p.add_argument("--out", metavar="DIR", help="write DIR/seeds_fig3a_uavs.md|png|csv,"
                    " DIR/seeds_fig3b_sensors.* and DIR/seeds_fig4_training.* (those drawn)")
+    p.add_argument("--docs", nargs="?", const=DOCS_DIR, metavar="DIR",
+                   help=f"the same files into DIR (default {DOCS_DIR}): the committed pages")
 
 
 def cmd_figures(args) -> int:
     """``mfaoi-compare figures``: read every folder, then print (and write) each figure's page,
     or the line saying why it is not drawn."""
-    tables = {str(t.out): t for t in read_folders(args.folders, args.docs)}
+    if args.out and args.docs:
+        raise UserInputError(f"--out {args.out!r} and --docs {args.docs!r}: give one of them")
+    tables = {str(t.out): t for t in read_folders(args.folders, args.docs or args.out)}
     found = [s for t in tables.values() for s in samples(t)]
     command = " ".join(["mfaoi-compare figures", *args.folders]
-                       + (["--docs", args.docs] if args.docs else []))
+                       + (["--docs", args.docs] if args.docs else [])
+                       + (["--out", args.out] if args.out and not args.docs else []))
     pages = []
     for page in [*(sweep_page(s, found) for s in SWEEPS), training_page(found)]:
         if isinstance(page, str):
             print(page)
         else:
             pages.append(page)
-    docs = Path(args.docs) if args.docs else None
+    target = args.docs or args.out
+    docs = Path(target) if target else None
     for page in pages:
         text = page.text(command, tables, figure=docs is not None)
         print("\n" + text)
@@ -396,4 +417,8 @@ def cmd_figures(args) -> int:
             write_text(docs / f"{page.name}.md", text)
             write_text(docs / f"{page.name}.csv", page.table)
             print(f"wrote {docs / page.name}.md, .png, .csv")
+    if docs is None and pages:
+        print("mfaoi-compare figures: printed the pages only, no PNG written: pass --out DIR"
+              f" to write each figure's .md, .png and .csv (--docs: into {DOCS_DIR})",
+              file=sys.stderr)
     return 0

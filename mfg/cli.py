@@ -46,7 +46,7 @@ tolerance still writes its results, says so on stderr and records converged = fa
 
 def build_parser() -> Parser:
     p = Parser(prog=PROG, description=DESCRIPTION,
-               epilog=keys_epilog(("Scenario", Scenario), ("Solver", SolverConfig, "solver.")),
+               epilog=keys_epilog(("Scenario", Scenario), ("Solver", SolverConfig, "solver")),
                formatter_class=argparse.RawDescriptionHelpFormatter)
     add_config_options(p)
     p.add_argument("--mode", choices=MODES, default="nash",
@@ -69,11 +69,12 @@ class Progress:
     first one against the tolerance (not a fraction of max_iter: a solve usually stops at
     the tolerance after a few iterations)."""
 
-    def __init__(self, label: str, rtol: float, file=None, disable: bool | None = None):
-        from tqdm import tqdm
+    def __init__(self, label: str, rtol: float, file=None, enabled: bool = True):
+        from mfg.runs.progress import progress
+
         self.rtol = rtol
-        self.bar = tqdm(total=None, desc=label, unit="it", file=file or sys.stderr,
-                        leave=True, disable=disable)
+        # a bar on a terminal, plain lines at intervals in a log
+        self.bar = progress(None, label, unit="it", enabled=enabled, prog=PROG, file=file)
 
     def __call__(self, rec: dict) -> None:
         self.bar.update(1)

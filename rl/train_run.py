@@ -19,6 +19,7 @@ from typing import Any
 import torch
 
 from mfg.runs.config import UserInputError, load_with_sections, to_mapping
+from mfg.runs.progress import progress as progress_bar
 from mfg.runs.results import (
     check_out_dir,
     check_out_path,
@@ -108,12 +109,14 @@ def check_run_options(args: argparse.Namespace) -> None:
     if args.checkpoint_every < 1:
         raise UserInputError(f"--checkpoint-every = {args.checkpoint_every} is out of range:"
                              " allowed [1, inf]")
-    if args.episodes is not None and args.episodes < 1:
-        raise UserInputError(f"--episodes = {args.episodes} is out of range: allowed [1, inf]")
+    if args.train_episodes is not None and args.train_episodes < 1:
+        raise UserInputError(f"--train-episodes = {args.train_episodes} is out of range:"
+                             " allowed [1, inf]")
 
 
 def resolve_resumed(args: argparse.Namespace, out: Path, work: Path) -> LearnerRun:
-    """The interrupted run of ``--out``, with its own config (``--episodes`` may extend it)."""
+    """The interrupted run of ``--out``, with its own config (``--train-episodes`` may extend
+    it)."""
     if out.exists():
         raise UserInputError(f"--out {str(out)!r} already holds a finished run: nothing to"
                              " resume")
@@ -129,7 +132,7 @@ def resolve_resumed(args: argparse.Namespace, out: Path, work: Path) -> LearnerR
                              f" {args.algo}")
     scenario, cfg = resolve_configs(args.algo, "default", work / "config.toml")
     check_training_memory(learner(args.algo), scenario, cfg, run["eval_episodes"])
-    episodes = args.episodes if args.episodes is not None else run["episodes"]
+    episodes = args.train_episodes if args.train_episodes is not None else run["episodes"]
     # the preset the run started with (--preset is refused on resume): its label in the results
     preset = run.get("preset", "default")
     return LearnerRun(args.algo, preset, scenario, cfg, episodes, run["eval_episodes"],
@@ -146,7 +149,7 @@ def resolve_fresh(args: argparse.Namespace, out: Path, work: Path) -> LearnerRun
     scenario, cfg = resolve_configs(args.algo, args.preset, args.config,
                                     [*args.overrides, *seed])
     check_training_memory(learner(args.algo), scenario, cfg, args.eval_episodes)  # before any file
-    episodes = args.episodes if args.episodes is not None else PAPER_EPISODES
+    episodes = args.train_episodes if args.train_episodes is not None else PAPER_EPISODES
     return LearnerRun(args.algo, args.preset, scenario, cfg, episodes, args.eval_episodes,
                       out, work, resume=False)
 
@@ -184,13 +187,18 @@ def run_training(run: LearnerRun, checkpoint_every: int, progress: bool
 
 
 def write_results(run: LearnerRun, trainer: Trainer, rows: list[dict[str, Any]],
-                  train_s: float, overwrite: bool) -> None:
+                  train_s: float, overwrite: bool, show_progress: bool = True) -> None:
     """The final seeded evaluation with common random numbers (the heuristics' episodes),
     the learning curve, ``policy.pt`` and the summary; then the training folder becomes
     ``--out`` in one rename."""
     policy = trainer.policy(run.algo)
-    res = evaluate(policy, run.scenario, run.eval_episodes, run.scenario.seed)
-    plot_learning_curve(run.work / "learning_curve.png", rows, run.algo)
+    with progress_bar(run.eval_episodes, f"evaluate {run.algo}", enabled=show_progress,
+                      prog="train-rl") as bar:
+        res = evaluate(policy, run.scenario, run.eval_episodes, run.scenario.seed,
+                       progress=bar.update)
+    plot_learning_curve(run.work / "learning_curve.png", rows, run.algo,
+                        (f"trained policy, evaluated: {res.mean:.3f} ± {res.ci95:.3f} s"
+                         f" ({run.eval_episodes} episodes)", res.mean))
     save_policy(run.work / POLICY_FILE, run.algo, run.scenario, run.cfg, trainer)
     recent = rows[-max(1, len(rows) // 10):]
     write_evaluation(run.work, res, run.scenario, run.algo, preset=run.preset,
@@ -217,5 +225,5 @@ def train_learner(args: argparse.Namespace) -> int:
         run = resolve_fresh(args, out, work)
         start_work_dir(run)
     trainer, rows, train_s = run_training(run, args.checkpoint_every, not args.no_progress)
-    write_results(run, trainer, rows, train_s, args.overwrite)
+    write_results(run, trainer, rows, train_s, args.overwrite, not args.no_progress)
     return 0

@@ -14,12 +14,12 @@ import importlib.util
 import io
 import math
 import signal
+import sys
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-from tqdm import tqdm
-
+from mfg.runs.progress import progress as progress_bar
 from mfg.runs.results import write_text
 from rl.checkpoint import save_checkpoint
 from rl.policy import Trainer
@@ -43,8 +43,17 @@ def write_metrics(path: Path, rows: list[dict[str, Any]]) -> None:
     write_text(path, buf.getvalue())
 
 
-def _tensorboard(folder: Path):
+TENSORBOARD_MISSING = ("train-rl: TensorBoard is not installed, so no tensorboard/ event files"
+                       " are written (metrics.csv has every value): pip install tensorboard,"
+                       " or install with -e '.[dev]'")
+
+
+def _tensorboard(folder: Path, announce: bool = True):
+    """A TensorBoard writer into ``folder/tensorboard``, or None when the package is missing
+    (then one line says so, where the run shows progress: not a silent skip)."""
     if importlib.util.find_spec("tensorboard") is None:
+        if announce:
+            print(TENSORBOARD_MISSING, file=sys.stderr, flush=True)
         return None
     from torch.utils.tensorboard import SummaryWriter
     return SummaryWriter(str(folder / "tensorboard"))
@@ -79,7 +88,7 @@ def train(trainer: Trainer, episodes: int, folder: Path, *, checkpoint_every: in
         state = load_resume_state(ckpt, trainer, record)
         rows = state["rows"]
         write_metrics(folder / METRICS, rows)  # drop rows written after the checkpoint
-    tb = _tensorboard(folder)
+    tb = _tensorboard(folder, announce=progress)
     stop = _StopFlag()
     old = signal.signal(signal.SIGINT, stop)
     last_ckpt = trainer.episodes_done
@@ -91,8 +100,9 @@ def train(trainer: Trainer, episodes: int, folder: Path, *, checkpoint_every: in
         save_checkpoint(ckpt, state)
 
     try:
-        with tqdm(total=episodes, initial=trainer.episodes_done, unit="ep",
-                  disable=not progress or None, desc="train") as bar:
+        # a bar on a terminal, plain lines in a log (nohup, batch jobs): never silent
+        with progress_bar(episodes, "train", initial=trainer.episodes_done,
+                          enabled=progress, prog="train-rl") as bar:
             while trainer.episodes_done < episodes:
                 row = trainer.iterate()
                 rows.append(row)

@@ -42,14 +42,18 @@ def test_the_density_figure_draws_the_sampling_floor(tmp_path):
     assert (tmp_path / "d.png").read_bytes()[:4] == b"\x89PNG"
 
 
-def test_the_solve_progress_counts_iterations_and_shows_the_exploitability():
+def test_the_solve_progress_counts_iterations_and_shows_the_exploitability(monkeypatch):
+    from mfg.runs.progress import INTERVAL_ENV
+
+    monkeypatch.setenv(INTERVAL_ENV, "0")  # a line per iteration
     buf = io.StringIO()
-    bar = Progress("nash", 1e-3, file=buf, disable=False)
+    bar = Progress("nash", 1e-3, file=buf)  # not a terminal: plain lines
     for k, rel in enumerate((1.0, 0.1, 6.4e-4)):
         bar({"iteration": k, "exploitability": 0.5 * rel, "relative_exploitability": rel})
     bar.close()
-    last = buf.getvalue().replace("\r", "\n").strip().splitlines()[-1]
-    assert "3it" in last and "exploitability 0.00032, 6.40e-04 of the first" in last
+    last = buf.getvalue().strip().splitlines()[-1]
+    assert last.startswith("solve-mfg: nash 3 it, ")
+    assert "exploitability 0.00032, 6.40e-04 of the first" in last
     assert "/300" not in last and "%" not in last  # no fraction of max_iter
 
 
@@ -62,3 +66,37 @@ def test_density_reports_progress_per_episode(solved):
     empirical_density(MFGPolicy(load_solution(solved)), scenario, 8, 5, 0,
                       progress=done.append)
     assert sum(done) == 5
+
+
+def test_coinciding_curves_are_said_on_the_figure():
+    """Two lines with the same values would show as one (issue 24: MF-HPPO under greedy)."""
+    from mfg.plots import coinciding, note_coinciding, subplots
+
+    y = np.linspace(10.0, 20.0, 5)
+    fig, ax = subplots()
+    for v in (y, y.copy(), y + 5):
+        ax.plot(v)
+    pairs = note_coinciding(ax, {"mfhppo": y, "greedy": y.copy(), "rstd": y + 5}, "m")
+    assert [(a, b) for a, b, _ in pairs] == [("mfhppo", "greedy")]
+    assert "mfhppo and greedy coincide (identical values)" in ax.texts[0].get_text()
+    assert coinciding({"a": y, "b": y + 1e-3}, tol=1e-2)[0][2] == pytest.approx(1e-3)
+
+
+def test_learning_curves_are_smoothed_without_lag_and_not_below_five_points():
+    from rl.plots import centred_moving_average
+
+    ramp = np.arange(40.0)
+    smooth, w = centred_moving_average(ramp)
+    assert w % 2 == 1 and w >= 3
+    np.testing.assert_allclose(smooth, ramp[w // 2: len(ramp) - w // 2])  # centred: no lag
+    assert centred_moving_average(np.arange(4.0))[1] == 1  # too short: drawn as it is
+
+
+def test_dodged_points_stay_centred_and_nearer_their_own_x():
+    from mfg.plots import dodge
+
+    x = np.array([1.0, 10.0, 30.0])
+    shifted = [dodge(x, k, 3, log=True) for k in range(3)]
+    np.testing.assert_allclose(shifted[1], x)
+    assert np.all(shifted[0] < x) and np.all(shifted[2] > x)
+    assert np.all(shifted[2][:-1] < x[1:] / 1.5)  # never near the next x

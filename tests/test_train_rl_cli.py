@@ -48,7 +48,10 @@ def test_the_resolved_config_reproduces_the_run(tmp_path):
     (["--set", "heuristics.namas_radius=-1"], "heuristics.namas_radius = -1.0 is out of range"),
     (["--set", "nonsense=3"], "unknown config key 'nonsense'"),
     (["--eval-episodes", "1"], "--eval-episodes = 1 is out of range: allowed [2, inf]"),
-    (["--episodes", "10"], "--episodes: greedy is a heuristic and does not train"),
+    (["--train-episodes", "10"], "--train-episodes: greedy is a heuristic and does not train"),
+    (["--preset", "announce"], "--preset: greedy is a heuristic and does not train"),
+    (["--resume"], "--resume: greedy is a heuristic"),
+    (["--checkpoint-every", "5"], "--checkpoint-every: greedy is a heuristic"),
     (["--config", "missing.toml"], "does not exist"),
     (["--set", "layout=file", "--set", "layout_file=nope.csv"], "layout_file 'nope.csv' does"),
 ])
@@ -113,6 +116,22 @@ def test_a_resumed_run_keeps_its_preset_label(tmp_path):
                                    "eval_episodes": 4})
     (work / CHECKPOINT).write_bytes(b"")  # only its presence is checked when resolving
     args = argparse.Namespace(algo="mfhppo", config=None, overrides=[], seed=None,
-                              preset="default", episodes=None)
+                              preset="default", train_episodes=None)
     run = resolve_resumed(args, out, work)
     assert run.preset == "announce" and run.resume and run.cfg == cfg
+
+
+def test_a_run_without_tensorboard_says_so_in_one_line(tmp_path, monkeypatch, capsys):
+    """The quick start's install has no TensorBoard: the skip is said, not silent."""
+    import importlib.util
+
+    from rl import training
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "tensorboard" else real(name, *a))
+    assert training._tensorboard(tmp_path) is None
+    assert capsys.readouterr().err == training.TENSORBOARD_MISSING + "\n"
+    assert training._tensorboard(tmp_path, announce=False) is None  # --no-progress: quiet
+    assert capsys.readouterr().err == ""
+    assert not (tmp_path / "tensorboard").exists()
