@@ -33,7 +33,9 @@ import torch
 from mfg.runs.config import from_mapping
 from mfg.system.scenario import Scenario
 from rl.evaluate import EvalResult, evaluate, mean_ci95
+from rl.floor import relaxation_floor
 from rl.methods import learner, make_heuristic
+from rl.mfhppo import PPOPolicy
 from rl.train_run import make_trainer, resolve_configs
 
 SCENARIOS = {
@@ -41,7 +43,8 @@ SCENARIOS = {
     "depot": {"num_uavs": 20, "num_sensors": 100, "uav_start": "depot"},
     "field2500": {"num_uavs": 20, "num_sensors": 100, "area": 2500.0},
 }
-HEURISTICS = ("rstd", "namas", "circular", "greedy", "announce")
+HEURISTICS = ("rstd", "namas", "circular", "greedy", "announce", "matching")
+MATCHING_FACTOR = 1.06  # issue 22's target: the learner within 6% of the matching heuristic
 EVAL_EPISODES, EVAL_SEED = 100, 0
 
 
@@ -107,6 +110,16 @@ def paired(a: EvalResult, b: EvalResult) -> str:
     return f"{d:+.3f} ± {h:.3f} s ({100 * d / b.avg_aoi.mean():+.1f}%)"
 
 
+def ratio_line(ours: EvalResult, matching: EvalResult, floor: EvalResult) -> str:
+    """The learner's ratio to the matching heuristic and to the floor on the same episodes, and
+    the paired test of ``ours <= MATCHING_FACTOR x matching`` (its 95% CI must end below 0)."""
+    d, h = mean_ci95(ours.avg_aoi - MATCHING_FACTOR * matching.avg_aoi)
+    verdict = "met" if d + h < 0 else ("level" if d - h < 0 else "missed")
+    return (f"ratio to matching {ours.mean / matching.mean:.3f}, to the floor"
+            f" {ours.mean / floor.mean:.3f}; ours - {MATCHING_FACTOR} x matching = {d:+.3f} ±"
+            f" {h:.3f} s ({verdict})")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("scenario", choices=SCENARIOS)
@@ -148,9 +161,13 @@ def main() -> None:
           f" {np.mean(meter.speeds):.2f} m/s")
     others = {name: evaluate(make_heuristic(name), eval_sc, EVAL_EPISODES, EVAL_SEED)
               for name in HEURISTICS}
+    floor = relaxation_floor(eval_sc, EVAL_EPISODES, EVAL_SEED)
     if args.algo != "madqn":
         others[f"{args.algo} hovering"] = evaluate(Hovering(trainer.policy(args.algo)),
                                                    eval_sc, EVAL_EPISODES, EVAL_SEED)
+        mode = PPOPolicy(trainer.net, trainer.cfg, not trainer.cfg.deterministic_eval,
+                         f"{args.algo} {'sampled' if trainer.cfg.deterministic_eval else 'mode'}")
+        others[mode.name] = evaluate(mode, eval_sc, EVAL_EPISODES, EVAL_SEED)
     if args.mfg:
         res = mfg_controller_result(eval_sc)
         if res is not None:
@@ -160,9 +177,14 @@ def main() -> None:
     print(f"| {args.algo} | {ours.mean:.3f} ± {ours.ci95:.3f} | |")
     for name, res in others.items():
         print(f"| {name} | {res.mean:.3f} ± {res.ci95:.3f} | {paired(ours, res)} |")
+    print(f"| floor | {floor.mean:.3f} | {paired(ours, floor)} |")
+    print(ratio_line(ours, others["matching"], floor))
+    if f"{args.algo} mode" in others:
+        print(f"mode: {ratio_line(others[f'{args.algo} mode'], others['matching'], floor)}")
     print(json.dumps({"scenario": args.scenario, "algo": args.algo, "preset": args.preset,
                       "overrides": args.overrides, "episodes": args.episodes,
                       "avg_aoi": ours.mean, "train_s": train_s, "peak_gb": peak_gb,
+                      "floor_avg_aoi": floor.mean,
                       **{f"{k}_avg_aoi": v.mean for k, v in others.items()}}))
 
 

@@ -11,6 +11,14 @@ hyper-parameters, same PPO math, one thread.
 (The default sensor-centric learner is one shared network: its cost is in
 ``benchmarks/learner_targets.py``.)
 
+    python benchmarks/train_bench.py --scaling          # issue 22's cost targets
+
+``--scaling`` times the default learners instead: MF-HPPO (``ppo`` preset ``default``) at
+I = 20 and J = 100, 200, 400, and MADQN at J = 100 and 400, each in its own process (so each
+peak RSS is its own), one torch thread, and prints seconds per training episode, the ratios
+J = 400 / J = 100 (target <= 4.5) and MADQN / MF-HPPO at equal J (target <= 3), the peak
+memory (target < 2 GB at J = 400) and the load average before and after.
+
 Prints seconds per episode of both, their ratio, the projected time of the paper's 3000-episode
 run, and peak memory (ru_maxrss) of our trainer, which runs first.
 """
@@ -18,7 +26,11 @@ run, and peak memory (ru_maxrss) of our trainer, which runs first.
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import resource
+import subprocess
+import sys
 import time
 from dataclasses import replace
 
@@ -31,9 +43,13 @@ from rl.actor_critic import split_observation
 from rl.core import SwarmCore
 from rl.distributions import HybridDistribution
 from rl.gae import gae
+from rl.madqn import DQNTrainer
 from rl.mfhppo import PPOTrainer, env_action
 from rl.ppo import normalise, ppo_clip_loss
-from rl.train_config import PPO_ALGOS, PPOConfig, resolve
+from rl.train_config import PPO_ALGOS, DQNConfig, PPOConfig, resolve
+
+SCALING_SENSORS = (100, 200, 400)  # J at I = 20 for MF-HPPO; MADQN at the first and last
+SCALING_UAVS = 20
 
 
 def mlp(inp: int, hidden: int, layers: int, out: int) -> nn.Sequential:
@@ -129,8 +145,58 @@ def naive_episode(agents, opt, core: SwarmCore, rng, gen, cfg: PPOConfig) -> Non
             opt.step()
 
 
+def time_one(algo: str, sensors: int, episodes: int) -> dict[str, float]:
+    """Seconds per training episode of the default ``algo`` (mfhppo or madqn) at I = 20 and
+    ``sensors``, timed after one warm-up iteration; MADQN's replay is filled first
+    (``learning_starts`` = 0 would change its schedule, so its warm-up runs until it learns
+    every slot), so both are timed at their steady cost per episode."""
+    sc = Scenario(num_uavs=SCALING_UAVS, num_sensors=sensors, seed=0)
+    if algo == "mfhppo":
+        trainer = PPOTrainer(sc, resolve(PPOConfig, "default", PPO_ALGOS["mfhppo"], {}), 0)
+    else:
+        trainer = DQNTrainer(sc, DQNConfig(), 0, episodes=3000)
+    per_it = trainer.episodes_per_iteration
+    trainer.iterate()
+    while algo == "madqn" and trainer.replay.size < trainer.cfg.learning_starts:
+        trainer.iterate()  # until every later slot takes a gradient step
+    its = max(1, episodes // per_it)
+    t0 = time.perf_counter()
+    for _ in range(its):
+        trainer.iterate()
+    return {"s_per_episode": (time.perf_counter() - t0) / (its * per_it),
+            "peak_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20}
+
+
+def scaling(episodes: int) -> None:
+    """Issue 22's cost targets, every point in its own process of this script (one at a time)."""
+    runs = [("mfhppo", j) for j in SCALING_SENSORS] + [("madqn", SCALING_SENSORS[0]),
+                                                        ("madqn", SCALING_SENSORS[-1])]
+    print(f"I = {SCALING_UAVS}, {episodes} timed episodes per point, default presets, one"
+          f" torch thread; load {os.getloadavg()[0]:.2f}")
+    out: dict[tuple[str, int], dict[str, float]] = {}
+    for algo, j in runs:
+        done = subprocess.run([sys.executable, __file__, "--one", algo, "--sensors", str(j),
+                               "--episodes", str(episodes)], capture_output=True, text=True,
+                              check=True)
+        out[algo, j] = json.loads(done.stdout.strip().splitlines()[-1])
+        print(f"  {algo:7s} J = {j:3d}: {out[algo, j]['s_per_episode']:.3f} s/episode, peak"
+              f" {out[algo, j]['peak_gb']:.2f} GB (load {os.getloadavg()[0]:.2f})", flush=True)
+    lo, hi = SCALING_SENSORS[0], SCALING_SENSORS[-1]
+    ppo = {j: out["mfhppo", j]["s_per_episode"] for j in SCALING_SENSORS}
+    print(f"MF-HPPO J = {hi} / J = {lo}: {ppo[hi] / ppo[lo]:.2f}x per episode (target <= 4.5;"
+          f" the work grows {hi / lo:.0f}x)")
+    for j in (lo, hi):
+        ratio = out["madqn", j]["s_per_episode"] / ppo[j]
+        print(f"MADQN / MF-HPPO at J = {j}: {ratio:.2f}x per episode (target <= 3)")
+    print(f"peak memory at J = {hi}: MF-HPPO {out['mfhppo', hi]['peak_gb']:.2f} GB, MADQN"
+          f" {out['madqn', hi]['peak_gb']:.2f} GB (target < 2); load {os.getloadavg()[0]:.2f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--scaling", action="store_true",
+                    help="issue 22's cost targets of the default learners (module doc)")
+    ap.add_argument("--one", choices=("mfhppo", "madqn"), help=argparse.SUPPRESS)
     ap.add_argument("--preset", default="paper-literal", choices=("literal", "paper-literal"))
     ap.add_argument("--uavs", type=int, default=30)
     ap.add_argument("--sensors", type=int, default=100)
@@ -140,6 +206,12 @@ def main() -> None:
                     help="override the preset's episodes per iteration (both implementations)")
     args = ap.parse_args()
     torch.set_num_threads(1)
+    if args.one:  # one point of --scaling, in its own process
+        print(json.dumps(time_one(args.one, args.sensors, args.episodes)))
+        return
+    if args.scaling:
+        scaling(args.episodes)
+        return
     sc = Scenario(num_uavs=args.uavs, num_sensors=args.sensors, episode_slots=40)
     extra = {} if args.num_envs is None else {"num_envs": args.num_envs}
     cfg = resolve(PPOConfig, args.preset, PPO_ALGOS["mfhppo"], extra)

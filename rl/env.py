@@ -65,6 +65,7 @@ class UAVSwarmEnv(ParallelEnv):
         if observation == "sensor":  # dist / L reaches sqrt(2) across the diagonal
             rows = high[:sc.num_sensors * len(SENSOR_FEATURES)].reshape(sc.num_sensors, -1)
             rows[:, SENSOR_FEATURES.index("dist")] = math.sqrt(2.0)
+            rows[:, SENSOR_FEATURES.index("slack")] = 2.0  # u_i + psi_j, each at most 1
         obs_space = spaces.Box(-np.ones(dim, dtype=np.float32), high, dtype=np.float32)
         act_space = spaces.Dict({
             "move": spaces.Box(np.array([-math.pi, 0.0], dtype=np.float32),

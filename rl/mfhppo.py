@@ -39,7 +39,7 @@ from rl.ppo import RunningMeanStd, normalise, ppo_clip_loss
 from rl.seeding import trainer_streams
 from rl.sensor_net import SensorActorCritic
 from rl.sensor_obs import difference_reward, reach_potential, sensor_observation
-from rl.train_config import PPOConfig
+from rl.train_config import PPOConfig, assignment_groups
 
 
 def build_network(scenario: Scenario, cfg: PPOConfig) -> ActorCritic | SensorActorCritic:
@@ -50,7 +50,8 @@ def build_network(scenario: Scenario, cfg: PPOConfig) -> ActorCritic | SensorAct
                                  hidden=cfg.hidden, layers=cfg.layers,
                                  lstm_hidden=cfg.lstm_hidden, use_lstm=cfg.use_lstm,
                                  mean_field=cfg.mean_field, embedding=cfg.embedding,
-                                 init_log_std=cfg.init_log_std, speed_bias=cfg.speed_bias)
+                                 init_log_std=cfg.init_log_std, speed_bias=cfg.speed_bias,
+                                 assignment=assignment_groups(cfg.assignment))
     net = ActorCritic(scenario.num_uavs, scenario.num_sensors, hidden=cfg.hidden,
                       layers=cfg.layers, lstm_hidden=cfg.lstm_hidden, use_lstm=cfg.use_lstm,
                       mean_field=cfg.mean_field, shared=cfg.shared,

@@ -28,6 +28,7 @@ from torch import nn
 
 from rl.distributions import ConditionalHybridDistribution
 from rl.sensor_obs import (
+    ASSIGNMENT_GROUPS,
     CONTEXT_FEATURES,
     MEAN_FIELD_CONTEXT,
     MEAN_FIELD_SENSOR,
@@ -81,18 +82,22 @@ class SensorActorCritic(nn.Module):
     def __init__(self, num_agents: int, num_sensors: int, *, encoder: int = 32,
                  hidden: int = 64, layers: int = 2, lstm_hidden: int = 64,
                  use_lstm: bool = True, mean_field: bool = True, embedding: int = 0,
-                 init_log_std: float = 0.0, speed_bias: float = 0.0) -> None:
+                 init_log_std: float = 0.0, speed_bias: float = 0.0,
+                 assignment: tuple[str, ...] = tuple(ASSIGNMENT_GROUPS)) -> None:
         super().__init__()
         n_feat, n_ctx = len(SENSOR_FEATURES), len(CONTEXT_FEATURES)
         self.num_agents, self.num_sensors, self.use_lstm = num_agents, num_sensors, use_lstm
         self.mean_field = mean_field
-        # Without the mean field the other UAVs' choices are masked out of the input.
+        # Without the mean field the other UAVs' choices are masked out of the input; the
+        # assignment's feature groups not in ``assignment`` likewise (its ablations).
+        hidden_features = {f for g, names in ASSIGNMENT_GROUPS.items() if g not in assignment
+                           for f in names}
+        if not mean_field:
+            hidden_features |= {*MEAN_FIELD_SENSOR, *MEAN_FIELD_CONTEXT}
         self.register_buffer("feature_mask", torch.tensor(
-            [0.0 if (not mean_field and f in MEAN_FIELD_SENSOR) else 1.0
-             for f in SENSOR_FEATURES]))
+            [0.0 if f in hidden_features else 1.0 for f in SENSOR_FEATURES]))
         self.register_buffer("context_mask", torch.tensor(
-            [0.0 if (not mean_field and f in MEAN_FIELD_CONTEXT) else 1.0
-             for f in CONTEXT_FEATURES]))
+            [0.0 if f in hidden_features else 1.0 for f in CONTEXT_FEATURES]))
         self.encode = nn.Sequential(orthogonal_linear(n_feat, encoder), nn.ReLU(),
                                     orthogonal_linear(encoder, encoder), nn.ReLU())
         self.embedding = (nn.Parameter(0.1 * torch.randn(num_agents, embedding))

@@ -20,11 +20,21 @@ age an episode can reach:
   the nearest, its Voronoi cell holds j), from the positions the beacons carry;
 - ``others``: the share of the other UAVs that chose j (their last polls, or given claims);
   ``outbid``: 1 when some other UAV that chose j has
-  a better link to it than UAV i (it would keep j under the announce rule).
+  a better link to it than UAV i (it would keep j under the announce rule);
+- the **assignment** of this slot, which every UAV can compute alone because it is a
+  deterministic function of what all of them observe (every position from the beacons, every
+  age): the max-weight assignment of UAVs to distinct sensors on w_ij = p_ij (A_j - S_j)
+  (:func:`rl.heuristics.matching_schedule`, the ``matching`` heuristic's), and its minimal
+  dual prices (:func:`assignment_prices`). ``assigned``: 1 on the sensor the assignment gives
+  UAV i; ``price`` psi_j / scale, the least price of sensor j that supports the assignment
+  (what the other UAVs would lose if the holder of j took it: its VCG payment; 0 for a sensor
+  nobody holds); ``slack`` (u_i + psi_j - w_ij) / scale, what UAV i's taking j instead costs
+  at those prices (0 on its own sensor).
 
 Context: own position / L, t / T, the continuous mean field of the others' last actions (mean
 cos and sin of the heading while moving, mean speed / v_max), the mean age / scale, own last
-speed / v_max.
+speed / v_max, and ``surplus`` u_i / scale = (W* - W*_{-i}) / scale, UAV i's marginal value to
+the assignment (the matched weight with it minus without it).
 
 All arrays are built with numpy over the whole batch (B, I, J) at once, no Python loops.
 """
@@ -34,13 +44,18 @@ from __future__ import annotations
 import numpy as np
 
 from rl.core import SwarmCore
+from rl.heuristics import matching_schedule
 
 SENSOR_FEATURES = ("age", "residual", "link", "gain", "dx", "dy", "dist", "closer", "others",
-                   "outbid")
-CONTEXT_FEATURES = ("x", "y", "t", "mf_cos", "mf_sin", "mf_speed", "mean_age", "own_speed")
+                   "outbid", "assigned", "price", "slack")
+CONTEXT_FEATURES = ("x", "y", "t", "mf_cos", "mf_sin", "mf_speed", "mean_age", "own_speed",
+                    "surplus")
 # The features that carry the other UAVs' choices (zeroed when the mean field is switched off).
 MEAN_FIELD_SENSOR = ("closer", "others", "outbid")
 MEAN_FIELD_CONTEXT = ("mf_cos", "mf_sin", "mf_speed")
+# The assignment's features by group (``ppo.assignment`` names the groups a network sees).
+ASSIGNMENT_GROUPS: dict[str, tuple[str, ...]] = {"assigned": ("assigned",),
+                                                 "prices": ("price", "slack", "surplus")}
 
 
 def obs_size(num_sensors: int) -> int:
@@ -91,6 +106,52 @@ def choice_features(choice: np.ndarray, link: np.ndarray) -> tuple[np.ndarray, n
     return others.astype(np.float32), outbid.astype(np.float32)
 
 
+def assignment_prices(weight: np.ndarray, sensor: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The least dual prices of an optimal assignment ``sensor`` (B, I) on weights ``weight``
+    (B, I, J): (``price`` (B, J) psi_j >= 0, 0 where no UAV holds j; ``surplus`` (B, I) u_i =
+    w_i,a(i) - psi_a(i); ``slack`` (B, I, J) u_i + psi_j - w_ij >= 0, 0 on a(i)).
+
+    Prices support the assignment when no UAV prefers another sensor at them, u_i >= w_ij -
+    psi_j, i.e. psi_j >= max_k (w_kj - u_k). Iterating that bound from psi = 0 is Bellman-Ford
+    on the assignment's exchange graph (no positive cycle when it is optimal): at most I + 1
+    passes of (B, I, J) each, usually two or three. The least prices are the buyer-optimal
+    point of the assignment game (Shapley and Shubik 1971; Leonard 1983), where each UAV's
+    surplus u_i is its marginal value W* - W*_{-i} and psi_a(i) its VCG payment. (With I > J
+    the rounds of :func:`~rl.heuristics.matching_schedule` share sensors; the same passes
+    then give prices of the shared assignment, the slack clipped at 0.)"""
+    b, n, j = weight.shape
+    rows = np.arange(b)[:, None]
+    own = np.take_along_axis(weight, sensor[..., None], axis=-1)[..., 0]  # (B, I)
+    held = np.zeros((b, j), dtype=bool)
+    held[rows, sensor] = True
+    price = np.zeros((b, j))
+    for _ in range(n + 1):
+        surplus = own - price[rows, sensor]
+        bound = np.where(held, np.maximum((weight - surplus[..., None]).max(axis=1), 0.0), 0.0)
+        if np.array_equal(bound, price):
+            break
+        price = bound
+    surplus = own - price[rows, sensor]
+    slack = np.maximum(surplus[..., None] + price[:, None, :] - weight, 0.0)
+    return price, surplus, slack
+
+
+def assignment_features(core: SwarmCore, link: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(``assigned`` (B, I, J), ``price`` (B, I, J), ``slack`` (B, I, J), ``surplus`` (B, I)),
+    in units of ``core.aoi_scale``, of this slot's max-weight assignment on p_ij (A_j - S_j):
+    the ``matching`` heuristic's assignment, which each UAV computes from what it observes."""
+    resid = core.residual_age()
+    sensor = matching_schedule(resid, link)
+    weight = link * resid[:, None, :] / core.aoi_scale
+    b, n, j = link.shape
+    assigned = np.zeros((b, n, j))
+    np.put_along_axis(assigned, sensor[..., None], 1.0, axis=-1)
+    price, surplus, slack = assignment_prices(weight, sensor)
+    return assigned, np.broadcast_to(price[:, None, :], (b, n, j)), slack, surplus
+
+
 def sensor_observation(core: SwarmCore, choice: np.ndarray | None = None) -> np.ndarray:
     """(B, I, J F + C) float32 flat observations (layout in the module doc). ``choice``: the
     other UAVs' announced sensors (B, I), default their last polls."""
@@ -103,14 +164,15 @@ def sensor_observation(core: SwarmCore, choice: np.ndarray | None = None) -> np.
     resid = np.broadcast_to((core.residual_age() / scale)[:, None, :], (b, n, j))
     rel = (core.sensors[None, None, :, :] - st.pos[:, :, None, :]) / sc.area
     others, outbid = choice_features(st.sensor if choice is None else choice, link)
+    assigned, price, slack, surplus = assignment_features(core, link)
     rows = np.stack([age, resid, link, sc.poll_capacity * link * resid, rel[..., 0],
-                     rel[..., 1], dist / sc.area, closer_share(dist), others, outbid],
-                    axis=-1).astype(np.float32)
+                     rel[..., 1], dist / sc.area, closer_share(dist), others, outbid,
+                     assigned, price, slack], axis=-1).astype(np.float32)
     mf = core.mean_field()[..., :3]  # (B, I, 3): the continuous part of the mean field
     ctx = np.concatenate([
         st.pos / sc.area, np.full((b, n, 1), st.t / sc.episode_slots), mf,
         np.broadcast_to((st.aoi.mean(axis=1) / scale)[:, None, None], (b, n, 1)),
-        (st.speed / sc.v_max)[..., None]], axis=-1).astype(np.float32)
+        (st.speed / sc.v_max)[..., None], surplus[..., None]], axis=-1).astype(np.float32)
     return np.concatenate([rows.reshape(b, n, j * len(SENSOR_FEATURES)), ctx], axis=-1)
 
 

@@ -43,6 +43,13 @@ class PPOConfig(Validated):
                            hi=4096, source="ours, measured")
     reward: str = setting("difference", REWARD_DOC,
                           choices=REWARDS, source="ours (issue 10), docs/rl.md")
+    assignment: str = setting("assigned+prices", "What the network sees of this slot's"
+                              " max-weight assignment, which each UAV computes from what it"
+                              " observes (arch = sensor; rl/sensor_obs.py): 'none', or a"
+                              " '+'-joined list of 'assigned' (1 on the sensor it gives the"
+                              " UAV) and 'prices' (the least dual price of each sensor, the"
+                              " UAV's slack on it and its marginal value).",
+                              source="ours (issue 22), docs/rl.md")
     value_norm: bool = setting(True, "Normalise the critic's targets by running mean and std"
                                " (MAPPO's value normalisation).", source="MAPPO")
     target_kl: float = setting(0.01, "Stop the epoch loop once a minibatch's approximate KL"
@@ -163,6 +170,7 @@ class PPOConfig(Validated):
         if self.arch == "sensor" and self.link_obs:
             raise UserInputError("link_obs = true applies to arch = 'flat' (the sensor-centric"
                                  " observation has the links already)")
+        assignment_groups(self.assignment)
         self._check_guide()
 
     def _check_guide(self) -> None:
@@ -191,6 +199,20 @@ class PPOConfig(Validated):
         if self.num_minibatches > seqs:
             raise UserInputError(f"num_minibatches = {self.num_minibatches} exceeds the {seqs}"
                                  " sequences of a rollout (num_envs * episode_slots / seq_len)")
+
+
+def assignment_groups(spec: str) -> tuple[str, ...]:
+    """The assignment feature groups a ``ppo.assignment`` string names (() for 'none')."""
+    from rl.sensor_obs import ASSIGNMENT_GROUPS
+
+    if spec == "none":
+        return ()
+    parts = tuple(spec.split("+"))
+    bad = [p for p in parts if p not in ASSIGNMENT_GROUPS]
+    if bad or len(set(parts)) != len(parts):
+        raise UserInputError(f"assignment = {spec!r}: expected 'none' or a '+'-joined list of"
+                             " distinct " + ", ".join(map(repr, ASSIGNMENT_GROUPS)))
+    return parts
 
 
 PPO_ALGOS: dict[str, dict[str, Any]] = {

@@ -65,6 +65,82 @@ def test_observation_layout_and_values():
     assert ctx["own_speed"] == pytest.approx(st.speed[b, i] / SC.v_max, rel=1e-6)
 
 
+def _best_total(weight):
+    """The max-weight assignment's total weight of a (I, J) matrix (rows to distinct columns)."""
+    from scipy.optimize import linear_sum_assignment
+
+    rows, cols = linear_sum_assignment(weight, maximize=True)
+    return weight[rows, cols].sum()
+
+
+def test_assignment_prices_are_the_marginal_values_against_brute_force():
+    """The least dual prices of the assignment: every UAV's surplus is its marginal value
+    W* - W*_{-i} (re-solved without it), the price of its sensor its VCG payment (what the
+    others lose), the slack >= 0 and 0 on its own sensor, and a sensor nobody holds is free."""
+    from rl.heuristics import matching_schedule
+    from rl.sensor_obs import assignment_prices
+
+    rng = np.random.default_rng(7)
+    b, n, j = 5, 6, 9
+    resid = rng.uniform(0.0, 40.0, (b, j))
+    link = rng.uniform(0.0, 1.0, (b, n, j)) ** 3  # unequal links: prices that bind
+    weight = link * resid[:, None, :]
+    sensor = matching_schedule(resid, link)
+    price, surplus, slack = assignment_prices(weight, sensor)
+    assert (price > 0).any() and (slack >= 0).all()
+    for e in range(b):
+        total = _best_total(weight[e])
+        assert weight[e, np.arange(n), sensor[e]].sum() == pytest.approx(total)
+        free = np.setdiff1d(np.arange(j), sensor[e])
+        np.testing.assert_array_equal(price[e, free], 0.0)
+        for i in range(n):
+            without = _best_total(np.delete(weight[e], i, axis=0))
+            assert surplus[e, i] == pytest.approx(total - without, abs=1e-9)
+            assert price[e, sensor[e, i]] == pytest.approx(
+                without - (total - weight[e, i, sensor[e, i]]), abs=1e-9)
+            assert slack[e, i, sensor[e, i]] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_the_assigned_feature_is_the_matching_heuristics_poll():
+    """Polling the sensor marked ``assigned`` is the matching heuristic, slot for slot; the
+    price, slack and surplus features are the assignment's (scaled) duals."""
+    from rl.heuristics import Matching
+    from rl.sensor_obs import assignment_prices
+
+    core = _core()
+    obs = sensor_observation(core)
+    rows = obs[..., :SC.num_sensors * F].reshape(3, SC.num_uavs, SC.num_sensors, F)
+    assigned = rows[..., SENSOR_FEATURES.index("assigned")]
+    np.testing.assert_array_equal(assigned.sum(-1), 1.0)
+    sensor = Matching().act(core)[2]
+    np.testing.assert_array_equal(assigned.argmax(-1), sensor)
+    link = core.p_link(core.distances())
+    weight = link * core.residual_age()[:, None, :] / core.aoi_scale
+    price, surplus, slack = assignment_prices(weight, sensor)
+    np.testing.assert_allclose(rows[..., SENSOR_FEATURES.index("price")],
+                               np.broadcast_to(price[:, None], slack.shape), atol=1e-6)
+    np.testing.assert_allclose(rows[..., SENSOR_FEATURES.index("slack")], slack, atol=1e-6)
+    np.testing.assert_allclose(obs[..., SC.num_sensors * F + CONTEXT_FEATURES.index("surplus")],
+                               surplus, atol=1e-6)
+
+
+def test_assignment_groups_not_chosen_are_masked_out():
+    """``ppo.assignment = none`` hides the assignment's features from the network: changing
+    them changes nothing; with 'assigned' the network reads the mark."""
+    obs = torch.from_numpy(sensor_observation(_core())).double().permute(1, 0, 2)[None]
+    rows = obs[..., :SC.num_sensors * F].reshape(*obs.shape[:3], SC.num_sensors, F).clone()
+    rows[..., [SENSOR_FEATURES.index(f) for f in ("assigned", "price", "slack")]] = 0.5
+    other = torch.cat([rows.flatten(-2), obs[..., SC.num_sensors * F:]], -1)
+    other[..., SC.num_sensors * F + CONTEXT_FEATURES.index("surplus")] = 0.5
+    for groups, same in (((), True), (("assigned",), False), (("prices",), False)):
+        net = _net(assignment=groups)
+        state = tuple(s.double() for s in net.initial_state(3))
+        with torch.no_grad():
+            d1, v1, _ = net(obs, state)
+            d2, v2, _ = net(other, state)
+        assert torch.allclose(d1.logits, d2.logits) == same, groups
+
+
 def test_outbid_marks_a_better_link_among_the_others_claims():
     core = _core(batch=1)
     link = core.p_link(np.linalg.norm(core.sensors[None, None] - core.state.pos[:, :, None],
