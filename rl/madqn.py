@@ -16,8 +16,9 @@ Two architectures (``DQNConfig.arch``):
 Rewards (``DQNConfig.reward``): ``difference`` gives each UAV the exact one-slot counterfactual
 of the team cost (:func:`rl.sensor_obs.difference_reward`), ``team`` gives every UAV -c(t).
 
-The replay buffer stores observations as float16 (the sensor observation at the paper's scale is
-20 UAVs x 908 floats per slot, twice per transition) and per-UAV rewards (N, I).
+The replay buffer stores observations as float16, each once (the sensor observation at the
+paper's scale is 20 UAVs x 1309 floats per slot; a slot's next observation is the one stored B
+slots later), and per-UAV rewards (N, I).
 """
 
 from __future__ import annotations
@@ -114,43 +115,66 @@ def observe(core: SwarmCore, q: nn.Module) -> torch.Tensor:
 
 @dataclass
 class Replay:
-    """Ring buffer of slots; every slot holds the transition of all I UAVs."""
+    """Ring buffer of slots; every slot holds the transition of all I UAVs.
+
+    Each observation is stored once: the next observation of a slot is the observation of the
+    slot ``block`` (B, the parallel episodes) places later, which the next :meth:`add` writes
+    (the episodes are stepped together, so slot t + 1 of episode b follows slot t of b by B
+    places); until then it waits in ``pending``. At an episode's last slot that place holds the
+    next episode's first observation instead, which ``done`` multiplies by 0 in every target.
+    This halves the replay's memory (1 GB instead of 2 at I = 20, J = 400)."""
 
     obs: torch.Tensor  # (N, I, D) float16
     action: torch.Tensor  # (N, I)
     reward: torch.Tensor  # (N, I)
-    next_obs: torch.Tensor  # (N, I, D) float16
     done: torch.Tensor  # (N,)
+    pending: torch.Tensor  # (B, I, D) float16: the next observations of the last B slots
     size: int = 0
     pos: int = 0
 
     @classmethod
-    def empty(cls, capacity: int, agents: int, dim: int) -> Replay:
-        """An empty ring buffer of ``capacity`` slots for ``agents`` UAVs and observations of width
-        ``dim``."""
+    def empty(cls, capacity: int, agents: int, dim: int, block: int) -> Replay:
+        """An empty ring buffer of ``capacity`` slots for ``agents`` UAVs, observations of width
+        ``dim`` and ``block`` episodes stepped together."""
+        if capacity < block:
+            raise ValueError(f"replay: capacity {capacity} below the {block} parallel episodes")
         return cls(torch.zeros(capacity, agents, dim, dtype=STORE_DTYPE),
                    torch.zeros(capacity, agents, dtype=torch.long),
                    torch.zeros(capacity, agents),
-                   torch.zeros(capacity, agents, dim, dtype=STORE_DTYPE),
-                   torch.zeros(capacity))
+                   torch.zeros(capacity),
+                   torch.zeros(block, agents, dim, dtype=STORE_DTYPE))
+
+    @property
+    def block(self) -> int:
+        """Slots added per :meth:`add` (the parallel episodes)."""
+        return self.pending.shape[0]
 
     def add(self, obs, action, reward, next_obs, done) -> None:
         """Add B slots: obs/next_obs (I, B, D), action (I, B), reward (I, B), done bool."""
         n = reward.shape[1]
+        if n != self.block:
+            raise ValueError(f"replay: {n} slots added, expected the {self.block} episodes")
         idx = (self.pos + torch.arange(n)) % self.obs.shape[0]
         self.obs[idx] = obs.transpose(0, 1).to(STORE_DTYPE)
         self.action[idx] = action.T
         self.reward[idx] = reward.T
-        self.next_obs[idx] = next_obs.transpose(0, 1).to(STORE_DTYPE)
+        self.pending[:] = next_obs.transpose(0, 1).to(STORE_DTYPE)
         self.done[idx] = float(done)
         self.pos = int((self.pos + n) % self.obs.shape[0])
         self.size = min(self.size + n, self.obs.shape[0])
 
     def sample(self, n: int, gen: torch.Generator):
         """(obs (I, n, D) float32, action (I, n), reward (I, n), next_obs, done (n,))."""
+        cap = self.obs.shape[0]
         i = torch.randint(0, self.size, (n,), generator=gen)
+        # places since the newest block began: < B means the successor is still pending
+        age = (self.pos - 1 - i) % cap
+        last = age < self.block
+        nxt = self.obs[(i + self.block) % cap]
+        if bool(last.any()):
+            nxt[last] = self.pending[self.block - 1 - age[last]]
         return (self.obs[i].transpose(0, 1).float(), self.action[i].T, self.reward[i].T,
-                self.next_obs[i].transpose(0, 1).float(), self.done[i])
+                nxt.transpose(0, 1).float(), self.done[i])
 
 
 class DQNTrainer:
@@ -163,7 +187,8 @@ class DQNTrainer:
         self.q = build_qnet(scenario, cfg)
         self.target = copy.deepcopy(self.q)
         self.opt = torch.optim.Adam(self.q.parameters(), lr=cfg.lr, eps=1e-5)
-        self.replay = Replay.empty(cfg.buffer_size, scenario.num_uavs, obs_dim(scenario, cfg))
+        self.replay = Replay.empty(cfg.buffer_size, scenario.num_uavs, obs_dim(scenario, cfg),
+                                   cfg.num_envs)
         self.episodes_done = self.iteration = self.grad_steps = self.slots = 0
 
     @property
@@ -259,8 +284,8 @@ class DQNTrainer:
         return {"q": self.q.state_dict(), "target": self.target.state_dict(),
                 "opt": self.opt.state_dict(), "env_rng": self.env_rng.bit_generator.state,
                 "gen": self.gen.get_state(), "torch_rng": torch.get_rng_state(),
-                "replay": {k: getattr(r, k) for k in ("obs", "action", "reward", "next_obs",
-                                                      "done", "size", "pos")},
+                "replay": {k: getattr(r, k) for k in ("obs", "action", "reward", "done",
+                                                      "pending", "size", "pos")},
                 "counters": [self.episodes_done, self.iteration, self.grad_steps, self.slots]}
 
     def load_state_dict(self, s: dict[str, Any]) -> None:

@@ -74,6 +74,37 @@ def test_observation_and_replay_hold_per_uav_rewards_and_float16_observations():
     assert (rew <= 0).all() and bool((rew == rew[:, :1]).all())  # every UAV gets -c(t)
 
 
+def test_replay_stores_each_observation_once_and_returns_the_true_next_one():
+    """Every sampled transition's next observation is the one added with it (the slot B
+    places later, or the pending block), across the ring's wrap; at an episode's end, where
+    the place holds the next episode's start, ``done`` is 1."""
+    from rl.madqn import Replay
+
+    agents, dim, block, slots = 2, 3, 3, 4
+    replay = Replay.empty(10, agents, dim, block)  # 10 places: wraps in the second episode
+    gen = torch.Generator().manual_seed(0)
+    truth = {}
+    for episode in range(3):
+        obs = torch.randint(0, 1000, (agents, block, dim), generator=gen).half()
+        for t in range(slots):
+            nxt = torch.randint(0, 1000, (agents, block, dim), generator=gen).half()
+            reward = torch.rand(agents, block, generator=gen)
+            replay.add(obs, torch.zeros(agents, block, dtype=torch.long), reward, nxt,
+                       t == slots - 1)
+            for b in range(block):
+                truth[tuple(reward[:, b].tolist())] = (obs[:, b], nxt[:, b], t == slots - 1)
+            obs = nxt if t < slots - 1 else torch.randint(0, 1000, (agents, block, dim),
+                                                          generator=gen).half()
+    assert replay.obs.numel() == 10 * agents * dim  # one copy of each observation
+    o, _, r, n, d = replay.sample(400, gen)
+    for k in range(400):
+        obs, nxt, done = truth[tuple(r[:, k].tolist())]
+        torch.testing.assert_close(o[:, k], obs.float())
+        assert float(d[k]) == float(done)
+        if not done:
+            torch.testing.assert_close(n[:, k], nxt.float())
+
+
 def _rows(tr, n):
     return [{k: v for k, v in tr.iterate().items() if k not in ("agent_steps_per_s", "seconds")}
             for _ in range(n)]

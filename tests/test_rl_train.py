@@ -29,16 +29,21 @@ def _paired_gain(policy, baseline, episodes=200):
     return diff, half, ours.mean, other.mean
 
 
-def test_mfhppo_learns_below_the_strongest_uncoordinated_heuristic():
-    """The CI learning test: default config, 480 training episodes (about 15 s here). It must
-    beat circular max-weight (3.32 s; NAMAS 6.05 and RSTD 4.76 are weaker here) with 95%
-    confidence, paired over common-random-number episodes: each UAV decides alone, so the
-    sequential greedy (2.08 s) and announce (2.05 s) schedules are out of its reach."""
+def test_mfhppo_learns_the_assignment_without_messages():
+    """The CI learning test: default config, 480 training episodes. Each UAV computes the
+    slot's max-weight assignment from what it observes (rl/sensor_obs.py), so the learner
+    must come within 10% of the matching heuristic (paired 95% CI over common-random-number
+    episodes: ours - 1.1 matching < 0) and beat circular max-weight, the strongest rule a UAV
+    deciding from its own links alone plays, with 95% confidence."""
     trainer = PPOTrainer(SMALL, PPOConfig(), seed=SMALL.seed)
     while trainer.episodes_done < 480:
         trainer.iterate()
-    diff, half, ours, circular = _paired_gain(trainer.policy(), make_heuristic("circular"))
-    assert diff + half < 0, (ours, circular)
+    ours = evaluate(trainer.policy(), SMALL, 200, seed=11)
+    matching = evaluate(make_heuristic("matching"), SMALL, 200, seed=11)
+    diff, half = mean_ci95(ours.avg_aoi - 1.1 * matching.avg_aoi)
+    assert diff + half < 0, (ours.mean, matching.mean)
+    diff, half, mean, circular = _paired_gain(trainer.policy(), make_heuristic("circular"))
+    assert diff + half < 0, (mean, circular)
 
 
 def test_madqn_learns():
