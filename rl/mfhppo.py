@@ -259,41 +259,22 @@ class PPOTrainer:
             perm = torch.randperm(seqs.count, generator=self.gen)
             for idx in perm.chunk(cfg.num_minibatches):
                 mb = seqs.select(idx)
-                dist, value, _ = net(mb.obs, (mb.h0, mb.c0), mb.starts)
-                guide = 0.0  # toward the MFG policy (ppo.guide = kl), before any announce mask
-                if self.guide_kl:  # logged after the annealing too: the distance to the MFG's
-                    kl, l2 = self.guide.loss(dist, mb.obs, mb.sensor)
-                    guide = beta * (kl + l2)
-                if mb.mask is not None:  # the sensors excluded from each announced draw
-                    dist = dist.masked(mb.mask)
-                logp = dist.log_prob(mb.u, mb.sensor)
-                pg, stats = ppo_clip_loss(logp, mb.logp, normalise(mb.advantages), cfg.clip)
-                target = (mb.returns if self.value_norm is None
-                          else self.value_norm.normalise(mb.returns))
-                v_loss = 0.5 * (value - target).pow(2)
-                entropy = dist.entropy(cfg.entropy_mode)
-                per_agent = (pg + cfg.vf_coef * v_loss - cfg.ent_coef * entropy
-                             + guide).mean(dim=(0, 2))
-                loss = per_agent.mean() if net.shared else per_agent.sum()
+                advantages = normalise(mb.advantages)  # over the whole minibatch
                 self.opt.zero_grad(set_to_none=True)
-                loss.backward()
+                mb_sums: dict[str, float] = {}
+                for agents in self._agent_chunks(mb.obs.shape):
+                    # the loss is a mean over agents: each chunk's share, its gradient added
+                    for k, v in self._chunk_loss(mb, advantages, agents, beta).items():
+                        mb_sums[k] = mb_sums.get(k, 0.0) + v
                 if isinstance(net, ActorCritic):
                     clip_grad_per_agent(net, cfg.max_grad_norm)
                 else:
                     torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
                 self.opt.step()
-                with torch.no_grad():
-                    for k, v in (("pg_loss", pg.mean()), ("v_loss", v_loss.mean()),
-                                 ("entropy", entropy.mean()),
-                                 ("entropy_c", dist.entropy_continuous().mean()),
-                                 ("entropy_d", dist.entropy_discrete().mean()),
-                                 ("approx_kl", stats.approx_kl),
-                                 ("clip_fraction", stats.clip_fraction),
-                                 *((("guide_kl", kl.mean()), ("guide_l2", l2.mean()))
-                                   if self.guide_kl else ())):
-                        sums[k] = sums.get(k, 0.0) + float(v)
+                for k, v in mb_sums.items():
+                    sums[k] = sums.get(k, 0.0) + v
                 n += 1
-                if cfg.target_kl and stats.approx_kl > 1.5 * cfg.target_kl:
+                if cfg.target_kl and mb_sums["approx_kl"] > 1.5 * cfg.target_kl:
                     stop = True  # the policy moved far enough from the one that acted
                     break
             epochs_run += 1
@@ -306,6 +287,60 @@ class PPOTrainer:
         var = float(roll.returns.var())
         out["explained_var"] = (float("nan") if var == 0 else
                                 1.0 - float((roll.returns - roll.value).var()) / var)
+        return out
+
+    def _agent_chunks(self, shape: torch.Size) -> list[slice]:
+        """The agent ranges of one minibatch's forward and backward passes: all agents at once,
+        or, on the shared sensor network, groups of at most ``cfg.update_pairs`` (UAV, sensor)
+        pairs. The per-pair activations then stay small (below glibc's 32 MB mmap threshold
+        and nearer the cache at J = 400), so the update's cost grows with the pairs and no
+        faster; the gradient is the same up to float rounding (the loss is a mean over
+        agents, each agent's sequence runs on its own)."""
+        steps, agents, batch = shape[:3]
+        net = self.net
+        if not isinstance(net, SensorActorCritic) or net.embedding is not None:
+            return [slice(0, agents)]
+        per_agent = steps * batch * net.num_sensors
+        size = max(1, min(agents, self.cfg.update_pairs // max(per_agent, 1)))
+        return [slice(a, min(a + size, agents)) for a in range(0, agents, size)]
+
+    def _chunk_loss(self, mb, advantages: torch.Tensor, agents: slice, beta: float
+                    ) -> dict[str, float]:
+        """Backpropagate the agents ``agents``' share of one minibatch's PPO loss (gradients
+        accumulate); returns their statistics weighted by their share of the agents."""
+        cfg, net = self.cfg, self.net
+        total = mb.obs.shape[1]
+        share = (agents.stop - agents.start) / total
+
+        def part(t: torch.Tensor | None, dim: int = 1) -> torch.Tensor | None:
+            return None if t is None else t.narrow(dim, agents.start, agents.stop - agents.start)
+
+        obs = part(mb.obs)
+        sensor = part(mb.sensor)
+        dist, value, _ = net(obs, (part(mb.h0, 0), part(mb.c0, 0)), mb.starts)
+        guide = 0.0  # toward the MFG policy (ppo.guide = kl), before any announce mask
+        if self.guide_kl:  # logged after the annealing too: the distance to the MFG's
+            kl, l2 = self.guide.loss(dist, obs, sensor)
+            guide = beta * (kl + l2)
+        if mb.mask is not None:  # the sensors excluded from each announced draw
+            dist = dist.masked(part(mb.mask))
+        logp = dist.log_prob(part(mb.u), sensor)
+        pg, stats = ppo_clip_loss(logp, part(mb.logp), part(advantages), cfg.clip)
+        returns = part(mb.returns)
+        target = returns if self.value_norm is None else self.value_norm.normalise(returns)
+        v_loss = 0.5 * (value - target).pow(2)
+        entropy = dist.entropy(cfg.entropy_mode)
+        per_agent = (pg + cfg.vf_coef * v_loss - cfg.ent_coef * entropy + guide).mean(dim=(0, 2))
+        loss = per_agent.sum() / total if net.shared else per_agent.sum()
+        loss.backward()
+        with torch.no_grad():
+            out = {k: share * float(v) for k, v in (
+                ("pg_loss", pg.mean()), ("v_loss", v_loss.mean()),
+                ("entropy", entropy.mean()), ("entropy_c", dist.entropy_continuous().mean()),
+                ("entropy_d", dist.entropy_discrete().mean()),
+                ("approx_kl", stats.approx_kl), ("clip_fraction", stats.clip_fraction),
+                *((("guide_kl", kl.mean()), ("guide_l2", l2.mean())) if self.guide_kl
+                  else ()))}
         return out
 
     def iterate(self) -> dict[str, Any]:

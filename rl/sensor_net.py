@@ -83,7 +83,7 @@ class SensorActorCritic(nn.Module):
                  hidden: int = 64, layers: int = 2, lstm_hidden: int = 64,
                  use_lstm: bool = True, mean_field: bool = True, embedding: int = 0,
                  init_log_std: float = 0.0, speed_bias: float = 0.0,
-                 assignment: tuple[str, ...] = tuple(ASSIGNMENT_GROUPS)) -> None:
+                 assignment: tuple[str, ...] = ("assigned",)) -> None:
         super().__init__()
         n_feat, n_ctx = len(SENSOR_FEATURES), len(CONTEXT_FEATURES)
         self.num_agents, self.num_sensors, self.use_lstm = num_agents, num_sensors, use_lstm

@@ -43,7 +43,7 @@ class PPOConfig(Validated):
                            hi=4096, source="ours, measured")
     reward: str = setting("difference", REWARD_DOC,
                           choices=REWARDS, source="ours (issue 10), docs/rl.md")
-    assignment: str = setting("assigned+prices", "What the network sees of this slot's"
+    assignment: str = setting("assigned", "What the network sees of this slot's"
                               " max-weight assignment, which each UAV computes from what it"
                               " observes (arch = sensor; rl/sensor_obs.py): 'none', or a"
                               " '+'-joined list of 'assigned' (1 on the sensor it gives the"
@@ -123,6 +123,13 @@ class PPOConfig(Validated):
                                 source="ours (paper: product)")
     max_grad_norm: float = setting(0.5, "Gradient-norm clip, per agent.", lo=0.0, lo_open=True,
                                    hi=1e6, source="CleanRL")
+    update_pairs: int = setting(2**17, "Largest number of (UAV, sensor) pairs of one forward"
+                                " and backward pass in the update (arch = sensor): a"
+                                " minibatch is split over groups of UAVs and the gradients"
+                                " added, so the per-pair activations stay small at large J."
+                                " Changes the speed only (the gradient is the same up to"
+                                " float rounding).", lo=1, hi=10**9,
+                                source="ours, measured (issue 22), docs/rl.md")
     num_envs: int = setting(8, "Episodes simulated in parallel per PPO iteration (a rollout is"
                             " one 40-slot episode of each).", lo=1, hi=100000,
                             source="ours, measured (docs/rl.md)")

@@ -84,7 +84,7 @@ def test_replay_stores_each_observation_once_and_returns_the_true_next_one():
     replay = Replay.empty(10, agents, dim, block)  # 10 places: wraps in the second episode
     gen = torch.Generator().manual_seed(0)
     truth = {}
-    for episode in range(3):
+    for _episode in range(3):
         obs = torch.randint(0, 1000, (agents, block, dim), generator=gen).half()
         for t in range(slots):
             nxt = torch.randint(0, 1000, (agents, block, dim), generator=gen).half()

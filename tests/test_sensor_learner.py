@@ -339,3 +339,23 @@ def test_potential_shaping_telescopes_to_minus_the_start_potential():
     start.core.reset(start.env_rng)  # the same first state as the two rollouts'
     phi0 = reach_potential(start.core).T  # (I, B)
     assert_shaping_telescopes(plain, shaped, phi0, k, gamma, SC.episode_slots)
+
+
+def test_update_split_over_groups_of_uavs_is_the_whole_minibatchs_update():
+    """``update_pairs`` only splits each minibatch's forward and backward passes over groups of
+    UAVs (gradients added): one UAV per pass ends with the weights and statistics of the
+    whole minibatch at once, to float rounding."""
+    base = dict(encoder=8, hidden=12, lstm_hidden=10, num_envs=4, num_minibatches=2, epochs=2)
+    whole = PPOTrainer(SC, PPOConfig(**base), seed=3)
+    split = PPOTrainer(SC, PPOConfig(**base, update_pairs=1), seed=3)
+    assert len(split._agent_chunks(torch.Size((8, SC.num_uavs, 2)))) == SC.num_uavs
+    stats = []
+    for tr in (whole, split):
+        roll, _ = tr.collect()
+        tr.advantages(roll)
+        stats.append(tr.update(roll))
+    for k in ("pg_loss", "v_loss", "entropy", "approx_kl", "clip_fraction"):
+        assert stats[1][k] == pytest.approx(stats[0][k], rel=1e-4, abs=1e-6), k
+    for (name, a), b in zip(whole.net.state_dict().items(), split.net.state_dict().values(),
+                            strict=True):
+        torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-5, msg=name)
