@@ -164,7 +164,8 @@ class Replay:
         self.size = min(self.size + n, self.obs.shape[0])
 
     def sample(self, n: int, gen: torch.Generator):
-        """(obs (I, n, D) float32, action (I, n), reward (I, n), next_obs, done (n,))."""
+        """(obs (I, n, D), action (I, n), reward (I, n), next_obs, done (n,)); the observations
+        in the storage dtype (float16: the learner converts one group of UAVs at a time)."""
         cap = self.obs.shape[0]
         i = torch.randint(0, self.size, (n,), generator=gen)
         # places since the newest block began: < B means the successor is still pending
@@ -173,8 +174,8 @@ class Replay:
         nxt = self.obs[(i + self.block) % cap]
         if bool(last.any()):
             nxt[last] = self.pending[self.block - 1 - age[last]]
-        return (self.obs[i].transpose(0, 1).float(), self.action[i].T, self.reward[i].T,
-                nxt.transpose(0, 1).float(), self.done[i])
+        return (self.obs[i].transpose(0, 1), self.action[i].T, self.reward[i].T,
+                nxt.transpose(0, 1), self.done[i])
 
 
 class DQNTrainer:
@@ -209,18 +210,12 @@ class DQNTrainer:
         UAV."""
         c = self.cfg
         obs, action, reward, next_obs, done = self.replay.sample(c.batch_size, self.gen)
-        with torch.no_grad():
-            next_q = self.target(next_obs)  # (I, N, J)
-            if c.double:
-                best = self.q(next_obs).argmax(-1, keepdim=True)
-                next_v = next_q.gather(-1, best).squeeze(-1)
-            else:
-                next_v = next_q.max(-1).values
-            target = reward + c.gamma * (1.0 - done) * next_v  # (I, N)
-        q = self.q(obs).gather(-1, action.unsqueeze(-1)).squeeze(-1)  # (I, N)
-        loss = F.smooth_l1_loss(q, target, reduction="none").mean(1).sum()
         self.opt.zero_grad(set_to_none=True)
-        loss.backward()
+        total = 0.0
+        for agents in self._agent_chunks(obs.shape):
+            # the loss is a sum over UAVs: each group's part, its gradient added
+            total += self._chunk_loss(obs[agents], action[agents], reward[agents],
+                                      next_obs[agents], done)
         if isinstance(self.q, SensorQNet):  # one learner shared by every UAV
             nn.utils.clip_grad_norm_(self.q.parameters(), c.max_grad_norm)
         else:  # per-agent gradient clipping: each UAV is its own learner
@@ -230,7 +225,37 @@ class DQNTrainer:
         self.grad_steps += 1
         if self.grad_steps % c.target_update == 0:
             self.target.load_state_dict(self.q.state_dict())
-        return float(loss.detach()) / self.scenario.num_uavs
+        return total / self.scenario.num_uavs
+
+    def _agent_chunks(self, shape: torch.Size) -> list[slice]:
+        """Groups of UAVs of at most ``cfg.update_pairs`` (UAV, sensor) pairs per pass of the
+        shared Q-network (the per-agent flat networks take every UAV at once): the per-pair
+        activations stay small at large J, so a step's cost grows with the pairs (the
+        gradient is the same up to float rounding)."""
+        agents, batch = shape[:2]
+        if not isinstance(self.q, SensorQNet):
+            return [slice(0, agents)]
+        size = max(1, min(agents, self.cfg.update_pairs // max(batch * self.scenario.num_sensors,
+                                                               1)))
+        return [slice(a, min(a + size, agents)) for a in range(0, agents, size)]
+
+    def _chunk_loss(self, obs: torch.Tensor, action: torch.Tensor, reward: torch.Tensor,
+                    next_obs: torch.Tensor, done: torch.Tensor) -> float:
+        """Backpropagate these UAVs' summed Huber loss (gradients accumulate); returns it."""
+        c = self.cfg
+        obs, next_obs = obs.float(), next_obs.float()
+        with torch.no_grad():
+            next_q = self.target(next_obs)  # (I', N, J)
+            if c.double:
+                best = self.q(next_obs).argmax(-1, keepdim=True)
+                next_v = next_q.gather(-1, best).squeeze(-1)
+            else:
+                next_v = next_q.max(-1).values
+            target = reward + c.gamma * (1.0 - done) * next_v  # (I', N)
+        q = self.q(obs).gather(-1, action.unsqueeze(-1)).squeeze(-1)  # (I', N)
+        loss = F.smooth_l1_loss(q, target, reduction="none").mean(1).sum()
+        loss.backward()
+        return float(loss.detach())
 
     def iterate(self) -> dict[str, Any]:
         """One batch of ``num_envs`` episodes with epsilon-greedy sensors, storing every slot and

@@ -329,6 +329,11 @@ class DQNConfig(Validated):
                                    lo_open=True, hi=1e6, source="ours")
     num_envs: int = setting(16, "Episodes simulated in parallel.", lo=1, hi=100000,
                             source="ours")
+    update_pairs: int = setting(2**17, "Largest number of (UAV, sensor) pairs of one pass of"
+                                " the shared Q-network in a gradient step (arch = sensor):"
+                                " the replay minibatch is split over groups of UAVs and the"
+                                " gradients added. Changes the speed only.", lo=1, hi=10**9,
+                                source="ours, measured (issue 22), docs/rl.md")
     circle_radius_frac: float = setting(0.35, "Circular motion radius, fraction of a cell.",
                                         lo=0.0, hi=0.5, source="rl.heuristics")
     circle_speed_frac: float = setting(0.5, "Circular cruise speed, fraction of v_max.", lo=0.0,

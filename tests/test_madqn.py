@@ -6,6 +6,7 @@ loading a policy saved before the sensor-centric MADQN."""
 import io
 
 import numpy as np
+import pytest
 import torch
 
 from mfg.runs.config import to_mapping
@@ -99,10 +100,10 @@ def test_replay_stores_each_observation_once_and_returns_the_true_next_one():
     o, _, r, n, d = replay.sample(400, gen)
     for k in range(400):
         obs, nxt, done = truth[tuple(r[:, k].tolist())]
-        torch.testing.assert_close(o[:, k], obs.float())
+        torch.testing.assert_close(o[:, k].float(), obs.float())
         assert float(d[k]) == float(done)
         if not done:
-            torch.testing.assert_close(n[:, k], nxt.float())
+            torch.testing.assert_close(n[:, k].float(), nxt.float())
 
 
 def _rows(tr, n):
@@ -143,3 +144,20 @@ def test_policy_saved_before_the_sensor_centric_madqn_loads_as_flat(tmp_path):
     policy.reset(core, np.random.default_rng(0))
     heading, speed, sensor = policy.act(core)
     assert sensor.shape == (2, TINY.num_uavs)
+
+
+def test_gradient_step_split_over_groups_of_uavs_is_the_whole_steps():
+    """``update_pairs`` only splits a gradient step over groups of UAVs (gradients added): one
+    UAV per pass ends with the weights and losses of the whole replay minibatch at once."""
+    def make(pairs):
+        return DQNTrainer(TINY, DQNConfig(hidden=16, num_envs=2, learning_starts=16,
+                                          batch_size=8, update_pairs=pairs), 5, 8)
+
+    whole, split = make(10**9), make(1)
+    assert len(split._agent_chunks(torch.Size((TINY.num_uavs, 8)))) == TINY.num_uavs
+    rows = [_rows(tr, 3) for tr in (whole, split)]
+    for a, b in zip(*rows, strict=True):
+        assert b["q_loss"] == pytest.approx(a["q_loss"], rel=1e-4) or np.isnan(a["q_loss"])
+    for (name, a), b in zip(whole.q.state_dict().items(), split.q.state_dict().values(),
+                            strict=True):
+        torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-5, msg=name)
