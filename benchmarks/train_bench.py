@@ -167,16 +167,19 @@ def time_one(algo: str, sensors: int, episodes: int) -> dict[str, float]:
             "peak_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20}
 
 
-def scaling(episodes: int) -> None:
-    """Issue 22's cost targets, every point in its own process of this script (one at a time)."""
+def scaling(episodes: int, madqn_episodes: int) -> None:
+    """Issue 22's cost targets, every point in its own process of this script (one at a time):
+    ``episodes`` timed episodes of MF-HPPO per point, ``madqn_episodes`` of MADQN."""
     runs = [("mfhppo", j) for j in SCALING_SENSORS] + [("madqn", SCALING_SENSORS[0]),
                                                         ("madqn", SCALING_SENSORS[-1])]
-    print(f"I = {SCALING_UAVS}, {episodes} timed episodes per point, default presets, one"
-          f" torch thread; load {os.getloadavg()[0]:.2f}")
+    print(f"I = {SCALING_UAVS}, {episodes} timed episodes per MF-HPPO point, {madqn_episodes}"
+          f" per MADQN point, default presets, one torch thread; load"
+          f" {os.getloadavg()[0]:.2f}")
     out: dict[tuple[str, int], dict[str, float]] = {}
     for algo, j in runs:
         done = subprocess.run([sys.executable, __file__, "--one", algo, "--sensors", str(j),
-                               "--episodes", str(episodes)], capture_output=True, text=True,
+                               "--episodes", str(episodes if algo == "mfhppo" else madqn_episodes)],
+                              capture_output=True, text=True,
                               check=True)
         out[algo, j] = json.loads(done.stdout.strip().splitlines()[-1])
         print(f"  {algo:7s} J = {j:3d}: {out[algo, j]['s_per_episode']:.3f} s/episode, peak"
@@ -196,6 +199,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scaling", action="store_true",
                     help="issue 22's cost targets of the default learners (module doc)")
+    ap.add_argument("--madqn-episodes", type=int, default=16,
+                    help="--scaling: timed MADQN episodes per point (one iteration)")
     ap.add_argument("--one", choices=("mfhppo", "madqn"), help=argparse.SUPPRESS)
     ap.add_argument("--preset", default="paper-literal", choices=("literal", "paper-literal"))
     ap.add_argument("--uavs", type=int, default=30)
@@ -210,7 +215,7 @@ def main() -> None:
         print(json.dumps(time_one(args.one, args.sensors, args.episodes)))
         return
     if args.scaling:
-        scaling(args.episodes)
+        scaling(args.episodes, args.madqn_episodes)
         return
     sc = Scenario(num_uavs=args.uavs, num_sensors=args.sensors, episode_slots=40)
     extra = {} if args.num_envs is None else {"num_envs": args.num_envs}

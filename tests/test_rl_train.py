@@ -20,30 +20,22 @@ torch.set_num_threads(1)
 SMALL = Scenario(num_uavs=4, num_sensors=10, area=500.0, seed=3)
 
 
-def _paired_gain(policy, baseline, episodes=200):
-    """(mean learner - baseline AoI difference, its 95% CI half-width, learner mean, baseline
-    mean) over the same episodes (common random numbers make the difference precise)."""
-    ours = evaluate(policy, SMALL, episodes, seed=11)
-    other = evaluate(baseline, SMALL, episodes, seed=11)
-    diff, half = mean_ci95(ours.avg_aoi - other.avg_aoi)
-    return diff, half, ours.mean, other.mean
-
-
 def test_mfhppo_learns_the_assignment_without_messages():
-    """The CI learning test: default config, 480 training episodes. Each UAV computes the
-    slot's max-weight assignment from what it observes (rl/sensor_obs.py), so the learner
-    must come within 10% of the matching heuristic (paired 95% CI over common-random-number
-    episodes: ours - 1.1 matching < 0) and beat circular max-weight, the strongest rule a UAV
-    deciding from its own links alone plays, with 95% confidence."""
+    """The CI learning test: default config, 160 training episodes (about 20 s at load 8,
+    where the earlier test's 480 episodes took 55 s). Each UAV computes the
+    slot's max-weight assignment from what it observes (rl/sensor_obs.py), so the learner must
+    come within 10% of the matching heuristic (paired 95% CI over common-random-number
+    episodes: ours - 1.1 matching < 0; measured 2.057 against 2.027 s, -0.172 ± 0.005) and
+    beat circular max-weight (3.32 s), the strongest rule of a UAV that decides from its own
+    links alone, with 95% confidence."""
     trainer = PPOTrainer(SMALL, PPOConfig(), seed=SMALL.seed)
-    while trainer.episodes_done < 480:
+    while trainer.episodes_done < 160:
         trainer.iterate()
     ours = evaluate(trainer.policy(), SMALL, 200, seed=11)
-    matching = evaluate(make_heuristic("matching"), SMALL, 200, seed=11)
-    diff, half = mean_ci95(ours.avg_aoi - 1.1 * matching.avg_aoi)
-    assert diff + half < 0, (ours.mean, matching.mean)
-    diff, half, mean, circular = _paired_gain(trainer.policy(), make_heuristic("circular"))
-    assert diff + half < 0, (mean, circular)
+    for name, factor in (("matching", 1.1), ("circular", 1.0)):
+        other = evaluate(make_heuristic(name), SMALL, 200, seed=11)
+        diff, half = mean_ci95(ours.avg_aoi - factor * other.avg_aoi)
+        assert diff + half < 0, (name, ours.mean, other.mean)
 
 
 def test_madqn_learns():
