@@ -16,8 +16,9 @@ Two architectures (``DQNConfig.arch``):
 Rewards (``DQNConfig.reward``): ``difference`` gives each UAV the exact one-slot counterfactual
 of the team cost (:func:`rl.sensor_obs.difference_reward`), ``team`` gives every UAV -c(t).
 
-The replay buffer stores observations as float16 (the sensor observation at the paper's scale is
-20 UAVs x 908 floats per slot, twice per transition) and per-UAV rewards (N, I).
+The replay buffer stores observations as float16, each once (the sensor observation at the
+paper's scale is 20 UAVs x 1309 floats per slot; a slot's next observation is the one stored B
+slots later), and per-UAV rewards (N, I).
 """
 
 from __future__ import annotations
@@ -114,43 +115,67 @@ def observe(core: SwarmCore, q: nn.Module) -> torch.Tensor:
 
 @dataclass
 class Replay:
-    """Ring buffer of slots; every slot holds the transition of all I UAVs."""
+    """Ring buffer of slots; every slot holds the transition of all I UAVs.
+
+    Each observation is stored once: the next observation of a slot is the observation of the
+    slot ``block`` (B, the parallel episodes) places later, which the next :meth:`add` writes
+    (the episodes are stepped together, so slot t + 1 of episode b follows slot t of b by B
+    places); until then it waits in ``pending``. At an episode's last slot that place holds the
+    next episode's first observation instead, which ``done`` multiplies by 0 in every target.
+    This halves the replay's memory (1 GB instead of 2 at I = 20, J = 400)."""
 
     obs: torch.Tensor  # (N, I, D) float16
     action: torch.Tensor  # (N, I)
     reward: torch.Tensor  # (N, I)
-    next_obs: torch.Tensor  # (N, I, D) float16
     done: torch.Tensor  # (N,)
+    pending: torch.Tensor  # (B, I, D) float16: the next observations of the last B slots
     size: int = 0
     pos: int = 0
 
     @classmethod
-    def empty(cls, capacity: int, agents: int, dim: int) -> Replay:
-        """An empty ring buffer of ``capacity`` slots for ``agents`` UAVs and observations of width
-        ``dim``."""
+    def empty(cls, capacity: int, agents: int, dim: int, block: int) -> Replay:
+        """An empty ring buffer of ``capacity`` slots for ``agents`` UAVs, observations of width
+        ``dim`` and ``block`` episodes stepped together."""
+        if capacity < block:
+            raise ValueError(f"replay: capacity {capacity} below the {block} parallel episodes")
         return cls(torch.zeros(capacity, agents, dim, dtype=STORE_DTYPE),
                    torch.zeros(capacity, agents, dtype=torch.long),
                    torch.zeros(capacity, agents),
-                   torch.zeros(capacity, agents, dim, dtype=STORE_DTYPE),
-                   torch.zeros(capacity))
+                   torch.zeros(capacity),
+                   torch.zeros(block, agents, dim, dtype=STORE_DTYPE))
+
+    @property
+    def block(self) -> int:
+        """Slots added per :meth:`add` (the parallel episodes)."""
+        return self.pending.shape[0]
 
     def add(self, obs, action, reward, next_obs, done) -> None:
         """Add B slots: obs/next_obs (I, B, D), action (I, B), reward (I, B), done bool."""
         n = reward.shape[1]
+        if n != self.block:
+            raise ValueError(f"replay: {n} slots added, expected the {self.block} episodes")
         idx = (self.pos + torch.arange(n)) % self.obs.shape[0]
         self.obs[idx] = obs.transpose(0, 1).to(STORE_DTYPE)
         self.action[idx] = action.T
         self.reward[idx] = reward.T
-        self.next_obs[idx] = next_obs.transpose(0, 1).to(STORE_DTYPE)
+        self.pending[:] = next_obs.transpose(0, 1).to(STORE_DTYPE)
         self.done[idx] = float(done)
         self.pos = int((self.pos + n) % self.obs.shape[0])
         self.size = min(self.size + n, self.obs.shape[0])
 
     def sample(self, n: int, gen: torch.Generator):
-        """(obs (I, n, D) float32, action (I, n), reward (I, n), next_obs, done (n,))."""
+        """(obs (I, n, D), action (I, n), reward (I, n), next_obs, done (n,)); the observations
+        in the storage dtype (float16: the learner converts one group of UAVs at a time)."""
+        cap = self.obs.shape[0]
         i = torch.randint(0, self.size, (n,), generator=gen)
-        return (self.obs[i].transpose(0, 1).float(), self.action[i].T, self.reward[i].T,
-                self.next_obs[i].transpose(0, 1).float(), self.done[i])
+        # places since the newest block began: < B means the successor is still pending
+        age = (self.pos - 1 - i) % cap
+        last = age < self.block
+        nxt = self.obs[(i + self.block) % cap]
+        if bool(last.any()):
+            nxt[last] = self.pending[self.block - 1 - age[last]]
+        return (self.obs[i].transpose(0, 1), self.action[i].T, self.reward[i].T,
+                nxt.transpose(0, 1), self.done[i])
 
 
 class DQNTrainer:
@@ -163,7 +188,8 @@ class DQNTrainer:
         self.q = build_qnet(scenario, cfg)
         self.target = copy.deepcopy(self.q)
         self.opt = torch.optim.Adam(self.q.parameters(), lr=cfg.lr, eps=1e-5)
-        self.replay = Replay.empty(cfg.buffer_size, scenario.num_uavs, obs_dim(scenario, cfg))
+        self.replay = Replay.empty(cfg.buffer_size, scenario.num_uavs, obs_dim(scenario, cfg),
+                                   cfg.num_envs)
         self.episodes_done = self.iteration = self.grad_steps = self.slots = 0
 
     @property
@@ -184,18 +210,12 @@ class DQNTrainer:
         UAV."""
         c = self.cfg
         obs, action, reward, next_obs, done = self.replay.sample(c.batch_size, self.gen)
-        with torch.no_grad():
-            next_q = self.target(next_obs)  # (I, N, J)
-            if c.double:
-                best = self.q(next_obs).argmax(-1, keepdim=True)
-                next_v = next_q.gather(-1, best).squeeze(-1)
-            else:
-                next_v = next_q.max(-1).values
-            target = reward + c.gamma * (1.0 - done) * next_v  # (I, N)
-        q = self.q(obs).gather(-1, action.unsqueeze(-1)).squeeze(-1)  # (I, N)
-        loss = F.smooth_l1_loss(q, target, reduction="none").mean(1).sum()
         self.opt.zero_grad(set_to_none=True)
-        loss.backward()
+        total = 0.0
+        for agents in self._agent_chunks(obs.shape):
+            # the loss is a sum over UAVs: each group's part, its gradient added
+            total += self._chunk_loss(obs[agents], action[agents], reward[agents],
+                                      next_obs[agents], done)
         if isinstance(self.q, SensorQNet):  # one learner shared by every UAV
             nn.utils.clip_grad_norm_(self.q.parameters(), c.max_grad_norm)
         else:  # per-agent gradient clipping: each UAV is its own learner
@@ -205,7 +225,37 @@ class DQNTrainer:
         self.grad_steps += 1
         if self.grad_steps % c.target_update == 0:
             self.target.load_state_dict(self.q.state_dict())
-        return float(loss.detach()) / self.scenario.num_uavs
+        return total / self.scenario.num_uavs
+
+    def _agent_chunks(self, shape: torch.Size) -> list[slice]:
+        """Groups of UAVs of at most ``cfg.update_pairs`` (UAV, sensor) pairs per pass of the
+        shared Q-network (the per-agent flat networks take every UAV at once): the per-pair
+        activations stay small at large J, so a step's cost grows with the pairs (the
+        gradient is the same up to float rounding)."""
+        agents, batch = shape[:2]
+        if not isinstance(self.q, SensorQNet):
+            return [slice(0, agents)]
+        size = max(1, min(agents, self.cfg.update_pairs // max(batch * self.scenario.num_sensors,
+                                                               1)))
+        return [slice(a, min(a + size, agents)) for a in range(0, agents, size)]
+
+    def _chunk_loss(self, obs: torch.Tensor, action: torch.Tensor, reward: torch.Tensor,
+                    next_obs: torch.Tensor, done: torch.Tensor) -> float:
+        """Backpropagate these UAVs' summed Huber loss (gradients accumulate); returns it."""
+        c = self.cfg
+        obs, next_obs = obs.float(), next_obs.float()
+        with torch.no_grad():
+            next_q = self.target(next_obs)  # (I', N, J)
+            if c.double:
+                best = self.q(next_obs).argmax(-1, keepdim=True)
+                next_v = next_q.gather(-1, best).squeeze(-1)
+            else:
+                next_v = next_q.max(-1).values
+            target = reward + c.gamma * (1.0 - done) * next_v  # (I', N)
+        q = self.q(obs).gather(-1, action.unsqueeze(-1)).squeeze(-1)  # (I', N)
+        loss = F.smooth_l1_loss(q, target, reduction="none").mean(1).sum()
+        loss.backward()
+        return float(loss.detach())
 
     def iterate(self) -> dict[str, Any]:
         """One batch of ``num_envs`` episodes with epsilon-greedy sensors, storing every slot and
@@ -259,8 +309,8 @@ class DQNTrainer:
         return {"q": self.q.state_dict(), "target": self.target.state_dict(),
                 "opt": self.opt.state_dict(), "env_rng": self.env_rng.bit_generator.state,
                 "gen": self.gen.get_state(), "torch_rng": torch.get_rng_state(),
-                "replay": {k: getattr(r, k) for k in ("obs", "action", "reward", "next_obs",
-                                                      "done", "size", "pos")},
+                "replay": {k: getattr(r, k) for k in ("obs", "action", "reward", "done",
+                                                      "pending", "size", "pos")},
                 "counters": [self.episodes_done, self.iteration, self.grad_steps, self.slots]}
 
     def load_state_dict(self, s: dict[str, Any]) -> None:

@@ -46,6 +46,13 @@ class PPOConfig(Validated):
                            hi=4096, source="ours, measured")
     reward: str = setting("difference", REWARD_DOC,
                           choices=REWARDS, source="ours (docs/rl.md)")
+    assignment: str = setting("assigned", "What the network sees of this slot's"
+                              " max-weight assignment, which each UAV computes from what it"
+                              " observes (arch = sensor; rl/sensor_obs.py): 'none', or a"
+                              " '+'-joined list of 'assigned' (1 on the sensor it gives the"
+                              " UAV) and 'prices' (the least dual price of each sensor, the"
+                              " UAV's slack on it and its marginal value).",
+                              source="ours (docs/rl.md)")
     value_norm: bool = setting(True, "Normalise the critic's targets by running mean and std"
                                " (MAPPO's value normalisation).", source="MAPPO")
     target_kl: float = setting(0.01, "Stop the epoch loop once a minibatch's approximate KL"
@@ -119,6 +126,13 @@ class PPOConfig(Validated):
                                 source="ours (paper: product)")
     max_grad_norm: float = setting(0.5, "Gradient-norm clip, per agent.", lo=0.0, lo_open=True,
                                    hi=1e6, source="CleanRL")
+    update_pairs: int = setting(2**17, "Largest number of (UAV, sensor) pairs of one forward"
+                                " and backward pass in the update (arch = sensor): a"
+                                " minibatch is split over groups of UAVs and the gradients"
+                                " added, so the per-pair activations stay small at large J."
+                                " Changes the speed only (the gradient is the same up to"
+                                " float rounding).", lo=1, hi=10**9,
+                                source="ours, measured (issue 22), docs/rl.md")
     num_envs: int = setting(8, "Episodes simulated in parallel per PPO iteration (a rollout is"
                             " one 40-slot episode of each).", lo=1, hi=100000,
                             source="ours, measured (docs/rl.md)")
@@ -166,6 +180,7 @@ class PPOConfig(Validated):
         if self.arch == "sensor" and self.link_obs:
             raise UserInputError("link_obs = true applies to arch = 'flat' (the sensor-centric"
                                  " observation has the links already)")
+        assignment_groups(self.assignment)
         self._check_guide()
 
     def _check_guide(self) -> None:
@@ -194,6 +209,20 @@ class PPOConfig(Validated):
         if self.num_minibatches > seqs:
             raise UserInputError(f"num_minibatches = {self.num_minibatches} exceeds the {seqs}"
                                  " sequences of a rollout (num_envs * episode_slots / seq_len)")
+
+
+def assignment_groups(spec: str) -> tuple[str, ...]:
+    """The assignment feature groups a ``ppo.assignment`` string names (() for 'none')."""
+    from rl.sensor_obs import ASSIGNMENT_GROUPS
+
+    if spec == "none":
+        return ()
+    parts = tuple(spec.split("+"))
+    bad = [p for p in parts if p not in ASSIGNMENT_GROUPS]
+    if bad or len(set(parts)) != len(parts):
+        raise UserInputError(f"assignment = {spec!r}: expected 'none' or a '+'-joined list of"
+                             " distinct " + ", ".join(map(repr, ASSIGNMENT_GROUPS)))
+    return parts
 
 
 PPO_ALGOS: dict[str, dict[str, Any]] = {
@@ -303,6 +332,11 @@ class DQNConfig(Validated):
                                    lo_open=True, hi=1e6, source="ours")
     num_envs: int = setting(16, "Episodes simulated in parallel.", lo=1, hi=100000,
                             source="ours")
+    update_pairs: int = setting(2**17, "Largest number of (UAV, sensor) pairs of one pass of"
+                                " the shared Q-network in a gradient step (arch = sensor):"
+                                " the replay minibatch is split over groups of UAVs and the"
+                                " gradients added. Changes the speed only.", lo=1, hi=10**9,
+                                source="ours, measured (issue 22), docs/rl.md")
     circle_radius_frac: float = setting(0.35, "Circular motion radius, fraction of a cell.",
                                         lo=0.0, hi=0.5, source="rl.heuristics")
     circle_speed_frac: float = setting(0.5, "Circular cruise speed, fraction of v_max.", lo=0.0,

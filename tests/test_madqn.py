@@ -6,6 +6,7 @@ loading a policy saved before the sensor-centric MADQN."""
 import io
 
 import numpy as np
+import pytest
 import torch
 
 from mfg.runs.config import to_mapping
@@ -74,6 +75,37 @@ def test_observation_and_replay_hold_per_uav_rewards_and_float16_observations():
     assert (rew <= 0).all() and bool((rew == rew[:, :1]).all())  # every UAV gets -c(t)
 
 
+def test_replay_stores_each_observation_once_and_returns_the_true_next_one():
+    """Every sampled transition's next observation is the one added with it (the slot B
+    places later, or the pending block), across the ring's wrap; at an episode's end, where
+    the place holds the next episode's start, ``done`` is 1."""
+    from rl.madqn import Replay
+
+    agents, dim, block, slots = 2, 3, 3, 4
+    replay = Replay.empty(10, agents, dim, block)  # 10 places: wraps in the second episode
+    gen = torch.Generator().manual_seed(0)
+    truth = {}
+    for _episode in range(3):
+        obs = torch.randint(0, 1000, (agents, block, dim), generator=gen).half()
+        for t in range(slots):
+            nxt = torch.randint(0, 1000, (agents, block, dim), generator=gen).half()
+            reward = torch.rand(agents, block, generator=gen)
+            replay.add(obs, torch.zeros(agents, block, dtype=torch.long), reward, nxt,
+                       t == slots - 1)
+            for b in range(block):
+                truth[tuple(reward[:, b].tolist())] = (obs[:, b], nxt[:, b], t == slots - 1)
+            obs = nxt if t < slots - 1 else torch.randint(0, 1000, (agents, block, dim),
+                                                          generator=gen).half()
+    assert replay.obs.numel() == 10 * agents * dim  # one copy of each observation
+    o, _, r, n, d = replay.sample(400, gen)
+    for k in range(400):
+        obs, nxt, done = truth[tuple(r[:, k].tolist())]
+        torch.testing.assert_close(o[:, k].float(), obs.float())
+        assert float(d[k]) == float(done)
+        if not done:
+            torch.testing.assert_close(n[:, k].float(), nxt.float())
+
+
 def _rows(tr, n):
     return [{k: v for k, v in tr.iterate().items() if k not in ("agent_steps_per_s", "seconds")}
             for _ in range(n)]
@@ -112,3 +144,20 @@ def test_policy_saved_before_the_sensor_centric_madqn_loads_as_flat(tmp_path):
     policy.reset(core, np.random.default_rng(0))
     heading, speed, sensor = policy.act(core)
     assert sensor.shape == (2, TINY.num_uavs)
+
+
+def test_gradient_step_split_over_groups_of_uavs_is_the_whole_steps():
+    """``update_pairs`` only splits a gradient step over groups of UAVs (gradients added): one
+    UAV per pass ends with the weights and losses of the whole replay minibatch at once."""
+    def make(pairs):
+        return DQNTrainer(TINY, DQNConfig(hidden=16, num_envs=2, learning_starts=16,
+                                          batch_size=8, update_pairs=pairs), 5, 8)
+
+    whole, split = make(10**9), make(1)
+    assert len(split._agent_chunks(torch.Size((TINY.num_uavs, 8)))) == TINY.num_uavs
+    rows = [_rows(tr, 3) for tr in (whole, split)]
+    for a, b in zip(*rows, strict=True):
+        assert b["q_loss"] == pytest.approx(a["q_loss"], rel=1e-4) or np.isnan(a["q_loss"])
+    for (name, a), b in zip(whole.q.state_dict().items(), split.q.state_dict().values(),
+                            strict=True):
+        torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-5, msg=name)
