@@ -470,6 +470,7 @@ class Table:
     plan: Plan
     out: Path
     results: dict[str, dict[int, dict[str, Any]]] = field(default_factory=dict)
+    _floor: float | None = field(default=None, repr=False)
 
     def scores(self, method: str) -> np.ndarray:
         """(runs, 1) per-seed mean AoI (one task)."""
@@ -478,6 +479,17 @@ class Table:
     def episodes(self, method: str) -> np.ndarray:
         """(runs, K) per-episode AoI."""
         return np.array([r["avg_aoi"] for _, r in sorted(self.results[method].items())])
+
+    def floor(self) -> float:
+        """The relaxation floor's mean over the plan's evaluation episodes (rl.floor: the
+        episodes every run is scored on), computed once."""
+        if self._floor is None:
+            from rl.floor import relaxation_floor
+
+            plan = self.plan
+            self._floor = relaxation_floor(plan.scenario(plan.eval_seed), plan.eval_episodes,
+                                           plan.eval_seed).mean
+        return self._floor
 
 
 def csv_text(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
@@ -590,14 +602,16 @@ def write_aggregate(table: Table, out: Path) -> str:
                                             "avg_aoi_ci95_episodes", "train_seconds"),
                                            seeds_rows))
     iqm_rows = []
+    floor = table.floor()
     for m in methods:
         sc = table.scores(m)
         q, mu = iqm_interval(sc), mean_interval(sc)
         iqm_rows.append([m, len(sc), plan.episodes_for(m), q.value, q.low, q.high, mu.value,
-                         mu.low, mu.high, " ".join(f"{v:.3f}" for v in sc[:, 0])])
+                         mu.low, mu.high, " ".join(f"{v:.3f}" for v in sc[:, 0]),
+                         q.value / floor])
     write_text(out / "iqm.csv", csv_text(("method", "runs", "train_episodes", "iqm", "iqm_low",
                                           "iqm_high", "mean", "mean_low", "mean_high",
-                                          "per_seed_means"), iqm_rows))
+                                          "per_seed_means", "iqm_over_floor"), iqm_rows))
     poi_rows, paired_rows = [], []
     for m in methods:
         for r in REFERENCES[METHODS[m].discrete]:
@@ -684,13 +698,15 @@ def report_markdown(table: Table, iqm_rows, poi_rows, paired_rows) -> str:
              " numbers).", "",
              "## Average AoI over seeds [s] (lower is better)", "",
              "IQM and mean over the per-seed means with stratified-bootstrap 95% CIs"
-             " (compare/stats.py).", "",
-             "| method | runs | training episodes | IQM [95% CI] | mean [95% CI] |"
-             " per-seed means |",
-             "|---|---|---|---|---|---|"]
-    for m, runs, eps, q, ql, qh, mu, ml, mh, per in iqm_rows:
+             " (compare/stats.py); the IQM as a ratio to the relaxation floor of the same"
+             f" episodes, {table.floor():.3f} s (every poll succeeds, I refreshes per slot,"
+             " oldest first: no policy scores below it; rl/floor.py).", "",
+             "| method | runs | training episodes | IQM [95% CI] | IQM / floor |"
+             " mean [95% CI] | per-seed means |",
+             "|---|---|---|---|---|---|---|"]
+    for m, runs, eps, q, ql, qh, mu, ml, mh, per, ratio in iqm_rows:
         lines.append(f"| {METHODS[m].label} (`{m}`) | {runs} | {eps} | {q:.3f} [{ql:.3f},"
-                     f" {qh:.3f}] | {mu:.3f} [{ml:.3f}, {mh:.3f}] | {per} |")
+                     f" {qh:.3f}] | {ratio:.3f} | {mu:.3f} [{ml:.3f}, {mh:.3f}] | {per} |")
     if poi_rows:
         lines += ["", "## Probability of improvement and paired episode-level differences", "",
                   "P(a run of the method scores below a run of the reference), stratified-"

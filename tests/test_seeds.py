@@ -66,6 +66,13 @@ def test_tiny_run_writes_the_iqm_table(tiny_run):
     assert int(by["mfhppo"]["train_episodes"]) == 16 and int(by["greedy"]["train_episodes"]) == 0
     # greedy is deterministic: no spread between runs
     assert float(by["greedy"]["iqm_low"]) == float(by["greedy"]["iqm_high"])
+    # each IQM also as a ratio to the relaxation floor of the same episodes, which bounds it
+    from rl.floor import relaxation_floor
+
+    floor = relaxation_floor(Scenario(num_uavs=3, num_sensors=6, episode_slots=8), 6, 0).mean
+    for r in rows:
+        assert float(r["iqm_over_floor"]) == pytest.approx(float(r["iqm"]) / floor, rel=1e-4)
+        assert float(r["iqm_over_floor"]) >= 1.0
     report = (out / "report.md").read_text(encoding="utf-8")
     assert "| MF-HPPO (default) (`mfhppo`) | 2 | 16 |" in report
     # the paper's claims are made at J = 100 or 400: not testable at J = 6; ours hold anywhere
