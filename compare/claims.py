@@ -48,6 +48,7 @@ class Sample:
     episodes: int  # training episodes (0: does not learn)
     curves: tuple[tuple[tuple[float, float], ...], ...] = ()  # per seed: (episode, AoI)
     context: tuple[tuple[str, str], ...] = ()  # every other setting (layout, clip, ...)
+    floor: float = float("nan")  # the relaxation floor of its evaluation episodes (rl.floor)
 
     def at(self, where: Mapping[str, Any]) -> bool:
         """Whether this sample's scenario has every setting of ``where``."""

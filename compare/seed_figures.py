@@ -136,10 +136,12 @@ class Point:
     runs: int
     episodes: int
     iqm: Interval
+    floor: float = float("nan")  # the relaxation floor of the point's evaluation episodes
 
     def cell(self) -> str:
-        """The Markdown cell: ``IQM [lo, hi] (runs × episodes)``."""
-        return f"{self.iqm.text(3)} ({self.runs} × {self.episodes})"
+        """The Markdown cell: ``IQM [lo, hi] (runs × episodes), IQM / floor``."""
+        ratio = f", {self.iqm.value / self.floor:.2f}× floor" if self.floor > 0 else ""
+        return f"{self.iqm.text(3)} ({self.runs} × {self.episodes}){ratio}"
 
 
 def sweep_points(fam: Family, found: Sequence[Sample]) -> list[Point]:
@@ -148,7 +150,7 @@ def sweep_points(fam: Family, found: Sequence[Sample]) -> list[Point]:
     members = fam.members(found)
     at = Counter(s.method for s in members)
     pts = [Point(s.method, dict(s.scenario)[fam.key], len(s.scores), s.episodes,
-                 iqm_interval(s.scores)) for s in members if at[s.method] >= 2]
+                 iqm_interval(s.scores), s.floor) for s in members if at[s.method] >= 2]
     return sorted(pts, key=lambda p: (ORDER[p.method], p.x))
 
 
@@ -171,6 +173,10 @@ def plot_sweep(path: Path, sweep: Sweep, fam: Family, pts: Sequence[Point]) -> N
         ax.errorbar(dodge(x, k, len(methods), sweep.log_x), y, yerr=err,
                     marker=MARKERS[k % len(MARKERS)], markersize=5, capsize=3,
                     label=METHODS[m].label)
+    floors = sorted({(float(p.x), p.floor) for p in pts if p.floor > 0})
+    if floors:  # no policy scores below it: where each method stands
+        fx, fy = zip(*floors, strict=True)
+        ax.plot(fx, fy, "k--", lw=1, label="relaxation floor (no policy below it)")
     if sweep.log_x:
         ax.set_xscale("log")
         ax.minorticks_off()
@@ -194,21 +200,28 @@ def sweep_markdown(sweep: Sweep, fam: Family, pts: Sequence[Point]) -> str:
     lines = ["## Average AoI over seeds [s] (lower is better)", "",
              "IQM of the per-seed mean AoI (every seed of a folder evaluated on the same"
              " episodes) with its stratified-bootstrap 95% CI (compare/stats.py), then (training"
-             " seeds × training episodes; 0 episodes: a controller that does not learn). A method"
-             f" run at one {symbol} only is left out. The paper's {sweep.figure} has"
+             " seeds × training episodes; 0 episodes: a controller that does not learn) and the"
+             " IQM as a ratio to the relaxation floor of the same episodes (every poll succeeds,"
+             " I refreshes per slot, oldest first: no policy scores below it; rl/floor.py). A"
+             f" method run at one {symbol} only is left out. The paper's {sweep.figure} has"
              f" {sweep.paper}.", "",
              "| method | " + " | ".join(f"{symbol} = {x}" for x in fam.xs) + " |",
              "|---|" + "---|" * len(fam.xs)]
     lines += [f"| {METHODS[m].label} (`{m}`) | "
               + " | ".join(cells.get((m, x), "—") for x in fam.xs) + " |" for m in _methods(pts)]
+    floor = {p.x: p.floor for p in pts if p.floor > 0}
+    if floor:
+        lines.append("| relaxation floor | " + " | ".join(
+            f"{floor[x]:.3f}" if x in floor else "—" for x in fam.xs) + " |")
     return "\n".join(lines) + "\n"
 
 
 def sweep_csv(pts: Sequence[Point]) -> str:
     """One row per (method, value): method, x, runs, episodes, iqm, lo, hi."""
-    return csv_text(("method", "x", "runs", "episodes", "iqm", "lo", "hi"),
-                    [(p.method, p.x, p.runs, p.episodes, p.iqm.value, p.iqm.low, p.iqm.high)
-                     for p in pts])
+    return csv_text(("method", "x", "runs", "episodes", "iqm", "lo", "hi", "floor",
+                     "iqm_over_floor"),
+                    [(p.method, p.x, p.runs, p.episodes, p.iqm.value, p.iqm.low, p.iqm.high,
+                      p.floor, p.iqm.value / p.floor) for p in pts])
 
 
 # --------------------------------------------------------------------------------------------

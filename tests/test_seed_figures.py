@@ -71,6 +71,9 @@ def test_figures_draw_fig3a_and_fig4_and_skip_fig3b(folders, tmp_path, capsys):
         assert (q, lo, hi) == pytest.approx((ours.value, ours.low, ours.high), rel=1e-5)
         assert int(r["runs"]) == 2
         assert int(r["episodes"]) == (16 if r["method"] == "mfhppo" else 0)
+        floor = read_table(folders[int(r["x"])]).floor()  # the floor of that folder's episodes
+        assert float(r["floor"]) == pytest.approx(floor, rel=1e-5) and float(r["floor"]) <= q
+        assert float(r["iqm_over_floor"]) == pytest.approx(q / floor, rel=1e-4)
     page = (docs / "seeds_fig3a_uavs.md").read_text(encoding="utf-8")
     assert page.startswith("# Fig. 3a over training seeds: average AoI against the number of"
                            " UAVs I (J = 6)\n")
@@ -80,7 +83,8 @@ def test_figures_draw_fig3a_and_fig4_and_skip_fig3b(folders, tmp_path, capsys):
     assert "Machine: " in page and "min of wall time" in page
     assert "](seeds_fig3a_uavs.png)" in page and "| method | I = 2 | I = 3 |" in page
     mfhppo = next(line for line in page.splitlines() if line.startswith("| MF-HPPO"))
-    assert mfhppo.count("(2 × 16)") == 2
+    assert mfhppo.count("(2 × 16)") == 2 and "× floor" in mfhppo
+    assert "| relaxation floor |" in page
     for name in ("seeds_fig3a_uavs", "seeds_fig4_training"):
         png = (docs / f"{name}.png").read_bytes()
         assert png.startswith(b"\x89PNG") and len(png) > 1000
