@@ -48,11 +48,13 @@ def load() -> str:
     return f"load {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs"
 
 
-def solve(settings: dict, n: int, folder: Path) -> dict:
-    """solve-mfg with the matching model into ``folder``; its summary."""
+def solve(settings: dict, n: int, folder: Path, max_iter: int) -> dict:
+    """solve-mfg with the matching model into ``folder`` (at most ``max_iter`` iterations);
+    its summary."""
     import json
 
     args = [f"--set={k}={v}" for k, v in settings.items()]
+    args += ["--set", f"solver.max_iter={max_iter}"]
     t0 = time.perf_counter()
     assert solve_main([*args, "--set", "solver.polling=matching", "--set", f"solver.n={n}",
                        "--out", str(folder), "--no-figures"]) == 0
@@ -61,11 +63,11 @@ def solve(settings: dict, n: int, folder: Path) -> dict:
     return summary
 
 
-def run(name: str, n: int) -> None:
+def run(name: str, n: int, max_iter: int) -> None:
     settings, fracs, target = SCENARIOS[name]
     sc = from_mapping(Scenario, settings)
     with tempfile.TemporaryDirectory() as tmp:
-        summary = solve(settings, n, Path(tmp) / "mfg")
+        summary = solve(settings, n, Path(tmp) / "mfg", max_iter)
         nash = summary["results"]["nash"]
         policy = MFGPolicy(load_solution(Path(tmp) / "mfg"), polling="matching")
         ctrl = evaluate(policy, sc, EPISODES, SEED)
@@ -91,11 +93,12 @@ def run(name: str, n: int) -> None:
           f" paired {diff:+.3f} ± {half:.3f} s: {'met' if ok else 'MISSED'} ({load()})")
 
 
-def timing(n: int) -> None:
+def timing(n: int, max_iter: int) -> None:
     """Nash to 1e-3 relative exploitability at the paper's scale, both polling models."""
     sc = from_mapping(Scenario, {"num_uavs": 20})
     for polling in ("proportional", "matching"):
-        cfg = from_mapping(SolverConfig, {"n": n, "polling": polling, "rtol": 1e-3})
+        cfg = from_mapping(SolverConfig, {"n": n, "polling": polling, "rtol": 1e-3,
+                                          "max_iter": max_iter})
         t0 = time.perf_counter()
         sol = solve_nash(make_problem(sc, cfg))
         secs = time.perf_counter() - t0
@@ -110,6 +113,8 @@ def main() -> None:
     ap.add_argument("scenarios", nargs="*", metavar="SCENARIO",
                     help=f"any of {', '.join(SCENARIOS)} (default: all)")
     ap.add_argument("--n", type=int, default=32, help="grid cells per side (32)")
+    ap.add_argument("--max-iter", type=int, default=60,
+                    help="equilibrium iterations at most (60): an unconverged solve is said so")
     ap.add_argument("--timing", action="store_true", help="also time Nash at n = 64, 128")
     ap.add_argument("--only-timing", action="store_true", help="only the timing")
     args = ap.parse_args()
@@ -119,10 +124,10 @@ def main() -> None:
     print(f"{EPISODES} evaluation episodes of seed {SEED}; {load()}")
     if not args.only_timing:
         for name in args.scenarios or list(SCENARIOS):
-            run(name, args.n)
+            run(name, args.n, args.max_iter)
     if args.timing or args.only_timing:
         for n in (64, 128):
-            timing(n)
+            timing(n, args.max_iter)
 
 
 if __name__ == "__main__":
