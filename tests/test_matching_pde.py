@@ -178,3 +178,33 @@ def test_cooperative_mode_with_the_matching_model_is_refused_before_any_output(t
                        "--out", str(out)]) == 2
     assert "--mode both needs solver.polling = 'proportional'" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_matching_prediction_and_the_swarm_converge_as_density_grows():
+    """The limit in which the simulator's score of the matching model's policy converges to
+    the PDE's prediction: I and J growing together at fixed J / I = 5 on a fixed field (the
+    UAV density grows, so what the continuum gives every sensor, a fraction of a UAV close by,
+    is what a finite swarm has too). Hovering UAVs from a uniform start (the equilibrium's
+    motion is worth < 0.1% here); the swarm polls by the finite assignment on its realised
+    ages, the controller of a hovering solution. Measured while writing it: gaps -20.4%,
+    -7.2%, -1.8%, -0.7% at I = 5, 10, 20, 40. On a field growing with I at fixed density
+    the gap does not fall (-0.2%, -1.7%, -1.9% at I = 5, 20, 80): the continuum keeps a
+    fraction of a UAV near every sensor, which a swarm at that density never has."""
+    from rl.evaluate import evaluate
+    from rl.methods import make_heuristic
+
+    gaps = []
+    for num_uavs in (5, 10, 20, 40):
+        sc = Scenario(num_uavs=num_uavs, num_sensors=5 * num_uavs, episode_slots=20)
+        pr = make_problem(sc, SolverConfig(n=16, polling="matching", matching_classes=8,
+                                           jit=False))
+        zero = np.zeros((pr.steps, 16, 16))
+        a = pr.ages.forward(policy_flow(pr, zero, zero).rho.reshape(pr.steps, -1), pr.a0,
+                            pr.dt)
+        pde = pr.ages.aoi_integral(a) / sc.horizon
+        swarm = evaluate(make_heuristic("matching"), sc, 40, seed=0)
+        gaps.append(pde / swarm.mean - 1.0)
+    assert all(abs(b) < abs(a) for a, b in zip(gaps, gaps[1:], strict=False)), gaps
+    assert abs(gaps[-1]) < 0.02, gaps
+    slope = np.polyfit(np.log([5, 10, 20, 40]), np.log(np.abs(gaps)), 1)[0]
+    assert slope < -1.0, (slope, gaps)
