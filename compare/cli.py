@@ -187,7 +187,7 @@ def cmd_evaluate_mfg(args: argparse.Namespace) -> int:
                          solution=str(Path(args.solution).resolve()),
                          pde_average_aoi=pde, wall_time_s=time.perf_counter() - start)
     print_evaluation("mfg", res, args.out)
-    print(f"mfg: the PDE's own prediction (expected-age model) is {pde:.3f} s")
+    print(f"mfg: the PDE's own prediction ({parts['solver'].polling} polling model) is {pde:.3f} s")
     return 0
 
 
