@@ -4,7 +4,7 @@
 T=train-rl
 S="--set num_uavs=20 --set num_sensors=100 --set layout=uniform --seed 0 --no-progress"
 for a in rstd namas circular greedy; do $T --algo $a $S --eval-episodes 100 --out i20_$a; done
-$T --algo mfhppo $S --episodes 3000 --eval-episodes 100 --out i20_mfhppo
-$T --algo madqn $S --episodes 3000 --eval-episodes 100 --out i20_madqn
-$T --algo mfhppo-nolstm $S --episodes 3000 --eval-episodes 100 --out i20_mfhppo-nolstm
-$T --algo ppo $S --episodes 3000 --eval-episodes 100 --out i20_ppo
+$T --algo mfhppo $S --train-episodes 3000 --eval-episodes 100 --out i20_mfhppo
+$T --algo madqn $S --train-episodes 3000 --eval-episodes 100 --out i20_madqn
+$T --algo mfhppo-nolstm $S --train-episodes 3000 --eval-episodes 100 --out i20_mfhppo-nolstm
+$T --algo ppo $S --train-episodes 3000 --eval-episodes 100 --out i20_ppo

@@ -586,7 +586,8 @@ def plot_seed_curves(ax, runs: Sequence[Sequence[Sequence[float]]], label: str,
     ep = np.array([c[0] for c in runs[0][:n]])
     y = np.array([[c[1] for c in run[:n]] for run in runs])
     seeds = f"{len(runs)} seed{'s' if len(runs) > 1 else ''}"
-    line, = ax.plot(ep, np.median(y, axis=0), marker="o" if n < 3 else None,
+    marker = style.pop("marker", "o")  # a curve of one or two points shows as its markers
+    line, = ax.plot(ep, np.median(y, axis=0), marker=marker if n < 3 else None,
                     label=f"{label} ({seeds})", **style)
     ax.fill_between(ep, y.min(axis=0), y.max(axis=0), color=line.get_color(), alpha=0.12)
     ax.fill_between(ep, *np.percentile(y, [25, 75], axis=0), color=line.get_color(),
@@ -597,25 +598,27 @@ def plot_seed_curves(ax, runs: Sequence[Sequence[Sequence[float]]], label: str,
 def plot_curves(path: Path, table: Table) -> None:
     """Fig. 4 over seeds: the median training AoI per episode and the band between the lowest
     and highest seed (and the interquartile band), one colour per learner."""
-    import matplotlib
+    from mfg.plots import MARKERS, note_coinciding, save_figure, subplots
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for m in table.plan.methods:
-        if METHODS[m].sampled:  # the same training as its mode-scored sibling
-            continue
+    fig, ax = subplots(figsize=(7, 4.2), constrained_layout=True)
+    medians = {}
+    for k, m in enumerate(m for m in table.plan.methods if not METHODS[m].sampled):
+        # (a sampled method is the same training as its mode-scored sibling)
         runs = [r["curve"] for r in table.results.get(m, {}).values() if r["curve"]]
         if runs:
-            plot_seed_curves(ax, runs, METHODS[m].label)
+            # each its own marker, every other one a larger ring drawn on top: one-batch
+            # learners (MAPPO, IPPO) are single points that would otherwise hide one another
+            ring = k % 2 == 1
+            line = plot_seed_curves(ax, runs, METHODS[m].label,
+                                    marker=MARKERS[k % len(MARKERS)], ms=10 if ring else 6,
+                                    mfc="none" if ring else None, zorder=3 if ring else 2)
+            medians[METHODS[m].label] = line.get_ydata()
     ax.set_xlabel("training episode")
     ax.set_ylabel("training average AoI [s]")
     ax.set_title("Training curves: median over seeds, IQR and min-max bands")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    note_coinciding(ax, medians, "s")  # compares curves of the same length only
+    save_figure(fig, path)
 
 
 def report_markdown(table: Table, iqm_rows, poi_rows, paired_rows) -> str:
