@@ -58,7 +58,7 @@ def build_parser() -> Parser:
                        help="learners: training episodes (default 3000, the paper's), rounded"
                             " up to whole updates of ppo.num_envs episodes; heuristics do not"
                             " train")
-    p.add_argument("--eval-episodes", type=int, default=100,
+    p.add_argument("--eval-episodes", type=int, default=100, metavar="K",
                    help="seeded evaluation episodes, common random numbers (default 100)")
     p.add_argument("--preset", default=None, choices=tuple(PRESETS),
                    help="PPO learners: named settings: default (sensor-centric network,"

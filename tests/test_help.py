@@ -30,7 +30,7 @@ def test_train_rl_help_lists_table_keys_with_their_prefix():
     assert "  heuristics.namas_radius = 300.0" in text
     assert "  ppo.clip = 0.2" in text and "  madqn.double = True" in text
     assert not re.search(r"^  namas_radius = ", text, re.M)  # --set refuses the bare name
-    assert "--set heuristics.KEY=VALUE" in text
+    assert "--set heuristics.KEY=VALUE" in text and "TABLE.KEY=VALUE" in text
     assert "  solver.n = " in solve_parser().format_help()
 
 

@@ -52,7 +52,9 @@ def build_parser() -> Parser:
                    " HOST:6379); without it --backend ray starts a local instance")
     p.add_argument("--train-episodes", type=int, metavar="N", help="override the budget")
     p.add_argument("--eval-episodes", type=int, metavar="K", help="override the budget")
-    p.add_argument("--seeds", metavar="S,S,...", help="override the seeds, e.g. 0,1,2")
+    p.add_argument("--seeds", metavar="S,S,...", help="override the seeds with this list, e.g."
+                   " 0,1,2, as the file's seeds = [...] (report and seeds take the first N"
+                   " with --num-seeds N)")
     p.add_argument("--only-missing", action="store_true", help="run only cells never tried:"
                    " keep recorded failures instead of retrying them")
     p.add_argument("--dry-run", action="store_true", help="print each cell's state and exit")

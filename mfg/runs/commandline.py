@@ -88,7 +88,9 @@ def keys_epilog(*classes: tuple[str, type] | tuple[str, type, str]) -> str:
 def add_config_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", metavar="FILE", help="TOML file of settings")
     parser.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append",
-                        default=[], help="override one setting (repeatable), e.g. num_uavs=20")
+                        default=[], help="override one setting (repeatable), e.g. num_uavs=20;"
+                        " a table's keys take its prefix, TABLE.KEY=VALUE (every key is listed"
+                        " below)")
 
 
 def physical_memory() -> int:
