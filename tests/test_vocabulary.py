@@ -43,3 +43,18 @@ def test_workers_default_to_one_everywhere():
     assert compare_parser().parse_args(["report"]).workers == 1
     assert compare_parser().parse_args(["seeds", "p.toml", "--out", "x"]).workers == 1
     assert sweep_parser().parse_args(["e.toml", "--out", "x"]).workers == 1
+
+
+def test_the_sweep_takes_the_first_n_seeds_too(tmp_path, capsys):
+    from compare.sweep.cli import parse_options
+    from mfg.runs.commandline import run_command
+
+    exp = tmp_path / "e.toml"
+    exp.write_text('title = "t"\nfigure = "aoi_vs"\nx = "num_uavs"\nmethods = ["rstd"]\n'
+                   "seeds = [4, 5, 6]\n[grid]\nnum_uavs = [2]\n")
+    assert parse_options([str(exp), "--out", "x", "--num-seeds", "2"]).seeds == (4, 5)
+    assert parse_options([str(exp), "--out", "x", "--seeds", "0,9"]).seeds == (0, 9)
+    for bad, fragment in ((["--num-seeds", "4"], "allowed [1, 3]"),
+                          (["--num-seeds", "1", "--seeds", "0"], "give one")):
+        assert run_command(parse_options, "mfaoi-sweep", [str(exp), "--out", "x", *bad]) == 2
+        assert fragment in capsys.readouterr().err

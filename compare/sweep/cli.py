@@ -54,7 +54,9 @@ def build_parser() -> Parser:
     p.add_argument("--eval-episodes", type=int, metavar="K", help="override the budget")
     p.add_argument("--seeds", metavar="S,S,...", help="override the seeds with this list, e.g."
                    " 0,1,2, as the file's seeds = [...] (report and seeds take the first N"
-                   " with --num-seeds N)")
+                   " with --num-seeds N, as here)")
+    p.add_argument("--num-seeds", type=int, metavar="N",
+                   help="run only the file's first N seeds (as report and seeds do)")
     p.add_argument("--only-missing", action="store_true", help="run only cells never tried:"
                    " keep recorded failures instead of retrying them")
     p.add_argument("--dry-run", action="store_true", help="print each cell's state and exit")
@@ -77,9 +79,26 @@ def parse_options(argv: Sequence[str] | None) -> Options:
         raise UserInputError("--cpus-per-cell must be > 0 and --gpus-per-cell >= 0")
     if a.ray_address and a.backend != "ray":
         raise UserInputError("--ray-address needs --backend ray")
+    seeds = parse_seeds(a.seeds)
+    if a.num_seeds is not None:
+        seeds = first_seeds(Path(a.experiment), a.num_seeds, given=seeds is not None)
     return Options(Path(a.experiment), Path(a.out), a.backend, a.workers, a.ray_address,
-                   (a.train_episodes, a.eval_episodes), parse_seeds(a.seeds), a.only_missing,
+                   (a.train_episodes, a.eval_episodes), seeds, a.only_missing,
                    a.dry_run, a.cpus_per_cell, a.gpus_per_cell)
+
+
+def first_seeds(experiment: Path, n: int, given: bool) -> tuple[int, ...]:
+    """``--num-seeds N``: the experiment file's first N seeds (the same option as report's and
+    seeds'); refused beside a ``--seeds`` list or beyond the file's seeds."""
+    from compare.experiments import load_experiment
+
+    if given:
+        raise UserInputError("--num-seeds and --seeds: give one (the first N, or a list)")
+    seeds = load_experiment(experiment).seeds
+    if not 1 <= n <= len(seeds):
+        raise UserInputError(f"--num-seeds = {n} is out of range: {experiment} lists"
+                             f" {len(seeds)} seeds, allowed [1, {len(seeds)}]")
+    return seeds[:n]
 
 
 def parse_seeds(text: str | None) -> tuple[int, ...] | None:
