@@ -178,8 +178,10 @@ def test_ray_local_mode_gives_the_same_table(local_sweep, tmp_path, monkeypatch,
 
 
 def _scratch_folders() -> list[Path]:
-    """Where Ray tasks on this machine run their cells."""
-    return list(Path(tempfile.gettempdir()).glob("mfaoi-*"))
+    """Where Ray tasks on this machine run their cells; not CasADi's compile folders
+    (``mfaoi-hamiltonian-*``), which solves running beside this test make and remove."""
+    return [p for p in Path(tempfile.gettempdir()).glob("mfaoi-*")
+            if not p.name.startswith("mfaoi-hamiltonian-")]
 
 
 def test_killed_and_corrupt_cells_are_redone_by_the_next_sweep(local_sweep, tmp_path,
