@@ -288,17 +288,23 @@ def _check_learner_settings(plan: Plan) -> None:
     key or value is refused before any run starts."""
     from rl.train_run import resolve_configs
 
-    used = {learner_section(METHODS[m]) for m in plan.methods if METHODS[m].kind == "learner"}
-    for key, _ in plan.settings:
-        section = key.split(".")[0]
-        if section in LEARNER_SECTIONS and section not in used:  # never checked otherwise
-            raise UserInputError(f"set key {key!r} applies to no method of the plan ({section}.*"
-                                 " is read by its learners only): drop it")
     for name in plan.methods:
         method = METHODS[name]
         if method.kind == "learner":
             resolve_configs(method.algo, method.preset, None,
                             plan.learner_overrides(method, plan.eval_seed))
+
+
+def check_learner_keys_used(plan: Plan, where: str) -> None:
+    """Refuse a ``ppo.*`` / ``madqn.*`` key of a plan file that no method of the plan reads: it
+    is never resolved, so a bad value would pass unchecked. For the file the user gives only:
+    the ``plan.toml`` of a ``--methods`` subset keeps the file's keys (its task's name)."""
+    used = {learner_section(METHODS[m]) for m in plan.methods if METHODS[m].kind == "learner"}
+    for key, _ in plan.settings:
+        section = key.split(".")[0]
+        if section in LEARNER_SECTIONS and section not in used:
+            _fail(where, f"set key {key!r} applies to no method of the plan ({section}.* is"
+                         " read by its learners only): drop it")
 
 
 def dumps_plan(plan: Plan) -> str:
@@ -894,6 +900,7 @@ def paper_budget_plan(path: Path, plan: Plan) -> tuple[Path, Plan] | None:
 def cmd_seeds(args) -> int:
     """``mfaoi-compare seeds``: check the input, run the plan, write the report."""
     plan = load_plan(args.plan)
+    check_learner_keys_used(plan, args.plan)
     for name, value, lo in (("--train-episodes", args.train_episodes, 1),
                             ("--eval-episodes", args.eval_episodes, 2),
                             ("--seeds", args.seeds, 2)):

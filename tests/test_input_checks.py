@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from compare.cli import main as compare_main
 from compare.experiments import load_experiment
 from compare.seeds import load_plan
 from mfg.cli import main as solve_main
@@ -64,13 +65,26 @@ def test_a_method_listed_twice_is_refused(tmp_path):
         load_experiment(exp)
 
 
-def test_a_learner_key_no_method_of_the_plan_reads_is_refused(tmp_path):
+def test_a_learner_key_no_method_of_the_plan_reads_is_refused(tmp_path, capsys):
     plan = tmp_path / "plan.toml"
     plan.write_text('title = "x"\nmethods = ["greedy", "mfhppo"]\nseeds = [0, 1]\n'
                     '[set]\n"madqn.lr" = "abc"\n')
-    with pytest.raises(UserInputError) as err:
-        load_plan(plan)
-    assert "'madqn.lr'" in str(err.value) and str(plan) in str(err.value)
+    assert compare_main(["seeds", str(plan), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "'madqn.lr'" in err and str(plan) in err and err.count("\n") == 1, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_methods_subset_keeps_a_readable_plan(tmp_path, capsys):
+    """--methods greedy of a plan with ppo.* keys: its plan.toml still reads (claims)."""
+    plan = tmp_path / "plan.toml"
+    plan.write_text('title = "x"\nmethods = ["greedy", "mfhppo"]\nseeds = [0, 1]\n'
+                    '[set]\nnum_uavs = 2\nnum_sensors = 4\nepisode_slots = 4\n'
+                    '"ppo.clip" = 0.3\n[budget]\neval_episodes = 2\n')
+    out = tmp_path / "out"
+    assert compare_main(["seeds", str(plan), "--out", str(out), "--methods", "greedy"]) == 0
+    capsys.readouterr()
+    assert compare_main(["claims", str(out)]) == 0, capsys.readouterr().err
 
 
 def test_a_complex_density_is_refused(solution, tmp_path):
