@@ -90,7 +90,8 @@ def check_training_memory(learner: Learner, scenario: Scenario, cfg: Any,
     machine's memory (exit 2)."""
     need = max(learner.memory_bytes(scenario, cfg), evaluation_bytes(scenario, eval_episodes))
     check_fits(need, f"train-rl --algo {learner.name} (I = {scenario.num_uavs}, J ="
-               f" {scenario.num_sensors}, num_envs = {cfg.num_envs}, hidden = {cfg.hidden})",
+               f" {scenario.num_sensors}, num_envs = {cfg.num_envs}, hidden = {cfg.hidden},"
+               f" {eval_episodes:,} evaluation episodes)",
                limit)
 
 
