@@ -20,13 +20,13 @@ Prints the machine's load average beside every verdict.
 from __future__ import annotations
 
 import argparse
-import os
 import tempfile
 import time
 from pathlib import Path
 
 from mfg.cli import main as solve_main
 from mfg.nash import make_problem, solve_nash
+from mfg.runs.machine import load_text, with_load
 from mfg.runs.config import from_mapping
 from mfg.solver_config import SolverConfig
 from mfg.system.scenario import Scenario
@@ -42,10 +42,6 @@ SCENARIOS = {  # name: (settings, fixed flight fractions to search, the controll
     "field2500": ({"num_uavs": 20, "area": 2500.0}, (0.0, 0.1, 0.15, 0.2, 0.3), "flight"),
 }
 EPISODES, SEED = 100, 0
-
-
-def load() -> str:
-    return f"load {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs"
 
 
 def solve(settings: dict, n: int, folder: Path, max_iter: int) -> dict:
@@ -81,16 +77,16 @@ def run(name: str, n: int, max_iter: int) -> None:
               f" {flights[frac].ci95:.3f} s")
     hover = flights[0.0]
     best = min(flights, key=lambda f: flights[f].mean)
-    print(f"  PDE prediction {pred:.3f} s = {pred / hover.mean:.3f}x the matching heuristic"
-          f" hovering ({hover.mean:.3f} s): within 10%"
-          f" {'met' if abs(pred / hover.mean - 1) <= 0.10 else 'MISSED'} ({load()})")
+    print(with_load(f"  PDE prediction {pred:.3f} s = {pred / hover.mean:.3f}x the matching"
+                    f" heuristic hovering ({hover.mean:.3f} s): within 10%"
+                    f" {'met' if abs(pred / hover.mean - 1) <= 0.10 else 'MISSED'}"))
     ref = hover if target == "hover" else flights[best]
     diff, half = mean_ci95(ctrl.avg_aoi - ref.avg_aoi)
     label = "hovering" if target == "hover" else f"best fixed flight ({best} v_max)"
     ratio = ctrl.mean / ref.mean
     ok = ratio <= 1.01 if target == "hover" else diff + half < 0
-    print(f"  controller {ctrl.mean:.3f} ± {ctrl.ci95:.3f} s = {ratio:.3f}x matching {label};"
-          f" paired {diff:+.3f} ± {half:.3f} s: {'met' if ok else 'MISSED'} ({load()})")
+    print(with_load(f"  controller {ctrl.mean:.3f} ± {ctrl.ci95:.3f} s = {ratio:.3f}x matching"
+                    f" {label}; paired {diff:+.3f} ± {half:.3f} s: {'met' if ok else 'MISSED'}"))
 
 
 def timing(n: int, max_iter: int) -> None:
@@ -105,7 +101,7 @@ def timing(n: int, max_iter: int) -> None:
         limit = {64: 10.0, 128: 60.0}.get(n)
         verdict = "" if limit is None or polling != "matching" else (
             f": target < {limit:g} s {'met' if sol.converged and secs < limit else 'MISSED'}")
-        print(f"  n = {n} {polling}: {sol.message}; {secs:.1f} s{verdict} ({load()})")
+        print(with_load(f"  n = {n} {polling}: {sol.message}; {secs:.1f} s{verdict}"))
 
 
 def main() -> None:
@@ -121,7 +117,7 @@ def main() -> None:
     unknown = sorted(set(args.scenarios) - set(SCENARIOS))
     if unknown:
         ap.error(f"unknown scenario {', '.join(unknown)}: expected any of {', '.join(SCENARIOS)}")
-    print(f"{EPISODES} evaluation episodes of seed {SEED}; {load()}")
+    print(f"{EPISODES} evaluation episodes of seed {SEED}; {load_text()}")
     if not args.only_timing:
         for name in args.scenarios or list(SCENARIOS):
             run(name, args.n, args.max_iter)

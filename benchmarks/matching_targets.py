@@ -13,10 +13,10 @@ for the targets; the machine's load average beside the timings.
 from __future__ import annotations
 
 import argparse
-import os
 import time
 
 from mfg.runs.config import from_mapping
+from mfg.runs.machine import load_text, with_load
 from mfg.system.scenario import Scenario
 from rl.evaluate import evaluate, mean_ci95
 from rl.floor import relaxation_floor
@@ -55,8 +55,7 @@ def run(name: str) -> None:
               f" - greedy {diff:+.3f} ± {half:.3f} s ({res.mean / greedy.mean:.3f}x)")
         if target is not None and frac == target:
             verdict = "met" if diff + half < 0 else "MISSED"
-            print(f"  target: matching at {frac} v_max below greedy: {verdict}"
-                  f" (load {os.getloadavg()[0]:.1f})")
+            print(with_load(f"  target: matching at {frac} v_max below greedy: {verdict}"))
 
 
 def main() -> None:
@@ -68,8 +67,7 @@ def main() -> None:
     if unknown:
         ap.error(f"unknown scenario {', '.join(unknown)}: expected any of {', '.join(SCENARIOS)}")
     args.scenarios = args.scenarios or list(SCENARIOS)
-    print(f"{EPISODES} evaluation episodes of seed {SEED}, load {os.getloadavg()[0]:.1f}"
-          f" on {os.cpu_count()} CPUs")
+    print(f"{EPISODES} evaluation episodes of seed {SEED}, {load_text()}")
     for name in args.scenarios:
         run(name)
 
