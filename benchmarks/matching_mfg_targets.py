@@ -26,8 +26,8 @@ from pathlib import Path
 
 from mfg.cli import main as solve_main
 from mfg.nash import make_problem, solve_nash
-from mfg.runs.machine import load_text, with_load
 from mfg.runs.config import from_mapping
+from mfg.runs.machine import load_text, with_load
 from mfg.solver_config import SolverConfig
 from mfg.system.scenario import Scenario
 from rl.evaluate import evaluate, mean_ci95
