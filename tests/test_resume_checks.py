@@ -32,7 +32,7 @@ def _interrupted(tmp_path: Path, name: str, algo: str, sets: list[str], monkeypa
     with monkeypatch.context() as m:
         m.setattr(rl.train_run, "write_results", stop)
         code = train_main(["--algo", algo, *sets, *SMALL, "--set", f"num_uavs={uavs}",
-                           "--episodes", "2", "--eval-episodes", "2", "--no-progress",
+                           "--train-episodes", "2", "--eval-episodes", "2", "--no-progress",
                            "--out", str(tmp_path / name)])
     assert code == 130
     work = tmp_path / f".{name}.training"

@@ -32,7 +32,7 @@ def _one_line(capsys, *words: str) -> str:
 # row 11 --------------------------------------------------------------------------------------
 def test_an_out_name_too_long_for_the_staging_names_is_refused_up_front(tmp_path, capsys):
     out = tmp_path / ("x" * 244)
-    code = train_main(["--algo", "ppo", *SMALL, *PPO, "--episodes", "2", "--eval-episodes",
+    code = train_main(["--algo", "ppo", *SMALL, *PPO, "--train-episodes", "2", "--eval-episodes",
                        "2", "--no-progress", "--out", str(out)])
     assert code == 2
     _one_line(capsys, "--out", "too long")
@@ -60,7 +60,7 @@ def test_seeds_out_of_range_are_refused_before_anything_is_written(tmp_path, cap
 @pytest.mark.parametrize("algo", ["greedy", "ppo"])
 def test_an_evaluation_too_big_for_memory_is_refused(tmp_path, capsys, algo):
     code = train_main(["--algo", algo, *SMALL, *(PPO if algo == "ppo" else []),
-                       *(["--episodes", "2"] if algo == "ppo" else []),
+                       *(["--train-episodes", "2"] if algo == "ppo" else []),
                        "--eval-episodes", "1000000000000", "--no-progress",
                        "--out", str(tmp_path / "o")])
     assert code == 2
