@@ -160,10 +160,12 @@ def time_one(algo: str, sensors: int, episodes: int) -> dict[str, float]:
     while algo == "madqn" and trainer.replay.size < trainer.cfg.learning_starts:
         trainer.iterate()  # until every later slot takes a gradient step
     its = max(1, episodes // per_it)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(its):
         trainer.iterate()
+    # CPU seconds beside the wall clock: on a shared machine they move less with the load
     return {"s_per_episode": (time.perf_counter() - t0) / (its * per_it),
+            "cpu_per_episode": (time.process_time() - c0) / (its * per_it),
             "peak_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20}
 
 
@@ -182,15 +184,18 @@ def scaling(episodes: int, madqn_episodes: int) -> None:
                               capture_output=True, text=True,
                               check=True)
         out[algo, j] = json.loads(done.stdout.strip().splitlines()[-1])
-        print(f"  {algo:7s} J = {j:3d}: {out[algo, j]['s_per_episode']:.3f} s/episode, peak"
+        print(f"  {algo:7s} J = {j:3d}: {out[algo, j]['s_per_episode']:.3f} s/episode"
+              f" ({out[algo, j]['cpu_per_episode']:.3f} CPU s), peak"
               f" {out[algo, j]['peak_gb']:.2f} GB (load {os.getloadavg()[0]:.2f})", flush=True)
     lo, hi = SCALING_SENSORS[0], SCALING_SENSORS[-1]
-    ppo = {j: out["mfhppo", j]["s_per_episode"] for j in SCALING_SENSORS}
-    print(f"MF-HPPO J = {hi} / J = {lo}: {ppo[hi] / ppo[lo]:.2f}x per episode (target <= 4.5;"
-          f" the work grows {hi / lo:.0f}x)")
-    for j in (lo, hi):
-        ratio = out["madqn", j]["s_per_episode"] / ppo[j]
-        print(f"MADQN / MF-HPPO at J = {j}: {ratio:.2f}x per episode (target <= 3)")
+    for key, what in (("s_per_episode", "wall"), ("cpu_per_episode", "CPU")):
+        ppo = {j: out["mfhppo", j][key] for j in SCALING_SENSORS}
+        print(f"MF-HPPO J = {hi} / J = {lo}: {ppo[hi] / ppo[lo]:.2f}x per episode, {what} time"
+              f" (target <= 4.5; the work grows {hi / lo:.0f}x)")
+        for j in (lo, hi):
+            ratio = out["madqn", j][key] / ppo[j]
+            print(f"MADQN / MF-HPPO at J = {j}: {ratio:.2f}x per episode, {what} time (target"
+                  " <= 3)")
     print(f"peak memory at J = {hi}: MF-HPPO {out['mfhppo', hi]['peak_gb']:.2f} GB, MADQN"
           f" {out['madqn', hi]['peak_gb']:.2f} GB (target < 2); load {os.getloadavg()[0]:.2f}")
 

@@ -17,7 +17,7 @@ Needs the optional extra: ``pip install -e '.[benchmarl]'``. A BenchMARL user ru
     Experiment(task=task, algorithm_config=MappoConfig.get_from_yaml(),
                model_config=MlpConfig.get_from_yaml(), seed=0, config=config).run()
 
-Observation: the learners' sensor-centric vector (10 J + 8 floats per UAV, rl/sensor_obs.py);
+Observation: the learners' sensor-centric vector (13 J + 9 floats per UAV, rl/sensor_obs.py);
 reward: each UAV's difference reward (its exact one-slot counterfactual), as our learner's;
 the global state (UAV positions, ages, t) is the ``state`` entry for centralised critics.
 """

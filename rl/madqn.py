@@ -40,7 +40,7 @@ from rl.core import SwarmCore
 from rl.heuristics import CircularMotion
 from rl.networks import AgentMLP
 from rl.seeding import trainer_streams
-from rl.sensor_net import SensorScoringHead, orthogonal_linear
+from rl.sensor_net import SensorScoringHead, orthogonal_linear, pool
 from rl.sensor_obs import (
     CONTEXT_FEATURES,
     SENSOR_FEATURES,
@@ -81,8 +81,8 @@ class SensorQNet(nn.Module):
         C)."""
         rows, ctx = split_sensor_observation(obs)  # any J: the weights are per sensor
         enc = self.encode(rows)  # (..., J, E)
-        z = self.trunk(torch.cat([enc.mean(dim=-2), enc.amax(dim=-2), ctx], dim=-1))
-        return self.score(torch.cat([enc, rows], dim=-1), z) + self.value(z)
+        z = self.trunk(torch.cat([pool(enc), ctx], dim=-1))
+        return self.score((enc, rows), z) + self.value(z)
 
 
 def build_qnet(scenario: Scenario, cfg: DQNConfig) -> nn.Module:

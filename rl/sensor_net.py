@@ -68,10 +68,25 @@ class SensorScoringHead(nn.Module):
         self.state = orthogonal_linear(state, width, bias=False)
         self.out = orthogonal_linear(width, 1, gain=out_gain)
 
-    def forward(self, per_sensor: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        """One score per sensor: w . relu(U per_sensor + W z + b), (..., J)."""
-        hidden = self.sensor(per_sensor) + self.state(z)[..., None, :]
+    def forward(self, parts: tuple[torch.Tensor, ...], z: torch.Tensor) -> torch.Tensor:
+        """One score per sensor: w . relu(U per_sensor + W z + b), (..., J), the per-sensor
+        input given as ``parts`` (..., J, D_k) whose concatenation is per_sensor: U's column
+        blocks multiply them one by one, so the (B I J)-sized concatenation is never made."""
+        hidden = self.state(z)[..., None, :] + self.sensor.bias
+        start = 0
+        for x in parts:
+            width = x.shape[-1]
+            hidden = hidden + torch.nn.functional.linear(
+                x, self.sensor.weight[:, start:start + width])
+            start += width
         return self.out(torch.relu(hidden)).squeeze(-1)
+
+
+def pool(enc: torch.Tensor) -> torch.Tensor:
+    """Mean and max of the per-sensor encodings over the sensors (..., J, E) -> (..., 2E). The
+    max's backward (one index per channel) is 3x cheaper than ``amax``'s (which spreads the
+    gradient over ties: among the ReLU outputs they are zeros, whose gradient is 0 anyway)."""
+    return torch.cat([enc.mean(dim=-2), enc.max(dim=-2).values], dim=-1)
 
 
 class SensorActorCritic(nn.Module):
@@ -157,20 +172,19 @@ class SensorActorCritic(nn.Module):
         rows, ctx = split_sensor_observation(obs, self.num_sensors)
         rows, ctx = rows * self.feature_mask, ctx * self.context_mask
         enc = self.encode(rows)  # (T, I, N, J, E)
-        pooled = torch.cat([enc.mean(dim=-2), enc.amax(dim=-2)], dim=-1)
+        pooled = pool(enc)
         parts = [pooled, ctx]
         if self.embedding is not None:
             parts.append(self.embedding[None, :, None, :].expand(steps, agents, batch, -1))
         z = torch.relu(self.trunk(torch.cat(parts, dim=-1)))
         if self.lstm is not None:
             z, state = self._recur(z, state, starts)
-        per_sensor = torch.cat([enc, rows], dim=-1)  # (T, I, N, J, E + F)
-        logits = self.score(per_sensor, z)  # (T, I, N, J)
+        logits = self.score((enc, rows), z)  # (T, I, N, J)
         value = self.critic(torch.cat([z, pooled, ctx], dim=-1)).squeeze(-1)
 
         def mean_given(sensor: torch.Tensor) -> torch.Tensor:
-            idx = sensor[..., None, None].expand(*sensor.shape, 1, per_sensor.shape[-1])
-            chosen = per_sensor.gather(-2, idx).squeeze(-2)
+            chosen = torch.cat([x.gather(-2, sensor[..., None, None].expand(
+                *sensor.shape, 1, x.shape[-1])).squeeze(-2) for x in (enc, rows)], dim=-1)
             return self.actor_c(torch.cat([z, chosen], dim=-1))
 
         log_std = self.log_std.expand(steps, agents, batch, 2)

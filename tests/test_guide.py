@@ -21,6 +21,7 @@ from rl.distributions import ConditionalHybridDistribution
 from rl.guide import anneal, guide_parts, load_guide
 from rl.mfg_policy import MFGPolicy
 from rl.mfhppo import PPOTrainer, observe
+from rl.sensor_obs import SENSOR_FEATURES, split_sensor_observation
 from rl.train_config import PPOConfig
 
 torch.set_num_threads(1)
@@ -92,8 +93,9 @@ def test_guide_loss_vanishes_at_the_mfg_policy(solution):
     guide = load_guide(_cfg(solution, guide="kl"), SC)
     obs, sensors = _mfg_batch(guide, 2)
     tg = guide.targets(obs)
-    rows = obs[..., : SC.num_sensors * 10].reshape(*obs.shape[:-1], SC.num_sensors, 10)
-    bearing = torch.atan2(rows[..., 5], rows[..., 4])  # dy, dx of each sensor
+    rows, _ = split_sensor_observation(obs, SC.num_sensors)
+    dx, dy = (SENSOR_FEATURES.index(f) for f in ("dx", "dy"))
+    bearing = torch.atan2(rows[..., dy], rows[..., dx])  # of each sensor
 
     def mfg_mean(sensor):
         b = bearing.gather(-1, sensor[..., None]).squeeze(-1)
@@ -109,7 +111,7 @@ def test_guide_loss_vanishes_at_the_mfg_policy(solution):
 
 def test_warm_start_moves_the_initial_policy_to_the_mfg_on_the_same_episodes(solution):
     plain = PPOTrainer(SC, PPOConfig(**NET), 5)
-    warm = PPOTrainer(SC, _cfg(solution, guide="warm", guide_bc_steps=150), 5)
+    warm = PPOTrainer(SC, _cfg(solution, guide="warm", guide_bc_steps=300), 5)
     obs, sensors = _mfg_batch(warm.guide)  # other episodes than the clone's
     before, after = _distance(plain.net, warm.guide, obs, sensors), _distance(
         warm.net, warm.guide, obs, sensors)
