@@ -29,7 +29,7 @@ import torch
 
 from mfg.system.scenario import Scenario
 from rl.actor_critic import ActorCritic, clip_grad_per_agent
-from rl.buffer import Rollout, to_sequences
+from rl.buffer import Rollout, Sequences, to_sequences
 from rl.core import SwarmCore
 from rl.distributions import to_env_action
 from rl.gae import gae
@@ -304,7 +304,7 @@ class PPOTrainer:
         size = max(1, min(agents, self.cfg.update_pairs // max(per_agent, 1)))
         return [slice(a, min(a + size, agents)) for a in range(0, agents, size)]
 
-    def _chunk_loss(self, mb, advantages: torch.Tensor, agents: slice, beta: float
+    def _chunk_loss(self, mb: Sequences, advantages: torch.Tensor, agents: slice, beta: float
                     ) -> dict[str, float]:
         """Backpropagate the agents ``agents``' share of one minibatch's PPO loss (gradients
         accumulate); returns their statistics weighted by their share of the agents."""
