@@ -132,7 +132,7 @@ class PPOConfig(Validated):
                                 " added, so the per-pair activations stay small at large J."
                                 " Changes the speed only (the gradient is the same up to"
                                 " float rounding).", lo=1, hi=10**9,
-                                source="ours, measured (issue 22), docs/rl.md")
+                                source="ours, measured (docs/rl.md)")
     num_envs: int = setting(8, "Episodes simulated in parallel per PPO iteration (a rollout is"
                             " one 40-slot episode of each).", lo=1, hi=100000,
                             source="ours, measured (docs/rl.md)")
@@ -336,7 +336,7 @@ class DQNConfig(Validated):
                                 " the shared Q-network in a gradient step (arch = sensor):"
                                 " the replay minibatch is split over groups of UAVs and the"
                                 " gradients added. Changes the speed only.", lo=1, hi=10**9,
-                                source="ours, measured (issue 22), docs/rl.md")
+                                source="ours, measured (docs/rl.md)")
     circle_radius_frac: float = setting(0.35, "Circular motion radius, fraction of a cell.",
                                         lo=0.0, hi=0.5, source="rl.heuristics")
     circle_speed_frac: float = setting(0.5, "Circular cruise speed, fraction of v_max.", lo=0.0,
