@@ -21,9 +21,9 @@ SMALL = Scenario(num_uavs=4, num_sensors=10, area=500.0, seed=3)
 
 
 def test_mfhppo_learns_the_assignment_without_messages():
-    """The CI learning test: default config, 160 training episodes (about 20 s at load 8,
-    where the earlier test's 480 episodes took 55 s). Each UAV computes the
-    slot's max-weight assignment from what it observes (rl/sensor_obs.py), so the learner must
+    """The CI learning test: default config, 160 training episodes (13 s at load 1.6, 26 s at
+    load 8, where the earlier test's 480 episodes took 55 s). Each UAV computes the slot's
+    max-weight assignment from what it observes (rl/sensor_obs.py), so the learner must
     come within 10% of the matching heuristic (paired 95% CI over common-random-number
     episodes: ours - 1.1 matching < 0; measured 2.057 against 2.027 s, -0.172 ± 0.005) and
     beat circular max-weight (3.32 s), the strongest rule of a UAV that decides from its own
