@@ -10,6 +10,7 @@ paired difference with its 95% CI, the training time and the peak memory.
     python benchmarks/learner_targets.py field2500 --mfg       # a 2500 m field
     python benchmarks/learner_targets.py paper --algo madqn
     python benchmarks/learner_targets.py paper --preset literal  # the paper's literal design
+    python benchmarks/learner_targets.py uavs30 --episodes 400    # a Fig. 3a / 3b point
 
 ``--set`` takes the learner's own keys (``ppo.`` / ``madqn.`` implied). Timings depend on the
 machine's load: the script prints the load average beside them.
@@ -42,6 +43,12 @@ SCENARIOS = {
     "paper": {"num_uavs": 20, "num_sensors": 100},
     "depot": {"num_uavs": 20, "num_sensors": 100, "uav_start": "depot"},
     "field2500": {"num_uavs": 20, "num_sensors": 100, "area": 2500.0},
+    # the other points of Fig. 3a / 3b (issue 22: each <= 1.10 x matching at 800 episodes)
+    "uavs5": {"num_uavs": 5, "num_sensors": 100},
+    "uavs10": {"num_uavs": 10, "num_sensors": 100},
+    "uavs30": {"num_uavs": 30, "num_sensors": 100},
+    "sensors200": {"num_uavs": 20, "num_sensors": 200},
+    "sensors400": {"num_uavs": 20, "num_sensors": 400},
 }
 HEURISTICS = ("rstd", "namas", "circular", "greedy", "announce", "matching")
 MATCHING_FACTOR = 1.06  # issue 22's target: the learner within 6% of the matching heuristic
