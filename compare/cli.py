@@ -44,7 +44,13 @@ from compare.density import empirical_density
 from compare.metrics import distances_over_time, sampling_floor
 from compare.plots import plot_density_distances, plot_heatmaps
 from mfg.runs.commandline import Parser, add_renamed_option, run_command
-from mfg.runs.config import UserInputError, flatten, load_with_sections, to_mapping
+from mfg.runs.config import (
+    UserInputError,
+    first_difference,
+    flatten,
+    load_with_sections,
+    to_mapping,
+)
 from mfg.runs.progress import progress, say
 from mfg.runs.results import check_out_dir, results_dir, set_command, write_json, write_text
 from mfg.solver_config import SolverConfig
@@ -219,12 +225,12 @@ def density_policy(args: argparse.Namespace, sol, scenario: Scenario, parts: dic
     from rl.learned import load_policy
 
     policy, trained = load_policy(folder)
-    ours, theirs = flatten(to_mapping(scenario)), flatten(to_mapping(trained))
-    for key, value in ours.items():
-        if key != "seed" and theirs.get(key) != value:
-            raise UserInputError(f"--policy {args.policy!r} was trained with {key} ="
-                                 f" {theirs.get(key)!r}, the solution's scenario has {key} ="
-                                 f" {value!r}: train on the solution's scenario")
+    differs = first_difference(scenario, trained)
+    if differs:
+        key, value, theirs = differs
+        raise UserInputError(f"--policy {args.policy!r} was trained with {key} ="
+                             f" {theirs!r}, the solution's scenario has {key} ="
+                             f" {value!r}: train on the solution's scenario")
     return policy
 
 

@@ -198,7 +198,7 @@ def check_solution_scenario(solution_dir: Path, scenario: Scenario) -> None:
     """The solution folder's ``config.toml`` must hold this scenario (all but the seed, whose
     sensor layout :func:`rl.mfg_policy.check_matches` compares): one line naming the first
     field that differs."""
-    from mfg.runs.config import flatten, load_with_sections, to_mapping
+    from mfg.runs.config import first_difference, load_with_sections
     from mfg.solver_config import SolverConfig
 
     cfg = solution_dir / "config.toml"
@@ -206,12 +206,12 @@ def check_solution_scenario(solution_dir: Path, scenario: Scenario) -> None:
         raise UserInputError(f"ppo.guide_solution {str(solution_dir)!r} has no config.toml"
                              " (name a solve-mfg results folder)")
     solved, _ = load_with_sections(Scenario, {"solver": SolverConfig}, cfg, [])
-    ours, theirs = flatten(to_mapping(scenario)), flatten(to_mapping(solved))
-    for key, value in ours.items():
-        if key != "seed" and theirs.get(key) != value:
-            raise UserInputError(f"ppo.guide_solution {str(solution_dir)!r} was solved for"
-                                 f" {key} = {theirs.get(key)!r}, the scenario has {value!r}:"
-                                 f" solve-mfg --set {key}={value} first")
+    differs = first_difference(scenario, solved)
+    if differs:
+        key, value, theirs = differs
+        raise UserInputError(f"ppo.guide_solution {str(solution_dir)!r} was solved for"
+                             f" {key} = {theirs!r}, the scenario has {value!r}:"
+                             f" solve-mfg --set {key}={value} first")
 
 
 def load_guide(cfg: Any, scenario: Scenario) -> Guide | None:

@@ -206,6 +206,18 @@ def flatten(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def first_difference(ours: Any, theirs: Any) -> tuple[str, Any, Any] | None:
+    """(dotted key, our value, theirs) of the first setting, in our order and other than the
+    seed, where two settings dataclasses differ (a key they lack counts as None); None if
+    they agree. What a run refuses to mix: a policy, a guide or a solution made for another
+    scenario."""
+    mine, other = flatten(to_mapping(ours)), flatten(to_mapping(theirs))
+    for key, value in mine.items():
+        if key != "seed" and other.get(key) != value:
+            return key, value, other.get(key)
+    return None
+
+
 def check_regular_file(path: str | Path, what: str) -> Path:
     """``path`` as a regular file to read, or one line saying what it is instead: missing, a
     folder, or a FIFO, device or socket (which would block or never end)."""
