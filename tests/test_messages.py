@@ -11,40 +11,28 @@ import sys
 from pathlib import Path
 
 import pytest
+from tiny_runs import SMALL, greedy_run, one_line_error
 
 from mfg.runs.config import read_toml
-from rl.cli import main as train_main
 
 ROOT = Path(__file__).resolve().parents[1]
-SMALL = ["--set", "num_uavs=2", "--set", "num_sensors=4", "--set", "episode_slots=4"]
 
 
-def _greedy(out: Path, *extra: str) -> int:
-    return train_main(["--algo", "greedy", *SMALL, "--eval-episodes", "2", "--no-progress",
-                       "--out", str(out), *extra])
-
-
-def _one_line(capsys, *words: str) -> str:
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "Traceback" not in err, err
-    for w in words:
-        assert w in err, err
-    return err
 
 
 # row 13 --------------------------------------------------------------------------------------
 def test_a_symlinked_out_is_called_a_link(tmp_path, capsys):
-    assert _greedy(tmp_path / "real") == 0
+    assert greedy_run(tmp_path / "real") == 0
     (tmp_path / "link").symlink_to(tmp_path / "real")
     capsys.readouterr()
-    assert _greedy(tmp_path / "link", "--overwrite") == 2
-    _one_line(capsys, "symbolic link")
+    assert greedy_run(tmp_path / "link", "--overwrite") == 2
+    one_line_error(capsys, "symbolic link")
 
 
 def test_an_out_under_a_file_names_the_file(tmp_path, capsys):
     (tmp_path / "afile").write_text("x")
-    assert _greedy(tmp_path / "afile" / "sub") == 2
-    _one_line(capsys, "afile", "is a file")
+    assert greedy_run(tmp_path / "afile" / "sub") == 2
+    one_line_error(capsys, "afile", "is a file")
 
 
 @pytest.mark.parametrize("kind", ["fifo", "device"])
@@ -53,9 +41,9 @@ def test_a_layout_file_that_is_no_regular_file_is_named_so(tmp_path, capsys, kin
     if kind == "fifo":
         path = tmp_path / "pipe"
         os.mkfifo(path)
-    assert _greedy(tmp_path / "o", "--set", "layout=file", "--set",
+    assert greedy_run(tmp_path / "o", "--set", "layout=file", "--set",
                    f"layout_file={path}") == 2
-    _one_line(capsys, str(path), "not a regular file")
+    one_line_error(capsys, str(path), "not a regular file")
 
 
 def test_a_toml_file_with_a_byte_order_mark_is_read(tmp_path):
@@ -65,8 +53,8 @@ def test_a_toml_file_with_a_byte_order_mark_is_read(tmp_path):
 
 
 def test_the_seed_range_prints_as_an_integer(tmp_path, capsys):
-    assert _greedy(tmp_path / "o", "--set", "seed=-1") == 2
-    _one_line(capsys, "9223372036854775807")
+    assert greedy_run(tmp_path / "o", "--set", "seed=-1") == 2
+    one_line_error(capsys, "9223372036854775807")
 
 
 def test_train_rl_help_lists_keys_as_set_takes_them():

@@ -5,18 +5,9 @@ from __future__ import annotations
 
 import os
 import stat
-from pathlib import Path
 
 import pytest
-
-from rl.cli import main as train_main
-
-SMALL = ["--set", "num_uavs=2", "--set", "num_sensors=4", "--set", "episode_slots=4"]
-
-
-def _greedy(out: Path, *extra: str) -> int:
-    return train_main(["--algo", "greedy", *SMALL, "--eval-episodes", "2", "--no-progress",
-                       "--out", str(out), *extra])
+from tiny_runs import greedy_run
 
 
 @pytest.mark.parametrize(("umask", "folder", "file"), [(0o022, 0o755, 0o644),
@@ -24,7 +15,7 @@ def _greedy(out: Path, *extra: str) -> int:
 def test_results_respect_the_umask(tmp_path, umask, folder, file):
     old = os.umask(umask)
     try:
-        assert _greedy(tmp_path / "o") == 0
+        assert greedy_run(tmp_path / "o") == 0
     finally:
         os.umask(old)
     out = tmp_path / "o"

@@ -7,26 +7,15 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from tiny_runs import SMALL, greedy_run, one_line_error
 
 from compare.cli import main as compare_main
 from rl.cli import main as train_main
 
-SMALL = ["--set", "num_uavs=2", "--set", "num_sensors=4", "--set", "episode_slots=4"]
 PPO = ["--set", "ppo.hidden=8", "--set", "ppo.lstm_hidden=4", "--set", "ppo.num_envs=2",
        "--set", "ppo.num_minibatches=1"]
 
 
-def _greedy(out: Path, *extra: str) -> int:
-    return train_main(["--algo", "greedy", *SMALL, "--eval-episodes", "2", "--no-progress",
-                       "--out", str(out), *extra])
-
-
-def _one_line(capsys, *words: str) -> str:
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "Traceback" not in err, err
-    for w in words:
-        assert w in err, err
-    return err
 
 
 # row 11 --------------------------------------------------------------------------------------
@@ -35,15 +24,15 @@ def test_an_out_name_too_long_for_the_staging_names_is_refused_up_front(tmp_path
     code = train_main(["--algo", "ppo", *SMALL, *PPO, "--train-episodes", "2", "--eval-episodes",
                        "2", "--no-progress", "--out", str(out)])
     assert code == 2
-    _one_line(capsys, "--out", "too long")
+    one_line_error(capsys, "--out", "too long")
     assert list(tmp_path.iterdir()) == []
 
 
 def test_dotdot_through_a_folder_that_does_not_exist_is_refused(tmp_path, monkeypatch,
                                                                capsys):
     monkeypatch.chdir(tmp_path)
-    assert _greedy(Path("newdir/../newdir")) == 2
-    _one_line(capsys, "'newdir'", "does not exist")
+    assert greedy_run(Path("newdir/../newdir")) == 2
+    one_line_error(capsys, "'newdir'", "does not exist")
     assert list(tmp_path.iterdir()) == []
 
 
@@ -53,7 +42,7 @@ def test_seeds_out_of_range_are_refused_before_anything_is_written(tmp_path, cap
                     '[set]\nnum_uavs = 2\nnum_sensors = 4\nepisode_slots = 4\n'
                     '[budget]\neval_episodes = 2\n')
     assert compare_main(["seeds", str(plan), "--out", str(tmp_path / "out")]) == 2
-    _one_line(capsys, "seed", "out of range")
+    one_line_error(capsys, "seed", "out of range")
     assert not (tmp_path / "out").exists()
 
 
@@ -64,5 +53,5 @@ def test_an_evaluation_too_big_for_memory_is_refused(tmp_path, capsys, algo):
                        "--eval-episodes", "1000000000000", "--no-progress",
                        "--out", str(tmp_path / "o")])
     assert code == 2
-    _one_line(capsys, "memory")
+    one_line_error(capsys, "memory")
     assert list(tmp_path.iterdir()) == []
