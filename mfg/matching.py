@@ -42,8 +42,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.special import logsumexp
 
 from mfg.aging import sample_ages
@@ -141,7 +143,7 @@ def _sinkhorn(wi, psi, log_supply, log_cap, tau, tol, max_iter, n_cols):
     return pi[:, :n_cols], psi[:n_cols]
 
 
-def block_matrix(n: int, blocks: int) -> np.ndarray:
+def block_index(n: int, blocks: int) -> np.ndarray:
     """(n*n,) the assignment block of every PDE cell: ``blocks`` x ``blocks`` blocks of
     (nearly) equal size."""
     edges = (np.arange(n) * blocks) // n
@@ -196,6 +198,18 @@ class MatchingAgeModel:
         """slot x sum over slot ends of the mean age: what the simulator's score sums."""
         return self.slot * float(np.sum(a[self.steps_per_slot::self.steps_per_slot].mean(axis=1)))
 
+    @cached_property
+    def _aggregate(self) -> sp.csr_matrix:
+        """(blocks², N) sums over each assignment block's cells, built once."""
+        n, nb = self.grid.n, self.blocks
+        block = block_index(n, nb)
+        return sp.csr_matrix((np.ones(n * n), (block, np.arange(n * n))), shape=(nb * nb, n * n))
+
+    def _class_sample_ages(self, sample: np.ndarray, slot: int) -> np.ndarray:
+        """(J R,) each class's newest-sample age s at ``slot``'s start, from ``sample`` =
+        :func:`~mfg.aging.sample_ages` of the slots (a number or one per sensor for each)."""
+        return np.repeat(np.broadcast_to(sample[slot], (self.num_sensors,)), self.age_classes)
+
     def _slots(self, steps: int, dt: float) -> int:
         S = self.steps_per_slot
         if steps % S or abs(dt * S - self.slot) > 1e-9 * self.slot:
@@ -222,9 +236,7 @@ class MatchingAgeModel:
         slot's program on the slot's mean supply and its start ages, then the age step."""
         K = rho.shape[0]
         slots, S = self._slots(K, dt), self.steps_per_slot
-        n, nb = self.grid.n, self.blocks
-        block = block_matrix(n, nb)
-        R = self.age_classes
+        agg, R = self._aggregate, self.age_classes
         sample = sample_ages(slots, self.slot, self.sampling_rate)  # (slots + 1,) or (.., J)
         scale = self.poll_capacity * self.num_uavs * self.grid.h**2
         a = np.empty((K + 1, a0.shape[0]))
@@ -233,14 +245,12 @@ class MatchingAgeModel:
         for slot in range(slots):
             k0 = slot * S
             cell_supply = scale * rho[k0:k0 + S].mean(axis=0)  # (N,)
-            supply = np.bincount(block, cell_supply, minlength=nb * nb)
+            supply = agg @ cell_supply
             # a block's link: its cells' supply-weighted mean (plain mean where it is empty)
-            weights = np.where(supply[block] > 0, cell_supply, 1.0)[:, None]
-            num = np.zeros((nb * nb, self.num_sensors))
-            np.add.at(num, block, weights * self.P)
-            den = np.bincount(block, weights[:, 0], minlength=nb * nb)[:, None]
-            p_block = np.repeat(num / den, R, axis=1)  # (blocks, J R)
-            s = np.repeat(np.broadcast_to(sample[slot], (self.num_sensors,)), R)
+            weights = np.where(agg.T @ (supply > 0) > 0, cell_supply, 1.0)
+            p_block = np.repeat((agg @ (weights[:, None] * self.P)) / (agg @ weights)[:, None],
+                                R, axis=1)  # (blocks, J R)
+            s = self._class_sample_ages(sample, slot)
             removable = np.maximum(a[k0] - s, 0.0)
             busy = supply > 0
             pi_b, psi = self._solve(slot, p_block[busy] * removable, supply[busy])
@@ -265,7 +275,7 @@ class MatchingAgeModel:
         g = np.empty((K, self.grid.size))
         for slot in range(slots):
             k0 = slot * S
-            s = np.repeat(np.broadcast_to(sample[slot], (self.num_sensors,)), R)
+            s = self._class_sample_ages(sample, slot)
             removable = np.maximum(a[k0] - s, 0.0).reshape(self.num_sensors, R)
             psi = prices[slot].reshape(self.num_sensors, R)
             best = np.full(self.grid.size, 0.0)
