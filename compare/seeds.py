@@ -47,6 +47,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -76,6 +77,7 @@ from mfg.runs.results import (
 )
 from mfg.system.scenario import Scenario
 from rl.evaluate import episode_rngs, mean_ci95, run_episodes
+from rl.floor import relaxation_floor
 from rl.memory import check_evaluation_memory
 from rl.methods import LEARNERS, learner
 
@@ -476,7 +478,6 @@ class Table:
     plan: Plan
     out: Path
     results: dict[str, dict[int, dict[str, Any]]] = field(default_factory=dict)
-    _floor: float | None = field(default=None, repr=False)
 
     def scores(self, method: str) -> np.ndarray:
         """(runs, 1) per-seed mean AoI (one task)."""
@@ -486,16 +487,13 @@ class Table:
         """(runs, K) per-episode AoI."""
         return np.array([r["avg_aoi"] for _, r in sorted(self.results[method].items())])
 
-    def floor(self) -> float:
+    @cached_property
+    def floor_mean(self) -> float:
         """The relaxation floor's mean over the plan's evaluation episodes (rl.floor: the
-        episodes every run is scored on), computed once."""
-        if self._floor is None:
-            from rl.floor import relaxation_floor
-
-            plan = self.plan
-            self._floor = relaxation_floor(plan.scenario(plan.eval_seed), plan.eval_episodes,
-                                           plan.eval_seed).mean
-        return self._floor
+        episodes every run is scored on)."""
+        plan = self.plan
+        return relaxation_floor(plan.scenario(plan.eval_seed), plan.eval_episodes,
+                                plan.eval_seed).mean
 
 
 def csv_text(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
@@ -516,7 +514,7 @@ def samples(table: Table) -> list[Sample]:
     return [Sample(str(table.out), where, m, table.scores(m)[:, 0], table.plan.episodes_for(m),
                    tuple(tuple((float(e), float(a)) for e, a in r["curve"])
                          for _, r in sorted(table.results[m].items()) if r["curve"]),
-                   context=rest, floor=table.floor())
+                   context=rest, floor=table.floor_mean)
             for m in table.plan.methods if m in table.results]
 
 
@@ -608,7 +606,7 @@ def write_aggregate(table: Table, out: Path) -> str:
                                             "avg_aoi_ci95_episodes", "train_seconds"),
                                            seeds_rows))
     iqm_rows = []
-    floor = table.floor()
+    floor = table.floor_mean
     for m in methods:
         sc = table.scores(m)
         q, mu = iqm_interval(sc), mean_interval(sc)
@@ -708,7 +706,7 @@ def report_markdown(table: Table, iqm_rows, poi_rows, paired_rows) -> str:
              "## Average AoI over seeds [s] (lower is better)", "",
              "IQM and mean over the per-seed means with stratified-bootstrap 95% CIs"
              " (compare/stats.py); the IQM as a ratio to the relaxation floor of the same"
-             f" episodes, {table.floor():.3f} s (every poll succeeds, I refreshes per slot,"
+             f" episodes, {table.floor_mean:.3f} s (every poll succeeds, I refreshes per slot,"
              " oldest first: no policy scores below it; rl/floor.py).", "",
              "| method | runs | training episodes | IQM [95% CI] | IQM / floor |"
              " mean [95% CI] | per-seed means |",

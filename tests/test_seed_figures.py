@@ -71,7 +71,7 @@ def test_figures_draw_fig3a_and_fig4_and_skip_fig3b(folders, tmp_path, capsys):
         assert (q, lo, hi) == pytest.approx((ours.value, ours.low, ours.high), rel=1e-5)
         assert int(r["runs"]) == 2
         assert int(r["episodes"]) == (16 if r["method"] == "mfhppo" else 0)
-        floor = read_table(folders[int(r["x"])]).floor()  # the floor of that folder's episodes
+        floor = read_table(folders[int(r["x"])]).floor_mean  # the floor of that folder's episodes
         assert float(r["floor"]) == pytest.approx(floor, rel=1e-5) and float(r["floor"]) <= q
         assert float(r["iqm_over_floor"]) == pytest.approx(q / floor, rel=1e-4)
     page = (docs / "seeds_fig3a_uavs.md").read_text(encoding="utf-8")
