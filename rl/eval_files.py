@@ -10,7 +10,7 @@ from typing import Any
 from mfg.runs.results import package_versions, write_json
 from mfg.system.scenario import Scenario
 from rl.evaluate import EvalResult
-from rl.floor import relaxation_floor
+from rl.floor import floor_of
 from rl.plots import plot_aoi_over_time
 
 
@@ -25,13 +25,12 @@ def write_episodes_csv(path: Path, res: EvalResult) -> None:
 
 def write_evaluation(folder: Path, res: EvalResult, scenario: Scenario, algo: str,
                      **extra: Any) -> dict:
-    """Write the three files of an evaluation into ``folder``; returns the summary. The
-    evaluation is that of ``evaluate(policy, scenario, K, scenario.seed)`` (every command's),
-    so the summary also gives the relaxation floor of those very episodes (rl.floor) and the
-    ratio of the average AoI to it."""
+    """Write the three files of an evaluation into ``folder``; returns the summary, which also
+    gives the relaxation floor of the evaluation's own episodes (rl.floor, from their initial
+    ages) and the ratio of the average AoI to it."""
     write_episodes_csv(folder / "episodes.csv", res)
     plot_aoi_over_time(folder / "aoi_over_time.png", res.costs, scenario.slot, algo)
-    floor = relaxation_floor(scenario, len(res.avg_aoi), scenario.seed).mean
+    floor = floor_of(res.initial_aoi, scenario).mean
     summary = {"algo": algo, "seed": scenario.seed, **res.summary(),
                "floor_avg_aoi_mean": floor, "ratio_to_floor": res.mean / floor, **extra,
                "versions": package_versions()}

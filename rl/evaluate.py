@@ -46,6 +46,7 @@ class EvalResult:
     peak_aoi: np.ndarray  # (K,) largest swarm-average AoI over the episode, s
     clipped: np.ndarray  # (K,) actions whose speed was clipped
     costs: np.ndarray  # (T, K) the swarm's average AoI c(t) per slot and episode, s
+    initial_aoi: np.ndarray | None = None  # (K, J) every episode's A(0), s (the floor's input)
 
     @property
     def mean(self) -> float:
@@ -101,14 +102,21 @@ def evaluate(policy: Policy, scenario: Scenario, episodes: int, seed: int, *,
     if episodes < 1:
         raise ValueError(f"episodes = {episodes} is out of range: allowed [1, inf]")
     env_rng, policy_rng = episode_rngs(seed)
-    curves, clips = [], []
+    curves, clips, starts = [], [], []
     cores: dict[int, SwarmCore] = {}
+
+    def watch(core: SwarmCore) -> None:
+        if core.state.t == 0:  # the initial ages, which the relaxation floor needs (rl.floor)
+            starts.append(core.state.aoi.copy())
+        if observer is not None:
+            observer(core)
+
     left = episodes
     while left > 0:
         b = min(batch_size, left)
         if b not in cores:
             cores[b] = SwarmCore(scenario, b, sensors=sensors)
-        cost, clipped = run_episodes(policy, cores[b], env_rng, policy_rng, observer)
+        cost, clipped = run_episodes(policy, cores[b], env_rng, policy_rng, watch)
         curves.append(cost)
         clips.append(clipped)
         left -= b
@@ -117,4 +125,5 @@ def evaluate(policy: Policy, scenario: Scenario, episodes: int, seed: int, *,
     cost = np.concatenate(curves, axis=1)  # (T, K)
     return EvalResult(policy=getattr(policy, "name", type(policy).__name__),
                       avg_aoi=cost.mean(axis=0), peak_aoi=cost.max(axis=0),
-                      clipped=np.concatenate(clips), costs=cost)
+                      clipped=np.concatenate(clips), costs=cost,
+                      initial_aoi=np.concatenate(starts))

@@ -55,15 +55,8 @@ def evaluation_initial_ages(scenario: Scenario, episodes: int, seed: int, *,
                             ) -> np.ndarray:
     """(K, J) the initial ages of the K episodes that ``evaluate(..., episodes, seed,
     batch_size=...)`` scores (every policy sees the same ones: common random numbers)."""
-    ages: list[np.ndarray] = []
-
-    def observe(core: SwarmCore) -> None:
-        if core.state.t == 0:
-            ages.append(core.state.aoi.copy())
-
-    evaluate(_Hover(), scenario, episodes, seed, batch_size=batch_size, sensors=sensors,
-             observer=observe)
-    return np.concatenate(ages, axis=0)
+    return evaluate(_Hover(), scenario, episodes, seed, batch_size=batch_size,
+                    sensors=sensors).initial_aoi
 
 
 def relaxation_floor(scenario: Scenario, episodes: int, seed: int, *, batch_size: int = 64,
@@ -72,6 +65,13 @@ def relaxation_floor(scenario: Scenario, episodes: int, seed: int, *, batch_size
     ``evaluate`` scores with this seed, episode count and batch size."""
     aoi0 = evaluation_initial_ages(scenario, episodes, seed, batch_size=batch_size,
                                    sensors=sensors)
+    return floor_of(aoi0, scenario)
+
+
+def floor_of(aoi0: np.ndarray, scenario: Scenario) -> EvalResult:
+    """The floor (policy ``floor``) of episodes with the (K, J) initial ages ``aoi0``, e.g. an
+    evaluation's ``initial_aoi``."""
     costs = oldest_first_costs(aoi0, scenario.num_uavs, scenario.episode_slots, scenario.slot)
     return EvalResult(policy="floor", avg_aoi=costs.mean(axis=0), peak_aoi=costs.max(axis=0),
-                      clipped=np.zeros(len(aoi0), dtype=np.int64), costs=costs)
+                      clipped=np.zeros(len(aoi0), dtype=np.int64), costs=costs,
+                      initial_aoi=np.array(aoi0, dtype=float))
