@@ -44,7 +44,8 @@ from rl.evaluate import episode_rngs, mean_ci95
 from rl.heuristics import myopic_flight
 from rl.methods import make_heuristic
 from rl.mfg_policy import MFGPolicy, Solution
-from rl.mfhppo import PPOTrainer, build_network, observe
+from rl.mfhppo import PPOTrainer, build_network
+from rl.observation import observe
 from rl.sensor_obs import difference_reward
 from rl.train_config import PPOConfig
 

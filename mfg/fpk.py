@@ -27,30 +27,16 @@ pivoting, so m stays >= 0.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numba
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from mfg import muscl
+from mfg.diffusion import diffusion_factor
 from mfg.grid import Grid
 from mfg.implicit import StepOperator, face_coefficients, step_matrix
 from mfg.runs.config import UserInputError
 from mfg.solver_config import TRANSPORTS
-
-
-def diffusion_factor(grid: Grid, sigma: float, dt: float) -> Callable[[np.ndarray], np.ndarray]:
-    """Factorise B = I - dt (sigma^2/2) Lap once; return the solve b -> B^{-1} b.
-
-    Symmetric ordering and no pivoting keep the LU factors M-matrices, so a solve of a
-    non-negative right-hand side has no cancellation and stays non-negative."""
-    nu = 0.5 * sigma * sigma
-    B = (sp.identity(grid.size, format="csc") - (dt * nu) * grid.laplacian).tocsc()
-    lu = spla.splu(B, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                   options={"SymmetricMode": True})
-    return lu.solve
 
 
 def courant_number(vx: np.ndarray, vy: np.ndarray, dt: float, h: float) -> float:

@@ -48,7 +48,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from mfg import muscl
-from mfg.fpk import check_transport, diffusion_factor, muscl_factor_bound
+from mfg.diffusion import diffusion_factor
+from mfg.fpk import check_transport, muscl_factor_bound
 from mfg.grid import Grid
 from mfg.hamiltonian_kernel import GridKernel, compile_grid_kernel
 from mfg.implicit import StepOperator

@@ -18,7 +18,7 @@ One step, m^{k+1} = E T(v^k; G^k) m^k, is explicit:
   non-negative and sums to one for every admissible velocity (mass to round-off, m >= 0).
 - E is the diffusion: explicit, I + d Lap_h (d = dt nu / h^2, zero-flux walls), when
   d <= 1/4, where it is non-negative; otherwise backward Euler B^{-1} = (I - d h^2 Lap_h)^{-1}
-  (an M-matrix's inverse, :func:`mfg.fpk.diffusion_factor`). Both are symmetric (E^T = E) and
+  (an M-matrix's inverse, :func:`mfg.diffusion.diffusion_factor`). Both are symmetric (E^T = E) and
   first order in time, with an error of order dt^2 nu^2 Lap^2 m per step that is far below the
   transport's on the tested and UAV regimes (d ~ 1e-3 there).
 
@@ -33,6 +33,9 @@ from __future__ import annotations
 
 import numba
 import numpy as np
+
+from mfg.diffusion import diffusion_factor
+from mfg.grid import Grid
 
 MAX_DIFFUSION_NUMBER = 0.25  # E = I + d Lap_h >= 0 needs 4 d <= 1
 MAX_FACTOR = 2.0  # the MC slope keeps |sigma| <= 2 q, so a face value stays in [0, 2 q]
@@ -264,8 +267,5 @@ def make_diffusion(n: int, h: float, dt: float, nu: float):
     d = dt * nu / (h * h)
     if d <= MAX_DIFFUSION_NUMBER:
         return lambda x: diffuse(x, d)
-    from mfg.fpk import diffusion_factor
-    from mfg.grid import Grid
-
     solve_b = diffusion_factor(Grid(n, n * h), np.sqrt(2.0 * nu), dt)
     return lambda x: solve_b(np.ravel(x)).reshape(n, n)

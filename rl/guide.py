@@ -43,25 +43,12 @@ from mfg.runs.config import UserInputError
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.sensor_obs import CONTEXT_FEATURES, SENSOR_FEATURES, split_sensor_observation
+from rl.train_config import guide_parts
 
-GUIDE_PARTS = ("warm", "kl", "value")
-NO_GUIDE = "none"
 # The speed target's logit is taken of |v*| / v_max clipped into this range (0 would be -inf).
 SPEED_FRACTION_RANGE = (0.01, 0.99)
 _AGE, _LINK, _DX, _DY = (SENSOR_FEATURES.index(f) for f in ("age", "link", "dx", "dy"))
 _X, _Y, _T = (CONTEXT_FEATURES.index(f) for f in ("x", "y", "t"))
-
-
-def guide_parts(spec: str) -> frozenset[str]:
-    """The parts of a ``ppo.guide`` value ("none", or parts of GUIDE_PARTS joined by '+')."""
-    if spec == NO_GUIDE:
-        return frozenset()
-    parts = [p.strip() for p in spec.split("+")]
-    bad = [p for p in parts if p not in GUIDE_PARTS]
-    if bad or not parts:
-        raise UserInputError(f"ppo.guide = {spec!r} is not allowed: expected {NO_GUIDE!r} or"
-                             f" a '+'-joined list of {', '.join(GUIDE_PARTS)}")
-    return frozenset(parts)
 
 
 @dataclass(frozen=True)
@@ -150,7 +137,7 @@ class Guide:
         """Fit the actor of ``net`` to the MFG controller on its own episodes (module doc); uses
         its own random streams, so the PPO episodes that follow are the unguided run's."""
         from rl.mfg_policy import MFGPolicy
-        from rl.mfhppo import observe
+        from rl.observation import observe
 
         env_ss, policy_ss, torch_ss = np.random.SeedSequence([seed, 15]).spawn(3)
         episodes = cfg.guide_bc_episodes

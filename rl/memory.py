@@ -20,14 +20,20 @@ learner config, so a new learner keeps using them as long as its config has ``hi
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 from mfg.runs.commandline import check_fits
 from mfg.system.scenario import Scenario
 from rl.sensor_obs import SENSOR_FEATURES
 
-if TYPE_CHECKING:  # the registry imports this module for its estimates
-    from rl.methods import Learner
+
+class Estimated(Protocol):
+    """What the memory check needs of a registered learner (:class:`rl.methods.Learner`): its
+    name and its training estimate. A protocol, because the registry imports this module."""
+
+    name: str
+
+    def memory_bytes(self, scenario: Scenario, cfg: Any) -> int: ...
 
 OBS_PER_PAIR = len(SENSOR_FEATURES)  # floats of per-sensor features per UAV-sensor pair
 F32, F64 = 4, 8
@@ -83,7 +89,7 @@ def evaluation_bytes(scenario: Scenario, episodes: int, batch: int = 64) -> floa
     return simulator_bytes(scenario, min(batch, episodes)) + kept
 
 
-def check_training_memory(learner: Learner, scenario: Scenario, cfg: Any,
+def check_training_memory(learner: Estimated, scenario: Scenario, cfg: Any,
                           eval_episodes: int = 64, limit: int | None = None) -> None:
     """Refuse a learner run (training, by the registry's estimate ``learner.memory_bytes``, then
     its evaluation of ``eval_episodes`` episodes in batches of 64) whose estimate exceeds this

@@ -33,13 +33,14 @@ from rl.buffer import Rollout, Sequences, to_sequences
 from rl.core import SwarmCore
 from rl.distributions import to_env_action
 from rl.gae import gae
-from rl.guide import anneal, guide_parts, load_guide
+from rl.guide import anneal, load_guide
 from rl.heuristics import myopic_flight, resolve_claims
+from rl.observation import observe
 from rl.ppo import RunningMeanStd, normalise, ppo_clip_loss
 from rl.seeding import trainer_streams
 from rl.sensor_net import SensorActorCritic
-from rl.sensor_obs import difference_reward, reach_potential, sensor_observation
-from rl.train_config import PPOConfig, assignment_groups
+from rl.sensor_obs import difference_reward, reach_potential
+from rl.train_config import PPOConfig, assignment_groups, guide_parts
 
 
 def build_network(scenario: Scenario, cfg: PPOConfig) -> ActorCritic | SensorActorCritic:
@@ -60,24 +61,6 @@ def build_network(scenario: Scenario, cfg: PPOConfig) -> ActorCritic | SensorAct
     with torch.no_grad():
         net.actor_c.out.bias[..., 1] = cfg.speed_bias
     return net
-
-
-def flat_observation(core: SwarmCore, link_obs: bool = False) -> np.ndarray:
-    """(B, I, obs_dim) the paper's flat observation (:meth:`SwarmCore.observations`); with
-    ``link_obs`` followed by p_link(d_ij) from each UAV to every sensor (J more features)."""
-    obs = core.observations()
-    if link_obs:
-        diff = core.state.pos[:, :, None, :] - core.sensors[None, None, :, :]
-        link = core.p_link(np.sqrt((diff * diff).sum(-1))).astype(np.float32)
-        obs = np.concatenate([obs, link], axis=-1)
-    return obs
-
-
-def observe(core: SwarmCore, cfg: PPOConfig) -> torch.Tensor:
-    """(1, I, B, obs_dim): the network input of this slot as one time step, agent axis second."""
-    obs = (sensor_observation(core) if cfg.arch == "sensor"
-           else flat_observation(core, cfg.link_obs))
-    return torch.from_numpy(obs).permute(1, 0, 2).unsqueeze(0)
 
 
 def act(net: torch.nn.Module, core: SwarmCore, cfg: PPOConfig, state: Any,

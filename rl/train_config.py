@@ -31,7 +31,21 @@ SPEEDS = ("free", "myopic")
 
 
 # Where a user reads about the guide settings (they came with issue 15).
+GUIDE_PARTS = ("warm", "kl", "value")  # what rl.guide can add to the loss
+NO_GUIDE = "none"
 GUIDE_SOURCE = 'ours (docs/rl.md, "Guided by the equilibrium")'
+
+def guide_parts(spec: str) -> frozenset[str]:
+    """The parts of a ``ppo.guide`` value ("none", or parts of GUIDE_PARTS joined by '+')."""
+    if spec == NO_GUIDE:
+        return frozenset()
+    parts = [p.strip() for p in spec.split("+")]
+    bad = [p for p in parts if p not in GUIDE_PARTS]
+    if bad or not parts:
+        raise UserInputError(f"ppo.guide = {spec!r} is not allowed: expected {NO_GUIDE!r} or"
+                             f" a '+'-joined list of {', '.join(GUIDE_PARTS)}")
+    return frozenset(parts)
+
 
 @dataclass(frozen=True)
 class PPOConfig(Validated):
@@ -184,8 +198,6 @@ class PPOConfig(Validated):
         self._check_guide()
 
     def _check_guide(self) -> None:
-        from rl.guide import guide_parts
-
         if not guide_parts(self.guide):
             if self.guide_solution:
                 raise UserInputError(f"guide_solution = {self.guide_solution!r} is set but"

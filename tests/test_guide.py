@@ -18,11 +18,12 @@ from mfg.runs.config import UserInputError
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.distributions import ConditionalHybridDistribution
-from rl.guide import anneal, guide_parts, load_guide
+from rl.guide import anneal, load_guide
 from rl.mfg_policy import MFGPolicy
-from rl.mfhppo import PPOTrainer, observe
+from rl.mfhppo import PPOTrainer
+from rl.observation import observe
 from rl.sensor_obs import SENSOR_FEATURES, split_sensor_observation
-from rl.train_config import PPOConfig
+from rl.train_config import PPOConfig, guide_parts
 
 torch.set_num_threads(1)
 SC = Scenario(num_uavs=3, num_sensors=8, area=500.0, seed=2)

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from mfg import hjb
-from mfg.fpk import diffusion_factor, transport_matrix
+from mfg.diffusion import diffusion_factor
+from mfg.fpk import transport_matrix
 from mfg.grid import Grid
 from mfg.runs.config import UserInputError
 

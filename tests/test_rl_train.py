@@ -98,7 +98,7 @@ def test_link_observation_option():
     """ppo.link_obs appends p_link(distance) from each UAV to every sensor; the policy built
     from a trainer with it acts on the same extended observation."""
     from rl.core import SwarmCore
-    from rl.mfhppo import flat_observation
+    from rl.observation import flat_observation
 
     core = SwarmCore(TINY, 3)
     core.reset(np.random.default_rng(0))

@@ -1,0 +1,36 @@
+"""What a learner's network sees each slot: the paper's flat observation or the per-sensor one.
+
+Below both the trainer (:mod:`rl.mfhppo`) and the guide (:mod:`rl.guide`), which reads the
+same input to clone the equilibrium controller.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+import torch
+
+from rl.core import SwarmCore
+from rl.sensor_obs import sensor_observation
+
+if TYPE_CHECKING:
+    from rl.train_config import PPOConfig
+
+
+def flat_observation(core: SwarmCore, link_obs: bool = False) -> np.ndarray:
+    """(B, I, obs_dim) the paper's flat observation (:meth:`SwarmCore.observations`); with
+    ``link_obs`` followed by p_link(d_ij) from each UAV to every sensor (J more features)."""
+    obs = core.observations()
+    if link_obs:
+        diff = core.state.pos[:, :, None, :] - core.sensors[None, None, :, :]
+        link = core.p_link(np.sqrt((diff * diff).sum(-1))).astype(np.float32)
+        obs = np.concatenate([obs, link], axis=-1)
+    return obs
+
+
+def observe(core: SwarmCore, cfg: PPOConfig) -> torch.Tensor:
+    """(1, I, B, obs_dim): the network input of this slot as one time step, agent axis second."""
+    obs = (sensor_observation(core) if cfg.arch == "sensor"
+           else flat_observation(core, cfg.link_obs))
+    return torch.from_numpy(obs).permute(1, 0, 2).unsqueeze(0)
