@@ -33,7 +33,9 @@ class Estimated(Protocol):
 
     name: str
 
-    def memory_bytes(self, scenario: Scenario, cfg: Any) -> int: ...
+    def memory_bytes(self, scenario: Scenario, cfg: Any) -> int:
+        """Peak bytes of training ``scenario`` with the learner config ``cfg``."""
+        ...
 
 OBS_PER_PAIR = len(SENSOR_FEATURES)  # floats of per-sensor features per UAV-sensor pair
 F32, F64 = 4, 8
