@@ -33,7 +33,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from mfg import hjb
+from mfg import hamiltonian
 from mfg.fpk import make_fpk
 from mfg.hamiltonian_reference import reference_grid_hamiltonian
 from mfg.nash import evaluate, make_problem, nash_coupling, policy_flow, solve_nash
@@ -118,13 +118,13 @@ def hamiltonian_kernel_table(sc: Scenario, n: int = 128, runs: int = 20) -> None
     u, _, _ = pr.hjb.solve(coupling.c, coupling.f)
     k = pr.steps // 2
     p_real = np.zeros((n, n, 4))
-    hjb.one_sided_differences(u[k], pr.grid.h, p_real)
+    hamiltonian.one_sided_differences(u[k], pr.grid.h, p_real)
     rng = np.random.default_rng(1)
     inputs = {"real HJB step": (p_real.reshape(-1, 4), coupling.c[k].ravel(),
                                 coupling.f[k].ravel()),
               "random": (rng.normal(0, 1, (n * n, 4)), rng.uniform(0.01, 1, n * n),
                          rng.normal(size=n * n))}
-    kernel = hjb.grid_kernel()
+    kernel = hamiltonian.grid_kernel()
     if kernel is None:
         print("no C compiler: CasADi's kernel is not compiled, nothing to compare")
         return

@@ -33,7 +33,7 @@ from mfg.aging import age_step, sample_ages
 from mfg.grid import Grid
 from mfg.nash import Coupling, Flow, Problem, Solution, run_iteration, social_metrics
 from mfg.runs.config import UserInputError
-from mfg.solver_config import NLP_TRANSPORTS
+from mfg.transport import NLP_TRANSPORTS
 
 
 class CooperativeSolveError(RuntimeError):
@@ -178,10 +178,11 @@ def solve_cooperative_nlp(problem: Problem, start: Solution) -> tuple[dict, np.n
             f" {cfg.nlp_max_n} and episode_slots <= nlp_max_slots = {cfg.nlp_max_slots}"
             f" (got n = {g.n}, episode_slots = {sc.episode_slots}); use cooperative ="
             " 'optimality'")
-    if cfg.transport not in NLP_TRANSPORTS:
+    if not problem.transport.nlp:
+        allowed = " or ".join(repr(name) for name in NLP_TRANSPORTS)
         raise UserInputError(
             "the full cooperative NLP has the donor-cell transports only: solver.transport ="
-            " 'muscl' is out of range there, allowed 'implicit' or 'explicit', or use"
+            f" {cfg.transport!r} is out of range there, allowed {allowed}, or use"
             " cooperative = 'optimality'")
     if problem.substeps > 1:
         raise UserInputError(
@@ -192,7 +193,7 @@ def solve_cooperative_nlp(problem: Problem, start: Solution) -> tuple[dict, np.n
     solver, lbx, ubx, lbg, ubg, layout = _build_nlp(
         g.n, K, J, g.h, problem.dt, 0.5 * sc.sigma**2, sc.v_max, sc.channel.speed_penalty,
         problem.ages.rate_constant, 0.5 * sc.num_uavs * cfg.motion_cost, problem.ages.tau,
-        cfg.transport == "implicit",
+        problem.transport.implicit,
         tuple(float(r) for r in np.broadcast_to(problem.ages.sampling_rate, (J,))))
     vx, vy = start.vx.reshape(K, N), start.vy.reshape(K, N)
     x0 = []

@@ -13,7 +13,6 @@ from typing import Any
 import numpy as np
 
 from mfg.nash import Problem, Solution, policy_flow, social_metrics, solve_nash
-from mfg.solver_config import NLP_TRANSPORTS
 
 MODES = ("nash", "cooperative")
 
@@ -59,7 +58,7 @@ def uses_nlp_check(problem: Problem) -> bool:
     return cfg.cooperative == "nlp" or (
         cfg.cooperative == "auto" and cfg.n <= cfg.nlp_max_n
         and problem.scenario.episode_slots <= cfg.nlp_max_slots and problem.substeps == 1
-        and cfg.transport in NLP_TRANSPORTS)
+        and problem.transport.nlp)
 
 
 def nlp_check(problem: Problem, sol: Solution) -> dict[str, Any]:

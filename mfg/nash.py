@@ -40,11 +40,13 @@ from mfg.aging import AgeModel, make_age_model
 from mfg.fpk import make_fpk
 from mfg.grid import Grid
 from mfg.hjb import HJB, make_hjb
+from mfg.iteration_methods import ITERATION_METHODS, IterationMethod
 from mfg.matching import MatchingAgeModel, make_matching_model
 from mfg.runs.config import UserInputError
 from mfg.solver_config import SolverConfig
 from mfg.system.layouts import scenario_sensors
 from mfg.system.scenario import Scenario
+from mfg.transport import Transport, transport_scheme
 
 
 @dataclass
@@ -67,11 +69,15 @@ class Problem:
     def times(self) -> np.ndarray:
         return np.arange(self.steps + 1) * self.dt
 
+    @property
+    def transport(self) -> Transport:
+        return transport_scheme(self.config.transport)
+
     def acting(self, m: np.ndarray) -> np.ndarray:
         """The densities that step k's velocity and costs act on, (K, n, n): the post-step
         m^{k+1} for implicit transport (as in the simulator: move, then poll), the pre-step
         m^k for explicit."""
-        return m[1:] if self.config.transport == "implicit" else m[:-1]
+        return m[1:] if self.transport.acts_after_step else m[:-1]
 
 
 def initial_density(scenario: Scenario, grid: Grid) -> np.ndarray:
@@ -90,14 +96,17 @@ def time_step(scenario: Scenario, cfg: SolverConfig, h: float) -> tuple[float, i
     """dt = slot / substeps: the configured substeps, or automatically one per slot
     (implicit transport) or the fewest with dt sqrt(2) v_max <= courant h (explicit; muscl
     with ``muscl_courant``)."""
-    courant = cfg.muscl_courant if cfg.transport == "muscl" else cfg.courant
-    needed = max(1, math.ceil(scenario.slot * math.sqrt(2) * scenario.v_max / (courant * h)))
-    if cfg.substeps == 0:
-        substeps = 1 if cfg.transport == "implicit" else needed
+    scheme = transport_scheme(cfg.transport)
+    if cfg.substeps == 0 and not scheme.courant_bounded:
+        substeps = 1
+    elif cfg.substeps == 0:
+        courant = getattr(cfg, scheme.courant_setting)
+        substeps = max(1, math.ceil(scenario.slot * math.sqrt(2) * scenario.v_max
+                                    / (courant * h)))
     else:
         substeps = cfg.substeps
         bound = math.ceil(scenario.slot * math.sqrt(2) * scenario.v_max / h * (1 - 1e-12))
-        if cfg.transport != "implicit" and substeps < bound:
+        if scheme.courant_bounded and substeps < bound:
             raise UserInputError(
                 f"solver.substeps = {substeps} is too few for {cfg.transport} transport on this"
                 f" grid: allowed >= {bound} (dt sqrt(2) v_max <= h), or solver.transport ="
@@ -188,7 +197,7 @@ def policy_flow(problem: Problem, vx: np.ndarray, vy: np.ndarray,
     acting = problem.acting(m)
     rho *= acting  # m q(|v|)
     energy *= acting  # m |v|^2
-    if problem.config.transport == "muscl":
+    if problem.transport.population_dependent:
         return Flow(m, rho, energy, vx, vy)
     return Flow(m, rho, energy)
 
@@ -291,16 +300,22 @@ class IterState:
 
 
 class BestResponseIteration:
-    """Base class: ``init_state`` (the hovering population) and ``step`` (one outer
-    iteration: evaluate, log, move the flow towards the best response by ``weight(k)``)."""
+    """``init_state`` (the hovering population) and ``step`` (one outer iteration: evaluate,
+    log, move the flow towards the best response by the method's weight); the method is
+    ``solver.method``'s entry of :data:`mfg.iteration_methods.ITERATION_METHODS` unless
+    given."""
 
-    name = "base"
-
-    def __init__(self, problem: Problem, coupling_fn=nash_coupling):
+    def __init__(self, problem: Problem, coupling_fn=nash_coupling,
+                 method: IterationMethod | None = None):
         self.problem, self.coupling_fn = problem, coupling_fn
+        self.method = ITERATION_METHODS[problem.config.method] if method is None else method
+
+    @property
+    def name(self) -> str:
+        return self.method.name
 
     def weight(self, state: IterState) -> float:
-        raise NotImplementedError
+        return self.method.weight(state, self.problem.config)
 
     def init_state(self, flow: Flow | None = None) -> IterState:
         """Start from ``flow`` (e.g. the Nash flow, for the cooperative problem) or from the
@@ -344,41 +359,6 @@ class BestResponseIteration:
         return state
 
 
-class FictitiousPlay(BestResponseIteration):
-    name = "fictitious"
-
-    def weight(self, state: IterState) -> float:
-        return 1.0 / (state.k + 2)  # the hovering start counts as the first of the averaged flows
-
-
-class DampedFixedPoint(BestResponseIteration):
-    name = "damped"
-
-    def __init__(self, problem: Problem, coupling_fn=nash_coupling, damping: float = 0.5):
-        super().__init__(problem, coupling_fn)
-        self.damping = damping
-
-    def weight(self, state: IterState) -> float:
-        return self.damping
-
-
-class AdaptiveBestResponse(BestResponseIteration):
-    """Damped fixed point whose weight starts at 1 (the plain best-response iteration, the
-    fastest when the coupling is weak, as here: the AoI couples the UAVs only through
-    time-integrated ages) and is halved whenever the exploitability grows, which falls back
-    to the damped iteration where full steps would oscillate."""
-
-    name = "adaptive"
-
-    min_weight = 1.0 / 64.0
-
-    def weight(self, state: IterState) -> float:
-        h = state.history  # the current iteration's record is already logged
-        if len(h) >= 2 and h[-1]["exploitability"] > h[-2]["exploitability"]:
-            state.theta = max(0.5 * state.theta, self.min_weight)
-        return state.theta
-
-
 @dataclass
 class Solution:
     """A solved equilibrium: the best-response feedback policy, its flow, value and ages."""
@@ -397,20 +377,11 @@ class Solution:
     message: str
 
 
-def make_iteration(problem: Problem, coupling_fn=nash_coupling) -> BestResponseIteration:
-    cfg = problem.config
-    if cfg.method == "fictitious":
-        return FictitiousPlay(problem, coupling_fn)
-    if cfg.method == "adaptive":
-        return AdaptiveBestResponse(problem, coupling_fn)
-    return DampedFixedPoint(problem, coupling_fn, cfg.damping)
-
-
 def run_iteration(problem: Problem, mode: str, coupling_fn, on_iteration=None,
                   start: Flow | None = None) -> Solution:
     """Iterate to the tolerance; then evaluate the returned pure policy once more."""
     cfg = problem.config
-    it = make_iteration(problem, coupling_fn)
+    it = BestResponseIteration(problem, coupling_fn)
     state = it.init_state(start)
     converged = False
     while state.k < cfg.max_iter:

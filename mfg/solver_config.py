@@ -4,12 +4,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from mfg.iteration_methods import ITERATION_METHODS
 from mfg.runs.config import UserInputError, Validated, setting
+from mfg.transport import NLP_TRANSPORTS
+from mfg.transport import TRANSPORTS as TRANSPORT_SCHEMES
 
-METHODS = ("fictitious", "damped", "adaptive")
-TRANSPORTS = ("implicit", "explicit", "muscl")  # FPK/HJB transport schemes (mfg.fpk, mfg.hjb)
-# the transports the full cooperative NLP can differentiate (muscl's flux factors are not smooth)
-NLP_TRANSPORTS = ("implicit", "explicit")
+METHODS = tuple(ITERATION_METHODS)  # the registered equilibrium iterations
+TRANSPORTS = tuple(TRANSPORT_SCHEMES)  # the registered FPK/HJB transport schemes
 COOPERATIVE_METHODS = ("auto", "optimality", "nlp")
 POLLINGS = ("proportional", "matching")  # the continuum polling models (docs/model.md §4, §4b)
 
@@ -81,9 +82,9 @@ class SolverConfig(Validated):
 
     def check(self) -> None:
         if self.cooperative == "nlp" and self.transport not in NLP_TRANSPORTS:
-            raise UserInputError("cooperative = 'nlp' needs a donor-cell transport (implicit or"
-                                 " explicit), got transport = 'muscl': use cooperative ="
-                                 " 'optimality'")
+            raise UserInputError(f"cooperative = 'nlp' needs a donor-cell transport"
+                                 f" ({' or '.join(NLP_TRANSPORTS)}), got transport ="
+                                 f" {self.transport!r}: use cooperative = 'optimality'")
         if self.cooperative == "nlp" and self.n > self.nlp_max_n:
             raise UserInputError(f"cooperative = 'nlp' needs n <= nlp_max_n = {self.nlp_max_n}"
                                  f" (got n = {self.n}): use cooperative = 'optimality'")

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from mfg.fpk import solve_fpk, transport_matrix
+from mfg.fpk import solve_fpk
+from mfg.fpk_steps import transport_matrix
 from mfg.grid import Grid
 from mfg.runs.config import UserInputError
 

@@ -4,9 +4,9 @@ first-order convergence against a Hopf-Cole exact solution."""
 import numpy as np
 import pytest
 
-from mfg import hjb
+from mfg import hamiltonian, hjb
 from mfg.diffusion import diffusion_factor
-from mfg.fpk import transport_matrix
+from mfg.fpk_steps import transport_matrix
 from mfg.grid import Grid
 from mfg.runs.config import UserInputError
 
@@ -31,7 +31,7 @@ def test_casadi_hamiltonian_matches_independent_numpy_minimiser():
     f = rng.normal(size=N)
     solver = hjb.make_hjb(Grid(50, 50.0 * 2.0 * vmax), sigma=1.0, dt=1.0, v_max=vmax)
     H, jac = solver.hamiltonian(p, c, f)
-    H_np, vx_np, vy_np = hjb.numpy_hamiltonian(p, c, f, vmax)
+    H_np, vx_np, vy_np = hamiltonian.numpy_hamiltonian(p, c, f, vmax)
     assert np.max(np.abs(H - H_np)) < 1e-12 * (1 + np.max(np.abs(H_np)))
     assert np.max(np.abs(jac[:, 0] + jac[:, 1] - vx_np)) < 1e-10
     assert np.max(np.abs(jac[:, 2] + jac[:, 3] - vy_np)) < 1e-10
@@ -52,14 +52,14 @@ def test_generated_kernel_equals_a_hand_written_kernel_and_the_chain_rule():
     c = rng.uniform(0.01, 1.0, size=N)
     f = rng.normal(size=N)
     solver = hjb.make_hjb(Grid(20, 20.0 * 2.0 * vmax), sigma=1.0, dt=1.0, v_max=vmax)
-    kernel = hjb.grid_kernel()
+    kernel = hamiltonian.grid_kernel()
     assert kernel is not None and solver.compiled  # a C compiler is on the test machines
     out = np.zeros(N * 7)
     kernel(p.ravel(), c, f, vmax, out)
     ref = np.zeros((N, 7))
     reference_grid_hamiltonian(p, c, f, vmax, ref)
     assert np.max(np.abs(out.reshape(N, 7) - ref)) <= 1e-12 * (1 + np.max(np.abs(ref)))
-    chain = np.asarray(hjb.hamiltonian_chain_rule_jacobian().map(N)(p.T, c, f, vmax)).T
+    chain = np.asarray(hamiltonian.hamiltonian_chain_rule_jacobian().map(N)(p.T, c, f, vmax)).T
     speed = np.hypot(ref[:, 5], ref[:, 6])
     smooth = (speed < 0.99 * vmax) & (np.abs(np.abs(p[:, 0]) - np.abs(p[:, 1])) > 1e-3) & (
         np.abs(np.abs(p[:, 2]) - np.abs(p[:, 3])) > 1e-3)
@@ -107,13 +107,13 @@ def test_implicit_step_solves_the_hjb_and_its_policy_value_exactly():
     assert 1 <= r.newton_iterations < 20
     assert np.max(np.hypot(r.vx, r.vy)) > 0.99 * 15.0  # the speed bound is active somewhere
     # the returned u is the exact value of the returned policy: M(v)^T u = u^{k+1} + dt l(v)
-    M = step_matrix(solver.operator.coefficients(r.vx, r.vy), solver.operator.d)
+    M = step_matrix(solver.backward.operator.coefficients(r.vx, r.vy), solver.backward.operator.d)
     running = 0.5 * c * (r.vx**2 + r.vy**2) + f
     assert np.max(np.abs(M.T @ r.u.ravel() - (u_next + dt * running).ravel())) < 1e-10 * 50
     # and u solves the implicit HJB with the Hamiltonian minimised independently in numpy
     p = np.zeros((g.n, g.n, 4))
-    hjb.one_sided_differences(r.u, g.h, p)
-    H, _, _ = hjb.numpy_hamiltonian(p.reshape(-1, 4), c.ravel(), f.ravel(), 15.0)
+    hamiltonian.one_sided_differences(r.u, g.h, p)
+    H, _, _ = hamiltonian.numpy_hamiltonian(p.reshape(-1, 4), c.ravel(), f.ravel(), 15.0)
     lap = (g.laplacian @ r.u.ravel()).reshape(g.n, g.n)
     residual = r.u - dt * solver.nu * lap - dt * H.reshape(g.n, g.n) - u_next
     assert np.max(np.abs(residual)) < 1e-9 * np.max(np.abs(u_next))
@@ -127,7 +127,8 @@ def test_implicit_linearisation_is_transpose_of_the_implicit_fpk_step():
 
     g, u_next, c, f, dt, solver = implicit_step_case(seed=9)
     r = solver.step(u_next, c, f)
-    M = step_matrix(solver.operator.coefficients(r.vx, r.vy), solver.operator.d).tocsc()
+    op = solver.backward.operator
+    M = step_matrix(op.coefficients(r.vx, r.vy), op.d).tocsc()
     e = np.random.default_rng(10).normal(size=(g.n, g.n))
     eps = 1e-6
     fd = (solver.step(u_next + eps * e, c, f).u - solver.step(u_next - eps * e, c, f).u) / (
@@ -162,10 +163,10 @@ def test_step_is_monotone():
 
 
 def test_hamiltonian_built_once_across_grids_and_solves():
-    builds = hjb.hamiltonian_function.cache_info
-    compiles = hjb.grid_kernel.cache_info
-    hjb.hamiltonian_function()
-    hjb.grid_kernel()
+    builds = hamiltonian.hamiltonian_function.cache_info
+    compiles = hamiltonian.grid_kernel.cache_info
+    hamiltonian.hamiltonian_function()
+    hamiltonian.grid_kernel()
     first = builds().misses, compiles().misses
     for n in (6, 9):
         s = hjb.make_hjb(Grid(n, 1.0), sigma=0.1, dt=0.01, v_max=1.0)
@@ -274,10 +275,10 @@ def test_implicit_step_when_diffusion_dominates_takes_the_lu_path_and_converges(
     g, u_next, c, f = random_step_inputs(n=16, seed=12)
     dt, sigma = 50.0, 200.0
     solver = hjb.make_hjb(g, sigma=sigma, dt=dt, v_max=15.0, transport="implicit")
-    assert solver.operator.d > 1e3
+    assert solver.backward.operator.d > 1e3
     r = solver.step(u_next, c, f)
-    assert solver.operator.direct and solver.operator.stats.lu_fallbacks >= 1
-    M = step_matrix(solver.operator.coefficients(r.vx, r.vy), solver.operator.d)
+    assert solver.backward.operator.direct and solver.backward.operator.stats.lu_fallbacks >= 1
+    M = step_matrix(solver.backward.operator.coefficients(r.vx, r.vy), solver.backward.operator.d)
     rhs = (u_next + dt * (0.5 * c * (r.vx**2 + r.vy**2) + f)).ravel()
     assert np.max(np.abs(M.T @ r.u.ravel() - rhs)) < 1e-9 * np.max(np.abs(rhs))
     m0 = np.random.default_rng(13).random((16, 16))

@@ -4,7 +4,7 @@ the discrete system is adjoint-consistent; two iterations agree; failures are re
 import numpy as np
 import pytest
 
-from mfg import hjb
+from mfg import hamiltonian
 from mfg.nash import flow_cost, make_problem, nash_coupling, policy_flow, social_metrics, solve_nash
 from mfg.solver_config import SolverConfig
 from mfg.system.scenario import Scenario
@@ -84,13 +84,14 @@ def test_non_convergence_reported_plainly():
 
 
 def test_casadi_built_once_for_all_iterations():
-    hjb.hamiltonian_function()
-    hjb.grid_kernel()
-    before = hjb.hamiltonian_function.cache_info().misses, hjb.grid_kernel.cache_info().misses
+    hamiltonian.hamiltonian_function()
+    hamiltonian.grid_kernel()
+    before = (hamiltonian.hamiltonian_function.cache_info().misses,
+              hamiltonian.grid_kernel.cache_info().misses)
     sol = solve_nash(problem(max_iter=5, rtol=0.0, method="damped"))
     assert sol.iterations == 5
-    assert (hjb.hamiltonian_function.cache_info().misses,
-            hjb.grid_kernel.cache_info().misses) == before
+    assert (hamiltonian.hamiltonian_function.cache_info().misses,
+            hamiltonian.grid_kernel.cache_info().misses) == before
 
 
 def test_adaptive_best_response_is_faster_and_agrees(damped):
@@ -122,9 +123,10 @@ def test_polling_rule_against_an_explicit_softmax(tau):
 
 
 def test_adaptive_weight_halves_when_exploitability_grows():
-    from mfg.nash import AdaptiveBestResponse, IterState
+    from mfg.iteration_methods import ADAPTIVE_MIN_WEIGHT
+    from mfg.nash import BestResponseIteration, IterState
 
-    it = AdaptiveBestResponse(problem(n=8))
+    it = BestResponseIteration(problem(n=8, method="adaptive"))
     state = IterState(0, None)
     for e, expected in [(1.0, 1.0), (0.5, 1.0), (0.8, 0.5), (0.9, 0.25), (0.1, 0.25)]:
         state.history.append({"exploitability": e})
@@ -132,7 +134,7 @@ def test_adaptive_weight_halves_when_exploitability_grows():
     for _ in range(20):
         state.history.append({"exploitability": state.history[-1]["exploitability"] * 2})
         it.weight(state)
-    assert state.theta == it.min_weight
+    assert state.theta == ADAPTIVE_MIN_WEIGHT
 
 
 # ---- a genuinely coupled loop with a (semi-)closed form: LQ MFG coupled through the mean ----
@@ -180,7 +182,8 @@ def lq_coupled_errors(n, transport="explicit"):
     that the first-order time error shrinks with the grid."""
     import dataclasses
 
-    from mfg.nash import AdaptiveBestResponse, Coupling, time_step
+    from mfg.iteration_methods import ITERATION_METHODS
+    from mfg.nash import BestResponseIteration, Coupling, time_step
 
     sc = Scenario(area=1.0, num_sensors=1, v_max=1.5, sigma=LQ_SIGMA, slot=LQ_T / 40,
                   episode_slots=40, depot_x=0.5, depot_y=0.5)
@@ -204,7 +207,7 @@ def lq_coupled_errors(n, transport="explicit"):
                            + (Y - LQ_MU)[None] * my[:, None, None]))
         return Coupling(None, np.ones_like(f), f)
 
-    it = AdaptiveBestResponse(pr, coupling)
+    it = BestResponseIteration(pr, coupling, ITERATION_METHODS["adaptive"])
     state = it.init_state()
     while state.k < 40 and (not state.history
                             or state.history[-1]["relative_exploitability"] > 1e-6):

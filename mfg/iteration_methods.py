@@ -1,0 +1,68 @@
+"""The equilibrium iterations of ``solve-mfg`` (``solver.method``): one registry entry each.
+
+Every iteration is the same loop (:class:`mfg.nash.BestResponseIteration`: evaluate the flow,
+compute the best response, move the population towards it); a method is how far it moves,
+the weight of the new best response at outer iteration k (MFGLib's fictitious play, damped
+fixed point, and an adaptive one). Adding a method is one :class:`IterationMethod` in
+:data:`ITERATION_METHODS`; ``solver.method``'s choices follow from it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Protocol
+
+
+class IterationProgress(Protocol):
+    """What a weight rule reads of the iteration (:class:`mfg.nash.IterState`)."""
+
+    k: int  # outer iterations done
+    history: list[dict]  # one record per iteration, the current one already logged
+    theta: float  # the adaptive iteration's current weight (its rule keeps it here)
+
+
+class MethodSettings(Protocol):
+    """What a weight rule reads of the settings (:class:`mfg.solver_config.SolverConfig`)."""
+
+    damping: float
+
+
+@dataclass(frozen=True)
+class IterationMethod:
+    name: str
+    # (progress, settings) -> the weight in (0, 1] of the new best response
+    weight: Callable[[IterationProgress, MethodSettings], float]
+
+
+def fictitious_weight(state: IterationProgress, settings: MethodSettings) -> float:
+    """1/(k+1) on the new best response: the hovering start counts as the first of the
+    averaged flows."""
+    return 1.0 / (state.k + 2)
+
+
+def damped_weight(state: IterationProgress, settings: MethodSettings) -> float:
+    """The constant weight ``solver.damping``."""
+    return settings.damping
+
+
+ADAPTIVE_MIN_WEIGHT = 1.0 / 64.0
+
+
+def adaptive_weight(state: IterationProgress, settings: MethodSettings) -> float:
+    """Damped fixed point whose weight starts at 1 (the plain best-response iteration, the
+    fastest when the coupling is weak, as here: the AoI couples the UAVs only through
+    time-integrated ages) and is halved whenever the exploitability grows, which falls back
+    to the damped iteration where full steps would oscillate."""
+    h = state.history  # the current iteration's record is already logged
+    if len(h) >= 2 and h[-1]["exploitability"] > h[-2]["exploitability"]:
+        state.theta = max(0.5 * state.theta, ADAPTIVE_MIN_WEIGHT)
+    return state.theta
+
+
+ITERATION_METHODS = MappingProxyType({m.name: m for m in (
+    IterationMethod("fictitious", fictitious_weight),
+    IterationMethod("damped", damped_weight),
+    IterationMethod("adaptive", adaptive_weight),
+)})
