@@ -54,6 +54,7 @@ from mfg.runs.results import (
     write_provenance,
     write_text,
 )
+from rl.mfg_policy import load_solution_scenario
 from rl.train_config import PPOConfig
 
 OWN_SECTIONS = ("certify", "ppo")
@@ -121,8 +122,6 @@ def split_overrides(pairs: list[str]) -> tuple[list[str], dict[str, Any]]:
 
 def resolve(args: argparse.Namespace, pairs: list[str], seed: int | None):
     """(solution, scenario, solver, certify config, learner config) of a run."""
-    from compare.cli import load_solution_scenario
-
     scenario_pairs, tables = split_overrides(pairs)
     view = argparse.Namespace(solution=args.solution, overrides=scenario_pairs, seed=seed,
                               command="certify")

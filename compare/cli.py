@@ -31,7 +31,6 @@ both.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 import time
 from collections.abc import Sequence
@@ -47,21 +46,23 @@ from mfg.runs.commandline import Parser, add_renamed_option, run_command
 from mfg.runs.config import (
     UserInputError,
     first_difference,
-    flatten,
-    load_with_sections,
     to_mapping,
 )
 from mfg.runs.progress import progress, say
 from mfg.runs.results import check_out_dir, results_dir, set_command, write_json, write_text
-from mfg.solver_config import SolverConfig
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.eval_files import print_evaluation, write_evaluation
 from rl.evaluate import evaluate
-from rl.heuristics import HeuristicConfig
 from rl.memory import check_evaluation_memory
 from rl.methods import HEURISTICS, make_heuristic
-from rl.mfg_policy import POLLING_RULES, MFGPolicy, check_matches, load_solution, polling_rule
+from rl.mfg_policy import (
+    POLLING_RULES,
+    MFGPolicy,
+    check_matches,
+    load_solution_scenario,
+    polling_rule,
+)
 
 PROG = "mfaoi-compare"
 
@@ -134,40 +135,6 @@ def build_parser() -> Parser:
 def _positive(name: str, value: int) -> None:
     if value < 1:
         raise UserInputError(f"{name} = {value} is out of range: allowed [1, inf]")
-
-
-def load_solution_scenario(args: argparse.Namespace, uses_heuristics: bool = False):
-    """The solution, and its scenario with the command line's overrides and seed.
-
-    ``--set`` may restate the solution's own settings but not change the model it was solved
-    for: a scenario or ``solver.*`` value that differs from the solution's ``config.toml`` is
-    refused, naming the field and both values (the PDE's prediction would not be this
-    scenario's). ``seed`` is the run's seed (as ``--seed``); ``heuristics.*`` only where a
-    heuristic runs (``density --policy NAME``)."""
-    sol_dir = Path(args.solution)
-    sol = load_solution(sol_dir)
-    cfg = sol_dir / "config.toml"
-    if not cfg.is_file():
-        raise UserInputError(f"solution folder {str(sol_dir)!r} has no config.toml")
-    sections = {"solver": SolverConfig, "heuristics": HeuristicConfig}
-    base, base_parts = load_with_sections(Scenario, sections, cfg, [])
-    scenario, parts = load_with_sections(Scenario, sections, cfg, args.overrides)
-    solved = flatten({**to_mapping(base), **{k: to_mapping(v) for k, v in base_parts.items()}})
-    asked = flatten({**to_mapping(scenario), **{k: to_mapping(v) for k, v in parts.items()}})
-    for key, value in asked.items():
-        if value == solved[key] or key == "seed":
-            continue
-        if key.startswith("heuristics."):
-            if uses_heuristics:
-                continue
-            raise UserInputError(f"--set {key} = {value!r} is not used: no heuristic runs in"
-                                 f" {args.command} with the MFG policy")
-        raise UserInputError(f"--set {key} = {value!r} changes the model the solution was"
-                             f" solved for ({key} = {solved[key]!r} in {str(cfg)!r}): solve"
-                             f" again with solve-mfg --set {key}=..., then use that solution")
-    if args.seed is not None:
-        scenario = dataclasses.replace(scenario, seed=args.seed)
-    return sol, scenario, parts
 
 
 def cmd_evaluate_mfg(args: argparse.Namespace) -> int:

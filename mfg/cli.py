@@ -1,8 +1,9 @@
 """``solve-mfg``: the mean-field equilibrium (Nash), the cooperative optimum, or both.
 
-Writes DIR/solution.npz (x, y, t, m, vx, vy, u, aoi, sensors), DIR/summary.json, the resolved
-config, seed and versions, and figures (density snapshots with sensors, velocity field, AoI
-over time, convergence history). The folder appears only when the run finished.
+Writes DIR/solution.npz (x, y, t, m, vx, vy, u, aoi, sensors: :mod:`mfg.solution_file`),
+DIR/summary.json, the resolved config, seed and versions, and figures (density snapshots with
+sensors, velocity field, AoI over time, convergence history). The folder appears only when the
+run finished.
 """
 
 from __future__ import annotations
@@ -18,9 +19,6 @@ import argparse
 import sys
 import time
 from collections.abc import Sequence
-from pathlib import Path
-
-import numpy as np
 
 from mfg.modes import MODES as SOLVE_MODES
 from mfg.modes import hovering_baseline, nlp_check, solve, summary_entry, uses_nlp_check
@@ -29,6 +27,12 @@ from mfg.plots import write_figures
 from mfg.runs.commandline import Parser, add_config_options, check_fits, keys_epilog, run_command
 from mfg.runs.config import UserInputError, load_with_sections, to_mapping
 from mfg.runs.results import check_out_dir, package_versions, results_dir, write_json
+from mfg.solution_file import (
+    COOPERATIVE_SOLUTION_FILE,
+    SOLUTION_FILE,
+    SavedSolution,
+    save_solution,
+)
 from mfg.solver_config import SolverConfig
 from mfg.system.scenario import Scenario
 
@@ -140,11 +144,12 @@ def solve_mode(problem: Problem, mode: str, start: Solution | None = None
     return sol, entry
 
 
-def save_solution(path: Path, problem: Problem, sol: Solution) -> None:
+def saved_solution(problem: Problem, sol: Solution) -> SavedSolution:
+    """A solve as the arrays of its solution file (:mod:`mfg.solution_file`)."""
     g = problem.grid
-    np.savez_compressed(path, x=g.centres_1d, y=g.centres_1d, t=problem.times, m=sol.flow.m,
-                        vx=sol.vx, vy=sol.vy, u=sol.u, aoi=sol.aoi,
-                        sensors=problem.ages.sensors)
+    return SavedSolution(x=g.centres_1d, y=g.centres_1d, t=problem.times, m=sol.flow.m,
+                         vx=sol.vx, vy=sol.vy, aoi=sol.aoi, sensors=problem.ages.sensors,
+                         u=sol.u)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -176,9 +181,10 @@ def _run(argv: Sequence[str] | None = None) -> int:
         for mode in modes:
             sols[mode], entries[mode] = solve_mode(problem, mode, sols.get("nash"))
         hover, hover_aoi = hovering_baseline(problem)
-        save_solution(out / "solution.npz", problem, sols[modes[0]])
+        save_solution(out / SOLUTION_FILE, saved_solution(problem, sols[modes[0]]))
         if len(modes) == 2:
-            save_solution(out / "solution_cooperative.npz", problem, sols["cooperative"])
+            save_solution(out / COOPERATIVE_SOLUTION_FILE,
+                          saved_solution(problem, sols["cooperative"]))
         summary = {
             "mode": args.mode,
             "grid": {"n": solver.n, "h_m": problem.grid.h, "dt_s": problem.dt,

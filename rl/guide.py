@@ -39,7 +39,6 @@ from typing import Any
 import numpy as np
 import torch
 
-from mfg.runs.config import UserInputError
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.sensor_obs import CONTEXT_FEATURES, SENSOR_FEATURES, split_sensor_observation
@@ -181,49 +180,28 @@ def anneal(coef: float, anneal_episodes: int, episodes_done: int) -> float:
     return coef * max(0.0, 1.0 - episodes_done / anneal_episodes)
 
 
-def check_solution_scenario(solution_dir: Path, scenario: Scenario) -> None:
-    """The solution folder's ``config.toml`` must hold this scenario (all but the seed, whose
-    sensor layout :func:`rl.mfg_policy.check_matches` compares): one line naming the first
-    field that differs."""
-    from mfg.runs.config import first_difference, load_with_sections
-    from mfg.solver_config import SolverConfig
-
-    cfg = solution_dir / "config.toml"
-    if not cfg.is_file():
-        raise UserInputError(f"ppo.guide_solution {str(solution_dir)!r} has no config.toml"
-                             " (name a solve-mfg results folder)")
-    solved, _ = load_with_sections(Scenario, {"solver": SolverConfig}, cfg, [])
-    differs = first_difference(scenario, solved)
-    if differs:
-        key, value, theirs = differs
-        raise UserInputError(f"ppo.guide_solution {str(solution_dir)!r} was solved for"
-                             f" {key} = {theirs!r}, the scenario has {value!r}:"
-                             f" solve-mfg --set {key}={value} first")
-
-
 def load_guide(cfg: Any, scenario: Scenario) -> Guide | None:
     """The guide of a PPO config (None when ``ppo.guide = none``); a missing, corrupt or
     mismatched solution is a one-line error."""
     parts = guide_parts(cfg.guide)
     if not parts:
         return None
-    from rl.mfg_policy import check_matches, load_solution, real_array
+    # here, not at the top: the solution file's settings import the solver (numba, CasADi),
+    # which an unguided learner does not need
+    from mfg.solution_file import (
+        SOLUTION_FILE,
+        check_matches,
+        check_solved_for,
+        load_solution,
+        read_value,
+    )
 
     folder = Path(cfg.guide_solution)
-    if folder.name == "solution.npz":
+    if folder.name == SOLUTION_FILE:
         folder = folder.parent
-    sol = load_solution(folder)
-    check_matches(sol, SwarmCore(scenario, 1), label=f"ppo.guide_solution {str(folder)!r}")
-    check_solution_scenario(folder, scenario)
     where = f"ppo.guide_solution {str(folder)!r}"
-    try:
-        with np.load(folder / "solution.npz", allow_pickle=False) as data:
-            value = real_array(data["u"], "u", where)
-    except ValueError as exc:  # an object array (pickle refused); UserInputError passes on
-        if isinstance(exc, UserInputError):
-            raise
-        raise UserInputError(f"{where}: its value u cannot be read: {exc}") from None
-    if value.shape != sol.m.shape or not np.isfinite(value).all():
-        raise UserInputError(f"ppo.guide_solution {str(folder)!r}: its value u has shape"
-                             f" {value.shape}, expected {sol.m.shape} of finite numbers")
+    sol = load_solution(folder)
+    check_matches(sol, SwarmCore(scenario, 1), label=where)
+    check_solved_for(folder, scenario, where)
+    value = read_value(folder, sol, where)
     return Guide(sol, value, replace(scenario), cfg.heading == "relative", folder)

@@ -23,16 +23,19 @@ It then runs like any other :class:`rl.policy.Policy`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from pathlib import Path
+import argparse
 
 import numpy as np
 
+from mfg import solution_file
 from mfg.runs.config import UserInputError
+from mfg.solution_file import SavedSolution, check_matches, load_solution
 from rl.core import SwarmCore, reflect
-from rl.heuristics import matching_schedule
+from rl.heuristics import HeuristicConfig, matching_schedule
 
-SOLUTION_KEYS = ("x", "y", "t", "m", "vx", "vy", "u", "aoi", "sensors")
+__all__ = ["POLLING_RULES", "RULES_OF_MODEL", "MFGPolicy", "Solution", "bilinear",
+           "check_matches", "load_solution", "load_solution_scenario", "polling_rule"]
+
 # the simulator's polling rules that fly each of the solver's polling models (solver.polling)
 RULES_OF_MODEL = {"proportional": ("sample", "max", "expected"), "matching": ("matching",)}
 POLLING_RULES = tuple(rule for rules in RULES_OF_MODEL.values() for rule in rules)
@@ -54,85 +57,20 @@ def polling_rule(model: str, rule: str | None) -> str:
     return rule
 
 
-@dataclass(frozen=True)
-class Solution:
-    """What compare/ reads from ``solution.npz``: grid, times, density, feedback, sensors."""
-
-    x: np.ndarray  # (n,) cell centres, m
-    y: np.ndarray  # (n,)
-    t: np.ndarray  # (T+1,) s
-    m: np.ndarray  # (T+1, n, n) density, Σ m h² = 1
-    vx: np.ndarray  # (T, n, n) feedback velocity during step k, m/s
-    vy: np.ndarray
-    aoi: np.ndarray  # (T+1, J) expected ages a_j(t), s
-    sensors: np.ndarray  # (J, 2)
-
-    @property
-    def length(self) -> float:
-        """The side L of the square area, from the symmetric cell centres."""
-        return float(self.x[0] + self.x[-1])  # cell centres are symmetric in [0, L]
+# The solution file (its arrays, reading and checks) is mfg.solution_file's; compare/ imports
+# these names from here (compare/certify.py builds a Solution, compare/figures.py and
+# compare/seeds.py call load_solution).
+Solution = SavedSolution
 
 
-def real_array(a: np.ndarray, key: str, where: str) -> np.ndarray:
-    """``a`` as floats, refusing what a float cannot hold without loss (a complex array
-    would lose its imaginary part, an object or text array is not numbers)."""
-    if a.dtype.kind not in "biuf":
-        raise UserInputError(f"{where}: array {key} has dtype {a.dtype}: expected real numbers")
-    return np.asarray(a, dtype=float)
-
-
-def load_solution(path: str | Path) -> Solution:
-    """Read and check a ``solve-mfg`` ``solution.npz``: a missing, truncated or foreign file,
-    a missing array, NaN or infinite values and inconsistent shapes are one-line errors."""
-    p = Path(path)
-    if p.is_dir():
-        p = p / "solution.npz"
-    if not p.is_file():
-        raise UserInputError(f"solution file {str(p)!r} does not exist (run solve-mfg first)")
-    where = f"solution file {str(p)!r}"
-    try:
-        with p.open("rb") as fh:  # our handle: np.load leaks its own when the zip is broken
-            if fh.read(4) != b"PK\x03\x04":  # every .npz is a zip archive
-                raise UserInputError(f"{where} is not a solve-mfg .npz archive (wrong file"
-                                     " type)")
-            fh.seek(0)
-            data = np.load(fh, allow_pickle=False)
-            missing = [k for k in SOLUTION_KEYS if k not in data.files]
-            if missing:
-                raise UserInputError(f"{where} lacks {', '.join(missing)}")
-            arrays = {k: real_array(data[k], k, where) for k in SOLUTION_KEYS if k != "u"}
-            data.close()
-    except UserInputError:
-        raise
-    except Exception as exc:  # zipfile.BadZipFile, zlib.error, EOFError, ValueError, ...
-        raise UserInputError(f"{where} cannot be read (truncated or corrupt):"
-                             f" {type(exc).__name__}: {exc}") from None
-    for k, a in arrays.items():
-        if not np.isfinite(a).all():
-            raise UserInputError(f"{where}: array {k} holds NaN or infinite values")
-    sol = Solution(**arrays)
-    n, steps = len(sol.x), len(sol.t) - 1
-    if sol.x.ndim != 1 or n < 2 or sol.t.ndim != 1 or steps < 1 or \
-            sol.m.shape != (steps + 1, n, n) or sol.vx.shape != (steps, n, n) or \
-            sol.vy.shape != sol.vx.shape or sol.sensors.ndim != 2 or \
-            sol.sensors.shape[1] != 2 or sol.aoi.shape != (steps + 1, len(sol.sensors)):
-        raise UserInputError(f"{where} has inconsistent array shapes")
-    return sol
-
-
-def check_matches(sol: Solution, core: SwarmCore, label: str = "solution") -> None:
-    """The solution must describe the simulator's scenario: same area, sensors and horizon."""
-    sc = core.scenario
-    if not np.isclose(sol.length, sc.area):
-        raise UserInputError(f"area differs: {label} has L = {sol.length:g} m, the scenario"
-                             f" has area = {sc.area:g} m")
-    if sol.sensors.shape != core.sensors.shape or not np.allclose(sol.sensors, core.sensors):
-        raise UserInputError(f"sensors differ: {label} has {len(sol.sensors)} sensors, the"
-                             f" scenario {len(core.sensors)} (same layout, seed and count?)")
-    steps = len(sol.t) - 1
-    if not np.isclose(sol.t[-1], sc.horizon) or steps % sc.episode_slots:
-        raise UserInputError(f"horizon differs: {label} covers {sol.t[-1]:g} s in {steps} steps,"
-                             f" the scenario {sc.episode_slots} slots of {sc.slot:g} s")
+def load_solution_scenario(args: argparse.Namespace, uses_heuristics: bool = False):
+    """The solution of ``args.solution`` and its scenario with the command line's overrides
+    and seed (:func:`mfg.solution_file.load_solution_scenario`), with the heuristics'
+    ``[heuristics]`` table: free to set where a heuristic runs (``density --policy NAME``),
+    refused as unused elsewhere."""
+    unused = {} if uses_heuristics else {
+        "heuristics": f"no heuristic runs in {args.command} with the MFG policy"}
+    return solution_file.load_solution_scenario(args, {"heuristics": HeuristicConfig}, unused)
 
 
 def bilinear(field: np.ndarray, centres: np.ndarray, pts: np.ndarray) -> np.ndarray:
@@ -153,7 +91,7 @@ class MFGPolicy:
 
     name = "mfg"
 
-    def __init__(self, solution: Solution, polling: str = "sample",
+    def __init__(self, solution: SavedSolution, polling: str = "sample",
                  temperature: float = 1.0) -> None:
         if polling not in POLLING_RULES:
             raise UserInputError(f"polling = {polling!r} is not allowed: expected"

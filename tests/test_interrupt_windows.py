@@ -5,6 +5,7 @@ CI once found a ``.x.lock`` left by a SIGTERM sent just as solve-mfg took its lo
 put the signal exactly in each such window (raised from inside the call that creates the file),
 so they fail every time without the fix instead of once in a hundred runs."""
 
+import fcntl
 import signal
 import tempfile
 import threading
@@ -43,7 +44,7 @@ def interrupting(request):
 
 def test_an_interrupt_while_the_lock_is_taken_leaves_no_lock_file(tmp_path, monkeypatch,
                                                                    interrupting):
-    monkeypatch.setattr(results.fcntl, "flock", interrupting(results.fcntl.flock))
+    monkeypatch.setattr(fcntl, "flock", interrupting(fcntl.flock))
     with pytest.raises(KeyboardInterrupt):
         with out_lock(tmp_path / "deep" / "x"):
             pass  # pragma: no cover (the interrupt arrives before the body)
@@ -52,7 +53,7 @@ def test_an_interrupt_while_the_lock_is_taken_leaves_no_lock_file(tmp_path, monk
 
 def test_an_interrupt_while_the_stage_is_made_leaves_no_partial_folder(tmp_path, monkeypatch,
                                                                         interrupting):
-    monkeypatch.setattr(results.tempfile, "mkdtemp", interrupting(tempfile.mkdtemp))
+    monkeypatch.setattr(tempfile, "mkdtemp", interrupting(tempfile.mkdtemp))
     with pytest.raises(KeyboardInterrupt):
         with results_dir(tmp_path / "x", config={}, seed=0):
             pass  # pragma: no cover

@@ -4,13 +4,9 @@ import numpy as np
 import pytest
 
 from mfg.runs.config import UserInputError
-from mfg.system.layouts import (
-    read_sensor_file,
-    scenario_sensors,
-    sensor_positions,
-    uav_start_positions,
-)
+from mfg.system.layouts import scenario_sensors, sensor_positions, uav_start_positions
 from mfg.system.scenario import Scenario
+from mfg.system.sensor_layouts import read_sensor_file
 
 
 @pytest.mark.parametrize("layout", ["uniform", "normal", "square", "clustered"])

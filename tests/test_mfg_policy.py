@@ -4,10 +4,11 @@ import numpy as np
 import pytest
 
 from mfg.runs.config import UserInputError
+from mfg.solution_file import SavedSolution
 from mfg.system.layouts import scenario_sensors
 from mfg.system.scenario import ChannelConfig, Scenario
 from rl.core import SwarmCore
-from rl.mfg_policy import MFGPolicy, Solution, bilinear, load_solution
+from rl.mfg_policy import MFGPolicy, bilinear
 
 SC = Scenario(num_uavs=5, num_sensors=7, episode_slots=6, sigma=0.0)
 
@@ -17,7 +18,7 @@ def synthetic(n=10, vx=3.0, vy=-4.0, sc=SC):
     c = (np.arange(n) + 0.5) * h
     steps = sc.episode_slots
     m = np.full((steps + 1, n, n), 1 / sc.area**2)
-    return Solution(x=c, y=c, t=np.arange(steps + 1) * sc.slot, m=m,
+    return SavedSolution(x=c, y=c, t=np.arange(steps + 1) * sc.slot, m=m,
                     vx=np.full((steps, n, n), vx), vy=np.full((steps, n, n), vy),
                     aoi=np.zeros((steps + 1, sc.num_sensors)), sensors=scenario_sensors(sc))
 
@@ -78,7 +79,7 @@ def test_expected_polling_uses_the_solution_ages_from_where_the_uav_will_poll():
     start = np.array([500.0, 500.0])  # 300 m from y_0 and y_1, flying at v_max towards y_0
     v = np.array([-sc.v_max, 0.0])
     ages = np.arange(1.0, 8.0)[:, None] * np.array([1.0, 3.0, 2.0, 0.5])  # (T+1, J)
-    sol = Solution(**{**synthetic(vx=v[0], vy=v[1], sc=sc).__dict__, "aoi": ages,
+    sol = SavedSolution(**{**synthetic(vx=v[0], vy=v[1], sc=sc).__dict__, "aoi": ages,
                       "sensors": y})
     core = SwarmCore(sc, 20000, sensors=y)
     core.reset(np.random.default_rng(0))
@@ -106,7 +107,7 @@ def test_substeps_use_the_field_at_each_slot_start():
     sol = synthetic()
     fine_vx = np.repeat(sol.vx, 3, axis=0)
     fine_vx[0::3] *= 2.0  # the slot starts: double speed, to tell them apart
-    fine = Solution(x=sol.x, y=sol.y, t=np.linspace(0.0, SC.horizon, 3 * SC.episode_slots + 1),
+    fine = SavedSolution(x=sol.x, y=sol.y, t=np.linspace(0.0, SC.horizon, 3 * SC.episode_slots + 1),
                     m=np.repeat(sol.m, 3, axis=0)[: 3 * SC.episode_slots + 1], vx=fine_vx,
                     vy=np.repeat(sol.vy, 3, axis=0), aoi=sol.aoi, sensors=sol.sensors)
     core = SwarmCore(SC, 1)
@@ -134,23 +135,7 @@ def test_mismatched_scenario_is_refused_naming_both_sides():
         assert "solution" in str(err.value) and "scenario" in str(err.value)
 
 
-def test_solution_file_round_trip_and_errors(tmp_path):
+def test_an_unknown_polling_rule_is_refused():
     sol = synthetic()
-    f = tmp_path / "solution.npz"
-    np.savez(f, u=np.zeros_like(sol.m), **{k: getattr(sol, k) for k in
-                                            ("x", "y", "t", "m", "vx", "vy", "aoi", "sensors")})
-    back = load_solution(tmp_path)
-    np.testing.assert_array_equal(back.vx, sol.vx)
-    assert back.length == pytest.approx(SC.area)
-    with pytest.raises(UserInputError, match="does not exist"):
-        load_solution(tmp_path / "nothing")
-    bad = tmp_path / "bad.npz"
-    bad.write_bytes(b"not a zip file")
-    with pytest.raises(UserInputError, match="not a solve-mfg .npz archive"):
-        load_solution(bad)
-    partial = tmp_path / "partial.npz"
-    np.savez(partial, x=sol.x)
-    with pytest.raises(UserInputError, match="lacks y, t, m"):
-        load_solution(partial)
     with pytest.raises(UserInputError, match="polling"):
         MFGPolicy(sol, polling="psychic")

@@ -11,112 +11,32 @@ exclusive lock (``.NAME.lock`` beside it), so a second run on the same ``--out``
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import json
-import math
 import os
-import platform
 import re
 import shutil
-import signal
 import sys
-import tempfile
-import threading
 from collections.abc import Iterator, Mapping
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from mfg.runs.config import UserInputError, check_regular_file, dumps_toml
+from mfg.runs.config import UserInputError, dumps_toml
+from mfg.runs.files import (
+    file_mode,
+    make_temp_dir,
+    package_versions,
+    read_json,
+    write_json,
+    write_text,
+)
+from mfg.runs.locks import SignalsHeld, out_lock, signals_held
 
-_PACKAGES = ("mfaoi", "numpy", "scipy", "casadi", "torch", "matplotlib", "numba", "pettingzoo",
-             "gymnasium")
-
-
-def package_versions() -> dict[str, str]:
-    """Versions of Python, the platform and every package a result depends on."""
-    out = {"python": sys.version.split()[0], "platform": platform.platform()}
-    for name in _PACKAGES:
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            out[name] = "not installed"
-    return out
-
-
-def write_json(path: Path, data: Any) -> None:
-    """Write strict JSON atomically (temp file in the same folder, then rename); NaN and
-    infinities, which JSON cannot hold, are written as null."""
-    text = json.dumps(_finite(data), indent=2, default=_json_default, allow_nan=False)
-    write_text(path, text + "\n")
-
-
-def _finite(obj: Any) -> Any:
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    if hasattr(obj, "tolist"):  # numpy arrays and scalars
-        return _finite(obj.tolist())
-    return obj
-
-
-def umask() -> int:
-    """This process's umask (read without changing it where Linux shows it)."""
-    with contextlib.suppress(OSError, ValueError):
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("Umask:"):
-                return int(line.split()[1], 8)
-    mask = os.umask(0o022)  # elsewhere: set and put back at once
-    os.umask(mask)
-    return mask
-
-
-def file_mode() -> int:
-    """The mode a new results file gets: 0666 less the umask, as ``open`` would give it
-    (``mkstemp`` alone makes every file 0600, so a colleague in the group could not read it)."""
-    return 0o666 & ~umask()
-
-
-def make_temp_dir(parent: Path, prefix: str) -> Path:
-    """A fresh hidden folder in ``parent`` with the umask's mode (``mkdtemp`` makes it 0700,
-    and a staging folder becomes the results folder as it is)."""
-    folder = Path(tempfile.mkdtemp(dir=parent, prefix=prefix))
-    os.chmod(folder, 0o777 & ~umask())
-    return folder
-
-
-def write_text(path: Path, text: str) -> None:
-    """Write a text file atomically: a reader sees the old file or the new one, never half.
-    A failed write names the file (``EFBIG``, ``ENOSPC`` come without a name)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        os.fchmod(fd, file_mode())
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except OSError as exc:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        if exc.filename is None:
-            raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from None
-        raise
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-
-
-def _json_default(obj: Any) -> Any:
-    if hasattr(obj, "tolist"):
-        return obj.tolist()
-    if hasattr(obj, "item"):
-        return obj.item()
-    raise TypeError(f"cannot write {type(obj).__name__} as JSON")
-
+# the files and locks of a results folder are imported from here by every command
+__all__ = ["MARKER", "NAME_MAX", "check_name", "check_not_input", "check_out_dir",
+           "check_out_path", "current_command", "file_mode", "install_folder", "is_ours",
+           "make_temp_dir", "out_lock", "package_versions", "read_json",
+           "remove_results_folder", "results_dir", "set_command", "signals_held",
+           "write_json", "write_provenance", "write_text", "writer_of"]
 
 MARKER = ".mfaoi-results"  # in every folder this tool writes; --overwrite deletes only those
 
@@ -319,127 +239,6 @@ def install_folder(stage: Path, final: Path, overwrite: bool) -> None:
         os.rename(stage, final)
 
 
-class _SignalsHeld:
-    """SIGINT and SIGTERM held back (recorded, not lost) while a file is created and the code
-    that removes it is armed, or while one folder is swapped for another: a Ctrl-C or ``kill``
-    that lands in between would otherwise leave a lock file or an empty folder behind, or lose
-    a replaced folder. :meth:`hold` swaps in handlers that only record a signal; :meth:`release`
-    puts the previous handlers back and delivers what arrived meanwhile to them.
-
-    Handlers, not the thread's signal mask: a process with more than one thread (numpy's
-    OpenBLAS starts one) takes a ``kill`` on any thread that does not block it, and Python runs
-    the handler in the main thread all the same. Outside the main thread (where Python runs no
-    handler and cannot set one) it does nothing."""
-
-    _SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-    def __init__(self) -> None:
-        self._before: dict[int, Any] | None = None
-        self._caught: list[int] = []
-
-    def _record(self, signum: int, frame: Any) -> None:
-        self._caught.append(signum)
-
-    def hold(self) -> None:
-        """Start recording (a signal pending from before is delivered first, as usual)."""
-        if self._before is not None or threading.current_thread() is not threading.main_thread():
-            return
-        before: dict[int, Any] = {}
-        try:
-            for s in self._SIGNALS:
-                before[s] = signal.signal(s, self._record)
-        except BaseException:  # a pending signal's handler raised: undo what was swapped
-            for s, h in before.items():
-                signal.signal(s, h)
-            raise
-        self._before = before
-
-    def release(self) -> None:
-        """Restore the previous handlers, then deliver each signal recorded meanwhile."""
-        if self._before is None:
-            return
-        before, self._before = self._before, None
-        for s, h in before.items():
-            signal.signal(s, h)
-        caught, self._caught = self._caught, []
-        for s in dict.fromkeys(caught):
-            signal.raise_signal(s)
-
-
-@contextlib.contextmanager
-def signals_held() -> Iterator[None]:
-    """SIGINT and SIGTERM held back for the body (see :class:`_SignalsHeld`): for a swap of
-    folders that must not stop halfway. What arrived meanwhile is delivered on leaving."""
-    held = _SignalsHeld()
-    held.hold()
-    try:
-        yield
-    finally:
-        held.release()
-
-
-def _take_lock(lock: Path, final: Path) -> int:
-    """Open and lock ``lock`` (``final``'s lock file, created if absent) and return its
-    descriptor; refused with exit 2 while another process holds it."""
-    while True:
-        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            os.close(fd)
-            raise UserInputError(f"--out {str(final)!r} is being written by another run now"
-                                 " (it holds the lock): wait for it, or choose another folder"
-                                 ) from None
-        try:
-            same = os.stat(lock).st_ino == os.fstat(fd).st_ino
-        except FileNotFoundError:  # its last holder removed it after we opened it
-            same = False
-        if same:
-            return fd
-        os.close(fd)
-
-
-@contextlib.contextmanager
-def out_lock(final: Path) -> Iterator[None]:
-    """Hold an exclusive lock on ``final`` (a ``.NAME.lock`` file beside it, released when the
-    process ends however it ends); a second holder is refused with exit 2. Parent folders it
-    had to create are removed again if they are still empty when it ends. Signals are held
-    while the lock file is made and while it is removed, so an interruption at any moment
-    leaves neither the file nor the folders behind."""
-    held = _SignalsHeld()
-    lock = final.parent / f".{final.name}.lock"
-    created: list[Path] = []
-    fd: int | None = None
-    try:
-        held.hold()
-        created = [d for d in (final.parent, *final.parent.parents) if not d.exists()]
-        final.parent.mkdir(parents=True, exist_ok=True)
-        fd = _take_lock(lock, final)
-        held.release()  # a signal that came meanwhile is raised here, inside the try
-        yield
-    finally:
-        try:
-            held.hold()  # may raise for a signal pending from before: clean up all the same
-        finally:
-            try:
-                if fd is not None:
-                    with contextlib.suppress(FileNotFoundError):
-                        os.unlink(lock)
-                    os.close(fd)
-                _remove_empty(created)
-            finally:
-                held.release()
-
-
-def _remove_empty(created: list[Path]) -> None:
-    """Remove the folders a run created, innermost first, stopping at the first not empty."""
-    for d in created:
-        try:
-            d.rmdir()
-        except OSError:
-            break
-
-
 def write_provenance(folder: Path, config: Mapping[str, Any], seed: int,
                      command: list[str] | None = None) -> None:
     """What made a run: ``config.toml`` (resolved), ``seed.txt``, ``versions.json`` and
@@ -453,19 +252,6 @@ def write_provenance(folder: Path, config: Mapping[str, Any], seed: int,
     write_text(folder / "seed.txt", f"{seed}\n")
     write_json(folder / "versions.json", package_versions())
     write_json(folder / "command.json", {"argv": argv})
-
-
-def read_json(path: Path, what: str = "file", keys: tuple[str, ...] = ()) -> Any:
-    """Read a JSON file we wrote; a missing, corrupt or incomplete one is one line, exit 2."""
-    check_regular_file(path, what)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, ValueError) as exc:
-        raise UserInputError(f"{what} {str(path)!r} is not valid JSON: {exc}") from None
-    missing = [k for k in keys if not isinstance(data, dict) or k not in data]
-    if missing:
-        raise UserInputError(f"{what} {str(path)!r} lacks {', '.join(missing)}")
-    return data
 
 
 @contextlib.contextmanager
@@ -482,7 +268,7 @@ def results_dir(out: str | Path, *, overwrite: bool = False, config: Mapping[str
     final = check_out_dir(out, overwrite, inputs)
     with out_lock(final):
         check_out_dir(final, overwrite, inputs)  # a run holding the lock before may have written it
-        held = _SignalsHeld()  # so no interruption falls between mkdtemp and the try
+        held = SignalsHeld()  # so no interruption falls between mkdtemp and the try
         stage: Path | None = None
         try:
             held.hold()

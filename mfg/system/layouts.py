@@ -6,86 +6,20 @@ The sensor layout of a scenario is a pure function of the scenario and its seed
 
 from __future__ import annotations
 
-import csv
-from pathlib import Path
-
 import numpy as np
 
-from mfg.runs.config import UserInputError, check_regular_file
+from mfg.runs.config import UserInputError
 from mfg.system.scenario import Scenario
-
-
-def _normal_inside(rng: np.random.Generator, centres: np.ndarray, std: float,
-                   area: float) -> np.ndarray:
-    """One point of N(centre, std^2 I) per row of ``centres``, redrawn until inside [0, area]^2."""
-    out = centres + rng.normal(0.0, std, size=centres.shape)
-    for _ in range(10_000):
-        outside = np.any((out < 0.0) | (out > area), axis=1)
-        if not outside.any():
-            return out
-        out[outside] = centres[outside] + rng.normal(0.0, std, size=(int(outside.sum()), 2))
-    raise UserInputError("could not place points inside the area: spread too large for the area")
-
-
-def read_sensor_file(path: str | Path, area: float) -> np.ndarray:
-    """Sensor coordinates from a CSV with header ``x,y`` (metres); every point inside the area."""
-    p = check_regular_file(path, "layout_file")
-    try:
-        with p.open(newline="", encoding="utf-8") as fh:
-            rows = list(csv.reader(fh))
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
-        raise UserInputError(f"layout_file {str(p)!r} cannot be read: {exc}") from None
-    if not rows or [c.strip().lower() for c in rows[0]] != ["x", "y"]:
-        raise UserInputError(f"layout_file {str(p)!r}: first line must be the header 'x,y'")
-    pts = []
-    for lineno, row in enumerate(rows[1:], start=2):
-        if not row or all(not c.strip() for c in row):
-            continue
-        try:
-            if len(row) != 2:
-                raise ValueError
-            x, y = float(row[0]), float(row[1])
-            if not (np.isfinite(x) and np.isfinite(y)):
-                raise ValueError
-        except ValueError:
-            raise UserInputError(
-                f"layout_file {str(p)!r} line {lineno}: expected two numbers x,y, got {row!r}"
-            ) from None
-        if not (0.0 <= x <= area and 0.0 <= y <= area):
-            raise UserInputError(
-                f"layout_file {str(p)!r} line {lineno}: point ({x:g}, {y:g}) is outside the area"
-                f" [0, {area:g}]^2"
-            )
-        pts.append((x, y))
-    if not pts:
-        raise UserInputError(f"layout_file {str(p)!r} holds no sensor coordinates")
-    return np.asarray(pts, dtype=float)
+from mfg.system.sensor_layouts import SENSOR_LAYOUTS, normal_inside
 
 
 def sensor_positions(scenario: Scenario, rng: np.random.Generator) -> np.ndarray:
-    """(J, 2) sensor coordinates for the scenario's layout."""
-    n, L = scenario.num_sensors, scenario.area
-    centre = np.array([L / 2, L / 2])
-    match scenario.layout:
-        case "uniform":
-            return rng.uniform(0.0, L, size=(n, 2))
-        case "normal":
-            return _normal_inside(rng, np.tile(centre, (n, 1)), L / 6.0, L)
-        case "square":
-            return rng.uniform(L / 4, 3 * L / 4, size=(n, 2))
-        case "clustered":
-            centres = rng.uniform(0.15 * L, 0.85 * L, size=(scenario.clusters, 2))
-            which = rng.integers(0, scenario.clusters, size=n)
-            return _normal_inside(rng, centres[which], scenario.cluster_std, L)
-        case "file":
-            pts = read_sensor_file(scenario.layout_file, L)
-            if len(pts) != n:
-                raise UserInputError(
-                    f"num_sensors = {n} but layout_file {scenario.layout_file!r} holds"
-                    f" {len(pts)} sensors: set num_sensors = {len(pts)}"
-                )
-            return pts
-    raise UserInputError(f"layout = {scenario.layout!r} is unknown")  # unreachable: validated
+    """(J, 2) sensor coordinates for the scenario's layout (its entry of
+    :data:`mfg.system.sensor_layouts.SENSOR_LAYOUTS`)."""
+    place = SENSOR_LAYOUTS.get(scenario.layout)
+    if place is None:  # unreachable for a validated Scenario
+        raise UserInputError(f"layout = {scenario.layout!r} is unknown")
+    return place(scenario, rng)
 
 
 def uav_start_positions(scenario: Scenario, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -94,7 +28,7 @@ def uav_start_positions(scenario: Scenario, n: int, rng: np.random.Generator) ->
     if scenario.uav_start == "uniform":
         return rng.uniform(0.0, L, size=(n, 2))
     centre = L * np.array([scenario.depot_x, scenario.depot_y])
-    return _normal_inside(rng, np.tile(centre, (n, 1)), scenario.depot_std, L)
+    return normal_inside(rng, np.tile(centre, (n, 1)), scenario.depot_std, L)
 
 
 def seed_streams(seed: int) -> tuple[np.random.SeedSequence, np.random.SeedSequence]:

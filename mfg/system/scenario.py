@@ -9,8 +9,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from mfg.runs.config import UserInputError, Validated, setting
+from mfg.system.sensor_layouts import SENSOR_LAYOUTS
 
-LAYOUTS = ("uniform", "normal", "square", "clustered", "file")
+LAYOUTS = tuple(SENSOR_LAYOUTS)  # the registered sensor layouts
 UAV_STARTS = ("uniform", "depot")
 
 

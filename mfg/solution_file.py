@@ -1,0 +1,242 @@
+"""The solution file of ``solve-mfg``: what it holds, how it is written, read and checked
+against a scenario. Every reader (the simulator's MFG controller in :mod:`rl.mfg_policy`, the
+learner's guide in :mod:`rl.guide`, ``mfaoi-compare``) goes through this module.
+
+A ``solve-mfg`` results folder DIR holds
+
+- ``DIR/solution.npz`` (the first mode solved; ``solution_cooperative.npz`` beside it for
+  ``--mode both``), the arrays of :class:`SavedSolution`, float64, with n cells per side,
+  K PDE steps (``episode_slots`` x the substeps per slot) and J sensors:
+
+  ====== ============ =======================================================================
+  x, y   (n,)         cell centres, m (the same for both axes: the area is [0, L]^2)
+  t      (K+1,)       times of the PDE steps, s (t[-1] = the horizon)
+  m      (K+1, n, n)  the population density, sum m h^2 = 1
+  vx, vy (K, n, n)    the feedback velocity during step k, m/s
+  u      (K+1, n, n)  the value (a UAV's cost-to-go, s of AoI summed over sensors)
+  aoi    (K+1, J)     the sensors' expected ages a_j(t), s
+  sensors (J, 2)      the sensor coordinates, m
+  ====== ============ =======================================================================
+
+- ``DIR/config.toml``: the scenario it was solved for (top level) and the solver settings
+  (``[solver]``). The model is read from there, not from the arrays: ``solver.polling`` (the
+  proportional rule or the matching program, which decides the simulator's polling rules that
+  fly the solution, :data:`rl.mfg_policy.RULES_OF_MODEL`) and ``solver.polling_temperature``
+  (which the npz does not record).
+
+A reader refuses, in one line naming the file and what is wrong: a missing, truncated or
+foreign file, a missing array, non-real, NaN or infinite values, inconsistent shapes, and a
+solution of another scenario (area, sensors, horizon; or any setting of ``config.toml``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, Protocol
+
+import numpy as np
+
+from mfg.runs.config import (
+    UserInputError,
+    first_difference,
+    flatten,
+    load_with_sections,
+    to_mapping,
+)
+from mfg.solver_config import SolverConfig
+from mfg.system.scenario import Scenario
+
+SOLUTION_FILE = "solution.npz"
+COOPERATIVE_SOLUTION_FILE = "solution_cooperative.npz"  # beside it under --mode both
+CONFIG_FILE = "config.toml"
+SOLUTION_KEYS = ("x", "y", "t", "m", "vx", "vy", "u", "aoi", "sensors")
+
+
+@dataclass(frozen=True)
+class SavedSolution:
+    """The arrays of a solution file (the table of the module docstring). ``u`` is None when
+    read without the value (:func:`load_solution`; :func:`read_value` reads it)."""
+
+    x: np.ndarray  # (n,) cell centres, m
+    y: np.ndarray  # (n,)
+    t: np.ndarray  # (K+1,) s
+    m: np.ndarray  # (K+1, n, n) density, Σ m h² = 1
+    vx: np.ndarray  # (K, n, n) feedback velocity during step k, m/s
+    vy: np.ndarray
+    aoi: np.ndarray  # (K+1, J) expected ages a_j(t), s
+    sensors: np.ndarray  # (J, 2)
+    u: np.ndarray | None = None  # (K+1, n, n) value, s of AoI
+
+    @property
+    def length(self) -> float:
+        """The side L of the square area, from the symmetric cell centres."""
+        return float(self.x[0] + self.x[-1])  # cell centres are symmetric in [0, L]
+
+
+def save_solution(path: str | Path, solution: SavedSolution) -> None:
+    """Write every array of the contract (``u`` included) to ``path``, compressed."""
+    if solution.u is None:
+        raise ValueError("a solution file holds the value u: got u = None")
+    np.savez_compressed(path, **{k: getattr(solution, k) for k in SOLUTION_KEYS})
+
+
+def solution_path(path: str | Path) -> Path:
+    """The solution file of ``path``: the folder's ``solution.npz``, or the file itself."""
+    p = Path(path)
+    return p / SOLUTION_FILE if p.is_dir() else p
+
+
+def has_solution(folder: str | Path) -> bool:
+    """Whether ``folder`` holds a solution file (a finished ``solve-mfg`` run)."""
+    return (Path(folder) / SOLUTION_FILE).is_file()
+
+
+def real_array(a: np.ndarray, key: str, where: str) -> np.ndarray:
+    """``a`` as floats, refusing what a float cannot hold without loss (a complex array
+    would lose its imaginary part, an object or text array is not numbers)."""
+    if a.dtype.kind not in "biuf":
+        raise UserInputError(f"{where}: array {key} has dtype {a.dtype}: expected real numbers")
+    return np.asarray(a, dtype=float)
+
+
+def load_solution(path: str | Path) -> SavedSolution:
+    """Read and check a solution file (a folder or its ``solution.npz``), all but the value
+    u: a missing, truncated or foreign file, a missing array, NaN or infinite values and
+    inconsistent shapes are one-line errors."""
+    p = solution_path(path)
+    if not p.is_file():
+        raise UserInputError(f"solution file {str(p)!r} does not exist (run solve-mfg first)")
+    where = f"solution file {str(p)!r}"
+    try:
+        with p.open("rb") as fh:  # our handle: np.load leaks its own when the zip is broken
+            if fh.read(4) != b"PK\x03\x04":  # every .npz is a zip archive
+                raise UserInputError(f"{where} is not a solve-mfg .npz archive (wrong file"
+                                     " type)")
+            fh.seek(0)
+            data = np.load(fh, allow_pickle=False)
+            missing = [k for k in SOLUTION_KEYS if k not in data.files]
+            if missing:
+                raise UserInputError(f"{where} lacks {', '.join(missing)}")
+            arrays = {k: real_array(data[k], k, where) for k in SOLUTION_KEYS if k != "u"}
+            data.close()
+    except UserInputError:
+        raise
+    except Exception as exc:  # zipfile.BadZipFile, zlib.error, EOFError, ValueError, ...
+        raise UserInputError(f"{where} cannot be read (truncated or corrupt):"
+                             f" {type(exc).__name__}: {exc}") from None
+    for k, a in arrays.items():
+        if not np.isfinite(a).all():
+            raise UserInputError(f"{where}: array {k} holds NaN or infinite values")
+    sol = SavedSolution(**arrays)
+    n, steps = len(sol.x), len(sol.t) - 1
+    if sol.x.ndim != 1 or n < 2 or sol.t.ndim != 1 or steps < 1 or \
+            sol.m.shape != (steps + 1, n, n) or sol.vx.shape != (steps, n, n) or \
+            sol.vy.shape != sol.vx.shape or sol.sensors.ndim != 2 or \
+            sol.sensors.shape[1] != 2 or sol.aoi.shape != (steps + 1, len(sol.sensors)):
+        raise UserInputError(f"{where} has inconsistent array shapes")
+    return sol
+
+
+def read_value(folder: str | Path, sol: SavedSolution, where: str) -> np.ndarray:
+    """The value u of the folder's solution file, which :func:`load_solution` read as ``sol``:
+    real, finite, of the density's shape; ``where`` names the file in the errors."""
+    try:
+        with np.load(solution_path(folder), allow_pickle=False) as data:
+            value = real_array(data["u"], "u", where)
+    except ValueError as exc:  # an object array (pickle refused); UserInputError passes on
+        if isinstance(exc, UserInputError):
+            raise
+        raise UserInputError(f"{where}: its value u cannot be read: {exc}") from None
+    if value.shape != sol.m.shape or not np.isfinite(value).all():
+        raise UserInputError(f"{where}: its value u has shape {value.shape}, expected"
+                             f" {sol.m.shape} of finite numbers")
+    return value
+
+
+class Simulated(Protocol):
+    """What :func:`check_matches` compares a solution with (:class:`rl.core.SwarmCore`)."""
+
+    scenario: Scenario
+    sensors: np.ndarray  # (J, 2)
+
+
+def check_matches(sol: SavedSolution, core: Simulated, label: str = "solution") -> None:
+    """The solution must describe the simulator's scenario: same area, sensors and horizon."""
+    sc = core.scenario
+    if not np.isclose(sol.length, sc.area):
+        raise UserInputError(f"area differs: {label} has L = {sol.length:g} m, the scenario"
+                             f" has area = {sc.area:g} m")
+    if sol.sensors.shape != core.sensors.shape or not np.allclose(sol.sensors, core.sensors):
+        raise UserInputError(f"sensors differ: {label} has {len(sol.sensors)} sensors, the"
+                             f" scenario {len(core.sensors)} (same layout, seed and count?)")
+    steps = len(sol.t) - 1
+    if not np.isclose(sol.t[-1], sc.horizon) or steps % sc.episode_slots:
+        raise UserInputError(f"horizon differs: {label} covers {sol.t[-1]:g} s in {steps} steps,"
+                             f" the scenario {sc.episode_slots} slots of {sc.slot:g} s")
+
+
+def solved_config(folder: str | Path, missing: str,
+                  sections: Mapping[str, type] = MappingProxyType({}),
+                  overrides: tuple[str, ...] | list[str] = ()
+                  ) -> tuple[Scenario, dict[str, Any]]:
+    """(scenario, {"solver": SolverConfig, ...}) of the folder's ``config.toml`` with
+    ``overrides`` (``--set`` pairs) and further ``sections`` a reader knows; ``missing``: the
+    error when the file is not there."""
+    cfg = Path(folder) / CONFIG_FILE
+    if not cfg.is_file():
+        raise UserInputError(missing)
+    return load_with_sections(Scenario, {"solver": SolverConfig, **sections}, cfg, overrides)
+
+
+def check_solved_for(folder: str | Path, scenario: Scenario, label: str) -> None:
+    """The folder's ``config.toml`` must hold this scenario (all but the seed, whose sensor
+    layout :func:`check_matches` compares): one line naming the first field that differs;
+    ``label`` names the folder (e.g. ``ppo.guide_solution 'DIR'``)."""
+    solved, _ = solved_config(folder, f"{label} has no config.toml (name a solve-mfg results"
+                                      " folder)")
+    differs = first_difference(scenario, solved)
+    if differs:
+        key, value, theirs = differs
+        raise UserInputError(f"{label} was solved for {key} = {theirs!r}, the scenario has"
+                             f" {value!r}: solve-mfg --set {key}={value} first")
+
+
+def load_solution_scenario(args: argparse.Namespace,
+                           sections: Mapping[str, type] = MappingProxyType({}),
+                           unused: Mapping[str, str] = MappingProxyType({})):
+    """The solution of ``args.solution``, and its scenario with ``args.overrides`` (``--set``)
+    and ``args.seed``: (SavedSolution, Scenario, {"solver": ..., **sections}).
+
+    ``--set`` may restate the solution's own settings but not change the model it was solved
+    for: a scenario or ``solver.*`` value that differs from the solution's ``config.toml`` is
+    refused, naming the field and both values (the PDE's prediction would not be this
+    scenario's). ``seed`` is the run's seed (as ``--seed``). ``sections``: further tables the
+    command reads (``[heuristics]``), free to set; but a ``--set`` key in a table of
+    ``unused`` is refused with its reason (``no heuristic runs in ...``)."""
+    sol_dir = Path(args.solution)
+    sol = load_solution(sol_dir)
+    cfg = sol_dir / CONFIG_FILE
+    missing = f"solution folder {str(sol_dir)!r} has no config.toml"
+    base, base_parts = solved_config(sol_dir, missing, sections)
+    scenario, parts = solved_config(sol_dir, missing, sections, args.overrides)
+    solved = flatten({**to_mapping(base), **{k: to_mapping(v) for k, v in base_parts.items()}})
+    asked = flatten({**to_mapping(scenario), **{k: to_mapping(v) for k, v in parts.items()}})
+    for key, value in asked.items():
+        if value == solved[key] or key == "seed":
+            continue
+        table = key.split(".", 1)[0]
+        if table in sections:
+            if table in unused:
+                raise UserInputError(f"--set {key} = {value!r} is not used: {unused[table]}")
+            continue
+        raise UserInputError(f"--set {key} = {value!r} changes the model the solution was"
+                             f" solved for ({key} = {solved[key]!r} in {str(cfg)!r}): solve"
+                             f" again with solve-mfg --set {key}=..., then use that solution")
+    if args.seed is not None:
+        scenario = dataclasses.replace(scenario, seed=args.seed)
+    return sol, scenario, parts
