@@ -1,5 +1,5 @@
 """A hand-written compiled (numba) kernel of the Hamiltonian of
-:func:`mfg.hjb.hamiltonian_function`: the yardstick the CasADi-generated kernel is timed
+:func:`mfg.hamiltonian.hamiltonian_function`: the yardstick the CasADi-generated kernel is timed
 against (``benchmarks/mfg_bench.py``) and checked equal to (``tests/test_hjb.py``). Not used
 by the solver: CasADi stays the source."""
 

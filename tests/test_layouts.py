@@ -5,11 +5,11 @@ import pytest
 
 from mfg.runs.config import UserInputError
 from mfg.system.layouts import scenario_sensors, sensor_positions, uav_start_positions
-from mfg.system.scenario import Scenario
+from mfg.system.scenario import LAYOUTS, Scenario
 from mfg.system.sensor_layouts import read_sensor_file
 
 
-@pytest.mark.parametrize("layout", ["uniform", "normal", "square", "clustered"])
+@pytest.mark.parametrize("layout", [name for name in LAYOUTS if name != "file"])
 def test_layouts_inside_area_and_reproducible(layout):
     sc = Scenario(layout=layout, num_sensors=400)
     a = sensor_positions(sc, np.random.default_rng(3))
