@@ -8,15 +8,13 @@ A ``solve-mfg`` results folder DIR holds
   ``--mode both``), the arrays of :class:`SavedSolution`, float64, with n cells per side,
   K PDE steps (``episode_slots`` x the substeps per slot) and J sensors:
 
-  ====== ============ =======================================================================
-  x, y   (n,)         cell centres, m (the same for both axes: the area is [0, L]^2)
-  t      (K+1,)       times of the PDE steps, s (t[-1] = the horizon)
-  m      (K+1, n, n)  the population density, sum m h^2 = 1
-  vx, vy (K, n, n)    the feedback velocity during step k, m/s
-  u      (K+1, n, n)  the value (a UAV's cost-to-go, s of AoI summed over sensors)
-  aoi    (K+1, J)     the sensors' expected ages a_j(t), s
-  sensors (J, 2)      the sensor coordinates, m
-  ====== ============ =======================================================================
+      x, y     (n,)          cell centres, m (the same for both axes: the area is [0, L]^2)
+      t        (K+1,)        times of the PDE steps, s (t[-1] = the horizon)
+      m        (K+1, n, n)   the population density, sum m h^2 = 1
+      vx, vy   (K, n, n)     the feedback velocity during step k, m/s
+      u        (K+1, n, n)   the value (a UAV's cost-to-go, s of AoI summed over sensors)
+      aoi      (K+1, J)      the sensors' expected ages a_j(t), s
+      sensors  (J, 2)        the sensor coordinates, m
 
 - ``DIR/config.toml``: the scenario it was solved for (top level) and the solver settings
   (``[solver]``). The model is read from there, not from the arrays: ``solver.polling`` (the
