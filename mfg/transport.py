@@ -14,10 +14,13 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from types import MappingProxyType
+from typing import TYPE_CHECKING
 
-from mfg.fpk_steps import explicit_fpk, implicit_fpk, muscl_fpk
-from mfg.hjb_steps import DonorCellStep, ImplicitStep, MusclStep
 from mfg.runs.config import UserInputError
+
+if TYPE_CHECKING:  # for the annotations only: both import numba or CasADi
+    from mfg.grid import Grid
+    from mfg.hamiltonian import CellHamiltonian
 
 
 @dataclass(frozen=True)
@@ -52,12 +55,56 @@ class Transport:
         return self.courant_setting is not None
 
 
+# The steps are imported when a solver first builds them, not with this module: the settings
+# (solver.transport's choices) import the registry and every command reads the settings, while
+# the steps load numba, CasADi and scipy.sparse (`import mfg.solver_config` took 8.1-9.2 s with
+# them imported here, 0.76-1.0 s without, 0.61-0.67 s before the registry; load 7).
+def implicit_fpk(grid: Grid, sigma: float, dt: float, v_max: float | None):
+    """The implicit scheme's FPK (:mod:`mfg.fpk_steps`)."""
+    from mfg.fpk_steps import implicit_fpk
+    return implicit_fpk(grid, sigma, dt, v_max)
+
+
+def implicit_hjb_step(cells: CellHamiltonian, grid: Grid, sigma: float, dt: float,
+                      v_max: float):
+    """The implicit scheme's backward HJB step (:mod:`mfg.hjb_steps`)."""
+    from mfg.hjb_steps import ImplicitStep
+    return ImplicitStep(cells, grid, sigma, dt, v_max)
+
+
+def explicit_fpk(grid: Grid, sigma: float, dt: float, v_max: float | None):
+    """The explicit scheme's FPK (:mod:`mfg.fpk_steps`)."""
+    from mfg.fpk_steps import explicit_fpk
+    return explicit_fpk(grid, sigma, dt, v_max)
+
+
+def explicit_hjb_step(cells: CellHamiltonian, grid: Grid, sigma: float, dt: float,
+                      v_max: float):
+    """The explicit scheme's backward HJB step (:mod:`mfg.hjb_steps`)."""
+    from mfg.hjb_steps import DonorCellStep
+    return DonorCellStep(cells, grid, sigma, dt, v_max)
+
+
+def muscl_fpk(grid: Grid, sigma: float, dt: float, v_max: float | None):
+    """The muscl scheme's FPK (:mod:`mfg.fpk_steps`)."""
+    from mfg.fpk_steps import muscl_fpk
+    return muscl_fpk(grid, sigma, dt, v_max)
+
+
+def muscl_hjb_step(cells: CellHamiltonian, grid: Grid, sigma: float, dt: float,
+                   v_max: float):
+    """The muscl scheme's backward HJB step (:mod:`mfg.hjb_steps`)."""
+    from mfg.hjb_steps import MusclStep
+    return MusclStep(cells, grid, sigma, dt, v_max)
+
+
 TRANSPORTS = MappingProxyType({t.name: t for t in (
-    Transport("implicit", implicit_fpk, ImplicitStep, implicit=True, acts_after_step=True,
-              courant_setting=None, population_dependent=False, nlp=True),
-    Transport("explicit", explicit_fpk, DonorCellStep, implicit=False, acts_after_step=False,
-              courant_setting="courant", population_dependent=False, nlp=True),
-    Transport("muscl", muscl_fpk, MusclStep, implicit=False, acts_after_step=False,
+    Transport("implicit", implicit_fpk, implicit_hjb_step, implicit=True,
+              acts_after_step=True, courant_setting=None, population_dependent=False, nlp=True),
+    Transport("explicit", explicit_fpk, explicit_hjb_step, implicit=False,
+              acts_after_step=False, courant_setting="courant", population_dependent=False,
+              nlp=True),
+    Transport("muscl", muscl_fpk, muscl_hjb_step, implicit=False, acts_after_step=False,
               courant_setting="muscl_courant", population_dependent=True, nlp=False),
 )})
 # the schemes the full cooperative NLP can differentiate (muscl's flux factors are not smooth)

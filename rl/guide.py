@@ -39,6 +39,13 @@ from typing import Any
 import numpy as np
 import torch
 
+from mfg.solution_file import (
+    SOLUTION_FILE,
+    check_matches,
+    check_solved_for,
+    load_solution,
+    read_value,
+)
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.sensor_obs import CONTEXT_FEATURES, SENSOR_FEATURES, split_sensor_observation
@@ -186,16 +193,6 @@ def load_guide(cfg: Any, scenario: Scenario) -> Guide | None:
     parts = guide_parts(cfg.guide)
     if not parts:
         return None
-    # here, not at the top: the solution file's settings import the solver (numba, CasADi),
-    # which an unguided learner does not need
-    from mfg.solution_file import (
-        SOLUTION_FILE,
-        check_matches,
-        check_solved_for,
-        load_solution,
-        read_value,
-    )
-
     folder = Path(cfg.guide_solution)
     if folder.name == SOLUTION_FILE:
         folder = folder.parent
