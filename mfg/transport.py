@@ -5,8 +5,9 @@ An entry is the scheme's FPK step (:mod:`mfg.fpk_steps`), its adjoint HJB step
 module matches a scheme's name: the time step (:func:`mfg.nash.time_step`), the densities the
 costs act on (``Problem.acting``), whether the flows carry the population's velocity and the
 HJB needs it (muscl), and whether the cooperative NLP can differentiate the step. Adding a
-scheme is one :class:`Transport` in :data:`TRANSPORTS`; ``solver.transport``'s choices, the
-NLP's and the error messages follow from it.
+scheme is its two steps (in :mod:`mfg.fpk_steps` and :mod:`mfg.hjb_steps`), their two
+three-line loaders here and one :class:`Transport` in :data:`TRANSPORTS`; ``solver.transport``'s
+choices, the NLP's and the error messages follow from it.
 """
 
 from __future__ import annotations
