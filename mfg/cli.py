@@ -21,18 +21,20 @@ import time
 from collections.abc import Sequence
 
 from mfg.modes import MODES as SOLVE_MODES
-from mfg.modes import hovering_baseline, nlp_check, solve, summary_entry, uses_nlp_check
+from mfg.modes import (
+    hovering_baseline,
+    nlp_check,
+    saved_solution,
+    solve,
+    summary_entry,
+    uses_nlp_check,
+)
 from mfg.nash import Problem, Solution, make_problem, time_step
 from mfg.plots import write_figures
 from mfg.runs.commandline import Parser, add_config_options, check_fits, keys_epilog, run_command
 from mfg.runs.config import UserInputError, load_with_sections, to_mapping
 from mfg.runs.results import check_out_dir, package_versions, results_dir, write_json
-from mfg.solution_file import (
-    COOPERATIVE_SOLUTION_FILE,
-    SOLUTION_FILE,
-    SavedSolution,
-    save_solution,
-)
+from mfg.solution_file import COOPERATIVE_SOLUTION_FILE, SOLUTION_FILE, save_solution
 from mfg.solver_config import SolverConfig
 from mfg.system.scenario import Scenario
 
@@ -142,14 +144,6 @@ def solve_mode(problem: Problem, mode: str, start: Solution | None = None
     if mode == "cooperative" and uses_nlp_check(problem):
         entry["nlp"] = nlp_check(problem, sol)
     return sol, entry
-
-
-def saved_solution(problem: Problem, sol: Solution) -> SavedSolution:
-    """A solve as the arrays of its solution file (:mod:`mfg.solution_file`)."""
-    g = problem.grid
-    return SavedSolution(x=g.centres_1d, y=g.centres_1d, t=problem.times, m=sol.flow.m,
-                         vx=sol.vx, vy=sol.vy, aoi=sol.aoi, sensors=problem.ages.sensors,
-                         u=sol.u)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

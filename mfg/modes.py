@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from mfg.nash import Problem, Solution, policy_flow, social_metrics, solve_nash
+from mfg.solution_file import SavedSolution
 
 MODES = ("nash", "cooperative")
 
@@ -26,6 +27,15 @@ def solve(problem: Problem, mode: str, on_iteration: Callable[[dict], None] | No
     from mfg.cooperative import solve_cooperative_optimality
     return solve_cooperative_optimality(problem, on_iteration,
                                         start.flow if start is not None else None)
+
+
+def saved_solution(problem: Problem, sol: Solution) -> SavedSolution:
+    """A solve as the arrays of its solution file (:mod:`mfg.solution_file`): what
+    ``solve-mfg`` writes, and what a reader of the file gets from a solve in process."""
+    g = problem.grid
+    return SavedSolution(x=g.centres_1d, y=g.centres_1d, t=problem.times, m=sol.flow.m,
+                         vx=sol.vx, vy=sol.vy, aoi=sol.aoi, sensors=problem.ages.sensors,
+                         u=sol.u)
 
 
 def summary_entry(sol: Solution) -> dict[str, Any]:

@@ -11,6 +11,7 @@ from mfg.runs.config import UserInputError, dumps_toml, to_mapping
 from mfg.solution_file import (
     SOLUTION_KEYS,
     SavedSolution,
+    check_matches,
     check_solved_for,
     has_solution,
     load_solution,
@@ -120,3 +121,21 @@ def test_load_solution_scenario_refuses_a_changed_model_and_an_unused_table(tmp_
     with pytest.raises(UserInputError, match="--set solver.n = 12 changes the model the"
                                              " solution was solved for"):
         load_solution_scenario(args(folder, "solver.n=12"), sections)
+
+
+def test_a_solve_is_written_and_read_back_as_solved(tmp_path):
+    """What solve-mfg writes from a solve (mfg.modes.saved_solution) is what a reader loads,
+    and it matches the simulator of its scenario."""
+    from mfg.modes import saved_solution
+    from mfg.nash import make_problem, solve_nash
+    from rl.core import SwarmCore
+
+    sc = Scenario(num_uavs=3, num_sensors=5, episode_slots=3)
+    problem = make_problem(sc, SolverConfig(n=6, max_iter=2))
+    sol = solve_nash(problem)
+    save_solution(tmp_path / "solution.npz", saved_solution(problem, sol))
+    back = load_solution(tmp_path)
+    np.testing.assert_array_equal(back.m, sol.flow.m)
+    np.testing.assert_array_equal(back.vx, sol.vx)
+    np.testing.assert_array_equal(read_value(tmp_path, back, "here"), sol.u)
+    check_matches(back, SwarmCore(sc, 1))
