@@ -1,8 +1,9 @@
 """``solve-mfg``: the mean-field equilibrium (Nash), the cooperative optimum, or both.
 
-Writes DIR/solution.npz (x, y, t, m, vx, vy, u, aoi, sensors), DIR/summary.json, the resolved
-config, seed and versions, and figures (density snapshots with sensors, velocity field, AoI
-over time, convergence history). The folder appears only when the run finished.
+Writes DIR/solution.npz (x, y, t, m, vx, vy, u, aoi, sensors: :mod:`mfg.solution_file`),
+DIR/summary.json, the resolved config, seed and versions, and figures (density snapshots with
+sensors, velocity field, AoI over time, convergence history). The folder appears only when the
+run finished.
 """
 
 from __future__ import annotations
@@ -18,17 +19,22 @@ import argparse
 import sys
 import time
 from collections.abc import Sequence
-from pathlib import Path
-
-import numpy as np
 
 from mfg.modes import MODES as SOLVE_MODES
-from mfg.modes import hovering_baseline, nlp_check, solve, summary_entry, uses_nlp_check
+from mfg.modes import (
+    hovering_baseline,
+    nlp_check,
+    saved_solution,
+    solve,
+    summary_entry,
+    uses_nlp_check,
+)
 from mfg.nash import Problem, Solution, make_problem, time_step
 from mfg.plots import write_figures
 from mfg.runs.commandline import Parser, add_config_options, check_fits, keys_epilog, run_command
 from mfg.runs.config import UserInputError, load_with_sections, to_mapping
 from mfg.runs.results import check_out_dir, package_versions, results_dir, write_json
+from mfg.solution_file import COOPERATIVE_SOLUTION_FILE, SOLUTION_FILE, save_solution
 from mfg.solver_config import SolverConfig
 from mfg.system.scenario import Scenario
 
@@ -140,13 +146,6 @@ def solve_mode(problem: Problem, mode: str, start: Solution | None = None
     return sol, entry
 
 
-def save_solution(path: Path, problem: Problem, sol: Solution) -> None:
-    g = problem.grid
-    np.savez_compressed(path, x=g.centres_1d, y=g.centres_1d, t=problem.times, m=sol.flow.m,
-                        vx=sol.vx, vy=sol.vy, u=sol.u, aoi=sol.aoi,
-                        sensors=problem.ages.sensors)
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """The ``solve-mfg`` entry point: bad input is one line on stderr and exit code 2."""
     return run_command(_run, PROG, argv)
@@ -176,9 +175,10 @@ def _run(argv: Sequence[str] | None = None) -> int:
         for mode in modes:
             sols[mode], entries[mode] = solve_mode(problem, mode, sols.get("nash"))
         hover, hover_aoi = hovering_baseline(problem)
-        save_solution(out / "solution.npz", problem, sols[modes[0]])
+        save_solution(out / SOLUTION_FILE, saved_solution(problem, sols[modes[0]]))
         if len(modes) == 2:
-            save_solution(out / "solution_cooperative.npz", problem, sols["cooperative"])
+            save_solution(out / COOPERATIVE_SOLUTION_FILE,
+                          saved_solution(problem, sols["cooperative"]))
         summary = {
             "mode": args.mode,
             "grid": {"n": solver.n, "h_m": problem.grid.h, "dt_s": problem.dt,
