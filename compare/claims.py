@@ -8,10 +8,10 @@ per-seed mean AoI, every seed evaluated on the same common-random-number episode
 1 − IQM(method) / IQM(baseline) with a stratified-bootstrap 95% CI over both methods' seeds,
 and each claim gets a verdict (:func:`verdict`).
 
-The samples come from ``mfaoi-compare seeds`` folders (:func:`compare.seeds.samples`, one
-scenario per folder) or from ``mfaoi-compare report`` cells (:func:`samples_from_cells`), and
-``mfaoi-compare claims DIR ...`` tests every claim over several seeds folders at once: the
-Fig. 3a drop needs a folder at I = 1 and one at I = 30.
+The samples come from ``mfaoi-compare seeds`` folders (:func:`compare.seed_table.samples`,
+one scenario per folder) or from ``mfaoi-compare report`` cells (:func:`samples_from_cells`),
+and ``mfaoi-compare claims DIR ...`` (:mod:`compare.claims_cli`) tests every claim over several
+seeds folders at once: the Fig. 3a drop needs a folder at I = 1 and one at I = 30.
 """
 
 from __future__ import annotations
@@ -21,16 +21,13 @@ import io
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from compare.stats import Interval, iqm_interval, stratified_bootstrap, trimmed_iqm
-from mfg.runs.commandline import DOCS_DIR
-from mfg.runs.config import UserInputError
-from mfg.runs.results import write_text
+from compare.stats import Interval, iqm_interval, reduction_interval
 from mfg.system.scenario import Scenario
+from rl.methods import LEARNERS
 
 # The scenario settings a claim can be made at (resolved against the Scenario's defaults).
 SCENARIO_KEYS = ("num_uavs", "num_sensors")
@@ -124,16 +121,6 @@ def context(settings: Mapping[str, Any]) -> tuple[tuple[str, str], ...]:
 
 # --------------------------------------------------------------------------------------------
 # Statistics and verdicts
-def reduction_interval(a: np.ndarray, b: np.ndarray, seed: int = 0) -> Interval:
-    """1 − IQM(a)/IQM(b) over seeds, stratified bootstrap 95% CI (both resampled)."""
-    def statistic(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        return 1.0 - trimmed_iqm(x) / trimmed_iqm(y)
-
-    x, y = np.ravel(a), np.ravel(b)
-    low, high = stratified_bootstrap(statistic, [x, y], seed)
-    return Interval(float(statistic(x, y)), low, high)
-
-
 def verdict(ci: Interval, paper: float | None, runs: int) -> str:
     """reproduced: the CI holds the paper's value; exceeded: the CI lies above it (the gap is
     larger than claimed); refuted: below it. Our rows: whether the gap is significant. A
@@ -339,8 +326,6 @@ def samples_from_cells(results: Mapping[str, tuple[object, list[Any]]]) -> list[
     """Samples from ``mfaoi-compare report`` cells (:class:`compare.figures.CellResult`), one
     per experiment, scenario and method (settings the cells do not set take the Scenario's
     defaults; cells of other settings, e.g. a clip value, are kept apart by the source)."""
-    from rl.methods import LEARNERS
-
     default = Scenario()
     groups: dict[tuple, list[Any]] = {}
     for name, (exp, cells) in results.items():
@@ -356,70 +341,3 @@ def samples_from_cells(results: Mapping[str, tuple[object, list[Any]]]) -> list[
                           np.array([c.summary["avg_aoi_mean"] for c in cells], dtype=float),
                           episodes if method in LEARNERS else 0, context=other))
     return out
-
-
-# --------------------------------------------------------------------------------------------
-# ``mfaoi-compare claims``
-def add_claims_parser(sub) -> None:
-    """Add ``mfaoi-compare claims`` to the subcommands."""
-    p = sub.add_parser("claims", help="every claim of the paper tested over the runs of one or"
-                       " more seeds folders, with a verdict and a CI each",
-                       description="Test every claim of the paper over the runs of one or more"
-                       " mfaoi-compare seeds folders, each at the scenario the paper makes it:"
-                       " the reduction with a stratified-bootstrap CI and a verdict.")
-    p.add_argument("folders", nargs="+", metavar="DIR",
-                   help="folders written by mfaoi-compare seeds (read only)")
-    p.add_argument("--docs", nargs="?", const=DOCS_DIR, metavar="DIR",
-                   help=f"also write DIR/claims.md and DIR/claims.csv (default DIR: {DOCS_DIR})")
-
-
-def source_line(table) -> str:
-    """``- `DIR`: title (settings); `method` episodes × seeds, ...`` for one seeds folder."""
-    plan = table.plan
-    settings = ", ".join(f"{k} = {v}" for k, v in plan.settings)
-    budgets = ", ".join(f"`{m}` {plan.episodes_for(m)} × {len(table.results[m])}"
-                        for m in plan.methods if m in table.results)
-    return f"- `{table.out}`: {plan.title} ({settings}); {budgets}"
-
-
-def read_folders(folders: Sequence[str], docs: str | None) -> list:
-    """Every seeds folder read and checked before anything is written (a folder named twice
-    is read once); refuses a ``--docs`` that is a file."""
-    from compare.seeds import read_table
-
-    if docs and Path(docs).exists() and not Path(docs).is_dir():
-        raise UserInputError(f"--docs {docs!r} is a file, not a folder")
-    unique: dict[Path, str] = {}
-    for f in folders:
-        unique.setdefault(Path(f).resolve(), f)
-    return [read_table(Path(f)) for f in unique.values()]
-
-
-def cmd_claims(args) -> int:
-    """``mfaoi-compare claims``: read the folders, test the claims, print (and write) them."""
-    from compare.seeds import environment_line, run_seconds, samples
-
-    tables = read_folders(args.folders, args.docs)
-    found = [s for t in tables for s in samples(t)]
-    rows = claim_rows(found)
-    command = " ".join(["mfaoi-compare claims", *args.folders]
-                       + (["--docs", args.docs] if args.docs else []))
-    train_s = sum(run_seconds(t.out, m, r) for t in tables for m, runs in t.results.items()
-                  for r in runs.values())
-    source_lines = [source_line(t) for t in tables]
-    text = ("# The paper's claims, tested over seeds\n\n"
-            f"Made by `{command}` from the folders of `mfaoi-compare seeds` below (training"
-            " episodes × training seeds per method; each folder's own page names the command"
-            " that ran it). The paper trains for 3000 episodes.\n\n" + "\n".join(source_lines)
-            + f"\n\nMachine: {environment_line()}. Training took {train_s / 60:.1f} min of"
-            " wall time in all, summed over the runs.\n\n"
-            + claims_markdown(rows, heading="## Claims"))
-    print(text)
-    if args.docs:
-        docs = Path(args.docs)
-        docs.mkdir(parents=True, exist_ok=True)
-        write_text(docs / "claims.md", text)
-        write_text(docs / "claims.csv", claims_csv(rows))
-        print(f"wrote {docs / 'claims.md'}, {docs / 'claims.csv'}")
-    return 0
-

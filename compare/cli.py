@@ -11,7 +11,7 @@ Subcommands:
   same common-random-number episodes: IQM and bootstrap CIs, probability of improvement, paired
   CIs, a marl-eval JSON (see compare.seeds).
 - ``claims DIR [DIR ...]``: every claim of the paper tested over the runs of seeds folders,
-  with a verdict and a CI each (see compare.claims).
+  with a verdict and a CI each (see compare.claims, compare.claims_cli).
 - ``figures DIR [DIR ...]``: the paper's Fig. 3a, 3b and 4 over training seeds from seeds
   folders at several scenarios (see compare.seed_figures).
 - ``density --solution DIR --policy NAME``: bin the UAV positions of a policy run in the
@@ -34,15 +34,20 @@ import argparse
 import dataclasses
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from compare.claims_cli import add_claims_parser, cmd_claims
 from compare.consistency import pde_average_aoi
 from compare.density import empirical_density
 from compare.metrics import distances_over_time, sampling_floor
 from compare.plots import plot_density_distances, plot_heatmaps
+from compare.report import add_report_parser, cmd_report
+from compare.seed_figures import add_figures_parser, cmd_figures
+from compare.seeds import add_seeds_parser, cmd_seeds
 from mfg.runs.commandline import Parser, add_renamed_option, run_command
 from mfg.runs.config import (
     UserInputError,
@@ -78,11 +83,8 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
-def build_parser() -> Parser:
-    """The ``mfaoi-compare`` argument parser and its subcommands."""
-    p = Parser(prog=PROG, description=__doc__.split("\n\n")[0],
-               formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = p.add_subparsers(dest="command", required=True, parser_class=Parser)
+def add_evaluate_mfg_parser(sub) -> None:
+    """Add ``mfaoi-compare evaluate-mfg`` to the subcommands."""
     ev = sub.add_parser(
         "evaluate-mfg", help="the MFG policy as a controller in the simulator",
         description="Fly the solved equilibrium feedback v* of a solve-mfg folder in the"
@@ -99,6 +101,10 @@ def build_parser() -> Parser:
                          " rule); for one of the matching model (solver.polling = matching):"
                          " matching, the finite swarm's max-weight assignment on the realised"
                          " ages (its default)")
+
+
+def add_density_parser(sub) -> None:
+    """Add ``mfaoi-compare density`` to the subcommands."""
     de = sub.add_parser(
         "density", help="a policy's UAV density against the PDE's m(x, t)",
         description="Run a policy (mfg, a heuristic, or a train-rl folder's trained learner)"
@@ -114,20 +120,34 @@ def build_parser() -> Parser:
                          " trained learner (its policy.pt)")
     add_renamed_option(de, "--eval-episodes", "--episodes", type=int, default=200,
                        help="seeded episodes whose UAVs make the empirical density (200)")
-    from compare.report import add_report_parser
-    from compare.seeds import add_seeds_parser
 
-    add_report_parser(sub)
-    add_seeds_parser(sub)
-    from compare.claims import add_claims_parser
 
-    add_claims_parser(sub)
-    from compare.seed_figures import add_figures_parser
+Subcommand = tuple[Callable[[Any], None], Callable[[argparse.Namespace], int]]
 
-    add_figures_parser(sub)
-    from compare.certify_run import add_certify_parser
 
-    add_certify_parser(sub)
+def subcommands() -> dict[str, Subcommand]:
+    """Every subcommand by name: the function that adds its parser and the one that runs it,
+    in the order ``--help`` lists them."""
+    # certify_run imports this module (load_solution_scenario): imported here, when the
+    # parser is built, until that function moves below both
+    from compare.certify_run import add_certify_parser, cmd_certify
+
+    return {"evaluate-mfg": (add_evaluate_mfg_parser, cmd_evaluate_mfg),
+            "density": (add_density_parser, cmd_density),
+            "report": (add_report_parser, cmd_report),
+            "seeds": (add_seeds_parser, cmd_seeds),
+            "claims": (add_claims_parser, cmd_claims),
+            "figures": (add_figures_parser, cmd_figures),
+            "certify": (add_certify_parser, cmd_certify)}
+
+
+def build_parser() -> Parser:
+    """The ``mfaoi-compare`` argument parser and its subcommands."""
+    p = Parser(prog=PROG, description=__doc__.split("\n\n")[0],
+               formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", required=True, parser_class=Parser)
+    for add_parser, _ in subcommands().values():
+        add_parser(sub)
     return p
 
 
@@ -289,29 +309,8 @@ def cmd_density(args: argparse.Namespace) -> int:
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     set_command(f"{PROG} {args.command}")  # each subcommand's folders are its own
-    if args.command == "evaluate-mfg":
-        return cmd_evaluate_mfg(args)
-    if args.command == "density":
-        return cmd_density(args)
-    if args.command == "seeds":
-        from compare.seeds import cmd_seeds
-
-        return cmd_seeds(args)
-    if args.command == "claims":
-        from compare.claims import cmd_claims
-
-        return cmd_claims(args)
-    if args.command == "figures":
-        from compare.seed_figures import cmd_figures
-
-        return cmd_figures(args)
-    if args.command == "certify":
-        from compare.certify_run import cmd_certify
-
-        return cmd_certify(args)
-    from compare.report import cmd_report
-
-    return cmd_report(args)
+    _, run = subcommands()[args.command]
+    return run(args)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -18,6 +18,7 @@ import subprocess
 from pathlib import Path
 
 from compare import figures
+from compare.claims import claim_rows, claims_markdown, samples_from_cells
 from compare.experiments import (
     Budget,
     Experiment,
@@ -25,6 +26,7 @@ from compare.experiments import (
     load_experiment,
 )
 from compare.figures import CellResult
+from compare.seed_table import environment_line
 from compare.sweep import inspect_cell, open_sweep, plan, run_sweep
 from compare.sweep.folder import SweepDir
 from compare.sweep.runner import RunOptions, sweep_command
@@ -193,8 +195,6 @@ def report_page(exp: Experiment, rows: list[CellResult], command: str, out: Path
 def machine_markdown(folder: Path) -> str:
     """The machine this page was written on and the wall time its cells took (their sum, from
     the sweep's ``results.json``; cells that ran elsewhere count as they ran)."""
-    from compare.seeds import environment_line
-
     rows = []
     if (folder / "results.json").is_file():
         rows = read_json(folder / "results.json", "sweep results").get("rows", [])
@@ -302,8 +302,6 @@ def other_pages(out: Path, report_pages: set[str]) -> list[tuple[str, str]]:
 def index_page(results: dict, command: str, out: Path | None = None) -> str:
     """The index: a link per report, the learners' budgets, where the code and machine came from,
     and the paper's claims beside ours."""
-    from compare.claims import claim_rows, claims_markdown, samples_from_cells
-
     lines = [f"- [{exp.title}]({name}.md)" for name, (exp, _) in sorted(results.items())]
     trained = sorted({exp.budget.train_episodes for exp, rows in results.values()
                       if any(r.method in LEARNERS for r in rows)})

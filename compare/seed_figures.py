@@ -24,25 +24,20 @@ from typing import Any
 
 import numpy as np
 
-from compare.claims import Sample, convergence_episode, read_folders, source_line
-from compare.seeds import (
-    METHODS,
-    Table,
-    csv_text,
-    environment_line,
-    plot_seed_curves,
-    run_seconds,
-    samples,
-)
+from compare.claims import Sample, convergence_episode
+from compare.claims_cli import read_folders, source_line
+from compare.seed_report import plot_seed_curves
+from compare.seed_table import Table, csv_text, environment_line, run_seconds, samples
 from compare.stats import Interval, iqm_interval
 from mfg.plots import MARKERS, dodge, note_coinciding, save_figure, subplots
 from mfg.runs.commandline import DOCS_DIR
 from mfg.runs.config import UserInputError
 from mfg.runs.results import write_text
+from rl.methods import VARIANTS, variant
 
 SYMBOLS = {"num_uavs": "I", "num_sensors": "J"}
 FIG4 = "seeds_fig4_training"
-ORDER = {m: k for k, m in enumerate(METHODS)}  # one method order in every figure and table
+ORDER = {m: k for k, m in enumerate(VARIANTS)}  # one method order in every figure and table
 
 
 @dataclass(frozen=True)
@@ -93,7 +88,7 @@ class Family:
         """The family's samples, ascending in ``key``, without the methods that share another
         method's training (the same curves, scored otherwise)."""
         rank = {src: k for k, (_, src) in enumerate(self.sources)}
-        return sorted((s for s in found if s.source in rank and not METHODS[s.method].sampled),
+        return sorted((s for s in found if s.source in rank and not variant(s.method).sampled),
                       key=lambda s: (rank[s.source], ORDER[s.method]))
 
     @property
@@ -167,12 +162,12 @@ def plot_sweep(path: Path, sweep: Sweep, fam: Family, pts: Sequence[Point]) -> N
         mine = [p for p in pts if p.method == m]
         x = np.array([p.x for p in mine], dtype=float)
         y = np.array([p.iqm.value for p in mine])
-        iqms[METHODS[m].label] = y
+        iqms[variant(m).label] = y
         err = [y - [p.iqm.low for p in mine], [p.iqm.high for p in mine] - y]
         # side by side at each x, each its own marker: no point hides under another's
         ax.errorbar(dodge(x, k, len(methods), sweep.log_x), y, yerr=err,
                     marker=MARKERS[k % len(MARKERS)], markersize=5, capsize=3,
-                    label=METHODS[m].label)
+                    label=variant(m).label)
     floors = sorted({(float(p.x), p.floor) for p in pts if p.floor > 0})
     if floors:  # no policy scores below it: where each method stands
         fx, fy = zip(*floors, strict=True)
@@ -207,7 +202,7 @@ def sweep_markdown(sweep: Sweep, fam: Family, pts: Sequence[Point]) -> str:
              f" {sweep.paper}.", "",
              "| method | " + " | ".join(f"{symbol} = {x}" for x in fam.xs) + " |",
              "|---|" + "---|" * len(fam.xs)]
-    lines += [f"| {METHODS[m].label} (`{m}`) | "
+    lines += [f"| {variant(m).label} (`{m}`) | "
               + " | ".join(cells.get((m, x), "—") for x in fam.xs) + " |" for m in _methods(pts)]
     floor = {p.x: p.floor for p in pts if p.floor > 0}
     if floor:
@@ -238,7 +233,7 @@ class CurveLine:
     @property
     def label(self) -> str:
         """``MF-HPPO (default), I = 30``."""
-        return f"{METHODS[self.method].label}, I = {self.num_uavs}"
+        return f"{variant(self.method).label}, I = {self.num_uavs}"
 
     def ends(self) -> tuple[float, float]:
         """Median over seeds of the mean training AoI over the first and the last 10% of its
@@ -264,7 +259,7 @@ def curve_lines(fam: Family, found: Sequence[Sample]) -> list[CurveLine]:
 
 def plot_training(path: Path, fam: Family, lines: Sequence[CurveLine]) -> None:
     """One panel per swarm size (their AoI levels differ several-fold, so one axis would flatten
-    the large swarms), one colour per method in every panel, bands as seeds.plot_curves."""
+    the large swarms), one colour per method in every panel, bands as seed_report.plot_curves."""
     sizes = sorted({c.num_uavs for c in lines})
     width = 4.6 * len(sizes) + 1
     fig, axes = subplots(1, len(sizes), squeeze=False, figsize=(width, 5.0),

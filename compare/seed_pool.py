@@ -2,7 +2,7 @@
 ``--workers`` at once) or ``ray`` (one Ray task per run on a cluster or a local Ray instance,
 the run's folder sent back as a tar.gz, so the nodes need no shared filesystem).
 
-A run is the same code as on the one-at-a-time path (:func:`compare.seeds.run_cell`), in a
+A run is the same code as on the one-at-a-time path (:func:`compare.seed_cells.run_cell`), in a
 child process ``python -m compare.seed_pool OUT METHOD SEED`` that reads ``OUT/plan.toml``. A
 stop (Ctrl-C, SIGTERM) reaches each child as SIGTERM: a learner finishes its iteration, writes
 its checkpoint and exits, and the next invocation resumes it (local backend; a Ray task's
@@ -22,11 +22,13 @@ from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
-from compare.seeds import CELLS, METHODS, RESULT, _checked_result, cell_folder, load_plan, run_cell
+from compare.seed_cells import CELLS, RESULT, cell_folder, checked_result, run_cell
+from compare.seed_plan import load_plan
 from compare.sweep.backends import init_ray, pack_tar_gz, unpack_tar_gz
 from compare.sweep.supervise import KILL_GRACE_S, Supervisor, last_line
 from mfg.runs.config import UserInputError
 from mfg.runs.results import install_folder, is_ours, remove_results_folder, set_command
+from rl.methods import variant
 
 LOGS = "logs"
 Run = tuple[str, int]
@@ -42,7 +44,7 @@ def child_argv(out: Path, name: str, seed: int, python: str = sys.executable) ->
 def prerequisite(plan, name: str, seed: int) -> Run | None:
     """The run whose output this one reads: a sampled BenchMARL run's mode-scored sibling (the
     same algorithm, seed and budget; without one it trains its own actor)."""
-    method = METHODS[name]
+    method = variant(name)
     if (method.sampled and method.algo in plan.methods and seed in plan.seeds_for(method.algo)
             and plan.episodes_for(method.algo) == plan.episodes_for(name)):
         return method.algo, seed
@@ -51,7 +53,7 @@ def prerequisite(plan, name: str, seed: int) -> Run | None:
 
 def trains(name: str) -> bool:
     """Whether the run trains something (and so goes to a worker)."""
-    return METHODS[name].kind in ("learner", "benchmarl")
+    return variant(name).trains
 
 
 def run_parallel(plan, out: Path, runs: Sequence[Run], backend: str, workers: int,
@@ -135,7 +137,7 @@ def stopping_line(running: int, workers: int) -> str:
 
 def _done_line(out: Path, plan, run: Run) -> str:
     name, seed = run
-    r = _checked_result(cell_folder(out, name, plan.episodes_for(name), seed) / RESULT, plan,
+    r = checked_result(cell_folder(out, name, plan.episodes_for(name), seed) / RESULT, plan,
                         name, seed)
     return (f"{name} seed {seed}: {r['avg_aoi_mean']:.3f} ± {r['avg_aoi_ci95']:.3f} s"
             f" ({r['train_seconds']:.0f} s)")

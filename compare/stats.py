@@ -134,3 +134,13 @@ def probability_of_improvement(a: np.ndarray, b: np.ndarray, seed: int = 0) -> I
 
     low, high = stratified_bootstrap(statistic, samples, seed)
     return Interval(float(statistic(*samples)), low, high)
+
+
+def reduction_interval(a: np.ndarray, b: np.ndarray, seed: int = 0) -> Interval:
+    """1 − IQM(a)/IQM(b) over seeds, stratified bootstrap 95% CI (both resampled)."""
+    def statistic(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        return 1.0 - trimmed_iqm(x) / trimmed_iqm(y)
+
+    x, y = np.ravel(a), np.ravel(b)
+    low, high = stratified_bootstrap(statistic, [x, y], seed)
+    return Interval(float(statistic(x, y)), low, high)

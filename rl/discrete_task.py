@@ -27,6 +27,7 @@ from collections.abc import Callable
 import numpy as np
 
 from rl.core import StepResult, SwarmCore
+from rl.methods import learner
 
 MotionRule = Callable[[SwarmCore, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
@@ -81,12 +82,10 @@ class FixedMotion:
 
 
 def discrete_trainer(algo: str, scenario, cfg, episodes: int, motion: str = "hover"):
-    """One of our learners (``rl.train_run.make_trainer``) training on the discrete variant:
-    its simulator is swapped for :class:`FixedMotionCore` before the first rollout, so every
-    slot it trains on moves by the rule."""
-    from rl.train_run import make_trainer
-
-    trainer = make_trainer(algo, scenario, cfg, episodes)
+    """One of our learners (its registry's ``make_trainer``, :mod:`rl.methods`) training on the
+    discrete variant: its simulator is swapped for :class:`FixedMotionCore` before the first
+    rollout, so every slot it trains on moves by the rule."""
+    trainer = learner(algo).make_trainer(scenario, cfg, episodes)
     old = trainer.core
     trainer.core = FixedMotionCore(old.scenario, old.batch_size, old.sensors, motion)
     return trainer

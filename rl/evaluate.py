@@ -95,13 +95,21 @@ def run_episodes(policy: Policy, core: SwarmCore, env_rng: np.random.Generator,
 
 
 def evaluate(policy: Policy, scenario: Scenario, episodes: int, seed: int, *,
-             batch_size: int = 64, sensors: np.ndarray | None = None,
+             policy_seed: int | None = None, batch_size: int = 64,
+             sensors: np.ndarray | None = None,
              progress: Callable[[int], None] | None = None,
              observer: Callable[[SwarmCore], None] | None = None) -> EvalResult:
-    """Run ``policy`` for ``episodes`` episodes of ``scenario`` (in batches) from ``seed``."""
+    """Run ``policy`` for ``episodes`` episodes of ``scenario`` (in batches) from ``seed``.
+
+    The episodes are the environment stream of ``seed``; the policy's own randomness is the
+    policy stream of ``policy_seed`` (default ``seed``). An experiment scores every run of
+    every method on the episodes of one evaluation seed with ``policy_seed`` the run's seed
+    (common random numbers across methods and runs, :mod:`compare.seed_cells`)."""
     if episodes < 1:
         raise ValueError(f"episodes = {episodes} is out of range: allowed [1, inf]")
     env_rng, policy_rng = episode_rngs(seed)
+    if policy_seed is not None and policy_seed != seed:
+        _, policy_rng = episode_rngs(policy_seed)
     curves, clips, starts = [], [], []
     cores: dict[int, SwarmCore] = {}
 

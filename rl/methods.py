@@ -1,10 +1,15 @@
 """The one registry of the swarm's methods: every heuristic, learner and the MFG controller by
-name, with the settings table it reads and how to build it.
+name, with the settings table it reads and how to build it (:data:`METHODS`), and the variants
+an experiment names (:data:`VARIANTS`: a registered method, or a BenchMARL algorithm, with a
+preset, on the full task or its discrete variant, scored by its mode or a sample, and the
+label of tables and figures).
 
 ``train-rl`` (:mod:`rl.cli`, :mod:`rl.train_run`), loading a trained policy
 (:mod:`rl.learned`), the experiment files and the sweep (:mod:`compare.experiments`,
-:mod:`compare.sweep`) and the report (:mod:`compare.report`, :mod:`compare.figures`) all look
-methods up here, so adding one is one entry in :data:`METHODS` (README, "Where to change what").
+:mod:`compare.sweep`), the report (:mod:`compare.report`, :mod:`compare.figures`) and the
+multi-seed plans (:mod:`compare.seed_plan`, :mod:`compare.seed_cells`) all look methods up
+here, so adding one is one entry in :data:`METHODS` and, for an experiment, one in
+:data:`VARIANTS` (README, "Where to change what").
 
 The learners' trainers import torch, which takes seconds to load and which the heuristics do
 not need: their factories below import it only when called.
@@ -40,6 +45,7 @@ class Kind(Enum):
     HEURISTIC = "heuristic"
     LEARNER = "learner"
     MFG = "mfg"
+    BENCHMARL = "benchmarl"  # a BenchMARL algorithm on the discrete variant (rl.benchmarl_task)
 
 
 @dataclass(frozen=True)
@@ -164,3 +170,68 @@ def make_heuristic(name: str, cfg: HeuristicConfig | None = None) -> Policy:
     if not isinstance(method, Heuristic):
         raise ValueError(f"unknown heuristic {name!r}: expected one of {', '.join(HEURISTICS)}")
     return method.build(cfg or HeuristicConfig())
+
+
+# BenchMARL's algorithms run with their defaults on the discrete variant (the benchmarl extra);
+# they are no ``train-rl`` method (no settings table of ours), only variants of experiments.
+BENCHMARL_ALGOS = ("mappo", "ippo")
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A swarm method as an experiment names it: ``algo`` (a key of :data:`METHODS` or of
+    :data:`BENCHMARL_ALGOS`) with a learner's ``preset``, on the discrete variant or not
+    (``discrete``: sensor choice only, motion by the hovering rule, :mod:`rl.discrete_task`),
+    scored by a sample of its actor instead of the mode (``sampled``, BenchMARL only) and the
+    ``label`` of tables and figures."""
+
+    name: str
+    algo: str
+    kind: Kind
+    label: str
+    preset: str = "default"
+    discrete: bool = False
+    sampled: bool = False
+
+    @property
+    def trains(self) -> bool:
+        """Whether running it trains something (a learner of ours or BenchMARL's): it has a
+        training budget, curves and a worker of its own."""
+        return self.kind in (Kind.LEARNER, Kind.BENCHMARL)
+
+
+def _variant(name: str, algo: str, label: str, **options: Any) -> Variant:
+    kind = Kind.BENCHMARL if algo in BENCHMARL_ALGOS else METHODS[algo].kind
+    return Variant(name, algo, kind, label, **options)
+
+
+VARIANTS: dict[str, Variant] = {v.name: v for v in (
+    _variant("rstd", "rstd", "RSTD (random)"),
+    _variant("namas", "namas", "NAMAS"),
+    _variant("circular", "circular", "circular max-weight"),
+    _variant("greedy", "greedy", "greedy max-weight"),
+    _variant("matching", "matching", "max-weight assignment"),
+    _variant("mfg", "mfg", "MFG controller"),
+    _variant("mfhppo", "mfhppo", "MF-HPPO (default)"),
+    _variant("mfhppo-announce", "mfhppo", "MF-HPPO (announce, 4 rounds)", preset="announce"),
+    _variant("madqn", "madqn", "MADQN"),
+    _variant("mfhppo-nolstm", "mfhppo-nolstm", "MF-HPPO without LSTM"),
+    # the discrete variant: sensor choice only, every UAV hovers
+    _variant("rstd-hover", "rstd", "random sensor, hovering", discrete=True),
+    _variant("greedy-hover", "greedy", "greedy, hovering", discrete=True),
+    _variant("mfhppo-hover", "mfhppo", "MF-HPPO on the discrete variant", discrete=True),
+    _variant("mappo", "mappo", "BenchMARL MAPPO (defaults)", discrete=True),
+    _variant("ippo", "ippo", "BenchMARL IPPO (defaults)", discrete=True),
+    # the same trained actors (read back, not retrained) scored by a sample instead of the
+    # mode that BenchMARL's evaluation uses by default
+    _variant("mappo-sampled", "mappo", "BenchMARL MAPPO, sampled", discrete=True,
+             sampled=True),
+    _variant("ippo-sampled", "ippo", "BenchMARL IPPO, sampled", discrete=True, sampled=True),
+)}
+
+
+def variant(name: str) -> Variant:
+    """The variant of that name (``KeyError`` naming the variants otherwise)."""
+    if name not in VARIANTS:
+        raise KeyError(f"unknown method {name!r}: expected one of {', '.join(VARIANTS)}")
+    return VARIANTS[name]

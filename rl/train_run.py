@@ -1,6 +1,9 @@
 """``train-rl`` for the learners: resolve the config, train with checkpoints (resumable), then
 evaluate the trained policy with common random numbers and write the results folder.
 
+:func:`run_training` is the one learner driver: ``train-rl`` and every experiment's cell
+(:mod:`compare.seed_cells`) train through it, on the full task or its discrete variant.
+
 While it trains, the run lives in ``.<out>.training/`` beside ``--out`` (config, seed, versions,
 ``run.json``, ``metrics.csv``, ``checkpoint.pt``); ``--resume`` continues it from there; when
 the evaluation is written the folder is renamed to ``--out`` in one step.
@@ -31,6 +34,7 @@ from mfg.runs.results import (
 )
 from mfg.system.scenario import Scenario
 from rl.checkpoint import save_checkpoint
+from rl.discrete_task import discrete_trainer
 from rl.eval_files import print_evaluation, write_evaluation
 from rl.evaluate import evaluate
 from rl.heuristics import HeuristicConfig
@@ -77,8 +81,12 @@ def resolve_configs(algo: str, preset: str, path: str | Path | None = None,
     return scenario, cfg
 
 
-def make_trainer(algo: str, scenario: Scenario, cfg: Any, episodes: int) -> Trainer:
-    """The registry's trainer of ``algo`` for this scenario, config and episode budget."""
+def make_trainer(algo: str, scenario: Scenario, cfg: Any, episodes: int,
+                 discrete: bool = False) -> Trainer:
+    """The registry's trainer of ``algo`` for this scenario, config and episode budget; on the
+    discrete variant (sensor choice only, hovering, :mod:`rl.discrete_task`) if ``discrete``."""
+    if discrete:
+        return discrete_trainer(algo, scenario, cfg, episodes)
     return learner(algo).make_trainer(scenario, cfg, episodes)
 
 
@@ -102,6 +110,15 @@ class LearnerRun:
     out: Path
     work: Path
     resume: bool
+    discrete: bool = False  # the discrete variant of the task (an experiment's ``-hover``)
+    name: str = ""  # what the checkpoints record as the run's method (default: algo)
+    prog: str = "train-rl"  # who says, when interrupted, where the checkpoint is
+    resume_hint: str = "continue with --resume"
+
+    @property
+    def record_name(self) -> str:
+        """The method name the checkpoints record (a resumed one must record the same)."""
+        return self.name or self.algo
 
 
 def check_run_options(args: argparse.Namespace) -> None:
@@ -173,15 +190,16 @@ def run_training(run: LearnerRun, checkpoint_every: int, progress: bool
                  ) -> tuple[Trainer, list[dict[str, Any]], float]:
     """Train (from the checkpoint when resuming); returns the trainer, every metrics row and
     this session's wall time. Interrupted, it says where the checkpoint is and re-raises."""
+    torch.set_num_threads(1)  # measured faster for these small networks; and deterministic
     start = time.perf_counter()
-    trainer = make_trainer(run.algo, run.scenario, run.cfg, run.episodes)
+    trainer = make_trainer(run.algo, run.scenario, run.cfg, run.episodes, run.discrete)
     try:
         rows = train(trainer, run.episodes, run.work, checkpoint_every=checkpoint_every,
                      resume=run.resume, progress=progress, record=run_record(
-                         run.algo, run_config(run.algo, run.scenario, run.cfg)))
+                         run.record_name, run_config(run.algo, run.scenario, run.cfg)))
     except KeyboardInterrupt:
-        print(f"train-rl: checkpoint at episode {trainer.episodes_done} in {str(run.work)!r};"
-              " continue with --resume", file=sys.stderr)
+        print(f"{run.prog}: checkpoint at episode {trainer.episodes_done} in"
+              f" {str(run.work)!r}; {run.resume_hint}", file=sys.stderr)
         raise
     return trainer, rows, time.perf_counter() - start
 
@@ -215,7 +233,6 @@ def write_results(run: LearnerRun, trainer: Trainer, rows: list[dict[str, Any]],
 
 def train_learner(args: argparse.Namespace) -> int:
     """``train-rl`` for a learner: resolve the run, train it, write its results folder."""
-    torch.set_num_threads(1)  # measured faster for these small networks; and deterministic
     check_run_options(args)
     out = Path(args.out)
     work = work_dir(out)

@@ -14,7 +14,7 @@ import pytest
 
 from compare.cli import main as compare_main
 from compare.experiments import load_experiment
-from compare.seeds import load_plan
+from compare.seed_plan import load_plan
 from mfg.cli import main as solve_main
 from mfg.runs.config import UserInputError
 from mfg.system.scenario import Scenario

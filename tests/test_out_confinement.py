@@ -17,7 +17,7 @@ import pytest
 
 from compare.cli import main as compare_main
 from compare.experiments import load_experiment
-from compare.seeds import load_plan
+from compare.seed_plan import load_plan
 from mfg.runs.config import UserInputError
 from mfg.runs.results import MARKER, check_out_dir, write_json
 

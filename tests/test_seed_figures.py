@@ -16,7 +16,7 @@ import pytest
 from compare.claims import Sample
 from compare.cli import main
 from compare.seed_figures import SWEEPS, families, sweep_page
-from compare.seeds import read_table
+from compare.seed_table import read_table
 from compare.stats import iqm_interval
 
 PLAN = """

@@ -16,8 +16,8 @@ from pathlib import Path
 import pytest
 
 from compare.cli import main
+from compare.seed_plan import load_plan
 from compare.seed_pool import prerequisite
-from compare.seeds import load_plan
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -15,11 +15,11 @@ import pytest
 from compare.claims import convergence_episode
 from compare.cli import main
 from compare.marl_eval import check_marl_eval
-from compare.seeds import METHODS, evaluate_run, load_plan
+from compare.seed_plan import load_plan
 from mfg.runs.config import UserInputError
 from mfg.system.scenario import Scenario
 from rl.evaluate import evaluate
-from rl.methods import make_heuristic
+from rl.methods import VARIANTS, Kind, make_heuristic
 
 TINY = """
 title = "tiny multi-seed check"
@@ -172,17 +172,20 @@ def test_claims_refuses_a_malformed_result(tiny_run, tmp_path, capsys, edit):
 
 
 def test_every_run_sees_the_same_episodes():
+    """A plan's cells are scored by rl.evaluate.evaluate on the episodes of the evaluation seed
+    with the run's seed as the policy's own stream (compare.seed_cells)."""
     sc = Scenario(num_uavs=3, num_sensors=6, episode_slots=8, seed=0)
     greedy = make_heuristic("greedy")
-    # run seed == eval seed: exactly rl.evaluate.evaluate
-    ours = evaluate_run(greedy, sc, 5, eval_seed=0, run_seed=0, batch_size=2)
-    np.testing.assert_allclose(ours, evaluate(greedy, sc, 5, 0, batch_size=2).avg_aoi,
-                               rtol=1e-12)
+    # run seed == eval seed: the default evaluation
+    ours = evaluate(greedy, sc, 5, 0, policy_seed=0, batch_size=2).avg_aoi
+    np.testing.assert_array_equal(ours, evaluate(greedy, sc, 5, 0, batch_size=2).avg_aoi)
     # a deterministic policy scores the same whatever the run's own seed: same episodes
-    np.testing.assert_array_equal(ours, evaluate_run(greedy, sc, 5, 0, run_seed=7, batch_size=2))
+    np.testing.assert_array_equal(ours, evaluate(greedy, sc, 5, 0, policy_seed=7,
+                                                 batch_size=2).avg_aoi)
     # a random one differs only through its own stream
     rstd = make_heuristic("rstd")
-    assert not np.array_equal(evaluate_run(rstd, sc, 5, 0, 0), evaluate_run(rstd, sc, 5, 0, 1))
+    assert not np.array_equal(evaluate(rstd, sc, 5, 0, policy_seed=0).avg_aoi,
+                              evaluate(rstd, sc, 5, 0, policy_seed=1).avg_aoi)
 
 
 def test_convergence_episode():
@@ -229,7 +232,7 @@ def test_bad_command_line_exits_2_and_writes_nothing(tmp_path, capsys):
 def test_learner_settings_reach_their_own_learner_only(tmp_path):
     """Fig. 6's plan sets ``ppo.clip``: the PPO learners train with it, MADQN and the task do
     not see it, and the dotted and the table spelling are one setting."""
-    from compare.seeds import Plan, learner_section
+    from compare.seed_plan import Plan, learner_section
 
     base = 'title = "x"\nmethods = ["mfhppo", "mfhppo-nolstm", "madqn", "greedy"]\nseeds = [0, 1]\n'
     p = tmp_path / "clip.toml"
@@ -240,13 +243,15 @@ def test_learner_settings_reach_their_own_learner_only(tmp_path):
     assert plan.settings == load_plan(q).settings == (("num_uavs", 3), ("ppo.clip", 0.3))
     assert plan.scenario_settings() == {"num_uavs": 3}
     assert plan.scenario(0).num_uavs == 3
-    ppo = plan.learner_overrides(METHODS["mfhppo-nolstm"], 4)
+    ppo = plan.learner_overrides(VARIANTS["mfhppo-nolstm"], 4)
     assert ppo == ["num_uavs=3", "ppo.clip=0.3", "seed=4"]
-    assert plan.learner_overrides(METHODS["madqn"], 4) == ["num_uavs=3", "seed=4"]
-    assert learner_section(METHODS["madqn"]) == "madqn"
+    assert plan.learner_overrides(VARIANTS["madqn"], 4) == ["num_uavs=3", "seed=4"]
+    assert learner_section(VARIANTS["madqn"]) == "madqn"
     assert isinstance(plan, Plan)
 
 
 def test_every_registered_method_has_a_label_and_a_kind():
-    assert {m.kind for m in METHODS.values()} == {"heuristic", "learner", "mfg", "benchmarl"}
-    assert all(m.label for m in METHODS.values())
+    assert {m.kind for m in VARIANTS.values()} == set(Kind)
+    assert all(m.label for m in VARIANTS.values())
+    # what trains is what has a training budget: our learners and BenchMARL's
+    assert {m.kind for m in VARIANTS.values() if m.trains} == {Kind.LEARNER, Kind.BENCHMARL}

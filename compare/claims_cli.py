@@ -1,0 +1,76 @@
+"""``mfaoi-compare claims DIR ...``: every claim of the paper (:mod:`compare.claims`) tested
+over the records of one or more multi-seed folders (:mod:`compare.seed_table`), printed and
+optionally written into the docs as ``claims.md`` and ``claims.csv``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+from compare.claims import claim_rows, claims_csv, claims_markdown
+from compare.seed_table import Table, environment_line, read_table, run_seconds, samples
+from mfg.runs.commandline import DOCS_DIR
+from mfg.runs.config import UserInputError
+from mfg.runs.results import write_text
+
+
+def add_claims_parser(sub) -> None:
+    """Add ``mfaoi-compare claims`` to the subcommands."""
+    p = sub.add_parser("claims", help="every claim of the paper tested over the runs of one or"
+                       " more seeds folders, with a verdict and a CI each",
+                       description="Test every claim of the paper over the runs of one or more"
+                       " mfaoi-compare seeds folders, each at the scenario the paper makes it:"
+                       " the reduction with a stratified-bootstrap CI and a verdict.")
+    p.add_argument("folders", nargs="+", metavar="DIR",
+                   help="folders written by mfaoi-compare seeds (read only)")
+    p.add_argument("--docs", nargs="?", const=DOCS_DIR, metavar="DIR",
+                   help=f"also write DIR/claims.md and DIR/claims.csv (default DIR: {DOCS_DIR})")
+
+
+def source_line(table: Table) -> str:
+    """``- `DIR`: title (settings); `method` episodes × seeds, ...`` for one seeds folder."""
+    plan = table.plan
+    settings = ", ".join(f"{k} = {v}" for k, v in plan.settings)
+    budgets = ", ".join(f"`{m}` {plan.episodes_for(m)} × {len(table.results[m])}"
+                        for m in plan.methods if m in table.results)
+    return f"- `{table.out}`: {plan.title} ({settings}); {budgets}"
+
+
+def read_folders(folders: Sequence[str], docs: str | None) -> list[Table]:
+    """Every seeds folder read and checked before anything is written (a folder named twice
+    is read once); refuses a ``--docs`` that is a file."""
+    if docs and Path(docs).exists() and not Path(docs).is_dir():
+        raise UserInputError(f"--docs {docs!r} is a file, not a folder")
+    unique: dict[Path, str] = {}
+    for f in folders:
+        unique.setdefault(Path(f).resolve(), f)
+    return [read_table(Path(f)) for f in unique.values()]
+
+
+def cmd_claims(args) -> int:
+    """``mfaoi-compare claims``: read the folders, test the claims, print (and write) them."""
+    tables = read_folders(args.folders, args.docs)
+    found = [s for t in tables for s in samples(t)]
+    rows = claim_rows(found)
+    command = " ".join(["mfaoi-compare claims", *args.folders]
+                       + (["--docs", args.docs] if args.docs else []))
+    train_s = sum(run_seconds(t.out, m, r) for t in tables for m, runs in t.results.items()
+                  for r in runs.values())
+    source_lines = [source_line(t) for t in tables]
+    text = ("# The paper's claims, tested over seeds\n\n"
+            f"Made by `{command}` from the folders of `mfaoi-compare seeds` below (training"
+            " episodes × training seeds per method; each folder's own page names the command"
+            " that ran it). The paper trains for 3000 episodes.\n\n" + "\n".join(source_lines)
+            + f"\n\nMachine: {environment_line()}. Training took {train_s / 60:.1f} min of"
+            " wall time in all, summed over the runs.\n\n"
+            + claims_markdown(rows, heading="## Claims"))
+    print(text)
+    if args.docs:
+        docs = Path(args.docs)
+        docs.mkdir(parents=True, exist_ok=True)
+        write_text(docs / "claims.md", text)
+        write_text(docs / "claims.csv", claims_csv(rows))
+        print(f"wrote {docs / 'claims.md'}, {docs / 'claims.csv'}")
+    return 0
+

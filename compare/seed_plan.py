@@ -1,0 +1,206 @@
+"""A multi-seed plan (``experiments/seeds/*.toml``): the methods (variants of
+:data:`rl.methods.VARIANTS`), the training seeds, the evaluation seed, the scenario and the
+budget; read and checked before any run starts (:func:`load_plan`), written back as the
+``plan.toml`` of its results folder (:func:`dumps_plan`). The format is described in
+:mod:`compare.seeds`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from mfg.runs.config import UserInputError, dumps_toml, flatten, from_mapping, read_toml
+from mfg.runs.results import check_name
+from mfg.system.scenario import Scenario
+from rl.methods import LEARNERS, VARIANTS, Kind, Variant, learner, variant
+from rl.train_run import resolve_configs
+
+
+# The plan
+@dataclass(frozen=True)
+class Plan:
+    name: str
+    title: str
+    methods: tuple[str, ...]
+    seeds: tuple[int, ...]
+    eval_seed: int = 0
+    settings: tuple[tuple[str, Any], ...] = ()
+    train_episodes: int = 3000
+    eval_episodes: int = 100
+    per_method: tuple[tuple[str, int], ...] = ()
+    per_method_seeds: tuple[tuple[str, int], ...] = ()
+
+    def seeds_for(self, method: str) -> tuple[int, ...]:
+        """The first N of the plan's seeds where ``[budget.per_method_seeds]`` says N."""
+        return self.seeds[:dict(self.per_method_seeds).get(method, len(self.seeds))]
+
+    def episodes_for(self, method: str) -> int:
+        """A method's training episodes (0 for one that does not learn)."""
+        if not variant(method).trains:
+            return 0
+        return dict(self.per_method).get(method, self.train_episodes)
+
+    def scenario(self, seed: int) -> Scenario:
+        """The plan's scenario with this seed (layout and episodes)."""
+        return from_mapping(Scenario, {**self.scenario_settings(), "seed": seed})
+
+    def scenario_settings(self) -> dict[str, Any]:
+        """The settings of the task itself (every key but a learner's ``ppo.*``/``madqn.*``)."""
+        return {k: v for k, v in self.settings if k.split(".")[0] not in LEARNER_SECTIONS}
+
+    def learner_overrides(self, method: Variant, seed: int) -> list[str]:
+        """``train-rl`` overrides of one learner's run: the scenario's settings, the plan's keys
+        of this learner's own table (``ppo.clip`` for the PPO learners; another learner's keys
+        are not its), and the seed."""
+        section = learner_section(method)
+        own = {k: v for k, v in self.settings if k.split(".")[0] == section}
+        return ([f"{k}={v}" for k, v in {**self.scenario_settings(), **own}.items()]
+                + [f"seed={seed}"])
+
+    @property
+    def task(self) -> str:
+        """The task's name in marl-eval's file: the scenario's settings."""
+        return "uav_aoi" + "".join(f"_{k}={v}" for k, v in self.settings)
+
+    def scaled(self, train_episodes: int | None, eval_episodes: int | None,
+               seeds: int | None, methods: Sequence[str] | None) -> Plan:
+        """The plan with a smaller (or other) budget from the command line."""
+        new = replace(self, train_episodes=train_episodes or self.train_episodes,
+                      eval_episodes=eval_episodes or self.eval_episodes,
+                      seeds=self.seeds[:seeds] if seeds else self.seeds,
+                      methods=tuple(methods) if methods else self.methods)
+        if train_episodes:  # one budget for every learner when it is given
+            new = replace(new, per_method=())
+        if seeds:
+            new = replace(new, per_method_seeds=tuple((m, min(n, seeds))
+                                                      for m, n in new.per_method_seeds))
+        return new
+
+
+# a plan's learner settings (``"ppo.clip" = 0.3``): the learners' tables, from their registry
+LEARNER_SECTIONS = frozenset(learner(a).section for a in LEARNERS)
+
+
+def learner_section(method: Variant) -> str:
+    """The config table of one of our learners (``ppo``, ``madqn``), as ``train-rl`` reads it."""
+    return learner(method.algo).section
+
+
+def _fail(where: str, msg: str) -> None:
+    raise UserInputError(f"{where}: {msg}")
+
+
+def _int_at_least(where: str, name: str, value: Any, lo: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+        _fail(where, f"{name} = {value!r} is out of range: allowed integers [{lo}, inf]")
+    return value
+
+
+def load_plan(path: str | Path) -> Plan:
+    """Read and check a plan file; errors are one line naming the file, the key and the range."""
+    p = Path(path)
+    data, where = read_toml(p), str(p)
+    known = {"name", "title", "methods", "seeds", "eval_seed", "set", "budget"}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        _fail(where, f"unknown key {unknown[0]!r}: known keys are {', '.join(sorted(known))}")
+    if not isinstance(data.get("title"), str):
+        _fail(where, "title must be a string")
+    methods = data.get("methods")
+    if (not isinstance(methods, list) or not methods
+            or any(not isinstance(m, str) or m not in VARIANTS for m in methods)):
+        _fail(where, f"methods = {methods!r}: expected a non-empty list of {', '.join(VARIANTS)}")
+    if len(set(methods)) != len(methods):  # each would be run and reported twice
+        twice = next(m for m in methods if methods.count(m) > 1)
+        _fail(where, f"methods lists {twice!r} twice: name each method once")
+    seeds = data.get("seeds")
+    if (not isinstance(seeds, list) or len(seeds) < 2
+            or any(not isinstance(s, int) or isinstance(s, bool) for s in seeds)
+            or len(set(seeds)) != len(seeds)):
+        _fail(where, f"seeds = {seeds!r}: expected a list of at least 2 distinct integers >= 0")
+    for s in seeds:
+        _int_at_least(where, "seeds[]", s, 0)
+    budget = data.get("budget", {})
+    if not isinstance(budget, dict):
+        _fail(where, "budget must be a table (train_episodes, eval_episodes, per_method,"
+                     " per_method_seeds)")
+    for table in ("per_method", "per_method_seeds"):
+        if not isinstance(budget.get(table, {}), dict):
+            _fail(where, f"budget.{table} must be a table of method = integer")
+    unknown_b = sorted(set(budget) - {"train_episodes", "eval_episodes", "per_method",
+                                      "per_method_seeds"})
+    if unknown_b:
+        _fail(where, f"unknown key budget.{unknown_b[0]}")
+    per_method = budget.get("per_method", {})
+    for m, n in per_method.items():
+        if m not in VARIANTS:
+            _fail(where, f"budget.per_method.{m}: not a method ({', '.join(VARIANTS)})")
+        _int_at_least(where, f"budget.per_method.{m}", n, 1)
+    per_method_seeds = budget.get("per_method_seeds", {})
+    for m, n in per_method_seeds.items():
+        if m not in VARIANTS:
+            _fail(where, f"budget.per_method_seeds.{m}: not a method ({', '.join(VARIANTS)})")
+        if _int_at_least(where, f"budget.per_method_seeds.{m}", n, 1) > len(seeds):
+            _fail(where, f"budget.per_method_seeds.{m} = {n} is out of range: allowed [1,"
+                         f" {len(seeds)}] (the plan's seeds)")
+    settings = data.get("set", {})
+    if not isinstance(settings, dict):
+        _fail(where, "set must be a table of scenario (and ppo.* / madqn.* learner) settings")
+    settings = flatten(settings)  # "ppo.clip" = 0.3 and [set.ppo] clip = 0.3 are one key
+    plan = Plan(
+        name=check_name(data.get("name", p.stem), where), title=data["title"],
+        methods=tuple(methods),
+        seeds=tuple(seeds), eval_seed=_int_at_least(where, "eval_seed", data.get("eval_seed", 0),
+                                                    0),
+        settings=tuple(sorted(settings.items())),
+        train_episodes=_int_at_least(where, "budget.train_episodes",
+                                     budget.get("train_episodes", 3000), 1),
+        eval_episodes=_int_at_least(where, "budget.eval_episodes",
+                                    budget.get("eval_episodes", 100), 2),
+        per_method=tuple(sorted(per_method.items())),
+        per_method_seeds=tuple(sorted(per_method_seeds.items())))
+    try:
+        for seed in (plan.eval_seed, *plan.seeds):  # in range: refused before any run starts
+            plan.scenario(seed)
+        _check_learner_settings(plan)
+    except UserInputError as exc:
+        _fail(where, str(exc))
+    return plan
+
+
+def _check_learner_settings(plan: Plan) -> None:
+    """Resolve every learner's config once (cheap: nothing is built), so that a bad ``ppo.*``
+    key or value is refused before any run starts."""
+    for name in plan.methods:
+        method = variant(name)
+        if method.kind is Kind.LEARNER:
+            resolve_configs(method.algo, method.preset, None,
+                            plan.learner_overrides(method, plan.eval_seed))
+
+
+def check_learner_keys_used(plan: Plan, where: str) -> None:
+    """Refuse a ``ppo.*`` / ``madqn.*`` key of a plan file that no method of the plan reads: it
+    is never resolved, so a bad value would pass unchecked. For the file the user gives only:
+    the ``plan.toml`` of a ``--methods`` subset keeps the file's keys (its task's name)."""
+    used = {learner_section(variant(m)) for m in plan.methods
+            if variant(m).kind is Kind.LEARNER}
+    for key, _ in plan.settings:
+        section = key.split(".")[0]
+        if section in LEARNER_SECTIONS and section not in used:
+            _fail(where, f"set key {key!r} applies to no method of the plan ({section}.* is"
+                         " read by its learners only): drop it")
+
+
+def dumps_plan(plan: Plan) -> str:
+    """The plan as a TOML file that :func:`load_plan` reads back."""
+    data: dict[str, Any] = {"name": plan.name, "title": plan.title,
+                            "methods": list(plan.methods), "seeds": list(plan.seeds),
+                            "eval_seed": plan.eval_seed, "set": dict(plan.settings),
+                            "budget": {"train_episodes": plan.train_episodes,
+                                       "eval_episodes": plan.eval_episodes,
+                                       "per_method": dict(plan.per_method),
+                                       "per_method_seeds": dict(plan.per_method_seeds)}}
+    return dumps_toml(data)
