@@ -99,14 +99,69 @@ def _int_at_least(where: str, name: str, value: Any, lo: int) -> int:
     return value
 
 
-def load_plan(path: str | Path) -> Plan:
-    """Read and check a plan file; errors are one line naming the file, the key and the range."""
-    p = Path(path)
-    data, where = read_toml(p), str(p)
-    known = {"name", "title", "methods", "seeds", "eval_seed", "set", "budget"}
-    unknown = sorted(set(data) - known)
+BUDGET_KEYS = ("train_episodes", "eval_episodes", "per_method", "per_method_seeds")
+# a named budget may also run a subset of the methods, under its own title
+NAMED_BUDGET_KEYS = (*BUDGET_KEYS, "methods", "title")
+PLAN_KEYS = ("name", "title", "methods", "seeds", "eval_seed", "set", "budget", "budgets")
+
+
+def budget_names(path: str | Path) -> tuple[str, ...]:
+    """The named budgets of a plan file (``[budgets.NAME]``), in file order."""
+    budgets = read_toml(Path(path)).get("budgets", {})
+    return tuple(budgets) if isinstance(budgets, dict) else ()
+
+
+def with_budget(data: dict[str, Any], name: str | None, where: str) -> dict[str, Any]:
+    """The plan's data with the named budget ``[budgets.NAME]`` applied: its keys replace those
+    of ``[budget]`` (a ``per_method`` table as a whole), its ``methods`` (some of the plan's)
+    and ``title`` those of the plan; ``name`` None keeps ``[budget]``."""
+    budgets = data.get("budgets", {})
+    if not isinstance(budgets, dict) or any(not isinstance(b, dict) for b in budgets.values()):
+        _fail(where, "budgets must hold named budget tables ([budgets.NAME])")
+    rest = {k: v for k, v in data.items() if k != "budgets"}
+    if name is None:
+        return rest
+    if name not in budgets:
+        known = ", ".join(budgets) or "none (it has [budget] only)"
+        _fail(where, f"--budget {name!r} is not a budget of this plan: its named budgets are"
+                     f" {known}")
+    named = budgets[name]
+    unknown = sorted(set(named) - set(NAMED_BUDGET_KEYS))
     if unknown:
-        _fail(where, f"unknown key {unknown[0]!r}: known keys are {', '.join(sorted(known))}")
+        _fail(where, f"unknown key budgets.{name}.{unknown[0]}: known keys are"
+                     f" {', '.join(NAMED_BUDGET_KEYS)}")
+    methods = named.get("methods", data.get("methods"))
+    if "methods" in named and (not isinstance(methods, list) or not methods or any(
+            m not in (data.get("methods") or ()) for m in methods)):
+        _fail(where, f"budgets.{name}.methods = {methods!r}: expected some of the plan's"
+                     " methods")
+    base = data.get("budget", {})
+    budget = {**(base if isinstance(base, dict) else {}),
+              **{k: v for k, v in named.items() if k in BUDGET_KEYS}}
+    return {**rest, "title": named.get("title", data.get("title")), "methods": methods,
+            "budget": budget}
+
+
+def load_plan(path: str | Path, budget: str | None = None) -> Plan:
+    """Read and check a plan file at its ``[budget]`` or at the named budget ``budget``
+    (:func:`with_budget`; every named budget is checked either way); errors are one line
+    naming the file, the key and the range."""
+    p = Path(path)
+    data = read_toml(p)
+    unknown = sorted(set(data) - set(PLAN_KEYS))
+    if unknown:
+        _fail(str(p), f"unknown key {unknown[0]!r}: known keys are"
+                      f" {', '.join(sorted(PLAN_KEYS))}")
+    if budget is None:  # every named budget is refused now, not when it is first run
+        with_budget(data, None, str(p))
+        for name in data.get("budgets", {}):
+            _plan_from(with_budget(data, name, str(p)), p, f"{p} [budgets.{name}]")
+    where = str(p) if budget is None else f"{p} [budgets.{budget}]"
+    return _plan_from(with_budget(data, budget, where), p, where)
+
+
+def _plan_from(data: dict[str, Any], p: Path, where: str) -> Plan:
+    """The plan of ``data`` (one budget applied), every value checked."""
     if not isinstance(data.get("title"), str):
         _fail(where, "title must be a string")
     methods = data.get("methods")

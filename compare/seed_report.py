@@ -160,8 +160,9 @@ def report_markdown(table: Table, iqm_rows, poi_rows, paired_rows) -> str:
 
 
 def full_budget_markdown(table: Table, full_path: Path, full: Plan) -> str:
-    """How to run ``full`` (the plan of ``full_path``: the same task at the paper's budget) on a
-    Ray cluster, and the CPU time it would take at this page's seconds per training episode."""
+    """How to run ``full`` (the plan of ``full_path`` at its ``[budget]``: the same task at the
+    paper's budget) on a Ray cluster, and the CPU time it would take at this page's seconds per
+    training episode."""
     learners = [m for m in full.methods if full.episodes_for(m)]
     if not learners:
         return ""
@@ -179,7 +180,8 @@ def full_budget_markdown(table: Table, full_path: Path, full: Plan) -> str:
                         for m in learners)
     missing = f" (without {', '.join(unknown)}: not run here)" if unknown else ""
     cpu_hours = f"{hours:.1f}" if hours < 10 else f"{hours:.0f}"
-    return (f"The paper's budget ({budgets}; training episodes × seeds) is `{full_path}`; on a"
+    return (f"The paper's budget ({budgets}; training episodes × seeds) is the `[budget]` of"
+            f" `{full_path}`; on a"
             " Ray cluster whose nodes have this package installed (docs/sweeps.md):\n\n"
             f"    mfaoi-compare seeds {full_path} --out results/seeds_{full.name}"
             " --backend ray --ray-address auto\n\n"

@@ -15,6 +15,9 @@ and the budget::
     eval_episodes = 100
     [budget.per_method]
     madqn = 1000
+    [budgets.here]                # --budget here: a named budget in the same file
+    train_episodes = 400          # replaces [budget]'s keys (per_method as a whole);
+    title = "..., reduced budget" # methods = [...] may run a subset of the plan's
 
 Run ``k`` of a method trains on the scenario with ``seed = k`` (its training episodes, initial
 weights *and* sensor layout), then is evaluated on the episodes of ``eval_seed`` (environment
@@ -32,6 +35,11 @@ run), ``iqm.csv``, ``improvement.csv``, ``paired.csv``, ``marl_eval.json``, ``cu
 episodes and on Ctrl-C) and is renamed into place when its evaluation is written, so rerunning
 the same command resumes: finished runs are kept, an interrupted learner continues from its
 checkpoint.
+
+One concept per module: the plan file (:mod:`compare.seed_plan`), one run and its record
+(:mod:`compare.seed_cells`), the runs several at a time (:mod:`compare.seed_pool`), the records
+read back (:mod:`compare.seed_table`), the aggregate and its page (:mod:`compare.seed_report`);
+this module runs a plan and is the ``seeds`` command.
 """
 
 from __future__ import annotations
@@ -42,7 +50,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from compare.seed_cells import RESULT, cell_folder, run_cell
-from compare.seed_plan import Plan, check_learner_keys_used, dumps_plan, load_plan
+from compare.seed_plan import (
+    Plan,
+    budget_names,
+    check_learner_keys_used,
+    dumps_plan,
+    load_plan,
+)
 from compare.seed_pool import run_parallel
 from compare.seed_report import budget_markdown, full_budget_markdown, publish, write_aggregate
 from compare.seed_table import Table
@@ -120,6 +134,9 @@ def add_seeds_parser(sub) -> None:
     p.add_argument("plan", metavar="PLAN.toml", help="a plan file (experiments/seeds/*.toml)")
     p.add_argument("--out", required=True, metavar="DIR",
                    help="results folder; rerunning the same command resumes it")
+    p.add_argument("--budget", metavar="NAME", help="run the plan at its named budget"
+                   " [budgets.NAME] (e.g. here: what ran on the development machine) instead of"
+                   " its [budget]")
     p.add_argument("--train-episodes", type=int, help="every learner's training episodes"
                    " (default: the plan's)")
     p.add_argument("--eval-episodes", type=int, help="evaluation episodes (default: the plan's)")
@@ -140,19 +157,29 @@ def add_seeds_parser(sub) -> None:
                    " HOST:6379); without it --backend ray starts a local instance")
 
 
-def paper_budget_plan(path: Path, plan: Plan) -> tuple[Path, Plan] | None:
-    """The plan of the same name beside ``path`` (``sensors400.toml`` for
-    ``sensors400_here.toml``) when ``path`` is a reduced-budget copy of it (same task), read
-    now so that an edit during the runs cannot break the page; else None."""
-    full = path.with_name(f"{plan.name}.toml")
-    if full.resolve() == path.resolve() or not full.is_file():
+def paper_budget_plan(path: Path, plan: Plan, budget: str | None) -> tuple[Path, Plan] | None:
+    """The same file at its ``[budget]`` (the paper's) when the run is at a named budget of
+    the same task, read now so that an edit during the runs cannot break the page; else
+    None."""
+    if budget is None:
         return None
-    try:
-        other = load_plan(full)
-    except UserInputError:
-        return None
-    same_task = other.settings == plan.settings and other.eval_seed == plan.eval_seed
-    return (full, other) if same_task and other.name == plan.name else None
+    full = load_plan(path)
+    same_task = full.settings == plan.settings and full.eval_seed == plan.eval_seed
+    return (path, full) if same_task else None
+
+
+TWIN_SUFFIX = "_here"  # the reduced-budget copies of a plan before budgets were named tables
+
+
+def check_plan_path(path: Path) -> None:
+    """A reduced-budget twin that no longer exists (``uavs5_here.toml``) is refused with the
+    spelling that replaced it (``uavs5.toml --budget here``)."""
+    if path.exists() or not path.stem.endswith(TWIN_SUFFIX):
+        return
+    plan = path.with_name(path.stem[:-len(TWIN_SUFFIX)] + path.suffix)
+    if plan.is_file() and TWIN_SUFFIX[1:] in budget_names(plan):
+        raise UserInputError(f"{str(path)!r} is now the budget 'here' of {str(plan)!r}: run"
+                             f" mfaoi-compare seeds {plan} --budget here")
 
 
 def short_summary(report: str, page: Path) -> str:
@@ -178,7 +205,8 @@ def short_summary(report: str, page: Path) -> str:
 
 def cmd_seeds(args) -> int:
     """``mfaoi-compare seeds``: check the input, run the plan, write the report."""
-    plan = load_plan(args.plan)
+    check_plan_path(Path(args.plan))
+    plan = load_plan(args.plan, args.budget)
     check_learner_keys_used(plan, args.plan)
     for name, value, lo in (("--train-episodes", args.train_episodes, 1),
                             ("--eval-episodes", args.eval_episodes, 2),
@@ -210,8 +238,8 @@ def cmd_seeds(args) -> int:
             raise UserInputError(f"--out {str(out)!r} holds plan {old.get('name')!r} with other"
                                  " settings or evaluation episodes: choose another folder")
     options = [(f"--{k.replace('_', '-')}", v) for k, v in vars(args).items()
-               if k in ("train_episodes", "eval_episodes", "num_seeds", "methods", "docs",
-                        "ray_address") and v is not None]
+               if k in ("budget", "train_episodes", "eval_episodes", "num_seeds", "methods",
+                        "docs", "ray_address") and v is not None]
     options += [(k, v) for k, v, default in (("--workers", args.workers, WORKERS),
                                              ("--backend", args.backend, "local"))
                 if v != default]
@@ -220,7 +248,7 @@ def cmd_seeds(args) -> int:
     with out_lock(out):
         text = run_plan(plan, out, command=command,
                         workers=Workers(args.backend, args.workers, args.ray_address),
-                        full_plan=paper_budget_plan(Path(args.plan), plan))
+                        full_plan=paper_budget_plan(Path(args.plan), plan, args.budget))
         print(short_summary(text, out / "report.md"))
         if args.docs:
             for path in publish(out, Path(args.docs), f"seeds_{plan.name}"):

@@ -153,17 +153,23 @@ def test_a_sampled_run_waits_for_the_run_that_trains_its_actor(tmp_path):
     assert prerequisite(plan, "mfhppo", 0) is None
 
 
-def test_a_reduced_plan_page_gives_the_paper_budget_command_and_its_cost(tmp_path):
+def test_a_reduced_plan_page_gives_the_paper_budget_command_and_its_cost(tmp_path, capsys):
     full = TINY.format(episodes=3000).replace("title", 'name = "tiny"\ntitle', 1)
-    (tmp_path / "tiny.toml").write_text(full, encoding="utf-8")
-    here = tmp_path / "tiny_here.toml"
-    here.write_text(full.replace("train_episodes = 3000", "train_episodes = 8"), encoding="utf-8")
+    plan = tmp_path / "tiny.toml"
+    plan.write_text(full + "[budgets.here]\ntrain_episodes = 8\n", encoding="utf-8")
     out = tmp_path / "out"
-    assert main(["seeds", str(here), "--out", str(out), "--methods", "greedy,mfhppo"]) == 0
+    assert main(["seeds", str(plan), "--budget", "here", "--out", str(out),
+                 "--methods", "greedy,mfhppo"]) == 0
     report = (out / "report.md").read_text(encoding="utf-8")
-    command = (f"mfaoi-compare seeds {tmp_path / 'tiny.toml'} --out results/seeds_tiny"
+    assert f"--budget here --out {out}" in report  # the command that made the page
+    command = (f"mfaoi-compare seeds {plan} --out results/seeds_tiny"
                " --backend ray --ray-address auto")
     assert f"    {command}\n" in report
+    # the twin file of before (tiny_here.toml) is refused with the spelling that replaced it
+    capsys.readouterr()
+    assert main(["seeds", str(tmp_path / "tiny_here.toml"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"{plan} --budget here" in err and err.count("\n") == 1
     # the cost: this page's seconds per episode × 3000 episodes × 2 seeds of each learner
     # (MADQN is in the full plan but was not run here)
     per_episode = []

@@ -255,3 +255,33 @@ def test_every_registered_method_has_a_label_and_a_kind():
     assert all(m.label for m in VARIANTS.values())
     # what trains is what has a training budget: our learners and BenchMARL's
     assert {m.kind for m in VARIANTS.values() if m.trains} == {Kind.LEARNER, Kind.BENCHMARL}
+
+
+def test_a_named_budget_replaces_the_budget_its_methods_and_title(tmp_path, capsys):
+    """``[budgets.NAME]`` in the plan file instead of a twin file: its keys replace
+    ``[budget]``'s, ``methods`` runs some of the plan's; a budget the file lacks, a method not
+    of the plan and an unknown key are one line each, exit 2, before anything runs."""
+    base = ('title = "full"\nmethods = ["greedy", "mfhppo", "madqn"]\nseeds = [0, 1]\n'
+            "[budget]\ntrain_episodes = 3000\neval_episodes = 10\n")
+    p = tmp_path / "plan.toml"
+    p.write_text(base + '[budgets.here]\ntitle = "small"\nmethods = ["greedy", "mfhppo"]\n'
+                 "train_episodes = 5\n[budgets.here.per_method]\nmfhppo = 7\n",
+                 encoding="utf-8")
+    full, here = load_plan(p), load_plan(p, "here")
+    assert (full.title, full.train_episodes, full.methods) == ("full", 3000,
+                                                               ("greedy", "mfhppo", "madqn"))
+    assert (here.title, here.methods, here.eval_episodes) == ("small", ("greedy", "mfhppo"), 10)
+    assert here.episodes_for("mfhppo") == 7 and here.episodes_for("greedy") == 0
+    out = str(tmp_path / "out")
+    for text, budget, words in (
+            (base, "here", ("--budget 'here'", "none")),
+            (base + "[budgets.here]\nmethods = [\"rstd\"]\n", "here", ("budgets.here.methods",)),
+            (base + "[budgets.x]\nepisodes = 3\n", None, ("budgets.x.episodes",))):
+        p.write_text(text, encoding="utf-8")
+        capsys.readouterr()
+        argv = ["seeds", str(p), "--out", out] + (["--budget", budget] if budget else [])
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and all(w in err for w in words), err
+    assert not Path(out).exists()
+
