@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from compare.density import bin_positions
+from compare.stats import loglog_fit
 from mfg.runs.config import UserInputError
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
@@ -137,5 +138,5 @@ def aoi_gap_vs_swarm_size(solution: Solution, scenario: Scenario, sizes: list[in
 
 
 def fitted_slope(x: np.ndarray, y: np.ndarray) -> float:
-    """Least-squares slope of log y against log x."""
-    return float(np.polyfit(np.log(np.asarray(x, float)), np.log(np.asarray(y, float)), 1)[0])
+    """Least-squares slope of log y against log x (:func:`compare.stats.loglog_fit`)."""
+    return loglog_fit(x, y).slope

@@ -17,6 +17,7 @@ percentile interval is rliable's default and is used here too.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -144,3 +145,25 @@ def reduction_interval(a: np.ndarray, b: np.ndarray, seed: int = 0) -> Interval:
     x, y = np.ravel(a), np.ravel(b)
     low, high = stratified_bootstrap(statistic, [x, y], seed)
     return Interval(float(statistic(x, y)), low, high)
+
+
+@dataclass(frozen=True)
+class LogLogFit:
+    """log y = intercept + slope · log x by least squares, with the 95% Student-t half-width of
+    the slope on n − 2 degrees of freedom (nan for two points) and the fit's r²."""
+
+    slope: float
+    slope_ci95: float
+    intercept: float
+    points: int
+    r2: float
+
+
+def loglog_fit(x: np.ndarray, y: np.ndarray) -> LogLogFit:
+    """The power law y ∝ x^slope through positive (x, y): the convergence orders and the
+    finite-swarm gaps of the pages (compare/consistency.py, the certificates)."""
+    lx, ly = np.log(np.asarray(x, float)), np.log(np.asarray(y, float))
+    n = len(lx)
+    fit = stats.linregress(lx, ly)
+    half = float(stats.t.ppf(1 - (1 - CONFIDENCE) / 2, n - 2) * fit.stderr) if n > 2 else math.nan
+    return LogLogFit(float(fit.slope), half, float(fit.intercept), n, float(fit.rvalue ** 2))

@@ -6,7 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from compare.stats import iqm, iqm_interval, mean_interval, probability_of_improvement
+from compare.stats import (
+    iqm,
+    iqm_interval,
+    loglog_fit,
+    mean_interval,
+    probability_of_improvement,
+)
 
 
 def test_iqm_is_the_mean_of_the_middle_half():
@@ -66,3 +72,20 @@ def test_a_single_run_is_held_fixed():
 def test_bootstrap_is_reproducible():
     x = np.random.default_rng(3).normal(size=7)
     assert iqm_interval(x, seed=4) == iqm_interval(x, seed=4)
+
+
+def test_loglog_fit_against_the_closed_form():
+    x = np.array([2.0, 4.0, 8.0, 16.0, 32.0])
+    exact = loglog_fit(x, 3.0 * x ** -0.5)
+    assert exact.slope == pytest.approx(-0.5) and exact.intercept == pytest.approx(np.log(3.0))
+    assert exact.r2 == pytest.approx(1.0) and exact.slope_ci95 == pytest.approx(0.0, abs=1e-12)
+    y = x ** -0.5 * np.exp(np.array([0.1, -0.05, 0.02, -0.1, 0.04]))
+    fit = loglog_fit(x, y)
+    lx, ly = np.log(x), np.log(y)
+    slope = np.sum((lx - lx.mean()) * (ly - ly.mean())) / np.sum((lx - lx.mean()) ** 2)
+    residual = ly - ly.mean() - slope * (lx - lx.mean())
+    stderr = np.sqrt(np.sum(residual ** 2) / 3 / np.sum((lx - lx.mean()) ** 2))
+    assert fit.slope == pytest.approx(slope)
+    assert fit.slope_ci95 == pytest.approx(3.182446305284263 * stderr)  # t(0.975, 3)
+    assert fit.points == 5 and np.isnan(loglog_fit(x[:2], y[:2]).slope_ci95)
+
