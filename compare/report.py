@@ -26,9 +26,9 @@ from compare.experiments import (
     load_experiment,
 )
 from compare.figures import CellResult
+from compare.records import collect
 from compare.seed_table import environment_line
-from compare.sweep import inspect_cell, open_sweep, plan, run_sweep
-from compare.sweep.folder import SweepDir
+from compare.sweep import open_sweep, run_sweep
 from compare.sweep.runner import RunOptions, sweep_command
 from mfg.runs.commandline import DOCS_DIR, WORKERS, add_renamed_option
 from mfg.runs.config import UserInputError
@@ -160,20 +160,6 @@ def run_cells(exp: Experiment, runs: Path, workers: int) -> None:
             os.replace(spec, folder / "requested.toml")
         else:
             spec.unlink(missing_ok=True)
-
-
-def collect(exp: Experiment, sweep_dir: Path) -> list[CellResult]:
-    """The finished cells of an experiment, judged by the sweep's own test
-    (:func:`compare.sweep.inspect_cell`: marker, files, commands of this budget, summary)."""
-    folder = SweepDir(sweep_dir)
-    out = []
-    for job in plan(exp, exp.budget):
-        state = inspect_cell(folder.cell(job.key), job)
-        if state.valid:
-            out.append(CellResult(method=job.cell.method, settings=dict(job.cell.settings),
-                                  seed=job.cell.seed, folder=folder.cell(job.key),
-                                  summary=state.summary))
-    return out
 
 
 def report_page(exp: Experiment, rows: list[CellResult], command: str, out: Path,

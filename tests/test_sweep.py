@@ -415,3 +415,25 @@ def test_the_same_experiment_resumes_its_folder(local_sweep, tmp_path, capsys):
     assert exit_code([str(renamed), "--out", str(out), "--dry-run"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "sweep.json" in err
+
+
+def test_the_claims_read_a_sweep_folder_as_they_read_a_seeds_folder(local_sweep, capsys):
+    """One record reader for every experiment folder (compare.records): a sweep's finished
+    cells become the claims' samples with the sweep's own numbers (its results.csv)."""
+    from compare.claims import samples_from_cells
+    from compare.cli import main as compare_main
+    from compare.records import folder_kind, read_sweep
+
+    out, _ = local_sweep
+    assert folder_kind(out) == "sweep"
+    records = read_sweep(out)
+    with (out / "results.csv").open(encoding="utf-8") as fh:
+        table = {(r["method"], int(r["num_uavs"])): float(r["avg_aoi_mean"])
+                 for r in csv.DictReader(fh)}
+    found = samples_from_cells({str(out): (records.experiment, records.cells)})
+    assert {(s.method, dict(s.scenario)["num_uavs"]): float(s.scores[0]) for s in found} == table
+    capsys.readouterr()
+    assert compare_main(["claims", str(out)]) == 0
+    page = capsys.readouterr().out
+    assert f"- `{out}`: {records.experiment.title} (a sweep: 4 finished cells" in page
+
