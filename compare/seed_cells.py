@@ -59,10 +59,12 @@ class Cell:
 
     @property
     def method(self) -> Variant:
+        """The registry's variant of the cell's method (rl.methods.VARIANTS)."""
         return variant(self.name)
 
     @property
     def episodes(self) -> int:
+        """The cell's training episodes (0 for a method that does not train)."""
         return self.plan.episodes_for(self.name)
 
 
