@@ -7,11 +7,12 @@ Subcommands:
   write the same evaluation folder as ``train-rl`` (``episodes.csv``, ``summary.json``, …).
 - ``report [EXPERIMENT.toml ...] --budget tiny|small|file``: run or resume the experiments and
   write Markdown reports with figures and tables (see compare.report).
-- ``seeds PLAN.toml --out DIR``: every method of a plan over training seeds, evaluated on the
-  same common-random-number episodes: IQM and bootstrap CIs, probability of improvement, paired
-  CIs, a marl-eval JSON (see compare.seeds).
-- ``claims DIR [DIR ...]``: every claim of the paper tested over the runs of seeds folders,
-  with a verdict and a CI each (see compare.claims, compare.claims_cli).
+- ``seeds PLAN.toml --out DIR [--budget NAME]``: every method of a plan over training seeds,
+  evaluated on the same common-random-number episodes: IQM and bootstrap CIs, probability of
+  improvement, paired CIs, a marl-eval JSON (see compare.seeds).
+- ``claims DIR [DIR ...]``: every claim of the paper tested over the runs of experiment folders
+  (seeds folders and sweeps), with a verdict and a CI each (see compare.claims,
+  compare.claims_cli, compare.records).
 - ``figures DIR [DIR ...]``: the paper's Fig. 3a, 3b and 4 over training seeds from seeds
   folders at several scenarios (see compare.seed_figures).
 - ``density --solution DIR --policy NAME``: bin the UAV positions of a policy run in the
