@@ -161,7 +161,7 @@ def test_a_reduced_plan_page_gives_the_paper_budget_command_and_its_cost(tmp_pat
     assert main(["seeds", str(plan), "--budget", "here", "--out", str(out),
                  "--methods", "greedy,mfhppo"]) == 0
     report = (out / "report.md").read_text(encoding="utf-8")
-    assert f"--budget here --out {out}" in report  # the command that made the page
+    assert f"{plan} --out {out} --budget here" in report  # the command that made the page
     command = (f"mfaoi-compare seeds {plan} --out results/seeds_tiny"
                " --backend ray --ray-address auto")
     assert f"    {command}\n" in report
