@@ -227,6 +227,9 @@ VARIANTS: dict[str, Variant] = {v.name: v for v in (
     _variant("mappo-sampled", "mappo", "BenchMARL MAPPO, sampled", discrete=True,
              sampled=True),
     _variant("ippo-sampled", "ippo", "BenchMARL IPPO, sampled", discrete=True, sampled=True),
+    # every other registered method at its defaults: an experiment can name any of METHODS
+    _variant("announce", "announce", "announce-and-revise"),
+    _variant("ppo", "ppo", "PPO (no LSTM, no mean field)"),
 )}
 
 

@@ -19,7 +19,7 @@ from compare.seed_plan import load_plan
 from mfg.runs.config import UserInputError
 from mfg.system.scenario import Scenario
 from rl.evaluate import evaluate
-from rl.methods import VARIANTS, Kind, make_heuristic
+from rl.methods import METHODS, VARIANTS, Kind, make_heuristic
 
 TINY = """
 title = "tiny multi-seed check"
@@ -255,6 +255,9 @@ def test_every_registered_method_has_a_label_and_a_kind():
     assert all(m.label for m in VARIANTS.values())
     # what trains is what has a training budget: our learners and BenchMARL's
     assert {m.kind for m in VARIANTS.values() if m.trains} == {Kind.LEARNER, Kind.BENCHMARL}
+    # one name space: every registered method is also a variant at its defaults
+    assert all(VARIANTS[name].algo == name and VARIANTS[name].preset == "default"
+               and not VARIANTS[name].discrete for name in METHODS)
 
 
 def test_a_named_budget_replaces_the_budget_its_methods_and_title(tmp_path, capsys):
