@@ -1,8 +1,12 @@
-"""Figures of the comparison: distances over time and density heat maps side by side."""
+"""Figures of the comparison: distances over time, density heat maps side by side, and the
+training curves over seeds (median and bands) that every page over seeds draws (the seeds
+page's, Fig. 4's)."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -65,3 +69,21 @@ def plot_heatmaps(path: Path, sim: np.ndarray, pde: np.ndarray, scenario: Scenar
     label_colorbar(fig, im, list(axes.ravel()), DENSITY_LABEL)
     fig.suptitle("UAV density: simulator (top) against the PDE (bottom)")
     save_figure(fig, path)
+
+
+def plot_seed_curves(ax, runs: Sequence[Sequence[Sequence[float]]], label: str,
+                     **style: Any) -> Any:
+    """One learner's training curves over seeds on ``ax``: the median training AoI per episode
+    (over the episodes every seed reached), the band between the lowest and highest seed and
+    the interquartile band; ``style`` (colour, dashes) goes to the median's line, returned."""
+    n = min(len(c) for c in runs)
+    ep = np.array([c[0] for c in runs[0][:n]])
+    y = np.array([[c[1] for c in run[:n]] for run in runs])
+    seeds = f"{len(runs)} seed{'s' if len(runs) > 1 else ''}"
+    marker = style.pop("marker", "o")  # a curve of one or two points shows as its markers
+    line, = ax.plot(ep, np.median(y, axis=0), marker=marker if n < 3 else None,
+                    label=f"{label} ({seeds})", **style)
+    ax.fill_between(ep, y.min(axis=0), y.max(axis=0), color=line.get_color(), alpha=0.12)
+    ax.fill_between(ep, *np.percentile(y, [25, 75], axis=0), color=line.get_color(),
+                    alpha=0.25)
+    return line

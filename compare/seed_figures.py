@@ -26,7 +26,7 @@ import numpy as np
 
 from compare.claims import Sample, convergence_episode
 from compare.claims_cli import read_folders, source_line
-from compare.seed_report import plot_seed_curves
+from compare.plots import plot_seed_curves
 from compare.seed_table import Table, csv_text, environment_line, run_seconds, samples
 from compare.stats import Interval, iqm_interval
 from mfg.plots import MARKERS, dodge, note_coinciding, save_figure, subplots
@@ -259,7 +259,8 @@ def curve_lines(fam: Family, found: Sequence[Sample]) -> list[CurveLine]:
 
 def plot_training(path: Path, fam: Family, lines: Sequence[CurveLine]) -> None:
     """One panel per swarm size (their AoI levels differ several-fold, so one axis would flatten
-    the large swarms), one colour per method in every panel, bands as seed_report.plot_curves."""
+    the large swarms), one colour per method in every panel, bands as the seeds page's
+    (:func:`compare.plots.plot_seed_curves`)."""
     sizes = sorted({c.num_uavs for c in lines})
     width = 4.6 * len(sizes) + 1
     fig, axes = subplots(1, len(sizes), squeeze=False, figsize=(width, 5.0),

@@ -6,15 +6,14 @@ report's Markdown (:func:`write_aggregate`), and the copy of them into the docs
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 
 from compare.claims import claim_rows, claims_markdown
 from compare.marl_eval import write_marl_eval
+from compare.plots import plot_seed_curves
 from compare.seed_plan import Plan
 from compare.seed_table import Table, csv_text, environment_line, run_seconds, samples
 from compare.stats import iqm_interval, mean_interval, probability_of_improvement
@@ -81,24 +80,6 @@ def write_aggregate(table: Table, out: Path) -> str:
         (out / "training_curves.png").unlink(missing_ok=True)
     return (report_markdown(table, iqm_rows, poi_rows, paired_rows) + "\n"
             + claims_markdown(claim_rows(samples(table)), sources=False))
-
-
-def plot_seed_curves(ax, runs: Sequence[Sequence[Sequence[float]]], label: str,
-                     **style: Any) -> Any:
-    """One learner's training curves over seeds on ``ax``: the median training AoI per episode
-    (over the episodes every seed reached), the band between the lowest and highest seed and
-    the interquartile band; ``style`` (colour, dashes) goes to the median's line, returned."""
-    n = min(len(c) for c in runs)
-    ep = np.array([c[0] for c in runs[0][:n]])
-    y = np.array([[c[1] for c in run[:n]] for run in runs])
-    seeds = f"{len(runs)} seed{'s' if len(runs) > 1 else ''}"
-    marker = style.pop("marker", "o")  # a curve of one or two points shows as its markers
-    line, = ax.plot(ep, np.median(y, axis=0), marker=marker if n < 3 else None,
-                    label=f"{label} ({seeds})", **style)
-    ax.fill_between(ep, y.min(axis=0), y.max(axis=0), color=line.get_color(), alpha=0.12)
-    ax.fill_between(ep, *np.percentile(y, [25, 75], axis=0), color=line.get_color(),
-                    alpha=0.25)
-    return line
 
 
 def plot_curves(path: Path, table: Table) -> None:
