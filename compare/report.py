@@ -18,6 +18,7 @@ import subprocess
 from pathlib import Path
 
 from compare import figures
+from compare.claims import claim_rows, claims_markdown, samples_from_cells
 from compare.experiments import (
     Budget,
     Experiment,
@@ -25,8 +26,9 @@ from compare.experiments import (
     load_experiment,
 )
 from compare.figures import CellResult
-from compare.sweep import inspect_cell, open_sweep, plan, run_sweep
-from compare.sweep.folder import SweepDir
+from compare.records import collect
+from compare.seed_table import environment_line
+from compare.sweep import open_sweep, run_sweep
 from compare.sweep.runner import RunOptions, sweep_command
 from mfg.runs.commandline import DOCS_DIR, WORKERS, add_renamed_option
 from mfg.runs.config import UserInputError
@@ -160,20 +162,6 @@ def run_cells(exp: Experiment, runs: Path, workers: int) -> None:
             spec.unlink(missing_ok=True)
 
 
-def collect(exp: Experiment, sweep_dir: Path) -> list[CellResult]:
-    """The finished cells of an experiment, judged by the sweep's own test
-    (:func:`compare.sweep.inspect_cell`: marker, files, commands of this budget, summary)."""
-    folder = SweepDir(sweep_dir)
-    out = []
-    for job in plan(exp, exp.budget):
-        state = inspect_cell(folder.cell(job.key), job)
-        if state.valid:
-            out.append(CellResult(method=job.cell.method, settings=dict(job.cell.settings),
-                                  seed=job.cell.seed, folder=folder.cell(job.key),
-                                  summary=state.summary))
-    return out
-
-
 def report_page(exp: Experiment, rows: list[CellResult], command: str, out: Path,
                 folder: Path | None = None) -> str:
     """One experiment's Markdown page: what made it (command, budget, cells finished, and with
@@ -193,8 +181,6 @@ def report_page(exp: Experiment, rows: list[CellResult], command: str, out: Path
 def machine_markdown(folder: Path) -> str:
     """The machine this page was written on and the wall time its cells took (their sum, from
     the sweep's ``results.json``; cells that ran elsewhere count as they ran)."""
-    from compare.seeds import environment_line
-
     rows = []
     if (folder / "results.json").is_file():
         rows = read_json(folder / "results.json", "sweep results").get("rows", [])
@@ -302,8 +288,6 @@ def other_pages(out: Path, report_pages: set[str]) -> list[tuple[str, str]]:
 def index_page(results: dict, command: str, out: Path | None = None) -> str:
     """The index: a link per report, the learners' budgets, where the code and machine came from,
     and the paper's claims beside ours."""
-    from compare.claims import claim_rows, claims_markdown, samples_from_cells
-
     lines = [f"- [{exp.title}]({name}.md)" for name, (exp, _) in sorted(results.items())]
     trained = sorted({exp.budget.train_episodes for exp, rows in results.values()
                       if any(r.method in LEARNERS for r in rows)})

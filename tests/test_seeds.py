@@ -15,11 +15,11 @@ import pytest
 from compare.claims import convergence_episode
 from compare.cli import main
 from compare.marl_eval import check_marl_eval
-from compare.seeds import METHODS, evaluate_run, load_plan
+from compare.seed_plan import load_plan
 from mfg.runs.config import UserInputError
 from mfg.system.scenario import Scenario
 from rl.evaluate import evaluate
-from rl.methods import make_heuristic
+from rl.methods import METHODS, VARIANTS, Kind, make_heuristic
 
 TINY = """
 title = "tiny multi-seed check"
@@ -172,17 +172,20 @@ def test_claims_refuses_a_malformed_result(tiny_run, tmp_path, capsys, edit):
 
 
 def test_every_run_sees_the_same_episodes():
+    """A plan's cells are scored by rl.evaluate.evaluate on the episodes of the evaluation seed
+    with the run's seed as the policy's own stream (compare.seed_cells)."""
     sc = Scenario(num_uavs=3, num_sensors=6, episode_slots=8, seed=0)
     greedy = make_heuristic("greedy")
-    # run seed == eval seed: exactly rl.evaluate.evaluate
-    ours = evaluate_run(greedy, sc, 5, eval_seed=0, run_seed=0, batch_size=2)
-    np.testing.assert_allclose(ours, evaluate(greedy, sc, 5, 0, batch_size=2).avg_aoi,
-                               rtol=1e-12)
+    # run seed == eval seed: the default evaluation
+    ours = evaluate(greedy, sc, 5, 0, policy_seed=0, batch_size=2).avg_aoi
+    np.testing.assert_array_equal(ours, evaluate(greedy, sc, 5, 0, batch_size=2).avg_aoi)
     # a deterministic policy scores the same whatever the run's own seed: same episodes
-    np.testing.assert_array_equal(ours, evaluate_run(greedy, sc, 5, 0, run_seed=7, batch_size=2))
+    np.testing.assert_array_equal(ours, evaluate(greedy, sc, 5, 0, policy_seed=7,
+                                                 batch_size=2).avg_aoi)
     # a random one differs only through its own stream
     rstd = make_heuristic("rstd")
-    assert not np.array_equal(evaluate_run(rstd, sc, 5, 0, 0), evaluate_run(rstd, sc, 5, 0, 1))
+    assert not np.array_equal(evaluate(rstd, sc, 5, 0, policy_seed=0).avg_aoi,
+                              evaluate(rstd, sc, 5, 0, policy_seed=1).avg_aoi)
 
 
 def test_convergence_episode():
@@ -229,7 +232,7 @@ def test_bad_command_line_exits_2_and_writes_nothing(tmp_path, capsys):
 def test_learner_settings_reach_their_own_learner_only(tmp_path):
     """Fig. 6's plan sets ``ppo.clip``: the PPO learners train with it, MADQN and the task do
     not see it, and the dotted and the table spelling are one setting."""
-    from compare.seeds import Plan, learner_section
+    from compare.seed_plan import Plan, learner_section
 
     base = 'title = "x"\nmethods = ["mfhppo", "mfhppo-nolstm", "madqn", "greedy"]\nseeds = [0, 1]\n'
     p = tmp_path / "clip.toml"
@@ -240,13 +243,48 @@ def test_learner_settings_reach_their_own_learner_only(tmp_path):
     assert plan.settings == load_plan(q).settings == (("num_uavs", 3), ("ppo.clip", 0.3))
     assert plan.scenario_settings() == {"num_uavs": 3}
     assert plan.scenario(0).num_uavs == 3
-    ppo = plan.learner_overrides(METHODS["mfhppo-nolstm"], 4)
+    ppo = plan.learner_overrides(VARIANTS["mfhppo-nolstm"], 4)
     assert ppo == ["num_uavs=3", "ppo.clip=0.3", "seed=4"]
-    assert plan.learner_overrides(METHODS["madqn"], 4) == ["num_uavs=3", "seed=4"]
-    assert learner_section(METHODS["madqn"]) == "madqn"
+    assert plan.learner_overrides(VARIANTS["madqn"], 4) == ["num_uavs=3", "seed=4"]
+    assert learner_section(VARIANTS["madqn"]) == "madqn"
     assert isinstance(plan, Plan)
 
 
 def test_every_registered_method_has_a_label_and_a_kind():
-    assert {m.kind for m in METHODS.values()} == {"heuristic", "learner", "mfg", "benchmarl"}
-    assert all(m.label for m in METHODS.values())
+    assert {m.kind for m in VARIANTS.values()} == set(Kind)
+    assert all(m.label for m in VARIANTS.values())
+    # what trains is what has a training budget: our learners and BenchMARL's
+    assert {m.kind for m in VARIANTS.values() if m.trains} == {Kind.LEARNER, Kind.BENCHMARL}
+    # one name space: every registered method is also a variant at its defaults
+    assert all(VARIANTS[name].algo == name and VARIANTS[name].preset == "default"
+               and not VARIANTS[name].discrete for name in METHODS)
+
+
+def test_a_named_budget_replaces_the_budget_its_methods_and_title(tmp_path, capsys):
+    """``[budgets.NAME]`` in the plan file instead of a twin file: its keys replace
+    ``[budget]``'s, ``methods`` runs some of the plan's; a budget the file lacks, a method not
+    of the plan and an unknown key are one line each, exit 2, before anything runs."""
+    base = ('title = "full"\nmethods = ["greedy", "mfhppo", "madqn"]\nseeds = [0, 1]\n'
+            "[budget]\ntrain_episodes = 3000\neval_episodes = 10\n")
+    p = tmp_path / "plan.toml"
+    p.write_text(base + '[budgets.here]\ntitle = "small"\nmethods = ["greedy", "mfhppo"]\n'
+                 "train_episodes = 5\n[budgets.here.per_method]\nmfhppo = 7\n",
+                 encoding="utf-8")
+    full, here = load_plan(p), load_plan(p, "here")
+    assert (full.title, full.train_episodes, full.methods) == ("full", 3000,
+                                                               ("greedy", "mfhppo", "madqn"))
+    assert (here.title, here.methods, here.eval_episodes) == ("small", ("greedy", "mfhppo"), 10)
+    assert here.episodes_for("mfhppo") == 7 and here.episodes_for("greedy") == 0
+    out = str(tmp_path / "out")
+    for text, budget, words in (
+            (base, "here", ("--budget 'here'", "none")),
+            (base + "[budgets.here]\nmethods = [\"rstd\"]\n", "here", ("budgets.here.methods",)),
+            (base + "[budgets.x]\nepisodes = 3\n", None, ("budgets.x.episodes",))):
+        p.write_text(text, encoding="utf-8")
+        capsys.readouterr()
+        argv = ["seeds", str(p), "--out", out] + (["--budget", budget] if budget else [])
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and all(w in err for w in words), err
+    assert not Path(out).exists()
+
