@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from compare.certify_run import add_certify_parser, cmd_certify
 from compare.claims_cli import add_claims_parser, cmd_claims
 from compare.consistency import pde_average_aoi
 from compare.density import empirical_density
@@ -130,10 +131,6 @@ Subcommand = tuple[Callable[[Any], None], Callable[[argparse.Namespace], int]]
 def subcommands() -> dict[str, Subcommand]:
     """Every subcommand by name: the function that adds its parser and the one that runs it,
     in the order ``--help`` lists them."""
-    # certify_run imports this module (load_solution_scenario): imported here, when the
-    # parser is built, until that function moves below both
-    from compare.certify_run import add_certify_parser, cmd_certify
-
     return {"evaluate-mfg": (add_evaluate_mfg_parser, cmd_evaluate_mfg),
             "density": (add_density_parser, cmd_density),
             "report": (add_report_parser, cmd_report),
