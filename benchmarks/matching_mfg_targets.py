@@ -28,7 +28,7 @@ from mfg.cli import main as solve_main
 from mfg.nash import make_problem, solve_nash
 from mfg.runs.config import from_mapping
 from mfg.runs.machine import load_text, with_load
-from mfg.solver_config import SolverConfig
+from mfg.solver_config import METHODS, SolverConfig
 from mfg.system.scenario import Scenario
 from rl.evaluate import evaluate, mean_ci95
 from rl.heuristics import HeuristicConfig
@@ -89,19 +89,22 @@ def run(name: str, n: int, max_iter: int) -> None:
                     f" {label}; paired {diff:+.3f} ± {half:.3f} s: {'met' if ok else 'MISSED'}"))
 
 
-def timing(n: int, max_iter: int) -> None:
-    """Nash to 1e-3 relative exploitability at the paper's scale, both polling models."""
+def timing(n: int, max_iter: int, methods: tuple[str, ...]) -> None:
+    """Nash to 1e-3 relative exploitability at the paper's scale: the proportional model
+    (its default iteration), then the matching model by each of ``methods``."""
     sc = from_mapping(Scenario, {"num_uavs": 20})
-    for polling in ("proportional", "matching"):
+    runs = [("proportional", "adaptive")] + [("matching", m) for m in methods]
+    for polling, method in runs:
         cfg = from_mapping(SolverConfig, {"n": n, "polling": polling, "rtol": 1e-3,
-                                          "max_iter": max_iter})
+                                          "max_iter": max_iter, "method": method})
         t0 = time.perf_counter()
         sol = solve_nash(make_problem(sc, cfg))
         secs = time.perf_counter() - t0
         limit = {64: 10.0, 128: 60.0}.get(n)
         verdict = "" if limit is None or polling != "matching" else (
             f": target < {limit:g} s {'met' if sol.converged and secs < limit else 'MISSED'}")
-        print(with_load(f"  n = {n} {polling}: {sol.message}; {secs:.1f} s{verdict}"))
+        print(with_load(f"  n = {n} {polling} ({method}): {sol.message}; {secs:.1f} s"
+                        f"{verdict}"))
 
 
 def main() -> None:
@@ -113,6 +116,9 @@ def main() -> None:
                     help="equilibrium iterations at most (60): an unconverged solve is said so")
     ap.add_argument("--timing", action="store_true", help="also time Nash at n = 64, 128")
     ap.add_argument("--only-timing", action="store_true", help="only the timing")
+    ap.add_argument("--methods", default="adaptive,backtracking",
+                    help="the matching model's equilibrium iterations to time, comma-separated"
+                         " (adaptive,backtracking)")
     args = ap.parse_args()
     unknown = sorted(set(args.scenarios) - set(SCENARIOS))
     if unknown:
@@ -122,8 +128,12 @@ def main() -> None:
         for name in args.scenarios or list(SCENARIOS):
             run(name, args.n, args.max_iter)
     if args.timing or args.only_timing:
+        methods = tuple(m for m in args.methods.split(",") if m)
+        bad = sorted(set(methods) - set(METHODS))
+        if bad or not methods:
+            ap.error(f"--methods {args.methods!r}: expected some of {', '.join(METHODS)}")
         for n in (64, 128):
-            timing(n, args.max_iter)
+            timing(n, args.max_iter, methods)
 
 
 if __name__ == "__main__":

@@ -131,6 +131,7 @@ def resolve(args: argparse.Namespace, pairs: list[str], seed: int | None):
     learner = from_mapping(PPOConfig, tables["ppo"], prefix="ppo.")
     learner.check_scenario(scenario.episode_slots)
     check_learner(learner)
+    cfg.deviation_list(parts["solver"].polling)  # a deviation of the other model: refused
     return sol, scenario, parts["solver"], cfg, learner
 
 
@@ -205,7 +206,8 @@ def run_cells(work: Path, sol, scenario, solver, cfg: CertifyConfig, learner: PP
             else:
                 cell_sol, solved = solve_equilibrium(sc, solver)
             solved["solve_s"] = time.perf_counter() - t0
-            cell = certify_cell(cell_sol, sc, cfg, learner, solver.motion_cost, say)
+            cell = certify_cell(cell_sol, sc, cfg, learner, solver.motion_cost, say,
+                                model=solver.polling)
             cell["solution"] = solved
             write_json(path, cell)
             cells.append(cell)
@@ -354,11 +356,15 @@ def report_page(cells, summary, cfg: CertifyConfig, learner: PPOConfig, scenario
                 run: dict[str, Any], wall: float) -> str:
     """The Markdown page of a finished grid."""
     sets = " ".join(f"--set {shlex.quote(p)}" for p in run["overrides"])
+    model = cells[0].get("polling", "proportional") if cells else "proportional"
+    rule = ("the finite swarm's assignment on the realised ages" if model == "matching" else
+            "the sampling polling rule")
     lines = [
         "# ε-Nash certificates of the mean-field equilibrium for finite swarms",
         "",
         "Written by `mfaoi-compare certify` (compare/certify.py; issue 15). UAVs 1 … I − 1"
-        " fly the MFG controller (v* with the sampling polling rule), UAV 0 deviates; the"
+        f" fly the MFG controller (v* with {rule}; solver.polling = {model}), UAV 0"
+        " deviates; the"
         " gain is undeviated minus deviated cost (positive: deviating pays), paired over the"
         " same common-random-number episodes, mean ± 95% CI. *Own cost*: UAV 0's MFG running"
         " cost realised in the simulator, per slot (ε/2)|v|²Δt − (age its lone deliveries"
@@ -409,7 +415,10 @@ def report_page(cells, summary, cfg: CertifyConfig, learner: PPOConfig, scenario
               " `myopic`: the MFG's polls, flying toward the polled sensor at greedy's myopic"
               " best speed; `mfg-max`: v* with max-weight polling;"
               " `mfg-aware`: v* polling argmax A_j p_0j Π_k (1 − c π_kj p_kj), the max-weight"
-              " rule discounted by the others' chance to deliver the sensor first.", "",
+              " rule discounted by the others' chance to deliver the sensor first;"
+              " `mfg-reply`: v* polling argmax_j r_j p_0j Π_{k polling j} (1 − c p_kj), the best"
+              " reply to the others' polls this slot (against the matching controller: to the"
+              " population's assignment).", "",
               "![gains](certify.png)", "",
               "Signed gains with their 95% CIs (below 0: the deviation loses); the y axis is"
               " logarithmic beyond the smallest CI half-width and linear within it (the grey"

@@ -41,9 +41,12 @@ the PDE's cells from the prices (the c-transform above).
 from __future__ import annotations
 
 import math
+import os
+import sys
 from dataclasses import dataclass, field
 from functools import cached_property
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 from scipy.special import logsumexp
@@ -69,15 +72,38 @@ def transport_duals(w: np.ndarray, supply: np.ndarray, cap: np.ndarray
     b = np.append(cap, total_supply)
     cost = np.zeros((n_rows + 1, n_cols + 1))
     cost[:n_rows, :n_cols] = -w
-    import ot  # POT: imported here, it takes a second to load
-
-    plan, log = ot.emd(a, b, cost, log=True, numItermax=EMD_MAX_ITER)
+    plan, log = _pot().emd(a, b, cost, log=True, numItermax=EMD_MAX_ITER)
     if log.get("warning"):
         raise RuntimeError(f"assignment program not solved: {log['warning']}")
     v = log["v"]
     # reduced costs c - u - v >= 0; the dummy column (idle supply) prices at zero weight
     psi = np.maximum(v[-1] - v[:-1], 0.0)
     return plan[:n_rows, :n_cols], psi
+
+
+POT_BACKENDS = ("PYTORCH", "JAX", "CUPY", "TENSORFLOW")
+
+
+def _pot():
+    """POT, imported on first use without its array backends: the network simplex runs on
+    numpy arrays, and POT's import of torch alone took 7 of the 8 s of the first solve of an
+    n = 64 equilibrium (load 6). Where torch is already loaded its backend costs nothing and
+    is left on."""
+    if "ot" not in sys.modules and "torch" not in sys.modules:
+        keys = [f"POT_BACKEND_DISABLE_{b}" for b in POT_BACKENDS]
+        saved = {k: os.environ.get(k) for k in keys}
+        os.environ.update({k: "1" for k in keys})
+        try:
+            import ot
+        finally:  # the switches are POT's import-time reads; leave the environment as it was
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+    import ot
+
+    return ot
 
 
 def exact_assignment(w: np.ndarray, supply: np.ndarray, cap: np.ndarray,
@@ -141,6 +167,26 @@ def _sinkhorn(wi, psi, log_supply, log_cap, tau, tol, max_iter, n_cols):
     phi = tau * logsumexp((wi - psi) / tau, axis=1)
     pi = np.exp((wi - phi[:, None] - psi) / tau + log_supply)
     return pi[:, :n_cols], psi[:n_cols]
+
+
+@numba.njit(cache=True)
+def c_transform(P: np.ndarray, removable: np.ndarray, psi: np.ndarray) -> np.ndarray:
+    """(N,) phi(x) = max(0, max_{j, r} (P_xj removable_jr - psi_jr)): the dual potential on
+    the PDE's cells, in one pass over (N, J, R) (numpy took 0.5 s of the 0.9 s an n = 64
+    iteration costs, building an (N, J) temporary per class and slot)."""
+    n_cells, n_sensors = P.shape
+    n_classes = removable.shape[1]
+    phi = np.zeros(n_cells)
+    for i in range(n_cells):
+        best = 0.0
+        for j in range(n_sensors):
+            p = P[i, j]
+            for r in range(n_classes):
+                v = p * removable[j, r] - psi[j, r]
+                if v > best:
+                    best = v
+        phi[i] = best
+    return phi
 
 
 def block_index(n: int, blocks: int) -> np.ndarray:
@@ -278,10 +324,7 @@ class MatchingAgeModel:
             s = self._class_sample_ages(sample, slot)
             removable = np.maximum(a[k0] - s, 0.0).reshape(self.num_sensors, R)
             psi = prices[slot].reshape(self.num_sensors, R)
-            best = np.full(self.grid.size, 0.0)
-            for r in range(R):  # (N, J) at a time: the memory of one class column
-                np.maximum(best, (self.P * removable[:, r] - psi[:, r]).max(axis=1), out=best)
-            g[k0:k0 + S] = self.poll_capacity * best
+            g[k0:k0 + S] = self.poll_capacity * c_transform(self.P, removable, psi)
         return g
 
     def ages_and_gains(self, rho: np.ndarray, a0: np.ndarray, dt: float

@@ -379,6 +379,47 @@ class AdaptiveBestResponse(BestResponseIteration):
         return state.theta
 
 
+class BacktrackingBestResponse(BestResponseIteration):
+    """A best-response iteration with backtracking on the exploitability: the step towards
+    the best response is tried at weight theta and kept only if the exploitability falls;
+    otherwise the iteration goes back to the last kept flow and halves theta, and after every
+    kept step theta doubles (at most 1). Made for the matching model (mfg/matching.py), whose
+    best response is piecewise constant in the population (the program's duals are): near an
+    equilibrium the best response stops changing, and the full step that the adaptive
+    iteration gave up after its first growth lands on it, where a constant weight 1/2 only
+    halves the distance per iteration. A trial that is not kept costs one evaluation."""
+
+    name = "backtracking"
+
+    min_weight = 1.0 / 64.0
+
+    def __init__(self, problem: Problem, coupling_fn=nash_coupling):
+        super().__init__(problem, coupling_fn)
+        self._kept: tuple[Flow, Evaluation, float] | None = None
+        self._keep = True
+
+    def weight(self, state: IterState) -> float:
+        e = state.history[-1]["exploitability"]
+        # at the smallest weight a trial is kept even if it did not fall: the iteration moves
+        self._keep = (self._kept is None or e < self._kept[2]
+                      or state.theta <= self.min_weight)
+        if self._kept is not None:
+            state.theta = (min(1.0, 2.0 * state.theta) if self._keep
+                           else max(0.5 * state.theta, self.min_weight))
+        return state.theta
+
+    def step(self, state: IterState) -> IterState:
+        tried = state.flow
+        state = super().step(state)
+        if self._keep:
+            self._kept = (tried, state.last, state.history[-1]["exploitability"])
+        else:  # back to the kept flow, a shorter step from it
+            flow, ev, _ = self._kept
+            state.flow = mix_populations(self.problem, flow, ev.best_response, state.theta)
+            state.last = ev
+        return state
+
+
 @dataclass
 class Solution:
     """A solved equilibrium: the best-response feedback policy, its flow, value and ages."""
@@ -403,6 +444,8 @@ def make_iteration(problem: Problem, coupling_fn=nash_coupling) -> BestResponseI
         return FictitiousPlay(problem, coupling_fn)
     if cfg.method == "adaptive":
         return AdaptiveBestResponse(problem, coupling_fn)
+    if cfg.method == "backtracking":
+        return BacktrackingBestResponse(problem, coupling_fn)
     return DampedFixedPoint(problem, coupling_fn, cfg.damping)
 
 

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 from mfg.runs.config import UserInputError, Validated, setting
 
-METHODS = ("fictitious", "damped", "adaptive")
+METHODS = ("fictitious", "damped", "adaptive", "backtracking")
 TRANSPORTS = ("implicit", "explicit", "muscl")  # FPK/HJB transport schemes (mfg.fpk, mfg.hjb)
 # the transports the full cooperative NLP can differentiate (muscl's flux factors are not smooth)
 NLP_TRANSPORTS = ("implicit", "explicit")
@@ -39,7 +39,10 @@ class SolverConfig(Validated):
                                    lo=0.0, lo_open=True, hi=1.0)
     method: str = setting("adaptive", "Equilibrium iteration: fictitious play (weight 1/(k+1)),"
                           " a damped fixed point (constant weight `damping`), or adaptive"
-                          " (weight 1, halved when the exploitability grows).", choices=METHODS,
+                          " (weight 1, halved when the exploitability grows), or backtracking"
+                          " (a step is kept only if the exploitability falls; the weight"
+                          " halves on a rejected step and doubles on a kept one: for"
+                          " polling = 'matching').", choices=METHODS,
                           source="MFGLib; docs/model.md §4")
     damping: float = setting(0.5, "Weight of the new best response in the damped fixed point.",
                              lo=0.0, lo_open=True, hi=1.0)
