@@ -128,9 +128,46 @@ def exact_assignment(w: np.ndarray, supply: np.ndarray, cap: np.ndarray,
         cand = np.concatenate([cand, enter])
     pi = np.zeros(w.shape)
     psi = np.zeros(n_cols)
-    pi[:, cand], psi[cand] = pi_c, psi_c
+    pi[:, cand] = pi_c
+    psi[cand] = minimal_prices(w[:, cand], pi_c, supply, cap[cand])
     # an excluded class is unsaturated: its price is zero, and no cell gains from it (checked)
     return pi, psi
+
+
+def minimal_prices(w: np.ndarray, pi: np.ndarray, supply: np.ndarray, cap: np.ndarray
+                   ) -> np.ndarray:
+    """The smallest optimal column prices psi of the program whose optimal plan is ``pi``.
+
+    Why: the program is degenerate (equal supplies, capacities that add up), so its optimal
+    duals form a face, and the network simplex returns one vertex of it that jumps under
+    perturbations of the density of 1e-9 (psi moved by 0.73 s of 35 at n = 32, hovering): the
+    gain of the game was an arbitrary pick, not a function of the population. The optimal
+    prices form a lattice (Shapley & Shubik 1971); its least element gives every cell its
+    largest potential phi_x, the value the assignment loses without the last unit of supply
+    at x (the left derivative of the value in s_x): the mean-field limit of a UAV's
+    difference reward V(swarm) - V(swarm without it).
+
+    Computed as the least solution of the optimality conditions, difference constraints in
+    (psi, y = -phi): psi_j >= 0, psi_j >= y_x + w_xj (dual feasibility); y_x >= psi_j - w_xj
+    where pi_xj > 0 (complementary slackness), y_x >= 0 where row x is not used up; by
+    Bellman-Ford rounds from the lower bounds (no positive cycle: a feasible dual exists)."""
+    scale = max(float(supply.max(initial=0.0)), float(cap.max(initial=0.0)), 1e-300)
+    basic = pi > 1e-12 * scale
+    slack_row = pi.sum(axis=1) < supply - 1e-12 * scale
+    w_basic = np.where(basic, w, np.inf)  # y_x >= psi_j - w_xj on basic edges only
+    y = np.where(slack_row, 0.0, -np.inf)
+    psi = np.zeros(w.shape[1])
+    # a zero-weight cycle of the plan's support creeps by round-off: settled within tol
+    tol = 1e-11 * max(float(np.abs(w).max(initial=0.0)), 1.0)
+    for _ in range(w.shape[0] + w.shape[1] + 1):
+        psi_new = np.maximum((y[:, None] + w).max(axis=0), 0.0)
+        y_new = np.maximum((psi_new[None, :] - w_basic).max(axis=1), np.where(slack_row, 0.0,
+                                                                              -np.inf))
+        if np.max(psi_new - psi) <= tol and np.max(np.nan_to_num(y_new - y)) <= tol:
+            return psi_new
+        psi, y = psi_new, y_new
+    raise RuntimeError("minimal prices: the optimality conditions did not settle (a positive"
+                       " cycle: the plan is not optimal)")
 
 
 def entropic_assignment(w: np.ndarray, supply: np.ndarray, cap: np.ndarray, tau: float,

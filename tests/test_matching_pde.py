@@ -67,6 +67,31 @@ def test_dual_potential_is_the_marginal_value_of_a_uav(seed):
         assert (highs_value(w, bumped, cap) - base) / delta == pytest.approx(phi[x], abs=1e-4)
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_prices_are_the_least_optimal_ones_and_phi_the_left_derivative(seed):
+    """On a degenerate program (equal supplies whose sum meets the capacity: the hovering
+    start's case) the optimal duals are a face; the prices returned are its least element, so
+    each cell's potential is the value the assignment loses without its last unit of supply
+    (the left derivative by finite differences of HiGHS's optimum), and no other optimal dual
+    (the network simplex's own vertex) has a smaller price anywhere."""
+    rng = np.random.default_rng(seed)
+    n, m = 10, 8
+    w = np.round(rng.uniform(0.0, 30.0, (n, m)), 1)
+    supply, cap = np.full(n, 0.2), np.full(m, 0.25)  # 2.0 = capacity: degenerate
+    pi, psi = exact_assignment(w, supply, cap)
+    _, vertex = transport_duals(w, supply, cap)
+    phi = np.maximum((w - psi).max(axis=1), 0.0)
+    value = float((pi * w).sum())
+    assert np.all(phi[:, None] + psi >= w - 1e-9)
+    assert phi @ supply + psi @ cap == pytest.approx(value, rel=1e-9)  # optimal
+    assert np.all(psi <= vertex + 1e-9)
+    base, delta = highs_value(w, supply, cap), 1e-6
+    for x in range(n):
+        less = supply.copy()
+        less[x] -= delta
+        assert (base - highs_value(w, less, cap)) / delta == pytest.approx(phi[x], abs=1e-4)
+
+
 def test_entropic_program_tends_to_the_exact_one():
     w, supply, cap = instance(1, supply_total=1.5)
     exact = float((exact_assignment(w, supply, cap)[0] * w).sum())
