@@ -139,7 +139,7 @@ def reply_sensor(core: SwarmCore, polls: np.ndarray) -> np.ndarray:
 PROPORTIONAL_ONLY = ("mfg-aware",)
 # The hand-designed deviations of each polling model by default (polling rule of its field)
 DEFAULT_DEVIATIONS = {"proportional": "hover,myopic,mfg-max,mfg-aware,greedy",
-                      "matching": "hover,myopic,mfg-max,mfg-reply,greedy,matching"}
+                      "matching": "hover,myopic,mfg-max,mfg-reply,greedy"}
 
 DEVIATIONS = {
     "mfg": lambda: FieldMotion("mfg"),

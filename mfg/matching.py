@@ -53,12 +53,14 @@ from scipy.special import logsumexp
 
 from mfg.aging import sample_ages
 from mfg.grid import Grid
+from mfg.runs.config import UserInputError
 from mfg.system.channel import make_link_probability
 from mfg.system.layouts import sensor_sampling_rates
 from mfg.system.scenario import Scenario
 
 EMD_MAX_ITER = 10**8
 REDUCED_WEIGHT_TOL = 1e-9  # s of age: a class whose reduced weight exceeds it enters the program
+REACHABLE_LINK = 1e-9  # a sensor no cell reaches with this link probability is unreachable
 
 
 def transport_duals(w: np.ndarray, supply: np.ndarray, cap: np.ndarray
@@ -319,6 +321,10 @@ class MatchingAgeModel:
         slot's program on the slot's mean supply and its start ages, then the age step."""
         K = rho.shape[0]
         slots, S = self._slots(K, dt), self.steps_per_slot
+        if not (np.isfinite(a0).all() and np.isfinite(rho).all()):
+            raise UserInputError("solver.polling = 'matching': the initial ages or the polling"
+                                 " density hold NaN or infinite values (initial_aoi_max, the"
+                                 " sensors' sampling rates)")
         agg, R = self._aggregate, self.age_classes
         sample = sample_ages(slots, self.slot, self.sampling_rate)  # (slots + 1,) or (.., J)
         scale = self.poll_capacity * self.num_uavs * self.grid.h**2
@@ -374,10 +380,22 @@ class MatchingAgeModel:
 def make_matching_model(scenario: Scenario, grid: Grid, sensors: np.ndarray, *,
                         age_classes: int, temperature: float, assignment_n: int,
                         steps_per_slot: int = 1) -> MatchingAgeModel:
-    """Link probabilities from every cell to every sensor, computed once."""
+    """Link probabilities from every cell to every sensor, computed once. A scenario in which
+    no sensor is reachable (p_link below :data:`REACHABLE_LINK` from every cell) has nothing
+    to assign: refused, naming the channel settings that decide it."""
     p_link = make_link_probability(scenario)
     d = np.linalg.norm(grid.points[:, None, :] - sensors[None, :, :], axis=2)
-    return MatchingAgeModel(grid, np.asarray(sensors, dtype=float), p_link(d),
+    with np.errstate(under="ignore"):  # a link that underflows is a link that fails: 0
+        P = p_link(d)
+    if not np.any(P >= REACHABLE_LINK):
+        ch = scenario.channel
+        raise UserInputError(
+            f"solver.polling = 'matching': no sensor is reachable (p_link < {REACHABLE_LINK:g}"
+            f" from every cell to all {sensors.shape[0]} sensors with channel.tx_power_dbm ="
+            f" {ch.tx_power_dbm:g}, channel.threshold_db = {ch.threshold_db:g}, altitude ="
+            f" {scenario.altitude:g}): the assignment is empty; raise the power or lower the"
+            " threshold")
+    return MatchingAgeModel(grid, np.asarray(sensors, dtype=float), P,
                             scenario.num_uavs, scenario.slot, age_classes, temperature,
                             assignment_n, scenario.poll_capacity,
                             sensor_sampling_rates(scenario), steps_per_slot)

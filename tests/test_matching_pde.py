@@ -233,3 +233,31 @@ def test_matching_prediction_and_the_swarm_converge_as_density_grows():
     assert abs(gaps[-1]) < 0.02, gaps
     slope = np.polyfit(np.log([5, 10, 20, 40]), np.log(np.abs(gaps)), 1)[0]
     assert slope < -1.0, (slope, gaps)
+
+
+@pytest.mark.parametrize("sets, words", [
+    (["solver.matching_temperature=-1"], "solver.matching_temperature = -1.0 is out of range"),
+    (["solver.matching_temperature=nan"], "solver.matching_temperature = nan is out of range"),
+    (["channel.threshold_db=60", "channel.tx_power_dbm=-50"], "no sensor is reachable"),
+    (["initial_aoi_max=nan"], "initial_aoi_max = nan is out of range"),
+])
+def test_bad_matching_input_is_one_line_exit_2_nothing_written(tmp_path, capsys, sets, words):
+    """The issue's degenerate assignments: a temperature out of range, no reachable sensor
+    (J = 0 for the program), NaN ages: exit 2, one line naming the field, no output folder."""
+    from mfg.cli import main as solve_main
+
+    out = tmp_path / "bad"
+    argv = [*TINY, "--set", "solver.polling=matching", "--no-figures", "--out", str(out)]
+    assert solve_main(argv + [f"--set={s}" for s in sets]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and words in err, err
+    assert not out.exists()
+
+
+def test_nan_ages_in_the_matching_model_are_refused():
+    from mfg.runs.config import UserInputError
+
+    pr = matching_problem()
+    zero = np.zeros((pr.steps, pr.grid.size))
+    with pytest.raises(UserInputError, match="NaN"):
+        pr.ages.forward(zero, np.full_like(pr.a0, np.nan), pr.dt)
