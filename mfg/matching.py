@@ -13,7 +13,9 @@ expected age, 0 under generate-at-will). The program
 
 is a transportation problem; its dual has a price psi_jr >= 0 per class and the potential
 phi(x) = max(0, max_jr (w_{x, jr} - psi_jr)), the value of one more unit of polling mass at x
-(the envelope theorem: dV/ds_x = phi_x). That is the gain of a UAV at x in the game: the
+(the envelope theorem: dV/ds_x = phi_x). Where the program is degenerate the prices are the
+least optimal ones (:func:`minimal_prices`), so phi_x is the left derivative of V in s_x.
+That is the gain of a UAV at x in the game: the
 controller re-solves the assignment with every UAV in it, so one UAV adds its marginal value
 to the assignment, the mean-field limit of the learners' difference reward.
 
