@@ -13,6 +13,7 @@ docs/model.md §4b), on common random numbers:
     python benchmarks/matching_mfg_targets.py                    # every scenario, n = 32
     python benchmarks/matching_mfg_targets.py paper depot --n 32
     python benchmarks/matching_mfg_targets.py --timing --only-timing
+    python benchmarks/matching_mfg_targets.py --only-timing --timing-n 32 --max-iter 30
 
 Prints the machine's load average beside every verdict.
 """
@@ -116,6 +117,8 @@ def main() -> None:
                     help="equilibrium iterations at most (60): an unconverged solve is said so")
     ap.add_argument("--timing", action="store_true", help="also time Nash at n = 64, 128")
     ap.add_argument("--only-timing", action="store_true", help="only the timing")
+    ap.add_argument("--timing-n", default="64,128",
+                    help="grids of the timing, comma-separated (64,128: the targets')")
     ap.add_argument("--methods", default="adaptive,backtracking",
                     help="the matching model's equilibrium iterations to time, comma-separated"
                          " (adaptive,backtracking)")
@@ -123,18 +126,23 @@ def main() -> None:
     unknown = sorted(set(args.scenarios) - set(SCENARIOS))
     if unknown:
         ap.error(f"unknown scenario {', '.join(unknown)}: expected any of {', '.join(SCENARIOS)}")
+    methods = tuple(m for m in args.methods.split(",") if m)
+    bad = sorted(set(methods) - set(METHODS))
+    if bad or not methods:
+        ap.error(f"--methods {args.methods!r}: expected some of {', '.join(METHODS)}")
+    try:
+        grids = tuple(int(v) for v in args.timing_n.split(","))
+    except ValueError:
+        ap.error(f"--timing-n {args.timing_n!r}: expected comma-separated integers")
+    if any(not 4 <= g <= 512 for g in grids):  # SolverConfig.n's range
+        ap.error(f"--timing-n {args.timing_n!r} is out of range: allowed integers in [4, 512]")
     print(f"{EPISODES} evaluation episodes of seed {SEED}; {load_text()}")
     if not args.only_timing:
         for name in args.scenarios or list(SCENARIOS):
             run(name, args.n, args.max_iter)
     if args.timing or args.only_timing:
-        methods = tuple(m for m in args.methods.split(",") if m)
-        bad = sorted(set(methods) - set(METHODS))
-        if bad or not methods:
-            ap.error(f"--methods {args.methods!r}: expected some of {', '.join(METHODS)}")
-        for n in (64, 128):
+        for n in grids:
             timing(n, args.max_iter, methods)
-
 
 if __name__ == "__main__":
     main()
