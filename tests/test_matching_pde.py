@@ -261,3 +261,29 @@ def test_nan_ages_in_the_matching_model_are_refused():
     zero = np.zeros((pr.steps, pr.grid.size))
     with pytest.raises(UserInputError, match="NaN"):
         pr.ages.forward(zero, np.full_like(pr.a0, np.nan), pr.dt)
+
+
+def test_backtracking_iteration_keeps_only_steps_that_lower_the_exploitability():
+    """solver.method = 'backtracking' converges on the matching model to the adaptive
+    iteration's equilibrium, and every trial it kept lowered the exploitability of the last
+    kept flow (a rejected trial is followed by a shorter step from the kept one)."""
+    from mfg.nash import BacktrackingBestResponse
+
+    pr = matching_problem(method="backtracking")
+    it = BacktrackingBestResponse(pr)
+    state, best = it.init_state(), np.inf
+    for _ in range(8):
+        theta = state.theta
+        state = it.step(state)
+        e = state.history[-1]["exploitability"]
+        if e < best:  # kept: the next step starts from this flow, its weight doubled
+            best = e
+            assert state.last.exploitability == e
+            assert state.theta == (1.0 if len(state.history) == 1 else min(1.0, 2 * theta))
+        else:  # rejected: back to the kept flow, half the weight
+            assert state.last.exploitability == best
+            assert state.theta == max(0.5 * theta, it.min_weight)
+    sol = solve_nash(pr)
+    assert sol.converged
+    ref = solve_nash(matching_problem())
+    assert sol.metrics["social_cost"] == pytest.approx(ref.metrics["social_cost"], rel=1e-3)
