@@ -13,6 +13,7 @@ docs/model.md §4b), on common random numbers:
     python benchmarks/matching_mfg_targets.py                    # every scenario, n = 32
     python benchmarks/matching_mfg_targets.py paper depot --n 32
     python benchmarks/matching_mfg_targets.py --timing --only-timing
+    python benchmarks/matching_mfg_targets.py --only-timing --timing-n 32 --max-iter 30
 
 Prints the machine's load average beside every verdict.
 """
@@ -28,7 +29,7 @@ from mfg.cli import main as solve_main
 from mfg.nash import make_problem, solve_nash
 from mfg.runs.config import from_mapping
 from mfg.runs.machine import load_text, with_load
-from mfg.solver_config import SolverConfig
+from mfg.solver_config import METHODS, SolverConfig
 from mfg.system.scenario import Scenario
 from rl.evaluate import evaluate, mean_ci95
 from rl.heuristics import HeuristicConfig
@@ -89,19 +90,22 @@ def run(name: str, n: int, max_iter: int) -> None:
                     f" {label}; paired {diff:+.3f} ± {half:.3f} s: {'met' if ok else 'MISSED'}"))
 
 
-def timing(n: int, max_iter: int) -> None:
-    """Nash to 1e-3 relative exploitability at the paper's scale, both polling models."""
+def timing(n: int, max_iter: int, methods: tuple[str, ...]) -> None:
+    """Nash to 1e-3 relative exploitability at the paper's scale: the proportional model
+    (its default iteration), then the matching model by each of ``methods``."""
     sc = from_mapping(Scenario, {"num_uavs": 20})
-    for polling in ("proportional", "matching"):
+    runs = [("proportional", "adaptive")] + [("matching", m) for m in methods]
+    for polling, method in runs:
         cfg = from_mapping(SolverConfig, {"n": n, "polling": polling, "rtol": 1e-3,
-                                          "max_iter": max_iter})
+                                          "max_iter": max_iter, "method": method})
         t0 = time.perf_counter()
         sol = solve_nash(make_problem(sc, cfg))
         secs = time.perf_counter() - t0
         limit = {64: 10.0, 128: 60.0}.get(n)
         verdict = "" if limit is None or polling != "matching" else (
             f": target < {limit:g} s {'met' if sol.converged and secs < limit else 'MISSED'}")
-        print(with_load(f"  n = {n} {polling}: {sol.message}; {secs:.1f} s{verdict}"))
+        print(with_load(f"  n = {n} {polling} ({method}): {sol.message}; {secs:.1f} s"
+                        f"{verdict}"))
 
 
 def main() -> None:
@@ -113,18 +117,32 @@ def main() -> None:
                     help="equilibrium iterations at most (60): an unconverged solve is said so")
     ap.add_argument("--timing", action="store_true", help="also time Nash at n = 64, 128")
     ap.add_argument("--only-timing", action="store_true", help="only the timing")
+    ap.add_argument("--timing-n", default="64,128",
+                    help="grids of the timing, comma-separated (64,128: the targets')")
+    ap.add_argument("--methods", default="adaptive,backtracking",
+                    help="the matching model's equilibrium iterations to time, comma-separated"
+                         " (adaptive,backtracking)")
     args = ap.parse_args()
     unknown = sorted(set(args.scenarios) - set(SCENARIOS))
     if unknown:
         ap.error(f"unknown scenario {', '.join(unknown)}: expected any of {', '.join(SCENARIOS)}")
+    methods = tuple(m for m in args.methods.split(",") if m)
+    bad = sorted(set(methods) - set(METHODS))
+    if bad or not methods:
+        ap.error(f"--methods {args.methods!r}: expected some of {', '.join(METHODS)}")
+    try:
+        grids = tuple(int(v) for v in args.timing_n.split(","))
+    except ValueError:
+        ap.error(f"--timing-n {args.timing_n!r}: expected comma-separated integers")
+    if any(not 4 <= g <= 512 for g in grids):  # SolverConfig.n's range
+        ap.error(f"--timing-n {args.timing_n!r} is out of range: allowed integers in [4, 512]")
     print(f"{EPISODES} evaluation episodes of seed {SEED}; {load_text()}")
     if not args.only_timing:
         for name in args.scenarios or list(SCENARIOS):
             run(name, args.n, args.max_iter)
     if args.timing or args.only_timing:
-        for n in (64, 128):
-            timing(n, args.max_iter)
-
+        for n in grids:
+            timing(n, args.max_iter, methods)
 
 if __name__ == "__main__":
     main()

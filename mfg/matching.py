@@ -13,7 +13,9 @@ expected age, 0 under generate-at-will). The program
 
 is a transportation problem; its dual has a price psi_jr >= 0 per class and the potential
 phi(x) = max(0, max_jr (w_{x, jr} - psi_jr)), the value of one more unit of polling mass at x
-(the envelope theorem: dV/ds_x = phi_x). That is the gain of a UAV at x in the game: the
+(the envelope theorem: dV/ds_x = phi_x). Where the program is degenerate the prices are the
+least optimal ones (:func:`minimal_prices`), so phi_x is the left derivative of V in s_x.
+That is the gain of a UAV at x in the game: the
 controller re-solves the assignment with every UAV in it, so one UAV adds its marginal value
 to the assignment, the mean-field limit of the learners' difference reward.
 
@@ -41,21 +43,26 @@ the PDE's cells from the prices (the c-transform above).
 from __future__ import annotations
 
 import math
+import os
+import sys
 from dataclasses import dataclass, field
 from functools import cached_property
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 from scipy.special import logsumexp
 
 from mfg.aging import sample_ages
 from mfg.grid import Grid
+from mfg.runs.config import UserInputError
 from mfg.system.channel import make_link_probability
 from mfg.system.layouts import sensor_sampling_rates
 from mfg.system.scenario import Scenario
 
 EMD_MAX_ITER = 10**8
 REDUCED_WEIGHT_TOL = 1e-9  # s of age: a class whose reduced weight exceeds it enters the program
+REACHABLE_LINK = 1e-9  # a sensor no cell reaches with this link probability is unreachable
 
 
 def transport_duals(w: np.ndarray, supply: np.ndarray, cap: np.ndarray
@@ -69,15 +76,38 @@ def transport_duals(w: np.ndarray, supply: np.ndarray, cap: np.ndarray
     b = np.append(cap, total_supply)
     cost = np.zeros((n_rows + 1, n_cols + 1))
     cost[:n_rows, :n_cols] = -w
-    import ot  # POT: imported here, it takes a second to load
-
-    plan, log = ot.emd(a, b, cost, log=True, numItermax=EMD_MAX_ITER)
+    plan, log = _pot().emd(a, b, cost, log=True, numItermax=EMD_MAX_ITER)
     if log.get("warning"):
         raise RuntimeError(f"assignment program not solved: {log['warning']}")
     v = log["v"]
     # reduced costs c - u - v >= 0; the dummy column (idle supply) prices at zero weight
     psi = np.maximum(v[-1] - v[:-1], 0.0)
     return plan[:n_rows, :n_cols], psi
+
+
+POT_BACKENDS = ("PYTORCH", "JAX", "CUPY", "TENSORFLOW")
+
+
+def _pot():
+    """POT, imported on first use without its array backends: the network simplex runs on
+    numpy arrays, and POT's import of torch alone took 7 of the 8 s of the first solve of an
+    n = 64 equilibrium (load 6). Where torch is already loaded its backend costs nothing and
+    is left on."""
+    if "ot" not in sys.modules and "torch" not in sys.modules:
+        keys = [f"POT_BACKEND_DISABLE_{b}" for b in POT_BACKENDS]
+        saved = {k: os.environ.get(k) for k in keys}
+        os.environ.update({k: "1" for k in keys})
+        try:
+            import ot
+        finally:  # the switches are POT's import-time reads; leave the environment as it was
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+    import ot
+
+    return ot
 
 
 def exact_assignment(w: np.ndarray, supply: np.ndarray, cap: np.ndarray,
@@ -102,9 +132,46 @@ def exact_assignment(w: np.ndarray, supply: np.ndarray, cap: np.ndarray,
         cand = np.concatenate([cand, enter])
     pi = np.zeros(w.shape)
     psi = np.zeros(n_cols)
-    pi[:, cand], psi[cand] = pi_c, psi_c
+    pi[:, cand] = pi_c
+    psi[cand] = minimal_prices(w[:, cand], pi_c, supply, cap[cand])
     # an excluded class is unsaturated: its price is zero, and no cell gains from it (checked)
     return pi, psi
+
+
+def minimal_prices(w: np.ndarray, pi: np.ndarray, supply: np.ndarray, cap: np.ndarray
+                   ) -> np.ndarray:
+    """The smallest optimal column prices psi of the program whose optimal plan is ``pi``.
+
+    Why: the program is degenerate (equal supplies, capacities that add up), so its optimal
+    duals form a face, and the network simplex returns one vertex of it that jumps under
+    perturbations of the density of 1e-9 (psi moved by 0.73 s of 35 at n = 32, hovering): the
+    gain of the game was an arbitrary pick, not a function of the population. The optimal
+    prices form a lattice (Shapley & Shubik 1971); its least element gives every cell its
+    largest potential phi_x, the value the assignment loses without the last unit of supply
+    at x (the left derivative of the value in s_x): the mean-field limit of a UAV's
+    difference reward V(swarm) - V(swarm without it).
+
+    Computed as the least solution of the optimality conditions, difference constraints in
+    (psi, y = -phi): psi_j >= 0, psi_j >= y_x + w_xj (dual feasibility); y_x >= psi_j - w_xj
+    where pi_xj > 0 (complementary slackness), y_x >= 0 where row x is not used up; by
+    Bellman-Ford rounds from the lower bounds (no positive cycle: a feasible dual exists)."""
+    scale = max(float(supply.max(initial=0.0)), float(cap.max(initial=0.0)), 1e-300)
+    basic = pi > 1e-12 * scale
+    slack_row = pi.sum(axis=1) < supply - 1e-12 * scale
+    w_basic = np.where(basic, w, np.inf)  # y_x >= psi_j - w_xj on basic edges only
+    y = np.where(slack_row, 0.0, -np.inf)
+    psi = np.zeros(w.shape[1])
+    # a zero-weight cycle of the plan's support creeps by round-off: settled within tol
+    tol = 1e-11 * max(float(np.abs(w).max(initial=0.0)), 1.0)
+    for _ in range(w.shape[0] + w.shape[1] + 1):
+        psi_new = np.maximum((y[:, None] + w).max(axis=0), 0.0)
+        y_new = np.maximum((psi_new[None, :] - w_basic).max(axis=1), np.where(slack_row, 0.0,
+                                                                              -np.inf))
+        if np.max(psi_new - psi) <= tol and np.max(np.nan_to_num(y_new - y)) <= tol:
+            return psi_new
+        psi, y = psi_new, y_new
+    raise RuntimeError("minimal prices: the optimality conditions did not settle (a positive"
+                       " cycle: the plan is not optimal)")
 
 
 def entropic_assignment(w: np.ndarray, supply: np.ndarray, cap: np.ndarray, tau: float,
@@ -141,6 +208,26 @@ def _sinkhorn(wi, psi, log_supply, log_cap, tau, tol, max_iter, n_cols):
     phi = tau * logsumexp((wi - psi) / tau, axis=1)
     pi = np.exp((wi - phi[:, None] - psi) / tau + log_supply)
     return pi[:, :n_cols], psi[:n_cols]
+
+
+@numba.njit(cache=True)
+def c_transform(P: np.ndarray, removable: np.ndarray, psi: np.ndarray) -> np.ndarray:
+    """(N,) phi(x) = max(0, max_{j, r} (P_xj removable_jr - psi_jr)): the dual potential on
+    the PDE's cells, in one pass over (N, J, R) (numpy took 0.5 s of the 0.9 s an n = 64
+    iteration costs, building an (N, J) temporary per class and slot)."""
+    n_cells, n_sensors = P.shape
+    n_classes = removable.shape[1]
+    phi = np.zeros(n_cells)
+    for i in range(n_cells):
+        best = 0.0
+        for j in range(n_sensors):
+            p = P[i, j]
+            for r in range(n_classes):
+                v = p * removable[j, r] - psi[j, r]
+                if v > best:
+                    best = v
+        phi[i] = best
+    return phi
 
 
 def block_index(n: int, blocks: int) -> np.ndarray:
@@ -236,6 +323,10 @@ class MatchingAgeModel:
         slot's program on the slot's mean supply and its start ages, then the age step."""
         K = rho.shape[0]
         slots, S = self._slots(K, dt), self.steps_per_slot
+        if not (np.isfinite(a0).all() and np.isfinite(rho).all()):
+            raise UserInputError("solver.polling = 'matching': the initial ages or the polling"
+                                 " density hold NaN or infinite values (initial_aoi_max, the"
+                                 " sensors' sampling rates)")
         agg, R = self._aggregate, self.age_classes
         sample = sample_ages(slots, self.slot, self.sampling_rate)  # (slots + 1,) or (.., J)
         scale = self.poll_capacity * self.num_uavs * self.grid.h**2
@@ -278,10 +369,7 @@ class MatchingAgeModel:
             s = self._class_sample_ages(sample, slot)
             removable = np.maximum(a[k0] - s, 0.0).reshape(self.num_sensors, R)
             psi = prices[slot].reshape(self.num_sensors, R)
-            best = np.full(self.grid.size, 0.0)
-            for r in range(R):  # (N, J) at a time: the memory of one class column
-                np.maximum(best, (self.P * removable[:, r] - psi[:, r]).max(axis=1), out=best)
-            g[k0:k0 + S] = self.poll_capacity * best
+            g[k0:k0 + S] = self.poll_capacity * c_transform(self.P, removable, psi)
         return g
 
     def ages_and_gains(self, rho: np.ndarray, a0: np.ndarray, dt: float
@@ -294,10 +382,22 @@ class MatchingAgeModel:
 def make_matching_model(scenario: Scenario, grid: Grid, sensors: np.ndarray, *,
                         age_classes: int, temperature: float, assignment_n: int,
                         steps_per_slot: int = 1) -> MatchingAgeModel:
-    """Link probabilities from every cell to every sensor, computed once."""
+    """Link probabilities from every cell to every sensor, computed once. A scenario in which
+    no sensor is reachable (p_link below :data:`REACHABLE_LINK` from every cell) has nothing
+    to assign: refused, naming the channel settings that decide it."""
     p_link = make_link_probability(scenario)
     d = np.linalg.norm(grid.points[:, None, :] - sensors[None, :, :], axis=2)
-    return MatchingAgeModel(grid, np.asarray(sensors, dtype=float), p_link(d),
+    with np.errstate(under="ignore"):  # a link that underflows is a link that fails: 0
+        P = p_link(d)
+    if not np.any(P >= REACHABLE_LINK):
+        ch = scenario.channel
+        raise UserInputError(
+            f"solver.polling = 'matching': no sensor is reachable (p_link < {REACHABLE_LINK:g}"
+            f" from every cell to all {sensors.shape[0]} sensors with channel.tx_power_dbm ="
+            f" {ch.tx_power_dbm:g}, channel.threshold_db = {ch.threshold_db:g}, altitude ="
+            f" {scenario.altitude:g}): the assignment is empty; raise the power or lower the"
+            " threshold")
+    return MatchingAgeModel(grid, np.asarray(sensors, dtype=float), P,
                             scenario.num_uavs, scenario.slot, age_classes, temperature,
                             assignment_n, scenario.poll_capacity,
                             sensor_sampling_rates(scenario), steps_per_slot)

@@ -295,6 +295,9 @@ class IterState:
     first_exploitability: float | None = None
     roundoff: float = 0.0  # exploitability indistinguishable from zero (ROUNDOFF x cost scale)
     theta: float = 1.0  # current weight of the adaptive iteration
+    kept: tuple[Flow, Evaluation] | None = None  # a backtracking iteration's last kept point
+    kept_exploitability: float | None = None
+    keep: bool = True
     history: list[dict] = field(default_factory=list)
     started: float = field(default_factory=time.perf_counter)
 
@@ -352,8 +355,14 @@ class BestResponseIteration:
             "iteration_time_s": time.perf_counter() - t0,
             "wall_time_s": time.perf_counter() - state.started,
         })
-        state.flow = mix_populations(self.problem, state.flow, ev.best_response,
-                                     self.weight(state))
+        weight = self.weight(state)
+        if self.method.backtracks and not state.keep:  # back to the kept flow, a shorter step
+            flow, ev = state.kept
+        else:
+            flow = state.flow
+            if self.method.backtracks:
+                state.kept, state.kept_exploitability = (flow, ev), ev.exploitability
+        state.flow = mix_populations(self.problem, flow, ev.best_response, weight)
         state.last = ev
         state.k += 1
         return state

@@ -67,6 +67,31 @@ def test_dual_potential_is_the_marginal_value_of_a_uav(seed):
         assert (highs_value(w, bumped, cap) - base) / delta == pytest.approx(phi[x], abs=1e-4)
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_prices_are_the_least_optimal_ones_and_phi_the_left_derivative(seed):
+    """On a degenerate program (equal supplies whose sum meets the capacity: the hovering
+    start's case) the optimal duals are a face; the prices returned are its least element, so
+    each cell's potential is the value the assignment loses without its last unit of supply
+    (the left derivative by finite differences of HiGHS's optimum), and no other optimal dual
+    (the network simplex's own vertex) has a smaller price anywhere."""
+    rng = np.random.default_rng(seed)
+    n, m = 10, 8
+    w = np.round(rng.uniform(0.0, 30.0, (n, m)), 1)
+    supply, cap = np.full(n, 0.2), np.full(m, 0.25)  # 2.0 = capacity: degenerate
+    pi, psi = exact_assignment(w, supply, cap)
+    _, vertex = transport_duals(w, supply, cap)
+    phi = np.maximum((w - psi).max(axis=1), 0.0)
+    value = float((pi * w).sum())
+    assert np.all(phi[:, None] + psi >= w - 1e-9)
+    assert phi @ supply + psi @ cap == pytest.approx(value, rel=1e-9)  # optimal
+    assert np.all(psi <= vertex + 1e-9)
+    base, delta = highs_value(w, supply, cap), 1e-6
+    for x in range(n):
+        less = supply.copy()
+        less[x] -= delta
+        assert (base - highs_value(w, less, cap)) / delta == pytest.approx(phi[x], abs=1e-4)
+
+
 def test_entropic_program_tends_to_the_exact_one():
     w, supply, cap = instance(1, supply_total=1.5)
     exact = float((exact_assignment(w, supply, cap)[0] * w).sum())
@@ -208,3 +233,59 @@ def test_matching_prediction_and_the_swarm_converge_as_density_grows():
     assert abs(gaps[-1]) < 0.02, gaps
     slope = np.polyfit(np.log([5, 10, 20, 40]), np.log(np.abs(gaps)), 1)[0]
     assert slope < -1.0, (slope, gaps)
+
+
+@pytest.mark.parametrize("sets, words", [
+    (["solver.matching_temperature=-1"], "solver.matching_temperature = -1.0 is out of range"),
+    (["solver.matching_temperature=nan"], "solver.matching_temperature = nan is out of range"),
+    (["channel.threshold_db=60", "channel.tx_power_dbm=-50"], "no sensor is reachable"),
+    (["initial_aoi_max=nan"], "initial_aoi_max = nan is out of range"),
+])
+def test_bad_matching_input_is_one_line_exit_2_nothing_written(tmp_path, capsys, sets, words):
+    """The issue's degenerate assignments: a temperature out of range, no reachable sensor
+    (J = 0 for the program), NaN ages: exit 2, one line naming the field, no output folder."""
+    from mfg.cli import main as solve_main
+
+    out = tmp_path / "bad"
+    argv = [*TINY, "--set", "solver.polling=matching", "--no-figures", "--out", str(out)]
+    assert solve_main(argv + [f"--set={s}" for s in sets]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and words in err, err
+    assert not out.exists()
+
+
+def test_nan_ages_in_the_matching_model_are_refused():
+    from mfg.runs.config import UserInputError
+
+    pr = matching_problem()
+    zero = np.zeros((pr.steps, pr.grid.size))
+    with pytest.raises(UserInputError, match="NaN"):
+        pr.ages.forward(zero, np.full_like(pr.a0, np.nan), pr.dt)
+
+
+def test_backtracking_iteration_keeps_only_steps_that_lower_the_exploitability():
+    """solver.method = 'backtracking' converges on the matching model to the adaptive
+    iteration's equilibrium, and every trial it kept lowered the exploitability of the last
+    kept flow (a rejected trial is followed by a shorter step from the kept one)."""
+    from mfg.iteration_methods import ADAPTIVE_MIN_WEIGHT
+    from mfg.nash import BestResponseIteration
+
+    pr = matching_problem(method="backtracking")
+    it = BestResponseIteration(pr)
+    assert it.method.backtracks
+    state, best = it.init_state(), np.inf
+    for _ in range(8):
+        theta = state.theta
+        state = it.step(state)
+        e = state.history[-1]["exploitability"]
+        if e < best:  # kept: the next step starts from this flow, its weight doubled
+            best = e
+            assert state.last.exploitability == e
+            assert state.theta == (1.0 if len(state.history) == 1 else min(1.0, 2 * theta))
+        else:  # rejected: back to the kept flow, half the weight
+            assert state.last.exploitability == best
+            assert state.theta == max(0.5 * theta, ADAPTIVE_MIN_WEIGHT)
+    sol = solve_nash(pr)
+    assert sol.converged
+    ref = solve_nash(matching_problem())
+    assert sol.metrics["social_cost"] == pytest.approx(ref.metrics["social_cost"], rel=1e-3)
