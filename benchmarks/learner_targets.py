@@ -12,6 +12,12 @@ paired difference with its 95% CI, the training time and the peak memory.
     python benchmarks/learner_targets.py paper --preset literal  # the paper's literal design
     python benchmarks/learner_targets.py uavs30 --episodes 400    # a Fig. 3a / 3b point
 
+On the motion scenarios (depot, field2500) it also flies the matching heuristic at every speed
+fraction of ``FLIGHT_FRACTIONS`` on the same episodes and prints issue 22's motion targets: the
+learner below the best fixed-fraction matching flight (paired 95% CI), and its motion replaced
+by hovering costing at least ``HOVER_COST`` of its AoI (paired 95% CI), for the sampled policy
+and its mode.
+
 ``--set`` takes the learner's own keys (``ppo.`` / ``madqn.`` implied). Timings depend on the
 machine's load: the script prints the load average beside them.
 """
@@ -35,6 +41,7 @@ from mfg.runs.machine import with_load
 from mfg.system.scenario import Scenario
 from rl.evaluate import EvalResult, evaluate, mean_ci95
 from rl.floor import relaxation_floor
+from rl.heuristics import HeuristicConfig
 from rl.methods import learner, make_heuristic
 from rl.mfhppo import PPOPolicy
 from rl.train_run import make_trainer, resolve_configs
@@ -52,6 +59,11 @@ SCENARIOS = {
 }
 HEURISTICS = ("rstd", "namas", "circular", "greedy", "announce", "matching")
 MATCHING_FACTOR = 1.06  # issue 22's target: the learner within 6% of the matching heuristic
+# Where motion pays (issue 22): the learner must beat the best fixed-fraction matching flight,
+# and hovering in place of its motion must cost it at least HOVER_COST.
+MOTION_SCENARIOS = ("depot", "field2500")
+FLIGHT_FRACTIONS = (0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5)
+HOVER_COST = 0.03
 EVAL_EPISODES, EVAL_SEED = 100, 0
 
 
@@ -127,6 +139,32 @@ def ratio_line(ours: EvalResult, matching: EvalResult, floor: EvalResult) -> str
             f" {h:.3f} s ({verdict})")
 
 
+def best_flight(scenario: Scenario) -> tuple[float, dict[float, EvalResult]]:
+    """The matching heuristic flying toward its assigned sensor at each fraction of
+    ``FLIGHT_FRACTIONS`` on the evaluation episodes; returns the best fraction and them all."""
+    flights = {frac: evaluate(make_heuristic("matching",
+                                             HeuristicConfig(matching_speed_frac=frac)),
+                              scenario, EVAL_EPISODES, EVAL_SEED)
+               for frac in FLIGHT_FRACTIONS}
+    return min(flights, key=lambda f: flights[f].mean), flights
+
+
+def motion_lines(name: str, ours: EvalResult, hovering: EvalResult, flight: EvalResult,
+                 frac: float) -> list[str]:
+    """Issue 22's two motion targets for one policy: below the best flight (ours - flight, its
+    95% CI ends below 0) and hovering costing >= HOVER_COST (hovering - (1 + HOVER_COST) ours,
+    its CI starting above 0)."""
+    d, h = mean_ci95(ours.avg_aoi - flight.avg_aoi)
+    below = "met" if d + h < 0 else ("level" if d - h < 0 else "missed")
+    c, k = mean_ci95(hovering.avg_aoi - (1.0 + HOVER_COST) * ours.avg_aoi)
+    cost = "met" if c - k > 0 else ("level" if c + k > 0 else "missed")
+    return [f"{name} - matching flight at {frac:.2f} v_max (the best fraction):"
+            f" {d:+.3f} ± {h:.3f} s ({100 * d / flight.mean:+.1f}%): below it {below}",
+            f"{name} hovering instead of its motion: {hovering.mean:.3f} s, costs"
+            f" {100 * (hovering.mean / ours.mean - 1):+.1f}%; hovering - {1 + HOVER_COST:.2f} x"
+            f" ours = {c:+.3f} ± {k:.3f} s: motion learnt (>= {100 * HOVER_COST:.0f}%) {cost}"]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("scenario", choices=SCENARIOS)
@@ -175,6 +213,16 @@ def main() -> None:
         mode = PPOPolicy(trainer.net, trainer.cfg, not trainer.cfg.deterministic_eval,
                          f"{args.algo} {'sampled' if trainer.cfg.deterministic_eval else 'mode'}")
         others[mode.name] = evaluate(mode, eval_sc, EVAL_EPISODES, EVAL_SEED)
+    motion: list[str] = []
+    if args.scenario in MOTION_SCENARIOS and args.algo != "madqn":
+        frac, flights = best_flight(eval_sc)
+        for f, res in flights.items():
+            others[f"matching at {f:.2f} v_max"] = res
+        mode_hovering = evaluate(Hovering(mode), eval_sc, EVAL_EPISODES, EVAL_SEED)
+        motion = [*motion_lines(args.algo, ours, others[f"{args.algo} hovering"],
+                                flights[frac], frac),
+                  *motion_lines(mode.name, others[mode.name], mode_hovering, flights[frac],
+                                frac)]
     if args.mfg:
         res = mfg_controller_result(eval_sc)
         if res is not None:
@@ -188,6 +236,8 @@ def main() -> None:
     print(ratio_line(ours, others["matching"], floor))
     if f"{args.algo} mode" in others:
         print(f"mode: {ratio_line(others[f'{args.algo} mode'], others['matching'], floor)}")
+    for line in motion:
+        print(line)
     print(json.dumps({"scenario": args.scenario, "algo": args.algo, "preset": args.preset,
                       "overrides": args.overrides, "episodes": args.episodes,
                       "avg_aoi": ours.mean, "train_s": train_s, "peak_gb": peak_gb,

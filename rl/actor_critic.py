@@ -34,7 +34,8 @@ class ActorCritic(nn.Module):
     def __init__(self, num_agents: int, num_sensors: int, *, hidden: int = 256,
                  layers: int = 2, lstm_hidden: int = 256, use_lstm: bool = True,
                  mean_field: bool = True, shared: bool = False, embedding: int = 8,
-                 init_log_std: float = 0.0, extra_obs: int = 0) -> None:
+                 init_log_std: float = 0.0, extra_obs: int = 0,
+                 heading_log_std: float | None = None) -> None:
         super().__init__()
         self.num_agents, self.num_sensors = num_agents, num_sensors
         self.use_lstm, self.mean_field, self.shared = use_lstm, mean_field, shared
@@ -52,8 +53,9 @@ class ActorCritic(nn.Module):
         self.actor_d = AgentMLP(num_agents, feat, hid, num_sensors, shared=shared, out_gain=0.01)
         self.critic = AgentMLP(num_agents, feat + (mf_dim if mean_field else 0), hid, 1,
                                shared=shared, out_gain=1.0)
-        self.log_std = nn.Parameter(torch.full((1 if shared else num_agents, 1, 2),
-                                               float(init_log_std)))
+        start = torch.tensor([float(init_log_std if heading_log_std is None
+                                    else heading_log_std), float(init_log_std)])
+        self.log_std = nn.Parameter(start.expand(1 if shared else num_agents, 1, 2).clone())
 
     def initial_state(self, batch: int) -> State:
         """Zero LSTM state (h, c), each (I, batch, lstm_hidden); width 0 without the LSTM."""

@@ -52,11 +52,13 @@ def build_network(scenario: Scenario, cfg: PPOConfig) -> ActorCritic | SensorAct
                                  lstm_hidden=cfg.lstm_hidden, use_lstm=cfg.use_lstm,
                                  mean_field=cfg.mean_field, embedding=cfg.embedding,
                                  init_log_std=cfg.init_log_std, speed_bias=cfg.speed_bias,
+                                 heading_log_std=cfg.heading_log_std,
                                  assignment=assignment_groups(cfg.assignment))
     net = ActorCritic(scenario.num_uavs, scenario.num_sensors, hidden=cfg.hidden,
                       layers=cfg.layers, lstm_hidden=cfg.lstm_hidden, use_lstm=cfg.use_lstm,
                       mean_field=cfg.mean_field, shared=cfg.shared,
                       embedding=max(cfg.embedding, 1), init_log_std=cfg.init_log_std,
+                      heading_log_std=cfg.heading_log_std,
                       extra_obs=scenario.num_sensors if cfg.link_obs else 0)
     with torch.no_grad():
         net.actor_c.out.bias[..., 1] = cfg.speed_bias
@@ -116,8 +118,10 @@ def announce_and_revise(dist, link: np.ndarray, rounds: int, gen: torch.Generato
 def env_action(core: SwarmCore, u: torch.Tensor, sensor: torch.Tensor, heading: str = "absolute",
                speed: str = "free") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One step's (I, B) actions -> the core's (B, I) heading, speed, sensor arrays. A
-    ``relative`` heading is measured from the bearing of the chosen sensor; a ``myopic``
-    speed is 2 sigmoid(u_s) times greedy's myopic best speed toward it."""
+    ``relative`` heading is measured from the bearing of the chosen sensor; an ``arrive`` speed
+    is the free one capped at the chosen sensor's distance per slot (the matching flight's
+    rule: a UAV on its way never flies past it); a ``myopic`` speed is 2 sigmoid(u_s) times
+    greedy's myopic best speed toward it."""
     angle, free_speed = to_env_action(u.double(), core.scenario.v_max)
     angle, sensor_np = angle.T.numpy(), sensor.T.numpy()
     if heading == "relative":
@@ -127,6 +131,9 @@ def env_action(core: SwarmCore, u: torch.Tensor, sensor: torch.Tensor, heading: 
         best = myopic_flight(core, sensor_np)[1]
         factor = 2.0 * torch.sigmoid(u[..., 1].double()).T.numpy()
         return angle, np.minimum(factor * best, core.scenario.v_max), sensor_np
+    if speed == "arrive":
+        dist = np.linalg.norm(core.sensors[sensor_np] - core.state.pos, axis=-1)
+        return angle, np.minimum(free_speed.T.numpy(), dist / core.scenario.slot), sensor_np
     return angle, free_speed.T.numpy(), sensor_np
 
 

@@ -98,6 +98,7 @@ class SensorActorCritic(nn.Module):
                  hidden: int = 64, layers: int = 2, lstm_hidden: int = 64,
                  use_lstm: bool = True, mean_field: bool = True, embedding: int = 0,
                  init_log_std: float = 0.0, speed_bias: float = 0.0,
+                 heading_log_std: float | None = None,
                  assignment: tuple[str, ...] = ("assigned",)) -> None:
         super().__init__()
         n_feat, n_ctx = len(SENSOR_FEATURES), len(CONTEXT_FEATURES)
@@ -130,7 +131,11 @@ class SensorActorCritic(nn.Module):
         with torch.no_grad():
             self.actor_c[-1].bias[1] = speed_bias  # speed = v_max sigmoid(u_s): near hovering
         self.critic = _mlp(lstm_hidden + 2 * encoder + n_ctx, hidden, layers, 1, out_gain=1.0)
-        self.log_std = nn.Parameter(torch.full((2,), float(init_log_std)))
+        # (heading, speed): the heading's own start, since a heading drawn within pi of any
+        # direction makes every flight a random walk, and then only hovering pays
+        self.log_std = nn.Parameter(torch.tensor(
+            [float(init_log_std if heading_log_std is None else heading_log_std),
+             float(init_log_std)]))
 
     @property
     def state_size(self) -> int:

@@ -25,9 +25,10 @@ REWARD_DOC = ("Per-UAV reward: 'difference' = the exact one-slot counterfactual 
               " either way.")
 # The heading output: relative to the bearing of the chosen sensor, or an absolute angle.
 HEADINGS = ("relative", "absolute")
-# The speed output: v_max sigmoid(u), or a learned multiple 2 sigmoid(u) of greedy's myopic
-# best speed toward the chosen sensor (a residual around a hand-written flight rule).
-SPEEDS = ("free", "myopic")
+# The speed output: v_max sigmoid(u); the same never flying past the chosen sensor in one slot
+# (the matching flight's rule); or a learned multiple 2 sigmoid(u) of greedy's myopic best speed
+# toward the chosen sensor (a residual around a hand-written flight rule).
+SPEEDS = ("free", "arrive", "myopic")
 
 
 # Where a user reads about the guide settings (they came with issue 15).
@@ -78,7 +79,9 @@ class PPOConfig(Validated):
     speed_bias: float = setting(-3.0, "Initial bias of the raw speed output (speed = v_max"
                                 " sigmoid(u)): -3 starts near hovering (0.05 v_max).",
                                 lo=-20.0, hi=20.0, source="ours, measured (docs/rl.md)")
-    speed: str = setting("free", "Speed output: 'free' = v_max sigmoid(u_s); 'myopic' = 2"
+    speed: str = setting("free", "Speed output: 'free' = v_max sigmoid(u_s); 'arrive' = the"
+                         " same, capped at the distance to the chosen sensor per slot (never"
+                         " past it: the matching flight's rule); 'myopic' = 2"
                          " sigmoid(u_s) times greedy's myopic best speed toward the chosen"
                          " sensor (a learned residual around that flight rule; pair it with"
                          " speed_bias = 0, where the multiple is 1).", choices=SPEEDS,
@@ -112,8 +115,13 @@ class PPOConfig(Validated):
                           source="paper Table II")
     lstm_hidden: int = setting(64, "LSTM state size (the paper does not give it).", lo=1,
                                hi=65536, source="ours, measured, docs/rl.md")
-    init_log_std: float = setting(0.0, "Initial log-std of the continuous head (raw units).",
-                                  lo=-10.0, hi=5.0, source="CleanRL")
+    init_log_std: float = setting(0.0, "Initial log-std of the continuous head's speed output"
+                                  " (raw units).", lo=-10.0, hi=5.0, source="CleanRL")
+    heading_log_std: float = setting(0.0, "Initial log-std of the continuous head's heading"
+                                     " output (raw units: the heading's std is pi exp of it,"
+                                     " so 0 flies in any direction and -1.5 within about 40"
+                                     " degrees of the mean).", lo=-10.0, hi=5.0,
+                                     source="ours (docs/rl.md, issue 22's motion)")
     lr: float = setting(1e-3, "Adam learning rate (actors, critic, LSTM).", lo=0.0, lo_open=True,
                         hi=1.0, source="ours, measured (paper: 3e-4), docs/rl.md")
     adam_eps: float = setting(1e-5, "Adam epsilon.", lo=0.0, lo_open=True, hi=1.0,

@@ -359,3 +359,45 @@ def test_update_split_over_groups_of_uavs_is_the_whole_minibatchs_update():
     for (name, a), b in zip(whole.net.state_dict().items(), split.net.state_dict().values(),
                             strict=True):
         torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-5, msg=name)
+
+
+def test_arrive_speed_never_flies_past_the_chosen_sensor():
+    """speed = 'arrive': the free speed v_max sigmoid(u_s), capped at the chosen sensor's
+    distance per slot (the matching flight's rule), so a UAV heading for it stops on it."""
+    from rl.mfhppo import env_action
+
+    core = _core(scenario=Scenario(num_uavs=4, num_sensors=7, area=2500.0, seed=2))
+    sensor = torch.from_numpy(np.random.default_rng(0).integers(0, 7, (4, 3)))  # (I, B)
+    core.state.pos[0, 0] = core.sensors[sensor[0, 0]] + 2.0  # one UAV beside its sensor
+    dist = np.linalg.norm(core.sensors[sensor.T.numpy()] - core.state.pos, axis=-1)
+    for raw in (-2.0, 0.0, 10.0):
+        u = torch.zeros(4, 3, 2, dtype=torch.float64)
+        u[..., 1] = raw
+        _, free, _ = env_action(core, u, sensor, "relative", "free")
+        heading, arrive, _ = env_action(core, u, sensor, "relative", "arrive")
+        np.testing.assert_allclose(arrive, np.minimum(free, dist / core.scenario.slot))
+    assert arrive[0, 0] < free[0, 0] and (arrive == free).sum() == arrive.size - 1
+    delta = core.sensors[sensor.T.numpy()] - core.state.pos
+    np.testing.assert_allclose(heading, np.arctan2(delta[..., 1], delta[..., 0]))
+
+
+@pytest.mark.parametrize("arch", ["sensor", "flat"])
+def test_heading_log_std_starts_the_heading_noise_apart_from_the_speed(arch):
+    from rl.mfhppo import build_network
+
+    net = build_network(SC, PPOConfig(arch=arch, heading_log_std=-1.5, init_log_std=-0.5,
+                                      **({"shared": True} if arch == "flat" else {})))
+    torch.testing.assert_close(net.log_std.detach().reshape(-1, 2)[0],
+                               torch.tensor([-1.5, -0.5]))
+
+
+def test_bad_motion_settings_exit_2_with_one_line(tmp_path, capsys):
+    from rl.cli import main
+
+    for pair, fragment in (("ppo.heading_log_std=9", "heading_log_std = 9.0 is out of range"),
+                           ("ppo.speed=warp", "speed = 'warp' is not allowed")):
+        assert main(["--algo", "mfhppo", "--out", str(tmp_path / "o"), "--no-progress",
+                     "--set", pair]) == 2
+        err = capsys.readouterr().err
+        assert fragment in err and err.count("\n") == 1, err
+    assert list(tmp_path.iterdir()) == []
