@@ -12,7 +12,8 @@ Per UAV and slot (observation layout in :mod:`rl.sensor_obs`):
 4. the **continuous head** (heading and speed) sees z_i and the chosen sensor's [e_ij*, x_ij*],
    so log pi(u, j) = log pi_d(j) + log pi_c(u | j) (still the paper's sum of the two heads'
    log-probabilities, eq. 36, with the continuous head conditioned on the discrete choice);
-   its speed output starts near hovering (``speed_bias``);
+   its speed output starts near hovering (``speed_bias``), its heading's noise on its own
+   (``heading_log_std``: narrow enough that a flight goes somewhere);
 5. the **critic** sees z_i, the pooled encodings and the context (the mean field included).
 
 Tensor layout as :class:`rl.actor_critic.ActorCritic`: (T, I, N, features), agent axis second;
