@@ -121,7 +121,7 @@ class PPOConfig(Validated):
                                      " output (raw units: the heading's std is pi exp of it,"
                                      " so 0 flies in any direction and -1.5 within about 40"
                                      " degrees of the mean).", lo=-10.0, hi=5.0,
-                                     source="ours (docs/rl.md, issue 22's motion)")
+                                     source='ours, measured (docs/rl.md, "Motion where it pays")')
     lr: float = setting(1e-3, "Adam learning rate (actors, critic, LSTM).", lo=0.0, lo_open=True,
                         hi=1.0, source="ours, measured (paper: 3e-4), docs/rl.md")
     adam_eps: float = setting(1e-5, "Adam epsilon.", lo=0.0, lo_open=True, hi=1.0,
