@@ -12,7 +12,8 @@ Per UAV and slot (observation layout in :mod:`rl.sensor_obs`):
 4. the **continuous head** (heading and speed) sees z_i and the chosen sensor's [e_ij*, x_ij*],
    so log pi(u, j) = log pi_d(j) + log pi_c(u | j) (still the paper's sum of the two heads'
    log-probabilities, eq. 36, with the continuous head conditioned on the discrete choice);
-   its speed output starts near hovering (``speed_bias``);
+   its speed output starts near hovering (``speed_bias``), its heading's noise on its own
+   (``heading_log_std``: narrow enough that a flight goes somewhere);
 5. the **critic** sees z_i, the pooled encodings and the context (the mean field included).
 
 Tensor layout as :class:`rl.actor_critic.ActorCritic`: (T, I, N, features), agent axis second;
@@ -98,6 +99,7 @@ class SensorActorCritic(nn.Module):
                  hidden: int = 64, layers: int = 2, lstm_hidden: int = 64,
                  use_lstm: bool = True, mean_field: bool = True, embedding: int = 0,
                  init_log_std: float = 0.0, speed_bias: float = 0.0,
+                 heading_log_std: float | None = None,
                  assignment: tuple[str, ...] = ("assigned",)) -> None:
         super().__init__()
         n_feat, n_ctx = len(SENSOR_FEATURES), len(CONTEXT_FEATURES)
@@ -130,7 +132,11 @@ class SensorActorCritic(nn.Module):
         with torch.no_grad():
             self.actor_c[-1].bias[1] = speed_bias  # speed = v_max sigmoid(u_s): near hovering
         self.critic = _mlp(lstm_hidden + 2 * encoder + n_ctx, hidden, layers, 1, out_gain=1.0)
-        self.log_std = nn.Parameter(torch.full((2,), float(init_log_std)))
+        # (heading, speed): the heading's own start, since a heading drawn within pi of any
+        # direction makes every flight a random walk, and then only hovering pays
+        self.log_std = nn.Parameter(torch.tensor(
+            [float(init_log_std if heading_log_std is None else heading_log_std),
+             float(init_log_std)]))
 
     @property
     def state_size(self) -> int:
