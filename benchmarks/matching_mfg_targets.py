@@ -29,12 +29,13 @@ from mfg.cli import main as solve_main
 from mfg.nash import make_problem, solve_nash
 from mfg.runs.config import from_mapping
 from mfg.runs.machine import load_text, with_load
+from mfg.solution_file import load_solution
 from mfg.solver_config import METHODS, SolverConfig
 from mfg.system.scenario import Scenario
 from rl.evaluate import evaluate, mean_ci95
 from rl.heuristics import HeuristicConfig
 from rl.methods import make_heuristic
-from rl.mfg_policy import MFGPolicy, load_solution
+from rl.mfg_policy import MFGPolicy
 
 SCENARIOS = {  # name: (settings, fixed flight fractions to search, the controller's target)
     "paper": ({"num_uavs": 20}, (0.0,), "hover"),

@@ -59,11 +59,12 @@ from compare.certify_summary import (  # noqa: F401  (re-exported: the certify A
     summarise,
 )
 from mfg.runs.config import UserInputError, Validated, setting
+from mfg.solution_file import SavedSolution
 from mfg.solver_config import SolverConfig
 from mfg.system.scenario import LAYOUTS, Scenario
 from rl.core import SwarmCore
 from rl.evaluate import episode_rngs, mean_ci95
-from rl.mfg_policy import MFGPolicy, Solution, polling_rule
+from rl.mfg_policy import MFGPolicy, polling_rule
 from rl.train_config import PPOConfig
 
 # Stream tags: the deviator's own randomness and the episodes on which the best hand-designed
@@ -161,7 +162,7 @@ class DeviationResult:
     own: np.ndarray  # (K,) UAV 0's own cost per slot, s
 
 
-def run_deviation(sol: Solution, deviation: Deviation | None, scenario: Scenario,
+def run_deviation(sol: SavedSolution, deviation: Deviation | None, scenario: Scenario,
                   episodes: int, seed: int, motion_cost: float,
                   batch_size: int = 50, polling: str = "sample") -> DeviationResult:
     """UAVs 1 … I − 1 on the MFG controller (polling by rule ``polling``), UAV 0 on
@@ -209,21 +210,19 @@ def gain(base: DeviationResult, dev: DeviationResult) -> dict[str, float]:
 
 
 # ----- one cell of the grid ------------------------------------------------------------------
-def solve_equilibrium(scenario: Scenario, solver: SolverConfig) -> tuple[Solution, dict]:
-    """The scenario's mean-field Nash equilibrium, in compare's :class:`Solution` form."""
+def solve_equilibrium(scenario: Scenario, solver: SolverConfig) -> tuple[SavedSolution, dict]:
+    """The scenario's mean-field Nash equilibrium, in compare's :class:`SavedSolution` form."""
+    from mfg.modes import saved_solution
     from mfg.nash import make_problem, solve_nash
 
     problem = make_problem(scenario, solver)
     sol = solve_nash(problem)
-    out = Solution(x=problem.grid.centres_1d, y=problem.grid.centres_1d, t=problem.times,
-                   m=sol.flow.m, vx=sol.vx, vy=sol.vy, aoi=sol.aoi,
-                   sensors=problem.ages.sensors)
-    return out, {"converged": sol.converged, "iterations": sol.iterations,
+    return saved_solution(problem, sol), {"converged": sol.converged, "iterations": sol.iterations,
                  "exploitability": sol.exploitability,
                  "pde_average_aoi": sol.metrics.get("social_cost")}
 
 
-def certify_cell(sol: Solution, scenario: Scenario, cfg: CertifyConfig, learner: PPOConfig,
+def certify_cell(sol: SavedSolution, scenario: Scenario, cfg: CertifyConfig, learner: PPOConfig,
                  motion_cost: float, progress=None, model: str = "proportional"
                  ) -> dict[str, Any]:
     """Every deviation of one (I, layout) cell against the undeviated swarm (module doc), the

@@ -10,10 +10,11 @@ import torch
 
 from compare.certify_deviations import Action, own_slot_cost, with_deviation
 from mfg.runs.config import UserInputError
+from mfg.solution_file import SavedSolution
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.distributions import to_env_action
-from rl.mfg_policy import MFGPolicy, Solution
+from rl.mfg_policy import MFGPolicy
 from rl.mfhppo import PPOTrainer, build_network
 from rl.observation import observe
 from rl.train_config import PPOConfig
@@ -76,7 +77,7 @@ class DeviationTrainer(PPOTrainer):
     difference reward less the motion cost), so at I = 1 with ε = 0 it is the ordinary learner
     for one UAV, bit for bit."""
 
-    def __init__(self, scenario: Scenario, cfg: PPOConfig, seed: int, solution: Solution,
+    def __init__(self, scenario: Scenario, cfg: PPOConfig, seed: int, solution: SavedSolution,
                  motion_cost: float, polling: str = "sample") -> None:
         check_learner(cfg)
         super().__init__(scenario, cfg, seed)

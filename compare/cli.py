@@ -57,19 +57,14 @@ from mfg.runs.config import (
 )
 from mfg.runs.progress import progress, say
 from mfg.runs.results import check_out_dir, results_dir, set_command, write_json, write_text
+from mfg.solution_file import check_matches
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.eval_files import print_evaluation, write_evaluation
 from rl.evaluate import evaluate
 from rl.memory import check_evaluation_memory
 from rl.methods import HEURISTICS, make_heuristic
-from rl.mfg_policy import (
-    POLLING_RULES,
-    MFGPolicy,
-    check_matches,
-    load_solution_scenario,
-    polling_rule,
-)
+from rl.mfg_policy import POLLING_RULES, MFGPolicy, load_solution_scenario, polling_rule
 
 PROG = "mfaoi-compare"
 

@@ -39,10 +39,11 @@ import numpy as np
 from compare.density import bin_positions
 from compare.stats import loglog_fit
 from mfg.runs.config import UserInputError
+from mfg.solution_file import SavedSolution
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.evaluate import episode_rngs, evaluate, mean_ci95, run_episodes
-from rl.mfg_policy import MFGPolicy, Solution
+from rl.mfg_policy import MFGPolicy
 
 
 @dataclass(frozen=True)
@@ -62,7 +63,7 @@ def coarse_masses(m: np.ndarray, length: float, nbin: int) -> np.ndarray:
     return (m * (length / n) ** 2).reshape(nbin, k, nbin, k).sum(axis=(1, 3))
 
 
-def density_error_vs_swarm_size(solution: Solution, scenario: Scenario, sizes: list[int], *,
+def density_error_vs_swarm_size(solution: SavedSolution, scenario: Scenario, sizes: list[int], *,
                                 agents_per_size: int = 200_000, max_swarms: int = 400,
                                 nbin: int = 4, seed: int = 0) -> list[DensityErrorRow]:
     """The error of the final density for each swarm size (see the module docstring)."""
@@ -95,7 +96,7 @@ class AoIGapRow:
     gap: float  # sim_aoi - pde_aoi, s
 
 
-def pde_average_aoi(solution: Solution, episode_slots: int) -> float:
+def pde_average_aoi(solution: SavedSolution, episode_slots: int) -> float:
     """The PDE's average AoI at the slot ends t = k Δt, k = 1..K (the simulator's times)."""
     steps = len(solution.t) - 1
     if steps % episode_slots:
@@ -105,7 +106,7 @@ def pde_average_aoi(solution: Solution, episode_slots: int) -> float:
     return float(solution.aoi[per_slot::per_slot].mean())
 
 
-def aoi_gap_vs_swarm_size(solution: Solution, scenario: Scenario, sizes: list[int], *,
+def aoi_gap_vs_swarm_size(solution: SavedSolution, scenario: Scenario, sizes: list[int], *,
                           reference_uavs: int, episodes: int = 200,
                           max_agents_per_batch: int = 50_000, temperature: float = 1.0,
                           seed: int = 0) -> list[AoIGapRow]:

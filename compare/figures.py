@@ -199,8 +199,9 @@ def cell_configs(r: CellResult):
 
 def load_controller(r: CellResult):
     """The policy a cell trained or solved, and the scenario it acts in."""
+    from mfg.solution_file import load_solution
     from rl.methods import METHODS, Kind, make_heuristic
-    from rl.mfg_policy import MFGPolicy, load_solution
+    from rl.mfg_policy import MFGPolicy
 
     kind = METHODS[r.method].kind
     if kind is Kind.LEARNER:
@@ -300,7 +301,7 @@ def render_density(exp: Experiment, rows: list[CellResult], out: Path) -> str:
         ref = sols.get((tuple(sorted(r.settings.items())), r.seed))
         if ref is None:
             continue
-        from rl.mfg_policy import load_solution
+        from mfg.solution_file import load_solution
 
         sol = load_solution(ref.solution)
         policy, scenario = load_controller(r)
@@ -332,7 +333,7 @@ def render_consistency(exp: Experiment, rows: list[CellResult], out: Path) -> st
     """Swarms flying the solved v*: final-density error against the PDE per swarm size, and
     the average-AoI gap between simulator and PDE as the swarm grows at constant I x capacity."""
     from compare.consistency import density_error_vs_swarm_size, fitted_slope
-    from rl.mfg_policy import load_solution
+    from mfg.solution_file import load_solution
 
     sizes = [10, 100, 1000, 10000]
     fig, ax = subplots(figsize=(5.5, 4))
@@ -362,7 +363,7 @@ def render_aoi_gap(exp: Experiment, rows: list[CellResult], out: Path) -> str:
     capacity I_ref / I (:func:`compare.consistency.aoi_gap_vs_swarm_size`), each size run for
     the budget's ``eval_episodes`` episodes; written as ``NAME_aoi.png`` and ``NAME_aoi.csv``."""
     from compare.consistency import aoi_gap_vs_swarm_size
-    from rl.mfg_policy import load_solution
+    from mfg.solution_file import load_solution
 
     fig, ax = subplots(figsize=(5.5, 4))
     table, skipped = [], []

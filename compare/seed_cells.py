@@ -29,11 +29,11 @@ from mfg.runs.results import (
     write_provenance,
     write_text,
 )
-from mfg.solver_config import SolverConfig
+from mfg.solution_file import has_solution, load_solution, solved_config
 from rl.discrete_task import FixedMotion
 from rl.evaluate import evaluate, mean_ci95
 from rl.methods import Kind, Variant, make_heuristic, variant
-from rl.mfg_policy import MFGPolicy, load_solution
+from rl.mfg_policy import MFGPolicy, polling_rule
 from rl.policy import Policy
 from rl.train_run import LearnerRun, resolve_configs, run_training
 
@@ -76,7 +76,7 @@ def _mfg_policy(cell: Cell) -> tuple[Policy, Rows]:
     """The equilibrium of the evaluation scenario (solved once per plan with ``solve-mfg``)."""
     plan = cell.plan
     solution = cell.out / "mfg_solution"
-    if not (solution / "solution.npz").is_file():
+    if not has_solution(solution):
         sets = [f"--set={k}={v}" for k, v in plan.scenario_settings().items()]
         cmd = [sys.executable, "-m", "mfg.cli", *sets, f"--set=seed={plan.eval_seed}",
                "--out", str(solution), "--overwrite"]
@@ -84,8 +84,10 @@ def _mfg_policy(cell: Cell) -> tuple[Policy, Rows]:
         if done.returncode:
             tail = done.stderr.strip().splitlines()[-1:] or ["(no output)"]
             raise UserInputError(f"solve-mfg for the MFG controller failed: {tail[0]}")
-    return MFGPolicy(load_solution(solution), polling="sample",
-                     temperature=SolverConfig().polling_temperature), []
+    _, parts = solved_config(solution, f"{solution} has no config.toml")
+    solver = parts["solver"]  # fly the model it was solved with (solver.polling)
+    return MFGPolicy(load_solution(solution), polling=polling_rule(solver.polling, None),
+                     temperature=solver.polling_temperature), []
 
 
 def _learner_policy(cell: Cell) -> tuple[Policy, Rows]:

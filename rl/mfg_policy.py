@@ -29,12 +29,12 @@ import numpy as np
 
 from mfg import solution_file
 from mfg.runs.config import UserInputError
-from mfg.solution_file import SavedSolution, check_matches, load_solution
+from mfg.solution_file import SavedSolution, check_matches
 from rl.core import SwarmCore, reflect
 from rl.heuristics import HeuristicConfig, matching_schedule
 
-__all__ = ["POLLING_RULES", "RULES_OF_MODEL", "MFGPolicy", "Solution", "bilinear",
-           "check_matches", "load_solution", "load_solution_scenario", "polling_rule"]
+__all__ = ["POLLING_RULES", "RULES_OF_MODEL", "MFGPolicy", "bilinear", "load_solution_scenario",
+           "polling_rule"]
 
 # the simulator's polling rules that fly each of the solver's polling models (solver.polling)
 RULES_OF_MODEL = {"proportional": ("sample", "max", "expected"), "matching": ("matching",)}
@@ -55,12 +55,6 @@ def polling_rule(model: str, rule: str | None) -> str:
                              f" --polling {' or '.join(rules)}, or solve again with"
                              f" --set solver.polling={other}")
     return rule
-
-
-# The solution file (its arrays, reading and checks) is mfg.solution_file's; compare/ imports
-# these names from here (compare/certify.py builds a Solution, compare/figures.py and
-# compare/seeds.py call load_solution).
-Solution = SavedSolution
 
 
 def load_solution_scenario(args: argparse.Namespace, uses_heuristics: bool = False):

@@ -13,22 +13,22 @@ import pytest
 from compare.consistency import aoi_gap_vs_swarm_size
 from mfg.nash import Problem, make_problem, policy_flow, solve_nash
 from mfg.runs.config import UserInputError
+from mfg.solution_file import SavedSolution
 from mfg.solver_config import SolverConfig
 from mfg.system.scenario import ChannelConfig, Scenario
-from rl.mfg_policy import Solution
 
 SHORT_RANGE = ChannelConfig(threshold_db=25.0)
 SIZES = [10, 40, 160, 640]
 
 
 def as_solution(problem: Problem, m: np.ndarray, vx: np.ndarray, vy: np.ndarray,
-                aoi: np.ndarray) -> Solution:
+                aoi: np.ndarray) -> SavedSolution:
     c = problem.grid.centres_1d
-    return Solution(x=c, y=c, t=problem.times, m=m, vx=vx, vy=vy, aoi=aoi,
+    return SavedSolution(x=c, y=c, t=problem.times, m=m, vx=vx, vy=vy, aoi=aoi,
                     sensors=problem.ages.sensors)
 
 
-def hovering_solution(scenario: Scenario, n: int) -> tuple[Solution, Problem]:
+def hovering_solution(scenario: Scenario, n: int) -> tuple[SavedSolution, Problem]:
     """v = 0 everywhere: the PDE's flow and ages of a hovering swarm from m0."""
     problem = make_problem(scenario, SolverConfig(n=n, jit=False))
     zero = np.zeros((problem.steps, n, n))

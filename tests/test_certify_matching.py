@@ -20,10 +20,11 @@ from compare.certify import (
 )
 from compare.cli import main
 from mfg.runs.config import UserInputError
+from mfg.solution_file import load_solution
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.evaluate import evaluate
-from rl.mfg_policy import MFGPolicy, load_solution
+from rl.mfg_policy import MFGPolicy
 from rl.train_config import PPOConfig
 
 SMALL = Scenario(num_uavs=4, num_sensors=12, area=500.0, seed=3, episode_slots=12)

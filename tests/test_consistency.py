@@ -5,16 +5,16 @@ import numpy as np
 
 from compare.consistency import density_error_vs_swarm_size, fitted_slope
 from mfg.fpk import solve_fpk
+from mfg.solution_file import SavedSolution
 from mfg.system.layouts import scenario_sensors
 from mfg.system.scenario import Scenario
-from rl.mfg_policy import Solution
 
 L, SLOTS, OMEGA = 1000.0, 20, 0.015
 SC = Scenario(num_uavs=10, num_sensors=5, episode_slots=SLOTS, sigma=3.0, uav_start="depot",
               depot_x=0.3, depot_y=0.5, depot_std=80.0)
 
 
-def rotation_solution(n: int, substeps: int) -> Solution:
+def rotation_solution(n: int, substeps: int) -> SavedSolution:
     """A rigid rotation about the centre (|v| <= 15 m/s in the area) and its PDE density from
     the depot Gaussian, solved finely (h = L/n, dt = 1/substeps s) to keep its bias small."""
     h = L / n
@@ -26,7 +26,7 @@ def rotation_solution(n: int, substeps: int) -> Solution:
     steps = SLOTS * substeps
     m = solve_fpk(m0, np.broadcast_to(vx, (steps, n, n)), np.broadcast_to(vy, (steps, n, n)),
                   length=L, sigma=SC.sigma, dt=1.0 / substeps)
-    return Solution(x=c, y=c, t=np.arange(SLOTS + 1.0), m=m[::substeps],
+    return SavedSolution(x=c, y=c, t=np.arange(SLOTS + 1.0), m=m[::substeps],
                     vx=np.broadcast_to(vx, (SLOTS, n, n)), vy=np.broadcast_to(vy, (SLOTS, n, n)),
                     aoi=np.zeros((SLOTS + 1, SC.num_sensors)), sensors=scenario_sensors(SC))
 

@@ -11,8 +11,9 @@ from compare.plots import plot_density_distances
 from mfg.cli import Progress
 from mfg.cli import main as solve_main
 from mfg.plots import density_scale, speed_scale
+from mfg.solution_file import load_solution
 from mfg.system.scenario import Scenario
-from rl.mfg_policy import MFGPolicy, load_solution
+from rl.mfg_policy import MFGPolicy
 
 
 @pytest.fixture(scope="module")

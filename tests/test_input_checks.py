@@ -17,9 +17,9 @@ from compare.experiments import load_experiment
 from compare.seed_plan import load_plan
 from mfg.cli import main as solve_main
 from mfg.runs.config import UserInputError
+from mfg.solution_file import load_solution
 from mfg.system.scenario import Scenario
 from rl.guide import load_guide
-from rl.mfg_policy import load_solution
 from rl.train_config import PPOConfig
 
 ROOT = Path(__file__).resolve().parents[1]

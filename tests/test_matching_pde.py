@@ -167,8 +167,9 @@ def test_solve_mfg_and_evaluate_mfg_with_the_matching_model(tmp_path, capsys):
 
     from compare.cli import main as compare_main
     from mfg.cli import main as solve_main
+    from mfg.solution_file import load_solution
     from rl.evaluate import evaluate
-    from rl.mfg_policy import MFGPolicy, load_solution
+    from rl.mfg_policy import MFGPolicy
 
     sol = tmp_path / "mfg"
     assert solve_main([*TINY, "--set", "solver.polling=matching", "--out", str(sol),
