@@ -296,10 +296,14 @@ class IterState:
     roundoff: float = 0.0  # exploitability indistinguishable from zero (ROUNDOFF x cost scale)
     theta: float = 1.0  # current weight of the adaptive iteration
     kept: tuple[Flow, Evaluation] | None = None  # a backtracking iteration's last kept point
-    kept_exploitability: float | None = None
     keep: bool = True
     history: list[dict] = field(default_factory=list)
     started: float = field(default_factory=time.perf_counter)
+
+    @property
+    def kept_exploitability(self) -> float | None:
+        """The exploitability of the last kept point (None before the first)."""
+        return None if self.kept is None else self.kept[1].exploitability
 
 
 class BestResponseIteration:
@@ -361,7 +365,7 @@ class BestResponseIteration:
         else:
             flow = state.flow
             if self.method.backtracks:
-                state.kept, state.kept_exploitability = (flow, ev), ev.exploitability
+                state.kept = (flow, ev)
         state.flow = mix_populations(self.problem, flow, ev.best_response, weight)
         state.last = ev
         state.k += 1
