@@ -211,17 +211,31 @@ def _sinkhorn(wi, psi, log_supply, log_cap, tau, tol, max_iter, n_cols):
 
 
 @numba.njit(cache=True)
-def c_transform(P: np.ndarray, removable: np.ndarray, psi: np.ndarray) -> np.ndarray:
+def c_transform(P: np.ndarray, order: np.ndarray, removable: np.ndarray, psi: np.ndarray
+                ) -> np.ndarray:
     """(N,) phi(x) = max(0, max_{j, r} (P_xj removable_jr - psi_jr)): the dual potential on
-    the PDE's cells, in one pass over (N, J, R) (numpy took 0.5 s of the 0.9 s an n = 64
-    iteration costs, building an (N, J) temporary per class and slot)."""
+    the PDE's cells. ``order`` (N, J): each cell's sensors by falling link probability. With
+    psi >= 0 a sensor's terms are at most P_xj max_r removable_jr, so a cell's scan stops at
+    the first sensor whose link times the largest removable age cannot beat the best term so
+    far, and skips a sensor whose own bound cannot: the same maximum, exactly (the full scan
+    over (N, J, R) took 2.7 of the 5 s an n = 128 iteration cost with 16 classes)."""
     n_cells, n_sensors = P.shape
     n_classes = removable.shape[1]
+    top = np.zeros(n_sensors)  # each sensor's largest removable age
+    for j in range(n_sensors):
+        for r in range(n_classes):
+            top[j] = max(top[j], removable[j, r])
+    top_all = top.max()
     phi = np.zeros(n_cells)
     for i in range(n_cells):
         best = 0.0
-        for j in range(n_sensors):
+        for k in range(n_sensors):
+            j = order[i, k]
             p = P[i, j]
+            if p * top_all <= best:  # no later sensor (no larger link) can beat it
+                break
+            if p * top[j] <= best:
+                continue
             for r in range(n_classes):
                 v = p * removable[j, r] - psi[j, r]
                 if v > best:
@@ -248,7 +262,7 @@ class MatchingAgeModel:
     P: np.ndarray  # (N, J) p_link from every PDE cell centre to every sensor
     num_uavs: int
     slot: float
-    age_classes: int = 4
+    age_classes: int = 16
     temperature: float = 0.0
     assignment_n: int = 8
     poll_capacity: float = 1.0
@@ -284,6 +298,12 @@ class MatchingAgeModel:
     def aoi_integral(self, a: np.ndarray) -> float:
         """slot x sum over slot ends of the mean age: what the simulator's score sums."""
         return self.slot * float(np.sum(a[self.steps_per_slot::self.steps_per_slot].mean(axis=1)))
+
+    @cached_property
+    def _link_order(self) -> np.ndarray:
+        """(N, J) every cell's sensors by falling link probability: the scan order of
+        :func:`c_transform`, built once."""
+        return np.argsort(-self.P, axis=1, kind="stable").astype(np.int32)
 
     @cached_property
     def _aggregate(self) -> sp.csr_matrix:
@@ -369,7 +389,8 @@ class MatchingAgeModel:
             s = self._class_sample_ages(sample, slot)
             removable = np.maximum(a[k0] - s, 0.0).reshape(self.num_sensors, R)
             psi = prices[slot].reshape(self.num_sensors, R)
-            g[k0:k0 + S] = self.poll_capacity * c_transform(self.P, removable, psi)
+            g[k0:k0 + S] = self.poll_capacity * c_transform(self.P, self._link_order,
+                                                            removable, psi)
         return g
 
     def ages_and_gains(self, rho: np.ndarray, a0: np.ndarray, dt: float

@@ -60,9 +60,14 @@ class SolverConfig(Validated):
                            " program that assigns the UAV mass to the sensors, one poll per"
                            " sensor; a UAV's gain is its dual potential; mfg/matching.py).",
                            choices=POLLINGS, source="docs/model.md §4 and §4b")
-    matching_classes: int = setting(4, "Matching: age classes per sensor (the initial ages"
+    matching_classes: int = setting(16, "Matching: age classes per sensor (the initial ages"
                                     " U[0, A0_max] in this many quantile bins; 1 puts every"
-                                    " sensor at its mean age).", lo=1, hi=64,
+                                    " sensor at its mean age). A class flipping in or out of"
+                                    " the assignment moves 1/R of a sensor's refresh: at 4 the"
+                                    " coupling jumps enough that the n = 64 equilibrium"
+                                    " iteration stalls at 3% of its first exploitability; 16"
+                                    " converges in 7-8 iterations at n = 64 and 128"
+                                    " (docs/mfg.md).", lo=1, hi=64,
                                     source="docs/model.md §4b")
     matching_temperature: float = setting(0.0, "Matching: entropic smoothing tau of the"
                                           " assignment program, s of age (0: the exact program"
