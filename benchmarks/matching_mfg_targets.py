@@ -91,9 +91,22 @@ def run(name: str, n: int, max_iter: int) -> None:
                     f" {label}; paired {diff:+.3f} ± {half:.3f} s: {'met' if ok else 'MISSED'}"))
 
 
+def warm_up() -> None:
+    """One iteration of each polling model on an 8 x 8 grid, untimed: the first matching solve
+    of a process imports POT (6 s at load 7, 2026-12-18) and loads the numba kernels from
+    their cache, one-off costs of a process and not of a solve (the proportional model's
+    libraries are imported with mfg.nash already)."""
+    sc = from_mapping(Scenario, {"num_uavs": 20})
+    for polling in ("proportional", "matching"):
+        solve_nash(make_problem(sc, from_mapping(SolverConfig, {"n": 8, "polling": polling,
+                                                                "max_iter": 1})))
+
+
 def timing(n: int, max_iter: int, methods: tuple[str, ...]) -> None:
     """Nash to 1e-3 relative exploitability at the paper's scale: the proportional model
-    (its default iteration), then the matching model by each of ``methods``."""
+    (its default iteration), then the matching model by each of ``methods``; every line
+    also gives the seconds per iteration (the machine is shared: the iterations are the
+    load-free part)."""
     sc = from_mapping(Scenario, {"num_uavs": 20})
     runs = [("proportional", "adaptive")] + [("matching", m) for m in methods]
     for polling, method in runs:
@@ -105,8 +118,9 @@ def timing(n: int, max_iter: int, methods: tuple[str, ...]) -> None:
         limit = {64: 10.0, 128: 60.0}.get(n)
         verdict = "" if limit is None or polling != "matching" else (
             f": target < {limit:g} s {'met' if sol.converged and secs < limit else 'MISSED'}")
-        print(with_load(f"  n = {n} {polling} ({method}): {sol.message}; {secs:.1f} s"
-                        f"{verdict}"))
+        per_iter = secs / max(sol.iterations, 1)
+        print(with_load(f"  n = {n} {polling} ({method}): {sol.message}; {secs:.1f} s,"
+                        f" {per_iter:.2f} s per iteration{verdict}"))
 
 
 def main() -> None:
@@ -142,6 +156,7 @@ def main() -> None:
         for name in args.scenarios or list(SCENARIOS):
             run(name, args.n, args.max_iter)
     if args.timing or args.only_timing:
+        warm_up()
         for n in grids:
             timing(n, args.max_iter, methods)
 

@@ -158,20 +158,58 @@ def minimal_prices(w: np.ndarray, pi: np.ndarray, supply: np.ndarray, cap: np.nd
     scale = max(float(supply.max(initial=0.0)), float(cap.max(initial=0.0)), 1e-300)
     basic = pi > 1e-12 * scale
     slack_row = pi.sum(axis=1) < supply - 1e-12 * scale
-    w_basic = np.where(basic, w, np.inf)  # y_x >= psi_j - w_xj on basic edges only
-    y = np.where(slack_row, 0.0, -np.inf)
-    psi = np.zeros(w.shape[1])
     # a zero-weight cycle of the plan's support creeps by round-off: settled within tol
     tol = 1e-11 * max(float(np.abs(w).max(initial=0.0)), 1.0)
-    for _ in range(w.shape[0] + w.shape[1] + 1):
-        psi_new = np.maximum((y[:, None] + w).max(axis=0), 0.0)
-        y_new = np.maximum((psi_new[None, :] - w_basic).max(axis=1), np.where(slack_row, 0.0,
-                                                                              -np.inf))
-        if np.max(psi_new - psi) <= tol and np.max(np.nan_to_num(y_new - y)) <= tol:
-            return psi_new
-        psi, y = psi_new, y_new
-    raise RuntimeError("minimal prices: the optimality conditions did not settle (a positive"
-                       " cycle: the plan is not optimal)")
+    psi = _least_prices(np.ascontiguousarray(w, dtype=float), basic, slack_row, tol,
+                        w.shape[0] + w.shape[1] + 1)
+    if psi is None:
+        raise RuntimeError("minimal prices: the optimality conditions did not settle (a"
+                           " positive cycle: the plan is not optimal)")
+    return psi
+
+
+@numba.njit(cache=True)
+def _least_prices(w, basic, slack_row, tol, rounds):
+    """The Bellman-Ford rounds of :func:`minimal_prices` (None if they do not settle within
+    ``rounds``): psi_j = max(0, max_x y_x + w_xj), y_x = max(0 if row x has slack, max over
+    basic edges psi_j - w_xj), from psi = 0 and y = 0 on slack rows, -inf elsewhere. Compiled:
+    the numpy rounds took 0.65 s of a 3 s n = 64 iteration with 16 classes (load 7)."""
+    n_rows, n_cols = w.shape
+    y = np.full(n_rows, -np.inf)
+    for x in range(n_rows):
+        if slack_row[x]:
+            y[x] = 0.0
+    psi = np.zeros(n_cols)
+    psi_new = np.zeros(n_cols)
+    y_new = np.empty(n_rows)
+    for _ in range(rounds):
+        psi_new[:] = 0.0
+        for x in range(n_rows):
+            if y[x] == -np.inf:
+                continue
+            for j in range(n_cols):
+                v = y[x] + w[x, j]
+                if v > psi_new[j]:
+                    psi_new[j] = v
+        settled = True
+        for j in range(n_cols):
+            if psi_new[j] - psi[j] > tol:
+                settled = False
+        for x in range(n_rows):
+            best = 0.0 if slack_row[x] else -np.inf
+            for j in range(n_cols):
+                if basic[x, j]:
+                    v = psi_new[j] - w[x, j]
+                    if v > best:
+                        best = v
+            if best != y[x] and best - y[x] > tol:  # -inf to finite: not settled
+                settled = False
+            y_new[x] = best
+        if settled:
+            return psi_new.copy()
+        psi[:] = psi_new
+        y[:] = y_new
+    return None
 
 
 def entropic_assignment(w: np.ndarray, supply: np.ndarray, cap: np.ndarray, tau: float,
