@@ -66,9 +66,16 @@ def adaptive_weight(state: IterationProgress, settings: MethodSettings) -> float
     return state.theta
 
 
+BACKTRACK_DECREASE = 0.25  # a kept step removes at least this share of the exploitability
+
+
 def backtracking_weight(state: IterationProgress, settings: MethodSettings) -> float:
     """A best-response iteration with backtracking on the exploitability: the step towards
-    the best response is kept only if the exploitability falls; otherwise the iteration goes
+    the best response is kept only if the exploitability falls by at least
+    :data:`BACKTRACK_DECREASE` of the kept one (a sufficient decrease, as in Armijo's rule:
+    on the matching model at n = 64 and 128 full steps near the end removed 5% and 17% of it
+    for three and one iterations, where the half step from the same point converged); otherwise
+    the iteration goes
     back to the last kept flow with half the weight, and after every kept step the weight
     doubles (at most 1). Made for the matching model (mfg/matching.py), whose best response
     is piecewise constant in the population (the program's prices are): near an equilibrium
@@ -78,7 +85,8 @@ def backtracking_weight(state: IterationProgress, settings: MethodSettings) -> f
     e = state.history[-1]["exploitability"]
     kept = state.kept_exploitability
     # at the smallest weight a trial is kept even if it did not fall: the iteration moves
-    state.keep = kept is None or e < kept or state.theta <= ADAPTIVE_MIN_WEIGHT
+    state.keep = (kept is None or e < (1.0 - BACKTRACK_DECREASE) * kept
+                  or state.theta <= ADAPTIVE_MIN_WEIGHT)
     if kept is not None:
         state.theta = (min(1.0, 2.0 * state.theta) if state.keep
                        else max(0.5 * state.theta, ADAPTIVE_MIN_WEIGHT))

@@ -267,8 +267,9 @@ def test_nan_ages_in_the_matching_model_are_refused():
 def test_backtracking_iteration_keeps_only_steps_that_lower_the_exploitability():
     """solver.method = 'backtracking' converges on the matching model to the adaptive
     iteration's equilibrium, and every trial it kept lowered the exploitability of the last
-    kept flow (a rejected trial is followed by a shorter step from the kept one)."""
-    from mfg.iteration_methods import ADAPTIVE_MIN_WEIGHT
+    kept flow by at least BACKTRACK_DECREASE of it (a rejected trial is followed by a shorter
+    step from the kept one)."""
+    from mfg.iteration_methods import ADAPTIVE_MIN_WEIGHT, BACKTRACK_DECREASE
     from mfg.nash import BestResponseIteration
 
     pr = matching_problem(method="backtracking")
@@ -279,8 +280,8 @@ def test_backtracking_iteration_keeps_only_steps_that_lower_the_exploitability()
         theta = state.theta
         state = it.step(state)
         e = state.history[-1]["exploitability"]
-        if e < best:  # kept: the next step starts from this flow, its weight doubled
-            best = e
+        if e < (1.0 - BACKTRACK_DECREASE) * best:  # kept: the next step starts from it,
+            best = e  # its weight doubled
             assert state.last.exploitability == e
             assert state.theta == (1.0 if len(state.history) == 1 else min(1.0, 2 * theta))
         else:  # rejected: back to the kept flow, half the weight
