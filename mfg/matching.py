@@ -158,20 +158,58 @@ def minimal_prices(w: np.ndarray, pi: np.ndarray, supply: np.ndarray, cap: np.nd
     scale = max(float(supply.max(initial=0.0)), float(cap.max(initial=0.0)), 1e-300)
     basic = pi > 1e-12 * scale
     slack_row = pi.sum(axis=1) < supply - 1e-12 * scale
-    w_basic = np.where(basic, w, np.inf)  # y_x >= psi_j - w_xj on basic edges only
-    y = np.where(slack_row, 0.0, -np.inf)
-    psi = np.zeros(w.shape[1])
     # a zero-weight cycle of the plan's support creeps by round-off: settled within tol
     tol = 1e-11 * max(float(np.abs(w).max(initial=0.0)), 1.0)
-    for _ in range(w.shape[0] + w.shape[1] + 1):
-        psi_new = np.maximum((y[:, None] + w).max(axis=0), 0.0)
-        y_new = np.maximum((psi_new[None, :] - w_basic).max(axis=1), np.where(slack_row, 0.0,
-                                                                              -np.inf))
-        if np.max(psi_new - psi) <= tol and np.max(np.nan_to_num(y_new - y)) <= tol:
-            return psi_new
-        psi, y = psi_new, y_new
-    raise RuntimeError("minimal prices: the optimality conditions did not settle (a positive"
-                       " cycle: the plan is not optimal)")
+    psi = _least_prices(np.ascontiguousarray(w, dtype=float), basic, slack_row, tol,
+                        w.shape[0] + w.shape[1] + 1)
+    if psi is None:
+        raise RuntimeError("minimal prices: the optimality conditions did not settle (a"
+                           " positive cycle: the plan is not optimal)")
+    return psi
+
+
+@numba.njit(cache=True)
+def _least_prices(w, basic, slack_row, tol, rounds):
+    """The Bellman-Ford rounds of :func:`minimal_prices` (None if they do not settle within
+    ``rounds``): psi_j = max(0, max_x y_x + w_xj), y_x = max(0 if row x has slack, max over
+    basic edges psi_j - w_xj), from psi = 0 and y = 0 on slack rows, -inf elsewhere. Compiled:
+    the numpy rounds took 0.65 s of a 3 s n = 64 iteration with 16 classes (load 7)."""
+    n_rows, n_cols = w.shape
+    y = np.full(n_rows, -np.inf)
+    for x in range(n_rows):
+        if slack_row[x]:
+            y[x] = 0.0
+    psi = np.zeros(n_cols)
+    psi_new = np.zeros(n_cols)
+    y_new = np.empty(n_rows)
+    for _ in range(rounds):
+        psi_new[:] = 0.0
+        for x in range(n_rows):
+            if y[x] == -np.inf:
+                continue
+            for j in range(n_cols):
+                v = y[x] + w[x, j]
+                if v > psi_new[j]:
+                    psi_new[j] = v
+        settled = True
+        for j in range(n_cols):
+            if psi_new[j] - psi[j] > tol:
+                settled = False
+        for x in range(n_rows):
+            best = 0.0 if slack_row[x] else -np.inf
+            for j in range(n_cols):
+                if basic[x, j]:
+                    v = psi_new[j] - w[x, j]
+                    if v > best:
+                        best = v
+            if best != y[x] and best - y[x] > tol:  # -inf to finite: not settled
+                settled = False
+            y_new[x] = best
+        if settled:
+            return psi_new.copy()
+        psi[:] = psi_new
+        y[:] = y_new
+    return None
 
 
 def entropic_assignment(w: np.ndarray, supply: np.ndarray, cap: np.ndarray, tau: float,
@@ -211,17 +249,31 @@ def _sinkhorn(wi, psi, log_supply, log_cap, tau, tol, max_iter, n_cols):
 
 
 @numba.njit(cache=True)
-def c_transform(P: np.ndarray, removable: np.ndarray, psi: np.ndarray) -> np.ndarray:
+def c_transform(P: np.ndarray, order: np.ndarray, removable: np.ndarray, psi: np.ndarray
+                ) -> np.ndarray:
     """(N,) phi(x) = max(0, max_{j, r} (P_xj removable_jr - psi_jr)): the dual potential on
-    the PDE's cells, in one pass over (N, J, R) (numpy took 0.5 s of the 0.9 s an n = 64
-    iteration costs, building an (N, J) temporary per class and slot)."""
+    the PDE's cells. ``order`` (N, J): each cell's sensors by falling link probability. With
+    psi >= 0 a sensor's terms are at most P_xj max_r removable_jr, so a cell's scan stops at
+    the first sensor whose link times the largest removable age cannot beat the best term so
+    far, and skips a sensor whose own bound cannot: the same maximum, exactly (the full scan
+    over (N, J, R) took 2.7 of the 5 s an n = 128 iteration cost with 16 classes)."""
     n_cells, n_sensors = P.shape
     n_classes = removable.shape[1]
+    top = np.zeros(n_sensors)  # each sensor's largest removable age
+    for j in range(n_sensors):
+        for r in range(n_classes):
+            top[j] = max(top[j], removable[j, r])
+    top_all = top.max()
     phi = np.zeros(n_cells)
     for i in range(n_cells):
         best = 0.0
-        for j in range(n_sensors):
+        for k in range(n_sensors):
+            j = order[i, k]
             p = P[i, j]
+            if p * top_all <= best:  # no later sensor (no larger link) can beat it
+                break
+            if p * top[j] <= best:
+                continue
             for r in range(n_classes):
                 v = p * removable[j, r] - psi[j, r]
                 if v > best:
@@ -248,7 +300,7 @@ class MatchingAgeModel:
     P: np.ndarray  # (N, J) p_link from every PDE cell centre to every sensor
     num_uavs: int
     slot: float
-    age_classes: int = 4
+    age_classes: int = 16
     temperature: float = 0.0
     assignment_n: int = 8
     poll_capacity: float = 1.0
@@ -284,6 +336,12 @@ class MatchingAgeModel:
     def aoi_integral(self, a: np.ndarray) -> float:
         """slot x sum over slot ends of the mean age: what the simulator's score sums."""
         return self.slot * float(np.sum(a[self.steps_per_slot::self.steps_per_slot].mean(axis=1)))
+
+    @cached_property
+    def _link_order(self) -> np.ndarray:
+        """(N, J) every cell's sensors by falling link probability: the scan order of
+        :func:`c_transform`, built once."""
+        return np.argsort(-self.P, axis=1, kind="stable").astype(np.int32)
 
     @cached_property
     def _aggregate(self) -> sp.csr_matrix:
@@ -369,7 +427,8 @@ class MatchingAgeModel:
             s = self._class_sample_ages(sample, slot)
             removable = np.maximum(a[k0] - s, 0.0).reshape(self.num_sensors, R)
             psi = prices[slot].reshape(self.num_sensors, R)
-            g[k0:k0 + S] = self.poll_capacity * c_transform(self.P, removable, psi)
+            g[k0:k0 + S] = self.poll_capacity * c_transform(self.P, self._link_order,
+                                                            removable, psi)
         return g
 
     def ages_and_gains(self, rho: np.ndarray, a0: np.ndarray, dt: float
