@@ -73,11 +73,13 @@ def _heuristic_policy(cell: Cell) -> tuple[Policy, Rows]:
 
 
 def _mfg_policy(cell: Cell) -> tuple[Policy, Rows]:
-    """The equilibrium of the evaluation scenario (solved once per plan with ``solve-mfg``)."""
+    """The equilibrium of the evaluation scenario under the plan's ``solver.*`` settings,
+    solved once per plan with ``solve-mfg`` into :func:`solution_folder`."""
     plan = cell.plan
-    solution = cell.out / "mfg_solution"
+    solution = solution_folder(cell.out, plan)
+    wanted = plan.solver_settings()
     if not has_solution(solution):
-        sets = [f"--set={k}={v}" for k, v in plan.scenario_settings().items()]
+        sets = [f"--set={k}={v}" for k, v in {**plan.scenario_settings(), **wanted}.items()]
         cmd = [sys.executable, "-m", "mfg.cli", *sets, f"--set=seed={plan.eval_seed}",
                "--out", str(solution), "--overwrite"]
         done = subprocess.run(cmd, capture_output=True, text=True, env=child_env())  # ends with us
@@ -86,8 +88,21 @@ def _mfg_policy(cell: Cell) -> tuple[Policy, Rows]:
             raise UserInputError(f"solve-mfg for the MFG controller failed: {tail[0]}")
     _, parts = solved_config(solution, f"{solution} has no config.toml")
     solver = parts["solver"]  # fly the model it was solved with (solver.polling)
+    for key, value in wanted.items():
+        if getattr(solver, key.split(".", 1)[1]) != value:
+            raise UserInputError(f"{str(solution)!r} was solved with {key} ="
+                                 f" {getattr(solver, key.split('.', 1)[1])!r}, not the plan's"
+                                 f" {value!r}: delete it to solve it again")
     return MFGPolicy(load_solution(solution), polling=polling_rule(solver.polling, None),
                      temperature=solver.polling_temperature), []
+
+
+def solution_folder(out: Path, plan: Plan) -> Path:
+    """The MFG controller's shared solve, keyed by the plan's ``solver.*`` settings:
+    ``mfg_solution/`` for the defaults (as before solver settings reached it),
+    ``mfg_solution__polling=matching/`` and the like otherwise."""
+    key = "__".join(f"{k.split('.', 1)[1]}={v}" for k, v in plan.solver_settings().items())
+    return out / ("mfg_solution" + (f"__{key}" if key else ""))
 
 
 def _learner_policy(cell: Cell) -> tuple[Policy, Rows]:
@@ -148,9 +163,12 @@ def provenance(plan: Plan, name: str, seed: int) -> dict[str, Any]:
     """What a run's result.json records of the run that made it, and what every read checks
     against the plan (:func:`checked_result`): a record copied into another cell, or from a
     plan with other episodes or another scenario, is refused instead of trusted."""
-    return {"method": name, "seed": seed, "eval_seed": plan.eval_seed,
-            "train_episodes": plan.episodes_for(name), "eval_episodes": plan.eval_episodes,
-            "scenario": _plain(plan.scenario_settings())}
+    record = {"method": name, "seed": seed, "eval_seed": plan.eval_seed,
+              "train_episodes": plan.episodes_for(name), "eval_episodes": plan.eval_episodes,
+              "scenario": _plain(plan.scenario_settings())}
+    if variant(name).kind is Kind.MFG and plan.solver_settings():  # old records: no such key
+        record["solver"] = _plain(plan.solver_settings())
+    return record
 
 
 def _plain(data: dict[str, Any]) -> dict[str, Any]:
@@ -178,7 +196,13 @@ def checked_result(path: Path, plan: Plan, name: str, seed: int) -> dict[str, An
                                        "avg_aoi_mean", "curve"))
     if not isinstance(r, dict):
         raise UserInputError(f"run result {str(path)!r} is not a JSON object")
-    _check_provenance(path, r, provenance(plan, name, seed))
+    want = provenance(plan, name, seed)
+    if variant(name).kind is Kind.MFG and r.get("solver", {}) != want.get("solver", {}):
+        raise UserInputError(f"run result {str(path)!r} is not this cell's: it was solved with"
+                             f" solver settings {r.get('solver', {})!r}, the plan says"
+                             f" {want.get('solver', {})!r}: delete its folder to recompute it")
+    _check_provenance(path, r, want)
+
     def number(v: Any) -> bool:
         return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 

@@ -12,8 +12,16 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from mfg.runs.config import UserInputError, dumps_toml, flatten, from_mapping, read_toml
+from mfg.runs.config import (
+    UserInputError,
+    dumps_toml,
+    flatten,
+    from_mapping,
+    load_with_sections,
+    read_toml,
+)
 from mfg.runs.results import check_name
+from mfg.solver_config import SolverConfig
 from mfg.system.scenario import Scenario
 from rl.methods import LEARNERS, VARIANTS, Kind, Variant, learner, variant
 from rl.train_run import resolve_configs
@@ -48,8 +56,14 @@ class Plan:
         return from_mapping(Scenario, {**self.scenario_settings(), "seed": seed})
 
     def scenario_settings(self) -> dict[str, Any]:
-        """The settings of the task itself (every key but a learner's ``ppo.*``/``madqn.*``)."""
-        return {k: v for k, v in self.settings if k.split(".")[0] not in LEARNER_SECTIONS}
+        """The settings of the task itself (every key but a method's own: a learner's
+        ``ppo.*``/``madqn.*``, the MFG controller's ``solver.*``)."""
+        return {k: v for k, v in self.settings if k.split(".")[0] not in METHOD_SECTIONS}
+
+    def solver_settings(self) -> dict[str, Any]:
+        """The MFG controller's own settings (``solver.polling = "matching"``: the mean-field
+        model it is solved and flown with), passed to its ``solve-mfg``."""
+        return {k: v for k, v in self.settings if k.split(".")[0] == SOLVER_SECTION}
 
     def learner_overrides(self, method: Variant, seed: int) -> list[str]:
         """``train-rl`` overrides of one learner's run: the scenario's settings, the plan's keys
@@ -82,6 +96,8 @@ class Plan:
 
 # a plan's learner settings (``"ppo.clip" = 0.3``): the learners' tables, from their registry
 LEARNER_SECTIONS = frozenset(learner(a).section for a in LEARNERS)
+SOLVER_SECTION = "solver"  # solve-mfg's [solver] table (mfg.solver_config.SolverConfig)
+METHOD_SECTIONS = LEARNER_SECTIONS | {SOLVER_SECTION}
 
 
 def learner_section(method: Variant) -> str:
@@ -203,7 +219,8 @@ def _plan_from(data: dict[str, Any], p: Path, where: str) -> Plan:
                          f" {len(seeds)}] (the plan's seeds)")
     settings = data.get("set", {})
     if not isinstance(settings, dict):
-        _fail(where, "set must be a table of scenario (and ppo.* / madqn.* learner) settings")
+        _fail(where, "set must be a table of scenario (and ppo.* / madqn.* learner, solver.*"
+                     " MFG) settings")
     settings = flatten(settings)  # "ppo.clip" = 0.3 and [set.ppo] clip = 0.3 are one key
     plan = Plan(
         name=check_name(data.get("name", p.stem), where), title=data["title"],
@@ -227,26 +244,38 @@ def _plan_from(data: dict[str, Any], p: Path, where: str) -> Plan:
 
 
 def _check_learner_settings(plan: Plan) -> None:
-    """Resolve every learner's config once (cheap: nothing is built), so that a bad ``ppo.*``
-    key or value is refused before any run starts."""
+    """Resolve every learner's config, and the MFG controller's solver config, once (cheap:
+    nothing is built), so that a bad ``ppo.*`` or ``solver.*`` key or value is refused before
+    any run starts."""
     for name in plan.methods:
         method = variant(name)
         if method.kind is Kind.LEARNER:
             resolve_configs(method.algo, method.preset, None,
                             plan.learner_overrides(method, plan.eval_seed))
+    if plan.solver_settings():
+        load_with_sections(Scenario, {SOLVER_SECTION: SolverConfig}, None,
+                           [f"{k}={v}" for k, v in plan.solver_settings().items()])
+
+
+def method_section(method: Variant) -> str | None:
+    """The ``[set]`` table a method reads its own keys from: a learner's, the MFG controller's
+    ``solver``, or None (heuristics, BenchMARL)."""
+    if method.kind is Kind.LEARNER:
+        return learner_section(method)
+    return SOLVER_SECTION if method.kind is Kind.MFG else None
 
 
 def check_learner_keys_used(plan: Plan, where: str) -> None:
-    """Refuse a ``ppo.*`` / ``madqn.*`` key of a plan file that no method of the plan reads: it
-    is never resolved, so a bad value would pass unchecked. For the file the user gives only:
-    the ``plan.toml`` of a ``--methods`` subset keeps the file's keys (its task's name)."""
-    used = {learner_section(variant(m)) for m in plan.methods
-            if variant(m).kind is Kind.LEARNER}
+    """Refuse a ``ppo.*`` / ``madqn.*`` / ``solver.*`` key of a plan file that no method of the
+    plan reads: it would change nothing. For the file the user gives only: the ``plan.toml`` of
+    a ``--methods`` subset keeps the file's keys (its task's name)."""
+    used = {method_section(variant(m)) for m in plan.methods}
     for key, _ in plan.settings:
         section = key.split(".")[0]
-        if section in LEARNER_SECTIONS and section not in used:
+        if section in METHOD_SECTIONS and section not in used:
+            reader = "the MFG controller" if section == SOLVER_SECTION else "its learners"
             _fail(where, f"set key {key!r} applies to no method of the plan ({section}.* is"
-                         " read by its learners only): drop it")
+                         f" read by {reader} only): drop it")
 
 
 def dumps_plan(plan: Plan) -> str:

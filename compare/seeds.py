@@ -8,8 +8,9 @@ and the budget::
     methods = ["rstd", "greedy", "mfhppo", "madqn"]
     seeds = [0, 1, 2, 3, 4]
     eval_seed = 0                 # the evaluation episodes and the sensor layout they use
-    [set]                         # scenario settings (train-rl --set keys)
-    num_uavs = 20
+    [set]                         # scenario settings (train-rl --set keys), and a method's
+    num_uavs = 20                 # own: "ppo.clip" (the PPO learners), "solver.polling" =
+                                  # "matching" (the MFG controller's solve and flight)
     [budget]
     train_episodes = 3000         # learners, unless [budget.per_method] says otherwise
     eval_episodes = 100
@@ -28,7 +29,8 @@ registry, :data:`rl.methods.VARIANTS`.
 
 Layout of ``--out DIR``: ``plan.toml`` (as read), ``cells/METHOD__episodes=N__seed=K/`` (one
 finished run: provenance, ``metrics.csv`` and ``checkpoint.pt`` for learners, ``result.json``
-last), ``mfg_solution/`` (the MFG controller's solution), and the aggregate: ``seeds.csv`` (per
+last), ``mfg_solution/`` (the MFG controller's solution; ``mfg_solution__polling=matching/``
+under ``solver.*`` settings), and the aggregate: ``seeds.csv`` (per
 run), ``iqm.csv``, ``improvement.csv``, ``paired.csv``, ``marl_eval.json``, ``curves.csv``,
 ``training_curves.png`` and ``report.md``. A run trains in
 ``cells/.METHOD__episodes=N__seed=K.training/`` (checkpointed every ``checkpoint_every``

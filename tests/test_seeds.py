@@ -5,8 +5,10 @@ one evaluation function gives every method and run the same episodes; bad input 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import shutil
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -210,6 +212,9 @@ def test_convergence_episode():
      "budget.per_method must be a table"),
     ('title = "x"\nmethods = ["mfhppo"]\nseeds = [0, 1]\n[set]\n"ppo.clip" = 0.0\n', "clip"),
     ('title = "x"\nmethods = ["mfhppo"]\nseeds = [0, 1]\n[set]\n"ppo.nope" = 1\n', "nope"),
+    ('title = "x"\nmethods = ["mfg"]\nseeds = [0, 1]\n[set]\n"solver.polling" = "x"\n',
+     "polling"),
+    ('title = "x"\nmethods = ["mfg"]\nseeds = [0, 1]\n[set]\n"solver.nope" = 1\n', "nope"),
 ])
 def test_bad_plans_are_one_line(tmp_path, text, message):
     p = tmp_path / "bad.toml"
@@ -248,6 +253,39 @@ def test_learner_settings_reach_their_own_learner_only(tmp_path):
     assert plan.learner_overrides(VARIANTS["madqn"], 4) == ["num_uavs=3", "seed=4"]
     assert learner_section(VARIANTS["madqn"]) == "madqn"
     assert isinstance(plan, Plan)
+
+
+def test_solver_settings_reach_the_mfg_solve_and_key_it(tmp_path, monkeypatch):
+    """A plan's ``solver.*`` keys (``solver.polling = "matching"``: the matching mean-field
+    model) are the MFG controller's: its solve-mfg gets them, its shared solve is keyed by them
+    and its record carries them; the task and the other methods do not see them."""
+    from compare import seed_cells
+    from compare.seed_plan import check_learner_keys_used
+
+    p = tmp_path / "matching.toml"
+    p.write_text('title = "x"\nmethods = ["mfg", "greedy"]\nseeds = [0, 1]\n[set]\n'
+                 'num_uavs = 3\n"solver.polling" = "matching"\n', encoding="utf-8")
+    plan = load_plan(p)
+    assert plan.scenario_settings() == {"num_uavs": 3}
+    assert plan.solver_settings() == {"solver.polling": "matching"}
+    assert seed_cells.solution_folder(tmp_path, plan).name == "mfg_solution__polling=matching"
+    defaults = dataclasses.replace(plan, settings=(("num_uavs", 3),))
+    assert seed_cells.solution_folder(tmp_path, defaults).name == "mfg_solution"
+    assert seed_cells.provenance(plan, "mfg", 0)["solver"] == {"solver.polling": "matching"}
+    assert "solver" not in seed_cells.provenance(plan, "greedy", 0)
+    with pytest.raises(UserInputError, match="read by the MFG controller only"):
+        check_learner_keys_used(plan.scaled(None, None, None, ["greedy"]), str(p))
+    seen = []
+
+    def refuse(cmd, **_):  # stands in for solve-mfg: the test is what it is asked to solve
+        seen.append(cmd)
+        return subprocess.CompletedProcess(cmd, 1, "", "stopped by the test\n")
+
+    monkeypatch.setattr(seed_cells.subprocess, "run", refuse)
+    with pytest.raises(UserInputError, match="stopped by the test"):
+        seed_cells.run_cell(plan, "mfg", 0, tmp_path / "out", log=lambda _: None)
+    assert "--set=solver.polling=matching" in seen[0] and "--set=num_uavs=3" in seen[0]
+    assert str(tmp_path / "out" / "mfg_solution__polling=matching") in seen[0]
 
 
 def test_every_registered_method_has_a_label_and_a_kind():
