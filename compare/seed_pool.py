@@ -1,4 +1,5 @@
-"""A seeds plan's runs several at a time: ``local`` (child processes on this machine, up to
+"""A seeds plan's runs several at a time on the scheduler of ``mfaoi-sweep``
+(:func:`compare.sweep.schedule.schedule`): ``local`` (child processes on this machine, up to
 ``--workers`` at once) or ``ray`` (one Ray task per run on a cluster or a local Ray instance,
 the run's folder sent back as a tar.gz, so the nodes need no shared filesystem).
 
@@ -18,13 +19,13 @@ import shutil
 import sys
 import tempfile
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
+from concurrent.futures import Future
 from pathlib import Path
-from typing import Any
 
 from compare.seed_cells import CELLS, RESULT, cell_folder, checked_result, run_cell
 from compare.seed_plan import load_plan
-from compare.sweep.backends import init_ray, pack_tar_gz, unpack_tar_gz
+from compare.sweep.backends import pack_tar_gz, unpack_tar_gz
+from compare.sweep.schedule import Backend, local_backend, ray_backend, ray_error, schedule
 from compare.sweep.supervise import KILL_GRACE_S, Supervisor, last_line
 from mfg.runs.config import UserInputError
 from mfg.runs.results import install_folder, is_ours, remove_results_folder, set_command
@@ -33,6 +34,7 @@ from rl.methods import variant
 LOGS = "logs"
 Run = tuple[str, int]
 Log = Callable[[str], None]
+Finish = Callable[[Run, Future], str]  # a finished run's error, "" when it succeeded
 
 
 def child_argv(out: Path, name: str, seed: int, python: str = sys.executable) -> list[str]:
@@ -58,22 +60,22 @@ def trains(name: str) -> bool:
 
 def run_parallel(plan, out: Path, runs: Sequence[Run], backend: str, workers: int,
                  ray_address: str | None, log: Log) -> None:
-    """Every unfinished run of ``runs`` into ``out``: the training ones on ``backend`` (up to
+    """Every unfinished run of ``runs`` into ``out`` on the one scheduler
+    (:func:`compare.sweep.schedule.schedule`): the training ones on ``backend`` (up to
     ``workers`` at a time), the rest here meanwhile. A run that fails is recorded and the others
     go on; then UserInputError names the failed runs and their logs (the finished ones are
     kept: rerun to retry)."""
     remote = [r for r in runs if trains(r[0])]
     here = [r for r in runs if not trains(r[0])]
-    start, finish, stop, close = (_ray_backend(plan, out, workers, ray_address)
-                                  if backend == "ray" else _local_backend(plan, out, workers))
+    where, finish = (_ray_backend(plan, out, workers, ray_address) if backend == "ray"
+                     else _local_backend(plan, out, workers))
     failures: dict[Run, str] = {}
-    running: dict[Future, Run] = {}
 
     def failed(run: Run, why: str) -> None:
         failures[run] = why
         log(f"{run[0]} seed {run[1]}: failed: {why}")
 
-    def collect(run: Run, fut: Future) -> None:
+    def collect(run: Run, fut: Future) -> bool:
         try:
             error = finish(run, fut)
         except Exception as exc:  # a broken archive, a full disk: this run fails, not the rest
@@ -82,43 +84,22 @@ def run_parallel(plan, out: Path, runs: Sequence[Run], backend: str, workers: in
             failed(run, error)
         else:
             log(_done_line(out, plan, run))
+        return not error
 
-    try:
-        waiting = {run: prerequisite(plan, *run) for run in remote}
-
-        def launch_ready() -> None:
-            for run, pre in list(waiting.items()):
-                if pre in failures:
-                    failed(run, f"{pre[0]} seed {pre[1]}, whose actor it reads, failed")
-                elif pre is None or (pre not in waiting and pre not in running.values()):
-                    running[start(run)] = run
-                else:
-                    continue
-                del waiting[run]
-
-        launch_ready()
+    def evaluate_here() -> None:  # cheap: evaluated while the workers train
         if remote:
             log(f"{len(remote)} training runs on Ray" if backend == "ray" else
                 f"{len(remote)} training runs, {workers} at a time: logs in {out / LOGS}")
-        for name, seed in here:  # cheap: evaluated while the workers train
+        for name, seed in here:
             try:
                 run_cell(plan, name, seed, out, log)
             except Exception as exc:  # e.g. solve-mfg failed: the training runs go on
                 failed((name, seed), str(exc))
-        while running:
-            finished, _ = wait(running, return_when=FIRST_COMPLETED)
-            for fut in finished:
-                collect(running.pop(fut), fut)
-            launch_ready()
-    except BaseException:
-        for fut in [f for f in running if f.done()]:  # finished before the stop: keep them
-            collect(running.pop(fut), fut)
-        if running:
-            log(stopping_line(len(running), workers))
-        stop()
-        raise
-    finally:
-        close()
+
+    schedule(remote, where, collect, prerequisite=lambda run: prerequisite(plan, *run),
+             blocked=lambda run, pre: failed(run, f"{pre[0]} seed {pre[1]}, whose actor it"
+                                             " reads, failed"),
+             meanwhile=evaluate_here, stopping=lambda n: log(stopping_line(n, workers)))
     if failures:
         first, why = next(iter(failures.items()))
         raise UserInputError(f"{len(failures)} of the {len(runs)} runs left to do failed"
@@ -159,18 +140,15 @@ def _result_problem(out: Path, plan, run: Run) -> str:
 
 # --------------------------------------------------------------------------------------------
 # local: child processes of this one, each in its own process group
-def _local_backend(plan, out: Path, workers: int):
-    sup = Supervisor(grace_s=None)  # a learner ends its iteration, however long, and checkpoints
-    pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="seed-run")
+def _local_backend(plan, out: Path, workers: int) -> tuple[Backend, Finish]:
     logs = out / LOGS
     logs.mkdir(parents=True, exist_ok=True)
 
     def log_file(run: Run, stream: str) -> Path:
         return logs / f"{run[0]}__seed={run[1]}.{stream}"
 
-    def start(run: Run) -> Future:
-        return pool.submit(sup.run, child_argv(out, *run), log_file(run, "stdout"),
-                           log_file(run, "stderr"))
+    def work(run: Run, sup: Supervisor) -> int:
+        return sup.run(child_argv(out, *run), log_file(run, "stdout"), log_file(run, "stderr"))
 
     def finish(run: Run, fut: Future) -> str:
         code = fut.result()
@@ -179,52 +157,37 @@ def _local_backend(plan, out: Path, workers: int):
             return f"exit code {code}: {_last_line(err)} (log {err})"
         return _result_problem(out, plan, run)
 
-    def close() -> None:
-        pool.shutdown(wait=True, cancel_futures=True)
-
-    return start, finish, sup.stop, close
+    # grace None: a learner ends its iteration, however long, and checkpoints
+    return local_backend(workers, work, grace_s=None), finish
 
 
 # --------------------------------------------------------------------------------------------
 # ray: one task per run in a scratch folder on its node; inputs and the folder travel as tar.gz
-def _ray_backend(plan, out: Path, workers: int, address: str | None):
+def _ray_backend(plan, out: Path, workers: int, address: str | None
+                 ) -> tuple[Backend, Finish]:
     try:
-        import ray  # optional extra: only this backend needs it
+        import ray  # noqa: F401  (optional extra: only this backend needs it)
     except ImportError:
         raise UserInputError("--backend ray needs the ray extra (pip install -e '.[ray]')"
                              ) from None
-    started_here = init_ray(workers, address)
-    task = ray.remote(num_cpus=1, max_retries=0)(ray_run)
     plan_text = (out / "plan.toml").read_text(encoding="utf-8")
-    refs: dict[Run, Any] = {}
-
-    def start(run: Run) -> Future:
-        ref = task.remote(plan_text, run[0], run[1], pack_tar_gz(out, _inputs(plan, out, *run)))
-        refs[run] = ref
-        return ref.future()
+    where = ray_backend(workers, address, ray_run, lambda run: (
+        {"num_cpus": 1}, (plan_text, run[0], run[1],
+                          pack_tar_gz(out, _inputs(plan, out, *run)))))
 
     def finish(run: Run, fut: Future) -> str:
-        refs.pop(run, None)
         try:
             code, tail, blob = fut.result()
-        except ray.exceptions.RayError as exc:  # the worker died, the node was lost, ...
+        except Exception as exc:  # the worker died, the node was lost, ...
+            if not ray_error(exc):
+                raise
             return f"ray: {last_line(str(exc)) or type(exc).__name__}"
         if code != 0 or blob is None:
             return f"exit code {code}: {tail}"
         _unpack_into(out, blob)
         return _result_problem(out, plan, run)
 
-    def stop() -> None:
-        for ref in refs.values():
-            ray.cancel(ref)  # KeyboardInterrupt in the task, which kills its child
-        if refs:
-            ray.wait(list(refs.values()), num_returns=len(refs), timeout=2 * KILL_GRACE_S)
-
-    def close() -> None:
-        if started_here:
-            ray.shutdown()
-
-    return start, finish, stop, close
+    return where, finish
 
 
 def _inputs(plan, out: Path, name: str, seed: int) -> list[str]:

@@ -62,7 +62,7 @@ from compare.seed_plan import (
 from compare.seed_pool import run_parallel
 from compare.seed_report import budget_markdown, full_budget_markdown, publish, write_aggregate
 from compare.seed_table import Table
-from compare.sweep.backends import BACKENDS  # the same two as mfaoi-sweep's
+from compare.sweep.schedule import BACKENDS  # the one scheduler's, as mfaoi-sweep's
 from mfg.runs.commandline import DOCS_DIR, WORKERS, add_renamed_option
 from mfg.runs.config import UserInputError, flatten, read_toml
 from mfg.runs.results import out_lock, write_text

@@ -1,7 +1,8 @@
-"""Backends: ``local`` runs up to N cells at a time as child processes of this one; ``ray``
-sends one task per cell to a Ray cluster (or a local Ray instance) with the cell's CPUs and
-GPUs declared and gets the folder back as a tar.gz. Ray is an optional extra, imported only
-by :func:`run_ray`. Both call ``done(job, outcome)`` in the calling thread as cells finish."""
+"""A sweep's cells on the one scheduler (:func:`compare.sweep.schedule.schedule`): ``local``
+runs up to N cells at a time as child processes of this one; ``ray`` sends one task per cell
+to a Ray cluster (or a local Ray instance) with the cell's CPUs and GPUs declared and gets the
+folder back as a tar.gz. :func:`run_cells` calls ``done(job, outcome)`` in the calling thread
+as cells finish."""
 
 from __future__ import annotations
 
@@ -11,34 +12,39 @@ import shutil
 import tarfile
 import tempfile
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor, as_completed
+from concurrent.futures import Future
 from pathlib import Path
-from typing import Any
 
 from compare.sweep.cells import inspect_cell
 from compare.sweep.folder import SweepDir
 from compare.sweep.messages import say
 from compare.sweep.planning import Job
-from compare.sweep.supervise import KILL_GRACE_S, Outcome, Supervisor, execute
+from compare.sweep.schedule import local_backend, ray_backend, ray_error, schedule
+from compare.sweep.supervise import Outcome, Supervisor, execute
 
-BACKENDS = ("local", "ray")
 Done = Callable[[Job, Outcome], None]
 
 
-def run_local(jobs: Sequence[Job], sweep: SweepDir, workers: int, done: Done) -> None:
-    """Up to ``workers`` cells at a time. The work happens in child processes; threads only
-    wait on them, so nothing is pickled and one process owns every child when Ctrl-C comes."""
-    sup = Supervisor()
-    pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="cell")
-    try:
-        futures = {pool.submit(_local_cell, job, sweep, sup): job for job in jobs}
-        for fut in as_completed(futures):
-            done(futures[fut], fut.result())
-    except BaseException:
-        sup.stop()
-        raise
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+def run_cells(jobs: Sequence[Job], sweep: SweepDir, backend: str, workers: int,
+              address: str | None, done: Done) -> None:
+    """Every job on ``backend``: up to ``workers`` at a time (local; the CPUs of a local Ray
+    instance), each cell's folder staged and renamed into place when it checks out."""
+    by_key = {job.key: job for job in jobs}
+    if backend == "ray":
+        where = ray_backend(workers, address, ray_cell, lambda key: (
+            {"num_cpus": by_key[key].num_cpus, "num_gpus": by_key[key].num_gpus},
+            (by_key[key],)))
+        _warn_unmet(jobs)
+    else:
+        where = local_backend(workers, lambda key, sup: _local_cell(by_key[key], sweep, sup))
+
+    def collect(key: str, fut: Future) -> bool:
+        job = by_key[key]
+        outcome = _collect(fut, job, sweep) if backend == "ray" else fut.result()
+        done(job, outcome)
+        return outcome.status == "done"
+
+    schedule(list(by_key), where, collect)
 
 
 def _local_cell(job: Job, sweep: SweepDir, sup: Supervisor) -> Outcome:
@@ -86,53 +92,12 @@ def unpack_tar_gz(blob: bytes, into: Path) -> None:
         tar.extractall(into, filter="data")
 
 
-def init_ray(workers: int, address: str | None) -> bool:
-    """Join the cluster at ``address``, or start a local Ray instance with ``workers`` CPUs,
-    unless Ray is running in this process already; returns whether it was started here (and
-    so is the caller's to shut down)."""
-    import ray  # optional extra: only the ray backends need it
-
-    if ray.is_initialized():
-        return False
-    if address:
-        ray.init(address=address)
-    else:
-        ray.init(num_cpus=workers, include_dashboard=False)
-    return True
-
-
-def run_ray(jobs: Sequence[Job], sweep: SweepDir, workers: int, address: str | None,
-            done: Done) -> None:
-    """One Ray task per cell with its CPUs/GPUs. No address: a local Ray instance with
-    ``workers`` CPUs, shut down at the end; an address joins an existing cluster."""
-    import ray  # optional extra: only this backend needs it
-
-    started_here = init_ray(workers, address)
-    _warn_unmet(ray.cluster_resources(), jobs)
-    # No automatic retry: a failing cell is recorded and the next sweep re-runs it.
-    task = ray.remote(max_retries=0)(ray_cell)
-    refs = {task.options(num_cpus=j.num_cpus, num_gpus=j.num_gpus).remote(j): j for j in jobs}
-    pending = list(refs)
-    try:
-        while pending:
-            ready, pending = ray.wait(pending, num_returns=1)
-            job = refs[ready[0]]
-            done(job, _collect(ray, ready[0], job, sweep))
-    except BaseException:
-        # A cancel raises KeyboardInterrupt inside each running task, which kills its commands.
-        for ref in pending:
-            ray.cancel(ref)
-        if pending:
-            ray.wait(pending, num_returns=len(pending), timeout=2 * KILL_GRACE_S)
-        raise
-    finally:
-        if started_here:
-            ray.shutdown()
-
-
-def _warn_unmet(resources: dict[str, float], jobs: Sequence[Job]) -> None:
+def _warn_unmet(jobs: Sequence[Job]) -> None:
     """A task asking for more than the cluster has waits (an autoscaler may add nodes): say so
     instead of hanging silently."""
+    import ray  # started by the ray backend
+
+    resources = ray.cluster_resources()
     for name, need in (("CPU", max(j.num_cpus for j in jobs)),
                        ("GPU", max(j.num_gpus for j in jobs))):
         if need > resources.get(name, 0.0):
@@ -140,12 +105,14 @@ def _warn_unmet(resources: dict[str, float], jobs: Sequence[Job]) -> None:
                  f" {resources.get(name, 0.0):g}: they wait until a node that has them joins")
 
 
-def _collect(ray: Any, ref: Any, job: Job, sweep: SweepDir) -> Outcome:
-    """Fetch a task's result; unpack a finished cell into a staging folder, check it arrived
-    whole, and rename it into place."""
+def _collect(fut: Future, job: Job, sweep: SweepDir) -> Outcome:
+    """A Ray task's result; a finished cell is unpacked into a staging folder, checked to have
+    arrived whole, and renamed into place."""
     try:
-        outcome, blob = ray.get(ref)
-    except ray.exceptions.RayError as exc:  # the worker died, the node was lost, ...
+        outcome, blob = fut.result()
+    except Exception as exc:  # the worker died, the node was lost, ...
+        if not ray_error(exc):
+            raise
         text = str(exc)
         first = text.strip().splitlines()[0] if text.strip() else type(exc).__name__
         return Outcome(job.key, "failed", error=f"ray: {first}", stderr_tail=text[-4000:])

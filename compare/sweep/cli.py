@@ -13,9 +13,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from compare.sweep.backends import BACKENDS
 from compare.sweep.messages import PROG
 from compare.sweep.runner import RunOptions, cell_states, open_sweep, run_sweep
+from compare.sweep.schedule import BACKENDS
 from compare.sweep.table import counts
 from mfg.runs.commandline import WORKERS, Parser, run_command
 from mfg.runs.config import UserInputError

@@ -19,13 +19,14 @@ from pathlib import Path
 from typing import Any
 
 from compare.experiments import Budget, Experiment, check_seeds, load_experiment
-from compare.sweep.backends import BACKENDS, run_local, run_ray
+from compare.sweep.backends import run_cells
 from compare.sweep.cells import inspect_cell
 from compare.sweep.folder import SweepDir, check_sweep_folder
 from compare.sweep.hashing import grid_sha256
 from compare.sweep.lock import locked
 from compare.sweep.messages import PROG, say
 from compare.sweep.planning import Job, plan
+from compare.sweep.schedule import BACKENDS
 from compare.sweep.supervise import Outcome, utc_now
 from compare.sweep.table import table, write_table
 from mfg.runs.config import UserInputError
@@ -160,12 +161,8 @@ def _run(todo: Sequence[Job], sweep: SweepDir, options: RunOptions) -> None:
         detail = f"{outcome.wall_time_s:.1f} s" if outcome.status == "done" else outcome.error
         say(f"[{finished}/{len(todo)}] {outcome.status} {job.key} ({detail})")
 
-    if not todo:
-        return
-    if options.backend == "ray":
-        run_ray(todo, sweep, options.workers, options.ray_address, done)
-    else:
-        run_local(todo, sweep, options.workers, done)
+    if todo:
+        run_cells(todo, sweep, options.backend, options.workers, options.ray_address, done)
 
 
 def sweep_command(source: Path, out: Path, options: RunOptions) -> list[str]:
