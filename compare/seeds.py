@@ -62,10 +62,11 @@ from compare.seed_plan import (
 from compare.seed_pool import run_parallel
 from compare.seed_report import budget_markdown, full_budget_markdown, publish, write_aggregate
 from compare.seed_table import Table
+from compare.sweep.lock import locked
 from compare.sweep.schedule import BACKENDS  # the one scheduler's, as mfaoi-sweep's
 from mfg.runs.commandline import DOCS_DIR, WORKERS, add_renamed_option
 from mfg.runs.config import UserInputError, flatten, read_toml
-from mfg.runs.results import out_lock, write_text
+from mfg.runs.results import write_text
 from rl.memory import check_evaluation_memory
 
 MAX_WORKERS = 1024
@@ -247,7 +248,7 @@ def cmd_seeds(args) -> int:
                 if v != default]
     command = " ".join(["mfaoi-compare seeds", args.plan, "--out", args.out,
                         *(f"{k} {v}" for k, v in options)])
-    with out_lock(out):
+    with locked(out):  # the sweep's lock: one writer per experiment folder
         text = run_plan(plan, out, command=command,
                         workers=Workers(args.backend, args.workers, args.ray_address),
                         full_plan=paper_budget_plan(Path(args.plan), plan, args.budget))
