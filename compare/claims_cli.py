@@ -52,11 +52,6 @@ def _unique(folders: Sequence[str], docs: str | None) -> list[str]:
     return list(unique.values())
 
 
-def read_folders(folders: Sequence[str], docs: str | None) -> list[Table]:
-    """Every seeds folder read and checked before anything is written."""
-    return [read_table(Path(f)) for f in _unique(folders, docs)]
-
-
 def read_sources(folders: Sequence[str], docs: str | None
                  ) -> tuple[list[Table], list[SweepRecords]]:
     """Every experiment folder read and checked before anything is written: the seeds folders

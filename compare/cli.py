@@ -14,7 +14,7 @@ Subcommands:
   (seeds folders and sweeps), with a verdict and a CI each (see compare.claims,
   compare.claims_cli, compare.records).
 - ``figures DIR [DIR ...]``: the paper's Fig. 3a, 3b and 4 over training seeds from seeds
-  folders at several scenarios (see compare.seed_figures).
+  folders and sweeps at several scenarios (see compare.seed_figures_cli).
 - ``density --solution DIR --policy NAME``: bin the UAV positions of a policy run in the
   simulator on the PDE's grid and compare them with m(x, t): L1 and Wasserstein-1 over time,
   heat maps side by side, a one-line verdict.
@@ -47,7 +47,7 @@ from compare.density import empirical_density
 from compare.metrics import distances_over_time, sampling_floor
 from compare.plots import plot_density_distances, plot_heatmaps
 from compare.report import add_report_parser, cmd_report
-from compare.seed_figures import add_figures_parser, cmd_figures
+from compare.seed_figures_cli import add_figures_parser, cmd_figures
 from compare.seeds import add_seeds_parser, cmd_seeds
 from mfg.runs.commandline import Parser, add_renamed_option, run_command
 from mfg.runs.config import (

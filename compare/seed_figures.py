@@ -1,4 +1,6 @@
-"""The paper's Fig. 3a, 3b and 4 over training seeds, drawn from ``mfaoi-compare seeds`` folders.
+"""The paper's Fig. 3a, 3b and 4 over training seeds, drawn from ``mfaoi-compare seeds`` folders
+(and sweep folders, whose cells at several scenarios join the families as one source each;
+the command is :mod:`compare.seed_figures_cli`).
 
 Fig. 3a is the average AoI against the number of UAVs I at J = 100, Fig. 3b against the number
 of sensors J at I = 20, Fig. 4 the training curves (MF-HPPO at I = 30 against MADQN at I = 20
@@ -14,10 +16,9 @@ says why; the folders are only read.
 
 from __future__ import annotations
 
-import sys
 import textwrap
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -25,14 +26,11 @@ from typing import Any
 import numpy as np
 
 from compare.claims import Sample, convergence_episode
-from compare.claims_cli import read_folders, source_line
+from compare.claims_cli import source_line
 from compare.plots import plot_seed_curves
-from compare.seed_table import Table, csv_text, environment_line, run_seconds, samples
+from compare.seed_table import Table, csv_text, environment_line, run_seconds
 from compare.stats import Interval, iqm_interval
 from mfg.plots import MARKERS, dodge, note_coinciding, save_figure, subplots
-from mfg.runs.commandline import DOCS_DIR
-from mfg.runs.config import UserInputError
-from mfg.runs.results import write_text
 from rl.methods import VARIANTS, variant
 
 SYMBOLS = {"num_uavs": "I", "num_sensors": "J"}
@@ -86,10 +84,16 @@ class Family:
 
     def members(self, found: Sequence[Sample]) -> list[Sample]:
         """The family's samples, ascending in ``key``, without the methods that share another
-        method's training (the same curves, scored otherwise)."""
-        rank = {src: k for k, (_, src) in enumerate(self.sources)}
-        return sorted((s for s in found if s.source in rank and not variant(s.method).sampled),
-                      key=lambda s: (rank[s.source], ORDER[s.method]))
+        method's training (the same curves, scored otherwise). A sweep folder is one source
+        at several scenarios: only those of the family count."""
+        rank = {(x, src): k for k, (x, src) in enumerate(self.sources)}
+
+        def at(s: Sample) -> tuple[Any, str]:
+            return dict(s.scenario)[self.key], s.source
+
+        return sorted((s for s in found if at(s) in rank and _group(s, self.key) == (
+                       self.fixed, self.context) and not variant(s.method).sampled),
+                      key=lambda s: (rank[at(s)], ORDER[s.method]))
 
     @property
     def where(self) -> str:
@@ -103,13 +107,18 @@ def families(found: Sequence[Sample], key: str) -> list[Family]:
     groups: dict[tuple, dict[Any, str]] = {}
     dropped: dict[tuple, list[str]] = {}
     for s in found:
-        group = (tuple((k, v) for k, v in s.scenario if k != key), s.context)
+        group = _group(s, key)
         at = groups.setdefault(group, {})
         x = dict(s.scenario)[key]
         if at.setdefault(x, s.source) != s.source and s.source not in dropped.get(group, []):
             dropped.setdefault(group, []).append(s.source)
     return [Family(key, group[0], group[1], tuple(sorted(at.items())),
                    tuple(dropped.get(group, ()))) for group, at in groups.items()]
+
+
+def _group(s: Sample, key: str) -> tuple[tuple, tuple]:
+    """What a family shares: every scenario setting but ``key``, and every other setting."""
+    return tuple((k, v) for k, v in s.scenario if k != key), s.context
 
 
 def choose(found: Sequence[Sample], key: str, prefer: tuple[str, Any]) -> Family:
@@ -333,19 +342,25 @@ class Page:
     table: str
     draw: Callable[[Path], None]  # writes the PNG
 
-    def text(self, command: str, tables: dict[str, Table], figure: bool) -> str:
-        """The page: title, what made it, the folders, machine and time, figure, table."""
-        used = [tables[src] for _, src in self.fam.sources]
+    def text(self, command: str, tables: dict[str, Table], figure: bool,
+             sweeps: Mapping[str, str] | None = None) -> str:
+        """The page: title, what made it, the folders (seeds folders by ``tables``, sweep
+        folders by their line in ``sweeps``), machine and time, figure, table."""
+        sweeps = sweeps or {}
+        sources = list(dict.fromkeys(src for _, src in self.fam.sources))
+        used = [tables[src] for src in sources if src in tables]
+        lines = [source_line(tables[src]) if src in tables else sweeps[src] for src in sources]
+        kinds = "`mfaoi-compare seeds`" + (" and the sweeps" if len(used) < len(sources) else "")
         train_s = sum(run_seconds(t.out, m, r) for t in used for m in self.drawn
                       for r in t.results.get(m, {}).values())
         dropped = "".join(f"\n- `{d}`: left out, another folder named first holds its scenario"
                           for d in self.fam.dropped)
         image = f"![{self.title}]({self.name}.png)\n\n" if figure else ""
         return (f"# {self.title}\n\n"
-                f"Made by `{command}` from the folders of `mfaoi-compare seeds` below, one"
+                f"Made by `{command}` from the folders of {kinds} below, one"
                 " scenario each (training episodes × training seeds per method; each folder's"
                 " own page names the command that ran it). The paper trains for 3000"
-                " episodes.\n\n" + "\n".join(source_line(t) for t in used) + dropped
+                " episodes.\n\n" + "\n".join(lines) + dropped
                 + "\n\nSettings the folders share:"
                 f" {_settings(self.fam.fixed + self.fam.context)}.\n\n"
                 f"Machine: {environment_line()}. Training took {train_s / 60:.1f} min of wall"
@@ -379,55 +394,3 @@ def training_page(found: Sequence[Sample]) -> Page | str:
     title = f"Fig. 4 over training seeds: training curves ({fam.where})"
     return Page(FIG4, title, fam, tuple(_methods(lines)), training_markdown(lines),
                 training_csv(lines), lambda path: plot_training(path, fam, lines))
-
-
-# --------------------------------------------------------------------------------------------
-# ``mfaoi-compare figures``
-def add_figures_parser(sub) -> None:
-    """Add ``mfaoi-compare figures`` to the subcommands."""
-    p = sub.add_parser("figures", help="the paper's Fig. 3a, 3b and 4 over training seeds from"
-                       " seeds folders at several scenarios (IQM and bootstrap CIs)",
-                       description="Draw the paper's Fig. 3a (AoI against I), 3b (against J)"
-                       " and 4 (training curves) over training seeds from mfaoi-compare seeds"
-                       " folders that differ only in the swept setting: the IQM per method with"
-                       " its stratified-bootstrap 95% CI and median/IQR/min-max bands.")
-    p.add_argument("folders", nargs="+", metavar="DIR",
-                   help="folders written by mfaoi-compare seeds, one scenario each (read only)")
-    p.add_argument("--out", metavar="DIR", help="write DIR/seeds_fig3a_uavs.md|png|csv,"
-                   " DIR/seeds_fig3b_sensors.* and DIR/seeds_fig4_training.* (those drawn)")
-    p.add_argument("--docs", nargs="?", const=DOCS_DIR, metavar="DIR",
-                   help=f"the same files into DIR (default {DOCS_DIR}): the committed pages")
-
-
-def cmd_figures(args) -> int:
-    """``mfaoi-compare figures``: read every folder, then print (and write) each figure's page,
-    or the line saying why it is not drawn."""
-    if args.out and args.docs:
-        raise UserInputError(f"--out {args.out!r} and --docs {args.docs!r}: give one of them")
-    tables = {str(t.out): t for t in read_folders(args.folders, args.docs or args.out)}
-    found = [s for t in tables.values() for s in samples(t)]
-    command = " ".join(["mfaoi-compare figures", *args.folders]
-                       + (["--docs", args.docs] if args.docs else [])
-                       + (["--out", args.out] if args.out and not args.docs else []))
-    pages = []
-    for page in [*(sweep_page(s, found) for s in SWEEPS), training_page(found)]:
-        if isinstance(page, str):
-            print(page)
-        else:
-            pages.append(page)
-    target = args.docs or args.out
-    docs = Path(target) if target else None
-    for page in pages:
-        text = page.text(command, tables, figure=docs is not None)
-        print("\n" + text)
-        if docs is not None:
-            docs.mkdir(parents=True, exist_ok=True)
-            page.draw(docs / f"{page.name}.png")
-            write_text(docs / f"{page.name}.md", text)
-            write_text(docs / f"{page.name}.csv", page.table)
-            print(f"wrote {docs / page.name}.md, .png, .csv")
-    if docs is None and pages:
-        print("mfaoi-compare figures: printed the pages only, no PNG written: pass --out DIR"
-              f" to write each figure's .md, .png and .csv (--docs: into {DOCS_DIR})",
-              file=sys.stderr)
-    return 0

@@ -437,3 +437,21 @@ def test_the_claims_read_a_sweep_folder_as_they_read_a_seeds_folder(local_sweep,
     page = capsys.readouterr().out
     assert f"- `{out}`: {records.experiment.title} (a sweep: 4 finished cells" in page
 
+
+
+def test_the_figures_read_a_sweep_folder(local_sweep, tmp_path, capsys):
+    """``mfaoi-compare figures`` reads a sweep as it reads seeds folders (compare.records): the
+    tiny grid's cells at I = 2 and 3 are one Fig. 3a family, its points the sweep's numbers."""
+    from compare.cli import main as compare_main
+
+    out, _ = local_sweep
+    with (out / "results.csv").open(encoding="utf-8") as fh:
+        table = {(r["method"], r["num_uavs"]): float(r["avg_aoi_mean"])
+                 for r in csv.DictReader(fh)}
+    assert compare_main(["figures", str(out), "--out", str(tmp_path / "figs")]) == 0
+    assert "Fig. 3b not drawn" in capsys.readouterr().out  # the grid varies I only
+    with (tmp_path / "figs" / "seeds_fig3a_uavs.csv").open(encoding="utf-8") as fh:
+        points = {(r["method"], r["x"]): float(r["iqm"]) for r in csv.DictReader(fh)}
+    assert points == pytest.approx(table, rel=1e-5)  # the page's CSV keeps 6 digits
+    page = (tmp_path / "figs" / "seeds_fig3a_uavs.md").read_text(encoding="utf-8")
+    assert f"- `{out}`: " in page and "(a sweep: 4 finished cells" in page
