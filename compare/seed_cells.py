@@ -74,13 +74,15 @@ def _heuristic_policy(cell: Cell) -> tuple[Policy, Rows]:
 
 def _mfg_policy(cell: Cell) -> tuple[Policy, Rows]:
     """The equilibrium of the evaluation scenario under the plan's ``solver.*`` settings,
-    solved once per plan with ``solve-mfg`` into :func:`solution_folder`."""
+    solved once per plan (per evaluation seed) with ``solve-mfg`` into
+    :func:`solution_folder`."""
     plan = cell.plan
-    solution = solution_folder(cell.out, plan)
+    eval_seed = plan.eval_seed_of(cell.seed)
+    solution = solution_folder(cell.out, plan, eval_seed)
     wanted = plan.solver_settings()
     if not has_solution(solution):
         sets = [f"--set={k}={v}" for k, v in {**plan.scenario_settings(), **wanted}.items()]
-        cmd = [sys.executable, "-m", "mfg.cli", *sets, f"--set=seed={plan.eval_seed}",
+        cmd = [sys.executable, "-m", "mfg.cli", *sets, f"--set=seed={eval_seed}",
                "--out", str(solution), "--overwrite"]
         done = subprocess.run(cmd, capture_output=True, text=True, env=child_env())  # ends with us
         if done.returncode:
@@ -97,12 +99,15 @@ def _mfg_policy(cell: Cell) -> tuple[Policy, Rows]:
                      temperature=solver.polling_temperature), []
 
 
-def solution_folder(out: Path, plan: Plan) -> Path:
-    """The MFG controller's shared solve, keyed by the plan's ``solver.*`` settings:
-    ``mfg_solution/`` for the defaults (as before solver settings reached it),
-    ``mfg_solution__polling=matching/`` and the like otherwise."""
-    key = "__".join(f"{k.split('.', 1)[1]}={v}" for k, v in plan.solver_settings().items())
-    return out / ("mfg_solution" + (f"__{key}" if key else ""))
+def solution_folder(out: Path, plan: Plan, eval_seed: int) -> Path:
+    """The MFG controller's shared solve, keyed by the plan's ``solver.*`` settings (and by
+    the evaluation seed under ``evaluation = "per_seed"``): ``mfg_solution/`` for the defaults
+    (as before solver settings reached it), ``mfg_solution__polling=matching/``,
+    ``mfg_solution__seed=3/`` and the like otherwise."""
+    parts = [f"{k.split('.', 1)[1]}={v}" for k, v in plan.solver_settings().items()]
+    if plan.evaluation != "common":
+        parts.append(f"seed={eval_seed}")
+    return out / "__".join(["mfg_solution", *parts])
 
 
 def _learner_policy(cell: Cell) -> tuple[Policy, Rows]:
@@ -163,11 +168,13 @@ def provenance(plan: Plan, name: str, seed: int) -> dict[str, Any]:
     """What a run's result.json records of the run that made it, and what every read checks
     against the plan (:func:`checked_result`): a record copied into another cell, or from a
     plan with other episodes or another scenario, is refused instead of trusted."""
-    record = {"method": name, "seed": seed, "eval_seed": plan.eval_seed,
+    record = {"method": name, "seed": seed, "eval_seed": plan.eval_seed_of(seed),
               "train_episodes": plan.episodes_for(name), "eval_episodes": plan.eval_episodes,
               "scenario": _plain(plan.scenario_settings())}
     if variant(name).kind is Kind.MFG and plan.solver_settings():  # old records: no such key
         record["solver"] = _plain(plan.solver_settings())
+    if plan.evaluation != "common":  # likewise: a record without it was scored on eval_seed's
+        record["evaluation"] = plan.evaluation
     return record
 
 
@@ -197,6 +204,10 @@ def checked_result(path: Path, plan: Plan, name: str, seed: int) -> dict[str, An
     if not isinstance(r, dict):
         raise UserInputError(f"run result {str(path)!r} is not a JSON object")
     want = provenance(plan, name, seed)
+    if r.get("evaluation", "common") != plan.evaluation:
+        raise UserInputError(f"run result {str(path)!r} is not this cell's: it was evaluated"
+                             f" {r.get('evaluation', 'common')}, the plan says"
+                             f" {plan.evaluation}: delete its folder to recompute it")
     if variant(name).kind is Kind.MFG and r.get("solver", {}) != want.get("solver", {}):
         raise UserInputError(f"run result {str(path)!r} is not this cell's: it was solved with"
                              f" solver settings {r.get('solver', {})!r}, the plan says"
@@ -243,8 +254,10 @@ def run_cell(plan: Plan, name: str, seed: int, out: Path,
     train_s = time.perf_counter() - start
     if cell.method.discrete:
         policy = FixedMotion(policy, "hover")
-    # the common episodes of the evaluation seed; the policy's own randomness of the run's
-    aoi = evaluate(policy, plan.scenario(plan.eval_seed), plan.eval_episodes, plan.eval_seed,
+    # the episodes of the run's evaluation seed (the plan's common one, or its own); the
+    # policy's own randomness of the run's
+    eval_seed = plan.eval_seed_of(seed)
+    aoi = evaluate(policy, plan.scenario(eval_seed), plan.eval_episodes, eval_seed,
                    policy_seed=seed).avg_aoi
     mean, ci = mean_ci95(aoi)
     episodes = plan.episodes_for(name)

@@ -40,6 +40,18 @@ class Plan:
     eval_episodes: int = 100
     per_method: tuple[tuple[str, int], ...] = ()
     per_method_seeds: tuple[tuple[str, int], ...] = ()
+    evaluation: str = "common"  # one of EVALUATIONS
+
+    def eval_seed_of(self, seed: int) -> int:
+        """The seed whose episodes run ``seed`` is scored on: ``eval_seed`` for every run
+        (``evaluation = "common"``), or its own (``"per_seed"``, as a sweep's cells are; run k
+        of every method still shares seed k's episodes, so the pairing over seeds holds)."""
+        return self.eval_seed if self.evaluation == "common" else seed
+
+    @property
+    def eval_seeds(self) -> tuple[int, ...]:
+        """Every seed whose evaluation episodes some run is scored on."""
+        return (self.eval_seed,) if self.evaluation == "common" else self.seeds
 
     def seeds_for(self, method: str) -> tuple[int, ...]:
         """The first N of the plan's seeds where ``[budget.per_method_seeds]`` says N."""
@@ -118,7 +130,10 @@ def _int_at_least(where: str, name: str, value: Any, lo: int) -> int:
 BUDGET_KEYS = ("train_episodes", "eval_episodes", "per_method", "per_method_seeds")
 # a named budget may also run a subset of the methods, under its own title
 NAMED_BUDGET_KEYS = (*BUDGET_KEYS, "methods", "title")
-PLAN_KEYS = ("name", "title", "methods", "seeds", "eval_seed", "set", "budget", "budgets")
+PLAN_KEYS = ("name", "title", "methods", "seeds", "eval_seed", "evaluation", "set", "budget",
+             "budgets")
+# the evaluation protocol: every run on the episodes of eval_seed, or each on its own seed's
+EVALUATIONS = ("common", "per_seed")
 
 
 def budget_names(path: str | Path) -> tuple[str, ...]:
@@ -222,6 +237,10 @@ def _plan_from(data: dict[str, Any], p: Path, where: str) -> Plan:
         _fail(where, "set must be a table of scenario (and ppo.* / madqn.* learner, solver.*"
                      " MFG) settings")
     settings = flatten(settings)  # "ppo.clip" = 0.3 and [set.ppo] clip = 0.3 are one key
+    evaluation = data.get("evaluation", "common")
+    if evaluation not in EVALUATIONS:
+        _fail(where, f"evaluation = {evaluation!r} is not allowed: expected one of"
+                     f" {', '.join(map(repr, EVALUATIONS))}")
     plan = Plan(
         name=check_name(data.get("name", p.stem), where), title=data["title"],
         methods=tuple(methods),
@@ -233,7 +252,7 @@ def _plan_from(data: dict[str, Any], p: Path, where: str) -> Plan:
         eval_episodes=_int_at_least(where, "budget.eval_episodes",
                                     budget.get("eval_episodes", 100), 2),
         per_method=tuple(sorted(per_method.items())),
-        per_method_seeds=tuple(sorted(per_method_seeds.items())))
+        per_method_seeds=tuple(sorted(per_method_seeds.items())), evaluation=evaluation)
     try:
         for seed in (plan.eval_seed, *plan.seeds):  # in range: refused before any run starts
             plan.scenario(seed)
@@ -287,4 +306,6 @@ def dumps_plan(plan: Plan) -> str:
                                        "eval_episodes": plan.eval_episodes,
                                        "per_method": dict(plan.per_method),
                                        "per_method_seeds": dict(plan.per_method_seeds)}}
+    if plan.evaluation != "common":  # the default is left out: older folders' bytes kept
+        data["evaluation"] = plan.evaluation
     return dumps_toml(data)

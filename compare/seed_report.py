@@ -106,14 +106,21 @@ def plot_curves(path: Path, table: Table) -> None:
     save_figure(fig, path)
 
 
+def _protocol(plan) -> str:
+    """The evaluation protocol in words."""
+    if plan.evaluation == "common":
+        return (f"every run evaluated on the same {plan.eval_episodes} episodes of seed"
+                f" {plan.eval_seed} (common random numbers)")
+    return (f"run k of every method evaluated on the same {plan.eval_episodes} episodes of its"
+            " own seed k (evaluation = \"per_seed\", common random numbers within a seed)")
+
+
 def report_markdown(table: Table, iqm_rows, poi_rows, paired_rows) -> str:
     """The report's tables: IQM and mean over seeds, improvement and paired CIs."""
     plan = table.plan
     lines = [f"# {plan.title}", "",
              f"Scenario: {', '.join(f'{k} = {v}' for k, v in plan.settings) or 'defaults'};"
-             f" training seeds {', '.join(map(str, plan.seeds))}; every run evaluated on the"
-             f" same {plan.eval_episodes} episodes of seed {plan.eval_seed} (common random"
-             " numbers).", "",
+             f" training seeds {', '.join(map(str, plan.seeds))}; {_protocol(plan)}.", "",
              "## Average AoI over seeds [s] (lower is better)", "",
              "IQM and mean over the per-seed means with stratified-bootstrap 95% CIs"
              " (compare/stats.py); the IQM as a ratio to the relaxation floor of the same"

@@ -45,10 +45,11 @@ class Table:
     @cached_property
     def floor_mean(self) -> float:
         """The relaxation floor's mean over the plan's evaluation episodes (rl.floor: the
-        episodes every run is scored on)."""
+        episodes the runs are scored on; under ``per_seed`` the mean over the seeds' own)."""
         plan = self.plan
-        return relaxation_floor(plan.scenario(plan.eval_seed), plan.eval_episodes,
-                                plan.eval_seed).mean
+        floors = [relaxation_floor(plan.scenario(s), plan.eval_episodes, s).mean
+                  for s in plan.eval_seeds]
+        return floors[0] if len(floors) == 1 else float(np.mean(floors))
 
 
 def csv_text(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:

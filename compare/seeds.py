@@ -8,6 +8,8 @@ and the budget::
     methods = ["rstd", "greedy", "mfhppo", "madqn"]
     seeds = [0, 1, 2, 3, 4]
     eval_seed = 0                 # the evaluation episodes and the sensor layout they use
+    evaluation = "common"         # every run on eval_seed's episodes; "per_seed": run k on
+                                  # seed k's (as a sweep's cells), every method's run k alike
     [set]                         # scenario settings (train-rl --set keys), and a method's
     num_uavs = 20                 # own: "ppo.clip" (the PPO learners), "solver.polling" =
                                   # "matching" (the MFG controller's solve and flight)
@@ -167,7 +169,8 @@ def paper_budget_plan(path: Path, plan: Plan, budget: str | None) -> tuple[Path,
     if budget is None:
         return None
     full = load_plan(path)
-    same_task = full.settings == plan.settings and full.eval_seed == plan.eval_seed
+    same_task = (full.settings == plan.settings and full.eval_seed == plan.eval_seed
+                 and full.evaluation == plan.evaluation)
     return (path, full) if same_task else None
 
 
@@ -236,6 +239,7 @@ def cmd_seeds(args) -> int:
         old = read_toml(out / "plan.toml")
         same = (old.get("name") == plan.name and flatten(old.get("set", {})) == dict(plan.settings)
                 and old.get("eval_seed") == plan.eval_seed
+                and old.get("evaluation", "common") == plan.evaluation
                 and old.get("budget", {}).get("eval_episodes") == plan.eval_episodes)
         if not same:
             raise UserInputError(f"--out {str(out)!r} holds plan {old.get('name')!r} with other"

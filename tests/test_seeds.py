@@ -190,6 +190,32 @@ def test_every_run_sees_the_same_episodes():
                               evaluate(rstd, sc, 5, 0, policy_seed=1).avg_aoi)
 
 
+def test_per_seed_evaluation_scores_run_k_on_seed_k(tmp_path):
+    """``evaluation = "per_seed"``: run k of every method is scored on the episodes of seed k
+    (as a sweep's cells are), recorded as such and refused by a plan of the other protocol."""
+    from compare.seed_cells import checked_result
+    from compare.seed_table import read_table
+
+    p = tmp_path / "per_seed.toml"
+    p.write_text('title = "x"\nmethods = ["greedy"]\nseeds = [0, 1]\nevaluation = "per_seed"\n'
+                 '[set]\nnum_uavs = 3\nnum_sensors = 6\nepisode_slots = 8\n'
+                 '[budget]\neval_episodes = 3\n', encoding="utf-8")
+    out = tmp_path / "out"
+    assert main(["seeds", str(p), "--out", str(out)]) == 0
+    plan = load_plan(out / "plan.toml")
+    assert plan.evaluation == "per_seed" and plan.eval_seeds == (0, 1)
+    for k in (0, 1):
+        r = read_table(out).results["greedy"][k]
+        assert r["eval_seed"] == k and r["evaluation"] == "per_seed"
+        want = evaluate(make_heuristic("greedy"), plan.scenario(k), 3, k, policy_seed=k).avg_aoi
+        assert r["avg_aoi"] == want.tolist()
+    assert read_table(out).results["greedy"][0] != read_table(out).results["greedy"][1]
+    common = dataclasses.replace(plan, evaluation="common")
+    with pytest.raises(UserInputError, match="evaluated per_seed, the plan says common"):
+        checked_result(out / "cells" / "greedy__episodes=0__seed=1" / "result.json", common,
+                       "greedy", 1)
+
+
 def test_convergence_episode():
     curve = [[8 * (k + 1), 10.0 if k < 30 else 5.0] for k in range(60)]
     # the 10-iteration moving average is within 5% of 5.0 from the 10th iteration after the
@@ -215,6 +241,8 @@ def test_convergence_episode():
     ('title = "x"\nmethods = ["mfg"]\nseeds = [0, 1]\n[set]\n"solver.polling" = "x"\n',
      "polling"),
     ('title = "x"\nmethods = ["mfg"]\nseeds = [0, 1]\n[set]\n"solver.nope" = 1\n', "nope"),
+    ('title = "x"\nmethods = ["greedy"]\nseeds = [0, 1]\nevaluation = "own"\n',
+     "evaluation = 'own' is not allowed: expected one of 'common', 'per_seed'"),
 ])
 def test_bad_plans_are_one_line(tmp_path, text, message):
     p = tmp_path / "bad.toml"
@@ -268,9 +296,11 @@ def test_solver_settings_reach_the_mfg_solve_and_key_it(tmp_path, monkeypatch):
     plan = load_plan(p)
     assert plan.scenario_settings() == {"num_uavs": 3}
     assert plan.solver_settings() == {"solver.polling": "matching"}
-    assert seed_cells.solution_folder(tmp_path, plan).name == "mfg_solution__polling=matching"
+    assert seed_cells.solution_folder(tmp_path, plan, 0).name == "mfg_solution__polling=matching"
     defaults = dataclasses.replace(plan, settings=(("num_uavs", 3),))
-    assert seed_cells.solution_folder(tmp_path, defaults).name == "mfg_solution"
+    assert seed_cells.solution_folder(tmp_path, defaults, 0).name == "mfg_solution"
+    per_seed = dataclasses.replace(defaults, evaluation="per_seed")
+    assert seed_cells.solution_folder(tmp_path, per_seed, 1).name == "mfg_solution__seed=1"
     assert seed_cells.provenance(plan, "mfg", 0)["solver"] == {"solver.polling": "matching"}
     assert "solver" not in seed_cells.provenance(plan, "greedy", 0)
     with pytest.raises(UserInputError, match="read by the MFG controller only"):
