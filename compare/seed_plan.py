@@ -136,6 +136,15 @@ PLAN_KEYS = ("name", "title", "methods", "seeds", "eval_seed", "evaluation", "se
 EVALUATIONS = ("common", "per_seed")
 
 
+def is_plan_file(path: str | Path) -> bool:
+    """Whether a readable TOML file is a seeds plan rather than a grid experiment file (every
+    experiment file names its ``figure``; a plan has none), so that one runner takes both."""
+    try:
+        return "figure" not in read_toml(Path(path))
+    except (UserInputError, OSError):
+        return False  # the experiment file's own reader says what is wrong with it
+
+
 def budget_names(path: str | Path) -> tuple[str, ...]:
     """The named budgets of a plan file (``[budgets.NAME]``), in file order."""
     budgets = read_toml(Path(path)).get("budgets", {})

@@ -216,6 +216,28 @@ def test_per_seed_evaluation_scores_run_k_on_seed_k(tmp_path):
                        "greedy", 1)
 
 
+def test_mfaoi_sweep_runs_a_seeds_plan_as_seeds_does(tmp_path, capsys):
+    """One runner command for both file kinds: ``mfaoi-sweep PLAN.toml`` is ``mfaoi-compare
+    seeds PLAN.toml`` (same tables); an option of the other file kind is one line, exit 2."""
+    from compare.sweep.cli import main as sweep_main
+
+    p = tmp_path / "plan.toml"
+    p.write_text('title = "x"\nmethods = ["greedy", "rstd"]\nseeds = [0, 1]\n[set]\n'
+                 'num_uavs = 2\nnum_sensors = 4\nepisode_slots = 4\n[budget]\n'
+                 'eval_episodes = 2\n', encoding="utf-8")
+    assert sweep_main([str(p), "--out", str(tmp_path / "a")]) == 0
+    assert main(["seeds", str(p), "--out", str(tmp_path / "b")]) == 0
+    for name in ("iqm.csv", "paired.csv", "marl_eval.json"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
+    capsys.readouterr()
+    assert sweep_main([str(p), "--out", str(tmp_path / "c"), "--dry-run"]) == 2
+    assert "--dry-run is an option of grid experiment files" in capsys.readouterr().err
+    tiny = Path(__file__).resolve().parents[1] / "experiments" / "tiny.toml"
+    assert sweep_main([str(tiny), "--out", str(tmp_path / "d"), "--budget", "here"]) == 2
+    assert "--budget is an option of seeds plans" in capsys.readouterr().err
+    assert not (tmp_path / "c").exists() and not (tmp_path / "d").exists()
+
+
 def test_convergence_episode():
     curve = [[8 * (k + 1), 10.0 if k < 30 else 5.0] for k in range(60)]
     # the 10-iteration moving average is within 5% of 5.0 from the 10th iteration after the

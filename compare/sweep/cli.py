@@ -3,6 +3,10 @@
 
     mfaoi-sweep experiments/tiny.toml --out results/tiny [--workers N]
     mfaoi-sweep experiments/fig3a.toml --out results/fig3a --backend ray --ray-address auto
+    mfaoi-sweep experiments/seeds/uavs5.toml --budget here --out results/seeds_uavs5
+
+A seeds plan (a file without ``figure``, ``experiments/seeds/*.toml``) runs as
+``mfaoi-compare seeds`` runs it, on the same scheduler and lock (:func:`run_plan`).
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from compare.seed_plan import is_plan_file
 from compare.sweep.messages import PROG
 from compare.sweep.runner import RunOptions, cell_states, open_sweep, run_sweep
 from compare.sweep.schedule import BACKENDS
@@ -65,7 +70,33 @@ def build_parser() -> Parser:
                    help="CPUs each Ray task declares (default 1)")
     p.add_argument("--gpus-per-cell", type=float, default=0.0, metavar="G",
                    help="GPUs each learner/mfg Ray task declares (default 0; heuristics 0)")
+    for option in PLAN_OPTIONS:
+        docs = {"nargs": "?", "const": ""} if option == "--docs" else {}  # given: not None
+        p.add_argument(option, **docs, help="a seeds plan only: as mfaoi-compare seeds "
+                       + option)
     return p
+
+
+# A seeds plan (experiments/seeds/*.toml) given to mfaoi-sweep runs as ``mfaoi-compare seeds``
+# does, on the same engine: these options are that command's (its --help says what they do).
+PLAN_OPTIONS = ("--budget", "--methods", "--docs")
+SWEEP_ONLY = ("--seeds", "--only-missing", "--dry-run", "--cpus-per-cell", "--gpus-per-cell")
+
+
+def run_plan(argv: Sequence[str]) -> int:
+    """``mfaoi-sweep PLAN.toml --out DIR ...``: the seeds plan run by ``mfaoi-compare seeds``
+    with the same arguments (its options; a grid-only option is refused, one line)."""
+    from compare.seeds import add_seeds_parser, cmd_seeds  # only a plan needs the seeds code
+
+    given = [a.split("=", 1)[0] for a in argv if a.startswith("--")]
+    refused = [o for o in SWEEP_ONLY if o in given]
+    if refused:
+        raise UserInputError(f"{refused[0]} is an option of grid experiment files; a seeds plan"
+                             " takes --num-seeds N, --methods, --budget NAME (see mfaoi-compare"
+                             " seeds --help)")
+    parser = Parser(prog=PROG)
+    add_seeds_parser(parser.add_subparsers(dest="command"))
+    return cmd_seeds(parser.parse_args(["seeds", *argv]))
 
 
 def parse_options(argv: Sequence[str] | None) -> Options:
@@ -122,7 +153,16 @@ def parse_seeds(text: str | None) -> tuple[int, ...] | None:
 
 
 def _main(argv: Sequence[str] | None) -> int:
-    opts = parse_options(argv)
+    args = list(sys.argv[1:] if argv is None else argv)
+    parsed = build_parser().parse_args(args)
+    if is_plan_file(parsed.experiment):
+        return run_plan(args)
+    plan_only = [o for o in PLAN_OPTIONS if getattr(parsed, o[2:]) is not None]
+    if plan_only:
+        raise UserInputError(f"{plan_only[0]} is an option of seeds plans"
+                             f" (experiments/seeds/*.toml); {parsed.experiment} is a grid"
+                             " experiment file")
+    opts = parse_options(args)
     sweep = open_sweep(opts.experiment, opts.out, seeds=opts.seeds,
                        train_episodes=opts.budget_override[0],
                        eval_episodes=opts.budget_override[1],
