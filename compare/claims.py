@@ -46,6 +46,7 @@ class Sample:
     curves: tuple[tuple[tuple[float, float], ...], ...] = ()  # per seed: (episode, AoI)
     context: tuple[tuple[str, str], ...] = ()  # every other setting (layout, clip, ...)
     floor: float = float("nan")  # the relaxation floor of its evaluation episodes (rl.floor)
+    evaluation: str = "common"  # every seed on the same episodes, or "per_seed" (its own)
 
     def at(self, where: Mapping[str, Any]) -> bool:
         """Whether this sample's scenario has every setting of ``where``."""
@@ -339,5 +340,6 @@ def samples_from_cells(results: Mapping[str, tuple[object, list[Any]]]) -> list[
         extra = ", ".join(f"{k}={v}" for k, v in other)
         out.append(Sample(f"{name} ({extra})", scen, method,
                           np.array([c.summary["avg_aoi_mean"] for c in cells], dtype=float),
-                          episodes if method in LEARNERS else 0, context=other))
+                          episodes if method in LEARNERS else 0, context=other,
+                          evaluation="per_seed"))  # a sweep cell: its own seed's episodes
     return out

@@ -38,7 +38,8 @@ def source_line(table: Table) -> str:
     settings = ", ".join(f"{k} = {v}" for k, v in plan.settings)
     budgets = ", ".join(f"`{m}` {plan.episodes_for(m)} × {len(table.results[m])}"
                         for m in plan.methods if m in table.results)
-    return f"- `{table.out}`: {plan.title} ({settings}); {budgets}"
+    own = "; run k evaluated on seed k's episodes" if plan.evaluation == "per_seed" else ""
+    return f"- `{table.out}`: {plan.title} ({settings}); {budgets}{own}"
 
 
 def _unique(folders: Sequence[str], docs: str | None) -> list[str]:

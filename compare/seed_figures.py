@@ -197,14 +197,17 @@ def plot_sweep(path: Path, sweep: Sweep, fam: Family, pts: Sequence[Point]) -> N
     save_figure(fig, path)
 
 
-def sweep_markdown(sweep: Sweep, fam: Family, pts: Sequence[Point]) -> str:
-    """Method × value: ``IQM [lo, hi] (runs × episodes)``."""
+def sweep_markdown(sweep: Sweep, fam: Family, pts: Sequence[Point], common: bool) -> str:
+    """Method × value: ``IQM [lo, hi] (runs × episodes)``; ``common``: every folder evaluates
+    its seeds on the same episodes."""
     symbol = SYMBOLS[fam.key]
     cells = {(p.method, p.x): p.cell() for p in pts}
+    protocol = ("every seed of a folder evaluated on the same episodes" if common else
+                "run k of a folder evaluated on seed k's episodes where its line above says so")
     lines = ["## Average AoI over seeds [s] (lower is better)", "",
-             "IQM of the per-seed mean AoI (every seed of a folder evaluated on the same"
-             " episodes) with its stratified-bootstrap 95% CI (compare/stats.py), then (training"
-             " seeds × training episodes; 0 episodes: a controller that does not learn) and the"
+             f"IQM of the per-seed mean AoI ({protocol}) with its stratified-bootstrap 95% CI"
+             " (compare/stats.py), then (training seeds × training episodes; 0 episodes: a"
+             " controller that does not learn) and the"
              " IQM as a ratio to the relaxation floor of the same episodes (every poll succeeds,"
              " I refreshes per slot, oldest first: no policy scores below it; rl/floor.py). A"
              f" method run at one {symbol} only is left out. The paper's {sweep.figure} has"
@@ -381,8 +384,10 @@ def sweep_page(sweep: Sweep, found: Sequence[Sample]) -> Page | str:
                 f" {', '.join(map(str, fam.xs))} ({fam.where})")
     title = (f"{sweep.figure} over training seeds: average AoI against the {sweep.axis}"
              f" {symbol} ({fam.where})")
-    return Page(sweep.name, title, fam, tuple(_methods(pts)), sweep_markdown(sweep, fam, pts),
-                sweep_csv(pts), lambda path: plot_sweep(path, sweep, fam, pts))
+    common = all(s.evaluation == "common" for s in fam.members(found))
+    return Page(sweep.name, title, fam, tuple(_methods(pts)),
+                sweep_markdown(sweep, fam, pts, common), sweep_csv(pts),
+                lambda path: plot_sweep(path, sweep, fam, pts))
 
 
 def training_page(found: Sequence[Sample]) -> Page | str:

@@ -70,7 +70,7 @@ def samples(table: Table) -> list[Sample]:
     return [Sample(str(table.out), where, m, table.scores(m)[:, 0], table.plan.episodes_for(m),
                    tuple(tuple((float(e), float(a)) for e, a in r["curve"])
                          for _, r in sorted(table.results[m].items()) if r["curve"]),
-                   context=rest, floor=table.floor_mean)
+                   context=rest, floor=table.floor_mean, evaluation=table.plan.evaluation)
             for m in table.plan.methods if m in table.results]
 
 
