@@ -11,7 +11,7 @@ from pathlib import Path
 
 from compare.claims import claim_rows, claims_csv, claims_markdown, samples_from_cells
 from compare.records import SweepRecords, folder_kind, read_sweep
-from compare.seed_table import Table, environment_line, read_table, run_seconds, samples
+from compare.seed_table import Table, environment_line, read_tables, run_seconds, samples
 from mfg.runs.commandline import DOCS_DIR
 from mfg.runs.config import UserInputError
 from mfg.runs.results import write_text
@@ -60,7 +60,7 @@ def read_sources(folders: Sequence[str], docs: str | None
     tables, sweeps = [], []
     for f in _unique(folders, docs):
         if folder_kind(Path(f)) == "seeds":
-            tables.append(read_table(Path(f)))
+            tables += read_tables(Path(f))
         else:
             sweeps.append(read_sweep(Path(f)))
     return tables, sweeps

@@ -7,6 +7,7 @@ budget; read and checked before any run starts (:func:`load_plan`), written back
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -41,6 +42,23 @@ class Plan:
     per_method: tuple[tuple[str, int], ...] = ()
     per_method_seeds: tuple[tuple[str, int], ...] = ()
     evaluation: str = "common"  # one of EVALUATIONS
+    grid: tuple[tuple[str, tuple[Any, ...]], ...] = ()  # setting -> values: one plan per point
+
+    def points(self) -> list[Plan]:
+        """The plan at every point of its grid (itself when it has none): each point's values
+        join its settings, its name and title say them (``uavs__num_uavs=5``), its runs go to
+        the subfolder of that name."""
+        if not self.grid:
+            return [self]
+        keys = [k for k, _ in self.grid]
+        out = []
+        for values in itertools.product(*(v for _, v in self.grid)):
+            at = dict(zip(keys, values, strict=True))
+            out.append(replace(
+                self, grid=(), settings=tuple(sorted({**dict(self.settings), **at}.items())),
+                name="__".join([self.name, *(f"{k}={v}" for k, v in at.items())]),
+                title=f"{self.title} ({', '.join(f'{k} = {v}' for k, v in at.items())})"))
+        return out
 
     def eval_seed_of(self, seed: int) -> int:
         """The seed whose episodes run ``seed`` is scored on: ``eval_seed`` for every run
@@ -130,8 +148,8 @@ def _int_at_least(where: str, name: str, value: Any, lo: int) -> int:
 BUDGET_KEYS = ("train_episodes", "eval_episodes", "per_method", "per_method_seeds")
 # a named budget may also run a subset of the methods, under its own title
 NAMED_BUDGET_KEYS = (*BUDGET_KEYS, "methods", "title")
-PLAN_KEYS = ("name", "title", "methods", "seeds", "eval_seed", "evaluation", "set", "budget",
-             "budgets")
+PLAN_KEYS = ("name", "title", "methods", "seeds", "eval_seed", "evaluation", "set", "grid",
+             "budget", "budgets")
 # the evaluation protocol: every run on the episodes of eval_seed, or each on its own seed's
 EVALUATIONS = ("common", "per_seed")
 
@@ -261,14 +279,33 @@ def _plan_from(data: dict[str, Any], p: Path, where: str) -> Plan:
         eval_episodes=_int_at_least(where, "budget.eval_episodes",
                                     budget.get("eval_episodes", 100), 2),
         per_method=tuple(sorted(per_method.items())),
-        per_method_seeds=tuple(sorted(per_method_seeds.items())), evaluation=evaluation)
+        per_method_seeds=tuple(sorted(per_method_seeds.items())), evaluation=evaluation,
+        grid=_grid(data.get("grid", {}), settings, where))
     try:
-        for seed in (plan.eval_seed, *plan.seeds):  # in range: refused before any run starts
-            plan.scenario(seed)
-        _check_learner_settings(plan)
+        for point in plan.points():
+            for seed in (point.eval_seed, *point.seeds):  # in range: refused before any run
+                point.scenario(seed)
+            _check_learner_settings(point)
     except UserInputError as exc:
         _fail(where, str(exc))
     return plan
+
+
+def _grid(grid: Any, settings: dict[str, Any], where: str
+          ) -> tuple[tuple[str, tuple[Any, ...]], ...]:
+    """``[grid]``: settings (``[set]`` keys) each with a non-empty list of distinct values, none
+    also in ``[set]``."""
+    if not isinstance(grid, dict):
+        _fail(where, "grid must be a table of setting = [values]")
+    out = []
+    for key, values in flatten(grid).items():
+        if (not isinstance(values, list) or not values
+                or len({repr(v) for v in values}) != len(values)):
+            _fail(where, f"grid.{key} = {values!r}: expected a non-empty list of distinct values")
+        if key in settings:
+            _fail(where, f"grid.{key} is also in [set]: give it in one of them")
+        out.append((key, tuple(values)))
+    return tuple(out)
 
 
 def _check_learner_settings(plan: Plan) -> None:
@@ -317,4 +354,6 @@ def dumps_plan(plan: Plan) -> str:
                                        "per_method_seeds": dict(plan.per_method_seeds)}}
     if plan.evaluation != "common":  # the default is left out: older folders' bytes kept
         data["evaluation"] = plan.evaluation
+    if plan.grid:
+        data["grid"] = {k: list(v) for k, v in plan.grid}
     return dumps_toml(data)

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from compare.claims import SCENARIO_KEYS, Sample, context
-from compare.seed_cells import RESULT, cell_folder, checked_result
+from compare.seed_cells import CELLS, RESULT, cell_folder, checked_result
 from compare.seed_plan import Plan, load_plan
 from mfg.runs.config import UserInputError
 from rl.floor import relaxation_floor
@@ -72,6 +72,19 @@ def samples(table: Table) -> list[Sample]:
                          for _, r in sorted(table.results[m].items()) if r["curve"]),
                    context=rest, floor=table.floor_mean, evaluation=table.plan.evaluation)
             for m in table.plan.methods if m in table.results]
+
+
+def read_tables(out: Path) -> list[Table]:
+    """A seeds folder's tables: its own, or one per point of its plan's grid that has a
+    finished run (the subfolders of :meth:`compare.seed_plan.Plan.points`)."""
+    plan = load_plan(out / "plan.toml") if (out / "plan.toml").is_file() else None
+    if plan is None or not plan.grid:
+        return [read_table(out)]
+    tables = [read_table(out / p.name) for p in plan.points()
+              if any((out / p.name / CELLS).glob(f"*/{RESULT}"))]
+    if not tables:
+        raise UserInputError(f"{str(out)!r} holds no finished run of its plan")
+    return tables
 
 
 def read_table(out: Path) -> Table:

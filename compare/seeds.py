@@ -13,6 +13,8 @@ and the budget::
     [set]                         # scenario settings (train-rl --set keys), and a method's
     num_uavs = 20                 # own: "ppo.clip" (the PPO learners), "solver.polling" =
                                   # "matching" (the MFG controller's solve and flight)
+    [grid]                        # optional: one seeds folder per point, DIR/NAME__KEY=V/
+    num_sensors = [100, 200]      # (the figures and claims read DIR as a whole)
     [budget]
     train_episodes = 3000         # learners, unless [budget.per_method] says otherwise
     eval_episodes = 100
@@ -170,7 +172,7 @@ def paper_budget_plan(path: Path, plan: Plan, budget: str | None) -> tuple[Path,
         return None
     full = load_plan(path)
     same_task = (full.settings == plan.settings and full.eval_seed == plan.eval_seed
-                 and full.evaluation == plan.evaluation)
+                 and full.evaluation == plan.evaluation and full.grid == plan.grid)
     return (path, full) if same_task else None
 
 
@@ -209,6 +211,28 @@ def short_summary(report: str, page: Path) -> str:
                       f"The whole report (paired differences, claims, curves): {page}"])
 
 
+def check_seeds_folder(out: Path, plan: Plan) -> None:
+    """Resume only a seeds folder of the same plan (name, settings, grid, evaluation); never
+    write into another kind of folder."""
+    if out.exists() and not (out / "plan.toml").is_file() and any(out.iterdir()):
+        raise UserInputError(f"--out {str(out)!r} is not a seeds folder: choose another")
+    if (out / "plan.toml").is_file():
+        old = read_toml(out / "plan.toml")
+        same = (old.get("name") == plan.name and flatten(old.get("set", {})) == dict(plan.settings)
+                and old.get("eval_seed") == plan.eval_seed
+                and old.get("evaluation", "common") == plan.evaluation
+                and old.get("grid", {}) == {k: list(v) for k, v in plan.grid}
+                and old.get("budget", {}).get("eval_episodes") == plan.eval_episodes)
+        if not same:
+            raise UserInputError(f"--out {str(out)!r} holds plan {old.get('name')!r} with other"
+                                 " settings or evaluation episodes: choose another folder")
+
+
+def _point_of(full: Plan, point: Plan) -> Plan:
+    """The paper-budget plan's point that matches ``point`` (the same name)."""
+    return next(p for p in full.points() if p.name == point.name)
+
+
 def cmd_seeds(args) -> int:
     """``mfaoi-compare seeds``: check the input, run the plan, write the report."""
     check_plan_path(Path(args.plan))
@@ -230,20 +254,13 @@ def cmd_seeds(args) -> int:
         raise UserInputError(f"--methods {args.methods!r}: expected some of"
                              f" {', '.join(plan.methods)}, each once")
     plan = plan.scaled(args.train_episodes, args.eval_episodes, args.num_seeds, methods)
-    check_evaluation_memory(plan.scenario(plan.eval_seed), plan.eval_episodes,
-                            "mfaoi-compare seeds")  # before any run trains
+    for point in plan.points():
+        check_evaluation_memory(point.scenario(point.eval_seed), point.eval_episodes,
+                                "mfaoi-compare seeds")  # before any run trains
     out = Path(args.out)
-    if out.exists() and not (out / "plan.toml").is_file() and any(out.iterdir()):
-        raise UserInputError(f"--out {str(out)!r} is not a seeds folder: choose another")
-    if (out / "plan.toml").is_file():
-        old = read_toml(out / "plan.toml")
-        same = (old.get("name") == plan.name and flatten(old.get("set", {})) == dict(plan.settings)
-                and old.get("eval_seed") == plan.eval_seed
-                and old.get("evaluation", "common") == plan.evaluation
-                and old.get("budget", {}).get("eval_episodes") == plan.eval_episodes)
-        if not same:
-            raise UserInputError(f"--out {str(out)!r} holds plan {old.get('name')!r} with other"
-                                 " settings or evaluation episodes: choose another folder")
+    check_seeds_folder(out, plan)
+    for point in plan.points() if plan.grid else ():
+        check_seeds_folder(out / point.name, point)
     options = [(f"--{k.replace('_', '-')}", v) for k, v in vars(args).items()
                if k in ("budget", "train_episodes", "eval_episodes", "num_seeds", "methods",
                         "docs", "ray_address") and v is not None]
@@ -252,12 +269,19 @@ def cmd_seeds(args) -> int:
                 if v != default]
     command = " ".join(["mfaoi-compare seeds", args.plan, "--out", args.out,
                         *(f"{k} {v}" for k, v in options)])
+    workers = Workers(args.backend, args.workers, args.ray_address)
     with locked(out):  # the sweep's lock: one writer per experiment folder
-        text = run_plan(plan, out, command=command,
-                        workers=Workers(args.backend, args.workers, args.ray_address),
-                        full_plan=paper_budget_plan(Path(args.plan), plan, args.budget))
-        print(short_summary(text, out / "report.md"))
-        if args.docs:
-            for path in publish(out, Path(args.docs), f"seeds_{plan.name}"):
-                print(f"wrote {path}")
+        if plan.grid:  # the whole plan here, one seeds folder per point beneath
+            out.mkdir(parents=True, exist_ok=True)
+            write_text(out / "plan.toml", dumps_plan(plan))
+        for point in plan.points():
+            where = out / point.name if plan.grid else out
+            full = paper_budget_plan(Path(args.plan), plan, args.budget)
+            text = run_plan(point, where, command=command, workers=workers,
+                            full_plan=None if full is None else (full[0], _point_of(
+                                full[1], point)))
+            print(short_summary(text, where / "report.md"))
+            if args.docs:
+                for path in publish(where, Path(args.docs), f"seeds_{point.name}"):
+                    print(f"wrote {path}")
     return 0

@@ -238,6 +238,34 @@ def test_mfaoi_sweep_runs_a_seeds_plan_as_seeds_does(tmp_path, capsys):
     assert not (tmp_path / "c").exists() and not (tmp_path / "d").exists()
 
 
+def test_a_grid_plan_runs_one_seeds_folder_per_point(tmp_path, capsys):
+    """``[grid]`` in a plan: one spec for a figure's scenarios (Fig. 3a's five I values were
+    five files). Each point runs into ``DIR/NAME__KEY=V/`` with the tables a one-point plan
+    gives (byte for byte), and the figures and claims read the grid's folder as a whole."""
+    head = 'title = "g"\nmethods = ["greedy", "rstd"]\nseeds = [0, 1]\n'
+    rest = '[budget]\neval_episodes = 2\n'
+    grid = tmp_path / "g.toml"
+    grid.write_text(head + '[set]\nnum_sensors = 4\nepisode_slots = 4\n[grid]\n'
+                    'num_uavs = [2, 3]\n' + rest, encoding="utf-8")
+    assert [p.name for p in load_plan(grid).points()] == ["g__num_uavs=2", "g__num_uavs=3"]
+    out = tmp_path / "grid"
+    assert main(["seeds", str(grid), "--out", str(out)]) == 0
+    one = tmp_path / "g__num_uavs=3.toml"
+    one.write_text(head.replace('"g"', '"g (num_uavs = 3)"') + '[set]\nnum_sensors = 4\n'
+                   'episode_slots = 4\nnum_uavs = 3\n' + rest, encoding="utf-8")
+    assert main(["seeds", str(one), "--out", str(tmp_path / "one")]) == 0
+    for name in ("iqm.csv", "paired.csv", "marl_eval.json", "plan.toml"):
+        assert (out / "g__num_uavs=3" / name).read_bytes() == (
+            tmp_path / "one" / name).read_bytes(), name
+    capsys.readouterr()
+    assert main(["figures", str(out)]) == 0
+    page = capsys.readouterr().out
+    assert "| method | I = 2 | I = 3 |" in page and f"`{out / 'g__num_uavs=2'}`" in page
+    assert main(["seeds", str(grid), "--out", str(out)]) == 0  # resumes: nothing to redo
+    grid.write_text(grid.read_text().replace("[2, 3]", "[2, 4]"), encoding="utf-8")
+    assert main(["seeds", str(grid), "--out", str(out)]) == 2  # another grid: refused
+
+
 def test_convergence_episode():
     curve = [[8 * (k + 1), 10.0 if k < 30 else 5.0] for k in range(60)]
     # the 10-iteration moving average is within 5% of 5.0 from the 10th iteration after the
@@ -265,6 +293,12 @@ def test_convergence_episode():
     ('title = "x"\nmethods = ["mfg"]\nseeds = [0, 1]\n[set]\n"solver.nope" = 1\n', "nope"),
     ('title = "x"\nmethods = ["greedy"]\nseeds = [0, 1]\nevaluation = "own"\n',
      "evaluation = 'own' is not allowed: expected one of 'common', 'per_seed'"),
+    ('title = "x"\nmethods = ["greedy"]\nseeds = [0, 1]\n[grid]\nnum_uavs = []\n',
+     "grid.num_uavs = \\[\\]: expected a non-empty list"),
+    ('title = "x"\nmethods = ["greedy"]\nseeds = [0, 1]\n[grid]\nnum_uavs = [2, 0]\n',
+     "num_uavs"),
+    ('title = "x"\nmethods = ["greedy"]\nseeds = [0, 1]\n[set]\nnum_uavs = 2\n[grid]\n'
+     'num_uavs = [3]\n', "grid.num_uavs is also in \\[set\\]"),
 ])
 def test_bad_plans_are_one_line(tmp_path, text, message):
     p = tmp_path / "bad.toml"
