@@ -11,7 +11,7 @@ from pathlib import Path
 
 from compare.claims import claim_rows, claims_csv, claims_markdown, samples_from_cells
 from compare.records import SweepRecords, folder_kind, read_sweep
-from compare.seed_table import Table, environment_line, read_table, run_seconds, samples
+from compare.seed_table import Table, environment_line, read_tables, run_seconds, samples
 from mfg.runs.commandline import DOCS_DIR
 from mfg.runs.config import UserInputError
 from mfg.runs.results import write_text
@@ -38,7 +38,8 @@ def source_line(table: Table) -> str:
     settings = ", ".join(f"{k} = {v}" for k, v in plan.settings)
     budgets = ", ".join(f"`{m}` {plan.episodes_for(m)} × {len(table.results[m])}"
                         for m in plan.methods if m in table.results)
-    return f"- `{table.out}`: {plan.title} ({settings}); {budgets}"
+    own = "; run k evaluated on seed k's episodes" if plan.evaluation == "per_seed" else ""
+    return f"- `{table.out}`: {plan.title} ({settings}); {budgets}{own}"
 
 
 def _unique(folders: Sequence[str], docs: str | None) -> list[str]:
@@ -52,11 +53,6 @@ def _unique(folders: Sequence[str], docs: str | None) -> list[str]:
     return list(unique.values())
 
 
-def read_folders(folders: Sequence[str], docs: str | None) -> list[Table]:
-    """Every seeds folder read and checked before anything is written."""
-    return [read_table(Path(f)) for f in _unique(folders, docs)]
-
-
 def read_sources(folders: Sequence[str], docs: str | None
                  ) -> tuple[list[Table], list[SweepRecords]]:
     """Every experiment folder read and checked before anything is written: the seeds folders
@@ -64,7 +60,7 @@ def read_sources(folders: Sequence[str], docs: str | None
     tables, sweeps = [], []
     for f in _unique(folders, docs):
         if folder_kind(Path(f)) == "seeds":
-            tables.append(read_table(Path(f)))
+            tables += read_tables(Path(f))
         else:
             sweeps.append(read_sweep(Path(f)))
     return tables, sweeps

@@ -7,13 +7,22 @@ budget; read and checked before any run starts (:func:`load_plan`), written back
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from mfg.runs.config import UserInputError, dumps_toml, flatten, from_mapping, read_toml
+from mfg.runs.config import (
+    UserInputError,
+    dumps_toml,
+    flatten,
+    from_mapping,
+    load_with_sections,
+    read_toml,
+)
 from mfg.runs.results import check_name
+from mfg.solver_config import SolverConfig
 from mfg.system.scenario import Scenario
 from rl.methods import LEARNERS, VARIANTS, Kind, Variant, learner, variant
 from rl.train_run import resolve_configs
@@ -32,6 +41,35 @@ class Plan:
     eval_episodes: int = 100
     per_method: tuple[tuple[str, int], ...] = ()
     per_method_seeds: tuple[tuple[str, int], ...] = ()
+    evaluation: str = "common"  # one of EVALUATIONS
+    grid: tuple[tuple[str, tuple[Any, ...]], ...] = ()  # setting -> values: one plan per point
+
+    def points(self) -> list[Plan]:
+        """The plan at every point of its grid (itself when it has none): each point's values
+        join its settings, its name and title say them (``uavs__num_uavs=5``), its runs go to
+        the subfolder of that name."""
+        if not self.grid:
+            return [self]
+        keys = [k for k, _ in self.grid]
+        out = []
+        for values in itertools.product(*(v for _, v in self.grid)):
+            at = dict(zip(keys, values, strict=True))
+            out.append(replace(
+                self, grid=(), settings=tuple(sorted({**dict(self.settings), **at}.items())),
+                name="__".join([self.name, *(f"{k}={v}" for k, v in at.items())]),
+                title=f"{self.title} ({', '.join(f'{k} = {v}' for k, v in at.items())})"))
+        return out
+
+    def eval_seed_of(self, seed: int) -> int:
+        """The seed whose episodes run ``seed`` is scored on: ``eval_seed`` for every run
+        (``evaluation = "common"``), or its own (``"per_seed"``, as a sweep's cells are; run k
+        of every method still shares seed k's episodes, so the pairing over seeds holds)."""
+        return self.eval_seed if self.evaluation == "common" else seed
+
+    @property
+    def eval_seeds(self) -> tuple[int, ...]:
+        """Every seed whose evaluation episodes some run is scored on."""
+        return (self.eval_seed,) if self.evaluation == "common" else self.seeds
 
     def seeds_for(self, method: str) -> tuple[int, ...]:
         """The first N of the plan's seeds where ``[budget.per_method_seeds]`` says N."""
@@ -48,8 +86,14 @@ class Plan:
         return from_mapping(Scenario, {**self.scenario_settings(), "seed": seed})
 
     def scenario_settings(self) -> dict[str, Any]:
-        """The settings of the task itself (every key but a learner's ``ppo.*``/``madqn.*``)."""
-        return {k: v for k, v in self.settings if k.split(".")[0] not in LEARNER_SECTIONS}
+        """The settings of the task itself (every key but a method's own: a learner's
+        ``ppo.*``/``madqn.*``, the MFG controller's ``solver.*``)."""
+        return {k: v for k, v in self.settings if k.split(".")[0] not in METHOD_SECTIONS}
+
+    def solver_settings(self) -> dict[str, Any]:
+        """The MFG controller's own settings (``solver.polling = "matching"``: the mean-field
+        model it is solved and flown with), passed to its ``solve-mfg``."""
+        return {k: v for k, v in self.settings if k.split(".")[0] == SOLVER_SECTION}
 
     def learner_overrides(self, method: Variant, seed: int) -> list[str]:
         """``train-rl`` overrides of one learner's run: the scenario's settings, the plan's keys
@@ -82,6 +126,8 @@ class Plan:
 
 # a plan's learner settings (``"ppo.clip" = 0.3``): the learners' tables, from their registry
 LEARNER_SECTIONS = frozenset(learner(a).section for a in LEARNERS)
+SOLVER_SECTION = "solver"  # solve-mfg's [solver] table (mfg.solver_config.SolverConfig)
+METHOD_SECTIONS = LEARNER_SECTIONS | {SOLVER_SECTION}
 
 
 def learner_section(method: Variant) -> str:
@@ -102,7 +148,19 @@ def _int_at_least(where: str, name: str, value: Any, lo: int) -> int:
 BUDGET_KEYS = ("train_episodes", "eval_episodes", "per_method", "per_method_seeds")
 # a named budget may also run a subset of the methods, under its own title
 NAMED_BUDGET_KEYS = (*BUDGET_KEYS, "methods", "title")
-PLAN_KEYS = ("name", "title", "methods", "seeds", "eval_seed", "set", "budget", "budgets")
+PLAN_KEYS = ("name", "title", "methods", "seeds", "eval_seed", "evaluation", "set", "grid",
+             "budget", "budgets")
+# the evaluation protocol: every run on the episodes of eval_seed, or each on its own seed's
+EVALUATIONS = ("common", "per_seed")
+
+
+def is_plan_file(path: str | Path) -> bool:
+    """Whether a readable TOML file is a seeds plan rather than a grid experiment file (every
+    experiment file names its ``figure``; a plan has none), so that one runner takes both."""
+    try:
+        return "figure" not in read_toml(Path(path))
+    except (UserInputError, OSError):
+        return False  # the experiment file's own reader says what is wrong with it
 
 
 def budget_names(path: str | Path) -> tuple[str, ...]:
@@ -203,8 +261,13 @@ def _plan_from(data: dict[str, Any], p: Path, where: str) -> Plan:
                          f" {len(seeds)}] (the plan's seeds)")
     settings = data.get("set", {})
     if not isinstance(settings, dict):
-        _fail(where, "set must be a table of scenario (and ppo.* / madqn.* learner) settings")
+        _fail(where, "set must be a table of scenario (and ppo.* / madqn.* learner, solver.*"
+                     " MFG) settings")
     settings = flatten(settings)  # "ppo.clip" = 0.3 and [set.ppo] clip = 0.3 are one key
+    evaluation = data.get("evaluation", "common")
+    if evaluation not in EVALUATIONS:
+        _fail(where, f"evaluation = {evaluation!r} is not allowed: expected one of"
+                     f" {', '.join(map(repr, EVALUATIONS))}")
     plan = Plan(
         name=check_name(data.get("name", p.stem), where), title=data["title"],
         methods=tuple(methods),
@@ -216,37 +279,68 @@ def _plan_from(data: dict[str, Any], p: Path, where: str) -> Plan:
         eval_episodes=_int_at_least(where, "budget.eval_episodes",
                                     budget.get("eval_episodes", 100), 2),
         per_method=tuple(sorted(per_method.items())),
-        per_method_seeds=tuple(sorted(per_method_seeds.items())))
+        per_method_seeds=tuple(sorted(per_method_seeds.items())), evaluation=evaluation,
+        grid=_grid(data.get("grid", {}), settings, where))
     try:
-        for seed in (plan.eval_seed, *plan.seeds):  # in range: refused before any run starts
-            plan.scenario(seed)
-        _check_learner_settings(plan)
+        for point in plan.points():
+            for seed in (point.eval_seed, *point.seeds):  # in range: refused before any run
+                point.scenario(seed)
+            _check_learner_settings(point)
     except UserInputError as exc:
         _fail(where, str(exc))
     return plan
 
 
+def _grid(grid: Any, settings: dict[str, Any], where: str
+          ) -> tuple[tuple[str, tuple[Any, ...]], ...]:
+    """``[grid]``: settings (``[set]`` keys) each with a non-empty list of distinct values, none
+    also in ``[set]``."""
+    if not isinstance(grid, dict):
+        _fail(where, "grid must be a table of setting = [values]")
+    out = []
+    for key, values in flatten(grid).items():
+        if (not isinstance(values, list) or not values
+                or len({repr(v) for v in values}) != len(values)):
+            _fail(where, f"grid.{key} = {values!r}: expected a non-empty list of distinct values")
+        if key in settings:
+            _fail(where, f"grid.{key} is also in [set]: give it in one of them")
+        out.append((key, tuple(values)))
+    return tuple(out)
+
+
 def _check_learner_settings(plan: Plan) -> None:
-    """Resolve every learner's config once (cheap: nothing is built), so that a bad ``ppo.*``
-    key or value is refused before any run starts."""
+    """Resolve every learner's config, and the MFG controller's solver config, once (cheap:
+    nothing is built), so that a bad ``ppo.*`` or ``solver.*`` key or value is refused before
+    any run starts."""
     for name in plan.methods:
         method = variant(name)
         if method.kind is Kind.LEARNER:
             resolve_configs(method.algo, method.preset, None,
                             plan.learner_overrides(method, plan.eval_seed))
+    if plan.solver_settings():
+        load_with_sections(Scenario, {SOLVER_SECTION: SolverConfig}, None,
+                           [f"{k}={v}" for k, v in plan.solver_settings().items()])
+
+
+def method_section(method: Variant) -> str | None:
+    """The ``[set]`` table a method reads its own keys from: a learner's, the MFG controller's
+    ``solver``, or None (heuristics, BenchMARL)."""
+    if method.kind is Kind.LEARNER:
+        return learner_section(method)
+    return SOLVER_SECTION if method.kind is Kind.MFG else None
 
 
 def check_learner_keys_used(plan: Plan, where: str) -> None:
-    """Refuse a ``ppo.*`` / ``madqn.*`` key of a plan file that no method of the plan reads: it
-    is never resolved, so a bad value would pass unchecked. For the file the user gives only:
-    the ``plan.toml`` of a ``--methods`` subset keeps the file's keys (its task's name)."""
-    used = {learner_section(variant(m)) for m in plan.methods
-            if variant(m).kind is Kind.LEARNER}
+    """Refuse a ``ppo.*`` / ``madqn.*`` / ``solver.*`` key of a plan file that no method of the
+    plan reads: it would change nothing. For the file the user gives only: the ``plan.toml`` of
+    a ``--methods`` subset keeps the file's keys (its task's name)."""
+    used = {method_section(variant(m)) for m in plan.methods}
     for key, _ in plan.settings:
         section = key.split(".")[0]
-        if section in LEARNER_SECTIONS and section not in used:
+        if section in METHOD_SECTIONS and section not in used:
+            reader = "the MFG controller" if section == SOLVER_SECTION else "its learners"
             _fail(where, f"set key {key!r} applies to no method of the plan ({section}.* is"
-                         " read by its learners only): drop it")
+                         f" read by {reader} only): drop it")
 
 
 def dumps_plan(plan: Plan) -> str:
@@ -258,4 +352,8 @@ def dumps_plan(plan: Plan) -> str:
                                        "eval_episodes": plan.eval_episodes,
                                        "per_method": dict(plan.per_method),
                                        "per_method_seeds": dict(plan.per_method_seeds)}}
+    if plan.evaluation != "common":  # the default is left out: older folders' bytes kept
+        data["evaluation"] = plan.evaluation
+    if plan.grid:
+        data["grid"] = {k: list(v) for k, v in plan.grid}
     return dumps_toml(data)

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from compare.claims import SCENARIO_KEYS, Sample, context
-from compare.seed_cells import RESULT, cell_folder, checked_result
+from compare.seed_cells import CELLS, RESULT, cell_folder, checked_result
 from compare.seed_plan import Plan, load_plan
 from mfg.runs.config import UserInputError
 from rl.floor import relaxation_floor
@@ -45,10 +45,11 @@ class Table:
     @cached_property
     def floor_mean(self) -> float:
         """The relaxation floor's mean over the plan's evaluation episodes (rl.floor: the
-        episodes every run is scored on)."""
+        episodes the runs are scored on; under ``per_seed`` the mean over the seeds' own)."""
         plan = self.plan
-        return relaxation_floor(plan.scenario(plan.eval_seed), plan.eval_episodes,
-                                plan.eval_seed).mean
+        floors = [relaxation_floor(plan.scenario(s), plan.eval_episodes, s).mean
+                  for s in plan.eval_seeds]
+        return floors[0] if len(floors) == 1 else float(np.mean(floors))
 
 
 def csv_text(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
@@ -69,8 +70,21 @@ def samples(table: Table) -> list[Sample]:
     return [Sample(str(table.out), where, m, table.scores(m)[:, 0], table.plan.episodes_for(m),
                    tuple(tuple((float(e), float(a)) for e, a in r["curve"])
                          for _, r in sorted(table.results[m].items()) if r["curve"]),
-                   context=rest, floor=table.floor_mean)
+                   context=rest, floor=table.floor_mean, evaluation=table.plan.evaluation)
             for m in table.plan.methods if m in table.results]
+
+
+def read_tables(out: Path) -> list[Table]:
+    """A seeds folder's tables: its own, or one per point of its plan's grid that has a
+    finished run (the subfolders of :meth:`compare.seed_plan.Plan.points`)."""
+    plan = load_plan(out / "plan.toml") if (out / "plan.toml").is_file() else None
+    if plan is None or not plan.grid:
+        return [read_table(out)]
+    tables = [read_table(out / p.name) for p in plan.points()
+              if any((out / p.name / CELLS).glob(f"*/{RESULT}"))]
+    if not tables:
+        raise UserInputError(f"{str(out)!r} holds no finished run of its plan")
+    return tables
 
 
 def read_table(out: Path) -> Table:

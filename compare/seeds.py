@@ -8,8 +8,13 @@ and the budget::
     methods = ["rstd", "greedy", "mfhppo", "madqn"]
     seeds = [0, 1, 2, 3, 4]
     eval_seed = 0                 # the evaluation episodes and the sensor layout they use
-    [set]                         # scenario settings (train-rl --set keys)
-    num_uavs = 20
+    evaluation = "common"         # every run on eval_seed's episodes; "per_seed": run k on
+                                  # seed k's (as a sweep's cells), every method's run k alike
+    [set]                         # scenario settings (train-rl --set keys), and a method's
+    num_uavs = 20                 # own: "ppo.clip" (the PPO learners), "solver.polling" =
+                                  # "matching" (the MFG controller's solve and flight)
+    [grid]                        # optional: one seeds folder per point, DIR/NAME__KEY=V/
+    num_sensors = [100, 200]      # (the figures and claims read DIR as a whole)
     [budget]
     train_episodes = 3000         # learners, unless [budget.per_method] says otherwise
     eval_episodes = 100
@@ -28,7 +33,8 @@ registry, :data:`rl.methods.VARIANTS`.
 
 Layout of ``--out DIR``: ``plan.toml`` (as read), ``cells/METHOD__episodes=N__seed=K/`` (one
 finished run: provenance, ``metrics.csv`` and ``checkpoint.pt`` for learners, ``result.json``
-last), ``mfg_solution/`` (the MFG controller's solution), and the aggregate: ``seeds.csv`` (per
+last), ``mfg_solution/`` (the MFG controller's solution; ``mfg_solution__polling=matching/``
+under ``solver.*`` settings), and the aggregate: ``seeds.csv`` (per
 run), ``iqm.csv``, ``improvement.csv``, ``paired.csv``, ``marl_eval.json``, ``curves.csv``,
 ``training_curves.png`` and ``report.md``. A run trains in
 ``cells/.METHOD__episodes=N__seed=K.training/`` (checkpointed every ``checkpoint_every``
@@ -60,10 +66,11 @@ from compare.seed_plan import (
 from compare.seed_pool import run_parallel
 from compare.seed_report import budget_markdown, full_budget_markdown, publish, write_aggregate
 from compare.seed_table import Table
-from compare.sweep.backends import BACKENDS  # the same two as mfaoi-sweep's
+from compare.sweep.lock import locked
+from compare.sweep.schedule import BACKENDS  # the one scheduler's, as mfaoi-sweep's
 from mfg.runs.commandline import DOCS_DIR, WORKERS, add_renamed_option
 from mfg.runs.config import UserInputError, flatten, read_toml
-from mfg.runs.results import out_lock, write_text
+from mfg.runs.results import write_text
 from rl.memory import check_evaluation_memory
 
 MAX_WORKERS = 1024
@@ -164,7 +171,8 @@ def paper_budget_plan(path: Path, plan: Plan, budget: str | None) -> tuple[Path,
     if budget is None:
         return None
     full = load_plan(path)
-    same_task = full.settings == plan.settings and full.eval_seed == plan.eval_seed
+    same_task = (full.settings == plan.settings and full.eval_seed == plan.eval_seed
+                 and full.evaluation == plan.evaluation and full.grid == plan.grid)
     return (path, full) if same_task else None
 
 
@@ -203,6 +211,28 @@ def short_summary(report: str, page: Path) -> str:
                       f"The whole report (paired differences, claims, curves): {page}"])
 
 
+def check_seeds_folder(out: Path, plan: Plan) -> None:
+    """Resume only a seeds folder of the same plan (name, settings, grid, evaluation); never
+    write into another kind of folder."""
+    if out.exists() and not (out / "plan.toml").is_file() and any(out.iterdir()):
+        raise UserInputError(f"--out {str(out)!r} is not a seeds folder: choose another")
+    if (out / "plan.toml").is_file():
+        old = read_toml(out / "plan.toml")
+        same = (old.get("name") == plan.name and flatten(old.get("set", {})) == dict(plan.settings)
+                and old.get("eval_seed") == plan.eval_seed
+                and old.get("evaluation", "common") == plan.evaluation
+                and old.get("grid", {}) == {k: list(v) for k, v in plan.grid}
+                and old.get("budget", {}).get("eval_episodes") == plan.eval_episodes)
+        if not same:
+            raise UserInputError(f"--out {str(out)!r} holds plan {old.get('name')!r} with other"
+                                 " settings or evaluation episodes: choose another folder")
+
+
+def _point_of(full: Plan, point: Plan) -> Plan:
+    """The paper-budget plan's point that matches ``point`` (the same name)."""
+    return next(p for p in full.points() if p.name == point.name)
+
+
 def cmd_seeds(args) -> int:
     """``mfaoi-compare seeds``: check the input, run the plan, write the report."""
     check_plan_path(Path(args.plan))
@@ -224,19 +254,13 @@ def cmd_seeds(args) -> int:
         raise UserInputError(f"--methods {args.methods!r}: expected some of"
                              f" {', '.join(plan.methods)}, each once")
     plan = plan.scaled(args.train_episodes, args.eval_episodes, args.num_seeds, methods)
-    check_evaluation_memory(plan.scenario(plan.eval_seed), plan.eval_episodes,
-                            "mfaoi-compare seeds")  # before any run trains
+    for point in plan.points():
+        check_evaluation_memory(point.scenario(point.eval_seed), point.eval_episodes,
+                                "mfaoi-compare seeds")  # before any run trains
     out = Path(args.out)
-    if out.exists() and not (out / "plan.toml").is_file() and any(out.iterdir()):
-        raise UserInputError(f"--out {str(out)!r} is not a seeds folder: choose another")
-    if (out / "plan.toml").is_file():
-        old = read_toml(out / "plan.toml")
-        same = (old.get("name") == plan.name and flatten(old.get("set", {})) == dict(plan.settings)
-                and old.get("eval_seed") == plan.eval_seed
-                and old.get("budget", {}).get("eval_episodes") == plan.eval_episodes)
-        if not same:
-            raise UserInputError(f"--out {str(out)!r} holds plan {old.get('name')!r} with other"
-                                 " settings or evaluation episodes: choose another folder")
+    check_seeds_folder(out, plan)
+    for point in plan.points() if plan.grid else ():
+        check_seeds_folder(out / point.name, point)
     options = [(f"--{k.replace('_', '-')}", v) for k, v in vars(args).items()
                if k in ("budget", "train_episodes", "eval_episodes", "num_seeds", "methods",
                         "docs", "ray_address") and v is not None]
@@ -245,12 +269,19 @@ def cmd_seeds(args) -> int:
                 if v != default]
     command = " ".join(["mfaoi-compare seeds", args.plan, "--out", args.out,
                         *(f"{k} {v}" for k, v in options)])
-    with out_lock(out):
-        text = run_plan(plan, out, command=command,
-                        workers=Workers(args.backend, args.workers, args.ray_address),
-                        full_plan=paper_budget_plan(Path(args.plan), plan, args.budget))
-        print(short_summary(text, out / "report.md"))
-        if args.docs:
-            for path in publish(out, Path(args.docs), f"seeds_{plan.name}"):
-                print(f"wrote {path}")
+    workers = Workers(args.backend, args.workers, args.ray_address)
+    with locked(out):  # the sweep's lock: one writer per experiment folder
+        if plan.grid:  # the whole plan here, one seeds folder per point beneath
+            out.mkdir(parents=True, exist_ok=True)
+            write_text(out / "plan.toml", dumps_plan(plan))
+        for point in plan.points():
+            where = out / point.name if plan.grid else out
+            full = paper_budget_plan(Path(args.plan), plan, args.budget)
+            text = run_plan(point, where, command=command, workers=workers,
+                            full_plan=None if full is None else (full[0], _point_of(
+                                full[1], point)))
+            print(short_summary(text, where / "report.md"))
+            if args.docs:
+                for path in publish(where, Path(args.docs), f"seeds_{point.name}"):
+                    print(f"wrote {path}")
     return 0

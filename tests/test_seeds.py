@@ -5,8 +5,10 @@ one evaluation function gives every method and run the same episodes; bad input 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import shutil
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -188,6 +190,82 @@ def test_every_run_sees_the_same_episodes():
                               evaluate(rstd, sc, 5, 0, policy_seed=1).avg_aoi)
 
 
+def test_per_seed_evaluation_scores_run_k_on_seed_k(tmp_path):
+    """``evaluation = "per_seed"``: run k of every method is scored on the episodes of seed k
+    (as a sweep's cells are), recorded as such and refused by a plan of the other protocol."""
+    from compare.seed_cells import checked_result
+    from compare.seed_table import read_table
+
+    p = tmp_path / "per_seed.toml"
+    p.write_text('title = "x"\nmethods = ["greedy"]\nseeds = [0, 1]\nevaluation = "per_seed"\n'
+                 '[set]\nnum_uavs = 3\nnum_sensors = 6\nepisode_slots = 8\n'
+                 '[budget]\neval_episodes = 3\n', encoding="utf-8")
+    out = tmp_path / "out"
+    assert main(["seeds", str(p), "--out", str(out)]) == 0
+    plan = load_plan(out / "plan.toml")
+    assert plan.evaluation == "per_seed" and plan.eval_seeds == (0, 1)
+    for k in (0, 1):
+        r = read_table(out).results["greedy"][k]
+        assert r["eval_seed"] == k and r["evaluation"] == "per_seed"
+        want = evaluate(make_heuristic("greedy"), plan.scenario(k), 3, k, policy_seed=k).avg_aoi
+        assert r["avg_aoi"] == want.tolist()
+    assert read_table(out).results["greedy"][0] != read_table(out).results["greedy"][1]
+    common = dataclasses.replace(plan, evaluation="common")
+    with pytest.raises(UserInputError, match="evaluated per_seed, the plan says common"):
+        checked_result(out / "cells" / "greedy__episodes=0__seed=1" / "result.json", common,
+                       "greedy", 1)
+
+
+def test_mfaoi_sweep_runs_a_seeds_plan_as_seeds_does(tmp_path, capsys):
+    """One runner command for both file kinds: ``mfaoi-sweep PLAN.toml`` is ``mfaoi-compare
+    seeds PLAN.toml`` (same tables); an option of the other file kind is one line, exit 2."""
+    from compare.sweep.cli import main as sweep_main
+
+    p = tmp_path / "plan.toml"
+    p.write_text('title = "x"\nmethods = ["greedy", "rstd"]\nseeds = [0, 1]\n[set]\n'
+                 'num_uavs = 2\nnum_sensors = 4\nepisode_slots = 4\n[budget]\n'
+                 'eval_episodes = 2\n', encoding="utf-8")
+    assert sweep_main([str(p), "--out", str(tmp_path / "a")]) == 0
+    assert main(["seeds", str(p), "--out", str(tmp_path / "b")]) == 0
+    for name in ("iqm.csv", "paired.csv", "marl_eval.json"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
+    capsys.readouterr()
+    assert sweep_main([str(p), "--out", str(tmp_path / "c"), "--dry-run"]) == 2
+    assert "--dry-run is an option of grid experiment files" in capsys.readouterr().err
+    tiny = Path(__file__).resolve().parents[1] / "experiments" / "tiny.toml"
+    assert sweep_main([str(tiny), "--out", str(tmp_path / "d"), "--budget", "here"]) == 2
+    assert "--budget is an option of seeds plans" in capsys.readouterr().err
+    assert not (tmp_path / "c").exists() and not (tmp_path / "d").exists()
+
+
+def test_a_grid_plan_runs_one_seeds_folder_per_point(tmp_path, capsys):
+    """``[grid]`` in a plan: one spec for a figure's scenarios (Fig. 3a's five I values were
+    five files). Each point runs into ``DIR/NAME__KEY=V/`` with the tables a one-point plan
+    gives (byte for byte), and the figures and claims read the grid's folder as a whole."""
+    head = 'title = "g"\nmethods = ["greedy", "rstd"]\nseeds = [0, 1]\n'
+    rest = '[budget]\neval_episodes = 2\n'
+    grid = tmp_path / "g.toml"
+    grid.write_text(head + '[set]\nnum_sensors = 4\nepisode_slots = 4\n[grid]\n'
+                    'num_uavs = [2, 3]\n' + rest, encoding="utf-8")
+    assert [p.name for p in load_plan(grid).points()] == ["g__num_uavs=2", "g__num_uavs=3"]
+    out = tmp_path / "grid"
+    assert main(["seeds", str(grid), "--out", str(out)]) == 0
+    one = tmp_path / "g__num_uavs=3.toml"
+    one.write_text(head.replace('"g"', '"g (num_uavs = 3)"') + '[set]\nnum_sensors = 4\n'
+                   'episode_slots = 4\nnum_uavs = 3\n' + rest, encoding="utf-8")
+    assert main(["seeds", str(one), "--out", str(tmp_path / "one")]) == 0
+    for name in ("iqm.csv", "paired.csv", "marl_eval.json", "plan.toml"):
+        assert (out / "g__num_uavs=3" / name).read_bytes() == (
+            tmp_path / "one" / name).read_bytes(), name
+    capsys.readouterr()
+    assert main(["figures", str(out)]) == 0
+    page = capsys.readouterr().out
+    assert "| method | I = 2 | I = 3 |" in page and f"`{out / 'g__num_uavs=2'}`" in page
+    assert main(["seeds", str(grid), "--out", str(out)]) == 0  # resumes: nothing to redo
+    grid.write_text(grid.read_text().replace("[2, 3]", "[2, 4]"), encoding="utf-8")
+    assert main(["seeds", str(grid), "--out", str(out)]) == 2  # another grid: refused
+
+
 def test_convergence_episode():
     curve = [[8 * (k + 1), 10.0 if k < 30 else 5.0] for k in range(60)]
     # the 10-iteration moving average is within 5% of 5.0 from the 10th iteration after the
@@ -210,6 +288,17 @@ def test_convergence_episode():
      "budget.per_method must be a table"),
     ('title = "x"\nmethods = ["mfhppo"]\nseeds = [0, 1]\n[set]\n"ppo.clip" = 0.0\n', "clip"),
     ('title = "x"\nmethods = ["mfhppo"]\nseeds = [0, 1]\n[set]\n"ppo.nope" = 1\n', "nope"),
+    ('title = "x"\nmethods = ["mfg"]\nseeds = [0, 1]\n[set]\n"solver.polling" = "x"\n',
+     "polling"),
+    ('title = "x"\nmethods = ["mfg"]\nseeds = [0, 1]\n[set]\n"solver.nope" = 1\n', "nope"),
+    ('title = "x"\nmethods = ["greedy"]\nseeds = [0, 1]\nevaluation = "own"\n',
+     "evaluation = 'own' is not allowed: expected one of 'common', 'per_seed'"),
+    ('title = "x"\nmethods = ["greedy"]\nseeds = [0, 1]\n[grid]\nnum_uavs = []\n',
+     "grid.num_uavs = \\[\\]: expected a non-empty list"),
+    ('title = "x"\nmethods = ["greedy"]\nseeds = [0, 1]\n[grid]\nnum_uavs = [2, 0]\n',
+     "num_uavs"),
+    ('title = "x"\nmethods = ["greedy"]\nseeds = [0, 1]\n[set]\nnum_uavs = 2\n[grid]\n'
+     'num_uavs = [3]\n', "grid.num_uavs is also in \\[set\\]"),
 ])
 def test_bad_plans_are_one_line(tmp_path, text, message):
     p = tmp_path / "bad.toml"
@@ -248,6 +337,41 @@ def test_learner_settings_reach_their_own_learner_only(tmp_path):
     assert plan.learner_overrides(VARIANTS["madqn"], 4) == ["num_uavs=3", "seed=4"]
     assert learner_section(VARIANTS["madqn"]) == "madqn"
     assert isinstance(plan, Plan)
+
+
+def test_solver_settings_reach_the_mfg_solve_and_key_it(tmp_path, monkeypatch):
+    """A plan's ``solver.*`` keys (``solver.polling = "matching"``: the matching mean-field
+    model) are the MFG controller's: its solve-mfg gets them, its shared solve is keyed by them
+    and its record carries them; the task and the other methods do not see them."""
+    from compare import seed_cells
+    from compare.seed_plan import check_learner_keys_used
+
+    p = tmp_path / "matching.toml"
+    p.write_text('title = "x"\nmethods = ["mfg", "greedy"]\nseeds = [0, 1]\n[set]\n'
+                 'num_uavs = 3\n"solver.polling" = "matching"\n', encoding="utf-8")
+    plan = load_plan(p)
+    assert plan.scenario_settings() == {"num_uavs": 3}
+    assert plan.solver_settings() == {"solver.polling": "matching"}
+    assert seed_cells.solution_folder(tmp_path, plan, 0).name == "mfg_solution__polling=matching"
+    defaults = dataclasses.replace(plan, settings=(("num_uavs", 3),))
+    assert seed_cells.solution_folder(tmp_path, defaults, 0).name == "mfg_solution"
+    per_seed = dataclasses.replace(defaults, evaluation="per_seed")
+    assert seed_cells.solution_folder(tmp_path, per_seed, 1).name == "mfg_solution__seed=1"
+    assert seed_cells.provenance(plan, "mfg", 0)["solver"] == {"solver.polling": "matching"}
+    assert "solver" not in seed_cells.provenance(plan, "greedy", 0)
+    with pytest.raises(UserInputError, match="read by the MFG controller only"):
+        check_learner_keys_used(plan.scaled(None, None, None, ["greedy"]), str(p))
+    seen = []
+
+    def refuse(cmd, **_):  # stands in for solve-mfg: the test is what it is asked to solve
+        seen.append(cmd)
+        return subprocess.CompletedProcess(cmd, 1, "", "stopped by the test\n")
+
+    monkeypatch.setattr(seed_cells.subprocess, "run", refuse)
+    with pytest.raises(UserInputError, match="stopped by the test"):
+        seed_cells.run_cell(plan, "mfg", 0, tmp_path / "out", log=lambda _: None)
+    assert "--set=solver.polling=matching" in seen[0] and "--set=num_uavs=3" in seen[0]
+    assert str(tmp_path / "out" / "mfg_solution__polling=matching") in seen[0]
 
 
 def test_every_registered_method_has_a_label_and_a_kind():
