@@ -58,12 +58,13 @@ from compare.certify_summary import (  # noqa: F401  (re-exported: the certify A
     slope_text,
     summarise,
 )
+from compare.stats import mean_ci95
 from mfg.runs.config import UserInputError, Validated, setting
 from mfg.solution_file import SavedSolution
 from mfg.solver_config import SolverConfig
 from mfg.system.scenario import LAYOUTS, Scenario
 from rl.core import SwarmCore
-from rl.evaluate import episode_rngs, mean_ci95
+from rl.evaluate import episode_rngs
 from rl.mfg_policy import MFGPolicy, polling_rule
 from rl.train_config import PPOConfig
 

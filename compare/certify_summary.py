@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from compare.certify_deviations import MOTION_ONLY
-from rl.evaluate import mean_ci95
+from compare.stats import loglog_fit, mean_ci95
 
 
 def _pool(runs: list[dict]) -> dict[str, float] | None:
@@ -52,22 +52,17 @@ def best_deviation(cell: dict[str, Any]) -> tuple[str, float, float]:
 
 def fit_loglog(sizes: np.ndarray, gains: np.ndarray,
                ci95: np.ndarray | None = None) -> dict[str, float] | None:
-    """Least-squares slope of log(gain) against log(I) with its 95% CI (Student t on n − 2
-    degrees of freedom), over the gains resolved above 0 (gain > its CI half-width, when
-    ``ci95`` is given; else gain > 0): a log of noise around 0 has no slope to fit. None with
-    fewer than 3 such points."""
+    """The log-log slope of gain against I (:func:`compare.stats.loglog_fit`, 95% Student-t
+    CI on n − 2 degrees of freedom) over the gains resolved above 0 (gain > its CI half-width,
+    when ``ci95`` is given; else gain > 0): a log of noise around 0 has no slope to fit. None
+    with fewer than 3 such points."""
     keep = gains > (0.0 if ci95 is None else np.nan_to_num(np.asarray(ci95), nan=np.inf))
-    x, y = np.log(sizes[keep]), np.log(gains[keep])
-    n = len(x)
-    if n < 3:
+    if keep.sum() < 3:
         return None
-    from scipy import stats
-
-    fit = stats.linregress(x, y)
-    half = float(stats.t.ppf(0.975, n - 2) * fit.stderr)
-    return {"slope": float(fit.slope), "slope_ci95": half, "intercept": float(fit.intercept),
-            "points": int(n), "r2": float(fit.rvalue ** 2),
-            "within_ci_of_minus_half": bool(abs(fit.slope + 0.5) <= half)}
+    fit = loglog_fit(sizes[keep], gains[keep])
+    return {"slope": fit.slope, "slope_ci95": fit.slope_ci95, "intercept": fit.intercept,
+            "points": fit.points, "r2": fit.r2,
+            "within_ci_of_minus_half": bool(abs(fit.slope + 0.5) <= fit.slope_ci95)}
 
 
 def summarise(cells: list[dict[str, Any]], layouts: tuple[str, ...]) -> dict[str, Any]:

@@ -1,4 +1,9 @@
-"""Statistics over training seeds, as the field now reports them (Agarwal et al., "Deep RL at the
+"""Every page's statistics, in one module: the Student-t interval of a mean
+(:func:`mean_ci95`, defined on the floor below rl in :mod:`mfg.runs.intervals`, since the
+simulator's evaluation reports it too), the bootstrap statistics below, the reduction of one
+method's AoI against another's and the log-log fit of a power law with its CI.
+
+Statistics over training seeds, as the field now reports them (Agarwal et al., "Deep RL at the
 edge of the statistical precipice", NeurIPS 2021): the interquartile mean (IQM) of the per-run
 scores with a stratified-bootstrap 95% confidence interval, and the probability of improvement
 of one method over another, also with a stratified-bootstrap CI.
@@ -22,6 +27,12 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import stats
+
+from mfg.runs.intervals import mean_ci95
+
+__all__ = ["BOOTSTRAP_RESAMPLES", "CONFIDENCE", "Interval", "LogLogFit", "iqm", "iqm_interval",
+           "loglog_fit", "mean_ci95", "mean_interval", "probability_of_improvement",
+           "reduction_interval", "stratified_bootstrap", "trimmed_iqm"]
 
 CONFIDENCE = 0.95
 BOOTSTRAP_RESAMPLES = 2000

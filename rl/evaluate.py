@@ -8,12 +8,12 @@ face exactly the same episodes.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
+from mfg.runs.intervals import mean_ci95
 from mfg.system.layouts import seed_streams
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
@@ -24,17 +24,6 @@ def episode_rngs(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
     """(environment rng, policy rng) for the episodes of a run with this seed."""
     env_ss, policy_ss = seed_streams(seed)[1].spawn(2)
     return np.random.default_rng(env_ss), np.random.default_rng(policy_ss)
-
-
-def mean_ci95(x: np.ndarray) -> tuple[float, float]:
-    """Mean and the half-width of its 95% Student-t confidence interval (nan for one sample)."""
-    x = np.asarray(x, dtype=float)
-    if len(x) < 2:
-        return float(x.mean()), math.nan
-    from scipy import stats  # here: scipy.stats takes a second or two to import
-
-    half = stats.t.ppf(0.975, len(x) - 1) * x.std(ddof=1) / math.sqrt(len(x))
-    return float(x.mean()), float(half)
 
 
 @dataclass
