@@ -293,6 +293,7 @@ def gains_figure(cells, summary):
     CIs, and the log-log fits. The y axis is symmetric-log: logarithmic beyond the smallest
     CI half-width, linear within it, so a deviation that loses sits below 0 and a CI through
     0 crosses the zero line instead of running off a log axis."""
+    from compare.plots import LEGEND_SIZE, PANEL_TITLE_SIZE
     from mfg.plots import plain_log_ticks, subplots
 
     fig, axes = subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
@@ -338,9 +339,9 @@ def gains_figure(cells, summary):
         plain_log_ticks(ax, sorted(sizes_all))
         ax.set_xlabel("swarm size I (UAVs)")
         ax.set_ylabel("gain [s] (> 0: the deviation pays; 95% CI)")
-        ax.set_title(title)
+        ax.set_title(title, fontsize=PANEL_TITLE_SIZE)
         ax.grid(alpha=0.3, which="major")
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=LEGEND_SIZE)
     return fig
 
 

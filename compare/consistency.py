@@ -37,12 +37,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from compare.density import bin_positions
-from compare.stats import loglog_fit
+from compare.stats import loglog_fit, mean_ci95
 from mfg.runs.config import UserInputError
 from mfg.solution_file import SavedSolution
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
-from rl.evaluate import episode_rngs, evaluate, mean_ci95, run_episodes
+from rl.evaluate import episode_rngs, evaluate, run_episodes
 from rl.mfg_policy import MFGPolicy
 
 

@@ -19,11 +19,11 @@ def bin_positions(pos: np.ndarray, n: int, length: float) -> np.ndarray:
     return counts / (len(pts) * h * h)
 
 
-def empirical_density(policy: Policy, scenario: Scenario, n: int, episodes: int, seed: int,
+def episode_positions(policy: Policy, scenario: Scenario, episodes: int, seed: int,
                       sensors: np.ndarray | None = None, progress=None
                       ) -> tuple[np.ndarray, EvalResult]:
-    """(T+1, n, n) density of all UAVs of ``episodes`` seeded episodes, per slot (t = 0 is the
-    start), and the evaluation of the same episodes."""
+    """(T+1, K, I, 2) positions of every UAV of ``episodes`` seeded episodes, per slot (t = 0 is
+    the start), and the evaluation of the same episodes."""
     frames: list[list[np.ndarray]] = []
 
     def record(core: SwarmCore) -> None:
@@ -34,5 +34,18 @@ def empirical_density(policy: Policy, scenario: Scenario, n: int, episodes: int,
 
     res = evaluate(policy, scenario, episodes, seed, sensors=sensors, observer=record,
                    progress=progress)
-    dens = np.stack([bin_positions(np.concatenate(f), n, scenario.area) for f in frames])
-    return dens, res
+    return np.stack([np.concatenate(f) for f in frames]), res
+
+
+def positions_density(positions: np.ndarray, n: int, length: float) -> np.ndarray:
+    """(T+1, n, n) density per slot of (T+1, ..., 2) positions."""
+    return np.stack([bin_positions(p, n, length) for p in positions])
+
+
+def empirical_density(policy: Policy, scenario: Scenario, n: int, episodes: int, seed: int,
+                      sensors: np.ndarray | None = None, progress=None
+                      ) -> tuple[np.ndarray, EvalResult]:
+    """(T+1, n, n) density of all UAVs of ``episodes`` seeded episodes, per slot (t = 0 is the
+    start), and the evaluation of the same episodes."""
+    positions, res = episode_positions(policy, scenario, episodes, seed, sensors, progress)
+    return positions_density(positions, n, scenario.area), res

@@ -20,8 +20,10 @@ File format::
     train_episodes = 3000             # learners only
     eval_episodes = 100
 
-A cell's folder holds ``run/`` (a ``train-rl``-style results folder with ``summary.json``) and,
-for the ``mfg`` method, ``solution/`` (a ``solve-mfg`` folder).
+A cell's folder holds ``run/`` (a ``train-rl``-style results folder with ``summary.json``),
+for the ``mfg`` method ``solution/`` (a ``solve-mfg`` folder), and for the figures that draw a
+simulation (:data:`FIGURE_RECORDS`: trajectories, density, consistency) ``records/``, written by
+the cell's last command (:mod:`compare.simulations`), which the page then only reads.
 """
 
 from __future__ import annotations
@@ -41,6 +43,13 @@ from rl.methods import METHODS, SECTION_METHODS, SECTIONS, Kind, Learner
 
 FIGURES = ("aoi_vs", "learning_curves", "trajectories", "density", "price_of_anarchy",
            "consistency")
+# The record (compare.simulations) that each cell of a figure's experiment writes after its
+# run, and which methods' cells write it: the renderers only read these records.
+FIGURE_RECORDS: dict[str, tuple[str, tuple[str, ...] | None]] = {
+    "trajectories": ("trajectory", None),  # None: every method
+    "density": ("positions", None),
+    "consistency": ("consistency", ("mfg",)),
+}
 CELL_PLACEHOLDER = "{cell}"
 # The ``--set`` sections (``NAME.key``) and the methods whose commands read them come from the
 # registry (rl.methods.SECTION_METHODS): a heuristic reads ``heuristics.*`` (train-rl --algo
@@ -74,6 +83,7 @@ class Cell:
     method: str
     settings: tuple[tuple[str, Any], ...]
     seed: int
+    record: str | None = None  # the page's simulation run after it (compare.simulations)
 
     @property
     def key(self) -> str:
@@ -110,11 +120,18 @@ class Experiment:
         keys = [k for k, _ in self.grid]
         out = []
         for method in self.methods:
+            record = self.record_of(method)
             for point in itertools.product(*(vals for _, vals in self.grid)):
                 merged = dict(self.settings) | dict(zip(keys, point, strict=True))
                 for seed in self.seeds:
-                    out.append(Cell(self.name, method, tuple(sorted(merged.items())), seed))
+                    out.append(Cell(self.name, method, tuple(sorted(merged.items())), seed,
+                                    record))
         return out
+
+    def record_of(self, method: str) -> str | None:
+        """The record a cell of ``method`` writes for this experiment's figure, if any."""
+        record, methods = FIGURE_RECORDS.get(self.figure, (None, None))
+        return record if methods is None or method in methods else None
 
 
 def _fmt(v: Any) -> str:
@@ -241,7 +258,25 @@ def module_command(module: str) -> list[str]:
 
 
 def cell_commands(cell: Cell, budget: Budget) -> list[list[str]]:
-    """The command lines that produce a cell's folder (``{cell}`` stands for that folder)."""
+    """The command lines that produce a cell's folder (``{cell}`` stands for that folder): the
+    method's run, then the record its page draws from, if any."""
+    commands = run_commands(cell, budget)
+    if cell.record is not None:
+        commands.append(record_command(cell, budget))
+    return commands
+
+
+def record_command(cell: Cell, budget: Budget) -> list[str]:
+    """The :mod:`compare.simulations` command that writes the cell's record; the AoI-gap check
+    runs the budget's evaluation episodes (at least two) per swarm size."""
+    episodes = [] if cell.record != "consistency" else ["--episodes",
+                                                         str(max(2, budget.eval_episodes))]
+    return [*module_command("compare.simulations"), cell.record, "--cell", CELL_PLACEHOLDER,
+            "--method", cell.method, *episodes]
+
+
+def run_commands(cell: Cell, budget: Budget) -> list[list[str]]:
+    """The method's own commands: train-rl, or solve-mfg then evaluate-mfg."""
     sets = [a for k, v in cell.settings for a in ("--set", f"{k}={_fmt(v)}")]
     common = [*sets, "--seed", str(cell.seed), "--no-progress"]
     evaluate = ["--eval-episodes", str(budget.eval_episodes), "--out", f"{CELL_PLACEHOLDER}/run"]

@@ -1,9 +1,12 @@
-"""Figures of the comparison: distances over time, density heat maps side by side, and the
-training curves over seeds (median and bands) that every page over seeds draws (the seeds
-page's, Fig. 4's)."""
+"""Figures of the comparison: the convention every page's figure follows (:data:`FIGSIZE`,
+:data:`TITLE_SIZE` and :data:`LEGEND_SIZE` points, a title wrapped to the figure's width, a grid,
+the legend, then :func:`mfg.plots.save_figure`: :func:`finish`), distances over time, density
+heat maps side by side, and the training curves over seeds (median and bands) that every page
+over seeds draws (Fig. 4 of the seeds page and of the report's learning-curve pages)."""
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -19,6 +22,30 @@ from mfg.plots import (
     subplots,
 )
 from mfg.system.scenario import Scenario
+
+FIGSIZE = (6.4, 4.0)  # inches of a single-panel page figure
+TITLE_SIZE = 10  # points: a figure's title
+PANEL_TITLE_SIZE = 9  # points: one panel's title in a figure of several
+LEGEND_SIZE = 8  # points
+CHARS_PER_INCH = 11  # characters of a TITLE_SIZE title per inch of figure width
+
+
+def wrapped_title(title: str, width_in: float) -> str:
+    """``title`` wrapped to a figure ``width_in`` inches wide (nothing cropped)."""
+    return textwrap.fill(title, max(20, int(CHARS_PER_INCH * width_in) - 8))
+
+
+def finish(fig, ax, title: str, path: Path, xlabel: str, ylabel: str) -> None:
+    """A single-panel page figure finished by the convention: axis labels, the title wrapped
+    to the figure's width, a grid, the legend when a line has a label; saved to ``path``."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(wrapped_title(title, fig.get_figwidth()), fontsize=TITLE_SIZE)
+    ax.grid(alpha=0.3, which="both")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=LEGEND_SIZE)
+    fig.tight_layout()
+    save_figure(fig, path)
 
 
 def plot_density_distances(path: Path, t: np.ndarray, l1: np.ndarray, w1: np.ndarray,
@@ -36,11 +63,11 @@ def plot_density_distances(path: Path, t: np.ndarray, l1: np.ndarray, w1: np.nda
             a.plot(t, floor, "k--", label="sampling floor")
         a.set_xlabel("time [s]")
         a.grid(alpha=0.3)
-        a.legend(fontsize=8)
+        a.legend(fontsize=LEGEND_SIZE)
     if floor_w1 is not None:  # a policy at its sampling floor is as close as sampling allows
         note_coinciding(ax[1], {policy: w1, "sampling floor": floor_w1}, "m")
     labels = [ln.get_label() for a in ax for ln in a.get_lines()]
-    fig.suptitle(f"{policy} in the simulator against the PDE density")
+    fig.suptitle(f"{policy} in the simulator against the PDE density", fontsize=TITLE_SIZE)
     fig.tight_layout()
     save_figure(fig, path)
     return labels
@@ -62,12 +89,12 @@ def plot_heatmaps(path: Path, sim: np.ndarray, pde: np.ndarray, scenario: Scenar
                            cmap="viridis")
             ax.scatter(sensors[:, 0], sensors[:, 1], s=6, c="white", edgecolors="k",
                        linewidths=0.3, label="sensors")
-            ax.set_title(f"{name}, t = {k * scenario.slot:g} s", fontsize=9)
+            ax.set_title(f"{name}, t = {k * scenario.slot:g} s", fontsize=PANEL_TITLE_SIZE)
             label_map_axes(ax)
-    axes[0, 0].legend(loc="upper right", fontsize=7)
+    axes[0, 0].legend(loc="upper right", fontsize=LEGEND_SIZE)
     # one scale for every panel, so that times and rows compare by eye
     label_colorbar(fig, im, list(axes.ravel()), DENSITY_LABEL)
-    fig.suptitle("UAV density: simulator (top) against the PDE (bottom)")
+    fig.suptitle("UAV density: simulator (top) against the PDE (bottom)", fontsize=TITLE_SIZE)
     save_figure(fig, path)
 
 

@@ -224,7 +224,8 @@ def cmd_report(args: argparse.Namespace) -> int:
                 write_text(folder / "command.txt", command + "\n")
             made_by = command
         rows = collect(exp, folder)
-        # drawing a page can take a while (the density page simulates every policy again)
+        # drawing a page only reads the cells' records, but the density page's exact W1 per
+        # slot (one transport problem each) can take a while
         say(PROG, f"drawing {exp.name} from {len(rows)} finished cells")
         page = report_page(exp, rows, made_by, out, folder)
         write_text(out / f"{exp.name}.md", page)
