@@ -128,7 +128,7 @@ episode_slots = 4
 """
 
 
-def test_consistency_report_has_the_density_and_the_aoi_checks(tmp_path):
+def test_consistency_report_has_the_density_and_the_aoi_checks(tmp_path, monkeypatch):
     """The consistency page: density error per swarm size, and the AoI of the simulator
     against the PDE's for I = 3, 30, 300 at capacity 3 / I (figure, table, CSV)."""
     exp = tmp_path / "mini_consistency.toml"
@@ -149,3 +149,13 @@ def test_consistency_report_has_the_density_and_the_aoi_checks(tmp_path):
     assert all(c[3] == "4" for c in cells)  # the tiny budget's eval_episodes
     for c in cells:  # gap = simulator - PDE, as written
         assert abs(float(c[7]) - (float(c[4]) - float(c[6]))) < 2e-4
+    # The page only reads the mfg cell's records/consistency.json: re-drawn with the checks
+    # disabled, it comes out the same.
+    import compare.consistency
+
+    tables = [(out / f"mini_consistency{s}.csv").read_text() for s in ("", "_aoi")]
+    for name in ("density_error_vs_swarm_size", "aoi_gap_vs_swarm_size"):
+        monkeypatch.setattr(compare.consistency, name, None)  # calling it would raise
+    assert main(["report", str(exp), "--budget", "tiny", "--runs", str(tmp_path / "runs"),
+                 "--out", str(out), "--no-run"]) == 0
+    assert [(out / f"mini_consistency{s}.csv").read_text() for s in ("", "_aoi")] == tables
