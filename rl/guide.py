@@ -4,10 +4,10 @@ A ``solve-mfg`` solution (``ppo.guide_solution``) can guide MF-HPPO in three way
 ``ppo.guide`` as a '+'-joined list of parts (``"warm+kl"``; ``"none"`` = unguided):
 
 - ``warm``: **behaviour cloning** before PPO. The MFG controller
-  (:class:`rl.mfg_policy.MFGPolicy`: the feedback v* and the polling rule π_j ∝ A_j p_ij)
-  flies ``guide_bc_episodes`` episodes; the actor is fitted to it for ``guide_bc_steps``
-  gradient steps on the loss below, each on a PPO minibatch's worth of those episodes
-  (num_envs / num_minibatches; the critic is left as it is).
+  (:class:`rl.mfg_policy.MFGPolicy`: the feedback v* and the polling rule of the solution's
+  model, below) flies ``guide_bc_episodes`` episodes; the actor is fitted to it for
+  ``guide_bc_steps`` gradient steps on the loss below, each on a PPO minibatch's worth of
+  those episodes (num_envs / num_minibatches; the critic is left as it is).
 - ``kl``: a **regulariser** added to the PPO loss, β(e) · [KL(π*_d ‖ π_θ,d) + L2], with β
   annealed linearly from ``guide_coef`` to 0 over the first ``guide_anneal`` training episodes.
 - ``value``: **potential-based shaping** by the HJB value, Φ_i = −u(x_i, t) J / scale (the
@@ -20,8 +20,14 @@ The loss toward the MFG policy, per UAV and slot, is computed from the observati
 holds everything the MFG controller reads: the ages, the links, the UAV's position and t/T), so
 the rollout buffer needs nothing more:
 
-- discrete: KL(π* ‖ π_θ) = Σ_j π*_j (log π*_j − log π_θ(j)), π*_j ∝ age_j · link_j, the MFG's
-  sampling rule (forward KL: the behaviour-cloning cross-entropy up to a constant);
+- discrete: KL(π* ‖ π_θ) = Σ_j π*_j (log π*_j − log π_θ(j)) (forward KL: the
+  behaviour-cloning cross-entropy up to a constant), π* the polling rule of the model the
+  solution was solved with (``solver.polling`` in its ``config.toml``): for ``proportional``
+  π*_j ∝ age_j · link_j, the MFG's sampling rule; for ``matching`` the one-hot of the
+  sensor the finite swarm's max-weight assignment gives the UAV (the controller
+  ``MFGPolicy(polling="matching")`` flies), which the observation's ``assigned`` feature
+  carries. A learner that does not see that feature (``ppo.assignment`` without
+  ``assigned``) cannot imitate it, and such a guide is refused;
 - continuous: the squared distance of the continuous head's mean given the reference sensor
   (the one the UAV drew in the rollout, the MFG's draw in behaviour cloning) to the raw action
   that flies v*: speed logit(|v*| / v_max), heading (angle(v*) − bearing of that sensor) / π
@@ -39,21 +45,24 @@ from typing import Any
 import numpy as np
 import torch
 
+from mfg.runs.config import UserInputError
 from mfg.solution_file import (
     SOLUTION_FILE,
     check_matches,
     check_solved_for,
     load_solution,
     read_value,
+    solved_config,
 )
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.sensor_obs import CONTEXT_FEATURES, SENSOR_FEATURES, split_sensor_observation
-from rl.train_config import guide_parts
+from rl.train_config import assignment_groups, guide_parts
 
 # The speed target's logit is taken of |v*| / v_max clipped into this range (0 would be -inf).
 SPEED_FRACTION_RANGE = (0.01, 0.99)
-_AGE, _LINK, _DX, _DY = (SENSOR_FEATURES.index(f) for f in ("age", "link", "dx", "dy"))
+_AGE, _LINK, _DX, _DY, _ASSIGNED = (SENSOR_FEATURES.index(f) for f in
+                                     ("age", "link", "dx", "dy", "assigned"))
 _X, _Y, _T = (CONTEXT_FEATURES.index(f) for f in ("x", "y", "t"))
 
 
@@ -73,9 +82,10 @@ class Guide:
     """A solved mean field as the learner sees it: targets, the guide loss and the potential."""
 
     def __init__(self, solution, value: np.ndarray, scenario: Scenario, relative_heading: bool,
-                 solution_dir: Path) -> None:
+                 solution_dir: Path, polling: str = "proportional") -> None:
         self.sol, self.value, self.scenario = solution, value, scenario
         self.relative_heading, self.solution_dir = relative_heading, solution_dir
+        self.polling = polling  # the solver's polling model (solver.polling)
         self.per_slot = solution.vx.shape[0] // scenario.episode_slots
 
     # ----- the MFG policy at an observation -------------------------------------------------
@@ -97,10 +107,7 @@ class Guide:
         """The MFG controller's action at flat sensor-centric observations (..., J F + C)."""
         sc = self.scenario
         rows, ctx = split_sensor_observation(obs, sc.num_sensors)
-        weight = (rows[..., _AGE] * rows[..., _LINK]).double()
-        total = weight.sum(-1, keepdim=True)
-        uniform = torch.full_like(weight, 1.0 / weight.shape[-1])
-        probs = torch.where(total > 0, weight / total.clamp_min(1e-300), uniform)
+        probs = self.polling_probs(rows)
         ctx_np = ctx.double().numpy()
         pos = ctx_np[..., [_X, _Y]] * sc.area
         slot = np.rint(ctx_np[..., _T] * sc.episode_slots).astype(np.int64)
@@ -111,6 +118,16 @@ class Guide:
                              speed_u=torch.from_numpy(np.log(clipped / (1 - clipped))).float(),
                              heading=torch.from_numpy(np.arctan2(vy, vx)).float(),
                              heading_weight=torch.from_numpy(frac).float())
+
+    def polling_probs(self, rows: torch.Tensor) -> torch.Tensor:
+        """(..., J) the MFG controller's sensor probabilities at sensor rows (..., J, F): the
+        assignment's one-hot (``matching``) or π_j ∝ age_j link_j (``proportional``)."""
+        if self.polling == "matching":
+            return rows[..., _ASSIGNED].double()
+        weight = (rows[..., _AGE] * rows[..., _LINK]).double()
+        total = weight.sum(-1, keepdim=True)
+        uniform = torch.full_like(weight, 1.0 / weight.shape[-1])
+        return torch.where(total > 0, weight / total.clamp_min(1e-300), uniform)
 
     def loss(self, dist, obs: torch.Tensor, sensor: torch.Tensor,
              targets: PolicyTargets | None = None) -> tuple[torch.Tensor, torch.Tensor]:
@@ -142,14 +159,14 @@ class Guide:
     def behaviour_clone(self, net: torch.nn.Module, cfg: Any, seed: int) -> dict[str, float]:
         """Fit the actor of ``net`` to the MFG controller on its own episodes (module doc); uses
         its own random streams, so the PPO episodes that follow are the unguided run's."""
-        from rl.mfg_policy import MFGPolicy
+        from rl.mfg_policy import MFGPolicy, polling_rule
         from rl.observation import observe
 
         env_ss, policy_ss, torch_ss = np.random.SeedSequence([seed, 15]).spawn(3)
         episodes = cfg.guide_bc_episodes
         core = SwarmCore(self.scenario, episodes)
         core.reset(np.random.default_rng(env_ss))
-        mfg = MFGPolicy(self.sol, polling="sample")
+        mfg = MFGPolicy(self.sol, polling=polling_rule(self.polling, None))
         mfg.reset(core, np.random.default_rng(policy_ss))
         obs, sensors = [], []
         for _ in range(self.scenario.episode_slots):
@@ -200,5 +217,25 @@ def load_guide(cfg: Any, scenario: Scenario) -> Guide | None:
     sol = load_solution(folder)
     check_matches(sol, SwarmCore(scenario, 1), label=where)
     check_solved_for(folder, scenario, where)
+    polling = solved_polling(folder, where)
+    check_imitable(polling, cfg, where)
     value = read_value(folder, sol, where)
-    return Guide(sol, value, replace(scenario), cfg.heading == "relative", folder)
+    return Guide(sol, value, replace(scenario), cfg.heading == "relative", folder, polling)
+
+
+def solved_polling(folder: Path, where: str) -> str:
+    """The polling model (``solver.polling``) the folder's solution was solved with."""
+    _, sections = solved_config(folder, f"{where} has no config.toml (name a solve-mfg"
+                                        " results folder)")
+    return sections["solver"].polling
+
+
+def check_imitable(polling: str, cfg: Any, where: str) -> None:
+    """A matching solution's controller polls the assignment's sensor, which the learner sees
+    only through the ``assigned`` feature: refuse it, naming both settings, when hidden."""
+    if polling == "matching" and "assigned" not in assignment_groups(cfg.assignment):
+        raise UserInputError(f"{where} was solved with solver.polling = 'matching' (the"
+                             " controller polls the assignment's sensor), but ppo.assignment ="
+                             f" {cfg.assignment!r} hides the assignment from the learner, which"
+                             " cannot imitate it: set ppo.assignment to include 'assigned', or"
+                             " guide with a solver.polling = 'proportional' solution")

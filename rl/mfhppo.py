@@ -336,6 +336,8 @@ class PPOTrainer:
     def iterate(self) -> dict[str, Any]:
         """One rollout and one update; returns the iteration's metrics row."""
         t0 = time.perf_counter()
+        if self.cfg.log_std_decay:
+            self.cap_log_std()
         roll, costs = self.collect()
         self.advantages(roll)
         stats = self.update(roll)
@@ -347,6 +349,18 @@ class PPOTrainer:
                 "avg_aoi": float(costs.mean()),
                 "return": float(roll.reward.sum(0).mean()), **stats,
                 "agent_steps_per_s": steps / dt, "seconds": dt}
+
+    @torch.no_grad()
+    def cap_log_std(self) -> None:
+        """Cap the continuous head's log-std (heading, speed) at its initial value minus
+        ``log_std_decay`` x the share of ``log_std_decay_episodes`` done (``ppo.log_std_decay``):
+        applied before the rollout, so the rollout's log-probabilities are the capped policy's
+        and PPO's ratio stays exact. A function of the episodes done: a resumed run caps alike."""
+        cfg = self.cfg
+        done = min(1.0, self.episodes_done / cfg.log_std_decay_episodes)
+        start = torch.tensor([cfg.heading_log_std, cfg.init_log_std])
+        log_std = self.net.log_std
+        log_std.copy_(torch.minimum(log_std, start - cfg.log_std_decay * done))
 
     # ----- checkpoints ---------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:

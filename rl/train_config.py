@@ -29,6 +29,9 @@ HEADINGS = ("relative", "absolute")
 # (the matching flight's rule); or a learned multiple 2 sigmoid(u) of greedy's myopic best speed
 # toward the chosen sensor (a residual around a hand-written flight rule).
 SPEEDS = ("free", "arrive", "myopic")
+# The speeds that can fly the MFG's v*: 'arrive' differs from it only where v* would carry the
+# UAV past the chosen sensor within the slot.
+GUIDED_SPEEDS = ("free", "arrive")
 
 
 # Where a user reads about the guide settings (they came with issue 15).
@@ -158,6 +161,16 @@ class PPOConfig(Validated):
     num_envs: int = setting(8, "Episodes simulated in parallel per PPO iteration (a rollout is"
                             " one 40-slot episode of each).", lo=1, hi=100000,
                             source="ours, measured (docs/rl.md)")
+    log_std_decay: float = setting(0.0, "Annealing of the continuous head's noise: its"
+                                   " log-std (heading and speed) is capped, before each"
+                                   " rollout, at its initial value minus log_std_decay x"
+                                   " min(1, episodes / log_std_decay_episodes), so the sampled"
+                                   " policy approaches its mode; 0 = off (learned freely).",
+                                   lo=0.0, hi=20.0,
+                                   source='ours, measured (docs/rl.md, "Motion where it pays")')
+    log_std_decay_episodes: int = setting(800, "Training episodes over which the log-std cap"
+                                          " of log_std_decay falls to its lowest.", lo=1,
+                                          hi=10**8, source="ours")
     deterministic_eval: bool = setting(False, "Evaluate with the mean speed/heading and the most"
                                        " likely sensor instead of sampling.", source="ours")
     # ----- guided by the solved mean field (issue 15, rl/guide.py) -----
@@ -214,10 +227,10 @@ class PPOConfig(Validated):
         if not self.guide_solution:
             raise UserInputError(f"guide = {self.guide!r} needs guide_solution = the folder of"
                                  " a solve-mfg run for this scenario")
-        if self.arch != "sensor" or self.speed != "free":
+        if self.arch != "sensor" or self.speed not in GUIDED_SPEEDS:
             raise UserInputError(f"guide = {self.guide!r} needs arch = 'sensor' and speed ="
-                                 " 'free' (the MFG targets are read from the sensor-centric"
-                                 " observation)")
+                                 " 'free' or 'arrive' (the MFG targets are read from the"
+                                 " sensor-centric observation; a myopic speed cannot fly v*)")
 
     def check_scenario(self, episode_slots: int) -> None:
         """Refuse a seq_len that does not divide the episode, or more minibatches than a rollout has

@@ -30,12 +30,13 @@ SC = Scenario(num_uavs=3, num_sensors=8, area=500.0, seed=2)
 NET = dict(encoder=8, hidden=16, lstm_hidden=16, num_envs=4, num_minibatches=2)
 
 
-def _solve(scenario: Scenario, folder) -> str:
+def _solve(scenario: Scenario, folder, polling: str = "proportional") -> str:
     from mfg.cli import main as solve_main
 
     sets = [f"--set={k}={getattr(scenario, k)}" for k in ("num_uavs", "num_sensors", "area",
                                                            "seed")]
-    assert solve_main([*sets, "--set=solver.n=8", "--no-figures", "--out", str(folder)]) == 0
+    assert solve_main([*sets, "--set=solver.n=8", f"--set=solver.polling={polling}",
+                       "--no-figures", "--out", str(folder)]) == 0
     return str(folder)
 
 
@@ -44,15 +45,21 @@ def solution(tmp_path_factory):
     return _solve(SC, tmp_path_factory.mktemp("guide") / "mfg")
 
 
+@pytest.fixture(scope="module")
+def matching_solution(tmp_path_factory):
+    return _solve(SC, tmp_path_factory.mktemp("guide_matching") / "mfg", polling="matching")
+
+
 def _cfg(solution: str, **kw) -> PPOConfig:
     return PPOConfig(**NET, guide_solution=solution, **kw)
 
 
 def _mfg_batch(guide, episodes: int = 4):
-    """Observations (T, I, B, D) and the MFG's sensors of MFG-controller episodes."""
+    """Observations (T, I, B, D) and the MFG's sensors of MFG-controller episodes (polling by
+    the rule of the guide's model)."""
     core = SwarmCore(SC, episodes)
     core.reset(np.random.default_rng(99))
-    mfg = MFGPolicy(guide.sol)
+    mfg = MFGPolicy(guide.sol, polling="matching" if guide.polling == "matching" else "sample")
     mfg.reset(core, np.random.default_rng(98))
     obs, sensors = [], []
     for _ in range(SC.episode_slots):
@@ -88,6 +95,63 @@ def test_targets_are_the_mfg_controllers_action(solution):
     np.testing.assert_allclose(tg.heading_weight.numpy(), (speed / SC.v_max).T, atol=1e-5)
     moving = speed.T > 1e-3
     np.testing.assert_allclose(tg.heading.numpy()[moving], heading.T[moving], atol=1e-4)
+
+
+def test_matching_targets_are_the_matching_controllers_action(matching_solution):
+    """On a solver.polling = 'matching' solution the discrete target is the one-hot of the
+    sensor MFGPolicy(polling="matching") polls (the finite swarm's assignment, read from the
+    observation's assignment mark) and the continuous one its v*, at states inside episodes."""
+    guide = load_guide(_cfg(matching_solution, guide="kl", speed="arrive"), SC)
+    assert guide.polling == "matching"
+    core = SwarmCore(SC, 5)
+    core.reset(np.random.default_rng(3))
+    policy = MFGPolicy(guide.sol, polling="matching")
+    policy.reset(core, np.random.default_rng(4))
+    for slot in range(12):
+        tg = guide.targets(observe(core, PPOConfig())[0])  # (I, B, ...)
+        heading, speed, sensor = policy.act(core)
+        expected = np.zeros((SC.num_uavs, 5, SC.num_sensors))
+        np.put_along_axis(expected, sensor.T[..., None], 1.0, axis=-1)
+        np.testing.assert_array_equal(tg.probs.numpy(), expected, err_msg=f"slot {slot}")
+        np.testing.assert_allclose(tg.heading_weight.numpy(), (speed / SC.v_max).T, atol=1e-5)
+        moving = speed.T > 1e-3
+        np.testing.assert_allclose(tg.heading.numpy()[moving], heading.T[moving], atol=1e-4)
+        core.step(heading, speed, sensor)
+
+
+def test_matching_warm_start_clones_the_matching_controller(matching_solution):
+    """The warm start flies the matching controller and moves the initial policy toward it:
+    the assignment's sensor becomes far likelier than under the untrained policy."""
+    plain = PPOTrainer(SC, PPOConfig(**NET, speed="arrive"), 5)
+    warm = PPOTrainer(SC, _cfg(matching_solution, guide="warm", speed="arrive",
+                               guide_bc_steps=300), 5)
+    obs, _ = _mfg_batch(warm.guide)
+    sensors = warm.guide.targets(obs).probs.argmax(-1)  # the assignment's sensors
+    before, after = _distance(plain.net, warm.guide, obs, sensors), _distance(
+        warm.net, warm.guide, obs, sensors)
+    assert after < 0.5 * before, (before, after)
+
+
+def test_a_hidden_assignment_cannot_imitate_a_matching_solution(matching_solution, tmp_path,
+                                                                 capsys):
+    """ppo.assignment = none hides the assignment the matching controller polls by: the guide
+    is refused in one line naming the solution's polling model and the learner's setting."""
+    with pytest.raises(UserInputError, match="solver.polling = 'matching'.*ppo.assignment"):
+        load_guide(_cfg(matching_solution, guide="warm", assignment="none"), SC)
+    assert load_guide(_cfg(matching_solution, guide="warm", assignment="assigned+prices"),
+                      SC).polling == "matching"
+    with pytest.raises(UserInputError, match="speed = 'free' or 'arrive'"):
+        _cfg(matching_solution, guide="warm", speed="myopic")
+    from rl.cli import main
+
+    argv = ["--algo", "mfhppo", "--train-episodes", "4", "--out", str(tmp_path / "run"),
+            "--set", "num_uavs=3", "--set", "num_sensors=8", "--set", "area=500",
+            "--set", "seed=2", "--set", "ppo.guide=warm", "--set", "ppo.assignment=none",
+            "--set", f"ppo.guide_solution={matching_solution}"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert "solver.polling = 'matching'" in err and "ppo.assignment = 'none'" in err
 
 
 def test_guide_loss_vanishes_at_the_mfg_policy(solution):
