@@ -8,6 +8,8 @@ paired difference with its 95% CI, the training time and the peak memory.
     python benchmarks/learner_targets.py paper --set announce_rounds=4
     python benchmarks/learner_targets.py depot --mfg           # uav_start = depot
     python benchmarks/learner_targets.py field2500 --mfg       # a 2500 m field
+    python benchmarks/learner_targets.py depot --mfg-solution DIR --set guide=warm \
+        --set guide_solution=DIR   # guided by a solve-mfg solution (e.g. solver.polling=matching)
     python benchmarks/learner_targets.py paper --algo madqn
     python benchmarks/learner_targets.py paper --preset literal  # the paper's literal design
     python benchmarks/learner_targets.py uavs30 --episodes 400    # a Fig. 3a / 3b point
@@ -36,7 +38,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mfg.runs.config import from_mapping
+from mfg.runs.config import UserInputError, from_mapping
 from mfg.runs.machine import with_load
 from mfg.system.scenario import Scenario
 from rl.evaluate import EvalResult, evaluate, mean_ci95
@@ -96,14 +98,18 @@ class SpeedMeter:
         return heading, speed, sensor
 
 
-def mfg_controller_result(scenario: Scenario) -> EvalResult | None:
-    """Solve the scenario's mean-field equilibrium (``solve-mfg``) and evaluate its controller
-    (``mfaoi-compare evaluate-mfg``) on the same episodes; per-episode AoI from its CSV."""
+def mfg_controller_result(scenario: Scenario, solution: Path | None = None
+                          ) -> EvalResult | None:
+    """Evaluate the controller of a mean-field equilibrium (``mfaoi-compare evaluate-mfg``,
+    polling by the rule of the model it was solved with) on the same episodes: of
+    ``solution``, or of one solved here (``solve-mfg``, the default settings); per-episode AoI
+    from its CSV."""
     bindir = Path(sys.executable).parent
     sets = [f"--set={k}={v}" for k, v in scenario_overrides(scenario).items()]
     with tempfile.TemporaryDirectory() as tmp:
-        sol, ev = Path(tmp, "mfg"), Path(tmp, "eval")
-        for cmd in ([str(bindir / "solve-mfg"), *sets, "--out", str(sol)],
+        sol, ev = solution or Path(tmp, "mfg"), Path(tmp, "eval")
+        solve = [] if solution else [[str(bindir / "solve-mfg"), *sets, "--out", str(sol)]]
+        for cmd in (*solve,
                     [str(bindir / "mfaoi-compare"), "evaluate-mfg", "--solution", str(sol),
                      "--eval-episodes", str(EVAL_EPISODES), "--out", str(ev)]):
             done = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp)
@@ -174,6 +180,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--set", dest="overrides", action="append", default=[])
     ap.add_argument("--mfg", action="store_true", help="also the MFG controller (solves it)")
+    ap.add_argument("--mfg-solution", metavar="DIR", type=Path, default=None,
+                    help="also the controller of this solve-mfg solution (e.g. the guide's)")
     ap.add_argument("--save-episodes", metavar="CSV", default=None,
                     help="write the learner's per-episode average AoI (to pair two runs)")
     args = ap.parse_args()
@@ -181,12 +189,16 @@ def main() -> None:
     section = learner(args.algo).section
     overrides = [*(f"{k}={v}" for k, v in SCENARIOS[args.scenario].items()),
                  f"seed={args.seed}", *(f"{section}.{pair}" for pair in args.overrides)]
-    scenario, cfg = resolve_configs(args.algo, args.preset, None, overrides)
+    t0 = time.perf_counter()  # the warm start's cloning (in make_trainer) counts as training
+    try:
+        scenario, cfg = resolve_configs(args.algo, args.preset, None, overrides)
+        trainer = make_trainer(args.algo, scenario, cfg, args.episodes)
+    except UserInputError as exc:  # one line, exit 2, as train-rl does
+        print(f"learner_targets.py: {exc}", file=sys.stderr)
+        sys.exit(2)
     eval_sc = from_mapping(Scenario, {**SCENARIOS[args.scenario], "seed": EVAL_SEED})
     print(with_load(f"{args.scenario}: {args.algo} --preset {args.preset}"
                     f" {' '.join(args.overrides)}, {args.episodes} episodes, seed {args.seed}"))
-    trainer = make_trainer(args.algo, scenario, cfg, args.episodes)
-    t0 = time.perf_counter()
     while trainer.episodes_done < args.episodes:
         row = trainer.iterate()
         if row["iteration"] % 10 == 0:
@@ -223,10 +235,12 @@ def main() -> None:
                                 flights[frac], frac),
                   *motion_lines(mode.name, others[mode.name], mode_hovering, flights[frac],
                                 frac)]
-    if args.mfg:
-        res = mfg_controller_result(eval_sc)
+    for wanted, solution, name in ((args.mfg, None, "mfg controller"),
+                                   (args.mfg_solution, args.mfg_solution,
+                                    "mfg controller (--mfg-solution)")):
+        res = mfg_controller_result(eval_sc, solution) if wanted else None
         if res is not None:
-            others["mfg controller"] = res
+            others[name] = res
     print("| policy | average AoI, s | ours − policy (paired 95% CI) |")
     print("|---|---|---|")
     print(f"| {args.algo} | {ours.mean:.3f} ± {ours.ci95:.3f} | |")
