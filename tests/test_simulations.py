@@ -43,6 +43,8 @@ def report(exp, tmp_path, *extra) -> int:
                  "--out", str(tmp_path / "reports"), *extra])
 
 
+@pytest.mark.slow  # two cells end to end (65 s at load 5); the consistency page's re-draw
+# without simulating is checked in CI by tests/test_report.py
 def test_density_cells_record_positions_and_the_page_only_reads_them(tmp_path, monkeypatch):
     exp = tmp_path / "mini_density.toml"
     exp.write_text(DENSITY)
