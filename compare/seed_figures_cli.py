@@ -6,11 +6,13 @@ figure's ``.md``, ``.png`` and ``.csv``."""
 from __future__ import annotations
 
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 from compare.claims import samples_from_cells
 from compare.claims_cli import read_sources, sweep_line
-from compare.seed_figures import SWEEPS, sweep_page, training_page
+from compare.seed_figures import FIG4, SWEEPS, Page, sweep_page, training_page
+from compare.seed_plan import FIGURES as PLAN_FIGURES
 from compare.seed_table import samples
 from mfg.runs.commandline import DOCS_DIR
 from mfg.runs.config import UserInputError
@@ -40,24 +42,45 @@ def cmd_figures(args) -> int:
     or the line saying why it is not drawn."""
     if args.out and args.docs:
         raise UserInputError(f"--out {args.out!r} and --docs {args.docs!r}: give one of them")
-    seeds, sweeps = read_sources(args.folders, args.docs or args.out)
+    command = " ".join(["mfaoi-compare figures", *args.folders]
+                       + (["--docs", args.docs] if args.docs else [])
+                       + (["--out", args.out] if args.out and not args.docs else []))
+    target = args.docs or args.out
+    pages = draw_pages(args.folders, Path(target) if target else None, command)
+    if target is None and pages:
+        print("mfaoi-compare figures: printed the pages only, no PNG written: pass --out DIR"
+              f" to write each figure's .md, .png and .csv (--docs: into {DOCS_DIR})",
+              file=sys.stderr)
+    return 0
+
+
+# the pages of the figures a plan may ask for (``figures = ["fig3a"]``, seed_plan.FIGURES)
+FIGURES = dict(zip(PLAN_FIGURES, (SWEEPS[0].name, SWEEPS[1].name, FIG4), strict=True))
+
+
+def draw_pages(folders: Sequence[str], docs: Path | None, command: str,
+               only: Sequence[str] | None = None) -> list[Page]:
+    """Read every folder, then print (and write into ``docs``) each figure's page (those of
+    ``only``, keys of :data:`FIGURES`, when given), or the line saying why it is not drawn;
+    returns the pages drawn."""
+    seeds, sweeps = read_sources(folders, str(docs) if docs else None)
     tables = {str(t.out): t for t in seeds}
     found, lines = [s for t in seeds for s in samples(t)], {}
     for sweep in sweeps:  # a sweep folder: its cells' samples, each source named by one line
         made = samples_from_cells({str(sweep.folder): (sweep.experiment, sweep.cells)})
         found += made
         lines |= dict.fromkeys((m.source for m in made), sweep_line(sweep))
-    command = " ".join(["mfaoi-compare figures", *args.folders]
-                       + (["--docs", args.docs] if args.docs else [])
-                       + (["--out", args.out] if args.out and not args.docs else []))
+    wanted = {FIGURES[f] for f in only} if only is not None else set(FIGURES.values())
     pages = []
-    for page in [*(sweep_page(s, found) for s in SWEEPS), training_page(found)]:
+    for name, make in [*((s.name, lambda s=s: sweep_page(s, found)) for s in SWEEPS),
+                       (FIG4, lambda: training_page(found))]:
+        if name not in wanted:
+            continue
+        page = make()
         if isinstance(page, str):
             print(page)
         else:
             pages.append(page)
-    target = args.docs or args.out
-    docs = Path(target) if target else None
     for page in pages:
         text = page.text(command, tables, figure=docs is not None, sweeps=lines)
         print("\n" + text)
@@ -67,8 +90,4 @@ def cmd_figures(args) -> int:
             write_text(docs / f"{page.name}.md", text)
             write_text(docs / f"{page.name}.csv", page.table)
             print(f"wrote {docs / page.name}.md, .png, .csv")
-    if docs is None and pages:
-        print("mfaoi-compare figures: printed the pages only, no PNG written: pass --out DIR"
-              f" to write each figure's .md, .png and .csv (--docs: into {DOCS_DIR})",
-              file=sys.stderr)
-    return 0
+    return pages

@@ -43,6 +43,7 @@ class Plan:
     per_method_seeds: tuple[tuple[str, int], ...] = ()
     evaluation: str = "common"  # one of EVALUATIONS
     grid: tuple[tuple[str, tuple[Any, ...]], ...] = ()  # setting -> values: one plan per point
+    figures: tuple[str, ...] = ()  # of FIGURES: drawn into the folder after the runs
 
     def points(self) -> list[Plan]:
         """The plan at every point of its grid (itself when it has none): each point's values
@@ -54,8 +55,9 @@ class Plan:
         out = []
         for values in itertools.product(*(v for _, v in self.grid)):
             at = dict(zip(keys, values, strict=True))
-            out.append(replace(
-                self, grid=(), settings=tuple(sorted({**dict(self.settings), **at}.items())),
+            settings = tuple(sorted({**dict(self.settings), **at}.items()))
+            out.append(replace(  # the figures are the whole grid's, drawn from its folder
+                self, grid=(), figures=(), settings=settings,
                 name="__".join([self.name, *(f"{k}={v}" for k, v in at.items())]),
                 title=f"{self.title} ({', '.join(f'{k} = {v}' for k, v in at.items())})"))
         return out
@@ -149,7 +151,8 @@ BUDGET_KEYS = ("train_episodes", "eval_episodes", "per_method", "per_method_seed
 # a named budget may also run a subset of the methods, under its own title
 NAMED_BUDGET_KEYS = (*BUDGET_KEYS, "methods", "title")
 PLAN_KEYS = ("name", "title", "methods", "seeds", "eval_seed", "evaluation", "set", "grid",
-             "budget", "budgets")
+             "figures", "budget", "budgets")
+FIGURES = ("fig3a", "fig3b", "fig4")  # the pages of compare.seed_figures a plan may ask for
 # the evaluation protocol: every run on the episodes of eval_seed, or each on its own seed's
 EVALUATIONS = ("common", "per_seed")
 
@@ -280,7 +283,8 @@ def _plan_from(data: dict[str, Any], p: Path, where: str) -> Plan:
                                     budget.get("eval_episodes", 100), 2),
         per_method=tuple(sorted(per_method.items())),
         per_method_seeds=tuple(sorted(per_method_seeds.items())), evaluation=evaluation,
-        grid=_grid(data.get("grid", {}), settings, where))
+        grid=_grid(data.get("grid", {}), settings, where),
+        figures=_figures(data.get("figures", []), where))
     try:
         for point in plan.points():
             for seed in (point.eval_seed, *point.seeds):  # in range: refused before any run
@@ -289,6 +293,13 @@ def _plan_from(data: dict[str, Any], p: Path, where: str) -> Plan:
     except UserInputError as exc:
         _fail(where, str(exc))
     return plan
+
+
+def _figures(figures: Any, where: str) -> tuple[str, ...]:
+    if (not isinstance(figures, list) or any(f not in FIGURES for f in figures)
+            or len(set(figures)) != len(figures)):
+        _fail(where, f"figures = {figures!r}: expected some of {', '.join(FIGURES)}, each once")
+    return tuple(figures)
 
 
 def _grid(grid: Any, settings: dict[str, Any], where: str
@@ -356,4 +367,6 @@ def dumps_plan(plan: Plan) -> str:
         data["evaluation"] = plan.evaluation
     if plan.grid:
         data["grid"] = {k: list(v) for k, v in plan.grid}
+    if plan.figures:
+        data["figures"] = list(plan.figures)
     return dumps_toml(data)

@@ -15,6 +15,7 @@ and the budget::
                                   # "matching" (the MFG controller's solve and flight)
     [grid]                        # optional: one seeds folder per point, DIR/NAME__KEY=V/
     num_sensors = [100, 200]      # (the figures and claims read DIR as a whole)
+    figures = ["fig3b"]           # optional (fig3a, fig3b, fig4): drawn into DIR at the end
     [budget]
     train_episodes = 3000         # learners, unless [budget.per_method] says otherwise
     eval_episodes = 100
@@ -56,6 +57,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from compare.seed_cells import RESULT, cell_folder, run_cell
+from compare.seed_figures_cli import draw_pages
 from compare.seed_plan import (
     Plan,
     budget_names,
@@ -284,4 +286,7 @@ def cmd_seeds(args) -> int:
             if args.docs:
                 for path in publish(where, Path(args.docs), f"seeds_{point.name}"):
                     print(f"wrote {path}")
+        if plan.figures:  # the spec's figures, from the folder as mfaoi-compare figures does
+            draw_pages([str(out)], out, f"mfaoi-compare figures {out} --out {out}",
+                       plan.figures)
     return 0

@@ -245,11 +245,13 @@ def test_a_grid_plan_runs_one_seeds_folder_per_point(tmp_path, capsys):
     head = 'title = "g"\nmethods = ["greedy", "rstd"]\nseeds = [0, 1]\n'
     rest = '[budget]\neval_episodes = 2\n'
     grid = tmp_path / "g.toml"
-    grid.write_text(head + '[set]\nnum_sensors = 4\nepisode_slots = 4\n[grid]\n'
-                    'num_uavs = [2, 3]\n' + rest, encoding="utf-8")
+    grid.write_text(head + 'figures = ["fig3a"]\n[set]\nnum_sensors = 4\nepisode_slots = 4\n'
+                    '[grid]\nnum_uavs = [2, 3]\n' + rest, encoding="utf-8")
     assert [p.name for p in load_plan(grid).points()] == ["g__num_uavs=2", "g__num_uavs=3"]
     out = tmp_path / "grid"
     assert main(["seeds", str(grid), "--out", str(out)]) == 0
+    drawn = (out / "seeds_fig3a_uavs.csv").read_text(encoding="utf-8")  # the plan's figure
+    assert drawn.startswith("method,x,") and not (out / "seeds_fig4_training.md").exists()
     one = tmp_path / "g__num_uavs=3.toml"
     one.write_text(head.replace('"g"', '"g (num_uavs = 3)"') + '[set]\nnum_sensors = 4\n'
                    'episode_slots = 4\nnum_uavs = 3\n' + rest, encoding="utf-8")
@@ -293,6 +295,8 @@ def test_convergence_episode():
     ('title = "x"\nmethods = ["mfg"]\nseeds = [0, 1]\n[set]\n"solver.nope" = 1\n', "nope"),
     ('title = "x"\nmethods = ["greedy"]\nseeds = [0, 1]\nevaluation = "own"\n',
      "evaluation = 'own' is not allowed: expected one of 'common', 'per_seed'"),
+    ('title = "x"\nmethods = ["greedy"]\nseeds = [0, 1]\nfigures = ["fig9"]\n',
+     "figures = \\['fig9'\\]: expected some of fig3a, fig3b, fig4"),
     ('title = "x"\nmethods = ["greedy"]\nseeds = [0, 1]\n[grid]\nnum_uavs = []\n',
      "grid.num_uavs = \\[\\]: expected a non-empty list"),
     ('title = "x"\nmethods = ["greedy"]\nseeds = [0, 1]\n[grid]\nnum_uavs = [2, 0]\n',
