@@ -66,8 +66,8 @@ class SolverConfig(Validated):
                                     " the assignment moves 1/R of a sensor's refresh: at 4 the"
                                     " coupling jumps enough that the n = 64 equilibrium"
                                     " iteration stalls at 3% of its first exploitability; 16"
-                                    " converges in 7-8 iterations at n = 64 and 128"
-                                    " (docs/mfg.md).", lo=1, hi=64,
+                                    " converges (method = 'backtracking': 5 iterations at"
+                                    " n = 64, 6 at n = 128; docs/mfg.md).", lo=1, hi=64,
                                     source="docs/model.md §4b")
     matching_temperature: float = setting(0.0, "Matching: entropic smoothing tau of the"
                                           " assignment program, s of age (0: the exact program"
