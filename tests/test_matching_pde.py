@@ -8,7 +8,7 @@ import pytest
 from scipy import sparse
 from scipy.optimize import linprog
 
-from mfg.matching import entropic_assignment, exact_assignment, transport_duals
+from mfg.assignment_program import entropic_assignment, exact_assignment, transport_duals
 from mfg.nash import flow_cost, make_problem, nash_coupling, policy_flow, solve_nash
 from mfg.solver_config import SolverConfig
 from mfg.system.scenario import Scenario
