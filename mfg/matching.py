@@ -14,10 +14,10 @@ expected age, 0 under generate-at-will). The program
 is a transportation problem; its dual has a price psi_jr >= 0 per class and the potential
 phi(x) = max(0, max_jr (w_{x, jr} - psi_jr)), the value of one more unit of polling mass at x
 (the envelope theorem: dV/ds_x = phi_x). Where the program is degenerate the prices are the
-least optimal ones (:func:`mfg.assignment_program.minimal_prices`), so phi_x is the left derivative of V in s_x.
-That is the gain of a UAV at x in the game: the
-controller re-solves the assignment with every UAV in it, so one UAV adds its marginal value
-to the assignment, the mean-field limit of the learners' difference reward.
+least optimal ones (:func:`mfg.assignment_program.minimal_prices`), so phi_x is the left
+derivative of V in s_x. That is the gain of a UAV at x in the game: the controller re-solves
+the assignment with every UAV in it, so one UAV adds its marginal value to the assignment,
+the mean-field limit of the learners' difference reward.
 
 Why classes: a sensor refreshed with probability r is afterwards a mixture of fresh and old,
 and one expected age per sensor cannot hold a mixture; the assignment refreshes the oldest
