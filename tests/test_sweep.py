@@ -102,6 +102,26 @@ def test_a_second_sweep_keeps_finished_cells(local_sweep, tmp_path, capsys):
     assert metric_rows(out) == metric_rows(local_sweep[0])
 
 
+def test_a_cell_finished_before_its_record_command_is_kept_not_redone(local_sweep, tmp_path,
+                                                                      capsys):
+    """A trajectories cell finished before the pages' simulations became cell commands has a
+    marker without the last ``compare.simulations`` command: the tiny sweep's cells are such
+    cells for the same grid drawn as trajectories (the figure is not part of the grid). Kept,
+    listed without a record; the next sweep runs nothing."""
+    from compare.simulations import TRAJECTORY, read_record
+
+    out = copy_of(local_sweep, tmp_path)
+    before = markers_mtime(out)
+    drawn = tmp_path / "tiny.toml"
+    drawn.write_text(TINY.read_text().replace('figure = "aoi_vs"', 'figure = "trajectories"'))
+    jobs = plan(load_experiment(drawn), load_experiment(drawn).budget)
+    assert all(job.commands[-1][1:3] == ("-m", "compare.simulations") for job in jobs)
+    assert sweep_main([str(drawn), "--out", str(out), "--workers", "1"]) == 0
+    assert "4 of 4 cells kept, 0 to run" in capsys.readouterr().err
+    assert markers_mtime(out) == before
+    assert all(read_record(cell, TRAJECTORY) is None for cell in cell_dirs(out).values())
+
+
 def test_the_copied_experiment_file_resumes_the_sweep(local_sweep, tmp_path, capsys):
     out = copy_of(local_sweep, tmp_path)
     renamed = tmp_path / "renamed.toml"  # another name: the cells are still the same cells

@@ -37,6 +37,19 @@ def test_a_cell_finished_under_the_old_name_is_kept():
                              new)
 
 
+def test_a_cell_finished_before_its_record_command_is_kept():
+    """Only the last, record-writing command may be missing (the pages list the cell without a
+    record); a missing run command is another cell."""
+    run = ("py", "-m", "rl.cli", "--algo", "mfhppo", "--train-episodes", "3")
+    record = ("py", "-m", "compare.simulations", "trajectory", "--cell", "{cell}")
+    assert same_commands([list(run)], [run, record])
+    assert same_commands([["py", "-m", "rl.cli", "--algo", "mfhppo", "--episodes", "3"]],
+                         [run, record])
+    assert not same_commands([list(record)], [run, record])
+    assert not same_commands([], [run, record])
+    assert not same_commands([list(run)], [run, run])  # only a record command may be missing
+
+
 def test_workers_default_to_one_everywhere():
     from compare.sweep.cli import build_parser as sweep_parser
 

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from compare.simulations import PROG as RECORD_MODULE
 from compare.sweep.planning import Job
 
 MARKER = "cell.json"
@@ -56,11 +57,26 @@ def inspect_cell(folder: Path, job: Job) -> CellState:
 
 
 def same_commands(marked: Any, commands) -> bool:
-    """Whether a marker's commands are these. A cell finished before train-rl's --episodes
-    became --train-episodes ran the same command under the old name: it is kept, not redone."""
+    """Whether a marker's commands are these. Two older forms of the same cell are kept, not
+    redone (training included): one finished before train-rl's --episodes became
+    --train-episodes ran the same command under the old name; one finished before the pages'
+    simulations became cell commands lacks only the last, record-writing command
+    (:mod:`compare.simulations`), so it counts as finished without its record, which the pages
+    list as such (:func:`compare.simulations.read_record` gives None)."""
     new = [list(c) for c in commands]
-    old = [["--episodes" if a == "--train-episodes" else a for a in c] for c in new]
-    return marked in (new, old)
+    forms = [new, [_old_train_flag(c) for c in new]]
+    if len(new) > 1 and _writes_record(new[-1]):
+        forms += [form[:-1] for form in forms]
+    return marked in forms
+
+
+def _old_train_flag(command: list[str]) -> list[str]:
+    return ["--episodes" if a == "--train-episodes" else a for a in command]
+
+
+def _writes_record(command: list[str]) -> bool:
+    """Whether a command is ``PYTHON -m compare.simulations ...``."""
+    return command[1:3] == ["-m", RECORD_MODULE]
 
 
 def _files_problem(folder: Path, files: Any) -> str:
