@@ -14,9 +14,10 @@ from __future__ import annotations
 import argparse
 import time
 
+from compare.stats import mean_ci95
 from mfg.runs.machine import with_load
 from mfg.system.scenario import Scenario
-from rl.evaluate import evaluate, mean_ci95
+from rl.evaluate import evaluate
 from rl.heuristics import Announce
 from rl.methods import make_heuristic
 

@@ -31,10 +31,11 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from learner_targets import EVAL_EPISODES, EVAL_SEED, SCENARIOS  # noqa: E402
 
+from compare.stats import mean_ci95  # noqa: E402
 from mfg.runs.config import from_mapping, parse_overrides  # noqa: E402
 from mfg.runs.machine import with_load  # noqa: E402
 from mfg.system.scenario import Scenario  # noqa: E402
-from rl.evaluate import evaluate, mean_ci95  # noqa: E402
+from rl.evaluate import evaluate  # noqa: E402
 from rl.mfhppo import PPOTrainer  # noqa: E402
 from rl.train_run import resolve_configs  # noqa: E402
 

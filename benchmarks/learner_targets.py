@@ -38,10 +38,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from compare.stats import mean_ci95
 from mfg.runs.config import UserInputError, from_mapping
 from mfg.runs.machine import with_load
 from mfg.system.scenario import Scenario
-from rl.evaluate import EvalResult, evaluate, mean_ci95
+from rl.evaluate import EvalResult, evaluate
 from rl.floor import relaxation_floor
 from rl.heuristics import HeuristicConfig
 from rl.methods import learner, make_heuristic

@@ -25,6 +25,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from compare.stats import mean_ci95
 from mfg.cli import main as solve_main
 from mfg.nash import make_problem, solve_nash
 from mfg.runs.config import from_mapping
@@ -32,7 +33,7 @@ from mfg.runs.machine import load_text, with_load
 from mfg.solution_file import load_solution
 from mfg.solver_config import METHODS, SolverConfig
 from mfg.system.scenario import Scenario
-from rl.evaluate import evaluate, mean_ci95
+from rl.evaluate import evaluate
 from rl.heuristics import HeuristicConfig
 from rl.methods import make_heuristic
 from rl.mfg_policy import MFGPolicy

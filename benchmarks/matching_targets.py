@@ -15,10 +15,11 @@ from __future__ import annotations
 import argparse
 import time
 
+from compare.stats import mean_ci95
 from mfg.runs.config import from_mapping
 from mfg.runs.machine import load_text, with_load
 from mfg.system.scenario import Scenario
-from rl.evaluate import evaluate, mean_ci95
+from rl.evaluate import evaluate
 from rl.floor import relaxation_floor
 from rl.heuristics import HeuristicConfig
 from rl.methods import make_heuristic

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rl.evaluate import mean_ci95
+from compare.stats import mean_ci95
 
 
 def main() -> None:

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from compare.seed_plan import Plan, learner_section
+from compare.stats import mean_ci95
 from mfg.runs.config import UserInputError, dumps_toml, to_mapping
 from mfg.runs.parent import child_env
 from mfg.runs.results import (
@@ -31,7 +32,7 @@ from mfg.runs.results import (
 )
 from mfg.solution_file import has_solution, load_solution, solved_config
 from rl.discrete_task import FixedMotion
-from rl.evaluate import evaluate, mean_ci95
+from rl.evaluate import evaluate
 from rl.methods import Kind, Variant, make_heuristic, variant
 from rl.mfg_policy import MFGPolicy, polling_rule
 from rl.policy import Policy

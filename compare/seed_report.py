@@ -16,10 +16,9 @@ from compare.marl_eval import write_marl_eval
 from compare.plots import plot_seed_curves
 from compare.seed_plan import Plan
 from compare.seed_table import Table, csv_text, environment_line, run_seconds, samples
-from compare.stats import iqm_interval, mean_interval, probability_of_improvement
+from compare.stats import iqm_interval, mean_ci95, mean_interval, probability_of_improvement
 from mfg.plots import MARKERS, note_coinciding, save_figure, subplots
 from mfg.runs.results import write_text
-from rl.evaluate import mean_ci95
 from rl.methods import variant
 
 # The references each method is compared with: on the full task, and on the discrete variant.

@@ -5,9 +5,10 @@ import pytest
 from scipy import stats
 
 from mfg.runs.config import UserInputError
+from mfg.runs.intervals import mean_ci95
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
-from rl.evaluate import evaluate, mean_ci95
+from rl.evaluate import evaluate
 from rl.heuristics import (
     NAMAS,
     Announce,

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 import torch
 
+from mfg.runs.intervals import mean_ci95
 from mfg.system.scenario import Scenario
-from rl.evaluate import evaluate, mean_ci95
+from rl.evaluate import evaluate
 from rl.heuristics import NAMAS
 from rl.madqn import DQNTrainer
 from rl.methods import make_heuristic
