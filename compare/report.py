@@ -26,7 +26,7 @@ from compare.experiments import (
     load_experiment,
 )
 from compare.figures import CellResult
-from compare.records import collect
+from compare.records import PLAN_FILE, SWEEP_FILE, collect
 from compare.seed_table import environment_line
 from compare.sweep import open_sweep, run_sweep
 from compare.sweep.runner import RunOptions, sweep_command
@@ -203,6 +203,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     if not paths:
         raise UserInputError("no experiment files given and none in experiments/")
     check_report_args(args)
+    refuse_run_folders(paths)
     out, runs = report_out(args), Path(args.runs)
     exps = [requested(args, load_experiment(p)) for p in paths]  # all checked before any run
     out.mkdir(parents=True, exist_ok=True)
@@ -235,6 +236,20 @@ def cmd_report(args: argparse.Namespace) -> int:
     write_text(out / "README.md", index_page(all_results(runs, results), command, out))
     say(PROG, f"wrote {out / 'README.md'}")
     return 0
+
+
+def refuse_run_folders(paths: list[Path]) -> None:
+    """A folder that already holds runs is not an experiment file: name the commands that draw
+    it (one line, exit 2) rather than fail to read it as TOML."""
+    for path in paths:
+        if (path / PLAN_FILE).is_file():
+            raise UserInputError(f"{str(path)!r} is a folder of mfaoi-compare seeds, not an"
+                                 f" experiment file: draw it with mfaoi-compare figures {path}"
+                                 f" or mfaoi-compare claims {path}")
+        if (path / SWEEP_FILE).is_file():
+            raise UserInputError(f"{str(path)!r} is a sweep folder, not an experiment file:"
+                                 f" draw it with mfaoi-compare figures {path} or mfaoi-compare"
+                                 f" claims {path}")
 
 
 def all_results(runs: Path, fresh: dict) -> dict:

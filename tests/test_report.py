@@ -50,6 +50,24 @@ def test_tiny_report_end_to_end(tmp_path):
     assert "[Mini: AoI against UAVs](mini.md)" in index
 
 
+@pytest.mark.parametrize("marker, fragment", [
+    ("plan.toml", "is a folder of mfaoi-compare seeds, not an experiment file: draw it with"
+                  " mfaoi-compare figures run or mfaoi-compare claims run"),
+    ("sweep.json", "is a sweep folder, not an experiment file: draw it with mfaoi-compare"
+                   " figures run or mfaoi-compare claims run"),
+])
+def test_a_run_folder_given_to_report_names_the_commands_that_draw_it(tmp_path, capsys,
+                                                                      monkeypatch, marker,
+                                                                      fragment):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / marker).write_text("")
+    assert main(["report", "run", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert fragment in err and err.count("\n") == 1
+    assert not (tmp_path / "o").exists()
+
+
 @pytest.mark.parametrize("args, fragment", [
     (["report", "missing.toml"], "does not exist"),
     (["report", "--workers", "0", "experiments/tiny.toml"], "--workers = 0"),
