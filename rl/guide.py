@@ -32,7 +32,8 @@ the rollout buffer needs nothing more:
   (the one the UAV drew in the rollout, the MFG's draw in behaviour cloning) to the raw action
   that flies v*: speed logit(|v*| / v_max), heading (angle(v*) − bearing of that sensor) / π
   (``ppo.heading = relative``; the angle itself for ``absolute``), wrapped to [−1, 1) and
-  weighted by |v*| / v_max, since a heading matters only as far as the UAV moves.
+  weighted by |v*| / v_max, since a heading matters only as far as the UAV moves; the whole
+  L2 times ``guide_motion_weight`` (0: the polling rule alone is imitated).
 """
 
 from __future__ import annotations
@@ -82,10 +83,12 @@ class Guide:
     """A solved mean field as the learner sees it: targets, the guide loss and the potential."""
 
     def __init__(self, solution, value: np.ndarray, scenario: Scenario, relative_heading: bool,
-                 solution_dir: Path, polling: str = "proportional") -> None:
+                 solution_dir: Path, polling: str = "proportional",
+                 motion_weight: float = 1.0) -> None:
         self.sol, self.value, self.scenario = solution, value, scenario
         self.relative_heading, self.solution_dir = relative_heading, solution_dir
         self.polling = polling  # the solver's polling model (solver.polling)
+        self.motion_weight = motion_weight  # of the L2 toward v* (ppo.guide_motion_weight)
         self.per_slot = solution.vx.shape[0] // scenario.episode_slots
 
     # ----- the MFG policy at an observation -------------------------------------------------
@@ -132,7 +135,8 @@ class Guide:
     def loss(self, dist, obs: torch.Tensor, sensor: torch.Tensor,
              targets: PolicyTargets | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """(KL, L2) per sample (...,) of the policy ``dist`` (unmasked) toward the MFG's, the
-        continuous head read at the reference ``sensor`` (...,) (module doc)."""
+        continuous head read at the reference ``sensor`` (...,) (module doc); the L2 times
+        ``motion_weight``."""
         tg = self.targets(obs) if targets is None else targets
         kl = (torch.xlogy(tg.probs, tg.probs) - tg.probs * dist.log_probs).sum(-1)
         mean = dist.mean_given(sensor)  # (..., 2) raw (heading, speed)
@@ -144,7 +148,7 @@ class Guide:
             heading = heading - torch.atan2(chosen[..., _DY], chosen[..., _DX])
         dh = torch.remainder(mean[..., 0] - heading / math.pi + 1.0, 2.0) - 1.0
         ds = mean[..., 1] - tg.speed_u
-        return kl, tg.heading_weight * dh * dh + ds * ds
+        return kl, self.motion_weight * (tg.heading_weight * dh * dh + ds * ds)
 
     # ----- the HJB value as a potential ------------------------------------------------------
     def value_potential(self, core: SwarmCore) -> np.ndarray:
@@ -220,7 +224,8 @@ def load_guide(cfg: Any, scenario: Scenario) -> Guide | None:
     polling = solved_polling(folder, where)
     check_imitable(polling, cfg, where)
     value = read_value(folder, sol, where)
-    return Guide(sol, value, replace(scenario), cfg.heading == "relative", folder, polling)
+    return Guide(sol, value, replace(scenario), cfg.heading == "relative", folder, polling,
+                 cfg.guide_motion_weight)
 
 
 def solved_polling(folder: Path, where: str) -> str:

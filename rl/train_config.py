@@ -189,6 +189,11 @@ class PPOConfig(Validated):
     guide_anneal: int = setting(400, "Training episodes over which the 'kl' weight falls"
                                 " linearly to 0; 0 = constant.", lo=0, hi=10**8,
                                 source=GUIDE_SOURCE)
+    guide_motion_weight: float = setting(1.0, "Weight of the continuous head's L2 toward v*"
+                                         " beside the KL over the sensors, in 'kl' and 'warm'"
+                                         " (0: imitate the polling rule only, where the"
+                                         " equilibrium's flight is not worth imitating).",
+                                         lo=0.0, hi=1000.0, source=GUIDE_SOURCE)
     guide_value_weight: float = setting(1.0, "Weight k of the 'value' shaping k (gamma Phi(s')"
                                         " - Phi(s)), Phi_i = -u(x_i, t) J / scale.", lo=0.0,
                                         lo_open=True, hi=1000.0, source=GUIDE_SOURCE)

@@ -174,6 +174,21 @@ def test_guide_loss_vanishes_at_the_mfg_policy(solution):
     assert _distance(net, guide, obs, sensors) > 0.1  # an untrained policy is far from it
 
 
+def test_motion_weight_scales_the_l2_only(solution):
+    """ppo.guide_motion_weight multiplies the continuous head's L2 toward v* and leaves the
+    KL over the sensors as it is (0: the polling rule alone is imitated)."""
+    obs, sensors = _mfg_batch(load_guide(_cfg(solution, guide="kl"), SC), 2)
+    net = PPOTrainer(SC, PPOConfig(**NET), 0).net
+    with torch.no_grad():
+        dist, _, _ = net(obs, net.initial_state(obs.shape[2]))
+        losses = {w: load_guide(_cfg(solution, guide="kl", guide_motion_weight=w), SC).loss(
+            dist, obs, sensors) for w in (0.0, 1.0, 3.0)}
+    assert float(losses[1.0][1].mean()) > 0.01 and float(losses[0.0][1].abs().max()) == 0.0
+    torch.testing.assert_close(losses[3.0][1], 3.0 * losses[1.0][1])
+    for w in (0.0, 3.0):
+        torch.testing.assert_close(losses[w][0], losses[1.0][0])
+
+
 def test_warm_start_moves_the_initial_policy_to_the_mfg_on_the_same_episodes(solution):
     plain = PPOTrainer(SC, PPOConfig(**NET), 5)
     warm = PPOTrainer(SC, _cfg(solution, guide="warm", guide_bc_steps=300), 5)
