@@ -176,7 +176,8 @@ def main() -> None:
     ap.add_argument("scenario", choices=SCENARIOS)
     ap.add_argument("--algo", default="mfhppo")
     ap.add_argument("--preset", default="default")
-    ap.add_argument("--episodes", type=int, default=800)
+    ap.add_argument("--episodes", type=int, default=800,
+                    help="PPO training episodes (0: the initial policy, e.g. a warm start's clone)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--set", dest="overrides", action="append", default=[])
     ap.add_argument("--mfg", action="store_true", help="also the MFG controller (solves it)")
@@ -212,7 +213,7 @@ def main() -> None:
         Path(args.save_episodes).write_text(
             "episode,avg_aoi\n" + "".join(f"{k},{a:.6f}\n" for k, a in enumerate(ours.avg_aoi)),
             encoding="utf-8")
-    print(with_load(f"training {train_s:.0f} s ({train_s / args.episodes:.2f} s/episode),"
+    print(with_load(f"training {train_s:.0f} s ({train_s / max(args.episodes, 1):.2f} s/episode),"
                     f" peak memory {peak_gb:.2f} GB"))
     print(f"{args.algo}: {ours.mean:.3f} ± {ours.ci95:.3f} s, mean speed"
           f" {np.mean(meter.speeds):.2f} m/s")
