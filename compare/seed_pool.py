@@ -4,7 +4,8 @@
 the run's folder sent back as a tar.gz, so the nodes need no shared filesystem).
 
 A run is the same code as on the one-at-a-time path (:func:`compare.seed_cells.run_cell`), in a
-child process ``python -m compare.seed_pool OUT METHOD SEED`` that reads ``OUT/plan.toml``. A
+child process ``python -m compare.cell seeds OUT METHOD SEED`` (the engine's one child command,
+:mod:`compare.cell`) that reads ``OUT/plan.toml``. A
 stop (Ctrl-C, SIGTERM) reaches each child as SIGTERM: a learner finishes its iteration, writes
 its checkpoint and exits, and the next invocation resumes it (local backend; a Ray task's
 scratch folder is lost with it, as a cancelled sweep cell is). What trains nothing (heuristics,
@@ -16,31 +17,24 @@ that one has finished.
 from __future__ import annotations
 
 import shutil
-import sys
 import tempfile
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future
 from pathlib import Path
 
+from compare.cell import seeds_argv
 from compare.seed_cells import CELLS, RESULT, cell_folder, checked_result, run_cell
-from compare.seed_plan import load_plan
 from compare.sweep.backends import pack_tar_gz, unpack_tar_gz
 from compare.sweep.schedule import Backend, local_backend, ray_backend, ray_error, schedule
 from compare.sweep.supervise import KILL_GRACE_S, Supervisor, last_line
 from mfg.runs.config import UserInputError
-from mfg.runs.results import install_folder, is_ours, remove_results_folder, set_command
+from mfg.runs.results import install_folder, is_ours, remove_results_folder
 from rl.methods import variant
 
 LOGS = "logs"
 Run = tuple[str, int]
 Log = Callable[[str], None]
 Finish = Callable[[Run, Future], str]  # a finished run's error, "" when it succeeded
-
-
-def child_argv(out: Path, name: str, seed: int, python: str = sys.executable) -> list[str]:
-    """The command that trains and evaluates one run into ``out`` (its plan is
-    ``out/plan.toml``)."""
-    return [python, "-m", "compare.seed_pool", str(out), name, str(seed)]
 
 
 def prerequisite(plan, name: str, seed: int) -> Run | None:
@@ -148,7 +142,7 @@ def _local_backend(plan, out: Path, workers: int) -> tuple[Backend, Finish]:
         return logs / f"{run[0]}__seed={run[1]}.{stream}"
 
     def work(run: Run, sup: Supervisor) -> int:
-        return sup.run(child_argv(out, *run), log_file(run, "stdout"), log_file(run, "stderr"))
+        return sup.run(seeds_argv(out, *run), log_file(run, "stdout"), log_file(run, "stderr"))
 
     def finish(run: Run, fut: Future) -> str:
         code = fut.result()
@@ -214,7 +208,7 @@ def ray_run(plan_text: str, name: str, seed: int, inputs: bytes
             else set()
         log = scratch / "run.stderr"
         # a cancelled task's scratch folder goes with it: no use waiting for a checkpoint
-        code = Supervisor(grace_s=KILL_GRACE_S).run(child_argv(scratch, name, seed),
+        code = Supervisor(grace_s=KILL_GRACE_S).run(seeds_argv(scratch, name, seed),
                                                      scratch / "run.stdout", log)
         made = [f"{CELLS}/{p.name}" for p in sorted((scratch / CELLS).iterdir())
                 if p.name not in before and (p / RESULT).is_file()] \
@@ -244,26 +238,3 @@ def _unpack_into(out: Path, blob: bytes) -> None:
                 remove_results_folder(training)
     finally:
         shutil.rmtree(stage, ignore_errors=True)
-
-
-# --------------------------------------------------------------------------------------------
-# the child: ``python -m compare.seed_pool OUT METHOD SEED``
-def main(argv: Sequence[str] | None = None) -> int:
-    """Train and evaluate one run of the plan in ``OUT/plan.toml``."""
-    args = list(sys.argv[1:] if argv is None else argv)
-    if len(args) != 3 or not args[2].isdigit():
-        raise UserInputError("usage: python -m compare.seed_pool OUT METHOD SEED")
-    # its folders are the seeds command's; it ends with its supervisor (run_command's rule)
-    set_command("mfaoi-compare seeds")
-    out, name, seed = Path(args[0]), args[1], int(args[2])
-    plan = load_plan(out / "plan.toml")
-    if name not in plan.methods or seed not in plan.seeds_for(name):
-        raise UserInputError(f"{name} seed {seed} is not a run of {out / 'plan.toml'}")
-    run_cell(plan, name, seed, out, lambda line: print(line, flush=True))
-    return 0
-
-
-if __name__ == "__main__":
-    from mfg.runs.commandline import run_command
-
-    sys.exit(run_command(main, "mfaoi-compare seeds (one run)"))

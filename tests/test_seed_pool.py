@@ -102,7 +102,7 @@ def test_a_stop_ends_the_workers_after_a_checkpoint_and_a_rerun_finishes(tmp_pat
     _, err = proc.communicate(timeout=180)
     assert proc.returncode == (130 if stop == signal.SIGTERM else -signal.SIGKILL), err
     deadline = time.monotonic() + 120
-    while subprocess.run(["pgrep", "-f", f"compare.seed_pool {out}"],
+    while subprocess.run(["pgrep", "-f", f"compare.cell seeds {out}"],
                          capture_output=True).stdout:  # no worker outlives the command
         assert time.monotonic() < deadline
         time.sleep(0.2)

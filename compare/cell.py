@@ -1,0 +1,64 @@
+"""The one child command of the experiment engine's workers: ``python -m compare.cell KIND ...``.
+
+A worker (a local child process or a Ray task) runs one cell through this command, whatever
+pipeline planned it; each kind of cell is one entry of :data:`FORMS`:
+
+- ``seeds OUT METHOD SEED``: one (method, seed) run of the seeds plan ``OUT/plan.toml``,
+  trained and evaluated in this process by :func:`compare.seed_cells.run_cell` into
+  ``OUT/cells/METHOD__episodes=N__seed=K/`` (its ``result.json`` last).
+
+It runs under :func:`mfg.runs.commandline.run_command`: SIGTERM from the worker's supervisor
+becomes ``KeyboardInterrupt``, so a learner writes its checkpoint before it exits, and bad
+arguments are one line and exit 2.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from compare.seed_cells import run_cell
+from compare.seed_plan import load_plan
+from mfg.runs.config import UserInputError
+from mfg.runs.results import set_command
+
+MODULE = "compare.cell"
+SEEDS = "seeds"
+
+
+def seeds_argv(out: Path, name: str, seed: int, python: str = sys.executable) -> list[str]:
+    """The command that trains and evaluates one run of the plan ``out/plan.toml`` into
+    ``out``."""
+    return [python, "-m", MODULE, SEEDS, str(out), name, str(seed)]
+
+
+def _seeds(args: Sequence[str]) -> int:
+    if len(args) != 3 or not args[2].isdigit():
+        raise UserInputError(f"usage: python -m {MODULE} {SEEDS} OUT METHOD SEED")
+    # its folders are the seeds command's; it ends with its supervisor (run_command's rule)
+    set_command("mfaoi-compare seeds")
+    out, name, seed = Path(args[0]), args[1], int(args[2])
+    plan = load_plan(out / "plan.toml")
+    if name not in plan.methods or seed not in plan.seeds_for(name):
+        raise UserInputError(f"{name} seed {seed} is not a run of {out / 'plan.toml'}")
+    run_cell(plan, name, seed, out, lambda line: print(line, flush=True))
+    return 0
+
+
+FORMS: dict[str, Callable[[Sequence[str]], int]] = {SEEDS: _seeds}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the one cell that the arguments name (``KIND ARGS...``, a kind of :data:`FORMS`)."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] not in FORMS:
+        raise UserInputError(f"usage: python -m {MODULE} KIND ARGS...: KIND is one of"
+                             f" {', '.join(FORMS)}")
+    return FORMS[args[0]](args[1:])
+
+
+if __name__ == "__main__":
+    from mfg.runs.commandline import run_command
+
+    sys.exit(run_command(main, f"python -m {MODULE}"))
