@@ -64,7 +64,13 @@ from rl.eval_files import print_evaluation, write_evaluation
 from rl.evaluate import evaluate
 from rl.memory import check_evaluation_memory
 from rl.methods import HEURISTICS, make_heuristic
-from rl.mfg_policy import POLLING_RULES, MFGPolicy, load_solution_scenario, polling_rule
+from rl.mfg_policy import (
+    POLLING_RULES,
+    MFGPolicy,
+    load_solution_scenario,
+    polling_rule,
+    solved_controller,
+)
 
 PROG = "mfaoi-compare"
 
@@ -195,7 +201,7 @@ def density_policy(args: argparse.Namespace, sol, scenario: Scenario, parts: dic
     naming the first setting that differs: its density would not be the one the PDE
     predicts for this solution's scenario."""
     if args.policy == "mfg":  # polls by its own model's rule (the matching model's assignment)
-        return MFGPolicy(sol, polling=polling_rule(parts["solver"].polling, None))
+        return solved_controller(sol, parts["solver"])
     if args.policy in HEURISTICS:
         return make_heuristic(args.policy, parts["heuristics"])
     folder = Path(args.policy)

@@ -34,7 +34,7 @@ from mfg.solution_file import has_solution, load_solution, solved_config
 from rl.discrete_task import FixedMotion
 from rl.evaluate import evaluate
 from rl.methods import Kind, Variant, make_heuristic, variant
-from rl.mfg_policy import MFGPolicy, polling_rule
+from rl.mfg_policy import solved_controller
 from rl.policy import Policy
 from rl.train_run import LearnerRun, resolve_configs, run_training
 
@@ -96,8 +96,7 @@ def _mfg_policy(cell: Cell) -> tuple[Policy, Rows]:
             raise UserInputError(f"{str(solution)!r} was solved with {key} ="
                                  f" {getattr(solver, key.split('.', 1)[1])!r}, not the plan's"
                                  f" {value!r}: delete it to solve it again")
-    return MFGPolicy(load_solution(solution), polling=polling_rule(solver.polling, None),
-                     temperature=solver.polling_temperature), []
+    return solved_controller(load_solution(solution), solver), []
 
 
 def solution_folder(out: Path, plan: Plan, eval_seed: int) -> Path:

@@ -63,7 +63,7 @@ def load_controller(cell: Path, method: str):
     """(policy, scenario) that a cell of ``method`` trained, solved or configured."""
     from mfg.solution_file import load_solution
     from rl.methods import METHODS, Kind, make_heuristic
-    from rl.mfg_policy import MFGPolicy
+    from rl.mfg_policy import solved_controller
 
     kind = METHODS[method].kind
     if kind is Kind.LEARNER:
@@ -73,7 +73,8 @@ def load_controller(cell: Path, method: str):
     scenario, parts = cell_configs(cell)
     if kind is Kind.HEURISTIC:
         return make_heuristic(method, parts["heuristics"]), scenario
-    return MFGPolicy(load_solution(cell / "solution")), scenario
+    # v* with its own polling model's rule (a matching solution polls by the assignment)
+    return solved_controller(load_solution(cell / "solution"), parts["solver"]), scenario
 
 
 def _records(cell: Path) -> Path:

@@ -30,11 +30,12 @@ import numpy as np
 from mfg import solution_file
 from mfg.runs.config import UserInputError
 from mfg.solution_file import SavedSolution, check_matches
+from mfg.solver_config import SolverConfig
 from rl.core import SwarmCore, reflect
 from rl.heuristics import HeuristicConfig, matching_schedule
 
 __all__ = ["POLLING_RULES", "RULES_OF_MODEL", "MFGPolicy", "bilinear", "load_solution_scenario",
-           "polling_rule"]
+           "polling_rule", "solved_controller"]
 
 # the simulator's polling rules that fly each of the solver's polling models (solver.polling)
 RULES_OF_MODEL = {"proportional": ("sample", "max", "expected"), "matching": ("matching",)}
@@ -55,6 +56,14 @@ def polling_rule(model: str, rule: str | None) -> str:
                              f" --polling {' or '.join(rules)}, or solve again with"
                              f" --set solver.polling={other}")
     return rule
+
+
+def solved_controller(solution: SavedSolution, solver: SolverConfig) -> MFGPolicy:
+    """The MFG controller of a solution solved with ``solver`` (its ``SolverConfig``): v* and
+    its own polling model's rule (the matching model's assignment, or the continuum rule at the
+    solver's ``polling_temperature``), as every command that flies a solution unasked does."""
+    return MFGPolicy(solution, polling=polling_rule(solver.polling, None),
+                     temperature=solver.polling_temperature)
 
 
 def load_solution_scenario(args: argparse.Namespace, uses_heuristics: bool = False):

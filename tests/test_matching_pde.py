@@ -195,6 +195,24 @@ def test_solve_mfg_and_evaluate_mfg_with_the_matching_model(tmp_path, capsys):
     assert "solver.polling = 'proportional'" in capsys.readouterr().err
 
 
+def test_a_sweep_cells_mfg_controller_flies_its_solutions_polling_model(tmp_path):
+    """The pages' simulations (compare.simulations) fly an mfg cell's solution as every other
+    command does: a matching solution polls by the assignment, a proportional one samples."""
+    import shutil
+
+    from compare.simulations import load_controller
+    from mfg.cli import main as solve_main
+
+    for polling, rule in (("matching", "matching"), ("proportional", "sample")):
+        cell = tmp_path / polling
+        assert solve_main([*TINY, "--set", f"solver.polling={polling}", "--out",
+                           str(cell / "solution"), "--no-figures"]) == 0
+        (cell / "run").mkdir()
+        shutil.copy(cell / "solution" / "config.toml", cell / "run" / "config.toml")
+        policy, scenario = load_controller(cell, "mfg")
+        assert policy.polling == rule and scenario.num_uavs == 4
+
+
 def test_cooperative_mode_with_the_matching_model_is_refused_before_any_output(tmp_path,
                                                                                 capsys):
     from mfg.cli import main as solve_main
