@@ -7,11 +7,16 @@ docs/model.md §4b), on common random numbers:
   against the matching heuristic hovering (target <= 1.01x at the paper's scale) and against
   the best fixed-fraction matching flight (target below it at the central depot and on the
   2500 m field);
+- ``density``: on ``experiments/density_matching.toml``'s scenario and solver settings (I = 30,
+  depot at (0.2 L, 0.2 L), normal sensors, muscl transport), W1 between the swarm flying the
+  controller and the PDE's density against the sampling floor of as many positions (target
+  <= 3x), and the PDE's prediction against the same swarm's score (within 10%);
 - with ``--timing``: Nash to 1e-3 relative exploitability at n = 64 and 128 (paper scale),
   against the proportional model's time in the same run.
 
     python benchmarks/matching_mfg_targets.py                    # every scenario, n = 32
     python benchmarks/matching_mfg_targets.py paper depot --n 32
+    python benchmarks/matching_mfg_targets.py density --set solver.transport=implicit
     python benchmarks/matching_mfg_targets.py --timing --only-timing
     python benchmarks/matching_mfg_targets.py --only-timing --timing-n 32 --max-iter 30
 
@@ -24,6 +29,8 @@ import argparse
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 from compare.stats import mean_ci95
 from mfg.cli import main as solve_main
@@ -45,18 +52,18 @@ SCENARIOS = {  # name: (settings, fixed flight fractions to search, the controll
     "field2500": ({"num_uavs": 20, "area": 2500.0}, (0.0, 0.1, 0.15, 0.2, 0.3), "flight"),
 }
 EPISODES, SEED = 100, 0
+DENSITY_EXPERIMENT = Path(__file__).resolve().parents[1] / "experiments" / "density_matching.toml"
 
 
 def solve(settings: dict, n: int, folder: Path, max_iter: int) -> dict:
-    """solve-mfg with the matching model into ``folder`` (at most ``max_iter`` iterations);
-    its summary."""
+    """solve-mfg with the matching model into ``folder`` (at most ``max_iter`` iterations;
+    ``settings`` may hold ``solver.*`` keys, which win); its summary."""
     import json
 
-    args = [f"--set={k}={v}" for k, v in settings.items()]
-    args += ["--set", f"solver.max_iter={max_iter}"]
+    base = {"solver.max_iter": max_iter, "solver.polling": "matching", "solver.n": n}
+    args = [f"--set={k}={v}" for k, v in {**base, **settings}.items()]
     t0 = time.perf_counter()
-    assert solve_main([*args, "--set", "solver.polling=matching", "--set", f"solver.n={n}",
-                       "--out", str(folder), "--no-figures"]) == 0
+    assert solve_main([*args, "--out", str(folder), "--no-figures"]) == 0
     summary = json.loads((folder / "summary.json").read_text())
     summary["wall_s"] = time.perf_counter() - t0
     return summary
@@ -90,6 +97,38 @@ def run(name: str, n: int, max_iter: int) -> None:
     ok = ratio <= 1.01 if target == "hover" else diff + half < 0
     print(with_load(f"  controller {ctrl.mean:.3f} ± {ctrl.ci95:.3f} s = {ratio:.3f}x matching"
                     f" {label}; paired {diff:+.3f} ± {half:.3f} s: {'met' if ok else 'MISSED'}"))
+
+
+def density(n: int, max_iter: int, overrides: dict) -> None:
+    """The density target on the density experiment's scenario and solver settings (with
+    ``overrides``): W1 per slot of the swarm flying the controller to the PDE's m(x, t), its
+    mean against the sampling floor's, and the PDE's prediction against the swarm's score."""
+    from compare.density import empirical_density
+    from compare.experiments import load_experiment
+    from compare.metrics import distances_over_time, sampling_floor
+
+    settings = {**dict(load_experiment(DENSITY_EXPERIMENT).settings), "solver.n": n,
+                **overrides}
+    sc = from_mapping(Scenario, {k: v for k, v in settings.items() if "." not in k})
+    with tempfile.TemporaryDirectory() as tmp:
+        summary = solve(settings, n, Path(tmp) / "mfg", max_iter)
+        sol = load_solution(Path(tmp) / "mfg")
+    nash = summary["results"]["nash"]
+    policy = MFGPolicy(sol, polling="matching")
+    sim, ctrl = empirical_density(policy, sc, n, EPISODES, SEED)
+    pde = sol.m[::(len(sol.t) - 1) // sc.episode_slots]
+    _, w1 = distances_over_time(sim, pde, sc.area)
+    _, floor = sampling_floor(pde, EPISODES * sc.num_uavs, sc.area, np.random.default_rng(SEED))
+    solver = {k: v for k, v in settings.items() if k.startswith("solver.")}
+    print(f"\ndensity {solver}: Nash {nash['message']} in {summary['wall_s']:.1f} s")
+    ratio = w1.mean() / floor.mean()
+    print(with_load(f"  W1 mean {w1.mean():.1f} m (max {w1.max():.1f} m) against a sampling"
+                    f" floor of {floor.mean():.1f} m = {ratio:.2f}x: target <= 3x"
+                    f" {'met' if ratio <= 3.0 else 'MISSED'}"))
+    pred = nash["social_cost"]
+    print(with_load(f"  PDE prediction {pred:.3f} s = {pred / ctrl.mean:.3f}x the swarm flying"
+                    f" its controller ({ctrl.mean:.3f} ± {ctrl.ci95:.3f} s): within 10%"
+                    f" {'met' if abs(pred / ctrl.mean - 1) <= 0.10 else 'MISSED'}"))
 
 
 def warm_up() -> None:
@@ -127,7 +166,9 @@ def timing(n: int, max_iter: int, methods: tuple[str, ...]) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("scenarios", nargs="*", metavar="SCENARIO",
-                    help=f"any of {', '.join(SCENARIOS)} (default: all)")
+                    help=f"any of {', '.join(SCENARIOS)}, density (default: all)")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="density only: a scenario or solver.* setting over the experiment's")
     ap.add_argument("--n", type=int, default=32, help="grid cells per side (32)")
     ap.add_argument("--max-iter", type=int, default=60,
                     help="equilibrium iterations at most (60): an unconverged solve is said so")
@@ -139,9 +180,13 @@ def main() -> None:
                     help="the matching model's equilibrium iterations to time, comma-separated"
                          " (adaptive,backtracking)")
     args = ap.parse_args()
-    unknown = sorted(set(args.scenarios) - set(SCENARIOS))
+    unknown = sorted(set(args.scenarios) - set(SCENARIOS) - {"density"})
     if unknown:
-        ap.error(f"unknown scenario {', '.join(unknown)}: expected any of {', '.join(SCENARIOS)}")
+        ap.error(f"unknown scenario {', '.join(unknown)}: expected any of"
+                 f" {', '.join(SCENARIOS)}, density")
+    if any("=" not in o for o in args.overrides):
+        ap.error(f"--set {args.overrides!r}: expected KEY=VALUE")
+    overrides = dict(o.split("=", 1) for o in args.overrides)
     methods = tuple(m for m in args.methods.split(",") if m)
     bad = sorted(set(methods) - set(METHODS))
     if bad or not methods:
@@ -154,8 +199,11 @@ def main() -> None:
         ap.error(f"--timing-n {args.timing_n!r} is out of range: allowed integers in [4, 512]")
     print(f"{EPISODES} evaluation episodes of seed {SEED}; {load_text()}")
     if not args.only_timing:
-        for name in args.scenarios or list(SCENARIOS):
-            run(name, args.n, args.max_iter)
+        for name in args.scenarios or [*SCENARIOS, "density"]:
+            if name == "density":
+                density(args.n, args.max_iter, overrides)
+            else:
+                run(name, args.n, args.max_iter)
     if args.timing or args.only_timing:
         warm_up()
         for n in grids:
