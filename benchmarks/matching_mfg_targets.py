@@ -2,7 +2,8 @@
 docs/model.md §4b), on common random numbers:
 
 - the PDE's predicted average AoI against the ``matching`` heuristic's simulated score
-  (hovering) at I = 20 and I = 30 (J = 100): target within 10%;
+  (hovering) at I = 20 and I = 30 (J = 100): target within 10%; and against the swarm flying
+  the PDE's own controller (the policy whose AoI it predicts: the reference where it flies);
 - the controller (v* + the finite swarm's assignment, ``evaluate-mfg --polling matching``)
   against the matching heuristic hovering (target <= 1.01x at the paper's scale) and against
   the best fixed-fraction matching flight (target below it at the central depot and on the
@@ -90,6 +91,9 @@ def run(name: str, n: int, max_iter: int) -> None:
     print(with_load(f"  PDE prediction {pred:.3f} s = {pred / hover.mean:.3f}x the matching"
                     f" heuristic hovering ({hover.mean:.3f} s): within 10%"
                     f" {'met' if abs(pred / hover.mean - 1) <= 0.10 else 'MISSED'}"))
+    print(with_load(f"  PDE prediction {pred:.3f} s = {pred / ctrl.mean:.3f}x the swarm flying"
+                    f" its controller ({ctrl.mean:.3f} s, the policy the PDE predicts): within"
+                    f" 10% {'met' if abs(pred / ctrl.mean - 1) <= 0.10 else 'MISSED'}"))
     ref = hover if target == "hover" else flights[best]
     diff, half = mean_ci95(ctrl.avg_aoi - ref.avg_aoi)
     label = "hovering" if target == "hover" else f"best fixed flight ({best} v_max)"

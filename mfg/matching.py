@@ -3,34 +3,41 @@ the sensors by a transport linear program, and a UAV's gain is the program's dua
 
 The slot's program. Supply: the polling mass s_x = c I h^2 mean_k rho^k_x of the slot's PDE
 steps (rho = m q(|v|), c the polling capacity), a UAV polls once per slot. Demand: every sensor
-j is split into R *age classes* r (``age_classes``), class (j, r) holding the share 1/R of the
-episodes in which j started with age in the r-th quantile of U[0, A0_max]; a class takes at
-most its share of polls, cap = 1/R per slot (one poll per sensor and slot). Weights: a poll of
-class (j, r) from x removes w = p_link(|x - y_j|) (a_jr - s_j) of age (s_j the newest sample's
-expected age, 0 under generate-at-will). The program
+j is a histogram of ages, *bins* b holding the share m_jb of the episodes in which j has age
+a_jb (``split``): R initial *age classes* (``age_classes``, the R quantiles of U[0, A0_max],
+mass 1/R each) and one bin per slot k for the share refreshed in slot k (age s_k + slot, then
+growing). A bin takes at most its share of polls, cap = m_jb per slot (one poll per sensor and
+slot). Weights: a poll of bin (j, b) from x removes w = p_link(|x - y_j|) (a_jb - s_j) of age
+(s_j the newest sample's expected age, 0 under generate-at-will). The program
 
-    max sum_{x, jr} pi_{x, jr} w_{x, jr}  s.t.  sum_jr pi_{x, jr} <= s_x, sum_x pi_{x, jr} <= 1/R,
+    max sum_{x, jb} pi_{x, jb} w_{x, jb}  s.t.  sum_jb pi_{x, jb} <= s_x, sum_x pi_{x, jb} <= m_jb,
 
-is a transportation problem; its dual has a price psi_jr >= 0 per class and the potential
-phi(x) = max(0, max_jr (w_{x, jr} - psi_jr)), the value of one more unit of polling mass at x
+is a transportation problem; its dual has a price psi_jb >= 0 per bin and the potential
+phi(x) = max(0, max_jb (w_{x, jb} - psi_jb)), the value of one more unit of polling mass at x
 (the envelope theorem: dV/ds_x = phi_x). Where the program is degenerate the prices are the
 least optimal ones (:func:`mfg.assignment_program.minimal_prices`), so phi_x is the left
 derivative of V in s_x. That is the gain of a UAV at x in the game: the controller re-solves
 the assignment with every UAV in it, so one UAV adds its marginal value to the assignment,
 the mean-field limit of the learners' difference reward.
 
-Why classes: a sensor refreshed with probability r is afterwards a mixture of fresh and old,
-and one expected age per sensor cannot hold a mixture; the assignment refreshes the oldest
-first, so a model with every sensor at its mean initial age (R = 1) over-predicts the swarm's
-AoI by ~15% (docs/model.md §4b). With classes the program refreshes whole classes.
+Why a histogram: a sensor polled with link probability p < 1 is afterwards a mixture, fresh
+in the share p of the episodes and old in the rest, and the finite swarm sees which (it polls
+the realised ages, so it re-polls a failed one next). One expected age per sensor (R = 1)
+over-predicts the swarm's AoI by ~15% at the paper's scale (docs/model.md §4b); classes that
+average a partial refresh into one expected age (the model before the bins) over-predicted it
+by 24% from a depot off the sensors' centre (I = 30, normal sensors: 4.564 s against the
+swarm's 3.679 s, where links from the depot are far below one), and the bins predict 3.642 s
+against 3.661 s (docs/mfg.md). A bin's age is the same in all of its episodes, so the
+histogram is the exact marginal law of each sensor's age under the program's polls.
 
-Ages step per slot as the expectation of the simulator's recurrence, a <- (1 - r)(a + slot) +
-r (s + slot), with the refreshed share r_jr = R sum_x pi_{x, jr} p_link <= 1.
+Step per slot: bin b loses its refreshed mass pi_b = sum_x pi_{x, jb} p_link (at most m_jb),
+which the slot's refresh bin gains; every age grows by a slot. The expected age is the
+expectation of the simulator's recurrence, a <- (1 - r)(a + slot) + r (s + slot).
 
 Two solvers of the program, ``temperature`` tau:
 - tau = 0 (default): the exact program by the network simplex (POT's ``ot.emd``) on the
-  classes that can matter (columns added until no excluded class has a positive reduced
-  weight: column generation, exact);
+  bins that can matter (columns added until no excluded bin has a positive reduced weight:
+  column generation, exact; an empty bin is no column);
 - tau > 0: its entropic smoothing (relative entropy to s_x per cell) by log-domain Sinkhorn
   (dual block-coordinate ascent), which tends to the exact program as tau -> 0 (tested).
 
@@ -58,6 +65,7 @@ from mfg.system.layouts import sensor_sampling_rates
 from mfg.system.scenario import Scenario
 
 REACHABLE_LINK = 1e-9  # a sensor no cell reaches with this link probability is unreachable
+MASS_FLOOR = 1e-12  # an age bin holding less of a sensor's episodes is empty: no column
 
 
 @numba.njit(cache=True)
@@ -103,7 +111,7 @@ def block_index(n: int, blocks: int) -> np.ndarray:
 
 @dataclass(frozen=True)
 class MatchingAgeModel:
-    """Sensors as age classes, the per-slot assignment program and its prices (module
+    """Sensors as histograms of ages, the per-slot assignment program and its prices (module
     docstring). The same interface as :class:`mfg.aging.AgeModel` where the solver needs one
     (``forward``, ``aoi_integral``, ``num_sensors``, ``sensors``), plus ``slot_prices``."""
 
@@ -118,6 +126,7 @@ class MatchingAgeModel:
     poll_capacity: float = 1.0
     sampling_rate: float | np.ndarray = 0.0
     steps_per_slot: int = 1
+    slots: int = 40  # slots per episode: one refresh bin each
     # per slot, the classes the last solve used: the next solve's first candidates (the
     # equilibrium iteration re-solves each slot on a nearby density). A cache, not state:
     # the program's solution does not depend on it (column generation is exact)
@@ -128,26 +137,40 @@ class MatchingAgeModel:
         return self.sensors.shape[0]
 
     @property
-    def num_classes(self) -> int:
-        return self.num_sensors * self.age_classes
-
-    @property
     def blocks(self) -> int:
         return min(self.grid.n, self.assignment_n)
 
+    @property
+    def columns(self) -> int:
+        """Age bins per sensor: the R initial classes, then one bin per slot for the share
+        refreshed in that slot."""
+        return self.age_classes + self.slots
+
     def initial_ages(self, initial_aoi_max: float) -> np.ndarray:
-        """(J R,) class ages at t = 0: the midpoints of R equal quantile bins of U[0, A0_max],
-        sensor-major (class j R + r)."""
-        mids = (np.arange(self.age_classes) + 0.5) / self.age_classes * initial_aoi_max
-        return np.tile(np.maximum(mids, 1e-9), self.num_sensors)
+        """(2 J C,) the state at t = 0, ages then masses of every sensor's bins (sensor-major,
+        bin j C + c): the R initial classes at the midpoints of R equal quantile bins of
+        U[0, A0_max], mass 1/R each; the refresh bins empty."""
+        R, C, J = self.age_classes, self.columns, self.num_sensors
+        ages, mass = np.zeros((J, C)), np.zeros((J, C))
+        ages[:, :R] = np.maximum((np.arange(R) + 0.5) / R * initial_aoi_max, 1e-9)
+        mass[:, :R] = 1.0 / R
+        return np.concatenate([ages.ravel(), mass.ravel()])
+
+    def split(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(ages, masses), each (..., J, C), of states (..., 2 J C)."""
+        shape = a.shape[:-1] + (2, self.num_sensors, self.columns)
+        both = a.reshape(shape)
+        return both[..., 0, :, :], both[..., 1, :, :]
 
     def sensor_ages(self, a: np.ndarray) -> np.ndarray:
-        """(..., J) each sensor's expected age, the mean over its classes."""
-        return a.reshape(a.shape[:-1] + (self.num_sensors, self.age_classes)).mean(axis=-1)
+        """(..., J) each sensor's expected age, the mass-weighted mean over its bins."""
+        ages, mass = self.split(a)
+        return (ages * mass).sum(axis=-1)
 
     def aoi_integral(self, a: np.ndarray) -> float:
         """slot x sum over slot ends of the mean age: what the simulator's score sums."""
-        return self.slot * float(np.sum(a[self.steps_per_slot::self.steps_per_slot].mean(axis=1)))
+        ends = self.sensor_ages(a[self.steps_per_slot::self.steps_per_slot])
+        return self.slot * float(np.sum(ends.mean(axis=1)))
 
     @cached_property
     def _link_order(self) -> np.ndarray:
@@ -162,11 +185,6 @@ class MatchingAgeModel:
         block = block_index(n, nb)
         return sp.csr_matrix((np.ones(n * n), (block, np.arange(n * n))), shape=(nb * nb, n * n))
 
-    def _class_sample_ages(self, sample: np.ndarray, slot: int) -> np.ndarray:
-        """(J R,) each class's newest-sample age s at ``slot``'s start, from ``sample`` =
-        :func:`~mfg.aging.sample_ages` of the slots (a number or one per sensor for each)."""
-        return np.repeat(np.broadcast_to(sample[slot], (self.num_sensors,)), self.age_classes)
-
     def _slots(self, steps: int, dt: float) -> int:
         S = self.steps_per_slot
         if steps % S or abs(dt * S - self.slot) > 1e-9 * self.slot:
@@ -174,51 +192,72 @@ class MatchingAgeModel:
                              f" {self.slot:g} s")
         return steps // S
 
-    def _solve(self, slot: int, w: np.ndarray, supply: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray]:
-        cap = np.full(w.shape[1], 1.0 / self.age_classes)
+    def _solve(self, slot: int, w: np.ndarray, supply: np.ndarray, cap: np.ndarray,
+               live: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(pi, psi) of the slot's program on the ``live`` bins (capacity their masses); the
+        warm start is kept per slot over every bin (full indices)."""
+        warm = self._warm.get(slot)
         if self.temperature > 0.0:
-            pi, psi = entropic_assignment(w, supply, cap, self.temperature,
-                                          self._warm.get(slot))
-            self._warm[slot] = psi
+            psi0 = None if warm is None else warm[live]
+            pi, psi = entropic_assignment(w, supply, cap, self.temperature, psi0)
+            full = np.zeros(self.num_sensors * self.columns)
+            full[live] = psi
+            self._warm[slot] = full
             return pi, psi
-        pi, psi = exact_assignment(w, supply, cap, self._warm.get(slot))
-        used = np.flatnonzero((psi > 0.0) | (pi.sum(axis=0) > 0.0))
+        start = None if warm is None else np.flatnonzero(np.isin(live, warm))
+        pi, psi = exact_assignment(w, supply, cap, start if start is None or start.size
+                                   else None)
+        used = live[(psi > 0.0) | (pi.sum(axis=0) > 0.0)]
         self._warm[slot] = used if used.size else None
         return pi, psi
 
+    def _block_links(self, cell_supply: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(supply (blocks²,), p (blocks², J)): each block's polling mass and link, its cells'
+        supply-weighted mean (the plain mean where it is empty)."""
+        agg = self._aggregate
+        supply = agg @ cell_supply
+        weights = np.where(agg.T @ (supply > 0) > 0, cell_supply, 1.0)
+        return supply, (agg @ (weights[:, None] * self.P)) / (agg @ weights)[:, None]
+
     def run(self, rho: np.ndarray, a0: np.ndarray, dt: float
             ) -> tuple[np.ndarray, np.ndarray]:
-        """(ages (K+1, J R), prices (slots, J R)) under polling densities rho (K, N): each
-        slot's program on the slot's mean supply and its start ages, then the age step."""
+        """(states (K+1, 2 J C), prices (slots, J C)) under polling densities rho (K, N): each
+        slot's program on the slot's mean supply and the bins' start ages and masses, then
+        the step: a bin's refreshed mass moves to the slot's refresh bin, every age grows."""
         K = rho.shape[0]
         slots, S = self._slots(K, dt), self.steps_per_slot
         if not (np.isfinite(a0).all() and np.isfinite(rho).all()):
             raise UserInputError("solver.polling = 'matching': the initial ages or the polling"
                                  " density hold NaN or infinite values (initial_aoi_max, the"
                                  " sensors' sampling rates)")
-        agg, R = self._aggregate, self.age_classes
+        if slots > self.slots:
+            raise ValueError(f"{slots} slots, but the model has refresh bins for {self.slots}")
+        J, C, R = self.num_sensors, self.columns, self.age_classes
         sample = sample_ages(slots, self.slot, self.sampling_rate)  # (slots + 1,) or (.., J)
         scale = self.poll_capacity * self.num_uavs * self.grid.h**2
         a = np.empty((K + 1, a0.shape[0]))
         a[0] = a0
-        prices = np.empty((slots, a0.shape[0]))
+        prices = np.zeros((slots, J * C))
+        sensor_of = np.repeat(np.arange(J), C)
         for slot in range(slots):
             k0 = slot * S
-            cell_supply = scale * rho[k0:k0 + S].mean(axis=0)  # (N,)
-            supply = agg @ cell_supply
-            # a block's link: its cells' supply-weighted mean (plain mean where it is empty)
-            weights = np.where(agg.T @ (supply > 0) > 0, cell_supply, 1.0)
-            p_block = np.repeat((agg @ (weights[:, None] * self.P)) / (agg @ weights)[:, None],
-                                R, axis=1)  # (blocks, J R)
-            s = self._class_sample_ages(sample, slot)
-            removable = np.maximum(a[k0] - s, 0.0)
+            supply, p_block = self._block_links(scale * rho[k0:k0 + S].mean(axis=0))
+            ages, mass = (x.ravel() for x in self.split(a[k0]))
+            s = np.broadcast_to(sample[slot], (J,))
+            live = np.flatnonzero(mass > MASS_FLOOR)
             busy = supply > 0
-            pi_b, psi = self._solve(slot, p_block[busy] * removable, supply[busy])
-            refreshed = np.minimum(R * (pi_b * p_block[busy]).sum(axis=0), 1.0)
-            prices[slot] = psi
+            p_live = p_block[busy][:, sensor_of[live]]
+            removable = np.maximum(ages[live] - s[sensor_of[live]], 0.0)
+            pi, psi = self._solve(slot, p_live * removable, supply[busy], mass[live], live)
+            moved = np.minimum((pi * p_live).sum(axis=0), mass[live])
+            prices[slot, live] = psi
+            new_ages, new_mass = ages.reshape(J, C) + self.slot, mass.copy()
+            new_mass[live] -= moved
+            new_mass = new_mass.reshape(J, C)
+            new_mass[:, R + slot] += np.bincount(sensor_of[live], moved, minlength=J)
+            new_ages[:, R + slot] = s + self.slot
             a[k0 + 1:k0 + S] = a[k0]
-            a[k0 + S] = (1.0 - refreshed) * (a[k0] + self.slot) + refreshed * (s + self.slot)
+            a[k0 + S] = np.concatenate([new_ages.ravel(), new_mass.ravel()])
         return a, prices
 
     def forward(self, rho: np.ndarray, a0: np.ndarray, dt: float) -> np.ndarray:
@@ -228,17 +267,18 @@ class MatchingAgeModel:
     def gains(self, a: np.ndarray, prices: np.ndarray, dt: float) -> np.ndarray:
         """(K, N) the gain c phi(x) of a UAV at every PDE cell during each step: the dual
         potential of its slot's program (the capacity c included: a poll is made with
-        probability c), the same for every step of a slot."""
+        probability c), the same for every step of a slot. An empty bin is no column of the
+        program: it removes nothing."""
         K = a.shape[0] - 1
         slots, S = self._slots(K, dt), self.steps_per_slot
-        R = self.age_classes
         sample = sample_ages(slots, self.slot, self.sampling_rate)
         g = np.empty((K, self.grid.size))
         for slot in range(slots):
             k0 = slot * S
-            s = self._class_sample_ages(sample, slot)
-            removable = np.maximum(a[k0] - s, 0.0).reshape(self.num_sensors, R)
-            psi = prices[slot].reshape(self.num_sensors, R)
+            ages, mass = self.split(a[k0])
+            s = np.broadcast_to(sample[slot], (self.num_sensors,))[:, None]
+            removable = np.where(mass > MASS_FLOOR, np.maximum(ages - s, 0.0), 0.0)
+            psi = prices[slot].reshape(self.num_sensors, self.columns)
             g[k0:k0 + S] = self.poll_capacity * c_transform(self.P, self._link_order,
                                                             removable, psi)
         return g
@@ -271,4 +311,5 @@ def make_matching_model(scenario: Scenario, grid: Grid, sensors: np.ndarray, *,
     return MatchingAgeModel(grid, np.asarray(sensors, dtype=float), P,
                             scenario.num_uavs, scenario.slot, age_classes, temperature,
                             assignment_n, scenario.poll_capacity,
-                            sensor_sampling_rates(scenario), steps_per_slot)
+                            sensor_sampling_rates(scenario), steps_per_slot,
+                            scenario.episode_slots)

@@ -60,15 +60,15 @@ class SolverConfig(Validated):
                            " program that assigns the UAV mass to the sensors, one poll per"
                            " sensor; a UAV's gain is its dual potential; mfg/matching.py).",
                            choices=POLLINGS, source="docs/model.md §4 and §4b")
-    matching_classes: int = setting(16, "Matching: age classes per sensor (the initial ages"
-                                    " U[0, A0_max] in this many quantile bins; 1 puts every"
-                                    " sensor at its mean age). A class flipping in or out of"
-                                    " the assignment moves 1/R of a sensor's refresh: at 4 the"
-                                    " coupling jumps enough that the n = 64 equilibrium"
-                                    " iteration stalls at 3% of its first exploitability; 16"
-                                    " converges (method = 'backtracking': 5 iterations at"
-                                    " n = 64, 6 at n = 128; docs/mfg.md).", lo=1, hi=64,
-                                    source="docs/model.md §4b")
+    matching_classes: int = setting(16, "Matching: initial age classes per sensor (the"
+                                    " initial ages U[0, A0_max] in this many quantile bins;"
+                                    " 1 puts every sensor at its mean age; the share"
+                                    " refreshed in each slot gets a bin of its own). A class"
+                                    " flipping in or out of the assignment moves 1/R of a"
+                                    " sensor's refresh: at 4 the coupling jumps enough that"
+                                    " the n = 64 equilibrium iteration stalls at 3% of its"
+                                    " first exploitability; 16 converges (docs/mfg.md).",
+                                    lo=1, hi=64, source="docs/model.md §4b")
     matching_temperature: float = setting(0.0, "Matching: entropic smoothing tau of the"
                                           " assignment program, s of age (0: the exact program"
                                           " by the network simplex).", lo=0.0, hi=100.0,

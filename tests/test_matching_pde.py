@@ -3,6 +3,8 @@ program against an independent LP solver, its dual potential as the marginal val
 (the gain of the game), the entropic smoothing's limit, the age step, and the Nash equilibrium
 built on it (exploitability exact: the HJB's value is the forward cost of its own policy)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from scipy import sparse
@@ -113,20 +115,49 @@ def matching_problem(**kw):
     return make_problem(SCENARIO, SolverConfig(n=kw.pop("n", 12), polling="matching", **kw))
 
 
-def test_ages_step_as_the_expected_recurrence_with_refresh_at_most_one():
+def test_age_bins_conserve_each_sensors_mass_and_refresh_at_most_one_poll_per_sensor():
     pr = matching_problem()
     zero = np.zeros((pr.steps, 12, 12))
     flow = policy_flow(pr, zero, zero)
     a, prices = pr.ages.run(flow.rho.reshape(pr.steps, -1), pr.a0, pr.dt)
-    grow = a[:-1] + SCENARIO.slot
-    refreshed = (grow - a[1:]) / (grow - SCENARIO.slot)  # a' = (1 - r)(a + dt) + r dt
-    assert np.all(refreshed >= -1e-12) and np.all(refreshed <= 1 + 1e-12)
-    # a slot refreshes as many sensors as the swarm can poll, at most
-    per_slot = refreshed.sum(axis=1) / pr.ages.age_classes
-    assert np.all(per_slot <= SCENARIO.num_uavs + 1e-9)
+    ages, mass = pr.ages.split(a)  # (K+1, J, C)
+    R = pr.ages.age_classes
+    assert np.all(mass >= 0.0) and mass.sum(axis=2) == pytest.approx(np.ones((pr.steps + 1, 15)))
+    for k in range(pr.steps):  # every bin ages by a slot; the slot's refresh bin is fresh
+        held = mass[k] > 0.0
+        assert np.allclose((ages[k + 1] - ages[k])[held], SCENARIO.slot)
+        assert np.allclose(ages[k + 1][:, R + k], SCENARIO.slot)
+        fresh = mass[k + 1][:, R + k]  # the share of each sensor refreshed in slot k
+        assert np.all(fresh <= 1.0 + 1e-12)
+        assert fresh.sum() <= SCENARIO.num_uavs + 1e-9  # as many as the swarm can poll
+        # the expected age steps as the simulator's recurrence: a refreshed share's age
+        # (generate-at-will: its removable age) is removed, everything grows by a slot
+        moved = np.where(held, mass[k] - mass[k + 1], 0.0)
+        moved[:, R + k] = 0.0
+        assert np.all(moved >= -1e-12)
+        removed = (moved * ages[k]).sum(axis=1)
+        assert pr.ages.sensor_ages(a[k + 1]) == pytest.approx(
+            pr.ages.sensor_ages(a[k]) + SCENARIO.slot - removed)
     assert np.all(prices >= 0.0)
     # classes are quantile bins of U[0, A0_max]: their mean is the expected initial age
     assert pr.ages.sensor_ages(pr.a0) == pytest.approx(np.full(15, 20.0))
+
+
+def test_a_partly_refreshed_sensor_keeps_its_old_share_at_its_old_age():
+    """A poll that fails leaves the sensor at its old age in that share of the episodes: the
+    bins hold the mixture, where one expected age per class would average it away."""
+    pr = matching_problem(matching_classes=1, n=4)
+    R, J = 1, pr.ages.num_sensors
+    P = np.full_like(pr.ages.P, 0.5)  # every poll fails half the time
+    model = dataclasses.replace(pr.ages, P=P, num_uavs=1, _warm={})
+    rho = np.full((pr.steps, pr.grid.size), 1.0 / (pr.grid.size * pr.grid.h**2))
+    ages, mass = model.split(model.run(rho, pr.a0, pr.dt)[0])
+    polled = np.flatnonzero(mass[1][:, R] > 0.0)
+    assert mass[1][polled, R].sum() == pytest.approx(0.5)  # one poll, half of it succeeds
+    assert ages[1][polled, 0] == pytest.approx(20.0 + SCENARIO.slot)  # the rest stays old
+    assert ages[1][polled, R] == pytest.approx(SCENARIO.slot)
+    assert mass[1][polled, 0] == pytest.approx(1.0 - mass[1][polled, R])
+    assert mass.shape[1:] == (J, R + SCENARIO.episode_slots)
 
 
 def test_nash_with_matching_converges_and_its_exploitability_is_exact():
@@ -230,10 +261,11 @@ def test_matching_prediction_and_the_swarm_converge_as_density_grows():
     UAV density grows, so what the continuum gives every sensor, a fraction of a UAV close by,
     is what a finite swarm has too). Hovering UAVs from a uniform start (the equilibrium's
     motion is worth < 0.1% here); the swarm polls by the finite assignment on its realised
-    ages, the controller of a hovering solution. Measured while writing it: gaps -20.4%,
-    -7.2%, -1.8%, -0.7% at I = 5, 10, 20, 40. On a field growing with I at fixed density
-    the gap does not fall (-0.2%, -1.7%, -1.9% at I = 5, 20, 80): the continuum keeps a
-    fraction of a UAV near every sensor, which a swarm at that density never has."""
+    ages, the controller of a hovering solution. Measured with the age bins: gaps -22.8%,
+    -8.9%, -2.7%, -0.8% at I = 5, 10, 20, 40 (-20.4%, -7.2%, -1.8%, -0.7% before). On a
+    field growing with I at fixed density the gap does not fall (before the bins: -0.2%,
+    -1.7%, -1.9% at I = 5, 20, 80): the continuum keeps a fraction of a UAV near every
+    sensor, which a swarm at that density never has."""
     from rl.evaluate import evaluate
     from rl.methods import make_heuristic
 
@@ -309,3 +341,23 @@ def test_backtracking_iteration_keeps_only_steps_that_lower_the_exploitability()
     assert sol.converged
     ref = solve_nash(matching_problem())
     assert sol.metrics["social_cost"] == pytest.approx(ref.metrics["social_cost"], rel=1e-3)
+
+
+def test_prediction_off_the_papers_scale_from_an_off_centre_depot():
+    """A second scenario family, where links from the UAVs are far below one: hovering at a
+    depot in a corner of normally laid-out sensors (I = 10, J = 50). Polls fail there, and the
+    swarm re-polls the sensors whose polls failed (it sees the realised ages); the model's
+    age bins hold that mixture. Measured while writing it (n = 12, 20 slots, 30 episodes):
+    the PDE within 1% of the swarm, where one expected age per class (the model before the
+    bins) was 1.235x at n = 16."""
+    from rl.evaluate import evaluate
+    from rl.methods import make_heuristic
+
+    sc = Scenario(num_uavs=10, num_sensors=50, layout="normal", uav_start="depot",
+                  depot_x=0.8, depot_y=0.3, depot_std=50.0, episode_slots=20)
+    pr = make_problem(sc, SolverConfig(n=12, polling="matching", jit=False))
+    zero = np.zeros((pr.steps, 12, 12))
+    a = pr.ages.forward(policy_flow(pr, zero, zero).rho.reshape(pr.steps, -1), pr.a0, pr.dt)
+    pde = pr.ages.aoi_integral(a) / sc.horizon
+    swarm = evaluate(make_heuristic("matching"), sc, 30, seed=0)
+    assert abs(pde / swarm.mean - 1.0) < 0.05, (pde, swarm.mean)
