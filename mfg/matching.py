@@ -65,7 +65,36 @@ from mfg.system.layouts import sensor_sampling_rates
 from mfg.system.scenario import Scenario
 
 REACHABLE_LINK = 1e-9  # a sensor no cell reaches with this link probability is unreachable
-MASS_FLOOR = 1e-12  # an age bin holding less of a sensor's episodes is empty: no column
+# A bin holding less of a sensor's episodes is no column of the program (its mass stays in the
+# state and the expected age; a poll of it would remove < 1e-9 x 40 s): failed polls at links
+# of 0.999 leave such bins by the hundred, 232 of the 411 columns of an n = 64 program at
+# 1e-9 (513 at 1e-12, 9.1 against 11.9 s for the n = 64 solve, load 6).
+MASS_FLOOR = 1e-9
+
+
+@numba.njit(cache=True)
+def undominated_bins(removable: np.ndarray, psi: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(slopes (J, C), prices (J, C), counts (J,)): each sensor's bins that can be the best
+    term p removable - psi for some link p in [0, 1], by falling removable age. A bin with no
+    more removable age and no lower price than another is dominated for every p, and a bin
+    with nothing removable is below the floor 0: dropped (most bins are empty or dominated:
+    with 16 classes and a bin per slot the full scan took 7.3 of the 9 s of an n = 64 solve)."""
+    n_sensors, n_bins = removable.shape
+    slopes = np.zeros((n_sensors, n_bins))
+    prices = np.zeros((n_sensors, n_bins))
+    counts = np.zeros(n_sensors, dtype=np.int64)
+    for j in range(n_sensors):
+        lowest = np.inf
+        for r in np.argsort(-removable[j]):
+            if removable[j, r] <= 0.0:
+                break
+            if psi[j, r] < lowest:
+                slopes[j, counts[j]] = removable[j, r]
+                prices[j, counts[j]] = psi[j, r]
+                counts[j] += 1
+                lowest = psi[j, r]
+    return slopes, prices, counts
 
 
 @numba.njit(cache=True)
@@ -75,14 +104,12 @@ def c_transform(P: np.ndarray, order: np.ndarray, removable: np.ndarray, psi: np
     the PDE's cells. ``order`` (N, J): each cell's sensors by falling link probability. With
     psi >= 0 a sensor's terms are at most P_xj max_r removable_jr, so a cell's scan stops at
     the first sensor whose link times the largest removable age cannot beat the best term so
-    far, and skips a sensor whose own bound cannot: the same maximum, exactly (the full scan
-    over (N, J, R) took 2.7 of the 5 s an n = 128 iteration cost with 16 classes)."""
+    far, skips a sensor whose own bound cannot, and scans only its undominated bins: the same
+    maximum, exactly (the full scan over (N, J, R) took 2.7 of the 5 s an n = 128 iteration
+    cost with 16 classes)."""
     n_cells, n_sensors = P.shape
-    n_classes = removable.shape[1]
-    top = np.zeros(n_sensors)  # each sensor's largest removable age
-    for j in range(n_sensors):
-        for r in range(n_classes):
-            top[j] = max(top[j], removable[j, r])
+    slopes, prices, counts = undominated_bins(removable, psi)
+    top = slopes[:, 0]  # each sensor's largest removable age (0 where it has none)
     top_all = top.max()
     phi = np.zeros(n_cells)
     for i in range(n_cells):
@@ -94,12 +121,18 @@ def c_transform(P: np.ndarray, order: np.ndarray, removable: np.ndarray, psi: np
                 break
             if p * top[j] <= best:
                 continue
-            for r in range(n_classes):
-                v = p * removable[j, r] - psi[j, r]
+            for r in range(counts[j]):
+                v = p * slopes[j, r] - prices[j, r]
                 if v > best:
                     best = v
         phi[i] = best
     return phi
+
+
+def c_transform_full(P: np.ndarray, removable: np.ndarray, psi: np.ndarray) -> np.ndarray:
+    """:func:`c_transform` by the plain scan over every (cell, sensor, bin): its reference."""
+    terms = P[:, :, None] * removable[None] - psi[None]
+    return np.maximum(terms.reshape(P.shape[0], -1).max(axis=1), 0.0)
 
 
 def block_index(n: int, blocks: int) -> np.ndarray:

@@ -361,3 +361,23 @@ def test_prediction_off_the_papers_scale_from_an_off_centre_depot():
     pde = pr.ages.aoi_integral(a) / sc.horizon
     swarm = evaluate(make_heuristic("matching"), sc, 30, seed=0)
     assert abs(pde / swarm.mean - 1.0) < 0.05, (pde, swarm.mean)
+
+
+def test_c_transform_equals_the_full_scan():
+    """The c-transform's pruned scan (sensors by falling link, undominated bins only) against
+    the plain maximum over every (cell, sensor, bin), on random programs with ties, empty
+    bins and zero prices."""
+    from mfg.matching import c_transform, c_transform_full
+
+    rng = np.random.default_rng(0)
+    for trial in range(60):
+        cells, sensors, bins = rng.integers(1, 40, size=3)
+        P = rng.uniform(0.0, 1.0, (cells, sensors)) * (rng.uniform(size=(cells, sensors)) < 0.7)
+        removable = np.maximum(rng.uniform(-5.0, 40.0, (sensors, bins)), 0.0)
+        removable *= rng.uniform(size=(sensors, bins)) < 0.6
+        if trial % 3 == 0:  # equal removable ages
+            removable = np.round(removable / 5.0) * 5.0
+        psi = rng.uniform(0.0, 30.0, (sensors, bins)) * (rng.uniform(size=(sensors, bins)) < 0.5)
+        order = np.argsort(-P, axis=1, kind="stable").astype(np.int32)
+        assert np.array_equal(c_transform(P, order, removable, psi),
+                              c_transform_full(P, removable, psi))
