@@ -26,8 +26,8 @@ the realised ages, so it re-polls a failed one next). One expected age per senso
 over-predicts the swarm's AoI by ~15% at the paper's scale (docs/model.md §4b); classes that
 average a partial refresh into one expected age (the model before the bins) over-predicted it
 by 24% from a depot off the sensors' centre (I = 30, normal sensors: 4.564 s against the
-swarm's 3.679 s, where links from the depot are far below one), and the bins predict 3.642 s
-against 3.661 s (docs/mfg.md). A bin's age is the same in all of its episodes, so the
+swarm's 3.679 s, where links from the depot are far below one), and the bins predict 3.641 s
+against 3.665 s (docs/mfg.md). A bin's age is the same in all of its episodes, so the
 histogram is the exact marginal law of each sensor's age under the program's polls.
 
 Step per slot: bin b loses its refreshed mass pi_b = sum_x pi_{x, jb} p_link (at most m_jb),
