@@ -160,7 +160,7 @@ class MatchingAgeModel:
     sampling_rate: float | np.ndarray = 0.0
     steps_per_slot: int = 1
     slots: int = 40  # slots per episode: one refresh bin each
-    # per slot, the classes the last solve used: the next solve's first candidates (the
+    # per slot, the bins the last solve used: the next solve's first candidates (the
     # equilibrium iteration re-solves each slot on a nearby density). A cache, not state:
     # the program's solution does not depend on it (column generation is exact)
     _warm: dict = field(default_factory=dict, compare=False, repr=False)
