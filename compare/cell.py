@@ -3,6 +3,10 @@
 A worker (a local child process or a Ray task) runs one cell through this command, whatever
 pipeline planned it; each kind of cell is one entry of :data:`FORMS`:
 
+- ``sweep STAGE``: one cell of a grid sweep, the job its parent wrote into ``STAGE/job.json``:
+  its steps (``train-rl``, ``solve-mfg``, ``evaluate-mfg``, the page's simulation) called in
+  this process one after another by :func:`compare.sweep.steps.run_job`, the marker
+  ``STAGE/cell.json`` last;
 - ``seeds OUT METHOD SEED``: one (method, seed) run of the seeds plan ``OUT/plan.toml``,
   trained and evaluated in this process by :func:`compare.seed_cells.run_cell` into
   ``OUT/cells/METHOD__episodes=N__seed=K/`` (its ``result.json`` last).
@@ -18,8 +22,8 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from compare.seed_cells import run_cell
-from compare.seed_plan import load_plan
+from compare.sweep.steps import KIND as SWEEP
+from compare.sweep.steps import run_job
 from mfg.runs.config import UserInputError
 from mfg.runs.results import set_command
 
@@ -36,6 +40,11 @@ def seeds_argv(out: Path, name: str, seed: int, python: str = sys.executable) ->
 def _seeds(args: Sequence[str]) -> int:
     if len(args) != 3 or not args[2].isdigit():
         raise UserInputError(f"usage: python -m {MODULE} {SEEDS} OUT METHOD SEED")
+    # Imported here, not at the top: the seeds code imports torch (seconds of every child's
+    # start), which a sweep cell of heuristics never needs.
+    from compare.seed_cells import run_cell
+    from compare.seed_plan import load_plan
+
     # its folders are the seeds command's; it ends with its supervisor (run_command's rule)
     set_command("mfaoi-compare seeds")
     out, name, seed = Path(args[0]), args[1], int(args[2])
@@ -46,7 +55,13 @@ def _seeds(args: Sequence[str]) -> int:
     return 0
 
 
-FORMS: dict[str, Callable[[Sequence[str]], int]] = {SEEDS: _seeds}
+def _sweep(args: Sequence[str]) -> int:
+    if len(args) != 1:
+        raise UserInputError(f"usage: python -m {MODULE} {SWEEP} STAGE")
+    return run_job(Path(args[0]))
+
+
+FORMS: dict[str, Callable[[Sequence[str]], int]] = {SEEDS: _seeds, SWEEP: _sweep}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -26,8 +26,10 @@ eval_episodes = 2
 
 
 @pytest.mark.parametrize("argv, fragment", [
-    ([], "KIND is one of seeds"),
-    (["sweep", "x"], "KIND is one of seeds"),
+    ([], "KIND is one of seeds, sweep"),
+    (["grid", "x"], "KIND is one of seeds, sweep"),
+    (["sweep"], "sweep STAGE"),
+    (["sweep", "a", "b"], "sweep STAGE"),
     (["seeds", "out", "greedy"], "seeds OUT METHOD SEED"),
     (["seeds", "out", "greedy", "-1"], "seeds OUT METHOD SEED"),
 ])
@@ -43,6 +45,29 @@ def test_a_run_the_plan_does_not_hold_is_refused_untouched(tmp_path: Path, capsy
     assert run_command(main, "python -m compare.cell", argv) == 2
     assert "greedy seed 2 is not a run of" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["plan.toml"]
+
+
+def test_a_sweep_stage_without_a_job_file_is_refused_untouched(tmp_path: Path, capsys):
+    assert run_command(main, "python -m compare.cell", ["sweep", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "job.json" in err and "does not exist" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_job_step_that_is_no_python_command_is_refused(tmp_path: Path, capsys):
+    (tmp_path / "job.json").write_text('{"commands": [["rm", "-rf", "{cell}"]]}')
+    assert run_command(main, "python -m compare.cell", ["sweep", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "commands[0]" in err and "'-m' or '-c'" in err
+    assert [p.name for p in tmp_path.iterdir()] == ["job.json"]
+
+
+def test_the_sweep_argv_is_a_form_of_the_command():
+    from compare.sweep.steps import sweep_argv
+
+    argv = sweep_argv(Path("stage"), python="py")
+    assert argv[:3] == ["py", "-m", "compare.cell"] and argv[3] in FORMS
+    assert argv[4:] == ["stage"]
 
 
 def test_the_seeds_argv_is_a_form_of_the_command():

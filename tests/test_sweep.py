@@ -79,8 +79,13 @@ def test_local_sweep_merges_every_cell_without_importing_ray(local_sweep):
         assert r["episodes"] == 6 and r["wall_time_s"] > 0
         marker = json.loads((out / r["folder"] / "cell.json").read_text())
         assert marker["returncodes"] == [0] and marker["cell"]["method"] == r["method"]
+        # the one child command ran the step in process, its step log as before
+        assert marker["child"] == ["{python}", "-m", "compare.cell", "sweep", "{cell}"]
         listed = {f["path"]: f for f in marker["files"]}
         assert {"run/summary.json", "run/config.toml", "logs/0.stderr"} <= set(listed)
+        # the child's own logs were still being written when the marker was: never listed
+        assert (out / r["folder"] / "logs" / "cell.stderr").is_file()
+        assert not {"logs/cell.stdout", "logs/cell.stderr", "logs/outcome.json"} & set(listed)
         assert listed["run/summary.json"]["sha256"] == file_sha256(
             out / r["folder"] / "run" / "summary.json")
     # The CSV carries the same values, floats to the last digit.
@@ -120,6 +125,23 @@ def test_a_cell_finished_before_its_record_command_is_kept_not_redone(local_swee
     assert "4 of 4 cells kept, 0 to run" in capsys.readouterr().err
     assert markers_mtime(out) == before
     assert all(read_record(cell, TRAJECTORY) is None for cell in cell_dirs(out).values())
+
+
+def test_a_cell_of_the_old_runner_counts_as_finished(local_sweep, tmp_path, capsys):
+    """A cell finished by the runner of before (one child process per command, no ``child``
+    in its marker, no job file nor child logs) is kept, not redone."""
+    out = copy_of(local_sweep, tmp_path)
+    for cell in cell_dirs(out).values():
+        marker = json.loads((cell / "cell.json").read_text())
+        for name in ("job.json", "logs/cell.stdout", "logs/cell.stderr", "logs/outcome.json"):
+            (cell / name).unlink()
+        old = {k: v for k, v in marker.items() if k != "child"} | {
+            "format": 1, "files": [f for f in marker["files"] if f["path"] != "job.json"]}
+        (cell / "cell.json").write_text(json.dumps(old))
+    before = markers_mtime(out)
+    assert sweep_main([str(TINY), "--out", str(out), "--workers", "1"]) == 0
+    assert "4 of 4 cells kept, 0 to run" in capsys.readouterr().err
+    assert markers_mtime(out) == before
 
 
 def test_the_copied_experiment_file_resumes_the_sweep(local_sweep, tmp_path, capsys):

@@ -4,7 +4,8 @@ into one table. The command is ``mfaoi-sweep`` (:mod:`compare.sweep.cli`); the l
 judged by :func:`inspect_cell` (:mod:`compare.sweep.cells`).
 
 One concept per module: :mod:`~compare.sweep.planning` (cells as jobs and their commands),
-:mod:`~compare.sweep.supervise` (running a cell's commands as child processes),
+:mod:`~compare.sweep.supervise` (running a cell as one child process),
+:mod:`~compare.sweep.steps` (that child: the cell's commands called in process, the marker last),
 :mod:`~compare.sweep.hashing`, :mod:`~compare.sweep.cells` (the test of *finished*),
 :mod:`~compare.sweep.lock`, :mod:`~compare.sweep.folder` (the sweep folder),
 :mod:`~compare.sweep.backends` (local and Ray), :mod:`~compare.sweep.table` (the merged
@@ -15,7 +16,8 @@ Layout of ``--out DIR``::
     DIR/NAME.toml             the experiment file as it was read
     DIR/sweep.json            how the latest invocation ran (argv, budget, seeds, backend, versions)
                               and which experiment the folder holds (name, grid_sha256)
-    DIR/cells/KEY/            one finished cell: what its commands wrote, logs/, cell.json (last)
+    DIR/cells/KEY/            one finished cell: what its commands wrote, job.json, logs/,
+                              cell.json (last)
     DIR/failed/KEY.json       why a cell's latest attempt failed (return codes, stderr tail)
     DIR/results.csv|.json     the merged table: one row per cell, its status and metrics
 
@@ -28,8 +30,8 @@ folders. Only cells whose folder checks out are merged. A folder holds one exper
 another experiment is refused (exit 2, nothing touched; see
 :func:`compare.sweep.folder.check_sweep_folder`).
 
-Backends: ``local`` (default) runs up to ``--workers`` cells at a time, each as its own child
-processes; ``ray`` sends one task per cell to a Ray cluster (or a local Ray instance) with the
+Backends: ``local`` (default) runs up to ``--workers`` cells at a time, each as one child
+process ``python -m compare.cell sweep STAGE`` (the engine's one child command); ``ray`` sends one task per cell to a Ray cluster (or a local Ray instance) with the
 cell's CPUs and GPUs declared. Ray is an optional extra, imported only by the ray backend.
 """
 

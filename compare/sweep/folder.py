@@ -15,7 +15,8 @@ from compare.experiments import Experiment, load_experiment
 from compare.sweep.hashing import grid_sha256
 from compare.sweep.lock import LOCK
 from compare.sweep.planning import Job
-from compare.sweep.supervise import Outcome, utc_now
+from compare.sweep.steps import utc_now
+from compare.sweep.supervise import Outcome
 from mfg.runs.config import UserInputError
 from mfg.runs.results import make_temp_dir, signals_held, write_json
 

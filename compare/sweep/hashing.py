@@ -5,18 +5,19 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Collection
 from pathlib import Path
 from typing import Any
 
 from compare.experiments import Experiment
 
 
-def file_list(folder: Path, exclude: str) -> list[dict[str, Any]]:
-    """Every file under ``folder`` but ``exclude`` (the marker that lists them): its path,
-    size and sha256."""
+def file_list(folder: Path, exclude: Collection[str]) -> list[dict[str, Any]]:
+    """Every file under ``folder`` but those of ``exclude`` (relative paths: the marker that
+    lists them, the logs still being written): its path, size and sha256."""
     out = []
     for p in sorted(folder.rglob("*")):
-        if p.is_file() and p.relative_to(folder).as_posix() != exclude:
+        if p.is_file() and p.relative_to(folder).as_posix() not in exclude:
             out.append({"path": p.relative_to(folder).as_posix(), "size": p.stat().st_size,
                         "sha256": file_sha256(p)})
     return out

@@ -27,7 +27,8 @@ from compare.sweep.lock import locked
 from compare.sweep.messages import PROG, say
 from compare.sweep.planning import Job, plan
 from compare.sweep.schedule import BACKENDS
-from compare.sweep.supervise import Outcome, utc_now
+from compare.sweep.steps import utc_now
+from compare.sweep.supervise import Outcome
 from compare.sweep.table import table, write_table
 from mfg.runs.config import UserInputError
 from mfg.runs.results import package_versions, write_json, write_text

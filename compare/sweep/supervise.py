@@ -1,32 +1,40 @@
-"""Subprocess supervision: running one cell's commands as child processes, each in its own
-process group, so that a stop kills every one of them (children of children included), and
-writing the cell's completion marker last."""
+"""Subprocess supervision: running a cell (or a seeds run) as one child process in its own
+process group, so that a stop kills all of it (children of children included); a sweep cell's
+child is ``python -m compare.cell sweep STAGE`` (:func:`execute`), which runs the cell's steps
+in process and writes its completion marker last (:mod:`compare.sweep.steps`)."""
 
 from __future__ import annotations
 
 import contextlib
-import dataclasses
-import datetime
+import json
 import os
-import platform
 import signal
 import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
-from compare.sweep.cells import MARKER, summary_problem
-from compare.sweep.hashing import file_list
+from compare.sweep.cells import MARKER
 from compare.sweep.messages import say
-from compare.sweep.planning import Job, concrete
+from compare.sweep.planning import Job
+from compare.sweep.steps import (
+    CHILD_STDERR,
+    CHILD_STDOUT,
+    LOGS,
+    OUTCOME,
+    describe_failure,
+    last_line,
+    log_tail,
+    sweep_argv,
+    write_job,
+)
 from mfg.runs.parent import child_env
 from mfg.runs.progress import duration, plain_interval
-from mfg.runs.results import write_json
 
-STDERR_TAIL_CHARS = 4000
 KILL_GRACE_S = 5.0
 HEARTBEAT_S = 30.0  # between "still running" lines of a cell (MFAOI_PROGRESS_INTERVAL_S wins)
 Status = Literal["done", "failed", "interrupted"]
@@ -59,11 +67,14 @@ class Supervisor:
         self._procs: set[subprocess.Popen] = set()
         self.stopping = False
 
-    def run(self, argv: list[str], stdout: Path, stderr: Path, label: str = "") -> int:
+    def run(self, argv: list[str], stdout: Path, stderr: Path, label: str = "",
+            progress: Callable[[], Path] | None = None) -> int:
         """Run one command in its own process group, its output into ``stdout``/``stderr``;
         returns its exit code (minus the signal when killed). After :meth:`stop` nothing starts.
         While it runs, a line every :data:`HEARTBEAT_S` says so (``label``: which cell), with
-        its log's last line: a learner cell runs for minutes without a word of its own."""
+        the last line of its log (``progress()``, ``stderr`` by default): a learner cell runs
+        for minutes without a word of its own. This is the one layer that says so: the child
+        and its steps never do."""
         with open(stdout, "wb") as out, open(stderr, "wb") as err:
             with self._lock:
                 if self.stopping:
@@ -73,7 +84,7 @@ class Supervisor:
                                         start_new_session=True, env=child_env())
                 self._procs.add(proc)
             try:
-                return _wait_saying(proc, label, stderr)
+                return _wait_saying(proc, label, progress or (lambda: stderr))
             except BaseException:  # Ctrl-C or a Ray cancel inside this thread
                 _kill_groups([proc], self.grace_s)
                 raise
@@ -89,7 +100,7 @@ class Supervisor:
         _kill_groups(procs, self.grace_s)
 
 
-def _wait_saying(proc: subprocess.Popen, label: str, stderr: Path) -> int:
+def _wait_saying(proc: subprocess.Popen, label: str, log: Callable[[], Path]) -> int:
     """``proc.wait()``, with a progress line at intervals while it runs."""
     start = time.monotonic()
     interval = plain_interval(HEARTBEAT_S)
@@ -97,7 +108,7 @@ def _wait_saying(proc: subprocess.Popen, label: str, stderr: Path) -> int:
         try:
             return proc.wait(timeout=interval if label and interval > 0 else None)
         except subprocess.TimeoutExpired:
-            tail = last_line(_tail(stderr)) if stderr.is_file() else ""
+            tail = last_line(log_tail(log()))
             say(f"{label}: still running, {duration(time.monotonic() - start)}"
                 + (f" ({tail})" if tail else ""))
 
@@ -130,55 +141,49 @@ def _signal_group(proc: subprocess.Popen, sig: int) -> None:
 
 
 def execute(job: Job, stage: Path, sup: Supervisor, python: str = sys.executable) -> Outcome:
-    """Run the job's commands into ``stage``; on success write the marker ``cell.json`` last."""
-    logs = stage / "logs"
-    logs.mkdir(parents=True, exist_ok=True)
-    started, t0 = utc_now(), time.perf_counter()
-    codes: list[int] = []
-    for i, template in enumerate(job.commands):
-        err = logs / f"{i}.stderr"
-        codes.append(sup.run(concrete(template, stage, python), logs / f"{i}.stdout", err,
-                             label=job.key))
-        if codes[-1] != 0:
-            wall = time.perf_counter() - t0
-            if sup.stopping:
-                return Outcome(job.key, "interrupted", tuple(codes), wall)
-            tail = _tail(err)
-            return Outcome(job.key, "failed", tuple(codes), wall,
-                           _describe_failure(i, codes[-1], tail), tail)
+    """Run the job into ``stage`` through the engine's one child command (its steps in that one
+    process, the marker ``cell.json`` written last by it: :mod:`compare.sweep.steps`)."""
+    write_job(job, stage)
+    (stage / LOGS).mkdir(exist_ok=True)
+    t0 = time.perf_counter()
+    code = sup.run(sweep_argv(stage, python), stage / CHILD_STDOUT, stage / CHILD_STDERR,
+                   label=job.key, progress=lambda: _running_log(stage))
     wall = time.perf_counter() - t0
-    problem = summary_problem(stage)
-    if problem:
-        return Outcome(job.key, "failed", tuple(codes), wall, problem)
-    write_json(stage / MARKER, {
-        "format": 1, "cell": job.spec(), "budget": dataclasses.asdict(job.budget),
-        "commands": [list(c) for c in job.commands],
-        "returncodes": codes, "command_python": python, "host": platform.node(),
-        "started": started, "finished": utc_now(), "wall_time_s": wall,
-        "files": file_list(stage, exclude=MARKER),
-    })
-    return Outcome(job.key, "done", tuple(codes), wall)
+    if sup.stopping:
+        return Outcome(job.key, "interrupted", wall_time_s=wall)
+    return _outcome(job, stage, code, wall)
 
 
-def _describe_failure(index: int, code: int, tail: str) -> str:
-    how = (f"killed by {signal.Signals(-code).name}" if code < 0 and -code in
-           signal.valid_signals() else f"exit code {code}")
-    last = last_line(tail)
-    return f"command {index + 1} {how}" + (f": {last}" if last else "")
+def _outcome(job: Job, stage: Path, code: int, wall: float) -> Outcome:
+    """What the child's exit code and its outcome file say: done (exit 0 and a marker), the
+    failure it recorded, or, when it died without recording one (a signal, a crash), the step
+    that was running and that step's log."""
+    record = _read_outcome(stage)
+    codes = tuple(record.get("returncodes", ()))
+    if code == 0 and (stage / MARKER).is_file():
+        return Outcome(job.key, "done", codes, wall)
+    if "error" in record:
+        return Outcome(job.key, "failed", codes, wall, str(record["error"]),
+                       str(record.get("stderr_tail", "")))
+    step = record.get("step")
+    if not isinstance(step, int):  # it ended before its first step (a bad job file, ...)
+        tail = log_tail(stage / CHILD_STDERR)
+        return Outcome(job.key, "failed", codes, wall,
+                       describe_failure("the cell's runner", code, tail), tail)
+    tail = log_tail(stage / LOGS / f"{step}.stderr") or log_tail(stage / CHILD_STDERR)
+    return Outcome(job.key, "failed", (*codes, code), wall,
+                   describe_failure(f"command {step + 1}", code, tail), tail)
 
 
-def last_line(text: str) -> str:
-    """The last non-blank line of ``text`` (a log's tail), stripped; ``""`` if none."""
-    return next((line.strip() for line in reversed(text.splitlines()) if line.strip()), "")
+def _read_outcome(stage: Path) -> dict[str, Any]:
+    try:
+        record = json.loads((stage / OUTCOME).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    return record if isinstance(record, dict) else {}
 
 
-def _tail(path: Path) -> str:
-    with open(path, "rb") as fh:
-        fh.seek(0, os.SEEK_END)
-        fh.seek(max(0, fh.tell() - STDERR_TAIL_CHARS))
-        return fh.read().decode("utf-8", errors="replace")
-
-
-def utc_now() -> str:
-    """The current UTC time, ISO 8601 to the second."""
-    return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
+def _running_log(stage: Path) -> Path:
+    """The log of the step the child runs now (its own log before the first step)."""
+    step = _read_outcome(stage).get("step")
+    return stage / LOGS / f"{step}.stderr" if isinstance(step, int) else stage / CHILD_STDERR
