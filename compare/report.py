@@ -23,11 +23,11 @@ from compare.experiments import (
     Budget,
     Experiment,
     dumps_experiment,
-    load_experiment,
 )
 from compare.figures import CellResult
 from compare.records import PLAN_FILE, SWEEP_FILE, collect
 from compare.seed_table import environment_line
+from compare.spec import load_spec
 from compare.sweep import open_sweep, run_sweep
 from compare.sweep.runner import RunOptions, sweep_command
 from mfg.runs.commandline import DOCS_DIR, WORKERS, add_renamed_option
@@ -45,6 +45,7 @@ PRESETS = {
 
 
 PROG = "mfaoi-compare report"
+REPORT = PROG  # the command named when a file given to it is a seeds plan
 DEFAULT_OUT = "results/reports"  # a results folder: never the committed pages by default
 DOCS_OUT = DOCS_DIR  # the committed pages, rewritten only with --docs
 
@@ -205,7 +206,8 @@ def cmd_report(args: argparse.Namespace) -> int:
     check_report_args(args)
     refuse_run_folders(paths)
     out, runs = report_out(args), Path(args.runs)
-    exps = [requested(args, load_experiment(p)) for p in paths]  # all checked before any run
+    # all checked before any run; one reader for every experiment file (compare.spec)
+    exps = [requested(args, load_spec(p).grid_file(REPORT)) for p in paths]
     out.mkdir(parents=True, exist_ok=True)
     command = shlex.join(["mfaoi-compare", "report", *map(str, args.experiments),
                           "--budget", args.budget, *_flags(args),
@@ -217,7 +219,7 @@ def cmd_report(args: argparse.Namespace) -> int:
         folder = runs / exp.name
         if args.no_run and (folder / "requested.toml").is_file():
             # Re-render what was run, as it was asked for and by the command that ran it.
-            exp = load_experiment(folder / "requested.toml")
+            exp = load_spec(folder / "requested.toml").grid_file(REPORT)
             made_by = _read_or(folder / "command.txt", command)
         else:
             if not args.no_run:
@@ -257,7 +259,7 @@ def all_results(runs: Path, fresh: dict) -> dict:
     index covers reports made by earlier invocations too)."""
     out = dict(fresh)
     for spec in sorted(runs.glob("*/requested.toml")):
-        exp = load_experiment(spec)
+        exp = load_spec(spec).grid_file(REPORT)
         if exp.name not in out:
             out[exp.name] = (exp, collect(exp, spec.parent))
     return out

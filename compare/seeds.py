@@ -63,17 +63,19 @@ from compare.seed_plan import (
     budget_names,
     check_learner_keys_used,
     dumps_plan,
-    load_plan,
 )
 from compare.seed_pool import run_parallel
 from compare.seed_report import budget_markdown, full_budget_markdown, publish, write_aggregate
 from compare.seed_table import Table
+from compare.spec import load_spec
 from compare.sweep.lock import locked
 from compare.sweep.schedule import BACKENDS  # the one scheduler's, as mfaoi-sweep's
 from mfg.runs.commandline import DOCS_DIR, WORKERS, add_renamed_option
 from mfg.runs.config import UserInputError, flatten, read_toml
 from mfg.runs.results import write_text
 from rl.memory import check_evaluation_memory
+
+PROG_SEEDS = "mfaoi-compare seeds"
 
 MAX_WORKERS = 1024
 
@@ -172,7 +174,7 @@ def paper_budget_plan(path: Path, plan: Plan, budget: str | None) -> tuple[Path,
     None."""
     if budget is None:
         return None
-    full = load_plan(path)
+    full = load_spec(path).seeds_plan(PROG_SEEDS)
     same_task = (full.settings == plan.settings and full.eval_seed == plan.eval_seed
                  and full.evaluation == plan.evaluation and full.grid == plan.grid)
     return (path, full) if same_task else None
@@ -238,7 +240,7 @@ def _point_of(full: Plan, point: Plan) -> Plan:
 def cmd_seeds(args) -> int:
     """``mfaoi-compare seeds``: check the input, run the plan, write the report."""
     check_plan_path(Path(args.plan))
-    plan = load_plan(args.plan, args.budget)
+    plan = load_spec(args.plan, args.budget).seeds_plan(PROG_SEEDS)
     check_learner_keys_used(plan, args.plan)
     for name, value, lo in (("--train-episodes", args.train_episodes, 1),
                             ("--eval-episodes", args.eval_episodes, 2),

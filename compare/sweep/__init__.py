@@ -31,8 +31,9 @@ another experiment is refused (exit 2, nothing touched; see
 :func:`compare.sweep.folder.check_sweep_folder`).
 
 Backends: ``local`` (default) runs up to ``--workers`` cells at a time, each as one child
-process ``python -m compare.cell sweep STAGE`` (the engine's one child command); ``ray`` sends one task per cell to a Ray cluster (or a local Ray instance) with the
-cell's CPUs and GPUs declared. Ray is an optional extra, imported only by the ray backend.
+process ``python -m compare.cell sweep STAGE`` (the engine's one child command); ``ray`` sends
+one task per cell, which starts the same child, to a Ray cluster (or a local Ray instance) with
+the cell's CPUs and GPUs declared. Ray is an optional extra, imported only by the ray backend.
 """
 
 from compare.sweep.cells import CellState, inspect_cell

@@ -5,8 +5,8 @@
     mfaoi-sweep experiments/fig3a.toml --out results/fig3a --backend ray --ray-address auto
     mfaoi-sweep experiments/seeds/uavs5.toml --budget here --out results/seeds_uavs5
 
-A seeds plan (a file without ``figure``, ``experiments/seeds/*.toml``) runs as
-``mfaoi-compare seeds`` runs it, on the same scheduler and lock (:func:`run_plan`).
+A seeds plan (a file without ``figure``, ``experiments/seeds/*.toml``; :func:`compare.spec.form_of`
+tells) runs as ``mfaoi-compare seeds`` runs it, on the same scheduler and lock (:func:`run_plan`).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from compare.seed_plan import is_plan_file
+from compare.spec import SEEDS, form_of, load_spec
 from compare.sweep.messages import PROG
 from compare.sweep.runner import RunOptions, cell_states, open_sweep, run_sweep
 from compare.sweep.schedule import BACKENDS
@@ -127,11 +127,9 @@ def parse_options(argv: Sequence[str] | None) -> Options:
 def first_seeds(experiment: Path, n: int, given: bool) -> tuple[int, ...]:
     """``--num-seeds N``: the experiment file's first N seeds (the same option as report's and
     seeds'); refused beside a ``--seeds`` list or beyond the file's seeds."""
-    from compare.experiments import load_experiment
-
     if given:
         raise UserInputError("--num-seeds and --seeds: give one (the first N, or a list)")
-    seeds = load_experiment(experiment).seeds
+    seeds = load_spec(experiment).grid_file(PROG).seeds
     if not 1 <= n <= len(seeds):
         raise UserInputError(f"--num-seeds = {n} is out of range: {experiment} lists"
                              f" {len(seeds)} seeds, allowed [1, {len(seeds)}]")
@@ -155,7 +153,7 @@ def parse_seeds(text: str | None) -> tuple[int, ...] | None:
 def _main(argv: Sequence[str] | None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     parsed = build_parser().parse_args(args)
-    if is_plan_file(parsed.experiment):
+    if form_of(parsed.experiment) == SEEDS:  # one reader decides (compare.spec)
         return run_plan(args)
     plan_only = [o for o in PLAN_OPTIONS if getattr(parsed, o[2:]) is not None]
     if plan_only:

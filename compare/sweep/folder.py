@@ -11,7 +11,8 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from compare.experiments import Experiment, load_experiment
+from compare.experiments import Experiment
+from compare.spec import load_spec
 from compare.sweep.hashing import grid_sha256
 from compare.sweep.lock import LOCK
 from compare.sweep.planning import Job
@@ -119,7 +120,7 @@ def check_sweep_folder(out: Path, experiment: Experiment) -> None:
     recorded = data.get("grid_sha256")
     if not isinstance(recorded, str):  # written before the hash was recorded
         with contextlib.suppress(UserInputError, OSError, ValueError):
-            recorded = grid_sha256(load_experiment(out / f"{name}.toml"))
+            recorded = grid_sha256(load_spec(out / f"{name}.toml").grid_file("mfaoi-sweep"))
     if recorded == grid_sha256(experiment):
         return
     raise UserInputError(f"--out {str(out)!r} holds the sweep of experiment {name!r}, not"

@@ -18,7 +18,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from compare.experiments import Budget, Experiment, check_seeds, load_experiment
+from compare.experiments import Budget, Experiment, check_seeds
+from compare.spec import load_spec
 from compare.sweep.backends import run_cells
 from compare.sweep.cells import inspect_cell
 from compare.sweep.folder import SweepDir, check_sweep_folder
@@ -70,7 +71,7 @@ def open_sweep(source: str | Path, out: str | Path, *, seeds: tuple[int, ...] | 
     """Read the experiment file, apply the overrides and plan its cells for ``out``; refuses
     (UserInputError, nothing written) a bad file or a folder that holds something else."""
     source, out = Path(source), Path(out)
-    experiment = load_experiment(source)
+    experiment = load_spec(source).grid_file("mfaoi-sweep")
     if seeds is not None:
         experiment = dataclasses.replace(experiment, seeds=seeds)
         check_seeds(experiment, "--seeds")
