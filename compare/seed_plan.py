@@ -25,7 +25,6 @@ from mfg.runs.results import check_name
 from mfg.solver_config import SolverConfig
 from mfg.system.scenario import Scenario
 from rl.methods import LEARNERS, VARIANTS, Kind, Variant, learner, variant
-from rl.train_run import resolve_configs
 
 
 # The plan
@@ -323,6 +322,10 @@ def _check_learner_settings(plan: Plan) -> None:
     """Resolve every learner's config, and the MFG controller's solver config, once (cheap:
     nothing is built), so that a bad ``ppo.*`` or ``solver.*`` key or value is refused before
     any run starts."""
+    # Imported here, not at the top: rl.train_run imports torch (seconds), which reading a
+    # plan of heuristics, or a grid file through compare.spec, never needs.
+    from rl.train_run import resolve_configs
+
     for name in plan.methods:
         method = variant(name)
         if method.kind is Kind.LEARNER:

@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -50,19 +51,25 @@ def runs(out: Path) -> dict[str, tuple[list, list]]:
     return found
 
 
+# A heuristic (evaluated in the calling process meanwhile) and a learner (on the workers): every
+# learner goes through the same worker code (compare.seed_cells.run_cell in compare.cell), so
+# one learner proves it; MADQN's own resume is test_a_failed_run_...'s.
+SOME = "greedy,mfhppo"
+
+
 @pytest.fixture(scope="module")
 def one_at_a_time(tmp_path_factory) -> tuple[Path, Path]:
     root = tmp_path_factory.mktemp("one")
     plan = write_plan(root)
-    assert main(["seeds", str(plan), "--out", str(root / "out")]) == 0
+    assert main(["seeds", str(plan), "--out", str(root / "out"), "--methods", SOME]) == 0
     return plan, root / "out"
 
 
 def test_two_local_workers_give_the_runs_of_one(one_at_a_time, tmp_path):
     plan, serial = one_at_a_time
     out = tmp_path / "out"
-    assert main(["seeds", str(plan), "--out", str(out), "--workers", "2"]) == 0
-    assert len(runs(serial)) == 6 and runs(out) == runs(serial)
+    assert main(["seeds", str(plan), "--out", str(out), "--workers", "2", "--methods", SOME]) == 0
+    assert len(runs(serial)) == 4 and runs(out) == runs(serial)
     log = (out / "logs" / "mfhppo__seed=1.stdout").read_text(encoding="utf-8")
     assert log.startswith("mfhppo seed 1: ")
     assert "--workers 2`" in (out / "report.md").read_text(encoding="utf-8")
@@ -83,21 +90,19 @@ def test_ray_backend_gives_the_runs_of_one(one_at_a_time, tmp_path):
     assert sorted(p.name for p in out.iterdir() if p.name.startswith((".", "logs"))) == []
 
 
-@pytest.mark.parametrize("stop", [signal.SIGTERM, signal.SIGKILL])
-def test_a_stop_ends_the_workers_after_a_checkpoint_and_a_rerun_finishes(tmp_path, stop):
-    """SIGTERM: the command stops its workers and exits 130. SIGKILL: the command cannot clean
-    up, and its workers end themselves (PR_SET_PDEATHSIG) the same way."""
-    plan = write_plan(tmp_path, episodes=160)
-    out = tmp_path / "out"
-    argv = [sys.executable, "-m", "compare.cli", "seeds", str(plan), "--out", str(out),
-            "--methods", "mfhppo", "--workers", "2"]
-    proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
-    training = [out / "cells" / f".mfhppo__episodes=160__seed={s}.training" for s in (0, 1)]
+def rows_of(training: Path) -> int:
+    """The iterations a learner's unfinished folder has logged so far."""
+    metrics = training / "metrics.csv"
+    return len(metrics.read_text(encoding="utf-8").splitlines()) - 1 if metrics.is_file() else 0
+
+
+def stop_when(proc: subprocess.Popen, trained: Callable[[], bool], stop: int, out: Path) -> None:
+    """Send ``stop`` to the command as soon as ``trained()``, then wait until it and every
+    worker it started have ended."""
     deadline = time.monotonic() + 120
-    while not all((t / "metrics.csv").is_file() for t in training):
+    while not trained():
         assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
-        time.sleep(0.2)
+        time.sleep(0.1)
     proc.send_signal(stop)
     _, err = proc.communicate(timeout=180)
     assert proc.returncode == (130 if stop == signal.SIGTERM else -signal.SIGKILL), err
@@ -106,14 +111,36 @@ def test_a_stop_ends_the_workers_after_a_checkpoint_and_a_rerun_finishes(tmp_pat
                          capture_output=True).stdout:  # no worker outlives the command
         assert time.monotonic() < deadline
         time.sleep(0.2)
+
+
+def test_a_stop_or_a_kill_ends_the_workers_after_a_checkpoint_and_a_rerun_finishes(tmp_path):
+    """SIGTERM: the command stops its workers and exits 130. The same command resumes, and is
+    killed (SIGKILL) once it has trained further: it cannot clean up, and its workers end
+    themselves (PR_SET_PDEATHSIG) the same way, each after a new checkpoint. The third run
+    finishes the plan from there. (One plan stopped twice: half the training of two plans.)"""
+    plan = write_plan(tmp_path, episodes=80)
+    out = tmp_path / "out"
+    argv = [sys.executable, "-m", "compare.cli", "seeds", str(plan), "--out", str(out),
+            "--methods", "mfhppo", "--workers", "2"]
+    training = [out / "cells" / f".mfhppo__episodes=80__seed={s}.training" for s in (0, 1)]
+    stop_when(subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True), lambda: all(rows_of(t) for t in training),
+              signal.SIGTERM, out)
     for t in training:  # each learner wrote a checkpoint before it exited
         assert (t / "checkpoint.pt").is_file()
+    checkpoints = {t: (t / "checkpoint.pt").stat().st_mtime_ns for t in training}
+    resumed = {t: rows_of(t) for t in training}  # the rows its checkpoint holds
+    stop_when(subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True), lambda: all(rows_of(t) > resumed[t] for t in training),
+              signal.SIGKILL, out)
+    for t in training:  # resumed, trained on, and checkpointed again after the kill
+        assert (t / "checkpoint.pt").stat().st_mtime_ns > checkpoints[t]
     done = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     finished = runs(out)
     assert len(finished) == 2
-    curve = finished["mfhppo__episodes=160__seed=0"][1]
-    assert curve[-1][0] == 160 and [e for e, _ in curve] == sorted({e for e, _ in curve})
+    curve = finished["mfhppo__episodes=80__seed=0"][1]
+    assert curve[-1][0] == 80 and [e for e, _ in curve] == sorted({e for e, _ in curve})
 
 
 def test_a_failed_run_is_named_and_the_others_are_kept(tmp_path, capsys):
@@ -123,11 +150,12 @@ def test_a_failed_run_is_named_and_the_others_are_kept(tmp_path, capsys):
     broken = out / "cells" / ".madqn__episodes=8__seed=1.training"
     broken.mkdir(parents=True)
     (broken / "checkpoint.pt").write_bytes(os.urandom(256))  # resumed, and refused
-    assert main(["seeds", str(plan), "--out", str(out), "--workers", "2"]) == 2
+    assert main(["seeds", str(plan), "--out", str(out), "--workers", "2",
+                 "--methods", "greedy,madqn"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1
-    assert "1 of the 4 runs left to do failed (first: madqn seed 1: exit code 2:" in err[0]
-    assert len(runs(out)) == 5  # every other run finished and is kept
+    assert "1 of the 2 runs left to do failed (first: madqn seed 1: exit code 2:" in err[0]
+    assert len(runs(out)) == 3  # every other run finished and is kept
     assert (broken / "checkpoint.pt").stat().st_size == 256  # nothing of the user's deleted
 
 

@@ -81,6 +81,9 @@ def test_local_sweep_merges_every_cell_without_importing_ray(local_sweep):
         assert marker["returncodes"] == [0] and marker["cell"]["method"] == r["method"]
         # the one child command ran the step in process, its step log as before
         assert marker["child"] == ["{python}", "-m", "compare.cell", "sweep", "{cell}"]
+        # ... with the step's own sys.argv, as python -m rl.cli would have (train-rl records it)
+        argv = json.loads((out / r["folder"] / "run" / "command.json").read_text())["argv"]
+        assert argv[0].endswith("rl/cli.py") and argv[1:3] == ["--algo", r["method"]]
         listed = {f["path"]: f for f in marker["files"]}
         assert {"run/summary.json", "run/config.toml", "logs/0.stderr"} <= set(listed)
         # the child's own logs were still being written when the marker was: never listed

@@ -34,6 +34,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+from compare.experiments import CELL_PLACEHOLDER
 from compare.sweep.cells import MARKER, summary_problem
 from compare.sweep.hashing import file_list
 from compare.sweep.planning import PYTHON_PLACEHOLDER, Job, concrete
@@ -106,7 +107,7 @@ def run_job(stage: Path) -> int:
         return _failed(stage, codes, problem, "")
     write_json(stage / MARKER, {
         **{k: job[k] for k in ("cell", "budget", "commands")}, "format": 2,
-        "child": sweep_argv(Path("{cell}"), PYTHON_PLACEHOLDER), "returncodes": codes,
+        "child": sweep_argv(Path(CELL_PLACEHOLDER), PYTHON_PLACEHOLDER), "returncodes": codes,
         "command_python": sys.executable, "host": platform.node(), "started": started,
         "finished": utc_now(), "wall_time_s": time.perf_counter() - t0,
         "files": file_list(stage, exclude=(MARKER, *CHILD_FILES)),
@@ -125,8 +126,10 @@ def run_step(argv: Sequence[str], stdout: Path, stderr: Path) -> int:
     _, flag, target, *args = argv
     with _redirected(stdout, stderr):
         try:
-            if flag == "-m":
-                return _exit_code(importlib.import_module(target).main(args))
+            if flag == "-m":  # sys.argv as python -m sets it: train-rl records it (command.json)
+                module = importlib.import_module(target)
+                with _argv([module.__file__ or target, *args]):
+                    return _exit_code(module.main(args))
             with _argv(["-c", *args]):
                 exec(compile(target, "<string>", "exec"), {"__name__": "__main__"})  # noqa: S102
             return 0
