@@ -146,9 +146,11 @@ def _benchmarl_policy(cell: Cell) -> tuple[Policy, Rows]:
                                                sibling / benchmarl_task.POLICY_FILE, cell.work)
         curve = checked_result(sibling / RESULT, cell.plan, method.algo, seed)["curve"]
         rows = [{"episode": e, "avg_aoi": a} for e, a in curve]
-    else:
+    else:  # a matched batch follows the plan's own MF-HPPO (its ppo.* settings)
+        _, ppo = resolve_configs("mfhppo", "default", None,
+                                 cell.plan.learner_overrides(variant("mfhppo-hover"), seed))
         policy, rows = benchmarl_task.train_benchmarl(method.algo, scenario, cell.episodes,
-                                                      seed, cell.work)
+                                                      seed, cell.work, ppo)
     policy.deterministic = not method.sampled
     return policy, rows
 

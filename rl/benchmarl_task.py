@@ -25,8 +25,10 @@ the global state (UAV positions, ages, t) is the ``state`` entry for centralised
 from __future__ import annotations
 
 import copy
+import math
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -46,11 +48,14 @@ from mfg.runs.config import from_mapping, to_mapping
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.env import parallel_env
+from rl.methods import BENCHMARL_ALGOS
 from rl.sensor_obs import sensor_observation
+from rl.train_config import PPOConfig
 
 POLICY_FILE = "benchmarl_policy.pt"
 GROUP = "uav"  # TorchRL groups our agents uav_0 ... uav_{I-1} under this key
 ALGORITHMS = {"mappo": MappoConfig, "ippo": IppoConfig}
+BATCHES = ("default", "matched")
 
 
 class UAVAoITask(TaskClass):
@@ -184,39 +189,102 @@ class BenchMARLPolicy:
         return zeros, zeros.copy(), sensor
 
 
-def experiment_config(episodes: int, slots: int, folder: Path) -> ExperimentConfig:
+@dataclass(frozen=True)
+class OnPolicyBatch:
+    """How an on-policy BenchMARL run spends its experience. A frame is one slot of the swarm
+    (one env step, every UAV's transition in it: TorchRL counts the env's batch, not the
+    agents), so an episode is ``episode_slots`` frames whatever I and J are."""
+
+    frames_per_batch: int  # frames collected per iteration (then trained on, then dropped)
+    n_envs: int  # episodes stepped side by side while collecting
+    epochs: int  # passes over each collection (BenchMARL's on_policy_n_minibatch_iters)
+    minibatch_size: int  # frames of one gradient step
+
+    def steps_per_collection(self) -> int:
+        """Gradient steps per collection: BenchMARL's loop, epochs x ceil(frames / minibatch)."""
+        return self.epochs * -(-self.frames_per_batch // self.minibatch_size)
+
+    def per_episode(self, episode_slots: int) -> tuple[float, float]:
+        """(collections, gradient steps) per episode of experience."""
+        collections = episode_slots / self.frames_per_batch
+        return collections, collections * self.steps_per_collection()
+
+
+def matched_batch(scenario: Scenario, ppo: PPOConfig | None = None) -> OnPolicyBatch:
+    """BenchMARL's on-policy batch that spends an episode as our MF-HPPO does (``ppo``: its
+    config, the defaults if None): one collection of ``num_envs`` whole episodes (``num_envs``
+    envs, so no episode is cut between collections), ``epochs`` passes, and minibatches of
+    ceil(sequences / num_minibatches) sequences of ``seq_len`` slots, as ``torch.chunk`` cuts
+    ours, so the steps per pass are equal too. Ours may stop an update early (``target_kl``);
+    BenchMARL's PPO never does, so ours are at most as many. A config that does not fit the
+    scenario is refused (``UserInputError`` naming the field)."""
+    cfg = ppo or PPOConfig()
+    slots = scenario.episode_slots
+    cfg.check_scenario(slots)  # seq_len divides the episode, minibatches <= sequences
+    seq = cfg.sequence_length(slots)
+    sequences = slots // seq * cfg.num_envs
+    return OnPolicyBatch(frames_per_batch=cfg.num_envs * slots, n_envs=cfg.num_envs,
+                         epochs=cfg.epochs,
+                         minibatch_size=math.ceil(sequences / cfg.num_minibatches) * seq)
+
+
+def experiment_config(episodes: int, slots: int, folder: Path,
+                      batch: OnPolicyBatch | None = None) -> ExperimentConfig:
     """BenchMARL's default experiment, with only the plumbing changed: our episode budget, CPU,
-    no video or wandb, and no evaluation of its own (ours scores the policy)."""
+    no video or wandb, and no evaluation of its own (ours scores the policy); with ``batch``
+    its on-policy batch too (frames per collection, envs, epochs, minibatch size)."""
     cfg = ExperimentConfig.get_from_yaml()
     cfg.max_n_frames = episodes * slots
     cfg.loggers, cfg.render, cfg.evaluation, cfg.create_json = ["csv"], False, False, False
     cfg.save_folder, cfg.checkpoint_at_end = str(folder), False
+    if batch is not None:
+        cfg.on_policy_collected_frames_per_batch = batch.frames_per_batch
+        cfg.on_policy_n_envs_per_worker = batch.n_envs
+        cfg.on_policy_n_minibatch_iters = batch.epochs
+        cfg.on_policy_minibatch_size = batch.minibatch_size
     return cfg
 
 
+def run_batch(algo: str, scenario: Scenario, ppo: PPOConfig | None = None
+              ) -> tuple[type, OnPolicyBatch | None]:
+    """The BenchMARL algorithm of a run name (:data:`rl.methods.BENCHMARL_ALGOS`) and its
+    on-policy batch (None: BenchMARL's default)."""
+    if algo not in BENCHMARL_ALGOS:
+        raise ValueError(f"algo = {algo!r}: expected one of {tuple(BENCHMARL_ALGOS)}")
+    algorithm, batch = BENCHMARL_ALGOS[algo]
+    if algorithm not in ALGORITHMS or batch not in BATCHES:
+        raise ValueError(f"BENCHMARL_ALGOS[{algo!r}] = {(algorithm, batch)!r}: expected an"
+                         f" algorithm of {tuple(ALGORITHMS)} and a batch of {BATCHES}")
+    return ALGORITHMS[algorithm], (matched_batch(scenario, ppo) if batch == "matched" else None)
+
+
 def build_experiment(algo: str, scenario: Scenario, episodes: int, seed: int, folder: Path,
-                     callbacks: list[Callback] | None = None) -> Experiment:
-    """BenchMARL's ``algo`` (mappo or ippo) with its default algorithm, MLP and experiment
-    settings on the discrete variant of ``scenario`` (budget: ``episodes``)."""
-    if algo not in ALGORITHMS:
-        raise ValueError(f"algo = {algo!r}: expected one of {tuple(ALGORITHMS)}")
+                     callbacks: list[Callback] | None = None, ppo: PPOConfig | None = None
+                     ) -> Experiment:
+    """BenchMARL's ``algo`` (a run name of :data:`rl.methods.BENCHMARL_ALGOS`: mappo or ippo at
+    the default or the matched batch, the latter matched to ``ppo``) with its default
+    algorithm and MLP settings on the discrete variant of ``scenario`` (budget:
+    ``episodes``)."""
+    algorithm, batch = run_batch(algo, scenario, ppo)
     torch.manual_seed(seed)
     folder.mkdir(parents=True, exist_ok=True)  # BenchMARL writes its logs there
     return Experiment(task=uav_aoi_task(scenario),
-                      algorithm_config=ALGORITHMS[algo].get_from_yaml(),
+                      algorithm_config=algorithm.get_from_yaml(),
                       model_config=MlpConfig.get_from_yaml(),
                       critic_model_config=MlpConfig.get_from_yaml(), seed=seed,
-                      config=experiment_config(episodes, scenario.episode_slots, folder),
+                      config=experiment_config(episodes, scenario.episode_slots, folder, batch),
                       callbacks=callbacks or [])
 
 
-def train_benchmarl(algo: str, scenario: Scenario, episodes: int, seed: int, folder: Path
+def train_benchmarl(algo: str, scenario: Scenario, episodes: int, seed: int, folder: Path,
+                    ppo: PPOConfig | None = None
                     ) -> tuple[BenchMARLPolicy, list[dict[str, Any]]]:
     """Train BenchMARL's ``algo`` on the discrete variant of ``scenario`` for about
-    ``episodes`` episodes (whole collected batches); save the actor's weights as
-    ``folder/benchmarl_policy.pt`` and return it as our Policy with the training curve."""
+    ``episodes`` episodes (whole collected batches; a matched run's batch from ``ppo``); save
+    the actor's weights as ``folder/benchmarl_policy.pt`` and return it as our Policy with the
+    training curve."""
     curve = _TrainingCurve(scenario.episode_slots)
-    experiment = build_experiment(algo, scenario, episodes, seed, folder, [curve])
+    experiment = build_experiment(algo, scenario, episodes, seed, folder, [curve], ppo)
     experiment.run()
     actor = experiment.policy
     torch.save(actor.state_dict(), folder / POLICY_FILE)

@@ -172,9 +172,15 @@ def make_heuristic(name: str, cfg: HeuristicConfig | None = None) -> Policy:
     return method.build(cfg or HeuristicConfig())
 
 
-# BenchMARL's algorithms run with their defaults on the discrete variant (the benchmarl extra);
-# they are no ``train-rl`` method (no settings table of ours), only variants of experiments.
-BENCHMARL_ALGOS = ("mappo", "ippo")
+# BenchMARL's algorithms on the discrete variant (the benchmarl extra): no ``train-rl`` method
+# (no settings table of ours), only variants of experiments. Each run name is an algorithm at a
+# batch: BenchMARL's default experiment, or ``matched`` (its collections, epochs and minibatch
+# steps per episode set to our MF-HPPO's on the same scenario, rl.benchmarl_task.matched_batch;
+# everything else at BenchMARL's defaults). A sampled variant reads the actor of the mode-scored
+# variant with the same ``algo``, so a different training must be a different name here.
+BENCHMARL_ALGOS: dict[str, tuple[str, str]] = {
+    "mappo": ("mappo", "default"), "ippo": ("ippo", "default"),
+    "mappo-matched": ("mappo", "matched"), "ippo-matched": ("ippo", "matched")}
 
 
 @dataclass(frozen=True)
@@ -227,6 +233,16 @@ VARIANTS: dict[str, Variant] = {v.name: v for v in (
     _variant("mappo-sampled", "mappo", "BenchMARL MAPPO, sampled", discrete=True,
              sampled=True),
     _variant("ippo-sampled", "ippo", "BenchMARL IPPO, sampled", discrete=True, sampled=True),
+    # at our learner's updates per episode (collections, epochs, minibatch steps), not
+    # BenchMARL's 6000-frame batch (one collection per 150 episodes at the paper's scale)
+    _variant("mappo-matched", "mappo-matched", "BenchMARL MAPPO (our updates per episode)",
+             discrete=True),
+    _variant("ippo-matched", "ippo-matched", "BenchMARL IPPO (our updates per episode)",
+             discrete=True),
+    _variant("mappo-matched-sampled", "mappo-matched",
+             "BenchMARL MAPPO, sampled (our updates per episode)", discrete=True, sampled=True),
+    _variant("ippo-matched-sampled", "ippo-matched",
+             "BenchMARL IPPO, sampled (our updates per episode)", discrete=True, sampled=True),
     # every other registered method at its defaults: an experiment can name any of METHODS
     _variant("announce", "announce", "announce-and-revise"),
     _variant("ppo", "ppo", "PPO (no LSTM, no mean field)"),

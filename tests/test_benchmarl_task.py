@@ -41,7 +41,8 @@ def test_task_env_passes_torchrl_spec_check():
     check_env_specs(env)
     assert task.group_map(env) == {GROUP: ["uav_0", "uav_1", "uav_2"]}
     assert task.max_steps(env) == 6
-    assert task.observation_spec(env)[GROUP, "observation"].shape == (3, 10 * 5 + 8)
+    # 13 J + 9 floats per UAV (rl/sensor_obs.py)
+    assert task.observation_spec(env)[GROUP, "observation"].shape == (3, 13 * 5 + 9)
     assert not task.supports_continuous_actions() and task.supports_discrete_actions()
 
 
