@@ -62,8 +62,8 @@ from rl.train_config import assignment_groups, guide_parts
 
 # The speed target's logit is taken of |v*| / v_max clipped into this range (0 would be -inf).
 SPEED_FRACTION_RANGE = (0.01, 0.99)
-_AGE, _LINK, _DX, _DY, _ASSIGNED = (SENSOR_FEATURES.index(f) for f in
-                                     ("age", "link", "dx", "dy", "assigned"))
+_AGE, _LINK, _DX, _DY, _DIST, _ASSIGNED = (SENSOR_FEATURES.index(f) for f in
+                                            ("age", "link", "dx", "dy", "dist", "assigned"))
 _X, _Y, _T = (CONTEXT_FEATURES.index(f) for f in ("x", "y", "t"))
 
 
@@ -106,8 +106,9 @@ class Guide:
         return vx, vy
 
     @torch.no_grad()
-    def targets(self, obs: torch.Tensor) -> PolicyTargets:
-        """The MFG controller's action at flat sensor-centric observations (..., J F + C)."""
+    def targets(self, obs: torch.Tensor, sensor: torch.Tensor | None = None) -> PolicyTargets:
+        """The MFG controller's action at flat sensor-centric observations (..., J F + C)
+        (v* does not depend on the reference ``sensor``)."""
         sc = self.scenario
         rows, ctx = split_sensor_observation(obs, sc.num_sensors)
         probs = self.polling_probs(rows)
@@ -137,7 +138,7 @@ class Guide:
         """(KL, L2) per sample (...,) of the policy ``dist`` (unmasked) toward the MFG's, the
         continuous head read at the reference ``sensor`` (...,) (module doc); the L2 times
         ``motion_weight``."""
-        tg = self.targets(obs) if targets is None else targets
+        tg = self.targets(obs, sensor) if targets is None else targets
         kl = (torch.xlogy(tg.probs, tg.probs) - tg.probs * dist.log_probs).sum(-1)
         mean = dist.mean_given(sensor)  # (..., 2) raw (heading, speed)
         heading = tg.heading
@@ -159,27 +160,32 @@ class Guide:
         u = bilinear(self.value[k], self.sol.x, core.state.pos)
         return -u * core.num_sensors / core.aoi_scale
 
+    def controller(self):
+        """The teacher as a controller in the simulator (what ``warm`` clones): the MFG's."""
+        from rl.mfg_policy import MFGPolicy, polling_rule
+
+        return MFGPolicy(self.sol, polling=polling_rule(self.polling, None))
+
     # ----- warm start ----------------------------------------------------------------------
     def behaviour_clone(self, net: torch.nn.Module, cfg: Any, seed: int) -> dict[str, float]:
         """Fit the actor of ``net`` to the MFG controller on its own episodes (module doc); uses
         its own random streams, so the PPO episodes that follow are the unguided run's."""
-        from rl.mfg_policy import MFGPolicy, polling_rule
         from rl.observation import observe
 
         env_ss, policy_ss, torch_ss = np.random.SeedSequence([seed, 15]).spawn(3)
         episodes = cfg.guide_bc_episodes
         core = SwarmCore(self.scenario, episodes)
         core.reset(np.random.default_rng(env_ss))
-        mfg = MFGPolicy(self.sol, polling=polling_rule(self.polling, None))
-        mfg.reset(core, np.random.default_rng(policy_ss))
+        teacher = self.controller()
+        teacher.reset(core, np.random.default_rng(policy_ss))
         obs, sensors = [], []
         for _ in range(self.scenario.episode_slots):
-            action = mfg.act(core)
+            action = teacher.act(core)
             obs.append(observe(core, cfg)[0])
             sensors.append(torch.from_numpy(action[2].T.copy()))
             core.step(*action)
         obs_t, sensor_t = torch.stack(obs), torch.stack(sensors)  # (T, I, B, D), (T, I, B)
-        targets = self.targets(obs_t)
+        targets = self.targets(obs_t, sensor_t)
         gen = torch.Generator().manual_seed(int(torch_ss.generate_state(1)[0]))
         opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, eps=cfg.adam_eps)
         # a PPO minibatch's worth of episodes per step (whole episodes: the LSTM runs through)
@@ -201,6 +207,106 @@ class Guide:
         return {"bc_loss_first": first, "bc_loss_last": last}
 
 
+@dataclass(frozen=True)
+class FlightRule:
+    """A matching flight: toward the assigned sensor at ``speed`` v_max, at ``far_speed``
+    v_max while the sensor lies farther than ``far_distance`` m (0: one speed)."""
+
+    speed: float
+    far_speed: float = 0.0
+    far_distance: float = 0.0
+
+    def fraction(self, dist_m: torch.Tensor) -> torch.Tensor:
+        """The speed fraction at distances (m) to the reference sensor (before the arrive cap)."""
+        near = torch.full_like(dist_m, self.speed)
+        if self.far_distance <= 0:
+            return near
+        return torch.where(dist_m > self.far_distance, self.far_speed, near)
+
+    def controller(self):
+        """The matching heuristic flying this rule."""
+        from rl.heuristics import Matching
+
+        return Matching(self.speed, self.far_speed, self.far_distance)
+
+
+# ``guide_teacher = flight-auto`` chooses among these on AUTO_EPISODES episodes of its own
+# stream: every fixed fraction of benchmarks/learner_targets.py's flight table, and two-speed
+# flights (slower near the sensor, where a poll is nearly sure and speed costs link quality,
+# faster while it is far).
+AUTO_EPISODES = 32
+TEACHER_RULES = (*(FlightRule(f) for f in (0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5)),
+                 *(FlightRule(near, far, d) for near in (0.0, 0.1, 0.15, 0.2, 0.25)
+                   for far in (0.3, 0.4, 0.6) for d in (250.0, 300.0, 400.0)))
+
+
+class FlightGuide(Guide):
+    """The matching flight as the teacher (``ppo.guide_teacher = flight``, issue 22): the
+    sensor the slot's max-weight assignment gives the UAV (the observation's ``assigned``
+    mark) and a flight toward the reference sensor by a :class:`FlightRule` that never passes
+    it (:class:`rl.heuristics.Matching`); ``rule = None`` (``flight-auto``) takes the best of
+    ``TEACHER_RULES`` on episodes of its own stream, never the evaluation's."""
+
+    def __init__(self, scenario: Scenario, relative_heading: bool, rule: FlightRule | None,
+                 arrive: bool, motion_weight: float = 1.0) -> None:
+        self.sol = self.value = self.solution_dir = None
+        self.scenario, self.relative_heading, self.polling = scenario, relative_heading, "matching"
+        self.motion_weight, self.arrive, self._rule = motion_weight, arrive, rule
+
+    @property
+    def rule(self) -> FlightRule:
+        """The teacher's flight (searched once, on first use, for ``flight-auto``)."""
+        if self._rule is None:
+            self._rule = best_flight_rule(self.scenario, AUTO_EPISODES, self.scenario.seed)
+        return self._rule
+
+    @torch.no_grad()
+    def targets(self, obs: torch.Tensor, sensor: torch.Tensor | None = None) -> PolicyTargets:
+        """The flight's action at observations (..., J F + C), its continuous part given the
+        reference ``sensor`` (...,) (default: the assignment's): toward that sensor at the
+        rule's fraction (``speed = arrive`` caps it at the sensor itself; ``free`` needs the
+        cap in the target, min(fraction, dist / (slot v_max)))."""
+        sc = self.scenario
+        rows, _ = split_sensor_observation(obs, sc.num_sensors)
+        probs = rows[..., _ASSIGNED].double()
+        if sensor is None:
+            sensor = probs.argmax(-1)
+        idx = sensor[..., None, None].expand(*sensor.shape, 1, rows.shape[-1])
+        chosen = rows.gather(-2, idx).squeeze(-2).double()
+        dist_m = chosen[..., _DIST] * sc.area
+        frac = self.rule.fraction(dist_m)
+        if not self.arrive:
+            frac = torch.minimum(frac, dist_m / (sc.slot * sc.v_max))
+        clipped = frac.clamp(*SPEED_FRACTION_RANGE)
+        return PolicyTargets(probs=probs.float(), speed_u=torch.logit(clipped).float(),
+                             heading=torch.atan2(chosen[..., _DY], chosen[..., _DX]).float(),
+                             heading_weight=frac.float())
+
+    def controller(self):
+        """The matching heuristic flying the teacher's rule."""
+        return self.rule.controller()
+
+    def value_potential(self, core: SwarmCore) -> np.ndarray:
+        raise RuntimeError("the flight teacher has no value function (guide part 'value')")
+
+
+def best_flight_rule(scenario: Scenario, episodes: int, seed: int,
+                     rules: tuple[FlightRule, ...] = TEACHER_RULES) -> FlightRule:
+    """The rule of ``rules`` whose matching flight has the lowest average AoI on ``episodes``
+    episodes of its own stream (the same episodes for every rule: common random numbers; the
+    stream is none of the trainer's or the evaluation's)."""
+    env_ss = np.random.SeedSequence([seed, 22, 1])
+    scores = []
+    for rule in rules:
+        core = SwarmCore(scenario, episodes)
+        core.reset(np.random.default_rng(env_ss))
+        flight = rule.controller()
+        flight.reset(core, np.random.default_rng(0))
+        scores.append(sum(float(core.step(*flight.act(core)).cost.mean())
+                          for _ in range(scenario.episode_slots)))
+    return rules[int(np.argmin(scores))]
+
+
 def anneal(coef: float, anneal_episodes: int, episodes_done: int) -> float:
     """β(e) = coef · max(0, 1 − e / anneal_episodes); constant when anneal_episodes = 0."""
     if anneal_episodes == 0:
@@ -214,6 +320,13 @@ def load_guide(cfg: Any, scenario: Scenario) -> Guide | None:
     parts = guide_parts(cfg.guide)
     if not parts:
         return None
+    if cfg.guide_teacher != "mfg":
+        check_imitable("matching", cfg, f"ppo.guide_teacher = {cfg.guide_teacher!r}")
+        rule = (FlightRule(cfg.guide_flight_speed, cfg.guide_flight_far_speed,
+                           cfg.guide_flight_far_distance)
+                if cfg.guide_teacher == "flight" else None)
+        return FlightGuide(replace(scenario), cfg.heading == "relative", rule,
+                           cfg.speed == "arrive", cfg.guide_motion_weight)
     folder = Path(cfg.guide_solution)
     if folder.name == SOLUTION_FILE:
         folder = folder.parent
@@ -239,8 +352,11 @@ def check_imitable(polling: str, cfg: Any, where: str) -> None:
     """A matching solution's controller polls the assignment's sensor, which the learner sees
     only through the ``assigned`` feature: refuse it, naming both settings, when hidden."""
     if polling == "matching" and "assigned" not in assignment_groups(cfg.assignment):
-        raise UserInputError(f"{where} was solved with solver.polling = 'matching' (the"
-                             " controller polls the assignment's sensor), but ppo.assignment ="
+        what = ("polls the matching assignment's sensor" if where.startswith("ppo.guide_teacher")
+                else "was solved with solver.polling = 'matching' (the controller polls the"
+                " assignment's sensor)")
+        raise UserInputError(f"{where} {what}, but ppo.assignment ="
                              f" {cfg.assignment!r} hides the assignment from the learner, which"
-                             " cannot imitate it: set ppo.assignment to include 'assigned', or"
-                             " guide with a solver.polling = 'proportional' solution")
+                             " cannot imitate it: set ppo.assignment to include 'assigned'"
+                             + ("" if where.startswith("ppo.guide_teacher") else ", or guide"
+                                " with a solver.polling = 'proportional' solution"))

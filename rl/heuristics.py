@@ -272,12 +272,16 @@ def matching_schedule(weight: np.ndarray, p: np.ndarray) -> np.ndarray:
 class Matching:
     """The one-slot max-weight assignment (docs/model.md §4b): every slot, UAVs go to distinct
     sensors maximising Σ p_link(d_ij) A_j on the realised ages; hover (``speed_frac`` = 0) or
-    fly toward the assigned sensor at ``speed_frac`` v_max."""
+    fly toward the assigned sensor at ``speed_frac`` v_max — at ``far_speed_frac`` v_max
+    instead while it lies farther than ``far_distance`` (m; 0 = one speed), the two-speed
+    flight the guide's teacher can fly (rl/guide.py FlightGuide)."""
 
     name = "matching"
 
-    def __init__(self, speed_frac: float = 0.0) -> None:
+    def __init__(self, speed_frac: float = 0.0, far_speed_frac: float = 0.0,
+                 far_distance: float = 0.0) -> None:
         self.speed_frac = speed_frac
+        self.far_speed_frac, self.far_distance = far_speed_frac, far_distance
 
     def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
         """The assignment keeps no state between slots."""
@@ -286,6 +290,9 @@ class Matching:
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """This slot's assignment; hover or fly toward the assigned sensor."""
         sensor = matching_schedule(core.residual_age(), core.p_link(core.distances()))
-        heading, speed = _fly_toward(core, core.sensors[sensor],
-                                     self.speed_frac * core.scenario.v_max)
+        frac = self.speed_frac
+        if self.far_distance > 0:
+            dist = np.linalg.norm(core.sensors[sensor] - core.state.pos, axis=-1)
+            frac = np.where(dist > self.far_distance, self.far_speed_frac, frac)
+        heading, speed = _fly_toward(core, core.sensors[sensor], frac * core.scenario.v_max)
         return heading, speed, sensor

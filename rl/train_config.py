@@ -38,6 +38,9 @@ GUIDED_SPEEDS = ("free", "arrive")
 GUIDE_PARTS = ("warm", "kl", "value")  # what rl.guide can add to the loss
 NO_GUIDE = "none"
 GUIDE_SOURCE = 'ours (docs/rl.md, "Guided by the equilibrium")'
+# Whom the guide imitates: the solved mean field's controller, or the matching flight at a
+# fixed speed fraction (given, or the best on the teacher's own episodes: rl.guide.FlightGuide).
+GUIDE_TEACHERS = ("mfg", "flight", "flight-auto")
 
 def guide_parts(spec: str) -> frozenset[str]:
     """The parts of a ``ppo.guide`` value ("none", or parts of GUIDE_PARTS joined by '+')."""
@@ -183,6 +186,26 @@ class PPOConfig(Validated):
                                   " guides the learner; it must be solved for this scenario"
                                   " (all settings but the seed, and the same sensors).",
                                   source=GUIDE_SOURCE)
+    guide_teacher: str = setting("mfg", "Whom 'warm' and 'kl' imitate: 'mfg' = the controller"
+                                 " of guide_solution; 'flight' = the matching heuristic"
+                                 " flying toward its assigned sensor at guide_flight_speed"
+                                 " v_max (no solution needed); 'flight-auto' = the same by"
+                                 " the best of the fixed fractions 0, 0.05, ..., 0.5 and"
+                                 " 45 two-speed rules (rl/guide.py TEACHER_RULES) on 32"
+                                 " episodes of its own stream.", choices=GUIDE_TEACHERS,
+                                 source='ours (docs/rl.md, "Motion where it pays")')
+    guide_flight_speed: float = setting(0.25, "The 'flight' teacher's speed toward its"
+                                        " assigned sensor, fraction of v_max.", lo=0.0,
+                                        hi=1.0, source='ours (docs/rl.md, "Motion where it'
+                                        ' pays": the best fraction on the 2500 m field and'
+                                        ' the depot)')
+    guide_flight_far_distance: float = setting(0.0, "The 'flight' teacher flies at"
+                                               " guide_flight_far_speed while its sensor lies"
+                                               " farther than this, m (0: one speed).",
+                                               lo=0.0, hi=1e6, source="ours")
+    guide_flight_far_speed: float = setting(0.4, "The 'flight' teacher's speed beyond"
+                                            " guide_flight_far_distance, fraction of v_max.",
+                                            lo=0.0, hi=1.0, source="ours")
     guide_coef: float = setting(1.0, "Weight of the 'kl' regulariser at the start (KL over the"
                                 " sensors + L2 of the continuous head).", lo=0.0, hi=1000.0,
                                 source=GUIDE_SOURCE)
@@ -229,7 +252,12 @@ class PPOConfig(Validated):
                 raise UserInputError(f"guide_solution = {self.guide_solution!r} is set but"
                                      " guide = 'none': choose the guide's parts too")
             return
-        if not self.guide_solution:
+        if self.guide_teacher != "mfg":
+            if "value" in guide_parts(self.guide) or self.guide_solution:
+                raise UserInputError(f"guide_teacher = {self.guide_teacher!r} has no solution:"
+                                     " guide = 'value' and guide_solution need guide_teacher"
+                                     " = 'mfg'")
+        elif not self.guide_solution:
             raise UserInputError(f"guide = {self.guide!r} needs guide_solution = the folder of"
                                  " a solve-mfg run for this scenario")
         if self.arch != "sensor" or self.speed not in GUIDED_SPEEDS:
