@@ -10,6 +10,8 @@ paired difference with its 95% CI, the training time and the peak memory.
     python benchmarks/learner_targets.py field2500 --mfg       # a 2500 m field
     python benchmarks/learner_targets.py depot --mfg-solution DIR --set guide=warm \
         --set guide_solution=DIR   # guided by a solve-mfg solution (e.g. solver.polling=matching)
+    python benchmarks/learner_targets.py field2500 --set guide=warm+kl \
+        --set guide_teacher=flight-auto ...   # imitating a matching flight (its row added)
     python benchmarks/learner_targets.py paper --algo madqn
     python benchmarks/learner_targets.py paper --preset literal  # the paper's literal design
     python benchmarks/learner_targets.py uavs30 --episodes 400    # a Fig. 3a / 3b point
@@ -44,6 +46,7 @@ from mfg.runs.machine import with_load
 from mfg.system.scenario import Scenario
 from rl.evaluate import EvalResult, evaluate
 from rl.floor import relaxation_floor
+from rl.guide import FlightGuide
 from rl.heuristics import HeuristicConfig
 from rl.methods import learner, make_heuristic
 from rl.mfhppo import PPOPolicy
@@ -227,6 +230,10 @@ def main() -> None:
         mode = PPOPolicy(trainer.net, trainer.cfg, not trainer.cfg.deterministic_eval,
                          f"{args.algo} {'sampled' if trainer.cfg.deterministic_eval else 'mode'}")
         others[mode.name] = evaluate(mode, eval_sc, EVAL_EPISODES, EVAL_SEED)
+    guide = getattr(trainer, "guide", None)
+    if isinstance(guide, FlightGuide):  # the flight it imitates, on the same episodes
+        others[f"teacher: {guide.rule}"] = evaluate(guide.controller(), eval_sc,
+                                                     EVAL_EPISODES, EVAL_SEED)
     motion: list[str] = []
     if args.scenario in MOTION_SCENARIOS and args.algo != "madqn":
         frac, flights = best_flight(eval_sc)

@@ -64,7 +64,7 @@ def test_targets_fly_the_matching_flight(speed, far):
 def test_warm_start_clones_the_flight_on_held_out_states():
     """After the warm start the policy's mode polls the flight's sensor and flies its speed
     and heading on episodes the clone never saw."""
-    cfg = PPOConfig(**NET, speed="arrive", guide="warm", guide_bc_steps=60, guide_bc_episodes=8,
+    cfg = PPOConfig(**NET, speed="arrive", guide="warm", guide_bc_steps=40, guide_bc_episodes=8,
                     lr=1e-2)
     net = PPOTrainer(SC, cfg, 5).net
     same = total = 0
