@@ -143,6 +143,9 @@ num_sensors = 4
 episode_slots = 4
 "solver.n" = 8
 "solver.jit" = false
+# The cell solves --mode both: on n <= nlp_max_n (default 8) that adds the full cooperative
+# IPOPT NLP check, which took 95% of this test's time and is not what the page shows.
+"solver.nlp_max_n" = 4
 """
 
 

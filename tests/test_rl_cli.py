@@ -64,7 +64,9 @@ def test_learner_run_writes_a_complete_folder_and_loads_back(tmp_path, capsys, a
     assert "average AoI" in capsys.readouterr().out
 
 
-RESUMABLE = ["--algo", "mfhppo", "--train-episodes", "120", "--checkpoint-every", "20", *TINY_PPO]
+# 20 iterations of 2 episodes, a periodic checkpoint every 5 of them: enough to interrupt between
+# checkpoints and to resume across later ones (a longer run proved nothing more and took 3x).
+RESUMABLE = ["--algo", "mfhppo", "--train-episodes", "40", "--checkpoint-every", "10", *TINY_PPO]
 
 
 @pytest.fixture(scope="module")
@@ -79,7 +81,7 @@ def _same_results(a, b):
     assert _metrics(a) == _metrics(b)
     sa = json.loads((a / "summary.json").read_text())
     sb = json.loads((b / "summary.json").read_text())
-    assert sa["avg_aoi_mean"] == sb["avg_aoi_mean"] and sa["training_episodes"] == 120
+    assert sa["avg_aoi_mean"] == sb["avg_aoi_mean"] and sa["training_episodes"] == 40
     assert (a / "episodes.csv").read_text() == (b / "episodes.csv").read_text()
 
 
@@ -94,11 +96,10 @@ def test_killed_run_resumes_to_the_uninterrupted_metrics(tmp_path, full_run):
     part.kill()
     assert part.wait(timeout=60) == -signal.SIGKILL
     assert not (tmp_path / "part").exists()  # an unfinished run is no results folder
-    assert 0 < len(_metrics(work_dir(tmp_path / "part"))) < 60
-    res = subprocess.run([sys.executable, "-m", "rl.cli", "--algo", "mfhppo", "--out", "part",
-                          "--resume", "--no-progress"], cwd=tmp_path, capture_output=True,
-                         text=True, timeout=300)
-    assert res.returncode == 0, res.stderr
+    assert 0 < len(_metrics(work_dir(tmp_path / "part"))) < 20
+    # The kill is what needs a child process; the resume runs in this one (no second start-up).
+    assert main(["--algo", "mfhppo", "--out", str(tmp_path / "part"), "--resume",
+                 "--no-progress"]) == 0
     _same_results(tmp_path / "part", full_run)
 
 
@@ -111,15 +112,15 @@ def test_ctrl_c_checkpoints_and_resumes_to_the_uninterrupted_metrics(tmp_path, f
 
     def interrupted_train(*a, **kw):
         def on_row(row):
-            if row["episode"] == 30:  # not a periodic checkpoint (every 20)
+            if row["episode"] == 14:  # not a periodic checkpoint (every 10)
                 os.kill(os.getpid(), signal.SIGINT)
         return training.train(*a, **kw, on_row=on_row)
 
     monkeypatch.setattr(rl.train_run, "train", interrupted_train)
     out = tmp_path / "part"
     assert main([*RESUMABLE, "--out", str(out)]) == 130
-    assert "checkpoint at episode 30" in capsys.readouterr().err
-    assert len(_metrics(work_dir(out))) == 15 and not out.exists()
+    assert "checkpoint at episode 14" in capsys.readouterr().err
+    assert len(_metrics(work_dir(out))) == 7 and not out.exists()
     monkeypatch.undo()
     assert main(["--algo", "mfhppo", "--out", str(out), "--resume", "--no-progress"]) == 0
     _same_results(out, full_run)

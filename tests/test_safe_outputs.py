@@ -128,7 +128,7 @@ def _start(args, cwd):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
 
-def test_two_solves_on_one_out_and_sigterm_leave_the_working_folder_clean(tmp_path):
+def test_two_solves_on_one_out_and_sigterm_leave_the_working_folder_clean(tmp_path, capsys):
     """A long solve holds --out: a second solve there exits 2 at once. SIGTERM then stops the
     first as Ctrl-C would: exit 130, no partial folder, lock or CasADi JIT file anywhere in
     the working folder."""
@@ -139,10 +139,11 @@ def test_two_solves_on_one_out_and_sigterm_leave_the_working_folder_clean(tmp_pa
     try:
         _wait_for(lambda: any(p.name.startswith(".res.partial-") for p in tmp_path.iterdir()),
                   proc)
-        second = _start(["mfg.cli", *SMALL_MFG, "--out", "res"], tmp_path)
-        _, err = second.communicate(timeout=120)
-        assert second.returncode == 2 and "being written by another run" in err
-        assert err.count("\n") == 1
+        # The second solve runs in this process: the lock is the first one's, held across
+        # processes; only the first needs its own process (to receive SIGTERM).
+        assert solve_main([*SMALL_MFG, "--out", str(tmp_path / "res")]) == 2
+        err = capsys.readouterr().err
+        assert "being written by another run" in err and err.count("\n") == 1
         time.sleep(1.0)  # into the iterations (the JIT compiled)
         assert proc.poll() is None
         proc.send_signal(signal.SIGTERM)
@@ -175,8 +176,7 @@ def test_sigterm_on_train_rl_keeps_a_resumable_run(tmp_path):
     assert proc.returncode == 130, err
     assert "continue with --resume" in err and "Traceback" not in err
     assert sorted(p.name for p in tmp_path.iterdir()) == [".run.training"]
-    res = subprocess.run([sys.executable, "-m", "rl.cli", "--algo", "ppo", "--resume",
-                          "--train-episodes", "2", "--no-progress", "--out", "run"], cwd=tmp_path,
-                         capture_output=True, text=True, timeout=120)
-    assert res.returncode == 0, res.stderr
+    # The resume runs in this process (SIGTERM is what needed the child process).
+    assert train_main(["--algo", "ppo", "--resume", "--train-episodes", "2", "--no-progress",
+                       "--out", str(tmp_path / "run")]) == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
