@@ -5,8 +5,6 @@ what is allowed, exit 2, nothing written."""
 from __future__ import annotations
 
 import io
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +13,7 @@ import pytest
 from compare.cli import main as compare_main
 from compare.experiments import load_experiment
 from compare.seed_plan import load_plan
+from compare.sweep.cli import main as sweep_main
 from mfg.cli import main as solve_main
 from mfg.runs.config import UserInputError
 from mfg.solution_file import load_solution
@@ -22,7 +21,6 @@ from mfg.system.scenario import Scenario
 from rl.guide import load_guide
 from rl.train_config import PPOConfig
 
-ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--set", "num_uavs=3", "--set", "num_sensors=5", "--set", "episode_slots=4",
         "--set", "solver.n=8", "--no-figures"]
 
@@ -95,14 +93,15 @@ def test_a_complex_density_is_refused(solution, tmp_path):
 
 
 @pytest.mark.parametrize("value", ["nan", "inf", "-1", "0"])
-def test_cpus_per_cell_must_be_a_positive_number(tmp_path, value):
+def test_cpus_per_cell_must_be_a_positive_number(tmp_path, capsys, value):
+    # In process: a child ``python -m compare.sweep`` spent 4 s importing to refuse in
+    # milliseconds (tests/test_sweep.py runs the command itself for its exit code).
     exp = tmp_path / "exp.toml"
     exp.write_text('title = "t"\nfigure = "aoi_vs"\nx = "num_uavs"\nmethods = ["greedy"]\n'
                    'seeds = [0]\n[grid]\nnum_uavs = [2]\n')
-    proc = subprocess.run([sys.executable, "-m", "compare.sweep", str(exp), "--out",
-                           str(tmp_path / "out"), "--cpus-per-cell", value],
-                          capture_output=True, text=True, timeout=120, cwd=ROOT)
-    assert proc.returncode == 2 and "--cpus-per-cell" in proc.stderr, proc.stderr
+    assert sweep_main([str(exp), "--out", str(tmp_path / "out"), "--cpus-per-cell", value]) == 2
+    err = capsys.readouterr().err
+    assert "--cpus-per-cell" in err and err.count("\n") == 1, err
     assert not (tmp_path / "out").exists()
 
 

@@ -18,6 +18,7 @@ import pytest
 from compare.cli import main as compare_main
 from compare.experiments import load_experiment
 from compare.seed_plan import load_plan
+from compare.sweep.cli import main as sweep_main
 from mfg.runs.config import UserInputError
 from mfg.runs.results import MARKER, check_out_dir, write_json
 
@@ -56,14 +57,14 @@ def test_a_plan_name_that_is_a_path_is_refused(tmp_path, name):
     assert str(plan) in str(err.value) and "name = " in str(err.value)
 
 
-def test_sweep_with_a_path_name_writes_nothing_anywhere(tmp_path):
+def test_sweep_with_a_path_name_writes_nothing_anywhere(tmp_path, capsys):
+    # In process (tests/test_sweep.py runs the command itself for its exit code)
     target = tmp_path / "elsewhere"
     exp = _experiment(tmp_path, "../elsewhere/settings")
     before = _files(tmp_path)
-    proc = subprocess.run([sys.executable, "-m", "compare.sweep", str(exp), "--out",
-                           str(tmp_path / "out")], capture_output=True, text=True, timeout=120,
-                          cwd=ROOT)
-    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert sweep_main([str(exp), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1, err
     assert not target.exists() and _files(tmp_path) == before
 
 

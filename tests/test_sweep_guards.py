@@ -2,13 +2,12 @@
 does not read it is refused when the experiment file is read, before any cell runs: exit 2, one
 line naming the file and the key, nothing written."""
 
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from compare.experiments import load_experiment
+from compare.sweep.cli import main as sweep_main
 from mfg.runs.config import UserInputError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -24,14 +23,14 @@ def experiment_file(folder: Path, methods: list[str], set_lines: str = "",
     return path
 
 
-def test_a_ppo_key_on_a_heuristic_is_refused_before_any_cell_runs(tmp_path):
+def test_a_ppo_key_on_a_heuristic_is_refused_before_any_cell_runs(tmp_path, capsys):
+    # In process (tests/test_sweep.py runs the command itself for its exit code)
     exp = experiment_file(tmp_path, ["greedy", "mfhppo"], '"ppo.lr" = 0.001')
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "compare.sweep", str(exp), "--out", str(out)],
-                          capture_output=True, text=True, timeout=120, cwd=ROOT)
-    assert proc.returncode == 2, proc.stderr
-    assert proc.stderr.count("\n") == 1 and proc.stderr.startswith("mfaoi-sweep: error:")
-    assert str(exp) in proc.stderr and "'ppo.lr'" in proc.stderr and "'greedy'" in proc.stderr
+    assert sweep_main([str(exp), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("mfaoi-sweep: error:")
+    assert str(exp) in err and "'ppo.lr'" in err and "'greedy'" in err
     assert not out.exists()
 
 
