@@ -18,7 +18,10 @@ from mfg.solver_config import SolverConfig
 from mfg.system.scenario import ChannelConfig, Scenario
 
 SHORT_RANGE = ChannelConfig(threshold_db=25.0)
-SIZES = [10, 40, 160, 640]
+# Each size runs on its own seed (seed + I), so the first and the last row, the ones asserted on,
+# are the same with or without sizes between them: the docstrings' values at I = 40 and 160 were
+# measured with SIZES = [10, 40, 160, 640]; leaving those two out saves a quarter of the flying.
+SIZES = [10, 640]
 
 
 def as_solution(problem: Problem, m: np.ndarray, vx: np.ndarray, vy: np.ndarray,
@@ -49,7 +52,7 @@ def test_hovering_swarm_aoi_gap_vanishes_as_the_swarm_grows():
     assert problem.substeps == 1
     np.testing.assert_allclose(sol.m, 1.0 / sc.area**2, rtol=1e-12)
     rows = aoi_gap_vs_swarm_size(sol, sc, SIZES, reference_uavs=10, episodes=400, seed=0)
-    assert [r.poll_capacity for r in rows] == [1.0, 0.25, 0.0625, 0.015625]
+    assert [r.poll_capacity for r in rows] == [1.0, 0.015625]
     first, last = rows[0], rows[-1]
     assert first.gap > 2 * first.sim_ci95  # at I = 10, capacity 1, the gap is real ...
     assert abs(last.gap) < 2 * last.sim_ci95 and abs(last.gap) < 0.01 * last.pde_aoi

@@ -46,7 +46,10 @@ def test_solve_mfg_refuses_what_cannot_fit(tmp_path, capsys):
 def test_a_slow_grid_is_announced_before_the_work(tmp_path):
     """solver.n = 512 is allowed: it starts with a warning of the time per iteration."""
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    # 5 sensors (the estimate counts at least 100) and no JIT: the same warning, but the set-up
+    # before it (the sensors' link matrices on 512 x 512 cells) takes 3 s of CPU instead of 11.
     proc = subprocess.Popen([sys.executable, "-m", "mfg.cli", "--set", "solver.n=512",
+                             "--set", "num_sensors=5", "--set", "solver.jit=false",
                              "--out", "x"], cwd=tmp_path, env=env, text=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
