@@ -32,7 +32,9 @@ def rotation_solution(n: int, substeps: int) -> SavedSolution:
 
 
 def test_density_error_falls_like_inverse_sqrt_of_swarm_size():
-    sol = rotation_solution(n=256, substeps=16)
+    # dt = 1/8 s: its final coarse masses differ from dt = 1/16 s's by 2.4e-4 in the norm below
+    # (measured), against a sampling error of 9.3e-3 at I = 10000; half the PDE's 7 CPU-s.
+    sol = rotation_solution(n=256, substeps=8)
     np.testing.assert_allclose(sol.m.sum(axis=(1, 2)) * (L / 256) ** 2, 1.0, rtol=1e-12)
     sizes = [10, 100, 1000, 10000]
     rows = density_error_vs_swarm_size(sol, SC, sizes, nbin=4, seed=1)
