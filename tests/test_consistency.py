@@ -1,5 +1,5 @@
 """The two halves agree: swarms flying a frozen feedback field approach the PDE density like
-I^(-1/2). Runtime about 15 s on the 2-core development machine."""
+I^(-1/2). Runtime about 9 CPU-s on the 2-core development machine."""
 
 import numpy as np
 
@@ -9,7 +9,10 @@ from mfg.solution_file import SavedSolution
 from mfg.system.layouts import scenario_sensors
 from mfg.system.scenario import Scenario
 
-L, SLOTS, OMEGA = 1000.0, 20, 0.015
+# 10 slots (was 20): half the flying and the PDE; measured on seeds 1-4 (n = 256, dt = 1/8 s):
+# slope -0.497, -0.492, -0.517, -0.503 and bias / RMS error at I = 10000 of 0.13-0.29, wider
+# margins than 20 slots' -0.479 and 0.61 (seed 1).
+L, SLOTS, OMEGA = 1000.0, 10, 0.015
 SC = Scenario(num_uavs=10, num_sensors=5, episode_slots=SLOTS, sigma=3.0, uav_start="depot",
               depot_x=0.3, depot_y=0.5, depot_std=80.0)
 
@@ -33,7 +36,7 @@ def rotation_solution(n: int, substeps: int) -> SavedSolution:
 
 def test_density_error_falls_like_inverse_sqrt_of_swarm_size():
     # dt = 1/8 s: its final coarse masses differ from dt = 1/16 s's by 2.4e-4 in the norm below
-    # (measured), against a sampling error of 9.3e-3 at I = 10000; half the PDE's 7 CPU-s.
+    # (measured at 20 slots), against a sampling error of 9.3e-3 at I = 10000; half the PDE cost.
     sol = rotation_solution(n=256, substeps=8)
     np.testing.assert_allclose(sol.m.sum(axis=(1, 2)) * (L / 256) ** 2, 1.0, rtol=1e-12)
     sizes = [10, 100, 1000, 10000]
