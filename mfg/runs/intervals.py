@@ -15,7 +15,9 @@ def mean_ci95(x: np.ndarray) -> tuple[float, float]:
     x = np.asarray(x, dtype=float)
     if len(x) < 2:
         return float(x.mean()), math.nan
-    from scipy import stats  # here: scipy.stats takes a second or two to import
+    # the t quantile from scipy.special (stdtrit is t.ppf's own kernel): importing scipy.stats
+    # for it cost every evaluating process 1-3 s
+    from scipy.special import stdtrit
 
-    half = stats.t.ppf(0.975, len(x) - 1) * x.std(ddof=1) / math.sqrt(len(x))
+    half = stdtrit(len(x) - 1, 0.975) * x.std(ddof=1) / math.sqrt(len(x))
     return float(x.mean()), float(half)
