@@ -287,6 +287,8 @@ class FlightGuide(Guide):
         return self.rule.controller()
 
     def value_potential(self, core: SwarmCore) -> np.ndarray:
+        """Refused: a hand rule has no value function to shape with (guide part 'value' needs
+        an equilibrium teacher)."""
         raise RuntimeError("the flight teacher has no value function (guide part 'value')")
 
 
