@@ -39,6 +39,7 @@ from typing import Any
 
 from mfg.runs.config import UserInputError, flatten, read_toml
 from mfg.runs.results import check_name
+from mfg.solver_config import COOPERATIVE_POLLINGS, SolverConfig
 from rl.methods import METHODS, SECTION_METHODS, SECTIONS, Kind, Learner
 
 FIGURES = ("aoi_vs", "learning_curves", "trajectories", "density", "price_of_anarchy",
@@ -275,6 +276,14 @@ def record_command(cell: Cell, budget: Budget) -> list[str]:
             "--method", cell.method, *episodes]
 
 
+def solve_mode(cell: Cell) -> str:
+    """``both`` (the cooperative optimum and the price of anarchy come with every solve) where
+    the cell's polling model has a cooperative solver, else ``nash`` (solve-mfg refuses
+    ``--mode both`` for it)."""
+    polling = dict(cell.settings).get("solver.polling", SolverConfig().polling)
+    return "both" if polling in COOPERATIVE_POLLINGS else "nash"
+
+
 def run_commands(cell: Cell, budget: Budget) -> list[list[str]]:
     """The method's own commands: train-rl, or solve-mfg then evaluate-mfg."""
     sets = [a for k, v in cell.settings for a in ("--set", f"{k}={_fmt(v)}")]
@@ -288,9 +297,8 @@ def run_commands(cell: Cell, budget: Budget) -> list[list[str]]:
                  "--train-episodes", str(budget.train_episodes), *evaluate]]
     solution = f"{CELL_PLACEHOLDER}/solution"
     return [
-        # --mode both: the cooperative optimum and the price of anarchy come with every solve.
-        [*module_command("mfg.cli"), *sets, "--set", f"seed={cell.seed}", "--mode", "both",
-         "--out", solution],
+        [*module_command("mfg.cli"), *sets, "--set", f"seed={cell.seed}", "--mode",
+         solve_mode(cell), "--out", solution],
         [*module_command("compare.cli"), "evaluate-mfg", "--solution", solution, *common,
          *evaluate],
     ]

@@ -35,7 +35,7 @@ from mfg.runs.commandline import Parser, add_config_options, check_fits, keys_ep
 from mfg.runs.config import UserInputError, load_with_sections, to_mapping
 from mfg.runs.results import check_out_dir, package_versions, results_dir, write_json
 from mfg.solution_file import COOPERATIVE_SOLUTION_FILE, SOLUTION_FILE, save_solution
-from mfg.solver_config import SolverConfig
+from mfg.solver_config import COOPERATIVE_POLLINGS, SolverConfig
 from mfg.system.scenario import Scenario
 
 PROG = "solve-mfg"
@@ -156,10 +156,7 @@ def _run(argv: Sequence[str] | None = None) -> int:
     check_out_dir(args.out, args.overwrite)  # before any work (results_dir checks it again)
     scenario, solver = load_configs(args.config, args.overrides)
     check_solve_size(scenario, solver)  # before anything is allocated
-    if args.mode != "nash" and solver.polling == "matching":
-        # the cooperative solvers differentiate the age dynamics (mfg.aging.AgeModel.adjoint);
-        # the matching program's solution is piecewise linear in the density, with no
-        # derivative where the assignment changes
+    if args.mode != "nash" and solver.polling not in COOPERATIVE_POLLINGS:
         raise UserInputError(f"--mode {args.mode} needs solver.polling = 'proportional': the"
                              " cooperative optimum differentiates the age dynamics, which"
                              " the matching program does not allow (docs/mfg.md); use"

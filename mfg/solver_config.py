@@ -13,6 +13,10 @@ METHODS = tuple(ITERATION_METHODS)  # the registered equilibrium iterations
 TRANSPORTS = tuple(TRANSPORT_SCHEMES)  # the registered FPK/HJB transport schemes
 COOPERATIVE_METHODS = ("auto", "optimality", "nlp")
 POLLINGS = ("proportional", "matching")  # the continuum polling models (docs/model.md §4, §4b)
+# the polling models the cooperative solvers take: they differentiate the age dynamics
+# (mfg.aging.AgeModel.adjoint); the matching program's solution is piecewise linear in the
+# density, with no derivative where the assignment changes, so it is solved as a Nash game only
+COOPERATIVE_POLLINGS = ("proportional",)
 
 
 @dataclass(frozen=True)

@@ -500,3 +500,13 @@ def test_the_figures_read_a_sweep_folder(local_sweep, tmp_path, capsys):
     assert points == pytest.approx(table, rel=1e-5)  # the page's CSV keeps 6 digits
     page = (tmp_path / "figs" / "seeds_fig3a_uavs.md").read_text(encoding="utf-8")
     assert f"- `{out}`: " in page and "(a sweep: 4 finished cells" in page
+
+
+def test_an_mfg_cell_solves_the_cooperative_optimum_only_where_its_polling_model_has_one():
+    # solve-mfg refuses --mode both for the matching model: its cells solve the Nash game alone
+    root = ROOT / "experiments"
+    for name, mode in (("nash_vs_cooperative", "both"), ("density_matching", "nash")):
+        exp = load_experiment(root / f"{name}.toml")
+        for cell in exp.cells():
+            solve = cell_commands(cell, exp.budget)[0]
+            assert solve[solve.index("--mode") + 1] == mode, (name, cell.key)
