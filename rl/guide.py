@@ -323,7 +323,8 @@ def load_guide(cfg: Any, scenario: Scenario) -> Guide | None:
     if not parts:
         return None
     if cfg.guide_teacher != "mfg":
-        check_imitable("matching", cfg, f"ppo.guide_teacher = {cfg.guide_teacher!r}")
+        check_imitable(cfg, f"ppo.guide_teacher = {cfg.guide_teacher!r}",
+                       "polls the matching assignment's sensor")
         rule = (FlightRule(cfg.guide_flight_speed, cfg.guide_flight_far_speed,
                            cfg.guide_flight_far_distance)
                 if cfg.guide_teacher == "flight" else None)
@@ -337,7 +338,10 @@ def load_guide(cfg: Any, scenario: Scenario) -> Guide | None:
     check_matches(sol, SwarmCore(scenario, 1), label=where)
     check_solved_for(folder, scenario, where)
     polling = solved_polling(folder, where)
-    check_imitable(polling, cfg, where)
+    if polling == "matching":
+        check_imitable(cfg, where, "was solved with solver.polling = 'matching' (the controller"
+                       " polls the assignment's sensor)", ", or guide with a solver.polling ="
+                       " 'proportional' solution")
     value = read_value(folder, sol, where)
     return Guide(sol, value, replace(scenario), cfg.heading == "relative", folder, polling,
                  cfg.guide_motion_weight)
@@ -350,15 +354,11 @@ def solved_polling(folder: Path, where: str) -> str:
     return sections["solver"].polling
 
 
-def check_imitable(polling: str, cfg: Any, where: str) -> None:
-    """A matching solution's controller polls the assignment's sensor, which the learner sees
-    only through the ``assigned`` feature: refuse it, naming both settings, when hidden."""
-    if polling == "matching" and "assigned" not in assignment_groups(cfg.assignment):
-        what = ("polls the matching assignment's sensor" if where.startswith("ppo.guide_teacher")
-                else "was solved with solver.polling = 'matching' (the controller polls the"
-                " assignment's sensor)")
-        raise UserInputError(f"{where} {what}, but ppo.assignment ="
-                             f" {cfg.assignment!r} hides the assignment from the learner, which"
-                             " cannot imitate it: set ppo.assignment to include 'assigned'"
-                             + ("" if where.startswith("ppo.guide_teacher") else ", or guide"
-                                " with a solver.polling = 'proportional' solution"))
+def check_imitable(cfg: Any, where: str, what: str, alternative: str = "") -> None:
+    """A teacher that polls the assignment's sensor (``where`` ``what``), which the learner
+    sees only through the ``assigned`` feature: refuse it, naming both settings, when
+    ``ppo.assignment`` hides that feature (``alternative``: another way out to name)."""
+    if "assigned" not in assignment_groups(cfg.assignment):
+        raise UserInputError(f"{where} {what}, but ppo.assignment = {cfg.assignment!r} hides"
+                             " the assignment from the learner, which cannot imitate it: set"
+                             f" ppo.assignment to include 'assigned'{alternative}")
