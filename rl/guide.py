@@ -57,6 +57,7 @@ from mfg.solution_file import (
 )
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
+from rl.evaluate import run_episodes
 from rl.sensor_obs import CONTEXT_FEATURES, SENSOR_FEATURES, split_sensor_observation
 from rl.train_config import assignment_groups, guide_parts
 
@@ -298,14 +299,9 @@ def best_flight_rule(scenario: Scenario, episodes: int, seed: int,
     episodes of its own stream (the same episodes for every rule: common random numbers; the
     stream is none of the trainer's or the evaluation's)."""
     env_ss = np.random.SeedSequence([seed, 22, 1])
-    scores = []
-    for rule in rules:
-        core = SwarmCore(scenario, episodes)
-        core.reset(np.random.default_rng(env_ss))
-        flight = rule.controller()
-        flight.reset(core, np.random.default_rng(0))
-        scores.append(sum(float(core.step(*flight.act(core)).cost.mean())
-                          for _ in range(scenario.episode_slots)))
+    core = SwarmCore(scenario, episodes)
+    scores = [run_episodes(rule.controller(), core, np.random.default_rng(env_ss),
+                           np.random.default_rng(0))[0].mean(axis=1).sum() for rule in rules]
     return rules[int(np.argmin(scores))]
 
 
