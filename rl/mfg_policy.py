@@ -18,24 +18,30 @@ bilinearly between cell centres at its own position, and polls by one of three r
   the solver's polling temperature τ: pass ``temperature`` (the weights become
   (a_j p_link)^(1/τ), docs/model.md §4), 1 by default.
 
-It then runs like any other :class:`rl.policy.Policy`.
+The motion is one of :data:`rl.mfg_motion.MOTION_RULES`: ``feedback`` (v*, the default) or
+``lookahead`` (with ``polling="matching"``: a one-slot lookahead of the HJB's step on the
+realised gain of the assigned sensor, :class:`rl.mfg_motion.Lookahead`, which needs the
+solution's value u: :func:`with_value`). It then runs like any other :class:`rl.policy.Policy`.
 """
 
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
 from mfg import solution_file
 from mfg.runs.config import UserInputError
-from mfg.solution_file import SavedSolution, check_matches
+from mfg.solution_file import SavedSolution, check_matches, read_value
 from mfg.solver_config import SolverConfig
 from rl.core import SwarmCore, reflect
 from rl.heuristics import HeuristicConfig, matching_schedule
+from rl.mfg_motion import Lookahead, check_motion
 
 __all__ = ["POLLING_RULES", "RULES_OF_MODEL", "MFGPolicy", "bilinear", "load_solution_scenario",
-           "polling_rule", "solved_controller"]
+           "polling_rule", "solved_controller", "with_value"]
 
 # the simulator's polling rules that fly each of the solver's polling models (solver.polling)
 RULES_OF_MODEL = {"proportional": ("sample", "max", "expected"), "matching": ("matching",)}
@@ -76,6 +82,13 @@ def load_solution_scenario(args: argparse.Namespace, uses_heuristics: bool = Fal
     return solution_file.load_solution_scenario(args, {"heuristics": HeuristicConfig}, unused)
 
 
+def with_value(folder: str | Path, sol: SavedSolution) -> SavedSolution:
+    """``sol`` (read from ``folder`` by :func:`mfg.solution_file.load_solution`) with its value
+    u, which the lookahead motion needs."""
+    where = f"solution file {str(folder)!r}"
+    return replace(sol, u=read_value(folder, sol, where))
+
+
 def bilinear(field: np.ndarray, centres: np.ndarray, pts: np.ndarray) -> np.ndarray:
     """Bilinear interpolation of a cell-centred (n, n) field at points (..., 2); constant
     beyond the outermost centres (the half cell next to each wall)."""
@@ -95,14 +108,22 @@ class MFGPolicy:
     name = "mfg"
 
     def __init__(self, solution: SavedSolution, polling: str = "sample",
-                 temperature: float = 1.0) -> None:
+                 temperature: float = 1.0, motion: str = "feedback",
+                 lookahead: Lookahead = Lookahead()) -> None:
+        if check_motion(motion) == "lookahead" and polling != "matching":
+            raise UserInputError(f"motion = 'lookahead' flies toward the assignment's sensor:"
+                                 f" it needs polling = 'matching', got {polling!r}")
         if polling not in POLLING_RULES:
             raise UserInputError(f"polling = {polling!r} is not allowed: expected"
                                  f" {', '.join(POLLING_RULES)}")
         if not 0.05 <= temperature <= 100.0:  # SolverConfig.polling_temperature's range
             raise UserInputError(f"temperature = {temperature!r} is out of range: allowed"
                                  " [0.05, 100]")
+        if motion == "lookahead" and solution.u is None:
+            raise UserInputError("motion = 'lookahead' needs the solution's value u (read it"
+                                 " with rl.mfg_policy.with_value)")
         self.sol, self.polling, self.temperature = solution, polling, temperature
+        self.motion, self.lookahead = motion, lookahead
 
     def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
         """Check that the solution fits this core's scenario and keep the policy's generator."""
@@ -141,7 +162,11 @@ class MFGPolicy:
         heading, speed = self.velocity(core)
         if self.polling == "matching":
             p = core.p_link(core.distances())
-            return heading, speed, matching_schedule(core.residual_age(), p)
+            sensor = matching_schedule(core.residual_age(), p)
+            if self.motion == "lookahead":
+                heading, speed = self.lookahead.velocity(core, self.sol, sensor,
+                                                         (heading, speed))
+            return heading, speed, sensor
         if self.polling == "expected":
             w = self._expected_weights(core, heading, speed)
         else:
