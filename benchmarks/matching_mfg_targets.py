@@ -7,7 +7,11 @@ docs/model.md §4b), on common random numbers:
 - the controller (v* + the finite swarm's assignment, ``evaluate-mfg --polling matching``)
   against the matching heuristic hovering (target <= 1.01x at the paper's scale) and against
   the best fixed-fraction matching flight (target below it at the central depot and on the
-  2500 m field);
+  2500 m field); each with both motion rules, ``--motion feedback`` (v*) and ``--motion
+  lookahead`` (rl/mfg_motion.py), and, where the controller must fly, against the guide's
+  two-speed rule too (``rl.guide.best_flight_rule``, picked on its own episodes: a report, not
+  a target); ``heldout`` (I = 10, J = 50, 1800 m, depot at (0.8 L, 0.3 L)) is a scenario no
+  target names, reported the same way;
 - ``density``: on ``experiments/density_matching.toml``'s scenario and solver settings (I = 30,
   depot at (0.2 L, 0.2 L), normal sensors, muscl transport), W1 between the swarm flying the
   controller and the PDE's density against the sampling floor of as many positions (target
@@ -17,6 +21,7 @@ docs/model.md §4b), on common random numbers:
 
     python benchmarks/matching_mfg_targets.py                    # every scenario, n = 32
     python benchmarks/matching_mfg_targets.py paper depot --n 32
+    python benchmarks/matching_mfg_targets.py field2500 heldout
     python benchmarks/matching_mfg_targets.py density --set solver.transport=implicit
     python benchmarks/matching_mfg_targets.py --timing --only-timing
     python benchmarks/matching_mfg_targets.py --only-timing --timing-n 32 --max-iter 30
@@ -44,13 +49,19 @@ from mfg.system.scenario import Scenario
 from rl.evaluate import evaluate
 from rl.heuristics import HeuristicConfig
 from rl.methods import make_heuristic
-from rl.mfg_policy import MFGPolicy
+from rl.mfg_motion import MOTION_RULES
+from rl.mfg_policy import MFGPolicy, with_value
 
 SCENARIOS = {  # name: (settings, fixed flight fractions to search, the controller's target)
     "paper": ({"num_uavs": 20}, (0.0,), "hover"),
     "uavs30": ({"num_uavs": 30}, (0.0,), "hover"),
-    "depot": ({"num_uavs": 20, "uav_start": "depot"}, (0.0, 0.1, 0.2, 0.3, 0.4), "flight"),
-    "field2500": ({"num_uavs": 20, "area": 2500.0}, (0.0, 0.1, 0.15, 0.2, 0.3), "flight"),
+    "depot": ({"num_uavs": 20, "uav_start": "depot"}, (0.0, 0.1, 0.2, 0.25, 0.3, 0.4),
+              "flight"),
+    "field2500": ({"num_uavs": 20, "area": 2500.0}, (0.0, 0.1, 0.15, 0.2, 0.25, 0.3),
+                  "flight"),
+    # no target names it: the family's held-out check (a report; verdicts as for "flight")
+    "heldout": ({"num_uavs": 10, "num_sensors": 50, "area": 1800.0, "uav_start": "depot",
+                 "depot_x": 0.8, "depot_y": 0.3}, (0.0, 0.2, 0.4, 0.5, 0.6, 0.8), "report"),
 }
 EPISODES, SEED = 100, 0
 DENSITY_EXPERIMENT = Path(__file__).resolve().parents[1] / "experiments" / "density_matching.toml"
@@ -76,8 +87,10 @@ def run(name: str, n: int, max_iter: int) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         summary = solve(settings, n, Path(tmp) / "mfg", max_iter)
         nash = summary["results"]["nash"]
-        policy = MFGPolicy(load_solution(Path(tmp) / "mfg"), polling="matching")
-        ctrl = evaluate(policy, sc, EPISODES, SEED)
+        sol = with_value(Path(tmp) / "mfg", load_solution(Path(tmp) / "mfg"))
+    ctrls = {motion: evaluate(MFGPolicy(sol, polling="matching", motion=motion), sc,
+                              EPISODES, SEED) for motion in MOTION_RULES}
+    ctrl = ctrls["feedback"]  # the policy whose AoI the PDE predicts
     pred = nash["social_cost"]
     print(f"\n{name} {settings}, n = {n}: Nash {nash['message']} in {summary['wall_s']:.1f} s")
     flights = {}
@@ -95,12 +108,34 @@ def run(name: str, n: int, max_iter: int) -> None:
                     f" its controller ({ctrl.mean:.3f} s, the policy the PDE predicts): within"
                     f" 10% {'met' if abs(pred / ctrl.mean - 1) <= 0.10 else 'MISSED'}"))
     ref = hover if target == "hover" else flights[best]
-    diff, half = mean_ci95(ctrl.avg_aoi - ref.avg_aoi)
     label = "hovering" if target == "hover" else f"best fixed flight ({best} v_max)"
-    ratio = ctrl.mean / ref.mean
-    ok = ratio <= 1.01 if target == "hover" else diff + half < 0
-    print(with_load(f"  controller {ctrl.mean:.3f} ± {ctrl.ci95:.3f} s = {ratio:.3f}x matching"
-                    f" {label}; paired {diff:+.3f} ± {half:.3f} s: {'met' if ok else 'MISSED'}"))
+    for motion, res in ctrls.items():
+        diff, half = mean_ci95(res.avg_aoi - ref.avg_aoi)
+        ratio = res.mean / ref.mean
+        ok = ratio <= 1.01 if target == "hover" else diff + half < 0
+        verdict = ("met" if ok else "MISSED") if target != "report" else (
+            "below" if ok else "not below") + " (no target)"
+        print(with_load(f"  controller, {motion} motion: {res.mean:.3f} ± {res.ci95:.3f} s ="
+                        f" {ratio:.3f}x matching {label}; paired {diff:+.3f} ± {half:.3f} s:"
+                        f" {verdict}"))
+    if target != "hover":
+        two_speed(sc, ctrls)
+
+
+def two_speed(sc: Scenario, ctrls: dict) -> None:
+    """The controller against the guide's best flight rule (fixed fractions and two-speed
+    rules, picked on episodes of its own stream, rl.guide.best_flight_rule) on the same
+    episodes: a report, not a target."""
+    from rl.guide import AUTO_EPISODES, best_flight_rule
+
+    rule = best_flight_rule(sc, AUTO_EPISODES, SEED)
+    flight = evaluate(rule.controller(), sc, EPISODES, SEED)
+    print(f"  guide's best flight rule {rule} (picked on {AUTO_EPISODES} episodes of its own"
+          f" stream): {flight.mean:.3f} ± {flight.ci95:.3f} s")
+    for motion, res in ctrls.items():
+        diff, half = mean_ci95(res.avg_aoi - flight.avg_aoi)
+        print(with_load(f"  controller, {motion} motion, against it: paired {diff:+.3f} ±"
+                        f" {half:.3f} s (a report)"))
 
 
 def density(n: int, max_iter: int, overrides: dict) -> None:

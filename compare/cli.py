@@ -64,12 +64,14 @@ from rl.eval_files import print_evaluation, write_evaluation
 from rl.evaluate import evaluate
 from rl.memory import check_evaluation_memory
 from rl.methods import HEURISTICS, make_heuristic
+from rl.mfg_motion import DEFAULT_HORIZON, MOTION_RULES, Lookahead
 from rl.mfg_policy import (
     POLLING_RULES,
     MFGPolicy,
     load_solution_scenario,
     polling_rule,
     solved_controller,
+    with_value,
 )
 
 PROG = "mfaoi-compare"
@@ -105,6 +107,14 @@ def add_evaluate_mfg_parser(sub) -> None:
                          " rule); for one of the matching model (solver.polling = matching):"
                          " matching, the finite swarm's max-weight assignment on the realised"
                          " ages (its default)")
+    ev.add_argument("--motion", choices=MOTION_RULES, default="feedback",
+                    help="how the UAVs move: feedback, the equilibrium's v*(x, t) (default);"
+                         " lookahead, each UAV's one-slot lookahead of the HJB's step on the"
+                         " realised gain of its assigned sensor, then the equilibrium's value"
+                         " (needs --polling matching; docs/mfg.md)")
+    ev.add_argument("--lookahead-horizon", type=int, default=DEFAULT_HORIZON, metavar="H",
+                    help="--motion lookahead: slots of realised gain before the equilibrium's"
+                         f" value takes over ({DEFAULT_HORIZON})")
 
 
 def add_density_parser(sub) -> None:
@@ -167,15 +177,21 @@ def cmd_evaluate_mfg(args: argparse.Namespace) -> int:
     check_evaluation_memory(scenario, args.eval_episodes, f"{PROG} evaluate-mfg")
     # the expected-age rule weighs as the solver did: (a_j p_link)^(1/tau)
     args.polling = polling_rule(parts["solver"].polling, args.polling)
+    lookahead = Lookahead(horizon=args.lookahead_horizon)  # checks the range
+    if args.motion == "lookahead":
+        sol = with_value(args.solution, sol)
     policy = MFGPolicy(sol, polling=args.polling,
-                       temperature=parts["solver"].polling_temperature)
+                       temperature=parts["solver"].polling_temperature, motion=args.motion,
+                       lookahead=lookahead)
+    motion = ({"motion": args.motion} if args.motion == "feedback" else
+              {"motion": args.motion, "lookahead_horizon": lookahead.horizon})
     start = time.perf_counter()
     res = evaluate(policy, scenario, args.eval_episodes, scenario.seed)  # checks the match
     pde = pde_average_aoi(sol, scenario.episode_slots)
     config = {**to_mapping(scenario), **{k: to_mapping(v) for k, v in parts.items()}}
     with results_dir(args.out, overwrite=args.overwrite, config=config, seed=scenario.seed,
                      inputs={"--solution": args.solution}) as stage:
-        write_evaluation(stage, res, scenario, "mfg", polling=args.polling,
+        write_evaluation(stage, res, scenario, "mfg", polling=args.polling, **motion,
                          solution=str(Path(args.solution).resolve()),
                          pde_average_aoi=pde, wall_time_s=time.perf_counter() - start)
     print_evaluation("mfg", res, args.out)

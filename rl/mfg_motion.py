@@ -38,7 +38,7 @@ from mfg.solution_file import SavedSolution
 from mfg.system.channel import speed_factor
 from rl.core import SwarmCore, reflect
 
-__all__ = ["MOTION_RULES", "Lookahead", "check_motion"]
+__all__ = ["DEFAULT_LOOKAHEAD", "MOTION_RULES", "Lookahead", "check_motion"]
 
 MOTION_RULES = ("feedback", "lookahead")
 # The lookahead's horizon: chosen among 0, 4, 8, 12 on the episodes of seed 1 (not the
@@ -120,3 +120,6 @@ class Lookahead:
         best = score.argmax(axis=-1)[..., None]
         return (np.take_along_axis(heading, best, -1)[..., 0],
                 np.take_along_axis(speed, best, -1)[..., 0])
+
+
+DEFAULT_LOOKAHEAD = Lookahead()  # frozen: one shared default is safe

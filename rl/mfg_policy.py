@@ -38,7 +38,7 @@ from mfg.solution_file import SavedSolution, check_matches, read_value
 from mfg.solver_config import SolverConfig
 from rl.core import SwarmCore, reflect
 from rl.heuristics import HeuristicConfig, matching_schedule
-from rl.mfg_motion import Lookahead, check_motion
+from rl.mfg_motion import DEFAULT_LOOKAHEAD, Lookahead, check_motion
 
 __all__ = ["POLLING_RULES", "RULES_OF_MODEL", "MFGPolicy", "bilinear", "load_solution_scenario",
            "polling_rule", "solved_controller", "with_value"]
@@ -109,7 +109,7 @@ class MFGPolicy:
 
     def __init__(self, solution: SavedSolution, polling: str = "sample",
                  temperature: float = 1.0, motion: str = "feedback",
-                 lookahead: Lookahead = Lookahead()) -> None:
+                 lookahead: Lookahead = DEFAULT_LOOKAHEAD) -> None:
         if check_motion(motion) == "lookahead" and polling != "matching":
             raise UserInputError(f"motion = 'lookahead' flies toward the assignment's sensor:"
                                  f" it needs polling = 'matching', got {polling!r}")
