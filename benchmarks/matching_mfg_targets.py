@@ -11,17 +11,23 @@ docs/model.md §4b), on common random numbers:
   lookahead`` (rl/mfg_motion.py), and, where the controller must fly, against the guide's
   two-speed rule too (``rl.guide.best_flight_rule``, picked on its own episodes: a report, not
   a target); ``heldout`` (I = 10, J = 50, 1800 m, depot at (0.8 L, 0.3 L)) is a scenario no
-  target names, reported the same way;
+  target names, reported the same way; and the lookahead with its horizon picked on episodes
+  of its own stream (``--lookahead-horizon auto``);
 - ``density``: on ``experiments/density_matching.toml``'s scenario and solver settings (I = 30,
   depot at (0.2 L, 0.2 L), normal sensors, muscl transport), W1 between the swarm flying the
   controller and the PDE's density against the sampling floor of as many positions (target
   <= 3x), and the PDE's prediction against the same swarm's score (within 10%);
+- with ``--ablation`` (where the controller must fly): |v*| and the spread of the value u
+  on the solve, and the lookahead at horizons 0, 4, 8, 12, 16 with the solution's u and with
+  u = 0 (horizon 0 and u = 0 is the myopic flight toward the assigned sensor); ``--seed 1``
+  scores other episodes than the targets' (the lookahead's horizon was chosen there);
 - with ``--timing``: Nash to 1e-3 relative exploitability at n = 64 and 128 (paper scale),
   against the proportional model's time in the same run.
 
     python benchmarks/matching_mfg_targets.py                    # every scenario, n = 32
     python benchmarks/matching_mfg_targets.py paper depot --n 32
     python benchmarks/matching_mfg_targets.py field2500 heldout
+    python benchmarks/matching_mfg_targets.py field2500 depot --ablation --seed 1
     python benchmarks/matching_mfg_targets.py density --set solver.transport=implicit
     python benchmarks/matching_mfg_targets.py --timing --only-timing
     python benchmarks/matching_mfg_targets.py --only-timing --timing-n 32 --max-iter 30
@@ -49,7 +55,7 @@ from mfg.system.scenario import Scenario
 from rl.evaluate import evaluate
 from rl.heuristics import HeuristicConfig
 from rl.methods import make_heuristic
-from rl.mfg_motion import MOTION_RULES
+from rl.mfg_motion import MOTION_RULES, Lookahead, pick_horizon
 from rl.mfg_policy import MFGPolicy, with_value
 
 SCENARIOS = {  # name: (settings, fixed flight fractions to search, the controller's target)
@@ -81,7 +87,7 @@ def solve(settings: dict, n: int, folder: Path, max_iter: int) -> dict:
     return summary
 
 
-def run(name: str, n: int, max_iter: int) -> None:
+def run(name: str, n: int, max_iter: int, ablate: bool = False) -> None:
     settings, fracs, target = SCENARIOS[name]
     sc = from_mapping(Scenario, settings)
     with tempfile.TemporaryDirectory() as tmp:
@@ -90,6 +96,11 @@ def run(name: str, n: int, max_iter: int) -> None:
         sol = with_value(Path(tmp) / "mfg", load_solution(Path(tmp) / "mfg"))
     ctrls = {motion: evaluate(MFGPolicy(sol, polling="matching", motion=motion), sc,
                               EPISODES, SEED) for motion in MOTION_RULES}
+    if target != "hover":  # --lookahead-horizon auto: picked on episodes of its own stream
+        horizon = pick_horizon(sol, sc, SEED)
+        pol = MFGPolicy(sol, polling="matching", motion="lookahead",
+                        lookahead=Lookahead(horizon=horizon))
+        ctrls[f"lookahead (auto horizon {horizon})"] = evaluate(pol, sc, EPISODES, SEED)
     ctrl = ctrls["feedback"]  # the policy whose AoI the PDE predicts
     pred = nash["social_cost"]
     print(f"\n{name} {settings}, n = {n}: Nash {nash['message']} in {summary['wall_s']:.1f} s")
@@ -118,8 +129,36 @@ def run(name: str, n: int, max_iter: int) -> None:
         print(with_load(f"  controller, {motion} motion: {res.mean:.3f} ± {res.ci95:.3f} s ="
                         f" {ratio:.3f}x matching {label}; paired {diff:+.3f} ± {half:.3f} s:"
                         f" {verdict}"))
+        if motion != "feedback":
+            vs, vs_half = mean_ci95(res.avg_aoi - ctrl.avg_aoi)
+            print(f"    against the feedback motion: paired {vs:+.3f} ± {vs_half:.3f} s")
     if target != "hover":
         two_speed(sc, ctrls)
+        if ablate:
+            ablation(sol, sc, flights[best], label)
+
+
+def ablation(sol, sc: Scenario, ref, label: str) -> None:
+    """What the lookahead's parts do: |v*| and the spread of J u(x, 0) on the solve (how much
+    the equilibrium plans), then the lookahead at several horizons with the solution's value
+    and with u = 0, each against ``ref`` (the best fixed flight) on the same episodes."""
+    from dataclasses import replace
+
+    speed = np.hypot(sol.vx, sol.vy)
+    mass = sol.m[:-1]
+    spread = len(sol.sensors) * np.ptp(sol.u[0])
+    print(f"  |v*|: mean {(speed * mass).sum() / mass.sum():.2f} m/s weighted by m, 99th"
+          f" percentile of cells {np.quantile(speed, 0.99):.2f} m/s; J u(x, 0) spans"
+          f" {spread:.1f} s of age over the cells")
+    flat = replace(sol, u=np.zeros_like(sol.u))
+    for horizon in (0, 4, 8, 12, 16):
+        for value, where in ((sol, "u"), (flat, "u = 0")):
+            pol = MFGPolicy(value, polling="matching", motion="lookahead",
+                            lookahead=Lookahead(horizon=horizon))
+            res = evaluate(pol, sc, EPISODES, SEED)
+            diff, half = mean_ci95(res.avg_aoi - ref.avg_aoi)
+            print(f"  lookahead, horizon {horizon:2d}, {where:5s}: {res.mean:.3f} s; against"
+                  f" {label}: {diff:+.3f} ± {half:.3f} s")
 
 
 def two_speed(sc: Scenario, ctrls: dict) -> None:
@@ -203,6 +242,7 @@ def timing(n: int, max_iter: int, methods: tuple[str, ...]) -> None:
 
 
 def main() -> None:
+    global SEED  # --seed: every scenario's evaluation episodes
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("scenarios", nargs="*", metavar="SCENARIO",
                     help=f"any of {', '.join(SCENARIOS)}, density (default: all)")
@@ -212,6 +252,10 @@ def main() -> None:
     ap.add_argument("--max-iter", type=int, default=60,
                     help="equilibrium iterations at most (60): an unconverged solve is said so")
     ap.add_argument("--timing", action="store_true", help="also time Nash at n = 64, 128")
+    ap.add_argument("--ablation", action="store_true",
+                    help="also the lookahead's parts where the controller must fly")
+    ap.add_argument("--seed", type=int, default=SEED,
+                    help=f"the evaluation episodes' seed ({SEED}: the targets')")
     ap.add_argument("--only-timing", action="store_true", help="only the timing")
     ap.add_argument("--timing-n", default="64,128",
                     help="grids of the timing, comma-separated (64,128: the targets')")
@@ -236,13 +280,14 @@ def main() -> None:
         ap.error(f"--timing-n {args.timing_n!r}: expected comma-separated integers")
     if any(not 4 <= g <= 512 for g in grids):  # SolverConfig.n's range
         ap.error(f"--timing-n {args.timing_n!r} is out of range: allowed integers in [4, 512]")
+    SEED = args.seed
     print(f"{EPISODES} evaluation episodes of seed {SEED}; {load_text()}")
     if not args.only_timing:
         for name in args.scenarios or [*SCENARIOS, "density"]:
             if name == "density":
                 density(args.n, args.max_iter, overrides)
             else:
-                run(name, args.n, args.max_iter)
+                run(name, args.n, args.max_iter, args.ablation)
     if args.timing or args.only_timing:
         warm_up()
         for n in grids:

@@ -64,7 +64,14 @@ from rl.eval_files import print_evaluation, write_evaluation
 from rl.evaluate import evaluate
 from rl.memory import check_evaluation_memory
 from rl.methods import HEURISTICS, make_heuristic
-from rl.mfg_motion import DEFAULT_HORIZON, MOTION_RULES, Lookahead
+from rl.mfg_motion import (
+    AUTO_EPISODES,
+    DEFAULT_HORIZON,
+    HORIZON_CHOICES,
+    MOTION_RULES,
+    Lookahead,
+    pick_horizon,
+)
 from rl.mfg_policy import (
     POLLING_RULES,
     MFGPolicy,
@@ -112,9 +119,23 @@ def add_evaluate_mfg_parser(sub) -> None:
                          " lookahead, each UAV's one-slot lookahead of the HJB's step on the"
                          " realised gain of its assigned sensor, then the equilibrium's value"
                          " (needs --polling matching; docs/mfg.md)")
-    ev.add_argument("--lookahead-horizon", type=int, default=DEFAULT_HORIZON, metavar="H",
+    ev.add_argument("--lookahead-horizon", type=horizon_arg, default=DEFAULT_HORIZON,
+                    metavar="H|auto",
                     help="--motion lookahead: slots of realised gain before the equilibrium's"
-                         f" value takes over ({DEFAULT_HORIZON})")
+                         f" value takes over ({DEFAULT_HORIZON}); auto picks it among"
+                         f" {', '.join(map(str, HORIZON_CHOICES))} on {AUTO_EPISODES}"
+                         " episodes of its own stream (not the evaluation's)")
+
+
+def horizon_arg(text: str) -> int | str:
+    """``--lookahead-horizon``: ``auto`` or an integer (its range is the lookahead's check)."""
+    if text == "auto":
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer in [0, 10000] or auto, got"
+                                         f" {text!r}") from None
 
 
 def add_density_parser(sub) -> None:
@@ -177,14 +198,18 @@ def cmd_evaluate_mfg(args: argparse.Namespace) -> int:
     check_evaluation_memory(scenario, args.eval_episodes, f"{PROG} evaluate-mfg")
     # the expected-age rule weighs as the solver did: (a_j p_link)^(1/tau)
     args.polling = polling_rule(parts["solver"].polling, args.polling)
-    lookahead = Lookahead(horizon=args.lookahead_horizon)  # checks the range
+    auto = args.lookahead_horizon == "auto"
+    lookahead = Lookahead(horizon=DEFAULT_HORIZON if auto else args.lookahead_horizon)
     if args.motion == "lookahead":
         sol = with_value(args.solution, sol)
+        if auto and args.polling == "matching":  # (MFGPolicy refuses the other rules)
+            lookahead = Lookahead(horizon=pick_horizon(sol, scenario, scenario.seed))
     policy = MFGPolicy(sol, polling=args.polling,
                        temperature=parts["solver"].polling_temperature, motion=args.motion,
                        lookahead=lookahead)
     motion = ({"motion": args.motion} if args.motion == "feedback" else
-              {"motion": args.motion, "lookahead_horizon": lookahead.horizon})
+              {"motion": args.motion, "lookahead_horizon": lookahead.horizon,
+               "lookahead_horizon_picked": auto})
     start = time.perf_counter()
     res = evaluate(policy, scenario, args.eval_episodes, scenario.seed)  # checks the match
     pde = pde_average_aoi(sol, scenario.episode_slots)

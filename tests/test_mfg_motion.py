@@ -15,7 +15,7 @@ from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.evaluate import evaluate
 from rl.heuristics import Matching
-from rl.mfg_motion import DEFAULT_LOOKAHEAD, Lookahead
+from rl.mfg_motion import DEFAULT_LOOKAHEAD, HORIZON_CHOICES, Lookahead, pick_horizon
 from rl.mfg_policy import MFGPolicy, with_value
 from tests.tiny_runs import one_line_error
 
@@ -57,7 +57,9 @@ def test_bad_motion_values_are_refused_in_one_line(solution, tmp_path, capsys):
     common = ["evaluate-mfg", "--solution", str(solution), "--eval-episodes", "4"]
     for extra, words in ((["--motion", "fly"], ("--motion", "feedback", "lookahead")),
                          (["--motion", "lookahead", "--lookahead-horizon", "-3"],
-                          ("horizon = -3", "[0, 10000]"))):
+                          ("horizon = -3", "[0, 10000]")),
+                         (["--motion", "lookahead", "--lookahead-horizon", "soon"],
+                          ("--lookahead-horizon", "auto", "'soon'"))):
         capsys.readouterr()
         assert exit_code([*common, *extra, "--out", str(tmp_path / "no")]) == 2
         one_line_error(capsys, *words)
@@ -86,6 +88,23 @@ def test_lookahead_is_deterministic_and_the_cli_scores_the_policy(solution, tmp_
     pol = MFGPolicy(sol, polling="matching", motion="lookahead", lookahead=Lookahead(3))
     ref = evaluate(pol, SC, 6, seed=SC.seed)
     assert summary["avg_aoi_mean"] == pytest.approx(ref.mean, rel=1e-12)
+
+
+def test_auto_horizon_is_picked_on_its_own_episodes_and_recorded(solution, tmp_path):
+    """--lookahead-horizon auto: the horizon pick_horizon returns (one of HORIZON_CHOICES, the
+    same on every call), recorded in summary.json, and the evaluation is the lookahead at it."""
+    sol = with_value(solution, load_solution(solution))
+    picked = pick_horizon(sol, SC, SC.seed)
+    assert picked in HORIZON_CHOICES and pick_horizon(sol, SC, SC.seed) == picked
+    out = tmp_path / "auto"
+    assert compare_main(["evaluate-mfg", "--solution", str(solution), "--eval-episodes", "6",
+                         "--motion", "lookahead", "--lookahead-horizon", "auto",
+                         "--no-progress", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["lookahead_horizon"] == picked and summary["lookahead_horizon_picked"]
+    pol = MFGPolicy(sol, polling="matching", motion="lookahead", lookahead=Lookahead(picked))
+    assert summary["avg_aoi_mean"] == pytest.approx(evaluate(pol, SC, 6, SC.seed).mean,
+                                                    rel=1e-12)
 
 
 def test_lookahead_restricted_to_speed_zero_is_the_hovering_matching_heuristic(solution):
