@@ -67,7 +67,7 @@ SCENARIOS = {  # name: (settings, fixed flight fractions to search, the controll
                   "flight"),
     # no target names it: the family's held-out check (a report; verdicts as for "flight")
     "heldout": ({"num_uavs": 10, "num_sensors": 50, "area": 1800.0, "uav_start": "depot",
-                 "depot_x": 0.8, "depot_y": 0.3}, (0.0, 0.2, 0.4, 0.5, 0.6, 0.8), "report"),
+                 "depot_x": 0.8, "depot_y": 0.3}, (0.0, 0.2, 0.4, 0.6, 0.8, 1.0), "report"),
 }
 EPISODES, SEED = 100, 0
 DENSITY_EXPERIMENT = Path(__file__).resolve().parents[1] / "experiments" / "density_matching.toml"

@@ -14,12 +14,15 @@ swarm's realised state (docs/mfg.md, "The controller's motion on the 2500 m fiel
 
   with x' = reflect(x + v dt) where the UAV polls from (the position noise left out),
   h = min(horizon, the slots left after this one), u the equilibrium's value (a UAV's
-  cost-to-go in s of AoI / J, ``solution.npz``'s ``u``) and eps the game's motion cost. The
+  cost-to-go in s of AoI / J, ``solution.npz``'s ``u``) and eps a motion cost (0 by default:
+  the simulator scores the AoI alone; the game's 1e-4 flew worse on the tuning episodes). The
   first term is this slot's expected removed age (q the speed penalty of the poll); the second
   counts the same link for the h slots after it, a one-sample estimate of what the position is
   worth to *this* UAV in the finite swarm (the sensor it was assigned, at its realised age);
-  the third is the equilibrium's value of the rest of the episode from x'. With h = 0 the
-  rule is the HJB's own step on the realised gain.
+  the third is the equilibrium's value from t + 1 + h on, so the realised gain takes the place
+  of the mean field's for those h slots instead of being counted beside it (counted beside
+  it, h = 8 lost to the best fixed flight from the central depot). With h = 0 the rule is the
+  HJB's own step on the realised gain.
 
 Why: on the 2500 m field the UAVs start uniform over uniform sensors, so the population is
 nearly stationary and v*(x, t) has little to plan (mean |v*| 0.6 m/s); what a finite swarm
