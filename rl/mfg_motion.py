@@ -10,19 +10,24 @@ swarm's realised state (docs/mfg.md, "The controller's motion on the 2500 m fiel
   ``speed_levels`` in [0, v_max] — maximising the HJB's one-slot step with the realised gain
   in place of the mean field's for the next ``horizon`` slots:
 
-      (q(|v|) + h) p_link(|x' - y_j|) (A_j - S_j)  +  J (-u(x', t + 1 + h))  -  J (eps/2)|v|^2 dt
+      (q(|v|) + h) p_link(|x' - y_j|) (A_j - S_j)  +  J (-u(X_h(x'), t + 1 + h))
+          -  J (eps/2)|v|^2 dt
 
   with x' = reflect(x + v dt) where the UAV polls from (the position noise left out),
-  h = min(horizon, the slots left after this one), u the equilibrium's value (a UAV's
-  cost-to-go in s of AoI / J, ``solution.npz``'s ``u``) and eps a motion cost (0 by default:
-  the simulator scores the AoI alone; the game's 1e-4 flew worse on the tuning episodes). The
-  first term is this slot's expected removed age (q the speed penalty of the poll); the second
-  counts the same link for the h slots after it, a one-sample estimate of what the position is
-  worth to *this* UAV in the finite swarm (the sensor it was assigned, at its realised age);
-  the third is the equilibrium's value from t + 1 + h on, so the realised gain takes the place
-  of the mean field's for those h slots instead of being counted beside it (counted beside
-  it, h = 8 lost to the best fixed flight from the central depot). With h = 0 the rule is the
-  HJB's own step on the realised gain.
+  h = min(horizon, the slots left after this one), X_h(x') the point that v* carries x' to in
+  h slots (the equilibrium's own path), u the equilibrium's value (a UAV's cost-to-go in s of
+  AoI / J, ``solution.npz``'s ``u``) and eps a motion cost (0 by default: the simulator scores
+  the AoI alone; the game's 1e-4 flew worse on the tuning episodes). The first term is this
+  slot's expected removed age (q the speed penalty of the poll); the second counts the same
+  link for the h slots after it, a one-sample estimate of what the position is worth to
+  *this* UAV in the finite swarm (the sensor it was assigned, at its realised age); the third
+  is the equilibrium's value after those h slots, where its plan takes the UAV: since
+  u(x', t + 1) = (the mean field's gain along that path for h slots) + u(X_h(x'), t + 1 + h),
+  the realised gain *replaces* the mean field's for h slots instead of being counted beside
+  it. (Counted beside it, h = 8 lost to the best fixed flight from the central depot; read at
+  x' itself, as if the UAV hovered h slots, it lost to v* from the held-out depot, where the
+  plan moves the UAVs fast: docs/mfg.md.) With h = 0 the rule is the HJB's own step on the
+  realised gain.
 
 Why: on the 2500 m field the UAVs start uniform over uniform sensors, so the population is
 nearly stationary and v*(x, t) has little to plan (mean |v*| 0.6 m/s); what a finite swarm
@@ -121,10 +126,18 @@ class Lookahead:
         gain = np.take_along_axis(core.residual_age(), sensor, axis=1)[..., None] * link
         h = min(self.horizon, sc.episode_slots - core.state.t - 1)
         per_slot = sol.vx.shape[0] // sc.episode_slots
+        planned = ahead
+        for slot in range(core.state.t + 1, core.state.t + 1 + h):  # X_h(x'): follow v*
+            k = min(slot * per_slot, sol.vx.shape[0] - 1)  # the field at the slot's start
+            v = np.stack([bilinear(sol.vx[k], sol.x, planned),
+                          bilinear(sol.vy[k], sol.x, planned)], -1)
+            norm = np.linalg.norm(v, axis=-1, keepdims=True)
+            v *= np.minimum(1.0, sc.v_max / np.maximum(norm, 1e-300))  # as the UAVs fly it
+            planned = reflect(planned + sc.slot * v, sc.area)
         after = sol.u[min((core.state.t + 1 + h) * per_slot, sol.u.shape[0] - 1)]
         num_sensors = len(sol.sensors)
         score = ((speed_factor(speed, sc.v_max, sc.channel) + h) * gain
-                 - num_sensors * bilinear(after, sol.x, ahead)
+                 - num_sensors * bilinear(after, sol.x, planned)
                  - num_sensors * 0.5 * self.motion_cost * speed**2 * sc.slot)
         best = score.argmax(axis=-1)[..., None]
         return (np.take_along_axis(heading, best, -1)[..., 0],
