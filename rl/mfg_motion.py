@@ -54,7 +54,7 @@ MOTION_RULES = ("feedback", "lookahead")
 # The lookahead's horizon: chosen among 0, 4, 8, 12 on the episodes of seed 1 (not the
 # evaluation's seed 0) on the 2500 m field and the central depot, the two scenarios whose
 # targets need the controller to fly well, and the held-out depot (docs/mfg.md): the field
-# needs h >= 8, the depots are better at 4 but still below the best fixed flight at 8.
+# needs h >= 8; the central depot does better at 4 but is still below the best fixed flight at 8.
 DEFAULT_HORIZON = 8
 # ``--lookahead-horizon auto`` picks among these on AUTO_EPISODES episodes of its own stream
 # (as the guide's flight-auto picks its flight rule, rl.guide.best_flight_rule)
