@@ -167,3 +167,20 @@ def test_lookahead_follows_the_equilibrium_value_beside_its_sensor():
     assert speed[0, 0] > 0 and abs(heading[0, 0]) < 1e-12  # east, along v* and down u
     flat = replace(steep, u=np.zeros_like(steep.u))
     assert first_action(flat, sc, start, ages, "lookahead")[1][0, 0] == 0.0
+
+
+def test_lookahead_reads_the_value_where_v_star_carries_the_uav():
+    """u(X_h(x'), t + 1 + h): v* flies east at v_max and u falls only beyond x = 550 m, which a
+    UAV at 480 m reaches by v* within h = 8 slots but not in one; above its own sensor it
+    then flies east at h = 8 (the value where the plan takes it) and hovers at h = 0 (u read
+    at x' after one slot, flat there)."""
+    sc = Scenario(num_uavs=1, num_sensors=1, episode_slots=20, sigma=0.0)
+    start, ages = np.array([480.0, 500.0]), np.array([5.0])
+    sol = one_uav_solution(sc, start[None], vx=sc.v_max)
+    far_slope = np.maximum(0.0, sol.x - 550.0)[:, None]  # u = -(x - 550 m)+ at every t < T
+    u = np.broadcast_to(-far_slope, sol.u.shape).copy()
+    u[-1] = 0.0
+    sol = replace(sol, u=u)
+    heading, speed, _ = first_action(sol, sc, start, ages, "lookahead", Lookahead(horizon=8))
+    assert speed[0, 0] > 0 and abs(heading[0, 0]) < 1e-12
+    assert first_action(sol, sc, start, ages, "lookahead", Lookahead(horizon=0))[1][0, 0] == 0.0
