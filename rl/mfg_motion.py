@@ -74,17 +74,18 @@ def check_motion(motion: str) -> str:
 class Lookahead:
     """The lookahead motion's settings (module docstring): ``horizon`` slots of realised gain
     before the equilibrium's value takes over, ``speed_levels`` candidate speeds in
-    [0, v_max] on each heading, ``motion_cost`` the game's eps (``solver.motion_cost``)."""
+    [0, v_max] on each heading, ``motion_cost`` a motion cost eps (0: the simulator scores
+    the AoI alone; ``solver.motion_cost`` is the game's)."""
 
     horizon: int = DEFAULT_HORIZON
     speed_levels: int = 11
     motion_cost: float = 0.0
 
     def __post_init__(self) -> None:
-        if not 0 <= self.horizon <= 10_000:
+        if not isinstance(self.horizon, int) or not 0 <= self.horizon <= 10_000:
             raise UserInputError(f"lookahead horizon = {self.horizon!r} is out of range:"
                                  " allowed integers in [0, 10000] slots")
-        if not 1 <= self.speed_levels <= 1000:
+        if not isinstance(self.speed_levels, int) or not 1 <= self.speed_levels <= 1000:
             raise UserInputError(f"lookahead speed_levels = {self.speed_levels!r} is out of"
                                  " range: allowed integers in [1, 1000]")
         if not 0.0 <= self.motion_cost <= 1.0:  # SolverConfig.motion_cost's range

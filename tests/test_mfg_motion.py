@@ -54,6 +54,8 @@ def test_bad_motion_values_are_refused_in_one_line(solution, tmp_path, capsys):
         Lookahead(horizon=-1)
     with pytest.raises(UserInputError, match=r"speed_levels = 0 is out of range"):
         Lookahead(speed_levels=0)
+    with pytest.raises(UserInputError, match=r"horizon = 2.5 is out of range"):
+        Lookahead(horizon=2.5)
     common = ["evaluate-mfg", "--solution", str(solution), "--eval-episodes", "4"]
     for extra, words in ((["--motion", "fly"], ("--motion", "feedback", "lookahead")),
                          (["--motion", "lookahead", "--lookahead-horizon", "-3"],
