@@ -97,6 +97,8 @@ CLAIMS: tuple[Claim, ...] = (
     Claim("MF-HPPO below circular max-weight", None, "mfhppo", "circular"),
     Claim("MF-HPPO below greedy max-weight", None, "mfhppo", "greedy"),
     Claim("MF-HPPO below the MFG controller", None, "mfhppo", "mfg"),
+    # the one-slot max-weight assignment (MODEL.md §4b), the strongest hand rule
+    Claim("MF-HPPO below the matching heuristic", None, "mfhppo", "matching"),
     Claim("discrete variant: ours below BenchMARL MAPPO", None, "mfhppo-hover", "mappo"),
     Claim("discrete variant: ours below BenchMARL IPPO", None, "mfhppo-hover", "ippo"),
     Claim("discrete variant: ours below BenchMARL MAPPO, sampled", None, "mfhppo-hover",
@@ -105,6 +107,15 @@ CLAIMS: tuple[Claim, ...] = (
           "ippo-sampled"),
     Claim("discrete variant: ours below greedy (hovering)", None, "mfhppo-hover",
           "greedy-hover"),
+    # the peer at our learner's collections, epochs and gradient steps per episode (issue 22)
+    Claim("discrete variant: ours below BenchMARL MAPPO at our batch", None, "mfhppo-hover",
+          "mappo-matched"),
+    Claim("discrete variant: ours below BenchMARL IPPO at our batch", None, "mfhppo-hover",
+          "ippo-matched"),
+    Claim("discrete variant: ours below BenchMARL MAPPO at our batch, sampled", None,
+          "mfhppo-hover", "mappo-matched-sampled"),
+    Claim("discrete variant: ours below BenchMARL IPPO at our batch, sampled", None,
+          "mfhppo-hover", "ippo-matched-sampled"),
 )
 DROPS: tuple[SwarmDrop, ...] = (
     SwarmDrop("AoI drop from I = 1 to I = 30, MF-HPPO (Fig. 3a)", 0.61, "mfhppo"),

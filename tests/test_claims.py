@@ -116,3 +116,19 @@ def test_convergence_of_curves_too_short_to_show_it_is_said_not_skipped():
     assert ok.ours is not None and ok.ours.value == pytest.approx(136.0)
     assert ok.verdict == "reproduced"
     assert bad.ours is None and bad.verdict.startswith("not testable")
+
+
+def test_the_floor_rules_rows_are_tested_where_their_runs_exist():
+    """The matching heuristic (MODEL.md §4b) and the peer at our batch (issue 22) get our rows:
+    a learner level with matching gets 'level', a peer above ours 'lower AoI'."""
+    runs = [sample("mfhppo", [3.63, 3.64, 3.62, 3.63, 3.65]),
+            sample("matching", [3.63] * 5),
+            sample("mfhppo-hover", [5.1, 5.2, 5.15, 5.18, 5.12]),
+            sample("mappo-matched", [11.0, 11.3, 11.1, 10.9, 11.2], episodes=150)]
+    rows = claim_rows(runs, untested=False)
+    (matching,) = by_claim(rows, "MF-HPPO below the matching heuristic")
+    assert matching.verdict == "level (CI holds 0)" and matching.where == "I = 20, J = 100"
+    (peer,) = by_claim(rows, "discrete variant: ours below BenchMARL MAPPO at our batch (")
+    assert peer.verdict == "lower AoI (significant)" and peer.ours.value > 0.5
+    # IPPO at our batch did not run: no row (a row the paper lacks is not listed as untested)
+    assert not by_claim(rows, "discrete variant: ours below BenchMARL IPPO at our batch")
