@@ -6,6 +6,7 @@ report's Markdown (:func:`write_aggregate`), and the copy of them into the docs
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -14,11 +15,13 @@ import torch
 from compare.claims import claim_rows, claims_markdown
 from compare.marl_eval import write_marl_eval
 from compare.plots import plot_seed_curves
+from compare.seed_cells import CELLS, RESULT
 from compare.seed_plan import Plan
 from compare.seed_table import Table, csv_text, environment_line, run_seconds, samples
 from compare.stats import iqm_interval, mean_ci95, mean_interval, probability_of_improvement
 from mfg.plots import MARKERS, note_coinciding, save_figure, subplots
-from mfg.runs.results import write_text
+from mfg.runs.files import make_temp_dir, write_json
+from mfg.runs.results import MARKER, current_command, install_folder, write_text
 from rl.methods import variant
 
 # The references each method is compared with: on the full task, and on the discrete variant.
@@ -204,7 +207,8 @@ PUBLISHED = {"report.md": "{name}.md", "training_curves.png": "{name}_curves.png
 
 
 def publish(out: Path, docs: Path, name: str) -> list[Path]:
-    """Copy the aggregate (not the runs) into ``docs`` as ``NAME.md`` and its files."""
+    """Copy the aggregate into ``docs`` as ``NAME.md`` and its files, and the runs' records into
+    ``docs/records/NAME`` (:func:`publish_records`; not the checkpoints)."""
     docs.mkdir(parents=True, exist_ok=True)
     written = []
     for src, dst in PUBLISHED.items():
@@ -217,4 +221,40 @@ def publish(out: Path, docs: Path, name: str) -> list[Path]:
         target = docs / dst.format(name=name)
         target.write_bytes(text)
         written.append(target)
+    written.append(publish_records(out, docs, name))
     return written
+
+
+RECORDS = "records"  # docs/reports/records/NAME: the runs' records beside the published page
+RECORD_FILES = ("result.json", "config.toml", "seed.txt", "versions.json", "command.json")
+
+
+def publish_records(out: Path, docs: Path, name: str) -> Path:
+    """Copy what the page was computed from into ``docs/records/NAME``: the plan and, of every
+    finished run, its result (per-episode scores, curve, provenance) and what made it (config,
+    seed, versions, command) -- a few kB a run, no checkpoint or solution. The copy is a seeds
+    folder that ``mfaoi-compare claims`` and ``figures`` read (each result checked against the
+    plan as in the original), so their pages can be rebuilt from what is committed and each
+    seeds page regenerated on its own, in its own session. A previous copy is replaced only if
+    this tool wrote it."""
+    final = docs / RECORDS / name
+    final.parent.mkdir(parents=True, exist_ok=True)
+    stage = make_temp_dir(final.parent, f".{name}.partial-")
+    try:
+        marker = {"written_by": "mfaoi", "records_of": str(out)}
+        if current_command() is not None:  # who may replace it (as every results folder)
+            marker["command"] = current_command()
+        write_json(stage / MARKER, marker)
+        shutil.copyfile(out / "plan.toml", stage / "plan.toml")
+        for cell in sorted((out / CELLS).iterdir()) if (out / CELLS).is_dir() else ():
+            if not (cell / RESULT).is_file():
+                continue  # unfinished: the page did not read it either
+            (stage / CELLS / cell.name).mkdir(parents=True)
+            for file in RECORD_FILES:
+                if (cell / file).is_file():
+                    shutil.copyfile(cell / file, stage / CELLS / cell.name / file)
+        install_folder(stage, final, overwrite=True)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    return final

@@ -155,8 +155,10 @@ def add_seeds_parser(sub) -> None:
                        help="only the plan's first N seeds")
     p.add_argument("--methods", help="comma-separated subset of the plan's methods")
     p.add_argument("--docs", nargs="?", const=DOCS_DIR, metavar="DIR",
-                   help="also copy the report and its files (not the runs) into DIR (default"
-                   f" {DOCS_DIR}) as seeds_NAME.md, seeds_NAME_*.csv|png|json")
+                   help="also copy the report and its files into DIR (default"
+                   f" {DOCS_DIR}) as seeds_NAME.md, seeds_NAME_*.csv|png|json, and the runs'"
+                   " records (plan, results, provenance; no checkpoints) into"
+                   " DIR/records/seeds_NAME, which claims and figures read as the folder")
     p.add_argument("--workers", type=int, default=WORKERS, metavar="N",
                    help="training runs at a time, each a child process (local), or the CPUs of"
                    f" the local Ray instance (ray without --ray-address). Default {WORKERS}:"

@@ -131,6 +131,20 @@ def test_rerun_resumes_without_retraining_and_publishes(tiny_run, tmp_path, caps
     assert "Made by `mfaoi-compare seeds" in page and "Budget (training episodes" in page
     check_marl_eval(json.loads((docs / "seeds_tiny_marl_eval.json").read_text("utf-8")))
     assert not (docs / "cells").exists()
+    # the runs' records beside the page: claims and figures read them as the folder itself
+    records = docs / "records" / "seeds_tiny"
+    assert sorted(p.name for p in records.iterdir()) == [".mfaoi-results", "cells", "plan.toml"]
+    cells = sorted(p.name for p in (out / "cells").iterdir() if (p / "result.json").is_file())
+    assert sorted(p.name for p in (records / "cells").iterdir()) == cells
+    assert not list(records.rglob("*.pt")) and not list(records.rglob("*.npz"))
+    for folder, where in ((out, "a"), (records, "b")):
+        assert main(["claims", str(folder), "--docs", str(tmp_path / where)]) == 0
+    rows = [(tmp_path / w / "claims.csv").read_text("utf-8").splitlines() for w in "ab"]
+    assert [r.split(",")[:-1] for r in rows[0]] == [r.split(",")[:-1] for r in rows[1]]
+    # publishing again replaces the copy it wrote (a rerun of the same command)
+    (records / "cells" / cells[0] / "result.json").unlink()
+    assert main(["seeds", str(plan), "--out", str(out), "--docs", str(docs)]) == 0
+    assert (records / "cells" / cells[0] / "result.json").is_file()
 
 
 def test_claims_command_reads_seeds_folders(tiny_run, tmp_path, capsys):
