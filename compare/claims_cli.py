@@ -11,7 +11,14 @@ from pathlib import Path
 
 from compare.claims import claim_rows, claims_csv, claims_markdown, samples_from_cells
 from compare.records import SweepRecords, folder_kind, read_sweep
-from compare.seed_table import Table, environment_line, read_tables, run_seconds, samples
+from compare.seed_table import (
+    Table,
+    code_line,
+    environment_line,
+    read_tables,
+    run_seconds,
+    samples,
+)
 from mfg.runs.commandline import DOCS_DIR
 from mfg.runs.config import UserInputError
 from mfg.runs.results import write_text
@@ -92,7 +99,7 @@ def cmd_claims(args) -> int:
             " episodes × training seeds per method; each folder's own page names the command"
             " that ran it). The paper trains for 3000 episodes.\n\n" + "\n".join(source_lines)
             + f"\n\nMachine: {environment_line()}. Training took {train_s / 60:.1f} min of"
-            " wall time in all, summed over the runs.\n\n"
+            f" wall time in all, summed over the runs. {code_line(tables)}\n\n"
             + claims_markdown(rows, heading="## Claims"))
     print(text)
     if args.docs:

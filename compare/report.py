@@ -14,7 +14,6 @@ import dataclasses
 import os
 import platform
 import shlex
-import subprocess
 from pathlib import Path
 
 from compare import figures
@@ -279,16 +278,6 @@ def _flags(args: argparse.Namespace) -> list[str]:
     return flags
 
 
-def source_revision() -> str:
-    """The git commit of the code that made the report, when run from a checkout."""
-    try:
-        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                             text=True, timeout=10, cwd=Path(__file__).resolve().parent)
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    return out.stdout.strip() if out.returncode == 0 else "unknown"
-
-
 def other_pages(out: Path, report_pages: set[str]) -> list[tuple[str, str]]:
     """(name, title) of the pages in ``out`` that the report did not write (other commands'
     pages, so that regenerating the index keeps their links), by their first heading."""
@@ -324,7 +313,7 @@ def index_page(results: dict, command: str, out: Path | None = None) -> str:
     versions = package_versions()
     return ("# Reports\n\nEach page names the command and budget that made it. This index was"
             " last written by\n\n    " + command + "\n\nfrom commit "
-            + f"{source_revision()} on {platform.machine()} ({os.cpu_count()} CPUs), Python"
+            + f"{versions['mfaoi_commit']} on {platform.machine()} ({os.cpu_count()} CPUs), Python"
             f" {versions['python']}, torch {versions['torch']}, numpy {versions['numpy']}.\n\n"
             + "\n".join(lines) + "\n\n"
             + claims_markdown(claim_rows(samples_from_cells(results)),

@@ -17,7 +17,14 @@ from compare.marl_eval import write_marl_eval
 from compare.plots import plot_seed_curves
 from compare.seed_cells import CELLS, RESULT
 from compare.seed_plan import Plan
-from compare.seed_table import Table, csv_text, environment_line, run_seconds, samples
+from compare.seed_table import (
+    Table,
+    code_line,
+    csv_text,
+    environment_line,
+    run_seconds,
+    samples,
+)
 from compare.stats import iqm_interval, mean_ci95, mean_interval, probability_of_improvement
 from mfg.plots import MARKERS, note_coinciding, save_figure, subplots
 from mfg.runs.files import make_temp_dir, write_json
@@ -194,7 +201,7 @@ def budget_markdown(table: Table, command: str, wall: float) -> str:
             f" {train_s / 60:.1f} min of wall time in all, summed over the runs (our learners'"
             " iterations over every session of a resumed run, BenchMARL's runs and the MFG"
             " solve; evaluations not included); this invocation"
-            f" {wall:.0f} s (finished runs are read back, not redone).\n\n"
+            f" {wall:.0f} s (finished runs are read back, not redone). {code_line([table])}\n\n"
             "marl-eval's protocol asks for 10× the evaluation episodes in `absolute_metrics`;"
             " every run here is evaluated once, so they hold the same episodes as `step_0`."
             " marl-eval aggregates higher-is-better: use `neg_avg_aoi`.\n")

@@ -7,8 +7,10 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import os
 import platform
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -118,6 +120,28 @@ def run_seconds(out: Path, method: str, result: dict[str, Any]) -> float:
     except (KeyError, TypeError, ValueError, UnicodeDecodeError):
         raise UserInputError(f"{str(metrics)!r} is malformed: expected a CSV with a numeric"
                              " 'seconds' column") from None
+
+
+def code_line(tables: Sequence[Table]) -> str:
+    """Which commits of this code made the finished runs (each run's ``versions.json``), for
+    a page: runs resumed or copied from records of other code are named, not hidden."""
+    made: Counter[str] = Counter()
+    for table in tables:
+        for name, runs in table.results.items():
+            for seed in runs:
+                path = cell_folder(table.out, name, table.plan.episodes_for(name), seed)
+                try:
+                    versions = json.loads((path / "versions.json").read_text(encoding="utf-8"))
+                except (OSError, ValueError):
+                    versions = {}
+                commit = versions.get("mfaoi_commit") if isinstance(versions, dict) else None
+                made[commit if isinstance(commit, str) else "not recorded"] += 1
+    if not made:
+        return ""
+    if len(made) == 1:
+        (commit, runs), = made.items()
+        return f"Code: commit {commit} (all {runs} runs)."
+    return "Code: commits " + ", ".join(f"{c} ({n} runs)" for c, n in made.most_common()) + "."
 
 
 def environment_line() -> str:

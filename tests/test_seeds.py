@@ -141,6 +141,12 @@ def test_rerun_resumes_without_retraining_and_publishes(tiny_run, tmp_path, caps
         assert main(["claims", str(folder), "--docs", str(tmp_path / where)]) == 0
     rows = [(tmp_path / w / "claims.csv").read_text("utf-8").splitlines() for w in "ab"]
     assert [r.split(",")[:-1] for r in rows[0]] == [r.split(",")[:-1] for r in rows[1]]
+    # every run records the commit of the code that made it, and the page says which
+    from mfg.runs.files import source_revision
+    commit = json.loads((records / "cells" / cells[0] / "versions.json").read_text("utf-8"))[
+        "mfaoi_commit"]
+    assert commit == source_revision() and commit != ""
+    assert f"Code: commit {commit} (all {len(cells)} runs)." in page
     # publishing again replaces the copy it wrote (a rerun of the same command)
     (records / "cells" / cells[0] / "result.json").unlink()
     assert main(["seeds", str(plan), "--out", str(out), "--docs", str(docs)]) == 0

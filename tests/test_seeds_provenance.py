@@ -96,3 +96,22 @@ def test_a_cell_whose_result_was_deleted_is_computed_again(made, tmp_path, capsy
     capsys.readouterr()
     assert main(["seeds", str(plan), "--out", str(copy)]) == 0, capsys.readouterr().err
     assert json.loads(result.read_bytes())["avg_aoi"] == json.loads(before)["avg_aoi"]
+
+
+def test_the_commit_of_the_running_code_is_recorded():
+    """In a checkout, versions.json's mfaoi_commit is git's HEAD (+dirty when tracked files
+    differ); elsewhere 'unknown'."""
+    import subprocess
+    from pathlib import Path
+
+    from mfg.runs.files import package_versions
+    root = Path(__file__).resolve().parents[1]
+    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True,
+                          text=True)
+    recorded = package_versions()["mfaoi_commit"]
+    if head.returncode != 0:
+        assert recorded == "unknown"
+        return
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                           capture_output=True, text=True).stdout.strip()
+    assert recorded == head.stdout.strip() + ("+dirty" if dirty else "")

@@ -9,8 +9,10 @@ import json
 import math
 import os
 import platform
+import subprocess
 import sys
 import tempfile
+from functools import cache
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -22,14 +24,42 @@ _PACKAGES = ("mfaoi", "numpy", "scipy", "casadi", "torch", "matplotlib", "numba"
 
 
 def package_versions() -> dict[str, str]:
-    """Versions of Python, the platform and every package a result depends on."""
+    """Versions of Python, the platform and every package a result depends on, and the commit
+    of this package's code (:func:`source_revision`): the version number alone does not change
+    between commits, so a record made by other code than today's is visible as such."""
     out = {"python": sys.version.split()[0], "platform": platform.platform()}
     for name in _PACKAGES:
         try:
             out[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
             out[name] = "not installed"
+    out["mfaoi_commit"] = source_revision()
     return out
+
+
+def _git(*args: str) -> str | None:
+    """A git command's output in this package's folder; None where git or a checkout is not."""
+    try:
+        done = subprocess.run(["git", *args], capture_output=True, text=True, timeout=10,
+                              cwd=Path(__file__).resolve().parent)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return done.stdout.strip() if done.returncode == 0 else None
+
+
+@cache  # one process runs one version of the code
+def source_revision() -> str:
+    """The git commit of the code that is running (short hash, ``+dirty`` when tracked files
+    differ from it), when run from a checkout of this project; ``unknown`` otherwise (an
+    installed wheel, no git)."""
+    top = _git("rev-parse", "--show-toplevel")
+    if top is None or not (Path(top) / "mfg" / "runs" / "files.py").is_file():
+        return "unknown"  # not our checkout (e.g. site-packages inside someone's repository)
+    commit = _git("rev-parse", "--short", "HEAD")
+    if commit is None:
+        return "unknown"
+    dirty = _git("status", "--porcelain", "--untracked-files=no")
+    return commit + ("+dirty" if dirty else "")
 
 
 def write_json(path: Path, data: Any) -> None:
