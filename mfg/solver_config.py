@@ -58,7 +58,7 @@ class SolverConfig(Validated):
                           lo=0.0, hi=1e6)
     motion_cost: float = setting(1e-4, "epsilon, the motion cost (eps/2)|v|^2 per UAV.",
                                  lo=0.0, lo_open=True, hi=1e3, source="docs/model.md §4")
-    polling: str = setting("proportional", "Polling model: proportional (a UAV at x polls sensor"
+    polling: str = setting("matching", "Polling model: proportional (a UAV at x polls sensor"
                            " j with probability ~ (a_j p_link)^(1/polling_temperature), the"
                            " paper's continuum rule) or matching (each slot the transport"
                            " program that assigns the UAV mass to the sensors, one poll per"

@@ -33,7 +33,7 @@ def as_solution(problem: Problem, m: np.ndarray, vx: np.ndarray, vy: np.ndarray,
 
 def hovering_solution(scenario: Scenario, n: int) -> tuple[SavedSolution, Problem]:
     """v = 0 everywhere: the PDE's flow and ages of a hovering swarm from m0."""
-    problem = make_problem(scenario, SolverConfig(n=n, jit=False))
+    problem = make_problem(scenario, SolverConfig(polling="proportional", n=n, jit=False))
     zero = np.zeros((problem.steps, n, n))
     flow = policy_flow(problem, zero, zero)
     aoi = problem.ages.forward(flow.rho.reshape(problem.steps, -1), problem.a0, problem.dt)
@@ -63,7 +63,7 @@ def test_hovering_swarm_aoi_gap_vanishes_as_the_swarm_grows():
 def nash_rows():
     sc = Scenario(num_uavs=10, num_sensors=20, episode_slots=20, seed=1, initial_aoi_max=0.0,
                   channel=SHORT_RANGE)
-    problem = make_problem(sc, SolverConfig(n=32, rtol=1e-4))
+    problem = make_problem(sc, SolverConfig(polling="proportional", n=32, rtol=1e-4))
     nash = solve_nash(problem)
     assert nash.converged and problem.substeps == 1
     sol = as_solution(problem, nash.flow.m, nash.vx, nash.vy, nash.aoi)

@@ -9,12 +9,19 @@ from mfg.runs.config import UserInputError
 from mfg.solver_config import SolverConfig
 from mfg.system.scenario import Scenario
 
+
+def proportional(**settings) -> SolverConfig:
+    """The paper's continuum polling rule, which these tests are about (the cooperative solvers
+    take only it; the solver's default is the matching model)."""
+    return SolverConfig(polling="proportional", **settings)
+
+
 COARSE = Scenario(num_sensors=8, episode_slots=5, layout="normal", seed=1, uav_start="depot")
 
 
 @pytest.fixture(scope="module")
 def coarse():
-    pr = make_problem(COARSE, SolverConfig(n=5, rtol=1e-6, max_iter=500))
+    pr = make_problem(COARSE, proportional(n=5, rtol=1e-6, max_iter=500))
     return pr, solve_nash(pr), coop.solve_cooperative_optimality(pr)
 
 
@@ -24,7 +31,7 @@ def coarse():
 def test_age_adjoint_matches_finite_differences(tau, sampling_rate, spread, substeps, capacity):
     pr = make_problem(Scenario(num_sensors=6, episode_slots=4, seed=2, poll_capacity=capacity,
                                sampling_rate=sampling_rate, sampling_rate_spread=spread),
-                      SolverConfig(n=6, polling_temperature=tau, substeps=substeps))
+                      proportional(n=6, polling_temperature=tau, substeps=substeps))
     rng = np.random.default_rng(0)
     K, N = pr.steps, pr.grid.size
     rho = rng.uniform(0.2, 1.0, size=(K, N)) / pr.scenario.area**2
@@ -55,7 +62,7 @@ def test_full_nlp_agrees_with_optimality_system(coarse):
 
 
 def test_full_nlp_agrees_with_optimality_system_with_explicit_transport():
-    pr = make_problem(COARSE, SolverConfig(n=5, rtol=1e-6, max_iter=500, transport="explicit"))
+    pr = make_problem(COARSE, proportional(n=5, rtol=1e-6, max_iter=500, transport="explicit"))
     _check_nlp_against(pr, coop.solve_cooperative_optimality(pr))
 
 
@@ -63,12 +70,12 @@ def test_full_nlp_agrees_with_optimality_system_with_poisson_sampling():
     import dataclasses
 
     pr = make_problem(dataclasses.replace(COARSE, sampling_rate=0.5, sampling_rate_spread=1.0),
-                      SolverConfig(n=5, rtol=1e-6, max_iter=500))
+                      proportional(n=5, rtol=1e-6, max_iter=500))
     _check_nlp_against(pr, coop.solve_cooperative_optimality(pr))
 
 
 def test_full_nlp_agrees_with_optimality_system_with_softmax_polling():
-    pr = make_problem(COARSE, SolverConfig(n=5, rtol=1e-6, max_iter=500, polling_temperature=0.5))
+    pr = make_problem(COARSE, proportional(n=5, rtol=1e-6, max_iter=500, polling_temperature=0.5))
     _check_nlp_against(pr, coop.solve_cooperative_optimality(pr))
 
 
@@ -86,12 +93,12 @@ def _check_nlp_against(pr, co):
 
 
 def test_nlp_refuses_fine_grids():
-    pr = make_problem(COARSE, SolverConfig(n=12))
+    pr = make_problem(COARSE, proportional(n=12))
     with pytest.raises(UserInputError, match="nlp_max_n"):
         coop.solve_cooperative_nlp(pr, None)
 
 
 def test_nlp_refuses_several_steps_per_slot():
-    pr = make_problem(COARSE, SolverConfig(n=5, substeps=2))
+    pr = make_problem(COARSE, proportional(n=5, substeps=2))
     with pytest.raises(UserInputError, match="one PDE step per slot"):
         coop.solve_cooperative_nlp(pr, None)

@@ -173,7 +173,7 @@ def test_nash_with_matching_converges_and_its_exploitability_is_exact():
     value = float(np.sum(pr.m0 * u[0]) * pr.grid.h**2)
     assert flow_cost(pr, cp, policy_flow(pr, vx, vy)) == pytest.approx(value, rel=1e-10)
     # and the matching model predicts less AoI than the proportional rule's duplicated polls
-    prop = solve_nash(make_problem(SCENARIO, SolverConfig(n=12)))
+    prop = solve_nash(make_problem(SCENARIO, SolverConfig(polling="proportional", n=12)))
     assert sol.metrics["social_cost"] < prop.metrics["social_cost"]
 
 
@@ -220,7 +220,8 @@ def test_solve_mfg_and_evaluate_mfg_with_the_matching_model(tmp_path, capsys):
     assert "proportional" in err and "'matching'" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "no").exists()
     prop = tmp_path / "prop"
-    assert solve_main([*TINY, "--out", str(prop), "--no-figures"]) == 0
+    assert solve_main([*TINY, "--set", "solver.polling=proportional", "--out", str(prop),
+                       "--no-figures"]) == 0
     assert compare_main(["evaluate-mfg", "--solution", str(prop), "--eval-episodes", "6",
                          "--polling", "matching", "--out", str(tmp_path / "no2")]) == 2
     assert "solver.polling = 'proportional'" in capsys.readouterr().err

@@ -9,11 +9,18 @@ from mfg.nash import flow_cost, make_problem, nash_coupling, policy_flow, social
 from mfg.solver_config import SolverConfig
 from mfg.system.scenario import Scenario
 
+
+def proportional(**settings) -> SolverConfig:
+    """The paper's continuum polling rule, which these tests are about (the cooperative solvers
+    take only it; the solver's default is the matching model)."""
+    return SolverConfig(polling="proportional", **settings)
+
+
 SCENARIO = Scenario(num_sensors=20, episode_slots=12, layout="normal", seed=4)
 
 
 def problem(**kw):
-    return make_problem(SCENARIO, SolverConfig(n=kw.pop("n", 16), **kw))
+    return make_problem(SCENARIO, proportional(n=kw.pop("n", 16), **kw))
 
 
 @pytest.fixture(scope="module")
@@ -108,7 +115,7 @@ def test_polling_rule_against_an_explicit_softmax(tau):
     """g and kappa from the factored formulas == the rule written out with pi explicit."""
     from scipy.special import softmax
 
-    pr = make_problem(SCENARIO, SolverConfig(n=8, polling_temperature=tau))
+    pr = make_problem(SCENARIO, proportional(n=8, polling_temperature=tau))
     ages = pr.ages
     rng = np.random.default_rng(1)
     a = rng.uniform(1.0, 40.0, ages.num_sensors)
@@ -187,8 +194,8 @@ def lq_coupled_errors(n, transport="explicit"):
 
     sc = Scenario(area=1.0, num_sensors=1, v_max=1.5, sigma=LQ_SIGMA, slot=LQ_T / 40,
                   episode_slots=40, depot_x=0.5, depot_y=0.5)
-    substeps = time_step(sc, SolverConfig(n=n, transport="explicit"), 1.0 / n)[1]
-    pr = make_problem(sc, SolverConfig(n=n, transport=transport, substeps=substeps))
+    substeps = time_step(sc, proportional(n=n, transport="explicit"), 1.0 / n)[1]
+    pr = make_problem(sc, proportional(n=n, transport=transport, substeps=substeps))
     g = pr.grid
     X, Y = g.centres
     m0 = g.cell_average(lambda x, y: np.exp(
@@ -244,7 +251,7 @@ def test_a_start_that_is_already_an_equilibrium_is_reported_as_round_off():
     """On a 1 m field every UAV reaches every sensor: hovering is optimal, the first
     exploitability is round-off (even slightly negative), and the relative one stays finite."""
     sol = solve_nash(make_problem(Scenario(area=1.0, num_sensors=5, episode_slots=5),
-                                  SolverConfig(n=8)))
+                                  proportional(n=8)))
     assert sol.converged and sol.iterations == 1
     assert "already an equilibrium to round-off" in sol.message
     assert abs(sol.history[0]["relative_exploitability"]) <= 1.0

@@ -11,12 +11,14 @@ from mfg.cli import load_configs, main
 
 SMALL = ["--set", "solver.n=12", "--set", "episode_slots=8", "--set", "num_sensors=15",
          "--set", "layout=normal"]
+PROPORTIONAL = ["--set", "solver.polling=proportional"]
 
 
 @pytest.fixture(scope="module")
 def both_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("runs") / "both"
-    assert main([*SMALL, "--mode", "both", "--out", str(out)]) == 0
+    # the cooperative optimum exists for the proportional model only (not the default)
+    assert main([*SMALL, *PROPORTIONAL, "--mode", "both", "--out", str(out)]) == 0
     return out
 
 
@@ -91,7 +93,7 @@ def test_existing_out_folder_refused(tmp_path, capsys):
 def test_cooperative_on_a_coarse_grid_runs_the_full_nlp_too(tmp_path):
     out = tmp_path / "coop"
     args = ["--set", "solver.n=5", "--set", "episode_slots=4", "--set", "num_sensors=6",
-            "--mode", "cooperative", "--no-figures", "--out", str(out)]
+            *PROPORTIONAL, "--mode", "cooperative", "--no-figures", "--out", str(out)]
     assert main(args) == 0
     s = json.loads((out / "summary.json").read_text())
     r = s["results"]["cooperative"]
