@@ -67,7 +67,8 @@ def test_bad_motion_values_are_refused_in_one_line(solution, tmp_path, capsys):
         one_line_error(capsys, *words)
         assert not (tmp_path / "no").exists()
     prop = tmp_path / "prop"
-    assert solve_main([*TINY, "--out", str(prop), "--no-figures"]) == 0
+    assert solve_main([*TINY, "--set", "solver.polling=proportional", "--out", str(prop),
+                       "--no-figures"]) == 0
     capsys.readouterr()
     assert compare_main(["evaluate-mfg", "--solution", str(prop), "--eval-episodes", "4",
                          "--motion", "lookahead", "--out", str(tmp_path / "no")]) == 2
