@@ -27,6 +27,9 @@ class Rollout:
     advantages: torch.Tensor | None = None  # (T, I, B)
     returns: torch.Tensor | None = None  # (T, I, B)
     mask: torch.Tensor | None = None  # (T, I, B, J) bool: sensors excluded from the draw
+    # announce rounds with ppo.announce_logp = claims: the claims lost earlier in each slot
+    rejected: torch.Tensor | None = None  # (T, I, B, R) int64, -1: none that round
+    rejected_mask: torch.Tensor | None = None  # (T, I, B, R, J) bool: each one's mask
 
 
 @dataclass
@@ -45,6 +48,8 @@ class Sequences:
     h0: torch.Tensor
     c0: torch.Tensor
     mask: torch.Tensor | None = None
+    rejected: torch.Tensor | None = None
+    rejected_mask: torch.Tensor | None = None
 
     @property
     def count(self) -> int:
@@ -86,4 +91,5 @@ def to_sequences(r: Rollout, seq_len: int) -> Sequences:
     return Sequences(obs=cut(r.obs), u=cut(r.u), sensor=cut(r.sensor), logp=cut(r.logp),
                      value=cut(r.value), advantages=cut(r.advantages), returns=cut(r.returns),
                      starts=starts, h0=state0(r.h), c0=state0(r.c),
-                     mask=None if r.mask is None else cut(r.mask))
+                     **{k: None if getattr(r, k) is None else cut(getattr(r, k))
+                        for k in ("mask", "rejected", "rejected_mask")})

@@ -29,12 +29,13 @@ import torch
 
 from mfg.system.scenario import Scenario
 from rl.actor_critic import ActorCritic, clip_grad_per_agent
+from rl.announce import announce_and_revise, rejected_log_prob
 from rl.buffer import Rollout, Sequences, to_sequences
 from rl.core import SwarmCore
 from rl.distributions import to_env_action
 from rl.gae import gae
 from rl.guide import anneal, load_guide
-from rl.heuristics import myopic_flight, resolve_claims
+from rl.heuristics import myopic_flight
 from rl.observation import observe
 from rl.ppo import RunningMeanStd, normalise, ppo_clip_loss
 from rl.seeding import trainer_streams
@@ -70,49 +71,30 @@ def act(net: torch.nn.Module, core: SwarmCore, cfg: PPOConfig, state: Any,
     """One slot's decision of every UAV from this slot's observation; with announce rounds
     the sensor comes from :func:`announce_and_revise`. Returns the network input ``obs``, the
     raw action ``u`` and ``sensor``, ``logp``, ``value`` (one time step, agent axis second),
-    the sensors ``mask`` excluded from the final draw (or None), the next ``state`` and the
-    core's ``action`` (heading, speed, sensor), each (B, I)."""
+    the sensors ``mask`` excluded from the final draw (or None), the claims lost earlier in the
+    slot (``rejected``, ``rejected_mask``: :class:`rl.announce.Claims`; None unless
+    ``announce_logp = claims``, their log-probabilities then in ``logp``), the next ``state``
+    and the core's ``action`` (heading, speed, sensor), each (B, I)."""
     obs = observe(core, cfg)
     dist, value, state = net(obs, state)
-    mask = None
+    mask = rejected = rejected_mask = None
     if cfg.announce_rounds:
         link = core.p_link(core.distances())
-        sensor, mask = announce_and_revise(dist, link, cfg.announce_rounds, gen, deterministic)
-        dist = dist.masked(mask)
+        claims = announce_and_revise(dist, link, cfg.announce_rounds, gen, deterministic)
+        sensor, mask = claims.sensor, claims.mask
+        if cfg.announce_logp == "claims":
+            rejected, rejected_mask = claims.rejected, claims.rejected_mask
+        free, dist = dist, dist.masked(mask)
         u = dist.mean_given(sensor) if deterministic else dist.sample_continuous(sensor, gen)
     else:
         u, sensor = dist.mode() if deterministic else dist.sample(gen)
-    return {"obs": obs, "u": u, "sensor": sensor, "logp": dist.log_prob(u, sensor),
-            "value": value, "mask": mask, "state": state,
+    logp = dist.log_prob(u, sensor)
+    if rejected is not None:  # each lost claim under its own mask, from the unmasked logits
+        logp = logp + rejected_log_prob(free.logits, rejected, rejected_mask)
+    return {"obs": obs, "u": u, "sensor": sensor, "logp": logp,
+            "value": value, "mask": mask, "rejected": rejected, "rejected_mask": rejected_mask,
+            "state": state,
             "action": env_action(core, u[0], sensor[0], cfg.heading, cfg.speed)}
-
-
-def announce_and_revise(dist, link: np.ndarray, rounds: int, gen: torch.Generator | None,
-                        deterministic: bool) -> tuple[torch.Tensor, torch.Tensor]:
-    """The paper's beacons as a protocol inside the slot: every UAV draws (or, deterministic,
-    takes the most likely) sensor from its policy and announces it; in each of ``rounds``
-    rounds a contested sensor stays with the claimer of the best link
-    (:func:`rl.heuristics.resolve_claims`) and every other claimer draws again from its policy
-    with the kept sensors excluded. Returns the sensors (1, I, B) and, per UAV, the mask
-    (1, I, B, J) of the sensors excluded from its last draw: the final sensor's log-probability
-    is that of the masked policy (the mask is part of what the UAV observed)."""
-    logits = dist.logits  # (1, I, B, J)
-    mask = torch.zeros(logits.shape, dtype=torch.bool)
-
-    def draw(m: torch.Tensor) -> torch.Tensor:
-        d = dist.masked(m)
-        return d.logits.argmax(-1) if deterministic else d.sample_sensor(gen)
-
-    claim = draw(mask)
-    for _ in range(rounds):
-        loser, kept = resolve_claims(claim[0].T.numpy(), link)  # (B, I), (B, J)
-        loser &= ~kept.all(axis=1)[:, None]  # with nothing left to take, keep the claim
-        if not loser.any():
-            break
-        lose = torch.from_numpy(loser.T)[None]  # (1, I, B)
-        mask = torch.where(lose[..., None], torch.from_numpy(kept)[None, None], mask)
-        claim = torch.where(lose, draw(mask), claim)
-    return claim, mask
 
 
 def env_action(core: SwarmCore, u: torch.Tensor, sensor: torch.Tensor, heading: str = "absolute",
@@ -189,7 +171,7 @@ class PPOTrainer:
                                                ("obs", "u", "sensor", "logp", "value", "h", "c")}
         costs = np.empty((steps, batch))
         rewards = np.empty((steps, sc.num_uavs, batch), dtype=np.float32)
-        masks: list[torch.Tensor] = []
+        masks: dict[str, list[torch.Tensor]] = {"mask": [], "rejected": [], "rejected_mask": []}
         potentials = [phi(core) for _, phi in self.shapers]  # Phi(s_t), shaping only
         for t in range(steps):
             rec["h"].append(state[0])
@@ -212,13 +194,14 @@ class PPOTrainer:
             step["value"] = self._denormalise(step["value"])
             for k in ("obs", "u", "sensor", "logp", "value"):
                 rec[k].append(step[k][0])
-            if step["mask"] is not None:
-                masks.append(step["mask"][0])
+            for k, parts in masks.items():
+                if step[k] is not None:
+                    parts.append(step[k][0])
         starts = torch.zeros(steps, batch, dtype=torch.bool)
         starts[0] = True
         roll = Rollout(**{k: torch.stack(v) for k, v in rec.items()},
                        reward=torch.from_numpy(rewards), starts=starts,
-                       mask=torch.stack(masks) if masks else None)
+                       **{k: torch.stack(v) if v else None for k, v in masks.items()})
         return roll, costs
 
     # ----- 2. advantages -------------------------------------------------------------------
@@ -312,9 +295,13 @@ class PPOTrainer:
         if self.guide_kl:  # logged after the annealing too: the distance to the MFG's
             kl, l2 = self.guide.loss(dist, obs, sensor)
             guide = beta * (kl + l2)
+        free = dist
         if mb.mask is not None:  # the sensors excluded from each announced draw
             dist = dist.masked(part(mb.mask))
         logp = dist.log_prob(part(mb.u), sensor)
+        if mb.rejected is not None:  # the claims lost earlier in the slot (announce_logp)
+            logp = logp + rejected_log_prob(free.logits, part(mb.rejected),
+                                            part(mb.rejected_mask))
         pg, stats = ppo_clip_loss(logp, part(mb.logp), part(advantages), cfg.clip)
         returns = part(mb.returns)
         target = returns if self.value_norm is None else self.value_norm.normalise(returns)

@@ -32,6 +32,8 @@ SPEEDS = ("free", "arrive", "myopic")
 # The speeds that can fly the MFG's v*: 'arrive' differs from it only where v* would carry the
 # UAV past the chosen sensor within the slot.
 GUIDED_SPEEDS = ("free", "arrive")
+# What PPO trains on with announce rounds: every claim of the slot, or its last draw only.
+ANNOUNCE_LOGPS = ("claims", "final")
 
 
 # Where a user reads about the guide settings (they came with issue 15).
@@ -102,6 +104,14 @@ class PPOConfig(Validated):
                                    " broadcasts its chosen sensor (the paper's beacon) and"
                                    " chooses again seeing the others' announcements (arch ="
                                    " sensor).", lo=0, hi=16, source="ours (docs/rl.md)")
+    announce_logp: str = setting("claims", "What PPO trains on with announce rounds: 'claims' ="
+                                 " the log-probability of every claim a UAV made in the slot"
+                                 " (the ones it lost to a better link too, each under the"
+                                 " mask it was drawn with); 'final' = the last draw's only"
+                                 " (a lost claim then carries no gradient, so nothing stops"
+                                 " the policy spreading onto sensors it will lose).",
+                                 choices=ANNOUNCE_LOGPS, source='ours (docs/rl.md, "In-slot'
+                                 ' coordination")')
     use_lstm: bool = setting(True, "LSTM state layer before the heads (paper §V-D).",
                              source="paper §V-D")
     mean_field: bool = setting(True, "Mean field of the other UAVs' last actions in the actors'"

@@ -278,7 +278,8 @@ def test_deterministic_announce_with_max_weight_scores_is_the_announce_heuristic
     dist = ConditionalHybridDistribution(logits, lambda s: torch.zeros(*s.shape, 2),
                                          torch.zeros(2, dtype=torch.float64))
     for rounds in (0, 1, 2, 4, n - 1):
-        sensor, mask = announce_and_revise(dist, link, rounds, None, deterministic=True)
+        claims = announce_and_revise(dist, link, rounds, None, deterministic=True)
+        sensor, mask = claims.sensor, claims.mask
         np.testing.assert_array_equal(sensor[0].T.numpy(),
                                       announce_schedule(weight, link, rounds))
         if rounds == n - 1:  # enough rounds: every sensor polled by one UAV at most
@@ -288,9 +289,13 @@ def test_deterministic_announce_with_max_weight_scores_is_the_announce_heuristic
         assert not mask.gather(-1, sensor[..., None]).any()
 
 
-def test_announce_rounds_in_training_store_the_masks_and_their_log_probs():
+@pytest.mark.parametrize("announce_logp", ["claims", "final"])
+def test_announce_rounds_in_training_store_the_masks_and_their_log_probs(announce_logp):
+    """The rollout's log-probability is the masked last draw's ('final') plus, with 'claims',
+    each lost claim's under the mask it was drawn with; a lost claim was open when drawn and
+    is kept by another UAV afterwards (it is in the UAV's final mask)."""
     cfg = PPOConfig(encoder=8, hidden=12, lstm_hidden=10, announce_rounds=3, num_envs=2,
-                    epochs=1, num_minibatches=1)
+                    epochs=1, num_minibatches=1, announce_logp=announce_logp)
     trainer = PPOTrainer(SC, cfg, seed=0)
     roll, _ = trainer.collect()
     assert roll.mask is not None and roll.mask.shape == (*roll.sensor.shape, SC.num_sensors)
@@ -298,6 +303,18 @@ def test_announce_rounds_in_training_store_the_masks_and_their_log_probs():
     with torch.no_grad():
         dist, _, _ = trainer.net(roll.obs, trainer.net.initial_state(2), roll.starts)
         logp = dist.masked(roll.mask).log_prob(roll.u, roll.sensor)
+    if announce_logp == "final":
+        assert roll.rejected is None and roll.rejected_mask is None
+    else:
+        lost = roll.rejected >= 0  # (T, I, B, R)
+        assert lost.any() and roll.rejected.shape == (*roll.sensor.shape, 3)
+        pick = roll.rejected.clamp(min=0)
+        assert not roll.rejected_mask.gather(-1, pick[..., None])[..., 0][lost].any()
+        assert roll.mask.gather(-1, pick)[lost].all()
+        # by hand: log softmax of the logits with the claim's mask, summed over the rounds
+        masked = dist.logits[..., None, :].masked_fill(roll.rejected_mask, -1e9)
+        each = masked.log_softmax(-1).gather(-1, pick[..., None])[..., 0]
+        logp = logp + torch.where(lost, each, torch.zeros_like(each)).sum(-1)
     torch.testing.assert_close(logp, roll.logp)
     trainer.advantages(roll)
     assert np.isfinite(trainer.update(roll)["pg_loss"])
