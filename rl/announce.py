@@ -25,12 +25,14 @@ class Claims:
     second): the final ``sensor`` (1, I, B) and the ``mask`` (1, I, B, J) of the sensors
     excluded from its draw; the claims that lost a contest earlier in the slot, ``rejected``
     (1, I, B, R) (-1 where the UAV kept its claim that round), each drawn under
-    ``rejected_mask`` (1, I, B, R, J)."""
+    ``rejected_mask`` (1, I, B, R, J); ``resolved``, the (B, I) claims of each round that was
+    resolved (a contested sensor kept by its best link, the other claimers drawing again)."""
 
     sensor: torch.Tensor
     mask: torch.Tensor
     rejected: torch.Tensor
     rejected_mask: torch.Tensor
+    resolved: tuple[np.ndarray, ...] = ()
 
 
 def rejected_log_prob(logits: torch.Tensor, rejected: torch.Tensor,
@@ -64,14 +66,44 @@ def announce_and_revise(dist, link: np.ndarray, rounds: int, gen: torch.Generato
         return d.logits.argmax(-1) if deterministic else d.sample_sensor(gen)
 
     claim = draw(mask)
+    resolved = []
     for r in range(rounds):
         loser, kept = resolve_claims(claim[0].T.numpy(), link)  # (B, I), (B, J)
         loser &= ~kept.all(axis=1)[:, None]  # with nothing left to take, keep the claim
         if not loser.any():
             break
+        resolved.append(claim[0].T.numpy())
         lose = torch.from_numpy(loser.T)[None]  # (1, I, B)
         rejected[..., r] = torch.where(lose, claim, -1)
         rejected_mask[..., r, :] = mask & lose[..., None]  # the mask this claim was drawn with
         mask = torch.where(lose[..., None], torch.from_numpy(kept)[None, None], mask)
         claim = torch.where(lose, draw(mask), claim)
-    return Claims(claim, mask, rejected, rejected_mask)
+    return Claims(claim, mask, rejected, rejected_mask, tuple(resolved))
+
+
+def displacement_charge(resolved: tuple[np.ndarray, ...], link: np.ndarray,
+                        weight: np.ndarray, final: np.ndarray) -> np.ndarray:
+    """(B, I) what each UAV's won contests cost the UAVs it displaced, in the units of
+    ``weight`` (B, I, J) (the expected age a poll removes, p_ij (A_j - S_j) / scale): in every
+    resolved round, the keeper of a contested sensor k is charged w_mk - w_m,final(m) of the
+    best-linked claimer m it beat (what m would have had without it, less what m ended with:
+    negative when m ended better). Without it the one-slot difference reward credits a UAV that
+    takes another's sensor in the rounds with the whole delivery and charges it nothing for the
+    other's second choice, so stealing pays the thief; with it a UAV's reward is its delivery
+    less the displaced UAV's loss, its difference to the slot up to the cascade of later
+    revisions. ``resolved``: :attr:`Claims.resolved`; ``link`` (B, I, J); ``final`` (B, I)."""
+    b, n, j = link.shape
+    charge = np.zeros((b, n))
+    rows = np.arange(b)[:, None]
+    own = np.take_along_axis(weight, final[..., None], axis=-1)[..., 0]  # (B, I)
+    for claim in resolved:
+        claimed = claim[..., None] == np.arange(j)  # (B, I, J)
+        score = np.where(claimed, link, -np.inf)
+        winner = score.argmax(axis=1)  # (B, J): resolve_claims's keeper (ties: lower index)
+        np.put_along_axis(score, winner[:, None, :], -np.inf, axis=1)
+        second = score.argmax(axis=1)  # (B, J) the best-linked claimer beaten
+        contested = claimed.sum(axis=1) >= 2  # (B, J)
+        loss = weight[rows, second, np.arange(j)] - own[rows, second]  # (B, J)
+        bb, kk = np.nonzero(contested)
+        np.add.at(charge, (bb, winner[bb, kk]), loss[bb, kk])
+    return charge

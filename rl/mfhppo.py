@@ -29,7 +29,7 @@ import torch
 
 from mfg.system.scenario import Scenario
 from rl.actor_critic import ActorCritic, clip_grad_per_agent
-from rl.announce import announce_and_revise, rejected_log_prob
+from rl.announce import announce_and_revise, displacement_charge, rejected_log_prob
 from rl.buffer import Rollout, Sequences, to_sequences
 from rl.core import SwarmCore
 from rl.distributions import to_env_action
@@ -73,17 +73,22 @@ def act(net: torch.nn.Module, core: SwarmCore, cfg: PPOConfig, state: Any,
     raw action ``u`` and ``sensor``, ``logp``, ``value`` (one time step, agent axis second),
     the sensors ``mask`` excluded from the final draw (or None), the claims lost earlier in the
     slot (``rejected``, ``rejected_mask``: :class:`rl.announce.Claims`; None unless
-    ``announce_logp = claims``, their log-probabilities then in ``logp``), the next ``state``
-    and the core's ``action`` (heading, speed, sensor), each (B, I)."""
+    ``announce_logp = claims``, their log-probabilities then in ``logp``), the ``charge`` (B,
+    I) of :func:`rl.announce.displacement_charge` (None unless ``announce_charge``), the claims
+    of the rounds that were ``resolved`` (None without announce rounds), the next
+    ``state`` and the core's ``action`` (heading, speed, sensor), each (B, I)."""
     obs = observe(core, cfg)
     dist, value, state = net(obs, state)
-    mask = rejected = rejected_mask = None
+    mask = rejected = rejected_mask = charge = resolved = None
     if cfg.announce_rounds:
         link = core.p_link(core.distances())
         claims = announce_and_revise(dist, link, cfg.announce_rounds, gen, deterministic)
-        sensor, mask = claims.sensor, claims.mask
+        sensor, mask, resolved = claims.sensor, claims.mask, claims.resolved
         if cfg.announce_logp == "claims":
             rejected, rejected_mask = claims.rejected, claims.rejected_mask
+        if cfg.announce_charge:
+            weight = link * (core.residual_age() / core.aoi_scale)[:, None, :]
+            charge = displacement_charge(claims.resolved, link, weight, sensor[0].T.numpy())
         free, dist = dist, dist.masked(mask)
         u = dist.mean_given(sensor) if deterministic else dist.sample_continuous(sensor, gen)
     else:
@@ -93,7 +98,7 @@ def act(net: torch.nn.Module, core: SwarmCore, cfg: PPOConfig, state: Any,
         logp = logp + rejected_log_prob(free.logits, rejected, rejected_mask)
     return {"obs": obs, "u": u, "sensor": sensor, "logp": logp,
             "value": value, "mask": mask, "rejected": rejected, "rejected_mask": rejected_mask,
-            "state": state,
+            "charge": charge, "resolved": resolved, "state": state,
             "action": env_action(core, u[0], sensor[0], cfg.heading, cfg.speed)}
 
 
@@ -186,6 +191,8 @@ class PPOTrainer:
                                                core.aoi_scale).T
             else:
                 rewards[t] = (-res.cost / core.aoi_scale)[None, :]
+            if step["charge"] is not None:  # the displaced UAVs' loss (announce_charge)
+                rewards[t] -= step["charge"].T
             for k, (weight, phi) in enumerate(self.shapers):  # gamma Phi(s') - Phi(s)
                 following = None if res.done else phi(core)  # Phi = 0 past the horizon
                 after = 0.0 if following is None else cfg.gamma * following

@@ -112,6 +112,13 @@ class PPOConfig(Validated):
                                  " the policy spreading onto sensors it will lose).",
                                  choices=ANNOUNCE_LOGPS, source='ours (docs/rl.md, "In-slot'
                                  ' coordination")')
+    announce_charge: bool = setting(True, "With announce rounds, charge a UAV that keeps a"
+                                    " contested sensor with what the best-linked claimer it"
+                                    " beat loses by drawing again (expected p (A - S) / scale"
+                                    " of that sensor less of its final one), so taking"
+                                    " another's sensor in the rounds no longer pays the taker"
+                                    " (the difference reward alone leaves that loss out).",
+                                    source='ours (docs/rl.md, "In-slot coordination")')
     use_lstm: bool = setting(True, "LSTM state layer before the heads (paper §V-D).",
                              source="paper §V-D")
     mean_field: bool = setting(True, "Mean field of the other UAVs' last actions in the actors'"

@@ -418,3 +418,27 @@ def test_bad_motion_settings_exit_2_with_one_line(tmp_path, capsys):
         err = capsys.readouterr().err
         assert fragment in err and err.count("\n") == 1, err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_displacement_charge_is_the_beaten_claimers_loss():
+    """The keeper of a contested sensor pays what the best-linked claimer it beat loses by its
+    second choice (w of the contested sensor less w of its final one); uncontested claims and
+    the losers pay nothing; a three-way contest charges the runner-up's loss only."""
+    from rl.announce import displacement_charge
+
+    link = np.array([[[0.9, 0.5, 0.1, 0.3], [0.8, 0.6, 0.2, 0.3], [0.1, 0.1, 0.9, 0.3],
+                      [0.7, 0.1, 0.1, 0.4]]])
+    weight = link * np.array([10.0, 5.0, 1.0, 2.0])  # p_ij (A_j - S_j)
+    first = np.array([[0, 0, 2, 0]])  # sensor 0 claimed by UAVs 0 (0.9), 1 (0.8), 3 (0.7)
+    final = np.array([[0, 1, 2, 3]])
+    charge = displacement_charge((first,), link, weight, final)
+    np.testing.assert_allclose(charge, [[8.0 - 3.0, 0.0, 0.0, 0.0]])
+    # a second round in which UAV 3 beats UAV 1 on sensor 1: UAV 3 is charged 1's loss there
+    second = np.array([[0, 1, 2, 1]])
+    link2 = link.copy()
+    link2[0, 3, 1] = 0.7
+    weight2 = link2 * np.array([10.0, 5.0, 1.0, 2.0])
+    final2 = np.array([[0, 3, 2, 1]])
+    charge2 = displacement_charge((first, second), link2, weight2, final2)
+    np.testing.assert_allclose(charge2, [[8.0 - 0.6, 0.0, 0.0, 3.0 - 0.6]])
+    assert not displacement_charge((), link, weight, final).any()  # no contest, no charge
