@@ -324,8 +324,14 @@ LITERAL = {"arch": "flat", "shared": False, "embedding": 8, "reward": "team",
 PRESETS: dict[str, dict[str, Any]] = {
     "default": {},
     "literal": LITERAL,
-    # In-slot coordination through the beacons: 4 announce-and-revise rounds.
-    "announce": {"announce_rounds": 4},
+    # In-slot coordination through the beacons: 4 announce-and-revise rounds (trained on every
+    # claim, the taker of a contested sensor charged the displaced UAV's loss: the defaults of
+    # announce_logp / announce_charge), with the motion settings of "Motion where it pays" at
+    # the default's near-hovering start (0.05 v_max toward the chosen sensor, its noise
+    # annealed): at the paper's scale they take it below the matching heuristic (docs/rl.md,
+    # "Announce rounds at the paper's scale").
+    "announce": {"announce_rounds": 4, "speed": "arrive", "heading_log_std": -1.5,
+                 "init_log_std": -1.0, "log_std_decay": 1.0},
     # + speed as a learned multiple of greedy's myopic flight speed toward the chosen sensor.
     "announce-myopic": {"announce_rounds": 4, "speed": "myopic", "speed_bias": 0.0},
     # Behaviour-clone the MFG controller before PPO (issue 15): ahead of the unguided learner
