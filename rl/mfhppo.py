@@ -74,7 +74,8 @@ def act(net: torch.nn.Module, core: SwarmCore, cfg: PPOConfig, state: Any,
     the sensors ``mask`` excluded from the final draw (or None), the claims lost earlier in the
     slot (``rejected``, ``rejected_mask``: :class:`rl.announce.Claims`; None unless
     ``announce_logp = claims``, their log-probabilities then in ``logp``), the ``charge`` (B,
-    I) of :func:`rl.announce.displacement_charge` (None unless ``announce_charge``), the claims
+    I) of :func:`rl.announce.displacement_charge` (None unless ``announce_charge`` and the
+    difference reward), the claims
     of the rounds that were ``resolved`` (None without announce rounds), the next
     ``state`` and the core's ``action`` (heading, speed, sensor), each (B, I)."""
     obs = observe(core, cfg)
@@ -86,7 +87,7 @@ def act(net: torch.nn.Module, core: SwarmCore, cfg: PPOConfig, state: Any,
         sensor, mask, resolved = claims.sensor, claims.mask, claims.resolved
         if cfg.announce_logp == "claims":
             rejected, rejected_mask = claims.rejected, claims.rejected_mask
-        if cfg.announce_charge:
+        if cfg.announce_charge and cfg.reward == "difference":  # the team's cost has it
             weight = link * (core.residual_age() / core.aoi_scale)[:, None, :]
             charge = displacement_charge(claims.resolved, link, weight, sensor[0].T.numpy())
         free, dist = dist, dist.masked(mask)

@@ -101,9 +101,11 @@ class PPOConfig(Validated):
                              " policies are optimal (Ng et al. 1999). 0 = off.", lo=0.0,
                              hi=1000.0, source="ours (docs/rl.md)")
     announce_rounds: int = setting(0, "Announce-and-revise rounds inside a slot: each UAV"
-                                   " broadcasts its chosen sensor (the paper's beacon) and"
-                                   " chooses again seeing the others' announcements (arch ="
-                                   " sensor).", lo=0, hi=16, source="ours (docs/rl.md)")
+                                   " broadcasts its chosen sensor (the paper's beacon), a"
+                                   " contested sensor stays with the best link and the other"
+                                   " claimers draw again from their policy with the kept"
+                                   " sensors masked (arch = sensor).", lo=0, hi=16,
+                                   source="ours (docs/rl.md)")
     announce_logp: str = setting("claims", "What PPO trains on with announce rounds: 'claims' ="
                                  " the log-probability of every claim a UAV made in the slot"
                                  " (the ones it lost to a better link too, each under the"
@@ -117,7 +119,8 @@ class PPOConfig(Validated):
                                     " beat loses by drawing again (expected p (A - S) / scale"
                                     " of that sensor less of its final one), so taking"
                                     " another's sensor in the rounds no longer pays the taker"
-                                    " (the difference reward alone leaves that loss out).",
+                                    " (the difference reward alone leaves that loss out;"
+                                    " reward = team has it already and is not charged).",
                                     source='ours (docs/rl.md, "In-slot coordination")')
     use_lstm: bool = setting(True, "LSTM state layer before the heads (paper §V-D).",
                              source="paper §V-D")

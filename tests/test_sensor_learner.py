@@ -442,3 +442,34 @@ def test_displacement_charge_is_the_beaten_claimers_loss():
     charge2 = displacement_charge((first, second), link2, weight2, final2)
     np.testing.assert_allclose(charge2, [[8.0 - 0.6, 0.0, 0.0, 3.0 - 0.6]])
     assert not displacement_charge((), link, weight, final).any()  # no contest, no charge
+
+
+def test_the_displacement_charge_is_taken_off_the_difference_reward_only(monkeypatch):
+    """With announce_charge the rollout's rewards are the uncharged ones less each slot's
+    charge (same seed: the charge changes no draw of the first rollout); reward = team is
+    never charged (the team's cost holds the displaced UAV's loss already)."""
+    import rl.mfhppo as mfhppo
+    from rl.announce import displacement_charge
+
+    seen: list[np.ndarray] = []
+
+    def recording(*args):
+        seen.append(displacement_charge(*args))
+        return seen[-1]
+
+    monkeypatch.setattr(mfhppo, "displacement_charge", recording)
+    rolls = {}
+    for reward in ("difference", "team"):
+        for charge in (False, True):
+            cfg = PPOConfig(encoder=8, hidden=12, lstm_hidden=10, announce_rounds=3,
+                            num_envs=2, num_minibatches=1, reward=reward,
+                            announce_charge=charge)
+            seen.clear()
+            rolls[reward, charge] = (PPOTrainer(SC, cfg, seed=0).collect()[0], list(seen))
+    plain, charged = rolls["difference", False][0], rolls["difference", True][0]
+    torch.testing.assert_close(charged.sensor, plain.sensor)
+    charges = torch.from_numpy(np.stack(rolls["difference", True][1])).transpose(1, 2)
+    assert charges.abs().sum() > 0  # some UAV took a contested sensor
+    torch.testing.assert_close(plain.reward - charged.reward, charges.float())
+    assert not rolls["team", True][1]
+    torch.testing.assert_close(rolls["team", True][0].reward, rolls["team", False][0].reward)
