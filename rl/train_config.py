@@ -32,6 +32,8 @@ SPEEDS = ("free", "arrive", "myopic")
 # The speeds that can fly the MFG's v*: 'arrive' differs from it only where v* would carry the
 # UAV past the chosen sensor within the slot.
 GUIDED_SPEEDS = ("free", "arrive")
+# What PPO trains on with announce rounds: every claim of the slot, or its last draw only.
+ANNOUNCE_LOGPS = ("claims", "final")
 
 
 # Where a user reads about the guide settings (they came with issue 15).
@@ -99,9 +101,27 @@ class PPOConfig(Validated):
                              " policies are optimal (Ng et al. 1999). 0 = off.", lo=0.0,
                              hi=1000.0, source="ours (docs/rl.md)")
     announce_rounds: int = setting(0, "Announce-and-revise rounds inside a slot: each UAV"
-                                   " broadcasts its chosen sensor (the paper's beacon) and"
-                                   " chooses again seeing the others' announcements (arch ="
-                                   " sensor).", lo=0, hi=16, source="ours (docs/rl.md)")
+                                   " broadcasts its chosen sensor (the paper's beacon), a"
+                                   " contested sensor stays with the best link and the other"
+                                   " claimers draw again from their policy with the kept"
+                                   " sensors masked (arch = sensor).", lo=0, hi=16,
+                                   source="ours (docs/rl.md)")
+    announce_logp: str = setting("claims", "What PPO trains on with announce rounds: 'claims' ="
+                                 " the log-probability of every claim a UAV made in the slot"
+                                 " (the ones it lost to a better link too, each under the"
+                                 " mask it was drawn with); 'final' = the last draw's only"
+                                 " (a lost claim then carries no gradient, so nothing stops"
+                                 " the policy spreading onto sensors it will lose).",
+                                 choices=ANNOUNCE_LOGPS, source='ours (docs/rl.md, "In-slot'
+                                 ' coordination")')
+    announce_charge: bool = setting(True, "With announce rounds, charge a UAV that keeps a"
+                                    " contested sensor with what the best-linked claimer it"
+                                    " beat loses by drawing again (expected p (A - S) / scale"
+                                    " of that sensor less of its final one), so taking"
+                                    " another's sensor in the rounds no longer pays the taker"
+                                    " (the difference reward alone leaves that loss out;"
+                                    " reward = team has it already and is not charged).",
+                                    source='ours (docs/rl.md, "In-slot coordination")')
     use_lstm: bool = setting(True, "LSTM state layer before the heads (paper §V-D).",
                              source="paper §V-D")
     mean_field: bool = setting(True, "Mean field of the other UAVs' last actions in the actors'"
@@ -307,8 +327,14 @@ LITERAL = {"arch": "flat", "shared": False, "embedding": 8, "reward": "team",
 PRESETS: dict[str, dict[str, Any]] = {
     "default": {},
     "literal": LITERAL,
-    # In-slot coordination through the beacons: 4 announce-and-revise rounds.
-    "announce": {"announce_rounds": 4},
+    # In-slot coordination through the beacons: 4 announce-and-revise rounds (trained on every
+    # claim, the taker of a contested sensor charged the displaced UAV's loss: the defaults of
+    # announce_logp / announce_charge), with the motion settings of "Motion where it pays" at
+    # the default's near-hovering start (0.05 v_max toward the chosen sensor, its noise
+    # annealed): at the paper's scale they take it below the matching heuristic (docs/rl.md,
+    # "Announce rounds at the paper's scale").
+    "announce": {"announce_rounds": 4, "speed": "arrive", "heading_log_std": -1.5,
+                 "init_log_std": -1.0, "log_std_decay": 1.0},
     # + speed as a learned multiple of greedy's myopic flight speed toward the chosen sensor.
     "announce-myopic": {"announce_rounds": 4, "speed": "myopic", "speed_bias": 0.0},
     # Behaviour-clone the MFG controller before PPO (issue 15): ahead of the unguided learner
