@@ -76,13 +76,32 @@ class SensorQNet(nn.Module):
         self.score = SensorScoringHead(encoder + n_feat, hidden, encoder, out_gain=1.0)
         self.value = orthogonal_linear(hidden, 1, gain=1.0)
 
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+    def forward(self, obs: torch.Tensor, at: torch.Tensor | None = None) -> torch.Tensor:
         """Q values (..., J) of every sensor from the flat sensor-centric observation (..., J F +
-        C)."""
+        C); with ``at`` (...) sensor indices, only Q at those sensors (...).
+
+        The encoder runs on every sensor either way (the pooling needs them all), but the
+        scoring head, which is per (UAV, sensor) pair like the encoder, then runs on one pair
+        per UAV: a gradient step needs Q at the taken sensor, and double DQN's target
+        network at the online network's pick, so this takes the head's forward and backward
+        over all J pairs out of two of a step's three passes (the same values to float
+        rounding; tested)."""
         rows, ctx = split_sensor_observation(obs)  # any J: the weights are per sensor
         enc = self.encode(rows)  # (..., J, E)
         z = self.trunk(torch.cat([pool(enc), ctx], dim=-1))
-        return self.score((enc, rows), z) + self.value(z)
+        if at is None:
+            return self.score((enc, rows), z) + self.value(z)
+        idx = at[..., None, None]
+        parts = tuple(x.gather(-2, idx.expand(*at.shape, 1, x.shape[-1])) for x in (enc, rows))
+        return (self.score(parts, z) + self.value(z)).squeeze(-1)
+
+
+def q_at(q: nn.Module, obs: torch.Tensor, sensor: torch.Tensor) -> torch.Tensor:
+    """Q of each UAV's ``sensor`` (...) under the network ``q`` from observations (..., D):
+    :class:`SensorQNet` scores that sensor only, the flat networks score all and pick."""
+    if isinstance(q, SensorQNet):
+        return q(obs, at=sensor)
+    return q(obs).gather(-1, sensor.unsqueeze(-1)).squeeze(-1)
 
 
 def build_qnet(scenario: Scenario, cfg: DQNConfig) -> nn.Module:
@@ -245,14 +264,12 @@ class DQNTrainer:
         c = self.cfg
         obs, next_obs = obs.float(), next_obs.float()
         with torch.no_grad():
-            next_q = self.target(next_obs)  # (I', N, J)
-            if c.double:
-                best = self.q(next_obs).argmax(-1, keepdim=True)
-                next_v = next_q.gather(-1, best).squeeze(-1)
+            if c.double:  # the target network values the online network's pick only
+                next_v = q_at(self.target, next_obs, self.q(next_obs).argmax(-1))
             else:
-                next_v = next_q.max(-1).values
+                next_v = self.target(next_obs).max(-1).values
             target = reward + c.gamma * (1.0 - done) * next_v  # (I', N)
-        q = self.q(obs).gather(-1, action.unsqueeze(-1)).squeeze(-1)  # (I', N)
+        q = q_at(self.q, obs, action)  # (I', N)
         loss = F.smooth_l1_loss(q, target, reduction="none").mean(1).sum()
         loss.backward()
         return float(loss.detach())

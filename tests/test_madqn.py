@@ -14,7 +14,7 @@ from mfg.system.scenario import Scenario
 from rl.checkpoint import save_checkpoint
 from rl.core import SwarmCore
 from rl.learned import load_policy
-from rl.madqn import DQNPolicy, DQNTrainer, SensorQNet, build_qnet, observe
+from rl.madqn import DQNPolicy, DQNTrainer, SensorQNet, build_qnet, observe, q_at
 from rl.networks import AgentMLP
 from rl.sensor_obs import CONTEXT_FEATURES, SENSOR_FEATURES, obs_size
 from rl.train_config import DQNConfig
@@ -161,3 +161,25 @@ def test_gradient_step_split_over_groups_of_uavs_is_the_whole_steps():
     for (name, a), b in zip(whole.q.state_dict().items(), split.q.state_dict().values(),
                             strict=True):
         torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-5, msg=name)
+
+
+def test_q_at_the_taken_sensor_is_the_full_heads_entry_in_value_and_gradient():
+    """A gradient step scores only the taken sensor (and double DQN's target only the online
+    pick): the same Q and the same gradient as scoring every sensor and picking one."""
+    torch.manual_seed(0)
+    j = 9
+    net = SensorQNet(j, encoder=8, hidden=16)
+    obs = _obs(j, shape=(3, 6))
+    sensor = torch.randint(0, j, (3, 6), generator=torch.Generator().manual_seed(2))
+    full = net(obs).gather(-1, sensor[..., None]).squeeze(-1)
+    full_grad = torch.autograd.grad(full.square().sum(), list(net.parameters()))
+    picked = q_at(net, obs, sensor)
+    assert picked.shape == (3, 6)
+    torch.testing.assert_close(picked, full, rtol=1e-6, atol=1e-6)
+    for a, b in zip(torch.autograd.grad(picked.square().sum(), list(net.parameters())),
+                    full_grad, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+    flat = AgentMLP(3, 4, (8,), j, out_gain=1.0)  # the flat ablation: every output, one picked
+    x = torch.rand(3, 6, 4)
+    torch.testing.assert_close(q_at(flat, x, sensor),
+                               flat(x).gather(-1, sensor[..., None]).squeeze(-1))
