@@ -13,11 +13,15 @@ hyper-parameters, same PPO math, one thread.
 
     python benchmarks/train_bench.py --scaling          # issue 22's cost targets
 
-``--scaling`` times the default learners instead: MF-HPPO (``ppo`` preset ``default``) at
-I = 20 and J = 100, 200, 400, and MADQN at J = 100 and 400, each in its own process (so each
-peak RSS is its own), one torch thread, and prints seconds per training episode, the ratios
-J = 400 / J = 100 (target <= 4.5) and MADQN / MF-HPPO at equal J (target <= 3), the peak
-memory (target < 2 GB at J = 400) and the load average before and after.
+``--scaling`` times the default learners instead: MF-HPPO (``ppo`` preset ``default``) and
+MADQN at I = 20 and J = 100, 200, 300, 400 (the paper's Fig. 3b), each point in its own process
+(so each peak RSS is its own), one torch thread, and prints seconds per training episode, the
+ratios J = 400 / J = 100 (target <= 4.5) and MADQN / MF-HPPO at equal J (target <= 3), the peak
+memory (target < 2 GB at J = 400), the CPU-hours of Fig. 3b at the paper's budget (five seeds,
+3000 episodes of each learner at each J; target <= 24) and the load beside each line.
+``--madqn-set KEY=VALUE`` (repeatable) times MADQN with other settings, e.g.
+``--madqn-set train_every=1`` for its old update frequency; ``--sensors-list 100,400`` times
+fewer points.
 
 Prints seconds per episode of both, their ratio, the projected time of the paper's 3000-episode
 run, and peak memory (ru_maxrss) of our trainer, which runs first.
@@ -27,7 +31,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import resource
 import subprocess
 import sys
@@ -38,6 +41,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from mfg.runs.config import UserInputError, from_mapping
 from mfg.runs.machine import with_load
 from mfg.system.scenario import Scenario
 from rl.actor_critic import split_observation
@@ -48,9 +52,12 @@ from rl.madqn import DQNTrainer
 from rl.mfhppo import PPOTrainer, env_action
 from rl.ppo import normalise, ppo_clip_loss
 from rl.train_config import PPO_ALGOS, DQNConfig, PPOConfig, resolve
+from rl.train_run import keep_freed_memory
 
-SCALING_SENSORS = (100, 200, 400)  # J at I = 20 for MF-HPPO; MADQN at the first and last
+SCALING_SENSORS = (100, 200, 300, 400)  # J at I = 20: the paper's Fig. 3b
 SCALING_UAVS = 20
+# the paper's budget of Fig. 3b: five seeds of 3000 training episodes per learner and J
+BUDGET_SEEDS, BUDGET_EPISODES, BUDGET_TARGET_H = 5, 3000, 24.0
 
 
 def mlp(inp: int, hidden: int, layers: int, out: int) -> nn.Sequential:
@@ -146,16 +153,29 @@ def naive_episode(agents, opt, core: SwarmCore, rng, gen, cfg: PPOConfig) -> Non
             opt.step()
 
 
-def time_one(algo: str, sensors: int, episodes: int) -> dict[str, float]:
-    """Seconds per training episode of the default ``algo`` (mfhppo or madqn) at I = 20 and
-    ``sensors``, timed after one warm-up iteration; MADQN's replay is filled first
-    (``learning_starts`` = 0 would change its schedule, so its warm-up runs until it learns
-    every slot), so both are timed at their steady cost per episode."""
+def madqn_config(sets: list[str]) -> DQNConfig:
+    """MADQN's defaults with ``KEY=VALUE`` overrides (``--madqn-set``), range-checked."""
+    data = {}
+    for item in sets:
+        key, eq, value = item.partition("=")
+        if not eq:
+            raise UserInputError(f"--madqn-set {item!r}: expected KEY=VALUE")
+        data[key.strip()] = value.strip()
+    return from_mapping(DQNConfig, data, prefix="madqn.")
+
+
+def time_one(algo: str, sensors: int, episodes: int, madqn_sets: list[str] | None = None
+             ) -> dict[str, float]:
+    """Seconds per training episode of the default ``algo`` (mfhppo or madqn, with
+    ``madqn_sets``) at I = 20 and ``sensors``, timed after one warm-up iteration; MADQN's
+    replay is filled first (``learning_starts`` = 0 would change its schedule, so its warm-up
+    runs until it learns at its steady rate), so both are timed at their steady cost per
+    episode."""
     sc = Scenario(num_uavs=SCALING_UAVS, num_sensors=sensors, seed=0)
     if algo == "mfhppo":
         trainer = PPOTrainer(sc, resolve(PPOConfig, "default", PPO_ALGOS["mfhppo"], {}), 0)
     else:
-        trainer = DQNTrainer(sc, DQNConfig(), 0, episodes=3000)
+        trainer = DQNTrainer(sc, madqn_config(madqn_sets or []), 0, episodes=3000)
     per_it = trainer.episodes_per_iteration
     trainer.iterate()
     while algo == "madqn" and trainer.replay.size < trainer.cfg.learning_starts:
@@ -170,35 +190,47 @@ def time_one(algo: str, sensors: int, episodes: int) -> dict[str, float]:
             "peak_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20}
 
 
-def scaling(episodes: int, madqn_episodes: int) -> None:
+def scaling(episodes: int, madqn_episodes: int, sensors: tuple[int, ...],
+            madqn_sets: list[str]) -> None:
     """Issue 22's cost targets, every point in its own process of this script (one at a time):
     ``episodes`` timed episodes of MF-HPPO per point, ``madqn_episodes`` of MADQN."""
-    runs = [("mfhppo", j) for j in SCALING_SENSORS] + [("madqn", SCALING_SENSORS[0]),
-                                                        ("madqn", SCALING_SENSORS[-1])]
-    print(f"I = {SCALING_UAVS}, {episodes} timed episodes per MF-HPPO point, {madqn_episodes}"
-          f" per MADQN point, default presets, one torch thread; load"
-          f" {os.getloadavg()[0]:.2f}")
+    runs = [("mfhppo", j) for j in sensors] + [("madqn", j) for j in sensors]
+    sets = [a for s in madqn_sets for a in ("--madqn-set", s)]
+    print(with_load(f"I = {SCALING_UAVS}, J = {', '.join(map(str, sensors))}; {episodes} timed"
+                    f" episodes per MF-HPPO point, {madqn_episodes} per MADQN point, default"
+                    f" presets{' with madqn ' + ' '.join(madqn_sets) if madqn_sets else ''},"
+                    " one torch thread"))
     out: dict[tuple[str, int], dict[str, float]] = {}
     for algo, j in runs:
         done = subprocess.run([sys.executable, __file__, "--one", algo, "--sensors", str(j),
-                               "--episodes", str(episodes if algo == "mfhppo" else madqn_episodes)],
-                              capture_output=True, text=True,
-                              check=True)
+                               "--episodes", str(episodes if algo == "mfhppo" else madqn_episodes),
+                               *(sets if algo == "madqn" else [])],
+                              capture_output=True, text=True, check=True)
         out[algo, j] = json.loads(done.stdout.strip().splitlines()[-1])
-        print(f"  {algo:7s} J = {j:3d}: {out[algo, j]['s_per_episode']:.3f} s/episode"
-              f" ({out[algo, j]['cpu_per_episode']:.3f} CPU s), peak"
-              f" {out[algo, j]['peak_gb']:.2f} GB (load {os.getloadavg()[0]:.2f})", flush=True)
-    lo, hi = SCALING_SENSORS[0], SCALING_SENSORS[-1]
+        print(with_load(f"  {algo:7s} J = {j:3d}: {out[algo, j]['s_per_episode']:.3f} s/episode"
+                        f" ({out[algo, j]['cpu_per_episode']:.3f} CPU s), peak"
+                        f" {out[algo, j]['peak_gb']:.2f} GB"), flush=True)
+    lo, hi = sensors[0], sensors[-1]
     for key, what in (("s_per_episode", "wall"), ("cpu_per_episode", "CPU")):
-        ppo = {j: out["mfhppo", j][key] for j in SCALING_SENSORS}
-        print(f"MF-HPPO J = {hi} / J = {lo}: {ppo[hi] / ppo[lo]:.2f}x per episode, {what} time"
-              f" (target <= 4.5; the work grows {hi / lo:.0f}x)")
-        for j in (lo, hi):
+        ppo = {j: out["mfhppo", j][key] for j in sensors}
+        if hi != lo:
+            print(f"MF-HPPO J = {hi} / J = {lo}: {ppo[hi] / ppo[lo]:.2f}x per episode, {what}"
+                  f" time (target <= 4.5; the work grows {hi / lo:.0f}x)")
+        for j in sensors:
             ratio = out["madqn", j][key] / ppo[j]
             print(f"MADQN / MF-HPPO at J = {j}: {ratio:.2f}x per episode, {what} time (target"
                   " <= 3)")
     print(f"peak memory at J = {hi}: MF-HPPO {out['mfhppo', hi]['peak_gb']:.2f} GB, MADQN"
-          f" {out['madqn', hi]['peak_gb']:.2f} GB (target < 2); load {os.getloadavg()[0]:.2f}")
+          f" {out['madqn', hi]['peak_gb']:.2f} GB (target < 2)")
+    if sensors == SCALING_SENSORS:
+        per_episode = sum(out[a, j]["cpu_per_episode"] for a in ("mfhppo", "madqn")
+                          for j in sensors)
+        hours = BUDGET_SEEDS * BUDGET_EPISODES * per_episode / 3600
+        print(with_load(f"Fig. 3b at the paper's budget ({BUDGET_SEEDS} seeds x"
+                        f" {BUDGET_EPISODES} episodes of MF-HPPO and of MADQN at each J):"
+                        f" {per_episode:.3f} CPU s per episode summed over the J and learners"
+                        f" -> {hours:.1f} CPU-hours of training (target <= {BUDGET_TARGET_H:.0f}:"
+                        f" {'met' if hours <= BUDGET_TARGET_H else 'MISSED'})"))
 
 
 def main() -> None:
@@ -207,6 +239,10 @@ def main() -> None:
                     help="issue 22's cost targets of the default learners (module doc)")
     ap.add_argument("--madqn-episodes", type=int, default=16,
                     help="--scaling: timed MADQN episodes per point (one iteration)")
+    ap.add_argument("--madqn-set", action="append", default=[], metavar="KEY=VALUE",
+                    help="--scaling: a MADQN setting other than its default (repeatable)")
+    ap.add_argument("--sensors-list", default=",".join(map(str, SCALING_SENSORS)),
+                    help="--scaling: the J to time, comma-separated (default: Fig. 3b's)")
     ap.add_argument("--one", choices=("mfhppo", "madqn"), help=argparse.SUPPRESS)
     ap.add_argument("--preset", default="paper-literal", choices=("literal", "paper-literal"))
     ap.add_argument("--uavs", type=int, default=30)
@@ -217,11 +253,22 @@ def main() -> None:
                     help="override the preset's episodes per iteration (both implementations)")
     args = ap.parse_args()
     torch.set_num_threads(1)
+    keep_freed_memory()  # as train-rl runs: the cost measured is a training run's
+    try:
+        madqn_config(args.madqn_set)  # a bad setting fails here, in one line
+        sensors = tuple(int(v) for v in args.sensors_list.split(","))
+    except UserInputError as exc:
+        ap.error(str(exc))
+    except ValueError:
+        ap.error(f"--sensors-list {args.sensors_list!r}: expected integers in [1, 100000],"
+                 " comma-separated")
+    if not sensors or min(sensors) < 1 or max(sensors) > 100000:
+        ap.error(f"--sensors-list {args.sensors_list!r}: allowed J in [1, 100000]")
     if args.one:  # one point of --scaling, in its own process
-        print(json.dumps(time_one(args.one, args.sensors, args.episodes)))
+        print(json.dumps(time_one(args.one, args.sensors, args.episodes, args.madqn_set)))
         return
     if args.scaling:
-        scaling(args.episodes, args.madqn_episodes)
+        scaling(args.episodes, args.madqn_episodes, tuple(sorted(sensors)), args.madqn_set)
         return
     sc = Scenario(num_uavs=args.uavs, num_sensors=args.sensors, episode_slots=40)
     extra = {} if args.num_envs is None else {"num_envs": args.num_envs}

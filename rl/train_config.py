@@ -385,8 +385,13 @@ class DQNConfig(Validated):
     batch_size: int = setting(128, "Replay minibatch, slots.", lo=1, hi=10**6, source="ours")
     learning_starts: int = setting(1000, "Slots stored before learning begins.", lo=0,
                                    hi=10**8, source="ours")
-    train_every: int = setting(1, "Slots (of one parallel batch step) between gradient steps.",
-                               lo=1, hi=10**6, source="ours")
+    train_every: int = setting(2, "Slots (of one parallel batch step) between gradient steps"
+                               " (1 = one step per slot, the setting before issue 22's cost"
+                               " work).", lo=1, hi=10**6,
+                               source="ours, measured (docs/rl.md 'Speed': 2 against 1 at"
+                               " I = 20, J = 100, 400 episodes, seeds 0 and 1, paired on the"
+                               " same evaluation episodes: -0.4% and -0.2% AoI at half the"
+                               " gradient steps; 4 gave +0.3% and +1.2%)")
     target_update: int = setting(50, "Gradient steps between target-network copies.", lo=1,
                                  hi=10**8, source="ours, measured (with lr, above)")
     eps_start: float = setting(1.0, "Initial epsilon of epsilon-greedy.", lo=0.0, hi=1.0,

@@ -12,6 +12,8 @@ the evaluation is written the folder is renamed to ``--out`` in one step.
 from __future__ import annotations
 
 import argparse
+import ctypes
+import ctypes.util
 import sys
 import time
 from collections.abc import Sequence
@@ -186,11 +188,28 @@ def start_work_dir(run: LearnerRun) -> None:
                                        "eval_episodes": run.eval_episodes})
 
 
+def keep_freed_memory() -> bool:
+    """Have glibc's malloc keep freed memory for reuse instead of returning it to the system
+    after every large temporary (each slot's observation, each minibatch's activations):
+    otherwise every one of them is mapped and page-faulted afresh. Measured on a 96-episode
+    MADQN run (I = 20, J = 100): 4.3 M minor page faults and 9.4 s of system time of 34 CPU s
+    -> 0.18 M and 1.1 s, peak memory +20 MB (docs/rl.md "Speed"). Changes no number; a no-op
+    (False) where the C library has no ``mallopt``."""
+    try:
+        mallopt = ctypes.CDLL(ctypes.util.find_library("c") or None).mallopt
+    except (OSError, AttributeError):
+        return False
+    # M_TRIM_THRESHOLD, M_TOP_PAD, M_MMAP_THRESHOLD (glibc's malloc.h)
+    return all(mallopt(option, value) == 1 for option, value in
+               ((-1, 1 << 30), (-2, 64 << 20), (-3, 64 << 20)))
+
+
 def run_training(run: LearnerRun, checkpoint_every: int, progress: bool
                  ) -> tuple[Trainer, list[dict[str, Any]], float]:
     """Train (from the checkpoint when resuming); returns the trainer, every metrics row and
     this session's wall time. Interrupted, it says where the checkpoint is and re-raises."""
     torch.set_num_threads(1)  # measured faster for these small networks; and deterministic
+    keep_freed_memory()
     start = time.perf_counter()
     trainer = make_trainer(run.algo, run.scenario, run.cfg, run.episodes, run.discrete)
     try:
