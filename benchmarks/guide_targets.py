@@ -32,7 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from learner_targets import EVAL_EPISODES, EVAL_SEED, SCENARIOS  # noqa: E402
 
 from compare.stats import mean_ci95  # noqa: E402
-from mfg.runs.config import from_mapping, parse_overrides  # noqa: E402
+from mfg.runs.config import from_mapping  # noqa: E402
 from mfg.runs.machine import with_load  # noqa: E402
 from mfg.system.scenario import Scenario  # noqa: E402
 from rl.evaluate import evaluate  # noqa: E402
@@ -66,9 +66,10 @@ def train_variant(name: str, args, solution: Path) -> dict:
     extra = dict(VARIANTS[name])
     if extra:
         extra["guide_solution"] = str(solution)
-    data = {**SCENARIOS["paper"], "seed": args.seed,
-            "ppo": {**parse_overrides(args.overrides), **extra}}
-    scenario, cfg = resolve_configs("mfhppo", args.preset, data)
+    settings = [*(f"{k}={v}" for k, v in SCENARIOS["paper"].items()), f"seed={args.seed}",
+                *(f"ppo.{o}" for o in args.overrides),
+                *(f"ppo.{k}={v}" for k, v in extra.items())]
+    scenario, cfg = resolve_configs("mfhppo", args.preset, None, settings)
     load = os.getloadavg()[0]
     t0 = time.perf_counter()
     trainer = PPOTrainer(scenario, cfg, scenario.seed)
