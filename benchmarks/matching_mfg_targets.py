@@ -55,8 +55,8 @@ from mfg.system.scenario import Scenario
 from rl.evaluate import evaluate
 from rl.heuristics import HeuristicConfig
 from rl.methods import make_heuristic
-from rl.mfg_motion import MOTION_RULES, Lookahead, pick_horizon
-from rl.mfg_policy import MFGPolicy, with_value
+from rl.mfg_motion import MOTION_RULES, Lookahead
+from rl.mfg_policy import MFGPolicy, pick_horizon, with_value
 
 SCENARIOS = {  # name: (settings, fixed flight fractions to search, the controller's target)
     "paper": ({"num_uavs": 20}, (0.0,), "hover"),

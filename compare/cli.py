@@ -70,12 +70,12 @@ from rl.mfg_motion import (
     HORIZON_CHOICES,
     MOTION_RULES,
     Lookahead,
-    pick_horizon,
 )
 from rl.mfg_policy import (
     POLLING_RULES,
     MFGPolicy,
     load_solution_scenario,
+    pick_horizon,
     polling_rule,
     solved_controller,
     with_value,

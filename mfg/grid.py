@@ -85,3 +85,16 @@ def neumann_second_difference(n: int, h: float) -> sp.csr_matrix:
     main[0] = main[-1] = -1.0
     off = np.ones(n - 1)
     return sp.diags([off, main, off], [-1, 0, 1], format="csr") / (h * h)
+
+
+def bilinear(field: np.ndarray, centres: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Bilinear interpolation of a cell-centred (n, n) field at points (..., 2); constant
+    beyond the outermost centres (the half cell next to each wall)."""
+    h = centres[1] - centres[0]
+    n = len(centres)
+    f = np.clip((pts - centres[0]) / h, 0.0, n - 1.0)
+    i = np.minimum(f.astype(np.int64), n - 2)
+    w = f - i
+    ix, iy, wx, wy = i[..., 0], i[..., 1], w[..., 0], w[..., 1]
+    return ((1 - wx) * (1 - wy) * field[ix, iy] + wx * (1 - wy) * field[ix + 1, iy]
+            + (1 - wx) * wy * field[ix, iy + 1] + wx * wy * field[ix + 1, iy + 1])

@@ -41,14 +41,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mfg.grid import bilinear
 from mfg.runs.config import UserInputError
 from mfg.solution_file import SavedSolution
 from mfg.system.channel import speed_factor
-from mfg.system.scenario import Scenario
 from rl.core import SwarmCore, reflect
 
 __all__ = ["AUTO_EPISODES", "DEFAULT_LOOKAHEAD", "HORIZON_CHOICES", "MOTION_RULES", "Lookahead",
-           "check_motion", "pick_horizon"]
+           "check_motion"]
 
 MOTION_RULES = ("feedback", "lookahead")
 # The lookahead's horizon: chosen among 0, 4, 8, 12 on the episodes of seed 1 (not the
@@ -56,8 +56,9 @@ MOTION_RULES = ("feedback", "lookahead")
 # targets need the controller to fly well, and the held-out depot (docs/mfg.md): the field
 # needs h >= 8; the central depot does better at 4 but is still below the best fixed flight at 8.
 DEFAULT_HORIZON = 8
-# ``--lookahead-horizon auto`` picks among these on AUTO_EPISODES episodes of its own stream
-# (as the guide's flight-auto picks its flight rule, rl.guide.best_flight_rule)
+# ``--lookahead-horizon auto`` (rl.mfg_policy.pick_horizon) picks among these on
+# AUTO_EPISODES episodes of its own stream (as the guide's flight-auto picks its flight rule,
+# rl.guide.best_flight_rule)
 HORIZON_CHOICES = (0, 4, 8, 12)
 AUTO_EPISODES = 32
 
@@ -113,7 +114,6 @@ class Lookahead:
                  feedback: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         """(B, I) heading and speed: the candidate of the largest score (module docstring);
         ties go to the first candidate, hovering."""
-        from rl.mfg_policy import bilinear  # rl.mfg_policy imports this module
 
         if sol.u is None:
             raise ValueError("motion = 'lookahead' needs the solution's value u: load it"
@@ -147,24 +147,3 @@ class Lookahead:
 
 
 DEFAULT_LOOKAHEAD = Lookahead()  # frozen: one shared default is safe
-
-
-def pick_horizon(sol: SavedSolution, scenario: Scenario, seed: int,
-                 choices: tuple[int, ...] = HORIZON_CHOICES,
-                 episodes: int = AUTO_EPISODES) -> int:
-    """The horizon of ``choices`` whose lookahead has the lowest average AoI on ``episodes``
-    episodes of its own stream (the same episodes for every choice; none of an evaluation's:
-    the stream of ``SeedSequence([seed, 21, 3])``). ``sol`` must hold its value u."""
-    from rl.evaluate import run_episodes
-    from rl.mfg_policy import MFGPolicy
-
-    env_ss = np.random.SeedSequence([seed, 21, 3])
-    core = SwarmCore(scenario, episodes)
-    scores = []
-    for horizon in choices:
-        policy = MFGPolicy(sol, polling="matching", motion="lookahead",
-                           lookahead=Lookahead(horizon=horizon))
-        cost, _ = run_episodes(policy, core, np.random.default_rng(env_ss),
-                               np.random.default_rng(0))
-        scores.append(float(cost.mean()))
-    return choices[int(np.argmin(scores))]

@@ -33,15 +33,24 @@ from pathlib import Path
 import numpy as np
 
 from mfg import solution_file
+from mfg.grid import bilinear  # noqa: F401  (re-exported: rl.guide and the tests read it here)
 from mfg.runs.config import UserInputError
 from mfg.solution_file import SavedSolution, check_matches, read_value
 from mfg.solver_config import SolverConfig
+from mfg.system.scenario import Scenario
 from rl.core import SwarmCore, reflect
+from rl.evaluate import run_episodes
 from rl.heuristics import HeuristicConfig, matching_schedule
-from rl.mfg_motion import DEFAULT_LOOKAHEAD, Lookahead, check_motion
+from rl.mfg_motion import (
+    AUTO_EPISODES,
+    DEFAULT_LOOKAHEAD,
+    HORIZON_CHOICES,
+    Lookahead,
+    check_motion,
+)
 
 __all__ = ["POLLING_RULES", "RULES_OF_MODEL", "MFGPolicy", "bilinear", "load_solution_scenario",
-           "polling_rule", "solved_controller", "with_value"]
+           "pick_horizon", "polling_rule", "solved_controller", "with_value"]
 
 # the simulator's polling rules that fly each of the solver's polling models (solver.polling)
 RULES_OF_MODEL = {"proportional": ("sample", "max", "expected"), "matching": ("matching",)}
@@ -87,19 +96,6 @@ def with_value(folder: str | Path, sol: SavedSolution) -> SavedSolution:
     u, which the lookahead motion needs."""
     where = f"solution file {str(folder)!r}"
     return replace(sol, u=read_value(folder, sol, where))
-
-
-def bilinear(field: np.ndarray, centres: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """Bilinear interpolation of a cell-centred (n, n) field at points (..., 2); constant
-    beyond the outermost centres (the half cell next to each wall)."""
-    h = centres[1] - centres[0]
-    n = len(centres)
-    f = np.clip((pts - centres[0]) / h, 0.0, n - 1.0)
-    i = np.minimum(f.astype(np.int64), n - 2)
-    w = f - i
-    ix, iy, wx, wy = i[..., 0], i[..., 1], w[..., 0], w[..., 1]
-    return ((1 - wx) * (1 - wy) * field[ix, iy] + wx * (1 - wy) * field[ix + 1, iy]
-            + (1 - wx) * wy * field[ix, iy + 1] + wx * wy * field[ix + 1, iy + 1])
 
 
 class MFGPolicy:
@@ -178,3 +174,21 @@ class MFGPolicy:
         u = self.rng.random(cdf.shape[:-1] + (1,)) * cdf[..., -1:]
         sensor = np.minimum((cdf < u).sum(axis=-1), core.num_sensors - 1)
         return heading, speed, sensor
+
+
+def pick_horizon(sol: SavedSolution, scenario: Scenario, seed: int,
+                 choices: tuple[int, ...] = HORIZON_CHOICES,
+                 episodes: int = AUTO_EPISODES) -> int:
+    """The horizon of ``choices`` whose lookahead has the lowest average AoI on ``episodes``
+    episodes of its own stream (the same episodes for every choice; none of an evaluation's:
+    the stream of ``SeedSequence([seed, 21, 3])``). ``sol`` must hold its value u."""
+    env_ss = np.random.SeedSequence([seed, 21, 3])
+    core = SwarmCore(scenario, episodes)
+    scores = []
+    for horizon in choices:
+        policy = MFGPolicy(sol, polling="matching", motion="lookahead",
+                           lookahead=Lookahead(horizon=horizon))
+        cost, _ = run_episodes(policy, core, np.random.default_rng(env_ss),
+                               np.random.default_rng(0))
+        scores.append(float(cost.mean()))
+    return choices[int(np.argmin(scores))]

@@ -15,8 +15,8 @@ from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.evaluate import evaluate
 from rl.heuristics import Matching
-from rl.mfg_motion import DEFAULT_LOOKAHEAD, HORIZON_CHOICES, Lookahead, pick_horizon
-from rl.mfg_policy import MFGPolicy, with_value
+from rl.mfg_motion import DEFAULT_LOOKAHEAD, HORIZON_CHOICES, Lookahead
+from rl.mfg_policy import MFGPolicy, pick_horizon, with_value
 from tests.tiny_runs import one_line_error
 
 TINY = ["--set", "num_uavs=4", "--set", "num_sensors=6", "--set", "episode_slots=6",
