@@ -27,8 +27,7 @@ from compare.seed_table import (
 )
 from compare.stats import iqm_interval, mean_ci95, mean_interval, probability_of_improvement
 from mfg.plots import MARKERS, note_coinciding, save_figure, subplots
-from mfg.runs.files import make_temp_dir, write_json
-from mfg.runs.results import MARKER, current_command, install_folder, write_text
+from mfg.runs.results import staged_folder, write_marker, write_text
 from rl.methods import variant
 
 # The references each method is compared with: on the full task, and on the discrete variant.
@@ -246,12 +245,8 @@ def publish_records(out: Path, docs: Path, name: str) -> Path:
     this tool wrote it."""
     final = docs / RECORDS / name
     final.parent.mkdir(parents=True, exist_ok=True)
-    stage = make_temp_dir(final.parent, f".{name}.partial-")
-    try:
-        marker = {"written_by": "mfaoi", "records_of": str(out)}
-        if current_command() is not None:  # who may replace it (as every results folder)
-            marker["command"] = current_command()
-        write_json(stage / MARKER, marker)
+    with staged_folder(final, overwrite=True) as stage:
+        write_marker(stage, records_of=str(out))
         shutil.copyfile(out / "plan.toml", stage / "plan.toml")
         for cell in sorted((out / CELLS).iterdir()) if (out / CELLS).is_dir() else ():
             if not (cell / RESULT).is_file():
@@ -260,8 +255,4 @@ def publish_records(out: Path, docs: Path, name: str) -> Path:
             for file in RECORD_FILES:
                 if (cell / file).is_file():
                     shutil.copyfile(cell / file, stage / CELLS / cell.name / file)
-        install_folder(stage, final, overwrite=True)
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
     return final

@@ -199,9 +199,11 @@ def keep_freed_memory() -> bool:
         mallopt = ctypes.CDLL(ctypes.util.find_library("c") or None).mallopt
     except (OSError, AttributeError):
         return False
-    # M_TRIM_THRESHOLD, M_TOP_PAD, M_MMAP_THRESHOLD (glibc's malloc.h)
-    return all(mallopt(option, value) == 1 for option, value in
-               ((-1, 1 << 30), (-2, 64 << 20), (-3, 64 << 20)))
+    # M_TRIM_THRESHOLD, M_TOP_PAD, M_MMAP_THRESHOLD (glibc's malloc.h); each is set even
+    # when an earlier one is refused (a list, not all()'s short-circuiting generator)
+    results = [mallopt(option, value) == 1 for option, value in
+               ((-1, 1 << 30), (-2, 64 << 20), (-3, 64 << 20))]
+    return all(results)
 
 
 def run_training(run: LearnerRun, checkpoint_every: int, progress: bool

@@ -36,7 +36,8 @@ __all__ = ["MARKER", "NAME_MAX", "check_name", "check_not_input", "check_out_dir
            "check_out_path", "current_command", "file_mode", "install_folder", "is_ours",
            "make_temp_dir", "out_lock", "package_versions", "read_json",
            "remove_results_folder", "results_dir", "set_command", "signals_held",
-           "write_json", "write_provenance", "write_text", "writer_of"]
+           "staged_folder", "write_json", "write_marker", "write_provenance", "write_text",
+           "writer_of"]
 
 MARKER = ".mfaoi-results"  # in every folder this tool writes; --overwrite deletes only those
 
@@ -239,15 +240,42 @@ def install_folder(stage: Path, final: Path, overwrite: bool) -> None:
         os.rename(stage, final)
 
 
+def write_marker(folder: Path, **about: Any) -> None:
+    """Write the marker that says this tool wrote ``folder`` (with ``about``, e.g. its argv),
+    naming the command that may replace it with ``--overwrite``."""
+    marker: dict[str, Any] = {"written_by": "mfaoi", **about}
+    if current_command() is not None:
+        marker["command"] = current_command()
+    write_json(folder / MARKER, marker)
+
+
+@contextlib.contextmanager
+def staged_folder(final: Path, overwrite: bool) -> Iterator[Path]:
+    """Yield a fresh hidden folder beside ``final`` to fill; on success it is put in place of
+    ``final`` (:func:`install_folder`), on any exception (Ctrl-C and SIGTERM included) it is
+    removed and ``final`` is untouched. No signal falls between creating it and the ``try``."""
+    held = SignalsHeld()
+    stage: Path | None = None
+    try:
+        held.hold()
+        stage = make_temp_dir(final.parent, f".{final.name}.partial-")
+        held.release()  # a signal that came meanwhile is raised here, inside the try
+        yield stage
+        install_folder(stage, final, overwrite)  # holds signals for the swap itself
+    except BaseException:
+        if stage is not None:
+            shutil.rmtree(stage, ignore_errors=True)  # nothing left once it is installed
+        raise
+    finally:
+        held.release()
+
+
 def write_provenance(folder: Path, config: Mapping[str, Any], seed: int,
                      command: list[str] | None = None) -> None:
     """What made a run: ``config.toml`` (resolved), ``seed.txt``, ``versions.json`` and
     ``command.json``, written into ``folder``, and the marker that says this tool wrote it."""
     argv = command if command is not None else sys.argv
-    marker = {"written_by": "mfaoi", "argv": argv}
-    if current_command() is not None:  # who may replace it with --overwrite
-        marker["command"] = current_command()
-    write_json(folder / MARKER, marker)
+    write_marker(folder, argv=argv)
     write_text(folder / "config.toml", dumps_toml(config))
     write_text(folder / "seed.txt", f"{seed}\n")
     write_json(folder / "versions.json", package_versions())
@@ -268,18 +296,6 @@ def results_dir(out: str | Path, *, overwrite: bool = False, config: Mapping[str
     final = check_out_dir(out, overwrite, inputs)
     with out_lock(final):
         check_out_dir(final, overwrite, inputs)  # a run holding the lock before may have written it
-        held = SignalsHeld()  # so no interruption falls between mkdtemp and the try
-        stage: Path | None = None
-        try:
-            held.hold()
-            stage = make_temp_dir(final.parent, f".{final.name}.partial-")
-            held.release()  # a signal that came meanwhile is raised here, inside the try
+        with staged_folder(final, overwrite) as stage:
             write_provenance(stage, config, seed, command)
             yield stage
-            install_folder(stage, final, overwrite)  # holds signals for the swap itself
-        except BaseException:
-            if stage is not None:
-                shutil.rmtree(stage, ignore_errors=True)  # nothing left once it is installed
-            raise
-        finally:
-            held.release()
