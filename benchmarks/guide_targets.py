@@ -32,6 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from learner_targets import EVAL_EPISODES, EVAL_SEED, SCENARIOS  # noqa: E402
 
 from compare.stats import mean_ci95  # noqa: E402
+from mfg.plots import MARKERS, note_coinciding  # noqa: E402
 from mfg.runs.config import from_mapping  # noqa: E402
 from mfg.runs.machine import with_load  # noqa: E402
 from mfg.system.scenario import Scenario  # noqa: E402
@@ -133,12 +134,19 @@ def plot_curves(runs: dict[str, dict], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.5, 3.8))
-    for name, run in runs.items():
-        ax.plot(run["episodes"], running_mean(np.asarray(run["train_aoi"]), SMOOTH),
-                label=f"{name}: evaluated {run['eval_mean']:.2f} ± {run['eval_ci95']:.2f} s")
+    curves = {}
+    for index, (name, run) in enumerate(runs.items()):
+        label = f"{name}: evaluated {run['eval_mean']:.3f} ± {run['eval_ci95']:.3f} s"
+        curves[label] = running_mean(np.asarray(run["train_aoi"]), SMOOTH)
+        # a marker every tenth of the run, staggered per curve: a curve drawn under another
+        # one still shows
+        every = max(1, len(curves[label]) // 10)
+        ax.plot(run["episodes"], curves[label], label=label, marker=MARKERS[index],
+                markevery=(index * every // len(runs), every), markersize=4)
     ax.set_xlabel("training episodes")
     ax.set_ylabel(f"training average AoI, s (mean of {SMOOTH} iterations)")
     ax.set_ylim(top=min(8.0, ax.get_ylim()[1]))
+    note_coinciding(ax, curves, unit="s")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title("MF-HPPO guided by the equilibrium, I = 20, J = 100, seed 0")
