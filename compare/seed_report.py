@@ -31,7 +31,10 @@ from mfg.runs.results import staged_folder, write_marker, write_text
 from rl.methods import variant
 
 # The references each method is compared with: on the full task, and on the discrete variant.
-REFERENCES = {False: ("mfhppo", "madqn", "greedy", "rstd"), True: ("mfhppo-hover", "greedy-hover")}
+REFERENCES = {False: ("mfhppo", "madqn", "matching", "greedy", "rstd"),
+              True: ("mfhppo-hover", "greedy-hover")}
+# The strongest hand rule, each IQM's second ratio where a plan runs it (issue 21's heuristic)
+BEST_RULE = "matching"
 
 
 def write_aggregate(table: Table, out: Path) -> str:
@@ -46,15 +49,17 @@ def write_aggregate(table: Table, out: Path) -> str:
                                            seeds_rows))
     iqm_rows = []
     floor = table.floor_mean
+    rule = iqm_interval(table.scores(BEST_RULE)).value if BEST_RULE in table.results else None
     for m in methods:
         sc = table.scores(m)
         q, mu = iqm_interval(sc), mean_interval(sc)
         iqm_rows.append([m, len(sc), plan.episodes_for(m), q.value, q.low, q.high, mu.value,
                          mu.low, mu.high, " ".join(f"{v:.3f}" for v in sc[:, 0]),
-                         q.value / floor])
+                         q.value / floor, "" if rule is None else q.value / rule])
     write_text(out / "iqm.csv", csv_text(("method", "runs", "train_episodes", "iqm", "iqm_low",
                                           "iqm_high", "mean", "mean_low", "mean_high",
-                                          "per_seed_means", "iqm_over_floor"), iqm_rows))
+                                          "per_seed_means", "iqm_over_floor",
+                                          f"iqm_over_{BEST_RULE}"), iqm_rows))
     poi_rows, paired_rows = [], []
     for m in methods:
         for r in REFERENCES[variant(m).discrete]:
@@ -133,13 +138,19 @@ def report_markdown(table: Table, iqm_rows, poi_rows, paired_rows) -> str:
              "IQM and mean over the per-seed means with stratified-bootstrap 95% CIs"
              " (compare/stats.py); the IQM as a ratio to the relaxation floor of the same"
              f" episodes, {table.floor_mean:.3f} s (every poll succeeds, I refreshes per slot,"
-             " oldest first: no policy scores below it; rl/floor.py).", "",
+             " oldest first: no policy scores below it; rl/floor.py)"
+             + (f", and to the IQM of the {variant(BEST_RULE).label} (`{BEST_RULE}`), the"
+                " strongest hand rule" if BEST_RULE in table.results else "") + ".", "",
              "| method | runs | training episodes | IQM [95% CI] | IQM / floor |"
-             " mean [95% CI] | per-seed means |",
-             "|---|---|---|---|---|---|---|"]
-    for m, runs, eps, q, ql, qh, mu, ml, mh, per, ratio in iqm_rows:
+             + (f" IQM / `{BEST_RULE}` |" if BEST_RULE in table.results else "")
+             + " mean [95% CI] | per-seed means |",
+             "|---|---|---|---|---|" + ("---|" if BEST_RULE in table.results else "")
+             + "---|---|"]
+    for m, runs, eps, q, ql, qh, mu, ml, mh, per, ratio, to_rule in iqm_rows:
         lines.append(f"| {variant(m).label} (`{m}`) | {runs} | {eps} | {q:.3f} [{ql:.3f},"
-                     f" {qh:.3f}] | {ratio:.3f} | {mu:.3f} [{ml:.3f}, {mh:.3f}] | {per} |")
+                     f" {qh:.3f}] | {ratio:.3f} |"
+                     + (f" {to_rule:.3f} |" if to_rule != "" else "")
+                     + f" {mu:.3f} [{ml:.3f}, {mh:.3f}] | {per} |")
     if poi_rows:
         lines += ["", "## Probability of improvement and paired episode-level differences", "",
                   "P(a run of the method scores below a run of the reference), stratified-"

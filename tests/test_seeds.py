@@ -25,7 +25,7 @@ from rl.methods import METHODS, VARIANTS, Kind, make_heuristic
 
 TINY = """
 title = "tiny multi-seed check"
-methods = ["rstd", "greedy", "greedy-hover", "mfhppo"]
+methods = ["rstd", "greedy", "matching", "greedy-hover", "mfhppo"]
 seeds = [0, 1]
 eval_seed = 0
 [set]
@@ -57,7 +57,7 @@ def tiny_run(tmp_path_factory) -> tuple[Path, Path]:
 def test_tiny_run_writes_the_iqm_table(tiny_run):
     _, out = tiny_run
     rows = read_csv(out / "iqm.csv")
-    assert [r["method"] for r in rows] == ["rstd", "greedy", "greedy-hover", "mfhppo"]
+    assert [r["method"] for r in rows] == ["rstd", "greedy", "matching", "greedy-hover", "mfhppo"]
     for r in rows:
         assert int(r["runs"]) == (1 if r["method"] == "greedy-hover" else 2)
         lo, q, hi = float(r["iqm_low"]), float(r["iqm"]), float(r["iqm_high"])
@@ -75,8 +75,15 @@ def test_tiny_run_writes_the_iqm_table(tiny_run):
     for r in rows:
         assert float(r["iqm_over_floor"]) == pytest.approx(float(r["iqm"]) / floor, rel=1e-4)
         assert float(r["iqm_over_floor"]) >= 1.0
+        # and to the strongest hand rule, the max-weight assignment, where the plan runs it
+        assert float(r["iqm_over_matching"]) == pytest.approx(
+            float(r["iqm"]) / float(by["matching"]["iqm"]), rel=1e-4)
+    assert float(by["matching"]["iqm_over_matching"]) == 1.0
     report = (out / "report.md").read_text(encoding="utf-8")
     assert "| MF-HPPO (default) (`mfhppo`) | 2 | 16 |" in report
+    assert "IQM / `matching` |" in report
+    paired = read_csv(out / "paired.csv")
+    assert ("mfhppo", "matching") in {(r["method"], r["minus"]) for r in paired}
     # the paper's claims are made at J = 100 or 400: not testable at J = 6; ours hold anywhere
     claim = next(line for line in report.splitlines()
                  if line.startswith("| MF-HPPO below greedy max-weight"))
@@ -97,7 +104,7 @@ def test_tiny_run_writes_marl_eval_json(tiny_run):
     check_marl_eval(doc)
     (task, algos), = doc["mfaoi"].items()
     assert task == "uav_aoi_episode_slots=8_num_sensors=6_num_uavs=3"
-    assert list(algos) == ["rstd", "greedy", "mfhppo"]  # greedy-hover ran one seed only
+    assert list(algos) == ["rstd", "greedy", "matching", "mfhppo"]  # greedy-hover: one seed
     run = algos["mfhppo"]["seed_1"]
     assert set(run) == {"step_0", "absolute_metrics"}
     assert run["step_0"]["step_count"] == 16 * 8  # training episodes x slots
