@@ -99,12 +99,12 @@ def test_a_cell_whose_result_was_deleted_is_computed_again(made, tmp_path, capsy
 
 
 def test_the_commit_of_the_running_code_is_recorded():
-    """In a checkout, versions.json's mfaoi_commit is git's HEAD (+dirty when tracked files
-    differ); elsewhere 'unknown'."""
+    """In a checkout, versions.json's mfaoi_commit is git's HEAD (+dirty when tracked code
+    differs); elsewhere 'unknown'."""
     import subprocess
     from pathlib import Path
 
-    from mfg.runs.files import package_versions
+    from mfg.runs.files import package_versions, revision_of
     root = Path(__file__).resolve().parents[1]
     head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True,
                           text=True)
@@ -112,6 +112,36 @@ def test_the_commit_of_the_running_code_is_recorded():
     if head.returncode != 0:
         assert recorded == "unknown"
         return
-    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                           capture_output=True, text=True).stdout.strip()
-    assert recorded == head.stdout.strip() + ("+dirty" if dirty else "")
+    assert recorded == revision_of(root)
+    assert recorded.removesuffix("+dirty") == head.stdout.strip()
+
+
+def test_only_code_makes_a_checkout_dirty(tmp_path):
+    """A page or note edited in the checkout (as ``seeds --docs docs/reports`` does while its
+    runs go on) leaves the recorded commit clean; a changed source file marks it ``+dirty``;
+    a folder outside any checkout of this project is ``unknown``."""
+    import subprocess
+
+    from mfg.runs.files import revision_of
+    if shutil.which("git") is None:
+        pytest.skip("no git")
+    repo = tmp_path / "repo"
+    for name, text in {"mfg/runs/files.py": "x = 1\n", "docs/reports/page.md": "old\n",
+                       "README.md": "old\n", "rl/code.py": "y = 1\n"}.items():
+        (repo / name).parent.mkdir(parents=True, exist_ok=True)
+        (repo / name).write_text(text, encoding="utf-8")
+    git = ["git", "-c", "user.email=t@t", "-c", "user.name=t", "-C", str(repo)]
+    subprocess.run([*git, "init", "-q"], check=True)
+    subprocess.run([*git, "add", "-A"], check=True)
+    subprocess.run([*git, "commit", "-qm", "c"], check=True)
+    head = subprocess.run([*git, "rev-parse", "--short", "HEAD"], capture_output=True,
+                          text=True, check=True).stdout.strip()
+    assert revision_of(repo / "rl") == head
+    (repo / "docs/reports/page.md").write_text("new\n", encoding="utf-8")
+    (repo / "README.md").write_text("new\n", encoding="utf-8")
+    assert revision_of(repo / "rl") == head
+    (repo / "rl/code.py").write_text("y = 2\n", encoding="utf-8")
+    assert revision_of(repo / "rl") == head + "+dirty"
+    outside = tmp_path / "elsewhere"
+    outside.mkdir()
+    assert revision_of(outside) == "unknown"

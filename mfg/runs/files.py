@@ -37,29 +37,40 @@ def package_versions() -> dict[str, str]:
     return out
 
 
-def _git(*args: str) -> str | None:
-    """A git command's output in this package's folder; None where git or a checkout is not."""
+def _git(folder: Path, *args: str) -> str | None:
+    """A git command's output in ``folder``; None where git or a checkout is not."""
     try:
         done = subprocess.run(["git", *args], capture_output=True, text=True, timeout=10,
-                              cwd=Path(__file__).resolve().parent)
+                              cwd=folder)
     except (OSError, subprocess.SubprocessError):
         return None
     return done.stdout.strip() if done.returncode == 0 else None
 
 
-@cache  # one process runs one version of the code
-def source_revision() -> str:
-    """The git commit of the code that is running (short hash, ``+dirty`` when tracked files
-    differ from it), when run from a checkout of this project; ``unknown`` otherwise (an
-    installed wheel, no git)."""
-    top = _git("rev-parse", "--show-toplevel")
+# What a run's numbers cannot depend on: the pages and notes. A seeds run writing its page into
+# the checkout it runs from (``--docs docs/reports``) leaves the code as committed.
+NOT_CODE = (":(exclude)docs", ":(exclude,glob)**/*.md")
+
+
+def revision_of(folder: Path) -> str:
+    """The git commit of the checkout of this project that holds ``folder`` (short hash,
+    ``+dirty`` when a tracked file other than the docs differs from it); ``unknown`` where
+    ``folder`` is in no checkout of this project (an installed wheel, no git)."""
+    top = _git(folder, "rev-parse", "--show-toplevel")
     if top is None or not (Path(top) / "mfg" / "runs" / "files.py").is_file():
         return "unknown"  # not our checkout (e.g. site-packages inside someone's repository)
-    commit = _git("rev-parse", "--short", "HEAD")
+    commit = _git(folder, "rev-parse", "--short", "HEAD")
     if commit is None:
         return "unknown"
-    dirty = _git("status", "--porcelain", "--untracked-files=no")
+    dirty = _git(Path(top), "status", "--porcelain", "--untracked-files=no", "--", ".",
+                 *NOT_CODE)
     return commit + ("+dirty" if dirty else "")
+
+
+@cache  # one process runs one version of the code
+def source_revision() -> str:
+    """:func:`revision_of` the running code's own folder."""
+    return revision_of(Path(__file__).resolve().parent)
 
 
 def write_json(path: Path, data: Any) -> None:
