@@ -82,11 +82,13 @@ def coinciding(curves: dict[str, Any], tol: float = 0.0) -> list[tuple[str, str,
 
 
 def note_coinciding(ax: Any, curves: dict[str, Any], unit: str = "",
-                    fraction: float = 0.01) -> list[tuple[str, str, float]]:
+                    fraction: float = 0.01, below: bool = False) -> list[tuple[str, str, float]]:
     """Say on the axes which curves coincide: identical, or closer everywhere than
     ``fraction`` of the axis height (about a line's width: one hides the other). Call it
-    after everything is drawn (the height is the axis's limits then). Returns the pairs
-    (label, label, largest difference)."""
+    after everything is drawn (the height is the axis's limits then). ``below``: under the
+    axes instead of in their lower-left corner, where a figure whose lines run down to the
+    bottom left would hide its own data under the note (a constrained layout makes room).
+    Returns the pairs (label, label, largest difference)."""
     low, high = ax.get_ylim()
     span = abs(high - low) if ax.get_yscale() == "linear" else 0.0  # log: identical only
     pairs = coinciding(curves, fraction * span)
@@ -94,8 +96,12 @@ def note_coinciding(ax: Any, curves: dict[str, Any], unit: str = "",
         text = "\n".join(f"{a} and {b} coincide ("
                          + ("identical values" if gap == 0 else f"differ by at most {gap:.2g}"
                             f"{' ' + unit if unit else ''}") + ")" for a, b, gap in pairs)
-        ax.text(0.01, 0.01, text, transform=ax.transAxes, fontsize=7, va="bottom",
-                ha="left", bbox={"facecolor": "white", "alpha": 0.85, "lw": 0})
+        if below:
+            ax.annotate(text, xy=(0.0, 0.0), xycoords="axes fraction", xytext=(0, -30),
+                        textcoords="offset points", fontsize=7, va="top", ha="left")
+        else:
+            ax.text(0.01, 0.01, text, transform=ax.transAxes, fontsize=7, va="bottom",
+                    ha="left", bbox={"facecolor": "white", "alpha": 0.85, "lw": 0})
     return pairs
 
 
