@@ -275,7 +275,7 @@ def plot_training(path: Path, fam: Family, lines: Sequence[CurveLine]) -> None:
     (:func:`compare.plots.plot_seed_curves`)."""
     sizes = sorted({c.num_uavs for c in lines})
     width = 4.6 * len(sizes) + 1
-    fig, axes = subplots(1, len(sizes), squeeze=False, figsize=(width, 5.0),
+    fig, axes = subplots(1, len(sizes), squeeze=False, figsize=(width, 5.6),
                          constrained_layout=True)  # keeps the suptitle and legends inside
     colours = {m: f"C{k}" for k, m in enumerate(_methods(lines))}
     for ax, n in zip(axes[0], sizes, strict=True):
@@ -285,7 +285,9 @@ def plot_training(path: Path, fam: Family, lines: Sequence[CurveLine]) -> None:
         ax.set_title(f"I = {n}", fontsize=10)
         ax.set_xlabel("training episode")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=9)
+        # under the panel: a panel with many learners (I = 20 and BenchMARL) would otherwise
+        # cover the early curves, which start high on the left
+        ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.2))
     axes[0][0].set_ylabel("training average AoI [s]")
     title = f"Fig. 4 over seeds ({fam.where}): median over seeds, IQR and min-max bands"
     fig.suptitle(textwrap.fill(title, int(11 * width)), fontsize=11)  # wrapped to the width
