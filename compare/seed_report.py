@@ -131,6 +131,7 @@ def _protocol(plan) -> str:
 def report_markdown(table: Table, iqm_rows, poi_rows, paired_rows) -> str:
     """The report's tables: IQM and mean over seeds, improvement and paired CIs."""
     plan = table.plan
+    has_rule = BEST_RULE in table.results  # its ratio column (write_aggregate's last field)
     lines = [f"# {plan.title}", "",
              f"Scenario: {', '.join(f'{k} = {v}' for k, v in plan.settings) or 'defaults'};"
              f" training seeds {', '.join(map(str, plan.seeds))}; {_protocol(plan)}.", "",
@@ -140,16 +141,16 @@ def report_markdown(table: Table, iqm_rows, poi_rows, paired_rows) -> str:
              f" episodes, {table.floor_mean:.3f} s (every poll succeeds, I refreshes per slot,"
              " oldest first: no policy scores below it; rl/floor.py)"
              + (f", and to the IQM of the {variant(BEST_RULE).label} (`{BEST_RULE}`), the"
-                " strongest hand rule" if BEST_RULE in table.results else "") + ".", "",
+                " strongest hand rule" if has_rule else "") + ".", "",
              "| method | runs | training episodes | IQM [95% CI] | IQM / floor |"
-             + (f" IQM / `{BEST_RULE}` |" if BEST_RULE in table.results else "")
+             + (f" IQM / `{BEST_RULE}` |" if has_rule else "")
              + " mean [95% CI] | per-seed means |",
-             "|---|---|---|---|---|" + ("---|" if BEST_RULE in table.results else "")
+             "|---|---|---|---|---|" + ("---|" if has_rule else "")
              + "---|---|"]
     for m, runs, eps, q, ql, qh, mu, ml, mh, per, ratio, to_rule in iqm_rows:
         lines.append(f"| {variant(m).label} (`{m}`) | {runs} | {eps} | {q:.3f} [{ql:.3f},"
                      f" {qh:.3f}] | {ratio:.3f} |"
-                     + (f" {to_rule:.3f} |" if to_rule != "" else "")
+                     + (f" {to_rule:.3f} |" if has_rule else "")
                      + f" {mu:.3f} [{ml:.3f}, {mh:.3f}] | {per} |")
     if poi_rows:
         lines += ["", "## Probability of improvement and paired episode-level differences", "",

@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from mfg.grid import bilinear
 from mfg.runs.config import UserInputError
 from mfg.solution_file import (
     SOLUTION_FILE,
@@ -96,8 +97,6 @@ class Guide:
     def velocity(self, pos: np.ndarray, slot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """v* (vx, vy) at positions (..., 2), m, in slots (...,) (the PDE step at each slot's
         start, as :class:`rl.mfg_policy.MFGPolicy` reads it)."""
-        from rl.mfg_policy import bilinear
-
         vx, vy = np.zeros(slot.shape), np.zeros(slot.shape)
         for t in np.unique(slot):
             at = slot == t
@@ -155,8 +154,6 @@ class Guide:
     # ----- the HJB value as a potential ------------------------------------------------------
     def value_potential(self, core: SwarmCore) -> np.ndarray:
         """(B, I) Φ_i = −u(x_i, t) J / scale at the state's slot (module doc)."""
-        from rl.mfg_policy import bilinear
-
         k = min(core.state.t * self.per_slot, self.value.shape[0] - 1)
         u = bilinear(self.value[k], self.sol.x, core.state.pos)
         return -u * core.num_sensors / core.aoi_scale

@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from mfg import solution_file
-from mfg.grid import bilinear  # noqa: F401  (re-exported: rl.guide and the tests read it here)
+from mfg.grid import bilinear
 from mfg.runs.config import UserInputError
 from mfg.solution_file import SavedSolution, check_matches, read_value
 from mfg.solver_config import SolverConfig
@@ -49,8 +49,8 @@ from rl.mfg_motion import (
     check_motion,
 )
 
-__all__ = ["POLLING_RULES", "RULES_OF_MODEL", "MFGPolicy", "bilinear", "load_solution_scenario",
-           "pick_horizon", "polling_rule", "solved_controller", "with_value"]
+__all__ = ["POLLING_RULES", "RULES_OF_MODEL", "MFGPolicy", "load_solution_scenario", "pick_horizon",
+           "polling_rule", "solved_controller", "with_value"]
 
 # the simulator's polling rules that fly each of the solver's polling models (solver.polling)
 RULES_OF_MODEL = {"proportional": ("sample", "max", "expected"), "matching": ("matching",)}

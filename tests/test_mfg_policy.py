@@ -3,12 +3,13 @@
 import numpy as np
 import pytest
 
+from mfg.grid import bilinear
 from mfg.runs.config import UserInputError
 from mfg.solution_file import SavedSolution
 from mfg.system.layouts import scenario_sensors
 from mfg.system.scenario import ChannelConfig, Scenario
 from rl.core import SwarmCore
-from rl.mfg_policy import MFGPolicy, bilinear
+from rl.mfg_policy import MFGPolicy
 
 SC = Scenario(num_uavs=5, num_sensors=7, episode_slots=6, sigma=0.0)
 
