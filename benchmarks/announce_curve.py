@@ -30,7 +30,7 @@ import rl.mfhppo as mfhppo
 from compare.stats import mean_ci95
 from mfg.runs.config import UserInputError, from_mapping
 from mfg.system.scenario import Scenario
-from rl.announce import displacement_charge
+from rl.announce import contests, displacement_charge
 from rl.evaluate import evaluate
 from rl.heuristics import matching_schedule
 from rl.methods import make_heuristic
@@ -63,11 +63,8 @@ class PollCounter:
             weight = link * (core.residual_age() / core.aoi_scale)[:, None, :]
             self.charge += float(displacement_charge(step["resolved"], link, weight,
                                                      sensor).sum())
-            first = step["resolved"][0]
-            winner = np.where(first[..., None] == np.arange(link.shape[2]), link,
-                              -np.inf).argmax(axis=1)  # (B, J)
-            count = (first[..., None] == np.arange(link.shape[2])).sum(axis=1)
-            bb, kk = np.nonzero(count >= 2)
+            _, winner, contested = contests(step["resolved"][0], link)  # the first round
+            bb, kk = np.nonzero(contested)
             self.contests += len(bb)
             self.takings += int((best[bb, winner[bb, kk]] != kk).sum())
 

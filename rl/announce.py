@@ -81,6 +81,16 @@ def announce_and_revise(dist, link: np.ndarray, rounds: int, gen: torch.Generato
     return Claims(claim, mask, rejected, rejected_mask, tuple(resolved))
 
 
+def contests(claim: np.ndarray, link: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One round's claims ``claim`` (B, I) with links ``link`` (B, I, J): ``claimed`` (B, I, J)
+    (UAV i claims sensor j), the ``winner`` (B, J) of each sensor (the best-linked claimer, as
+    :func:`rl.heuristics.resolve_claims` keeps it; ties: lower index) and whether it is
+    ``contested`` (B, J), claimed by two or more."""
+    claimed = claim[..., None] == np.arange(link.shape[2])
+    winner = np.where(claimed, link, -np.inf).argmax(axis=1)
+    return claimed, winner, claimed.sum(axis=1) >= 2
+
+
 def displacement_charge(resolved: tuple[np.ndarray, ...], link: np.ndarray,
                         weight: np.ndarray, final: np.ndarray) -> np.ndarray:
     """(B, I) what each UAV's won contests cost the UAVs it displaced, in the units of
@@ -97,12 +107,10 @@ def displacement_charge(resolved: tuple[np.ndarray, ...], link: np.ndarray,
     rows = np.arange(b)[:, None]
     own = np.take_along_axis(weight, final[..., None], axis=-1)[..., 0]  # (B, I)
     for claim in resolved:
-        claimed = claim[..., None] == np.arange(j)  # (B, I, J)
+        claimed, winner, contested = contests(claim, link)  # (B, I, J), (B, J), (B, J)
         score = np.where(claimed, link, -np.inf)
-        winner = score.argmax(axis=1)  # (B, J): resolve_claims's keeper (ties: lower index)
         np.put_along_axis(score, winner[:, None, :], -np.inf, axis=1)
         second = score.argmax(axis=1)  # (B, J) the best-linked claimer beaten
-        contested = claimed.sum(axis=1) >= 2  # (B, J)
         loss = weight[rows, second, np.arange(j)] - own[rows, second]  # (B, J)
         bb, kk = np.nonzero(contested)
         np.add.at(charge, (bb, winner[bb, kk]), loss[bb, kk])
