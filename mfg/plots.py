@@ -97,8 +97,10 @@ def note_coinciding(ax: Any, curves: dict[str, Any], unit: str = "",
                          + ("identical values" if gap == 0 else f"differ by at most {gap:.2g}"
                             f"{' ' + unit if unit else ''}") + ")" for a, b, gap in pairs)
         if below:
-            ax.annotate(text, xy=(0.0, 0.0), xycoords="axes fraction", xytext=(0, -30),
-                        textcoords="offset points", fontsize=7, va="top", ha="left")
+            # from the axes' left edge, just under the x label (whatever its size)
+            ax.annotate(text, xy=(0.0, 0.0), xycoords=("axes fraction", ax.xaxis.label),
+                        xytext=(0, -3), textcoords="offset points", fontsize=7, va="top",
+                        ha="left")
         else:
             ax.text(0.01, 0.01, text, transform=ax.transAxes, fontsize=7, va="bottom",
                     ha="left", bbox={"facecolor": "white", "alpha": 0.85, "lw": 0})
