@@ -307,7 +307,8 @@ def render_density(exp: Experiment, rows: list[CellResult], out: Path) -> str:
         return ("No method has an mfg solution of the same scenario to compare with.\n"
                 + _missing(missing))
     ax.plot(t, floor["w1"], "k--", label="sampling floor")
-    note_coinciding(ax, curves, "m")  # e.g. two policies that both hover: one line hides
+    # e.g. two policies that both hover: one line hides
+    note_coinciding(ax, curves, "m")
     finish(fig, ax, exp.title, out / f"{exp.name}.png", "time [s]", "W1 to the PDE density [m]")
     header = ["method", "seed", "w1_mean_m", "w1_max_m", "w1_sampling_floor_m"]
     return (f"![{exp.name}]({exp.name}.png)\n\n{_write_table(out, exp, header, table)}"

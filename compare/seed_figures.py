@@ -192,8 +192,8 @@ def plot_sweep(path: Path, sweep: Sweep, fam: Family, pts: Sequence[Point]) -> N
                  fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    if len({len(v) for v in iqms.values()}) == 1:  # under the axes: the lines end bottom left
-        note_coinciding(ax, iqms, "s", below=True)
+    if len({len(v) for v in iqms.values()}) == 1:
+        note_coinciding(ax, iqms, "s")
     save_figure(fig, path)
 
 

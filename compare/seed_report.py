@@ -115,9 +115,8 @@ def plot_curves(path: Path, table: Table) -> None:
     ax.set_ylabel("training average AoI [s]")
     ax.set_title("Training curves: median over seeds, IQR and min-max bands")
     ax.legend(fontsize=8)
-    # compares curves of the same length only; under the axes, since the curves descend to
-    # the lower left, where the note would cover the best learner's
-    note_coinciding(ax, medians, "s", below=True)
+    # compares curves of the same length only
+    note_coinciding(ax, medians, "s")
     save_figure(fig, path)
 
 

@@ -82,12 +82,13 @@ def coinciding(curves: dict[str, Any], tol: float = 0.0) -> list[tuple[str, str,
 
 
 def note_coinciding(ax: Any, curves: dict[str, Any], unit: str = "",
-                    fraction: float = 0.01, below: bool = False) -> list[tuple[str, str, float]]:
-    """Say on the axes which curves coincide: identical, or closer everywhere than
+                    fraction: float = 0.01, below: bool = True) -> list[tuple[str, str, float]]:
+    """Say on the figure which curves coincide: identical, or closer everywhere than
     ``fraction`` of the axis height (about a line's width: one hides the other). Call it
-    after everything is drawn (the height is the axis's limits then). ``below``: under the
-    axes instead of in their lower-left corner, where a figure whose lines run down to the
-    bottom left would hide its own data under the note (a constrained layout makes room).
+    after everything is drawn (the height is the axis's limits then). The note goes under the
+    x label (the figure's constrained or tight layout makes room), where it covers no data:
+    inside the axes' lower-left corner (``below=False``) it hid the lowest curves of Fig.
+    3a/3b, of the seeds pages' training curves and of the density page's sampling floor.
     Returns the pairs (label, label, largest difference)."""
     low, high = ax.get_ylim()
     span = abs(high - low) if ax.get_yscale() == "linear" else 0.0  # log: identical only

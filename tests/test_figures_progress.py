@@ -81,14 +81,22 @@ def test_coinciding_curves_are_said_on_the_figure():
     assert [(a, b) for a, b, _ in pairs] == [("mfhppo", "greedy")]
     assert "mfhppo and greedy coincide (identical values)" in ax.texts[0].get_text()
     assert coinciding({"a": y, "b": y + 1e-3}, tol=1e-2)[0][2] == pytest.approx(1e-3)
-    # below=True: under the axes, where it covers no data (Fig. 3a/3b's lines end bottom left)
-    fig, ax = subplots(constrained_layout=True)
-    ax.plot(y)
-    ax.plot(y.copy())
-    note_coinciding(ax, {"mfhppo": y, "greedy": y.copy()}, "s", below=True)
-    fig.canvas.draw()
-    note = next(t for t in ax.texts if "coincide" in t.get_text())
-    assert note.get_window_extent().y1 < ax.get_window_extent().y0
+    # under the axes by default, where it covers no data (Fig. 3a/3b's lines end bottom left);
+    # inside their lower-left corner with below=False
+    for below in (True, False):
+        fig, ax = subplots(constrained_layout=True)
+        ax.plot(y)
+        ax.plot(y.copy())
+        ax.set_xlabel("t")
+        note_coinciding(ax, {"mfhppo": y, "greedy": y.copy()}, "s",
+                        **({} if below else {"below": False}))
+        fig.canvas.draw()
+        note = next(t for t in ax.texts if "coincide" in t.get_text()).get_window_extent()
+        axes = ax.get_window_extent()
+        if below:
+            assert note.y1 < ax.xaxis.label.get_window_extent().y0 < axes.y0
+        else:
+            assert axes.y0 <= note.y0 and note.y1 < axes.y1
 
 
 def test_learning_curves_are_smoothed_without_lag_and_not_below_five_points():
