@@ -32,7 +32,7 @@ def slug(heading: str) -> str:
     to hyphens."""
     text = re.sub(r"`([^`]*)`", r"\1", heading)
     text = re.sub(r"\[([^\]]*)\]\([^)]*\)", r"\1", text)
-    text = re.sub(r"[*_]", "", text).strip().lower()
+    text = text.replace("*", "").strip().lower()
     text = re.sub(r"[^\w\- ]", "", text)
     return text.replace(" ", "-")
 
