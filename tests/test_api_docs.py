@@ -1,6 +1,7 @@
-"""The API reference builds from the docstrings with warnings as errors and covers every module
-(mkdocs + mkdocstrings, ``mkdocs.yml``); every public function and method of ``rl/`` and
-``compare/`` has a docstring (issue 13, point 6)."""
+"""The documentation site (the guides, the reference pages, the reports and the API reference
+from the docstrings) builds with warnings as errors, dead links and anchors included, and the
+API reference covers every module (mkdocs + mkdocstrings, ``mkdocs.yml``); every public
+function and method of ``rl/`` and ``compare/`` has a docstring (issue 13, point 6)."""
 
 import ast
 import re
@@ -42,10 +43,12 @@ def test_the_api_reference_builds_strictly_and_lists_every_module(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "WARNING" not in proc.stderr
     for package in PACKAGES:
-        page = (site / package / "index.html").read_text(encoding="utf-8")
+        page = (site / "api" / package / "index.html").read_text(encoding="utf-8")
         anchors = set(re.findall(r'id="([\w.]+)"', page))
         missing = [m for m in modules(package) if m not in anchors]
         assert not missing, f"modules missing from the API reference: {missing}"
+    for guide in ("tutorial", "model", "mfg", "rl", "glossary", "commands", "architecture"):
+        assert (site / guide / "index.html").is_file(), guide
 
 
 @pytest.mark.parametrize("package", ["rl", "compare"])
