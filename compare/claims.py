@@ -97,7 +97,7 @@ CLAIMS: tuple[Claim, ...] = (
     Claim("MF-HPPO below circular max-weight", None, "mfhppo", "circular"),
     Claim("MF-HPPO below greedy max-weight", None, "mfhppo", "greedy"),
     Claim("MF-HPPO below the MFG controller", None, "mfhppo", "mfg"),
-    # the one-slot max-weight assignment (MODEL.md §4b), the strongest hand rule
+    # the one-slot max-weight assignment (docs/model.md §4b), the strongest hand rule
     Claim("MF-HPPO below the matching heuristic", None, "mfhppo", "matching"),
     Claim("discrete variant: ours below BenchMARL MAPPO", None, "mfhppo-hover", "mappo"),
     Claim("discrete variant: ours below BenchMARL IPPO", None, "mfhppo-hover", "ippo"),

@@ -119,7 +119,7 @@ def test_convergence_of_curves_too_short_to_show_it_is_said_not_skipped():
 
 
 def test_the_floor_rules_rows_are_tested_where_their_runs_exist():
-    """The matching heuristic (MODEL.md §4b) and the peer at our batch (issue 22) get our rows:
+    """The matching heuristic (docs/model.md §4b) and the peer at our batch (issue 22) get our rows:
     a learner level with matching gets 'level', a peer above ours 'lower AoI'."""
     runs = [sample("mfhppo", [3.63, 3.64, 3.62, 3.63, 3.65]),
             sample("matching", [3.63] * 5),

@@ -3,6 +3,7 @@
 as hyphens), so a reader never meets a dead link."""
 
 import re
+import subprocess
 from pathlib import Path
 from urllib.parse import unquote
 
@@ -82,3 +83,15 @@ def test_the_slugs_follow_github():
 @pytest.mark.parametrize("page", pages(), ids=lambda p: str(p.relative_to(ROOT)))
 def test_every_relative_link_leads_somewhere(page):
     assert not broken(page), f"{page.relative_to(ROOT)}:\n" + "\n".join(broken(page))
+
+
+def test_no_file_names_a_model_page_outside_the_repository():
+    """The model is docs/model.md; no tracked file points a user at a model file or a folder
+    outside the repository, which a clone does not have."""
+    outside = ("MODEL" + ".md", "shared" + "/MODEL")
+    tracked = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True,
+                             check=True).stdout.split()
+    hits = [name for name in tracked if (ROOT / name).is_file()
+            and any(s in (ROOT / name).read_text(encoding="utf-8", errors="replace")
+                    for s in outside)]
+    assert not hits, hits
