@@ -29,9 +29,8 @@ def transport_duals(w: np.ndarray, supply: np.ndarray, cap: np.ndarray
     total_supply, total_cap = float(supply.sum()), float(cap.sum())
     a = np.append(supply, total_cap)
     b = np.append(cap, total_supply)
-    # solved transposed (classes as the simplex's sources): the same program, 4.7x faster
-    # where the UAV mass sits in a few blocks (the 40 slot programs of a depot evaluation at
-    # n = 32: 1.5 s against 7.2 s, load 5; hovering at n = 64 0.27 against 0.29 s)
+    # solved transposed (classes as the simplex's sources): the same program, several times
+    # faster where the UAV mass sits in a few blocks (docs/performance.md, "(g)")
     cost_t = np.zeros((n_cols + 1, n_rows + 1))
     cost_t[:n_cols, :n_rows] = -w.T
     plan_t, log = _pot().emd(b, a, cost_t, log=True, numItermax=EMD_MAX_ITER)
@@ -48,8 +47,8 @@ POT_BACKENDS = ("PYTORCH", "JAX", "CUPY", "TENSORFLOW")
 
 def _pot():
     """POT, imported on first use without its array backends: the network simplex runs on
-    numpy arrays, and POT's import of torch alone took 7 of the 8 s of the first solve of an
-    n = 64 equilibrium (load 6). Where torch is already loaded its backend costs nothing and
+    numpy arrays, and POT's import of torch was most of the first solve's time
+    (docs/performance.md, "(g)"). Where torch is already loaded its backend costs nothing and
     is left on."""
     if "ot" not in sys.modules and "torch" not in sys.modules:
         keys = [f"POT_BACKEND_DISABLE_{b}" for b in POT_BACKENDS]
@@ -131,7 +130,7 @@ def _least_prices(w, basic, slack_row, tol, rounds):
     """The Bellman-Ford rounds of :func:`minimal_prices` (None if they do not settle within
     ``rounds``): psi_j = max(0, max_x y_x + w_xj), y_x = max(0 if row x has slack, max over
     basic edges psi_j - w_xj), from psi = 0 and y = 0 on slack rows, -inf elsewhere. Compiled:
-    the numpy rounds took 0.65 s of a 3 s n = 64 iteration with 16 classes (load 7)."""
+    in numpy the rounds were a fifth of an iteration (docs/performance.md, "(g)")."""
     n_rows, n_cols = w.shape
     y = np.full(n_rows, -np.inf)
     for x in range(n_rows):

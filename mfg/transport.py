@@ -58,8 +58,8 @@ class Transport:
 
 # The steps are imported when a solver first builds them, not with this module: the settings
 # (solver.transport's choices) import the registry and every command reads the settings, while
-# the steps load numba, CasADi and scipy.sparse (`import mfg.solver_config` took 8.1-9.2 s with
-# them imported here, 0.76-1.0 s without, 0.61-0.67 s before the registry; load 7).
+# the steps load numba, CasADi and scipy.sparse, ten times the settings' import time
+# (docs/performance.md, "(g)").
 def implicit_fpk(grid: Grid, sigma: float, dt: float, v_max: float | None):
     """The implicit scheme's FPK (:mod:`mfg.fpk_steps`)."""
     from mfg.fpk_steps import implicit_fpk
