@@ -9,7 +9,7 @@ label of tables and figures).
 :mod:`compare.sweep`), the report (:mod:`compare.report`, :mod:`compare.figures`) and the
 multi-seed plans (:mod:`compare.seed_plan`, :mod:`compare.seed_cells`) all look methods up
 here, so adding one is one entry in :data:`METHODS` and, for an experiment, one in
-:data:`VARIANTS` (README, "Where to change what").
+:data:`VARIANTS` (docs/architecture.md, "Where to change what").
 
 The learners' trainers import torch, which takes seconds to load and which the heuristics do
 not need: their factories below import it only when called.
