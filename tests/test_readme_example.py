@@ -33,3 +33,12 @@ def test_the_readme_example_prints_its_stated_output(tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout == expected
     assert list(tmp_path.iterdir()) == []  # it writes nothing
+
+
+def test_ci_runs_exactly_the_readmes_test_command():
+    section = (ROOT / "README.md").read_text(encoding="utf-8").split("## Quick start", 1)[1]
+    commands = [ln.strip() for ln in section.split("\n## ", 1)[0].splitlines()
+                if ln.startswith("    ") and "pytest" in ln]
+    ci = [ln for ln in (ROOT / ".ci" / "run").read_text(encoding="utf-8").splitlines()
+          if ln and not ln.startswith("#")]
+    assert len(commands) == 1 and commands[0] == ci[-1]
