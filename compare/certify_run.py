@@ -84,7 +84,6 @@ def add_certify_parser(sub) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted run of --out from its finished cells")
-    p.add_argument("--no-progress", action="store_true", help="print no per-cell progress")
 
 
 def work_dir(out: Path) -> Path:

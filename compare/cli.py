@@ -93,7 +93,6 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, help="the run's seed (default: the solution's)")
     p.add_argument("--out", required=True, metavar="DIR", help="results folder to create")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
 def add_evaluate_mfg_parser(sub) -> None:

@@ -74,7 +74,6 @@ def build_parser() -> Parser:
     p.add_argument("--seed", type=int, help="the run's one seed (overrides the config's seed)")
     p.add_argument("--out", required=True, metavar="DIR", help="results folder to create")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return p
 
 

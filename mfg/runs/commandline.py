@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
+import re
 import signal
 import sys
 import threading
@@ -16,6 +17,7 @@ from typing import NoReturn
 
 from mfg.runs.config import UserInputError, describe
 from mfg.runs.parent import end_with_parent
+from mfg.runs.progress import set_quiet
 from mfg.runs.results import set_command
 
 # One vocabulary across the commands: where --docs writes when it names no folder, and what
@@ -24,15 +26,62 @@ DOCS_DIR = "docs/reports"
 WORKERS = 1
 
 
+# Docstrings double as help text; their reStructuredText markup is for the API pages only.
+_RST_ROLE = re.compile(r":[a-z]+:`([^`]*)`")
+_RST_LITERAL = re.compile(r"``([^`]*)``")
+
+
+def plain_text(text: str) -> str:
+    """``text`` without reStructuredText markup: ``:mod:`x```, double and single backticks."""
+    return _RST_LITERAL.sub(r"\1", _RST_ROLE.sub(r"\1", text)).replace("`", "")
+
+
+class _NoProgress(argparse.Action):
+    """``--no-progress``: no bar and no progress lines anywhere in this run (the switch is
+    the progress module's, so every bar and line of the command obeys it, whichever parser
+    of a subcommand tree saw the option)."""
+
+    def __init__(self, option_strings, dest, **kwargs) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=False, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        setattr(namespace, self.dest, True)
+        set_quiet(True)
+
+
+# One metavar per option across the commands: an option that takes the same kind of value
+# shows the same placeholder in every --help (Parser.add_argument fills it in).
+METAVARS = {"--train-episodes": "N", "--eval-episodes": "K", "--num-seeds": "N",
+            "--methods": "M,M,...", "--docs": "DIR", "--budget": "NAME", "--out": "DIR",
+            "--solution": "DIR", "--config": "FILE", "--set": "KEY=VALUE", "--workers": "N"}
+
+
 class Parser(argparse.ArgumentParser):
-    """argparse with a one-line error (no usage dump) and exit code 2."""
+    """argparse with a one-line error (no usage dump) and exit code 2, no abbreviated options
+    (a typo such as --train-episode is refused, not taken for --train-episodes), --version and
+    --no-progress on every command and subcommand, and help in plain text."""
 
     def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("allow_abbrev", False)
         super().__init__(*args, **kwargs)
         add_version(self)  # every command and subcommand says which release it is
+        self.add_argument("--no-progress", action=_NoProgress,
+                          help="print no progress bar or progress lines")
+
+    def add_argument(self, *names, **kwargs) -> argparse.Action:
+        """argparse's, with the metavar of :data:`METAVARS` for an option it lists."""
+        shown = next((METAVARS[n] for n in names if n in METAVARS), None)
+        takes_value = kwargs.get("action") in (None, "store", _Deprecated)
+        if shown is not None and takes_value and "choices" not in kwargs:
+            if kwargs.setdefault("metavar", shown) != shown:
+                raise ValueError(f"{names[0]}: metavar {kwargs['metavar']!r}, not {shown!r}")
+        return super().add_argument(*names, **kwargs)
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message}\n")
+
+    def format_help(self) -> str:
+        return plain_text(super().format_help())
 
 
 class _Deprecated(argparse.Action):
@@ -55,7 +104,7 @@ def add_renamed_option(parser: argparse.ArgumentParser, new: str, old: str,
     the old name still works for one release, with a warning naming the new one."""
     action = parser.add_argument(new, **kwargs)
     parser.add_argument(old, dest=action.dest, action=_Deprecated, new=new,
-                        type=kwargs.get("type"), metavar=kwargs.get("metavar"),
+                        type=kwargs.get("type"), metavar=action.metavar,
                         default=argparse.SUPPRESS, help=f"deprecated name of {new}")
 
 
@@ -147,6 +196,7 @@ def run_command(main: Callable[[Sequence[str] | None], int], prog: str,
     SIGTERM exit code 130 after the same clean-up."""
     with _sigterm_as_interrupt():
         try:
+            set_quiet(False)  # until --no-progress says otherwise (main may run twice)
             set_command(prog)  # recorded in the folders it writes (--overwrite's rule)
             if threading.current_thread() is threading.main_thread():
                 end_with_parent()  # a supervised child stops when its supervisor dies
@@ -165,3 +215,4 @@ def run_command(main: Callable[[Sequence[str] | None], int], prog: str,
             return 2
         finally:
             set_command(None)
+            set_quiet(False)

@@ -24,6 +24,20 @@ PLAIN_INTERVAL_S = 15.0  # between plain lines: a log shows life without growing
 INTERVAL_ENV = "MFAOI_PROGRESS_INTERVAL_S"
 
 
+_QUIET: list[bool] = [False]  # --no-progress: set by the command line for the whole run
+
+
+def set_quiet(on: bool) -> None:
+    """``--no-progress`` (True): :func:`progress` reports nothing and :func:`say` prints
+    nothing, wherever in the command they are called."""
+    _QUIET[0] = on
+
+
+def is_quiet() -> bool:
+    """Whether ``--no-progress`` is in force (:func:`set_quiet`)."""
+    return _QUIET[0]
+
+
 def plain_interval(default: float = PLAIN_INTERVAL_S) -> float:
     """Seconds between plain progress lines: :data:`INTERVAL_ENV`, else ``default``."""
     try:
@@ -145,7 +159,7 @@ def progress(total: int | None, desc: str, *, unit: str = "ep", initial: int = 0
     ``file`` (stderr by default) is a terminal, plain lines at intervals when it is not,
     nothing when ``enabled`` is false. ``prog`` prefixes the plain lines (the command)."""
     stream = file if file is not None else sys.stderr
-    if not enabled:
+    if not enabled or is_quiet():
         return _Silent()
     if is_terminal(stream):
         from tqdm import tqdm
@@ -156,5 +170,8 @@ def progress(total: int | None, desc: str, *, unit: str = "ep", initial: int = 0
 
 def say(prog: str, text: str, file: IO[str] | None = None) -> None:
     """One progress line on stderr, prefixed with the command's name: the step that starts
-    now, when it has no count to show (writing a page, computing distances)."""
+    now, when it has no count to show (writing a page, computing distances); nothing under
+    ``--no-progress``."""
+    if is_quiet():
+        return
     print(f"{prog}: {text}", file=file if file is not None else sys.stderr, flush=True)
