@@ -176,7 +176,7 @@ def cmd_certify(args: argparse.Namespace) -> int:
         run.update(wall_time_s=time.time() - run["started_unix"], load_end=os.getloadavg()[0])
         summary = summarise(cells, cfg.layout_list())
         write_outputs(work, cells, summary, cfg, learner, scenario, run)
-        install_folder(work, out, overwrite=args.overwrite)
+        install_folder(work, out, overwrite=args.overwrite, finishes=True)
     for layout, s in summary.items():
         print(f"{layout}: slope of the best deviation's own gain against I"
               f" {slope_text(s['fits']['best_own'])}")

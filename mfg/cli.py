@@ -19,24 +19,16 @@ import argparse
 import sys
 import time
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
-from mfg.modes import MODES as SOLVE_MODES
-from mfg.modes import (
-    hovering_baseline,
-    nlp_check,
-    saved_solution,
-    solve,
-    summary_entry,
-    uses_nlp_check,
-)
-from mfg.nash import Problem, Solution, make_problem, time_step
-from mfg.plots import write_figures
 from mfg.runs.commandline import Parser, add_config_options, check_fits, keys_epilog, run_command
 from mfg.runs.config import UserInputError, load_with_sections, to_mapping
 from mfg.runs.results import check_out_dir, package_versions, results_dir, write_json
-from mfg.solution_file import COOPERATIVE_SOLUTION_FILE, SOLUTION_FILE, save_solution
-from mfg.solver_config import COOPERATIVE_POLLINGS, SolverConfig
+from mfg.solver_config import COOPERATIVE_POLLINGS, SOLVE_MODES, SolverConfig
 from mfg.system.scenario import Scenario
+
+if TYPE_CHECKING:  # the solver and the figures load when a solve runs, not for --help
+    from mfg.nash import Problem, Solution
 
 PROG = "solve-mfg"
 MODES = (*SOLVE_MODES, "both")
@@ -103,6 +95,8 @@ def solve_estimate(scenario: Scenario, solver: SolverConfig) -> tuple[float, flo
     matrices (J x n^2), and the density, value, policy and best-response fields of every PDE
     step (about 16 arrays of n^2 per step), in float64."""
 
+    from mfg.nash import time_step
+
     n2 = solver.n * solver.n
     _, per_slot = time_step(scenario, solver, scenario.area / solver.n)  # the solve's own rule
     steps = scenario.episode_slots * per_slot
@@ -133,6 +127,8 @@ def solve_mode(problem: Problem, mode: str, start: Solution | None = None
                ) -> tuple[Solution, dict]:
     """One solve with a progress bar; returns the solution and its summary entry (with the
     NLP check of a cooperative solve where :func:`mfg.modes.uses_nlp_check` says so)."""
+    from mfg.modes import nlp_check, solve, summary_entry, uses_nlp_check
+
     bar = Progress(mode, problem.config.rtol)
     try:
         sol = solve(problem, mode, bar, start)
@@ -153,6 +149,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _run(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from mfg.modes import hovering_baseline, saved_solution
+    from mfg.nash import make_problem
+    from mfg.plots import write_figures
+    from mfg.solution_file import COOPERATIVE_SOLUTION_FILE, SOLUTION_FILE, save_solution
+
     check_out_dir(args.out, args.overwrite)  # before any work (results_dir checks it again)
     scenario, solver = load_configs(args.config, args.overrides)
     check_solve_size(scenario, solver)  # before anything is allocated

@@ -14,8 +14,9 @@ import numpy as np
 
 from mfg.nash import Problem, Solution, policy_flow, social_metrics, solve_nash
 from mfg.solution_file import SavedSolution
+from mfg.solver_config import SOLVE_MODES
 
-MODES = ("nash", "cooperative")
+MODES = SOLVE_MODES  # defined with the solver settings: solve-mfg --help reads it there
 
 
 def solve(problem: Problem, mode: str, on_iteration: Callable[[dict], None] | None = None,

@@ -17,6 +17,7 @@ POLLINGS = ("proportional", "matching")  # the continuum polling models (docs/mo
 # (mfg.aging.AgeModel.adjoint); the matching program's solution is piecewise linear in the
 # density, with no derivative where the assignment changes, so it is solved as a Nash game only
 COOPERATIVE_POLLINGS = ("proportional",)
+SOLVE_MODES = ("nash", "cooperative")  # what solve-mfg --mode solves (mfg.modes.solve)
 
 
 @dataclass(frozen=True)

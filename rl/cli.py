@@ -28,10 +28,7 @@ from mfg.runs.config import UserInputError, load_with_sections, to_mapping
 from mfg.runs.progress import progress
 from mfg.runs.results import check_out_dir, check_out_path, out_lock, results_dir
 from mfg.system.scenario import Scenario
-from rl.eval_files import print_evaluation, write_evaluation
-from rl.evaluate import evaluate
 from rl.heuristics import HeuristicConfig
-from rl.memory import check_evaluation_memory
 from rl.methods import HEURISTICS, LEARNERS, make_heuristic
 from rl.train_config import PRESETS, DQNConfig, PPOConfig
 
@@ -81,6 +78,9 @@ def evaluate_heuristic(args: argparse.Namespace, scenario: Scenario,
                        sections: dict) -> int:
     """Evaluate the heuristic ``--algo`` on ``--eval-episodes`` seeded episodes and write its
     results folder (config, seed, versions, episodes.csv, summary.json, figure)."""
+    from rl.eval_files import print_evaluation, write_evaluation  # matplotlib: not for --help
+    from rl.evaluate import evaluate
+
     policy = make_heuristic(args.algo, sections["heuristics"])
     config = {**to_mapping(scenario), **{k: to_mapping(v) for k, v in sections.items()}}
     start = time.perf_counter()
@@ -132,6 +132,8 @@ def _main(argv: Sequence[str] | None) -> int:
     scenario, sections = load_with_sections(Scenario, SECTIONS, args.config, args.overrides)
     if args.seed is not None:
         scenario = replace(scenario, seed=args.seed)
+    from rl.memory import check_evaluation_memory
+
     check_evaluation_memory(scenario, args.eval_episodes, f"train-rl --algo {args.algo}")
     return evaluate_heuristic(args, scenario, sections)
 

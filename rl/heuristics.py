@@ -8,7 +8,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from mfg.runs.config import Validated, setting
 from mfg.system.channel import speed_factor
@@ -257,6 +256,8 @@ def matching_schedule(weight: np.ndarray, p: np.ndarray) -> np.ndarray:
     UAV wastes its poll where a second one still removes expected age."""
     if not np.all(np.isfinite(weight)):
         raise ValueError("matching: the ages must be finite numbers")
+    from scipy.optimize import linear_sum_assignment  # here: scipy takes ~1 s to load
+
     b, n, j = p.shape
     sensor = np.empty((b, n), dtype=np.int64)
     for e in range(b):  # scipy's assignment is one problem per call; I, J are small

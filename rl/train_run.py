@@ -247,7 +247,8 @@ def write_results(run: LearnerRun, trainer: Trainer, rows: list[dict[str, Any]],
                      train_seconds_this_session=train_s,
                      # rollouts and updates only, summed over every session of the run
                      iteration_seconds_total=sum(r["seconds"] for r in rows))
-    install_folder(run.work, run.out, overwrite=overwrite)  # replaces only a folder we wrote
+    # replaces only a folder we wrote
+    install_folder(run.work, run.out, overwrite=overwrite, finishes=True)
     print_evaluation(f"{run.algo} after {trainer.episodes_done} training episodes", res,
                      run.out)
 

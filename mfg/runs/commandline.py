@@ -19,6 +19,7 @@ from mfg.runs.config import UserInputError, describe
 from mfg.runs.parent import end_with_parent
 from mfg.runs.progress import set_quiet
 from mfg.runs.results import set_command
+from mfg.runs.startup import exit_code_after_signal, reset_finished, version_text
 
 # One vocabulary across the commands: where --docs writes when it names no folder, and what
 # --workers is when not given (one at a time: the results are the same with N).
@@ -110,13 +111,7 @@ def add_renamed_option(parser: argparse.ArgumentParser, new: str, old: str,
 
 def add_version(parser: argparse.ArgumentParser) -> None:
     """``--version``: the package's version (and the command's name)."""
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        v = version("mfaoi")
-    except PackageNotFoundError:  # run from a checkout that was never installed
-        v = "unknown (not installed)"
-    parser.add_argument("--version", action="version", version=f"%(prog)s (mfaoi {v})")
+    parser.add_argument("--version", action="version", version=version_text("%(prog)s"))
 
 
 def keys_epilog(*classes: tuple[str, type] | tuple[str, type, str]) -> str:
@@ -197,6 +192,7 @@ def run_command(main: Callable[[Sequence[str] | None], int], prog: str,
     with _sigterm_as_interrupt():
         try:
             set_quiet(False)  # until --no-progress says otherwise (main may run twice)
+            reset_finished()
             set_command(prog)  # recorded in the folders it writes (--overwrite's rule)
             if threading.current_thread() is threading.main_thread():
                 end_with_parent()  # a supervised child stops when its supervisor dies
@@ -204,9 +200,8 @@ def run_command(main: Callable[[Sequence[str] | None], int], prog: str,
         except UserInputError as exc:
             print(f"{prog}: error: {exc}", file=sys.stderr)
             return 2
-        except KeyboardInterrupt:
-            print(f"{prog}: interrupted", file=sys.stderr)
-            return 130
+        except KeyboardInterrupt:  # 0 if its results folder was in place before the signal
+            return exit_code_after_signal(prog)
         except OSError as exc:
             # A folder that cannot be created or a file that cannot be read or written is the
             # user's input too (e.g. --out under a read-only or missing place).

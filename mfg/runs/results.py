@@ -30,6 +30,7 @@ from mfg.runs.files import (
     write_text,
 )
 from mfg.runs.locks import SignalsHeld, out_lock, signals_held
+from mfg.runs.startup import mark_finished
 
 # the files and locks of a results folder are imported from here by every command
 __all__ = ["MARKER", "NAME_MAX", "check_name", "check_not_input", "check_out_dir",
@@ -223,10 +224,12 @@ def _move_aside(folder: Path) -> Path:
     return aside
 
 
-def install_folder(stage: Path, final: Path, overwrite: bool) -> None:
+def install_folder(stage: Path, final: Path, overwrite: bool, finishes: bool = False) -> None:
     """Put the finished ``stage`` folder in place of ``final``. An existing ``final`` is
     replaced only with ``overwrite`` and only if this tool wrote it; otherwise (another run
-    wrote it meanwhile) this is refused and ``stage`` is kept for the caller to remove."""
+    wrote it meanwhile) this is refused and ``stage`` is kept for the caller to remove.
+    ``finishes``: ``final`` is the command's own results folder, so a signal seen once it is
+    in place leaves the exit code 0 (:func:`mfg.runs.startup.mark_finished`)."""
     if final.exists() or final.is_symlink():
         if not overwrite:
             raise UserInputError(f"--out {str(final)!r} was written by another run while this"
@@ -235,9 +238,14 @@ def install_folder(stage: Path, final: Path, overwrite: bool) -> None:
         with signals_held():  # an interruption between the two renames would lose both
             aside = _move_aside(final)
             os.rename(stage, final)
+            if finishes:
+                mark_finished(final)
             shutil.rmtree(aside, ignore_errors=True)  # no half-deleted hidden folder either
     else:
-        os.rename(stage, final)
+        with signals_held():  # a signal seen after the rename finds the run finished
+            os.rename(stage, final)
+            if finishes:
+                mark_finished(final)
 
 
 def write_marker(folder: Path, **about: Any) -> None:
@@ -250,7 +258,7 @@ def write_marker(folder: Path, **about: Any) -> None:
 
 
 @contextlib.contextmanager
-def staged_folder(final: Path, overwrite: bool) -> Iterator[Path]:
+def staged_folder(final: Path, overwrite: bool, finishes: bool = False) -> Iterator[Path]:
     """Yield a fresh hidden folder beside ``final`` to fill; on success it is put in place of
     ``final`` (:func:`install_folder`), on any exception (Ctrl-C and SIGTERM included) it is
     removed and ``final`` is untouched. No signal falls between creating it and the ``try``."""
@@ -261,7 +269,7 @@ def staged_folder(final: Path, overwrite: bool) -> Iterator[Path]:
         stage = make_temp_dir(final.parent, f".{final.name}.partial-")
         held.release()  # a signal that came meanwhile is raised here, inside the try
         yield stage
-        install_folder(stage, final, overwrite)  # holds signals for the swap itself
+        install_folder(stage, final, overwrite, finishes)  # holds signals for the swap
     except BaseException:
         if stage is not None:
             shutil.rmtree(stage, ignore_errors=True)  # nothing left once it is installed
@@ -296,6 +304,6 @@ def results_dir(out: str | Path, *, overwrite: bool = False, config: Mapping[str
     final = check_out_dir(out, overwrite, inputs)
     with out_lock(final):
         check_out_dir(final, overwrite, inputs)  # a run holding the lock before may have written it
-        with staged_folder(final, overwrite) as stage:
+        with staged_folder(final, overwrite, finishes=True) as stage:
             write_provenance(stage, config, seed, command)
             yield stage

@@ -1,0 +1,14 @@
+"""The ``mfaoi-compare`` and ``mfaoi-sweep`` console scripts: signals handled from their first
+instruction, before the commands and their libraries load (:mod:`mfg.runs.startup`)."""
+
+from __future__ import annotations
+
+from mfg.runs.startup import launch
+
+
+def mfaoi_compare() -> int:
+    return launch("mfaoi-compare", "compare.cli")
+
+
+def mfaoi_sweep() -> int:
+    return launch("mfaoi-sweep", "compare.sweep.cli")
