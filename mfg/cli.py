@@ -173,10 +173,10 @@ def _run(argv: Sequence[str] | None = None) -> int:
         for mode in modes:
             sols[mode], entries[mode] = solve_mode(problem, mode, sols.get("nash"))
         hover, hover_aoi = hovering_baseline(problem)
-        save_solution(out / SOLUTION_FILE, saved_solution(problem, sols[modes[0]]))
+        save_solution(out / SOLUTION_FILE, saved_solution(problem, sols[modes[0]]), config)
         if len(modes) == 2:
             save_solution(out / COOPERATIVE_SOLUTION_FILE,
-                          saved_solution(problem, sols["cooperative"]))
+                          saved_solution(problem, sols["cooperative"]), config)
         summary = {
             "mode": args.mode,
             "grid": {"n": solver.n, "h_m": problem.grid.h, "dt_s": problem.dt,

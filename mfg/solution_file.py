@@ -22,15 +22,25 @@ A ``solve-mfg`` results folder DIR holds
   fly the solution, :data:`rl.mfg_policy.RULES_OF_MODEL`) and ``solver.polling_temperature``
   (which the npz does not record).
 
+- ``config_sha256`` in the npz: the digest of the settings it was solved with (the
+  ``config.toml`` written beside it, as values: :func:`config_digest`), so that the arrays
+  and the config they claim stay together.
+
 A reader refuses, in one line naming the file and what is wrong: a missing, truncated or
-foreign file, a missing array, non-real, NaN or infinite values, inconsistent shapes, and a
-solution of another scenario (area, sensors, horizon; or any setting of ``config.toml``).
+foreign file (a FIFO or device named as such), a missing array, non-real, NaN or infinite
+values, inconsistent shapes, arrays outside their physical range (a negative density, a
+mass other than 1, negative ages, times not increasing from 0, cells not evenly spaced,
+sensors outside the area), a ``config.toml`` edited after the solve (or a file that records
+no digest), and a solution of another scenario (area, sensors, horizon; or any setting of
+``config.toml``).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
+import json
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,9 +51,11 @@ import numpy as np
 
 from mfg.runs.config import (
     UserInputError,
+    check_regular_file,
     first_difference,
     flatten,
     load_with_sections,
+    read_toml,
     to_mapping,
 )
 from mfg.solver_config import SolverConfig
@@ -53,6 +65,9 @@ SOLUTION_FILE = "solution.npz"
 COOPERATIVE_SOLUTION_FILE = "solution_cooperative.npz"  # beside it under --mode both
 CONFIG_FILE = "config.toml"
 SOLUTION_KEYS = ("x", "y", "t", "m", "vx", "vy", "u", "aoi", "sensors")
+DIGEST_KEY = "config_sha256"  # in the npz: the digest of the config it was solved with
+MASS_RTOL = 1e-6  # |sum m h^2 - 1|: the solver conserves mass to round-off (~1e-14)
+DENSITY_ATOL = 1e-6  # m >= -DENSITY_ATOL / L^2: rounding below zero, not a negative density
 
 
 @dataclass(frozen=True)
@@ -76,11 +91,21 @@ class SavedSolution:
         return float(self.x[0] + self.x[-1])  # cell centres are symmetric in [0, L]
 
 
-def save_solution(path: str | Path, solution: SavedSolution) -> None:
-    """Write every array of the contract (``u`` included) to ``path``, compressed."""
+def config_digest(config: Mapping[str, Any]) -> str:
+    """SHA-256 of a config's values (key order, comments and layout of its TOML aside)."""
+    text = json.dumps(config, sort_keys=True, separators=(",", ":"), default=list)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def save_solution(path: str | Path, solution: SavedSolution, config: Mapping[str, Any]
+                  ) -> None:
+    """Write every array of the contract (``u`` included) to ``path``, compressed, with the
+    digest of ``config``, the settings it was solved with (written beside it as
+    ``config.toml``)."""
     if solution.u is None:
         raise ValueError("a solution file holds the value u: got u = None")
-    np.savez_compressed(path, **{k: getattr(solution, k) for k in SOLUTION_KEYS})
+    np.savez_compressed(path, **{k: getattr(solution, k) for k in SOLUTION_KEYS},
+                        **{DIGEST_KEY: np.array(config_digest(config))})
 
 
 def solution_path(path: str | Path) -> Path:
@@ -107,8 +132,9 @@ def load_solution(path: str | Path) -> SavedSolution:
     u: a missing, truncated or foreign file, a missing array, NaN or infinite values and
     inconsistent shapes are one-line errors."""
     p = solution_path(path)
-    if not p.is_file():
+    if not (p.exists() or p.is_symlink()):
         raise UserInputError(f"solution file {str(p)!r} does not exist (run solve-mfg first)")
+    check_regular_file(p, "solution file")  # a FIFO or device is named as what it is
     where = f"solution file {str(p)!r}"
     try:
         with p.open("rb") as fh:  # our handle: np.load leaks its own when the zip is broken
@@ -121,6 +147,7 @@ def load_solution(path: str | Path) -> SavedSolution:
             if missing:
                 raise UserInputError(f"{where} lacks {', '.join(missing)}")
             arrays = {k: real_array(data[k], k, where) for k in SOLUTION_KEYS if k != "u"}
+            recorded = data[DIGEST_KEY] if DIGEST_KEY in data.files else None
             data.close()
     except UserInputError:
         raise
@@ -137,7 +164,48 @@ def load_solution(path: str | Path) -> SavedSolution:
             sol.vy.shape != sol.vx.shape or sol.sensors.ndim != 2 or \
             sol.sensors.shape[1] != 2 or sol.aoi.shape != (steps + 1, len(sol.sensors)):
         raise UserInputError(f"{where} has inconsistent array shapes")
+    check_physical(sol, where)
+    check_digest(p, recorded, where)
     return sol
+
+
+def check_physical(sol: SavedSolution, where: str) -> None:
+    """The arrays in their physical range, or one line naming the first that is not."""
+    n, length = len(sol.x), sol.length
+    h = length / n
+    if not (length > 0 and np.allclose(sol.x, (np.arange(n) + 0.5) * h, rtol=1e-9, atol=0)
+            and np.array_equal(sol.x, sol.y)):
+        raise UserInputError(f"{where}: the cell centres x, y are not n = {n} evenly spaced"
+                             " centres of [0, L]")
+    if sol.t[0] != 0 or not np.all(np.diff(sol.t) > 0):
+        raise UserInputError(f"{where}: the times t do not increase from 0")
+    if sol.m.min() < -DENSITY_ATOL / length**2:
+        raise UserInputError(f"{where}: the density m is negative ({sol.m.min():.3g} per m²)")
+    mass = sol.m.sum(axis=(1, 2)) * h * h
+    worst = int(np.argmax(np.abs(mass - 1)))
+    if abs(mass[worst] - 1) > MASS_RTOL:
+        raise UserInputError(f"{where}: the density's mass is {mass[worst]:.9g} at step"
+                             f" {worst}, not 1 (tolerance {MASS_RTOL:g})")
+    if sol.aoi.size and sol.aoi.min() < 0:
+        raise UserInputError(f"{where}: the expected ages aoi are negative"
+                             f" ({sol.aoi.min():.3g} s)")
+    if sol.sensors.size and (sol.sensors.min() < 0 or sol.sensors.max() > length):
+        raise UserInputError(f"{where}: sensors lie outside the area [0, {length:g}] m")
+
+
+def check_digest(npz: Path, recorded: np.ndarray | None, where: str) -> None:
+    """The ``config.toml`` beside ``npz`` must be the one it was solved with (the digest the
+    npz records); a solution that records none is refused too (no way to tell)."""
+    cfg = npz.parent / CONFIG_FILE
+    if recorded is None or recorded.dtype.kind != "U" or recorded.shape != ():
+        raise UserInputError(f"{where} records no digest of the config it was solved with"
+                             " (written by an older solve-mfg or by hand): solve again")
+    if not (cfg.exists() or cfg.is_symlink()):
+        raise UserInputError(f"{where} has no {CONFIG_FILE} beside it (name a solve-mfg"
+                             " results folder)")
+    if config_digest(read_toml(cfg)) != str(recorded):
+        raise UserInputError(f"{str(cfg)!r} is not the config {str(npz)!r} was solved with"
+                             " (it was edited after the solve): restore it or solve again")
 
 
 def read_value(folder: str | Path, sol: SavedSolution, where: str) -> np.ndarray:

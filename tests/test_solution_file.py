@@ -9,6 +9,7 @@ import pytest
 
 from mfg.runs.config import UserInputError, dumps_toml, to_mapping
 from mfg.solution_file import (
+    DIGEST_KEY,
     SOLUTION_KEYS,
     SavedSolution,
     check_matches,
@@ -40,20 +41,26 @@ def synthetic(n=10, sc=SC) -> SavedSolution:
 SOLVER = SolverConfig(n=10)
 
 
+def write_solved(folder, sol, config):
+    """``sol`` and ``config`` as solve-mfg writes them: solution.npz and config.toml."""
+    folder.mkdir(exist_ok=True)
+    save_solution(folder / "solution.npz", sol, config)
+    (folder / "config.toml").write_text(dumps_toml(config))
+    return folder
+
+
 def solved_folder(tmp_path, sc=SC):
     """A solve-mfg folder as solve-mfg writes it: the arrays and config.toml."""
-    save_solution(tmp_path / "solution.npz", synthetic(sc=sc))
-    (tmp_path / "config.toml").write_text(dumps_toml({**to_mapping(sc),
-                                                      "solver": to_mapping(SOLVER)}))
-    return tmp_path
+    return write_solved(tmp_path, synthetic(sc=sc),
+                        {**to_mapping(sc), "solver": to_mapping(SOLVER)})
 
 
 def test_round_trip_without_and_with_the_value(tmp_path):
     sol = synthetic()
-    save_solution(tmp_path / "solution.npz", sol)
+    solved_folder(tmp_path)
     assert has_solution(tmp_path) and not has_solution(tmp_path / "other")
     with np.load(tmp_path / "solution.npz") as data:
-        assert sorted(data.files) == sorted(SOLUTION_KEYS)
+        assert sorted(data.files) == sorted([*SOLUTION_KEYS, DIGEST_KEY])
     back = load_solution(tmp_path)
     for key in SOLUTION_KEYS:
         if key != "u":
@@ -64,7 +71,7 @@ def test_round_trip_without_and_with_the_value(tmp_path):
 
 def test_a_solution_without_its_value_is_not_written(tmp_path):
     with pytest.raises(ValueError, match="holds the value u"):
-        save_solution(tmp_path / "solution.npz", dataclasses.replace(synthetic(), u=None))
+        save_solution(tmp_path / "solution.npz", dataclasses.replace(synthetic(), u=None), {})
 
 
 def test_broken_files_are_one_line_errors(tmp_path):
@@ -79,10 +86,8 @@ def test_broken_files_are_one_line_errors(tmp_path):
     np.savez(partial, x=sol.x)
     with pytest.raises(UserInputError, match="lacks y, t, m"):
         load_solution(partial)
-    short = tmp_path / "short"
-    short.mkdir()
-    np.savez(short / "solution.npz", **{**{k: getattr(sol, k) for k in SOLUTION_KEYS},
-                                        "u": sol.u[1:]})
+    short = write_solved(tmp_path / "short", dataclasses.replace(sol, u=sol.u[1:]),
+                         {**to_mapping(SC), "solver": to_mapping(SOLVER)})
     with pytest.raises(UserInputError, match=r"here: its value u has shape \(6, 10, 10\),"
                                              r" expected \(7, 10, 10\) of finite numbers"):
         read_value(short, load_solution(short), "here")
@@ -133,7 +138,8 @@ def test_a_solve_is_written_and_read_back_as_solved(tmp_path):
     sc = Scenario(num_uavs=3, num_sensors=5, episode_slots=3)
     problem = make_problem(sc, SolverConfig(n=6, max_iter=2))
     sol = solve_nash(problem)
-    save_solution(tmp_path / "solution.npz", saved_solution(problem, sol))
+    write_solved(tmp_path, saved_solution(problem, sol),
+                 {**to_mapping(sc), "solver": to_mapping(problem.config)})
     back = load_solution(tmp_path)
     np.testing.assert_array_equal(back.m, sol.flow.m)
     np.testing.assert_array_equal(back.vx, sol.vx)
