@@ -20,7 +20,7 @@ from typing import Any
 
 from compare.seed_plan import Plan, learner_section
 from compare.stats import mean_ci95
-from mfg.runs.config import UserInputError, dumps_toml, to_mapping
+from mfg.runs.config import UserInputError, check_regular_file, dumps_toml, to_mapping
 from mfg.runs.parent import child_env
 from mfg.runs.results import (
     install_folder,
@@ -198,6 +198,35 @@ def _check_provenance(path: Path, r: dict[str, Any], want: dict[str, Any]) -> No
                                  " or made by another plan: delete its folder to recompute it")
 
 
+def has_result(cell: Path) -> bool:
+    """Whether ``cell`` holds its ``result.json`` (a finished run). One that is there but is
+    not a regular file (a FIFO, a link to a device or to nothing, a folder) is refused, one
+    line naming it, instead of counting the run as missing."""
+    path = cell / RESULT
+    if not (path.exists() or path.is_symlink()):
+        return False
+    check_regular_file(path, "run result")
+    return True
+
+
+MEAN_RTOL = 1e-9  # avg_aoi_mean against the mean of its avg_aoi list (float summation order)
+
+
+def check_self_consistent(path: Path, r: dict[str, Any]) -> None:
+    """A result against itself: every age >= 0, and the mean it records is its list's."""
+    ages = [r["avg_aoi_mean"], *r["avg_aoi"], *(c[1] for c in r["curve"])]
+    if min(ages, default=0.0) < 0:
+        raise UserInputError(f"run result {str(path)!r} holds a negative age"
+                             f" ({min(ages):.6g} s): ages are >= 0; delete its folder to"
+                             " recompute it")
+    if r["avg_aoi"]:
+        mean = math.fsum(r["avg_aoi"]) / len(r["avg_aoi"])
+        if not math.isclose(r["avg_aoi_mean"], mean, rel_tol=MEAN_RTOL, abs_tol=1e-12):
+            raise UserInputError(f"run result {str(path)!r}: avg_aoi_mean ="
+                                 f" {r['avg_aoi_mean']:.6g} is not the mean of its avg_aoi"
+                                 f" list ({mean:.6g}): delete its folder to recompute it")
+
+
 def checked_result(path: Path, plan: Plan, name: str, seed: int) -> dict[str, Any]:
     """A run's result.json with every field the aggregation reads, of the right type, made by
     this (method, seed) of this plan (checked on every read: seeds, claims, figures)."""
@@ -232,6 +261,7 @@ def checked_result(path: Path, plan: Plan, name: str, seed: int) -> dict[str, An
     if len(r["avg_aoi"]) != plan.eval_episodes:
         raise UserInputError(f"run result {str(path)!r} holds {len(r['avg_aoi'])} evaluation"
                              f" episodes, not the plan's {plan.eval_episodes}")
+    check_self_consistent(path, r)
     return r
 
 
@@ -239,7 +269,7 @@ def run_cell(plan: Plan, name: str, seed: int, out: Path,
              log: Callable[[str], None] = print) -> dict[str, Any]:
     """Train and evaluate one (method, seed), or read it back if it is finished."""
     final = cell_folder(out, name, plan.episodes_for(name), seed)
-    if (final / RESULT).is_file():
+    if has_result(final):
         return checked_result(final / RESULT, plan, name, seed)
     if final.exists() or final.is_symlink():
         # a finished run's folder whose result.json was deleted: not finished, so computed

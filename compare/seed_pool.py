@@ -23,7 +23,7 @@ from concurrent.futures import Future
 from pathlib import Path
 
 from compare.cell import seeds_argv
-from compare.seed_cells import CELLS, RESULT, cell_folder, checked_result, run_cell
+from compare.seed_cells import CELLS, RESULT, cell_folder, checked_result, has_result, run_cell
 from compare.sweep.backends import pack_tar_gz, unpack_tar_gz
 from compare.sweep.schedule import Backend, local_backend, ray_backend, ray_error, schedule
 from compare.sweep.supervise import KILL_GRACE_S, Supervisor, last_line
@@ -127,7 +127,7 @@ def _last_line(path: Path) -> str:
 
 def _result_problem(out: Path, plan, run: Run) -> str:
     name, seed = run
-    if not (cell_folder(out, name, plan.episodes_for(name), seed) / RESULT).is_file():
+    if not has_result(cell_folder(out, name, plan.episodes_for(name), seed)):
         return "it wrote no result"
     return ""
 
@@ -211,7 +211,7 @@ def ray_run(plan_text: str, name: str, seed: int, inputs: bytes
         code = Supervisor(grace_s=KILL_GRACE_S).run(seeds_argv(scratch, name, seed),
                                                      scratch / "run.stdout", log)
         made = [f"{CELLS}/{p.name}" for p in sorted((scratch / CELLS).iterdir())
-                if p.name not in before and (p / RESULT).is_file()] \
+                if p.name not in before and has_result(p)] \
             if (scratch / CELLS).is_dir() else []
         if code != 0 or not made:
             return code, _last_line(log), None
@@ -229,7 +229,7 @@ def _unpack_into(out: Path, blob: bytes) -> None:
         for folder in sorted((stage / "cells").iterdir()):
             target = out / "cells" / folder.name
             target.parent.mkdir(exist_ok=True)
-            if target.exists() and not (target / RESULT).is_file():
+            if target.exists() and not has_result(target):
                 remove_results_folder(target)  # its result.json was deleted: computed again
             if not target.exists():
                 install_folder(folder, target, overwrite=False)

@@ -15,7 +15,7 @@ import torch
 from compare.claims import claim_rows, claims_markdown
 from compare.marl_eval import write_marl_eval
 from compare.plots import plot_seed_curves
-from compare.seed_cells import CELLS, RESULT
+from compare.seed_cells import CELLS, has_result
 from compare.seed_plan import Plan
 from compare.seed_table import (
     Table,
@@ -262,7 +262,7 @@ def publish_records(out: Path, docs: Path, name: str) -> Path:
         write_marker(stage, records_of=str(out))
         shutil.copyfile(out / "plan.toml", stage / "plan.toml")
         for cell in sorted((out / CELLS).iterdir()) if (out / CELLS).is_dir() else ():
-            if not (cell / RESULT).is_file():
+            if not has_result(cell):
                 continue  # unfinished: the page did not read it either
             (stage / CELLS / cell.name).mkdir(parents=True)
             for file in RECORD_FILES:

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from compare.claims import SCENARIO_KEYS, Sample, context
-from compare.seed_cells import CELLS, RESULT, cell_folder, checked_result
+from compare.seed_cells import CELLS, RESULT, cell_folder, checked_result, has_result
 from compare.seed_plan import Plan, load_plan
 from mfg.runs.config import UserInputError
 from rl.floor import relaxation_floor
@@ -100,7 +100,7 @@ def read_table(out: Path) -> Table:
     for name in plan.methods:
         for seed in plan.seeds_for(name):
             cell = cell_folder(out, name, plan.episodes_for(name), seed)
-            if (cell / RESULT).is_file():
+            if has_result(cell):
                 table.results.setdefault(name, {})[seed] = checked_result(cell / RESULT, plan,
                                                                            name, seed)
     if not table.results:

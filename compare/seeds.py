@@ -56,7 +56,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from compare.seed_cells import RESULT, cell_folder, run_cell
+from compare.seed_cells import cell_folder, has_result, run_cell
 from compare.seed_figures_cli import draw_pages
 from compare.seed_plan import (
     Plan,
@@ -93,7 +93,7 @@ class Workers:
 def unfinished(plan: Plan, out: Path) -> list[tuple[str, int]]:
     """The plan's (method, seed) runs without a result yet."""
     return [(name, seed) for name in plan.methods for seed in plan.seeds_for(name)
-            if not (cell_folder(out, name, plan.episodes_for(name), seed) / RESULT).is_file()]
+            if not has_result(cell_folder(out, name, plan.episodes_for(name), seed))]
 
 
 def collect(plan: Plan, out: Path, log: Callable[[str], None] = print,

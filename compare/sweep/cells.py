@@ -87,8 +87,10 @@ def _files_problem(folder: Path, files: Any) -> str:
             path, size = folder / entry["path"], entry["size"]
         except (TypeError, KeyError):
             return f"{MARKER} has a malformed file entry"
-        if not path.is_file():
+        if not (path.exists() or path.is_symlink()):
             return f"{entry['path']} is missing"
+        if not path.is_file():  # a FIFO would block a read, a link to /dev/zero never end
+            return f"{entry['path']} is not a regular file (a FIFO, device or folder)"
         if path.stat().st_size != size:
             return f"{entry['path']} changed size"
     return ""
@@ -97,8 +99,11 @@ def _files_problem(folder: Path, files: Any) -> str:
 def summary_problem(folder: Path) -> str:
     """Why ``run/summary.json`` of a cell folder does not count (missing, unreadable, no finite
     average AoI), or ``""``."""
+    path = folder / SUMMARY
+    if path.exists() and not path.is_file():  # a FIFO would block the read below
+        return f"{SUMMARY} is not a regular file (a FIFO, device or folder)"
     try:
-        summary = json.loads((folder / SUMMARY).read_text(encoding="utf-8"))
+        summary = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         return f"no {SUMMARY}"
     except (OSError, ValueError):
