@@ -62,14 +62,15 @@ def test_step_partials_match_finite_differences_and_the_step():
 def test_poll_capacity_outside_its_range_is_refused_in_one_line(value):
     with pytest.raises(UserInputError) as err:
         Scenario(poll_capacity=value)
-    assert str(err.value) == f"poll_capacity = {value!r} is out of range: allowed (0, 1]"
+    assert str(err.value) == f"poll_capacity = {value!r} is out of range: allowed [1e-06, 1]"
     with pytest.raises(UserInputError, match="poll_capacity"):
         load(Scenario, overrides=[f"poll_capacity={value}"])
 
 
 def test_poll_capacity_is_documented_and_loads():
     rows = {key: text for key, _, text in describe(Scenario)}
-    assert "Allowed: (0, 1]" in rows["poll_capacity"] and "Source: ours" in rows["poll_capacity"]
+    assert "Allowed: [1e-06, 1]" in rows["poll_capacity"]
+    assert "Source: ours" in rows["poll_capacity"]
     assert load(Scenario, overrides=["poll_capacity=0.25"]).poll_capacity == 0.25
 
 

@@ -41,7 +41,7 @@ def test_toml_then_overrides(tmp_path):
 
 @pytest.mark.parametrize("override, fragment", [
     ("num_uavs=0", "num_uavs = 0 is out of range: allowed [1, 100000]"),
-    ("v_max=0", "v_max = 0.0 is out of range: allowed (0, 1000]"),
+    ("v_max=0", "v_max = 0.0 is out of range: allowed [0.01, 1000]"),
     ("num_uavs=2.5", "num_uavs = '2.5' is not a valid int"),
     ("layout=hexagonal", "layout = 'hexagonal' is not allowed: expected one of uniform"),
     ("channel.threshold_db=nan", "channel.threshold_db = nan is out of range"),

@@ -97,3 +97,13 @@ def test_no_progress_prints_no_progress_line(tmp_path, capsys, monkeypatch):
     assert solve_main([*sets, "--no-figures", "--no-progress",
                        "--out", str(tmp_path / "b")]) == 0
     assert "solve-mfg: nash" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("value", ["abc", "nan", "-1", "inf", ""])
+def test_a_bad_progress_interval_is_refused_naming_the_variable(tmp_path, capsys, monkeypatch,
+                                                                 value):
+    monkeypatch.setenv("MFAOI_PROGRESS_INTERVAL_S", value)
+    assert train_main(["--algo", "greedy", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "MFAOI_PROGRESS_INTERVAL_S" in err and value in err
+    assert not (tmp_path / "x").exists()

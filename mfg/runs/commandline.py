@@ -17,7 +17,7 @@ from typing import NoReturn
 
 from mfg.runs.config import UserInputError, describe
 from mfg.runs.parent import end_with_parent
-from mfg.runs.progress import set_quiet
+from mfg.runs.progress import plain_interval, set_quiet
 from mfg.runs.results import set_command
 from mfg.runs.startup import exit_code_after_signal, reset_finished, version_text
 
@@ -193,6 +193,7 @@ def run_command(main: Callable[[Sequence[str] | None], int], prog: str,
         try:
             set_quiet(False)  # until --no-progress says otherwise (main may run twice)
             reset_finished()
+            plain_interval()  # a bad MFAOI_PROGRESS_INTERVAL_S is refused before any work
             set_command(prog)  # recorded in the folders it writes (--overwrite's rule)
             if threading.current_thread() is threading.main_thread():
                 end_with_parent()  # a supervised child stops when its supervisor dies

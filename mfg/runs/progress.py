@@ -15,6 +15,7 @@ quick run (or a bad input found at once) keeps its output to its own lines.
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 import time
@@ -39,11 +40,23 @@ def is_quiet() -> bool:
 
 
 def plain_interval(default: float = PLAIN_INTERVAL_S) -> float:
-    """Seconds between plain progress lines: :data:`INTERVAL_ENV`, else ``default``."""
-    try:
-        return max(0.0, float(os.environ.get(INTERVAL_ENV, default)))
-    except ValueError:
+    """Seconds between plain progress lines: :data:`INTERVAL_ENV`, else ``default``. A value
+    that is not a finite number >= 0 is refused (one line, exit 2: every command checks it
+    before any work), not read as the default, every update or never."""
+    text = os.environ.get(INTERVAL_ENV)
+    if text is None:
         return default
+    try:
+        seconds = float(text)
+    except ValueError:
+        seconds = math.nan
+    if not (math.isfinite(seconds) and seconds >= 0):
+        from mfg.runs.config import UserInputError
+
+        raise UserInputError(f"{INTERVAL_ENV} = {text!r} is not allowed: the seconds between"
+                             " progress lines, a finite number >= 0 (0: every update; no"
+                             " lines at all: --no-progress)")
+    return seconds
 
 
 def duration(seconds: float) -> str:

@@ -54,13 +54,15 @@ class Scenario(Validated):
     num_uavs: int = setting(30, "Number of UAVs I.", lo=1, hi=100000, source="paper Table II")
     num_sensors: int = setting(100, "Number of ground sensors J.", lo=1, hi=100000,
                                source="paper Table II")
-    v_max: float = setting(15.0, "Maximum UAV speed, m/s.", lo=0.0, hi=1000.0, lo_open=True,
+    # From 1 cm/s: the speed penalty divides by v_max^2, which underflows to 0 below ~1e-154
+    v_max: float = setting(15.0, "Maximum UAV speed, m/s.", lo=0.01, hi=1000.0,
                            source="paper Table II")
     poll_capacity: float = setting(1.0, "Polling capacity per UAV: the probability that a UAV's"
                                    " poll in a slot is made at all (1 = the paper; scaled as"
-                                   " 1/I in the consistency checks).", lo=0.0, lo_open=True,
-                                   hi=1.0, source="ours")
-    slot: float = setting(1.0, "Slot length Delta t, s.", lo=0.0, hi=3600.0, lo_open=True,
+                                   " 1/I in the consistency checks).", lo=1e-6, hi=1.0,
+                                   source="ours")  # from 1e-6: 1/I for I up to 10^6
+    # From 1 ms: rates per slot (1/slot) overflow for a slot near the smallest float
+    slot: float = setting(1.0, "Slot length Delta t, s.", lo=1e-3, hi=3600.0,
                           source="ours (docs/model.md §1)")
     episode_slots: int = setting(40, "Slots per episode.", lo=1, hi=100000,
                                  source="paper §VI")
