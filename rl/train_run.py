@@ -141,7 +141,9 @@ def resolve_resumed(args: argparse.Namespace, out: Path, work: Path) -> LearnerR
                              " resume")
     check_out_path(out)  # a name it could not install at the end is refused now, not then
     if not (work / CHECKPOINT).is_file():
-        raise UserInputError(f"no interrupted run to resume at {str(work)!r}")
+        before = (" stopped before its first checkpoint: run it again without --resume"
+                  if work.is_dir() else "")
+        raise UserInputError(f"no interrupted run to resume at {str(work)!r}{before}")
     if args.config or args.overrides or args.seed is not None or args.preset != "default":
         raise UserInputError("--resume continues with the run's own config: drop --config,"
                              " --set, --seed and --preset")
@@ -161,7 +163,9 @@ def resolve_resumed(args: argparse.Namespace, out: Path, work: Path) -> LearnerR
 def resolve_fresh(args: argparse.Namespace, out: Path, work: Path) -> LearnerRun:
     """A new run from --config, --set, --seed and --preset; checked before any file."""
     check_out_dir(out, args.overwrite)
-    if work.exists() and not args.overwrite:
+    # a run stopped before its first checkpoint left nothing to resume: it starts again
+    # (start_work_dir replaces its folder); one with a checkpoint is continued or replaced
+    if (work / CHECKPOINT).exists() and not args.overwrite:
         raise UserInputError(f"an interrupted run of --out {str(out)!r} exists: continue it"
                              " with --resume or start again with --overwrite")
     seed = [] if args.seed is None else [f"seed={args.seed}"]  # --seed wins over --set seed

@@ -118,9 +118,26 @@ def check_out_path(out: str | Path) -> Path:
     why = _protected(p)
     if why is not None:
         raise UserInputError(f"--out {text!r} is {why}: name a new folder for the results")
+    _check_not_derived(p, text)
     _check_out_route(p, text)
     _check_out_length(p, text)
     return p
+
+
+# The names a run makes beside its --out NAME, which only that run may touch: its lock, its
+# learner's training folder, its staging folder and the folders it moves aside to delete.
+_DERIVED = re.compile(r"\.(?P<run>.+?)\.(lock|training|training\.old-.+|partial-.+|old-.+)")
+
+
+def _check_not_derived(p: Path, text: str) -> None:
+    """Refuse an ``--out`` that is a folder or file another run makes beside its own --out
+    (``.NAME.training``, ``.NAME.partial-*``, ...): replacing it would pull the working files
+    from under that run while it holds its lock, and leave nothing to resume."""
+    match = _DERIVED.fullmatch(p.name)
+    if match:
+        raise UserInputError(f"--out {text!r} is a working name of the run on"
+                             f" {str(p.parent / match['run'])!r} (.NAME.lock, .NAME.training,"
+                             " .NAME.partial-*, .NAME.old-* are its own): name a new folder")
 
 
 # The longest name made beside --out: ".NAME.training.old-XXXXXXXX" with its leading dot, when
