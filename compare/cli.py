@@ -118,7 +118,7 @@ def add_evaluate_mfg_parser(sub) -> None:
                          " lookahead, each UAV's one-slot lookahead of the HJB's step on the"
                          " realised gain of its assigned sensor, then the equilibrium's value"
                          " (needs --polling matching; docs/mfg.md)")
-    ev.add_argument("--lookahead-horizon", type=horizon_arg, default=DEFAULT_HORIZON,
+    ev.add_argument("--lookahead-horizon", type=horizon_arg, default=None,
                     metavar="H|auto",
                     help="--motion lookahead: slots of realised gain before the equilibrium's"
                          f" value takes over ({DEFAULT_HORIZON}); auto picks it among"
@@ -192,13 +192,17 @@ def cmd_evaluate_mfg(args: argparse.Namespace) -> int:
     if args.eval_episodes < 2:  # a confidence interval needs two episodes
         raise UserInputError(
             f"--eval-episodes = {args.eval_episodes} is out of range: allowed [2, inf]")
+    if args.lookahead_horizon is not None and args.motion != "lookahead":
+        raise UserInputError(f"--lookahead-horizon {args.lookahead_horizon} does nothing here:"
+                             " it acts only with --motion lookahead")
     check_out_dir(args.out, args.overwrite, {"--solution": args.solution})
     sol, scenario, parts = load_solution_scenario(args)
     check_evaluation_memory(scenario, args.eval_episodes, f"{PROG} evaluate-mfg")
     # the expected-age rule weighs as the solver did: (a_j p_link)^(1/tau)
     args.polling = polling_rule(parts["solver"].polling, args.polling)
     auto = args.lookahead_horizon == "auto"
-    lookahead = Lookahead(horizon=DEFAULT_HORIZON if auto else args.lookahead_horizon)
+    given = args.lookahead_horizon not in (None, "auto")
+    lookahead = Lookahead(horizon=args.lookahead_horizon if given else DEFAULT_HORIZON)
     if args.motion == "lookahead":
         sol = with_value(args.solution, sol)
         if auto and args.polling == "matching":  # (MFGPolicy refuses the other rules)

@@ -259,6 +259,10 @@ def cmd_seeds(args) -> int:
                     or len(set(methods)) != len(methods)):
         raise UserInputError(f"--methods {args.methods!r}: expected some of"
                              f" {', '.join(plan.methods)}, each once")
+    if args.num_seeds is not None and args.num_seeds > len(plan.seeds):
+        raise UserInputError(f"--num-seeds = {args.num_seeds} does nothing beyond the plan's"
+                             f" {len(plan.seeds)} seeds (it takes the first N): give at most"
+                             f" {len(plan.seeds)}, or list more seeds in the plan")
     plan = plan.scaled(args.train_episodes, args.eval_episodes, args.num_seeds, methods)
     for point in plan.points():
         check_evaluation_memory(point.scenario(point.eval_seed), point.eval_episodes,

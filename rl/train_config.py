@@ -11,6 +11,7 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 from mfg.runs.config import UserInputError, Validated, from_mapping, merge, setting
+from rl.guide_parts import GUIDE_SOURCE, GUIDE_TEACHERS, flown_by, guide_parts, guided_by
 
 # The hybrid policy's entropy: the joint's (sum) or the paper's product of the two heads'.
 ENTROPY_MODES = ("sum", "product")
@@ -34,26 +35,6 @@ SPEEDS = ("free", "arrive", "myopic")
 GUIDED_SPEEDS = ("free", "arrive")
 # What PPO trains on with announce rounds: every claim of the slot, or its last draw only.
 ANNOUNCE_LOGPS = ("claims", "final")
-
-
-# Where a user reads about the guide settings (they came with issue 15).
-GUIDE_PARTS = ("warm", "kl", "value")  # what rl.guide can add to the loss
-NO_GUIDE = "none"
-GUIDE_SOURCE = 'ours (docs/rl.md, "Guided by the equilibrium")'
-# Whom the guide imitates: the solved mean field's controller, or the matching flight at a
-# fixed speed fraction (given, or the best on the teacher's own episodes: rl.guide.FlightGuide).
-GUIDE_TEACHERS = ("mfg", "flight", "flight-auto")
-
-def guide_parts(spec: str) -> frozenset[str]:
-    """The parts of a ``ppo.guide`` value ("none", or parts of GUIDE_PARTS joined by '+')."""
-    if spec == NO_GUIDE:
-        return frozenset()
-    parts = [p.strip() for p in spec.split("+")]
-    bad = [p for p in parts if p not in GUIDE_PARTS]
-    if bad or not parts:
-        raise UserInputError(f"ppo.guide = {spec!r} is not allowed: expected {NO_GUIDE!r} or"
-                             f" a '+'-joined list of {', '.join(GUIDE_PARTS)}")
-    return frozenset(parts)
 
 
 @dataclass(frozen=True)
@@ -213,38 +194,48 @@ class PPOConfig(Validated):
                                  " the best of the fixed fractions 0, 0.05, ..., 0.5 and"
                                  " 45 two-speed rules (rl/guide.py TEACHER_RULES) on 32"
                                  " episodes of its own stream.", choices=GUIDE_TEACHERS,
+                                 acts_with=guided_by("warm", "kl"),
                                  source='ours (docs/rl.md, "Motion where it pays")')
     guide_flight_speed: float = setting(0.25, "The 'flight' teacher's speed toward its"
                                         " assigned sensor, fraction of v_max.", lo=0.0,
-                                        hi=1.0, source='ours (docs/rl.md, "Motion where it'
+                                        hi=1.0, acts_with=flown_by("flight"),
+                                        source='ours (docs/rl.md, "Motion where it'
                                         ' pays": the best fraction on the 2500 m field and'
                                         ' the depot)')
     guide_flight_far_distance: float = setting(0.0, "The 'flight' teacher flies at"
                                                " guide_flight_far_speed while its sensor lies"
                                                " farther than this, m (0: one speed).",
-                                               lo=0.0, hi=1e6, source="ours")
+                                               lo=0.0, hi=1e6, acts_with=flown_by("flight"),
+                                               source="ours")
     guide_flight_far_speed: float = setting(0.4, "The 'flight' teacher's speed beyond"
                                             " guide_flight_far_distance, fraction of v_max.",
-                                            lo=0.0, hi=1.0, source="ours")
+                                            lo=0.0, hi=1.0, acts_with=flown_by("flight"),
+                                            source="ours")
     guide_coef: float = setting(1.0, "Weight of the 'kl' regulariser at the start (KL over the"
                                 " sensors + L2 of the continuous head).", lo=0.0, hi=1000.0,
+                                acts_with=guided_by("kl"),
                                 source=GUIDE_SOURCE)
     guide_anneal: int = setting(400, "Training episodes over which the 'kl' weight falls"
                                 " linearly to 0; 0 = constant.", lo=0, hi=10**8,
+                                acts_with=guided_by("kl"),
                                 source=GUIDE_SOURCE)
     guide_motion_weight: float = setting(1.0, "Weight of the continuous head's L2 toward v*"
                                          " beside the KL over the sensors, in 'kl' and 'warm'"
                                          " (0: imitate the polling rule only, where the"
                                          " equilibrium's flight is not worth imitating).",
-                                         lo=0.0, hi=1000.0, source=GUIDE_SOURCE)
+                                         lo=0.0, hi=1000.0, acts_with=guided_by("warm", "kl"),
+                                         source=GUIDE_SOURCE)
     guide_value_weight: float = setting(1.0, "Weight k of the 'value' shaping k (gamma Phi(s')"
                                         " - Phi(s)), Phi_i = -u(x_i, t) J / scale.", lo=0.0,
-                                        lo_open=True, hi=1000.0, source=GUIDE_SOURCE)
+                                        lo_open=True, hi=1000.0, acts_with=guided_by("value"),
+                                        source=GUIDE_SOURCE)
     guide_bc_episodes: int = setting(16, "'warm': episodes of the MFG controller to clone.",
-                                     lo=1, hi=100000, source=GUIDE_SOURCE)
+                                     lo=1, hi=100000, acts_with=guided_by("warm"),
+                                     source=GUIDE_SOURCE)
     guide_bc_steps: int = setting(200, "'warm': gradient steps of behaviour cloning (each on"
                                   " num_envs / num_minibatches of those episodes).", lo=1,
                                   hi=10**6,
+                                  acts_with=guided_by("warm"),
                                   source=GUIDE_SOURCE)
 
     def sequence_length(self, episode_slots: int) -> int:

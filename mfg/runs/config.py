@@ -13,7 +13,7 @@ import dataclasses
 import math
 import stat
 import tomllib
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any, TypeVar, get_type_hints
 
@@ -35,8 +35,12 @@ def setting(
     lo_open: bool = False,
     choices: Iterable[str] | None = None,
     source: str = "ours",
+    acts_with: tuple[Callable[[Any], bool], str] | None = None,
 ) -> Any:
-    """A config field with its documentation, allowed range or choices, and source."""
+    """A config field with its documentation, allowed range or choices, and source.
+    ``acts_with``: (whether the field acts in this config, the setting that makes it act):
+    the one rule for inert options, that a value other than the default where the field does
+    nothing is refused, naming that setting (:func:`validate`)."""
     meta = {
         "doc": doc,
         "lo": lo,
@@ -44,6 +48,7 @@ def setting(
         "lo_open": lo_open,
         "choices": tuple(choices) if choices is not None else None,
         "source": source,
+        "acts_with": acts_with,
     }
     if dataclasses.is_dataclass(default):
         return dataclasses.field(default_factory=lambda: default, metadata=meta)
@@ -152,6 +157,21 @@ def validate(obj: Any, prefix: str = "") -> None:
     check = getattr(obj, "check", None)
     if callable(check):
         check()
+    check_inert(obj, prefix)
+
+
+def check_inert(obj: Any, prefix: str = "") -> None:
+    """Refuse a field set (other than its default) where it does nothing: one line naming the
+    setting that would make it act (``setting(acts_with=...)``)."""
+    for f in dataclasses.fields(obj):
+        acts = f.metadata.get("acts_with")
+        value = getattr(obj, f.name)
+        if acts is None or f.default is dataclasses.MISSING or value == f.default:
+            continue
+        active, needs = acts
+        if not active(obj):
+            raise UserInputError(f"{prefix}{f.name} = {value!r} does nothing here: it acts"
+                                 f" only with {needs}")
 
 
 class Validated:
