@@ -222,8 +222,10 @@ def load_plan(path: str | Path, budget: str | None = None) -> Plan:
 
 def _plan_from(data: dict[str, Any], p: Path, where: str) -> Plan:
     """The plan of ``data`` (one budget applied), every value checked."""
-    if not isinstance(data.get("title"), str):
-        _fail(where, "title must be a string")
+    if "title" not in data:
+        _fail(where, "title is missing: give the plan a title = \"...\" (its report's heading)")
+    if not isinstance(data["title"], str):
+        _fail(where, f"title = {data['title']!r} must be a string")
     methods = data.get("methods")
     if (not isinstance(methods, list) or not methods
             or any(not isinstance(m, str) or m not in VARIANTS for m in methods)):

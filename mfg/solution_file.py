@@ -237,9 +237,17 @@ def check_matches(sol: SavedSolution, core: Simulated, label: str = "solution") 
     if not np.isclose(sol.length, sc.area):
         raise UserInputError(f"area differs: {label} has L = {sol.length:g} m, the scenario"
                              f" has area = {sc.area:g} m")
-    if sol.sensors.shape != core.sensors.shape or not np.allclose(sol.sensors, core.sensors):
+    if sol.sensors.shape != core.sensors.shape:
         raise UserInputError(f"sensors differ: {label} has {len(sol.sensors)} sensors, the"
                              f" scenario {len(core.sensors)} (same layout, seed and count?)")
+    moved = np.flatnonzero(~np.isclose(sol.sensors, core.sensors).all(axis=1))
+    if moved.size:
+        j = int(moved[0])
+        (x, y), (sx, sy) = sol.sensors[j], core.sensors[j]
+        raise UserInputError(f"sensors differ: {moved.size} of the {len(sol.sensors)} sensors"
+                             f" lie elsewhere; sensor {j} is at ({x:.1f}, {y:.1f}) m in"
+                             f" {label}, at ({sx:.1f}, {sy:.1f}) m in the scenario (same"
+                             " layout and seed?)")
     steps = len(sol.t) - 1
     if not np.isclose(sol.t[-1], sc.horizon) or steps % sc.episode_slots:
         raise UserInputError(f"horizon differs: {label} covers {sol.t[-1]:g} s in {steps} steps,"

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import errno
 import os
 import re
 import signal
@@ -185,6 +186,26 @@ def _sigterm_as_interrupt():
         signal.signal(signal.SIGTERM, old)
 
 
+def check_working_folder() -> None:
+    """Refuse to start in a working folder that was deleted (every relative path would fail
+    later with a bare 'No such file or directory')."""
+    try:
+        os.getcwd()
+    except FileNotFoundError:
+        raise UserInputError("the working folder no longer exists (deleted or moved): cd into"
+                             " an existing folder and run again") from None
+
+
+def os_error_text(exc: OSError) -> str:
+    """One line for a file that could not be made, read or written, naming it (a results
+    folder's staging names the folder where the error names no file: a file-size limit, a
+    full disk), with the likely cause where the error number says it."""
+    where = f" {exc.filename!r}" if getattr(exc, "filename", None) else " a file"
+    hint = {errno.EFBIG: " (a file-size limit: see ulimit -f)",
+            errno.ENOSPC: " (the disk is full)"}.get(exc.errno, "")
+    return f"cannot use{where}: {exc.strerror or exc}{hint}"
+
+
 def run_command(main: Callable[[Sequence[str] | None], int], prog: str,
                 argv: Sequence[str] | None = None) -> int:
     """Run ``main``; a UserInputError becomes one line on stderr and exit code 2, Ctrl-C and
@@ -194,6 +215,7 @@ def run_command(main: Callable[[Sequence[str] | None], int], prog: str,
             set_quiet(False)  # until --no-progress says otherwise (main may run twice)
             reset_finished()
             plain_interval()  # a bad MFAOI_PROGRESS_INTERVAL_S is refused before any work
+            check_working_folder()
             set_command(prog)  # recorded in the folders it writes (--overwrite's rule)
             if threading.current_thread() is threading.main_thread():
                 end_with_parent()  # a supervised child stops when its supervisor dies
@@ -206,8 +228,7 @@ def run_command(main: Callable[[Sequence[str] | None], int], prog: str,
         except OSError as exc:
             # A folder that cannot be created or a file that cannot be read or written is the
             # user's input too (e.g. --out under a read-only or missing place).
-            where = f" {exc.filename!r}" if getattr(exc, "filename", None) else ""
-            print(f"{prog}: error: cannot use{where}: {exc.strerror or exc}", file=sys.stderr)
+            print(f"{prog}: error: {os_error_text(exc)}", file=sys.stderr)
             return 2
         finally:
             set_command(None)

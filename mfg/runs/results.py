@@ -287,9 +287,11 @@ def staged_folder(final: Path, overwrite: bool, finishes: bool = False) -> Itera
         held.release()  # a signal that came meanwhile is raised here, inside the try
         yield stage
         install_folder(stage, final, overwrite, finishes)  # holds signals for the swap
-    except BaseException:
+    except BaseException as exc:
         if stage is not None:
             shutil.rmtree(stage, ignore_errors=True)  # nothing left once it is installed
+        if isinstance(exc, OSError) and not exc.filename:  # a file-size limit, a full disk:
+            exc.filename = str(final)  # the error names no file, so name the folder
         raise
     finally:
         held.release()
