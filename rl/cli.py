@@ -90,7 +90,8 @@ def evaluate_heuristic(args: argparse.Namespace, scenario: Scenario,
                       enabled=not args.no_progress, prog="train-rl") as bar:
             res = evaluate(policy, scenario, args.eval_episodes, scenario.seed,
                            progress=bar.update)
-            bar.set_postfix(avg_aoi=f"{res.mean:.3f}")
+            bar.set_postfix_str(f"evaluation avg AoI {res.mean:.3f} s over"
+                                f" {args.eval_episodes} episodes")
         write_evaluation(stage, res, scenario, args.algo,
                          wall_time_s=time.perf_counter() - start)
     print_evaluation(args.algo, res, args.out)

@@ -114,7 +114,10 @@ def train(trainer: Trainer, episodes: int, folder: Path, *, checkpoint_every: in
                             tb.add_scalar(k, v, row["episode"])
                 recent = rows[-20:]
                 bar.update(trainer.episodes_per_iteration)
-                bar.set_postfix(avg_aoi=f"{sum(r['avg_aoi'] for r in recent) / len(recent):.3f}")
+                # the latest update's training episodes, and what the trailing mean is
+                bar.set_postfix_str(f"training avg AoI {row['avg_aoi']:.3f} s this update,"
+                                    f" {sum(r['avg_aoi'] for r in recent) / len(recent):.3f} s"
+                                    f" over the last {len(recent)} updates")
                 write_metrics(folder / METRICS, rows)
                 if (trainer.episodes_done - last_ckpt >= checkpoint_every
                         or trainer.episodes_done >= episodes or stop.requested):

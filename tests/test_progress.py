@@ -86,6 +86,26 @@ def test_a_learner_prints_progress_when_stderr_is_a_log(tmp_path, monkeypatch, c
     err = capsys.readouterr().err
     assert "train-rl: train 2/4 ep (50%)" in err and "train-rl: train 4/4 ep (100%)" in err
     assert "train-rl: evaluate mfhppo 2/2 ep (100%)" in err
+    # the number on the line is labelled: this update's training episodes, and the mean
+    # over the updates it averages (issue 37: an unlabelled trailing mean misled)
+    import re
+
+    assert re.search(r"train 4/4 ep \(100%\).*training avg AoI \d+\.\d{3} s this update,"
+                     r" \d+\.\d{3} s over the last 2 updates", err), err
+    assert "avg_aoi=" not in err
+
+
+def test_solve_mfg_says_it_compiles(tmp_path, capsys):
+    from mfg.cli import main
+    from mfg.hamiltonian import grid_kernel
+
+    grid_kernel.cache_clear()  # as in a fresh process
+    sets = ["--set", "solver.n=8", "--set", "num_sensors=3", "--set", "episode_slots=4",
+            "--no-figures"]
+    assert main([*sets, "--out", str(tmp_path / "a")]) == 0
+    assert "solve-mfg: compiling the solver's kernels" in capsys.readouterr().err
+    assert main([*sets, "--out", str(tmp_path / "b")]) == 0
+    assert "compiling" not in capsys.readouterr().err  # compiled once per process
 
 
 def test_a_sweep_cell_says_it_is_still_running(tmp_path, monkeypatch, capsys):

@@ -5,7 +5,8 @@ returns.
 
 A plain line says what runs, how far it got, how long it took and about how long is left::
 
-    train-rl: train 40/120 ep (33%), 1 min 5 s elapsed, about 2 min 10 s left, avg_aoi=7.412
+    train-rl: train 40/120 ep (33%), 1 min 5 s elapsed, about 2 min 10 s left, training avg
+    AoI 3.781 s this update, 7.412 s over the last 20 updates
 
 It is printed every :data:`PLAIN_INTERVAL_S` seconds at most (``MFAOI_PROGRESS_INTERVAL_S``
 overrides it; 0 prints every update), the first one an interval after the start, and a last
