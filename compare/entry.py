@@ -7,8 +7,12 @@ from mfg.runs.startup import launch
 
 
 def mfaoi_compare() -> int:
+    """``mfaoi-compare``: :func:`compare.cli.main` launched by
+    :func:`mfg.runs.startup.launch`."""
     return launch("mfaoi-compare", "compare.cli")
 
 
 def mfaoi_sweep() -> int:
+    """``mfaoi-sweep``: :func:`compare.sweep.cli.main` launched by
+    :func:`mfg.runs.startup.launch`."""
     return launch("mfaoi-sweep", "compare.sweep.cli")

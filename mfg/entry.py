@@ -7,4 +7,5 @@ from mfg.runs.startup import launch
 
 
 def solve_mfg() -> int:
+    """``solve-mfg``: :func:`mfg.cli.main` launched by :func:`mfg.runs.startup.launch`."""
     return launch("solve-mfg", "mfg.cli")

@@ -7,4 +7,5 @@ from mfg.runs.startup import launch
 
 
 def train_rl() -> int:
+    """``train-rl``: :func:`rl.cli.main` launched by :func:`mfg.runs.startup.launch`."""
     return launch("train-rl", "rl.cli")
