@@ -181,3 +181,86 @@ def test_damaged_solutions(root, solution, data):
     # evaluate-mfg: the reader every other one shares (load_solution), at the least cost
     run_case(compare_main, ["evaluate-mfg", "--eval-episodes", "2", "--no-progress",
                             "--solution", "sol", "--out", "run"], root, root / "run", {})
+
+
+# The readers of the other files a command reads, fuzzed directly (a run per case would cost
+# seconds): each either returns or raises UserInputError with one line, never another error.
+def _one_line_refusal(read, *args) -> None:
+    from mfg.runs.config import UserInputError
+
+    try:
+        read(*args)
+    except UserInputError as exc:
+        assert "\n" not in str(exc).strip(), str(exc)
+
+
+JSONISH = st.recursive(st.none() | st.booleans() | st.integers(-2**70, 2**70)
+                       | st.floats(allow_nan=True, allow_infinity=True) | st.text(max_size=8),
+                       lambda inner: st.lists(inner, max_size=4)
+                       | st.dictionaries(st.text(max_size=6), inner, max_size=4), max_leaves=8)
+TOMLISH = st.one_of(st.booleans(), st.integers(-2**63, 2**63 - 1), st.text(max_size=8),
+                    st.floats(allow_nan=True, allow_infinity=True),
+                    st.lists(st.integers(-3, 5), max_size=4),
+                    st.lists(st.sampled_from(["rstd", "greedy", "mfg", "mfhppo", "x"]),
+                             max_size=4))
+PLAN_KEYS = ["title", "methods", "seeds", "eval_seed", "evaluation", "name", "figures"]
+
+
+@settings(FUZZ, max_examples=100)
+@given(top=st.dictionaries(st.sampled_from(PLAN_KEYS), TOMLISH, max_size=6),
+       scenario=st.lists(st.sampled_from(KEYS), max_size=3, unique_by=lambda k: k[0]),
+       data=st.data())
+def test_damaged_plans(root, top, scenario, data):
+    from compare.seed_plan import load_plan
+    from mfg.runs.config import dumps_toml
+
+    table = {"set": {}, "budget": {"eval_episodes": data.draw(st.sampled_from(
+        [2, 0, -1, 2.5, "2", 10**9]))}}
+    for key, f, typ in scenario:
+        value = data.draw(st.sampled_from(edge_values(f, typ)))
+        table["set"][key.split(".")[-1]] = value  # a plan's [set] takes scenario keys
+    path = root / "plan.toml"
+    path.write_text(dumps_toml({**top, **table}), encoding="utf-8")
+    _one_line_refusal(load_plan, path)
+
+
+@settings(FUZZ, max_examples=100)
+@given(field=st.sampled_from(["seed", "train_episodes", "train_seconds", "avg_aoi",
+                              "avg_aoi_mean", "curve", "method", "eval_seed", "scenario"]),
+       value=JSONISH)
+def test_damaged_records(root, field, value):
+    import json
+
+    from compare.seed_cells import checked_result, provenance
+    from compare.seed_plan import load_plan
+
+    plan_path = root / "plan.toml"
+    plan_path.write_text('title = "t"\nmethods = ["rstd"]\nseeds = [0, 1]\n[set]\n'
+                         "num_uavs = 2\n[budget]\neval_episodes = 2\n", encoding="utf-8")
+    plan = load_plan(plan_path)
+    record = {**provenance(plan, "rstd", 0), "seed": 0, "train_episodes": 0,
+              "train_seconds": 0.0, "avg_aoi": [3.0, 5.0], "avg_aoi_mean": 4.0,
+              "curve": [[0, 4.0]], field: value}
+    path = root / "result.json"
+    path.write_text(json.dumps(record), encoding="utf-8")
+    _one_line_refusal(checked_result, path, plan, "rstd", 0)
+
+
+@settings(FUZZ, max_examples=40)
+@given(data=st.data())
+def test_damaged_checkpoints(root, data):
+    import torch
+
+    from rl.checkpoint import load_checkpoint, save_checkpoint
+
+    path = root / "checkpoint.pt"
+    save_checkpoint(path, {"trainer": {"w": torch.zeros(3)}, "rows": [{"avg_aoi": 1.0}]})
+    good = path.read_bytes()
+    cut = data.draw(st.integers(0, len(good) - 1))
+    damaged = bytearray(good[:cut] if data.draw(st.booleans()) else good)
+    for _ in range(data.draw(st.integers(0, 6))):
+        if damaged:
+            damaged[data.draw(st.integers(0, len(damaged) - 1))] ^= data.draw(
+                st.integers(1, 255))
+    path.write_bytes(bytes(damaged))
+    _one_line_refusal(load_checkpoint, path, ("trainer", "rows"))
