@@ -84,7 +84,6 @@ def add_certify_parser(sub) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted run of --out from its finished cells")
-    p.add_argument("--no-progress", action="store_true", help="print no per-cell progress")
 
 
 def work_dir(out: Path) -> Path:
@@ -177,7 +176,7 @@ def cmd_certify(args: argparse.Namespace) -> int:
         run.update(wall_time_s=time.time() - run["started_unix"], load_end=os.getloadavg()[0])
         summary = summarise(cells, cfg.layout_list())
         write_outputs(work, cells, summary, cfg, learner, scenario, run)
-        install_folder(work, out, overwrite=args.overwrite)
+        install_folder(work, out, overwrite=args.overwrite, finishes=True)
     for layout, s in summary.items():
         print(f"{layout}: slope of the best deviation's own gain against I"
               f" {slope_text(s['fits']['best_own'])}")

@@ -7,7 +7,9 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import errno
 import os
+import re
 import signal
 import sys
 import threading
@@ -16,7 +18,9 @@ from typing import NoReturn
 
 from mfg.runs.config import UserInputError, describe
 from mfg.runs.parent import end_with_parent
+from mfg.runs.progress import plain_interval, set_quiet
 from mfg.runs.results import set_command
+from mfg.runs.startup import exit_code_after_signal, reset_finished, version_text
 
 # One vocabulary across the commands: where --docs writes when it names no folder, and what
 # --workers is when not given (one at a time: the results are the same with N).
@@ -24,15 +28,62 @@ DOCS_DIR = "docs/reports"
 WORKERS = 1
 
 
+# Docstrings double as help text; their reStructuredText markup is for the API pages only.
+_RST_ROLE = re.compile(r":[a-z]+:`([^`]*)`")
+_RST_LITERAL = re.compile(r"``([^`]*)``")
+
+
+def plain_text(text: str) -> str:
+    """``text`` without reStructuredText markup: ``:mod:`x```, double and single backticks."""
+    return _RST_LITERAL.sub(r"\1", _RST_ROLE.sub(r"\1", text)).replace("`", "")
+
+
+class _NoProgress(argparse.Action):
+    """``--no-progress``: no bar and no progress lines anywhere in this run (the switch is
+    the progress module's, so every bar and line of the command obeys it, whichever parser
+    of a subcommand tree saw the option)."""
+
+    def __init__(self, option_strings, dest, **kwargs) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=False, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        setattr(namespace, self.dest, True)
+        set_quiet(True)
+
+
+# One metavar per option across the commands: an option that takes the same kind of value
+# shows the same placeholder in every --help (Parser.add_argument fills it in).
+METAVARS = {"--train-episodes": "N", "--eval-episodes": "K", "--num-seeds": "N",
+            "--methods": "M,M,...", "--docs": "DIR", "--budget": "NAME", "--out": "DIR",
+            "--solution": "DIR", "--config": "FILE", "--set": "KEY=VALUE", "--workers": "N"}
+
+
 class Parser(argparse.ArgumentParser):
-    """argparse with a one-line error (no usage dump) and exit code 2."""
+    """argparse with a one-line error (no usage dump) and exit code 2, no abbreviated options
+    (a typo such as --train-episode is refused, not taken for --train-episodes), --version and
+    --no-progress on every command and subcommand, and help in plain text."""
 
     def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("allow_abbrev", False)
         super().__init__(*args, **kwargs)
         add_version(self)  # every command and subcommand says which release it is
+        self.add_argument("--no-progress", action=_NoProgress,
+                          help="print no progress bar or progress lines")
+
+    def add_argument(self, *names, **kwargs) -> argparse.Action:
+        """argparse's, with the metavar of :data:`METAVARS` for an option it lists."""
+        shown = next((METAVARS[n] for n in names if n in METAVARS), None)
+        takes_value = kwargs.get("action") in (None, "store", _Deprecated)
+        if shown is not None and takes_value and "choices" not in kwargs:
+            if kwargs.setdefault("metavar", shown) != shown:
+                raise ValueError(f"{names[0]}: metavar {kwargs['metavar']!r}, not {shown!r}")
+        return super().add_argument(*names, **kwargs)
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message}\n")
+
+    def format_help(self) -> str:
+        return plain_text(super().format_help())
 
 
 class _Deprecated(argparse.Action):
@@ -55,19 +106,13 @@ def add_renamed_option(parser: argparse.ArgumentParser, new: str, old: str,
     the old name still works for one release, with a warning naming the new one."""
     action = parser.add_argument(new, **kwargs)
     parser.add_argument(old, dest=action.dest, action=_Deprecated, new=new,
-                        type=kwargs.get("type"), metavar=kwargs.get("metavar"),
+                        type=kwargs.get("type"), metavar=action.metavar,
                         default=argparse.SUPPRESS, help=f"deprecated name of {new}")
 
 
 def add_version(parser: argparse.ArgumentParser) -> None:
     """``--version``: the package's version (and the command's name)."""
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        v = version("mfaoi")
-    except PackageNotFoundError:  # run from a checkout that was never installed
-        v = "unknown (not installed)"
-    parser.add_argument("--version", action="version", version=f"%(prog)s (mfaoi {v})")
+    parser.add_argument("--version", action="version", version=version_text("%(prog)s"))
 
 
 def keys_epilog(*classes: tuple[str, type] | tuple[str, type, str]) -> str:
@@ -141,12 +186,36 @@ def _sigterm_as_interrupt():
         signal.signal(signal.SIGTERM, old)
 
 
+def check_working_folder() -> None:
+    """Refuse to start in a working folder that was deleted (every relative path would fail
+    later with a bare 'No such file or directory')."""
+    try:
+        os.getcwd()
+    except FileNotFoundError:
+        raise UserInputError("the working folder no longer exists (deleted or moved): cd into"
+                             " an existing folder and run again") from None
+
+
+def os_error_text(exc: OSError) -> str:
+    """One line for a file that could not be made, read or written, naming it (a results
+    folder's staging names the folder where the error names no file: a file-size limit, a
+    full disk), with the likely cause where the error number says it."""
+    where = f" {exc.filename!r}" if getattr(exc, "filename", None) else " a file"
+    hint = {errno.EFBIG: " (a file-size limit: see ulimit -f)",
+            errno.ENOSPC: " (the disk is full)"}.get(exc.errno, "")
+    return f"cannot use{where}: {exc.strerror or exc}{hint}"
+
+
 def run_command(main: Callable[[Sequence[str] | None], int], prog: str,
                 argv: Sequence[str] | None = None) -> int:
     """Run ``main``; a UserInputError becomes one line on stderr and exit code 2, Ctrl-C and
     SIGTERM exit code 130 after the same clean-up."""
     with _sigterm_as_interrupt():
         try:
+            set_quiet(False)  # until --no-progress says otherwise (main may run twice)
+            reset_finished()
+            plain_interval()  # a bad MFAOI_PROGRESS_INTERVAL_S is refused before any work
+            check_working_folder()
             set_command(prog)  # recorded in the folders it writes (--overwrite's rule)
             if threading.current_thread() is threading.main_thread():
                 end_with_parent()  # a supervised child stops when its supervisor dies
@@ -154,14 +223,13 @@ def run_command(main: Callable[[Sequence[str] | None], int], prog: str,
         except UserInputError as exc:
             print(f"{prog}: error: {exc}", file=sys.stderr)
             return 2
-        except KeyboardInterrupt:
-            print(f"{prog}: interrupted", file=sys.stderr)
-            return 130
+        except KeyboardInterrupt:  # 0 if its results folder was in place before the signal
+            return exit_code_after_signal(prog)
         except OSError as exc:
             # A folder that cannot be created or a file that cannot be read or written is the
             # user's input too (e.g. --out under a read-only or missing place).
-            where = f" {exc.filename!r}" if getattr(exc, "filename", None) else ""
-            print(f"{prog}: error: cannot use{where}: {exc.strerror or exc}", file=sys.stderr)
+            print(f"{prog}: error: {os_error_text(exc)}", file=sys.stderr)
             return 2
         finally:
             set_command(None)
+            set_quiet(False)

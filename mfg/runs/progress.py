@@ -5,7 +5,8 @@ returns.
 
 A plain line says what runs, how far it got, how long it took and about how long is left::
 
-    train-rl: train 40/120 ep (33%), 1 min 5 s elapsed, about 2 min 10 s left, avg_aoi=7.412
+    train-rl: train 40/120 ep (33%), 1 min 5 s elapsed, about 2 min 10 s left, training avg
+    AoI 3.781 s this update, 7.412 s over the last 20 updates
 
 It is printed every :data:`PLAIN_INTERVAL_S` seconds at most (``MFAOI_PROGRESS_INTERVAL_S``
 overrides it; 0 prints every update), the first one an interval after the start, and a last
@@ -15,6 +16,7 @@ quick run (or a bad input found at once) keeps its output to its own lines.
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 import time
@@ -24,12 +26,38 @@ PLAIN_INTERVAL_S = 15.0  # between plain lines: a log shows life without growing
 INTERVAL_ENV = "MFAOI_PROGRESS_INTERVAL_S"
 
 
+_QUIET: list[bool] = [False]  # --no-progress: set by the command line for the whole run
+
+
+def set_quiet(on: bool) -> None:
+    """``--no-progress`` (True): :func:`progress` reports nothing and :func:`say` prints
+    nothing, wherever in the command they are called."""
+    _QUIET[0] = on
+
+
+def is_quiet() -> bool:
+    """Whether ``--no-progress`` is in force (:func:`set_quiet`)."""
+    return _QUIET[0]
+
+
 def plain_interval(default: float = PLAIN_INTERVAL_S) -> float:
-    """Seconds between plain progress lines: :data:`INTERVAL_ENV`, else ``default``."""
-    try:
-        return max(0.0, float(os.environ.get(INTERVAL_ENV, default)))
-    except ValueError:
+    """Seconds between plain progress lines: :data:`INTERVAL_ENV`, else ``default``. A value
+    that is not a finite number >= 0 is refused (one line, exit 2: every command checks it
+    before any work), not read as the default, every update or never."""
+    text = os.environ.get(INTERVAL_ENV)
+    if text is None:
         return default
+    try:
+        seconds = float(text)
+    except ValueError:
+        seconds = math.nan
+    if not (math.isfinite(seconds) and seconds >= 0):
+        from mfg.runs.config import UserInputError
+
+        raise UserInputError(f"{INTERVAL_ENV} = {text!r} is not allowed: the seconds between"
+                             " progress lines, a finite number >= 0 (0: every update; no"
+                             " lines at all: --no-progress)")
+    return seconds
 
 
 def duration(seconds: float) -> str:
@@ -145,7 +173,7 @@ def progress(total: int | None, desc: str, *, unit: str = "ep", initial: int = 0
     ``file`` (stderr by default) is a terminal, plain lines at intervals when it is not,
     nothing when ``enabled`` is false. ``prog`` prefixes the plain lines (the command)."""
     stream = file if file is not None else sys.stderr
-    if not enabled:
+    if not enabled or is_quiet():
         return _Silent()
     if is_terminal(stream):
         from tqdm import tqdm
@@ -156,5 +184,8 @@ def progress(total: int | None, desc: str, *, unit: str = "ep", initial: int = 0
 
 def say(prog: str, text: str, file: IO[str] | None = None) -> None:
     """One progress line on stderr, prefixed with the command's name: the step that starts
-    now, when it has no count to show (writing a page, computing distances)."""
+    now, when it has no count to show (writing a page, computing distances); nothing under
+    ``--no-progress``."""
+    if is_quiet():
+        return
     print(f"{prog}: {text}", file=file if file is not None else sys.stderr, flush=True)
