@@ -16,7 +16,6 @@ says why; the folders are only read.
 
 from __future__ import annotations
 
-import textwrap
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -27,10 +26,10 @@ import numpy as np
 
 from compare.claims import Sample, convergence_episode
 from compare.claims_cli import source_line
-from compare.plots import plot_seed_curves
+from compare.seed_plots import sweep_figure, training_figure
 from compare.seed_table import Table, csv_text, environment_line, run_seconds
 from compare.stats import Interval, iqm_interval
-from mfg.plots import MARKERS, dodge, note_coinciding, save_figure, subplots
+from mfg.plots import save_figure
 from rl.methods import VARIANTS, variant
 
 SYMBOLS = {"num_uavs": "I", "num_sensors": "J"}
@@ -163,38 +162,8 @@ def _methods(items: Sequence[Any]) -> list[str]:
 
 
 def plot_sweep(path: Path, sweep: Sweep, fam: Family, pts: Sequence[Point]) -> None:
-    """The IQM per method against the setting, with its 95% CI as error bars."""
-    fig, ax = subplots(figsize=(7.5, 4.8), constrained_layout=True)
-    methods = _methods(pts)
-    iqms = {}
-    for k, m in enumerate(methods):
-        mine = [p for p in pts if p.method == m]
-        x = np.array([p.x for p in mine], dtype=float)
-        y = np.array([p.iqm.value for p in mine])
-        iqms[variant(m).label] = y
-        err = [y - [p.iqm.low for p in mine], [p.iqm.high for p in mine] - y]
-        # side by side at each x, each its own marker: no point hides under another's
-        ax.errorbar(dodge(x, k, len(methods), sweep.log_x), y, yerr=err,
-                    marker=MARKERS[k % len(MARKERS)], markersize=5, capsize=3,
-                    label=variant(m).label)
-    floors = sorted({(float(p.x), p.floor) for p in pts if p.floor > 0})
-    if floors:  # no policy scores below it: where each method stands
-        fx, fy = zip(*floors, strict=True)
-        ax.plot(fx, fy, "k--", lw=1, label="relaxation floor (no policy below it)")
-    if sweep.log_x:
-        ax.set_xscale("log")
-        ax.minorticks_off()
-    ax.set_xticks(fam.xs, [str(x) for x in fam.xs])
-    symbol = SYMBOLS[sweep.key]
-    ax.set_xlabel(f"{sweep.axis} {symbol}")
-    ax.set_ylabel("average AoI [s] (IQM over training seeds)")
-    ax.set_title(f"{sweep.figure} over seeds ({fam.where}): IQM and its 95% bootstrap CI",
-                 fontsize=10)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    if len({len(v) for v in iqms.values()}) == 1:
-        note_coinciding(ax, iqms, "s")
-    save_figure(fig, path)
+    """Fig. 3a or 3b (:func:`compare.seed_plots.sweep_figure`) written to ``path``."""
+    save_figure(sweep_figure(sweep, fam, pts), path)
 
 
 def sweep_markdown(sweep: Sweep, fam: Family, pts: Sequence[Point], common: bool) -> str:
@@ -270,28 +239,8 @@ def curve_lines(fam: Family, found: Sequence[Sample]) -> list[CurveLine]:
 
 
 def plot_training(path: Path, fam: Family, lines: Sequence[CurveLine]) -> None:
-    """One panel per swarm size (their AoI levels differ several-fold, so one axis would flatten
-    the large swarms), one colour per method in every panel, bands as the seeds page's
-    (:func:`compare.plots.plot_seed_curves`)."""
-    sizes = sorted({c.num_uavs for c in lines})
-    width = 4.6 * len(sizes) + 1
-    fig, axes = subplots(1, len(sizes), squeeze=False, figsize=(width, 5.6),
-                         constrained_layout=True)  # keeps the suptitle and legends inside
-    colours = {m: f"C{k}" for k, m in enumerate(_methods(lines))}
-    for ax, n in zip(axes[0], sizes, strict=True):
-        for c in lines:
-            if c.num_uavs == n:
-                plot_seed_curves(ax, c.curves, c.label, color=colours[c.method])
-        ax.set_title(f"I = {n}", fontsize=10)
-        ax.set_xlabel("training episode")
-        ax.grid(alpha=0.3)
-        # under the panel: a panel with many learners (I = 20 and BenchMARL) would otherwise
-        # cover the early curves, which start high on the left
-        ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.2))
-    axes[0][0].set_ylabel("training average AoI [s]")
-    title = f"Fig. 4 over seeds ({fam.where}): median over seeds, IQR and min-max bands"
-    fig.suptitle(textwrap.fill(title, int(11 * width)), fontsize=11)  # wrapped to the width
-    save_figure(fig, path)
+    """Fig. 4 (:func:`compare.seed_plots.training_figure`) written to ``path``."""
+    save_figure(training_figure(fam, lines), path)
 
 
 def _convergence_text(conv: np.ndarray) -> str:

@@ -66,17 +66,22 @@ def label_map_axes(ax: Any) -> None:
     ax.set_ylabel("y [m]")
 
 
-def coinciding(curves: dict[str, Any], tol: float = 0.0) -> list[tuple[str, str, float]]:
-    """The pairs of ``curves`` (label -> values) that differ nowhere by more than ``tol``,
-    with their largest difference: drawn one over the other, only the last would show."""
+def coinciding(curves: dict[str, Any], tol: float = 0.0, log: bool = False
+               ) -> list[tuple[str, str, float]]:
+    """The pairs of ``curves`` (label -> values) that differ nowhere by more than ``tol``
+    (``log``: in decades, as a log axis draws them), with their largest difference in the
+    values' own units: drawn one over the other, only the last would show."""
     names = list(curves)
     pairs = []
     for i, a in enumerate(names):
         for b in names[i + 1:]:
             x, y = np.asarray(curves[a], dtype=float), np.asarray(curves[b], dtype=float)
             if x.shape == y.shape and x.size:
-                gap = float(np.nanmax(np.abs(x - y))) if np.isfinite(x - y).any() else 0.0
-                if gap <= tol:
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    d = np.log10(x) - np.log10(y) if log else x - y
+                drawn = float(np.nanmax(np.abs(d))) if np.isfinite(d).any() else 0.0
+                if drawn <= tol:
+                    gap = float(np.nanmax(np.abs(x - y))) if np.isfinite(x - y).any() else 0.0
                     pairs.append((a, b, gap))
     return pairs
 
@@ -84,15 +89,18 @@ def coinciding(curves: dict[str, Any], tol: float = 0.0) -> list[tuple[str, str,
 def note_coinciding(ax: Any, curves: dict[str, Any], unit: str = "",
                     fraction: float = 0.01, below: bool = True) -> list[tuple[str, str, float]]:
     """Say on the figure which curves coincide: identical, or closer everywhere than
-    ``fraction`` of the axis height (about a line's width: one hides the other). Call it
-    after everything is drawn (the height is the axis's limits then). The note goes under the
-    x label (the figure's constrained or tight layout makes room), where it covers no data:
-    inside the axes' lower-left corner (``below=False``) it hid the lowest curves of Fig.
-    3a/3b, of the seeds pages' training curves and of the density page's sampling floor.
-    Returns the pairs (label, label, largest difference)."""
+    ``fraction`` of the axis height (about a line's width: one hides the other; on a log
+    axis, of its height in decades). Call it after everything is drawn (the height is the
+    axis's limits then). The note goes under the x label (the figure's constrained or tight
+    layout makes room), where it covers no data: inside the axes' lower-left corner
+    (``below=False``) it hid the lowest curves of Fig. 3a/3b, of the seeds pages' training
+    curves and of the density page's sampling floor. Returns the pairs (label, label, largest
+    difference)."""
     low, high = ax.get_ylim()
-    span = abs(high - low) if ax.get_yscale() == "linear" else 0.0  # log: identical only
-    pairs = coinciding(curves, fraction * span)
+    log = ax.get_yscale() == "log"
+    span = abs(np.log10(high) - np.log10(low)) if log else (
+        abs(high - low) if ax.get_yscale() == "linear" else 0.0)  # another scale: identical
+    pairs = coinciding(curves, fraction * span, log=log)
     if pairs:
         text = "\n".join(f"{a} and {b} coincide ("
                          + ("identical values" if gap == 0 else f"differ by at most {gap:.2g}"
