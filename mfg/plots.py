@@ -132,15 +132,32 @@ def dodge(x: Any, index: int, count: int, log: bool = False, share: float = 0.1)
     return 10.0 ** (where + shift) if log else x + shift
 
 
-def density_scale(m: np.ndarray, ks: np.ndarray) -> float:
-    """One colour-scale top for the density snapshots ``m[ks]`` (their largest value)."""
-    return float(m[ks].max())
+def density_range(m: np.ndarray, ks: np.ndarray) -> tuple[float, float]:
+    """One colour scale for the density snapshots ``m[ks]``: their smallest and largest value
+    (a scale from 0 washed a density within 20% of uniform out to one colour), widened by 1%
+    where every value is the same."""
+    lo, hi = float(m[ks].min()), float(m[ks].max())
+    if hi > lo:
+        return lo, hi
+    pad = 0.01 * abs(hi) or 1e-12
+    return lo - pad, hi + pad
 
 
 def speed_scale(vx: np.ndarray, vy: np.ndarray, ks: np.ndarray) -> float:
     """The colour-scale top of the velocity figure: the fastest speed in the frames shown
     (a tiny positive floor for a swarm at rest)."""
     return max(float(np.hypot(vx[ks], vy[ks]).max()), 1e-9)
+
+
+def arrow_speed(vx: np.ndarray, vy: np.ndarray, ks: np.ndarray, quantile: float = 0.95
+                ) -> float:
+    """The speed an arrow one arrow spacing long stands for: the ``quantile`` of the speeds of
+    the cells that move (faster than 1% of the fastest) in the frames shown. Scaled to the
+    fastest cell alone, the rest of the field's arrows shrank to dots."""
+    speed = np.hypot(vx[ks], vy[ks])
+    top = speed_scale(vx, vy, ks)
+    moving = speed[speed > 0.01 * top]
+    return max(float(np.quantile(moving, quantile)), 1e-9) if moving.size else top
 
 
 DENSITY_LABEL = "UAV density m·L² (1 = uniform)"
@@ -165,49 +182,70 @@ def _sensors(ax: Any, sensors: np.ndarray, size: float = 8) -> None:
 
 
 def _density_figure(path: Path, problem: Problem, mode: str, sol: Solution) -> None:
-    L, sensors = problem.scenario.area, problem.ages.sensors
-    ks = np.linspace(0, problem.steps, 4).round().astype(int)
-    fig, axes = subplots(1, 4, figsize=(16, 4.4), constrained_layout=True)
-    dmax = density_scale(sol.flow.m, ks) * L * L  # one scale: the snapshots compare by eye
+    save_figure(density_figure(sol.flow.m, problem.times, problem.ages.sensors,
+                               problem.scenario.area, mode), path)
+
+
+def density_figure(m: np.ndarray, times: np.ndarray, sensors: np.ndarray, area: float,
+                   mode: str) -> Figure:
+    """The density ``m`` (steps + 1, n, n) × L² at four evenly spaced times, on one colour
+    scale spanning the values shown (:func:`density_range`), with the sensors."""
+    L = area
+    ks = np.linspace(0, len(times) - 1, 4).round().astype(int)
+    fig, axes = subplots(1, 4, figsize=(16, 4.6), constrained_layout=True)
+    lo, hi = (v * L * L for v in density_range(m, ks))  # one scale: the snapshots compare
     for ax, k in zip(axes, ks, strict=True):
-        im = ax.imshow(sol.flow.m[k].T * L * L, origin="lower", extent=(0.0, L, 0.0, L),
-                       cmap="viridis", vmin=0, vmax=dmax)
+        im = ax.imshow(m[k].T * L * L, origin="lower", extent=(0.0, L, 0.0, L),
+                       cmap="viridis", vmin=lo, vmax=hi)
         _sensors(ax, sensors)
-        ax.set_title(f"{mode}: UAV density, t = {problem.times[k]:.0f} s")
+        ax.set_title(f"t = {times[k]:.0f} s")
         label_map_axes(ax)
     label_colorbar(fig, im, list(axes), DENSITY_LABEL)  # one scale for every snapshot
     axes[0].legend(loc="upper right", fontsize=7)
-    save_figure(fig, path)
+    fig.suptitle(f"{mode}: UAV density, colours from the lowest ({lo:.2f}) to the highest"
+                 f" ({hi:.2f}) value shown (1 = uniform)")
+    return fig
 
 
 def _velocity_figure(path: Path, problem: Problem, mode: str, sol: Solution) -> None:
-    """Speed (colour) and direction (arrows) of v* at three times. A panel where v* is ~0
-    (near the horizon nothing is gained by moving) says so instead of showing a black square
-    without a word."""
-    g, L, sensors = problem.grid, problem.scenario.area, problem.ages.sensors
-    fig, axes = subplots(1, 3, figsize=(15, 4.8), constrained_layout=True)
-    X, Y = g.centres
-    stride = max(1, g.n // 16)
-    kv = np.linspace(0, problem.steps - 1, 3).round().astype(int)
-    vtop = speed_scale(sol.vx, sol.vy, kv)  # the data's fastest speed, not v_max
+    g = problem.grid
+    save_figure(velocity_figure(sol.vx, sol.vy, g.h, problem.times, problem.ages.sensors,
+                                problem.scenario.area, mode), path)
+
+
+def velocity_figure(vx: np.ndarray, vy: np.ndarray, h: float, times: np.ndarray,
+                    sensors: np.ndarray, area: float, mode: str) -> Figure:
+    """Speed (colour, from 0 to the fastest shown) and direction (arrows) of v* (steps, n, n)
+    at three times. Arrows are drawn to the field's own speeds (:func:`arrow_speed`: an arrow
+    one spacing long is the 95th percentile of the moving cells' speeds, said in the title).
+    A panel where v* is ~0 (near the horizon nothing is gained by moving) says so instead of
+    showing a black square without a word."""
+    L, n = area, vx.shape[1]
+    fig, axes = subplots(1, 3, figsize=(15, 5.0), constrained_layout=True)
+    X, Y = np.meshgrid((np.arange(n) + 0.5) * h, (np.arange(n) + 0.5) * h, indexing="ij")
+    stride = max(1, n // 16)
+    kv = np.linspace(0, len(vx) - 1, 3).round().astype(int)
+    vtop = speed_scale(vx, vy, kv)  # the data's fastest speed, not v_max
+    unit = arrow_speed(vx, vy, kv)
     for ax, k in zip(axes, kv, strict=True):
-        speed = np.hypot(sol.vx[k], sol.vy[k])
+        speed = np.hypot(vx[k], vy[k])
         im = ax.imshow(speed.T, origin="lower", extent=(0.0, L, 0.0, L), cmap="magma", vmin=0,
                        vmax=vtop)
         sl = np.s_[::stride, ::stride]
-        # an arrow at the fastest speed shown spans the distance between two arrows
-        ax.quiver(X[sl], Y[sl], sol.vx[k][sl], sol.vy[k][sl], color="c", angles="xy",
-                  scale_units="xy", scale=vtop / (stride * g.h))
+        ax.quiver(X[sl], Y[sl], vx[k][sl], vy[k][sl], color="c", angles="xy",
+                  scale_units="xy", scale=unit / (stride * h), width=0.006)
         _sensors(ax, sensors, 6)
-        ax.set_title(f"{mode}: optimal velocity v*, t = {problem.times[k]:.0f} s")
+        ax.set_title(f"t = {times[k]:.0f} s")
         if speed.max() < STILL * vtop:
-            ax.text(0.5, 0.5, f"v* fades to 0 at the horizon T = {problem.times[-1]:.0f} s:"
+            ax.text(0.5, 0.5, f"v* fades to 0 at the horizon T = {times[-1]:.0f} s:"
                     f"\nhere at most {speed.max():.2g} m/s ({speed.max() / vtop:.0%} of the"
                     " scale);\nas the episode ends, moving no longer pays",
                     transform=ax.transAxes, ha="center", va="center", fontsize=9, color="w")
         label_map_axes(ax)
     label_colorbar(fig, im, list(axes), SPEED_LABEL)  # one scale for every time
-    save_figure(fig, path)
+    fig.suptitle(f"{mode}: optimal velocity v*; an arrow as long as the spacing between arrows"
+                 f" ({stride * h:.0f} m) is {unit:.2g} m/s (fastest shown {vtop:.2g} m/s)")
+    return fig
 
 
 def _aoi_figure(path: Path, problem: Problem, sols: dict[str, Solution], hover: dict,

@@ -82,3 +82,37 @@ def test_fig4_is_a_grid_of_at_most_three_columns_with_readable_fonts():
     texts = [t.get_text() for t in legend.get_texts()]
     assert texts == ["MF-HPPO (default) (2 seeds)", "MADQN (2 seeds)"]  # one per method
     assert legend.get_texts()[0].get_fontsize() >= 10
+
+
+def test_solve_mfg_density_colours_span_the_data_not_zero_to_the_top():
+    from mfg.plots import density_figure
+
+    L, n = 1000.0, 8
+    rng = np.random.default_rng(0)
+    m = (0.8 + 0.3 * rng.random((5, n, n))) / L**2  # within 20% of uniform, as solved
+    fig = density_figure(m, np.arange(5.0) * 10, np.array([[100.0, 200.0]]), L, "nash")
+    ks = [0, 1, 3, 4]  # the four snapshots of five times
+    lo, hi = m[ks].min() * L**2, m[ks].max() * L**2
+    for ax in fig.axes[:4]:
+        assert ax.images[0].get_clim() == pytest.approx((lo, hi))
+    assert f"({lo:.2f})" in fig._suptitle.get_text()
+
+
+def test_solve_mfg_arrows_are_drawn_to_the_fields_own_speeds():
+    from mfg.plots import arrow_speed, velocity_figure
+
+    n, h, v_max = 32, 1000.0 / 32, 15.0
+    rng = np.random.default_rng(1)
+    vx = 0.27 * rng.random((6, n, n))  # at most 0.27 m/s against v_max 15 m/s
+    vy = np.zeros_like(vx)
+    fig = velocity_figure(vx, vy, h, np.arange(7.0), np.array([[100.0, 200.0]]), 1000.0,
+                          "nash")
+    unit = arrow_speed(vx, vy, np.array([0, 2, 5]))
+    speeds = np.hypot(vx[[0, 2, 5]], vy[[0, 2, 5]])
+    assert unit == pytest.approx(np.quantile(speeds[speeds > 0.01 * speeds.max()], 0.95))
+    assert unit < 0.27 < v_max
+    quiver = next(c for c in fig.axes[0].collections if type(c).__name__ == "Quiver")
+    stride = n // 16
+    # a quiver of scale s draws u / s data units: the unit speed spans one arrow spacing
+    assert unit / quiver.scale == pytest.approx(stride * h)
+    assert f"is {unit:.2g} m/s" in fig._suptitle.get_text()

@@ -10,7 +10,7 @@ from compare.density import empirical_density
 from compare.plots import plot_density_distances
 from mfg.cli import Progress
 from mfg.cli import main as solve_main
-from mfg.plots import density_scale, speed_scale
+from mfg.plots import density_range, speed_scale
 from mfg.solution_file import load_solution
 from mfg.system.scenario import Scenario
 from rl.mfg_policy import MFGPolicy
@@ -31,7 +31,8 @@ def test_the_velocity_scale_is_the_data_and_the_density_scale_is_shared(solved):
     assert top == pytest.approx(np.hypot(sol.vx[ks], sol.vy[ks]).max())
     assert 0 < top < 15.0  # the equilibrium is far slower than v_max: a 0-15 scale hid it
     km = np.array([0, 2, 4, 6])
-    assert density_scale(sol.m, km) == max(sol.m[k].max() for k in km)
+    assert density_range(sol.m, km) == (min(sol.m[k].min() for k in km),
+                                        max(sol.m[k].max() for k in km))
     for png in ("density_nash.png", "velocity_nash.png"):
         assert (solved / png).read_bytes()[:4] == b"\x89PNG"
 
