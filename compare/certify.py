@@ -59,7 +59,7 @@ from compare.certify_summary import (  # noqa: F401  (re-exported: the certify A
     summarise,
 )
 from compare.stats import mean_ci95
-from mfg.runs.config import UserInputError, Validated, setting
+from mfg.runs.config import UserInputError, Validated, from_mapping, setting, to_mapping
 from mfg.solution_file import SavedSolution
 from mfg.solver_config import SolverConfig
 from mfg.system.scenario import LAYOUTS, Scenario
@@ -151,6 +151,23 @@ class CertifyConfig(Validated):
                                  " proportional polling model, but the solution was solved with"
                                  f" solver.polling = {model!r}: use mfg-reply, or auto")
         return names
+
+
+# The named budgets of ``certify --budget NAME``: the [certify] settings a budget starts from,
+# before --config and --set (which win). full: the defaults above; quick: a first run in
+# about a minute on a 2-core machine (benchmarks/quick_forms.py), three swarm sizes on one
+# layout, the hand-designed deviations only (no learned best response), 20 episodes each.
+CERTIFY_BUDGETS = {
+    "full": CertifyConfig(),
+    "quick": CertifyConfig(sizes="5,10,30", layouts="uniform", train_episodes=0,
+                           eval_episodes=20, select_episodes=10),
+}
+
+
+def budget_config(budget: str, table: dict[str, Any]) -> CertifyConfig:
+    """The [certify] settings of a run: budget ``budget``'s, then ``table``'s keys."""
+    return from_mapping(CertifyConfig, {**to_mapping(CERTIFY_BUDGETS[budget]), **table},
+                        prefix="certify.")
 
 
 # ----- evaluation ------------------------------------------------------------------------

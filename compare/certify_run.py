@@ -2,6 +2,7 @@
 
     mfaoi-compare certify --solution results/mfg --out results/certify
     mfaoi-compare certify --solution results/mfg --out results/certify --resume   # after Ctrl-C
+    mfaoi-compare certify --solution results/mfg --out results/quick --budget quick  # a minute
 
 The base scenario is the solution's (its ``config.toml``); every cell changes only the swarm
 size and the sensor layout (``certify.sizes``, ``certify.layouts``) and is solved again with
@@ -31,8 +32,10 @@ from typing import Any
 import numpy as np
 
 from compare.certify import (
+    CERTIFY_BUDGETS,
     CertifyConfig,
     best_deviation,
+    budget_config,
     cell_scenario,
     certify_cell,
     check_learner,
@@ -74,6 +77,10 @@ def add_certify_parser(sub) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--solution", required=True, metavar="DIR",
                    help="a solve-mfg results folder: the base scenario and its solver")
+    p.add_argument("--budget", choices=tuple(CERTIFY_BUDGETS), default=None,
+                   help="full (the default: certify.* as --help lists them) or quick (sizes"
+                        " 5,10,30, the uniform layout, hand-designed deviations only, 20"
+                        " episodes: about a minute); --config and --set win over it")
     p.add_argument("--config", metavar="FILE", help="TOML with [certify] and [ppo] tables (and"
                                                     " seed); --set wins over it")
     p.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
@@ -120,13 +127,13 @@ def split_overrides(pairs: list[str]) -> tuple[list[str], dict[str, Any]]:
     return scenario, {name: tables.get(name, {}) for name in OWN_SECTIONS}
 
 
-def resolve(args: argparse.Namespace, pairs: list[str], seed: int | None):
+def resolve(args: argparse.Namespace, pairs: list[str], seed: int | None, budget: str):
     """(solution, scenario, solver, certify config, learner config) of a run."""
     scenario_pairs, tables = split_overrides(pairs)
     view = argparse.Namespace(solution=args.solution, overrides=scenario_pairs, seed=seed,
                               command="certify")
     sol, scenario, parts = load_solution_scenario(view)
-    cfg = from_mapping(CertifyConfig, tables["certify"], prefix="certify.")
+    cfg = budget_config(budget, tables["certify"])
     learner = from_mapping(PPOConfig, tables["ppo"], prefix="ppo.")
     learner.check_scenario(scenario.episode_slots)
     check_learner(learner)
@@ -143,11 +150,11 @@ def cmd_certify(args: argparse.Namespace) -> int:
             raise UserInputError(f"--out {str(out)!r} already holds a finished run: nothing to"
                                  " resume")
         run = read_json(work / "run.json", "run file", ("solution", "overrides", "seed"))
-        if args.overrides or args.seed is not None or args.config:
+        if args.overrides or args.seed is not None or args.config or args.budget:
             raise UserInputError("--resume continues with the run's own settings: drop"
-                                 " --config, --set and --seed")
+                                 " --budget, --config, --set and --seed")
         args.solution = run["solution"]
-        pairs, seed = run["overrides"], run["seed"]
+        pairs, seed, budget = run["overrides"], run["seed"], run.get("budget", "full")
         check_not_input(out, {"--solution": args.solution})
     else:
         check_out_dir(out, args.overwrite, {"--solution": args.solution})
@@ -155,7 +162,8 @@ def cmd_certify(args: argparse.Namespace) -> int:
             raise UserInputError(f"an interrupted certify of --out {str(out)!r} exists: continue"
                                  " it with --resume or start again with --overwrite")
         pairs, seed = config_pairs(args.config) + list(args.overrides), args.seed
-    sol, scenario, solver, cfg, learner = resolve(args, pairs, seed)
+        budget = args.budget or "full"
+    sol, scenario, solver, cfg, learner = resolve(args, pairs, seed, budget)
     with out_lock(out):
         if not args.resume:
             remove_results_folder(work)  # only a folder this tool wrote
@@ -164,6 +172,7 @@ def cmd_certify(args: argparse.Namespace) -> int:
             write_provenance(work, config, scenario.seed)
             write_json(work / "run.json", {"solution": str(Path(args.solution).resolve()),
                                            "overrides": pairs, "seed": scenario.seed,
+                                           "budget": budget,
                                            "started_unix": time.time(),
                                            "load_start": os.getloadavg()[0]})
         try:
@@ -355,7 +364,8 @@ def changed_settings(learner: PPOConfig) -> str:
 def report_page(cells, summary, cfg: CertifyConfig, learner: PPOConfig, scenario,
                 run: dict[str, Any], wall: float) -> str:
     """The Markdown page of a finished grid."""
-    sets = " ".join(f"--set {shlex.quote(p)}" for p in run["overrides"])
+    sets = " ".join([*(["--budget", run["budget"]] if run.get("budget", "full") != "full"
+                       else []), *(f"--set {shlex.quote(p)}" for p in run["overrides"])])
     model = cells[0].get("polling", "proportional") if cells else "proportional"
     rule = ("the finite swarm's assignment on the realised ages" if model == "matching" else
             "the sampling polling rule")

@@ -138,6 +138,11 @@ def horizon_arg(text: str) -> int | str:
                                          f" {text!r}") from None
 
 
+# ``density --budget NAME``: the seeded episodes whose UAVs make the empirical density (the
+# rest of the run, the exact W1 per slot, does not depend on them)
+DENSITY_BUDGETS = {"full": 200, "quick": 50}
+
+
 def add_density_parser(sub) -> None:
     """Add ``mfaoi-compare density`` to the subcommands."""
     de = sub.add_parser(
@@ -153,8 +158,13 @@ def add_density_parser(sub) -> None:
                     help="controller run in the simulator: mfg (default), a heuristic ("
                          + ", ".join(HEURISTICS) + "), or a train-rl results folder of a"
                          " trained learner (its policy.pt)")
-    add_renamed_option(de, "--eval-episodes", "--episodes", type=int, default=200,
-                       help="seeded episodes whose UAVs make the empirical density (200)")
+    de.add_argument("--budget", choices=tuple(DENSITY_BUDGETS), default="full",
+                    help="full (the default: 200 episodes) or quick (50 episodes, the same"
+                         " figures and verdict at a higher sampling floor: well under a"
+                         " minute); --eval-episodes wins over it")
+    add_renamed_option(de, "--eval-episodes", "--episodes", type=int, default=None,
+                       help="seeded episodes whose UAVs make the empirical density (the"
+                            " budget's: 200, quick 50)")
 
 
 Subcommand = tuple[Callable[[Any], None], Callable[[argparse.Namespace], int]]
@@ -264,6 +274,8 @@ def density_policy(args: argparse.Namespace, sol, scenario: Scenario, parts: dic
 def cmd_density(args: argparse.Namespace) -> int:
     """``density``: a policy's empirical UAV density against the PDE's m(x, t) over time (L1 and
     W1 beside their sampling floors), heat maps and a verdict, into a results folder."""
+    if args.eval_episodes is None:
+        args.eval_episodes = DENSITY_BUDGETS[args.budget]
     _positive("--eval-episodes", args.eval_episodes)
     check_out_dir(args.out, args.overwrite, {"--solution": args.solution})
     sol, scenario, parts = load_solution_scenario(args,
