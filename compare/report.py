@@ -14,7 +14,9 @@ import dataclasses
 import os
 import platform
 import shlex
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from compare import figures
 from compare.claims import claim_rows, claims_markdown, samples_from_cells
@@ -33,13 +35,27 @@ from mfg.runs.commandline import DOCS_DIR, WORKERS, add_renamed_option
 from mfg.runs.config import UserInputError
 from mfg.runs.progress import say
 from mfg.runs.results import check_out_path, package_versions, read_json, write_text
-from rl.methods import LEARNERS, METHODS
+from mfg.solver_config import SolverConfig
+from rl.methods import LEARNERS, METHODS, SECTION_METHODS
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A ``--budget`` of the report; None keeps the experiment file's value."""
+
+    train_episodes: int | None
+    eval_episodes: int | None
+    seeds: int | None  # at most the file's
+    # The PDE grid (solver.n) at most this, in the experiments whose every method solves it
+    # (solver.* applies to the mfg method alone): the tiny budget's n = 128 consistency solve
+    # alone took minutes
+    grid_n: int | None = None
+
 
 PRESETS = {
-    # name: (train episodes, eval episodes, number of seeds); None keeps the file's value
-    "tiny": (3, 4, 1),
-    "small": (300, 50, 2),
-    "file": (None, None, None),
+    "tiny": Preset(3, 4, 1, grid_n=16),
+    "small": Preset(300, 50, 2),
+    "file": Preset(None, None, None),
 }
 
 
@@ -74,7 +90,9 @@ def add_report_parser(sub) -> None:
     p.add_argument("experiments", nargs="*", metavar="EXPERIMENT.toml",
                    help="experiment files (default: every experiments/*.toml)")
     p.add_argument("--budget", choices=tuple(PRESETS), default="small",
-                   help="tiny (CI), small (default), or file (each file's own budget)")
+                   help="tiny (CI: 3 training and 4 evaluation episodes, one seed, the PDE on a"
+                        " 16 x 16 grid where only the mfg method runs; about 3 min), small"
+                        " (default: 300 and 50, two seeds), or file (each file's own budget)")
     p.add_argument("--train-episodes", type=int, help="override the preset")
     p.add_argument("--eval-episodes", type=int, help="override the preset")
     add_renamed_option(p, "--num-seeds", "--seeds", type=int, metavar="N",
@@ -107,7 +125,21 @@ def requested(args: argparse.Namespace, exp: Experiment) -> Experiment:
             raise UserInputError(f"--methods: {unknown[0]!r} is not a method: expected some of"
                                  f" {', '.join(METHODS)}")
         methods = tuple(m for m in exp.methods if m in wanted)
-    return dataclasses.replace(exp, budget=budget, seeds=seeds, methods=methods)
+    return dataclasses.replace(exp, budget=budget, seeds=seeds, methods=methods,
+                               settings=coarse_settings(exp, methods, PRESETS[args.budget]))
+
+
+def coarse_settings(exp: Experiment, methods: tuple[str, ...], preset: Preset
+                    ) -> tuple[tuple[str, Any], ...]:
+    """The experiment's settings with the preset's grid: ``solver.n`` at most
+    ``preset.grid_n`` where every method runs the solver (elsewhere, and without a
+    ``grid_n``, the file's settings unchanged)."""
+    solvers = SECTION_METHODS["solver"]
+    if preset.grid_n is None or not methods or any(m not in solvers for m in methods):
+        return exp.settings
+    settings = dict(exp.settings)
+    n = min(int(settings.get("solver.n", SolverConfig().n)), preset.grid_n)
+    return tuple(sorted((settings | {"solver.n": n}).items()))
 
 
 def check_report_args(args: argparse.Namespace) -> None:
@@ -124,7 +156,8 @@ def resolve_budget(args: argparse.Namespace, exp: Experiment) -> tuple[Budget, t
     """The budget and seeds this report runs an experiment with: the preset, then the explicit
     overrides; the preset's seeds at most the file's, an explicit ``--seeds N`` beyond the
     file's refused."""
-    train, evaluate, seeds = PRESETS[args.budget]
+    preset = PRESETS[args.budget]
+    train, evaluate, seeds = preset.train_episodes, preset.eval_episodes, preset.seeds
     train = args.train_episodes if args.train_episodes is not None else train
     evaluate = args.eval_episodes if args.eval_episodes is not None else evaluate
     if args.num_seeds is None:

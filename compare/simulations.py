@@ -42,7 +42,10 @@ FLOOR = "floor.npz"
 CONSISTENCY = "consistency.json"
 DENSITY_EPISODES = 50  # seeded episodes binned into the simulated density
 SWARM_SIZES = (10, 100, 1000, 10000)  # the density-error check's swarm sizes
-AGENTS_PER_SIZE = 100_000  # UAVs flown per swarm size (in swarms of that size)
+AGENTS_PER_SIZE = 100_000  # UAVs flown per swarm size (in swarms of that size), at most
+# ... and AGENTS_PER_EPISODE per evaluation episode of the budget: every budget from 20
+# episodes on flies the full AGENTS_PER_SIZE, the report's tiny one (4 episodes) a fifth
+AGENTS_PER_EPISODE = 5_000
 COARSE_BINS = 4  # the density-error check compares masses on COARSE_BINS x COARSE_BINS cells
 MAX_GAP_UAVS = 100_000  # the AoI-gap check's largest swarm
 
@@ -129,14 +132,17 @@ def record_floor(cell: Path, scenario, samples: int) -> None:
 
 
 def record_consistency(cell: Path, episodes: int) -> None:
-    """An mfg cell's two consistency checks (:mod:`compare.consistency`) as rows."""
+    """An mfg cell's two consistency checks (:mod:`compare.consistency`) as rows: the AoI gap
+    over ``episodes`` episodes per swarm size, the density error over
+    min(AGENTS_PER_SIZE, AGENTS_PER_EPISODE x ``episodes``) UAVs per size."""
     from compare.consistency import aoi_gap_vs_swarm_size, density_error_vs_swarm_size
     from mfg.solution_file import load_solution
 
     scenario, parts = cell_configs(cell)
     solution = load_solution(cell / "solution")
+    agents = min(AGENTS_PER_SIZE, AGENTS_PER_EPISODE * episodes)
     density = density_error_vs_swarm_size(solution, scenario, list(SWARM_SIZES),
-                                          agents_per_size=AGENTS_PER_SIZE, nbin=COARSE_BINS,
+                                          agents_per_size=agents, nbin=COARSE_BINS,
                                           seed=scenario.seed)
     record: dict[str, Any] = {"sizes": list(SWARM_SIZES),
                               "density_error": [dataclasses.asdict(r) for r in density]}

@@ -85,3 +85,40 @@ def test_quick_density_runs_fewer_episodes_and_eval_episodes_wins(solution, tmp_
     assert main(["density", "--solution", str(solution), "--budget", "quick",
                  "--eval-episodes", "6", "--out", str(fixed), "--no-progress"]) == 0
     assert json.loads((fixed / "summary.json").read_text())["episodes"] == 6
+
+
+@pytest.mark.parametrize(("name", "budget", "n"), [
+    ("consistency", "tiny", 16),  # an mfg-only experiment: the coarse grid
+    ("consistency", "small", 128),  # the small and file budgets: the file's grid
+    ("consistency", "file", 128),
+    ("nash_vs_cooperative", "tiny", 16),  # the solver's default grid (32), coarsened
+    ("fig5_trajectories", "tiny", None),  # learners and heuristics too: solver.* not theirs
+])
+def test_the_tiny_report_solves_on_a_coarse_grid_only(name, budget, n):
+    import argparse
+    from pathlib import Path
+
+    from compare.report import REPORT, requested
+    from compare.spec import load_spec
+
+    root = Path(__file__).resolve().parents[1]
+    exp = load_spec(root / "experiments" / f"{name}.toml").grid_file(REPORT)
+    args = argparse.Namespace(budget=budget, train_episodes=None, eval_episodes=None,
+                              num_seeds=None, methods=None)
+    got = requested(args, exp)
+    assert dict(got.settings).get("solver.n") == n
+    assert {k: v for k, v in got.settings if k != "solver.n"} == {
+        k: v for k, v in exp.settings if k != "solver.n"}  # nothing else changes
+    if budget != "tiny":
+        assert got.settings == exp.settings
+    args.methods = "mfg"  # fig5's mfg cells alone: then the coarse grid applies
+    if name == "fig5_trajectories":
+        assert dict(requested(args, exp).settings)["solver.n"] == 16
+
+
+def test_a_file_grid_coarser_than_tiny_is_kept():
+    from compare.experiments import Experiment
+    from compare.report import PRESETS, coarse_settings
+
+    exp = Experiment("e", "t", "density", ("mfg",), (0,), settings=(("solver.n", 8),))
+    assert coarse_settings(exp, exp.methods, PRESETS["tiny"]) == (("solver.n", 8),)

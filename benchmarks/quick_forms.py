@@ -1,0 +1,83 @@
+"""Wall time of each quick form beside its target (issue 37): ``mfaoi-compare certify --budget
+quick`` and ``density --budget quick`` (target 2 min each) on the default ``solve-mfg``
+solution, and ``mfaoi-compare report --budget tiny`` over every ``experiments/*.toml``
+(target 3 min), each a fresh process into a temporary folder, with the machine's load
+(``os.getloadavg()``) before and after each. The targets hold for a machine at load ≤ 2.
+
+    python benchmarks/quick_forms.py                    # all three (about 5 min here)
+    python benchmarks/quick_forms.py --only certify density
+
+The solve that the certify and density forms read is timed too, but has no target of its own
+(it is ``solve-mfg``'s default run, the README's first command).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+TARGETS = {"certify": 120.0, "density": 120.0, "report": 180.0}  # seconds
+
+
+def forms(work: Path) -> dict[str, list[str]]:
+    """The command line of each quick form (the certify and density forms read ``work/mfg``)."""
+    sol = str(work / "mfg")
+    compare = [sys.executable, "-m", "compare.cli"]
+    return {
+        "certify": [*compare, "certify", "--solution", sol, "--budget", "quick", "--out",
+                    str(work / "certify"), "--no-progress"],
+        "density": [*compare, "density", "--solution", sol, "--budget", "quick", "--out",
+                    str(work / "density"), "--no-progress"],
+        "report": [*compare, "report", "--budget", "tiny", "--runs", str(work / "runs"),
+                   "--out", str(work / "reports")],
+    }
+
+
+def load() -> str:
+    one, five, _ = os.getloadavg()
+    return f"{one:.2f} (5-min {five:.2f})"
+
+
+def timed(name: str, argv: list[str], target: float | None) -> bool:
+    """Run ``argv`` from the repository root and print its wall time, target and load; returns
+    whether it met the target (and exited 0)."""
+    before = load()
+    start = time.perf_counter()
+    proc = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True)
+    wall = time.perf_counter() - start
+    ok = proc.returncode == 0 and (target is None or wall <= target)
+    goal = "no target" if target is None else f"target {target:.0f} s"
+    verdict = "" if target is None else ("  met" if ok else "  MISSED")
+    print(f"{name:8s} {wall:7.1f} s  ({goal}; load {before} before, {load()} after;"
+          f" exit {proc.returncode}){verdict}", flush=True)
+    if proc.returncode != 0:
+        print(proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else "(no stderr)")
+    return ok
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--only", nargs="+", choices=tuple(TARGETS), default=tuple(TARGETS),
+                    help="the forms to time (default: all)")
+    args = ap.parse_args()
+    print(f"{os.cpu_count()} CPUs; every form a fresh process from {ROOT}")
+    with tempfile.TemporaryDirectory(prefix="quick_forms_") as tmp:
+        work = Path(tmp)
+        ok = True
+        if {"certify", "density"} & set(args.only):
+            ok &= timed("solve", [sys.executable, "-m", "mfg.cli", "--no-figures", "--out",
+                                  str(work / "mfg")], None)
+        commands = forms(work)
+        for name in args.only:
+            ok &= timed(name, commands[name], TARGETS[name])
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
