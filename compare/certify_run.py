@@ -305,7 +305,7 @@ def gains_figure(cells, summary):
     from compare.plots import LEGEND_SIZE, PANEL_TITLE_SIZE
     from mfg.plots import plain_log_ticks, subplots
 
-    fig, axes = subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
+    fig, axes = subplots(1, 2, figsize=(12, 5.4), constrained_layout=True)
     markers = dict(zip(summary, "os^vD", strict=False))
     colours = dict(zip(summary, ("C0", "C3", "C2", "C4", "C1"), strict=False))
     sizes_all: set[int] = set()
@@ -342,7 +342,8 @@ def gains_figure(cells, summary):
         _symlog_ticks(ax, linthresh)
         ax.axhline(0.0, color="k", lw=0.8, ls="--", label="no gain (0)")
         ax.axhspan(-linthresh, linthresh, color="0.9", zorder=0,
-                   label=f"linear within ±{linthresh:.2g} s")
+                   label=f"grey band: |gain| < {linthresh:.2g} s (the smallest CI"
+                         " half-width):\nthe axis is linear inside it, logarithmic outside")
     for ax, title in ((axes[0], "gain of the deviator's own cost"),
                       (axes[1], "gain of the swarm's average AoI")):
         plain_log_ticks(ax, sorted(sizes_all))
@@ -350,7 +351,9 @@ def gains_figure(cells, summary):
         ax.set_ylabel("gain [s] (> 0: the deviation pays; 95% CI)")
         ax.set_title(title, fontsize=PANEL_TITLE_SIZE)
         ax.grid(alpha=0.3, which="major")
-        ax.legend(fontsize=LEGEND_SIZE)
+        # under the panel: inside, the band's two-line entry covered the CIs above 0
+        ax.legend(fontsize=LEGEND_SIZE, loc="upper center", bbox_to_anchor=(0.5, -0.14),
+                  ncol=2)
     return fig
 
 

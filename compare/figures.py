@@ -27,6 +27,7 @@ from compare.plots import (
     LEGEND_SIZE,
     PANEL_TITLE_SIZE,
     TITLE_SIZE,
+    dress,
     finish,
     plot_seed_curves,
     wrapped_title,
@@ -122,20 +123,7 @@ def render_aoi_vs(exp: Experiment, rows: list[CellResult], out: Path) -> str:
     agg = aggregate(rows, lambda r: (r.method, r.settings[x]))
     methods = [m for m in exp.methods if any(k[0] == m for k in agg)]
     xs = sorted({k[1] for k in agg})
-    fig, ax = subplots(figsize=FIGSIZE)
-    means = {}
-    for k, m in enumerate(methods):
-        pts = [(v, *agg[(m, v)][:2]) for v in xs if (m, v) in agg]
-        xv, mv, hv = (np.array(c, dtype=float) for c in zip(*pts, strict=True))
-        means[m] = mv
-        # side by side at each x, each its own marker: no point hides under another's
-        ax.errorbar(dodge(xv, k, len(methods)), mv, yerr=np.nan_to_num(hv),
-                    marker=MARKERS[k % len(MARKERS)], capsize=3, label=m)
-    if len({len(v) for v in means.values()}) == 1:
-        note_coinciding(ax, means, "s")
-    ax.set_xticks(xs, [str(v) for v in xs])  # the grid's values, not 2.5 UAVs
-    finish(fig, ax, exp.title, out / f"{exp.name}.png", AXIS_NAMES.get(x, x),
-           "average AoI [s] (mean ± 95% CI)")
+    save_figure(aoi_vs_figure(exp, agg, methods, xs), out / f"{exp.name}.png")
     table = [[m, v, *agg[(m, v)]] for m in methods for v in xs if (m, v) in agg]
     (out / f"{exp.name}.csv").write_text(_csv_text(["method", x, "avg_aoi_mean", "ci95",
                                                     "seeds"], table))
@@ -143,6 +131,28 @@ def render_aoi_vs(exp: Experiment, rows: list[CellResult], out: Path) -> str:
              for v in xs]
     md = _md_table([x, *methods], pivot)
     return f"![{exp.name}]({exp.name}.png)\n\nAverage AoI [s], mean ± 95% CI:\n\n{md}"
+
+
+def aoi_vs_figure(exp: Experiment, agg: dict[Any, tuple[float, float, int]],
+                  methods: list[str], xs: list[Any]):
+    """One line per method of the mean AoI against ``exp.x`` with its 95% CI, the CI's lower
+    end clipped at 0 (an AoI is never negative; a few episodes' CI may reach below it)."""
+    fig, ax = subplots(figsize=FIGSIZE)
+    means = {}
+    for k, m in enumerate(methods):
+        pts = [(v, *agg[(m, v)][:2]) for v in xs if (m, v) in agg]
+        xv, mv, hv = (np.array(c, dtype=float) for c in zip(*pts, strict=True))
+        means[m] = mv
+        half = np.nan_to_num(hv)
+        # side by side at each x, each its own marker: no point hides under another's
+        ax.errorbar(dodge(xv, k, len(methods)), mv, yerr=[np.minimum(half, mv), half],
+                    marker=MARKERS[k % len(MARKERS)], capsize=3, label=m)
+    if len({len(v) for v in means.values()}) == 1:
+        note_coinciding(ax, means, "s")
+    ax.set_xticks(xs, [str(v) for v in xs])  # the grid's values, not 2.5 UAVs
+    dress(fig, ax, exp.title, AXIS_NAMES.get(exp.x, exp.x),
+          "average AoI [s] (mean ± 95% CI, clipped at 0)")
+    return fig
 
 
 def _learning_rows(r: CellResult) -> list[dict[str, str]] | None:
@@ -209,9 +219,11 @@ def render_trajectories(exp: Experiment, rows: list[CellResult], out: Path) -> s
                 missing.append(r.folder.name)
             ax.set_axis_off()
             continue
-        _draw_paths(ax, record)
+        reach = _draw_paths(ax, record)
         label = ", ".join(f"{k}={v}" for k, v in pt if k in _varied(exp))
-        ax.set_title(f"{m}" + (f", {label}" if label else ""), fontsize=PANEL_TITLE_SIZE)
+        ax.set_title(f"{m}" + (f", {label}" if label else "") + "\nfrom the start:"
+                     f" median {np.median(reach):.0f} m, max {reach.max():.0f} m",
+                     fontsize=PANEL_TITLE_SIZE)
     handles, labels = next((a.get_legend_handles_labels() for a in axes.ravel()
                             if a.get_legend_handles_labels()[0]), ([], []))
     # legend below the panels and the title wrapped to the figure's width (one column is
@@ -221,25 +233,38 @@ def render_trajectories(exp: Experiment, rows: list[CellResult], out: Path) -> s
     fig.suptitle(wrapped_title(exp.title, fig.get_figwidth()), fontsize=TITLE_SIZE)
     fig.tight_layout(rect=(0, 0.07 if len(points) == 1 else 0.04, 1, 1))
     save_figure(fig, out / f"{exp.name}.png")
-    return (f"![{exp.name}]({exp.name}.png)\n\nOne seeded episode per panel: squares are"
-            " sensors, circles the UAVs' starts, crosses their ends.\n" + _missing(missing))
+    return (f"![{exp.name}]({exp.name}.png)\n\nOne seeded episode per panel: grey squares"
+            " are sensors, lines the UAVs' paths (one colour each) from a black dot at the start to"
+            " an arrow head at the end; each panel's title says how far the UAVs got from their"
+            " starts (median and max over the UAVs). Where a link succeeds out to ~250 m, as"
+            " here, moving barely pays: short paths are the result, not a drawing fault.\n"
+            + _missing(missing))
 
 
-def _draw_paths(ax, record: dict[str, np.ndarray]) -> None:
-    """A trajectory record on a map of the field: sensors, every UAV's path, starts, ends."""
+def _draw_paths(ax, record: dict[str, np.ndarray]) -> np.ndarray:
+    """A trajectory record on a map of the field: the sensors in light grey under every UAV's
+    path (a thick line of its own colour from a black dot at its start, an arrow head at its
+    end). The UAVs of these scenarios stay within ~100 m of their starts (a link succeeds out
+    to ~250 m): thin lines under start and end markers did not show. Returns how far each
+    UAV got from its start [m]."""
     path, sensors, area = record["path"], record["sensors"], float(record["area"])
-    ax.scatter(sensors[:, 0], sensors[:, 1], s=6, c="k", marker="s", label="sensors")
+    ax.scatter(sensors[:, 0], sensors[:, 1], s=6, c="0.72", marker="s", label="sensors",
+               zorder=1)
     for i in range(path.shape[1]):
-        ax.plot(path[:, i, 0], path[:, i, 1], lw=0.8,
-                label="UAV paths (one colour each)" if i == 0 else None)
-    ax.scatter(path[0, :, 0], path[0, :, 1], s=14, facecolors="none", edgecolors="grey",
-               label="UAV starts", zorder=3)
-    ax.scatter(path[-1, :, 0], path[-1, :, 1], s=14, c="grey", marker="x",
-               label="UAV ends", zorder=3)
+        line, = ax.plot(path[:, i, 0], path[:, i, 1], lw=2.4, color=f"C{i % 10}",
+                        solid_capstyle="round", zorder=3,
+                        label="UAV paths (one colour each)" if i == 0 else None)
+        if np.linalg.norm(path[-1, i] - path[-2, i]) > 0:  # which way it went at the end
+            ax.annotate("", xy=path[-1, i], xytext=path[-2, i], zorder=4,
+                        arrowprops={"arrowstyle": "-|>", "color": line.get_color(),
+                                    "lw": 0, "mutation_scale": 9, "shrinkA": 0,
+                                    "shrinkB": 0})
+    ax.scatter(path[0, :, 0], path[0, :, 1], s=5, c="k", label="UAV starts", zorder=5)
     ax.set_xlim(0, area)
     ax.set_ylim(0, area)
     ax.set_aspect("equal")
     label_map_axes(ax)
+    return np.linalg.norm(path - path[0], axis=-1).max(axis=0)
 
 
 def _missing(keys: list[str]) -> str:
@@ -330,6 +355,13 @@ def _consistency_records(rows: list[CellResult]) -> tuple[list[tuple[int, dict]]
     return found, missing
 
 
+# The consistency page's two figures, each its own title (both once carried the page's)
+DENSITY_CHECK_TITLE = ("Density: the swarm flying v* against the PDE's final density, RMS"
+                       " error as the swarm grows")
+AOI_CHECK_TITLE = ("Average AoI: simulator against the PDE as the swarm grows, I x polling"
+                   " capacity fixed")
+
+
 def render_consistency(exp: Experiment, rows: list[CellResult], out: Path) -> str:
     """Swarms flying the solved v*: final-density error against the PDE per swarm size, and
     the average-AoI gap between simulator and PDE as the swarm grows at constant I x capacity
@@ -346,7 +378,7 @@ def render_consistency(exp: Experiment, rows: list[CellResult], out: Path) -> st
         ax.loglog(sizes, err, "o-", label=f"seed {seed}: slope {slope:.2f}")
         table.append([seed, *(f"{e:.4f}" for e in err), f"{slope:.3f}"])
     ax.loglog(sizes, err[0] * (np.array(sizes) / sizes[0]) ** -0.5, "k--", label="I^(-1/2)")
-    finish(fig, ax, exp.title, out / f"{exp.name}.png", "UAVs I",
+    finish(fig, ax, DENSITY_CHECK_TITLE, out / f"{exp.name}.png", "UAVs I",
            "RMS error of final 4x4 cell masses")
     header = ["seed", *(f"I={s}" for s in sizes), "slope"]
     density = f"![{exp.name}]({exp.name}.png)\n\n{_write_table(out, exp, header, table)}"
@@ -375,7 +407,7 @@ def render_aoi_gap(exp: Experiment, records: list[tuple[int, dict]], out: Path) 
     if not table:
         return "No mfg cell with poll_capacity = 1 for the AoI check.\n"
     ax.set_xscale("log")
-    finish(fig, ax, exp.title, out / f"{exp.name}_aoi.png",
+    finish(fig, ax, AOI_CHECK_TITLE, out / f"{exp.name}_aoi.png",
            "UAVs I (polling capacity I_ref / I)", "average AoI [s]")
     header = ["seed", "num_uavs", "poll_capacity", "episodes", "sim_avg_aoi", "sim_ci95",
               "pde_avg_aoi", "gap"]

@@ -6,7 +6,6 @@ over seeds draws (Fig. 4 of the seeds page and of the report's learning-curve pa
 
 from __future__ import annotations
 
-import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -30,14 +29,51 @@ LEGEND_SIZE = 8  # points
 CHARS_PER_INCH = 11  # characters of a TITLE_SIZE title per inch of figure width
 
 
+def _break_kinds(text: str) -> dict[int, int]:
+    """Each space of ``text`` where a line may break, with its cost: 0 between phrases
+    (after a colon, semicolon or comma, before a parenthesis or a dash), 1 elsewhere
+    outside parentheses, 3 inside them."""
+    kinds, depth = {}, 0
+    for i, ch in enumerate(text):
+        depth += (ch == "(") - (ch == ")")
+        if ch != " ":
+            continue
+        phrase = text[i - 1:i] in (":", ";", ",") or text[i + 1:i + 2] in ("(", "—")
+        kinds[i] = 3 if depth > 0 else (0 if phrase else 1)
+    return kinds
+
+
 def wrapped_title(title: str, width_in: float) -> str:
-    """``title`` wrapped to a figure ``width_in`` inches wide (nothing cropped)."""
-    return textwrap.fill(title, max(20, int(CHARS_PER_INCH * width_in) - 8))
+    """``title`` wrapped to a figure ``width_in`` inches wide (nothing cropped): as few lines
+    as fit, broken between phrases where they can be (after a colon or comma, before a
+    parenthesis), never inside a parenthesis where another break fits as well."""
+    from functools import cache
+
+    width = max(20, int(CHARS_PER_INCH * width_in) - 8)
+    text = " ".join(title.split())
+    kinds = _break_kinds(text)
+
+    @cache
+    def best(start: int) -> tuple[int, int, tuple[int, ...]]:
+        """(lines, cost, break positions) of the best wrapping of text[start:]."""
+        if len(text) - start <= width:
+            return 1, 0, ()
+        options = [(lines + 1, cost + kinds[i], -i, (i, *cuts))
+                   for i in kinds if start < i <= start + width
+                   for lines, cost, cuts in [best(i + 1)]]
+        if not options:  # a word longer than the line: cut it
+            lines, cost, cuts = best(start + width)
+            return lines + 1, cost + 5, (start + width, *cuts)
+        lines, cost, _, cuts = min(options)
+        return lines, cost, cuts
+
+    edges = [0, *best(0)[2], len(text)]
+    return "\n".join(text[a:b].strip() for a, b in zip(edges, edges[1:], strict=False))
 
 
-def finish(fig, ax, title: str, path: Path, xlabel: str, ylabel: str) -> None:
-    """A single-panel page figure finished by the convention: axis labels, the title wrapped
-    to the figure's width, a grid, the legend when a line has a label; saved to ``path``."""
+def dress(fig, ax, title: str, xlabel: str, ylabel: str) -> None:
+    """A single-panel page figure by the convention: axis labels, the title wrapped to the
+    figure's width, a grid, the legend when a line has a label."""
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(wrapped_title(title, fig.get_figwidth()), fontsize=TITLE_SIZE)
@@ -45,6 +81,11 @@ def finish(fig, ax, title: str, path: Path, xlabel: str, ylabel: str) -> None:
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=LEGEND_SIZE)
     fig.tight_layout()
+
+
+def finish(fig, ax, title: str, path: Path, xlabel: str, ylabel: str) -> None:
+    """:func:`dress` the figure, then save it to ``path``."""
+    dress(fig, ax, title, xlabel, ylabel)
     save_figure(fig, path)
 
 

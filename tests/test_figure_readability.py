@@ -116,3 +116,109 @@ def test_solve_mfg_arrows_are_drawn_to_the_fields_own_speeds():
     # a quiver of scale s draws u / s data units: the unit speed spans one arrow spacing
     assert unit / quiver.scale == pytest.approx(stride * h)
     assert f"is {unit:.2g} m/s" in fig._suptitle.get_text()
+
+
+def test_titles_break_between_phrases_not_inside_one():
+    from compare.plots import wrapped_title
+
+    tiny = wrapped_title("Tiny sweep: average AoI against the number of UAVs (J = 8, 10 slots)",
+                         6.4)
+    assert tiny == "Tiny sweep: average AoI against the number of UAVs\n(J = 8, 10 slots)"
+    for title in ("Density of the simulated swarm against the mean-field PDE (depot start,"
+                  " normal sensors)", "Nash equilibrium against the cooperative optimum:"
+                  " price of anarchy", "Consistency: simulated density and average AoI against"
+                  " the PDE as the swarm grows"):
+        lines = wrapped_title(title, 6.4).split("\n")
+        assert len(lines) == 2 and " ".join(lines) == title
+        assert all(line.count("(") == line.count(")") for line in lines)  # no break inside
+        assert len(lines[-1].split()) > 1  # no word left alone on a line
+
+
+def _cell(method: str, uavs: int, mean: float, ci: float, tmp_path):
+    from compare.figures import CellResult
+
+    return CellResult(method, {"num_uavs": uavs}, 0, tmp_path,
+                      {"avg_aoi_mean": mean, "avg_aoi_ci95": ci})
+
+
+def test_the_tiny_page_clips_a_ci_at_zero_and_keeps_its_title_whole(tmp_path):
+    from compare.experiments import Experiment
+    from compare.figures import aggregate, aoi_vs_figure
+
+    exp = Experiment("tiny", "Tiny sweep: average AoI against the number of UAVs (J = 8, 10"
+                     " slots)", "aoi_vs", ("rstd", "greedy"), (0,),
+                     grid=(("num_uavs", (2, 3)),), x="num_uavs")
+    rows = [_cell("rstd", 2, 14.6, 3.8, tmp_path), _cell("rstd", 3, 13.6, 6.6, tmp_path),
+            _cell("greedy", 2, 8.9, 2.4, tmp_path), _cell("greedy", 3, 5.9, 6.3, tmp_path)]
+    agg = aggregate(rows, lambda r: (r.method, r.settings["num_uavs"]))
+    fig = aoi_vs_figure(exp, agg, ["rstd", "greedy"], [2, 3])
+    ax = fig.axes[0]
+    greedy = ax.containers[1]
+    (segments,) = [c for c in greedy.lines[2]]  # the vertical error bars
+    lows = [seg[:, 1].min() for seg in segments.get_segments()]
+    assert lows == pytest.approx([8.9 - 2.4, 0.0])  # 5.9 - 6.3 < 0: clipped at 0
+    assert ax.get_title() == "Tiny sweep: average AoI against the number of UAVs\n(J = 8, 10 slots)"
+
+
+def test_the_two_consistency_figures_have_titles_of_their_own(tmp_path, monkeypatch):
+    import compare.plots
+    from compare.experiments import Experiment
+    from compare.figures import render_consistency
+
+    titles = {}
+    real = compare.plots.save_figure
+
+    def keep_title(fig, path):
+        titles[path.name] = fig.axes[0].get_title()
+        real(fig, path)
+
+    monkeypatch.setattr(compare.plots, "save_figure", keep_title)
+    cell = tmp_path / "cell"
+    (cell / "records").mkdir(parents=True)
+    record = {"sizes": [10, 100], "density_error": [{"rms_error": 0.2}, {"rms_error": 0.07}],
+              "aoi_gap": [{"num_uavs": n, "poll_capacity": 30 / n, "episodes": 4,
+                           "sim_aoi": 5.8, "sim_ci95": 0.2, "pde_aoi": 5.81, "gap": -0.01}
+                          for n in (30, 300)]}
+    (cell / "records" / "consistency.json").write_text(__import__("json").dumps(record))
+    from compare.figures import CellResult
+
+    exp = Experiment("consistency", "Consistency: the page's own title", "consistency",
+                     ("mfg",), (0,))
+    render_consistency(exp, [CellResult("mfg", {}, 0, cell, {})], tmp_path)
+    assert set(titles) == {"consistency.png", "consistency_aoi.png"}
+    density, aoi = titles["consistency.png"], titles["consistency_aoi.png"]
+    assert density != aoi and density.startswith("Density") and aoi.startswith("Average AoI")
+    assert (tmp_path / "consistency_aoi.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_certify_says_what_its_grey_band_is():
+    from compare.certify_run import gains_figure
+
+    cells = [{"layout": "uniform", "num_uavs": i, "best_hand": "hover", "learned_mean": None,
+              "hand": {"hover": {"own_gain": g, "own_gain_ci95": 0.01, "swarm_gain": g,
+                                 "swarm_gain_ci95": 0.01, "selection_own_gain": g}}}
+             for i, g in ((5, 0.5), (10, -0.2), (30, 0.001))]
+    summary = {"uniform": {"sizes": [5, 10, 30], "fits": {"best_own": None, "best_swarm": None}}}
+    fig = gains_figure(cells, summary)
+    texts = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    band = next(t for t in texts if "grey band" in t)
+    assert "|gain| < 0.01 s" in band and "linear inside it" in band
+    assert not any(t.startswith("linear within") for t in texts)
+
+
+def test_fig5_paths_are_drawn_thick_over_light_sensors():
+    from compare.figures import _draw_paths
+    from mfg.plots import subplots
+
+    t = np.linspace(0, 1, 41)[:, None]
+    path = np.stack([np.hstack([100 + 30 * t, 200 + 0 * t]),
+                     np.hstack([500 + 0 * t, 500 + 10 * t])], axis=1)  # (41, 2 UAVs, 2)
+    fig, ax = subplots()
+    reach = _draw_paths(ax, {"path": path, "sensors": np.array([[110.0, 200.0]]),
+                             "area": np.array(1000.0)})
+    assert reach == pytest.approx([30.0, 10.0])  # how far each got from its start
+    sensors = ax.collections[0]
+    lines = ax.get_lines()
+    assert len(lines) == 2 and all(ln.get_linewidth() >= 2 for ln in lines)
+    assert all(ln.get_zorder() > sensors.get_zorder() for ln in lines)
+    assert np.allclose(sensors.get_facecolor()[0][:3], 0.72)  # light grey, not black
