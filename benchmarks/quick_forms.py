@@ -7,8 +7,9 @@ solution, and ``mfaoi-compare report --budget tiny`` over every ``experiments/*.
     python benchmarks/quick_forms.py                    # all three (about 5 min here)
     python benchmarks/quick_forms.py --only certify density
 
-The solve that the certify and density forms read is timed too, but has no target of its own
-(it is ``solve-mfg``'s default run, the README's first command).
+The solve that the certify and density forms read is timed too, and the short MF-HPPO
+training whose learner the ``density-learner`` form flies (each slot a network forward: where
+the full budget's 200 episodes cost most), but they have no target of their own.
 """
 
 from __future__ import annotations
@@ -22,7 +23,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-TARGETS = {"certify": 120.0, "density": 120.0, "report": 180.0}  # seconds
+TARGETS = {"certify": 120.0, "density": 120.0, "density-learner": 120.0,
+           "report": 180.0}  # seconds
 
 
 def forms(work: Path) -> dict[str, list[str]]:
@@ -34,6 +36,10 @@ def forms(work: Path) -> dict[str, list[str]]:
                     str(work / "certify"), "--no-progress"],
         "density": [*compare, "density", "--solution", sol, "--budget", "quick", "--out",
                     str(work / "density"), "--no-progress"],
+        # a trained learner flies the density's episodes: each slot is a network forward
+        "density-learner": [*compare, "density", "--solution", sol, "--budget", "quick",
+                            "--policy", str(work / "learner"), "--out",
+                            str(work / "density_learner"), "--no-progress"],
         "report": [*compare, "report", "--budget", "tiny", "--runs", str(work / "runs"),
                    "--out", str(work / "reports")],
     }
@@ -54,7 +60,7 @@ def timed(name: str, argv: list[str], target: float | None) -> bool:
     ok = proc.returncode == 0 and (target is None or wall <= target)
     goal = "no target" if target is None else f"target {target:.0f} s"
     verdict = "" if target is None else ("  met" if ok else "  MISSED")
-    print(f"{name:8s} {wall:7.1f} s  ({goal}; load {before} before, {load()} after;"
+    print(f"{name:15s} {wall:7.1f} s  ({goal}; load {before} before, {load()} after;"
           f" exit {proc.returncode}){verdict}", flush=True)
     if proc.returncode != 0:
         print(proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else "(no stderr)")
@@ -70,9 +76,13 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="quick_forms_") as tmp:
         work = Path(tmp)
         ok = True
-        if {"certify", "density"} & set(args.only):
+        if {"certify", "density", "density-learner"} & set(args.only):
             ok &= timed("solve", [sys.executable, "-m", "mfg.cli", "--no-figures", "--out",
                                   str(work / "mfg")], None)
+        if "density-learner" in args.only:  # MF-HPPO briefly trained on the same scenario
+            ok &= timed("train", [sys.executable, "-m", "rl.cli", "--algo", "mfhppo",
+                                  "--train-episodes", "8", "--eval-episodes", "2", "--out",
+                                  str(work / "learner"), "--no-progress"], None)
         commands = forms(work)
         for name in args.only:
             ok &= timed(name, commands[name], TARGETS[name])
