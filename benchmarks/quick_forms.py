@@ -2,9 +2,10 @@
 quick`` and ``density --budget quick`` (target 2 min each) on the default ``solve-mfg``
 solution, and ``mfaoi-compare report --budget tiny`` over every ``experiments/*.toml``
 (target 3 min), each a fresh process into a temporary folder, with the machine's load
-(``os.getloadavg()``) before and after each. The targets hold for a machine at load ≤ 2.
+(``os.getloadavg()``) before each and after it (the bracket). The targets are for a machine
+at load ≤ 2.
 
-    python benchmarks/quick_forms.py                    # all three (about 5 min here)
+    python benchmarks/quick_forms.py                    # every form
     python benchmarks/quick_forms.py --only certify density
 
 The solve that the certify and density forms read is timed too, and the short MF-HPPO
@@ -21,6 +22,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from mfg.runs.machine import with_load
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGETS = {"certify": 120.0, "density": 120.0, "density-learner": 120.0,
@@ -60,8 +63,8 @@ def timed(name: str, argv: list[str], target: float | None) -> bool:
     ok = proc.returncode == 0 and (target is None or wall <= target)
     goal = "no target" if target is None else f"target {target:.0f} s"
     verdict = "" if target is None else ("  met" if ok else "  MISSED")
-    print(f"{name:15s} {wall:7.1f} s  ({goal}; load {before} before, {load()} after;"
-          f" exit {proc.returncode}){verdict}", flush=True)
+    print(with_load(f"{name:15s} {wall:7.1f} s  ({goal}; load {before} before; exit"
+                    f" {proc.returncode}){verdict}"), flush=True)
     if proc.returncode != 0:
         print(proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else "(no stderr)")
     return ok
