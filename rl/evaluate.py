@@ -36,6 +36,8 @@ class EvalResult:
     clipped: np.ndarray  # (K,) actions whose speed was clipped
     costs: np.ndarray  # (T, K) the swarm's average AoI c(t) per slot and episode, s
     initial_aoi: np.ndarray | None = None  # (K, J) every episode's A(0), s (the floor's input)
+    start_pos: np.ndarray | None = None  # (K, I, 2) every episode's UAV starts, m (rl.bound's)
+    sensors: np.ndarray | None = None  # (J, 2) the sensors the episodes ran on, m
 
     @property
     def mean(self) -> float:
@@ -99,12 +101,13 @@ def evaluate(policy: Policy, scenario: Scenario, episodes: int, seed: int, *,
     env_rng, policy_rng = episode_rngs(seed)
     if policy_seed is not None and policy_seed != seed:
         _, policy_rng = episode_rngs(policy_seed)
-    curves, clips, starts = [], [], []
+    curves, clips, starts, positions = [], [], [], []
     cores: dict[int, SwarmCore] = {}
 
     def watch(core: SwarmCore) -> None:
-        if core.state.t == 0:  # the initial ages, which the relaxation floor needs (rl.floor)
-            starts.append(core.state.aoi.copy())
+        if core.state.t == 0:  # the initial ages and starts, which the floor (rl.floor) and
+            starts.append(core.state.aoi.copy())  # the bound (rl.bound) need
+            positions.append(core.state.pos.copy())
         if observer is not None:
             observer(core)
 
@@ -123,4 +126,5 @@ def evaluate(policy: Policy, scenario: Scenario, episodes: int, seed: int, *,
     return EvalResult(policy=getattr(policy, "name", type(policy).__name__),
                       avg_aoi=cost.mean(axis=0), peak_aoi=cost.max(axis=0),
                       clipped=np.concatenate(clips), costs=cost,
-                      initial_aoi=np.concatenate(starts))
+                      initial_aoi=np.concatenate(starts), start_pos=np.concatenate(positions),
+                      sensors=next(iter(cores.values())).sensors.copy())

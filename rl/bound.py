@@ -1,0 +1,216 @@
+"""A certified lower bound on every policy's expected average AoI (docs/model.md, "A lower
+bound for every policy"): the Lagrangian relaxation of each UAV's one poll per slot.
+
+For each episode (its initial ages A(0) and UAV start positions, replayed like
+:mod:`rl.floor` replays the evaluation's random numbers), UAV i's success probability on
+sensor j in slot t is at most p̄_ijt = c_poll p_link(max(0, d_ij(0) - reach_t)), reach_t =
+v_max t dt + m_t (v_max = 0 for the hover bound), m_t a noise allowance; several UAVs on one
+sensor succeed with probability 1 - prod(1 - p) <= min(1, sum_i p̄_ijt x_ijt). Pricing each
+UAV's poll in slot t at lam_it >= 0 splits the problem into one DP per sensor
+(:mod:`rl.bound_dp`); for any lam, sum_j V_j(lam) - sum lam is a lower bound. We optimise lam
+(L-BFGS on a smoothed dual, then the exact dual) and report the exact dual at the best lam
+found, never an estimate; ``bound = max(floor, dual)``, the floor of rl/floor.py being valid
+too.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import minimize
+
+from mfg.system.channel import make_link_probability
+from mfg.system.layouts import scenario_sensors
+from mfg.system.scenario import Scenario
+from rl import bound_dp
+from rl.evaluate import EvalResult, evaluate
+from rl.floor import _Hover, floor_of
+
+NOISE_MISS = 1e-6  # the probability allowed for any UAV to drift beyond its noise allowance
+CANDIDATES = 8  # UAVs kept apart per sensor and slot (the rest merged, a relaxation)
+BUDGET_S = 8.0  # seconds of optimisation per bound (every iterate is valid)
+
+
+def link_table(scenario: Scenario) -> tuple[np.ndarray, float]:
+    """(table, step): upper bounds on c_poll p_link(d) q(s) over every distance at least the
+    grid point k step and every speed s (q <= q(0) = 1), for k = 0, 1, ...; read at the grid
+    point at or below a distance. p_link is decreasing in d when the LoS excess loss is at
+    most the NLoS one (both factors of the SNR loss then grow with d: the defaults), so the
+    table is p_link at its points; otherwise it holds the supremum over the points beyond each
+    (not certified between them)."""
+    sc = scenario
+    diagonal = sc.area * math.sqrt(2.0)
+    step = max(0.25, diagonal / 100_000)
+    grid = np.arange(0.0, diagonal + 2.0 * step, step)
+    table = sc.poll_capacity * make_link_probability(sc)(grid)
+    if sc.channel.eta_los_db > sc.channel.eta_nlos_db:
+        table = np.maximum.accumulate(table[::-1])[::-1]
+    return table, step
+
+
+def noise_allowance(scenario: Scenario) -> np.ndarray:
+    """(T,) m_t: how far the position noise may carry a UAV by slot t, beyond its own flight,
+    save with probability at most :data:`NOISE_MISS` over every UAV and slot (the noise
+    summed with reflection-adapted signs is a Gaussian walk of per-axis std sigma sqrt(t dt),
+    and P(|W_t| > m) = exp(-m^2 / (2 sigma^2 t dt)) in 2-D)."""
+    sc = scenario
+    t = np.arange(1, sc.episode_slots + 1) * sc.slot
+    if sc.sigma == 0:
+        return np.zeros_like(t)
+    return sc.sigma * np.sqrt(t) * math.sqrt(2.0 * math.log(sc.num_uavs * sc.episode_slots
+                                                            / NOISE_MISS))
+
+
+def schedules(scenario: Scenario, start_pos: np.ndarray, sensors: np.ndarray, *,
+              flying: bool, candidates: int = CANDIDATES) -> bound_dp.Schedule:
+    """The link bounds of B episodes with UAV starts ``start_pos`` (B, I, 2): flying (reach
+    v_max t dt + m_t) or hovering (reach m_t)."""
+    sc = scenario
+    t = np.arange(1, sc.episode_slots + 1) * sc.slot
+    reach = (sc.v_max * t if flying else 0.0) + noise_allowance(sc)
+    d0 = np.linalg.norm(start_pos[:, :, None, :] - sensors[None, None, :, :], axis=-1)
+    table, step = link_table(sc)
+    return bound_dp.schedule(d0, reach, table, step, candidates)
+
+
+def _scale(a0: np.ndarray, scenario: Scenario) -> np.ndarray:
+    """(B,) a typical refresh gain: floor^2 / (J T dt), the multipliers' unit."""
+    fl = floor_of(a0, scenario).avg_aoi
+    return fl * fl / (scenario.num_sensors * scenario.episode_slots * scenario.slot)
+
+
+def _initial(sched: bound_dp.Schedule, scale: np.ndarray, n_uav: int) -> np.ndarray:
+    """(B, T, I) starting multipliers: each UAV's best link times the gain scale, falling to
+    0 at the horizon (a poll late in the episode is worth less)."""
+    b, j, slots = sched.shape
+    best = np.zeros((b, slots, n_uav))
+    rows = np.arange(b)[:, None, None]
+    tt = np.arange(slots)[None, None, :, None]
+    np.maximum.at(best, (rows[..., None], tt, sched.cand), sched.clink)
+    left = (slots - np.arange(slots)) / slots
+    return 3.0 * best * scale[:, None, None] * left[None, :, None]
+
+
+@dataclass
+class Solved:
+    """The duals of B episodes at the best multipliers found."""
+
+    value: np.ndarray  # (B,) exact dual, s (a valid lower bound)
+    lam: np.ndarray  # (B, T, I) the multipliers that gave it
+    evaluations: int  # dual evaluations spent
+
+
+def solve(sched: bound_dp.Schedule, a0: np.ndarray, scenario: Scenario, *,
+          budget_s: float = BUDGET_S, stages: tuple[float, ...] = (0.3, 0.03, 0.0),
+          iterations: int = 60, lam0: np.ndarray | None = None) -> Solved:
+    """Maximise the duals of B episodes over the multipliers: L-BFGS-B on the duals smoothed
+    at ``stages`` x scale (last 0: exact), each stage at most ``iterations`` steps, all of
+    them within ``budget_s`` seconds. Every exact evaluation is a valid bound: the best one
+    per episode is kept."""
+    dt, n_uav = scenario.slot, scenario.num_uavs
+    b, _, slots = sched.shape
+    scale = _scale(a0, scenario)
+    unit = np.broadcast_to(scale[:, None, None], (b, slots, n_uav)).ravel()
+    lam = _initial(sched, scale, n_uav) if lam0 is None else np.array(lam0, dtype=float)
+    best, _ = bound_dp.dual(sched, lam, a0, dt, grad=False)
+    best_lam = lam.copy()
+    start, count = time.perf_counter(), 1
+
+    class OutOfTime(Exception):
+        pass
+
+    x = lam.ravel() / unit
+    for stage in stages:
+        tau = stage * float(scale.mean())
+
+        def f(z: np.ndarray, tau: float = tau) -> tuple[float, np.ndarray]:
+            nonlocal count
+            if time.perf_counter() - start > budget_s:
+                raise OutOfTime
+            cur = (z * unit).reshape(b, slots, n_uav)
+            v, g = bound_dp.dual(sched, cur, a0, dt, tau=tau)
+            count += 1
+            if tau == 0.0:
+                better = v > best
+                best[better], best_lam[better] = v[better], cur[better]
+            return -float(v.sum()), -(g.ravel() * unit)
+
+        try:
+            res = minimize(f, x, jac=True, method="L-BFGS-B", bounds=[(0.0, None)] * x.size,
+                           options={"maxiter": iterations, "maxcor": 20})
+            x = res.x
+        except OutOfTime:
+            break
+    if stages and stages[-1] != 0.0 or count == 1:
+        v, _ = bound_dp.dual(sched, (x * unit).reshape(b, slots, n_uav), a0, dt, grad=False)
+        better = v > best
+        best[better], best_lam[better] = v[better], (x * unit).reshape(b, slots, n_uav)[better]
+    return Solved(value=best, lam=best_lam, evaluations=count)
+
+
+@dataclass
+class BoundResult:
+    """Per-episode lower bounds (K,), s: ``floor`` (rl.floor), ``bound`` (every policy) and
+    ``hover_bound`` (policies whose UAVs hover where they start); floor <= bound <=
+    hover_bound. ``dual``/``hover_dual``: the certified duals before the max with the floor."""
+
+    floor: np.ndarray
+    bound: np.ndarray
+    hover_bound: np.ndarray
+    dual: np.ndarray
+    hover_dual: np.ndarray
+    seconds: float
+
+    def summary(self) -> dict:
+        """Means over the episodes, for summary.json."""
+        return {"floor_avg_aoi_mean": float(self.floor.mean()),
+                "bound_avg_aoi_mean": float(self.bound.mean()),
+                "hover_bound_avg_aoi_mean": float(self.hover_bound.mean())}
+
+
+def _certified(dual: np.ndarray, floor: np.ndarray, scenario: Scenario) -> np.ndarray:
+    """max(floor, dual), less the share of the dual's excess that the noise allowance's miss
+    probability could cost: E >= P(no miss) max(floor, dual) + P(miss) floor."""
+    miss = NOISE_MISS if scenario.sigma > 0 else 0.0
+    top = np.maximum(floor, dual)
+    return top - miss * (top - floor)
+
+
+def episode_bounds(scenario: Scenario, aoi0: np.ndarray, start_pos: np.ndarray,
+                   sensors: np.ndarray | None = None, *, budget_s: float = BUDGET_S
+                   ) -> BoundResult:
+    """The bounds of episodes with initial ages ``aoi0`` (K, J) and UAV starts ``start_pos``
+    (K, I, 2); ``sensors`` default to the scenario's. ``budget_s`` per bound."""
+    clock = time.perf_counter()
+    sensors = scenario_sensors(scenario) if sensors is None else np.asarray(sensors)
+    aoi0, start_pos = np.asarray(aoi0, dtype=float), np.asarray(start_pos, dtype=float)
+    floor = floor_of(aoi0, scenario).avg_aoi
+    fly = solve(schedules(scenario, start_pos, sensors, flying=True), aoi0, scenario,
+                budget_s=budget_s).value
+    hover = solve(schedules(scenario, start_pos, sensors, flying=False), aoi0, scenario,
+                  budget_s=budget_s).value
+    bound = _certified(fly, floor, scenario)
+    hover_bound = np.maximum(bound, _certified(hover, floor, scenario))
+    return BoundResult(floor=floor, bound=bound, hover_bound=hover_bound, dual=fly,
+                       hover_dual=hover, seconds=time.perf_counter() - clock)
+
+
+def bounds_of(res: EvalResult, scenario: Scenario, *, budget_s: float = BUDGET_S
+              ) -> BoundResult:
+    """The bounds of an evaluation's own episodes (its ``initial_aoi`` and ``start_pos``)."""
+    if res.initial_aoi is None or res.start_pos is None:
+        raise ValueError("the evaluation holds no initial ages or start positions")
+    return episode_bounds(scenario, res.initial_aoi, res.start_pos, res.sensors,
+                          budget_s=budget_s)
+
+
+def evaluation_bounds(scenario: Scenario, episodes: int, seed: int, *, batch_size: int = 64,
+                      sensors: np.ndarray | None = None, budget_s: float = BUDGET_S
+                      ) -> BoundResult:
+    """The bounds of the very episodes ``evaluate(policy, scenario, episodes, seed,
+    batch_size=...)`` scores (common random numbers)."""
+    res = evaluate(_Hover(), scenario, episodes, seed, batch_size=batch_size, sensors=sensors)
+    return bounds_of(res, scenario, budget_s=budget_s)
