@@ -20,29 +20,33 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-INF = np.inf
-
 
 @numba.njit(cache=True)
 def _schedule(lam: np.ndarray, lam_min: float, lam_arg: int, cand: np.ndarray,
               clink: np.ndarray, tail_len: float, tail_link: float, price: np.ndarray,
               length: np.ndarray, owner: np.ndarray, slope: np.ndarray) -> int:
     """One sensor's price schedule in one slot: its candidate UAVs (the M best links,
-    ``cand``/``clink``) as pieces of length link at the price lam_i / link_i in ascending
-    price, truncated at a total of 1; then every other UAV merged into one piece of their
-    total link ``tail_len`` at the price min_i lam_i / ``tail_link`` (``tail_link`` the best
-    link among them): cheaper than each of them, so still a relaxation. Returns the count."""
+    ``cand``/``clink``) as pieces of length link at the price lam_i / link_i, and every other
+    UAV merged into one piece of their total link ``tail_len`` at the price min_i lam_i /
+    ``tail_link`` (``tail_link`` the best link among them: cheaper than each of them, so still
+    a relaxation); in ascending price, truncated at a total of 1. ``slope``: each piece's
+    d price / d lam of its ``owner``. Returns the count."""
     n = 0
-    for q in range(cand.shape[0]):
-        if clink[q] <= 0.0:
-            continue
-        rho = lam[cand[q]] / clink[q]
+    for q in range(cand.shape[0] + 1):  # the candidates, then the merged tail
+        if q < cand.shape[0]:
+            if clink[q] <= 0.0:
+                continue
+            rho, ln, who, dp = lam[cand[q]] / clink[q], clink[q], cand[q], 1.0 / clink[q]
+        else:
+            if tail_len <= 0.0 or tail_link <= 0.0:
+                break
+            rho, ln, who, dp = lam_min / tail_link, tail_len, lam_arg, 1.0 / tail_link
         k = n
-        while k > 0 and price[k - 1] > rho:  # insertion sort of the few candidates
+        while k > 0 and price[k - 1] > rho:  # insertion sort of the few pieces
             price[k], length[k], owner[k] = price[k - 1], length[k - 1], owner[k - 1]
             slope[k] = slope[k - 1]
             k -= 1
-        price[k], length[k], owner[k], slope[k] = rho, clink[q], cand[q], 1.0 / clink[q]
+        price[k], length[k], owner[k], slope[k] = rho, ln, who, dp
         n += 1
     total = 0.0
     for k in range(n):  # truncate at a total success probability of 1
@@ -50,10 +54,6 @@ def _schedule(lam: np.ndarray, lam_min: float, lam_arg: int, cand: np.ndarray,
             return k
         length[k] = min(length[k], 1.0 - total)
         total += length[k]
-    if tail_len > 0.0 and total < 1.0 and tail_link > 0.0:
-        price[n], length[n] = lam_min / tail_link, min(tail_len, 1.0 - total)
-        owner[n], slope[n] = lam_arg, 1.0 / tail_link
-        n += 1
     return n
 
 

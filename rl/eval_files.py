@@ -9,8 +9,8 @@ from typing import Any
 
 from mfg.runs.results import package_versions, write_json
 from mfg.system.scenario import Scenario
+from rl.bound import bounds_of
 from rl.evaluate import EvalResult
-from rl.floor import floor_of
 from rl.plots import plot_aoi_over_time
 
 
@@ -26,13 +26,16 @@ def write_episodes_csv(path: Path, res: EvalResult) -> None:
 def write_evaluation(folder: Path, res: EvalResult, scenario: Scenario, algo: str,
                      **extra: Any) -> dict:
     """Write the three files of an evaluation into ``folder``; returns the summary, which also
-    gives the relaxation floor of the evaluation's own episodes (rl.floor, from their initial
-    ages) and the ratio of the average AoI to it."""
+    gives the lower bounds of the evaluation's own episodes and the ratios of the average AoI
+    to them: the relaxation floor (rl.floor, every poll succeeds), the bound on every policy
+    and the bound on hovering policies (rl.bound, from the episodes' initial ages and UAV
+    starts)."""
     write_episodes_csv(folder / "episodes.csv", res)
     plot_aoi_over_time(folder / "aoi_over_time.png", res.costs, scenario.slot, algo)
-    floor = floor_of(res.initial_aoi, scenario).mean
-    summary = {"algo": algo, "seed": scenario.seed, **res.summary(),
-               "floor_avg_aoi_mean": floor, "ratio_to_floor": res.mean / floor, **extra,
+    bounds = bounds_of(res, scenario).summary()
+    summary = {"algo": algo, "seed": scenario.seed, **res.summary(), **bounds,
+               "ratio_to_floor": res.mean / bounds["floor_avg_aoi_mean"],
+               "ratio_to_bound": res.mean / bounds["bound_avg_aoi_mean"], **extra,
                "versions": package_versions()}
     write_json(folder / "summary.json", summary)
     return summary
