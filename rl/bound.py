@@ -31,7 +31,7 @@ from rl.floor import _Hover, floor_of
 
 NOISE_MISS = 1e-6  # the probability allowed for any UAV to drift beyond its noise allowance
 CANDIDATES = 8  # UAVs kept apart per sensor and slot (the rest merged, a relaxation)
-BUDGET_S = 8.0  # seconds of optimisation per bound (every iterate is valid)
+BUDGET_S = 7.0  # seconds of optimisation per bound (every iterate is valid)
 
 
 def link_table(scenario: Scenario) -> tuple[np.ndarray, float]:
@@ -82,16 +82,35 @@ def _scale(a0: np.ndarray, scenario: Scenario) -> np.ndarray:
     return fl * fl / (scenario.num_sensors * scenario.episode_slots * scenario.slot)
 
 
-def _initial(sched: bound_dp.Schedule, scale: np.ndarray, n_uav: int) -> np.ndarray:
-    """(B, T, I) starting multipliers: each UAV's best link times the gain scale, falling to
-    0 at the horizon (a poll late in the episode is worth less)."""
-    b, j, slots = sched.shape
-    best = np.zeros((b, slots, n_uav))
-    rows = np.arange(b)[:, None, None]
+def marginal_ages(a0: np.ndarray, scenario: Scenario) -> np.ndarray:
+    """(B, T) the age entering each slot of the I-th oldest sensor on the floor's path
+    (oldest first, every poll a success): the age the last of the slot's polls removes."""
+    sc = scenario
+    a = np.array(a0, dtype=float)
+    n = min(sc.num_uavs, a.shape[1])
+    rows = np.arange(len(a))[:, None]
+    out = np.empty((len(a), sc.episode_slots))
+    for t in range(sc.episode_slots):
+        a += sc.slot
+        part = np.argpartition(a, a.shape[1] - n, axis=1)[:, a.shape[1] - n:]
+        out[:, t] = a[rows, part].min(axis=1)
+        a[rows, part] = sc.slot
+    return out
+
+
+def _initial(sched: bound_dp.Schedule, a0: np.ndarray, scenario: Scenario) -> np.ndarray:
+    """(B, T, I) starting multipliers: half of UAV i's best link times the gain of the
+    floor's marginal refresh in slot t, w (a_t - dt) min(slots left, J / I) (w = 1 / (J T)),
+    which is within a factor of about two of the optimum from I = 1 to 30."""
+    sc = scenario
+    b, n_sensor, slots = sched.shape
+    best = np.zeros((b, slots, sc.num_uavs))
+    rows = np.arange(b)[:, None, None, None]
     tt = np.arange(slots)[None, None, :, None]
-    np.maximum.at(best, (rows[..., None], tt, sched.cand), sched.clink)
-    left = (slots - np.arange(slots)) / slots
-    return 3.0 * best * scale[:, None, None] * left[None, :, None]
+    np.maximum.at(best, (rows, tt, sched.cand), sched.clink)
+    left = np.minimum(slots - np.arange(slots), n_sensor / sc.num_uavs)
+    gain = (marginal_ages(a0, sc) - sc.slot) * left / (n_sensor * slots)
+    return 0.5 * best * gain[:, :, None]
 
 
 @dataclass
@@ -104,8 +123,8 @@ class Solved:
 
 
 def solve(sched: bound_dp.Schedule, a0: np.ndarray, scenario: Scenario, *,
-          budget_s: float = BUDGET_S, stages: tuple[float, ...] = (0.3, 0.03, 0.0),
-          iterations: int = 60, lam0: np.ndarray | None = None) -> Solved:
+          budget_s: float = BUDGET_S, stages: tuple[float, ...] = (0.05, 0.0),
+          iterations: int = 40, lam0: np.ndarray | None = None) -> Solved:
     """Maximise the duals of B episodes over the multipliers: L-BFGS-B on the duals smoothed
     at ``stages`` x scale (last 0: exact), each stage at most ``iterations`` steps, all of
     them within ``budget_s`` seconds. Every exact evaluation is a valid bound: the best one
@@ -114,7 +133,7 @@ def solve(sched: bound_dp.Schedule, a0: np.ndarray, scenario: Scenario, *,
     b, _, slots = sched.shape
     scale = _scale(a0, scenario)
     unit = np.broadcast_to(scale[:, None, None], (b, slots, n_uav)).ravel()
-    lam = _initial(sched, scale, n_uav) if lam0 is None else np.array(lam0, dtype=float)
+    lam = _initial(sched, a0, scenario) if lam0 is None else np.array(lam0, dtype=float)
     best, _ = bound_dp.dual(sched, lam, a0, dt, grad=False)
     best_lam = lam.copy()
     start, count = time.perf_counter(), 1
@@ -122,20 +141,24 @@ def solve(sched: bound_dp.Schedule, a0: np.ndarray, scenario: Scenario, *,
     class OutOfTime(Exception):
         pass
 
-    x = lam.ravel() / unit
+    def keep(v: np.ndarray, cur: np.ndarray) -> None:
+        better = v > best
+        best[better], best_lam[better] = v[better], cur[better]
+
+    x, smoothed = lam.ravel() / unit, False  # the latest point, and whether it is unscored
     for stage in stages:
         tau = stage * float(scale.mean())
 
         def f(z: np.ndarray, tau: float = tau) -> tuple[float, np.ndarray]:
-            nonlocal count
+            nonlocal count, x, smoothed
             if time.perf_counter() - start > budget_s:
                 raise OutOfTime
             cur = (z * unit).reshape(b, slots, n_uav)
             v, g = bound_dp.dual(sched, cur, a0, dt, tau=tau)
             count += 1
+            x, smoothed = z.copy(), tau > 0.0
             if tau == 0.0:
-                better = v > best
-                best[better], best_lam[better] = v[better], cur[better]
+                keep(v, cur)
             return -float(v.sum()), -(g.ravel() * unit)
 
         try:
@@ -144,10 +167,10 @@ def solve(sched: bound_dp.Schedule, a0: np.ndarray, scenario: Scenario, *,
             x = res.x
         except OutOfTime:
             break
-    if stages and stages[-1] != 0.0 or count == 1:
-        v, _ = bound_dp.dual(sched, (x * unit).reshape(b, slots, n_uav), a0, dt, grad=False)
-        better = v > best
-        best[better], best_lam[better] = v[better], (x * unit).reshape(b, slots, n_uav)[better]
+    if smoothed:  # a smoothed stage's last point, scored by the exact dual
+        cur = (x * unit).reshape(b, slots, n_uav)
+        keep(bound_dp.dual(sched, cur, a0, dt, grad=False)[0], cur)
+        count += 1
     return Solved(value=best, lam=best_lam, evaluations=count)
 
 
