@@ -12,6 +12,7 @@ state stands in.
 from __future__ import annotations
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 from rl import bound_dp
 from rl.bound import BUDGET_S, schedules, solve
@@ -55,3 +56,39 @@ class RelaxationIndex:
         j = np.arange(core.num_sensors)[None, :]
         g = self.gain[b, j, core.state.t, self.states(core)]  # (B, J)
         return np.asarray(link) * g[:, None, :].astype(float)
+
+
+def assign(score: np.ndarray) -> np.ndarray:
+    """(B, I) distinct sensors per episode maximising the summed (B, I, J) ``score`` (the
+    one-slot assignment of rl.heuristics.matching_schedule, on any weight; I <= J)."""
+    b, n, j = score.shape
+    if n > j:
+        raise ValueError(f"num_uavs = {n} is out of range for the assignment: allowed"
+                         f" [1, num_sensors = {j}]")
+    sensor = np.empty((b, n), dtype=np.int64)
+    for e in range(b):
+        rows, cols = linear_sum_assignment(score[e], maximize=True)
+        sensor[e, rows] = cols
+    return sensor
+
+
+class IndexMatching:
+    """Hover and assign UAVs to sensors by the relaxation index each slot: the index's own
+    one-slot assignment (for the tests and benchmarks; the registry of assignment weights is
+    rl.heuristics')."""
+
+    name = "relaxation-matching"
+
+    def __init__(self, budget_s: float = BUDGET_S) -> None:
+        self.index = RelaxationIndex(budget_s)
+
+    def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        """Solve the index of this batch of episodes."""
+        self.index.reset(core)
+
+    def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Hover; poll by the assignment on link x gain."""
+        link = core.scenario.poll_capacity * core.p_link(core.distances())
+        sensor = assign(self.index.score(core, link))
+        zero = np.zeros(sensor.shape)
+        return zero, zero, sensor
