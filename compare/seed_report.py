@@ -48,18 +48,20 @@ def write_aggregate(table: Table, out: Path) -> str:
                                             "avg_aoi_ci95_episodes", "train_seconds"),
                                            seeds_rows))
     iqm_rows = []
-    floor = table.floor_mean
+    floor, lower = table.floor_mean, table.bound_mean
     rule = iqm_interval(table.scores(BEST_RULE)).value if BEST_RULE in table.results else None
     for m in methods:
         sc = table.scores(m)
         q, mu = iqm_interval(sc), mean_interval(sc)
         iqm_rows.append([m, len(sc), plan.episodes_for(m), q.value, q.low, q.high, mu.value,
                          mu.low, mu.high, " ".join(f"{v:.3f}" for v in sc[:, 0]),
-                         q.value / floor, "" if rule is None else q.value / rule])
+                         q.value / floor, q.value / lower,
+                         "" if rule is None else q.value / rule])
     write_text(out / "iqm.csv", csv_text(("method", "runs", "train_episodes", "iqm", "iqm_low",
                                           "iqm_high", "mean", "mean_low", "mean_high",
                                           "per_seed_means", "iqm_over_floor",
-                                          f"iqm_over_{BEST_RULE}"), iqm_rows))
+                                          "iqm_over_bound", f"iqm_over_{BEST_RULE}"),
+                                         iqm_rows))
     poi_rows, paired_rows = [], []
     for m in methods:
         for r in REFERENCES[variant(m).discrete]:
@@ -140,17 +142,20 @@ def report_markdown(table: Table, iqm_rows, poi_rows, paired_rows) -> str:
              "IQM and mean over the per-seed means with stratified-bootstrap 95% CIs"
              " (compare/stats.py); the IQM as a ratio to the relaxation floor of the same"
              f" episodes, {table.floor_mean:.3f} s (every poll succeeds, I refreshes per slot,"
-             " oldest first: no policy scores below it; rl/floor.py)"
+             " oldest first: no policy scores below it; rl/floor.py), and to the lower bound"
+             f" on every policy's expected score on them, {table.bound_mean:.3f} s (each UAV's"
+             " one poll per slot priced, links at their best reachable, the floor where that"
+             " is higher; rl/bound.py, docs/model.md)"
              + (f", and to the IQM of the {variant(BEST_RULE).label} (`{BEST_RULE}`), the"
                 " strongest hand rule" if has_rule else "") + ".", "",
-             "| method | runs | training episodes | IQM [95% CI] | IQM / floor |"
+             "| method | runs | training episodes | IQM [95% CI] | IQM / floor | IQM / bound |"
              + (f" IQM / `{BEST_RULE}` |" if has_rule else "")
              + " mean [95% CI] | per-seed means |",
-             "|---|---|---|---|---|" + ("---|" if has_rule else "")
+             "|---|---|---|---|---|---|" + ("---|" if has_rule else "")
              + "---|---|"]
-    for m, runs, eps, q, ql, qh, mu, ml, mh, per, ratio, to_rule in iqm_rows:
+    for m, runs, eps, q, ql, qh, mu, ml, mh, per, ratio, to_bound, to_rule in iqm_rows:
         lines.append(f"| {variant(m).label} (`{m}`) | {runs} | {eps} | {q:.3f} [{ql:.3f},"
-                     f" {qh:.3f}] | {ratio:.3f} |"
+                     f" {qh:.3f}] | {ratio:.3f} | {to_bound:.3f} |"
                      + (f" {to_rule:.3f} |" if has_rule else "")
                      + f" {mu:.3f} [{ml:.3f}, {mh:.3f}] | {per} |")
     if poi_rows:

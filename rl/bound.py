@@ -31,7 +31,8 @@ from rl.floor import _Hover, floor_of
 
 NOISE_MISS = 1e-6  # the probability allowed for any UAV to drift beyond its noise allowance
 CANDIDATES = 8  # UAVs kept apart per sensor and slot (the rest merged, a relaxation)
-BUDGET_S = 7.0  # seconds of optimisation per bound (every iterate is valid)
+ITERATIONS = 30  # L-BFGS steps per stage of the optimisation (every iterate is valid)
+HOPELESS = 0.99  # stop after a smoothed stage when the mean dual is below this x the floor
 
 
 def link_table(scenario: Scenario) -> tuple[np.ndarray, float]:
@@ -76,12 +77,6 @@ def schedules(scenario: Scenario, start_pos: np.ndarray, sensors: np.ndarray, *,
     return bound_dp.schedule(d0, reach, table, step, candidates)
 
 
-def _scale(a0: np.ndarray, scenario: Scenario) -> np.ndarray:
-    """(B,) a typical refresh gain: floor^2 / (J T dt), the multipliers' unit."""
-    fl = floor_of(a0, scenario).avg_aoi
-    return fl * fl / (scenario.num_sensors * scenario.episode_slots * scenario.slot)
-
-
 def marginal_ages(a0: np.ndarray, scenario: Scenario) -> np.ndarray:
     """(B, T) the age entering each slot of the I-th oldest sensor on the floor's path
     (oldest first, every poll a success): the age the last of the slot's polls removes."""
@@ -123,15 +118,19 @@ class Solved:
 
 
 def solve(sched: bound_dp.Schedule, a0: np.ndarray, scenario: Scenario, *,
-          budget_s: float = BUDGET_S, stages: tuple[float, ...] = (0.05, 0.0),
-          iterations: int = 40, lam0: np.ndarray | None = None) -> Solved:
+          budget_s: float | None = None, stages: tuple[float, ...] = (0.05, 0.0),
+          iterations: int = ITERATIONS, lam0: np.ndarray | None = None) -> Solved:
     """Maximise the duals of B episodes over the multipliers: L-BFGS-B on the duals smoothed
-    at ``stages`` x scale (last 0: exact), each stage at most ``iterations`` steps, all of
-    them within ``budget_s`` seconds. Every exact evaluation is a valid bound: the best one
-    per episode is kept."""
+    at ``stages`` x scale (last 0: exact), each stage at most ``iterations`` steps (and all
+    within ``budget_s`` seconds if given: a time limit makes the result depend on the
+    machine). After a smoothed stage it stops if no episode's dual reaches
+    :data:`HOPELESS` x the floor on average (the floor then stands: ``bound = max(floor,
+    dual)``).
+    Every exact evaluation is a valid bound: the best one per episode is kept."""
     dt, n_uav = scenario.slot, scenario.num_uavs
     b, _, slots = sched.shape
-    scale = _scale(a0, scenario)
+    floor = floor_of(a0, scenario).avg_aoi
+    scale = floor * floor / (scenario.num_sensors * slots * dt)  # a typical refresh gain
     unit = np.broadcast_to(scale[:, None, None], (b, slots, n_uav)).ravel()
     lam = _initial(sched, a0, scenario) if lam0 is None else np.array(lam0, dtype=float)
     best, _ = bound_dp.dual(sched, lam, a0, dt, grad=False)
@@ -151,7 +150,7 @@ def solve(sched: bound_dp.Schedule, a0: np.ndarray, scenario: Scenario, *,
 
         def f(z: np.ndarray, tau: float = tau) -> tuple[float, np.ndarray]:
             nonlocal count, x, smoothed
-            if time.perf_counter() - start > budget_s:
+            if budget_s is not None and time.perf_counter() - start > budget_s:
                 raise OutOfTime
             cur = (z * unit).reshape(b, slots, n_uav)
             v, g = bound_dp.dual(sched, cur, a0, dt, tau=tau)
@@ -163,10 +162,17 @@ def solve(sched: bound_dp.Schedule, a0: np.ndarray, scenario: Scenario, *,
 
         try:
             res = minimize(f, x, jac=True, method="L-BFGS-B", bounds=[(0.0, None)] * x.size,
-                           options={"maxiter": iterations, "maxcor": 20})
+                           options={"maxiter": iterations, "maxfun": iterations + 10,
+                                    "maxcor": 20})
             x = res.x
         except OutOfTime:
             break
+        if tau > 0.0:
+            cur = (x * unit).reshape(b, slots, n_uav)
+            keep(bound_dp.dual(sched, cur, a0, dt, grad=False)[0], cur)
+            count, smoothed = count + 1, False
+            if best.mean() < HOPELESS * floor.mean():
+                break
     if smoothed:  # a smoothed stage's last point, scored by the exact dual
         cur = (x * unit).reshape(b, slots, n_uav)
         keep(bound_dp.dual(sched, cur, a0, dt, grad=False)[0], cur)
@@ -203,10 +209,11 @@ def _certified(dual: np.ndarray, floor: np.ndarray, scenario: Scenario) -> np.nd
 
 
 def episode_bounds(scenario: Scenario, aoi0: np.ndarray, start_pos: np.ndarray,
-                   sensors: np.ndarray | None = None, *, budget_s: float = BUDGET_S
+                   sensors: np.ndarray | None = None, *, budget_s: float | None = None
                    ) -> BoundResult:
     """The bounds of episodes with initial ages ``aoi0`` (K, J) and UAV starts ``start_pos``
-    (K, I, 2); ``sensors`` default to the scenario's. ``budget_s`` per bound."""
+    (K, I, 2); ``sensors`` default to the scenario's; ``budget_s`` a time limit per bound, if
+    any."""
     clock = time.perf_counter()
     sensors = scenario_sensors(scenario) if sensors is None else np.asarray(sensors)
     aoi0, start_pos = np.asarray(aoi0, dtype=float), np.asarray(start_pos, dtype=float)
@@ -221,7 +228,7 @@ def episode_bounds(scenario: Scenario, aoi0: np.ndarray, start_pos: np.ndarray,
                        hover_dual=hover, seconds=time.perf_counter() - clock)
 
 
-def bounds_of(res: EvalResult, scenario: Scenario, *, budget_s: float = BUDGET_S
+def bounds_of(res: EvalResult, scenario: Scenario, *, budget_s: float | None = None
               ) -> BoundResult:
     """The bounds of an evaluation's own episodes (its ``initial_aoi`` and ``start_pos``)."""
     if res.initial_aoi is None or res.start_pos is None:
@@ -231,7 +238,7 @@ def bounds_of(res: EvalResult, scenario: Scenario, *, budget_s: float = BUDGET_S
 
 
 def evaluation_bounds(scenario: Scenario, episodes: int, seed: int, *, batch_size: int = 64,
-                      sensors: np.ndarray | None = None, budget_s: float = BUDGET_S
+                      sensors: np.ndarray | None = None, budget_s: float | None = None
                       ) -> BoundResult:
     """The bounds of the very episodes ``evaluate(policy, scenario, episodes, seed,
     batch_size=...)`` scores (common random numbers)."""

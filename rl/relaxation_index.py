@@ -15,7 +15,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from rl import bound_dp
-from rl.bound import BUDGET_S, schedules, solve
+from rl.bound import schedules, solve
 from rl.core import SwarmCore
 
 
@@ -24,7 +24,7 @@ class RelaxationIndex:
 
     name = "relaxation"
 
-    def __init__(self, budget_s: float = BUDGET_S) -> None:
+    def __init__(self, budget_s: float | None = None) -> None:
         self.budget_s = budget_s
         self.gain: np.ndarray | None = None  # (B, J, T, T) G_t(state) per episode, sensor
         self.a0: np.ndarray | None = None  # (B, J) the initial ages
@@ -79,7 +79,7 @@ class IndexMatching:
 
     name = "relaxation-matching"
 
-    def __init__(self, budget_s: float = BUDGET_S) -> None:
+    def __init__(self, budget_s: float | None = None) -> None:
         self.index = RelaxationIndex(budget_s)
 
     def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:

@@ -69,19 +69,25 @@ def test_tiny_run_writes_the_iqm_table(tiny_run):
     # greedy is deterministic: no spread between runs
     assert float(by["greedy"]["iqm_low"]) == float(by["greedy"]["iqm_high"])
     # each IQM also as a ratio to the relaxation floor of the same episodes, which bounds it
+    from rl.bound import evaluation_bounds
     from rl.floor import relaxation_floor
 
     floor = relaxation_floor(Scenario(num_uavs=3, num_sensors=6, episode_slots=8), 6, 0).mean
+    bound = evaluation_bounds(Scenario(num_uavs=3, num_sensors=6, episode_slots=8), 6,
+                              0).bound.mean()
     for r in rows:
         assert float(r["iqm_over_floor"]) == pytest.approx(float(r["iqm"]) / floor, rel=1e-4)
         assert float(r["iqm_over_floor"]) >= 1.0
+        # and to the lower bound on every policy (rl.bound), never below the floor
+        assert float(r["iqm_over_bound"]) == pytest.approx(float(r["iqm"]) / bound, rel=1e-4)
+        assert float(r["iqm_over_bound"]) <= float(r["iqm_over_floor"])
         # and to the strongest hand rule, the max-weight assignment, where the plan runs it
         assert float(r["iqm_over_matching"]) == pytest.approx(
             float(r["iqm"]) / float(by["matching"]["iqm"]), rel=1e-4)
     assert float(by["matching"]["iqm_over_matching"]) == 1.0
     report = (out / "report.md").read_text(encoding="utf-8")
     assert "| MF-HPPO (default) (`mfhppo`) | 2 | 16 |" in report
-    assert "IQM / `matching` |" in report
+    assert "IQM / `matching` |" in report and "| IQM / bound |" in report
     paired = read_csv(out / "paired.csv")
     assert ("mfhppo", "matching") in {(r["method"], r["minus"]) for r in paired}
     # the paper's claims are made at J = 100 or 400: not testable at J = 6; ours hold anywhere
