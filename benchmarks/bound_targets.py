@@ -14,12 +14,12 @@
 from __future__ import annotations
 
 import argparse
-import os
 import platform
 import time
 
 import numpy as np
 
+from mfg.runs.machine import load_text, with_load
 from mfg.system.scenario import Scenario
 from rl import bound, bound_dp, exact
 from rl.core import SwarmCore
@@ -28,7 +28,8 @@ from rl.heuristics import Announce, Greedy, Matching
 
 
 def load() -> str:
-    return f"load {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs"
+    """The machine's load averages and CPUs, for every number printed."""
+    return load_text()
 
 
 class MaxWeight:
@@ -81,7 +82,7 @@ def ordering(episodes: int) -> None:
         ok &= bool(np.all(tb.hover_bound <= best + 1e-9))
         print(f"   I={tiny.num_uavs} J={tiny.num_sensors} T={tiny.episode_slots}:"
               f" {tb.bound.mean():.3f} <= {tb.hover_bound.mean():.3f} <= {best.mean():.3f}")
-    print(f"   ordering holds: {bool(ok)}")
+    print(with_load(f"   ordering holds: {bool(ok)}"))
 
 
 def constant_price(sched: bound_dp.Schedule, a0: np.ndarray, sc: Scenario, guess: np.ndarray,
@@ -122,8 +123,8 @@ def kadota(slots: int, episodes: int) -> None:
         print(f"   episode {k}: links {p[k].min():.3f}..{p[k].max():.3f}  L_B {lb[k]:.3f}"
               f"  hover bound {hb[k]:.3f} ({hb[k] / lb[k]:.4f}x)  Max-Weight {mw.avg_aoi[k]:.3f}")
     within = hb.mean() <= 1.01 * lb.mean() and hb.mean() >= lb.mean()
-    print(f"   target (within 1% above L_B, or above it and below Max-Weight): "
-          f"{within or lb.mean() <= hb.mean() <= mw.mean}")
+    print(with_load("   target (within 1% above L_B, or above it and below Max-Weight): "
+                    f"{within or lb.mean() <= hb.mean() <= mw.mean}"))
 
 
 def default_layout(episodes: int, sizes: tuple[int, ...]) -> None:
@@ -143,24 +144,28 @@ def default_layout(episodes: int, sizes: tuple[int, ...]) -> None:
 def timing(episodes: int) -> None:
     print(f"\n4. both bounds, default scenario (I = 30, J = 100), {episodes} episodes")
     bound.evaluation_bounds(Scenario(num_uavs=2, num_sensors=3, episode_slots=3), 2, 0)
-    before = load()
+    before, cpu = load(), time.process_time()
     bd = bound.evaluation_bounds(Scenario(), episodes, 0)
-    print(f"   {bd.seconds:.1f} s (target <= 20 s; {before} before, {load()} after);"
+    cpu = time.process_time() - cpu  # this process's CPU time: what the load does not inflate
+    print(f"   {bd.seconds:.1f} s wall, {cpu:.1f} s CPU (target <= 20 s; {before} before,"
+          f" {load()} after);"
           f" floor {bd.floor.mean():.3f}, bound {bd.bound.mean():.3f}, hover bound"
           f" {bd.hover_bound.mean():.3f}")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--episodes", type=int, default=100, help="episodes of targets 1 and 3")
+    ap.add_argument("--timing-episodes", type=int, default=100)
+    ap.add_argument("--long-episodes", type=int, default=3, help="episodes of target 2")
     ap.add_argument("--slots", type=int, default=2000, help="long-horizon slots (target 2)")
     ap.add_argument("--quick", action="store_true", help="fewer episodes and sizes")
     args = ap.parse_args()
     eps = 16 if args.quick else args.episodes
     print(f"bound targets: {platform.machine()}, Python {platform.python_version()}, {load()}")
-    timing(eps)
+    timing(16 if args.quick else args.timing_episodes)
     ordering(eps)
-    kadota(400 if args.quick else args.slots, 3)
+    kadota(400 if args.quick else args.slots, args.long_episodes)
     default_layout(eps, (1, 5) if args.quick else (1, 5, 10, 20, 30))
 
 
