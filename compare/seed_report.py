@@ -155,7 +155,7 @@ def report_markdown(table: Table, iqm_rows, poi_rows, paired_rows) -> str:
              + "---|---|"]
     for m, runs, eps, q, ql, qh, mu, ml, mh, per, ratio, to_bound, to_rule in iqm_rows:
         lines.append(f"| {variant(m).label} (`{m}`) | {runs} | {eps} | {q:.3f} [{ql:.3f},"
-                     f" {qh:.3f}] | {ratio:.3f} | {to_bound:.3f} |"
+                     f" {qh:.3f}] | {ratio:.3f} | {to_bound:.3f} |".replace("| nan |", "| — |")
                      + (f" {to_rule:.3f} |" if has_rule else "")
                      + f" {mu:.3f} [{ml:.3f}, {mh:.3f}] | {per} |")
     if poi_rows:

@@ -23,7 +23,7 @@ from compare.claims import SCENARIO_KEYS, Sample, context
 from compare.seed_cells import CELLS, RESULT, cell_folder, checked_result
 from compare.seed_plan import Plan, load_plan
 from mfg.runs.config import UserInputError
-from rl.bound import evaluation_bounds
+from rl.bound import evaluation_bounds, too_large
 from rl.floor import relaxation_floor
 from rl.methods import Kind, variant
 
@@ -58,8 +58,11 @@ class Table:
     def bound_mean(self) -> float:
         """The lower bound on every policy's average AoI over the plan's evaluation episodes
         (rl.bound: the relaxation of each UAV's one poll per slot, links at their best
-        reachable; never below the floor), averaged like :attr:`floor_mean`."""
+        reachable; never below the floor), averaged like :attr:`floor_mean`; NaN where the
+        evaluation is too large for it (rl.bound.too_large)."""
         plan = self.plan
+        if any(too_large(plan.scenario(s), plan.eval_episodes) for s in plan.eval_seeds):
+            return float("nan")
         bounds = [float(evaluation_bounds(plan.scenario(s), plan.eval_episodes, s).bound.mean())
                   for s in plan.eval_seeds]
         return bounds[0] if len(bounds) == 1 else float(np.mean(bounds))

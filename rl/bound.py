@@ -200,6 +200,25 @@ class BoundResult:
                 "hover_bound_avg_aoi_mean": float(self.hover_bound.mean())}
 
 
+MAX_PAIRS = 50_000_000  # episodes x UAVs x sensors: the start distances held at once
+MAX_STATES = 2_000_000_000  # episodes x sensors x slots^2 / 2: the DPs' states per evaluation
+
+
+def too_large(scenario: Scenario, episodes: int) -> str | None:
+    """Why the bound of ``episodes`` episodes of ``scenario`` is not computed (too large for
+    one machine in reasonable time), or None."""
+    sc = scenario
+    pairs = episodes * sc.num_uavs * sc.num_sensors
+    states = episodes * sc.num_sensors * sc.episode_slots ** 2 / 2
+    if pairs > MAX_PAIRS:
+        return (f"episodes x num_uavs x num_sensors = {pairs} is over {MAX_PAIRS}: the bound is"
+                " not computed")
+    if states > MAX_STATES:
+        return (f"episodes x num_sensors x episode_slots^2 / 2 = {states:.0f} is over"
+                f" {MAX_STATES}: the bound is not computed")
+    return None
+
+
 def _certified(dual: np.ndarray, floor: np.ndarray, scenario: Scenario) -> np.ndarray:
     """max(floor, dual), less the share of the dual's excess that the noise allowance's miss
     probability could cost: E >= P(no miss) max(floor, dual) + P(miss) floor."""

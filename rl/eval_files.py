@@ -9,8 +9,9 @@ from typing import Any
 
 from mfg.runs.results import package_versions, write_json
 from mfg.system.scenario import Scenario
-from rl.bound import bounds_of
+from rl.bound import bounds_of, too_large
 from rl.evaluate import EvalResult
+from rl.floor import floor_of
 from rl.plots import plot_aoi_over_time
 
 
@@ -32,13 +33,25 @@ def write_evaluation(folder: Path, res: EvalResult, scenario: Scenario, algo: st
     starts)."""
     write_episodes_csv(folder / "episodes.csv", res)
     plot_aoi_over_time(folder / "aoi_over_time.png", res.costs, scenario.slot, algo)
-    bounds = bounds_of(res, scenario).summary()
-    summary = {"algo": algo, "seed": scenario.seed, **res.summary(), **bounds,
-               "ratio_to_floor": res.mean / bounds["floor_avg_aoi_mean"],
-               "ratio_to_bound": res.mean / bounds["bound_avg_aoi_mean"], **extra,
-               "versions": package_versions()}
+    summary = {"algo": algo, "seed": scenario.seed, **res.summary(),
+               **lower_bounds(res, scenario), **extra, "versions": package_versions()}
     write_json(folder / "summary.json", summary)
     return summary
+
+
+def lower_bounds(res: EvalResult, scenario: Scenario) -> dict:
+    """The summary's lower bounds and the ratios to them; the bound and the hover bound are
+    null, with ``bound_note`` saying why, where the evaluation is too large for them."""
+    floor = floor_of(res.initial_aoi, scenario).mean
+    fields: dict[str, Any] = {"floor_avg_aoi_mean": floor, "ratio_to_floor": res.mean / floor}
+    why = too_large(scenario, len(res.avg_aoi))
+    if why is not None:
+        return {**fields, "bound_avg_aoi_mean": None, "hover_bound_avg_aoi_mean": None,
+                "ratio_to_bound": None, "bound_note": why}
+    bounds = bounds_of(res, scenario).summary()
+    return {**fields, "bound_avg_aoi_mean": bounds["bound_avg_aoi_mean"],
+            "hover_bound_avg_aoi_mean": bounds["hover_bound_avg_aoi_mean"],
+            "ratio_to_bound": res.mean / bounds["bound_avg_aoi_mean"]}
 
 
 def print_evaluation(algo: str, res: EvalResult, out: str | Path) -> None:

@@ -199,3 +199,16 @@ def test_summary_json_reports_the_bounds(tmp_path):
                                                       / summary["bound_avg_aoi_mean"])
     assert summary["floor_avg_aoi_mean"] <= summary["bound_avg_aoi_mean"] \
         <= summary["hover_bound_avg_aoi_mean"] <= summary["avg_aoi_mean"]
+
+
+def test_an_evaluation_too_large_for_the_bound_says_so_in_its_summary():
+    from rl.eval_files import lower_bounds
+
+    sc = Scenario(num_uavs=20000, num_sensors=5000)
+    assert "num_uavs" in bound.too_large(sc, 2)
+    assert bound.too_large(Scenario(), 100) is None
+    small = Scenario(num_uavs=2, num_sensors=3, episode_slots=4)
+    res = evaluate(Matching(), small, 2, 0)
+    fields = lower_bounds(res, sc)  # the small run's arrays, judged at the large scenario
+    assert fields["bound_avg_aoi_mean"] is None and "not computed" in fields["bound_note"]
+    assert fields["floor_avg_aoi_mean"] > 0
