@@ -27,7 +27,7 @@ from mfg.system.layouts import scenario_sensors
 from mfg.system.scenario import Scenario
 from rl import bound_dp
 from rl.evaluate import EvalResult, evaluate
-from rl.floor import _Hover, floor_of
+from rl.floor import Replay, floor_of
 
 NOISE_MISS = 1e-6  # the probability allowed for any UAV to drift beyond its noise allowance
 CANDIDATES = 8  # UAVs kept apart per sensor and slot (the rest merged, a relaxation)
@@ -261,5 +261,5 @@ def evaluation_bounds(scenario: Scenario, episodes: int, seed: int, *, batch_siz
                       ) -> BoundResult:
     """The bounds of the very episodes ``evaluate(policy, scenario, episodes, seed,
     batch_size=...)`` scores (common random numbers)."""
-    res = evaluate(_Hover(), scenario, episodes, seed, batch_size=batch_size, sensors=sensors)
+    res = evaluate(Replay(), scenario, episodes, seed, batch_size=batch_size, sensors=sensors)
     return bounds_of(res, scenario, budget_s=budget_s)

@@ -37,15 +37,17 @@ def oldest_first_costs(aoi0: np.ndarray, num_uavs: int, slots: int, slot: float)
     return costs
 
 
-class _Hover:
-    """Hover and poll sensor 0: a policy that only replays the evaluation's random numbers."""
+class Replay:
+    """Hover and poll sensor 0: a policy that only replays the evaluation's random numbers
+    (the episodes' initial ages and UAV starts, which the floor and rl.bound need)."""
 
     name = "floor"
 
     def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
-        pass
+        """Nothing to set up."""
 
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Hover, every UAV polling sensor 0."""
         zero = np.zeros((core.batch_size, core.num_uavs))
         return zero, zero, zero.astype(np.int64)
 
@@ -55,7 +57,7 @@ def evaluation_initial_ages(scenario: Scenario, episodes: int, seed: int, *,
                             ) -> np.ndarray:
     """(K, J) the initial ages of the K episodes that ``evaluate(..., episodes, seed,
     batch_size=...)`` scores (every policy sees the same ones: common random numbers)."""
-    return evaluate(_Hover(), scenario, episodes, seed, batch_size=batch_size,
+    return evaluate(Replay(), scenario, episodes, seed, batch_size=batch_size,
                     sensors=sensors).initial_aoi
 
 
