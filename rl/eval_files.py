@@ -9,6 +9,7 @@ from typing import Any
 
 from mfg.runs.results import package_versions, write_json
 from mfg.system.scenario import Scenario
+from rl.bound import bounds_of, too_large
 from rl.evaluate import EvalResult
 from rl.floor import floor_of
 from rl.plots import plot_aoi_over_time
@@ -26,16 +27,31 @@ def write_episodes_csv(path: Path, res: EvalResult) -> None:
 def write_evaluation(folder: Path, res: EvalResult, scenario: Scenario, algo: str,
                      **extra: Any) -> dict:
     """Write the three files of an evaluation into ``folder``; returns the summary, which also
-    gives the relaxation floor of the evaluation's own episodes (rl.floor, from their initial
-    ages) and the ratio of the average AoI to it."""
+    gives the lower bounds of the evaluation's own episodes and the ratios of the average AoI
+    to them: the relaxation floor (rl.floor, every poll succeeds), the bound on every policy
+    and the bound on hovering policies (rl.bound, from the episodes' initial ages and UAV
+    starts)."""
     write_episodes_csv(folder / "episodes.csv", res)
     plot_aoi_over_time(folder / "aoi_over_time.png", res.costs, scenario.slot, algo)
-    floor = floor_of(res.initial_aoi, scenario).mean
     summary = {"algo": algo, "seed": scenario.seed, **res.summary(),
-               "floor_avg_aoi_mean": floor, "ratio_to_floor": res.mean / floor, **extra,
-               "versions": package_versions()}
+               **lower_bounds(res, scenario), **extra, "versions": package_versions()}
     write_json(folder / "summary.json", summary)
     return summary
+
+
+def lower_bounds(res: EvalResult, scenario: Scenario) -> dict:
+    """The summary's lower bounds and the ratios to them; the bound and the hover bound are
+    null, with ``bound_note`` saying why, where the evaluation is too large for them."""
+    floor = floor_of(res.initial_aoi, scenario).mean
+    fields: dict[str, Any] = {"floor_avg_aoi_mean": floor, "ratio_to_floor": res.mean / floor}
+    why = too_large(scenario, len(res.avg_aoi))
+    if why is not None:
+        return {**fields, "bound_avg_aoi_mean": None, "hover_bound_avg_aoi_mean": None,
+                "ratio_to_bound": None, "bound_note": why}
+    bounds = bounds_of(res, scenario).summary()
+    return {**fields, "bound_avg_aoi_mean": bounds["bound_avg_aoi_mean"],
+            "hover_bound_avg_aoi_mean": bounds["hover_bound_avg_aoi_mean"],
+            "ratio_to_bound": res.mean / bounds["bound_avg_aoi_mean"]}
 
 
 def print_evaluation(algo: str, res: EvalResult, out: str | Path) -> None:
