@@ -13,6 +13,7 @@ from scipy.optimize import linear_sum_assignment
 from mfg.runs.config import Validated, setting
 from mfg.system.channel import speed_factor
 from rl.core import SwarmCore
+from rl.indices import DEFAULT_WEIGHT, WEIGHT_NAMES, AssignmentWeight, make_weight
 
 
 @dataclass(frozen=True)
@@ -38,6 +39,15 @@ class HeuristicConfig(Validated):
                                          " fraction of v_max (0: hover).", lo=0.0, hi=1.0,
                                          source="ours (docs/model.md §4b: 0.3 pays from a"
                                          " central depot, 0.15 on a 2500 m field)")
+    matching_weight: str = setting(DEFAULT_WEIGHT, "The weight every assignment rule maximises"
+                                   " (matching, greedy, circular, announce, the MFG"
+                                   " controller's matching rule, the learners' assignment"
+                                   " features): 'linear' = p A, 'maxweight' = Kadota's"
+                                   " p h (h + 2), 'whittle' = the Whittle index,"
+                                   " 'whittle-horizon' = it with the slots left.",
+                                   choices=WEIGHT_NAMES,
+                                   source="ours (docs/model.md, 'Assignment weights':"
+                                   " benchmarks/weight_suite.py)")
 
 
 def _fly_toward(core: SwarmCore, target: np.ndarray, max_speed: float
@@ -92,17 +102,37 @@ class NAMAS:
         return heading, speed, sensor
 
 
-def max_weight_schedule(core: SwarmCore, dist: np.ndarray) -> np.ndarray:
-    """(B, I) sensors by sequential max-weight: UAV i picks argmax_j p_link(d_ij) A_j, and a
-    sensor already picked keeps only its expected residual age for the UAVs after it."""
-    weight = core.residual_age()  # (B, J) expected age still to be removed
-    p = core.p_link(dist)  # (B, I, J)
-    rows = np.arange(core.batch_size)
-    sensor = np.empty((core.batch_size, core.num_uavs), dtype=np.int64)
-    for i in range(core.num_uavs):  # I is small; the loop keeps the schedule conflict-aware
-        j = (p[:, i, :] * weight).argmax(axis=1)
-        sensor[:, i] = j
-        weight[rows, j] *= 1.0 - core.scenario.poll_capacity * p[rows, i, j]
+class WeightedRule:
+    """A rule that scores its assignments by an :class:`~rl.indices.AssignmentWeight` of the
+    registry (``heuristics.matching_weight``), reset with each episode."""
+
+    def __init__(self, weight: str = DEFAULT_WEIGHT) -> None:
+        self.weight: AssignmentWeight = make_weight(weight)
+
+    def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        """Reset the weight for this episode's state."""
+        self.weight.reset(core)
+
+    def links_and_scores(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray]:
+        """(B, I, J) link probabilities and this slot's scores from where the UAVs are."""
+        link = core.p_link(core.distances())
+        return link, self.weight.score(core, link)
+
+
+def max_weight_schedule(score: np.ndarray, p: np.ndarray, poll_capacity: float = 1.0
+                        ) -> np.ndarray:
+    """(B, I) sensors by sequential max-weight on (B, I, J) ``score`` and links ``p``: UAV i
+    picks its largest score, and a sensor already picked keeps, for the UAVs after it, the
+    share 1 - c_poll p of its score that the earlier polls leave (the chance it is still
+    unrefreshed: its expected residual age under ``linear``)."""
+    b, n, j = score.shape
+    rows = np.arange(b)
+    left = np.ones((b, j))
+    sensor = np.empty((b, n), dtype=np.int64)
+    for i in range(n):  # I is small; the loop keeps the schedule conflict-aware
+        pick = (score[:, i, :] * left).argmax(axis=1)
+        sensor[:, i] = pick
+        left[rows, pick] *= 1.0 - poll_capacity * p[rows, i, pick]
     return sensor
 
 
@@ -135,40 +165,42 @@ class CircularMotion:
         return _fly_toward(core, target, core.scenario.v_max)
 
 
-class Circular:
+class Circular(WeightedRule):
     """Circular trajectories with max-weight polling: the motion of MADQN without learning."""
 
     name = "circular"
 
-    def __init__(self, radius_frac: float = 0.35, speed_frac: float = 0.5) -> None:
+    def __init__(self, radius_frac: float = 0.35, speed_frac: float = 0.5,
+                 weight: str = DEFAULT_WEIGHT) -> None:
+        super().__init__(weight)
         self.motion = CircularMotion(radius_frac, speed_frac)
 
     def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
         """Place the circles for this episode's swarm."""
+        super().reset(core, rng)
         self.motion.reset(core)
 
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Fly the circles; poll by the max-weight schedule."""
         heading, speed = self.motion.velocity(core)
-        return heading, speed, max_weight_schedule(core, core.distances())
+        link, score = self.links_and_scores(core)
+        return heading, speed, max_weight_schedule(score, link, core.scenario.poll_capacity)
 
 
-class Greedy:
+class Greedy(WeightedRule):
     """Myopic max-weight: poll by sequential max-weight, then fly toward the polled sensor at the
     candidate speed that maximises this slot's expected gain p_link(d after the move) q(s)."""
 
     name = "greedy"
 
-    def __init__(self, speed_levels: int = 5) -> None:
+    def __init__(self, speed_levels: int = 5, weight: str = DEFAULT_WEIGHT) -> None:
+        super().__init__(weight)
         self.levels = speed_levels
-
-    def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
-        """Greedy keeps no state between slots."""
-        pass
 
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Max-weight schedule, then each UAV's myopic best flight toward its sensor."""
-        sensor = max_weight_schedule(core, core.distances())
+        link, score = self.links_and_scores(core)
+        sensor = max_weight_schedule(score, link, core.scenario.poll_capacity)
         heading, speed = myopic_flight(core, sensor, self.levels)
         return heading, speed, sensor
 
@@ -190,18 +222,17 @@ def myopic_flight(core: SwarmCore, sensor: np.ndarray, levels: int = 5
     return heading, np.minimum(speed, dist / sc.slot)
 
 
-def announce_schedule(weight: np.ndarray, p: np.ndarray, rounds: int) -> np.ndarray:
-    """(B, I) sensors by ``rounds`` announce-and-revise rounds on (B, J) weights and (B, I, J)
-    link probabilities (the beacon of the paper's protocol carries each UAV's chosen sensor).
+def announce_schedule(score: np.ndarray, p: np.ndarray, rounds: int) -> np.ndarray:
+    """(B, I) sensors by ``rounds`` announce-and-revise rounds on (B, I, J) scores and link
+    probabilities (the beacon of the paper's protocol carries each UAV's chosen sensor).
 
-    Round 0: every UAV claims its own argmax_j w_j p_ij. Each revise round: of the UAVs that
+    Round 0: every UAV claims its own best score. Each revise round: of the UAVs that
     claim one sensor, the one with the best link p_ij (ties: the lowest index) keeps it; a sole
-    claimer keeps its sensor too. Every other UAV re-picks its best w_j p_ij among the sensors
+    claimer keeps its sensor too. Every other UAV re-picks its best score among the sensors
     no keeper holds (if none is left it stays where it is); those re-picks may collide again,
     and the next round resolves them. Keepers never lose their sensor, so with I <= J at most
     I - 1 rounds leave every sensor claimed at most once.
     """
-    score = weight[:, None, :] * p  # (B, I, J)
     claim = score.argmax(axis=-1)  # (B, I)
     for _ in range(rounds):
         loser, kept = resolve_claims(claim, p)
@@ -224,54 +255,53 @@ def resolve_claims(claim: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.nda
     return loser, claimed.any(axis=1)
 
 
-class Announce:
-    """Announce-and-revise: every UAV claims its best sensor by w_j p_link(d_ij) and broadcasts
+class Announce(WeightedRule):
+    """Announce-and-revise: every UAV claims its best sensor by its score and broadcasts
     the claim; in each of ``rounds`` revise rounds a contested sensor stays with the UAV of the
     best link and the others re-pick among the sensors nobody holds. The UAVs hover
     (``speed_frac`` = 0) or fly toward their claimed sensor at ``speed_frac`` v_max."""
 
     name = "announce"
 
-    def __init__(self, rounds: int = 4, speed_frac: float = 0.0) -> None:
+    def __init__(self, rounds: int = 4, speed_frac: float = 0.0,
+                 weight: str = DEFAULT_WEIGHT) -> None:
+        super().__init__(weight)
         self.rounds, self.speed_frac = rounds, speed_frac
-
-    def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
-        """Announce keeps no state between slots."""
-        pass
 
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Sensors by announce-and-revise rounds; hover or fly toward the claimed sensor."""
-        p = core.p_link(core.distances())
-        sensor = announce_schedule(core.residual_age(), p, self.rounds)
+        p, score = self.links_and_scores(core)
+        sensor = announce_schedule(score, p, self.rounds)
         heading, speed = _fly_toward(core, core.sensors[sensor],
                                      self.speed_frac * core.scenario.v_max)
         return heading, speed, sensor
 
 
-
-def matching_schedule(weight: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """(B, I) sensors by the one-slot max-weight assignment on (B, J) weights and (B, I, J)
-    links: each episode's UAVs are matched to distinct sensors so that Σ p_ij w_j is largest
-    (Hungarian algorithm). With I > J a first round matches J UAVs; the others are matched in
-    further rounds on what the earlier polls leave, w_j (1 - p of the UAV already on j), so no
-    UAV wastes its poll where a second one still removes expected age."""
-    if not np.all(np.isfinite(weight)):
-        raise ValueError("matching: the ages must be finite numbers")
+def matching_schedule(score: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """(B, I) sensors by the one-slot max-weight assignment on (B, I, J) scores and links:
+    each episode's UAVs are matched to distinct sensors so that the sum of their scores is
+    largest (Hungarian algorithm). With I > J a first round matches J UAVs; the others are
+    matched in further rounds on what the earlier polls leave, the scores times 1 - p of the
+    UAV already on j (the chance j is still unrefreshed), so no UAV wastes its poll where a
+    second one still pays."""
+    if not np.all(np.isfinite(score)):
+        raise ValueError("matching: the scores (ages) must be finite numbers")
     b, n, j = p.shape
     sensor = np.empty((b, n), dtype=np.int64)
     for e in range(b):  # scipy's assignment is one problem per call; I, J are small
-        left, w = np.arange(n), weight[e].copy()
+        left, keep = np.arange(n), np.ones(j)
         while left.size:
-            rows, cols = linear_sum_assignment(p[e, left] * w, maximize=True)
+            rows, cols = linear_sum_assignment(score[e, left] * keep, maximize=True)
             sensor[e, left[rows]] = cols
-            w[cols] *= 1.0 - p[e, left[rows], cols]
+            keep[cols] *= 1.0 - p[e, left[rows], cols]
             left = np.delete(left, rows)
     return sensor
 
 
-class Matching:
+class Matching(WeightedRule):
     """The one-slot max-weight assignment (docs/model.md §4b): every slot, UAVs go to distinct
-    sensors maximising Σ p_link(d_ij) A_j on the realised ages; hover (``speed_frac`` = 0) or
+    sensors maximising the sum of their scores (``weight``, e.g. p_link(d_ij) A_j for
+    ``linear``) on the realised ages; hover (``speed_frac`` = 0) or
     fly toward the assigned sensor at ``speed_frac`` v_max — at ``far_speed_frac`` v_max
     instead while it lies farther than ``far_distance`` (m; 0 = one speed), the two-speed
     flight the guide's teacher can fly (rl/guide.py FlightGuide)."""
@@ -279,17 +309,15 @@ class Matching:
     name = "matching"
 
     def __init__(self, speed_frac: float = 0.0, far_speed_frac: float = 0.0,
-                 far_distance: float = 0.0) -> None:
+                 far_distance: float = 0.0, weight: str = DEFAULT_WEIGHT) -> None:
+        super().__init__(weight)
         self.speed_frac = speed_frac
         self.far_speed_frac, self.far_distance = far_speed_frac, far_distance
 
-    def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
-        """The assignment keeps no state between slots."""
-        pass
-
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """This slot's assignment; hover or fly toward the assigned sensor."""
-        sensor = matching_schedule(core.residual_age(), core.p_link(core.distances()))
+        link, score = self.links_and_scores(core)
+        sensor = matching_schedule(score, link)
         frac = self.speed_frac
         if self.far_distance > 0:
             dist = np.linalg.norm(core.sensors[sensor] - core.state.pos, axis=-1)

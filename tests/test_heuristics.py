@@ -119,13 +119,19 @@ def _random_instance(b=40, n=8, j=12, seed=0):
     return rng.uniform(0.1, 5.0, size=(b, j)), rng.uniform(0.0, 1.0, size=(b, n, j))
 
 
+def _scores(w, p):
+    """(B, I, J) linear scores p_ij w_j of (B, J) weights and (B, I, J) links."""
+    return w[:, None, :] * p
+
+
 def _claim_counts(claim, j):
     return np.stack([np.bincount(c, minlength=j) for c in claim])
 
 
 def test_announce_round_zero_is_every_uavs_own_argmax():
     w, p = _random_instance()
-    np.testing.assert_array_equal(announce_schedule(w, p, 0), (w[:, None, :] * p).argmax(-1))
+    np.testing.assert_array_equal(announce_schedule(_scores(w, p), p, 0),
+                                  (w[:, None, :] * p).argmax(-1))
 
 
 @pytest.mark.parametrize("n, j", [(8, 12), (8, 8), (3, 40)])
@@ -133,10 +139,10 @@ def test_announce_with_enough_rounds_claims_no_sensor_twice(n, j):
     w, p = _random_instance(n=n, j=j, seed=n + j)
     # Peaked weights make most UAVs want the same few sensors: many conflicts in round 0.
     w[:, :2] *= 50.0
-    assert (_claim_counts(announce_schedule(w, p, 0), j) > 1).any()
-    claim = announce_schedule(w, p, n - 1)  # keepers never lose: I - 1 rounds suffice
+    assert (_claim_counts(announce_schedule(_scores(w, p), p, 0), j) > 1).any()
+    claim = announce_schedule(_scores(w, p), p, n - 1)  # keepers never lose: I - 1 rounds
     assert _claim_counts(claim, j).max() == 1
-    np.testing.assert_array_equal(announce_schedule(w, p, 64), claim)  # and nothing moves
+    np.testing.assert_array_equal(announce_schedule(_scores(w, p), p, 64), claim)  # no change
 
 
 def test_announce_conflict_goes_to_the_better_link_and_the_loser_repicks_among_free():
@@ -144,13 +150,13 @@ def test_announce_conflict_goes_to_the_better_link_and_the_loser_repicks_among_f
     p = np.array([[[0.6, 0.9, 0.2, 0.1],  # UAV 0: best score at sensor 0 (6.0)
                    [0.8, 0.1, 0.9, 0.1],  # UAV 1: sensor 0 (8.0), better link there: keeps it
                    [0.1, 0.2, 0.1, 0.9]]])  # UAV 2: sensor 3 alone (2.7), keeps it
-    np.testing.assert_array_equal(announce_schedule(w, p, 0), [[0, 0, 3]])
+    np.testing.assert_array_equal(announce_schedule(_scores(w, p), p, 0), [[0, 0, 3]])
     # UAV 0 loses sensor 0; sensor 3 is held by UAV 2, so it takes sensor 1 (1.8 > 0.2)
-    np.testing.assert_array_equal(announce_schedule(w, p, 1), [[1, 0, 3]])
+    np.testing.assert_array_equal(announce_schedule(_scores(w, p), p, 1), [[1, 0, 3]])
     # equal links: the lowest index keeps the sensor
     p_tie = p.copy()
     p_tie[0, 1, 0] = 0.6
-    np.testing.assert_array_equal(announce_schedule(w, p_tie, 1)[0, :2], [0, 2])
+    np.testing.assert_array_equal(announce_schedule(_scores(w, p_tie), p_tie, 1)[0, :2], [0, 2])
 
 
 def test_announce_repicks_may_collide_and_the_next_round_resolves_them():
@@ -158,8 +164,8 @@ def test_announce_repicks_may_collide_and_the_next_round_resolves_them():
     p = np.array([[[0.9, 0.5, 0.4],   # keeps sensor 0 (best link)
                    [0.8, 0.6, 0.3],   # loses 0, re-picks 1; keeps it in round 2 (0.6 > 0.5)
                    [0.7, 0.5, 0.9]]])  # loses 0, re-picks 1 (2.5 > 0.9), then loses it: 2
-    np.testing.assert_array_equal(announce_schedule(w, p, 1), [[0, 1, 1]])
-    np.testing.assert_array_equal(announce_schedule(w, p, 2), [[0, 1, 2]])
+    np.testing.assert_array_equal(announce_schedule(_scores(w, p), p, 1), [[0, 1, 1]])
+    np.testing.assert_array_equal(announce_schedule(_scores(w, p), p, 2), [[0, 1, 2]])
 
 
 def test_announce_on_the_simulator_hovers_or_flies_without_overshoot():
@@ -170,7 +176,7 @@ def test_announce_on_the_simulator_hovers_or_flies_without_overshoot():
     assert _claim_counts(sensor, SC.num_sensors).max() == 1
     dist = core.distances()
     w = core.state.aoi
-    np.testing.assert_array_equal(Announce(rounds=0).act(core)[2],
+    np.testing.assert_array_equal(Announce(rounds=0, weight="linear").act(core)[2],
                                   (w[:, None, :] * core.p_link(dist)).argmax(-1))
     heading, speed, sensor2 = Announce(rounds=SC.num_uavs - 1, speed_frac=0.3).act(core)
     np.testing.assert_array_equal(sensor2, sensor)  # motion does not change the claims
@@ -190,7 +196,7 @@ def test_announce_weights_subtract_the_sample_age_under_poisson_sampling():
     assert core.state.sample_age.max() > 0
     w = core.state.aoi - core.state.sample_age
     expected = (w[:, None, :] * core.p_link(core.distances())).argmax(-1)
-    np.testing.assert_array_equal(Announce(rounds=0).act(core)[2], expected)
+    np.testing.assert_array_equal(Announce(rounds=0, weight="linear").act(core)[2], expected)
 
 
 def test_more_announce_rounds_do_not_raise_the_evaluated_aoi():
@@ -243,7 +249,7 @@ def test_matching_schedule_is_the_max_weight_assignment():
 
     rng = np.random.default_rng(3)
     w, p = rng.uniform(0, 40, size=(20, 6)), rng.uniform(0, 1, size=(20, 4, 6))
-    sensor = matching_schedule(w, p)
+    sensor = matching_schedule(_scores(w, p), p)
     for e in range(20):
         assert len(set(sensor[e])) == 4  # every sensor polled by at most one UAV
         value = sum(p[e, i, sensor[e, i]] * w[e, sensor[e, i]] for i in range(4))
@@ -255,12 +261,12 @@ def test_matching_with_more_uavs_than_sensors_uses_every_uav_on_what_is_left():
 
     rng = np.random.default_rng(4)
     w, p = rng.uniform(1, 40, size=(10, 3)), rng.uniform(0.2, 0.9, size=(10, 7, 3))
-    sensor = matching_schedule(w, p)
+    sensor = matching_schedule(_scores(w, p), p)
     assert sensor.shape == (10, 7) and sensor.min() >= 0 and sensor.max() < 3
     for e in range(10):
         assert len(set(sensor[e])) == 3  # the first round covers every sensor
     with pytest.raises(ValueError, match="finite"):
-        matching_schedule(np.full((1, 3), np.nan), p[:1])
+        matching_schedule(np.full((1, 7, 3), np.nan), p[:1])
 
 
 def test_matching_beats_greedy_on_common_random_numbers():
