@@ -206,7 +206,7 @@ def cmd_evaluate_mfg(args: argparse.Namespace) -> int:
             lookahead = Lookahead(horizon=pick_horizon(sol, scenario, scenario.seed))
     policy = MFGPolicy(sol, polling=args.polling,
                        temperature=parts["solver"].polling_temperature, motion=args.motion,
-                       lookahead=lookahead)
+                       lookahead=lookahead, weight=parts["heuristics"].matching_weight)
     motion = ({"motion": args.motion} if args.motion == "feedback" else
               {"motion": args.motion, "lookahead_horizon": lookahead.horizon,
                "lookahead_horizon_picked": auto})
@@ -242,7 +242,7 @@ def density_policy(args: argparse.Namespace, sol, scenario: Scenario, parts: dic
     naming the first setting that differs: its density would not be the one the PDE
     predicts for this solution's scenario."""
     if args.policy == "mfg":  # polls by its own model's rule (the matching model's assignment)
-        return solved_controller(sol, parts["solver"])
+        return solved_controller(sol, parts["solver"], parts["heuristics"].matching_weight)
     if args.policy in HEURISTICS:
         return make_heuristic(args.policy, parts["heuristics"])
     folder = Path(args.policy)

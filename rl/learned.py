@@ -10,6 +10,7 @@ from pathlib import Path
 from mfg.runs.config import UserInputError, from_mapping
 from mfg.system.scenario import Scenario
 from rl.checkpoint import load_checkpoint
+from rl.indices import LEGACY_WEIGHT
 from rl.methods import LEARNERS, learner
 from rl.policy import Policy
 
@@ -30,5 +31,7 @@ def load_policy(folder: str | Path, deterministic: bool | None = None
         raise UserInputError(f"{str(path)!r} was written for algo {saved['algo']!r}: expected"
                              f" one of {', '.join(LEARNERS)}")
     restore = learner(saved["algo"]).restore_policy
+    # the weight its assignment features were trained with (files before the weights: linear)
+    weight = saved.get("matching_weight", LEGACY_WEIGHT)
     return restore(saved["algo"], scenario, saved["config"], saved["weights"],
-                   deterministic), scenario
+                   deterministic, weight), scenario

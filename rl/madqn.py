@@ -38,6 +38,7 @@ from mfg.system.scenario import Scenario
 from rl.actor_critic import clip_grad_norm_per_agent, split_observation
 from rl.core import SwarmCore
 from rl.heuristics import CircularMotion
+from rl.indices import DEFAULT_WEIGHT, LEGACY_WEIGHT, AssignmentWeight, make_weight
 from rl.networks import AgentMLP
 from rl.seeding import trainer_streams
 from rl.sensor_net import SensorScoringHead, orthogonal_linear, pool
@@ -125,10 +126,12 @@ def local_obs(core: SwarmCore) -> torch.Tensor:
     return split_observation(obs, core.num_sensors)[0]
 
 
-def observe(core: SwarmCore, q: nn.Module) -> torch.Tensor:
-    """(I, B, D) input of the Q-network ``q``: sensor-centric for :class:`SensorQNet`."""
+def observe(core: SwarmCore, q: nn.Module, weight: AssignmentWeight | None = None
+            ) -> torch.Tensor:
+    """(I, B, D) input of the Q-network ``q``: sensor-centric for :class:`SensorQNet` (its
+    assignment features scored by ``weight``, default :data:`rl.indices.DEFAULT_WEIGHT`)."""
     if isinstance(q, SensorQNet):
-        return torch.from_numpy(sensor_observation(core)).transpose(0, 1)
+        return torch.from_numpy(sensor_observation(core, weight=weight)).transpose(0, 1)
     return local_obs(core)
 
 
@@ -198,8 +201,10 @@ class Replay:
 
 
 class DQNTrainer:
-    def __init__(self, scenario: Scenario, cfg: DQNConfig, seed: int, episodes: int) -> None:
+    def __init__(self, scenario: Scenario, cfg: DQNConfig, seed: int, episodes: int,
+                 matching_weight: str = DEFAULT_WEIGHT) -> None:
         self.scenario, self.cfg, self.seed, self.total_episodes = scenario, cfg, seed, episodes
+        self.matching_weight = matching_weight  # of the assignment features (stateless ones)
         # ---- seeding: one seed, independent streams for episodes, weights and exploration ----
         self.env_rng, self.gen = trainer_streams(seed, algo_tag=5)
         self.core = SwarmCore(scenario, cfg.num_envs)
@@ -349,32 +354,37 @@ class DQNTrainer:
 
     def policy(self, name: str = "madqn") -> DQNPolicy:
         """The greedy policy of the current Q-network."""
-        return DQNPolicy(self.q, self.motion, name)
+        return DQNPolicy(self.q, self.motion, name, self.matching_weight)
 
 
 class DQNPolicy:
     """MADQN acting greedily: the Q-network (sensor-centric shared or per-agent flat, see the
     module doc) chooses each UAV's sensor, the UAVs fly their circles."""
 
-    def __init__(self, q: nn.Module, motion: CircularMotion, name: str = "madqn") -> None:
+    def __init__(self, q: nn.Module, motion: CircularMotion, name: str = "madqn",
+                 matching_weight: str = DEFAULT_WEIGHT) -> None:
         self.q, self.motion, self.name = q, motion, name
+        self.weight = make_weight(matching_weight)  # what its features were trained with
 
     def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
         """Place the circles for this episode's swarm."""
         self.motion.reset(core)
+        self.weight.reset(core)
 
     @torch.no_grad()
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Each UAV's greedy sensor from the Q-network; the motion flies the circles."""
-        sensor = self.q(observe(core, self.q)).argmax(-1).T.numpy()
+        sensor = self.q(observe(core, self.q, self.weight)).argmax(-1).T.numpy()
         heading, speed = self.motion.velocity(core)
         return heading, speed, sensor
 
 
 def restore_policy(name: str, scenario: Scenario, config: Mapping[str, Any],
-                   weights: Mapping[str, Any], deterministic: bool | None = None) -> DQNPolicy:
-    """The greedy policy saved in a ``policy.pt`` (its config mapping and Q weights); a
-    greedy policy has no sampling, so ``deterministic`` does not apply."""
+                   weights: Mapping[str, Any], deterministic: bool | None = None,
+                   matching_weight: str = LEGACY_WEIGHT) -> DQNPolicy:
+    """The greedy policy saved in a ``policy.pt`` (its config mapping and Q weights, its
+    features' ``matching_weight``); a greedy policy has no sampling, so ``deterministic``
+    does not apply."""
     from mfg.runs.config import from_mapping
 
     config = dict(config)
@@ -383,4 +393,5 @@ def restore_policy(name: str, scenario: Scenario, config: Mapping[str, Any],
     cfg = from_mapping(DQNConfig, config)
     q = build_qnet(scenario, cfg)
     q.load_state_dict(weights)
-    return DQNPolicy(q, CircularMotion(cfg.circle_radius_frac, cfg.circle_speed_frac), name)
+    return DQNPolicy(q, CircularMotion(cfg.circle_radius_frac, cfg.circle_speed_frac), name,
+                     matching_weight)

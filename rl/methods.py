@@ -65,14 +65,15 @@ class Learner:
     ``config``), the switches of that table it fixes (``fixed``, e.g. ``use_lstm`` for the PPO
     variants), whether it takes ``--preset``, how to build its trainer and to restore its
     policy from ``policy.pt``, and how much memory its training needs (checked before it
-    starts)."""
+    starts). Restoring also takes the ``matching_weight`` its assignment features were
+    trained with (``policy.pt``)."""
 
     name: str
     section: str
     config: type
     make_trainer: Callable[[Scenario, Any, int], Trainer]
-    restore_policy: Callable[[str, Scenario, Mapping[str, Any], Mapping[str, Any], bool | None],
-                             Policy]
+    restore_policy: Callable[[str, Scenario, Mapping[str, Any], Mapping[str, Any], bool | None,
+                              str], Policy]
     memory_bytes: Callable[[Scenario, Any], float]  # peak training bytes (rl.memory)
     fixed: Mapping[str, Any] = field(default_factory=dict)
     presets: bool = False
@@ -100,9 +101,10 @@ def _ppo_trainer(scenario: Scenario, cfg: PPOConfig, episodes: int) -> Trainer: 
 
 
 def _ppo_policy(name: str, scenario: Scenario, config: Mapping[str, Any],
-                weights: Mapping[str, Any], deterministic: bool | None) -> Policy:
+                weights: Mapping[str, Any], deterministic: bool | None,
+                matching_weight: str) -> Policy:
     from rl.mfhppo import restore_policy
-    return restore_policy(name, scenario, config, weights, deterministic)
+    return restore_policy(name, scenario, config, weights, deterministic, matching_weight)
 
 
 def _dqn_trainer(scenario: Scenario, cfg: DQNConfig, episodes: int) -> Trainer:
@@ -111,9 +113,10 @@ def _dqn_trainer(scenario: Scenario, cfg: DQNConfig, episodes: int) -> Trainer:
 
 
 def _dqn_policy(name: str, scenario: Scenario, config: Mapping[str, Any],
-                weights: Mapping[str, Any], deterministic: bool | None) -> Policy:
+                weights: Mapping[str, Any], deterministic: bool | None,
+                matching_weight: str) -> Policy:
     from rl.madqn import restore_policy
-    return restore_policy(name, scenario, config, weights, deterministic)
+    return restore_policy(name, scenario, config, weights, deterministic, matching_weight)
 
 
 def _ppo_check_scenario(cfg: PPOConfig, scenario: Scenario) -> None:

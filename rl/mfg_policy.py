@@ -7,8 +7,10 @@ bilinearly between cell centres at its own position, and polls by one of three r
   ages the simulator holds, x the UAV's position at the slot's start;
 - ``polling="max"``: the τ → 0 limit, the max-weight choice argmax_j A_j p_link(|x − y_j|);
 - ``polling="matching"``: the finite swarm's max-weight assignment on the realised ages
-  (:func:`rl.heuristics.matching_schedule`), the controller of a solution solved with
-  ``solver.polling = "matching"`` (docs/model.md §4b), whose gains are that assignment's;
+  (:func:`rl.heuristics.matching_schedule`, scored by ``weight``, one of
+  :data:`rl.indices.WEIGHTS`: ``heuristics.matching_weight``), the controller of a solution
+  solved with ``solver.polling = "matching"`` (docs/model.md §4b), whose gains are that
+  assignment's;
 - ``polling="expected"``: the PDE's own continuum rule, sensor j with probability
   π_j ∝ a_j(t_k) p_link(|x̂ − y_j|), where a(t_k) are the *solution's* expected ages at the slot's
   start and x̂ = reflect(x + v Δt) is the deterministic part of where the UAV polls from (the
@@ -41,6 +43,7 @@ from mfg.system.scenario import Scenario
 from rl.core import SwarmCore, reflect
 from rl.evaluate import run_episodes
 from rl.heuristics import HeuristicConfig, matching_schedule
+from rl.indices import DEFAULT_WEIGHT, make_weight
 from rl.mfg_motion import (
     AUTO_EPISODES,
     DEFAULT_LOOKAHEAD,
@@ -73,21 +76,26 @@ def polling_rule(model: str, rule: str | None) -> str:
     return rule
 
 
-def solved_controller(solution: SavedSolution, solver: SolverConfig) -> MFGPolicy:
+def solved_controller(solution: SavedSolution, solver: SolverConfig,
+                      weight: str = DEFAULT_WEIGHT) -> MFGPolicy:
     """The MFG controller of a solution solved with ``solver`` (its ``SolverConfig``): v* and
-    its own polling model's rule (the matching model's assignment, or the continuum rule at the
-    solver's ``polling_temperature``), as every command that flies a solution unasked does."""
+    its own polling model's rule (the matching model's assignment scored by ``weight``, or the
+    continuum rule at the solver's ``polling_temperature``), as every command that flies a
+    solution unasked does."""
     return MFGPolicy(solution, polling=polling_rule(solver.polling, None),
-                     temperature=solver.polling_temperature)
+                     temperature=solver.polling_temperature, weight=weight)
 
 
 def load_solution_scenario(args: argparse.Namespace, uses_heuristics: bool = False):
     """The solution of ``args.solution`` and its scenario with the command line's overrides
     and seed (:func:`mfg.solution_file.load_solution_scenario`), with the heuristics'
-    ``[heuristics]`` table: free to set where a heuristic runs (``density --policy NAME``),
-    refused as unused elsewhere."""
-    unused = {} if uses_heuristics else {
-        "heuristics": f"no heuristic runs in {args.command} with the MFG policy"}
+    ``[heuristics]`` table: free to set where a heuristic runs (``density --policy NAME``);
+    elsewhere only ``heuristics.matching_weight`` (the MFG controller's matching rule reads it)
+    and the rest refused as unused."""
+    keys = {o.split("=", 1)[0].strip() for o in getattr(args, "overrides", None) or ()}
+    others = any(k.startswith("heuristics.") and k != "heuristics.matching_weight" for k in keys)
+    unused = {"heuristics": f"no heuristic runs in {args.command} with the MFG policy"} if (
+        others and not uses_heuristics) else {}
     return solution_file.load_solution_scenario(args, {"heuristics": HeuristicConfig}, unused)
 
 
@@ -105,7 +113,7 @@ class MFGPolicy:
 
     def __init__(self, solution: SavedSolution, polling: str = "sample",
                  temperature: float = 1.0, motion: str = "feedback",
-                 lookahead: Lookahead = DEFAULT_LOOKAHEAD) -> None:
+                 lookahead: Lookahead = DEFAULT_LOOKAHEAD, weight: str = DEFAULT_WEIGHT) -> None:
         if check_motion(motion) == "lookahead" and polling != "matching":
             raise UserInputError(f"motion = 'lookahead' flies toward the assignment's sensor:"
                                  f" it needs polling = 'matching', got {polling!r}")
@@ -120,11 +128,13 @@ class MFGPolicy:
                                  " with rl.mfg_policy.with_value)")
         self.sol, self.polling, self.temperature = solution, polling, temperature
         self.motion, self.lookahead = motion, lookahead
+        self.weight = make_weight(weight)  # the matching rule's score
 
     def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
         """Check that the solution fits this core's scenario and keep the policy's generator."""
         check_matches(self.sol, core)
         self.rng = rng
+        self.weight.reset(core)
 
     def _step_index(self, core: SwarmCore) -> int:
         """The PDE step at the slot's start (the PDE may take several steps per slot)."""
@@ -158,7 +168,7 @@ class MFGPolicy:
         heading, speed = self.velocity(core)
         if self.polling == "matching":
             p = core.p_link(core.distances())
-            sensor = matching_schedule(core.residual_age(), p)
+            sensor = matching_schedule(self.weight.score(core, p), p)
             if self.motion == "lookahead":
                 heading, speed = self.lookahead.velocity(core, self.sol, sensor,
                                                          (heading, speed))

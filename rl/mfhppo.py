@@ -36,6 +36,7 @@ from rl.distributions import to_env_action
 from rl.gae import gae
 from rl.guide import anneal, load_guide
 from rl.heuristics import myopic_flight
+from rl.indices import DEFAULT_WEIGHT, LEGACY_WEIGHT, AssignmentWeight, make_weight
 from rl.observation import observe
 from rl.ppo import RunningMeanStd, normalise, ppo_clip_loss
 from rl.seeding import trainer_streams
@@ -67,8 +68,10 @@ def build_network(scenario: Scenario, cfg: PPOConfig) -> ActorCritic | SensorAct
 
 
 def act(net: torch.nn.Module, core: SwarmCore, cfg: PPOConfig, state: Any,
-        gen: torch.Generator | None, deterministic: bool = False) -> dict[str, Any]:
-    """One slot's decision of every UAV from this slot's observation; with announce rounds
+        gen: torch.Generator | None, deterministic: bool = False,
+        weight: AssignmentWeight | None = None) -> dict[str, Any]:
+    """One slot's decision of every UAV from this slot's observation (its assignment features
+    scored by ``weight``, default :data:`rl.indices.DEFAULT_WEIGHT`); with announce rounds
     the sensor comes from :func:`announce_and_revise`. Returns the network input ``obs``, the
     raw action ``u`` and ``sensor``, ``logp``, ``value`` (one time step, agent axis second),
     the sensors ``mask`` excluded from the final draw (or None), the claims lost earlier in the
@@ -78,7 +81,7 @@ def act(net: torch.nn.Module, core: SwarmCore, cfg: PPOConfig, state: Any,
     difference reward), the claims
     of the rounds that were ``resolved`` (None without announce rounds), the next
     ``state`` and the core's ``action`` (heading, speed, sensor), each (B, I)."""
-    obs = observe(core, cfg)
+    obs = observe(core, cfg, weight)
     dist, value, state = net(obs, state)
     mask = rejected = rejected_mask = charge = resolved = None
     if cfg.announce_rounds:
@@ -128,9 +131,12 @@ def env_action(core: SwarmCore, u: torch.Tensor, sensor: torch.Tensor, heading: 
 class PPOTrainer:
     """Trains one of ``mfhppo``, ``mfhppo-nolstm``, ``ppo`` (switches in the config)."""
 
-    def __init__(self, scenario: Scenario, cfg: PPOConfig, seed: int) -> None:
+    def __init__(self, scenario: Scenario, cfg: PPOConfig, seed: int,
+                 matching_weight: str = DEFAULT_WEIGHT) -> None:
         cfg.check_scenario(scenario.episode_slots)
         self.scenario, self.cfg, self.seed = scenario, cfg, seed
+        # the assignment features' weight (rl.indices), recorded in policy.pt
+        self.matching_weight, self.weight = matching_weight, make_weight(matching_weight)
         # ---- seeding: one seed, independent streams for episodes, weights and sampling ----
         self.env_rng, self.gen = trainer_streams(seed, algo_tag=4)
         # ---- simulator, networks, optimiser ----
@@ -172,6 +178,7 @@ class PPOTrainer:
         core, net, sc, cfg = self.core, self.net, self.scenario, self.cfg
         steps, batch = sc.episode_slots, cfg.num_envs
         core.reset(self.env_rng)
+        self.weight.reset(core)
         state = net.initial_state(batch)
         rec: dict[str, list[torch.Tensor]] = {k: [] for k in
                                                ("obs", "u", "sensor", "logp", "value", "h", "c")}
@@ -182,7 +189,7 @@ class PPOTrainer:
         for t in range(steps):
             rec["h"].append(state[0])
             rec["c"].append(state[1])
-            step = act(net, core, cfg, state, self.gen)
+            step = act(net, core, cfg, state, self.gen, weight=self.weight)
             state = step["state"]
             removable = core.residual_age()  # what a delivery removes, before the slot
             res = core.step(*step["action"])
@@ -384,7 +391,8 @@ class PPOTrainer:
 
     def policy(self, name: str = "mfhppo") -> PPOPolicy:
         """The current network as a policy, sampling unless ``deterministic_eval``."""
-        return PPOPolicy(self.net, self.cfg, self.cfg.deterministic_eval, name)
+        return PPOPolicy(self.net, self.cfg, self.cfg.deterministic_eval, name,
+                         self.matching_weight)
 
 
 class PPOPolicy:
@@ -392,8 +400,9 @@ class PPOPolicy:
     decision step); keeps the LSTM state between slots and resets it at each episode start."""
 
     def __init__(self, net: torch.nn.Module, cfg: PPOConfig, deterministic: bool = True,
-                 name: str = "mfhppo") -> None:
+                 name: str = "mfhppo", matching_weight: str = DEFAULT_WEIGHT) -> None:
         self.net, self.cfg, self.deterministic, self.name = net, cfg, deterministic, name
+        self.weight = make_weight(matching_weight)  # what its features were trained with
         self._state = None
         self._gen = torch.Generator()
 
@@ -402,6 +411,7 @@ class PPOPolicy:
         ``rng``."""
         self._state = self.net.initial_state(core.batch_size)
         self._gen.manual_seed(int(rng.integers(0, 2**62)))
+        self.weight.reset(core)
 
     @torch.no_grad()
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -409,19 +419,22 @@ class PPOPolicy:
         slot."""
         if self._state is None or self._state[0].shape[1] != core.batch_size:
             raise RuntimeError("call reset(core, rng) at the start of each episode")
-        step = act(self.net, core, self.cfg, self._state, self._gen, self.deterministic)
+        step = act(self.net, core, self.cfg, self._state, self._gen, self.deterministic,
+                   self.weight)
         self._state = step["state"]
         return step["action"]
 
 
 def restore_policy(name: str, scenario: Scenario, config: Mapping[str, Any],
-                   weights: Mapping[str, Any], deterministic: bool | None = None) -> PPOPolicy:
-    """The policy saved in a ``policy.pt`` (its config mapping and network weights);
-    ``deterministic`` overrides the config's ``deterministic_eval`` when given."""
+                   weights: Mapping[str, Any], deterministic: bool | None = None,
+                   matching_weight: str = LEGACY_WEIGHT) -> PPOPolicy:
+    """The policy saved in a ``policy.pt`` (its config mapping and network weights, its
+    features' ``matching_weight``); ``deterministic`` overrides the config's
+    ``deterministic_eval`` when given."""
     from mfg.runs.config import from_mapping
 
     cfg = from_mapping(PPOConfig, config)
     net = build_network(scenario, cfg)
     net.load_state_dict(weights)
     det = cfg.deterministic_eval if deterministic is None else deterministic
-    return PPOPolicy(net, cfg, det, name)
+    return PPOPolicy(net, cfg, det, name, matching_weight)

@@ -15,6 +15,7 @@ from rl.core import SwarmCore
 from rl.sensor_obs import sensor_observation
 
 if TYPE_CHECKING:
+    from rl.indices import AssignmentWeight
     from rl.train_config import PPOConfig
 
 
@@ -29,8 +30,10 @@ def flat_observation(core: SwarmCore, link_obs: bool = False) -> np.ndarray:
     return obs
 
 
-def observe(core: SwarmCore, cfg: PPOConfig) -> torch.Tensor:
-    """(1, I, B, obs_dim): the network input of this slot as one time step, agent axis second."""
-    obs = (sensor_observation(core) if cfg.arch == "sensor"
+def observe(core: SwarmCore, cfg: PPOConfig, weight: AssignmentWeight | None = None
+            ) -> torch.Tensor:
+    """(1, I, B, obs_dim): the network input of this slot as one time step, agent axis second
+    (``weight``: the assignment features' weight, :func:`rl.sensor_obs.sensor_observation`)."""
+    obs = (sensor_observation(core, weight=weight) if cfg.arch == "sensor"
            else flat_observation(core, cfg.link_obs))
     return torch.from_numpy(obs).permute(1, 0, 2).unsqueeze(0)

@@ -23,17 +23,20 @@ age an episode can reach:
   a better link to it than UAV i (it would keep j under the announce rule);
 - the **assignment** of this slot, which every UAV can compute alone because it is a
   deterministic function of what all of them observe (every position from the beacons, every
-  age): the max-weight assignment of UAVs to distinct sensors on w_ij = p_ij (A_j - S_j)
-  (:func:`rl.heuristics.matching_schedule`, the ``matching`` heuristic's), and its minimal
-  dual prices (:func:`assignment_prices`). ``assigned``: 1 on the sensor the assignment gives
-  UAV i; ``price`` psi_j / scale, the least price of sensor j that supports the assignment
-  (what the other UAVs would lose if the holder of j took it: its VCG payment; 0 for a sensor
-  nobody holds); ``slack`` (u_i + psi_j - w_ij) / scale, what UAV i's taking j instead costs
-  at those prices (0 on its own sensor).
+  age): the max-weight assignment of UAVs to distinct sensors on the scores w_ij of the
+  assignment weight (``heuristics.matching_weight``, :mod:`rl.indices`; p_ij (A_j - S_j) for
+  ``linear``) (:func:`rl.heuristics.matching_schedule`, the ``matching`` heuristic's), and its
+  minimal dual prices (:func:`assignment_prices`). ``assigned``: 1 on the sensor the
+  assignment gives UAV i; ``price`` psi_j / unit, the least price of sensor j that supports
+  the assignment (what the other UAVs would lose if the holder of j took it: its VCG payment;
+  0 for a sensor nobody holds); ``slack`` (u_i + psi_j - w_ij) / unit, what UAV i's taking j
+  instead costs at those prices (0 on its own sensor). The unit is the weight's largest score
+  (:func:`rl.indices.feature_unit`: ``scale`` for ``linear``, h_max (h_max + 2) for
+  ``maxweight``, ...), so these lie in [0, 1] whatever the weight.
 
 Context: own position / L, t / T, the continuous mean field of the others' last actions (mean
 cos and sin of the heading while moving, mean speed / v_max), the mean age / scale, own last
-speed / v_max, and ``surplus`` u_i / scale = (W* - W*_{-i}) / scale, UAV i's marginal value to
+speed / v_max, and ``surplus`` u_i / unit = (W* - W*_{-i}) / unit, UAV i's marginal value to
 the assignment (the matched weight with it minus without it).
 
 All arrays are built with numpy over the whole batch (B, I, J) at once, no Python loops.
@@ -45,6 +48,7 @@ import numpy as np
 
 from rl.core import SwarmCore
 from rl.heuristics import matching_schedule
+from rl.indices import DEFAULT_WEIGHT, AssignmentWeight, feature_unit, make_weight
 
 SENSOR_FEATURES = ("age", "residual", "link", "gain", "dx", "dy", "dist", "closer", "others",
                    "outbid", "assigned", "price", "slack")
@@ -137,14 +141,28 @@ def assignment_prices(weight: np.ndarray, sensor: np.ndarray
     return price, surplus, slack
 
 
-def assignment_features(core: SwarmCore, link: np.ndarray
+def stateless_default(weight: AssignmentWeight | None, core: SwarmCore) -> AssignmentWeight:
+    """``weight``, or a fresh default weight reset at this state when None (right for the
+    stateless weights of :data:`rl.indices.WEIGHTS`; a stateful one must be passed, reset by
+    its owner at each episode start)."""
+    if weight is not None:
+        return weight
+    fresh = make_weight(DEFAULT_WEIGHT)
+    fresh.reset(core)
+    return fresh
+
+
+def assignment_features(core: SwarmCore, link: np.ndarray,
+                        weight: AssignmentWeight | None = None
                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(``assigned`` (B, I, J), ``price`` (B, I, J), ``slack`` (B, I, J), ``surplus`` (B, I)),
-    in units of ``core.aoi_scale``, of this slot's max-weight assignment on p_ij (A_j - S_j):
-    the ``matching`` heuristic's assignment, which each UAV computes from what it observes."""
-    resid = core.residual_age()
-    sensor = matching_schedule(resid, link)
-    weight = link * resid[:, None, :] / core.aoi_scale
+    in the weight's feature unit (:func:`rl.indices.feature_unit`), of this slot's max-weight
+    assignment on the scores of ``weight`` (default: :data:`rl.indices.DEFAULT_WEIGHT`): the
+    ``matching`` heuristic's assignment, which each UAV computes from what it observes."""
+    weight = stateless_default(weight, core)
+    score = weight.score(core, link)
+    sensor = matching_schedule(score, link)
+    weight = score / feature_unit(weight, core, score)
     b, n, j = link.shape
     assigned = np.zeros((b, n, j))
     np.put_along_axis(assigned, sensor[..., None], 1.0, axis=-1)
@@ -152,9 +170,11 @@ def assignment_features(core: SwarmCore, link: np.ndarray
     return assigned, np.broadcast_to(price[:, None, :], (b, n, j)), slack, surplus
 
 
-def sensor_observation(core: SwarmCore, choice: np.ndarray | None = None) -> np.ndarray:
+def sensor_observation(core: SwarmCore, choice: np.ndarray | None = None,
+                       weight: AssignmentWeight | None = None) -> np.ndarray:
     """(B, I, J F + C) float32 flat observations (layout in the module doc). ``choice``: the
-    other UAVs' announced sensors (B, I), default their last polls."""
+    other UAVs' announced sensors (B, I), default their last polls; ``weight``: the
+    assignment's (:func:`assignment_features`)."""
     st, sc = core.state, core.scenario
     b, n, j = core.batch_size, core.num_uavs, core.num_sensors
     scale = core.aoi_scale
@@ -164,7 +184,7 @@ def sensor_observation(core: SwarmCore, choice: np.ndarray | None = None) -> np.
     resid = np.broadcast_to((core.residual_age() / scale)[:, None, :], (b, n, j))
     rel = (core.sensors[None, None, :, :] - st.pos[:, :, None, :]) / sc.area
     others, outbid = choice_features(st.sensor if choice is None else choice, link)
-    assigned, price, slack, surplus = assignment_features(core, link)
+    assigned, price, slack, surplus = assignment_features(core, link, weight)
     rows = np.stack([age, resid, link, sc.poll_capacity * link * resid, rel[..., 0],
                      rel[..., 1], dist / sc.area, closer_share(dist), others, outbid,
                      assigned, price, slack], axis=-1).astype(np.float32)

@@ -40,6 +40,7 @@ from rl.discrete_task import discrete_trainer
 from rl.eval_files import print_evaluation, write_evaluation
 from rl.evaluate import evaluate
 from rl.heuristics import HeuristicConfig
+from rl.indices import DEFAULT_WEIGHT
 from rl.learned import POLICY_FILE
 from rl.memory import check_training_memory
 from rl.methods import LEARNERS, learner
@@ -73,6 +74,11 @@ def resolve_configs(algo: str, preset: str, path: str | Path | None = None,
     for other, config in others.items():
         if parts[other] != config():
             raise UserInputError(f"[{other}] settings do not apply to --algo {algo}")
+    if parts["heuristics"].matching_weight != DEFAULT_WEIGHT:
+        raise UserInputError(f"heuristics.matching_weight ="
+                             f" {parts['heuristics'].matching_weight!r} does not apply to"
+                             f" --algo {algo}: the learners' assignment features use the"
+                             f" default, {DEFAULT_WEIGHT!r}")
     cfg = parts[method.section]
     for key, value in method.fixed.items():
         if getattr(cfg, key) != value:
@@ -95,7 +101,9 @@ def make_trainer(algo: str, scenario: Scenario, cfg: Any, episodes: int,
 def save_policy(path: Path, algo: str, scenario: Scenario, cfg: Any, trainer: Trainer) -> None:
     """``policy.pt``: the algorithm, scenario, config and trained weights (plain data)."""
     save_checkpoint(path, {"algo": algo, "scenario": to_mapping(scenario),
-                           "config": to_mapping(cfg), "weights": trainer.weights()})
+                           "config": to_mapping(cfg), "weights": trainer.weights(),
+                           "matching_weight": getattr(trainer, "matching_weight",
+                                                      DEFAULT_WEIGHT)})
 
 
 @dataclass(frozen=True)

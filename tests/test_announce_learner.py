@@ -29,7 +29,7 @@ def test_deterministic_announce_with_max_weight_scores_is_the_announce_heuristic
         claims = announce_and_revise(dist, link, rounds, None, deterministic=True)
         sensor, mask = claims.sensor, claims.mask
         np.testing.assert_array_equal(sensor[0].T.numpy(),
-                                      announce_schedule(weight, link, rounds))
+                                      announce_schedule(weight[:, None, :] * link, link, rounds))
         if rounds == n - 1:  # enough rounds: every sensor polled by one UAV at most
             for row in sensor[0].T.numpy():
                 assert len(set(row)) == n

@@ -11,6 +11,7 @@ from shaping_checks import assert_shaping_telescopes
 from mfg.system.scenario import Scenario
 from rl.buffer import Rollout, to_sequences
 from rl.core import SwarmCore
+from rl.indices import WEIGHT_NAMES
 from rl.mfhppo import PPOTrainer, act
 from rl.ppo import RunningMeanStd
 from rl.sensor_net import SensorActorCritic
@@ -83,7 +84,7 @@ def test_assignment_prices_are_the_marginal_values_against_brute_force():
     resid = rng.uniform(0.0, 40.0, (b, j))
     link = rng.uniform(0.0, 1.0, (b, n, j)) ** 3  # unequal links: prices that bind
     weight = link * resid[:, None, :]
-    sensor = matching_schedule(resid, link)
+    sensor = matching_schedule(weight, link)
     price, surplus, slack = assignment_prices(weight, sensor)
     assert (price > 0).any() and (slack >= 0).all()
     for e in range(b):
@@ -99,21 +100,31 @@ def test_assignment_prices_are_the_marginal_values_against_brute_force():
             assert slack[e, i, sensor[e, i]] == pytest.approx(0.0, abs=1e-9)
 
 
-def test_the_assigned_feature_is_the_matching_heuristics_poll():
-    """Polling the sensor marked ``assigned`` is the matching heuristic, slot for slot; the
-    price, slack and surplus features are the assignment's (scaled) duals."""
+@pytest.mark.parametrize("name", [None, *WEIGHT_NAMES])
+def test_the_assigned_feature_is_the_matching_heuristics_poll(name):
+    """Polling the sensor marked ``assigned`` is the matching heuristic of the same weight
+    (None: the default), slot for slot; the price, slack and surplus features are the
+    assignment's duals in the weight's unit."""
     from rl.heuristics import Matching
+    from rl.indices import DEFAULT_WEIGHT, feature_unit, make_weight
     from rl.sensor_obs import assignment_prices
 
     core = _core()
-    obs = sensor_observation(core)
+    chosen = make_weight(name or DEFAULT_WEIGHT)
+    obs = sensor_observation(core, weight=None if name is None else chosen)
     rows = obs[..., :SC.num_sensors * F].reshape(3, SC.num_uavs, SC.num_sensors, F)
     assigned = rows[..., SENSOR_FEATURES.index("assigned")]
     np.testing.assert_array_equal(assigned.sum(-1), 1.0)
-    sensor = Matching().act(core)[2]
+    policy = Matching() if name is None else Matching(weight=name)
+    policy.reset(core, np.random.default_rng(0))
+    sensor = policy.act(core)[2]
     np.testing.assert_array_equal(assigned.argmax(-1), sensor)
     link = core.p_link(core.distances())
-    weight = link * core.residual_age()[:, None, :] / core.aoi_scale
+    score = chosen.score(core, link)
+    weight = score / feature_unit(chosen, core, score)
+    if chosen.name == "linear":  # the features before the weights, exactly
+        np.testing.assert_array_equal(weight, link * core.residual_age()[:, None, :]
+                                      / core.aoi_scale)
     price, surplus, slack = assignment_prices(weight, sensor)
     np.testing.assert_allclose(rows[..., SENSOR_FEATURES.index("price")],
                                np.broadcast_to(price[:, None], slack.shape), atol=1e-6)
