@@ -10,7 +10,7 @@ newest sample's age under Poisson sampling: the age a delivery removes, as for `
 - ``maxweight``: p h (h + 2), Kadota et al.'s Max-Weight (IEEE/ACM ToN 2018): the expected
   drop of the quadratic Lyapunov function sum_j h_j^2 that one poll buys;
 - ``whittle``: the Whittle index of the single-sensor problem, (p h / 2)(h + (2 - p) / p) in the
-  infinite horizon (:func:`whittle_index`). Near the horizon the exact index of the finite
+  infinite horizon at whole ages h, linear between them (:func:`whittle_index`). Near the horizon the exact index of the finite
   problem (:func:`finite_whittle_index`, the single-sensor DP with a subsidy) is k p h while the
   slots left k <= h + 1 (:func:`last_slots_index`); ``whittle-horizon`` scores the larger of
   that value where it holds and the infinite-horizon index elsewhere.
@@ -81,10 +81,14 @@ class MaxWeight:
 
 
 def whittle_index(h: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """The infinite-horizon Whittle index (p h / 2)(h + (2 - p) / p) = p h (h - 1) / 2 + h of a
-    sensor at age h (slots) polled with success probability p (docs/model.md derives it: the
-    subsidy at which polling from age h on and from h + 1 on cost the same on average)."""
-    return 0.5 * p * h * (h - 1.0) + h
+    """The infinite-horizon Whittle index of a sensor at age h (slots) polled with success
+    probability p: (p h / 2)(h + (2 - p) / p) = p h (h - 1) / 2 + h at whole ages (docs/model.md
+    derives it: the subsidy at which polling from age h on and from h + 1 on cost the same on
+    average), linear between them (a sensor not yet refreshed in an episode keeps the fraction
+    of its initial age; the DP's index there is that interpolation, n = floor(h):
+    h + p n (n - 1) / 2 + p (h - n) n)."""
+    n = np.floor(h)
+    return h + p * n * (0.5 * (n - 1.0) + (h - n))
 
 
 def last_slots_index(h: np.ndarray, p: np.ndarray, k: np.ndarray | int) -> np.ndarray:
