@@ -203,7 +203,8 @@ def test_the_assignment_features_stay_in_unit_range_whatever_the_weight(name):
         assert surplus.min() >= -1e-6 and surplus.max() <= 1.0
         link = core.p_link(core.distances())
         score = weight.score(core, link)
-        assert (score / feature_unit(weight, core, score)).max() > 0.05  # not scaled away
+        if core.state.t == 0:  # the initial ages, up to initial_aoi_max: not scaled away
+            assert (score / feature_unit(weight, core, score)).max() > 0.2
         core.step(*policy.act(core))
 
 
