@@ -10,10 +10,11 @@ newest sample's age under Poisson sampling: the age a delivery removes, as for `
 - ``maxweight``: p h (h + 2), Kadota et al.'s Max-Weight (IEEE/ACM ToN 2018): the expected
   drop of the quadratic Lyapunov function sum_j h_j^2 that one poll buys;
 - ``whittle``: the Whittle index of the single-sensor problem, (p h / 2)(h + (2 - p) / p) in the
-  infinite horizon at whole ages h, linear between them (:func:`whittle_index`). Near the horizon the exact index of the finite
-  problem (:func:`finite_whittle_index`, the single-sensor DP with a subsidy) is k p h while the
-  slots left k <= h + 1 (:func:`last_slots_index`); ``whittle-horizon`` scores the larger of
-  that value where it holds and the infinite-horizon index elsewhere.
+  infinite horizon at whole ages h, linear between them (:func:`whittle_index`). Near the
+  horizon the exact index of the finite problem (:func:`finite_whittle_index`, the
+  single-sensor DP with a subsidy) is k p h while the slots left k <= h + 1
+  (:func:`last_slots_index`); ``whittle-horizon`` scores k p h there and the infinite-horizon
+  index elsewhere.
 
 Adding a weight is one entry in :data:`WEIGHTS`: an object with ``name``, ``reset(core)`` (at
 each episode start, after ``core.reset``) and ``score(core, link)``, and the unit its scores are
@@ -184,9 +185,9 @@ WEIGHTS: dict[str, WeightEntry] = {e.name: e for e in (
     WeightEntry("maxweight", MaxWeight, lambda core: slots_unit(core) * (slots_unit(core) + 2)),
     WeightEntry("whittle", WhittleWeight,
                 lambda core: slots_unit(core) * (slots_unit(core) + 1) / 2),
-    # k p h <= (h + 1) p h where it is used
-    WeightEntry("whittle-horizon", HorizonWhittle,
-                lambda core: slots_unit(core) * (slots_unit(core) + 1)),
+    # k p h <= h min(T, h + 1) where it is used
+    WeightEntry("whittle-horizon", HorizonWhittle, lambda core: slots_unit(core) * max(
+        (slots_unit(core) + 1) / 2, min(core.scenario.episode_slots, slots_unit(core) + 1))),
 )}
 WEIGHT_NAMES = tuple(WEIGHTS)
 DEFAULT_WEIGHT = "maxweight"  # the best on benchmarks/weight_suite.py (docs/model.md)
