@@ -33,6 +33,7 @@ from mfg.system.scenario import Scenario
 from rl.announce import contests, displacement_charge
 from rl.evaluate import evaluate
 from rl.heuristics import matching_schedule
+from rl.indices import DEFAULT_WEIGHT, make_weight
 from rl.methods import make_heuristic
 from rl.train_run import make_trainer, resolve_configs
 
@@ -54,7 +55,7 @@ class PollCounter:
     def record(self, core, step: dict) -> None:
         sensor = step["sensor"][0].T.numpy()  # (B, I)
         link = core.p_link(core.distances())
-        best = matching_schedule(core.residual_age(), link)
+        best = matching_schedule(make_weight(DEFAULT_WEIGHT).score(core, link), link)
         self.polls += sensor.size
         self.assigned += int((sensor == best).sum())
         if step["mask"] is not None:
