@@ -6,6 +6,7 @@ heuristic with every weight of :data:`rl.indices.WEIGHTS` on the same evaluation
     python benchmarks/weight_suite.py                    # every scenario, 100 episodes
     python benchmarks/weight_suite.py field2500 corner   # some of them
     python benchmarks/weight_suite.py --episodes 20
+    python benchmarks/weight_suite.py --rule greedy paper corner   # another assignment rule
 
 Scenarios (J = 100 sensors, uniform layout, 40 slots unless said): ``paper`` I = 20 and
 ``defaults`` I = 30 hovering; ``uavs1``/``uavs5``/``uavs10``; the 2500 m field at I = 20
@@ -48,19 +49,21 @@ SCENARIOS = {  # name: (scenario settings, matching speed fraction, episodes or 
 }
 UNEQUAL = ("field2500", "field2500-fly", "corner", "corner-fly")  # target: >= 3% below linear
 SEED = 0
+RULES = ("matching", "greedy", "announce", "circular")  # the heuristics that take the weight
 
 
-def run(name: str, episodes: int) -> dict[str, float]:
+def run(name: str, episodes: int, rule: str = "matching") -> dict[str, float]:
     """Print one scenario's rows; returns each weight's paired change to linear, %."""
     settings, frac, own = SCENARIOS[name]
     sc = from_mapping(Scenario, settings)
     k = own or episodes
-    print(f"\n{name} {settings} matching at {frac} v_max, {k} episodes")
+    print(f"\n{name} {settings} {rule}" + (f" at {frac} v_max" if rule == "matching" else "")
+          + f", {k} episodes")
     res, secs = {}, {}
     for weight in WEIGHT_NAMES:
         t0 = time.perf_counter()
         cfg = HeuristicConfig(matching_speed_frac=frac, matching_weight=weight)
-        res[weight] = evaluate(make_heuristic("matching", cfg), sc, k, SEED)
+        res[weight] = evaluate(make_heuristic(rule, cfg), sc, k, SEED)
         secs[weight] = time.perf_counter() - t0
     base = res["linear"]
     change = {}
@@ -98,6 +101,9 @@ def main() -> None:
                     help=f"any of {', '.join(SCENARIOS)} (default: all)")
     ap.add_argument("--episodes", type=int, default=100,
                     help="evaluation episodes per 40-slot scenario (default 100)")
+    ap.add_argument("--rule", choices=RULES, default="matching",
+                    help="the assignment rule to score (default matching; the flying"
+                    " scenarios' speed is matching's)")
     args = ap.parse_args()
     unknown = sorted(set(args.scenarios) - set(SCENARIOS))
     if unknown:
@@ -106,11 +112,13 @@ def main() -> None:
         ap.error(f"--episodes = {args.episodes} is out of range: allowed [2, inf]")
     print(f"seed {SEED}, {load_text()}")
     t0 = time.perf_counter()
-    changes = {name: run(name, args.episodes) for name in args.scenarios or SCENARIOS}
+    changes = {name: run(name, args.episodes, args.rule)
+               for name in args.scenarios or SCENARIOS}
     print("\nsuite mean change vs linear (%): " + ", ".join(
         f"{w} {np.mean([c[w] for c in changes.values()]):+.2f}" for w in WEIGHT_NAMES))
     print(f"default (heuristics.matching_weight): {DEFAULT_WEIGHT}")
-    targets(changes)
+    if args.rule == "matching":  # the targets are the matching rule's
+        targets(changes)
     print(with_load(f"total {time.perf_counter() - t0:.0f} s"))
 
 
