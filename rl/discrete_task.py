@@ -27,6 +27,7 @@ from collections.abc import Callable
 import numpy as np
 
 from rl.core import StepResult, SwarmCore
+from rl.indices import DEFAULT_WEIGHT
 from rl.methods import learner
 
 MotionRule = Callable[[SwarmCore, np.ndarray], tuple[np.ndarray, np.ndarray]]
@@ -81,11 +82,12 @@ class FixedMotion:
         return heading, speed, sensor
 
 
-def discrete_trainer(algo: str, scenario, cfg, episodes: int, motion: str = "hover"):
+def discrete_trainer(algo: str, scenario, cfg, episodes: int, motion: str = "hover",
+                     matching_weight: str = DEFAULT_WEIGHT):
     """One of our learners (its registry's ``make_trainer``, :mod:`rl.methods`) training on the
     discrete variant: its simulator is swapped for :class:`FixedMotionCore` before the first
     rollout, so every slot it trains on moves by the rule."""
-    trainer = learner(algo).make_trainer(scenario, cfg, episodes)
+    trainer = learner(algo).make_trainer(scenario, cfg, episodes, matching_weight)
     old = trainer.core
     trainer.core = FixedMotionCore(old.scenario, old.batch_size, old.sensors, motion)
     return trainer

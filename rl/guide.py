@@ -59,6 +59,7 @@ from mfg.solution_file import (
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.evaluate import run_episodes
+from rl.indices import DEFAULT_WEIGHT, make_weight
 from rl.sensor_obs import CONTEXT_FEATURES, SENSOR_FEATURES, split_sensor_observation
 from rl.train_config import assignment_groups, guide_parts
 
@@ -86,8 +87,9 @@ class Guide:
 
     def __init__(self, solution, value: np.ndarray, scenario: Scenario, relative_heading: bool,
                  solution_dir: Path, polling: str = "proportional",
-                 motion_weight: float = 1.0) -> None:
+                 motion_weight: float = 1.0, weight: str = DEFAULT_WEIGHT) -> None:
         self.sol, self.value, self.scenario = solution, value, scenario
+        self.weight = weight  # the assignment's (heuristics.matching_weight), as the learner's
         self.relative_heading, self.solution_dir = relative_heading, solution_dir
         self.polling = polling  # the solver's polling model (solver.polling)
         self.motion_weight = motion_weight  # of the L2 toward v* (ppo.guide_motion_weight)
@@ -162,7 +164,7 @@ class Guide:
         """The teacher as a controller in the simulator (what ``warm`` clones): the MFG's."""
         from rl.mfg_policy import MFGPolicy, polling_rule
 
-        return MFGPolicy(self.sol, polling=polling_rule(self.polling, None))
+        return MFGPolicy(self.sol, polling=polling_rule(self.polling, None), weight=self.weight)
 
     # ----- warm start ----------------------------------------------------------------------
     def behaviour_clone(self, net: torch.nn.Module, cfg: Any, seed: int) -> dict[str, float]:
@@ -176,10 +178,12 @@ class Guide:
         core.reset(np.random.default_rng(env_ss))
         teacher = self.controller()
         teacher.reset(core, np.random.default_rng(policy_ss))
+        features = make_weight(self.weight)  # the learner's own assignment features
+        features.reset(core)
         obs, sensors = [], []
         for _ in range(self.scenario.episode_slots):
             action = teacher.act(core)
-            obs.append(observe(core, cfg)[0])
+            obs.append(observe(core, cfg, features)[0])
             sensors.append(torch.from_numpy(action[2].T.copy()))
             core.step(*action)
         obs_t, sensor_t = torch.stack(obs), torch.stack(sensors)  # (T, I, B, D), (T, I, B)
@@ -221,11 +225,11 @@ class FlightRule:
             return near
         return torch.where(dist_m > self.far_distance, self.far_speed, near)
 
-    def controller(self):
-        """The matching heuristic flying this rule."""
+    def controller(self, weight: str = DEFAULT_WEIGHT):
+        """The matching heuristic flying this rule, its assignment scored by ``weight``."""
         from rl.heuristics import Matching
 
-        return Matching(self.speed, self.far_speed, self.far_distance)
+        return Matching(self.speed, self.far_speed, self.far_distance, weight)
 
 
 # ``guide_teacher = flight-auto`` chooses among these on AUTO_EPISODES episodes of its own
@@ -246,8 +250,9 @@ class FlightGuide(Guide):
     ``TEACHER_RULES`` on episodes of its own stream, never the evaluation's."""
 
     def __init__(self, scenario: Scenario, relative_heading: bool, rule: FlightRule | None,
-                 arrive: bool, motion_weight: float = 1.0) -> None:
+                 arrive: bool, motion_weight: float = 1.0, weight: str = DEFAULT_WEIGHT) -> None:
         self.sol = self.value = self.solution_dir = None
+        self.weight = weight  # the assignment's (heuristics.matching_weight)
         self.scenario, self.relative_heading, self.polling = scenario, relative_heading, "matching"
         self.motion_weight, self.arrive, self._rule = motion_weight, arrive, rule
 
@@ -255,7 +260,8 @@ class FlightGuide(Guide):
     def rule(self) -> FlightRule:
         """The teacher's flight (searched once, on first use, for ``flight-auto``)."""
         if self._rule is None:
-            self._rule = best_flight_rule(self.scenario, AUTO_EPISODES, self.scenario.seed)
+            self._rule = best_flight_rule(self.scenario, AUTO_EPISODES, self.scenario.seed,
+                                          weight=self.weight)
         return self._rule
 
     @torch.no_grad()
@@ -282,7 +288,7 @@ class FlightGuide(Guide):
 
     def controller(self):
         """The matching heuristic flying the teacher's rule."""
-        return self.rule.controller()
+        return self.rule.controller(self.weight)
 
     def value_potential(self, core: SwarmCore) -> np.ndarray:
         """Refused: a hand rule has no value function to shape with (guide part 'value' needs
@@ -291,13 +297,14 @@ class FlightGuide(Guide):
 
 
 def best_flight_rule(scenario: Scenario, episodes: int, seed: int,
-                     rules: tuple[FlightRule, ...] = TEACHER_RULES) -> FlightRule:
-    """The rule of ``rules`` whose matching flight has the lowest average AoI on ``episodes``
-    episodes of its own stream (the same episodes for every rule: common random numbers; the
-    stream is none of the trainer's or the evaluation's)."""
+                     rules: tuple[FlightRule, ...] = TEACHER_RULES,
+                     weight: str = DEFAULT_WEIGHT) -> FlightRule:
+    """The rule of ``rules`` whose matching flight (scored by ``weight``) has the lowest
+    average AoI on ``episodes`` episodes of its own stream (the same episodes for every rule:
+    common random numbers; the stream is none of the trainer's or the evaluation's)."""
     env_ss = np.random.SeedSequence([seed, 22, 1])
     core = SwarmCore(scenario, episodes)
-    scores = [run_episodes(rule.controller(), core, np.random.default_rng(env_ss),
+    scores = [run_episodes(rule.controller(weight), core, np.random.default_rng(env_ss),
                            np.random.default_rng(0))[0].mean(axis=1).sum() for rule in rules]
     return rules[int(np.argmin(scores))]
 
@@ -309,9 +316,10 @@ def anneal(coef: float, anneal_episodes: int, episodes_done: int) -> float:
     return coef * max(0.0, 1.0 - episodes_done / anneal_episodes)
 
 
-def load_guide(cfg: Any, scenario: Scenario) -> Guide | None:
-    """The guide of a PPO config (None when ``ppo.guide = none``); a missing, corrupt or
-    mismatched solution is a one-line error."""
+def load_guide(cfg: Any, scenario: Scenario, weight: str = DEFAULT_WEIGHT) -> Guide | None:
+    """The guide of a PPO config (None when ``ppo.guide = none``), its assignment scored by
+    ``weight`` (the learner's); a missing, corrupt or mismatched solution is a one-line
+    error."""
     parts = guide_parts(cfg.guide)
     if not parts:
         return None
@@ -322,7 +330,7 @@ def load_guide(cfg: Any, scenario: Scenario) -> Guide | None:
                            cfg.guide_flight_far_distance)
                 if cfg.guide_teacher == "flight" else None)
         return FlightGuide(replace(scenario), cfg.heading == "relative", rule,
-                           cfg.speed == "arrive", cfg.guide_motion_weight)
+                           cfg.speed == "arrive", cfg.guide_motion_weight, weight)
     folder = Path(cfg.guide_solution)
     if folder.name == SOLUTION_FILE:
         folder = folder.parent
@@ -337,7 +345,7 @@ def load_guide(cfg: Any, scenario: Scenario) -> Guide | None:
                        " 'proportional' solution")
     value = read_value(folder, sol, where)
     return Guide(sol, value, replace(scenario), cfg.heading == "relative", folder, polling,
-                 cfg.guide_motion_weight)
+                 cfg.guide_motion_weight, weight)
 
 
 def solved_polling(folder: Path, where: str) -> str:

@@ -65,13 +65,13 @@ class Learner:
     ``config``), the switches of that table it fixes (``fixed``, e.g. ``use_lstm`` for the PPO
     variants), whether it takes ``--preset``, how to build its trainer and to restore its
     policy from ``policy.pt``, and how much memory its training needs (checked before it
-    starts). Restoring also takes the ``matching_weight`` its assignment features were
-    trained with (``policy.pt``)."""
+    starts). Building and restoring also take the ``matching_weight`` of its assignment
+    features (``heuristics.matching_weight``; ``policy.pt`` records it)."""
 
     name: str
     section: str
     config: type
-    make_trainer: Callable[[Scenario, Any, int], Trainer]
+    make_trainer: Callable[[Scenario, Any, int, str], Trainer]
     restore_policy: Callable[[str, Scenario, Mapping[str, Any], Mapping[str, Any], bool | None,
                               str], Policy]
     memory_bytes: Callable[[Scenario, Any], float]  # peak training bytes (rl.memory)
@@ -95,9 +95,10 @@ class MFGController:
 Method = Heuristic | Learner | MFGController
 
 
-def _ppo_trainer(scenario: Scenario, cfg: PPOConfig, episodes: int) -> Trainer:  # noqa: ARG001
+def _ppo_trainer(scenario: Scenario, cfg: PPOConfig, episodes: int,  # noqa: ARG001
+                 matching_weight: str) -> Trainer:
     from rl.mfhppo import PPOTrainer  # PPO's budget is the driver's loop alone
-    return PPOTrainer(scenario, cfg, scenario.seed)
+    return PPOTrainer(scenario, cfg, scenario.seed, matching_weight)
 
 
 def _ppo_policy(name: str, scenario: Scenario, config: Mapping[str, Any],
@@ -107,9 +108,10 @@ def _ppo_policy(name: str, scenario: Scenario, config: Mapping[str, Any],
     return restore_policy(name, scenario, config, weights, deterministic, matching_weight)
 
 
-def _dqn_trainer(scenario: Scenario, cfg: DQNConfig, episodes: int) -> Trainer:
+def _dqn_trainer(scenario: Scenario, cfg: DQNConfig, episodes: int,
+                 matching_weight: str) -> Trainer:
     from rl.madqn import DQNTrainer  # epsilon decays over the episode budget
-    return DQNTrainer(scenario, cfg, scenario.seed, episodes)
+    return DQNTrainer(scenario, cfg, scenario.seed, episodes, matching_weight)
 
 
 def _dqn_policy(name: str, scenario: Scenario, config: Mapping[str, Any],

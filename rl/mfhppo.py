@@ -149,7 +149,7 @@ class PPOTrainer:
         self.episodes_done = 0
         self.iteration = 0
         # ---- the solved mean field as a guide (ppo.guide, rl/guide.py) ----
-        self.guide = load_guide(cfg, scenario)
+        self.guide = load_guide(cfg, scenario, matching_weight)
         parts = guide_parts(cfg.guide)
         self.guide_stats = (self.guide.behaviour_clone(self.net, cfg, seed)
                             if "warm" in parts else {})

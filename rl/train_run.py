@@ -56,12 +56,13 @@ def work_dir(out: Path) -> Path:
     return out.parent / f".{out.name}.training"
 
 
-def resolve_configs(algo: str, preset: str, path: str | Path | None = None,
-                    overrides: Sequence[str] = ()) -> tuple[Scenario, Any]:
-    """(scenario, learner config) from a TOML file and ``--set`` overrides: defaults ->
-    preset -> the algorithm's fixed switches -> file -> ``--set``
-    (:func:`mfg.runs.config.load_with_sections`). Another learner's table set to anything
-    but its defaults is refused, as is a switch that contradicts ``--algo``."""
+def resolve_learner(algo: str, preset: str, path: str | Path | None = None,
+                    overrides: Sequence[str] = ()) -> tuple[Scenario, Any, str]:
+    """(scenario, learner config, ``heuristics.matching_weight``: its assignment features')
+    from a TOML file and ``--set`` overrides: defaults -> preset -> the algorithm's fixed
+    switches -> file -> ``--set`` (:func:`mfg.runs.config.load_with_sections`). Another
+    learner's table set to anything but its defaults is refused, as is a switch that
+    contradicts ``--algo``."""
     method = learner(algo)
     if preset != "default" and not method.presets:
         raise UserInputError(f"--preset {preset} applies to the PPO learners only")
@@ -74,11 +75,6 @@ def resolve_configs(algo: str, preset: str, path: str | Path | None = None,
     for other, config in others.items():
         if parts[other] != config():
             raise UserInputError(f"[{other}] settings do not apply to --algo {algo}")
-    if parts["heuristics"].matching_weight != DEFAULT_WEIGHT:
-        raise UserInputError(f"heuristics.matching_weight ="
-                             f" {parts['heuristics'].matching_weight!r} does not apply to"
-                             f" --algo {algo}: the learners' assignment features use the"
-                             f" default, {DEFAULT_WEIGHT!r}")
     cfg = parts[method.section]
     for key, value in method.fixed.items():
         if getattr(cfg, key) != value:
@@ -86,16 +82,31 @@ def resolve_configs(algo: str, preset: str, path: str | Path | None = None,
                                  f" --algo {algo} (which sets {key} = {str(value).lower()})")
     if method.check_scenario is not None:
         method.check_scenario(cfg, scenario)
+    return scenario, cfg, parts["heuristics"].matching_weight
+
+
+def resolve_configs(algo: str, preset: str, path: str | Path | None = None,
+                    overrides: Sequence[str] = ()) -> tuple[Scenario, Any]:
+    """(scenario, learner config) as :func:`resolve_learner` resolves them, for the drivers
+    that train with the default assignment weight (experiment cells, benchmarks): another
+    ``heuristics.matching_weight`` is refused there rather than dropped."""
+    scenario, cfg, weight = resolve_learner(algo, preset, path, overrides)
+    if weight != DEFAULT_WEIGHT:
+        raise UserInputError(f"heuristics.matching_weight = {weight!r} reaches a learner"
+                             f" through train-rl only: here --algo {algo} trains with the"
+                             f" default, {DEFAULT_WEIGHT!r}")
     return scenario, cfg
 
 
 def make_trainer(algo: str, scenario: Scenario, cfg: Any, episodes: int,
-                 discrete: bool = False) -> Trainer:
-    """The registry's trainer of ``algo`` for this scenario, config and episode budget; on the
-    discrete variant (sensor choice only, hovering, :mod:`rl.discrete_task`) if ``discrete``."""
+                 discrete: bool = False, matching_weight: str = DEFAULT_WEIGHT) -> Trainer:
+    """The registry's trainer of ``algo`` for this scenario, config, episode budget and
+    assignment weight; on the discrete variant (sensor choice only, hovering,
+    :mod:`rl.discrete_task`) if ``discrete``."""
     if discrete:
-        return discrete_trainer(algo, scenario, cfg, episodes)
-    return learner(algo).make_trainer(scenario, cfg, episodes)
+        return discrete_trainer(algo, scenario, cfg, episodes,
+                                matching_weight=matching_weight)
+    return learner(algo).make_trainer(scenario, cfg, episodes, matching_weight)
 
 
 def save_policy(path: Path, algo: str, scenario: Scenario, cfg: Any, trainer: Trainer) -> None:
@@ -124,6 +135,7 @@ class LearnerRun:
     name: str = ""  # what the checkpoints record as the run's method (default: algo)
     prog: str = "train-rl"  # who says, when interrupted, where the checkpoint is
     resume_hint: str = "continue with --resume"
+    matching_weight: str = DEFAULT_WEIGHT  # of its assignment features (heuristics table)
 
     @property
     def record_name(self) -> str:
@@ -157,13 +169,13 @@ def resolve_resumed(args: argparse.Namespace, out: Path, work: Path) -> LearnerR
     if run["algo"] != args.algo:
         raise UserInputError(f"the run at {str(work)!r} trains {run['algo']}, not"
                              f" {args.algo}")
-    scenario, cfg = resolve_configs(args.algo, "default", work / "config.toml")
+    scenario, cfg, weight = resolve_learner(args.algo, "default", work / "config.toml")
     check_training_memory(learner(args.algo), scenario, cfg, run["eval_episodes"])
     episodes = args.train_episodes if args.train_episodes is not None else run["episodes"]
     # the preset the run started with (--preset is refused on resume): its label in the results
     preset = run.get("preset", "default")
     return LearnerRun(args.algo, preset, scenario, cfg, episodes, run["eval_episodes"],
-                      out, work, resume=True)
+                      out, work, resume=True, matching_weight=weight)
 
 
 def resolve_fresh(args: argparse.Namespace, out: Path, work: Path) -> LearnerRun:
@@ -173,24 +185,30 @@ def resolve_fresh(args: argparse.Namespace, out: Path, work: Path) -> LearnerRun
         raise UserInputError(f"an interrupted run of --out {str(out)!r} exists: continue it"
                              " with --resume or start again with --overwrite")
     seed = [] if args.seed is None else [f"seed={args.seed}"]  # --seed wins over --set seed
-    scenario, cfg = resolve_configs(args.algo, args.preset, args.config,
-                                    [*args.overrides, *seed])
+    scenario, cfg, weight = resolve_learner(args.algo, args.preset, args.config,
+                                            [*args.overrides, *seed])
     check_training_memory(learner(args.algo), scenario, cfg, args.eval_episodes)  # before any file
     episodes = args.train_episodes if args.train_episodes is not None else PAPER_EPISODES
     return LearnerRun(args.algo, args.preset, scenario, cfg, episodes, args.eval_episodes,
-                      out, work, resume=False)
+                      out, work, resume=False, matching_weight=weight)
 
 
-def run_config(algo: str, scenario: Scenario, cfg: Any) -> dict[str, Any]:
+def run_config(algo: str, scenario: Scenario, cfg: Any,
+               matching_weight: str = DEFAULT_WEIGHT) -> dict[str, Any]:
     """A learner run's resolved settings: its ``config.toml``, and what its checkpoints record
-    (a resumed checkpoint must record the same, :mod:`rl.resume`)."""
-    return {**to_mapping(scenario), learner(algo).section: to_mapping(cfg)}
+    (a resumed checkpoint must record the same, :mod:`rl.resume`); ``[heuristics]`` only when
+    its assignment weight is not the default (so the records of runs before the weights still
+    match)."""
+    weight = ({} if matching_weight == DEFAULT_WEIGHT else
+              {"heuristics": {"matching_weight": matching_weight}})
+    return {**to_mapping(scenario), learner(algo).section: to_mapping(cfg), **weight}
 
 
 def start_work_dir(run: LearnerRun) -> None:
     """A fresh training folder: provenance (resolved config, seed, versions) and run.json."""
     remove_results_folder(run.work)  # only a folder this tool wrote
-    write_provenance(run.work, run_config(run.algo, run.scenario, run.cfg), run.scenario.seed)
+    write_provenance(run.work, run_config(run.algo, run.scenario, run.cfg,
+                                          run.matching_weight), run.scenario.seed)
     write_json(run.work / "run.json", {"algo": run.algo, "preset": run.preset,
                                        "episodes": run.episodes,
                                        "eval_episodes": run.eval_episodes})
@@ -221,11 +239,13 @@ def run_training(run: LearnerRun, checkpoint_every: int, progress: bool
     torch.set_num_threads(1)  # measured faster for these small networks; and deterministic
     keep_freed_memory()
     start = time.perf_counter()
-    trainer = make_trainer(run.algo, run.scenario, run.cfg, run.episodes, run.discrete)
+    trainer = make_trainer(run.algo, run.scenario, run.cfg, run.episodes, run.discrete,
+                           run.matching_weight)
     try:
         rows = train(trainer, run.episodes, run.work, checkpoint_every=checkpoint_every,
                      resume=run.resume, progress=progress, record=run_record(
-                         run.record_name, run_config(run.algo, run.scenario, run.cfg)))
+                         run.record_name, run_config(run.algo, run.scenario, run.cfg,
+                                                     run.matching_weight)))
     except KeyboardInterrupt:
         print(f"{run.prog}: checkpoint at episode {trainer.episodes_done} in"
               f" {str(run.work)!r}; {run.resume_hint}", file=sys.stderr)

@@ -4,6 +4,8 @@ weights, the setting's validation and the learners' feature scale."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from scipy.optimize import linear_sum_assignment
@@ -171,12 +173,29 @@ def test_the_cli_refuses_an_unknown_weight_in_one_line(capsys):
     assert len(err.splitlines()) == 1 and "matching_weight" in err and "Traceback" not in err
 
 
-def test_train_rl_refuses_another_weight_for_a_learner(capsys):
+def test_train_rl_trains_a_learner_on_the_weight_it_is_given(tmp_path):
+    """``--set heuristics.matching_weight`` reaches the learner's features: its config.toml
+    (what --resume reads back) and policy.pt record it, and the evaluation is the restored
+    policy's; the drivers that train with the default refuse another weight."""
     from rl.cli import main
+    from rl.learned import load_policy
+    from rl.train_run import resolve_configs
 
-    assert main(["--algo", "mfhppo", "--out", "/nonexistent/never", "--set",
-                 "heuristics.matching_weight=linear"]) == 2
-    assert "does not apply to --algo mfhppo" in capsys.readouterr().err
+    out = tmp_path / "linear"
+    assert main(["--algo", "mfhppo", "--out", str(out), "--set", "num_uavs=2", "--set",
+                 "num_sensors=4", "--set", "episode_slots=6", "--set", "ppo.hidden=16",
+                 "--set", "ppo.lstm_hidden=8", "--set", "ppo.num_envs=2", "--set",
+                 "ppo.seq_len=3", "--set", "ppo.num_minibatches=1", "--set", "ppo.epochs=1",
+                 "--set", "heuristics.matching_weight=linear", "--train-episodes", "2",
+                 "--eval-episodes", "3", "--no-progress"]) == 0
+    assert 'matching_weight = "linear"' in (out / "config.toml").read_text()
+    policy, scenario = load_policy(out)
+    assert policy.weight.name == "linear"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["avg_aoi_mean"] == pytest.approx(evaluate(policy, scenario, 3,
+                                                             scenario.seed).mean, rel=1e-12)
+    with pytest.raises(UserInputError, match="reaches a learner through train-rl only"):
+        resolve_configs("mfhppo", "default", None, ["heuristics.matching_weight=whittle"])
 
 
 @pytest.mark.parametrize("name", WEIGHT_NAMES)
