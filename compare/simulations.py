@@ -74,7 +74,8 @@ def load_controller(cell: Path, method: str):
     if kind is Kind.HEURISTIC:
         return make_heuristic(method, parts["heuristics"]), scenario
     # v* with its own polling model's rule (a matching solution polls by the assignment)
-    return solved_controller(load_solution(cell / "solution"), parts["solver"]), scenario
+    return solved_controller(load_solution(cell / "solution"), parts["solver"],
+                             parts["heuristics"].matching_weight), scenario
 
 
 def _records(cell: Path) -> Path:
