@@ -65,14 +65,15 @@ class Learner:
     ``config``), the switches of that table it fixes (``fixed``, e.g. ``use_lstm`` for the PPO
     variants), whether it takes ``--preset``, how to build its trainer and to restore its
     policy from ``policy.pt``, and how much memory its training needs (checked before it
-    starts)."""
+    starts). Building and restoring also take the ``matching_weight`` of its assignment
+    features (``heuristics.matching_weight``; ``policy.pt`` records it)."""
 
     name: str
     section: str
     config: type
-    make_trainer: Callable[[Scenario, Any, int], Trainer]
-    restore_policy: Callable[[str, Scenario, Mapping[str, Any], Mapping[str, Any], bool | None],
-                             Policy]
+    make_trainer: Callable[[Scenario, Any, int, str], Trainer]
+    restore_policy: Callable[[str, Scenario, Mapping[str, Any], Mapping[str, Any], bool | None,
+                              str], Policy]
     memory_bytes: Callable[[Scenario, Any], float]  # peak training bytes (rl.memory)
     fixed: Mapping[str, Any] = field(default_factory=dict)
     presets: bool = False
@@ -94,26 +95,30 @@ class MFGController:
 Method = Heuristic | Learner | MFGController
 
 
-def _ppo_trainer(scenario: Scenario, cfg: PPOConfig, episodes: int) -> Trainer:  # noqa: ARG001
+def _ppo_trainer(scenario: Scenario, cfg: PPOConfig, episodes: int,  # noqa: ARG001
+                 matching_weight: str) -> Trainer:
     from rl.mfhppo import PPOTrainer  # PPO's budget is the driver's loop alone
-    return PPOTrainer(scenario, cfg, scenario.seed)
+    return PPOTrainer(scenario, cfg, scenario.seed, matching_weight)
 
 
 def _ppo_policy(name: str, scenario: Scenario, config: Mapping[str, Any],
-                weights: Mapping[str, Any], deterministic: bool | None) -> Policy:
+                weights: Mapping[str, Any], deterministic: bool | None,
+                matching_weight: str) -> Policy:
     from rl.mfhppo import restore_policy
-    return restore_policy(name, scenario, config, weights, deterministic)
+    return restore_policy(name, scenario, config, weights, deterministic, matching_weight)
 
 
-def _dqn_trainer(scenario: Scenario, cfg: DQNConfig, episodes: int) -> Trainer:
+def _dqn_trainer(scenario: Scenario, cfg: DQNConfig, episodes: int,
+                 matching_weight: str) -> Trainer:
     from rl.madqn import DQNTrainer  # epsilon decays over the episode budget
-    return DQNTrainer(scenario, cfg, scenario.seed, episodes)
+    return DQNTrainer(scenario, cfg, scenario.seed, episodes, matching_weight)
 
 
 def _dqn_policy(name: str, scenario: Scenario, config: Mapping[str, Any],
-                weights: Mapping[str, Any], deterministic: bool | None) -> Policy:
+                weights: Mapping[str, Any], deterministic: bool | None,
+                matching_weight: str) -> Policy:
     from rl.madqn import restore_policy
-    return restore_policy(name, scenario, config, weights, deterministic)
+    return restore_policy(name, scenario, config, weights, deterministic, matching_weight)
 
 
 def _ppo_check_scenario(cfg: PPOConfig, scenario: Scenario) -> None:
@@ -132,10 +137,13 @@ def _ppo(name: str) -> Learner:
 METHODS: dict[str, Method] = {m.name: m for m in (
     Heuristic("rstd", lambda cfg: RSTD()),
     Heuristic("namas", lambda cfg: NAMAS(cfg.namas_radius)),
-    Heuristic("greedy", lambda cfg: Greedy(cfg.greedy_speed_levels)),
-    Heuristic("circular", lambda cfg: Circular(cfg.circle_radius_frac, cfg.circle_speed_frac)),
-    Heuristic("announce", lambda cfg: Announce(cfg.announce_rounds, cfg.announce_speed_frac)),
-    Heuristic("matching", lambda cfg: Matching(cfg.matching_speed_frac)),
+    Heuristic("greedy", lambda cfg: Greedy(cfg.greedy_speed_levels, cfg.matching_weight)),
+    Heuristic("circular", lambda cfg: Circular(cfg.circle_radius_frac, cfg.circle_speed_frac,
+                                               cfg.matching_weight)),
+    Heuristic("announce", lambda cfg: Announce(cfg.announce_rounds, cfg.announce_speed_frac,
+                                               cfg.matching_weight)),
+    Heuristic("matching", lambda cfg: Matching(cfg.matching_speed_frac,
+                                               weight=cfg.matching_weight)),
     *(_ppo(name) for name in PPO_ALGOS),
     Learner("madqn", "madqn", DQNConfig, _dqn_trainer, _dqn_policy, dqn_bytes),
     MFGController("mfg"),
