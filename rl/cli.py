@@ -133,7 +133,10 @@ def _main(argv: Sequence[str] | None) -> int:
     scenario, sections = load_with_sections(Scenario, SECTIONS, args.config, args.overrides)
     if args.seed is not None:
         scenario = replace(scenario, seed=args.seed)
-    check_evaluation_memory(scenario, args.eval_episodes, f"train-rl --algo {args.algo}")
+    policy = make_heuristic(args.algo, sections["heuristics"])
+    pairs = getattr(policy, "pairs_per_uav", None)  # a policy on neighbour lists says how many
+    check_evaluation_memory(scenario, args.eval_episodes, f"train-rl --algo {args.algo}",
+                            pairs_per_uav=pairs(scenario) if pairs else None)
     return evaluate_heuristic(args, scenario, sections)
 
 

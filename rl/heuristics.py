@@ -38,6 +38,15 @@ class HeuristicConfig(Validated):
                                          " fraction of v_max (0: hover).", lo=0.0, hi=1.0,
                                          source="ours (docs/model.md §4b: 0.3 pays from a"
                                          " central depot, 0.15 on a 2500 m field)")
+    # Large swarms (rl/neighbours.py, rl/sparse_assignment.py): the matching's sparse path.
+    link_tolerance: float = setting(0.01, "Matching on large swarms: links with p_link below"
+                                    " this are never polled (each UAV forgoes < this success"
+                                    " probability per slot).", lo=0.0, hi=0.5,
+                                    source="ours (docs/performance.md)")
+    sparse_pairs: int = setting(250_000, "Matching: UAV-sensor pairs I J above which the"
+                                " assignment runs on neighbour lists and an auction (0:"
+                                " always; the dense Hungarian path below).", lo=0,
+                                hi=10**12, source="ours (docs/performance.md)")
 
 
 def _fly_toward(core: SwarmCore, target: np.ndarray, max_speed: float
@@ -279,17 +288,33 @@ class Matching:
     name = "matching"
 
     def __init__(self, speed_frac: float = 0.0, far_speed_frac: float = 0.0,
-                 far_distance: float = 0.0) -> None:
+                 far_distance: float = 0.0, link_tolerance: float = 0.01,
+                 sparse_pairs: int = 250_000) -> None:
         self.speed_frac = speed_frac
         self.far_speed_frac, self.far_distance = far_speed_frac, far_distance
+        self.link_tolerance, self.sparse_pairs = link_tolerance, sparse_pairs
+        self.sparse = None
 
     def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
-        """The assignment keeps no state between slots."""
-        pass
+        """Large swarms: the neighbour lists of the sparse path (rl/sparse_assignment.py)."""
+        from rl.sparse_assignment import SparseMatcher, use_sparse
+        self.sparse = (SparseMatcher(core, self.link_tolerance)
+                       if use_sparse(core.num_uavs, core.num_sensors, self.sparse_pairs)
+                       else None)
+
+    def pairs_per_uav(self, scenario) -> int:
+        """The UAV-sensor pairs per UAV that a slot works on (the memory check's)."""
+        from rl.sparse_assignment import sparse_pairs_per_uav, use_sparse
+        if not use_sparse(scenario.num_uavs, scenario.num_sensors, self.sparse_pairs):
+            return scenario.num_sensors
+        return sparse_pairs_per_uav(scenario, self.link_tolerance)
 
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """This slot's assignment; hover or fly toward the assigned sensor."""
-        sensor = matching_schedule(core.residual_age(), core.p_link(core.distances()))
+        if self.sparse is not None:  # large swarms: neighbour lists and an auction
+            sensor = self.sparse.schedule(core)
+        else:
+            sensor = matching_schedule(core.residual_age(), core.p_link(core.distances()))
         frac = self.speed_frac
         if self.far_distance > 0:
             dist = np.linalg.norm(core.sensors[sensor] - core.state.pos, axis=-1)

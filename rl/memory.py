@@ -42,10 +42,11 @@ F32, F64 = 4, 8
 SIM_ARRAYS = 6  # (B, I, J) float64 arrays alive at once in one slot of the simulator
 
 
-def simulator_bytes(scenario: Scenario, batch: int) -> float:
-    """The simulator's per-slot arrays for ``batch`` episodes at once."""
-    pairs = batch * scenario.num_uavs * scenario.num_sensors
-    return SIM_ARRAYS * pairs * F64
+def simulator_bytes(scenario: Scenario, batch: int, pairs_per_uav: int | None = None) -> float:
+    """The simulator's per-slot arrays for ``batch`` episodes at once: every UAV-sensor pair,
+    or ``pairs_per_uav`` per UAV where a policy works on neighbour lists (rl/neighbours.py)."""
+    per_uav = scenario.num_sensors if pairs_per_uav is None else pairs_per_uav
+    return SIM_ARRAYS * batch * scenario.num_uavs * per_uav * F64
 
 
 def _mlp_params(inputs: int, hidden: int, layers: int, outputs: int) -> float:
@@ -83,12 +84,13 @@ def dqn_bytes(scenario: Scenario, cfg: Any) -> float:
     return replay + params + simulator_bytes(sc, cfg.num_envs)
 
 
-def evaluation_bytes(scenario: Scenario, episodes: int, batch: int = 64) -> float:
+def evaluation_bytes(scenario: Scenario, episodes: int, batch: int = 64,
+                     pairs_per_uav: int | None = None) -> float:
     """An evaluation of ``episodes`` episodes in batches of ``batch``: the simulator of one
     batch, and what is kept of every episode (its cost per slot and clip count, float64 and
     int64, and the copy that joins the batches), which grows with ``episodes``."""
     kept = 2 * episodes * (scenario.episode_slots + 2) * 8
-    return simulator_bytes(scenario, min(batch, episodes)) + kept
+    return simulator_bytes(scenario, min(batch, episodes), pairs_per_uav) + kept
 
 
 def check_training_memory(learner: Estimated, scenario: Scenario, cfg: Any,
@@ -104,8 +106,10 @@ def check_training_memory(learner: Estimated, scenario: Scenario, cfg: Any,
 
 
 def check_evaluation_memory(scenario: Scenario, episodes: int, what: str,
-                            batch: int = 64, limit: int | None = None) -> None:
-    """Refuse an evaluation (episodes in batches of ``batch``) that cannot fit (exit 2)."""
-    check_fits(evaluation_bytes(scenario, episodes, batch),
+                            batch: int = 64, limit: int | None = None,
+                            pairs_per_uav: int | None = None) -> None:
+    """Refuse an evaluation (episodes in batches of ``batch``; ``pairs_per_uav`` for a policy on
+    neighbour lists) that cannot fit (exit 2)."""
+    check_fits(evaluation_bytes(scenario, episodes, batch, pairs_per_uav),
                f"{what} (I = {scenario.num_uavs}, J = {scenario.num_sensors}, {episodes:,}"
                f" episodes, {min(batch, episodes)} at once)", limit)

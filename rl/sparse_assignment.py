@@ -1,0 +1,103 @@
+"""The one-slot max-weight assignment on sparse neighbour lists (:mod:`rl.neighbours`).
+
+Each UAV's candidates are the sensors within its link radius (p_link >= tol), each with a score
+computed elementwise from (link, age): the matching heuristic's p_ij (A_j - S_j) by default
+(:func:`linear_score`), any other weight of the same two arrays slots in. The assignment of UAVs
+to distinct sensors maximising the total score on those pairs is Bertsekas' auction
+(:func:`rl.auction.auction`), within ``gap`` (default 1e-6) times the largest score of the
+optimum on them, the gap certified by its dual each slot.
+
+The gap to the dense assignment on all I x J pairs (:func:`rl.heuristics.matching_schedule`)
+is then the tolerance's: the dense optimum restricted to the admitted pairs is feasible here and
+loses less than tol w_max per UAV (each dropped pair succeeds with probability < tol), so per slot
+W_sparse >= W_dense - I (tol + gap / I) max_j w_j; with tol = 0 every pair is admitted and the two
+choose alike (tests/test_sparse_assignment.py checks both).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from mfg.system.channel import make_link_probability
+from rl.auction import auction
+from rl.neighbours import SKIN_FRACTION, NeighbourLists, link_radius
+
+DEFAULT_GAP = 1e-6  # the auction's total within this many max scores of the optimum
+
+Score = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+def linear_score(link: np.ndarray, age: np.ndarray) -> np.ndarray:
+    """p_ij (A_j - S_j): the matching heuristic's weight, the expected age a poll removes."""
+    return link * age
+
+
+def sparse_matching_schedule(candidates: np.ndarray, link: np.ndarray, weight: np.ndarray,
+                             score: Score = linear_score, gap: float = DEFAULT_GAP
+                             ) -> np.ndarray:
+    """(B, I) sensors by the max-weight assignment on the neighbour lists: ``candidates``
+    (B, I, K) (-1: none), their links ``link`` (B, I, K) (0: beyond the radius), the ages
+    ``weight`` (B, J) (A_j - S_j). Like :func:`rl.heuristics.matching_schedule`, a UAV left
+    without a sensor (all of its candidates went to others, or I > J) is matched in a further
+    round on what the earlier polls leave, w_j (1 - p of the UAV already on j); -1 marks a UAV
+    with no candidate at all."""
+    if not np.all(np.isfinite(weight)):
+        raise ValueError("matching: the ages must be finite numbers")
+    b, n, _ = candidates.shape
+    j = weight.shape[1]
+    safe = np.where(candidates >= 0, candidates, 0)
+    sensor = np.full((b, n), -1, dtype=np.int64)
+    for e in range(b):
+        left, w = np.arange(n), weight[e].copy()
+        while left.size:
+            cand, p = candidates[e, left], link[e, left]
+            s = np.where(p > 0, score(p, w[safe[e, left]]), 0.0)
+            got_sensor, _, _ = auction(cand, s, j, gap)
+            got = got_sensor >= 0
+            if not got.any():
+                break
+            sensor[e, left[got]] = got_sensor[got]
+            p_got = np.take_along_axis(p[got], np.argmax(cand[got] == got_sensor[got, None],
+                                                         axis=1)[:, None], axis=1)[:, 0]
+            w[got_sensor[got]] *= 1.0 - p_got
+            left = left[~got]
+    return sensor
+
+
+class SparseMatcher:
+    """The matching heuristic's assignment on the swarm's neighbour lists: links within the
+    radius where p_link >= ``tolerance``, the rest never looked at (:mod:`rl.neighbours`). A
+    UAV with no sensor in reach polls its nearest one (it removes < tol of its age)."""
+
+    def __init__(self, core, tolerance: float, score: Score = linear_score,
+                 gap: float = DEFAULT_GAP) -> None:
+        self.tolerance, self.score, self.gap = tolerance, score, gap
+        self.radius = link_radius(core.p_link, tolerance)
+        self.lists = NeighbourLists(core.sensors, self.radius)
+
+    def schedule(self, core) -> np.ndarray:
+        """(B, I) this slot's sensors for ``core``'s swarm."""
+        near = self.lists.update(core.state.pos)
+        sensor = sparse_matching_schedule(near.index, near.link(core.p_link),
+                                          core.residual_age(), self.score, self.gap)
+        lost = sensor < 0
+        if lost.any():
+            sensor[lost] = self.lists.tree.query(core.state.pos[lost])[1]
+        return sensor
+
+
+def use_sparse(num_uavs: int, num_sensors: int, sparse_pairs: int) -> bool:
+    """Whether a swarm takes the sparse path: more than ``sparse_pairs`` UAV-sensor pairs
+    (0: always; the dense path below, whose numbers the small swarms keep)."""
+    return num_uavs * num_sensors > sparse_pairs
+
+
+def sparse_pairs_per_uav(scenario, tolerance: float) -> int:
+    """About how many candidates a UAV's padded row holds on ``scenario``'s field: the sensors
+    of a uniform layout within R + skin, twice that for the longest row and clustering (the
+    memory check's estimate; at most J)."""
+    radius = link_radius(make_link_probability(scenario), tolerance) * (1.0 + SKIN_FRACTION)
+    share = min(1.0, np.pi * radius * radius / scenario.area**2)
+    return int(min(scenario.num_sensors, 2.0 * share * scenario.num_sensors + 64))

@@ -1,0 +1,121 @@
+"""The simulator at any J: neighbour lists, the auction, and the sparse matching against the
+dense one (rl/neighbours.py, rl/auction.py, rl/sparse_assignment.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import linear_sum_assignment
+
+from mfg.system.scenario import Scenario
+from rl.auction import auction
+from rl.core import SwarmCore
+from rl.evaluate import evaluate
+from rl.heuristics import Matching, matching_schedule
+from rl.neighbours import NeighbourLists, link_radius
+from rl.sparse_assignment import SparseMatcher, sparse_matching_schedule
+
+
+def _core(i: int, j: int, area: float, seed: int = 0, batch: int = 2) -> SwarmCore:
+    core = SwarmCore(Scenario(num_uavs=i, num_sensors=j, area=area, seed=seed), batch)
+    core.reset(np.random.default_rng(seed))
+    return core
+
+
+def _total(weight: np.ndarray, sensor: np.ndarray) -> float:
+    got = sensor >= 0
+    return float(weight[np.flatnonzero(got), sensor[got]].sum())
+
+
+@pytest.mark.parametrize("tol", [1e-3, 0.01, 0.2])
+def test_link_radius_separates_the_links_at_the_tolerance(tol):
+    """p_link >= tol exactly within R: on a fine grid of distances and at R itself."""
+    p_link = SwarmCore(Scenario(), 1).p_link
+    r = link_radius(p_link, tol)
+    assert p_link(np.array(r)) >= tol > p_link(np.array(r * (1 + 1e-8)))
+    d = np.linspace(0.0, 3.0 * r, 30001)
+    assert np.array_equal(p_link(d) >= tol, d <= r)
+    assert link_radius(p_link, 0.0) == np.inf
+
+
+def test_neighbour_lists_hold_exactly_the_pairs_within_the_radius():
+    """Every slot, the valid pairs are the (UAV, sensor) pairs within R, also after the UAVs
+    moved (the Verlet lists rebuild when one moved more than the skin)."""
+    core = _core(30, 400, 3000.0)
+    lists = NeighbourLists(core.sensors, 500.0, skin=40.0)
+    rng = np.random.default_rng(1)
+    for step in range(6):
+        near = lists.update(core.state.pos)
+        dense = core.distances() <= 500.0
+        got = np.zeros_like(dense)
+        b, i, _ = np.nonzero(near.valid)
+        got[b, i, near.index[near.valid]] = True
+        assert np.array_equal(got, dense), step
+        core.state.pos[:] = np.clip(core.state.pos + rng.normal(0.0, 15.0, core.state.pos.shape),
+                                    0.0, 3000.0)
+    assert 1 < lists.rebuilds < 6  # kept while within the skin, rebuilt after
+
+
+def test_auction_finds_the_optimum_of_random_assignments():
+    """Against scipy's Hungarian on random weights (some pairs missing): the same total within
+    the stated gap, and the certified gap within it too."""
+    rng = np.random.default_rng(2)
+    for _ in range(100):
+        n = int(rng.integers(1, 30))
+        j = int(rng.integers(n, 90))
+        w = rng.random((n, j)) * rng.random(j) * 40.0
+        w[rng.random((n, j)) < 0.4] = 0.0  # no link
+        rows, cols = linear_sum_assignment(w, maximize=True)
+        sensor, certified, _ = auction(np.broadcast_to(np.arange(j), (n, j)), w, j, gap=1e-6)
+        assert len(set(sensor[sensor >= 0])) == (sensor >= 0).sum()  # distinct sensors
+        assert _total(w, sensor) >= w[rows, cols].sum() - 1e-6 * w.max()
+        assert certified <= 1e-6 + 1e-12
+
+
+@pytest.mark.parametrize("i,j", [(12, 60), (25, 20)])  # I <= J, and I > J (further rounds)
+def test_sparse_matching_with_every_link_chooses_as_the_dense_one(i, j):
+    """Tolerance 0 admits every link: the same sensors as the Hungarian path, slot by slot."""
+    core = _core(i, j, 1500.0, seed=3)
+    matcher = SparseMatcher(core, 0.0)
+    for _ in range(5):
+        dense = matching_schedule(core.residual_age(), core.p_link(core.distances()))
+        assert np.array_equal(matcher.schedule(core), dense)
+        core.step(np.zeros(dense.shape), np.zeros(dense.shape), dense)
+
+
+@pytest.mark.parametrize("tol", [0.01, 0.3])
+def test_sparse_matching_loses_at_most_the_tolerance(tol):
+    """With links dropped below tol: the total expected age removed is within I tol max_j A_j of
+    the dense optimum (each UAV forgoes less than tol success), and the sensors are distinct."""
+    core = _core(40, 300, 4000.0, seed=4)
+    matcher = SparseMatcher(core, tol)
+    for _ in range(5):
+        resid, link = core.residual_age(), core.p_link(core.distances())
+        dense = matching_schedule(resid, link)
+        sparse = matcher.schedule(core)
+        for e in range(core.batch_size):
+            w = link[e] * resid[e]
+            lost = _total(w, dense[e]) - _total(w, sparse[e])
+            assert lost <= core.num_uavs * (tol + 1e-6) * resid[e].max()
+            assert len(set(sparse[e])) == core.num_uavs
+        core.step(np.zeros(dense.shape), np.zeros(dense.shape), sparse)
+
+
+def test_sparse_matching_rounds_share_a_sensor_only_when_the_first_is_taken():
+    """A UAV whose only candidate another UAV holds is matched in a further round on what the
+    first poll leaves, w (1 - p); one with no candidate is marked -1."""
+    cand = np.array([[[0, -1], [0, -1], [-1, -1]]])
+    link = np.array([[[0.9, 0.0], [0.5, 0.0], [0.0, 0.0]]])
+    sensor = sparse_matching_schedule(cand, link, np.array([[10.0, 1.0]]))
+    assert sensor.tolist() == [[0, 0, -1]]
+
+
+def test_matching_policy_sparse_and_dense_score_alike():
+    """The heuristic through evaluate(): the sparse path (tolerance 0.01) scores the same
+    episodes as the dense one within 0.5%, and identically with tolerance 0."""
+    sc = Scenario(num_uavs=20, num_sensors=200, area=2500.0)
+    dense = evaluate(Matching(), sc, 2, 0)
+    exact = evaluate(Matching(link_tolerance=0.0, sparse_pairs=0), sc, 2, 0)
+    near = evaluate(Matching(link_tolerance=0.01, sparse_pairs=0), sc, 2, 0)
+    assert np.array_equal(exact.avg_aoi, dense.avg_aoi)
+    assert abs(near.mean / dense.mean - 1.0) < 0.005
