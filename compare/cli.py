@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from compare import shard_eval
 from compare.certify_run import add_certify_parser, cmd_certify
 from compare.claims_cli import add_claims_parser, cmd_claims
 from compare.consistency import pde_average_aoi
@@ -165,6 +166,7 @@ def subcommands() -> dict[str, Subcommand]:
     in the order ``--help`` lists them."""
     return {"evaluate-mfg": (add_evaluate_mfg_parser, cmd_evaluate_mfg),
             "density": (add_density_parser, cmd_density),
+            "evaluate-sharded": (shard_eval.add_parser, shard_eval.cmd_evaluate_sharded),
             "report": (add_report_parser, cmd_report),
             "seeds": (add_seeds_parser, cmd_seeds),
             "claims": (add_claims_parser, cmd_claims),
