@@ -57,7 +57,8 @@ def ppo_bytes(scenario: Scenario, cfg: Any) -> float:
     """Rollout, update activations, parameters (with gradient and Adam moments) of a PPO
     learner, and the simulator for its ``num_envs`` episodes."""
     sc = scenario
-    i, j, t, b = sc.num_uavs, sc.num_sensors, sc.episode_slots, cfg.num_envs
+    i, t, b = sc.num_uavs, sc.episode_slots, cfg.num_envs
+    j = getattr(cfg, "candidates", 0) or sc.num_sensors  # the rows each UAV observes
     h, layers = cfg.hidden, cfg.layers
     lstm = getattr(cfg, "lstm_hidden", 0) if getattr(cfg, "use_lstm", True) else 0
     obs = OBS_PER_PAIR * j + 16

@@ -36,7 +36,7 @@ from rl.distributions import to_env_action
 from rl.gae import gae
 from rl.guide import anneal, load_guide
 from rl.heuristics import myopic_flight
-from rl.observation import observe
+from rl.observation import chosen_sensors, observe_candidates
 from rl.ppo import RunningMeanStd, normalise, ppo_clip_loss
 from rl.seeding import trainer_streams
 from rl.sensor_net import SensorActorCritic
@@ -48,7 +48,8 @@ def build_network(scenario: Scenario, cfg: PPOConfig) -> ActorCritic | SensorAct
     """The actor-critic ``cfg.arch`` names: the sensor-centric shared network or the paper's literal
     flat one (its speed bias set)."""
     if cfg.arch == "sensor":
-        return SensorActorCritic(scenario.num_uavs, scenario.num_sensors, encoder=cfg.encoder,
+        rows = cfg.candidates or scenario.num_sensors  # the rows each UAV scores
+        return SensorActorCritic(scenario.num_uavs, rows, encoder=cfg.encoder,
                                  hidden=cfg.hidden, layers=cfg.layers,
                                  lstm_hidden=cfg.lstm_hidden, use_lstm=cfg.use_lstm,
                                  mean_field=cfg.mean_field, embedding=cfg.embedding,
@@ -78,7 +79,7 @@ def act(net: torch.nn.Module, core: SwarmCore, cfg: PPOConfig, state: Any,
     difference reward), the claims
     of the rounds that were ``resolved`` (None without announce rounds), the next
     ``state`` and the core's ``action`` (heading, speed, sensor), each (B, I)."""
-    obs = observe(core, cfg)
+    obs, cand = observe_candidates(core, cfg)  # cand: ppo.candidates' rows (rl/sensor_topk.py)
     dist, value, state = net(obs, state)
     mask = rejected = rejected_mask = charge = resolved = None
     if cfg.announce_rounds:
@@ -100,7 +101,8 @@ def act(net: torch.nn.Module, core: SwarmCore, cfg: PPOConfig, state: Any,
     return {"obs": obs, "u": u, "sensor": sensor, "logp": logp,
             "value": value, "mask": mask, "rejected": rejected, "rejected_mask": rejected_mask,
             "charge": charge, "resolved": resolved, "state": state,
-            "action": env_action(core, u[0], sensor[0], cfg.heading, cfg.speed)}
+            "action": env_action(core, u[0], chosen_sensors(sensor[0], cand), cfg.heading,
+                                 cfg.speed)}
 
 
 def env_action(core: SwarmCore, u: torch.Tensor, sensor: torch.Tensor, heading: str = "absolute",

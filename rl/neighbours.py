@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+LINK_TOLERANCE = 0.01  # default: links below 1% success are not looked at
 SKIN_FRACTION = 0.1  # the Verlet skin as a fraction of R: 21% more cached pairs, rare rebuilds
 RADIUS_SEARCH_MAX = 2e6  # m: beyond any field's diagonal (L <= 1e6 m)
 

@@ -29,6 +29,26 @@ def flat_observation(core: SwarmCore, link_obs: bool = False) -> np.ndarray:
     return obs
 
 
+def observe_candidates(core: SwarmCore, cfg: PPOConfig
+                       ) -> tuple[torch.Tensor, np.ndarray | None]:
+    """(network input as :func:`observe`, candidates (B, I, K) or None): with
+    ``ppo.candidates = K`` the observation of each UAV's K candidates (rl/sensor_topk.py),
+    whose row k stands for sensor cand[b, i, k]; else every sensor's."""
+    if not getattr(cfg, "candidates", 0):
+        return observe(core, cfg), None
+    from rl.sensor_topk import topk_observation
+    obs, cand = topk_observation(core, cfg.candidates)
+    return torch.from_numpy(obs).permute(1, 0, 2).unsqueeze(0), cand
+
+
+def chosen_sensors(choice: torch.Tensor, cand: np.ndarray | None) -> torch.Tensor:
+    """(I, B) sensor indices of the (I, B) row choices: the candidates' (identity without)."""
+    if cand is None:
+        return choice
+    return torch.from_numpy(np.take_along_axis(cand, choice.T.numpy()[..., None],
+                                               axis=-1)[..., 0].T.copy())
+
+
 def observe(core: SwarmCore, cfg: PPOConfig) -> torch.Tensor:
     """(1, I, B, obs_dim): the network input of this slot as one time step, agent axis second."""
     obs = (sensor_observation(core) if cfg.arch == "sensor"

@@ -67,6 +67,9 @@ class PPOConfig(Validated):
                         choices=ARCHITECTURES, source="ours (docs/rl.md)")
     encoder: int = setting(16, "Width of the per-sensor encoder (arch = sensor).", lo=1,
                            hi=4096, source="ours, measured")
+    candidates: int = setting(0, "Large swarms: each UAV sees and scores only its K best"
+                              " sensors in reach (rl/sensor_topk.py); 0 = every sensor.", lo=0,
+                              hi=100000, source="ours (docs/performance.md)")
     reward: str = setting("difference", REWARD_DOC,
                           choices=REWARDS, source="ours (docs/rl.md)")
     assignment: str = setting("assigned", "What the network sees of this slot's"
@@ -263,6 +266,10 @@ class PPOConfig(Validated):
         if self.arch == "sensor" and self.link_obs:
             raise UserInputError("link_obs = true applies to arch = 'flat' (the sensor-centric"
                                  " observation has the links already)")
+        if self.candidates and (self.arch != "sensor" or self.announce_rounds or "prices" in
+                                assignment_groups(self.assignment) or guide_parts(self.guide)):
+            raise UserInputError(f"candidates = {self.candidates} needs arch = 'sensor', no"
+                                 " announce rounds, no guide and no 'prices' assignment group")
         assignment_groups(self.assignment)
         self._check_guide()
 
@@ -388,6 +395,9 @@ class DQNConfig(Validated):
                         " literal per-agent Q-networks over own position, all ages and t/T"
                         " with J unrelated outputs.", choices=ARCHITECTURES,
                         source="ours (docs/rl.md)")
+    candidates: int = setting(0, "Large swarms: each UAV sees and scores only its K best"
+                              " sensors in reach (rl/sensor_topk.py); 0 = every sensor.", lo=0,
+                              hi=100000, source="ours (docs/performance.md)")
     reward: str = setting("difference", REWARD_DOC,
                           choices=REWARDS, source="ours (docs/rl.md)")
     double: bool = setting(True, "Double DQN: the online network picks the next sensor, the"
