@@ -28,6 +28,7 @@ from rl.heuristics import HeuristicConfig
 from rl.memory import check_evaluation_memory
 from rl.methods import HEURISTICS, make_heuristic
 from rl.shards import evaluate_batches, join, shard_ranges
+from rl.sparse_assignment import assignment_summary
 
 BACKENDS = ("local", "ray")
 
@@ -126,6 +127,7 @@ def cmd_evaluate_sharded(args: argparse.Namespace) -> int:
     with results_dir(args.out, overwrite=args.overwrite, config=config,
                      seed=scenario.seed) as stage:
         write_evaluation(stage, res, scenario, args.algo, batch_size=args.batch_size,
+                         **assignment_summary(make_heuristic(args.algo, heuristics), scenario),
                          shards=len(shard_ranges(args.eval_episodes, args.batch_size,
                                                  args.shards or args.workers)),
                          backend=args.backend, wall_time_s=time.perf_counter() - start)

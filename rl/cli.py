@@ -33,6 +33,7 @@ from rl.evaluate import evaluate
 from rl.heuristics import HeuristicConfig
 from rl.memory import check_evaluation_memory
 from rl.methods import HEURISTICS, LEARNERS, make_heuristic
+from rl.sparse_assignment import assignment_summary
 from rl.train_config import PRESETS, DQNConfig, PPOConfig
 
 SECTIONS = {"heuristics": HeuristicConfig}
@@ -92,7 +93,7 @@ def evaluate_heuristic(args: argparse.Namespace, scenario: Scenario,
             res = evaluate(policy, scenario, args.eval_episodes, scenario.seed,
                            progress=bar.update)
             bar.set_postfix(avg_aoi=f"{res.mean:.3f}")
-        write_evaluation(stage, res, scenario, args.algo,
+        write_evaluation(stage, res, scenario, args.algo, **assignment_summary(policy, scenario),
                          wall_time_s=time.perf_counter() - start)
     print_evaluation(args.algo, res, args.out)
     return 0

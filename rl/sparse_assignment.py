@@ -21,7 +21,6 @@ from collections.abc import Callable
 import numpy as np
 
 from mfg.system.channel import make_link_probability
-from rl.auction import auction
 from rl.neighbours import SKIN_FRACTION, NeighbourLists, link_radius
 
 DEFAULT_GAP = 1e-6  # the auction's total within this many max scores of the optimum
@@ -43,6 +42,8 @@ def sparse_matching_schedule(candidates: np.ndarray, link: np.ndarray, weight: n
     without a sensor (all of its candidates went to others, or I > J) is matched in a further
     round on what the earlier polls leave, w_j (1 - p of the UAV already on j); -1 marks a UAV
     with no candidate at all."""
+    from rl.auction import auction  # compiled (numba): loaded when a sparse slot first runs
+
     if not np.all(np.isfinite(weight)):
         raise ValueError("matching: the ages must be finite numbers")
     b, n, _ = candidates.shape
@@ -101,3 +102,16 @@ def sparse_pairs_per_uav(scenario, tolerance: float) -> int:
     radius = link_radius(make_link_probability(scenario), tolerance) * (1.0 + SKIN_FRACTION)
     share = min(1.0, np.pi * radius * radius / scenario.area**2)
     return int(min(scenario.num_sensors, 2.0 * share * scenario.num_sensors + 64))
+
+
+def assignment_summary(policy, scenario) -> dict:
+    """What ``summary.json`` says of a matching policy's assignment path: ``dense`` (Hungarian
+    on every pair) or ``sparse`` with its tolerance and link radius; {} for other policies."""
+    pairs = getattr(policy, "sparse_pairs", None)
+    if pairs is None:
+        return {}
+    if not use_sparse(scenario.num_uavs, scenario.num_sensors, pairs):
+        return {"assignment": "dense"}
+    return {"assignment": "sparse", "link_tolerance": policy.link_tolerance,
+            "link_radius_m": link_radius(make_link_probability(scenario),
+                                         policy.link_tolerance)}

@@ -119,3 +119,28 @@ def test_matching_policy_sparse_and_dense_score_alike():
     near = evaluate(Matching(link_tolerance=0.01, sparse_pairs=0), sc, 2, 0)
     assert np.array_equal(exact.avg_aoi, dense.avg_aoi)
     assert abs(near.mean / dense.mean - 1.0) < 0.005
+
+
+def test_what_the_lists_leave_out_succeeds_with_less_than_the_tolerance():
+    """The tolerance's bound: every pair outside a UAV's list has p_link < tol, every pair in it
+    p_link >= tol, so a UAV never polling outside its list forgoes < tol success per slot."""
+    core = _core(25, 500, 5000.0)
+    matcher = SparseMatcher(core, 0.05)
+    near = matcher.lists.update(core.state.pos)
+    p = core.p_link(core.distances())
+    inside = np.zeros(p.shape, dtype=bool)
+    b, i, _ = np.nonzero(near.valid)
+    inside[b, i, near.index[near.valid]] = True
+    assert p[~inside].max() < 0.05 <= p[inside].min()
+
+
+def test_the_memory_check_counts_the_lists_not_every_pair():
+    """The region (I = 20,000, J = 100,000 on 31.6 km): the matching's estimate fits in 8 GB,
+    where every pair would need about 100 GB."""
+    from rl.memory import evaluation_bytes
+
+    region = Scenario(num_uavs=20000, num_sensors=100000, area=31623.0)
+    pairs = Matching().pairs_per_uav(region)
+    assert evaluation_bytes(region, 1, pairs_per_uav=pairs) < 8 * 2**30
+    assert evaluation_bytes(region, 1) > 80 * 2**30
+    assert Matching().pairs_per_uav(Scenario()) == Scenario().num_sensors  # dense: every pair
