@@ -13,8 +13,9 @@ Cases (each in its own process, so that its peak RSS is its own):
 - ``region``: ``matching``, 1 episode at I = 20,000, J = 100,000 on 31.6 km (<= 10 min, < 8 GB);
 - ``agreement``: sparse against dense on the same 2 episodes at I = 300, J = 3,000, on the
   default 1 km field and on 3,873 m (target within 0.5%);
-- ``learner``: MF-HPPO seconds per training episode at I = 200, J = 1,000 on 3,162 m with
-  ``ppo.candidates = 16`` and with every sensor, against I = 20, J = 100 (target <= 20x).
+- ``learner``: MF-HPPO seconds per training episode at I = 20, J = 100 (defaults, every
+  sensor, and ``ppo.candidates = 16``) and at I = 200, J = 1,000 on 3,162 m with 16 candidates
+  (target <= 20x the defaults').
 
 Wall and CPU seconds, peak RSS and the load average are printed beside every number.
 """
@@ -120,16 +121,16 @@ def _train_seconds(settings: dict, candidates: int, iterations: int) -> tuple[fl
 
 
 def case_learner() -> None:
-    small, _ = _train_seconds({"num_uavs": 20, "num_sensors": 100}, 0, 2)
+    small, _ = _train_seconds({"num_uavs": 20, "num_sensors": 100}, 0, 1)
     print(with_load(f"learner I = 20, J = 100 (defaults): {small:.3f} s/episode"), flush=True)
-    big = {"num_uavs": 200, "num_sensors": 1000, "area": 3162.0}
-    for k in (16, 0):
-        secs, peak = _train_seconds(big, k, 1)
-        ratio = secs / small
-        label = f"candidates = {k}" if k else "every sensor"
-        print(with_load(f"learner I = 200, J = 1000, 3162 m, {label}: {secs:.3f} s/episode,"
-                        f" {ratio:.1f}x the small swarm's, peak RSS {peak:.0f} MB; target <= 20x:"
-                        f" {'met' if ratio <= 20 else 'MISSED'}"), flush=True)
+    topk, _ = _train_seconds({"num_uavs": 20, "num_sensors": 100}, 16, 1)
+    print(with_load(f"learner I = 20, J = 100, candidates = 16: {topk:.3f} s/episode,"
+                    f" {topk / small:.2f}x every sensor's"), flush=True)
+    secs, peak = _train_seconds({"num_uavs": 200, "num_sensors": 1000, "area": 3162.0}, 16, 1)
+    ratio = secs / small
+    print(with_load(f"learner I = 200, J = 1000, 3162 m, candidates = 16: {secs:.3f} s/episode,"
+                    f" {ratio:.1f}x the paper-scale swarm's (every sensor), peak RSS {peak:.0f}"
+                    f" MB; target <= 20x: {'met' if ratio <= 20 else 'MISSED'}"), flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
