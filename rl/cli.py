@@ -80,6 +80,7 @@ def evaluate_heuristic(args: argparse.Namespace, scenario: Scenario,
     results folder (config, seed, versions, episodes.csv, summary.json, figure)."""
     from rl.eval_files import print_evaluation, write_evaluation  # matplotlib: not for --help
     from rl.evaluate import evaluate
+    from rl.sparse_assignment import assignment_summary
 
     policy = make_heuristic(args.algo, sections["heuristics"])
     config = {**to_mapping(scenario), **{k: to_mapping(v) for k, v in sections.items()}}
@@ -92,7 +93,7 @@ def evaluate_heuristic(args: argparse.Namespace, scenario: Scenario,
                            progress=bar.update)
             bar.set_postfix_str(f"evaluation avg AoI {res.mean:.3f} s over"
                                 f" {args.eval_episodes} episodes")
-        write_evaluation(stage, res, scenario, args.algo,
+        write_evaluation(stage, res, scenario, args.algo, **assignment_summary(policy, scenario),
                          wall_time_s=time.perf_counter() - start)
     print_evaluation(args.algo, res, args.out)
     return 0
@@ -135,7 +136,10 @@ def _main(argv: Sequence[str] | None) -> int:
         scenario = replace(scenario, seed=args.seed)
     from rl.memory import check_evaluation_memory
 
-    check_evaluation_memory(scenario, args.eval_episodes, f"train-rl --algo {args.algo}")
+    policy = make_heuristic(args.algo, sections["heuristics"])
+    pairs = getattr(policy, "pairs_per_uav", None)  # a policy on neighbour lists says how many
+    check_evaluation_memory(scenario, args.eval_episodes, f"train-rl --algo {args.algo}",
+                            pairs_per_uav=pairs(scenario) if pairs else None)
     return evaluate_heuristic(args, scenario, sections)
 
 

@@ -12,7 +12,7 @@ import numpy as np
 from mfg.runs.config import Validated, setting
 from mfg.system.channel import speed_factor
 from rl.core import SwarmCore
-from rl.indices import DEFAULT_WEIGHT, WEIGHT_NAMES, AssignmentWeight, make_weight
+from rl.indices import DEFAULT_WEIGHT, WEIGHT_NAMES, AssignmentWeight, make_weight, pair_score
 
 
 @dataclass(frozen=True)
@@ -47,6 +47,15 @@ class HeuristicConfig(Validated):
                                    choices=WEIGHT_NAMES,
                                    source="ours (docs/model.md, 'Assignment weights':"
                                    " benchmarks/weight_suite.py)")
+    # Large swarms (rl/neighbours.py, rl/sparse_assignment.py): the matching's sparse path.
+    link_tolerance: float = setting(0.01, "Matching on large swarms: links with p_link below"
+                                    " this are never polled (each UAV forgoes < this success"
+                                    " probability per slot).", lo=0.0, hi=0.5,
+                                    source="ours (docs/performance.md)")
+    sparse_pairs: int = setting(250_000, "Matching: UAV-sensor pairs I J above which the"
+                                " assignment runs on neighbour lists and an auction (0:"
+                                " always; the dense Hungarian path below).", lo=0,
+                                hi=10**12, source="ours (docs/performance.md)")
 
 
 def _fly_toward(core: SwarmCore, target: np.ndarray, max_speed: float
@@ -311,15 +320,38 @@ class Matching(WeightedRule):
     name = "matching"
 
     def __init__(self, speed_frac: float = 0.0, far_speed_frac: float = 0.0,
-                 far_distance: float = 0.0, weight: str = DEFAULT_WEIGHT) -> None:
+                 far_distance: float = 0.0, weight: str = DEFAULT_WEIGHT,
+                 link_tolerance: float = 0.01, sparse_pairs: int = 250_000) -> None:
         super().__init__(weight)
         self.speed_frac = speed_frac
         self.far_speed_frac, self.far_distance = far_speed_frac, far_distance
+        self.link_tolerance, self.sparse_pairs = link_tolerance, sparse_pairs
+        self.sparse = None
+
+    def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
+        """The weight's episode state; on large swarms the neighbour lists of the sparse path
+        (rl/sparse_assignment.py), scored by the same weight."""
+        super().reset(core, rng)
+        from rl.sparse_assignment import SparseMatcher, use_sparse
+        self.sparse = (SparseMatcher(core, self.link_tolerance,
+                                     pair_score(self.weight.name, core))
+                       if use_sparse(core.num_uavs, core.num_sensors, self.sparse_pairs)
+                       else None)
+
+    def pairs_per_uav(self, scenario) -> int:
+        """The UAV-sensor pairs per UAV that a slot works on (the memory check's)."""
+        from rl.sparse_assignment import sparse_pairs_per_uav, use_sparse
+        if not use_sparse(scenario.num_uavs, scenario.num_sensors, self.sparse_pairs):
+            return scenario.num_sensors
+        return sparse_pairs_per_uav(scenario, self.link_tolerance)
 
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """This slot's assignment; hover or fly toward the assigned sensor."""
-        link, score = self.links_and_scores(core)
-        sensor = matching_schedule(score, link)
+        if self.sparse is not None:  # large swarms: neighbour lists and an auction
+            sensor = self.sparse.schedule(core)
+        else:
+            link, score = self.links_and_scores(core)
+            sensor = matching_schedule(score, link)
         frac = self.speed_frac
         if self.far_distance > 0:
             dist = np.linalg.norm(core.sensors[sensor] - core.state.pos, axis=-1)

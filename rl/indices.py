@@ -195,6 +195,27 @@ DEFAULT_WEIGHT = "maxweight"  # the best on benchmarks/weight_suite.py (docs/mod
 LEGACY_WEIGHT = "linear"
 
 
+def pair_score(name: str, core: SwarmCore) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """The weight ``name`` as a score of gathered pairs, (link, A - S) -> score of any shape
+    (the sparse assignment's candidate lists, rl/sparse_assignment.py); ``whittle-horizon``
+    reads the slots left from ``core`` when called. A weight with episode state (one that
+    needs every pair, as ``relaxation``) has no pair form: ValueError naming the ones that do."""
+    sc = core.scenario
+
+    def horizon(p: np.ndarray, h: np.ndarray) -> np.ndarray:
+        k = sc.episode_slots - core.state.t
+        return np.where(k <= h + 1.0, last_slots_index(h, p, k), whittle_index(h, p))
+
+    forms = {"linear": lambda p, age: p * age,
+             "maxweight": lambda p, age: p * (age / sc.slot) * (age / sc.slot + 2.0),
+             "whittle": lambda p, age: whittle_index(age / sc.slot, sc.poll_capacity * p),
+             "whittle-horizon": lambda p, age: horizon(sc.poll_capacity * p, age / sc.slot)}
+    if name not in forms:
+        raise ValueError(f"heuristics.matching_weight = {name!r} has no form on neighbour"
+                         f" lists (large swarms): use one of {', '.join(forms)}")
+    return forms[name]
+
+
 def make_weight(name: str) -> AssignmentWeight:
     """A fresh weight of that name (``ValueError`` naming the choices otherwise)."""
     if name not in WEIGHTS:

@@ -37,7 +37,7 @@ from rl.gae import gae
 from rl.guide import anneal, load_guide
 from rl.heuristics import myopic_flight
 from rl.indices import DEFAULT_WEIGHT, LEGACY_WEIGHT, AssignmentWeight, make_weight
-from rl.observation import observe
+from rl.observation import chosen_sensors, observe, observe_candidates
 from rl.ppo import RunningMeanStd, normalise, ppo_clip_loss
 from rl.seeding import trainer_streams
 from rl.sensor_net import SensorActorCritic
@@ -49,7 +49,8 @@ def build_network(scenario: Scenario, cfg: PPOConfig) -> ActorCritic | SensorAct
     """The actor-critic ``cfg.arch`` names: the sensor-centric shared network or the paper's literal
     flat one (its speed bias set)."""
     if cfg.arch == "sensor":
-        return SensorActorCritic(scenario.num_uavs, scenario.num_sensors, encoder=cfg.encoder,
+        rows = cfg.candidates or scenario.num_sensors  # the rows each UAV scores
+        return SensorActorCritic(scenario.num_uavs, rows, encoder=cfg.encoder,
                                  hidden=cfg.hidden, layers=cfg.layers,
                                  lstm_hidden=cfg.lstm_hidden, use_lstm=cfg.use_lstm,
                                  mean_field=cfg.mean_field, embedding=cfg.embedding,
@@ -81,7 +82,7 @@ def act(net: torch.nn.Module, core: SwarmCore, cfg: PPOConfig, state: Any,
     difference reward), the claims
     of the rounds that were ``resolved`` (None without announce rounds), the next
     ``state`` and the core's ``action`` (heading, speed, sensor), each (B, I)."""
-    obs = observe(core, cfg, weight)
+    obs, cand = observe_candidates(core, cfg, weight)  # cand: ppo.candidates' rows (rl/sensor_topk.py)
     dist, value, state = net(obs, state)
     mask = rejected = rejected_mask = charge = resolved = None
     if cfg.announce_rounds:
@@ -103,7 +104,8 @@ def act(net: torch.nn.Module, core: SwarmCore, cfg: PPOConfig, state: Any,
     return {"obs": obs, "u": u, "sensor": sensor, "logp": logp,
             "value": value, "mask": mask, "rejected": rejected, "rejected_mask": rejected_mask,
             "charge": charge, "resolved": resolved, "state": state,
-            "action": env_action(core, u[0], sensor[0], cfg.heading, cfg.speed)}
+            "action": env_action(core, u[0], chosen_sensors(sensor[0], cand), cfg.heading,
+                                 cfg.speed)}
 
 
 def env_action(core: SwarmCore, u: torch.Tensor, sensor: torch.Tensor, heading: str = "absolute",
