@@ -60,6 +60,7 @@ from mfg.aging import sample_ages
 from mfg.assignment_program import entropic_assignment, exact_assignment
 from mfg.grid import Grid
 from mfg.runs.config import UserInputError
+from mfg.sensor_classes import class_links, make_classes
 from mfg.system.channel import make_link_probability
 from mfg.system.layouts import sensor_sampling_rates
 from mfg.system.scenario import Scenario
@@ -160,6 +161,10 @@ class MatchingAgeModel:
     sampling_rate: float | np.ndarray = 0.0
     steps_per_slot: int = 1
     slots: int = 40  # slots per episode: one refresh bin each
+    # the class form (mfg.sensor_classes): P's columns are classes of ``counts`` (M,)
+    # sensors, ``members`` (J,) every sensor's class; None: one column per sensor
+    counts: np.ndarray | None = None
+    members: np.ndarray | None = None
     # per slot, the bins the last solve used: the next solve's first candidates (the
     # equilibrium iteration re-solves each slot on a nearby density). A cache, not state:
     # the program's solution does not depend on it (column generation is exact)
@@ -168,6 +173,20 @@ class MatchingAgeModel:
     @property
     def num_sensors(self) -> int:
         return self.sensors.shape[0]
+
+    @property
+    def num_classes(self) -> int:
+        """Columns of P: the sensors, or their classes in the class form."""
+        return self.P.shape[1]
+
+    @property
+    def form(self) -> str:
+        return "sensors" if self.counts is None else "classes"
+
+    @cached_property
+    def _weights(self) -> np.ndarray:
+        """(M,) sensors per column (ones in the per-sensor form: x * 1.0 is exact)."""
+        return np.ones(self.num_classes) if self.counts is None else self.counts
 
     @property
     def blocks(self) -> int:
@@ -183,7 +202,7 @@ class MatchingAgeModel:
         """(2 J C,) the state at t = 0, ages then masses of every sensor's bins (sensor-major,
         bin j C + c): the R initial classes at the midpoints of R equal quantile bins of
         U[0, A0_max], mass 1/R each; the refresh bins empty."""
-        R, C, J = self.age_classes, self.columns, self.num_sensors
+        R, C, J = self.age_classes, self.columns, self.num_classes
         ages, mass = np.zeros((J, C)), np.zeros((J, C))
         ages[:, :R] = np.maximum((np.arange(R) + 0.5) / R * initial_aoi_max, 1e-9)
         mass[:, :R] = 1.0 / R
@@ -191,19 +210,25 @@ class MatchingAgeModel:
 
     def split(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(ages, masses), each (..., J, C), of states (..., 2 J C)."""
-        shape = a.shape[:-1] + (2, self.num_sensors, self.columns)
+        shape = a.shape[:-1] + (2, self.num_classes, self.columns)
         both = a.reshape(shape)
         return both[..., 0, :, :], both[..., 1, :, :]
 
     def sensor_ages(self, a: np.ndarray) -> np.ndarray:
-        """(..., J) each sensor's expected age, the mass-weighted mean over its bins."""
+        """(..., J) each sensor's expected age, the mass-weighted mean over its bins (its
+        class's, in the class form)."""
         ages, mass = self.split(a)
-        return (ages * mass).sum(axis=-1)
+        mean = (ages * mass).sum(axis=-1)
+        return mean if self.members is None else mean[..., self.members]
 
     def aoi_integral(self, a: np.ndarray) -> float:
         """slot x sum over slot ends of the mean age: what the simulator's score sums."""
-        ends = self.sensor_ages(a[self.steps_per_slot::self.steps_per_slot])
-        return self.slot * float(np.sum(ends.mean(axis=1)))
+        ends = a[self.steps_per_slot::self.steps_per_slot]
+        if self.counts is None:
+            return self.slot * float(np.sum(self.sensor_ages(ends).mean(axis=1)))
+        ages, mass = self.split(ends)
+        per_class = (ages * mass).sum(axis=-1)
+        return self.slot * float(np.sum(per_class @ self.counts) / self.counts.sum())
 
     @cached_property
     def _link_order(self) -> np.ndarray:
@@ -233,7 +258,7 @@ class MatchingAgeModel:
         if self.temperature > 0.0:
             psi0 = None if warm is None else warm[live]
             pi, psi = entropic_assignment(w, supply, cap, self.temperature, psi0)
-            full = np.zeros(self.num_sensors * self.columns)
+            full = np.zeros(self.num_classes * self.columns)
             full[live] = psi
             self._warm[slot] = full
             return pi, psi
@@ -265,8 +290,9 @@ class MatchingAgeModel:
                                  " sensors' sampling rates)")
         if slots > self.slots:
             raise ValueError(f"{slots} slots, but the model has refresh bins for {self.slots}")
-        J, C, R = self.num_sensors, self.columns, self.age_classes
+        J, C, R = self.num_classes, self.columns, self.age_classes
         sample = sample_ages(slots, self.slot, self.sampling_rate)  # (slots + 1,) or (.., J)
+        weight = self._weights
         scale = self.poll_capacity * self.num_uavs * self.grid.h**2
         a = np.empty((K + 1, a0.shape[0]))
         a[0] = a0
@@ -281,8 +307,10 @@ class MatchingAgeModel:
             busy = supply > 0
             p_live = p_block[busy][:, sensor_of[live]]
             removable = np.maximum(ages[live] - s[sensor_of[live]], 0.0)
-            pi, psi = self._solve(slot, p_live * removable, supply[busy], mass[live], live)
-            moved = np.minimum((pi * p_live).sum(axis=0), mass[live])
+            count = weight[sensor_of[live]]  # a class's bin holds the share of count sensors
+            pi, psi = self._solve(slot, p_live * removable, supply[busy], mass[live] * count,
+                                  live)
+            moved = np.minimum((pi * p_live).sum(axis=0) / count, mass[live])
             prices[slot, live] = psi
             new_ages, new_mass = ages.reshape(J, C) + self.slot, mass.copy()
             new_mass[live] -= moved
@@ -309,9 +337,9 @@ class MatchingAgeModel:
         for slot in range(slots):
             k0 = slot * S
             ages, mass = self.split(a[k0])
-            s = np.broadcast_to(sample[slot], (self.num_sensors,))[:, None]
+            s = np.broadcast_to(sample[slot], (self.num_classes,))[:, None]
             removable = np.where(mass > MASS_FLOOR, np.maximum(ages - s, 0.0), 0.0)
-            psi = prices[slot].reshape(self.num_sensors, self.columns)
+            psi = prices[slot].reshape(self.num_classes, self.columns)
             g[k0:k0 + S] = self.poll_capacity * c_transform(self.P, self._link_order,
                                                             removable, psi)
         return g
@@ -325,14 +353,27 @@ class MatchingAgeModel:
 
 def make_matching_model(scenario: Scenario, grid: Grid, sensors: np.ndarray, *,
                         age_classes: int, temperature: float, assignment_n: int,
-                        steps_per_slot: int = 1) -> MatchingAgeModel:
-    """Link probabilities from every cell to every sensor, computed once. A scenario in which
-    no sensor is reachable (p_link below :data:`REACHABLE_LINK` from every cell) has nothing
-    to assign: refused, naming the channel settings that decide it."""
-    p_link = make_link_probability(scenario)
-    d = np.linalg.norm(grid.points[:, None, :] - sensors[None, :, :], axis=2)
-    with np.errstate(under="ignore"):  # a link that underflows is a link that fails: 0
-        P = p_link(d)
+                        steps_per_slot: int = 1, form: str = "sensors",
+                        class_n: int = 0) -> MatchingAgeModel:
+    """Link probabilities from every cell to every sensor (``form = "sensors"``) or to every
+    class of an ``class_n`` x ``class_n`` class grid (``"classes"``, its members' mean link:
+    :mod:`mfg.sensor_classes`), computed once. A scenario in which no sensor is reachable
+    (p_link below :data:`REACHABLE_LINK` from every cell) has nothing to assign: refused,
+    naming the channel settings that decide it."""
+    sensors = np.asarray(sensors, dtype=float)
+    rates = sensor_sampling_rates(scenario)
+    if form == "classes":
+        classes = make_classes(sensors, scenario.area, class_n)
+        P = class_links(scenario, grid.points, sensors, classes)
+        counts, members = classes.counts, classes.members
+        first = np.zeros(classes.num_classes, dtype=np.int64)
+        first[members[::-1]] = np.arange(len(members))[::-1]  # a member of every class
+        rates = rates[first]  # one rate for all (sensor_classes.pick_form)
+    else:
+        d = np.linalg.norm(grid.points[:, None, :] - sensors[None, :, :], axis=2)
+        with np.errstate(under="ignore"):  # a link that underflows is a link that fails: 0
+            P = make_link_probability(scenario)(d)
+        counts, members = None, None
     if not np.any(P >= REACHABLE_LINK):
         ch = scenario.channel
         raise UserInputError(
@@ -341,8 +382,6 @@ def make_matching_model(scenario: Scenario, grid: Grid, sensors: np.ndarray, *,
             f" {ch.tx_power_dbm:g}, channel.threshold_db = {ch.threshold_db:g}, altitude ="
             f" {scenario.altitude:g}): the assignment is empty; raise the power or lower the"
             " threshold")
-    return MatchingAgeModel(grid, np.asarray(sensors, dtype=float), P,
-                            scenario.num_uavs, scenario.slot, age_classes, temperature,
-                            assignment_n, scenario.poll_capacity,
-                            sensor_sampling_rates(scenario), steps_per_slot,
-                            scenario.episode_slots)
+    return MatchingAgeModel(grid, sensors, P, scenario.num_uavs, scenario.slot, age_classes,
+                            temperature, assignment_n, scenario.poll_capacity, rates,
+                            steps_per_slot, scenario.episode_slots, counts, members)

@@ -44,7 +44,8 @@ from mfg.iteration_methods import ITERATION_METHODS, IterationMethod
 from mfg.matching import MatchingAgeModel, make_matching_model
 from mfg.runs.config import UserInputError
 from mfg.solver_config import SolverConfig
-from mfg.system.layouts import scenario_sensors
+from mfg.sensor_classes import auto_class_n, pick_form
+from mfg.system.layouts import scenario_sensors, sensor_sampling_rates
 from mfg.system.scenario import Scenario
 from mfg.transport import Transport, transport_scheme
 
@@ -149,9 +150,13 @@ def make_ages(scenario: Scenario, cfg: SolverConfig, grid: Grid, sensors: np.nda
     sensor at its expected initial age (the simulator draws A_j(0) ~ U[0, initial_aoi_max],
     docs/model.md §3), or the matching program with each sensor's initial ages in classes."""
     if cfg.polling == "matching":
+        class_n = cfg.class_n or auto_class_n(scenario)
+        form = pick_form(cfg.sensor_form, sensors.shape[0], class_n,
+                         sensor_sampling_rates(scenario))
         ages = make_matching_model(scenario, grid, sensors, age_classes=cfg.matching_classes,
                                    temperature=cfg.matching_temperature,
-                                   assignment_n=cfg.assignment_n, steps_per_slot=substeps)
+                                   assignment_n=cfg.assignment_n, steps_per_slot=substeps,
+                                   form=form, class_n=class_n)
         return ages, ages.initial_ages(scenario.initial_aoi_max)
     a0 = np.full(sensors.shape[0], max(0.5 * scenario.initial_aoi_max, 1e-9))
     return make_age_model(scenario, grid, sensors, cfg.polling_temperature, substeps), a0

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 from mfg.iteration_methods import ITERATION_METHODS
 from mfg.runs.config import UserInputError, Validated, setting
+from mfg.sensor_classes import SENSOR_FORMS
 from mfg.transport import NLP_TRANSPORTS
 from mfg.transport import TRANSPORTS as TRANSPORT_SCHEMES
 
@@ -80,6 +81,15 @@ class SolverConfig(Validated):
     assignment_n: int = setting(8, "Matching: cells per side of the grid the assignment"
                                 " program runs on (blocks of the PDE's cells; at most n).",
                                 lo=2, hi=128, source="ours (mfg/matching.py)")
+    sensor_form: str = setting("auto", "Matching: the sensors one by one (sensors), as"
+                               " classes of a class grid's cells, each a histogram weighted"
+                               " by its sensor count (classes: cost independent of J), or"
+                               " auto (classes where the sensors outnumber the class grid's"
+                               " cells and share one sampling rate).", choices=SENSOR_FORMS,
+                               source="ours (mfg/sensor_classes.py)")
+    class_n: int = setting(0, "Matching, class form: class cells per side; 0 = automatic"
+                           " (a cell at most 1/8 of the distance where p_link falls to"
+                           " 1/2).", lo=0, hi=4096, source="ours (mfg/sensor_classes.py)")
     polling_temperature: float = setting(1.0, "tau of the continuum polling rule pi_j ~ (a_j"
                                          " p_link)^(1/tau): 1 is proportional, -> 0 max-weight.",
                                          lo=0.05, hi=100.0, source="docs/model.md §4")

@@ -1,0 +1,124 @@
+"""Sensors as a density: the class form of the matching model (docs/performance.md, "Large
+swarms: the class form").
+
+The matching model (:mod:`mfg.matching`) keeps, per sensor, a histogram of ages (R initial
+age classes and one bin per slot) and a column of the slot's transport program per bin, so
+its cost grows with J. Sensors in one cell of a *class grid* are exchangeable once they share
+their link: a class is a cell's sensors, its bins are those of one sensor (the R initial age
+classes of mass 1/R each, then the refresh bins), and each bin's column has the capacity of
+``count`` sensors (a poll refreshes one sensor of the class). The program and the age step
+are then the per-sensor ones on the classes, weighted by their counts, and a solve's cost
+depends on the grids and the classes, not on J (nor on I: the UAVs were a density already).
+
+The class's link from a cell x is the mean of its members' links p_link(|x - y_j|), so the
+polls the class receives are those its members would receive on average. What is exact:
+sensors that share a position (or a link from every cell) are exchangeable, and the class of k
+of them gives the same program, prices, gains and predicted AoI as the k sensors one by one
+(tested). What is approximate: members at different positions get their class's mean link;
+the error falls with the class cell against the radio range (the distance at which p_link
+falls to 1/2), hence the rule of :func:`auto_class_n`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from mfg.runs.config import UserInputError
+from mfg.system.channel import make_link_probability
+from mfg.system.scenario import Scenario
+
+SENSOR_FORMS = ("auto", "sensors", "classes")  # solver.sensor_form
+# the auto class grid: a class cell is at most this fraction of the half-link distance (the
+# distance at which p_link falls to 1/2), and never finer than the PDE's own cells need be
+CLASS_CELL_OF_HALF_LINK = 1.0 / 8.0
+LINK_CHUNK = 2**22  # entries of one block of cell-to-sensor links (32 MB): caps the memory
+
+
+def half_link_distance(scenario: Scenario) -> float:
+    """The horizontal distance at which p_link falls to half its value straight below the
+    UAV (1/2 where that is ~1, as at the paper's channel): the radio range the grids must
+    resolve. p_link falls with the distance, so a bisection finds it."""
+    p_link = make_link_probability(scenario)
+    target = 0.5 * float(p_link(np.zeros(1))[0])
+    lo, hi = 0.0, max(scenario.area, 1.0)
+    while float(p_link(np.array([hi]))[0]) > target and hi < 1e9:
+        hi *= 2.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if float(p_link(np.array([mid]))[0]) > target else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def auto_class_n(scenario: Scenario) -> int:
+    """Class cells per side: the fewest whose cell is at most
+    :data:`CLASS_CELL_OF_HALF_LINK` of the half-link distance (at least 4)."""
+    cell = CLASS_CELL_OF_HALF_LINK * half_link_distance(scenario)
+    return max(4, math.ceil(scenario.area / cell))
+
+
+@dataclass(frozen=True)
+class SensorClasses:
+    """The sensors of each class: ``members`` (J,) every sensor's class, ``counts`` (M,) the
+    sensors per class, ``cells`` (M,) each class's cell of the n x n class grid (C order)."""
+
+    n: int
+    members: np.ndarray
+    counts: np.ndarray
+    cells: np.ndarray
+
+    @property
+    def num_classes(self) -> int:
+        return len(self.counts)
+
+    def membership(self) -> sp.csr_matrix:
+        """(J, M) one per sensor in its class's column."""
+        J = len(self.members)
+        return sp.csr_matrix((np.ones(J), (np.arange(J), self.members)),
+                             shape=(J, self.num_classes))
+
+
+def make_classes(sensors: np.ndarray, length: float, n: int) -> SensorClasses:
+    """The occupied cells of the n x n class grid on [0, length]^2, one class each."""
+    idx = np.clip((np.asarray(sensors) / (length / n)).astype(np.int64), 0, n - 1)
+    cell = idx[:, 0] * n + idx[:, 1]
+    cells, members, counts = np.unique(cell, return_inverse=True, return_counts=True)
+    return SensorClasses(n, members.astype(np.int64), counts.astype(float), cells)
+
+
+def one_class_per_sensor(num_sensors: int) -> SensorClasses:
+    """The per-sensor form written as classes: sensor j alone in class j."""
+    return SensorClasses(0, np.arange(num_sensors), np.ones(num_sensors),
+                         np.arange(num_sensors))
+
+
+def class_links(scenario: Scenario, points: np.ndarray, sensors: np.ndarray,
+                classes: SensorClasses) -> np.ndarray:
+    """(N, M) each class's mean link from every point: the mean over its members of
+    p_link(|x - y_j|), in blocks of sensors so that no (N, J) array is held."""
+    p_link = make_link_probability(scenario)
+    total = np.zeros((points.shape[0], classes.num_classes))
+    step = max(1, LINK_CHUNK // max(points.shape[0], 1))
+    member = classes.membership().tocsc()
+    for j0 in range(0, sensors.shape[0], step):
+        block = sensors[j0:j0 + step]
+        d = np.linalg.norm(points[:, None, :] - block[None, :, :], axis=2)
+        with np.errstate(under="ignore"):  # a link that underflows is a link that fails: 0
+            total += np.asarray((member[j0:j0 + step].T @ p_link(d).T).T)
+    return total / classes.counts
+
+
+def pick_form(form: str, num_sensors: int, class_n: int, rates: np.ndarray) -> str:
+    """``sensors`` or ``classes``: the form asked for, or (``auto``) classes where the
+    sensors outnumber the cells of the class grid (the classes are then fewer columns than
+    the sensors) and share one sampling rate (members of a class must be exchangeable)."""
+    uniform = bool(np.all(rates == rates[0])) if len(rates) else True
+    if form == "classes" and not uniform:
+        raise UserInputError("solver.sensor_form = 'classes' needs one sampling rate for all"
+                             " sensors (sampling_rate_spread = 0): use 'sensors' or 'auto'")
+    if form != "auto":
+        return form
+    return "classes" if uniform and num_sensors > class_n * class_n else "sensors"
