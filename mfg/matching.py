@@ -165,6 +165,7 @@ class MatchingAgeModel:
     # sensors, ``members`` (J,) every sensor's class; None: one column per sensor
     counts: np.ndarray | None = None
     members: np.ndarray | None = None
+    class_n: int = 0  # the class grid's cells per side (0: the per-sensor form)
     # per slot, the bins the last solve used: the next solve's first candidates (the
     # equilibrium iteration re-solves each slot on a nearby density). A cache, not state:
     # the program's solution does not depend on it (column generation is exact)
@@ -384,4 +385,5 @@ def make_matching_model(scenario: Scenario, grid: Grid, sensors: np.ndarray, *,
             " threshold")
     return MatchingAgeModel(grid, sensors, P, scenario.num_uavs, scenario.slot, age_classes,
                             temperature, assignment_n, scenario.poll_capacity, rates,
-                            steps_per_slot, scenario.episode_slots, counts, members)
+                            steps_per_slot, scenario.episode_slots, counts, members,
+                            class_n if form == "classes" else 0)

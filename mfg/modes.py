@@ -35,7 +35,20 @@ def saved_solution(problem: Problem, sol: Solution) -> SavedSolution:
     g = problem.grid
     return SavedSolution(x=g.centres_1d, y=g.centres_1d, t=problem.times, m=sol.flow.m,
                          vx=sol.vx, vy=sol.vy, aoi=sol.aoi, sensors=problem.ages.sensors,
-                         u=sol.u)
+                         u=sol.u, sensor_class=getattr(problem.ages, "members", None))
+
+
+def sensor_model_entry(problem: Problem) -> dict[str, Any]:
+    """``summary.json``'s record of the sensors' form: ``sensors`` (one histogram or age per
+    sensor) or ``classes`` (mfg/sensor_classes.py) with its class grid and class count."""
+    ages = problem.ages
+    form = getattr(ages, "form", "sensors")
+    entry = {"form": form, "sensors": int(ages.num_sensors),
+             "columns": int(getattr(ages, "num_classes", ages.num_sensors))}
+    if form == "classes":
+        entry["class_n"] = ages.class_n
+        entry["class_cell_m"] = problem.scenario.area / ages.class_n
+    return entry
 
 
 def summary_entry(sol: Solution) -> dict[str, Any]:

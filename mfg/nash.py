@@ -43,9 +43,9 @@ from mfg.hjb import HJB, make_hjb
 from mfg.iteration_methods import ITERATION_METHODS, IterationMethod
 from mfg.matching import MatchingAgeModel, make_matching_model
 from mfg.runs.config import UserInputError
+from mfg.sensor_classes import sensor_model
 from mfg.solver_config import SolverConfig
-from mfg.sensor_classes import auto_class_n, pick_form
-from mfg.system.layouts import scenario_sensors, sensor_sampling_rates
+from mfg.system.layouts import scenario_sensors
 from mfg.system.scenario import Scenario
 from mfg.transport import Transport, transport_scheme
 
@@ -134,7 +134,9 @@ def make_problem(scenario: Scenario, cfg: SolverConfig, sensors: np.ndarray | No
                  ) -> Problem:
     grid = Grid(cfg.n, scenario.area)
     dt, substeps = time_step(scenario, cfg, grid.h)
-    check_size(grid, scenario.episode_slots * substeps, scenario.num_sensors)
+    columns = (sensor_model(scenario, cfg.sensor_form, cfg.class_n).columns(scenario.num_sensors)
+               if cfg.polling == "matching" else scenario.num_sensors)
+    check_size(grid, scenario.episode_slots * substeps, columns)
     sensors = scenario_sensors(scenario) if sensors is None else np.asarray(sensors, float)
     ages, a0 = make_ages(scenario, cfg, grid, sensors, substeps)
     return Problem(scenario, cfg, grid, dt, substeps, scenario.episode_slots * substeps,
@@ -150,13 +152,11 @@ def make_ages(scenario: Scenario, cfg: SolverConfig, grid: Grid, sensors: np.nda
     sensor at its expected initial age (the simulator draws A_j(0) ~ U[0, initial_aoi_max],
     docs/model.md §3), or the matching program with each sensor's initial ages in classes."""
     if cfg.polling == "matching":
-        class_n = cfg.class_n or auto_class_n(scenario)
-        form = pick_form(cfg.sensor_form, sensors.shape[0], class_n,
-                         sensor_sampling_rates(scenario))
+        model = sensor_model(scenario, cfg.sensor_form, cfg.class_n)
         ages = make_matching_model(scenario, grid, sensors, age_classes=cfg.matching_classes,
                                    temperature=cfg.matching_temperature,
                                    assignment_n=cfg.assignment_n, steps_per_slot=substeps,
-                                   form=form, class_n=class_n)
+                                   form=model.form, class_n=model.class_n)
         return ages, ages.initial_ages(scenario.initial_aoi_max)
     a0 = np.full(sensors.shape[0], max(0.5 * scenario.initial_aoi_max, 1e-9))
     return make_age_model(scenario, grid, sensors, cfg.polling_temperature, substeps), a0

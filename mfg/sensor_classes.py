@@ -29,12 +29,14 @@ import scipy.sparse as sp
 
 from mfg.runs.config import UserInputError
 from mfg.system.channel import make_link_probability
+from mfg.system.layouts import sensor_sampling_rates
 from mfg.system.scenario import Scenario
 
 SENSOR_FORMS = ("auto", "sensors", "classes")  # solver.sensor_form
 # the auto class grid: a class cell is at most this fraction of the half-link distance (the
 # distance at which p_link falls to 1/2), and never finer than the PDE's own cells need be
 CLASS_CELL_OF_HALF_LINK = 1.0 / 8.0
+MAX_CLASS_N = 4096  # solver.class_n's range
 LINK_CHUNK = 2**22  # entries of one block of cell-to-sensor links (32 MB): caps the memory
 
 
@@ -42,14 +44,21 @@ def half_link_distance(scenario: Scenario) -> float:
     """The horizontal distance at which p_link falls to half its value straight below the
     UAV (1/2 where that is ~1, as at the paper's channel): the radio range the grids must
     resolve. p_link falls with the distance, so a bisection finds it."""
-    p_link = make_link_probability(scenario)
-    target = 0.5 * float(p_link(np.zeros(1))[0])
+    link = make_link_probability(scenario)
+
+    def p_link(d: float) -> float:
+        with np.errstate(under="ignore"):  # a link that underflows is a link that fails: 0
+            return float(link(np.array([d]))[0])
+
+    target = 0.5 * p_link(0.0)
+    if target <= 0.0:  # no link anywhere (refused by the matching model): the whole field
+        return float(scenario.area)
     lo, hi = 0.0, max(scenario.area, 1.0)
-    while float(p_link(np.array([hi]))[0]) > target and hi < 1e9:
+    while p_link(hi) > target and hi < 1e9:
         hi *= 2.0
     for _ in range(60):
         mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if float(p_link(np.array([mid]))[0]) > target else (lo, mid)
+        lo, hi = (mid, hi) if p_link(mid) > target else (lo, mid)
     return 0.5 * (lo + hi)
 
 
@@ -57,7 +66,7 @@ def auto_class_n(scenario: Scenario) -> int:
     """Class cells per side: the fewest whose cell is at most
     :data:`CLASS_CELL_OF_HALF_LINK` of the half-link distance (at least 4)."""
     cell = CLASS_CELL_OF_HALF_LINK * half_link_distance(scenario)
-    return max(4, math.ceil(scenario.area / cell))
+    return min(MAX_CLASS_N, max(4, math.ceil(scenario.area / cell)))
 
 
 @dataclass(frozen=True)
@@ -122,3 +131,23 @@ def pick_form(form: str, num_sensors: int, class_n: int, rates: np.ndarray) -> s
     if form != "auto":
         return form
     return "classes" if uniform and num_sensors > class_n * class_n else "sensors"
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """What a matching solve runs on: ``form`` (``sensors`` or ``classes``) and the class
+    grid's ``class_n`` (its setting, or the automatic one; unused by the per-sensor form)."""
+
+    form: str
+    class_n: int
+
+    def columns(self, num_sensors: int) -> int:
+        """At most this many columns of P: the sensors, or the class grid's cells."""
+        return num_sensors if self.form == "sensors" else min(num_sensors, self.class_n**2)
+
+
+def sensor_model(scenario: Scenario, form: str, class_n: int) -> SensorModel:
+    """The form and class grid of ``solver.sensor_form`` and ``solver.class_n`` (0: auto)."""
+    n = class_n or auto_class_n(scenario)
+    return SensorModel(pick_form(form, scenario.num_sensors, n,
+                                 sensor_sampling_rates(scenario)), n)

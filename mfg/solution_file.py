@@ -15,6 +15,9 @@ A ``solve-mfg`` results folder DIR holds
       u        (K+1, n, n)   the value (a UAV's cost-to-go, s of AoI summed over sensors)
       aoi      (K+1, J)      the sensors' expected ages a_j(t), s
       sensors  (J, 2)        the sensor coordinates, m
+      sensor_class (J,)      optional, solved in the class form (mfg/sensor_classes.py):
+                             every sensor's class (its ages are its class's); absent in the
+                             per-sensor form and in files written before the class form
 
 - ``DIR/config.toml``: the scenario it was solved for (top level) and the solver settings
   (``[solver]``). The model is read from there, not from the arrays: ``solver.polling`` (the
@@ -53,6 +56,7 @@ SOLUTION_FILE = "solution.npz"
 COOPERATIVE_SOLUTION_FILE = "solution_cooperative.npz"  # beside it under --mode both
 CONFIG_FILE = "config.toml"
 SOLUTION_KEYS = ("x", "y", "t", "m", "vx", "vy", "u", "aoi", "sensors")
+OPTIONAL_KEYS = ("sensor_class",)  # written where not None; older files lack them
 
 
 @dataclass(frozen=True)
@@ -69,6 +73,7 @@ class SavedSolution:
     aoi: np.ndarray  # (K+1, J) expected ages a_j(t), s
     sensors: np.ndarray  # (J, 2)
     u: np.ndarray | None = None  # (K+1, n, n) value, s of AoI
+    sensor_class: np.ndarray | None = None  # (J,) the class form's classes; None: per sensor
 
     @property
     def length(self) -> float:
@@ -80,7 +85,8 @@ def save_solution(path: str | Path, solution: SavedSolution) -> None:
     """Write every array of the contract (``u`` included) to ``path``, compressed."""
     if solution.u is None:
         raise ValueError("a solution file holds the value u: got u = None")
-    np.savez_compressed(path, **{k: getattr(solution, k) for k in SOLUTION_KEYS})
+    keys = [*SOLUTION_KEYS, *(k for k in OPTIONAL_KEYS if getattr(solution, k) is not None)]
+    np.savez_compressed(path, **{k: getattr(solution, k) for k in keys})
 
 
 def solution_path(path: str | Path) -> Path:
@@ -121,6 +127,8 @@ def load_solution(path: str | Path) -> SavedSolution:
             if missing:
                 raise UserInputError(f"{where} lacks {', '.join(missing)}")
             arrays = {k: real_array(data[k], k, where) for k in SOLUTION_KEYS if k != "u"}
+            arrays.update({k: real_array(data[k], k, where) for k in OPTIONAL_KEYS
+                           if k in data.files})
             data.close()
     except UserInputError:
         raise
@@ -135,7 +143,8 @@ def load_solution(path: str | Path) -> SavedSolution:
     if sol.x.ndim != 1 or n < 2 or sol.t.ndim != 1 or steps < 1 or \
             sol.m.shape != (steps + 1, n, n) or sol.vx.shape != (steps, n, n) or \
             sol.vy.shape != sol.vx.shape or sol.sensors.ndim != 2 or \
-            sol.sensors.shape[1] != 2 or sol.aoi.shape != (steps + 1, len(sol.sensors)):
+            sol.sensors.shape[1] != 2 or sol.aoi.shape != (steps + 1, len(sol.sensors)) or \
+            (sol.sensor_class is not None and sol.sensor_class.shape != (len(sol.sensors),)):
         raise UserInputError(f"{where} has inconsistent array shapes")
     return sol
 
