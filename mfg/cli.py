@@ -30,11 +30,12 @@ from mfg.modes import (
     summary_entry,
     uses_nlp_check,
 )
-from mfg.nash import Problem, Solution, make_problem, time_step
+from mfg.nash import Problem, Solution, make_problem, resolve_grid, time_step
 from mfg.plots import write_figures
 from mfg.runs.commandline import Parser, add_config_options, check_fits, keys_epilog, run_command
 from mfg.runs.config import UserInputError, load_with_sections, to_mapping
 from mfg.runs.results import check_out_dir, package_versions, results_dir, write_json
+from mfg.sensor_classes import sensor_model
 from mfg.solution_file import COOPERATIVE_SOLUTION_FILE, SOLUTION_FILE, save_solution
 from mfg.solver_config import COOPERATIVE_POLLINGS, SolverConfig
 from mfg.system.scenario import Scenario
@@ -65,10 +66,11 @@ def build_parser() -> Parser:
 
 
 def load_configs(path: str | None, overrides: Sequence[str]) -> tuple[Scenario, SolverConfig]:
-    """Scenario from the TOML top level, SolverConfig from its [solver] table; --set keys
-    starting with ``solver.`` go to the solver, the others to the scenario."""
+    """Scenario from the TOML top level, SolverConfig from its [solver] table (its grid
+    resolved where ``solver.n = 0``: :func:`mfg.nash.resolve_grid`); --set keys starting
+    with ``solver.`` go to the solver, the others to the scenario."""
     scenario, parts = load_with_sections(Scenario, {"solver": SolverConfig}, path, overrides)
-    return scenario, parts["solver"]
+    return scenario, resolve_grid(scenario, parts["solver"])
 
 
 class Progress:
@@ -100,16 +102,20 @@ _ITERATION_S_AT_32 = 0.07
 
 
 def solve_estimate(scenario: Scenario, solver: SolverConfig) -> tuple[float, float]:
-    """(bytes, seconds per outer iteration) a solve will roughly need: the sensors' link
-    matrices (J x n^2), and the density, value, policy and best-response fields of every PDE
-    step (about 16 arrays of n^2 per step), in float64."""
+    """(bytes, seconds per outer iteration) a solve will roughly need: the sensors' (or
+    their classes') link matrices (J x n^2), and the density, value, policy and
+    best-response fields of every PDE step (about 16 arrays of n^2 per step), in float64."""
 
     n2 = solver.n * solver.n
     _, per_slot = time_step(scenario, solver, scenario.area / solver.n)  # the solve's own rule
     steps = scenario.episode_slots * per_slot
-    need = 8 * n2 * (4 * scenario.num_sensors + 16 * (steps + 1))
+    columns = (sensor_model(scenario, solver.sensor_form, solver.class_n, solver.n,
+                            solver.assignment_n)
+               .columns(scenario.num_sensors) if solver.polling == "matching"
+               else scenario.num_sensors)  # the sensors, or their classes
+    need = 8 * n2 * (4 * columns + 16 * (steps + 1))
     seconds = (_ITERATION_S_AT_32 * (solver.n / 32) ** 2.15 * steps / 40
-               * max(1.0, scenario.num_sensors / 100))
+               * max(1.0, columns / 100))
     return need, seconds
 
 
@@ -179,7 +185,7 @@ def _run(argv: Sequence[str] | None = None) -> int:
                           saved_solution(problem, sols["cooperative"]))
         summary = {
             "mode": args.mode,
-            "grid": {"n": solver.n, "h_m": problem.grid.h, "dt_s": problem.dt,
+            "grid": {"n": problem.grid.n, "h_m": problem.grid.h, "dt_s": problem.dt,
                      "transport": solver.transport, "substeps_per_slot": problem.substeps,
                      "steps": problem.steps},
             "sensor_model": sensor_model_entry(problem),

@@ -43,7 +43,7 @@ def sensor_model_entry(problem: Problem) -> dict[str, Any]:
     sensor) or ``classes`` (mfg/sensor_classes.py) with its class grid and class count."""
     ages = problem.ages
     form = getattr(ages, "form", "sensors")
-    entry = {"form": form, "sensors": int(ages.num_sensors),
+    entry: dict[str, Any] = {"form": form, "sensors": int(ages.num_sensors),
              "columns": int(getattr(ages, "num_classes", ages.num_sensors))}
     if form == "classes":
         entry["class_n"] = ages.class_n

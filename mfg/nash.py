@@ -29,6 +29,7 @@ it is round-off (below ``ROUNDOFF`` x the cost scale: the start is already an eq
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -43,7 +44,7 @@ from mfg.hjb import HJB, make_hjb
 from mfg.iteration_methods import ITERATION_METHODS, IterationMethod
 from mfg.matching import MatchingAgeModel, make_matching_model
 from mfg.runs.config import UserInputError
-from mfg.sensor_classes import sensor_model
+from mfg.sensor_classes import auto_grid_n, sensor_model
 from mfg.solver_config import SolverConfig
 from mfg.system.layouts import scenario_sensors
 from mfg.system.scenario import Scenario
@@ -130,12 +131,21 @@ def check_size(grid: Grid, steps: int, sensors: int) -> None:
                                  f" {MAX_ENTRIES:.0e} entries per array; {fix}")
 
 
+def resolve_grid(scenario: Scenario, cfg: SolverConfig) -> SolverConfig:
+    """``cfg`` with its grid size: ``solver.n``, or the automatic one where it is 0
+    (:func:`mfg.sensor_classes.auto_grid_n`: 32, finer where the field outgrows the radio
+    range)."""
+    return cfg if cfg.n else dataclasses.replace(cfg, n=auto_grid_n(scenario))
+
+
 def make_problem(scenario: Scenario, cfg: SolverConfig, sensors: np.ndarray | None = None
                  ) -> Problem:
+    cfg = resolve_grid(scenario, cfg)
     grid = Grid(cfg.n, scenario.area)
     dt, substeps = time_step(scenario, cfg, grid.h)
-    columns = (sensor_model(scenario, cfg.sensor_form, cfg.class_n).columns(scenario.num_sensors)
-               if cfg.polling == "matching" else scenario.num_sensors)
+    model = sensor_model(scenario, cfg.sensor_form, cfg.class_n, grid.n, cfg.assignment_n)
+    columns = (model.columns(scenario.num_sensors) if cfg.polling == "matching"
+               else scenario.num_sensors)
     check_size(grid, scenario.episode_slots * substeps, columns)
     sensors = scenario_sensors(scenario) if sensors is None else np.asarray(sensors, float)
     ages, a0 = make_ages(scenario, cfg, grid, sensors, substeps)
@@ -152,7 +162,7 @@ def make_ages(scenario: Scenario, cfg: SolverConfig, grid: Grid, sensors: np.nda
     sensor at its expected initial age (the simulator draws A_j(0) ~ U[0, initial_aoi_max],
     docs/model.md §3), or the matching program with each sensor's initial ages in classes."""
     if cfg.polling == "matching":
-        model = sensor_model(scenario, cfg.sensor_form, cfg.class_n)
+        model = sensor_model(scenario, cfg.sensor_form, cfg.class_n, grid.n, cfg.assignment_n)
         ages = make_matching_model(scenario, grid, sensors, age_classes=cfg.matching_classes,
                                    temperature=cfg.matching_temperature,
                                    assignment_n=cfg.assignment_n, steps_per_slot=substeps,

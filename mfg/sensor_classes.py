@@ -36,7 +36,12 @@ SENSOR_FORMS = ("auto", "sensors", "classes")  # solver.sensor_form
 # the auto class grid: a class cell is at most this fraction of the half-link distance (the
 # distance at which p_link falls to 1/2), and never finer than the PDE's own cells need be
 CLASS_CELL_OF_HALF_LINK = 1.0 / 8.0
+# the automatic PDE grid (solver.n = 0): 32 cells per side, or cells of at most 1/4 of the
+# half-link distance where the field is larger (beyond 4.2 km at the paper's channel)
+GRID_CELL_OF_HALF_LINK = 1.0 / 4.0
+DEFAULT_GRID_N, MAX_GRID_N = 32, 512
 MAX_CLASS_N = 4096  # solver.class_n's range
+CLASSES_PER_BLOCK = 2  # the auto class grid: at most 2 x 2 class cells per assignment block
 LINK_CHUNK = 2**22  # entries of one block of cell-to-sensor links (32 MB): caps the memory
 
 
@@ -62,11 +67,25 @@ def half_link_distance(scenario: Scenario) -> float:
     return 0.5 * (lo + hi)
 
 
-def auto_class_n(scenario: Scenario) -> int:
+def auto_grid_n(scenario: Scenario) -> int:
+    """PDE cells per side: :data:`DEFAULT_GRID_N`, or the fewest whose cell is at most
+    :data:`GRID_CELL_OF_HALF_LINK` of the half-link distance where that is more (at most
+    :data:`MAX_GRID_N`): a UAV's gain changes over the radio range, which the grid must
+    resolve (the paper's 1 km field: 31 m cells against 133 m)."""
+    cell = GRID_CELL_OF_HALF_LINK * half_link_distance(scenario)
+    return min(MAX_GRID_N, max(DEFAULT_GRID_N, math.ceil(scenario.area / cell)))
+
+
+def auto_class_n(scenario: Scenario, grid_n: int, assignment_n: int = 8) -> int:
     """Class cells per side: the fewest whose cell is at most
-    :data:`CLASS_CELL_OF_HALF_LINK` of the half-link distance (at least 4)."""
+    :data:`CLASS_CELL_OF_HALF_LINK` of the half-link distance, but no more than the PDE's
+    ``grid_n`` (classes finer than its cells resolve nothing the UAV density can) nor than
+    :data:`CLASSES_PER_BLOCK` per side of an assignment block (the program sees the UAVs
+    through its ``assignment_n`` x ``assignment_n`` blocks, and its columns, so its cost,
+    grow with the classes); at least 4."""
     cell = CLASS_CELL_OF_HALF_LINK * half_link_distance(scenario)
-    return min(MAX_CLASS_N, max(4, math.ceil(scenario.area / cell)))
+    finest = min(grid_n, CLASSES_PER_BLOCK * assignment_n, MAX_CLASS_N)
+    return min(finest, max(4, math.ceil(scenario.area / cell)))
 
 
 @dataclass(frozen=True)
@@ -146,8 +165,10 @@ class SensorModel:
         return num_sensors if self.form == "sensors" else min(num_sensors, self.class_n**2)
 
 
-def sensor_model(scenario: Scenario, form: str, class_n: int) -> SensorModel:
-    """The form and class grid of ``solver.sensor_form`` and ``solver.class_n`` (0: auto)."""
-    n = class_n or auto_class_n(scenario)
+def sensor_model(scenario: Scenario, form: str, class_n: int, grid_n: int,
+                 assignment_n: int = 8) -> SensorModel:
+    """The form and class grid of ``solver.sensor_form`` and ``solver.class_n`` (0: auto,
+    :func:`auto_class_n` of the PDE's ``grid_n`` and the program's ``assignment_n``)."""
+    n = class_n or auto_class_n(scenario, grid_n, assignment_n)
     return SensorModel(pick_form(form, scenario.num_sensors, n,
                                  sensor_sampling_rates(scenario)), n)

@@ -24,7 +24,9 @@ COOPERATIVE_POLLINGS = ("proportional",)
 class SolverConfig(Validated):
     """Grid, time step, iteration and tolerance settings of ``solve-mfg``."""
 
-    n: int = setting(32, "Grid cells per side (n x n finite volumes).", lo=4, hi=512)
+    n: int = setting(0, "Grid cells per side (n x n finite volumes); 0 = automatic: 32, or"
+                     " more where a cell of the field would exceed 1/4 of the distance at"
+                     " which p_link falls to 1/2 (mfg/sensor_classes.py).", lo=0, hi=512)
     transport: str = setting("implicit", "Transport of the FPK/HJB pair: implicit donor cell"
                              " (backward Euler, any time step, steps per slot independent of"
                              " n), explicit donor cell (under the Courant bound, so the steps"
@@ -88,8 +90,10 @@ class SolverConfig(Validated):
                                " cells and share one sampling rate).", choices=SENSOR_FORMS,
                                source="ours (mfg/sensor_classes.py)")
     class_n: int = setting(0, "Matching, class form: class cells per side; 0 = automatic"
-                           " (a cell at most 1/8 of the distance where p_link falls to"
-                           " 1/2).", lo=0, hi=4096, source="ours (mfg/sensor_classes.py)")
+                           " (a cell at most 1/8 of the distance where p_link falls to 1/2,"
+                           " but no finer than the grid n nor than 2 x 2 cells per"
+                           " assignment block).", lo=0, hi=4096,
+                           source="ours (mfg/sensor_classes.py)")
     polling_temperature: float = setting(1.0, "tau of the continuum polling rule pi_j ~ (a_j"
                                          " p_link)^(1/tau): 1 is proportional, -> 0 max-weight.",
                                          lo=0.05, hi=100.0, source="docs/model.md §4")
@@ -103,6 +107,9 @@ class SolverConfig(Validated):
     jit: bool = setting(True, "Compile the CasADi Hamiltonian to C (falls back if no compiler).")
 
     def check(self) -> None:
+        if 0 < self.n < 4:
+            raise UserInputError(f"solver.n = {self.n} is out of range: allowed 0 (automatic)"
+                                 " or [4, 512]")
         if self.cooperative == "nlp" and self.transport not in NLP_TRANSPORTS:
             raise UserInputError(f"cooperative = 'nlp' needs a donor-cell transport"
                                  f" ({' or '.join(NLP_TRANSPORTS)}), got transport ="

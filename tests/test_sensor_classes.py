@@ -13,7 +13,9 @@ from mfg.nash import make_problem, policy_flow, solve_nash
 from mfg.runs.config import UserInputError
 from mfg.sensor_classes import (
     CLASS_CELL_OF_HALF_LINK,
+    GRID_CELL_OF_HALF_LINK,
     auto_class_n,
+    auto_grid_n,
     class_links,
     half_link_distance,
     make_classes,
@@ -137,19 +139,28 @@ def test_auto_class_grid_resolves_the_radio_range():
         p = make_link_probability(sc)
         assert float(p(np.array([d]))[0]) == pytest.approx(0.5 * float(p(np.zeros(1))[0]),
                                                            rel=1e-9)
-        n = auto_class_n(sc)
+        n = auto_class_n(sc, 512, 512)
         assert sc.area / n <= CLASS_CELL_OF_HALF_LINK * d < sc.area / (n - 1)
-    assert auto_class_n(Scenario()) == 16  # 62.5 m cells: p_link halves at 531 m
-    assert auto_class_n(Scenario(area=7071.0)) == 107
+        grid_n = auto_grid_n(sc)  # 32, or cells of at most 1/4 of it on a large field
+        assert sc.area / grid_n <= GRID_CELL_OF_HALF_LINK * d
+        assert grid_n == 32 or sc.area / (grid_n - 1) > GRID_CELL_OF_HALF_LINK * d
+    assert auto_class_n(Scenario(), 32) == 16  # 62.5 m cells: p_link halves at 531 m
+    assert auto_grid_n(Scenario()) == 32 and auto_grid_n(Scenario(area=2500.0)) == 32
+    # a class is no finer than the PDE's cells: on 7,071 m the grid's 54 cells
+    assert auto_grid_n(Scenario(area=7071.0)) == 54
+    assert auto_class_n(Scenario(area=7071.0), 54, 64) == 54
+    assert auto_class_n(Scenario(area=7071.0), 512, 512) == 107
+    # nor finer than 2 x 2 cells per assignment block (the default 8 x 8 blocks)
+    assert auto_class_n(Scenario(area=7071.0), 54) == 16
 
 
 def test_the_solver_picks_the_form_and_a_setting_forces_either():
-    assert sensor_model(Scenario(), "auto", 0).form == "sensors"  # 100 sensors, 256 cells
-    assert sensor_model(Scenario(num_sensors=300), "auto", 0).form == "classes"
-    assert sensor_model(Scenario(num_sensors=300), "sensors", 0).form == "sensors"
-    assert sensor_model(Scenario(), "classes", 0).form == "classes"
+    assert sensor_model(Scenario(), "auto", 0, 32).form == "sensors"  # 100 sensors, 256 cells
+    assert sensor_model(Scenario(num_sensors=300), "auto", 0, 32).form == "classes"
+    assert sensor_model(Scenario(num_sensors=300), "sensors", 0, 32).form == "sensors"
+    assert sensor_model(Scenario(), "classes", 0, 32).form == "classes"
     spread = Scenario(num_sensors=300, sampling_rate=0.5, sampling_rate_spread=0.3)
-    assert sensor_model(spread, "auto", 0).form == "sensors"  # members must be exchangeable
+    assert sensor_model(spread, "auto", 0, 32).form == "sensors"  # members must be exchangeable
     with pytest.raises(UserInputError, match="sampling_rate_spread"):
         pick_form("classes", 300, 16, np.array([0.1, 0.2]))
     with pytest.raises(UserInputError, match="sensor_form"):
