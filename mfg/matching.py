@@ -365,7 +365,7 @@ def make_matching_model(scenario: Scenario, grid: Grid, sensors: np.ndarray, *,
     rates = sensor_sampling_rates(scenario)
     if form == "classes":
         classes = make_classes(sensors, scenario.area, class_n)
-        P = class_links(scenario, grid.points, sensors, classes)
+        P = class_links(scenario, grid, sensors, classes)
         counts, members = classes.counts, classes.members
         first = np.zeros(classes.num_classes, dtype=np.int64)
         first[members[::-1]] = np.arange(len(members))[::-1]  # a member of every class

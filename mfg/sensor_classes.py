@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from mfg.grid import Grid
 from mfg.runs.config import UserInputError
 from mfg.system.channel import make_link_probability
 from mfg.system.layouts import sensor_sampling_rates
@@ -42,21 +43,23 @@ GRID_CELL_OF_HALF_LINK = 1.0 / 4.0
 DEFAULT_GRID_N, MAX_GRID_N = 32, 512
 MAX_CLASS_N = 4096  # solver.class_n's range
 CLASSES_PER_BLOCK = 2  # the auto class grid: at most 2 x 2 class cells per assignment block
-LINK_CHUNK = 2**22  # entries of one block of cell-to-sensor links (32 MB): caps the memory
+# a class's link is computed from the cells where p_link exceeds this share of its top
+# (2.9 km at the paper's channel); beyond, it is 0
+NEGLIGIBLE_LINK = 1e-12
 
 
-def half_link_distance(scenario: Scenario) -> float:
-    """The horizontal distance at which p_link falls to half its value straight below the
-    UAV (1/2 where that is ~1, as at the paper's channel): the radio range the grids must
-    resolve. p_link falls with the distance, so a bisection finds it."""
+def link_distance(scenario: Scenario, fraction: float) -> float:
+    """The horizontal distance at which p_link falls to ``fraction`` of its value straight
+    below the UAV; p_link falls with the distance, so a bisection finds it (the whole field
+    where no link exists: the matching model refuses that scenario)."""
     link = make_link_probability(scenario)
 
     def p_link(d: float) -> float:
         with np.errstate(under="ignore"):  # a link that underflows is a link that fails: 0
             return float(link(np.array([d]))[0])
 
-    target = 0.5 * p_link(0.0)
-    if target <= 0.0:  # no link anywhere (refused by the matching model): the whole field
+    target = fraction * p_link(0.0)
+    if target <= 0.0:
         return float(scenario.area)
     lo, hi = 0.0, max(scenario.area, 1.0)
     while p_link(hi) > target and hi < 1e9:
@@ -65,6 +68,12 @@ def half_link_distance(scenario: Scenario) -> float:
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if p_link(mid) > target else (lo, mid)
     return 0.5 * (lo + hi)
+
+
+def half_link_distance(scenario: Scenario) -> float:
+    """The distance at which p_link halves (1/2 where it is ~1 below the UAV, as at the
+    paper's channel: 531 m): the radio range the grids must resolve."""
+    return link_distance(scenario, 0.5)
 
 
 def auto_grid_n(scenario: Scenario) -> int:
@@ -123,20 +132,29 @@ def one_class_per_sensor(num_sensors: int) -> SensorClasses:
                          np.arange(num_sensors))
 
 
-def class_links(scenario: Scenario, points: np.ndarray, sensors: np.ndarray,
+def class_links(scenario: Scenario, grid: Grid, sensors: np.ndarray,
                 classes: SensorClasses) -> np.ndarray:
-    """(N, M) each class's mean link from every point: the mean over its members of
-    p_link(|x - y_j|), in blocks of sensors so that no (N, J) array is held."""
+    """(N, M) each class's mean link from every cell centre of ``grid``: the mean over its
+    members of p_link(|x - y_j|), computed only from the cells within the distance where
+    p_link falls below :data:`NEGLIGIBLE_LINK` of its top (elsewhere 0, an error below
+    1e-12), so the cost is J times the cells within radio range, not J times the grid."""
     p_link = make_link_probability(scenario)
-    total = np.zeros((points.shape[0], classes.num_classes))
-    step = max(1, LINK_CHUNK // max(points.shape[0], 1))
-    member = classes.membership().tocsc()
-    for j0 in range(0, sensors.shape[0], step):
-        block = sensors[j0:j0 + step]
-        d = np.linalg.norm(points[:, None, :] - block[None, :, :], axis=2)
+    reach = link_distance(scenario, NEGLIGIBLE_LINK)
+    P = np.zeros((grid.size, classes.num_classes))
+    order = np.argsort(classes.members, kind="stable")
+    bounds = np.searchsorted(classes.members[order], np.arange(classes.num_classes + 1))
+    h, n = grid.h, grid.n
+    for c in range(classes.num_classes):
+        member = sensors[order[bounds[c]:bounds[c + 1]]]
+        lo = np.clip(np.ceil((member.min(axis=0) - reach) / h - 0.5), 0, n - 1).astype(int)
+        hi = np.clip(np.floor((member.max(axis=0) + reach) / h - 0.5), 0, n - 1).astype(int)
+        ix, iy = np.arange(lo[0], hi[0] + 1), np.arange(lo[1], hi[1] + 1)
+        cells = (ix[:, None] * n + iy[None, :]).ravel()
+        pts = grid.points[cells]
+        d = np.linalg.norm(pts[:, None, :] - member[None, :, :], axis=2)
         with np.errstate(under="ignore"):  # a link that underflows is a link that fails: 0
-            total += np.asarray((member[j0:j0 + step].T @ p_link(d).T).T)
-    return total / classes.counts
+            P[cells, c] = p_link(d).mean(axis=1)
+    return P
 
 
 def pick_form(form: str, num_sensors: int, class_n: int, rates: np.ndarray) -> str:

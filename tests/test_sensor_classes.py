@@ -82,15 +82,26 @@ def test_class_links_are_the_members_mean_link():
     sc = SMALL
     sensors = scenario_sensors(sc)
     pr = problem(sc)
-    points = pr.grid.points
-    d = np.linalg.norm(points[:, None] - sensors[None], axis=2)
+    d = np.linalg.norm(pr.grid.points[:, None] - sensors[None], axis=2)
     exact = make_link_probability(sc)(d)
-    assert class_links(sc, points, sensors, one_class_per_sensor(len(sensors))) == \
+    assert class_links(sc, pr.grid, sensors, one_class_per_sensor(len(sensors))) == \
         pytest.approx(exact, rel=1e-14)
     classes = make_classes(sensors, sc.area, 3)
     mean = np.stack([exact[:, classes.members == c].mean(axis=1)
                      for c in range(classes.num_classes)], axis=1)
-    assert class_links(sc, points, sensors, classes) == pytest.approx(mean, rel=1e-12)
+    assert class_links(sc, pr.grid, sensors, classes) == pytest.approx(mean, rel=1e-12)
+    # on a field larger than the radio range the far cells are cut: an error below 1e-12
+    wide = Scenario(num_uavs=6, num_sensors=30, area=12000.0, seed=4)
+    far = problem(wide, n=24)
+    sensors = scenario_sensors(wide)
+    d = np.linalg.norm(far.grid.points[:, None] - sensors[None], axis=2)
+    classes = make_classes(sensors, wide.area, 6)
+    with np.errstate(under="ignore"):  # far links underflow: they are 0
+        exact = make_link_probability(wide)(d)
+        mean = np.stack([exact[:, classes.members == c].mean(axis=1)
+                         for c in range(classes.num_classes)], axis=1)
+    cut = class_links(wide, far.grid, sensors, classes)
+    assert np.abs(cut - mean).max() < 1e-12 and np.count_nonzero(cut) < 0.9 * cut.size
     assert classes.counts.sum() == len(sensors)
 
 
