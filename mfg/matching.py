@@ -41,6 +41,12 @@ Two solvers of the program, ``temperature`` tau:
 - tau > 0: its entropic smoothing (relative entropy to s_x per cell) by log-domain Sinkhorn
   (dual block-coordinate ascent), which tends to the exact program as tau -> 0 (tested).
 
+The class form (:mod:`mfg.sensor_classes`, ``solver.sensor_form``): P's columns are classes of
+``counts`` sensors (a class grid's cell, its members' mean link), each with one sensor's bins;
+a bin's capacity is ``count`` times its mass and its refreshed share the polls it receives
+over ``count``; the mean age weighs the classes by their counts. With one sensor per class it
+is the per-sensor model above.
+
 The program runs on an assignment grid of at most ``assignment_n`` cells per side (blocks of
 the PDE's cells; the weights of a block are its cells' supply-weighted link probabilities, so
 a block's polls split over its cells in proportion to their supply), and phi is evaluated on
