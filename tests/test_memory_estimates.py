@@ -36,8 +36,9 @@ def test_train_rl_refuses_what_cannot_fit(tmp_path, capsys, args):
 
 
 def test_solve_mfg_refuses_what_cannot_fit(tmp_path, capsys):
+    # one by one (the class form would hold 256 classes, not 100,000 sensors)
     assert solve_main(["--set", "solver.n=512", "--set", "num_sensors=100000",
-                       "--out", str(tmp_path / "x")]) == 2
+                       "--set", "solver.sensor_form=sensors", "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err
     assert "solver.n = 512" in err and "GiB of memory" in err and err.count("\n") == 1
     assert list(tmp_path.iterdir()) == []
