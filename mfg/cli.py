@@ -56,10 +56,13 @@ def build_parser() -> Parser:
 
 
 def load_configs(path: str | None, overrides: Sequence[str]) -> tuple[Scenario, SolverConfig]:
-    """Scenario from the TOML top level, SolverConfig from its [solver] table; --set keys
-    starting with ``solver.`` go to the solver, the others to the scenario."""
+    """Scenario from the TOML top level, SolverConfig from its [solver] table (its grid
+    resolved where ``solver.n = 0``: :func:`mfg.nash.resolve_grid`); --set keys starting
+    with ``solver.`` go to the solver, the others to the scenario."""
+    from mfg.nash import resolve_grid
+
     scenario, parts = load_with_sections(Scenario, {"solver": SolverConfig}, path, overrides)
-    return scenario, parts["solver"]
+    return scenario, resolve_grid(scenario, parts["solver"])
 
 
 class Progress:
@@ -91,18 +94,23 @@ _ITERATION_S_AT_32 = 0.07
 
 
 def solve_estimate(scenario: Scenario, solver: SolverConfig) -> tuple[float, float]:
-    """(bytes, seconds per outer iteration) a solve will roughly need: the sensors' link
-    matrices (J x n^2), and the density, value, policy and best-response fields of every PDE
-    step (about 16 arrays of n^2 per step), in float64."""
+    """(bytes, seconds per outer iteration) a solve will roughly need: the sensors' (or
+    their classes') link matrices (J x n^2), and the density, value, policy and
+    best-response fields of every PDE step (about 16 arrays of n^2 per step), in float64."""
 
     from mfg.nash import time_step
+    from mfg.sensor_classes import sensor_model
 
     n2 = solver.n * solver.n
     _, per_slot = time_step(scenario, solver, scenario.area / solver.n)  # the solve's own rule
     steps = scenario.episode_slots * per_slot
-    need = 8 * n2 * (4 * scenario.num_sensors + 16 * (steps + 1))
+    columns = (sensor_model(scenario, solver.sensor_form, solver.class_n, solver.n,
+                            solver.assignment_n)
+               .columns(scenario.num_sensors) if solver.polling == "matching"
+               else scenario.num_sensors)  # the sensors, or their classes
+    need = 8 * n2 * (4 * columns + 16 * (steps + 1))
     seconds = (_ITERATION_S_AT_32 * (solver.n / 32) ** 2.15 * steps / 40
-               * max(1.0, scenario.num_sensors / 100))
+               * max(1.0, columns / 100))
     return need, seconds
 
 
@@ -161,7 +169,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _run(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from mfg.modes import hovering_baseline, saved_solution
+    from mfg.modes import hovering_baseline, saved_solution, sensor_model_entry
     from mfg.nash import make_problem
     from mfg.plots import write_figures
     from mfg.solution_file import COOPERATIVE_SOLUTION_FILE, SOLUTION_FILE, save_solution
@@ -192,9 +200,10 @@ def _run(argv: Sequence[str] | None = None) -> int:
                           saved_solution(problem, sols["cooperative"]), config)
         summary = {
             "mode": args.mode,
-            "grid": {"n": solver.n, "h_m": problem.grid.h, "dt_s": problem.dt,
+            "grid": {"n": problem.grid.n, "h_m": problem.grid.h, "dt_s": problem.dt,
                      "transport": solver.transport, "substeps_per_slot": problem.substeps,
                      "steps": problem.steps},
+            "sensor_model": sensor_model_entry(problem),
             "casadi_jit": problem.hjb.compiled,
             **({"iterations": entries[modes[0]]["iterations"]}),
             "results": entries,

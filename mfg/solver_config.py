@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 from mfg.iteration_methods import ITERATION_METHODS
 from mfg.runs.config import UserInputError, Validated, setting
+from mfg.sensor_classes import SENSOR_FORMS
 from mfg.transport import NLP_TRANSPORTS
 from mfg.transport import TRANSPORTS as TRANSPORT_SCHEMES
 
@@ -24,7 +25,9 @@ SOLVE_MODES = ("nash", "cooperative")  # what solve-mfg --mode solves (mfg.modes
 class SolverConfig(Validated):
     """Grid, time step, iteration and tolerance settings of ``solve-mfg``."""
 
-    n: int = setting(32, "Grid cells per side (n x n finite volumes).", lo=4, hi=512)
+    n: int = setting(0, "Grid cells per side (n x n finite volumes); 0 = automatic: 32, or"
+                     " more where a cell of the field would exceed 1/4 of the distance at"
+                     " which p_link falls to 1/2 (mfg/sensor_classes.py).", lo=0, hi=512)
     transport: str = setting("implicit", "Transport of the FPK/HJB pair: implicit donor cell"
                              " (backward Euler, any time step, steps per slot independent of"
                              " n), explicit donor cell (under the Courant bound, so the steps"
@@ -81,6 +84,17 @@ class SolverConfig(Validated):
     assignment_n: int = setting(8, "Matching: cells per side of the grid the assignment"
                                 " program runs on (blocks of the PDE's cells; at most n).",
                                 lo=2, hi=128, source="ours (mfg/matching.py)")
+    sensor_form: str = setting("auto", "Matching: the sensors one by one (sensors), as"
+                               " classes of a class grid's cells, each a histogram weighted"
+                               " by its sensor count (classes: cost independent of J), or"
+                               " auto (classes where the sensors outnumber the class grid's"
+                               " cells and share one sampling rate).", choices=SENSOR_FORMS,
+                               source="ours (mfg/sensor_classes.py)")
+    class_n: int = setting(0, "Matching, class form: class cells per side; 0 = automatic"
+                           " (a cell at most 1/8 of the distance where p_link falls to 1/2,"
+                           " but no finer than the grid n nor than 2 x 2 cells per"
+                           " assignment block).", lo=0, hi=4096,
+                           source="ours (mfg/sensor_classes.py)")
     polling_temperature: float = setting(1.0, "tau of the continuum polling rule pi_j ~ (a_j"
                                          " p_link)^(1/tau): 1 is proportional, -> 0 max-weight.",
                                          lo=0.05, hi=100.0, source="docs/model.md §4")
@@ -94,6 +108,9 @@ class SolverConfig(Validated):
     jit: bool = setting(True, "Compile the CasADi Hamiltonian to C (falls back if no compiler).")
 
     def check(self) -> None:
+        if 0 < self.n < 4:
+            raise UserInputError(f"solver.n = {self.n} is out of range: allowed 0 (automatic)"
+                                 " or [4, 512]")
         if self.cooperative == "nlp" and self.transport not in NLP_TRANSPORTS:
             raise UserInputError(f"cooperative = 'nlp' needs a donor-cell transport"
                                  f" ({' or '.join(NLP_TRANSPORTS)}), got transport ="

@@ -1,0 +1,192 @@
+"""Sensors as a density: the class form of the matching model (docs/performance.md, "Large
+swarms: the class form").
+
+The matching model (:mod:`mfg.matching`) keeps, per sensor, a histogram of ages (R initial
+age classes and one bin per slot) and a column of the slot's transport program per bin, so
+its cost grows with J. Sensors in one cell of a *class grid* are exchangeable once they share
+their link: a class is a cell's sensors, its bins are those of one sensor (the R initial age
+classes of mass 1/R each, then the refresh bins), and each bin's column has the capacity of
+``count`` sensors (a poll refreshes one sensor of the class). The program and the age step
+are then the per-sensor ones on the classes, weighted by their counts, and a solve's cost
+depends on the grids and the classes, not on J (nor on I: the UAVs were a density already).
+
+The class's link from a cell x is the mean of its members' links p_link(|x - y_j|), so the
+polls the class receives are those its members would receive on average. What is exact:
+sensors that share a position (or a link from every cell) are exchangeable, and the class of k
+of them gives the same program, prices, gains and predicted AoI as the k sensors one by one
+(tested). What is approximate: members at different positions get their class's mean link;
+the error falls with the class cell against the radio range (the distance at which p_link
+falls to 1/2), hence the rule of :func:`auto_class_n`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from mfg.grid import Grid
+from mfg.runs.config import UserInputError
+from mfg.system.channel import make_link_probability
+from mfg.system.layouts import sensor_sampling_rates
+from mfg.system.scenario import Scenario
+
+SENSOR_FORMS = ("auto", "sensors", "classes")  # solver.sensor_form
+# the auto class grid: a class cell is at most this fraction of the half-link distance (the
+# distance at which p_link falls to 1/2), and never finer than the PDE's own cells need be
+CLASS_CELL_OF_HALF_LINK = 1.0 / 8.0
+# the automatic PDE grid (solver.n = 0): 32 cells per side, or cells of at most 1/4 of the
+# half-link distance where the field is larger (beyond 4.2 km at the paper's channel)
+GRID_CELL_OF_HALF_LINK = 1.0 / 4.0
+DEFAULT_GRID_N, MAX_GRID_N = 32, 512
+MAX_CLASS_N = 4096  # solver.class_n's range
+CLASSES_PER_BLOCK = 2  # the auto class grid: at most 2 x 2 class cells per assignment block
+# a class's link is computed from the cells where p_link exceeds this share of its top
+# (2.9 km at the paper's channel); beyond, it is 0
+NEGLIGIBLE_LINK = 1e-12
+
+
+def link_distance(scenario: Scenario, fraction: float) -> float:
+    """The horizontal distance at which p_link falls to ``fraction`` of its value straight
+    below the UAV; p_link falls with the distance, so a bisection finds it (the whole field
+    where no link exists: the matching model refuses that scenario)."""
+    link = make_link_probability(scenario)
+
+    def p_link(d: float) -> float:
+        with np.errstate(under="ignore"):  # a link that underflows is a link that fails: 0
+            return float(link(np.array([d]))[0])
+
+    target = fraction * p_link(0.0)
+    if target <= 0.0:
+        return float(scenario.area)
+    lo, hi = 0.0, max(scenario.area, 1.0)
+    while p_link(hi) > target and hi < 1e9:
+        hi *= 2.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if p_link(mid) > target else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def half_link_distance(scenario: Scenario) -> float:
+    """The distance at which p_link halves (1/2 where it is ~1 below the UAV, as at the
+    paper's channel: 531 m): the radio range the grids must resolve."""
+    return link_distance(scenario, 0.5)
+
+
+def auto_grid_n(scenario: Scenario) -> int:
+    """PDE cells per side: :data:`DEFAULT_GRID_N`, or the fewest whose cell is at most
+    :data:`GRID_CELL_OF_HALF_LINK` of the half-link distance where that is more (at most
+    :data:`MAX_GRID_N`): a UAV's gain changes over the radio range, which the grid must
+    resolve (the paper's 1 km field: 31 m cells against 133 m)."""
+    cell = GRID_CELL_OF_HALF_LINK * half_link_distance(scenario)
+    return min(MAX_GRID_N, max(DEFAULT_GRID_N, math.ceil(scenario.area / cell)))
+
+
+def auto_class_n(scenario: Scenario, grid_n: int, assignment_n: int = 8) -> int:
+    """Class cells per side: the fewest whose cell is at most
+    :data:`CLASS_CELL_OF_HALF_LINK` of the half-link distance, but no more than the PDE's
+    ``grid_n`` (classes finer than its cells resolve nothing the UAV density can) nor than
+    :data:`CLASSES_PER_BLOCK` per side of an assignment block (the program sees the UAVs
+    through its ``assignment_n`` x ``assignment_n`` blocks, and its columns, so its cost,
+    grow with the classes); at least 4."""
+    cell = CLASS_CELL_OF_HALF_LINK * half_link_distance(scenario)
+    finest = min(grid_n, CLASSES_PER_BLOCK * assignment_n, MAX_CLASS_N)
+    return min(finest, max(4, math.ceil(scenario.area / cell)))
+
+
+@dataclass(frozen=True)
+class SensorClasses:
+    """The sensors of each class: ``members`` (J,) every sensor's class, ``counts`` (M,) the
+    sensors per class, ``cells`` (M,) each class's cell of the n x n class grid (C order)."""
+
+    n: int
+    members: np.ndarray
+    counts: np.ndarray
+    cells: np.ndarray
+
+    @property
+    def num_classes(self) -> int:
+        return len(self.counts)
+
+    def membership(self) -> sp.csr_matrix:
+        """(J, M) one per sensor in its class's column."""
+        J = len(self.members)
+        return sp.csr_matrix((np.ones(J), (np.arange(J), self.members)),
+                             shape=(J, self.num_classes))
+
+
+def make_classes(sensors: np.ndarray, length: float, n: int) -> SensorClasses:
+    """The occupied cells of the n x n class grid on [0, length]^2, one class each."""
+    idx = np.clip((np.asarray(sensors) / (length / n)).astype(np.int64), 0, n - 1)
+    cell = idx[:, 0] * n + idx[:, 1]
+    cells, members, counts = np.unique(cell, return_inverse=True, return_counts=True)
+    return SensorClasses(n, members.astype(np.int64), counts.astype(float), cells)
+
+
+def one_class_per_sensor(num_sensors: int) -> SensorClasses:
+    """The per-sensor form written as classes: sensor j alone in class j."""
+    return SensorClasses(0, np.arange(num_sensors), np.ones(num_sensors),
+                         np.arange(num_sensors))
+
+
+def class_links(scenario: Scenario, grid: Grid, sensors: np.ndarray,
+                classes: SensorClasses) -> np.ndarray:
+    """(N, M) each class's mean link from every cell centre of ``grid``: the mean over its
+    members of p_link(|x - y_j|), computed only from the cells within the distance where
+    p_link falls below :data:`NEGLIGIBLE_LINK` of its top (elsewhere 0, an error below
+    1e-12), so the cost is J times the cells within radio range, not J times the grid."""
+    p_link = make_link_probability(scenario)
+    reach = link_distance(scenario, NEGLIGIBLE_LINK)
+    P = np.zeros((grid.size, classes.num_classes))
+    order = np.argsort(classes.members, kind="stable")
+    bounds = np.searchsorted(classes.members[order], np.arange(classes.num_classes + 1))
+    h, n = grid.h, grid.n
+    for c in range(classes.num_classes):
+        member = sensors[order[bounds[c]:bounds[c + 1]]]
+        lo = np.clip(np.ceil((member.min(axis=0) - reach) / h - 0.5), 0, n - 1).astype(int)
+        hi = np.clip(np.floor((member.max(axis=0) + reach) / h - 0.5), 0, n - 1).astype(int)
+        ix, iy = np.arange(lo[0], hi[0] + 1), np.arange(lo[1], hi[1] + 1)
+        cells = (ix[:, None] * n + iy[None, :]).ravel()
+        pts = grid.points[cells]
+        d = np.linalg.norm(pts[:, None, :] - member[None, :, :], axis=2)
+        with np.errstate(under="ignore"):  # a link that underflows is a link that fails: 0
+            P[cells, c] = p_link(d).mean(axis=1)
+    return P
+
+
+def pick_form(form: str, num_sensors: int, class_n: int, rates: np.ndarray) -> str:
+    """``sensors`` or ``classes``: the form asked for, or (``auto``) classes where the
+    sensors outnumber the cells of the class grid (the classes are then fewer columns than
+    the sensors) and share one sampling rate (members of a class must be exchangeable)."""
+    uniform = bool(np.all(rates == rates[0])) if len(rates) else True
+    if form == "classes" and not uniform:
+        raise UserInputError("solver.sensor_form = 'classes' needs one sampling rate for all"
+                             " sensors (sampling_rate_spread = 0): use 'sensors' or 'auto'")
+    if form != "auto":
+        return form
+    return "classes" if uniform and num_sensors > class_n * class_n else "sensors"
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """What a matching solve runs on: ``form`` (``sensors`` or ``classes``) and the class
+    grid's ``class_n`` (its setting, or the automatic one; unused by the per-sensor form)."""
+
+    form: str
+    class_n: int
+
+    def columns(self, num_sensors: int) -> int:
+        """At most this many columns of P: the sensors, or the class grid's cells."""
+        return num_sensors if self.form == "sensors" else min(num_sensors, self.class_n**2)
+
+
+def sensor_model(scenario: Scenario, form: str, class_n: int, grid_n: int,
+                 assignment_n: int = 8) -> SensorModel:
+    """The form and class grid of ``solver.sensor_form`` and ``solver.class_n`` (0: auto,
+    :func:`auto_class_n` of the PDE's ``grid_n`` and the program's ``assignment_n``)."""
+    n = class_n or auto_class_n(scenario, grid_n, assignment_n)
+    return SensorModel(pick_form(form, scenario.num_sensors, n,
+                                 sensor_sampling_rates(scenario)), n)
