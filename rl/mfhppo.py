@@ -37,7 +37,7 @@ from rl.gae import gae
 from rl.guide import anneal, load_guide
 from rl.heuristics import myopic_flight
 from rl.indices import DEFAULT_WEIGHT, LEGACY_WEIGHT, AssignmentWeight, make_weight
-from rl.observation import chosen_sensors, observe, observe_candidates
+from rl.observation import chosen_sensors, observe_candidates
 from rl.ppo import RunningMeanStd, normalise, ppo_clip_loss
 from rl.seeding import trainer_streams
 from rl.sensor_net import SensorActorCritic
@@ -82,7 +82,7 @@ def act(net: torch.nn.Module, core: SwarmCore, cfg: PPOConfig, state: Any,
     difference reward), the claims
     of the rounds that were ``resolved`` (None without announce rounds), the next
     ``state`` and the core's ``action`` (heading, speed, sensor), each (B, I)."""
-    obs, cand = observe_candidates(core, cfg, weight)  # cand: ppo.candidates' rows (rl/sensor_topk.py)
+    obs, cand = observe_candidates(core, cfg, weight)  # cand: ppo.candidates (sensor_topk)
     dist, value, state = net(obs, state)
     mask = rejected = rejected_mask = charge = resolved = None
     if cfg.announce_rounds:

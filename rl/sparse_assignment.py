@@ -40,8 +40,8 @@ def sparse_matching_schedule(candidates: np.ndarray, link: np.ndarray, weight: n
     (B, I, K) (-1: none), their links ``link`` (B, I, K) (0: beyond the radius), the ages
     ``weight`` (B, J) (A_j - S_j). Like :func:`rl.heuristics.matching_schedule`, a UAV left
     without a sensor (all of its candidates went to others, or I > J) is matched in a further
-    round on what the earlier polls leave, the scores times 1 - p of the UAV already on j; -1 marks a UAV
-    with no candidate at all."""
+    round on what the earlier polls leave, the scores times 1 - p of the UAV already on j; -1
+    marks a UAV with no candidate at all."""
     from rl.auction import auction  # compiled (numba): loaded when a sparse slot first runs
 
     if not np.all(np.isfinite(weight)):
