@@ -12,7 +12,14 @@ import numpy as np
 from mfg.runs.config import Validated, setting
 from mfg.system.channel import speed_factor
 from rl.core import SwarmCore
-from rl.indices import DEFAULT_WEIGHT, WEIGHT_NAMES, AssignmentWeight, make_weight, pair_score
+from rl.indices import (
+    DEFAULT_WEIGHT,
+    SEQUENTIAL_WEIGHT,
+    WEIGHT_NAMES,
+    AssignmentWeight,
+    make_weight,
+    pair_score,
+)
 
 
 @dataclass(frozen=True)
@@ -47,6 +54,13 @@ class HeuristicConfig(Validated):
                                    choices=WEIGHT_NAMES,
                                    source="ours (docs/model.md, 'Assignment weights':"
                                    " benchmarks/weight_suite.py)")
+    sequential_weight: str = setting(SEQUENTIAL_WEIGHT, "The weight of the sequential"
+                                     " max-weight rules (greedy, circular): 'linear' by"
+                                     " default, where the quadratic weights lose at the"
+                                     " paper's scale; the choices of matching_weight.",
+                                     choices=WEIGHT_NAMES,
+                                     source="ours (docs/model.md, 'Assignment weights':"
+                                     " benchmarks/weight_suite.py --rule greedy)")
     # Large swarms (rl/neighbours.py, rl/sparse_assignment.py): the matching's sparse path.
     link_tolerance: float = setting(0.01, "Matching on large swarms: links with p_link below"
                                     " this are never polled (each UAV forgoes < this success"
@@ -179,7 +193,7 @@ class Circular(WeightedRule):
     name = "circular"
 
     def __init__(self, radius_frac: float = 0.35, speed_frac: float = 0.5,
-                 weight: str = DEFAULT_WEIGHT) -> None:
+                 weight: str = SEQUENTIAL_WEIGHT) -> None:
         super().__init__(weight)
         self.motion = CircularMotion(radius_frac, speed_frac)
 
@@ -201,7 +215,7 @@ class Greedy(WeightedRule):
 
     name = "greedy"
 
-    def __init__(self, speed_levels: int = 5, weight: str = DEFAULT_WEIGHT) -> None:
+    def __init__(self, speed_levels: int = 5, weight: str = SEQUENTIAL_WEIGHT) -> None:
         super().__init__(weight)
         self.levels = speed_levels
 

@@ -189,8 +189,25 @@ WEIGHTS: dict[str, WeightEntry] = {e.name: e for e in (
     WeightEntry("whittle-horizon", HorizonWhittle, lambda core: slots_unit(core) * max(
         (slots_unit(core) + 1) / 2, min(core.scenario.episode_slots, slots_unit(core) + 1))),
 )}
+
+
+def _relaxation_index() -> AssignmentWeight:
+    """The bound's own index (rl/relaxation_index.py), imported when first used: it solves
+    the hover bound's duals of each episode at its start."""
+    from rl.relaxation_index import RelaxationIndex
+
+    return RelaxationIndex()
+
+
+# The relaxation's index scores by each episode's own prices: its features' unit is the
+# episode's largest score.
+WEIGHTS["relaxation"] = WeightEntry("relaxation", _relaxation_index, max_score_unit,
+                                    unit_of_score=True)
 WEIGHT_NAMES = tuple(WEIGHTS)
 DEFAULT_WEIGHT = "maxweight"  # the best on benchmarks/weight_suite.py (docs/model.md)
+# greedy's and circular's sequential max-weight: the quadratic weights lose there at the
+# paper's scale (greedy +1.33%, circular +1.80%: weight_suite.py --rule greedy|circular).
+SEQUENTIAL_WEIGHT = "linear"
 # What a policy.pt saved before the weights existed was trained with.
 LEGACY_WEIGHT = "linear"
 
@@ -211,7 +228,9 @@ def pair_score(name: str, core: SwarmCore) -> Callable[[np.ndarray, np.ndarray],
              "whittle": lambda p, age: whittle_index(age / sc.slot, sc.poll_capacity * p),
              "whittle-horizon": lambda p, age: horizon(sc.poll_capacity * p, age / sc.slot)}
     if name not in forms:
-        raise ValueError(f"heuristics.matching_weight = {name!r} has no form on neighbour"
+        from mfg.runs.config import UserInputError
+
+        raise UserInputError(f"heuristics.matching_weight = {name!r} has no form on neighbour"
                          f" lists (large swarms): use one of {', '.join(forms)}")
     return forms[name]
 

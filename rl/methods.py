@@ -137,9 +137,9 @@ def _ppo(name: str) -> Learner:
 METHODS: dict[str, Method] = {m.name: m for m in (
     Heuristic("rstd", lambda cfg: RSTD()),
     Heuristic("namas", lambda cfg: NAMAS(cfg.namas_radius)),
-    Heuristic("greedy", lambda cfg: Greedy(cfg.greedy_speed_levels, cfg.matching_weight)),
+    Heuristic("greedy", lambda cfg: Greedy(cfg.greedy_speed_levels, cfg.sequential_weight)),
     Heuristic("circular", lambda cfg: Circular(cfg.circle_radius_frac, cfg.circle_speed_frac,
-                                               cfg.matching_weight)),
+                                               cfg.sequential_weight)),
     Heuristic("announce", lambda cfg: Announce(cfg.announce_rounds, cfg.announce_speed_frac,
                                                cfg.matching_weight)),
     Heuristic("matching", lambda cfg: Matching(cfg.matching_speed_frac,

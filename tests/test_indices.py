@@ -264,3 +264,24 @@ def test_a_policy_file_without_a_weight_restores_with_linear_features(tmp_path):
     save_checkpoint(tmp_path / "new" / "policy.pt", {**saved, "matching_weight": "whittle"})
     assert load_policy(tmp_path / "new")[0].weight.name == "whittle"
     assert trainer.policy().weight.name == DEFAULT_WEIGHT
+
+
+def test_sequential_rules_keep_the_linear_weight_by_default():
+    """greedy's and circular's sequential max-weight score by ``heuristics.sequential_weight``
+    (default ``linear``: the quadratic weights lose there at the paper's scale), the
+    assignment rules by ``matching_weight``; either can be set on its own."""
+    cfg = HeuristicConfig()
+    assert cfg.sequential_weight == "linear" and cfg.matching_weight == "maxweight"
+    assert make_heuristic("greedy", cfg).weight.name == "linear"
+    assert make_heuristic("circular", cfg).weight.name == "linear"
+    assert make_heuristic("greedy", HeuristicConfig(sequential_weight="maxweight")).weight.name \
+        == "maxweight"
+
+
+def test_the_relaxation_index_is_a_registry_entry_matching_can_run():
+    """``matching_weight = relaxation``: the one-slot assignment on the bound's own index
+    (rl/relaxation_index.py) runs through the same registry and scores real episodes."""
+    sc = Scenario(num_uavs=2, num_sensors=6, episode_slots=5, seed=3)
+    res = evaluate(make_heuristic("matching", HeuristicConfig(matching_weight="relaxation")),
+                   sc, 4, 0)
+    assert np.all(np.isfinite(res.avg_aoi)) and res.avg_aoi.min() > 0
