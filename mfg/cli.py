@@ -142,14 +142,16 @@ def solve_mode(problem: Problem, mode: str, start: Solution | None = None
     return sol, entry
 
 
-def say_compiling() -> None:
+def say_compiling(scenario: Scenario, solver: SolverConfig) -> None:
     """Say that the solver compiles before it does (seconds to tens of seconds with nothing
     else on the screen): CasADi's Hamiltonian as C once per process (make_problem), numba's
     kernels on the first iteration (cached on disk after the first run)."""
     from mfg.hamiltonian import grid_kernel
+    from mfg.nash import check_problem_size
     from mfg.runs.progress import say
 
-    if grid_kernel.cache_info().currsize == 0:
+    check_problem_size(scenario, solver)  # a refused size says so alone, before this line
+    if solver.jit and grid_kernel.cache_info().currsize == 0:
         say(PROG, "compiling the solver's kernels (CasADi's C code; numba's on the first"
                   " iteration, cached on disk after the first run)")
 
@@ -175,7 +177,7 @@ def _run(argv: Sequence[str] | None = None) -> int:
                              " the matching program does not allow (docs/mfg.md); use"
                              " --mode nash")
     t0 = time.perf_counter()
-    say_compiling()
+    say_compiling(scenario, solver)
     problem = make_problem(scenario, solver)  # every input check happens before any output
     warn_if_slow(scenario, solver)
     config = {**to_mapping(scenario), "solver": to_mapping(solver)}

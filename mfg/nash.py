@@ -129,11 +129,18 @@ def check_size(grid: Grid, steps: int, sensors: int) -> None:
                                  f" {MAX_ENTRIES:.0e} entries per array; {fix}")
 
 
-def make_problem(scenario: Scenario, cfg: SolverConfig, sensors: np.ndarray | None = None
-                 ) -> Problem:
+def check_problem_size(scenario: Scenario, cfg: SolverConfig) -> tuple[Grid, float, int]:
+    """The grid, time step and substeps of a solve, refused (one line) when its arrays would
+    be too large: what :func:`make_problem` checks first, callable before anything else."""
     grid = Grid(cfg.n, scenario.area)
     dt, substeps = time_step(scenario, cfg, grid.h)
     check_size(grid, scenario.episode_slots * substeps, scenario.num_sensors)
+    return grid, dt, substeps
+
+
+def make_problem(scenario: Scenario, cfg: SolverConfig, sensors: np.ndarray | None = None
+                 ) -> Problem:
+    grid, dt, substeps = check_problem_size(scenario, cfg)
     sensors = scenario_sensors(scenario) if sensors is None else np.asarray(sensors, float)
     ages, a0 = make_ages(scenario, cfg, grid, sensors, substeps)
     return Problem(scenario, cfg, grid, dt, substeps, scenario.episode_slots * substeps,

@@ -24,7 +24,8 @@ def both_run(tmp_path_factory):
 
 def test_outputs_and_summary(both_run):
     sol = np.load(both_run / "solution.npz")
-    assert set(sol.files) == {"x", "y", "t", "m", "vx", "vy", "u", "aoi", "sensors"}
+    assert set(sol.files) == {"x", "y", "t", "m", "vx", "vy", "u", "aoi", "sensors",
+                              "config_sha256"}
     K = sol["vx"].shape[0]
     assert sol["m"].shape == (K + 1, 12, 12) and sol["t"].shape == (K + 1,)
     assert sol["aoi"].shape == (K + 1, 15) and sol["sensors"].shape == (15, 2)
