@@ -138,8 +138,9 @@ def resolve_grid(scenario: Scenario, cfg: SolverConfig) -> SolverConfig:
     return cfg if cfg.n else dataclasses.replace(cfg, n=auto_grid_n(scenario))
 
 
-def make_problem(scenario: Scenario, cfg: SolverConfig, sensors: np.ndarray | None = None
-                 ) -> Problem:
+def check_problem_size(scenario: Scenario, cfg: SolverConfig) -> tuple[Grid, float, int]:
+    """The grid, time step and substeps of a solve, refused (one line) when its arrays would
+    be too large: what :func:`make_problem` checks first, callable before anything else."""
     cfg = resolve_grid(scenario, cfg)
     grid = Grid(cfg.n, scenario.area)
     dt, substeps = time_step(scenario, cfg, grid.h)
@@ -147,6 +148,13 @@ def make_problem(scenario: Scenario, cfg: SolverConfig, sensors: np.ndarray | No
     columns = (model.columns(scenario.num_sensors) if cfg.polling == "matching"
                else scenario.num_sensors)
     check_size(grid, scenario.episode_slots * substeps, columns)
+    return grid, dt, substeps
+
+
+def make_problem(scenario: Scenario, cfg: SolverConfig, sensors: np.ndarray | None = None
+                 ) -> Problem:
+    cfg = resolve_grid(scenario, cfg)
+    grid, dt, substeps = check_problem_size(scenario, cfg)
     sensors = scenario_sensors(scenario) if sensors is None else np.asarray(sensors, float)
     ages, a0 = make_ages(scenario, cfg, grid, sensors, substeps)
     return Problem(scenario, cfg, grid, dt, substeps, scenario.episode_slots * substeps,
