@@ -91,7 +91,7 @@ def add_report_parser(sub) -> None:
                    help="experiment files (default: every experiments/*.toml)")
     p.add_argument("--budget", choices=tuple(PRESETS), default="small",
                    help="tiny (CI: 3 training and 4 evaluation episodes, one seed, the PDE on a"
-                        " 16 x 16 grid where only the mfg method runs; about 3 min), small"
+                        " 16 x 16 grid where only the mfg method runs), small"
                         " (default: 300 and 50, two seeds), or file (each file's own budget)")
     p.add_argument("--train-episodes", type=int, help="override the preset")
     p.add_argument("--eval-episodes", type=int, help="override the preset")
