@@ -67,8 +67,11 @@ def case_slots() -> None:
         _, sparse_s, _ = _timed(lambda m=matcher, c=core: m.schedule(c))
         line = f"slot I = {i}, J = {j}, {area:.0f} m: sparse {1e3 * sparse_s:.1f} ms"
         if dense:
-            _, dense_s, _ = _timed(lambda c=core: matching_schedule(
-                c.residual_age(), c.p_link(c.distances())))
+            def dense_slot(c=core):
+                link = c.p_link(c.distances())
+                return matching_schedule(link * c.residual_age()[:, None, :], link)
+
+            _, dense_s, _ = _timed(dense_slot)
             line += f", dense {1e3 * dense_s:.1f} ms (speed-up {dense_s / sparse_s:.1f}x)"
         print(with_load(line), flush=True)
 

@@ -138,7 +138,8 @@ def coarse_settings(exp: Experiment, methods: tuple[str, ...], preset: Preset
     if preset.grid_n is None or not methods or any(m not in solvers for m in methods):
         return exp.settings
     settings = dict(exp.settings)
-    n = min(int(settings.get("solver.n", SolverConfig().n)), preset.grid_n)
+    n = int(settings.get("solver.n", SolverConfig().n))  # 0: the solver's automatic grid
+    n = preset.grid_n if n == 0 else min(n, preset.grid_n)
     return tuple(sorted((settings | {"solver.n": n}).items()))
 
 

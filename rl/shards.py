@@ -62,7 +62,7 @@ def evaluate_batches(policy: Policy, scenario: Scenario, episodes: int, seed: in
     if policy_seed is not None and policy_seed != seed:
         _, policy_rng = episode_rngs(policy_seed)
     cores: dict[int, SwarmCore] = {}
-    curves, clips, starts = [], [], []
+    curves, clips, starts, positions = [], [], [], []
 
     def core_of(b: int) -> SwarmCore:
         if b not in cores:
@@ -70,8 +70,9 @@ def evaluate_batches(policy: Policy, scenario: Scenario, episodes: int, seed: in
         return cores[b]
 
     def watch(core: SwarmCore) -> None:
-        if core.state.t == 0:
+        if core.state.t == 0:  # the floor's and the bound's inputs, as evaluate() keeps them
             starts.append(core.state.aoi.copy())
+            positions.append(core.state.pos.copy())
 
     for k, b in enumerate(sizes[:last]):
         core = core_of(b)
@@ -86,7 +87,8 @@ def evaluate_batches(policy: Policy, scenario: Scenario, episodes: int, seed: in
     return EvalResult(policy=getattr(policy, "name", type(policy).__name__),
                       avg_aoi=cost.mean(axis=0), peak_aoi=cost.max(axis=0),
                       clipped=np.concatenate(clips), costs=cost,
-                      initial_aoi=np.concatenate(starts))
+                      initial_aoi=np.concatenate(starts), start_pos=np.concatenate(positions),
+                      sensors=next(iter(cores.values())).sensors.copy())
 
 
 def join(parts: Sequence[EvalResult]) -> EvalResult:
@@ -96,4 +98,6 @@ def join(parts: Sequence[EvalResult]) -> EvalResult:
                       peak_aoi=np.concatenate([p.peak_aoi for p in parts]),
                       clipped=np.concatenate([p.clipped for p in parts]),
                       costs=np.concatenate([p.costs for p in parts], axis=1),
-                      initial_aoi=np.concatenate([p.initial_aoi for p in parts]))
+                      initial_aoi=np.concatenate([p.initial_aoi for p in parts]),
+                      start_pos=np.concatenate([p.start_pos for p in parts]),
+                      sensors=parts[0].sensors)

@@ -198,7 +198,9 @@ def test_train_rl_trains_a_learner_on_the_weight_it_is_given(tmp_path):
         resolve_configs("mfhppo", "default", None, ["heuristics.matching_weight=whittle"])
 
 
-@pytest.mark.parametrize("name", WEIGHT_NAMES)
+# the relaxation index scores from its episode's own duals (reset first): its unit is the
+# episode's largest score by construction (tests/test_relaxation_index.py runs it)
+@pytest.mark.parametrize("name", [n for n in WEIGHT_NAMES if n != "relaxation"])
 def test_the_assignment_features_stay_in_unit_range_whatever_the_weight(name):
     """At the largest ages an episode reaches and perfect links no score passes the weight's
     unit, and on a seeded run the price, slack and surplus features lie in [0, 1]."""

@@ -205,8 +205,8 @@ def test_solve_mfg_records_the_form_and_its_solution_flies(tmp_path):
 
 
 def test_a_solution_file_without_the_class_arrays_still_loads(tmp_path):
-    """Files written before the class form hold only the nine arrays: they load as the
-    per-sensor form."""
+    """A file without the class arrays (the per-sensor form, and files written before the
+    class form with their config's digest) loads as the per-sensor form."""
     from mfg.solution_file import SOLUTION_KEYS, load_solution
 
     n, K, J = 4, 3, 5
@@ -215,6 +215,13 @@ def test_a_solution_file_without_the_class_arrays_still_loads(tmp_path):
               "vy": np.zeros((K, n, n)), "u": np.zeros((K + 1, n, n)),
               "aoi": np.ones((K + 1, J)), "sensors": np.ones((J, 2))}
     assert set(arrays) == set(SOLUTION_KEYS)
-    np.savez_compressed(tmp_path / "solution.npz", **arrays)
+    import tomli_w
+
+    from mfg.solution_file import DIGEST_KEY, config_digest
+
+    config = {"area": 4.0}  # the digest of the config it was solved with, beside it
+    (tmp_path / "config.toml").write_text(tomli_w.dumps(config))
+    np.savez_compressed(tmp_path / "solution.npz", **arrays,
+                        **{DIGEST_KEY: np.array(config_digest(config))})
     sol = load_solution(tmp_path)
     assert sol.sensor_class is None and sol.aoi.shape == (K + 1, J)

@@ -100,7 +100,8 @@ def test_assignment_prices_are_the_marginal_values_against_brute_force():
             assert slack[e, i, sensor[e, i]] == pytest.approx(0.0, abs=1e-9)
 
 
-@pytest.mark.parametrize("name", [None, *WEIGHT_NAMES])
+# the stateless weights (the relaxation index needs its episode's reset: test_indices runs it)
+@pytest.mark.parametrize("name", [None, *(n for n in WEIGHT_NAMES if n != "relaxation")])
 def test_the_assigned_feature_is_the_matching_heuristics_poll(name):
     """Polling the sensor marked ``assigned`` is the matching heuristic of the same weight
     (None: the default), slot for slot; the price, slack and surplus features are the

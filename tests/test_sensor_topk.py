@@ -10,6 +10,7 @@ from mfg.runs.config import UserInputError
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.heuristics import matching_schedule
+from rl.indices import make_weight
 from rl.sensor_obs import (
     CONTEXT_FEATURES,
     SENSOR_FEATURES,
@@ -68,7 +69,8 @@ def test_every_candidate_row_equals_the_dense_row_when_k_is_j():
     core = _core(6, 15, 700.0)
     rng = np.random.default_rng(2)
     for _ in range(3):
-        dense, _ = split_sensor_observation(sensor_observation(core), 15)
+        dense, _ = split_sensor_observation(  # the candidates' assignment weighs p (A - S)
+            sensor_observation(core, weight=make_weight("linear")), 15)
         obs, cand = topk_observation(core, 15)
         rows, _ = split_sensor_observation(obs, 15)
         same = np.take_along_axis(dense, np.repeat(cand[..., None], dense.shape[-1], -1), 2)
@@ -82,7 +84,8 @@ def test_assigned_matches_the_dense_assignment_within_reach():
     """Where every link passes the tolerance the candidates' assignment is the Hungarian one."""
     core = _core(6, 15, 700.0)
     _, assigned = candidates(core, 4)
-    dense = matching_schedule(core.residual_age(), core.p_link(core.distances()))
+    link = core.p_link(core.distances())
+    dense = matching_schedule(link * core.residual_age()[:, None, :], link)  # the linear weight
     assert np.array_equal(assigned, dense)
 
 

@@ -78,7 +78,8 @@ def test_sparse_matching_with_every_link_chooses_as_the_dense_one(i, j):
     core = _core(i, j, 1500.0, seed=3)
     matcher = SparseMatcher(core, 0.0)
     for _ in range(5):
-        dense = matching_schedule(core.residual_age(), core.p_link(core.distances()))
+        link = core.p_link(core.distances())
+        dense = matching_schedule(link * core.residual_age()[:, None, :], link)
         assert np.array_equal(matcher.schedule(core), dense)
         core.step(np.zeros(dense.shape), np.zeros(dense.shape), dense)
 
@@ -91,7 +92,7 @@ def test_sparse_matching_loses_at_most_the_tolerance(tol):
     matcher = SparseMatcher(core, tol)
     for _ in range(5):
         resid, link = core.residual_age(), core.p_link(core.distances())
-        dense = matching_schedule(resid, link)
+        dense = matching_schedule(link * resid[:, None, :], link)
         sparse = matcher.schedule(core)
         for e in range(core.batch_size):
             w = link[e] * resid[e]
