@@ -35,6 +35,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -56,6 +57,9 @@ SCENARIOS = {
     "paper": {"num_uavs": 20, "num_sensors": 100},
     "depot": {"num_uavs": 20, "num_sensors": 100, "uav_start": "depot"},
     "field2500": {"num_uavs": 20, "num_sensors": 100, "area": 2500.0},
+    # a depot in a corner of the 1000 m field (issue 34's third motion scenario)
+    "corner": {"num_uavs": 20, "num_sensors": 100, "uav_start": "depot", "depot_x": 0.1,
+               "depot_y": 0.1},
     # the other points of Fig. 3a / 3b (issue 22: each <= 1.10 x matching at 800 episodes)
     "uavs5": {"num_uavs": 5, "num_sensors": 100},
     "uavs10": {"num_uavs": 10, "num_sensors": 100},
@@ -67,7 +71,7 @@ HEURISTICS = ("rstd", "namas", "circular", "greedy", "announce", "matching")
 MATCHING_FACTOR = 1.06  # issue 22's target: the learner within 6% of the matching heuristic
 # Where motion pays (issue 22): the learner must beat the best fixed-fraction matching flight,
 # and hovering in place of its motion must cost it at least HOVER_COST.
-MOTION_SCENARIOS = ("depot", "field2500")
+MOTION_SCENARIOS = ("depot", "field2500", "corner")
 FLIGHT_FRACTIONS = (0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5)
 HOVER_COST = 0.03
 EVAL_EPISODES, EVAL_SEED = 100, 0
@@ -125,6 +129,25 @@ def mfg_controller_result(scenario: Scenario, solution: Path | None = None
         aoi = np.array([float(r.split(",")[1]) for r in rows])
     return EvalResult("mfg", aoi, aoi, np.zeros(len(aoi), dtype=int),
                       np.zeros((scenario.episode_slots, len(aoi))))
+
+
+def mfg_best(scenario: Scenario, folder: Path) -> dict[str, EvalResult]:
+    """The matching equilibrium's controller with the feedback and the lookahead motion on the
+    evaluation episodes, from ``folder`` (a solve-mfg folder; solved in process with the
+    solver's defaults and written there first when it does not exist)."""
+    from mfg.solution_file import load_solution
+    from rl.auto_guide import solve_teacher
+    from rl.mfg_policy import MFGPolicy, with_value
+
+    if not folder.exists():
+        t0 = time.perf_counter()
+        solve_teacher(replace(scenario, seed=scenario.seed), folder, max_iter=None)
+        print(with_load(f"matching equilibrium solved in {time.perf_counter() - t0:.0f} s"))
+    sol = with_value(folder, load_solution(folder))
+    return {f"mfg controller, {motion}": evaluate(MFGPolicy(sol, polling="matching",
+                                                            motion=motion),
+                                                  scenario, EVAL_EPISODES, EVAL_SEED)
+            for motion in ("feedback", "lookahead")}
 
 
 def scenario_overrides(scenario: Scenario) -> dict:
@@ -187,6 +210,9 @@ def main() -> None:
     ap.add_argument("--mfg", action="store_true", help="also the MFG controller (solves it)")
     ap.add_argument("--mfg-solution", metavar="DIR", type=Path, default=None,
                     help="also the controller of this solve-mfg solution (e.g. the guide's)")
+    ap.add_argument("--mfg-best", metavar="DIR", type=Path, default=None,
+                    help="also the matching equilibrium's controllers (feedback, lookahead) of"
+                         " this solve-mfg folder, solved here into it when it does not exist")
     ap.add_argument("--save-episodes", metavar="CSV", default=None,
                     help="write the learner's per-episode average AoI (to pair two runs)")
     args = ap.parse_args()
@@ -231,9 +257,18 @@ def main() -> None:
                          f"{args.algo} {'sampled' if trainer.cfg.deterministic_eval else 'mode'}")
         others[mode.name] = evaluate(mode, eval_sc, EVAL_EPISODES, EVAL_SEED)
     guide = getattr(trainer, "guide", None)
-    if isinstance(guide, FlightGuide):  # the flight it imitates, on the same episodes
-        others[f"teacher: {guide.rule}"] = evaluate(guide.controller(), eval_sc,
-                                                     EVAL_EPISODES, EVAL_SEED)
+    if guide is not None:  # the controller it imitates, on the same episodes
+        label = guide.rule if isinstance(guide, FlightGuide) else f"mfg {guide.solution_dir}"
+        others[f"teacher: {label}"] = evaluate(guide.controller(), eval_sc, EVAL_EPISODES,
+                                               EVAL_SEED)
+    search = getattr(trainer, "teacher_search", None)
+    if search is not None:
+        print(f"teacher search ({search.seconds:.1f} s): chose {search.choice};"
+              f" screen {search.screen}; best of the search"
+              f" {sorted(search.search.items(), key=lambda kv: kv[1])[:5]}")
+    if args.mfg_best is not None:  # the matching equilibrium's controllers, in process
+        for name, res in mfg_best(eval_sc, args.mfg_best).items():
+            others[name] = res
     motion: list[str] = []
     if args.scenario in MOTION_SCENARIOS and args.algo != "madqn":
         frac, flights = best_flight(eval_sc)

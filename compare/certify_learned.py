@@ -29,7 +29,7 @@ def check_learner(cfg: PPOConfig) -> None:
     guide)."""
     for name, ok in (("arch", cfg.arch == "sensor"), ("announce_rounds", not cfg.announce_rounds),
                      ("speed", cfg.speed == "free"), ("shaping", not cfg.shaping),
-                     ("guide", cfg.guide == "none")):
+                     ("guide", cfg.guide in ("none", "auto"))):
         if not ok:
             raise UserInputError(f"ppo.{name} = {getattr(cfg, name)!r} is not available for"
                                  " the deviating UAV's best response (it learns alone against"
@@ -80,7 +80,8 @@ class DeviationTrainer(PPOTrainer):
     def __init__(self, scenario: Scenario, cfg: PPOConfig, seed: int, solution: SavedSolution,
                  motion_cost: float, polling: str = "sample") -> None:
         check_learner(cfg)
-        super().__init__(scenario, cfg, seed)
+        # alone against the frozen swarm it has no teacher: auto is unguided here
+        super().__init__(scenario, replace(cfg, guide="none"), seed)
         self.field = MFGPolicy(solution, polling=polling)
         self.field_rng = np.random.default_rng(np.random.SeedSequence([seed,
                                                                        TRAINING_FIELD_TAG]))

@@ -89,7 +89,7 @@ def initial_density(scenario: Scenario, grid: Grid) -> np.ndarray:
     with np.errstate(under="ignore"):  # far cells of a tight depot hold exactly zero mass
         m0 = grid.cell_average(lambda x, y: np.exp(
             -((x - cx) ** 2 + (y - cy) ** 2) / (2 * s2)))
-    return m0 / (m0.sum() * grid.h**2)
+        return m0 / (m0.sum() * grid.h**2)  # (and a cell near that edge may round to zero)
 
 
 def time_step(scenario: Scenario, cfg: SolverConfig, h: float) -> tuple[float, int]:

@@ -30,6 +30,8 @@ class Rollout:
     # announce rounds with ppo.announce_logp = claims: the claims lost earlier in each slot
     rejected: torch.Tensor | None = None  # (T, I, B, R) int64, -1: none that round
     rejected_mask: torch.Tensor | None = None  # (T, I, B, R, J) bool: each one's mask
+    # ppo.guide_filter = episode: 1 where the guide's KL applies (the teacher did better)
+    guide_weight: torch.Tensor | None = None  # (T, I, B)
 
 
 @dataclass
@@ -50,6 +52,7 @@ class Sequences:
     mask: torch.Tensor | None = None
     rejected: torch.Tensor | None = None
     rejected_mask: torch.Tensor | None = None
+    guide_weight: torch.Tensor | None = None
 
     @property
     def count(self) -> int:
@@ -92,4 +95,4 @@ def to_sequences(r: Rollout, seq_len: int) -> Sequences:
                      value=cut(r.value), advantages=cut(r.advantages), returns=cut(r.returns),
                      starts=starts, h0=state0(r.h), c0=state0(r.c),
                      **{k: None if getattr(r, k) is None else cut(getattr(r, k))
-                        for k in ("mask", "rejected", "rejected_mask")})
+                        for k in ("mask", "rejected", "rejected_mask", "guide_weight")})

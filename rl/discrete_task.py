@@ -23,11 +23,13 @@ The same rule serves three places, so that they are one task:
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 
 from rl.core import StepResult, SwarmCore
 from rl.methods import learner
+from rl.train_config import AUTO_GUIDE, NO_GUIDE
 
 MotionRule = Callable[[SwarmCore, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
@@ -85,6 +87,8 @@ def discrete_trainer(algo: str, scenario, cfg, episodes: int, motion: str = "hov
     """One of our learners (its registry's ``make_trainer``, :mod:`rl.methods`) training on the
     discrete variant: its simulator is swapped for :class:`FixedMotionCore` before the first
     rollout, so every slot it trains on moves by the rule."""
+    if getattr(cfg, "guide", None) == AUTO_GUIDE:  # the rule moves the UAVs: nothing to teach
+        cfg = replace(cfg, guide=NO_GUIDE)
     trainer = learner(algo).make_trainer(scenario, cfg, episodes)
     old = trainer.core
     trainer.core = FixedMotionCore(old.scenario, old.batch_size, old.sensors, motion)

@@ -228,6 +228,12 @@ class FlightRule:
         return Matching(self.speed, self.far_speed, self.far_distance)
 
 
+def teacher_rule(cfg: Any) -> FlightRule:
+    """The flight rule of a config's ``guide_flight_*`` keys (the 'flight' teacher's)."""
+    return FlightRule(cfg.guide_flight_speed, cfg.guide_flight_far_speed,
+                      cfg.guide_flight_far_distance)
+
+
 # ``guide_teacher = flight-auto`` chooses among these on AUTO_EPISODES episodes of its own
 # stream: every fixed fraction of benchmarks/learner_targets.py's flight table, and two-speed
 # flights (slower near the sensor, where a poll is nearly sure and speed costs link quality,
@@ -246,10 +252,11 @@ class FlightGuide(Guide):
     ``TEACHER_RULES`` on episodes of its own stream, never the evaluation's."""
 
     def __init__(self, scenario: Scenario, relative_heading: bool, rule: FlightRule | None,
-                 arrive: bool, motion_weight: float = 1.0) -> None:
+                 arrive: bool, motion_weight: float = 1.0, residual: bool = False) -> None:
         self.sol = self.value = self.solution_dir = None
         self.scenario, self.relative_heading, self.polling = scenario, relative_heading, "matching"
         self.motion_weight, self.arrive, self._rule = motion_weight, arrive, rule
+        self.residual = residual  # speed = teacher: the raw speed 0 flies the rule itself
 
     @property
     def rule(self) -> FlightRule:
@@ -276,7 +283,8 @@ class FlightGuide(Guide):
         if not self.arrive:
             frac = torch.minimum(frac, dist_m / (sc.slot * sc.v_max))
         clipped = frac.clamp(*SPEED_FRACTION_RANGE)
-        return PolicyTargets(probs=probs.float(), speed_u=torch.logit(clipped).float(),
+        speed_u = torch.zeros_like(frac) if self.residual else torch.logit(clipped)
+        return PolicyTargets(probs=probs.float(), speed_u=speed_u.float(),
                              heading=torch.atan2(chosen[..., _DY], chosen[..., _DX]).float(),
                              heading_weight=frac.float())
 
@@ -318,11 +326,13 @@ def load_guide(cfg: Any, scenario: Scenario) -> Guide | None:
     if cfg.guide_teacher != "mfg":
         check_imitable(cfg, f"ppo.guide_teacher = {cfg.guide_teacher!r}",
                        "polls the matching assignment's sensor")
-        rule = (FlightRule(cfg.guide_flight_speed, cfg.guide_flight_far_speed,
-                           cfg.guide_flight_far_distance)
-                if cfg.guide_teacher == "flight" else None)
+        rule = teacher_rule(cfg) if cfg.guide_teacher == "flight" else None
         return FlightGuide(replace(scenario), cfg.heading == "relative", rule,
-                           cfg.speed == "arrive", cfg.guide_motion_weight)
+                           cfg.speed in ("arrive", "teacher"), cfg.guide_motion_weight,
+                           residual=cfg.speed == "teacher")
+    if cfg.speed == "teacher":
+        raise UserInputError("ppo.speed = 'teacher' is a residual on the flight teacher's rule:"
+                             " it needs ppo.guide_teacher = 'flight'")
     folder = Path(cfg.guide_solution)
     if folder.name == SOLUTION_FILE:
         folder = folder.parent

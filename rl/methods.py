@@ -18,7 +18,7 @@ not need: their factories below import it only when called.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import Enum
 from typing import Any
 
@@ -35,7 +35,7 @@ from rl.heuristics import (
 )
 from rl.memory import dqn_bytes, ppo_bytes
 from rl.policy import Policy, Trainer
-from rl.train_config import PPO_ALGOS, DQNConfig, PPOConfig
+from rl.train_config import AUTO_GUIDE, PPO_ALGOS, DQNConfig, PPOConfig
 
 
 class Kind(Enum):
@@ -121,6 +121,10 @@ def _ppo_check_scenario(cfg: PPOConfig, scenario: Scenario) -> None:
     for this scenario: checked before train-rl writes any file."""
     cfg.check_scenario(scenario.episode_slots)
     from rl.guide import load_guide  # reads the solution file only when a guide is set
+    if cfg.guide == AUTO_GUIDE:  # a solution named for the teacher search must fit too
+        if cfg.guide_solution:
+            load_guide(replace(cfg, guide="warm", guide_teacher="mfg"), scenario)
+        return
     load_guide(cfg, scenario)
 
 

@@ -20,6 +20,7 @@ One iteration, top to bottom (CleanRL ``ppo_continuous_action.py`` style):
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Mapping
 from typing import Any
@@ -28,14 +29,15 @@ import numpy as np
 import torch
 
 from mfg.system.scenario import Scenario
+from rl.actions import env_action
 from rl.actor_critic import ActorCritic, clip_grad_per_agent
 from rl.announce import announce_and_revise, displacement_charge, rejected_log_prob
+from rl.auto_guide import settle_guide
 from rl.buffer import Rollout, Sequences, to_sequences
 from rl.core import SwarmCore
-from rl.distributions import to_env_action
+from rl.evaluate import run_episodes
 from rl.gae import gae
-from rl.guide import anneal, load_guide
-from rl.heuristics import myopic_flight
+from rl.guide import anneal, load_guide, teacher_rule
 from rl.observation import observe
 from rl.ppo import RunningMeanStd, normalise, ppo_clip_loss
 from rl.seeding import trainer_streams
@@ -100,29 +102,8 @@ def act(net: torch.nn.Module, core: SwarmCore, cfg: PPOConfig, state: Any,
     return {"obs": obs, "u": u, "sensor": sensor, "logp": logp,
             "value": value, "mask": mask, "rejected": rejected, "rejected_mask": rejected_mask,
             "charge": charge, "resolved": resolved, "state": state,
-            "action": env_action(core, u[0], sensor[0], cfg.heading, cfg.speed)}
-
-
-def env_action(core: SwarmCore, u: torch.Tensor, sensor: torch.Tensor, heading: str = "absolute",
-               speed: str = "free") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One step's (I, B) actions -> the core's (B, I) heading, speed, sensor arrays. A
-    ``relative`` heading is measured from the bearing of the chosen sensor; an ``arrive`` speed
-    is the free one capped at the chosen sensor's distance per slot (the matching flight's
-    rule: a UAV on its way never flies past it); a ``myopic`` speed is 2 sigmoid(u_s) times
-    greedy's myopic best speed toward it."""
-    angle, free_speed = to_env_action(u.double(), core.scenario.v_max)
-    angle, sensor_np = angle.T.numpy(), sensor.T.numpy()
-    if heading == "relative":
-        delta = core.sensors[sensor_np] - core.state.pos
-        angle = angle + np.arctan2(delta[..., 1], delta[..., 0])
-    if speed == "myopic":
-        best = myopic_flight(core, sensor_np)[1]
-        factor = 2.0 * torch.sigmoid(u[..., 1].double()).T.numpy()
-        return angle, np.minimum(factor * best, core.scenario.v_max), sensor_np
-    if speed == "arrive":
-        dist = np.linalg.norm(core.sensors[sensor_np] - core.state.pos, axis=-1)
-        return angle, np.minimum(free_speed.T.numpy(), dist / core.scenario.slot), sensor_np
-    return angle, free_speed.T.numpy(), sensor_np
+            "action": env_action(core, u[0], sensor[0], cfg.heading, cfg.speed,
+                                 teacher_rule(cfg) if cfg.speed == "teacher" else None)}
 
 
 class PPOTrainer:
@@ -130,6 +111,9 @@ class PPOTrainer:
 
     def __init__(self, scenario: Scenario, cfg: PPOConfig, seed: int) -> None:
         cfg.check_scenario(scenario.episode_slots)
+        # ppo.guide = auto: the teacher chosen on episodes of its own stream (rl/auto_guide.py;
+        # train-rl settles it before this, to record the choice in the run's config)
+        cfg, self.teacher_search = settle_guide(scenario, cfg, seed)
         self.scenario, self.cfg, self.seed = scenario, cfg, seed
         # ---- seeding: one seed, independent streams for episodes, weights and sampling ----
         self.env_rng, self.gen = trainer_streams(seed, algo_tag=4)
@@ -148,6 +132,8 @@ class PPOTrainer:
         self.guide_stats = (self.guide.behaviour_clone(self.net, cfg, seed)
                             if "warm" in parts else {})
         self.guide_kl = "kl" in parts
+        self._teacher_core = None  # guide_filter = episode: the teacher's twin episodes
+        self._teacher_rng = np.random.default_rng(np.random.SeedSequence([seed, 34, 9]))
         # potential-based shaping terms (weight, Phi(core) -> (B, I)); Phi = 0 past the horizon
         self.shapers = ([(cfg.shaping, reach_potential)] if cfg.shaping else []) + (
             [(cfg.guide_value_weight, self.guide.value_potential)] if "value" in parts else [])
@@ -171,6 +157,8 @@ class PPOTrainer:
         slot team cost (slots, episodes)."""
         core, net, sc, cfg = self.core, self.net, self.scenario, self.cfg
         steps, batch = sc.episode_slots, cfg.num_envs
+        teacher_cost = self.teacher_costs() if self.cfg.guide_filter == "episode" and \
+            self.guide_kl else None  # the same episodes: before the learner's draw
         core.reset(self.env_rng)
         state = net.initial_state(batch)
         rec: dict[str, list[torch.Tensor]] = {k: [] for k in
@@ -210,7 +198,20 @@ class PPOTrainer:
         roll = Rollout(**{k: torch.stack(v) for k, v in rec.items()},
                        reward=torch.from_numpy(rewards), starts=starts,
                        **{k: torch.stack(v) if v else None for k, v in masks.items()})
+        if teacher_cost is not None:  # the KL where the teacher's episode had the lower AoI
+            better = torch.from_numpy(teacher_cost < costs.mean(axis=0)).float()
+            roll.guide_weight = better.expand(steps, sc.num_uavs, batch).contiguous()
         return roll, costs
+
+    def teacher_costs(self) -> np.ndarray:
+        """(B,) the guide's teacher's average AoI on the episodes the next rollout draws (a
+        copy of the episode stream: common random numbers; its own poll stream)."""
+        twin = copy.deepcopy(self.env_rng)
+        if self._teacher_core is None:
+            self._teacher_core = SwarmCore(self.scenario, self.cfg.num_envs)
+        cost, _ = run_episodes(self.guide.controller(), self._teacher_core, twin,
+                               self._teacher_rng)
+        return cost.mean(axis=0)
 
     # ----- 2. advantages -------------------------------------------------------------------
     def advantages(self, roll: Rollout) -> None:
@@ -303,6 +304,10 @@ class PPOTrainer:
         if self.guide_kl:  # logged after the annealing too: the distance to the MFG's
             kl, l2 = self.guide.loss(dist, obs, sensor)
             guide = beta * (kl + l2)
+            if cfg.guide_filter == "advantage":  # PPO keeps what beat its baseline
+                guide = guide * (part(advantages) <= 0)
+            elif mb.guide_weight is not None:  # the episodes the teacher did better
+                guide = guide * part(mb.guide_weight)
         free = dist
         if mb.mask is not None:  # the sensors excluded from each announced draw
             dist = dist.masked(part(mb.mask))

@@ -28,10 +28,12 @@ HEADINGS = ("relative", "absolute")
 # The speed output: v_max sigmoid(u); the same never flying past the chosen sensor in one slot
 # (the matching flight's rule); or a learned multiple 2 sigmoid(u) of greedy's myopic best speed
 # toward the chosen sensor (a residual around a hand-written flight rule).
-SPEEDS = ("free", "arrive", "myopic")
+SPEEDS = ("free", "arrive", "myopic", "teacher")
 # The speeds that can fly the MFG's v*: 'arrive' differs from it only where v* would carry the
 # UAV past the chosen sensor within the slot.
-GUIDED_SPEEDS = ("free", "arrive")
+GUIDED_SPEEDS = ("free", "arrive", "teacher")
+# Where the 'kl' term applies (ppo.guide_filter; docs/reports/learner_auto.md)
+GUIDE_FILTERS = ("none", "advantage", "episode")
 # What PPO trains on with announce rounds: every claim of the slot, or its last draw only.
 ANNOUNCE_LOGPS = ("claims", "final")
 
@@ -39,6 +41,7 @@ ANNOUNCE_LOGPS = ("claims", "final")
 # Where a user reads about the guide settings (they came with issue 15).
 GUIDE_PARTS = ("warm", "kl", "value")  # what rl.guide can add to the loss
 NO_GUIDE = "none"
+AUTO_GUIDE = "auto"  # the teacher chosen on the learner's own episodes (rl/auto_guide.py)
 GUIDE_SOURCE = 'ours (docs/rl.md, "Guided by the equilibrium")'
 # Whom the guide imitates: the solved mean field's controller, or the matching flight at a
 # fixed speed fraction (given, or the best on the teacher's own episodes: rl.guide.FlightGuide).
@@ -46,7 +49,7 @@ GUIDE_TEACHERS = ("mfg", "flight", "flight-auto")
 
 def guide_parts(spec: str) -> frozenset[str]:
     """The parts of a ``ppo.guide`` value ("none", or parts of GUIDE_PARTS joined by '+')."""
-    if spec == NO_GUIDE:
+    if spec in (NO_GUIDE, AUTO_GUIDE):  # auto: none until rl.auto_guide settles it
         return frozenset()
     parts = [p.strip() for p in spec.split("+")]
     bad = [p for p in parts if p not in GUIDE_PARTS]
@@ -92,7 +95,8 @@ class PPOConfig(Validated):
                          " past it: the matching flight's rule); 'myopic' = 2"
                          " sigmoid(u_s) times greedy's myopic best speed toward the chosen"
                          " sensor (a learned residual around that flight rule; pair it with"
-                         " speed_bias = 0, where the multiple is 1).", choices=SPEEDS,
+                         " speed_bias = 0, where the multiple is 1); 'teacher': so, of the"
+                         " guide_flight_* rule's speed, never past it.", choices=SPEEDS,
                          source="ours (docs/rl.md)")
     shaping: float = setting(0.0, "Weight k of potential-based reward shaping k (gamma"
                              " Phi(s') - Phi(s)), Phi_i = the age within UAV i's reach"
@@ -197,11 +201,13 @@ class PPOConfig(Validated):
     deterministic_eval: bool = setting(False, "Evaluate with the mean speed/heading and the most"
                                        " likely sensor instead of sampling.", source="ours")
     # ----- guided by the solved mean field (issue 15, rl/guide.py) -----
-    guide: str = setting("none", "Learning guided by a solve-mfg solution: 'none', or a"
+    guide: str = setting("auto", "Learning guided by a teacher: 'auto' (its own episodes"
+                         " choose unguided or warm+kl toward the best teacher:"
+                         " rl/auto_guide.py), 'none', or a"
                          " '+'-joined list of 'warm' (behaviour-clone the MFG controller"
                          " before PPO), 'kl' (KL + L2 toward the MFG policy in the loss,"
                          " annealed), 'value' (the HJB value u(x, t) as a shaping potential);"
-                         " needs guide_solution.", source=GUIDE_SOURCE)
+                         " needs guide_solution.", source='ours (docs/reports/learner_auto.md)')
     guide_solution: str = setting("", "The solve-mfg results folder (or its solution.npz) that"
                                   " guides the learner; it must be solved for this scenario"
                                   " (all settings but the seed, and the same sensors).",
@@ -232,6 +238,10 @@ class PPOConfig(Validated):
     guide_anneal: int = setting(400, "Training episodes over which the 'kl' weight falls"
                                 " linearly to 0; 0 = constant.", lo=0, hi=10**8,
                                 source=GUIDE_SOURCE)
+    guide_filter: str = setting("none", "Where 'kl' applies: 'none' everywhere; 'advantage'"
+                                " where the sampled action's advantage is <= 0; 'episode' in"
+                                " the episodes the teacher, flown on them, scored lower.",
+                                choices=GUIDE_FILTERS, source="ours")
     guide_motion_weight: float = setting(1.0, "Weight of the continuous head's L2 toward v*"
                                          " beside the KL over the sensors, in 'kl' and 'warm'"
                                          " (0: imitate the polling rule only, where the"
@@ -267,8 +277,8 @@ class PPOConfig(Validated):
         self._check_guide()
 
     def _check_guide(self) -> None:
-        if not guide_parts(self.guide):
-            if self.guide_solution:
+        if not guide_parts(self.guide):  # 'auto' is settled before training (rl/auto_guide.py)
+            if self.guide_solution and self.guide != AUTO_GUIDE:
                 raise UserInputError(f"guide_solution = {self.guide_solution!r} is set but"
                                      " guide = 'none': choose the guide's parts too")
             return

@@ -17,13 +17,14 @@ import ctypes.util
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from mfg.runs.config import UserInputError, load_with_sections, to_mapping
+from mfg.runs.config import UserInputError, dumps_toml, load_with_sections, to_mapping
+from mfg.runs.files import write_text
 from mfg.runs.progress import progress as progress_bar
 from mfg.runs.results import (
     check_out_dir,
@@ -35,6 +36,7 @@ from mfg.runs.results import (
     write_provenance,
 )
 from mfg.system.scenario import Scenario
+from rl.auto_guide import MFG_TEACHER_DIR, TEACHER_SEARCH_FILE, settle_guide
 from rl.checkpoint import save_checkpoint
 from rl.discrete_task import discrete_trainer
 from rl.eval_files import print_evaluation, write_evaluation
@@ -46,7 +48,7 @@ from rl.methods import LEARNERS, learner
 from rl.plots import plot_learning_curve
 from rl.policy import Trainer
 from rl.resume import run_record
-from rl.train_config import PAPER_EPISODES, preset_settings
+from rl.train_config import AUTO_GUIDE, PAPER_EPISODES, preset_settings
 from rl.training import CHECKPOINT, train
 
 
@@ -188,6 +190,19 @@ def start_work_dir(run: LearnerRun) -> None:
                                        "eval_episodes": run.eval_episodes})
 
 
+def settle_teacher(run: LearnerRun) -> LearnerRun:
+    """A fresh run's ``ppo.guide = auto`` settled on its own episodes (rl/auto_guide.py): the
+    choice replaces it in the run's ``config.toml`` (so ``--resume`` keeps it), the scores go
+    to ``teacher_search.json``, an equilibrium solved for it to ``teacher_mfg/``."""
+    if getattr(run.cfg, "guide", None) != AUTO_GUIDE or run.discrete:
+        return run
+    cfg, found = settle_guide(run.scenario, run.cfg, run.scenario.seed,
+                              run.work / MFG_TEACHER_DIR)
+    write_text(run.work / "config.toml", dumps_toml(run_config(run.algo, run.scenario, cfg)))
+    write_json(run.work / TEACHER_SEARCH_FILE, found.as_dict())
+    return replace(run, cfg=cfg)
+
+
 def keep_freed_memory() -> bool:
     """Have glibc's malloc keep freed memory for reuse instead of returning it to the system
     after every large temporary (each slot's observation, each minibatch's activations):
@@ -240,13 +255,15 @@ def write_results(run: LearnerRun, trainer: Trainer, rows: list[dict[str, Any]],
                          f" ({run.eval_episodes} episodes)", res.mean))
     save_policy(run.work / POLICY_FILE, run.algo, run.scenario, run.cfg, trainer)
     recent = rows[-max(1, len(rows) // 10):]
+    search = run.work / TEACHER_SEARCH_FILE
+    teacher = {"teacher_search": read_json(search, "teacher search")} if search.is_file() else {}
     write_evaluation(run.work, res, run.scenario, run.algo, preset=run.preset,
                      training_episodes=trainer.episodes_done,
                      train_avg_aoi_last10pct=sum(r["avg_aoi"] for r in recent) / len(recent),
                      # wall time of this session: set-up, checkpoints and logging included
                      train_seconds_this_session=train_s,
                      # rollouts and updates only, summed over every session of the run
-                     iteration_seconds_total=sum(r["seconds"] for r in rows))
+                     iteration_seconds_total=sum(r["seconds"] for r in rows), **teacher)
     install_folder(run.work, run.out, overwrite=overwrite)  # replaces only a folder we wrote
     print_evaluation(f"{run.algo} after {trainer.episodes_done} training episodes", res,
                      run.out)
@@ -262,6 +279,7 @@ def train_learner(args: argparse.Namespace) -> int:
     else:
         run = resolve_fresh(args, out, work)
         start_work_dir(run)
+        run = settle_teacher(run)
     trainer, rows, train_s = run_training(run, args.checkpoint_every, not args.no_progress)
     write_results(run, trainer, rows, train_s, args.overwrite, not args.no_progress)
     return 0

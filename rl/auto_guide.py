@@ -1,0 +1,187 @@
+"""``ppo.guide = auto`` (the default, issue 34): the learner finds out on episodes of its own
+stream whether motion pays on its scenario and whom to imitate, and records what it chose.
+
+1. **Screen** (always; about a second at the paper's scale): the matching heuristic hovering
+   and flying (``SCREEN_RULES``) on ``SCREEN_EPISODES`` episodes. Unless a flight beats
+   hovering by more than ``MOTION_MARGIN``, motion does not pay: the learner is trained
+   unguided (``guide = none``, the design measured at the paper's scale), with nothing else
+   changed, so such runs are the unguided runs episode for episode.
+2. **Search** (only where motion pays): every flight rule of ``flight-auto``
+   (:data:`rl.guide.TEACHER_RULES`) and the matching equilibrium's own controller — solved in
+   process (``solve-mfg``'s default 32 x 32 matching model, at most ``MFG_MAX_ITER``
+   iterations) unless ``guide_solution`` names a solution — on ``SEARCH_EPISODES`` episodes,
+   the same for every candidate (common random numbers). The best one becomes the teacher of
+   ``guide = warm+kl`` with the motion settings of docs/rl.md "Motion where it pays"
+   (``FLYING``; a key the user set away from its default keeps the user's value).
+
+The streams are ``SeedSequence([seed, 34, k])``: none of the trainer's, the warm start's or
+an evaluation's. The returned config is an ordinary one (``guide`` is never ``auto`` in it):
+``train-rl`` writes it as the run's ``config.toml``, so ``--resume`` continues with the same
+choice without searching again, and :class:`TeacherSearch` (the scores) goes into the run's
+``teacher_search.json`` and ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mfg.runs.config import to_mapping
+from mfg.system.scenario import Scenario
+from rl.core import SwarmCore
+from rl.evaluate import run_episodes
+from rl.guide import TEACHER_RULES, FlightRule
+from rl.train_config import AUTO_GUIDE, PPOConfig
+
+AUTO = AUTO_GUIDE
+SCREEN_RULES = (FlightRule(0.0), FlightRule(0.15), FlightRule(0.3), FlightRule(0.15, 0.4, 400.0))
+SCREEN_EPISODES = 8
+SEARCH_EPISODES = 32
+# A flight must beat hovering on the screen's episodes by more than this share of its AoI for
+# motion to count as paying (at the paper's scale the best flight is 0.4% above hovering).
+MOTION_MARGIN = 0.005
+MFG_MAX_ITER = 40  # the teacher's solve: a controller, scored like the others, need not converge
+MFG_TEACHER_DIR = "teacher_mfg"  # the in-process solve inside a train-rl run's folder
+TEACHER_SEARCH_FILE = "teacher_search.json"  # the search's scores in a train-rl run's folder
+# What a flying teacher's run sets (docs/rl.md "Motion where it pays"): the teacher cloned
+# and held by a constant KL of weight 5, the heading's noise narrowed, a speed that never flies
+# past the chosen sensor, started at 0.25 v_max, its noise annealed.
+FLYING: dict[str, Any] = {"guide": "warm+kl", "guide_coef": 5.0, "guide_anneal": 0,
+                          "log_std_decay": 2.0, "speed": "arrive", "heading_log_std": -1.5,
+                          "init_log_std": -1.0, "speed_bias": -1.1}
+
+
+@dataclass
+class TeacherSearch:
+    """What the search measured: the mean AoI (s) of every candidate on its episodes, the
+    choice and the time it took."""
+
+    choice: str
+    screen: dict[str, float]
+    search: dict[str, float] = field(default_factory=dict)
+    seconds: float = 0.0
+    settings: dict[str, Any] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def rule_name(rule: FlightRule) -> str:
+    """``hover``, ``flight 0.15`` or ``flight 0.15, 0.4 beyond 400 m``."""
+    if rule.speed == 0 and rule.far_distance <= 0:
+        return "hover"
+    far = (f", {rule.far_speed:g} beyond {rule.far_distance:g} m"
+           if rule.far_distance > 0 else "")
+    return f"flight {rule.speed:g}{far}"
+
+
+def score(controllers: dict[str, Any], scenario: Scenario, episodes: int, seed: int,
+          tag: int) -> dict[str, float]:
+    """Mean average AoI of each controller on the same ``episodes`` episodes of the stream
+    ``SeedSequence([seed, 34, tag])`` (common random numbers)."""
+    env_ss, policy_ss = np.random.SeedSequence([seed, 34, tag]).spawn(2)
+    core = SwarmCore(scenario, episodes)
+    return {name: float(run_episodes(c, core, np.random.default_rng(env_ss),
+                                     np.random.default_rng(policy_ss))[0].mean())
+            for name, c in controllers.items()}
+
+
+def motion_pays(screen: dict[str, float]) -> bool:
+    """Whether a flight of the screen beats hovering by more than ``MOTION_MARGIN``."""
+    best_flight = min(v for k, v in screen.items() if k != "hover")
+    return best_flight < (1.0 - MOTION_MARGIN) * screen["hover"]
+
+
+def solve_teacher(scenario: Scenario, folder: Path, max_iter: int | None = MFG_MAX_ITER):
+    """The matching equilibrium of ``scenario`` (``solve-mfg``'s defaults, at most
+    ``max_iter`` iterations; None: the solver's own), solved in process and written to
+    ``folder`` as a ``solve-mfg`` results folder (config.toml, solution.npz) that
+    ``ppo.guide_solution`` reads; returns the solution with its value."""
+    from mfg.modes import saved_solution, solve
+    from mfg.nash import make_problem
+    from mfg.runs.results import write_provenance
+    from mfg.solution_file import SOLUTION_FILE, save_solution
+    from mfg.solver_config import SolverConfig
+
+    solver = SolverConfig(polling="matching",
+                          **({} if max_iter is None else {"max_iter": max_iter}))
+    problem = make_problem(scenario, solver)
+    saved = saved_solution(problem, solve(problem, "nash"))
+    folder.mkdir(parents=True, exist_ok=True)
+    write_provenance(folder, {**to_mapping(scenario), "solver": to_mapping(solver)},
+                     scenario.seed, command=["rl.auto_guide.solve_teacher"])
+    save_solution(folder / SOLUTION_FILE, saved)
+    return saved
+
+
+def mfg_candidate(scenario: Scenario, cfg: PPOConfig, folder: Path | None):
+    """(solution folder, controller) of the matching equilibrium: ``guide_solution``'s when
+    set, else solved here into ``folder`` (a temporary folder when None)."""
+    from mfg.solution_file import load_solution, read_value
+    from rl.mfg_policy import MFGPolicy
+
+    if cfg.guide_solution:
+        where = Path(cfg.guide_solution)
+        sol = load_solution(where)
+        sol = replace(sol, u=read_value(where, sol, f"ppo.guide_solution {str(where)!r}"))
+    else:
+        where = Path(tempfile.mkdtemp(prefix="mfaoi_teacher_")) if folder is None else folder
+        sol = solve_teacher(scenario, where)
+    return where, MFGPolicy(sol, polling="matching")
+
+
+def flying_settings(cfg: PPOConfig, teacher: dict[str, Any]) -> dict[str, Any]:
+    """``FLYING`` and the teacher's keys, less any key the user set away from its default."""
+    defaults = {f.name: f.default for f in fields(PPOConfig)}
+    wanted = {**FLYING, **teacher}
+    return {k: v for k, v in wanted.items()
+            if k in ("guide", "guide_teacher", "guide_solution")
+            or getattr(cfg, k) == defaults[k]}
+
+
+def settle_guide(scenario: Scenario, cfg: PPOConfig, seed: int,
+                 solution_dir: Path | None = None) -> tuple[PPOConfig, TeacherSearch | None]:
+    """``cfg`` with ``guide = auto`` replaced by what the learner's own episodes choose
+    (module doc) and the search's record; any other config as it is, with None."""
+    if cfg.guide != AUTO:
+        return cfg, None
+    t0 = time.perf_counter()
+    screen = score({rule_name(r): r.controller() for r in SCREEN_RULES}, scenario,
+                   SCREEN_EPISODES, seed, tag=1)
+    if not motion_pays(screen):
+        found = TeacherSearch("hover", screen, settings={"guide": "none"})
+        found.seconds = time.perf_counter() - t0
+        return replace(cfg, guide="none"), found
+    candidates: dict[str, Any] = {rule_name(r): r.controller() for r in TEACHER_RULES}
+    solution, candidates["mfg"] = mfg_candidate(scenario, cfg, solution_dir)
+    search = score(candidates, scenario, SEARCH_EPISODES, seed, tag=2)
+    best = min(search, key=search.get)
+    if best == "mfg":
+        teacher = {"guide_teacher": "mfg", "guide_solution": str(solution)}
+    elif best == "hover":  # no flight pays on the longer search: imitate nothing
+        found = TeacherSearch("hover", screen, search, settings={"guide": "none"})
+        found.seconds = time.perf_counter() - t0
+        return replace(cfg, guide="none"), found
+    else:
+        rule = next(r for r in TEACHER_RULES if rule_name(r) == best)
+        teacher = {"guide_teacher": "flight", "guide_flight_speed": rule.speed,
+                   "guide_flight_far_speed": rule.far_speed if rule.far_distance > 0
+                   else cfg.guide_flight_far_speed,
+                   "guide_flight_far_distance": rule.far_distance}
+    settings = flying_settings(cfg, teacher)
+    if not cfg.guide_solution and best != "mfg":
+        settings.pop("guide_solution", None)
+    found = TeacherSearch(best, screen, search, time.perf_counter() - t0, settings)
+    return replace(cfg, **settings), found
+
+
+def speed_bias_for(fraction: float) -> float:
+    """The raw speed bias that starts the speed head at ``fraction`` v_max."""
+    f = min(max(fraction, 0.01), 0.99)
+    return math.log(f / (1 - f))

@@ -1,0 +1,120 @@
+"""``ppo.guide = auto`` (rl/auto_guide.py): on a tiny scenario where motion cannot pay the
+learner stays unguided; where it clearly does it picks a flying teacher; train-rl records the
+choice in the run's config and its scores in the run's files; --resume keeps it."""
+
+import json
+import tomllib
+
+import pytest
+
+from mfg.runs.config import from_mapping
+from mfg.system.scenario import Scenario
+from rl.auto_guide import SCREEN_RULES, motion_pays, rule_name, score, settle_guide
+from rl.cli import main
+from rl.mfhppo import PPOTrainer
+from rl.train_config import PPOConfig
+from rl.train_run import work_dir
+
+# Everything within the link's reach: flying only costs link quality.
+NEAR = {"num_uavs": 2, "num_sensors": 4, "episode_slots": 8, "area": 200.0}
+# Two fast UAVs from a corner depot of a 1200 m field: most sensors out of reach from it.
+FAR = {"num_uavs": 2, "num_sensors": 6, "episode_slots": 12, "area": 1200.0, "v_max": 60.0,
+       "uav_start": "depot", "depot_x": 0.05, "depot_y": 0.05, "depot_std": 150.0}
+SMALL_PPO = {"hidden": 16, "lstm_hidden": 8, "num_envs": 2, "seq_len": 4,
+             "num_minibatches": 2, "epochs": 2, "guide_bc_episodes": 2, "guide_bc_steps": 4}
+
+
+def scenario(settings, seed=0):
+    return from_mapping(Scenario, {**settings, "seed": seed})
+
+
+def test_hovering_where_motion_cannot_pay():
+    sc = scenario(NEAR)
+    cfg, found = settle_guide(sc, PPOConfig(), 0)
+    assert found.choice == "hover" and cfg.guide == "none"
+    assert set(found.screen) == {rule_name(r) for r in SCREEN_RULES}
+    assert not found.search  # the screen alone decided: no solve, no long search
+    # what is left is the default config, with the guide off
+    assert cfg == from_mapping(PPOConfig, {"guide": "none"})
+
+
+def test_a_flying_teacher_where_motion_clearly_pays():
+    sc = scenario(FAR)
+    screen = score({rule_name(r): r.controller() for r in SCREEN_RULES}, sc, 8, 0, tag=1)
+    assert motion_pays(screen) and min(screen.values()) < 0.9 * screen["hover"]
+    cfg, found = settle_guide(sc, PPOConfig(), 0)
+    assert found.choice != "hover" and found.search[found.choice] == min(found.search.values())
+    assert found.search[found.choice] < found.search["hover"]
+    assert "mfg" in found.search  # the equilibrium's controller was a candidate
+    assert cfg.guide == "warm+kl" and cfg.speed == "arrive" and cfg.log_std_decay == 2.0
+    assert cfg.guide_teacher == ("mfg" if found.choice == "mfg" else "flight")
+    # the same seed chooses the same; the search never draws the trainer's streams
+    again, _ = settle_guide(sc, PPOConfig(), 0)
+    assert again == cfg
+
+
+def test_a_key_the_user_set_keeps_its_value():
+    cfg, found = settle_guide(scenario(FAR), PPOConfig(speed_bias=-2.0, log_std_decay=1.0), 0)
+    assert found.choice != "hover"
+    assert cfg.speed_bias == -2.0 and cfg.log_std_decay == 1.0 and cfg.speed == "arrive"
+
+
+def test_the_trainer_settles_auto_itself():
+    sc = scenario(NEAR)
+    trainer = PPOTrainer(sc, from_mapping(PPOConfig, SMALL_PPO), 0)
+    assert trainer.cfg.guide == "none" and trainer.guide is None
+    assert trainer.teacher_search.choice == "hover"
+
+
+def _args(out, extra=()):
+    sets = [f"{k}={v}" for k, v in FAR.items()] + [f"ppo.{k}={v}" for k, v in SMALL_PPO.items()]
+    return ["--algo", "mfhppo", "--out", str(out), "--eval-episodes", "4", "--no-progress",
+            "--seed", "0", *(a for s in sets for a in ("--set", s)), *extra]
+
+
+def test_train_rl_records_the_choice_and_resume_keeps_it(tmp_path, monkeypatch, capsys):
+    """The run's config.toml holds what auto chose (never 'auto'), teacher_search.json and
+    summary.json the scores; a run interrupted after its search resumes with that choice and
+    no second search."""
+    import os
+    import signal
+
+    import rl.auto_guide
+    import rl.train_run
+    from rl import training
+
+    def interrupted_train(*a, **kw):
+        def on_row(row):
+            if row["episode"] == 2:
+                os.kill(os.getpid(), signal.SIGINT)
+        return training.train(*a, **kw, on_row=on_row)
+
+    out = tmp_path / "run"
+    monkeypatch.setattr(rl.train_run, "train", interrupted_train)
+    assert main(_args(out, ["--train-episodes", "4", "--checkpoint-every", "1"])) == 130
+    monkeypatch.undo()
+    work = work_dir(out)
+    recorded = tomllib.loads((work / "config.toml").read_text())["ppo"]
+    search = json.loads((work / "teacher_search.json").read_text())
+    assert recorded["guide"] == "warm+kl" and search["choice"] != "hover"
+    if search["choice"] == "mfg":
+        assert (work / "teacher_mfg" / "solution.npz").is_file()
+
+    def no_search(*a, **kw):
+        raise AssertionError("a resumed run must not search again")
+
+    monkeypatch.setattr(rl.auto_guide, "settle_guide", no_search)
+    monkeypatch.setattr(rl.train_run, "settle_guide", no_search)
+    assert main(["--algo", "mfhppo", "--out", str(out), "--resume", "--no-progress"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["teacher_search"] == search and summary["training_episodes"] == 4
+    assert tomllib.loads((out / "config.toml").read_text())["ppo"] == recorded
+
+
+@pytest.mark.parametrize("extra, fragment", [
+    (["--set", "ppo.guide=sometimes"], "ppo.guide = 'sometimes' is not allowed"),
+])
+def test_bad_guide_exits_2(tmp_path, capsys, extra, fragment):
+    assert main(_args(tmp_path / "bad", extra)) == 2
+    assert fragment in capsys.readouterr().err
+    assert not (tmp_path / "bad").exists()
