@@ -23,7 +23,6 @@ choice without searching again, and :class:`TeacherSearch` (the scores) goes int
 
 from __future__ import annotations
 
-import math
 import tempfile
 import time
 from dataclasses import asdict, dataclass, field, fields, replace
@@ -49,6 +48,7 @@ MOTION_MARGIN = 0.005
 MFG_MAX_ITER = 40  # the teacher's solve: a controller, scored like the others, need not converge
 MFG_TEACHER_DIR = "teacher_mfg"  # the in-process solve inside a train-rl run's folder
 TEACHER_SEARCH_FILE = "teacher_search.json"  # the search's scores in a train-rl run's folder
+MFG_TEACHERS = {"mfg": "mfg", "mfg lookahead": "mfg-lookahead"}  # candidate -> guide_teacher
 # What a flying teacher's run sets (docs/rl.md "Motion where it pays"): the teacher cloned
 # and held by a constant KL of weight 5, the heading's noise narrowed, a speed that never flies
 # past the chosen sensor, started at 0.25 v_max, its noise annealed.
@@ -120,9 +120,10 @@ def solve_teacher(scenario: Scenario, folder: Path, max_iter: int | None = MFG_M
     return saved
 
 
-def mfg_candidate(scenario: Scenario, cfg: PPOConfig, folder: Path | None):
-    """(solution folder, controller) of the matching equilibrium: ``guide_solution``'s when
-    set, else solved here into ``folder`` (a temporary folder when None)."""
+def mfg_candidates(scenario: Scenario, cfg: PPOConfig, folder: Path | None):
+    """(solution folder, {name: controller}) of the matching equilibrium, with the feedback
+    and the lookahead motion: ``guide_solution``'s when set, else solved here into ``folder``
+    (a temporary folder when None)."""
     from mfg.solution_file import load_solution, read_value
     from rl.mfg_policy import MFGPolicy
 
@@ -133,7 +134,8 @@ def mfg_candidate(scenario: Scenario, cfg: PPOConfig, folder: Path | None):
     else:
         where = Path(tempfile.mkdtemp(prefix="mfaoi_teacher_")) if folder is None else folder
         sol = solve_teacher(scenario, where)
-    return where, MFGPolicy(sol, polling="matching")
+    return where, {"mfg": MFGPolicy(sol, polling="matching"),
+                   "mfg lookahead": MFGPolicy(sol, polling="matching", motion="lookahead")}
 
 
 def flying_settings(cfg: PPOConfig, teacher: dict[str, Any]) -> dict[str, Any]:
@@ -159,11 +161,11 @@ def settle_guide(scenario: Scenario, cfg: PPOConfig, seed: int,
         found.seconds = time.perf_counter() - t0
         return replace(cfg, guide="none"), found
     candidates: dict[str, Any] = {rule_name(r): r.controller() for r in TEACHER_RULES}
-    solution, candidates["mfg"] = mfg_candidate(scenario, cfg, solution_dir)
-    search = score(candidates, scenario, SEARCH_EPISODES, seed, tag=2)
+    solution, equilibrium = mfg_candidates(scenario, cfg, solution_dir)
+    search = score({**candidates, **equilibrium}, scenario, SEARCH_EPISODES, seed, tag=2)
     best = min(search, key=search.get)
-    if best == "mfg":
-        teacher = {"guide_teacher": "mfg", "guide_solution": str(solution)}
+    if best in equilibrium:
+        teacher = {"guide_teacher": MFG_TEACHERS[best], "guide_solution": str(solution)}
     elif best == "hover":  # no flight pays on the longer search: imitate nothing
         found = TeacherSearch("hover", screen, search, settings={"guide": "none"})
         found.seconds = time.perf_counter() - t0
@@ -175,13 +177,7 @@ def settle_guide(scenario: Scenario, cfg: PPOConfig, seed: int,
                    else cfg.guide_flight_far_speed,
                    "guide_flight_far_distance": rule.far_distance}
     settings = flying_settings(cfg, teacher)
-    if not cfg.guide_solution and best != "mfg":
+    if not cfg.guide_solution and best not in equilibrium:
         settings.pop("guide_solution", None)
     found = TeacherSearch(best, screen, search, time.perf_counter() - t0, settings)
     return replace(cfg, **settings), found
-
-
-def speed_bias_for(fraction: float) -> float:
-    """The raw speed bias that starts the speed head at ``fraction`` v_max."""
-    f = min(max(fraction, 0.01), 0.99)
-    return math.log(f / (1 - f))

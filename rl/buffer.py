@@ -32,6 +32,8 @@ class Rollout:
     rejected_mask: torch.Tensor | None = None  # (T, I, B, R, J) bool: each one's mask
     # ppo.guide_filter = episode: 1 where the guide's KL applies (the teacher did better)
     guide_weight: torch.Tensor | None = None  # (T, I, B)
+    # a teacher whose targets are its recorded actions (rl/guide_lookahead.py)
+    teacher: torch.Tensor | None = None  # (T, I, B, J + 3)
 
 
 @dataclass
@@ -53,6 +55,7 @@ class Sequences:
     rejected: torch.Tensor | None = None
     rejected_mask: torch.Tensor | None = None
     guide_weight: torch.Tensor | None = None
+    teacher: torch.Tensor | None = None
 
     @property
     def count(self) -> int:
@@ -95,4 +98,5 @@ def to_sequences(r: Rollout, seq_len: int) -> Sequences:
                      value=cut(r.value), advantages=cut(r.advantages), returns=cut(r.returns),
                      starts=starts, h0=state0(r.h), c0=state0(r.c),
                      **{k: None if getattr(r, k) is None else cut(getattr(r, k))
-                        for k in ("mask", "rejected", "rejected_mask", "guide_weight")})
+                        for k in ("mask", "rejected", "rejected_mask", "guide_weight",
+                                  "teacher")})

@@ -84,6 +84,8 @@ class PolicyTargets:
 class Guide:
     """A solved mean field as the learner sees it: targets, the guide loss and the potential."""
 
+    recorded = False  # targets read from the observation, not recorded from the teacher's acts
+
     def __init__(self, solution, value: np.ndarray, scenario: Scenario, relative_heading: bool,
                  solution_dir: Path, polling: str = "proportional",
                  motion_weight: float = 1.0) -> None:
@@ -176,14 +178,17 @@ class Guide:
         core.reset(np.random.default_rng(env_ss))
         teacher = self.controller()
         teacher.reset(core, np.random.default_rng(policy_ss))
-        obs, sensors = [], []
+        obs, sensors, acted = [], [], []
         for _ in range(self.scenario.episode_slots):
             action = teacher.act(core)
             obs.append(observe(core, cfg)[0])
             sensors.append(torch.from_numpy(action[2].T.copy()))
+            if self.recorded:  # a teacher whose targets are its own actions (rl/guide_lookahead.py)
+                acted.append(self.action_targets(core, action))
             core.step(*action)
         obs_t, sensor_t = torch.stack(obs), torch.stack(sensors)  # (T, I, B, D), (T, I, B)
-        targets = self.targets(obs_t, sensor_t)
+        targets = (self.unpack(torch.stack(acted)) if self.recorded
+                   else self.targets(obs_t, sensor_t))
         gen = torch.Generator().manual_seed(int(torch_ss.generate_state(1)[0]))
         opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, eps=cfg.adam_eps)
         # a PPO minibatch's worth of episodes per step (whole episodes: the LSTM runs through)
@@ -323,7 +328,7 @@ def load_guide(cfg: Any, scenario: Scenario) -> Guide | None:
     parts = guide_parts(cfg.guide)
     if not parts:
         return None
-    if cfg.guide_teacher != "mfg":
+    if cfg.guide_teacher not in ("mfg", "mfg-lookahead"):
         check_imitable(cfg, f"ppo.guide_teacher = {cfg.guide_teacher!r}",
                        "polls the matching assignment's sensor")
         rule = teacher_rule(cfg) if cfg.guide_teacher == "flight" else None
@@ -336,6 +341,11 @@ def load_guide(cfg: Any, scenario: Scenario) -> Guide | None:
     folder = Path(cfg.guide_solution)
     if folder.name == SOLUTION_FILE:
         folder = folder.parent
+    if cfg.guide_teacher == "mfg-lookahead":
+        from rl.guide_lookahead import LookaheadGuide
+        guide_class = LookaheadGuide
+    else:
+        guide_class = Guide
     where = f"ppo.guide_solution {str(folder)!r}"
     sol = load_solution(folder)
     check_matches(sol, SwarmCore(scenario, 1), label=where)
@@ -346,8 +356,8 @@ def load_guide(cfg: Any, scenario: Scenario) -> Guide | None:
                        " polls the assignment's sensor)", ", or guide with a solver.polling ="
                        " 'proportional' solution")
     value = read_value(folder, sol, where)
-    return Guide(sol, value, replace(scenario), cfg.heading == "relative", folder, polling,
-                 cfg.guide_motion_weight)
+    return guide_class(sol, value, replace(scenario), cfg.heading == "relative", folder, polling,
+                       cfg.guide_motion_weight)
 
 
 def solved_polling(folder: Path, where: str) -> str:

@@ -165,12 +165,16 @@ class PPOTrainer:
                                                ("obs", "u", "sensor", "logp", "value", "h", "c")}
         costs = np.empty((steps, batch))
         rewards = np.empty((steps, sc.num_uavs, batch), dtype=np.float32)
-        masks: dict[str, list[torch.Tensor]] = {"mask": [], "rejected": [], "rejected_mask": []}
+        masks: dict[str, list[torch.Tensor]] = {"mask": [], "rejected": [], "rejected_mask": [],
+                                                "teacher": []}
+        record = self.guide_kl and self.guide.recorded  # the teacher's own acts as targets
         potentials = [phi(core) for _, phi in self.shapers]  # Phi(s_t), shaping only
         for t in range(steps):
             rec["h"].append(state[0])
             rec["c"].append(state[1])
             step = act(net, core, cfg, state, self.gen)
+            if record:
+                step["teacher"] = self.guide.action_targets(core)[None]
             state = step["state"]
             removable = core.residual_age()  # what a delivery removes, before the slot
             res = core.step(*step["action"])
@@ -191,7 +195,7 @@ class PPOTrainer:
             for k in ("obs", "u", "sensor", "logp", "value"):
                 rec[k].append(step[k][0])
             for k, parts in masks.items():
-                if step[k] is not None:
+                if step.get(k) is not None:
                     parts.append(step[k][0])
         starts = torch.zeros(steps, batch, dtype=torch.bool)
         starts[0] = True
@@ -302,7 +306,8 @@ class PPOTrainer:
         dist, value, _ = net(obs, (part(mb.h0, 0), part(mb.c0, 0)), mb.starts)
         guide = 0.0  # toward the MFG policy (ppo.guide = kl), before any announce mask
         if self.guide_kl:  # logged after the annealing too: the distance to the MFG's
-            kl, l2 = self.guide.loss(dist, obs, sensor)
+            recorded = None if mb.teacher is None else self.guide.unpack(part(mb.teacher))
+            kl, l2 = self.guide.loss(dist, obs, sensor, recorded)
             guide = beta * (kl + l2)
             if cfg.guide_filter == "advantage":  # PPO keeps what beat its baseline
                 guide = guide * (part(advantages) <= 0)

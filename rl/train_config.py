@@ -32,7 +32,6 @@ SPEEDS = ("free", "arrive", "myopic", "teacher")
 # The speeds that can fly the MFG's v*: 'arrive' differs from it only where v* would carry the
 # UAV past the chosen sensor within the slot.
 GUIDED_SPEEDS = ("free", "arrive", "teacher")
-# Where the 'kl' term applies (ppo.guide_filter; docs/reports/learner_auto.md)
 GUIDE_FILTERS = ("none", "advantage", "episode")
 # What PPO trains on with announce rounds: every claim of the slot, or its last draw only.
 ANNOUNCE_LOGPS = ("claims", "final")
@@ -45,7 +44,7 @@ AUTO_GUIDE = "auto"  # the teacher chosen on the learner's own episodes (rl/auto
 GUIDE_SOURCE = 'ours (docs/rl.md, "Guided by the equilibrium")'
 # Whom the guide imitates: the solved mean field's controller, or the matching flight at a
 # fixed speed fraction (given, or the best on the teacher's own episodes: rl.guide.FlightGuide).
-GUIDE_TEACHERS = ("mfg", "flight", "flight-auto")
+GUIDE_TEACHERS = ("mfg", "mfg-lookahead", "flight", "flight-auto")
 
 def guide_parts(spec: str) -> frozenset[str]:
     """The parts of a ``ppo.guide`` value ("none", or parts of GUIDE_PARTS joined by '+')."""
@@ -213,7 +212,8 @@ class PPOConfig(Validated):
                                   " (all settings but the seed, and the same sensors).",
                                   source=GUIDE_SOURCE)
     guide_teacher: str = setting("mfg", "Whom 'warm' and 'kl' imitate: 'mfg' = the controller"
-                                 " of guide_solution; 'flight' = the matching heuristic"
+                                 " of guide_solution ('mfg-lookahead': with the lookahead"
+                                 " motion, rl/mfg_motion.py); 'flight' = the matching heuristic"
                                  " flying toward its assigned sensor at guide_flight_speed"
                                  " v_max (no solution needed); 'flight-auto' = the same by"
                                  " the best of the fixed fractions 0, 0.05, ..., 0.5 and"
@@ -282,7 +282,7 @@ class PPOConfig(Validated):
                 raise UserInputError(f"guide_solution = {self.guide_solution!r} is set but"
                                      " guide = 'none': choose the guide's parts too")
             return
-        if self.guide_teacher != "mfg":
+        if self.guide_teacher not in ("mfg", "mfg-lookahead"):
             if "value" in guide_parts(self.guide) or self.guide_solution:
                 raise UserInputError(f"guide_teacher = {self.guide_teacher!r} has no solution:"
                                      " guide = 'value' and guide_solution need guide_teacher"
