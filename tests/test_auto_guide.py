@@ -20,6 +20,7 @@ NEAR = {"num_uavs": 2, "num_sensors": 4, "episode_slots": 8, "area": 200.0}
 # Two fast UAVs from a corner depot of a 1200 m field: most sensors out of reach from it.
 FAR = {"num_uavs": 2, "num_sensors": 6, "episode_slots": 12, "area": 1200.0, "v_max": 60.0,
        "uav_start": "depot", "depot_x": 0.05, "depot_y": 0.05, "depot_std": 150.0}
+TIMING = ("agent_steps_per_s", "seconds")
 SMALL_PPO = {"hidden": 16, "lstm_hidden": 8, "num_envs": 2, "seq_len": 4,
              "num_minibatches": 2, "epochs": 2, "guide_bc_episodes": 2, "guide_bc_steps": 4}
 
@@ -59,11 +60,18 @@ def test_a_key_the_user_set_keeps_its_value():
     assert cfg.speed_bias == -2.0 and cfg.log_std_decay == 1.0 and cfg.speed == "arrive"
 
 
-def test_the_trainer_settles_auto_itself():
+def test_the_trainer_settles_auto_itself_and_trains_as_unguided():
+    """Where motion does not pay, auto's run is the unguided run, iteration for iteration:
+    the search draws none of the trainer's streams."""
     sc = scenario(NEAR)
     trainer = PPOTrainer(sc, from_mapping(PPOConfig, SMALL_PPO), 0)
     assert trainer.cfg.guide == "none" and trainer.guide is None
     assert trainer.teacher_search.choice == "hover"
+    unguided = PPOTrainer(sc, from_mapping(PPOConfig, {**SMALL_PPO, "guide": "none"}), 0)
+    for _ in range(2):
+        a, b = trainer.iterate(), unguided.iterate()
+        assert {k: v for k, v in a.items() if k not in TIMING} == \
+            {k: v for k, v in b.items() if k not in TIMING}
 
 
 def _args(out, extra=()):
