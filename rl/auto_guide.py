@@ -69,6 +69,7 @@ class TeacherSearch:
     settings: dict[str, Any] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
+        """The record as plain data (``teacher_search.json``)."""
         return asdict(self)
 
 
