@@ -254,7 +254,9 @@ def test_a_solution_of_another_scenario_is_refused(solution, tmp_path):
     with pytest.raises(UserInputError, match="needs guide_solution"):
         PPOConfig(guide="warm")
     with pytest.raises(UserInputError, match="is set but"):
-        PPOConfig(guide_solution=solution)
+        PPOConfig(guide="none", guide_solution=solution)
+    # under the default guide = auto a solution is the search's equilibrium candidate
+    assert PPOConfig(guide_solution=solution).guide == "auto"
     with pytest.raises(UserInputError, match="ppo.guide"):
         guide_parts("warm+shout")
     assert guide_parts("warm+kl+value") == {"warm", "kl", "value"}

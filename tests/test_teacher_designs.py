@@ -1,0 +1,97 @@
+"""The designs that let PPO's gradient reach what the teacher does not do (issue 34): the
+residual speed on the flight teacher (``ppo.speed = teacher``), the filters of the guide's KL
+(``ppo.guide_filter``) and the lookahead controller as a teacher (``guide_teacher =
+mfg-lookahead``, rl/guide_lookahead.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from mfg.runs.config import UserInputError
+from mfg.system.scenario import Scenario
+from rl.actions import env_action
+from rl.auto_guide import solve_teacher
+from rl.core import SwarmCore
+from rl.guide import FlightRule, load_guide
+from rl.guide_lookahead import LookaheadGuide
+from rl.mfhppo import PPOTrainer
+from rl.train_config import PPOConfig
+
+torch.set_num_threads(1)
+SC = Scenario(num_uavs=3, num_sensors=8, area=900.0, seed=2, episode_slots=12)
+NET = dict(encoder=8, hidden=16, lstm_hidden=16, num_envs=4, num_minibatches=2,
+           guide_bc_episodes=2, guide_bc_steps=4, heading_log_std=-1.5)
+FLIGHT = dict(guide="warm+kl", guide_teacher="flight", guide_flight_speed=0.2,
+              guide_flight_far_speed=0.6, guide_flight_far_distance=300.0)
+
+
+def _states(controller, episodes=4, seed=3):
+    core = SwarmCore(SC, episodes)
+    core.reset(np.random.default_rng(seed))
+    controller.reset(core, np.random.default_rng(seed + 1))
+    for _ in range(SC.episode_slots):
+        action = controller.act(core)
+        yield core, action
+        core.step(*action)
+
+
+def test_the_residual_speed_at_zero_flies_the_teacher():
+    """speed = teacher with u_s = 0 (and the relative heading 0) is the rule's own flight."""
+    rule = FlightRule(0.2, 0.6, 300.0)
+    for core, (heading, speed, sensor) in _states(rule.controller()):
+        zero = torch.zeros(SC.num_uavs, core.batch_size, 2)
+        h, s, _ = env_action(core, zero, torch.from_numpy(sensor.T.copy()), "relative",
+                             "teacher", rule)
+        np.testing.assert_allclose(s, speed, atol=1e-9)
+        moving = speed > 1e-9
+        np.testing.assert_allclose(np.cos(h - heading)[moving], 1.0, atol=1e-9)
+    # and its target is u_s = 0 wherever the reference sensor is
+    guide = load_guide(PPOConfig(**NET, **FLIGHT, speed="teacher", speed_bias=0.0), SC)
+    obs = torch.randn(2, SC.num_uavs, 1, 13 * SC.num_sensors + 9).abs()
+    assert float(guide.targets(obs).speed_u.abs().max()) == 0.0
+
+
+def test_the_residual_speed_needs_the_flight_teacher(tmp_path):
+    with pytest.raises(UserInputError, match="speed = 'teacher' is a residual"):
+        load_guide(PPOConfig(**NET, guide="kl", guide_solution=str(tmp_path),
+                             speed="teacher"), SC)
+
+
+@pytest.mark.parametrize("filt", ["advantage", "episode"])
+def test_a_filter_changes_the_loss_not_the_episodes(filt):
+    """The filtered run draws the same training episodes (the teacher's twin episodes copy the
+    stream, they do not advance it) and applies the KL to fewer samples."""
+    plain = PPOTrainer(SC, PPOConfig(**NET, **FLIGHT, speed="arrive"), 0)
+    filtered = PPOTrainer(SC, PPOConfig(**NET, **FLIGHT, speed="arrive", guide_filter=filt), 0)
+    a, b = plain.collect()[1], filtered.collect()[1]
+    np.testing.assert_array_equal(a, b)  # the same rollout (same streams, same weights)
+    if filt == "episode":
+        teacher = filtered.teacher_costs()
+        np.testing.assert_array_equal(teacher, filtered.teacher_costs())  # a copy, not a draw
+        roll, cost = filtered.collect()
+        expected = (teacher < cost.mean(axis=0)).astype(np.float32)
+        np.testing.assert_array_equal(roll.guide_weight[0, 0].numpy(), expected)
+
+
+def test_the_lookahead_teacher_records_its_own_actions(tmp_path):
+    """The recorded targets, read back, are the lookahead controller's sensor, speed and
+    heading at each state; the warm start fits them."""
+    solve_teacher(SC, tmp_path / "sol")
+    cfg = PPOConfig(**{**NET, "guide_bc_steps": 20}, guide="warm+kl",
+                    guide_teacher="mfg-lookahead",
+                    guide_solution=str(tmp_path / "sol"), speed="arrive")
+    guide = load_guide(cfg, SC)
+    assert isinstance(guide, LookaheadGuide)
+    for core, action in _states(guide.controller()):
+        tg = guide.unpack(guide.action_targets(core, action))
+        heading, speed, sensor = action
+        np.testing.assert_array_equal(tg.probs.argmax(-1).numpy(), sensor.T)
+        frac = np.clip(speed / SC.v_max, 0.01, 0.99).T
+        np.testing.assert_allclose(torch.sigmoid(tg.speed_u).numpy(), frac, rtol=1e-5)
+        np.testing.assert_allclose(tg.heading.numpy(), heading.T, atol=1e-5)
+    trainer = PPOTrainer(SC, cfg, 0)
+    assert trainer.guide_stats["bc_loss_last"] < trainer.guide_stats["bc_loss_first"]
+    roll, _ = trainer.collect()
+    assert roll.teacher.shape == (SC.episode_slots, SC.num_uavs, 4, SC.num_sensors + 3)
