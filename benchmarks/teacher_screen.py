@@ -1,0 +1,62 @@
+"""The learner against its own teacher (issue 34's "improvement over the teacher" screens):
+trains MF-HPPO on a scenario of ``benchmarks/learner_targets.py`` with the given ``ppo`` keys,
+then evaluates it and the teacher it imitated (``trainer.guide.controller()``) on the 100
+common-random-number evaluation episodes of seed 0, and prints one JSON line: both means, the
+paired difference with its 95% CI, the training time and the load.
+
+    python benchmarks/teacher_screen.py field2500 240 adv guide=warm+kl guide_teacher=flight \\
+        guide_flight_speed=0.2 guide_flight_far_speed=0.6 guide_flight_far_distance=400 \\
+        guide_coef=5 guide_anneal=0 log_std_decay=2 heading_log_std=-1.5 init_log_std=-1 \\
+        log_std_decay_episodes=240 speed=arrive speed_bias=-1.1 guide_filter=advantage
+
+Arguments: SCENARIO EPISODES NAME KEY=V ... (the ``ppo.`` keys); the learner's per-episode AoI
+goes to ``runs/improve_SCENARIO_NAME.csv``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from learner_targets import EVAL_EPISODES, EVAL_SEED, SCENARIOS  # noqa: E402
+
+from compare.stats import mean_ci95  # noqa: E402
+from mfg.runs.config import from_mapping  # noqa: E402
+from mfg.system.scenario import Scenario  # noqa: E402
+from rl.evaluate import evaluate  # noqa: E402
+from rl.mfhppo import PPOTrainer  # noqa: E402
+from rl.train_run import resolve_configs  # noqa: E402
+
+
+def main() -> None:
+    torch.set_num_threads(1)
+    scen, episodes, name, sets = sys.argv[1], int(sys.argv[2]), sys.argv[3], sys.argv[4:]
+    overrides = [*(f"{k}={v}" for k, v in SCENARIOS[scen].items()), "seed=0",
+                 *(f"ppo.{s}" for s in sets)]
+    scenario, cfg = resolve_configs("mfhppo", "default", None, overrides)
+    t0, load0 = time.perf_counter(), os.getloadavg()[0]
+    trainer = PPOTrainer(scenario, cfg, 0)
+    while trainer.episodes_done < episodes:
+        trainer.iterate()
+    train_s = time.perf_counter() - t0
+    ev = from_mapping(Scenario, {**SCENARIOS[scen], "seed": EVAL_SEED})
+    ours = evaluate(trainer.policy(), ev, EVAL_EPISODES, EVAL_SEED)
+    teacher = evaluate(trainer.guide.controller(), ev, EVAL_EPISODES, EVAL_SEED)
+    d, h = mean_ci95(ours.avg_aoi - teacher.avg_aoi)
+    Path("runs").mkdir(exist_ok=True)
+    np.savetxt(f"runs/improve_{scen}_{name}.csv", ours.avg_aoi)
+    print(json.dumps({"scenario": scen, "name": name, "episodes": episodes, "sets": sets,
+                      "ours": ours.mean, "ours_ci": ours.ci95, "teacher": teacher.mean,
+                      "minus_teacher": d, "ci": h, "pct": 100 * d / teacher.mean,
+                      "train_s": train_s, "load": [load0, os.getloadavg()[0]]}), flush=True)
+
+
+if __name__ == "__main__":
+    main()
