@@ -162,7 +162,8 @@ def settle_guide(scenario: Scenario, cfg: PPOConfig, seed: int,
         found.seconds = time.perf_counter() - t0
         return replace(cfg, guide="none"), found
     candidates: dict[str, Any] = {rule_name(r): r.controller() for r in TEACHER_RULES}
-    solution, equilibrium = mfg_candidates(scenario, cfg, solution_dir)
+    solution, equilibrium = (None, {}) if cfg.speed == "teacher" else \
+        mfg_candidates(scenario, cfg, solution_dir)  # a residual on a flight rule needs one
     search = score({**candidates, **equilibrium}, scenario, SEARCH_EPISODES, seed, tag=2)
     best = min(search, key=search.get)
     if best in equilibrium:
@@ -176,9 +177,8 @@ def settle_guide(scenario: Scenario, cfg: PPOConfig, seed: int,
         teacher = {"guide_teacher": "flight", "guide_flight_speed": rule.speed,
                    "guide_flight_far_speed": rule.far_speed if rule.far_distance > 0
                    else cfg.guide_flight_far_speed,
-                   "guide_flight_far_distance": rule.far_distance}
+                   "guide_flight_far_distance": rule.far_distance,
+                   "guide_solution": ""}  # a flight rule has no solution (a named one unused)
     settings = flying_settings(cfg, teacher)
-    if not cfg.guide_solution and best not in equilibrium:
-        settings.pop("guide_solution", None)
     found = TeacherSearch(best, screen, search, time.perf_counter() - t0, settings)
     return replace(cfg, **settings), found
