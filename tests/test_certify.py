@@ -97,7 +97,9 @@ def test_best_response_of_a_lone_uav_is_the_single_agent_learner():
     the difference of their rl.evaluate scores on the same episodes."""
     lone = dataclasses.replace(SMALL, num_uavs=1)
     sol = solve_equilibrium(lone, SOLVER)[0]
-    cfg = PPOConfig(**TINY_NET, num_envs=4, num_minibatches=2, deterministic_eval=True)
+    # the deviator learns unguided (guide = auto is none for it): compare with the same
+    cfg = PPOConfig(**TINY_NET, num_envs=4, num_minibatches=2, deterministic_eval=True,
+                    guide="none")
     dev = DeviationTrainer(lone, cfg, 7, sol, motion_cost=0.0)
     ref = PPOTrainer(lone, cfg, 7)
     for _ in range(3):
