@@ -30,6 +30,9 @@ seeds = [0, 1]
 num_uavs = 3
 num_sensors = 6
 episode_slots = 8
+# the learner unguided: guide = auto searches a teacher where motion pays (seed 1 here), and
+# these tests time the cells' checkpoints against each other
+"ppo.guide" = "none"
 [budget]
 train_episodes = {episodes}
 eval_episodes = 4
