@@ -85,6 +85,8 @@ class PolicyTargets:
 class Guide:
     """A solved mean field as the learner sees it: targets, the guide loss and the potential."""
 
+    recorded = False  # targets read from the observation, not recorded from the teacher's acts
+
     def __init__(self, solution, value: np.ndarray, scenario: Scenario, relative_heading: bool,
                  solution_dir: Path, polling: str = "proportional",
                  motion_weight: float = 1.0, weight: str = DEFAULT_WEIGHT) -> None:
@@ -180,14 +182,17 @@ class Guide:
         teacher.reset(core, np.random.default_rng(policy_ss))
         features = make_weight(self.weight)  # the learner's own assignment features
         features.reset(core)
-        obs, sensors = [], []
+        obs, sensors, acted = [], [], []
         for _ in range(self.scenario.episode_slots):
             action = teacher.act(core)
             obs.append(observe(core, cfg, features)[0])
             sensors.append(torch.from_numpy(action[2].T.copy()))
+            if self.recorded:  # a teacher whose targets are its own actions (rl/guide_lookahead.py)
+                acted.append(self.action_targets(core, action))
             core.step(*action)
         obs_t, sensor_t = torch.stack(obs), torch.stack(sensors)  # (T, I, B, D), (T, I, B)
-        targets = self.targets(obs_t, sensor_t)
+        targets = (self.unpack(torch.stack(acted)) if self.recorded
+                   else self.targets(obs_t, sensor_t))
         gen = torch.Generator().manual_seed(int(torch_ss.generate_state(1)[0]))
         opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, eps=cfg.adam_eps)
         # a PPO minibatch's worth of episodes per step (whole episodes: the LSTM runs through)
@@ -232,6 +237,12 @@ class FlightRule:
         return Matching(self.speed, self.far_speed, self.far_distance, weight)
 
 
+def teacher_rule(cfg: Any) -> FlightRule:
+    """The flight rule of a config's ``guide_flight_*`` keys (the 'flight' teacher's)."""
+    return FlightRule(cfg.guide_flight_speed, cfg.guide_flight_far_speed,
+                      cfg.guide_flight_far_distance)
+
+
 # ``guide_teacher = flight-auto`` chooses among these on AUTO_EPISODES episodes of its own
 # stream: every fixed fraction of benchmarks/learner_targets.py's flight table, and two-speed
 # flights (slower near the sensor, where a poll is nearly sure and speed costs link quality,
@@ -250,11 +261,13 @@ class FlightGuide(Guide):
     ``TEACHER_RULES`` on episodes of its own stream, never the evaluation's."""
 
     def __init__(self, scenario: Scenario, relative_heading: bool, rule: FlightRule | None,
-                 arrive: bool, motion_weight: float = 1.0, weight: str = DEFAULT_WEIGHT) -> None:
+                 arrive: bool, motion_weight: float = 1.0, weight: str = DEFAULT_WEIGHT,
+                 residual: bool = False) -> None:
         self.sol = self.value = self.solution_dir = None
         self.weight = weight  # the assignment's (heuristics.matching_weight)
         self.scenario, self.relative_heading, self.polling = scenario, relative_heading, "matching"
         self.motion_weight, self.arrive, self._rule = motion_weight, arrive, rule
+        self.residual = residual  # speed = teacher: the raw speed 0 flies the rule itself
 
     @property
     def rule(self) -> FlightRule:
@@ -282,7 +295,8 @@ class FlightGuide(Guide):
         if not self.arrive:
             frac = torch.minimum(frac, dist_m / (sc.slot * sc.v_max))
         clipped = frac.clamp(*SPEED_FRACTION_RANGE)
-        return PolicyTargets(probs=probs.float(), speed_u=torch.logit(clipped).float(),
+        speed_u = torch.zeros_like(frac) if self.residual else torch.logit(clipped)
+        return PolicyTargets(probs=probs.float(), speed_u=speed_u.float(),
                              heading=torch.atan2(chosen[..., _DY], chosen[..., _DX]).float(),
                              heading_weight=frac.float())
 
@@ -323,17 +337,24 @@ def load_guide(cfg: Any, scenario: Scenario, weight: str = DEFAULT_WEIGHT) -> Gu
     parts = guide_parts(cfg.guide)
     if not parts:
         return None
-    if cfg.guide_teacher != "mfg":
+    if cfg.guide_teacher not in ("mfg", "mfg-lookahead"):
         check_imitable(cfg, f"ppo.guide_teacher = {cfg.guide_teacher!r}",
                        "polls the matching assignment's sensor")
-        rule = (FlightRule(cfg.guide_flight_speed, cfg.guide_flight_far_speed,
-                           cfg.guide_flight_far_distance)
-                if cfg.guide_teacher == "flight" else None)
+        rule = teacher_rule(cfg) if cfg.guide_teacher == "flight" else None
         return FlightGuide(replace(scenario), cfg.heading == "relative", rule,
-                           cfg.speed == "arrive", cfg.guide_motion_weight, weight)
+                           cfg.speed in ("arrive", "teacher"), cfg.guide_motion_weight,
+                           weight, residual=cfg.speed == "teacher")
+    if cfg.speed == "teacher":
+        raise UserInputError("ppo.speed = 'teacher' is a residual on the flight teacher's rule:"
+                             " it needs ppo.guide_teacher = 'flight'")
     folder = Path(cfg.guide_solution)
     if folder.name == SOLUTION_FILE:
         folder = folder.parent
+    if cfg.guide_teacher == "mfg-lookahead":
+        from rl.guide_lookahead import LookaheadGuide
+        guide_class = LookaheadGuide
+    else:
+        guide_class = Guide
     where = f"ppo.guide_solution {str(folder)!r}"
     sol = load_solution(folder)
     check_matches(sol, SwarmCore(scenario, 1), label=where)
@@ -344,8 +365,8 @@ def load_guide(cfg: Any, scenario: Scenario, weight: str = DEFAULT_WEIGHT) -> Gu
                        " polls the assignment's sensor)", ", or guide with a solver.polling ="
                        " 'proportional' solution")
     value = read_value(folder, sol, where)
-    return Guide(sol, value, replace(scenario), cfg.heading == "relative", folder, polling,
-                 cfg.guide_motion_weight, weight)
+    return guide_class(sol, value, replace(scenario), cfg.heading == "relative", folder, polling,
+                       cfg.guide_motion_weight, weight)
 
 
 def solved_polling(folder: Path, where: str) -> str:

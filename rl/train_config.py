@@ -11,7 +11,14 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 from mfg.runs.config import UserInputError, Validated, from_mapping, merge, setting
-from rl.guide_parts import GUIDE_SOURCE, GUIDE_TEACHERS, flown_by, guide_parts, guided_by
+from rl.guide_parts import (
+    AUTO_GUIDE,
+    GUIDE_SOURCE,
+    GUIDE_TEACHERS,
+    flown_by,
+    guide_parts,
+    guided_by,
+)
 
 # The hybrid policy's entropy: the joint's (sum) or the paper's product of the two heads'.
 ENTROPY_MODES = ("sum", "product")
@@ -29,10 +36,11 @@ HEADINGS = ("relative", "absolute")
 # The speed output: v_max sigmoid(u); the same never flying past the chosen sensor in one slot
 # (the matching flight's rule); or a learned multiple 2 sigmoid(u) of greedy's myopic best speed
 # toward the chosen sensor (a residual around a hand-written flight rule).
-SPEEDS = ("free", "arrive", "myopic")
+SPEEDS = ("free", "arrive", "myopic", "teacher")
 # The speeds that can fly the MFG's v*: 'arrive' differs from it only where v* would carry the
 # UAV past the chosen sensor within the slot.
-GUIDED_SPEEDS = ("free", "arrive")
+GUIDED_SPEEDS = ("free", "arrive", "teacher")
+GUIDE_FILTERS = ("none", "advantage", "episode")
 # What PPO trains on with announce rounds: every claim of the slot, or its last draw only.
 ANNOUNCE_LOGPS = ("claims", "final")
 
@@ -76,7 +84,8 @@ class PPOConfig(Validated):
                          " past it: the matching flight's rule); 'myopic' = 2"
                          " sigmoid(u_s) times greedy's myopic best speed toward the chosen"
                          " sensor (a learned residual around that flight rule; pair it with"
-                         " speed_bias = 0, where the multiple is 1).", choices=SPEEDS,
+                         " speed_bias = 0, where the multiple is 1); 'teacher': so, of the"
+                         " guide_flight_* rule's speed, never past it.", choices=SPEEDS,
                          source="ours (docs/rl.md)")
     shaping: float = setting(0.0, "Weight k of potential-based reward shaping k (gamma"
                              " Phi(s') - Phi(s)), Phi_i = the age within UAV i's reach"
@@ -181,17 +190,20 @@ class PPOConfig(Validated):
     deterministic_eval: bool = setting(False, "Evaluate with the mean speed/heading and the most"
                                        " likely sensor instead of sampling.", source="ours")
     # ----- guided by the solved mean field (issue 15, rl/guide.py) -----
-    guide: str = setting("none", "Learning guided by a solve-mfg solution: 'none', or a"
+    guide: str = setting("auto", "Learning guided by a teacher: 'auto' (its own episodes"
+                         " choose unguided or warm+kl toward the best teacher:"
+                         " rl/auto_guide.py), 'none', or a"
                          " '+'-joined list of 'warm' (behaviour-clone the MFG controller"
                          " before PPO), 'kl' (KL + L2 toward the MFG policy in the loss,"
                          " annealed), 'value' (the HJB value u(x, t) as a shaping potential);"
-                         " needs guide_solution.", source=GUIDE_SOURCE)
+                         " needs guide_solution.", source='ours (docs/reports/learner_auto.md)')
     guide_solution: str = setting("", "The solve-mfg results folder (or its solution.npz) that"
                                   " guides the learner; it must be solved for this scenario"
                                   " (all settings but the seed, and the same sensors).",
                                   source=GUIDE_SOURCE)
     guide_teacher: str = setting("mfg", "Whom 'warm' and 'kl' imitate: 'mfg' = the controller"
-                                 " of guide_solution; 'flight' = the matching heuristic"
+                                 " of guide_solution ('mfg-lookahead': with the lookahead"
+                                 " motion, rl/mfg_motion.py); 'flight' = the matching heuristic"
                                  " flying toward its assigned sensor at guide_flight_speed"
                                  " v_max (no solution needed); 'flight-auto' = the same by"
                                  " the best of the fixed fractions 0, 0.05, ..., 0.5 and"
@@ -222,6 +234,10 @@ class PPOConfig(Validated):
                                 " linearly to 0; 0 = constant.", lo=0, hi=10**8,
                                 acts_with=guided_by("kl"),
                                 source=GUIDE_SOURCE)
+    guide_filter: str = setting("none", "Where 'kl' applies: 'none' everywhere; 'advantage'"
+                                " where the sampled action's advantage is <= 0; 'episode' in"
+                                " the episodes the teacher, flown on them, scored lower.",
+                                choices=GUIDE_FILTERS, source="ours")
     guide_motion_weight: float = setting(1.0, "Weight of the continuous head's L2 toward v*"
                                          " beside the KL over the sensors, in 'kl' and 'warm'"
                                          " (0: imitate the polling rule only, where the"
@@ -265,12 +281,12 @@ class PPOConfig(Validated):
         self._check_guide()
 
     def _check_guide(self) -> None:
-        if not guide_parts(self.guide):
-            if self.guide_solution:
+        if not guide_parts(self.guide):  # 'auto' is settled before training (rl/auto_guide.py)
+            if self.guide_solution and self.guide != AUTO_GUIDE:
                 raise UserInputError(f"guide_solution = {self.guide_solution!r} is set but"
                                      " guide = 'none': choose the guide's parts too")
             return
-        if self.guide_teacher != "mfg":
+        if self.guide_teacher not in ("mfg", "mfg-lookahead"):
             if "value" in guide_parts(self.guide) or self.guide_solution:
                 raise UserInputError(f"guide_teacher = {self.guide_teacher!r} has no solution:"
                                      " guide = 'value' and guide_solution need guide_teacher"
