@@ -99,6 +99,14 @@ def motion_pays(screen: dict[str, float]) -> bool:
     return best_flight < (1.0 - MOTION_MARGIN) * screen["hover"]
 
 
+def unguided(cfg: PPOConfig) -> PPOConfig:
+    """``cfg`` with no guide: the guide settings back at their defaults (given under 'auto'
+    for a teacher the search did not choose, they would do nothing)."""
+    defaults = PPOConfig()
+    return replace(cfg, guide="none", **{f.name: getattr(defaults, f.name) for f in fields(cfg)
+                                         if f.name.startswith("guide_")})
+
+
 def solve_teacher(scenario: Scenario, folder: Path, max_iter: int | None = MFG_MAX_ITER):
     """The matching equilibrium of ``scenario`` (``solve-mfg``'s defaults, at most
     ``max_iter`` iterations; None: the solver's own), solved in process and written to
@@ -115,9 +123,9 @@ def solve_teacher(scenario: Scenario, folder: Path, max_iter: int | None = MFG_M
     problem = make_problem(scenario, solver)
     saved = saved_solution(problem, solve(problem, "nash"))
     folder.mkdir(parents=True, exist_ok=True)
-    write_provenance(folder, {**to_mapping(scenario), "solver": to_mapping(solver)},
-                     scenario.seed, command=["rl.auto_guide.solve_teacher"])
-    save_solution(folder / SOLUTION_FILE, saved)
+    config = {**to_mapping(scenario), "solver": to_mapping(solver)}
+    write_provenance(folder, config, scenario.seed, command=["rl.auto_guide.solve_teacher"])
+    save_solution(folder / SOLUTION_FILE, saved, config)  # with its config's digest
     return saved
 
 
@@ -160,7 +168,7 @@ def settle_guide(scenario: Scenario, cfg: PPOConfig, seed: int,
     if not motion_pays(screen):
         found = TeacherSearch("hover", screen, settings={"guide": "none"})
         found.seconds = time.perf_counter() - t0
-        return replace(cfg, guide="none"), found
+        return unguided(cfg), found
     candidates: dict[str, Any] = {rule_name(r): r.controller() for r in TEACHER_RULES}
     solution, equilibrium = (None, {}) if cfg.speed == "teacher" else \
         mfg_candidates(scenario, cfg, solution_dir)  # a residual on a flight rule needs one
@@ -171,7 +179,7 @@ def settle_guide(scenario: Scenario, cfg: PPOConfig, seed: int,
     elif best == "hover":  # no flight pays on the longer search: imitate nothing
         found = TeacherSearch("hover", screen, search, settings={"guide": "none"})
         found.seconds = time.perf_counter() - t0
-        return replace(cfg, guide="none"), found
+        return unguided(cfg), found
     else:
         rule = next(r for r in TEACHER_RULES if rule_name(r) == best)
         teacher = {"guide_teacher": "flight", "guide_flight_speed": rule.speed,

@@ -228,7 +228,8 @@ def settle_teacher(run: LearnerRun) -> LearnerRun:
         return run
     cfg, found = settle_guide(run.scenario, run.cfg, run.scenario.seed,
                               run.work / MFG_TEACHER_DIR)
-    write_text(run.work / "config.toml", dumps_toml(run_config(run.algo, run.scenario, cfg)))
+    write_text(run.work / "config.toml", dumps_toml(run_config(run.algo, run.scenario, cfg,
+                                                               run.matching_weight)))
     write_json(run.work / TEACHER_SEARCH_FILE, found.as_dict())
     return replace(run, cfg=cfg)
 

@@ -67,7 +67,9 @@ def test_the_trainer_settles_auto_itself_and_trains_as_unguided():
     trainer = PPOTrainer(sc, from_mapping(PPOConfig, SMALL_PPO), 0)
     assert trainer.cfg.guide == "none" and trainer.guide is None
     assert trainer.teacher_search.choice == "hover"
-    unguided = PPOTrainer(sc, from_mapping(PPOConfig, {**SMALL_PPO, "guide": "none"}), 0)
+    unguided = PPOTrainer(sc, from_mapping(PPOConfig, {**{k: v for k, v in SMALL_PPO.items()
+                                                  if not k.startswith("guide_")},
+                                               "guide": "none"}), 0)
     for _ in range(2):
         a, b = trainer.iterate(), unguided.iterate()
         assert {k: v for k, v in a.items() if k not in TIMING} == \

@@ -15,11 +15,12 @@ from tests.tiny_runs import one_line_error
 
 
 @pytest.mark.parametrize(("kw", "words"), [
-    ({"guide_teacher": "flight"}, ("guide_teacher", "ppo.guide including 'warm' or 'kl'")),
-    ({"guide_coef": 2.0}, ("guide_coef", "'kl'")),
-    ({"guide_anneal": 10}, ("guide_anneal", "'kl'")),
-    ({"guide_bc_steps": 3}, ("guide_bc_steps", "'warm'")),
-    ({"guide_value_weight": 2.0}, ("guide_value_weight", "'value'")),
+    ({"guide": "none", "guide_teacher": "flight"},
+     ("guide_teacher", "ppo.guide including 'warm' or 'kl'")),
+    ({"guide": "none", "guide_coef": 2.0}, ("guide_coef", "'kl'")),
+    ({"guide": "none", "guide_anneal": 10}, ("guide_anneal", "'kl'")),
+    ({"guide": "none", "guide_bc_steps": 3}, ("guide_bc_steps", "'warm'")),
+    ({"guide": "none", "guide_value_weight": 2.0}, ("guide_value_weight", "'value'")),
     ({"guide": "kl", "guide_solution": "x", "guide_bc_episodes": 3}, ("guide_bc_episodes",
                                                                        "'warm'")),
     ({"guide": "kl", "guide_solution": "x", "guide_flight_speed": 0.5},
@@ -34,13 +35,16 @@ def test_a_guide_setting_that_does_nothing_is_refused(kw, words):
 
 
 def test_the_settings_where_they_act_are_accepted():
+    # under the default 'auto' the teacher search may choose warm+kl: its settings are kept
+    PPOConfig(guide_coef=2.0, guide_teacher="flight", guide_flight_speed=0.5)
     PPOConfig(guide="kl", guide_solution="x", guide_coef=2.0, guide_anneal=10)
     PPOConfig(guide="kl", guide_teacher="flight", guide_flight_speed=0.5)
     PPOConfig(guide="warm+value", guide_solution="x", guide_bc_steps=3, guide_value_weight=2.0)
 
 
 def test_train_rl_names_the_ppo_setting(tmp_path, capsys):
-    assert train_main(["--algo", "mfhppo", "--set", "ppo.guide_coef=3", "--out",
+    assert train_main(["--algo", "mfhppo", "--set", "ppo.guide=none", "--set",
+                       "ppo.guide_coef=3", "--out",
                        str(tmp_path / "x"), "--no-progress"]) == 2
     one_line_error(capsys, "ppo.guide_coef = 3.0 does nothing here", "'kl'")
     assert not (tmp_path / "x").exists()

@@ -55,7 +55,7 @@ def test_the_residual_speed_at_zero_flies_the_teacher():
 
 def test_the_residual_speed_needs_the_flight_teacher(tmp_path):
     with pytest.raises(UserInputError, match="speed = 'teacher' is a residual"):
-        load_guide(PPOConfig(**NET, guide="kl", guide_solution=str(tmp_path),
+        load_guide(PPOConfig(**NET, guide="warm+kl", guide_solution=str(tmp_path),
                              speed="teacher"), SC)
 
 
