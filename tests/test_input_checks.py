@@ -4,7 +4,6 @@ what is allowed, exit 2, nothing written."""
 
 from __future__ import annotations
 
-import io
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +19,7 @@ from mfg.solution_file import load_solution
 from mfg.system.scenario import Scenario
 from rl.guide import load_guide
 from rl.train_config import PPOConfig
+from tests.tiny_runs import solution_copy
 
 TINY = ["--set", "num_uavs=3", "--set", "num_sensors=5", "--set", "episode_slots=4",
         "--set", "solver.n=8", "--no-figures"]
@@ -34,20 +34,6 @@ def solution(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("sol") / "mfg"
     assert solve_main([*TINY, "--out", str(out)]) == 0
     return out
-
-
-def _with(solution: Path, tmp_path: Path, **arrays) -> Path:
-    """A copy of the solution folder with some arrays of solution.npz replaced."""
-    import shutil
-
-    copy = tmp_path / "copy"
-    shutil.copytree(solution, copy)
-    with np.load(solution / "solution.npz") as d:
-        data = {k: d[k] for k in d.files}
-    buf = io.BytesIO()
-    np.savez(buf, **{**data, **arrays})
-    (copy / "solution.npz").write_bytes(buf.getvalue())
-    return copy
 
 
 # row 8 ---------------------------------------------------------------------------------------
@@ -89,7 +75,7 @@ def test_a_complex_density_is_refused(solution, tmp_path):
     with np.load(solution / "solution.npz") as d:
         m = d["m"] + 1e-3j
     with pytest.raises(UserInputError, match="array m has dtype complex"):
-        load_solution(_with(solution, tmp_path, m=m))
+        load_solution(solution_copy(solution, tmp_path, m=m))
 
 
 @pytest.mark.parametrize("value", ["nan", "inf", "-1", "0"])
@@ -111,7 +97,7 @@ def test_a_guide_value_that_is_not_numbers_is_one_line(solution, tmp_path, u):
     with np.load(solution / "solution.npz") as d:
         shape = d["u"].shape
     bad = np.full(shape, "x") if u == "text" else np.array([{"a": 1}], dtype=object)
-    copy = _with(solution, tmp_path, u=bad)
+    copy = solution_copy(solution, tmp_path, u=bad)
     scenario = Scenario(num_uavs=3, num_sensors=5, episode_slots=4)
     with pytest.raises(UserInputError, match="u"):
         load_guide(PPOConfig(guide="kl", guide_solution=str(copy)), scenario)

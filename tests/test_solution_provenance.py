@@ -5,9 +5,7 @@ evaluate-mfg, density, certify and the learner's guide, each one line and exit 2
 
 from __future__ import annotations
 
-import io
 import os
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +17,7 @@ from mfg.runs.config import UserInputError
 from mfg.system.scenario import Scenario
 from rl.guide import load_guide
 from rl.train_config import PPOConfig
+from tests.tiny_runs import solution_copy
 
 TINY = ["--set", "num_uavs=2", "--set", "num_sensors=4", "--set", "episode_slots=4",
         "--set", "solver.n=8", "--set", "solver.polling=proportional", "--no-figures",
@@ -38,19 +37,6 @@ def solution(tmp_path_factory) -> Path:
     return out
 
 
-def _copy(solution: Path, tmp_path: Path, **arrays) -> Path:
-    """A copy of the folder, some arrays of its npz replaced (the rest, digest included, kept)."""
-    copy = tmp_path / "copy"
-    shutil.copytree(solution, copy)
-    if arrays:
-        with np.load(solution / "solution.npz") as d:
-            data = {k: d[k] for k in d.files}
-        buf = io.BytesIO()
-        np.savez(buf, **{**data, **arrays})
-        (copy / "solution.npz").write_bytes(buf.getvalue())
-    return copy
-
-
 def _refused_by_every_reader(folder: Path, tmp_path: Path, capsys, fragment: str) -> None:
     for name, argv in READERS.items():
         out = tmp_path / f"out-{name}"
@@ -64,14 +50,14 @@ def _refused_by_every_reader(folder: Path, tmp_path: Path, capsys, fragment: str
 
 
 def test_an_edited_config_is_refused_by_every_reader(solution, tmp_path, capsys):
-    folder = _copy(solution, tmp_path)
+    folder = solution_copy(solution, tmp_path)
     cfg = folder / "config.toml"
     cfg.write_text(cfg.read_text().replace("num_uavs = 2", "num_uavs = 40"))
     _refused_by_every_reader(folder, tmp_path, capsys, "edited after the solve")
 
 
 def test_an_edited_polling_model_is_refused_by_the_guide(solution, tmp_path):
-    folder = _copy(solution, tmp_path)
+    folder = solution_copy(solution, tmp_path)
     cfg = folder / "config.toml"
     text = cfg.read_text()
     assert 'polling = "proportional"' in text
@@ -81,7 +67,7 @@ def test_an_edited_polling_model_is_refused_by_the_guide(solution, tmp_path):
 
 
 def test_the_layout_of_the_config_is_free(solution, tmp_path, capsys):
-    folder = _copy(solution, tmp_path)
+    folder = solution_copy(solution, tmp_path)
     cfg = folder / "config.toml"
     cfg.write_text("# a comment\n\n" + cfg.read_text())  # same values
     assert compare_main([*READERS["evaluate-mfg"], "--solution", str(folder), "--out",
@@ -99,12 +85,12 @@ def test_the_layout_of_the_config_is_free(solution, tmp_path, capsys):
 def test_arrays_outside_their_physical_range_are_refused(solution, tmp_path, capsys,
                                                          arrays, fragment):
     with np.load(solution / "solution.npz") as d:
-        folder = _copy(solution, tmp_path, **arrays(d))
+        folder = solution_copy(solution, tmp_path, **arrays(d))
     _refused_by_every_reader(folder, tmp_path, capsys, fragment)
 
 
 def test_a_solution_without_a_digest_is_refused(solution, tmp_path, capsys):
-    folder = _copy(solution, tmp_path)
+    folder = solution_copy(solution, tmp_path)
     with np.load(solution / "solution.npz") as d:
         data = {k: d[k] for k in d.files if k != "config_sha256"}
     np.savez(folder / "solution.npz", **data)

@@ -1,10 +1,14 @@
 """What the command-line tests of issue 23 share: the smallest scenario, a greedy train-rl run
-into a folder, and the check that a refusal is one line on stderr (no traceback) naming what
-it should."""
+into a folder, the check that a refusal is one line on stderr (no traceback) naming what
+it should, and a solve-mfg folder copied with some of its arrays replaced."""
 
 from __future__ import annotations
 
+import io
+import shutil
 from pathlib import Path
+
+import numpy as np
 
 from rl.cli import main as train_main
 
@@ -24,3 +28,17 @@ def one_line_error(capsys, *words: str) -> str:
     for w in words:
         assert w in err, err
     return err
+
+
+def solution_copy(solution: Path, tmp_path: Path, **arrays) -> Path:
+    """A copy of the solve-mfg folder ``solution`` in ``tmp_path / "copy"``, the given arrays
+    of its solution.npz replaced (the others, the config's digest included, kept)."""
+    copy = tmp_path / "copy"
+    shutil.copytree(solution, copy)
+    if arrays:
+        with np.load(solution / "solution.npz") as d:
+            data = {k: d[k] for k in d.files}
+        buf = io.BytesIO()
+        np.savez(buf, **{**data, **arrays})
+        (copy / "solution.npz").write_bytes(buf.getvalue())
+    return copy
