@@ -49,11 +49,6 @@ class AssignmentWeight(Protocol):
         """(B, I, J) scores from the (B, I, J) link probabilities ``link``."""
 
 
-def age_slots(core: SwarmCore) -> np.ndarray:
-    """(B, J) h = (A - S) / dt, the age a delivery removes, in slots."""
-    return core.residual_age() / core.scenario.slot
-
-
 class LinearWeight:
     """p (A - S): the expected age (seconds) a poll removes this slot."""
 
@@ -64,7 +59,11 @@ class LinearWeight:
 
     def score(self, core: SwarmCore, link: np.ndarray) -> np.ndarray:
         """(B, I, J) p_ij (A_j - S_j)."""
-        return link * core.residual_age()[:, None, :]
+        return self.pairs(core, link, core.residual_age()[:, None, :])
+
+    def pairs(self, core: SwarmCore, link: np.ndarray, age: np.ndarray) -> np.ndarray:
+        """The score of pairs with links ``link`` and ages ``age`` (A - S, s), any shape."""
+        return link * age
 
 
 class MaxWeight:
@@ -77,8 +76,12 @@ class MaxWeight:
 
     def score(self, core: SwarmCore, link: np.ndarray) -> np.ndarray:
         """(B, I, J) p_ij h_j (h_j + 2)."""
-        h = age_slots(core)
-        return link * (h * (h + 2.0))[:, None, :]
+        return self.pairs(core, link, core.residual_age()[:, None, :])
+
+    def pairs(self, core: SwarmCore, link: np.ndarray, age: np.ndarray) -> np.ndarray:
+        """The score of pairs with links ``link`` and ages ``age`` (A - S, s), any shape."""
+        h = age / core.scenario.slot
+        return link * (h * (h + 2.0))
 
 
 def whittle_index(h: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -132,8 +135,11 @@ class WhittleWeight:
 
     def score(self, core: SwarmCore, link: np.ndarray) -> np.ndarray:
         """(B, I, J) (p h / 2)(h + (2 - p) / p)."""
-        p = core.scenario.poll_capacity * link
-        return whittle_index(age_slots(core)[:, None, :], p)
+        return self.pairs(core, link, core.residual_age()[:, None, :])
+
+    def pairs(self, core: SwarmCore, link: np.ndarray, age: np.ndarray) -> np.ndarray:
+        """The score of pairs with links ``link`` and ages ``age`` (A - S, s), any shape."""
+        return whittle_index(age / core.scenario.slot, core.scenario.poll_capacity * link)
 
 
 class HorizonWhittle:
@@ -147,8 +153,12 @@ class HorizonWhittle:
 
     def score(self, core: SwarmCore, link: np.ndarray) -> np.ndarray:
         """(B, I, J) the index at k = T - t slots left."""
+        return self.pairs(core, link, core.residual_age()[:, None, :])
+
+    def pairs(self, core: SwarmCore, link: np.ndarray, age: np.ndarray) -> np.ndarray:
+        """The score of pairs with links ``link`` and ages ``age`` (A - S, s), any shape."""
         p = core.scenario.poll_capacity * link
-        h = age_slots(core)[:, None, :]
+        h = age / core.scenario.slot
         k = core.scenario.episode_slots - core.state.t
         return np.where(k <= h + 1.0, last_slots_index(h, p, k), whittle_index(h, p))
 
@@ -214,25 +224,17 @@ LEGACY_WEIGHT = "linear"
 
 def pair_score(name: str, core: SwarmCore) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
     """The weight ``name`` as a score of gathered pairs, (link, A - S) -> score of any shape
-    (the sparse assignment's candidate lists, rl/sparse_assignment.py); ``whittle-horizon``
-    reads the slots left from ``core`` when called. A weight with episode state (one that
-    needs every pair, as ``relaxation``) has no pair form: ValueError naming the ones that do."""
-    sc = core.scenario
-
-    def horizon(p: np.ndarray, h: np.ndarray) -> np.ndarray:
-        k = sc.episode_slots - core.state.t
-        return np.where(k <= h + 1.0, last_slots_index(h, p, k), whittle_index(h, p))
-
-    forms = {"linear": lambda p, age: p * age,
-             "maxweight": lambda p, age: p * (age / sc.slot) * (age / sc.slot + 2.0),
-             "whittle": lambda p, age: whittle_index(age / sc.slot, sc.poll_capacity * p),
-             "whittle-horizon": lambda p, age: horizon(sc.poll_capacity * p, age / sc.slot)}
-    if name not in forms:
+    (the sparse assignment's candidate lists, rl/sparse_assignment.py): the weight's own
+    ``pairs``. A weight with episode state over every pair (``relaxation``) has none: one line
+    naming the ones that do."""
+    weight = make_weight(name) if name in WEIGHTS else None
+    if not hasattr(weight, "pairs"):
         from mfg.runs.config import UserInputError
 
+        forms = [n for n, e in WEIGHTS.items() if hasattr(e.build, "pairs")]
         raise UserInputError(f"heuristics.matching_weight = {name!r} has no form on neighbour"
-                         f" lists (large swarms): use one of {', '.join(forms)}")
-    return forms[name]
+                             f" lists (large swarms): use one of {', '.join(forms)}")
+    return lambda link, age: weight.pairs(core, link, age)
 
 
 def make_weight(name: str) -> AssignmentWeight:

@@ -145,3 +145,23 @@ def test_the_memory_check_counts_the_lists_not_every_pair():
     assert evaluation_bytes(region, 1, pairs_per_uav=pairs) < 8 * 2**30
     assert evaluation_bytes(region, 1) > 80 * 2**30
     assert Matching().pairs_per_uav(Scenario()) == Scenario().num_sensors  # dense: every pair
+
+
+# Not the Whittle forms: their closed form tends to h, not 0, as p -> 0, so the dense
+# assignment may value a pair whose link underflows to 0, which the sparse path scores 0.
+@pytest.mark.parametrize("name", ["linear", "maxweight"])
+def test_sparse_matching_scores_by_the_registry_weight(name):
+    """The sparse path scores pairs by the weight's own pair form (rl.indices.pair_score):
+    with every link admitted it chooses as the dense assignment on that weight's scores, the
+    later rounds included (I > J)."""
+    from rl.indices import make_weight, pair_score
+
+    for i, j in ((12, 60), (25, 20)):
+        core = _core(i, j, 1500.0, seed=5)
+        weight = make_weight(name)
+        matcher = SparseMatcher(core, 0.0, pair_score(name, core))
+        for _ in range(4):
+            link = core.p_link(core.distances())
+            dense = matching_schedule(weight.score(core, link), link)
+            assert np.array_equal(matcher.schedule(core), dense)
+            core.step(np.zeros(dense.shape), np.zeros(dense.shape), dense)
