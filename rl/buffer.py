@@ -32,7 +32,7 @@ class Rollout:
     rejected_mask: torch.Tensor | None = None  # (T, I, B, R, J) bool: each one's mask
     # ppo.guide_filter = episode: 1 where the guide's KL applies (the teacher did better)
     guide_weight: torch.Tensor | None = None  # (T, I, B)
-    # a teacher whose targets are its recorded actions (rl/guide_lookahead.py)
+    # a teacher whose targets are its recorded actions (rl.guide.LookaheadGuide)
     teacher: torch.Tensor | None = None  # (T, I, B, J + 3)
 
 

@@ -187,7 +187,7 @@ class Guide:
             action = teacher.act(core)
             obs.append(observe(core, cfg, features)[0])
             sensors.append(torch.from_numpy(action[2].T.copy()))
-            if self.recorded:  # a teacher whose targets are its own actions (rl/guide_lookahead.py)
+            if self.recorded:  # a teacher whose targets are its own actions (LookaheadGuide)
                 acted.append(self.action_targets(core, action))
             core.step(*action)
         obs_t, sensor_t = torch.stack(obs), torch.stack(sensors)  # (T, I, B, D), (T, I, B)
@@ -251,6 +251,47 @@ AUTO_EPISODES = 32
 TEACHER_RULES = (*(FlightRule(f) for f in (0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5)),
                  *(FlightRule(near, far, d) for near in (0.0, 0.1, 0.15, 0.2, 0.25)
                    for far in (0.3, 0.4, 0.6) for d in (250.0, 300.0, 400.0)))
+
+
+class LookaheadGuide(Guide):
+    """The matching equilibrium's controller with the lookahead motion as the teacher
+    (``ppo.guide_teacher = mfg-lookahead``; the motion is :class:`rl.mfg_motion.Lookahead`).
+    Its velocity needs the simulator's state (the realised residual age of the assigned
+    sensor, the links from candidate positions, u along the equilibrium's path), which the
+    observation holds only in part: the trainer records the teacher's own action at every state
+    of the rollout (:meth:`action_targets`) and the loss reads them back (:meth:`unpack`); the
+    warm start records them on the teacher's episodes."""
+
+    recorded = True
+
+    def controller(self):
+        """The matching equilibrium's controller, lookahead motion (value u included)."""
+        from rl.mfg_policy import MFGPolicy
+
+        return MFGPolicy(replace(self.sol, u=self.value), polling="matching",
+                         motion="lookahead")
+
+    def action_targets(self, core: SwarmCore, action=None) -> torch.Tensor:
+        """(I, B, J + 3) the teacher's action at the core's state (``action``: already taken,
+        (heading, speed, sensor) each (B, I)) as [one-hot of its sensor, logit of its speed
+        fraction, its heading, the heading's weight |v| / v_max]."""
+        if action is None:
+            if not hasattr(self, "_teacher"):
+                self._teacher = self.controller()
+                self._teacher.reset(core, np.random.default_rng(0))  # its polls are no draw
+            action = self._teacher.act(core)
+        heading, speed, sensor = (np.asarray(a).T for a in action)  # (I, B)
+        frac = np.minimum(speed, core.scenario.v_max) / core.scenario.v_max
+        clipped = np.clip(frac, *SPEED_FRACTION_RANGE)
+        onehot = np.eye(core.num_sensors)[sensor]
+        rest = np.stack([np.log(clipped / (1 - clipped)), heading, frac], -1)
+        return torch.from_numpy(np.concatenate([onehot, rest], -1)).float()
+
+    def unpack(self, recorded: torch.Tensor) -> PolicyTargets:
+        """The :class:`PolicyTargets` of recorded targets (..., J + 3)."""
+        j = self.scenario.num_sensors
+        return PolicyTargets(probs=recorded[..., :j], speed_u=recorded[..., j],
+                             heading=recorded[..., j + 1], heading_weight=recorded[..., j + 2])
 
 
 class FlightGuide(Guide):
@@ -350,11 +391,7 @@ def load_guide(cfg: Any, scenario: Scenario, weight: str = DEFAULT_WEIGHT) -> Gu
     folder = Path(cfg.guide_solution)
     if folder.name == SOLUTION_FILE:
         folder = folder.parent
-    if cfg.guide_teacher == "mfg-lookahead":
-        from rl.guide_lookahead import LookaheadGuide
-        guide_class = LookaheadGuide
-    else:
-        guide_class = Guide
+    guide_class = LookaheadGuide if cfg.guide_teacher == "mfg-lookahead" else Guide
     where = f"ppo.guide_solution {str(folder)!r}"
     sol = load_solution(folder)
     check_matches(sol, SwarmCore(scenario, 1), label=where)

@@ -1,7 +1,7 @@
 """The designs that let PPO's gradient reach what the teacher does not do (issue 34): the
 residual speed on the flight teacher (``ppo.speed = teacher``), the filters of the guide's KL
 (``ppo.guide_filter``) and the lookahead controller as a teacher (``guide_teacher =
-mfg-lookahead``, rl/guide_lookahead.py)."""
+mfg-lookahead``, rl.guide.LookaheadGuide)."""
 
 from __future__ import annotations
 
@@ -14,8 +14,7 @@ from mfg.system.scenario import Scenario
 from rl.actions import env_action
 from rl.auto_guide import solve_teacher
 from rl.core import SwarmCore
-from rl.guide import FlightRule, load_guide
-from rl.guide_lookahead import LookaheadGuide
+from rl.guide import FlightRule, LookaheadGuide, load_guide
 from rl.mfhppo import PPOTrainer
 from rl.train_config import PPOConfig
 
