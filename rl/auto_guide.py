@@ -23,8 +23,11 @@ choice without searching again, and :class:`TeacherSearch` (the scores) goes int
 
 from __future__ import annotations
 
+import contextlib
+import json
 import tempfile
 import time
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -132,7 +135,7 @@ def solve_teacher(scenario: Scenario, folder: Path, max_iter: int | None = MFG_M
 def mfg_candidates(scenario: Scenario, cfg: PPOConfig, folder: Path | None):
     """(solution folder, {name: controller}) of the matching equilibrium, with the feedback
     and the lookahead motion: ``guide_solution``'s when set, else solved here into ``folder``
-    (a temporary folder when None)."""
+    (None: not solved, the flight rules compete alone)."""
     from mfg.solution_file import load_solution, read_value
     from rl.mfg_policy import MFGPolicy
 
@@ -140,8 +143,10 @@ def mfg_candidates(scenario: Scenario, cfg: PPOConfig, folder: Path | None):
         where = Path(cfg.guide_solution)
         sol = load_solution(where)
         sol = replace(sol, u=read_value(where, sol, f"ppo.guide_solution {str(where)!r}"))
+    elif folder is None:
+        return None, {}
     else:
-        where = Path(tempfile.mkdtemp(prefix="mfaoi_teacher_")) if folder is None else folder
+        where = folder
         sol = solve_teacher(scenario, where)
     return where, {"mfg": MFGPolicy(sol, polling="matching"),
                    "mfg lookahead": MFGPolicy(sol, polling="matching", motion="lookahead")}
@@ -159,7 +164,10 @@ def flying_settings(cfg: PPOConfig, teacher: dict[str, Any]) -> dict[str, Any]:
 def settle_guide(scenario: Scenario, cfg: PPOConfig, seed: int,
                  solution_dir: Path | None = None) -> tuple[PPOConfig, TeacherSearch | None]:
     """``cfg`` with ``guide = auto`` replaced by what the learner's own episodes choose
-    (module doc) and the search's record; any other config as it is, with None."""
+    (module doc) and the search's record; any other config as it is, with None. The
+    equilibrium is solved into ``solution_dir`` (it must outlive the guide's loading: see
+    :func:`teacher_folder`); None leaves it out of the search unless ``guide_solution``
+    names one."""
     if cfg.guide != AUTO:
         return cfg, None
     t0 = time.perf_counter()
@@ -190,3 +198,29 @@ def settle_guide(scenario: Scenario, cfg: PPOConfig, seed: int,
     settings = flying_settings(cfg, teacher)
     found = TeacherSearch(best, screen, search, time.perf_counter() - t0, settings)
     return replace(cfg, **settings), found
+
+
+@contextlib.contextmanager
+def teacher_folder(cfg: PPOConfig) -> Iterator[Path | None]:
+    """Where a trainer built outside ``train-rl`` solves its teacher: a temporary folder,
+    removed when the block ends (the guide holds the solution in memory by then), on an
+    error or Ctrl-C too; None when nothing is solved (no ``auto``, or ``guide_solution``
+    given)."""
+    if cfg.guide != AUTO or cfg.guide_solution:
+        yield None
+        return
+    with tempfile.TemporaryDirectory(prefix="mfaoi_teacher_") as where:
+        yield Path(where)
+
+
+def recorded_guide(cfg: PPOConfig, folder: Path) -> PPOConfig | None:
+    """``cfg`` with ``guide = auto`` replaced by the choice ``folder``'s
+    ``teacher_search.json`` recorded (a resumed run: no second search), or None when there
+    is no record (or no ``auto`` to settle)."""
+    record = folder / TEACHER_SEARCH_FILE
+    if cfg.guide != AUTO or not record.is_file():
+        return None
+    settings = json.loads(record.read_text())["settings"]
+    if settings.get("guide") == "none":
+        return unguided(cfg)
+    return replace(cfg, **settings)

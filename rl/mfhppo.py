@@ -32,7 +32,7 @@ from mfg.system.scenario import Scenario
 from rl.actions import env_action
 from rl.actor_critic import ActorCritic, clip_grad_per_agent
 from rl.announce import announce_and_revise, displacement_charge, rejected_log_prob
-from rl.auto_guide import settle_guide
+from rl.auto_guide import settle_guide, teacher_folder
 from rl.buffer import Rollout, Sequences, to_sequences
 from rl.core import SwarmCore
 from rl.evaluate import run_episodes
@@ -118,8 +118,11 @@ class PPOTrainer:
                  matching_weight: str = DEFAULT_WEIGHT) -> None:
         cfg.check_scenario(scenario.episode_slots)
         # ppo.guide = auto: the teacher chosen on episodes of its own stream (rl/auto_guide.py;
-        # train-rl settles it before this, to record the choice in the run's config)
-        cfg, self.teacher_search = settle_guide(scenario, cfg, seed)
+        # train-rl settles it before this, to record the choice in the run's folder); an
+        # equilibrium solved here lives in a temporary folder until the guide has loaded it
+        with teacher_folder(cfg) as folder:
+            cfg, self.teacher_search = settle_guide(scenario, cfg, seed, folder)
+            self.guide = load_guide(cfg, scenario, matching_weight)
         self.scenario, self.cfg, self.seed = scenario, cfg, seed
         # the assignment features' weight (rl.indices), recorded in policy.pt
         self.matching_weight, self.weight = matching_weight, make_weight(matching_weight)
@@ -134,8 +137,7 @@ class PPOTrainer:
                                     fused=True)
         self.episodes_done = 0
         self.iteration = 0
-        # ---- the solved mean field as a guide (ppo.guide, rl/guide.py) ----
-        self.guide = load_guide(cfg, scenario, matching_weight)
+        # ---- the solved mean field as a guide (ppo.guide, rl/guide.py: loaded above) ----
         parts = guide_parts(cfg.guide)
         self.guide_stats = (self.guide.behaviour_clone(self.net, cfg, seed)
                             if "warm" in parts else {})

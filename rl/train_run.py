@@ -36,7 +36,7 @@ from mfg.runs.results import (
     write_provenance,
 )
 from mfg.system.scenario import Scenario
-from rl.auto_guide import MFG_TEACHER_DIR, TEACHER_SEARCH_FILE, settle_guide
+from rl.auto_guide import MFG_TEACHER_DIR, TEACHER_SEARCH_FILE, recorded_guide, settle_guide
 from rl.checkpoint import save_checkpoint
 from rl.discrete_task import discrete_trainer
 from rl.eval_files import print_evaluation, write_evaluation
@@ -221,15 +221,21 @@ def start_work_dir(run: LearnerRun) -> None:
 
 
 def settle_teacher(run: LearnerRun) -> LearnerRun:
-    """A fresh run's ``ppo.guide = auto`` settled on its own episodes (rl/auto_guide.py): the
-    choice replaces it in the run's ``config.toml`` (so ``--resume`` keeps it), the scores go
-    to ``teacher_search.json``, an equilibrium solved for it to ``teacher_mfg/``."""
+    """A run's ``ppo.guide = auto`` settled on its own episodes (rl/auto_guide.py): the
+    choice replaces it in the run's ``config.toml`` (train-rl's ``--resume`` reads it), the
+    scores go to ``teacher_search.json``, an equilibrium solved for it to ``teacher_mfg/``;
+    a run whose folder holds that record already (an experiment cell resumed) takes its
+    choice and searches nothing."""
     if getattr(run.cfg, "guide", None) != AUTO_GUIDE or run.discrete:
         return run
+    recorded = recorded_guide(run.cfg, run.work)
+    if recorded is not None:
+        return replace(run, cfg=recorded)
     cfg, found = settle_guide(run.scenario, run.cfg, run.scenario.seed,
                               run.work / MFG_TEACHER_DIR)
-    write_text(run.work / "config.toml", dumps_toml(run_config(run.algo, run.scenario, cfg,
-                                                               run.matching_weight)))
+    if (run.work / "config.toml").is_file():  # train-rl's (an experiment cell has its own)
+        write_text(run.work / "config.toml", dumps_toml(run_config(run.algo, run.scenario,
+                                                                   cfg, run.matching_weight)))
     write_json(run.work / TEACHER_SEARCH_FILE, found.as_dict())
     return replace(run, cfg=cfg)
 
@@ -259,6 +265,7 @@ def run_training(run: LearnerRun, checkpoint_every: int, progress: bool
     torch.set_num_threads(1)  # measured faster for these small networks; and deterministic
     keep_freed_memory()
     start = time.perf_counter()
+    run = settle_teacher(run)  # experiment cells arrive with 'auto' (train-rl settled it)
     trainer = make_trainer(run.algo, run.scenario, run.cfg, run.episodes, run.discrete,
                            run.matching_weight)
     try:

@@ -4,6 +4,7 @@ choice in the run's config and its scores in the run's files; --resume keeps it.
 
 import json
 import tomllib
+from dataclasses import replace
 
 import pytest
 
@@ -39,18 +40,18 @@ def test_hovering_where_motion_cannot_pay():
     assert cfg == from_mapping(PPOConfig, {"guide": "none"})
 
 
-def test_a_flying_teacher_where_motion_clearly_pays():
+def test_a_flying_teacher_where_motion_clearly_pays(tmp_path):
     sc = scenario(FAR)
     screen = score({rule_name(r): r.controller() for r in SCREEN_RULES}, sc, 8, 0, tag=1)
     assert motion_pays(screen) and min(screen.values()) < 0.9 * screen["hover"]
-    cfg, found = settle_guide(sc, PPOConfig(), 0)
+    cfg, found = settle_guide(sc, PPOConfig(), 0, tmp_path / "mfg")
     assert found.choice != "hover" and found.search[found.choice] == min(found.search.values())
     assert found.search[found.choice] < found.search["hover"]
     assert "mfg" in found.search  # the equilibrium's controller was a candidate
     assert cfg.guide == "warm+kl" and cfg.speed == "arrive" and cfg.log_std_decay == 2.0
     assert cfg.guide_teacher == ("mfg" if found.choice == "mfg" else "flight")
     # the same seed chooses the same; the search never draws the trainer's streams
-    again, _ = settle_guide(sc, PPOConfig(), 0)
+    again, _ = settle_guide(sc, PPOConfig(), 0, tmp_path / "mfg")
     assert again == cfg
 
 
@@ -58,6 +59,53 @@ def test_a_key_the_user_set_keeps_its_value():
     cfg, found = settle_guide(scenario(FAR), PPOConfig(speed_bias=-2.0, log_std_decay=1.0), 0)
     assert found.choice != "hover"
     assert cfg.speed_bias == -2.0 and cfg.log_std_decay == 1.0 and cfg.speed == "arrive"
+
+
+def test_a_trainer_removes_the_teacher_it_solved(tmp_path, monkeypatch):
+    """A trainer built outside train-rl solves its equilibrium in a temporary folder that is
+    gone once the guide holds it, and gone too when the solve is interrupted (Ctrl-C)."""
+    import tempfile
+
+    import rl.auto_guide
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    trainer = PPOTrainer(scenario(FAR), from_mapping(PPOConfig, SMALL_PPO), 0)
+    assert "mfg" in trainer.teacher_search.search and trainer.guide is not None
+    trainer.iterate()  # the guide needs no folder
+    assert not list(tmp_path.glob("mfaoi_teacher_*"))
+    solve = rl.auto_guide.solve_teacher
+
+    def interrupted(sc, folder, *a, **kw):
+        solve(sc, folder, *a, **kw)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(rl.auto_guide, "solve_teacher", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        PPOTrainer(scenario(FAR), from_mapping(PPOConfig, SMALL_PPO), 0)
+    assert not list(tmp_path.glob("mfaoi_teacher_*"))
+
+
+def test_an_experiment_cell_reuses_its_recorded_choice(tmp_path, monkeypatch):
+    """run_training settles 'auto' for the runs that arrive with it (experiment cells): the
+    search's record goes into the run's folder, and a resumed cell takes its choice from it
+    with no second search."""
+    import rl.train_run
+    from rl.train_run import LearnerRun, settle_teacher
+
+    work = tmp_path / "cell"
+    work.mkdir()
+    run = LearnerRun("mfhppo", "default", scenario(FAR), from_mapping(PPOConfig, SMALL_PPO),
+                     4, 2, out=tmp_path / "out", work=work, resume=False)
+    first = settle_teacher(run)
+    assert first.cfg.guide == "warm+kl" and (work / "teacher_search.json").is_file()
+    assert not (work / "config.toml").exists()  # the cell's learner.toml is its own
+
+    def no_search(*a, **kw):
+        raise AssertionError("a resumed cell must not search again")
+
+    monkeypatch.setattr(rl.train_run, "settle_guide", no_search)
+    again = settle_teacher(replace(run, resume=True))
+    assert again.cfg == first.cfg
 
 
 def test_the_trainer_settles_auto_itself_and_trains_as_unguided():

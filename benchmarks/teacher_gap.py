@@ -1,0 +1,77 @@
+"""Where the learner's teacher loses (issue 34): the teacher that ``ppo.guide = auto`` picks
+on a scenario of ``benchmarks/learner_targets.py``, scored on the 100 evaluation episodes of
+seed 0 beside the lower bounds of rl/bound.py on the same episodes (``bound``: every policy;
+``hover_bound``: policies that hover), with the AoI per tenth of the episode against the
+hovering matching heuristic's, and one JSON line per scenario.
+
+    python benchmarks/teacher_gap.py depot|field2500|corner [--solution-dir DIR]
+
+If the teacher is within 1% of ``bound``, no learner can beat it by the 1% of issue 34 there.
+The search's equilibrium is solved into DIR (default runs/gap_SCENARIO/teacher_mfg; reused
+when it holds a solution).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from learner_targets import EVAL_EPISODES, EVAL_SEED, SCENARIOS  # noqa: E402
+
+from compare.stats import mean_ci95  # noqa: E402
+from mfg.runs.config import from_mapping  # noqa: E402
+from mfg.system.scenario import Scenario  # noqa: E402
+from rl.auto_guide import settle_guide  # noqa: E402
+from rl.bound import bounds_of  # noqa: E402
+from rl.evaluate import evaluate  # noqa: E402
+from rl.guide import load_guide  # noqa: E402
+from rl.heuristics import HeuristicConfig  # noqa: E402
+from rl.methods import make_heuristic  # noqa: E402
+from rl.train_config import PPOConfig  # noqa: E402
+
+
+def tenths(costs: np.ndarray) -> list[float]:
+    """Mean AoI (s) over each tenth of the episode's slots, over the episodes."""
+    return [float(c.mean()) for c in np.array_split(costs, 10, axis=0)]
+
+
+def main() -> None:
+    torch.set_num_threads(1)
+    ap = argparse.ArgumentParser()
+    ap.add_argument("scenario", choices=sorted(SCENARIOS))
+    ap.add_argument("--solution-dir", type=Path, default=None)
+    args = ap.parse_args()
+    folder = args.solution_dir or Path("runs") / f"gap_{args.scenario}" / "teacher_mfg"
+    train = from_mapping(Scenario, {**SCENARIOS[args.scenario], "seed": 0})
+    t0 = time.perf_counter()
+    cfg = PPOConfig()
+    if (folder / "solution.npz").exists():
+        cfg = PPOConfig(guide_solution=str(folder))
+    cfg, found = settle_guide(train, cfg, 0, solution_dir=folder)
+    search_s = time.perf_counter() - t0
+    ev = from_mapping(Scenario, {**SCENARIOS[args.scenario], "seed": EVAL_SEED})
+    guide = load_guide(cfg, train)
+    teacher = evaluate(guide.controller(), ev, EVAL_EPISODES, EVAL_SEED)
+    hover = evaluate(make_heuristic("matching", HeuristicConfig()), ev, EVAL_EPISODES, EVAL_SEED)
+    b = bounds_of(teacher, ev)
+    gap, gap_h = mean_ci95(teacher.avg_aoi - b.bound)
+    print(json.dumps({
+        "scenario": args.scenario, "choice": found.choice if found else None,
+        "teacher": teacher.mean, "teacher_ci": teacher.ci95, "hover_matching": hover.mean,
+        "bound": float(b.bound.mean()), "hover_bound": float(b.hover_bound.mean()),
+        "floor": float(b.floor.mean()),
+        "teacher_over_bound_pct": 100 * gap / float(b.bound.mean()), "gap_ci": gap_h,
+        "teacher_tenths": tenths(teacher.costs), "hover_tenths": tenths(hover.costs),
+        "search_s": search_s, "bound_s": b.seconds, "load": os.getloadavg()[0]}), flush=True)
+
+
+if __name__ == "__main__":
+    main()
