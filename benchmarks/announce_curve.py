@@ -26,7 +26,7 @@ import time
 import numpy as np
 import torch
 
-import rl.mfhppo as mfhppo
+import rl.ppo_policy as ppo_policy
 from compare.stats import mean_ci95
 from mfg.runs.config import UserInputError, from_mapping
 from mfg.system.scenario import Scenario
@@ -78,19 +78,19 @@ class PollCounter:
 
 
 def counted_evaluation(policy, scenario: Scenario, counter: PollCounter):
-    """``evaluate(policy)`` with every decision step of :func:`rl.mfhppo.act` counted."""
-    plain = mfhppo.act
+    """``evaluate(policy)`` with every decision step of :func:`rl.ppo_policy.act` counted."""
+    plain = ppo_policy.act
 
     def counting_act(net, core, cfg, state, gen, deterministic=False):
         step = plain(net, core, cfg, state, gen, deterministic)
         counter.record(core, step)
         return step
 
-    mfhppo.act = counting_act  # PPOPolicy.act looks the module's act up at each call
+    ppo_policy.act = counting_act  # PPOPolicy.act looks the module's act up at each call
     try:
         return evaluate(policy, scenario, EVAL_EPISODES, EVAL_SEED)
     finally:
-        mfhppo.act = plain
+        ppo_policy.act = plain
 
 
 def main() -> None:
@@ -125,7 +125,7 @@ def main() -> None:
         next_eval += args.every
         counter = PollCounter()
         sampled = counted_evaluation(trainer.policy(), eval_sc, counter)
-        mode = evaluate(mfhppo.PPOPolicy(trainer.net, trainer.cfg, True, "mode"), eval_sc,
+        mode = evaluate(ppo_policy.PPOPolicy(trainer.net, trainer.cfg, True, "mode"), eval_sc,
                         EVAL_EPISODES, EVAL_SEED)
         d, h = mean_ci95(sampled.avg_aoi - matching.avg_aoi)
         dm, hm = mean_ci95(mode.avg_aoi - matching.avg_aoi)

@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from learner_targets import SCENARIOS  # noqa: E402
 
 from mfg.runs.machine import with_load  # noqa: E402
-from rl.auto_guide import settle_guide  # noqa: E402
+from rl.auto_guide import settle_guide, teacher_folder  # noqa: E402
 from rl.mfhppo import PPOTrainer  # noqa: E402
 from rl.train_run import resolve_configs  # noqa: E402
 
@@ -39,13 +39,14 @@ def main() -> None:
     torch.set_num_threads(1)
     scenario, cfg = resolve_configs("mfhppo", "default", None,
                                     [f"{k}={v}" for k, v in SCENARIOS[args.scenario].items()])
-    t0 = time.perf_counter()
-    settled, found = settle_guide(scenario, cfg, scenario.seed)
-    search_s = time.perf_counter() - t0
-    print(with_load(f"{args.scenario}: search {search_s:.2f} s, chose {found.choice}"
-                    f" ({found.settings})"), flush=True)
-    t0 = time.perf_counter()
-    trainer = PPOTrainer(scenario, settled, scenario.seed)  # the warm start's cloning counts
+    with teacher_folder(cfg) as folder:  # an equilibrium solved here: removed after loading
+        t0 = time.perf_counter()
+        settled, found = settle_guide(scenario, cfg, scenario.seed, folder)
+        search_s = time.perf_counter() - t0
+        print(with_load(f"{args.scenario}: search {search_s:.2f} s, chose {found.choice}"
+                        f" ({found.settings})"), flush=True)
+        t0 = time.perf_counter()
+        trainer = PPOTrainer(scenario, settled, scenario.seed)  # the warm start's cloning counts
     while trainer.episodes_done < args.episodes:
         trainer.iterate()
     train_s = time.perf_counter() - t0

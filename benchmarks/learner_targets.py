@@ -50,7 +50,7 @@ from rl.floor import relaxation_floor
 from rl.guide import FlightGuide
 from rl.heuristics import HeuristicConfig
 from rl.methods import learner, make_heuristic
-from rl.mfhppo import PPOPolicy
+from rl.ppo_policy import PPOPolicy
 from rl.train_run import make_trainer, resolve_configs
 
 SCENARIOS = {

@@ -44,14 +44,16 @@ from torch import nn
 from mfg.runs.config import UserInputError, from_mapping
 from mfg.runs.machine import with_load
 from mfg.system.scenario import Scenario
+from rl.actions import env_action
 from rl.actor_critic import split_observation
 from rl.core import SwarmCore
 from rl.distributions import HybridDistribution
+from rl.dqn_config import DQNConfig
 from rl.gae import gae
 from rl.madqn import DQNTrainer
-from rl.mfhppo import PPOTrainer, env_action
+from rl.mfhppo import PPOTrainer
 from rl.ppo import normalise, ppo_clip_loss
-from rl.train_config import PPO_ALGOS, DQNConfig, PPOConfig, resolve
+from rl.train_config import PPO_ALGOS, PPOConfig, resolve
 from rl.train_run import keep_freed_memory
 
 SCALING_SENSORS = (100, 200, 300, 400)  # J at I = 20: the paper's Fig. 3b

@@ -39,7 +39,7 @@ def check_learner(cfg: PPOConfig) -> None:
 def deviator_action(core: SwarmCore, u: torch.Tensor, sensor: torch.Tensor,
                     cfg: PPOConfig) -> Action:
     """UAV 0's raw network output u (B, 2) and sensor (B,) -> heading, speed, sensor (B,), as
-    :func:`rl.mfhppo.env_action` maps a swarm's (relative heading: from the sensor's
+    :func:`rl.actions.env_action` maps a swarm's (relative heading: from the sensor's
     bearing)."""
     angle, speed = to_env_action(u.double(), core.scenario.v_max)
     angle, sensor_np = angle.numpy(), sensor.numpy()

@@ -28,9 +28,10 @@ from mfg.runs.config import UserInputError, load_with_sections, to_mapping
 from mfg.runs.progress import progress
 from mfg.runs.results import check_out_dir, check_out_path, out_lock, results_dir
 from mfg.system.scenario import Scenario
+from rl.dqn_config import DQNConfig
 from rl.heuristics import HeuristicConfig
 from rl.methods import HEURISTICS, LEARNERS, make_heuristic
-from rl.train_config import PRESETS, DQNConfig, PPOConfig
+from rl.train_config import PRESETS, PPOConfig
 
 SECTIONS = {"heuristics": HeuristicConfig}
 ALGOS = (*HEURISTICS, *LEARNERS)

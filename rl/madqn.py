@@ -37,6 +37,7 @@ from torch import nn
 from mfg.system.scenario import Scenario
 from rl.actor_critic import clip_grad_norm_per_agent, split_observation
 from rl.core import SwarmCore
+from rl.dqn_config import DQNConfig
 from rl.heuristics import CircularMotion
 from rl.indices import DEFAULT_WEIGHT, LEGACY_WEIGHT, AssignmentWeight, make_weight
 from rl.networks import AgentMLP
@@ -50,7 +51,6 @@ from rl.sensor_obs import (
     sensor_observation,
     split_sensor_observation,
 )
-from rl.train_config import DQNConfig
 
 STORE_DTYPE = torch.float16  # replay observations (every feature is scaled to about [-1, 1])
 

@@ -24,6 +24,7 @@ from typing import Any
 
 from mfg.solver_config import SolverConfig
 from mfg.system.scenario import Scenario
+from rl.dqn_config import DQNConfig
 from rl.heuristics import (
     NAMAS,
     RSTD,
@@ -35,7 +36,7 @@ from rl.heuristics import (
 )
 from rl.memory import dqn_bytes, ppo_bytes
 from rl.policy import Policy, Trainer
-from rl.train_config import AUTO_GUIDE, PPO_ALGOS, DQNConfig, PPOConfig
+from rl.train_config import AUTO_GUIDE, PPO_ALGOS, PPOConfig
 
 
 class Kind(Enum):
@@ -104,7 +105,7 @@ def _ppo_trainer(scenario: Scenario, cfg: PPOConfig, episodes: int,  # noqa: ARG
 def _ppo_policy(name: str, scenario: Scenario, config: Mapping[str, Any],
                 weights: Mapping[str, Any], deterministic: bool | None,
                 matching_weight: str) -> Policy:
-    from rl.mfhppo import restore_policy
+    from rl.ppo_policy import restore_policy
     return restore_policy(name, scenario, config, weights, deterministic, matching_weight)
 
 

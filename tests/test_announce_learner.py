@@ -7,9 +7,10 @@ import pytest
 import torch
 
 from mfg.system.scenario import Scenario
+from rl.announce import announce_and_revise
 from rl.distributions import ConditionalHybridDistribution
 from rl.heuristics import announce_schedule
-from rl.mfhppo import PPOTrainer, announce_and_revise
+from rl.mfhppo import PPOTrainer
 from rl.train_config import PPOConfig
 
 SC = Scenario(num_uavs=4, num_sensors=7, area=500.0, episode_slots=8, seed=2)
@@ -96,7 +97,7 @@ def test_the_displacement_charge_is_taken_off_the_difference_reward_only(monkeyp
     """With announce_charge the rollout's rewards are the uncharged ones less each slot's
     charge (same seed: the charge changes no draw of the first rollout); reward = team is
     never charged (the team's cost holds the displaced UAV's loss already)."""
-    import rl.mfhppo as mfhppo
+    import rl.ppo_policy as ppo_policy
     from rl.announce import displacement_charge
 
     seen: list[np.ndarray] = []
@@ -105,7 +106,7 @@ def test_the_displacement_charge_is_taken_off_the_difference_reward_only(monkeyp
         seen.append(displacement_charge(*args))
         return seen[-1]
 
-    monkeypatch.setattr(mfhppo, "displacement_charge", recording)
+    monkeypatch.setattr(ppo_policy, "displacement_charge", recording)
     rolls = {}
     for reward in ("difference", "team"):
         for charge in (False, True):

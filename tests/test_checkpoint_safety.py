@@ -12,8 +12,9 @@ from mfg.runs.config import UserInputError, dumps_toml
 from mfg.system.scenario import Scenario
 from rl.checkpoint import load_checkpoint, save_checkpoint
 from rl.cli import main as train_main
+from rl.dqn_config import DQNConfig
 from rl.learned import load_policy
-from rl.train_config import DQNConfig, PPOConfig
+from rl.train_config import PPOConfig
 
 SC = Scenario(num_uavs=2, num_sensors=4, episode_slots=4, area=300.0)
 

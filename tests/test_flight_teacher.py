@@ -13,10 +13,11 @@ import torch
 import rl.guide
 from mfg.runs.config import UserInputError
 from mfg.system.scenario import Scenario
+from rl.actions import env_action
 from rl.core import SwarmCore
 from rl.guide import TEACHER_RULES, FlightRule, best_flight_rule, load_guide
 from rl.heuristics import Matching
-from rl.mfhppo import PPOTrainer, env_action
+from rl.mfhppo import PPOTrainer
 from rl.observation import observe
 from rl.train_config import PPOConfig
 

@@ -16,8 +16,9 @@ from mfg.solver_config import SolverConfig
 from mfg.system.scenario import Scenario
 from rl.cli import build_parser as train_parser
 from rl.cli import main as train_main
+from rl.dqn_config import DQNConfig
 from rl.heuristics import HeuristicConfig
-from rl.train_config import DQNConfig, PPOConfig
+from rl.train_config import PPOConfig
 
 
 def _subcommands(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:

@@ -13,11 +13,11 @@ from mfg.runs.config import to_mapping
 from mfg.system.scenario import Scenario
 from rl.checkpoint import save_checkpoint
 from rl.core import SwarmCore
+from rl.dqn_config import DQNConfig
 from rl.learned import load_policy
 from rl.madqn import DQNPolicy, DQNTrainer, SensorQNet, build_qnet, observe, q_at
 from rl.networks import AgentMLP
 from rl.sensor_obs import CONTEXT_FEATURES, SENSOR_FEATURES, obs_size
-from rl.train_config import DQNConfig
 
 torch.set_num_threads(1)
 TINY = Scenario(num_uavs=3, num_sensors=5, area=400.0, episode_slots=8, seed=1)

@@ -13,9 +13,10 @@ from mfg.cli import main as solve_main
 from mfg.runs.config import UserInputError
 from mfg.system.scenario import Scenario
 from rl.cli import main as train_main
+from rl.dqn_config import DQNConfig
 from rl.memory import check_evaluation_memory, check_training_memory
 from rl.methods import learner
-from rl.train_config import PRESETS, DQNConfig, PPOConfig
+from rl.train_config import PRESETS, PPOConfig
 
 HUGE = ["--set", "num_uavs=100000", "--set", "num_sensors=100000"]
 

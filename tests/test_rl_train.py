@@ -10,12 +10,13 @@ import torch
 
 from mfg.runs.intervals import mean_ci95
 from mfg.system.scenario import Scenario
+from rl.dqn_config import DQNConfig
 from rl.evaluate import evaluate
 from rl.heuristics import NAMAS
 from rl.madqn import DQNTrainer
 from rl.methods import make_heuristic
 from rl.mfhppo import PPOTrainer
-from rl.train_config import DQNConfig, PPOConfig
+from rl.train_config import PPOConfig
 
 torch.set_num_threads(1)
 SMALL = Scenario(num_uavs=4, num_sensors=10, area=500.0, seed=3)

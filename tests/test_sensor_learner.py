@@ -12,8 +12,9 @@ from mfg.system.scenario import Scenario
 from rl.buffer import Rollout, to_sequences
 from rl.core import SwarmCore
 from rl.indices import WEIGHT_NAMES
-from rl.mfhppo import PPOTrainer, act
+from rl.mfhppo import PPOTrainer
 from rl.ppo import RunningMeanStd
+from rl.ppo_policy import act
 from rl.sensor_net import SensorActorCritic
 from rl.sensor_obs import (
     CONTEXT_FEATURES,
@@ -280,8 +281,8 @@ def test_running_mean_std_equals_the_pooled_moments():
 def test_myopic_speed_at_its_centre_is_greedys_flight():
     """speed = 'myopic' with u = 0: greedy's heading and speed toward the chosen sensor; the
     raw speed output scales it (2 sigmoid(u_s)), capped at v_max."""
+    from rl.actions import env_action
     from rl.heuristics import myopic_flight
-    from rl.mfhppo import env_action
 
     sc = Scenario(num_uavs=4, num_sensors=7, area=2500.0, seed=2)
     core = _core(scenario=sc)
@@ -338,7 +339,7 @@ def test_update_split_over_groups_of_uavs_is_the_whole_minibatchs_update():
 def test_arrive_speed_never_flies_past_the_chosen_sensor():
     """speed = 'arrive': the free speed v_max sigmoid(u_s), capped at the chosen sensor's
     distance per slot (the matching flight's rule), so a UAV heading for it stops on it."""
-    from rl.mfhppo import env_action
+    from rl.actions import env_action
 
     core = _core(scenario=Scenario(num_uavs=4, num_sensors=7, area=2500.0, seed=2))
     sensor = torch.from_numpy(np.random.default_rng(0).integers(0, 7, (4, 3)))  # (I, B)
@@ -357,7 +358,7 @@ def test_arrive_speed_never_flies_past_the_chosen_sensor():
 
 @pytest.mark.parametrize("arch", ["sensor", "flat"])
 def test_heading_log_std_starts_the_heading_noise_apart_from_the_speed(arch):
-    from rl.mfhppo import build_network
+    from rl.ppo_policy import build_network
 
     net = build_network(SC, PPOConfig(arch=arch, heading_log_std=-1.5, init_log_std=-0.5,
                                       **({"shared": True} if arch == "flat" else {})))
