@@ -9,8 +9,9 @@ paired difference with its 95% CI, the training time and the load.
         guide_coef=5 guide_anneal=0 log_std_decay=2 heading_log_std=-1.5 init_log_std=-1 \\
         log_std_decay_episodes=240 speed=arrive speed_bias=-1.1 guide_filter=advantage
 
-Arguments: SCENARIO EPISODES NAME KEY=V ... (the ``ppo.`` keys); the learner's per-episode AoI
-goes to ``runs/improve_SCENARIO_NAME.csv``.
+Arguments: SCENARIO EPISODES NAME KEY=V ... (the ``ppo.`` keys; ``seed=K`` the training seed,
+default 0: the scenario's seed and the trainer's, the evaluation's episodes staying seed 0's);
+the learner's per-episode AoI goes to ``runs/improve_SCENARIO_NAME.csv``.
 """
 
 from __future__ import annotations
@@ -38,11 +39,13 @@ from rl.train_run import resolve_configs  # noqa: E402
 def main() -> None:
     torch.set_num_threads(1)
     scen, episodes, name, sets = sys.argv[1], int(sys.argv[2]), sys.argv[3], sys.argv[4:]
-    overrides = [*(f"{k}={v}" for k, v in SCENARIOS[scen].items()), "seed=0",
+    seed = int(next((s.split("=", 1)[1] for s in sets if s.startswith("seed=")), 0))
+    sets = [s for s in sets if not s.startswith("seed=")]
+    overrides = [*(f"{k}={v}" for k, v in SCENARIOS[scen].items()), f"seed={seed}",
                  *(f"ppo.{s}" for s in sets)]
     scenario, cfg = resolve_configs("mfhppo", "default", None, overrides)
     t0, load0 = time.perf_counter(), os.getloadavg()[0]
-    trainer = PPOTrainer(scenario, cfg, 0)
+    trainer = PPOTrainer(scenario, cfg, seed)
     while trainer.episodes_done < episodes:
         trainer.iterate()
     train_s = time.perf_counter() - t0
@@ -52,7 +55,8 @@ def main() -> None:
     d, h = mean_ci95(ours.avg_aoi - teacher.avg_aoi)
     Path("runs").mkdir(exist_ok=True)
     np.savetxt(f"runs/improve_{scen}_{name}.csv", ours.avg_aoi)
-    print(json.dumps({"scenario": scen, "name": name, "episodes": episodes, "sets": sets,
+    print(json.dumps({"scenario": scen, "name": name, "episodes": episodes, "seed": seed,
+                      "sets": sets,
                       "ours": ours.mean, "ours_ci": ours.ci95, "teacher": teacher.mean,
                       "minus_teacher": d, "ci": h, "pct": 100 * d / teacher.mean,
                       "train_s": train_s, "load": [load0, os.getloadavg()[0]]}), flush=True)
