@@ -9,8 +9,9 @@ paired difference with its 95% CI, the training time and the load.
         guide_coef=5 guide_anneal=0 log_std_decay=2 heading_log_std=-1.5 init_log_std=-1 \\
         log_std_decay_episodes=240 speed=arrive speed_bias=-1.1 guide_filter=advantage
 
-Arguments: SCENARIO EPISODES NAME KEY=V ... (the ``ppo.`` keys; ``seed=K`` the training seed,
-default 0: the scenario's seed and the trainer's, the evaluation's episodes staying seed 0's);
+Arguments: SCENARIO EPISODES NAME KEY=V ... (the ``ppo.`` keys; ``seed=K`` the trainer's seed,
+default 0: its weights' and episodes' streams, on the scenario of seed 0 (the sensors a
+guide's solution was solved on), evaluated on the episodes of seed 0);
 the learner's per-episode AoI goes to ``runs/improve_SCENARIO_NAME.csv``.
 """
 
@@ -41,7 +42,7 @@ def main() -> None:
     scen, episodes, name, sets = sys.argv[1], int(sys.argv[2]), sys.argv[3], sys.argv[4:]
     seed = int(next((s.split("=", 1)[1] for s in sets if s.startswith("seed=")), 0))
     sets = [s for s in sets if not s.startswith("seed=")]
-    overrides = [*(f"{k}={v}" for k, v in SCENARIOS[scen].items()), f"seed={seed}",
+    overrides = [*(f"{k}={v}" for k, v in SCENARIOS[scen].items()), "seed=0",
                  *(f"ppo.{s}" for s in sets)]
     scenario, cfg = resolve_configs("mfhppo", "default", None, overrides)
     t0, load0 = time.perf_counter(), os.getloadavg()[0]
