@@ -40,10 +40,9 @@ from typing import Any
 import numpy as np
 
 from compare.certify_deviations import (  # noqa: F401  (re-exported: the certify API)
-    DEFAULT_DEVIATIONS,
     DEVIATIONS,
     MOTION_ONLY,
-    PROPORTIONAL_ONLY,
+    NEEDS_RULE,
     Deviation,
     own_slot_cost,
     with_deviation,
@@ -59,6 +58,7 @@ from compare.certify_summary import (  # noqa: F401  (re-exported: the certify A
     summarise,
 )
 from compare.stats import mean_ci95
+from mfg.polling_models import DEFAULT_POLLING, POLLING_MODELS, polling_model
 from mfg.runs.config import UserInputError, Validated, from_mapping, setting, to_mapping
 from mfg.solution_file import SavedSolution
 from mfg.solver_config import SolverConfig
@@ -100,7 +100,8 @@ class CertifyConfig(Validated):
     deviations: str = setting("auto", "Hand-designed deviations of UAV 0, comma-separated"
                               " (compare/certify_deviations.py DEVIATIONS), or auto: the"
                               " solution's polling model's ("
-                              + "; ".join(f"{m}: {d}" for m, d in DEFAULT_DEVIATIONS.items())
+                              + "; ".join(f"{m.name}: {m.deviations}"
+                                          for m in POLLING_MODELS.values())
                               + ").", source=CERTIFY_SOURCE)
     train_episodes: int = setting(400, "Training episodes of the learned best response per"
                                   " seed and cell; 0 = the hand-designed deviations only.",
@@ -121,7 +122,7 @@ class CertifyConfig(Validated):
         """Every list parses and names only what exists (one-line errors)."""
         self.swarm_sizes()
         self.layout_list()
-        self.deviation_list()  # the names; against which model is checked at run time
+        self.deviation_list(None)  # the names; against which model is checked at run time
 
     def swarm_sizes(self) -> tuple[int, ...]:
         """The swarm sizes I, sorted."""
@@ -136,20 +137,25 @@ class CertifyConfig(Validated):
                                  f" distinct names of {', '.join(allowed)}")
         return names
 
-    def deviation_list(self, model: str = "proportional") -> tuple[str, ...]:
+    def deviation_list(self, model: str | None) -> tuple[str, ...]:
         """The hand-designed deviations, in the given order, against a field of polling model
-        ``model`` (solver.polling): ``auto`` is the model's default list; a deviation built
-        on the proportional rule is refused against the matching one, naming both."""
-        text = DEFAULT_DEVIATIONS[model] if self.deviations == "auto" else self.deviations
+        ``model`` (solver.polling; None: the names only): ``auto`` is the model's default
+        list; a deviation built on a polling rule the model's field does not fly is refused,
+        naming both models."""
+        entry = polling_model(DEFAULT_POLLING if model is None else model)
+        text = entry.deviations if self.deviations == "auto" else self.deviations
         names = tuple(v.strip() for v in text.split(","))
         if any(v not in DEVIATIONS for v in names) or len(set(names)) != len(names):
             raise UserInputError(f"certify.deviations = {self.deviations!r} is not allowed:"
                                  f" expected auto or distinct names of {', '.join(DEVIATIONS)}")
-        wrong = [v for v in names if model != "proportional" and v in PROPORTIONAL_ONLY]
+        wrong = [v for v in names if model is not None and v in NEEDS_RULE
+                 and NEEDS_RULE[v] not in entry.rules]
         if wrong:
+            assumed = " or ".join(m.name for m in POLLING_MODELS.values()
+                                  if NEEDS_RULE[wrong[0]] in m.rules)
             raise UserInputError(f"certify.deviations: {', '.join(wrong)} assumes the"
-                                 " proportional polling model, but the solution was solved with"
-                                 f" solver.polling = {model!r}: use mfg-reply, or auto")
+                                 f" {assumed} polling model, but the solution was solved with"
+                                 f" solver.polling = {model!r}: use auto ({entry.deviations})")
         return names
 
 
@@ -241,7 +247,7 @@ def solve_equilibrium(scenario: Scenario, solver: SolverConfig) -> tuple[SavedSo
 
 
 def certify_cell(sol: SavedSolution, scenario: Scenario, cfg: CertifyConfig, learner: PPOConfig,
-                 motion_cost: float, progress=None, model: str = "proportional"
+                 motion_cost: float, progress=None, *, model: str
                  ) -> dict[str, Any]:
     """Every deviation of one (I, layout) cell against the undeviated swarm (module doc), the
     field flying the rule of polling model ``model`` (the solution's solver.polling)."""

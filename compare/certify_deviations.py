@@ -135,11 +135,10 @@ def reply_sensor(core: SwarmCore, polls: np.ndarray) -> np.ndarray:
     return (core.residual_age() * link[:, 0] * miss).argmax(axis=-1)
 
 
-# The deviations that assume the proportional rule's polling (refused against a matching field)
-PROPORTIONAL_ONLY = ("mfg-aware",)
-# The hand-designed deviations of each polling model by default (polling rule of its field)
-DEFAULT_DEVIATIONS = {"proportional": "hover,myopic,mfg-max,mfg-aware,greedy",
-                      "matching": "hover,myopic,mfg-max,mfg-reply,greedy"}
+# The deviations that assume the field polls by a rule (mfg-aware discounts by the others'
+# π ∝ A p): refused against a field of a polling model whose rules do not include it. (The
+# default deviations of each model are its entry's, mfg.polling_models.PollingModel.deviations.)
+NEEDS_RULE = {"mfg-aware": "sample"}
 
 DEVIATIONS = {
     "mfg": lambda: FieldMotion("mfg"),

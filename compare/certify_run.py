@@ -44,6 +44,7 @@ from compare.certify import (
     solve_equilibrium,
     summarise,
 )
+from mfg.polling_models import DEFAULT_POLLING, UNRECORDED_POLLING, polling_model
 from mfg.runs.commandline import keys_epilog
 from mfg.runs.config import UserInputError, from_mapping, parse_overrides, to_mapping
 from mfg.runs.results import (
@@ -57,6 +58,7 @@ from mfg.runs.results import (
     write_provenance,
     write_text,
 )
+from mfg.solution_file import SolutionOptions
 from rl.mfg_policy import load_solution_scenario
 from rl.train_config import PPOConfig
 
@@ -129,9 +131,8 @@ def split_overrides(pairs: list[str]) -> tuple[list[str], dict[str, Any]]:
 def resolve(args: argparse.Namespace, pairs: list[str], seed: int | None, budget: str):
     """(solution, scenario, solver, certify config, learner config) of a run."""
     scenario_pairs, tables = split_overrides(pairs)
-    view = argparse.Namespace(solution=args.solution, overrides=scenario_pairs, seed=seed,
-                              command="certify")
-    sol, scenario, parts = load_solution_scenario(view)
+    sol, scenario, parts = load_solution_scenario(
+        SolutionOptions(args.solution, tuple(scenario_pairs), seed), "certify")
     cfg = budget_config(budget, tables["certify"])
     learner = from_mapping(PPOConfig, tables["ppo"], prefix="ppo.")
     learner.check_scenario(scenario.episode_slots)
@@ -368,9 +369,8 @@ def report_page(cells, summary, cfg: CertifyConfig, learner: PPOConfig, scenario
     """The Markdown page of a finished grid."""
     sets = " ".join([*(["--budget", run["budget"]] if run.get("budget", "full") != "full"
                        else []), *(f"--set {shlex.quote(p)}" for p in run["overrides"])])
-    model = cells[0].get("polling", "proportional") if cells else "proportional"
-    rule = ("the finite swarm's assignment on the realised ages" if model == "matching" else
-            "the sampling polling rule")
+    model = cells[0].get("polling", UNRECORDED_POLLING) if cells else DEFAULT_POLLING
+    rule = polling_model(model).controller
     lines = [
         "# ε-Nash certificates of the mean-field equilibrium for finite swarms",
         "",

@@ -58,7 +58,7 @@ from mfg.runs.config import (
 )
 from mfg.runs.progress import progress, say
 from mfg.runs.results import check_out_dir, results_dir, set_command, write_json, write_text
-from mfg.solution_file import check_matches
+from mfg.solution_file import SolutionOptions, check_matches
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.eval_files import print_evaluation, write_evaluation
@@ -73,6 +73,7 @@ from rl.mfg_motion import (
     Lookahead,
 )
 from rl.mfg_policy import (
+    ASSIGNMENT_RULE,
     POLLING_RULES,
     MFGPolicy,
     load_solution_scenario,
@@ -198,6 +199,11 @@ def _positive(name: str, value: int) -> None:
         raise UserInputError(f"{name} = {value} is out of range: allowed [1, inf]")
 
 
+def solution_options(args: argparse.Namespace) -> SolutionOptions:
+    """The solution and scenario options of a command that flies a solution."""
+    return SolutionOptions(args.solution, tuple(args.overrides), args.seed)
+
+
 def cmd_evaluate_mfg(args: argparse.Namespace) -> int:
     """``evaluate-mfg``: fly the solved equilibrium feedback in the simulator with the chosen
     polling rule, evaluate it with common random numbers and write the results folder."""
@@ -208,7 +214,7 @@ def cmd_evaluate_mfg(args: argparse.Namespace) -> int:
         raise UserInputError(f"--lookahead-horizon {args.lookahead_horizon} does nothing here:"
                              " it acts only with --motion lookahead")
     check_out_dir(args.out, args.overwrite, {"--solution": args.solution})
-    sol, scenario, parts = load_solution_scenario(args)
+    sol, scenario, parts = load_solution_scenario(solution_options(args), args.command)
     check_evaluation_memory(scenario, args.eval_episodes, f"{PROG} evaluate-mfg")
     # the expected-age rule weighs as the solver did: (a_j p_link)^(1/tau)
     args.polling = polling_rule(parts["solver"].polling, args.polling)
@@ -217,7 +223,7 @@ def cmd_evaluate_mfg(args: argparse.Namespace) -> int:
     lookahead = Lookahead(horizon=args.lookahead_horizon if given else DEFAULT_HORIZON)
     if args.motion == "lookahead":
         sol = with_value(args.solution, sol)
-        if auto and args.polling == "matching":  # (MFGPolicy refuses the other rules)
+        if auto and args.polling == ASSIGNMENT_RULE:  # (MFGPolicy refuses the other rules)
             lookahead = Lookahead(horizon=pick_horizon(sol, scenario, scenario.seed))
     policy = MFGPolicy(sol, polling=args.polling,
                        temperature=parts["solver"].polling_temperature, motion=args.motion,
@@ -283,7 +289,7 @@ def cmd_density(args: argparse.Namespace) -> int:
         args.eval_episodes = DENSITY_BUDGETS[args.budget]
     _positive("--eval-episodes", args.eval_episodes)
     check_out_dir(args.out, args.overwrite, {"--solution": args.solution})
-    sol, scenario, parts = load_solution_scenario(args,
+    sol, scenario, parts = load_solution_scenario(solution_options(args), args.command,
                                                   uses_heuristics=args.policy in HEURISTICS)
     check_evaluation_memory(scenario, args.eval_episodes, f"{PROG} density")
     policy = density_policy(args, sol, scenario, parts)

@@ -37,9 +37,10 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from mfg.polling_models import polling_model
 from mfg.runs.config import UserInputError, flatten, read_toml
 from mfg.runs.results import check_name
-from mfg.solver_config import COOPERATIVE_POLLINGS, SolverConfig
+from mfg.solver_config import SolverConfig
 from rl.methods import METHODS, SECTION_METHODS, SECTIONS, Kind, Learner
 
 FIGURES = ("aoi_vs", "learning_curves", "trajectories", "density", "price_of_anarchy",
@@ -281,7 +282,7 @@ def solve_mode(cell: Cell) -> str:
     the cell's polling model has a cooperative solver, else ``nash`` (solve-mfg refuses
     ``--mode both`` for it)."""
     polling = dict(cell.settings).get("solver.polling", SolverConfig().polling)
-    return "both" if polling in COOPERATIVE_POLLINGS else "nash"
+    return "both" if polling_model(polling).cooperative else "nash"
 
 
 def run_commands(cell: Cell, budget: Budget) -> list[list[str]]:

@@ -21,10 +21,11 @@ import time
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
+from mfg.polling_models import cooperative_models, polling_model
 from mfg.runs.commandline import Parser, add_config_options, check_fits, keys_epilog, run_command
 from mfg.runs.config import UserInputError, load_with_sections, to_mapping
 from mfg.runs.results import check_out_dir, package_versions, results_dir, write_json
-from mfg.solver_config import COOPERATIVE_POLLINGS, SOLVE_MODES, SolverConfig
+from mfg.solver_config import SOLVE_MODES, SolverConfig
 from mfg.system.scenario import Scenario
 
 if TYPE_CHECKING:  # the solver and the figures load when a solve runs, not for --help
@@ -99,15 +100,12 @@ def solve_estimate(scenario: Scenario, solver: SolverConfig) -> tuple[float, flo
     best-response fields of every PDE step (about 16 arrays of n^2 per step), in float64."""
 
     from mfg.nash import time_step
-    from mfg.sensor_classes import sensor_model
 
     n2 = solver.n * solver.n
     _, per_slot = time_step(scenario, solver, scenario.area / solver.n)  # the solve's own rule
     steps = scenario.episode_slots * per_slot
-    columns = (sensor_model(scenario, solver.sensor_form, solver.class_n, solver.n,
-                            solver.assignment_n)
-               .columns(scenario.num_sensors) if solver.polling == "matching"
-               else scenario.num_sensors)  # the sensors, or their classes
+    # the sensors, or their classes
+    columns = polling_model(solver.polling).columns(scenario, solver, solver.n)
     need = 8 * n2 * (4 * columns + 16 * (steps + 1))
     seconds = (_ITERATION_S_AT_32 * (solver.n / 32) ** 2.15 * steps / 40
                * max(1.0, columns / 100))
@@ -179,11 +177,12 @@ def _run(argv: Sequence[str] | None = None) -> int:
     check_out_dir(args.out, args.overwrite)  # before any work (results_dir checks it again)
     scenario, solver = load_configs(args.config, args.overrides)
     check_solve_size(scenario, solver)  # before anything is allocated
-    if args.mode != "nash" and solver.polling not in COOPERATIVE_POLLINGS:
-        raise UserInputError(f"--mode {args.mode} needs solver.polling = 'proportional': the"
+    if args.mode != "nash" and not polling_model(solver.polling).cooperative:
+        allowed = " or ".join(repr(name) for name in cooperative_models())
+        raise UserInputError(f"--mode {args.mode} needs solver.polling = {allowed}: the"
                              " cooperative optimum differentiates the age dynamics, which"
-                             " the matching program does not allow (docs/mfg.md); use"
-                             " --mode nash")
+                             f" solver.polling = {solver.polling!r} does not allow"
+                             " (docs/mfg.md); use --mode nash")
     t0 = time.perf_counter()
     say_compiling(scenario, solver)
     problem = make_problem(scenario, solver)  # every input check happens before any output

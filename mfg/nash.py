@@ -37,14 +37,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mfg.aging import AgeModel, make_age_model
+from mfg.aging import AgeModel
 from mfg.fpk import make_fpk
 from mfg.grid import Grid
 from mfg.hjb import HJB, make_hjb
 from mfg.iteration_methods import ITERATION_METHODS, IterationMethod
-from mfg.matching import MatchingAgeModel, make_matching_model
+from mfg.matching import MatchingAgeModel
+from mfg.polling_models import polling_model
 from mfg.runs.config import UserInputError
-from mfg.sensor_classes import auto_grid_n, sensor_model
+from mfg.sensor_classes import auto_grid_n
 from mfg.solver_config import SolverConfig
 from mfg.system.layouts import scenario_sensors
 from mfg.system.scenario import Scenario
@@ -144,9 +145,7 @@ def check_problem_size(scenario: Scenario, cfg: SolverConfig) -> tuple[Grid, flo
     cfg = resolve_grid(scenario, cfg)
     grid = Grid(cfg.n, scenario.area)
     dt, substeps = time_step(scenario, cfg, grid.h)
-    model = sensor_model(scenario, cfg.sensor_form, cfg.class_n, grid.n, cfg.assignment_n)
-    columns = (model.columns(scenario.num_sensors) if cfg.polling == "matching"
-               else scenario.num_sensors)
+    columns = polling_model(cfg.polling).columns(scenario, cfg, grid.n)
     check_size(grid, scenario.episode_slots * substeps, columns)
     return grid, dt, substeps
 
@@ -166,18 +165,9 @@ def make_problem(scenario: Scenario, cfg: SolverConfig, sensors: np.ndarray | No
 
 def make_ages(scenario: Scenario, cfg: SolverConfig, grid: Grid, sensors: np.ndarray,
               substeps: int) -> tuple[AgeModel | MatchingAgeModel, np.ndarray]:
-    """The polling model ``cfg.polling`` and its initial ages: the proportional rule with every
-    sensor at its expected initial age (the simulator draws A_j(0) ~ U[0, initial_aoi_max],
-    docs/model.md §3), or the matching program with each sensor's initial ages in classes."""
-    if cfg.polling == "matching":
-        model = sensor_model(scenario, cfg.sensor_form, cfg.class_n, grid.n, cfg.assignment_n)
-        ages = make_matching_model(scenario, grid, sensors, age_classes=cfg.matching_classes,
-                                   temperature=cfg.matching_temperature,
-                                   assignment_n=cfg.assignment_n, steps_per_slot=substeps,
-                                   form=model.form, class_n=model.class_n)
-        return ages, ages.initial_ages(scenario.initial_aoi_max)
-    a0 = np.full(sensors.shape[0], max(0.5 * scenario.initial_aoi_max, 1e-9))
-    return make_age_model(scenario, grid, sensors, cfg.polling_temperature, substeps), a0
+    """The age model of polling model ``cfg.polling`` and its initial ages
+    (:class:`mfg.polling_models.PollingModel`)."""
+    return polling_model(cfg.polling).make_ages(scenario, cfg, grid, sensors, substeps)
 
 
 @dataclass

@@ -21,9 +21,9 @@ A ``solve-mfg`` results folder DIR holds
 
 - ``DIR/config.toml``: the scenario it was solved for (top level) and the solver settings
   (``[solver]``). The model is read from there, not from the arrays: ``solver.polling`` (the
-  proportional rule or the matching program, which decides the simulator's polling rules that
-  fly the solution, :data:`rl.mfg_policy.RULES_OF_MODEL`) and ``solver.polling_temperature``
-  (which the npz does not record).
+  proportional rule or the matching program, whose entry names the simulator's polling rules
+  that fly the solution, :attr:`mfg.polling_models.PollingModel.rules`) and
+  ``solver.polling_temperature`` (which the npz does not record).
 
 - ``config_sha256`` in the npz: the digest of the settings it was solved with (the
   ``config.toml`` written beside it, as values: :func:`config_digest`), so that the arrays
@@ -40,7 +40,6 @@ no digest), and a solution of another scenario (area, sensors, horizon; or any s
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import hashlib
 import json
@@ -289,11 +288,21 @@ def check_solved_for(folder: str | Path, scenario: Scenario, label: str) -> None
                              f" {value!r}: solve-mfg --set {key}={value} first")
 
 
-def load_solution_scenario(args: argparse.Namespace,
+@dataclass(frozen=True)
+class SolutionOptions:
+    """The options that name a solution and adapt its scenario (``--solution``, ``--set``,
+    ``--seed`` of the commands that fly one; their CLI modules build it)."""
+
+    solution: str | Path
+    overrides: tuple[str, ...] = ()
+    seed: int | None = None
+
+
+def load_solution_scenario(options: SolutionOptions,
                            sections: Mapping[str, type] = MappingProxyType({}),
                            unused: Mapping[str, str] = MappingProxyType({})):
-    """The solution of ``args.solution``, and its scenario with ``args.overrides`` (``--set``)
-    and ``args.seed``: (SavedSolution, Scenario, {"solver": ..., **sections}).
+    """The solution of ``options.solution``, and its scenario with ``options.overrides``
+    (``--set``) and ``options.seed``: (SavedSolution, Scenario, {"solver": ..., **sections}).
 
     ``--set`` may restate the solution's own settings but not change the model it was solved
     for: a scenario or ``solver.*`` value that differs from the solution's ``config.toml`` is
@@ -301,12 +310,12 @@ def load_solution_scenario(args: argparse.Namespace,
     scenario's). ``seed`` is the run's seed (as ``--seed``). ``sections``: further tables the
     command reads (``[heuristics]``), free to set; but a ``--set`` key in a table of
     ``unused`` is refused with its reason (``no heuristic runs in ...``)."""
-    sol_dir = Path(args.solution)
+    sol_dir = Path(options.solution)
     sol = load_solution(sol_dir)
     cfg = sol_dir / CONFIG_FILE
     missing = f"solution folder {str(sol_dir)!r} has no config.toml"
     base, base_parts = solved_config(sol_dir, missing, sections)
-    scenario, parts = solved_config(sol_dir, missing, sections, args.overrides)
+    scenario, parts = solved_config(sol_dir, missing, sections, options.overrides)
     solved = flatten({**to_mapping(base), **{k: to_mapping(v) for k, v in base_parts.items()}})
     asked = flatten({**to_mapping(scenario), **{k: to_mapping(v) for k, v in parts.items()}})
     for key, value in asked.items():
@@ -320,6 +329,6 @@ def load_solution_scenario(args: argparse.Namespace,
         raise UserInputError(f"--set {key} = {value!r} changes the model the solution was"
                              f" solved for ({key} = {solved[key]!r} in {str(cfg)!r}): solve"
                              f" again with solve-mfg --set {key}=..., then use that solution")
-    if args.seed is not None:
-        scenario = dataclasses.replace(scenario, seed=args.seed)
+    if options.seed is not None:
+        scenario = dataclasses.replace(scenario, seed=options.seed)
     return sol, scenario, parts

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from mfg.iteration_methods import ITERATION_METHODS
+from mfg.polling_models import DEFAULT_POLLING, POLLING_MODELS
 from mfg.runs.config import UserInputError, Validated, setting
 from mfg.sensor_classes import SENSOR_FORMS
 from mfg.transport import NLP_TRANSPORTS
@@ -13,11 +14,6 @@ from mfg.transport import TRANSPORTS as TRANSPORT_SCHEMES
 METHODS = tuple(ITERATION_METHODS)  # the registered equilibrium iterations
 TRANSPORTS = tuple(TRANSPORT_SCHEMES)  # the registered FPK/HJB transport schemes
 COOPERATIVE_METHODS = ("auto", "optimality", "nlp")
-POLLINGS = ("proportional", "matching")  # the continuum polling models (docs/model.md §4, §4b)
-# the polling models the cooperative solvers take: they differentiate the age dynamics
-# (mfg.aging.AgeModel.adjoint); the matching program's solution is piecewise linear in the
-# density, with no derivative where the assignment changes, so it is solved as a Nash game only
-COOPERATIVE_POLLINGS = ("proportional",)
 SOLVE_MODES = ("nash", "cooperative")  # what solve-mfg --mode solves (mfg.modes.solve)
 
 
@@ -62,12 +58,13 @@ class SolverConfig(Validated):
                           lo=0.0, hi=1e6)
     motion_cost: float = setting(1e-4, "epsilon, the motion cost (eps/2)|v|^2 per UAV.",
                                  lo=0.0, lo_open=True, hi=1e3, source="docs/model.md §4")
-    polling: str = setting("matching", "Polling model: proportional (a UAV at x polls sensor"
-                           " j with probability ~ (a_j p_link)^(1/polling_temperature), the"
-                           " paper's continuum rule) or matching (each slot the transport"
-                           " program that assigns the UAV mass to the sensors, one poll per"
-                           " sensor; a UAV's gain is its dual potential; mfg/matching.py).",
-                           choices=POLLINGS, source="docs/model.md §4 and §4b")
+    polling: str = setting(DEFAULT_POLLING, "Polling model (mfg/polling_models.py):"
+                           " proportional (a UAV at x polls sensor j with probability ~"
+                           " (a_j p_link)^(1/polling_temperature), the paper's continuum rule)"
+                           " or matching (each slot the transport program that assigns the UAV"
+                           " mass to the sensors, one poll per sensor; a UAV's gain is its dual"
+                           " potential; mfg/matching.py).",
+                           choices=POLLING_MODELS, source="docs/model.md §4 and §4b")
     matching_classes: int = setting(16, "Matching: initial age classes per sensor (the"
                                     " initial ages U[0, A0_max] in this many quantile bins;"
                                     " 1 puts every sensor at its mean age; the share"

@@ -16,6 +16,7 @@ import sys
 import time
 from collections.abc import Sequence
 from dataclasses import replace
+from pathlib import Path
 
 from mfg.runs.commandline import (
     Parser,
@@ -113,6 +114,17 @@ def refuse_learner_options(args: argparse.Namespace) -> None:
                              " a heuristic takes --eval-episodes")
 
 
+def train_options(args: argparse.Namespace):
+    """The parsed command line of a learner run as :class:`rl.train_run.TrainOptions`
+    (``--preset`` and ``--checkpoint-every`` already given their defaults)."""
+    from rl.train_run import TrainOptions  # torch: not for --help
+
+    return TrainOptions(args.algo, Path(args.out), args.preset, args.config,
+                        tuple(args.overrides), args.seed, args.train_episodes,
+                        args.eval_episodes, args.checkpoint_every, args.resume,
+                        args.overwrite, not args.no_progress)
+
+
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     if args.eval_episodes < 2:  # a confidence interval needs two episodes
@@ -128,7 +140,7 @@ def _main(argv: Sequence[str] | None) -> int:
 
         out = check_out_path(args.out)  # never the working folder, home, ...
         with out_lock(out):  # one run at a time on --out (and its .training folder)
-            return train_learner(args)
+            return train_learner(train_options(args))
     refuse_learner_options(args)
     check_out_dir(args.out, args.overwrite)  # fail before any work
     scenario, sections = load_with_sections(Scenario, SECTIONS, args.config, args.overrides)

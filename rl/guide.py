@@ -47,6 +47,7 @@ import numpy as np
 import torch
 
 from mfg.grid import bilinear
+from mfg.polling_models import POLLING_MODELS
 from mfg.runs.config import UserInputError
 from mfg.solution_file import (
     SOLUTION_FILE,
@@ -129,8 +130,9 @@ class Guide:
 
     def polling_probs(self, rows: torch.Tensor) -> torch.Tensor:
         """(..., J) the MFG controller's sensor probabilities at sensor rows (..., J, F): the
-        assignment's one-hot (``matching``) or π_j ∝ age_j link_j (``proportional``)."""
-        if self.polling == "matching":
+        assignment's one-hot (where the controller polls the assignment) or π_j ∝ age_j
+        link_j."""
+        if polls_assignment(self.polling):
             return rows[..., _ASSIGNED].double()
         weight = (rows[..., _AGE] * rows[..., _LINK]).double()
         total = weight.sum(-1, keepdim=True)
@@ -266,9 +268,9 @@ class LookaheadGuide(Guide):
 
     def controller(self):
         """The matching equilibrium's controller, lookahead motion (value u included)."""
-        from rl.mfg_policy import MFGPolicy
+        from rl.mfg_policy import ASSIGNMENT_RULE, MFGPolicy
 
-        return MFGPolicy(replace(self.sol, u=self.value), polling="matching",
+        return MFGPolicy(replace(self.sol, u=self.value), polling=ASSIGNMENT_RULE,
                          motion="lookahead")
 
     def action_targets(self, core: SwarmCore, action=None) -> torch.Tensor:
@@ -397,13 +399,22 @@ def load_guide(cfg: Any, scenario: Scenario, weight: str = DEFAULT_WEIGHT) -> Gu
     check_matches(sol, SwarmCore(scenario, 1), label=where)
     check_solved_for(folder, scenario, where)
     polling = solved_polling(folder, where)
-    if polling == "matching":
-        check_imitable(cfg, where, "was solved with solver.polling = 'matching' (the controller"
-                       " polls the assignment's sensor)", ", or guide with a solver.polling ="
-                       " 'proportional' solution")
+    if polls_assignment(polling):
+        others = " or ".join(repr(m) for m in POLLING_MODELS if not polls_assignment(m))
+        check_imitable(cfg, where, f"was solved with solver.polling = {polling!r} (the"
+                       " controller polls the assignment's sensor)", ", or guide with a"
+                       f" solver.polling = {others} solution")
     value = read_value(folder, sol, where)
     return guide_class(sol, value, replace(scenario), cfg.heading == "relative", folder, polling,
                        cfg.guide_motion_weight, weight)
+
+
+def polls_assignment(model: str) -> bool:
+    """Whether the controller of polling model ``model`` polls the finite swarm's assignment
+    (the learner then sees its choice only through the ``assigned`` feature)."""
+    from rl.mfg_policy import ASSIGNMENT_RULE, polling_rule
+
+    return polling_rule(model, None) == ASSIGNMENT_RULE
 
 
 def solved_polling(folder: Path, where: str) -> str:

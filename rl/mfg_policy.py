@@ -28,7 +28,6 @@ solution's value u: :func:`with_value`). It then runs like any other :class:`rl.
 
 from __future__ import annotations
 
-import argparse
 from dataclasses import replace
 from pathlib import Path
 
@@ -36,8 +35,9 @@ import numpy as np
 
 from mfg import solution_file
 from mfg.grid import bilinear
+from mfg.polling_models import POLLING_MODELS, polling_model
 from mfg.runs.config import UserInputError
-from mfg.solution_file import SavedSolution, check_matches, read_value
+from mfg.solution_file import SavedSolution, SolutionOptions, check_matches, read_value
 from mfg.solver_config import SolverConfig
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore, reflect
@@ -52,27 +52,29 @@ from rl.mfg_motion import (
     check_motion,
 )
 
-__all__ = ["POLLING_RULES", "RULES_OF_MODEL", "MFGPolicy", "load_solution_scenario", "pick_horizon",
-           "polling_rule", "solved_controller", "with_value"]
+__all__ = ["ASSIGNMENT_RULE", "POLLING_RULES", "MFGPolicy", "load_solution_scenario",
+           "pick_horizon", "polling_rule", "solved_controller", "with_value"]
 
-# the simulator's polling rules that fly each of the solver's polling models (solver.polling)
-RULES_OF_MODEL = {"proportional": ("sample", "max", "expected"), "matching": ("matching",)}
-POLLING_RULES = tuple(rule for rules in RULES_OF_MODEL.values() for rule in rules)
+# the simulator's polling rules (the module docstring); a polling model's entry names those
+# that fly its solutions (mfg.polling_models.PollingModel.rules)
+POLLING_RULES = ("sample", "max", "expected", "matching")
+ASSIGNMENT_RULE = "matching"  # the rule that polls the finite swarm's assignment
 
 
 def polling_rule(model: str, rule: str | None) -> str:
     """The simulator's polling rule for a solution solved with polling model ``model``: the
-    model's first rule when ``rule`` is None; a rule of the other model is refused, naming
+    model's first rule when ``rule`` is None; a rule of another model is refused, naming
     both (the PDE's gains and prediction are those of its own model)."""
-    rules = RULES_OF_MODEL[model]
+    rules = polling_model(model).rules
     if rule is None:
         return rules[0]
     if rule not in rules:
-        other = next(m for m, r in RULES_OF_MODEL.items() if rule in r)
+        others = [m.name for m in POLLING_MODELS.values() if rule in m.rules]
+        other = " or ".join(others) or "no"
+        resolve = f", or solve again with --set solver.polling={others[0]}" if others else ""
         raise UserInputError(f"--polling {rule} flies the {other} polling model, but the"
                              f" solution was solved with solver.polling = {model!r}: use"
-                             f" --polling {' or '.join(rules)}, or solve again with"
-                             f" --set solver.polling={other}")
+                             f" --polling {' or '.join(rules)}{resolve}")
     return rule
 
 
@@ -86,17 +88,20 @@ def solved_controller(solution: SavedSolution, solver: SolverConfig,
                      temperature=solver.polling_temperature, weight=weight)
 
 
-def load_solution_scenario(args: argparse.Namespace, uses_heuristics: bool = False):
-    """The solution of ``args.solution`` and its scenario with the command line's overrides
-    and seed (:func:`mfg.solution_file.load_solution_scenario`), with the heuristics'
-    ``[heuristics]`` table: free to set where a heuristic runs (``density --policy NAME``);
-    elsewhere only ``heuristics.matching_weight`` (the MFG controller's matching rule reads it)
-    and the rest refused as unused."""
-    keys = {o.split("=", 1)[0].strip() for o in getattr(args, "overrides", None) or ()}
+def load_solution_scenario(options: SolutionOptions, command: str,
+                           uses_heuristics: bool = False):
+    """The solution of ``options.solution`` and its scenario with the command line's
+    overrides and seed (:func:`mfg.solution_file.load_solution_scenario`), with the
+    heuristics' ``[heuristics]`` table: free to set where a heuristic runs (``density --policy
+    NAME``); elsewhere (``command``, named in the refusal) only
+    ``heuristics.matching_weight`` (the MFG controller's matching rule reads it) and the rest
+    refused as unused."""
+    keys = {o.split("=", 1)[0].strip() for o in options.overrides}
     others = any(k.startswith("heuristics.") and k != "heuristics.matching_weight" for k in keys)
-    unused = {"heuristics": f"no heuristic runs in {args.command} with the MFG policy"} if (
+    unused = {"heuristics": f"no heuristic runs in {command} with the MFG policy"} if (
         others and not uses_heuristics) else {}
-    return solution_file.load_solution_scenario(args, {"heuristics": HeuristicConfig}, unused)
+    return solution_file.load_solution_scenario(options, {"heuristics": HeuristicConfig},
+                                                unused)
 
 
 def with_value(folder: str | Path, sol: SavedSolution) -> SavedSolution:
@@ -114,9 +119,9 @@ class MFGPolicy:
     def __init__(self, solution: SavedSolution, polling: str = "sample",
                  temperature: float = 1.0, motion: str = "feedback",
                  lookahead: Lookahead = DEFAULT_LOOKAHEAD, weight: str = DEFAULT_WEIGHT) -> None:
-        if check_motion(motion) == "lookahead" and polling != "matching":
+        if check_motion(motion) == "lookahead" and polling != ASSIGNMENT_RULE:
             raise UserInputError(f"motion = 'lookahead' flies toward the assignment's sensor:"
-                                 f" it needs polling = 'matching', got {polling!r}")
+                                 f" it needs polling = {ASSIGNMENT_RULE!r}, got {polling!r}")
         if polling not in POLLING_RULES:
             raise UserInputError(f"polling = {polling!r} is not allowed: expected"
                                  f" {', '.join(POLLING_RULES)}")
@@ -166,7 +171,7 @@ class MFGPolicy:
         drawn in proportion to its weight (realised ages, or ``expected``: the PDE's expected
         ages from where the UAV will poll)."""
         heading, speed = self.velocity(core)
-        if self.polling == "matching":
+        if self.polling == ASSIGNMENT_RULE:
             p = core.p_link(core.distances())
             sensor = matching_schedule(self.weight.score(core, p), p)
             if self.motion == "lookahead":
@@ -196,7 +201,7 @@ def pick_horizon(sol: SavedSolution, scenario: Scenario, seed: int,
     core = SwarmCore(scenario, episodes)
     scores = []
     for horizon in choices:
-        policy = MFGPolicy(sol, polling="matching", motion="lookahead",
+        policy = MFGPolicy(sol, polling=ASSIGNMENT_RULE, motion="lookahead",
                            lookahead=Lookahead(horizon=horizon))
         cost, _ = run_episodes(policy, core, np.random.default_rng(env_ss),
                                np.random.default_rng(0))

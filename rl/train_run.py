@@ -11,7 +11,6 @@ the evaluation is written the folder is renamed to ``--out`` in one step.
 
 from __future__ import annotations
 
-import argparse
 import ctypes
 import ctypes.util
 import sys
@@ -145,7 +144,26 @@ class LearnerRun:
         return self.name or self.algo
 
 
-def check_run_options(args: argparse.Namespace) -> None:
+@dataclass(frozen=True)
+class TrainOptions:
+    """The options of a ``train-rl`` learner run (rl/cli.py builds them from its command
+    line): what to train, from which settings, for how long, and where."""
+
+    algo: str
+    out: Path
+    preset: str = "default"
+    config: str | None = None  # --config FILE
+    overrides: tuple[str, ...] = ()  # --set pairs
+    seed: int | None = None
+    train_episodes: int | None = None  # None: the paper's (fresh) or the run's (resumed)
+    eval_episodes: int = 100
+    checkpoint_every: int = 100
+    resume: bool = False
+    overwrite: bool = False
+    progress: bool = True
+
+
+def check_run_options(args: TrainOptions) -> None:
     """The counts of the command line (the --eval-episodes floor is rl.cli's, checked once)."""
     if args.checkpoint_every < 1:
         raise UserInputError(f"--checkpoint-every = {args.checkpoint_every} is out of range:"
@@ -155,7 +173,7 @@ def check_run_options(args: argparse.Namespace) -> None:
                              " allowed [1, inf]")
 
 
-def resolve_resumed(args: argparse.Namespace, out: Path, work: Path) -> LearnerRun:
+def resolve_resumed(args: TrainOptions, out: Path, work: Path) -> LearnerRun:
     """The interrupted run of ``--out``, with its own config (``--train-episodes`` may extend
     it)."""
     if out.exists():
@@ -182,7 +200,7 @@ def resolve_resumed(args: argparse.Namespace, out: Path, work: Path) -> LearnerR
                       out, work, resume=True, matching_weight=weight)
 
 
-def resolve_fresh(args: argparse.Namespace, out: Path, work: Path) -> LearnerRun:
+def resolve_fresh(args: TrainOptions, out: Path, work: Path) -> LearnerRun:
     """A new run from --config, --set, --seed and --preset; checked before any file."""
     check_out_dir(out, args.overwrite)
     # a run stopped before its first checkpoint left nothing to resume: it starts again
@@ -303,7 +321,7 @@ def write_results(run: LearnerRun, trainer: Trainer, rows: list[dict[str, Any]],
                      run.out)
 
 
-def train_learner(args: argparse.Namespace) -> int:
+def train_learner(args: TrainOptions) -> int:
     """``train-rl`` for a learner: resolve the run, train it, write its results folder."""
     check_run_options(args)
     out = Path(args.out)
@@ -314,6 +332,6 @@ def train_learner(args: argparse.Namespace) -> int:
         run = resolve_fresh(args, out, work)
         start_work_dir(run)
         run = settle_teacher(run)
-    trainer, rows, train_s = run_training(run, args.checkpoint_every, not args.no_progress)
-    write_results(run, trainer, rows, train_s, args.overwrite, not args.no_progress)
+    trainer, rows, train_s = run_training(run, args.checkpoint_every, args.progress)
+    write_results(run, trainer, rows, train_s, args.overwrite, args.progress)
     return 0

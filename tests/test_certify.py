@@ -40,7 +40,9 @@ from rl.train_config import PPOConfig
 
 torch.set_num_threads(1)
 SMALL = Scenario(num_uavs=3, num_sensors=10, area=500.0, seed=3)
-SOLVER = SolverConfig(n=8)
+# the proportional model, whose field flies the sampled rule (run_deviation's and MFGPolicy's
+# default) and whose deviations include mfg-aware (the matching model: test_certify_matching)
+SOLVER = SolverConfig(n=8, polling="proportional")
 TINY_NET = dict(encoder=8, hidden=16, lstm_hidden=16)
 
 
@@ -120,7 +122,8 @@ def test_the_best_deviation_found_gains_at_least_zero_within_its_ci(small_soluti
     no worse than not deviating beyond its CI, in the deviator's own cost."""
     cfg = CertifyConfig(sizes="3", layouts="uniform", deviations="hover,mfg-aware",
                         train_episodes=48, eval_episodes=40, select_episodes=20)
-    cell = certify_cell(small_solution, SMALL, cfg, PPOConfig(**TINY_NET), 1e-4)
+    cell = certify_cell(small_solution, SMALL, cfg, PPOConfig(**TINY_NET), 1e-4,
+                        model=SOLVER.polling)
     name, own, half = best_deviation(cell)
     assert own + half >= 0, (name, own, half)
     assert set(cell["hand"]) == {"hover", "mfg-aware"} and len(cell["learned"]) == 1

@@ -6,12 +6,10 @@ before its first checkpoint (kill -9) starts again on a plain rerun instead of a
 
 from __future__ import annotations
 
-import argparse
-
 import pytest
 
 from rl.cli import main as train_main
-from rl.train_run import resolve_fresh, start_work_dir, work_dir
+from rl.train_run import TrainOptions, resolve_fresh, start_work_dir, work_dir
 from tests.test_rl_cli import TINY_PPO
 from tests.tiny_runs import greedy_run, one_line_error
 
@@ -29,13 +27,13 @@ def test_a_runs_working_names_are_never_an_out(tmp_path, capsys, name):
     assert greedy_run(tmp_path / ".hidden") == 0  # other hidden names stay allowed
 
 
-def _args(out, *extra) -> argparse.Namespace:
-    from rl.cli import build_parser
+def _args(out, *extra) -> TrainOptions:
+    from rl.cli import build_parser, train_options
 
     args = build_parser().parse_args(["--algo", "mfhppo", *TINY_PPO, "--train-episodes", "4",
                                       "--eval-episodes", "2", "--out", str(out), *extra])
     args.preset, args.checkpoint_every = "default", 100
-    return args
+    return train_options(args)
 
 
 def test_a_run_killed_before_its_first_checkpoint_starts_again(tmp_path, capsys):

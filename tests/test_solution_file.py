@@ -1,7 +1,6 @@
 """The solution file's one module: what solve-mfg writes is what every reader loads, and a
 foreign, broken or mismatched file is one line naming it."""
 
-import argparse
 import dataclasses
 
 import numpy as np
@@ -12,6 +11,7 @@ from mfg.solution_file import (
     DIGEST_KEY,
     SOLUTION_KEYS,
     SavedSolution,
+    SolutionOptions,
     check_matches,
     check_solved_for,
     has_solution,
@@ -105,8 +105,7 @@ def test_the_folder_must_be_solved_for_the_scenario(tmp_path):
 
 
 def args(folder, *overrides, seed=None):
-    return argparse.Namespace(solution=str(folder), overrides=list(overrides), seed=seed,
-                              command="evaluate-mfg")
+    return SolutionOptions(str(folder), overrides, seed)
 
 
 def test_load_solution_scenario_refuses_a_changed_model_and_an_unused_table(tmp_path):

@@ -99,11 +99,9 @@ def test_existing_out_is_not_overwritten(tmp_path, capsys):
 def test_a_resumed_run_keeps_its_preset_label(tmp_path):
     """--preset is refused on --resume, so the label of a resumed run comes from its run.json
     (a resumed `--preset announce` run was labelled `default` in its results)."""
-    import argparse
-
     from mfg.runs.config import dumps_toml, to_mapping
     from mfg.runs.results import write_json
-    from rl.train_run import resolve_configs, resolve_resumed, work_dir
+    from rl.train_run import TrainOptions, resolve_configs, resolve_resumed, work_dir
     from rl.training import CHECKPOINT
 
     out = tmp_path / "run"
@@ -115,9 +113,7 @@ def test_a_resumed_run_keeps_its_preset_label(tmp_path):
     write_json(work / "run.json", {"algo": "mfhppo", "preset": "announce", "episodes": 8,
                                    "eval_episodes": 4})
     (work / CHECKPOINT).write_bytes(b"")  # only its presence is checked when resolving
-    args = argparse.Namespace(algo="mfhppo", config=None, overrides=[], seed=None,
-                              preset="default", train_episodes=None)
-    run = resolve_resumed(args, out, work)
+    run = resolve_resumed(TrainOptions("mfhppo", out), out, work)
     assert run.preset == "announce" and run.resume and run.cfg == cfg
 
 

@@ -46,7 +46,9 @@ def setting(
         "lo": lo,
         "hi": hi,
         "lo_open": lo_open,
-        "choices": tuple(choices) if choices is not None else None,
+        # a mapping (a registry) stays live: an entry registered later is a choice too
+        "choices": (choices if isinstance(choices, Mapping) or choices is None
+                    else tuple(choices)),
         "source": source,
         "acts_with": acts_with,
     }
