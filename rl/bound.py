@@ -119,21 +119,23 @@ class Solved:
 
 def solve(sched: bound_dp.Schedule, a0: np.ndarray, scenario: Scenario, *,
           budget_s: float | None = None, stages: tuple[float, ...] = (0.05, 0.0),
-          iterations: int = ITERATIONS, lam0: np.ndarray | None = None) -> Solved:
+          iterations: int = ITERATIONS, lam0: np.ndarray | None = None,
+          age_cap: int | None = None) -> Solved:
     """Maximise the duals of B episodes over the multipliers: L-BFGS-B on the duals smoothed
     at ``stages`` x scale (last 0: exact), each stage at most ``iterations`` steps (and all
     within ``budget_s`` seconds if given: a time limit makes the result depend on the
     machine). After a smoothed stage it stops if no episode's dual reaches
     :data:`HOPELESS` x the floor on average (the floor then stands: ``bound = max(floor,
     dual)``).
-    Every exact evaluation is a valid bound: the best one per episode is kept."""
+    Every exact evaluation is a valid bound: the best one per episode is kept. ``age_cap``:
+    :func:`rl.bound_dp.dual`'s (None: exact)."""
     dt, n_uav = scenario.slot, scenario.num_uavs
     b, _, slots = sched.shape
     floor = floor_of(a0, scenario).avg_aoi
     scale = floor * floor / (scenario.num_sensors * slots * dt)  # a typical refresh gain
     unit = np.broadcast_to(scale[:, None, None], (b, slots, n_uav)).ravel()
     lam = _initial(sched, a0, scenario) if lam0 is None else np.array(lam0, dtype=float)
-    best, _ = bound_dp.dual(sched, lam, a0, dt, grad=False)
+    best, _ = bound_dp.dual(sched, lam, a0, dt, grad=False, age_cap=age_cap)
     best_lam = lam.copy()
     start, count = time.perf_counter(), 1
 
@@ -153,7 +155,7 @@ def solve(sched: bound_dp.Schedule, a0: np.ndarray, scenario: Scenario, *,
             if budget_s is not None and time.perf_counter() - start > budget_s:
                 raise OutOfTime
             cur = (z * unit).reshape(b, slots, n_uav)
-            v, g = bound_dp.dual(sched, cur, a0, dt, tau=tau)
+            v, g = bound_dp.dual(sched, cur, a0, dt, tau=tau, age_cap=age_cap)
             count += 1
             x, smoothed = z.copy(), tau > 0.0
             if tau == 0.0:
@@ -169,13 +171,13 @@ def solve(sched: bound_dp.Schedule, a0: np.ndarray, scenario: Scenario, *,
             break
         if tau > 0.0:
             cur = (x * unit).reshape(b, slots, n_uav)
-            keep(bound_dp.dual(sched, cur, a0, dt, grad=False)[0], cur)
+            keep(bound_dp.dual(sched, cur, a0, dt, grad=False, age_cap=age_cap)[0], cur)
             count, smoothed = count + 1, False
             if best.mean() < HOPELESS * floor.mean():
                 break
     if smoothed:  # a smoothed stage's last point, scored by the exact dual
         cur = (x * unit).reshape(b, slots, n_uav)
-        keep(bound_dp.dual(sched, cur, a0, dt, grad=False)[0], cur)
+        keep(bound_dp.dual(sched, cur, a0, dt, grad=False, age_cap=age_cap)[0], cur)
         count += 1
     return Solved(value=best, lam=best_lam, evaluations=count)
 

@@ -60,12 +60,13 @@ def _schedule(lam: np.ndarray, lam_min: float, lam_arg: int, cand: np.ndarray,
 @numba.njit(cache=True)
 def _sensor(lam: np.ndarray, lam_min: np.ndarray, lam_arg: np.ndarray, cand: np.ndarray,
             clink: np.ndarray, tail_len: np.ndarray,
-            tail_link: np.ndarray, a0: float, dt: float, w: float, tau: float,
+            tail_link: np.ndarray, a0: float, dt: float, w: float, tau: float, cap: int,
             grad: np.ndarray, gains: np.ndarray, want_grad: bool, want_gains: bool) -> float:
     """One sensor's DP over slots 1..T: returns its value from slot 1; adds its poll
     fractions into ``grad`` (T, I) when ``want_grad``; writes its gains G_t(state) into
-    ``gains`` (T, T; state 0 = never refreshed, k = refreshed k slots ago) when
-    ``want_gains``."""
+    ``gains`` (T, min(cap, T - 1) + 1; state 0 = never refreshed, k = refreshed k slots ago)
+    when ``want_gains``. The states refreshed ``cap`` or more slots ago are one, charged
+    cap dt (:func:`dual`'s ``age_cap``; exact when cap >= T)."""
     slots, m = cand.shape
     price = np.empty((slots, m + 1))
     length = np.empty((slots, m + 1))
@@ -76,15 +77,18 @@ def _sensor(lam: np.ndarray, lam_min: np.ndarray, lam_arg: np.ndarray, cand: np.
         count[t] = _schedule(lam[t], lam_min[t], lam_arg[t], cand[t], clink[t], tail_len[t],
                              tail_link[t], price[t], length[t], owner[t], slope[t])
     keep = want_grad or want_gains
-    g_tab = np.zeros((slots, slots)) if keep else np.zeros((1, 1))
-    fresh = np.zeros(slots + 2)  # V_{t+1}(k), k = 1..t (index k)
+    cap = max(1, min(cap, slots))
+    g_tab = np.zeros((slots, min(cap, slots - 1) + 1)) if keep else np.zeros((1, 1))
+    fresh = np.zeros(cap + 2)  # V_{t+1}(k), k = 1..min(t, cap) (index k)
     never = never_new = 0.0  # V_{t+1}(never refreshed)
     for t in range(slots - 1, -1, -1):  # slot t + 1 of 1..T
         c_fresh = dt * w + fresh[1]
         n = count[t]
-        for k in range(t + 1):  # k = 0: never refreshed (age A0 + (t + 1) dt after the
-            # slot); else refreshed k slots ago (age (k + 1) dt after the slot)
-            stay = (a0 + (t + 1) * dt) * w + never if k == 0 else (k + 1) * dt * w + fresh[k + 1]
+        for k in range(min(t, cap) + 1):  # k = 0: never refreshed (age A0 + (t + 1) dt
+            # after the slot); else refreshed k slots ago (age (k + 1) dt after the slot,
+            # charged at most cap dt: with cap < T the states from cap on are merged)
+            nk = min(k + 1, cap)
+            stay = (a0 + (t + 1) * dt) * w + never if k == 0 else nk * dt * w + fresh[nk]
             g = stay - c_fresh
             if keep:
                 g_tab[t, k] = g
@@ -105,12 +109,12 @@ def _sensor(lam: np.ndarray, lam_min: np.ndarray, lam_arg: np.ndarray, cand: np.
     if want_gains:
         gains[:, :] = g_tab
     if want_grad:  # the state distribution under the optimal choice, forward in time
-        mass = np.zeros(slots + 1)
-        nxt = np.zeros(slots + 1)
+        mass = np.zeros(cap + 1)
+        nxt = np.zeros(cap + 1)
         mass[0] = 1.0
         for t in range(slots):
             nxt[:] = 0.0
-            for s in range(t + 1):
+            for s in range(min(t, cap) + 1):
                 mu = mass[s]
                 if mu <= 0.0:
                     continue
@@ -125,7 +129,7 @@ def _sensor(lam: np.ndarray, lam_min: np.ndarray, lam_arg: np.ndarray, cand: np.
                     i = owner[t, q]
                     grad[t, i] += mu * length[t, q] * dh * slope[t, q]
                 nxt[1] += mu * r
-                nxt[0 if s == 0 else s + 1] += mu * (1.0 - r)
+                nxt[0 if s == 0 else min(s + 1, cap)] += mu * (1.0 - r)
             mass[:] = nxt
     return never
 
@@ -133,14 +137,16 @@ def _sensor(lam: np.ndarray, lam_min: np.ndarray, lam_arg: np.ndarray, cand: np.
 @numba.njit(cache=True)
 def _batch(lam: np.ndarray, cand: np.ndarray, clink: np.ndarray, tail_len: np.ndarray,
            tail_link: np.ndarray, a0: np.ndarray, dt: float, w: float,
-           tau: float, want_grad: bool, want_gains: bool
+           tau: float, cap: int, want_grad: bool, want_gains: bool
            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Values (B,), gradients (B, T, I) and (if wanted) gains (B, J, T, T) of B episodes."""
+    """Values (B,), gradients (B, T, I) and (if wanted) gains (B, J, T, min(cap, T - 1) + 1)
+    of B episodes."""
     n_ep, n_sensor, slots, _ = cand.shape
     n_uav = lam.shape[2]
     value = np.zeros(n_ep)
     grad = np.zeros((n_ep, slots, n_uav) if want_grad else (n_ep, 1, 1))
-    gains = np.zeros((n_ep, n_sensor, slots, slots) if want_gains else (n_ep, 1, 1, 1))
+    cols = min(max(1, cap), slots - 1) + 1
+    gains = np.zeros((n_ep, n_sensor, slots, cols) if want_gains else (n_ep, 1, 1, 1))
     for b in range(n_ep):
         lam_min = np.empty(slots)
         lam_arg = np.empty(slots, dtype=np.int64)
@@ -150,7 +156,7 @@ def _batch(lam: np.ndarray, cand: np.ndarray, clink: np.ndarray, tail_len: np.nd
         total = 0.0
         for j in range(n_sensor):
             total += _sensor(lam[b], lam_min, lam_arg, cand[b, j], clink[b, j], tail_len[b, j],
-                             tail_link[b, j], a0[b, j], dt, w, tau, grad[b],
+                             tail_link[b, j], a0[b, j], dt, w, tau, cap, grad[b],
                              gains[b, j], want_grad, want_gains)
         value[b] = total - lam[b].sum()
         if want_grad:
@@ -221,20 +227,28 @@ def schedule(start_dist: np.ndarray, reach: np.ndarray, table: np.ndarray, step:
 
 
 def _run(sched: Schedule, lam: np.ndarray, a0: np.ndarray, dt: float, tau: float,
-         want_grad: bool, want_gains: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+         want_grad: bool, want_gains: bool, age_cap: int | None = None
+         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     n_sensor, slots = sched.shape[1], sched.shape[2]
+    cap = slots if age_cap is None else int(age_cap)
+    if cap < 1:
+        raise ValueError(f"age_cap = {age_cap} is out of range: allowed [1, inf]")
     return _batch(np.ascontiguousarray(lam, dtype=float), sched.cand, sched.clink,
                   sched.tail_len, sched.tail_link, np.ascontiguousarray(a0, dtype=float),
-                  float(dt), 1.0 / (n_sensor * slots), float(tau), want_grad, want_gains)
+                  float(dt), 1.0 / (n_sensor * slots), float(tau), min(cap, slots), want_grad,
+                  want_gains)
 
 
 def dual(sched: Schedule, lam: np.ndarray, a0: np.ndarray, dt: float, *, tau: float = 0.0,
-         grad: bool = True) -> tuple[np.ndarray, np.ndarray]:
+         grad: bool = True, age_cap: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(B,) the Lagrangian dual of each episode (with ``tau`` = 0 a lower bound on its
     expected average AoI) and (B, T, I) its (super)gradient in the multipliers ``lam``
     (B, T, I) >= 0, the prices of each UAV's one poll per slot; ``a0`` (B, J) the initial
-    ages, s; ``dt`` the slot, s."""
-    value, g, _ = _run(sched, lam, a0, dt, tau, grad, False)
+    ages, s; ``dt`` the slot, s. ``age_cap`` = K < T charges every sensor refreshed K or
+    more slots ago K dt, merging those states: a further relaxation (each cost only falls,
+    and the merged states then have the same future) that makes a DP O(T K) instead of
+    O(T^2), for long horizons; None (exact) by default."""
+    value, g, _ = _run(sched, lam, a0, dt, tau, grad, False, age_cap)
     return value, g
 
 
