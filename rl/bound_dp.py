@@ -22,38 +22,47 @@ import numpy as np
 
 
 @numba.njit(cache=True)
-def _schedule(lam: np.ndarray, lam_min: float, lam_arg: int, cand: np.ndarray,
+def _schedule(t: int, lam: np.ndarray, lam_min: float, lam_arg: int, cand: np.ndarray,
               clink: np.ndarray, tail_len: float, tail_link: float, price: np.ndarray,
               length: np.ndarray, owner: np.ndarray, slope: np.ndarray) -> int:
-    """One sensor's price schedule in one slot: its candidate UAVs (the M best links,
-    ``cand``/``clink``) as pieces of length link at the price lam_i / link_i, and every other
-    UAV merged into one piece of their total link ``tail_len`` at the price min_i lam_i /
-    ``tail_link`` (``tail_link`` the best link among them: cheaper than each of them, so still
-    a relaxation); in ascending price, truncated at a total of 1. ``slope``: each piece's
-    d price / d lam of its ``owner``. Returns the count."""
-    n = 0
-    for q in range(cand.shape[0] + 1):  # the candidates, then the merged tail
-        if q < cand.shape[0]:
-            if clink[q] <= 0.0:
+    """One sensor's price schedule in slot ``t`` (row t of its (T, .) arrays, indexed in
+    place: views made per slot cost more than the schedule): its candidate UAVs (the M best
+    links, ``cand``/``clink``) as pieces of length link at the price lam_i / link_i, and every
+    other UAV merged into one piece of their total link ``tail_len`` at the price min_i lam_i
+    / ``tail_link`` (``tail_link`` the best link among them: cheaper than each of them, so
+    still a relaxation); in ascending price, truncated at a total of 1. ``slope``: each
+    piece's d price / d lam of its ``owner``. Returns the count."""
+    m = cand.shape[1]
+    n = 0  # the pieces, unsorted: then selected cheapest first until they total 1
+    for q in range(m + 1):  # the candidates, then the merged tail
+        if q < m:
+            c = clink[t, q]
+            if c <= 0.0:
                 continue
-            rho, ln, who, dp = lam[cand[q]] / clink[q], clink[q], cand[q], 1.0 / clink[q]
+            who = cand[t, q]
+            price[t, n], length[t, n], owner[t, n], slope[t, n] = lam[t, who] / c, c, who, 1.0 / c
         else:
             if tail_len <= 0.0 or tail_link <= 0.0:
                 break
-            rho, ln, who, dp = lam_min / tail_link, tail_len, lam_arg, 1.0 / tail_link
-        k = n
-        while k > 0 and price[k - 1] > rho:  # insertion sort of the few pieces
-            price[k], length[k], owner[k] = price[k - 1], length[k - 1], owner[k - 1]
-            slope[k] = slope[k - 1]
-            k -= 1
-        price[k], length[k], owner[k], slope[k] = rho, ln, who, dp
+            price[t, n], length[t, n] = lam_min / tail_link, tail_len
+            owner[t, n], slope[t, n] = lam_arg, 1.0 / tail_link
         n += 1
     total = 0.0
-    for k in range(n):  # truncate at a total success probability of 1
+    for k in range(n):  # selection of the cheapest remaining (ties: the first), truncated
         if total >= 1.0:
             return k
-        length[k] = min(length[k], 1.0 - total)
-        total += length[k]
+        best = k
+        for q in range(k + 1, n):
+            if price[t, q] < price[t, best]:
+                best = q
+        if best != k:  # move it to k, shifting the ones between (the sort stays stable)
+            rho, ln, who, dp = price[t, best], length[t, best], owner[t, best], slope[t, best]
+            for q in range(best, k, -1):
+                price[t, q], length[t, q] = price[t, q - 1], length[t, q - 1]
+                owner[t, q], slope[t, q] = owner[t, q - 1], slope[t, q - 1]
+            price[t, k], length[t, k], owner[t, k], slope[t, k] = rho, ln, who, dp
+        length[t, k] = min(length[t, k], 1.0 - total)
+        total += length[t, k]
     return n
 
 
@@ -74,8 +83,8 @@ def _sensor(lam: np.ndarray, lam_min: np.ndarray, lam_arg: np.ndarray, cand: np.
     slope = np.empty((slots, m + 1))  # d price / d lam_owner
     count = np.empty(slots, dtype=np.int64)
     for t in range(slots):
-        count[t] = _schedule(lam[t], lam_min[t], lam_arg[t], cand[t], clink[t], tail_len[t],
-                             tail_link[t], price[t], length[t], owner[t], slope[t])
+        count[t] = _schedule(t, lam, lam_min[t], lam_arg[t], cand, clink, tail_len[t],
+                             tail_link[t], price, length, owner, slope)
     keep = want_grad or want_gains
     cap = max(1, min(cap, slots))
     g_tab = np.zeros((slots, min(cap, slots - 1) + 1)) if keep else np.zeros((1, 1))

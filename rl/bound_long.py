@@ -18,7 +18,7 @@ update: their h <- 1 else h + 1).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -97,13 +97,13 @@ def stationary_dual(p: np.ndarray, dt: float, tol: float = 1e-10) -> Stationary:
 
 
 def constant_price(sched: bound_dp.Schedule, a0: np.ndarray, scenario: Scenario,
-                   guess: np.ndarray, *, steps: int = 30, age_cap: int | None = None
-                   ) -> tuple[np.ndarray, np.ndarray]:
+                   guess: np.ndarray, *, steps: int = 30, age_cap: int | None = None,
+                   spread: float = 4.0) -> tuple[np.ndarray, np.ndarray]:
     """((B,) the best exact dual, (B,) its price) over multipliers constant in time and
     across UAVs, by bisection on the derivative's sign in log price within
-    [guess / 4, 4 guess]; every point evaluated is a valid bound."""
+    [guess / spread, spread guess]; every point evaluated is a valid bound."""
     b, slots, n_uav = len(guess), scenario.episode_slots, scenario.num_uavs
-    lo, hi = np.log(guess / 4), np.log(guess * 4)
+    lo, hi = np.log(guess / spread), np.log(guess * spread)
     best, arg = np.full(b, -np.inf), np.array(guess, dtype=float)
     for _ in range(steps):
         mid = 0.5 * (lo + hi)
@@ -129,10 +129,26 @@ def graft(short: np.ndarray, slots: int, middle: np.ndarray) -> np.ndarray:
     return lam
 
 
+def varying_multipliers(scenario: Scenario, start_pos: np.ndarray, sensors: np.ndarray,
+                        a0: np.ndarray, links: np.ndarray, *, iterations: int = 60,
+                        age_cap: int | None = 500) -> bound.Solved:
+    """Time-varying hover multipliers of ``scenario``'s episodes: L-BFGS on the exact dual
+    (:func:`rl.bound.solve`) from the best constant price, itself found by bisection from
+    the steady-state price of ``links`` (B, J), UAV 0's."""
+    slots = scenario.episode_slots
+    mu = np.array([stationary_dual(p, 1.0).price for p in links])  # per slot of the mean
+    sched = bound.schedules(scenario, start_pos, sensors, flying=False)
+    _, price = constant_price(sched, a0, scenario, mu / slots, age_cap=age_cap)
+    lam0 = np.broadcast_to(price[:, None, None], (len(price), slots, scenario.num_uavs))
+    return bound.solve(sched, a0, scenario, stages=(0.0,), iterations=iterations, lam0=lam0,
+                       age_cap=age_cap)
+
+
 @dataclass(frozen=True)
 class HorizonDuals:
     """Certified duals (B,) of T-slot episodes, s: ``constant`` (the best constant price) and
-    ``varying`` (the grafted time-varying multipliers); ``age_cap`` the cap used."""
+    ``varying`` (time-varying multipliers grafted from a shorter horizon, or the constant
+    where that is higher); ``age_cap`` the cap used."""
 
     constant: np.ndarray
     varying: np.ndarray
@@ -140,24 +156,17 @@ class HorizonDuals:
 
 
 def horizon_duals(scenario: Scenario, start_pos: np.ndarray, sensors: np.ndarray,
-                  a0: np.ndarray, links: np.ndarray, *, short_slots: int = 2000,
-                  iterations: int = 60, age_cap: int | None = 500) -> HorizonDuals:
-    """The hover bound's dual of long episodes (one or more UAVs, σ = 0 for fixed links):
-    a constant price (bisection, started from the steady-state price of ``links`` (B, J),
-    UAV 0's) and time-varying multipliers (L-BFGS on ``short_slots`` slots from the constant
-    price, grafted by :func:`graft`), both evaluated exactly on the full horizon."""
+                  a0: np.ndarray, links: np.ndarray, short: np.ndarray, *, steps: int = 12,
+                  age_cap: int | None = 500) -> HorizonDuals:
+    """The hover bound's dual of long episodes (σ = 0 for fixed links): the best constant
+    price (bisection within a factor 1.5 of the steady-state price of ``links`` (B, J)) and
+    the multipliers ``short`` (B, T0, I) of :func:`varying_multipliers` on T0 <= T slots
+    grafted onto T by :func:`graft` about that price, both evaluated exactly."""
     sc = scenario
     slots = sc.episode_slots
-    mu = np.array([stationary_dual(p, 1.0).price for p in links])  # per slot of the mean
+    mu = np.array([stationary_dual(p, 1.0).price for p in links]) / slots
     sched = bound.schedules(sc, start_pos, sensors, flying=False)
-    const, price = constant_price(sched, a0, sc, mu / slots, age_cap=age_cap)
-    t0 = min(short_slots, slots)
-    short_sc = replace(sc, episode_slots=t0)
-    short_sched = bound.schedules(short_sc, start_pos, sensors, flying=False)
-    _, p0 = constant_price(short_sched, a0, short_sc, mu / t0, age_cap=age_cap)
-    lam0 = np.broadcast_to(p0[:, None, None], (len(p0), t0, sc.num_uavs))
-    solved = bound.solve(short_sched, a0, short_sc, stages=(0.0,), iterations=iterations,
-                         lam0=lam0, age_cap=age_cap)
-    lam = graft(solved.lam, slots, price)
+    const, price = constant_price(sched, a0, sc, mu, steps=steps, age_cap=age_cap, spread=1.5)
+    lam = graft(short, slots, price)
     varying, _ = bound_dp.dual(sched, lam, a0, sc.slot, grad=False, age_cap=age_cap)
     return HorizonDuals(constant=const, varying=np.maximum(varying, const), age_cap=age_cap)
