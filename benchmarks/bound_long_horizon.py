@@ -4,6 +4,7 @@ Max-Weight), printed with the machine's load (docs/model.md §4c, "Long horizons
 
     .venv/bin/python benchmarks/bound_long_horizon.py                     # T = 2000, 5000, 20000
     .venv/bin/python benchmarks/bound_long_horizon.py --slots 2000 50000 --episodes 2
+    .venv/bin/python benchmarks/bound_long_horizon.py --corner    # the corner target only
 
 J = 20 sensors on the default field, one UAV hovering at its (uniform) start, σ = 0, every age
 from 0, seed 0. Per episode and horizon T: L_B; its finite-horizon form from ages 0, L_B(T)
@@ -12,12 +13,19 @@ from 0, seed 0. Per episode and horizon T: L_B; its finite-horizon form from age
 time-varying multipliers (optimised on --short-slots slots, grafted onto T); and Max-Weight's
 score on the same episode. The duals use the age cap --age-cap (a relaxation; the 2000-slot
 row with cap 1000 shows it does not bind).
+
+``--corner``: issue 33's other long-horizon target, one UAV hovering near a corner depot
+(benchmarks/weight_suite.py's ``corner1-long``: depot (0.1 L, 0.1 L), std 10 m, J = 100,
+2000 slots from ages 0, 20 episodes): the default ``matching`` against Kadota's Max-Weight
+(benchmarks/bound_targets.py's own implementation), paired on the same episodes.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -31,6 +39,29 @@ from rl.heuristics import HeuristicConfig
 from rl.methods import make_heuristic
 
 J = 20
+CORNER_LONG = {"num_uavs": 1, "uav_start": "depot", "depot_x": 0.1, "depot_y": 0.1,
+               "depot_std": 10.0, "episode_slots": 2000, "initial_aoi_max": 0.0}
+
+
+def corner(episodes: int) -> None:
+    """The default matching against Kadota's Max-Weight near a corner (module docstring)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from bound_targets import MaxWeight
+
+    from compare.stats import mean_ci95
+    from rl.indices import DEFAULT_WEIGHT
+
+    sc = from_mapping(Scenario, CORNER_LONG)
+    t0 = time.perf_counter()
+    ours = evaluate(make_heuristic("matching", HeuristicConfig()), sc, episodes, 0)
+    mw = evaluate(MaxWeight(), sc, episodes, 0)
+    d, h = mean_ci95(ours.avg_aoi - mw.avg_aoi)
+    print(f"one UAV near a corner {CORNER_LONG}, {episodes} episodes:"
+          f" matching ({DEFAULT_WEIGHT}) {ours.mean:.3f} ± {ours.ci95:.3f} s, Max-Weight"
+          f" {mw.mean:.3f} ± {mw.ci95:.3f} s, difference {100 * d / mw.mean:+.2f}% ±"
+          f" {100 * h / mw.mean:.2f}% (target within 5%: {abs(d) + h <= 0.05 * mw.mean};"
+          f" {time.perf_counter() - t0:.0f} s)")
+    print(with_load("done"))
 
 
 def scenario(slots: int) -> Scenario:
@@ -45,7 +76,10 @@ def main() -> None:
     ap.add_argument("--short-slots", type=int, default=2000)
     ap.add_argument("--iterations", type=int, default=60, help="L-BFGS steps on the short one")
     ap.add_argument("--age-cap", type=int, default=500)
+    ap.add_argument("--corner", action="store_true", help="the corner target only")
     args = ap.parse_args()
+    if args.corner:
+        return corner(20)
     if args.episodes < 1 or min(args.slots) < args.short_slots or args.age_cap < 1:
         ap.error("--episodes >= 1, --slots >= --short-slots and --age-cap >= 1 are required")
     print(f"one hovering UAV, J = {J}, ages from 0, sigma 0, seed 0; {load_text()}")
