@@ -125,8 +125,19 @@ def finite_whittle_index(h: float, p: float, k: int, tol: float = 1e-10) -> floa
     return 0.5 * (lo + hi)
 
 
+def capped_whittle(h: np.ndarray, p: np.ndarray, k: np.ndarray | int) -> np.ndarray:
+    """The infinite-horizon index capped by k p h, the most any poll is worth with k slots
+    left: a delivery lowers each of the k ages by at most h (the refreshed trajectory stays
+    within h of the other under the same later polls), so every finite-horizon index is at
+    most k p h. The cap makes the index vanish with p, as a link that never succeeds is worth
+    nothing, where the closed form tends to h (and the sparse path, which drops such pairs,
+    agrees with the dense assignment)."""
+    return np.minimum(whittle_index(h, p), last_slots_index(h, p, k))
+
+
 class WhittleWeight:
-    """The infinite-horizon Whittle index at p = c_poll p_link."""
+    """The infinite-horizon Whittle index at p = c_poll p_link, capped by k p h (k the slots
+    left: :func:`capped_whittle`)."""
 
     name = "whittle"
 
@@ -134,17 +145,18 @@ class WhittleWeight:
         """Stateless."""
 
     def score(self, core: SwarmCore, link: np.ndarray) -> np.ndarray:
-        """(B, I, J) (p h / 2)(h + (2 - p) / p)."""
+        """(B, I, J) min((p h / 2)(h + (2 - p) / p), k p h)."""
         return self.pairs(core, link, core.residual_age()[:, None, :])
 
     def pairs(self, core: SwarmCore, link: np.ndarray, age: np.ndarray) -> np.ndarray:
         """The score of pairs with links ``link`` and ages ``age`` (A - S, s), any shape."""
-        return whittle_index(age / core.scenario.slot, core.scenario.poll_capacity * link)
+        k = core.scenario.episode_slots - core.state.t
+        return capped_whittle(age / core.scenario.slot, core.scenario.poll_capacity * link, k)
 
 
 class HorizonWhittle:
     """The Whittle index with the slots left: k p h where that is exact (k <= h + 1), else the
-    infinite-horizon index."""
+    infinite-horizon index capped by k p h (:func:`capped_whittle`)."""
 
     name = "whittle-horizon"
 
@@ -160,7 +172,7 @@ class HorizonWhittle:
         p = core.scenario.poll_capacity * link
         h = age / core.scenario.slot
         k = core.scenario.episode_slots - core.state.t
-        return np.where(k <= h + 1.0, last_slots_index(h, p, k), whittle_index(h, p))
+        return np.where(k <= h + 1.0, last_slots_index(h, p, k), capped_whittle(h, p, k))
 
 
 def age_unit(core: SwarmCore) -> float:

@@ -61,7 +61,8 @@ def test_each_weight_is_its_formula_on_hand_made_ages_and_links():
     lattice = p * n / 2 * (n + (2.0 - p) / p)
     above = p * (n + 1) / 2 * (n + 1 + (2.0 - p) / p)
     frac = h[:, None, :] - n
-    expected["whittle"] = (1 - frac) * lattice + frac * above
+    k = SC.episode_slots  # slots left at t = 0: the cap k p h
+    expected["whittle"] = np.minimum((1 - frac) * lattice + frac * above, k * p * h[:, None, :])
     for name, want in expected.items():
         np.testing.assert_allclose(make_weight(name).score(core, LINK), want, rtol=1e-12)
     # hand values: maxweight of sensor 2 from UAV 0 is 0.1 * 10.5 * 12.5
@@ -76,7 +77,7 @@ def test_the_horizon_whittle_is_k_p_h_near_the_end_and_the_infinite_index_before
         k = SC.episode_slots - t
         h = (AOI / SC.slot)[:, None, :]
         p = SC.poll_capacity * LINK
-        want = np.where(k <= h + 1, k * p * h, whittle_index(h, p))
+        want = np.where(k <= h + 1, k * p * h, np.minimum(whittle_index(h, p), k * p * h))
         np.testing.assert_allclose(make_weight("whittle-horizon").score(core, LINK), want)
     assert make_weight("whittle-horizon").score(_hand_core(AOI, t=9), LINK)[0, 1, 1] == (
         pytest.approx(1 * 0.8 * 0.9 * 3.0))
@@ -112,6 +113,24 @@ def test_the_finite_horizon_index_is_k_p_h_in_the_last_slots(p, h):
     for k in range(1, int(h) + 2):
         assert finite_whittle_index(h, p, k) == pytest.approx(
             float(last_slots_index(h, p, k)), rel=1e-8, abs=1e-9)
+
+
+@pytest.mark.parametrize("p", [1e-3, 0.05, 0.4, 1.0])
+def test_every_finite_horizon_index_is_at_most_k_p_h_so_the_capped_whittle_vanishes_with_p(p):
+    """The cap of the Whittle weights: the finite-horizon DP's index never exceeds k p h, and
+    with it both Whittle weights tend to 0 with the link (the closed form alone tends to h),
+    so a pair that never succeeds is worth nothing, as on the sparse path."""
+    for h in (1.0, 4.0, 12.0):
+        for k in (1, 3, 15, 40):
+            assert finite_whittle_index(h, p, k) <= k * p * h + 1e-9  # bisection to 1e-10
+    core = _hand_core(AOI)
+    zero = np.zeros_like(LINK)
+    for name in ("whittle", "whittle-horizon"):
+        assert np.all(make_weight(name).score(core, zero) == 0.0)
+        tiny = make_weight(name).score(core, LINK * 1e-9)
+        assert np.all(tiny <= SC.episode_slots * SC.poll_capacity * LINK * 1e-9
+                      * AOI[:, None, :] / SC.slot * (1 + 1e-9))
+    assert np.all(whittle_index(AOI / SC.slot, np.zeros(3)) == AOI / SC.slot)  # uncapped: h
 
 
 def test_the_finite_horizon_index_leaves_k_p_h_past_its_range():

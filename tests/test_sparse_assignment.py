@@ -147,8 +147,10 @@ def test_the_memory_check_counts_the_lists_not_every_pair():
     assert Matching().pairs_per_uav(Scenario()) == Scenario().num_sensors  # dense: every pair
 
 
-# Not the Whittle forms: their closed form tends to h, not 0, as p -> 0, so the dense
-# assignment may value a pair whose link underflows to 0, which the sparse path scores 0.
+# Not the Whittle forms: they score every pair of a sensor refreshed a slot ago alike (h = 1
+# scores 1 whatever the link, up to the cap k p h), so which of the tied optima each path
+# picks is a tie-break. (A pair whose link underflows to 0 scores 0 on both paths:
+# tests/test_indices.py.)
 @pytest.mark.parametrize("name", ["linear", "maxweight"])
 def test_sparse_matching_scores_by_the_registry_weight(name):
     """The sparse path scores pairs by the weight's own pair form (rl.indices.pair_score):
