@@ -1,11 +1,14 @@
 """The targets of the lower bound (rl/bound.py, issue 33), printed with the machine's load.
 
     .venv/bin/python benchmarks/bound_targets.py [--episodes 100] [--quick]
+    .venv/bin/python benchmarks/bound_targets.py --timing-only     # target 4: the bound's time
 
 1. floor <= bound <= hover bound <= every hovering policy's score on the same episodes, and
    bound, hover bound <= the exact optimum of tiny instances (rl/exact.py);
 2. one hovering UAV over a long horizon (ages from 0): the hover bound against Kadota et al.'s
-   L_B = [(sum_j sqrt(1 / p_j))^2 + J] / (2 J) slots and Max-Weight's score;
+   L_B = [(sum_j sqrt(1 / p_j))^2 + J] / (2 J) slots and Max-Weight's score, with one price
+   for all slots (benchmarks/bound_long_horizon.py: time-varying multipliers, longer
+   horizons, the finite-horizon L_B and the steady state);
 3. the default layout, 40 slots: hover bound / floor at I = 1, 5 (target >= 1.02) and the
    default `matching` / hover bound at I = 1, 5, 10, 20, 30 (target <= 1.05);
 4. both bounds for the default scenario's evaluation episodes, seconds (target <= 20 s).
@@ -160,10 +163,13 @@ def main() -> None:
     ap.add_argument("--long-episodes", type=int, default=3, help="episodes of target 2")
     ap.add_argument("--slots", type=int, default=2000, help="long-horizon slots (target 2)")
     ap.add_argument("--quick", action="store_true", help="fewer episodes and sizes")
+    ap.add_argument("--timing-only", action="store_true", help="target 4 only")
     args = ap.parse_args()
     eps = 16 if args.quick else args.episodes
     print(f"bound targets: {platform.machine()}, Python {platform.python_version()}, {load()}")
     timing(16 if args.quick else args.timing_episodes)
+    if args.timing_only:
+        return
     ordering(eps)
     kadota(400 if args.quick else args.slots, args.long_episodes)
     default_layout(eps, (1, 5) if args.quick else (1, 5, 10, 20, 30))

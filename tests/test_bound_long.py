@@ -130,6 +130,15 @@ def test_the_finite_horizon_lb_lies_below_the_exact_optimum_from_ages_zero():
     assert bound_long.kadota_lb(np.ones(4), 1.0) == pytest.approx(2.5)  # round robin: 1..4
 
 
+def test_this_projects_ages_are_kadotas_round_robin_scores_j_plus_one_over_two():
+    """Three sure links from ages 0: the optimum (round robin) scores 1, 5/3, then 2 = (J + 1)/2
+    per slot, L_B at p = 1: ages count 1, ..., J after the update, as Kadota et al.'s h."""
+    slots = 30
+    best = exact.solve(np.ones((1, 3)), np.zeros(3), slots, 1.0)
+    assert best == pytest.approx((1.0 + 5.0 / 3.0 + 2.0 * (slots - 2)) / slots)
+    assert bound_long.kadota_lb(np.ones(3), 1.0) == pytest.approx(2.0)
+
+
 def test_grafted_multipliers_keep_the_short_solutions_ends_rescaled():
     short = np.arange(1.0, 7.0).reshape(1, 6, 1)  # six slots: ends 1, 2, 3 and 4, 5, 6
     lam = bound_long.graft(short, 10, np.array([0.5]))
