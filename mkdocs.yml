@@ -29,6 +29,8 @@ nav:
       - The paper's claims: reports/claims.md
       - The solver's record: reports/mfg_record.md
       - The learners' record: reports/rl_record.md
+      - The bound and the indices: reports/bound_record.md
+      - The learner's teacher: reports/learner_auto.md
   - API:
       - Overview: api/index.md
       - mfg (solver, system, run plumbing): api/mfg.md
