@@ -104,8 +104,7 @@ def solve_estimate(scenario: Scenario, solver: SolverConfig) -> tuple[float, flo
     n2 = solver.n * solver.n
     _, per_slot = time_step(scenario, solver, scenario.area / solver.n)  # the solve's own rule
     steps = scenario.episode_slots * per_slot
-    columns = (sensor_model(scenario, solver.sensor_form, solver.class_n, solver.n,
-                            solver.assignment_n)
+    columns = (sensor_model(scenario, solver.sensor_form, solver.class_n, solver.n)
                .columns(scenario.num_sensors) if solver.polling == "matching"
                else scenario.num_sensors)  # the sensors, or their classes
     need = 8 * n2 * (4 * columns + 16 * (steps + 1))

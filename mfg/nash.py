@@ -43,6 +43,7 @@ from mfg.grid import Grid
 from mfg.hjb import HJB, make_hjb
 from mfg.iteration_methods import ITERATION_METHODS, IterationMethod
 from mfg.matching import MatchingAgeModel, make_matching_model
+from mfg.population import Flow, initial_density, mix_populations, policy_flow
 from mfg.runs.config import UserInputError
 from mfg.sensor_classes import auto_grid_n, sensor_model
 from mfg.solver_config import SolverConfig
@@ -80,18 +81,6 @@ class Problem:
         m^{k+1} for implicit transport (as in the simulator: move, then poll), the pre-step
         m^k for explicit."""
         return m[1:] if self.transport.acts_after_step else m[:-1]
-
-
-def initial_density(scenario: Scenario, grid: Grid) -> np.ndarray:
-    """m0: uniform over the area, or the depot's Gaussian (cell averages, mass one)."""
-    if scenario.uav_start == "uniform":
-        return np.full((grid.n, grid.n), 1.0 / scenario.area**2)
-    s2 = scenario.depot_std**2
-    cx, cy = scenario.area * scenario.depot_x, scenario.area * scenario.depot_y  # fractions of L
-    with np.errstate(under="ignore"):  # far cells of a tight depot hold exactly zero mass
-        m0 = grid.cell_average(lambda x, y: np.exp(
-            -((x - cx) ** 2 + (y - cy) ** 2) / (2 * s2)))
-        return m0 / (m0.sum() * grid.h**2)  # (and a cell near that edge may round to zero)
 
 
 def time_step(scenario: Scenario, cfg: SolverConfig, h: float) -> tuple[float, int]:
@@ -144,7 +133,7 @@ def check_problem_size(scenario: Scenario, cfg: SolverConfig) -> tuple[Grid, flo
     cfg = resolve_grid(scenario, cfg)
     grid = Grid(cfg.n, scenario.area)
     dt, substeps = time_step(scenario, cfg, grid.h)
-    model = sensor_model(scenario, cfg.sensor_form, cfg.class_n, grid.n, cfg.assignment_n)
+    model = sensor_model(scenario, cfg.sensor_form, cfg.class_n, grid.n)
     columns = (model.columns(scenario.num_sensors) if cfg.polling == "matching"
                else scenario.num_sensors)
     check_size(grid, scenario.episode_slots * substeps, columns)
@@ -170,7 +159,7 @@ def make_ages(scenario: Scenario, cfg: SolverConfig, grid: Grid, sensors: np.nda
     sensor at its expected initial age (the simulator draws A_j(0) ~ U[0, initial_aoi_max],
     docs/model.md §3), or the matching program with each sensor's initial ages in classes."""
     if cfg.polling == "matching":
-        model = sensor_model(scenario, cfg.sensor_form, cfg.class_n, grid.n, cfg.assignment_n)
+        model = sensor_model(scenario, cfg.sensor_form, cfg.class_n, grid.n)
         ages = make_matching_model(scenario, grid, sensors, age_classes=cfg.matching_classes,
                                    temperature=cfg.matching_temperature,
                                    assignment_n=cfg.assignment_n, steps_per_slot=substeps,
@@ -178,69 +167,6 @@ def make_ages(scenario: Scenario, cfg: SolverConfig, grid: Grid, sensors: np.nda
         return ages, ages.initial_ages(scenario.initial_aoi_max)
     a0 = np.full(sensors.shape[0], max(0.5 * scenario.initial_aoi_max, 1e-9))
     return make_age_model(scenario, grid, sensors, cfg.polling_temperature, substeps), a0
-
-
-@dataclass
-class Flow:
-    """Population flow: m (K+1, n, n), rho = m q(|v|) and E = m |v|^2 (K, n, n); with muscl
-    transport also the population's velocity (vx, vy) (K, n, n), from which (with m) the
-    flux factors of every UAV's step are frozen."""
-
-    m: np.ndarray
-    rho: np.ndarray
-    energy: np.ndarray
-    vx: np.ndarray | None = None
-    vy: np.ndarray | None = None
-
-    def mix(self, other: Flow, w: float) -> Flow:
-        """(1 - w) self + w other: the flow of a population mixing the two (donor-cell
-        transports, whose steps are linear in the population)."""
-        return Flow(*(a + w * (b - a) for a, b in ((self.m, other.m), (self.rho, other.rho),
-                                                   (self.energy, other.energy))))
-
-    def population(self, acting: Callable[[np.ndarray], np.ndarray]):
-        """(m, vx, vy) on the acting densities: what the muscl flux factors are frozen from."""
-        return None if self.vx is None else (acting(self.m), self.vx, self.vy)
-
-
-def policy_flow(problem: Problem, vx: np.ndarray, vy: np.ndarray,
-                against: Flow | None = None) -> Flow:
-    """The flow of a feedback policy: FPK from m0, then the polling and energy densities.
-    ``against`` (muscl): the flow of one UAV (or a vanishing group) playing the policy in
-    that population, whose steps use the population's frozen flux factors; without it the
-    whole population plays the policy (its own factors)."""
-    if against is not None and against.vx is not None:
-        m = problem.fpk(problem.m0, vx, vy, population=against.population(problem.acting))
-    else:
-        m = problem.fpk(problem.m0, vx, vy)
-    energy = vx * vx
-    energy += vy * vy
-    rho = energy * (-problem.scenario.channel.speed_penalty / problem.scenario.v_max**2)
-    rho += 1.0
-    acting = problem.acting(m)
-    rho *= acting  # m q(|v|)
-    energy *= acting  # m |v|^2
-    if problem.transport.population_dependent:
-        return Flow(m, rho, energy, vx, vy)
-    return Flow(m, rho, energy)
-
-
-def mix_populations(problem: Problem, current: Flow, best: Flow, w: float) -> Flow:
-    """The population after moving a share w towards the best response. Donor-cell
-    transports: the convex combination of the two flows. Muscl: its steps depend on the
-    population (the flux factors), so a mixture of flows is not the flow of any policy; the
-    population plays the mass-weighted mean velocity instead, and its flow is recomputed, so
-    that every iterate is a policy's own flow and its exploitability is exact."""
-    if current.vx is None:
-        return current.mix(best, w)
-    if w == 1.0:
-        return best
-    mass_a, mass_b = problem.acting(current.m), problem.acting(best.m)
-    mass = (1 - w) * mass_a + w * mass_b
-    safe = np.where(mass > 0.0, mass, 1.0)
-    vx = ((1 - w) * mass_a * current.vx + w * mass_b * best.vx) / safe
-    vy = ((1 - w) * mass_a * current.vy + w * mass_b * best.vy) / safe
-    return policy_flow(problem, vx, vy)
 
 
 @dataclass

@@ -16,7 +16,8 @@ sensors that share a position (or a link from every cell) are exchangeable, and 
 of them gives the same program, prices, gains and predicted AoI as the k sensors one by one
 (tested). What is approximate: members at different positions get their class's mean link;
 the error falls with the class cell against the radio range (the distance at which p_link
-falls to 1/2), hence the rule of :func:`auto_class_n`.
+falls to 1/2). The automatic class grid is the PDE's (:func:`auto_class_n`): no coarser, or
+the program's prices jump with the classes' sizes and the equilibrium iteration stalls.
 """
 
 from __future__ import annotations
@@ -34,15 +35,11 @@ from mfg.system.layouts import sensor_sampling_rates
 from mfg.system.scenario import Scenario
 
 SENSOR_FORMS = ("auto", "sensors", "classes")  # solver.sensor_form
-# the auto class grid: a class cell is at most this fraction of the half-link distance (the
-# distance at which p_link falls to 1/2), and never finer than the PDE's own cells need be
-CLASS_CELL_OF_HALF_LINK = 1.0 / 8.0
 # the automatic PDE grid (solver.n = 0): 32 cells per side, or cells of at most 1/4 of the
 # half-link distance where the field is larger (beyond 4.2 km at the paper's channel)
 GRID_CELL_OF_HALF_LINK = 1.0 / 4.0
 DEFAULT_GRID_N, MAX_GRID_N = 32, 512
 MAX_CLASS_N = 4096  # solver.class_n's range
-CLASSES_PER_BLOCK = 2  # the auto class grid: at most 2 x 2 class cells per assignment block
 # a class's link is computed from the cells where p_link exceeds this share of its top
 # (2.9 km at the paper's channel); beyond, it is 0
 NEGLIGIBLE_LINK = 1e-12
@@ -85,16 +82,20 @@ def auto_grid_n(scenario: Scenario) -> int:
     return min(MAX_GRID_N, max(DEFAULT_GRID_N, math.ceil(scenario.area / cell)))
 
 
-def auto_class_n(scenario: Scenario, grid_n: int, assignment_n: int = 8) -> int:
-    """Class cells per side: the fewest whose cell is at most
-    :data:`CLASS_CELL_OF_HALF_LINK` of the half-link distance, but no more than the PDE's
-    ``grid_n`` (classes finer than its cells resolve nothing the UAV density can) nor than
-    :data:`CLASSES_PER_BLOCK` per side of an assignment block (the program sees the UAVs
-    through its ``assignment_n`` x ``assignment_n`` blocks, and its columns, so its cost,
-    grow with the classes); at least 4."""
-    cell = CLASS_CELL_OF_HALF_LINK * half_link_distance(scenario)
-    finest = min(grid_n, CLASSES_PER_BLOCK * assignment_n, MAX_CLASS_N)
-    return min(finest, max(4, math.ceil(scenario.area / cell)))
+def auto_class_n(grid_n: int) -> int:
+    """Class cells per side: the PDE's own cells (``grid_n``, at most :data:`MAX_CLASS_N`).
+
+    Why no coarser: a class's bin is one column of the slot's program holding ``count``
+    sensors, so it enters or leaves the assignment as one, and the gains (the program's
+    prices) jump by ``count`` times what one sensor's bin moves. At I = 300, J = 3,000 on the
+    1 km field, 16 x 16 classes (~12 sensors each) left the Nash iteration at 0.5% of its
+    first exploitability after 30 iterations (each best response moved the gains by their
+    whole spatial range, 0.02 s of age, where the sensors one by one move them by a tenth of
+    it); the PDE's 32 x 32 cells (~3 sensors each) reach 1e-3 of it in 8. Finer classes
+    than the PDE's cells resolve nothing the UAV density can. On a large field the PDE's
+    cells are at most 1/4 of the half-link distance (:func:`auto_grid_n`), so the classes
+    resolve the radio range too."""
+    return min(grid_n, MAX_CLASS_N)
 
 
 @dataclass(frozen=True)
@@ -183,10 +184,9 @@ class SensorModel:
         return num_sensors if self.form == "sensors" else min(num_sensors, self.class_n**2)
 
 
-def sensor_model(scenario: Scenario, form: str, class_n: int, grid_n: int,
-                 assignment_n: int = 8) -> SensorModel:
+def sensor_model(scenario: Scenario, form: str, class_n: int, grid_n: int) -> SensorModel:
     """The form and class grid of ``solver.sensor_form`` and ``solver.class_n`` (0: auto,
-    :func:`auto_class_n` of the PDE's ``grid_n`` and the program's ``assignment_n``)."""
-    n = class_n or auto_class_n(scenario, grid_n, assignment_n)
+    :func:`auto_class_n`: the PDE's ``grid_n``)."""
+    n = class_n or auto_class_n(grid_n)
     return SensorModel(pick_form(form, scenario.num_sensors, n,
                                  sensor_sampling_rates(scenario)), n)

@@ -91,9 +91,8 @@ class SolverConfig(Validated):
                                " cells and share one sampling rate).", choices=SENSOR_FORMS,
                                source="ours (mfg/sensor_classes.py)")
     class_n: int = setting(0, "Matching, class form: class cells per side; 0 = automatic"
-                           " (a cell at most 1/8 of the distance where p_link falls to 1/2,"
-                           " but no finer than the grid n nor than 2 x 2 cells per"
-                           " assignment block).", lo=0, hi=4096,
+                           " (the PDE grid's n: coarser classes make the program's prices"
+                           " jump and the equilibrium iteration stall).", lo=0, hi=4096,
                            source="ours (mfg/sensor_classes.py)")
     polling_temperature: float = setting(1.0, "tau of the continuum polling rule pi_j ~ (a_j"
                                          " p_link)^(1/tau): 1 is proportional, -> 0 max-weight.",

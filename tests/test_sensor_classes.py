@@ -12,8 +12,8 @@ from mfg import matching
 from mfg.nash import make_problem, policy_flow, solve_nash
 from mfg.runs.config import UserInputError
 from mfg.sensor_classes import (
-    CLASS_CELL_OF_HALF_LINK,
     GRID_CELL_OF_HALF_LINK,
+    MAX_CLASS_N,
     auto_class_n,
     auto_grid_n,
     class_links,
@@ -142,36 +142,32 @@ def test_class_histograms_keep_their_mass_and_refresh_at_most_their_sensors():
     assert model.aoi_integral(a) == pytest.approx(sc.slot * per_sensor[1:].mean(axis=1).sum())
 
 
-def test_auto_class_grid_resolves_the_radio_range():
-    """The class cell is the largest at most 1/8 of the distance where p_link halves; the
-    cells per side grow with the field."""
+def test_auto_grids_resolve_the_radio_range():
+    """The PDE cell is 32 per side, or the largest at most 1/4 of the distance where p_link
+    halves on a large field; the automatic class grid is the PDE's own."""
     for sc in (Scenario(), Scenario(area=7071.0), Scenario(altitude=60.0, area=2000.0)):
         d = half_link_distance(sc)
         p = make_link_probability(sc)
         assert float(p(np.array([d]))[0]) == pytest.approx(0.5 * float(p(np.zeros(1))[0]),
                                                            rel=1e-9)
-        n = auto_class_n(sc, 512, 512)
-        assert sc.area / n <= CLASS_CELL_OF_HALF_LINK * d < sc.area / (n - 1)
         grid_n = auto_grid_n(sc)  # 32, or cells of at most 1/4 of it on a large field
         assert sc.area / grid_n <= GRID_CELL_OF_HALF_LINK * d
         assert grid_n == 32 or sc.area / (grid_n - 1) > GRID_CELL_OF_HALF_LINK * d
-    assert auto_class_n(Scenario(), 32) == 16  # 62.5 m cells: p_link halves at 531 m
+        assert auto_class_n(grid_n) == grid_n
     assert auto_grid_n(Scenario()) == 32 and auto_grid_n(Scenario(area=2500.0)) == 32
-    # a class is no finer than the PDE's cells: on 7,071 m the grid's 54 cells
     assert auto_grid_n(Scenario(area=7071.0)) == 54
-    assert auto_class_n(Scenario(area=7071.0), 54, 64) == 54
-    assert auto_class_n(Scenario(area=7071.0), 512, 512) == 107
-    # nor finer than 2 x 2 cells per assignment block (the default 8 x 8 blocks)
-    assert auto_class_n(Scenario(area=7071.0), 54) == 16
+    assert auto_class_n(10**6) == MAX_CLASS_N
 
 
 def test_the_solver_picks_the_form_and_a_setting_forces_either():
-    assert sensor_model(Scenario(), "auto", 0, 32).form == "sensors"  # 100 sensors, 256 cells
-    assert sensor_model(Scenario(num_sensors=300), "auto", 0, 32).form == "classes"
+    assert sensor_model(Scenario(), "auto", 0, 32).form == "sensors"  # 100 sensors, 1024 cells
+    assert sensor_model(Scenario(num_sensors=300), "auto", 0, 32).form == "sensors"
+    assert sensor_model(Scenario(num_sensors=3000), "auto", 0, 32).form == "classes"
+    assert sensor_model(Scenario(num_sensors=300), "auto", 0, 16).form == "classes"
     assert sensor_model(Scenario(num_sensors=300), "sensors", 0, 32).form == "sensors"
     assert sensor_model(Scenario(), "classes", 0, 32).form == "classes"
     spread = Scenario(num_sensors=300, sampling_rate=0.5, sampling_rate_spread=0.3)
-    assert sensor_model(spread, "auto", 0, 32).form == "sensors"  # members must be exchangeable
+    assert sensor_model(spread, "auto", 0, 16).form == "sensors"  # members must be exchangeable
     with pytest.raises(UserInputError, match="sampling_rate_spread"):
         pick_form("classes", 300, 16, np.array([0.1, 0.2]))
     with pytest.raises(UserInputError, match="sensor_form"):
