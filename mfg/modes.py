@@ -41,7 +41,8 @@ def saved_solution(problem: Problem, sol: Solution) -> SavedSolution:
 
 def sensor_model_entry(problem: Problem) -> dict[str, Any]:
     """``summary.json``'s record of the sensors' form: ``sensors`` (one histogram or age per
-    sensor) or ``classes`` (mfg/sensor_classes.py) with its class grid and class count."""
+    sensor) or ``classes`` (mfg/sensor_classes.py) with its class grid and class count, and
+    the matching program's assignment grid."""
     ages = problem.ages
     form = getattr(ages, "form", "sensors")
     entry: dict[str, Any] = {"form": form, "sensors": int(ages.num_sensors),
@@ -49,6 +50,10 @@ def sensor_model_entry(problem: Problem) -> dict[str, Any]:
     if form == "classes":
         entry["class_n"] = ages.class_n
         entry["class_cell_m"] = problem.scenario.area / ages.class_n
+    blocks = getattr(ages, "blocks", None)  # the assignment program's grid (matching)
+    if blocks:
+        entry["assignment_n"] = blocks
+        entry["assignment_block_m"] = problem.scenario.area / blocks
     return entry
 
 

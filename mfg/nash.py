@@ -45,7 +45,7 @@ from mfg.iteration_methods import ITERATION_METHODS, IterationMethod
 from mfg.matching import MatchingAgeModel, make_matching_model
 from mfg.population import Flow, initial_density, mix_populations, policy_flow
 from mfg.runs.config import UserInputError
-from mfg.sensor_classes import auto_grid_n, sensor_model
+from mfg.sensor_classes import auto_assignment_n, auto_grid_n, sensor_model
 from mfg.solver_config import SolverConfig
 from mfg.system.layouts import scenario_sensors
 from mfg.system.scenario import Scenario
@@ -121,10 +121,15 @@ def check_size(grid: Grid, steps: int, sensors: int) -> None:
 
 
 def resolve_grid(scenario: Scenario, cfg: SolverConfig) -> SolverConfig:
-    """``cfg`` with its grid size: ``solver.n``, or the automatic one where it is 0
-    (:func:`mfg.sensor_classes.auto_grid_n`: 32, finer where the field outgrows the radio
-    range)."""
-    return cfg if cfg.n else dataclasses.replace(cfg, n=auto_grid_n(scenario))
+    """``cfg`` with its grid sizes: ``solver.n`` and ``solver.assignment_n``, or the automatic
+    ones where they are 0 (:func:`mfg.sensor_classes.auto_grid_n`: 32, finer where the field
+    outgrows the radio range; :func:`mfg.sensor_classes.auto_assignment_n`: 8 blocks, more
+    where a block would outgrow it)."""
+    if not cfg.n:
+        cfg = dataclasses.replace(cfg, n=auto_grid_n(scenario))
+    if not cfg.assignment_n:
+        cfg = dataclasses.replace(cfg, assignment_n=auto_assignment_n(scenario, cfg.n))
+    return cfg
 
 
 def check_problem_size(scenario: Scenario, cfg: SolverConfig) -> tuple[Grid, float, int]:

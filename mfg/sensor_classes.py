@@ -39,6 +39,13 @@ SENSOR_FORMS = ("auto", "sensors", "classes")  # solver.sensor_form
 # half-link distance where the field is larger (beyond 4.2 km at the paper's channel)
 GRID_CELL_OF_HALF_LINK = 1.0 / 4.0
 DEFAULT_GRID_N, MAX_GRID_N = 32, 512
+# the automatic assignment grid (solver.assignment_n = 0): 8 blocks per side, or blocks of at
+# most 3/4 of the half-link distance where the field is larger (beyond 3.2 km at the paper's
+# channel): a block pools its UAVs into one supply, so a block wider than the radio range
+# pools UAVs that cannot reach the same sensors (at 7,071 m 8 x 8 blocks of 884 m predicted
+# 1.55x the swarm's AoI; on 3,162 m blocks of 395 m predict within 1.3%)
+BLOCK_OF_HALF_LINK = 3.0 / 4.0
+DEFAULT_ASSIGNMENT_N, MAX_ASSIGNMENT_N = 8, 128
 MAX_CLASS_N = 4096  # solver.class_n's range
 # a class's link is computed from the cells where p_link exceeds this share of its top
 # (2.9 km at the paper's channel); beyond, it is 0
@@ -80,6 +87,16 @@ def auto_grid_n(scenario: Scenario) -> int:
     resolve (the paper's 1 km field: 31 m cells against 133 m)."""
     cell = GRID_CELL_OF_HALF_LINK * half_link_distance(scenario)
     return min(MAX_GRID_N, max(DEFAULT_GRID_N, math.ceil(scenario.area / cell)))
+
+
+def auto_assignment_n(scenario: Scenario, grid_n: int) -> int:
+    """Assignment blocks per side: :data:`DEFAULT_ASSIGNMENT_N`, or the fewest whose block is
+    at most :data:`BLOCK_OF_HALF_LINK` of the half-link distance where that is more; no more
+    than the PDE's ``grid_n`` (a block is a group of its cells) nor
+    :data:`MAX_ASSIGNMENT_N`."""
+    block = BLOCK_OF_HALF_LINK * half_link_distance(scenario)
+    wanted = max(DEFAULT_ASSIGNMENT_N, math.ceil(scenario.area / block))
+    return min(grid_n, MAX_ASSIGNMENT_N, wanted)
 
 
 def auto_class_n(grid_n: int) -> int:

@@ -81,9 +81,12 @@ class SolverConfig(Validated):
                                           " assignment program, s of age (0: the exact program"
                                           " by the network simplex).", lo=0.0, hi=100.0,
                                           source="docs/model.md §4b")
-    assignment_n: int = setting(8, "Matching: cells per side of the grid the assignment"
-                                " program runs on (blocks of the PDE's cells; at most n).",
-                                lo=2, hi=128, source="ours (mfg/matching.py)")
+    assignment_n: int = setting(0, "Matching: cells per side of the grid the assignment"
+                                " program runs on (blocks of the PDE's cells; at most n);"
+                                " 0 = automatic: 8, or more where a block of the field would"
+                                " exceed 3/4 of the distance at which p_link falls to 1/2"
+                                " (mfg/sensor_classes.py).", lo=0, hi=128,
+                                source="ours (mfg/matching.py)")
     sensor_form: str = setting("auto", "Matching: the sensors one by one (sensors), as"
                                " classes of a class grid's cells, each a histogram weighted"
                                " by its sensor count (classes: cost independent of J), or"
@@ -107,6 +110,9 @@ class SolverConfig(Validated):
     jit: bool = setting(True, "Compile the CasADi Hamiltonian to C (falls back if no compiler).")
 
     def check(self) -> None:
+        if self.assignment_n == 1:
+            raise UserInputError("solver.assignment_n = 1 is out of range: allowed 0"
+                                 " (automatic) or [2, 128]")
         if 0 < self.n < 4:
             raise UserInputError(f"solver.n = {self.n} is out of range: allowed 0 (automatic)"
                                  " or [4, 512]")

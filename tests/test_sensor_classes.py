@@ -12,8 +12,10 @@ from mfg import matching
 from mfg.nash import make_problem, policy_flow, solve_nash
 from mfg.runs.config import UserInputError
 from mfg.sensor_classes import (
+    BLOCK_OF_HALF_LINK,
     GRID_CELL_OF_HALF_LINK,
     MAX_CLASS_N,
+    auto_assignment_n,
     auto_class_n,
     auto_grid_n,
     class_links,
@@ -159,6 +161,25 @@ def test_auto_grids_resolve_the_radio_range():
     assert auto_class_n(10**6) == MAX_CLASS_N
 
 
+def test_auto_assignment_blocks_resolve_the_radio_range():
+    """8 x 8 blocks, or blocks of at most 3/4 of the half-link distance on a large field (a
+    block pools its UAVs into one supply); never finer than the PDE's cells."""
+    for area in (1000.0, 3162.0, 7071.0, 31623.0):
+        sc = Scenario(area=area)
+        blocks = auto_assignment_n(sc, auto_grid_n(sc))
+        assert sc.area / blocks <= BLOCK_OF_HALF_LINK * half_link_distance(sc) or blocks == 8
+        assert blocks == 8 or sc.area / (blocks - 1) > BLOCK_OF_HALF_LINK * half_link_distance(sc)
+    assert auto_assignment_n(Scenario(), 32) == 8  # the paper's field: unchanged
+    assert auto_assignment_n(Scenario(area=3162.0), 32) == 8
+    assert auto_assignment_n(Scenario(area=7071.0), 54) == 18
+    assert auto_assignment_n(Scenario(area=7071.0), 12) == 12  # no finer than the grid
+    from mfg.nash import resolve_grid
+
+    cfg = resolve_grid(Scenario(area=7071.0), SolverConfig())
+    assert (cfg.n, cfg.assignment_n) == (54, 18)
+    assert resolve_grid(Scenario(), SolverConfig(assignment_n=4)).assignment_n == 4
+
+
 def test_the_solver_picks_the_form_and_a_setting_forces_either():
     assert sensor_model(Scenario(), "auto", 0, 32).form == "sensors"  # 100 sensors, 1024 cells
     assert sensor_model(Scenario(num_sensors=300), "auto", 0, 32).form == "sensors"
@@ -187,7 +208,8 @@ def test_solve_mfg_records_the_form_and_its_solution_flies(tmp_path):
     assert solve_main([*TINY, "--out", str(out)]) == 0
     model = json.loads((out / "summary.json").read_text())["sensor_model"]
     assert model == {"form": "classes", "sensors": 40, "columns": model["columns"],
-                     "class_n": 4, "class_cell_m": 250.0}
+                     "class_n": 4, "class_cell_m": 250.0, "assignment_n": 8,
+                     "assignment_block_m": 125.0}
     sol = load_solution(out)
     assert sol.sensor_class is not None and sol.sensor_class.shape == (40,)
     assert sol.aoi.shape[1] == 40  # per sensor: its class's ages
@@ -196,7 +218,8 @@ def test_solve_mfg_records_the_form_and_its_solution_flies(tmp_path):
     per = tmp_path / "per"
     assert solve_main([*TINY, "--set", "solver.sensor_form=sensors", "--out", str(per)]) == 0
     assert json.loads((per / "summary.json").read_text())["sensor_model"] == {
-        "form": "sensors", "sensors": 40, "columns": 40}
+        "form": "sensors", "sensors": 40, "columns": 40, "assignment_n": 8,
+        "assignment_block_m": 125.0}
     assert load_solution(per).sensor_class is None
 
 
