@@ -114,7 +114,7 @@ def check_size(grid: Grid, steps: int, sensors: int) -> None:
                               "reduce solver.n, episode_slots or solver.substeps (explicit"
                               " transport: raise solver.courant)"),
                              (f"cells x sensors = {grid.size} x {sensors}", grid.size * sensors,
-                              "reduce solver.n or num_sensors")):
+                              "reduce solver.n or num_sensors (the class form: solver.class_n)")):
         if count > MAX_ENTRIES:
             raise UserInputError(f"problem too large: {what} = {count:.3g} exceeds"
                                  f" {MAX_ENTRIES:.0e} entries per array; {fix}")
