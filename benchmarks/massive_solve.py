@@ -14,8 +14,9 @@ Fast cases (the default):
 Heavy cases (``--heavy``, or by name):
 - ``dense3000``: I = 300, J = 3,000 on 1 km, the automatic form (target <= 30 s; 404 s before
   the class form), and the per-sensor form for the agreement (target within 1%);
-- ``city``: I = 1,000, J = 5,000 on 7,071 m: ``solve-mfg`` (target <= 5 min) and
+- ``mid``: I = 200, J = 1,000 on 3,162 m (the paper's densities): ``solve-mfg`` and
   ``mfaoi-compare evaluate-mfg`` with 2 episodes (prediction within 3% of that swarm);
+- ``city``: I = 1,000, J = 5,000 on 7,071 m: the same (and ``solve-mfg`` <= 5 min);
 - ``dense``: I = 10,000, J = 100,000 on 1 km (target <= 10 min, < 8 GB);
 - ``region``: I = 20,000, J = 100,000 on 31.6 km (target <= 10 min, < 8 GB).
 
@@ -36,7 +37,7 @@ import time
 from pathlib import Path
 
 FAST = ("default", "agree300", "scaling")
-HEAVY = ("dense3000", "city", "dense", "region")
+HEAVY = ("dense3000", "mid", "city", "dense", "region")
 DEFAULT_AOI = 2.4898233767228133  # the default solve before the class form (19 iterations)
 
 
@@ -120,12 +121,14 @@ def case_scaling(args) -> dict:
     return {"rows": rows}
 
 
-def case_city(args) -> dict:
+def predicted_against_swarm(num_uavs: int, num_sensors: int, area: float, args) -> dict:
+    """``solve-mfg`` on the defaults, then ``evaluate-mfg`` (2 episodes) of its controller:
+    the prediction against that swarm's AoI."""
     from compare.cli import main as compare_main
 
     with tempfile.TemporaryDirectory() as tmp:
-        sol = Path(tmp) / "city"
-        r = solve_cli(["num_uavs=1000", "num_sensors=5000", "area=7071",
+        sol = Path(tmp) / "solution"
+        r = solve_cli([f"num_uavs={num_uavs}", f"num_sensors={num_sensors}", f"area={area}",
                        f"solver.max_iter={args.max_iter}"], sol)
         t0 = time.perf_counter()
         ev = Path(tmp) / "eval"
@@ -136,6 +139,14 @@ def case_city(args) -> dict:
     r.update({"evaluate_s": time.perf_counter() - t0, "swarm_aoi": swarm,
               "prediction_ratio": r["aoi"] / swarm})
     return r
+
+
+def case_mid(args) -> dict:
+    return predicted_against_swarm(200, 1000, 3162.0, args)
+
+
+def case_city(args) -> dict:
+    return predicted_against_swarm(1000, 5000, 7071.0, args)
 
 
 def case_dense(args) -> dict:
@@ -195,8 +206,8 @@ def report(name: str, r: dict) -> str:
         return line
     if name == "dense3000":
         return auto_line(r["auto"], 30.0) + f", {mem}"
-    if name == "city":
-        ok = r["wall_s"] <= 300 and abs(r["prediction_ratio"] - 1) <= 0.03
+    if name in ("mid", "city"):
+        ok = (name == "mid" or r["wall_s"] <= 300) and abs(r["prediction_ratio"] - 1) <= 0.03
         return (auto_line(r, 300.0) + f"; evaluate-mfg 2 episodes {r['evaluate_s']:.1f} s,"
                 f" swarm {r['swarm_aoi']:.4g} s, prediction/swarm {r['prediction_ratio']:.4f}"
                 f" ({'met' if ok else 'MISSED'}: <= 5 min and within 3%), {mem}")
