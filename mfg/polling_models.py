@@ -110,7 +110,7 @@ def matching_ages(scenario: Scenario, cfg: SolverConfig, grid: Grid, sensors: np
     from mfg.matching import make_matching_model
     from mfg.sensor_classes import sensor_model
 
-    model = sensor_model(scenario, cfg.sensor_form, cfg.class_n, grid.n, cfg.assignment_n)
+    model = sensor_model(scenario, cfg.sensor_form, cfg.class_n, grid.n)
     ages = make_matching_model(scenario, grid, sensors, age_classes=cfg.matching_classes,
                                temperature=cfg.matching_temperature,
                                assignment_n=cfg.assignment_n, steps_per_slot=substeps,
@@ -127,8 +127,7 @@ def class_columns(scenario: Scenario, cfg: SolverConfig, n: int) -> int:
     """One column per sensor class (mfg/sensor_classes.py)."""
     from mfg.sensor_classes import sensor_model
 
-    return sensor_model(scenario, cfg.sensor_form, cfg.class_n, n,
-                        cfg.assignment_n).columns(scenario.num_sensors)
+    return sensor_model(scenario, cfg.sensor_form, cfg.class_n, n).columns(scenario.num_sensors)
 
 
 PROPORTIONAL = register(PollingModel(

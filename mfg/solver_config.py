@@ -78,9 +78,12 @@ class SolverConfig(Validated):
                                           " assignment program, s of age (0: the exact program"
                                           " by the network simplex).", lo=0.0, hi=100.0,
                                           source="docs/model.md §4b")
-    assignment_n: int = setting(8, "Matching: cells per side of the grid the assignment"
-                                " program runs on (blocks of the PDE's cells; at most n).",
-                                lo=2, hi=128, source="ours (mfg/matching.py)")
+    assignment_n: int = setting(0, "Matching: cells per side of the grid the assignment"
+                                " program runs on (blocks of the PDE's cells; at most n);"
+                                " 0 = automatic: 8, or more where a block of the field would"
+                                " exceed 3/4 of the distance at which p_link falls to 1/2"
+                                " (mfg/sensor_classes.py).", lo=0, hi=128,
+                                source="ours (mfg/matching.py)")
     sensor_form: str = setting("auto", "Matching: the sensors one by one (sensors), as"
                                " classes of a class grid's cells, each a histogram weighted"
                                " by its sensor count (classes: cost independent of J), or"
@@ -88,9 +91,8 @@ class SolverConfig(Validated):
                                " cells and share one sampling rate).", choices=SENSOR_FORMS,
                                source="ours (mfg/sensor_classes.py)")
     class_n: int = setting(0, "Matching, class form: class cells per side; 0 = automatic"
-                           " (a cell at most 1/8 of the distance where p_link falls to 1/2,"
-                           " but no finer than the grid n nor than 2 x 2 cells per"
-                           " assignment block).", lo=0, hi=4096,
+                           " (the PDE grid's n: coarser classes make the program's prices"
+                           " jump and the equilibrium iteration stall).", lo=0, hi=4096,
                            source="ours (mfg/sensor_classes.py)")
     polling_temperature: float = setting(1.0, "tau of the continuum polling rule pi_j ~ (a_j"
                                          " p_link)^(1/tau): 1 is proportional, -> 0 max-weight.",
@@ -105,6 +107,9 @@ class SolverConfig(Validated):
     jit: bool = setting(True, "Compile the CasADi Hamiltonian to C (falls back if no compiler).")
 
     def check(self) -> None:
+        if self.assignment_n == 1:
+            raise UserInputError("solver.assignment_n = 1 is out of range: allowed 0"
+                                 " (automatic) or [2, 128]")
         if 0 < self.n < 4:
             raise UserInputError(f"solver.n = {self.n} is out of range: allowed 0 (automatic)"
                                  " or [4, 512]")
