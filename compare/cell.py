@@ -7,6 +7,9 @@ pipeline planned it; each kind of cell is one entry of :data:`FORMS`:
   its steps (``train-rl``, ``solve-mfg``, ``evaluate-mfg``, the page's simulation) called in
   this process one after another by :func:`compare.sweep.steps.run_job`, the marker
   ``STAGE/cell.json`` last;
+- ``worker``: the local backend's long-lived worker (:mod:`compare.sweep.workers`): sweep
+  cells one after another, each stage read as one JSON line on standard input and run as
+  ``sweep STAGE`` runs it, its exit code answered on standard output;
 - ``seeds OUT METHOD SEED``: one (method, seed) run of the seeds plan ``OUT/plan.toml``,
   trained and evaluated in this process by :func:`compare.seed_cells.run_cell` into
   ``OUT/cells/METHOD__episodes=N__seed=K/`` (its ``result.json`` last).
@@ -24,6 +27,8 @@ from pathlib import Path
 
 from compare.sweep.steps import KIND as SWEEP
 from compare.sweep.steps import run_job
+from compare.sweep.workers import KIND as WORKER
+from compare.sweep.workers import serve
 from mfg.runs.config import UserInputError
 from mfg.runs.results import set_command
 
@@ -61,7 +66,15 @@ def _sweep(args: Sequence[str]) -> int:
     return run_job(Path(args[0]))
 
 
-FORMS: dict[str, Callable[[Sequence[str]], int]] = {SEEDS: _seeds, SWEEP: _sweep}
+def _worker(args: Sequence[str]) -> int:
+    if args:
+        raise UserInputError(f"usage: python -m {MODULE} {WORKER}: it reads its cells' stages"
+                             " on standard input")
+    return serve()
+
+
+FORMS: dict[str, Callable[[Sequence[str]], int]] = {SEEDS: _seeds, SWEEP: _sweep,
+                                                    WORKER: _worker}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

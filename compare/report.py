@@ -31,6 +31,7 @@ from compare.seed_table import environment_line
 from compare.spec import load_spec
 from compare.sweep import open_sweep, run_sweep
 from compare.sweep.runner import RunOptions, sweep_command
+from compare.sweep.workers import LocalWorkers
 from mfg.runs.commandline import DOCS_DIR, WORKERS, add_renamed_option
 from mfg.runs.config import UserInputError
 from mfg.runs.progress import say
@@ -173,7 +174,8 @@ def resolve_budget(args: argparse.Namespace, exp: Experiment) -> tuple[Budget, t
     return exp.budget.scaled(train, evaluate), exp.seeds[:n_seeds]
 
 
-def run_cells(exp: Experiment, runs: Path, workers: int) -> None:
+def run_cells(exp: Experiment, runs: Path, workers: int, local: LocalWorkers | None = None,
+              ) -> None:
     """Run the experiment's missing cells through the sweep runner (finished ones are kept);
     a cell that fails is recorded by the sweep and left out of the page."""
     folder = runs / exp.name
@@ -188,7 +190,7 @@ def run_cells(exp: Experiment, runs: Path, workers: int) -> None:
         spec.unlink(missing_ok=True)  # and then nothing of ours is left, in it or beside it
         raise
     try:
-        run_sweep(sweep, options, sweep_command(spec, folder, options))
+        run_sweep(sweep, options, sweep_command(spec, folder, options), local)
     finally:
         if folder.is_dir():  # the sweep's own folder now: keep how it was asked for
             os.replace(spec, folder / "requested.toml")
@@ -247,6 +249,17 @@ def cmd_report(args: argparse.Namespace) -> int:
                           *(["--docs"] if args.docs == DOCS_OUT else
                             ["--docs", args.docs] if args.docs else []),
                           *(["--no-run"] if args.no_run else [])])
+    with LocalWorkers() as local:  # every experiment's cells on the same workers
+        results = run_and_draw(args, exps, runs, out, command, local)
+    say(PROG, "writing the index: the paper's claims over every experiment run so far")
+    write_text(out / "README.md", index_page(all_results(runs, results), command, out))
+    say(PROG, f"wrote {out / 'README.md'}")
+    return 0
+
+
+def run_and_draw(args: argparse.Namespace, exps: list[Experiment], runs: Path, out: Path,
+                 command: str, local: LocalWorkers) -> dict:
+    """Run (unless --no-run) and draw each experiment's page; {name: (experiment, cells)}."""
     results: dict[str, tuple[Experiment, list[CellResult]]] = {}
     for exp in exps:
         folder = runs / exp.name
@@ -256,7 +269,7 @@ def cmd_report(args: argparse.Namespace) -> int:
             made_by = _read_or(folder / "command.txt", command)
         else:
             if not args.no_run:
-                run_cells(exp, runs, args.workers)
+                run_cells(exp, runs, args.workers, local)
                 write_text(folder / "command.txt", command + "\n")
             made_by = command
         rows = collect(exp, folder)
@@ -267,10 +280,7 @@ def cmd_report(args: argparse.Namespace) -> int:
         write_text(out / f"{exp.name}.md", page)
         results[exp.name] = (exp, rows)
         say(PROG, f"wrote {out / (exp.name + '.md')}")
-    say(PROG, "writing the index: the paper's claims over every experiment run so far")
-    write_text(out / "README.md", index_page(all_results(runs, results), command, out))
-    say(PROG, f"wrote {out / 'README.md'}")
-    return 0
+    return results
 
 
 def refuse_run_folders(paths: list[Path]) -> None:

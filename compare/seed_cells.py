@@ -10,8 +10,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import subprocess
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -20,8 +18,8 @@ from typing import Any
 
 from compare.seed_plan import Plan, learner_section
 from compare.stats import mean_ci95
+from compare.sweep import equilibrium
 from mfg.runs.config import UserInputError, check_regular_file, dumps_toml, to_mapping
-from mfg.runs.parent import child_env
 from mfg.runs.results import (
     install_folder,
     read_json,
@@ -75,20 +73,17 @@ def _heuristic_policy(cell: Cell) -> tuple[Policy, Rows]:
 
 def _mfg_policy(cell: Cell) -> tuple[Policy, Rows]:
     """The equilibrium of the evaluation scenario under the plan's ``solver.*`` settings,
-    solved once per plan (per evaluation seed) with ``solve-mfg`` into
-    :func:`solution_folder`."""
+    solved once per plan (per evaluation seed) in process into :func:`solution_folder`
+    (a folder an earlier ``solve-mfg`` run wrote there is read as it is)."""
     plan = cell.plan
     eval_seed = plan.eval_seed_of(cell.seed)
     solution = solution_folder(cell.out, plan, eval_seed)
     wanted = plan.solver_settings()
-    if not has_solution(solution):
-        sets = [f"--set={k}={v}" for k, v in {**plan.scenario_settings(), **wanted}.items()]
-        cmd = [sys.executable, "-m", "mfg.cli", *sets, f"--set=seed={eval_seed}",
-               "--out", str(solution), "--overwrite"]
-        done = subprocess.run(cmd, capture_output=True, text=True, env=child_env())  # ends with us
-        if done.returncode:
-            tail = done.stderr.strip().splitlines()[-1:] or ["(no output)"]
-            raise UserInputError(f"solve-mfg for the MFG controller failed: {tail[0]}")
+    if not has_solution(solution):  # solved in process, once per settings (equilibrium.py)
+        scenario, solver = equilibrium.configs(
+            {**plan.scenario_settings(), "seed": eval_seed},
+            {k.split(".", 1)[1]: v for k, v in wanted.items()})
+        equilibrium.solve_into(solution, scenario, solver)
     _, parts = solved_config(solution, f"{solution} has no config.toml")
     solver = parts["solver"]  # fly the model it was solved with (solver.polling)
     for key, value in wanted.items():

@@ -26,8 +26,8 @@ eval_episodes = 2
 
 
 @pytest.mark.parametrize("argv, fragment", [
-    ([], "KIND is one of seeds, sweep"),
-    (["grid", "x"], "KIND is one of seeds, sweep"),
+    ([], "KIND is one of seeds, sweep, worker"),
+    (["grid", "x"], "KIND is one of seeds, sweep, worker"),
     (["sweep"], "sweep STAGE"),
     (["sweep", "a", "b"], "sweep STAGE"),
     (["seeds", "out", "greedy"], "seeds OUT METHOD SEED"),

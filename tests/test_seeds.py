@@ -8,7 +8,6 @@ import csv
 import dataclasses
 import json
 import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -400,15 +399,16 @@ def test_solver_settings_reach_the_mfg_solve_and_key_it(tmp_path, monkeypatch):
         check_learner_keys_used(plan.scaled(None, None, None, ["greedy"]), str(p))
     seen = []
 
-    def refuse(cmd, **_):  # stands in for solve-mfg: the test is what it is asked to solve
-        seen.append(cmd)
-        return subprocess.CompletedProcess(cmd, 1, "", "stopped by the test\n")
+    def refuse(folder, scenario, solver, mode="nash"):  # the test is what it is asked to solve
+        seen.append((folder, scenario, solver, mode))
+        raise UserInputError("stopped by the test")
 
-    monkeypatch.setattr(seed_cells.subprocess, "run", refuse)
+    monkeypatch.setattr(seed_cells.equilibrium, "solve_into", refuse)
     with pytest.raises(UserInputError, match="stopped by the test"):
         seed_cells.run_cell(plan, "mfg", 0, tmp_path / "out", log=lambda _: None)
-    assert "--set=solver.polling=matching" in seen[0] and "--set=num_uavs=3" in seen[0]
-    assert str(tmp_path / "out" / "mfg_solution__polling=matching") in seen[0]
+    folder, scenario, solver, mode = seen[0]
+    assert solver.polling == "matching" and scenario.num_uavs == 3 and mode == "nash"
+    assert folder == tmp_path / "out" / "mfg_solution__polling=matching"
 
 
 def test_every_registered_method_has_a_label_and_a_kind():

@@ -21,22 +21,29 @@ from compare.sweep.messages import say
 from compare.sweep.planning import Job
 from compare.sweep.schedule import local_backend, ray_backend, ray_error, schedule
 from compare.sweep.supervise import Outcome, Supervisor, execute
+from compare.sweep.workers import LocalWorkers, WorkerPool
 
 Done = Callable[[Job, Outcome], None]
 
 
 def run_cells(jobs: Sequence[Job], sweep: SweepDir, backend: str, workers: int,
-              address: str | None, done: Done) -> None:
+              address: str | None, done: Done, local: LocalWorkers | None = None) -> None:
     """Every job on ``backend``: up to ``workers`` at a time (local; the CPUs of a local Ray
-    instance), each cell's folder staged and renamed into place when it checks out."""
+    instance), each cell's folder staged and renamed into place when it checks out. The local
+    backend runs them on long-lived workers, cell after cell (the start-up paid once per
+    worker): ``local``'s, kept open by the caller between sweeps, or this call's own."""
     by_key = {job.key: job for job in jobs}
+    own = local is None and backend != "ray"
     if backend == "ray":
         where = ray_backend(workers, address, ray_cell, lambda key: (
             {"num_cpus": by_key[key].num_cpus, "num_gpus": by_key[key].num_gpus},
             (by_key[key],)))
         _warn_unmet(jobs)
     else:
-        where = local_backend(workers, lambda key, sup: _local_cell(by_key[key], sweep, sup))
+        local = LocalWorkers() if local is None else local
+        pool = local.pool
+        where = local_backend(workers, lambda key, s: _local_cell(by_key[key], sweep, s, pool),
+                              sup=local.supervisor)
 
     def collect(key: str, fut: Future) -> bool:
         job = by_key[key]
@@ -44,16 +51,20 @@ def run_cells(jobs: Sequence[Job], sweep: SweepDir, backend: str, workers: int,
         done(job, outcome)
         return outcome.status == "done"
 
-    schedule(list(by_key), where, collect)
+    try:
+        schedule(list(by_key), where, collect)
+    finally:
+        if own and local is not None:
+            local.pool.close()
 
 
-def _local_cell(job: Job, sweep: SweepDir, sup: Supervisor) -> Outcome:
+def _local_cell(job: Job, sweep: SweepDir, sup: Supervisor, pool: WorkerPool) -> Outcome:
     if sup.stopping:
         return Outcome(job.key, "interrupted")
     stage: Path | None = None
     try:
         stage = sweep.new_stage(job.key)
-        outcome = execute(job, stage, sup)
+        outcome = execute(job, stage, sup, pool=pool)
         if outcome.status == "done":
             sweep.install(stage, job.key)
         return outcome

@@ -31,6 +31,7 @@ from compare.sweep.schedule import BACKENDS
 from compare.sweep.steps import utc_now
 from compare.sweep.supervise import Outcome
 from compare.sweep.table import table, write_table
+from compare.sweep.workers import LocalWorkers
 from mfg.runs.config import UserInputError
 from mfg.runs.results import package_versions, write_json, write_text
 
@@ -94,10 +95,12 @@ def cell_states(sweep: Sweep) -> list[tuple[str, str]]:
     return out
 
 
-def run_sweep(sweep: Sweep, options: RunOptions, command: Sequence[str]) -> list[dict[str, Any]]:
+def run_sweep(sweep: Sweep, options: RunOptions, command: Sequence[str],
+              local: LocalWorkers | None = None) -> list[dict[str, Any]]:
     """Run every cell not finished yet and write ``results.csv``/``results.json``; returns the
     merged table's rows (one per planned cell, its status and metrics). ``command`` is the
-    ``mfaoi-sweep`` command line that does the same, recorded in ``sweep.json``."""
+    ``mfaoi-sweep`` command line that does the same, recorded in ``sweep.json``; ``local``: the
+    local backend's workers when the caller keeps them open between sweeps."""
     experiment, root = sweep.experiment, sweep.folder.root
     meta = {"experiment": experiment.name, "grid_sha256": grid_sha256(experiment),
             "title": experiment.title,
@@ -109,7 +112,7 @@ def run_sweep(sweep: Sweep, options: RunOptions, command: Sequence[str]) -> list
         _record_invocation(sweep, options, command,
                            meta | {"cells": len(sweep.jobs), "to_run": len(todo)})
         try:
-            _run(todo, sweep.folder, options)
+            _run(todo, sweep.folder, options, local)
         finally:  # Ctrl-C included: the table then says which cells are missing
             rows = table(sweep.jobs, sweep.folder)
             write_table(rows, sweep.folder, meta)
@@ -153,7 +156,8 @@ def _prepare(jobs: Sequence[Job], sweep: SweepDir, only_missing: bool) -> list[J
     return todo
 
 
-def _run(todo: Sequence[Job], sweep: SweepDir, options: RunOptions) -> None:
+def _run(todo: Sequence[Job], sweep: SweepDir, options: RunOptions,
+         local: LocalWorkers | None) -> None:
     finished = 0
 
     def done(job: Job, outcome: Outcome) -> None:
@@ -164,7 +168,8 @@ def _run(todo: Sequence[Job], sweep: SweepDir, options: RunOptions) -> None:
         say(f"[{finished}/{len(todo)}] {outcome.status} {job.key} ({detail})")
 
     if todo:
-        run_cells(todo, sweep, options.backend, options.workers, options.ray_address, done)
+        run_cells(todo, sweep, options.backend, options.workers, options.ray_address, done,
+                  local)
 
 
 def sweep_command(source: Path, out: Path, options: RunOptions) -> list[str]:

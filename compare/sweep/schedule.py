@@ -82,12 +82,14 @@ def schedule(tasks: Sequence[T], backend: Backend[T], collect: Callable[[T, Futu
 
 
 def local_backend(workers: int, work: Callable[[T, Supervisor], Any],
-                  grace_s: float | None = KILL_GRACE_S) -> Backend[T]:
+                  grace_s: float | None = KILL_GRACE_S, sup: Supervisor | None = None,
+                  ) -> Backend[T]:
     """Up to ``workers`` tasks at a time, ``work(task, supervisor)`` each in a thread that only
-    waits on the child processes it starts under the one supervisor (nothing is pickled).
-    ``grace_s``: between SIGTERM and SIGKILL on a stop (None: until they exit, so that a
-    learner finishes its iteration and checkpoints)."""
-    sup = Supervisor(grace_s=grace_s)
+    waits on the child processes it starts under the one supervisor (nothing is pickled; ``sup``
+    when the caller starts processes under it too, else a new one with ``grace_s``: between
+    SIGTERM and SIGKILL on a stop, None: until they exit, so that a learner finishes its
+    iteration and checkpoints)."""
+    sup = sup if sup is not None else Supervisor(grace_s=grace_s)
     pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="task")
     return Backend(start=lambda task: pool.submit(work, task, sup), stop=sup.stop,
                    close=lambda: pool.shutdown(wait=True, cancel_futures=True))

@@ -124,7 +124,7 @@ def _failed(stage: Path, codes: list[int], error: str, tail: str) -> int:
 def run_step(argv: Sequence[str], stdout: Path, stderr: Path) -> int:
     """One step in this process, its output into ``stdout``/``stderr``; its exit code."""
     _, flag, target, *args = argv
-    with _redirected(stdout, stderr):
+    with redirected(stdout, stderr):
         try:
             if flag == "-m":  # sys.argv as python -m sets it: train-rl records it (command.json)
                 module = importlib.import_module(target)
@@ -160,7 +160,7 @@ def _argv(argv: list[str]) -> Iterator[None]:
 
 
 @contextlib.contextmanager
-def _redirected(stdout: Path, stderr: Path) -> Iterator[None]:
+def redirected(stdout: Path, stderr: Path) -> Iterator[None]:
     """File descriptors 1 and 2 into the two files while the step runs (C libraries such as a
     solver's print there too, past ``sys.stdout``), then back."""
     sys.stdout.flush()

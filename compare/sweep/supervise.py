@@ -16,7 +16,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, Protocol
 
 from compare.sweep.cells import MARKER
 from compare.sweep.messages import say
@@ -76,21 +76,32 @@ class Supervisor:
         for minutes without a word of its own. This is the one layer that says so: the child
         and its steps never do."""
         with open(stdout, "wb") as out, open(stderr, "wb") as err:
-            with self._lock:
-                if self.stopping:
-                    return -signal.SIGTERM
-                # child_env: the child stops when this process dies (mfg.runs.parent)
-                proc = subprocess.Popen(argv, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
-                                        start_new_session=True, env=child_env())
-                self._procs.add(proc)
+            proc = self.spawn(argv, stdout=out, stderr=err, stdin=subprocess.DEVNULL)
+            if proc is None:
+                return -signal.SIGTERM
             try:
                 return _wait_saying(proc, label, progress or (lambda: stderr))
             except BaseException:  # Ctrl-C or a Ray cancel inside this thread
                 _kill_groups([proc], self.grace_s)
                 raise
             finally:
-                with self._lock:
-                    self._procs.discard(proc)
+                self.forget(proc)
+
+    def spawn(self, argv: list[str], **streams: Any) -> subprocess.Popen | None:
+        """Start ``argv`` in its own process group, tracked until :meth:`forget` (a stop kills
+        it); None once stopping. A long-lived worker (:mod:`.workers`) is started here too."""
+        with self._lock:
+            if self.stopping:
+                return None
+            # child_env: the child stops when this process dies (mfg.runs.parent)
+            proc = subprocess.Popen(argv, start_new_session=True, env=child_env(), **streams)
+            self._procs.add(proc)
+            return proc
+
+    def forget(self, proc: subprocess.Popen) -> None:
+        """No longer track ``proc`` (it has ended)."""
+        with self._lock:
+            self._procs.discard(proc)
 
     def stop(self) -> None:
         """Kill every running command's process group and start no more."""
@@ -140,14 +151,26 @@ def _signal_group(proc: subprocess.Popen, sig: int) -> None:
         os.killpg(proc.pid, sig)
 
 
-def execute(job: Job, stage: Path, sup: Supervisor, python: str = sys.executable) -> Outcome:
-    """Run the job into ``stage`` through the engine's one child command (its steps in that one
-    process, the marker ``cell.json`` written last by it: :mod:`compare.sweep.steps`)."""
+class CellRunner(Protocol):
+    """Runs a staged cell in a process of its own and gives its exit code
+    (:class:`compare.sweep.workers.WorkerPool`)."""
+
+    def run(self, stage: Path, label: str, progress: Callable[[], Path]) -> int: ...
+
+
+def execute(job: Job, stage: Path, sup: Supervisor, python: str = sys.executable,
+            pool: CellRunner | None = None) -> Outcome:
+    """Run the job into ``stage`` (its steps in one process, the marker ``cell.json`` written
+    last: :mod:`compare.sweep.steps`): in one of the ``pool``'s long-lived workers
+    (:mod:`.workers`), or without a pool in the engine's one-cell child command."""
     write_job(job, stage)
     (stage / LOGS).mkdir(exist_ok=True)
     t0 = time.perf_counter()
-    code = sup.run(sweep_argv(stage, python), stage / CHILD_STDOUT, stage / CHILD_STDERR,
-                   label=job.key, progress=lambda: _running_log(stage))
+    if pool is not None:
+        code = pool.run(stage, job.key, lambda: _running_log(stage))
+    else:
+        code = sup.run(sweep_argv(stage, python), stage / CHILD_STDOUT, stage / CHILD_STDERR,
+                       label=job.key, progress=lambda: _running_log(stage))
     wall = time.perf_counter() - t0
     if sup.stopping:
         return Outcome(job.key, "interrupted", wall_time_s=wall)
