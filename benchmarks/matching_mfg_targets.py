@@ -181,9 +181,9 @@ def density(n: int, max_iter: int, overrides: dict) -> None:
     """The density target on the density experiment's scenario and solver settings (with
     ``overrides``): W1 per slot of the swarm flying the controller to the PDE's m(x, t), its
     mean against the sampling floor's, and the PDE's prediction against the swarm's score."""
-    from compare.density import empirical_density
+    from compare.evaluation.density import empirical_density
+    from compare.evaluation.metrics import distances_over_time, sampling_floor
     from compare.experiments import load_experiment
-    from compare.metrics import distances_over_time, sampling_floor
 
     settings = {**dict(load_experiment(DENSITY_EXPERIMENT).settings), "solver.n": n,
                 **overrides}

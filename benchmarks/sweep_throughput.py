@@ -14,8 +14,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from compare.engine.cli import main as sweep_main
 from compare.experiments import load_experiment
-from compare.sweep.cli import main as sweep_main
 from mfg.runs.machine import with_load
 
 TINY = Path(__file__).resolve().parents[1] / "experiments" / "tiny.toml"

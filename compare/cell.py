@@ -5,13 +5,13 @@ pipeline planned it; each kind of cell is one entry of :data:`FORMS`:
 
 - ``sweep STAGE``: one cell of a grid sweep, the job its parent wrote into ``STAGE/job.json``:
   its steps (``train-rl``, ``solve-mfg``, ``evaluate-mfg``, the page's simulation) called in
-  this process one after another by :func:`compare.sweep.steps.run_job`, the marker
+  this process one after another by :func:`compare.engine.steps.run_job`, the marker
   ``STAGE/cell.json`` last;
-- ``worker``: the local backend's long-lived worker (:mod:`compare.sweep.workers`): sweep
+- ``worker``: the local backend's long-lived worker (:mod:`compare.engine.workers`): sweep
   cells one after another, each stage read as one JSON line on standard input and run as
   ``sweep STAGE`` runs it, its exit code answered on standard output;
 - ``seeds OUT METHOD SEED``: one (method, seed) run of the seeds plan ``OUT/plan.toml``,
-  trained and evaluated in this process by :func:`compare.seed_cells.run_cell` into
+  trained and evaluated in this process by :func:`compare.seeds.cells.run_cell` into
   ``OUT/cells/METHOD__episodes=N__seed=K/`` (its ``result.json`` last).
 
 It runs under :func:`mfg.runs.commandline.run_command`: SIGTERM from the worker's supervisor
@@ -25,10 +25,10 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from compare.sweep.steps import KIND as SWEEP
-from compare.sweep.steps import run_job
-from compare.sweep.workers import KIND as WORKER
-from compare.sweep.workers import serve
+from compare.engine.steps import KIND as SWEEP
+from compare.engine.steps import run_job
+from compare.engine.workers import KIND as WORKER
+from compare.engine.workers import serve
 from mfg.runs.config import UserInputError
 from mfg.runs.results import set_command
 
@@ -47,8 +47,8 @@ def _seeds(args: Sequence[str]) -> int:
         raise UserInputError(f"usage: python -m {MODULE} {SEEDS} OUT METHOD SEED")
     # Imported here, not at the top: the seeds code imports torch (seconds of every child's
     # start), which a sweep cell of heuristics never needs.
-    from compare.seed_cells import run_cell
-    from compare.seed_plan import load_plan
+    from compare.seeds.cells import run_cell
+    from compare.seeds.plan import load_plan
 
     # its folders are the seeds command's; it ends with its supervisor (run_command's rule)
     set_command("mfaoi-compare seeds")

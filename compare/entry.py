@@ -13,6 +13,6 @@ def mfaoi_compare() -> int:
 
 
 def mfaoi_sweep() -> int:
-    """``mfaoi-sweep``: :func:`compare.sweep.cli.main` launched by
+    """``mfaoi-sweep``: :func:`compare.engine.cli.main` launched by
     :func:`mfg.runs.startup.launch`."""
-    return launch("mfaoi-sweep", "compare.sweep.cli")
+    return launch("mfaoi-sweep", "compare.engine.cli")

@@ -1,8 +1,8 @@
 """Experiments as data: a TOML file under ``experiments/`` names the methods, the settings common
 to all runs, a grid of settings to vary, the seeds and a budget. It expands into *cells* — one
 (method, settings, seed) each — and every cell is a short list of command lines that write its
-results into one folder. The sweep runner (``compare.sweep``) executes cells; the report
-(``compare.report``) reads their folders.
+results into one folder. The sweep runner (``compare.engine``) executes cells; the report
+(``compare.pages.report_cli``) reads their folders.
 
 File format::
 

@@ -1,9 +1,9 @@
 """An experiment folder's records read back, whichever pipeline wrote it: a multi-seed folder
 of ``mfaoi-compare seeds`` (``plan.toml`` and ``cells/*/result.json``,
-:mod:`compare.seed_table`) or a grid sweep of ``mfaoi-sweep`` / ``mfaoi-compare report``
+:mod:`compare.seeds.table`) or a grid sweep of ``mfaoi-sweep`` / ``mfaoi-compare report``
 (``sweep.json``, the experiment file it keeps and ``cells/*/run/summary.json``, judged by the
 sweep's own test). Nothing runs here; the claims read either kind
-(:func:`compare.claims_cli.cmd_claims`).
+(:func:`compare.pages.claims_cli.cmd_claims`).
 """
 
 from __future__ import annotations
@@ -11,10 +11,10 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from compare.engine import inspect_cell, plan
+from compare.engine.folder import SweepDir
 from compare.experiments import Budget, Experiment, load_experiment
-from compare.figures import CellResult
-from compare.sweep import inspect_cell, plan
-from compare.sweep.folder import SweepDir
+from compare.pages.figures import CellResult
 from mfg.runs.config import UserInputError
 from mfg.runs.results import read_json
 
@@ -44,7 +44,7 @@ def folder_kind(folder: Path) -> str:
 
 def collect(exp: Experiment, sweep_dir: Path) -> list[CellResult]:
     """The finished cells of an experiment, judged by the sweep's own test
-    (:func:`compare.sweep.inspect_cell`: marker, files, commands of this budget, summary)."""
+    (:func:`compare.engine.inspect_cell`: marker, files, commands of this budget, summary)."""
     folder = SweepDir(sweep_dir)
     out = []
     for job in plan(exp, exp.budget):

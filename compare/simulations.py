@@ -1,7 +1,7 @@
 """The simulations a report page draws, run as the last commands of a cell (so they are
 resumable, parallel and cached like the rest of the cell: :func:`compare.experiments.cell_commands`
 appends them), each writing one record into the cell's ``records/`` folder; the renderers of
-:mod:`compare.figures` only read these records.
+:mod:`compare.pages.figures` only read these records.
 
 Records (arrays in ``.npz``, rows in ``.json``)::
 
@@ -107,7 +107,7 @@ def record_trajectory(cell: Path, method: str) -> None:
 def record_positions(cell: Path, method: str, episodes: int) -> None:
     """Every UAV's position per slot over ``episodes`` seeded episodes; an mfg cell also
     records its PDE density's sampling floor for as many positions."""
-    from compare.density import episode_positions
+    from compare.evaluation.density import episode_positions
 
     policy, scenario = load_controller(cell, method)
     positions, _ = episode_positions(policy, scenario, episodes, scenario.seed)
@@ -124,7 +124,7 @@ def pde_per_slot(solution, episode_slots: int) -> np.ndarray:
 
 def record_floor(cell: Path, scenario, samples: int) -> None:
     """The W1 per slot that ``samples`` draws from the cell's own PDE density leave."""
-    from compare.metrics import sampling_floor
+    from compare.evaluation.metrics import sampling_floor
     from mfg.solution_file import load_solution
 
     pde = pde_per_slot(load_solution(cell / "solution"), scenario.episode_slots)
@@ -133,10 +133,11 @@ def record_floor(cell: Path, scenario, samples: int) -> None:
 
 
 def record_consistency(cell: Path, episodes: int) -> None:
-    """An mfg cell's two consistency checks (:mod:`compare.consistency`) as rows: the AoI gap
+    """An mfg cell's two consistency checks (:mod:`compare.evaluation.consistency`) as rows: the
+    AoI gap
     over ``episodes`` episodes per swarm size, the density error over
     min(AGENTS_PER_SIZE, AGENTS_PER_EPISODE x ``episodes``) UAVs per size."""
-    from compare.consistency import aoi_gap_vs_swarm_size, density_error_vs_swarm_size
+    from compare.evaluation.consistency import aoi_gap_vs_swarm_size, density_error_vs_swarm_size
     from mfg.solution_file import load_solution
 
     scenario, parts = cell_configs(cell)

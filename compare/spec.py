@@ -2,15 +2,15 @@
 experiment file (``experiments/*.toml``: it names its ``figure``) from a seeds plan
 (``experiments/seeds/*.toml``: ``methods`` and no ``figure``) by its keys, checks it with that
 form's own reader (:func:`compare.experiments.load_experiment`,
-:func:`compare.seed_plan.load_plan`) and returns one typed :class:`Spec`: the methods as
+:func:`compare.seeds.plan.load_plan`) and returns one typed :class:`Spec`: the methods as
 variants, the seeds, the evaluation protocol, the settings, the grid, the named budgets and the
 figures. ``mfaoi-sweep`` (grid files and plans alike), ``mfaoi-compare report`` and
 ``mfaoi-compare seeds`` open their files through it; ``claims`` and ``figures`` take results
-folders, whose kept files :mod:`compare.records` and :mod:`compare.seed_table` read.
+folders, whose kept files :mod:`compare.records` and :mod:`compare.seeds.table` read.
 
 The two forms differ in what their engines do with a spec: a grid file's cells each train and
-are evaluated on their own seed's episodes (``per_seed``; :mod:`compare.sweep`), a plan's runs
-on the episodes of its ``eval_seed`` by default (``common``; :mod:`compare.seeds`).
+are evaluated on their own seed's episodes (``per_seed``; :mod:`compare.engine`), a plan's runs
+on the episodes of its ``eval_seed`` by default (``common``; :mod:`compare.seeds.cli`).
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from compare.experiments import Experiment, load_experiment
-from compare.seed_plan import Plan, load_plan
+from compare.seeds.plan import Plan, load_plan
 from mfg.runs.config import UserInputError, read_toml
 from rl.methods import Variant, variant
 
@@ -43,7 +43,7 @@ class Spec:
     title: str
     methods: tuple[Variant, ...]
     seeds: tuple[int, ...]
-    evaluation: str  # "per_seed" or "common" (compare.seed_plan.EVALUATIONS)
+    evaluation: str  # "per_seed" or "common" (compare.seeds.plan.EVALUATIONS)
     settings: tuple[tuple[str, Any], ...]
     grid: tuple[tuple[str, tuple[Any, ...]], ...]
     budgets: tuple[str, ...]  # the named budgets ([budgets.NAME]); a grid file has none

@@ -172,7 +172,7 @@ class LogLogFit:
 
 def loglog_fit(x: np.ndarray, y: np.ndarray) -> LogLogFit:
     """The power law y ∝ x^slope through positive (x, y): the convergence orders and the
-    finite-swarm gaps of the pages (compare/consistency.py, the certificates)."""
+    finite-swarm gaps of the pages (compare/evaluation/consistency.py, the certificates)."""
     lx, ly = np.log(np.asarray(x, float)), np.log(np.asarray(y, float))
     n = len(lx)
     fit = stats.linregress(lx, ly)

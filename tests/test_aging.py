@@ -6,7 +6,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from compare.consistency import fitted_slope
+from compare.evaluation.consistency import fitted_slope
 from mfg.aging import _slot_step, age_step, make_age_model
 from mfg.grid import Grid
 from mfg.nash import make_problem

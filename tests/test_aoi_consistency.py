@@ -1,6 +1,6 @@
 """The two halves agree on the average AoI: with the polling capacity per UAV scaled as
 I_ref / I, the simulator's average AoI approaches the PDE's as the swarm grows
-(compare.consistency.aoi_gap_vs_swarm_size). Runtimes on the 2-core development machine:
+(compare.evaluation.consistency.aoi_gap_vs_swarm_size). Runtimes on the 2-core development machine:
 hovering about 5 s, Nash about 10 s.
 
 Both scenarios use a short-range channel (threshold 25 dB: p_link 0.48 at 300 m, 0.003 at
@@ -10,7 +10,7 @@ episode-to-episode spread of the initial ages does not hide the gap in the CI.""
 import numpy as np
 import pytest
 
-from compare.consistency import aoi_gap_vs_swarm_size
+from compare.evaluation.consistency import aoi_gap_vs_swarm_size
 from mfg.nash import Problem, make_problem, policy_flow, solve_nash
 from mfg.runs.config import UserInputError
 from mfg.solution_file import SavedSolution

@@ -63,7 +63,7 @@ def test_a_job_step_that_is_no_python_command_is_refused(tmp_path: Path, capsys)
 
 
 def test_the_sweep_argv_is_a_form_of_the_command():
-    from compare.sweep.steps import sweep_argv
+    from compare.engine.steps import sweep_argv
 
     argv = sweep_argv(Path("stage"), python="py")
     assert argv[:3] == ["py", "-m", "compare.cell"] and argv[3] in FORMS

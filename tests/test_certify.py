@@ -1,4 +1,5 @@
-"""ε-Nash certificates (compare/certify.py, ``mfaoi-compare certify``): the gains are measured
+"""ε-Nash certificates (compare/certify/certificates.py, ``mfaoi-compare certify``): the gains are
+measured
 on common random numbers (no deviation gains exactly 0, the undeviated swarm is
 ``evaluate``'s MFG controller episode for episode), the best response at I = 1 is the
 single-agent learner bit for bit, the best deviation found never loses against the equilibrium
@@ -16,8 +17,8 @@ import numpy as np
 import pytest
 import torch
 
-from compare import certify
-from compare.certify import (
+from compare.certify import certificates as certify
+from compare.certify.certificates import (
     DEVIATIONS,
     CertifyConfig,
     DeviationTrainer,
@@ -180,7 +181,7 @@ def test_interrupted_run_resumes_to_the_same_results(solution_dir, tmp_path, mon
             raise KeyboardInterrupt
         return real(*args, **kwargs)
 
-    import compare.certify_run as run_module
+    import compare.certify.cli as run_module
 
     monkeypatch.setattr(run_module, "certify_cell", stop_second)
     cut = tmp_path / "cut"
@@ -211,7 +212,7 @@ def _gain(own: float, ci: float) -> dict[str, float]:
 def test_certify_figure_keeps_the_sign_of_a_gain():
     """A deviation that loses sits below 0 with its CI (issue 24: |gain| on log axes put a
     loss of 1.25 s where a gain of that size would be); I is ticked at the sizes."""
-    from compare.certify_run import gains_figure
+    from compare.certify.cli import gains_figure
 
     sizes, gains = [5, 10, 30], [0.5, -1.25, 0.001]
     cells = [{"layout": "uniform", "num_uavs": i, "best_hand": "hover", "learned_mean": None,

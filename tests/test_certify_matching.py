@@ -1,4 +1,5 @@
-"""ε-Nash certificates of the matching model (``solver.polling = "matching"``, compare/certify.py):
+"""ε-Nash certificates of the matching model (``solver.polling = "matching"``,
+compare/certify/certificates.py):
 the field flies the finite swarm's assignment, the undeviated swarm is ``evaluate``'s
 matching controller episode for episode, the polling deviation ``mfg-reply`` is the best reply
 to the population's assignment (checked against a brute force over every sensor), a deviation
@@ -11,7 +12,7 @@ import json
 import numpy as np
 import pytest
 
-from compare.certify import (
+from compare.certify.certificates import (
     DEVIATIONS,
     CertifyConfig,
     certify_cell,

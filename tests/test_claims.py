@@ -1,11 +1,12 @@
-"""The paper's claims (compare/claims.py): each tested only where its runs exist, the reduction
+"""The paper's claims (compare/pages/claims.py): each tested only where its runs exist, the
+reduction
 and its CI computed over seeds, the verdict read from the CI (``mfaoi-compare claims`` over
 seeds folders is tested in test_seeds.py, on its tiny folder)."""
 
 import numpy as np
 import pytest
 
-from compare.claims import Sample, claim_rows, claims_csv, claims_markdown, verdict
+from compare.pages.claims import Sample, claim_rows, claims_csv, claims_markdown, verdict
 from compare.stats import Interval, iqm
 
 

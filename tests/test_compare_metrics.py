@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from compare.density import bin_positions
-from compare.metrics import distances_over_time, l1_distance, make_w1
+from compare.evaluation.density import bin_positions
+from compare.evaluation.metrics import distances_over_time, l1_distance, make_w1
 from mfg.runs.config import UserInputError
 
 N, L = 16, 160.0  # h = 10 m

@@ -3,7 +3,7 @@ I^(-1/2). Runtime about 9 CPU-s on the 2-core development machine."""
 
 import numpy as np
 
-from compare.consistency import density_error_vs_swarm_size, fitted_slope
+from compare.evaluation.consistency import density_error_vs_swarm_size, fitted_slope
 from mfg.fpk import solve_fpk
 from mfg.solution_file import SavedSolution
 from mfg.system.layouts import scenario_sensors

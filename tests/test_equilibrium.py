@@ -1,4 +1,4 @@
-"""The experiment cells' MFG solve in process (:mod:`compare.sweep.equilibrium`): the same
+"""The experiment cells' MFG solve in process (:mod:`compare.engine.equilibrium`): the same
 arrays as the ``solve-mfg`` command to the last bit, one solve per settings in a process, and a
 folder the solution readers take as the command's."""
 
@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from compare.sweep import equilibrium
+from compare.engine import equilibrium
 from mfg import cli as solve_mfg
 from mfg.solution_file import SOLUTION_KEYS, load_solution, solved_config
 

@@ -9,8 +9,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from compare.seed_figures import SWEEPS, CurveLine, Family, Point
-from compare.seed_plots import above_floor, sweep_figure, training_figure
+from compare.pages.families import CurveLine, Family, Point
+from compare.pages.seed_figures import SWEEPS
+from compare.pages.seed_plots import above_floor, sweep_figure, training_figure
 from compare.stats import Interval
 
 METHODS = ("rstd", "greedy", "matching", "mfhppo")
@@ -135,7 +136,7 @@ def test_titles_break_between_phrases_not_inside_one():
 
 
 def _cell(method: str, uavs: int, mean: float, ci: float, tmp_path):
-    from compare.figures import CellResult
+    from compare.pages.figures import CellResult
 
     return CellResult(method, {"num_uavs": uavs}, 0, tmp_path,
                       {"avg_aoi_mean": mean, "avg_aoi_ci95": ci})
@@ -143,7 +144,7 @@ def _cell(method: str, uavs: int, mean: float, ci: float, tmp_path):
 
 def test_the_tiny_page_clips_a_ci_at_zero_and_keeps_its_title_whole(tmp_path):
     from compare.experiments import Experiment
-    from compare.figures import aggregate, aoi_vs_figure
+    from compare.pages.figures import aggregate, aoi_vs_figure
 
     exp = Experiment("tiny", "Tiny sweep: average AoI against the number of UAVs (J = 8, 10"
                      " slots)", "aoi_vs", ("rstd", "greedy"), (0,),
@@ -163,7 +164,7 @@ def test_the_tiny_page_clips_a_ci_at_zero_and_keeps_its_title_whole(tmp_path):
 def test_the_two_consistency_figures_have_titles_of_their_own(tmp_path, monkeypatch):
     import compare.plots
     from compare.experiments import Experiment
-    from compare.figures import render_consistency
+    from compare.pages.figures import render_consistency
 
     titles = {}
     real = compare.plots.save_figure
@@ -180,7 +181,7 @@ def test_the_two_consistency_figures_have_titles_of_their_own(tmp_path, monkeypa
                            "sim_aoi": 5.8, "sim_ci95": 0.2, "pde_aoi": 5.81, "gap": -0.01}
                           for n in (30, 300)]}
     (cell / "records" / "consistency.json").write_text(__import__("json").dumps(record))
-    from compare.figures import CellResult
+    from compare.pages.figures import CellResult
 
     exp = Experiment("consistency", "Consistency: the page's own title", "consistency",
                      ("mfg",), (0,))
@@ -192,7 +193,7 @@ def test_the_two_consistency_figures_have_titles_of_their_own(tmp_path, monkeypa
 
 
 def test_certify_says_what_its_grey_band_is():
-    from compare.certify_run import gains_figure
+    from compare.certify.cli import gains_figure
 
     cells = [{"layout": "uniform", "num_uavs": i, "best_hand": "hover", "learned_mean": None,
               "hand": {"hover": {"own_gain": g, "own_gain_ci95": 0.01, "swarm_gain": g,
@@ -207,7 +208,7 @@ def test_certify_says_what_its_grey_band_is():
 
 
 def test_fig5_paths_are_drawn_thick_over_light_sensors():
-    from compare.figures import _draw_paths
+    from compare.pages.figures import _draw_paths
     from mfg.plots import subplots
 
     t = np.linspace(0, 1, 41)[:, None]

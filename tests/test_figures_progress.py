@@ -6,7 +6,7 @@ import io
 import numpy as np
 import pytest
 
-from compare.density import empirical_density
+from compare.evaluation.density import empirical_density
 from compare.plots import plot_density_distances
 from mfg.cli import Progress
 from mfg.cli import main as solve_main

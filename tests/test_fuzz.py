@@ -211,7 +211,7 @@ PLAN_KEYS = ["title", "methods", "seeds", "eval_seed", "evaluation", "name", "fi
        scenario=st.lists(st.sampled_from(KEYS), max_size=3, unique_by=lambda k: k[0]),
        data=st.data())
 def test_damaged_plans(root, top, scenario, data):
-    from compare.seed_plan import load_plan
+    from compare.seeds.plan import load_plan
     from mfg.runs.config import dumps_toml
 
     table = {"set": {}, "budget": {"eval_episodes": data.draw(st.sampled_from(
@@ -231,8 +231,8 @@ def test_damaged_plans(root, top, scenario, data):
 def test_damaged_records(root, field, value):
     import json
 
-    from compare.seed_cells import checked_result, provenance
-    from compare.seed_plan import load_plan
+    from compare.seeds.cells import checked_result, provenance
+    from compare.seeds.plan import load_plan
 
     plan_path = root / "plan.toml"
     plan_path.write_text('title = "t"\nmethods = ["rstd"]\nseeds = [0, 1]\n[set]\n'

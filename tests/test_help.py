@@ -7,9 +7,9 @@ import re
 
 import pytest
 
-from compare.certify import CertifyConfig
+from compare.certify.certificates import CertifyConfig
 from compare.cli import build_parser as compare_parser
-from compare.sweep.cli import build_parser as sweep_parser
+from compare.engine.cli import build_parser as sweep_parser
 from mfg.cli import build_parser as solve_parser
 from mfg.runs.config import describe
 from mfg.solver_config import SolverConfig

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from compare.cli import main as compare_main
+from compare.engine.cli import main as sweep_main
 from compare.experiments import load_experiment
-from compare.seed_plan import load_plan
-from compare.sweep.cli import main as sweep_main
+from compare.seeds.plan import load_plan
 from mfg.cli import main as solve_main
 from mfg.runs.config import UserInputError
 from mfg.solution_file import load_solution
@@ -80,7 +80,7 @@ def test_a_complex_density_is_refused(solution, tmp_path):
 
 @pytest.mark.parametrize("value", ["nan", "inf", "-1", "0"])
 def test_cpus_per_cell_must_be_a_positive_number(tmp_path, capsys, value):
-    # In process: a child ``python -m compare.sweep`` spent 4 s importing to refuse in
+    # In process: a child ``python -m compare.engine`` spent 4 s importing to refuse in
     # milliseconds (tests/test_sweep.py runs the command itself for its exit code).
     exp = tmp_path / "exp.toml"
     exp.write_text('title = "t"\nfigure = "aoi_vs"\nx = "num_uavs"\nmethods = ["greedy"]\n'

@@ -77,7 +77,7 @@ def test_a_write_that_fails_names_the_file(tmp_path):
 
 
 def test_the_stop_line_counts_the_runs_that_run():
-    from compare.seed_pool import stopping_line
+    from compare.seeds.pool import stopping_line
 
     assert "the 2 running runs" in stopping_line(running=4, workers=2)
     assert "the 1 running run " in stopping_line(running=1, workers=2)
@@ -89,7 +89,7 @@ def test_a_symlinked_sweep_cell_is_named_and_left_alone(tmp_path):
                    'seeds = [0]\n[set]\nnum_sensors = 4\nepisode_slots = 4\n[grid]\n'
                    'num_uavs = [2]\n[budget]\neval_episodes = 2\n')
     out = tmp_path / "out"
-    argv = [sys.executable, "-m", "compare.sweep", str(exp), "--out", str(out), "--workers", "1"]
+    argv = [sys.executable, "-m", "compare.engine", str(exp), "--out", str(out), "--workers", "1"]
     assert subprocess.run(argv, capture_output=True, timeout=300, cwd=ROOT).returncode == 0
     cell = next(p for p in (out / "cells").iterdir() if not p.name.startswith("."))
     elsewhere = tmp_path / "elsewhere"

@@ -16,9 +16,9 @@ from pathlib import Path
 import pytest
 
 from compare.cli import main as compare_main
+from compare.engine.cli import main as sweep_main
 from compare.experiments import load_experiment
-from compare.seed_plan import load_plan
-from compare.sweep.cli import main as sweep_main
+from compare.seeds.plan import load_plan
 from mfg.runs.config import UserInputError
 from mfg.runs.results import MARKER, check_out_dir, write_json
 
@@ -141,7 +141,7 @@ sys.exit(run_command(main, "child"))
 PARENT = """
 import sys
 from pathlib import Path
-from compare.sweep.supervise import Supervisor
+from compare.engine.supervise import Supervisor
 out = Path(sys.argv[1])
 Supervisor().run([sys.executable, "-c", sys.argv[2], str(out / "state")], out / "o", out / "e")
 """

@@ -7,8 +7,8 @@ import argparse
 import pytest
 
 from compare.cli import build_parser as compare_parser
+from compare.engine.cli import build_parser as sweep_parser
 from compare.simulations import _parser as simulations_parser
-from compare.sweep.cli import build_parser as sweep_parser
 from mfg.cli import build_parser as solve_parser
 from mfg.cli import main as solve_main
 from mfg.runs.commandline import plain_text
@@ -56,8 +56,8 @@ def test_help_has_no_markup(name, parser):
 
 
 def test_plain_text_strips_roles_and_literals():
-    assert plain_text("see :mod:`compare.seeds` and ``--set x=1`` or `y`") == (
-        "see compare.seeds and --set x=1 or y")
+    assert plain_text("see :mod:`compare.seeds.cli` and ``--set x=1`` or `y`") == (
+        "see compare.seeds.cli and --set x=1 or y")
 
 
 def _shown_metavar(action: argparse.Action) -> str | None:

@@ -109,7 +109,7 @@ def test_solve_mfg_says_it_compiles(tmp_path, capsys):
 
 
 def test_a_sweep_cell_says_it_is_still_running(tmp_path, monkeypatch, capsys):
-    from compare.sweep.supervise import Supervisor
+    from compare.engine.supervise import Supervisor
 
     monkeypatch.setenv(INTERVAL_ENV, "0.2")
     code = Supervisor().run([sys.executable, "-c", "import time; time.sleep(1.0)"],

@@ -11,7 +11,7 @@ import shutil
 
 import pytest
 
-from compare.certify import CERTIFY_BUDGETS, CertifyConfig, budget_config
+from compare.certify.certificates import CERTIFY_BUDGETS, CertifyConfig, budget_config
 from compare.cli import main
 from tests.tiny_runs import one_line_error
 
@@ -98,7 +98,7 @@ def test_the_tiny_report_solves_on_a_coarse_grid_only(name, budget, n):
     import argparse
     from pathlib import Path
 
-    from compare.report import REPORT, requested
+    from compare.pages.report_cli import REPORT, requested
     from compare.spec import load_spec
 
     root = Path(__file__).resolve().parents[1]
@@ -118,7 +118,7 @@ def test_the_tiny_report_solves_on_a_coarse_grid_only(name, budget, n):
 
 def test_a_file_grid_coarser_than_tiny_is_kept():
     from compare.experiments import Experiment
-    from compare.report import PRESETS, coarse_settings
+    from compare.pages.report_cli import PRESETS, coarse_settings
 
     exp = Experiment("e", "t", "density", ("mfg",), (0,), settings=(("solver.n", 8),))
     assert coarse_settings(exp, exp.methods, PRESETS["tiny"]) == (("solver.n", 8),)

@@ -36,7 +36,7 @@ def test_tiny_report_end_to_end(tmp_path):
     assert csv_rows[0] == "method,num_uavs,avg_aoi_mean,ci95,seeds" and len(csv_rows) == 4
     index = (out / "README.md").read_text()
     assert "[Mini: AoI against UAVs](mini.md)" in index
-    # no learner ran: the paper's claims are listed, none tested (compare/claims.py's table)
+    # no learner ran: the paper's claims are listed, none tested (compare/pages/claims.py's table)
     assert "## The paper's claims in these runs" in index
     assert "| 45% | not run |" in index and "(`mfhppo` vs" not in index
     # A second run resumes: every cell is kept, the pages come out the same; a page another
@@ -117,7 +117,7 @@ def test_unusable_places_and_invalid_grids_exit_2_and_write_nothing(tmp_path, ca
                  "--out", str(tmp_path / "o")]) == 2
     assert "num_uavs = 0 is out of range: allowed [1, 100000]" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml"]
-    from compare.sweep.cli import main as sweep_main
+    from compare.engine.cli import main as sweep_main
     from rl.cli import main as train_main
 
     other = tmp_path / "not_a_sweep"
@@ -172,11 +172,11 @@ def test_consistency_report_has_the_density_and_the_aoi_checks(tmp_path, monkeyp
         assert abs(float(c[7]) - (float(c[4]) - float(c[6]))) < 2e-4
     # The page only reads the mfg cell's records/consistency.json: re-drawn with the checks
     # disabled, it comes out the same.
-    import compare.consistency
+    import compare.evaluation.consistency
 
     tables = [(out / f"mini_consistency{s}.csv").read_text() for s in ("", "_aoi")]
     for name in ("density_error_vs_swarm_size", "aoi_gap_vs_swarm_size"):
-        monkeypatch.setattr(compare.consistency, name, None)  # calling it would raise
+        monkeypatch.setattr(compare.evaluation.consistency, name, None)  # calling it would raise
     assert main(["report", str(exp), "--budget", "tiny", "--runs", str(tmp_path / "runs"),
                  "--out", str(out), "--no-run"]) == 0
     assert [(out / f"mini_consistency{s}.csv").read_text() for s in ("", "_aoi")] == tables

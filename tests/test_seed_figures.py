@@ -13,10 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from compare.claims import Sample
 from compare.cli import main
-from compare.seed_figures import SWEEPS, families, sweep_page
-from compare.seed_table import read_table
+from compare.pages.claims import Sample
+from compare.pages.families import families
+from compare.pages.seed_figures import SWEEPS, sweep_page
+from compare.seeds.table import read_table
 from compare.stats import iqm_interval
 
 PLAN = """

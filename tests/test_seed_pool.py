@@ -17,8 +17,8 @@ from pathlib import Path
 import pytest
 
 from compare.cli import main
-from compare.seed_plan import load_plan
-from compare.seed_pool import prerequisite
+from compare.seeds.plan import load_plan
+from compare.seeds.pool import prerequisite
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -55,7 +55,7 @@ def runs(out: Path) -> dict[str, tuple[list, list]]:
 
 
 # A heuristic (evaluated in the calling process meanwhile) and a learner (on the workers): every
-# learner goes through the same worker code (compare.seed_cells.run_cell in compare.cell), so
+# learner goes through the same worker code (compare.seeds.cells.run_cell in compare.cell), so
 # one learner proves it; MADQN's own resume is test_a_failed_run_...'s.
 SOME = "greedy,mfhppo"
 

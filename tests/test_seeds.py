@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from compare.claims import convergence_episode
 from compare.cli import main
-from compare.marl_eval import check_marl_eval
-from compare.seed_plan import load_plan
+from compare.pages.claims import convergence_episode
+from compare.seeds.marl_eval import check_marl_eval
+from compare.seeds.plan import load_plan
 from mfg.runs.config import UserInputError
 from mfg.system.scenario import Scenario
 from rl.evaluate import evaluate
@@ -207,7 +207,7 @@ def test_claims_refuses_a_malformed_result(tiny_run, tmp_path, capsys, edit):
 
 def test_every_run_sees_the_same_episodes():
     """A plan's cells are scored by rl.evaluate.evaluate on the episodes of the evaluation seed
-    with the run's seed as the policy's own stream (compare.seed_cells)."""
+    with the run's seed as the policy's own stream (compare.seeds.cells)."""
     sc = Scenario(num_uavs=3, num_sensors=6, episode_slots=8, seed=0)
     greedy = make_heuristic("greedy")
     # run seed == eval seed: the default evaluation
@@ -225,8 +225,8 @@ def test_every_run_sees_the_same_episodes():
 def test_per_seed_evaluation_scores_run_k_on_seed_k(tmp_path):
     """``evaluation = "per_seed"``: run k of every method is scored on the episodes of seed k
     (as a sweep's cells are), recorded as such and refused by a plan of the other protocol."""
-    from compare.seed_cells import checked_result
-    from compare.seed_table import read_table
+    from compare.seeds.cells import checked_result
+    from compare.seeds.table import read_table
 
     p = tmp_path / "per_seed.toml"
     p.write_text('title = "x"\nmethods = ["greedy"]\nseeds = [0, 1]\nevaluation = "per_seed"\n'
@@ -251,7 +251,7 @@ def test_per_seed_evaluation_scores_run_k_on_seed_k(tmp_path):
 def test_mfaoi_sweep_runs_a_seeds_plan_as_seeds_does(tmp_path, capsys):
     """One runner command for both file kinds: ``mfaoi-sweep PLAN.toml`` is ``mfaoi-compare
     seeds PLAN.toml`` (same tables); an option of the other file kind is one line, exit 2."""
-    from compare.sweep.cli import main as sweep_main
+    from compare.engine.cli import main as sweep_main
 
     p = tmp_path / "plan.toml"
     p.write_text('title = "x"\nmethods = ["greedy", "rstd"]\nseeds = [0, 1]\n[set]\n'
@@ -357,7 +357,7 @@ def test_bad_command_line_exits_2_and_writes_nothing(tmp_path, capsys):
 def test_learner_settings_reach_their_own_learner_only(tmp_path):
     """Fig. 6's plan sets ``ppo.clip``: the PPO learners train with it, MADQN and the task do
     not see it, and the dotted and the table spelling are one setting."""
-    from compare.seed_plan import Plan, learner_section
+    from compare.seeds.plan import Plan, learner_section
 
     base = 'title = "x"\nmethods = ["mfhppo", "mfhppo-nolstm", "madqn", "greedy"]\nseeds = [0, 1]\n'
     p = tmp_path / "clip.toml"
@@ -379,8 +379,8 @@ def test_solver_settings_reach_the_mfg_solve_and_key_it(tmp_path, monkeypatch):
     """A plan's ``solver.*`` keys (``solver.polling = "matching"``: the matching mean-field
     model) are the MFG controller's: its solve-mfg gets them, its shared solve is keyed by them
     and its record carries them; the task and the other methods do not see them."""
-    from compare import seed_cells
-    from compare.seed_plan import check_learner_keys_used
+    from compare.seeds import cells as seed_cells
+    from compare.seeds.plan import check_learner_keys_used
 
     p = tmp_path / "matching.toml"
     p.write_text('title = "x"\nmethods = ["mfg", "greedy"]\nseeds = [0, 1]\n[set]\n'

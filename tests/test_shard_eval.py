@@ -1,5 +1,5 @@
 """``mfaoi-compare evaluate-sharded``: shards of an evaluation, here or over Ray, give the
-numbers of one evaluate() call (rl/shards.py, compare/shard_eval.py)."""
+numbers of one evaluate() call (rl/shards.py, compare/evaluation/shard_eval.py)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from compare.cli import main
-from compare.shard_eval import run_shards
+from compare.evaluation.shard_eval import run_shards
 from mfg.system.scenario import Scenario
 from rl.evaluate import evaluate
 from rl.heuristics import HeuristicConfig

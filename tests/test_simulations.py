@@ -27,14 +27,14 @@ def no_simulation(monkeypatch) -> None:
     def refuse(*args, **kwargs):
         raise AssertionError("a renderer simulated")
 
-    import compare.consistency
-    import compare.density
+    import compare.evaluation.consistency
+    import compare.evaluation.density
     import rl.evaluate
 
     for module, name in ((rl.evaluate, "run_episodes"), (rl.evaluate, "evaluate"),
-                         (compare.density, "episode_positions"),
-                         (compare.consistency, "density_error_vs_swarm_size"),
-                         (compare.consistency, "aoi_gap_vs_swarm_size")):
+                         (compare.evaluation.density, "episode_positions"),
+                         (compare.evaluation.consistency, "density_error_vs_swarm_size"),
+                         (compare.evaluation.consistency, "aoi_gap_vs_swarm_size")):
         monkeypatch.setattr(module, name, refuse)
 
 

@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 
 from compare.cli import main as compare_main
+from compare.engine.cli import main as sweep_main
 from compare.spec import GRID, SEEDS, load_spec
-from compare.sweep.cli import main as sweep_main
 from mfg.runs.config import UserInputError
 
 ROOT = Path(__file__).resolve().parents[1]

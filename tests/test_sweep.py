@@ -15,21 +15,21 @@ from pathlib import Path
 
 import pytest
 
+from compare.engine import planning
+from compare.engine.cells import inspect_cell
+from compare.engine.cli import main as sweep_main
+from compare.engine.folder import SweepDir
+from compare.engine.hashing import file_sha256, grid_sha256
+from compare.engine.planning import concrete, plan
+from compare.engine.table import METRICS, table
 from compare.experiments import cell_commands, load_experiment
-from compare.sweep import planning
-from compare.sweep.cells import inspect_cell
-from compare.sweep.cli import main as sweep_main
-from compare.sweep.folder import SweepDir
-from compare.sweep.hashing import file_sha256, grid_sha256
-from compare.sweep.planning import concrete, plan
-from compare.sweep.table import METRICS, table
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "experiments" / "tiny.toml"
 METRIC_COLUMNS = ("experiment", "method", "num_uavs", "seed", "status", *METRICS)
 
 # The local run happens in a fresh interpreter so that it can report what it imported.
-_REPORT_IMPORTS = ("import json, sys; from compare.sweep.cli import main; rc = main(sys.argv[1:]);"
+_REPORT_IMPORTS = ("import json, sys; from compare.engine.cli import main; rc = main(sys.argv[1:]);"
                    " print(json.dumps({'rc': rc, 'ray': 'ray' in sys.modules}))")
 
 
@@ -326,7 +326,7 @@ def _processes_mentioning(text: str) -> list[str]:
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_ctrl_c_or_sigterm_stops_cleanly(tmp_path, sig):
     out = tmp_path / "sweep"
-    proc = subprocess.Popen([sys.executable, "-m", "compare.sweep", str(TINY), "--out", str(out),
+    proc = subprocess.Popen([sys.executable, "-m", "compare.engine", str(TINY), "--out", str(out),
                              "--workers", "2"], cwd=ROOT, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60
     while not list(out.glob("cells/.*.partial-*/logs/0.stderr")):
@@ -350,7 +350,7 @@ def test_ctrl_c_stops_a_ray_sweep_cleanly(tmp_path):
     task, which kills its commands and removes its scratch folder."""
     pytest.importorskip("ray", reason="Ray is not installed (pip install -e '.[ray]')")
     out, before = tmp_path / "sweep", set(_scratch_folders())
-    proc = subprocess.Popen([sys.executable, "-m", "compare.sweep", str(TINY), "--out", str(out),
+    proc = subprocess.Popen([sys.executable, "-m", "compare.engine", str(TINY), "--out", str(out),
                              "--workers", "2", "--backend", "ray"], cwd=ROOT,
                             stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
@@ -422,7 +422,7 @@ def test_another_experiments_sweep_folder_is_refused_untouched(local_sweep, tmp_
     other = tmp_path / "other.toml"  # another name, and other cells (another grid)
     other.write_text(TINY.read_text().replace("num_uavs = [2, 3]", "num_uavs = [4]"))
     before = tree_bytes(out)
-    proc = subprocess.run([sys.executable, "-m", "compare.sweep", str(other), "--out", str(out),
+    proc = subprocess.run([sys.executable, "-m", "compare.engine", str(other), "--out", str(out),
                            "--workers", "1"], capture_output=True, text=True, timeout=120,
                           cwd=ROOT)
     assert proc.returncode == 2, proc.stderr
@@ -465,8 +465,8 @@ def test_the_same_experiment_resumes_its_folder(local_sweep, tmp_path, capsys):
 def test_the_claims_read_a_sweep_folder_as_they_read_a_seeds_folder(local_sweep, capsys):
     """One record reader for every experiment folder (compare.records): a sweep's finished
     cells become the claims' samples with the sweep's own numbers (its results.csv)."""
-    from compare.claims import samples_from_cells
     from compare.cli import main as compare_main
+    from compare.pages.claims import samples_from_cells
     from compare.records import folder_kind, read_sweep
 
     out, _ = local_sweep

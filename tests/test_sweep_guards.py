@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
+from compare.engine.cli import main as sweep_main
 from compare.experiments import load_experiment
-from compare.sweep.cli import main as sweep_main
 from mfg.runs.config import UserInputError
 
 ROOT = Path(__file__).resolve().parents[1]

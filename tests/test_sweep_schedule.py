@@ -1,4 +1,4 @@
-"""The one scheduler (compare.sweep.schedule): a task starts only after its prerequisite has
+"""The one scheduler (compare.engine.schedule): a task starts only after its prerequisite has
 finished, a failed prerequisite fails its dependents unrun, the work meanwhile runs once, and a
 stop collects what finished before it and stops the backend. Local backend, no processes."""
 
@@ -8,7 +8,7 @@ import threading
 
 import pytest
 
-from compare.sweep.schedule import local_backend, schedule
+from compare.engine.schedule import local_backend, schedule
 
 
 def test_a_task_starts_after_its_prerequisite_and_a_failure_blocks_its_dependents():

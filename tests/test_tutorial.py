@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from compare.cli import main as compare_main
-from compare.sweep.cli import main as sweep_main
+from compare.engine.cli import main as sweep_main
 from mfg.cli import main as solve_main
 from rl.cli import main as train_main
 

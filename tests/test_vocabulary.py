@@ -4,7 +4,7 @@ still working for one release with a warning, and heuristic runs refusing learne
 import pytest
 
 from compare.cli import build_parser as compare_parser
-from compare.sweep.cells import same_commands
+from compare.engine.cells import same_commands
 from rl.cli import build_parser as train_parser
 
 
@@ -51,7 +51,7 @@ def test_a_cell_finished_before_its_record_command_is_kept():
 
 
 def test_workers_default_to_one_everywhere():
-    from compare.sweep.cli import build_parser as sweep_parser
+    from compare.engine.cli import build_parser as sweep_parser
 
     assert compare_parser().parse_args(["report"]).workers == 1
     assert compare_parser().parse_args(["seeds", "p.toml", "--out", "x"]).workers == 1
@@ -59,7 +59,7 @@ def test_workers_default_to_one_everywhere():
 
 
 def test_the_sweep_takes_the_first_n_seeds_too(tmp_path, capsys):
-    from compare.sweep.cli import parse_options
+    from compare.engine.cli import parse_options
     from mfg.runs.commandline import run_command
 
     exp = tmp_path / "e.toml"
