@@ -33,9 +33,9 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from compare.certify.cli import add_certify_parser, cmd_certify
-from compare.evaluation import shard_eval
+from compare.evaluation import shard_cli
 from compare.evaluation.density_cli import add_density_parser, cmd_density
-from compare.evaluation.evaluate_mfg import add_evaluate_mfg_parser, cmd_evaluate_mfg
+from compare.evaluation.evaluate_cli import add_evaluate_mfg_parser, cmd_evaluate_mfg
 from compare.pages.claims_cli import add_claims_parser, cmd_claims
 from compare.pages.figures_cli import add_figures_parser, cmd_figures
 from compare.pages.report_cli import add_report_parser, cmd_report
@@ -54,7 +54,7 @@ def subcommands() -> dict[str, Subcommand]:
     in the order ``--help`` lists them."""
     return {"evaluate-mfg": (add_evaluate_mfg_parser, cmd_evaluate_mfg),
             "density": (add_density_parser, cmd_density),
-            "evaluate-sharded": (shard_eval.add_parser, shard_eval.cmd_evaluate_sharded),
+            "evaluate-sharded": (shard_cli.add_parser, shard_cli.cmd_evaluate_sharded),
             "report": (add_report_parser, cmd_report),
             "seeds": (add_seeds_parser, cmd_seeds),
             "claims": (add_claims_parser, cmd_claims),

@@ -6,8 +6,9 @@ label of tables and figures).
 
 ``train-rl`` (:mod:`rl.cli`, :mod:`rl.train_run`), loading a trained policy
 (:mod:`rl.learned`), the experiment files and the sweep (:mod:`compare.experiments`,
-:mod:`compare.sweep`), the report (:mod:`compare.report`, :mod:`compare.figures`) and the
-multi-seed plans (:mod:`compare.seed_plan`, :mod:`compare.seed_cells`) all look methods up
+:mod:`compare.engine`), the report (:mod:`compare.pages.report_cli`,
+:mod:`compare.pages.figures`) and the
+multi-seed plans (:mod:`compare.seeds.plan`, :mod:`compare.seeds.cells`) all look methods up
 here, so adding one is one entry in :data:`METHODS` and, for an experiment, one in
 :data:`VARIANTS` (docs/architecture.md, "Where to change what").
 

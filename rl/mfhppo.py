@@ -152,7 +152,8 @@ class PPOTrainer:
         return self.cfg.num_envs
 
     def build_network(self, scenario: Scenario, cfg: PPOConfig) -> torch.nn.Module:
-        """The trained network: every UAV's (a subclass may train fewer, compare/certify.py)."""
+        """The trained network: every UAV's (a subclass may train fewer,
+        compare/certify/certificates.py)."""
         return build_network(scenario, cfg)
 
     def _denormalise(self, value: torch.Tensor) -> torch.Tensor:

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from compare.evaluation.density import empirical_density
-from compare.evaluation.evaluate_mfg import PROG, add_solution_options
+from compare.evaluation.evaluate_cli import PROG, add_solution_options, solution_options
 from compare.evaluation.metrics import distances_over_time, sampling_floor
 from compare.plots import plot_density_distances, plot_heatmaps
 from mfg.runs.commandline import add_renamed_option
@@ -103,7 +103,7 @@ def cmd_density(args: argparse.Namespace) -> int:
         args.eval_episodes = DENSITY_BUDGETS[args.budget]
     _positive("--eval-episodes", args.eval_episodes)
     check_out_dir(args.out, args.overwrite, {"--solution": args.solution})
-    sol, scenario, parts = load_solution_scenario(args,
+    sol, scenario, parts = load_solution_scenario(solution_options(args), args.command,
                                                   uses_heuristics=args.policy in HEURISTICS)
     check_evaluation_memory(scenario, args.eval_episodes, f"{PROG} density")
     policy = density_policy(args, sol, scenario, parts)

@@ -20,6 +20,7 @@ from pathlib import Path
 from compare.evaluation.consistency import pde_average_aoi
 from mfg.runs.config import UserInputError, to_mapping
 from mfg.runs.results import check_out_dir, results_dir
+from mfg.solution_file import SolutionOptions
 from rl.eval_files import print_evaluation, write_evaluation
 from rl.evaluate import evaluate
 from rl.memory import check_evaluation_memory
@@ -31,6 +32,7 @@ from rl.mfg_motion import (
     Lookahead,
 )
 from rl.mfg_policy import (
+    ASSIGNMENT_RULE,
     POLLING_RULES,
     MFGPolicy,
     load_solution_scenario,
@@ -97,6 +99,11 @@ def horizon_arg(text: str) -> int | str:
                                          f" {text!r}") from None
 
 
+def solution_options(args: argparse.Namespace) -> SolutionOptions:
+    """The solution and scenario options of a command that flies a solution."""
+    return SolutionOptions(args.solution, tuple(args.overrides), args.seed)
+
+
 def cmd_evaluate_mfg(args: argparse.Namespace) -> int:
     """``evaluate-mfg``: fly the solved equilibrium feedback in the simulator with the chosen
     polling rule, evaluate it with common random numbers and write the results folder."""
@@ -107,7 +114,7 @@ def cmd_evaluate_mfg(args: argparse.Namespace) -> int:
         raise UserInputError(f"--lookahead-horizon {args.lookahead_horizon} does nothing here:"
                              " it acts only with --motion lookahead")
     check_out_dir(args.out, args.overwrite, {"--solution": args.solution})
-    sol, scenario, parts = load_solution_scenario(args)
+    sol, scenario, parts = load_solution_scenario(solution_options(args), args.command)
     check_evaluation_memory(scenario, args.eval_episodes, f"{PROG} evaluate-mfg")
     # the expected-age rule weighs as the solver did: (a_j p_link)^(1/tau)
     args.polling = polling_rule(parts["solver"].polling, args.polling)
@@ -116,7 +123,7 @@ def cmd_evaluate_mfg(args: argparse.Namespace) -> int:
     lookahead = Lookahead(horizon=args.lookahead_horizon if given else DEFAULT_HORIZON)
     if args.motion == "lookahead":
         sol = with_value(args.solution, sol)
-        if auto and args.polling == "matching":  # (MFGPolicy refuses the other rules)
+        if auto and args.polling == ASSIGNMENT_RULE:  # (MFGPolicy refuses the other rules)
             lookahead = Lookahead(horizon=pick_horizon(sol, scenario, scenario.seed))
     policy = MFGPolicy(sol, polling=args.polling,
                        temperature=parts["solver"].polling_temperature, motion=args.motion,
