@@ -1,7 +1,7 @@
 """The one child command of the experiment engine's workers: ``python -m compare.cell KIND ...``.
 
-A worker (a local child process or a Ray task) runs one cell through this command, whatever
-pipeline planned it; each kind of cell is one entry of :data:`FORMS`:
+A worker (a local long-lived worker process, or a Ray task) runs cells through this command,
+whatever pipeline planned it; each kind of cell is one entry of :data:`FORMS`:
 
 - ``sweep STAGE``: one cell of a grid sweep, the job its parent wrote into ``STAGE/job.json``:
   its steps (``train-rl``, ``solve-mfg``, ``evaluate-mfg``, the page's simulation) called in

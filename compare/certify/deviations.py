@@ -16,6 +16,7 @@ import numpy as np
 
 from rl.core import SwarmCore
 from rl.heuristics import myopic_flight
+from rl.indices import SEQUENTIAL_WEIGHT, make_weight
 from rl.methods import make_heuristic
 from rl.sensor_obs import difference_reward
 
@@ -56,7 +57,9 @@ class FieldMotion:
             return heading, speed, sensor
         link = core.p_link(core.distances())  # (B, I, J)
         age = core.state.aoi  # (B, J)
-        weight = age * link[:, 0]
+        # the score of the registry's weight for one UAV choosing alone (A_j p_0j: the
+        # sequential heuristics' weight), not a formula of its own
+        weight = make_weight(SEQUENTIAL_WEIGHT).pairs(core, link[:, 0], age)
         if self.rule == "aware" and core.num_uavs > 1:
             others = link[:, 1:] * age[:, None, :]
             pi = others / np.maximum(others.sum(-1, keepdims=True), 1e-300)

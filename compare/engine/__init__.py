@@ -4,7 +4,8 @@ into one table. The command is ``mfaoi-sweep`` (:mod:`compare.engine.cli`); the 
 judged by :func:`inspect_cell` (:mod:`compare.engine.cells`).
 
 One concept per module: :mod:`~compare.engine.planning` (cells as jobs and their commands),
-:mod:`~compare.engine.supervise` (running a cell as one child process),
+:mod:`~compare.engine.supervise` (a cell's process under one supervisor),
+:mod:`~compare.engine.workers` (the local backend's long-lived workers),
 :mod:`~compare.engine.steps` (that child: the cell's commands called in process, the marker last),
 :mod:`~compare.engine.hashing`, :mod:`~compare.engine.cells` (the test of *finished*),
 :mod:`~compare.engine.lock`, :mod:`~compare.engine.folder` (the sweep folder),
@@ -30,10 +31,14 @@ folders. Only cells whose folder checks out are merged. A folder holds one exper
 another experiment is refused (exit 2, nothing touched; see
 :func:`compare.engine.folder.check_sweep_folder`).
 
-Backends: ``local`` (default) runs up to ``--workers`` cells at a time, each as one child
-process ``python -m compare.cell sweep STAGE`` (the engine's one child command); ``ray`` sends
-one task per cell, which starts the same child, to a Ray cluster (or a local Ray instance) with
-the cell's CPUs and GPUs declared. Ray is an optional extra, imported only by the ray backend.
+Backends (chosen in one place, :func:`compare.engine.schedule.choose_backend`): ``local``
+(default) runs up to ``--workers`` cells at a time on long-lived worker processes
+(``python -m compare.cell worker``, :mod:`~compare.engine.workers`), each running cell after
+cell, so that the interpreter, torch and the solver's compiled kernels load once per worker;
+``ray`` sends one task per cell, which starts the one-cell child ``python -m compare.cell sweep
+STAGE``, to a Ray cluster (or a local Ray instance) with the cell's CPUs and GPUs declared. Ray
+is an optional extra, imported only by the ray backend. The MFG solve a cell needs in process
+is :mod:`~compare.engine.equilibrium` (solved once per settings in a process).
 """
 
 from compare.engine.cells import CellState, inspect_cell

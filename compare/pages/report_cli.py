@@ -104,7 +104,8 @@ def add_report_parser(sub) -> None:
     p.add_argument("--no-run", action="store_true",
                    help="run nothing: write the pages from the cells already finished")
     p.add_argument("--workers", type=int, default=WORKERS, metavar="N",
-                   help=f"cells at a time, each a child process (default {WORKERS})")
+                   help=f"cells at a time, each on a worker process that runs cell after cell"
+                        f" (default {WORKERS})")
     p.add_argument("--runs", default="runs", metavar="DIR",
                    help="where the cells' results live (resumable; default runs/)")
     p.add_argument("--out", default=None, metavar="DIR",
