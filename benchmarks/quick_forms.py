@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -53,18 +54,25 @@ def load() -> str:
     return f"{one:.2f} (5-min {five:.2f})"
 
 
+def _children_cpu() -> float:
+    """User + system CPU seconds of this process's finished children (and theirs): what a form
+    costs whatever else the machine runs, beside its wall time, which the load stretches."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
 def timed(name: str, argv: list[str], target: float | None) -> bool:
     """Run ``argv`` from the repository root and print its wall time, target and load; returns
     whether it met the target (and exited 0)."""
     before = load()
-    start = time.perf_counter()
+    start, cpu0 = time.perf_counter(), _children_cpu()
     proc = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True)
-    wall = time.perf_counter() - start
+    wall, cpu = time.perf_counter() - start, _children_cpu() - cpu0
     ok = proc.returncode == 0 and (target is None or wall <= target)
     goal = "no target" if target is None else f"target {target:.0f} s"
     verdict = "" if target is None else ("  met" if ok else "  MISSED")
     print(with_load(f"{name:15s} {wall:7.1f} s  ({goal}; load {before} before; exit"
-                    f" {proc.returncode}){verdict}"), flush=True)
+                    f" {proc.returncode}; {cpu:.1f} s of CPU){verdict}"), flush=True)
     if proc.returncode != 0:
         print(proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else "(no stderr)")
     return ok
