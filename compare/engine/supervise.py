@@ -155,7 +155,9 @@ class CellRunner(Protocol):
     """Runs a staged cell in a process of its own and gives its exit code
     (:class:`compare.engine.workers.WorkerPool`)."""
 
-    def run(self, stage: Path, label: str, progress: Callable[[], Path]) -> int: ...
+    def run(self, stage: Path, label: str, progress: Callable[[], Path]) -> int:
+        """The exit code of the cell staged in ``stage`` (``label`` names it in progress
+        lines, ``progress()`` is the log whose last line they show)."""
 
 
 def execute(job: Job, stage: Path, sup: Supervisor, python: str = sys.executable,
