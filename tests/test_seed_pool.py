@@ -116,16 +116,21 @@ def stop_when(proc: subprocess.Popen, trained: Callable[[], bool], stop: int, ou
         time.sleep(0.2)
 
 
+# Long enough that both learners log iterations before either finishes (at 80 episodes one run
+# took 2 s here, and the stop often came after the end)
+EPISODES = 400
+
+
 def test_a_stop_or_a_kill_ends_the_workers_after_a_checkpoint_and_a_rerun_finishes(tmp_path):
     """SIGTERM: the command stops its workers and exits 130. The same command resumes, and is
     killed (SIGKILL) once it has trained further: it cannot clean up, and its workers end
     themselves (PR_SET_PDEATHSIG) the same way, each after a new checkpoint. The third run
     finishes the plan from there. (One plan stopped twice: half the training of two plans.)"""
-    plan = write_plan(tmp_path, episodes=80)
+    plan = write_plan(tmp_path, episodes=EPISODES)
     out = tmp_path / "out"
     argv = [sys.executable, "-m", "compare.cli", "seeds", str(plan), "--out", str(out),
             "--methods", "mfhppo", "--workers", "2"]
-    training = [out / "cells" / f".mfhppo__episodes=80__seed={s}.training" for s in (0, 1)]
+    training = [out / "cells" / f".mfhppo__episodes={EPISODES}__seed={s}.training" for s in (0, 1)]
     stop_when(subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                text=True), lambda: all(rows_of(t) for t in training),
               signal.SIGTERM, out)
@@ -142,8 +147,8 @@ def test_a_stop_or_a_kill_ends_the_workers_after_a_checkpoint_and_a_rerun_finish
     assert done.returncode == 0, done.stderr
     finished = runs(out)
     assert len(finished) == 2
-    curve = finished["mfhppo__episodes=80__seed=0"][1]
-    assert curve[-1][0] == 80 and [e for e, _ in curve] == sorted({e for e, _ in curve})
+    curve = finished[f"mfhppo__episodes={EPISODES}__seed=0"][1]
+    assert curve[-1][0] == EPISODES and [e for e, _ in curve] == sorted({e for e, _ in curve})
 
 
 def test_a_failed_run_is_named_and_the_others_are_kept(tmp_path, capsys):
