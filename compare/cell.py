@@ -1,14 +1,17 @@
 """The one child command of the experiment engine's workers: ``python -m compare.cell KIND ...``.
 
-A worker (a local child process or a Ray task) runs one cell through this command, whatever
-pipeline planned it; each kind of cell is one entry of :data:`FORMS`:
+A worker (a local long-lived worker process, or a Ray task) runs cells through this command,
+whatever pipeline planned it; each kind of cell is one entry of :data:`FORMS`:
 
 - ``sweep STAGE``: one cell of a grid sweep, the job its parent wrote into ``STAGE/job.json``:
   its steps (``train-rl``, ``solve-mfg``, ``evaluate-mfg``, the page's simulation) called in
-  this process one after another by :func:`compare.sweep.steps.run_job`, the marker
+  this process one after another by :func:`compare.engine.steps.run_job`, the marker
   ``STAGE/cell.json`` last;
+- ``worker``: the local backend's long-lived worker (:mod:`compare.engine.workers`): sweep
+  cells one after another, each stage read as one JSON line on standard input and run as
+  ``sweep STAGE`` runs it, its exit code answered on standard output;
 - ``seeds OUT METHOD SEED``: one (method, seed) run of the seeds plan ``OUT/plan.toml``,
-  trained and evaluated in this process by :func:`compare.seed_cells.run_cell` into
+  trained and evaluated in this process by :func:`compare.seeds.cells.run_cell` into
   ``OUT/cells/METHOD__episodes=N__seed=K/`` (its ``result.json`` last).
 
 It runs under :func:`mfg.runs.commandline.run_command`: SIGTERM from the worker's supervisor
@@ -22,8 +25,10 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from compare.sweep.steps import KIND as SWEEP
-from compare.sweep.steps import run_job
+from compare.engine.steps import KIND as SWEEP
+from compare.engine.steps import run_job
+from compare.engine.workers import KIND as WORKER
+from compare.engine.workers import serve
 from mfg.runs.config import UserInputError
 from mfg.runs.results import set_command
 
@@ -42,8 +47,8 @@ def _seeds(args: Sequence[str]) -> int:
         raise UserInputError(f"usage: python -m {MODULE} {SEEDS} OUT METHOD SEED")
     # Imported here, not at the top: the seeds code imports torch (seconds of every child's
     # start), which a sweep cell of heuristics never needs.
-    from compare.seed_cells import run_cell
-    from compare.seed_plan import load_plan
+    from compare.seeds.cells import run_cell
+    from compare.seeds.plan import load_plan
 
     # its folders are the seeds command's; it ends with its supervisor (run_command's rule)
     set_command("mfaoi-compare seeds")
@@ -61,7 +66,15 @@ def _sweep(args: Sequence[str]) -> int:
     return run_job(Path(args[0]))
 
 
-FORMS: dict[str, Callable[[Sequence[str]], int]] = {SEEDS: _seeds, SWEEP: _sweep}
+def _worker(args: Sequence[str]) -> int:
+    if args:
+        raise UserInputError(f"usage: python -m {MODULE} {WORKER}: it reads its cells' stages"
+                             " on standard input")
+    return serve()
+
+
+FORMS: dict[str, Callable[[Sequence[str]], int]] = {SEEDS: _seeds, SWEEP: _sweep,
+                                                    WORKER: _worker}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

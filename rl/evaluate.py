@@ -95,7 +95,7 @@ def evaluate(policy: Policy, scenario: Scenario, episodes: int, seed: int, *,
     The episodes are the environment stream of ``seed``; the policy's own randomness is the
     policy stream of ``policy_seed`` (default ``seed``). An experiment scores every run of
     every method on the episodes of one evaluation seed with ``policy_seed`` the run's seed
-    (common random numbers across methods and runs, :mod:`compare.seed_cells`)."""
+    (common random numbers across methods and runs, :mod:`compare.seeds.cells`)."""
     if episodes < 1:
         raise ValueError(f"episodes = {episodes} is out of range: allowed [1, inf]")
     env_rng, policy_rng = episode_rngs(seed)

@@ -16,7 +16,8 @@ bilinearly between cell centres at its own position, and polls by one of three r
   start and x̂ = reflect(x + v Δt) is the deterministic part of where the UAV polls from (the
   simulator moves first, then polls). The polls then depend on the ages only through the
   deterministic a(t), as in the PDE, which is what the AoI consistency check
-  (:func:`compare.consistency.aoi_gap_vs_swarm_size`) needs. The solution file does not record
+  (:func:`compare.evaluation.consistency.aoi_gap_vs_swarm_size`) needs. The solution file does
+  not record
   the solver's polling temperature τ: pass ``temperature`` (the weights become
   (a_j p_link)^(1/τ), docs/model.md §4), 1 by default.
 

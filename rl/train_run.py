@@ -2,7 +2,7 @@
 evaluate the trained policy with common random numbers and write the results folder.
 
 :func:`run_training` is the one learner driver: ``train-rl`` and every experiment's cell
-(:mod:`compare.seed_cells`) train through it, on the full task or its discrete variant.
+(:mod:`compare.seeds.cells`) train through it, on the full task or its discrete variant.
 
 While it trains, the run lives in ``.<out>.training/`` beside ``--out`` (config, seed, versions,
 ``run.json``, ``metrics.csv``, ``checkpoint.pt``); ``--resume`` continues it from there; when

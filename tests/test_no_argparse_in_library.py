@@ -11,10 +11,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("mfg", "rl", "compare")
 CLI_NAMES = ("cli", "entry", "commandline")  # mfg/runs/commandline.py: the argparse home
-# compare/'s library modules that still parse or take a Namespace: the run-API work of issue
-# 38 (compare/ part) moves their command lines into CLI modules and empties this list
-COMPARE_OFFENDERS = {"compare/certify_run.py", "compare/report.py", "compare/shard_eval.py",
-                     "compare/simulations.py"}
+CLI_SUFFIX = "_cli"  # a subcommand's own module in a subpackage (compare/pages/report_cli.py)
+# compare/'s library modules that still parse or take a Namespace: the records' command
+# (python -m compare.simulations, the name every cell's last command carries) still holds the
+# simulations it runs beside its parser
+COMPARE_OFFENDERS = {"compare/simulations.py"}
 
 
 def argparse_uses(path: Path) -> list[str]:
@@ -34,7 +35,7 @@ def argparse_uses(path: Path) -> list[str]:
 
 def library_modules() -> list[Path]:
     return [p for pkg in PACKAGES for p in sorted((ROOT / pkg).rglob("*.py"))
-            if p.stem not in CLI_NAMES]
+            if p.stem not in CLI_NAMES and not p.stem.endswith(CLI_SUFFIX)]
 
 
 def test_no_library_module_imports_argparse_or_takes_a_namespace():

@@ -11,7 +11,7 @@ import json
 import numpy as np
 import pytest
 
-from compare.certify import CertifyConfig
+from compare.certify.certificates import CertifyConfig
 from compare.cli import main as compare_main
 from mfg.aging import make_age_model
 from mfg.cli import main as solve_main

@@ -1,0 +1,60 @@
+"""``mfaoi-compare evaluate-sharded``: a heuristic's evaluation of a large swarm in shards, on
+this machine or over Ray, with the numbers of one ``train-rl --algo NAME`` run.
+
+The episodes are :func:`rl.evaluate.evaluate`'s batches (``--batch-size`` episodes each, 64 as
+``train-rl``'s); each shard is a contiguous range of them (:mod:`rl.shards`), one Ray task per
+shard on the scheduler of ``mfaoi-sweep`` (:func:`compare.engine.schedule.ray_backend`: a
+cluster at ``--ray-address``, or a local Ray instance of ``--workers`` CPUs), or one after
+another here with ``--backend local``. The joined result equals the one-call evaluation with
+the same batch size, episode by episode (tests/test_shard_eval.py), and is written as
+``train-rl`` writes an evaluation (episodes.csv, summary.json, aoi_over_time.png).
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import Future
+from typing import Any
+
+from mfg.runs.config import from_mapping, to_mapping
+from mfg.system.scenario import Scenario
+from rl.evaluate import EvalResult
+from rl.heuristics import HeuristicConfig
+from rl.methods import make_heuristic
+from rl.shards import evaluate_batches, join, shard_ranges
+
+
+def shard_task(algo: str, scenario: dict[str, Any], heuristics: dict[str, Any], episodes: int,
+               batch_size: int, first: int, last: int) -> EvalResult:
+    """One shard, from plain mappings (what a Ray task receives): batches [first, last)."""
+    sc = from_mapping(Scenario, scenario)
+    policy = make_heuristic(algo, from_mapping(HeuristicConfig, heuristics))
+    return evaluate_batches(policy, sc, episodes, sc.seed, first, last, batch_size=batch_size)
+
+
+def run_shards(algo: str, scenario: Scenario, heuristics: HeuristicConfig, episodes: int,
+               batch_size: int, shards: int, backend: str = "local", workers: int = 2,
+               address: str | None = None) -> EvalResult:
+    """The evaluation in up to ``shards`` shards on ``backend``, joined in batch order."""
+    ranges = shard_ranges(episodes, batch_size, shards)
+    args = [(algo, to_mapping(scenario), to_mapping(heuristics), episodes, batch_size, a, b)
+            for a, b in ranges]
+    from compare.engine.schedule import choose_backend
+
+    return choose_backend(backend, {
+        "local": lambda: join([shard_task(*a) for a in args]),
+        "ray": lambda: _on_ray(args, workers, address)})
+
+
+def _on_ray(args: list[tuple], workers: int, address: str | None) -> EvalResult:
+    """The shards as Ray tasks on the scheduler of ``mfaoi-sweep``, joined in batch order."""
+    from compare.engine.schedule import ray_backend, schedule
+
+    results: dict[int, EvalResult] = {}
+
+    def collect(k: int, fut: Future) -> bool:
+        results[k] = fut.result()
+        return True
+
+    where = ray_backend(workers, address, shard_task, lambda k: ({"num_cpus": 1}, args[k]))
+    schedule(list(range(len(args))), where, collect)
+    return join([results[k] for k in range(len(args))])
