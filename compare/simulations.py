@@ -20,7 +20,6 @@ folder already holds what its earlier commands wrote (``run/``, for mfg ``soluti
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import sys
@@ -30,8 +29,6 @@ from typing import Any
 
 import numpy as np
 
-from mfg.runs.commandline import Parser, run_command
-from mfg.runs.config import UserInputError
 from mfg.runs.results import write_text
 
 PROG = "compare.simulations"
@@ -173,42 +170,13 @@ def read_record(cell: Path, name: str) -> Any:
         return {k: data[k] for k in data.files}
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = Parser(prog=PROG, description=__doc__.split("\n\n")[0].replace("\n", " "))
-    p.add_argument("record", choices=("trajectory", "positions", "consistency"))
-    p.add_argument("--cell", required=True, metavar="DIR", help="the cell's folder")
-    p.add_argument("--method", required=True, help="the cell's method")
-    p.add_argument("--episodes", type=int, default=DENSITY_EPISODES,
-                   help="seeded episodes (positions; consistency: per swarm size)")
-    return p
-
-
-def _main(argv: Sequence[str] | None) -> int:
-    from rl.methods import METHODS
-
-    args = _parser().parse_args(argv)
-    cell = Path(args.cell)
-    if args.method not in METHODS:
-        raise UserInputError(f"--method {args.method!r} is not allowed: expected one of"
-                             f" {', '.join(METHODS)}")
-    if args.episodes < 2:
-        raise UserInputError(f"--episodes = {args.episodes} is out of range: allowed [2, inf]")
-    if not (cell / "run").is_dir():
-        raise UserInputError(f"--cell {args.cell!r} holds no run/ folder")
-    if args.record == "consistency" and args.method != "mfg":
-        raise UserInputError("consistency: --method must be mfg (it checks a solved PDE)")
-    if args.record == "trajectory":
-        record_trajectory(cell, args.method)
-    elif args.record == "positions":
-        record_positions(cell, args.method, args.episodes)
-    else:
-        record_consistency(cell, args.episodes)
-    return 0
-
-
 def main(argv: Sequence[str] | None = None) -> int:
-    """Write one record into a cell folder: exit 0, 2 on bad input (one line)."""
-    return run_command(_main, PROG, argv)
+    """Write one record into a cell folder: exit 0, 2 on bad input (one line). The command's
+    parser lives in :mod:`compare.evaluation.simulations_cli`; this name stays because every
+    cell's last command (old folders' too) runs ``python -m compare.simulations``."""
+    from compare.evaluation.simulations_cli import main as command
+
+    return command(argv)
 
 
 if __name__ == "__main__":

@@ -12,10 +12,9 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("mfg", "rl", "compare")
 CLI_NAMES = ("cli", "entry", "commandline")  # mfg/runs/commandline.py: the argparse home
 CLI_SUFFIX = "_cli"  # a subcommand's own module in a subpackage (compare/pages/report_cli.py)
-# compare/'s library modules that still parse or take a Namespace: the records' command
-# (python -m compare.simulations, the name every cell's last command carries) still holds the
-# simulations it runs beside its parser
-COMPARE_OFFENDERS = {"compare/simulations.py"}
+# library modules allowed to parse or take a Namespace anyway: none (the records' command,
+# python -m compare.simulations, parses in compare/evaluation/simulations_cli.py)
+COMPARE_OFFENDERS: set[str] = set()
 
 
 def argparse_uses(path: Path) -> list[str]:

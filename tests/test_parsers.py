@@ -8,7 +8,7 @@ import pytest
 
 from compare.cli import build_parser as compare_parser
 from compare.engine.cli import build_parser as sweep_parser
-from compare.simulations import _parser as simulations_parser
+from compare.evaluation.simulations_cli import _parser as simulations_parser
 from mfg.cli import build_parser as solve_parser
 from mfg.cli import main as solve_main
 from mfg.runs.commandline import plain_text

@@ -1,0 +1,60 @@
+"""The command that writes one record of a cell, ``python -m compare.simulations RECORD --cell DIR
+--method NAME [--episodes K]`` (:mod:`compare.simulations` holds the simulations; this module
+parses and checks the command line, then calls them)."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from pathlib import Path
+
+from compare import simulations
+from compare.simulations import (
+    DENSITY_EPISODES,
+    PROG,
+    record_consistency,
+    record_positions,
+    record_trajectory,
+)
+from mfg.runs.commandline import Parser, run_command
+from mfg.runs.config import UserInputError
+
+DESCRIPTION = simulations.__doc__.split("\n\n")[0].replace("\n", " ")  # the records' summary
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = Parser(prog=PROG, description=DESCRIPTION)
+    p.add_argument("record", choices=("trajectory", "positions", "consistency"))
+    p.add_argument("--cell", required=True, metavar="DIR", help="the cell's folder")
+    p.add_argument("--method", required=True, help="the cell's method")
+    p.add_argument("--episodes", type=int, default=DENSITY_EPISODES,
+                   help="seeded episodes (positions; consistency: per swarm size)")
+    return p
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    from rl.methods import METHODS
+
+    args = _parser().parse_args(argv)
+    cell = Path(args.cell)
+    if args.method not in METHODS:
+        raise UserInputError(f"--method {args.method!r} is not allowed: expected one of"
+                             f" {', '.join(METHODS)}")
+    if args.episodes < 2:
+        raise UserInputError(f"--episodes = {args.episodes} is out of range: allowed [2, inf]")
+    if not (cell / "run").is_dir():
+        raise UserInputError(f"--cell {args.cell!r} holds no run/ folder")
+    if args.record == "consistency" and args.method != "mfg":
+        raise UserInputError("consistency: --method must be mfg (it checks a solved PDE)")
+    if args.record == "trajectory":
+        record_trajectory(cell, args.method)
+    elif args.record == "positions":
+        record_positions(cell, args.method, args.episodes)
+    else:
+        record_consistency(cell, args.episodes)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Write one record into a cell folder: exit 0, 2 on bad input (one line)."""
+    return run_command(_main, PROG, argv)
