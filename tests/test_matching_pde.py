@@ -232,7 +232,7 @@ def test_a_sweep_cells_mfg_controller_flies_its_solutions_polling_model(tmp_path
     command does: a matching solution polls by the assignment, a proportional one samples."""
     import shutil
 
-    from compare.simulations import load_controller
+    from compare.evaluation.page_records import load_controller
     from mfg.cli import main as solve_main
 
     for polling, rule in (("matching", "matching"), ("proportional", "sample")):

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from compare.cli import main
+from compare.evaluation.page_records import FLOOR, POSITIONS, RECORDS_DIR, read_record
 from compare.experiments import load_experiment
-from compare.simulations import FLOOR, POSITIONS, RECORDS_DIR, read_record
 from compare.simulations import main as record_main
 
 DENSITY = """

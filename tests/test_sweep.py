@@ -116,7 +116,7 @@ def test_a_cell_finished_before_its_record_command_is_kept_not_redone(local_swee
     marker without the last ``compare.simulations`` command: the tiny sweep's cells are such
     cells for the same grid drawn as trajectories (the figure is not part of the grid). Kept,
     listed without a record; the next sweep runs nothing."""
-    from compare.simulations import TRAJECTORY, read_record
+    from compare.evaluation.page_records import TRAJECTORY, read_record
 
     out = copy_of(local_sweep, tmp_path)
     before = markers_mtime(out)

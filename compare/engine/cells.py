@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from compare.engine.planning import Job
-from compare.simulations import PROG as RECORD_MODULE
+from compare.evaluation.page_records import PROG as RECORD_MODULE
 
 MARKER = "cell.json"
 SUMMARY = "run/summary.json"
@@ -62,7 +62,7 @@ def same_commands(marked: Any, commands) -> bool:
     --train-episodes ran the same command under the old name; one finished before the pages'
     simulations became cell commands lacks only the last, record-writing command
     (:mod:`compare.simulations`), so it counts as finished without its record, which the pages
-    list as such (:func:`compare.simulations.read_record` gives None)."""
+    list as such (:func:`compare.evaluation.page_records.read_record` gives None)."""
     new = [list(c) for c in commands]
     forms = [new, [_old_train_flag(c) for c in new]]
     if len(new) > 1 and _writes_record(new[-1]):

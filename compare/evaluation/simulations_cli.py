@@ -1,6 +1,6 @@
-"""The command that writes one record of a cell, ``python -m compare.simulations RECORD --cell DIR
---method NAME [--episodes K]`` (:mod:`compare.simulations` holds the simulations; this module
-parses and checks the command line, then calls them)."""
+"""The command that writes one record of a cell, ``python -m compare.simulations RECORD
+--cell DIR --method NAME [--episodes K]``: it parses and checks the command line, then calls
+the simulations of :mod:`compare.evaluation.page_records`."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import argparse
 from collections.abc import Sequence
 from pathlib import Path
 
-from compare import simulations
-from compare.simulations import (
+from compare.evaluation import page_records
+from compare.evaluation.page_records import (
     DENSITY_EPISODES,
     PROG,
     record_consistency,
@@ -19,7 +19,7 @@ from compare.simulations import (
 from mfg.runs.commandline import Parser, run_command
 from mfg.runs.config import UserInputError
 
-DESCRIPTION = simulations.__doc__.split("\n\n")[0].replace("\n", " ")  # the records' summary
+DESCRIPTION = page_records.__doc__.split("\n\n")[0].replace("\n", " ")  # the records' summary
 
 
 def _parser() -> argparse.ArgumentParser:

@@ -21,6 +21,15 @@ from typing import Any
 
 import numpy as np
 
+from compare.evaluation.page_records import (
+    CONSISTENCY,
+    FLOOR,
+    POSITIONS,
+    TRAJECTORY,
+    cell_configs,
+    pde_per_slot,
+    read_record,
+)
 from compare.experiments import Experiment
 from compare.plots import (
     FIGSIZE,
@@ -31,15 +40,6 @@ from compare.plots import (
     finish,
     plot_seed_curves,
     wrapped_title,
-)
-from compare.simulations import (
-    CONSISTENCY,
-    FLOOR,
-    POSITIONS,
-    TRAJECTORY,
-    cell_configs,
-    pde_per_slot,
-    read_record,
 )
 from compare.stats import loglog_fit, mean_ci95
 from mfg.plots import (
