@@ -1,13 +1,8 @@
-"""``mfaoi-compare evaluate-sharded``: a heuristic's evaluation of a large swarm in shards, on
-this machine or over Ray, with the numbers of one ``train-rl --algo NAME`` run.
-
-The episodes are :func:`rl.evaluate.evaluate`'s batches (``--batch-size`` episodes each, 64 as
-``train-rl``'s); each shard is a contiguous range of them (:mod:`rl.shards`), one Ray task per
-shard on the scheduler of ``mfaoi-sweep`` (:func:`compare.engine.schedule.ray_backend`: a
-cluster at ``--ray-address``, or a local Ray instance of ``--workers`` CPUs), or one after
-another here with ``--backend local``. The joined result equals the one-call evaluation with
-the same batch size, episode by episode (tests/test_shard_eval.py), and is written as
-``train-rl`` writes an evaluation (episodes.csv, summary.json, aoi_over_time.png).
+"""The shards of ``mfaoi-compare evaluate-sharded`` (the command:
+:mod:`compare.evaluation.shard_cli`): each shard a contiguous range of
+:func:`rl.evaluate.evaluate`'s batches (:mod:`rl.shards`), run as one Ray task on the scheduler
+of ``mfaoi-sweep`` or one after another here; joined, they equal the one-call evaluation with
+the same batch size, episode by episode (tests/test_shard_eval.py).
 """
 
 from __future__ import annotations
