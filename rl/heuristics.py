@@ -18,7 +18,6 @@ from rl.indices import (
     WEIGHT_NAMES,
     AssignmentWeight,
     make_weight,
-    pair_score,
 )
 
 
@@ -346,18 +345,14 @@ class Matching(WeightedRule):
         """The weight's episode state; on large swarms the neighbour lists of the sparse path
         (rl/sparse_assignment.py), scored by the same weight."""
         super().reset(core, rng)
-        from rl.sparse_assignment import SparseMatcher, use_sparse
-        self.sparse = (SparseMatcher(core, self.link_tolerance,
-                                     pair_score(self.weight.name, core))
-                       if use_sparse(core.num_uavs, core.num_sensors, self.sparse_pairs)
-                       else None)
+        from rl.sparse_assignment import sparse_matcher
+        self.sparse = sparse_matcher(core, self.weight.name, self.link_tolerance,
+                                     self.sparse_pairs)
 
     def pairs_per_uav(self, scenario) -> int:
         """The UAV-sensor pairs per UAV that a slot works on (the memory check's)."""
-        from rl.sparse_assignment import sparse_pairs_per_uav, use_sparse
-        if not use_sparse(scenario.num_uavs, scenario.num_sensors, self.sparse_pairs):
-            return scenario.num_sensors
-        return sparse_pairs_per_uav(scenario, self.link_tolerance)
+        from rl.sparse_assignment import pairs_per_uav
+        return pairs_per_uav(scenario, self.link_tolerance, self.sparse_pairs)
 
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """This slot's assignment; hover or fly toward the assigned sensor."""

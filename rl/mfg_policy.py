@@ -10,7 +10,10 @@ bilinearly between cell centres at its own position, and polls by one of three r
   (:func:`rl.heuristics.matching_schedule`, scored by ``weight``, one of
   :data:`rl.indices.WEIGHTS`: ``heuristics.matching_weight``), the controller of a solution
   solved with ``solver.polling = "matching"`` (docs/model.md §4b), whose gains are that
-  assignment's;
+  assignment's. On a swarm of more than ``heuristics.sparse_pairs`` UAV-sensor pairs it runs
+  as the heuristic's does, on neighbour lists within the link radius of
+  ``heuristics.link_tolerance`` and an auction (rl/sparse_assignment.py), so a UAV's cost per
+  slot depends on the sensors within its radius, not on J (docs/performance.md, section (h));
 - ``polling="expected"``: the PDE's own continuum rule, sensor j with probability
   π_j ∝ a_j(t_k) p_link(|x̂ − y_j|), where a(t_k) are the *solution's* expected ages at the slot's
   start and x̂ = reflect(x + v Δt) is the deterministic part of where the UAV polls from (the
@@ -53,12 +56,17 @@ from rl.mfg_motion import (
     check_motion,
 )
 
-__all__ = ["ASSIGNMENT_RULE", "POLLING_RULES", "MFGPolicy", "load_solution_scenario",
+__all__ = ["ASSIGNMENT_RULE", "CONTROLLER_KEYS", "POLLING_RULES", "MFGPolicy", "controller_pairs",
+           "load_solution_scenario",
            "pick_horizon", "polling_rule", "solved_controller", "with_value"]
 
 # the simulator's polling rules (the module docstring); a polling model's entry names those
 # that fly its solutions (mfg.polling_models.PollingModel.rules)
 POLLING_RULES = ("sample", "max", "expected", "matching")
+# the [heuristics] keys the controller's matching rule reads: its weight and its sparse path
+CONTROLLER_KEYS = frozenset({"heuristics.matching_weight", "heuristics.link_tolerance",
+                             "heuristics.sparse_pairs"})
+HEURISTICS = HeuristicConfig()  # the matching rule's sparse-path defaults are the heuristic's
 ASSIGNMENT_RULE = "matching"  # the rule that polls the finite swarm's assignment
 
 
@@ -94,11 +102,11 @@ def load_solution_scenario(options: SolutionOptions, command: str,
     """The solution of ``options.solution`` and its scenario with the command line's
     overrides and seed (:func:`mfg.solution_file.load_solution_scenario`), with the
     heuristics' ``[heuristics]`` table: free to set where a heuristic runs (``density --policy
-    NAME``); elsewhere (``command``, named in the refusal) only
-    ``heuristics.matching_weight`` (the MFG controller's matching rule reads it) and the rest
+    NAME``); elsewhere (``command``, named in the refusal) only the keys of
+    :data:`CONTROLLER_KEYS` (the MFG controller's matching rule reads them) and the rest
     refused as unused."""
     keys = {o.split("=", 1)[0].strip() for o in options.overrides}
-    others = any(k.startswith("heuristics.") and k != "heuristics.matching_weight" for k in keys)
+    others = any(k.startswith("heuristics.") and k not in CONTROLLER_KEYS for k in keys)
     unused = {"heuristics": f"no heuristic runs in {command} with the MFG policy"} if (
         others and not uses_heuristics) else {}
     return solution_file.load_solution_scenario(options, {"heuristics": HeuristicConfig},
@@ -112,6 +120,18 @@ def with_value(folder: str | Path, sol: SavedSolution) -> SavedSolution:
     return replace(sol, u=read_value(folder, sol, where))
 
 
+def controller_pairs(polling: str, scenario: Scenario, link_tolerance: float,
+                     sparse_pairs: int) -> int:
+    """The UAV-sensor pairs per UAV that a slot of the controller with polling rule
+    ``polling`` works on (the memory check's): the matching rule's neighbour lists on a large
+    swarm (rl/sparse_assignment.py), otherwise every sensor."""
+    from rl.sparse_assignment import pairs_per_uav
+
+    if polling != ASSIGNMENT_RULE:
+        return scenario.num_sensors
+    return pairs_per_uav(scenario, link_tolerance, sparse_pairs)
+
+
 class MFGPolicy:
     """Equilibrium feedback v*(x, t) plus a polling rule (module docstring)."""
 
@@ -119,7 +139,9 @@ class MFGPolicy:
 
     def __init__(self, solution: SavedSolution, polling: str = "sample",
                  temperature: float = 1.0, motion: str = "feedback",
-                 lookahead: Lookahead = DEFAULT_LOOKAHEAD, weight: str = DEFAULT_WEIGHT) -> None:
+                 lookahead: Lookahead = DEFAULT_LOOKAHEAD, weight: str = DEFAULT_WEIGHT,
+                 link_tolerance: float = HEURISTICS.link_tolerance,
+                 sparse_pairs: int = HEURISTICS.sparse_pairs) -> None:
         if check_motion(motion) == "lookahead" and polling != ASSIGNMENT_RULE:
             raise UserInputError(f"motion = 'lookahead' flies toward the assignment's sensor:"
                                  f" it needs polling = {ASSIGNMENT_RULE!r}, got {polling!r}")
@@ -135,12 +157,26 @@ class MFGPolicy:
         self.sol, self.polling, self.temperature = solution, polling, temperature
         self.motion, self.lookahead = motion, lookahead
         self.weight = make_weight(weight)  # the matching rule's score
+        # the matching rule's path, as the matching heuristic's (heuristics.link_tolerance,
+        # heuristics.sparse_pairs): neighbour lists and an auction on large swarms
+        self.link_tolerance, self.sparse_pairs = link_tolerance, sparse_pairs
+        self.sparse = None  # the reset's SparseMatcher on a large swarm
 
     def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
-        """Check that the solution fits this core's scenario and keep the policy's generator."""
+        """Check that the solution fits this core's scenario, keep the policy's generator and,
+        for the matching rule on a large swarm, build its neighbour lists."""
+        from rl.sparse_assignment import sparse_matcher  # scipy's k-d tree: loaded when used
+
         check_matches(self.sol, core)
         self.rng = rng
         self.weight.reset(core)
+        self.sparse = (sparse_matcher(core, self.weight.name, self.link_tolerance,
+                                      self.sparse_pairs)
+                       if self.polling == ASSIGNMENT_RULE else None)
+
+    def pairs_per_uav(self, scenario: Scenario) -> int:
+        """The UAV-sensor pairs per UAV that a slot works on (the memory check's)."""
+        return controller_pairs(self.polling, scenario, self.link_tolerance, self.sparse_pairs)
 
     def _step_index(self, core: SwarmCore) -> int:
         """The PDE step at the slot's start (the PDE may take several steps per slot)."""
@@ -167,14 +203,22 @@ class MFGPolicy:
         w = p * self.sol.aoi[self._step_index(core)]
         return w if self.temperature == 1.0 else w ** (1.0 / self.temperature)
 
+    def assignment(self, core: SwarmCore) -> np.ndarray:
+        """(B, I) the matching rule's sensors: the dense assignment on every pair, or on a
+        large swarm the auction on each UAV's neighbour list (rl/sparse_assignment.py), whose
+        cost per UAV depends on the sensors in its link radius, not on J."""
+        if self.sparse is not None:
+            return self.sparse.schedule(core)
+        p = core.p_link(core.distances())
+        return matching_schedule(self.weight.score(core, p), p)
+
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Fly v* and poll by the chosen rule: ``max`` the largest weight, otherwise a sensor
         drawn in proportion to its weight (realised ages, or ``expected``: the PDE's expected
         ages from where the UAV will poll)."""
         heading, speed = self.velocity(core)
         if self.polling == ASSIGNMENT_RULE:
-            p = core.p_link(core.distances())
-            sensor = matching_schedule(self.weight.score(core, p), p)
+            sensor = self.assignment(core)
             if self.motion == "lookahead":
                 heading, speed = self.lookahead.velocity(core, self.sol, sensor,
                                                          (heading, speed))

@@ -21,6 +21,7 @@ from collections.abc import Callable
 import numpy as np
 
 from mfg.system.channel import make_link_probability
+from rl.indices import pair_score
 from rl.neighbours import SKIN_FRACTION, NeighbourLists, link_radius
 
 DEFAULT_GAP = 1e-6  # the auction's total within this many max scores of the optimum
@@ -90,6 +91,17 @@ class SparseMatcher:
         return sensor
 
 
+def sparse_matcher(core, weight: str, tolerance: float, sparse_pairs: int
+                   ) -> SparseMatcher | None:
+    """The assignment of ``core``'s swarm on neighbour lists, scored by the weight named
+    ``weight`` (:func:`rl.indices.pair_score`), where the swarm has more than ``sparse_pairs``
+    UAV-sensor pairs; None below, where the dense Hungarian path runs. The matching heuristic
+    and the MFG controller's matching rule both take their path from here."""
+    if not use_sparse(core.num_uavs, core.num_sensors, sparse_pairs):
+        return None
+    return SparseMatcher(core, tolerance, pair_score(weight, core))
+
+
 def use_sparse(num_uavs: int, num_sensors: int, sparse_pairs: int) -> bool:
     """Whether a swarm takes the sparse path: more than ``sparse_pairs`` UAV-sensor pairs
     (0: always; the dense path below, whose numbers the small swarms keep)."""
@@ -103,6 +115,14 @@ def sparse_pairs_per_uav(scenario, tolerance: float) -> int:
     radius = link_radius(make_link_probability(scenario), tolerance) * (1.0 + SKIN_FRACTION)
     share = min(1.0, np.pi * radius * radius / scenario.area**2)
     return int(min(scenario.num_sensors, 2.0 * share * scenario.num_sensors + 64))
+
+
+def pairs_per_uav(scenario, tolerance: float, sparse_pairs: int) -> int:
+    """The UAV-sensor pairs per UAV that a slot of the assignment works on (the memory
+    check's): every sensor on the dense path, :func:`sparse_pairs_per_uav` on the sparse."""
+    if not use_sparse(scenario.num_uavs, scenario.num_sensors, sparse_pairs):
+        return scenario.num_sensors
+    return sparse_pairs_per_uav(scenario, tolerance)
 
 
 def assignment_summary(policy, scenario) -> dict:

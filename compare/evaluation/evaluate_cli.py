@@ -35,11 +35,13 @@ from rl.mfg_policy import (
     ASSIGNMENT_RULE,
     POLLING_RULES,
     MFGPolicy,
+    controller_pairs,
     load_solution_scenario,
     pick_horizon,
     polling_rule,
     with_value,
 )
+from rl.sparse_assignment import assignment_summary
 
 PROG = "mfaoi-compare"
 
@@ -115,9 +117,13 @@ def cmd_evaluate_mfg(args: argparse.Namespace) -> int:
                              " it acts only with --motion lookahead")
     check_out_dir(args.out, args.overwrite, {"--solution": args.solution})
     sol, scenario, parts = load_solution_scenario(solution_options(args), args.command)
-    check_evaluation_memory(scenario, args.eval_episodes, f"{PROG} evaluate-mfg")
+    heuristics = parts["heuristics"]
+    sparse = {"link_tolerance": heuristics.link_tolerance,
+              "sparse_pairs": heuristics.sparse_pairs}
     # the expected-age rule weighs as the solver did: (a_j p_link)^(1/tau)
     args.polling = polling_rule(parts["solver"].polling, args.polling)
+    check_evaluation_memory(scenario, args.eval_episodes, f"{PROG} evaluate-mfg",
+                            pairs_per_uav=controller_pairs(args.polling, scenario, **sparse))
     auto = args.lookahead_horizon == "auto"
     given = args.lookahead_horizon not in (None, "auto")
     lookahead = Lookahead(horizon=args.lookahead_horizon if given else DEFAULT_HORIZON)
@@ -127,7 +133,7 @@ def cmd_evaluate_mfg(args: argparse.Namespace) -> int:
             lookahead = Lookahead(horizon=pick_horizon(sol, scenario, scenario.seed))
     policy = MFGPolicy(sol, polling=args.polling,
                        temperature=parts["solver"].polling_temperature, motion=args.motion,
-                       lookahead=lookahead, weight=parts["heuristics"].matching_weight)
+                       lookahead=lookahead, weight=heuristics.matching_weight, **sparse)
     motion = ({"motion": args.motion} if args.motion == "feedback" else
               {"motion": args.motion, "lookahead_horizon": lookahead.horizon,
                "lookahead_horizon_picked": auto})
@@ -138,6 +144,8 @@ def cmd_evaluate_mfg(args: argparse.Namespace) -> int:
     with results_dir(args.out, overwrite=args.overwrite, config=config, seed=scenario.seed,
                      inputs={"--solution": args.solution}) as stage:
         write_evaluation(stage, res, scenario, "mfg", polling=args.polling, **motion,
+                         **(assignment_summary(policy, scenario)
+                            if args.polling == ASSIGNMENT_RULE else {}),
                          solution=str(Path(args.solution).resolve()),
                          pde_average_aoi=pde, wall_time_s=time.perf_counter() - start)
     print_evaluation("mfg", res, args.out)
