@@ -11,8 +11,17 @@ Cases (each in its own process, so that its peak RSS is its own):
   and the auction), at growing I and J on fields of the paper's density;
 - ``city``: ``matching``, 2 episodes at I = 1,000, J = 5,000 on 7,071 m (target <= 5 min);
 - ``region``: ``matching``, 1 episode at I = 20,000, J = 100,000 on 31.6 km (<= 10 min, < 8 GB);
+- ``region-mfg``: the equilibrium's controller (rl/mfg_policy.py, the matching rule), 1 episode
+  at the region, on a coarse solve made first (``solve-mfg`` with 32 x 32 cells, 16 x 16
+  classes, 8 x 8 blocks, 2 iterations: the controller's cost does not depend on the
+  solution's quality);
 - ``agreement``: sparse against dense on the same 2 episodes at I = 300, J = 3,000, on the
   default 1 km field and on 3,873 m (target within 0.5%);
+- ``controller``: the MFG controller (v* and the matching rule, rl/mfg_policy.py) per slot
+  and per UAV against J, at the paper's density on a field scaled to match and on the
+  default 1 km field, on its sparse path and, where it fits, its dense one
+  (benchmarks/swarm_timing.py; the solution is a steady swirl: the controller's cost does not
+  depend on what the solver found);
 - ``learner``: MF-HPPO seconds per training episode at I = 20, J = 100 (defaults, every
   sensor, and ``ppo.candidates = 16``) and at I = 200, J = 1,000 on 3,162 m with 16 candidates
   (target <= 20x the defaults').
@@ -35,7 +44,7 @@ from mfg.runs.machine import with_load
 from mfg.system.scenario import Scenario
 
 LIGHT = ("slots", "city")
-CASES = ("slots", "city", "region", "agreement", "learner")
+CASES = ("slots", "city", "region", "region-mfg", "agreement", "controller", "learner")
 
 
 def _peak_mb() -> float:
@@ -93,7 +102,37 @@ def case_city() -> None:
 
 
 def case_region() -> None:
-    _episodes("region", {"num_uavs": 20000, "num_sensors": 100000, "area": 31623.0}, 1, 600.0)
+    _episodes("region", REGION, 1, 600.0)
+
+
+REGION = {"num_uavs": 20000, "num_sensors": 100000, "area": 31623.0}
+COARSE = ("solver.n=32", "solver.class_n=16", "solver.assignment_n=8", "solver.max_iter=2")
+
+
+def case_region_mfg() -> None:
+    import tempfile
+    from pathlib import Path
+
+    from mfg.solution_file import load_solution
+    from rl.evaluate import evaluate
+    from rl.mfg_policy import MFGPolicy
+
+    sc = Scenario(**REGION)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "solution"
+        sets = [a for k, v in REGION.items() for a in ("--set", f"{k}={v:g}")]
+        sets += [a for c in COARSE for a in ("--set", c)]
+        start = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "mfg.cli", *sets, "--out", str(out)], check=True,
+                       stdout=subprocess.DEVNULL)
+        solve_s = time.perf_counter() - start
+        policy = MFGPolicy(load_solution(out), polling="matching")
+    res, wall, cpu = _timed(lambda: evaluate(policy, sc, 1, sc.seed))
+    print(with_load(f"region-mfg: the equilibrium's controller (coarse solve {solve_s:.0f} s), 1"
+                    f" episode at I = {sc.num_uavs}, J = {sc.num_sensors}, {sc.area:.0f} m:"
+                    f" average AoI {res.mean:.3f} s; wall time {wall:.1f} s (CPU {cpu:.1f} s),"
+                    f" peak RSS {_peak_mb():.0f} MB; target <= 600 s, < 8 GB:"
+                    f" {'met' if wall <= 600 and _peak_mb() < 8192 else 'MISSED'}"), flush=True)
 
 
 def case_agreement() -> None:
@@ -111,6 +150,35 @@ def case_agreement() -> None:
                         f" ({sparse_s:.1f} s wall): {100 * gap:+.3f}% (worst episode"
                         f" {100 * worst:.3f}%); target within 0.5%:"
                         f" {'met' if abs(gap) <= 0.005 else 'MISSED'}"), flush=True)
+
+
+# (I, J, field side m, slots timed, dense path too): the paper's density (20 UAVs, 100 sensors
+# per km^2), then the default 1 km field at I = 100 with more and more sensors
+CONTROLLER_DENSITY = ((200, 1000, 3162.0, 8, True), (1000, 5000, 7071.0, 4, True),
+                      (5000, 25000, 15811.0, 4, False), (20000, 100000, 31623.0, 3, False))
+CONTROLLER_FIELD = ((100, 1000, 1000.0, 8, True), (100, 3000, 1000.0, 8, True),
+                    (100, 10000, 1000.0, 4, True), (100, 30000, 1000.0, 4, False))
+
+
+def _controller_line(i: int, j: int, area: float, slots: int, path: str) -> str:
+    from swarm_timing import policy_for, slot_seconds
+
+    sc = Scenario(num_uavs=i, num_sensors=j, area=area)
+    pairs = {"sparse": 0, "dense": 10**12}[path]
+    t = slot_seconds(policy_for("mfg", sc, sparse_pairs=pairs), sc, slots)
+    per_uav, reach = t["wall_s"] / i, t["neighbours_per_uav"]
+    return (f"I = {i}, J = {j}, {area:.0f} m, {path}: {1e3 * t['wall_s']:.1f} ms/slot (CPU"
+            f" {1e3 * t['cpu_s']:.1f}), {1e6 * per_uav:.1f} us per UAV, {reach:.0f} sensors per"
+            f" UAV in reach, {1e9 * per_uav / reach:.0f} ns per UAV-sensor pair")
+
+
+def case_controller() -> None:
+    for title, rows in (("paper's density, field scaled", CONTROLLER_DENSITY),
+                        ("default 1 km field", CONTROLLER_FIELD)):
+        print(f"controller, {title}:", flush=True)
+        for i, j, area, slots, dense in rows:
+            for path in ("sparse", "dense") if dense else ("sparse",):
+                print(with_load("  " + _controller_line(i, j, area, slots, path)), flush=True)
 
 
 def _train_seconds(settings: dict, candidates: int, iterations: int) -> tuple[float, float]:
@@ -142,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--inside", action="store_true", help=argparse.SUPPRESS)  # one case, here
     args = p.parse_args(argv)
     if args.inside:
-        globals()[f"case_{args.cases[0]}"]()
+        globals()[f"case_{args.cases[0].replace('-', '_')}"]()
         return 0
     for case in args.cases or LIGHT:  # each in its own process: its own peak RSS
         code = subprocess.call([sys.executable, __file__, case, "--inside"])
