@@ -22,7 +22,7 @@ import numpy as np
 
 from mfg.system.channel import make_link_probability
 from rl.indices import pair_score
-from rl.neighbours import SKIN_FRACTION, NeighbourLists, link_radius
+from rl.neighbours import SKIN_FRACTION, NeighbourLists, Neighbours, link_radius
 
 DEFAULT_GAP = 1e-6  # the auction's total within this many max scores of the optimum
 
@@ -69,25 +69,54 @@ def sparse_matching_schedule(candidates: np.ndarray, link: np.ndarray, weight: n
     return sensor
 
 
+STRIP_FRACTION = 0.5  # the spatial order's strips are this fraction of the link radius high
+
+
+def spatial_order(points: np.ndarray, strip: float) -> np.ndarray:
+    """The indices of ``points`` (N, 2) along a boustrophedon: strips ``strip`` m high, bottom
+    to top, each swept left to right then right to left. Points near in the plane are then
+    near in the order, which is what keeps the auction's prices and the gathers of a UAV's
+    neighbours in cache on a large field (the sensors a run of UAVs reaches lie in a few
+    short stretches of the order)."""
+    row = np.floor(points[:, 1] / strip) if np.isfinite(strip) else np.zeros(len(points))
+    sweep = np.where(row % 2 == 0, points[:, 0], -points[:, 0])
+    return np.lexsort((sweep, row))
+
+
 class SparseMatcher:
     """The matching heuristic's assignment on the swarm's neighbour lists: links within the
     radius where p_link >= ``tolerance``, the rest never looked at (:mod:`rl.neighbours`). A
-    UAV with no sensor in reach polls its nearest one (it removes < tol of its age)."""
+    UAV with no sensor in reach polls its nearest one (it removes < tol of its age).
+
+    The lists hold the sensors by their rank in :func:`spatial_order` (``order[rank]`` is the
+    sensor), and each slot the auction takes the UAVs in that order too: the same assignment
+    as in index order, up to the auction's ties, with a UAV's cost per slot flat in J (on
+    index order the prices of a large field's sensors fall out of cache:
+    docs/performance.md, section (h))."""
 
     def __init__(self, core, tolerance: float, score: Score = linear_score,
                  gap: float = DEFAULT_GAP) -> None:
         self.tolerance, self.score, self.gap = tolerance, score, gap
         self.radius = link_radius(core.p_link, tolerance)
-        self.lists = NeighbourLists(core.sensors, self.radius)
+        self.strip = STRIP_FRACTION * self.radius
+        self.order = spatial_order(core.sensors, self.strip)  # rank -> sensor
+        self.lists = NeighbourLists(core.sensors[self.order], self.radius)
 
     def schedule(self, core) -> np.ndarray:
         """(B, I) this slot's sensors for ``core``'s swarm."""
-        near = self.lists.update(core.state.pos)
-        sensor = sparse_matching_schedule(near.index, near.link(core.p_link),
-                                          core.residual_age(), self.score, self.gap)
-        lost = sensor < 0
-        if lost.any():
-            sensor[lost] = self.lists.tree.query(core.state.pos[lost])[1]
+        pos = core.state.pos
+        near = self.lists.update(pos)
+        rows = np.stack([spatial_order(p, self.strip) for p in pos])[..., None]  # (B, I, 1)
+        along = Neighbours(np.take_along_axis(near.index, rows, axis=1),
+                           np.take_along_axis(near.dist, rows, axis=1))
+        rank = sparse_matching_schedule(along.index, along.link(core.p_link),
+                                        core.residual_age()[:, self.order], self.score,
+                                        self.gap)
+        lost = rank < 0
+        if lost.any():  # rows[..., 0][lost]: the UAVs of those rows
+            rank[lost] = self.lists.tree.query(np.take_along_axis(pos, rows, axis=1)[lost])[1]
+        sensor = np.empty_like(rank)
+        np.put_along_axis(sensor, rows[..., 0], self.order[rank], axis=1)
         return sensor
 
 

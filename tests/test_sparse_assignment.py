@@ -127,11 +127,11 @@ def test_what_the_lists_leave_out_succeeds_with_less_than_the_tolerance():
     p_link >= tol, so a UAV never polling outside its list forgoes < tol success per slot."""
     core = _core(25, 500, 5000.0)
     matcher = SparseMatcher(core, 0.05)
-    near = matcher.lists.update(core.state.pos)
+    near = matcher.lists.update(core.state.pos)  # the sensors by their spatial rank
     p = core.p_link(core.distances())
     inside = np.zeros(p.shape, dtype=bool)
     b, i, _ = np.nonzero(near.valid)
-    inside[b, i, near.index[near.valid]] = True
+    inside[b, i, matcher.order[near.index[near.valid]]] = True
     assert p[~inside].max() < 0.05 <= p[inside].min()
 
 
@@ -167,3 +167,18 @@ def test_sparse_matching_scores_by_the_registry_weight(name):
             dense = matching_schedule(weight.score(core, link), link)
             assert np.array_equal(matcher.schedule(core), dense)
             core.step(np.zeros(dense.shape), np.zeros(dense.shape), dense)
+
+
+def test_the_spatial_order_is_a_permutation_that_keeps_neighbours_near():
+    """spatial_order: every point once; points in one strip come in one run, swept along x
+    (so the sensors a run of UAVs reaches lie in a few short stretches of the order)."""
+    from rl.sparse_assignment import spatial_order
+
+    pts = np.random.default_rng(1).uniform(0.0, 1000.0, (500, 2))
+    order = spatial_order(pts, 100.0)
+    assert np.array_equal(np.sort(order), np.arange(500))
+    strips = np.floor(pts[order, 1] / 100.0)
+    assert np.all(np.diff(strips) >= 0)  # strip by strip, bottom to top
+    first = pts[order][strips == 0, 0]
+    second = pts[order][strips == 1, 0]
+    assert np.all(np.diff(first) >= 0) and np.all(np.diff(second) <= 0)  # boustrophedon
