@@ -38,7 +38,10 @@ SIM_METHODS = ("matching", "mfg", "mfhppo-k16")
 # (I, field side m, slots timed); J = 5 I
 SERIES = {
     "density": ((20, 1000.0, 8), (200, 3162.0, 6), (1000, 7071.0, 4), (5000, 15811.0, 3)),
-    "field": ((20, 1000.0, 8), (100, 1000.0, 6), (300, 1000.0, 4), (1000, 1000.0, 3)),
+    # I = 1,000 on 1 km is left out: every UAV reaches every sensor there and the auction's
+    # bidding on 5,000 shared sensors took more than 11 minutes for 4 slots
+    # (docs/performance.md, "Scaling figure")
+    "field": ((20, 1000.0, 8), (100, 1000.0, 6), (300, 1000.0, 4)),
 }
 SOLVES = {"density": ((20, 1000.0), (200, 3162.0)),
           "field": ((20, 1000.0), (100, 1000.0), (300, 1000.0))}
@@ -84,10 +87,12 @@ def solve_point(i: int, area: float) -> dict:
             "iterations": summary.get("iterations")}
 
 
-def measure() -> dict:
-    """Every point of :data:`SERIES` and :data:`SOLVES`, with the load beside each."""
+def measure(names: list[str]) -> dict:
+    """Every point of the series ``names`` of :data:`SERIES` and :data:`SOLVES`, with the load
+    beside each."""
     points = []
-    for series, rows in SERIES.items():
+    for series in names:
+        rows = SERIES[series]
         for i, area, slots in rows:
             for method in SIM_METHODS:
                 load = os.getloadavg()[0]
@@ -115,6 +120,7 @@ def draw(data: dict, earlier: dict, path: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     fig, axes = plt.subplots(2, 3, figsize=(13, 7.5), squeeze=False)
     panels = (("solve", "wall_s", "solve time, s"), ("sim", "wall_s", "simulation, s per slot"),
@@ -136,8 +142,13 @@ def draw(data: dict, earlier: dict, path: Path) -> None:
                     ax.plot(xs, ys, marker=marker, color=colour, label=name,
                             linestyle=":" if hollow else "-",
                             markerfacecolor="none" if hollow else colour)
+                    for q in (q for q in pts if q["num_sensors"] != 5 * q["num_uavs"]):
+                        ax.annotate(f"J = {q['num_sensors']:,}", (q["num_uavs"], q[key]),
+                                    fontsize=7, xytext=(-28, 5), textcoords="offset points")
             ax.set_xscale("log")
             ax.set_yscale("log")
+            ax.set_xlim(10, 5e4)
+            ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
             ax.set_xlabel("UAVs I (sensors J = 5 I unless noted in the JSON)")
             ax.set_ylabel(label)
             ax.set_title(f"{TITLES[series]}: {label.split(',')[0]}", fontsize=10)
@@ -156,6 +167,8 @@ def draw(data: dict, earlier: dict, path: Path) -> None:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--draw", action="store_true", help="redraw from the JSON, measure nothing")
+    p.add_argument("--series", choices=SERIES, action="append",
+                   help="measure only this series (repeatable), keeping the JSON's others")
     p.add_argument("--point", nargs=4, metavar=("METHOD", "I", "AREA", "SLOTS"),
                    help=argparse.SUPPRESS)  # one simulator point, in this process
     args = p.parse_args(argv)
@@ -165,7 +178,13 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     FIGURES.mkdir(parents=True, exist_ok=True)
     if not args.draw:
-        DATA.write_text(json.dumps(measure(), indent=1) + "\n")
+        names = args.series or list(SERIES)
+        data = measure(names)
+        if args.series and DATA.exists():  # keep the other series' points
+            kept = [q for q in json.loads(DATA.read_text())["points"]
+                    if q["series"] not in names]
+            data["points"] = kept + data["points"]
+        DATA.write_text(json.dumps(data, indent=1) + "\n")
     earlier = json.loads(EARLIER.read_text()) if EARLIER.exists() else {}
     draw(json.loads(DATA.read_text()), earlier, FIGURE)
     print(f"wrote {DATA} and {FIGURE}")

@@ -8,8 +8,8 @@ simulator costs when a policy flies a large swarm.
   controller with the matching rule, ``mfhppo-k16`` MF-HPPO's untrained network with 16
   candidates: its cost per slot is the trained one's);
 - :func:`slot_seconds`: wall and CPU seconds per slot of policy plus simulator, over slots
-  after a warm-up slot (the lists' first build and the compiles), and the sensors per UAV its
-  neighbour lists held.
+  after a warm-up slot (the lists' first build and the compiles), and for an assignment rule
+  the sensors per UAV its neighbour lists held.
 """
 
 from __future__ import annotations
@@ -70,7 +70,9 @@ def slot_seconds(policy, sc: Scenario, slots: int, seed: int = 0) -> dict:
     for _ in range(slots):
         core.step(*policy.act(core))
     wall, cpu = (time.perf_counter() - wall) / slots, (time.process_time() - cpu) / slots
-    sparse = getattr(policy, "sparse", None)
+    if not hasattr(policy, "sparse"):  # not an assignment rule (MF-HPPO: its own lists)
+        return {"wall_s": wall, "cpu_s": cpu}
+    sparse = policy.sparse
     if sparse is not None:
         near = sparse.lists.update(core.state.pos)
         neighbours = float(near.valid.sum() / sc.num_uavs)
