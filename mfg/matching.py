@@ -67,6 +67,13 @@ from mfg.assignment_program import entropic_assignment, exact_assignment
 from mfg.grid import Grid
 from mfg.runs.config import UserInputError
 from mfg.sensor_classes import class_links, make_classes
+from mfg.sparse_matching import (
+    DENSE_PROGRAM_ENTRIES,
+    SparseLinks,
+    dense_rows,
+    sparse_slot,
+    undominated_bins,
+)
 from mfg.system.channel import make_link_probability
 from mfg.system.layouts import sensor_sampling_rates
 from mfg.system.scenario import Scenario
@@ -77,31 +84,6 @@ REACHABLE_LINK = 1e-9  # a sensor no cell reaches with this link probability is 
 # of 0.999 leave such bins by the hundred, 232 of the 411 columns of an n = 64 program at
 # 1e-9 (513 at 1e-12, 9.1 against 11.9 s for the n = 64 solve, load 6).
 MASS_FLOOR = 1e-9
-
-
-@numba.njit(cache=True)
-def undominated_bins(removable: np.ndarray, psi: np.ndarray
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(slopes (J, C), prices (J, C), counts (J,)): each sensor's bins that can be the best
-    term p removable - psi for some link p in [0, 1], by falling removable age. A bin with no
-    more removable age and no lower price than another is dominated for every p, and a bin
-    with nothing removable is below the floor 0: dropped (most bins are empty or dominated:
-    with 16 classes and a bin per slot the full scan took 7.3 of the 9 s of an n = 64 solve)."""
-    n_sensors, n_bins = removable.shape
-    slopes = np.zeros((n_sensors, n_bins))
-    prices = np.zeros((n_sensors, n_bins))
-    counts = np.zeros(n_sensors, dtype=np.int64)
-    for j in range(n_sensors):
-        lowest = np.inf
-        for r in np.argsort(-removable[j]):
-            if removable[j, r] <= 0.0:
-                break
-            if psi[j, r] < lowest:
-                slopes[j, counts[j]] = removable[j, r]
-                prices[j, counts[j]] = psi[j, r]
-                counts[j] += 1
-                lowest = psi[j, r]
-    return slopes, prices, counts
 
 
 @numba.njit(cache=True)
@@ -157,7 +139,9 @@ class MatchingAgeModel:
 
     grid: Grid
     sensors: np.ndarray  # (J, 2)
-    P: np.ndarray  # (N, J) p_link from every PDE cell centre to every sensor
+    # (N, J) p_link from every PDE cell centre to every sensor; the class form's (N, M) links
+    # to the classes in range (mfg.sparse_matching)
+    P: np.ndarray | SparseLinks
     num_uavs: int
     slot: float
     age_classes: int = 16
@@ -284,6 +268,37 @@ class MatchingAgeModel:
         weights = np.where(agg.T @ (supply > 0) > 0, cell_supply, 1.0)
         return supply, (agg @ (weights[:, None] * self.P)) / (agg @ weights)[:, None]
 
+    def _program(self, slot: int, cell_supply: np.ndarray, live: np.ndarray,
+                 bin_class: np.ndarray, removable: np.ndarray, cap: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """(each live bin's polls times their links, summed over the blocks; its price) of
+        the slot's program: dense on the per-sensor links, and on the class form's sparse
+        links where the program is small; else over the arcs in range
+        (:mod:`mfg.sparse_program`)."""
+        if not isinstance(self.P, SparseLinks):
+            supply, p_block = self._block_links(cell_supply)
+            busy = supply > 0
+            p_live = p_block[busy][:, bin_class]
+            pi, psi = self._solve(slot, p_live * removable, supply[busy], cap, live)
+            return (pi * p_live).sum(axis=0), psi
+        supply, links = self.P.block_links(cell_supply)
+        busy = supply > 0
+        if links.rows * len(live) <= DENSE_PROGRAM_ENTRIES:
+            p_live = dense_rows(links, self.num_classes)[:, bin_class]
+            pi, psi = self._solve(slot, p_live * removable, supply[busy], cap, live)
+            return (pi * p_live).sum(axis=0), psi
+        rows = np.flatnonzero(busy)
+        warm = self._warm.get(("arcs", slot))
+        if warm is not None:  # the last solve's arcs, in this slot's rows and live bins
+            r = np.minimum(np.searchsorted(rows, warm[0]), len(rows) - 1)
+            b = np.minimum(np.searchsorted(live, warm[1]), len(live) - 1)
+            ok = (rows[r] == warm[0]) & (live[b] == warm[1])
+            warm = (r[ok], b[ok])
+        refreshed, psi, used = sparse_slot(links, bin_class, removable, cap, supply[busy],
+                                           self.num_classes, warm)
+        self._warm[("arcs", slot)] = (rows[used[0]], live[used[1]])
+        return refreshed, psi
+
     def run(self, rho: np.ndarray, a0: np.ndarray, dt: float
             ) -> tuple[np.ndarray, np.ndarray]:
         """(states (K+1, 2 J C), prices (slots, J C)) under polling densities rho (K, N): each
@@ -307,17 +322,14 @@ class MatchingAgeModel:
         sensor_of = np.repeat(np.arange(J), C)
         for slot in range(slots):
             k0 = slot * S
-            supply, p_block = self._block_links(scale * rho[k0:k0 + S].mean(axis=0))
             ages, mass = (x.ravel() for x in self.split(a[k0]))
             s = np.broadcast_to(sample[slot], (J,))
             live = np.flatnonzero(mass > MASS_FLOOR)
-            busy = supply > 0
-            p_live = p_block[busy][:, sensor_of[live]]
             removable = np.maximum(ages[live] - s[sensor_of[live]], 0.0)
             count = weight[sensor_of[live]]  # a class's bin holds the share of count sensors
-            pi, psi = self._solve(slot, p_live * removable, supply[busy], mass[live] * count,
-                                  live)
-            moved = np.minimum((pi * p_live).sum(axis=0) / count, mass[live])
+            refreshed, psi = self._program(slot, scale * rho[k0:k0 + S].mean(axis=0), live,
+                                           sensor_of[live], removable, mass[live] * count)
+            moved = np.minimum(refreshed / count, mass[live])
             prices[slot, live] = psi
             new_ages, new_mass = ages.reshape(J, C) + self.slot, mass.copy()
             new_mass[live] -= moved
@@ -347,8 +359,9 @@ class MatchingAgeModel:
             s = np.broadcast_to(sample[slot], (self.num_classes,))[:, None]
             removable = np.where(mass > MASS_FLOOR, np.maximum(ages - s, 0.0), 0.0)
             psi = prices[slot].reshape(self.num_classes, self.columns)
-            g[k0:k0 + S] = self.poll_capacity * c_transform(self.P, self._link_order,
-                                                            removable, psi)
+            phi = (self.P.gains(removable, psi) if isinstance(self.P, SparseLinks)
+                   else c_transform(self.P, self._link_order, removable, psi))
+            g[k0:k0 + S] = self.poll_capacity * phi
         return g
 
     def ages_and_gains(self, rho: np.ndarray, a0: np.ndarray, dt: float
@@ -371,7 +384,9 @@ def make_matching_model(scenario: Scenario, grid: Grid, sensors: np.ndarray, *,
     rates = sensor_sampling_rates(scenario)
     if form == "classes":
         classes = make_classes(sensors, scenario.area, class_n)
-        P = class_links(scenario, grid, sensors, classes)
+        blocks = min(grid.n, assignment_n)
+        P = SparseLinks(class_links(scenario, grid, sensors, classes),
+                        block_index(grid.n, blocks), blocks * blocks)
         counts, members = classes.counts, classes.members
         first = np.zeros(classes.num_classes, dtype=np.int64)
         first[members[::-1]] = np.arange(len(members))[::-1]  # a member of every class
@@ -381,7 +396,7 @@ def make_matching_model(scenario: Scenario, grid: Grid, sensors: np.ndarray, *,
         with np.errstate(under="ignore"):  # a link that underflows is a link that fails: 0
             P = make_link_probability(scenario)(d)
         counts, members = None, None
-    if not np.any(P >= REACHABLE_LINK):
+    if not np.any((P.matrix.data if form == "classes" else P) >= REACHABLE_LINK):
         ch = scenario.channel
         raise UserInputError(
             f"solver.polling = 'matching': no sensor is reachable (p_link < {REACHABLE_LINK:g}"

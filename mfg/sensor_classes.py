@@ -151,27 +151,35 @@ def one_class_per_sensor(num_sensors: int) -> SensorClasses:
 
 
 def class_links(scenario: Scenario, grid: Grid, sensors: np.ndarray,
-                classes: SensorClasses) -> np.ndarray:
-    """(N, M) each class's mean link from every cell centre of ``grid``: the mean over its
-    members of p_link(|x - y_j|), computed only from the cells within the distance where
-    p_link falls below :data:`NEGLIGIBLE_LINK` of its top (elsewhere 0, an error below
-    1e-12), so the cost is J times the cells within radio range, not J times the grid."""
+                classes: SensorClasses) -> sp.csr_matrix:
+    """(N, M) each class's mean link from every cell centre of ``grid``, sparse: the mean
+    over its members of p_link(|x - y_j|), computed and stored only for the cells within the
+    distance where p_link falls below :data:`NEGLIGIBLE_LINK` of its top (elsewhere 0, an
+    error below 1e-12), so the cost and the memory are J times the cells within radio range,
+    not J times the grid (at 31.6 km the dense links would need ~98 GiB)."""
     p_link = make_link_probability(scenario)
     reach = link_distance(scenario, NEGLIGIBLE_LINK)
-    P = np.zeros((grid.size, classes.num_classes))
     order = np.argsort(classes.members, kind="stable")
     bounds = np.searchsorted(classes.members[order], np.arange(classes.num_classes + 1))
     h, n = grid.h, grid.n
+    rows, cols, vals = [], [], []
     for c in range(classes.num_classes):
         member = sensors[order[bounds[c]:bounds[c + 1]]]
         lo = np.clip(np.ceil((member.min(axis=0) - reach) / h - 0.5), 0, n - 1).astype(int)
         hi = np.clip(np.floor((member.max(axis=0) + reach) / h - 0.5), 0, n - 1).astype(int)
         ix, iy = np.arange(lo[0], hi[0] + 1), np.arange(lo[1], hi[1] + 1)
         cells = (ix[:, None] * n + iy[None, :]).ravel()
-        pts = grid.points[cells]
-        d = np.linalg.norm(pts[:, None, :] - member[None, :, :], axis=2)
+        d = np.linalg.norm(grid.points[cells][:, None, :] - member[None, :, :], axis=2)
         with np.errstate(under="ignore"):  # a link that underflows is a link that fails: 0
-            P[cells, c] = p_link(d).mean(axis=1)
+            p = p_link(d).mean(axis=1)
+        keep = p > 0.0
+        rows.append(cells[keep].astype(np.int32))
+        cols.append(np.full(int(keep.sum()), c, dtype=np.int32))
+        vals.append(p[keep])
+    coo = sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                        shape=(grid.size, classes.num_classes))
+    P = coo.tocsr()
+    P.sort_indices()
     return P
 
 

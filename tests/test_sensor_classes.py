@@ -86,12 +86,13 @@ def test_class_links_are_the_members_mean_link():
     pr = problem(sc)
     d = np.linalg.norm(pr.grid.points[:, None] - sensors[None], axis=2)
     exact = make_link_probability(sc)(d)
-    assert class_links(sc, pr.grid, sensors, one_class_per_sensor(len(sensors))) == \
-        pytest.approx(exact, rel=1e-14)
+    assert class_links(sc, pr.grid, sensors, one_class_per_sensor(len(sensors))).toarray() \
+        == pytest.approx(exact, rel=1e-14)
     classes = make_classes(sensors, sc.area, 3)
     mean = np.stack([exact[:, classes.members == c].mean(axis=1)
                      for c in range(classes.num_classes)], axis=1)
-    assert class_links(sc, pr.grid, sensors, classes) == pytest.approx(mean, rel=1e-12)
+    assert class_links(sc, pr.grid, sensors, classes).toarray() == pytest.approx(mean,
+                                                                                 rel=1e-12)
     # on a field larger than the radio range the far cells are cut: an error below 1e-12
     wide = Scenario(num_uavs=6, num_sensors=30, area=12000.0, seed=4)
     far = problem(wide, n=24)
@@ -102,8 +103,8 @@ def test_class_links_are_the_members_mean_link():
         exact = make_link_probability(wide)(d)
         mean = np.stack([exact[:, classes.members == c].mean(axis=1)
                          for c in range(classes.num_classes)], axis=1)
-    cut = class_links(wide, far.grid, sensors, classes)
-    assert np.abs(cut - mean).max() < 1e-12 and np.count_nonzero(cut) < 0.9 * cut.size
+    cut = class_links(wide, far.grid, sensors, classes)  # sparse: the cells in range only
+    assert np.abs(cut.toarray() - mean).max() < 1e-12 and cut.nnz < 0.9 * np.prod(cut.shape)
     assert classes.counts.sum() == len(sensors)
 
 

@@ -1,0 +1,169 @@
+"""The class form's links stored per cell in range, and its slot program over them
+(docs/performance.md, "(i)").
+
+A class reaches the cells within the distance where p_link falls below 1e-12 of its top
+(2.7 km at the paper's channel: :func:`mfg.sensor_classes.class_links`), so the links from the
+PDE's cells to the classes are a sparse (N, M) matrix: at 31.6 km (239 x 239 cells and as
+many classes) its dense form needs ~98 GiB, its entries in range ~1 GB. What the matching
+model needs from it:
+
+- each assignment block's link to the classes, its cells' supply-weighted mean, on the
+  fixed pattern of (block, class) pairs in range (:class:`BlockPattern`: one weighted sum per
+  entry per slot);
+- the slot's program over those links (:func:`mfg.sparse_program.sparse_assignment`), or
+  the dense program of :mod:`mfg.assignment_program` where it is small (its rows times its
+  columns at most :data:`DENSE_PROGRAM_ENTRIES`);
+- the gain phi(x) = max(0, max_{j, r} (P_xj removable_jr - psi_jr)) on the cells, scanning each
+  cell's classes by falling link (:func:`c_transform_sparse`), the same maximum as
+  :func:`mfg.matching.c_transform`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numba
+import numpy as np
+import scipy.sparse as sp
+
+from mfg.sparse_program import ClassBins, LinkRows, sparse_assignment
+
+# the dense program where its (rows x columns) is at most this (the I = 300, J = 3,000 class
+# form on 1 km: 64 blocks x ~27,000 live bins); beyond, the sparse one (docs/performance.md,
+# "(i)")
+DENSE_PROGRAM_ENTRIES = 4_000_000
+
+
+@numba.njit(cache=True)
+def undominated_bins(removable: np.ndarray, psi: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(slopes (J, C), prices (J, C), counts (J,)): each sensor's bins that can be the best
+    term p removable - psi for some link p in [0, 1], by falling removable age. A bin with no
+    more removable age and no lower price than another is dominated for every p, and a bin
+    with nothing removable is below the floor 0: dropped (most bins are empty or dominated:
+    with 16 classes and a bin per slot the full scan took 7.3 of the 9 s of an n = 64 solve)."""
+    n_sensors, n_bins = removable.shape
+    slopes = np.zeros((n_sensors, n_bins))
+    prices = np.zeros((n_sensors, n_bins))
+    counts = np.zeros(n_sensors, dtype=np.int64)
+    for j in range(n_sensors):
+        lowest = np.inf
+        for r in np.argsort(-removable[j]):
+            if removable[j, r] <= 0.0:
+                break
+            if psi[j, r] < lowest:
+                slopes[j, counts[j]] = removable[j, r]
+                prices[j, counts[j]] = psi[j, r]
+                counts[j] += 1
+                lowest = psi[j, r]
+    return slopes, prices, counts
+
+
+@numba.njit(cache=True)
+def _sort_rows_by_value(ptr, idx, val):
+    """Each CSR row's entries by falling value (ties by column)."""
+    out_idx, out_val = np.empty_like(idx), np.empty_like(val)
+    for r in range(len(ptr) - 1):
+        lo, hi = ptr[r], ptr[r + 1]
+        order = np.argsort(-val[lo:hi], kind="mergesort")
+        out_idx[lo:hi] = idx[lo:hi][order]
+        out_val[lo:hi] = val[lo:hi][order]
+    return out_idx, out_val
+
+
+@numba.njit(cache=True)
+def _c_transform_sparse(ptr, idx, val, removable, psi):
+    """:func:`mfg.matching.c_transform` on CSR links whose rows run by falling link: a cell's
+    scan stops at the first class whose link times the largest removable age cannot beat the
+    best term so far (a class it does not reach has link 0 and no term above 0)."""
+    slopes, prices, counts = undominated_bins(removable, psi)
+    top = slopes[:, 0]
+    top_all = top.max()
+    n_cells = len(ptr) - 1
+    phi = np.zeros(n_cells)
+    for i in range(n_cells):
+        best = 0.0
+        for k in range(ptr[i], ptr[i + 1]):
+            j, p = idx[k], val[k]
+            if p * top_all <= best:
+                break
+            if p * top[j] <= best:
+                continue
+            for r in range(counts[j]):
+                v = p * slopes[j, r] - prices[j, r]
+                if v > best:
+                    best = v
+        phi[i] = best
+    return phi
+
+
+@dataclass(frozen=True)
+class SparseLinks:
+    """The (N, M) links of the PDE's cells to the classes, CSR with sorted columns
+    (``matrix``), and ``blocks`` (N,) every cell's assignment block of ``n_blocks``."""
+
+    matrix: sp.csr_matrix
+    block_of_cell: np.ndarray
+    n_blocks: int
+
+    @cached_property
+    def by_strength(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(ptr, classes, links) every cell's classes by falling link: the gains' scan."""
+        P = self.matrix
+        idx, val = _sort_rows_by_value(P.indptr.astype(np.int64), P.indices, P.data)
+        return P.indptr.astype(np.int64), idx, val
+
+    @cached_property
+    def _pattern(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(entry block (E,), entry class (E,), each link's entry (nnz,), each link's cell
+        (nnz,)): the (block, class) pairs in range, sorted by block then class."""
+        P = self.matrix
+        M = P.shape[1]
+        cell = np.repeat(np.arange(P.shape[0]), np.diff(P.indptr))
+        key = self.block_of_cell[cell].astype(np.int64) * M + P.indices
+        entries, where = np.unique(key, return_inverse=True)
+        return entries // M, entries % M, where.astype(np.int64), cell
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.matrix.shape
+
+    def gains(self, removable: np.ndarray, psi: np.ndarray) -> np.ndarray:
+        """(N,) phi on the cells (module docstring)."""
+        return _c_transform_sparse(*self.by_strength, removable, psi)
+
+    def block_links(self, cell_supply: np.ndarray) -> tuple[np.ndarray, LinkRows]:
+        """(supply (blocks,), the busy blocks' links): each block's polling mass, and its
+        link to every class in range, its cells' supply-weighted mean (the plain mean where
+        it is empty), as rows of the busy blocks (supply > 0) in block order."""
+        block, cls, entry, cell = self._pattern
+        nb = self.n_blocks
+        supply = np.bincount(self.block_of_cell, cell_supply, minlength=nb)
+        weight = np.where(supply[self.block_of_cell] > 0, cell_supply, 1.0)
+        total = np.bincount(self.block_of_cell, weight, minlength=nb)
+        link = np.bincount(entry, self.matrix.data * weight[cell], minlength=len(block))
+        link /= total[block]
+        busy = supply > 0
+        keep = busy[block]
+        counts = np.bincount(block[keep], minlength=nb)[busy]
+        ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        return supply, LinkRows(ptr, cls[keep].astype(np.int64), link[keep])
+
+
+def dense_rows(links: LinkRows, n_classes: int) -> np.ndarray:
+    """(rows, M) the links as a dense matrix (0 out of range)."""
+    out = np.zeros((links.rows, n_classes))
+    out[np.repeat(np.arange(links.rows), np.diff(links.ptr)), links.cls] = links.p
+    return out
+
+
+def sparse_slot(links: LinkRows, bin_class: np.ndarray, removable: np.ndarray,
+                cap: np.ndarray, supply: np.ndarray, n_classes: int,
+                warm: tuple[np.ndarray, np.ndarray] | None):
+    """(polls received per bin x link, summed over rows (L,), prices (L,), the arcs to warm
+    the next solve with) of the slot's program on the live bins (sorted by class)."""
+    ptr = np.searchsorted(bin_class, np.arange(n_classes + 1)).astype(np.int64)
+    plan = sparse_assignment(links, ClassBins(ptr, removable, cap), bin_class, supply, warm)
+    refreshed = np.bincount(plan.bin, plan.flow * plan.p, minlength=len(cap))
+    return refreshed, plan.psi, (plan.row, plan.bin)

@@ -1,0 +1,329 @@
+"""The slot's assignment program over the arcs in radio range (docs/performance.md, "(i)"):
+the program of :mod:`mfg.assignment_program`, max sum pi w s.t. row sums <= supply, column
+sums <= cap, pi >= 0, with the same optimum and the same least prices, solved on a sparse
+set of arcs by arc generation.
+
+Why: on a city the program's rows are the assignment blocks and its columns the classes'
+bins, and a block reaches only the classes within radio range (p_link above 1e-12 of its top
+within 2.7 km, 8% of a 7 km city's at 1%), yet the dense network simplex works on every
+(block, bin) pair: one Nash iteration of the city did not finish in 11 minutes. Here the
+arcs are given implicitly, each row's links to the classes (``LinkRows``) times each class's
+live bins' removable ages (``ClassBins``), and the network simplex (POT's sparse ``ot.emd``,
+LEMON) runs on a candidate subset:
+
+1. the candidates: each row's heaviest arcs, enough to hold twice its supply, and the arcs
+   the previous solve of this slot used (a warm start: the equilibrium iteration re-solves
+   each slot on a nearby density);
+2. solve on the candidates (a dummy row and column take the unused capacity and the idle
+   supply at zero weight, so every candidate set is feasible); a bin with no candidate arc
+   is no column (unsaturated: price 0);
+3. price every arc of the full program with the duals (psi from the simplex, phi its
+   c-transform on the candidates): an arc whose reduced weight w - phi - psi exceeds
+   :data:`mfg.assignment_program.REDUCED_WEIGHT_TOL` joins the candidates, back to 2; none:
+   the plan is optimal for the full program;
+4. the least optimal prices (:func:`mfg.assignment_program.minimal_prices`' conditions on the
+   candidates' arcs, by Bellman-Ford rounds over arcs), priced against the full program
+   the same way (an arc they violate joins the candidates and the rounds rerun; the plan
+   stays optimal).
+
+The result is the full program's optimum and least prices: tested against the dense program
+(tests/test_sparse_program.py).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+import scipy.sparse as sp
+
+from mfg.assignment_program import EMD_MAX_ITER, REDUCED_WEIGHT_TOL, _pot
+
+START_CAPACITY = 2.0  # the first candidates of a row hold this many times its supply
+
+
+@dataclass(frozen=True)
+class LinkRows:
+    """Each row's (block's) links to the classes it reaches: CSR ``ptr`` (rows + 1),
+    ``cls`` and ``p`` (> 0)."""
+
+    ptr: np.ndarray
+    cls: np.ndarray
+    p: np.ndarray
+
+    @property
+    def rows(self) -> int:
+        return len(self.ptr) - 1
+
+
+@dataclass(frozen=True)
+class ClassBins:
+    """Each class's live bins (the program's columns): bins ``ptr[j]:ptr[j+1]`` belong to
+    class j, with ``removable`` age (>= 0) and capacity ``cap``."""
+
+    ptr: np.ndarray
+    removable: np.ndarray
+    cap: np.ndarray
+
+    @property
+    def size(self) -> int:
+        return len(self.cap)
+
+    def top(self) -> np.ndarray:
+        """(M,) each class's largest removable age (0 where it has no bin)."""
+        counts = np.diff(self.ptr)
+        out = np.zeros(len(counts))
+        has = counts > 0
+        out[has] = np.maximum.reduceat(self.removable, self.ptr[:-1][has]) if has.any() else 0
+        return out
+
+
+@dataclass(frozen=True)
+class SparsePlan:
+    """The program's solution: the arcs of its support (``row``, ``bin``, link ``p``, flow
+    ``flow`` > 0) and every bin's least price ``psi``; ``candidates`` (row, bin) the final
+    candidate arcs (the next solve's warm start)."""
+
+    row: np.ndarray
+    bin: np.ndarray
+    p: np.ndarray
+    flow: np.ndarray
+    psi: np.ndarray
+    candidates: tuple[np.ndarray, np.ndarray]
+
+    def objective(self, removable: np.ndarray) -> float:
+        return float(np.sum(self.flow * self.p * removable[self.bin]))
+
+
+@numba.njit(cache=True)
+def _start_arcs(ptr, cls, p, bptr, removable, cap, top, supply, factor):
+    """Per row, the arcs of weight >= alpha x its heaviest, alpha halved until they hold
+    ``factor`` x its supply (or every arc of positive weight is in)."""
+    n_rows = len(ptr) - 1
+    alphas = np.ones(n_rows)
+    counts = np.zeros(n_rows, dtype=np.int64)
+    for r in range(n_rows):
+        wmax = 0.0
+        for k in range(ptr[r], ptr[r + 1]):
+            wmax = max(wmax, p[k] * top[cls[k]])
+        if wmax <= 0.0:
+            continue
+        alpha = 0.5
+        while True:
+            held, n = 0.0, 0
+            for k in range(ptr[r], ptr[r + 1]):
+                if p[k] * top[cls[k]] < alpha * wmax:
+                    continue
+                for b in range(bptr[cls[k]], bptr[cls[k] + 1]):
+                    if p[k] * removable[b] >= alpha * wmax and removable[b] > 0.0:
+                        held += cap[b]
+                        n += 1
+            if held >= factor * supply[r] or alpha < 1e-12:
+                break
+            alpha *= 0.25
+        alphas[r], counts[r] = alpha * wmax, n
+    total = counts.sum()
+    rows, bins = np.empty(total, np.int64), np.empty(total, np.int64)
+    i = 0
+    for r in range(n_rows):
+        if counts[r] == 0:
+            continue
+        for k in range(ptr[r], ptr[r + 1]):
+            if p[k] * top[cls[k]] < alphas[r]:
+                continue
+            for b in range(bptr[cls[k]], bptr[cls[k] + 1]):
+                if p[k] * removable[b] >= alphas[r] and removable[b] > 0.0:
+                    rows[i], bins[i] = r, b
+                    i += 1
+    return rows, bins
+
+
+@numba.njit(cache=True)
+def _violated(ptr, cls, p, bptr, removable, top, psi, phi, tol):
+    """The arcs (row, bin) of the full program whose reduced weight p removable - psi - phi
+    exceeds ``tol`` (psi >= 0, so a class whose top removable age cannot beat phi + tol has
+    none)."""
+    n_rows = len(ptr) - 1
+    count = 0
+    for r in range(n_rows):
+        for k in range(ptr[r], ptr[r + 1]):
+            if p[k] * top[cls[k]] - phi[r] <= tol:
+                continue
+            for b in range(bptr[cls[k]], bptr[cls[k] + 1]):
+                if p[k] * removable[b] - psi[b] - phi[r] > tol:
+                    count += 1
+    rows, bins = np.empty(count, np.int64), np.empty(count, np.int64)
+    i = 0
+    for r in range(n_rows):
+        for k in range(ptr[r], ptr[r + 1]):
+            if p[k] * top[cls[k]] - phi[r] <= tol:
+                continue
+            for b in range(bptr[cls[k]], bptr[cls[k] + 1]):
+                if p[k] * removable[b] - psi[b] - phi[r] > tol:
+                    rows[i], bins[i] = r, b
+                    i += 1
+    return rows, bins
+
+
+@numba.njit(cache=True)
+def _arc_links(ptr, cls, p, bin_class, rows, bins):
+    """p of each arc (row, bin): its row's link to the bin's class (rows' classes sorted)."""
+    out = np.empty(len(rows))
+    for i in range(len(rows)):
+        r, j = rows[i], bin_class[bins[i]]
+        lo, hi = ptr[r], ptr[r + 1]
+        while lo < hi:  # binary search of class j in row r
+            mid = (lo + hi) // 2
+            if cls[mid] < j:
+                lo = mid + 1
+            else:
+                hi = mid
+        out[i] = p[lo]
+    return out
+
+
+@numba.njit(cache=True)
+def _row_potentials(rows, w, psi_arc, n_rows):
+    """phi_r = max(0, max over row r's arcs of w - psi): the c-transform of the prices."""
+    phi = np.zeros(n_rows)
+    for i in range(len(rows)):
+        v = w[i] - psi_arc[i]
+        if v > phi[rows[i]]:
+            phi[rows[i]] = v
+    return phi
+
+
+@numba.njit(cache=True)
+def _least_prices_arcs(rows, bins, w, basic, slack_row, n_rows, n_bins, tol, rounds):
+    """The Bellman-Ford rounds of :func:`mfg.assignment_program._least_prices` over arcs:
+    psi_b = max(0, max over arcs y_r + w), y_r = max(0 if row r has slack, max over basic
+    arcs psi_b - w), from psi = 0 and y = 0 on slack rows, -inf elsewhere; (settled, psi)."""
+    y = np.full(n_rows, -np.inf)
+    for r in range(n_rows):
+        if slack_row[r]:
+            y[r] = 0.0
+    psi = np.zeros(n_bins)
+    psi_new = np.zeros(n_bins)
+    y_new = np.empty(n_rows)
+    for _ in range(rounds):
+        psi_new[:] = 0.0
+        for i in range(len(rows)):
+            if y[rows[i]] == -np.inf:
+                continue
+            v = y[rows[i]] + w[i]
+            if v > psi_new[bins[i]]:
+                psi_new[bins[i]] = v
+        settled = True
+        for b in range(n_bins):
+            if psi_new[b] - psi[b] > tol:
+                settled = False
+        for r in range(n_rows):
+            y_new[r] = 0.0 if slack_row[r] else -np.inf
+        for i in range(len(rows)):
+            if basic[i]:
+                v = psi_new[bins[i]] - w[i]
+                if v > y_new[rows[i]]:
+                    y_new[rows[i]] = v
+        for r in range(n_rows):
+            if y_new[r] != y[r] and y_new[r] - y[r] > tol:
+                settled = False
+        if settled:
+            return True, psi_new.copy()
+        psi[:] = psi_new
+        y[:] = y_new
+    return False, psi
+
+
+def _merge(rows: np.ndarray, bins: np.ndarray, more: tuple[np.ndarray, np.ndarray],
+           n_bins: int) -> tuple[np.ndarray, np.ndarray]:
+    """The union of two arc lists, each arc once, by row then bin."""
+    key = np.unique(np.concatenate([rows * n_bins + bins, more[0] * n_bins + more[1]]))
+    return key // n_bins, key % n_bins
+
+
+def _grows(rows: np.ndarray, bins: np.ndarray, more: tuple[np.ndarray, np.ndarray],
+           n_bins: int) -> bool:
+    """Whether ``more`` holds an arc not among the candidates (a candidate's reduced weight
+    above the tolerance would be round-off of the simplex: no new arc, the plan stands)."""
+    if not len(more[0]):
+        return False
+    if not len(rows):
+        return True
+    key = rows * n_bins + bins  # sorted: _merge keeps the candidates by row then bin
+    new = more[0] * n_bins + more[1]
+    at = np.minimum(np.searchsorted(key, new), len(key) - 1)
+    return bool(np.any(key[at] != new))
+
+
+def _simplex(rows, bins, w, supply, cap, n_bins):
+    """(flow per arc, psi per bin) of the program on the candidate arcs: POT's sparse
+    network simplex with the dummy row (unused capacity) and column (idle supply)."""
+    n_rows = len(supply)
+    used = np.unique(bins)  # a bin without a candidate arc is no column
+    col = np.searchsorted(used, bins)
+    n_cols = len(used)
+    src = np.concatenate([rows, np.arange(n_rows), np.full(n_cols, n_rows), [n_rows]])
+    dst = np.concatenate([col, np.full(n_rows, n_cols), np.arange(n_cols), [n_cols]])
+    cost = np.concatenate([-w, np.zeros(n_rows + n_cols + 1)])
+    cap_used = cap[used]
+    a = np.append(supply, cap_used.sum())
+    b = np.append(cap_used, supply.sum())
+    M = sp.coo_array((cost, (src, dst)), shape=(n_rows + 1, n_cols + 1))
+    G, log = _pot().emd(a, b, M, log=True, numItermax=EMD_MAX_ITER)
+    if log.get("warning"):
+        raise RuntimeError(f"assignment program not solved: {log['warning']}")
+    G = sp.csr_array(G)
+    flow = np.asarray(G[rows, col]).ravel()  # the candidates' flows (0 off the support)
+    u, v = log["u"], log["v"]
+    psi = np.zeros(n_bins)
+    # reduced costs c - u - v >= 0; the dummy row's arcs (unused capacity) price at zero
+    psi[used] = np.maximum(-(u[-1] + v[:-1]), 0.0)
+    return flow, psi
+
+
+def sparse_assignment(links: LinkRows, bins: ClassBins, bin_class: np.ndarray,
+                      supply: np.ndarray, warm: tuple[np.ndarray, np.ndarray] | None = None
+                      ) -> SparsePlan:
+    """The program's optimal plan and least prices by arc generation (module docstring)."""
+    top = bins.top()
+    n_rows, n_bins = links.rows, bins.size
+    args = (links.ptr, links.cls, links.p, bins.ptr, bins.removable)
+    rows, cols = _start_arcs(*args, bins.cap, top, supply, START_CAPACITY)
+    if warm is not None:
+        rows, cols = _merge(rows, cols, warm, n_bins)
+    while True:
+        p = _arc_links(links.ptr, links.cls, links.p, bin_class, rows, cols)
+        w = p * bins.removable[cols]
+        flow, psi = _simplex(rows, cols, w, supply, bins.cap, n_bins)
+        phi = _row_potentials(rows, w, psi[cols], n_rows)
+        more = _violated(*args, top, psi, phi, REDUCED_WEIGHT_TOL)
+        if not _grows(rows, cols, more, n_bins):
+            break
+        rows, cols = _merge(rows, cols, more, n_bins)
+    scale = max(float(supply.max(initial=0.0)), float(bins.cap.max(initial=0.0)), 1e-300)
+    basic = flow > 1e-12 * scale
+    slack_row = np.bincount(rows, flow, minlength=n_rows) < supply - 1e-12 * scale
+    while True:  # the least prices, priced against the full program
+        tol = 1e-11 * max(float(np.abs(w).max(initial=0.0)), 1.0)
+        settled, psi = _least_prices_arcs(rows, cols, w, basic, slack_row, n_rows, n_bins,
+                                          tol, n_rows + n_bins + 1)
+        if not settled:
+            raise RuntimeError("minimal prices: the optimality conditions did not settle (a"
+                               " positive cycle: the plan is not optimal)")
+        phi = _row_potentials(rows, w, psi[cols], n_rows)
+        more = _violated(*args, top, psi, phi, REDUCED_WEIGHT_TOL)
+        if not _grows(rows, cols, more, n_bins):
+            break
+        key_old = rows * n_bins + cols
+        rows, cols = _merge(rows, cols, more, n_bins)
+        keep = np.searchsorted(rows * n_bins + cols, key_old)
+        flow_all = np.zeros(len(rows))
+        flow_all[keep] = flow
+        flow = flow_all
+        basic = flow > 1e-12 * scale
+        p = _arc_links(links.ptr, links.cls, links.p, bin_class, rows, cols)
+        w = p * bins.removable[cols]
+    support = flow > 0.0
+    return SparsePlan(rows[support], cols[support], p[support], flow[support], psi,
+                      (rows, cols))
