@@ -385,8 +385,8 @@ def make_matching_model(scenario: Scenario, grid: Grid, sensors: np.ndarray, *,
     if form == "classes":
         classes = make_classes(sensors, scenario.area, class_n)
         blocks = min(grid.n, assignment_n)
-        P = SparseLinks(class_links(scenario, grid, sensors, classes),
-                        block_index(grid.n, blocks), blocks * blocks)
+        P = SparseLinks.build(class_links(scenario, grid, sensors, classes),
+                              block_index(grid.n, blocks), blocks * blocks)
         counts, members = classes.counts, classes.members
         first = np.zeros(classes.num_classes, dtype=np.int64)
         first[members[::-1]] = np.arange(len(members))[::-1]  # a member of every class
@@ -396,7 +396,7 @@ def make_matching_model(scenario: Scenario, grid: Grid, sensors: np.ndarray, *,
         with np.errstate(under="ignore"):  # a link that underflows is a link that fails: 0
             P = make_link_probability(scenario)(d)
         counts, members = None, None
-    if not np.any((P.matrix.data if form == "classes" else P) >= REACHABLE_LINK):
+    if not np.any((P.p if form == "classes" else P) >= REACHABLE_LINK):
         ch = scenario.channel
         raise UserInputError(
             f"solver.polling = 'matching': no sensor is reachable (p_link < {REACHABLE_LINK:g}"

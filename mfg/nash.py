@@ -107,18 +107,24 @@ def time_step(scenario: Scenario, cfg: SolverConfig, h: float) -> tuple[float, i
 
 
 MAX_ENTRIES = 30_000_000  # per stored array (240 MB): cells x steps, cells x sensors
+# the class form stores each cell's links to the classes in range only (12 bytes each): up
+# to 1.8 GB of them (a 31.6 km region at the automatic grid: 61 million)
+MAX_LINK_ENTRIES = 150_000_000
 
 
-def check_size(grid: Grid, steps: int, sensors: int) -> None:
-    """Refuse problems whose arrays would not fit in memory, before allocating any."""
-    for what, count, fix in ((f"cells x PDE steps = {grid.size} x {steps}", grid.size * steps,
-                              "reduce solver.n, episode_slots or solver.substeps (explicit"
-                              " transport: raise solver.courant)"),
-                             (f"cells x sensors = {grid.size} x {sensors}", grid.size * sensors,
-                              "reduce solver.n or num_sensors (the class form: solver.class_n)")):
-        if count > MAX_ENTRIES:
+def check_size(grid: Grid, steps: int, sensors: int, sparse: bool = False) -> None:
+    """Refuse problems whose arrays would not fit in memory, before allocating any
+    (``sparse``: ``sensors`` counts the class form's links per cell, stored sparse)."""
+    limit = MAX_LINK_ENTRIES if sparse else MAX_ENTRIES
+    for what, count, fix, most in (
+            (f"cells x PDE steps = {grid.size} x {steps}", grid.size * steps,
+             "reduce solver.n, episode_slots or solver.substeps (explicit transport: raise"
+             " solver.courant)", MAX_ENTRIES),
+            (f"cells x sensors = {grid.size} x {sensors}", grid.size * sensors,
+             "reduce solver.n or num_sensors (the class form: solver.class_n)", limit)):
+        if count > most:
             raise UserInputError(f"problem too large: {what} = {count:.3g} exceeds"
-                                 f" {MAX_ENTRIES:.0e} entries per array; {fix}")
+                                 f" {most:.0e} entries per array; {fix}")
 
 
 def resolve_grid(scenario: Scenario, cfg: SolverConfig) -> SolverConfig:
@@ -140,7 +146,8 @@ def check_problem_size(scenario: Scenario, cfg: SolverConfig) -> tuple[Grid, flo
     grid = Grid(cfg.n, scenario.area)
     dt, substeps = time_step(scenario, cfg, grid.h)
     columns = polling_model(cfg.polling).columns(scenario, cfg, grid.n)
-    check_size(grid, scenario.episode_slots * substeps, columns)
+    check_size(grid, scenario.episode_slots * substeps, columns,
+               sparse=columns < scenario.num_sensors)
     return grid, dt, substeps
 
 

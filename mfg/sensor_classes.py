@@ -198,15 +198,28 @@ def pick_form(form: str, num_sensors: int, class_n: int, rates: np.ndarray) -> s
 
 @dataclass(frozen=True)
 class SensorModel:
-    """What a matching solve runs on: ``form`` (``sensors`` or ``classes``) and the class
-    grid's ``class_n`` (its setting, or the automatic one; unused by the per-sensor form)."""
+    """What a matching solve runs on: ``form`` (``sensors`` or ``classes``), the class grid's
+    ``class_n`` (its setting, or the automatic one; unused by the per-sensor form), and
+    ``in_range``: at most this many classes within a cell's reach (its links are stored for
+    those only)."""
 
     form: str
     class_n: int
+    in_range: int = 0
 
     def columns(self, num_sensors: int) -> int:
-        """At most this many columns of P: the sensors, or the class grid's cells."""
-        return num_sensors if self.form == "sensors" else min(num_sensors, self.class_n**2)
+        """At most this many links per cell: the sensors, or the classes in range."""
+        if self.form == "sensors":
+            return num_sensors
+        return min(num_sensors, self.class_n**2, self.in_range or self.class_n**2)
+
+
+def classes_in_range(scenario: Scenario, class_n: int) -> int:
+    """An upper bound on the class cells within the reach of one PDE cell (the disc of
+    radius :data:`NEGLIGIBLE_LINK`'s distance, widened by the cells' diagonals)."""
+    cell = scenario.area / class_n
+    radius = link_distance(scenario, NEGLIGIBLE_LINK) / cell + 2.0
+    return min(class_n**2, math.ceil(math.pi * radius**2))
 
 
 def sensor_model(scenario: Scenario, form: str, class_n: int, grid_n: int) -> SensorModel:
@@ -214,4 +227,5 @@ def sensor_model(scenario: Scenario, form: str, class_n: int, grid_n: int) -> Se
     :func:`auto_class_n`: the PDE's ``grid_n``)."""
     n = class_n or auto_class_n(grid_n)
     return SensorModel(pick_form(form, scenario.num_sensors, n,
-                                 sensor_sampling_rates(scenario)), n)
+                                 sensor_sampling_rates(scenario)), n,
+                       classes_in_range(scenario, n))

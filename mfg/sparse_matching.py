@@ -98,57 +98,78 @@ def _c_transform_sparse(ptr, idx, val, removable, psi):
     return phi
 
 
+@numba.njit(cache=True)
+def _block_sums(ptr, val, entry, weight, n_entries):
+    """sum over each (block, class) entry of its cells' links times their weights."""
+    out = np.zeros(n_entries)
+    for cell in range(len(ptr) - 1):
+        w = weight[cell]
+        for k in range(ptr[cell], ptr[cell + 1]):
+            out[entry[k]] += val[k] * w
+    return out
+
+
 @dataclass(frozen=True)
 class SparseLinks:
-    """The (N, M) links of the PDE's cells to the classes, CSR with sorted columns
-    (``matrix``), and ``blocks`` (N,) every cell's assignment block of ``n_blocks``."""
+    """The (N, M) links of the PDE's cells to the classes in range: CSR ``ptr`` (N + 1),
+    each cell's classes ``cls`` by falling link ``p`` (the gains' scan order); every cell's
+    assignment block ``block_of_cell`` of ``n_blocks``; and the (block, class) pairs in range
+    (``entry_block``, ``entry_cls``, sorted by block then class), ``entry`` (nnz,) each
+    link's pair. Built by :meth:`build` from a CSR matrix."""
 
-    matrix: sp.csr_matrix
+    ptr: np.ndarray
+    cls: np.ndarray
+    p: np.ndarray
+    n_classes: int
     block_of_cell: np.ndarray
     n_blocks: int
+    entry: np.ndarray
+    entry_block: np.ndarray
+    entry_cls: np.ndarray
 
-    @cached_property
-    def by_strength(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(ptr, classes, links) every cell's classes by falling link: the gains' scan."""
-        P = self.matrix
-        idx, val = _sort_rows_by_value(P.indptr.astype(np.int64), P.indices, P.data)
-        return P.indptr.astype(np.int64), idx, val
-
-    @cached_property
-    def _pattern(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(entry block (E,), entry class (E,), each link's entry (nnz,), each link's cell
-        (nnz,)): the (block, class) pairs in range, sorted by block then class."""
-        P = self.matrix
-        M = P.shape[1]
-        cell = np.repeat(np.arange(P.shape[0]), np.diff(P.indptr))
-        key = self.block_of_cell[cell].astype(np.int64) * M + P.indices
+    @classmethod
+    def build(cls, matrix: sp.csr_matrix, block_of_cell: np.ndarray, n_blocks: int
+              ) -> SparseLinks:
+        ptr = matrix.indptr.astype(np.int64)
+        idx, val = _sort_rows_by_value(ptr, matrix.indices.astype(np.int32), matrix.data)
+        n_classes = matrix.shape[1]
+        del matrix  # (its arrays are the caller's; the sorted copies are what is kept)
+        cell = np.repeat(np.arange(len(ptr) - 1, dtype=np.int32), np.diff(ptr))
+        key = block_of_cell[cell].astype(np.int64) * n_classes + idx
+        del cell
         entries, where = np.unique(key, return_inverse=True)
-        return entries // M, entries % M, where.astype(np.int64), cell
+        del key
+        return cls(ptr, idx, val, n_classes, np.asarray(block_of_cell, dtype=np.int64),
+                   n_blocks, where.astype(np.int32), (entries // n_classes).astype(np.int64),
+                   (entries % n_classes).astype(np.int64))
 
     @property
     def shape(self) -> tuple[int, int]:
-        return self.matrix.shape
+        return (len(self.ptr) - 1, self.n_classes)
+
+    @property
+    def nnz(self) -> int:
+        return len(self.p)
 
     def gains(self, removable: np.ndarray, psi: np.ndarray) -> np.ndarray:
         """(N,) phi on the cells (module docstring)."""
-        return _c_transform_sparse(*self.by_strength, removable, psi)
+        return _c_transform_sparse(self.ptr, self.cls, self.p, removable, psi)
 
     def block_links(self, cell_supply: np.ndarray) -> tuple[np.ndarray, LinkRows]:
         """(supply (blocks,), the busy blocks' links): each block's polling mass, and its
         link to every class in range, its cells' supply-weighted mean (the plain mean where
         it is empty), as rows of the busy blocks (supply > 0) in block order."""
-        block, cls, entry, cell = self._pattern
-        nb = self.n_blocks
+        block, nb = self.entry_block, self.n_blocks
         supply = np.bincount(self.block_of_cell, cell_supply, minlength=nb)
         weight = np.where(supply[self.block_of_cell] > 0, cell_supply, 1.0)
         total = np.bincount(self.block_of_cell, weight, minlength=nb)
-        link = np.bincount(entry, self.matrix.data * weight[cell], minlength=len(block))
+        link = _block_sums(self.ptr, self.p, self.entry, weight, len(block))
         link /= total[block]
         busy = supply > 0
         keep = busy[block]
         counts = np.bincount(block[keep], minlength=nb)[busy]
         ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        return supply, LinkRows(ptr, cls[keep].astype(np.int64), link[keep])
+        return supply, LinkRows(ptr, self.entry_cls[keep], link[keep])
 
 
 def dense_rows(links: LinkRows, n_classes: int) -> np.ndarray:

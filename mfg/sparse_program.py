@@ -41,6 +41,7 @@ import scipy.sparse as sp
 from mfg.assignment_program import EMD_MAX_ITER, REDUCED_WEIGHT_TOL, _pot
 
 START_CAPACITY = 2.0  # the first candidates of a row hold this many times its supply
+ALPHA_STEP = 0.5  # the first candidates' weight threshold falls by this factor until they do
 
 
 @dataclass(frozen=True)
@@ -121,7 +122,7 @@ def _start_arcs(ptr, cls, p, bptr, removable, cap, top, supply, factor):
                         n += 1
             if held >= factor * supply[r] or alpha < 1e-12:
                 break
-            alpha *= 0.25
+            alpha *= ALPHA_STEP
         alphas[r], counts[r] = alpha * wmax, n
     total = counts.sum()
     rows, bins = np.empty(total, np.int64), np.empty(total, np.int64)
@@ -238,7 +239,9 @@ def _least_prices_arcs(rows, bins, w, basic, slack_row, n_rows, n_bins, tol, rou
 def _merge(rows: np.ndarray, bins: np.ndarray, more: tuple[np.ndarray, np.ndarray],
            n_bins: int) -> tuple[np.ndarray, np.ndarray]:
     """The union of two arc lists, each arc once, by row then bin."""
-    key = np.unique(np.concatenate([rows * n_bins + bins, more[0] * n_bins + more[1]]))
+    key = np.concatenate([rows * n_bins + bins, more[0] * n_bins + more[1]])
+    key.sort()
+    key = key[np.concatenate([[True], key[1:] != key[:-1]])]
     return key // n_bins, key % n_bins
 
 
@@ -260,7 +263,7 @@ def _simplex(rows, bins, w, supply, cap, n_bins):
     """(flow per arc, psi per bin) of the program on the candidate arcs: POT's sparse
     network simplex with the dummy row (unused capacity) and column (idle supply)."""
     n_rows = len(supply)
-    used = np.unique(bins)  # a bin without a candidate arc is no column
+    used = np.flatnonzero(np.bincount(bins, minlength=n_bins))  # a bin with no arc: no column
     col = np.searchsorted(used, bins)
     n_cols = len(used)
     src = np.concatenate([rows, np.arange(n_rows), np.full(n_cols, n_rows), [n_rows]])

@@ -77,7 +77,7 @@ def test_the_class_form_gives_the_same_ages_and_gains_on_the_sparse_program(monk
                        assignment_n=8)
     pr = make_problem(sc, cfg)
     assert isinstance(pr.ages.P, sparse_matching.SparseLinks)
-    assert pr.ages.P.matrix.nnz < 0.9 * np.prod(pr.ages.P.shape)  # far cells are not stored
+    assert pr.ages.P.nnz < 0.9 * np.prod(pr.ages.P.shape)  # far cells are not stored
     zero = np.zeros((pr.steps, pr.grid.n, pr.grid.n))
     rho = policy_flow(pr, zero, zero).rho.reshape(pr.steps, -1)
     a_dense, g_dense = pr.ages.ages_and_gains(rho, pr.a0, pr.dt)
@@ -97,7 +97,7 @@ def test_the_sparse_gains_scan_is_the_dense_one():
     psi = rng.uniform(0.0, 3.0, (12, 5))
     import scipy.sparse as sp
 
-    links = sparse_matching.SparseLinks(sp.csr_matrix(P), np.zeros(30, dtype=np.int64), 1)
+    links = sparse_matching.SparseLinks.build(sp.csr_matrix(P), np.zeros(30, dtype=np.int64), 1)
     order = np.argsort(-P, axis=1, kind="stable").astype(np.int32)
     assert np.array_equal(links.gains(removable, psi),
                           matching.c_transform(P, order, removable, psi))
