@@ -21,7 +21,6 @@ model needs from it:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
 
 import numba
 import numpy as np
