@@ -74,6 +74,7 @@ from mfg.sparse_matching import (
     sparse_slot,
     undominated_bins,
 )
+from mfg.sparse_program import START_CAPACITY
 from mfg.system.channel import make_link_probability
 from mfg.system.layouts import sensor_sampling_rates
 from mfg.system.scenario import Scenario
@@ -288,14 +289,17 @@ class MatchingAgeModel:
             pi, psi = self._solve(slot, p_live * removable, supply[busy], cap, live)
             return (pi * p_live).sum(axis=0), psi
         rows = np.flatnonzero(busy)
+        # the arcs of this slot's last solve (the last Nash iteration's) alone start the
+        # next; without them, each block's heaviest arcs
         warm = self._warm.get(("arcs", slot))
-        if warm is not None:  # the last solve's arcs, in this slot's rows and live bins
+        start = START_CAPACITY if warm is None else 0.0
+        if warm is not None:  # in this slot's rows and live bins
             r = np.minimum(np.searchsorted(rows, warm[0]), len(rows) - 1)
             b = np.minimum(np.searchsorted(live, warm[1]), len(live) - 1)
             ok = (rows[r] == warm[0]) & (live[b] == warm[1])
             warm = (r[ok], b[ok])
         refreshed, psi, used = sparse_slot(links, bin_class, removable, cap, supply[busy],
-                                           self.num_classes, warm)
+                                           self.num_classes, warm, start)
         self._warm[("arcs", slot)] = (rows[used[0]], live[used[1]])
         return refreshed, psi
 

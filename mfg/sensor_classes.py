@@ -176,9 +176,14 @@ def class_links(scenario: Scenario, grid: Grid, sensors: np.ndarray,
         rows.append(cells[keep].astype(np.int32))
         cols.append(np.full(int(keep.sum()), c, dtype=np.int32))
         vals.append(p[keep])
-    coo = sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                        shape=(grid.size, classes.num_classes))
-    P = coo.tocsr()
+    data = np.concatenate(vals)
+    del vals  # (a region's links are 72 million: no copy kept longer than needed)
+    row = np.concatenate(rows)
+    del rows
+    col = np.concatenate(cols)
+    del cols
+    P = sp.csr_matrix((data, (row, col)), shape=(grid.size, classes.num_classes))
+    del data, row, col
     P.sort_indices()
     return P
 

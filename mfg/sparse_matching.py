@@ -108,6 +108,44 @@ def _block_sums(ptr, val, entry, weight, n_entries):
     return out
 
 
+@numba.njit(cache=True)
+def _block_pattern(ptr, idx, cells, starts, n_classes):
+    """(entry (nnz,) of each link, entry block, entry class): the (block, class) pairs in
+    range, by block then class, one pass over each block's cells (a class marker per block
+    in place of a sort of every link)."""
+    entry = np.empty(len(idx), np.int32)
+    mark = np.full(n_classes, -1, np.int64)
+    n_blocks = len(starts) - 1
+    counts = np.zeros(n_blocks, np.int64)
+    for b in range(n_blocks):  # the classes of each block
+        for c in cells[starts[b]:starts[b + 1]]:
+            for k in range(ptr[c], ptr[c + 1]):
+                if mark[idx[k]] != b:
+                    mark[idx[k]] = b
+                    counts[b] += 1
+    entry_block = np.empty(counts.sum(), np.int64)
+    entry_cls = np.empty(counts.sum(), np.int64)
+    mark[:] = -1
+    pos = np.empty(n_classes, np.int64)
+    at = 0
+    for b in range(n_blocks):
+        first = at
+        for c in cells[starts[b]:starts[b + 1]]:
+            for k in range(ptr[c], ptr[c + 1]):
+                if mark[idx[k]] != b:
+                    mark[idx[k]] = b
+                    entry_cls[at] = idx[k]
+                    at += 1
+        entry_cls[first:at] = np.sort(entry_cls[first:at])
+        entry_block[first:at] = b
+        for e in range(first, at):
+            pos[entry_cls[e]] = e
+        for c in cells[starts[b]:starts[b + 1]]:
+            for k in range(ptr[c], ptr[c + 1]):
+                entry[k] = pos[idx[k]]
+    return entry, entry_block, entry_cls
+
+
 @dataclass(frozen=True)
 class SparseLinks:
     """The (N, M) links of the PDE's cells to the classes in range: CSR ``ptr`` (N + 1),
@@ -132,15 +170,12 @@ class SparseLinks:
         ptr = matrix.indptr.astype(np.int64)
         idx, val = _sort_rows_by_value(ptr, matrix.indices.astype(np.int32), matrix.data)
         n_classes = matrix.shape[1]
-        del matrix  # (its arrays are the caller's; the sorted copies are what is kept)
-        cell = np.repeat(np.arange(len(ptr) - 1, dtype=np.int32), np.diff(ptr))
-        key = block_of_cell[cell].astype(np.int64) * n_classes + idx
-        del cell
-        entries, where = np.unique(key, return_inverse=True)
-        del key
-        return cls(ptr, idx, val, n_classes, np.asarray(block_of_cell, dtype=np.int64),
-                   n_blocks, where.astype(np.int32), (entries // n_classes).astype(np.int64),
-                   (entries % n_classes).astype(np.int64))
+        block_of_cell = np.asarray(block_of_cell, dtype=np.int64)
+        cells = np.argsort(block_of_cell, kind="stable")
+        starts = np.searchsorted(block_of_cell[cells], np.arange(n_blocks + 1))
+        entry, entry_block, entry_cls = _block_pattern(ptr, idx, cells, starts, n_classes)
+        return cls(ptr, idx, val, n_classes, block_of_cell, n_blocks, entry, entry_block,
+                   entry_cls)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -180,10 +215,11 @@ def dense_rows(links: LinkRows, n_classes: int) -> np.ndarray:
 
 def sparse_slot(links: LinkRows, bin_class: np.ndarray, removable: np.ndarray,
                 cap: np.ndarray, supply: np.ndarray, n_classes: int,
-                warm: tuple[np.ndarray, np.ndarray] | None):
+                warm: tuple[np.ndarray, np.ndarray] | None, start_capacity: float):
     """(polls received per bin x link, summed over rows (L,), prices (L,), the arcs to warm
     the next solve with) of the slot's program on the live bins (sorted by class)."""
     ptr = np.searchsorted(bin_class, np.arange(n_classes + 1)).astype(np.int64)
-    plan = sparse_assignment(links, ClassBins(ptr, removable, cap), bin_class, supply, warm)
+    plan = sparse_assignment(links, ClassBins(ptr, removable, cap), bin_class, supply, warm,
+                             start_capacity)
     refreshed = np.bincount(plan.bin, plan.flow * plan.p, minlength=len(cap))
     return refreshed, plan.psi, (plan.row, plan.bin)

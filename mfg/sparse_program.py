@@ -41,6 +41,7 @@ import scipy.sparse as sp
 from mfg.assignment_program import EMD_MAX_ITER, REDUCED_WEIGHT_TOL, _pot
 
 START_CAPACITY = 2.0  # the first candidates of a row hold this many times its supply
+MOST_ENTERING = 32  # classes whose arcs enter a row's candidates per round: the most violated
 ALPHA_STEP = 0.5  # the first candidates' weight threshold falls by this factor until they do
 
 
@@ -141,30 +142,84 @@ def _start_arcs(ptr, cls, p, bptr, removable, cap, top, supply, factor):
 
 
 @numba.njit(cache=True)
-def _violated(ptr, cls, p, bptr, removable, top, psi, phi, tol):
-    """The arcs (row, bin) of the full program whose reduced weight p removable - psi - phi
-    exceeds ``tol`` (psi >= 0, so a class whose top removable age cannot beat phi + tol has
-    none)."""
+def _by_removable(bptr, removable):
+    """Each class's bins by falling removable age (flat, in the classes' ranges)."""
+    order = np.empty(len(removable), np.int64)
+    for j in range(len(bptr) - 1):
+        lo, hi = bptr[j], bptr[j + 1]
+        order[lo:hi] = lo + np.argsort(-removable[lo:hi], kind="mergesort")
+    return order
+
+
+@numba.njit(cache=True)
+def _envelope(bptr, order, removable, psi):
+    """(ptr, bins) each class's undominated bins, by falling removable age: those with a
+    lower price than every bin of more removable age (the others can beat no row's best
+    term for any link: :func:`mfg.sparse_matching.undominated_bins`); a bin with nothing
+    removable is none."""
+    out = np.empty(len(order), np.int64)
+    ptr = np.zeros(len(bptr), np.int64)
+    n = 0
+    for j in range(len(bptr) - 1):
+        lowest = np.inf
+        for t in range(bptr[j], bptr[j + 1]):
+            b = order[t]
+            if removable[b] <= 0.0:
+                break
+            if psi[b] < lowest:
+                out[n] = b
+                n += 1
+                lowest = psi[b]
+        ptr[j + 1] = n
+    return ptr, out[:n]
+
+
+@numba.njit(cache=True)
+def _violated(ptr, cls, p, bptr, eptr, ebin, removable, top, psi, phi, tol, most):
+    """Arcs (row, bin) of the full program whose reduced weight p removable - psi - phi
+    exceeds ``tol``, from at most ``most`` classes per row (its most violated: a row priced
+    too low would bring in every class it reaches at once; the next round prices it again).
+    A class's largest term is on its undominated bins (``eptr``, ``ebin``), so only a class
+    with a violated one is scanned; psi >= 0, so a class whose top removable age cannot beat
+    phi + tol has none."""
     n_rows = len(ptr) - 1
     count = 0
+    rows = np.empty(0, np.int64)
+    bins = np.empty(0, np.int64)
+    buf_j = np.empty(16, np.int64)
+    buf_k = np.empty(16, np.int64)
+    buf_v = np.empty(16)
     for r in range(n_rows):
+        n = 0
         for k in range(ptr[r], ptr[r + 1]):
-            if p[k] * top[cls[k]] - phi[r] <= tol:
+            j = cls[k]
+            if p[k] * top[j] - phi[r] <= tol:
                 continue
-            for b in range(bptr[cls[k]], bptr[cls[k] + 1]):
+            best = tol
+            for e in range(eptr[j], eptr[j + 1]):
+                best = max(best, p[k] * removable[ebin[e]] - psi[ebin[e]] - phi[r])
+            if best <= tol:
+                continue
+            if n == len(buf_j):  # grow the row's buffers
+                nj, nk = np.empty(2 * n, np.int64), np.empty(2 * n, np.int64)
+                nv = np.empty(2 * n)
+                nj[:n], nk[:n], nv[:n] = buf_j[:n], buf_k[:n], buf_v[:n]
+                buf_j, buf_k, buf_v = nj, nk, nv
+            buf_j[n], buf_k[n], buf_v[n] = j, k, best
+            n += 1
+        keep = np.sort(np.argsort(-buf_v[:n], kind="mergesort")[:most])
+        for t in keep:
+            j, k = buf_j[t], buf_k[t]
+            for b in range(bptr[j], bptr[j + 1]):
                 if p[k] * removable[b] - psi[b] - phi[r] > tol:
+                    if count == len(rows):
+                        size = 2 * count + 1024
+                        nr, nb = np.empty(size, np.int64), np.empty(size, np.int64)
+                        nr[:count], nb[:count] = rows[:count], bins[:count]
+                        rows, bins = nr, nb
+                    rows[count], bins[count] = r, b
                     count += 1
-    rows, bins = np.empty(count, np.int64), np.empty(count, np.int64)
-    i = 0
-    for r in range(n_rows):
-        for k in range(ptr[r], ptr[r + 1]):
-            if p[k] * top[cls[k]] - phi[r] <= tol:
-                continue
-            for b in range(bptr[cls[k]], bptr[cls[k] + 1]):
-                if p[k] * removable[b] - psi[b] - phi[r] > tol:
-                    rows[i], bins[i] = r, b
-                    i += 1
-    return rows, bins
+    return rows[:count], bins[:count]
 
 
 @numba.njit(cache=True)
@@ -196,15 +251,20 @@ def _row_potentials(rows, w, psi_arc, n_rows):
 
 
 @numba.njit(cache=True)
-def _least_prices_arcs(rows, bins, w, basic, slack_row, n_rows, n_bins, tol, rounds):
+def _least_prices_arcs(rows, bins, w, basic, slack_row, psi0, tol, rounds):
     """The Bellman-Ford rounds of :func:`mfg.assignment_program._least_prices` over arcs:
     psi_b = max(0, max over arcs y_r + w), y_r = max(0 if row r has slack, max over basic
-    arcs psi_b - w), from psi = 0 and y = 0 on slack rows, -inf elsewhere; (settled, psi)."""
+    arcs psi_b - w), from psi0 (0, or the least prices of fewer constraints: a lower bound of
+    these, so the rounds rise to the same least solution) and its y; (settled, psi)."""
+    n_rows, n_bins = len(slack_row), len(psi0)
     y = np.full(n_rows, -np.inf)
     for r in range(n_rows):
         if slack_row[r]:
             y[r] = 0.0
-    psi = np.zeros(n_bins)
+    for i in range(len(rows)):
+        if basic[i] and psi0[bins[i]] - w[i] > y[rows[i]]:
+            y[rows[i]] = psi0[bins[i]] - w[i]
+    psi = psi0.copy()
     psi_new = np.zeros(n_bins)
     y_new = np.empty(n_rows)
     for _ in range(rounds):
@@ -286,47 +346,56 @@ def _simplex(rows, bins, w, supply, cap, n_bins):
 
 
 def sparse_assignment(links: LinkRows, bins: ClassBins, bin_class: np.ndarray,
-                      supply: np.ndarray, warm: tuple[np.ndarray, np.ndarray] | None = None
-                      ) -> SparsePlan:
-    """The program's optimal plan and least prices by arc generation (module docstring)."""
+                      supply: np.ndarray, warm: tuple[np.ndarray, np.ndarray] | None = None,
+                      start_capacity: float = START_CAPACITY) -> SparsePlan:
+    """The program's optimal plan and least prices by arc generation (module docstring):
+    the first candidates are ``warm``'s arcs and each row's heaviest holding
+    ``start_capacity`` times its supply (0: none)."""
     top = bins.top()
     n_rows, n_bins = links.rows, bins.size
-    args = (links.ptr, links.cls, links.p, bins.ptr, bins.removable)
-    rows, cols = _start_arcs(*args, bins.cap, top, supply, START_CAPACITY)
+    order = _by_removable(bins.ptr, bins.removable)
+
+    def violated(psi, phi):
+        eptr, ebin = _envelope(bins.ptr, order, bins.removable, psi)
+        return _violated(links.ptr, links.cls, links.p, bins.ptr, eptr, ebin, bins.removable,
+                         top, psi, phi, REDUCED_WEIGHT_TOL, MOST_ENTERING)
+
+    def weights(rows, cols):
+        p = _arc_links(links.ptr, links.cls, links.p, bin_class, rows, cols)
+        return p, p * bins.removable[cols]
+
+    rows, cols = np.zeros(0, np.int64), np.zeros(0, np.int64)
+    if start_capacity > 0 or warm is None:
+        rows, cols = _start_arcs(links.ptr, links.cls, links.p, bins.ptr, bins.removable,
+                                 bins.cap, top, supply, start_capacity)
     if warm is not None:
         rows, cols = _merge(rows, cols, warm, n_bins)
     while True:
-        p = _arc_links(links.ptr, links.cls, links.p, bin_class, rows, cols)
-        w = p * bins.removable[cols]
+        p, w = weights(rows, cols)
         flow, psi = _simplex(rows, cols, w, supply, bins.cap, n_bins)
-        phi = _row_potentials(rows, w, psi[cols], n_rows)
-        more = _violated(*args, top, psi, phi, REDUCED_WEIGHT_TOL)
+        more = violated(psi, _row_potentials(rows, w, psi[cols], n_rows))
         if not _grows(rows, cols, more, n_bins):
             break
         rows, cols = _merge(rows, cols, more, n_bins)
     scale = max(float(supply.max(initial=0.0)), float(bins.cap.max(initial=0.0)), 1e-300)
-    basic = flow > 1e-12 * scale
     slack_row = np.bincount(rows, flow, minlength=n_rows) < supply - 1e-12 * scale
+    least = np.zeros(n_bins)
     while True:  # the least prices, priced against the full program
         tol = 1e-11 * max(float(np.abs(w).max(initial=0.0)), 1.0)
-        settled, psi = _least_prices_arcs(rows, cols, w, basic, slack_row, n_rows, n_bins,
-                                          tol, n_rows + n_bins + 1)
+        settled, least = _least_prices_arcs(rows, cols, w, flow > 1e-12 * scale, slack_row,
+                                            least, tol, n_rows + n_bins + 1)
         if not settled:
             raise RuntimeError("minimal prices: the optimality conditions did not settle (a"
                                " positive cycle: the plan is not optimal)")
-        phi = _row_potentials(rows, w, psi[cols], n_rows)
-        more = _violated(*args, top, psi, phi, REDUCED_WEIGHT_TOL)
+        more = violated(least, _row_potentials(rows, w, least[cols], n_rows))
         if not _grows(rows, cols, more, n_bins):
             break
-        key_old = rows * n_bins + cols
+        old = rows * n_bins + cols
         rows, cols = _merge(rows, cols, more, n_bins)
-        keep = np.searchsorted(rows * n_bins + cols, key_old)
-        flow_all = np.zeros(len(rows))
-        flow_all[keep] = flow
-        flow = flow_all
-        basic = flow > 1e-12 * scale
-        p = _arc_links(links.ptr, links.cls, links.p, bin_class, rows, cols)
-        w = p * bins.removable[cols]
+        grown = np.zeros(len(rows))  # the plan stands (the simplex's duals priced every arc)
+        grown[np.searchsorted(rows * n_bins + cols, old)] = flow
+        flow = grown
+        p, w = weights(rows, cols)
     support = flow > 0.0
-    return SparsePlan(rows[support], cols[support], p[support], flow[support], psi,
+    return SparsePlan(rows[support], cols[support], p[support], flow[support], least,
                       (rows, cols))
