@@ -8,7 +8,7 @@ many classes) its dense form needs ~98 GiB, its entries in range ~1 GB. What the
 model needs from it:
 
 - each assignment block's link to the classes, its cells' supply-weighted mean, on the
-  fixed pattern of (block, class) pairs in range (:class:`BlockPattern`: one weighted sum per
+  fixed pattern of (block, class) pairs in range (:class:`SparseLinks`: one weighted sum per
   entry per slot);
 - the slot's program over those links (:func:`mfg.sparse_program.sparse_assignment`), or
   the dense program of :mod:`mfg.assignment_program` where it is small (its rows times its
@@ -28,10 +28,11 @@ import scipy.sparse as sp
 
 from mfg.sparse_program import ClassBins, LinkRows, sparse_assignment
 
-# the dense program where its (rows x columns) is at most this (the I = 300, J = 3,000 class
-# form on 1 km: 64 blocks x ~27,000 live bins); beyond, the sparse one (docs/performance.md,
-# "(i)")
-DENSE_PROGRAM_ENTRIES = 4_000_000
+# the dense program where its (rows x columns) is at most this (small fields and the tests);
+# beyond, the sparse one: at I = 300, J = 3,000 on 1 km (64 blocks x ~25,000 live bins) a
+# Nash iteration took 1.6-2.3 s on it against 3.8-4.7 s on the dense one (load 6), at 5 km
+# (169 blocks) 2.8 against 27.7 s (docs/performance.md, "(i)")
+DENSE_PROGRAM_ENTRIES = 200_000
 
 
 @numba.njit(cache=True)
