@@ -151,27 +151,40 @@ def one_class_per_sensor(num_sensors: int) -> SensorClasses:
 
 
 def class_links(scenario: Scenario, grid: Grid, sensors: np.ndarray,
-                classes: SensorClasses) -> np.ndarray:
-    """(N, M) each class's mean link from every cell centre of ``grid``: the mean over its
-    members of p_link(|x - y_j|), computed only from the cells within the distance where
-    p_link falls below :data:`NEGLIGIBLE_LINK` of its top (elsewhere 0, an error below
-    1e-12), so the cost is J times the cells within radio range, not J times the grid."""
+                classes: SensorClasses) -> sp.csr_matrix:
+    """(N, M) each class's mean link from every cell centre of ``grid``, sparse: the mean
+    over its members of p_link(|x - y_j|), computed and stored only for the cells within the
+    distance where p_link falls below :data:`NEGLIGIBLE_LINK` of its top (elsewhere 0, an
+    error below 1e-12), so the cost and the memory are J times the cells within radio range,
+    not J times the grid (at 31.6 km the dense links would need ~98 GiB)."""
     p_link = make_link_probability(scenario)
     reach = link_distance(scenario, NEGLIGIBLE_LINK)
-    P = np.zeros((grid.size, classes.num_classes))
     order = np.argsort(classes.members, kind="stable")
     bounds = np.searchsorted(classes.members[order], np.arange(classes.num_classes + 1))
     h, n = grid.h, grid.n
+    rows, cols, vals = [], [], []
     for c in range(classes.num_classes):
         member = sensors[order[bounds[c]:bounds[c + 1]]]
         lo = np.clip(np.ceil((member.min(axis=0) - reach) / h - 0.5), 0, n - 1).astype(int)
         hi = np.clip(np.floor((member.max(axis=0) + reach) / h - 0.5), 0, n - 1).astype(int)
         ix, iy = np.arange(lo[0], hi[0] + 1), np.arange(lo[1], hi[1] + 1)
         cells = (ix[:, None] * n + iy[None, :]).ravel()
-        pts = grid.points[cells]
-        d = np.linalg.norm(pts[:, None, :] - member[None, :, :], axis=2)
+        d = np.linalg.norm(grid.points[cells][:, None, :] - member[None, :, :], axis=2)
         with np.errstate(under="ignore"):  # a link that underflows is a link that fails: 0
-            P[cells, c] = p_link(d).mean(axis=1)
+            p = p_link(d).mean(axis=1)
+        keep = p > 0.0
+        rows.append(cells[keep].astype(np.int32))
+        cols.append(np.full(int(keep.sum()), c, dtype=np.int32))
+        vals.append(p[keep])
+    data = np.concatenate(vals)
+    del vals  # (a region's links are 72 million: no copy kept longer than needed)
+    row = np.concatenate(rows)
+    del rows
+    col = np.concatenate(cols)
+    del cols
+    P = sp.csr_matrix((data, (row, col)), shape=(grid.size, classes.num_classes))
+    del data, row, col
+    P.sort_indices()
     return P
 
 
@@ -190,15 +203,28 @@ def pick_form(form: str, num_sensors: int, class_n: int, rates: np.ndarray) -> s
 
 @dataclass(frozen=True)
 class SensorModel:
-    """What a matching solve runs on: ``form`` (``sensors`` or ``classes``) and the class
-    grid's ``class_n`` (its setting, or the automatic one; unused by the per-sensor form)."""
+    """What a matching solve runs on: ``form`` (``sensors`` or ``classes``), the class grid's
+    ``class_n`` (its setting, or the automatic one; unused by the per-sensor form), and
+    ``in_range``: at most this many classes within a cell's reach (its links are stored for
+    those only)."""
 
     form: str
     class_n: int
+    in_range: int = 0
 
     def columns(self, num_sensors: int) -> int:
-        """At most this many columns of P: the sensors, or the class grid's cells."""
-        return num_sensors if self.form == "sensors" else min(num_sensors, self.class_n**2)
+        """At most this many links per cell: the sensors, or the classes in range."""
+        if self.form == "sensors":
+            return num_sensors
+        return min(num_sensors, self.class_n**2, self.in_range or self.class_n**2)
+
+
+def classes_in_range(scenario: Scenario, class_n: int) -> int:
+    """An upper bound on the class cells within the reach of one PDE cell (the disc of
+    radius :data:`NEGLIGIBLE_LINK`'s distance, widened by the cells' diagonals)."""
+    cell = scenario.area / class_n
+    radius = link_distance(scenario, NEGLIGIBLE_LINK) / cell + 2.0
+    return min(class_n**2, math.ceil(math.pi * radius**2))
 
 
 def sensor_model(scenario: Scenario, form: str, class_n: int, grid_n: int) -> SensorModel:
@@ -206,4 +232,5 @@ def sensor_model(scenario: Scenario, form: str, class_n: int, grid_n: int) -> Se
     :func:`auto_class_n`: the PDE's ``grid_n``)."""
     n = class_n or auto_class_n(grid_n)
     return SensorModel(pick_form(form, scenario.num_sensors, n,
-                                 sensor_sampling_rates(scenario)), n)
+                                 sensor_sampling_rates(scenario)), n,
+                       classes_in_range(scenario, n))
