@@ -22,7 +22,14 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 from mfg.polling_models import cooperative_models, polling_model
-from mfg.runs.commandline import Parser, add_config_options, check_fits, keys_epilog, run_command
+from mfg.runs.commandline import (
+    Parser,
+    add_config_options,
+    add_output_options,
+    check_fits,
+    keys_epilog,
+    run_command,
+)
 from mfg.runs.config import UserInputError, load_with_sections, to_mapping
 from mfg.runs.results import check_out_dir, package_versions, results_dir, write_json
 from mfg.solver_config import SOLVE_MODES, SolverConfig
@@ -50,8 +57,7 @@ def build_parser() -> Parser:
     add_config_options(p)
     p.add_argument("--mode", choices=MODES, default="nash",
                    help="what to solve (default nash; both adds the price of anarchy)")
-    p.add_argument("--out", required=True, metavar="DIR", help="results folder to create")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
+    add_output_options(p)
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     return p
 

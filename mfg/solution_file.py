@@ -43,7 +43,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
@@ -300,7 +300,8 @@ class SolutionOptions:
 
 def load_solution_scenario(options: SolutionOptions,
                            sections: Mapping[str, type] = MappingProxyType({}),
-                           unused: Mapping[str, str] = MappingProxyType({})):
+                           unused: Mapping[str, str] = MappingProxyType({}),
+                           used: Collection[str] = ()):
     """The solution of ``options.solution``, and its scenario with ``options.overrides``
     (``--set``) and ``options.seed``: (SavedSolution, Scenario, {"solver": ..., **sections}).
 
@@ -309,7 +310,8 @@ def load_solution_scenario(options: SolutionOptions,
     refused, naming the field and both values (the PDE's prediction would not be this
     scenario's). ``seed`` is the run's seed (as ``--seed``). ``sections``: further tables the
     command reads (``[heuristics]``), free to set; but a ``--set`` key in a table of
-    ``unused`` is refused with its reason (``no heuristic runs in ...``)."""
+    ``unused`` is refused with its reason (``no heuristic runs in ...``) unless the key is
+    one of ``used`` (``heuristics.matching_weight``, which the MFG controller reads)."""
     sol_dir = Path(options.solution)
     sol = load_solution(sol_dir)
     cfg = sol_dir / CONFIG_FILE
@@ -323,7 +325,7 @@ def load_solution_scenario(options: SolutionOptions,
             continue
         table = key.split(".", 1)[0]
         if table in sections:
-            if table in unused:
+            if table in unused and key not in used:
                 raise UserInputError(f"--set {key} = {value!r} is not used: {unused[table]}")
             continue
         raise UserInputError(f"--set {key} = {value!r} changes the model the solution was"

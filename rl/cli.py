@@ -13,28 +13,25 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from collections.abc import Sequence
-from dataclasses import replace
 from pathlib import Path
 
 from mfg.runs.commandline import (
     Parser,
     add_config_options,
+    add_output_options,
     add_renamed_option,
     keys_epilog,
     run_command,
 )
-from mfg.runs.config import UserInputError, load_with_sections, to_mapping
-from mfg.runs.progress import progress
-from mfg.runs.results import check_out_dir, check_out_path, out_lock, results_dir
+from mfg.runs.config import UserInputError
 from mfg.system.scenario import Scenario
 from rl.dqn_config import DQNConfig
+from rl.heuristic_run import HeuristicOptions, evaluate_heuristic
 from rl.heuristics import HeuristicConfig
-from rl.methods import HEURISTICS, LEARNERS, make_heuristic
+from rl.methods import HEURISTICS, LEARNERS
 from rl.train_config import PRESETS, PPOConfig
 
-SECTIONS = {"heuristics": HeuristicConfig}
 ALGOS = (*HEURISTICS, *LEARNERS)
 CHECKPOINT_EVERY = 100  # episodes between a learner's periodic checkpoints (--checkpoint-every)
 
@@ -70,35 +67,8 @@ def build_parser() -> Parser:
     p.add_argument("--checkpoint-every", type=int, default=None, metavar="K",
                    help=f"learners: write a checkpoint every K episodes (default"
                         f" {CHECKPOINT_EVERY})")
-    p.add_argument("--seed", type=int, help="the run's one seed (overrides the config's seed)")
-    p.add_argument("--out", required=True, metavar="DIR", help="results folder to create")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
+    add_output_options(p, "the run's one seed (overrides the config's seed)")
     return p
-
-
-def evaluate_heuristic(args: argparse.Namespace, scenario: Scenario,
-                       sections: dict) -> int:
-    """Evaluate the heuristic ``--algo`` on ``--eval-episodes`` seeded episodes and write its
-    results folder (config, seed, versions, episodes.csv, summary.json, figure)."""
-    from rl.eval_files import print_evaluation, write_evaluation  # matplotlib: not for --help
-    from rl.evaluate import evaluate
-    from rl.sparse_assignment import assignment_summary
-
-    policy = make_heuristic(args.algo, sections["heuristics"])
-    config = {**to_mapping(scenario), **{k: to_mapping(v) for k, v in sections.items()}}
-    start = time.perf_counter()
-    with results_dir(args.out, overwrite=args.overwrite, config=config,
-                     seed=scenario.seed) as stage:
-        with progress(args.eval_episodes, f"evaluate {args.algo}",
-                      enabled=not args.no_progress, prog="train-rl") as bar:
-            res = evaluate(policy, scenario, args.eval_episodes, scenario.seed,
-                           progress=bar.update)
-            bar.set_postfix_str(f"evaluation avg AoI {res.mean:.3f} s over"
-                                f" {args.eval_episodes} episodes")
-        write_evaluation(stage, res, scenario, args.algo, **assignment_summary(policy, scenario),
-                         wall_time_s=time.perf_counter() - start)
-    print_evaluation(args.algo, res, args.out)
-    return 0
 
 
 def refuse_learner_options(args: argparse.Namespace) -> None:
@@ -121,9 +91,10 @@ def train_options(args: argparse.Namespace):
     from rl.train_run import TrainOptions  # torch: not for --help
 
     return TrainOptions(args.algo, Path(args.out), args.preset, args.config,
-                        tuple(args.overrides), args.seed, args.train_episodes,
-                        args.eval_episodes, args.checkpoint_every, args.resume,
-                        args.overwrite, not args.no_progress)
+                        tuple(args.overrides), seed=args.seed,
+                        train_episodes=args.train_episodes, eval_episodes=args.eval_episodes,
+                        checkpoint_every=args.checkpoint_every, resume=args.resume,
+                        overwrite=args.overwrite, progress=not args.no_progress)
 
 
 def _main(argv: Sequence[str] | None) -> int:
@@ -136,24 +107,14 @@ def _main(argv: Sequence[str] | None) -> int:
         args.checkpoint_every = (CHECKPOINT_EVERY if args.checkpoint_every is None
                                  else args.checkpoint_every)
         # Imported here: torch takes seconds to load, and heuristics do not need it.
-
         from rl.train_run import train_learner
 
-        out = check_out_path(args.out)  # never the working folder, home, ...
-        with out_lock(out):  # one run at a time on --out (and its .training folder)
-            return train_learner(train_options(args))
+        return train_learner(train_options(args))
     refuse_learner_options(args)
-    check_out_dir(args.out, args.overwrite)  # fail before any work
-    scenario, sections = load_with_sections(Scenario, SECTIONS, args.config, args.overrides)
-    if args.seed is not None:
-        scenario = replace(scenario, seed=args.seed)
-    from rl.memory import check_evaluation_memory
-
-    policy = make_heuristic(args.algo, sections["heuristics"])
-    pairs = getattr(policy, "pairs_per_uav", None)  # a policy on neighbour lists says how many
-    check_evaluation_memory(scenario, args.eval_episodes, f"train-rl --algo {args.algo}",
-                            pairs_per_uav=pairs(scenario) if pairs else None)
-    return evaluate_heuristic(args, scenario, sections)
+    return evaluate_heuristic(HeuristicOptions(
+        args.algo, Path(args.out), args.config, tuple(args.overrides), seed=args.seed,
+        eval_episodes=args.eval_episodes, overwrite=args.overwrite,
+        progress=not args.no_progress))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

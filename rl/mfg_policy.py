@@ -34,16 +34,15 @@ from pathlib import Path
 
 import numpy as np
 
-from mfg import solution_file
 from mfg.grid import bilinear
 from mfg.polling_models import POLLING_MODELS, polling_model
 from mfg.runs.config import UserInputError
-from mfg.solution_file import SavedSolution, SolutionOptions, check_matches, read_value
+from mfg.solution_file import SavedSolution, check_matches, read_value
 from mfg.solver_config import SolverConfig
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore, reflect
 from rl.evaluate import run_episodes
-from rl.heuristics import HeuristicConfig, matching_schedule
+from rl.heuristics import matching_schedule
 from rl.indices import DEFAULT_WEIGHT, make_weight
 from rl.mfg_motion import (
     AUTO_EPISODES,
@@ -53,8 +52,8 @@ from rl.mfg_motion import (
     check_motion,
 )
 
-__all__ = ["ASSIGNMENT_RULE", "POLLING_RULES", "MFGPolicy", "load_solution_scenario",
-           "pick_horizon", "polling_rule", "solved_controller", "with_value"]
+__all__ = ["ASSIGNMENT_RULE", "POLLING_RULES", "MFGPolicy", "pick_horizon", "polling_rule",
+           "solved_controller", "with_value"]
 
 # the simulator's polling rules (the module docstring); a polling model's entry names those
 # that fly its solutions (mfg.polling_models.PollingModel.rules)
@@ -87,22 +86,6 @@ def solved_controller(solution: SavedSolution, solver: SolverConfig,
     solution unasked does."""
     return MFGPolicy(solution, polling=polling_rule(solver.polling, None),
                      temperature=solver.polling_temperature, weight=weight)
-
-
-def load_solution_scenario(options: SolutionOptions, command: str,
-                           uses_heuristics: bool = False):
-    """The solution of ``options.solution`` and its scenario with the command line's
-    overrides and seed (:func:`mfg.solution_file.load_solution_scenario`), with the
-    heuristics' ``[heuristics]`` table: free to set where a heuristic runs (``density --policy
-    NAME``); elsewhere (``command``, named in the refusal) only
-    ``heuristics.matching_weight`` (the MFG controller's matching rule reads it) and the rest
-    refused as unused."""
-    keys = {o.split("=", 1)[0].strip() for o in options.overrides}
-    others = any(k.startswith("heuristics.") and k != "heuristics.matching_weight" for k in keys)
-    unused = {"heuristics": f"no heuristic runs in {command} with the MFG policy"} if (
-        others and not uses_heuristics) else {}
-    return solution_file.load_solution_scenario(options, {"heuristics": HeuristicConfig},
-                                                unused)
 
 
 def with_value(folder: str | Path, sol: SavedSolution) -> SavedSolution:

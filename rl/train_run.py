@@ -15,8 +15,8 @@ import ctypes
 import ctypes.util
 import sys
 import time
-from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -24,30 +24,31 @@ import torch
 
 from mfg.runs.config import UserInputError, dumps_toml, load_with_sections, to_mapping
 from mfg.runs.files import write_text
-from mfg.runs.progress import progress as progress_bar
 from mfg.runs.results import (
     check_out_dir,
     check_out_path,
     install_folder,
+    out_lock,
     read_json,
     remove_results_folder,
     write_json,
     write_provenance,
 )
 from mfg.system.scenario import Scenario
+from rl import run_api
 from rl.auto_guide import MFG_TEACHER_DIR, TEACHER_SEARCH_FILE, recorded_guide, settle_guide
 from rl.checkpoint import save_checkpoint
 from rl.discrete_task import discrete_trainer
 from rl.eval_files import print_evaluation, write_evaluation
-from rl.evaluate import evaluate
 from rl.heuristics import HeuristicConfig
 from rl.indices import DEFAULT_WEIGHT
 from rl.learned import POLICY_FILE
 from rl.memory import check_training_memory
-from rl.methods import LEARNERS, learner
+from rl.methods import LEARNERS, Learner, learner
 from rl.plots import plot_learning_curve
 from rl.policy import Trainer
 from rl.resume import run_record
+from rl.run_api import Budget, Evaluation, Inputs, Record
 from rl.train_config import AUTO_GUIDE, PAPER_EPISODES, preset_settings
 from rl.training import CHECKPOINT, train
 
@@ -58,10 +59,12 @@ def work_dir(out: Path) -> Path:
 
 
 def resolve_learner(algo: str, preset: str, path: str | Path | None = None,
-                    overrides: Sequence[str] = ()) -> tuple[Scenario, Any, str]:
+                    overrides: Sequence[str] = (), settings: Mapping[str, Any] | None = None
+                    ) -> tuple[Scenario, Any, str]:
     """(scenario, learner config, ``heuristics.matching_weight``: its assignment features')
-    from a TOML file and ``--set`` overrides: defaults -> preset -> the algorithm's fixed
-    switches -> file -> ``--set`` (:func:`mfg.runs.config.load_with_sections`). Another
+    from a TOML file, typed ``settings`` (an experiment cell's) and ``--set`` overrides:
+    defaults -> preset -> the algorithm's fixed switches -> file -> settings -> ``--set``
+    (:func:`mfg.runs.config.load_with_sections`). Another
     learner's table set to anything but its defaults is refused, as is a switch that
     contradicts ``--algo``."""
     method = learner(algo)
@@ -72,7 +75,7 @@ def resolve_learner(algo: str, preset: str, path: str | Path | None = None,
     sections = {"heuristics": HeuristicConfig, method.section: method.config, **others}
     base = preset_settings(method.config, preset, method.fixed)
     scenario, parts = load_with_sections(Scenario, sections, path, overrides,
-                                         defaults={method.section: base})
+                                         defaults={method.section: base}, settings=settings)
     for other, config in others.items():
         if parts[other] != config():
             raise UserInputError(f"[{other}] settings do not apply to --algo {algo}")
@@ -99,15 +102,16 @@ def resolve_configs(algo: str, preset: str, path: str | Path | None = None,
     return scenario, cfg
 
 
-def make_trainer(algo: str, scenario: Scenario, cfg: Any, episodes: int,
+def make_trainer(method: Learner | str, scenario: Scenario, cfg: Any, episodes: int,
                  discrete: bool = False, matching_weight: str = DEFAULT_WEIGHT) -> Trainer:
-    """The registry's trainer of ``algo`` for this scenario, config, episode budget and
-    assignment weight; on the discrete variant (sensor choice only, hovering,
-    :mod:`rl.discrete_task`) if ``discrete``."""
+    """The registry's trainer of ``method`` (its entry, or its name) for this scenario,
+    config, episode budget and assignment weight; on the discrete variant (sensor choice only,
+    hovering, :mod:`rl.discrete_task`) if ``discrete``."""
+    entry = method if isinstance(method, Learner) else learner(method)
     if discrete:
-        return discrete_trainer(algo, scenario, cfg, episodes,
+        return discrete_trainer(entry.name, scenario, cfg, episodes,
                                 matching_weight=matching_weight)
-    return learner(algo).make_trainer(scenario, cfg, episodes, matching_weight)
+    return entry.make_trainer(scenario, cfg, episodes, matching_weight)
 
 
 def save_policy(path: Path, algo: str, scenario: Scenario, cfg: Any, trainer: Trainer) -> None:
@@ -137,6 +141,17 @@ class LearnerRun:
     prog: str = "train-rl"  # who says, when interrupted, where the checkpoint is
     resume_hint: str = "continue with --resume"
     matching_weight: str = DEFAULT_WEIGHT  # of its assignment features (heuristics table)
+    # the registry's entry of ``algo``, looked up once here: every stage asks the run for it
+    method: Learner = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "method", learner(self.algo))
+
+    @property
+    def settings(self) -> dict[str, Any]:
+        """The run's resolved settings (:func:`run_config`): its ``config.toml``, and what its
+        checkpoints record."""
+        return run_config(self.method.section, self.scenario, self.cfg, self.matching_weight)
 
     @property
     def record_name(self) -> str:
@@ -161,6 +176,8 @@ class TrainOptions:
     resume: bool = False
     overwrite: bool = False
     progress: bool = True
+    # typed settings by dotted key, under --set (an experiment cell's, as its file gives them)
+    settings: tuple[tuple[str, Any], ...] = ()
 
 
 def check_run_options(args: TrainOptions) -> None:
@@ -184,7 +201,8 @@ def resolve_resumed(args: TrainOptions, out: Path, work: Path) -> LearnerRun:
         before = (" stopped before its first checkpoint: run it again without --resume"
                   if work.is_dir() else "")
         raise UserInputError(f"no interrupted run to resume at {str(work)!r}{before}")
-    if args.config or args.overrides or args.seed is not None or args.preset != "default":
+    if (args.config or args.overrides or args.settings or args.seed is not None
+            or args.preset != "default"):
         raise UserInputError("--resume continues with the run's own config: drop --config,"
                              " --set, --seed and --preset")
     run = read_json(work / "run.json", "run file", ("algo", "episodes", "eval_episodes"))
@@ -192,12 +210,13 @@ def resolve_resumed(args: TrainOptions, out: Path, work: Path) -> LearnerRun:
         raise UserInputError(f"the run at {str(work)!r} trains {run['algo']}, not"
                              f" {args.algo}")
     scenario, cfg, weight = resolve_learner(args.algo, "default", work / "config.toml")
-    check_training_memory(learner(args.algo), scenario, cfg, run["eval_episodes"])
     episodes = args.train_episodes if args.train_episodes is not None else run["episodes"]
     # the preset the run started with (--preset is refused on resume): its label in the results
     preset = run.get("preset", "default")
-    return LearnerRun(args.algo, preset, scenario, cfg, episodes, run["eval_episodes"],
-                      out, work, resume=True, matching_weight=weight)
+    resumed = LearnerRun(args.algo, preset, scenario, cfg, episodes, run["eval_episodes"],
+                         out, work, resume=True, matching_weight=weight)
+    check_training_memory(resumed.method, scenario, cfg, resumed.eval_episodes)
+    return resumed
 
 
 def resolve_fresh(args: TrainOptions, out: Path, work: Path) -> LearnerRun:
@@ -210,14 +229,15 @@ def resolve_fresh(args: TrainOptions, out: Path, work: Path) -> LearnerRun:
                              " with --resume or start again with --overwrite")
     seed = [] if args.seed is None else [f"seed={args.seed}"]  # --seed wins over --set seed
     scenario, cfg, weight = resolve_learner(args.algo, args.preset, args.config,
-                                            [*args.overrides, *seed])
-    check_training_memory(learner(args.algo), scenario, cfg, args.eval_episodes)  # before any file
+                                            [*args.overrides, *seed], dict(args.settings))
     episodes = args.train_episodes if args.train_episodes is not None else PAPER_EPISODES
-    return LearnerRun(args.algo, args.preset, scenario, cfg, episodes, args.eval_episodes,
-                      out, work, resume=False, matching_weight=weight)
+    fresh = LearnerRun(args.algo, args.preset, scenario, cfg, episodes, args.eval_episodes,
+                       out, work, resume=False, matching_weight=weight)
+    check_training_memory(fresh.method, scenario, cfg, args.eval_episodes)  # before any file
+    return fresh
 
 
-def run_config(algo: str, scenario: Scenario, cfg: Any,
+def run_config(section: str, scenario: Scenario, cfg: Any,
                matching_weight: str = DEFAULT_WEIGHT) -> dict[str, Any]:
     """A learner run's resolved settings: its ``config.toml``, and what its checkpoints record
     (a resumed checkpoint must record the same, :mod:`rl.resume`); ``[heuristics]`` only when
@@ -225,14 +245,13 @@ def run_config(algo: str, scenario: Scenario, cfg: Any,
     match)."""
     weight = ({} if matching_weight == DEFAULT_WEIGHT else
               {"heuristics": {"matching_weight": matching_weight}})
-    return {**to_mapping(scenario), learner(algo).section: to_mapping(cfg), **weight}
+    return {**to_mapping(scenario), section: to_mapping(cfg), **weight}
 
 
 def start_work_dir(run: LearnerRun) -> None:
     """A fresh training folder: provenance (resolved config, seed, versions) and run.json."""
     remove_results_folder(run.work)  # only a folder this tool wrote
-    write_provenance(run.work, run_config(run.algo, run.scenario, run.cfg,
-                                          run.matching_weight), run.scenario.seed)
+    write_provenance(run.work, run.settings, run.scenario.seed)
     write_json(run.work / "run.json", {"algo": run.algo, "preset": run.preset,
                                        "episodes": run.episodes,
                                        "eval_episodes": run.eval_episodes})
@@ -252,8 +271,7 @@ def settle_teacher(run: LearnerRun) -> LearnerRun:
     cfg, found = settle_guide(run.scenario, run.cfg, run.scenario.seed,
                               run.work / MFG_TEACHER_DIR)
     if (run.work / "config.toml").is_file():  # train-rl's (an experiment cell has its own)
-        write_text(run.work / "config.toml", dumps_toml(run_config(run.algo, run.scenario,
-                                                                   cfg, run.matching_weight)))
+        write_text(run.work / "config.toml", dumps_toml(replace(run, cfg=cfg).settings))
     write_json(run.work / TEACHER_SEARCH_FILE, found.as_dict())
     return replace(run, cfg=cfg)
 
@@ -284,13 +302,12 @@ def run_training(run: LearnerRun, checkpoint_every: int, progress: bool
     keep_freed_memory()
     start = time.perf_counter()
     run = settle_teacher(run)  # experiment cells arrive with 'auto' (train-rl settled it)
-    trainer = make_trainer(run.algo, run.scenario, run.cfg, run.episodes, run.discrete,
+    trainer = make_trainer(run.method, run.scenario, run.cfg, run.episodes, run.discrete,
                            run.matching_weight)
     try:
         rows = train(trainer, run.episodes, run.work, checkpoint_every=checkpoint_every,
                      resume=run.resume, progress=progress, record=run_record(
-                         run.record_name, run_config(run.algo, run.scenario, run.cfg,
-                                                     run.matching_weight)))
+                         run.record_name, run.settings))
     except KeyboardInterrupt:
         print(f"{run.prog}: checkpoint at episode {trainer.episodes_done} in"
               f" {str(run.work)!r}; {run.resume_hint}", file=sys.stderr)
@@ -298,16 +315,11 @@ def run_training(run: LearnerRun, checkpoint_every: int, progress: bool
     return trainer, rows, time.perf_counter() - start
 
 
-def write_results(run: LearnerRun, trainer: Trainer, rows: list[dict[str, Any]],
-                  train_s: float, overwrite: bool, show_progress: bool = True) -> None:
-    """The final seeded evaluation with common random numbers (the heuristics' episodes),
-    the learning curve, ``policy.pt`` and the summary; then the training folder becomes
-    ``--out`` in one rename."""
-    policy = trainer.policy(run.algo)
-    with progress_bar(run.eval_episodes, f"evaluate {run.algo}", enabled=show_progress,
-                      prog="train-rl") as bar:
-        res = evaluate(policy, run.scenario, run.eval_episodes, run.scenario.seed,
-                       progress=bar.update)
+def write_results(run: LearnerRun, record: Record, overwrite: bool) -> None:
+    """The run's record (its seeded evaluation with common random numbers, the heuristics'
+    episodes): the learning curve, ``policy.pt`` and the summary; then the training folder
+    becomes ``--out`` in one rename."""
+    trainer, rows, res = record.trainer, list(record.rows), record.result
     plot_learning_curve(run.work / "learning_curve.png", rows, run.algo,
                         (f"trained policy, evaluated: {res.mean:.3f} ± {res.ci95:.3f} s"
                          f" ({run.eval_episodes} episodes)", res.mean))
@@ -319,7 +331,7 @@ def write_results(run: LearnerRun, trainer: Trainer, rows: list[dict[str, Any]],
                      training_episodes=trainer.episodes_done,
                      train_avg_aoi_last10pct=sum(r["avg_aoi"] for r in recent) / len(recent),
                      # wall time of this session: set-up, checkpoints and logging included
-                     train_seconds_this_session=train_s,
+                     train_seconds_this_session=record.train_seconds,
                      # rollouts and updates only, summed over every session of the run
                      iteration_seconds_total=sum(r["seconds"] for r in rows), **teacher)
     # replaces only a folder we wrote
@@ -329,9 +341,16 @@ def write_results(run: LearnerRun, trainer: Trainer, rows: list[dict[str, Any]],
 
 
 def train_learner(args: TrainOptions) -> int:
-    """``train-rl`` for a learner: resolve the run, train it, write its results folder."""
+    """``train-rl`` for a learner: resolve the run, train and evaluate it through the one run
+    API (:func:`rl.run_api.run`), write its results folder; one run at a time on ``--out``
+    (and its training folder)."""
     check_run_options(args)
-    out = Path(args.out)
+    out = check_out_path(args.out)  # never the working folder, home, ...
+    with out_lock(out):
+        return _train_learner(args, Path(args.out))
+
+
+def _train_learner(args: TrainOptions, out: Path) -> int:
     work = work_dir(out)
     if args.resume:
         run = resolve_resumed(args, out, work)
@@ -339,6 +358,10 @@ def train_learner(args: TrainOptions) -> int:
         run = resolve_fresh(args, out, work)
         start_work_dir(run)
         run = settle_teacher(run)
-    trainer, rows, train_s = run_training(run, args.checkpoint_every, args.progress)
-    write_results(run, trainer, rows, train_s, args.overwrite, args.progress)
+    record = run_api.run(run.algo, run.scenario, Budget(run.episodes, run.eval_episodes),
+                         run.scenario.seed, Evaluation(progress=f"evaluate {run.algo}"
+                                                       if args.progress else None),
+                         Inputs(training=run, checkpoint_every=args.checkpoint_every,
+                                training_progress=args.progress))
+    write_results(run, record, args.overwrite)
     return 0

@@ -45,8 +45,9 @@ from compare.certify.certificates import (
     solve_equilibrium,
     summarise,
 )
+from compare.evaluation.evaluate_cli import SOLUTION_SEED_HELP
 from mfg.polling_models import DEFAULT_POLLING, UNRECORDED_POLLING, polling_model
-from mfg.runs.commandline import keys_epilog
+from mfg.runs.commandline import add_output_options, add_set_option, keys_epilog
 from mfg.runs.config import UserInputError, from_mapping, parse_overrides, to_mapping
 from mfg.runs.results import (
     check_not_input,
@@ -60,7 +61,7 @@ from mfg.runs.results import (
     write_text,
 )
 from mfg.solution_file import SolutionOptions
-from rl.mfg_policy import load_solution_scenario
+from rl.run_api import flown_solution
 from rl.train_config import PPOConfig
 
 OWN_SECTIONS = ("certify", "ppo")
@@ -86,12 +87,9 @@ def add_certify_parser(sub) -> None:
                         " episodes: about a minute); --config and --set win over it")
     p.add_argument("--config", metavar="FILE", help="TOML with [certify] and [ppo] tables (and"
                                                     " seed); --set wins over it")
-    p.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
-                   help="certify.KEY, ppo.KEY (the best-response learner) or seed; a value of"
-                        " the solution's model is refused (repeatable)")
-    p.add_argument("--seed", type=int, help="the run's seed (default: the solution's)")
-    p.add_argument("--out", required=True, metavar="DIR", help="results folder to create")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
+    add_set_option(p, "certify.KEY, ppo.KEY (the best-response learner) or seed; a value of"
+                      " the solution's model is refused (repeatable)")
+    add_output_options(p, SOLUTION_SEED_HELP)
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted run of --out from its finished cells")
 
@@ -132,7 +130,7 @@ def split_overrides(pairs: list[str]) -> tuple[list[str], dict[str, Any]]:
 def resolve(args: argparse.Namespace, pairs: list[str], seed: int | None, budget: str):
     """(solution, scenario, solver, certify config, learner config) of a run."""
     scenario_pairs, tables = split_overrides(pairs)
-    sol, scenario, parts = load_solution_scenario(
+    sol, scenario, parts = flown_solution(
         SolutionOptions(args.solution, tuple(scenario_pairs), seed), "certify")
     cfg = budget_config(budget, tables["certify"])
     learner = from_mapping(PPOConfig, tables["ppo"], prefix="ppo.")

@@ -25,7 +25,7 @@ from compare.engine.schedule import (
     choose_backend,
     local_backend,
     ray_backend,
-    ray_error,
+    ray_failure,
     schedule,
 )
 from compare.engine.supervise import Outcome, Supervisor, execute
@@ -131,11 +131,7 @@ def _collect(fut: Future, job: Job, sweep: SweepDir) -> Outcome:
     try:
         outcome, blob = fut.result()
     except Exception as exc:  # the worker died, the node was lost, ...
-        if not ray_error(exc):
-            raise
-        text = str(exc)
-        first = text.strip().splitlines()[0] if text.strip() else type(exc).__name__
-        return Outcome(job.key, "failed", error=f"ray: {first}", stderr_tail=text[-4000:])
+        return Outcome(job.key, "failed", error=ray_failure(exc), stderr_tail=str(exc)[-4000:])
     if outcome.status != "done" or blob is None:
         return outcome
     stage = sweep.new_stage(job.key)

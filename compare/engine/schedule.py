@@ -155,6 +155,15 @@ def ray_backend(workers: int, address: str | None, function: Callable[..., Any],
     return Backend(start=start, stop=stop, close=close)
 
 
+def ray_failure(exc: Exception) -> str:
+    """The one line a Ray task's failure is recorded with, ``ray: FIRST LINE`` of Ray's
+    message (a worker died, a node was lost); an error that is not Ray's is raised again."""
+    if not ray_error(exc):
+        raise exc
+    text = str(exc).strip()
+    return f"ray: {text.splitlines()[0] if text else type(exc).__name__}"
+
+
 def ray_error(exc: BaseException) -> bool:
     """Whether ``exc`` is Ray's (a worker died, a node was lost), to be recorded as the task's
     failure rather than raised."""

@@ -11,8 +11,9 @@ from pathlib import Path
 import numpy as np
 
 from compare.evaluation.density import empirical_density
-from compare.evaluation.evaluate_cli import PROG, add_solution_options, solution_options
+from compare.evaluation.evaluate_cli import add_solution_options, solution_options
 from compare.evaluation.metrics import distances_over_time, sampling_floor
+from compare.evaluation.mfg_flight import PROG
 from compare.plots import plot_density_distances, plot_heatmaps
 from mfg.runs.commandline import add_renamed_option
 from mfg.runs.config import UserInputError, first_difference, to_mapping
@@ -23,7 +24,8 @@ from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.memory import check_evaluation_memory
 from rl.methods import HEURISTICS, make_heuristic
-from rl.mfg_policy import load_solution_scenario, solved_controller
+from rl.mfg_policy import solved_controller
+from rl.run_api import flown_solution
 
 # ``density --budget NAME``: the seeded episodes whose UAVs make the empirical density (the
 # rest of the run, the exact W1 per slot, does not depend on them)
@@ -103,7 +105,7 @@ def cmd_density(args: argparse.Namespace) -> int:
         args.eval_episodes = DENSITY_BUDGETS[args.budget]
     _positive("--eval-episodes", args.eval_episodes)
     check_out_dir(args.out, args.overwrite, {"--solution": args.solution})
-    sol, scenario, parts = load_solution_scenario(solution_options(args), args.command,
+    sol, scenario, parts = flown_solution(solution_options(args), args.command,
                                                   uses_heuristics=args.policy in HEURISTICS)
     check_evaluation_memory(scenario, args.eval_episodes, f"{PROG} density")
     policy = density_policy(args, sol, scenario, parts)

@@ -14,34 +14,15 @@ both.
 from __future__ import annotations
 
 import argparse
-import time
 from pathlib import Path
 
-from compare.evaluation.consistency import pde_average_aoi
-from mfg.runs.config import UserInputError, to_mapping
-from mfg.runs.results import check_out_dir, results_dir
+from compare.evaluation.mfg_flight import FlightOptions, evaluate_mfg
+from mfg.runs.commandline import add_output_options, add_set_option
 from mfg.solution_file import SolutionOptions
-from rl.eval_files import print_evaluation, write_evaluation
-from rl.evaluate import evaluate
-from rl.memory import check_evaluation_memory
-from rl.mfg_motion import (
-    AUTO_EPISODES,
-    DEFAULT_HORIZON,
-    HORIZON_CHOICES,
-    MOTION_RULES,
-    Lookahead,
-)
-from rl.mfg_policy import (
-    ASSIGNMENT_RULE,
-    POLLING_RULES,
-    MFGPolicy,
-    load_solution_scenario,
-    pick_horizon,
-    polling_rule,
-    with_value,
-)
+from rl.mfg_motion import AUTO_EPISODES, DEFAULT_HORIZON, HORIZON_CHOICES, MOTION_RULES
+from rl.mfg_policy import POLLING_RULES
 
-PROG = "mfaoi-compare"
+SOLUTION_SEED_HELP = "the run's seed (default: the solution's)"
 
 
 def add_solution_options(p: argparse.ArgumentParser) -> None:
@@ -49,12 +30,9 @@ def add_solution_options(p: argparse.ArgumentParser) -> None:
     --out, --overwrite."""
     p.add_argument("--solution", required=True, metavar="DIR",
                    help="a solve-mfg results folder (solution.npz and config.toml)")
-    p.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
-                   help="restate a setting of the solution (one that changes the solved model"
-                        " is refused); heuristics.KEY where a heuristic runs (repeatable)")
-    p.add_argument("--seed", type=int, help="the run's seed (default: the solution's)")
-    p.add_argument("--out", required=True, metavar="DIR", help="results folder to create")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
+    add_set_option(p, "restate a setting of the solution (one that changes the solved model"
+                      " is refused); heuristics.KEY where a heuristic runs (repeatable)")
+    add_output_options(p, SOLUTION_SEED_HELP)
 
 
 def add_evaluate_mfg_parser(sub) -> None:
@@ -105,41 +83,8 @@ def solution_options(args: argparse.Namespace) -> SolutionOptions:
 
 
 def cmd_evaluate_mfg(args: argparse.Namespace) -> int:
-    """``evaluate-mfg``: fly the solved equilibrium feedback in the simulator with the chosen
-    polling rule, evaluate it with common random numbers and write the results folder."""
-    if args.eval_episodes < 2:  # a confidence interval needs two episodes
-        raise UserInputError(
-            f"--eval-episodes = {args.eval_episodes} is out of range: allowed [2, inf]")
-    if args.lookahead_horizon is not None and args.motion != "lookahead":
-        raise UserInputError(f"--lookahead-horizon {args.lookahead_horizon} does nothing here:"
-                             " it acts only with --motion lookahead")
-    check_out_dir(args.out, args.overwrite, {"--solution": args.solution})
-    sol, scenario, parts = load_solution_scenario(solution_options(args), args.command)
-    check_evaluation_memory(scenario, args.eval_episodes, f"{PROG} evaluate-mfg")
-    # the expected-age rule weighs as the solver did: (a_j p_link)^(1/tau)
-    args.polling = polling_rule(parts["solver"].polling, args.polling)
-    auto = args.lookahead_horizon == "auto"
-    given = args.lookahead_horizon not in (None, "auto")
-    lookahead = Lookahead(horizon=args.lookahead_horizon if given else DEFAULT_HORIZON)
-    if args.motion == "lookahead":
-        sol = with_value(args.solution, sol)
-        if auto and args.polling == ASSIGNMENT_RULE:  # (MFGPolicy refuses the other rules)
-            lookahead = Lookahead(horizon=pick_horizon(sol, scenario, scenario.seed))
-    policy = MFGPolicy(sol, polling=args.polling,
-                       temperature=parts["solver"].polling_temperature, motion=args.motion,
-                       lookahead=lookahead, weight=parts["heuristics"].matching_weight)
-    motion = ({"motion": args.motion} if args.motion == "feedback" else
-              {"motion": args.motion, "lookahead_horizon": lookahead.horizon,
-               "lookahead_horizon_picked": auto})
-    start = time.perf_counter()
-    res = evaluate(policy, scenario, args.eval_episodes, scenario.seed)  # checks the match
-    pde = pde_average_aoi(sol, scenario.episode_slots)
-    config = {**to_mapping(scenario), **{k: to_mapping(v) for k, v in parts.items()}}
-    with results_dir(args.out, overwrite=args.overwrite, config=config, seed=scenario.seed,
-                     inputs={"--solution": args.solution}) as stage:
-        write_evaluation(stage, res, scenario, "mfg", polling=args.polling, **motion,
-                         solution=str(Path(args.solution).resolve()),
-                         pde_average_aoi=pde, wall_time_s=time.perf_counter() - start)
-    print_evaluation("mfg", res, args.out)
-    print(f"mfg: the PDE's own prediction ({parts['solver'].polling} polling model) is {pde:.3f} s")
-    return 0
+    """``evaluate-mfg``: its command line as :class:`FlightOptions`, run by
+    :func:`compare.evaluation.mfg_flight.evaluate_mfg`."""
+    return evaluate_mfg(FlightOptions(solution_options(args), Path(args.out),
+                                      args.eval_episodes, args.polling, args.motion,
+                                      args.lookahead_horizon, args.overwrite))

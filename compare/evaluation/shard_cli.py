@@ -19,7 +19,7 @@ from dataclasses import replace
 
 from compare.engine.schedule import BACKENDS
 from compare.evaluation.shard_eval import run_shards
-from mfg.runs.commandline import add_config_options
+from mfg.runs.commandline import add_config_options, add_output_options
 from mfg.runs.config import UserInputError, load_with_sections, to_mapping
 from mfg.runs.results import check_out_dir, results_dir
 from mfg.system.scenario import Scenario
@@ -54,9 +54,7 @@ def add_parser(sub) -> None:
                    help="CPUs of the local Ray instance (default 2)")
     p.add_argument("--ray-address", default=None, metavar="ADDR",
                    help="--backend ray: join this cluster instead of starting Ray here")
-    p.add_argument("--seed", type=int, help="the run's one seed (overrides the config's seed)")
-    p.add_argument("--out", required=True, metavar="DIR", help="results folder to create")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
+    add_output_options(p, "the run's one seed (overrides the config's seed)")
 
 
 def _check(args: argparse.Namespace) -> None:

@@ -29,7 +29,7 @@ from compare.engine.schedule import (
     choose_backend,
     local_backend,
     ray_backend,
-    ray_error,
+    ray_failure,
     schedule,
 )
 from compare.engine.supervise import KILL_GRACE_S, Supervisor, last_line
@@ -181,9 +181,7 @@ def _ray_backend(plan, out: Path, workers: int, address: str | None
         try:
             code, tail, blob = fut.result()
         except Exception as exc:  # the worker died, the node was lost, ...
-            if not ray_error(exc):
-                raise
-            return f"ray: {last_line(str(exc)) or type(exc).__name__}"
+            return ray_failure(exc)
         if code != 0 or blob is None:
             return f"exit code {code}: {tail}"
         _unpack_into(out, blob)

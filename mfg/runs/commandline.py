@@ -133,11 +133,27 @@ def keys_epilog(*classes: tuple[str, type] | tuple[str, type, str]) -> str:
 
 
 def add_config_options(parser: argparse.ArgumentParser) -> None:
+    """``--config FILE`` and ``--set KEY=VALUE`` (repeatable) of a command that resolves its
+    own settings."""
     parser.add_argument("--config", metavar="FILE", help="TOML file of settings")
+    add_set_option(parser, "override one setting (repeatable), e.g. num_uavs=20; a table's"
+                           " keys take its prefix, TABLE.KEY=VALUE (every key is listed below)")
+
+
+def add_set_option(parser: argparse.ArgumentParser, text: str) -> None:
+    """``--set KEY=VALUE`` (repeatable, into ``overrides``) with the command's own help."""
     parser.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append",
-                        default=[], help="override one setting (repeatable), e.g. num_uavs=20;"
-                        " a table's keys take its prefix, TABLE.KEY=VALUE (every key is listed"
-                        " below)")
+                        default=[], help=text)
+
+
+def add_output_options(parser: argparse.ArgumentParser, seed_help: str | None = None) -> None:
+    """``--seed N`` (when the command takes one, with its own help), ``--out DIR`` (the
+    results folder to create) and ``--overwrite``: every command that writes one folder."""
+    if seed_help is not None:
+        parser.add_argument("--seed", type=int, help=seed_help)
+    parser.add_argument("--out", required=True, metavar="DIR", help="results folder to create")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace an existing --out folder")
 
 
 def physical_memory() -> int:

@@ -190,20 +190,14 @@ def to_mapping(obj: Any) -> dict[str, Any]:
 
 def parse_overrides(pairs: Iterable[str]) -> dict[str, Any]:
     """Turn ``["a=1", "channel.b=2"]`` into a nested mapping of strings."""
-    out: dict[str, Any] = {}
+    flat: dict[str, str] = {}
     for pair in pairs:
         key, sep, value = pair.partition("=")
         key = key.strip()
         if not sep or not key:
             raise UserInputError(f"--set expects key=value, got {pair!r}")
-        node = out
-        *parents, leaf = key.split(".")
-        for p in parents:
-            node = node.setdefault(p, {})
-            if not isinstance(node, dict):
-                raise UserInputError(f"--set {key}: {p!r} is a value, not a table")
-        node[leaf] = value.strip()
-    return out
+        flat[key] = value.strip()
+    return nest(flat, "--set ")
 
 
 def merge(base: Mapping[str, Any], top: Mapping[str, Any]) -> dict[str, Any]:
@@ -214,6 +208,21 @@ def merge(base: Mapping[str, Any], top: Mapping[str, Any]) -> dict[str, Any]:
             out[k] = merge(out[k], v)
         else:
             out[k] = v
+    return out
+
+
+def nest(flat: Mapping[str, Any], where: str = "") -> dict[str, Any]:
+    """Dotted keys as nested tables, :func:`flatten`'s inverse: {"a.b": 1} -> {"a": {"b": 1}};
+    ``where`` prefixes the error of a key that is both a value and a table."""
+    out: dict[str, Any] = {}
+    for key, value in flat.items():
+        *parents, leaf = key.split(".")
+        node = out
+        for p in parents:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise UserInputError(f"{where}{key}: {p!r} is a value, not a table")
+        node[leaf] = value
     return out
 
 
@@ -283,12 +292,16 @@ def load(
 def load_with_sections(
     cls: type[T], sections: Mapping[str, type], path: str | Path | None = None,
     overrides: Iterable[str] = (), defaults: Mapping[str, Mapping[str, Any]] | None = None,
+    settings: Mapping[str, Any] | None = None,
 ) -> tuple[T, dict[str, Any]]:
     """Like :func:`load`, for a file whose top level is ``cls`` (e.g. the scenario) and whose
     named tables are other configs (e.g. ``[heuristics]``); ``--set heuristics.x=1`` reaches
     a table. ``defaults`` gives, per table, values beneath the file's and ``--set``'s (e.g. a
-    named preset). Returns the top-level config and a dict of the section configs."""
-    data = merge(read_toml(path) if path is not None else {}, parse_overrides(overrides))
+    named preset); ``settings``, typed values by dotted key (an experiment cell's, as its TOML
+    file gives them), go over the file's and under ``--set``'s. Returns the top-level config
+    and a dict of the section configs."""
+    data = merge(merge(read_toml(path) if path is not None else {}, nest(settings or {})),
+                 parse_overrides(overrides))
     parts = {}
     for name, section_cls in sections.items():
         table = data.pop(name, {})

@@ -1,0 +1,90 @@
+"""``evaluate-mfg`` as a library call: :func:`evaluate_mfg` flies a solved equilibrium's feedback
+v* in the simulator through the one run API (:func:`rl.run_api.run`, method ``mfg``), with the
+polling rule and motion of its :class:`FlightOptions`, and writes the same evaluation folder as
+``train-rl`` (``episodes.csv``, ``summary.json`` with the PDE's own prediction beside it, ...).
+
+The command (:mod:`compare.evaluation.evaluate_cli`) and a grid cell's worker
+(:mod:`compare.engine.cell_runs`) both call it.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from compare.evaluation.consistency import pde_average_aoi
+from mfg.runs.config import UserInputError, to_mapping
+from mfg.runs.results import check_out_dir, results_dir
+from mfg.solution_file import SolutionOptions
+from rl.eval_files import print_evaluation, write_evaluation
+from rl.memory import check_evaluation_memory
+from rl.mfg_motion import DEFAULT_HORIZON, Lookahead
+from rl.mfg_policy import ASSIGNMENT_RULE, pick_horizon, polling_rule, with_value
+from rl.run_api import Budget, Flight, Inputs, flown_solution, run
+
+COMMAND = "evaluate-mfg"
+PROG = "mfaoi-compare"
+
+
+@dataclass(frozen=True)
+class FlightOptions:
+    """The options of an ``evaluate-mfg`` run: the solution (and its ``--set`` / ``--seed``),
+    the episodes, the polling rule (None: the model's own), the motion and its horizon (an
+    integer, ``auto``, or None: the default), the results folder."""
+
+    solution: SolutionOptions
+    out: Path
+    eval_episodes: int = 100
+    polling: str | None = None
+    motion: str = "feedback"
+    lookahead_horizon: int | str | None = None
+    overwrite: bool = False
+
+
+def check_flight_options(opts: FlightOptions) -> None:
+    """The counts and the switches that act only together, refused before any file."""
+    if opts.eval_episodes < 2:  # a confidence interval needs two episodes
+        raise UserInputError(
+            f"--eval-episodes = {opts.eval_episodes} is out of range: allowed [2, inf]")
+    if opts.lookahead_horizon is not None and opts.motion != "lookahead":
+        raise UserInputError(f"--lookahead-horizon {opts.lookahead_horizon} does nothing here:"
+                             " it acts only with --motion lookahead")
+
+
+def evaluate_mfg(opts: FlightOptions) -> int:
+    """Fly the solved equilibrium feedback with the chosen polling rule, evaluate it with common
+    random numbers and write the results folder (the module doc)."""
+    check_flight_options(opts)
+    given = {"--solution": opts.solution.solution}
+    check_out_dir(opts.out, opts.overwrite, given)
+    sol, scenario, parts = flown_solution(opts.solution, COMMAND)
+    check_evaluation_memory(scenario, opts.eval_episodes, f"{PROG} {COMMAND}")
+    solver = parts["solver"]
+    # the expected-age rule weighs as the solver did: (a_j p_link)^(1/tau)
+    polling = polling_rule(solver.polling, opts.polling)
+    auto = opts.lookahead_horizon == "auto"
+    horizon = opts.lookahead_horizon if opts.lookahead_horizon not in (None, "auto") else None
+    lookahead = Lookahead(horizon=DEFAULT_HORIZON if horizon is None else horizon)
+    if opts.motion == "lookahead":
+        sol = with_value(opts.solution.solution, sol)
+        if auto and polling == ASSIGNMENT_RULE:  # (MFGPolicy refuses the other rules)
+            lookahead = Lookahead(horizon=pick_horizon(sol, scenario, scenario.seed))
+    flight = Flight(sol, solver, polling, opts.motion, lookahead,
+                    parts["heuristics"].matching_weight)
+    motion = ({"motion": opts.motion} if opts.motion == "feedback" else
+              {"motion": opts.motion, "lookahead_horizon": lookahead.horizon,
+               "lookahead_horizon_picked": auto})
+    start = time.perf_counter()
+    record = run("mfg", scenario, Budget(eval_episodes=opts.eval_episodes), scenario.seed,
+                 inputs=Inputs(flight=flight))  # the evaluation checks the match
+    pde = pde_average_aoi(sol, scenario.episode_slots)
+    config = {**to_mapping(scenario), **{k: to_mapping(v) for k, v in parts.items()}}
+    with results_dir(opts.out, overwrite=opts.overwrite, config=config, seed=scenario.seed,
+                     inputs=given) as stage:
+        write_evaluation(stage, record.result, scenario, "mfg", polling=polling, **motion,
+                         solution=str(Path(opts.solution.solution).resolve()),
+                         pde_average_aoi=pde, wall_time_s=time.perf_counter() - start)
+    print_evaluation("mfg", record.result, opts.out)
+    print(f"mfg: the PDE's own prediction ({solver.polling} polling model) is {pde:.3f} s")
+    return 0

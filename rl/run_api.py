@@ -1,0 +1,229 @@
+"""The one run API: :func:`run` takes a method of the registry (a name of
+:data:`rl.methods.VARIANTS`), a scenario, a :class:`Budget`, the run's seed and the
+:class:`Evaluation` that scores it, makes the method's policy (a heuristic built, a learner
+trained, the MFG controller flown, a BenchMARL actor trained or read back) and evaluates it with
+common random numbers (:func:`rl.evaluate.evaluate`), and returns one :class:`Record`.
+
+Every run goes through it: ``train-rl`` (:mod:`rl.cli`, :mod:`rl.train_run`), ``mfaoi-compare
+evaluate-mfg``, the grid's cells (:mod:`compare.engine.cell_runs`), the seeds plans' cells
+(:mod:`compare.seeds.cells`) and certify's cells. What a kind of method needs besides the
+common arguments comes in :class:`Inputs` (a learner's training folder, the MFG controller's
+solution); each caller writes the record into its own files. The MFG solve itself is not
+here: the solution is solved before, in process and cached by its settings
+(:mod:`compare.engine.equilibrium`), never through a command line.
+
+Imported by the heuristics' commands too: torch loads only when a learner or BenchMARL runs.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from mfg.runs.config import UserInputError
+from mfg.runs.progress import progress as progress_bar
+from mfg.solution_file import SavedSolution, SolutionOptions, load_solution_scenario
+from mfg.solver_config import SolverConfig
+from mfg.system.scenario import Scenario
+from rl.discrete_task import FixedMotion
+from rl.evaluate import EvalResult, evaluate
+from rl.heuristics import HeuristicConfig
+from rl.indices import DEFAULT_WEIGHT
+from rl.methods import Kind, Variant, make_heuristic, variant
+from rl.mfg_motion import Lookahead
+from rl.policy import Policy, Trainer
+from rl.train_config import PAPER_EPISODES, PPOConfig
+
+if TYPE_CHECKING:  # torch: imported only when a learner trains
+    from rl.train_run import LearnerRun
+
+Rows = tuple[dict[str, Any], ...]  # a training's metrics rows (episode, avg_aoi, ...)
+CHECKPOINT_EVERY = 100  # episodes between a learner's periodic checkpoints
+
+
+@dataclass(frozen=True)
+class Budget:
+    """How long a run trains (learners only) and on how many episodes it is scored."""
+
+    train_episodes: int = PAPER_EPISODES
+    eval_episodes: int = 100
+
+    def scaled(self, train_episodes: int | None = None, eval_episodes: int | None = None,
+               ) -> Budget:
+        """This budget with the given counts replaced (None keeps a count)."""
+        return replace(self, **{k: v for k, v in (("train_episodes", train_episodes),
+                                                   ("eval_episodes", eval_episodes))
+                                if v is not None})
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Which episodes score a run: those of ``seed`` (None: the run's seed) on ``scenario``
+    (None: the run's), the policy's own randomness from ``policy_seed`` (None: ``seed``'s);
+    ``progress`` labels a progress bar (None: none) whose plain lines ``prog`` prefixes."""
+
+    seed: int | None = None
+    policy_seed: int | None = None
+    scenario: Scenario | None = None
+    progress: str | None = None
+    prog: str = "train-rl"
+
+
+@dataclass(frozen=True)
+class Flight:
+    """How the MFG controller flies a solution: its arrays, the solver settings it was solved
+    with (its polling model, temperature), the polling rule (None: the model's own), the
+    motion (``feedback`` or ``lookahead``) and the matching rule's weight."""
+
+    solution: SavedSolution
+    solver: SolverConfig
+    polling: str | None = None
+    motion: str = "feedback"
+    lookahead: Lookahead = field(default_factory=Lookahead)
+    weight: str = DEFAULT_WEIGHT
+
+
+@dataclass(frozen=True)
+class BenchmarlRun:
+    """A BenchMARL run's folder and the plan's MF-HPPO settings its batch follows; a sampled
+    run given its sibling's actor (``sibling``, with that run's curve) reads it back."""
+
+    work: Path
+    ppo: PPOConfig
+    sibling: Path | None = None
+    sibling_curve: Rows = ()
+
+
+@dataclass(frozen=True)
+class Inputs:
+    """What a kind of method needs besides the common arguments: a heuristic's parameters, a
+    learner's resolved run (:class:`rl.train_run.LearnerRun`: config, folders, resume), the MFG
+    controller's :class:`Flight`, a BenchMARL run."""
+
+    heuristics: HeuristicConfig = field(default_factory=HeuristicConfig)
+    training: LearnerRun | None = None
+    checkpoint_every: int = CHECKPOINT_EVERY
+    training_progress: bool = False
+    flight: Flight | None = None
+    benchmarl: BenchmarlRun | None = None
+
+
+@dataclass(frozen=True)
+class Record:
+    """One run's outcome: the evaluation, the training's metrics rows (none for a method that
+    does not train), the seconds it took to make the policy, the policy itself and, for a
+    learner, its trainer (its weights and episode count)."""
+
+    method: str
+    seed: int
+    result: EvalResult
+    rows: Rows
+    train_seconds: float
+    policy: Policy
+    trainer: Trainer | None = None
+
+    @property
+    def curve(self) -> list[list[float]]:
+        """The training curve as ``[episode, avg_aoi]`` pairs."""
+        return [[r["episode"], r["avg_aoi"]] for r in self.rows]
+
+
+Made = tuple[Policy, Rows, "Trainer | None"]
+
+
+def _heuristic(method: Variant, scenario: Scenario, budget: Budget, inputs: Inputs) -> Made:
+    return make_heuristic(method.algo, inputs.heuristics), (), None
+
+
+def _learner(method: Variant, scenario: Scenario, budget: Budget, inputs: Inputs) -> Made:
+    from rl.train_run import run_training  # torch
+
+    if inputs.training is None:
+        raise ValueError(f"{method.name} trains: give its run (Inputs.training)")
+    run = replace(inputs.training, scenario=scenario, episodes=budget.train_episodes,
+                  eval_episodes=budget.eval_episodes, discrete=method.discrete,
+                  name=method.name)
+    trainer, rows, _ = run_training(run, inputs.checkpoint_every, inputs.training_progress)
+    return trainer.policy(method.algo), tuple(rows), trainer
+
+
+def _mfg(method: Variant, scenario: Scenario, budget: Budget, inputs: Inputs) -> Made:
+    from rl.mfg_policy import MFGPolicy, polling_rule
+
+    f = inputs.flight
+    if f is None:
+        raise ValueError("the MFG controller flies a solution: give it (Inputs.flight)")
+    policy = MFGPolicy(f.solution, polling=polling_rule(f.solver.polling, f.polling),
+                       temperature=f.solver.polling_temperature, motion=f.motion,
+                       lookahead=f.lookahead, weight=f.weight)
+    return policy, (), None
+
+
+def _benchmarl(method: Variant, scenario: Scenario, budget: Budget, inputs: Inputs) -> Made:
+    b = inputs.benchmarl
+    if b is None:
+        raise ValueError(f"{method.name} trains: give its run (Inputs.benchmarl)")
+    try:
+        from rl import benchmarl_task  # the optional benchmarl extra
+    except ImportError as exc:
+        raise UserInputError(f"method {method.name!r} needs the benchmarl extra (pip install"
+                             f" -e '.[benchmarl]'): {exc}") from None
+    if b.sibling is not None:
+        policy = benchmarl_task.load_benchmarl(method.algo, scenario, scenario.seed, b.sibling,
+                                               b.work)
+        rows: Rows = b.sibling_curve
+    else:
+        policy, trained = benchmarl_task.train_benchmarl(method.algo, scenario,
+                                                         budget.train_episodes, scenario.seed,
+                                                         b.work, b.ppo)
+        rows = tuple(trained)
+    policy.deterministic = not method.sampled
+    return policy, rows, None
+
+
+# How each kind of method makes its policy (and its training rows): the one dispatch.
+MAKERS: dict[Kind, Callable[[Variant, Scenario, Budget, Inputs], Made]] = {
+    Kind.HEURISTIC: _heuristic, Kind.LEARNER: _learner, Kind.MFG: _mfg,
+    Kind.BENCHMARL: _benchmarl}
+
+
+def run(method: str, scenario: Scenario, budget: Budget, seed: int,
+        evaluation: Evaluation = Evaluation(), inputs: Inputs = Inputs()) -> Record:
+    """Make ``method``'s policy on ``scenario`` with ``seed`` (training it for
+    ``budget.train_episodes`` where it learns), on the discrete variant's fixed motion where
+    the variant says so, and score it on ``budget.eval_episodes`` episodes of ``evaluation``
+    with common random numbers."""
+    chosen = variant(method)
+    scenario = replace(scenario, seed=seed)
+    start = time.perf_counter()
+    policy, rows, trainer = MAKERS[chosen.kind](chosen, scenario, budget, inputs)
+    train_s = time.perf_counter() - start
+    if chosen.discrete:
+        policy = FixedMotion(policy, "hover")
+    flown = evaluation.scenario if evaluation.scenario is not None else scenario
+    episodes = budget.eval_episodes
+    with progress_bar(episodes, evaluation.progress or "", prog=evaluation.prog,
+                      enabled=evaluation.progress is not None) as bar:
+        result = evaluate(policy, flown, episodes,
+                          seed if evaluation.seed is None else evaluation.seed,
+                          policy_seed=evaluation.policy_seed, progress=bar.update)
+        bar.set_postfix_str(f"evaluation avg AoI {result.mean:.3f} s over {episodes}"
+                            " episodes")
+    return Record(method, seed, result, rows, train_s, policy, trainer)
+
+
+def flown_solution(options: SolutionOptions, command: str, uses_heuristics: bool = False
+                   ) -> tuple[SavedSolution, Scenario, dict[str, Any]]:
+    """The solution of ``options.solution`` and its scenario with the command line's overrides
+    and seed (:func:`mfg.solution_file.load_solution_scenario`) with the ``[heuristics]``
+    table: free to set where a heuristic runs (``density --policy NAME``); elsewhere
+    (``command``, named in the refusal) only ``heuristics.matching_weight`` (the MFG
+    controller's matching rule reads it), the rest refused as unused."""
+    unused = {} if uses_heuristics else {
+        "heuristics": f"no heuristic runs in {command} with the MFG policy"}
+    return load_solution_scenario(options, {"heuristics": HeuristicConfig}, unused,
+                                  used={"heuristics.matching_weight"})
+
