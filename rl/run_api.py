@@ -143,7 +143,9 @@ def _learner(method: Variant, scenario: Scenario, budget: Budget, inputs: Inputs
 
     if inputs.training is None:
         raise ValueError(f"{method.name} trains: give its run (Inputs.training)")
-    run = replace(inputs.training, scenario=scenario, episodes=budget.train_episodes,
+    if inputs.training.scenario != scenario:
+        raise ValueError("the learner's run was resolved for another scenario")
+    run = replace(inputs.training, episodes=budget.train_episodes,
                   eval_episodes=budget.eval_episodes, discrete=method.discrete,
                   name=method.name)
     trainer, rows, _ = run_training(run, inputs.checkpoint_every, inputs.training_progress)
@@ -166,11 +168,7 @@ def _benchmarl(method: Variant, scenario: Scenario, budget: Budget, inputs: Inpu
     b = inputs.benchmarl
     if b is None:
         raise ValueError(f"{method.name} trains: give its run (Inputs.benchmarl)")
-    try:
-        from rl import benchmarl_task  # the optional benchmarl extra
-    except ImportError as exc:
-        raise UserInputError(f"method {method.name!r} needs the benchmarl extra (pip install"
-                             f" -e '.[benchmarl]'): {exc}") from None
+    benchmarl_task = benchmarl_module(method.name)
     if b.sibling is not None:
         policy = benchmarl_task.load_benchmarl(method.algo, scenario, scenario.seed, b.sibling,
                                                b.work)
@@ -182,6 +180,17 @@ def _benchmarl(method: Variant, scenario: Scenario, budget: Budget, inputs: Inpu
         rows = tuple(trained)
     policy.deterministic = not method.sampled
     return policy, rows, None
+
+
+def benchmarl_module(method: str):
+    """:mod:`rl.benchmarl_task` (the optional benchmarl extra); without it, one line saying
+    that ``method`` needs it."""
+    try:
+        from rl import benchmarl_task
+    except ImportError as exc:
+        raise UserInputError(f"method {method!r} needs the benchmarl extra (pip install -e"
+                             f" '.[benchmarl]'): {exc}") from None
+    return benchmarl_task
 
 
 # How each kind of method makes its policy (and its training rows): the one dispatch.

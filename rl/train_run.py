@@ -90,11 +90,12 @@ def resolve_learner(algo: str, preset: str, path: str | Path | None = None,
 
 
 def resolve_configs(algo: str, preset: str, path: str | Path | None = None,
-                    overrides: Sequence[str] = ()) -> tuple[Scenario, Any]:
+                    overrides: Sequence[str] = (), settings: Mapping[str, Any] | None = None
+                    ) -> tuple[Scenario, Any]:
     """(scenario, learner config) as :func:`resolve_learner` resolves them, for the drivers
     that train with the default assignment weight (experiment cells, benchmarks): another
     ``heuristics.matching_weight`` is refused there rather than dropped."""
-    scenario, cfg, weight = resolve_learner(algo, preset, path, overrides)
+    scenario, cfg, weight = resolve_learner(algo, preset, path, overrides, settings)
     if weight != DEFAULT_WEIGHT:
         raise UserInputError(f"heuristics.matching_weight = {weight!r} reaches a learner"
                              f" through train-rl only: here --algo {algo} trains with the"

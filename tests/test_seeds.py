@@ -368,9 +368,9 @@ def test_learner_settings_reach_their_own_learner_only(tmp_path):
     assert plan.settings == load_plan(q).settings == (("num_uavs", 3), ("ppo.clip", 0.3))
     assert plan.scenario_settings() == {"num_uavs": 3}
     assert plan.scenario(0).num_uavs == 3
-    ppo = plan.learner_overrides(VARIANTS["mfhppo-nolstm"], 4)
-    assert ppo == ["num_uavs=3", "ppo.clip=0.3", "seed=4"]
-    assert plan.learner_overrides(VARIANTS["madqn"], 4) == ["num_uavs=3", "seed=4"]
+    ppo = plan.learner_settings(VARIANTS["mfhppo-nolstm"], 4)
+    assert ppo == {"num_uavs": 3, "ppo.clip": 0.3, "seed": 4}
+    assert plan.learner_settings(VARIANTS["madqn"], 4) == {"num_uavs": 3, "seed": 4}
     assert learner_section(VARIANTS["madqn"]) == "madqn"
     assert isinstance(plan, Plan)
 

@@ -1,6 +1,6 @@
-"""One cell of a multi-seed plan: a (method, seed) run trained (where the method learns) by the
-one learner driver (:func:`rl.train_run.run_training`) and evaluated by the one evaluation
-function (:func:`rl.evaluate.evaluate`) on the common episodes of the plan's evaluation seed,
+"""One cell of a multi-seed plan: a (method, seed) run made by the one run API
+(:func:`rl.run_api.run`: trained where the method learns, evaluated with common random numbers)
+on the common episodes of the plan's evaluation seed,
 into ``cells/METHOD__episodes=N__seed=K/`` with its ``result.json`` (the record that tables,
 claims and figures read back, checked against the plan on every read).
 """
@@ -29,19 +29,21 @@ from mfg.runs.results import (
     write_text,
 )
 from mfg.solution_file import has_solution, load_solution, solved_config
-from rl.discrete_task import FixedMotion
-from rl.evaluate import evaluate
-from rl.methods import Kind, Variant, make_heuristic, variant
-from rl.mfg_policy import solved_controller
-from rl.policy import Policy
-from rl.train_run import LearnerRun, resolve_configs, run_training
+from rl.methods import Kind, Variant, variant
+from rl.run_api import (
+    BenchmarlRun,
+    Budget,
+    Evaluation,
+    Flight,
+    Inputs,
+    benchmarl_module,
+    run,
+)
+from rl.train_run import LearnerRun, resolve_configs
 
 CELLS = "cells"
 RESULT = "result.json"
 CHECKPOINT_EVERY = 100
-
-
-Rows = list[dict[str, Any]]  # a training's metrics rows (episode, avg_aoi, ...)
 
 
 @dataclass(frozen=True)
@@ -67,11 +69,11 @@ class Cell:
         return self.plan.episodes_for(self.name)
 
 
-def _heuristic_policy(cell: Cell) -> tuple[Policy, Rows]:
-    return make_heuristic(cell.method.algo), []
+def _heuristic_inputs(cell: Cell) -> Inputs:
+    return Inputs()
 
 
-def _mfg_policy(cell: Cell) -> tuple[Policy, Rows]:
+def _mfg_inputs(cell: Cell) -> Inputs:
     """The equilibrium of the evaluation scenario under the plan's ``solver.*`` settings,
     solved once per plan (per evaluation seed) in process into :func:`solution_folder`
     (a folder an earlier ``solve-mfg`` run wrote there is read as it is)."""
@@ -91,7 +93,7 @@ def _mfg_policy(cell: Cell) -> tuple[Policy, Rows]:
             raise UserInputError(f"{str(solution)!r} was solved with {key} ="
                                  f" {getattr(solver, key.split('.', 1)[1])!r}, not the plan's"
                                  f" {value!r}: delete it to solve it again")
-    return solved_controller(load_solution(solution), solver), []
+    return Inputs(flight=Flight(load_solution(solution), solver))
 
 
 def solution_folder(out: Path, plan: Plan, eval_seed: int) -> Path:
@@ -105,12 +107,12 @@ def solution_folder(out: Path, plan: Plan, eval_seed: int) -> Path:
     return out / "__".join(["mfg_solution", *parts])
 
 
-def _learner_policy(cell: Cell) -> tuple[Policy, Rows]:
+def _learner_inputs(cell: Cell) -> Inputs:
     """One of our learners trained by train-rl's driver (:func:`rl.train_run.run_training`)
     on the plan's scenario with the cell's seed; its checkpoints in ``cell.work``."""
     method = cell.method
-    scenario, cfg = resolve_configs(method.algo, method.preset, None,
-                                    cell.plan.learner_overrides(method, cell.seed))
+    scenario, cfg = resolve_configs(method.algo, method.preset,
+                                    settings=cell.plan.learner_settings(method, cell.seed))
     if not cell.resume:
         write_json(cell.work / "run.json", {"method": cell.name, "algo": method.algo,
                                             "preset": method.preset, "episodes": cell.episodes})
@@ -121,39 +123,28 @@ def _learner_policy(cell: Cell) -> tuple[Policy, Rows]:
                      cell.plan.eval_episodes, out=final, work=cell.work, resume=cell.resume,
                      discrete=method.discrete, name=cell.name, prog="mfaoi-compare seeds",
                      resume_hint="rerun the same command to continue")
-    trainer, rows, _ = run_training(run, CHECKPOINT_EVERY, progress=False)
-    return trainer.policy(method.algo), rows
+    return Inputs(training=run, checkpoint_every=CHECKPOINT_EVERY)
 
 
-def _benchmarl_policy(cell: Cell) -> tuple[Policy, Rows]:
+def _benchmarl_inputs(cell: Cell) -> Inputs:
     """A BenchMARL run; a ``sampled`` method reads back the actor its mode-scored sibling
     trained (same algorithm, budget and seed) instead of training it again."""
     method, seed = cell.method, cell.seed
-    try:
-        from rl import benchmarl_task  # the optional benchmarl extra
-    except ImportError as exc:
-        raise UserInputError(f"method {cell.name!r} needs the benchmarl extra (pip install -e"
-                             f" '.[benchmarl]'): {exc}") from None
-    scenario = cell.plan.scenario(seed)
+    policy_file = benchmarl_module(cell.name).POLICY_FILE
     sibling = cell_folder(cell.out, method.algo, cell.episodes, seed)
-    if method.sampled and (sibling / benchmarl_task.POLICY_FILE).is_file():
-        policy = benchmarl_task.load_benchmarl(method.algo, scenario, seed,
-                                               sibling / benchmarl_task.POLICY_FILE, cell.work)
+    _, ppo = resolve_configs(  # a matched batch follows the plan's own MF-HPPO (ppo.*)
+        "mfhppo", "default", settings=cell.plan.learner_settings(variant("mfhppo-hover"), seed))
+    if method.sampled and (sibling / policy_file).is_file():
         curve = checked_result(sibling / RESULT, cell.plan, method.algo, seed)["curve"]
-        rows = [{"episode": e, "avg_aoi": a} for e, a in curve]
-    else:  # a matched batch follows the plan's own MF-HPPO (its ppo.* settings)
-        _, ppo = resolve_configs("mfhppo", "default", None,
-                                 cell.plan.learner_overrides(variant("mfhppo-hover"), seed))
-        policy, rows = benchmarl_task.train_benchmarl(method.algo, scenario, cell.episodes,
-                                                      seed, cell.work, ppo)
-    policy.deterministic = not method.sampled
-    return policy, rows
+        return Inputs(benchmarl=BenchmarlRun(cell.work, ppo, sibling / policy_file, tuple(
+            {"episode": e, "avg_aoi": a} for e, a in curve)))
+    return Inputs(benchmarl=BenchmarlRun(cell.work, ppo))
 
 
-# How each kind of method makes its policy (and its training curve) in a cell.
-POLICY_MAKERS: dict[Kind, Callable[[Cell], tuple[Policy, Rows]]] = {
-    Kind.HEURISTIC: _heuristic_policy, Kind.MFG: _mfg_policy,
-    Kind.LEARNER: _learner_policy, Kind.BENCHMARL: _benchmarl_policy}
+# What each kind of method needs from a cell for the run API (rl.run_api.Inputs).
+CELL_INPUTS: dict[Kind, Callable[[Cell], Inputs]] = {
+    Kind.HEURISTIC: _heuristic_inputs, Kind.MFG: _mfg_inputs,
+    Kind.LEARNER: _learner_inputs, Kind.BENCHMARL: _benchmarl_inputs}
 
 
 def cell_folder(out: Path, name: str, episodes: int, seed: int) -> Path:
@@ -277,22 +268,23 @@ def run_cell(plan: Plan, name: str, seed: int, out: Path,
         write_provenance(work, {**dict(plan.settings), "seed": seed, "method": name}, seed)
     cell = Cell(plan, name, seed, out, work, resume)
     start = time.perf_counter()
-    policy, rows = POLICY_MAKERS[cell.method.kind](cell)
-    train_s = time.perf_counter() - start
-    if cell.method.discrete:
-        policy = FixedMotion(policy, "hover")
+    inputs = CELL_INPUTS[cell.method.kind](cell)  # the MFG controller's solve included
+    prepare_s = time.perf_counter() - start
     # the episodes of the run's evaluation seed (the plan's common one, or its own); the
     # policy's own randomness of the run's
     eval_seed = plan.eval_seed_of(seed)
-    aoi = evaluate(policy, plan.scenario(eval_seed), plan.eval_episodes, eval_seed,
-                   policy_seed=seed).avg_aoi
+    trained_on = inputs.training.scenario if inputs.training else plan.scenario(seed)
+    record = run(name, trained_on, Budget(cell.episodes, plan.eval_episodes), seed,
+                 Evaluation(eval_seed, policy_seed=seed, scenario=plan.scenario(eval_seed)),
+                 inputs)
+    train_s = prepare_s + record.train_seconds
+    aoi = record.result.avg_aoi
     mean, ci = mean_ci95(aoi)
     episodes = plan.episodes_for(name)
     result = {**provenance(plan, name, seed),
               "trained_slots": episodes * plan.scenario(seed).episode_slots,
               "train_seconds": train_s, "avg_aoi_mean": mean, "avg_aoi_ci95": ci,
-              "curve": [[r["episode"], r["avg_aoi"]] for r in rows],
-              "avg_aoi": aoi.tolist()}
+              "curve": record.curve, "avg_aoi": aoi.tolist()}
     write_json(work / RESULT, result)
     install_folder(work, final, overwrite=False)
     log(f"{name} seed {seed}: {mean:.3f} ± {ci:.3f} s ({train_s:.0f} s,"

@@ -96,14 +96,13 @@ class Plan:
         model it is solved and flown with), passed to its ``solve-mfg``."""
         return {k: v for k, v in self.settings if k.split(".")[0] == SOLVER_SECTION}
 
-    def learner_overrides(self, method: Variant, seed: int) -> list[str]:
-        """``train-rl`` overrides of one learner's run: the scenario's settings, the plan's keys
-        of this learner's own table (``ppo.clip`` for the PPO learners; another learner's keys
-        are not its), and the seed."""
+    def learner_settings(self, method: Variant, seed: int) -> dict[str, Any]:
+        """The typed settings of one learner's run (by dotted key): the scenario's, the plan's
+        keys of this learner's own table (``ppo.clip`` for the PPO learners; another learner's
+        keys are not its), and the seed."""
         section = learner_section(method)
         own = {k: v for k, v in self.settings if k.split(".")[0] == section}
-        return ([f"{k}={v}" for k, v in {**self.scenario_settings(), **own}.items()]
-                + [f"seed={seed}"])
+        return {**self.scenario_settings(), **own, "seed": seed}
 
     @property
     def task(self) -> str:
@@ -331,11 +330,11 @@ def _check_learner_settings(plan: Plan) -> None:
     for name in plan.methods:
         method = variant(name)
         if method.kind is Kind.LEARNER:
-            resolve_configs(method.algo, method.preset, None,
-                            plan.learner_overrides(method, plan.eval_seed))
+            resolve_configs(method.algo, method.preset,
+                            settings=plan.learner_settings(method, plan.eval_seed))
     if plan.solver_settings():
-        load_with_sections(Scenario, {SOLVER_SECTION: SolverConfig}, None,
-                           [f"{k}={v}" for k, v in plan.solver_settings().items()])
+        load_with_sections(Scenario, {SOLVER_SECTION: SolverConfig},
+                           settings=plan.solver_settings())
 
 
 def method_section(method: Variant) -> str | None:
