@@ -1,7 +1,8 @@
 """Experiments as data: a TOML file under ``experiments/`` names the methods, the settings common
 to all runs, a grid of settings to vary, the seeds and a budget. It expands into *cells* — one
 (method, settings, seed) each — and every cell is a short list of command lines that write its
-results into one folder. The sweep runner (``compare.engine``) executes cells; the report
+results into one folder (:mod:`compare.engine.cell_runs`: each command a library call in the
+worker's process). The sweep runner (``compare.engine``) executes cells; the report
 (``compare.pages.report_cli``) reads their folders.
 
 File format::
@@ -31,17 +32,15 @@ from __future__ import annotations
 import hashlib
 import itertools
 import re
-import sys
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from mfg.polling_models import polling_model
 from mfg.runs.config import UserInputError, flatten, read_toml
 from mfg.runs.results import check_name
-from mfg.solver_config import SolverConfig
-from rl.methods import METHODS, SECTION_METHODS, SECTIONS, Kind, Learner
+from rl.methods import METHODS, SECTION_METHODS, SECTIONS, Learner
+from rl.run_api import Budget
 
 FIGURES = ("aoi_vs", "learning_curves", "trajectories", "density", "price_of_anarchy",
            "consistency")
@@ -59,19 +58,6 @@ CELL_PLACEHOLDER = "{cell}"
 # then evaluate-mfg). Any other section in a cell would make its command fail (or, for a
 # learner's ``heuristics.*``, be silently dropped), so :func:`check_settings` refuses it before
 # any cell runs.
-
-
-@dataclass(frozen=True)
-class Budget:
-    train_episodes: int = 3000
-    eval_episodes: int = 100
-
-    def scaled(self, train_episodes: int | None = None, eval_episodes: int | None = None,
-               ) -> Budget:
-        """This budget with the given counts replaced (None keeps a count)."""
-        return replace(self, **{k: v for k, v in (("train_episodes", train_episodes),
-                                                   ("eval_episodes", eval_episodes))
-                                if v is not None})
 
 
 KEY_MAX = 200  # characters of a cell's folder name
@@ -92,7 +78,7 @@ class Cell:
         """A readable, filesystem-safe, unique name for the cell's folder. Names longer than
         KEY_MAX characters (big grids) keep their start and end a hash of the whole name, so
         that they stay unique and within the 255 bytes a file name may have."""
-        parts = [self.method] + [f"{k}={_fmt(v)}" for k, v in self.settings] + [
+        parts = [self.method] + [f"{k}={fmt(v)}" for k, v in self.settings] + [
             f"seed={self.seed}"]
         name = re.sub(r"[^A-Za-z0-9_.=-]+", "-", "__".join(parts))
         if len(name) <= KEY_MAX:
@@ -136,7 +122,8 @@ class Experiment:
         return record if methods is None or method in methods else None
 
 
-def _fmt(v: Any) -> str:
+def fmt(v: Any) -> str:
+    """A setting's value as its command line writes it (``true``/``false`` for booleans)."""
     if isinstance(v, bool):
         return "true" if v else "false"
     return str(v)
@@ -224,7 +211,7 @@ def check_settings(exp: Experiment, where: str) -> None:
     for point in {c.settings for c in exp.cells()}:
         try:
             load_with_sections(Scenario, SECTIONS, None,
-                               [f"{k}={_fmt(v)}" for k, v in point])
+                               [f"{k}={fmt(v)}" for k, v in point])
         except UserInputError as exc:
             raise UserInputError(f"{where}: {exc}") from None
 
@@ -248,61 +235,10 @@ def check_sections(exp: Experiment, where: str) -> None:
                     " drop the key, or put that method in an experiment file of its own")
             method = METHODS[cell.method]
             fixed = method.fixed if isinstance(method, Learner) else {}
-            if name in fixed and _fmt(value).lower() != _fmt(fixed[name]).lower():
+            if name in fixed and fmt(value).lower() != fmt(fixed[name]).lower():
                 raise UserInputError(
                     f"{where}: {origin[key]} key {key!r} = {value!r} contradicts method"
-                    f" {cell.method!r} (which sets {name} = {_fmt(fixed[name])})")
-
-
-def module_command(module: str) -> list[str]:
-    """Run one of our commands with this interpreter (no reliance on PATH)."""
-    return [sys.executable, "-m", module]
-
-
-def cell_commands(cell: Cell, budget: Budget) -> list[list[str]]:
-    """The command lines that produce a cell's folder (``{cell}`` stands for that folder): the
-    method's run, then the record its page draws from, if any."""
-    commands = run_commands(cell, budget)
-    if cell.record is not None:
-        commands.append(record_command(cell, budget))
-    return commands
-
-
-def record_command(cell: Cell, budget: Budget) -> list[str]:
-    """The :mod:`compare.simulations` command that writes the cell's record; the AoI-gap check
-    runs the budget's evaluation episodes (at least two) per swarm size."""
-    episodes = [] if cell.record != "consistency" else ["--episodes",
-                                                         str(max(2, budget.eval_episodes))]
-    return [*module_command("compare.simulations"), cell.record, "--cell", CELL_PLACEHOLDER,
-            "--method", cell.method, *episodes]
-
-
-def solve_mode(cell: Cell) -> str:
-    """``both`` (the cooperative optimum and the price of anarchy come with every solve) where
-    the cell's polling model has a cooperative solver, else ``nash`` (solve-mfg refuses
-    ``--mode both`` for it)."""
-    polling = dict(cell.settings).get("solver.polling", SolverConfig().polling)
-    return "both" if polling_model(polling).cooperative else "nash"
-
-
-def run_commands(cell: Cell, budget: Budget) -> list[list[str]]:
-    """The method's own commands: train-rl, or solve-mfg then evaluate-mfg."""
-    sets = [a for k, v in cell.settings for a in ("--set", f"{k}={_fmt(v)}")]
-    common = [*sets, "--seed", str(cell.seed), "--no-progress"]
-    evaluate = ["--eval-episodes", str(budget.eval_episodes), "--out", f"{CELL_PLACEHOLDER}/run"]
-    kind = METHODS[cell.method].kind
-    if kind is Kind.HEURISTIC:
-        return [[*module_command("rl.cli"), "--algo", cell.method, *common, *evaluate]]
-    if kind is Kind.LEARNER:
-        return [[*module_command("rl.cli"), "--algo", cell.method, *common,
-                 "--train-episodes", str(budget.train_episodes), *evaluate]]
-    solution = f"{CELL_PLACEHOLDER}/solution"
-    return [
-        [*module_command("mfg.cli"), *sets, "--set", f"seed={cell.seed}", "--mode",
-         solve_mode(cell), "--out", solution],
-        [*module_command("compare.cli"), "evaluate-mfg", "--solution", solution, *common,
-         *evaluate],
-    ]
+                    f" {cell.method!r} (which sets {name} = {fmt(fixed[name])})")
 
 
 def dumps_experiment(exp: Experiment) -> str:

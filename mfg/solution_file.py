@@ -264,15 +264,17 @@ def check_matches(sol: SavedSolution, core: Simulated, label: str = "solution") 
 
 def solved_config(folder: str | Path, missing: str,
                   sections: Mapping[str, type] = MappingProxyType({}),
-                  overrides: tuple[str, ...] | list[str] = ()
+                  overrides: tuple[str, ...] | list[str] = (),
+                  settings: Mapping[str, Any] | None = None
                   ) -> tuple[Scenario, dict[str, Any]]:
-    """(scenario, {"solver": SolverConfig, ...}) of the folder's ``config.toml`` with
-    ``overrides`` (``--set`` pairs) and further ``sections`` a reader knows; ``missing``: the
-    error when the file is not there."""
+    """(scenario, {"solver": SolverConfig, ...}) of the folder's ``config.toml`` with typed
+    ``settings`` (by dotted key) and ``overrides`` (``--set`` pairs) over it, and further
+    ``sections`` a reader knows; ``missing``: the error when the file is not there."""
     cfg = Path(folder) / CONFIG_FILE
     if not cfg.is_file():
         raise UserInputError(missing)
-    return load_with_sections(Scenario, {"solver": SolverConfig, **sections}, cfg, overrides)
+    return load_with_sections(Scenario, {"solver": SolverConfig, **sections}, cfg, overrides,
+                              settings=settings)
 
 
 def check_solved_for(folder: str | Path, scenario: Scenario, label: str) -> None:
@@ -291,11 +293,13 @@ def check_solved_for(folder: str | Path, scenario: Scenario, label: str) -> None
 @dataclass(frozen=True)
 class SolutionOptions:
     """The options that name a solution and adapt its scenario (``--solution``, ``--set``,
-    ``--seed`` of the commands that fly one; their CLI modules build it)."""
+    ``--seed`` of the commands that fly one; their CLI modules build it), and typed
+    ``settings`` by dotted key under ``--set`` (an experiment cell's restated settings)."""
 
     solution: str | Path
     overrides: tuple[str, ...] = ()
     seed: int | None = None
+    settings: tuple[tuple[str, Any], ...] = ()
 
 
 def load_solution_scenario(options: SolutionOptions,
@@ -317,7 +321,8 @@ def load_solution_scenario(options: SolutionOptions,
     cfg = sol_dir / CONFIG_FILE
     missing = f"solution folder {str(sol_dir)!r} has no config.toml"
     base, base_parts = solved_config(sol_dir, missing, sections)
-    scenario, parts = solved_config(sol_dir, missing, sections, options.overrides)
+    scenario, parts = solved_config(sol_dir, missing, sections, options.overrides,
+                                    dict(options.settings))
     solved = flatten({**to_mapping(base), **{k: to_mapping(v) for k, v in base_parts.items()}})
     asked = flatten({**to_mapping(scenario), **{k: to_mapping(v) for k, v in parts.items()}})
     for key, value in asked.items():

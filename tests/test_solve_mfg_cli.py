@@ -7,7 +7,8 @@ import sys
 import numpy as np
 import pytest
 
-from mfg.cli import load_configs, main
+from mfg.cli import main
+from mfg.solve_run import load_configs
 
 SMALL = ["--set", "solver.n=12", "--set", "episode_slots=8", "--set", "num_sensors=15",
          "--set", "layout=normal"]

@@ -16,13 +16,14 @@ from pathlib import Path
 import pytest
 
 from compare.engine import planning
+from compare.engine.cell_runs import cell_commands
 from compare.engine.cells import inspect_cell
 from compare.engine.cli import main as sweep_main
 from compare.engine.folder import SweepDir
 from compare.engine.hashing import file_sha256, grid_sha256
 from compare.engine.planning import concrete, plan
 from compare.engine.table import METRICS, table
-from compare.experiments import cell_commands, load_experiment
+from compare.experiments import load_experiment
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "experiments" / "tiny.toml"

@@ -6,7 +6,7 @@ of solutions (:func:`mfg.solution_file.load_solution`, ``solved_config``) take a
 command's.
 
 The solve is the command's: the same configs (the grid resolved where ``solver.n = 0``, as
-:func:`mfg.cli.load_configs` does), the same size check and the same solver, so its arrays are
+:func:`mfg.solve_run.load_configs` does), the same size check and the same solver, so its arrays are
 the command's to the last bit.
 """
 
@@ -36,9 +36,9 @@ def configs(scenario: dict[str, Any], solver: dict[str, Any]) -> tuple[Scenario,
 def solved(scenario: Scenario, solver: SolverConfig, mode: str = "nash"):
     """The equilibrium's arrays (:class:`mfg.solution_file.SavedSolution`) of these settings,
     solved once per process."""
-    from mfg.cli import check_solve_size
     from mfg.modes import saved_solution, solve
     from mfg.nash import make_problem
+    from mfg.solve_run import check_solve_size
 
     check_solve_size(scenario, solver)
     problem = make_problem(scenario, solver)

@@ -1,5 +1,6 @@
 """Planning: an experiment's cells as :class:`Job` objects, each with the command
-templates that write its folder and the CPUs/GPUs it declares."""
+templates its steps record (:func:`compare.engine.cell_runs.cell_commands`) and the CPUs/GPUs
+it declares."""
 
 from __future__ import annotations
 
@@ -9,7 +10,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from compare.experiments import CELL_PLACEHOLDER, Budget, Cell, Experiment, cell_commands
+from compare.engine.cell_runs import cell_commands
+from compare.experiments import CELL_PLACEHOLDER, Budget, Cell, Experiment
 from rl.methods import METHODS, Kind
 
 PYTHON_PLACEHOLDER = "{python}"

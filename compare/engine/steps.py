@@ -3,11 +3,11 @@
 
 The parent (:func:`compare.engine.supervise.execute`) writes the job into ``STAGE/job.json``
 (:func:`write_job`) and starts that one child, locally or in a Ray task. The child runs the
-cell's steps one after another in its own process (:func:`run_job`): a step
-``{python} -m MODULE ARGS...`` is ``MODULE.main(ARGS)`` (``train-rl``, ``solve-mfg``,
-``mfaoi-compare``, ``compare.simulations``; one interpreter start and one set of imports per
-cell instead of one per step), a step ``{python} -c CODE ARGS...`` runs CODE as ``python -c``
-would. Each step's output (file descriptors 1 and 2, so a solver's C library output too) goes to
+cell's steps one after another in its own process (:func:`run_job`), each a library call
+through the one run API (:func:`compare.engine.cell_runs.cell_steps`: ``train-rl``'s,
+``solve-mfg``'s, ``evaluate-mfg``'s, the page's record; no command line parsed), found by the
+command template it records; one interpreter start and one set of imports per cell. A step
+``{python} -c CODE ARGS...`` that is none of the cell's own runs CODE as ``python -c`` would. Each step's output (file descriptors 1 and 2, so a solver's C library output too) goes to
 ``logs/N.stdout|.stderr`` as before. After the last step the child writes the completion marker
 ``cell.json`` last; when a step fails it writes why into :data:`OUTCOME` (a file, never parsed
 from its output), which the parent reads.
@@ -23,6 +23,7 @@ import contextlib
 import dataclasses
 import datetime
 import importlib
+import importlib.util
 import json
 import os
 import platform
@@ -34,12 +35,15 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+from compare.engine.cell_runs import Step, cell_steps, concrete_args
 from compare.engine.cells import MARKER, summary_problem
 from compare.engine.hashing import file_list
 from compare.engine.planning import PYTHON_PLACEHOLDER, Job, concrete
-from compare.experiments import CELL_PLACEHOLDER
+from compare.experiments import CELL_PLACEHOLDER, Budget, Cell
+from mfg.runs.commandline import run_command
 from mfg.runs.config import UserInputError
 from mfg.runs.files import write_json
+from mfg.runs.progress import set_quiet
 
 MODULE = "compare.cell"
 KIND = "sweep"
@@ -59,10 +63,21 @@ def sweep_argv(stage: Path, python: str = sys.executable) -> list[str]:
 
 
 def write_job(job: Job, stage: Path) -> None:
-    """The job as the child reads it: the cell, its budget and its step templates."""
-    write_json(stage / JOB, {"format": 1, "cell": job.spec(),
+    """The job as the child reads it: the cell (and the record its page draws), its budget
+    and the command templates its steps record."""
+    write_json(stage / JOB, {"format": 1, "cell": job.spec(), "record": job.cell.record,
                              "budget": dataclasses.asdict(job.budget),
                              "commands": [list(c) for c in job.commands]})
+
+
+def job_steps(job: dict[str, Any]) -> dict[tuple[str, ...], Step]:
+    """The cell's typed steps (:func:`compare.engine.cell_runs.cell_steps`) by the command
+    template each records."""
+    spec = job["cell"]
+    cell = Cell(spec["experiment"], spec["method"], tuple(sorted(spec["settings"].items())),
+                spec["seed"], job.get("record"))
+    steps = cell_steps(cell, Budget(**job["budget"]))
+    return {tuple(step.command(PYTHON_PLACEHOLDER)): step for step in steps}
 
 
 def read_job(stage: Path) -> dict[str, Any]:
@@ -89,13 +104,16 @@ def run_job(stage: Path) -> int:
     """Run the job's steps into ``stage``; write the marker last when all of them exit 0, the
     failure into :data:`OUTCOME` otherwise. Returns 0, 1 (a step failed) or 130 (stopped)."""
     job = read_job(stage)
+    typed = job_steps(job)
     (stage / LOGS).mkdir(exist_ok=True)
     started, t0 = utc_now(), time.perf_counter()
     codes: list[int] = []
     for i, template in enumerate(job["commands"]):
         write_json(stage / OUTCOME, {"step": i, "returncodes": codes})
-        codes.append(run_step(concrete(template, stage, sys.executable),
-                              stage / LOGS / f"{i}.stdout", stage / LOGS / f"{i}.stderr"))
+        logs = stage / LOGS / f"{i}.stdout", stage / LOGS / f"{i}.stderr"
+        step = typed.get(tuple(template))
+        codes.append(call_step(step, stage, *logs) if step is not None else
+                     run_step(concrete(template, stage, sys.executable), *logs))
         if codes[-1] == INTERRUPTED:
             raise KeyboardInterrupt  # the step was stopped: so is the cell (no marker)
         if codes[-1] != 0:
@@ -121,15 +139,41 @@ def _failed(stage: Path, codes: list[int], error: str, tail: str) -> int:
     return 1
 
 
+def call_step(step: Step, stage: Path, stdout: Path, stderr: Path) -> int:
+    """One of the cell's steps in this process, its output into ``stdout``/``stderr``: its
+    library call under its command's rules (:func:`mfg.runs.commandline.run_command`: a bad
+    input one line and exit 2, a stop 130), with ``sys.argv`` its command line as ``python -m``
+    sets it (the folders it writes record it, ``command.json``); its exit code."""
+    args = concrete_args(step.args, stage)
+    spec = importlib.util.find_spec(step.module)
+    origin = spec.origin if spec is not None and spec.origin else step.module
+
+    def call(_: object) -> int:
+        set_quiet(step.quiet)  # the command line's --no-progress, where it has one
+        code = step.call(stage, args)
+        return 0 if code is None else code
+
+    with redirected(stdout, stderr), _argv([origin, *args]):
+        try:
+            return run_command(call, step.prog)
+        except KeyboardInterrupt:
+            raise
+        except Exception:  # a step's bug fails its cell, as an uncaught error fails python
+            traceback.print_exc()
+            return 1
+
+
 def run_step(argv: Sequence[str], stdout: Path, stderr: Path) -> int:
-    """One step in this process, its output into ``stdout``/``stderr``; its exit code."""
+    """A step that is none of the cell's own (``python -c CODE ARGS``, as a test's failing
+    step) in this process, its output into ``stdout``/``stderr``; its exit code. A module
+    command that is not one of the cell's steps is refused: our commands run as library calls
+    (:func:`call_step`), never through their command line."""
     _, flag, target, *args = argv
     with redirected(stdout, stderr):
         try:
-            if flag == "-m":  # sys.argv as python -m sets it: train-rl records it (command.json)
-                module = importlib.import_module(target)
-                with _argv([module.__file__ or target, *args]):
-                    return _exit_code(module.main(args))
+            if flag == "-m":
+                print(f"{MODULE}: python -m {target} is not a step of this cell", file=sys.stderr)
+                return 2
             with _argv(["-c", *args]):
                 exec(compile(target, "<string>", "exec"), {"__name__": "__main__"})  # noqa: S102
             return 0

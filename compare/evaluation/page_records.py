@@ -1,7 +1,8 @@
-"""The simulations a report page draws, run as the last commands of a cell (so they are
-resumable, parallel and cached like the rest of the cell: :func:`compare.experiments.cell_commands`
-appends them), each writing one record into the cell's ``records/`` folder; the renderers of
-:mod:`compare.pages.figures` only read these records.
+"""The simulations a report page draws, run as the last steps of a cell (so they are
+resumable, parallel and cached like the rest of the cell: :func:`compare.engine.cell_runs.
+cell_steps` appends them, calling :func:`write_record`), each writing one record into the
+cell's ``records/`` folder; the renderers of :mod:`compare.pages.figures` only read these
+records.
 
 Records (arrays in ``.npz``, rows in ``.json``)::
 
@@ -155,6 +156,16 @@ def record_consistency(cell: Path, episodes: int) -> None:
                                     seed=scenario.seed)
         record["aoi_gap"] = [dataclasses.asdict(r) for r in gap]
     write_text(_records(cell) / CONSISTENCY, json.dumps(record, indent=1) + "\n")
+
+
+def write_record(cell: Path, record: str, method: str, episodes: int) -> None:
+    """Write the record named ``record`` (trajectory, positions or consistency) of the cell's
+    ``method``; ``episodes``: the positions' seeded episodes, the consistency check's per
+    swarm size (the trajectory is one episode)."""
+    writers = {"trajectory": lambda: record_trajectory(cell, method),
+               "positions": lambda: record_positions(cell, method, episodes),
+               "consistency": lambda: record_consistency(cell, episodes)}
+    writers[record]()
 
 
 def read_record(cell: Path, name: str) -> Any:

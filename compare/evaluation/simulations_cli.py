@@ -12,9 +12,6 @@ from compare.evaluation import page_records
 from compare.evaluation.page_records import (
     DENSITY_EPISODES,
     PROG,
-    record_consistency,
-    record_positions,
-    record_trajectory,
 )
 from mfg.runs.commandline import Parser, run_command
 from mfg.runs.config import UserInputError
@@ -46,12 +43,7 @@ def _main(argv: Sequence[str] | None) -> int:
         raise UserInputError(f"--cell {args.cell!r} holds no run/ folder")
     if args.record == "consistency" and args.method != "mfg":
         raise UserInputError("consistency: --method must be mfg (it checks a solved PDE)")
-    if args.record == "trajectory":
-        record_trajectory(cell, args.method)
-    elif args.record == "positions":
-        record_positions(cell, args.method, args.episodes)
-    else:
-        record_consistency(cell, args.episodes)
+    page_records.write_record(cell, args.record, args.method, args.episodes)
     return 0
 
 
