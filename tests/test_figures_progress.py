@@ -8,10 +8,10 @@ import pytest
 
 from compare.evaluation.density import empirical_density
 from compare.plots import plot_density_distances
-from mfg.solve_run import Progress
 from mfg.cli import main as solve_main
 from mfg.plots import density_range, speed_scale
 from mfg.solution_file import load_solution
+from mfg.solve_run import Progress
 from mfg.system.scenario import Scenario
 from rl.mfg_policy import MFGPolicy
 

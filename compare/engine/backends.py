@@ -22,17 +22,16 @@ from compare.engine.messages import say
 from compare.engine.planning import Job
 from compare.engine.schedule import (
     Backend,
-    choose_backend,
+    dispatch,
     local_backend,
     ray_backend,
     ray_failure,
-    schedule,
 )
 from compare.engine.supervise import Outcome, Supervisor, execute
 from compare.engine.workers import LocalWorkers, WorkerPool
 
 Done = Callable[[Job, Outcome], None]
-Outcomes = Callable[[Job, Future], Outcome]  # a finished task's outcome, as its backend gives it
+Outcomes = Callable[[str, Future], Outcome]  # a finished cell's outcome, as its backend gives it
 
 
 def run_cells(jobs: Sequence[Job], sweep: SweepDir, backend: str, workers: int,
@@ -49,22 +48,19 @@ def run_cells(jobs: Sequence[Job], sweep: SweepDir, backend: str, workers: int,
                 {"num_cpus": by_key[key].num_cpus, "num_gpus": by_key[key].num_gpus},
                 (by_key[key],)))
             _warn_unmet(jobs)
-            return where, lambda job, fut: _collect(fut, job, sweep)
+            return where, lambda key, fut: _collect(fut, by_key[key], sweep)
 
         def on_local() -> tuple[Backend, Outcomes]:
             own = local if local is not None else stack.enter_context(LocalWorkers())
             where = local_backend(workers, lambda key, sup: _local_cell(
                 by_key[key], sweep, sup, own.pool), sup=own.supervisor)
-            return where, lambda job, fut: fut.result()
+            return where, lambda key, fut: fut.result()
 
-        where, outcome_of = choose_backend(backend, {"local": on_local, "ray": on_ray})
-
-        def collect(key: str, fut: Future) -> bool:
-            outcome = outcome_of(by_key[key], fut)
+        def collect(key: str, outcome: Outcome) -> bool:
             done(by_key[key], outcome)
             return outcome.status == "done"
 
-        schedule(list(by_key), where, collect)
+        dispatch(backend, list(by_key), {"local": on_local, "ray": on_ray}, collect)
 
 
 def _local_cell(job: Job, sweep: SweepDir, sup: Supervisor, pool: WorkerPool) -> Outcome:

@@ -33,14 +33,22 @@ class Backend(Generic[T]):
     close: Callable[[], None]
 
 
-def choose_backend(name: str, makers: Mapping[str, Callable[[], R]]) -> R:
-    """The one place a pipeline's backend is picked by its name (one of :data:`BACKENDS`):
-    ``makers[name]()``, each pipeline giving what its tasks need on each backend (the sweep's
-    cells and the seeds plan's runs)."""
+# A pipeline's way onto one backend: the backend, and what a finished task's future gives.
+Placement = tuple["Backend[T]", Callable[[T, Future], R]]
+
+
+def dispatch(name: str, tasks: Sequence[T], makers: Mapping[str, Callable[[], Placement]],
+             collect: Callable[[T, R], bool], **options: Any) -> None:
+    """The one place a backend is chosen by its name (one of :data:`BACKENDS`) and the tasks
+    dispatched on it: ``makers[name]()`` gives the backend and how a finished task's future
+    becomes its outcome (each pipeline its own: the sweep's cells, the seeds plan's runs, the
+    evaluation's shards); :func:`schedule` runs them, ``collect(task, outcome)`` records each
+    and says whether it succeeded; ``options`` are :func:`schedule`'s."""
     if name not in BACKENDS or set(makers) != set(BACKENDS):
         raise UserInputError(f"backend = {name!r} is not allowed: expected one of"
                              f" {', '.join(BACKENDS)}")
-    return makers[name]()
+    where, outcome_of = makers[name]()
+    schedule(tasks, where, lambda task, fut: collect(task, outcome_of(task, fut)), **options)
 
 
 def schedule(tasks: Sequence[T], backend: Backend[T], collect: Callable[[T, Future], bool], *,

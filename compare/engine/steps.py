@@ -7,8 +7,9 @@ cell's steps one after another in its own process (:func:`run_job`), each a libr
 through the one run API (:func:`compare.engine.cell_runs.cell_steps`: ``train-rl``'s,
 ``solve-mfg``'s, ``evaluate-mfg``'s, the page's record; no command line parsed), found by the
 command template it records; one interpreter start and one set of imports per cell. A step
-``{python} -c CODE ARGS...`` that is none of the cell's own runs CODE as ``python -c`` would. Each step's output (file descriptors 1 and 2, so a solver's C library output too) goes to
-``logs/N.stdout|.stderr`` as before. After the last step the child writes the completion marker
+``{python} -c CODE ARGS...`` that is none of the cell's own runs CODE as ``python -c`` would.
+Each step's output (file descriptors 1 and 2, so a solver's C library output too) goes to
+``logs/N.stdout|.stderr``. After the last step the child writes the completion marker
 ``cell.json`` last; when a step fails it writes why into :data:`OUTCOME` (a file, never parsed
 from its output), which the parent reads.
 

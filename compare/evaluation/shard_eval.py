@@ -7,7 +7,6 @@ the same batch size, episode by episode (tests/test_shard_eval.py).
 
 from __future__ import annotations
 
-from concurrent.futures import Future
 from typing import Any
 
 from mfg.runs.config import from_mapping, to_mapping
@@ -33,23 +32,19 @@ def run_shards(algo: str, scenario: Scenario, heuristics: HeuristicConfig, episo
     ranges = shard_ranges(episodes, batch_size, shards)
     args = [(algo, to_mapping(scenario), to_mapping(heuristics), episodes, batch_size, a, b)
             for a, b in ranges]
-    from compare.engine.schedule import choose_backend
-
-    return choose_backend(backend, {
-        "local": lambda: join([shard_task(*a) for a in args]),
-        "ray": lambda: _on_ray(args, workers, address)})
-
-
-def _on_ray(args: list[tuple], workers: int, address: str | None) -> EvalResult:
-    """The shards as Ray tasks on the scheduler of ``mfaoi-sweep``, joined in batch order."""
-    from compare.engine.schedule import ray_backend, schedule
+    from compare.engine.schedule import dispatch, local_backend, ray_backend
 
     results: dict[int, EvalResult] = {}
 
-    def collect(k: int, fut: Future) -> bool:
-        results[k] = fut.result()
+    def collect(k: int, result: EvalResult) -> bool:
+        results[k] = result
         return True
 
-    where = ray_backend(workers, address, shard_task, lambda k: ({"num_cpus": 1}, args[k]))
-    schedule(list(range(len(args))), where, collect)
+    dispatch(backend, list(range(len(args))), {
+        # one shard after another in a thread of this process
+        "local": lambda: (local_backend(1, lambda k, _sup: shard_task(*args[k])),
+                          lambda _k, fut: fut.result()),
+        "ray": lambda: (ray_backend(workers, address, shard_task,
+                                    lambda k: ({"num_cpus": 1}, args[k])),
+                        lambda _k, fut: fut.result())}, collect)
     return join([results[k] for k in range(len(args))])

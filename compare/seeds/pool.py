@@ -26,11 +26,10 @@ from compare.cell import seeds_argv
 from compare.engine.backends import pack_tar_gz, unpack_tar_gz
 from compare.engine.schedule import (
     Backend,
-    choose_backend,
+    dispatch,
     local_backend,
     ray_backend,
     ray_failure,
-    schedule,
 )
 from compare.engine.supervise import KILL_GRACE_S, Supervisor, last_line
 from compare.seeds.cells import CELLS, RESULT, cell_folder, checked_result, has_result, run_cell
@@ -68,20 +67,13 @@ def run_parallel(plan, out: Path, runs: Sequence[Run], backend: str, workers: in
     kept: rerun to retry)."""
     remote = [r for r in runs if trains(r[0])]
     here = [r for r in runs if not trains(r[0])]
-    where, finish = choose_backend(backend, {
-        "local": lambda: _local_backend(plan, out, workers),
-        "ray": lambda: _ray_backend(plan, out, workers, ray_address)})
     failures: dict[Run, str] = {}
 
     def failed(run: Run, why: str) -> None:
         failures[run] = why
         log(f"{run[0]} seed {run[1]}: failed: {why}")
 
-    def collect(run: Run, fut: Future) -> bool:
-        try:
-            error = finish(run, fut)
-        except Exception as exc:  # a broken archive, a full disk: this run fails, not the rest
-            error = f"{type(exc).__name__}: {exc}"
+    def collect(run: Run, error: str) -> bool:
         if error:
             failed(run, error)
         else:
@@ -98,7 +90,9 @@ def run_parallel(plan, out: Path, runs: Sequence[Run], backend: str, workers: in
             except Exception as exc:  # e.g. solve-mfg failed: the training runs go on
                 failed((name, seed), str(exc))
 
-    schedule(remote, where, collect, prerequisite=lambda run: prerequisite(plan, *run),
+    dispatch(backend, remote, {"local": lambda: _local_backend(plan, out, workers),
+                               "ray": lambda: _ray_backend(plan, out, workers, ray_address)},
+             collect, prerequisite=lambda run: prerequisite(plan, *run),
              blocked=lambda run, pre: failed(run, f"{pre[0]} seed {pre[1]}, whose actor it"
                                              " reads, failed"),
              meanwhile=evaluate_here, stopping=lambda n: log(stopping_line(n, workers)))
@@ -160,7 +154,7 @@ def _local_backend(plan, out: Path, workers: int) -> tuple[Backend, Finish]:
         return _result_problem(out, plan, run)
 
     # grace None: a learner ends its iteration, however long, and checkpoints
-    return local_backend(workers, work, grace_s=None), finish
+    return local_backend(workers, work, grace_s=None), guarded(finish)
 
 
 # --------------------------------------------------------------------------------------------
@@ -187,7 +181,18 @@ def _ray_backend(plan, out: Path, workers: int, address: str | None
         _unpack_into(out, blob)
         return _result_problem(out, plan, run)
 
-    return where, finish
+    return where, guarded(finish)
+
+
+def guarded(finish: Finish) -> Finish:
+    """``finish`` with any error of its own (a broken archive, a full disk) as the run's
+    failure: that run fails, not the rest."""
+    def safe(run: Run, fut: Future) -> str:
+        try:
+            return finish(run, fut)
+        except Exception as exc:
+            return f"{type(exc).__name__}: {exc}"
+    return safe
 
 
 def _inputs(plan, out: Path, name: str, seed: int) -> list[str]:
