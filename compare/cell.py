@@ -12,7 +12,10 @@ whatever pipeline planned it; each kind of cell is one entry of :data:`FORMS`:
   ``sweep STAGE`` runs it, its exit code answered on standard output;
 - ``seeds OUT METHOD SEED``: one (method, seed) run of the seeds plan ``OUT/plan.toml``,
   trained and evaluated in this process by :func:`compare.seeds.cells.run_cell` into
-  ``OUT/cells/METHOD__episodes=N__seed=K/`` (its ``result.json`` last).
+  ``OUT/cells/METHOD__episodes=N__seed=K/`` (its ``result.json`` last);
+- ``certify WORK LAYOUT SIZE``: one (layout, I) cell of the certify run in ``WORK`` (its
+  ``run.json``), made in this process by :func:`compare.certify.grid.make_cell` into
+  ``WORK/cells/LAYOUT_ISIZE.json``.
 
 It runs under :func:`mfg.runs.commandline.run_command`: SIGTERM from the worker's supervisor
 becomes ``KeyboardInterrupt``, so a learner writes its checkpoint before it exits, and bad
@@ -34,6 +37,7 @@ from mfg.runs.results import set_command
 
 MODULE = "compare.cell"
 SEEDS = "seeds"
+CERTIFY = "certify"
 
 
 def seeds_argv(out: Path, name: str, seed: int, python: str = sys.executable) -> list[str]:
@@ -60,6 +64,21 @@ def _seeds(args: Sequence[str]) -> int:
     return 0
 
 
+def _certify(args: Sequence[str]) -> int:
+    if len(args) != 3 or not args[2].isdigit():
+        raise UserInputError(f"usage: python -m {MODULE} {CERTIFY} WORK LAYOUT SIZE")
+    from compare.certify.grid import cell_path, make_cell  # torch: not for a sweep's worker
+    from mfg.runs.results import read_json, write_json
+
+    set_command("mfaoi-compare certify")  # its files are the certify command's
+    work, layout, size = Path(args[0]), args[1], int(args[2])
+    run = read_json(work / "run.json", "run file", ("solution", "overrides", "seed"))
+    cell = make_cell(run, Path(run["solution"]), layout, size,
+                     lambda msg: print(f"certify {layout} I={size}: {msg}", flush=True))
+    write_json(cell_path(work, layout, size), cell)
+    return 0
+
+
 def _sweep(args: Sequence[str]) -> int:
     if len(args) != 1:
         raise UserInputError(f"usage: python -m {MODULE} {SWEEP} STAGE")
@@ -74,7 +93,7 @@ def _worker(args: Sequence[str]) -> int:
 
 
 FORMS: dict[str, Callable[[Sequence[str]], int]] = {SEEDS: _seeds, SWEEP: _sweep,
-                                                    WORKER: _worker}
+                                                    WORKER: _worker, CERTIFY: _certify}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

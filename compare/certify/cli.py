@@ -1,9 +1,11 @@
 """``mfaoi-compare certify``: the grid of :mod:`compare.certify.certificates` as a resumable
-results folder.
+results folder, its cells on the experiment engine (:mod:`compare.certify.grid`: ``--workers N``
+child processes, or ``--backend ray``).
 
     mfaoi-compare certify --solution results/mfg --out results/certify
     mfaoi-compare certify --solution results/mfg --out results/certify --resume   # after Ctrl-C
     mfaoi-compare certify --solution results/mfg --out results/quick --budget quick  # a minute
+    mfaoi-compare certify --solution results/mfg --out results/certify --workers 2
 
 The base scenario is the solution's (its ``config.toml``); every cell changes only the swarm
 size and the sensor layout (``certify.sizes``, ``certify.layouts``) and is solved again with
@@ -13,10 +15,10 @@ learner's :class:`rl.train_config.PPOConfig`) and ``seed``; a scenario or solver
 differs from the solution's is refused, as for ``evaluate-mfg``.
 
 While it runs it works in ``.<out>.certify/`` beside ``--out`` (resolved config, seed,
-versions, ``run.json``, one ``cells/<layout>_I<size>.json`` per finished cell); Ctrl-C keeps
-the finished cells and ``--resume`` continues from them; when every cell is done the page
-(``certify.md``), the figure (``certify.png``), the table (``certify.csv``) and
-``summary.json`` are written and the folder becomes ``--out``.
+versions, ``run.json``, one ``cells/<layout>_I<size>.json`` per finished cell, each cell's
+output in ``logs/``); Ctrl-C keeps the finished cells and ``--resume`` continues from them;
+when every cell is done the page (``certify.md``), the figure (``certify.png``), the table
+(``certify.csv``) and ``summary.json`` are written and the folder becomes ``--out``.
 """
 
 from __future__ import annotations
@@ -36,19 +38,22 @@ from compare.certify.certificates import (
     CERTIFY_BUDGETS,
     CertifyConfig,
     best_deviation,
-    budget_config,
-    cell_scenario,
-    certify_cell,
-    check_learner,
     ci_text,
     slope_text,
-    solve_equilibrium,
     summarise,
 )
+from compare.certify.grid import OWN_SECTIONS, resolve, run_grid
+from compare.engine.schedule import BACKENDS
 from compare.evaluation.evaluate_cli import SOLUTION_SEED_HELP
 from mfg.polling_models import DEFAULT_POLLING, UNRECORDED_POLLING, polling_model
-from mfg.runs.commandline import add_output_options, add_set_option, keys_epilog
-from mfg.runs.config import UserInputError, from_mapping, parse_overrides, to_mapping
+from mfg.runs.commandline import (
+    WORKERS,
+    add_backend_options,
+    add_output_options,
+    add_set_option,
+    keys_epilog,
+)
+from mfg.runs.config import UserInputError, to_mapping
 from mfg.runs.results import (
     check_not_input,
     check_out_dir,
@@ -60,11 +65,7 @@ from mfg.runs.results import (
     write_provenance,
     write_text,
 )
-from mfg.solution_file import SolutionOptions
-from rl.run_api import flown_solution
 from rl.train_config import PPOConfig
-
-OWN_SECTIONS = ("certify", "ppo")
 
 
 def add_certify_parser(sub) -> None:
@@ -92,6 +93,10 @@ def add_certify_parser(sub) -> None:
     add_output_options(p, SOLUTION_SEED_HELP)
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted run of --out from its finished cells")
+    add_backend_options(p, BACKENDS, "cells at a time, each a child process (local), or the"
+                        " CPUs of the local Ray instance (ray without --ray-address). Default"
+                        f" {WORKERS}: one cell after another", "local (default) or ray: one Ray"
+                        " task per cell (pip install -e '.[ray]')")
 
 
 def work_dir(out: Path) -> Path:
@@ -112,32 +117,6 @@ def config_pairs(path: str | None) -> list[str]:
                              " expected [certify], [ppo] tables and seed (the scenario is the"
                              " solution's)")
     return [f"{k}={v}" for k, v in flatten(data).items()]
-
-
-def split_overrides(pairs: list[str]) -> tuple[list[str], dict[str, Any]]:
-    """(--set pairs for the solution's scenario, {certify: ..., ppo: ...} tables)."""
-    scenario, own = [], []
-    for pair in pairs:
-        (own if pair.split("=", 1)[0].strip().split(".")[0] in OWN_SECTIONS else
-         scenario).append(pair)
-    tables = parse_overrides(own)
-    for name in OWN_SECTIONS:
-        if not isinstance(tables.get(name, {}), dict):
-            raise UserInputError(f"--set {name} needs a key: --set {name}.KEY=VALUE")
-    return scenario, {name: tables.get(name, {}) for name in OWN_SECTIONS}
-
-
-def resolve(args: argparse.Namespace, pairs: list[str], seed: int | None, budget: str):
-    """(solution, scenario, solver, certify config, learner config) of a run."""
-    scenario_pairs, tables = split_overrides(pairs)
-    sol, scenario, parts = flown_solution(
-        SolutionOptions(args.solution, tuple(scenario_pairs), seed), "certify")
-    cfg = budget_config(budget, tables["certify"])
-    learner = from_mapping(PPOConfig, tables["ppo"], prefix="ppo.")
-    learner.check_scenario(scenario.episode_slots)
-    check_learner(learner)
-    cfg.deviation_list(parts["solver"].polling)  # a deviation of the other model: refused
-    return sol, scenario, parts["solver"], cfg, learner
 
 
 def cmd_certify(args: argparse.Namespace) -> int:
@@ -162,7 +141,7 @@ def cmd_certify(args: argparse.Namespace) -> int:
                                  " it with --resume or start again with --overwrite")
         pairs, seed = config_pairs(args.config) + list(args.overrides), args.seed
         budget = args.budget or "full"
-    sol, scenario, solver, cfg, learner = resolve(args, pairs, seed, budget)
+    _, scenario, solver, cfg, learner = resolve(args.solution, pairs, seed, budget)
     with out_lock(out):
         if not args.resume:
             remove_results_folder(work)  # only a folder this tool wrote
@@ -175,7 +154,8 @@ def cmd_certify(args: argparse.Namespace) -> int:
                                            "started_unix": time.time(),
                                            "load_start": os.getloadavg()[0]})
         try:
-            cells = run_cells(work, sol, scenario, solver, cfg, learner, not args.no_progress)
+            cells = run_grid(work, cfg, args.backend, args.workers, args.ray_address,
+                             print if not args.no_progress else lambda _line: None)
         except KeyboardInterrupt:
             print(f"certify: the finished cells are kept in {str(work)!r}; continue with"
                   f" mfaoi-compare certify --out {shlex.quote(str(out))} --resume",
@@ -191,42 +171,6 @@ def cmd_certify(args: argparse.Namespace) -> int:
               f" {slope_text(s['fits']['best_own'])}")
     print(f"results in {args.out}")
     return 0
-
-
-def run_cells(work: Path, sol, scenario, solver, cfg: CertifyConfig, learner: PPOConfig,
-              progress: bool) -> list[dict[str, Any]]:
-    """Every (layout, I) cell, skipping those already in ``work/cells``."""
-    cells = []
-    for layout in cfg.layout_list():
-        for size in cfg.swarm_sizes():
-            path = work / "cells" / f"{layout}_I{size}.json"
-            if path.is_file():
-                cells.append(read_json(path, "cell file"))
-                continue
-            sc = cell_scenario(scenario, size, layout)
-            say = ((lambda msg, tag=f"{layout} I={size}": print(f"certify {tag}: {msg}",
-                                                                 flush=True))
-                   if progress else None)
-            t0 = time.perf_counter()
-            if sc == scenario and same_sensors(sol, sc):  # the given solution's own cell
-                cell_sol, solved = sol, {"given": True}
-            else:
-                cell_sol, solved = solve_equilibrium(sc, solver)
-            solved["solve_s"] = time.perf_counter() - t0
-            cell = certify_cell(cell_sol, sc, cfg, learner, solver.motion_cost, say,
-                                model=solver.polling)
-            cell["solution"] = solved
-            write_json(path, cell)
-            cells.append(cell)
-    return cells
-
-
-def same_sensors(sol, scenario) -> bool:
-    """Whether the solution was solved on this scenario's sensors (another seed moves them)."""
-    from rl.core import SwarmCore
-
-    sensors = SwarmCore(scenario, 1).sensors
-    return sol.sensors.shape == sensors.shape and bool(np.allclose(sol.sensors, sensors))
 
 
 # ----- outputs ---------------------------------------------------------------------------

@@ -22,7 +22,7 @@ from compare.engine.runner import RunOptions, cell_states, open_sweep, run_sweep
 from compare.engine.schedule import BACKENDS
 from compare.engine.table import counts
 from compare.spec import SEEDS, form_of, load_spec
-from mfg.runs.commandline import WORKERS, Parser, run_command
+from mfg.runs.commandline import WORKERS, Parser, add_backend_options, run_command
 from mfg.runs.config import UserInputError
 
 
@@ -50,12 +50,8 @@ def build_parser() -> Parser:
     p.add_argument("experiment", metavar="EXPERIMENT.toml")
     p.add_argument("--out", required=True, metavar="DIR", help="sweep folder (resumed if it"
                    " exists)")
-    p.add_argument("--backend", choices=BACKENDS, default="local")
-    p.add_argument("--workers", type=int, default=WORKERS, metavar="N",
-                   help="cells at a time (local); CPUs of the local Ray instance (ray without"
-                   f" --ray-address). Default {WORKERS}, as every command's")
-    p.add_argument("--ray-address", metavar="ADDR", help="join this Ray cluster (e.g. auto or"
-                   " HOST:6379); without it --backend ray starts a local instance")
+    add_backend_options(p, BACKENDS, "cells at a time (local); CPUs of the local Ray instance"
+                        f" (ray without --ray-address). Default {WORKERS}, as every command's")
     p.add_argument("--train-episodes", type=int, metavar="N", help="override the budget")
     p.add_argument("--eval-episodes", type=int, metavar="K", help="override the budget")
     p.add_argument("--seeds", metavar="S,S,...", help="override the seeds with this list, e.g."

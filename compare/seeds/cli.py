@@ -70,7 +70,7 @@ from compare.seeds.pool import run_parallel
 from compare.seeds.report import budget_markdown, full_budget_markdown, publish, write_aggregate
 from compare.seeds.table import Table
 from compare.spec import load_spec
-from mfg.runs.commandline import DOCS_DIR, WORKERS, add_renamed_option
+from mfg.runs.commandline import DOCS_DIR, WORKERS, add_backend_options, add_renamed_option
 from mfg.runs.config import UserInputError, flatten, read_toml
 from mfg.runs.results import write_text
 from rl.memory import check_evaluation_memory
@@ -159,15 +159,11 @@ def add_seeds_parser(sub) -> None:
                    f" {DOCS_DIR}) as seeds_NAME.md, seeds_NAME_*.csv|png|json, and the runs'"
                    " records (plan, results, provenance; no checkpoints) into"
                    " DIR/records/seeds_NAME, which claims and figures read as the folder")
-    p.add_argument("--workers", type=int, default=WORKERS, metavar="N",
-                   help="training runs at a time, each a child process (local), or the CPUs of"
-                   f" the local Ray instance (ray without --ray-address). Default {WORKERS}:"
-                   " one run after another in this process")
-    p.add_argument("--backend", choices=BACKENDS, default="local",
-                   help="local (default) or ray: one Ray task per training run (pip install -e"
-                   " '.[ray]')")
-    p.add_argument("--ray-address", metavar="ADDR", help="join this Ray cluster (e.g. auto or"
-                   " HOST:6379); without it --backend ray starts a local instance")
+    add_backend_options(
+        p, BACKENDS, "training runs at a time, each a child process (local), or the CPUs of the"
+        f" local Ray instance (ray without --ray-address). Default {WORKERS}: one run after"
+        " another in this process", "local (default) or ray: one Ray task per training run"
+        " (pip install -e '.[ray]')")
 
 
 def paper_budget_plan(path: Path, plan: Plan, budget: str | None) -> tuple[Path, Plan] | None:

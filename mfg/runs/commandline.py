@@ -156,6 +156,16 @@ def add_output_options(parser: argparse.ArgumentParser, seed_help: str | None = 
                         help="replace an existing --out folder")
 
 
+def add_backend_options(parser: argparse.ArgumentParser, backends: Sequence[str],
+                        workers_help: str, backend_help: str | None = None) -> None:
+    """``--backend`` (one of ``backends``), ``--workers N`` (what N counts: ``workers_help``)
+    and ``--ray-address ADDR``: every command that runs its tasks on the experiment engine."""
+    parser.add_argument("--backend", choices=tuple(backends), default="local", help=backend_help)
+    parser.add_argument("--workers", type=int, default=WORKERS, metavar="N", help=workers_help)
+    parser.add_argument("--ray-address", metavar="ADDR", help="join this Ray cluster (e.g. auto"
+                        " or HOST:6379); without it --backend ray starts a local instance")
+
+
 def physical_memory() -> int:
     """This machine's memory in bytes (0 when it cannot be read: then nothing is refused)."""
     try:

@@ -1,0 +1,206 @@
+"""Certify's grid on the experiment engine: every (layout, I) cell one task of
+:func:`compare.engine.schedule.dispatch`, resumable (a finished cell is its
+``cells/<layout>_I<size>.json`` in the run's folder, kept and never recomputed) on the local
+backend (``--workers`` cells at a time, each a child process ``python -m compare.cell certify
+WORK LAYOUT SIZE`` of the engine's one child command, its output in ``logs/``) or on Ray (one
+task per cell in a scratch folder on its node, the solution sent with it and the cell's record
+sent back, so the nodes need no shared filesystem).
+
+A cell is made from the run's own settings (``run.json``: the solution, the ``--set`` pairs,
+the seed and the budget), resolved as the command resolved them (:func:`resolve`), whichever
+process makes it: its equilibrium solved in process (the given solution serves its own cell),
+then every deviation certified (:func:`compare.certify.certificates.certify_cell`). Each cell
+draws its episodes from its own scenario's seed, so the grid's records do not depend on the
+order or the backend that made them.
+"""
+
+from __future__ import annotations
+
+import shutil
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import Future
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from compare.certify.certificates import (
+    CertifyConfig,
+    budget_config,
+    cell_scenario,
+    certify_cell,
+    check_learner,
+    solve_equilibrium,
+)
+from compare.engine.backends import pack_tar_gz, unpack_tar_gz
+from compare.engine.schedule import (
+    Backend,
+    dispatch,
+    local_backend,
+    ray_backend,
+    ray_failure,
+)
+from compare.engine.supervise import Supervisor, last_line
+from mfg.runs.config import UserInputError, from_mapping, parse_overrides
+from mfg.runs.results import read_json, write_json
+from mfg.solution_file import SolutionOptions
+from rl.run_api import flown_solution
+from rl.train_config import PPOConfig
+
+OWN_SECTIONS = ("certify", "ppo")
+CELLS = "cells"
+LOGS = "logs"
+Task = tuple[str, int]  # (layout, swarm size)
+Say = Callable[[str], None]
+
+
+def split_overrides(pairs: Sequence[str]) -> tuple[list[str], dict[str, Any]]:
+    """(--set pairs for the solution's scenario, {certify: ..., ppo: ...} tables)."""
+    scenario, own = [], []
+    for pair in pairs:
+        (own if pair.split("=", 1)[0].strip().split(".")[0] in OWN_SECTIONS else
+         scenario).append(pair)
+    tables = parse_overrides(own)
+    for name in OWN_SECTIONS:
+        if not isinstance(tables.get(name, {}), dict):
+            raise UserInputError(f"--set {name} needs a key: --set {name}.KEY=VALUE")
+    return scenario, {name: tables.get(name, {}) for name in OWN_SECTIONS}
+
+
+def resolve(solution: str | Path, pairs: Sequence[str], seed: int | None, budget: str):
+    """(solution, scenario, solver, certify config, learner config) of a run."""
+    scenario_pairs, tables = split_overrides(pairs)
+    sol, scenario, parts = flown_solution(
+        SolutionOptions(solution, tuple(scenario_pairs), seed), "certify")
+    cfg = budget_config(budget, tables["certify"])
+    learner = from_mapping(PPOConfig, tables["ppo"], prefix="ppo.")
+    learner.check_scenario(scenario.episode_slots)
+    check_learner(learner)
+    cfg.deviation_list(parts["solver"].polling)  # a deviation of the other model: refused
+    return sol, scenario, parts["solver"], cfg, learner
+
+
+def cell_path(work: Path, layout: str, size: int) -> Path:
+    """Where a finished cell's record lies in the run's folder."""
+    return work / CELLS / f"{layout}_I{size}.json"
+
+
+def same_sensors(sol, scenario) -> bool:
+    """Whether the solution was solved on this scenario's sensors (another seed moves them)."""
+    from rl.core import SwarmCore
+
+    sensors = SwarmCore(scenario, 1).sensors
+    return sol.sensors.shape == sensors.shape and bool(np.allclose(sol.sensors, sensors))
+
+
+def make_cell(run: dict[str, Any], solution: Path, layout: str, size: int,
+              say: Say | None = None) -> dict[str, Any]:
+    """One cell's record from the run's settings (``run.json``) and its solution folder."""
+    sol, scenario, solver, cfg, learner = resolve(solution, run["overrides"], run["seed"],
+                                                  run.get("budget", "full"))
+    sc = cell_scenario(scenario, size, layout)
+    t0 = time.perf_counter()
+    if sc == scenario and same_sensors(sol, sc):  # the given solution's own cell
+        cell_sol, solved = sol, {"given": True}
+    else:
+        cell_sol, solved = solve_equilibrium(sc, solver)
+    solved["solve_s"] = time.perf_counter() - t0
+    cell = certify_cell(cell_sol, sc, cfg, learner, solver.motion_cost, say,
+                        model=solver.polling)
+    cell["solution"] = solved
+    return cell
+
+
+def certify_argv(work: Path, layout: str, size: int, python: str = sys.executable
+                 ) -> list[str]:
+    """The engine's child command that makes one cell into ``work``."""
+    from compare.cell import CERTIFY, MODULE
+
+    return [python, "-m", MODULE, CERTIFY, str(work), layout, str(size)]
+
+
+def run_grid(work: Path, cfg: CertifyConfig, backend: str = "local", workers: int = 1,
+             address: str | None = None, log: Say = print) -> list[dict[str, Any]]:
+    """Every (layout, I) cell of ``cfg`` into ``work/cells`` on ``backend``, the finished
+    ones kept; then every cell's record, in the grid's order. A cell that fails leaves the
+    others to finish; then one line names it and its log (rerun with ``--resume``)."""
+    grid = [(layout, size) for layout in cfg.layout_list() for size in cfg.swarm_sizes()]
+    todo = [task for task in grid if not cell_path(work, *task).is_file()]
+    failures: dict[Task, str] = {}
+
+    def collect(task: Task, error: str) -> bool:
+        if error:
+            failures[task] = error
+        log(f"certify {task[0]} I={task[1]}: {'failed: ' + error if error else 'done'}")
+        return not error
+
+    if todo:
+        dispatch(backend, todo, {"local": lambda: _local(work, workers),
+                                 "ray": lambda: _ray(work, workers, address)}, collect)
+    if failures:
+        (layout, size), why = next(iter(failures.items()))
+        raise UserInputError(f"{len(failures)} of the {len(todo)} certify cells left to do"
+                             f" failed (first: {layout} I={size}: {why}); the finished ones are"
+                             f" kept in {str(work)!r}: continue with --resume")
+    return [read_json(cell_path(work, *task), "cell file") for task in grid]
+
+
+def _local(work: Path, workers: int) -> tuple[Backend, Callable[[Task, Future], str]]:
+    logs = work / LOGS
+    logs.mkdir(exist_ok=True)
+
+    def log_file(task: Task, stream: str) -> Path:
+        return logs / f"{task[0]}_I{task[1]}.{stream}"
+
+    def work_on(task: Task, sup: Supervisor) -> int:
+        return sup.run(certify_argv(work, *task), log_file(task, "stdout"),
+                       log_file(task, "stderr"))
+
+    def outcome(task: Task, fut: Future) -> str:
+        code = fut.result()
+        if code != 0:
+            err = log_file(task, "stderr")
+            tail = last_line(err.read_text(encoding="utf-8", errors="replace")
+                             ) if err.is_file() else ""
+            return f"exit code {code}: {tail} (log {err})"
+        return "" if cell_path(work, *task).is_file() else "it wrote no cell"
+
+    return local_backend(workers, work_on), outcome
+
+
+def _ray(work: Path, workers: int, address: str | None
+         ) -> tuple[Backend, Callable[[Task, Future], str]]:
+    try:
+        import ray  # noqa: F401  (optional extra: only this backend needs it)
+    except ImportError:
+        raise UserInputError("--backend ray needs the ray extra (pip install -e '.[ray]')"
+                             ) from None
+    run = read_json(work / "run.json", "run file")
+    solution = Path(run["solution"])
+    blob = pack_tar_gz(solution, sorted(p.name for p in solution.iterdir()))
+    where = ray_backend(workers, address, ray_cell, lambda task: (
+        {"num_cpus": 1}, (run, blob, *task)))
+
+    def outcome(task: Task, fut: Future) -> str:
+        try:
+            cell = fut.result()
+        except Exception as exc:  # the worker died, the node was lost, ...
+            return ray_failure(exc)
+        write_json(cell_path(work, *task), cell)
+        return ""
+
+    return where, outcome
+
+
+def ray_cell(run: dict[str, Any], solution: bytes, layout: str, size: int) -> dict[str, Any]:
+    """The Ray task: the solution unpacked into a scratch folder on this node, the cell made
+    there; its record goes back."""
+    scratch = Path(tempfile.mkdtemp(prefix=f"mfaoi-certify-{layout}-{size}-"))
+    try:
+        unpack_tar_gz(solution, scratch)
+        return make_cell(run, scratch, layout, size)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
