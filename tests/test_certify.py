@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -167,35 +166,37 @@ def test_bad_input_is_one_line_exit_2_nothing_written(solution_dir, tmp_path, ca
 
 def test_interrupted_run_resumes_to_the_same_results(solution_dir, tmp_path, monkeypatch,
                                                      capsys):
-    """A stop (SIGTERM, as Ctrl-C) during the second cell keeps the first; --resume finishes
-    with the cells an uninterrupted run writes, and the folder holds config, seed, versions,
-    page and figure. Each cell is a child process of the engine (compare.certify.grid)."""
+    """Ctrl-C during the second cell keeps the first; --resume finishes with the cells an
+    uninterrupted run writes, and the folder holds config, seed, versions, page and figure.
+    The uninterrupted run has two workers (each cell a child process of the engine), the
+    others one (the cells in this process, compare.certify.grid): the same cells."""
     sets = ["--set=certify.sizes=2,3", "--set=certify.layouts=uniform",
             "--set=certify.deviations=hover,mfg-max", "--set=certify.train_episodes=0",
             "--set=certify.eval_episodes=10", "--set=certify.select_episodes=5"]
     whole = tmp_path / "whole"
     assert main(["certify", "--solution", str(solution_dir), *sets, "--out", str(whole),
-                 "--no-progress"]) == 0
+                 "--no-progress", "--workers", "2"]) == 0
+    assert sorted(p.name for p in (whole / "logs").iterdir()) == [
+        f"uniform_I{i}.{s}" for i in (2, 3) for s in ("stderr", "stdout")]
     import compare.certify.grid as grid
 
-    real = grid.certify_argv
+    real = grid.certify_cell
     calls = []
 
-    def stop_second(work, layout, size, python=sys.executable):
+    def stop_second(*args, **kwargs):
         calls.append(1)
-        if len(calls) == 2:  # the second cell's child stops the run as a kill would
-            return [python, "-c", "import os, signal, time;"
-                    " os.kill(os.getppid(), signal.SIGTERM); time.sleep(60)"]
-        return real(work, layout, size, python)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
 
-    monkeypatch.setattr(grid, "certify_argv", stop_second)
+    monkeypatch.setattr(grid, "certify_cell", stop_second)
     cut = tmp_path / "cut"
     assert main(["certify", "--solution", str(solution_dir), *sets, "--out", str(cut),
                  "--no-progress"]) == 130
     assert not cut.exists()
     assert [p.name for p in (tmp_path / ".cut.certify" / "cells").iterdir()] == ["uniform_I2.json"]
     assert main(["certify", "--solution", str(solution_dir), "--out", str(cut)]) == 2  # exists
-    monkeypatch.setattr(grid, "certify_argv", real)
+    monkeypatch.setattr(grid, "certify_cell", real)
     assert main(["certify", "--out", str(cut), "--solution", "ignored", "--resume",
                  "--no-progress"]) == 0
     for name in ("config.toml", "seed.txt", "versions.json", "certify.md", "certify.png",

@@ -39,6 +39,7 @@ from compare.engine.backends import pack_tar_gz, unpack_tar_gz
 from compare.engine.schedule import (
     Backend,
     dispatch,
+    inline_backend,
     local_backend,
     ray_backend,
     ray_failure,
@@ -138,7 +139,7 @@ def run_grid(work: Path, cfg: CertifyConfig, backend: str = "local", workers: in
         return not error
 
     if todo:
-        dispatch(backend, todo, {"local": lambda: _local(work, workers),
+        dispatch(backend, todo, {"local": lambda: _local(work, workers, log),
                                  "ray": lambda: _ray(work, workers, address)}, collect)
     if failures:
         (layout, size), why = next(iter(failures.items()))
@@ -148,7 +149,19 @@ def run_grid(work: Path, cfg: CertifyConfig, backend: str = "local", workers: in
     return [read_json(cell_path(work, *task), "cell file") for task in grid]
 
 
-def _local(work: Path, workers: int) -> tuple[Backend, Callable[[Task, Future], str]]:
+def _local(work: Path, workers: int, log: Say) -> tuple[Backend, Callable[[Task, Future], str]]:
+    """One worker: the cells one after another in this process (as the old loop ran them);
+    more: each cell a child process, ``workers`` at a time (a cell seeds torch's global
+    generator, which threads of one process would share)."""
+    if workers == 1:
+        run = read_json(work / "run.json", "run file")
+
+        def make(task: Task) -> dict[str, Any]:
+            layout, size = task
+            return make_cell(run, Path(run["solution"]), layout, size,
+                             lambda msg: log(f"certify {layout} I={size}: {msg}"))
+
+        return inline_backend(make), lambda task, fut: _record(work, task, fut)
     logs = work / LOGS
     logs.mkdir(exist_ok=True)
 
@@ -186,13 +199,24 @@ def _ray(work: Path, workers: int, address: str | None
 
     def outcome(task: Task, fut: Future) -> str:
         try:
-            cell = fut.result()
+            fut.result()
         except Exception as exc:  # the worker died, the node was lost, ...
             return ray_failure(exc)
-        write_json(cell_path(work, *task), cell)
-        return ""
+        return _record(work, task, fut)
 
     return where, outcome
+
+
+def _record(work: Path, task: Task, fut: Future) -> str:
+    """A cell made here or on Ray, written into ``work``: "" , or why it failed (one line)."""
+    try:
+        cell = fut.result()
+    except UserInputError as exc:
+        return str(exc)
+    except Exception as exc:  # a cell's bug fails that cell, the others go on
+        return f"{type(exc).__name__}: {exc}"
+    write_json(cell_path(work, *task), cell)
+    return ""
 
 
 def ray_cell(run: dict[str, Any], solution: bytes, layout: str, size: int) -> dict[str, Any]:

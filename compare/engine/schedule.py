@@ -115,6 +115,22 @@ def local_backend(workers: int, work: Callable[[T, Supervisor], Any],
                    close=lambda: pool.shutdown(wait=True, cancel_futures=True))
 
 
+def inline_backend(work: Callable[[T], Any]) -> Backend[T]:
+    """Tasks run one after another in the calling thread as they are started (each Future
+    is done when ``start`` returns): nothing is pickled or started, what this process
+    registered (a polling model of a test) is there, and a stop interrupts the running task at
+    once. An error of a task is its Future's; a stop (Ctrl-C, SIGTERM) is raised."""
+    def start(task: T) -> Future:
+        fut: Future = Future()
+        try:
+            fut.set_result(work(task))
+        except Exception as exc:
+            fut.set_exception(exc)
+        return fut
+
+    return Backend(start=start, stop=lambda: None, close=lambda: None)
+
+
 def init_ray(workers: int, address: str | None) -> bool:
     """Join the cluster at ``address``, or start a local Ray instance with ``workers`` CPUs,
     unless Ray is running in this process already; returns whether it was started here (and
