@@ -18,7 +18,6 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import argparse
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 
 from mfg.runs.commandline import (
     Parser,
@@ -61,7 +60,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _run(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return solve_mfg(SolveOptions(Path(args.out), args.config, tuple(args.overrides),
+    return solve_mfg(SolveOptions(args.out, args.config, tuple(args.overrides),
                                   mode=args.mode, overwrite=args.overwrite,
                                   figures=not args.no_figures,
                                   command=(PROG, *(argv if argv is not None else sys.argv[1:]))))

@@ -144,7 +144,7 @@ class SolveOptions:
     both), the results folder, whether to draw the figures, and the command line its folder
     records (``command.json``)."""
 
-    out: Path
+    out: str | Path  # as given: "" is refused as empty, not taken for "."
     config: str | None = None
     overrides: tuple[str, ...] = ()
     settings: tuple[tuple[str, Any], ...] = ()

@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 
 from mfg.runs.commandline import (
     Parser,
@@ -90,7 +89,7 @@ def train_options(args: argparse.Namespace):
     (``--preset`` and ``--checkpoint-every`` already given their defaults)."""
     from rl.train_run import TrainOptions  # torch: not for --help
 
-    return TrainOptions(args.algo, Path(args.out), args.preset, args.config,
+    return TrainOptions(args.algo, args.out, args.preset, args.config,
                         tuple(args.overrides), seed=args.seed,
                         train_episodes=args.train_episodes, eval_episodes=args.eval_episodes,
                         checkpoint_every=args.checkpoint_every, resume=args.resume,
@@ -112,7 +111,7 @@ def _main(argv: Sequence[str] | None) -> int:
         return train_learner(train_options(args))
     refuse_learner_options(args)
     return evaluate_heuristic(HeuristicOptions(
-        args.algo, Path(args.out), args.config, tuple(args.overrides), seed=args.seed,
+        args.algo, args.out, args.config, tuple(args.overrides), seed=args.seed,
         eval_episodes=args.eval_episodes, overwrite=args.overwrite,
         progress=not args.no_progress))
 

@@ -29,7 +29,7 @@ class HeuristicOptions:
     over all), on how many episodes, and where."""
 
     algo: str
-    out: Path
+    out: str | Path  # as given: "" is refused as empty, not taken for "."
     config: str | None = None
     overrides: tuple[str, ...] = ()
     settings: tuple[tuple[str, Any], ...] = ()

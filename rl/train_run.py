@@ -166,7 +166,7 @@ class TrainOptions:
     line): what to train, from which settings, for how long, and where."""
 
     algo: str
-    out: Path
+    out: str | Path  # as given: "" is refused as empty, not taken for "."
     preset: str = "default"
     config: str | None = None  # --config FILE
     overrides: tuple[str, ...] = ()  # --set pairs

@@ -14,7 +14,6 @@ both.
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from compare.evaluation.mfg_flight import FlightOptions, evaluate_mfg
 from mfg.runs.commandline import add_output_options, add_set_option
@@ -85,6 +84,6 @@ def solution_options(args: argparse.Namespace) -> SolutionOptions:
 def cmd_evaluate_mfg(args: argparse.Namespace) -> int:
     """``evaluate-mfg``: its command line as :class:`FlightOptions`, run by
     :func:`compare.evaluation.mfg_flight.evaluate_mfg`."""
-    return evaluate_mfg(FlightOptions(solution_options(args), Path(args.out),
+    return evaluate_mfg(FlightOptions(solution_options(args), args.out,
                                       args.eval_episodes, args.polling, args.motion,
                                       args.lookahead_horizon, args.overwrite))

@@ -34,7 +34,7 @@ class FlightOptions:
     integer, ``auto``, or None: the default), the results folder."""
 
     solution: SolutionOptions
-    out: Path
+    out: str | Path  # as given: "" is refused as empty, not taken for "."
     eval_episodes: int = 100
     polling: str | None = None
     motion: str = "feedback"
