@@ -74,10 +74,15 @@ def write_job(job: Job, stage: Path) -> None:
 def job_steps(job: dict[str, Any]) -> dict[tuple[str, ...], Step]:
     """The cell's typed steps (:func:`compare.engine.cell_runs.cell_steps`) by the command
     template each records."""
-    spec = job["cell"]
-    cell = Cell(spec["experiment"], spec["method"], tuple(sorted(spec["settings"].items())),
-                spec["seed"], job.get("record"))
-    steps = cell_steps(cell, Budget(**job["budget"]))
+    try:
+        spec = job["cell"]
+        cell = Cell(spec["experiment"], spec["method"], tuple(sorted(spec["settings"].items())),
+                    spec["seed"], job.get("record"))
+        budget = Budget(**job["budget"])
+    except (KeyError, TypeError, AttributeError):
+        raise UserInputError(f"{JOB}: no cell and budget to run (the parent writes them with"
+                             " its commands)") from None
+    steps = cell_steps(cell, budget)
     return {tuple(step.command(PYTHON_PLACEHOLDER)): step for step in steps}
 
 
