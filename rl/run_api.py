@@ -34,6 +34,7 @@ from rl.heuristics import HeuristicConfig
 from rl.indices import DEFAULT_WEIGHT
 from rl.methods import Kind, Variant, make_heuristic, variant
 from rl.mfg_motion import Lookahead
+from rl.mfg_policy import CONTROLLER_KEYS, MFGPolicy, polling_rule
 from rl.policy import Policy, Trainer
 from rl.train_config import PAPER_EPISODES, PPOConfig
 
@@ -76,7 +77,8 @@ class Evaluation:
 class Flight:
     """How the MFG controller flies a solution: its arrays, the solver settings it was solved
     with (its polling model, temperature), the polling rule (None: the model's own), the
-    motion (``feedback`` or ``lookahead``) and the matching rule's weight."""
+    motion (``feedback`` or ``lookahead``), the matching rule's weight and its sparse path
+    (``heuristics.link_tolerance``, ``heuristics.sparse_pairs``: the matching heuristic's)."""
 
     solution: SavedSolution
     solver: SolverConfig
@@ -84,6 +86,8 @@ class Flight:
     motion: str = "feedback"
     lookahead: Lookahead = field(default_factory=Lookahead)
     weight: str = DEFAULT_WEIGHT
+    link_tolerance: float = HeuristicConfig().link_tolerance
+    sparse_pairs: int = HeuristicConfig().sparse_pairs
 
 
 @dataclass(frozen=True)
@@ -153,14 +157,13 @@ def _learner(method: Variant, scenario: Scenario, budget: Budget, inputs: Inputs
 
 
 def _mfg(method: Variant, scenario: Scenario, budget: Budget, inputs: Inputs) -> Made:
-    from rl.mfg_policy import MFGPolicy, polling_rule
-
     f = inputs.flight
     if f is None:
         raise ValueError("the MFG controller flies a solution: give it (Inputs.flight)")
     policy = MFGPolicy(f.solution, polling=polling_rule(f.solver.polling, f.polling),
                        temperature=f.solver.polling_temperature, motion=f.motion,
-                       lookahead=f.lookahead, weight=f.weight)
+                       lookahead=f.lookahead, weight=f.weight,
+                       link_tolerance=f.link_tolerance, sparse_pairs=f.sparse_pairs)
     return policy, (), None
 
 
@@ -229,10 +232,11 @@ def flown_solution(options: SolutionOptions, command: str, uses_heuristics: bool
     """The solution of ``options.solution`` and its scenario with the command line's overrides
     and seed (:func:`mfg.solution_file.load_solution_scenario`) with the ``[heuristics]``
     table: free to set where a heuristic runs (``density --policy NAME``); elsewhere
-    (``command``, named in the refusal) only ``heuristics.matching_weight`` (the MFG
-    controller's matching rule reads it), the rest refused as unused."""
+    (``command``, named in the refusal) only the keys of
+    :data:`rl.mfg_policy.CONTROLLER_KEYS` (the MFG controller's matching rule reads them:
+    its weight and its sparse path), the rest refused as unused."""
     unused = {} if uses_heuristics else {
         "heuristics": f"no heuristic runs in {command} with the MFG policy"}
     return load_solution_scenario(options, {"heuristics": HeuristicConfig}, unused,
-                                  used={"heuristics.matching_weight"})
+                                  used=CONTROLLER_KEYS)
 

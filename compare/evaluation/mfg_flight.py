@@ -20,8 +20,15 @@ from mfg.solution_file import SolutionOptions
 from rl.eval_files import print_evaluation, write_evaluation
 from rl.memory import check_evaluation_memory
 from rl.mfg_motion import DEFAULT_HORIZON, Lookahead
-from rl.mfg_policy import ASSIGNMENT_RULE, pick_horizon, polling_rule, with_value
+from rl.mfg_policy import (
+    ASSIGNMENT_RULE,
+    controller_pairs,
+    pick_horizon,
+    polling_rule,
+    with_value,
+)
 from rl.run_api import Budget, Flight, Inputs, flown_solution, run
+from rl.sparse_assignment import assignment_summary
 
 COMMAND = "evaluate-mfg"
 PROG = "mfaoi-compare"
@@ -59,10 +66,13 @@ def evaluate_mfg(opts: FlightOptions) -> int:
     given = {"--solution": opts.solution.solution}
     check_out_dir(opts.out, opts.overwrite, given)
     sol, scenario, parts = flown_solution(opts.solution, COMMAND)
-    check_evaluation_memory(scenario, opts.eval_episodes, f"{PROG} {COMMAND}")
-    solver = parts["solver"]
+    solver, heuristics = parts["solver"], parts["heuristics"]
+    sparse = {"link_tolerance": heuristics.link_tolerance,
+              "sparse_pairs": heuristics.sparse_pairs}
     # the expected-age rule weighs as the solver did: (a_j p_link)^(1/tau)
     polling = polling_rule(solver.polling, opts.polling)
+    check_evaluation_memory(scenario, opts.eval_episodes, f"{PROG} {COMMAND}",
+                            pairs_per_uav=controller_pairs(polling, scenario, **sparse))
     auto = opts.lookahead_horizon == "auto"
     horizon = opts.lookahead_horizon if opts.lookahead_horizon not in (None, "auto") else None
     lookahead = Lookahead(horizon=DEFAULT_HORIZON if horizon is None else horizon)
@@ -70,8 +80,8 @@ def evaluate_mfg(opts: FlightOptions) -> int:
         sol = with_value(opts.solution.solution, sol)
         if auto and polling == ASSIGNMENT_RULE:  # (MFGPolicy refuses the other rules)
             lookahead = Lookahead(horizon=pick_horizon(sol, scenario, scenario.seed))
-    flight = Flight(sol, solver, polling, opts.motion, lookahead,
-                    parts["heuristics"].matching_weight)
+    flight = Flight(sol, solver, polling, opts.motion, lookahead, heuristics.matching_weight,
+                    **sparse)
     motion = ({"motion": opts.motion} if opts.motion == "feedback" else
               {"motion": opts.motion, "lookahead_horizon": lookahead.horizon,
                "lookahead_horizon_picked": auto})
@@ -83,6 +93,8 @@ def evaluate_mfg(opts: FlightOptions) -> int:
     with results_dir(opts.out, overwrite=opts.overwrite, config=config, seed=scenario.seed,
                      inputs=given) as stage:
         write_evaluation(stage, record.result, scenario, "mfg", polling=polling, **motion,
+                         **(assignment_summary(record.policy, scenario)
+                            if polling == ASSIGNMENT_RULE else {}),
                          solution=str(Path(opts.solution.solution).resolve()),
                          pde_average_aoi=pde, wall_time_s=time.perf_counter() - start)
     print_evaluation("mfg", record.result, opts.out)
