@@ -43,7 +43,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
@@ -264,15 +264,17 @@ def check_matches(sol: SavedSolution, core: Simulated, label: str = "solution") 
 
 def solved_config(folder: str | Path, missing: str,
                   sections: Mapping[str, type] = MappingProxyType({}),
-                  overrides: tuple[str, ...] | list[str] = ()
+                  overrides: tuple[str, ...] | list[str] = (),
+                  settings: Mapping[str, Any] | None = None
                   ) -> tuple[Scenario, dict[str, Any]]:
-    """(scenario, {"solver": SolverConfig, ...}) of the folder's ``config.toml`` with
-    ``overrides`` (``--set`` pairs) and further ``sections`` a reader knows; ``missing``: the
-    error when the file is not there."""
+    """(scenario, {"solver": SolverConfig, ...}) of the folder's ``config.toml`` with typed
+    ``settings`` (by dotted key) and ``overrides`` (``--set`` pairs) over it, and further
+    ``sections`` a reader knows; ``missing``: the error when the file is not there."""
     cfg = Path(folder) / CONFIG_FILE
     if not cfg.is_file():
         raise UserInputError(missing)
-    return load_with_sections(Scenario, {"solver": SolverConfig, **sections}, cfg, overrides)
+    return load_with_sections(Scenario, {"solver": SolverConfig, **sections}, cfg, overrides,
+                              settings=settings)
 
 
 def check_solved_for(folder: str | Path, scenario: Scenario, label: str) -> None:
@@ -291,16 +293,19 @@ def check_solved_for(folder: str | Path, scenario: Scenario, label: str) -> None
 @dataclass(frozen=True)
 class SolutionOptions:
     """The options that name a solution and adapt its scenario (``--solution``, ``--set``,
-    ``--seed`` of the commands that fly one; their CLI modules build it)."""
+    ``--seed`` of the commands that fly one; their CLI modules build it), and typed
+    ``settings`` by dotted key under ``--set`` (an experiment cell's restated settings)."""
 
     solution: str | Path
     overrides: tuple[str, ...] = ()
     seed: int | None = None
+    settings: tuple[tuple[str, Any], ...] = ()
 
 
 def load_solution_scenario(options: SolutionOptions,
                            sections: Mapping[str, type] = MappingProxyType({}),
-                           unused: Mapping[str, str] = MappingProxyType({})):
+                           unused: Mapping[str, str] = MappingProxyType({}),
+                           used: Collection[str] = ()):
     """The solution of ``options.solution``, and its scenario with ``options.overrides``
     (``--set``) and ``options.seed``: (SavedSolution, Scenario, {"solver": ..., **sections}).
 
@@ -309,13 +314,15 @@ def load_solution_scenario(options: SolutionOptions,
     refused, naming the field and both values (the PDE's prediction would not be this
     scenario's). ``seed`` is the run's seed (as ``--seed``). ``sections``: further tables the
     command reads (``[heuristics]``), free to set; but a ``--set`` key in a table of
-    ``unused`` is refused with its reason (``no heuristic runs in ...``)."""
+    ``unused`` is refused with its reason (``no heuristic runs in ...``) unless the key is
+    one of ``used`` (``heuristics.matching_weight``, which the MFG controller reads)."""
     sol_dir = Path(options.solution)
     sol = load_solution(sol_dir)
     cfg = sol_dir / CONFIG_FILE
     missing = f"solution folder {str(sol_dir)!r} has no config.toml"
     base, base_parts = solved_config(sol_dir, missing, sections)
-    scenario, parts = solved_config(sol_dir, missing, sections, options.overrides)
+    scenario, parts = solved_config(sol_dir, missing, sections, options.overrides,
+                                    dict(options.settings))
     solved = flatten({**to_mapping(base), **{k: to_mapping(v) for k, v in base_parts.items()}})
     asked = flatten({**to_mapping(scenario), **{k: to_mapping(v) for k, v in parts.items()}})
     for key, value in asked.items():
@@ -323,7 +330,7 @@ def load_solution_scenario(options: SolutionOptions,
             continue
         table = key.split(".", 1)[0]
         if table in sections:
-            if table in unused:
+            if table in unused and key not in used:
                 raise UserInputError(f"--set {key} = {value!r} is not used: {unused[table]}")
             continue
         raise UserInputError(f"--set {key} = {value!r} changes the model the solution was"

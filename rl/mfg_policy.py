@@ -37,11 +37,10 @@ from pathlib import Path
 
 import numpy as np
 
-from mfg import solution_file
 from mfg.grid import bilinear
 from mfg.polling_models import POLLING_MODELS, polling_model
 from mfg.runs.config import UserInputError
-from mfg.solution_file import SavedSolution, SolutionOptions, check_matches, read_value
+from mfg.solution_file import SavedSolution, check_matches, read_value
 from mfg.solver_config import SolverConfig
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore, reflect
@@ -57,7 +56,6 @@ from rl.mfg_motion import (
 )
 
 __all__ = ["ASSIGNMENT_RULE", "CONTROLLER_KEYS", "POLLING_RULES", "MFGPolicy", "controller_pairs",
-           "load_solution_scenario",
            "pick_horizon", "polling_rule", "solved_controller", "with_value"]
 
 # the simulator's polling rules (the module docstring); a polling model's entry names those
@@ -95,22 +93,6 @@ def solved_controller(solution: SavedSolution, solver: SolverConfig,
     solution unasked does."""
     return MFGPolicy(solution, polling=polling_rule(solver.polling, None),
                      temperature=solver.polling_temperature, weight=weight)
-
-
-def load_solution_scenario(options: SolutionOptions, command: str,
-                           uses_heuristics: bool = False):
-    """The solution of ``options.solution`` and its scenario with the command line's
-    overrides and seed (:func:`mfg.solution_file.load_solution_scenario`), with the
-    heuristics' ``[heuristics]`` table: free to set where a heuristic runs (``density --policy
-    NAME``); elsewhere (``command``, named in the refusal) only the keys of
-    :data:`CONTROLLER_KEYS` (the MFG controller's matching rule reads them) and the rest
-    refused as unused."""
-    keys = {o.split("=", 1)[0].strip() for o in options.overrides}
-    others = any(k.startswith("heuristics.") and k not in CONTROLLER_KEYS for k in keys)
-    unused = {"heuristics": f"no heuristic runs in {command} with the MFG policy"} if (
-        others and not uses_heuristics) else {}
-    return solution_file.load_solution_scenario(options, {"heuristics": HeuristicConfig},
-                                                unused)
 
 
 def with_value(folder: str | Path, sol: SavedSolution) -> SavedSolution:

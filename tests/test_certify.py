@@ -17,7 +17,6 @@ import numpy as np
 import pytest
 import torch
 
-from compare.certify import certificates as certify
 from compare.certify.certificates import (
     DEVIATIONS,
     CertifyConfig,
@@ -168,14 +167,20 @@ def test_bad_input_is_one_line_exit_2_nothing_written(solution_dir, tmp_path, ca
 def test_interrupted_run_resumes_to_the_same_results(solution_dir, tmp_path, monkeypatch,
                                                      capsys):
     """Ctrl-C during the second cell keeps the first; --resume finishes with the cells an
-    uninterrupted run writes, and the folder holds config, seed, versions, page and figure."""
+    uninterrupted run writes, and the folder holds config, seed, versions, page and figure.
+    The uninterrupted run has two workers (each cell a child process of the engine), the
+    others one (the cells in this process, compare.certify.grid): the same cells."""
     sets = ["--set=certify.sizes=2,3", "--set=certify.layouts=uniform",
             "--set=certify.deviations=hover,mfg-max", "--set=certify.train_episodes=0",
             "--set=certify.eval_episodes=10", "--set=certify.select_episodes=5"]
     whole = tmp_path / "whole"
     assert main(["certify", "--solution", str(solution_dir), *sets, "--out", str(whole),
-                 "--no-progress"]) == 0
-    real = certify.certify_cell
+                 "--no-progress", "--workers", "2"]) == 0
+    assert sorted(p.name for p in (whole / "logs").iterdir()) == [
+        f"uniform_I{i}.{s}" for i in (2, 3) for s in ("stderr", "stdout")]
+    import compare.certify.grid as grid
+
+    real = grid.certify_cell
     calls = []
 
     def stop_second(*args, **kwargs):
@@ -184,16 +189,14 @@ def test_interrupted_run_resumes_to_the_same_results(solution_dir, tmp_path, mon
             raise KeyboardInterrupt
         return real(*args, **kwargs)
 
-    import compare.certify.cli as run_module
-
-    monkeypatch.setattr(run_module, "certify_cell", stop_second)
+    monkeypatch.setattr(grid, "certify_cell", stop_second)
     cut = tmp_path / "cut"
     assert main(["certify", "--solution", str(solution_dir), *sets, "--out", str(cut),
                  "--no-progress"]) == 130
     assert not cut.exists()
     assert [p.name for p in (tmp_path / ".cut.certify" / "cells").iterdir()] == ["uniform_I2.json"]
     assert main(["certify", "--solution", str(solution_dir), "--out", str(cut)]) == 2  # exists
-    monkeypatch.setattr(run_module, "certify_cell", real)
+    monkeypatch.setattr(grid, "certify_cell", real)
     assert main(["certify", "--out", str(cut), "--solution", "ignored", "--resume",
                  "--no-progress"]) == 0
     for name in ("config.toml", "seed.txt", "versions.json", "certify.md", "certify.png",

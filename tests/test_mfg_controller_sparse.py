@@ -12,7 +12,8 @@ from mfg.system.scenario import Scenario
 from rl.evaluate import evaluate
 from rl.memory import evaluation_bytes
 from rl.mfg_motion import Lookahead
-from rl.mfg_policy import MFGPolicy, controller_pairs, load_solution_scenario
+from rl.mfg_policy import MFGPolicy, controller_pairs
+from rl.run_api import flown_solution
 
 
 def field(sc: Scenario, n: int = 8) -> SavedSolution:
@@ -81,8 +82,8 @@ def test_a_solution_command_takes_the_sparse_keys_and_refuses_the_others(tmp_pat
     save_solution(tmp_path / "solution.npz", field(sc, 4), config)
     (tmp_path / "config.toml").write_text(dumps_toml(config))
     keys = ("heuristics.link_tolerance=0.05", "heuristics.sparse_pairs=0")
-    _, _, parts = load_solution_scenario(SolutionOptions(str(tmp_path), keys, None), "cmd")
+    _, _, parts = flown_solution(SolutionOptions(str(tmp_path), keys, None), "cmd")
     assert parts["heuristics"].link_tolerance == 0.05 and parts["heuristics"].sparse_pairs == 0
     other = SolutionOptions(str(tmp_path), ("heuristics.namas_radius=5",), None)
     with pytest.raises(UserInputError, match="no heuristic runs"):
-        load_solution_scenario(other, "cmd")
+        flown_solution(other, "cmd")

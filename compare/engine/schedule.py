@@ -33,14 +33,22 @@ class Backend(Generic[T]):
     close: Callable[[], None]
 
 
-def choose_backend(name: str, makers: Mapping[str, Callable[[], R]]) -> R:
-    """The one place a pipeline's backend is picked by its name (one of :data:`BACKENDS`):
-    ``makers[name]()``, each pipeline giving what its tasks need on each backend (the sweep's
-    cells and the seeds plan's runs)."""
+# A pipeline's way onto one backend: the backend, and what a finished task's future gives.
+Placement = tuple["Backend[T]", Callable[[T, Future], R]]
+
+
+def dispatch(name: str, tasks: Sequence[T], makers: Mapping[str, Callable[[], Placement]],
+             collect: Callable[[T, R], bool], **options: Any) -> None:
+    """The one place a backend is chosen by its name (one of :data:`BACKENDS`) and the tasks
+    dispatched on it: ``makers[name]()`` gives the backend and how a finished task's future
+    becomes its outcome (each pipeline its own: the sweep's cells, the seeds plan's runs, the
+    evaluation's shards); :func:`schedule` runs them, ``collect(task, outcome)`` records each
+    and says whether it succeeded; ``options`` are :func:`schedule`'s."""
     if name not in BACKENDS or set(makers) != set(BACKENDS):
         raise UserInputError(f"backend = {name!r} is not allowed: expected one of"
                              f" {', '.join(BACKENDS)}")
-    return makers[name]()
+    where, outcome_of = makers[name]()
+    schedule(tasks, where, lambda task, fut: collect(task, outcome_of(task, fut)), **options)
 
 
 def schedule(tasks: Sequence[T], backend: Backend[T], collect: Callable[[T, Future], bool], *,
@@ -107,6 +115,22 @@ def local_backend(workers: int, work: Callable[[T, Supervisor], Any],
                    close=lambda: pool.shutdown(wait=True, cancel_futures=True))
 
 
+def inline_backend(work: Callable[[T], Any]) -> Backend[T]:
+    """Tasks run one after another in the calling thread as they are started (each Future
+    is done when ``start`` returns): nothing is pickled or started, what this process
+    registered (a polling model of a test) is there, and a stop interrupts the running task at
+    once. An error of a task is its Future's; a stop (Ctrl-C, SIGTERM) is raised."""
+    def start(task: T) -> Future:
+        fut: Future = Future()
+        try:
+            fut.set_result(work(task))
+        except Exception as exc:
+            fut.set_exception(exc)
+        return fut
+
+    return Backend(start=start, stop=lambda: None, close=lambda: None)
+
+
 def init_ray(workers: int, address: str | None) -> bool:
     """Join the cluster at ``address``, or start a local Ray instance with ``workers`` CPUs,
     unless Ray is running in this process already; returns whether it was started here (and
@@ -153,6 +177,15 @@ def ray_backend(workers: int, address: str | None, function: Callable[..., Any],
             ray.shutdown()
 
     return Backend(start=start, stop=stop, close=close)
+
+
+def ray_failure(exc: Exception) -> str:
+    """The one line a Ray task's failure is recorded with, ``ray: FIRST LINE`` of Ray's
+    message (a worker died, a node was lost); an error that is not Ray's is raised again."""
+    if not ray_error(exc):
+        raise exc
+    text = str(exc).strip()
+    return f"ray: {text.splitlines()[0] if text else type(exc).__name__}"
 
 
 def ray_error(exc: BaseException) -> bool:
