@@ -37,10 +37,12 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
 
 from mfg.assignment_program import EMD_MAX_ITER, REDUCED_WEIGHT_TOL, _pot
 
 START_CAPACITY = 2.0  # the first candidates of a row hold this many times its supply
+GROUP_ARCS = 50_000  # arcs per call of the simplex where the program splits into components
 MOST_ENTERING = 32  # classes whose arcs enter a row's candidates per round: the most violated
 ALPHA_STEP = 0.5  # the first candidates' weight threshold falls by this factor until they do
 
@@ -319,30 +321,62 @@ def _grows(rows: np.ndarray, bins: np.ndarray, more: tuple[np.ndarray, np.ndarra
     return bool(np.any(key[at] != new))
 
 
-def _simplex(rows, bins, w, supply, cap, n_bins):
-    """(flow per arc, psi per bin) of the program on the candidate arcs: POT's sparse
+def _network_simplex(rows, col, w, supply, cap):
+    """(flow per arc, psi per column) of the program on the arcs (rows, col): POT's sparse
     network simplex with the dummy row (unused capacity) and column (idle supply)."""
-    n_rows = len(supply)
-    used = np.flatnonzero(np.bincount(bins, minlength=n_bins))  # a bin with no arc: no column
-    col = np.searchsorted(used, bins)
-    n_cols = len(used)
+    n_rows, n_cols = len(supply), len(cap)
     src = np.concatenate([rows, np.arange(n_rows), np.full(n_cols, n_rows), [n_rows]])
     dst = np.concatenate([col, np.full(n_rows, n_cols), np.arange(n_cols), [n_cols]])
     cost = np.concatenate([-w, np.zeros(n_rows + n_cols + 1)])
-    cap_used = cap[used]
-    a = np.append(supply, cap_used.sum())
-    b = np.append(cap_used, supply.sum())
+    a = np.append(supply, cap.sum())
+    b = np.append(cap, supply.sum())
     M = sp.coo_array((cost, (src, dst)), shape=(n_rows + 1, n_cols + 1))
     G, log = _pot().emd(a, b, M, log=True, numItermax=EMD_MAX_ITER)
     if log.get("warning"):
         raise RuntimeError(f"assignment program not solved: {log['warning']}")
-    G = sp.csr_array(G)
-    flow = np.asarray(G[rows, col]).ravel()  # the candidates' flows (0 off the support)
+    flow = np.asarray(sp.csr_array(G)[rows, col]).ravel()  # 0 off the support
     u, v = log["u"], log["v"]
-    psi = np.zeros(n_bins)
     # reduced costs c - u - v >= 0; the dummy row's arcs (unused capacity) price at zero
-    psi[used] = np.maximum(-(u[-1] + v[:-1]), 0.0)
+    return flow, np.maximum(-(u[-1] + v[:-1]), 0.0)
+
+
+def _simplex(rows, bins, w, supply, cap, n_bins):
+    """(flow per arc, psi per bin) of the program on the candidate arcs, a bin without one
+    being no column. Solved per group of connected components of the arcs' graph (rows and
+    bins): they share no constraint, so the program is theirs side by side, exactly, and
+    the network simplex's cost grows faster than its size (a block without arcs idles)."""
+    n_rows = len(supply)
+    used = np.flatnonzero(np.bincount(bins, minlength=n_bins))  # a bin with no arc: no column
+    col = np.searchsorted(used, bins)
+    n_cols = len(used)
+    psi = np.zeros(n_bins)
+    flow = np.zeros(len(rows))
+    graph = sp.coo_array((np.ones(len(rows)), (rows, n_rows + col)),
+                         shape=(n_rows + n_cols, n_rows + n_cols))
+    _, label = connected_components(graph, directed=False)
+    arc_group = _groups(label, rows, GROUP_ARCS)
+    row_group = np.full(n_rows, -1)
+    row_group[rows] = arc_group
+    col_group = np.empty(n_cols, np.int64)
+    col_group[col] = arc_group
+    for g in range(arc_group.max(initial=-1) + 1):
+        arcs = np.flatnonzero(arc_group == g) if arc_group.max() > 0 else slice(None)
+        r_in, c_in = np.flatnonzero(row_group == g), np.flatnonzero(col_group == g)
+        f, p = _network_simplex(np.searchsorted(r_in, rows[arcs]),
+                                np.searchsorted(c_in, col[arcs]), w[arcs], supply[r_in],
+                                cap[used[c_in]])
+        flow[arcs] = f
+        psi[used[c_in]] = p
     return flow, psi
+
+
+def _groups(label: np.ndarray, rows: np.ndarray, most: int) -> np.ndarray:
+    """Each arc's group: the connected components (``label`` of the arcs' rows) packed in
+    order into groups of about ``most`` arcs (one call of the simplex each)."""
+    comp_arcs = np.bincount(label[rows], minlength=label.max(initial=0) + 1)
+    group_of_comp = np.cumsum(comp_arcs) // max(most, 1)
+    _, group_of_comp = np.unique(group_of_comp, return_inverse=True)
+    return group_of_comp[label[rows]]
 
 
 def sparse_assignment(links: LinkRows, bins: ClassBins, bin_class: np.ndarray,
