@@ -9,7 +9,8 @@ Fast cases (the default):
   (target: predicted AoI within 1%);
 - ``scaling``: one Nash iteration (coupling, HJB and FPK) at the paper's densities on
   fields growing with the automatic grid, its time per cell (target: growing no faster than
-  the cells).
+  the cells): the second, on the first's best response (the slot programs start from the
+  first's arcs), beside the first (cold).
 
 Heavy cases (``--heavy``, or by name):
 - ``dense3000``: I = 300, J = 3,000 on 1 km, the automatic form (target <= 30 s; 404 s before
@@ -110,13 +111,16 @@ def case_scaling(args) -> dict:
         build = time.perf_counter() - t0
         zero = __import__("numpy").zeros((pr.steps, pr.grid.n, pr.grid.n))
         flow = policy_flow(pr, zero, zero)
-        evaluate(pr, flow, nash_coupling)  # warm: compiled kernels, column caches
         t0 = time.perf_counter()
-        evaluate(pr, flow, nash_coupling)
+        first = evaluate(pr, flow, nash_coupling)  # cold: no candidate arcs yet
+        cold = time.perf_counter() - t0
+        t0 = time.perf_counter()  # the next iteration's work: the best response's coupling
+        evaluate(pr, first.best_response, nash_coupling)
         it = time.perf_counter() - t0
         rows.append({"area": area, "I": sc.num_uavs, "J": sc.num_sensors, "n": pr.grid.n,
                      "cells": pr.grid.size, "form": pr.ages.form,
-                     "columns": pr.ages.num_classes, "build_s": build, "iteration_s": it,
+                     "columns": pr.ages.num_classes, "build_s": build, "cold_s": cold,
+                     "iteration_s": it,
                      "us_per_cell": 1e6 * it / pr.grid.size})
     return {"rows": rows}
 
@@ -188,7 +192,8 @@ def report(name: str, r: dict) -> str:
         rows = r["rows"]
         lines = [f"  L={x['area']:g} m I={x['I']} J={x['J']} n={x['n']} ({x['form']},"
                  f" {x['columns']} columns): iteration {x['iteration_s']:.2f} s,"
-                 f" {x['us_per_cell']:.1f} us/cell (build {x['build_s']:.1f} s)" for x in rows]
+                 f" {x['us_per_cell']:.1f} us/cell (build {x['build_s']:.1f} s, the first iteration"
+                 f" {x['cold_s']:.1f} s)" for x in rows]
         growth = rows[-1]["us_per_cell"] / rows[0]["us_per_cell"]
         return ("scaling, one Nash iteration's wall time per cell:\n" + "\n".join(lines)
                 + f"\n  per-cell time ratio largest/smallest {growth:.2f}"

@@ -245,3 +245,26 @@ def test_a_solution_file_without_the_class_arrays_still_loads(tmp_path):
                         **{DIGEST_KEY: np.array(config_digest(config))})
     sol = load_solution(tmp_path)
     assert sol.sensor_class is None and sol.aoi.shape == (K + 1, J)
+
+
+def test_a_region_fits_its_size_checks_on_the_links_in_range():
+    """At 31.6 km (239 x 239 cells, as many classes) the dense links would need ~98 GiB; the
+    class form stores a cell's links to the classes in range only, which the size checks
+    count: the region is not refused, and its estimate is a few GB."""
+    from mfg.cli import solve_estimate
+    from mfg.nash import check_problem_size, resolve_grid
+    from mfg.sensor_classes import classes_in_range
+
+    region = Scenario(num_uavs=20000, num_sensors=100000, area=31623.0)
+    cfg = resolve_grid(region, SolverConfig())
+    assert cfg.n == 239
+    model = sensor_model(region, "auto", 0, cfg.n)
+    assert model.form == "classes" and model.class_n == 239
+    in_range = classes_in_range(region, 239)
+    assert 1000 < in_range < 2000 and model.columns(100000) == in_range  # not 239^2
+    check_problem_size(region, cfg)  # no refusal
+    need, _ = solve_estimate(region, cfg)
+    assert need < 8 * 2**30
+    # the per-sensor form of the same region is still refused
+    with pytest.raises(UserInputError, match="cells x sensors"):
+        check_problem_size(region, SolverConfig(n=239, sensor_form="sensors"))
