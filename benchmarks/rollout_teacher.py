@@ -8,7 +8,7 @@ evaluation episodes of seed 0 (common random numbers); prints the paired differe
 
     python benchmarks/rollout_teacher.py depot|field2500|corner [--episodes 100]
         [--slots 10] [--samples 4] [--speeds 0,0.5,1] [--horizon 0] [--margin 1]
-        [--model sampled|expected]
+        [--model sampled|expected] [--commit 1]
 
 The equilibrium is the search's own 40-iteration solve in runs/gap_SCENARIO/teacher_mfg
 (written by benchmarks/teacher_gap.py, or here when missing).
@@ -56,6 +56,7 @@ def main() -> None:
     ap.add_argument("--horizon", type=int, default=0)
     ap.add_argument("--margin", type=float, default=1.0)
     ap.add_argument("--model", choices=("sampled", "expected"), default="sampled")
+    ap.add_argument("--commit", type=int, default=1)
     ap.add_argument("--motion", choices=("auto", "feedback", "lookahead"), default="auto")
     args = ap.parse_args()
     from rl.mfg_policy import MFGPolicy
@@ -73,6 +74,7 @@ def main() -> None:
 
     settings = RolloutSettings(slots=args.slots, samples=args.samples, horizon=args.horizon,
                                margin=args.margin, model=args.model,
+                               commit=args.commit,
                                speeds=tuple(float(v) for v in args.speeds.split(",")))
     ev = from_mapping(Scenario, {**SCENARIOS[args.scenario], "seed": EVAL_SEED})
     teacher = evaluate(base(), ev, args.episodes, EVAL_SEED)

@@ -2,20 +2,22 @@
 approximate policy iteration on top of a base controller (the teacher ``ppo.guide = auto``
 picks), scored by simulation on *sampled* futures.
 
-At each of the first ``RolloutSettings.slots`` slots of an episode, for every UAV, the base
-action is compared with a few deviations of that UAV alone (``RolloutSettings.speeds``: the
-base heading and sensor at other speeds, hovering among them), every other UAV keeping its
-base action. Each candidate is scored by simulating the slot and the rest of the episode (or
-``horizon`` slots) with the base controller, on ``samples`` futures drawn from the teacher's
-own generator: never the episode's own draws (those are its future, and a policy that read
-them would be clairvoyant) nor an evaluation's. Every candidate of an episode sees the same
-sampled futures (common random numbers, :class:`SharedFuture`), so a difference is the
-deviation's effect and not the draws'. Each UAV's best deviation is kept where its estimated
-gain beats the base action by ``margin`` standard errors; then the joint actions — the base,
-all kept deviations at once, and the better half of them — are scored again on fresh
-futures and the best is flown. The base action is always a candidate, so by the policy
-improvement theorem the improved controller is, up to the estimates' noise, no worse than
-the base in expectation (tested on a tiny scenario with a paired CI).
+At every ``commit``-th of the first ``RolloutSettings.slots`` slots of an episode, for every
+UAV, the base action is compared with a few deviations of that UAV alone
+(``RolloutSettings.speeds``: the base heading and sensor at another speed, hovering among
+them, held for ``commit`` slots), every other UAV keeping its base action. Each candidate
+is scored by simulating the slot and the rest of the episode (or ``horizon`` slots) with the
+base controller, on ``samples`` futures drawn from the teacher's own generator: never the
+episode's own draws (those are its future, and a policy that read them would be
+clairvoyant) nor an evaluation's. Every candidate of an episode sees the same sampled
+futures (common random numbers, :class:`SharedFuture`), so a difference is the deviation's
+effect and not the draws'. Each UAV's best deviation is kept where its estimated gain beats
+the base action by ``margin`` standard errors; then the joint choices — none, all kept
+deviations at once, and the better half of them — are scored again on fresh futures and
+the best is flown. The base action is always a candidate, so by the policy improvement
+theorem the improved controller is, up to the estimates' noise, no worse than the base in
+expectation (tested on a tiny scenario with a paired CI). ``model = "expected"`` scores the
+candidates on one deterministic future instead (:class:`ExpectedCore`).
 
 Cost: per improved slot and episode, (1 + I (len(speeds))) x samples rollouts of the slots
 left, plus 3 x samples for the joint choice; the rollouts run as one batched simulator
@@ -46,9 +48,10 @@ ROLLOUT_MODELS = ("sampled", "expected")
 class RolloutSettings:
     """How the base controller is improved (module docstring): the first ``slots`` slots of
     an episode; per UAV the base action at each speed fraction of ``speeds`` (of v_max; 0
-    hovers); ``samples`` sampled futures per candidate; ``horizon`` slots simulated (0: to
-    the episode's end); a deviation kept where its gain exceeds ``margin`` standard errors;
-    at most ``chunk`` rollouts simulated at once."""
+    hovers), held for ``commit`` slots; ``samples`` sampled futures per candidate
+    (``model``: :data:`ROLLOUT_MODELS`); ``horizon`` slots simulated (0: to the episode's
+    end); a deviation kept where its gain exceeds ``margin`` standard errors; at most
+    ``chunk`` rollouts simulated at once."""
 
     slots: int = 10
     speeds: tuple[float, ...] = (0.0, 0.5, 1.0)
@@ -57,6 +60,7 @@ class RolloutSettings:
     margin: float = 1.0
     chunk: int = 2048
     model: str = "sampled"
+    commit: int = 1
 
     def __post_init__(self) -> None:
         if not isinstance(self.slots, int) or not 0 <= self.slots <= 10_000:
@@ -79,6 +83,9 @@ class RolloutSettings:
         if not 0.0 <= self.margin <= 10.0:
             raise UserInputError(f"rollout margin = {self.margin!r} is out of range: allowed"
                                  " [0, 10] standard errors")
+        if not isinstance(self.commit, int) or not 1 <= self.commit <= 10_000:
+            raise UserInputError(f"rollout commit = {self.commit!r} is out of range: allowed"
+                                 " integers in [1, 10000] slots")
         if not isinstance(self.chunk, int) or self.chunk < 1:
             raise UserInputError(f"rollout chunk = {self.chunk!r} is out of range: allowed"
                                  " integers >= 1")
@@ -163,35 +170,38 @@ class RolloutTeacher:
         self.decided = 0  # UAV-slots decided by rollouts
 
     def reset(self, core: SwarmCore, rng: np.random.Generator) -> None:
-        """Start the episodes: the base controller's reset."""
+        """Start the episodes: the base controller's reset, no deviation held."""
         self.base.reset(core, rng)
+        self.override, self.until = None, 0
 
     def act(self, core: SwarmCore) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The base action, improved by rollouts while ``t < settings.slots``."""
-        action = self.base.act(core)
-        if core.state.t >= self.settings.slots:
-            return action
-        return self.improve(core, action)
+        """The base action; at every ``commit``-th slot while ``t < settings.slots`` the
+        rollouts choose which UAVs deviate (their speeds, held for ``commit`` slots)."""
+        heading, speed, sensor = self.base.act(core)
+        t, s = core.state.t, self.settings
+        if t < s.slots and t % s.commit == 0:
+            self.override, self.until = self.improve(core), t + s.commit
+        if self.override is not None and t < self.until:
+            speed = np.where(np.isnan(self.override), speed, self.override)
+        return heading, speed, sensor
 
     # ----- the rollouts --------------------------------------------------------------------
-    def candidates(self, core: SwarmCore, action) -> tuple[np.ndarray, np.ndarray]:
-        """(B, K, I) heading and speed of every UAV under the K = 1 + I len(speeds)
-        single-UAV candidates: the base action (k = 0), then UAV i at each speed fraction."""
-        heading, speed, _ = action
-        b, n = heading.shape
+    def candidates(self, core: SwarmCore) -> np.ndarray:
+        """(B, K, I) speed overrides (NaN: the base's speed) of the K = 1 + I len(speeds)
+        single-UAV candidates: none (k = 0, the base), then UAV i at each speed fraction."""
+        b, n = core.state.pos.shape[:2]
         fr = np.asarray(self.settings.speeds) * core.scenario.v_max
-        k = 1 + n * len(fr)
-        cand_s = np.broadcast_to(speed[:, None, :], (b, k, n)).copy()
+        cand = np.full((b, 1 + n * len(fr), n), np.nan)
         for i in range(n):
-            cand_s[:, 1 + i * len(fr):1 + (i + 1) * len(fr), i] = fr
-        return np.broadcast_to(heading[:, None, :], (b, k, n)), cand_s
+            cand[:, 1 + i * len(fr):1 + (i + 1) * len(fr), i] = fr
+        return cand
 
-    def simulate(self, core: SwarmCore, rows: np.ndarray, heading: np.ndarray,
-                 speed: np.ndarray, sensor: np.ndarray) -> np.ndarray:
-        """(E, K, M) the summed cost of this slot's candidate actions (E, K, I) for episodes
-        ``rows`` and the base controller after it, over the horizon, on sampled futures."""
+    def simulate(self, core: SwarmCore, rows: np.ndarray, override: np.ndarray) -> np.ndarray:
+        """(E, K, M) the summed cost, over the horizon, of the base controller from the state
+        of episodes ``rows`` with the speed overrides (E, K, I) (NaN: none) held for
+        ``commit`` slots, on sampled futures (or the expected one)."""
         st, s = core.state, self.settings
-        e, k, n = heading.shape
+        e, k, n = override.shape
         m = s.samples
         if s.model == "expected" and st.sample_age is not None:
             raise UserInputError("rollout model = 'expected' ages sensors that are polled at"
@@ -202,56 +212,50 @@ class RolloutTeacher:
         sim.rng = SharedFuture(self.future, e, k, m)
         base = self.make_base()
         base.reset(sim, np.random.default_rng(0))
-
-        def flat(a: np.ndarray) -> np.ndarray:
-            return np.repeat(a.reshape(e * k, n), m, axis=0)
-
+        held = np.repeat(override.reshape(e * k, n), m, axis=0)
+        free = np.isnan(held)
         left = core.scenario.episode_slots - st.t
         slots = left if s.horizon == 0 else min(s.horizon, left)
-        total = sim.step(flat(heading), flat(speed), flat(sensor)).cost.copy()
-        for _ in range(slots - 1):
-            total += sim.step(*base.act(sim)).cost
+        total = np.zeros(e * k * m)
+        for slot in range(slots):
+            heading, speed, sensor = base.act(sim)
+            if slot < s.commit:
+                speed = np.where(free, speed, held)
+            total += sim.step(heading, speed, sensor).cost
         return total.reshape(e, k, m)
 
-    def _batched(self, core, rows, heading, speed, sensor) -> np.ndarray:
+    def _batched(self, core: SwarmCore, override: np.ndarray) -> np.ndarray:
         """:meth:`simulate` in chunks of at most ``settings.chunk`` rollouts (whole episodes)."""
-        per = heading.shape[1] * self.settings.samples
+        per = override.shape[1] * self.settings.samples
         step = max(1, self.settings.chunk // per)
-        return np.concatenate([self.simulate(core, rows[a:a + step], heading[a:a + step],
-                                             speed[a:a + step], sensor[a:a + step])
+        rows = np.arange(len(override))
+        return np.concatenate([self.simulate(core, rows[a:a + step], override[a:a + step])
                                for a in range(0, len(rows), step)])
 
-    def improve(self, core: SwarmCore, action) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The base ``action`` with each UAV's best single deviation (if it beats the base
-        by ``margin`` standard errors), then the best of three joint actions."""
-        heading, speed, sensor = action
-        b, n = heading.shape
-        rows = np.arange(b)
+    def improve(self, core: SwarmCore) -> np.ndarray:
+        """(B, I) speed overrides (NaN: the base's): each UAV's best single deviation where it
+        beats the base by ``margin`` standard errors, then the best of three joint
+        choices (none, all of them, the better half)."""
+        b, n = core.state.pos.shape[:2]
         per_speed = len(self.settings.speeds)
-        cand_h, cand_s = self.candidates(core, action)
-        sens = np.broadcast_to(sensor[:, None, :], cand_h.shape)
-        cost = self._batched(core, rows, cand_h, cand_s, sens)  # (B, K, M)
+        cost = self._batched(core, self.candidates(core))  # (B, K, M)
         diff = cost[:, 1:] - cost[:, :1]  # (B, K-1, M): < 0 is better than the base
         gain = diff.mean(-1)
         se = (diff.std(-1, ddof=1) / np.sqrt(diff.shape[-1]) if diff.shape[-1] > 1
               else np.zeros_like(gain))
         gain = gain.reshape(b, n, per_speed)
-        ok = (gain < -self.settings.margin * se.reshape(b, n, per_speed))
+        ok = gain < -self.settings.margin * se.reshape(b, n, per_speed)
         best = np.where(ok, gain, np.inf).argmin(-1)  # (B, I)
         best_gain = np.take_along_axis(gain, best[..., None], -1)[..., 0]
         keep = np.take_along_axis(ok, best[..., None], -1)[..., 0]
         chosen = np.asarray(self.settings.speeds)[best] * core.scenario.v_max
-        # joint candidates: the base, every kept deviation, the better half of them
         half = keep.copy()
         for r in np.flatnonzero(keep.sum(1) > 1):
             half[r] &= best_gain[r] <= np.median(best_gain[r][keep[r]])
-        joint_s = np.stack([speed, np.where(keep, chosen, speed),
-                            np.where(half, chosen, speed)], 1)  # (B, 3, I)
-        joint_h = np.broadcast_to(heading[:, None], joint_s.shape)
-        joint_cost = self._batched(core, rows, joint_h, joint_s,
-                                   np.broadcast_to(sensor[:, None], joint_s.shape)).mean(-1)
-        pick = joint_cost.argmin(1)
-        flown = joint_s[rows, pick]
+        joint = np.stack([np.full((b, n), np.nan), np.where(keep, chosen, np.nan),
+                          np.where(half, chosen, np.nan)], 1)  # (B, 3, I)
+        pick = self._batched(core, joint).mean(-1).argmin(1)
+        flown = joint[np.arange(b), pick]
         self.decided += b * n
-        self.improved += int((flown != speed).sum())
-        return heading, flown, sensor
+        self.improved += int((~np.isnan(flown)).sum())
+        return flown

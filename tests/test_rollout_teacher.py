@@ -90,3 +90,21 @@ def test_expected_core_ages_as_the_simulators_mean():
     se = sampled.state.aoi.std(0) / np.sqrt(copies)
     assert np.all(np.abs(mean - expected.state.aoi[0]) <= 4 * se + 1e-9)
     assert expected.state.aoi[0, 0] < expected.state.aoi[0, 1:].max()  # sensor 0 was polled
+
+
+def test_a_committed_deviation_is_held_and_decided_every_commit_slots():
+    sc = from_mapping(Scenario, FAR)
+    teacher = RolloutTeacher(slow_base, RolloutSettings(slots=12, samples=2, commit=4,
+                                                        speeds=(1.0,)), seed=0)
+    core = SwarmCore(sc, 2)
+    core.reset(np.random.default_rng(4))
+    teacher.reset(core, np.random.default_rng(0))
+    held = []
+    for _ in range(12):
+        heading, speed, sensor = teacher.act(core)
+        held.append(teacher.override.copy())
+        core.step(heading, speed, sensor)
+    assert teacher.decided == 3 * 2 * 2  # slots 0, 4, 8; two episodes of two UAVs
+    for start in (0, 4, 8):
+        for slot in range(start + 1, start + 4):
+            np.testing.assert_array_equal(held[slot], held[start])
