@@ -8,8 +8,9 @@ evaluation episodes of seed 0 (common random numbers); prints the paired differe
 
     python benchmarks/rollout_teacher.py depot|field2500|corner [--episodes 100]
         [--slots 10] [--samples 4] [--speeds 0,0.5,1] [--horizon 0] [--margin 1]
-        [--model sampled|expected] [--commit 1]
+        [--model sampled|expected] [--commit 1] [--noise E]
 
+``--noise E`` instead prints the split-half test of the rollouts' signal (``split_half``).
 The equilibrium is the search's own 40-iteration solve in runs/gap_SCENARIO/teacher_mfg
 (written by benchmarks/teacher_gap.py, or here when missing).
 """
@@ -46,6 +47,28 @@ def equilibrium(folder: Path, train: Scenario):
     return with_value(folder, load_solution(folder))
 
 
+def split_half(improved: RolloutTeacher, train: Scenario, episodes: int) -> dict:
+    """How much signal the rollouts see: at the first slot of ``episodes`` episodes of the
+    search's stream (never the evaluation's), every single-UAV candidate's estimated gain
+    over the base from each half of the samples; their correlation across the candidates of
+    an episode (the episode's common offset removed) is ~0 where the estimates are noise."""
+    from rl.core import SwarmCore
+
+    core = SwarmCore(train, episodes)
+    core.reset(np.random.default_rng(np.random.SeedSequence([0, 34, 2])))
+    improved.reset(core, np.random.default_rng(0))
+    cost = improved._batched(core, improved.candidates(core))  # (E, K, M)
+    half = cost.shape[-1] // 2
+    gains = [(cost[:, 1:, a:b] - cost[:, :1, a:b]).mean(-1) for a, b in
+             ((0, half), (half, 2 * half))]
+    corr = [float(np.corrcoef(g1 - g1.mean(), g2 - g2.mean())[0, 1])
+            for g1, g2 in zip(*gains, strict=True)]
+    base = cost[:, 0]
+    return {"split_half_corr": corr, "base_sum_sd": float(base.std(-1, ddof=1).mean()),
+            "base_sum": float(base.mean()),
+            "gain_abs_mean": float(np.abs((gains[0] + gains[1]) / 2).mean())}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("scenario", choices=sorted(SCENARIOS))
@@ -57,6 +80,8 @@ def main() -> None:
     ap.add_argument("--margin", type=float, default=1.0)
     ap.add_argument("--model", choices=("sampled", "expected"), default="sampled")
     ap.add_argument("--commit", type=int, default=1)
+    ap.add_argument("--noise", type=int, default=0, metavar="E",
+                    help="instead: the split-half test of the rollouts' signal on E episodes")
     ap.add_argument("--motion", choices=("auto", "feedback", "lookahead"), default="auto")
     args = ap.parse_args()
     from rl.mfg_policy import MFGPolicy
@@ -76,9 +101,14 @@ def main() -> None:
                                margin=args.margin, model=args.model,
                                commit=args.commit,
                                speeds=tuple(float(v) for v in args.speeds.split(",")))
+    improved = RolloutTeacher(base, settings, seed=0)
+    if args.noise:
+        print(json.dumps({"scenario": args.scenario, "motion": motion, "settings": vars(args),
+                          **split_half(improved, train, args.noise),
+                          "load": os.getloadavg()[0]}), flush=True)
+        return
     ev = from_mapping(Scenario, {**SCENARIOS[args.scenario], "seed": EVAL_SEED})
     teacher = evaluate(base(), ev, args.episodes, EVAL_SEED)
-    improved = RolloutTeacher(base, settings, seed=0)
     t0 = time.perf_counter()
     better = evaluate(improved, ev, args.episodes, EVAL_SEED, batch_size=16)
     seconds = time.perf_counter() - t0
