@@ -13,16 +13,24 @@ from rl.heuristics import myopic_flight
 
 
 def env_action(core: SwarmCore, u: torch.Tensor, sensor: torch.Tensor, heading: str = "absolute",
-               speed: str = "free", rule: FlightRule | None = None
+               speed: str = "free", rule: FlightRule | None = None,
+               teacher: tuple[np.ndarray, np.ndarray] | None = None
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One step's (I, B) actions -> the core's (B, I) heading, speed, sensor arrays. A
     ``relative`` heading is measured from the bearing of the chosen sensor; an ``arrive`` speed
     is the free one capped at the chosen sensor's distance per slot (the matching flight's
     rule: a UAV on its way never flies past it); a ``myopic`` speed is 2 sigmoid(u_s) times
     greedy's myopic best speed toward it; a ``teacher`` speed is 2 sigmoid(u_s) times the
-    flight ``rule``'s speed toward it, never past it (a residual on the teacher's flight)."""
+    flight ``rule``'s speed toward it, never past it (a residual on the teacher's flight), or,
+    with no rule, 2 sigmoid(u_s) times the equilibrium ``teacher``'s speed (B, I); a
+    ``teacher`` heading is measured from the ``teacher``'s heading (:mod:`rl.teacher_motion`)."""
     angle, free_speed = to_env_action(u.double(), core.scenario.v_max)
     angle, sensor_np = angle.T.numpy(), sensor.T.numpy()
+    if heading == "teacher":
+        angle = angle + teacher[0]
+    if speed == "teacher" and rule is None:
+        factor = 2.0 * torch.sigmoid(u[..., 1].double()).T.numpy()
+        return angle, np.minimum(factor * teacher[1], core.scenario.v_max), sensor_np
     if heading == "relative":
         delta = core.sensors[sensor_np] - core.state.pos
         angle = angle + np.arctan2(delta[..., 1], delta[..., 0])

@@ -87,6 +87,9 @@ class Guide:
     """A solved mean field as the learner sees it: targets, the guide loss and the potential."""
 
     recorded = False  # targets read from the observation, not recorded from the teacher's acts
+    # ppo.heading / ppo.speed = teacher: the action is a residual on this teacher's motion
+    # (rl/teacher_motion.py), so the targets of the continuous head are its zero
+    residual_heading = residual_speed = False
 
     def __init__(self, solution, value: np.ndarray, scenario: Scenario, relative_heading: bool,
                  solution_dir: Path, polling: str = "proportional",
@@ -153,8 +156,10 @@ class Guide:
             idx = sensor[..., None, None].expand(*sensor.shape, 1, rows.shape[-1])
             chosen = rows.gather(-2, idx).squeeze(-2)
             heading = heading - torch.atan2(chosen[..., _DY], chosen[..., _DX])
+        if self.residual_heading:
+            heading = torch.zeros_like(heading)
         dh = torch.remainder(mean[..., 0] - heading / math.pi + 1.0, 2.0) - 1.0
-        ds = mean[..., 1] - tg.speed_u
+        ds = mean[..., 1] - (0.0 if self.residual_speed else tg.speed_u)
         return kl, self.motion_weight * (tg.heading_weight * dh * dh + ds * ds)
 
     # ----- the HJB value as a potential ------------------------------------------------------
@@ -387,9 +392,6 @@ def load_guide(cfg: Any, scenario: Scenario, weight: str = DEFAULT_WEIGHT) -> Gu
         return FlightGuide(replace(scenario), cfg.heading == "relative", rule,
                            cfg.speed in ("arrive", "teacher"), cfg.guide_motion_weight,
                            weight, residual=cfg.speed == "teacher")
-    if cfg.speed == "teacher":
-        raise UserInputError("ppo.speed = 'teacher' is a residual on the flight teacher's rule:"
-                             " it needs ppo.guide_teacher = 'flight'")
     folder = Path(cfg.guide_solution)
     if folder.name == SOLUTION_FILE:
         folder = folder.parent
@@ -405,8 +407,10 @@ def load_guide(cfg: Any, scenario: Scenario, weight: str = DEFAULT_WEIGHT) -> Gu
                        " controller polls the assignment's sensor)", ", or guide with a"
                        f" solver.polling = {others} solution")
     value = read_value(folder, sol, where)
-    return guide_class(sol, value, replace(scenario), cfg.heading == "relative", folder, polling,
-                       cfg.guide_motion_weight, weight)
+    guide = guide_class(sol, value, replace(scenario), cfg.heading == "relative", folder,
+                        polling, cfg.guide_motion_weight, weight)
+    guide.residual_heading, guide.residual_speed = cfg.heading == "teacher", cfg.speed == "teacher"
+    return guide
 
 
 def polls_assignment(model: str) -> bool:

@@ -20,6 +20,7 @@ from rl.guide import teacher_rule
 from rl.indices import DEFAULT_WEIGHT, LEGACY_WEIGHT, AssignmentWeight, make_weight
 from rl.observation import chosen_sensors, observe_candidates
 from rl.sensor_net import SensorActorCritic
+from rl.teacher_motion import teacher_motion, uses_teacher_motion
 from rl.train_config import PPOConfig, assignment_groups
 
 
@@ -79,12 +80,14 @@ def act(net: torch.nn.Module, core: SwarmCore, cfg: PPOConfig, state: Any,
     logp = dist.log_prob(u, sensor)
     if rejected is not None:  # each lost claim under its own mask, from the unmasked logits
         logp = logp + rejected_log_prob(free.logits, rejected, rejected_mask)
+    motion = (teacher_motion(cfg, core, getattr(weight, "name", DEFAULT_WEIGHT))
+              if uses_teacher_motion(cfg) else None)  # a residual on the equilibrium's motion
+    rule = teacher_rule(cfg) if cfg.speed == "teacher" and motion is None else None
     return {"obs": obs, "u": u, "sensor": sensor, "logp": logp,
             "value": value, "mask": mask, "rejected": rejected, "rejected_mask": rejected_mask,
             "charge": charge, "resolved": resolved, "state": state,
             "action": env_action(core, u[0], chosen_sensors(sensor[0], cand), cfg.heading,
-                                 cfg.speed,
-                                 teacher_rule(cfg) if cfg.speed == "teacher" else None)}
+                                 cfg.speed, rule, motion)}
 
 
 class PPOPolicy:

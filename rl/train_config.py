@@ -34,7 +34,7 @@ REWARD_DOC = ("Per-UAV reward: 'difference' = the exact one-slot counterfactual 
               " = -c(t) for every UAV (the paper). The reported metric is the swarm's AoI"
               " either way.")
 # The heading output: relative to the bearing of the chosen sensor, or an absolute angle.
-HEADINGS = ("relative", "absolute")
+HEADINGS = ("relative", "absolute", "teacher")
 # The speed output: v_max sigmoid(u); the same never flying past the chosen sensor in one slot
 # (the matching flight's rule); or a learned multiple 2 sigmoid(u) of greedy's myopic best speed
 # toward the chosen sensor (a residual around a hand-written flight rule).
@@ -77,7 +77,9 @@ class PPOConfig(Validated):
                                source="Stable-Baselines3 / CleanRL")
     heading: str = setting("relative", "Heading output: 'relative' = angle from the bearing to"
                            " the chosen sensor (0 flies toward it), 'absolute' = the angle"
-                           " itself.", choices=HEADINGS, source="ours (docs/rl.md)")
+                           " itself, 'teacher' = angle from the equilibrium teacher's heading"
+                           " (0 flies it; needs guide_teacher = 'mfg' or 'mfg-lookahead').",
+                           choices=HEADINGS, source="ours (docs/rl.md)")
     speed_bias: float = setting(-3.0, "Initial bias of the raw speed output (speed = v_max"
                                 " sigmoid(u)): -3 starts near hovering (0.05 v_max).",
                                 lo=-20.0, hi=20.0, source="ours, measured (docs/rl.md)")
@@ -87,7 +89,8 @@ class PPOConfig(Validated):
                          " sigmoid(u_s) times greedy's myopic best speed toward the chosen"
                          " sensor (a learned residual around that flight rule; pair it with"
                          " speed_bias = 0, where the multiple is 1); 'teacher': so, of the"
-                         " guide_flight_* rule's speed, never past it.", choices=SPEEDS,
+                         " guide_flight_* rule's speed, never past it, or of the equilibrium"
+                         " teacher's (guide_teacher = 'mfg' or 'mfg-lookahead').", choices=SPEEDS,
                          source="ours (docs/rl.md)")
     shaping: float = setting(0.0, "Weight k of potential-based reward shaping k (gamma"
                              " Phi(s') - Phi(s)), Phi_i = the age within UAV i's reach"
@@ -283,6 +286,11 @@ class PPOConfig(Validated):
         self._check_guide()
 
     def _check_guide(self) -> None:
+        if self.heading == "teacher" and (not guide_parts(self.guide)
+                                          or self.guide_teacher not in ("mfg", "mfg-lookahead")):
+            raise UserInputError("heading = 'teacher' is measured from the equilibrium teacher's"
+                                 " heading: it needs guide = warm, kl or both and guide_teacher"
+                                 " = 'mfg' or 'mfg-lookahead'")
         if not guide_parts(self.guide):  # 'auto' is settled before training (rl/auto_guide.py)
             if self.guide_solution and self.guide != AUTO_GUIDE:
                 raise UserInputError(f"guide_solution = {self.guide_solution!r} is set but"

@@ -15,7 +15,9 @@ from rl.actions import env_action
 from rl.auto_guide import solve_teacher
 from rl.core import SwarmCore
 from rl.guide import FlightRule, LookaheadGuide, load_guide
+from rl.indices import DEFAULT_WEIGHT
 from rl.mfhppo import PPOTrainer
+from rl.teacher_motion import teacher_motion
 from rl.train_config import PPOConfig
 
 torch.set_num_threads(1)
@@ -24,6 +26,14 @@ NET = dict(encoder=8, hidden=16, lstm_hidden=16, num_envs=4, num_minibatches=2,
            guide_bc_episodes=2, guide_bc_steps=4, heading_log_std=-1.5)
 FLIGHT = dict(guide="warm+kl", guide_teacher="flight", guide_flight_speed=0.2,
               guide_flight_far_speed=0.6, guide_flight_far_distance=300.0)
+
+
+@pytest.fixture(scope="module")
+def solved(tmp_path_factory):
+    """The matching equilibrium of SC (the teacher's 40-iteration solve), shared."""
+    folder = tmp_path_factory.mktemp("teacher") / "sol"
+    solve_teacher(SC, folder)
+    return str(folder)
 
 
 def _states(controller, episodes=4, seed=3):
@@ -52,10 +62,30 @@ def test_the_residual_speed_at_zero_flies_the_teacher():
     assert float(guide.targets(obs).speed_u.abs().max()) == 0.0
 
 
-def test_the_residual_speed_needs_the_flight_teacher(tmp_path):
-    with pytest.raises(UserInputError, match="speed = 'teacher' is a residual"):
-        load_guide(PPOConfig(**NET, guide="warm+kl", guide_solution=str(tmp_path),
-                             speed="teacher"), SC)
+def test_the_residual_on_the_equilibrium_flies_it_at_zero(solved):
+    """heading = speed = teacher with an equilibrium teacher: the zero output flies the
+    teacher's own velocity, and a run trains."""
+    cfg = PPOConfig(**NET, guide="warm+kl", guide_solution=solved, heading="teacher",
+                    speed="teacher", speed_bias=0.0)
+    guide = load_guide(cfg, SC)
+    assert guide.residual_heading and guide.residual_speed
+    for core, (heading, speed, sensor) in _states(guide.controller()):
+        zero = torch.zeros(SC.num_uavs, core.batch_size, 2)
+        h, s, _ = env_action(core, zero, torch.from_numpy(sensor.T.copy()), "teacher",
+                             "teacher", None, teacher_motion(cfg, core, DEFAULT_WEIGHT))
+        np.testing.assert_allclose(s, speed, atol=1e-9)
+        moving = speed > 1e-9
+        np.testing.assert_allclose(np.cos(h - heading)[moving], 1.0, atol=1e-9)
+    trainer = PPOTrainer(SC, cfg, 0)
+    roll, cost = trainer.collect()
+    assert np.isfinite(cost).all() and roll.u.shape[:2] == (SC.episode_slots, SC.num_uavs)
+
+
+def test_the_residual_heading_needs_an_equilibrium_guide():
+    with pytest.raises(UserInputError, match="heading = 'teacher'"):
+        PPOConfig(**NET, heading="teacher", guide="none").check()
+    with pytest.raises(UserInputError, match="heading = 'teacher'"):
+        PPOConfig(**NET, **FLIGHT, heading="teacher").check()
 
 
 @pytest.mark.parametrize("filt", ["advantage", "episode"])
@@ -74,13 +104,11 @@ def test_a_filter_changes_the_loss_not_the_episodes(filt):
         np.testing.assert_array_equal(roll.guide_weight[0, 0].numpy(), expected)
 
 
-def test_the_lookahead_teacher_records_its_own_actions(tmp_path):
+def test_the_lookahead_teacher_records_its_own_actions(solved):
     """The recorded targets, read back, are the lookahead controller's sensor, speed and
     heading at each state; the warm start fits them."""
-    solve_teacher(SC, tmp_path / "sol")
     cfg = PPOConfig(**{**NET, "guide_bc_steps": 20}, guide="warm+kl",
-                    guide_teacher="mfg-lookahead",
-                    guide_solution=str(tmp_path / "sol"), speed="arrive")
+                    guide_teacher="mfg-lookahead", guide_solution=solved, speed="arrive")
     guide = load_guide(cfg, SC)
     assert isinstance(guide, LookaheadGuide)
     for core, action in _states(guide.controller()):

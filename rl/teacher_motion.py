@@ -1,0 +1,56 @@
+"""The equilibrium teacher's motion at the simulator's state, for the learner's residual
+parametrisation (``ppo.heading = teacher``, ``ppo.speed = teacher`` with an equilibrium
+teacher; issue 34): the network's raw heading is an angle added to the teacher's heading and
+its raw speed u_s scales the teacher's speed by 2 sigmoid(u_s), so the zero output flies the
+teacher exactly and what the network learns is a correction to it.
+
+The teacher is the controller of ``ppo.guide_teacher`` (``mfg``: the feedback v*(x, t);
+``mfg-lookahead``: the lookahead toward the assigned sensor) of the solution in
+``ppo.guide_solution``, loaded once per process (:func:`teacher_motion`); a trained policy
+restored from its ``policy.pt`` reads the same folder, which must still be there.
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rl.core import SwarmCore
+
+MFG_TEACHERS = ("mfg", "mfg-lookahead")
+
+
+def uses_teacher_motion(cfg: Any) -> bool:
+    """Whether the config's action is a residual on the equilibrium teacher's motion (a
+    guided config; unguided, ``speed = teacher`` is the flight rule's residual)."""
+    from rl.train_config import guide_parts
+
+    return bool(guide_parts(cfg.guide)) and cfg.guide_teacher in MFG_TEACHERS and (
+        cfg.heading == "teacher" or cfg.speed == "teacher")
+
+
+@functools.lru_cache(maxsize=4)
+def _controller(solution: str, teacher: str, weight: str):
+    from mfg.solution_file import SOLUTION_FILE, load_solution
+    from rl.mfg_policy import ASSIGNMENT_RULE, MFGPolicy, with_value
+
+    folder = Path(solution)
+    if folder.name == SOLUTION_FILE:
+        folder = folder.parent
+    sol = with_value(folder, load_solution(folder))
+    motion = "lookahead" if teacher == "mfg-lookahead" else "feedback"
+    return MFGPolicy(sol, polling=ASSIGNMENT_RULE, motion=motion, weight=weight)
+
+
+def teacher_motion(cfg: Any, core: SwarmCore, weight: str) -> tuple[np.ndarray, np.ndarray]:
+    """(B, I) heading and speed the teacher flies at the core's state (module docstring);
+    its assignment (the lookahead's) scored by ``weight``, the learner's."""
+    policy = _controller(cfg.guide_solution, cfg.guide_teacher, weight)
+    if policy.motion == "feedback":  # v*(x, t): no assignment needed
+        return policy.velocity(core)
+    policy.weight.reset(core)
+    heading, speed, _ = policy.act(core)
+    return heading, speed
