@@ -12,7 +12,8 @@ stream whether motion pays on its scenario and whom to imitate, and records what
    iterations) unless ``guide_solution`` names a solution — on ``SEARCH_EPISODES`` episodes,
    the same for every candidate (common random numbers). The best one becomes the teacher of
    ``guide = warm+kl`` with the motion settings of docs/rl.md "Motion where it pays"
-   (``FLYING``; a key the user set away from its default keeps the user's value).
+   (``FLYING``; with the equilibrium as the teacher the action is a residual on its motion,
+   ``RESIDUAL``; a key the user set away from its default keeps the user's value).
 
 The streams are ``SeedSequence([seed, 34, k])``: none of the trainer's, the warm start's or
 an evaluation's. The returned config is an ordinary one (``guide`` is never ``auto`` in it):
@@ -58,6 +59,10 @@ MFG_TEACHERS = {"mfg": "mfg", "mfg lookahead": "mfg-lookahead"}  # candidate -> 
 FLYING: dict[str, Any] = {"guide": "warm+kl", "guide_coef": 5.0, "guide_anneal": 0,
                           "log_std_decay": 2.0, "speed": "arrive", "heading_log_std": -1.5,
                           "init_log_std": -1.0, "speed_bias": -1.1}
+# With an equilibrium teacher the action is a residual on its motion (rl/teacher_motion.py):
+# the zero output flies the teacher, so the clone starts at it instead of 2% above it
+# (docs/reports/learner_auto.md, "The corner's gap").
+RESIDUAL: dict[str, Any] = {"heading": "teacher", "speed": "teacher", "speed_bias": 0.0}
 
 
 @dataclass
@@ -183,7 +188,8 @@ def settle_guide(scenario: Scenario, cfg: PPOConfig, seed: int,
     search = score({**candidates, **equilibrium}, scenario, SEARCH_EPISODES, seed, tag=2)
     best = min(search, key=search.get)
     if best in equilibrium:
-        teacher = {"guide_teacher": MFG_TEACHERS[best], "guide_solution": str(solution)}
+        teacher = {"guide_teacher": MFG_TEACHERS[best], "guide_solution": str(solution),
+                   **RESIDUAL}
     elif best == "hover":  # no flight pays on the longer search: imitate nothing
         found = TeacherSearch("hover", screen, search, settings={"guide": "none"})
         found.seconds = time.perf_counter() - t0

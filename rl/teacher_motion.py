@@ -7,7 +7,8 @@ teacher exactly and what the network learns is a correction to it.
 The teacher is the controller of ``ppo.guide_teacher`` (``mfg``: the feedback v*(x, t);
 ``mfg-lookahead``: the lookahead toward the assigned sensor) of the solution in
 ``ppo.guide_solution``, loaded once per process (:func:`teacher_motion`); a trained policy
-restored from its ``policy.pt`` reads the same folder, which must still be there.
+restored from its ``policy.pt`` reads the same folder (:func:`solution_folder`: a ``train-rl``
+run's own ``teacher_mfg``), which must still be there.
 """
 
 from __future__ import annotations
@@ -32,14 +33,29 @@ def uses_teacher_motion(cfg: Any) -> bool:
         cfg.heading == "teacher" or cfg.speed == "teacher")
 
 
-@functools.lru_cache(maxsize=4)
-def _controller(solution: str, teacher: str, weight: str):
-    from mfg.solution_file import SOLUTION_FILE, load_solution
-    from rl.mfg_policy import ASSIGNMENT_RULE, MFGPolicy, with_value
+def solution_folder(solution: str) -> Path:
+    """The folder of ``ppo.guide_solution``; a teacher that ``train-rl`` solved in its
+    training folder (``.NAME.training/teacher_mfg``, :func:`rl.train_run.work_dir`) is found
+    in the finished run's ``NAME/teacher_mfg`` once the run has been renamed."""
+    from mfg.solution_file import SOLUTION_FILE
 
     folder = Path(solution)
     if folder.name == SOLUTION_FILE:
         folder = folder.parent
+    work = folder.parent
+    if not folder.exists() and work.name.startswith(".") and work.name.endswith(".training"):
+        finished = work.parent / work.name[1:-len(".training")] / folder.name
+        if finished.exists():
+            return finished
+    return folder
+
+
+@functools.lru_cache(maxsize=4)
+def _controller(solution: str, teacher: str, weight: str):
+    from mfg.solution_file import load_solution
+    from rl.mfg_policy import ASSIGNMENT_RULE, MFGPolicy, with_value
+
+    folder = solution_folder(solution)
     sol = with_value(folder, load_solution(folder))
     motion = "lookahead" if teacher == "mfg-lookahead" else "feedback"
     return MFGPolicy(sol, polling=ASSIGNMENT_RULE, motion=motion, weight=weight)

@@ -48,8 +48,12 @@ def test_a_flying_teacher_where_motion_clearly_pays(tmp_path):
     assert found.choice != "hover" and found.search[found.choice] == min(found.search.values())
     assert found.search[found.choice] < found.search["hover"]
     assert "mfg" in found.search  # the equilibrium's controller was a candidate
-    assert cfg.guide == "warm+kl" and cfg.speed == "arrive" and cfg.log_std_decay == 2.0
+    assert cfg.guide == "warm+kl" and cfg.log_std_decay == 2.0
     assert cfg.guide_teacher == ("mfg" if found.choice == "mfg" else "flight")
+    # an equilibrium teacher is flown as a residual on its motion, a flight rule by 'arrive'
+    residual = found.choice == "mfg"
+    assert (cfg.heading, cfg.speed) == (("teacher", "teacher") if residual
+                                        else ("relative", "arrive"))
     # the same seed chooses the same; the search never draws the trainer's streams
     again, _ = settle_guide(sc, PPOConfig(), 0, tmp_path / "mfg")
     assert again == cfg

@@ -122,3 +122,16 @@ def test_the_lookahead_teacher_records_its_own_actions(solved):
     assert trainer.guide_stats["bc_loss_last"] < trainer.guide_stats["bc_loss_first"]
     roll, _ = trainer.collect()
     assert roll.teacher.shape == (SC.episode_slots, SC.num_uavs, 4, SC.num_sensors + 3)
+
+
+def test_a_finished_runs_teacher_is_found_after_the_rename(tmp_path):
+    """train-rl solves the teacher in .NAME.training/teacher_mfg and renames the folder to
+    NAME when done: the residual's policy, restored later, reads NAME/teacher_mfg."""
+    from rl.teacher_motion import solution_folder
+
+    (tmp_path / "run" / "teacher_mfg").mkdir(parents=True)
+    recorded = tmp_path / ".run.training" / "teacher_mfg"
+    assert solution_folder(str(recorded)) == tmp_path / "run" / "teacher_mfg"
+    assert solution_folder(str(recorded / "solution.npz")) == tmp_path / "run" / "teacher_mfg"
+    other = tmp_path / "elsewhere" / "teacher_mfg"
+    assert solution_folder(str(other)) == other  # no such run: left as it is (then refused)
