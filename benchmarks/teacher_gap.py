@@ -5,6 +5,7 @@ seed 0 beside the lower bounds of rl/bound.py on the same episodes (``bound``: e
 hovering matching heuristic's, and one JSON line per scenario.
 
     python benchmarks/teacher_gap.py depot|field2500|corner [--solution-dir DIR] [--probes]
+    python benchmarks/teacher_gap.py depot|field2500|corner --flights
 
 If the teacher is within 1% of ``bound``, no learner can beat it by the 1% of issue 34 there.
 The search's equilibrium is solved into DIR (default runs/gap_SCENARIO/teacher_mfg; reused
@@ -12,7 +13,9 @@ when it holds a solution). ``--probes`` (an equilibrium teacher only) instead sc
 search's own 32 episodes (``rl.auto_guide.score``, tag 2), the teacher beside the simple
 deviations a learner could find from it: its speed scaled by k (all episode, or the first
 slots only), each UAV hovering in a slot where its assigned sensor's link is at least p, and
-the assignment scored by every weight of rl.indices.
+the assignment scored by every weight of rl.indices. ``--flights`` instead prints the best
+fixed-fraction matching flight (the default weight) on the evaluation episodes, the hand rule
+every learner row is held against (its per-episode AoI into runs/flight_SCENARIO.csv).
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from learner_targets import EVAL_EPISODES, EVAL_SEED, SCENARIOS  # noqa: E402
+from learner_targets import EVAL_EPISODES, EVAL_SEED, SCENARIOS, best_flight  # noqa: E402
 
 from compare.stats import mean_ci95  # noqa: E402
 from mfg.runs.config import from_mapping  # noqa: E402
@@ -97,7 +100,18 @@ def main() -> None:
     ap.add_argument("scenario", choices=sorted(SCENARIOS))
     ap.add_argument("--solution-dir", type=Path, default=None)
     ap.add_argument("--probes", action="store_true")
+    ap.add_argument("--flights", action="store_true")
     args = ap.parse_args()
+    if args.flights:
+        ev = from_mapping(Scenario, {**SCENARIOS[args.scenario], "seed": EVAL_SEED})
+        frac, flights = best_flight(ev)
+        Path("runs").mkdir(exist_ok=True)  # per episode, for paired differences
+        np.savetxt(f"runs/flight_{args.scenario}.csv", flights[frac].avg_aoi)
+        print(json.dumps({"scenario": args.scenario, "best_fraction": frac,
+                          "best": flights[frac].mean, "best_ci": flights[frac].ci95,
+                          "all": {str(f): r.mean for f, r in flights.items()},
+                          "load": os.getloadavg()[0]}), flush=True)
+        return
     folder = args.solution_dir or Path("runs") / f"gap_{args.scenario}" / "teacher_mfg"
     train = from_mapping(Scenario, {**SCENARIOS[args.scenario], "seed": 0})
     t0 = time.perf_counter()

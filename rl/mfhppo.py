@@ -44,6 +44,7 @@ from rl.ppo_policy import PPOPolicy, act, build_network
 from rl.seeding import trainer_streams
 from rl.sensor_net import SensorActorCritic
 from rl.sensor_obs import difference_reward, reach_potential
+from rl.teacher_motion import preload
 from rl.train_config import PPOConfig, guide_parts
 
 
@@ -59,6 +60,7 @@ class PPOTrainer:
         with teacher_folder(cfg) as folder:
             cfg, self.teacher_search = settle_guide(scenario, cfg, seed, folder)
             self.guide = load_guide(cfg, scenario, matching_weight)
+            preload(cfg, matching_weight)  # the residual's teacher (rl/teacher_motion.py)
         self.scenario, self.cfg, self.seed = scenario, cfg, seed
         # the assignment features' weight (rl.indices), recorded in policy.pt
         self.matching_weight, self.weight = matching_weight, make_weight(matching_weight)

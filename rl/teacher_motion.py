@@ -61,6 +61,13 @@ def _controller(solution: str, teacher: str, weight: str):
     return MFGPolicy(sol, polling=ASSIGNMENT_RULE, motion=motion, weight=weight)
 
 
+def preload(cfg: Any, weight: str) -> None:
+    """Load the teacher of a config that flies the residual now, while its folder exists (a
+    trainer's temporary solve is removed once its guide has loaded: rl/auto_guide.py)."""
+    if uses_teacher_motion(cfg):
+        _controller(cfg.guide_solution, cfg.guide_teacher, weight)
+
+
 def teacher_motion(cfg: Any, core: SwarmCore, weight: str) -> tuple[np.ndarray, np.ndarray]:
     """(B, I) heading and speed the teacher flies at the core's state (module docstring);
     its assignment (the lookahead's) scored by ``weight``, the learner's."""

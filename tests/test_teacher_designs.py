@@ -135,3 +135,20 @@ def test_a_finished_runs_teacher_is_found_after_the_rename(tmp_path):
     assert solution_folder(str(recorded / "solution.npz")) == tmp_path / "run" / "teacher_mfg"
     other = tmp_path / "elsewhere" / "teacher_mfg"
     assert solution_folder(str(other)) == other  # no such run: left as it is (then refused)
+
+
+def test_the_residual_flies_on_after_its_teachers_folder_is_gone(solved, tmp_path):
+    """A trainer's temporary solve is removed once the guide has loaded it: the residual's
+    teacher is loaded with it, so the rollouts and the trained policy still fly."""
+    import shutil
+
+    from rl.evaluate import evaluate
+
+    folder = tmp_path / "temporary"
+    shutil.copytree(solved, folder)
+    cfg = PPOConfig(**NET, guide="warm+kl", guide_solution=str(folder), heading="teacher",
+                    speed="teacher", speed_bias=0.0)
+    trainer = PPOTrainer(SC, cfg, 0)
+    shutil.rmtree(folder)
+    trainer.iterate()
+    assert np.isfinite(evaluate(trainer.policy(), SC, 2, 0).mean)
