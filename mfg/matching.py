@@ -70,6 +70,7 @@ from mfg.sensor_classes import class_links, make_classes
 from mfg.sparse_matching import (
     DENSE_PROGRAM_ENTRIES,
     SparseLinks,
+    best_bin_term,
     dense_rows,
     sparse_slot,
     undominated_bins,
@@ -111,10 +112,7 @@ def c_transform(P: np.ndarray, order: np.ndarray, removable: np.ndarray, psi: np
                 break
             if p * top[j] <= best:
                 continue
-            for r in range(counts[j]):
-                v = p * slopes[j, r] - prices[j, r]
-                if v > best:
-                    best = v
+            best = best_bin_term(p, slopes[j], prices[j], counts[j], best)
         phi[i] = best
     return phi
 

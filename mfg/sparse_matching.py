@@ -61,6 +61,19 @@ def undominated_bins(removable: np.ndarray, psi: np.ndarray
 
 
 @numba.njit(cache=True)
+def best_bin_term(p: float, slopes: np.ndarray, prices: np.ndarray, count: int,
+                  best: float) -> float:
+    """max(best, max_r p slopes_r - prices_r) over a sensor's first ``count`` (undominated)
+    bins: one sensor's terms in a cell's scan, dense (:func:`mfg.matching.c_transform`) and
+    sparse (:func:`_c_transform_sparse`) alike."""
+    for r in range(count):
+        v = p * slopes[r] - prices[r]
+        if v > best:
+            best = v
+    return best
+
+
+@numba.njit(cache=True)
 def _sort_rows_by_value(ptr, idx, val):
     """Each CSR row's entries by falling value (ties by column)."""
     out_idx, out_val = np.empty_like(idx), np.empty_like(val)
@@ -90,10 +103,7 @@ def _c_transform_sparse(ptr, idx, val, removable, psi):
                 break
             if p * top[j] <= best:
                 continue
-            for r in range(counts[j]):
-                v = p * slopes[j, r] - prices[j, r]
-                if v > best:
-                    best = v
+            best = best_bin_term(p, slopes[j], prices[j], counts[j], best)
         phi[i] = best
     return phi
 

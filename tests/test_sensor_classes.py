@@ -251,9 +251,9 @@ def test_a_region_fits_its_size_checks_on_the_links_in_range():
     """At 31.6 km (239 x 239 cells, as many classes) the dense links would need ~98 GiB; the
     class form stores a cell's links to the classes in range only, which the size checks
     count: the region is not refused, and its estimate is a few GB."""
-    from mfg.solve_run import solve_estimate
     from mfg.nash import check_problem_size, resolve_grid
     from mfg.sensor_classes import classes_in_range
+    from mfg.solve_run import solve_estimate
 
     region = Scenario(num_uavs=20000, num_sensors=100000, area=31623.0)
     cfg = resolve_grid(region, SolverConfig())
