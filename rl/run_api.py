@@ -4,9 +4,10 @@
 trained, the MFG controller flown, a BenchMARL actor trained or read back) and evaluates it with
 common random numbers (:func:`rl.evaluate.evaluate`), and returns one :class:`Record`.
 
-Every run goes through it: ``train-rl`` (:mod:`rl.cli`, :mod:`rl.train_run`), ``mfaoi-compare
-evaluate-mfg``, the grid's cells (:mod:`compare.engine.cell_runs`), the seeds plans' cells
-(:mod:`compare.seeds.cells`) and certify's cells. What a kind of method needs besides the
+Every run of one method goes through it: ``train-rl`` (:mod:`rl.cli`, :mod:`rl.train_run`),
+``mfaoi-compare evaluate-mfg``, the grid's cells (:mod:`compare.engine.cell_runs`) and the seeds
+plans' cells (:mod:`compare.seeds.cells`); certify's cells, a deviation game of two policies,
+read their solution through :func:`flown_solution` only. What a kind of method needs besides the
 common arguments comes in :class:`Inputs` (a learner's training folder, the MFG controller's
 solution); each caller writes the record into its own files. The MFG solve itself is not
 here: the solution is solved before, in process and cached by its settings
