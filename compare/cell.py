@@ -14,7 +14,7 @@ whatever pipeline planned it; each kind of cell is one entry of :data:`FORMS`:
   trained and evaluated in this process by :func:`compare.seeds.cells.run_cell` into
   ``OUT/cells/METHOD__episodes=N__seed=K/`` (its ``result.json`` last);
 - ``certify WORK LAYOUT SIZE``: one (layout, I) cell of the certify run in ``WORK`` (its
-  ``run.json``), made in this process by :func:`compare.certify.grid.make_cell` into
+  ``run.json``), made in this process by :func:`compare.certify.cells.make_cell` into
   ``WORK/cells/LAYOUT_ISIZE.json``.
 
 It runs under :func:`mfg.runs.commandline.run_command`: SIGTERM from the worker's supervisor
@@ -64,10 +64,16 @@ def _seeds(args: Sequence[str]) -> int:
     return 0
 
 
+def certify_argv(work: Path, layout: str, size: int, python: str = sys.executable
+                 ) -> list[str]:
+    """The engine's child command that makes one cell into ``work``."""
+    return [python, "-m", MODULE, CERTIFY, str(work), layout, str(size)]
+
+
 def _certify(args: Sequence[str]) -> int:
     if len(args) != 3 or not args[2].isdigit():
         raise UserInputError(f"usage: python -m {MODULE} {CERTIFY} WORK LAYOUT SIZE")
-    from compare.certify.grid import cell_path, make_cell  # torch: not for a sweep's worker
+    from compare.certify.cells import cell_path, make_cell  # torch: not for a sweep's worker
     from mfg.runs.results import read_json, write_json
 
     set_command("mfaoi-compare certify")  # its files are the certify command's

@@ -169,7 +169,7 @@ def test_interrupted_run_resumes_to_the_same_results(solution_dir, tmp_path, mon
     """Ctrl-C during the second cell keeps the first; --resume finishes with the cells an
     uninterrupted run writes, and the folder holds config, seed, versions, page and figure.
     The uninterrupted run has two workers (each cell a child process of the engine), the
-    others one (the cells in this process, compare.certify.grid): the same cells."""
+    others one (the cells in this process, compare.certify.cells): the same cells."""
     sets = ["--set=certify.sizes=2,3", "--set=certify.layouts=uniform",
             "--set=certify.deviations=hover,mfg-max", "--set=certify.train_episodes=0",
             "--set=certify.eval_episodes=10", "--set=certify.select_episodes=5"]
@@ -178,9 +178,9 @@ def test_interrupted_run_resumes_to_the_same_results(solution_dir, tmp_path, mon
                  "--no-progress", "--workers", "2"]) == 0
     assert sorted(p.name for p in (whole / "logs").iterdir()) == [
         f"uniform_I{i}.{s}" for i in (2, 3) for s in ("stderr", "stdout")]
-    import compare.certify.grid as grid
+    import compare.certify.cells as cells  # where a cell is made, in this process
 
-    real = grid.certify_cell
+    real = cells.certify_cell
     calls = []
 
     def stop_second(*args, **kwargs):
@@ -189,14 +189,14 @@ def test_interrupted_run_resumes_to_the_same_results(solution_dir, tmp_path, mon
             raise KeyboardInterrupt
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(grid, "certify_cell", stop_second)
+    monkeypatch.setattr(cells, "certify_cell", stop_second)
     cut = tmp_path / "cut"
     assert main(["certify", "--solution", str(solution_dir), *sets, "--out", str(cut),
                  "--no-progress"]) == 130
     assert not cut.exists()
     assert [p.name for p in (tmp_path / ".cut.certify" / "cells").iterdir()] == ["uniform_I2.json"]
     assert main(["certify", "--solution", str(solution_dir), "--out", str(cut)]) == 2  # exists
-    monkeypatch.setattr(grid, "certify_cell", real)
+    monkeypatch.setattr(cells, "certify_cell", real)
     assert main(["certify", "--out", str(cut), "--solution", "ignored", "--resume",
                  "--no-progress"]) == 0
     for name in ("config.toml", "seed.txt", "versions.json", "certify.md", "certify.png",

@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from compare.certify.cells import OWN_SECTIONS, resolve
 from compare.certify.certificates import (
     CERTIFY_BUDGETS,
     CertifyConfig,
@@ -42,7 +43,7 @@ from compare.certify.certificates import (
     slope_text,
     summarise,
 )
-from compare.certify.grid import OWN_SECTIONS, resolve, run_grid
+from compare.certify.grid import run_grid
 from compare.engine.schedule import BACKENDS
 from compare.evaluation.evaluate_cli import SOLUTION_SEED_HELP
 from mfg.polling_models import DEFAULT_POLLING, UNRECORDED_POLLING, polling_model
