@@ -106,7 +106,7 @@ def _main(argv: Sequence[str] | None) -> int:
         args.checkpoint_every = (CHECKPOINT_EVERY if args.checkpoint_every is None
                                  else args.checkpoint_every)
         # Imported here: torch takes seconds to load, and heuristics do not need it.
-        from rl.train_run import train_learner
+        from rl.train_command import train_learner
 
         return train_learner(train_options(args))
     refuse_learner_options(args)

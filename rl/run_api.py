@@ -4,7 +4,7 @@
 trained, the MFG controller flown, a BenchMARL actor trained or read back) and evaluates it with
 common random numbers (:func:`rl.evaluate.evaluate`), and returns one :class:`Record`.
 
-Every run of one method goes through it: ``train-rl`` (:mod:`rl.cli`, :mod:`rl.train_run`),
+Every run of one method goes through it: ``train-rl`` (:mod:`rl.cli`, :mod:`rl.train_command`),
 ``mfaoi-compare evaluate-mfg``, the grid's cells (:mod:`compare.engine.cell_runs`) and the seeds
 plans' cells (:mod:`compare.seeds.cells`); certify's cells, a deviation game of two policies,
 read their solution through :func:`flown_solution` only. What a kind of method needs besides the

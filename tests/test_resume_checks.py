@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 import torch
 
-import rl.train_run
+import rl.train_command
 from rl.checkpoint import load_checkpoint, save_checkpoint
 from rl.cli import main as train_main
 
@@ -30,7 +30,7 @@ def _interrupted(tmp_path: Path, name: str, algo: str, sets: list[str], monkeypa
         raise KeyboardInterrupt
 
     with monkeypatch.context() as m:
-        m.setattr(rl.train_run, "write_results", stop)
+        m.setattr(rl.train_command, "write_results", stop)
         code = train_main(["--algo", algo, *sets, *SMALL, "--set", f"num_uavs={uavs}",
                            "--train-episodes", "2", "--eval-episodes", "2", "--no-progress",
                            "--out", str(tmp_path / name)])

@@ -4,7 +4,7 @@ step records (:func:`cell_commands`: the cell's marker lists them, users copy th
 finished cell counts as finished only for the same commands).
 
 A cell of a heuristic or a learner is one ``train-rl`` run (:func:`rl.heuristic_run.
-evaluate_heuristic`, :func:`rl.train_run.train_learner`); the MFG method's is ``solve-mfg``
+evaluate_heuristic`, :func:`rl.train_command.train_learner`); the MFG method's is ``solve-mfg``
 (:func:`mfg.solve_run.solve_mfg`) then ``evaluate-mfg``
 (:func:`compare.evaluation.mfg_flight.evaluate_mfg`); a figure that draws a simulation adds
 its record (:mod:`compare.evaluation.page_records`). Each step gets the cell's settings typed,
@@ -121,7 +121,8 @@ def _heuristic(cell: Cell, budget: Budget, folder: Path) -> int:
 
 
 def _learner(cell: Cell, budget: Budget, folder: Path) -> int:
-    from rl.train_run import TrainOptions, train_learner  # torch
+    from rl.train_command import train_learner  # torch
+    from rl.train_run import TrainOptions
 
     return train_learner(TrainOptions(
         cell.method, folder / "run", seed=cell.seed, train_episodes=budget.train_episodes,

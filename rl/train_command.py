@@ -1,0 +1,81 @@
+"""``train-rl`` for a learner: resolve the run (:mod:`rl.train_run`), train and evaluate it
+through the one run API (:func:`rl.run_api.run`), then write its results folder (the learning
+curve, ``policy.pt``, the summary) and rename the training folder to ``--out`` in one step.
+
+Apart from :mod:`rl.train_run` because the run API trains a learner through that module's
+:func:`rl.train_run.run_training`: the command sits above both."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from mfg.runs.results import check_out_path, install_folder, out_lock, read_json
+from rl import run_api
+from rl.auto_guide import TEACHER_SEARCH_FILE
+from rl.eval_files import print_evaluation, write_evaluation
+from rl.learned import POLICY_FILE
+from rl.plots import plot_learning_curve
+from rl.run_api import Budget, Evaluation, Inputs, Record
+from rl.train_run import (
+    LearnerRun,
+    TrainOptions,
+    check_run_options,
+    resolve_fresh,
+    resolve_resumed,
+    save_policy,
+    settle_teacher,
+    start_work_dir,
+    work_dir,
+)
+
+
+def write_results(run: LearnerRun, record: Record, overwrite: bool) -> None:
+    """The run's record (its seeded evaluation with common random numbers, the heuristics'
+    episodes): the learning curve, ``policy.pt`` and the summary; then the training folder
+    becomes ``--out`` in one rename."""
+    trainer, rows, res = record.trainer, list(record.rows), record.result
+    plot_learning_curve(run.work / "learning_curve.png", rows, run.algo,
+                        (f"trained policy, evaluated: {res.mean:.3f} ± {res.ci95:.3f} s"
+                         f" ({run.eval_episodes} episodes)", res.mean))
+    save_policy(run.work / POLICY_FILE, run.algo, run.scenario, run.cfg, trainer)
+    recent = rows[-max(1, len(rows) // 10):]
+    search = run.work / TEACHER_SEARCH_FILE
+    teacher = {"teacher_search": read_json(search, "teacher search")} if search.is_file() else {}
+    write_evaluation(run.work, res, run.scenario, run.algo, preset=run.preset,
+                     training_episodes=trainer.episodes_done,
+                     train_avg_aoi_last10pct=sum(r["avg_aoi"] for r in recent) / len(recent),
+                     # wall time of this session: set-up, checkpoints and logging included
+                     train_seconds_this_session=record.train_seconds,
+                     # rollouts and updates only, summed over every session of the run
+                     iteration_seconds_total=sum(r["seconds"] for r in rows), **teacher)
+    # replaces only a folder we wrote
+    install_folder(run.work, run.out, overwrite=overwrite, finishes=True)
+    print_evaluation(f"{run.algo} after {trainer.episodes_done} training episodes", res,
+                     run.out)
+
+
+def train_learner(args: TrainOptions) -> int:
+    """``train-rl`` for a learner: resolve the run, train and evaluate it through the one run
+    API (:func:`rl.run_api.run`), write its results folder; one run at a time on ``--out``
+    (and its training folder)."""
+    check_run_options(args)
+    out = check_out_path(args.out)  # never the working folder, home, ...
+    with out_lock(out):
+        return _train_learner(args, Path(args.out))
+
+
+def _train_learner(args: TrainOptions, out: Path) -> int:
+    work = work_dir(out)
+    if args.resume:
+        run = resolve_resumed(args, out, work)
+    else:
+        run = resolve_fresh(args, out, work)
+        start_work_dir(run)
+        run = settle_teacher(run)
+    record = run_api.run(run.algo, run.scenario, Budget(run.episodes, run.eval_episodes),
+                         run.scenario.seed, Evaluation(progress=f"evaluate {run.algo}"
+                                                       if args.progress else None),
+                         Inputs(training=run, checkpoint_every=args.checkpoint_every,
+                                training_progress=args.progress))
+    write_results(run, record, args.overwrite)
+    return 0
