@@ -23,11 +23,18 @@ def env_action(core: SwarmCore, u: torch.Tensor, sensor: torch.Tensor, heading: 
     greedy's myopic best speed toward it; a ``teacher`` speed is 2 sigmoid(u_s) times the
     flight ``rule``'s speed toward it, never past it (a residual on the teacher's flight), or,
     with no rule, 2 sigmoid(u_s) times the equilibrium ``teacher``'s speed (B, I); a
-    ``teacher`` heading is measured from the ``teacher``'s heading (:mod:`rl.teacher_motion`)."""
+    ``teacher`` heading is measured from the ``teacher``'s heading (:mod:`rl.teacher_motion`);
+    a ``toward`` heading is the ``teacher``'s turned toward the chosen sensor's bearing by the
+    fraction u_h clipped to [-1, 1] (0 flies the teacher, 1 flies straight at the sensor)."""
     angle, free_speed = to_env_action(u.double(), core.scenario.v_max)
     angle, sensor_np = angle.T.numpy(), sensor.T.numpy()
     if heading == "teacher":
         angle = angle + teacher[0]
+    elif heading == "toward":
+        delta = core.sensors[sensor_np] - core.state.pos
+        off = np.arctan2(delta[..., 1], delta[..., 0]) - teacher[0]
+        turn = np.clip(angle / np.pi, -1.0, 1.0)
+        angle = teacher[0] + turn * (np.remainder(off + np.pi, 2 * np.pi) - np.pi)
     if speed == "teacher" and rule is None:
         factor = 2.0 * torch.sigmoid(u[..., 1].double()).T.numpy()
         return angle, np.minimum(factor * teacher[1], core.scenario.v_max), sensor_np

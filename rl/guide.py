@@ -62,7 +62,7 @@ from rl.core import SwarmCore
 from rl.evaluate import run_episodes
 from rl.indices import DEFAULT_WEIGHT, make_weight
 from rl.sensor_obs import CONTEXT_FEATURES, SENSOR_FEATURES, split_sensor_observation
-from rl.train_config import assignment_groups, guide_parts
+from rl.train_config import TEACHER_HEADINGS, assignment_groups, guide_parts
 
 # The speed target's logit is taken of |v*| / v_max clipped into this range (0 would be -inf).
 SPEED_FRACTION_RANGE = (0.01, 0.99)
@@ -409,7 +409,8 @@ def load_guide(cfg: Any, scenario: Scenario, weight: str = DEFAULT_WEIGHT) -> Gu
     value = read_value(folder, sol, where)
     guide = guide_class(sol, value, replace(scenario), cfg.heading == "relative", folder,
                         polling, cfg.guide_motion_weight, weight)
-    guide.residual_heading, guide.residual_speed = cfg.heading == "teacher", cfg.speed == "teacher"
+    guide.residual_heading = cfg.heading in TEACHER_HEADINGS  # its zero flies the teacher
+    guide.residual_speed = cfg.speed == "teacher"
     return guide
 
 

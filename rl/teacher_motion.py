@@ -27,10 +27,10 @@ MFG_TEACHERS = ("mfg", "mfg-lookahead")
 def uses_teacher_motion(cfg: Any) -> bool:
     """Whether the config's action is a residual on the equilibrium teacher's motion (a
     guided config; unguided, ``speed = teacher`` is the flight rule's residual)."""
-    from rl.train_config import guide_parts
+    from rl.train_config import TEACHER_HEADINGS, guide_parts
 
     return bool(guide_parts(cfg.guide)) and cfg.guide_teacher in MFG_TEACHERS and (
-        cfg.heading == "teacher" or cfg.speed == "teacher")
+        cfg.heading in TEACHER_HEADINGS or cfg.speed == "teacher")
 
 
 def solution_folder(solution: str) -> Path:

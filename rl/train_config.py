@@ -34,7 +34,9 @@ REWARD_DOC = ("Per-UAV reward: 'difference' = the exact one-slot counterfactual 
               " = -c(t) for every UAV (the paper). The reported metric is the swarm's AoI"
               " either way.")
 # The heading output: relative to the bearing of the chosen sensor, or an absolute angle.
-HEADINGS = ("relative", "absolute", "teacher")
+HEADINGS = ("relative", "absolute", "teacher", "toward")
+# The headings measured from the equilibrium teacher's (rl/teacher_motion.py): 0 flies it.
+TEACHER_HEADINGS = ("teacher", "toward")
 # The speed output: v_max sigmoid(u); the same never flying past the chosen sensor in one slot
 # (the matching flight's rule); or a learned multiple 2 sigmoid(u) of greedy's myopic best speed
 # toward the chosen sensor (a residual around a hand-written flight rule).
@@ -78,7 +80,9 @@ class PPOConfig(Validated):
     heading: str = setting("relative", "Heading output: 'relative' = angle from the bearing to"
                            " the chosen sensor (0 flies toward it), 'absolute' = the angle"
                            " itself, 'teacher' = angle from the equilibrium teacher's heading"
-                           " (0 flies it; needs guide_teacher = 'mfg' or 'mfg-lookahead').",
+                           " (0 flies it; needs guide_teacher = 'mfg' or 'mfg-lookahead'),"
+                           " 'toward' = the teacher's heading turned toward the chosen sensor"
+                           " by the fraction u (0 flies the teacher, 1 flies at the sensor).",
                            choices=HEADINGS, source="ours (docs/rl.md)")
     speed_bias: float = setting(-3.0, "Initial bias of the raw speed output (speed = v_max"
                                 " sigmoid(u)): -3 starts near hovering (0.05 v_max).",
@@ -286,11 +290,11 @@ class PPOConfig(Validated):
         self._check_guide()
 
     def _check_guide(self) -> None:
-        if self.heading == "teacher" and (not guide_parts(self.guide)
-                                          or self.guide_teacher not in ("mfg", "mfg-lookahead")):
-            raise UserInputError("heading = 'teacher' is measured from the equilibrium teacher's"
-                                 " heading: it needs guide = warm, kl or both and guide_teacher"
-                                 " = 'mfg' or 'mfg-lookahead'")
+        if self.heading in TEACHER_HEADINGS and (
+                not guide_parts(self.guide) or self.guide_teacher not in ("mfg", "mfg-lookahead")):
+            raise UserInputError(f"heading = {self.heading!r} is measured from the equilibrium"
+                                 " teacher's heading: it needs guide = warm, kl or both and"
+                                 " guide_teacher = 'mfg' or 'mfg-lookahead'")
         if not guide_parts(self.guide):  # 'auto' is settled before training (rl/auto_guide.py)
             if self.guide_solution and self.guide != AUTO_GUIDE:
                 raise UserInputError(f"guide_solution = {self.guide_solution!r} is set but"

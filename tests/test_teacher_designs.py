@@ -81,6 +81,31 @@ def test_the_residual_on_the_equilibrium_flies_it_at_zero(solved):
     assert np.isfinite(cost).all() and roll.u.shape[:2] == (SC.episode_slots, SC.num_uavs)
 
 
+def test_the_toward_heading_turns_the_teacher_to_the_sensor(solved):
+    """heading = toward: u_h = 0 flies the equilibrium teacher's heading, u_h = 1 the bearing
+    of the chosen sensor, u_h = 0.5 half way between the two (the shorter way round)."""
+    cfg = PPOConfig(**NET, guide="warm+kl", guide_solution=solved, heading="toward",
+                    speed="teacher", speed_bias=0.0)
+    guide = load_guide(cfg, SC)
+    assert guide.residual_heading
+    for core, (heading, speed, sensor) in _states(guide.controller()):
+        teacher = teacher_motion(cfg, core, DEFAULT_WEIGHT)
+        delta = core.sensors[sensor] - core.state.pos
+        bearing = np.arctan2(delta[..., 1], delta[..., 0])
+        off = np.angle(np.exp(1j * (bearing - teacher[0])))
+        chosen = torch.from_numpy(sensor.T.copy())
+        for turn in (0.0, 0.5, 1.0):
+            u = torch.zeros(SC.num_uavs, core.batch_size, 2)
+            u[..., 0] = turn
+            h, s, _ = env_action(core, u, chosen, "toward", "teacher", None, teacher)
+            np.testing.assert_allclose(np.cos(h - teacher[0] - turn * off), 1.0, atol=1e-9)
+            np.testing.assert_allclose(s, speed, atol=1e-9)
+        moving = speed > 1e-9
+        np.testing.assert_allclose(np.cos(teacher[0] - heading)[moving], 1.0, atol=1e-9)
+    with pytest.raises(UserInputError, match="heading = 'toward'"):
+        PPOConfig(**NET, **FLIGHT, heading="toward").check()
+
+
 def test_the_residual_heading_needs_an_equilibrium_guide():
     with pytest.raises(UserInputError, match="heading = 'teacher'"):
         PPOConfig(**NET, heading="teacher", guide="none").check()
