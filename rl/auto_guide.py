@@ -61,8 +61,12 @@ FLYING: dict[str, Any] = {"guide": "warm+kl", "guide_coef": 5.0, "guide_anneal":
                           "init_log_std": -1.0, "speed_bias": -1.1}
 # With an equilibrium teacher the action is a residual on its motion (rl/teacher_motion.py):
 # the zero output flies the teacher, so the clone starts at it instead of 2% above it
-# (docs/reports/learner_auto.md, "The corner's gap").
-RESIDUAL: dict[str, Any] = {"heading": "teacher", "speed": "teacher", "speed_bias": 0.0}
+# (docs/reports/learner_auto.md, "The residual on ..."). Its returns are undiscounted: the
+# teacher pays for flying out in the first slots and collects 10-20 slots later, which the
+# default gamma = 0.9 discounts away (at the corner hovering looks better than the teacher under
+# it), so PPO's gradient there pointed back toward hovering (the report, "Undiscounted returns").
+RESIDUAL: dict[str, Any] = {"heading": "teacher", "speed": "teacher", "speed_bias": 0.0,
+                            "gamma": 1.0, "gae_lambda": 0.95}
 
 
 @dataclass

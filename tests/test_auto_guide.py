@@ -54,6 +54,8 @@ def test_a_flying_teacher_where_motion_clearly_pays(tmp_path):
     residual = found.choice == "mfg"
     assert (cfg.heading, cfg.speed) == (("teacher", "teacher") if residual
                                         else ("relative", "arrive"))
+    # the residual learns from undiscounted returns (the teacher's flight pays late)
+    assert (cfg.gamma, cfg.gae_lambda) == ((1.0, 0.95) if residual else (0.9, 0.9))
     # the same seed chooses the same; the search never draws the trainer's streams
     again, _ = settle_guide(sc, PPOConfig(), 0, tmp_path / "mfg")
     assert again == cfg
