@@ -6,6 +6,7 @@ hovering matching heuristic's, and one JSON line per scenario.
 
     python benchmarks/teacher_gap.py depot|field2500|corner [--solution-dir DIR] [--probes]
     python benchmarks/teacher_gap.py depot|field2500|corner --flights
+    python benchmarks/teacher_gap.py depot|field2500|corner --horizon
 
 If the teacher is within 1% of ``bound``, no learner can beat it by the 1% of issue 34 there.
 The search's equilibrium is solved into DIR (default runs/gap_SCENARIO/teacher_mfg; reused
@@ -16,6 +17,11 @@ slots only), each UAV hovering in a slot where its assigned sensor's link is at 
 the assignment scored by every weight of rl.indices. ``--flights`` instead prints the best
 fixed-fraction matching flight (the default weight) on the evaluation episodes, the hand rule
 every learner row is held against (its per-episode AoI into runs/flight_SCENARIO.csv).
+``--horizon`` instead prints, on the evaluation episodes, the teacher's and the hovering
+matching heuristic's team cost discounted from slot 0 (sum of gamma^t c(t), c the mean AoI of
+slot t) for each gamma of ``GAMMAS``: where hovering is the cheaper under a learner's discount
+but the dearer undiscounted, that discount points PPO's gradient away from the teacher's
+flight.
 """
 
 from __future__ import annotations
@@ -45,6 +51,13 @@ from rl.heuristics import HeuristicConfig  # noqa: E402
 from rl.indices import WEIGHT_NAMES  # noqa: E402
 from rl.methods import make_heuristic  # noqa: E402
 from rl.train_config import PPOConfig  # noqa: E402
+
+GAMMAS = (0.9, 0.95, 0.99, 1.0)
+
+
+def discounted(costs: np.ndarray, gamma: float) -> float:
+    """Mean over the episodes of sum_t gamma^t c(t), ``costs`` (slots, episodes)."""
+    return float((gamma ** np.arange(costs.shape[0]) @ costs).mean())
 
 
 class Deviation:
@@ -101,6 +114,7 @@ def main() -> None:
     ap.add_argument("--solution-dir", type=Path, default=None)
     ap.add_argument("--probes", action="store_true")
     ap.add_argument("--flights", action="store_true")
+    ap.add_argument("--horizon", action="store_true")
     args = ap.parse_args()
     if args.flights:
         ev = from_mapping(Scenario, {**SCENARIOS[args.scenario], "seed": EVAL_SEED})
@@ -131,6 +145,12 @@ def main() -> None:
     guide = load_guide(cfg, train)
     teacher = evaluate(guide.controller(), ev, EVAL_EPISODES, EVAL_SEED)
     hover = evaluate(make_heuristic("matching", HeuristicConfig()), ev, EVAL_EPISODES, EVAL_SEED)
+    if args.horizon:
+        print(json.dumps({"scenario": args.scenario, "choice": found.choice if found else None,
+                          **{f"gamma {g}": {"teacher": round(discounted(teacher.costs, g), 3),
+                                            "hover": round(discounted(hover.costs, g), 3)}
+                             for g in GAMMAS}, "load": os.getloadavg()[0]}), flush=True)
+        return
     b = bounds_of(teacher, ev)
     gap, gap_h = mean_ci95(teacher.avg_aoi - b.bound)
     print(json.dumps({
