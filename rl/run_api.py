@@ -5,12 +5,15 @@ trained, the MFG controller flown, a BenchMARL actor trained or read back) and e
 common random numbers (:func:`rl.evaluate.evaluate`), and returns one :class:`Record`.
 
 Every run of one method goes through it: ``train-rl`` (:mod:`rl.cli`, :mod:`rl.train_command`),
-``mfaoi-compare evaluate-mfg``, the grid's cells (:mod:`compare.engine.cell_runs`) and the seeds
-plans' cells (:mod:`compare.seeds.cells`); certify's cells, a deviation game of two policies,
-read their solution through :func:`flown_solution` only. What a kind of method needs besides the
-common arguments comes in :class:`Inputs` (a learner's training folder, the MFG controller's
-solution); each caller writes the record into its own files. The MFG solve itself is not
-here: the solution is solved before, in process and cached by its settings
+``mfaoi-compare evaluate-mfg``, the grid's cells (:mod:`compare.engine.cell_runs`), the seeds
+plans' cells (:mod:`compare.seeds.cells`) and certify's cells
+(:func:`compare.certify.certificates.certify_cell`): those score the MFG controller in a
+deviation game (:class:`DeviationGame`: UAV 0 deviates, hand-designed or a learned best
+response, while the others fly the method's policy; :mod:`rl.deviation_game`), one run per
+deviation, and read the game's scores from :attr:`Record.game`. What a kind of method needs
+besides the common arguments comes in :class:`Inputs` (a learner's training folder, the MFG
+controller's solution); each caller writes the record into its own files. The MFG solve
+itself is not here: the solution is solved before, in process and cached by its settings
 (:mod:`compare.engine.equilibrium`), never through a command line.
 
 Imported by the heuristics' commands too: torch loads only when a learner or BenchMARL runs.
@@ -29,6 +32,7 @@ from mfg.runs.progress import progress as progress_bar
 from mfg.solution_file import SavedSolution, SolutionOptions, load_solution_scenario
 from mfg.solver_config import SolverConfig
 from mfg.system.scenario import Scenario
+from rl.deviation_game import DEVIATIONS, Deviation, DeviationResult, play
 from rl.discrete_task import FixedMotion
 from rl.evaluate import EvalResult, evaluate
 from rl.heuristics import HeuristicConfig
@@ -61,17 +65,38 @@ class Budget:
                                 if v is not None})
 
 
+LEARNED = "learned"  # DeviationGame.deviation: the best response trained against the field
+
+
+@dataclass(frozen=True)
+class DeviationGame:
+    """Score a run as one deviation of an ε-Nash certificate: UAVs 1 … I − 1 fly the method's
+    policy (the field: a method that trains nothing, the MFG controller in ``certify``), UAV 0
+    flies ``deviation``: a name of :data:`rl.deviation_game.DEVIATIONS`, :data:`LEARNED` (the
+    best response trained with ``learner`` against the field for the budget's training
+    episodes from ``train_seed``, None: the run's seed; :mod:`rl.deviation_learner`) or None
+    (the field's policy too: the undeviated swarm); UAV 0's own cost counts motion at
+    ``motion_cost`` (ε)."""
+
+    deviation: str | None = None
+    motion_cost: float = 0.0
+    learner: PPOConfig = field(default_factory=PPOConfig)
+    train_seed: int | None = None
+
+
 @dataclass(frozen=True)
 class Evaluation:
     """Which episodes score a run: those of ``seed`` (None: the run's seed) on ``scenario``
     (None: the run's), the policy's own randomness from ``policy_seed`` (None: ``seed``'s);
-    ``progress`` labels a progress bar (None: none) whose plain lines ``prog`` prefixes."""
+    ``progress`` labels a progress bar (None: none) whose plain lines ``prog`` prefixes;
+    ``game``: scored as a deviation game (None: the method's policy alone)."""
 
     seed: int | None = None
     policy_seed: int | None = None
     scenario: Scenario | None = None
     progress: str | None = None
     prog: str = "train-rl"
+    game: DeviationGame | None = None
 
 
 @dataclass(frozen=True)
@@ -119,8 +144,9 @@ class Inputs:
 @dataclass(frozen=True)
 class Record:
     """One run's outcome: the evaluation, the training's metrics rows (none for a method that
-    does not train), the seconds it took to make the policy, the policy itself and, for a
-    learner, its trainer (its weights and episode count)."""
+    does not train; a learned deviation's in a game), the seconds it took to make the policy,
+    the policy itself and, for a learner, its trainer (its weights and episode count); in a
+    deviation game, the game's scores (the swarm's and UAV 0's own cost per episode)."""
 
     method: str
     seed: int
@@ -129,6 +155,7 @@ class Record:
     train_seconds: float
     policy: Policy
     trainer: Trainer | None = None
+    game: DeviationResult | None = None
 
     @property
     def curve(self) -> list[list[float]]:
@@ -211,6 +238,8 @@ def run(method: str, scenario: Scenario, budget: Budget, seed: int,
     with common random numbers."""
     chosen = variant(method)
     scenario = replace(scenario, seed=seed)
+    if evaluation.game is not None:
+        return _play_game(chosen, scenario, budget, seed, evaluation, inputs)
     start = time.perf_counter()
     policy, rows, trainer = MAKERS[chosen.kind](chosen, scenario, budget, inputs)
     train_s = time.perf_counter() - start
@@ -226,6 +255,58 @@ def run(method: str, scenario: Scenario, budget: Budget, seed: int,
         bar.set_postfix_str(f"evaluation avg AoI {result.mean:.3f} s over {episodes}"
                             " episodes")
     return Record(method, seed, result, rows, train_s, policy, trainer)
+
+
+def _play_game(chosen: Variant, scenario: Scenario, budget: Budget, seed: int,
+               evaluation: Evaluation, inputs: Inputs) -> Record:
+    """:func:`run` of a deviation game (:class:`DeviationGame`): the deviation made (trained,
+    for :data:`LEARNED`), then played against a fresh field on the evaluation's episodes."""
+    game = evaluation.game
+    assert game is not None
+    if chosen.trains or chosen.discrete:
+        raise ValueError(f"a deviation game's field is a method that trains nothing on the"
+                         f" full task, not {chosen.name}")
+    if evaluation.policy_seed is not None:
+        raise ValueError("a deviation game draws the field's randomness from its episodes'"
+                         " seed: give no policy_seed")
+
+    def field() -> Policy:  # a fresh one for each use: the trainer's, the evaluation's
+        return MAKERS[chosen.kind](chosen, scenario, budget, inputs)[0]
+
+    start = time.perf_counter()
+    deviation, rows = _deviation(game, field, scenario, budget, seed)
+    train_s = time.perf_counter() - start
+    flown = evaluation.scenario if evaluation.scenario is not None else scenario
+    episodes, policy = budget.eval_episodes, field()
+    with progress_bar(episodes, evaluation.progress or "", prog=evaluation.prog,
+                      enabled=evaluation.progress is not None) as bar:
+        scores = play(policy, deviation, flown, episodes,
+                      seed if evaluation.seed is None else evaluation.seed, game.motion_cost,
+                      progress=bar.update)
+    result = EvalResult(scores.name, scores.swarm, scores.costs.max(axis=0), scores.clipped,
+                        scores.costs)
+    return Record(chosen.name, seed, result, rows, train_s, policy, game=scores)
+
+
+def _deviation(game: DeviationGame, field: Callable[[], Policy], scenario: Scenario,
+               budget: Budget, seed: int) -> tuple[Deviation | None, Rows]:
+    """The game's deviation of UAV 0 (None: none) and, learned, its training rows."""
+    if game.deviation is None:
+        return None, ()
+    if game.deviation != LEARNED:
+        if game.deviation not in DEVIATIONS:
+            raise ValueError(f"unknown deviation {game.deviation!r}: expected {LEARNED} or"
+                             f" one of {', '.join(DEVIATIONS)}")
+        return DEVIATIONS[game.deviation](), ()
+    from rl.deviation_learner import DeviationTrainer  # torch
+
+    trainer = DeviationTrainer(scenario, game.learner,
+                               seed if game.train_seed is None else game.train_seed, field(),
+                               game.motion_cost)
+    rows = []
+    while trainer.episodes_done < budget.train_episodes:
+        rows.append(trainer.iterate())
+    return trainer.deviation(), tuple(rows)
 
 
 def flown_solution(options: SolutionOptions, command: str, uses_heuristics: bool = False

@@ -18,30 +18,29 @@ import pytest
 import torch
 
 from compare.certify.certificates import (
-    DEVIATIONS,
     CertifyConfig,
-    DeviationTrainer,
     best_deviation,
     certify_cell,
     fit_loglog,
     gain,
-    own_slot_cost,
-    run_deviation,
     solve_equilibrium,
 )
 from compare.cli import main
 from mfg.solver_config import SolverConfig
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
+from rl.deviation_game import DEVIATIONS, own_slot_cost, play
+from rl.deviation_learner import DeviationTrainer
 from rl.evaluate import evaluate
 from rl.mfg_policy import MFGPolicy
 from rl.mfhppo import PPOTrainer
+from rl.run_api import LEARNED, Budget, DeviationGame, Evaluation, Flight, Inputs, run
 from rl.train_config import PPOConfig
 
 torch.set_num_threads(1)
 SMALL = Scenario(num_uavs=3, num_sensors=10, area=500.0, seed=3)
-# the proportional model, whose field flies the sampled rule (run_deviation's and MFGPolicy's
-# default) and whose deviations include mfg-aware (the matching model: test_certify_matching)
+# the proportional model, whose field flies the sampled rule (MFGPolicy's default) and whose
+# deviations include mfg-aware (the matching model: test_certify_matching)
 SOLVER = SolverConfig(n=8, polling="proportional")
 TINY_NET = dict(encoder=8, hidden=16, lstm_hidden=16)
 
@@ -66,8 +65,8 @@ def solution_dir(tmp_path_factory):
 def test_no_deviation_gains_exactly_zero_and_is_evaluates_mfg_controller(small_solution):
     """UAV 0 'deviating' to the MFG policy itself changes nothing, episode for episode; the
     undeviated swarm's AoI is rl.evaluate's for the MFG controller (the same random numbers)."""
-    base = run_deviation(small_solution, None, SMALL, 30, 5, 1e-4)
-    same = run_deviation(small_solution, DEVIATIONS["mfg"](), SMALL, 30, 5, 1e-4)
+    base = play(MFGPolicy(small_solution), None, SMALL, 30, 5, 1e-4)
+    same = play(MFGPolicy(small_solution), DEVIATIONS["mfg"](), SMALL, 30, 5, 1e-4)
     np.testing.assert_array_equal(same.swarm, base.swarm)
     np.testing.assert_array_equal(same.own, base.own)
     g = gain(base, same)
@@ -76,10 +75,42 @@ def test_no_deviation_gains_exactly_zero_and_is_evaluates_mfg_controller(small_s
     np.testing.assert_allclose(base.swarm, ref.avg_aoi, rtol=1e-12)
 
 
+def test_the_run_api_plays_the_game_a_certify_cell_plays(small_solution):
+    """One deviation is one run of the run API: the MFG controller with a DeviationGame scores
+    the game's own episodes (the swarm's as rl.evaluate scores the MFG controller, episode for
+    episode, and UAV 0's own cost), a hand deviation's and a learned one's (trained for the
+    budget's episodes from its own seed) as the game itself plays them."""
+    flight = Inputs(flight=Flight(small_solution, SOLVER))
+
+    def record(game, budget=Budget(0, 12)):
+        return run("mfg", SMALL, budget, SMALL.seed, Evaluation(seed=5, game=game), flight)
+
+    base = record(DeviationGame(motion_cost=1e-4))
+    ref = evaluate(MFGPolicy(small_solution), SMALL, 12, 5)
+    np.testing.assert_allclose(base.result.avg_aoi, ref.avg_aoi, rtol=1e-12)
+    np.testing.assert_allclose(base.result.costs, ref.costs, rtol=1e-12)
+    np.testing.assert_array_equal(base.result.clipped, ref.clipped)
+    hover = record(DeviationGame("hover", 1e-4)).game
+    alone = play(MFGPolicy(small_solution), DEVIATIONS["hover"](), SMALL, 12, 5, 1e-4)
+    np.testing.assert_array_equal(hover.own, alone.own)
+    np.testing.assert_array_equal(hover.swarm, alone.swarm)
+    cfg = PPOConfig(**TINY_NET, num_envs=4, num_minibatches=2)
+    learned = record(DeviationGame(LEARNED, 1e-4, cfg, train_seed=9), Budget(8, 12))
+    trainer = DeviationTrainer(SMALL, cfg, 9, MFGPolicy(small_solution), 1e-4)
+    rows = [trainer.iterate() for _ in range(2)]
+    assert [r["avg_aoi"] for r in learned.rows] == [r["avg_aoi"] for r in rows]
+    again = play(MFGPolicy(small_solution), trainer.deviation(), SMALL, 12, 5, 1e-4)
+    np.testing.assert_array_equal(learned.game.own, again.own)
+    with pytest.raises(ValueError, match="unknown deviation 'teleport'"):
+        record(DeviationGame("teleport"))
+    with pytest.raises(ValueError, match="trains nothing"):
+        run("mfhppo", SMALL, Budget(0, 2), 0, Evaluation(game=DeviationGame()))
+
+
 def test_hovering_own_cost_is_minus_the_age_removed_alone_over_j(small_solution):
     """A hovering UAV pays no motion cost: its own cost is −(age its lone deliveries removed)/J
     per slot, so it lies in [−max age / J, 0]; flying adds (ε/2)|v|² Δt."""
-    hover = run_deviation(small_solution, DEVIATIONS["hover"](), SMALL, 20, 1, 1e-4)
+    hover = play(MFGPolicy(small_solution), DEVIATIONS["hover"](), SMALL, 20, 1, 1e-4)
     assert (hover.own <= 0).all()
     assert (hover.own >= -(SMALL.initial_aoi_max + SMALL.horizon) / SMALL.num_sensors).all()
     core = SwarmCore(SMALL, 4)
@@ -102,14 +133,14 @@ def test_best_response_of_a_lone_uav_is_the_single_agent_learner():
     # the deviator learns unguided (guide = auto is none for it): compare with the same
     cfg = PPOConfig(**TINY_NET, num_envs=4, num_minibatches=2, deterministic_eval=True,
                     guide="none")
-    dev = DeviationTrainer(lone, cfg, 7, sol, motion_cost=0.0)
+    dev = DeviationTrainer(lone, cfg, 7, MFGPolicy(sol), motion_cost=0.0)
     ref = PPOTrainer(lone, cfg, 7)
     for _ in range(3):
         a, b = dev.iterate(), ref.iterate()
         for key in ("avg_aoi", "return", "pg_loss", "v_loss", "entropy", "approx_kl"):
             assert a[key] == b[key], key
-    base = run_deviation(sol, None, lone, 20, 2, 0.0)
-    learned = run_deviation(sol, dev.deviation(), lone, 20, 2, 0.0)
+    base = play(MFGPolicy(sol), None, lone, 20, 2, 0.0)
+    learned = play(MFGPolicy(sol), dev.deviation(), lone, 20, 2, 0.0)
     np.testing.assert_allclose(learned.swarm, evaluate(ref.policy(), lone, 20, 2).avg_aoi,
                                rtol=1e-12)
     mfg = evaluate(MFGPolicy(sol), lone, 20, 2).avg_aoi
@@ -122,8 +153,7 @@ def test_the_best_deviation_found_gains_at_least_zero_within_its_ci(small_soluti
     no worse than not deviating beyond its CI, in the deviator's own cost."""
     cfg = CertifyConfig(sizes="3", layouts="uniform", deviations="hover,mfg-aware",
                         train_episodes=48, eval_episodes=40, select_episodes=20)
-    cell = certify_cell(small_solution, SMALL, cfg, PPOConfig(**TINY_NET), 1e-4,
-                        model=SOLVER.polling)
+    cell = certify_cell(Flight(small_solution, SOLVER), SMALL, cfg, PPOConfig(**TINY_NET))
     name, own, half = best_deviation(cell)
     assert own + half >= 0, (name, own, half)
     assert set(cell["hand"]) == {"hover", "mfg-aware"} and len(cell["learned"]) == 1

@@ -12,20 +12,17 @@ import json
 import numpy as np
 import pytest
 
-from compare.certify.certificates import (
-    DEVIATIONS,
-    CertifyConfig,
-    certify_cell,
-    gain,
-    run_deviation,
-)
+from compare.certify.certificates import CertifyConfig, certify_cell, gain
 from compare.cli import main
 from mfg.runs.config import UserInputError
 from mfg.solution_file import load_solution
+from mfg.solver_config import SolverConfig
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
+from rl.deviation_game import DEVIATIONS, play
 from rl.evaluate import evaluate
 from rl.mfg_policy import MFGPolicy
+from rl.run_api import Flight
 from rl.train_config import PPOConfig
 
 SMALL = Scenario(num_uavs=4, num_sensors=12, area=500.0, seed=3, episode_slots=12)
@@ -93,9 +90,11 @@ def test_reply_is_the_best_poll_against_the_populations_assignment(matching_solu
 
 def test_undeviated_matching_swarm_is_evaluates_controller_and_mfg_gains_zero(
         matching_solution):
-    base = run_deviation(matching_solution, None, SMALL, 12, 5, 1e-4, polling="matching")
-    same = run_deviation(matching_solution, DEVIATIONS["mfg"](), SMALL, 12, 5, 1e-4,
-                         polling="matching")
+    def field():
+        return MFGPolicy(matching_solution, polling="matching")
+
+    base = play(field(), None, SMALL, 12, 5, 1e-4)
+    same = play(field(), DEVIATIONS["mfg"](), SMALL, 12, 5, 1e-4)
     g = gain(base, same)
     assert g["own_gain"] == 0.0 and g["swarm_gain"] == 0.0
     ref = evaluate(MFGPolicy(matching_solution, polling="matching"), SMALL, 12, 5)
@@ -114,7 +113,8 @@ def test_deviations_follow_the_solutions_polling_model():
 def test_certify_cell_on_the_matching_model(matching_solution):
     cfg = CertifyConfig(sizes="4", layouts="uniform", train_episodes=0, eval_episodes=10,
                         select_episodes=4)
-    cell = certify_cell(matching_solution, SMALL, cfg, PPOConfig(), 1e-4, model="matching")
+    flight = Flight(matching_solution, SolverConfig(n=8, polling="matching", jit=False))
+    cell = certify_cell(flight, SMALL, cfg, PPOConfig())
     assert cell["polling"] == "matching"
     assert set(cell["hand"]) == set(cfg.deviation_list("matching"))
 

@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from compare.certify.deviations import FieldMotion
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
+from rl.deviation_game import FieldMotion
 from rl.indices import SEQUENTIAL_WEIGHT, WEIGHTS, make_weight
 
 

@@ -10,13 +10,13 @@ sensor layout of the grid this module
 2. freezes UAVs 1 … I − 1 on the MFG controller (v* and the polling rule of the solution's
    polling model: the proportional draw, or the finite swarm's assignment for
    ``solver.polling = "matching"``) and lets UAV 0 deviate, with
-   - every hand-designed deviation of :data:`DEVIATIONS` (:mod:`compare.certify.deviations`;
+   - every hand-designed deviation of :data:`DEVIATIONS` (:mod:`rl.deviation_game`;
      the polling deviations are the model's: against the assignment, the best reply to it);
      the best of them (the largest gain in the deviator's own cost on ``select_episodes``
      episodes of another seed, so that picking it does not bias its evaluation) is a lower
      bound on the best response's gain;
    - the best response trained with the project's learner (:class:`DeviationTrainer` of
-     :mod:`compare.certify.learned`: MF-HPPO's network and PPO update for one UAV; the
+     :mod:`rl.deviation_learner`: MF-HPPO's network and PPO update for one UAV; the
      others' actions come from the MFG controller at every step), ``seeds`` training seeds
      of ``train_episodes`` episodes each;
 3. evaluates each deviation on the same ``eval_episodes`` common-random-number episodes as the
@@ -30,6 +30,9 @@ sensor layout of the grid this module
 4. fits the slope of the best deviation's own-cost gain against I on log-log axes, with its 95%
    CI (theory: ε = O(1/√I), slope −1/2, under the standard assumptions;
    :mod:`compare.certify.summary`).
+
+Each deviation is one run of the run API (:func:`rl.run_api.run` of the MFG controller with a
+:class:`rl.run_api.DeviationGame`), which plays the game (:func:`rl.deviation_game.play`).
 """
 
 from __future__ import annotations
@@ -39,15 +42,6 @@ from typing import Any
 
 import numpy as np
 
-from compare.certify.deviations import (  # noqa: F401  (re-exported: the certify API)
-    DEVIATIONS,
-    MOTION_ONLY,
-    NEEDS_RULE,
-    Deviation,
-    own_slot_cost,
-    with_deviation,
-)
-from compare.certify.learned import DeviationTrainer, check_learner  # noqa: F401
 from compare.certify.summary import (  # noqa: F401  (re-exported: the certify API)
     _pool,
     best_deviation,
@@ -63,14 +57,14 @@ from mfg.runs.config import UserInputError, Validated, from_mapping, setting, to
 from mfg.solution_file import SavedSolution
 from mfg.solver_config import SolverConfig
 from mfg.system.scenario import LAYOUTS, Scenario
-from rl.core import SwarmCore
-from rl.evaluate import episode_rngs
-from rl.mfg_policy import MFGPolicy, polling_rule
+from rl.deviation_game import DEVIATIONS, NEEDS_RULE, DeviationResult
+from rl.run_api import LEARNED, Budget, DeviationGame, Evaluation, Flight, Inputs, run
 from rl.train_config import PPOConfig
 
-# Stream tags: the deviator's own randomness and the episodes on which the best hand-designed
-# deviation is chosen (1502, the frozen swarm's polls while training: compare.certify.learned).
-DEVIATOR_TAG, SELECTION_TAG = 1501, 1503
+# The stream tag of the episodes on which the best hand-designed deviation is chosen (1501:
+# the deviator's own randomness, rl.deviation_game; 1502: the frozen swarm's polls while
+# training, rl.deviation_learner).
+SELECTION_TAG = 1503
 
 
 def _int_list(name: str, text: str, lo: int, hi: int) -> tuple[int, ...]:
@@ -98,7 +92,7 @@ class CertifyConfig(Validated):
     layouts: str = setting("uniform,normal", "Sensor layouts, comma-separated (of the"
                            " scenario's layouts; 'file' is not allowed).", source=CERTIFY_SOURCE)
     deviations: str = setting("auto", "Hand-designed deviations of UAV 0, comma-separated"
-                              " (compare/certify/deviations.py DEVIATIONS), or auto: the"
+                              " (rl/deviation_game.py DEVIATIONS), or auto: the"
                               " solution's polling model's ("
                               + "; ".join(f"{m.name}: {m.deviations}"
                                           for m in POLLING_MODELS.values())
@@ -177,52 +171,6 @@ def budget_config(budget: str, table: dict[str, Any]) -> CertifyConfig:
 
 
 # ----- evaluation ------------------------------------------------------------------------
-@dataclass
-class DeviationResult:
-    """Per-episode scores of one deviation (or of the undeviated swarm)."""
-
-    name: str
-    swarm: np.ndarray  # (K,) the swarm's average AoI, s
-    own: np.ndarray  # (K,) UAV 0's own cost per slot, s
-
-
-def run_deviation(sol: SavedSolution, deviation: Deviation | None, scenario: Scenario,
-                  episodes: int, seed: int, motion_cost: float,
-                  batch_size: int = 50, polling: str = "sample") -> DeviationResult:
-    """UAVs 1 … I − 1 on the MFG controller (polling by rule ``polling``), UAV 0 on
-    ``deviation`` (None: the MFG's too), over ``episodes`` episodes of ``seed``. The
-    environment's and the MFG UAVs' random numbers are those of
-    :func:`rl.evaluate.evaluate` for this seed whatever UAV 0 does."""
-    env_rng, field_rng = episode_rngs(seed)
-    own_rng = np.random.default_rng(np.random.SeedSequence([seed, DEVIATOR_TAG]))
-    field = MFGPolicy(sol, polling=polling)
-    swarm, own = [], []
-    left = episodes
-    while left > 0:
-        core = SwarmCore(scenario, min(batch_size, left))
-        core.reset(env_rng)
-        field.reset(core, field_rng)
-        if deviation is not None:
-            deviation.reset(core, own_rng)
-        costs, mine = [], []
-        done = False
-        while not done:
-            action = field.act(core)
-            if deviation is not None:
-                action = with_deviation(action, deviation.act(core, action))
-            removable = core.residual_age()
-            res = core.step(*action)
-            costs.append(res.cost)
-            mine.append(own_slot_cost(core, removable, action[1][:, 0], action[2],
-                                      res.success, motion_cost))
-            done = res.done
-        swarm.append(np.mean(costs, axis=0))
-        own.append(np.mean(mine, axis=0))
-        left -= core.batch_size
-    return DeviationResult(getattr(deviation, "name", "mfg"), np.concatenate(swarm),
-                           np.concatenate(own))
-
-
 def gain(base: DeviationResult, dev: DeviationResult) -> dict[str, float]:
     """Undeviated minus deviated, paired over the episodes, with 95% CIs (positive: the
     deviation pays)."""
@@ -246,28 +194,32 @@ def solve_equilibrium(scenario: Scenario, solver: SolverConfig) -> tuple[SavedSo
                  "pde_average_aoi": sol.metrics.get("social_cost")}
 
 
-def certify_cell(sol: SavedSolution, scenario: Scenario, cfg: CertifyConfig, learner: PPOConfig,
-                 motion_cost: float, progress=None, *, model: str
-                 ) -> dict[str, Any]:
+def certify_cell(flight: Flight, scenario: Scenario, cfg: CertifyConfig, learner: PPOConfig,
+                 progress=None) -> dict[str, Any]:
     """Every deviation of one (I, layout) cell against the undeviated swarm (module doc), the
-    field flying the rule of polling model ``model`` (the solution's solver.polling)."""
+    field the MFG controller of ``flight`` (its solution's polling model's rule, its motion
+    cost ε), each deviation one run of the run API."""
     import time
 
     seed, start = scenario.seed, time.perf_counter()
     say = progress or (lambda _msg: None)
-    rule = polling_rule(model, None)
+    model, motion_cost = flight.solver.polling, flight.solver.motion_cost
 
-    def play(deviation, episodes, on_seed):
-        return run_deviation(sol, deviation, scenario, episodes, on_seed, motion_cost,
-                             polling=rule)
+    def play(deviation: str | None, episodes: int, on_seed: int, train_seed: int | None = None
+             ) -> tuple[DeviationResult, tuple[dict[str, Any], ...]]:
+        game = DeviationGame(deviation, motion_cost, learner, train_seed)
+        record = run("mfg", scenario, Budget(cfg.train_episodes, episodes), seed,
+                     Evaluation(seed=on_seed, game=game), Inputs(flight=flight))
+        assert record.game is not None
+        return record.game, record.rows
 
-    base = play(None, cfg.eval_episodes, seed)
+    base = play(None, cfg.eval_episodes, seed)[0]
     select_seed = int(np.random.SeedSequence([seed, SELECTION_TAG]).generate_state(1)[0] >> 1)
-    select_base = play(None, cfg.select_episodes, select_seed)
+    select_base = play(None, cfg.select_episodes, select_seed)[0]
     hand: dict[str, dict] = {}
     for name in cfg.deviation_list(model):
-        picked = play(DEVIATIONS[name](), cfg.select_episodes, select_seed)
-        res = play(DEVIATIONS[name](), cfg.eval_episodes, seed)
+        picked = play(name, cfg.select_episodes, select_seed)[0]
+        res = play(name, cfg.eval_episodes, seed)[0]
         hand[name] = {**gain(base, res),
                       "selection_own_gain": float((select_base.own - picked.own).mean())}
         say(f"{name} own gain {hand[name]['own_gain']:+.4f}")
@@ -276,11 +228,7 @@ def certify_cell(sol: SavedSolution, scenario: Scenario, cfg: CertifyConfig, lea
     learn = cfg.train_episodes > 0 and scenario.num_uavs <= cfg.learn_max_uavs
     for k in range(cfg.seeds if learn else 0):
         t0 = time.perf_counter()
-        trainer = DeviationTrainer(scenario, learner, seed + k, sol, motion_cost, rule)
-        rows = []
-        while trainer.episodes_done < cfg.train_episodes:
-            rows.append(trainer.iterate())
-        res = play(trainer.deviation(), cfg.eval_episodes, seed)
+        res, rows = play(LEARNED, cfg.eval_episodes, seed, train_seed=seed + k)
         learned.append({**gain(base, res), "seed": seed + k,
                         "train_s": time.perf_counter() - t0,
                         "train_swarm_aoi_last": float(np.mean([r["avg_aoi"]

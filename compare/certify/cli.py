@@ -142,13 +142,12 @@ def cmd_certify(args: argparse.Namespace) -> int:
                                  " it with --resume or start again with --overwrite")
         pairs, seed = config_pairs(args.config) + list(args.overrides), args.seed
         budget = args.budget or "full"
-    _, scenario, solver, cfg, learner = resolve(args.solution, pairs, seed, budget)
+    resolved = resolve(args.solution, pairs, seed, budget)
+    scenario, cfg, learner = resolved.scenario, resolved.certify, resolved.learner
     with out_lock(out):
         if not args.resume:
             remove_results_folder(work)  # only a folder this tool wrote
-            config = {**to_mapping(scenario), "solver": to_mapping(solver),
-                      "certify": to_mapping(cfg), "ppo": to_mapping(learner)}
-            write_provenance(work, config, scenario.seed)
+            write_provenance(work, resolved.settings(), scenario.seed)
             write_json(work / "run.json", {"solution": str(Path(args.solution).resolve()),
                                            "overrides": pairs, "seed": scenario.seed,
                                            "budget": budget,

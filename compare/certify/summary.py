@@ -8,8 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from compare.certify.deviations import MOTION_ONLY
 from compare.stats import loglog_fit, mean_ci95
+from rl.deviation_game import MOTION_ONLY
 
 
 def _pool(runs: list[dict]) -> dict[str, float] | None:

@@ -1,6 +1,7 @@
-"""The learned best response of :mod:`compare.certify.certificates`: MF-HPPO's network and PPO
-update
-for UAV 0 alone against the frozen MFG swarm (issue 15)."""
+"""The learned deviation of the deviation game (:mod:`rl.deviation_game`): MF-HPPO's network and
+PPO update for UAV 0 alone against a frozen field (the MFG swarm of an ε-Nash certificate), its
+best response; the run API trains it (:func:`rl.run_api.run`, ``DeviationGame(deviation=
+"learned")``)."""
 
 from __future__ import annotations
 
@@ -9,18 +10,18 @@ from dataclasses import replace
 import numpy as np
 import torch
 
-from compare.certify.deviations import Action, own_slot_cost, with_deviation
 from mfg.runs.config import UserInputError
-from mfg.solution_file import SavedSolution
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
+from rl.deviation_game import Action, own_slot_cost, with_deviation
 from rl.distributions import to_env_action
-from rl.mfg_policy import MFGPolicy
 from rl.mfhppo import PPOTrainer, build_network
 from rl.observation import observe
+from rl.policy import Policy
 from rl.train_config import PPOConfig
 
-# The frozen swarm's polls while training (a stream tag of compare.certify.certificates's family)
+# The frozen swarm's polls while training (a stream tag of rl.deviation_game.DEVIATOR_TAG's
+# family)
 TRAINING_FIELD_TAG = 1502
 
 
@@ -72,18 +73,18 @@ class LearnedDeviation:
 
 
 class DeviationTrainer(PPOTrainer):
-    """MF-HPPO's network and PPO update for UAV 0 alone; UAVs 1 … I − 1 fly the MFG controller
-    (polling by ``polling``, the solution's model's rule) at every step. Its reward is minus
-    its own cost, in the learner's units (× J / scale: the
-    difference reward less the motion cost), so at I = 1 with ε = 0 it is the ordinary learner
-    for one UAV, bit for bit."""
+    """MF-HPPO's network and PPO update for UAV 0 alone; UAVs 1 … I − 1 fly ``field`` (the MFG
+    controller of a certificate, polling by its model's rule) at every step. Its reward is
+    minus its own cost, in the learner's units (× J / scale: the difference reward less the
+    motion cost), so at I = 1 with ε = 0 it is the ordinary learner for one UAV, bit for
+    bit."""
 
-    def __init__(self, scenario: Scenario, cfg: PPOConfig, seed: int, solution: SavedSolution,
-                 motion_cost: float, polling: str = "sample") -> None:
+    def __init__(self, scenario: Scenario, cfg: PPOConfig, seed: int, field: Policy,
+                 motion_cost: float) -> None:
         check_learner(cfg)
         # alone against the frozen swarm it has no teacher: auto is unguided here
         super().__init__(scenario, replace(cfg, guide="none"), seed)
-        self.field = MFGPolicy(solution, polling=polling)
+        self.field = field
         self.field_rng = np.random.default_rng(np.random.SeedSequence([seed,
                                                                        TRAINING_FIELD_TAG]))
         self.motion_cost = motion_cost

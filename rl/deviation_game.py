@@ -1,24 +1,37 @@
-"""The deviations of UAV 0 in :mod:`compare.certify.certificates`: UAV 0's controller while UAVs 1
-… I − 1
-fly the MFG controller, and its own running cost (docs/model.md §4).
+"""The deviation game of an ε-Nash certificate: UAVs 1 … I − 1 fly a policy of the swarm (the
+MFG controller, in ``mfaoi-compare certify``), UAV 0 deviates, and each episode scores the swarm's
+average AoI and UAV 0's own running cost (docs/model.md §4). The run API plays it
+(:func:`rl.run_api.run` with :class:`rl.run_api.DeviationGame`); the certificate's grid, gains
+and page are :mod:`compare.certify`.
 
-Motion deviations keep the field's poll (UAV 0's own draw under the proportional rule, its
-place in the swarm's assignment under the matching one) and change the motion; polling
-deviations keep v* and change the poll: against the proportional rule the max-weight sensor
-and the one discounted by the others' expected polls (mfg-aware), against the matching rule
-the max-weight sensor and the best reply to the population's assignment (mfg-reply)."""
+The deviations of UAV 0 (:data:`DEVIATIONS`): motion deviations keep the field's poll (UAV 0's
+own draw under the proportional rule, its place in the swarm's assignment under the matching
+one) and change the motion; polling deviations keep v* and change the poll: against the
+proportional rule the max-weight sensor and the one discounted by the others' expected polls
+(mfg-aware), against the matching rule the max-weight sensor and the best reply to the
+population's assignment (mfg-reply). The learned best response is :mod:`rl.deviation_learner`.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 
+from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
+from rl.evaluate import episode_rngs
 from rl.heuristics import myopic_flight
 from rl.indices import SEQUENTIAL_WEIGHT, make_weight
 from rl.methods import make_heuristic
+from rl.policy import Policy
 from rl.sensor_obs import difference_reward
+
+# The deviator's own random stream (a tag of the family of compare.certify.certificates's and
+# rl.deviation_learner's)
+DEVIATOR_TAG = 1501
 
 Action = tuple[np.ndarray, np.ndarray, np.ndarray]  # heading, speed, sensor; (B,) each
 
@@ -172,3 +185,57 @@ def own_slot_cost(core: SwarmCore, removable: np.ndarray, speed0: np.ndarray,
     removed = difference_reward(removable, sensor, success, 1.0)[:, 0]
     v = np.clip(speed0, 0.0, core.scenario.v_max)
     return 0.5 * motion_cost * v * v * core.scenario.slot - removed / core.num_sensors
+
+
+@dataclass
+class DeviationResult:
+    """Per-episode scores of one deviation (or of the undeviated swarm)."""
+
+    name: str
+    swarm: np.ndarray  # (K,) the swarm's average AoI, s
+    own: np.ndarray  # (K,) UAV 0's own cost per slot, s
+    costs: np.ndarray  # (T, K) the swarm's average AoI per slot, s
+    clipped: np.ndarray  # (K,) actions whose speed was clipped
+
+
+def play(field: Policy, deviation: Deviation | None, scenario: Scenario, episodes: int,
+         seed: int, motion_cost: float, batch_size: int = 50,
+         progress: Callable[[int], None] | None = None) -> DeviationResult:
+    """UAVs 1 … I − 1 on ``field``, UAV 0 on ``deviation`` (None: the field's too), over
+    ``episodes`` episodes of ``seed``, UAV 0 paying motion cost ``motion_cost``. The
+    environment's and the field's random numbers are those of :func:`rl.evaluate.evaluate`
+    for this seed whatever UAV 0 does (common random numbers: the gains are paired)."""
+    env_rng, field_rng = episode_rngs(seed)
+    own_rng = np.random.default_rng(np.random.SeedSequence([seed, DEVIATOR_TAG]))
+    swarm, own, curves, clips = [], [], [], []
+    left = episodes
+    while left > 0:
+        core = SwarmCore(scenario, min(batch_size, left))
+        core.reset(env_rng)
+        field.reset(core, field_rng)
+        if deviation is not None:
+            deviation.reset(core, own_rng)
+        costs, mine = [], []
+        clipped = np.zeros(core.batch_size, dtype=np.int64)
+        done = False
+        while not done:
+            action = field.act(core)
+            if deviation is not None:
+                action = with_deviation(action, deviation.act(core, action))
+            removable = core.residual_age()
+            res = core.step(*action)
+            costs.append(res.cost)
+            clipped += res.clipped.sum(axis=1)
+            mine.append(own_slot_cost(core, removable, action[1][:, 0], action[2],
+                                      res.success, motion_cost))
+            done = res.done
+        swarm.append(np.mean(costs, axis=0))
+        own.append(np.mean(mine, axis=0))
+        curves.append(np.stack(costs))
+        clips.append(clipped)
+        left -= core.batch_size
+        if progress is not None:
+            progress(core.batch_size)
+    return DeviationResult(getattr(deviation, "name", "mfg"), np.concatenate(swarm),
+                           np.concatenate(own), np.concatenate(curves, axis=1),
+                           np.concatenate(clips))
