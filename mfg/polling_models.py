@@ -17,24 +17,49 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from mfg.runs.config import UserInputError
 
-if TYPE_CHECKING:  # (the solver's settings name the registry as their choices)
+if TYPE_CHECKING:
     from mfg.grid import Grid
-    from mfg.solver_config import SolverConfig
     from mfg.system.scenario import Scenario
+
+
+class AgeSettings(Protocol):
+    """The solver's settings as a polling model reads them (the ``[solver]`` table,
+    :class:`mfg.solver_config.SolverConfig`, which is not imported here: it names this
+    registry as the choices of ``solver.polling``), read-only. A model that reads another key
+    adds it here."""
+
+    @property
+    def polling_temperature(self) -> float: ...
+
+    @property
+    def sensor_form(self) -> str: ...
+
+    @property
+    def class_n(self) -> int: ...
+
+    @property
+    def matching_classes(self) -> int: ...
+
+    @property
+    def matching_temperature(self) -> float: ...
+
+    @property
+    def assignment_n(self) -> int: ...
+
 
 # (scenario, solver settings, grid, sensor coordinates (J, 2), PDE steps per slot) -> (the age
 # model, its initial ages): an object with the interface of mfg.aging.AgeModel
-AgeModelMaker = Callable[["Scenario", "SolverConfig", "Grid", np.ndarray, int],
+AgeModelMaker = Callable[["Scenario", AgeSettings, "Grid", np.ndarray, int],
                          tuple[Any, np.ndarray]]
 # (scenario, solver settings, grid cells per side) -> the columns of the age model's per-cell
 # arrays (the sensors, or their age classes): what the size checks count before building it
-ColumnCount = Callable[["Scenario", "SolverConfig", int], int]
+ColumnCount = Callable[["Scenario", AgeSettings, int], int]
 
 
 @dataclass(frozen=True)
@@ -94,7 +119,7 @@ def cooperative_models() -> tuple[str, ...]:
 # ----- the two models ---------------------------------------------------------------------
 # (mfg.aging / mfg.matching are imported where a model is built: the solver's settings import
 # this registry, and reading settings should not load numba)
-def proportional_ages(scenario: Scenario, cfg: SolverConfig, grid: Grid, sensors: np.ndarray,
+def proportional_ages(scenario: Scenario, cfg: AgeSettings, grid: Grid, sensors: np.ndarray,
                       substeps: int) -> tuple[Any, np.ndarray]:
     """The proportional rule, every sensor at its expected initial age (the simulator draws
     A_j(0) ~ U[0, initial_aoi_max], docs/model.md §3)."""
@@ -104,7 +129,7 @@ def proportional_ages(scenario: Scenario, cfg: SolverConfig, grid: Grid, sensors
     return make_age_model(scenario, grid, sensors, cfg.polling_temperature, substeps), a0
 
 
-def matching_ages(scenario: Scenario, cfg: SolverConfig, grid: Grid, sensors: np.ndarray,
+def matching_ages(scenario: Scenario, cfg: AgeSettings, grid: Grid, sensors: np.ndarray,
                   substeps: int) -> tuple[Any, np.ndarray]:
     """The matching program, each sensor's initial ages in classes."""
     from mfg.matching import make_matching_model
@@ -118,12 +143,12 @@ def matching_ages(scenario: Scenario, cfg: SolverConfig, grid: Grid, sensors: np
     return ages, ages.initial_ages(scenario.initial_aoi_max)
 
 
-def sensor_columns(scenario: Scenario, cfg: SolverConfig, n: int) -> int:
+def sensor_columns(scenario: Scenario, cfg: AgeSettings, n: int) -> int:
     """One column per sensor."""
     return scenario.num_sensors
 
 
-def class_columns(scenario: Scenario, cfg: SolverConfig, n: int) -> int:
+def class_columns(scenario: Scenario, cfg: AgeSettings, n: int) -> int:
     """One column per sensor class (mfg/sensor_classes.py)."""
     from mfg.sensor_classes import sensor_model
 

@@ -82,8 +82,9 @@ def test_the_run_api_plays_the_game_a_certify_cell_plays(small_solution):
     budget's episodes from its own seed) as the game itself plays them."""
     flight = Inputs(flight=Flight(small_solution, SOLVER))
 
-    def record(game, budget=Budget(0, 12)):
-        return run("mfg", SMALL, budget, SMALL.seed, Evaluation(seed=5, game=game), flight)
+    def record(game, train_episodes=0):
+        return run("mfg", SMALL, Budget(train_episodes, 12), SMALL.seed,
+                   Evaluation(seed=5, game=game), flight)
 
     base = record(DeviationGame(motion_cost=1e-4))
     ref = evaluate(MFGPolicy(small_solution), SMALL, 12, 5)
@@ -95,7 +96,7 @@ def test_the_run_api_plays_the_game_a_certify_cell_plays(small_solution):
     np.testing.assert_array_equal(hover.own, alone.own)
     np.testing.assert_array_equal(hover.swarm, alone.swarm)
     cfg = PPOConfig(**TINY_NET, num_envs=4, num_minibatches=2)
-    learned = record(DeviationGame(LEARNED, 1e-4, cfg, train_seed=9), Budget(8, 12))
+    learned = record(DeviationGame(LEARNED, 1e-4, cfg, train_seed=9), train_episodes=8)
     trainer = DeviationTrainer(SMALL, cfg, 9, MFGPolicy(small_solution), 1e-4)
     rows = [trainer.iterate() for _ in range(2)]
     assert [r["avg_aoi"] for r in learned.rows] == [r["avg_aoi"] for r in rows]
