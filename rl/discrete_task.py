@@ -30,7 +30,7 @@ import numpy as np
 from rl.core import StepResult, SwarmCore
 from rl.guide_parts import AUTO_GUIDE, NO_GUIDE
 from rl.indices import DEFAULT_WEIGHT
-from rl.methods import learner
+from rl.methods import Learner, learner
 
 MotionRule = Callable[[SwarmCore, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
@@ -84,9 +84,9 @@ class FixedMotion:
         return heading, speed, sensor
 
 
-def discrete_trainer(algo: str, scenario, cfg, episodes: int, motion: str = "hover",
+def discrete_trainer(algo: str | Learner, scenario, cfg, episodes: int, motion: str = "hover",
                      matching_weight: str = DEFAULT_WEIGHT):
-    """One of our learners (its registry's ``make_trainer``, :mod:`rl.methods`) training on the
+    """One of our learners (its registry entry, or its name, :mod:`rl.methods`) training on the
     discrete variant: its simulator is swapped for :class:`FixedMotionCore` before the first
     rollout, so every slot it trains on moves by the rule."""
     if getattr(cfg, "guide", None) == AUTO_GUIDE:  # the rule moves the UAVs: nothing to teach

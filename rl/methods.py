@@ -172,8 +172,11 @@ SECTION_METHODS: dict[str, tuple[str, ...]] = {
     for section in SECTIONS}
 
 
-def learner(name: str) -> Learner:
-    """The learner of that name (``KeyError`` naming the learners otherwise)."""
+def learner(name: str | Learner) -> Learner:
+    """The learner of that name (``KeyError`` naming the learners otherwise); given the entry
+    itself (a caller that looked it up once passes it on), that entry."""
+    if isinstance(name, Learner):
+        return name
     method = METHODS.get(name)
     if not isinstance(method, Learner):
         raise KeyError(f"unknown learner {name!r}: expected one of {', '.join(LEARNERS)}")

@@ -17,7 +17,7 @@ import ctypes.util
 import sys
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -40,7 +40,7 @@ from rl.discrete_task import discrete_trainer
 from rl.heuristics import HeuristicConfig
 from rl.indices import DEFAULT_WEIGHT
 from rl.memory import check_training_memory
-from rl.methods import LEARNERS, Learner, learner
+from rl.methods import METHODS, Learner, learner
 from rl.policy import Trainer
 from rl.resume import run_record
 from rl.train_config import AUTO_GUIDE, PAPER_EPISODES, preset_settings
@@ -52,20 +52,22 @@ def work_dir(out: Path) -> Path:
     return out.parent / f".{out.name}.training"
 
 
-def resolve_learner(algo: str, preset: str, path: str | Path | None = None,
+def resolve_learner(algo: str | Learner, preset: str, path: str | Path | None = None,
                     overrides: Sequence[str] = (), settings: Mapping[str, Any] | None = None
                     ) -> tuple[Scenario, Any, str]:
-    """(scenario, learner config, ``heuristics.matching_weight``: its assignment features')
+    """(scenario, learner config, ``heuristics.matching_weight``: its assignment features') of
+    learner ``algo`` (its registry entry, or its name)
     from a TOML file, typed ``settings`` (an experiment cell's) and ``--set`` overrides:
     defaults -> preset -> the algorithm's fixed switches -> file -> settings -> ``--set``
     (:func:`mfg.runs.config.load_with_sections`). Another
     learner's table set to anything but its defaults is refused, as is a switch that
     contradicts ``--algo``."""
     method = learner(algo)
+    algo = method.name
     if preset != "default" and not method.presets:
         raise UserInputError(f"--preset {preset} applies to the PPO learners only")
-    others = {m.section: m.config for m in map(learner, LEARNERS)
-              if m.section != method.section}
+    others = {m.section: m.config for m in METHODS.values()  # every other learner's table
+              if isinstance(m, Learner) and m.section != method.section}
     sections = {"heuristics": HeuristicConfig, method.section: method.config, **others}
     base = preset_settings(method.config, preset, method.fixed)
     scenario, parts = load_with_sections(Scenario, sections, path, overrides,
@@ -83,7 +85,7 @@ def resolve_learner(algo: str, preset: str, path: str | Path | None = None,
     return scenario, cfg, parts["heuristics"].matching_weight
 
 
-def resolve_configs(algo: str, preset: str, path: str | Path | None = None,
+def resolve_configs(algo: str | Learner, preset: str, path: str | Path | None = None,
                     overrides: Sequence[str] = (), settings: Mapping[str, Any] | None = None
                     ) -> tuple[Scenario, Any]:
     """(scenario, learner config) as :func:`resolve_learner` resolves them, for the drivers
@@ -92,8 +94,8 @@ def resolve_configs(algo: str, preset: str, path: str | Path | None = None,
     scenario, cfg, weight = resolve_learner(algo, preset, path, overrides, settings)
     if weight != DEFAULT_WEIGHT:
         raise UserInputError(f"heuristics.matching_weight = {weight!r} reaches a learner"
-                             f" through train-rl only: here --algo {algo} trains with the"
-                             f" default, {DEFAULT_WEIGHT!r}")
+                             f" through train-rl only: here --algo {learner(algo).name} trains"
+                             f" with the default, {DEFAULT_WEIGHT!r}")
     return scenario, cfg
 
 
@@ -102,10 +104,9 @@ def make_trainer(method: Learner | str, scenario: Scenario, cfg: Any, episodes: 
     """The registry's trainer of ``method`` (its entry, or its name) for this scenario,
     config, episode budget and assignment weight; on the discrete variant (sensor choice only,
     hovering, :mod:`rl.discrete_task`) if ``discrete``."""
-    entry = method if isinstance(method, Learner) else learner(method)
+    entry = learner(method)
     if discrete:
-        return discrete_trainer(entry.name, scenario, cfg, episodes,
-                                matching_weight=matching_weight)
+        return discrete_trainer(entry, scenario, cfg, episodes, matching_weight=matching_weight)
     return entry.make_trainer(scenario, cfg, episodes, matching_weight)
 
 
@@ -120,9 +121,10 @@ def save_policy(path: Path, algo: str, scenario: Scenario, cfg: Any, trainer: Tr
 @dataclass(frozen=True)
 class LearnerRun:
     """A learner run as resolved from the command line (fresh) or from its training folder
-    (``--resume``): what to train, for how long, and where."""
+    (``--resume``): what to train (the registry's entry, looked up once where the run is
+    resolved: every stage asks the run for it), for how long, and where."""
 
-    algo: str
+    method: Learner
     preset: str
     scenario: Scenario
     cfg: Any
@@ -136,11 +138,11 @@ class LearnerRun:
     prog: str = "train-rl"  # who says, when interrupted, where the checkpoint is
     resume_hint: str = "continue with --resume"
     matching_weight: str = DEFAULT_WEIGHT  # of its assignment features (heuristics table)
-    # the registry's entry of ``algo``, looked up once here: every stage asks the run for it
-    method: Learner = field(init=False, repr=False, compare=False)
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "method", learner(self.algo))
+    @property
+    def algo(self) -> str:
+        """The learner's name (``--algo``)."""
+        return self.method.name
 
     @property
     def settings(self) -> dict[str, Any]:
@@ -204,11 +206,12 @@ def resolve_resumed(args: TrainOptions, out: Path, work: Path) -> LearnerRun:
     if run["algo"] != args.algo:
         raise UserInputError(f"the run at {str(work)!r} trains {run['algo']}, not"
                              f" {args.algo}")
-    scenario, cfg, weight = resolve_learner(args.algo, "default", work / "config.toml")
+    entry = learner(args.algo)
+    scenario, cfg, weight = resolve_learner(entry, "default", work / "config.toml")
     episodes = args.train_episodes if args.train_episodes is not None else run["episodes"]
     # the preset the run started with (--preset is refused on resume): its label in the results
     preset = run.get("preset", "default")
-    resumed = LearnerRun(args.algo, preset, scenario, cfg, episodes, run["eval_episodes"],
+    resumed = LearnerRun(entry, preset, scenario, cfg, episodes, run["eval_episodes"],
                          out, work, resume=True, matching_weight=weight)
     check_training_memory(resumed.method, scenario, cfg, resumed.eval_episodes)
     return resumed
@@ -223,10 +226,11 @@ def resolve_fresh(args: TrainOptions, out: Path, work: Path) -> LearnerRun:
         raise UserInputError(f"an interrupted run of --out {str(out)!r} exists: continue it"
                              " with --resume or start again with --overwrite")
     seed = [] if args.seed is None else [f"seed={args.seed}"]  # --seed wins over --set seed
-    scenario, cfg, weight = resolve_learner(args.algo, args.preset, args.config,
+    entry = learner(args.algo)
+    scenario, cfg, weight = resolve_learner(entry, args.preset, args.config,
                                             [*args.overrides, *seed], dict(args.settings))
     episodes = args.train_episodes if args.train_episodes is not None else PAPER_EPISODES
-    fresh = LearnerRun(args.algo, args.preset, scenario, cfg, episodes, args.eval_episodes,
+    fresh = LearnerRun(entry, args.preset, scenario, cfg, episodes, args.eval_episodes,
                        out, work, resume=False, matching_weight=weight)
     check_training_memory(fresh.method, scenario, cfg, args.eval_episodes)  # before any file
     return fresh

@@ -94,12 +94,14 @@ def test_an_experiment_cell_reuses_its_recorded_choice(tmp_path, monkeypatch):
     search's record goes into the run's folder, and a resumed cell takes its choice from it
     with no second search."""
     import rl.train_run
+    from rl.methods import learner
     from rl.train_run import LearnerRun, settle_teacher
 
     work = tmp_path / "cell"
     work.mkdir()
-    run = LearnerRun("mfhppo", "default", scenario(FAR), from_mapping(PPOConfig, SMALL_PPO),
-                     4, 2, out=tmp_path / "out", work=work, resume=False)
+    run = LearnerRun(learner("mfhppo"), "default", scenario(FAR),
+                     from_mapping(PPOConfig, SMALL_PPO), 4, 2, out=tmp_path / "out", work=work,
+                     resume=False)
     first = settle_teacher(run)
     assert first.cfg.guide == "warm+kl" and (work / "teacher_search.json").is_file()
     assert not (work / "config.toml").exists()  # the cell's learner.toml is its own

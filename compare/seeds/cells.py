@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from compare.engine import equilibrium
-from compare.seeds.plan import Plan, learner_section
+from compare.seeds.plan import Plan
 from compare.stats import mean_ci95
 from mfg.runs.config import UserInputError, check_regular_file, dumps_toml, to_mapping
 from mfg.runs.results import (
@@ -29,7 +29,7 @@ from mfg.runs.results import (
     write_text,
 )
 from mfg.solution_file import has_solution, load_solution, solved_config
-from rl.methods import Kind, Variant, variant
+from rl.methods import Kind, Variant, learner, variant
 from rl.run_api import (
     BenchmarlRun,
     Budget,
@@ -111,15 +111,16 @@ def _learner_inputs(cell: Cell) -> Inputs:
     """One of our learners trained by train-rl's driver (:func:`rl.train_run.run_training`)
     on the plan's scenario with the cell's seed; its checkpoints in ``cell.work``."""
     method = cell.method
-    scenario, cfg = resolve_configs(method.algo, method.preset,
+    entry = learner(method.algo)  # looked up once: the settings, the run and its trainer
+    scenario, cfg = resolve_configs(entry, method.preset,
                                     settings=cell.plan.learner_settings(method, cell.seed))
     if not cell.resume:
         write_json(cell.work / "run.json", {"method": cell.name, "algo": method.algo,
                                             "preset": method.preset, "episodes": cell.episodes})
         write_text(cell.work / "learner.toml", dumps_toml({
-            **to_mapping(scenario), learner_section(method): to_mapping(cfg)}))
+            **to_mapping(scenario), entry.section: to_mapping(cfg)}))
     final = cell_folder(cell.out, cell.name, cell.episodes, cell.seed)
-    run = LearnerRun(method.algo, method.preset, scenario, cfg, cell.episodes,
+    run = LearnerRun(entry, method.preset, scenario, cfg, cell.episodes,
                      cell.plan.eval_episodes, out=final, work=cell.work, resume=cell.resume,
                      discrete=method.discrete, name=cell.name, prog="mfaoi-compare seeds",
                      resume_hint="rerun the same command to continue")
