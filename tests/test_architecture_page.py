@@ -56,6 +56,7 @@ def test_compare_top_level_and_prefixes():
     assert len(top) <= 10, top
     for folder in [compare, *[d for d in compare.rglob("*") if d.is_dir()
                               and (d / "__init__.py").is_file()]]:
-        stems = [p.stem for p in folder.glob("*.py") if "_" in p.stem.strip("_")]
+        # every module counts, a bare name too (density.py shares density_cli.py's prefix)
+        stems = [p.stem for p in folder.glob("*.py") if not p.stem.startswith("__")]
         shared = {k: n for k, n in Counter(s.split("_")[0] for s in stems).items() if n >= 3}
         assert shared == {}, (folder, shared)
