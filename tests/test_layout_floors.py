@@ -1,7 +1,8 @@
 """The layout's floors (docs/architecture.md): imports flow ``mfg`` <- ``rl`` <- ``compare``
 (the solver never imports the learners or the comparisons, the learners never the
-comparisons), no import circle between the project's modules, no module over 450 lines. Every
-import counts, at the top of a module, inside a function or under ``TYPE_CHECKING``."""
+comparisons), no import circle between the project's modules, no module over 450 lines (every
+import counts, at the top of a module, inside a function or under ``TYPE_CHECKING``); and the
+backend of every pipeline chosen in one function (issue 38)."""
 
 from __future__ import annotations
 
@@ -108,3 +109,37 @@ def test_no_module_over_450_lines():
     long = {name: n for name, path in module_files().items()
             if (n := len(path.read_text(encoding="utf-8").splitlines())) > MAX_LINES}
     assert long == {}
+
+
+BACKEND_MAKERS = ("local_backend", "inline_backend", "ray_backend")
+
+
+def calls(path: Path) -> set[str]:
+    """The names of the functions ``path`` calls (plain or as an attribute)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    return {node.func.id if isinstance(node.func, ast.Name) else node.func.attr
+            for node in ast.walk(tree) if isinstance(node, ast.Call)
+            and isinstance(node.func, ast.Name | ast.Attribute)}
+
+
+def test_the_backend_is_chosen_in_one_function():
+    """Every pipeline that builds a backend hands it to compare.engine.schedule.dispatch,
+    the one function that picks one by its name; dispatch refuses a name it does not know."""
+    import pytest
+
+    from compare.engine.schedule import BACKENDS, dispatch, inline_backend
+    from mfg.runs.config import UserInputError
+
+    builders = {name: path for name, path in module_files().items()
+                if name != "compare.engine.schedule" and calls(path) & set(BACKEND_MAKERS)}
+    assert len(builders) >= 4  # the sweep, the seeds plans, certify, the shards
+    assert {n: p for n, p in builders.items() if "dispatch" not in calls(p)} == {}
+    assert [n for n, p in module_files().items()
+            if "def dispatch(" in p.read_text(encoding="utf-8")] == ["compare.engine.schedule"]
+    done: list[tuple[int, int]] = []
+    here = {"local": lambda: (inline_backend(lambda t: t * t), lambda t, fut: fut.result()),
+            "ray": lambda: pytest.fail("the local backend was asked for")}
+    dispatch("local", [2, 3], here, lambda t, out: done.append((t, out)) or True)
+    assert sorted(done) == [(2, 4), (3, 9)] and set(here) == set(BACKENDS)
+    with pytest.raises(UserInputError, match="backend = 'slurm' is not allowed"):
+        dispatch("slurm", [1], here, lambda t, out: True)
