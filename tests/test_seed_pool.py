@@ -143,8 +143,9 @@ def test_a_stop_or_a_kill_ends_the_workers_after_a_checkpoint_and_a_rerun_finish
               signal.SIGKILL, out)
     for t in training:  # resumed, trained on, and checkpointed again after the kill
         assert (t / "checkpoint.pt").stat().st_mtime_ns > checkpoints[t]
-    done = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=600)
-    assert done.returncode == 0, done.stderr
+    # the stops are what need a child process; the run that finishes goes in this one (one
+    # start-up fewer), its workers child processes as before
+    assert main(argv[3:]) == 0
     finished = runs(out)
     assert len(finished) == 2
     curve = finished[f"mfhppo__episodes={EPISODES}__seed=0"][1]
