@@ -91,6 +91,7 @@ seeds = [0]
 [set]
 num_sensors = 6
 num_uavs = 2
+area = 200.0  # every sensor in reach: hovering pays, the learner trains unguided
 """
 
 
