@@ -77,7 +77,7 @@ def add_certify_parser(sub) -> None:
         description="For each swarm size I and layout, I - 1 UAVs fly the MFG policy of the"
         " solution and one deviates (hand-designed deviations and a learned best response):"
         " its gain in average AoI with a 95% CI, and the slope of the gain against I"
-        " (certify.md|csv|png, certify_summary.json). Resumable: finished cells are kept.",
+        " (certify.md|csv|png, summary.json). Resumable: finished cells are kept.",
         epilog=keys_epilog(("Certify", CertifyConfig, "certify"))
         + "\n\nThe best-response learner takes the ppo.KEY settings train-rl --help lists.",
         formatter_class=argparse.RawDescriptionHelpFormatter)
