@@ -76,6 +76,7 @@ from mfg.sparse_matching import (
     undominated_bins,
 )
 from mfg.sparse_program import START_CAPACITY
+from mfg.sparse_start import block_tiles
 from mfg.system.channel import make_link_probability
 from mfg.system.layouts import sensor_sampling_rates
 from mfg.system.scenario import Scenario
@@ -297,7 +298,8 @@ class MatchingAgeModel:
             ok = (rows[r] == warm[0]) & (live[b] == warm[1])
             warm = (r[ok], b[ok])
         refreshed, psi, used = sparse_slot(links, bin_class, removable, cap, supply[busy],
-                                           self.num_classes, warm, start)
+                                           self.num_classes, warm, start,
+                                           block_tiles(rows, self.blocks))
         self._warm[("arcs", slot)] = (rows[used[0]], live[used[1]])
         return refreshed, psi
 

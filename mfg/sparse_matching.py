@@ -226,11 +226,13 @@ def dense_rows(links: LinkRows, n_classes: int) -> np.ndarray:
 
 def sparse_slot(links: LinkRows, bin_class: np.ndarray, removable: np.ndarray,
                 cap: np.ndarray, supply: np.ndarray, n_classes: int,
-                warm: tuple[np.ndarray, np.ndarray] | None, start_capacity: float):
+                warm: tuple[np.ndarray, np.ndarray] | None, start_capacity: float,
+                row_tile: np.ndarray | None = None):
     """(polls received per bin x link, summed over rows (L,), prices (L,), the arcs to warm
-    the next solve with) of the slot's program on the live bins (sorted by class)."""
+    the next solve with) of the slot's program on the live bins (sorted by class); a cold
+    start (no ``warm``) within each row's tile ``row_tile`` (:mod:`mfg.sparse_start`)."""
     ptr = np.searchsorted(bin_class, np.arange(n_classes + 1)).astype(np.int64)
     plan = sparse_assignment(links, ClassBins(ptr, removable, cap), bin_class, supply, warm,
-                             start_capacity)
+                             start_capacity, row_tile)
     refreshed = np.bincount(plan.bin, plan.flow * plan.p, minlength=len(cap))
     return refreshed, plan.psi, (plan.row, plan.bin)

@@ -36,15 +36,13 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
 
-from mfg.assignment_program import EMD_MAX_ITER, REDUCED_WEIGHT_TOL, _pot
+from mfg.assignment_program import REDUCED_WEIGHT_TOL
+from mfg.sparse_simplex import solve_components
+from mfg.sparse_start import class_tiles, start_arcs
 
 START_CAPACITY = 2.0  # the first candidates of a row hold this many times its supply
-GROUP_ARCS = 50_000  # arcs per call of the simplex where the program splits into components
 MOST_ENTERING = 32  # classes whose arcs enter a row's candidates per round: the most violated
-ALPHA_STEP = 0.5  # the first candidates' weight threshold falls by this factor until they do
 
 
 @dataclass(frozen=True)
@@ -98,49 +96,6 @@ class SparsePlan:
 
     def objective(self, removable: np.ndarray) -> float:
         return float(np.sum(self.flow * self.p * removable[self.bin]))
-
-
-@numba.njit(cache=True)
-def _start_arcs(ptr, cls, p, bptr, removable, cap, top, supply, factor):
-    """Per row, the arcs of weight >= alpha x its heaviest, alpha halved until they hold
-    ``factor`` x its supply (or every arc of positive weight is in)."""
-    n_rows = len(ptr) - 1
-    alphas = np.ones(n_rows)
-    counts = np.zeros(n_rows, dtype=np.int64)
-    for r in range(n_rows):
-        wmax = 0.0
-        for k in range(ptr[r], ptr[r + 1]):
-            wmax = max(wmax, p[k] * top[cls[k]])
-        if wmax <= 0.0:
-            continue
-        alpha = 0.5
-        while True:
-            held, n = 0.0, 0
-            for k in range(ptr[r], ptr[r + 1]):
-                if p[k] * top[cls[k]] < alpha * wmax:
-                    continue
-                for b in range(bptr[cls[k]], bptr[cls[k] + 1]):
-                    if p[k] * removable[b] >= alpha * wmax and removable[b] > 0.0:
-                        held += cap[b]
-                        n += 1
-            if held >= factor * supply[r] or alpha < 1e-12:
-                break
-            alpha *= ALPHA_STEP
-        alphas[r], counts[r] = alpha * wmax, n
-    total = counts.sum()
-    rows, bins = np.empty(total, np.int64), np.empty(total, np.int64)
-    i = 0
-    for r in range(n_rows):
-        if counts[r] == 0:
-            continue
-        for k in range(ptr[r], ptr[r + 1]):
-            if p[k] * top[cls[k]] < alphas[r]:
-                continue
-            for b in range(bptr[cls[k]], bptr[cls[k] + 1]):
-                if p[k] * removable[b] >= alphas[r] and removable[b] > 0.0:
-                    rows[i], bins[i] = r, b
-                    i += 1
-    return rows, bins
 
 
 @numba.njit(cache=True)
@@ -299,12 +254,21 @@ def _least_prices_arcs(rows, bins, w, basic, slack_row, psi0, tol, rounds):
 
 
 def _merge(rows: np.ndarray, bins: np.ndarray, more: tuple[np.ndarray, np.ndarray],
-           n_bins: int) -> tuple[np.ndarray, np.ndarray]:
-    """The union of two arc lists, each arc once, by row then bin."""
-    key = np.concatenate([rows * n_bins + bins, more[0] * n_bins + more[1]])
+           n_bins: int, keep: tuple[np.ndarray, ...] = ()
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[np.ndarray]]:
+    """The union of the candidates and ``more``, each arc once, by row then bin; which arcs
+    are new (``fresh``), and the candidates' arrays ``keep`` on the union (0 on new arcs)."""
+    old = rows * n_bins + bins
+    key = np.concatenate([old, more[0] * n_bins + more[1]])
     key.sort()
     key = key[np.concatenate([[True], key[1:] != key[:-1]])]
-    return key // n_bins, key % n_bins
+    at = np.searchsorted(key, old)
+    fresh = np.ones(len(key), bool)
+    fresh[at] = False
+    carried = [np.zeros(len(key)) for _ in keep]
+    for x, y in zip(keep, carried, strict=True):
+        y[at] = x
+    return key // n_bins, key % n_bins, fresh, carried
 
 
 def _grows(rows: np.ndarray, bins: np.ndarray, more: tuple[np.ndarray, np.ndarray],
@@ -321,70 +285,14 @@ def _grows(rows: np.ndarray, bins: np.ndarray, more: tuple[np.ndarray, np.ndarra
     return bool(np.any(key[at] != new))
 
 
-def _network_simplex(rows, col, w, supply, cap):
-    """(flow per arc, psi per column) of the program on the arcs (rows, col): POT's sparse
-    network simplex with the dummy row (unused capacity) and column (idle supply)."""
-    n_rows, n_cols = len(supply), len(cap)
-    src = np.concatenate([rows, np.arange(n_rows), np.full(n_cols, n_rows), [n_rows]])
-    dst = np.concatenate([col, np.full(n_rows, n_cols), np.arange(n_cols), [n_cols]])
-    cost = np.concatenate([-w, np.zeros(n_rows + n_cols + 1)])
-    a = np.append(supply, cap.sum())
-    b = np.append(cap, supply.sum())
-    M = sp.coo_array((cost, (src, dst)), shape=(n_rows + 1, n_cols + 1))
-    G, log = _pot().emd(a, b, M, log=True, numItermax=EMD_MAX_ITER)
-    if log.get("warning"):
-        raise RuntimeError(f"assignment program not solved: {log['warning']}")
-    flow = np.asarray(sp.csr_array(G)[rows, col]).ravel()  # 0 off the support
-    u, v = log["u"], log["v"]
-    # reduced costs c - u - v >= 0; the dummy row's arcs (unused capacity) price at zero
-    return flow, np.maximum(-(u[-1] + v[:-1]), 0.0)
-
-
-def _simplex(rows, bins, w, supply, cap, n_bins):
-    """(flow per arc, psi per bin) of the program on the candidate arcs, a bin without one
-    being no column. Solved per group of connected components of the arcs' graph (rows and
-    bins): they share no constraint, so the program is theirs side by side, exactly, and
-    the network simplex's cost grows faster than its size (a block without arcs idles)."""
-    n_rows = len(supply)
-    used = np.flatnonzero(np.bincount(bins, minlength=n_bins))  # a bin with no arc: no column
-    col = np.searchsorted(used, bins)
-    n_cols = len(used)
-    psi = np.zeros(n_bins)
-    flow = np.zeros(len(rows))
-    graph = sp.coo_array((np.ones(len(rows)), (rows, n_rows + col)),
-                         shape=(n_rows + n_cols, n_rows + n_cols))
-    _, label = connected_components(graph, directed=False)
-    arc_group = _groups(label, rows, GROUP_ARCS)
-    row_group = np.full(n_rows, -1)
-    row_group[rows] = arc_group
-    col_group = np.empty(n_cols, np.int64)
-    col_group[col] = arc_group
-    for g in range(arc_group.max(initial=-1) + 1):
-        arcs = np.flatnonzero(arc_group == g) if arc_group.max() > 0 else slice(None)
-        r_in, c_in = np.flatnonzero(row_group == g), np.flatnonzero(col_group == g)
-        f, p = _network_simplex(np.searchsorted(r_in, rows[arcs]),
-                                np.searchsorted(c_in, col[arcs]), w[arcs], supply[r_in],
-                                cap[used[c_in]])
-        flow[arcs] = f
-        psi[used[c_in]] = p
-    return flow, psi
-
-
-def _groups(label: np.ndarray, rows: np.ndarray, most: int) -> np.ndarray:
-    """Each arc's group: the connected components (``label`` of the arcs' rows) packed in
-    order into groups of about ``most`` arcs (one call of the simplex each)."""
-    comp_arcs = np.bincount(label[rows], minlength=label.max(initial=0) + 1)
-    group_of_comp = np.cumsum(comp_arcs) // max(most, 1)
-    _, group_of_comp = np.unique(group_of_comp, return_inverse=True)
-    return group_of_comp[label[rows]]
-
-
 def sparse_assignment(links: LinkRows, bins: ClassBins, bin_class: np.ndarray,
                       supply: np.ndarray, warm: tuple[np.ndarray, np.ndarray] | None = None,
-                      start_capacity: float = START_CAPACITY) -> SparsePlan:
+                      start_capacity: float = START_CAPACITY,
+                      row_tile: np.ndarray | None = None) -> SparsePlan:
     """The program's optimal plan and least prices by arc generation (module docstring):
     the first candidates are ``warm``'s arcs and each row's heaviest holding
-    ``start_capacity`` times its supply (0: none)."""
+    ``start_capacity`` times its supply (0: none); with ``row_tile`` (each row's tile) and
+    no ``warm``, the support of the tiles' programs (:mod:`mfg.sparse_start`)."""
     top = bins.top()
     n_rows, n_bins = links.rows, bins.size
     order = _by_removable(bins.ptr, bins.removable)
@@ -400,19 +308,36 @@ def sparse_assignment(links: LinkRows, bins: ClassBins, bin_class: np.ndarray,
 
     rows, cols = np.zeros(0, np.int64), np.zeros(0, np.int64)
     if start_capacity > 0 or warm is None:
-        rows, cols = _start_arcs(links.ptr, links.cls, links.p, bins.ptr, bins.removable,
-                                 bins.cap, top, supply, start_capacity)
+        tiled = row_tile is not None and warm is None
+        tile = np.asarray(row_tile, np.int64) if tiled else np.zeros(n_rows, np.int64)
+        cls_tile = (class_tiles(links.ptr, links.cls, links.p, tile, len(bins.ptr) - 1)
+                    if tiled else np.zeros(len(bins.ptr) - 1, np.int64))
+        rows, cols = start_arcs(links.ptr, links.cls, links.p, bins.ptr, bins.removable,
+                                bins.cap, top, supply, start_capacity, tile, cls_tile)
+        if tiled:  # the tiles' plan: its support starts the generation
+            flow, _ = solve_components(rows, cols, weights(rows, cols)[1], supply, bins.cap,
+                                       n_bins)
+            rows, cols = rows[flow > 0], cols[flow > 0]
     if warm is not None:
-        rows, cols = _merge(rows, cols, warm, n_bins)
+        rows, cols = _merge(rows, cols, warm, n_bins)[:2]
+    p, w = weights(rows, cols)
+    known = None
     while True:
-        p, w = weights(rows, cols)
-        flow, psi = _simplex(rows, cols, w, supply, bins.cap, n_bins)
+        flow, psi = solve_components(rows, cols, w, supply, bins.cap, n_bins, known)
         more = violated(psi, _row_potentials(rows, w, psi[cols], n_rows))
         if not _grows(rows, cols, more, n_bins):
             break
-        rows, cols = _merge(rows, cols, more, n_bins)
+        rows, cols, fresh, (p, flow) = _merge(rows, cols, more, n_bins, (p, flow))
+        p[fresh] = weights(rows[fresh], cols[fresh])[0]
+        w = p * bins.removable[cols]
+        known = (fresh, flow, psi)
     scale = max(float(supply.max(initial=0.0)), float(bins.cap.max(initial=0.0)), 1e-300)
-    slack_row = np.bincount(rows, flow, minlength=n_rows) < supply - 1e-12 * scale
+    # the simplex's flows are sums of masses up to the total (its dummy row and column carry
+    # the capacity and the supply), so a row short by less than 1e-12 of it is round-off: a
+    # shortfall of 6.5e-11 (of 24,000 in all) made one row slack, and its potential 0 priced
+    # 78,000 unsaturated bins at up to 28 s (a 14 km slot); a flow of a live bin is >= 1e-9
+    slack_row = np.bincount(rows, flow, minlength=n_rows) < supply - 1e-12 * max(
+        scale, float(supply.sum() + bins.cap.sum()))
     least = np.zeros(n_bins)
     while True:  # the least prices, priced against the full program
         tol = 1e-11 * max(float(np.abs(w).max(initial=0.0)), 1.0)
@@ -424,12 +349,10 @@ def sparse_assignment(links: LinkRows, bins: ClassBins, bin_class: np.ndarray,
         more = violated(least, _row_potentials(rows, w, least[cols], n_rows))
         if not _grows(rows, cols, more, n_bins):
             break
-        old = rows * n_bins + cols
-        rows, cols = _merge(rows, cols, more, n_bins)
-        grown = np.zeros(len(rows))  # the plan stands (the simplex's duals priced every arc)
-        grown[np.searchsorted(rows * n_bins + cols, old)] = flow
-        flow = grown
-        p, w = weights(rows, cols)
+        # the plan stands (the simplex's duals priced every arc)
+        rows, cols, fresh, (p, flow) = _merge(rows, cols, more, n_bins, (p, flow))
+        p[fresh] = weights(rows[fresh], cols[fresh])[0]
+        w = p * bins.removable[cols]
     support = flow > 0.0
     return SparsePlan(rows[support], cols[support], p[support], flow[support], least,
                       (rows, cols))
