@@ -52,6 +52,9 @@ class PollingModel:
     cooperative: bool
     # the hand-designed deviations of its certificate (certify.deviations = auto)
     deviations: str
+    # floats of its age state per PDE step (the memory estimate: the solve keeps it for every
+    # step); None: one per column
+    state_floats: ColumnCount | None = None
 
 
 POLLING_MODELS: dict[str, PollingModel] = {}  # by name, in registration order
@@ -130,6 +133,18 @@ def class_columns(scenario: Scenario, cfg: SolverConfig, n: int) -> int:
     return sensor_model(scenario, cfg.sensor_form, cfg.class_n, n).columns(scenario.num_sensors)
 
 
+def matching_state_floats(scenario: Scenario, cfg: SolverConfig, n: int) -> int:
+    """The matching model's state per PDE step: an age and a mass for each bin (the initial
+    age classes and one per slot) of each sensor, or of each class (at most one per cell of
+    the class grid): 1.7 GB per copy of the states at the 31.6 km region."""
+    from mfg.sensor_classes import sensor_model
+
+    model = sensor_model(scenario, cfg.sensor_form, cfg.class_n, n)
+    columns = (scenario.num_sensors if model.form == "sensors"
+               else min(scenario.num_sensors, model.class_n**2))
+    return 2 * columns * (cfg.matching_classes + scenario.episode_slots)
+
+
 PROPORTIONAL = register(PollingModel(
     "proportional", proportional_ages, sensor_columns, rules=("sample", "max", "expected"),
     controller="the sampling polling rule", cooperative=True,
@@ -139,7 +154,7 @@ PROPORTIONAL = register(PollingModel(
 MATCHING = register(PollingModel(
     "matching", matching_ages, class_columns, rules=("matching",),
     controller="the finite swarm's assignment on the realised ages", cooperative=False,
-    deviations="hover,myopic,mfg-max,mfg-reply,greedy"))
+    deviations="hover,myopic,mfg-max,mfg-reply,greedy", state_floats=matching_state_floats))
 DEFAULT_POLLING = MATCHING.name  # solver.polling's default (docs/model.md §4b)
 # the model of a record that names none: certify cells were written without "polling" while
 # the proportional model was the only one

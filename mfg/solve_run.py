@@ -62,6 +62,9 @@ class Progress:
         self.bar.close()
 
 
+# the ages of the last and of the current Nash evaluation, and the slot prices and the
+# temporaries of one (the 31.6 km region: 1.7 GB per copy)
+AGE_STATE_COPIES = 3
 SLOW_ITERATION_S = 10.0  # warn above this estimated time per outer iteration
 # Measured on the 2-core development machine (default scenario, implicit transport): one outer
 # iteration took 0.07 s at n = 32, 0.21 s at 64 and 0.92 s at 128, about (n/32)^2.15.
@@ -70,8 +73,9 @@ _ITERATION_S_AT_32 = 0.07
 
 def solve_estimate(scenario: Scenario, solver: SolverConfig) -> tuple[float, float]:
     """(bytes, seconds per outer iteration) a solve will roughly need: the sensors' (or
-    their classes') link matrices (J x n^2), and the density, value, policy and
-    best-response fields of every PDE step (about 16 arrays of n^2 per step), in float64."""
+    their classes') link matrices (J x n^2), the density, value, policy and best-response
+    fields of every PDE step (about 16 arrays of n^2 per step), and the age model's state of
+    every step :data:`AGE_STATE_COPIES` times, in float64."""
 
     from mfg.nash import time_step
 
@@ -79,8 +83,10 @@ def solve_estimate(scenario: Scenario, solver: SolverConfig) -> tuple[float, flo
     _, per_slot = time_step(scenario, solver, scenario.area / solver.n)  # the solve's own rule
     steps = scenario.episode_slots * per_slot
     # the sensors, or their classes
-    columns = polling_model(solver.polling).columns(scenario, solver, solver.n)
-    need = 8 * n2 * (4 * columns + 16 * (steps + 1))
+    model = polling_model(solver.polling)
+    columns = model.columns(scenario, solver, solver.n)
+    state = (model.state_floats or model.columns)(scenario, solver, solver.n)
+    need = 8 * n2 * (4 * columns + 16 * (steps + 1)) + 8 * AGE_STATE_COPIES * state * (steps + 1)
     seconds = (_ITERATION_S_AT_32 * (solver.n / 32) ** 2.15 * steps / 40
                * max(1.0, columns / 100))
     return need, seconds

@@ -132,10 +132,12 @@ def _envelope(bptr, order, removable, psi):
 
 
 @numba.njit(cache=True)
-def _violated(ptr, cls, p, bptr, eptr, ebin, removable, top, psi, phi, tol, most):
-    """Arcs (row, bin) of the full program whose reduced weight p removable - psi - phi
-    exceeds ``tol``, from at most ``most`` classes per row (its most violated: a row priced
-    too low would bring in every class it reaches at once; the next round prices it again).
+def _violated(ptr, cls, p, bptr, eptr, ebin, removable, top, psi, phi, tol, most, row_tile,
+              class_tile):
+    """Arcs (row, bin) of the program whose reduced weight p removable - psi - phi exceeds
+    ``tol``, from at most ``most`` classes per row (its most violated: a row priced too low
+    would bring in every class it reaches at once; the next round prices it again), and only
+    to classes of the row's tile (``row_tile``, ``class_tile``; all zero: the full program).
     A class's largest term is on its undominated bins (``eptr``, ``ebin``), so only a class
     with a violated one is scanned; psi >= 0, so a class whose top removable age cannot beat
     phi + tol has none."""
@@ -150,7 +152,7 @@ def _violated(ptr, cls, p, bptr, eptr, ebin, removable, top, psi, phi, tol, most
         n = 0
         for k in range(ptr[r], ptr[r + 1]):
             j = cls[k]
-            if p[k] * top[j] - phi[r] <= tol:
+            if p[k] * top[j] - phi[r] <= tol or class_tile[j] != row_tile[r]:
                 continue
             best = tol
             for e in range(eptr[j], eptr[j + 1]):
@@ -285,6 +287,18 @@ def _grows(rows: np.ndarray, bins: np.ndarray, more: tuple[np.ndarray, np.ndarra
     return bool(np.any(key[at] != new))
 
 
+def slack_rows(rows: np.ndarray, flow: np.ndarray, supply: np.ndarray, cap: np.ndarray
+               ) -> np.ndarray:
+    """Which rows the plan leaves short of their supply (their potential is 0). The simplex's
+    flows are sums of masses up to the program's total (its dummy row and column carry the
+    capacity and the supply), so a row short by less than 1e-12 of that total is round-off:
+    a shortfall of 6.5e-11 (of 24,000 in all) made a row slack, and its potential 0 priced
+    78,000 unsaturated bins at up to 28 s (a 14 km slot), prices off the optimal face."""
+    total = max(float(supply.sum() + cap.sum()), float(supply.max(initial=0.0)),
+                float(cap.max(initial=0.0)), 1e-300)
+    return np.bincount(rows, flow, minlength=len(supply)) < supply - 1e-12 * total
+
+
 def sparse_assignment(links: LinkRows, bins: ClassBins, bin_class: np.ndarray,
                       supply: np.ndarray, warm: tuple[np.ndarray, np.ndarray] | None = None,
                       start_capacity: float = START_CAPACITY,
@@ -296,48 +310,48 @@ def sparse_assignment(links: LinkRows, bins: ClassBins, bin_class: np.ndarray,
     top = bins.top()
     n_rows, n_bins = links.rows, bins.size
     order = _by_removable(bins.ptr, bins.removable)
+    everywhere = (np.zeros(n_rows, np.int64), np.zeros(len(bins.ptr) - 1, np.int64))
 
-    def violated(psi, phi):
+    def violated(psi, phi, tiles=everywhere):
         eptr, ebin = _envelope(bins.ptr, order, bins.removable, psi)
         return _violated(links.ptr, links.cls, links.p, bins.ptr, eptr, ebin, bins.removable,
-                         top, psi, phi, REDUCED_WEIGHT_TOL, MOST_ENTERING)
+                         top, psi, phi, REDUCED_WEIGHT_TOL, MOST_ENTERING, *tiles)
 
     def weights(rows, cols):
         p = _arc_links(links.ptr, links.cls, links.p, bin_class, rows, cols)
         return p, p * bins.removable[cols]
 
+    def generate(rows, cols, tiles=everywhere):
+        """The optimum over the arcs within ``tiles`` from the candidates (rows, cols)."""
+        p, w = weights(rows, cols)
+        known = None
+        while True:
+            flow, psi = solve_components(rows, cols, w, supply, bins.cap, n_bins, known)
+            more = violated(psi, _row_potentials(rows, w, psi[cols], n_rows), tiles)
+            if not _grows(rows, cols, more, n_bins):
+                return rows, cols, p, w, flow
+            rows, cols, fresh, (p, flow) = _merge(rows, cols, more, n_bins, (p, flow))
+            p[fresh] = weights(rows[fresh], cols[fresh])[0]
+            w = p * bins.removable[cols]
+            known = (fresh, flow, psi)
+
     rows, cols = np.zeros(0, np.int64), np.zeros(0, np.int64)
     if start_capacity > 0 or warm is None:
         tiled = row_tile is not None and warm is None
-        tile = np.asarray(row_tile, np.int64) if tiled else np.zeros(n_rows, np.int64)
-        cls_tile = (class_tiles(links.ptr, links.cls, links.p, tile, len(bins.ptr) - 1)
-                    if tiled else np.zeros(len(bins.ptr) - 1, np.int64))
+        tiles = everywhere
+        if tiled:
+            tile = np.asarray(row_tile, np.int64)
+            tiles = (tile, class_tiles(links.ptr, links.cls, links.p, tile, len(bins.ptr) - 1))
         rows, cols = start_arcs(links.ptr, links.cls, links.p, bins.ptr, bins.removable,
-                                bins.cap, top, supply, start_capacity, tile, cls_tile)
-        if tiled:  # the tiles' plan: its support starts the generation
-            flow, _ = solve_components(rows, cols, weights(rows, cols)[1], supply, bins.cap,
-                                       n_bins)
+                                bins.cap, top, supply, start_capacity, *tiles)
+        if tiled:  # the tiles' optimal plan: its support starts the generation
+            rows, cols, _, _, flow = generate(rows, cols, tiles)
             rows, cols = rows[flow > 0], cols[flow > 0]
     if warm is not None:
         rows, cols = _merge(rows, cols, warm, n_bins)[:2]
-    p, w = weights(rows, cols)
-    known = None
-    while True:
-        flow, psi = solve_components(rows, cols, w, supply, bins.cap, n_bins, known)
-        more = violated(psi, _row_potentials(rows, w, psi[cols], n_rows))
-        if not _grows(rows, cols, more, n_bins):
-            break
-        rows, cols, fresh, (p, flow) = _merge(rows, cols, more, n_bins, (p, flow))
-        p[fresh] = weights(rows[fresh], cols[fresh])[0]
-        w = p * bins.removable[cols]
-        known = (fresh, flow, psi)
+    rows, cols, p, w, flow = generate(rows, cols)
     scale = max(float(supply.max(initial=0.0)), float(bins.cap.max(initial=0.0)), 1e-300)
-    # the simplex's flows are sums of masses up to the total (its dummy row and column carry
-    # the capacity and the supply), so a row short by less than 1e-12 of it is round-off: a
-    # shortfall of 6.5e-11 (of 24,000 in all) made one row slack, and its potential 0 priced
-    # 78,000 unsaturated bins at up to 28 s (a 14 km slot); a flow of a live bin is >= 1e-9
-    slack_row = np.bincount(rows, flow, minlength=n_rows) < supply - 1e-12 * max(
-        scale, float(supply.sum() + bins.cap.sum()))
+    slack_row = slack_rows(rows, flow, supply, bins.cap)
     least = np.zeros(n_bins)
     while True:  # the least prices, priced against the full program
         tol = 1e-11 * max(float(np.abs(w).max(initial=0.0)), 1.0)

@@ -83,3 +83,23 @@ def test_the_defaults_and_the_paper_preset_fit_easily():
         algo = "madqn" if isinstance(cfg, DQNConfig) else "mfhppo"
         assert learner(algo).memory_bytes(sc, cfg) < 2 * 2**30
         check_training_memory(learner(algo), sc, cfg)
+
+
+def test_the_solve_estimate_holds_the_class_forms_age_states():
+    """At the 31.6 km region (I = 20,000, J = 100,000, the class form on 239 x 239 cells)
+    the age model's state of every PDE step, 1.7 GB per copy, is most of a solve's memory:
+    the estimate counts three copies, above the 6.4 GiB peak measured there
+    (``/usr/bin/time -v solve-mfg``, docs/performance.md, "(i)")."""
+    from mfg.nash import resolve_grid, time_step
+    from mfg.polling_models import matching_state_floats
+    from mfg.solve_run import AGE_STATE_COPIES, solve_estimate
+    from mfg.solver_config import SolverConfig
+
+    region = Scenario(num_uavs=20000, num_sensors=100000, area=31623.0)
+    cfg = resolve_grid(region, SolverConfig())
+    steps = region.episode_slots * time_step(region, cfg, region.area / cfg.n)[1]
+    state = matching_state_floats(region, cfg, cfg.n)
+    assert state == 2 * cfg.n**2 * (cfg.matching_classes + region.episode_slots)
+    need, _ = solve_estimate(region, cfg)
+    assert need >= 8 * AGE_STATE_COPIES * state * (steps + 1) > 3 * 1.7e9
+    assert 6.4 * 2**30 < need < 10 * 2**30
