@@ -11,12 +11,15 @@ arcs are given implicitly, each row's links to the classes (``LinkRows``) times 
 live bins' removable ages (``ClassBins``), and the network simplex (POT's sparse ``ot.emd``,
 LEMON) runs on a candidate subset:
 
-1. the candidates: each row's heaviest arcs, enough to hold twice its supply, and the arcs
-   the previous solve of this slot used (a warm start: the equilibrium iteration re-solves
-   each slot on a nearby density);
-2. solve on the candidates (a dummy row and column take the unused capacity and the idle
-   supply at zero weight, so every candidate set is feasible); a bin with no candidate arc
-   is no column (unsaturated: price 0);
+1. the candidates: the arcs the previous solve of this slot used (a warm start: the
+   equilibrium iteration re-solves each slot on a nearby density), else each row's heaviest
+   arcs, enough to hold twice its supply; on a large field (rows in tiles) a cold start keeps
+   them to the row's tile and solves the tiles' program (steps 2-3 priced within the tiles)
+   first, its support the candidates (:mod:`mfg.sparse_start`);
+2. solve on the candidates, one group of connected components at a time and only those
+   that gained an arc (:mod:`mfg.sparse_simplex`: a dummy row and column take the unused
+   capacity and the idle supply at zero weight, so every candidate set is feasible); a bin
+   with no candidate arc is no column (unsaturated: price 0);
 3. price every arc of the full program with the duals (psi from the simplex, phi its
    c-transform on the candidates): an arc whose reduced weight w - phi - psi exceeds
    :data:`mfg.assignment_program.REDUCED_WEIGHT_TOL` joins the candidates, back to 2; none:
