@@ -62,9 +62,8 @@ class Progress:
         self.bar.close()
 
 
-# the ages of the last and of the current Nash evaluation, and the slot prices and the
-# temporaries of one (the 31.6 km region: 1.7 GB per copy)
-AGE_STATE_COPIES = 3
+# the ages of the last and of the current Nash evaluation (the 31.6 km region: 1.7 GB each)
+AGE_STATE_COPIES = 2
 SLOW_ITERATION_S = 10.0  # warn above this estimated time per outer iteration
 # Measured on the 2-core development machine (default scenario, implicit transport): one outer
 # iteration took 0.07 s at n = 32, 0.21 s at 64 and 0.92 s at 128, about (n/32)^2.15.

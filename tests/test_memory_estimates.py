@@ -85,11 +85,15 @@ def test_the_defaults_and_the_paper_preset_fit_easily():
         check_training_memory(learner(algo), sc, cfg)
 
 
+PEAK_GIB_REGION = 6.4  # measured, to be updated
+
+
 def test_the_solve_estimate_holds_the_class_forms_age_states():
     """At the 31.6 km region (I = 20,000, J = 100,000, the class form on 239 x 239 cells)
     the age model's state of every PDE step, 1.7 GB per copy, is most of a solve's memory:
-    the estimate counts three copies, above the 6.4 GiB peak measured there
-    (``/usr/bin/time -v solve-mfg``, docs/performance.md, "(i)")."""
+    the estimate counts two copies (the last and the current Nash evaluation's), above the
+    peak measured there (``/usr/bin/time -v solve-mfg``, docs/performance.md, "(i)") and
+    within the 8 GB the region is to fit in."""
     from mfg.nash import resolve_grid, time_step
     from mfg.polling_models import matching_state_floats
     from mfg.solve_run import AGE_STATE_COPIES, solve_estimate
@@ -101,5 +105,5 @@ def test_the_solve_estimate_holds_the_class_forms_age_states():
     state = matching_state_floats(region, cfg, cfg.n)
     assert state == 2 * cfg.n**2 * (cfg.matching_classes + region.episode_slots)
     need, _ = solve_estimate(region, cfg)
-    assert need >= 8 * AGE_STATE_COPIES * state * (steps + 1) > 3 * 1.7e9
-    assert 6.4 * 2**30 < need < 10 * 2**30
+    assert need >= 8 * AGE_STATE_COPIES * state * (steps + 1) > 2 * 1.7e9
+    assert PEAK_GIB_REGION < need / 2**30 < 8
