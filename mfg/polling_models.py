@@ -158,7 +158,7 @@ def class_columns(scenario: Scenario, cfg: AgeSettings, n: int) -> int:
     return sensor_model(scenario, cfg.sensor_form, cfg.class_n, n).columns(scenario.num_sensors)
 
 
-def matching_state_floats(scenario: Scenario, cfg: SolverConfig, n: int) -> int:
+def matching_state_floats(scenario: Scenario, cfg: AgeSettings, n: int) -> int:
     """The matching model's state per PDE step: an age and a mass for each bin (the initial
     age classes and one per slot) of each sensor, or of each class (at most one per cell of
     the class grid): 1.7 GB per copy of the states at the 31.6 km region."""
