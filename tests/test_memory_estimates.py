@@ -85,7 +85,7 @@ def test_the_defaults_and_the_paper_preset_fit_easily():
         check_training_memory(learner(algo), sc, cfg)
 
 
-PEAK_GIB_REGION = 6.4  # measured, to be updated
+PEAK_GIB_REGION = 6.36  # 6.83 GB, the region's solve under /usr/bin/time -v (load 1.2-4.3)
 
 
 def test_the_solve_estimate_holds_the_class_forms_age_states():
