@@ -11,12 +11,15 @@ arcs are given implicitly, each row's links to the classes (``LinkRows``) times 
 live bins' removable ages (``ClassBins``), and the network simplex (POT's sparse ``ot.emd``,
 LEMON) runs on a candidate subset:
 
-1. the candidates: each row's heaviest arcs, enough to hold twice its supply, and the arcs
-   the previous solve of this slot used (a warm start: the equilibrium iteration re-solves
-   each slot on a nearby density);
-2. solve on the candidates (a dummy row and column take the unused capacity and the idle
-   supply at zero weight, so every candidate set is feasible); a bin with no candidate arc
-   is no column (unsaturated: price 0);
+1. the candidates: the arcs the previous solve of this slot used (a warm start: the
+   equilibrium iteration re-solves each slot on a nearby density), else each row's heaviest
+   arcs, enough to hold twice its supply; on a large field (rows in tiles) a cold start keeps
+   them to the row's tile and solves the tiles' program (steps 2-3 priced within the tiles)
+   first, its support the candidates (:mod:`mfg.sparse_start`);
+2. solve on the candidates, one group of connected components at a time and only those
+   that gained an arc (:mod:`mfg.sparse_simplex`: a dummy row and column take the unused
+   capacity and the idle supply at zero weight, so every candidate set is feasible); a bin
+   with no candidate arc is no column (unsaturated: price 0);
 3. price every arc of the full program with the duals (psi from the simplex, phi its
    c-transform on the candidates): an arc whose reduced weight w - phi - psi exceeds
    :data:`mfg.assignment_program.REDUCED_WEIGHT_TOL` joins the candidates, back to 2; none:
@@ -36,15 +39,13 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
 
-from mfg.assignment_program import EMD_MAX_ITER, REDUCED_WEIGHT_TOL, _pot
+from mfg.assignment_program import REDUCED_WEIGHT_TOL
+from mfg.sparse_simplex import solve_components
+from mfg.sparse_start import class_tiles, start_arcs
 
 START_CAPACITY = 2.0  # the first candidates of a row hold this many times its supply
-GROUP_ARCS = 50_000  # arcs per call of the simplex where the program splits into components
 MOST_ENTERING = 32  # classes whose arcs enter a row's candidates per round: the most violated
-ALPHA_STEP = 0.5  # the first candidates' weight threshold falls by this factor until they do
 
 
 @dataclass(frozen=True)
@@ -101,49 +102,6 @@ class SparsePlan:
 
 
 @numba.njit(cache=True)
-def _start_arcs(ptr, cls, p, bptr, removable, cap, top, supply, factor):
-    """Per row, the arcs of weight >= alpha x its heaviest, alpha halved until they hold
-    ``factor`` x its supply (or every arc of positive weight is in)."""
-    n_rows = len(ptr) - 1
-    alphas = np.ones(n_rows)
-    counts = np.zeros(n_rows, dtype=np.int64)
-    for r in range(n_rows):
-        wmax = 0.0
-        for k in range(ptr[r], ptr[r + 1]):
-            wmax = max(wmax, p[k] * top[cls[k]])
-        if wmax <= 0.0:
-            continue
-        alpha = 0.5
-        while True:
-            held, n = 0.0, 0
-            for k in range(ptr[r], ptr[r + 1]):
-                if p[k] * top[cls[k]] < alpha * wmax:
-                    continue
-                for b in range(bptr[cls[k]], bptr[cls[k] + 1]):
-                    if p[k] * removable[b] >= alpha * wmax and removable[b] > 0.0:
-                        held += cap[b]
-                        n += 1
-            if held >= factor * supply[r] or alpha < 1e-12:
-                break
-            alpha *= ALPHA_STEP
-        alphas[r], counts[r] = alpha * wmax, n
-    total = counts.sum()
-    rows, bins = np.empty(total, np.int64), np.empty(total, np.int64)
-    i = 0
-    for r in range(n_rows):
-        if counts[r] == 0:
-            continue
-        for k in range(ptr[r], ptr[r + 1]):
-            if p[k] * top[cls[k]] < alphas[r]:
-                continue
-            for b in range(bptr[cls[k]], bptr[cls[k] + 1]):
-                if p[k] * removable[b] >= alphas[r] and removable[b] > 0.0:
-                    rows[i], bins[i] = r, b
-                    i += 1
-    return rows, bins
-
-
-@numba.njit(cache=True)
 def _by_removable(bptr, removable):
     """Each class's bins by falling removable age (flat, in the classes' ranges)."""
     order = np.empty(len(removable), np.int64)
@@ -177,10 +135,12 @@ def _envelope(bptr, order, removable, psi):
 
 
 @numba.njit(cache=True)
-def _violated(ptr, cls, p, bptr, eptr, ebin, removable, top, psi, phi, tol, most):
-    """Arcs (row, bin) of the full program whose reduced weight p removable - psi - phi
-    exceeds ``tol``, from at most ``most`` classes per row (its most violated: a row priced
-    too low would bring in every class it reaches at once; the next round prices it again).
+def _violated(ptr, cls, p, bptr, eptr, ebin, removable, top, psi, phi, tol, most, row_tile,
+              class_tile):
+    """Arcs (row, bin) of the program whose reduced weight p removable - psi - phi exceeds
+    ``tol``, from at most ``most`` classes per row (its most violated: a row priced too low
+    would bring in every class it reaches at once; the next round prices it again), and only
+    to classes of the row's tile (``row_tile``, ``class_tile``; all zero: the full program).
     A class's largest term is on its undominated bins (``eptr``, ``ebin``), so only a class
     with a violated one is scanned; psi >= 0, so a class whose top removable age cannot beat
     phi + tol has none."""
@@ -195,7 +155,7 @@ def _violated(ptr, cls, p, bptr, eptr, ebin, removable, top, psi, phi, tol, most
         n = 0
         for k in range(ptr[r], ptr[r + 1]):
             j = cls[k]
-            if p[k] * top[j] - phi[r] <= tol:
+            if p[k] * top[j] - phi[r] <= tol or class_tile[j] != row_tile[r]:
                 continue
             best = tol
             for e in range(eptr[j], eptr[j + 1]):
@@ -299,12 +259,21 @@ def _least_prices_arcs(rows, bins, w, basic, slack_row, psi0, tol, rounds):
 
 
 def _merge(rows: np.ndarray, bins: np.ndarray, more: tuple[np.ndarray, np.ndarray],
-           n_bins: int) -> tuple[np.ndarray, np.ndarray]:
-    """The union of two arc lists, each arc once, by row then bin."""
-    key = np.concatenate([rows * n_bins + bins, more[0] * n_bins + more[1]])
+           n_bins: int, keep: tuple[np.ndarray, ...] = ()
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[np.ndarray]]:
+    """The union of the candidates and ``more``, each arc once, by row then bin; which arcs
+    are new (``fresh``), and the candidates' arrays ``keep`` on the union (0 on new arcs)."""
+    old = rows * n_bins + bins
+    key = np.concatenate([old, more[0] * n_bins + more[1]])
     key.sort()
     key = key[np.concatenate([[True], key[1:] != key[:-1]])]
-    return key // n_bins, key % n_bins
+    at = np.searchsorted(key, old)
+    fresh = np.ones(len(key), bool)
+    fresh[at] = False
+    carried = [np.zeros(len(key)) for _ in keep]
+    for x, y in zip(keep, carried, strict=True):
+        y[at] = x
+    return key // n_bins, key % n_bins, fresh, carried
 
 
 def _grows(rows: np.ndarray, bins: np.ndarray, more: tuple[np.ndarray, np.ndarray],
@@ -321,98 +290,71 @@ def _grows(rows: np.ndarray, bins: np.ndarray, more: tuple[np.ndarray, np.ndarra
     return bool(np.any(key[at] != new))
 
 
-def _network_simplex(rows, col, w, supply, cap):
-    """(flow per arc, psi per column) of the program on the arcs (rows, col): POT's sparse
-    network simplex with the dummy row (unused capacity) and column (idle supply)."""
-    n_rows, n_cols = len(supply), len(cap)
-    src = np.concatenate([rows, np.arange(n_rows), np.full(n_cols, n_rows), [n_rows]])
-    dst = np.concatenate([col, np.full(n_rows, n_cols), np.arange(n_cols), [n_cols]])
-    cost = np.concatenate([-w, np.zeros(n_rows + n_cols + 1)])
-    a = np.append(supply, cap.sum())
-    b = np.append(cap, supply.sum())
-    M = sp.coo_array((cost, (src, dst)), shape=(n_rows + 1, n_cols + 1))
-    G, log = _pot().emd(a, b, M, log=True, numItermax=EMD_MAX_ITER)
-    if log.get("warning"):
-        raise RuntimeError(f"assignment program not solved: {log['warning']}")
-    flow = np.asarray(sp.csr_array(G)[rows, col]).ravel()  # 0 off the support
-    u, v = log["u"], log["v"]
-    # reduced costs c - u - v >= 0; the dummy row's arcs (unused capacity) price at zero
-    return flow, np.maximum(-(u[-1] + v[:-1]), 0.0)
-
-
-def _simplex(rows, bins, w, supply, cap, n_bins):
-    """(flow per arc, psi per bin) of the program on the candidate arcs, a bin without one
-    being no column. Solved per group of connected components of the arcs' graph (rows and
-    bins): they share no constraint, so the program is theirs side by side, exactly, and
-    the network simplex's cost grows faster than its size (a block without arcs idles)."""
-    n_rows = len(supply)
-    used = np.flatnonzero(np.bincount(bins, minlength=n_bins))  # a bin with no arc: no column
-    col = np.searchsorted(used, bins)
-    n_cols = len(used)
-    psi = np.zeros(n_bins)
-    flow = np.zeros(len(rows))
-    graph = sp.coo_array((np.ones(len(rows)), (rows, n_rows + col)),
-                         shape=(n_rows + n_cols, n_rows + n_cols))
-    _, label = connected_components(graph, directed=False)
-    arc_group = _groups(label, rows, GROUP_ARCS)
-    row_group = np.full(n_rows, -1)
-    row_group[rows] = arc_group
-    col_group = np.empty(n_cols, np.int64)
-    col_group[col] = arc_group
-    for g in range(arc_group.max(initial=-1) + 1):
-        arcs = np.flatnonzero(arc_group == g) if arc_group.max() > 0 else slice(None)
-        r_in, c_in = np.flatnonzero(row_group == g), np.flatnonzero(col_group == g)
-        f, p = _network_simplex(np.searchsorted(r_in, rows[arcs]),
-                                np.searchsorted(c_in, col[arcs]), w[arcs], supply[r_in],
-                                cap[used[c_in]])
-        flow[arcs] = f
-        psi[used[c_in]] = p
-    return flow, psi
-
-
-def _groups(label: np.ndarray, rows: np.ndarray, most: int) -> np.ndarray:
-    """Each arc's group: the connected components (``label`` of the arcs' rows) packed in
-    order into groups of about ``most`` arcs (one call of the simplex each)."""
-    comp_arcs = np.bincount(label[rows], minlength=label.max(initial=0) + 1)
-    group_of_comp = np.cumsum(comp_arcs) // max(most, 1)
-    _, group_of_comp = np.unique(group_of_comp, return_inverse=True)
-    return group_of_comp[label[rows]]
+def slack_rows(rows: np.ndarray, flow: np.ndarray, supply: np.ndarray, cap: np.ndarray
+               ) -> np.ndarray:
+    """Which rows the plan leaves short of their supply (their potential is 0). The simplex's
+    flows are sums of masses up to the program's total (its dummy row and column carry the
+    capacity and the supply), so a row short by less than 1e-12 of that total is round-off:
+    a shortfall of 6.5e-11 (of 24,000 in all) made a row slack, and its potential 0 priced
+    78,000 unsaturated bins at up to 28 s (a 14 km slot), prices off the optimal face."""
+    total = max(float(supply.sum() + cap.sum()), float(supply.max(initial=0.0)),
+                float(cap.max(initial=0.0)), 1e-300)
+    return np.bincount(rows, flow, minlength=len(supply)) < supply - 1e-12 * total
 
 
 def sparse_assignment(links: LinkRows, bins: ClassBins, bin_class: np.ndarray,
                       supply: np.ndarray, warm: tuple[np.ndarray, np.ndarray] | None = None,
-                      start_capacity: float = START_CAPACITY) -> SparsePlan:
+                      start_capacity: float = START_CAPACITY,
+                      row_tile: np.ndarray | None = None) -> SparsePlan:
     """The program's optimal plan and least prices by arc generation (module docstring):
     the first candidates are ``warm``'s arcs and each row's heaviest holding
-    ``start_capacity`` times its supply (0: none)."""
+    ``start_capacity`` times its supply (0: none); with ``row_tile`` (each row's tile) and
+    no ``warm``, the support of the tiles' programs (:mod:`mfg.sparse_start`)."""
     top = bins.top()
     n_rows, n_bins = links.rows, bins.size
     order = _by_removable(bins.ptr, bins.removable)
+    everywhere = (np.zeros(n_rows, np.int64), np.zeros(len(bins.ptr) - 1, np.int64))
 
-    def violated(psi, phi):
+    def violated(psi, phi, tiles=everywhere):
         eptr, ebin = _envelope(bins.ptr, order, bins.removable, psi)
         return _violated(links.ptr, links.cls, links.p, bins.ptr, eptr, ebin, bins.removable,
-                         top, psi, phi, REDUCED_WEIGHT_TOL, MOST_ENTERING)
+                         top, psi, phi, REDUCED_WEIGHT_TOL, MOST_ENTERING, *tiles)
 
     def weights(rows, cols):
         p = _arc_links(links.ptr, links.cls, links.p, bin_class, rows, cols)
         return p, p * bins.removable[cols]
 
+    def generate(rows, cols, tiles=everywhere):
+        """The optimum over the arcs within ``tiles`` from the candidates (rows, cols)."""
+        p, w = weights(rows, cols)
+        known = None
+        while True:
+            flow, psi = solve_components(rows, cols, w, supply, bins.cap, n_bins, known)
+            more = violated(psi, _row_potentials(rows, w, psi[cols], n_rows), tiles)
+            if not _grows(rows, cols, more, n_bins):
+                return rows, cols, p, w, flow
+            rows, cols, fresh, (p, flow) = _merge(rows, cols, more, n_bins, (p, flow))
+            p[fresh] = weights(rows[fresh], cols[fresh])[0]
+            w = p * bins.removable[cols]
+            known = (fresh, flow, psi)
+
     rows, cols = np.zeros(0, np.int64), np.zeros(0, np.int64)
     if start_capacity > 0 or warm is None:
-        rows, cols = _start_arcs(links.ptr, links.cls, links.p, bins.ptr, bins.removable,
-                                 bins.cap, top, supply, start_capacity)
+        tiled = row_tile is not None and warm is None
+        tiles = everywhere
+        if tiled:
+            tile = np.asarray(row_tile, np.int64)
+            tiles = (tile, class_tiles(links.ptr, links.cls, links.p, tile, len(bins.ptr) - 1))
+        rows, cols = start_arcs(links.ptr, links.cls, links.p, bins.ptr, bins.removable,
+                                bins.cap, top, supply, start_capacity, *tiles)
+        if tiled:  # the tiles' optimal plan: its support starts the generation
+            rows, cols, _, _, flow = generate(rows, cols, tiles)
+            rows, cols = rows[flow > 0], cols[flow > 0]
     if warm is not None:
-        rows, cols = _merge(rows, cols, warm, n_bins)
-    while True:
-        p, w = weights(rows, cols)
-        flow, psi = _simplex(rows, cols, w, supply, bins.cap, n_bins)
-        more = violated(psi, _row_potentials(rows, w, psi[cols], n_rows))
-        if not _grows(rows, cols, more, n_bins):
-            break
-        rows, cols = _merge(rows, cols, more, n_bins)
+        rows, cols = _merge(rows, cols, warm, n_bins)[:2]
+    rows, cols, p, w, flow = generate(rows, cols)
     scale = max(float(supply.max(initial=0.0)), float(bins.cap.max(initial=0.0)), 1e-300)
-    slack_row = np.bincount(rows, flow, minlength=n_rows) < supply - 1e-12 * scale
+    slack_row = slack_rows(rows, flow, supply, bins.cap)
     least = np.zeros(n_bins)
     while True:  # the least prices, priced against the full program
         tol = 1e-11 * max(float(np.abs(w).max(initial=0.0)), 1.0)
@@ -424,12 +366,10 @@ def sparse_assignment(links: LinkRows, bins: ClassBins, bin_class: np.ndarray,
         more = violated(least, _row_potentials(rows, w, least[cols], n_rows))
         if not _grows(rows, cols, more, n_bins):
             break
-        old = rows * n_bins + cols
-        rows, cols = _merge(rows, cols, more, n_bins)
-        grown = np.zeros(len(rows))  # the plan stands (the simplex's duals priced every arc)
-        grown[np.searchsorted(rows * n_bins + cols, old)] = flow
-        flow = grown
-        p, w = weights(rows, cols)
+        # the plan stands (the simplex's duals priced every arc)
+        rows, cols, fresh, (p, flow) = _merge(rows, cols, more, n_bins, (p, flow))
+        p[fresh] = weights(rows[fresh], cols[fresh])[0]
+        w = p * bins.removable[cols]
     support = flow > 0.0
     return SparsePlan(rows[support], cols[support], p[support], flow[support], least,
                       (rows, cols))
