@@ -356,19 +356,6 @@ class MatchingAgeModel:
         """Ages (K+1, J R) under polling densities rho (K, N)."""
         return self.run(rho, a0, dt)[0]
 
-    def gains(self, a: np.ndarray, prices: np.ndarray, dt: float) -> np.ndarray:
-        """(K, N) the gain c phi(x) of a UAV at every PDE cell during each step: the dual
-        potential of its slot's program (the capacity c included: a poll is made with
-        probability c), the same for every step of a slot."""
-        K = a.shape[0] - 1
-        slots, S = self._slots(K, dt), self.steps_per_slot
-        sample = sample_ages(slots, self.slot, self.sampling_rate)
-        g = np.empty((K, self.grid.size))
-        for slot in range(slots):
-            k0 = slot * S
-            g[k0:k0 + S] = self._slot_gains(a[k0], prices[slot], sample[slot])
-        return g
-
     def _slot_gains(self, state: np.ndarray, psi: np.ndarray, sample: np.ndarray
                     ) -> np.ndarray:
         """(N,) c phi(x) of one slot from its start state and its bins' prices (J C). An

@@ -324,6 +324,13 @@ def sparse_assignment(links: LinkRows, bins: ClassBins, bin_class: np.ndarray,
         p = _arc_links(links.ptr, links.cls, links.p, bin_class, rows, cols)
         return p, p * bins.removable[cols]
 
+    def extend(rows, cols, more, p, flow):
+        """The candidates with the arcs ``more`` added: which are new, the links and weights
+        on the union (the new arcs' computed, the others carried), the flow (0 on new arcs)."""
+        rows, cols, fresh, (p, flow) = _merge(rows, cols, more, n_bins, (p, flow))
+        p[fresh] = weights(rows[fresh], cols[fresh])[0]
+        return rows, cols, fresh, p, p * bins.removable[cols], flow
+
     def generate(rows, cols, tiles=everywhere):
         """The optimum over the arcs within ``tiles`` from the candidates (rows, cols)."""
         p, w = weights(rows, cols)
@@ -333,9 +340,7 @@ def sparse_assignment(links: LinkRows, bins: ClassBins, bin_class: np.ndarray,
             more = violated(psi, _row_potentials(rows, w, psi[cols], n_rows), tiles)
             if not _grows(rows, cols, more, n_bins):
                 return rows, cols, p, w, flow
-            rows, cols, fresh, (p, flow) = _merge(rows, cols, more, n_bins, (p, flow))
-            p[fresh] = weights(rows[fresh], cols[fresh])[0]
-            w = p * bins.removable[cols]
+            rows, cols, fresh, p, w, flow = extend(rows, cols, more, p, flow)
             known = (fresh, flow, psi)
 
     rows, cols = np.zeros(0, np.int64), np.zeros(0, np.int64)
@@ -367,9 +372,7 @@ def sparse_assignment(links: LinkRows, bins: ClassBins, bin_class: np.ndarray,
         if not _grows(rows, cols, more, n_bins):
             break
         # the plan stands (the simplex's duals priced every arc)
-        rows, cols, fresh, (p, flow) = _merge(rows, cols, more, n_bins, (p, flow))
-        p[fresh] = weights(rows[fresh], cols[fresh])[0]
-        w = p * bins.removable[cols]
+        rows, cols, _, p, w, flow = extend(rows, cols, more, p, flow)
     support = flow > 0.0
     return SparsePlan(rows[support], cols[support], p[support], flow[support], least,
                       (rows, cols))
