@@ -60,6 +60,7 @@ from mfg.solution_file import (
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.evaluate import run_episodes
+from rl.guide_parts import EQUILIBRIUM_TEACHERS
 from rl.indices import DEFAULT_WEIGHT, make_weight
 from rl.sensor_obs import CONTEXT_FEATURES, SENSOR_FEATURES, split_sensor_observation
 from rl.train_config import TEACHER_HEADINGS, assignment_groups, guide_parts
@@ -385,7 +386,7 @@ def load_guide(cfg: Any, scenario: Scenario, weight: str = DEFAULT_WEIGHT) -> Gu
     parts = guide_parts(cfg.guide)
     if not parts:
         return None
-    if cfg.guide_teacher not in ("mfg", "mfg-lookahead"):
+    if cfg.guide_teacher not in EQUILIBRIUM_TEACHERS:
         check_imitable(cfg, f"ppo.guide_teacher = {cfg.guide_teacher!r}",
                        "polls the matching assignment's sensor")
         rule = teacher_rule(cfg) if cfg.guide_teacher == "flight" else None

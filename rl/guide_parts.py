@@ -15,7 +15,8 @@ AUTO_GUIDE = "auto"  # the teacher chosen on the learner's own episodes (rl/auto
 GUIDE_SOURCE = 'ours (docs/rl.md, "Guided by the equilibrium")'
 # Whom the guide imitates: the solved mean field's controller, or the matching flight at a
 # fixed speed fraction (given, or the best on the teacher's own episodes: rl.guide.FlightGuide).
-GUIDE_TEACHERS = ("mfg", "mfg-lookahead", "flight", "flight-auto")
+EQUILIBRIUM_TEACHERS = ("mfg", "mfg-lookahead")  # the teachers flown from a solve-mfg solution
+GUIDE_TEACHERS = (*EQUILIBRIUM_TEACHERS, "flight", "flight-auto")
 
 def guide_parts(spec: str) -> frozenset[str]:
     """The parts of a ``ppo.guide`` value ("none", or parts of GUIDE_PARTS joined by '+',

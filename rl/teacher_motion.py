@@ -20,8 +20,7 @@ from typing import Any
 import numpy as np
 
 from rl.core import SwarmCore
-
-MFG_TEACHERS = ("mfg", "mfg-lookahead")
+from rl.guide_parts import EQUILIBRIUM_TEACHERS
 
 
 def uses_teacher_motion(cfg: Any) -> bool:
@@ -29,7 +28,7 @@ def uses_teacher_motion(cfg: Any) -> bool:
     guided config; unguided, ``speed = teacher`` is the flight rule's residual)."""
     from rl.train_config import TEACHER_HEADINGS, guide_parts
 
-    return bool(guide_parts(cfg.guide)) and cfg.guide_teacher in MFG_TEACHERS and (
+    return bool(guide_parts(cfg.guide)) and cfg.guide_teacher in EQUILIBRIUM_TEACHERS and (
         cfg.heading in TEACHER_HEADINGS or cfg.speed == "teacher")
 
 

@@ -15,6 +15,7 @@ from typing import Any
 from mfg.runs.config import UserInputError, Validated, from_mapping, merge, setting
 from rl.guide_parts import (
     AUTO_GUIDE,
+    EQUILIBRIUM_TEACHERS,
     GUIDE_SOURCE,
     GUIDE_TEACHERS,
     flown_by,
@@ -291,7 +292,7 @@ class PPOConfig(Validated):
 
     def _check_guide(self) -> None:
         if self.heading in TEACHER_HEADINGS and (
-                not guide_parts(self.guide) or self.guide_teacher not in ("mfg", "mfg-lookahead")):
+                not guide_parts(self.guide) or self.guide_teacher not in EQUILIBRIUM_TEACHERS):
             raise UserInputError(f"heading = {self.heading!r} is measured from the equilibrium"
                                  " teacher's heading: it needs guide = warm, kl or both and"
                                  " guide_teacher = 'mfg' or 'mfg-lookahead'")
@@ -300,7 +301,7 @@ class PPOConfig(Validated):
                 raise UserInputError(f"guide_solution = {self.guide_solution!r} is set but"
                                      " guide = 'none': choose the guide's parts too")
             return
-        if self.guide_teacher not in ("mfg", "mfg-lookahead"):
+        if self.guide_teacher not in EQUILIBRIUM_TEACHERS:
             if "value" in guide_parts(self.guide) or self.guide_solution:
                 raise UserInputError(f"guide_teacher = {self.guide_teacher!r} has no solution:"
                                      " guide = 'value' and guide_solution need guide_teacher"
