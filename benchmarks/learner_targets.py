@@ -137,17 +137,22 @@ def mfg_best(scenario: Scenario, folder: Path) -> dict[str, EvalResult]:
     solver's defaults and written there first when it does not exist)."""
     from mfg.solution_file import load_solution
     from rl.auto_guide import solve_teacher
-    from rl.mfg_policy import MFGPolicy, with_value
+    from rl.mfg_motion import DEFAULT_LOOKAHEAD, Lookahead
+    from rl.mfg_policy import MFGPolicy, pick_horizon, with_value
 
     if not folder.exists():
         t0 = time.perf_counter()
         solve_teacher(replace(scenario, seed=scenario.seed), folder, max_iter=None)
         print(with_load(f"matching equilibrium solved in {time.perf_counter() - t0:.0f} s"))
     sol = with_value(folder, load_solution(folder))
-    return {f"mfg controller, {motion}": evaluate(MFGPolicy(sol, polling="matching",
-                                                            motion=motion),
-                                                  scenario, EVAL_EPISODES, EVAL_SEED)
-            for motion in ("feedback", "lookahead")}
+    picked = pick_horizon(sol, scenario, scenario.seed)  # evaluate-mfg --lookahead-horizon auto
+    motions = {"feedback": ("feedback", DEFAULT_LOOKAHEAD),
+               "lookahead": ("lookahead", DEFAULT_LOOKAHEAD),
+               f"lookahead, horizon auto (h = {picked})": ("lookahead", Lookahead(picked))}
+    return {f"mfg controller, {name}": evaluate(MFGPolicy(sol, polling="matching",
+                                                          motion=motion, lookahead=lookahead),
+                                                scenario, EVAL_EPISODES, EVAL_SEED)
+            for name, (motion, lookahead) in motions.items()}
 
 
 def scenario_overrides(scenario: Scenario) -> dict:

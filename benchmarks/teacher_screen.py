@@ -34,6 +34,7 @@ from mfg.runs.config import from_mapping  # noqa: E402
 from mfg.system.scenario import Scenario  # noqa: E402
 from rl.evaluate import evaluate  # noqa: E402
 from rl.mfhppo import PPOTrainer  # noqa: E402
+from rl.ppo_policy import PPOPolicy  # noqa: E402
 from rl.train_run import resolve_configs  # noqa: E402
 
 
@@ -52,14 +53,18 @@ def main() -> None:
     train_s = time.perf_counter() - t0
     ev = from_mapping(Scenario, {**SCENARIOS[scen], "seed": EVAL_SEED})
     ours = evaluate(trainer.policy(), ev, EVAL_EPISODES, EVAL_SEED)
+    mode = evaluate(PPOPolicy(trainer.net, trainer.cfg, not trainer.cfg.deterministic_eval,
+                              "mode", trainer.matching_weight), ev, EVAL_EPISODES, EVAL_SEED)
     teacher = evaluate(trainer.guide.controller(), ev, EVAL_EPISODES, EVAL_SEED)
     d, h = mean_ci95(ours.avg_aoi - teacher.avg_aoi)
+    dm, hm = mean_ci95(mode.avg_aoi - teacher.avg_aoi)
     Path("runs").mkdir(exist_ok=True)
     np.savetxt(f"runs/improve_{scen}_{name}.csv", ours.avg_aoi)
     print(json.dumps({"scenario": scen, "name": name, "episodes": episodes, "seed": seed,
                       "sets": sets,
                       "ours": ours.mean, "ours_ci": ours.ci95, "teacher": teacher.mean,
                       "minus_teacher": d, "ci": h, "pct": 100 * d / teacher.mean,
+                      "mode": mode.mean, "mode_minus_teacher": dm, "mode_ci": hm,
                       "train_s": train_s, "load": [load0, os.getloadavg()[0]]}), flush=True)
 
 

@@ -40,6 +40,7 @@ from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.evaluate import run_episodes
 from rl.guide import TEACHER_RULES, FlightRule
+from rl.mfg_motion import DEFAULT_LOOKAHEAD, HORIZON_CHOICES
 from rl.train_config import AUTO_GUIDE, PPOConfig
 
 AUTO = AUTO_GUIDE
@@ -52,7 +53,14 @@ MOTION_MARGIN = 0.005
 MFG_MAX_ITER = 40  # the teacher's solve: a controller, scored like the others, need not converge
 MFG_TEACHER_DIR = "teacher_mfg"  # the in-process solve inside a train-rl run's folder
 TEACHER_SEARCH_FILE = "teacher_search.json"  # the search's scores in a train-rl run's folder
-MFG_TEACHERS = {"mfg": "mfg", "mfg lookahead": "mfg-lookahead"}  # candidate -> guide_teacher
+# The equilibrium's candidates: its feedback motion and its lookahead at every horizon of
+# evaluate-mfg's ``--lookahead-horizon auto`` (the default 8 keeps the plain name); each name ->
+# the guide keys that fly it.
+MFG_TEACHERS: dict[str, dict[str, Any]] = {
+    "mfg": {"guide_teacher": "mfg"},
+    **{"mfg lookahead" + ("" if h == DEFAULT_LOOKAHEAD.horizon else f", h = {h}"):
+       {"guide_teacher": "mfg-lookahead", "guide_lookahead_horizon": h}
+       for h in HORIZON_CHOICES}}
 # What a flying teacher's run sets (docs/rl.md "Motion where it pays"): the teacher cloned
 # and held by a constant KL of weight 5, the heading's noise narrowed, a speed that never flies
 # past the chosen sensor, started at 0.25 v_max, its noise annealed.
@@ -65,8 +73,15 @@ FLYING: dict[str, Any] = {"guide": "warm+kl", "guide_coef": 5.0, "guide_anneal":
 # teacher pays for flying out in the first slots and collects 10-20 slots later, which the
 # default gamma = 0.9 discounts away (at the corner hovering looks better than the teacher under
 # it), so PPO's gradient there pointed back toward hovering (the report, "Undiscounted returns").
+# The trained residual flies its mean (``deterministic_eval``): its noise is exploration
+# around a deterministic teacher; the mean scored below the sampled policy on 22 of 26 runs
+# of the report, by 0.016 s on average (its section "The trained residual flies its mean").
 RESIDUAL: dict[str, Any] = {"heading": "teacher", "speed": "teacher", "speed_bias": 0.0,
-                            "gamma": 1.0, "gae_lambda": 0.95}
+                            "gamma": 1.0, "gae_lambda": 0.95, "deterministic_eval": True}
+# A lookahead displaces the equilibrium's feedback as the teacher only when it beats it by
+# more than this share on the search's episodes (at the corner depot the two tied, 10.0042 vs
+# 10.0044 s, and the residual on the feedback ended 0.5% lower).
+LOOKAHEAD_MARGIN = 0.005
 
 
 @dataclass
@@ -146,6 +161,7 @@ def mfg_candidates(scenario: Scenario, cfg: PPOConfig, folder: Path | None):
     and the lookahead motion: ``guide_solution``'s when set, else solved here into ``folder``
     (None: not solved, the flight rules compete alone)."""
     from mfg.solution_file import load_solution, read_value
+    from rl.mfg_motion import Lookahead
     from rl.mfg_policy import MFGPolicy
 
     if cfg.guide_solution:
@@ -157,8 +173,21 @@ def mfg_candidates(scenario: Scenario, cfg: PPOConfig, folder: Path | None):
     else:
         where = folder
         sol = solve_teacher(scenario, where)
-    return where, {"mfg": MFGPolicy(sol, polling="matching"),
-                   "mfg lookahead": MFGPolicy(sol, polling="matching", motion="lookahead")}
+    return where, {name: MFGPolicy(sol, polling="matching", motion="lookahead",
+                                   lookahead=Lookahead(horizon=keys["guide_lookahead_horizon"]))
+                   if "guide_lookahead_horizon" in keys else MFGPolicy(sol, polling="matching")
+                   for name, keys in MFG_TEACHERS.items()}
+
+
+def smooth_teacher(search: dict[str, float], best: str) -> str:
+    """``best``, or the equilibrium's feedback where ``best`` is one of its lookaheads and the
+    feedback scores within ``LOOKAHEAD_MARGIN`` of it: the residual learns more on top of the
+    smooth v*(x, t) than on the lookahead's choice among candidates (docs/reports/
+    learner_auto.md, "The lookahead's horizon in the search")."""
+    if best != "mfg" and best in MFG_TEACHERS and "mfg" in search and \
+            search["mfg"] <= (1.0 + LOOKAHEAD_MARGIN) * search[best]:
+        return "mfg"
+    return best
 
 
 def flying_settings(cfg: PPOConfig, teacher: dict[str, Any]) -> dict[str, Any]:
@@ -190,10 +219,9 @@ def settle_guide(scenario: Scenario, cfg: PPOConfig, seed: int,
     solution, equilibrium = (None, {}) if cfg.speed == "teacher" else \
         mfg_candidates(scenario, cfg, solution_dir)  # a residual on a flight rule needs one
     search = score({**candidates, **equilibrium}, scenario, SEARCH_EPISODES, seed, tag=2)
-    best = min(search, key=search.get)
+    best = smooth_teacher(search, min(search, key=search.get))
     if best in equilibrium:
-        teacher = {"guide_teacher": MFG_TEACHERS[best], "guide_solution": str(solution),
-                   **RESIDUAL}
+        teacher = {**MFG_TEACHERS[best], "guide_solution": str(solution), **RESIDUAL}
     elif best == "hover":  # no flight pays on the longer search: imitate nothing
         found = TeacherSearch("hover", screen, search, settings={"guide": "none"})
         found.seconds = time.perf_counter() - t0

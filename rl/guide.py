@@ -271,13 +271,15 @@ class LookaheadGuide(Guide):
     warm start records them on the teacher's episodes."""
 
     recorded = True
+    horizon = 8  # the lookahead's (ppo.guide_lookahead_horizon; set by load_guide)
 
     def controller(self):
         """The matching equilibrium's controller, lookahead motion (value u included)."""
+        from rl.mfg_motion import Lookahead
         from rl.mfg_policy import ASSIGNMENT_RULE, MFGPolicy
 
         return MFGPolicy(replace(self.sol, u=self.value), polling=ASSIGNMENT_RULE,
-                         motion="lookahead")
+                         motion="lookahead", lookahead=Lookahead(horizon=self.horizon))
 
     def action_targets(self, core: SwarmCore, action=None) -> torch.Tensor:
         """(I, B, J + 3) the teacher's action at the core's state (``action``: already taken,
@@ -412,6 +414,7 @@ def load_guide(cfg: Any, scenario: Scenario, weight: str = DEFAULT_WEIGHT) -> Gu
                         polling, cfg.guide_motion_weight, weight)
     guide.residual_heading = cfg.heading in TEACHER_HEADINGS  # its zero flies the teacher
     guide.residual_speed = cfg.speed == "teacher"
+    guide.horizon = cfg.guide_lookahead_horizon
     return guide
 
 

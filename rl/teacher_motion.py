@@ -50,27 +50,30 @@ def solution_folder(solution: str) -> Path:
 
 
 @functools.lru_cache(maxsize=4)
-def _controller(solution: str, teacher: str, weight: str):
+def _controller(solution: str, teacher: str, weight: str, horizon: int):
     from mfg.solution_file import load_solution
+    from rl.mfg_motion import Lookahead
     from rl.mfg_policy import ASSIGNMENT_RULE, MFGPolicy, with_value
 
     folder = solution_folder(solution)
     sol = with_value(folder, load_solution(folder))
     motion = "lookahead" if teacher == "mfg-lookahead" else "feedback"
-    return MFGPolicy(sol, polling=ASSIGNMENT_RULE, motion=motion, weight=weight)
+    return MFGPolicy(sol, polling=ASSIGNMENT_RULE, motion=motion, weight=weight,
+                     lookahead=Lookahead(horizon=horizon))
 
 
 def preload(cfg: Any, weight: str) -> None:
     """Load the teacher of a config that flies the residual now, while its folder exists (a
     trainer's temporary solve is removed once its guide has loaded: rl/auto_guide.py)."""
     if uses_teacher_motion(cfg):
-        _controller(cfg.guide_solution, cfg.guide_teacher, weight)
+        _controller(cfg.guide_solution, cfg.guide_teacher, weight, cfg.guide_lookahead_horizon)
 
 
 def teacher_motion(cfg: Any, core: SwarmCore, weight: str) -> tuple[np.ndarray, np.ndarray]:
     """(B, I) heading and speed the teacher flies at the core's state (module docstring);
     its assignment (the lookahead's) scored by ``weight``, the learner's."""
-    policy = _controller(cfg.guide_solution, cfg.guide_teacher, weight)
+    policy = _controller(cfg.guide_solution, cfg.guide_teacher, weight,
+                         cfg.guide_lookahead_horizon)
     if policy.motion == "feedback":  # v*(x, t): no assignment needed
         return policy.velocity(core)
     policy.weight.reset(core)

@@ -236,6 +236,12 @@ class PPOConfig(Validated):
                                             " guide_flight_far_distance, fraction of v_max.",
                                             lo=0.0, hi=1.0, acts_with=flown_by("flight"),
                                             source="ours")
+    guide_lookahead_horizon: int = setting(8, "The 'mfg-lookahead' teacher's horizon h, slots"
+                                           " of realised gain before the equilibrium's value"
+                                           " (rl/mfg_motion.py; 8 is evaluate-mfg's).",
+                                           lo=0, hi=10_000, acts_with=flown_by("mfg-lookahead"),
+                                           source='ours (docs/mfg.md, "The controller\'s'
+                                           ' motion on the 2500 m field")')
     guide_coef: float = setting(1.0, "Weight of the 'kl' regulariser at the start (KL over the"
                                 " sensors + L2 of the continuous head).", lo=0.0, hi=1000.0,
                                 acts_with=guided_by("kl"),

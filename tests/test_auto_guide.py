@@ -10,7 +10,16 @@ import pytest
 
 from mfg.runs.config import from_mapping
 from mfg.system.scenario import Scenario
-from rl.auto_guide import SCREEN_RULES, motion_pays, rule_name, score, settle_guide
+from rl.auto_guide import (
+    LOOKAHEAD_MARGIN,
+    MFG_TEACHERS,
+    SCREEN_RULES,
+    motion_pays,
+    rule_name,
+    score,
+    settle_guide,
+    smooth_teacher,
+)
 from rl.cli import main
 from rl.mfhppo import PPOTrainer
 from rl.train_config import PPOConfig
@@ -45,20 +54,36 @@ def test_a_flying_teacher_where_motion_clearly_pays(tmp_path):
     screen = score({rule_name(r): r.controller() for r in SCREEN_RULES}, sc, 8, 0, tag=1)
     assert motion_pays(screen) and min(screen.values()) < 0.9 * screen["hover"]
     cfg, found = settle_guide(sc, PPOConfig(), 0, tmp_path / "mfg")
-    assert found.choice != "hover" and found.search[found.choice] == min(found.search.values())
+    best = min(found.search, key=found.search.get)
+    assert found.choice == smooth_teacher(found.search, best) != "hover"
+    assert found.search[found.choice] <= (1 + LOOKAHEAD_MARGIN) * found.search[best]
     assert found.search[found.choice] < found.search["hover"]
-    assert "mfg" in found.search  # the equilibrium's controller was a candidate
+    assert set(MFG_TEACHERS) <= set(found.search)  # the equilibrium's controllers competed
     assert cfg.guide == "warm+kl" and cfg.log_std_decay == 2.0
-    assert cfg.guide_teacher == ("mfg" if found.choice == "mfg" else "flight")
+    residual = found.choice in MFG_TEACHERS
+    assert cfg.guide_teacher == (MFG_TEACHERS[found.choice]["guide_teacher"] if residual
+                                 else "flight")
     # an equilibrium teacher is flown as a residual on its motion, a flight rule by 'arrive'
-    residual = found.choice == "mfg"
     assert (cfg.heading, cfg.speed) == (("teacher", "teacher") if residual
                                         else ("relative", "arrive"))
-    # the residual learns from undiscounted returns (the teacher's flight pays late)
-    assert (cfg.gamma, cfg.gae_lambda) == ((1.0, 0.95) if residual else (0.9, 0.9))
+    # the residual learns from undiscounted returns (the teacher's flight pays late) and the
+    # trained one flies its mean
+    assert (cfg.gamma, cfg.gae_lambda, cfg.deterministic_eval) == (
+        (1.0, 0.95, True) if residual else (0.9, 0.9, False))
     # the same seed chooses the same; the search never draws the trainer's streams
     again, _ = settle_guide(sc, PPOConfig(), 0, tmp_path / "mfg")
     assert again == cfg
+
+
+def test_a_lookahead_displaces_the_feedback_only_by_a_margin():
+    """Of the equilibrium's controllers the feedback stays the teacher unless a lookahead beats
+    it by more than LOOKAHEAD_MARGIN; a flight rule or a clearly better lookahead wins as it
+    scores."""
+    near = {"mfg": 10.0044, "mfg lookahead, h = 0": 10.0042, "flight 0.1": 10.6}
+    assert smooth_teacher(near, "mfg lookahead, h = 0") == "mfg"
+    clear = {"mfg": 4.2758, "mfg lookahead, h = 4": 4.2453, "flight 0.1": 4.29}
+    assert smooth_teacher(clear, "mfg lookahead, h = 4") == "mfg lookahead, h = 4"
+    assert smooth_teacher({"mfg": 5.0, "flight 0.1": 4.99}, "flight 0.1") == "flight 0.1"
 
 
 def test_a_key_the_user_set_keeps_its_value():
@@ -163,7 +188,7 @@ def test_train_rl_records_the_choice_and_resume_keeps_it(tmp_path, monkeypatch, 
     recorded = tomllib.loads((work / "config.toml").read_text())["ppo"]
     search = json.loads((work / "teacher_search.json").read_text())
     assert recorded["guide"] == "warm+kl" and search["choice"] != "hover"
-    if search["choice"] == "mfg":
+    if search["choice"].startswith("mfg"):  # an equilibrium teacher: solved in the run
         assert (work / "teacher_mfg" / "solution.npz").is_file()
 
     def no_search(*a, **kw):

@@ -81,6 +81,55 @@ def test_the_residual_on_the_equilibrium_flies_it_at_zero(solved):
     assert np.isfinite(cost).all() and roll.u.shape[:2] == (SC.episode_slots, SC.num_uavs)
 
 
+@pytest.mark.parametrize("horizon", [0, 3])
+def test_the_residual_on_the_lookahead_flies_its_horizon_at_zero(solved, horizon):
+    """guide_teacher = mfg-lookahead with guide_lookahead_horizon = h: the guide's controller
+    is the lookahead of horizon h, and the residual's zero output flies exactly it (the two
+    horizons fly apart somewhere, so the key is not ignored)."""
+    from mfg.solution_file import load_solution
+    from rl.mfg_motion import Lookahead
+    from rl.mfg_policy import MFGPolicy, with_value
+
+    cfg = PPOConfig(**NET, guide="warm+kl", guide_solution=solved, heading="teacher",
+                    speed="teacher", speed_bias=0.0, guide_teacher="mfg-lookahead",
+                    guide_lookahead_horizon=horizon)
+    guide = load_guide(cfg, SC)
+    assert guide.controller().lookahead.horizon == horizon
+    sol = with_value(solved, load_solution(solved))
+    other = MFGPolicy(sol, polling="matching", motion="lookahead",
+                      lookahead=Lookahead(horizon=8))
+    apart = False
+    for core, (heading, speed, sensor) in _states(guide.controller()):
+        zero = torch.zeros(SC.num_uavs, core.batch_size, 2)
+        h, s, _ = env_action(core, zero, torch.from_numpy(sensor.T.copy()), "teacher",
+                             "teacher", None, teacher_motion(cfg, core, DEFAULT_WEIGHT))
+        np.testing.assert_allclose(s, speed, atol=1e-9)
+        moving = speed > 1e-9
+        np.testing.assert_allclose(np.cos(h - heading)[moving], 1.0, atol=1e-9)
+        other.reset(core, np.random.default_rng(0))
+        apart |= not np.allclose(other.act(core)[1], speed)
+    assert apart
+
+
+def test_the_search_offers_every_lookahead_horizon(solved):
+    """The equilibrium's candidates of ppo.guide = auto: its feedback and its lookahead at
+    every horizon of evaluate-mfg's --lookahead-horizon auto, each with the keys that fly it."""
+    from rl.auto_guide import MFG_TEACHERS, mfg_candidates
+    from rl.mfg_motion import HORIZON_CHOICES
+
+    where, candidates = mfg_candidates(SC, PPOConfig(guide_solution=solved), None)
+    assert set(candidates) == set(MFG_TEACHERS) and len(candidates) == 1 + len(HORIZON_CHOICES)
+    for name, keys in MFG_TEACHERS.items():
+        policy = candidates[name]
+        if keys["guide_teacher"] == "mfg":
+            assert policy.motion == "feedback"
+        else:
+            assert policy.motion == "lookahead"
+            assert policy.lookahead.horizon == keys["guide_lookahead_horizon"]
+    assert PPOConfig().guide_lookahead_horizon == MFG_TEACHERS["mfg lookahead"][
+        "guide_lookahead_horizon"] == 8  # evaluate-mfg's default horizon
+
+
 def test_the_toward_heading_turns_the_teacher_to_the_sensor(solved):
     """heading = toward: u_h = 0 flies the equilibrium teacher's heading, u_h = 1 the bearing
     of the chosen sensor, u_h = 0.5 half way between the two (the shorter way round)."""
