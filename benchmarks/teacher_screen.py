@@ -2,7 +2,11 @@
 trains MF-HPPO on a scenario of ``benchmarks/learner_targets.py`` with the given ``ppo`` keys,
 then evaluates it and the teacher it imitated (``trainer.guide.controller()``) on the 100
 common-random-number evaluation episodes of seed 0, and prints one JSON line: both means, the
-paired difference with its 95% CI, the training time and the load.
+paired difference with its 95% CI (for the policy as its config acts, and for its mode and its
+sampled policy each), the training time and the load. With no keys the run is the default
+(``guide = auto`` chooses its teacher on the trainer's own episodes):
+
+    python benchmarks/teacher_screen.py corner 800 auto seed=1
 
     python benchmarks/teacher_screen.py field2500 240 adv guide=warm+kl guide_teacher=flight \\
         guide_flight_speed=0.2 guide_flight_far_speed=0.6 guide_flight_far_distance=400 \\
@@ -52,19 +56,24 @@ def main() -> None:
         trainer.iterate()
     train_s = time.perf_counter() - t0
     ev = from_mapping(Scenario, {**SCENARIOS[scen], "seed": EVAL_SEED})
-    ours = evaluate(trainer.policy(), ev, EVAL_EPISODES, EVAL_SEED)
-    mode = evaluate(PPOPolicy(trainer.net, trainer.cfg, not trainer.cfg.deterministic_eval,
-                              "mode", trainer.matching_weight), ev, EVAL_EPISODES, EVAL_SEED)
+    ours = evaluate(trainer.policy(), ev, EVAL_EPISODES, EVAL_SEED)  # as the config acts
+    # the other of (sampled, mode): the config's deterministic_eval decides which "ours" is
+    other = evaluate(PPOPolicy(trainer.net, trainer.cfg, not trainer.cfg.deterministic_eval,
+                               "other", trainer.matching_weight), ev, EVAL_EPISODES, EVAL_SEED)
+    sampled, mode = (other, ours) if trainer.cfg.deterministic_eval else (ours, other)
     teacher = evaluate(trainer.guide.controller(), ev, EVAL_EPISODES, EVAL_SEED)
     d, h = mean_ci95(ours.avg_aoi - teacher.avg_aoi)
     dm, hm = mean_ci95(mode.avg_aoi - teacher.avg_aoi)
+    ds, hs = mean_ci95(sampled.avg_aoi - teacher.avg_aoi)
     Path("runs").mkdir(exist_ok=True)
     np.savetxt(f"runs/improve_{scen}_{name}.csv", ours.avg_aoi)
     print(json.dumps({"scenario": scen, "name": name, "episodes": episodes, "seed": seed,
                       "sets": sets,
                       "ours": ours.mean, "ours_ci": ours.ci95, "teacher": teacher.mean,
                       "minus_teacher": d, "ci": h, "pct": 100 * d / teacher.mean,
+                      "deterministic_eval": trainer.cfg.deterministic_eval,
                       "mode": mode.mean, "mode_minus_teacher": dm, "mode_ci": hm,
+                      "sampled": sampled.mean, "sampled_minus_teacher": ds, "sampled_ci": hs,
                       "train_s": train_s, "load": [load0, os.getloadavg()[0]]}), flush=True)
 
 
