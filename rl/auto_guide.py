@@ -75,12 +75,13 @@ FLYING: dict[str, Any] = {"guide": "warm+kl", "guide_coef": 5.0, "guide_anneal":
 # it), so PPO's gradient there pointed back toward hovering (the report, "Undiscounted returns").
 # The trained residual flies its mean (``deterministic_eval``): its noise is exploration
 # around a deterministic teacher; the mean scored below the sampled policy on 22 of 26 runs
-# of the report, by 0.016 s on average (its section "The trained residual flies its mean").
+# of docs/reports/learner_auto.md ("The lookahead's horizon in the search, and the residual's
+# mean"), by 0.016 s on average.
 RESIDUAL: dict[str, Any] = {"heading": "teacher", "speed": "teacher", "speed_bias": 0.0,
                             "gamma": 1.0, "gae_lambda": 0.95, "deterministic_eval": True}
 # A lookahead displaces the equilibrium's feedback as the teacher only when it beats it by
 # more than this share on the search's episodes (at the corner depot the two tied, 10.0042 vs
-# 10.0044 s, and the residual on the feedback ended 0.5% lower).
+# 10.0044 s; the residual trained on the feedback ended 1.2% below it, on the lookahead 0.7%).
 LOOKAHEAD_MARGIN = 0.005
 
 
