@@ -33,7 +33,7 @@ def transport_duals(w: np.ndarray, supply: np.ndarray, cap: np.ndarray
     # faster where the UAV mass sits in a few blocks (docs/performance.md, "(g)")
     cost_t = np.zeros((n_cols + 1, n_rows + 1))
     cost_t[:n_cols, :n_rows] = -w.T
-    plan_t, log = _pot().emd(b, a, cost_t, log=True, numItermax=EMD_MAX_ITER)
+    plan_t, log = pot().emd(b, a, cost_t, log=True, numItermax=EMD_MAX_ITER)
     if log.get("warning"):
         raise RuntimeError(f"assignment program not solved: {log['warning']}")
     v = log["u"]  # the transposed program's source potentials are the columns' (classes')
@@ -45,7 +45,7 @@ def transport_duals(w: np.ndarray, supply: np.ndarray, cap: np.ndarray
 POT_BACKENDS = ("PYTORCH", "JAX", "CUPY", "TENSORFLOW")
 
 
-def _pot():
+def pot():
     """POT, imported on first use without its array backends: the network simplex runs on
     numpy arrays, and POT's import of torch was most of the first solve's time
     (docs/performance.md, "(g)"). Where torch is already loaded its backend costs nothing and

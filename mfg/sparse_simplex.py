@@ -17,7 +17,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from mfg.assignment_program import EMD_MAX_ITER, _pot
+from mfg.assignment_program import EMD_MAX_ITER, pot
 
 GROUP_ARCS = 50_000  # arcs per call of the simplex where the program splits into components
 
@@ -32,7 +32,7 @@ def network_simplex(rows, col, w, supply, cap):
     a = np.append(supply, cap.sum())
     b = np.append(cap, supply.sum())
     M = sp.coo_array((cost, (src, dst)), shape=(n_rows + 1, n_cols + 1))
-    G, log = _pot().emd(a, b, M, log=True, numItermax=EMD_MAX_ITER)
+    G, log = pot().emd(a, b, M, log=True, numItermax=EMD_MAX_ITER)
     if log.get("warning"):
         raise RuntimeError(f"assignment program not solved: {log['warning']}")
     flow = np.asarray(sp.csr_array(G)[rows, col]).ravel()  # 0 off the support
