@@ -62,13 +62,9 @@ def test_the_residual_speed_at_zero_flies_the_teacher():
     assert float(guide.targets(obs).speed_u.abs().max()) == 0.0
 
 
-def test_the_residual_on_the_equilibrium_flies_it_at_zero(solved):
-    """heading = speed = teacher with an equilibrium teacher: the zero output flies the
-    teacher's own velocity, and a run trains."""
-    cfg = PPOConfig(**NET, guide="warm+kl", guide_solution=solved, heading="teacher",
-                    speed="teacher", speed_bias=0.0)
-    guide = load_guide(cfg, SC)
-    assert guide.residual_heading and guide.residual_speed
+def _zero_residual_flies_the_teacher(cfg, guide):
+    """Along the guide's own episodes, the residual's zero output flies the teacher's speed and
+    heading exactly; yields each state and the teacher's speed there."""
     for core, (heading, speed, sensor) in _states(guide.controller()):
         zero = torch.zeros(SC.num_uavs, core.batch_size, 2)
         h, s, _ = env_action(core, zero, torch.from_numpy(sensor.T.copy()), "teacher",
@@ -76,6 +72,18 @@ def test_the_residual_on_the_equilibrium_flies_it_at_zero(solved):
         np.testing.assert_allclose(s, speed, atol=1e-9)
         moving = speed > 1e-9
         np.testing.assert_allclose(np.cos(h - heading)[moving], 1.0, atol=1e-9)
+        yield core, speed
+
+
+def test_the_residual_on_the_equilibrium_flies_it_at_zero(solved):
+    """heading = speed = teacher with an equilibrium teacher: the zero output flies the
+    teacher's own velocity, and a run trains."""
+    cfg = PPOConfig(**NET, guide="warm+kl", guide_solution=solved, heading="teacher",
+                    speed="teacher", speed_bias=0.0)
+    guide = load_guide(cfg, SC)
+    assert guide.residual_heading and guide.residual_speed
+    for _ in _zero_residual_flies_the_teacher(cfg, guide):
+        pass
     trainer = PPOTrainer(SC, cfg, 0)
     roll, cost = trainer.collect()
     assert np.isfinite(cost).all() and roll.u.shape[:2] == (SC.episode_slots, SC.num_uavs)
@@ -99,13 +107,7 @@ def test_the_residual_on_the_lookahead_flies_its_horizon_at_zero(solved, horizon
     other = MFGPolicy(sol, polling="matching", motion="lookahead",
                       lookahead=Lookahead(horizon=8))
     apart = False
-    for core, (heading, speed, sensor) in _states(guide.controller()):
-        zero = torch.zeros(SC.num_uavs, core.batch_size, 2)
-        h, s, _ = env_action(core, zero, torch.from_numpy(sensor.T.copy()), "teacher",
-                             "teacher", None, teacher_motion(cfg, core, DEFAULT_WEIGHT))
-        np.testing.assert_allclose(s, speed, atol=1e-9)
-        moving = speed > 1e-9
-        np.testing.assert_allclose(np.cos(h - heading)[moving], 1.0, atol=1e-9)
+    for core, speed in _zero_residual_flies_the_teacher(cfg, guide):
         other.reset(core, np.random.default_rng(0))
         apart |= not np.allclose(other.act(core)[1], speed)
     assert apart
