@@ -24,7 +24,12 @@ exploitability (Nash: what one UAV gains by deviating, sum m0 (u^pop - u*) h^2 >
 cooperative: the Frank-Wolfe gap of eq. 14), the FPK residual (L1 distance of the population
 flow from the flow its best response generates), the HJB residual (relative change of u*), the
 mass error and the wall time. Stop when exploitability <= atol + rtol * the first one, or when
-it is round-off (below ``ROUNDOFF`` x the cost scale: the start is already an equilibrium).
+it is round-off (below ``ROUNDOFF`` x the cost scale: the start is already an equilibrium), or
+(not converged) when it stalls (:data:`STALL_WINDOW`): its best, falling at the rate
+of the last window of iterations, would not reach the tolerance by ``max_iter``. Where the
+coupling jumps with the population (the matching program's prices are piecewise constant in
+it), a step of 1/64 towards the best response can move the gains by 3-5% and the iteration
+crawls at a few 1e-3 of its first exploitability (docs/mfg.md).
 """
 
 from __future__ import annotations
@@ -226,6 +231,12 @@ class Evaluation:
 
 
 ROUNDOFF = 1e-10  # exploitabilities below this x the cost scale are round-off, not a gap
+# A run stalls (stops, NOT converged) when, after at least this many iterations, its best
+# exploitability falling at its geometric rate over the last this many would not reach the
+# tolerance by solver.max_iter (measured: the matching model with 50 UAVs on 20 sensors crawls
+# at 0.003 of its first exploitability, its gains jumping by 3-5% for a step of 1/64). At 50
+# no run that converges within 50 iterations can change (the default solve takes 19).
+STALL_WINDOW = 50
 
 
 def evaluate(problem: Problem, flow: Flow, coupling_fn) -> Evaluation:
@@ -339,6 +350,20 @@ class Solution:
     exploitability: float  # of the returned pure policy, computed afresh
     metrics: dict
     message: str
+    stalled: bool = False  # stopped early, not converged (STALL_WINDOW)
+
+
+def iterations_to_tolerance(best_then: float, best_now: float, window: int,
+                            target: float) -> float:
+    """The iterations the best exploitability needs to fall from ``best_now`` to ``target`` if
+    it keeps the geometric rate at which it fell from ``best_then`` over the last ``window``
+    iterations (infinite where it did not fall): an optimistic projection where the rate
+    slows, as it does when the iteration stalls."""
+    if best_now <= target:
+        return 0.0
+    if best_now >= best_then:
+        return math.inf
+    return window * math.log(target / best_now) / math.log(best_now / best_then)
 
 
 def run_iteration(problem: Problem, mode: str, coupling_fn, on_iteration=None,
@@ -348,6 +373,9 @@ def run_iteration(problem: Problem, mode: str, coupling_fn, on_iteration=None,
     it = BestResponseIteration(problem, coupling_fn)
     state = it.init_state(start)
     converged = False
+    stall = None  # (projected iterations, best, its iteration, best of the window before)
+    best, best_at, best_then = math.inf, 0, math.inf  # best_then: before the last window
+    window = STALL_WINDOW if cfg.atol + cfg.rtol > 0.0 else 0  # no tolerance: run max_iter
     while state.k < cfg.max_iter:
         state = it.step(state)
         rec = state.history[-1]
@@ -357,6 +385,15 @@ def run_iteration(problem: Problem, mode: str, coupling_fn, on_iteration=None,
                 or rec["exploitability"] <= state.roundoff):
             converged = True
             break
+        if rec["exploitability"] < best:
+            best, best_at = rec["exploitability"], rec["iteration"]
+        if window and len(state.history) > window and state.k < cfg.max_iter:
+            best_then = min(best_then, state.history[-window - 1]["exploitability"])
+            target = max(cfg.atol + cfg.rtol * state.first_exploitability, state.roundoff)
+            need = iterations_to_tolerance(best_then, best, window, target)
+            if state.k + need > cfg.max_iter:  # cannot reach the tolerance at this rate
+                stall = (need, best, best_at, best_then)
+                break
     ev = state.last
     flow = ev.best_response
     final = evaluate(problem, flow, coupling_fn)
@@ -369,13 +406,24 @@ def run_iteration(problem: Problem, mode: str, coupling_fn, on_iteration=None,
     elif converged:
         msg = (f"{mode}: converged in {state.k} iterations (exploitability "
                f"{last['exploitability']:.3g}, {last['relative_exploitability']:.2g} of the first)")
+    elif stall is not None:
+        need, best, best_at, best_then = stall
+        scale = max(state.first_exploitability, state.roundoff)
+        fell = (f"fell {1.0 - best / best_then:.0%}" if best < best_then
+                else "did not fall")
+        more = f"~{need:.0f} more" if math.isfinite(need) else "never at that rate"
+        msg = (f"{mode}: NOT converged, stalled after {state.k} iterations: the best"
+               f" exploitability, {best:.3g} ({best / scale:.2g} of the first, iteration"
+               f" {best_at}), {fell} in the last {window}, too slowly for rtol = {cfg.rtol:g}"
+               f" by max_iter = {cfg.max_iter} ({more}); the last is"
+               f" {last['exploitability']:.3g} ({last['relative_exploitability']:.2g})")
     else:
         msg = (f"{mode}: NOT converged after {state.k} iterations: exploitability "
                f"{last['exploitability']:.3g} is {last['relative_exploitability']:.2g} of the"
                f" first, above rtol = {cfg.rtol:g}")
     return Solution(mode, converged, state.k, state.history, ev.vx, ev.vy, ev.u, flow,
                     problem.ages.sensor_ages(a), final.exploitability,
-                    social_metrics(problem, flow, a), msg)
+                    social_metrics(problem, flow, a), msg, stalled=stall is not None)
 
 
 def solve_nash(problem: Problem, on_iteration=None) -> Solution:

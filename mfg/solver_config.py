@@ -52,7 +52,9 @@ class SolverConfig(Validated):
     damping: float = setting(0.5, "Weight of the new best response in the damped fixed point.",
                              lo=0.0, lo_open=True, hi=1.0)
     max_iter: int = setting(300, "Maximum outer iterations.", lo=1, hi=100000)
-    rtol: float = setting(1e-3, "Stop when exploitability <= atol + rtol * the first one.",
+    rtol: float = setting(1e-3, "Stop when exploitability <= atol + rtol * the first one"
+                          " (or, NOT converged, when it stalls: after 50 iterations, when its"
+                          " best at its recent rate would not get there by max_iter).",
                           lo=0.0, hi=1.0, source="MFGLib")
     atol: float = setting(0.0, "Absolute exploitability tolerance (cost units: s of AoI).",
                           lo=0.0, hi=1e6)

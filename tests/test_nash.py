@@ -255,3 +255,43 @@ def test_a_start_that_is_already_an_equilibrium_is_reported_as_round_off():
     assert sol.converged and sol.iterations == 1
     assert "already an equilibrium to round-off" in sol.message
     assert abs(sol.history[0]["relative_exploitability"]) <= 1.0
+
+
+# ---- a coupling that jumps with the population: the iteration stalls, and says so ----
+def test_stall_projection_is_geometric_and_gives_up_without_progress():
+    from mfg.nash import iterations_to_tolerance
+
+    assert iterations_to_tolerance(1.0, 0.5, 50, 0.125) == pytest.approx(100.0)
+    assert iterations_to_tolerance(1.0, 0.1, 50, 0.2) == 0.0
+    assert iterations_to_tolerance(1.0, 1.0, 50, 0.5) == float("inf")
+
+
+def test_matching_iteration_that_stalls_stops_early_and_says_why():
+    """50 UAVs on 20 sensors (2000 m): the assignment program's prices, so the UAVs' gains,
+    jump with the population (a step of 1e-3 towards the best response moves them by a few %
+    of the largest gain), and the iteration crawls at a few 1e-3 of its first exploitability,
+    above rtol = 1e-3 (the n = 32 solve ran all 300 iterations to 0.0034 of the first). It
+    stops once its best, at its rate over the last STALL_WINDOW iterations, cannot reach the
+    tolerance by max_iter: NOT converged, saying how far it got."""
+    from mfg.nash import STALL_WINDOW, evaluate
+    from mfg.population import mix_populations
+
+    pr = make_problem(Scenario(num_uavs=50, num_sensors=20, area=2000.0),
+                      SolverConfig(n=16, max_iter=100))
+    sol = solve_nash(pr)
+    e = np.array([r["exploitability"] for r in sol.history])
+    assert not sol.converged and sol.stalled
+    assert STALL_WINDOW < sol.iterations < 100
+    assert f"NOT converged, stalled after {sol.iterations} iterations" in sol.message
+    assert "rtol = 0.001 by max_iter = 100" in sol.message
+    assert e.min() > 1e-3 * e[0]  # the plateau: never within the tolerance
+    # the cause: along the segment towards the best response the gains are piecewise smooth
+    # and jump (measured: changes of 3e-6 to 2e-5 of the largest gain between neighbouring
+    # steps, and jumps of 3.7-4.9%)
+    ev = evaluate(pr, sol.flow, nash_coupling)
+    gains = [evaluate(pr, mix_populations(pr, sol.flow, ev.best_response, t),
+                      nash_coupling).coupling.f for t in np.geomspace(1e-4, 1 / 64, 8)]
+    change = np.array([np.max(np.abs(b - a)) for a, b in zip(gains[:-1], gains[1:],
+                                                             strict=True)])
+    change /= np.max(np.abs(ev.coupling.f))
+    assert change.max() > 0.01 and change.min() < 1e-4
