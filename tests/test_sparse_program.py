@@ -15,6 +15,19 @@ from mfg.sparse_start import block_tiles, class_tiles, start_arcs
 from mfg.system.scenario import Scenario
 
 
+def as_program(p: np.ndarray, per_class: int, removable: np.ndarray, cap: np.ndarray,
+               supply: np.ndarray):
+    """(links, bins, bin_class, supply, dense w) of the links p (rows, classes), ``per_class``
+    bins per class with their removable ages and capacities."""
+    bin_class = np.repeat(np.arange(p.shape[1]), per_class)
+    ptr = np.concatenate([[0], np.cumsum((p > 0).sum(axis=1))]).astype(np.int64)
+    r, c = np.nonzero(p)
+    links = LinkRows(ptr, c.astype(np.int64), p[r, c])
+    bins = ClassBins(np.arange(0, len(bin_class) + 1, per_class).astype(np.int64), removable,
+                     cap)
+    return links, bins, bin_class, supply, p[:, bin_class] * removable
+
+
 def random_program(seed: int, rows: int = 7, classes: int = 20, per_class: int = 3,
                    reach: float = 0.4):
     """A program with the matching model's structure: w = p(row, class) x removable(bin),
@@ -26,43 +39,32 @@ def random_program(seed: int, rows: int = 7, classes: int = 20, per_class: int =
     cap = rng.uniform(0.05, 1.0, len(bin_class))
     supply = rng.uniform(0.1, 2.0, rows) * (per_class * classes * 0.5 / rows) * rng.uniform(
         0.2, 1.5)
-    ptr = np.concatenate([[0], np.cumsum((p > 0).sum(axis=1))]).astype(np.int64)
-    r, c = np.nonzero(p)
-    links = LinkRows(ptr, c.astype(np.int64), p[r, c])
-    bins = ClassBins(np.arange(0, len(bin_class) + 1, per_class).astype(np.int64), removable,
-                     cap)
-    return links, bins, bin_class, supply, p[:, bin_class] * removable
+    return as_program(p, per_class, removable, cap, supply)
 
 
 @pytest.mark.parametrize("seed", range(12))
 def test_the_sparse_program_is_the_dense_one(seed):
     links, bins, bin_class, supply, w = random_program(seed)
-    pi, psi = exact_assignment(w, supply, bins.cap)
     plan = sparse_assignment(links, bins, bin_class, supply)
+    assert w[plan.row, plan.bin] == pytest.approx(plan.p * bins.removable[plan.bin])
+    assert_the_dense_program(plan, w, supply, bins)
+
+
+def assert_the_dense_program(plan, w, supply, bins):
+    """``plan`` is the dense program's optimum: objective, a feasible plan, marginals, least
+    prices."""
+    pi, psi = exact_assignment(w, supply, bins.cap)
     sparse_pi = np.zeros_like(w)
     sparse_pi[plan.row, plan.bin] = plan.flow
-    assert w[plan.row, plan.bin] == pytest.approx(plan.p * bins.removable[plan.bin])
     assert np.sum(sparse_pi * w) == pytest.approx(np.sum(pi * w), rel=1e-12)
-    # the plan is feasible; with continuous random data the optimum is unique, but for the
-    # polls of no weight (the dense program's arcs out of range, an idle poll's equal)
     assert np.all(sparse_pi.sum(axis=1) <= supply * (1 + 1e-12))
     assert np.all(sparse_pi.sum(axis=0) <= bins.cap * (1 + 1e-12))
+    # with continuous random data the optimum is unique, but for the polls of no weight (the
+    # dense program's arcs out of range, an idle poll's equal)
     useful = np.where(w > 0, pi, 0.0)
     assert sparse_pi.sum(axis=1) == pytest.approx(useful.sum(axis=1), abs=1e-10)
     assert sparse_pi.sum(axis=0) == pytest.approx(useful.sum(axis=0), abs=1e-10)
     assert plan.psi == pytest.approx(psi, abs=1e-9)  # the least prices: unique
-
-
-def assert_the_dense_program(plan, w, supply, bins):
-    """``plan`` is the dense program's optimum: objective, marginals, least prices."""
-    pi, psi = exact_assignment(w, supply, bins.cap)
-    sparse_pi = np.zeros_like(w)
-    sparse_pi[plan.row, plan.bin] = plan.flow
-    assert np.sum(sparse_pi * w) == pytest.approx(np.sum(pi * w), rel=1e-12)
-    useful = np.where(w > 0, pi, 0.0)
-    assert sparse_pi.sum(axis=1) == pytest.approx(useful.sum(axis=1), abs=1e-10)
-    assert sparse_pi.sum(axis=0) == pytest.approx(useful.sum(axis=0), abs=1e-10)
-    assert plan.psi == pytest.approx(psi, abs=1e-9)
 
 
 def line_program(seed: int, rows: int = 24, per_row: int = 3, per_class: int = 4,
@@ -80,12 +82,7 @@ def line_program(seed: int, rows: int = 24, per_row: int = 3, per_class: int = 4
     removable = rng.uniform(0.0, 30.0, len(bin_class))
     cap = rng.uniform(0.05, 1.0, len(bin_class))
     supply = rng.uniform(0.5, 2.0, rows) * rng.uniform(0.5, 3.0)
-    ptr = np.concatenate([[0], np.cumsum((p > 0).sum(axis=1))]).astype(np.int64)
-    r, c = np.nonzero(p)
-    links = LinkRows(ptr, c.astype(np.int64), p[r, c])
-    bins = ClassBins(np.arange(0, len(bin_class) + 1, per_class).astype(np.int64), removable,
-                     cap)
-    return links, bins, bin_class, supply, p[:, bin_class] * removable
+    return as_program(p, per_class, removable, cap, supply)
 
 
 @pytest.mark.parametrize("seed", range(10))
