@@ -162,8 +162,7 @@ def mfg_candidates(scenario: Scenario, cfg: PPOConfig, folder: Path | None):
     and the lookahead motion: ``guide_solution``'s when set, else solved here into ``folder``
     (None: not solved, the flight rules compete alone)."""
     from mfg.solution_file import load_solution, read_value
-    from rl.mfg_motion import Lookahead
-    from rl.mfg_policy import MFGPolicy
+    from rl.teacher_motion import equilibrium_controller
 
     if cfg.guide_solution:
         where = Path(cfg.guide_solution)
@@ -174,9 +173,9 @@ def mfg_candidates(scenario: Scenario, cfg: PPOConfig, folder: Path | None):
     else:
         where = folder
         sol = solve_teacher(scenario, where)
-    return where, {name: MFGPolicy(sol, polling="matching", motion="lookahead",
-                                   lookahead=Lookahead(horizon=keys["guide_lookahead_horizon"]))
-                   if "guide_lookahead_horizon" in keys else MFGPolicy(sol, polling="matching")
+    return where, {name: equilibrium_controller(
+                       sol, keys["guide_teacher"],
+                       keys.get("guide_lookahead_horizon", DEFAULT_LOOKAHEAD.horizon))
                    for name, keys in MFG_TEACHERS.items()}
 
 

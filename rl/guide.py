@@ -62,6 +62,7 @@ from rl.core import SwarmCore
 from rl.evaluate import run_episodes
 from rl.guide_parts import EQUILIBRIUM_TEACHERS
 from rl.indices import DEFAULT_WEIGHT, make_weight
+from rl.mfg_motion import DEFAULT_LOOKAHEAD
 from rl.sensor_obs import CONTEXT_FEATURES, SENSOR_FEATURES, split_sensor_observation
 from rl.train_config import TEACHER_HEADINGS, assignment_groups, guide_parts
 
@@ -271,15 +272,14 @@ class LookaheadGuide(Guide):
     warm start records them on the teacher's episodes."""
 
     recorded = True
-    horizon = 8  # the lookahead's (ppo.guide_lookahead_horizon; set by load_guide)
+    horizon = DEFAULT_LOOKAHEAD.horizon  # ppo.guide_lookahead_horizon, set by load_guide
 
     def controller(self):
         """The matching equilibrium's controller, lookahead motion (value u included)."""
-        from rl.mfg_motion import Lookahead
-        from rl.mfg_policy import ASSIGNMENT_RULE, MFGPolicy
+        from rl.teacher_motion import equilibrium_controller
 
-        return MFGPolicy(replace(self.sol, u=self.value), polling=ASSIGNMENT_RULE,
-                         motion="lookahead", lookahead=Lookahead(horizon=self.horizon))
+        return equilibrium_controller(replace(self.sol, u=self.value), "mfg-lookahead",
+                                      self.horizon)
 
     def action_targets(self, core: SwarmCore, action=None) -> torch.Tensor:
         """(I, B, J + 3) the teacher's action at the core's state (``action``: already taken,

@@ -49,17 +49,27 @@ def solution_folder(solution: str) -> Path:
     return folder
 
 
+def equilibrium_controller(sol: Any, teacher: str, horizon: int, weight: str | None = None):
+    """The controller of equilibrium teacher ``teacher`` (``mfg``: the feedback v*;
+    ``mfg-lookahead``: the lookahead of ``horizon`` slots, which needs ``sol``'s value u),
+    polling the assignment scored by ``weight`` (None: the default weight)."""
+    from rl.mfg_motion import Lookahead
+    from rl.mfg_policy import ASSIGNMENT_RULE, MFGPolicy
+
+    motion = "lookahead" if teacher == "mfg-lookahead" else "feedback"
+    return MFGPolicy(sol, polling=ASSIGNMENT_RULE, motion=motion,
+                     lookahead=Lookahead(horizon=horizon),
+                     **({} if weight is None else {"weight": weight}))
+
+
 @functools.lru_cache(maxsize=4)
 def _controller(solution: str, teacher: str, weight: str, horizon: int):
     from mfg.solution_file import load_solution
-    from rl.mfg_motion import Lookahead
-    from rl.mfg_policy import ASSIGNMENT_RULE, MFGPolicy, with_value
+    from rl.mfg_policy import with_value
 
     folder = solution_folder(solution)
-    sol = with_value(folder, load_solution(folder))
-    motion = "lookahead" if teacher == "mfg-lookahead" else "feedback"
-    return MFGPolicy(sol, polling=ASSIGNMENT_RULE, motion=motion, weight=weight,
-                     lookahead=Lookahead(horizon=horizon))
+    return equilibrium_controller(with_value(folder, load_solution(folder)), teacher, horizon,
+                                  weight)
 
 
 def preload(cfg: Any, weight: str) -> None:
