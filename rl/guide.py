@@ -275,11 +275,12 @@ class LookaheadGuide(Guide):
     horizon = DEFAULT_LOOKAHEAD.horizon  # ppo.guide_lookahead_horizon, set by load_guide
 
     def controller(self):
-        """The matching equilibrium's controller, lookahead motion (value u included)."""
+        """The matching equilibrium's controller, lookahead motion (value u included), its
+        assignment scored by the learner's weight."""
         from rl.teacher_motion import equilibrium_controller
 
         return equilibrium_controller(replace(self.sol, u=self.value), "mfg-lookahead",
-                                      self.horizon)
+                                      self.horizon, self.weight)
 
     def action_targets(self, core: SwarmCore, action=None) -> torch.Tensor:
         """(I, B, J + 3) the teacher's action at the core's state (``action``: already taken,

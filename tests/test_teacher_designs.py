@@ -113,6 +113,15 @@ def test_the_residual_on_the_lookahead_flies_its_horizon_at_zero(solved, horizon
     assert apart
 
 
+def test_the_lookahead_teacher_scores_the_learners_weight(solved):
+    """The lookahead guide's controller polls by the learner's assignment weight, as the
+    residual's teacher motion and the feedback guide do."""
+    cfg = PPOConfig(**NET, guide="warm+kl", guide_solution=solved,
+                    guide_teacher="mfg-lookahead")
+    for weight in ("linear", "whittle"):
+        assert load_guide(cfg, SC, weight).controller().weight.name == weight
+
+
 def test_the_search_offers_every_lookahead_horizon(solved):
     """The equilibrium's candidates of ppo.guide = auto: its feedback and its lookahead at
     every horizon of evaluate-mfg's --lookahead-horizon auto, each with the keys that fly it."""
