@@ -43,7 +43,7 @@ from rl.ppo import RunningMeanStd, normalise, ppo_clip_loss
 from rl.ppo_policy import PPOPolicy, act, build_network
 from rl.seeding import trainer_streams
 from rl.sensor_net import SensorActorCritic
-from rl.sensor_obs import difference_reward, reach_potential
+from rl.sensor_obs import delivered_sensors, difference_reward, lasting_reward, reach_potential
 from rl.teacher_motion import preload
 from rl.train_config import PPOConfig, guide_parts
 
@@ -119,6 +119,10 @@ class PPOTrainer:
                                                 "teacher": []}
         record = self.guide_kl and self.guide.recorded  # the teacher's own acts as targets
         potentials = [phi(core) for _, phi in self.shapers]  # Phi(s_t), shaping only
+        if cfg.reward == "lasting":  # each slot's credit, sensors and deliveries
+            credit = np.empty_like(rewards)
+            sensors = np.empty((steps, sc.num_uavs, batch), dtype=np.int64)
+            delivered = np.empty((steps, batch, sc.num_sensors), dtype=bool)
         for t in range(steps):
             rec["h"].append(state[0])
             rec["c"].append(state[1])
@@ -132,6 +136,13 @@ class PPOTrainer:
             if cfg.reward == "difference":
                 rewards[t] = difference_reward(removable, step["action"][2], res.success,
                                                core.aoi_scale).T
+            elif cfg.reward == "lasting":  # credited once the episode's deliveries are known
+                credit[t] = difference_reward(removable, step["action"][2], res.success,
+                                              core.aoi_scale).T
+                sensors[t] = step["action"][2].T
+                delivered[t] = delivered_sensors(step["action"][2], res.success,
+                                                 sc.num_sensors)
+                rewards[t] = 0.0
             else:
                 rewards[t] = (-res.cost / core.aoi_scale)[None, :]
             if step["charge"] is not None:  # the displaced UAVs' loss (announce_charge)
@@ -147,6 +158,8 @@ class PPOTrainer:
             for k, parts in masks.items():
                 if step.get(k) is not None:
                     parts.append(step[k][0])
+        if cfg.reward == "lasting":
+            rewards += lasting_reward(credit, sensors, delivered, cfg.gamma)
         starts = torch.zeros(steps, batch, dtype=torch.bool)
         starts[0] = True
         roll = Rollout(**{k: torch.stack(v) for k, v in rec.items()},

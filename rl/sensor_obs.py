@@ -212,6 +212,38 @@ def difference_reward(residual_before: np.ndarray, sensor: np.ndarray, success: 
     return np.where(alone, residual_before[rows, sensor], 0.0) / scale
 
 
+def delivered_sensors(sensor: np.ndarray, success: np.ndarray, num_sensors: int) -> np.ndarray:
+    """(B, J) whether some UAV delivered sensor j this slot (``sensor``, ``success``: (B, I))."""
+    b, n = sensor.shape
+    delivered = np.zeros((b, num_sensors), dtype=bool)
+    rows = np.broadcast_to(np.arange(b)[:, None], (b, n))
+    delivered[rows[success], sensor[success]] = True
+    return delivered
+
+
+def lasting_reward(credit: np.ndarray, sensor: np.ndarray, delivered: np.ndarray,
+                   gamma: float) -> np.ndarray:
+    """(T, I, B) the exact counterfactual of the episode's (gamma-discounted) team cost, per
+    UAV and slot: the one-slot difference reward ``credit`` (T, I, B) times the discounted
+    number of slots its removal lasts, up to the next delivery of that sensor by anyone (or
+    the horizon), sum_{s=t}^{t_next-1} gamma^(s-t).
+
+    Why: a delivery at slot t lowers A_j by its removal in every slot until j is delivered
+    again (then both ages restart at S_j + dt), so the one-slot credit alone sums, undiscounted,
+    to minus the ages at the horizon, not to the episode's AoI. ``sensor``: (T, I, B) the UAVs'
+    sensors; ``delivered``: (T, B, J) whether j was delivered at slot t."""
+    steps, _, batch = credit.shape
+    following = np.full(delivered.shape[1:], steps)  # (B, J) the next delivery's slot
+    cols = np.arange(batch)[None, :]
+    out = np.empty_like(credit)
+    for t in range(steps - 1, -1, -1):
+        lasts = following[cols, sensor[t]] - t  # (I, B) slots the removal lasts
+        weight = lasts if gamma == 1.0 else (1.0 - gamma ** lasts) / (1.0 - gamma)
+        out[t] = credit[t] * weight
+        following[delivered[t]] = t
+    return out
+
+
 def reach_potential(core: SwarmCore) -> np.ndarray:
     """(B, I) Phi_i = sum_j (A_j - S_j) p_ij / scale: the age within UAV i's reach from where
     it is, the potential of the optional potential-based shaping (``ppo.shaping``)."""

@@ -34,6 +34,13 @@ REWARD_DOC = ("Per-UAV reward: 'difference' = the exact one-slot counterfactual 
               " (the age UAV i's delivery removed when it alone delivered that sensor), 'team'"
               " = -c(t) for every UAV (the paper). The reported metric is the swarm's AoI"
               " either way.")
+# PPO's rewards add 'lasting': the difference reward times the (discounted) slots its removal
+# lasts, the exact counterfactual of the episode's team cost (rl.sensor_obs.lasting_reward).
+PPO_REWARDS = (*REWARDS, "lasting")
+PPO_REWARD_DOC = (REWARD_DOC + " 'lasting' = the difference reward times the (discounted) number"
+                  " of slots the removal lasts, until that sensor's next delivery: summed"
+                  " over the episode it is the team's AoI, where the one-slot credit"
+                  " undiscounted sums to the ages at the horizon.")
 # The heading output: relative to the bearing of the chosen sensor, or an absolute angle.
 HEADINGS = ("relative", "absolute", "teacher", "toward")
 # The headings measured from the equilibrium teacher's (rl/teacher_motion.py): 0 flies it.
@@ -64,8 +71,8 @@ class PPOConfig(Validated):
     candidates: int = setting(0, "Large swarms: each UAV sees and scores only its K best"
                               " sensors in reach (rl/sensor_topk.py); 0 = every sensor.", lo=0,
                               hi=100000, source="ours (docs/performance.md)")
-    reward: str = setting("difference", REWARD_DOC,
-                          choices=REWARDS, source="ours (docs/rl.md)")
+    reward: str = setting("difference", PPO_REWARD_DOC,
+                          choices=PPO_REWARDS, source="ours (docs/rl.md)")
     assignment: str = setting("assigned", "What the network sees of this slot's"
                               " max-weight assignment, which each UAV computes from what it"
                               " observes (arch = sensor; rl/sensor_obs.py): 'none', or a"
