@@ -15,6 +15,8 @@ paired difference with its 95% CI, the training time and the peak memory.
     python benchmarks/learner_targets.py paper --algo madqn
     python benchmarks/learner_targets.py paper --preset literal  # the paper's literal design
     python benchmarks/learner_targets.py uavs30 --episodes 400    # a Fig. 3a / 3b point
+    python benchmarks/learner_targets.py depot --scenario-set num_uavs=8 \
+        --scenario-set depot_x=0.5 --scenario-set depot_y=0.05 --mfg-best DIR  # your own
 
 On the motion scenarios (depot, field2500) it also flies the matching heuristic at every speed
 fraction of ``FLIGHT_FRACTIONS`` on the same episodes and prints issue 22's motion targets: the
@@ -42,7 +44,7 @@ import numpy as np
 import torch
 
 from compare.stats import mean_ci95
-from mfg.runs.config import UserInputError, from_mapping
+from mfg.runs.config import UserInputError
 from mfg.runs.machine import with_load
 from mfg.system.scenario import Scenario
 from rl.evaluate import EvalResult, evaluate
@@ -212,6 +214,9 @@ def main() -> None:
                     help="PPO training episodes (0: the initial policy, e.g. a warm start's clone)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--set", dest="overrides", action="append", default=[])
+    ap.add_argument("--scenario-set", dest="scenario_sets", metavar="KEY=V", action="append",
+                    default=[], help="a scenario key on top of SCENARIO's (a scenario of your"
+                                     " own; its motion rows are printed too)")
     ap.add_argument("--mfg", action="store_true", help="also the MFG controller (solves it)")
     ap.add_argument("--mfg-solution", metavar="DIR", type=Path, default=None,
                     help="also the controller of this solve-mfg solution (e.g. the guide's)")
@@ -224,7 +229,8 @@ def main() -> None:
     torch.set_num_threads(1)
     section = learner(args.algo).section
     overrides = [*(f"{k}={v}" for k, v in SCENARIOS[args.scenario].items()),
-                 f"seed={args.seed}", *(f"{section}.{pair}" for pair in args.overrides)]
+                 *args.scenario_sets, f"seed={args.seed}",
+                 *(f"{section}.{pair}" for pair in args.overrides)]
     t0 = time.perf_counter()  # the warm start's cloning (in make_trainer) counts as training
     try:
         scenario, cfg = resolve_configs(args.algo, args.preset, None, overrides)
@@ -232,8 +238,9 @@ def main() -> None:
     except UserInputError as exc:  # one line, exit 2, as train-rl does
         print(f"learner_targets.py: {exc}", file=sys.stderr)
         sys.exit(2)
-    eval_sc = from_mapping(Scenario, {**SCENARIOS[args.scenario], "seed": EVAL_SEED})
-    print(with_load(f"{args.scenario}: {args.algo} --preset {args.preset}"
+    eval_sc = replace(scenario, seed=EVAL_SEED)
+    own = " ".join(args.scenario_sets)
+    print(with_load(f"{args.scenario} {own}: {args.algo} --preset {args.preset}"
                     f" {' '.join(args.overrides)}, {args.episodes} episodes, seed {args.seed}"))
     while trainer.episodes_done < args.episodes:
         row = trainer.iterate()
@@ -275,7 +282,7 @@ def main() -> None:
         for name, res in mfg_best(eval_sc, args.mfg_best).items():
             others[name] = res
     motion: list[str] = []
-    if args.scenario in MOTION_SCENARIOS and args.algo != "madqn":
+    if (args.scenario in MOTION_SCENARIOS or args.scenario_sets) and args.algo != "madqn":
         frac, flights = best_flight(eval_sc)
         for f, res in flights.items():
             others[f"matching at {f:.2f} v_max"] = res
@@ -301,7 +308,8 @@ def main() -> None:
         print(f"mode: {ratio_line(others[f'{args.algo} mode'], others['matching'], floor)}")
     for line in motion:
         print(line)
-    print(json.dumps({"scenario": args.scenario, "algo": args.algo, "preset": args.preset,
+    print(json.dumps({"scenario": args.scenario, "scenario_sets": args.scenario_sets,
+                      "algo": args.algo, "preset": args.preset,
                       "overrides": args.overrides, "episodes": args.episodes,
                       "avg_aoi": ours.mean, "train_s": train_s, "peak_gb": peak_gb,
                       "floor_avg_aoi": floor.mean,
