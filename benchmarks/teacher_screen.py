@@ -74,7 +74,10 @@ def main() -> None:
                       "deterministic_eval": trainer.cfg.deterministic_eval,
                       "mode": mode.mean, "mode_minus_teacher": dm, "mode_ci": hm,
                       "sampled": sampled.mean, "sampled_minus_teacher": ds, "sampled_ci": hs,
-                      "train_s": train_s, "load": [load0, os.getloadavg()[0]]}), flush=True)
+                      "train_s": train_s, "load": [load0, os.getloadavg()[0]],
+                      **({"choice": search.choice, "trial": search.trial}
+                         if (search := trainer.teacher_search) is not None else {})}),
+          flush=True)
 
 
 if __name__ == "__main__":

@@ -28,7 +28,7 @@ import contextlib
 import json
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -79,10 +79,12 @@ FLYING: dict[str, Any] = {"guide": "warm+kl", "guide_coef": 5.0, "guide_anneal":
 # mean"), by 0.016 s on average.
 RESIDUAL: dict[str, Any] = {"heading": "teacher", "speed": "teacher", "speed_bias": 0.0,
                             "gamma": 1.0, "gae_lambda": 0.95, "deterministic_eval": True}
-# A lookahead displaces the equilibrium's feedback as the teacher only when it beats it by
-# more than this share on the search's episodes (at the corner depot the two tied, 10.0042 vs
-# 10.0044 s; the residual trained on the feedback ended 1.2% below it, on the lookahead 0.7%).
-LOOKAHEAD_MARGIN = 0.005
+# A lookahead displaces the equilibrium's feedback as the teacher only where it is surely
+# better: the paired 95% CI of their difference on the search's episodes lies below 0
+# (smooth_teacher). Why: the residual learns more on the feedback; at the corner depot it
+# ended 1.0-1.2% below the feedback on the four training seeds that it taught, 0.2-0.7% below
+# a lookahead (docs/reports/learner_auto.md, "Which equilibrium controller teaches").
+LOOKAHEAD_CI_Z = 1.96
 
 
 @dataclass
@@ -110,15 +112,28 @@ def rule_name(rule: FlightRule) -> str:
     return f"flight {rule.speed:g}{far}"
 
 
+def slot_costs(controllers: dict[str, Any], scenario: Scenario, episodes: int, seed: int,
+               tag: int) -> dict[str, np.ndarray]:
+    """Each controller's cost per slot and episode (T, B) on the same ``episodes`` episodes of
+    the stream ``SeedSequence([seed, 34, tag])`` (common random numbers)."""
+    env_ss, policy_ss = np.random.SeedSequence([seed, 34, tag]).spawn(2)
+    core = SwarmCore(scenario, episodes)
+    return {name: run_episodes(c, core, np.random.default_rng(env_ss),
+                               np.random.default_rng(policy_ss))[0]
+            for name, c in controllers.items()}
+
+
 def score(controllers: dict[str, Any], scenario: Scenario, episodes: int, seed: int,
           tag: int) -> dict[str, float]:
     """Mean average AoI of each controller on the same ``episodes`` episodes of the stream
     ``SeedSequence([seed, 34, tag])`` (common random numbers)."""
-    env_ss, policy_ss = np.random.SeedSequence([seed, 34, tag]).spawn(2)
-    core = SwarmCore(scenario, episodes)
-    return {name: float(run_episodes(c, core, np.random.default_rng(env_ss),
-                                     np.random.default_rng(policy_ss))[0].mean())
-            for name, c in controllers.items()}
+    return {name: float(c.mean())
+            for name, c in slot_costs(controllers, scenario, episodes, seed, tag).items()}
+
+
+def screen_gain(screen: dict[str, float]) -> float:
+    """How much lower the screen's best flight scores than hovering, a share of hovering's."""
+    return 1.0 - min(v for k, v in screen.items() if k != "hover") / screen["hover"]
 
 
 def motion_pays(screen: dict[str, float]) -> bool:
@@ -179,15 +194,16 @@ def mfg_candidates(scenario: Scenario, cfg: PPOConfig, folder: Path | None):
                    for name, keys in MFG_TEACHERS.items()}
 
 
-def smooth_teacher(search: dict[str, float], best: str) -> str:
-    """``best``, or the equilibrium's feedback where ``best`` is one of its lookaheads and the
-    feedback scores within ``LOOKAHEAD_MARGIN`` of it: the residual learns more on top of the
-    smooth v*(x, t) than on the lookahead's choice among candidates (docs/reports/
-    learner_auto.md, "The lookahead's horizon in the search")."""
-    if best != "mfg" and best in MFG_TEACHERS and "mfg" in search and \
-            search["mfg"] <= (1.0 + LOOKAHEAD_MARGIN) * search[best]:
-        return "mfg"
-    return best
+def smooth_teacher(per_episode: dict[str, np.ndarray], best: str) -> str:
+    """``best``, or the equilibrium's feedback where ``best`` is one of its lookaheads that is
+    not below the feedback beyond the search's noise: the paired 95% CI of their difference
+    on the search's episodes (``per_episode``: each candidate's average AoI per episode)
+    reaches 0 (``LOOKAHEAD_CI_Z``)."""
+    if best == "mfg" or best not in MFG_TEACHERS or "mfg" not in per_episode:
+        return best
+    diff = per_episode[best] - per_episode["mfg"]
+    upper = diff.mean() + LOOKAHEAD_CI_Z * diff.std(ddof=1) / np.sqrt(diff.size)
+    return "mfg" if upper >= 0.0 else best
 
 
 def flying_settings(cfg: PPOConfig, teacher: dict[str, Any]) -> dict[str, Any]:
@@ -200,12 +216,14 @@ def flying_settings(cfg: PPOConfig, teacher: dict[str, Any]) -> dict[str, Any]:
 
 
 def settle_guide(scenario: Scenario, cfg: PPOConfig, seed: int,
-                 solution_dir: Path | None = None) -> tuple[PPOConfig, TeacherSearch | None]:
+                 solution_dir: Path | None = None, say: Callable[[str], None] | None = None
+                 ) -> tuple[PPOConfig, TeacherSearch | None]:
     """``cfg`` with ``guide = auto`` replaced by what the learner's own episodes choose
     (module doc) and the search's record; any other config as it is, with None. The
     equilibrium is solved into ``solution_dir`` (it must outlive the guide's loading: see
     :func:`teacher_folder`); None leaves it out of the search unless ``guide_solution``
-    names one."""
+    names one. ``say`` reports each long step."""
+    say = say or (lambda text: None)
     if cfg.guide != AUTO:
         return cfg, None
     t0 = time.perf_counter()
@@ -215,13 +233,17 @@ def settle_guide(scenario: Scenario, cfg: PPOConfig, seed: int,
         found = TeacherSearch("hover", screen, settings={"guide": "none"})
         found.seconds = time.perf_counter() - t0
         return unguided(cfg), found
+    say(f"motion pays here (the screen's best flight {screen_gain(screen):.1%} below hovering):"
+        f" searching the teacher on {SEARCH_EPISODES} episodes")
     candidates: dict[str, Any] = {rule_name(r): r.controller() for r in TEACHER_RULES}
     solution, equilibrium = (None, {}) if cfg.speed == "teacher" else \
         mfg_candidates(scenario, cfg, solution_dir)  # a residual on a flight rule needs one
-    search = score({**candidates, **equilibrium}, scenario, SEARCH_EPISODES, seed, tag=2)
-    best = smooth_teacher(search, min(search, key=search.get))
+    costs = slot_costs({**candidates, **equilibrium}, scenario, SEARCH_EPISODES, seed, tag=2)
+    search = {name: float(c.mean()) for name, c in costs.items()}
+    best = smooth_teacher({name: c.mean(axis=0) for name, c in costs.items()},
+                          min(search, key=search.get))
     if best in equilibrium:
-        teacher = {**MFG_TEACHERS[best], "guide_solution": str(solution), **RESIDUAL}
+        teacher = equilibrium_teacher(best, solution)
     elif best == "hover":  # no flight pays on the longer search: imitate nothing
         found = TeacherSearch("hover", screen, search, settings={"guide": "none"})
         found.seconds = time.perf_counter() - t0
@@ -234,8 +256,14 @@ def settle_guide(scenario: Scenario, cfg: PPOConfig, seed: int,
                    "guide_flight_far_distance": rule.far_distance,
                    "guide_solution": ""}  # a flight rule has no solution (a named one unused)
     settings = flying_settings(cfg, teacher)
+    say(f"teacher: {best}")
     found = TeacherSearch(best, screen, search, time.perf_counter() - t0, settings)
     return replace(cfg, **settings), found
+
+
+def equilibrium_teacher(name: str, solution: Path | None) -> dict[str, Any]:
+    """The keys that make the equilibrium's candidate ``name`` the residual's teacher."""
+    return {**MFG_TEACHERS[name], "guide_solution": str(solution), **RESIDUAL}
 
 
 @contextlib.contextmanager

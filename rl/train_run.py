@@ -25,6 +25,7 @@ import torch
 
 from mfg.runs.config import UserInputError, dumps_toml, load_with_sections, to_mapping
 from mfg.runs.files import write_text
+from mfg.runs.progress import say
 from mfg.runs.results import (
     check_out_dir,
     check_out_path,
@@ -268,7 +269,7 @@ def settle_teacher(run: LearnerRun) -> LearnerRun:
     if recorded is not None:
         return replace(run, cfg=recorded)
     cfg, found = settle_guide(run.scenario, run.cfg, run.scenario.seed,
-                              run.work / MFG_TEACHER_DIR)
+                              run.work / MFG_TEACHER_DIR, lambda text: say(run.prog, text))
     if (run.work / "config.toml").is_file():  # train-rl's (an experiment cell has its own)
         write_text(run.work / "config.toml", dumps_toml(replace(run, cfg=cfg).settings))
     write_json(run.work / TEACHER_SEARCH_FILE, found.as_dict())

@@ -6,18 +6,21 @@ import json
 import tomllib
 from dataclasses import replace
 
+import numpy as np
 import pytest
 
 from mfg.runs.config import from_mapping
 from mfg.system.scenario import Scenario
 from rl.auto_guide import (
-    LOOKAHEAD_MARGIN,
     MFG_TEACHERS,
     SCREEN_RULES,
+    TEACHER_RULES,
+    mfg_candidates,
     motion_pays,
     rule_name,
     score,
     settle_guide,
+    slot_costs,
     smooth_teacher,
 )
 from rl.cli import main
@@ -55,8 +58,7 @@ def test_a_flying_teacher_where_motion_clearly_pays(tmp_path):
     assert motion_pays(screen) and min(screen.values()) < 0.9 * screen["hover"]
     cfg, found = settle_guide(sc, PPOConfig(), 0, tmp_path / "mfg")
     best = min(found.search, key=found.search.get)
-    assert found.choice == smooth_teacher(found.search, best) != "hover"
-    assert found.search[found.choice] <= (1 + LOOKAHEAD_MARGIN) * found.search[best]
+    assert found.choice in (best, "mfg") and found.choice != "hover"
     assert found.search[found.choice] < found.search["hover"]
     assert set(MFG_TEACHERS) <= set(found.search)  # the equilibrium's controllers competed
     assert cfg.guide == "warm+kl" and cfg.log_std_decay == 2.0
@@ -75,15 +77,31 @@ def test_a_flying_teacher_where_motion_clearly_pays(tmp_path):
     assert again == cfg
 
 
-def test_a_lookahead_displaces_the_feedback_only_by_a_margin():
-    """Of the equilibrium's controllers the feedback stays the teacher unless a lookahead beats
-    it by more than LOOKAHEAD_MARGIN; a flight rule or a clearly better lookahead wins as it
+def test_a_lookahead_displaces_the_feedback_only_where_it_is_surely_better():
+    """Of the equilibrium's controllers the feedback stays the teacher unless a lookahead's
+    paired 95% CI against it on the search's episodes lies below 0; a flight rule wins as it
     scores."""
-    near = {"mfg": 10.0044, "mfg lookahead, h = 0": 10.0042, "flight 0.1": 10.6}
-    assert smooth_teacher(near, "mfg lookahead, h = 0") == "mfg"
-    clear = {"mfg": 4.2758, "mfg lookahead, h = 4": 4.2453, "flight 0.1": 4.29}
-    assert smooth_teacher(clear, "mfg lookahead, h = 4") == "mfg lookahead, h = 4"
-    assert smooth_teacher({"mfg": 5.0, "flight 0.1": 4.99}, "flight 0.1") == "flight 0.1"
+    rng = np.random.default_rng(0)
+    feedback = 10.0 + rng.normal(0.0, 0.5, 32)
+    noise = rng.normal(0.0, 0.05, 32)
+    tie = {"mfg": feedback, "mfg lookahead, h = 0": feedback - 0.01 + noise}
+    assert smooth_teacher(tie, "mfg lookahead, h = 0") == "mfg"
+    sure = {"mfg": feedback, "mfg lookahead, h = 4": feedback - 0.05 + noise}
+    assert smooth_teacher(sure, "mfg lookahead, h = 4") == "mfg lookahead, h = 4"
+    flight = {"mfg": feedback, "flight 0.1": feedback - 0.001}
+    assert smooth_teacher(flight, "flight 0.1") == "flight 0.1"
+
+
+def test_the_search_decides_on_the_same_episodes_it_scores(tmp_path):
+    """settle_guide's choice is smooth_teacher's on the per-episode costs behind its scores."""
+    sc = scenario(FAR)
+    _, found = settle_guide(sc, PPOConfig(), 0, tmp_path / "mfg")
+    _, equilibrium = mfg_candidates(sc, PPOConfig(), tmp_path / "again")
+    rules = {rule_name(r): r.controller() for r in TEACHER_RULES}
+    costs = slot_costs({**rules, **equilibrium}, sc, 32, 0, tag=2)
+    assert {n: float(c.mean()) for n, c in costs.items()} == found.search
+    best = min(found.search, key=found.search.get)
+    assert found.choice == smooth_teacher({n: c.mean(axis=0) for n, c in costs.items()}, best)
 
 
 def test_a_key_the_user_set_keeps_its_value():
