@@ -75,7 +75,7 @@ def main() -> None:
                       "mode": mode.mean, "mode_minus_teacher": dm, "mode_ci": hm,
                       "sampled": sampled.mean, "sampled_minus_teacher": ds, "sampled_ci": hs,
                       "train_s": train_s, "load": [load0, os.getloadavg()[0]],
-                      **({"choice": search.choice, "trial": search.trial}
+                      **({"choice": search.choice}
                          if (search := trainer.teacher_search) is not None else {})}),
           flush=True)
 
