@@ -43,7 +43,7 @@ from rl.ppo import RunningMeanStd, normalise, ppo_clip_loss
 from rl.ppo_policy import PPOPolicy, act, build_network
 from rl.seeding import trainer_streams
 from rl.sensor_net import SensorActorCritic
-from rl.sensor_obs import delivered_sensors, difference_reward, lasting_reward, reach_potential
+from rl.sensor_obs import delivery_counts, difference_reward, lasting_reward, reach_potential
 from rl.teacher_motion import preload
 from rl.train_config import PPOConfig, guide_parts
 
@@ -133,18 +133,16 @@ class PPOTrainer:
             removable = core.residual_age()  # what a delivery removes, before the slot
             res = core.step(*step["action"])
             costs[t] = res.cost
-            if cfg.reward == "difference":
-                rewards[t] = difference_reward(removable, step["action"][2], res.success,
-                                               core.aoi_scale).T
-            elif cfg.reward == "lasting":  # credited once the episode's deliveries are known
-                credit[t] = difference_reward(removable, step["action"][2], res.success,
-                                              core.aoi_scale).T
-                sensors[t] = step["action"][2].T
-                delivered[t] = delivered_sensors(step["action"][2], res.success,
-                                                 sc.num_sensors)
-                rewards[t] = 0.0
-            else:
+            if cfg.reward == "team":
                 rewards[t] = (-res.cost / core.aoi_scale)[None, :]
+            else:
+                one_slot = difference_reward(removable, step["action"][2], res.success,
+                                             core.aoi_scale).T
+                rewards[t] = one_slot if cfg.reward == "difference" else 0.0
+            if cfg.reward == "lasting":  # credited once the episode's deliveries are known
+                credit[t], sensors[t] = one_slot, step["action"][2].T
+                delivered[t] = delivery_counts(step["action"][2], res.success,
+                                               sc.num_sensors) > 0
             if step["charge"] is not None:  # the displaced UAVs' loss (announce_charge)
                 rewards[t] -= step["charge"].T
             for k, (weight, phi) in enumerate(self.shapers):  # gamma Phi(s') - Phi(s)

@@ -196,6 +196,15 @@ def sensor_observation(core: SwarmCore, choice: np.ndarray | None = None,
     return np.concatenate([rows.reshape(b, n, j * len(SENSOR_FEATURES)), ctx], axis=-1)
 
 
+def delivery_counts(sensor: np.ndarray, success: np.ndarray, num_sensors: int) -> np.ndarray:
+    """(B, J) how many UAVs delivered sensor j this slot (``sensor``, ``success``: (B, I))."""
+    b, n = sensor.shape
+    counts = np.zeros((b, num_sensors), dtype=np.int64)
+    rows = np.broadcast_to(np.arange(b)[:, None], (b, n))
+    np.add.at(counts, (rows[success], sensor[success]), 1)
+    return counts
+
+
 def difference_reward(residual_before: np.ndarray, sensor: np.ndarray, success: np.ndarray,
                       scale: float) -> np.ndarray:
     """(B, I) the exact one-slot counterfactual of the team cost, per UAV: how much lower the
@@ -205,20 +214,10 @@ def difference_reward(residual_before: np.ndarray, sensor: np.ndarray, success: 
     ``residual_before`` (A_j - S_j) from the sum, unless another UAV delivered j as well, in
     which case removing UAV i changes nothing. ``residual_before``: (B, J) before the slot."""
     b, n = sensor.shape
-    delivered = np.zeros(residual_before.shape, dtype=np.int64)
+    delivered = delivery_counts(sensor, success, residual_before.shape[1])
     rows = np.broadcast_to(np.arange(b)[:, None], (b, n))
-    np.add.at(delivered, (rows[success], sensor[success]), 1)
     alone = success & (delivered[rows, sensor] == 1)
     return np.where(alone, residual_before[rows, sensor], 0.0) / scale
-
-
-def delivered_sensors(sensor: np.ndarray, success: np.ndarray, num_sensors: int) -> np.ndarray:
-    """(B, J) whether some UAV delivered sensor j this slot (``sensor``, ``success``: (B, I))."""
-    b, n = sensor.shape
-    delivered = np.zeros((b, num_sensors), dtype=bool)
-    rows = np.broadcast_to(np.arange(b)[:, None], (b, n))
-    delivered[rows[success], sensor[success]] = True
-    return delivered
 
 
 def lasting_reward(credit: np.ndarray, sensor: np.ndarray, delivered: np.ndarray,

@@ -9,7 +9,7 @@ import torch
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.mfhppo import PPOTrainer
-from rl.sensor_obs import delivered_sensors, difference_reward, lasting_reward
+from rl.sensor_obs import delivery_counts, difference_reward, lasting_reward
 from rl.train_config import PPOConfig
 
 torch.set_num_threads(1)
@@ -36,7 +36,7 @@ def _episode(scenario=SC, batch=3, seed=1):
         res = core.step(np.zeros((batch, n)), np.zeros((batch, n)), sensor)
         credit[t] = difference_reward(removable, sensor, res.success, core.aoi_scale).T
         sensors[t] = sensor.T
-        delivered[t] = delivered_sensors(sensor, res.success, scenario.num_sensors)
+        delivered[t] = delivery_counts(sensor, res.success, scenario.num_sensors) > 0
         aoi_after.append(core.state.aoi.copy())
     return core, credit, sensors, delivered, aoi0, np.stack(sample_before), np.stack(aoi_after)
 
