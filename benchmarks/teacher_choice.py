@@ -1,7 +1,8 @@
 """Which of the matching equilibrium's controllers ``ppo.guide = auto`` makes the residual's
 teacher (rl.auto_guide.smooth_teacher): on the search's own 32 episodes (the stream of the
 training seed, tag 2; the equilibrium solved as the search solves it), every lookahead
-horizon against the feedback v*, as a paired difference with its 95% CI, and the choice.
+horizon against the feedback v*, as a paired difference with its 95% CI (Student-t, as
+the search's), and the choice.
 A lookahead displaces the feedback only where its CI lies below 0.
 
     python benchmarks/teacher_choice.py corner --seed 3
@@ -18,13 +19,11 @@ import sys
 import tempfile
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from learner_targets import SCENARIOS  # noqa: E402
 
+from mfg.runs.intervals import mean_ci95  # noqa: E402
 from rl.auto_guide import (  # noqa: E402
-    LOOKAHEAD_CI_Z,
     SEARCH_EPISODES,
     mfg_candidates,
     slot_costs,
@@ -50,11 +49,10 @@ def main() -> None:
     feedback = per_episode["mfg"]
     rows = {}
     for name, aoi in per_episode.items():
-        diff = aoi - feedback
-        half = LOOKAHEAD_CI_Z * diff.std(ddof=1) / np.sqrt(diff.size) if name != "mfg" else 0.0
-        rows[name] = {"mean": float(aoi.mean()), "minus_feedback_pct":
-                      100 * float(diff.mean()) / float(feedback.mean()),
-                      "ci_pct": 100 * float(half) / float(feedback.mean())}
+        diff, half = mean_ci95(aoi - feedback) if name != "mfg" else (0.0, 0.0)
+        rows[name] = {"mean": float(aoi.mean()),
+                      "minus_feedback_pct": 100 * diff / float(feedback.mean()),
+                      "ci_pct": 100 * half / float(feedback.mean())}
     best = min(per_episode, key=lambda n: per_episode[n].mean())
     print(json.dumps({"scenario": args.scenario, "scenario_sets": args.scenario_sets,
                       "seed": args.seed, "candidates": rows, "best": best,

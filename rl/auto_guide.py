@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from mfg.runs.config import to_mapping
+from mfg.runs.intervals import mean_ci95
 from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.evaluate import run_episodes
@@ -84,7 +85,6 @@ RESIDUAL: dict[str, Any] = {"heading": "teacher", "speed": "teacher", "speed_bia
 # (smooth_teacher). Why: the residual learns more on the feedback; at the corner depot it
 # ended 1.0-1.2% below the feedback on the four training seeds that it taught, 0.2-0.7% below
 # a lookahead (docs/reports/learner_auto.md, "Which equilibrium controller teaches").
-LOOKAHEAD_CI_Z = 1.96
 
 
 @dataclass
@@ -197,13 +197,12 @@ def mfg_candidates(scenario: Scenario, cfg: PPOConfig, folder: Path | None):
 def smooth_teacher(per_episode: dict[str, np.ndarray], best: str) -> str:
     """``best``, or the equilibrium's feedback where ``best`` is one of its lookaheads that is
     not below the feedback beyond the search's noise: the paired 95% CI of their difference
-    on the search's episodes (``per_episode``: each candidate's average AoI per episode)
-    reaches 0 (``LOOKAHEAD_CI_Z``)."""
+    on the search's episodes (``per_episode``: each candidate's average AoI per episode;
+    Student-t, :func:`mfg.runs.intervals.mean_ci95`) reaches 0."""
     if best == "mfg" or best not in MFG_TEACHERS or "mfg" not in per_episode:
         return best
-    diff = per_episode[best] - per_episode["mfg"]
-    upper = diff.mean() + LOOKAHEAD_CI_Z * diff.std(ddof=1) / np.sqrt(diff.size)
-    return "mfg" if upper >= 0.0 else best
+    mean, half = mean_ci95(per_episode[best] - per_episode["mfg"])
+    return "mfg" if mean + half >= 0.0 else best
 
 
 def flying_settings(cfg: PPOConfig, teacher: dict[str, Any]) -> dict[str, Any]:
