@@ -247,6 +247,9 @@ def main() -> None:
         if row["iteration"] % 10 == 0:
             print(f"  episode {row['episode']:5d}  train avg AoI {row['avg_aoi']:.3f}"
                   f"  {time.perf_counter() - t0:.0f} s", flush=True)
+    check = getattr(trainer, "finish", lambda: None)()  # the final check (rl/final_check.py)
+    if check is not None:
+        print(f"  {check.sentence()}")
     train_s = time.perf_counter() - t0
     peak_gb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
     meter = SpeedMeter(trainer.policy(args.algo))

@@ -3,7 +3,9 @@ trains MF-HPPO on a scenario of ``benchmarks/learner_targets.py`` with the given
 then evaluates it and the teacher it imitated (``trainer.guide.controller()``) on the 100
 common-random-number evaluation episodes of seed 0, and prints one JSON line: both means, the
 paired difference with its 95% CI (for the policy as its config acts, and for its mode and its
-sampled policy each), the training time and the load. With no keys the run is the default
+sampled policy each), the trained network's before the final check against its warm start
+(``trained``; ``rl/final_check.py``) and what the check found, the training time and the
+load. With no keys the run is the default
 (``guide = auto`` chooses its teacher on the trainer's own episodes):
 
     python benchmarks/teacher_screen.py corner 800 auto seed=1
@@ -37,6 +39,7 @@ from compare.stats import mean_ci95  # noqa: E402
 from mfg.runs.config import from_mapping  # noqa: E402
 from mfg.system.scenario import Scenario  # noqa: E402
 from rl.evaluate import evaluate  # noqa: E402
+from rl.final_check import TRAINED  # noqa: E402
 from rl.mfhppo import PPOTrainer  # noqa: E402
 from rl.ppo_policy import PPOPolicy  # noqa: E402
 from rl.train_run import resolve_configs  # noqa: E402
@@ -54,9 +57,12 @@ def main() -> None:
     trainer = PPOTrainer(scenario, cfg, seed)
     while trainer.episodes_done < episodes:
         trainer.iterate()
-    train_s = time.perf_counter() - t0
     ev = from_mapping(Scenario, {**SCENARIOS[scen], "seed": EVAL_SEED})
-    ours = evaluate(trainer.policy(), ev, EVAL_EPISODES, EVAL_SEED)  # as the config acts
+    trained = evaluate(trainer.policy(), ev, EVAL_EPISODES, EVAL_SEED)  # before the check
+    check = trainer.finish()  # the final check against the warm start (rl/final_check.py)
+    train_s = time.perf_counter() - t0
+    kept_trained = check is None or check.kept == TRAINED
+    ours = trained if kept_trained else evaluate(trainer.policy(), ev, EVAL_EPISODES, EVAL_SEED)
     # the other of (sampled, mode): the config's deterministic_eval decides which "ours" is
     other = evaluate(PPOPolicy(trainer.net, trainer.cfg, not trainer.cfg.deterministic_eval,
                                "other", trainer.matching_weight), ev, EVAL_EPISODES, EVAL_SEED)
@@ -74,6 +80,9 @@ def main() -> None:
                       "deterministic_eval": trainer.cfg.deterministic_eval,
                       "mode": mode.mean, "mode_minus_teacher": dm, "mode_ci": hm,
                       "sampled": sampled.mean, "sampled_minus_teacher": ds, "sampled_ci": hs,
+                      "trained": trained.mean,
+                      "trained_minus_teacher": mean_ci95(trained.avg_aoi - teacher.avg_aoi)[0],
+                      "final_check": None if check is None else check.as_dict(),
                       "train_s": train_s, "load": [load0, os.getloadavg()[0]],
                       **({"choice": search.choice}
                          if (search := trainer.teacher_search) is not None else {})}),

@@ -36,6 +36,7 @@ from rl.auto_guide import settle_guide, teacher_folder
 from rl.buffer import Rollout, Sequences, to_sequences
 from rl.core import SwarmCore
 from rl.evaluate import run_episodes
+from rl.final_check import FinalCheck, keep_better
 from rl.gae import gae
 from rl.guide import anneal, load_guide
 from rl.indices import DEFAULT_WEIGHT, make_weight
@@ -80,6 +81,10 @@ class PPOTrainer:
         self.guide_stats = (self.guide.behaviour_clone(self.net, cfg, seed)
                             if "warm" in parts else {})
         self.guide_kl = "kl" in parts
+        # the warm start's weights: the final check (rl/final_check.py) keeps them if they score
+        # lower than the trained ones; rebuilt alike on resume (the clone's streams are its own)
+        self.warm_start = copy.deepcopy(self.net.state_dict()) if "warm" in parts else None
+        self.final_check: FinalCheck | None = None
         self._teacher_core = None  # guide_filter = episode: the teacher's twin episodes
         self._teacher_rng = np.random.default_rng(np.random.SeedSequence([seed, 34, 9]))
         # potential-based shaping terms (weight, Phi(core) -> (B, I)); Phi = 0 past the horizon
@@ -328,6 +333,14 @@ class PPOTrainer:
         log_std = self.net.log_std
         log_std.copy_(torch.minimum(log_std, start - cfg.log_std_decay * done))
 
+    def finish(self) -> FinalCheck | None:
+        """At the end of training: keep the trained network or its warm start, whichever
+        scores lower on ``guide_final_check`` episodes of its own stream (rl/final_check.py);
+        None where there is no warm start or the check is off."""
+        if self.warm_start is not None and self.cfg.guide_final_check:
+            self.final_check = keep_better(self, self.warm_start, self.cfg.guide_final_check)
+        return self.final_check
+
     # ----- checkpoints ---------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
         """Everything a resumed run needs (network, optimiser, value normaliser, generators,
@@ -336,7 +349,8 @@ class PPOTrainer:
                 "value_norm": None if self.value_norm is None else self.value_norm.state_dict(),
                 "env_rng": self.env_rng.bit_generator.state, "gen": self.gen.get_state(),
                 "torch_rng": torch.get_rng_state(), "episodes_done": self.episodes_done,
-                "iteration": self.iteration}
+                "iteration": self.iteration,
+                "final_check": None if self.final_check is None else self.final_check.as_dict()}
 
     def load_state_dict(self, s: dict[str, Any]) -> None:
         """Restore a :meth:`state_dict` to resume a run."""
@@ -348,6 +362,8 @@ class PPOTrainer:
         self.gen.set_state(s["gen"])
         torch.set_rng_state(s["torch_rng"])
         self.episodes_done, self.iteration = s["episodes_done"], s["iteration"]
+        found = s.get("final_check")  # absent in a checkpoint written before the check
+        self.final_check = None if found is None else FinalCheck(**found)
 
     def weights(self) -> dict[str, Any]:
         """The actor-critic's weights (what ``policy.pt`` stores)."""

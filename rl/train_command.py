@@ -13,6 +13,7 @@ from mfg.runs.results import check_out_path, install_folder, out_lock, read_json
 from rl import run_api
 from rl.auto_guide import TEACHER_SEARCH_FILE
 from rl.eval_files import print_evaluation, write_evaluation
+from rl.final_check import FINAL_CHECK_FILE
 from rl.learned import POLICY_FILE
 from rl.plots import plot_learning_curve
 from rl.run_api import Budget, Evaluation, Inputs, Record
@@ -41,6 +42,9 @@ def write_results(run: LearnerRun, record: Record, overwrite: bool) -> None:
     recent = rows[-max(1, len(rows) // 10):]
     search = run.work / TEACHER_SEARCH_FILE
     teacher = {"teacher_search": read_json(search, "teacher search")} if search.is_file() else {}
+    check = run.work / FINAL_CHECK_FILE  # the end of a warm-started run (rl/final_check.py)
+    if check.is_file():
+        teacher["final_check"] = read_json(check, "final check")
     write_evaluation(run.work, res, run.scenario, run.algo, preset=run.preset,
                      training_episodes=trainer.episodes_done,
                      train_avg_aoi_last10pct=sum(r["avg_aoi"] for r in recent) / len(recent),

@@ -279,6 +279,12 @@ class PPOConfig(Validated):
                                   hi=10**6,
                                   acts_with=guided_by("warm"),
                                   source=GUIDE_SOURCE)
+    guide_final_check: int = setting(128, "'warm': at the end of training the trained policy"
+                                     " and its warm start (the teacher's clone) fly this many"
+                                     " episodes of the trainer's own stream, and the one with"
+                                     " the lower mean AoI is kept (0: keep the trained one).",
+                                     lo=0, hi=100000, acts_with=guided_by("warm"),
+                                     source="ours")
 
     def sequence_length(self, episode_slots: int) -> int:
         """Slots per training sequence: ``seq_len``, or the whole episode when it is 0."""

@@ -19,9 +19,12 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+from mfg.runs.files import write_json
 from mfg.runs.progress import progress as progress_bar
+from mfg.runs.progress import say
 from mfg.runs.results import write_text
 from rl.checkpoint import save_checkpoint
+from rl.final_check import FINAL_CHECK_FILE
 from rl.policy import Trainer
 from rl.resume import RUN_KEY, load_resume_state
 
@@ -72,6 +75,18 @@ class _StopFlag:
         self.requested = True
 
 
+def finish(trainer: Trainer, folder: Path, progress: bool) -> None:
+    """The learner's last step once its budget is trained (``finish()``, where it has one:
+    PPO's final check against its warm start, rl/final_check.py), before the last checkpoint;
+    what it found goes to ``final_check.json`` and is said on a run that shows progress."""
+    found = getattr(trainer, "finish", lambda: None)()
+    if found is None:
+        return
+    write_json(folder / FINAL_CHECK_FILE, found.as_dict())
+    if progress:
+        say("train-rl", found.sentence())
+
+
 def train(trainer: Trainer, episodes: int, folder: Path, *, checkpoint_every: int,
           resume: bool, progress: bool = True,
           on_row: Callable[[dict[str, Any]], None] | None = None,
@@ -119,6 +134,8 @@ def train(trainer: Trainer, episodes: int, folder: Path, *, checkpoint_every: in
                                     f" {sum(r['avg_aoi'] for r in recent) / len(recent):.3f} s"
                                     f" over the last {len(recent)} updates")
                 write_metrics(folder / METRICS, rows)
+                if trainer.episodes_done >= episodes:
+                    finish(trainer, folder, progress)
                 if (trainer.episodes_done - last_ckpt >= checkpoint_every
                         or trainer.episodes_done >= episodes or stop.requested):
                     checkpoint()

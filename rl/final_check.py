@@ -1,0 +1,82 @@
+"""The end of a warm-started run: the trained policy against its own warm start.
+
+A learner that starts as its teacher's clone (``ppo.guide`` with ``warm``) and is then trained
+by PPO can end a little above where it started: where the teacher is at a local optimum, PPO's
+noisy gradient has nothing to find and its last updates move the policy at random. So at the
+end of training both networks fly the same ``ppo.guide_final_check`` episodes of the trainer's
+own stream (``SeedSequence([seed, 34, 3])``: none of the trainer's, the warm start's, the
+teacher search's or an evaluation's; common random numbers), each acting as the trained policy
+acts (its mean when ``deterministic_eval``), and the one with the lower mean AoI is kept (a
+tie keeps the trained one). The result is recorded (:class:`FinalCheck`).
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from rl.core import SwarmCore
+from rl.evaluate import run_episodes
+
+FINAL_CHECK_FILE = "final_check.json"  # in a training folder, beside teacher_search.json
+FINAL_CHECK_TAG = 3  # the stream SeedSequence([seed, 34, 3]) (rl/auto_guide.py uses 1 and 2)
+TRAINED, WARM_START = "trained", "warm_start"
+BATCH = 64
+
+
+@dataclass(frozen=True)
+class FinalCheck:
+    """Both networks' mean AoI on the check's episodes (s) and which one was kept."""
+
+    episodes: int
+    trained: float
+    warm_start: float
+    kept: str
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain data (``final_check.json``, ``summary.json``, checkpoints)."""
+        return asdict(self)
+
+    def sentence(self) -> str:
+        """What the check found, in one line."""
+        return (f"final check on {self.episodes} episodes of its own stream: trained"
+                f" {self.trained:.4f} s, warm start (the teacher's clone) {self.warm_start:.4f}"
+                f" s; keeping the {'trained policy' if self.kept == TRAINED else 'warm start'}")
+
+
+def check_stream(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
+    """(episodes' generator, the policy's generator) of the check of a trainer's ``seed``."""
+    env_ss, policy_ss = np.random.SeedSequence([seed, 34, FINAL_CHECK_TAG]).spawn(2)
+    return np.random.default_rng(env_ss), np.random.default_rng(policy_ss)
+
+
+def mean_aoi(policy: Any, scenario: Any, episodes: int, seed: int) -> float:
+    """``policy``'s mean AoI on the check's ``episodes`` episodes, in batches of at most
+    ``BATCH`` (the evaluation's: memory stays that of an evaluation)."""
+    env_rng, policy_rng = check_stream(seed)
+    total, left, cores = 0.0, episodes, {}
+    while left > 0:
+        b = min(BATCH, left)
+        if b not in cores:
+            cores[b] = SwarmCore(scenario, b)
+        core = cores[b]
+        total += float(run_episodes(policy, core, env_rng, policy_rng)[0].mean(axis=0).sum())
+        left -= b
+    return total / episodes
+
+
+def keep_better(trainer: Any, warm_start: dict[str, Any], episodes: int) -> FinalCheck:
+    """Score ``trainer``'s network (a :class:`rl.mfhppo.PPOTrainer`) as trained and with the
+    ``warm_start`` weights on ``episodes`` episodes of its check stream; leave the lower-scoring
+    weights in the network and return what was found."""
+    trained = copy.deepcopy(trainer.net.state_dict())
+    scores = {}
+    for name, weights in ((TRAINED, trained), (WARM_START, warm_start)):
+        trainer.net.load_state_dict(weights)
+        scores[name] = mean_aoi(trainer.policy(), trainer.scenario, episodes, trainer.seed)
+    kept = WARM_START if scores[WARM_START] < scores[TRAINED] else TRAINED
+    trainer.net.load_state_dict(trained if kept == TRAINED else warm_start)
+    return FinalCheck(episodes, scores[TRAINED], scores[WARM_START], kept)

@@ -1,0 +1,99 @@
+"""The final check of a warm-started run (rl/final_check.py): at the end of training the
+trained network and its warm start fly the same episodes of the trainer's own stream and the
+lower-scoring one is kept; train-rl records what it found, and a run interrupted and resumed
+ends as the uninterrupted run."""
+
+import json
+import os
+import signal
+
+import torch
+
+from mfg.runs.config import from_mapping
+from mfg.system.scenario import Scenario
+from rl.cli import main
+from rl.final_check import TRAINED, WARM_START, mean_aoi
+from rl.mfhppo import PPOTrainer
+from rl.train_config import PPOConfig
+
+# Two fast UAVs from a corner depot of a 1200 m field, taught a fixed flight (no search).
+FAR = {"num_uavs": 2, "num_sensors": 6, "episode_slots": 12, "area": 1200.0, "v_max": 60.0,
+       "uav_start": "depot", "depot_x": 0.05, "depot_y": 0.05, "depot_std": 150.0}
+GUIDED = {"hidden": 16, "lstm_hidden": 8, "num_envs": 2, "seq_len": 4, "num_minibatches": 2,
+          "epochs": 2, "guide": "warm+kl", "guide_teacher": "flight", "guide_flight_speed": 0.5,
+          "guide_bc_episodes": 2, "guide_bc_steps": 4, "guide_final_check": 16}
+
+
+def trainer(keys=GUIDED, **more) -> PPOTrainer:
+    return PPOTrainer(from_mapping(Scenario, {**FAR, "seed": 0}),
+                      from_mapping(PPOConfig, {**keys, **more}), 0)
+
+
+def same_weights(a, b) -> bool:
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_the_check_keeps_the_lower_scoring_network_whichever_it_is():
+    t = trainer()
+    for _ in range(3):
+        t.iterate()
+    trained = {k: v.clone() for k, v in t.net.state_dict().items()}
+    warm = t.warm_start
+    assert not same_weights(trained, warm)  # PPO moved it
+    found = t.finish()
+    assert found.episodes == 16 and found.trained != found.warm_start
+    # each score is the network's mean AoI on the check's episodes, flown afresh
+    for name, weights in ((TRAINED, trained), (WARM_START, warm)):
+        t.net.load_state_dict(weights)
+        assert mean_aoi(t.policy(), t.scenario, 16, 0) == getattr(found, name)
+    best = trained if found.kept == TRAINED else warm
+    assert getattr(found, found.kept) == min(found.trained, found.warm_start)
+    # the two networks swapped: the same weights win, now under the other name
+    t.net.load_state_dict(warm if found.kept == TRAINED else trained)
+    t.warm_start = trained if found.kept == TRAINED else warm
+    again = t.finish()
+    assert again.kept != found.kept and same_weights(t.net.state_dict(), best)
+    assert {again.trained, again.warm_start} == {found.trained, found.warm_start}
+
+
+def test_no_check_without_a_warm_start_or_when_it_is_off():
+    unguided = {k: v for k, v in GUIDED.items() if not k.startswith("guide")}
+    assert trainer(unguided, guide="none").finish() is None
+    off = trainer(guide_final_check=0)
+    off.iterate()
+    before = {k: v.clone() for k, v in off.net.state_dict().items()}
+    assert off.finish() is None and same_weights(off.net.state_dict(), before)
+
+
+def _args(out, extra=()):
+    sets = [f"{k}={v}" for k, v in FAR.items()] + [f"ppo.{k}={v}" for k, v in GUIDED.items()]
+    return ["--algo", "mfhppo", "--out", str(out), "--eval-episodes", "4", "--no-progress",
+            "--seed", "0", "--train-episodes", "4",
+            *(a for s in sets for a in ("--set", s)), *extra]
+
+
+def test_train_rl_records_the_check_and_a_resumed_run_ends_alike(tmp_path, monkeypatch):
+    import rl.train_run
+    from rl import training
+
+    whole = tmp_path / "whole"
+    assert main(_args(whole)) == 0
+    check = json.loads((whole / "final_check.json").read_text())
+    assert check["kept"] in (TRAINED, WARM_START) and check["episodes"] == 16
+    assert json.loads((whole / "summary.json").read_text())["final_check"] == check
+
+    def interrupted_train(*a, **kw):
+        def on_row(row):
+            if row["episode"] == 2:
+                os.kill(os.getpid(), signal.SIGINT)
+        return training.train(*a, **kw, on_row=on_row)
+
+    cut = tmp_path / "cut"
+    monkeypatch.setattr(rl.train_run, "train", interrupted_train)
+    assert main(_args(cut, ["--checkpoint-every", "1"])) == 130
+    monkeypatch.undo()
+    assert main(["--algo", "mfhppo", "--out", str(cut), "--resume", "--no-progress"]) == 0
+    # the warm start is rebuilt alike on resume, so the check finds and keeps the same
+    assert json.loads((cut / "final_check.json").read_text()) == check
+    load = lambda p: torch.load(p / "policy.pt", weights_only=True)["weights"]  # noqa: E731
+    assert same_weights(load(whole), load(cut))
