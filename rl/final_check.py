@@ -6,8 +6,9 @@ noisy gradient has nothing to find and its last updates move the policy at rando
 end of training both networks fly the same ``ppo.guide_final_check`` episodes of the trainer's
 own stream (``SeedSequence([seed, 34, 3])``: none of the trainer's, the warm start's, the
 teacher search's or an evaluation's; common random numbers), each acting as the trained policy
-acts (its mean when ``deterministic_eval``), and the one with the lower mean AoI is kept (a
-tie keeps the trained one). The result is recorded (:class:`FinalCheck`).
+acts (its mean when ``deterministic_eval``; sampled, the warm start with the trained
+network's action noise), and the one with the lower mean AoI is kept (a tie keeps the
+trained one). The result is recorded (:class:`FinalCheck`).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ FINAL_CHECK_FILE = "final_check.json"  # in a training folder, beside teacher_se
 FINAL_CHECK_TAG = 3  # the stream SeedSequence([seed, 34, 3]) (rl/auto_guide.py uses 1 and 2)
 TRAINED, WARM_START = "trained", "warm_start"
 BATCH = 64
+NOISE = "log_std"  # the continuous head's log-std: a parameter of every PPO network
 
 
 @dataclass(frozen=True)
@@ -73,6 +75,9 @@ def keep_better(trainer: Any, warm_start: dict[str, Any], episodes: int) -> Fina
     ``warm_start`` weights on ``episodes`` episodes of its check stream; leave the lower-scoring
     weights in the network and return what was found."""
     trained = copy.deepcopy(trainer.net.state_dict())
+    # the warm start flies with the action noise the trained network ends with (its log-std,
+    # annealed by log_std_decay): only the means compete, also where the policy samples
+    warm_start = {**warm_start, NOISE: trained[NOISE].clone()}
     scores = {}
     for name, weights in ((TRAINED, trained), (WARM_START, warm_start)):
         trainer.net.load_state_dict(weights)

@@ -12,7 +12,7 @@ import torch
 from mfg.runs.config import from_mapping
 from mfg.system.scenario import Scenario
 from rl.cli import main
-from rl.final_check import TRAINED, WARM_START, mean_aoi
+from rl.final_check import NOISE, TRAINED, WARM_START, mean_aoi
 from rl.mfhppo import PPOTrainer
 from rl.train_config import PPOConfig
 
@@ -34,7 +34,7 @@ def same_weights(a, b) -> bool:
 
 
 def test_the_check_keeps_the_lower_scoring_network_whichever_it_is():
-    t = trainer()
+    t = trainer(deterministic_eval=True)  # the means compete (the noise is the next test's)
     for _ in range(3):
         t.iterate()
     trained = {k: v.clone() for k, v in t.net.state_dict().items()}
@@ -52,7 +52,9 @@ def test_the_check_keeps_the_lower_scoring_network_whichever_it_is():
     t.net.load_state_dict(warm if found.kept == TRAINED else trained)
     t.warm_start = trained if found.kept == TRAINED else warm
     again = t.finish()
-    assert again.kept != found.kept and same_weights(t.net.state_dict(), best)
+    # (the warm start flies with the trained network's noise: the means are compared)
+    means = lambda w: {k: v for k, v in w.items() if k != NOISE}  # noqa: E731
+    assert again.kept != found.kept and same_weights(means(t.net.state_dict()), means(best))
     assert {again.trained, again.warm_start} == {found.trained, found.warm_start}
 
 
@@ -97,3 +99,19 @@ def test_train_rl_records_the_check_and_a_resumed_run_ends_alike(tmp_path, monke
     assert json.loads((cut / "final_check.json").read_text()) == check
     load = lambda p: torch.load(p / "policy.pt", weights_only=True)["weights"]  # noqa: E731
     assert same_weights(load(whole), load(cut))
+
+
+def test_a_sampling_warm_start_flies_with_the_trained_noise():
+    """Where the policy samples, the warm start competes with the trained network's action
+    noise (annealed by log_std_decay), not its initial one, and is kept with it."""
+    t = trainer(log_std_decay=2.0, log_std_decay_episodes=4)
+    for _ in range(3):
+        t.iterate()
+    trained = {k: v.clone() for k, v in t.net.state_dict().items()}
+    assert not torch.equal(trained[NOISE], t.warm_start[NOISE])  # annealed since the clone
+    found = t.finish()
+    quiet_warm = {**t.warm_start, NOISE: trained[NOISE]}
+    t.net.load_state_dict(quiet_warm)
+    assert mean_aoi(t.policy(), t.scenario, 16, 0) == found.warm_start
+    t.net.load_state_dict(trained)
+    assert mean_aoi(t.policy(), t.scenario, 16, 0) == found.trained
