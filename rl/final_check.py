@@ -7,8 +7,11 @@ end of training both networks fly the same ``ppo.guide_final_check`` episodes of
 own stream (``SeedSequence([seed, 34, 3])``: none of the trainer's, the warm start's, the
 teacher search's or an evaluation's; common random numbers), each acting as the trained policy
 acts (its mean when ``deterministic_eval``; sampled, the warm start with the trained
-network's action noise), and the one with the lower mean AoI is kept (a tie keeps the
-trained one). The result is recorded (:class:`FinalCheck`).
+network's action noise), and the warm start replaces the trained network only where it is
+surely better: the paired 95% CI of its difference to the trained one on those episodes lies
+below 0 (as the teacher search decides between the equilibrium's controllers,
+:func:`rl.auto_guide.smooth_teacher`); a difference within the noise of the check's episodes
+keeps what PPO learnt. The result is recorded (:class:`FinalCheck`).
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from mfg.runs.intervals import mean_ci95
 from rl.core import SwarmCore
 from rl.evaluate import run_episodes
 
@@ -36,6 +40,7 @@ class FinalCheck:
     episodes: int
     trained: float
     warm_start: float
+    ci95: float  # the half-width of the paired 95% CI of warm_start - trained
     kept: str
 
     def as_dict(self) -> dict[str, Any]:
@@ -46,7 +51,8 @@ class FinalCheck:
         """What the check found, in one line."""
         return (f"final check on {self.episodes} episodes of its own stream: trained"
                 f" {self.trained:.4f} s, warm start (the teacher's clone) {self.warm_start:.4f}"
-                f" s; keeping the {'trained policy' if self.kept == TRAINED else 'warm start'}")
+                f" s ({self.warm_start - self.trained:+.4f} ± {self.ci95:.4f}); keeping the"
+                f" {'trained policy' if self.kept == TRAINED else 'warm start'}")
 
 
 def check_stream(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
@@ -55,25 +61,25 @@ def check_stream(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
     return np.random.default_rng(env_ss), np.random.default_rng(policy_ss)
 
 
-def mean_aoi(policy: Any, scenario: Any, episodes: int, seed: int) -> float:
-    """``policy``'s mean AoI on the check's ``episodes`` episodes, in batches of at most
-    ``BATCH`` (the evaluation's: memory stays that of an evaluation)."""
+def episode_aoi(policy: Any, scenario: Any, episodes: int, seed: int) -> np.ndarray:
+    """``policy``'s average AoI on each of the check's ``episodes`` episodes, in batches of at
+    most ``BATCH`` (the evaluation's: memory stays that of an evaluation)."""
     env_rng, policy_rng = check_stream(seed)
-    total, left, cores = 0.0, episodes, {}
+    scores, left, cores = [], episodes, {}
     while left > 0:
         b = min(BATCH, left)
         if b not in cores:
             cores[b] = SwarmCore(scenario, b)
-        core = cores[b]
-        total += float(run_episodes(policy, core, env_rng, policy_rng)[0].mean(axis=0).sum())
+        scores.append(run_episodes(policy, cores[b], env_rng, policy_rng)[0].mean(axis=0))
         left -= b
-    return total / episodes
+    return np.concatenate(scores)
 
 
 def keep_better(trainer: Any, warm_start: dict[str, Any], episodes: int) -> FinalCheck:
     """Score ``trainer``'s network (a :class:`rl.mfhppo.PPOTrainer`) as trained and with the
-    ``warm_start`` weights on ``episodes`` episodes of its check stream; leave the lower-scoring
-    weights in the network and return what was found."""
+    ``warm_start`` weights on ``episodes`` episodes of its check stream; leave the warm start
+    in the network where it is surely better (module doc), else the trained weights, and
+    return what was found."""
     trained = copy.deepcopy(trainer.net.state_dict())
     # the warm start flies with the action noise the trained network ends with (its log-std,
     # annealed by log_std_decay): only the means compete, also where the policy samples
@@ -81,7 +87,9 @@ def keep_better(trainer: Any, warm_start: dict[str, Any], episodes: int) -> Fina
     scores = {}
     for name, weights in ((TRAINED, trained), (WARM_START, warm_start)):
         trainer.net.load_state_dict(weights)
-        scores[name] = mean_aoi(trainer.policy(), trainer.scenario, episodes, trainer.seed)
-    kept = WARM_START if scores[WARM_START] < scores[TRAINED] else TRAINED
+        scores[name] = episode_aoi(trainer.policy(), trainer.scenario, episodes, trainer.seed)
+    diff, half = mean_ci95(scores[WARM_START] - scores[TRAINED])
+    kept = WARM_START if diff + half < 0 else TRAINED
     trainer.net.load_state_dict(trained if kept == TRAINED else warm_start)
-    return FinalCheck(episodes, scores[TRAINED], scores[WARM_START], kept)
+    return FinalCheck(episodes, float(scores[TRAINED].mean()),
+                      float(scores[WARM_START].mean()), float(half), kept)

@@ -281,8 +281,9 @@ class PPOConfig(Validated):
                                   source=GUIDE_SOURCE)
     guide_final_check: int = setting(128, "'warm': at the end of training the trained policy"
                                      " and its warm start (the teacher's clone) fly this many"
-                                     " episodes of the trainer's own stream, and the one with"
-                                     " the lower mean AoI is kept (0: keep the trained one).",
+                                     " episodes of the trainer's own stream; the warm start is"
+                                     " kept where the paired 95% CI of its difference lies"
+                                     " below 0 (0: keep the trained one).",
                                      lo=0, hi=100000, acts_with=guided_by("warm"),
                                      source="ours")
 

@@ -1,6 +1,7 @@
 """The final check of a warm-started run (rl/final_check.py): at the end of training the
 trained network and its warm start fly the same episodes of the trainer's own stream and the
-lower-scoring one is kept; train-rl records what it found, and a run interrupted and resumed
+warm start is kept only where its paired CI says it is surely better; train-rl records
+what it found, and a run interrupted and resumed
 ends as the uninterrupted run."""
 
 import json
@@ -10,9 +11,10 @@ import signal
 import torch
 
 from mfg.runs.config import from_mapping
+from mfg.runs.intervals import mean_ci95
 from mfg.system.scenario import Scenario
 from rl.cli import main
-from rl.final_check import NOISE, TRAINED, WARM_START, mean_aoi
+from rl.final_check import NOISE, TRAINED, WARM_START, episode_aoi
 from rl.mfhppo import PPOTrainer
 from rl.train_config import PPOConfig
 
@@ -33,29 +35,39 @@ def same_weights(a, b) -> bool:
     return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
 
-def test_the_check_keeps_the_lower_scoring_network_whichever_it_is():
-    t = trainer(deterministic_eval=True)  # the means compete (the noise is the next test's)
+def test_the_warm_start_replaces_the_trained_network_only_where_surely_better():
+    # the means compete (the noise is the next test's); a clone that flies like its teacher
+    t = trainer(deterministic_eval=True, guide_bc_steps=200, guide_bc_episodes=8)
     for _ in range(3):
         t.iterate()
     trained = {k: v.clone() for k, v in t.net.state_dict().items()}
     warm = t.warm_start
     assert not same_weights(trained, warm)  # PPO moved it
     found = t.finish()
-    assert found.episodes == 16 and found.trained != found.warm_start
-    # each score is the network's mean AoI on the check's episodes, flown afresh
+    # the scores are each network's on the check's episodes, flown afresh, and the choice
+    # is the paired CI's
+    runs = {}
     for name, weights in ((TRAINED, trained), (WARM_START, warm)):
         t.net.load_state_dict(weights)
-        assert mean_aoi(t.policy(), t.scenario, 16, 0) == getattr(found, name)
-    best = trained if found.kept == TRAINED else warm
-    assert getattr(found, found.kept) == min(found.trained, found.warm_start)
-    # the two networks swapped: the same weights win, now under the other name
-    t.net.load_state_dict(warm if found.kept == TRAINED else trained)
-    t.warm_start = trained if found.kept == TRAINED else warm
-    again = t.finish()
-    # (the warm start flies with the trained network's noise: the means are compared)
+        runs[name] = episode_aoi(t.policy(), t.scenario, 16, 0)
+        assert runs[name].mean() == getattr(found, name)
+    diff, half = mean_ci95(runs[WARM_START] - runs[TRAINED])
+    assert found.ci95 == half and found.kept == (WARM_START if diff + half < 0 else TRAINED)
+    # the clone made to hover (its speed output's bias at -20: v_max sigmoid(-20) ~ 0) is
+    # surely worse where the sensors lie far from the depot: the warm start comes back
+    speed = max(k for k in warm if k.startswith("actor_c.") and k.endswith(".bias"))
+    hovering = {k: v.clone() for k, v in warm.items()}
+    hovering[speed][1] = -20.0
+    hovering[speed.replace(".bias", ".weight")][1] = 0.0
+    t.net.load_state_dict(hovering)
+    back = t.finish()
+    assert back.kept == WARM_START and back.warm_start < back.trained - back.ci95
     means = lambda w: {k: v for k, v in w.items() if k != NOISE}  # noqa: E731
-    assert again.kept != found.kept and same_weights(means(t.net.state_dict()), means(best))
-    assert {again.trained, again.warm_start} == {found.trained, found.warm_start}
+    assert same_weights(means(t.net.state_dict()), means(warm))
+    # and a hovering warm start never displaces the trained network
+    t.net.load_state_dict(warm)
+    t.warm_start = hovering
+    assert t.finish().kept == TRAINED and same_weights(t.net.state_dict(), warm)
 
 
 def test_no_check_without_a_warm_start_or_when_it_is_off():
@@ -112,6 +124,6 @@ def test_a_sampling_warm_start_flies_with_the_trained_noise():
     found = t.finish()
     quiet_warm = {**t.warm_start, NOISE: trained[NOISE]}
     t.net.load_state_dict(quiet_warm)
-    assert mean_aoi(t.policy(), t.scenario, 16, 0) == found.warm_start
+    assert episode_aoi(t.policy(), t.scenario, 16, 0).mean() == found.warm_start
     t.net.load_state_dict(trained)
-    assert mean_aoi(t.policy(), t.scenario, 16, 0) == found.trained
+    assert episode_aoi(t.policy(), t.scenario, 16, 0).mean() == found.trained
