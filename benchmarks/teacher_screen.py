@@ -58,9 +58,11 @@ def main() -> None:
     while trainer.episodes_done < episodes:
         trainer.iterate()
     ev = from_mapping(Scenario, {**SCENARIOS[scen], "seed": EVAL_SEED})
+    t1 = time.perf_counter()
     trained = evaluate(trainer.policy(), ev, EVAL_EPISODES, EVAL_SEED)  # before the check
+    t2 = time.perf_counter()
     check = trainer.finish()  # the final check against the warm start (rl/final_check.py)
-    train_s = time.perf_counter() - t0
+    train_s = t1 - t0 + time.perf_counter() - t2  # training and the check, not the evaluation
     kept_trained = check is None or check.kept == TRAINED
     ours = trained if kept_trained else evaluate(trainer.policy(), ev, EVAL_EPISODES, EVAL_SEED)
     # the other of (sampled, mode): the config's deterministic_eval decides which "ours" is
