@@ -8,6 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from tiny_runs import interrupted_at
 
 from mfg.runs.config import from_mapping
 from mfg.system.scenario import Scenario
@@ -185,21 +186,11 @@ def test_train_rl_records_the_choice_and_resume_keeps_it(tmp_path, monkeypatch, 
     """The run's config.toml holds what auto chose (never 'auto'), teacher_search.json and
     summary.json the scores; a run interrupted after its search resumes with that choice and
     no second search."""
-    import os
-    import signal
-
     import rl.auto_guide
     import rl.train_run
-    from rl import training
-
-    def interrupted_train(*a, **kw):
-        def on_row(row):
-            if row["episode"] == 2:
-                os.kill(os.getpid(), signal.SIGINT)
-        return training.train(*a, **kw, on_row=on_row)
 
     out = tmp_path / "run"
-    monkeypatch.setattr(rl.train_run, "train", interrupted_train)
+    monkeypatch.setattr(rl.train_run, "train", interrupted_at(2))
     assert main(_args(out, ["--train-episodes", "4", "--checkpoint-every", "1"])) == 130
     monkeypatch.undo()
     work = work_dir(out)

@@ -5,10 +5,9 @@ what it found, and a run interrupted and resumed
 ends as the uninterrupted run."""
 
 import json
-import os
-import signal
 
 import torch
+from tiny_runs import interrupted_at
 
 from mfg.runs.config import from_mapping
 from mfg.runs.intervals import mean_ci95
@@ -88,7 +87,6 @@ def _args(out, extra=()):
 
 def test_train_rl_records_the_check_and_a_resumed_run_ends_alike(tmp_path, monkeypatch):
     import rl.train_run
-    from rl import training
 
     whole = tmp_path / "whole"
     assert main(_args(whole)) == 0
@@ -96,14 +94,8 @@ def test_train_rl_records_the_check_and_a_resumed_run_ends_alike(tmp_path, monke
     assert check["kept"] in (TRAINED, WARM_START) and check["episodes"] == 16
     assert json.loads((whole / "summary.json").read_text())["final_check"] == check
 
-    def interrupted_train(*a, **kw):
-        def on_row(row):
-            if row["episode"] == 2:
-                os.kill(os.getpid(), signal.SIGINT)
-        return training.train(*a, **kw, on_row=on_row)
-
     cut = tmp_path / "cut"
-    monkeypatch.setattr(rl.train_run, "train", interrupted_train)
+    monkeypatch.setattr(rl.train_run, "train", interrupted_at(2))
     assert main(_args(cut, ["--checkpoint-every", "1"])) == 130
     monkeypatch.undo()
     assert main(["--algo", "mfhppo", "--out", str(cut), "--resume", "--no-progress"]) == 0

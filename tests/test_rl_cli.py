@@ -3,13 +3,13 @@ exactly the uninterrupted run's metrics, and bad input (exit 2, one line, nothin
 
 import csv
 import json
-import os
 import signal
 import subprocess
 import sys
 import time
 
 import pytest
+from tiny_runs import interrupted_at
 
 from rl.cli import main
 from rl.learned import load_policy
@@ -108,15 +108,9 @@ def test_ctrl_c_checkpoints_and_resumes_to_the_uninterrupted_metrics(tmp_path, f
     """Ctrl-C (SIGINT) between checkpoints: the current iteration ends, a checkpoint is
     written, exit code 130; --resume then continues from exactly there."""
     import rl.train_run
-    from rl import training
 
-    def interrupted_train(*a, **kw):
-        def on_row(row):
-            if row["episode"] == 14:  # not a periodic checkpoint (every 10)
-                os.kill(os.getpid(), signal.SIGINT)
-        return training.train(*a, **kw, on_row=on_row)
-
-    monkeypatch.setattr(rl.train_run, "train", interrupted_train)
+    # episode 14: not a periodic checkpoint (every 10)
+    monkeypatch.setattr(rl.train_run, "train", interrupted_at(14))
     out = tmp_path / "part"
     assert main([*RESUMABLE, "--out", str(out)]) == 130
     assert "checkpoint at episode 14" in capsys.readouterr().err

@@ -1,11 +1,14 @@
 """What the command-line tests of issue 23 share: the smallest scenario, a greedy train-rl run
 into a folder, the check that a refusal is one line on stderr (no traceback) naming what
-it should, and a solve-mfg folder copied with some of its arrays replaced."""
+it should, a solve-mfg folder copied with some of its arrays replaced, and a train-rl
+run's driver that presses Ctrl-C once a given episode is done."""
 
 from __future__ import annotations
 
 import io
+import os
 import shutil
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -42,3 +45,17 @@ def solution_copy(solution: Path, tmp_path: Path, **arrays) -> Path:
         np.savez(buf, **{**data, **arrays})
         (copy / "solution.npz").write_bytes(buf.getvalue())
     return copy
+
+
+def interrupted_at(episode: int):
+    """``rl.training.train`` that sends this process SIGINT (Ctrl-C) once the metrics row of
+    ``episode`` is in: monkeypatch it over ``rl.train_run.train`` to interrupt a train-rl run
+    there (the iteration ends, a checkpoint is written, exit code 130)."""
+    from rl import training
+
+    def interrupted_train(*a, **kw):
+        def on_row(row):
+            if row["episode"] == episode:
+                os.kill(os.getpid(), signal.SIGINT)
+        return training.train(*a, **kw, on_row=on_row)
+    return interrupted_train
