@@ -214,9 +214,10 @@ def main() -> None:
                     help="PPO training episodes (0: the initial policy, e.g. a warm start's clone)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--set", dest="overrides", action="append", default=[])
-    ap.add_argument("--scenario-set", dest="scenario_sets", metavar="KEY=V", action="append",
-                    default=[], help="a scenario key on top of SCENARIO's (a scenario of your"
-                                     " own; its motion rows are printed too)")
+    ap.add_argument("--scenario-set", dest="scenario_sets", metavar="KEY=V", action="extend",
+                    nargs="+", default=[],
+                    help="scenario keys on top of SCENARIO's (a scenario of your own; its"
+                         " motion rows are printed too); one flag takes several")
     ap.add_argument("--mfg", action="store_true", help="also the MFG controller (solves it)")
     ap.add_argument("--mfg-solution", metavar="DIR", type=Path, default=None,
                     help="also the controller of this solve-mfg solution (e.g. the guide's)")
