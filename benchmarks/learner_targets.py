@@ -275,8 +275,11 @@ def main() -> None:
     guide = getattr(trainer, "guide", None)
     if guide is not None:  # the controller it imitates, on the same episodes
         label = guide.rule if isinstance(guide, FlightGuide) else f"mfg {guide.solution_dir}"
-        others[f"teacher: {label}"] = evaluate(guide.controller(), eval_sc, EVAL_EPISODES,
-                                               EVAL_SEED)
+        try:
+            others[f"teacher: {label}"] = evaluate(guide.controller(), eval_sc,
+                                                   EVAL_EPISODES, EVAL_SEED)
+        except UserInputError as exc:  # --seed K: solved on seed K's sensors, not seed 0's
+            print(f"teacher: not scored on the evaluation's episodes ({exc})")
     search = getattr(trainer, "teacher_search", None)
     if search is not None:
         print(f"teacher search ({search.seconds:.1f} s): chose {search.choice};"
