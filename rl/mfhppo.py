@@ -81,8 +81,8 @@ class PPOTrainer:
         self.guide_stats = (self.guide.behaviour_clone(self.net, cfg, seed)
                             if "warm" in parts else {})
         self.guide_kl = "kl" in parts
-        # the warm start's weights: the final check (rl/final_check.py) keeps them if they score
-        # lower than the trained ones; rebuilt alike on resume (the clone's streams are its own)
+        # the warm start's weights: the final check (rl/final_check.py) puts them back where they
+        # score surely lower than the trained ones; rebuilt alike on resume (own streams)
         self.warm_start = copy.deepcopy(self.net.state_dict()) if "warm" in parts else None
         self.final_check: FinalCheck | None = None
         self._teacher_core = None  # guide_filter = episode: the teacher's twin episodes
@@ -334,9 +334,9 @@ class PPOTrainer:
         log_std.copy_(torch.minimum(log_std, start - cfg.log_std_decay * done))
 
     def finish(self) -> FinalCheck | None:
-        """At the end of training: keep the trained network or its warm start, whichever
-        scores lower on ``guide_final_check`` episodes of its own stream (rl/final_check.py);
-        None where there is no warm start or the check is off."""
+        """At the end of training: keep the trained network, or its warm start where that
+        scores surely lower (paired 95% CI) on ``guide_final_check`` episodes of its own
+        stream (rl/final_check.py); None where there is no warm start or the check is off."""
         if self.warm_start is not None and self.cfg.guide_final_check:
             self.final_check = keep_better(self, self.warm_start, self.cfg.guide_final_check)
         return self.final_check

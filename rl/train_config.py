@@ -293,7 +293,10 @@ class PPOConfig(Validated):
 
     def check(self) -> None:
         """Refuse combinations that cannot work (per-agent sensor networks, announce rounds or link
-        features on the wrong architecture)."""
+        features on the wrong architecture, a final check with no CI)."""
+        if self.guide_final_check == 1:
+            raise UserInputError("guide_final_check = 1 is out of range: allowed 0 (off) or"
+                                 " [2, 100000] (its paired 95% CI needs two episodes)")
         if self.arch == "sensor" and not self.shared:
             raise UserInputError("shared = false (per-agent networks) needs arch = 'flat': the"
                                  " sensor-centric network is one network for every UAV")

@@ -119,3 +119,12 @@ def test_a_sampling_warm_start_flies_with_the_trained_noise():
     assert episode_aoi(t.policy(), t.scenario, 16, 0).mean() == found.warm_start
     t.net.load_state_dict(trained)
     assert episode_aoi(t.policy(), t.scenario, 16, 0).mean() == found.trained
+
+
+def test_a_check_of_one_episode_is_refused(tmp_path, capsys):
+    """A paired CI needs two episodes: 1 is a one-line refusal (exit 2) and nothing written."""
+    out = tmp_path / "one"
+    assert main(_args(out, ["--set", "ppo.guide_final_check=1"])) == 2
+    err = capsys.readouterr().err
+    assert "guide_final_check = 1 is out of range" in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1 and not out.exists()
