@@ -187,3 +187,20 @@ def test_lookahead_reads_the_value_where_v_star_carries_the_uav():
     heading, speed, _ = first_action(sol, sc, start, ages, "lookahead", Lookahead(horizon=8))
     assert speed[0, 0] > 0 and abs(heading[0, 0]) < 1e-12
     assert first_action(sol, sc, start, ages, "lookahead", Lookahead(horizon=0))[1][0, 0] == 0.0
+
+
+def test_a_prediction_below_every_policys_bound_is_said(tmp_path, capsys):
+    """One UAV and one sensor: the PDE's prediction lies below rl/bound.py's lower bound for
+    every policy on the evaluation's episodes, and evaluate-mfg says so in one line (the
+    summary holds both numbers)."""
+    out = tmp_path / "one"
+    assert solve_main(["--set", "num_uavs=1", "--set", "num_sensors=1", "--set",
+                       "episode_slots=8", "--set", "solver.n=8", "--set",
+                       "solver.polling=matching", "--out", str(out), "--no-figures"]) == 0
+    capsys.readouterr()
+    assert compare_main(["evaluate-mfg", "--solution", str(out), "--eval-episodes", "20",
+                         "--out", str(tmp_path / "ev"), "--no-progress"]) == 0
+    said = capsys.readouterr().out
+    summary = json.loads((tmp_path / "ev" / "summary.json").read_text())
+    assert summary["pde_average_aoi"] < summary["bound_avg_aoi_mean"]
+    assert "lies below the lower bound of every policy" in said

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from compare.evaluation.consistency import pde_average_aoi
 from mfg.runs.config import UserInputError, to_mapping
+from mfg.runs.files import read_json
 from mfg.runs.results import check_out_dir, results_dir
 from mfg.solution_file import SolutionOptions
 from rl.eval_files import print_evaluation, write_evaluation
@@ -99,4 +100,17 @@ def evaluate_mfg(opts: FlightOptions) -> int:
                          pde_average_aoi=pde, wall_time_s=time.perf_counter() - start)
     print_evaluation("mfg", record.result, opts.out)
     print(f"mfg: the PDE's own prediction ({solver.polling} polling model) is {pde:.3f} s")
+    bound = read_json(Path(opts.out) / "summary.json", "summary").get("bound_avg_aoi_mean")
+    if bound is not None and pde < bound:
+        print(below_bound(pde, bound))
     return 0
+
+
+def below_bound(pde: float, bound: float) -> str:
+    """The line said where the PDE's prediction lies below the lower bound of every policy on
+    the evaluation's episodes (rl/bound.py): no policy of the simulated swarm can score it
+    (at I = J = 1: 1.566 s against a bound of 2.956 s and the controller's 4.591)."""
+    return (f"mfg: note: the PDE's prediction {pde:.3f} s lies below the lower bound of every"
+            f" policy on these episodes ({bound:.3f} s, rl/bound.py): no policy of this swarm"
+            " can score it; read it as the mean-field limit (exact for many UAVs and sensors),"
+            " not as this swarm's score")
