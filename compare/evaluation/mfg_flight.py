@@ -15,7 +15,6 @@ from pathlib import Path
 
 from compare.evaluation.consistency import pde_average_aoi
 from mfg.runs.config import UserInputError, to_mapping
-from mfg.runs.files import read_json
 from mfg.runs.results import check_out_dir, results_dir
 from mfg.solution_file import SolutionOptions
 from rl.eval_files import print_evaluation, write_evaluation
@@ -93,14 +92,15 @@ def evaluate_mfg(opts: FlightOptions) -> int:
     config = {**to_mapping(scenario), **{k: to_mapping(v) for k, v in parts.items()}}
     with results_dir(opts.out, overwrite=opts.overwrite, config=config, seed=scenario.seed,
                      inputs=given) as stage:
-        write_evaluation(stage, record.result, scenario, "mfg", polling=polling, **motion,
-                         **(assignment_summary(record.policy, scenario)
-                            if polling == ASSIGNMENT_RULE else {}),
-                         solution=str(Path(opts.solution.solution).resolve()),
-                         pde_average_aoi=pde, wall_time_s=time.perf_counter() - start)
+        summary = write_evaluation(
+            stage, record.result, scenario, "mfg", polling=polling, **motion,
+            **(assignment_summary(record.policy, scenario) if polling == ASSIGNMENT_RULE
+               else {}),
+            solution=str(Path(opts.solution.solution).resolve()), pde_average_aoi=pde,
+            wall_time_s=time.perf_counter() - start)
     print_evaluation("mfg", record.result, opts.out)
     print(f"mfg: the PDE's own prediction ({solver.polling} polling model) is {pde:.3f} s")
-    bound = read_json(Path(opts.out) / "summary.json", "summary").get("bound_avg_aoi_mean")
+    bound = summary["bound_avg_aoi_mean"]  # None where the evaluation is too large for it
     if bound is not None and pde < bound:
         print(below_bound(pde, bound))
     return 0
