@@ -48,6 +48,7 @@ AUTO = AUTO_GUIDE
 SCREEN_RULES = (FlightRule(0.0), FlightRule(0.15), FlightRule(0.3), FlightRule(0.15, 0.4, 400.0))
 SCREEN_EPISODES = 8
 SEARCH_EPISODES = 32
+BATCH = 64  # episodes stepped together when controllers are scored (rl.evaluate's batch)
 # A flight must beat hovering on the screen's episodes by more than this share of its AoI for
 # motion to count as paying (at the paper's scale the best flight is 0.4% above hovering).
 MOTION_MARGIN = 0.005
@@ -115,12 +116,17 @@ def rule_name(rule: FlightRule) -> str:
 def slot_costs(controllers: dict[str, Any], scenario: Scenario, episodes: int, seed: int,
                tag: int) -> dict[str, np.ndarray]:
     """Each controller's cost per slot and episode (T, B) on the same ``episodes`` episodes of
-    the stream ``SeedSequence([seed, 34, tag])`` (common random numbers)."""
+    the stream ``SeedSequence([seed, 34, tag])`` (common random numbers), in batches of at
+    most ``BATCH`` episodes (an evaluation's memory; the search's 32 are one batch)."""
     env_ss, policy_ss = np.random.SeedSequence([seed, 34, tag]).spawn(2)
-    core = SwarmCore(scenario, episodes)
-    return {name: run_episodes(c, core, np.random.default_rng(env_ss),
-                               np.random.default_rng(policy_ss))[0]
-            for name, c in controllers.items()}
+    sizes = [min(BATCH, episodes - k) for k in range(0, episodes, BATCH)]
+    cores = {b: SwarmCore(scenario, b) for b in set(sizes)}
+    out = {}
+    for name, c in controllers.items():
+        env_rng, policy_rng = np.random.default_rng(env_ss), np.random.default_rng(policy_ss)
+        out[name] = np.concatenate([run_episodes(c, cores[b], env_rng, policy_rng)[0]
+                                    for b in sizes], axis=1)
+    return out
 
 
 def score(controllers: dict[str, Any], scenario: Scenario, episodes: int, seed: int,

@@ -23,13 +23,11 @@ from typing import Any
 import numpy as np
 
 from mfg.runs.intervals import mean_ci95
-from rl.core import SwarmCore
-from rl.evaluate import run_episodes
+from rl.auto_guide import slot_costs
 
 FINAL_CHECK_FILE = "final_check.json"  # in a training folder, beside teacher_search.json
 FINAL_CHECK_TAG = 3  # the stream SeedSequence([seed, 34, 3]) (rl/auto_guide.py uses 1 and 2)
 TRAINED, WARM_START = "trained", "warm_start"
-BATCH = 64
 NOISE = "log_std"  # the continuous head's log-std: a parameter of every PPO network
 
 
@@ -55,24 +53,11 @@ class FinalCheck:
                 f" {'trained policy' if self.kept == TRAINED else 'warm start'}")
 
 
-def check_stream(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
-    """(episodes' generator, the policy's generator) of the check of a trainer's ``seed``."""
-    env_ss, policy_ss = np.random.SeedSequence([seed, 34, FINAL_CHECK_TAG]).spawn(2)
-    return np.random.default_rng(env_ss), np.random.default_rng(policy_ss)
-
-
 def episode_aoi(policy: Any, scenario: Any, episodes: int, seed: int) -> np.ndarray:
-    """``policy``'s average AoI on each of the check's ``episodes`` episodes, in batches of at
-    most ``BATCH`` (the evaluation's: memory stays that of an evaluation)."""
-    env_rng, policy_rng = check_stream(seed)
-    scores, left, cores = [], episodes, {}
-    while left > 0:
-        b = min(BATCH, left)
-        if b not in cores:
-            cores[b] = SwarmCore(scenario, b)
-        scores.append(run_episodes(policy, cores[b], env_rng, policy_rng)[0].mean(axis=0))
-        left -= b
-    return np.concatenate(scores)
+    """``policy``'s average AoI on each of the check's ``episodes`` episodes (the stream of
+    the trainer's ``seed``: :func:`rl.auto_guide.slot_costs`, tag ``FINAL_CHECK_TAG``)."""
+    return slot_costs({"policy": policy}, scenario, episodes, seed,
+                      FINAL_CHECK_TAG)["policy"].mean(axis=0)
 
 
 def keep_better(trainer: Any, warm_start: dict[str, Any], episodes: int) -> FinalCheck:
