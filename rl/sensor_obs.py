@@ -187,12 +187,14 @@ def sensor_observation(core: SwarmCore, choice: np.ndarray | None = None,
     assigned, price, slack, surplus = assignment_features(core, link, weight)
     rows = np.stack([age, resid, link, sc.poll_capacity * link * resid, rel[..., 0],
                      rel[..., 1], dist / sc.area, closer_share(dist), others, outbid,
-                     assigned, price, slack], axis=-1).astype(np.float32)
+                     assigned, price, slack], axis=-1)
     mf = core.mean_field()[..., :3]  # (B, I, 3): the continuous part of the mean field
     ctx = np.concatenate([
         st.pos / sc.area, np.full((b, n, 1), st.t / sc.episode_slots), mf,
         np.broadcast_to((st.aoi.mean(axis=1) / scale)[:, None, None], (b, n, 1)),
-        (st.speed / sc.v_max)[..., None], surplus[..., None]], axis=-1).astype(np.float32)
+        (st.speed / sc.v_max)[..., None], surplus[..., None]], axis=-1)
+    with np.errstate(under="ignore"):  # e.g. a speed of 1e-50 v_max is 0 in float32, rightly
+        rows, ctx = rows.astype(np.float32), ctx.astype(np.float32)
     return np.concatenate([rows.reshape(b, n, j * len(SENSOR_FEATURES)), ctx], axis=-1)
 
 

@@ -65,6 +65,16 @@ def test_observation_layout_and_values():
     assert ctx["own_speed"] == pytest.approx(st.speed[b, i] / SC.v_max, rel=1e-6)
 
 
+
+def test_a_speed_below_float32s_range_observes_as_zero():
+    """A network whose speed output saturates flies at e.g. 1e-50 v_max: its observation says
+    0, with no floating-point error (the tests raise on underflow)."""
+    core = _core()
+    core.state.speed[0, 1] = 1e-50 * SC.v_max
+    obs = sensor_observation(core)
+    own_speed = SC.num_sensors * F + CONTEXT_FEATURES.index("own_speed")
+    assert obs[0, 1, own_speed] == 0.0 and np.all(np.isfinite(obs))
+
 def _best_total(weight):
     """The max-weight assignment's total weight of a (I, J) matrix (rows to distinct columns)."""
     from scipy.optimize import linear_sum_assignment
