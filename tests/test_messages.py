@@ -29,6 +29,26 @@ def test_a_symlinked_out_is_called_a_link(tmp_path, capsys):
     one_line_error(capsys, "symbolic link")
 
 
+def test_an_out_that_is_a_file_or_anothers_folder_is_not_offered_overwrite(tmp_path, capsys):
+    """--overwrite is advised only where it would replace the folder: a plain file of the
+    user's, or a folder another command wrote, is called what it is at once."""
+    (tmp_path / "keep.txt").write_text("mine")
+    assert greedy_run(tmp_path / "keep.txt") == 2
+    err = one_line_error(capsys, "keep.txt", "is a file, not a folder")
+    assert "pass --overwrite" not in err
+    assert greedy_run(tmp_path / "run") == 0
+    capsys.readouterr()
+    assert greedy_run(tmp_path / "run") == 2  # ours: --overwrite would replace it
+    one_line_error(capsys, "already exists", "pass --overwrite")
+    (tmp_path / "solved").mkdir()
+    (tmp_path / "solved" / "keep.txt").write_text("mine")
+    assert greedy_run(tmp_path / "solved") == 2
+    err = one_line_error(capsys, "not written by this tool")
+    assert "pass --overwrite" not in err
+    assert (tmp_path / "keep.txt").read_text() == "mine"
+    assert (tmp_path / "solved" / "keep.txt").read_text() == "mine"
+
+
 def test_an_out_under_a_file_names_the_file(tmp_path, capsys):
     (tmp_path / "afile").write_text("x")
     assert greedy_run(tmp_path / "afile" / "sub") == 2

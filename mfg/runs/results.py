@@ -197,27 +197,34 @@ def check_out_dir(out: str | Path, overwrite: bool,
     git checkouts and the run's ``inputs`` always (exit 2, nothing touched)."""
     p = check_out_path(out)
     check_not_input(p, inputs or {})
-    text = str(out)
     if p.exists() or p.is_symlink():
+        why = not_replaceable(p)  # said first: --overwrite is advised only where it works
+        if why is not None:
+            raise UserInputError(f"--out {str(out)!r} already exists and {why}")
         if not overwrite:
-            raise UserInputError(f"--out {text!r} already exists: choose another folder or pass"
-                                 " --overwrite")
-        if p.is_symlink():
-            raise UserInputError(f"--out {text!r} is a symbolic link (to"
-                                 f" {os.readlink(p)!r}): --overwrite never follows or replaces"
-                                 " a link; choose the folder itself or another one")
-        if not p.is_dir():
-            raise UserInputError(f"--out {text!r} exists and is a file, not a folder")
-        if not is_ours(p):
-            raise UserInputError(f"--out {text!r} was not written by this tool (it has no"
-                                 f" {MARKER}): --overwrite replaces only results folders;"
-                                 " choose another folder")
-        writer = writer_of(p)
-        if writer is not None and writer != current_command():
-            raise UserInputError(f"--out {text!r} was written by {writer}, not by"
-                                 f" {current_command() or 'this call'}: --overwrite replaces"
-                                 " only a folder of the same command; choose another folder")
+            raise UserInputError(f"--out {str(out)!r} already exists (a results folder of"
+                                 f" {writer_of(p) or 'this tool'}): choose another folder or"
+                                 " pass --overwrite")
     return p
+
+
+def not_replaceable(p: Path) -> str | None:
+    """Why ``--overwrite`` would not replace the existing ``p`` (a clause), or None: it
+    replaces only a results folder this command wrote."""
+    if p.is_symlink():
+        return (f"is a symbolic link (to {os.readlink(p)!r}): --overwrite never follows or"
+                " replaces a link; choose the folder itself or another one")
+    if not p.is_dir():
+        return "is a file, not a folder: choose another folder"
+    if not is_ours(p):
+        return (f"was not written by this tool (it has no {MARKER}): --overwrite replaces"
+                " only results folders; choose another folder")
+    writer = writer_of(p)
+    if writer is not None and writer != current_command():
+        return (f"was written by {writer}, not by {current_command() or 'this call'}:"
+                " --overwrite replaces only a folder of the same command; choose another"
+                " folder")
+    return None
 
 
 def remove_results_folder(folder: Path) -> None:
