@@ -38,10 +38,9 @@ SIM_METHODS = ("matching", "mfg", "mfhppo-k16")
 # (I, field side m, slots timed); J = 5 I
 SERIES = {
     "density": ((20, 1000.0, 8), (200, 3162.0, 6), (1000, 7071.0, 4), (5000, 15811.0, 3)),
-    # I = 1,000 on 1 km is left out: every UAV reaches every sensor there and the auction's
-    # bidding on 5,000 shared sensors took more than 11 minutes for 4 slots
-    # (docs/performance.md, "Scaling figure")
-    "field": ((20, 1000.0, 8), (100, 1000.0, 6), (300, 1000.0, 4)),
+    # on 1 km every UAV reaches every sensor: the auction's price wars are solved exactly
+    # there (rl/auction.py), so I = 1,000 runs in seconds per slot
+    "field": ((20, 1000.0, 8), (100, 1000.0, 6), (300, 1000.0, 4), (1000, 1000.0, 4)),
 }
 SOLVES = {"density": ((20, 1000.0), (200, 3162.0)),
           "field": ((20, 1000.0), (100, 1000.0), (300, 1000.0))}

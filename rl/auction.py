@@ -12,6 +12,21 @@ asymmetric problem (fewer UAVs than sensors) needs; so the final assignment's to
 within n eps of the optimum on those pairs (Bertsekas, "Network Optimization", 1998, §7.2).
 :func:`auction` takes eps = gap * max score / n, so the total is within ``gap`` max score of
 the optimum, and reports the dual bound, which certifies the gap a posteriori.
+
+A forward auction with a small eps can fight a long price war: where every UAV reaches every
+sensor and many sensors are alike (a dense field), each bid raises a price by little more than
+eps, and one slot took millions of bids (measured: I = 300, J = 1,500 on 1 km, 2.6-7.9 million
+bids and 1.1-3.4 s a slot). So the auction stops after ``BIDS_PER_UAV`` bids per UAV and the
+slot is solved exactly instead, by scipy's sparse Jonker-Volgenant (LAPJVsp,
+:func:`exact_assignment`; 0.14-0.18 s on those slots, the same sensors). Where the auction
+ends within its budget (every swarm of the paper's density measured: at most 74 bids per UAV
+at I = 1,000, J = 5,000 on 7,071 m) nothing changes.
+
+Both see only each UAV's n best candidates (n UAVs; :func:`best_candidates`): some optimal
+assignment uses no other pair, since a UAV on a sensor outside its n best always finds one of
+them free (the other n - 1 UAVs hold at most n - 1) and scores no less there. On a dense
+field this cuts a UAV's row from J to I pairs; where a row holds at most n pairs (every swarm
+of the paper's density) nothing is cut.
 """
 
 from __future__ import annotations
@@ -19,10 +34,12 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+BIDS_PER_UAV = 200  # the auction's budget (module doc); past it the slot is solved exactly
+
 
 @numba.njit(cache=True)
-def _auction(cand: np.ndarray, score: np.ndarray, num_sensors: int, eps: float
-             ) -> tuple[np.ndarray, np.ndarray, int]:
+def _auction(cand: np.ndarray, score: np.ndarray, num_sensors: int, eps: float,
+             max_bids: int) -> tuple[np.ndarray, np.ndarray, int, bool]:
     n, k = cand.shape
     # each UAV's candidates by score, best first: prices are >= 0, so a bid's scan stops at
     # the first score no better than the second-best net value found so far (exact)
@@ -35,6 +52,8 @@ def _auction(cand: np.ndarray, score: np.ndarray, num_sensors: int, eps: float
     queue = np.arange(n)  # a ring of the UAVs still to bid (each at most once in it)
     head, size, bids = 0, n, 0
     while size > 0:
+        if bids >= max_bids:  # a price war: the caller solves the slot exactly
+            return sensor, price, bids, False
         i = queue[head]
         head = (head + 1) % n
         size -= 1
@@ -61,23 +80,61 @@ def _auction(cand: np.ndarray, score: np.ndarray, num_sensors: int, eps: float
             sensor[previous] = -1
             queue[(head + size) % n] = previous
             size += 1
-    return sensor, price, bids
+    return sensor, price, bids, True
+
+
+def exact_assignment(cand: np.ndarray, score: np.ndarray, num_sensors: int) -> np.ndarray:
+    """The optimum of the auction's problem (module doc), by scipy's sparse Jonker-Volgenant:
+    every UAV gets its own dummy sensor of value 0, so a full matching of the UAVs exists; the
+    weights are shifted by a constant, as the solver wants non-zero ones and every full
+    matching has the same number of edges."""
+    from scipy.sparse import csr_array
+    from scipy.sparse.csgraph import min_weight_full_bipartite_matching
+
+    n, k = cand.shape
+    ok = ((cand >= 0) & (score > 0)).ravel()
+    rows = np.repeat(np.arange(n), k)[ok]
+    cols, w = cand.ravel()[ok], score.ravel()[ok]
+    shift = 1.0 + float(w.max())
+    dummy = num_sensors + np.arange(n)
+    graph = csr_array((np.concatenate([w + shift, np.full(n, shift)]),
+                       (np.concatenate([rows, np.arange(n)]), np.concatenate([cols, dummy]))),
+                      shape=(n, num_sensors + n))
+    uav, col = min_weight_full_bipartite_matching(graph, maximize=True)
+    sensor = np.full(n, -1, dtype=np.int64)
+    real = col < num_sensors
+    sensor[uav[real]] = col[real]
+    return sensor
+
+
+def best_candidates(cand: np.ndarray, score: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each row's ``n`` best-scored pairs (n: the rows; module doc), all where a row has no
+    more."""
+    n, k = cand.shape
+    if k <= n:
+        return cand, score
+    keep = np.argpartition(np.where(cand >= 0, -score, np.inf), n - 1, axis=1)[:, :n]
+    return np.take_along_axis(cand, keep, axis=1), np.take_along_axis(score, keep, axis=1)
 
 
 def auction(cand: np.ndarray, score: np.ndarray, num_sensors: int, gap: float = 1e-6
             ) -> tuple[np.ndarray, float, int]:
     """(sensor (I,), certified gap, bids): distinct sensors (-1: unassigned) whose total score
     is within ``gap`` max score of the optimum over the pairs (module doc); the certified gap
-    is the dual bound less the total found, relative to the max score (<= gap)."""
-    cand = np.ascontiguousarray(cand, dtype=np.int64)
-    score = np.ascontiguousarray(score, dtype=np.float64)
+    is the dual bound less the total found, relative to the max score (<= gap), 0 where the
+    auction ran out of its bids and the slot was solved exactly."""
+    cand, score = best_candidates(np.asarray(cand, dtype=np.int64),
+                                  np.asarray(score, dtype=np.float64))
+    cand, score = np.ascontiguousarray(cand), np.ascontiguousarray(score)
     n = cand.shape[0]
     ok = (cand >= 0) & (score > 0)
     if n == 0 or not ok.any():
         return np.full(n, -1, dtype=np.int64), 0.0, 0
     top = float(score[ok].max())
     eps = gap * top / n
-    sensor, price, bids = _auction(cand, score, num_sensors, eps)
+    sensor, price, bids, done = _auction(cand, score, num_sensors, eps, BIDS_PER_UAV * n)
+    if not done:
+        return exact_assignment(cand, score, num_sensors), 0.0, bids
     got = sensor >= 0
     total = float(np.take_along_axis(score, np.argmax(cand == sensor[:, None], axis=1)[:, None],
                                      axis=1)[got, 0].sum())

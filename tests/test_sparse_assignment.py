@@ -72,6 +72,51 @@ def test_auction_finds_the_optimum_of_random_assignments():
         assert certified <= 1e-6 + 1e-12
 
 
+def _dense_field(n: int, j: int, seed: int = 0) -> np.ndarray:
+    """Max-Weight scores p A^2 where every UAV reaches every sensor and ages tie (integers):
+    the kind of slot on which the auction fights a price war."""
+    rng = np.random.default_rng(seed)
+    uav, sensor = rng.random((n, 2)), rng.random((j, 2))
+    dist = np.linalg.norm(uav[:, None] - sensor[None], axis=2)
+    return 1.0 / (1.0 + np.exp(8.0 * (dist - 0.6))) * rng.integers(1, 21, j) ** 2.0
+
+
+def test_a_price_war_is_solved_exactly_and_the_budget_changes_no_total(monkeypatch):
+    """On a dense field the auction runs out of its bids and the slot is solved exactly (the
+    optimum of scipy's Hungarian); without the budget the auction reaches the same total
+    within its gap."""
+    import rl.auction as auction_module
+
+    n, j = 100, 300
+    w = _dense_field(n, j)
+    rows, cols = linear_sum_assignment(w, maximize=True)
+    cand = np.broadcast_to(np.arange(j), (n, j))
+    sensor, certified, bids = auction(cand, w, j)
+    assert bids == auction_module.BIDS_PER_UAV * n and certified == 0.0
+    assert len(set(sensor[sensor >= 0])) == (sensor >= 0).sum() == n
+    assert _total(w, sensor) == pytest.approx(w[rows, cols].sum(), rel=1e-12)
+    monkeypatch.setattr(auction_module, "BIDS_PER_UAV", 10**9)
+    sensor, certified, bids = auction(cand, w, j)
+    assert bids > 200 * n and certified <= 1e-6
+    assert _total(w, sensor) >= w[rows, cols].sum() - 1e-6 * w.max()
+
+
+@pytest.mark.parametrize("n,j", [(7, 30), (30, 12)])  # fewer UAVs than sensors, and more
+def test_the_exact_assignment_is_the_hungarian_optimum_with_missing_links(n, j):
+    """The fallback alone, where some pairs are no links and some UAVs may stay unassigned."""
+    from rl.auction import exact_assignment
+
+    rng = np.random.default_rng(5)
+    for _ in range(30):
+        w = rng.random((n, j)) * 40.0
+        w[rng.random((n, j)) < 0.6] = 0.0
+        rows, cols = linear_sum_assignment(w, maximize=True)
+        sensor = exact_assignment(np.broadcast_to(np.arange(j), (n, j)), w, j)
+        assert len(set(sensor[sensor >= 0])) == (sensor >= 0).sum()
+        assert np.all(w[np.arange(n)[sensor >= 0], sensor[sensor >= 0]] > 0)  # links only
+        assert _total(w, sensor) == pytest.approx(w[rows, cols].sum(), rel=1e-12)
+
+
 @pytest.mark.parametrize("i,j", [(12, 60), (25, 20)])  # I <= J, and I > J (further rounds)
 def test_sparse_matching_with_every_link_chooses_as_the_dense_one(i, j):
     """Tolerance 0 admits every link: the same sensors as the Hungarian path, slot by slot."""
