@@ -21,6 +21,7 @@ from rl.train_run import (
     LearnerRun,
     TrainOptions,
     check_run_options,
+    note_resumed,
     resolve_fresh,
     resolve_resumed,
     save_policy,
@@ -72,6 +73,7 @@ def _train_learner(args: TrainOptions, out: Path) -> int:
     work = work_dir(out)
     if args.resume:
         run = resolve_resumed(args, out, work)
+        note_resumed(run)
     else:
         run = resolve_fresh(args, out, work)
         start_work_dir(run)

@@ -257,6 +257,20 @@ def start_work_dir(run: LearnerRun) -> None:
                                        "eval_episodes": run.eval_episodes})
 
 
+def note_resumed(run: LearnerRun, argv: Sequence[str] | None = None) -> None:
+    """Record a resumed run's command in its training folder (``command.json``'s
+    ``resumed``: every ``--resume`` command line, in order) and the episodes it now trains
+    to (``run.json``, which ``--train-episodes`` may extend), so that the finished folder
+    says what made it."""
+    command = read_json(run.work / "command.json", "command file") \
+        if (run.work / "command.json").is_file() else {}
+    resumed = [*command.get("resumed", []), list(sys.argv if argv is None else argv)]
+    write_json(run.work / "command.json", {**command, "resumed": resumed})
+    record = read_json(run.work / "run.json", "run file")
+    if record.get("episodes") != run.episodes:
+        write_json(run.work / "run.json", {**record, "episodes": run.episodes})
+
+
 def settle_teacher(run: LearnerRun) -> LearnerRun:
     """A run's ``ppo.guide = auto`` settled on its own episodes (rl/auto_guide.py): the
     choice replaces it in the run's ``config.toml`` (train-rl's ``--resume`` reads it), the

@@ -120,6 +120,26 @@ def test_ctrl_c_checkpoints_and_resumes_to_the_uninterrupted_metrics(tmp_path, f
     _same_results(out, full_run)
 
 
+def test_a_resume_that_extends_the_run_is_recorded(tmp_path, monkeypatch, capsys):
+    """--resume --train-episodes N trains to N; the finished folder says so: run.json's
+    episodes, and the resume's command line beside the first one in command.json."""
+    import rl.train_run
+
+    monkeypatch.setattr(rl.train_run, "train", interrupted_at(14))
+    out = tmp_path / "part"
+    assert main([*RESUMABLE, "--out", str(out)]) == 130
+    first = json.loads((work_dir(out) / "command.json").read_text())["argv"]
+    monkeypatch.undo()
+    monkeypatch.setattr(sys, "argv", ["train-rl", "--resume", "--train-episodes", "44"])
+    assert main(["--algo", "mfhppo", "--out", str(out), "--resume", "--train-episodes", "44",
+                 "--no-progress"]) == 0
+    assert json.loads((out / "run.json").read_text())["episodes"] == 44
+    assert json.loads((out / "summary.json").read_text())["training_episodes"] == 44
+    command = json.loads((out / "command.json").read_text())
+    assert command["argv"] == first
+    assert command["resumed"] == [["train-rl", "--resume", "--train-episodes", "44"]]
+
+
 @pytest.mark.parametrize("args, fragment", [
     (["--algo", "mfhppo", "--set", "ppo.clip=0"], "ppo.clip = 0.0 is out of range"),
     (["--algo", "mfhppo", "--set", "ppo.seq_len=7"], "seq_len = 7 must divide episode_slots"),
