@@ -403,6 +403,11 @@ def run_iteration(problem: Problem, mode: str, coupling_fn, on_iteration=None,
         msg = (f"{mode}: converged in {state.k} iterations: the starting population is already"
                f" an equilibrium to round-off (exploitability {last['exploitability']:.3g},"
                f" round-off level {state.roundoff:.3g})")
+    elif converged and last["exploitability"] > cfg.atol + cfg.rtol * state.first_exploitability:
+        msg = (f"{mode}: converged in {state.k} iterations to round-off: exploitability"
+               f" {last['exploitability']:.3g} is at the round-off level {state.roundoff:.3g}"
+               f" ({last['relative_exploitability']:.2g} of the first, where rtol ="
+               f" {cfg.rtol:g} cannot be told from round-off)")
     elif converged:
         msg = (f"{mode}: converged in {state.k} iterations (exploitability "
                f"{last['exploitability']:.3g}, {last['relative_exploitability']:.2g} of the first)")

@@ -257,6 +257,15 @@ def test_a_start_that_is_already_an_equilibrium_is_reported_as_round_off():
     assert abs(sol.history[0]["relative_exploitability"]) <= 1.0
 
 
+
+def test_a_run_stopped_at_round_off_says_so():
+    """One slot: the exploitability reaches the round-off level while still above rtol of the
+    first; the run converges and says it converged to round-off, not to rtol."""
+    sol = solve_nash(make_problem(Scenario(episode_slots=1), SolverConfig()))  # matching model
+    last = sol.history[-1]
+    assert sol.converged and last["relative_exploitability"] > 1e-3
+    assert "converged in" in sol.message and "to round-off" in sol.message
+
 # ---- a coupling that jumps with the population: the iteration stalls, and says so ----
 def test_stall_projection_is_geometric_and_gives_up_without_progress():
     from mfg.nash import iterations_to_tolerance
