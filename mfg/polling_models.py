@@ -80,6 +80,9 @@ class PollingModel:
     # floats of its age state per PDE step (the memory estimate: the solve keeps it for every
     # step); None: one per column
     state_floats: ColumnCount | None = None
+    # whether its slot program pools the UAV mass by assignment blocks (solver.assignment_n),
+    # whose count the solve's time estimate must weigh (mfg.solve_run.solve_estimate)
+    blocks: bool = False
 
 
 POLLING_MODELS: dict[str, PollingModel] = {}  # by name, in registration order
@@ -179,7 +182,8 @@ PROPORTIONAL = register(PollingModel(
 MATCHING = register(PollingModel(
     "matching", matching_ages, class_columns, rules=("matching",),
     controller="the finite swarm's assignment on the realised ages", cooperative=False,
-    deviations="hover,myopic,mfg-max,mfg-reply,greedy", state_floats=matching_state_floats))
+    deviations="hover,myopic,mfg-max,mfg-reply,greedy", state_floats=matching_state_floats,
+    blocks=True))
 DEFAULT_POLLING = MATCHING.name  # solver.polling's default (docs/model.md §4b)
 # the model of a record that names none: certify cells were written without "polling" while
 # the proportional model was the only one

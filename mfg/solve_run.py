@@ -68,6 +68,11 @@ SLOW_ITERATION_S = 10.0  # warn above this estimated time per outer iteration
 # Measured on the 2-core development machine (default scenario, implicit transport): one outer
 # iteration took 0.07 s at n = 32, 0.21 s at 64 and 0.92 s at 128, about (n/32)^2.15.
 _ITERATION_S_AT_32 = 0.07
+# The matching model's slot programs on the sensors themselves (not their classes) grow with
+# the assignment blocks: on a 1,000 km field with 100 sensors one outer iteration took 14-19 s
+# with 64 x 64 blocks and 195 s with 128 x 128 (the grid's own part 0.3 and 1.4 s), about
+# (blocks / 4096)^1.85; at the default 8 x 8 blocks this part is under 0.01 s
+_BLOCKS_S_AT_4096, _BLOCKS_EXPONENT = 15.0, 1.85
 
 
 def solve_estimate(scenario: Scenario, solver: SolverConfig) -> tuple[float, float]:
@@ -88,6 +93,10 @@ def solve_estimate(scenario: Scenario, solver: SolverConfig) -> tuple[float, flo
     need = 8 * n2 * (4 * columns + 16 * (steps + 1)) + 8 * AGE_STATE_COPIES * state * (steps + 1)
     seconds = (_ITERATION_S_AT_32 * (solver.n / 32) ** 2.15 * steps / 40
                * max(1.0, columns / 100))
+    if model.blocks and columns >= scenario.num_sensors:  # the class form's sparse program
+        blocks = min(solver.assignment_n, solver.n) ** 2  # is in the grid's measured part
+        seconds += (_BLOCKS_S_AT_4096 * (blocks / 4096) ** _BLOCKS_EXPONENT * steps / 40
+                    * max(1.0, columns / 100))
     return need, seconds
 
 
@@ -102,10 +111,13 @@ def warn_if_slow(scenario: Scenario, solver: SolverConfig) -> None:
     """Say on stderr how long an outer iteration will take when it is long."""
     _, seconds = solve_estimate(scenario, solver)
     if seconds > SLOW_ITERATION_S:
-        print(f"{PROG}: warning: solver.n = {solver.n} is slow: about {seconds:.0f} s per"
-              f" outer iteration on a 2-core machine, up to {seconds * solver.max_iter / 3600:.1f}"
-              f" h if it runs to solver.max_iter = {solver.max_iter} (usually a few"
-              " iterations)", file=sys.stderr)
+        blocks = (f" with {solver.assignment_n} x {solver.assignment_n} assignment blocks"
+                  if polling_model(solver.polling).blocks else "")
+        print(f"{PROG}: warning: solver.n = {solver.n}{blocks} is slow: about {seconds:.0f} s"
+              f" per outer iteration on a 2-core machine, up to"
+              f" {seconds * solver.max_iter / 3600:.1f} h if it runs to solver.max_iter ="
+              f" {solver.max_iter} (usually a few iterations); a smaller solver.n or"
+              " solver.assignment_n runs faster on a coarser model", file=sys.stderr)
 
 
 def solve_mode(problem: Problem, mode: str, start: Solution | None = None

@@ -11,6 +11,7 @@ import pytest
 
 from mfg.cli import main as solve_main
 from mfg.runs.config import UserInputError
+from mfg.solver_config import SolverConfig
 from mfg.system.scenario import Scenario
 from rl.cli import main as train_main
 from rl.dqn_config import DQNConfig
@@ -62,9 +63,26 @@ def test_a_slow_grid_is_announced_before_the_work(tmp_path):
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-    assert "warning: solver.n = 512 is slow: about" in line and "per outer iteration" in line
+    assert "warning: solver.n = 512 with 8 x 8 assignment blocks is slow: about" in line
+    assert "per outer iteration" in line and "solver.assignment_n" in line
     assert proc.returncode == 130
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_time_estimate_weighs_the_assignment_blocks():
+    """On a 1,000 km field the automatic grid takes 128 x 128 assignment blocks, whose slot
+    programs took 195 s an outer iteration (measured with solver.n = 128); the estimate says
+    minutes there, not the grid's 1.4 s, and stays under a second at the default."""
+    from mfg.nash import resolve_grid
+    from mfg.solve_run import solve_estimate
+
+    def seconds(scenario, **solver):
+        return solve_estimate(scenario, resolve_grid(scenario, SolverConfig(**solver)))[1]
+
+    assert seconds(Scenario()) < 1.0
+    assert 100.0 < seconds(Scenario(area=1e6), n=128, assignment_n=128) < 400.0
+    assert seconds(Scenario(area=1e6)) > 100.0  # the automatic n = 512, 128 x 128 blocks
+    assert seconds(Scenario(area=1e6), n=128, assignment_n=16) < 10.0
 
 
 def test_the_evaluation_estimate_is_refused_with_its_size():
