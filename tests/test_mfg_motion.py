@@ -204,3 +204,25 @@ def test_a_prediction_below_every_policys_bound_is_said(tmp_path, capsys):
     summary = json.loads((tmp_path / "ev" / "summary.json").read_text())
     assert summary["pde_average_aoi"] < summary["bound_avg_aoi_mean"]
     assert "lies below the lower bound of every policy" in said
+
+
+def test_a_prediction_far_from_the_swarm_is_said(tmp_path, capsys):
+    """Position noise of 1,000 m a slot moves each UAV after its sensor is chosen, which the
+    mean-field assignment does not see: the prediction lies far below the swarm's score, and
+    evaluate-mfg says so in one line; within the CI and 10% nothing is said."""
+    from compare.evaluation.mfg_flight import prediction_miss
+
+    out = tmp_path / "noisy"
+    assert solve_main(["--set", "sigma=1000", "--set", "episode_slots=8", "--set",
+                       "solver.n=16", "--out", str(out), "--no-figures"]) == 0
+    capsys.readouterr()
+    assert compare_main(["evaluate-mfg", "--solution", str(out), "--eval-episodes", "20",
+                         "--out", str(tmp_path / "ev"), "--no-progress"]) == 0
+    said = capsys.readouterr().out
+    summary = json.loads((tmp_path / "ev" / "summary.json").read_text())
+    assert summary["pde_average_aoi"] < 0.6 * summary["avg_aoi_mean"]
+    assert "% below what the swarm flying its controller scores" in said
+    assert prediction_miss(2.49, 2.60, 0.05) is None  # 4% off: nothing said
+    assert prediction_miss(2.49, 2.90, 0.30) is None  # 14% off, but 10% beyond the CI is not
+    assert "above" in prediction_miss(3.49, 2.90, 0.05)
+

@@ -103,7 +103,26 @@ def evaluate_mfg(opts: FlightOptions) -> int:
     bound = summary["bound_avg_aoi_mean"]  # None where the evaluation is too large for it
     if bound is not None and pde < bound:
         print(below_bound(pde, bound))
+    elif (miss := prediction_miss(pde, record.result.mean, record.result.ci95)) is not None:
+        print(miss)
     return 0
+
+
+PREDICTION_MISS = 0.10  # a prediction this far (of the swarm's score) beyond its CI is said
+
+
+def prediction_miss(pde: float, swarm: float, ci95: float) -> str | None:
+    """The line said where the PDE's prediction lies more than :data:`PREDICTION_MISS` of the
+    swarm's score outside the swarm's 95% CI (measured: 46% below under position noise
+    sigma = 1000, 25% below from a corner depot), else None."""
+    gap = pde - swarm
+    if abs(gap) - ci95 <= PREDICTION_MISS * swarm:
+        return None
+    return (f"mfg: note: the PDE's prediction {pde:.3f} s is {abs(gap) / swarm:.0%}"
+            f" {'below' if gap < 0 else 'above'} what the swarm flying its controller scores on"
+            f" these episodes ({swarm:.3f} ± {ci95:.3f} s): the mean-field model leaves out"
+            " something that matters here (docs/mfg.md, 'When the prediction misses the"
+            " swarm')")
 
 
 def below_bound(pde: float, bound: float) -> str:
