@@ -248,7 +248,7 @@ def main() -> None:
         if row["iteration"] % 10 == 0:
             print(f"  episode {row['episode']:5d}  train avg AoI {row['avg_aoi']:.3f}"
                   f"  {time.perf_counter() - t0:.0f} s", flush=True)
-    check = getattr(trainer, "finish", lambda: None)()  # the final check (rl/final_check.py)
+    check = trainer.finish()  # the final check (rl/final_check.py)
     if check is not None:
         print(f"  {check.sentence()}")
     train_s = time.perf_counter() - t0

@@ -279,6 +279,10 @@ class DQNTrainer:
         loss.backward()
         return float(loss.detach())
 
+    def finish(self) -> None:
+        """No last step: the trained network is the policy (rl.policy.Trainer)."""
+        return None
+
     def iterate(self) -> dict[str, Any]:
         """One batch of ``num_envs`` episodes with epsilon-greedy sensors, storing every slot and
         learning every train_every slots; returns the iteration's metrics row."""

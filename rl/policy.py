@@ -46,6 +46,11 @@ class Trainer(Protocol):
     def iterate(self) -> dict[str, Any]:
         """One rollout and update; returns the iteration's metrics row."""
 
+    def finish(self) -> Any:
+        """The last step once the budget is trained, before the last checkpoint: what it
+        found (a record with ``as_dict`` and ``sentence``, e.g. PPO's final check,
+        rl/final_check.py), or None where there is no such step."""
+
     def state_dict(self) -> dict[str, Any]:
         """Everything a resumed run needs, plain data and tensors only."""
 

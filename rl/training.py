@@ -76,10 +76,10 @@ class _StopFlag:
 
 
 def finish(trainer: Trainer, folder: Path, progress: bool) -> None:
-    """The learner's last step once its budget is trained (``finish()``, where it has one:
-    PPO's final check against its warm start, rl/final_check.py), before the last checkpoint;
-    what it found goes to ``final_check.json`` and is said on a run that shows progress."""
-    found = getattr(trainer, "finish", lambda: None)()
+    """The learner's last step once its budget is trained (``finish()``: PPO's final check
+    against its warm start, rl/final_check.py), before the last checkpoint; what it found
+    goes to ``final_check.json`` and is said on a run that shows progress."""
+    found = trainer.finish()
     if found is None:
         return
     write_json(folder / FINAL_CHECK_FILE, found.as_dict())
