@@ -121,3 +121,26 @@ def test_a_symlinked_sweep_cell_is_named_and_left_alone(tmp_path):
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
     assert str(cell) in proc.stderr and "symbolic link" in proc.stderr
     assert (elsewhere / "keep.txt").is_file()
+
+
+def test_an_interrupt_that_compiled_code_wraps_is_still_an_interrupt(capsys):
+    """Ctrl-C inside a numba call can surface as SystemError ('returned a result with an
+    exception set') with the KeyboardInterrupt as its context (a fault hunt: SIGTERM during
+    the auction at I = 3,000 gave a traceback and exit 1): one line, exit 130; a SystemError
+    of any other cause is not swallowed."""
+    from mfg.runs.commandline import run_command
+
+    def chained_interrupt(argv):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            raise SystemError("returned a result with an exception set")  # noqa: B904
+
+    def other_error(argv):
+        raise SystemError("something else")
+
+    assert run_command(chained_interrupt, "train-rl", []) == 130
+    one_line_error(capsys, "train-rl: interrupted")
+    with pytest.raises(SystemError):
+        run_command(other_error, "train-rl", [])
+

@@ -232,6 +232,18 @@ def os_error_text(exc: OSError) -> str:
     return f"cannot use{where}: {exc.strerror or exc}{hint}"
 
 
+def stopped_by_signal(exc: BaseException) -> bool:
+    """Whether ``exc`` comes from a stop signal's KeyboardInterrupt: compiled code (numba's
+    dispatcher) reports an exception raised while it calls back into Python as a SystemError
+    ("returned a result with an exception set") whose context is that interrupt."""
+    seen: BaseException | None = exc
+    while seen is not None:
+        if isinstance(seen, KeyboardInterrupt):
+            return True
+        seen = seen.__cause__ or seen.__context__
+    return False
+
+
 def run_command(main: Callable[[Sequence[str] | None], int], prog: str,
                 argv: Sequence[str] | None = None) -> int:
     """Run ``main``; a UserInputError becomes one line on stderr and exit code 2, Ctrl-C and
@@ -250,6 +262,10 @@ def run_command(main: Callable[[Sequence[str] | None], int], prog: str,
             print(f"{prog}: error: {exc}", file=sys.stderr)
             return 2
         except KeyboardInterrupt:  # 0 if its results folder was in place before the signal
+            return exit_code_after_signal(prog)
+        except SystemError as exc:
+            if not stopped_by_signal(exc):
+                raise
             return exit_code_after_signal(prog)
         except OSError as exc:
             # A folder that cannot be created or a file that cannot be read or written is the
