@@ -20,7 +20,10 @@ bids and 1.1-3.4 s a slot). So the auction stops after ``BIDS_PER_UAV`` bids per
 slot is solved exactly instead, by scipy's sparse Jonker-Volgenant (LAPJVsp,
 :func:`exact_assignment`; 0.14-0.18 s on those slots, the same sensors). Where the auction
 ends within its budget (every swarm of the paper's density measured: at most 74 bids per UAV
-at I = 1,000, J = 5,000 on 7,071 m) nothing changes.
+at I = 1,000, J = 5,000 on 7,071 m) nothing changes. With more UAVs than sensors in reach the
+bidders can only fight over them, so such a slot goes to the exact solver at once, the sensors
+as the side matched in full (I = 3,000, J = 100 on 1 km: two episodes of `train-rl --algo
+matching` took 127.6 s of evaluation before, 32.7 s now).
 
 Both see only each UAV's n best candidates (n UAVs; :func:`best_candidates`): some optimal
 assignment uses no other pair, since a UAV on a sensor outside its n best always finds one of
@@ -84,26 +87,35 @@ def _auction(cand: np.ndarray, score: np.ndarray, num_sensors: int, eps: float,
 
 
 def exact_assignment(cand: np.ndarray, score: np.ndarray, num_sensors: int) -> np.ndarray:
-    """The optimum of the auction's problem (module doc), by scipy's sparse Jonker-Volgenant:
-    every UAV gets its own dummy sensor of value 0, so a full matching of the UAVs exists; the
-    weights are shifted by a constant, as the solver wants non-zero ones and every full
-    matching has the same number of edges."""
+    """The optimum of the auction's problem (module doc), by scipy's sparse Jonker-Volgenant
+    on the sensors that are some UAV's link. The smaller side is the one matched in full (the
+    solver's cost grows with it: with more UAVs than sensors, every sensor is matched): each
+    of its members gets a dummy partner of value 0, so a full matching exists, and the weights
+    are shifted by a constant, as the solver wants non-zero ones and every full matching has
+    as many edges."""
     from scipy.sparse import csr_array
     from scipy.sparse.csgraph import min_weight_full_bipartite_matching
 
     n, k = cand.shape
     ok = ((cand >= 0) & (score > 0)).ravel()
-    rows = np.repeat(np.arange(n), k)[ok]
-    cols, w = cand.ravel()[ok], score.ravel()[ok]
+    uav = np.repeat(np.arange(n), k)[ok]
+    used, col = np.unique(cand.ravel()[ok], return_inverse=True)  # the linked sensors
+    w = score.ravel()[ok]
     shift = 1.0 + float(w.max())
-    dummy = num_sensors + np.arange(n)
-    graph = csr_array((np.concatenate([w + shift, np.full(n, shift)]),
-                       (np.concatenate([rows, np.arange(n)]), np.concatenate([cols, dummy]))),
-                      shape=(n, num_sensors + n))
-    uav, col = min_weight_full_bipartite_matching(graph, maximize=True)
+    rows, cols, size = (uav, col, (n, used.size)) if n <= used.size else \
+        (col, uav, (used.size, n))
+    full = size[0]  # the side matched in full, each with its own dummy partner
+    graph = csr_array((np.concatenate([w + shift, np.full(full, shift)]),
+                       (np.concatenate([rows, np.arange(full)]),
+                        np.concatenate([cols, size[1] + np.arange(full)]))),
+                      shape=(full, size[1] + full))
+    r, c = min_weight_full_bipartite_matching(graph, maximize=True)
+    real = c < size[1]
     sensor = np.full(n, -1, dtype=np.int64)
-    real = col < num_sensors
-    sensor[uav[real]] = col[real]
+    if n <= used.size:
+        sensor[r[real]] = used[c[real]]
+    else:
+        sensor[c[real]] = used[r[real]]
     return sensor
 
 
@@ -122,7 +134,8 @@ def auction(cand: np.ndarray, score: np.ndarray, num_sensors: int, gap: float = 
     """(sensor (I,), certified gap, bids): distinct sensors (-1: unassigned) whose total score
     is within ``gap`` max score of the optimum over the pairs (module doc); the certified gap
     is the dual bound less the total found, relative to the max score (<= gap), 0 where the
-    auction ran out of its bids and the slot was solved exactly."""
+    slot was solved exactly: the auction ran out of its bids, or more UAVs than sensors are
+    linked (no bid then: ``bids`` 0)."""
     cand, score = best_candidates(np.asarray(cand, dtype=np.int64),
                                   np.asarray(score, dtype=np.float64))
     cand, score = np.ascontiguousarray(cand), np.ascontiguousarray(score)
@@ -130,6 +143,8 @@ def auction(cand: np.ndarray, score: np.ndarray, num_sensors: int, gap: float = 
     ok = (cand >= 0) & (score > 0)
     if n == 0 or not ok.any():
         return np.full(n, -1, dtype=np.int64), 0.0, 0
+    if n > np.unique(cand[ok]).size:  # more UAVs than sensors in reach: bids would only
+        return exact_assignment(cand, score, num_sensors), 0.0, 0  # fight, the exact is quick
     top = float(score[ok].max())
     eps = gap * top / n
     sensor, price, bids, done = _auction(cand, score, num_sensors, eps, BIDS_PER_UAV * n)
