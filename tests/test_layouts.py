@@ -106,3 +106,27 @@ def test_heterogeneous_sampling_rates_are_seeded_log_normal_and_leave_the_layout
 def test_a_rate_spread_without_sampling_is_refused():
     with pytest.raises(UserInputError, match="sampling_rate_spread = 1 needs Poisson"):
         Scenario(sampling_rate_spread=1.0)
+
+
+def test_a_spread_far_larger_than_the_field_is_drawn_from_the_conditioned_law():
+    """cluster_std = 1e6 on 1 km (allowed): nearly every draw of N(centre, std^2) falls
+    outside, so the points left after the redraws come from the same law conditioned on the
+    field, drawn directly; there the conditioned law is nearly uniform."""
+    sc = Scenario(layout="clustered", clusters=1, cluster_std=1e6, num_sensors=400)
+    pts = sensor_positions(sc, np.random.default_rng(0))
+    assert pts.shape == (400, 2) and np.all((pts >= 0.0) & (pts <= sc.area))
+    assert abs(pts.mean() - sc.area / 2) < 0.05 * sc.area  # uniform: mean L/2, sd 0.29 L
+    assert abs(pts.std() - sc.area / np.sqrt(12)) < 0.05 * sc.area
+
+
+def test_the_direct_conditioned_draw_agrees_with_redrawing():
+    """Two independent samplers of N(c, std^2 I) conditioned on the square: the same mean and
+    spread per coordinate within the sampling error of 20,000 points."""
+    from mfg.system.sensor_layouts import normal_inside, truncated_normal
+
+    centres = np.tile([100.0, 700.0], (20_000, 1))
+    direct = truncated_normal(np.random.default_rng(1), centres, 300.0, 1000.0)
+    redrawn = normal_inside(np.random.default_rng(2), centres, 300.0, 1000.0)
+    assert np.all((direct >= 0.0) & (direct <= 1000.0))
+    np.testing.assert_allclose(direct.mean(axis=0), redrawn.mean(axis=0), atol=6.0)
+    np.testing.assert_allclose(direct.std(axis=0), redrawn.std(axis=0), atol=6.0)

@@ -29,16 +29,35 @@ class LayoutSettings(Protocol):
     layout_file: str
 
 
+REDRAWS = 10_000  # rounds of redrawing the points outside before the exact truncated draw
+
+
 def normal_inside(rng: np.random.Generator, centres: np.ndarray, std: float,
-                   area: float) -> np.ndarray:
-    """One point of N(centre, std^2 I) per row of ``centres``, redrawn until inside [0, area]^2."""
+                  area: float) -> np.ndarray:
+    """One point of N(centre, std^2 I) per row of ``centres``, conditioned on [0, area]^2:
+    redrawn until inside; the points still outside after :data:`REDRAWS` rounds (a spread far
+    larger than the area, where nearly every draw falls outside) are drawn from the same
+    conditioned law directly (:func:`truncated_normal`)."""
     out = centres + rng.normal(0.0, std, size=centres.shape)
-    for _ in range(10_000):
+    for _ in range(REDRAWS):
         outside = np.any((out < 0.0) | (out > area), axis=1)
         if not outside.any():
             return out
         out[outside] = centres[outside] + rng.normal(0.0, std, size=(int(outside.sum()), 2))
-    raise UserInputError("could not place points inside the area: spread too large for the area")
+    outside = np.any((out < 0.0) | (out > area), axis=1)
+    out[outside] = truncated_normal(rng, centres[outside], std, area)
+    return out
+
+
+def truncated_normal(rng: np.random.Generator, centres: np.ndarray, std: float,
+                     area: float) -> np.ndarray:
+    """N(centre, std^2 I) conditioned on [0, area]^2, by the inverse CDF of each coordinate
+    (the square's condition factorises): x = c + std Phi^-1(Phi(lo) + U (Phi(hi) - Phi(lo)))."""
+    from scipy.special import ndtr, ndtri
+
+    lo, hi = ndtr((0.0 - centres) / std), ndtr((area - centres) / std)
+    u = lo + rng.random(centres.shape) * (hi - lo)
+    return np.clip(centres + std * ndtri(u), 0.0, area)
 
 
 def read_sensor_file(path: str | Path, area: float) -> np.ndarray:
