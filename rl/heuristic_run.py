@@ -12,7 +12,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from mfg.runs.config import load_with_sections, to_mapping
+from mfg.runs.config import UserInputError, load_with_sections, to_mapping
 from mfg.runs.results import check_out_dir, results_dir
 from mfg.system.scenario import Scenario
 from rl.heuristics import HeuristicConfig
@@ -20,6 +20,21 @@ from rl.methods import make_heuristic
 from rl.run_api import Budget, Evaluation, Inputs, run
 
 SECTIONS = {"heuristics": HeuristicConfig}
+
+
+def learner_sections() -> dict[str, type]:
+    """The learners' config tables (``ppo``, ``madqn``) by name: read, so that one set on a
+    heuristic run is refused by name rather than as an unknown key."""
+    from rl.methods import METHODS, Learner
+
+    return {m.section: m.config for m in METHODS.values() if isinstance(m, Learner)}
+
+
+def learner_names(section: str) -> list[str]:
+    """The learners whose table is ``section``."""
+    from rl.methods import METHODS, Learner
+
+    return [m.name for m in METHODS.values() if isinstance(m, Learner) and m.section == section]
 
 
 @dataclass(frozen=True)
@@ -47,8 +62,14 @@ def evaluate_heuristic(opts: HeuristicOptions) -> int:
     from rl.sparse_assignment import assignment_summary
 
     check_out_dir(opts.out, opts.overwrite)  # fail before any work
-    scenario, sections = load_with_sections(Scenario, SECTIONS, opts.config, opts.overrides,
-                                            settings=dict(opts.settings))
+    learners = learner_sections()
+    scenario, sections = load_with_sections(Scenario, {**SECTIONS, **learners}, opts.config,
+                                            opts.overrides, settings=dict(opts.settings))
+    for name, config in learners.items():  # known tables, but no heuristic reads them
+        if sections.pop(name) != config():
+            raise UserInputError(f"[{name}] settings apply to the learners"
+                                 f" ({', '.join(learner_names(name))}), not to --algo"
+                                 f" {opts.algo}")
     if opts.seed is not None:
         scenario = replace(scenario, seed=opts.seed)
     inputs = Inputs(heuristics=sections["heuristics"])
