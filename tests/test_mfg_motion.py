@@ -226,3 +226,20 @@ def test_a_prediction_far_from_the_swarm_is_said(tmp_path, capsys):
     assert prediction_miss(2.49, 2.90, 0.30) is None  # 14% off, but 10% beyond the CI is not
     assert "above" in prediction_miss(3.49, 2.90, 0.05)
 
+
+
+def test_flying_a_solve_that_did_not_converge_says_so(tmp_path, capsys):
+    """A solve stopped at solver.max_iter = 1 is flown as asked, and evaluate-mfg says that
+    its controller is not an equilibrium's; a folder without a summary says nothing."""
+    from compare.evaluation.mfg_flight import solve_message
+
+    out = tmp_path / "early"
+    assert solve_main(["--set", "episode_slots=8", "--set", "solver.n=8", "--set",
+                       "solver.max_iter=1", "--out", str(out), "--no-figures"]) == 0
+    capsys.readouterr()
+    assert compare_main(["evaluate-mfg", "--solution", str(out), "--eval-episodes", "4",
+                         "--out", str(tmp_path / "ev"), "--no-progress"]) == 0
+    said = capsys.readouterr().out
+    assert "the solution flown did not converge (nash: NOT converged" in said
+    (out / "summary.json").unlink()
+    assert solve_message(out) is None

@@ -9,6 +9,7 @@ The command (:mod:`compare.evaluation.evaluate_cli`) and a grid cell's worker
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -100,12 +101,28 @@ def evaluate_mfg(opts: FlightOptions) -> int:
             wall_time_s=time.perf_counter() - start)
     print_evaluation("mfg", record.result, opts.out)
     print(f"mfg: the PDE's own prediction ({solver.polling} polling model) is {pde:.3f} s")
+    unconverged = solve_message(Path(opts.solution.solution))
+    if unconverged is not None:
+        print(f"mfg: note: the solution flown did not converge ({unconverged}): its controller"
+              " is not an equilibrium's, and its prediction not the equilibrium's either")
     bound = summary["bound_avg_aoi_mean"]  # None where the evaluation is too large for it
     if bound is not None and pde < bound:
         print(below_bound(pde, bound))
     elif (miss := prediction_miss(pde, record.result.mean, record.result.ci95)) is not None:
         print(miss)
     return 0
+
+
+def solve_message(folder: Path) -> str | None:
+    """The message of the solve that wrote ``folder``'s ``solution.npz`` (its first mode, in
+    ``summary.json``) where it did not converge; None where it did or where no summary says
+    (a solution written by a library call)."""
+    try:
+        summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
+        first = summary["results"][summary["mode"] if summary["mode"] != "both" else "nash"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return None if first.get("converged", True) else str(first.get("message", "not converged"))
 
 
 PREDICTION_MISS = 0.10  # a prediction this far (of the swarm's score) beyond its CI is said
