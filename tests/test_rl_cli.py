@@ -140,6 +140,26 @@ def test_a_resume_that_extends_the_run_is_recorded(tmp_path, monkeypatch, capsys
     assert command["resumed"] == [["train-rl", "--resume", "--train-episodes", "44"]]
 
 
+def test_a_resume_below_the_episodes_trained_is_refused(tmp_path, monkeypatch, capsys):
+    """--resume --train-episodes N below what the checkpoint holds: one line naming the
+    allowed range, exit 2, the training folder untouched."""
+    import rl.train_run
+
+    monkeypatch.setattr(rl.train_run, "train", interrupted_at(14))
+    out = tmp_path / "part"
+    assert main([*RESUMABLE, "--out", str(out)]) == 130
+    monkeypatch.undo()
+    work = work_dir(out)
+    before = {f.name: f.read_bytes() for f in work.iterdir() if f.is_file()}
+    capsys.readouterr()
+    assert main(["--algo", "mfhppo", "--out", str(out), "--resume", "--train-episodes", "10",
+                 "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "--train-episodes = 10 is below the 14 episodes" in err and "[14, inf]" in err
+    assert err.count("\n") == 1
+    assert {f.name: f.read_bytes() for f in work.iterdir() if f.is_file()} == before
+
+
 @pytest.mark.parametrize("args, fragment", [
     (["--algo", "mfhppo", "--set", "ppo.clip=0"], "ppo.clip = 0.0 is out of range"),
     (["--algo", "mfhppo", "--set", "ppo.seq_len=7"], "seq_len = 7 must divide episode_slots"),
