@@ -7,8 +7,10 @@ Apart from :mod:`rl.train_run` because the run API trains a learner through that
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
+from mfg.runs.config import UserInputError
 from mfg.runs.results import check_out_path, install_folder, out_lock, read_json
 from rl import run_api
 from rl.auto_guide import TEACHER_SEARCH_FILE
@@ -21,6 +23,7 @@ from rl.train_run import (
     LearnerRun,
     TrainOptions,
     check_run_options,
+    checkpoint_episodes,
     note_resumed,
     resolve_fresh,
     resolve_resumed,
@@ -29,6 +32,7 @@ from rl.train_run import (
     start_work_dir,
     work_dir,
 )
+from rl.training import CHECKPOINT
 
 
 def write_results(run: LearnerRun, record: Record, overwrite: bool) -> None:
@@ -59,6 +63,20 @@ def write_results(run: LearnerRun, record: Record, overwrite: bool) -> None:
                      run.out)
 
 
+def say_if_trained(run: LearnerRun) -> None:
+    """Where an interrupt came after the training (in the final evaluation), say where its
+    checkpoint is and that --resume finishes the run (the training loop says so itself when
+    it is interrupted)."""
+    ckpt = run.work / CHECKPOINT
+    try:
+        done = checkpoint_episodes(ckpt) if ckpt.is_file() else 0
+    except UserInputError:
+        return
+    if done >= run.episodes:
+        print(f"{run.prog}: trained {done} episodes (checkpoint in {str(run.work)!r}); the"
+              f" evaluation was interrupted: {run.resume_hint}", file=sys.stderr)
+
+
 def train_learner(args: TrainOptions) -> int:
     """``train-rl`` for a learner: resolve the run, train and evaluate it through the one run
     API (:func:`rl.run_api.run`), write its results folder; one run at a time on ``--out``
@@ -78,10 +96,14 @@ def _train_learner(args: TrainOptions, out: Path) -> int:
         run = resolve_fresh(args, out, work)
         start_work_dir(run)
         run = settle_teacher(run)
-    record = run_api.run(run.algo, run.scenario, Budget(run.episodes, run.eval_episodes),
-                         run.scenario.seed, Evaluation(progress=f"evaluate {run.algo}"
-                                                       if args.progress else None),
-                         Inputs(training=run, checkpoint_every=args.checkpoint_every,
-                                training_progress=args.progress))
+    try:
+        record = run_api.run(run.algo, run.scenario, Budget(run.episodes, run.eval_episodes),
+                             run.scenario.seed, Evaluation(progress=f"evaluate {run.algo}"
+                                                           if args.progress else None),
+                             Inputs(training=run, checkpoint_every=args.checkpoint_every,
+                                    training_progress=args.progress))
+    except KeyboardInterrupt:
+        say_if_trained(run)
+        raise
     write_results(run, record, args.overwrite)
     return 0

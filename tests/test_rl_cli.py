@@ -140,6 +140,25 @@ def test_a_resume_that_extends_the_run_is_recorded(tmp_path, monkeypatch, capsys
     assert command["resumed"] == [["train-rl", "--resume", "--train-episodes", "44"]]
 
 
+def test_an_interrupt_in_the_final_evaluation_says_how_to_finish(tmp_path, monkeypatch,
+                                                                 capsys):
+    """Ctrl-C after the training, in the evaluation: exit 130, a line saying the training is
+    done and where its checkpoint is, and --resume finishes the run."""
+    import rl.run_api
+
+    def interrupted(*a, **kw):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(rl.run_api, "evaluate", interrupted)
+    out = tmp_path / "part"
+    assert main([*RESUMABLE, "--out", str(out)]) == 130
+    err = capsys.readouterr().err
+    assert "trained 40 episodes (checkpoint in" in err and "continue with --resume" in err
+    monkeypatch.undo()
+    assert main(["--algo", "mfhppo", "--out", str(out), "--resume", "--no-progress"]) == 0
+    assert (out / "summary.json").is_file()
+
+
 def test_a_resume_below_the_episodes_trained_is_refused(tmp_path, monkeypatch, capsys):
     """--resume --train-episodes N below what the checkpoint holds: one line naming the
     allowed range, exit 2, the training folder untouched."""
