@@ -325,7 +325,8 @@ class DQNTrainer:
         return {"episode": self.episodes_done, "iteration": self.iteration,
                 "avg_aoi": float(cost.mean()),
                 "return": float((-cost / core.aoi_scale).sum(0).mean()),
-                "q_loss": float(np.mean(losses)) if losses else float("nan"),
+                # None (an empty cell in metrics.csv) before the first gradient step: no loss
+                "q_loss": float(np.mean(losses)) if losses else None,
                 "epsilon": eps, "grad_steps": self.grad_steps,
                 "agent_steps_per_s": cost.size * sc.num_uavs / dt, "seconds": dt}
 

@@ -157,7 +157,8 @@ def test_gradient_step_split_over_groups_of_uavs_is_the_whole_steps():
     assert len(split._agent_chunks(torch.Size((TINY.num_uavs, 8)))) == TINY.num_uavs
     rows = [_rows(tr, 3) for tr in (whole, split)]
     for a, b in zip(*rows, strict=True):
-        assert b["q_loss"] == pytest.approx(a["q_loss"], rel=1e-4) or np.isnan(a["q_loss"])
+        assert (a["q_loss"] is None is b["q_loss"]
+                or b["q_loss"] == pytest.approx(a["q_loss"], rel=1e-4))
     for (name, a), b in zip(whole.q.state_dict().items(), split.q.state_dict().values(),
                             strict=True):
         torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-5, msg=name)
@@ -183,3 +184,16 @@ def test_q_at_the_taken_sensor_is_the_full_heads_entry_in_value_and_gradient():
     x = torch.rand(3, 6, 4)
     torch.testing.assert_close(q_at(flat, x, sensor),
                                flat(x).gather(-1, sensor[..., None]).squeeze(-1))
+
+
+def test_an_iteration_before_the_first_gradient_step_reports_no_loss(tmp_path):
+    """Before ``learning_starts`` no step is taken: the row's q_loss is None, an empty cell
+    in metrics.csv, not NaN."""
+    from rl.training import write_metrics
+
+    trainer = DQNTrainer(TINY, DQNConfig(hidden=16, num_envs=2, learning_starts=10**6), 5, 8)
+    row = trainer.iterate()
+    assert row["q_loss"] is None and row["grad_steps"] == 0
+    write_metrics(tmp_path / "metrics.csv", [row])
+    text = (tmp_path / "metrics.csv").read_text()
+    assert "nan" not in text.lower() and ",," in text
