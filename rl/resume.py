@@ -48,6 +48,16 @@ def load_resume_state(path: Path, trainer: Trainer, record: Mapping[str, Any]) -
     return state
 
 
+def checkpoint_episodes(path: Path, record: Mapping[str, Any]) -> int:
+    """The training episodes the checkpoint at ``path`` holds (its last metrics row's
+    ``episode``), after checking that it belongs to the run ``record`` describes (another
+    run's checkpoint is refused first, as :func:`load_resume_state` refuses it)."""
+    state = load_checkpoint(path, ("rows", RUN_KEY))
+    _check_record(path, state[RUN_KEY], record)
+    rows = state["rows"]
+    return int(rows[-1]["episode"]) if isinstance(rows, list) and rows else 0
+
+
 def _check_record(path: Path, found: Any, want: Mapping[str, Any]) -> None:
     if not isinstance(found, dict) or not isinstance(found.get("config"), dict):
         raise UserInputError(f"checkpoint {str(path)!r} does not say which run wrote it:"

@@ -23,13 +23,13 @@ from rl.train_run import (
     LearnerRun,
     TrainOptions,
     check_run_options,
-    checkpoint_episodes,
     note_resumed,
     resolve_fresh,
     resolve_resumed,
     save_policy,
     settle_teacher,
     start_work_dir,
+    trained_episodes,
     work_dir,
 )
 from rl.training import CHECKPOINT
@@ -67,9 +67,8 @@ def say_if_trained(run: LearnerRun) -> None:
     """Where an interrupt came after the training (in the final evaluation), say where its
     checkpoint is and that --resume finishes the run (the training loop says so itself when
     it is interrupted)."""
-    ckpt = run.work / CHECKPOINT
     try:
-        done = checkpoint_episodes(ckpt) if ckpt.is_file() else 0
+        done = trained_episodes(run) if (run.work / CHECKPOINT).is_file() else 0
     except UserInputError:
         return
     if done >= run.episodes:

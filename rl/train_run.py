@@ -36,14 +36,14 @@ from mfg.runs.results import (
 )
 from mfg.system.scenario import Scenario
 from rl.auto_guide import MFG_TEACHER_DIR, TEACHER_SEARCH_FILE, recorded_guide, settle_guide
-from rl.checkpoint import load_checkpoint, save_checkpoint
+from rl.checkpoint import save_checkpoint
 from rl.discrete_task import discrete_trainer
 from rl.heuristics import HeuristicConfig
 from rl.indices import DEFAULT_WEIGHT
 from rl.memory import check_training_memory
 from rl.methods import METHODS, Learner, learner
 from rl.policy import Trainer
-from rl.resume import run_record
+from rl.resume import checkpoint_episodes, run_record
 from rl.train_config import AUTO_GUIDE, PAPER_EPISODES, preset_settings
 from rl.training import CHECKPOINT, train
 
@@ -210,23 +210,23 @@ def resolve_resumed(args: TrainOptions, out: Path, work: Path) -> LearnerRun:
     entry = learner(args.algo)
     scenario, cfg, weight = resolve_learner(entry, "default", work / "config.toml")
     episodes = args.train_episodes if args.train_episodes is not None else run["episodes"]
-    done = checkpoint_episodes(work / CHECKPOINT)
-    if episodes < done:
-        raise UserInputError(f"--train-episodes = {episodes} is below the {done} episodes the"
-                             f" interrupted run has trained: allowed [{done}, inf], or start"
-                             " again with --overwrite")
     # the preset the run started with (--preset is refused on resume): its label in the results
     preset = run.get("preset", "default")
     resumed = LearnerRun(entry, preset, scenario, cfg, episodes, run["eval_episodes"],
                          out, work, resume=True, matching_weight=weight)
+    if args.train_episodes is not None and episodes < (done := trained_episodes(resumed)):
+        # fewer than trained: it ends with what it has (a run started too long is ended so)
+        print(f"{resumed.prog}: note: the interrupted run has trained {done} episodes, more"
+              f" than --train-episodes {episodes}: it ends there and is evaluated",
+              file=sys.stderr)
+        resumed = replace(resumed, episodes=done)
     check_training_memory(resumed.method, scenario, cfg, resumed.eval_episodes)
     return resumed
 
 
-def checkpoint_episodes(path: Path) -> int:
-    """The training episodes a checkpoint holds (its last metrics row's ``episode``)."""
-    rows = load_checkpoint(path, ("rows",))["rows"]
-    return int(rows[-1]["episode"]) if isinstance(rows, list) and rows else 0
+def trained_episodes(run: LearnerRun) -> int:
+    """The episodes ``run``'s checkpoint has trained (it must be the run's own)."""
+    return checkpoint_episodes(run.work / CHECKPOINT, run_record(run.record_name, run.settings))
 
 
 def resolve_fresh(args: TrainOptions, out: Path, work: Path) -> LearnerRun:

@@ -159,24 +159,24 @@ def test_an_interrupt_in_the_final_evaluation_says_how_to_finish(tmp_path, monke
     assert (out / "summary.json").is_file()
 
 
-def test_a_resume_below_the_episodes_trained_is_refused(tmp_path, monkeypatch, capsys):
-    """--resume --train-episodes N below what the checkpoint holds: one line naming the
-    allowed range, exit 2, the training folder untouched."""
+def test_a_resume_below_the_episodes_trained_ends_there_and_says_so(tmp_path, monkeypatch,
+                                                                     capsys):
+    """--resume --train-episodes N below what the checkpoint holds ends the run with what it
+    has trained (a run started too long is ended so), says so in one line and records the
+    episodes it has."""
     import rl.train_run
 
     monkeypatch.setattr(rl.train_run, "train", interrupted_at(14))
     out = tmp_path / "part"
     assert main([*RESUMABLE, "--out", str(out)]) == 130
     monkeypatch.undo()
-    work = work_dir(out)
-    before = {f.name: f.read_bytes() for f in work.iterdir() if f.is_file()}
     capsys.readouterr()
     assert main(["--algo", "mfhppo", "--out", str(out), "--resume", "--train-episodes", "10",
-                 "--no-progress"]) == 2
+                 "--no-progress"]) == 0
     err = capsys.readouterr().err
-    assert "--train-episodes = 10 is below the 14 episodes" in err and "[14, inf]" in err
-    assert err.count("\n") == 1
-    assert {f.name: f.read_bytes() for f in work.iterdir() if f.is_file()} == before
+    assert "has trained 14 episodes, more than --train-episodes 10: it ends there" in err
+    assert json.loads((out / "run.json").read_text())["episodes"] == 14
+    assert json.loads((out / "summary.json").read_text())["training_episodes"] == 14
 
 
 @pytest.mark.parametrize("args, fragment", [
