@@ -73,6 +73,10 @@ _ITERATION_S_AT_32 = 0.07
 # with 64 x 64 blocks and 195 s with 128 x 128 (the grid's own part 0.3 and 1.4 s), about
 # (blocks / 4096)^1.85; at the default 8 x 8 blocks this part is under 0.01 s
 _BLOCKS_S_AT_4096, _BLOCKS_EXPONENT = 15.0, 1.85
+# A long horizon costs more per slot (the ages to track grow with it): at n = 16, 100 sensors
+# an outer iteration took 1.3-2.3 s at 200 slots, 3.8-4.0 s at 400, 9.8-12.1 s at 800 and
+# ~50 s at 2,000, where the grid's part says 0.8 s; about 9.7e-6 s x slots^2 more
+_HORIZON_S_PER_SLOT2 = 9.7e-6
 
 
 def solve_estimate(scenario: Scenario, solver: SolverConfig) -> tuple[float, float]:
@@ -93,6 +97,7 @@ def solve_estimate(scenario: Scenario, solver: SolverConfig) -> tuple[float, flo
     need = 8 * n2 * (4 * columns + 16 * (steps + 1)) + 8 * AGE_STATE_COPIES * state * (steps + 1)
     seconds = (_ITERATION_S_AT_32 * (solver.n / 32) ** 2.15 * steps / 40
                * max(1.0, columns / 100))
+    seconds += _HORIZON_S_PER_SLOT2 * scenario.episode_slots ** 2 * max(1.0, columns / 100)
     if model.blocks and columns >= scenario.num_sensors:  # the class form's sparse program
         blocks = min(solver.assignment_n, solver.n) ** 2  # is in the grid's measured part
         seconds += (_BLOCKS_S_AT_4096 * (blocks / 4096) ** _BLOCKS_EXPONENT * steps / 40

@@ -83,6 +83,8 @@ def test_the_time_estimate_weighs_the_assignment_blocks():
     assert 100.0 < seconds(Scenario(area=1e6), n=128, assignment_n=128) < 400.0
     assert seconds(Scenario(area=1e6)) > 100.0  # the automatic n = 512, 128 x 128 blocks
     assert seconds(Scenario(area=1e6), n=128, assignment_n=16) < 10.0
+    # 2,000 slots at n = 16 took ~50 s an iteration (the grid's part alone says 0.8 s)
+    assert 20.0 < seconds(Scenario(episode_slots=2000), n=16) < 100.0
 
 
 def test_the_evaluation_estimate_is_refused_with_its_size():
