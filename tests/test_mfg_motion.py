@@ -189,19 +189,26 @@ def test_lookahead_reads_the_value_where_v_star_carries_the_uav():
     assert first_action(sol, sc, start, ages, "lookahead", Lookahead(horizon=0))[1][0, 0] == 0.0
 
 
+def _solve_and_fly(tmp_path, capsys, sets: list[str], episodes: int = 20):
+    """solve-mfg with ``sets`` (KEY=V) into ``tmp_path / "sol"``, then evaluate-mfg on
+    ``episodes`` episodes: (what evaluate-mfg printed, its summary, the solution folder)."""
+    out = tmp_path / "sol"
+    args = [a for kv in sets for a in ("--set", kv)]
+    assert solve_main([*args, "--out", str(out), "--no-figures"]) == 0
+    capsys.readouterr()
+    assert compare_main(["evaluate-mfg", "--solution", str(out), "--eval-episodes",
+                         str(episodes), "--out", str(tmp_path / "ev"), "--no-progress"]) == 0
+    summary = json.loads((tmp_path / "ev" / "summary.json").read_text())
+    return capsys.readouterr().out, summary, out
+
+
 def test_a_prediction_below_every_policys_bound_is_said(tmp_path, capsys):
     """One UAV and one sensor: the PDE's prediction lies below rl/bound.py's lower bound for
     every policy on the evaluation's episodes, and evaluate-mfg says so in one line (the
     summary holds both numbers)."""
-    out = tmp_path / "one"
-    assert solve_main(["--set", "num_uavs=1", "--set", "num_sensors=1", "--set",
-                       "episode_slots=8", "--set", "solver.n=8", "--set",
-                       "solver.polling=matching", "--out", str(out), "--no-figures"]) == 0
-    capsys.readouterr()
-    assert compare_main(["evaluate-mfg", "--solution", str(out), "--eval-episodes", "20",
-                         "--out", str(tmp_path / "ev"), "--no-progress"]) == 0
-    said = capsys.readouterr().out
-    summary = json.loads((tmp_path / "ev" / "summary.json").read_text())
+    said, summary, _ = _solve_and_fly(tmp_path, capsys, [
+        "num_uavs=1", "num_sensors=1", "episode_slots=8", "solver.n=8",
+        "solver.polling=matching"])
     assert summary["pde_average_aoi"] < summary["bound_avg_aoi_mean"]
     assert "lies below the lower bound of every policy" in said
 
@@ -212,14 +219,8 @@ def test_a_prediction_far_from_the_swarm_is_said(tmp_path, capsys):
     evaluate-mfg says so in one line; within the CI and 10% nothing is said."""
     from compare.evaluation.mfg_flight import prediction_miss
 
-    out = tmp_path / "noisy"
-    assert solve_main(["--set", "sigma=1000", "--set", "episode_slots=8", "--set",
-                       "solver.n=16", "--out", str(out), "--no-figures"]) == 0
-    capsys.readouterr()
-    assert compare_main(["evaluate-mfg", "--solution", str(out), "--eval-episodes", "20",
-                         "--out", str(tmp_path / "ev"), "--no-progress"]) == 0
-    said = capsys.readouterr().out
-    summary = json.loads((tmp_path / "ev" / "summary.json").read_text())
+    said, summary, _ = _solve_and_fly(tmp_path, capsys,
+                                      ["sigma=1000", "episode_slots=8", "solver.n=16"])
     assert summary["pde_average_aoi"] < 0.6 * summary["avg_aoi_mean"]
     assert "% below what the swarm flying its controller scores" in said
     assert prediction_miss(2.49, 2.60, 0.05) is None  # 4% off: nothing said
@@ -227,19 +228,13 @@ def test_a_prediction_far_from_the_swarm_is_said(tmp_path, capsys):
     assert "above" in prediction_miss(3.49, 2.90, 0.05)
 
 
-
 def test_flying_a_solve_that_did_not_converge_says_so(tmp_path, capsys):
     """A solve stopped at solver.max_iter = 1 is flown as asked, and evaluate-mfg says that
     its controller is not an equilibrium's; a folder without a summary says nothing."""
     from compare.evaluation.mfg_flight import solve_message
 
-    out = tmp_path / "early"
-    assert solve_main(["--set", "episode_slots=8", "--set", "solver.n=8", "--set",
-                       "solver.max_iter=1", "--out", str(out), "--no-figures"]) == 0
-    capsys.readouterr()
-    assert compare_main(["evaluate-mfg", "--solution", str(out), "--eval-episodes", "4",
-                         "--out", str(tmp_path / "ev"), "--no-progress"]) == 0
-    said = capsys.readouterr().out
+    said, _, out = _solve_and_fly(tmp_path, capsys,
+                                  ["episode_slots=8", "solver.n=8", "solver.max_iter=1"], 4)
     assert "the solution flown did not converge (nash: NOT converged" in said
     (out / "summary.json").unlink()
     assert solve_message(out) is None
