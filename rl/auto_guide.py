@@ -42,7 +42,7 @@ from rl.core import SwarmCore
 from rl.evaluate import run_episodes
 from rl.guide import TEACHER_RULES, FlightRule
 from rl.mfg_motion import DEFAULT_LOOKAHEAD, HORIZON_CHOICES
-from rl.train_config import AUTO_GUIDE, PPOConfig
+from rl.train_config import AUTO_GUIDE, GUIDED_SPEEDS, PPOConfig
 
 AUTO = AUTO_GUIDE
 SCREEN_RULES = (FlightRule(0.0), FlightRule(0.15), FlightRule(0.3), FlightRule(0.15, 0.4, 400.0))
@@ -55,6 +55,7 @@ MOTION_MARGIN = 0.005
 MFG_MAX_ITER = 40  # the teacher's solve: a controller, scored like the others, need not converge
 MFG_TEACHER_DIR = "teacher_mfg"  # the in-process solve inside a train-rl run's folder
 TEACHER_SEARCH_FILE = "teacher_search.json"  # the search's scores in a train-rl run's folder
+NO_TEACHER = "none: the network takes no teacher"  # the choice where takes_a_teacher is False
 # The equilibrium's candidates: its feedback motion and its lookahead at every horizon of
 # evaluate-mfg's ``--lookahead-horizon auto`` (the default 8 keeps the plain name); each name ->
 # the guide keys that fly it.
@@ -148,6 +149,13 @@ def motion_pays(screen: dict[str, float]) -> bool:
     return best_flight < (1.0 - MOTION_MARGIN) * screen["hover"]
 
 
+def takes_a_teacher(cfg: PPOConfig) -> bool:
+    """Whether a guide can reach ``cfg``'s network: the sensor-centric architecture and a
+    speed a teacher's motion can set (:data:`rl.train_config.GUIDED_SPEEDS`). A preset of the
+    paper's flat network or of the myopic speed trains unguided under ``auto``."""
+    return cfg.arch == "sensor" and cfg.speed in GUIDED_SPEEDS
+
+
 def unguided(cfg: PPOConfig) -> PPOConfig:
     """``cfg`` with no guide: the guide settings back at their defaults (given under 'auto'
     for a teacher the search did not choose, they would do nothing)."""
@@ -231,6 +239,8 @@ def settle_guide(scenario: Scenario, cfg: PPOConfig, seed: int,
     say = say or (lambda text: None)
     if cfg.guide != AUTO:
         return cfg, None
+    if not takes_a_teacher(cfg):  # e.g. the literal presets: nothing to search for
+        return unguided(cfg), TeacherSearch(NO_TEACHER, {}, settings={"guide": "none"})
     t0 = time.perf_counter()
     screen = score({rule_name(r): r.controller() for r in SCREEN_RULES}, scenario,
                    SCREEN_EPISODES, seed, tag=1)

@@ -11,7 +11,13 @@ import sys
 from pathlib import Path
 
 from mfg.runs.config import UserInputError
-from mfg.runs.results import check_out_path, install_folder, out_lock, read_json
+from mfg.runs.results import (
+    check_out_path,
+    install_folder,
+    out_lock,
+    read_json,
+    remove_results_folder,
+)
 from rl import run_api
 from rl.auto_guide import TEACHER_SEARCH_FILE
 from rl.eval_files import print_evaluation, write_evaluation
@@ -94,7 +100,11 @@ def _train_learner(args: TrainOptions, out: Path) -> int:
     else:
         run = resolve_fresh(args, out, work)
         start_work_dir(run)
-        run = settle_teacher(run)
+        try:
+            run = settle_teacher(run)
+        except UserInputError:  # refused before any training: nothing of the run is left
+            remove_results_folder(work)
+            raise
     try:
         record = run_api.run(run.algo, run.scenario, Budget(run.episodes, run.eval_episodes),
                              run.scenario.seed, Evaluation(progress=f"evaluate {run.algo}"

@@ -78,6 +78,26 @@ def test_a_flying_teacher_where_motion_clearly_pays(tmp_path):
     assert again == cfg
 
 
+@pytest.mark.parametrize("preset", ["literal", "announce-myopic", "paper-literal"])
+def test_a_network_that_takes_no_teacher_trains_unguided(tmp_path, capsys, preset):
+    """The presets of the paper's flat network or of the myopic speed cannot take a teacher's
+    motion: where motion pays, auto trains them unguided (it searched, then refused them with
+    exit 2, and left the training folder behind)."""
+    from rl.auto_guide import NO_TEACHER
+    from rl.train_config import preset_settings
+
+    cfg = from_mapping(PPOConfig, preset_settings(PPOConfig, preset, {}))
+    settled, found = settle_guide(scenario(FAR), cfg, 0, tmp_path / "mfg")
+    assert found.choice == NO_TEACHER and not found.search and settled.guide == "none"
+    assert not (tmp_path / "mfg").exists()  # nothing solved
+    sets = [a for k, v in {**FAR, **SMALL_PPO}.items()
+            for a in ("--set", f"{k}={v}" if k in FAR else f"ppo.{k}={v}")]
+    out = tmp_path / "run"
+    assert main(["--algo", "mfhppo", "--preset", preset, *sets, "--train-episodes", "2",
+                 "--eval-episodes", "2", "--no-progress", "--out", str(out)]) == 0
+    assert json.loads((out / "teacher_search.json").read_text())["choice"] == NO_TEACHER
+
+
 def test_a_lookahead_displaces_the_feedback_only_where_it_is_surely_better():
     """Of the equilibrium's controllers the feedback stays the teacher unless a lookahead's
     paired 95% CI against it on the search's episodes lies below 0; a flight rule wins as it
