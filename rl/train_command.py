@@ -8,9 +8,12 @@ Apart from :mod:`rl.train_run` because the run API trains a learner through that
 from __future__ import annotations
 
 import sys
+from dataclasses import replace
 from pathlib import Path
 
-from mfg.runs.config import UserInputError
+from mfg.runs.config import UserInputError, dumps_toml
+from mfg.runs.files import write_text
+from mfg.runs.locks import signals_held
 from mfg.runs.results import (
     check_out_path,
     install_folder,
@@ -63,10 +66,26 @@ def write_results(run: LearnerRun, record: Record, overwrite: bool) -> None:
                      train_seconds_this_session=record.train_seconds,
                      # rollouts and updates only, summed over every session of the run
                      iteration_seconds_total=sum(r["seconds"] for r in rows), **teacher)
-    # replaces only a folder we wrote
-    install_folder(run.work, run.out, overwrite=overwrite, finishes=True)
+    # replaces only a folder we wrote; the config then names the teacher where it will lie
+    with signals_held():
+        record_teacher_at_out(run)
+        install_folder(run.work, run.out, overwrite=overwrite, finishes=True)
     print_evaluation(f"{run.algo} after {trainer.episodes_done} training episodes", res,
                      run.out)
+
+
+def record_teacher_at_out(run: LearnerRun) -> None:
+    """Rewrite the training folder's ``config.toml`` so that a teacher solved inside it
+    (``ppo.guide_solution``, e.g. ``.NAME.training/teacher_mfg``) is named where it lies once
+    the folder becomes ``--out``: the finished run's config can then be given to
+    ``--config`` again."""
+    solution = getattr(run.cfg, "guide_solution", "")
+    work = run.work.resolve()
+    if not solution or not Path(solution).resolve().is_relative_to(work):
+        return
+    moved = Path(run.out).resolve() / Path(solution).resolve().relative_to(work)
+    write_text(run.work / "config.toml",
+               dumps_toml(replace(run, cfg=replace(run.cfg, guide_solution=str(moved))).settings))
 
 
 def say_if_trained(run: LearnerRun) -> None:

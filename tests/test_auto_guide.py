@@ -5,6 +5,7 @@ choice in the run's config and its scores in the run's files; --resume keeps it.
 import json
 import tomllib
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -229,6 +230,34 @@ def test_train_rl_records_the_choice_and_resume_keeps_it(tmp_path, monkeypatch, 
     summary = json.loads((out / "summary.json").read_text())
     assert summary["teacher_search"] == search and summary["training_episodes"] == 4
     assert tomllib.loads((out / "config.toml").read_text())["ppo"] == recorded
+
+
+def test_a_finished_runs_config_names_its_teacher_where_it_lies(tmp_path):
+    """A teacher solved inside the training folder is named, in the finished run's
+    config.toml, inside --out (where the folder is renamed to), so --config takes it again;
+    a solution elsewhere is left as it is."""
+    from mfg.runs.results import write_json
+    from rl.methods import learner
+    from rl.train_command import record_teacher_at_out
+    from rl.train_run import LearnerRun, resolve_configs
+
+    out = tmp_path / "run"
+    work = work_dir(out)
+    work.mkdir()
+    scenario, cfg = resolve_configs("mfhppo", "default", None, ["num_uavs=3", "num_sensors=6"])
+    for solution, named in ((work / "teacher_mfg", (out / "teacher_mfg").resolve()),
+                            (tmp_path / "elsewhere", (tmp_path / "elsewhere").resolve())):
+        run = LearnerRun(learner("mfhppo"), "default", scenario,
+                         replace(cfg, guide="warm+kl", guide_teacher="mfg",
+                                 guide_solution=str(solution)), 8, 4, out, work, resume=False)
+        write_json(work / "run.json", {})
+        (work / "config.toml").write_text("", encoding="utf-8")
+        record_teacher_at_out(run)
+        text = (work / "config.toml").read_text()
+        if solution.is_relative_to(work):
+            assert Path(tomllib.loads(text)["ppo"]["guide_solution"]) == named
+        else:
+            assert text == ""  # untouched
 
 
 @pytest.mark.parametrize("extra, fragment", [
