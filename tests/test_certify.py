@@ -195,6 +195,21 @@ def test_bad_input_is_one_line_exit_2_nothing_written(solution_dir, tmp_path, ca
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize("argv, words", [
+    (["--workers", "0"], "--workers = 0 is out of range: allowed [1, inf]"),
+    (["--workers", "-2"], "--workers = -2 is out of range"),
+    (["--no-solution"], "--solution DIR is required"),
+])
+def test_bad_workers_or_no_solution_is_one_line_exit_2(solution_dir, tmp_path, capsys, argv,
+                                                        words):
+    out = tmp_path / "cert"
+    given = [] if argv == ["--no-solution"] else ["--solution", str(solution_dir), *argv]
+    assert main(["certify", *given, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and words in err and "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_interrupted_run_resumes_to_the_same_results(solution_dir, tmp_path, monkeypatch,
                                                      capsys):
     """Ctrl-C during the second cell keeps the first; --resume finishes with the cells an
@@ -228,8 +243,8 @@ def test_interrupted_run_resumes_to_the_same_results(solution_dir, tmp_path, mon
     assert [p.name for p in (tmp_path / ".cut.certify" / "cells").iterdir()] == ["uniform_I2.json"]
     assert main(["certify", "--solution", str(solution_dir), "--out", str(cut)]) == 2  # exists
     monkeypatch.setattr(cells, "certify_cell", real)
-    assert main(["certify", "--out", str(cut), "--solution", "ignored", "--resume",
-                 "--no-progress"]) == 0
+    # the command the interrupt printed: --solution is read from the run
+    assert main(["certify", "--out", str(cut), "--resume", "--no-progress"]) == 0
     for name in ("config.toml", "seed.txt", "versions.json", "certify.md", "certify.png",
                  "certify.csv", "summary.json"):
         assert (cut / name).is_file(), name

@@ -81,7 +81,7 @@ def add_certify_parser(sub) -> None:
         epilog=keys_epilog(("Certify", CertifyConfig, "certify"))
         + "\n\nThe best-response learner takes the ppo.KEY settings train-rl --help lists.",
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--solution", required=True, metavar="DIR",
+    p.add_argument("--solution", metavar="DIR",  # required, except with --resume
                    help="a solve-mfg results folder: the base scenario and its solver")
     p.add_argument("--budget", choices=tuple(CERTIFY_BUDGETS), default=None,
                    help="full (the default: certify.* as --help lists them) or quick (sizes"
@@ -124,6 +124,11 @@ def cmd_certify(args: argparse.Namespace) -> int:
     """Run (or resume) the certify grid and write its results folder (module doc)."""
     out = Path(args.out)
     work = work_dir(out)
+    if args.workers < 1:
+        raise UserInputError(f"--workers = {args.workers} is out of range: allowed [1, inf]")
+    if args.solution is None and not args.resume:
+        raise UserInputError("--solution DIR is required (the solve-mfg folder to certify),"
+                             " except with --resume, which reads it from the run")
     if args.resume:
         if out.exists():
             raise UserInputError(f"--out {str(out)!r} already holds a finished run: nothing to"
