@@ -217,3 +217,15 @@ def test_existing_runs_are_not_overwritten(tmp_path, capsys):
     assert main(["--algo", "mfhppo", "--out", str(other), "--train-episodes", "2", *TINY_PPO]) == 2
     assert "--resume" in capsys.readouterr().err
     assert (work_dir(other) / "checkpoint.pt").read_bytes() == b"partial"
+
+
+def test_a_replay_learner_that_would_never_learn_is_warned_of(tmp_path, capsys):
+    """MADQN waits for madqn.learning_starts stored slots: a budget that stores fewer is said
+    before training (it would end as its untrained network); one that learns says nothing."""
+    dqn = ["--algo", "madqn", *TINY, "--set", "madqn.hidden=16", "--set", "madqn.num_envs=2"]
+    assert main([*dqn, "--train-episodes", "2", "--out", str(tmp_path / "never")]) == 0
+    err = capsys.readouterr().err
+    assert "madqn stores 16 slots in 2 episodes, fewer than the 1000" in err
+    assert main([*dqn, "--train-episodes", "2", "--set", "madqn.learning_starts=0", "--set",
+                 "madqn.batch_size=8", "--out", str(tmp_path / "learns")]) == 0
+    assert "warning" not in capsys.readouterr().err
