@@ -116,6 +116,25 @@ def test_without_docs_the_pages_are_printed_only(folders, tmp_path, capsys, monk
     assert "no PNG written" not in capsys.readouterr().err
 
 
+def test_out_never_replaces_a_users_file(folders, tmp_path, capsys, monkeypatch):
+    """figures --out into a folder this tool did not write, holding a file a page would
+    replace: one line, exit 2, the file kept; a folder it made carries the marker and takes
+    the pages again."""
+    monkeypatch.chdir(tmp_path)
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "seeds_fig4_training.md").write_text("my notes")
+    capsys.readouterr()
+    assert main(["figures", str(folders[2]), str(folders[3]), "--out", "mine"]) == 2
+    err = capsys.readouterr().err
+    assert "holds seeds_fig4_training.md, which this tool did not write" in err
+    assert err.count("\n") == 1 and (mine / "seeds_fig4_training.md").read_text() == "my notes"
+    assert sorted(p.name for p in mine.iterdir()) == ["seeds_fig4_training.md"]
+    for _ in range(2):  # made here, then written again
+        assert main(["figures", str(folders[2]), str(folders[3]), "--out", "figs"]) == 0
+    assert (tmp_path / "figs" / ".mfaoi-results").is_file()
+
+
 def _sample(source: str, uavs: int, sensors: int, method: str, context=()) -> Sample:
     return Sample(source, (("num_uavs", uavs), ("num_sensors", sensors)), method,
                   np.array([1.0, 2.0, 3.0]) / uavs, 0, context=context)

@@ -16,7 +16,7 @@ from compare.seeds.plan import FIGURES as PLAN_FIGURES
 from compare.seeds.table import samples
 from mfg.runs.commandline import DOCS_DIR
 from mfg.runs.config import UserInputError
-from mfg.runs.results import write_text
+from mfg.runs.results import check_out_path, is_ours, write_marker, write_text
 
 
 def add_figures_parser(sub) -> None:
@@ -46,7 +46,10 @@ def cmd_figures(args) -> int:
                        + (["--docs", args.docs] if args.docs else [])
                        + (["--out", args.out] if args.out and not args.docs else []))
     target = args.docs or args.out
-    pages = draw_pages(args.folders, Path(target) if target else None, command)
+    own = bool(args.out and not args.docs)  # --out: a results folder of this tool
+    if own:
+        check_pages_folder(Path(args.out))
+    pages = draw_pages(args.folders, Path(target) if target else None, command, mark=own)
     if target is None and pages:
         print("mfaoi-compare figures: printed the pages only, no PNG written: pass --out DIR"
               f" to write each figure's .md, .png and .csv (--docs: into {DOCS_DIR})",
@@ -54,15 +57,33 @@ def cmd_figures(args) -> int:
     return 0
 
 
+def check_pages_folder(out: Path) -> None:
+    """``--out`` for the pages, checked before any work: a folder this tool wrote (its
+    marker: a later run writes its pages again there) or a new one; an existing one that this
+    tool did not write is refused where it holds a file a page would replace (a folder of your
+    own stays yours), and so is anything but a folder."""
+    check_out_path(out)
+    if out.is_symlink() or (out.exists() and not out.is_dir()):
+        raise UserInputError(f"--out {str(out)!r} is not a folder: choose another one")
+    if not out.exists() or is_ours(out):
+        return
+    names = [f"{name}{ext}" for name in FIGURES.values() for ext in (".md", ".png", ".csv")]
+    clash = next((n for n in names if (out / n).exists()), None)
+    if clash is not None:
+        raise UserInputError(f"--out {str(out)!r} holds {clash}, which this tool did not write"
+                             " (the folder has no results marker): choose another folder")
+
+
 # the pages of the figures a plan may ask for (``figures = ["fig3a"]``, seed_plan.FIGURES)
 FIGURES = dict(zip(PLAN_FIGURES, (SWEEPS[0].name, SWEEPS[1].name, FIG4), strict=True))
 
 
 def draw_pages(folders: Sequence[str], docs: Path | None, command: str,
-               only: Sequence[str] | None = None) -> list[Page]:
+               only: Sequence[str] | None = None, mark: bool = False) -> list[Page]:
     """Read every folder, then print (and write into ``docs``) each figure's page (those of
     ``only``, keys of :data:`FIGURES`, when given), or the line saying why it is not drawn;
-    returns the pages drawn."""
+    returns the pages drawn. ``mark``: a ``docs`` folder made here gets the marker of a
+    results folder this tool wrote."""
     seeds, sweeps = read_sources(folders, str(docs) if docs else None)
     tables = {str(t.out): t for t in seeds}
     found, lines = [s for t in seeds for s in samples(t)], {}
@@ -85,6 +106,9 @@ def draw_pages(folders: Sequence[str], docs: Path | None, command: str,
         text = page.text(command, tables, figure=docs is not None, sweeps=lines)
         print("\n" + text)
         if docs is not None:
+            if mark and not docs.exists():
+                docs.mkdir(parents=True)
+                write_marker(docs, argv=sys.argv)
             docs.mkdir(parents=True, exist_ok=True)
             page.draw(docs / f"{page.name}.png")
             write_text(docs / f"{page.name}.md", text)
