@@ -88,21 +88,6 @@ def record_teacher_at_out(run: LearnerRun) -> None:
                dumps_toml(replace(run, cfg=replace(run.cfg, guide_solution=str(moved))).settings))
 
 
-def warn_if_it_never_learns(run: LearnerRun) -> None:
-    """Say, before training, when a replay learner (MADQN) will store fewer slots than it
-    waits for before its first gradient step: it would end as its untrained network."""
-    starts = getattr(run.cfg, "learning_starts", None)
-    if starts is None:
-        return
-    need, stored = max(starts, run.cfg.batch_size), run.episodes * run.scenario.episode_slots
-    if stored < need:
-        print(f"{run.prog}: warning: {run.algo} stores {stored} slots in {run.episodes}"
-              f" episodes, fewer than the {need} it waits for before learning"
-              f" ({run.method.section}.learning_starts, {run.method.section}.batch_size): it will"
-              " take no gradient step; raise --train-episodes or lower learning_starts",
-              file=sys.stderr)
-
-
 def say_if_trained(run: LearnerRun) -> None:
     """Where an interrupt came after the training (in the final evaluation), say where its
     checkpoint is and that --resume finishes the run (the training loop says so itself when
@@ -139,7 +124,6 @@ def _train_learner(args: TrainOptions, out: Path) -> int:
         except UserInputError:  # refused before any training: nothing of the run is left
             remove_results_folder(work)
             raise
-    warn_if_it_never_learns(run)
     try:
         record = run_api.run(run.algo, run.scenario, Budget(run.episodes, run.eval_episodes),
                              run.scenario.seed, Evaluation(progress=f"evaluate {run.algo}"

@@ -319,6 +319,21 @@ def keep_freed_memory() -> bool:
     return all(results)
 
 
+def warn_if_it_never_learns(run: LearnerRun) -> None:
+    """Say, before training, when a replay learner (MADQN) will store fewer slots than it
+    waits for before its first gradient step: it would end as its untrained network."""
+    starts = getattr(run.cfg, "learning_starts", None)
+    if starts is None:
+        return
+    need, stored = max(starts, run.cfg.batch_size), run.episodes * run.scenario.episode_slots
+    if stored < need:
+        print(f"{run.prog}: warning: {run.algo} stores {stored} slots in {run.episodes}"
+              f" episodes, fewer than the {need} it waits for before learning"
+              f" ({run.method.section}.learning_starts, {run.method.section}.batch_size): it will"
+              " take no gradient step; raise --train-episodes or lower learning_starts",
+              file=sys.stderr)
+
+
 def run_training(run: LearnerRun, checkpoint_every: int, progress: bool
                  ) -> tuple[Trainer, list[dict[str, Any]], float]:
     """Train (from the checkpoint when resuming); returns the trainer, every metrics row and
@@ -327,6 +342,7 @@ def run_training(run: LearnerRun, checkpoint_every: int, progress: bool
     keep_freed_memory()
     start = time.perf_counter()
     run = settle_teacher(run)  # experiment cells arrive with 'auto' (train-rl settled it)
+    warn_if_it_never_learns(run)
     trainer = make_trainer(run.method, run.scenario, run.cfg, run.episodes, run.discrete,
                            run.matching_weight)
     try:
