@@ -19,6 +19,8 @@ from mfg.system.scenario import Scenario
 from rl.core import SwarmCore
 from rl.policy import Policy
 
+SEED_MAX = 2**63 - 1  # the seed setting's range (mfg.system.scenario)
+
 
 def episode_rngs(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
     """(environment rng, policy rng) for the episodes of a run with this seed."""
@@ -98,6 +100,9 @@ def evaluate(policy: Policy, scenario: Scenario, episodes: int, seed: int, *,
     (common random numbers across methods and runs, :mod:`compare.seeds.cells`)."""
     if episodes < 1:
         raise ValueError(f"episodes = {episodes} is out of range: allowed [1, inf]")
+    for name, value in (("seed", seed), ("policy_seed", policy_seed)):
+        if value is not None and not 0 <= value <= SEED_MAX:
+            raise ValueError(f"{name} = {value} is out of range: allowed [0, {SEED_MAX}]")
     env_rng, policy_rng = episode_rngs(seed)
     if policy_seed is not None and policy_seed != seed:
         _, policy_rng = episode_rngs(policy_seed)

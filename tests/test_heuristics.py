@@ -345,3 +345,13 @@ def test_train_rl_runs_matching_and_reports_the_floor(tmp_path):
     assert summary["floor_avg_aoi_mean"] == pytest.approx(floor, rel=1e-12)
     assert summary["ratio_to_floor"] == pytest.approx(summary["avg_aoi_mean"] / floor)
     assert summary["ratio_to_floor"] >= 1.0
+
+
+@pytest.mark.parametrize("kw, words", [({"seed": -1}, "seed = -1 is out of range"),
+                                       ({"seed": 2**64}, "allowed [0, 9223372036854775807]"),
+                                       ({"seed": 0, "policy_seed": -3}, "policy_seed = -3")])
+def test_evaluate_names_a_seed_out_of_range(kw, words):
+    """The Python API refuses a seed outside the seed setting's range by name (numpy said
+    'expected non-negative integer' for -1 and took 2**64)."""
+    with pytest.raises(ValueError, match=words.replace("[", r"\[")):
+        evaluate(make_heuristic("greedy"), Scenario(num_uavs=2, num_sensors=3), 2, **kw)
