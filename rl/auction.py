@@ -23,7 +23,7 @@ ends within its budget (every swarm of the paper's density measured: at most 74 
 at I = 1,000, J = 5,000 on 7,071 m) nothing changes. With more UAVs than sensors in reach the
 bidders can only fight over them, so such a slot goes to the exact solver at once, the sensors
 as the side matched in full (I = 3,000, J = 100 on 1 km: two episodes of `train-rl --algo
-matching` took 127.6 s of evaluation before, 32.7 s now).
+matching` took 127.6 s of evaluation before, 20.3 s now).
 
 Both see only each UAV's n best candidates (n UAVs; :func:`best_candidates`): some optimal
 assignment uses no other pair, since a UAV on a sensor outside its n best always finds one of
@@ -129,6 +129,14 @@ def best_candidates(cand: np.ndarray, score: np.ndarray) -> tuple[np.ndarray, np
     return np.take_along_axis(cand, keep, axis=1), np.take_along_axis(score, keep, axis=1)
 
 
+def linked_sensors(linked: np.ndarray, num_sensors: int) -> int:
+    """How many distinct sensors the flat array ``linked`` names: by a mask, not a sort (it
+    runs every slot; np.unique took 0.37 s on the 2.8 million pairs of I = 5,000)."""
+    seen = np.zeros(num_sensors, dtype=bool)
+    seen[linked] = True
+    return int(np.count_nonzero(seen))
+
+
 def auction(cand: np.ndarray, score: np.ndarray, num_sensors: int, gap: float = 1e-6
             ) -> tuple[np.ndarray, float, int]:
     """(sensor (I,), certified gap, bids): distinct sensors (-1: unassigned) whose total score
@@ -143,8 +151,8 @@ def auction(cand: np.ndarray, score: np.ndarray, num_sensors: int, gap: float = 
     ok = (cand >= 0) & (score > 0)
     if n == 0 or not ok.any():
         return np.full(n, -1, dtype=np.int64), 0.0, 0
-    if n > np.unique(cand[ok]).size:  # more UAVs than sensors in reach: bids would only
-        return exact_assignment(cand, score, num_sensors), 0.0, 0  # fight, the exact is quick
+    if n > linked_sensors(cand[ok], num_sensors):  # more UAVs than sensors in reach: bids
+        return exact_assignment(cand, score, num_sensors), 0.0, 0  # would only fight
     top = float(score[ok].max())
     eps = gap * top / n
     sensor, price, bids, done = _auction(cand, score, num_sensors, eps, BIDS_PER_UAV * n)
