@@ -16,25 +16,10 @@ from mfg.runs.config import UserInputError, load_with_sections, to_mapping
 from mfg.runs.results import check_out_dir, results_dir
 from mfg.system.scenario import Scenario
 from rl.heuristics import HeuristicConfig
-from rl.methods import make_heuristic
+from rl.methods import learner_tables, learners_of, make_heuristic
 from rl.run_api import Budget, Evaluation, Inputs, run
 
 SECTIONS = {"heuristics": HeuristicConfig}
-
-
-def learner_sections() -> dict[str, type]:
-    """The learners' config tables (``ppo``, ``madqn``) by name: read, so that one set on a
-    heuristic run is refused by name rather than as an unknown key."""
-    from rl.methods import METHODS, Learner
-
-    return {m.section: m.config for m in METHODS.values() if isinstance(m, Learner)}
-
-
-def learner_names(section: str) -> list[str]:
-    """The learners whose table is ``section``."""
-    from rl.methods import METHODS, Learner
-
-    return [m.name for m in METHODS.values() if isinstance(m, Learner) and m.section == section]
 
 
 @dataclass(frozen=True)
@@ -62,13 +47,13 @@ def evaluate_heuristic(opts: HeuristicOptions) -> int:
     from rl.sparse_assignment import assignment_summary
 
     check_out_dir(opts.out, opts.overwrite)  # fail before any work
-    learners = learner_sections()
+    learners = learner_tables()
     scenario, sections = load_with_sections(Scenario, {**SECTIONS, **learners}, opts.config,
                                             opts.overrides, settings=dict(opts.settings))
     for name, config in learners.items():  # known tables, but no heuristic reads them
         if sections.pop(name) != config():
             raise UserInputError(f"[{name}] settings apply to the learners"
-                                 f" ({', '.join(learner_names(name))}), not to --algo"
+                                 f" ({', '.join(learners_of(name))}), not to --algo"
                                  f" {opts.algo}")
     if opts.seed is not None:
         scenario = replace(scenario, seed=opts.seed)

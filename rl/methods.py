@@ -183,6 +183,17 @@ def learner(name: str | Learner) -> Learner:
     return method
 
 
+def learner_tables() -> dict[str, type]:
+    """Every learner's config table by name (``ppo``, ``madqn``: learners share one), its
+    config class: the tables a run of another method reads only to refuse by name."""
+    return {m.section: m.config for m in METHODS.values() if isinstance(m, Learner)}
+
+
+def learners_of(section: str) -> list[str]:
+    """The learners whose config table is ``section``."""
+    return [m.name for m in METHODS.values() if isinstance(m, Learner) and m.section == section]
+
+
 def make_heuristic(name: str, cfg: HeuristicConfig | None = None) -> Policy:
     """The heuristic policy of that name with its parameters from ``cfg`` (defaults if None)."""
     method = METHODS.get(name)

@@ -41,7 +41,7 @@ from rl.discrete_task import discrete_trainer
 from rl.heuristics import HeuristicConfig
 from rl.indices import DEFAULT_WEIGHT
 from rl.memory import check_training_memory
-from rl.methods import METHODS, Learner, learner
+from rl.methods import Learner, learner, learner_tables
 from rl.policy import Trainer
 from rl.resume import checkpoint_episodes, run_record
 from rl.train_config import AUTO_GUIDE, PAPER_EPISODES, preset_settings
@@ -67,8 +67,8 @@ def resolve_learner(algo: str | Learner, preset: str, path: str | Path | None = 
     algo = method.name
     if preset != "default" and not method.presets:
         raise UserInputError(f"--preset {preset} applies to the PPO learners only")
-    others = {m.section: m.config for m in METHODS.values()  # every other learner's table
-              if isinstance(m, Learner) and m.section != method.section}
+    others = {name: config for name, config in learner_tables().items()  # the other tables
+              if name != method.section}
     sections = {"heuristics": HeuristicConfig, method.section: method.config, **others}
     base = preset_settings(method.config, preset, method.fixed)
     scenario, parts = load_with_sections(Scenario, sections, path, overrides,
@@ -268,14 +268,14 @@ def start_work_dir(run: LearnerRun) -> None:
                                        "eval_episodes": run.eval_episodes})
 
 
-def note_resumed(run: LearnerRun, argv: Sequence[str] | None = None) -> None:
+def note_resumed(run: LearnerRun) -> None:
     """Record a resumed run's command in its training folder (``command.json``'s
     ``resumed``: every ``--resume`` command line, in order) and the episodes it now trains
     to (``run.json``, which ``--train-episodes`` may extend), so that the finished folder
     says what made it."""
     command = read_json(run.work / "command.json", "command file") \
         if (run.work / "command.json").is_file() else {}
-    resumed = [*command.get("resumed", []), list(sys.argv if argv is None else argv)]
+    resumed = [*command.get("resumed", []), list(sys.argv)]
     write_json(run.work / "command.json", {**command, "resumed": resumed})
     record = read_json(run.work / "run.json", "run file")
     if record.get("episodes") != run.episodes:
